@@ -1,0 +1,5 @@
+import sys
+
+from pmol.cli import main
+
+sys.exit(main())

@@ -1,0 +1,24 @@
+"""``pmol reproduce [--out DIR]``: the seed's three studies against its figure data."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pmol.scenario.reproduce import comparison_table, reproduce_seed, write_reproduction
+
+COMMAND = "reproduce"
+HELP = "run the seed's three numerical studies and compare with what the seed reports"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="pmol-reproduce", help="output directory")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+
+def run(args: argparse.Namespace) -> int:
+    rows = reproduce_seed()
+    write_reproduction(rows, args.out, figures=not args.no_figures)
+    print(comparison_table(rows), end="")
+    print(f"wrote {Path(args.out) / 'reproduce.md'} and one directory per study")
+    return 0

@@ -1,0 +1,24 @@
+"""``pmol run SCENARIO.toml --out DIR``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pmol.cli._common import fly_and_write
+from pmol.scenario.config import load_scenario
+
+COMMAND = "run"
+HELP = "fly a scenario file (sources, learning, target) and write metrics, series and figures"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario file (TOML)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario)
+    text = Path(args.scenario).read_text()
+    return fly_and_write(sc, args.out, figures=not args.no_figures, scenario_text=text)

@@ -1,0 +1,1 @@
+"""Input and output: flight records, PX4 logs, atomic writes."""

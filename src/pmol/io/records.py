@@ -1,0 +1,723 @@
+"""Flight records: one file format for one flight.
+
+A :class:`FlightRecord` holds, on a uniform time grid ``t`` (s, period ``dt``),
+
+* ``ref`` (N, 3) m: the route the vehicle was meant to fly,
+* ``setpoint`` (N, 3) m: what was commanded, ``setpoint = ref + shift``,
+* ``pos`` (N, 3) m: the measured position,
+* ``shift`` (N, 3) m: ``setpoint - ref`` (the feedforward that was applied),
+
+plus the route transform of the vehicle (``ref = start + diag(scale) (r - origin)``
+for a nominal route ``r``), its name and a free, JSON-able ``meta`` dict.
+
+Files
+-----
+``write_record`` / ``read_record`` use Parquet (needs ``pyarrow``, extra
+``pmol[logs]``) when the path ends in ``.parquet``, CSV otherwise. Both hold the
+columns :data:`COLUMNS`. The scalar fields are kept as JSON: in the Parquet
+schema metadata under the key ``pmol-record``, and in CSV in a first comment
+line ``# pmol-record {json}``. Floats are written with 17 significant digits,
+so a CSV round trip is exact too. A plain CSV (or Parquet) file written by
+anyone with at least the columns ``t, ref_{x,y,z}, setpoint_{x,y,z},
+pos_{x,y,z}`` (s, m) can be read: see :func:`read_record`.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+
+from pmol.errors import InputError, OptionalDependencyError
+from pmol.io.atomic import atomic_path
+
+__all__ = [
+    "FlightRecord",
+    "Deviation",
+    "write_record",
+    "read_record",
+    "COLUMNS",
+    "TIME_RTOL",
+    "SHIFT_ATOL",
+]
+
+AXES = ("x", "y", "z")
+GROUPS = ("ref", "setpoint", "pos", "shift")
+#: Column names of a record file, in the order they are written.
+COLUMNS: tuple[str, ...] = ("t",) + tuple(f"{g}_{a}" for g in GROUPS for a in AXES)
+REQUIRED = ("t",) + tuple(f"{g}_{a}" for g in ("ref", "setpoint", "pos") for a in AXES)
+#: Allowed deviation of every time step (and of every ``t[k]`` from
+#: ``t[0] + k dt``) from ``dt``, relative to ``dt``: 0.1 %. Loose enough for
+#: times written with a few decimals, tight enough to catch a jittery log.
+TIME_RTOL = 1e-3
+#: ``shift`` must equal ``setpoint - ref`` to this many metres per metre of
+#: the largest coordinate (at least 1 m): float round-off only.
+SHIFT_ATOL = 1e-9
+META_KEY = "pmol-record"
+CSV_PREFIX = "# pmol-record "
+FORMAT_VERSION = 1
+_CSV_CHUNK = 4096  # rows formatted per write
+
+
+class Deviation(NamedTuple):
+    """Signals of a flight relative to its first sample (see :meth:`FlightRecord.deviation`)."""
+
+    ref: np.ndarray
+    setpoint: np.ndarray
+    pos: np.ndarray
+
+
+def _row(i: int) -> str:
+    return f"row {i}"
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=np.float64, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+def _as_float_array(value: Any, where: str, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(where, "an array of numbers", type(value).__name__) from exc
+    if a.shape != shape:
+        want = "(" + ", ".join(str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
+        raise InputError(where, f"shape {want}", a.shape)
+    return a
+
+
+def _check_finite(a: np.ndarray, name: str, where: str, row: Callable[[int], str]) -> None:
+    """Raise an InputError naming the column and first row of a non-finite value."""
+    bad = ~np.isfinite(a)
+    if not bad.any():
+        return
+    i, j = np.argwhere(bad)[0] if a.ndim == 2 else (int(np.flatnonzero(bad)[0]), None)
+    col = name if j is None else f"{name}_{AXES[j]}"
+    value = a[i] if j is None else a[i, j]
+    raise InputError(f"{where}column {col!r}", "finite values", f"{value} at {row(int(i))}")
+
+
+def _check_time(t: np.ndarray, dt: float | None, where: str, row: Callable[[int], str]) -> float:
+    """Check that ``t`` is strictly increasing and uniform; return ``dt``.
+
+    With ``dt=None`` the period is inferred: the median step to locate a bad
+    step, then ``(t[-1] - t[0]) / (N - 1)``.
+    """
+    d = np.diff(t)
+    back = np.flatnonzero(~(d > 0))
+    if back.size:
+        i = int(back[0]) + 1
+        raise InputError(
+            f"{where}column 't'",
+            "strictly increasing times (s)",
+            f"t = {float(t[i])!r} after {float(t[i - 1])!r} at {row(i)}",
+        )
+    expected = float(np.median(d)) if dt is None else float(dt)
+    tol = TIME_RTOL * expected
+    off = np.flatnonzero(np.abs(d - expected) > tol)
+    if off.size:
+        i = int(off[0]) + 1
+        raise InputError(
+            f"{where}column 't'",
+            f"uniform sampling with dt = {expected:.9g} s (within {tol:.3g} s)",
+            f"a step of {d[i - 1]:.9g} s at {row(i)}",
+            hint="resample the flight to a uniform dt first, e.g. with pmol import-ulog",
+        )
+    if dt is None:
+        expected = float((t[-1] - t[0]) / (t.size - 1))
+        tol = TIME_RTOL * expected
+    drift = np.abs(t - (t[0] + expected * np.arange(t.size)))
+    off = np.flatnonzero(drift > tol)
+    if off.size:
+        i = int(off[0])
+        raise InputError(
+            f"{where}column 't'",
+            f"t[k] = t[0] + k dt with dt = {expected:.9g} s (within {tol:.3g} s)",
+            f"t = {float(t[i])!r}, off by {drift[i]:.3g} s at {row(i)}",
+            hint="the steps drift: the real period differs from dt",
+        )
+    return expected
+
+
+def _check_meta(meta: Any, where: str) -> dict:
+    if not isinstance(meta, Mapping):
+        raise InputError(where, "a dict", type(meta).__name__)
+    try:
+        text = json.dumps(dict(meta), allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise InputError(where, "a JSON-able dict (str keys, finite numbers)", str(exc)) from exc
+    return json.loads(text)
+
+
+@dataclass(frozen=True, eq=False)
+class FlightRecord:
+    """One flight on a uniform time grid (immutable; arrays are read-only copies).
+
+    Parameters
+    ----------
+    t
+        (N,) s, strictly increasing, uniform: every step and every
+        ``t[k] - t[0] - k dt`` within :data:`TIME_RTOL` ``* dt``; N >= 2.
+    ref
+        (N, 3) m, the route (x, y, z).
+    setpoint
+        (N, 3) m, the commanded position, ``ref + shift``.
+    pos
+        (N, 3) m, the measured position.
+    shift
+        (N, 3) m, ``setpoint - ref`` (checked to :data:`SHIFT_ATOL` m per metre).
+    vehicle
+        Name of the vehicle, non-empty.
+    dt
+        Sample period (s), consistent with ``t``.
+    scale, start, origin
+        (3,) route transform: ``ref = start + diag(scale) (r - origin)`` for
+        the nominal route ``r``. Defaults: ones, ``ref[0]``, ``ref[0]``.
+        ``scale`` must be finite and non-zero.
+    meta
+        Free JSON-able dict (source file, import report, ...); stored as a
+        deep copy.
+
+    Raises
+    ------
+    InputError
+        On a wrong shape, a non-finite value (naming the column, e.g.
+        ``'pos_y'``, and the first bad row), times that do not increase or are
+        not uniform, or an inconsistent ``dt`` or ``shift``.
+
+    Notes
+    -----
+    Build one with :meth:`from_arrays` (infers ``t``/``dt``, ``shift``/``setpoint``).
+    Instances compare by identity; use :meth:`equals` to compare contents.
+    """
+
+    t: np.ndarray
+    ref: np.ndarray
+    setpoint: np.ndarray
+    pos: np.ndarray
+    shift: np.ndarray
+    vehicle: str
+    dt: float
+    scale: np.ndarray | None = None
+    start: np.ndarray | None = None
+    origin: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _validate(self, where="", row=_row)
+
+    # ----------------------------------------------------------------- build
+    @classmethod
+    def from_arrays(
+        cls,
+        *,
+        ref: Any,
+        pos: Any,
+        setpoint: Any | None = None,
+        shift: Any | None = None,
+        t: Any | None = None,
+        dt: float | None = None,
+        t0: float = 0.0,
+        vehicle: str = "vehicle",
+        scale: Any | None = None,
+        start: Any | None = None,
+        origin: Any | None = None,
+        meta: Mapping | None = None,
+    ) -> FlightRecord:
+        """Build a record, filling what can be derived.
+
+        Parameters
+        ----------
+        ref, pos
+            (N, 3) m.
+        setpoint, shift
+            (N, 3) m; give either (the other is derived: ``setpoint = ref +
+            shift``, ``shift = setpoint - ref``), both (checked), or neither
+            (``shift = 0``, the setpoint is the route).
+        t, dt, t0
+            Give ``t`` (s; ``dt`` is inferred as ``(t[-1] - t[0]) / (N - 1)``
+            if not given) or ``dt`` (s; then ``t = t0 + k dt``).
+        vehicle, scale, start, origin, meta
+            As in :class:`FlightRecord`.
+        """
+        ref = np.asarray(ref, dtype=np.float64)
+        if ref.ndim != 2 or ref.shape[1] != 3:
+            raise InputError("ref", "shape (N, 3)", ref.shape)
+        n = ref.shape[0]
+        if setpoint is None and shift is None:
+            shift = np.zeros_like(ref)
+        if setpoint is None:
+            shift = _as_float_array(shift, "shift", (n, 3))
+            setpoint = ref + shift
+        elif shift is None:
+            setpoint = _as_float_array(setpoint, "setpoint", (n, 3))
+            shift = setpoint - ref
+        if t is None:
+            if dt is None:
+                raise InputError("t, dt", "the times t (s) or the period dt (s)", None)
+            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+                raise InputError("dt", "a finite period > 0 s", dt)
+            t = float(t0) + float(dt) * np.arange(n)
+        else:
+            t = np.asarray(t, dtype=np.float64)
+            if dt is None:
+                if t.ndim != 1 or t.size < 2:
+                    raise InputError("t", "shape (N,) with N >= 2", t.shape)
+                _check_finite(t, "t", "", _row)
+                dt = _check_time(t, None, "", _row)
+        return cls(
+            t=t,
+            ref=ref,
+            setpoint=setpoint,
+            pos=pos,
+            shift=shift,
+            vehicle=vehicle,
+            dt=float(dt),
+            scale=scale,
+            start=start,
+            origin=origin,
+            meta=dict(meta or {}),
+        )
+
+    # ---------------------------------------------------------------- basics
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples N."""
+        return int(self.t.size)
+
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` (s)."""
+        return float(self.t[-1] - self.t[0])
+
+    def equals(self, other: FlightRecord) -> bool:
+        """True when every field of ``other`` is bit-identical to this one's."""
+        if not isinstance(other, FlightRecord):
+            return False
+        arrays = ("t", "ref", "setpoint", "pos", "shift", "scale", "start", "origin")
+        return (
+            all(np.array_equal(getattr(self, f), getattr(other, f)) for f in arrays)
+            and self.vehicle == other.vehicle
+            and self.dt == other.dt
+            and self.meta == other.meta
+        )
+
+    # -------------------------------------------------------------- helpers
+    def deviation(self, *, pos_about: Literal["own", "ref"] = "own") -> Deviation:
+        """Signals as deviations from the first sample, for identification/learning.
+
+        Returns
+        -------
+        Deviation
+            ``ref - ref[0]``, ``setpoint - ref[0]`` and, with
+            ``pos_about="own"`` (default) ``pos - pos[0]``, with
+            ``pos_about="ref"`` ``pos - ref[0]``; each (N, 3) m. Subtracting
+            ``pos[0]`` removes a constant offset of the position estimate at
+            the start (the vehicle is taken to be at rest on its route there);
+            ``"ref"`` keeps that initial tracking error in the signal.
+            ``setpoint - ref[0]`` equals ``(ref - ref[0]) + shift``.
+        """
+        r0 = self.ref[0]
+        if pos_about == "own":
+            p0 = self.pos[0]
+        elif pos_about == "ref":
+            p0 = r0
+        else:
+            raise InputError("pos_about", "'own' or 'ref'", pos_about)
+        return Deviation(ref=self.ref - r0, setpoint=self.setpoint - r0, pos=self.pos - p0)
+
+    def tracking_error(self) -> np.ndarray:
+        """``pos - ref`` (N, 3) m: how far the vehicle was from its route."""
+        return self.pos - self.ref
+
+    def map_route(self, r: Any) -> np.ndarray:
+        """Map nominal route points ``r`` (..., 3) m to this vehicle.
+
+        Returns ``start + scale * (r - origin)``.
+        """
+        r = np.asarray(r, dtype=np.float64)
+        return self.start + self.scale * (r - self.origin)
+
+    def unmap_route(self, p: Any) -> np.ndarray:
+        """Inverse of :meth:`map_route`: ``origin + (p - start) / scale``."""
+        p = np.asarray(p, dtype=np.float64)
+        return self.origin + (p - self.start) / self.scale
+
+    def with_shift(self, shift: Any) -> FlightRecord:
+        """A copy commanding ``setpoint = ref + shift`` (pos kept as it is)."""
+        shift = _as_float_array(shift, "shift", self.ref.shape)
+        return self._replace(setpoint=self.ref + shift, shift=shift)
+
+    def with_ref(self, ref: Any) -> FlightRecord:
+        """A copy with route ``ref`` and the same setpoint: ``shift = setpoint - ref``."""
+        ref = _as_float_array(ref, "ref", self.ref.shape)
+        return self._replace(ref=ref, shift=self.setpoint - ref)
+
+    def window(self, t_start: float, t_stop: float) -> FlightRecord:
+        """The samples with ``t_start <= t <= t_stop`` (s); at least 2."""
+        keep = (self.t >= t_start) & (self.t <= t_stop)
+        if keep.sum() < 2:
+            raise InputError("window", "at least 2 samples", int(keep.sum()))
+        return self._replace(
+            **{f: getattr(self, f)[keep] for f in ("t", "ref", "setpoint", "pos", "shift")}
+        )
+
+    def _replace(self, **changes: Any) -> FlightRecord:
+        fields = {
+            f: getattr(self, f)
+            for f in (
+                "t",
+                "ref",
+                "setpoint",
+                "pos",
+                "shift",
+                "vehicle",
+                "dt",
+                "scale",
+                "start",
+                "origin",
+                "meta",
+            )
+        }
+        fields.update(changes)
+        return FlightRecord(**fields)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The record as named columns :data:`COLUMNS` (1-D float64 views)."""
+        cols = {"t": self.t}
+        for g in GROUPS:
+            a = getattr(self, g)
+            for j, ax in enumerate(AXES):
+                cols[f"{g}_{ax}"] = a[:, j]
+        return cols
+
+    def header(self) -> dict:
+        """The non-array fields as the JSON-able dict stored in files."""
+        return {
+            "format": META_KEY,
+            "version": FORMAT_VERSION,
+            "vehicle": self.vehicle,
+            "dt": self.dt,
+            "scale": self.scale.tolist(),
+            "start": self.start.tolist(),
+            "origin": self.origin.tolist(),
+            "meta": self.meta,
+        }
+
+    def to_frame(self):
+        """A pandas DataFrame with the columns :data:`COLUMNS`; ``attrs`` holds :meth:`header`.
+
+        Raises
+        ------
+        OptionalDependencyError
+            If pandas is not installed (extra ``pmol[frame]``).
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise OptionalDependencyError("pandas", "frame", "FlightRecord.to_frame") from exc
+        df = pd.DataFrame({k: np.array(v) for k, v in self.columns().items()})
+        df.attrs.update(self.header())
+        return df
+
+
+def _validate(rec: FlightRecord, *, where: str, row: Callable[[int], str]) -> None:
+    """Coerce and check every field of ``rec`` (called by ``__post_init__``)."""
+    set_ = object.__setattr__
+    if not isinstance(rec.vehicle, str) or not rec.vehicle.strip():
+        raise InputError(f"{where}vehicle", "a non-empty name", rec.vehicle)
+    t = np.asarray(rec.t, dtype=np.float64)
+    if t.ndim != 1 or t.size < 2:
+        raise InputError(f"{where}t", "shape (N,) with N >= 2", t.shape)
+    n = t.size
+    _check_finite(t, "t", where, row)
+    arrays = {}
+    for g in GROUPS:
+        a = _as_float_array(getattr(rec, g), f"{where}{g}", (n, 3))
+        _check_finite(a, g, where, row)
+        arrays[g] = a
+    dt = rec.dt
+    if isinstance(dt, (np.floating, np.integer)):
+        dt = float(dt)
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise InputError(f"{where}dt", "a finite period > 0 s", dt)
+    _check_time(t, float(dt), where, row)
+    big = max(np.max(np.abs(arrays["setpoint"])), np.max(np.abs(arrays["ref"])))
+    scale_ref = max(1.0, float(big))
+    err = np.abs(arrays["shift"] - (arrays["setpoint"] - arrays["ref"]))
+    if err.max() > SHIFT_ATOL * scale_ref:
+        i, j = np.unravel_index(int(np.argmax(err)), err.shape)
+        raise InputError(
+            f"{where}shift",
+            "shift = setpoint - ref",
+            f"a difference of {err[i, j]:.3g} m in 'shift_{AXES[j]}' at {row(int(i))}",
+        )
+    vec = {}
+    r0 = arrays["ref"][0]
+    for name, default in (("scale", np.ones(3)), ("start", r0), ("origin", r0)):
+        value = getattr(rec, name)
+        v = default if value is None else _as_float_array(value, f"{where}{name}", (3,))
+        if not np.all(np.isfinite(v)):
+            raise InputError(f"{where}{name}", "3 finite numbers", v.tolist())
+        vec[name] = v
+    if np.any(vec["scale"] == 0):
+        raise InputError(f"{where}scale", "non-zero factors", vec["scale"].tolist())
+    meta = _check_meta(rec.meta, f"{where}meta")
+    set_(rec, "t", _frozen(t))
+    for g, a in arrays.items():
+        set_(rec, g, _frozen(a))
+    for name, v in vec.items():
+        set_(rec, name, _frozen(v))
+    set_(rec, "dt", float(dt))
+    set_(rec, "vehicle", rec.vehicle)
+    set_(rec, "meta", meta)
+
+
+# --------------------------------------------------------------------- write
+def _is_parquet(path: Path) -> bool:
+    return path.suffix.lower() == ".parquet"
+
+
+def _import_pyarrow(purpose: str):
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError as exc:
+        raise OptionalDependencyError("pyarrow", "logs", purpose) from exc
+    return pa, pq
+
+
+def _csv_chunks(data: np.ndarray) -> Iterator[str]:
+    """Yield the data rows of a CSV file, a few thousand rows at a time (``%.17g``)."""
+    for i in range(0, data.shape[0], _CSV_CHUNK):
+        buf = io.StringIO()
+        np.savetxt(buf, data[i : i + _CSV_CHUNK], fmt="%.17g", delimiter=",")
+        yield buf.getvalue()
+
+
+def write_record(record: FlightRecord, path: str | os.PathLike) -> Path:
+    """Write ``record`` to ``path`` atomically; return the path.
+
+    Parquet when ``path`` ends in ``.parquet`` (needs pyarrow), CSV otherwise.
+    A failure part-way leaves any existing file at ``path`` untouched.
+
+    Raises
+    ------
+    OptionalDependencyError
+        For Parquet without pyarrow (extra ``pmol[logs]``); nothing is written.
+    """
+    if not isinstance(record, FlightRecord):
+        raise InputError("record", "a FlightRecord", type(record).__name__)
+    path = Path(path)
+    header = json.dumps(record.header(), allow_nan=False, separators=(",", ":"))
+    cols = record.columns()
+    if _is_parquet(path):
+        pa, pq = _import_pyarrow("writing Parquet records")
+        table = pa.table({k: pa.array(np.ascontiguousarray(v)) for k, v in cols.items()})
+        table = table.replace_schema_metadata({META_KEY: header})
+        with atomic_path(path) as tmp:
+            pq.write_table(table, tmp)
+        return path
+    data = np.column_stack([cols[c] for c in COLUMNS])
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(CSV_PREFIX + header + "\n")
+            fh.write(",".join(COLUMNS) + "\n")
+            for chunk in _csv_chunks(data):
+                fh.write(chunk)
+            fh.flush()
+            os.fsync(fh.fileno())
+    return path
+
+
+# ---------------------------------------------------------------------- read
+def read_record(path: str | os.PathLike, *, vehicle: str | None = None) -> FlightRecord:
+    """Read a record written by :func:`write_record`, or a plain CSV/Parquet table.
+
+    Parameters
+    ----------
+    path
+        ``.parquet`` (needs pyarrow) or CSV (any other extension). A plain
+        file needs the columns ``t`` (s, uniform), ``ref_{x,y,z}``,
+        ``pos_{x,y,z}`` and ``setpoint_{x,y,z}`` or ``shift_{x,y,z}`` (m);
+        names are case-insensitive, other columns are ignored. Then ``dt =
+        (t[-1] - t[0]) / (N - 1)``, ``shift = setpoint - ref``, ``scale = 1``,
+        ``start = origin = ref[0]`` and the vehicle is the file's stem.
+    vehicle
+        Overrides the vehicle name of the file.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    InputError
+        For a missing column (named), a non-finite value (column and row,
+        with the file line for CSV), times going backwards (row), non-uniform
+        sampling (row, step found and dt expected), or a file that does not
+        parse.
+    """
+    path = Path(path)
+    if _is_parquet(path):
+        cols, header, line_of, names = _read_parquet(path)
+    else:
+        cols, header, line_of, names = _read_csv(path)
+    where = f"{path.name}: "
+
+    def row(i: int) -> str:
+        return f"row {i}" if line_of is None else f"row {i} (line {line_of(i)})"
+
+    missing = [c for c in REQUIRED if c not in cols]
+    if missing and all(f"shift_{a}" in cols for a in AXES):
+        missing = [c for c in missing if not c.startswith("setpoint_")]
+    if missing:
+        raise InputError(
+            f"{where}columns",
+            "the columns " + ", ".join(REQUIRED) + " (setpoint_* may be replaced by shift_*)",
+            f"no column {', '.join(missing)}; the file has {', '.join(names)}",
+        )
+    t = cols["t"]
+    if t.size < 2:
+        raise InputError(f"{where}rows", "at least 2 samples", int(t.size))
+    _check_finite(t, "t", where, row)
+    groups = {}
+    for g in GROUPS:
+        if all(f"{g}_{a}" in cols for a in AXES):
+            groups[g] = np.column_stack([cols[f"{g}_{a}"] for a in AXES])
+            _check_finite(groups[g], g, where, row)
+    if "setpoint" not in groups:
+        groups["setpoint"] = groups["ref"] + groups["shift"]
+    if "shift" not in groups:
+        groups["shift"] = groups["setpoint"] - groups["ref"]
+    dt_file = header.get("dt") if header else None
+    dt = _check_time(t, dt_file, where, row)
+    if header is None:
+        header = {}
+    name = vehicle if vehicle is not None else header.get("vehicle", path.stem)
+    rec_kwargs = dict(
+        t=t,
+        **groups,
+        vehicle=name,
+        dt=dt,
+        scale=header.get("scale"),
+        start=header.get("start"),
+        origin=header.get("origin"),
+        meta=header.get("meta", {}),
+    )
+    try:
+        return FlightRecord(**rec_kwargs)
+    except InputError as exc:
+        raise InputError(f"{where}{exc.where}", exc.expected, exc.found) from exc
+
+
+def _parse_header(text: str, where: str) -> dict:
+    try:
+        header = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(where, "valid JSON after '# pmol-record'", str(exc)) from exc
+    if not isinstance(header, dict) or header.get("format", META_KEY) != META_KEY:
+        raise InputError(where, "a pmol-record JSON object", type(header).__name__)
+    version = header.get("version", FORMAT_VERSION)
+    if not isinstance(version, int) or version > FORMAT_VERSION:
+        raise InputError(where, f"format version <= {FORMAT_VERSION}", version, hint="upgrade pmol")
+    return header
+
+
+def _read_parquet(path: Path):
+    pa, pq = _import_pyarrow("reading Parquet records")
+    if not path.exists():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise InputError(f"{path.name}", "a Parquet file", str(exc)) from exc
+    meta = table.schema.metadata or {}
+    raw = meta.get(META_KEY.encode())
+    header = _parse_header(raw.decode("utf-8"), f"{path.name}: metadata") if raw else None
+    cols = {}
+    for name in table.column_names:
+        key = name.strip().lower()
+        if key in cols:
+            raise InputError(f"{path.name}: columns", "unique column names", name)
+        if key in COLUMNS:
+            try:
+                cols[key] = table.column(name).to_numpy().astype(np.float64)
+            except (pa.ArrowInvalid, ValueError, TypeError) as exc:
+                raise InputError(f"{path.name}: column {key!r}", "numbers", str(exc)) from exc
+    return cols, header, None, list(table.column_names)
+
+
+def _read_csv(path: Path):
+    with open(path, encoding="utf-8-sig", newline="") as fh:
+        try:
+            lines = fh.read().splitlines()
+        except UnicodeDecodeError as exc:
+            raise InputError(path.name, "a UTF-8 text (CSV) file", str(exc)) from exc
+    header = None
+    k = 0
+    while k < len(lines) and (lines[k].lstrip().startswith("#") or not lines[k].strip()):
+        if lines[k].startswith(CSV_PREFIX.rstrip()):
+            header = _parse_header(
+                lines[k][len(CSV_PREFIX.rstrip()) :], f"{path.name}: line {k + 1}"
+            )
+        k += 1
+    if k >= len(lines):
+        raise InputError(path.name, "a header line with the column names", "an empty file")
+    names = [c.strip().lower() for c in lines[k].split(",")]
+    dup = {c for c in names if names.count(c) > 1}
+    if dup:
+        raise InputError(f"{path.name}: line {k + 1}", "unique column names", sorted(dup))
+    wanted = [(i, c) for i, c in enumerate(names) if c in COLUMNS]
+    body = [(n + 1, ln) for n, ln in enumerate(lines[k + 1 :], start=k + 1) if ln.strip()]
+    line_numbers = np.array([n for n, _ in body], dtype=np.int64)
+    usecols = [i for i, _ in wanted]
+    data = None
+    if body and usecols:
+        try:
+            data = np.loadtxt(
+                [ln for _, ln in body],
+                delimiter=",",
+                usecols=usecols,
+                ndmin=2,
+                dtype=np.float64,
+                comments=None,
+            )
+        except ValueError:
+            data = _parse_slow(path, body, names, usecols)
+    elif usecols:
+        data = np.empty((0, len(usecols)))
+    cols = {c: data[:, j] for j, (_, c) in enumerate(wanted)} if data is not None else {}
+    return cols, header, lambda i: int(line_numbers[i]), names
+
+
+def _parse_slow(path: Path, body: list[tuple[int, str]], names: list[str], usecols: list[int]):
+    """Parse line by line to report exactly where a value does not parse."""
+    out = np.empty((len(body), len(usecols)))
+    for r, (lineno, ln) in enumerate(body):
+        cells = ln.split(",")
+        if len(cells) != len(names):
+            raise InputError(
+                f"{path.name}: line {lineno}", f"{len(names)} comma-separated values", len(cells)
+            )
+        for j, i in enumerate(usecols):
+            cell = cells[i].strip()
+            try:
+                out[r, j] = float(cell)
+            except ValueError:
+                raise InputError(
+                    f"{path.name}: line {lineno}, column {names[i]!r}",
+                    "a number" if cell else "a value (the cell is empty)",
+                    cell,
+                ) from None
+    return out

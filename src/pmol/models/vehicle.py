@@ -1,0 +1,285 @@
+"""Closed-loop vehicle models: position setpoint (x, y, z) to position (x, y, z).
+
+A vehicle's closed loop is given per axis as a continuous-time transfer function
+(numerator and denominator coefficients, highest power first), with optional
+off-diagonal coupling entries, or as a python-control system. pmol discretises it
+with zero-order hold at the scenario's ``dt`` (the autopilot holds a position
+setpoint between samples), which gives a strictly proper discrete model: a
+setpoint applied at ``t_i`` first moves the position at ``t_{i+1}``.
+
+Coupling entries are named ``"<input><output>"``: ``"zy"`` is the map from the z
+setpoint to the y position, i.e. the entry ``P[y, z]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import signal
+
+from pmol.errors import InputError, ModelError
+from pmol.models.lti import DiscreteSS
+
+__all__ = ["AXES", "TransferEntry", "VehicleModel"]
+
+AXES = ("x", "y", "z")
+_AXIS_INDEX = {a: i for i, a in enumerate(AXES)}
+
+
+def _coeffs(where: str, value: Any) -> NDArray[np.float64]:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value]
+    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) == 0:
+        raise InputError(where, "a non-empty list of numbers (highest power first)", value)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(where, "a list of numbers", value) from None
+    if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+        raise InputError(where, "a flat list of finite numbers", value)
+    return arr
+
+
+@dataclass(frozen=True)
+class TransferEntry:
+    """One continuous-time entry ``num(s) / den(s)`` of a closed loop.
+
+    Parameters
+    ----------
+    num, den
+        Coefficients, highest power of ``s`` first.
+    where
+        Name used in error messages, e.g. ``"vehicles.A.x"``.
+    """
+
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+    where: str = "entry"
+
+    @classmethod
+    def parse(cls, where: str, table: Any) -> TransferEntry:
+        """Read ``{num = [...], den = [...]}`` and validate it."""
+        if isinstance(table, TransferEntry):
+            return table
+        if not isinstance(table, Mapping):
+            raise InputError(where, "a table {num = [...], den = [...]}", table)
+        for key in ("num", "den"):
+            if key not in table:
+                raise InputError(f"{where}.{key}", "a list of coefficients (missing)", None)
+        unknown = set(table) - {"num", "den"}
+        if unknown:
+            raise InputError(where, "only the keys num and den", sorted(unknown))
+        num = np.trim_zeros(_coeffs(f"{where}.num", table["num"]), "f")
+        den = _coeffs(f"{where}.den", table["den"])
+        if den[0] == 0:
+            raise InputError(f"{where}.den", "a non-zero leading coefficient", den.tolist())
+        if num.size == 0:
+            raise InputError(f"{where}.num", "a non-zero numerator", list(table["num"]))
+        if num.size >= den.size:
+            raise ModelError(
+                f"{where}: improper or biproper model (numerator degree {num.size - 1} >= "
+                f"denominator degree {den.size - 1}); a closed loop from position setpoint to "
+                "position must be strictly proper"
+            )
+        poles = np.roots(den)
+        if np.any(poles.real >= 0):
+            raise ModelError(
+                f"{where}: unstable closed loop, poles {np.round(poles, 6).tolist()} "
+                "(every pole needs a negative real part)"
+            )
+        return cls(tuple(num.tolist()), tuple(den.tolist()), where)
+
+    def dcgain(self) -> float:
+        """Gain at ``s = 0``."""
+        return self.num[-1] / self.den[-1]
+
+    def to_table(self) -> dict[str, list[float]]:
+        """``{"num": [...], "den": [...]}`` for a TOML file."""
+        return {"num": list(self.num), "den": list(self.den)}
+
+
+class VehicleModel:
+    """A vehicle's closed loop from position setpoint to position, 3 x 3.
+
+    Parameters
+    ----------
+    name
+        The vehicle's name (used in messages).
+    entries
+        Continuous-time entries keyed by ``(output, input)`` axis indices;
+        the three diagonal entries are required.
+    dt
+        Sample period (s) of the zero-order-hold discretisation.
+
+    Attributes
+    ----------
+    discrete : DiscreteSS
+        The discretised closed loop ``P`` (3 inputs, 3 outputs, ``D = 0``).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        entries: Mapping[tuple[int, int], TransferEntry] | None,
+        dt: float,
+        *,
+        continuous: tuple[NDArray, NDArray, NDArray, NDArray] | None = None,
+    ) -> None:
+        if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
+            raise InputError("dt", "a positive sample period in s", dt)
+        self.name = name
+        self.dt = float(dt)
+        self.entries = dict(entries or {})
+        if continuous is None:
+            for i, ax in enumerate(AXES):
+                if (i, i) not in self.entries:
+                    raise InputError(f"vehicles.{name}.{ax}", "a table {num, den} (missing)")
+            continuous = self._realise(self.entries)
+        self.continuous = tuple(np.asarray(m, dtype=float) for m in continuous)
+        A, B, C, D = self.continuous
+        if A.size and np.any(np.linalg.eigvals(A).real >= 0):
+            raise ModelError(f"vehicle {name!r}: unstable continuous closed loop")
+        if np.any(D != 0):
+            raise ModelError(f"vehicle {name!r}: the closed loop must be strictly proper (D = 0)")
+        Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), self.dt, method="zoh")
+        self.discrete = DiscreteSS(Ad, Bd, Cd, Dd, self.dt, name=f"P[{name}]")
+
+    # -- construction ------------------------------------------------------------
+    @staticmethod
+    def _realise(entries: Mapping[tuple[int, int], TransferEntry]):
+        blocks = []
+        for (i, j), e in sorted(entries.items()):
+            a, b, c, d = signal.tf2ss(e.num, e.den)
+            blocks.append((i, j, a, b, c))
+        n = sum(a.shape[0] for *_, a, _b, _c in blocks)
+        A = np.zeros((n, n))
+        B = np.zeros((n, 3))
+        C = np.zeros((3, n))
+        k = 0
+        for i, j, a, b, c in blocks:
+            m = a.shape[0]
+            A[k : k + m, k : k + m] = a
+            B[k : k + m, j] = b[:, 0]
+            C[i, k : k + m] = c[0]
+            k += m
+        return A, B, C, np.zeros((3, 3))
+
+    @classmethod
+    def from_table(
+        cls, name: str, table: Mapping[str, Any], dt: float, *, where: str | None = None
+    ) -> VehicleModel:
+        """Build from a scenario's ``[vehicles.NAME]`` table (see the module doc).
+
+        ``where`` is the field name used in error messages (default ``vehicles.NAME``).
+        """
+        where = where or f"vehicles.{name}"
+        if not isinstance(table, Mapping):
+            raise InputError(where, "a table with x, y, z entries", table)
+        entries: dict[tuple[int, int], TransferEntry] = {}
+        allowed = set(AXES) | {"coupling", "identification", "identify", "description"}
+        unknown = set(table) - allowed
+        if unknown:
+            raise InputError(where, f"keys among {sorted(allowed)}", sorted(unknown))
+        for i, ax in enumerate(AXES):
+            if ax not in table:
+                raise InputError(f"{where}.{ax}", "a table {num = [...], den = [...]} (missing)")
+            entries[(i, i)] = TransferEntry.parse(f"{where}.{ax}", table[ax])
+        coupling = table.get("coupling", {})
+        if not isinstance(coupling, Mapping):
+            raise InputError(
+                f"{where}.coupling", "a table of entries like zy = {num, den}", coupling
+            )
+        for key, val in coupling.items():
+            if len(key) != 2 or key[0] not in AXES or key[1] not in AXES or key[0] == key[1]:
+                raise InputError(
+                    f"{where}.coupling.{key}",
+                    "a name '<input><output>' of two different axes, e.g. 'zy'",
+                    key,
+                )
+            j, i = _AXIS_INDEX[key[0]], _AXIS_INDEX[key[1]]
+            entries[(i, j)] = TransferEntry.parse(f"{where}.coupling.{key}", val)
+        return cls(name, entries, dt)
+
+    @classmethod
+    def from_control(cls, name: str, system: Any, dt: float) -> VehicleModel:
+        """Build from a python-control ``TransferFunction`` or ``StateSpace`` (3 x 3).
+
+        A continuous system is discretised with zero-order hold; a discrete one
+        must have the same ``dt``.
+        """
+        import control
+
+        sys = system
+        if getattr(sys, "ninputs", None) != 3 or getattr(sys, "noutputs", None) != 3:
+            raise InputError(
+                f"vehicles.{name}",
+                "a 3-input, 3-output python-control system",
+                (getattr(sys, "noutputs", None), getattr(sys, "ninputs", None)),
+            )
+        if sys.dt not in (0, None) and sys.dt is not True:
+            raise ModelError(
+                f"vehicle {name!r}: give the continuous-time closed loop (found a discrete "
+                f"system with dt = {sys.dt}); pmol discretises it at the scenario's dt"
+            )
+        if isinstance(sys, control.TransferFunction):
+            entries = {}
+            for i in range(3):
+                for j in range(3):
+                    num = np.asarray(sys.num[i][j], dtype=float)
+                    if not np.any(num):
+                        continue
+                    axis = AXES[i] if i == j else f"coupling.{AXES[j]}{AXES[i]}"
+                    entries[(i, j)] = TransferEntry.parse(
+                        f"vehicles.{name}.{axis}", {"num": num.tolist(), "den": list(sys.den[i][j])}
+                    )
+            return cls(name, entries, dt)
+        ss = control.ss(sys)
+        return cls(name, None, dt, continuous=(ss.A, ss.B, ss.C, ss.D))
+
+    # -- analysis ----------------------------------------------------------------
+    def frequency_response(self, f_hz: ArrayLike) -> NDArray[np.complex128]:
+        """Continuous-time frequency response at ``f_hz`` (Hz); ``(len(f), 3, 3)``."""
+        A, B, C, D = self.continuous
+        f = np.atleast_1d(np.asarray(f_hz, dtype=float))
+        out = np.empty((f.size, 3, 3), dtype=complex)
+        eye = np.eye(A.shape[0])
+        for k, fk in enumerate(f):
+            out[k] = C @ np.linalg.solve(2j * np.pi * fk * eye - A, B) + D
+        return out
+
+    def is_integrating(self, atol: float = 1e-8) -> bool:
+        """Whether the DC gain is the identity (integral action in every axis)."""
+        return bool(np.allclose(self.discrete.dcgain(), np.eye(3), atol=atol, rtol=0))
+
+    def transmission_zeros(self) -> NDArray[np.complex128]:
+        """Zeros of the discrete closed loop (poles of its one-sample-advance inverse)."""
+        return self.discrete.advanced().inverse().poles()
+
+    def step_peak(self, axis: int = 0, duration: float = 10.0) -> float:
+        """Peak of the discrete response of ``axis`` to a unit setpoint step on ``axis``."""
+        n = int(round(duration / self.dt)) + 1
+        u = np.zeros((n, 3))
+        u[:, axis] = 1.0
+        return float(self.discrete.run(u)[:, axis].max())
+
+    def to_table(self) -> dict[str, Any]:
+        """The ``[vehicles.NAME]`` table (only for models given by entries)."""
+        if not self.entries:
+            raise ModelError(f"vehicle {self.name!r} was given in state space: no entry table")
+        out: dict[str, Any] = {}
+        coupling = {}
+        for (i, j), e in sorted(self.entries.items()):
+            if i == j:
+                out[AXES[i]] = e.to_table()
+            else:
+                coupling[f"{AXES[j]}{AXES[i]}"] = e.to_table()
+        if coupling:
+            out["coupling"] = coupling
+        return out
+
+    def __repr__(self) -> str:
+        return f"VehicleModel({self.name!r}, states={self.discrete.n_states}, dt={self.dt})"

@@ -1,0 +1,67 @@
+"""Writing a run's files: ``metrics.json``, ``series.csv`` and the figures.
+
+Everything is written into a staging directory first and moved into place only
+when every file is complete (:func:`pmol.io.atomic.staged_directory`): an error
+half-way never leaves an output directory that looks complete.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pmol.io.atomic import staged_directory
+
+__all__ = ["write_run", "write_series_csv", "json_dumps"]
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    return obj
+
+
+def json_dumps(obj: Any) -> str:
+    """JSON with numpy types converted and non-finite numbers as ``null``."""
+    return json.dumps(_clean(obj), indent=2, allow_nan=False) + "\n"
+
+
+def write_series_csv(columns: dict[str, np.ndarray], path: Path) -> None:
+    """Write named columns as CSV (17 significant digits, no index)."""
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+
+
+def write_run(result, out: str | Path, *, figures: bool = True, extra: dict | None = None) -> Path:
+    """Write ``metrics.json``, ``series.csv`` and ``*.png`` of ``result`` into ``out``.
+
+    ``extra`` maps file names to text written beside them.
+    """
+    out = Path(out)
+    with staged_directory(out) as stage:
+        write_series_csv(result.series(), stage / "series.csv")
+        if figures:
+            from pmol.reports.figures import run_figures, save_figures
+
+            save_figures(run_figures(result), stage)
+        for name, text in (extra or {}).items():
+            (stage / name).write_text(text)
+        # metrics last: its presence marks a complete directory even inside the stage
+        (stage / "metrics.json").write_text(json_dumps(result.metrics()))
+    return out

@@ -1,0 +1,250 @@
+"""Result objects of a scenario run: flights with named channels, metrics, series."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pmol.errors import OptionalDependencyError
+from pmol.learning.convergence import ConvergenceReport
+from pmol.learning.laws import LearnedShift
+from pmol.models.vehicle import AXES
+
+__all__ = ["Flight", "RunResult", "rms_error", "max_error"]
+
+
+def rms_error(err: NDArray) -> float:
+    """``sqrt(mean_i |e_i|^2)`` over all samples, 3-D norm (m)."""
+    return float(np.sqrt(np.mean(np.sum(np.asarray(err) ** 2, axis=1))))
+
+
+def max_error(err: NDArray) -> float:
+    """``max_i |e_i|``, 3-D norm (m)."""
+    return float(np.max(np.linalg.norm(np.asarray(err), axis=1)))
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One flight: reference, true and measured positions, shift (all ``(N, 3)``, m).
+
+    Attributes
+    ----------
+    label
+        ``"target"``, ``"target_nolearn"`` or ``"source<k>"``.
+    vehicle
+        The vehicle's name.
+    dt
+        Sample period (s).
+    ref
+        The route (absolute).
+    origin
+        The route's start point.
+    pos
+        True positions.
+    measured
+        Positions as the learner received them (with noise).
+    shift
+        The setpoint shift the vehicle flew with; the setpoint is ``ref + shift``.
+    """
+
+    label: str
+    vehicle: str
+    dt: float
+    ref: NDArray[np.float64]
+    origin: NDArray[np.float64]
+    pos: NDArray[np.float64]
+    measured: NDArray[np.float64]
+    shift: NDArray[np.float64]
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Sample times (s)."""
+        return np.arange(self.ref.shape[0]) * self.dt
+
+    @property
+    def setpoint(self) -> NDArray[np.float64]:
+        """Commanded setpoint ``ref + shift`` (m)."""
+        return self.ref + self.shift
+
+    @property
+    def error(self) -> NDArray[np.float64]:
+        """True tracking error ``ref - pos`` (m)."""
+        return self.ref - self.pos
+
+    @property
+    def measured_error(self) -> NDArray[np.float64]:
+        """Tracking error as measured, ``ref - measured`` (m): the learner's ``h``."""
+        return self.ref - self.measured
+
+    @property
+    def rms_error(self) -> float:
+        """RMS of the 3-D true error (m)."""
+        return rms_error(self.error)
+
+    @property
+    def rms_error_from_t1(self) -> float:
+        """RMS of the 3-D true error from sample 1 on (m): what a shift can reach."""
+        return rms_error(self.error[1:])
+
+    @property
+    def max_error(self) -> float:
+        """Largest 3-D true error (m)."""
+        return max_error(self.error)
+
+    def columns(self, prefix: str, *, shift: bool = True) -> dict[str, NDArray]:
+        """Named columns ``{prefix}_ref_x`` ... for the series table."""
+        out = {}
+        groups = [("ref", self.ref), ("pos", self.pos)]
+        if shift:
+            groups.append(("shift", self.shift))
+        for key, arr in groups:
+            for i, ax in enumerate(AXES):
+                out[f"{prefix}_{key}_{ax}"] = arr[:, i]
+        return out
+
+
+@dataclass
+class RunResult:
+    """Everything a scenario run produced.
+
+    Use :meth:`metrics` for the numbers, :meth:`series` / :meth:`to_frame` for
+    the time series and :mod:`pmol.reports` for figures and files.
+    """
+
+    scenario: Any
+    target: Flight
+    target_nolearn: Flight
+    sources: list[Flight]
+    learned: LearnedShift
+    relay: dict[int, LearnedShift]
+    convergence: ConvergenceReport
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def improvement(self) -> float:
+        """RMS error with learning over RMS error without (lower is better)."""
+        base = self.target_nolearn.rms_error
+        return self.target.rms_error / base if base > 0 else float("nan")
+
+    def metrics(self) -> dict[str, Any]:
+        """The content of ``metrics.json``."""
+        sc = self.scenario
+        filters = {id(f): f for f in self.learned.filters}
+        return {
+            "scenario": sc.name,
+            "dt": sc.dt,
+            "samples": int(self.target.ref.shape[0]),
+            "law": sc.learning.law,
+            "robust_filter": {
+                "kind": sc.learning.robust_filter,
+                "cutoff_hz": sc.learning.cutoff_hz,
+            },
+            "target": {
+                "vehicle": self.target.vehicle,
+                "rms_error_m": self.target.rms_error,
+                "max_error_m": self.target.max_error,
+                "rms_error_without_learning_m": self.target_nolearn.rms_error,
+                "rms_error_from_t1_m": self.target.rms_error_from_t1,
+                "max_error_without_learning_m": self.target_nolearn.max_error,
+                "rms_ratio": self.improvement,
+                "max_abs_shift_m": float(np.max(np.abs(self.target.shift))),
+                "saturated_samples": self.learned.saturated_samples,
+                "preview": self.learned.preview,
+            },
+            "sources": [
+                {
+                    "index": spec.index,
+                    "vehicle": spec.vehicle,
+                    "scale": spec.scale.tolist(),
+                    "start": spec.start.tolist(),
+                    "lead": "all" if spec.lead is None else spec.lead,
+                    "weight": spec.weight,
+                    "learns_from": list(spec.learns_from),
+                    "rms_error_m": fl.rms_error,
+                    "max_error_m": fl.max_error,
+                    "max_abs_shift_m": float(np.max(np.abs(fl.shift))),
+                }
+                for spec, fl in zip(sc.sources, self.sources, strict=True)
+            ],
+            "convergence": self.convergence.to_dict(),
+            "filters": [
+                {
+                    "law": f.law,
+                    "weight": f.weight,
+                    "preview_needed": f.preview_needed,
+                    "notes": list(f.notes),
+                }
+                for f in filters.values()
+            ],
+            "warnings": list(self.warnings),
+        }
+
+    def series(self) -> dict[str, NDArray]:
+        """The columns of ``series.csv``, in order (absolute coordinates, m)."""
+        cols: dict[str, NDArray] = {"t": self.target.t}
+        cols.update(self.target.columns("target", shift=False))
+        for i, ax in enumerate(AXES):
+            cols[f"target_pos_nolearn_{ax}"] = self.target_nolearn.pos[:, i]
+        for i, ax in enumerate(AXES):
+            cols[f"target_shift_{ax}"] = self.target.shift[:, i]
+        for k, fl in enumerate(self.sources):
+            cols.update(fl.columns(f"source{k}"))
+        return cols
+
+    def to_frame(self):
+        """The series as a :class:`pandas.DataFrame` (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError:  # pragma: no cover
+            raise OptionalDependencyError("pandas", "frame", "RunResult.to_frame") from None
+        return pd.DataFrame(self.series())
+
+    def summary(self) -> str:
+        """A short table for the terminal."""
+        m = self.metrics()
+        rows = [("flight", "vehicle", "RMS error (m)", "max error (m)", "max |shift| (m)")]
+        for s in m["sources"]:
+            rows.append(
+                (
+                    f"source{s['index']}",
+                    s["vehicle"],
+                    f"{s['rms_error_m']:.4f}",
+                    f"{s['max_error_m']:.4f}",
+                    f"{s['max_abs_shift_m']:.4f}",
+                )
+            )
+        rows.append(
+            (
+                "target, no learning",
+                self.target.vehicle,
+                f"{m['target']['rms_error_without_learning_m']:.4f}",
+                f"{m['target']['max_error_without_learning_m']:.4f}",
+                "0",
+            )
+        )
+        rows.append(
+            (
+                f"target, {m['law']} law",
+                self.target.vehicle,
+                f"{m['target']['rms_error_m']:.4f}",
+                f"{m['target']['max_error_m']:.4f}",
+                f"{m['target']['max_abs_shift_m']:.4f}",
+            )
+        )
+        widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+        lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+        lines.insert(1, "  ".join("-" * w for w in widths))
+        c = m["convergence"]
+        lines.append("")
+        lines.append(f"RMS error with learning / without: {100 * m['target']['rms_ratio']:.2f} %")
+        lines.append(
+            f"convergence quantity: {c['value']:.4g} "
+            f"({'< 1, holds' if c['holds'] else '>= 1, fails'};"
+            f" peak at {c['peak_hz']:.3g} Hz)"
+        )
+        for w in self.warnings:
+            lines.append(f"warning: {w}")
+        return "\n".join(lines)

@@ -1,0 +1,129 @@
+"""Running a scenario: fly the sources in order, learn, fly the target.
+
+1. The target's reference is the scenario's route; source ``k`` flies
+   ``start_k + Lambda_k (r - w_0)``.
+2. Sources fly in file order. A source that ``learns_from`` earlier sources
+   first learns its own shift from them, by the same law, with the relative
+   scaling ``Lambda_i Lambda_k^-1`` and the preview their leads give.
+3. The target learns its shift from every source with a non-zero weight and is
+   flown with and without it.
+
+The learner sees positions with ``[truth] noise_std`` of white noise and uses the
+nominal ``[vehicles]`` models; the simulator flies the ``[truth.vehicles]``
+models where given.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pmol.filters.robust import IDENTITY, ZeroPhaseFIR
+from pmol.learning.convergence import convergence_check
+from pmol.learning.laws import LearnedShift, SourceTerm, learn_shift
+from pmol.references.routes import Reference
+from pmol.scenario.config import Scenario
+from pmol.scenario.result import Flight, RunResult
+from pmol.simulation.linear import fly_linear, measure
+
+__all__ = ["run_scenario", "robust_filter"]
+
+
+def robust_filter(sc: Scenario) -> ZeroPhaseFIR:
+    """The scenario's robust filter ``Q``."""
+    if sc.learning.robust_filter == "lowpass":
+        return ZeroPhaseFIR.lowpass(sc.learning.cutoff_hz, sc.dt)
+    return IDENTITY
+
+
+def _fly(
+    sc: Scenario,
+    label: str,
+    vehicle: str,
+    ref: Reference,
+    shift: np.ndarray,
+    rng: np.random.Generator,
+) -> Flight:
+    pos = fly_linear(sc.truth_model(vehicle), ref.positions + shift, ref.origin)
+    meas = measure(pos, sc.truth.noise_std, rng)
+    return Flight(label, vehicle, sc.dt, ref.positions, ref.origin, pos, meas, shift)
+
+
+def _relative_available(lead_src: int | None, lead_learner: int | None) -> int | None:
+    if lead_src is None:
+        return None
+    if lead_learner is None:  # pragma: no cover - rejected by the parser
+        raise AssertionError("a recorded source cannot learn from a live one")
+    return lead_src - lead_learner
+
+
+def run_scenario(sc: Scenario) -> RunResult:
+    """Fly ``sc`` and return every flight, the learned shift and the checks."""
+    rng = np.random.default_rng(sc.truth.seed)
+    ref = sc.route.sample(sc.dt)
+    N = ref.samples
+    q = robust_filter(sc)
+    flights: list[Flight] = []
+    relay: dict[int, LearnedShift] = {}
+    for spec in sc.sources:
+        src_ref = ref.transformed(spec.scale, spec.start)
+        shift = np.zeros((N, 3))
+        if spec.learns_from:
+            terms = [
+                SourceTerm(
+                    model=sc.vehicles[sc.sources[i].vehicle],
+                    scale=sc.sources[i].scale / spec.scale,
+                    h=flights[i].measured_error,
+                    s=flights[i].shift,
+                    weight=1.0 / len(spec.learns_from),
+                    available=_relative_available(sc.sources[i].lead, spec.lead),
+                    name=f"source{i}",
+                )
+                for i in spec.learns_from
+            ]
+            learned = learn_shift(
+                sc.learning.law,
+                sc.vehicles[spec.vehicle],
+                terms,
+                q=q,
+                max_shift=sc.limits.max_shift,
+                learner_name=f"source{spec.index}",
+            )
+            relay[spec.index] = learned
+            shift = learned.shift
+        flights.append(_fly(sc, f"source{spec.index}", spec.vehicle, src_ref, shift, rng))
+
+    terms = [
+        SourceTerm(
+            model=sc.vehicles[spec.vehicle],
+            scale=spec.scale,
+            h=flights[spec.index].measured_error,
+            s=flights[spec.index].shift,
+            weight=spec.weight,
+            available=spec.lead,
+            name=f"source{spec.index}",
+        )
+        for spec in sc.sources
+    ]
+    learned = learn_shift(
+        sc.learning.law,
+        sc.vehicles[sc.target],
+        terms,
+        q=q,
+        max_shift=sc.limits.max_shift,
+        learner_name="target",
+    )
+    target = _fly(sc, "target", sc.target, ref, learned.shift, rng)
+    nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng)
+    used = [sc.vehicles[spec.vehicle] for spec in sc.sources if spec.weight != 0]
+    conv = convergence_check(learned.filters, used)
+    warnings = [w for r in relay.values() for w in r.warnings] + learned.warnings
+    return RunResult(
+        scenario=sc,
+        target=target,
+        target_nolearn=nolearn,
+        sources=flights,
+        learned=learned,
+        relay=relay,
+        convergence=conv,
+        warnings=warnings,
+    )
