@@ -1,0 +1,56 @@
+"""The seed's convergence quantity against an independent transfer-function computation."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+
+from pmol.filters.robust import ZeroPhaseFIR
+from pmol.learning.convergence import convergence_check, frequency_grid
+from pmol.learning.laws import design_term
+from pmol.models.vehicle import VehicleModel
+
+from conftest import SEED_A, SEED_B
+
+DT = 0.01
+
+
+def _tf(table):
+    e = table["x"]
+    return control.sample_system(control.tf(e["num"], e["den"]), DT, "zoh")
+
+
+def test_seed_law_quantity_equals_the_seed_formula_for_diagonal_loops():
+    A = VehicleModel.from_table("A", SEED_A, DT)
+    B = VehicleModel.from_table("B", SEED_B, DT)
+    lam = np.array([2.0, 0.5, 0.5])
+    q = ZeroPhaseFIR.lowpass(8.0, DT)
+    filt = design_term("seed", B, A, lam, weight=1.0, q=q)
+    rep = convergence_check([filt], [A])
+    f = frequency_grid(DT)
+    z = np.exp(2j * np.pi * f * DT)
+    P, Pk = _tf(SEED_B)(z), _tf(SEED_A)(z)
+    G, Gk = P / (1 - P), Pk / (1 - Pk)
+    alpha = q.response(f, DT)
+    L = alpha / P  # L_k = -alpha F^-1 = alpha P^-1
+    F_k = -Pk
+    per_axis = [np.abs(1 / lam[i] * (Gk / G) * (alpha + F_k * L)) for i in range(3)]
+    want = np.max(per_axis, axis=0)
+    np.testing.assert_allclose(rep.sigma, want, rtol=1e-7)
+    assert np.isclose(rep.value, want.max(), rtol=1e-7)
+    assert rep.holds == (want.max() < 1)
+
+
+def test_exact_law_quantity_vanishes_with_exact_models_and_two_sources_stack():
+    A = VehicleModel.from_table("A", SEED_A, DT)
+    B = VehicleModel.from_table("B", SEED_B, DT)
+    f1 = design_term("exact", B, A, [2.0, 0.5, 0.5], weight=0.5)
+    f2 = design_term("exact", B, B, [1.0, 1.0, 1.0], weight=0.5)
+    rep = convergence_check([f1, f2], [A, B])
+    assert rep.value < 1e-9 and rep.holds
+    s1 = design_term("seed", B, A, [2.0, 0.5, 0.5], weight=0.5)
+    s2 = design_term("seed", B, A, [1.0, 1.0, 1.0], weight=0.5)
+    one, two = convergence_check([s1], [A]), convergence_check([s1, s2], [A, A])
+    # stacking terms side by side can only raise sigma_max: [E1, E2] >= E1
+    assert np.all(two.sigma >= one.sigma - 1e-12)
+    assert np.isclose(two.per_source[0], one.value)
