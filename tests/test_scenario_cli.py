@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 from pathlib import Path
@@ -214,3 +215,28 @@ def test_a_failed_run_leaves_an_existing_output_untouched(tmp_path, monkeypatch)
         main(["run", str(sc_path), "--out", str(out), "--no-figures"])
     assert (out / "metrics.json").read_bytes() == before
     assert not list(tmp_path.glob(".out*"))
+
+
+def test_auto_weights_beat_equal_weights_on_a_noisy_and_a_clean_source():
+    base = example()
+    base["sources"] = [
+        {"vehicle": "A", "scale": [2.0, 0.5, 0.5], "start": [4.0, 0.0, 0.0], "lead": 1},
+        {"vehicle": "A", "scale": [1.0, 1.0, 1.0], "start": [0.0, 3.0, 0.0], "lead": 2},
+    ]
+    base["truth"] = {"seed": 1, "source_noise_std": [0.005, 0.0002]}
+    results = {}
+    for mode in ("equal", "auto"):
+        data = copy.deepcopy(base)
+        for s in data["sources"]:
+            s["weight"] = 0.5 if mode == "equal" else "auto"
+        results[mode] = run_scenario(parse_scenario(data))
+    auto, equal = results["auto"], results["equal"]
+    assert auto.target.rms_error < 0.5 * equal.target.rms_error
+    w = auto.fusion.weights
+    assert w[1] > 0.95 and np.isclose(sum(w), 1.0)
+    # the noise estimates recover the simulated noise levels (251 samples per axis: the MAD
+    # estimator's standard error is about 8 %, a route's own jerk adds a little)
+    est = np.array(auto.fusion.noise_std_m)
+    np.testing.assert_allclose(est.mean(axis=1), [0.005, 0.0002], rtol=0.2)
+    m = auto.metrics()
+    assert m["sources"][1]["weight_auto"] and m["fusion"]["weights"] == list(w)

@@ -19,6 +19,7 @@ import numpy as np
 from pmol.errors import InputError
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import SHAPES, Route
+from pmol.simulation.backends import LinearSimulator, Simulator, parse_simulator
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -36,7 +37,8 @@ __all__ = [
     "read_toml",
 ]
 
-_MISSING = object()
+INVERSES = ("auto", "causal", "zpetc", "stable", "norm-optimal")
+ILC_LAWS = ("p", "pd", "inverse", "norm-optimal")
 
 
 def read_toml(path: str | os.PathLike) -> dict[str, Any]:
@@ -106,7 +108,8 @@ class SourceSpec:
     lead
         Samples ahead of the target, or ``None`` for ``"all"`` (recorded beforehand).
     weight
-        ``alpha_k`` in the target's law (the weights sum to 1).
+        ``alpha_k`` in the target's law (the weights sum to 1); ``None`` for
+        ``"auto"``: chosen from the data (:mod:`pmol.learning.fusion`).
     learns_from
         Earlier sources this one learned from (a relay), equal weights.
     """
@@ -116,7 +119,7 @@ class SourceSpec:
     scale: np.ndarray
     start: np.ndarray
     lead: int | None
-    weight: float
+    weight: float | None
     learns_from: tuple[int, ...] = ()
 
 
@@ -127,6 +130,8 @@ class LearningSpec:
     law: str = "exact"
     robust_filter: str = "none"
     cutoff_hz: float | None = None
+    inverse: str = "auto"
+    uncertainty: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -134,6 +139,13 @@ class LimitsSpec:
     """The ``[limits]`` table (m per axis)."""
 
     max_shift: float | None = None
+    max_speed: float | None = None
+    max_accel: float | None = None
+
+    @property
+    def constrains_setpoint(self) -> bool:
+        """Whether a speed or acceleration limit needs the QP (a shift bound alone clips)."""
+        return self.max_speed is not None or self.max_accel is not None
 
 
 @dataclass(frozen=True)
@@ -142,7 +154,36 @@ class TruthSpec:
 
     noise_std: float = 0.0
     seed: int = 0
-    vehicles: dict[str, VehicleModel] = field(default_factory=dict)
+    vehicles: dict[str, Simulator] = field(default_factory=dict)
+    source_noise_std: tuple[float, ...] | None = None
+
+    def noise_of(self, source: int | None) -> float:
+        """Measurement noise (m) of a source (``None``: the target)."""
+        if source is not None and self.source_noise_std is not None:
+            return self.source_noise_std[source]
+        return self.noise_std
+
+
+@dataclass(frozen=True)
+class IterationsSpec:
+    """The ``[iterations]`` table: trial-to-trial ILC of the target after transfer."""
+
+    trials: int = 0
+    law: str = "norm-optimal"
+    start: str = "transfer"
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class IdentifySpec:
+    """``[vehicles.NAME] identify = true``: identify the model from an excitation flight."""
+
+    duration: float = 40.0
+    amplitude: float = 0.3
+    band_hz: tuple[float, float] = (0.05, 3.0)
+    order: int | str = "auto"
+    max_speed: float | None = None
+    max_accel: float | None = None
 
 
 @dataclass(frozen=True)
@@ -158,18 +199,77 @@ class Scenario:
     learning: LearningSpec
     limits: LimitsSpec
     truth: TruthSpec
+    iterations: IterationsSpec = field(default_factory=IterationsSpec)
+    identify: dict[str, IdentifySpec] = field(default_factory=dict)
     source_file: str | None = None
 
-    def truth_model(self, vehicle: str) -> VehicleModel:
-        """The model the simulator flies for ``vehicle`` (the truth, else the nominal)."""
-        return self.truth.vehicles.get(vehicle, self.vehicles[vehicle])
+    def simulator(self, vehicle: str) -> Simulator:
+        """What the simulator flies for ``vehicle`` (the truth, else the nominal model)."""
+        if vehicle in self.truth.vehicles:
+            return self.truth.vehicles[vehicle]
+        return LinearSimulator(self.vehicles[vehicle])
 
 
-def _parse_vehicles(table: Any, dt: float, where: str) -> dict[str, VehicleModel]:
+def _parse_identify(where: str, table: Mapping[str, Any]) -> IdentifySpec:
+    if table.get("identify") is not True:
+        raise InputError(
+            f"{where}.identify", "true (or give x, y, z entries)", table.get("identify")
+        )
+    _only(where, table, {"identify", "identification"})
+    opts = _table(f"{where}.identification", table.get("identification", {}))
+    _only(
+        f"{where}.identification",
+        opts,
+        {"duration", "amplitude", "band_hz", "order", "max_speed", "max_accel"},
+    )
+    band = opts.get("band_hz", [0.05, 3.0])
+    if not isinstance(band, list) or len(band) != 2:
+        raise InputError(f"{where}.identification.band_hz", "[f_low, f_high] in Hz", band)
+    lo, hi = (_number(f"{where}.identification.band_hz", b, positive=True) for b in band)
+    if lo >= hi:
+        raise InputError(f"{where}.identification.band_hz", "f_low < f_high", band)
+    order = opts.get("order", "auto")
+    if order != "auto" and (isinstance(order, bool) or not isinstance(order, int) or order < 1):
+        raise InputError(f"{where}.identification.order", '"auto" or an order >= 1', order)
+    lim = {}
+    for key in ("max_speed", "max_accel"):
+        if key in opts:
+            lim[key] = _number(f"{where}.identification.{key}", opts[key], positive=True)
+    return IdentifySpec(
+        duration=_number(
+            f"{where}.identification.duration", opts.get("duration", 40.0), positive=True
+        ),
+        amplitude=_number(
+            f"{where}.identification.amplitude", opts.get("amplitude", 0.3), positive=True
+        ),
+        band_hz=(lo, hi),
+        order=order,
+        **lim,
+    )
+
+
+def _parse_vehicles(
+    table: Any, dt: float, where: str
+) -> tuple[dict[str, VehicleModel | None], dict[str, IdentifySpec]]:
     t = _table(where, table)
     if not t:
         raise InputError(where, "at least one vehicle", {})
-    return {str(k): VehicleModel.from_table(str(k), v, dt) for k, v in t.items()}
+    models: dict[str, VehicleModel | None] = {}
+    ident: dict[str, IdentifySpec] = {}
+    for k, v in t.items():
+        w = f"{where}.{k}"
+        if isinstance(v, Mapping) and "identify" in v:
+            ident[str(k)] = _parse_identify(w, v)
+            models[str(k)] = None
+        else:
+            models[str(k)] = VehicleModel.from_table(str(k), v, dt)
+    return models, ident
+
+
+def _weight(where: str, value: Any) -> float | None:
+    if value == "auto":
+        return None
+    return _number(where, value, nonneg=True)
 
 
 def _parse_lead(where: str, value: Any) -> int | None:
@@ -204,7 +304,7 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
     if route.segment_time < dt:
         raise InputError("reference.segment_time", f"at least dt = {dt} s", route.segment_time)
 
-    vehicles = _parse_vehicles(_req("", data, "vehicles"), dt, "vehicles")
+    vehicles, identify = _parse_vehicles(_req("", data, "vehicles"), dt, "vehicles")
 
     tgt = _table("target", _req("", data, "target"))
     _only("target", tgt, {"vehicle"})
@@ -252,18 +352,25 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
                 scale=_vector(f"{w}.scale", s.get("scale", [1.0, 1.0, 1.0]), nonzero=True),
                 start=_vector(f"{w}.start", s.get("start", list(route.waypoints[0]))),
                 lead=lead,
-                weight=_number(f"{w}.weight", s.get("weight", 1.0 / len(raw_sources)), nonneg=True),
+                weight=_weight(f"{w}.weight", s.get("weight", 1.0 / len(raw_sources))),
                 learns_from=tuple(int(i) for i in learns),
             )
         )
-    total = sum(s.weight for s in sources)
-    if not np.isclose(total, 1.0, rtol=0, atol=1e-9):
+    fixed = sum(s.weight for s in sources if s.weight is not None)
+    n_auto = sum(s.weight is None for s in sources)
+    if n_auto == 0 and not np.isclose(fixed, 1.0, rtol=0, atol=1e-9):
         raise InputError(
-            "sources[].weight", "weights that sum to 1 (each term estimates the same shift)", total
+            "sources[].weight", "weights that sum to 1 (each term estimates the same shift)", fixed
+        )
+    if n_auto and not fixed < 1.0 - 1e-9:
+        raise InputError(
+            "sources[].weight",
+            'fixed weights below 1, leaving a share for the "auto" ones',
+            fixed,
         )
 
     lt = _table("learning", data.get("learning", {}))
-    _only("learning", lt, {"law", "robust_filter"})
+    _only("learning", lt, {"law", "robust_filter", "inverse", "uncertainty"})
     law = lt.get("law", "exact")
     if law not in ("seed", "exact"):
         raise InputError("learning.law", "one of ['seed', 'exact']", law)
@@ -285,17 +392,40 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
             )
     elif kind != "none":
         raise InputError("learning.robust_filter.kind", "one of ['none', 'lowpass']", kind)
-    learning = LearningSpec(law, kind, cutoff)
+    inverse = lt.get("inverse", "auto")
+    if inverse not in INVERSES:
+        raise InputError("learning.inverse", f"one of {list(INVERSES)}", inverse)
+    unc = None
+    if "uncertainty" in lt:
+        u = _table("learning.uncertainty", lt["uncertainty"])
+        _only("learning.uncertainty", u, {"kind", "bound", "above_hz"})
+        if u.get("kind", "multiplicative") != "multiplicative":
+            raise InputError("learning.uncertainty.kind", "'multiplicative'", u.get("kind"))
+        unc = {
+            "kind": "multiplicative",
+            "bound": _number(
+                "learning.uncertainty.bound",
+                _req("learning.uncertainty", u, "bound"),
+                positive=True,
+            ),
+            "above_hz": _number(
+                "learning.uncertainty.above_hz", u.get("above_hz", 1.0), positive=True
+            ),
+        }
+    learning = LearningSpec(law, kind, cutoff, inverse, unc)
 
     lim = _table("limits", data.get("limits", {}))
-    _only("limits", lim, {"max_shift"})
-    max_shift = lim.get("max_shift")
-    if max_shift is not None:
-        max_shift = _number("limits.max_shift", max_shift, positive=True)
-    limits = LimitsSpec(max_shift)
+    _only("limits", lim, {"max_shift", "max_speed", "max_accel"})
+    limits = LimitsSpec(
+        **{
+            k: _number(f"limits.{k}", lim[k], positive=True)
+            for k in ("max_shift", "max_speed", "max_accel")
+            if k in lim
+        }
+    )
 
     tr = _table("truth", data.get("truth", {}))
-    _only("truth", tr, {"noise_std", "seed", "vehicles"})
+    _only("truth", tr, {"noise_std", "seed", "vehicles", "source_noise_std"})
     seed = tr.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise InputError("truth.seed", "a whole number", seed)
@@ -308,12 +438,48 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
                     "truth.vehicles", f"names among the vehicles {sorted(vehicles)}", k
                 )
         truth_vehicles = {
-            str(k): VehicleModel.from_table(str(k), v, dt, where=f"truth.vehicles.{k}")
+            str(k): parse_simulator(str(k), v, dt, where=f"truth.vehicles.{k}")
             for k, v in tv.items()
         }
+    for k in identify:
+        if k not in truth_vehicles:
+            raise InputError(
+                f"vehicles.{k}.identify",
+                f"a [truth.vehicles.{k}] to fly the excitation flight on",
+                None,
+            )
+    src_noise = None
+    if "source_noise_std" in tr:
+        sn = tr["source_noise_std"]
+        if not isinstance(sn, list) or len(sn) != len(sources):
+            raise InputError(
+                "truth.source_noise_std",
+                f"a list of {len(sources)} numbers (m), one per source",
+                sn,
+            )
+        src_noise = tuple(
+            _number(f"truth.source_noise_std[{i}]", v, nonneg=True) for i, v in enumerate(sn)
+        )
     truth = TruthSpec(
-        _number("truth.noise_std", tr.get("noise_std", 0.0), nonneg=True), seed, truth_vehicles
+        _number("truth.noise_std", tr.get("noise_std", 0.0), nonneg=True),
+        seed,
+        truth_vehicles,
+        src_noise,
     )
+
+    it = _table("iterations", data.get("iterations", {}))
+    _only("iterations", it, {"trials", "law", "start", "gains"})
+    trials = it.get("trials", 0)
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 0:
+        raise InputError("iterations.trials", "a whole number of trials >= 0", trials)
+    ilc_law = it.get("law", "norm-optimal")
+    if ilc_law not in ILC_LAWS:
+        raise InputError("iterations.law", f"one of {list(ILC_LAWS)}", ilc_law)
+    start = it.get("start", "transfer")
+    if start not in ("transfer", "zero"):
+        raise InputError("iterations.start", "one of ['transfer', 'zero']", start)
+    gains = dict(_table("iterations.gains", it.get("gains", {})))
+    iterations = IterationsSpec(trials, ilc_law, start, gains)
 
     return Scenario(
         name=name,
@@ -325,6 +491,8 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
         learning=learning,
         limits=limits,
         truth=truth,
+        iterations=iterations,
+        identify=identify,
         source_file=source_file,
     )
 

@@ -122,6 +122,8 @@ class RunResult:
     relay: dict[int, LearnedShift]
     convergence: ConvergenceReport
     warnings: list[str] = field(default_factory=list)
+    weights: list[float] = field(default_factory=list)
+    fusion: Any = None
 
     @property
     def improvement(self) -> float:
@@ -161,7 +163,8 @@ class RunResult:
                     "scale": spec.scale.tolist(),
                     "start": spec.start.tolist(),
                     "lead": "all" if spec.lead is None else spec.lead,
-                    "weight": spec.weight,
+                    "weight": self.weights[spec.index] if self.weights else spec.weight,
+                    "weight_auto": spec.weight is None,
                     "learns_from": list(spec.learns_from),
                     "rms_error_m": fl.rms_error,
                     "max_error_m": fl.max_error,
@@ -170,6 +173,7 @@ class RunResult:
                 for spec, fl in zip(sc.sources, self.sources, strict=True)
             ],
             "convergence": self.convergence.to_dict(),
+            "fusion": None if self.fusion is None else self.fusion.to_dict(),
             "filters": [
                 {
                     "law": f.law,

@@ -19,11 +19,12 @@ import numpy as np
 
 from pmol.filters.robust import IDENTITY, ZeroPhaseFIR
 from pmol.learning.convergence import convergence_check
-from pmol.learning.laws import LearnedShift, SourceTerm, learn_shift
+from pmol.learning.fusion import inverse_variance_weights
+from pmol.learning.laws import LearnedShift, SourceTerm, design_term, learn_shift
 from pmol.references.routes import Reference
 from pmol.scenario.config import Scenario
 from pmol.scenario.result import Flight, RunResult
-from pmol.simulation.linear import fly_linear, measure
+from pmol.simulation.linear import measure
 
 __all__ = ["run_scenario", "robust_filter"]
 
@@ -42,9 +43,10 @@ def _fly(
     ref: Reference,
     shift: np.ndarray,
     rng: np.random.Generator,
+    noise: float,
 ) -> Flight:
-    pos = fly_linear(sc.truth_model(vehicle), ref.positions + shift, ref.origin)
-    meas = measure(pos, sc.truth.noise_std, rng)
+    pos = sc.simulator(vehicle).fly(ref.positions + shift, ref.origin)
+    meas = measure(pos, noise, rng)
     return Flight(label, vehicle, sc.dt, ref.positions, ref.origin, pos, meas, shift)
 
 
@@ -90,19 +92,41 @@ def run_scenario(sc: Scenario) -> RunResult:
             )
             relay[spec.index] = learned
             shift = learned.shift
-        flights.append(_fly(sc, f"source{spec.index}", spec.vehicle, src_ref, shift, rng))
+        flights.append(
+            _fly(
+                sc,
+                f"source{spec.index}",
+                spec.vehicle,
+                src_ref,
+                shift,
+                rng,
+                sc.truth.noise_of(spec.index),
+            )
+        )
 
+    weights = [spec.weight for spec in sc.sources]
+    fusion = None
+    if any(w is None for w in weights):
+        unit = [
+            design_term(sc.learning.law, sc.vehicles[sc.target], sc.vehicles[spec.vehicle],
+                        spec.scale, weight=1.0, q=q)
+            for spec in sc.sources
+        ]
+        fusion = inverse_variance_weights(
+            weights, [flights[spec.index].measured_error for spec in sc.sources], unit
+        )
+        weights = list(fusion.weights)
     terms = [
         SourceTerm(
             model=sc.vehicles[spec.vehicle],
             scale=spec.scale,
             h=flights[spec.index].measured_error,
             s=flights[spec.index].shift,
-            weight=spec.weight,
+            weight=w,
             available=spec.lead,
             name=f"source{spec.index}",
         )
-        for spec in sc.sources
+        for spec, w in zip(sc.sources, weights, strict=True)
     ]
     learned = learn_shift(
         sc.learning.law,
@@ -112,9 +136,9 @@ def run_scenario(sc: Scenario) -> RunResult:
         max_shift=sc.limits.max_shift,
         learner_name="target",
     )
-    target = _fly(sc, "target", sc.target, ref, learned.shift, rng)
-    nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng)
-    used = [sc.vehicles[spec.vehicle] for spec in sc.sources if spec.weight != 0]
+    target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
+    nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng, sc.truth.noise_std)
+    used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
     conv = convergence_check(learned.filters, used)
     warnings = [w for r in relay.values() for w in r.warnings] + learned.warnings
     return RunResult(
@@ -126,4 +150,6 @@ def run_scenario(sc: Scenario) -> RunResult:
         relay=relay,
         convergence=conv,
         warnings=warnings,
+        weights=weights,
+        fusion=fusion,
     )
