@@ -240,3 +240,45 @@ def test_auto_weights_beat_equal_weights_on_a_noisy_and_a_clean_source():
     np.testing.assert_allclose(est.mean(axis=1), [0.005, 0.0002], rtol=0.2)
     m = auto.metrics()
     assert m["sources"][1]["weight_auto"] and m["fusion"]["weights"] == list(w)
+
+
+def test_learning_from_stored_flights_reproduces_the_live_result(tmp_path, capsys):
+    data = example()
+    data["sources"] = [
+        {"vehicle": "A", "scale": [2.0, 0.5, 0.5], "start": [4.0, 0.0, 0.0], "lead": "all",
+         "weight": 0.5},
+        {"vehicle": "B", "scale": [0.5, 1.0, 2.0], "start": [0.0, 2.0, 0.0], "lead": "all",
+         "weight": 0.5},
+    ]
+    data["truth"] = {"seed": 2, "noise_std": 0.001}
+    sc_path = _write(tmp_path, data)
+    out = tmp_path / "run"
+    assert main(["run", str(sc_path), "--out", str(out), "--records", "--no-figures"]) == 0
+    live = np.loadtxt(out / "series.csv", delimiter=",", skiprows=1)
+    header = (out / "series.csv").read_text().splitlines()[0].split(",")
+    live_shift = live[:, [header.index(f"target_shift_{a}") for a in "xyz"]]
+    shift_csv = tmp_path / "shift.csv"
+    argv = ["learn", "--from", str(out / "records" / "source0.csv"),
+            str(out / "records" / "source1.csv"), "--models", str(sc_path), "--target", "B",
+            "--route", str(sc_path), "--out", str(shift_csv), "--weights", "0.5,0.5",
+            "--max-shift", "5"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "scale [2.0, 0.5, 0.5]" in printed and "scale [0.5, 1.0, 2.0]" in printed
+    got = np.loadtxt(shift_csv, delimiter=",", skiprows=1)
+    cols = (shift_csv.read_text().splitlines()[0]).split(",")
+    assert cols == ["t", "ref_x", "ref_y", "ref_z", "setpoint_x", "setpoint_y", "setpoint_z",
+                    "shift_x", "shift_y", "shift_z"]
+    # the scales are read off the records and the shift is the one the live run flew
+    np.testing.assert_allclose(got[:, 7:10], live_shift, atol=1e-9)
+    np.testing.assert_allclose(got[:, 4:7], got[:, 1:4] + got[:, 7:10], atol=1e-12)
+    # a record whose route is not a scaled copy of the target's is refused, nothing written
+    bad = tmp_path / "bad.toml"
+    other = example()
+    other["reference"]["waypoints"] = [[0, 0, 0], [1, 1, 0], [1, 1, 0]]
+    bad.write_text(tomli_w.dumps(other))
+    argv[argv.index("--route") + 1] = str(bad)
+    argv[argv.index("--out") + 1] = str(tmp_path / "never.csv")
+    assert main(argv) == 2
+    assert "scaled copy of the target's route" in capsys.readouterr().err
+    assert not (tmp_path / "never.csv").exists()

@@ -16,9 +16,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario file (TOML)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--records",
+        action="store_true",
+        help="also write every flight as a flight record (DIR/records/*.csv)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     text = Path(args.scenario).read_text()
-    return fly_and_write(sc, args.out, figures=not args.no_figures, scenario_text=text)
+    return fly_and_write(
+        sc, args.out, figures=not args.no_figures, scenario_text=text, records=args.records
+    )

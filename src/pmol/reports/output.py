@@ -48,14 +48,52 @@ def write_series_csv(columns: dict[str, np.ndarray], path: Path) -> None:
     np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
 
 
-def write_run(result, out: str | Path, *, figures: bool = True, extra: dict | None = None) -> Path:
+def flight_records(result) -> dict[str, object]:
+    """Every flight of a run as a :class:`pmol.io.records.FlightRecord` (measured positions)."""
+    from pmol.io.records import FlightRecord
+
+    sc = result.scenario
+    origin = result.target.origin
+    out = {}
+    specs = {f"source{s.index}": s for s in sc.sources}
+    for fl in [*result.sources, result.target, result.target_nolearn]:
+        spec = specs.get(fl.label)
+        out[fl.label] = FlightRecord.from_arrays(
+            ref=fl.ref,
+            pos=fl.measured,
+            shift=fl.shift,
+            dt=fl.dt,
+            vehicle=fl.vehicle,
+            scale=spec.scale if spec is not None else np.ones(3),
+            start=fl.origin,
+            origin=origin,
+            meta={"scenario": sc.name, "flight": fl.label},
+        )
+    return out
+
+
+def write_run(
+    result,
+    out: str | Path,
+    *,
+    figures: bool = True,
+    extra: dict | None = None,
+    records: bool = False,
+) -> Path:
     """Write ``metrics.json``, ``series.csv`` and ``*.png`` of ``result`` into ``out``.
 
-    ``extra`` maps file names to text written beside them.
+    ``extra`` maps file names to text written beside them; ``records`` also
+    writes every flight as a flight record, ``records/<flight>.csv``.
     """
     out = Path(out)
     with staged_directory(out) as stage:
         write_series_csv(result.series(), stage / "series.csv")
+        if records:
+            from pmol.io.records import write_record
+
+            (stage / "records").mkdir()
+            for name, rec in flight_records(result).items():
+                write_record(rec, stage / "records" / f"{name}.csv")
         if figures:
             from pmol.reports.figures import run_figures, save_figures
 
