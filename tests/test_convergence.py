@@ -54,3 +54,31 @@ def test_exact_law_quantity_vanishes_with_exact_models_and_two_sources_stack():
     # stacking terms side by side can only raise sigma_max: [E1, E2] >= E1
     assert np.all(two.sigma >= one.sigma - 1e-12)
     assert np.isclose(two.per_source[0], one.value)
+
+
+def test_robust_quantity_bounds_every_perturbed_source_model():
+    from pmol.learning.ilc_convergence import UncertaintyWeight
+
+    A = VehicleModel.from_table("A", SEED_A, DT)
+    B = VehicleModel.from_table("B", SEED_B, DT)
+    unc = {"kind": "multiplicative", "bound": 0.3, "above_hz": 2.0}
+    w = UncertaintyWeight.parse(unc)
+    rng = np.random.default_rng(3)
+    for law in ("exact", "seed"):
+        filt = design_term(law, B, A, [2.0, 0.5, 0.5], weight=1.0)
+        rep = convergence_check([filt], [A], uncertainty=unc)
+        f = rep.f_hz
+        H, S = filt.frequency_maps(f)
+        Pk = A.discrete.freqresp(f)
+        worst = np.zeros(f.size)
+        for _ in range(200):
+            # a perturbation Delta with |Delta| <= 1 at every frequency (complex, full 3 x 3)
+            D = rng.normal(size=(f.size, 3, 3)) + 1j * rng.normal(size=(f.size, 3, 3))
+            D /= np.linalg.svd(D, compute_uv=False)[:, :1, None]
+            true = (np.eye(3) + w.magnitude(f)[:, None, None] * D) @ Pk
+            E = S - H @ true
+            worst = np.maximum(worst, np.linalg.svd(E, compute_uv=False)[:, 0])
+        assert np.all(worst <= rep.robust_sigma * (1 + 1e-9))
+        assert rep.holds == (rep.value < 1) and rep.nominal_value <= rep.value
+        # the bound is not loose by much: the sampled worst case comes within 20 % of it
+        assert worst.max() > 0.8 * rep.value

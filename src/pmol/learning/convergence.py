@@ -7,6 +7,14 @@ learner's shift: directly (``S_k``) and through the source's error
 and commuting (diagonal) maps this is exactly the seed's expression; for the exact
 law with exact models it vanishes. The quantity is
 ``sup_f sigma_max([E_1(f), ..., E_N(f)])`` over a frequency grid up to Nyquist.
+
+Robust version. With a multiplicative uncertainty ``P_k,true = (I + Delta_k W) P_k``
+(``|Delta_k| <= 1``, ``|W(f)|`` the weight), ``E_k,true = E_k - H_k Delta_k W P_k``,
+so ``sigma_max([..., E_k,true, ...]) <= sigma_max([..., E_k, ...]) +
+|W| sqrt(sum_k sigma_max(H_k)^2 sigma_max(P_k)^2)``. With an uncertainty given,
+``holds`` is the robust condition: the bound below 1 at every frequency. For the
+exact law the nominal part vanishes and the certificate is the second term: how
+much of a model error the law passes on.
 """
 
 from __future__ import annotations
@@ -54,34 +62,81 @@ class ConvergenceReport:
     per_source: tuple[float, ...]
     f_hz: NDArray[np.float64]
     sigma: NDArray[np.float64]
+    nominal_value: float | None = None
+    nominal_holds: bool | None = None
+    robust_sigma: NDArray[np.float64] | None = None
+    uncertainty: dict | None = None
 
     def to_dict(self) -> dict:
         """JSON-able summary."""
-        return {
+        out = {
             "value": self.value,
             "holds": self.holds,
             "bound": self.bound,
             "peak_hz": self.peak_hz,
             "per_source": list(self.per_source),
         }
+        if self.uncertainty is not None:
+            out.update(
+                robust=True,
+                nominal_value=self.nominal_value,
+                nominal_holds=self.nominal_holds,
+                uncertainty=self.uncertainty,
+            )
+        return out
 
 
 def convergence_check(
-    filters: Sequence[LawFilters], sources: Sequence[VehicleModel], bound: float = 1.0
+    filters: Sequence[LawFilters],
+    sources: Sequence[VehicleModel],
+    bound: float = 1.0,
+    uncertainty: object | None = None,
 ) -> ConvergenceReport:
-    """Evaluate the quantity for the terms ``filters`` of sources ``sources``."""
+    """Evaluate the quantity for the terms ``filters`` of sources ``sources``.
+
+    ``uncertainty`` (a table ``{kind = "multiplicative", bound, above_hz}`` or an
+    :class:`~pmol.learning.ilc_convergence.UncertaintyWeight`) makes the check robust.
+    """
     if not filters:
         raise ValueError("no learning terms to check")
     f = frequency_grid(filters[0].inverse.dt)
     blocks = []
     per = []
+    spread = np.zeros(f.size)
     for filt, model in zip(filters, sources, strict=True):
         H, S = filt.frequency_maps(f)
-        E = S - H @ model.discrete.freqresp(f)
+        Pk = model.discrete.freqresp(f)
+        E = S - H @ Pk
         blocks.append(E)
         per.append(float(np.max(np.linalg.svd(E, compute_uv=False)[:, 0])))
+        spread += (
+            np.linalg.svd(H, compute_uv=False)[:, 0] * np.linalg.svd(Pk, compute_uv=False)[:, 0]
+        ) ** 2
     stacked = np.concatenate(blocks, axis=2)
     sigma = np.linalg.svd(stacked, compute_uv=False)[:, 0]
-    i = int(np.argmax(sigma))
-    value = float(sigma[i])
-    return ConvergenceReport(value, bool(value < bound), bound, float(f[i]), tuple(per), f, sigma)
+    if uncertainty is None:
+        i = int(np.argmax(sigma))
+        value = float(sigma[i])
+        return ConvergenceReport(
+            value, bool(value < bound), bound, float(f[i]), tuple(per), f, sigma
+        )
+    from pmol.learning.ilc_convergence import UncertaintyWeight
+
+    w = UncertaintyWeight.parse(uncertainty)
+    robust = sigma + w.magnitude(f) * np.sqrt(spread)
+    i = int(np.argmax(robust))
+    value = float(robust[i])
+    nominal = float(sigma.max())
+    return ConvergenceReport(
+        value,
+        bool(value < bound),
+        bound,
+        float(f[i]),
+        tuple(per),
+        f,
+        sigma,
+        nominal_value=nominal,
+        nominal_holds=bool(nominal < bound),
+        robust_sigma=robust,
+        uncertainty={"kind": w.kind, "bound": w.bound, "above_hz": w.above_hz},
+    )

@@ -139,7 +139,7 @@ def run_scenario(sc: Scenario) -> RunResult:
     target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
     nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng, sc.truth.noise_std)
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
-    conv = convergence_check(learned.filters, used)
+    conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty)
     warnings = [w for r in relay.values() for w in r.warnings] + learned.warnings
     return RunResult(
         scenario=sc,
