@@ -6,6 +6,11 @@ import os
 
 import matplotlib
 import pytest
+from hypothesis import settings
+
+# property tests draw the same examples on every run: a failure is reproducible
+settings.register_profile("pmol", derandomize=True, deadline=None)
+settings.load_profile("pmol")
 
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")

@@ -110,9 +110,9 @@ def test_sign_of_L_printed_sign_doubles_the_error():
     # our L = +alpha P^-1 = -alpha F^-1: zero error after one application
     good = apply_term(filt, h, s, None)
     assert np.abs(rd - A.discrete.run(rd + good))[1:].max() < 1e-9
-    # the sign printed in the seed's eq. (6), L = +alpha F^-1 = -alpha P^-1
-    flipped = type(filt)(**{**filt.__dict__, "inverse": filt.inverse.scaled(left=-np.eye(3))})
-    bad = apply_term(flipped, h, s, None)
+    # the sign printed in the seed's eq. (6), L = +alpha F^-1 = -alpha P^-1: the law is
+    # linear, so flipping L is feeding it -h
+    bad = apply_term(filt, -h, s, None)
     e = rd - A.discrete.run(rd + bad)
     np.testing.assert_allclose(e[1:], 2 * h[1:], atol=1e-9)
 
@@ -196,19 +196,42 @@ def test_zero_lead_is_refused_gracefully_with_a_bounded_late_shift():
     rd = _route()
     h, s = _source_flight(A, rd, np.ones(3))
     res = learn_shift("exact", B, [SourceTerm(A, np.ones(3), h, s, 1.0, 0, "A")])
-    assert any("need 1 samples of preview" in w for w in res.warnings)
+    assert any("1 sample(s) late" in w for w in res.warnings)
     assert np.all(np.isfinite(res.shift))
     e = rd - B.discrete.run(rd + res.shift)
     e0 = rd - B.discrete.run(rd)
     assert np.linalg.norm(e) < np.linalg.norm(e0)  # still helps, one sample late
 
 
-def test_non_minimum_phase_target_is_refused_clearly():
-    lag = {"num": [16.0 * 20], "den": list(np.polymul([1.0, 2.96, 16.0], [1.0, 20.0]))}
-    nmp = VehicleModel.from_table("N", {"x": lag, "y": lag, "z": lag}, 0.01)
-    A = VehicleModel.from_table("A", SEED_A, 0.01)
+def _lagged(wn=4.0, zeta=0.37, lag=20.0):
+    e = {"num": [wn**2 * lag], "den": list(np.polymul([1.0, 2 * zeta * wn, wn**2], [1.0, lag]))}
+    return {"x": e, "y": e, "z": e}
+
+
+def test_non_minimum_phase_target_causal_refused_auto_bounded_and_accurate():
+    dt = 0.01
+    nmp = VehicleModel.from_table("N", _lagged(6.0, 0.6, 20.0), dt)
+    A = VehicleModel.from_table("A", _lagged(4.0, 0.37, 25.0), dt)
+    assert np.max(np.abs(nmp.transmission_zeros())) > 3  # the sampling zero near -3.5
     with pytest.raises(LearningError, match="non-minimum phase"):
-        design_term("exact", nmp, A, np.ones(3))
+        design_term("exact", nmp, A, np.ones(3), inverse="causal")
+    rd = Route(BOX, "minjerk", 1.5, 1.5).sample(dt).deviation()
+    lam = np.array([2.0, 0.5, 0.5])
+    h, s = _source_flight(A, rd, lam)
+    e0 = np.linalg.norm((rd - nmp.discrete.run(rd))[1:])
+    cases = {
+        "stable": ((None, 1e-3), (40, 1e-3), (1, np.inf)),  # truncated at 1 sample: poor
+        "norm-optimal": ((None, 1e-3), (40, 1e-3), (1, 0.05), (0, 0.1)),
+        "auto": ((None, 1e-3), (40, 1e-3), (1, 0.05), (0, 0.1)),
+    }
+    for method, leads in cases.items():
+        for lead, bound in leads:
+            res = learn_shift("exact", nmp, [SourceTerm(A, lam, h, s, 1.0, lead, "A")],
+                              inverse=method)
+            assert np.all(np.isfinite(res.shift))
+            e = np.linalg.norm((rd - nmp.discrete.run(rd + res.shift))[1:])
+            # ample preview: below 0.1 % of the no-learning error (issue 3); one sample: bounded
+            assert e < bound * e0, (method, lead, e / e0)
 
 
 def test_saturation_and_bad_arguments():

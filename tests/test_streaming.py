@@ -59,3 +59,19 @@ def test_streaming_needs_a_finite_lead():
     A = VehicleModel.from_table("A", SEED_A, DT)
     with pytest.raises(InputError, match="available"):
         StreamingTerm(design_term("exact", A, A, np.ones(3)), None)
+
+
+def test_streaming_zero_lead_is_late_like_the_batch():
+    A = VehicleModel.from_table("A", SEED_A, DT)
+    B = VehicleModel.from_table("B", SEED_B, DT)
+    rd = Route([[0, 0, 0], [1, 0, 0], [1, 1, 1]], "minjerk", 0.8, 0.4).sample(DT).deviation()
+    h = rd - A.discrete.run(rd)
+    src = SourceTerm(A, np.ones(3), h, np.zeros_like(h), 1.0, 0, "A")
+    batch = learn_shift("exact", B, [src])
+    live = StreamingLearner([StreamingTerm(design_term("exact", B, A, np.ones(3)), 0)])
+    got = []
+    for t in range(len(rd)):
+        got.extend(live.push(0, h[t], np.zeros(3)))
+        assert len(got) == t + 1  # with lead 0 the shift for sample t is out at t
+    got.extend(live.finish())
+    np.testing.assert_allclose(np.array(got), batch.shift, atol=1e-10)

@@ -397,7 +397,9 @@ def design_excitation(
         t1 = max(dt, 2 * amplitude / max_speed)
         t2 = max(dt, 4 * amplitude / (t1 * max_accel))
         for tk in (t1, t2):
-            m = max(1, int(round(tk / dt)))
+            # a kernel longer than the signal would change its length (np.convolve "same"
+            # returns the longer of the two); the final scaling enforces the limits anyway
+            m = min(max(1, int(round(tk / dt))), max(1, n_act // 2))
             kern = np.ones(m) / m
             raw = np.column_stack([np.convolve(raw[:, c], kern, mode="same") for c in range(3)])
     crest = np.full(3, np.nan)

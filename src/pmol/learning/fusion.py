@@ -105,8 +105,9 @@ def inverse_variance_weights(
         Each source's term designed with weight 1.
     """
     sig = [noise_std_estimate(e) for e in errors]
-    var = np.array([float(np.dot(s**2, h2_gain_per_input(f))) for s, f in zip(sig, filters,
-                                                                                strict=True)])
+    var = np.array(
+        [float(np.dot(s**2, h2_gain_per_input(f))) for s, f in zip(sig, filters, strict=True)]
+    )
     auto = np.array([w is None for w in weights])
     fixed = sum(w for w in weights if w is not None)
     out = np.array([0.0 if w is None else float(w) for w in weights])

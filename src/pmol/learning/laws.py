@@ -43,6 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, ModelError
+from pmol.filters.inversion import Inverse, make_inverse
 from pmol.filters.robust import IDENTITY, ZeroPhaseFIR, apply_with_preview
 from pmol.models.lti import DiscreteSS, check_dt, static_gain
 from pmol.models.vehicle import VehicleModel
@@ -83,34 +84,60 @@ def _common_difference_factor(P: DiscreteSS, Pk: DiscreteSS) -> tuple[DiscreteSS
     return T, Tk, r
 
 
+def _take(need: int, budget: int | None) -> tuple[int | None, int | None]:
+    """Give a stage ``need`` samples of preview out of ``budget``: ``(given, rest)``."""
+    if budget is None:
+        return None, None
+    given = min(need, budget) if budget >= 0 else budget
+    return given, budget - given
+
+
 @dataclass(frozen=True)
 class LawFilters:
     """The filters of one source term (see the module doc).
+
+    ``exact``: ``s^ = w Inv(Q adv(pre_h h + pre_s s))``.
+    ``seed``: ``s^ = w post( Inv( mid( Q s + Inv(Q adv h) ) ) )``.
 
     Attributes
     ----------
     pre_h, pre_s
         Causal maps of ``h_k`` and ``s_k`` before the advance (``pre_s`` may be None).
     inverse
-        The inverse of ``z P``: biproper, its poles are the learner's zeros.
-    post_x, post_s
-        Causal maps after the inverse (``post_s``, on ``Q s_k``, may be None).
+        The inverse of ``z P`` (:mod:`pmol.filters.inversion`): causal for a
+        minimum-phase learner, else stable or norm-optimal with preview.
+    mid, post
+        Causal maps around the seed law's second inverse (None for ``exact``).
     preview_needed
-        Samples of source data beyond ``t`` that the term needs at ``t``.
+        Samples of source data beyond ``t`` that the term needs at ``t`` for
+        the stated accuracy of every stage.
+    causal_inverse
+        ``inv(zP)`` as a recursion when it is stable (what the streaming learner runs).
     notes
-        What the design found (factors divided out, etc.).
+        What the design found (factors divided out, the inverse chosen, ...).
     """
 
     law: str
     pre_h: DiscreteSS
     pre_s: DiscreteSS | None
-    inverse: DiscreteSS
-    post_x: DiscreteSS
-    post_s: DiscreteSS | None
+    inverse: Inverse
+    mid: DiscreteSS | None
+    post: DiscreteSS | None
     q: ZeroPhaseFIR
     weight: float
     preview_needed: int
+    causal_inverse: DiscreteSS | None = None
     notes: tuple[str, ...] = ()
+
+    @property
+    def dt(self) -> float:
+        """Sample period (s)."""
+        return self.pre_h.dt
+
+    @property
+    def inversions(self) -> int:
+        """How many times the term applies the inverse (1 exact, 2 seed)."""
+        return 1 if self.mid is None else 2
 
     def frequency_maps(self, f_hz: ArrayLike) -> tuple[NDArray, NDArray]:
         """Responses ``(H, S)`` of the term (weight included) from ``h_k`` and ``s_k``.
@@ -118,18 +145,47 @@ class LawFilters:
         Returns two arrays ``(len(f), 3, 3)``.
         """
         f = np.atleast_1d(np.asarray(f_hz, dtype=float))
-        dt = self.inverse.dt
+        dt = self.dt
         q = self.q.response(f, dt)[:, None, None]
         adv = np.exp(2j * np.pi * f * dt)[:, None, None]
-        inv = self.inverse.freqresp(f)
-        post_x = self.post_x.freqresp(f)
-        H = post_x @ inv @ (q * adv * self.pre_h.freqresp(f))
+        inv = self.inverse.frequency_response(f)
+        H = inv @ (q * adv * self.pre_h.freqresp(f))
         S = np.zeros_like(H)
         if self.pre_s is not None:
-            S = S + post_x @ inv @ (q * adv * self.pre_s.freqresp(f))
-        if self.post_s is not None:
-            S = S + q * self.post_s.freqresp(f)
+            S = inv @ (q * adv * self.pre_s.freqresp(f))
+        if self.mid is not None:
+            outer = self.post.freqresp(f) @ inv @ self.mid.freqresp(f)
+            H = outer @ H
+            S = outer @ (q * np.eye(3))
         return self.weight * H, self.weight * S
+
+    def budget(self, available: int | None) -> dict[str, int | None]:
+        """How the source's lead is shared between the stages (samples of preview).
+
+        The inverses are served first (their accuracy decides the shift), the
+        robust filter gets the rest.
+        """
+        need = int(self.inverse.preview_needed)
+        rest = None if available is None else available - 1
+        second = None
+        if self.mid is not None:
+            second, rest = _take(need, rest)
+        first, rest = _take(need, rest)
+        q_h = rest
+        q_s = None if available is None else available - (second or 0)
+        return {"inverse_outer": second, "inverse": first, "q_h": q_h, "q_s": q_s}
+
+    def describe(self) -> dict:
+        """JSON-able summary of the term's design."""
+        return {
+            "law": self.law,
+            "weight": self.weight,
+            "preview_needed": self.preview_needed,
+            "inverse": self.inverse.method,
+            "inverse_preview_needed": int(self.inverse.preview_needed),
+            "robust_filter_half_length": self.q.half,
+            "notes": list(self.notes),
+        }
 
 
 def design_term(
@@ -140,6 +196,8 @@ def design_term(
     *,
     weight: float = 1.0,
     q: ZeroPhaseFIR = IDENTITY,
+    inverse: str = "auto",
+    available: int | None = None,
     learner_name: str = "target",
 ) -> LawFilters:
     """Design the filters of one source term of ``law``.
@@ -156,12 +214,17 @@ def design_term(
         ``w_k``; the term is multiplied by it.
     q
         Robust filter.
+    inverse
+        ``"auto"``, ``"causal"``, ``"zpetc"``, ``"stable"`` or ``"norm-optimal"``
+        (:func:`pmol.filters.inversion.make_inverse`).
+    available
+        The source's lead (samples; ``None``: recorded), for the choice of the inverse.
 
     Raises
     ------
     LearningError
-        Where a filter is unstable (a non-minimum-phase learner, an unstable
-        open loop of the source).
+        Where a filter would be unstable (a causal inverse of a non-minimum-phase
+        learner, an unstable open loop of the source).
     """
     if law not in LAWS:
         raise InputError("learning.law", f"one of {list(LAWS)}", law)
@@ -171,30 +234,17 @@ def design_term(
         raise InputError("scale", "three finite non-zero numbers", lam.tolist())
     dt = learner.dt
     P, Pk = learner.discrete, source.discrete
-    Pa = P.advanced("zP")
-    try:
-        inv = Pa.inverse("inv(zP)")
-    except ModelError as exc:
-        raise LearningError(
-            f"the closed loop of {learner.name!r} has no one-sample inverse ({exc}); it needs more "
-            "preview"
-        ) from None
-    zeros = inv.poles()
-    if zeros.size and np.max(np.abs(zeros)) >= 1.0 - 1e-9:
-        bad = zeros[np.abs(zeros) >= 1.0 - 1e-9]
-        raise LearningError(
-            f"the sampled closed loop of {learner.name!r} is non-minimum phase (zeros "
-            f"{np.round(bad, 4).tolist()} on or outside the unit circle): its causal inverse "
-            "diverges. Use a stable (non-causal) or norm-optimal inverse with preview"
-        )
+    rest = None if available is None else available - 1 - (q.half if law == "exact" else 0)
+    inv = make_inverse(P, inverse, preview=None if rest is None else max(rest, 0))
+    notes = [f"inverse of z P[{learner.name}]: {inv.method}"]
+    notes += [str(n) for n in getattr(inv, "notes", ())]
+    causal = None
+    if inv.method == "causal":
+        causal = P.advanced("zP").inverse("inv(zP)")
     Ttil, Tktil, r = _common_difference_factor(P, Pk)
-    notes = []
     if r:
         notes.append(f"divided (1 - z^-1)^{r} out of T and T_k (integral action in both loops)")
-    try:
-        Tk_inv = Tktil.inverse("inv(T_k)")
-    except ModelError as exc:  # pragma: no cover - T_k has D = I
-        raise LearningError(str(exc)) from None
+    Tk_inv = Tktil.inverse("inv(T_k)")
     rho = Tk_inv.spectral_radius()
     if rho >= 1.0 + 1e-9:
         raise LearningError(
@@ -207,29 +257,28 @@ def design_term(
             "share their integral action): the shift can drift; saturation applies"
         )
     lam_inv = static_gain(np.diag(1.0 / lam), dt, "inv(Lambda)")
+    need = int(inv.preview_needed)
     if law == "exact":
         chain = Ttil @ lam_inv @ Tk_inv  # T~ Lambda^-1 T~_k^-1, causal
-        pre_h = chain
-        pre_s = chain @ Pk
-        post_x = _identity(dt)
-        post_s = None
+        pre_h, pre_s, mid, post = chain, chain @ Pk, None, None
+        preview = 1 + q.half + need
     else:
-        Pka = Pk.advanced("zP_k")
-        m_inv = Tk_inv @ Pka @ inv @ Ttil  # M_k^-1 = T_k^-1 P_k P^-1 T, causal
-        pre_h = _identity(dt)
-        pre_s = None
-        post_x = lam_inv @ m_inv
-        post_s = post_x
+        # M_k^-1 = T_k^-1 P_k P^-1 T = (T~_k^-1 zP_k) Inv (T~), then Lambda^-1
+        pre_h, pre_s = _identity(dt), None
+        mid = Ttil
+        post = lam_inv @ Tk_inv @ Pk.advanced("zP_k")
+        preview = 1 + q.half + 2 * need
     return LawFilters(
         law=law,
         pre_h=pre_h,
         pre_s=pre_s,
         inverse=inv,
-        post_x=post_x,
-        post_s=post_s,
+        mid=mid,
+        post=post,
         q=q,
         weight=float(weight),
-        preview_needed=1 + q.half,
+        preview_needed=preview,
+        causal_inverse=causal,
         notes=tuple(notes),
     )
 
@@ -244,16 +293,23 @@ def apply_term(
     """
     h = np.asarray(h, dtype=float)
     s = np.asarray(s, dtype=float)
+    if available is not None and available < 1:
+        # not even the one sample the inverse needs: the shift comes late, by the deficit
+        late = 1 - available
+        core = apply_term(filters, h, s, 1)
+        return np.vstack(
+            [np.zeros((min(late, core.shape[0]), 3)), core[: max(0, len(core) - late)]]
+        )
+    b = filters.budget(available)
     pre = filters.pre_h.run(h)
     if filters.pre_s is not None:
         pre = pre + filters.pre_s.run(s)
     # advance: x[t] = pre[t + 1], i.e. source sample t + 1 is needed at t
     x = np.vstack([pre[1:], pre[-1:]])
-    avail_x = None if available is None else available - 1
-    out = filters.inverse.run(apply_with_preview(x, filters.q, avail_x))
-    out = filters.post_x.run(out)
-    if filters.post_s is not None:
-        out = out + filters.post_s.run(apply_with_preview(s, filters.q, available))
+    out = filters.inverse.apply(apply_with_preview(x, filters.q, b["q_h"]), b["inverse"])
+    if filters.mid is not None:
+        y = out + apply_with_preview(s, filters.q, b["q_s"])
+        out = filters.post.run(filters.inverse.apply(filters.mid.run(y), b["inverse_outer"]))
     return filters.weight * out
 
 
@@ -319,9 +375,13 @@ def learn_shift(
     *,
     q: ZeroPhaseFIR = IDENTITY,
     max_shift: float | None = None,
+    inverse: str = "auto",
     learner_name: str = "target",
 ) -> LearnedShift:
     """The learner's shift ``s = sum_k w_k s_k^``, saturated at ``max_shift`` (m).
+
+    ``inverse`` chooses how the learner's loop is inverted
+    (:func:`pmol.filters.inversion.make_inverse`).
 
     Non-finite values (which only an unstable filter could produce) are never
     emitted: from the first one on, the shift falls back to zero and a warning
@@ -339,19 +399,39 @@ def learn_shift(
             raise InputError(f"{src.name}.h", f"shape ({N}, 3)", src.h.shape)
         if src.weight == 0:
             continue
-        filt = design_term(law, learner, src.model, src.scale, weight=src.weight, q=q)
+        filt = design_term(
+            law,
+            learner,
+            src.model,
+            src.scale,
+            weight=src.weight,
+            q=q,
+            inverse=inverse,
+            available=src.available,
+            learner_name=learner_name,
+        )
         for note in filt.notes:
             if "drift" in note:
                 warnings.append(f"{learner_name} <- {src.name}: {note}")
         avail = src.available
         preview.append(
-            {"source": src.name, "preview_needed": filt.preview_needed, "preview_available": avail}
+            {
+                "source": src.name,
+                "preview_needed": filt.preview_needed,
+                "preview_available": "all" if avail is None else avail,
+                "inverse": filt.inverse.method,
+            }
         )
-        if avail is not None and avail < filt.preview_needed:
+        if avail is not None and avail < 1:
+            warnings.append(
+                f"{learner_name} <- {src.name}: the inverse needs 1 sample of preview, the "
+                f"source leads by {avail}: the shift is applied {1 - avail} sample(s) late"
+            )
+        elif avail is not None and avail < filt.preview_needed:
             warnings.append(
                 f"{learner_name} <- {src.name}: the filters need {filt.preview_needed} samples of "
-                f"preview, the source leads by {avail}; the samples not yet flown are held at the "
-                "last one flown (the shift is late by the difference)"
+                f"preview, the source leads by {avail}: the inverse gets what there is first, the "
+                "robust filter holds the samples not yet flown at the last one flown"
             )
         total += apply_term(filt, src.h, src.s, avail)
         used.append(filt)

@@ -36,13 +36,22 @@ class StreamingTerm:
     def __init__(self, filters: LawFilters, available: int) -> None:
         if available is None or isinstance(available, bool) or not isinstance(available, int):
             raise InputError("available", "a whole number of samples (a live source)", available)
+        if filters.causal_inverse is None:
+            raise InputError(
+                "filters.inverse",
+                "a causal inverse (a minimum-phase learner) for sample-by-sample learning",
+                filters.inverse.method,
+            )
         self.filters = filters
-        self.available = available
+        # with less than the one sample of preview the inverse needs the shift comes late
+        self.late = max(0, 1 - available)
+        self.available = max(available, 1)
         self._pre_h = filters.pre_h.stepper()
         self._pre_s = filters.pre_s.stepper() if filters.pre_s is not None else None
-        self._inv = filters.inverse.stepper()
-        self._post_x = filters.post_x.stepper()
-        self._post_s = filters.post_s.stepper() if filters.post_s is not None else None
+        self._inv = filters.causal_inverse.stepper()
+        self._mid = filters.mid.stepper() if filters.mid is not None else None
+        self._inv2 = filters.causal_inverse.stepper() if filters.mid is not None else None
+        self._post = filters.post.stepper() if filters.post is not None else None
         self._pre: list[NDArray] = []
         self._s: list[NDArray] = []
         self._ended = False
@@ -76,14 +85,14 @@ class StreamingTerm:
         qx = np.zeros(3)
         for i, c in zip(range(-K, K + 1), q.taps, strict=True):
             qx += c * self._x(min(t + i, limit_x), n)
-        out = self._post_x.step(self._inv.step(qx))
-        if self._post_s is not None:
+        out = self._inv.step(qx)
+        if self._mid is not None:
             limit_s = t + self.available
             qs = np.zeros(3)
             for i, c in zip(range(-K, K + 1), q.taps, strict=True):
                 j = min(max(min(t + i, limit_s), 0), n - 1)
                 qs += c * self._s[j]
-            out = out + self._post_s.step(qs)
+            out = self._post.step(self._inv2.step(self._mid.step(out + qs)))
         return self.filters.weight * out
 
     def push(self, h: ArrayLike, s: ArrayLike) -> list[NDArray[np.float64]]:
@@ -105,9 +114,16 @@ class StreamingTerm:
         return self._drain()
 
     def _drain(self) -> list[NDArray[np.float64]]:
+        # learner sample t is zero for t < late, else the core sample t - late
         out = []
-        while self._ready(self.emitted):
-            out.append(self._emit(self.emitted))
+        while self.emitted < len(self._pre):
+            t = self.emitted
+            if t < self.late:
+                out.append(np.zeros(3))
+            elif self._ready(t - self.late):
+                out.append(self._emit(t - self.late))
+            else:
+                break
             self.emitted += 1
         return out
 

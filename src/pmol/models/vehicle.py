@@ -255,6 +255,32 @@ class VehicleModel:
         """Whether the DC gain is the identity (integral action in every axis)."""
         return bool(np.allclose(self.discrete.dcgain(), np.eye(3), atol=atol, rtol=0))
 
+    def continuous_dcgain(self) -> NDArray[np.float64]:
+        """DC gain ``P(0)`` of the continuous closed loop, ``(3, 3)``."""
+        A, B, C, D = self.continuous
+        return D - C @ np.linalg.solve(A, B)
+
+    def with_unit_dc_gain(self, name: str | None = None) -> VehicleModel:
+        """The same dynamics with the DC gain made the identity: ``P(s) P(0)^-1``.
+
+        A position loop with integral action has ``P(0) = I``; a model fitted to
+        noisy data misses it by a little, which leaves ``T = I - P`` without its
+        zero at DC (the exact law then sees an integrator that is not there).
+        Scaling the inputs by ``P(0)^-1`` restores it without touching the poles.
+        """
+        A, B, C, D = self.continuous
+        G0 = self.continuous_dcgain()
+        try:
+            K = np.linalg.inv(G0)
+        except np.linalg.LinAlgError:
+            raise ModelError(f"vehicle {self.name!r}: singular DC gain {G0.tolist()}") from None
+        entries = {}
+        if np.allclose(G0, np.diag(np.diag(G0)), rtol=0, atol=1e-12):
+            for (i, j), e in self.entries.items():
+                k = K[j, j]
+                entries[(i, j)] = TransferEntry(tuple(c * k for c in e.num), e.den, e.where)
+        return VehicleModel(name or self.name, entries, self.dt, continuous=(A, B @ K, C, D))
+
     def transmission_zeros(self) -> NDArray[np.complex128]:
         """Zeros of the discrete closed loop (poles of its one-sample-advance inverse)."""
         return self.discrete.advanced().inverse().poles()

@@ -100,6 +100,8 @@ def write_run(
             save_figures(run_figures(result), stage)
         for name, text in (extra or {}).items():
             (stage / name).write_text(text)
+        for name, model in getattr(result, "identified", {}).items():
+            (stage / f"identified_{name}.toml").write_text(model.to_toml(name))
         # metrics last: its presence marks a complete directory even inside the stage
         (stage / "metrics.json").write_text(json_dumps(result.metrics()))
     return out

@@ -124,6 +124,7 @@ class RunResult:
     warnings: list[str] = field(default_factory=list)
     weights: list[float] = field(default_factory=list)
     fusion: Any = None
+    identified: dict[str, Any] = field(default_factory=dict)
 
     @property
     def improvement(self) -> float:
@@ -166,6 +167,7 @@ class RunResult:
                     "weight": self.weights[spec.index] if self.weights else spec.weight,
                     "weight_auto": spec.weight is None,
                     "learns_from": list(spec.learns_from),
+                    **self._preview_of(f"source{spec.index}"),
                     "rms_error_m": fl.rms_error,
                     "max_error_m": fl.max_error,
                     "max_abs_shift_m": float(np.max(np.abs(fl.shift))),
@@ -174,17 +176,28 @@ class RunResult:
             ],
             "convergence": self.convergence.to_dict(),
             "fusion": None if self.fusion is None else self.fusion.to_dict(),
-            "filters": [
-                {
-                    "law": f.law,
-                    "weight": f.weight,
-                    "preview_needed": f.preview_needed,
-                    "notes": list(f.notes),
+            "identified": {
+                name: {
+                    "fit_percent": m.fit,
+                    "poles": {k: [[p.real, p.imag] for p in v] for k, v in m.poles.items()},
+                    "trusted_band_hz": m.band_hz,
+                    "model_file": f"identified_{name}.toml",
                 }
-                for f in filters.values()
-            ],
+                for name, m in self.identified.items()
+            },
+            "inverse": sorted({f.inverse.method for f in filters.values()}),
+            "filters": [f.describe() for f in filters.values()],
             "warnings": list(self.warnings),
         }
+
+    def _preview_of(self, name: str) -> dict[str, Any]:
+        for p in self.learned.preview:
+            if p["source"] == name:
+                return {
+                    "preview_needed": p["preview_needed"],
+                    "preview_available": p["preview_available"],
+                }
+        return {"preview_needed": None, "preview_available": None}
 
     def series(self) -> dict[str, NDArray]:
         """The columns of ``series.csv``, in order (absolute coordinates, m)."""

@@ -15,8 +15,11 @@ models where given.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from pmol.errors import LearningError
 from pmol.filters.robust import IDENTITY, ZeroPhaseFIR
 from pmol.learning.convergence import convergence_check
 from pmol.learning.fusion import inverse_variance_weights
@@ -58,9 +61,56 @@ def _relative_available(lead_src: int | None, lead_learner: int | None) -> int |
     return lead_src - lead_learner
 
 
+def identify_vehicles(sc: Scenario, rng: np.random.Generator) -> tuple[Scenario, dict]:
+    """Identify every ``identify = true`` vehicle from an excitation flight of its truth.
+
+    The excitation (a multisine within the vehicle's ``identification`` limits)
+    is flown from rest at the route's start point and measured with the
+    target's noise; the fitted models replace the missing ``[vehicles]`` entries.
+    Returns the completed scenario and the identification results by vehicle.
+    """
+    if not sc.identify:
+        return sc, {}
+    from pmol.identification import design_excitation, identify
+
+    done = {}
+    vehicles = dict(sc.vehicles)
+    start = sc.route.waypoints[0]
+    for name, spec in sc.identify.items():
+        lim = {
+            k: v
+            for k, v in (("max_speed", spec.max_speed), ("max_accel", spec.max_accel))
+            if v is not None
+        }
+        exc = design_excitation(
+            sc.dt, spec.duration, band_hz=spec.band_hz, amplitude=spec.amplitude, rng=rng, **lim
+        )
+        pos = sc.simulator(name).fly(start + exc.route, start)
+        meas = measure(pos, sc.truth.noise_std, rng)
+        model = identify(
+            exc.route,
+            meas - start,
+            sc.dt,
+            order=spec.order,
+            source=f"excitation flight of {name} ({exc.kind}, {spec.duration:g} s)",
+        )
+        fitted = model.vehicle_model(name, sc.dt)
+        gain = fitted.continuous_dcgain()
+        if np.abs(gain - np.eye(3)).max() > 0.1:
+            raise LearningError(
+                f"vehicle {name!r}: the identified DC gain {np.round(gain, 3).tolist()} is far "
+                "from the identity; a position loop with integral action has P(0) = I"
+            )
+        done[name] = model
+        # integral action: make P(0) = I exactly (the fit misses it by the noise)
+        vehicles[name] = fitted.with_unit_dc_gain()
+    return replace(sc, vehicles=vehicles), done
+
+
 def run_scenario(sc: Scenario) -> RunResult:
     """Fly ``sc`` and return every flight, the learned shift and the checks."""
     rng = np.random.default_rng(sc.truth.seed)
+    sc, identified = identify_vehicles(sc, rng)
     ref = sc.route.sample(sc.dt)
     N = ref.samples
     q = robust_filter(sc)
@@ -88,6 +138,7 @@ def run_scenario(sc: Scenario) -> RunResult:
                 terms,
                 q=q,
                 max_shift=sc.limits.max_shift,
+                inverse=sc.learning.inverse,
                 learner_name=f"source{spec.index}",
             )
             relay[spec.index] = learned
@@ -108,8 +159,14 @@ def run_scenario(sc: Scenario) -> RunResult:
     fusion = None
     if any(w is None for w in weights):
         unit = [
-            design_term(sc.learning.law, sc.vehicles[sc.target], sc.vehicles[spec.vehicle],
-                        spec.scale, weight=1.0, q=q)
+            design_term(
+                sc.learning.law,
+                sc.vehicles[sc.target],
+                sc.vehicles[spec.vehicle],
+                spec.scale,
+                weight=1.0,
+                q=q,
+            )
             for spec in sc.sources
         ]
         fusion = inverse_variance_weights(
@@ -134,6 +191,7 @@ def run_scenario(sc: Scenario) -> RunResult:
         terms,
         q=q,
         max_shift=sc.limits.max_shift,
+        inverse=sc.learning.inverse,
         learner_name="target",
     )
     target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
@@ -152,4 +210,5 @@ def run_scenario(sc: Scenario) -> RunResult:
         warnings=warnings,
         weights=weights,
         fusion=fusion,
+        identified=identified,
     )
