@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import os
 
+# one BLAS thread: on a 2-core machine threaded small eig/SVD calls are many times slower
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import matplotlib
 import pytest
 from hypothesis import settings

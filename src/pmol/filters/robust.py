@@ -8,7 +8,8 @@ needs ``K`` samples of preview.
 enforced: the output at sample ``t`` uses input samples up to ``t + available``
 only. Where the filter would reach further, the last available sample is held
 (a zero-order prediction), so the output stays bounded and causal with respect
-to what the data give; where the record ends, its last sample is held. The batch
+to what the data give; where the record ends, its last sample is held, and
+before it starts the signal is zero (at rest). The batch
 and the sample-by-sample code paths both call this rule.
 """
 
@@ -90,7 +91,8 @@ def apply_with_preview(
         How many samples beyond ``t`` are available at ``t`` (may be negative);
         ``None`` means the whole record is available. Samples beyond the
         available ones, and beyond the end of the record, are replaced by the
-        last one that is available; samples before the start by the first.
+        last one that is available; samples before the start are zero (the
+        signals are deviations of a vehicle at rest before its flight).
 
     Returns
     -------
@@ -103,6 +105,7 @@ def apply_with_preview(
     out = np.zeros_like(x)
     limit = t + (available if available is not None else N)
     for i, c in zip(range(-K, K + 1), fir.taps, strict=True):
-        idx = np.clip(np.minimum(t + i, limit), 0, N - 1)
-        out += c * x[idx]
+        j = np.minimum(t + i, limit)
+        idx = np.clip(j, 0, N - 1)
+        out += c * np.where((j >= 0)[:, None], x[idx], 0.0)
     return out

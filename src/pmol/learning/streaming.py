@@ -73,8 +73,10 @@ class StreamingTerm:
         return need_pre <= len(self._pre) - 1 and need_s <= len(self._s) - 1
 
     def _x(self, j: int, n_known: int) -> NDArray:
-        # x[j] = pre[j + 1], the record's last sample held, before the start the first
-        j = min(max(j, 0), n_known - 1)
+        # x[j] = pre[j + 1], the record's last sample held, zero before the start (at rest)
+        if j < 0:
+            return np.zeros(3)
+        j = min(j, n_known - 1)
         return self._pre[min(j + 1, n_known - 1)]
 
     def _emit(self, t: int) -> NDArray:
@@ -90,8 +92,9 @@ class StreamingTerm:
             limit_s = t + self.available
             qs = np.zeros(3)
             for i, c in zip(range(-K, K + 1), q.taps, strict=True):
-                j = min(max(min(t + i, limit_s), 0), n - 1)
-                qs += c * self._s[j]
+                j = min(min(t + i, limit_s), n - 1)
+                if j >= 0:
+                    qs += c * self._s[j]
             out = self._post.step(self._inv2.step(self._mid.step(out + qs)))
         return self.filters.weight * out
 

@@ -285,7 +285,18 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
     _only(
         "scenario",
         data,
-        {"name", "dt", "reference", "vehicles", "target", "sources", "learning", "limits", "truth"},
+        {
+            "name",
+            "dt",
+            "reference",
+            "vehicles",
+            "target",
+            "sources",
+            "learning",
+            "limits",
+            "truth",
+            "iterations",
+        },
     )
     name = str(data.get("name", Path(source_file).stem if source_file else "scenario"))
     dt = _number("dt", _req("", data, "dt"), positive=True)
