@@ -125,6 +125,7 @@ class RunResult:
     weights: list[float] = field(default_factory=list)
     fusion: Any = None
     identified: dict[str, Any] = field(default_factory=dict)
+    trials: Any = None
 
     @property
     def improvement(self) -> float:
@@ -175,6 +176,7 @@ class RunResult:
                 for spec, fl in zip(sc.sources, self.sources, strict=True)
             ],
             "convergence": self.convergence.to_dict(),
+            "trials": self._trials(),
             "fusion": None if self.fusion is None else self.fusion.to_dict(),
             "identified": {
                 name: {
@@ -188,6 +190,19 @@ class RunResult:
             "inverse": sorted({f.inverse.method for f in filters.values()}),
             "filters": [f.describe() for f in filters.values()],
             "warnings": list(self.warnings),
+        }
+
+    def _trials(self) -> dict[str, Any] | None:
+        tr = self.trials
+        if tr is None:
+            return None
+        conv = tr.convergence.to_dict() if tr.convergence is not None else None
+        return {
+            "law": self.scenario.iterations.law,
+            "start": self.scenario.iterations.start,
+            "rms_error_m": [float(v) for v in tr.rms],
+            "rms_ratio": [float(v) / self.target_nolearn.rms_error for v in tr.rms],
+            "convergence": conv,
         }
 
     def _preview_of(self, name: str) -> dict[str, Any]:
@@ -242,9 +257,12 @@ class RunResult:
                 "0",
             )
         )
+        label = f"target, {m['law']} law"
+        if m["trials"] is not None:
+            label += f" + {len(m['trials']['rms_error_m']) - 1} ILC trial(s)"
         rows.append(
             (
-                f"target, {m['law']} law",
+                label,
                 self.target.vehicle,
                 f"{m['target']['rms_error_m']:.4f}",
                 f"{m['target']['max_error_m']:.4f}",
@@ -262,6 +280,10 @@ class RunResult:
             f"({'< 1, holds' if c['holds'] else '>= 1, fails'};"
             f" peak at {c['peak_hz']:.3g} Hz)"
         )
+        if m["trials"] is not None:
+            t = m["trials"]
+            steps = ", ".join(f"{100 * r:.2f} %" for r in t["rms_ratio"])
+            lines.append(f"ILC trials ({t['law']}, from {t['start']}), RMS / no learning: {steps}")
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return "\n".join(lines)

@@ -107,6 +107,44 @@ def identify_vehicles(sc: Scenario, rng: np.random.Generator) -> tuple[Scenario,
     return replace(sc, vehicles=vehicles), done
 
 
+def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Generator):
+    """``[iterations]``: the target flies the route again, learning from its last flight.
+
+    Trial 0 flies the transferred shift (or zero with ``start = "zero"``); the
+    returned flight is the last trial's.
+    """
+    from pmol.learning.ilc import run_trials
+
+    sim = sc.simulator(sc.target)
+    origin = ref.origin
+
+    def fly(setpoint_dev):
+        return sim.fly(origin + setpoint_dev, origin) - origin
+
+    opts = dict(sc.iterations.options)
+    q = opts.pop("q_hz", None)
+    s0 = transfer.shift if sc.iterations.start == "transfer" else None
+    res = run_trials(
+        fly,
+        sc.vehicles[sc.target],
+        ref.deviation(),
+        trials=sc.iterations.trials + 1,
+        law=sc.iterations.law,
+        s0=s0,
+        q=q,
+        noise_std=sc.truth.noise_std,
+        rng=rng,
+        uncertainty=sc.learning.uncertainty,
+        max_shift=sc.limits.max_shift,
+        **opts,
+    )
+    last = len(res.rms) - 1
+    pos = ref.positions - res.errors[last]
+    meas = ref.positions - res.measured[last]
+    final = Flight("target", sc.target, sc.dt, ref.positions, origin, pos, meas, res.shifts[last])
+    return res, final
+
+
 def run_scenario(sc: Scenario) -> RunResult:
     """Fly ``sc`` and return every flight, the learned shift and the checks."""
     rng = np.random.default_rng(sc.truth.seed)
@@ -196,9 +234,14 @@ def run_scenario(sc: Scenario) -> RunResult:
     )
     target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
     nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng, sc.truth.noise_std)
+    trials = None
+    if sc.iterations.trials:
+        trials, target = _iterate(sc, ref, target, rng)
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
     conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty)
     warnings = [w for r in relay.values() for w in r.warnings] + learned.warnings
+    if trials is not None:
+        warnings += [f"trials: {w}" for w in trials.warnings]
     return RunResult(
         scenario=sc,
         target=target,
@@ -211,4 +254,5 @@ def run_scenario(sc: Scenario) -> RunResult:
         weights=weights,
         fusion=fusion,
         identified=identified,
+        trials=trials,
     )

@@ -1,0 +1,117 @@
+"""Runner features: identified vehicles, ILC trials, bounded inverses, RotorPy truth."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pmol.cli import main
+from pmol.scenario.config import parse_scenario
+from pmol.scenario.runner import run_scenario
+
+from conftest import SEED_A, SEED_B
+
+
+def lagged(wn, zeta, lag):
+    e = {"num": [wn**2 * lag], "den": list(np.polymul([1.0, 2 * zeta * wn, wn**2], [1.0, lag]))}
+    return {"x": e, "y": e, "z": e}
+
+
+def base(**over):
+    data = {
+        "name": "features",
+        "dt": 0.01,
+        "reference": {"waypoints": [[0, 0, 0], [1, 0, 0], [1, 1, 0.5], [0, 0, 0]],
+                      "shape": "minjerk", "segment_time": 1.2, "final_hold": 1.0},
+        "vehicles": {"A": SEED_A, "B": SEED_B},
+        "target": {"vehicle": "B"},
+        "sources": [{"vehicle": "A", "scale": [2.0, 0.5, 0.5], "start": [3, 0, 0], "lead": 1,
+                     "weight": 1.0}],
+        "learning": {"law": "exact"},
+        "truth": {"seed": 0},
+    }
+    data.update(over)
+    return data
+
+
+def test_identified_vehicles_replace_missing_models_and_learning_still_works():
+    truth = {"A": lagged(4.0, 0.37, 12.0), "B": SEED_B}
+    data = base(
+        vehicles={"A": {"identify": True, "identification": {"duration": 30.0, "amplitude": 0.5,
+                                                             "band_hz": [0.05, 3.0]}},
+                  "B": SEED_B},
+        truth={"seed": 1, "noise_std": 0.0005, "vehicles": truth},
+        learning={"law": "exact", "robust_filter": {"kind": "lowpass", "cutoff_hz": 5.0}},
+    )
+    data["sources"][0]["lead"] = "all"
+    res = run_scenario(parse_scenario(data))
+    ident = res.identified["A"]
+    assert min(ident.fit.values()) > 95.0
+    # the identified model has unit DC gain, as a loop with integral action must
+    np.testing.assert_allclose(res.scenario.vehicles["A"].continuous_dcgain(), np.eye(3),
+                               atol=1e-12)
+    assert res.target.rms_error < 0.05 * res.target_nolearn.rms_error
+    assert res.metrics()["identified"]["A"]["fit_percent"]["x"] > 95.0
+
+
+def test_trials_improve_on_the_transfer_and_are_reported():
+    data = base(
+        vehicles={"A": SEED_A, "B": SEED_B},
+        truth={"seed": 2, "noise_std": 0.001, "vehicles": {"B": lagged(6.0, 0.6, 20.0)}},
+        iterations={"trials": 3, "law": "norm-optimal", "gains": {"lam": 1e-4}},
+        learning={"law": "exact", "uncertainty": {"kind": "multiplicative", "bound": 0.3,
+                                                  "above_hz": 2.0}},
+    )
+    res = run_scenario(parse_scenario(data))
+    m = res.metrics()
+    rms = m["trials"]["rms_error_m"]
+    assert len(rms) == 4  # the transfer flight and three trials
+    assert all(b < a for a, b in zip(rms, rms[1:], strict=False))  # monotonic here
+    assert rms[-1] < 0.05 * m["target"]["rms_error_without_learning_m"]
+    assert m["target"]["rms_error_m"] == pytest.approx(rms[-1])  # series show the last trial
+    assert m["trials"]["convergence"]["monotonic"] in (True, False)
+    assert m["convergence"]["robust"] is True
+
+
+def test_non_minimum_phase_target_uses_a_bounded_inverse_and_reports_it(tmp_path):
+    import tomli_w
+
+    data = base(vehicles={"A": lagged(4.0, 0.37, 25.0), "B": lagged(6.0, 0.6, 20.0)})
+    p = tmp_path / "nmp.toml"
+    p.write_text(tomli_w.dumps(data))
+    assert main(["run", str(p), "--out", str(tmp_path / "o"), "--no-figures"]) == 0
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["inverse"] == ["norm-optimal"]
+    src = m["sources"][0]
+    assert src["preview_available"] == 1 and src["preview_needed"] > 1
+    assert m["target"]["rms_error_from_t1_m"] < 0.05 * m["target"]["rms_error_without_learning_m"]
+    data["learning"]["inverse"] = "causal"
+    p.write_text(tomli_w.dumps(data))
+    assert main(["run", str(p), "--out", str(tmp_path / "o2"), "--no-figures"]) == 2
+    assert not (tmp_path / "o2").exists()
+
+
+@pytest.mark.rotorpy
+def test_rotorpy_vehicles_identified_transfer_and_one_trial():
+    pytest.importorskip("rotorpy")
+    data = base(
+        reference={"waypoints": [[0, 0, 1], [1, 0, 1], [1, 1, 1.3], [0, 0, 1]],
+                   "shape": "minjerk", "segment_time": 1.5, "final_hold": 1.0},
+        vehicles={"A": {"identify": True, "identification": {"duration": 25.0}},
+                  "B": {"identify": True, "identification": {"duration": 25.0}}},
+        truth={"seed": 0, "noise_std": 0.001,
+               "vehicles": {"A": {"rotorpy": "crazyflie"},
+                            "B": {"rotorpy": "crazyflie", "mass": 0.0387,
+                                  "controller_overrides": {"mass": 0.03}}}},
+        learning={"law": "exact", "robust_filter": {"kind": "lowpass", "cutoff_hz": 4.0}},
+        limits={"max_shift": 1.0},
+        iterations={"trials": 1},
+    )
+    data["sources"][0].update(lead="all", scale=[1.5, 1.5, 1.0], start=[3.0, 0.0, 1.0])
+    res = run_scenario(parse_scenario(data))
+    rms = res.metrics()["trials"]["rms_error_m"]
+    base_rms = res.target_nolearn.rms_error
+    assert rms[0] < 0.5 * base_rms  # one-shot transfer: at least 50 % less error
+    assert rms[1] < 0.2 * base_rms  # plus one ILC trial: at least 80 % less
