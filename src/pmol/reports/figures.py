@@ -227,12 +227,15 @@ def convergence_figure(report: ConvergenceReport) -> Figure:
 
 def run_figures(result) -> dict[str, Figure]:
     """All figures of a run, keyed by file stem."""
-    return {
+    figs = {
         "routes": routes_figure(result),
         "timeseries": timeseries_figure(result),
         "bode": bode_figure(result.scenario.vehicles),
         "convergence": convergence_figure(result.convergence),
     }
+    if getattr(result, "trials", None) is not None:
+        figs["trials"] = result.trials.plot()
+    return figs
 
 
 def save_figures(
