@@ -491,6 +491,17 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
         raise InputError("iterations.start", "one of ['transfer', 'zero']", start)
     gains = dict(_table("iterations.gains", it.get("gains", {})))
     iterations = IterationsSpec(trials, ilc_law, start, gains)
+    if trials and limits.constrains_setpoint:
+        raise InputError(
+            "iterations",
+            "no speed or acceleration limits with ILC trials (the trials saturate at "
+            "max_shift only; the QP is applied to the transferred shift)",
+            {
+                k: v
+                for k, v in (("max_speed", limits.max_speed), ("max_accel", limits.max_accel))
+                if v is not None
+            },
+        )
 
     return Scenario(
         name=name,

@@ -126,6 +126,7 @@ class RunResult:
     fusion: Any = None
     identified: dict[str, Any] = field(default_factory=dict)
     trials: Any = None
+    constrained: Any = None
 
     @property
     def improvement(self) -> float:
@@ -177,6 +178,7 @@ class RunResult:
             ],
             "convergence": self.convergence.to_dict(),
             "trials": self._trials(),
+            "limits": self._limits(),
             "fusion": None if self.fusion is None else self.fusion.to_dict(),
             "identified": {
                 name: {
@@ -191,6 +193,25 @@ class RunResult:
             "filters": [f.describe() for f in filters.values()],
             "warnings": list(self.warnings),
         }
+
+    def _limits(self) -> dict[str, Any] | None:
+        lim = self.scenario.limits
+        if lim.max_shift is None and not lim.constrains_setpoint:
+            return None
+        out: dict[str, Any] = {
+            "max_shift_m": lim.max_shift,
+            "max_speed_m_s": lim.max_speed,
+            "max_accel_m_s2": lim.max_accel,
+            "method": "qp" if self.constrained is not None else "saturation",
+            "saturated_samples": self.learned.saturated_samples,
+        }
+        c = self.constrained
+        if c is not None:
+            out["activity"] = [dict(a.__dict__) for a in c.activity]
+            out["solver"] = dict(c.solver.__dict__)
+            out["cost_unconstrained_m2"] = c.cost_unconstrained
+            out["cost_constrained_m2"] = c.cost_constrained
+        return out
 
     def _trials(self) -> dict[str, Any] | None:
         tr = self.trials

@@ -228,10 +228,30 @@ def run_scenario(sc: Scenario) -> RunResult:
         sc.vehicles[sc.target],
         terms,
         q=q,
-        max_shift=sc.limits.max_shift,
+        # with speed or acceleration limits the QP below bounds the shift too
+        max_shift=None if sc.limits.constrains_setpoint else sc.limits.max_shift,
         inverse=sc.learning.inverse,
         learner_name="target",
     )
+    constrained = None
+    if sc.limits.constrains_setpoint:
+        from pmol.learning.constraints import constrain_shift
+
+        constrained = constrain_shift(
+            sc.vehicles[sc.target].discrete,
+            ref.positions,
+            learned.raw,
+            sc.dt,
+            max_shift=sc.limits.max_shift,
+            max_speed=sc.limits.max_speed,
+            max_accel=sc.limits.max_accel,
+        )
+        learned.shift = constrained.shift
+        learned.warnings.append(
+            f"target: the shift was projected onto the limits by a QP "
+            f"({constrained.active_samples} active limit samples, nominal tracking cost "
+            f"{constrained.cost_unconstrained:.3g} -> {constrained.cost_constrained:.3g} m^2)"
+        )
     target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
     nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng, sc.truth.noise_std)
     trials = None
@@ -255,4 +275,5 @@ def run_scenario(sc: Scenario) -> RunResult:
         fusion=fusion,
         identified=identified,
         trials=trials,
+        constrained=constrained,
     )
