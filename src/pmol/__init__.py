@@ -10,6 +10,55 @@ Conventions
   (s, m), sampled uniformly with period ``dt`` (s). Channel order is x, y, z.
 * Every model and signal carries its ``dt``; combining mismatched ones is an error.
 * Signals fed to the learning laws are deviations from the flight's start point.
+
+The names below are imported on first use, so ``import pmol`` stays fast.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 __version__ = "0.1.0"
+
+_API = {
+    "load_scenario": "pmol.scenario.config",
+    "parse_scenario": "pmol.scenario.config",
+    "run_scenario": "pmol.scenario.runner",
+    "load_builtin": "pmol.scenario.builtin",
+    "VehicleModel": "pmol.models.vehicle",
+    "DiscreteSS": "pmol.models.lti",
+    "Route": "pmol.references.routes",
+    "ZeroPhaseFIR": "pmol.filters.robust",
+    "make_inverse": "pmol.filters.inversion",
+    "SourceTerm": "pmol.learning.laws",
+    "design_term": "pmol.learning.laws",
+    "learn_shift": "pmol.learning.laws",
+    "convergence_check": "pmol.learning.convergence",
+    "StreamingTerm": "pmol.learning.streaming",
+    "StreamingLearner": "pmol.learning.streaming",
+    "learn_from_records": "pmol.learning.offline",
+    "run_trials": "pmol.learning.ilc",
+    "ilc_convergence": "pmol.learning.ilc",
+    "constrain_shift": "pmol.learning.constraints",
+    "identify": "pmol.identification",
+    "design_excitation": "pmol.identification",
+    "FlightRecord": "pmol.io.records",
+    "read_record": "pmol.io.records",
+    "write_record": "pmol.io.records",
+    "import_ulog": "pmol.io.ulog",
+    "fly_rotorpy": "pmol.simulation.rotorpy_backend",
+    "fly_linear": "pmol.simulation.linear",
+}
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        return getattr(importlib.import_module(_API[name]), name)
+    raise AttributeError(f"module 'pmol' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
