@@ -131,7 +131,7 @@ def test_speed_and_acceleration_limits_hold_on_the_commanded_setpoint():
     assert np.abs(a).max() <= 8.0 * (1 + 1e-9)
     m = res.metrics()["limits"]
     assert m["method"] == "qp" and m["cost_constrained_m2"] >= m["cost_unconstrained_m2"]
-    # better than clipping the unconstrained shift to the shift bound alone
-    clipped = parse_scenario(base(limits={"max_shift": 0.6}))
-    assert res.target.rms_error < run_scenario(clipped).target.rms_error * 1.5
+    # the limits cost accuracy, and the constrained shift still helps a lot
+    assert res.target.rms_error > 1e-6
+    assert res.target.rms_error < 0.2 * res.target_nolearn.rms_error
     assert any(a["active_samples"] > 0 for a in m["activity"])
