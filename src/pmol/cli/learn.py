@@ -13,7 +13,7 @@ from pmol.io.atomic import atomic_path
 from pmol.learning.offline import learn_from_records
 from pmol.models.files import load_route, load_vehicle_models
 from pmol.reports.output import write_series_csv
-from pmol.scenario.result import rms_error
+from pmol.signals import rms_error
 
 COMMAND = "learn"
 HELP = "compute a vehicle's shift from stored flights of others and write its setpoint as CSV"

@@ -39,6 +39,7 @@ from pmol.learning.ilc_laws import GAINS, KINDS, IlcLaw
 from pmol.models.lti import DiscreteSS
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Reference
+from pmol.signals import rms_error
 from pmol.simulation.linear import measure
 
 __all__ = [
@@ -55,12 +56,6 @@ __all__ = [
 
 #: ``fly(setpoint_dev (N, 3)) -> pos_dev (N, 3)``, both in m, deviations from the start point
 Flight = Callable[[NDArray[np.float64]], ArrayLike]
-
-
-def rms_error(h: ArrayLike, start: int = 0) -> float:
-    """RMS of the 3-D error norm over samples ``start ..`` (m): ``sqrt(mean_t |h[t]|^2)``."""
-    h = np.asarray(h, dtype=float)[start:]
-    return float(np.sqrt(np.mean(np.sum(h**2, axis=1))))
 
 
 @dataclass

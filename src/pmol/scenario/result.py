@@ -12,18 +12,9 @@ from pmol.errors import OptionalDependencyError
 from pmol.learning.convergence import ConvergenceReport
 from pmol.learning.laws import LearnedShift
 from pmol.models.vehicle import AXES
+from pmol.signals import max_error, rms_error
 
-__all__ = ["Flight", "RunResult", "rms_error", "max_error"]
-
-
-def rms_error(err: NDArray) -> float:
-    """``sqrt(mean_i |e_i|^2)`` over all samples, 3-D norm (m)."""
-    return float(np.sqrt(np.mean(np.sum(np.asarray(err) ** 2, axis=1))))
-
-
-def max_error(err: NDArray) -> float:
-    """``max_i |e_i|``, 3-D norm (m)."""
-    return float(np.max(np.linalg.norm(np.asarray(err), axis=1)))
+__all__ = ["Flight", "RunResult"]
 
 
 @dataclass(frozen=True)
