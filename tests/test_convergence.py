@@ -57,7 +57,7 @@ def test_exact_law_quantity_vanishes_with_exact_models_and_two_sources_stack():
 
 
 def test_robust_quantity_bounds_every_perturbed_source_model():
-    from pmol.learning.ilc_convergence import UncertaintyWeight
+    from pmol.learning.uncertainty import UncertaintyWeight
 
     A = VehicleModel.from_table("A", SEED_A, DT)
     B = VehicleModel.from_table("B", SEED_B, DT)

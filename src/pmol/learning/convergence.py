@@ -95,7 +95,7 @@ def convergence_check(
     """Evaluate the quantity for the terms ``filters`` of sources ``sources``.
 
     ``uncertainty`` (a table ``{kind = "multiplicative", bound, above_hz}`` or an
-    :class:`~pmol.learning.ilc_convergence.UncertaintyWeight`) makes the check robust.
+    :class:`~pmol.learning.uncertainty.UncertaintyWeight`) makes the check robust.
     """
     if not filters:
         raise ValueError("no learning terms to check")
@@ -120,7 +120,7 @@ def convergence_check(
         return ConvergenceReport(
             value, bool(value < bound), bound, float(f[i]), tuple(per), f, sigma
         )
-    from pmol.learning.ilc_convergence import UncertaintyWeight
+    from pmol.learning.uncertainty import UncertaintyWeight
 
     w = UncertaintyWeight.parse(uncertainty)
     robust = sigma + w.magnitude(f) * np.sqrt(spread)
