@@ -135,3 +135,17 @@ def test_speed_and_acceleration_limits_hold_on_the_commanded_setpoint():
     assert res.target.rms_error > 1e-6
     assert res.target.rms_error < 0.2 * res.target_nolearn.rms_error
     assert any(a["active_samples"] > 0 for a in m["activity"])
+
+
+def test_inverse_weights_trade_accuracy_for_smaller_noisy_shifts():
+    peaks, ratios = [], []
+    for w in ([1e-8, 0.0], [1e-6, 0.0], [1e-4, 0.0]):
+        data = base(vehicles={"A": lagged(4.0, 0.37, 25.0), "B": lagged(6.0, 0.6, 20.0)},
+                    truth={"seed": 0, "noise_std": 0.001})
+        data["learning"]["inverse_weights"] = w
+        res = run_scenario(parse_scenario(data))
+        assert res.learned.filters[0].inverse.describe()["weights"] == w
+        peaks.append(np.abs(res.target.shift).max())
+        ratios.append(res.target.rms_error / res.target_nolearn.rms_error)
+    assert peaks[0] > 5 * peaks[1] > 5 * peaks[2] / 5  # noise is amplified less and less
+    assert ratios[0] < ratios[1] < ratios[2] < 0.3  # at some cost in accuracy

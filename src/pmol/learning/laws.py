@@ -199,6 +199,7 @@ def design_term(
     inverse: str = "auto",
     available: int | None = None,
     learner_name: str = "target",
+    inverse_weights: tuple[float, float] = (1e-8, 0.0),
 ) -> LawFilters:
     """Design the filters of one source term of ``law``.
 
@@ -219,6 +220,10 @@ def design_term(
         (:func:`pmol.filters.inversion.make_inverse`).
     available
         The source's lead (samples; ``None``: recorded), for the choice of the inverse.
+    inverse_weights
+        ``(w_s, w_d)`` of the norm-optimal inverse (``|u|^2`` and ``|Delta u|^2``
+        against ``|x - zP u|^2``): larger values trade accuracy for less noise
+        amplification.
 
     Raises
     ------
@@ -235,7 +240,9 @@ def design_term(
     dt = learner.dt
     P, Pk = learner.discrete, source.discrete
     rest = None if available is None else available - 1 - (q.half if law == "exact" else 0)
-    inv = make_inverse(P, inverse, preview=None if rest is None else max(rest, 0))
+    inv = make_inverse(
+        P, inverse, preview=None if rest is None else max(rest, 0), weights=inverse_weights
+    )
     notes = [f"inverse of z P[{learner.name}]: {inv.method}"]
     notes += [str(n) for n in getattr(inv, "notes", ())]
     causal = None
@@ -377,6 +384,7 @@ def learn_shift(
     max_shift: float | None = None,
     inverse: str = "auto",
     learner_name: str = "target",
+    inverse_weights: tuple[float, float] = (1e-8, 0.0),
 ) -> LearnedShift:
     """The learner's shift ``s = sum_k w_k s_k^``, saturated at ``max_shift`` (m).
 
@@ -409,6 +417,7 @@ def learn_shift(
             inverse=inverse,
             available=src.available,
             learner_name=learner_name,
+            inverse_weights=inverse_weights,
         )
         for note in filt.notes:
             if "drift" in note:

@@ -132,6 +132,7 @@ class LearningSpec:
     cutoff_hz: float | None = None
     inverse: str = "auto"
     uncertainty: dict[str, Any] | None = None
+    inverse_weights: tuple[float, float] = (1e-8, 0.0)
 
 
 @dataclass(frozen=True)
@@ -381,7 +382,7 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
         )
 
     lt = _table("learning", data.get("learning", {}))
-    _only("learning", lt, {"law", "robust_filter", "inverse", "uncertainty"})
+    _only("learning", lt, {"law", "robust_filter", "inverse", "uncertainty", "inverse_weights"})
     law = lt.get("law", "exact")
     if law not in ("seed", "exact"):
         raise InputError("learning.law", "one of ['seed', 'exact']", law)
@@ -423,7 +424,13 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
                 "learning.uncertainty.above_hz", u.get("above_hz", 1.0), positive=True
             ),
         }
-    learning = LearningSpec(law, kind, cutoff, inverse, unc)
+    iw = lt.get("inverse_weights", [1e-8, 0.0])
+    if not isinstance(iw, list) or len(iw) != 2:
+        raise InputError("learning.inverse_weights", "[w_s, w_d], two numbers >= 0", iw)
+    iw = tuple(_number(f"learning.inverse_weights[{i}]", v, nonneg=True) for i, v in enumerate(iw))
+    if sum(iw) == 0:
+        raise InputError("learning.inverse_weights", "weights that are not both zero", list(iw))
+    learning = LearningSpec(law, kind, cutoff, inverse, unc, iw)
 
     lim = _table("limits", data.get("limits", {}))
     _only("limits", lim, {"max_shift", "max_speed", "max_accel"})

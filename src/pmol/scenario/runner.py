@@ -177,6 +177,7 @@ def run_scenario(sc: Scenario) -> RunResult:
                 q=q,
                 max_shift=sc.limits.max_shift,
                 inverse=sc.learning.inverse,
+                inverse_weights=sc.learning.inverse_weights,
                 learner_name=f"source{spec.index}",
             )
             relay[spec.index] = learned
@@ -204,6 +205,9 @@ def run_scenario(sc: Scenario) -> RunResult:
                 spec.scale,
                 weight=1.0,
                 q=q,
+                inverse=sc.learning.inverse,
+                available=spec.lead,
+                inverse_weights=sc.learning.inverse_weights,
             )
             for spec in sc.sources
         ]
@@ -231,6 +235,7 @@ def run_scenario(sc: Scenario) -> RunResult:
         # with speed or acceleration limits the QP below bounds the shift too
         max_shift=None if sc.limits.constrains_setpoint else sc.limits.max_shift,
         inverse=sc.learning.inverse,
+        inverse_weights=sc.learning.inverse_weights,
         learner_name="target",
     )
     constrained = None
