@@ -147,5 +147,5 @@ def test_inverse_weights_trade_accuracy_for_smaller_noisy_shifts():
         assert res.learned.filters[0].inverse.describe()["weights"] == w
         peaks.append(np.abs(res.target.shift).max())
         ratios.append(res.target.rms_error / res.target_nolearn.rms_error)
-    assert peaks[0] > 5 * peaks[1] > 5 * peaks[2] / 5  # noise is amplified less and less
+    assert peaks[0] > 5 * peaks[1] and peaks[1] > 4 * peaks[2]  # less and less noise passes
     assert ratios[0] < ratios[1] < ratios[2] < 0.3  # at some cost in accuracy
