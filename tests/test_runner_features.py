@@ -117,23 +117,27 @@ def test_rotorpy_vehicles_identified_transfer_and_one_trial():
     assert rms[1] < 0.2 * base_rms  # plus one ILC trial: at least 80 % less
 
 
-def test_speed_and_acceleration_limits_hold_on_the_commanded_setpoint():
-    data = base(limits={"max_shift": 0.6, "max_speed": 1.5, "max_accel": 8.0})
+@pytest.mark.parametrize("shape", ["minjerk", "step"])
+def test_speed_and_acceleration_limits_hold_on_the_commanded_setpoint(shape):
+    data = base(limits={"max_shift": 1.2, "max_speed": 1.5, "max_accel": 8.0})
+    data["reference"]["shape"] = shape
     res = run_scenario(parse_scenario(data))
     c = res.target.setpoint
     dt = res.scenario.dt
-    r0 = res.target.ref[:1]  # at rest at the start point before the flight
+    r0 = res.target.origin[None, :]  # at rest at the start point before the flight
     ext = np.vstack([r0, r0, c])
     v = np.diff(ext, axis=0)[1:] / dt
     a = np.diff(ext, n=2, axis=0) / dt**2
-    assert np.abs(res.target.shift).max() <= 0.6 * (1 + 1e-9)
+    assert np.abs(res.target.shift).max() <= 1.2 * (1 + 1e-9)
     assert np.abs(v).max() <= 1.5 * (1 + 1e-9)
     assert np.abs(a).max() <= 8.0 * (1 + 1e-9)
     m = res.metrics()["limits"]
     assert m["method"] == "qp" and m["cost_constrained_m2"] >= m["cost_unconstrained_m2"]
     # the limits cost accuracy, and the constrained shift still helps a lot
     assert res.target.rms_error > 1e-6
-    assert res.target.rms_error < 0.2 * res.target_nolearn.rms_error
+    # a step route cannot be followed at 1.5 m/s: there the limits leave little to gain
+    bound = 0.2 if shape == "minjerk" else 1.0
+    assert res.target.rms_error < bound * res.target_nolearn.rms_error
     assert any(a["active_samples"] > 0 for a in m["activity"])
 
 

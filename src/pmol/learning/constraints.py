@@ -216,7 +216,9 @@ def _quantities(ext: NDArray, shift: NDArray, dt: float) -> dict[str, NDArray]:
     }
 
 
-def setpoint_quantities(ref: ArrayLike, shift: ArrayLike, dt: float) -> dict[str, NDArray]:
+def setpoint_quantities(
+    ref: ArrayLike, shift: ArrayLike, dt: float, start: ArrayLike | None = None
+) -> dict[str, NDArray]:
     """The quantities the limits bound, for the commanded setpoint ``c = ref + shift``.
 
     Parameters
@@ -232,12 +234,13 @@ def setpoint_quantities(ref: ArrayLike, shift: ArrayLike, dt: float) -> dict[str
         ``{"max_shift": s, "max_speed": v, "max_accel": a}``, each ``(N, 3)``:
         ``s[t]`` (m), ``v[t] = (c[t] - c[t-1]) / dt`` (m/s) and
         ``a[t] = ((c[t] - c[t-1]) - (c[t-1] - c[t-2])) / dt^2`` (m/s^2), with
-        ``c[-1] = c[-2] = ref[0]`` (at rest at the start point).
+        ``c[-1] = c[-2] = start`` (at rest at the start point; default ``ref[0]``).
     """
     ref = np.asarray(ref, dtype=float)
     shift = np.asarray(shift, dtype=float)
     c = ref + shift
-    ext = np.vstack([ref[:1], ref[:1], c])
+    s0 = ref[:1] if start is None else np.asarray(start, dtype=float).reshape(1, -1)
+    ext = np.vstack([s0, s0, c])
     return _quantities(ext, shift, dt)
 
 
@@ -250,14 +253,16 @@ def shift_objective(
     return float(np.sum(y[1:] ** 2) + weight_shift * np.sum(d**2))
 
 
-def tracking_cost(P: DiscreteSS, ref: ArrayLike, shift: ArrayLike) -> float:
+def tracking_cost(
+    P: DiscreteSS, ref: ArrayLike, shift: ArrayLike, start: ArrayLike | None = None
+) -> float:
     """Nominal tracking cost ``sum_{t>=1} |e[t]|^2`` (m^2) of the commanded ``ref + shift``.
 
-    ``e = (ref - ref[0]) - P (ref - ref[0] + shift)``: the nominal closed loop starts
-    at rest at ``ref[0]``.
+    ``e = (ref - start) - P (ref - start + shift)``: the nominal closed loop starts
+    at rest at ``start`` (default ``ref[0]``).
     """
     ref = np.asarray(ref, dtype=float)
-    rd = ref - ref[:1]
+    rd = ref - (ref[:1] if start is None else np.asarray(start, dtype=float).reshape(1, -1))
     e = rd - P.run(rd + np.asarray(shift, dtype=float))
     return float(np.sum(e[1:] ** 2))
 
@@ -1044,12 +1049,17 @@ def _record(res: _Result, stats: _Stats) -> None:
 # -- feasibility diagnosis (error path only) -----------------------------------------------
 
 
-def _lp_feasible(r: NDArray, limits: Mapping[str, float], dt: float) -> bool:
-    """Whether one axis of the route admits a commanded setpoint within ``limits`` (HiGHS)."""
+def _lp_feasible(
+    r: NDArray, limits: Mapping[str, float], dt: float, r0: float | None = None
+) -> bool:
+    """Whether one axis of the route admits a commanded setpoint within ``limits`` (HiGHS).
+
+    ``r0``: the commanded setpoint before the flight (default ``r[0]``).
+    """
     from scipy.optimize import linprog
 
     k = r.shape[0]
-    r0 = r[0]
+    r0 = r[0] if r0 is None else r0
     A, b = _difference_rows(k, r0, limits, dt)
     a = limits.get("max_shift")
     bounds = np.column_stack([r - a, r + a]) if a is not None else (None, None)
@@ -1081,12 +1091,14 @@ def _difference_rows(k: int, r0: float, limits: Mapping[str, float], dt: float):
     return sparse.vstack(rows, format="csr"), np.concatenate(rhs)
 
 
-def _needed_shift(r: NDArray, limits: Mapping[str, float], dt: float) -> float | None:
+def _needed_shift(
+    r: NDArray, limits: Mapping[str, float], dt: float, r0: float | None = None
+) -> float | None:
     """Smallest ``max_shift`` (m) with which one axis is feasible (an LP), or None."""
     from scipy.optimize import linprog
 
     k = r.shape[0]
-    A, b = _difference_rows(k, r[0], limits, dt)
+    A, b = _difference_rows(k, r[0] if r0 is None else r0, limits, dt)
     if A is None:
         return None
     A = sparse.hstack([A, sparse.csr_matrix((A.shape[0], 1))])
@@ -1101,19 +1113,22 @@ def _needed_shift(r: NDArray, limits: Mapping[str, float], dt: float) -> float |
     return float(res.x[-1]) if res.status == 0 else None
 
 
-def _diagnose(ref: NDArray, limits: Mapping[str, float], dt: float) -> LimitsInfeasibleError | None:
+def _diagnose(
+    ref: NDArray, limits: Mapping[str, float], dt: float, start: NDArray | None = None
+) -> LimitsInfeasibleError | None:
     """The error to raise if the limits are infeasible for the route, else None."""
+    start = ref[0] if start is None else start
     if "max_shift" not in limits or len(limits) == 1:
         return None  # c = r0 (no shift limit) or c = r (only the shift limit) is feasible
     found = []
     for ax in range(3):
         r = ref[:, ax]
-        if _lp_feasible(r, limits, dt):
+        if _lp_feasible(r, limits, dt, start[ax]):
             continue
         lo, hi = -1, r.shape[0] - 1  # prefix 0..lo feasible, 0..hi infeasible
         while hi - lo > 1:
             mid = (lo + hi) // 2
-            if _lp_feasible(r[: mid + 1], limits, dt):
+            if _lp_feasible(r[: mid + 1], limits, dt, start[ax]):
                 lo = mid
             else:
                 hi = mid
@@ -1129,15 +1144,15 @@ def _diagnose(ref: NDArray, limits: Mapping[str, float], dt: float) -> LimitsInf
         if name in limits
         and (
             len(limits) == 2
-            or _lp_feasible(prefix, {k: v for k, v in limits.items() if k != name}, dt)
+            or _lp_feasible(prefix, {k: v for k, v in limits.items() if k != name}, dt, start[ax])
         )
     )
     if not conflicts:
         conflicts = tuple(
             f"{name} = {limits[name]:g} {_UNIT[name]}" for name in ("max_speed", "max_accel")
         )
-    q = setpoint_quantities(ref[: hi + 1], np.zeros((hi + 1, 3)), dt)
-    needed = _needed_shift(r, limits, dt)
+    q = setpoint_quantities(ref[: hi + 1], np.zeros((hi + 1, 3)), dt, start)
+    needed = _needed_shift(r, limits, dt, start[ax])
     hint = (
         f"the route there moves at {abs(q['max_speed'][hi, ax]):.4g} m/s and accelerates at "
         f"{abs(q['max_accel'][hi, ax]):.4g} m/s^2"
@@ -1199,6 +1214,7 @@ def constrain_shift(
     window: int | tuple[int, int] | None = None,
     solver: str = "interior-point",
     solver_options: Mapping[str, Any] | None = None,
+    start: ArrayLike | None = None,
 ) -> ConstrainedShift:
     """The shift closest in nominal output to ``s_hat`` whose commanded setpoint meets the limits.
 
@@ -1238,6 +1254,10 @@ def constrain_shift(
         OSQP (ADMM, extra ``pmol[qp]``) on the same sparse QP, warm started from window
         to window; first-order, so it can need many iterations on this ill-conditioned
         problem (its result is repaired to meet the limits all the same).
+    start
+        The commanded setpoint before the flight (m), where the vehicle rests:
+        ``c[-1] = c[-2] = start`` (default ``ref[0]``; a route that jumps at ``t_0``,
+        such as a step route, starts from its start point, not its first sample).
     solver_options
         Settings of the solver: for ``"osqp"`` OSQP's, overriding
         :data:`DEFAULT_OSQP_OPTIONS`; for ``"interior-point"`` ``tol`` (1e-12, primal
@@ -1304,7 +1324,10 @@ def constrain_shift(
         _import_osqp()
     settings = dict(solver_options or {})
 
-    q_hat = setpoint_quantities(ref, s_hat, dt)
+    start = ref[0].copy() if start is None else np.asarray(start, dtype=float).reshape(3)
+    if not np.all(np.isfinite(start)):
+        raise InputError("start", "a finite point (3,) in m", start.tolist())
+    q_hat = setpoint_quantities(ref, s_hat, dt, start)
     stats = _Stats()
     if np.all(_feasible(q_hat, limits)):
         shift = s_hat.copy()
@@ -1313,10 +1336,10 @@ def constrain_shift(
         try:
             with _single_thread_blas():
                 shift = _receding(
-                    backend, P, ref, s_hat, dt, limits, w, settings, length, keep, stats
+                    backend, P, ref, s_hat, dt, limits, w, settings, length, keep, stats, start
                 )
         except _Infeasible as exc:
-            err = _diagnose(ref, limits, dt)
+            err = _diagnose(ref, limits, dt, start)
             if err is not None:
                 raise err from None
             if exc.failure is not None:
@@ -1335,7 +1358,7 @@ def constrain_shift(
                 "relax them slightly"
             ) from None
         status = _worst(stats.statuses)
-    q = setpoint_quantities(ref, shift, dt)
+    q = setpoint_quantities(ref, shift, dt, start)
     if not np.all(_feasible(q, limits)):  # pragma: no cover - guaranteed by the windows
         raise LearningError("internal error: the constrained shift exceeds a limit")
     activity = []
@@ -1368,8 +1391,8 @@ def constrain_shift(
         shift=shift,
         activity=tuple(activity),
         solver=info,
-        cost_unconstrained=tracking_cost(P, ref, s_hat),
-        cost_constrained=tracking_cost(P, ref, shift),
+        cost_unconstrained=tracking_cost(P, ref, s_hat, start),
+        cost_constrained=tracking_cost(P, ref, shift, start),
         limits=given,
     )
 
@@ -1437,6 +1460,7 @@ def _receding(
     length: int,
     keep: int,
     stats: _Stats,
+    start: NDArray,
 ) -> NDArray:
     shift = np.empty_like(s_hat)
     groups = _axis_groups(P)
@@ -1455,6 +1479,7 @@ def _receding(
             keep,
             stats,
             label,
+            start[axes],
         )
     return shift
 
@@ -1472,11 +1497,12 @@ def _receding_group(
     keep: int,
     stats: _Stats,
     label: str = "",
+    start: NDArray | None = None,
 ) -> NDArray:
     N, na = ref.shape
     shift = np.empty_like(s_hat)
     c_ext = np.empty((N + 2, na))  # c[-2], c[-1], c[0], ...
-    c_ext[:2] = ref[0]
+    c_ext[:2] = ref[0] if start is None else start
     x = np.zeros(P.n_states)
     qps: dict[int, Any] = {}
     warm: tuple | None = None

@@ -250,13 +250,9 @@ def run_scenario(sc: Scenario) -> RunResult:
             max_shift=sc.limits.max_shift,
             max_speed=sc.limits.max_speed,
             max_accel=sc.limits.max_accel,
+            start=ref.origin,
         )
         learned.shift = constrained.shift
-        if np.any(ref.positions[0] != ref.origin):
-            learned.warnings.append(
-                "target: the route jumps at t_0 (its first sample is not its start point); the "
-                "speed and acceleration limits count from the first sample, not that jump"
-            )
         learned.warnings.append(
             f"target: the shift was projected onto the limits by a QP "
             f"({constrained.active_samples} active limit samples, nominal tracking cost "
