@@ -134,11 +134,6 @@ class LawFilters:
         """Sample period (s)."""
         return self.pre_h.dt
 
-    @property
-    def inversions(self) -> int:
-        """How many times the term applies the inverse (1 exact, 2 seed)."""
-        return 1 if self.mid is None else 2
-
     def frequency_maps(self, f_hz: ArrayLike) -> tuple[NDArray, NDArray]:
         """Responses ``(H, S)`` of the term (weight included) from ``h_k`` and ``s_k``.
 
@@ -198,7 +193,6 @@ def design_term(
     q: ZeroPhaseFIR = IDENTITY,
     inverse: str = "auto",
     available: int | None = None,
-    learner_name: str = "target",
     inverse_weights: tuple[float, float] = (1e-8, 0.0),
 ) -> LawFilters:
     """Design the filters of one source term of ``law``.
@@ -416,7 +410,6 @@ def learn_shift(
             q=q,
             inverse=inverse,
             available=src.available,
-            learner_name=learner_name,
             inverse_weights=inverse_weights,
         )
         for note in filt.notes:

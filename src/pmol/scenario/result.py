@@ -128,7 +128,7 @@ class RunResult:
     def metrics(self) -> dict[str, Any]:
         """The content of ``metrics.json``."""
         sc = self.scenario
-        filters = {id(f): f for f in self.learned.filters}
+        filters = self.learned.filters
         return {
             "scenario": sc.name,
             "dt": sc.dt,
@@ -180,8 +180,8 @@ class RunResult:
                 }
                 for name, m in self.identified.items()
             },
-            "inverse": sorted({f.inverse.method for f in filters.values()}),
-            "filters": [f.describe() for f in filters.values()],
+            "inverse": sorted({f.inverse.method for f in filters}),
+            "filters": [f.describe() for f in filters],
             "warnings": list(self.warnings),
         }
 
