@@ -1,4 +1,4 @@
-"""Benchmark: solve time of :func:`pmol.learning.constraints.constrain_shift` versus N.
+"""Benchmark: solve time of :func:`pmol.limits.constraints.constrain_shift` versus N.
 
 Run ``python benchmarks/bench_constraints.py`` (options: ``--sizes``, ``--vehicle``,
 ``--window``, ``--osqp``). For each flight length N (3 axes, all three limits
@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from pmol.learning.constraints import constrain_shift, setpoint_quantities, tracking_cost
+from pmol.limits.constraints import constrain_shift, setpoint_quantities, tracking_cost
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 

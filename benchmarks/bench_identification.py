@@ -52,8 +52,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--noise", type=float, default=0.002)
     args = parser.parse_args()
-    ex = design_excitation(DT, 60.0, band_hz=(0.1, 5.0), amplitude=0.5, max_speed=2.0,
-                           max_accel=8.0)
+    ex = design_excitation(
+        DT, 60.0, band_hz=(0.1, 5.0), amplitude=0.5, max_speed=2.0, max_accel=8.0
+    )
     print(f"{'case':20s} {'method':9s} {'fit %':>14s} {'pole err %':>16s} {'time s':>8s}")
     for case, (truth, ax, order, coupling) in CASES.items():
         i = "xyz".index(ax)
@@ -64,8 +65,17 @@ def main() -> None:
                 y = simulate(truth, ex.route, DT, args.noise, np.random.default_rng(seed))
                 t0 = time.perf_counter()
                 try:
-                    m = identify(ex.route, y, DT, method=method, order=order, axes=ax,
-                                 coupling=coupling, min_fit=-1e9, dc_gain_range=None)
+                    m = identify(
+                        ex.route,
+                        y,
+                        DT,
+                        method=method,
+                        order=order,
+                        axes=ax,
+                        coupling=coupling,
+                        min_fit=-1e9,
+                        dc_gain_range=None,
+                    )
                 except (PmolError, ImportError) as exc:
                     fails.append(type(exc).__name__ + ": " + str(exc)[:70])
                     continue
@@ -73,9 +83,11 @@ def main() -> None:
                 fits.append(m.axes[ax].fit)
                 errs.append(100 * pole_error(m.axes[ax].poles, true_poles))
             if fits:
-                print(f"{case:20s} {method:9s} {np.min(fits):6.1f}-{np.max(fits):6.1f} "
-                      f"{np.min(errs):7.1f}-{np.max(errs):7.1f} {np.mean(times):8.2f}"
-                      + (f"  ({len(fails)} refused)" if fails else ""))
+                print(
+                    f"{case:20s} {method:9s} {np.min(fits):6.1f}-{np.max(fits):6.1f} "
+                    f"{np.min(errs):7.1f}-{np.max(errs):7.1f} {np.mean(times):8.2f}"
+                    + (f"  ({len(fails)} refused)" if fails else "")
+                )
             else:
                 print(f"{case:20s} {method:9s} refused: {fails[0]}")
 

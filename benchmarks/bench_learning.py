@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pmol.learning.laws import SourceTerm, learn_shift
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
+from pmol.transfer.laws import SourceTerm, learn_shift
 
 DT = 0.01
 OUT = Path(__file__).resolve().parent / "results"

@@ -32,8 +32,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from pmol.scenario.config import parse_scenario, read_toml
 from pmol.scenario.runner import run_scenario
+from pmol.scenario.schema import parse_scenario
+from pmol.validate import read_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = Path(__file__).resolve().parent / "results" / "rotorpy"
@@ -72,17 +73,18 @@ def main() -> None:
                 "one_trial_reduction": 1 - rms[1] / base,
                 "source_rms_m": res.sources[0].rms_error,
                 "identified_fit_percent": {
-                    v: {a: round(f, 2) for a, f in m.fit.items()}
-                    for v, m in res.identified.items()
+                    v: {a: round(f, 2) for a, f in m.fit.items()} for v, m in res.identified.items()
                 },
                 "wall_s": wall,
             }
             rows.append(row)
             keep.setdefault(name, res)
-            print(f"{name:12s} seed {seed}: no learning {1e3 * base:7.1f} mm, transfer "
-                  f"{1e3 * rms[0]:6.1f} mm ({100 * row['transfer_reduction']:5.1f} % less), "
-                  f"+1 trial {1e3 * rms[1]:6.1f} mm ({100 * row['one_trial_reduction']:5.1f} % "
-                  f"less)  [{wall:.0f} s]")
+            print(
+                f"{name:12s} seed {seed}: no learning {1e3 * base:7.1f} mm, transfer "
+                f"{1e3 * rms[0]:6.1f} mm ({100 * row['transfer_reduction']:5.1f} % less), "
+                f"+1 trial {1e3 * rms[1]:6.1f} mm ({100 * row['one_trial_reduction']:5.1f} % "
+                f"less)  [{wall:.0f} s]"
+            )
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "rotorpy.json").write_text(json.dumps(rows, indent=2) + "\n")
     lines = [
@@ -122,8 +124,13 @@ def main() -> None:
     for ax, res in zip(axs, keep.values(), strict=True):
         t = res.target.t
         tr = res.trials
-        ax.plot(t, np.linalg.norm(res.target_nolearn.error, axis=1), "--", color="#d1495b",
-                label="no learning")
+        ax.plot(
+            t,
+            np.linalg.norm(res.target_nolearn.error, axis=1),
+            "--",
+            color="#d1495b",
+            label="no learning",
+        )
         ax.plot(t, np.linalg.norm(tr.errors[0], axis=1), color="#e08a00", label="transfer")
         ax.plot(t, np.linalg.norm(tr.errors[1], axis=1), color="#1f5fbf", label="+ 1 ILC trial")
         ax.set_ylabel("|error| (m)")

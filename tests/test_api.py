@@ -27,13 +27,28 @@ def test_a_model_file_that_does_not_parse_is_a_clear_error(tmp_path, capsys):
     bad = tmp_path / "m.toml"
     bad.write_text("[vehicles.A]\nx = { num = [1.0], den = [1.0, 1.0] \n")
     route = tmp_path / "r.toml"
-    route.write_text('dt = 0.01\n[reference]\nwaypoints = [[0,0,0],[1,0,0]]\n')
+    route.write_text("dt = 0.01\n[reference]\nwaypoints = [[0,0,0],[1,0,0]]\n")
     rec = tmp_path / "rec.csv"
-    rec.write_text("t,ref_x,ref_y,ref_z,setpoint_x,setpoint_y,setpoint_z,pos_x,pos_y,pos_z\n"
-                   "0,0,0,0,0,0,0,0,0,0\n0.01,0,0,0,0,0,0,0,0,0\n")
+    rec.write_text(
+        "t,ref_x,ref_y,ref_z,setpoint_x,setpoint_y,setpoint_z,pos_x,pos_y,pos_z\n"
+        "0,0,0,0,0,0,0,0,0,0\n0.01,0,0,0,0,0,0,0,0,0\n"
+    )
     out = tmp_path / "s.csv"
-    code = main(["learn", "--from", str(rec), "--models", str(bad), "--target", "A",
-                 "--route", str(route), "--out", str(out)])
+    code = main(
+        [
+            "learn",
+            "--from",
+            str(rec),
+            "--models",
+            str(bad),
+            "--target",
+            "A",
+            "--route",
+            str(route),
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 2
     err = capsys.readouterr().err
     assert "m.toml: expected a valid TOML file" in err and err.count("\n") == 1

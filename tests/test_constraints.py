@@ -1,4 +1,4 @@
-"""Limits on the commanded setpoint (pmol.learning.constraints).
+"""Limits on the commanded setpoint (pmol.limits.constraints).
 
 Independent truth: lifted (Toeplitz) models from tests/lifted.py (scipy transfer
 functions, no pmol code), dense QPs solved by scipy.optimize (lsq_linear, SLSQP),
@@ -15,13 +15,13 @@ import pytest
 from scipy.optimize import lsq_linear, minimize, nnls
 
 from pmol.errors import InputError, LearningError, ModelError, OptionalDependencyError
-from pmol.learning.constraints import (
+from pmol.limits.constraints import (
     ConstrainedShift,
     LimitsInfeasibleError,
     constrain_shift,
     setpoint_quantities,
 )
-from pmol.models.lti import DiscreteSS
+from pmol.lti.statespace import DiscreteSS
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 

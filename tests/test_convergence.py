@@ -5,10 +5,10 @@ from __future__ import annotations
 import control
 import numpy as np
 
-from pmol.filters.robust import ZeroPhaseFIR
-from pmol.learning.convergence import convergence_check, frequency_grid
-from pmol.learning.laws import design_term
+from pmol.lti.zerophase import ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
+from pmol.transfer.convergence import convergence_check, frequency_grid
+from pmol.transfer.laws import design_term
 
 from conftest import SEED_A, SEED_B
 
@@ -57,7 +57,7 @@ def test_exact_law_quantity_vanishes_with_exact_models_and_two_sources_stack():
 
 
 def test_robust_quantity_bounds_every_perturbed_source_model():
-    from pmol.learning.uncertainty import UncertaintyWeight
+    from pmol.models.uncertainty import UncertaintyWeight
 
     A = VehicleModel.from_table("A", SEED_A, DT)
     B = VehicleModel.from_table("B", SEED_B, DT)

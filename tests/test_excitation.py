@@ -42,14 +42,25 @@ def _band_fraction(x, dt, band):
 @pytest.mark.parametrize("phases", ["schroeder", "random"])
 def test_multisine_limits_rest_and_band(phases):
     band = (0.1, 5.0)
-    ex = design_excitation(0.01, 60.0, band_hz=band, amplitude=0.5, max_speed=2.0,
-                           max_accel=4.0, rng=np.random.default_rng(3), phases=phases)
+    ex = design_excitation(
+        0.01,
+        60.0,
+        band_hz=band,
+        amplitude=0.5,
+        max_speed=2.0,
+        max_accel=4.0,
+        rng=np.random.default_rng(3),
+        phases=phases,
+    )
     assert ex.route.shape == (6001, 3) and ex.t[-1] == pytest.approx(60.0)
     _check_limits(ex, 0.5, 2.0, 4.0)
     # one limit is active (the route is scaled up to it, not left tiny)
     v, a = _diffs(ex.route, ex.dt)
-    ratios = [np.abs(ex.route).max() / 0.5, np.linalg.norm(v, axis=1).max() / 2.0,
-              np.linalg.norm(a, axis=1).max() / 4.0]
+    ratios = [
+        np.abs(ex.route).max() / 0.5,
+        np.linalg.norm(v, axis=1).max() / 2.0,
+        np.linalg.norm(a, axis=1).max() / 4.0,
+    ]
     assert max(ratios) == pytest.approx(1.0, abs=1e-6)
     frac, X, f = _band_fraction(ex.route, ex.dt, band)
     assert np.all(frac > 0.95), frac
@@ -78,8 +89,16 @@ def test_multisine_cross_spectrum_is_separated():
 
 def test_prbs_limits_and_band():
     band = (0.1, 2.0)
-    ex = design_excitation(0.01, 60.0, kind="prbs", band_hz=band, amplitude=0.5,
-                           max_speed=2.0, max_accel=4.0, rng=np.random.default_rng(1))
+    ex = design_excitation(
+        0.01,
+        60.0,
+        kind="prbs",
+        band_hz=band,
+        amplitude=0.5,
+        max_speed=2.0,
+        max_accel=4.0,
+        rng=np.random.default_rng(1),
+    )
     _check_limits(ex, 0.5, 2.0, 4.0)
     frac, _, _ = _band_fraction(ex.route, ex.dt, band)
     assert np.all(frac > 0.75), frac
@@ -132,32 +151,59 @@ def test_too_short_duration():
     kind=st.sampled_from(["multisine", "prbs"]),
 )
 def test_limits_always_hold(dt, duration, amplitude, max_speed, max_accel, kind):
-    ex = design_excitation(dt, duration, kind=kind, band_hz=(0.2, 2.0), amplitude=amplitude,
-                           max_speed=max_speed, max_accel=max_accel,
-                           rng=np.random.default_rng(0))
+    ex = design_excitation(
+        dt,
+        duration,
+        kind=kind,
+        band_hz=(0.2, 2.0),
+        amplitude=amplitude,
+        max_speed=max_speed,
+        max_accel=max_accel,
+        rng=np.random.default_rng(0),
+    )
     _check_limits(ex, amplitude, max_speed, max_accel)
 
 
 def test_cli_excite_writes_csv(tmp_path, capsys):
     out = tmp_path / "exc.csv"
-    rc = main(["excite", "--dt", "0.01", "--duration", "30", "--band", "0.1", "3",
-               "--amplitude", "0.4", "--max-speed", "1.5", "--max-accel", "3", "--out", str(out)])
+    rc = main(
+        [
+            "excite",
+            "--dt",
+            "0.01",
+            "--duration",
+            "30",
+            "--band",
+            "0.1",
+            "3",
+            "--amplitude",
+            "0.4",
+            "--max-speed",
+            "1.5",
+            "--max-accel",
+            "3",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "crest factor" in text and "peak speed" in text
     header = out.read_text().splitlines()[0].split(",")
     assert header == ["t", "ref_x", "ref_y", "ref_z", "setpoint_x", "setpoint_y", "setpoint_z"]
     data = np.loadtxt(out, delimiter=",", skiprows=1)
-    ex = design_excitation(0.01, 30.0, band_hz=(0.1, 3.0), amplitude=0.4, max_speed=1.5,
-                           max_accel=3.0)
+    ex = design_excitation(
+        0.01, 30.0, band_hz=(0.1, 3.0), amplitude=0.4, max_speed=1.5, max_accel=3.0
+    )
     assert np.array_equal(data[:, 1:4], ex.route) and np.array_equal(data[:, 4:], data[:, 1:4])
     assert np.allclose(data[:, 0], np.arange(3001) * 0.01, atol=1e-12)
 
 
 def test_cli_excite_bad_input_writes_nothing(tmp_path, capsys):
     out = tmp_path / "exc.csv"
-    rc = main(["excite", "--dt", "0.01", "--duration", "30", "--band", "0.1", "90",
-               "--out", str(out)])
+    rc = main(
+        ["excite", "--dt", "0.01", "--duration", "30", "--band", "0.1", "90", "--out", str(out)]
+    )
     assert rc == 2
     assert "band_hz" in capsys.readouterr().err
     assert not out.exists() and list(tmp_path.iterdir()) == []

@@ -49,14 +49,18 @@ def _pole_error(found, true):
 
 @pytest.fixture(scope="module")
 def excitation():
-    return design_excitation(DT, 60.0, band_hz=(0.1, 5.0), amplitude=0.5, max_speed=2.0,
-                             max_accel=8.0)
+    return design_excitation(
+        DT, 60.0, band_hz=(0.1, 5.0), amplitude=0.5, max_speed=2.0, max_accel=8.0
+    )
 
 
 @pytest.fixture(scope="module")
 def second_order(excitation):
-    truth = {(0, 0): ([16.0], D2), (1, 1): ([9.0], [1.0, 3.6, 9.0]),
-             (2, 2): ([25.0], [1.0, 7.0, 25.0])}
+    truth = {
+        (0, 0): ([16.0], D2),
+        (1, 1): ([9.0], [1.0, 3.6, 9.0]),
+        (2, 2): ([25.0], [1.0, 7.0, 25.0]),
+    }
     y = _simulate(truth, excitation.route, DT, NOISE, np.random.default_rng(11))
     return truth, y, identify(excitation.route, y, DT, source="sim-2nd")
 
@@ -100,8 +104,9 @@ def test_third_order_attitude_lag():
     """An attitude lag pole at 12 rad/s, one axis excited (1 m, 3 m/s, 15 m/s^2)."""
     d3 = np.convolve(D2, [1.0, 12.0])
     truth = {(0, 0): ([d3[-1]], d3)}
-    ex = design_excitation(DT, 60.0, band_hz=(0.2, 3.0), amplitude=1.0, max_speed=3.0,
-                           max_accel=15.0, axes="x")
+    ex = design_excitation(
+        DT, 60.0, band_hz=(0.2, 3.0), amplitude=1.0, max_speed=3.0, max_accel=15.0, axes="x"
+    )
     y = _simulate(truth, ex.route, DT, NOISE, np.random.default_rng(5))
     model = identify(ex.route, y, DT, coupling=False, axes="x")
     m = model.axes["x"]
@@ -115,8 +120,12 @@ def test_third_order_attitude_lag():
 
 
 def test_coupled_model_keeps_only_the_real_cross_term(excitation):
-    truth = {(0, 0): ([16.0], D2), (1, 1): ([16.0], D2), (2, 2): ([25.0], [1.0, 7.0, 25.0]),
-             (1, 2): ([0.8, 0.0], D2)}  # z setpoint -> y position, a washout
+    truth = {
+        (0, 0): ([16.0], D2),
+        (1, 1): ([16.0], D2),
+        (2, 2): ([25.0], [1.0, 7.0, 25.0]),
+        (1, 2): ([0.8, 0.0], D2),
+    }  # z setpoint -> y position, a washout
     y = _simulate(truth, excitation.route, DT, NOISE, np.random.default_rng(2))
     model = identify(excitation.route, y, DT, axes="yz")  # x is excited, a candidate input
     assert model.axes["y"].coupling == ["zy"] and model.axes["z"].coupling == []
@@ -220,8 +229,12 @@ def test_too_few_samples_and_bad_arguments(excitation):
     with pytest.raises(InputError) as err:
         identify(u[3000:3030], y[3000:3030], DT)
     assert err.value.where == "u" and "samples" in str(err.value)
-    for kwargs, where in [({"order": 7}, "order"), ({"method": "magic"}, "method"),
-                          ({"holdout": 1.5}, "holdout"), ({"delay": 0}, "delay")]:
+    for kwargs, where in [
+        ({"order": 7}, "order"),
+        ({"method": "magic"}, "method"),
+        ({"holdout": 1.5}, "holdout"),
+        ({"delay": 0}, "delay"),
+    ]:
         with pytest.raises(InputError) as err:
             identify(u, y, DT, **kwargs)
         assert err.value.where == where
@@ -249,8 +262,9 @@ def test_identify_record_and_too_short_record(second_order, excitation):
     m = identify_record(rec, coupling=False, axes="x")
     # same data up to the start offsets (estimated with the model): same model
     assert m.axes["x"].fit == pytest.approx(model.axes["x"].fit, abs=0.2)
-    assert np.allclose(np.sort_complex(m.axes["x"].poles),
-                       np.sort_complex(model.axes["x"].poles), rtol=0.01)
+    assert np.allclose(
+        np.sort_complex(m.axes["x"].poles), np.sort_complex(model.axes["x"].poles), rtol=0.01
+    )
     short = _record(excitation.route[:25], y[:25], DT)
     with pytest.raises(InputError) as err:
         identify_record(short)
@@ -262,8 +276,9 @@ def test_cli_identify(second_order, excitation, tmp_path, capsys):
 
     _, y, _ = second_order
     half = slice(0, 2001)  # 20 s are enough here
-    rec_path = write_record(_record(excitation.route[half], y[half], DT, vehicle="quad_B"),
-                            tmp_path / "flight.csv")
+    rec_path = write_record(
+        _record(excitation.route[half], y[half], DT, vehicle="quad_B"), tmp_path / "flight.csv"
+    )
     out, fig = tmp_path / "model.toml", tmp_path / "fit.png"
     rc = main(["identify", str(rec_path), "--out", str(out), "--no-coupling", "--plot", str(fig)])
     assert rc == 0
@@ -284,8 +299,10 @@ def test_cli_identify(second_order, excitation, tmp_path, capsys):
 def _shared_px4() -> Path | None:
     cands = []
     if os.environ.get("PMOL_SHARED"):
-        cands += [Path(os.environ["PMOL_SHARED"]) / "data" / "px4",
-                  Path(os.environ["PMOL_SHARED"]) / "px4"]
+        cands += [
+            Path(os.environ["PMOL_SHARED"]) / "data" / "px4",
+            Path(os.environ["PMOL_SHARED"]) / "px4",
+        ]
     repo = Path(__file__).resolve().parents[1]
     cands += [repo.parent / "shared" / "data" / "px4", repo / "shared" / "data" / "px4"]
     for c in cands:

@@ -15,15 +15,15 @@ import pytest
 from scipy import signal
 
 from pmol.errors import InputError, LearningError
-from pmol.filters.robust import ZeroPhaseFIR
-from pmol.learning.ilc import (
+from pmol.ilc.norm_optimal import NormOptimalSolver
+from pmol.ilc.trials import (
     IlcLaw,
     UncertaintyWeight,
     ilc_convergence,
     rms_error,
     run_trials,
 )
-from pmol.learning.ilc_norm_optimal import NormOptimalSolver
+from pmol.lti.zerophase import ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 
@@ -197,7 +197,7 @@ def test_inverse_law_refuses_a_non_minimum_phase_model(truth):
 
 
 def test_noncausal_inverse_on_request_for_a_non_minimum_phase_model(truth):
-    pytest.importorskip("pmol.filters.inversion")
+    pytest.importorskip("pmol.inverse.inversion")
     law = IlcLaw.design("inverse", truth, noncausal_inverse=True)
     assert not law.causal
     r = route()

@@ -1,4 +1,4 @@
-"""Model inversion (pmol.filters.inversion) against independent lifted computations.
+"""Model inversion (pmol.inverse.inversion) against independent lifted computations.
 
 The truth is built from the continuous transfer-function entries through scipy's
 ZOH discretisation (``tests/lifted.py`` style, no pmol state space): lifted
@@ -16,8 +16,8 @@ import pytest
 from scipy import signal
 
 from pmol.errors import InputError, LearningError, ModelError
-from pmol.filters.inversion import METHODS, Inverse, make_inverse
-from pmol.models.lti import DiscreteSS, block_diag
+from pmol.inverse.inversion import METHODS, Inverse, make_inverse
+from pmol.lti.statespace import DiscreteSS, block_diag
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, LearningError
-from pmol.filters.robust import ZeroPhaseFIR
-from pmol.learning.laws import SourceTerm, apply_term, design_term, learn_shift
+from pmol.lti.zerophase import ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
+from pmol.transfer.laws import SourceTerm, apply_term, design_term, learn_shift
 
 from conftest import COUPLED, COUPLED_B, SEED_A, SEED_B
 from lifted import exact_law, seed_law
@@ -226,8 +226,9 @@ def test_non_minimum_phase_target_causal_refused_auto_bounded_and_accurate():
     }
     for method, leads in cases.items():
         for lead, bound in leads:
-            res = learn_shift("exact", nmp, [SourceTerm(A, lam, h, s, 1.0, lead, "A")],
-                              inverse=method)
+            res = learn_shift(
+                "exact", nmp, [SourceTerm(A, lam, h, s, 1.0, lead, "A")], inverse=method
+            )
             assert np.all(np.isfinite(res.shift))
             e = np.linalg.norm((rd - nmp.discrete.run(rd + res.shift))[1:])
             # ample preview: below 0.1 % of the no-learning error (issue 3); one sample: bounded

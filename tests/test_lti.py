@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, ModelError
-from pmol.models.lti import DiscreteSS, block_diag, static_gain
+from pmol.lti.statespace import DiscreteSS, block_diag, static_gain
 from pmol.models.vehicle import VehicleModel
 
 from conftest import COUPLED, SEED_A

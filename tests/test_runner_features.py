@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pmol.cli import main
-from pmol.scenario.config import parse_scenario
 from pmol.scenario.runner import run_scenario
+from pmol.scenario.schema import parse_scenario
 
 from conftest import SEED_A, SEED_B
 
@@ -23,12 +23,17 @@ def base(**over):
     data = {
         "name": "features",
         "dt": 0.01,
-        "reference": {"waypoints": [[0, 0, 0], [1, 0, 0], [1, 1, 0.5], [0, 0, 0]],
-                      "shape": "minjerk", "segment_time": 1.2, "final_hold": 1.0},
+        "reference": {
+            "waypoints": [[0, 0, 0], [1, 0, 0], [1, 1, 0.5], [0, 0, 0]],
+            "shape": "minjerk",
+            "segment_time": 1.2,
+            "final_hold": 1.0,
+        },
         "vehicles": {"A": SEED_A, "B": SEED_B},
         "target": {"vehicle": "B"},
-        "sources": [{"vehicle": "A", "scale": [2.0, 0.5, 0.5], "start": [3, 0, 0], "lead": 1,
-                     "weight": 1.0}],
+        "sources": [
+            {"vehicle": "A", "scale": [2.0, 0.5, 0.5], "start": [3, 0, 0], "lead": 1, "weight": 1.0}
+        ],
         "learning": {"law": "exact"},
         "truth": {"seed": 0},
     }
@@ -39,9 +44,13 @@ def base(**over):
 def test_identified_vehicles_replace_missing_models_and_learning_still_works():
     truth = {"A": lagged(4.0, 0.37, 12.0), "B": SEED_B}
     data = base(
-        vehicles={"A": {"identify": True, "identification": {"duration": 30.0, "amplitude": 0.5,
-                                                             "band_hz": [0.05, 3.0]}},
-                  "B": SEED_B},
+        vehicles={
+            "A": {
+                "identify": True,
+                "identification": {"duration": 30.0, "amplitude": 0.5, "band_hz": [0.05, 3.0]},
+            },
+            "B": SEED_B,
+        },
         truth={"seed": 1, "noise_std": 0.0005, "vehicles": truth},
         learning={"law": "exact", "robust_filter": {"kind": "lowpass", "cutoff_hz": 5.0}},
     )
@@ -50,8 +59,9 @@ def test_identified_vehicles_replace_missing_models_and_learning_still_works():
     ident = res.identified["A"]
     assert min(ident.fit.values()) > 95.0
     # the identified model has unit DC gain, as a loop with integral action must
-    np.testing.assert_allclose(res.scenario.vehicles["A"].continuous_dcgain(), np.eye(3),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        res.scenario.vehicles["A"].continuous_dcgain(), np.eye(3), atol=1e-12
+    )
     assert res.target.rms_error < 0.05 * res.target_nolearn.rms_error
     assert res.metrics()["identified"]["A"]["fit_percent"]["x"] > 95.0
 
@@ -61,8 +71,10 @@ def test_trials_improve_on_the_transfer_and_are_reported():
         vehicles={"A": SEED_A, "B": SEED_B},
         truth={"seed": 2, "noise_std": 0.001, "vehicles": {"B": lagged(6.0, 0.6, 20.0)}},
         iterations={"trials": 3, "law": "norm-optimal", "gains": {"lam": 1e-4}},
-        learning={"law": "exact", "uncertainty": {"kind": "multiplicative", "bound": 0.3,
-                                                  "above_hz": 2.0}},
+        learning={
+            "law": "exact",
+            "uncertainty": {"kind": "multiplicative", "bound": 0.3, "above_hz": 2.0},
+        },
     )
     res = run_scenario(parse_scenario(data))
     m = res.metrics()
@@ -97,14 +109,28 @@ def test_non_minimum_phase_target_uses_a_bounded_inverse_and_reports_it(tmp_path
 def test_rotorpy_vehicles_identified_transfer_and_one_trial():
     pytest.importorskip("rotorpy")
     data = base(
-        reference={"waypoints": [[0, 0, 1], [1, 0, 1], [1, 1, 1.3], [0, 0, 1]],
-                   "shape": "minjerk", "segment_time": 1.5, "final_hold": 1.0},
-        vehicles={"A": {"identify": True, "identification": {"duration": 25.0}},
-                  "B": {"identify": True, "identification": {"duration": 25.0}}},
-        truth={"seed": 0, "noise_std": 0.001,
-               "vehicles": {"A": {"rotorpy": "crazyflie"},
-                            "B": {"rotorpy": "crazyflie", "mass": 0.0387,
-                                  "controller_overrides": {"mass": 0.03}}}},
+        reference={
+            "waypoints": [[0, 0, 1], [1, 0, 1], [1, 1, 1.3], [0, 0, 1]],
+            "shape": "minjerk",
+            "segment_time": 1.5,
+            "final_hold": 1.0,
+        },
+        vehicles={
+            "A": {"identify": True, "identification": {"duration": 25.0}},
+            "B": {"identify": True, "identification": {"duration": 25.0}},
+        },
+        truth={
+            "seed": 0,
+            "noise_std": 0.001,
+            "vehicles": {
+                "A": {"rotorpy": "crazyflie"},
+                "B": {
+                    "rotorpy": "crazyflie",
+                    "mass": 0.0387,
+                    "controller_overrides": {"mass": 0.03},
+                },
+            },
+        },
         learning={"law": "exact", "robust_filter": {"kind": "lowpass", "cutoff_hz": 4.0}},
         limits={"max_shift": 1.0},
         iterations={"trials": 1},
@@ -144,8 +170,10 @@ def test_speed_and_acceleration_limits_hold_on_the_commanded_setpoint(shape):
 def test_inverse_weights_trade_accuracy_for_smaller_noisy_shifts():
     peaks, ratios = [], []
     for w in ([1e-8, 0.0], [1e-6, 0.0], [1e-4, 0.0]):
-        data = base(vehicles={"A": lagged(4.0, 0.37, 25.0), "B": lagged(6.0, 0.6, 20.0)},
-                    truth={"seed": 0, "noise_std": 0.001})
+        data = base(
+            vehicles={"A": lagged(4.0, 0.37, 25.0), "B": lagged(6.0, 0.6, 20.0)},
+            truth={"seed": 0, "noise_std": 0.001},
+        )
         data["learning"]["inverse_weights"] = w
         res = run_scenario(parse_scenario(data))
         assert res.learned.filters[0].inverse.describe()["weights"] == w

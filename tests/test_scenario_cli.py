@@ -13,8 +13,9 @@ import tomli_w
 
 from pmol.cli import main
 from pmol.scenario.builtin import builtin_names, builtin_text, load_builtin
-from pmol.scenario.config import parse_scenario, tomllib
 from pmol.scenario.runner import run_scenario
+from pmol.scenario.schema import parse_scenario
+from pmol.validate import tomllib
 
 SECOND = {"num": [16.0], "den": [1.0, 2.96, 16.0]}
 FAST = {"num": [36.0], "den": [1.0, 7.2, 36.0]}
@@ -245,10 +246,20 @@ def test_auto_weights_beat_equal_weights_on_a_noisy_and_a_clean_source():
 def test_learning_from_stored_flights_reproduces_the_live_result(tmp_path, capsys):
     data = example()
     data["sources"] = [
-        {"vehicle": "A", "scale": [2.0, 0.5, 0.5], "start": [4.0, 0.0, 0.0], "lead": "all",
-         "weight": 0.5},
-        {"vehicle": "B", "scale": [0.5, 1.0, 2.0], "start": [0.0, 2.0, 0.0], "lead": "all",
-         "weight": 0.5},
+        {
+            "vehicle": "A",
+            "scale": [2.0, 0.5, 0.5],
+            "start": [4.0, 0.0, 0.0],
+            "lead": "all",
+            "weight": 0.5,
+        },
+        {
+            "vehicle": "B",
+            "scale": [0.5, 1.0, 2.0],
+            "start": [0.0, 2.0, 0.0],
+            "lead": "all",
+            "weight": 0.5,
+        },
     ]
     data["truth"] = {"seed": 2, "noise_std": 0.001}
     sc_path = _write(tmp_path, data)
@@ -258,17 +269,41 @@ def test_learning_from_stored_flights_reproduces_the_live_result(tmp_path, capsy
     header = (out / "series.csv").read_text().splitlines()[0].split(",")
     live_shift = live[:, [header.index(f"target_shift_{a}") for a in "xyz"]]
     shift_csv = tmp_path / "shift.csv"
-    argv = ["learn", "--from", str(out / "records" / "source0.csv"),
-            str(out / "records" / "source1.csv"), "--models", str(sc_path), "--target", "B",
-            "--route", str(sc_path), "--out", str(shift_csv), "--weights", "0.5,0.5",
-            "--max-shift", "5"]
+    argv = [
+        "learn",
+        "--from",
+        str(out / "records" / "source0.csv"),
+        str(out / "records" / "source1.csv"),
+        "--models",
+        str(sc_path),
+        "--target",
+        "B",
+        "--route",
+        str(sc_path),
+        "--out",
+        str(shift_csv),
+        "--weights",
+        "0.5,0.5",
+        "--max-shift",
+        "5",
+    ]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "scale [2.0, 0.5, 0.5]" in printed and "scale [0.5, 1.0, 2.0]" in printed
     got = np.loadtxt(shift_csv, delimiter=",", skiprows=1)
     cols = (shift_csv.read_text().splitlines()[0]).split(",")
-    assert cols == ["t", "ref_x", "ref_y", "ref_z", "setpoint_x", "setpoint_y", "setpoint_z",
-                    "shift_x", "shift_y", "shift_z"]
+    assert cols == [
+        "t",
+        "ref_x",
+        "ref_y",
+        "ref_z",
+        "setpoint_x",
+        "setpoint_y",
+        "setpoint_z",
+        "shift_x",
+        "shift_y",
+        "shift_z",
+    ]
     # the scales are read off the records and the shift is the one the live run flew
     np.testing.assert_allclose(got[:, 7:10], live_shift, atol=1e-9)
     np.testing.assert_allclose(got[:, 4:7], got[:, 1:4] + got[:, 7:10], atol=1e-12)

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.filters.robust import ZeroPhaseFIR
-from pmol.learning.laws import SourceTerm, design_term, learn_shift
-from pmol.learning.streaming import StreamingLearner, StreamingTerm
+from pmol.lti.zerophase import ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
+from pmol.transfer.laws import SourceTerm, design_term, learn_shift
+from pmol.transfer.streaming import StreamingLearner, StreamingTerm
 
 from conftest import COUPLED, COUPLED_B, SEED_A, SEED_B
 
@@ -34,8 +34,12 @@ def test_streaming_equals_batch_for_two_live_sources(law, cutoff):
     q = ZeroPhaseFIR.lowpass(cutoff, DT) if cutoff else ZeroPhaseFIR(np.ones(1))
     for tgt in (B, D):
         batch = learn_shift(law, tgt, srcs, q=q, max_shift=0.3)
-        terms = [StreamingTerm(design_term(law, tgt, s.model, s.scale, weight=s.weight, q=q),
-                               s.available) for s in srcs]
+        terms = [
+            StreamingTerm(
+                design_term(law, tgt, s.model, s.scale, weight=s.weight, q=q), s.available
+            )
+            for s in srcs
+        ]
         live = StreamingLearner(terms, max_shift=0.3)
         got = []
         N = rd.shape[0]

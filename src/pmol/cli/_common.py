@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from pmol.reports.output import write_run
-from pmol.scenario.config import Scenario
 from pmol.scenario.runner import run_scenario
+from pmol.scenario.schema import Scenario
 
 
 def fly_and_write(

@@ -25,29 +25,58 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from pmol.identification.fit import METHODS
 
     parser.add_argument(
-        "record", metavar="RECORD",
+        "record",
+        metavar="RECORD",
         help="flight record (CSV or .parquet with t, setpoint_*, pos_*), or a PX4 .ulg log",
     )
     parser.add_argument("--out", required=True, metavar="MODEL.toml", help="model file to write")
     parser.add_argument("--name", default=None, help="vehicle name (default: the record's)")
-    parser.add_argument("--order", type=_order, default="auto",
-                        help="poles per axis, 1-4, or auto (default)")
-    parser.add_argument("--no-coupling", action="store_true",
-                        help="fit no cross terms (z setpoint -> y position, ...)")
-    parser.add_argument("--method", default="oe", choices=METHODS,
-                        help="identification method (default: oe, output error)")
-    parser.add_argument("--holdout", type=float, default=0.3,
-                        help="fraction of samples at the end held out for the fit (default 0.3)")
-    parser.add_argument("--delay", type=int, default=1,
-                        help="input-output delay in samples (default 1: zero-order hold only)")
-    parser.add_argument("--axes", default=None,
-                        help="axes to identify, e.g. z (default: every excited axis)")
-    parser.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"), default=None,
-                        help="use only the samples with T0 <= t <= T1 (s)")
-    parser.add_argument("--setpoint-topic", default="auto",
-                        help="for a .ulg log: setpoint topic (default: auto)")
-    parser.add_argument("--plot", default=None, metavar="FIG.png",
-                        help="also write measured vs model and Bode plots")
+    parser.add_argument(
+        "--order", type=_order, default="auto", help="poles per axis, 1-4, or auto (default)"
+    )
+    parser.add_argument(
+        "--no-coupling",
+        action="store_true",
+        help="fit no cross terms (z setpoint -> y position, ...)",
+    )
+    parser.add_argument(
+        "--method",
+        default="oe",
+        choices=METHODS,
+        help="identification method (default: oe, output error)",
+    )
+    parser.add_argument(
+        "--holdout",
+        type=float,
+        default=0.3,
+        help="fraction of samples at the end held out for the fit (default 0.3)",
+    )
+    parser.add_argument(
+        "--delay",
+        type=int,
+        default=1,
+        help="input-output delay in samples (default 1: zero-order hold only)",
+    )
+    parser.add_argument(
+        "--axes", default=None, help="axes to identify, e.g. z (default: every excited axis)"
+    )
+    parser.add_argument(
+        "--window",
+        type=float,
+        nargs=2,
+        metavar=("T0", "T1"),
+        default=None,
+        help="use only the samples with T0 <= t <= T1 (s)",
+    )
+    parser.add_argument(
+        "--setpoint-topic", default="auto", help="for a .ulg log: setpoint topic (default: auto)"
+    )
+    parser.add_argument(
+        "--plot",
+        default=None,
+        metavar="FIG.png",
+        help="also write measured vs model and Bode plots",
+    )
 
 
 def _load(args: argparse.Namespace):

@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.filters.robust import IDENTITY, ZeroPhaseFIR
 from pmol.io.atomic import atomic_path
-from pmol.learning.offline import learn_from_records
-from pmol.models.files import load_route, load_vehicle_models
+from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.models.files import load_vehicle_models
+from pmol.references.files import load_route
 from pmol.reports.output import write_series_csv
 from pmol.signals import rms_error
+from pmol.transfer.offline import learn_from_records
 
 COMMAND = "learn"
 HELP = "compute a vehicle's shift from stored flights of others and write its setpoint as CSV"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pmol.scenario.reproduce import comparison_table, reproduce_seed, write_reproduction
+from pmol.studies.reproduce import comparison_table, reproduce_seed, write_reproduction
 
 COMMAND = "reproduce"
 HELP = "run the seed's three numerical studies and compare with what the seed reports"

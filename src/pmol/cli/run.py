@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from pmol.cli._common import fly_and_write
-from pmol.scenario.config import load_scenario
+from pmol.scenario.schema import load_scenario
 
 COMMAND = "run"
 HELP = "fly a scenario file (sources, learning, target) and write metrics, series and figures"

@@ -308,8 +308,10 @@ def design_excitation(
     if not (math.isfinite(f_lo) and math.isfinite(f_hi) and 0 < f_lo < f_hi <= nyq):
         raise InputError("band_hz", f"0 < f_lo < f_hi <= Nyquist = {nyq:g} Hz", band_hz)
     if (
-        not isinstance(axes, str) or not axes
-        or any(a not in AXES for a in axes) or len(set(axes)) != len(axes)
+        not isinstance(axes, str)
+        or not axes
+        or any(a not in AXES for a in axes)
+        or len(set(axes)) != len(axes)
     ):
         raise InputError("axes", "distinct letters among 'xyz', e.g. 'xyz' or 'z'", axes)
     active = [j for j, a in enumerate(AXES) if a in axes]
@@ -318,7 +320,8 @@ def design_excitation(
     n_act = n - 2 * n_rest
     if n_act < 16:
         raise InputError(
-            "duration", f"a duration leaving at least 16 samples after 2 x rest = {2 * rest:g} s",
+            "duration",
+            f"a duration leaving at least 16 samples after 2 x rest = {2 * rest:g} s",
             duration,
         )
     t_act = np.arange(n_act) * dt
@@ -376,8 +379,11 @@ def design_excitation(
                 x = np.fft.irfft(spec, n_act)  # = sum_k aa_k sin(2 pi hh_k t / T + phi_k)
                 v = np.fft.irfft(_deriv(spec, hh, ww, 1), n_act)
                 acc = np.fft.irfft(_deriv(spec, hh, ww, 2), n_act)
-                scale = min(amplitude / np.abs(x).max(), max_speed / np.abs(v).max(),
-                            max_accel / np.abs(acc).max())
+                scale = min(
+                    amplitude / np.abs(x).max(),
+                    max_speed / np.abs(v).max(),
+                    max_accel / np.abs(acc).max(),
+                )
                 if scale > best_scale:
                     best, best_scale = x, scale
             raw[:, j] = best
@@ -411,8 +417,11 @@ def design_excitation(
     # scale each axis to its own limits, then all together for the norms
     for j in active:
         v, a = finite_differences(x[:, j : j + 1], dt)
-        s = min(amplitude / np.max(np.abs(x[:, j])), max_speed / np.max(np.abs(v)),
-                max_accel / np.max(np.abs(a)))
+        s = min(
+            amplitude / np.max(np.abs(x[:, j])),
+            max_speed / np.max(np.abs(v)),
+            max_accel / np.max(np.abs(a)),
+        )
         x[:, j] *= s
     route = np.zeros((n, 3))
     route[n_rest : n_rest + n_act] = x

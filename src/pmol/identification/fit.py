@@ -131,24 +131,32 @@ def _check_args(u, y, dt, order, holdout, method, delay, coupling_threshold, min
     y = _as_signal("y", y)
     if u.shape[0] != y.shape[0]:
         raise InputError("y", f"as many samples as u ({u.shape[0]})", y.shape[0])
-    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)) or not (
-        math.isfinite(dt) and dt > 0
+    if (
+        isinstance(dt, bool)
+        or not isinstance(dt, (int, float, np.integer, np.floating))
+        or not (math.isfinite(dt) and dt > 0)
     ):
         raise InputError("dt", "a finite sample period > 0 s", dt)
     if order != "auto":
-        if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not (
-            1 <= order <= MAX_ORDER
+        if (
+            isinstance(order, bool)
+            or not isinstance(order, (int, np.integer))
+            or not (1 <= order <= MAX_ORDER)
         ):
             raise InputError("order", f"'auto' or an integer 1..{MAX_ORDER}", order)
         order = int(order)
-    if isinstance(holdout, bool) or not isinstance(holdout, (int, float)) or not (
-        0 <= holdout <= 0.8
+    if (
+        isinstance(holdout, bool)
+        or not isinstance(holdout, (int, float))
+        or not (0 <= holdout <= 0.8)
     ):
         raise InputError("holdout", "a fraction in [0, 0.8]", holdout)
     if method not in METHODS:
         raise InputError("method", f"one of {list(METHODS)}", method)
-    if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or not (
-        1 <= delay <= 50
+    if (
+        isinstance(delay, bool)
+        or not isinstance(delay, (int, np.integer))
+        or not (1 <= delay <= 50)
     ):
         raise InputError("delay", "an integer number of samples 1..50 (1: ZOH only)", delay)
     if not (isinstance(coupling_threshold, (int, float)) and 0 <= coupling_threshold < 1):
@@ -165,13 +173,17 @@ def _axes_arg(axes: Any, u: NDArray) -> tuple[list[int], list[int]]:
     if axes is None:
         if not excited:
             raise InputError(
-                "u", f"at least one setpoint axis moving by {MIN_EXCITATION * 100:g} cm or more",
+                "u",
+                f"at least one setpoint axis moving by {MIN_EXCITATION * 100:g} cm or more",
                 f"peak-to-peak {np.round(ptp, 4).tolist()} m",
             )
         return excited, excited
-    if not isinstance(axes, str) or not axes or any(a not in AXES for a in axes) or len(
-        set(axes)
-    ) != len(axes):
+    if (
+        not isinstance(axes, str)
+        or not axes
+        or any(a not in AXES for a in axes)
+        or len(set(axes)) != len(axes)
+    ):
         raise InputError("axes", "distinct letters among 'xyz', e.g. 'xyz' or 'z'", axes)
     out = [AXES.index(a) for a in axes]
     for j in out:
@@ -219,8 +231,9 @@ class _Candidate:
 
     def _problem(self, dt) -> str | None:
         poles = self.fit.poles
-        if not np.all(np.isfinite(self.den)) or not all(np.all(np.isfinite(b)) for b in
-                                                         self.nums.values()):
+        if not np.all(np.isfinite(self.den)) or not all(
+            np.all(np.isfinite(b)) for b in self.nums.values()
+        ):
             return "non-finite coefficients"
         if np.any(poles.real >= 0):
             return f"unstable: poles {_fmt_poles(poles)} rad/s"
@@ -238,13 +251,24 @@ def _fmt_poles(p: NDArray) -> str:
     return "[" + ", ".join(f"{complex(x):.4g}" for x in np.sort_complex(p)) + "]"
 
 
-def _fit_one(method, u, y, dt, n, inputs, delay, n_est, w_min, w_max, extra_starts=(),
-             only_extra=False):
+def _fit_one(
+    method, u, y, dt, n, inputs, delay, n_est, w_min, w_max, extra_starts=(), only_extra=False
+):
     if method == "oe":
         starts = list(extra_starts)
         if only_extra and starts:
-            return fit_oe(u, y, dt, n, inputs, delay=delay, n_est=n_est, starts=starts,
-                          w_min=w_min, w_max=w_max)
+            return fit_oe(
+                u,
+                y,
+                dt,
+                n,
+                inputs,
+                delay=delay,
+                n_est=n_est,
+                starts=starts,
+                w_min=w_min,
+                w_max=w_max,
+            )
         try:
             a, _, _ = fit_arx(u, y, n, inputs, delay=delay, n_est=n_est)
             z = np.roots(a).astype(complex)
@@ -254,8 +278,9 @@ def _fit_one(method, u, y, dt, n, inputs, delay, n_est, w_min, w_max, extra_star
             pass
         for r in START_RADII:
             starts.append(butterworth_poles(n, float(np.clip(r, w_min * 2, w_max / 2))))
-        return fit_oe(u, y, dt, n, inputs, delay=delay, n_est=n_est, starts=starts,
-                      w_min=w_min, w_max=w_max)
+        return fit_oe(
+            u, y, dt, n, inputs, delay=delay, n_est=n_est, starts=starts, w_min=w_min, w_max=w_max
+        )
     if method == "arx":
         a, b, _ = fit_arx(u, y, n, inputs, delay=delay, n_est=n_est)
         den, nums = arx_continuous(a, b, dt)
@@ -271,8 +296,7 @@ def _fit_one(method, u, y, dt, n, inputs, delay, n_est, w_min, w_max, extra_star
 
 def _try(method, u, y, dt, n, inputs, delay, n_est, w_min, w_max, extra=(), only_extra=False):
     try:
-        fit = _fit_one(method, u, y, dt, n, inputs, delay, n_est, w_min, w_max, extra,
-                       only_extra)
+        fit = _fit_one(method, u, y, dt, n, inputs, delay, n_est, w_min, w_max, extra, only_extra)
     except ModelError as exc:
         return None, str(exc)
     except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
@@ -400,20 +424,32 @@ def identify(
         ax = AXES[i]
         inputs = [i] + ([j for j in excited if j != i] if coupling else [])
         yi = y0[:, i]
-        scan, cand = _scan_orders(method, u, yi, dt, i, orders_ok, delay, n_est, w_min, w_max,
-                                  holdout)
+        scan, cand = _scan_orders(
+            method, u, yi, dt, i, orders_ok, delay, n_est, w_min, w_max, holdout
+        )
         if cand is None:
             reasons = "; ".join(f"order {n}: {why}" for n, why in scan.items())
             raise ModelError(f"axis {ax}: no acceptable model ({reasons})")
         dropped: dict[str, str] = {}
         if len(inputs) > 1:
-            cand, dropped = _add_coupling(cand, inputs, i, u, yi, dt, delay, n_est, w_min,
-                                          w_max, method, coupling_threshold, holdout)
+            cand, dropped = _add_coupling(
+                cand,
+                inputs,
+                i,
+                u,
+                yi,
+                dt,
+                delay,
+                n_est,
+                w_min,
+                w_max,
+                method,
+                coupling_threshold,
+                holdout,
+            )
         _final_checks(ax, cand, min_fit, dc_gain_range, i, holdout)
         fit = cand.fit
-        (lo, hi), f, db, rel = _band.trusted_band(
-            cand.contrib[i], yi - cand.yhat, dt, fit, i
-        )
+        (lo, hi), f, db, rel = _band.trusted_band(cand.contrib[i], yi - cand.yhat, dt, fit, i)
         results[ax] = AxisModel(
             axis=ax,
             order=cand.n,
@@ -509,15 +545,15 @@ def _choose(cands: dict[int, _Candidate], holdout: float) -> int:
     return min(cands, key=lambda n: cands[n].bic)
 
 
-def _add_coupling(siso, inputs, i, u, yi, dt, delay, n_est, w_min, w_max, method, thresh,
-                  holdout):
+def _add_coupling(siso, inputs, i, u, yi, dt, delay, n_est, w_min, w_max, method, thresh, holdout):
     """Fit the cross terms at the chosen order; drop the insignificant ones and refit.
 
     With held-out data the cross terms must also not worsen the held-out fit.
     """
     n = siso.n
-    full, problem = _try(method, u, yi, dt, n, inputs, delay, n_est, w_min, w_max,
-                         [siso.fit.poles], only_extra=True)
+    full, problem = _try(
+        method, u, yi, dt, n, inputs, delay, n_est, w_min, w_max, [siso.fit.poles], only_extra=True
+    )
     if full is None or problem is not None:
         why = f"the model with cross terms failed ({problem})"
         return siso, {AXES[j]: why for j in inputs if j != i}
@@ -541,12 +577,23 @@ def _add_coupling(siso, inputs, i, u, yi, dt, delay, n_est, w_min, w_max, method
         return siso, dropped
     reduced = full
     if dropped:
-        reduced, problem = _try(method, u, yi, dt, n, keep, delay, n_est, w_min, w_max,
-                                [full.fit.poles], only_extra=True)
+        reduced, problem = _try(
+            method,
+            u,
+            yi,
+            dt,
+            n,
+            keep,
+            delay,
+            n_est,
+            w_min,
+            w_max,
+            [full.fit.poles],
+            only_extra=True,
+        )
         if reduced is None or problem is not None:
             reduced = full
-            dropped = {j: why + "; kept, the model without it failed" for j, why in
-                       dropped.items()}
+            dropped = {j: why + "; kept, the model without it failed" for j, why in dropped.items()}
     if holdout > 0 and reduced.rms_held > siso.rms_held:
         why = (
             f"significant but worsens the held-out fit ({reduced.fit_held:.2f} % with it, "
@@ -570,8 +617,9 @@ def _pole_std(fit: OEFit) -> NDArray:
     den_n = fit.den / w0 ** np.arange(n + 1)
     pn = p / w0
     d = np.polyval(np.polyder(den_n), pn)
-    G = np.array([[-(q ** (n - k)) / dq for k in range(1, n + 1)]
-                  for q, dq in zip(pn, d, strict=True)])
+    G = np.array(
+        [[-(q ** (n - k)) / dq for k in range(1, n + 1)] for q, dq in zip(pn, d, strict=True)]
+    )
     C = fit.cov[:n, :n]
     var = np.einsum("pi,ij,pj->p", G.conj(), C, G).real
     return np.sqrt(np.maximum(var, 0.0)) * w0
@@ -613,4 +661,3 @@ def identify_record(record: Any, **kwargs: Any) -> IdentifiedModel:
     meta = getattr(record, "meta", {}) or {}
     kwargs.setdefault("source", str(meta.get("source", getattr(record, "vehicle", ""))))
     return identify(sp - sp[0], pos - pos[0], float(record.dt), **kwargs)
-

@@ -220,10 +220,15 @@ class IdentifiedModel:
         for a, m in self.axes.items():
             rows.append(
                 {
-                    "axis": a, "fit_percent": m.fit, "order": m.order, "dc_gain": m.dc_gain,
-                    "band_lo_hz": m.band_hz[0], "band_hi_hz": m.band_hz[1],
+                    "axis": a,
+                    "fit_percent": m.fit,
+                    "order": m.order,
+                    "dc_gain": m.dc_gain,
+                    "band_lo_hz": m.band_hz[0],
+                    "band_hi_hz": m.band_hz[1],
                     "poles": [complex(p) for p in _sorted_poles(m.poles)],
-                    "coupling": ",".join(m.coupling), "dead_time": m.dead_time,
+                    "coupling": ",".join(m.coupling),
+                    "dead_time": m.dead_time,
                 }
             )
         return pd.DataFrame(rows).set_index("axis")
@@ -264,8 +269,9 @@ class IdentifiedModel:
                 if b in m.nums:
                     num[i][j] = list(np.trim_zeros(np.asarray(m.nums[b]), "f"))
                     den[i][j] = list(m.den)
-        return control.tf(num, den, inputs=[f"sp_{a}" for a in AXES],
-                          outputs=[f"pos_{a}" for a in AXES])
+        return control.tf(
+            num, den, inputs=[f"sp_{a}" for a in AXES], outputs=[f"pos_{a}" for a in AXES]
+        )
 
     def to_table(self) -> dict[str, Any]:
         """The ``[vehicles.NAME]`` table as a dict (entries and identification metadata)."""
@@ -273,8 +279,10 @@ class IdentifiedModel:
         coupling = {}
         for m in self.axes.values():
             for name, (num, den) in m.entries().items():
-                tab = {"num": [float(v) for v in np.trim_zeros(np.asarray(num), "f")],
-                       "den": [float(v) for v in den]}
+                tab = {
+                    "num": [float(v) for v in np.trim_zeros(np.asarray(num), "f")],
+                    "den": [float(v) for v in den],
+                }
                 if len(name) == 1:
                     out[name] = tab
                 else:
@@ -396,8 +404,9 @@ class IdentifiedModel:
             for j, numj in m.nums.items():
                 if j != a:
                     Gj = np.polyval(numj, s) / np.polyval(den, s)
-                    mag.semilogx(f, 20 * np.log10(np.abs(Gj) + 1e-300), lw=0.8,
-                                 label=f"coupling {j}{a}")
+                    mag.semilogx(
+                        f, 20 * np.log10(np.abs(Gj) + 1e-300), lw=0.8, label=f"coupling {j}{a}"
+                    )
             ph.semilogx(f, np.degrees(np.unwrap(np.angle(G))), color="C0")
             if m._snr_db is not None:
                 twin = mag.twinx()

@@ -104,8 +104,9 @@ def _den_from_params(x: NDArray, n: int) -> NDArray:
 def _den_param_jacobian(x: NDArray, n: int) -> NDArray:
     """``d a'_k / d x_q`` (k = 1..n): ``(n, n)``."""
     theta = np.asarray(x) - _SHIFT
-    factors = [np.array([1.0, np.exp(theta[2 * q]), np.exp(theta[2 * q + 1])])
-               for q in range(n // 2)]
+    factors = [
+        np.array([1.0, np.exp(theta[2 * q]), np.exp(theta[2 * q + 1])]) for q in range(n // 2)
+    ]
     if n % 2:
         factors.append(np.array([1.0, np.exp(theta[-1])]))
     J = np.zeros((n + 1, n))
@@ -193,8 +194,9 @@ class _Problem:
         """
         n, m = self.n, len(self.inputs)
         p = np.roots(den_n)
-        d2 = basis_responses(np.convolve(den_n, den_n), self.dtn, self.u[:rows],
-                             poles=np.concatenate([p, p]))
+        d2 = basis_responses(
+            np.convolve(den_n, den_n), self.dtn, self.u[:rows], poles=np.concatenate([p, p])
+        )
         out = np.zeros((rows, n))
         for j in range(m):
             b = beta[j * n : (j + 1) * n]  # ascending powers of s'
@@ -226,6 +228,8 @@ class _Problem:
         D = self.den_derivative(den_n, beta, self.n_est) @ _den_param_jacobian(theta, self.n)
         D = D - phi @ _linear_ls(phi, D)
         return -D
+
+
 def _linear_ls(phi: NDArray, y: NDArray) -> NDArray:
     """Least squares by column-scaled normal equations (Cholesky), SVD if ill-conditioned."""
     scale = np.sqrt(np.einsum("ij,ij->j", phi, phi))
@@ -317,8 +321,16 @@ def fit_oe(
 
 def _search(prob: _Problem, x0: NDArray, lo: NDArray, hi: NDArray, nfev: int):
     return optimize.least_squares(
-        prob.residual, x0, jac=prob.jacobian, bounds=(lo, hi), method="trf", x_scale=1.0,
-        max_nfev=nfev, xtol=1e-8, ftol=1e-10, gtol=1e-10,
+        prob.residual,
+        x0,
+        jac=prob.jacobian,
+        bounds=(lo, hi),
+        method="trf",
+        x_scale=1.0,
+        max_nfev=nfev,
+        xtol=1e-8,
+        ftol=1e-10,
+        gtol=1e-10,
     )
 
 
@@ -407,6 +419,11 @@ def evaluate_fixed(
     r = y[:n_est] - phi @ beta
     cov, sigma = _covariance(prob, den_n, beta, r)
     return OEFit(
-        den=np.asarray(den, dtype=float), nums={j: np.asarray(v, float) for j, v in nums.items()},
-        offset=c, w0=w0, cov=cov, sigma=sigma, n_est=n_est,
+        den=np.asarray(den, dtype=float),
+        nums={j: np.asarray(v, float) for j, v in nums.items()},
+        offset=c,
+        w0=w0,
+        cov=cov,
+        sigma=sigma,
+        n_est=n_est,
     )

@@ -64,7 +64,12 @@ def fit_subspace(
             ) from exc
         with contextlib.redirect_stdout(io.StringIO()):
             model = sippy_unipi.system_identification(
-                ye[None, :], ue.T, algo, SS_fixed_order=n, SS_f=BLOCK_ROWS, tsample=dt,
+                ye[None, :],
+                ue.T,
+                algo,
+                SS_fixed_order=n,
+                SS_f=BLOCK_ROWS,
+                tsample=dt,
                 SS_D_required=False,
             )
         A, B, C = np.asarray(model.A), np.asarray(model.B), np.asarray(model.C)
@@ -79,7 +84,9 @@ def fit_subspace(
         cols = {f"u{k}": ue[:, k] for k in range(ue.shape[1])}
         cols["y"] = ye
         sid = NFourSID(
-            pd.DataFrame(cols), output_columns=["y"], input_columns=list(cols)[:-1],
+            pd.DataFrame(cols),
+            output_columns=["y"],
+            input_columns=list(cols)[:-1],
             num_block_rows=BLOCK_ROWS,
         )
         sid.subspace_identification()

@@ -60,9 +60,7 @@ def companion_zoh(den: NDArray, dt: float) -> tuple[NDArray, NDArray]:
     return E[:n, :n], E[:n, n:]
 
 
-def basis_responses(
-    den: NDArray, dt: float, u: NDArray, poles: NDArray | None = None
-) -> NDArray:
+def basis_responses(den: NDArray, dt: float, u: NDArray, poles: NDArray | None = None) -> NDArray:
     """Sampled responses of ``s^k / den(s)`` (k = 0..n-1) to each column of ``u``.
 
     Parameters

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
 from pmol.errors import InputError, ModelError
-from pmol.models.lti import DiscreteSS
+from pmol.lti.statespace import DiscreteSS
 
 __all__ = ["AXES", "TransferEntry", "VehicleModel"]
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from pmol.learning.convergence import ConvergenceReport
 from pmol.models.vehicle import AXES, VehicleModel
+from pmol.transfer.convergence import ConvergenceReport
 
 __all__ = [
     "routes_figure",
@@ -215,8 +215,13 @@ def convergence_figure(report: ConvergenceReport) -> Figure:
     )
     if report.robust_sigma is not None:
         u = report.uncertainty
-        ax.loglog(report.f_hz, np.maximum(report.robust_sigma, floor), color=_COLORS["nolearn"],
-                  lw=1.3, label=f"robust bound, {100 * u['bound']:g} % above {u['above_hz']:g} Hz")
+        ax.loglog(
+            report.f_hz,
+            np.maximum(report.robust_sigma, floor),
+            color=_COLORS["nolearn"],
+            lw=1.3,
+            label=f"robust bound, {100 * u['bound']:g} % above {u['above_hz']:g} Hz",
+        )
     ax.axhline(report.bound, color="0.3", ls="--", lw=1.0, label=f"bound {report.bound:g}")
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("gain")

@@ -1,18 +1,19 @@
-"""Scenarios shipped with pmol (``src/pmol/scenarios/*.toml``)."""
+"""Scenarios shipped with pmol (``src/pmol/scenario/builtins/*.toml``)."""
 
 from __future__ import annotations
 
 from importlib import resources
 
 from pmol.errors import InputError
-from pmol.scenario.config import Scenario, parse_scenario, tomllib
+from pmol.scenario.schema import Scenario, parse_scenario
+from pmol.validate import tomllib
 
 __all__ = ["builtin_names", "builtin_text", "load_builtin"]
 
 
 def builtin_names() -> list[str]:
     """Names of the shipped scenarios."""
-    files = resources.files("pmol").joinpath("scenarios")
+    files = resources.files("pmol.scenario").joinpath("builtins")
     return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
 
 
@@ -20,7 +21,7 @@ def builtin_text(name: str) -> str:
     """The TOML text of the shipped scenario ``name``."""
     if name not in builtin_names():
         raise InputError("scenario", f"one of the built-in scenarios {builtin_names()}", name)
-    return resources.files("pmol").joinpath("scenarios", f"{name}.toml").read_text()
+    return resources.files("pmol.scenario").joinpath("builtins", f"{name}.toml").read_text()
 
 
 def load_builtin(name: str) -> Scenario:

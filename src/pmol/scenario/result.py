@@ -9,10 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import OptionalDependencyError
-from pmol.learning.convergence import ConvergenceReport
-from pmol.learning.laws import LearnedShift
 from pmol.models.vehicle import AXES
 from pmol.signals import max_error, rms_error
+from pmol.transfer.convergence import ConvergenceReport
+from pmol.transfer.laws import LearnedShift
 
 __all__ = ["Flight", "RunResult"]
 

@@ -20,14 +20,14 @@ from dataclasses import replace
 import numpy as np
 
 from pmol.errors import LearningError
-from pmol.filters.robust import IDENTITY, ZeroPhaseFIR
-from pmol.learning.convergence import convergence_check
-from pmol.learning.fusion import inverse_variance_weights
-from pmol.learning.laws import LearnedShift, SourceTerm, design_term, learn_shift
+from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.references.routes import Reference
-from pmol.scenario.config import Scenario
 from pmol.scenario.result import Flight, RunResult
-from pmol.simulation.linear import measure
+from pmol.scenario.schema import Scenario
+from pmol.sim.linear import measure
+from pmol.transfer.convergence import convergence_check
+from pmol.transfer.fusion import inverse_variance_weights
+from pmol.transfer.laws import LearnedShift, SourceTerm, design_term, learn_shift
 
 __all__ = ["run_scenario", "robust_filter"]
 
@@ -113,7 +113,7 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
     Trial 0 flies the transferred shift (or zero with ``start = "zero"``); the
     returned flight is the last trial's.
     """
-    from pmol.learning.ilc import run_trials
+    from pmol.ilc.trials import run_trials
 
     sim = sc.simulator(sc.target)
     origin = ref.origin
@@ -240,7 +240,7 @@ def run_scenario(sc: Scenario) -> RunResult:
     )
     constrained = None
     if sc.limits.constrains_setpoint:
-        from pmol.learning.constraints import constrain_shift
+        from pmol.limits.constraints import constrain_shift
 
         constrained = constrain_shift(
             sc.vehicles[sc.target].discrete,

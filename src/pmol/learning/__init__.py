@@ -1,1 +1,0 @@
-"""pmol.learning."""

@@ -1,0 +1,200 @@
+"""What a scenario's vehicles really fly: the plug-in contract and its two backends.
+
+A :class:`Simulator` turns absolute position setpoints ``(N, 3)`` (m, held over
+each sample) into the positions ``(N, 3)`` measured at the sample times, from rest
+at a start point. :class:`LinearSimulator` flies a linear closed loop;
+:class:`RotorPySimulator` flies a RotorPy multirotor under its SE3 controller.
+
+In a scenario, ``[truth.vehicles.NAME]`` is either a linear model (x, y, z,
+coupling, as in ``[vehicles]``) or a RotorPy vehicle::
+
+    [truth.vehicles.A]
+    rotorpy = "crazyflie"        # a parameter set shipped with RotorPy
+    mass = 0.0387                # any other key: a parameter or gain override
+    controller_overrides = { mass = 0.0298 }   # what the controller believes
+    feedforward = "none"         # or "derivatives"
+    wind = [0.5, 0.0, 0.0]       # m/s, constant (needs aero = true, the default)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pmol.errors import InputError, PmolError
+from pmol.models.vehicle import VehicleModel
+from pmol.sim.linear import fly_linear
+
+__all__ = [
+    "Simulator",
+    "LinearSimulator",
+    "RotorPySimulator",
+    "SimulationError",
+    "parse_simulator",
+]
+
+
+class SimulationError(PmolError, RuntimeError):
+    """A flight could not be completed (the vehicle crashed or diverged)."""
+
+
+@runtime_checkable
+class Simulator(Protocol):
+    """The contract of a flight backend."""
+
+    name: str
+    dt: float
+
+    def fly(self, setpoint: ArrayLike, start: ArrayLike) -> NDArray[np.float64]:
+        """Positions (N, 3) (m) for the absolute ``setpoint`` (N, 3) from rest at ``start``."""
+        ...
+
+
+@dataclass(frozen=True)
+class LinearSimulator:
+    """Flies a linear closed loop (:func:`pmol.sim.linear.fly_linear`)."""
+
+    model: VehicleModel
+
+    @property
+    def name(self) -> str:
+        return self.model.name
+
+    @property
+    def dt(self) -> float:
+        return self.model.dt
+
+    def fly(self, setpoint: ArrayLike, start: ArrayLike) -> NDArray[np.float64]:
+        return fly_linear(self.model, setpoint, start)
+
+    def describe(self) -> dict[str, Any]:
+        return {"backend": "linear", "vehicle": self.name}
+
+
+_ROTORPY_KEYS = {
+    "rotorpy",
+    "overrides",
+    "controller_overrides",
+    "feedforward",
+    "wind",
+    "aero",
+    "sim_rate_hz",
+    "engine",
+}
+
+
+@dataclass(frozen=True)
+class RotorPySimulator:
+    """Flies a RotorPy vehicle (:func:`pmol.sim.rotorpy_backend.fly_rotorpy`)."""
+
+    name: str
+    dt: float
+    vehicle: str = "crazyflie"
+    overrides: dict[str, Any] = field(default_factory=dict)
+    controller_overrides: dict[str, Any] = field(default_factory=dict)
+    feedforward: str = "none"
+    wind: tuple[float, float, float] | None = None
+    aero: bool = True
+    sim_rate_hz: float | None = None
+    engine: str = "fast"
+
+    def fly(self, setpoint: ArrayLike, start: ArrayLike) -> NDArray[np.float64]:
+        from pmol.sim.rotorpy_backend import fly_rotorpy
+
+        sp = np.asarray(setpoint, dtype=float)
+        flight = fly_rotorpy(
+            sp,
+            self.dt,
+            vehicle=self.vehicle,
+            overrides=self.overrides or None,
+            feedforward=self.feedforward,
+            wind=None if self.wind is None else list(self.wind),
+            start=start,
+            sim_rate_hz=self.sim_rate_hz,
+            aero=self.aero,
+            controller_overrides=self.controller_overrides or None,
+            engine=self.engine,
+        )
+        if flight.status != "ok":
+            raise SimulationError(
+                f"vehicle {self.name!r} ({self.vehicle} in RotorPy) {flight.status} at "
+                f"t = {flight.t[-1] if len(flight.t) else 0.0:.2f} s: {flight.message}"
+            )
+        return np.asarray(flight.pos, dtype=float)
+
+    def linearised(self) -> VehicleModel:
+        """The exact small-signal closed loop at hover, as a :class:`VehicleModel`."""
+        from pmol.sim.rotorpy_backend import linearize_rotorpy
+
+        lin = linearize_rotorpy(
+            self.vehicle,
+            self.overrides or None,
+            self.feedforward,
+            self.dt,
+            aero=self.aero,
+            controller_overrides=self.controller_overrides or None,
+        )
+        table = {
+            ax: {"num": np.asarray(lin.num[i]).tolist(), "den": np.asarray(lin.den[i]).tolist()}
+            for i, ax in enumerate("xyz")
+        }
+        return VehicleModel.from_table(self.name, table, self.dt, where=f"linearised {self.name}")
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "backend": "rotorpy",
+            "vehicle": self.vehicle,
+            "overrides": dict(self.overrides),
+            "controller_overrides": dict(self.controller_overrides),
+            "feedforward": self.feedforward,
+            "wind": self.wind,
+            "aero": self.aero,
+        }
+
+
+def parse_simulator(name: str, table: Mapping[str, Any], dt: float, where: str) -> Simulator:
+    """A ``[truth.vehicles.NAME]`` table as a simulator (see the module doc)."""
+    if not isinstance(table, Mapping):
+        raise InputError(where, "a table", table)
+    if "rotorpy" not in table:
+        return LinearSimulator(VehicleModel.from_table(name, table, dt, where=where))
+    vehicle = table["rotorpy"]
+    if not isinstance(vehicle, str):
+        raise InputError(f"{where}.rotorpy", "the name of a RotorPy vehicle", vehicle)
+    overrides = dict(table.get("overrides", {}))
+    overrides.update({k: v for k, v in table.items() if k not in _ROTORPY_KEYS})
+    ctrl = table.get("controller_overrides", {})
+    if not isinstance(ctrl, Mapping):
+        raise InputError(f"{where}.controller_overrides", "a table of parameters", ctrl)
+    wind = table.get("wind")
+    if wind is not None:
+        if not isinstance(wind, list) or len(wind) != 3:
+            raise InputError(f"{where}.wind", "a list of 3 numbers (m/s)", wind)
+        wind = tuple(float(w) for w in wind)
+    ff = table.get("feedforward", "none")
+    if ff not in ("none", "derivatives"):
+        raise InputError(f"{where}.feedforward", "one of ['none', 'derivatives']", ff)
+    sim = RotorPySimulator(
+        name=name,
+        dt=dt,
+        vehicle=vehicle,
+        overrides=overrides,
+        controller_overrides=dict(ctrl),
+        feedforward=ff,
+        wind=wind,
+        aero=bool(table.get("aero", True)),
+        sim_rate_hz=table.get("sim_rate_hz"),
+        engine=table.get("engine", "fast"),
+    )
+    # validate the vehicle and every override now, before anything is flown
+    from pmol.sim.rotorpy_params import resolve_vehicle
+
+    try:
+        resolve_vehicle(vehicle, overrides or None, controller_overrides=dict(ctrl) or None)
+    except InputError as exc:
+        raise InputError(f"{where} ({exc.where})", exc.expected, exc.found) from None
+    return sim

@@ -1,0 +1,609 @@
+"""Nonlinear flights of RotorPy vehicles commanded by pmol position setpoints.
+
+pmol shifts a vehicle's position setpoint and models the closed loop from that
+setpoint to the position as linear; this module gives the nonlinear truth with
+RotorPy (https://github.com/spencerfolk/rotorpy, optional extra ``rotorpy``):
+its multirotor dynamics (:class:`rotorpy.vehicles.multirotor.Multirotor`) under
+its SE3 controller (:class:`rotorpy.controllers.quadrotor_control.SE3Control`).
+
+Timing follows pmol's convention: setpoint sample ``i`` is held over
+``[t_i, t_i + dt)`` and position sample ``i`` is taken at ``t_i = i dt``. The
+controller and the dynamics run at an integer multiple of ``1 / dt`` (500 Hz or
+the next multiple by default), with the rotor command held over each simulation
+step and the state integrated with classic Runge-Kutta 4. Two engines evaluate the
+equations: ``"fast"`` (default) is pmol's float port of RotorPy's equations
+(:mod:`pmol.sim.rotorpy_dynamics`, checked against RotorPy in the tests),
+``"rotorpy"`` calls RotorPy's own ``SE3Control.update`` and ``Multirotor.step``
+(its adaptive RK45 integrator), about 15 times slower.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pmol.errors import InputError, ModelError, OptionalDependencyError
+from pmol.sim.rotorpy_linear import FEEDFORWARDS, RotorPyLinearModel, linearize_rotorpy
+from pmol.sim.rotorpy_params import (
+    VehicleSetup,
+    import_rotorpy,
+    resolve_vehicle,
+    rotorpy_vehicles,
+)
+
+__all__ = [
+    "RotorPyFlight",
+    "HeldSetpointTrajectory",
+    "fly_rotorpy",
+    "linearize_rotorpy",
+    "RotorPyLinearModel",
+    "rotorpy_vehicles",
+    "setpoint_derivatives",
+    "DEFAULT_SIM_RATE_HZ",
+    "MAX_SPEED",
+    "MAX_BODY_RATE",
+    "MAX_ERROR",
+]
+
+DEFAULT_SIM_RATE_HZ = 500.0
+#: Speed (m/s) beyond which a flight is declared diverged (RotorPy's own limit).
+MAX_SPEED = 100.0
+#: Body rate (rad/s) beyond which a flight is declared diverged (RotorPy's own limit).
+MAX_BODY_RATE = 100.0
+#: Default distance (m) from the setpoint beyond which a flight is declared diverged
+#: (RotorPy's own fly-away limit).
+MAX_ERROR = 20.0
+ENGINES = ("fast", "rotorpy")
+
+
+# ---------------------------------------------------------------------------
+# result
+
+
+@dataclass(frozen=True, eq=False)
+class RotorPyFlight:
+    """One RotorPy flight sampled at pmol's sample times.
+
+    All series have the same length ``M``: ``M = N`` (the setpoint length) when
+    ``status == "ok"``, fewer when the flight was stopped (samples after the
+    failure are dropped, never filled with NaN).
+
+    Attributes
+    ----------
+    t
+        (M,) sample times ``i dt`` (s).
+    pos, vel
+        (M, 3) position (m) and velocity (m/s), world frame ENU, at ``t``.
+    setpoint
+        (M, 3) absolute position setpoint (m), sample ``i`` held over ``[t_i, t_i + dt)``.
+    dt
+        Sample period (s).
+    vehicle
+        RotorPy parameter set flown.
+    attitude
+        (M, 4) attitude quaternion ``[x, y, z, w]`` (body to world), as RotorPy.
+    thrust
+        (M,) collective rotor thrust ``k_eta sum(w_i^2)`` (N).
+    saturated
+        (M,) True where some rotor command was clipped to its speed limits during
+        ``[t_i, t_i + dt)``: the linear model does not hold there.
+    status
+        ``"ok"``, ``"crashed"`` (flipped over) or ``"diverged"`` (non-finite state or
+        command, speed above :data:`MAX_SPEED`, body rate above :data:`MAX_BODY_RATE`
+        or farther than ``max_error`` from the setpoint).
+    message
+        What happened, in words.
+    sim_rate_hz
+        Rate (Hz) of the controller and the integrator.
+    feedforward
+        ``"none"`` or ``"derivatives"``.
+    aero
+        Whether RotorPy's aerodynamic wrenches were on.
+    gains
+        SE3 gains flown (``kp_pos``, ``kd_pos``, ``kp_att``, ``kd_att``).
+    params
+        Physical parameters of the flown vehicle (RotorPy ``quad_params`` layout).
+    engine
+        ``"fast"`` or ``"rotorpy"``.
+    wall_time
+        Wall-clock time the simulation took (s).
+    """
+
+    t: NDArray[np.float64]
+    pos: NDArray[np.float64]
+    vel: NDArray[np.float64]
+    setpoint: NDArray[np.float64]
+    dt: float
+    vehicle: str
+    attitude: NDArray[np.float64]
+    thrust: NDArray[np.float64]
+    saturated: NDArray[np.bool_]
+    status: str
+    message: str
+    sim_rate_hz: float
+    feedforward: str
+    aero: bool
+    gains: dict[str, Any] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict, repr=False)
+    engine: str = "fast"
+    wall_time: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """True when the whole flight was simulated."""
+        return self.status == "ok"
+
+    def raise_for_status(self) -> RotorPyFlight:
+        """Return ``self`` if ok, else raise :class:`~pmol.errors.ModelError` with the message."""
+        if not self.ok:
+            raise ModelError(f"RotorPy flight of {self.vehicle!r} {self.status}: {self.message}")
+        return self
+
+    def to_frame(self) -> Any:
+        """A pandas DataFrame indexed by ``t`` (needs the ``frame`` extra)."""
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise OptionalDependencyError("pandas", "frame", "RotorPyFlight.to_frame") from exc
+        cols: dict[str, Any] = {}
+        for name, arr in (("", self.pos), ("v", self.vel), ("sp_", self.setpoint)):
+            for k, ax in enumerate("xyz"):
+                cols[f"{name}{ax}"] = arr[:, k]
+        for k, c in enumerate(("qx", "qy", "qz", "qw")):
+            cols[c] = self.attitude[:, k]
+        cols["thrust"] = self.thrust
+        cols["saturated"] = self.saturated
+        return pd.DataFrame(cols, index=pd.Index(self.t, name="t"))
+
+
+# ---------------------------------------------------------------------------
+# setpoint as a RotorPy trajectory
+
+
+def setpoint_derivatives(
+    setpoint: NDArray[np.float64], dt: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Finite-difference velocity and acceleration (N, 3) of setpoint samples.
+
+    Central differences ``(r[i+1] - r[i-1]) / (2 dt)`` and
+    ``(r[i+1] - 2 r[i] + r[i-1]) / dt^2`` inside; one-sided velocity and the
+    neighbour's acceleration at the two ends (zero acceleration if N < 3).
+    """
+    r = np.asarray(setpoint, dtype=float)
+    vel = np.empty_like(r)
+    acc = np.zeros_like(r)
+    vel[0] = (r[1] - r[0]) / dt
+    vel[-1] = (r[-1] - r[-2]) / dt
+    if r.shape[0] >= 3:
+        vel[1:-1] = (r[2:] - r[:-2]) / (2 * dt)
+        acc[1:-1] = (r[2:] - 2 * r[1:-1] + r[:-2]) / dt**2
+        acc[0], acc[-1] = acc[1], acc[-2]
+    return vel, acc
+
+
+class HeldSetpointTrajectory:
+    """Setpoint samples as a RotorPy trajectory (``update(t) -> flat outputs``).
+
+    Sample ``i`` is held over ``[i dt, (i + 1) dt)``; the last one after. Usable
+    with RotorPy's own ``simulate()``.
+
+    Parameters
+    ----------
+    setpoint
+        (N, 3) absolute positions (m).
+    dt
+        Sample period (s).
+    feedforward
+        ``"none"``: zero velocity and acceleration; ``"derivatives"``: the held
+        finite differences of :func:`setpoint_derivatives`.
+    """
+
+    def __init__(self, setpoint: ArrayLike, dt: float, feedforward: str = "none"):
+        self.setpoint = np.asarray(setpoint, dtype=float)
+        self.dt = float(dt)
+        n = self.setpoint.shape[0]
+        if feedforward == "derivatives":
+            self.vel, self.acc = setpoint_derivatives(self.setpoint, self.dt)
+        else:
+            self.vel = np.zeros((n, 3))
+            self.acc = np.zeros((n, 3))
+        self._zero = np.zeros(3)
+
+    def index(self, t: float) -> int:
+        """Index of the sample held at time ``t`` (s)."""
+        i = math.floor(t / self.dt + 1e-9)
+        return min(max(i, 0), self.setpoint.shape[0] - 1)
+
+    def update(self, t: float) -> dict[str, Any]:
+        """RotorPy flat outputs at time ``t`` (s): yaw 0, higher derivatives 0."""
+        i = self.index(t)
+        return {
+            "x": self.setpoint[i].copy(),
+            "x_dot": self.vel[i].copy(),
+            "x_ddot": self.acc[i].copy(),
+            "x_dddot": self._zero.copy(),
+            "x_ddddot": self._zero.copy(),
+            "yaw": 0.0,
+            "yaw_dot": 0.0,
+            "yaw_ddot": 0.0,
+        }
+
+
+# ---------------------------------------------------------------------------
+# input checks
+
+
+def _array(where: str, value: object, shape: tuple[int | None, ...], what: str) -> NDArray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(where, what, value) from None
+    ok = arr.ndim == len(shape) and all(
+        s is None or s == d for s, d in zip(shape, arr.shape, strict=False)
+    )
+    if not ok:
+        raise InputError(where, what, arr.shape)
+    if not np.all(np.isfinite(arr)):
+        raise InputError(where, "finite values", "non-finite entries")
+    return arr
+
+
+def _positive(where: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputError(where, "a positive number", value)
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise InputError(where, "a positive finite number", value)
+    return v
+
+
+def _substeps(dt: float, sim_rate_hz: float | None) -> int:
+    if sim_rate_hz is None:
+        return max(1, math.ceil(DEFAULT_SIM_RATE_HZ * dt - 1e-9))
+    rate = _positive("sim_rate_hz", sim_rate_hz)
+    k = rate * dt
+    if round(k) < 1 or abs(k - round(k)) > 1e-6 * max(1.0, k):
+        raise InputError(
+            "sim_rate_hz",
+            f"an integer multiple of 1/dt = {1 / dt:g} Hz",
+            sim_rate_hz,
+        )
+    return int(round(k))
+
+
+class _ConstantWind:
+    def __init__(self, w: NDArray[np.float64]):
+        self.w = w
+
+    def update(self, t: float, position: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self.w
+
+
+def _wind(wind: object, aero: bool) -> Any:
+    if wind is None:
+        return None
+    if not aero:
+        raise InputError("wind", "aero=True (wind acts only through RotorPy's aerodynamics)", wind)
+    if callable(getattr(wind, "update", None)):
+        return wind
+    return _ConstantWind(
+        _array(
+            "wind",
+            wind,
+            (3,),
+            "a (3,) wind velocity (m/s) or a RotorPy wind object with update(t, position)",
+        )
+    )
+
+
+def _wind_at(wind: Any, t: float, x: NDArray[np.float64] | list[float]) -> list[float]:
+    w = np.asarray(wind.update(t, np.asarray(x, dtype=float)), dtype=float).reshape(-1)
+    if w.shape != (3,) or not np.all(np.isfinite(w)):
+        raise InputError("wind", "a wind object returning a finite (3,) vector", w)
+    return w.tolist()
+
+
+# ---------------------------------------------------------------------------
+# engines: control(i, t, s) -> raw rotor command, step(s, cmd, h) -> new state
+
+
+class _FastEngine:
+    def __init__(self, setup: VehicleSetup, traj: HeldSetpointTrajectory, aero: bool):
+        from pmol.sim.rotorpy_dynamics import FastQuad, FastSE3
+
+        self.quad = FastQuad(setup.params, aero)
+        self.ctrl = FastSE3(
+            setup.ctrl_params, setup.kp_pos, setup.kd_pos, setup.kp_att, setup.kd_att
+        )
+        self.x = traj.setpoint.tolist()
+        self.v = traj.vel.tolist()
+        self.a = traj.acc.tolist()
+
+    def control(self, i: int, t: float, s: list[float]) -> list[float]:
+        try:
+            return self.ctrl.update(s, self.x[i], self.v[i], self.a[i])
+        except (ZeroDivisionError, ValueError, OverflowError):
+            return [math.nan] * self.quad.n
+
+    def step(self, s: list[float], cmd: list[float], h: float) -> list[float]:
+        f = self.quad.deriv
+        try:
+            k1 = f(s, cmd)
+            k2 = f([a + 0.5 * h * b for a, b in zip(s, k1, strict=True)], cmd)
+            k3 = f([a + 0.5 * h * b for a, b in zip(s, k2, strict=True)], cmd)
+            k4 = f([a + h * b for a, b in zip(s, k3, strict=True)], cmd)
+        except (ZeroDivisionError, ValueError, OverflowError):
+            return [math.nan] * len(s)
+        h6 = h / 6.0
+        out = [
+            a + h6 * (b + 2.0 * c + 2.0 * d + e)
+            for a, b, c, d, e in zip(s, k1, k2, k3, k4, strict=True)
+        ]
+        q = out[6:10]
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        if n > 0 and math.isfinite(n):
+            out[6:10] = [c / n for c in q]
+        return out
+
+
+class _RotorPyEngine:
+    def __init__(self, setup: VehicleSetup, traj: HeldSetpointTrajectory, aero: bool):
+        from rotorpy.controllers.quadrotor_control import SE3Control
+        from rotorpy.vehicles.multirotor import Multirotor
+
+        self.vehicle = Multirotor(setup.params, control_abstraction="cmd_motor_speeds", aero=aero)
+        self.vehicle.motor_noise = 0.0  # pmol adds it with the caller's Generator
+        self.ctrl = SE3Control(setup.ctrl_params)
+        self.ctrl.kp_pos = setup.kp_pos.copy()
+        self.ctrl.kd_pos = setup.kd_pos.copy()
+        self.ctrl.kp_att = setup.kp_att
+        self.ctrl.kd_att = setup.kd_att
+        self.traj = traj
+        self.n = int(setup.params["num_rotors"])
+
+    @staticmethod
+    def _dict(s: list[float]) -> dict[str, NDArray[np.float64]]:
+        a = np.asarray(s, dtype=float)
+        return {
+            "x": a[0:3],
+            "v": a[3:6],
+            "q": a[6:10],
+            "w": a[10:13],
+            "wind": a[13:16],
+            "rotor_speeds": a[16:],
+        }
+
+    def control(self, i: int, t: float, s: list[float]) -> list[float]:
+        with np.errstate(all="ignore"):
+            u = self.ctrl.update(t, self._dict(s), self.traj.update(t))
+        return np.asarray(u["cmd_motor_speeds"], dtype=float).tolist()
+
+    def step(self, s: list[float], cmd: list[float], h: float) -> list[float]:
+        with np.errstate(all="ignore"):
+            st = self.vehicle.step(self._dict(s), {"cmd_motor_speeds": np.asarray(cmd)}, h)
+        return np.concatenate(
+            [st["x"], st["v"], st["q"], st["w"], st["wind"], st["rotor_speeds"]]
+        ).tolist()
+
+
+def _failure(s: list[float], r: list[float], max_error: float) -> tuple[str, str] | None:
+    if not all(math.isfinite(c) for c in s):
+        return "diverged", "the state became non-finite"
+    e0, e1, e2 = s[0] - r[0], s[1] - r[1], s[2] - r[2]
+    err = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    if err > max_error:
+        return "diverged", (
+            f"the vehicle is {err:.3g} m from the setpoint, more than "
+            f"max_error = {max_error:g} m (setpoint infeasible or loop unstable)"
+        )
+    speed = math.sqrt(s[3] * s[3] + s[4] * s[4] + s[5] * s[5])
+    if speed > MAX_SPEED:
+        return "diverged", f"speed {speed:.1f} m/s exceeds {MAX_SPEED:g} m/s"
+    rate = math.sqrt(s[10] * s[10] + s[11] * s[11] + s[12] * s[12])
+    if rate > MAX_BODY_RATE:
+        return "diverged", f"body rate {rate:.1f} rad/s exceeds {MAX_BODY_RATE:g} rad/s"
+    qx, qy = s[6], s[7]
+    if 1.0 - 2.0 * (qx * qx + qy * qy) < 0.0:
+        return "crashed", "the vehicle flipped over (tilt above 90 deg)"
+    return None
+
+
+# ---------------------------------------------------------------------------
+# the flight
+
+
+def fly_rotorpy(
+    setpoint: ArrayLike,
+    dt: float,
+    *,
+    vehicle: str = "crazyflie",
+    overrides: dict[str, Any] | None = None,
+    feedforward: str = "none",
+    wind: Any = None,
+    start: ArrayLike | None = None,
+    sim_rate_hz: float | None = None,
+    rng: np.random.Generator | None = None,
+    aero: bool = True,
+    controller_overrides: dict[str, Any] | None = None,
+    engine: str = "fast",
+    max_error: float | None = MAX_ERROR,
+) -> RotorPyFlight:
+    """Fly a RotorPy vehicle under its SE3 controller along absolute position setpoints.
+
+    Parameters
+    ----------
+    setpoint
+        (N, 3) absolute position setpoints (m, ENU, z up) at ``t_i = i dt``, N >= 2;
+        sample ``i`` is held over ``[t_i, t_i + dt)``.
+    dt
+        Sample period (s).
+    vehicle
+        A RotorPy parameter set (see :func:`rotorpy_vehicles`): ``"crazyflie"``,
+        ``"crazyfliebrushless"``, ``"hummingbird"``, ``"px4_sihsim_quadx"`` in RotorPy 3.0.
+    overrides
+        Scalar parameter overrides (e.g. ``{"mass": 0.039}``; the controller's model
+        follows them) and SE3 gains ``kp_pos``, ``kd_pos`` (a number or 3 numbers),
+        ``kp_att``, ``kd_att``.
+    feedforward
+        ``"none"``: the controller gets the held setpoint with zero velocity and
+        acceleration (an autopilot given positions only); ``"derivatives"``: plus the
+        held finite-difference derivatives (:func:`setpoint_derivatives`).
+    wind
+        None, a constant (3,) wind velocity (m/s, world frame) or a RotorPy wind object
+        (``update(t, position) -> (3,)``), sampled at each simulation step. Needs ``aero``.
+    start
+        (3,) start position (m); the vehicle starts at rest, level, with hover rotor
+        speeds. Default ``setpoint[0]``.
+    sim_rate_hz
+        Controller and integrator rate (Hz), an integer multiple of ``1 / dt``;
+        default the smallest multiple at or above 500 Hz.
+    rng
+        Generator for rotor speed noise; needed only if the vehicle's
+        ``motor_noise_std`` > 0 (added after each simulation step, as RotorPy does).
+    aero
+        RotorPy's aerodynamic wrenches (rotor drag, inflow, parasitic drag,
+        translational lift); RotorPy's default is on.
+    controller_overrides
+        Overrides of the controller's own model only (``mass``, ``Ixx``, ``Iyy``,
+        ``Izz``, ``k_eta``), e.g. an unmodelled payload.
+    engine
+        ``"fast"`` (pmol's port of RotorPy's equations, RK4) or ``"rotorpy"``
+        (RotorPy's ``SE3Control.update`` and ``Multirotor.step``).
+    max_error
+        Distance (m) from the held setpoint beyond which the flight stops as
+        diverged (RotorPy's fly-away limit, 20 m); None: no limit.
+
+    Returns
+    -------
+    RotorPyFlight
+        Check ``status``: a flight that flips over or diverges stops there.
+
+    Raises
+    ------
+    InputError
+        Bad setpoint, dt, vehicle, override, wind, start, rate or rng.
+    OptionalDependencyError
+        RotorPy is not installed.
+    """
+    import_rotorpy()
+    dt = _positive("dt", dt)
+    sp = _array("setpoint", setpoint, (None, 3), "an array of shape (N, 3), N >= 2")
+    if sp.shape[0] < 2:
+        raise InputError("setpoint", "an array of shape (N, 3), N >= 2", sp.shape)
+    if feedforward not in FEEDFORWARDS:
+        raise InputError("feedforward", f"one of {list(FEEDFORWARDS)}", feedforward)
+    if engine not in ENGINES:
+        raise InputError("engine", f"one of {list(ENGINES)}", engine)
+    if not isinstance(aero, (bool, np.bool_)):
+        raise InputError("aero", "True or False", aero)
+    setup = resolve_vehicle(vehicle, overrides, controller_overrides)
+    wind_obj = _wind(wind, bool(aero))
+    p0 = sp[0].copy() if start is None else _array("start", start, (3,), "a (3,) position (m)")
+    k = _substeps(dt, sim_rate_hz)
+    max_err = math.inf if max_error is None else _positive("max_error", max_error)
+    noise = float(setup.params.get("motor_noise_std", 0.0))
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise InputError("rng", "a numpy.random.Generator or None", rng)
+    if noise > 0 and rng is None:
+        raise InputError("rng", "a numpy.random.Generator (motor_noise_std > 0)", None)
+
+    traj = HeldSetpointTrajectory(sp, dt, feedforward)
+    eng: _FastEngine | _RotorPyEngine = (
+        _FastEngine(setup, traj, bool(aero))
+        if engine == "fast"
+        else _RotorPyEngine(setup, traj, bool(aero))
+    )
+    n_rot = setup.hover_speeds.size
+    w_min = float(setup.params["rotor_speed_min"])
+    w_max = float(setup.params["rotor_speed_max"])
+    k_eta = float(setup.params["k_eta"])
+    h = dt / k
+
+    N = sp.shape[0]
+    states = np.empty((N, 16 + n_rot))
+    saturated = np.zeros(N, dtype=bool)
+    s = [
+        *p0.tolist(),
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        *setup.hover_speeds.tolist(),
+    ]
+    status, message, n_ok = "ok", "", N
+    rows = sp.tolist()
+
+    tic = time.perf_counter()
+    for i in range(N):
+        states[i] = s
+        if i == N - 1:
+            break
+        failure = None
+        for j in range(k):
+            t = (i * k + j) * h
+            if wind_obj is not None:
+                s[13:16] = _wind_at(wind_obj, t, s[0:3])
+            raw = eng.control(i, t, s)
+            if not all(math.isfinite(c) for c in raw):
+                failure = ("diverged", "the SE3 controller returned non-finite rotor speeds")
+                break
+            if any(c < w_min or c > w_max for c in raw):
+                saturated[i] = True
+            cmd = [min(max(c, w_min), w_max) for c in raw]
+            s = eng.step(s, cmd, h)
+            if noise > 0:
+                om = np.asarray(s[16:]) + rng.normal(0.0, noise, n_rot)  # type: ignore[union-attr]
+                s[16:] = np.clip(om, w_min, w_max).tolist()
+            failure = _failure(s, rows[i], max_err)
+            if failure is not None:
+                break
+        if failure is not None:
+            status = failure[0]
+            t_fail = (i * k + j + 1) * h
+            message = (
+                f"{failure[1]} at t = {t_fail:.4g} s; kept the {i + 1} samples before it (of {N})"
+            )
+            n_ok = i + 1
+            break
+    wall = time.perf_counter() - tic
+    if status == "ok":
+        n_sat = int(saturated.sum())
+        message = f"flew {N} samples ({(N - 1) * dt:g} s)" + (
+            f"; rotor commands saturated in {n_sat} of them" if n_sat else ""
+        )
+
+    st = states[:n_ok]
+    return RotorPyFlight(
+        t=np.arange(n_ok) * dt,
+        pos=st[:, 0:3].copy(),
+        vel=st[:, 3:6].copy(),
+        setpoint=sp[:n_ok].copy(),
+        dt=dt,
+        vehicle=setup.name,
+        attitude=st[:, 6:10].copy(),
+        thrust=k_eta * np.sum(st[:, 16:] ** 2, axis=1),
+        saturated=saturated[:n_ok],
+        status=status,
+        message=message,
+        sim_rate_hz=k / dt,
+        feedforward=feedforward,
+        aero=bool(aero),
+        gains=setup.gains(),
+        params=setup.params,
+        engine=engine,
+        wall_time=wall,
+    )
