@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 # one BLAS thread: on a 2-core machine threaded small eig/SVD calls are many times slower
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -47,3 +48,25 @@ COUPLED_B = {
 @pytest.fixture
 def tables():
     return {"A": SEED_A, "B": SEED_B, "C": COUPLED, "D": COUPLED_B}
+
+
+def shared_data_dir() -> Path | None:
+    """``shared/data`` (real flight logs flown by others): ``$PMOL_SHARED/data`` or beside the repo.
+
+    Never ``shared/holdout``: that is kept for evaluation.
+    """
+    repo = Path(__file__).resolve().parents[1]
+    cands = []
+    if os.environ.get("PMOL_SHARED"):
+        cands.append(Path(os.environ["PMOL_SHARED"]) / "data")
+    cands += [repo.parent / "shared" / "data", repo / "shared" / "data"]
+    return next((c for c in cands if c.is_dir()), None)
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    """The shared real-log folder; the test is skipped where it is absent."""
+    d = shared_data_dir()
+    if d is None:
+        pytest.skip("shared/data not found (set PMOL_SHARED or put shared/ beside the repo)")
+    return d

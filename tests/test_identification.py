@@ -9,8 +9,6 @@ excitation design.
 from __future__ import annotations
 
 import math
-import os
-from pathlib import Path
 
 import control
 import numpy as np
@@ -296,26 +294,9 @@ def test_cli_identify(second_order, excitation, tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ PX4 log
-def _shared_px4() -> Path | None:
-    cands = []
-    if os.environ.get("PMOL_SHARED"):
-        cands += [
-            Path(os.environ["PMOL_SHARED"]) / "data" / "px4",
-            Path(os.environ["PMOL_SHARED"]) / "px4",
-        ]
-    repo = Path(__file__).resolve().parents[1]
-    cands += [repo.parent / "shared" / "data" / "px4", repo / "shared" / "data" / "px4"]
-    for c in cands:
-        if (c / "sample_px4_events.ulg").exists():
-            return c / "sample_px4_events.ulg"
-    return None
-
-
-def test_px4_log_gives_a_stable_z_model():
-    pytest.importorskip("pyulog")
-    path = _shared_px4()
-    if path is None:
-        pytest.skip("shared PX4 log not found (set PMOL_SHARED or put shared/ beside the repo)")
+def test_px4_log_gives_a_stable_z_model(shared_data):
+    pytest.importorskip("pyulog", reason='needs the "logs" extra: pip install "pmol[logs]"')
+    path = shared_data / "px4" / "sample_px4_events.ulg"
     from pmol.io.ulog import import_ulog
 
     rec = import_ulog(path, setpoint_topic="vehicle_local_position_setpoint").record
