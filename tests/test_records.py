@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.io import records
+from pmol.io import record_files
 from pmol.io.records import COLUMNS, FlightRecord, read_record, write_record
 
 DATA = Path(__file__).resolve().parent / "data" / "records"
@@ -350,7 +350,7 @@ def test_failed_csv_write_leaves_old_file(tmp_path, monkeypatch):
         yield "1,2,3\n"
         raise OSError("disk full")
 
-    monkeypatch.setattr(records, "_csv_chunks", failing)
+    monkeypatch.setattr(record_files, "_csv_chunks", failing)
     with pytest.raises(OSError, match="disk full"):
         write_record(make_record(n=5000, seed=2), path)
     assert path.read_bytes() == before

@@ -8,62 +8,108 @@ A :class:`FlightRecord` holds, on a uniform time grid ``t`` (s, period ``dt``),
 * ``shift`` (N, 3) m: ``setpoint - ref`` (the feedforward that was applied),
 
 plus the route transform of the vehicle (``ref = start + diag(scale) (r - origin)``
-for a nominal route ``r``), its name and a free, JSON-able ``meta`` dict.
+for a nominal route ``r``), its name and a free, JSON-able ``meta`` dict. Axes
+are ENU (x east, y north, z up), metres.
+
+Flight modes and segments (records imported from autopilot logs)
+----------------------------------------------------------------
+A record made by :func:`pmol.io.logs.import_log` keeps the whole flight and says,
+per sample, what the autopilot was doing:
+
+* ``mode`` (N,) int: the flight mode, as the autopilot numbers it (PX4
+  ``vehicle_status.nav_state``, ArduCopter mode number, ...; -1 unknown), with
+  ``mode_names`` {code: name} (e.g. ``{5: "LOITER"}``);
+* ``drop`` (N, 3) int, per ENU axis: a bit mask of
+  :class:`pmol.io.segments.Drop` reasons why that sample is *not* "the position
+  loop tracking a position setpoint" (``GAP``, ``DISARMED``, ``LANDED``,
+  ``NOT_POSITION_MODE``, ``NO_SETPOINT``, ``NOT_CONSUMED``,
+  ``POSITION_INVALID``); 0 = kept. ``record.kept`` is ``drop == 0``.
+
+Where a sample is dropped on an axis, ``setpoint``/``ref``/``shift``/``pos`` of
+that axis may be NaN (nothing is held or interpolated to fill it); wherever it
+is kept they are finite. A record without ``drop`` is complete (every value
+finite), as records of simulated flights are; ``record.is_complete`` tells.
+
+For identification, pick segments::
+
+    for seg in record.segments(axes="xy", min_samples=100):   # x and y both tracked
+        part = record.select(seg)       # a FlightRecord of samples seg.start:seg.stop
+        part.setpoint[:, :2], part.pos[:, :2]   # finite on the segment's axes
+        seg.mode_name, seg.t_start, seg.t_end, seg.axes
+
+``record.segments()`` (no ``axes``) gives runs with a constant flight mode and
+a constant, non-empty set of kept axes (:class:`pmol.io.segments.Segment`:
+``start``, ``stop`` (indices, stop exclusive), ``t_start``, ``t_end``, ``mode``,
+``mode_name``, ``axes``); ``by_mode=False`` merges across mode changes.
+``record.drop_counts()`` counts samples per reason and axis. The import report
+(segments, modes, rates, topics chosen, gaps, warnings) is in
+``record.meta["import"]``.
 
 Files
 -----
-``write_record`` / ``read_record`` use Parquet (needs ``pyarrow``, extra
-``pmol[logs]``) when the path ends in ``.parquet``, CSV otherwise. Both hold the
-columns :data:`COLUMNS`. The scalar fields are kept as JSON: in the Parquet
-schema metadata under the key ``pmol-record``, and in CSV in a first comment
-line ``# pmol-record {json}``. Floats are written with 17 significant digits,
-so a CSV round trip is exact too. A plain CSV (or Parquet) file written by
-anyone with at least the columns ``t, ref_{x,y,z}, setpoint_{x,y,z},
-pos_{x,y,z}`` (s, m) can be read: see :func:`read_record`.
+``write_record`` / ``read_record`` (:mod:`pmol.io.record_files`, also importable
+from here) use Parquet (needs ``pyarrow``, extra ``pmol[logs]``) when the path
+ends in ``.parquet``, CSV otherwise. Both hold the columns :data:`COLUMNS`,
+and a record with modes also ``mode, drop_x, drop_y, drop_z``
+(:data:`MODE_COLUMNS`, format version 2; a record without them is written as
+version 1, byte for byte as before). The scalar fields are kept as JSON: in the
+Parquet schema metadata under the key ``pmol-record``, and in CSV in a first
+comment line ``# pmol-record {json}``. Floats are written with 17 significant
+digits, so a CSV round trip is exact too (NaN is written ``nan``). A plain CSV
+(or Parquet) file written by anyone with at least the columns ``t,
+ref_{x,y,z}, setpoint_{x,y,z}, pos_{x,y,z}`` (s, m) can be read: see
+:func:`read_record`. To bring in any other table (a motion-capture log, a
+Crazyflie log) use :func:`pmol.io.csvlog.import_csv` with a column map.
 """
 
 from __future__ import annotations
 
-import io
-import json
 import math
-import os
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.io.atomic import atomic_path
+from pmol.io.record_checks import (
+    TIME_RTOL,
+    _as_float_array,
+    _as_int_array,
+    _check_finite,
+    _check_meta,
+    _check_mode_names,
+    _check_time,
+    _frozen,
+    _row,
+)
+from pmol.io.segments import AXES, Drop, Segment, drop_counts, find_segments
 
 __all__ = [
     "FlightRecord",
     "Deviation",
-    "write_record",
-    "read_record",
+    "Drop",
+    "Segment",
+    "MODE_COLUMNS",
     "COLUMNS",
     "TIME_RTOL",
     "SHIFT_ATOL",
 ]
 
-AXES = ("x", "y", "z")
 GROUPS = ("ref", "setpoint", "pos", "shift")
 #: Column names of a record file, in the order they are written.
 COLUMNS: tuple[str, ...] = ("t",) + tuple(f"{g}_{a}" for g in GROUPS for a in AXES)
+#: Extra columns of a record with flight modes (format version 2).
+MODE_COLUMNS: tuple[str, ...] = ("mode",) + tuple(f"drop_{a}" for a in AXES)
 REQUIRED = ("t",) + tuple(f"{g}_{a}" for g in ("ref", "setpoint", "pos") for a in AXES)
-#: Allowed deviation of every time step (and of every ``t[k]`` from
-#: ``t[0] + k dt``) from ``dt``, relative to ``dt``: 0.1 %. Loose enough for
-#: times written with a few decimals, tight enough to catch a jittery log.
-TIME_RTOL = 1e-3
 #: ``shift`` must equal ``setpoint - ref`` to this many metres per metre of
 #: the largest coordinate (at least 1 m): float round-off only.
 SHIFT_ATOL = 1e-9
 META_KEY = "pmol-record"
 CSV_PREFIX = "# pmol-record "
-FORMAT_VERSION = 1
-_CSV_CHUNK = 4096  # rows formatted per write
+#: Newest file format: 1 = the columns COLUMNS; 2 = also MODE_COLUMNS and ``mode_names``.
+FORMAT_VERSION = 2
+_ALL_DROPS = sum(int(d) for d in Drop)
 
 
 class Deviation(NamedTuple):
@@ -72,90 +118,6 @@ class Deviation(NamedTuple):
     ref: np.ndarray
     setpoint: np.ndarray
     pos: np.ndarray
-
-
-def _row(i: int) -> str:
-    return f"row {i}"
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=np.float64, copy=True)
-    a.setflags(write=False)
-    return a
-
-
-def _as_float_array(value: Any, where: str, shape: tuple[int, ...]) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(where, "an array of numbers", type(value).__name__) from exc
-    if a.shape != shape:
-        want = "(" + ", ".join(str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
-        raise InputError(where, f"shape {want}", a.shape)
-    return a
-
-
-def _check_finite(a: np.ndarray, name: str, where: str, row: Callable[[int], str]) -> None:
-    """Raise an InputError naming the column and first row of a non-finite value."""
-    bad = ~np.isfinite(a)
-    if not bad.any():
-        return
-    i, j = np.argwhere(bad)[0] if a.ndim == 2 else (int(np.flatnonzero(bad)[0]), None)
-    col = name if j is None else f"{name}_{AXES[j]}"
-    value = a[i] if j is None else a[i, j]
-    raise InputError(f"{where}column {col!r}", "finite values", f"{value} at {row(int(i))}")
-
-
-def _check_time(t: np.ndarray, dt: float | None, where: str, row: Callable[[int], str]) -> float:
-    """Check that ``t`` is strictly increasing and uniform; return ``dt``.
-
-    With ``dt=None`` the period is inferred: the median step to locate a bad
-    step, then ``(t[-1] - t[0]) / (N - 1)``.
-    """
-    d = np.diff(t)
-    back = np.flatnonzero(~(d > 0))
-    if back.size:
-        i = int(back[0]) + 1
-        raise InputError(
-            f"{where}column 't'",
-            "strictly increasing times (s)",
-            f"t = {float(t[i])!r} after {float(t[i - 1])!r} at {row(i)}",
-        )
-    expected = float(np.median(d)) if dt is None else float(dt)
-    tol = TIME_RTOL * expected
-    off = np.flatnonzero(np.abs(d - expected) > tol)
-    if off.size:
-        i = int(off[0]) + 1
-        raise InputError(
-            f"{where}column 't'",
-            f"uniform sampling with dt = {expected:.9g} s (within {tol:.3g} s)",
-            f"a step of {d[i - 1]:.9g} s at {row(i)}",
-            hint="resample the flight to a uniform dt first, e.g. with pmol import-ulog",
-        )
-    if dt is None:
-        expected = float((t[-1] - t[0]) / (t.size - 1))
-        tol = TIME_RTOL * expected
-    drift = np.abs(t - (t[0] + expected * np.arange(t.size)))
-    off = np.flatnonzero(drift > tol)
-    if off.size:
-        i = int(off[0])
-        raise InputError(
-            f"{where}column 't'",
-            f"t[k] = t[0] + k dt with dt = {expected:.9g} s (within {tol:.3g} s)",
-            f"t = {float(t[i])!r}, off by {drift[i]:.3g} s at {row(i)}",
-            hint="the steps drift: the real period differs from dt",
-        )
-    return expected
-
-
-def _check_meta(meta: Any, where: str) -> dict:
-    if not isinstance(meta, Mapping):
-        raise InputError(where, "a dict", type(meta).__name__)
-    try:
-        text = json.dumps(dict(meta), allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise InputError(where, "a JSON-able dict (str keys, finite numbers)", str(exc)) from exc
-    return json.loads(text)
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,13 +148,21 @@ class FlightRecord:
     meta
         Free JSON-able dict (source file, import report, ...); stored as a
         deep copy.
+    mode
+        (N,) integer flight-mode codes (-1 unknown), or None (no mode known).
+    drop
+        (N, 3) integer :class:`Drop` masks per ENU axis (0 = kept), or None
+        (every sample kept). Where non-zero, the four signals of that axis may
+        be NaN; where zero they must be finite.
+    mode_names
+        {code: name} of the flight modes.
 
     Raises
     ------
     InputError
-        On a wrong shape, a non-finite value (naming the column, e.g.
-        ``'pos_y'``, and the first bad row), times that do not increase or are
-        not uniform, or an inconsistent ``dt`` or ``shift``.
+        On a wrong shape, a non-finite value on a kept sample (naming the
+        column, e.g. ``'pos_y'``, and the first bad row), times that do not
+        increase or are not uniform, or an inconsistent ``dt`` or ``shift``.
 
     Notes
     -----
@@ -211,6 +181,9 @@ class FlightRecord:
     start: np.ndarray | None = None
     origin: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    mode: np.ndarray | None = None
+    drop: np.ndarray | None = None
+    mode_names: dict[int, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         _validate(self, where="", row=_row)
@@ -232,6 +205,9 @@ class FlightRecord:
         start: Any | None = None,
         origin: Any | None = None,
         meta: Mapping | None = None,
+        mode: Any | None = None,
+        drop: Any | None = None,
+        mode_names: Mapping | None = None,
     ) -> FlightRecord:
         """Build a record, filling what can be derived.
 
@@ -246,7 +222,7 @@ class FlightRecord:
         t, dt, t0
             Give ``t`` (s; ``dt`` is inferred as ``(t[-1] - t[0]) / (N - 1)``
             if not given) or ``dt`` (s; then ``t = t0 + k dt``).
-        vehicle, scale, start, origin, meta
+        vehicle, scale, start, origin, meta, mode, drop, mode_names
             As in :class:`FlightRecord`.
         """
         ref = np.asarray(ref, dtype=np.float64)
@@ -286,6 +262,9 @@ class FlightRecord:
             start=start,
             origin=origin,
             meta=dict(meta or {}),
+            mode=mode,
+            drop=drop,
+            mode_names=dict(mode_names or {}),
         )
 
     # ---------------------------------------------------------------- basics
@@ -303,16 +282,109 @@ class FlightRecord:
         return float(self.t[-1] - self.t[0])
 
     def equals(self, other: FlightRecord) -> bool:
-        """True when every field of ``other`` is bit-identical to this one's."""
+        """True when every field of ``other`` is bit-identical to this one's (NaN equals NaN)."""
         if not isinstance(other, FlightRecord):
             return False
         arrays = ("t", "ref", "setpoint", "pos", "shift", "scale", "start", "origin")
+
+        def same(a, b) -> bool:
+            if a is None or b is None:
+                return a is None and b is None
+            return bool(np.array_equal(a, b, equal_nan=a.dtype.kind == "f"))
+
         return (
-            all(np.array_equal(getattr(self, f), getattr(other, f)) for f in arrays)
+            all(same(getattr(self, f), getattr(other, f)) for f in arrays)
+            and same(self.mode, other.mode)
+            and same(self.drop, other.drop)
+            and self.mode_names == other.mode_names
             and self.vehicle == other.vehicle
             and self.dt == other.dt
             and self.meta == other.meta
         )
+
+    # -------------------------------------------------------- modes, segments
+    @property
+    def has_modes(self) -> bool:
+        """True when the record carries flight modes or drop masks (file format 2)."""
+        return self.mode is not None or self.drop is not None
+
+    @property
+    def kept(self) -> np.ndarray:
+        """(N, 3) bool: the position loop tracked the setpoint on that sample and axis."""
+        if self.drop is None:
+            return np.ones((self.n_samples, 3), dtype=bool)
+        return self.drop == 0
+
+    @property
+    def is_complete(self) -> bool:
+        """True when every sample of every axis is kept (and so every value is finite)."""
+        return self.drop is None or not self.drop.any()
+
+    def modes(self) -> np.ndarray:
+        """(N,) flight-mode codes (-1 where unknown, or everywhere without modes)."""
+        if self.mode is None:
+            return np.full(self.n_samples, -1, dtype=np.int64)
+        return self.mode
+
+    def mode_name(self, code: int) -> str:
+        """Name of flight-mode ``code`` (``"unknown"`` for -1)."""
+        code = int(code)
+        return self.mode_names.get(code, "unknown" if code < 0 else f"mode {code}")
+
+    def segments(
+        self,
+        axes: str | tuple[str, ...] | None = None,
+        *,
+        by_mode: bool = True,
+        min_samples: int = 2,
+    ) -> list[Segment]:
+        """Runs of samples where the position loop tracked its setpoint.
+
+        Parameters
+        ----------
+        axes
+            ``None``: runs with one flight mode and a constant, non-empty set of
+            kept axes. ``"xy"``, ``"z"``, ...: runs where all these axes are kept.
+        by_mode
+            Split at every mode change (default); ``False`` merges across them.
+        min_samples
+            Leave out shorter runs.
+
+        Returns
+        -------
+        list of Segment
+            In time order; a complete record without modes gives one segment
+            of all samples and axes (mode -1).
+        """
+        drop = self.drop if self.drop is not None else np.zeros((self.n_samples, 3), np.int64)
+        return find_segments(
+            self.t,
+            self.modes(),
+            drop,
+            self.mode_names,
+            axes=axes,
+            by_mode=by_mode,
+            min_samples=min_samples,
+        )
+
+    def select(self, segment: Segment | slice | tuple[int, int]) -> FlightRecord:
+        """The samples of ``segment`` (or ``(start, stop)`` indices) as a record (at least 2)."""
+        if isinstance(segment, Segment):
+            a, b = segment.start, segment.stop
+        elif isinstance(segment, slice):
+            a, b, step = segment.indices(self.n_samples)
+            if step != 1:
+                raise InputError("segment", "a contiguous slice", segment)
+        else:
+            a, b = (int(v) for v in segment)
+        if not 0 <= a < b <= self.n_samples or b - a < 2:
+            raise InputError("segment", f"indices 0 <= start < stop <= {self.n_samples}", (a, b))
+        return self._take(slice(a, b))
+
+    def drop_counts(self) -> dict[str, dict[str, int]]:
+        """Per axis: samples kept and samples carrying each :class:`Drop` reason."""
+        drop = self.drop if self.drop is not None else np.zeros((self.n_samples, 3), np.int64)
+        return drop_counts(drop)
 
     # -------------------------------------------------------------- helpers
     def deviation(self, *, pos_about: Literal["own", "ref"] = "own") -> Deviation:
@@ -327,7 +399,8 @@ class FlightRecord:
             ``pos[0]`` removes a constant offset of the position estimate at
             the start (the vehicle is taken to be at rest on its route there);
             ``"ref"`` keeps that initial tracking error in the signal.
-            ``setpoint - ref[0]`` equals ``(ref - ref[0]) + shift``.
+            ``setpoint - ref[0]`` equals ``(ref - ref[0]) + shift``. On a
+            record with dropped samples, take a segment first (:meth:`select`).
         """
         r0 = self.ref[0]
         if pos_about == "own":
@@ -370,9 +443,14 @@ class FlightRecord:
         keep = (self.t >= t_start) & (self.t <= t_stop)
         if keep.sum() < 2:
             raise InputError("window", "at least 2 samples", int(keep.sum()))
-        return self._replace(
-            **{f: getattr(self, f)[keep] for f in ("t", "ref", "setpoint", "pos", "shift")}
-        )
+        return self._take(keep)
+
+    def _take(self, index: Any) -> FlightRecord:
+        fields = {f: getattr(self, f)[index] for f in ("t", "ref", "setpoint", "pos", "shift")}
+        for f in ("mode", "drop"):
+            if getattr(self, f) is not None:
+                fields[f] = getattr(self, f)[index]
+        return self._replace(**fields)
 
     def _replace(self, **changes: Any) -> FlightRecord:
         fields = {
@@ -389,25 +467,34 @@ class FlightRecord:
                 "start",
                 "origin",
                 "meta",
+                "mode",
+                "drop",
+                "mode_names",
             )
         }
         fields.update(changes)
         return FlightRecord(**fields)
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The record as named columns :data:`COLUMNS` (1-D float64 views)."""
+        """The record as named columns: :data:`COLUMNS` (1-D float64 views), then
+        :data:`MODE_COLUMNS` (int64) for a record with modes (missing ones: -1 / 0)."""
         cols = {"t": self.t}
         for g in GROUPS:
             a = getattr(self, g)
             for j, ax in enumerate(AXES):
                 cols[f"{g}_{ax}"] = a[:, j]
+        if self.has_modes:
+            cols["mode"] = self.modes()
+            drop = self.drop if self.drop is not None else np.zeros((self.n_samples, 3), np.int64)
+            for j, ax in enumerate(AXES):
+                cols[f"drop_{ax}"] = drop[:, j]
         return cols
 
     def header(self) -> dict:
         """The non-array fields as the JSON-able dict stored in files."""
-        return {
+        head = {
             "format": META_KEY,
-            "version": FORMAT_VERSION,
+            "version": 2 if self.has_modes else 1,
             "vehicle": self.vehicle,
             "dt": self.dt,
             "scale": self.scale.tolist(),
@@ -415,9 +502,12 @@ class FlightRecord:
             "origin": self.origin.tolist(),
             "meta": self.meta,
         }
+        if self.has_modes:
+            head["mode_names"] = {str(k): v for k, v in self.mode_names.items()}
+        return head
 
     def to_frame(self):
-        """A pandas DataFrame with the columns :data:`COLUMNS`; ``attrs`` holds :meth:`header`.
+        """A pandas DataFrame with the columns of :meth:`columns`; ``attrs`` holds :meth:`header`.
 
         Raises
         ------
@@ -443,10 +533,17 @@ def _validate(rec: FlightRecord, *, where: str, row: Callable[[int], str]) -> No
         raise InputError(f"{where}t", "shape (N,) with N >= 2", t.shape)
     n = t.size
     _check_finite(t, "t", where, row)
+    mode = None
+    if rec.mode is not None:
+        mode = _as_int_array(rec.mode, f"{where}mode", (n,), -1, 2**31 - 1)
+    drop, allowed = None, None
+    if rec.drop is not None:
+        drop = _as_int_array(rec.drop, f"{where}drop", (n, 3), 0, _ALL_DROPS)
+        allowed = drop != 0
     arrays = {}
     for g in GROUPS:
         a = _as_float_array(getattr(rec, g), f"{where}{g}", (n, 3))
-        _check_finite(a, g, where, row)
+        _check_finite(a, g, where, row, allowed)
         arrays[g] = a
     dt = rec.dt
     if isinstance(dt, (np.floating, np.integer)):
@@ -454,9 +551,21 @@ def _validate(rec: FlightRecord, *, where: str, row: Callable[[int], str]) -> No
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise InputError(f"{where}dt", "a finite period > 0 s", dt)
     _check_time(t, float(dt), where, row)
-    big = max(np.max(np.abs(arrays["setpoint"])), np.max(np.abs(arrays["ref"])))
-    scale_ref = max(1.0, float(big))
-    err = np.abs(arrays["shift"] - (arrays["setpoint"] - arrays["ref"]))
+    finite = {g: np.isfinite(a) for g, a in arrays.items()}
+    both = finite["setpoint"] & finite["ref"]
+    if np.any(finite["shift"] != both):
+        i, j = np.argwhere(finite["shift"] != both)[0]
+        raise InputError(
+            f"{where}shift",
+            "shift = setpoint - ref (NaN exactly where setpoint or ref is NaN)",
+            f"{arrays['shift'][i, j]} in 'shift_{AXES[j]}' at {row(int(i))}",
+        )
+    big = max(
+        float(np.max(np.abs(arrays["setpoint"]), initial=0.0, where=finite["setpoint"])),
+        float(np.max(np.abs(arrays["ref"]), initial=0.0, where=finite["ref"])),
+    )
+    scale_ref = max(1.0, big)
+    err = np.where(both, np.abs(arrays["shift"] - (arrays["setpoint"] - arrays["ref"])), 0.0)
     if err.max() > SHIFT_ATOL * scale_ref:
         i, j = np.unravel_index(int(np.argmax(err)), err.shape)
         raise InputError(
@@ -465,7 +574,8 @@ def _validate(rec: FlightRecord, *, where: str, row: Callable[[int], str]) -> No
             f"a difference of {err[i, j]:.3g} m in 'shift_{AXES[j]}' at {row(int(i))}",
         )
     vec = {}
-    r0 = arrays["ref"][0]
+    kept_rows = np.flatnonzero(np.isfinite(arrays["ref"]).all(axis=1))
+    r0 = arrays["ref"][kept_rows[0]] if kept_rows.size else np.zeros(3)
     for name, default in (("scale", np.ones(3)), ("start", r0), ("origin", r0)):
         value = getattr(rec, name)
         v = default if value is None else _as_float_array(value, f"{where}{name}", (3,))
@@ -475,249 +585,27 @@ def _validate(rec: FlightRecord, *, where: str, row: Callable[[int], str]) -> No
     if np.any(vec["scale"] == 0):
         raise InputError(f"{where}scale", "non-zero factors", vec["scale"].tolist())
     meta = _check_meta(rec.meta, f"{where}meta")
+    names = _check_mode_names(rec.mode_names, f"{where}mode_names")
     set_(rec, "t", _frozen(t))
     for g, a in arrays.items():
         set_(rec, g, _frozen(a))
     for name, v in vec.items():
         set_(rec, name, _frozen(v))
+    for name, v in (("mode", mode), ("drop", drop)):
+        if v is not None:
+            v = v.copy()
+            v.setflags(write=False)
+        set_(rec, name, v)
     set_(rec, "dt", float(dt))
     set_(rec, "vehicle", rec.vehicle)
     set_(rec, "meta", meta)
+    set_(rec, "mode_names", names)
 
 
-# --------------------------------------------------------------------- write
-def _is_parquet(path: Path) -> bool:
-    return path.suffix.lower() == ".parquet"
+def __getattr__(name: str) -> Any:
+    """``read_record`` and ``write_record`` live in :mod:`pmol.io.record_files`."""
+    if name in ("read_record", "write_record"):
+        from pmol.io import record_files
 
-
-def _import_pyarrow(purpose: str):
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError as exc:
-        raise OptionalDependencyError("pyarrow", "logs", purpose) from exc
-    return pa, pq
-
-
-def _csv_chunks(data: np.ndarray) -> Iterator[str]:
-    """Yield the data rows of a CSV file, a few thousand rows at a time (``%.17g``)."""
-    for i in range(0, data.shape[0], _CSV_CHUNK):
-        buf = io.StringIO()
-        np.savetxt(buf, data[i : i + _CSV_CHUNK], fmt="%.17g", delimiter=",")
-        yield buf.getvalue()
-
-
-def write_record(record: FlightRecord, path: str | os.PathLike) -> Path:
-    """Write ``record`` to ``path`` atomically; return the path.
-
-    Parquet when ``path`` ends in ``.parquet`` (needs pyarrow), CSV otherwise.
-    A failure part-way leaves any existing file at ``path`` untouched.
-
-    Raises
-    ------
-    OptionalDependencyError
-        For Parquet without pyarrow (extra ``pmol[logs]``); nothing is written.
-    """
-    if not isinstance(record, FlightRecord):
-        raise InputError("record", "a FlightRecord", type(record).__name__)
-    path = Path(path)
-    header = json.dumps(record.header(), allow_nan=False, separators=(",", ":"))
-    cols = record.columns()
-    if _is_parquet(path):
-        pa, pq = _import_pyarrow("writing Parquet records")
-        table = pa.table({k: pa.array(np.ascontiguousarray(v)) for k, v in cols.items()})
-        table = table.replace_schema_metadata({META_KEY: header})
-        with atomic_path(path) as tmp:
-            pq.write_table(table, tmp)
-        return path
-    data = np.column_stack([cols[c] for c in COLUMNS])
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(CSV_PREFIX + header + "\n")
-            fh.write(",".join(COLUMNS) + "\n")
-            for chunk in _csv_chunks(data):
-                fh.write(chunk)
-            fh.flush()
-            os.fsync(fh.fileno())
-    return path
-
-
-# ---------------------------------------------------------------------- read
-def read_record(path: str | os.PathLike, *, vehicle: str | None = None) -> FlightRecord:
-    """Read a record written by :func:`write_record`, or a plain CSV/Parquet table.
-
-    Parameters
-    ----------
-    path
-        ``.parquet`` (needs pyarrow) or CSV (any other extension). A plain
-        file needs the columns ``t`` (s, uniform), ``ref_{x,y,z}``,
-        ``pos_{x,y,z}`` and ``setpoint_{x,y,z}`` or ``shift_{x,y,z}`` (m);
-        names are case-insensitive, other columns are ignored. Then ``dt =
-        (t[-1] - t[0]) / (N - 1)``, ``shift = setpoint - ref``, ``scale = 1``,
-        ``start = origin = ref[0]`` and the vehicle is the file's stem.
-    vehicle
-        Overrides the vehicle name of the file.
-
-    Raises
-    ------
-    FileNotFoundError
-        If ``path`` does not exist.
-    InputError
-        For a missing column (named), a non-finite value (column and row,
-        with the file line for CSV), times going backwards (row), non-uniform
-        sampling (row, step found and dt expected), or a file that does not
-        parse.
-    """
-    path = Path(path)
-    if _is_parquet(path):
-        cols, header, line_of, names = _read_parquet(path)
-    else:
-        cols, header, line_of, names = _read_csv(path)
-    where = f"{path.name}: "
-
-    def row(i: int) -> str:
-        return f"row {i}" if line_of is None else f"row {i} (line {line_of(i)})"
-
-    missing = [c for c in REQUIRED if c not in cols]
-    if missing and all(f"shift_{a}" in cols for a in AXES):
-        missing = [c for c in missing if not c.startswith("setpoint_")]
-    if missing:
-        raise InputError(
-            f"{where}columns",
-            "the columns " + ", ".join(REQUIRED) + " (setpoint_* may be replaced by shift_*)",
-            f"no column {', '.join(missing)}; the file has {', '.join(names)}",
-        )
-    t = cols["t"]
-    if t.size < 2:
-        raise InputError(f"{where}rows", "at least 2 samples", int(t.size))
-    _check_finite(t, "t", where, row)
-    groups = {}
-    for g in GROUPS:
-        if all(f"{g}_{a}" in cols for a in AXES):
-            groups[g] = np.column_stack([cols[f"{g}_{a}"] for a in AXES])
-            _check_finite(groups[g], g, where, row)
-    if "setpoint" not in groups:
-        groups["setpoint"] = groups["ref"] + groups["shift"]
-    if "shift" not in groups:
-        groups["shift"] = groups["setpoint"] - groups["ref"]
-    dt_file = header.get("dt") if header else None
-    dt = _check_time(t, dt_file, where, row)
-    if header is None:
-        header = {}
-    name = vehicle if vehicle is not None else header.get("vehicle", path.stem)
-    rec_kwargs = dict(
-        t=t,
-        **groups,
-        vehicle=name,
-        dt=dt,
-        scale=header.get("scale"),
-        start=header.get("start"),
-        origin=header.get("origin"),
-        meta=header.get("meta", {}),
-    )
-    try:
-        return FlightRecord(**rec_kwargs)
-    except InputError as exc:
-        raise InputError(f"{where}{exc.where}", exc.expected, exc.found) from exc
-
-
-def _parse_header(text: str, where: str) -> dict:
-    try:
-        header = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(where, "valid JSON after '# pmol-record'", str(exc)) from exc
-    if not isinstance(header, dict) or header.get("format", META_KEY) != META_KEY:
-        raise InputError(where, "a pmol-record JSON object", type(header).__name__)
-    version = header.get("version", FORMAT_VERSION)
-    if not isinstance(version, int) or version > FORMAT_VERSION:
-        raise InputError(where, f"format version <= {FORMAT_VERSION}", version, hint="upgrade pmol")
-    return header
-
-
-def _read_parquet(path: Path):
-    pa, pq = _import_pyarrow("reading Parquet records")
-    if not path.exists():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise InputError(f"{path.name}", "a Parquet file", str(exc)) from exc
-    meta = table.schema.metadata or {}
-    raw = meta.get(META_KEY.encode())
-    header = _parse_header(raw.decode("utf-8"), f"{path.name}: metadata") if raw else None
-    cols = {}
-    for name in table.column_names:
-        key = name.strip().lower()
-        if key in cols:
-            raise InputError(f"{path.name}: columns", "unique column names", name)
-        if key in COLUMNS:
-            try:
-                cols[key] = table.column(name).to_numpy().astype(np.float64)
-            except (pa.ArrowInvalid, ValueError, TypeError) as exc:
-                raise InputError(f"{path.name}: column {key!r}", "numbers", str(exc)) from exc
-    return cols, header, None, list(table.column_names)
-
-
-def _read_csv(path: Path):
-    with open(path, encoding="utf-8-sig", newline="") as fh:
-        try:
-            lines = fh.read().splitlines()
-        except UnicodeDecodeError as exc:
-            raise InputError(path.name, "a UTF-8 text (CSV) file", str(exc)) from exc
-    header = None
-    k = 0
-    while k < len(lines) and (lines[k].lstrip().startswith("#") or not lines[k].strip()):
-        if lines[k].startswith(CSV_PREFIX.rstrip()):
-            header = _parse_header(
-                lines[k][len(CSV_PREFIX.rstrip()) :], f"{path.name}: line {k + 1}"
-            )
-        k += 1
-    if k >= len(lines):
-        raise InputError(path.name, "a header line with the column names", "an empty file")
-    names = [c.strip().lower() for c in lines[k].split(",")]
-    dup = {c for c in names if names.count(c) > 1}
-    if dup:
-        raise InputError(f"{path.name}: line {k + 1}", "unique column names", sorted(dup))
-    wanted = [(i, c) for i, c in enumerate(names) if c in COLUMNS]
-    body = [(n + 1, ln) for n, ln in enumerate(lines[k + 1 :], start=k + 1) if ln.strip()]
-    line_numbers = np.array([n for n, _ in body], dtype=np.int64)
-    usecols = [i for i, _ in wanted]
-    data = None
-    if body and usecols:
-        try:
-            data = np.loadtxt(
-                [ln for _, ln in body],
-                delimiter=",",
-                usecols=usecols,
-                ndmin=2,
-                dtype=np.float64,
-                comments=None,
-            )
-        except ValueError:
-            data = _parse_slow(path, body, names, usecols)
-    elif usecols:
-        data = np.empty((0, len(usecols)))
-    cols = {c: data[:, j] for j, (_, c) in enumerate(wanted)} if data is not None else {}
-    return cols, header, lambda i: int(line_numbers[i]), names
-
-
-def _parse_slow(path: Path, body: list[tuple[int, str]], names: list[str], usecols: list[int]):
-    """Parse line by line to report exactly where a value does not parse."""
-    out = np.empty((len(body), len(usecols)))
-    for r, (lineno, ln) in enumerate(body):
-        cells = ln.split(",")
-        if len(cells) != len(names):
-            raise InputError(
-                f"{path.name}: line {lineno}", f"{len(names)} comma-separated values", len(cells)
-            )
-        for j, i in enumerate(usecols):
-            cell = cells[i].strip()
-            try:
-                out[r, j] = float(cell)
-            except ValueError:
-                raise InputError(
-                    f"{path.name}: line {lineno}, column {names[i]!r}",
-                    "a number" if cell else "a value (the cell is empty)",
-                    cell,
-                ) from None
-    return out
+        return getattr(record_files, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,121 @@
+"""``pmol import``: turn a flight log of any autopilot into a flight record."""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "import"
+#: ``pmol import-ulog`` (the old command) still works.
+ALIASES = ("import-ulog",)
+HELP = (
+    "Import a flight log (PX4 ULog, ArduPilot DataFlash .bin, MAVLink .tlog, CSV with a "
+    "column map) as a uniformly sampled flight record (ENU, m) with its flight modes."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``pmol import``."""
+    from pmol.io.csvlog import LENGTH_UNITS, MAP_KEYS, TIME_UNITS
+    from pmol.io.logs import FORMATS
+    from pmol.io.ulog import SETPOINT_TOPICS
+
+    parser.add_argument("log", metavar="LOG", help="the flight log")
+    parser.add_argument(
+        "--out",
+        required=True,
+        metavar="RECORD",
+        help="record to write: Parquet if it ends in .parquet, CSV otherwise",
+    )
+    parser.add_argument(
+        "--format",
+        default="auto",
+        choices=("auto", *FORMATS),
+        help="log format (default: auto, from the first bytes, then the extension)",
+    )
+    parser.add_argument(
+        "--dt", type=float, default=None, help="sample period in s (default: the position rate)"
+    )
+    parser.add_argument(
+        "--setpoint-topic",
+        default="auto",
+        choices=("auto", *SETPOINT_TOPICS),
+        help="PX4: setpoint topic (default: auto, the one the position loop consumed at the "
+        "higher rate)",
+    )
+    parser.add_argument(
+        "--map",
+        default=None,
+        metavar="KEY=COLUMN,...",
+        help=f"CSV: column map, keys {', '.join(MAP_KEYS)} "
+        "(e.g. t=timestamp,setpoint_x=target_x,pos_x=otX,...)",
+    )
+    parser.add_argument(
+        "--time-unit", default="s", choices=tuple(TIME_UNITS), help="CSV: unit of t (default s)"
+    )
+    parser.add_argument(
+        "--length-unit",
+        default="m",
+        choices=tuple(LENGTH_UNITS),
+        help="CSV: unit of positions (default m)",
+    )
+    parser.add_argument(
+        "--frame",
+        default="enu",
+        choices=("enu", "ned"),
+        help="CSV: axes of the file (default enu; ned is converted)",
+    )
+    parser.add_argument(
+        "--max-gap",
+        type=float,
+        default=None,
+        metavar="S",
+        help="longest interval bridged, in s (default: 3 median periods of each stream)",
+    )
+    parser.add_argument(
+        "--on-gap",
+        choices=("mark", "cut", "raise"),
+        default="mark",
+        help="on a longer gap: drop its samples (mark, default), keep the longest gap-free "
+        "span (cut) or fail (raise)",
+    )
+    parser.add_argument(
+        "--keep-invalid",
+        action="store_true",
+        help="PX4: use positions flagged xy_valid/z_valid false as measurements",
+    )
+    parser.add_argument("--vehicle", default=None, help="vehicle name (default: the file stem)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Import, write the record atomically, print the report."""
+    import warnings
+
+    from pmol.io.logs import import_log
+    from pmol.io.record_files import write_record
+    from pmol.io.report import LogImportWarning
+
+    fmt = args.format
+    if getattr(args, "command", None) == "import-ulog" and fmt == "auto":
+        fmt = "ulog"
+    with warnings.catch_warnings():
+        # the warnings are part of the report printed below
+        warnings.simplefilter("ignore", LogImportWarning)
+        result = import_log(
+            args.log,
+            format=fmt,
+            dt=args.dt,
+            setpoint_topic=args.setpoint_topic,
+            columns=args.map,
+            time_unit=args.time_unit,
+            length_unit=args.length_unit,
+            frame=args.frame,
+            max_gap=args.max_gap,
+            on_gap=args.on_gap,
+            require_valid=not args.keep_invalid,
+            vehicle=args.vehicle,
+        )
+    path = write_record(result.record, args.out)
+    print(result.report.summary())
+    rec = result.record
+    print(f"wrote       {path} ({rec.n_samples} samples, vehicle {rec.vehicle!r})")
+    return 0
