@@ -203,6 +203,8 @@ def clean_times(t: np.ndarray) -> np.ndarray:
     """
     t = np.asarray(t, dtype=np.float64)
     ok = np.isfinite(t)
+    # a time logged twice in a row: keep the first sample
+    ok[1:] &= ~(t[1:] == t[:-1])
     idx = np.flatnonzero(ok)
     tv = t[idx]
     if tv.size < 2 or np.all(np.diff(tv) > 0):

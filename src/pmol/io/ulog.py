@@ -183,7 +183,7 @@ def _load(source: Any, topics: list[str], warnings_: list[str]):
         warnings_.append("pyulog found corrupt data and skipped it")
 
     def all_topics() -> list[str]:
-        full = _parse(io.BytesIO(data), [])
+        full = _parse(io.BytesIO(data), None)
         found = full if not isinstance(full, Exception) else ulog
         return sorted({d.name for d in found.data_list})
 
@@ -374,6 +374,9 @@ def import_ulog(
         s = None if d is None else _stream(d, "setpoint", start_us)
         if s is not None and np.isfinite(s.values).any():
             cands[topic] = s
+        elif s is not None and not cands and topic == SETPOINT_TOPICS[-1]:
+            cands[topic] = s  # only NaN setpoints (e.g. a log cut while on the ground)
+            warns.append(f"{topic} has no finite position setpoint: no sample is kept")
     if not cands:
         raise InputError(
             f"{name}: setpoint_topic",
