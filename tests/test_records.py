@@ -380,3 +380,96 @@ def test_parquet_without_pyarrow(tmp_path, monkeypatch):
         write_record(make_record(n=4), tmp_path / "r.parquet")
     assert list(tmp_path.iterdir()) == []
     write_record(make_record(n=4), tmp_path / "r.csv")  # CSV does not need it
+
+
+# ------------------------------------------------- modes and drops (format 2)
+def moded_record(n: int = 40) -> FlightRecord:
+    from pmol.io.segments import Drop
+
+    rec = make_record(n=n)
+    drop = np.zeros((n, 3), dtype=np.int64)
+    drop[:5] = Drop.DISARMED | Drop.LANDED
+    drop[20:25, :2] = Drop.NO_SETPOINT
+    mode = np.where(np.arange(n) < 30, 5, 2)
+    sp = rec.setpoint.copy()
+    sp[20:25, :2] = np.nan  # no setpoint there: NaN, not held
+    return FlightRecord.from_arrays(
+        t=rec.t,
+        ref=sp,
+        setpoint=sp,
+        pos=rec.pos,
+        vehicle="copter",
+        mode=mode,
+        drop=drop,
+        mode_names={5: "LOITER", 2: "ALT_HOLD"},
+        meta={"import": {"format": "test"}},
+    )
+
+
+@pytest.mark.parametrize("ext", ["csv", "parquet"])
+def test_modes_round_trip(tmp_path, ext):
+    if ext == "parquet":
+        pytest.importorskip("pyarrow")
+    rec = moded_record()
+    back = read_record(write_record(rec, tmp_path / f"m.{ext}"))
+    assert back.equals(rec) and back.has_modes and not back.is_complete
+    assert back.mode_names == {2: "ALT_HOLD", 5: "LOITER"}
+    assert np.isnan(back.setpoint[22, 0]) and back.drop.dtype == np.int64
+
+
+def test_version_1_layout_is_unchanged_without_modes(tmp_path):
+    rec = make_record(n=3)
+    lines = write_record(rec, tmp_path / "r.csv").read_text().splitlines()
+    assert json.loads(lines[0][len("# pmol-record ") :])["version"] == 1
+    assert lines[1].split(",") == list(COLUMNS)
+    lines = write_record(moded_record(), tmp_path / "m.csv").read_text().splitlines()
+    assert json.loads(lines[0][len("# pmol-record ") :])["version"] == 2
+    assert lines[1].split(",") == list(COLUMNS) + ["mode", "drop_x", "drop_y", "drop_z"]
+
+
+def test_segments_and_select():
+    rec = moded_record()
+    segs = rec.segments()
+    got = [(s.start, s.stop, s.mode_name, "".join(s.axes)) for s in segs]
+    assert got == [
+        (5, 20, "LOITER", "xyz"),
+        (20, 25, "LOITER", "z"),
+        (25, 30, "LOITER", "xyz"),
+        (30, 40, "ALT_HOLD", "xyz"),
+    ]
+    xy = [(s.start, s.stop) for s in rec.segments(axes="xy")]
+    assert xy == [(5, 20), (25, 30), (30, 40)]
+    merged = rec.segments(axes="xy", by_mode=False)
+    assert [(s.start, s.stop, s.mode_name) for s in merged] == [
+        (5, 20, "LOITER"),
+        (25, 40, "LOITER+ALT_HOLD"),
+    ]
+    part = rec.select(segs[1])
+    assert part.n_samples == 5 and np.all(np.isfinite(part.setpoint[:, 2]))
+    assert np.all(part.mode == 5) and part.drop.shape == (5, 3)
+    counts = rec.drop_counts()
+    assert counts["x"] == {"kept": 30, "DISARMED": 5, "LANDED": 5, "NO_SETPOINT": 5}
+    assert rec.window(rec.t[5], rec.t[9]).is_complete
+    # a complete record without modes: one segment of everything
+    plain = make_record(n=10)
+    assert [(s.start, s.stop, s.mode, s.axes) for s in plain.segments()] == [
+        (0, 10, -1, ("x", "y", "z"))
+    ]
+    with pytest.raises(InputError, match="axes"):
+        rec.segments(axes="xw")
+
+
+def test_nan_only_where_dropped():
+    rec = moded_record()
+    drop = rec.drop.copy()
+    drop[22, 0] = 0  # claims the NaN sample is kept
+    with pytest.raises(InputError, match=r"column 'ref_x'.*kept.*row 22"):
+        FlightRecord.from_arrays(
+            t=rec.t, ref=rec.ref, setpoint=rec.setpoint, pos=rec.pos, mode=rec.mode, drop=drop
+        )
+    with pytest.raises(InputError, match="drop"):
+        FlightRecord.from_arrays(
+            t=rec.t, ref=rec.ref, setpoint=rec.setpoint, pos=rec.pos, drop=np.full((40, 3), -1)
+        )
+    with pytest.raises(InputError, match=r"column 'ref_x'.*finite"):
+        FlightRecord.from_arrays(t=rec.t, ref=rec.ref, setpoint=rec.setpoint, pos=rec.pos)

@@ -75,7 +75,7 @@ def test_real_log_takeoff_is_up_about_2m(imported):
     rec, rep = imported.record, imported.report
     z_sp, z = rec.setpoint[:, 2], rec.pos[:, 2]
     kept = rec.kept[:, 2]
-    ground = np.nanmedian(z[: 20])
+    ground = np.nanmedian(z[:20])
     assert 1.9 < np.nanmax(z_sp[kept]) - ground < 2.4
     assert 1.8 < np.nanmax(z[kept]) - ground < 2.3
     # on kept samples the vehicle tracks its setpoint (lags the takeoff ramp)
@@ -111,7 +111,9 @@ def test_real_log_positions_match_raw(imported, real_log):
     from pyulog import ULog
 
     start = ULog(str(real_log), ["vehicle_local_position"]).start_timestamp
-    for j, (f, flag, sign) in enumerate((("y", "xy_valid", 1), ("x", "xy_valid", 1), ("z", "z_valid", -1))):
+    for j, (f, flag, sign) in enumerate(
+        (("y", "xy_valid", 1), ("x", "xy_valid", 1), ("z", "z_valid", -1))
+    ):
         ok = lp[flag].astype(bool)
         tp = (lp["timestamp_sample"][ok].astype(np.int64) - start) / 1e6
         kept = rec.kept[:, j]
@@ -186,7 +188,9 @@ def test_every_px4_log_imports_and_segments_are_consistent(px4_dir, name):
     for s in segs:
         part = rec.select(s)
         cols = ["xyz".index(a) for a in s.axes]
-        assert np.all(np.isfinite(part.setpoint[:, cols])) and np.all(np.isfinite(part.pos[:, cols]))
+        assert np.all(np.isfinite(part.setpoint[:, cols])) and np.all(
+            np.isfinite(part.pos[:, cols])
+        )
         assert np.all(part.mode == s.mode)
     # the record's mode is vehicle_status.nav_state held at the grid times
     raw = raw_topics(px4_dir / name, {"vehicle_status"})
