@@ -47,6 +47,7 @@ _API = {
     "read_record": "pmol.io.records",
     "write_record": "pmol.io.records",
     "import_ulog": "pmol.io.ulog",
+    "import_log": "pmol.io.logs",
     "fly_rotorpy": "pmol.sim.rotorpy_backend",
     "fly_linear": "pmol.sim.linear",
 }

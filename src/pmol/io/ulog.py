@@ -42,6 +42,7 @@ point and warns with the bytes kept.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 import os
@@ -413,6 +414,9 @@ def import_ulog(
     drop |= np.where(sp.missing, int(Drop.NO_SETPOINT), 0)
     drop |= np.where(po.missing, int(Drop.POSITION_INVALID), 0)
     streams = [sp.stats, po.stats]
+    for other, s_other in cands.items():  # the candidate not chosen, for the report
+        if other != sp_stream.name:
+            streams.append(dataclasses.replace(prepare(s_other, name)[2], role="not used"))
     gaps = list(sp.gaps) + list(po.gaps)
     if sp_stream.name == "trajectory_setpoint" and "vehicle_local_position_setpoint" in cands:
         ctrl = cands["vehicle_local_position_setpoint"]
