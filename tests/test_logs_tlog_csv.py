@@ -100,7 +100,9 @@ def test_tlog_with_bad_packets(tmp_path):
     with pytest.warns(LogImportWarning, match="bad packets"):
         out = import_log(path)
     assert out.record.n_samples > 150
-    assert out.report.gaps == () or all(g.length < 1 for g in out.report.gaps)
+    # every 20th target packet (i % 20 == 5) was broken: 10 lost, counted, nothing invented
+    assert "skipped 10 bad packets" in out.report.warnings[0]
+    assert out.report.setpoint.n_raw == 201 - 10 and out.report.position.n_raw == 201
 
 
 def test_tlog_without_targets_is_refused_by_name(tmp_path):
@@ -143,7 +145,10 @@ def write_optitrack(path, seed=0):
     return path
 
 
-MAP = "t=timestamp,setpoint_x=target_x,setpoint_y=target_y,setpoint_z=target_z,pos_x=otX,pos_y=otY,pos_z=otZ,mode=flight_mode"
+MAP = (
+    "t=timestamp,setpoint_x=target_x,setpoint_y=target_y,setpoint_z=target_z,"
+    "pos_x=otX,pos_y=otY,pos_z=otZ,mode=flight_mode"
+)
 
 
 def test_optitrack_csv_with_column_map(tmp_path):

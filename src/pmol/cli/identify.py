@@ -84,7 +84,12 @@ def _load(args: argparse.Namespace):
     if path.suffix.lower() == ".ulg":
         from pmol.io.ulog import import_ulog
 
-        return import_ulog(path, setpoint_topic=args.setpoint_topic).record
+        record = import_ulog(path, setpoint_topic=args.setpoint_topic).record
+        segments = record.segments(by_mode=False)
+        if not record.is_complete and segments:
+            # until identification picks segments itself: the longest position-tracked run
+            record = record.select(max(segments, key=lambda s: s.n_samples))
+        return record
     from pmol.io.records import read_record
 
     return read_record(path)
