@@ -168,16 +168,26 @@ def test_speed_and_acceleration_limits_hold_on_the_commanded_setpoint(shape):
 
 
 def test_inverse_weights_trade_accuracy_for_smaller_noisy_shifts():
-    peaks, ratios = [], []
+    peaks, ratios, chatter = [], [], []
     for w in ([1e-8, 0.0], [1e-6, 0.0], [1e-4, 0.0]):
         data = base(
             vehicles={"A": lagged(4.0, 0.37, 25.0), "B": lagged(6.0, 0.6, 20.0)},
             truth={"seed": 0, "noise_std": 0.001},
         )
         data["learning"]["inverse_weights"] = w
-        res = run_scenario(parse_scenario(data))
+        data["learning"]["robust_filter"] = {"kind": "none"}  # the weights alone
+        res = run_scenario(parse_scenario(data), guard="warn")  # measure even unflyable ones
         assert res.learned.filters[0].inverse.describe()["weights"] == w
         peaks.append(np.abs(res.target.shift).max())
         ratios.append(res.target.rms_error / res.target_nolearn.rms_error)
+        chatter.append(res.guard["target"].chatter_rms_m)
     assert peaks[0] > 5 * peaks[1] and peaks[1] > 4 * peaks[2]  # less and less noise passes
     assert ratios[0] < ratios[1] < ratios[2] < 0.3  # at some cost in accuracy
+    assert chatter[0] > chatter[1] > chatter[2]
+    # the guard judges the noisiest one unflyable, and says so in the warnings it was flown with
+    first = run_scenario(
+        parse_scenario({**data, "learning": {**data["learning"], "inverse_weights": [1e-8, 0.0]}}),
+        guard="warn",
+    )
+    assert not first.guard["target"].ok
+    assert any("flown although" in w for w in first.warnings)

@@ -46,7 +46,7 @@ def example() -> dict:
                 "weight": 1.0,
             }
         ],
-        "learning": {"law": "exact", "robust_filter": {"kind": "none"}},
+        "learning": {"law": "exact", "robust_filter": {"kind": "auto"}},
         "limits": {"max_shift": 5.0},
         "truth": {"noise_std": 0.0, "seed": 0},
     }

@@ -16,9 +16,10 @@ def fly_and_write(
     figures: bool = True,
     scenario_text: str | None = None,
     records: bool = False,
+    guard: str = "refuse",
 ) -> int:
     """Run ``sc``, write its files into ``out`` and print the summary."""
-    result = run_scenario(sc)
+    result = run_scenario(sc, guard=guard)
     extra = {"scenario.toml": scenario_text} if scenario_text else None
     write_run(result, out, figures=figures, extra=extra, records=records)
     print(f"pmol: scenario {sc.name!r}, {result.target.ref.shape[0]} samples at dt = {sc.dt} s")

@@ -9,14 +9,21 @@ import numpy as np
 
 from pmol.errors import InputError
 from pmol.io.atomic import atomic_path
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.files import load_vehicle_models
 from pmol.references.files import load_route
 from pmol.reports.output import write_series_csv
 from pmol.signals import rms_error
-from pmol.transfer.offline import learn_from_records
+from pmol.transfer.offline import ROUTE_TOLERANCE, learn_from_records
+from pmol.transfer.robust import KINDS as ROBUST_KINDS
 
 COMMAND = "learn"
+#: what a refused shift's message proposes, as this command's options
+CLI_FIXES = (
+    "a lower --lowpass-hz",
+    "larger --inverse-weights (e.g. 1e-4,1e-3)",
+    "--max-shift",
+    "--force to write it anyway",
+)
 HELP = "compute a vehicle's shift from stored flights of others and write its setpoint as CSV"
 
 
@@ -53,8 +60,39 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="auto",
         help='"auto" or comma-separated weights, one per record, summing to 1',
     )
-    p.add_argument("--lowpass-hz", type=float, default=None, help="robust low pass (Hz)")
+    p.add_argument(
+        "--robust-filter",
+        choices=list(ROBUST_KINDS),
+        default=None,
+        help='robust filter (default "auto": chosen from the records\' noise; "lowpass" with '
+        "--lowpass-hz is zero phase)",
+    )
+    p.add_argument(
+        "--lowpass-hz",
+        type=float,
+        default=None,
+        help="cutoff (Hz) of the robust low pass (implies --robust-filter lowpass)",
+    )
+    p.add_argument(
+        "--inverse-weights",
+        default=None,
+        metavar="W_S,W_D",
+        help="weights of the norm-optimal inverse, e.g. 1e-4,1e-3 (default 1e-8,0)",
+    )
     p.add_argument("--max-shift", type=float, default=None, help="saturation (m, per axis)")
+    p.add_argument(
+        "--route-tolerance",
+        type=float,
+        default=ROUTE_TOLERANCE,
+        help="relative residual up to which a record's route is a scaled copy of the "
+        f"target's (default {ROUTE_TOLERANCE:g})",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write a shift that fails the flyability guard (chatters, leaves the route's "
+        "excursion or makes the predicted error worse), with a warning",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,9 +122,33 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(
                 "--weights", '"auto" or numbers separated by commas', args.weights
             ) from None
-    q = ZeroPhaseFIR.lowpass(args.lowpass_hz, dt) if args.lowpass_hz else IDENTITY
+    kind = args.robust_filter or ("lowpass" if args.lowpass_hz is not None else "auto")
+    if kind in ("lowpass", "causal-lowpass") and args.lowpass_hz is None:
+        raise InputError("--lowpass-hz", f"a cutoff in Hz with --robust-filter {kind}", None)
+    iw = (1e-8, 0.0)
+    if args.inverse_weights is not None:
+        try:
+            iw = tuple(float(w) for w in args.inverse_weights.split(","))
+        except ValueError:
+            iw = ()
+        if len(iw) != 2 or not all(np.isfinite(w) and w >= 0 for w in iw) or sum(iw) == 0:
+            raise InputError(
+                "--inverse-weights", "two numbers W_S,W_D >= 0, not both 0", args.inverse_weights
+            )
     res = learn_from_records(
-        records, models, target, route, law=args.law, weights=weights, q=q, max_shift=args.max_shift
+        records,
+        models,
+        target,
+        route,
+        law=args.law,
+        weights=weights,
+        robust_filter=kind,
+        cutoff_hz=args.lowpass_hz,
+        max_shift=args.max_shift,
+        inverse_weights=iw,
+        route_tolerance=args.route_tolerance,
+        guard="warn" if args.force else "refuse",
+        fixes=CLI_FIXES,
     )
     t = np.arange(route.shape[0]) * dt
     cols = {"t": t}
@@ -108,6 +170,18 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"predicted RMS error on the target's nominal model: {e0:.4g} m without, "
         f"{e1:.4g} m with the shift; max |shift| {np.abs(res.shift).max():.4g} m"
+    )
+    rf = res.robust
+    print(
+        f"robust filter: {rf.kind}"
+        + (f" at {rf.cutoff_hz:.3g} Hz" if rf.cutoff_hz else "")
+        + (f" ({rf.reason})" if rf.requested == "auto" else "")
+    )
+    g = res.guard
+    print(
+        f"flyability: {'passed' if g.ok else 'FAILED (--force)'}; max |shift| "
+        f"{g.max_abs_shift_m:.4g} m of {g.bound_m:.4g} m ({g.bound_from}), chatter "
+        f"{g.chatter_rms_m:.3g} m of {g.chatter_limit_m:.3g} m"
     )
     for w in res.warnings:
         print(f"warning: {w}")

@@ -21,11 +21,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="also write every flight as a flight record (DIR/records/*.csv)",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="fly a learned shift that fails the flyability guard (chatters, leaves the "
+        "route's excursion or max_shift, or makes the predicted error worse), with a warning",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     text = Path(args.scenario).read_text()
     return fly_and_write(
-        sc, args.out, figures=not args.no_figures, scenario_text=text, records=args.records
+        sc,
+        args.out,
+        figures=not args.no_figures,
+        scenario_text=text,
+        records=args.records,
+        guard="warn" if args.force else "refuse",
     )

@@ -47,13 +47,22 @@ class ZeroPhaseFIR:
         return (len(self.taps) - 1) // 2
 
     @classmethod
-    def lowpass(cls, cutoff_hz: float, dt: float, half: int | None = None) -> ZeroPhaseFIR:
-        """Windowed-sinc low pass (Hamming) with cutoff ``cutoff_hz`` (Hz).
+    def lowpass(
+        cls,
+        cutoff_hz: float,
+        dt: float,
+        half: int | None = None,
+        window: str | tuple = "hamming",
+    ) -> ZeroPhaseFIR:
+        """Windowed-sinc low pass with cutoff ``cutoff_hz`` (Hz).
 
         The default half-length spans 2.25 periods of the cutoff frequency,
         ``K = ceil(2.25 / (cutoff_hz dt))`` (at least 3; the quarter period keeps
-        the outermost taps off a zero of the sinc), which gives better than
-        40 dB of attenuation one octave above the cutoff.
+        the outermost taps off a zero of the sinc). With the default Hamming
+        window that gives better than 40 dB of attenuation one octave above the
+        cutoff (a floor of about -55 dB); ``window=("kaiser", 8.6)`` lowers the
+        floor to about -92 dB beyond twice the cutoff (-48 dB at 1.5 times), what
+        a model inverse with a gain of thousands near Nyquist needs.
         """
         nyq = 0.5 / dt
         if not (isinstance(cutoff_hz, (int, float)) and 0 < cutoff_hz < nyq):
@@ -62,7 +71,7 @@ class ZeroPhaseFIR:
             )
         if half is None:
             half = max(3, int(np.ceil(2.25 / (cutoff_hz * dt))))
-        taps = signal.firwin(2 * half + 1, cutoff_hz, fs=1.0 / dt, window="hamming")
+        taps = signal.firwin(2 * half + 1, cutoff_hz, fs=1.0 / dt, window=window)
         taps = 0.5 * (taps + taps[::-1])
         return cls(taps / taps.sum(), float(cutoff_hz))
 

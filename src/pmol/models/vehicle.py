@@ -9,6 +9,13 @@ setpoint applied at ``t_i`` first moves the position at ``t_{i+1}``.
 
 Coupling entries are named ``"<input><output>"``: ``"zy"`` is the map from the z
 setpoint to the y position, i.e. the entry ``P[y, z]``.
+
+An axis may be *missing* (not identified, e.g. a log in which the vehicle never
+moved along it): a model file then leaves its entry out and lists it under
+``identification.not_identified`` (``pmol identify`` writes that). Such an axis
+gets a placeholder loop (a first-order lag of unit DC gain, decoupled from the
+other axes) so that the 3 x 3 machinery runs, and nothing is learned on it: the
+learning laws give it no shift and say so (:attr:`VehicleModel.missing_axes`).
 """
 
 from __future__ import annotations
@@ -24,10 +31,59 @@ from scipy import signal
 from pmol.errors import InputError, ModelError
 from pmol.lti.statespace import DiscreteSS
 
-__all__ = ["AXES", "TransferEntry", "VehicleModel"]
+__all__ = ["AXES", "TransferEntry", "VehicleModel", "missing_axes_of"]
 
 AXES = ("x", "y", "z")
 _AXIS_INDEX = {a: i for i, a in enumerate(AXES)}
+#: bandwidth (rad/s) of the placeholder loop of a missing axis: any stable, minimum-phase,
+#: decoupled loop works, since its axis is never learned on
+PLACEHOLDER_RAD_S = 10.0
+
+
+def _placeholder(where: str) -> TransferEntry:
+    return TransferEntry((PLACEHOLDER_RAD_S,), (1.0, PLACEHOLDER_RAD_S), where)
+
+
+def _band_of(where: str, table: Mapping[str, Any]) -> dict[str, tuple[float, float]]:
+    """``identification.band_hz`` of an identified model: axis -> (low, high) Hz."""
+    ident = table.get("identification", {})
+    band = ident.get("band_hz", {}) if isinstance(ident, Mapping) else {}
+    out = {}
+    if not isinstance(band, Mapping):
+        raise InputError(f"{where}.identification.band_hz", "a table axis = [low, high] (Hz)", band)
+    for ax, v in band.items():
+        ok = (
+            ax in AXES
+            and isinstance(v, (list, tuple))
+            and len(v) == 2
+            and all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in v)
+            and 0 <= v[0] < v[1]
+        )
+        if not ok:
+            raise InputError(
+                f"{where}.identification.band_hz.{ax}", "[low, high] in Hz, 0 <= low < high", v
+            )
+        out[ax] = (float(v[0]), float(v[1]))
+    return out
+
+
+def missing_axes_of(where: str, table: Mapping[str, Any]) -> tuple[str, ...]:
+    """Axes a model table declares as not identified (``identification.not_identified``).
+
+    ``not_identified`` may be a list of axis names or a table ``axis = "reason"``.
+    """
+    ident = table.get("identification", {})
+    if not isinstance(ident, Mapping) or "not_identified" not in ident:
+        return ()
+    value = ident["not_identified"]
+    names = list(value) if isinstance(value, (list, tuple, Mapping)) else None
+    if names is None or any(n not in AXES for n in names) or len(set(names)) != len(names):
+        raise InputError(
+            f"{where}.identification.not_identified",
+            'a list of distinct axis names among "x", "y", "z" (or a table axis = "reason")',
+            value,
+        )
+    return tuple(a for a in AXES if a in names)
 
 
 def _coeffs(where: str, value: Any) -> NDArray[np.float64]:
@@ -115,10 +171,16 @@ class VehicleModel:
     dt
         Sample period (s) of the zero-order-hold discretisation.
 
+    missing
+        Axes that were not identified (see the module doc): their diagonal entry
+        must be absent from ``entries`` and no coupling may involve them.
+
     Attributes
     ----------
     discrete : DiscreteSS
         The discretised closed loop ``P`` (3 inputs, 3 outputs, ``D = 0``).
+    missing_axes : tuple of str
+        The axes that were not identified (placeholder loops, never learned on).
     """
 
     def __init__(
@@ -128,17 +190,39 @@ class VehicleModel:
         dt: float,
         *,
         continuous: tuple[NDArray, NDArray, NDArray, NDArray] | None = None,
+        missing: tuple[str, ...] | list[str] = (),
     ) -> None:
         if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
             raise InputError("dt", "a positive sample period in s", dt)
         self.name = name
         self.dt = float(dt)
         self.entries = dict(entries or {})
+        self.missing_axes = tuple(a for a in AXES if a in set(missing))
+        #: the band (Hz) per axis where an identified model is trusted; empty if not identified
+        self.trusted_band_hz: dict[str, tuple[float, float]] = {}
+        if len(self.missing_axes) == len(AXES):
+            raise InputError(f"vehicles.{name}", "at least one identified axis", "none")
+        gone = {_AXIS_INDEX[a] for a in self.missing_axes}
+        for i, j in self.entries:
+            if i in gone or j in gone:
+                what = AXES[i] if i == j else f"coupling.{AXES[j]}{AXES[i]}"
+                raise InputError(
+                    f"vehicles.{name}.{what}",
+                    "no entry on an axis listed as not identified",
+                    f"an entry on axis {AXES[i] if i in gone else AXES[j]}",
+                )
         if continuous is None:
+            full = dict(self.entries)
             for i, ax in enumerate(AXES):
-                if (i, i) not in self.entries:
+                if ax in self.missing_axes:
+                    full[(i, i)] = _placeholder(f"vehicles.{name}.{ax}")
+                elif (i, i) not in full:
                     raise InputError(f"vehicles.{name}.{ax}", "a table {num, den} (missing)")
-            continuous = self._realise(self.entries)
+            continuous = self._realise(full)
+        elif self.missing_axes:
+            raise InputError(
+                f"vehicles.{name}", "missing axes only for a model given by entries", missing
+            )
         self.continuous = tuple(np.asarray(m, dtype=float) for m in continuous)
         A, B, C, D = self.continuous
         if A.size and np.any(np.linalg.eigvals(A).real >= 0):
@@ -184,9 +268,22 @@ class VehicleModel:
         unknown = set(table) - allowed
         if unknown:
             raise InputError(where, f"keys among {sorted(allowed)}", sorted(unknown))
+        missing = missing_axes_of(where, table)
         for i, ax in enumerate(AXES):
+            if ax in missing:
+                if ax in table:
+                    raise InputError(
+                        f"{where}.{ax}",
+                        "no entry for an axis listed in identification.not_identified",
+                        table[ax],
+                    )
+                continue
             if ax not in table:
-                raise InputError(f"{where}.{ax}", "a table {num = [...], den = [...]} (missing)")
+                raise InputError(
+                    f"{where}.{ax}",
+                    "a table {num = [...], den = [...]} (missing)",
+                    hint="or list the axis in identification.not_identified",
+                )
             entries[(i, i)] = TransferEntry.parse(f"{where}.{ax}", table[ax])
         coupling = table.get("coupling", {})
         if not isinstance(coupling, Mapping):
@@ -202,7 +299,9 @@ class VehicleModel:
                 )
             j, i = _AXIS_INDEX[key[0]], _AXIS_INDEX[key[1]]
             entries[(i, j)] = TransferEntry.parse(f"{where}.coupling.{key}", val)
-        return cls(name, entries, dt)
+        model = cls(name, entries, dt, missing=missing)
+        model.trusted_band_hz = _band_of(where, table)
+        return model
 
     @classmethod
     def from_control(cls, name: str, system: Any, dt: float) -> VehicleModel:
@@ -279,7 +378,17 @@ class VehicleModel:
             for (i, j), e in self.entries.items():
                 k = K[j, j]
                 entries[(i, j)] = TransferEntry(tuple(c * k for c in e.num), e.den, e.where)
-        return VehicleModel(name or self.name, entries, self.dt, continuous=(A, B @ K, C, D))
+        if self.missing_axes:  # the placeholders have unit gain: only the entries change
+            if not entries:
+                raise ModelError(
+                    f"vehicle {self.name!r}: a coupled DC gain {np.round(G0, 4).tolist()} with "
+                    f"axes {list(self.missing_axes)} not identified cannot be made the identity"
+                )
+            out = VehicleModel(name or self.name, entries, self.dt, missing=self.missing_axes)
+        else:
+            out = VehicleModel(name or self.name, entries, self.dt, continuous=(A, B @ K, C, D))
+        out.trusted_band_hz = dict(self.trusted_band_hz)
+        return out
 
     def transmission_zeros(self) -> NDArray[np.complex128]:
         """Zeros of the discrete closed loop (poles of its one-sample-advance inverse)."""
@@ -305,7 +414,14 @@ class VehicleModel:
                 coupling[f"{AXES[j]}{AXES[i]}"] = e.to_table()
         if coupling:
             out["coupling"] = coupling
+        if self.missing_axes:
+            out["identification"] = {"not_identified": list(self.missing_axes)}
         return out
+
+    @property
+    def learned_axes(self) -> NDArray[np.bool_]:
+        """``(3,)`` mask of the axes that have a model (not :attr:`missing_axes`)."""
+        return np.array([a not in self.missing_axes for a in AXES])
 
     def __repr__(self) -> str:
         return f"VehicleModel({self.name!r}, states={self.discrete.n_states}, dt={self.dt})"

@@ -118,6 +118,8 @@ class RunResult:
     identified: dict[str, Any] = field(default_factory=dict)
     trials: Any = None
     constrained: Any = None
+    robust: dict[str, Any] = field(default_factory=dict)
+    guard: dict[str, Any] = field(default_factory=dict)
 
     @property
     def improvement(self) -> float:
@@ -134,10 +136,12 @@ class RunResult:
             "dt": sc.dt,
             "samples": int(self.target.ref.shape[0]),
             "law": sc.learning.law,
-            "robust_filter": {
-                "kind": sc.learning.robust_filter,
-                "cutoff_hz": sc.learning.cutoff_hz,
-            },
+            "robust_filter": (
+                self.robust["target"].to_dict()
+                if "target" in self.robust
+                else {"kind": sc.learning.robust_filter, "cutoff_hz": sc.learning.cutoff_hz}
+            ),
+            "guard": {name: a.to_dict() for name, a in self.guard.items()},
             "target": {
                 "vehicle": self.target.vehicle,
                 "rms_error_m": self.target.rms_error,

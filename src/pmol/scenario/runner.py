@@ -8,6 +8,13 @@
 3. The target learns its shift from every source with a non-zero weight and is
    flown with and without it.
 
+Every learner's robust filter is chosen from the data when the scenario leaves it
+to ``auto`` (:mod:`pmol.transfer.robust`), and every learned shift passes the
+flyability guard (:mod:`pmol.transfer.guard`) before it is flown: a shift that
+chatters, leaves the route's excursion or makes the predicted error worse stops
+the run (``guard="refuse"``, the default) or is flown with a warning
+(``guard="warn"``, ``pmol run --force``).
+
 The learner sees positions with ``[truth] noise_std`` of white noise and uses the
 nominal ``[vehicles]`` models; the simulator flies the ``[truth.vehicles]``
 models where given.
@@ -19,7 +26,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from pmol.errors import LearningError
+from pmol.errors import InputError, LearningError
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.references.routes import Reference
 from pmol.scenario.result import Flight, RunResult
@@ -27,16 +34,83 @@ from pmol.scenario.schema import Scenario
 from pmol.sim.linear import measure
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.fusion import inverse_variance_weights
-from pmol.transfer.laws import LearnedShift, SourceTerm, design_term, learn_shift
+from pmol.transfer.guard import ShiftAssessment, assess_shift
+from pmol.transfer.laws import LearnedShift, SourceTerm, design_term
+from pmol.transfer.robust import RobustChoice, learn_filtered
 
-__all__ = ["run_scenario", "robust_filter"]
+__all__ = ["run_scenario", "robust_filter", "GUARD_MODES", "SCENARIO_FIXES"]
+
+#: what the flyability guard does with a shift that fails it
+GUARD_MODES = ("refuse", "warn")
+#: the fixes a refused shift's message names, as scenario fields
+SCENARIO_FIXES = (
+    'a low pass ([learning] robust_filter = { kind = "lowpass", cutoff_hz = ... } with '
+    'enough lead, or kind = "causal-lowpass")',
+    "larger inverse weights ([learning] inverse_weights = [w_s, w_d], e.g. [1e-4, 1e-3])",
+    "a bound ([limits] max_shift)",
+    "pmol run --force to fly it anyway",
+)
 
 
 def robust_filter(sc: Scenario) -> ZeroPhaseFIR:
-    """The scenario's robust filter ``Q``."""
+    """The scenario's zero-phase robust filter ``Q`` when it is given explicitly."""
     if sc.learning.robust_filter == "lowpass":
         return ZeroPhaseFIR.lowpass(sc.learning.cutoff_hz, sc.dt)
     return IDENTITY
+
+
+def _learn(
+    sc: Scenario,
+    learner: str,
+    terms: list[SourceTerm],
+    route: np.ndarray,
+    name: str,
+    *,
+    max_shift: float | None,
+    unit: list | None = None,
+    verify: bool = True,
+) -> tuple[LearnedShift, RobustChoice]:
+    """One learner's shift with the scenario's robust filter (chosen from the data if auto)."""
+    return learn_filtered(
+        sc.learning.law,
+        sc.vehicles[learner],
+        terms,
+        kind=sc.learning.robust_filter,
+        cutoff_hz=sc.learning.cutoff_hz,
+        route=route,
+        max_shift=max_shift,
+        bound_m=sc.limits.max_shift,
+        inverse=sc.learning.inverse,
+        inverse_weights=sc.learning.inverse_weights,
+        learner_name=name,
+        unit=unit,
+        verify=verify,
+    )
+
+
+def _guard(
+    sc: Scenario,
+    learner: str,
+    ref: Reference,
+    learned: LearnedShift,
+    name: str,
+    guard: str,
+) -> ShiftAssessment:
+    """Judge a learned shift before it is flown (refuse or warn, see the module doc)."""
+    a = assess_shift(
+        ref.positions,
+        learned.shift,
+        sc.vehicles[learner],
+        max_shift=sc.limits.max_shift,
+        start=ref.origin,
+        saturated_samples=learned.saturated_samples,
+        axes=learned.axes,
+    )
+    if not a.ok:
+        if guard == "refuse":
+            a.enforce(fixes=SCENARIO_FIXES, where=name)
+        learned.warnings.append(f"{name}: flown although {a.problem_text()} (guard = warn)")
+    return a
 
 
 def _fly(
@@ -145,8 +219,20 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
     return res, final
 
 
-def run_scenario(sc: Scenario) -> RunResult:
-    """Fly ``sc`` and return every flight, the learned shift and the checks."""
+def run_scenario(sc: Scenario, *, guard: str = "refuse") -> RunResult:
+    """Fly ``sc`` and return every flight, the learned shift and the checks.
+
+    Parameters
+    ----------
+    sc
+        The scenario.
+    guard
+        ``"refuse"``: a learned shift that fails the flyability guard raises
+        :class:`~pmol.transfer.guard.ShiftRefusedError` before it is flown;
+        ``"warn"``: it is flown and the result carries the warning.
+    """
+    if guard not in GUARD_MODES:
+        raise InputError("guard", f"one of {list(GUARD_MODES)}", guard)
     rng = np.random.default_rng(sc.truth.seed)
     sc, identified = identify_vehicles(sc, rng)
     ref = sc.route.sample(sc.dt)
@@ -154,6 +240,8 @@ def run_scenario(sc: Scenario) -> RunResult:
     q = robust_filter(sc)
     flights: list[Flight] = []
     relay: dict[int, LearnedShift] = {}
+    robust: dict[str, RobustChoice] = {}
+    guards: dict[str, ShiftAssessment] = {}
     for spec in sc.sources:
         src_ref = ref.transformed(spec.scale, spec.start)
         shift = np.zeros((N, 3))
@@ -170,16 +258,11 @@ def run_scenario(sc: Scenario) -> RunResult:
                 )
                 for i in spec.learns_from
             ]
-            learned = learn_shift(
-                sc.learning.law,
-                sc.vehicles[spec.vehicle],
-                terms,
-                q=q,
-                max_shift=sc.limits.max_shift,
-                inverse=sc.learning.inverse,
-                inverse_weights=sc.learning.inverse_weights,
-                learner_name=f"source{spec.index}",
+            name = f"source{spec.index}"
+            learned, robust[name] = _learn(
+                sc, spec.vehicle, terms, src_ref.positions, name, max_shift=sc.limits.max_shift
             )
+            guards[name] = _guard(sc, spec.vehicle, src_ref, learned, name, guard)
             relay[spec.index] = learned
             shift = learned.shift
         flights.append(
@@ -196,6 +279,7 @@ def run_scenario(sc: Scenario) -> RunResult:
 
     weights = [spec.weight for spec in sc.sources]
     fusion = None
+    unit = None
     if any(w is None for w in weights):
         unit = [
             design_term(
@@ -227,16 +311,16 @@ def run_scenario(sc: Scenario) -> RunResult:
         )
         for spec, w in zip(sc.sources, weights, strict=True)
     ]
-    learned = learn_shift(
-        sc.learning.law,
-        sc.vehicles[sc.target],
+    learned, robust["target"] = _learn(
+        sc,
+        sc.target,
         terms,
-        q=q,
+        ref.positions,
+        "target",
         # with speed or acceleration limits the QP below bounds the shift too
         max_shift=None if sc.limits.constrains_setpoint else sc.limits.max_shift,
-        inverse=sc.learning.inverse,
-        inverse_weights=sc.learning.inverse_weights,
-        learner_name="target",
+        unit=unit,
+        verify=not sc.limits.constrains_setpoint,
     )
     constrained = None
     if sc.limits.constrains_setpoint:
@@ -258,14 +342,28 @@ def run_scenario(sc: Scenario) -> RunResult:
             f"({constrained.active_samples} active limit samples, nominal tracking cost "
             f"{constrained.cost_unconstrained:.3g} -> {constrained.cost_constrained:.3g} m^2)"
         )
+    guards["target"] = _guard(sc, sc.target, ref, learned, "target", guard)
     target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
     nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng, sc.truth.noise_std)
     trials = None
     if sc.iterations.trials:
         trials, target = _iterate(sc, ref, target, rng)
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
-    conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty)
+    post = robust["target"].post
+    conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty, post=post)
     warnings = [w for r in relay.values() for w in r.warnings] + learned.warnings
+    if not conv.holds:
+        kind = "robust convergence condition" if conv.uncertainty else "convergence condition"
+        warnings.append(
+            f"target: the {kind} fails (quantity {conv.value:.4g} >= {conv.bound:g}, peak at "
+            f"{conv.peak_hz:.3g} Hz): the learned shift may not reduce the error where the "
+            "models are wrong"
+        )
+    if constrained is not None and "inaccurate" in str(constrained.solver.status):
+        warnings.append(
+            f"target: the limits QP ended {constrained.solver.status!r}; the limits are still "
+            "met on the commanded setpoint (repaired), but the shift may be short of optimal"
+        )
     if trials is not None:
         warnings += [f"trials: {w}" for w in trials.warnings]
     return RunResult(
@@ -282,4 +380,6 @@ def run_scenario(sc: Scenario) -> RunResult:
         identified=identified,
         trials=trials,
         constrained=constrained,
+        robust=robust,
+        guard=guards,
     )

@@ -19,6 +19,7 @@ from pmol.errors import InputError
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import SHAPES, Route
 from pmol.sim.backends import LinearSimulator, Simulator, parse_simulator
+from pmol.transfer.robust import KINDS as ROBUST_KINDS
 from pmol.validate import read_toml, tomllib  # noqa: F401  (re-exported)
 
 __all__ = [
@@ -112,7 +113,7 @@ class LearningSpec:
     """The ``[learning]`` table."""
 
     law: str = "exact"
-    robust_filter: str = "none"
+    robust_filter: str = "auto"
     cutoff_hz: float | None = None
     inverse: str = "auto"
     uncertainty: dict[str, Any] | None = None
@@ -370,11 +371,13 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
     law = lt.get("law", "exact")
     if law not in ("seed", "exact"):
         raise InputError("learning.law", "one of ['seed', 'exact']", law)
-    rf = _table("learning.robust_filter", lt.get("robust_filter", {"kind": "none"}))
+    rf = _table("learning.robust_filter", lt.get("robust_filter", {"kind": "auto"}))
     _only("learning.robust_filter", rf, {"kind", "cutoff_hz"})
-    kind = rf.get("kind", "none")
+    kind = rf.get("kind", "auto")
     cutoff = None
-    if kind == "lowpass":
+    if kind not in ROBUST_KINDS:
+        raise InputError("learning.robust_filter.kind", f"one of {list(ROBUST_KINDS)}", kind)
+    if kind in ("lowpass", "causal-lowpass"):
         cutoff = _number(
             "learning.robust_filter.cutoff_hz",
             _req("learning.robust_filter", rf, "cutoff_hz"),
@@ -386,8 +389,10 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
                 f"below the Nyquist frequency {0.5 / dt:g} Hz",
                 cutoff,
             )
-    elif kind != "none":
-        raise InputError("learning.robust_filter.kind", "one of ['none', 'lowpass']", kind)
+    elif "cutoff_hz" in rf:
+        raise InputError(
+            "learning.robust_filter.cutoff_hz", f'no cutoff with kind = "{kind}"', rf["cutoff_hz"]
+        )
     inverse = lt.get("inverse", "auto")
     if inverse not in INVERSES:
         raise InputError("learning.inverse", f"one of {list(INVERSES)}", inverse)

@@ -91,11 +91,15 @@ def convergence_check(
     sources: Sequence[VehicleModel],
     bound: float = 1.0,
     uncertainty: object | None = None,
+    post: object | None = None,
 ) -> ConvergenceReport:
     """Evaluate the quantity for the terms ``filters`` of sources ``sources``.
 
     ``uncertainty`` (a table ``{kind = "multiplicative", bound, above_hz}`` or an
     :class:`~pmol.models.uncertainty.UncertaintyWeight`) makes the check robust.
+    ``post`` is a causal filter on the learner's whole shift (anything with a
+    ``response(f_hz)``, e.g. :class:`pmol.transfer.robust.CausalLowpass`): every
+    map is multiplied by it.
     """
     if not filters:
         raise ValueError("no learning terms to check")
@@ -103,8 +107,11 @@ def convergence_check(
     blocks = []
     per = []
     spread = np.zeros(f.size)
+    gain = None if post is None else post.response(f)[:, None, None]
     for filt, model in zip(filters, sources, strict=True):
         H, S = filt.frequency_maps(f)
+        if gain is not None:
+            H, S = gain * H, gain * S
         Pk = model.discrete.freqresp(f)
         E = S - H @ Pk
         blocks.append(E)

@@ -56,6 +56,7 @@ __all__ = [
     "apply_term",
     "learn_shift",
     "LearnedShift",
+    "learned_axes",
 ]
 
 LAWS = ("seed", "exact")
@@ -284,6 +285,30 @@ def design_term(
     )
 
 
+def start_ramp(half: int) -> NDArray[np.float64]:
+    """The raised-cosine ramp ``w[t]``, ``t = 0 .. half - 1``, from about 0 to about 1.
+
+    With a robust filter of half-length ``K``, the inverse's (low-passed) input is
+    multiplied by it on its first ``K`` samples (:func:`apply_term`). The inverse starts from rest
+    (the vehicle is at rest before ``t_0``), while the low-passed input at ``t_0``
+    averages ``K`` samples of the record: without the ramp a noisy start is a jump
+    at ``t_0``, which the inverse (gain of hundreds near Nyquist) turns into metres
+    of ringing. The route starts at rest, so its error there is small and the ramp
+    costs little.
+    """
+    t = np.arange(half)
+    return 0.5 - 0.5 * np.cos(np.pi * (t + 1) / (half + 1))
+
+
+def _start_from_rest(x: NDArray, half: int) -> NDArray:
+    if half == 0 or x.shape[0] == 0:
+        return x
+    n = min(half, x.shape[0])
+    out = x.copy()
+    out[:n] *= start_ramp(half)[:n, None]
+    return out
+
+
 def apply_term(
     filters: LawFilters, h: ArrayLike, s: ArrayLike, available: int | None
 ) -> NDArray[np.float64]:
@@ -307,7 +332,8 @@ def apply_term(
         pre = pre + filters.pre_s.run(s)
     # advance: x[t] = pre[t + 1], i.e. source sample t + 1 is needed at t
     x = np.vstack([pre[1:], pre[-1:]])
-    out = filters.inverse.apply(apply_with_preview(x, filters.q, b["q_h"]), b["inverse"])
+    xq = _start_from_rest(apply_with_preview(x, filters.q, b["q_h"]), filters.q.half)
+    out = filters.inverse.apply(xq, b["inverse"])
     if filters.mid is not None:
         y = out + apply_with_preview(s, filters.q, b["q_s"])
         out = filters.post.run(filters.inverse.apply(filters.mid.run(y), b["inverse_outer"]))
@@ -359,6 +385,8 @@ class LearnedShift:
         The filters used, one per source with non-zero weight.
     warnings : list of str
         What the learner had to do (fallbacks, preview shortfalls).
+    axes : ndarray of bool, shape (3,)
+        The axes learned on (:func:`learned_axes`); the others have no shift.
     """
 
     shift: NDArray[np.float64]
@@ -367,6 +395,39 @@ class LearnedShift:
     filters: list[LawFilters]
     preview: list[dict] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    axes: NDArray[np.bool_] = field(default_factory=lambda: np.ones(3, dtype=bool))
+
+
+def learned_axes(
+    learner: VehicleModel, sources: Sequence[VehicleModel], learner_name: str = "target"
+) -> tuple[NDArray[np.bool_], list[str]]:
+    """The axes a shift can be learned on, and why the others cannot.
+
+    An axis is learned when the learner and every source used have a model for it
+    (:attr:`~pmol.models.vehicle.VehicleModel.missing_axes`); the others get no shift.
+    """
+    mask = learner.learned_axes.copy()
+    why = []
+    for m in [learner, *sources]:
+        if m.missing_axes:
+            why.append(f"{m.name!r} has no model for {', '.join(m.missing_axes)}")
+        mask &= m.learned_axes
+    notes = []
+    if not mask.all():
+        off = [a for a, k in zip("xyz", mask, strict=True) if not k]
+        notes.append(
+            f"{learner_name}: no shift on axis {', '.join(off)} ({'; '.join(why)}): that axis "
+            "flies its route unchanged"
+        )
+        for m in [learner, *sources]:
+            for i, j in m.entries:
+                if i != j and mask[i] != mask[j]:
+                    notes.append(
+                        f"{learner_name}: {m.name!r} couples axis {'xyz'[j]} into {'xyz'[i]}, "
+                        "one of which is not learned: the shift on the learned one ignores "
+                        "that coupling"
+                    )
+    return mask, notes
 
 
 def learn_shift(
@@ -379,11 +440,14 @@ def learn_shift(
     inverse: str = "auto",
     learner_name: str = "target",
     inverse_weights: tuple[float, float] = (1e-8, 0.0),
+    post: DiscreteSS | None = None,
 ) -> LearnedShift:
     """The learner's shift ``s = sum_k w_k s_k^``, saturated at ``max_shift`` (m).
 
     ``inverse`` chooses how the learner's loop is inverted
-    (:func:`pmol.inverse.inversion.make_inverse`).
+    (:func:`pmol.inverse.inversion.make_inverse`). ``post`` is a causal filter run
+    on the sum, from rest, before the saturation (a causal robust filter:
+    :class:`pmol.transfer.robust.CausalLowpass`).
 
     Non-finite values (which only an unstable filter could produce) are never
     emitted: from the first one on, the shift falls back to zero and a warning
@@ -396,11 +460,23 @@ def learn_shift(
     used: list[LawFilters] = []
     preview: list[dict] = []
     warnings: list[str] = []
+    mask, notes = learned_axes(learner, [s.model for s in sources if s.weight != 0], learner_name)
+    warnings += notes
     for src in sources:
         if src.h.shape != (N, 3) or src.s.shape != (N, 3):
             raise InputError(f"{src.name}.h", f"shape ({N}, 3)", src.h.shape)
         if src.weight == 0:
             continue
+        if not mask.all():  # no data enter from axes that are not learned
+            src = SourceTerm(
+                src.model,
+                src.scale,
+                src.h * mask,
+                src.s * mask,
+                src.weight,
+                src.available,
+                src.name,
+            )
         filt = design_term(
             law,
             learner,
@@ -437,6 +513,9 @@ def learn_shift(
             )
         total += apply_term(filt, src.h, src.s, avail)
         used.append(filt)
+    total *= mask
+    if post is not None:
+        total = post.run(total)
     bad = ~np.all(np.isfinite(total), axis=1)
     if np.any(bad):
         first = int(np.argmax(bad))
@@ -455,4 +534,4 @@ def learn_shift(
             warnings.append(
                 f"{learner_name}: the shift was saturated at {max_shift} m on {sat} of {N} samples"
             )
-    return LearnedShift(total, raw, sat, used, preview, warnings)
+    return LearnedShift(total, raw, sat, used, preview, warnings, mask)

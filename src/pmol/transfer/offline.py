@@ -7,10 +7,17 @@ available, so any preview the filters need is there.
 
 The scaling ``Lambda_k`` between a record's route and the target's route is
 read off the data: per axis the least-squares factor between the two routes'
-deviations from their start points (an axis on which neither moves keeps the
-scale stored in the record). A
-record whose route is not a scaled copy of the target's (relative residual above
-``tolerance``) is refused, naming the record and the axis.
+deviations from their start points,
+``Lambda_a = <a_rec, a_tgt> / <a_tgt, a_tgt>`` with ``a = r_a - r_a[0]``
+(an axis on which neither moves keeps the scale stored in the record). A
+record whose route is not a scaled copy of the target's (relative residual
+``|a_rec - Lambda_a a_tgt| / max(|a_rec|, |a_tgt|)`` above ``tolerance``) is
+refused, naming the record, the axis and both routes' extents.
+
+The robust filter is chosen from the records' noise (``robust_filter="auto"``,
+:mod:`pmol.transfer.robust`) and the shift is judged by the flyability guard
+(:mod:`pmol.transfer.guard`) before it is returned: a shift that fails it raises
+:class:`~pmol.transfer.guard.ShiftRefusedError` unless ``guard="warn"``.
 """
 
 from __future__ import annotations
@@ -25,9 +32,27 @@ from pmol.errors import InputError
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import AXES, VehicleModel
 from pmol.transfer.fusion import FusionReport, inverse_variance_weights
-from pmol.transfer.laws import LearnedShift, SourceTerm, design_term, learn_shift
+from pmol.transfer.guard import ShiftAssessment, assess_shift
+from pmol.transfer.laws import LearnedShift, SourceTerm, design_term
+from pmol.transfer.robust import RobustChoice, learn_filtered
 
-__all__ = ["route_scale", "OfflineLearning", "learn_from_records"]
+__all__ = ["ROUTE_TOLERANCE", "route_scale", "OfflineLearning", "learn_from_records"]
+
+#: the fixes a refused shift's message names (library keywords)
+OFFLINE_FIXES = (
+    'a low pass (robust_filter="lowpass", cutoff_hz=...)',
+    "larger inverse weights (inverse_weights=(w_s, w_d), e.g. (1e-4, 1e-3))",
+    "a bound (max_shift=...)",
+    'guard="warn" to accept it anyway',
+)
+
+
+#: relative residual up to which a record's route counts as a scaled copy of the target's
+ROUTE_TOLERANCE = 1e-3
+
+
+def _extent(x: NDArray) -> str:
+    return f"[{x.min():.4g}, {x.max():.4g}] m"
 
 
 def route_scale(
@@ -35,25 +60,31 @@ def route_scale(
     target_ref: NDArray,
     *,
     where: str = "record",
-    tolerance: float = 1e-3,
+    tolerance: float = ROUTE_TOLERANCE,
     default: NDArray | None = None,
+    option: str = "tolerance",
 ) -> NDArray[np.float64]:
     """Per-axis ``Lambda``: ``record_ref - record_ref[0] ~ Lambda (target_ref - target_ref[0])``.
 
     On an axis where neither route moves the data say nothing: ``default`` (the
-    record's own stored scale) is kept there.
+    record's own stored scale) is kept there. ``option`` names the setting that
+    relaxes ``tolerance`` in the messages (the CLI passes ``--route-tolerance``).
     """
-    a = np.asarray(record_ref, dtype=float) - record_ref[0]
-    b = np.asarray(target_ref, dtype=float) - target_ref[0]
+    rec = np.asarray(record_ref, dtype=float)
+    tgt = np.asarray(target_ref, dtype=float)
+    a, b = rec - rec[0], tgt - tgt[0]
     lam = np.ones(3) if default is None else np.asarray(default, dtype=float).copy()
     for i, ax in enumerate(AXES):
         nb, na = np.linalg.norm(b[:, i]), np.linalg.norm(a[:, i])
-        if nb < 1e-9:
-            if na > 1e-6:
+        extents = f"the record's {ax} spans {_extent(rec[:, i])}, the target's {_extent(tgt[:, i])}"
+        if nb <= tolerance * max(na, 1e-300) or nb < 1e-9:
+            rel = na / max(np.abs(a).max(), np.abs(b).max(), 1e-300) / np.sqrt(len(a))
+            if na > 1e-9 and rel > tolerance:
                 raise InputError(
                     f"{where}: route {ax}",
                     "no motion, as on the target's route",
                     f"{na / np.sqrt(len(a)):.3g} m RMS",
+                    hint=f"{extents}; raise {option} to accept",
                 )
             continue
         lam[i] = float(a[:, i] @ b[:, i] / (nb**2))
@@ -63,6 +94,7 @@ def route_scale(
                 f"{where}: route {ax}",
                 f"a scaled copy of the target's route (relative residual <= {tolerance:g})",
                 f"residual {resid:.3g} with scale {lam[i]:.4g}",
+                hint=f"{extents}; raise {option} to accept",
             )
     return lam
 
@@ -78,6 +110,8 @@ class OfflineLearning:
     predicted_error: NDArray[np.float64]
     predicted_error_without: NDArray[np.float64]
     warnings: list[str] = field(default_factory=list)
+    robust: RobustChoice | None = None
+    guard: ShiftAssessment | None = None
 
     @property
     def shift(self) -> NDArray[np.float64]:
@@ -93,8 +127,13 @@ def learn_from_records(
     *,
     law: str = "exact",
     weights: Sequence[float | None] | None = None,
-    q: ZeroPhaseFIR = IDENTITY,
+    robust_filter: str = "auto",
+    cutoff_hz: float | None = None,
     max_shift: float | None = None,
+    inverse_weights: tuple[float, float] = (1e-8, 0.0),
+    route_tolerance: float = ROUTE_TOLERANCE,
+    guard: str = "refuse",
+    fixes: Sequence[str] = (),
 ) -> OfflineLearning:
     """The target's shift on ``route`` (N, 3, absolute, m) from recorded flights.
 
@@ -110,9 +149,24 @@ def learn_from_records(
         The target's route, sampled at the records' ``dt``.
     weights
         One per record, ``None`` for "auto" (default: all auto).
+    robust_filter, cutoff_hz
+        The robust filter (:data:`pmol.transfer.robust.KINDS`; ``"auto"``: chosen from the
+        records' noise) and the cutoff (Hz) of an explicit low pass.
+    max_shift
+        Saturation (m, per axis); also the flyability guard's bound.
+    inverse_weights
+        ``(w_s, w_d)`` of the norm-optimal inverse.
+    route_tolerance
+        Relative residual up to which a record's route is a scaled copy of ``route``.
+    guard
+        ``"refuse"`` (a shift that fails the flyability guard raises
+        :class:`~pmol.transfer.guard.ShiftRefusedError` naming ``fixes``) or ``"warn"``.
     """
+    if guard not in ("refuse", "warn"):
+        raise InputError("guard", 'one of ["refuse", "warn"]', guard)
     route = np.asarray(route, dtype=float)
     N = route.shape[0]
+    q = ZeroPhaseFIR.lowpass(cutoff_hz, target.dt) if robust_filter == "lowpass" else IDENTITY
     if not records:
         raise InputError("records", "at least one flight record", 0)
     weights = [None] * len(records) if weights is None else list(weights)
@@ -130,11 +184,20 @@ def learn_from_records(
         if rec.ref.shape[0] < N:
             raise InputError(f"{where}: samples", f"at least the route's {N}", rec.ref.shape[0])
         ref, pos, shift = rec.ref[:N], rec.pos[:N], rec.shift[:N]
-        lam = route_scale(ref, route, where=where, default=rec.scale)
+        lam = route_scale(
+            ref,
+            route,
+            where=where,
+            default=rec.scale,
+            tolerance=route_tolerance,
+            option="route_tolerance" if not fixes else "--route-tolerance",
+        )
         scales.append(lam)
         model = models[rec.vehicle]
         terms.append(SourceTerm(model, lam, ref - pos, shift, 1.0, None, f"record{k}"))
-        unit.append(design_term(law, target, model, lam, weight=1.0, q=q))
+        unit.append(
+            design_term(law, target, model, lam, weight=1.0, q=q, inverse_weights=inverse_weights)
+        )
     fusion = None
     if any(w is None for w in weights):
         fusion = inverse_variance_weights(weights, [t.h for t in terms], unit)
@@ -145,10 +208,33 @@ def learn_from_records(
         SourceTerm(t.model, t.scale, t.h, t.s, w, None, t.name)
         for t, w in zip(terms, weights, strict=True)
     ]
-    learned = learn_shift(law, target, terms, q=q, max_shift=max_shift)
+    learned, choice = learn_filtered(
+        law,
+        target,
+        terms,
+        kind=robust_filter,
+        cutoff_hz=cutoff_hz,
+        route=route,
+        max_shift=max_shift,
+        inverse_weights=inverse_weights,
+        unit=unit if robust_filter == "auto" else None,
+    )
     dev = route - route[0]
     e_with = dev - target.discrete.run(dev + learned.shift)
     e_without = dev - target.discrete.run(dev)
+    verdict = assess_shift(
+        route,
+        learned.shift,
+        target,
+        max_shift=max_shift,
+        saturated_samples=learned.saturated_samples,
+        axes=learned.axes,
+    )
+    warnings = list(learned.warnings)
+    if not verdict.ok:
+        if guard == "refuse":
+            verdict.enforce(fixes=fixes or OFFLINE_FIXES, where="target")
+        warnings.append(f"target: written although {verdict.problem_text()} (guard = warn)")
     return OfflineLearning(
-        learned, scales, weights, fusion, e_with, e_without, list(learned.warnings)
+        learned, scales, weights, fusion, e_with, e_without, warnings, choice, verdict
     )

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.transfer.laws import LawFilters
+from pmol.transfer.laws import LawFilters, start_ramp
 
 __all__ = ["StreamingTerm", "StreamingLearner"]
 
@@ -43,6 +43,7 @@ class StreamingTerm:
                 filters.inverse.method,
             )
         self.filters = filters
+        self._ramp = start_ramp(filters.q.half)
         # with less than the one sample of preview the inverse needs the shift comes late
         self.late = max(0, 1 - available)
         self.available = max(available, 1)
@@ -87,6 +88,8 @@ class StreamingTerm:
         qx = np.zeros(3)
         for i, c in zip(range(-K, K + 1), q.taps, strict=True):
             qx += c * self._x(min(t + i, limit_x), n)
+        if t < K:  # the inverse starts from rest (as apply_term)
+            qx *= self._ramp[t]
         out = self._inv.step(qx)
         if self._mid is not None:
             limit_s = t + self.available
