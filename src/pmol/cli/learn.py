@@ -13,7 +13,7 @@ from pmol.models.files import load_vehicle_models
 from pmol.references.files import load_route
 from pmol.reports.output import write_series_csv
 from pmol.signals import rms_error
-from pmol.transfer.offline import ROUTE_TOLERANCE, learn_from_records
+from pmol.transfer.offline import ROUTE_TOLERANCE, learn_from_records, tracked_part
 from pmol.transfer.robust import KINDS as ROBUST_KINDS
 
 COMMAND = "learn"
@@ -95,10 +95,38 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _is_record(path: str) -> bool:
+    from pmol.io.records import CSV_PREFIX
+
+    p = Path(path)
+    if p.suffix.lower() == ".parquet":
+        return True
+    if p.suffix.lower() == ".toml" or not p.is_file():
+        return False
+    with open(p, errors="replace") as fh:
+        return fh.readline().startswith(CSV_PREFIX.rstrip())
+
+
+def _route_of(path: str) -> tuple[np.ndarray, float, list[str]]:
+    """The target's route: a route file, or the tracked part of a flight record's ``ref``."""
+    if not _is_record(path):
+        route, dt = load_route(path)
+        return route, dt, []
+    from pmol.io.records import read_record
+
+    part, note = tracked_part(read_record(path), where="--route")
+    route = part.ref.copy()
+    notes = [] if note is None else [note]
+    for i in np.flatnonzero(~np.all(np.isfinite(route), axis=0)):
+        route[:, i] = 0.0
+        notes.append(f"--route: axis {'xyz'[i]} is not tracked in the record: no motion there")
+    return route, part.dt, notes
+
+
 def run(args: argparse.Namespace) -> int:
     from pmol.io.records import read_record
 
-    route, dt = load_route(args.route)
+    route, dt, notes = _route_of(args.route)
     files = list(args.models)
     target_path = Path(args.target)
     if target_path.suffix.lower() == ".toml" and target_path.exists():
@@ -112,7 +140,12 @@ def run(args: argparse.Namespace) -> int:
         if args.target not in models:
             raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
         target = models[args.target]
-    records = [read_record(r) for r in args.records]
+    records = []
+    for k, path in enumerate(args.records):
+        part, note = tracked_part(read_record(path), where=f"record {k}")
+        records.append(part)
+        if note:
+            notes.append(note)
     if args.weights == "auto":
         weights = None
     else:
@@ -183,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
         f"{g.max_abs_shift_m:.4g} m of {g.bound_m:.4g} m ({g.bound_from}), chatter "
         f"{g.chatter_rms_m:.3g} m of {g.chatter_limit_m:.3g} m"
     )
-    for w in res.warnings:
+    for w in notes + res.warnings:
         print(f"warning: {w}")
     print(f"wrote {args.out}")
     return 0

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
+from pmol.io.records import FlightRecord
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import AXES, VehicleModel
 from pmol.transfer.fusion import FusionReport, inverse_variance_weights
@@ -36,7 +37,13 @@ from pmol.transfer.guard import ShiftAssessment, assess_shift
 from pmol.transfer.laws import LearnedShift, SourceTerm, design_term
 from pmol.transfer.robust import RobustChoice, learn_filtered
 
-__all__ = ["ROUTE_TOLERANCE", "route_scale", "OfflineLearning", "learn_from_records"]
+__all__ = [
+    "ROUTE_TOLERANCE",
+    "route_scale",
+    "tracked_part",
+    "OfflineLearning",
+    "learn_from_records",
+]
 
 #: the fixes a refused shift's message names (library keywords)
 OFFLINE_FIXES = (
@@ -49,6 +56,33 @@ OFFLINE_FIXES = (
 
 #: relative residual up to which a record's route counts as a scaled copy of the target's
 ROUTE_TOLERANCE = 1e-3
+
+
+def tracked_part(record: FlightRecord, where: str = "record") -> tuple[FlightRecord, str | None]:
+    """The part of a record where its position loop tracked the setpoint.
+
+    A complete record (every sample kept: a simulated flight, a clean log) is
+    returned as it is. A record imported from an autopilot log with dropped samples
+    (:attr:`~pmol.io.records.FlightRecord.drop`: ground, other modes, NaN setpoints,
+    gaps) is cut to its longest run of samples with one set of tracked axes, across
+    mode changes; the axes not tracked there are NaN, and the learner must have no
+    model for them (the caller checks). Returns the part and a note (None when
+    nothing was cut).
+    """
+    if record.is_complete:
+        return record, None
+    segs = record.segments(by_mode=False)
+    if not segs:
+        raise InputError(
+            f"{where}: samples", "a run where the position loop tracked its setpoint", "none"
+        )
+    best = max(segs, key=lambda s: (len(s.axes), s.n_samples))
+    note = (
+        f"{where}: learning on samples {best.start}..{best.stop - 1} "
+        f"({best.t_start:.2f}-{best.t_end:.2f} s, axes {''.join(best.axes)}), the longest run "
+        f"where the position loop tracked its setpoint ({record.n_samples} samples in the record)"
+    )
+    return record.select(best), note
 
 
 def _extent(x: NDArray) -> str:
@@ -184,6 +218,19 @@ def learn_from_records(
         if rec.ref.shape[0] < N:
             raise InputError(f"{where}: samples", f"at least the route's {N}", rec.ref.shape[0])
         ref, pos, shift = rec.ref[:N], rec.pos[:N], rec.shift[:N]
+        blank = ~np.all(np.isfinite(np.hstack([ref, pos, shift])).reshape(N, 3, 3), axis=(0, 1))
+        model = models[rec.vehicle]
+        for i in np.flatnonzero(blank):
+            if model.learned_axes[i]:
+                raise InputError(
+                    f"{where}: axis {AXES[i]}",
+                    f"data on every sample where the model of {rec.vehicle!r} has that axis",
+                    "dropped samples (not position tracking)",
+                    hint="cut the record to a tracked segment (pmol.transfer.offline."
+                    "tracked_part), or list the axis in identification.not_identified",
+                )
+        if blank.any():  # no data and no model: nothing is learned there
+            ref, pos, shift = (np.where(blank, 0.0, a) for a in (ref, pos, shift))
         lam = route_scale(
             ref,
             route,
@@ -193,7 +240,6 @@ def learn_from_records(
             option="route_tolerance" if not fixes else "--route-tolerance",
         )
         scales.append(lam)
-        model = models[rec.vehicle]
         terms.append(SourceTerm(model, lam, ref - pos, shift, 1.0, None, f"record{k}"))
         unit.append(
             design_term(law, target, model, lam, weight=1.0, q=q, inverse_weights=inverse_weights)
