@@ -1,0 +1,449 @@
+"""Whether the limits can hold at all, decided before any QP, and what would make them hold.
+
+The limits constrain the commanded setpoint ``c`` of each axis on its own:
+``|c[t] - r[t]| <= max_shift``, ``|c[t] - c[t-1]| <= max_speed dt``,
+``|c[t] - 2 c[t-1] + c[t-2]| <= max_accel dt^2`` with ``c[-1] = c[-2] = start``.
+With ``max_shift`` alone (``c = r``) or without it (``c = start``) they always hold;
+together they can exclude every setpoint. Per axis, from cheap to exact:
+
+1. **The route itself.** Where the route (from rest at ``start``) keeps the speed and
+   acceleration limits, ``c = r`` holds: nothing else is needed (O(N)).
+2. **Speed and shift: closed form.** The set of ``c[t]`` reachable under the shift and
+   speed limits is an interval, so they hold together iff, for all ``j < k``,
+   ``|r_k - r_j| - (k - j) v dt <= 2 a`` and ``|r_k - start| - (k + 1) v dt <= a``;
+   the smallest feasible ``max_shift`` is the largest left side (O(N) with running
+   extrema), the first sample without a reachable setpoint follows from the interval
+   recursion, and the smallest ``max_speed`` by bisection on that test. This is exact
+   without an acceleration limit and a certificate of infeasibility with one.
+3. **With an acceleration limit: LPs on windows.** Around every stretch where the route
+   breaks a limit, a window with a margin is solved as an LP (HiGHS): *pinned* (the
+   setpoint equals the route at the window's ends, so that following the route outside
+   completes it: a certificate of feasibility) and *free* (nothing outside: a
+   relaxation, so infeasible means infeasible). Undecided windows are widened until they
+   cover the flight. The smallest feasible value of each limit is an LP too (the limit
+   as a variable): the largest pinned optimum over the windows is feasible (every
+   window then holds with the route between them), the largest free optimum is a lower
+   bound, and both are reported when they differ.
+
+:func:`check_limits` raises :class:`LimitsInfeasibleError` (an
+:class:`~pmol.errors.InputError` naming the scenario field, e.g. ``limits.max_shift``)
+with the smallest feasible value of each limit, one limit at a time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import sparse
+
+from pmol.errors import InputError
+from pmol.limits.problem import AXES, ORDER, UNIT, setpoint_quantities
+
+__all__ = ["LimitsInfeasibleError", "check_limits", "smallest_limits"]
+
+
+class LimitsInfeasibleError(InputError):
+    """No commanded setpoint meets the limits on some axis.
+
+    Attributes
+    ----------
+    limit
+        The limit that cannot hold (``"max_shift"``): the setpoint cannot stay within it
+        of the route while keeping the others.
+    axis, sample
+        The axis and the first sample (from 0) where no setpoint is left.
+    conflicts
+        The limits it conflicts with there (``"max_speed = 1.5 m/s"``, ...).
+    needed
+        The smallest ``max_shift`` (m) with which the axis is feasible (others unchanged).
+    smallest
+        ``{limit: value or None}``: the smallest feasible value of each given limit, one at
+        a time (``None``: no value of that limit alone makes it feasible).
+    """
+
+    def __init__(
+        self,
+        limit: str,
+        value: float,
+        axis: str,
+        sample: int,
+        dt: float,
+        conflicts: tuple[str, ...],
+        hint: str,
+        needed: float | None,
+        smallest: Mapping[str, float | None] | None = None,
+    ):
+        self.limit = limit
+        self.axis = axis
+        self.sample = sample
+        self.conflicts = conflicts
+        self.needed = needed
+        self.smallest = dict(smallest or {})
+        with_ = " and ".join(conflicts)
+        super().__init__(
+            f"limits.{limit}",
+            f"a value that axis {axis} can keep from sample {sample} (t = {sample * dt:.6g} s) "
+            f"on together with {with_}",
+            value,
+            hint=hint,
+        )
+
+
+# -- 2. speed and shift: closed form -----------------------------------------------------------
+
+
+def _shift_needed_speed(r: NDArray, r0: float, V: float) -> float:
+    """Smallest ``a`` with which ``|c - r| <= a``, ``|dc| <= V`` (per sample) hold (exact)."""
+    k = np.arange(r.size)
+    g, h = r - k * V, r + k * V
+    pair = max(np.max(g - np.minimum.accumulate(g)), np.max(np.maximum.accumulate(h) - h)) / 2
+    first = np.max(np.abs(r - r0) - (k + 1) * V)
+    return float(max(pair, first, 0.0))
+
+
+def _first_unreachable(r: NDArray, r0: float, a: float, V: float) -> int | None:
+    """First sample where the interval of ``c[t]`` reachable under shift and speed is empty."""
+    k = np.arange(r.size)
+    lo = np.maximum(r0 - (k + 1) * V, np.maximum.accumulate(r + k * V) - a - k * V)
+    hi = np.minimum(r0 + (k + 1) * V, np.minimum.accumulate(r - k * V) + a + k * V)
+    bad = np.flatnonzero(lo > hi)
+    return int(bad[0]) if bad.size else None
+
+
+def _speed_needed(r: NDArray, r0: float, a: float, dt: float) -> float:
+    """Smallest ``max_speed`` (m/s) with which shift and speed limits hold (bisection)."""
+    ext = np.concatenate([[r0], r])
+    hi = float(np.max(np.abs(np.diff(ext)))) / dt  # c = r keeps this speed
+    lo = 0.0
+    if _shift_needed_speed(r, r0, 0.0) <= a:
+        return 0.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if _shift_needed_speed(r, r0, mid * dt) <= a:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo <= 1e-12 * hi:
+            break
+    return hi
+
+
+# -- 3. LPs on windows ---------------------------------------------------------------------------
+
+
+def _window_lp(
+    r: NDArray,
+    r0: float,
+    w0: int,
+    w1: int,
+    limits: Mapping[str, float],
+    dt: float,
+    pinned: bool,
+    free: str | None = None,
+) -> float | None:
+    """The LP of one window ``[w0, w1)`` of an axis: ``None`` if infeasible.
+
+    Without ``free``: feasibility, returns 0.0 if feasible. With ``free`` (a limit name):
+    that limit is a variable, minimised; returns its smallest value.
+    ``pinned``: the setpoint equals the route before and at the end of the window (where
+    the window does not reach the flight's start or end); otherwise nothing outside the
+    window constrains it (a relaxation), except the real start.
+    """
+    from scipy.optimize import linprog
+
+    N = r.size
+    K = w1 - w0
+    rw = r[w0:w1]
+    ext = np.concatenate([[r0, r0], r])  # ext[i + 2] = r[i], before the flight: at rest
+    entry = w0 == 0 or pinned
+    before = ext[w0 : w0 + 2]  # c[w0-2], c[w0-1] when the entry is fixed
+    nv = K + (free is not None)
+    rows, lo_r, hi_r, theta_cols = [], [], [], []
+    for name in ("max_speed", "max_accel"):
+        if name not in limits:
+            continue
+        o = ORDER[name]
+        D = sparse.identity(K, format="csr")
+        for _ in range(o):
+            D = D @ (sparse.identity(K) - sparse.eye(K, k=-1))
+        D = sparse.csr_matrix(D)
+        known = np.zeros(K)
+        if o == 1:
+            known[0] = -before[1]
+        else:
+            known[0] = -2.0 * before[1] + before[0]
+            if K > 1:
+                known[1] = before[1]
+        first = 0 if entry else o
+        D, known = D[first:], known[first:]
+        bound = limits[name] * dt**o
+        if free == name:
+            col = np.full((D.shape[0], 1), -(dt**o))
+            rows += [sparse.hstack([D, col]), sparse.hstack([-D, col])]
+            lo_r += [np.full(D.shape[0], -np.inf)] * 2
+            hi_r += [-known, known]
+            theta_cols.append(name)
+        else:
+            if free is not None:
+                D = sparse.hstack([D, sparse.csr_matrix((D.shape[0], 1))])
+            rows.append(D)
+            lo_r.append(-bound - known)
+            hi_r.append(bound - known)
+    a = limits["max_shift"]
+    lb = np.concatenate([rw - a, [0.0]]) if free is not None else rw - a
+    ub = np.concatenate([rw + a, [np.inf]]) if free is not None else rw + a
+    if free == "max_shift":
+        eye = sparse.identity(K, format="csr")
+        col = -np.ones((K, 1))
+        rows += [sparse.hstack([eye, col]), sparse.hstack([-eye, col])]
+        lo_r += [np.full(K, -np.inf)] * 2
+        hi_r += [rw, -rw]
+        lb[:K], ub[:K] = -np.inf, np.inf
+    if pinned and w1 < N:  # end on the route: following it afterwards keeps every limit
+        for i in (K - 2, K - 1):
+            if i >= 0:
+                lb[i] = ub[i] = rw[i]
+    if not rows:
+        return 0.0
+    A = sparse.vstack(rows, format="csr")
+    lo_r, hi_r = np.concatenate(lo_r), np.concatenate(hi_r)
+    A_ub = sparse.vstack([A, -A], format="csr")
+    b_ub = np.concatenate([hi_r, -lo_r])
+    keep = np.isfinite(b_ub)
+    cost = np.zeros(nv)
+    if free is not None:
+        cost[-1] = 1.0
+    res = linprog(
+        cost, A_ub=A_ub[keep], b_ub=b_ub[keep], bounds=np.column_stack([lb, ub]), method="highs"
+    )
+    if res.status != 0:
+        return None
+    if free is None:
+        return 0.0
+    return float(res.x[-1])
+
+
+def _margin(limits: Mapping[str, float], dt: float) -> int:
+    """Initial half-width (samples) of a window around a stretch where the route breaks a limit."""
+    a = limits["max_shift"]
+    v = limits.get("max_speed", math.inf)
+    A = limits.get("max_accel", math.inf)
+    t = 0.0
+    if math.isfinite(A):
+        t += 2.0 * math.sqrt(4.0 * a / A)
+        if math.isfinite(v):
+            t += 4.0 * v / A
+    if math.isfinite(v):
+        t += 4.0 * a / v
+    return int(min(max(20, math.ceil(t / dt) + 10), 10**7))
+
+
+def _windows(bad: NDArray, margin: int, N: int) -> list[tuple[int, int]]:
+    """Merged ``[w0, w1)`` covering every bad sample with ``margin`` on both sides."""
+    idx = np.flatnonzero(bad)
+    out: list[tuple[int, int]] = []
+    for i in idx:
+        w0, w1 = max(0, i - margin), min(N, i + margin + 1)
+        if out and w0 <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], w1))
+        else:
+            out.append((w0, w1))
+    return out
+
+
+def _route_breaks(r: NDArray, r0: float, limits: Mapping[str, float], dt: float) -> NDArray:
+    q = setpoint_quantities(r[:, None], np.zeros((r.size, 1)), dt, [r0])
+    bad = np.zeros(r.size, dtype=bool)
+    for name in ("max_speed", "max_accel"):
+        if name in limits:
+            bad |= np.abs(q[name][:, 0]) > limits[name]
+    return bad
+
+
+def _decide(
+    r: NDArray, r0: float, limits: Mapping[str, float], dt: float
+) -> tuple[bool, list[tuple[int, int]]]:
+    """``(feasible, windows)`` of one axis: the final windows (pinned-feasible or infeasible)."""
+    N = r.size
+    bad = _route_breaks(r, r0, limits, dt)
+    if not bad.any():
+        return True, []
+    if "max_speed" in limits:
+        if _shift_needed_speed(r, r0, limits["max_speed"] * dt) > limits["max_shift"]:
+            return False, [(0, N)]
+        if "max_accel" not in limits:
+            return True, []
+    margin = _margin(limits, dt)
+    while True:
+        wins = _windows(bad, margin, N)
+        undecided = False
+        for w0, w1 in wins:
+            if _window_lp(r, r0, w0, w1, limits, dt, pinned=True) is not None:
+                continue
+            if _window_lp(r, r0, w0, w1, limits, dt, pinned=False) is None:
+                return False, wins
+            undecided = True
+        if not undecided:
+            return True, wins
+        if wins == [(0, N)]:  # pragma: no cover - pinned and free coincide on the whole flight
+            return True, wins
+        margin *= 2
+
+
+def smallest_limits(
+    r: NDArray, r0: float, limits: Mapping[str, float], dt: float
+) -> dict[str, tuple[float | None, float | None]]:
+    """Per given limit: ``(lower bound, feasible value)`` of its smallest feasible value.
+
+    One limit at a time, the others unchanged; ``(None, None)`` where no value of that limit
+    makes the axis feasible; both equal where exact.
+    """
+    out: dict[str, tuple[float | None, float | None]] = {}
+    a = limits["max_shift"]
+    if "max_accel" not in limits:  # exact closed forms
+        v = limits["max_speed"]
+        need = _shift_needed_speed(r, r0, v * dt)
+        out["max_shift"] = (need, need)
+        vs = _speed_needed(r, r0, a, dt)
+        out["max_speed"] = (vs, vs)
+        return out
+    N = r.size
+    bad = _route_breaks(r, r0, limits, dt)
+    margin = _margin(limits, dt)
+    while True:
+        wins = _windows(bad, margin, N)
+        result, settled = {}, True
+        for name in limits:
+            hi_vals, lo_vals = [], []
+            for w0, w1 in wins:
+                hi_vals.append(_window_lp(r, r0, w0, w1, limits, dt, pinned=True, free=name))
+                lo_vals.append(_window_lp(r, r0, w0, w1, limits, dt, pinned=False, free=name))
+            if any(v is None for v in lo_vals):
+                result[name] = (None, None)
+                continue
+            lo = max(lo_vals, default=0.0)
+            hi = None if any(v is None for v in hi_vals) else max(hi_vals, default=0.0)
+            if hi is None or hi > lo * (1 + 1e-6) + 1e-12:
+                settled = False
+            result[name] = (lo, hi)
+        if settled or wins == [(0, N)]:
+            return result
+        margin *= 2
+
+
+def _first_sample(r: NDArray, r0: float, limits: Mapping[str, float], dt: float, wins) -> int:
+    """First sample by which no setpoint is left.
+
+    Exact with shift and speed limits only (the interval recursion). With an acceleration
+    limit: the first sample at which a window's free LP (a relaxation, bisected on its
+    prefixes) already fails, so no setpoint meets the limits up to it.
+    """
+    a = limits["max_shift"]
+    if "max_speed" in limits:
+        t = _first_unreachable(r, r0, a, limits["max_speed"] * dt)
+        if t is not None:
+            if "max_accel" not in limits:
+                return t
+            wins = [(max(0, t - 4 * _margin(limits, dt)), t + 1)]
+    for w0, w1 in wins:
+        if _window_lp(r, r0, w0, w1, limits, dt, pinned=False) is not None:
+            continue
+        lo, hi = w0, w1 - 1  # prefix [w0, lo) feasible, [w0, hi] infeasible
+        while hi > lo:
+            mid = (lo + hi) // 2
+            if _window_lp(r, r0, w0, mid + 1, limits, dt, pinned=False) is not None:
+                lo = mid + 1
+            else:
+                hi = mid
+        return hi
+    return wins[-1][1] - 1 if wins else 0  # pragma: no cover - infeasible axes only
+
+
+def _fmt(value: float, unit: str) -> str:
+    """``value`` rounded up to 4 significant digits (so that the value shown is feasible)."""
+    if value <= 0:
+        return f"0 {unit}"
+    e = math.floor(math.log10(value)) - 3
+    up = math.ceil(value * (1 + 1e-9) / 10.0**e) * 10.0**e
+    return f"{up:.4g} {unit}"
+
+
+def check_limits(
+    ref: NDArray, limits: Mapping[str, float], dt: float, start: NDArray | None = None
+) -> None:
+    """Raise :class:`LimitsInfeasibleError` if no commanded setpoint meets the limits.
+
+    Parameters
+    ----------
+    ref
+        Route ``(N, k)`` (m).
+    limits
+        The given limits (``{"max_shift": ..., "max_speed": ..., "max_accel": ...}``).
+    dt
+        Sample period (s).
+    start
+        The setpoint before the flight (default ``ref[0]``).
+    """
+    ref = np.asarray(ref, dtype=float)
+    start = ref[0] if start is None else np.asarray(start, dtype=float)
+    if "max_shift" not in limits or len(limits) == 1:
+        return  # c = start (no shift limit) or c = r (only the shift limit) holds
+    found = []
+    for ax in range(ref.shape[1]):
+        ok, wins = _decide(ref[:, ax], float(start[ax]), limits, dt)
+        if not ok:
+            found.append((ax, wins))
+    if not found:
+        return
+    firsts = [(_first_sample(ref[:, ax], float(start[ax]), limits, dt, w), ax) for ax, w in found]
+    sample, ax = min(firsts)
+    r, r0 = ref[:, ax], float(start[ax])
+    conflicts = _conflicts(r, r0, limits, dt)
+    smallest = smallest_limits(r, r0, limits, dt)
+    q = setpoint_quantities(ref[:, [ax]], np.zeros((r.size, 1)), dt, [r0])
+    hint = (
+        f"the route there moves at {abs(q['max_speed'][sample, 0]):.4g} m/s and accelerates at "
+        f"{abs(q['max_accel'][sample, 0]):.4g} m/s^2; smallest feasible values, one at a time: "
+    )
+    parts = []
+    for name in ("max_shift", "max_speed", "max_accel"):
+        if name not in smallest:
+            continue
+        lo, hi = smallest[name]
+        if hi is None and lo is None:
+            parts.append(f"no limits.{name} suffices")
+        elif hi is None or hi > lo * (1 + 1e-6) + 1e-12:
+            up = "?" if hi is None else _fmt(hi, UNIT[name])
+            parts.append(f"limits.{name} between {lo:.4g} and {up}")
+        else:
+            parts.append(f"limits.{name} >= {_fmt(hi, UNIT[name])}")
+    hint += ", ".join(parts)
+    others = sorted({AXES[a] for a, _ in found} - {AXES[ax]})
+    if others:
+        hint += f"; {'axes' if len(others) > 1 else 'axis'} {' and '.join(others)} "
+        hint += f"{'are' if len(others) > 1 else 'is'} infeasible too"
+    needed = smallest.get("max_shift", (None, None))[1]
+    raise LimitsInfeasibleError(
+        "max_shift",
+        limits["max_shift"],
+        AXES[ax],
+        sample,
+        dt,
+        conflicts,
+        hint,
+        needed,
+        {k: v[1] for k, v in smallest.items()},
+    )
+
+
+def _conflicts(r: NDArray, r0: float, limits: Mapping[str, float], dt: float) -> tuple[str, ...]:
+    """The speed/acceleration limits without which the axis would be feasible."""
+    names = [n for n in ("max_speed", "max_accel") if n in limits]
+    if len(names) > 1:
+        a = limits["max_shift"]
+        alone = [n for n in names if not _decide(r, r0, {"max_shift": a, n: limits[n]}, dt)[0]]
+        names = alone or names
+    return tuple(f"{n} = {limits[n]:g} {UNIT[n]}" for n in names)
