@@ -137,6 +137,9 @@ class SolverInfo:
         closed loop is solved axis by axis: 3 for the whole horizon).
     repaired
         QPs whose solution needed the feasibility repair (:mod:`pmol.limits.repair`).
+    excess_before_repair
+        The largest violation of a bound by a solver's result before any repair, relative
+        to the bound (``<= 0``: none; ``None`` where nothing was solved).
     notes
         Anything worth knowing.
     """
@@ -149,6 +152,7 @@ class SolverInfo:
     objective: float
     windows: int
     repaired: int
+    excess_before_repair: float | None = None
     notes: tuple[str, ...] = ()
 
 
@@ -417,6 +421,7 @@ def constrain_shift(
         objective=shift_objective(P, shift, s_hat, w),
         windows=stats.windows,
         repaired=stats.repaired,
+        excess_before_repair=stats.excess if np.isfinite(stats.excess) else None,
         notes=tuple(stats.notes),
     )
     return ConstrainedShift(

@@ -263,10 +263,31 @@ def _route_breaks(r: NDArray, r0: float, limits: Mapping[str, float], dt: float)
     return bad
 
 
+_TILE = 2000  # samples per relaxed (free) LP tile: a quick certificate of infeasibility
+_EXACT = 4000  # the most samples solved as LPs for an exact smallest value (HiGHS: ~0.1 s each)
+_BUDGET = 0.2  # s per limit spent on relaxed tiles for a lower bound beyond that
+
+
+def _tiles(w0: int, w1: int) -> list[tuple[int, int]]:
+    """Overlapping sub-windows of at most ``_TILE`` samples covering ``[w0, w1)``."""
+    if w1 - w0 <= _TILE:
+        return [(w0, w1)]
+    out, s = [], w0
+    while True:
+        out.append((s, min(s + _TILE, w1)))
+        if s + _TILE >= w1:
+            return out
+        s += _TILE // 2
+
+
 def _decide(
     r: NDArray, r0: float, limits: Mapping[str, float], dt: float
 ) -> tuple[bool, list[tuple[int, int]]]:
-    """``(feasible, windows)`` of one axis: the final windows (pinned-feasible or infeasible)."""
+    """``(feasible, windows)`` of one axis.
+
+    Windows: where infeasible, the (sub-)window whose relaxed LP has no solution; where
+    feasible, the pinned windows that certify it.
+    """
     N = r.size
     bad = _route_breaks(r, r0, limits, dt)
     if not bad.any():
@@ -281,10 +302,13 @@ def _decide(
         wins = _windows(bad, margin, N)
         undecided = False
         for w0, w1 in wins:
+            for t0, t1 in _tiles(w0, w1):  # relaxations first: cheap, and decisive if infeasible
+                if _window_lp(r, r0, t0, t1, limits, dt, pinned=False) is None:
+                    return False, [(t0, t1)]
             if _window_lp(r, r0, w0, w1, limits, dt, pinned=True) is not None:
                 continue
-            if _window_lp(r, r0, w0, w1, limits, dt, pinned=False) is None:
-                return False, wins
+            if w1 - w0 > _TILE and _window_lp(r, r0, w0, w1, limits, dt, pinned=False) is None:
+                return False, [(w0, w1)]
             undecided = True
         if not undecided:
             return True, wins
@@ -293,45 +317,97 @@ def _decide(
         margin *= 2
 
 
+def _trivial(r: NDArray, r0: float, limits: Mapping[str, float], dt: float, name: str):
+    """A feasible value of one limit, the others unchanged, from a setpoint that needs no LP.
+
+    ``max_shift``: hold still at the start point (any speed and acceleration). ``max_speed``
+    and ``max_accel``: fly the route itself, where it keeps the other limit.
+    """
+    q = setpoint_quantities(r[:, None], np.zeros((r.size, 1)), dt, [r0])
+    if name == "max_shift":
+        return float(np.max(np.abs(r - r0)))
+    other = "max_accel" if name == "max_speed" else "max_speed"
+    if other in limits and np.max(np.abs(q[other])) > limits[other]:
+        return None
+    return float(np.max(np.abs(q[name])))
+
+
+def _tile_bound(r, r0, limits, dt, name, wins, first) -> float | None:
+    """A lower bound of the smallest ``name``: relaxed LPs on tiles, worst route stretches first.
+
+    Tiles are taken while ``_BUDGET`` seconds last, starting with ``first`` (the window found
+    infeasible); ``None`` if a tile admits no value at all.
+    """
+    import time
+
+    q = setpoint_quantities(r[:, None], np.zeros((r.size, 1)), dt, [r0])
+    badness = sum(np.abs(q[k][:, 0]) / limits[k] for k in ("max_speed", "max_accel") if k in limits)
+    tiles = [t for w0, w1 in first for t in _tiles(w0, w1)]
+    rest = [t for w0, w1 in wins for t in _tiles(w0, w1)]
+    rest.sort(key=lambda t: -float(np.max(badness[t[0] : t[1]])))
+    lo, t_end = 0.0, time.perf_counter() + _BUDGET
+    for i, (t0, t1) in enumerate(tiles + rest):
+        if i >= len(tiles) and time.perf_counter() > t_end:
+            break
+        v = _window_lp(r, r0, t0, t1, limits, dt, pinned=False, free=name)
+        if v is None:
+            return None
+        lo = max(lo, v)
+    return lo
+
+
 def smallest_limits(
-    r: NDArray, r0: float, limits: Mapping[str, float], dt: float
+    r: NDArray,
+    r0: float,
+    limits: Mapping[str, float],
+    dt: float,
+    infeasible: list[tuple[int, int]] | None = None,
 ) -> dict[str, tuple[float | None, float | None]]:
     """Per given limit: ``(lower bound, feasible value)`` of its smallest feasible value.
 
-    One limit at a time, the others unchanged; ``(None, None)`` where no value of that limit
-    makes the axis feasible; both equal where exact.
+    One limit at a time, the others unchanged. Exact (both equal) with shift and speed
+    limits (closed form), or where pinned and free window LPs agree, or by one LP over the
+    flight up to ``_EXACT`` samples; otherwise the lower bound comes from the infeasible
+    window ``infeasible`` and the feasible value from pinned windows or a setpoint that needs
+    no LP (:func:`_trivial`). ``(None, None)``: no value of that limit alone suffices.
     """
     out: dict[str, tuple[float | None, float | None]] = {}
     a = limits["max_shift"]
     if "max_accel" not in limits:  # exact closed forms
-        v = limits["max_speed"]
-        need = _shift_needed_speed(r, r0, v * dt)
-        out["max_shift"] = (need, need)
+        need = _shift_needed_speed(r, r0, limits["max_speed"] * dt)
         vs = _speed_needed(r, r0, a, dt)
-        out["max_speed"] = (vs, vs)
-        return out
+        return {"max_shift": (need, need), "max_speed": (vs, vs)}
     N = r.size
-    bad = _route_breaks(r, r0, limits, dt)
-    margin = _margin(limits, dt)
-    while True:
-        wins = _windows(bad, margin, N)
-        result, settled = {}, True
-        for name in limits:
-            hi_vals, lo_vals = [], []
-            for w0, w1 in wins:
-                hi_vals.append(_window_lp(r, r0, w0, w1, limits, dt, pinned=True, free=name))
-                lo_vals.append(_window_lp(r, r0, w0, w1, limits, dt, pinned=False, free=name))
-            if any(v is None for v in lo_vals):
-                result[name] = (None, None)
+    wins = _windows(_route_breaks(r, r0, limits, dt), _margin(limits, dt), N)
+    small = sum(w1 - w0 for w0, w1 in wins) <= _EXACT
+    for name in limits:
+        lo = hi = None
+        if small:
+            los = [
+                _window_lp(r, r0, w0, w1, limits, dt, pinned=False, free=name) for w0, w1 in wins
+            ]
+            his = [_window_lp(r, r0, w0, w1, limits, dt, pinned=True, free=name) for w0, w1 in wins]
+            if any(v is None for v in los):
+                out[name] = (None, None)
                 continue
-            lo = max(lo_vals, default=0.0)
-            hi = None if any(v is None for v in hi_vals) else max(hi_vals, default=0.0)
-            if hi is None or hi > lo * (1 + 1e-6) + 1e-12:
-                settled = False
-            result[name] = (lo, hi)
-        if settled or wins == [(0, N)]:
-            return result
-        margin *= 2
+            lo = max(los, default=0.0)
+            hi = None if any(v is None for v in his) else max(his, default=0.0)
+            if (hi is None or hi > lo * (1 + 1e-6) + 1e-12) and N <= _EXACT:
+                exact = _window_lp(r, r0, 0, N, limits, dt, pinned=False, free=name)
+                lo = hi = exact
+                if exact is None:
+                    out[name] = (None, None)
+                    continue
+        else:
+            lo = _tile_bound(r, r0, limits, dt, name, wins, infeasible or [])
+            if lo is None:
+                out[name] = (None, None)
+                continue
+        triv = _trivial(r, r0, limits, dt, name)
+        if triv is not None and (hi is None or triv < hi):
+            hi = max(triv, lo)
+        out[name] = (lo, hi)
+    return out
 
 
 def _first_sample(r: NDArray, r0: float, limits: Mapping[str, float], dt: float, wins) -> int:
@@ -402,7 +478,7 @@ def check_limits(
     sample, ax = min(firsts)
     r, r0 = ref[:, ax], float(start[ax])
     conflicts = _conflicts(r, r0, limits, dt)
-    smallest = smallest_limits(r, r0, limits, dt)
+    smallest = smallest_limits(r, r0, limits, dt, dict(found)[ax])
     q = setpoint_quantities(ref[:, [ax]], np.zeros((r.size, 1)), dt, [r0])
     hint = (
         f"the route there moves at {abs(q['max_speed'][sample, 0]):.4g} m/s and accelerates at "
@@ -414,7 +490,7 @@ def check_limits(
             continue
         lo, hi = smallest[name]
         if hi is None and lo is None:
-            parts.append(f"no limits.{name} suffices")
+            parts.append(f"no limits.{name} alone suffices")
         elif hi is None or hi > lo * (1 + 1e-6) + 1e-12:
             up = "?" if hi is None else _fmt(hi, UNIT[name])
             parts.append(f"limits.{name} between {lo:.4g} and {up}")

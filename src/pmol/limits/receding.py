@@ -90,6 +90,7 @@ class Stats:
     solve_time: float = 0.0
     windows: int = 0
     repaired: int = 0
+    excess: float = -np.inf  # largest relative violation of a main solve's result (<= 0: none)
     statuses: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
 
@@ -166,7 +167,9 @@ def _solve_window(
         per_axis=True,
         na=qp.nu,
     )
-    if np.all(check.holds(check.evaluate(s0))):
+    q0 = check.evaluate(s0)
+    stats.excess = max(stats.excess, check.excess(q0))
+    if np.all(check.holds(q0)):
         if status not in ACCEPTED:
             stats.notes.append(
                 f"window at sample {t0}{label}: the solver stopped with status {status!r}; "

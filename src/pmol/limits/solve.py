@@ -71,6 +71,7 @@ class _PIQP:
     """PIQP's sparse solver; set up once per structure, then only the vectors change."""
 
     name = "piqp"
+    package, extra = "piqp", "core"
 
     def __init__(self, qp: BandedQP, options: Mapping[str, Any]) -> None:
         import piqp
@@ -152,6 +153,7 @@ class _Clarabel:
     """Clarabel: the dynamics as a zero cone, the finite bounds as a non-negative cone."""
 
     name = "clarabel"
+    package, extra = "clarabel", "qp"
 
     def __init__(self, qp: BandedQP, options: Mapping[str, Any]) -> None:
         try:
@@ -196,6 +198,7 @@ class _OSQP:
     """OSQP on the same structure, factorised once, re-bounded and warm started per window."""
 
     name = "osqp"
+    package, extra = "osqp", "qp"
 
     def __init__(self, qp: BandedQP, options: Mapping[str, Any]) -> None:
         try:
@@ -304,8 +307,9 @@ def check_solver(name: str) -> None:
     """Raise as :func:`make_solver` would, before any work: unknown name or missing package."""
     if name not in SOLVERS:
         raise InputError("solver", f"one of {list(SOLVERS)}", name)
-    module = {"piqp": "piqp", "clarabel": "clarabel", "osqp": "osqp"}[name]
+    cls = SOLVERS[name]
     try:
-        __import__(module)
+        __import__(cls.package)
     except ImportError as exc:
-        raise OptionalDependencyError(module, "qp", f"the {name} solver") from exc
+        extra = cls.extra if cls.extra != "core" else "qp"
+        raise OptionalDependencyError(cls.package, extra, f"the {name} solver") from exc
