@@ -1,4 +1,4 @@
-"""Limits on the commanded setpoint (pmol.limits.constraints).
+"""Limits on the commanded setpoint (pmol.limits.constraints, the QP).
 
 Independent truth: lifted (Toeplitz) models from tests/lifted.py (scipy transfer
 functions, no pmol code), dense QPs solved by scipy.optimize (lsq_linear, SLSQP),
@@ -437,7 +437,7 @@ def test_result_frame_and_quantities():
 
 
 def test_clarabel_reaches_the_same_optimum_and_meets_the_limits():
-    """The maintained interior-point solver Clarabel as an independent check of ours."""
+    """Clarabel, an independent interior-point solver, as a check of the default (PIQP)."""
     pytest.importorskip("clarabel")
     dt, n, w = 0.05, 40, 1e-4
     wp = np.array([[4.0, 0.0, 1.0], [5.0, 0.0, 1.0], [5.0, -0.5, 1.3]])

@@ -33,6 +33,7 @@ with the smallest feasible value of each limit, one limit at a time.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping
 
 import numpy as np
@@ -338,8 +339,6 @@ def _tile_bound(r, r0, limits, dt, name, wins, first) -> float | None:
     Tiles are taken while ``_BUDGET`` seconds last, starting with ``first`` (the window found
     infeasible); ``None`` if a tile admits no value at all.
     """
-    import time
-
     q = setpoint_quantities(r[:, None], np.zeros((r.size, 1)), dt, [r0])
     badness = sum(np.abs(q[k][:, 0]) / limits[k] for k in ("max_speed", "max_accel") if k in limits)
     tiles = [t for w0, w1 in first for t in _tiles(w0, w1)]
@@ -443,7 +442,7 @@ def _fmt(value: float, unit: str) -> str:
     if value <= 0:
         return f"0 {unit}"
     e = math.floor(math.log10(value)) - 3
-    up = math.ceil(value * (1 + 1e-9) / 10.0**e) * 10.0**e
+    up = math.ceil(value / 10.0**e - 1e-6) * 10.0**e  # not raised by the value's rounding
     return f"{up:.4g} {unit}"
 
 
@@ -480,9 +479,11 @@ def check_limits(
     conflicts = _conflicts(r, r0, limits, dt)
     smallest = smallest_limits(r, r0, limits, dt, dict(found)[ax])
     q = setpoint_quantities(ref[:, [ax]], np.zeros((r.size, 1)), dt, [r0])
+    speed, accel = abs(q["max_speed"][sample, 0]), abs(q["max_accel"][sample, 0])
+    accel = 0.0 if accel < 1e-9 * limits.get("max_accel", 1.0) else accel  # rounding of a ramp
     hint = (
-        f"the route there moves at {abs(q['max_speed'][sample, 0]):.4g} m/s and accelerates at "
-        f"{abs(q['max_accel'][sample, 0]):.4g} m/s^2; smallest feasible values, one at a time: "
+        f"the route there moves at {speed:.4g} m/s and accelerates at {accel:.4g} m/s^2; "
+        "smallest feasible values, one at a time: "
     )
     parts = []
     for name in ("max_shift", "max_speed", "max_accel"):
@@ -491,9 +492,10 @@ def check_limits(
         lo, hi = smallest[name]
         if hi is None and lo is None:
             parts.append(f"no limits.{name} alone suffices")
-        elif hi is None or hi > lo * (1 + 1e-6) + 1e-12:
-            up = "?" if hi is None else _fmt(hi, UNIT[name])
-            parts.append(f"limits.{name} between {lo:.4g} and {up}")
+        elif hi is None:
+            parts.append(f"limits.{name} at least {lo:.4g} {UNIT[name]}")
+        elif hi > lo * (1 + 1e-6) + 1e-12:
+            parts.append(f"limits.{name} between {lo:.4g} and {_fmt(hi, UNIT[name])}")
         else:
             parts.append(f"limits.{name} >= {_fmt(hi, UNIT[name])}")
     hint += ", ".join(parts)

@@ -171,12 +171,13 @@ class SetpointGovernor:
             raise InputError("route_accel", f"a bound in [0, max_accel = {max_accel})", ra_)
         self.route_accel = ra_
         dt2 = self.dt**2
-        # per-sample bounds, shrunk a little for rounding (the exact check decides)
+        # per-sample bounds; the shift's is shrunk a little, which leaves room for rounding
+        # (the exact check of every choice decides)
         self._a = self.max_shift * (1.0 - _SHRINK)
-        self._V = self.max_speed * self.dt * (1.0 - _SHRINK)
-        self._A = self.max_accel * dt2 * (1.0 - _SHRINK)
+        self._V = self.max_speed * self.dt
+        self._A = self.max_accel * dt2
         self._Ar = ra_ * dt2
-        # braking authority left by the route: route + braking stays within the shrunk A
+        # braking authority left by the route (a little less, for rounding)
         self._B = (self._A - self._Ar) * (1.0 - _SHRINK)
         if not self._B > 0:
             raise InputError("route_accel", f"a bound below max_accel = {max_accel}", ra_)
@@ -264,8 +265,13 @@ class SetpointGovernor:
         # the invariant: what is left to brake the shift before +-a
         slo = max(blo, e1 - _braking_inverse(a + e1, B))
         shi = min(bhi, e1 + _braking_inverse(a - e1, B))
-        if slo > shi:  # rounding (or a route fault): keep the limits, nearest the invariant
-            slo, shi = (blo, bhi) if blo <= bhi else (lo, hi)
+        if slo > shi:  # rounding (or a route fault): the limits first, the invariant after
+            if blo <= bhi:
+                slo, shi = blo, bhi
+            elif blo - bhi <= 1e-12 * (abs(r) + V + a):  # empty by rounding: the exact check
+                slo = shi = min(max(0.5 * (blo + bhi), -a), a)  # nudges within the box's slack
+            else:  # the route broke its bounds: keep the speed and acceleration limits
+                slo, shi = lo, hi
         # pass the desired shift through where allowed; while approaching a target (after a
         # limited sample) only from within one braking step, so that it is reached at rest
         near = not self._approach[j] or abs(g - e1) <= B
@@ -287,27 +293,34 @@ class SetpointGovernor:
         self._s1[j] = s
         return s, limited
 
-    def _holds(self, j: int, r: float, s: float) -> bool:
-        """The three limits on ``c = r + s``, evaluated as ``setpoint_quantities`` does."""
+    def _excess(self, j: int, r: float, s: float) -> tuple[float, float]:
+        """Worst excess of the three limits on ``c = r + s`` (> 0: broken), evaluated as
+        ``setpoint_quantities`` does, and the sign of the offending quantity."""
         c = r + s
-        c1, c2, dt = self._c1[j], self._c2[j], self.dt
+        c1, c2 = self._c1[j], self._c2[j]
         d_now, d_prev = c - c1, c1 - c2
-        return (
-            abs(s) <= self.max_shift
-            and abs(d_now / dt) <= self.max_speed
-            and abs((d_now - d_prev) / self._dt2) <= self.max_accel
-        )
+        speed = d_now / self.dt
+        accel = (d_now - d_prev) / self._dt2
+        worst, sign = -math.inf, 0.0
+        for q, lim in ((s, self.max_shift), (speed, self.max_speed), (accel, self.max_accel)):
+            ex = abs(q) - lim
+            if ex > worst:
+                worst, sign = ex, (1.0 if q > 0 else -1.0)
+        return worst, sign
 
     def _exact(self, j: int, r: float, s: float, lo: float, hi: float) -> float:
-        if self._holds(j, r, s):
+        """``s``, or the nearest value (a few ulp away) that meets the limits exactly."""
+        ex, sign = self._excess(j, r, s)
+        if ex <= 0:
             return s
         self.counts.nudged += 1
-        mid = 0.5 * (lo + hi)
-        for _ in range(64):  # towards the middle of the interval, which holds with room
-            s = 0.5 * (s + mid)
-            if self._holds(j, r, s):
-                return s
-        return mid  # pragma: no cover
+        step = 4.0 * math.ulp(max(abs(r), abs(s), 1.0))
+        for _ in range(60):
+            t = s - sign * step  # every offending quantity grows with s in its sign
+            if self._excess(j, r, t)[0] <= 0:
+                return t
+            step *= 2.0
+        return min(max(0.5 * (lo + hi), lo), hi)  # pragma: no cover
 
     def _check_ahead(self, r: NDArray, ref_ahead: ArrayLike) -> None:
         ahead = np.asarray(ref_ahead, dtype=float)

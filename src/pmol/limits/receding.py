@@ -94,10 +94,12 @@ class Stats:
     statuses: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
 
-    def record(self, res: Any) -> None:
+    def record(self, res: Any, main: bool = True) -> None:
+        """Count one solve; ``main``: a window's own QP (repair QPs only add their effort)."""
         self.iterations += int(res.iterations)
         self.solve_time += float(res.time)
-        self.statuses.append(str(res.status))
+        if main:
+            self.statuses.append(str(res.status))
 
 
 class WindowInfeasible(Exception):
@@ -112,9 +114,8 @@ _RANK = {"solved": 0, "solved inaccurate": 1}
 
 
 def worst_status(statuses: list[str]) -> str:
-    """The worst main status (``solved`` < ``solved inaccurate`` < anything else)."""
-    main = [s for s in statuses if s in _RANK] or statuses or ["not needed"]
-    return max(main, key=lambda s: _RANK.get(s, 2))
+    """The worst status of the main solves (``solved`` < ``solved inaccurate`` < any other)."""
+    return max(statuses or ["not needed"], key=lambda s: _RANK.get(s, 2))
 
 
 class _Window:
@@ -180,7 +181,7 @@ def _solve_window(
 
     def tighter(margin):
         r1 = repairer.solve(data(margin))
-        stats.record(r1)
+        stats.record(r1, main=False)
         ok = r1.status in ACCEPTED and r1.z is not None
         return (shat_w + qp.decision(r1.z) if ok else None), r1
 

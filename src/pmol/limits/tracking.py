@@ -124,7 +124,7 @@ def tracking_objective(
     tg = np.asarray(target, dtype=float)
     e = tg - (0.0 if y0 is None else np.asarray(y0, dtype=float)) - G.run(s)
     W = np.eye(tg.shape[1]) if weight is None else np.asarray(weight, dtype=float)
-    We = e * W if W.ndim == 1 else e @ W.T
+    We = e * W if W.ndim <= 1 else e @ W.T
     sp = 0.0 if s_prev is None else np.asarray(s_prev, dtype=float)
     return float(np.sum(We**2) + rho * np.sum((s - sp) ** 2) + lam * np.sum(s**2))
 
@@ -176,7 +176,7 @@ def solve_tracking_qp(
         The last trial's shift ``(N, nu)`` (m, default 0): the QP's centre and the
         reference of the adjustment penalty ``rho``.
     weight
-        ``W_e``: ``(ny,)`` (diagonal) or ``(ny, ny)`` (default the identity).
+        ``W_e``: a scalar, ``(ny,)`` (diagonal) or ``(ny, ny)`` (default the identity).
     rho, lam
         Weights (>= 0) of ``|s - s_prev|^2`` and ``|s|^2``; with ``rho = lam = 0`` the
         shift on the last sample (which no output sees when ``D = 0``) is left free.
@@ -222,6 +222,8 @@ def solve_tracking_qp(
         if not np.all(np.isfinite(arr)):
             raise InputError(name, "finite values", "non-finite entries")
     W = np.eye(ny) if weight is None else np.asarray(weight, dtype=float)
+    if W.ndim == 0:
+        W = np.full(ny, float(W))
     if W.shape not in ((ny,), (ny, ny)) or not np.all(np.isfinite(W)):
         raise InputError("weight", f"a finite ({ny},) or ({ny}, {ny}) array", W.shape)
     rho, lam = float(rho), float(lam)
@@ -357,7 +359,7 @@ def _solve_group(
 
     def tighter(m):
         r1 = backend.solve(data(m))
-        stats.record(r1)
+        stats.record(r1, main=False)
         ok = r1.status in ACCEPTED and r1.z is not None
         return (sp + qp.decision(r1.z) if ok else None), r1
 
