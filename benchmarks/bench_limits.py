@@ -469,18 +469,31 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="N = 1,000 only")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--timeout", type=float, default=60.0, help="s per QP for OSQP / ProxQP")
+    ap.add_argument(
+        "--parts", default="solvers,step,infeasible,governor",
+        help="comma-separated parts to run; the others are kept from limits.json",
+    )  # fmt: skip
     args = ap.parse_args()
+    parts = set(args.parts.split(","))
     sizes = [1000] if args.quick else args.sizes
+    old = {}
+    if parts != {"solvers", "step", "infeasible", "governor"} and (OUT / "limits.json").exists():
+        old = json.loads((OUT / "limits.json").read_text())
     base_mod = load_baseline()
     if base_mod is None:
         print(f"baseline (git {BASELINE_REV}) not available: run inside the git checkout")
-    rows = bench_solvers(sizes, args.repeats, args.timeout, base_mod)
-    step = bench_step_route(base_mod)
+    rows = bench_solvers(sizes, args.repeats, args.timeout, base_mod) if "solvers" in parts else (
+        old.get("solvers", []))  # fmt: skip
+    step = bench_step_route(base_mod) if "step" in parts else old.get("step_route", {})
     print(step)
-    infeasible = bench_infeasible([s for s in sizes if s in (10000, 60000)] or sizes, base_mod)
-    governor = bench_governor()
+    infeasible = (
+        bench_infeasible([s for s in sizes if s in (10000, 60000)] or sizes, base_mod)
+        if "infeasible" in parts
+        else old.get("infeasible", [])
+    )
+    governor = bench_governor() if "governor" in parts else old.get("governor", {})
     print(governor)
-    write(rows, step, infeasible, governor, sizes)
+    write(rows, step, infeasible, governor, sorted({r["N"] for r in rows}) or sizes)
 
 
 if __name__ == "__main__":

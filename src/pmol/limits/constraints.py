@@ -31,8 +31,8 @@ The package, one concept per module:
   variables, ``O(N)`` non-zeros), the bounded quantities, the objective;
 * :mod:`~pmol.limits.solve`: the solvers (:data:`~pmol.limits.solve.SOLVERS`, default
   PIQP, chosen by ``benchmarks/bench_limits.py``);
-* :mod:`~pmol.limits.diagnose`: whether the limits can hold at all, decided before any
-  QP, with the smallest feasible value of each limit;
+* :mod:`~pmol.limits.diagnose`: whether the limits can hold at all (closed forms before
+  the QP, LPs when a QP finds no solution), with the smallest feasible value of each limit;
 * :mod:`~pmol.limits.receding`: axis groups and receding windows;
 * :mod:`~pmol.limits.repair`: the guarantee: the returned shift never exceeds a limit on
   ``c = ref + shift`` as computed by :func:`setpoint_quantities` (zero tolerance);
@@ -334,10 +334,11 @@ def constrain_shift(
     Raises
     ------
     LimitsInfeasibleError
-        (an :class:`~pmol.errors.InputError`) where no setpoint meets the limits, found
-        before any QP is solved (:mod:`pmol.limits.diagnose`): it names the scenario field
-        (``limits.max_shift``), the axis, the first sample where no setpoint is left, and
-        the smallest feasible value of each limit.
+        (an :class:`~pmol.errors.InputError`) where no setpoint meets the limits, found by
+        closed forms before any QP or by LPs when the QP has no solution
+        (:mod:`pmol.limits.diagnose`): it names the scenario field (``limits.max_shift``),
+        the axis, the first sample where no setpoint is left, and the smallest feasible
+        value of each limit.
     LearningError
         Where a receding window is too short to stay feasible, or the solver fails.
     OptionalDependencyError
@@ -380,6 +381,8 @@ def constrain_shift(
                 stats, start,
             )  # fmt: skip
         except WindowInfeasible as exc:
+            # no solution: the window LPs decide whether the limits admit a setpoint at all
+            check_limits(ref, limits, dt, start, exact=True)  # raises LimitsInfeasibleError
             if exc.failure is not None:
                 raise LearningError(exc.failure) from None
             if length < N:

@@ -8,22 +8,26 @@ together they can exclude every setpoint. Per axis, from cheap to exact:
 
 1. **The route itself.** Where the route (from rest at ``start``) keeps the speed and
    acceleration limits, ``c = r`` holds: nothing else is needed (O(N)).
-2. **Speed and shift: closed form.** The set of ``c[t]`` reachable under the shift and
+2. **Closed forms, before the QP.** The set of ``c[t]`` reachable under the shift and
    speed limits is an interval, so they hold together iff, for all ``j < k``,
    ``|r_k - r_j| - (k - j) v dt <= 2 a`` and ``|r_k - start| - (k + 1) v dt <= a``;
    the smallest feasible ``max_shift`` is the largest left side (O(N) with running
    extrema), the first sample without a reachable setpoint follows from the interval
-   recursion, and the smallest ``max_speed`` by bisection on that test. This is exact
-   without an acceleration limit and a certificate of infeasibility with one.
-3. **With an acceleration limit: LPs on windows.** Around every stretch where the route
-   breaks a limit, a window with a margin is solved as an LP (HiGHS): *pinned* (the
-   setpoint equals the route at the window's ends, so that following the route outside
+   recursion, and the smallest ``max_speed`` by bisection on that test: exact without an
+   acceleration limit. With one, every three samples ``j, j + h, j + 2h`` give the
+   necessary condition ``|r_{j+2h} - 2 r_{j+h} + r_j| <= 4 a + max_accel (h dt)^2``
+   (the second difference over ``h`` is a sum of ``h^2`` one-sample ones; samples
+   before the flight are pinned at ``start``), checked for ``h`` on a geometric grid.
+   These certify infeasibility in O(N log N) and are all that runs before the QP.
+3. **LPs on windows, for the answer.** Around every stretch where the route breaks a
+   limit, a window with a margin is solved as an LP (HiGHS): *pinned* (the setpoint
+   equals the route at the window's ends, so that following the route outside
    completes it: a certificate of feasibility) and *free* (nothing outside: a
-   relaxation, so infeasible means infeasible). Undecided windows are widened until they
-   cover the flight. The smallest feasible value of each limit is an LP too (the limit
-   as a variable): the largest pinned optimum over the windows is feasible (every
-   window then holds with the route between them), the largest free optimum is a lower
-   bound, and both are reported when they differ.
+   relaxation, so infeasible means infeasible); undecided windows are widened. This
+   decides what the closed forms leave open when a QP reports no solution, finds the
+   first sample without a setpoint, and the smallest feasible value of each limit (an
+   LP with the limit as a variable: the largest pinned optimum over the windows is
+   feasible, the largest free one a lower bound; both are reported when they differ).
 
 :func:`check_limits` raises :class:`LimitsInfeasibleError` (an
 :class:`~pmol.errors.InputError` naming the scenario field, e.g. ``limits.max_shift``)
@@ -33,15 +37,21 @@ with the smallest feasible value of each limit, one limit at a time.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import sparse
 
 from pmol.errors import InputError
-from pmol.limits.problem import AXES, ORDER, UNIT, setpoint_quantities
+from pmol.limits.feasible import (
+    certificate,
+    decide,
+    first_sample,
+    margin,
+    route_breaks,
+    smallest_limits,
+)
+from pmol.limits.problem import AXES, UNIT, setpoint_quantities
 
 __all__ = ["LimitsInfeasibleError", "check_limits", "smallest_limits"]
 
@@ -93,350 +103,6 @@ class LimitsInfeasibleError(InputError):
         )
 
 
-# -- 2. speed and shift: closed form -----------------------------------------------------------
-
-
-def _shift_needed_speed(r: NDArray, r0: float, V: float) -> float:
-    """Smallest ``a`` with which ``|c - r| <= a``, ``|dc| <= V`` (per sample) hold (exact)."""
-    k = np.arange(r.size)
-    g, h = r - k * V, r + k * V
-    pair = max(np.max(g - np.minimum.accumulate(g)), np.max(np.maximum.accumulate(h) - h)) / 2
-    first = np.max(np.abs(r - r0) - (k + 1) * V)
-    return float(max(pair, first, 0.0))
-
-
-def _first_unreachable(r: NDArray, r0: float, a: float, V: float) -> int | None:
-    """First sample where the interval of ``c[t]`` reachable under shift and speed is empty."""
-    k = np.arange(r.size)
-    lo = np.maximum(r0 - (k + 1) * V, np.maximum.accumulate(r + k * V) - a - k * V)
-    hi = np.minimum(r0 + (k + 1) * V, np.minimum.accumulate(r - k * V) + a + k * V)
-    bad = np.flatnonzero(lo > hi)
-    return int(bad[0]) if bad.size else None
-
-
-def _speed_needed(r: NDArray, r0: float, a: float, dt: float) -> float:
-    """Smallest ``max_speed`` (m/s) with which shift and speed limits hold (bisection)."""
-    ext = np.concatenate([[r0], r])
-    hi = float(np.max(np.abs(np.diff(ext)))) / dt  # c = r keeps this speed
-    lo = 0.0
-    if _shift_needed_speed(r, r0, 0.0) <= a:
-        return 0.0
-    for _ in range(80):
-        mid = 0.5 * (lo + hi)
-        if _shift_needed_speed(r, r0, mid * dt) <= a:
-            hi = mid
-        else:
-            lo = mid
-        if hi - lo <= 1e-12 * hi:
-            break
-    return hi
-
-
-# -- 3. LPs on windows ---------------------------------------------------------------------------
-
-
-def _window_lp(
-    r: NDArray,
-    r0: float,
-    w0: int,
-    w1: int,
-    limits: Mapping[str, float],
-    dt: float,
-    pinned: bool,
-    free: str | None = None,
-) -> float | None:
-    """The LP of one window ``[w0, w1)`` of an axis: ``None`` if infeasible.
-
-    Without ``free``: feasibility, returns 0.0 if feasible. With ``free`` (a limit name):
-    that limit is a variable, minimised; returns its smallest value.
-    ``pinned``: the setpoint equals the route before and at the end of the window (where
-    the window does not reach the flight's start or end); otherwise nothing outside the
-    window constrains it (a relaxation), except the real start.
-    """
-    from scipy.optimize import linprog
-
-    N = r.size
-    K = w1 - w0
-    rw = r[w0:w1]
-    ext = np.concatenate([[r0, r0], r])  # ext[i + 2] = r[i], before the flight: at rest
-    entry = w0 == 0 or pinned
-    before = ext[w0 : w0 + 2]  # c[w0-2], c[w0-1] when the entry is fixed
-    nv = K + (free is not None)
-    rows, lo_r, hi_r, theta_cols = [], [], [], []
-    for name in ("max_speed", "max_accel"):
-        if name not in limits:
-            continue
-        o = ORDER[name]
-        D = sparse.identity(K, format="csr")
-        for _ in range(o):
-            D = D @ (sparse.identity(K) - sparse.eye(K, k=-1))
-        D = sparse.csr_matrix(D)
-        known = np.zeros(K)
-        if o == 1:
-            known[0] = -before[1]
-        else:
-            known[0] = -2.0 * before[1] + before[0]
-            if K > 1:
-                known[1] = before[1]
-        first = 0 if entry else o
-        D, known = D[first:], known[first:]
-        bound = limits[name] * dt**o
-        if free == name:
-            col = np.full((D.shape[0], 1), -(dt**o))
-            rows += [sparse.hstack([D, col]), sparse.hstack([-D, col])]
-            lo_r += [np.full(D.shape[0], -np.inf)] * 2
-            hi_r += [-known, known]
-            theta_cols.append(name)
-        else:
-            if free is not None:
-                D = sparse.hstack([D, sparse.csr_matrix((D.shape[0], 1))])
-            rows.append(D)
-            lo_r.append(-bound - known)
-            hi_r.append(bound - known)
-    a = limits["max_shift"]
-    lb = np.concatenate([rw - a, [0.0]]) if free is not None else rw - a
-    ub = np.concatenate([rw + a, [np.inf]]) if free is not None else rw + a
-    if free == "max_shift":
-        eye = sparse.identity(K, format="csr")
-        col = -np.ones((K, 1))
-        rows += [sparse.hstack([eye, col]), sparse.hstack([-eye, col])]
-        lo_r += [np.full(K, -np.inf)] * 2
-        hi_r += [rw, -rw]
-        lb[:K], ub[:K] = -np.inf, np.inf
-    if pinned and w1 < N:  # end on the route: following it afterwards keeps every limit
-        for i in (K - 2, K - 1):
-            if i >= 0:
-                lb[i] = ub[i] = rw[i]
-    if not rows:
-        return 0.0
-    A = sparse.vstack(rows, format="csr")
-    lo_r, hi_r = np.concatenate(lo_r), np.concatenate(hi_r)
-    A_ub = sparse.vstack([A, -A], format="csr")
-    b_ub = np.concatenate([hi_r, -lo_r])
-    keep = np.isfinite(b_ub)
-    cost = np.zeros(nv)
-    if free is not None:
-        cost[-1] = 1.0
-    res = linprog(
-        cost, A_ub=A_ub[keep], b_ub=b_ub[keep], bounds=np.column_stack([lb, ub]), method="highs"
-    )
-    if res.status != 0:
-        return None
-    if free is None:
-        return 0.0
-    return float(res.x[-1])
-
-
-def _margin(limits: Mapping[str, float], dt: float) -> int:
-    """Initial half-width (samples) of a window around a stretch where the route breaks a limit."""
-    a = limits["max_shift"]
-    v = limits.get("max_speed", math.inf)
-    A = limits.get("max_accel", math.inf)
-    t = 0.0
-    if math.isfinite(A):
-        t += 2.0 * math.sqrt(4.0 * a / A)
-        if math.isfinite(v):
-            t += 4.0 * v / A
-    if math.isfinite(v):
-        t += 4.0 * a / v
-    return int(min(max(20, math.ceil(t / dt) + 10), 10**7))
-
-
-def _windows(bad: NDArray, margin: int, N: int) -> list[tuple[int, int]]:
-    """Merged ``[w0, w1)`` covering every bad sample with ``margin`` on both sides."""
-    idx = np.flatnonzero(bad)
-    out: list[tuple[int, int]] = []
-    for i in idx:
-        w0, w1 = max(0, i - margin), min(N, i + margin + 1)
-        if out and w0 <= out[-1][1]:
-            out[-1] = (out[-1][0], max(out[-1][1], w1))
-        else:
-            out.append((w0, w1))
-    return out
-
-
-def _route_breaks(r: NDArray, r0: float, limits: Mapping[str, float], dt: float) -> NDArray:
-    q = setpoint_quantities(r[:, None], np.zeros((r.size, 1)), dt, [r0])
-    bad = np.zeros(r.size, dtype=bool)
-    for name in ("max_speed", "max_accel"):
-        if name in limits:
-            bad |= np.abs(q[name][:, 0]) > limits[name]
-    return bad
-
-
-_TILE = 2000  # samples per relaxed (free) LP tile: a quick certificate of infeasibility
-_EXACT = 4000  # the most samples solved as LPs for an exact smallest value (HiGHS: ~0.1 s each)
-_BUDGET = 0.2  # s per limit spent on relaxed tiles for a lower bound beyond that
-
-
-def _tiles(w0: int, w1: int) -> list[tuple[int, int]]:
-    """Overlapping sub-windows of at most ``_TILE`` samples covering ``[w0, w1)``."""
-    if w1 - w0 <= _TILE:
-        return [(w0, w1)]
-    out, s = [], w0
-    while True:
-        out.append((s, min(s + _TILE, w1)))
-        if s + _TILE >= w1:
-            return out
-        s += _TILE // 2
-
-
-def _decide(
-    r: NDArray, r0: float, limits: Mapping[str, float], dt: float
-) -> tuple[bool, list[tuple[int, int]]]:
-    """``(feasible, windows)`` of one axis.
-
-    Windows: where infeasible, the (sub-)window whose relaxed LP has no solution; where
-    feasible, the pinned windows that certify it.
-    """
-    N = r.size
-    bad = _route_breaks(r, r0, limits, dt)
-    if not bad.any():
-        return True, []
-    if "max_speed" in limits:
-        if _shift_needed_speed(r, r0, limits["max_speed"] * dt) > limits["max_shift"]:
-            return False, [(0, N)]
-        if "max_accel" not in limits:
-            return True, []
-    margin = _margin(limits, dt)
-    while True:
-        wins = _windows(bad, margin, N)
-        undecided = False
-        for w0, w1 in wins:
-            for t0, t1 in _tiles(w0, w1):  # relaxations first: cheap, and decisive if infeasible
-                if _window_lp(r, r0, t0, t1, limits, dt, pinned=False) is None:
-                    return False, [(t0, t1)]
-            if _window_lp(r, r0, w0, w1, limits, dt, pinned=True) is not None:
-                continue
-            if w1 - w0 > _TILE and _window_lp(r, r0, w0, w1, limits, dt, pinned=False) is None:
-                return False, [(w0, w1)]
-            undecided = True
-        if not undecided:
-            return True, wins
-        if wins == [(0, N)]:  # pragma: no cover - pinned and free coincide on the whole flight
-            return True, wins
-        margin *= 2
-
-
-def _trivial(r: NDArray, r0: float, limits: Mapping[str, float], dt: float, name: str):
-    """A feasible value of one limit, the others unchanged, from a setpoint that needs no LP.
-
-    ``max_shift``: hold still at the start point (any speed and acceleration). ``max_speed``
-    and ``max_accel``: fly the route itself, where it keeps the other limit.
-    """
-    q = setpoint_quantities(r[:, None], np.zeros((r.size, 1)), dt, [r0])
-    if name == "max_shift":
-        return float(np.max(np.abs(r - r0)))
-    other = "max_accel" if name == "max_speed" else "max_speed"
-    if other in limits and np.max(np.abs(q[other])) > limits[other]:
-        return None
-    return float(np.max(np.abs(q[name])))
-
-
-def _tile_bound(r, r0, limits, dt, name, wins, first) -> float | None:
-    """A lower bound of the smallest ``name``: relaxed LPs on tiles, worst route stretches first.
-
-    Tiles are taken while ``_BUDGET`` seconds last, starting with ``first`` (the window found
-    infeasible); ``None`` if a tile admits no value at all.
-    """
-    q = setpoint_quantities(r[:, None], np.zeros((r.size, 1)), dt, [r0])
-    badness = sum(np.abs(q[k][:, 0]) / limits[k] for k in ("max_speed", "max_accel") if k in limits)
-    tiles = [t for w0, w1 in first for t in _tiles(w0, w1)]
-    rest = [t for w0, w1 in wins for t in _tiles(w0, w1)]
-    rest.sort(key=lambda t: -float(np.max(badness[t[0] : t[1]])))
-    lo, t_end = 0.0, time.perf_counter() + _BUDGET
-    for i, (t0, t1) in enumerate(tiles + rest):
-        if i >= len(tiles) and time.perf_counter() > t_end:
-            break
-        v = _window_lp(r, r0, t0, t1, limits, dt, pinned=False, free=name)
-        if v is None:
-            return None
-        lo = max(lo, v)
-    return lo
-
-
-def smallest_limits(
-    r: NDArray,
-    r0: float,
-    limits: Mapping[str, float],
-    dt: float,
-    infeasible: list[tuple[int, int]] | None = None,
-) -> dict[str, tuple[float | None, float | None]]:
-    """Per given limit: ``(lower bound, feasible value)`` of its smallest feasible value.
-
-    One limit at a time, the others unchanged. Exact (both equal) with shift and speed
-    limits (closed form), or where pinned and free window LPs agree, or by one LP over the
-    flight up to ``_EXACT`` samples; otherwise the lower bound comes from the infeasible
-    window ``infeasible`` and the feasible value from pinned windows or a setpoint that needs
-    no LP (:func:`_trivial`). ``(None, None)``: no value of that limit alone suffices.
-    """
-    out: dict[str, tuple[float | None, float | None]] = {}
-    a = limits["max_shift"]
-    if "max_accel" not in limits:  # exact closed forms
-        need = _shift_needed_speed(r, r0, limits["max_speed"] * dt)
-        vs = _speed_needed(r, r0, a, dt)
-        return {"max_shift": (need, need), "max_speed": (vs, vs)}
-    N = r.size
-    wins = _windows(_route_breaks(r, r0, limits, dt), _margin(limits, dt), N)
-    small = sum(w1 - w0 for w0, w1 in wins) <= _EXACT
-    for name in limits:
-        lo = hi = None
-        if small:
-            los = [
-                _window_lp(r, r0, w0, w1, limits, dt, pinned=False, free=name) for w0, w1 in wins
-            ]
-            his = [_window_lp(r, r0, w0, w1, limits, dt, pinned=True, free=name) for w0, w1 in wins]
-            if any(v is None for v in los):
-                out[name] = (None, None)
-                continue
-            lo = max(los, default=0.0)
-            hi = None if any(v is None for v in his) else max(his, default=0.0)
-            if (hi is None or hi > lo * (1 + 1e-6) + 1e-12) and N <= _EXACT:
-                exact = _window_lp(r, r0, 0, N, limits, dt, pinned=False, free=name)
-                lo = hi = exact
-                if exact is None:
-                    out[name] = (None, None)
-                    continue
-        else:
-            lo = _tile_bound(r, r0, limits, dt, name, wins, infeasible or [])
-            if lo is None:
-                out[name] = (None, None)
-                continue
-        triv = _trivial(r, r0, limits, dt, name)
-        if triv is not None and (hi is None or triv < hi):
-            hi = max(triv, lo)
-        out[name] = (lo, hi)
-    return out
-
-
-def _first_sample(r: NDArray, r0: float, limits: Mapping[str, float], dt: float, wins) -> int:
-    """First sample by which no setpoint is left.
-
-    Exact with shift and speed limits only (the interval recursion). With an acceleration
-    limit: the first sample at which a window's free LP (a relaxation, bisected on its
-    prefixes) already fails, so no setpoint meets the limits up to it.
-    """
-    a = limits["max_shift"]
-    if "max_speed" in limits:
-        t = _first_unreachable(r, r0, a, limits["max_speed"] * dt)
-        if t is not None:
-            if "max_accel" not in limits:
-                return t
-            wins = [(max(0, t - 4 * _margin(limits, dt)), t + 1)]
-    for w0, w1 in wins:
-        if _window_lp(r, r0, w0, w1, limits, dt, pinned=False) is not None:
-            continue
-        lo, hi = w0, w1 - 1  # prefix [w0, lo) feasible, [w0, hi] infeasible
-        while hi > lo:
-            mid = (lo + hi) // 2
-            if _window_lp(r, r0, w0, mid + 1, limits, dt, pinned=False) is not None:
-                lo = mid + 1
-            else:
-                hi = mid
-        return hi
-    return wins[-1][1] - 1 if wins else 0  # pragma: no cover - infeasible axes only
-
-
 def _fmt(value: float, unit: str) -> str:
     """``value`` rounded up to 4 significant digits (so that the value shown is feasible)."""
     if value <= 0:
@@ -447,7 +113,12 @@ def _fmt(value: float, unit: str) -> str:
 
 
 def check_limits(
-    ref: NDArray, limits: Mapping[str, float], dt: float, start: NDArray | None = None
+    ref: NDArray,
+    limits: Mapping[str, float],
+    dt: float,
+    start: NDArray | None = None,
+    *,
+    exact: bool = False,
 ) -> None:
     """Raise :class:`LimitsInfeasibleError` if no commanded setpoint meets the limits.
 
@@ -461,6 +132,10 @@ def check_limits(
         Sample period (s).
     start
         The setpoint before the flight (default ``ref[0]``).
+    exact
+        ``False``: the closed forms only (module doc, 2.: fast, and what they find is
+        infeasible for certain; a QP decides the rest). ``True``: decided exactly by the
+        window LPs (3.), as after a QP found no solution.
     """
     ref = np.asarray(ref, dtype=float)
     start = ref[0] if start is None else np.asarray(start, dtype=float)
@@ -468,12 +143,21 @@ def check_limits(
         return  # c = start (no shift limit) or c = r (only the shift limit) holds
     found = []
     for ax in range(ref.shape[1]):
-        ok, wins = _decide(ref[:, ax], float(start[ax]), limits, dt)
-        if not ok:
-            found.append((ax, wins))
+        r, r0 = ref[:, ax], float(start[ax])
+        if not route_breaks(r, r0, limits, dt).any():
+            continue
+        if exact:
+            ok, wins = decide(r, r0, limits, dt)
+            if not ok:
+                found.append((ax, wins))
+            continue
+        t = certificate(r, r0, limits, dt)
+        if t is not None:
+            m = margin(limits, dt)
+            found.append((ax, [(max(0, t - 4 * m), min(r.size, t + 1))]))
     if not found:
         return
-    firsts = [(_first_sample(ref[:, ax], float(start[ax]), limits, dt, w), ax) for ax, w in found]
+    firsts = [(first_sample(ref[:, ax], float(start[ax]), limits, dt, w), ax) for ax, w in found]
     sample, ax = min(firsts)
     r, r0 = ref[:, ax], float(start[ax])
     conflicts = _conflicts(r, r0, limits, dt)
@@ -522,6 +206,6 @@ def _conflicts(r: NDArray, r0: float, limits: Mapping[str, float], dt: float) ->
     names = [n for n in ("max_speed", "max_accel") if n in limits]
     if len(names) > 1:
         a = limits["max_shift"]
-        alone = [n for n in names if not _decide(r, r0, {"max_shift": a, n: limits[n]}, dt)[0]]
+        alone = [n for n in names if not decide(r, r0, {"max_shift": a, n: limits[n]}, dt)[0]]
         names = alone or names
     return tuple(f"{n} = {limits[n]:g} {UNIT[n]}" for n in names)

@@ -23,17 +23,18 @@ per sample), the governor keeps, after every sample,
 
 .. math::  -a \le s[t] - D(w[t])\,[w<0] \quad\text{and}\quad s[t] + D(w[t])\,[w>0] \le a .
 
-*Why it can always be kept.* From such a state, the next setpoint
-``c[t+1] = c[t] + u_r[t+1] + w'`` with ``w' = sign(w) max(|w| - B, 0)`` (brake the shift
-relative to the route; ``u_r`` the route's velocity) keeps every limit: its acceleration
-is ``Δu_r + (w' - w)``, at most ``route_accel dt^2 + B = A``; its velocity ``u_r + w'``
-does not exceed ``V`` (``|w'| <= |w|`` shrinks while ``|u_r| <= V``; where a step would
-exceed ``V``, braking harder is also allowed and only shortens ``D``); and
-``s + w' + D(w') = s + D(w)``, so the invariant holds again. Once ``w = 0`` the
-setpoint follows the route at a constant shift, which keeps every limit because the
-route does. So among the setpoints that meet the three limits at sample ``t`` there is
-always one that keeps the invariant, whatever the route does next within its bounds;
-the governor picks the one closest to what was asked.
+*Why it can always be kept.* Take ``w >= 0`` (the other sign is symmetric) and brake:
+``c[t+1] = c[t] + u_r[t+1] + w'`` with ``w' = max(w - B, 0)`` (``u_r`` the route's
+velocity per sample). Its acceleration is ``Δu_r + (w' - w)``, within
+``[-(route_accel dt^2 + B), route_accel dt^2]``, inside ``[-A, A]``. Where its velocity
+``u_r + w'`` exceeds ``V``, take ``c[t+1] = c[t] + V`` instead: the relative velocity
+``V - u_r`` is then in ``[0, w')`` (the route keeps ``|u_r| <= V``) and the acceleration
+lies between 0 and the braking step's. Either way ``s + w_new + D(w_new) <= s + w' +
+D(w') = s + D(w)``, so the invariant holds again, and ``|s| <= a`` with it. Once
+``w = 0`` the setpoint follows the route at a constant shift, which keeps every limit
+because the route does. So among the setpoints that meet the three limits at sample
+``t`` there is always one that keeps the invariant, whatever the route does next within
+its bounds; the governor picks the one closest to what was asked.
 
 **Choice.** ``s[t]`` is the desired shift when it is in that interval (a smooth,
 feasible desired shift passes through unchanged, bit for bit). Otherwise the shift moves
@@ -44,9 +45,12 @@ chatter and reached exactly. When the desired shift
 is unavailable (``None``) or not finite, the target is 0: the shift ramps to zero within
 the limits, with no jump, and stays there.
 
-Rounding: the interval is computed with every bound shrunk by a relative ``1e-9`` and
-the chosen setpoint is re-checked with the exact expressions of the limits; a choice
-that fails (a last-ulp effect) is moved inwards until it passes.
+Rounding: the invariant is kept for a shift bound and a braking authority shrunk by a
+relative ``1e-9``, and every choice is re-checked with the exact expressions of the
+limits; one that fails by a last-ulp effect is moved by a few ulp until it passes (the
+shrunk shift bound leaves the room for that). A route that breaks its bounds is counted
+(``counts.route_faults``); the speed and acceleration limits still hold then, the shift
+limit is kept wherever it still can be.
 """
 
 from __future__ import annotations
