@@ -1,40 +1,58 @@
 """The frequency band over which an identified model can be trusted.
 
-Rule (per axis, for the diagonal entry from the axis' setpoint to its position):
+Rule (per axis, for the direct path from the axis' setpoint to its position):
 a frequency ``f`` is trusted when
 
-1. the data carry the dynamics there: in the 1/3 octave around ``f``, the
-   power of the model's simulated response to the axis' own setpoint exceeds
-   the power of the simulation error (measured minus simulated output) by at
+1. the data carry the dynamics there: in the octave around ``f``, the power
+   of the model's simulated response to the axis' own setpoint exceeds the
+   power of the simulation error (measured minus simulated output) by at
    least :data:`MIN_SNR_DB` dB (Hann-windowed periodograms of the first
-   differences over the whole record); and
+   differences, per segment, summed over the segments); and
 2. the model is certain there: the 1-sigma relative uncertainty of the
-   frequency response, ``sqrt(g^H C g) / |G(j 2 pi f)|`` with ``C`` the
-   covariance of the coefficients and ``g`` the gradient of ``G`` with respect
-   to them, is at most :data:`MAX_REL_STD`.
+   frequency response (from the parameter covariance) is at most
+   :data:`MAX_REL_STD`.
 
 The trusted band is the contiguous range of trusted frequencies (on a
-logarithmic grid from ``1 / T`` to the Nyquist frequency) around the
-frequency with the highest ratio in (1). The covariance assumes white
-residuals, so the uncertainty is a lower bound when the model is not exact.
+logarithmic grid from ``1 / T`` of the longest segment to the Nyquist
+frequency) around the frequency with the highest ratio in (1). The
+covariance assumes white residuals, so the uncertainty is a lower bound when
+the model is not exact.
+
+The *excited band* is wider: the frequencies where the setpoint itself moves
+(the power of its increments within :data:`EXCITED_DB` dB of its strongest
+octave). A step excites every frequency; a smooth trajectory only its own
+bandwidth. It decides which poles the data can support
+(:data:`~pmol.identification.quality.POLE_BAND_FACTOR`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.identification.oe import OEFit
-
-__all__ = ["MIN_SNR_DB", "MAX_REL_STD", "band_power", "relative_std", "trusted_band"]
+__all__ = [
+    "MIN_SNR_DB",
+    "MAX_REL_STD",
+    "EXCITED_DB",
+    "band_power",
+    "frequency_grid",
+    "trusted_band",
+    "excited_band",
+]
 
 #: Least ratio (dB) of simulated-response power to simulation-error power.
-MIN_SNR_DB = 10.0
+MIN_SNR_DB = 0.0
 #: Largest 1-sigma relative uncertainty of the frequency response.
 MAX_REL_STD = 0.10
+#: The excited band: where the setpoint's increments carry power within this many dB
+#: of their strongest octave.
+EXCITED_DB = 20.0
 _GRID = 240
+#: Width of the averaging band around each frequency (octaves).
+_WIDTH_OCT = 1.0
 
 
 def frequency_grid(n: int, dt: float) -> NDArray:
@@ -43,19 +61,20 @@ def frequency_grid(n: int, dt: float) -> NDArray:
 
 
 def band_power(x: NDArray, dt: float, f: NDArray) -> NDArray:
-    """Power of ``x`` averaged over the 1/3 octave around each ``f`` (relative units).
+    """Power of ``x`` per FFT bin, averaged over the octave around each ``f`` (relative units).
 
     The periodogram is taken of the first difference of ``x`` with a Hann
     window: the difference whitens position-like signals, so the leakage of
     their large low-frequency content does not swamp the high frequencies.
     The difference scales every spectrum by the same ``|2 sin(pi f dt)|^2``,
-    which cancels in the ratios the band rule uses.
+    which cancels in the ratios the band rule uses. Frequencies without a bin
+    in their band take the nearest bin.
     """
     x = np.diff(np.asarray(x, dtype=float))
     x = (x - x.mean()) * np.hanning(x.size)
     P = np.abs(np.fft.rfft(x)) ** 2
     fk = np.fft.rfftfreq(x.size, dt)
-    r = 2.0 ** (1.0 / 6.0)
+    r = 2.0 ** (_WIDTH_OCT / 2.0)
     c = np.concatenate([[0.0], np.cumsum(P[1:])])  # bins 1.. (no DC)
     lo = np.searchsorted(fk[1:], f / r, side="left")
     hi = np.searchsorted(fk[1:], f * r, side="right")
@@ -65,48 +84,33 @@ def band_power(x: NDArray, dt: float, f: NDArray) -> NDArray:
     return np.where(hi > lo, mean, P[near])
 
 
-def relative_std(fit: OEFit, inp: int, f: NDArray) -> NDArray:
-    """1-sigma relative uncertainty of the response from input ``inp`` at ``f`` (Hz)."""
-    if fit.cov is None:
-        return np.full(f.size, np.inf)
-    n = fit.order
-    w0 = fit.w0
-    s = 2j * np.pi * f / w0  # normalised frequency
-    den_n = fit.den / w0 ** np.arange(n + 1)
-    inputs = list(fit.nums)
-    k = inputs.index(inp)
-    b_asc = np.asarray(fit.nums[inp], dtype=float)[::-1][:n] / w0 ** (n - np.arange(n))
-    a = np.polyval(den_n, s)
-    b = np.polyval(b_asc[::-1], s)
-    G = b / a
-    p = fit.cov.shape[0]
-    grad = np.zeros((f.size, p), dtype=complex)
-    for q in range(1, n + 1):  # dG / da'_q, a' = s^n + a'_1 s^(n-1) + ...
-        grad[:, q - 1] = -G / a * s ** (n - q)
-    for q in range(n):  # dG / db'_q (ascending powers)
-        grad[:, n + k * n + q] = s**q / a
-    var = np.einsum("fi,ij,fj->f", grad.conj(), fit.cov, grad).real
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.sqrt(np.maximum(var, 0.0)) / np.abs(G)
+def _summed_power(xs: Sequence[NDArray], dt: float, f: NDArray) -> NDArray:
+    """Band power summed over segments, each weighted by its length (energy, not density)."""
+    total = np.zeros(f.size)
+    for x in xs:
+        if np.asarray(x).size >= 4:
+            total += band_power(x, dt, f) / max(np.asarray(x).size, 1)
+    return total
 
 
 def trusted_band(
-    response: NDArray, error: NDArray, dt: float, fit: OEFit, inp: int
+    responses: Sequence[NDArray],
+    errors: Sequence[NDArray],
+    dt: float,
+    rel_std: Callable[[NDArray], NDArray],
 ) -> tuple[tuple[float, float], NDArray, NDArray, NDArray]:
-    """Trusted band (Hz) of the entry from input ``inp``; also the grid and both criteria.
+    """Trusted band (Hz) of a path; also the grid and both criteria.
 
     Parameters
     ----------
-    response
-        ``(N,)`` simulated response of the output to input ``inp`` alone (m).
-    error
-        ``(N,)`` measured minus simulated output (m).
+    responses
+        Per segment: the simulated response of the output to the path's input alone (m).
+    errors
+        Per segment: measured minus simulated output (m).
     dt
         Sample period (s).
-    fit
-        The model (for its coefficient covariance).
-    inp
-        Input index of the entry.
+    rel_std
+        ``f (Hz) -> 1-sigma relative uncertainty`` of the path's frequency response.
 
     Returns
     -------
@@ -116,13 +120,14 @@ def trusted_band(
         The grid (Hz), the response-to-error power ratio (dB) and the
         relative uncertainty on it.
     """
-    f = frequency_grid(response.shape[0], dt)
-    ps = band_power(response, dt, f)
-    pe = band_power(error, dt, f)
+    longest = max(np.asarray(r).size for r in responses)
+    f = frequency_grid(max(longest, 2), dt)
+    ps = _summed_power(responses, dt, f)
+    pe = _summed_power(errors, dt, f)
     with np.errstate(divide="ignore", invalid="ignore"):
         snr = 10 * np.log10(ps / np.maximum(pe, 1e-300))
     snr = np.where(np.isfinite(snr), snr, -np.inf)
-    rel = relative_std(fit, inp, f)
+    rel = np.asarray(rel_std(f), dtype=float)
     ok = (snr >= MIN_SNR_DB) & (rel <= MAX_REL_STD)
     cand = np.flatnonzero(ok)
     if cand.size == 0:
@@ -135,3 +140,22 @@ def trusted_band(
     while hi < f.size - 1 and ok[hi + 1]:
         hi += 1
     return (float(f[lo]), float(f[hi])), f, snr, rel
+
+
+def excited_band(inputs: Sequence[NDArray], dt: float) -> tuple[float, float]:
+    """The band (Hz) where the setpoint moves (see the module doc); ``(nan, nan)`` if nowhere.
+
+    Parameters
+    ----------
+    inputs
+        Per segment: the setpoint of the axis (m).
+    dt
+        Sample period (s).
+    """
+    longest = max(np.asarray(x).size for x in inputs)
+    f = frequency_grid(max(longest, 2), dt)
+    p = _summed_power(inputs, dt, f)
+    if not np.any(p > 0):
+        return (math.nan, math.nan)
+    ok = np.flatnonzero(p >= p.max() * 10 ** (-EXCITED_DB / 10))
+    return (float(f[ok[0]]), float(f[ok[-1]]))

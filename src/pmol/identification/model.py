@@ -1,4 +1,4 @@
-"""Result of an identification: per-axis models, their quality, TOML output, plots."""
+"""Result of an identification: per-axis models or why not, quality, TOML output, plots."""
 
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError, ModelError, OptionalDependencyError
+from pmol.identification.quality import damping, natural_frequency_hz
 from pmol.io.atomic import atomic_write_text
 
-__all__ = ["AxisModel", "IdentifiedModel", "nrmse_fit"]
+__all__ = ["AxisModel", "AxisStatus", "CouplingModel", "IdentifiedModel", "nrmse_fit"]
 
 AXES = ("x", "y", "z")
 
@@ -29,6 +30,38 @@ def nrmse_fit(y: NDArray, yhat: NDArray) -> float:
 
 
 @dataclass
+class CouplingModel:
+    """A kept coupling path ``input -> output``, with its own dynamics.
+
+    Attributes
+    ----------
+    name : str
+        ``"<input><output>"``, e.g. ``"zy"``.
+    num, den : ndarray
+        Continuous transfer function (highest power of s first).
+    poles, pole_std : ndarray
+        Its poles (rad/s) and their 1-sigma uncertainty.
+    dc_gain : float
+    contribution : float
+        RMS of its simulated response relative to the output's RMS deviation.
+    p_value : float
+        Wald test of "the path is zero" on the estimation data.
+    held_out_gain : float
+        Relative drop of the held-out RMS error when the path is added.
+    """
+
+    name: str
+    num: NDArray
+    den: NDArray
+    poles: NDArray
+    pole_std: NDArray
+    dc_gain: float
+    contribution: float
+    p_value: float
+    held_out_gain: float
+
+
+@dataclass
 class AxisModel:
     """The identified closed loop of one position axis.
 
@@ -37,86 +70,114 @@ class AxisModel:
     axis : str
         ``"x"``, ``"y"`` or ``"z"`` (the output).
     order : int
-        Number of poles of the identified dynamics (dead-time approximation excluded).
-    den : ndarray
-        Continuous denominator (s), highest power first, monic; includes the
-        first-order Padé factor of the dead time when ``dead_time > 0``.
-    nums : dict
-        Input axis -> continuous numerator (same convention); the axis itself
-        is the diagonal entry, the others are coupling entries.
-    poles : ndarray
-        Continuous poles of the identified dynamics (rad/s).
-    pole_std : ndarray
-        1-sigma uncertainty of each pole (rad/s, same order), from the
-        coefficient covariance (white residuals assumed).
+        Poles of the direct path (dead-time approximation excluded).
+    num, den : ndarray
+        Direct path ``setpoint -> position`` (continuous, highest power
+        first, ``den`` monic; includes the first-order Padé factor of the
+        dead time when ``dead_time > 0``).
+    poles, pole_std : ndarray
+        Poles of the direct path (rad/s) and their 1-sigma uncertainty, from
+        the parameter covariance (white residuals assumed).
+    damping, natural_frequency_hz : ndarray
+        Per pole (same order as ``poles``).
     dc_gain : float
-        Gain of the diagonal entry at ``s = 0``.
-    fit : float
-        NRMSE fit (%) of the simulated output on the held-out samples (on the
-        estimation samples when ``holdout = 0``).
-    fit_estimation : float
-        The same on the estimation samples.
+        Gain of the direct path at ``s = 0`` (1 exactly unless ``free_dc``).
+    peak_db : float
+        Largest gain of the direct path (dB).
+    fit, fit_estimation : float
+        NRMSE fit (%) of the simulated output on the held-out samples (the
+        estimation samples when ``holdout = 0``) and on the estimation samples.
     band_hz : tuple of float
         Trusted band ``(f_lo, f_hi)`` Hz (see :mod:`pmol.identification.band`).
-    offset : float
-        Constant output offset (m) estimated with the model.
+    excited_hz : tuple of float
+        Where the setpoint moves (Hz): the poles must lie within a factor 3 of it.
+    coupling : dict
+        Kept coupling paths into this axis, by input axis.
+    dropped : dict
+        Candidate coupling inputs left out, input axis -> reason.
+    segments : list of (float, float)
+        Times (s) of the segments used, ``[t0, t1]``.
+    held_out : list of (float, float)
+        Times (s) of the held-out parts.
+    offsets : list of float
+        Constant per segment (m), only with a free DC gain; zeros otherwise.
     dead_time : float
         Dead time (s) beyond the zero-order hold (``(delay - 1) dt``).
     residual_rms : float
         RMS of the simulation error on the estimation samples (m).
-    dropped : dict
-        Cross terms left out, input axis -> reason.
     order_scan : dict
-        Order -> held-out fit (%) or the reason it was refused (``order="auto"``).
+        Order -> held-out fit (%) or the reason it was refused.
+    warnings : list of str
+        What an engineer must know before using the model.
     """
 
     axis: str
     order: int
+    num: NDArray
     den: NDArray
-    nums: dict[str, NDArray]
     poles: NDArray
     pole_std: NDArray
     dc_gain: float
+    peak_db: float
     fit: float
     fit_estimation: float
     band_hz: tuple[float, float]
-    offset: float
-    dead_time: float
-    residual_rms: float
+    excited_hz: tuple[float, float] = (math.nan, math.nan)
+    coupling: dict[str, CouplingModel] = field(default_factory=dict)
     dropped: dict[str, str] = field(default_factory=dict)
+    segments: list[tuple[float, float]] = field(default_factory=list)
+    held_out: list[tuple[float, float]] = field(default_factory=list)
+    offsets: list[float] = field(default_factory=list)
+    dead_time: float = 0.0
+    residual_rms: float = math.nan
     order_scan: dict[int, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
     # for plots: frequency grid (Hz), response-to-error power ratio (dB), relative uncertainty
     _freq: NDArray | None = field(default=None, repr=False)
     _snr_db: NDArray | None = field(default=None, repr=False)
     _rel_std: NDArray | None = field(default=None, repr=False)
 
     @property
-    def coupling(self) -> list[str]:
-        """Entry names ``"<input><output>"`` of the kept cross terms."""
-        return [f"{j}{self.axis}" for j in self.nums if j != self.axis]
+    def damping(self) -> NDArray:
+        return damping(self.poles)
+
+    @property
+    def natural_frequency_hz(self) -> NDArray:
+        return natural_frequency_hz(self.poles)
+
+    @property
+    def nums(self) -> dict[str, NDArray]:
+        """Input axis -> numerator of its path (the diagonal first)."""
+        out = {self.axis: self.num}
+        out.update({j: c.num for j, c in self.coupling.items()})
+        return out
 
     def entries(self) -> dict[str, tuple[NDArray, NDArray]]:
         """Entry name -> (num, den): ``"x"`` for the diagonal, ``"zy"`` for couplings."""
-        out = {}
-        for j, num in self.nums.items():
-            out[self.axis if j == self.axis else f"{j}{self.axis}"] = (num, self.den)
+        out = {self.axis: (self.num, self.den)}
+        for c in self.coupling.values():
+            out[c.name] = (c.num, c.den)
         return out
 
 
-def _fmt(v: float) -> str:
-    return repr(float(v))
+@dataclass(frozen=True)
+class AxisStatus:
+    """Whether an axis was identified, and why not.
 
+    Attributes
+    ----------
+    axis : str
+    identified : bool
+    reason : str
+        Why not (empty when identified).
+    segments : tuple of (float, float)
+        Times (s) of the segments that were tried.
+    """
 
-def _arr(values) -> str:
-    return "[" + ", ".join(_fmt(v) for v in values) + "]"
-
-
-def _tf_inline(num: NDArray, den: NDArray) -> str:
-    return f"{{ num = {_arr(np.trim_zeros(np.asarray(num), 'f'))}, den = {_arr(den)} }}"
-
-
-def _toml_str(s: str) -> str:
-    return '"' + s.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
+    axis: str
+    identified: bool
+    reason: str = ""
+    segments: tuple[tuple[float, float], ...] = ()
 
 
 def _check_name(name: object) -> str:
@@ -126,6 +187,14 @@ def _check_name(name: object) -> str:
     return name
 
 
+def _floats(a) -> list[float]:
+    return [float(v) for v in np.asarray(a, dtype=float).ravel()]
+
+
+def _pole_pairs(p: NDArray) -> list[list[float]]:
+    return [[float(x.real), float(x.imag)] for x in p]
+
+
 @dataclass
 class IdentifiedModel:
     """Closed-loop model of a vehicle identified from one record.
@@ -133,31 +202,40 @@ class IdentifiedModel:
     Attributes
     ----------
     axes : dict
-        Output axis -> :class:`AxisModel` (the identified axes only).
+        Output axis -> :class:`AxisModel`, the identified axes only.
+    status : dict
+        Every axis looked at -> :class:`AxisStatus` (identified or why not).
     dt : float
         Sample period of the data (s).
     method : str
         Identification method (``"oe"``, ``"arx"``, ...).
     holdout : float
-        Fraction of samples (at the end) held out for validation.
-    n_samples, n_estimation : int
-        Samples in the record and used for the fit.
+        Fraction of every segment (at its end) held out for validation.
+    n_samples : int
+        Samples in the record.
     delay : int
         Input-output delay in samples (1: zero-order hold only).
+    free_dc : bool
+        The DC gain was fitted (else ``P(0) = I``: direct paths 1, couplings 0).
     source : str
         Where the data came from (file name), for the metadata.
+    t : ndarray
+        ``(N,)`` sample times (s).
     u, y, yhat : ndarray
-        ``(N, 3)`` input and output deviations (m) and the model's simulated output.
+        ``(N, 3)`` setpoint and position (m, one common origin per axis) and
+        the model's simulated output (NaN outside the segments).
     """
 
     axes: dict[str, AxisModel]
+    status: dict[str, AxisStatus]
     dt: float
     method: str
     holdout: float
     n_samples: int
-    n_estimation: int
     delay: int
     source: str
+    free_dc: bool
+    t: NDArray = field(repr=False)
     u: NDArray = field(repr=False)
     y: NDArray = field(repr=False)
     yhat: NDArray = field(repr=False)
@@ -170,12 +248,12 @@ class IdentifiedModel:
 
     @property
     def poles(self) -> dict[str, NDArray]:
-        """Axis -> continuous poles (rad/s)."""
+        """Axis -> continuous poles of the direct path (rad/s)."""
         return {a: m.poles for a, m in self.axes.items()}
 
     @property
     def dc_gain(self) -> dict[str, float]:
-        """Axis -> DC gain of the diagonal entry."""
+        """Axis -> DC gain of the direct path."""
         return {a: m.dc_gain for a, m in self.axes.items()}
 
     @property
@@ -183,52 +261,79 @@ class IdentifiedModel:
         """Axis -> trusted band (Hz)."""
         return {a: m.band_hz for a, m in self.axes.items()}
 
+    @property
+    def not_identified(self) -> dict[str, str]:
+        """Axis -> why it was not identified."""
+        return {a: s.reason for a, s in self.status.items() if not s.identified}
+
+    @property
+    def warnings(self) -> list[str]:
+        """Every axis' warnings, prefixed with the axis."""
+        return [f"{a}: {w}" for a, m in self.axes.items() for w in m.warnings]
+
     def summary(self) -> str:
-        """Per-axis fit, poles and trusted band, as lines of text."""
+        """Per-axis fit, poles, damping and trusted band, or why not, as lines of text."""
         fit_on = "held-out" if self.holdout > 0 else "estimation"
-        lines = [
-            f"{self.method} model from {self.n_samples} samples at dt = {self.dt:g} s "
-            f"({self.n_samples - self.n_estimation} held out)"
-        ]
-        for a, m in self.axes.items():
+        dc = "free DC gain" if self.free_dc else "DC gain 1 (integral action)"
+        lines = [f"{self.method} model at dt = {self.dt:g} s from {self.n_samples} samples, {dc}"]
+        for a in AXES:
+            st = self.status.get(a)
+            if st is None:
+                continue
+            if not st.identified:
+                lines.append(f"  {a}: NOT identified: {st.reason}")
+                continue
+            m = self.axes[a]
             order_ = np.lexsort((m.poles.imag, np.abs(m.poles)))
             poles = ", ".join(
                 f"{_pole_str(p)} (+-{sd:.2g})"
                 for p, sd in zip(m.poles[order_], m.pole_std[order_], strict=True)
             )
+            zeta = ", ".join(f"{z:.2f}" for z in m.damping[order_])
+            fn = ", ".join(f"{f:.3g}" for f in m.natural_frequency_hz[order_])
             lo, hi = m.band_hz
-            band = "none" if math.isnan(lo) else f"{lo:.3g}-{hi:.3g} Hz"
+            segs = ", ".join(f"{t0:.1f}-{t1:.1f}" for t0, t1 in m.segments)
             lines.append(
                 f"  {a}: fit {m.fit:.1f} % ({fit_on}), order {m.order}, DC gain {m.dc_gain:.3f}, "
-                f"poles [{poles}] rad/s, trusted {band}"
+                f"trusted {lo:.3g}-{hi:.3g} Hz, segments {segs} s"
             )
+            lines.append(f"     poles [{poles}] rad/s; damping [{zeta}]; f_n [{fn}] Hz")
             if m.dead_time > 0:
                 lines.append(f"     dead time {m.dead_time:g} s (first-order Pade in the model)")
-            for c in m.coupling:
-                lines.append(f"     coupling {c} kept")
+            for c in m.coupling.values():
+                lines.append(
+                    f"     coupling {c.name} kept: DC {c.dc_gain:.3g}, poles "
+                    f"[{', '.join(_pole_str(p) for p in c.poles)}] rad/s, "
+                    f"{100 * c.contribution:.2g} % of the output, held-out error "
+                    f"-{100 * c.held_out_gain:.2g} %"
+                )
             for j, why in m.dropped.items():
                 lines.append(f"     coupling {j}{a} dropped: {why}")
+            for w in m.warnings:
+                lines.append(f"     WARNING: {w}")
         return "\n".join(lines)
 
     def to_frame(self):
-        """One row per axis (fit, order, DC gain, band, poles); needs pandas."""
+        """One row per axis looked at (status, fit, order, DC gain, band, poles); needs pandas."""
         try:
             import pandas as pd
         except ImportError as exc:
             raise OptionalDependencyError("pandas", "frame", "IdentifiedModel.to_frame") from exc
         rows = []
-        for a, m in self.axes.items():
+        for a, st in self.status.items():
+            m = self.axes.get(a)
             rows.append(
                 {
                     "axis": a,
-                    "fit_percent": m.fit,
-                    "order": m.order,
-                    "dc_gain": m.dc_gain,
-                    "band_lo_hz": m.band_hz[0],
-                    "band_hi_hz": m.band_hz[1],
-                    "poles": [complex(p) for p in _sorted_poles(m.poles)],
-                    "coupling": ",".join(m.coupling),
-                    "dead_time": m.dead_time,
+                    "identified": st.identified,
+                    "reason": st.reason,
+                    "fit_percent": m.fit if m else math.nan,
+                    "order": m.order if m else 0,
+                    "dc_gain": m.dc_gain if m else math.nan,
+                    "band_lo_hz": m.band_hz[0] if m else math.nan,
+                    "band_hi_hz": m.band_hz[1] if m else math.nan,
+                    "poles": [complex(p) for p in _sorted_poles(m.poles)] if m else [],
+                    "coupling": ",".join(c.name for c in m.coupling.values()) if m else "",
                 }
             )
         return pd.DataFrame(rows).set_index("axis")
@@ -264,25 +369,24 @@ class IdentifiedModel:
         num = [[[0.0] for _ in AXES] for _ in AXES]
         den = [[[1.0] for _ in AXES] for _ in AXES]
         for i, a in enumerate(AXES):
-            m = self.axes[a]
-            for j, b in enumerate(AXES):
-                if b in m.nums:
-                    num[i][j] = list(np.trim_zeros(np.asarray(m.nums[b]), "f"))
-                    den[i][j] = list(m.den)
+            for name, (n_, d_) in self.axes[a].entries().items():
+                j = AXES.index(name[0])
+                num[i][j] = list(np.trim_zeros(np.asarray(n_), "f"))
+                den[i][j] = list(d_)
         return control.tf(
             num, den, inputs=[f"sp_{a}" for a in AXES], outputs=[f"pos_{a}" for a in AXES]
         )
 
     def to_table(self) -> dict[str, Any]:
-        """The ``[vehicles.NAME]`` table as a dict (entries and identification metadata)."""
+        """The ``[vehicles.NAME]`` table: entries of the identified axes and the metadata."""
         out: dict[str, Any] = {}
         coupling = {}
-        for m in self.axes.values():
+        for a in AXES:
+            m = self.axes.get(a)
+            if m is None:
+                continue
             for name, (num, den) in m.entries().items():
-                tab = {
-                    "num": [float(v) for v in np.trim_zeros(np.asarray(num), "f")],
-                    "den": [float(v) for v in den],
-                }
+                tab = {"num": _floats(np.trim_zeros(np.asarray(num), "f")), "den": _floats(den)}
                 if len(name) == 1:
                     out[name] = tab
                 else:
@@ -302,55 +406,83 @@ class IdentifiedModel:
             "samples": self.n_samples,
             "holdout": self.holdout,
             "fit_on": "held-out" if self.holdout > 0 else "estimation",
+            "dc_gain": "free" if self.free_dc else "unit (P(0) = I: integral action)",
             "pmol_version": __version__,
+            "identified": [a for a in AXES if a in self.axes],
+            "not_identified": [a for a in AXES if a in self.status and a not in self.axes],
         }
-        for key, get in (
-            ("fit_percent", lambda m: round(m.fit, 3)),
-            ("order", lambda m: m.order),
-            ("dc_gain", lambda m: m.dc_gain),
-            ("band_hz", lambda m: [m.band_hz[0], m.band_hz[1]]),
-            ("poles", lambda m: [[float(p.real), float(p.imag)] for p in _sorted_poles(m.poles)]),
-            ("dead_time", lambda m: m.dead_time),
-            ("offset", lambda m: m.offset),
-        ):
-            meta[key] = {a: get(m) for a, m in self.axes.items()}
-        dropped = {f"{j}{a}": why for a, m in self.axes.items() for j, why in m.dropped.items()}
-        if dropped:
-            meta["dropped_coupling"] = dropped
-        missing = [a for a in AXES if a not in self.axes]
-        if missing:
-            meta["not_identified"] = missing
+        for a in AXES:
+            st = self.status.get(a)
+            if st is None:
+                continue
+            if not st.identified:
+                meta[a] = {
+                    "status": "not identified",
+                    "reason": st.reason,
+                    "segments_s": [[t0, t1] for t0, t1 in st.segments],
+                }
+                continue
+            m = self.axes[a]
+            order_ = np.lexsort((m.poles.imag, np.abs(m.poles)))
+            p = m.poles[order_]
+            info: dict[str, Any] = {
+                "status": "identified",
+                "fit_percent": round(m.fit, 3),
+                "fit_estimation_percent": round(m.fit_estimation, 3),
+                "order": m.order,
+                "dc_gain": m.dc_gain,
+                "peak_db": round(m.peak_db, 3),
+                "band_hz": [m.band_hz[0], m.band_hz[1]],
+                "excited_hz": [m.excited_hz[0], m.excited_hz[1]],
+                "poles": _pole_pairs(p),
+                "pole_std": _floats(m.pole_std[order_]),
+                "damping": [round(float(z), 4) for z in damping(p)],
+                "natural_frequency_hz": [float(f) for f in natural_frequency_hz(p)],
+                "segments_s": [[t0, t1] for t0, t1 in m.segments],
+                "held_out_s": [[t0, t1] for t0, t1 in m.held_out],
+                "dead_time": m.dead_time,
+                "residual_rms": m.residual_rms,
+                "coupling_kept": [c.name for c in m.coupling.values()],
+            }
+            if self.free_dc:
+                info["offsets"] = _floats(m.offsets)
+            if m.dropped:
+                info["coupling_dropped"] = {f"{j}{a}": why for j, why in m.dropped.items()}
+            for c in m.coupling.values():
+                info[f"coupling_{c.name}"] = {
+                    "poles": _pole_pairs(c.poles),
+                    "dc_gain": c.dc_gain,
+                    "contribution": c.contribution,
+                    "p_value": c.p_value,
+                    "held_out_gain": c.held_out_gain,
+                }
+            if m.warnings:
+                info["warnings"] = list(m.warnings)
+            meta[a] = info
         return meta
 
     def to_toml(self, name: str) -> str:
         """The model file text: ``[vehicles.NAME]`` entries and ``.identification``.
 
-        Coefficients are written with full precision (``repr`` of the float).
-        Axes that were not identified are missing (noted in a comment and in
-        ``identification.not_identified``): such a file is not a full vehicle.
+        Written by ``tomli_w`` (floats with full precision). Axes that were not
+        identified have no entry (``identification.<axis>.status = "not
+        identified"`` and the reason say why); such a file is a partial vehicle.
         """
+        import tomli_w
+
         name = _check_name(name)
         tab = self.to_table()
-        lines = [
+        head = [
             f"# Closed loop of {name!r} identified by pmol ({self.method}) from "
             f"{self.source or 'data'}",
             "# continuous-time transfer functions from position setpoint to position,",
             "# coefficients highest power of s first; pmol discretises them with ZOH.",
         ]
-        missing = [a for a in AXES if a not in self.axes]
-        if missing:
-            lines.append(f"# NOT identified (no excitation): {', '.join(missing)}")
-        lines.append(f"[vehicles.{name}]")
-        for a in AXES:
-            if a in tab:
-                lines.append(f"{a} = {_tf_inline(tab[a]['num'], tab[a]['den'])}")
-        for key, e in tab.get("coupling", {}).items():
-            lines.append(f"coupling.{key} = {_tf_inline(e['num'], e['den'])}")
-        lines.append("")
-        lines.append(f"[vehicles.{name}.identification]")
-        for key, value in tab["identification"].items():
-            lines.append(f"{key} = {_toml_value(value)}")
-        return "\n".join(lines) + "\n"
+        for a, why in self.not_identified.items():
+            head.append(f"# axis {a} NOT identified: {why}")
+        for w in self.warnings:
+            head.append(f"# WARNING {w}")
+        return "\n".join(head) + "\n" + tomli_w.dumps({"vehicles": {name: tab}})
 
     def write(self, path: str | os.PathLike, name: str) -> Path:
         """Write :meth:`to_toml` to ``path`` atomically (nothing is left on error)."""
@@ -378,35 +510,36 @@ class IdentifiedModel:
         from matplotlib.figure import Figure
 
         names = list(self.axes)
+        if not names:
+            raise ModelError("no axis was identified: nothing to plot")
         fig = Figure(figsize=(4.2 * len(names), 9.0), layout="constrained")
         axs = fig.subplots(3, len(names), squeeze=False)
-        t = np.arange(self.n_samples) * self.dt
-        t_split = self.n_estimation * self.dt
+        t = self.t
         for c, a in enumerate(names):
             m = self.axes[a]
             i = AXES.index(a)
             ax = axs[0, c]
-            ax.plot(t, self.y[:, i], lw=0.8, color="0.3", label="measured")
+            inside = np.isfinite(self.yhat[:, i])
+            meas = np.where(inside, self.y[:, i], np.nan)
+            ax.plot(t, meas, lw=0.8, color="0.3", label="measured")
             ax.plot(t, self.yhat[:, i], lw=0.8, color="C0", label="model (simulated)")
             ax.plot(t, self.u[:, i], lw=0.6, color="C1", alpha=0.5, label="setpoint")
-            if self.n_estimation < self.n_samples:
-                ax.axvspan(t_split, t[-1], color="C2", alpha=0.08, label="held out")
+            for k, (h0, h1) in enumerate(m.held_out):
+                ax.axvspan(h0, h1, color="C2", alpha=0.08, label="held out" if k == 0 else None)
             ax.set_title(f"{a}: fit {m.fit:.1f} %, order {m.order}")
             ax.set_xlabel("t (s)")
-            ax.set_ylabel(f"{a} deviation (m)")
+            ax.set_ylabel(f"{a} (m)")
             ax.legend(fontsize=7, loc="best")
             f = m._freq if m._freq is not None else np.geomspace(0.01, 0.5 / self.dt, 200)
-            num, den = m.nums[a], m.den
             s = 2j * np.pi * f
-            G = np.polyval(num, s) / np.polyval(den, s)
+            G = np.polyval(m.num, s) / np.polyval(m.den, s)
             mag, ph = axs[1, c], axs[2, c]
             mag.semilogx(f, 20 * np.log10(np.abs(G)), color="C0", label=f"{a} -> {a}")
-            for j, numj in m.nums.items():
-                if j != a:
-                    Gj = np.polyval(numj, s) / np.polyval(den, s)
-                    mag.semilogx(
-                        f, 20 * np.log10(np.abs(Gj) + 1e-300), lw=0.8, label=f"coupling {j}{a}"
-                    )
+            for cm in m.coupling.values():
+                Gj = np.polyval(cm.num, s) / np.polyval(cm.den, s)
+                mag.semilogx(
+                    f, 20 * np.log10(np.abs(Gj) + 1e-300), lw=0.8, label=f"coupling {cm.name}"
+                )
             ph.semilogx(f, np.degrees(np.unwrap(np.angle(G))), color="C0")
             if m._snr_db is not None:
                 twin = mag.twinx()
@@ -442,24 +575,3 @@ def _pole_str(p: complex) -> str:
     if abs(p.imag) < 1e-9 * max(1.0, abs(p)):
         return f"{p.real:.4g}"
     return f"{p.real:.4g}{p.imag:+.4g}j"
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return _toml_str(v)
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(type(v))

@@ -1,88 +1,214 @@
-"""Output-error fit of a continuous MISO model through its ZOH simulation.
+"""Output-error fit of one output whose every input path has its own dynamics.
 
-Model of one output (index ``i``) driven by inputs ``j`` in ``inputs``::
+Model of one output on each segment ``s`` of the record (``p`` runs over the
+paths: the output's own setpoint and any coupling inputs)::
 
-    y[k] = sum_j  ZOH{ b_j(s) / a(s) } u_j[k - (delay - 1)]  +  c  + noise
+    y_s[k] = sum_p ZOH{ b_p(s) / a_p(s) } u_{p,s}[k]  +  x_s[k]  (+ c_s)  +  noise
 
-with ``a`` monic of degree ``n``, every ``b_j`` of degree ``n - 1`` (strictly
-proper, as a position closed loop is) and a constant ``c`` that absorbs the
-offset of the measured start point. The noise is taken as white measurement
-noise, so the least-squares simulation error is the maximum-likelihood
-criterion; unlike ARX it is not biased by measurement noise.
+* every path has its own monic denominator ``a_p`` of degree ``n_p`` and a
+  strictly proper numerator ``b_p`` (degree ``n_p - 1``), so a coupling never
+  shares the poles of the direct path;
+* ``b_p(0) = g_p a_p(0)`` when the path's DC gain ``g_p`` is fixed (1 for the
+  direct path of a loop with integral action, 0 for a coupling into it);
+* ``x_s`` is the free response of the model's state at the start of segment
+  ``s``: a combination of the modes of every path
+  (:func:`~pmol.identification.zoh.free_responses`), estimated with the
+  model. A record cut from a flight starts mid-motion; fitting a constant
+  offset instead biases the poles (a known 3rd-order loop started 0.44 m away
+  from its setpoint came back with its lag pole at -22.8 instead of -12 rad/s);
+* ``c_s``, a constant per segment with ``offset=True``: a steady disturbance
+  (an estimator bias, wind), or the unknown equilibrium of a free DC gain.
+
+The noise is taken as white measurement noise, so the least-squares
+simulation error is the maximum-likelihood criterion.
 
 Numerics
 --------
-* Time is normalised by ``w0`` (rad/s), so the coefficients are of order 1.
-* ``a`` is parametrised as a product of quadratic factors ``s^2 + e^p s + e^q``
-  (and one ``s + e^r`` for odd ``n``): every value of the parameters is a
-  stable polynomial, and a complex pair may turn into two real poles.
-* Variable projection: for a given ``a`` the numerators and ``c`` enter
-  linearly and are solved by linear least squares; the nonlinear search
-  (``scipy.optimize.least_squares``, trust region) is over the ``n``
-  denominator parameters only.
-* The covariance of the plain coefficients (``a``, ``b_j``, ``c``) is
-  ``sigma^2 (J^T J)^-1`` with the Jacobian of the simulated output at the
-  optimum (Gauss-Newton approximation, white residuals assumed).
+* Time is normalised per path by ``w0`` (rad/s), so coefficients are of order 1.
+* ``a_p`` is a product of quadratic factors ``s^2 + e^p s + e^q`` (and one
+  ``s + e^r`` for odd ``n_p``): every parameter value is a stable polynomial.
+* Variable projection: the numerators, initial states and offsets enter
+  linearly and are solved by least squares; the nonlinear search
+  (``scipy.optimize.least_squares``, trust region) is over the denominator
+  parameters only, with Kaufman's Jacobian from finite differences of the
+  simulated paths (forward in the search, central for the covariance).
+* The covariance of all parameters is ``sigma^2 (J^T J)^-1`` with the
+  Jacobian of the simulated output at the optimum (white residuals assumed).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import linalg, optimize
 
-from pmol.identification.zoh import basis_responses, shift
+from pmol.identification.zoh import path_responses
+
+__all__ = [
+    "PathSpec",
+    "SegmentData",
+    "PathResult",
+    "OEFit",
+    "fit_oe",
+    "evaluate_poles",
+    "factor_params",
+    "butterworth_poles",
+]
 
 #: Residual evaluations per start in the screening stage of :func:`fit_oe`.
-SCREEN_NFEV = 12
+SCREEN_NFEV = 6
+#: Step of the central differences on the (log) denominator parameters.
+FD_STEP = 1e-6
 
-__all__ = ["OEFit", "fit_oe", "evaluate_fixed", "factor_params", "butterworth_poles"]
+
+@dataclass(frozen=True)
+class PathSpec:
+    """One input-output path: input column, number of poles, fixed DC gain or ``None``."""
+
+    inp: int
+    order: int
+    dc: float | None = None
+
+
+@dataclass(frozen=True)
+class SegmentData:
+    """One contiguous piece of a record: inputs ``(N, m)``, output ``(N,)``, estimation rows.
+
+    The first ``n_est`` samples are fitted; the rest are held out (simulated
+    from the same initial state, scored separately).
+    """
+
+    u: NDArray
+    y: NDArray
+    n_est: int
+
+
+@dataclass
+class PathResult:
+    """A fitted path: continuous ``num(s) / den(s)`` (highest power first)."""
+
+    spec: PathSpec
+    den: NDArray
+    num: NDArray
+    poles: NDArray
+    w0: float
+    at_bound: bool
+
+    @property
+    def dc_gain(self) -> float:
+        """Gain at ``s = 0``."""
+        return float(self.num[-1] / self.den[-1])
 
 
 @dataclass
 class OEFit:
-    """A continuous MISO model of one output, with its coefficient covariance.
+    """A fitted output: its paths, the per-segment simulation, the parameter covariance.
 
     Attributes
     ----------
-    den : ndarray
-        Monic continuous denominator (s), highest power first, degree ``n``.
-    nums : dict[int, ndarray]
-        Input index -> continuous numerator (degree ``n - 1``, highest power first).
-    offset : float
-        Output offset ``c`` (m).
-    w0 : float
-        Time normalisation (rad/s) of ``cov``.
-    cov : ndarray or None
-        Covariance of the normalised coefficients ``[a'_1..a'_n, b'_j (ascending
-        powers) for each input in order, c]``; ``a'(s') = a(s' w0) / w0^n``.
+    paths : list of PathResult
     sigma : float
-        RMS of the residual on the estimation samples (m).
+        RMS of the simulation error on the estimation samples (m).
     n_est : int
-        Number of estimation samples.
-    at_bound : bool
-        A denominator parameter ended at its bound (pole at the limit of the
-        identifiable range).
+        Estimation samples (all segments).
+    contributions : list of list of ndarray
+        ``[path][segment]``: the path's forced response on the whole segment (m).
+    transient : list of ndarray
+        Per segment: the free response of the initial state (plus the offset) (m).
+    offsets : list of float
+        Per segment: the constant ``c_s`` (0 without ``offset``).
+    cov : ndarray or None
+        Covariance of ``[theta (every path), linear parameters]``.
     """
 
-    den: NDArray
-    nums: dict[int, NDArray]
-    offset: float
-    w0: float
-    cov: NDArray | None
+    paths: list[PathResult]
     sigma: float
     n_est: int
-    at_bound: bool = False
+    contributions: list[list[NDArray]]
+    transient: list[NDArray]
+    offsets: list[float]
+    cov: NDArray | None
+    _theta: NDArray = field(repr=False)
+    _th_slices: list[slice] = field(repr=False)
+    _num_slices: list[slice] = field(repr=False)
+    _beta: NDArray = field(repr=False)
 
     @property
-    def order(self) -> int:
-        return self.den.size - 1
+    def yhat(self) -> list[NDArray]:
+        """Per segment: the simulated output (m)."""
+        return [
+            self.transient[s] + sum(c[s] for c in self.contributions)
+            for s in range(len(self.transient))
+        ]
 
     @property
-    def poles(self) -> NDArray:
-        return np.roots(self.den)
+    def at_bound(self) -> bool:
+        return any(p.at_bound for p in self.paths)
+
+    def _grad_theta(self, k: int, fun) -> NDArray:
+        th = self._theta[self._th_slices[k]]
+        cols = []
+        for q in range(th.size):
+            e = np.zeros(th.size)
+            e[q] = FD_STEP
+            cols.append((fun(th + e) - fun(th - e)) / (2 * FD_STEP))
+        return np.array(cols).T  # (outputs, n_theta)
+
+    def pole_std(self, k: int) -> NDArray:
+        """1-sigma uncertainty (rad/s) of each pole of path ``k`` (``nan`` without covariance)."""
+        pr = self.paths[k]
+        n = pr.spec.order
+        if self.cov is None:
+            return np.full(n, np.nan)
+        ref = _poles_from_params(self._theta[self._th_slices[k]], n)
+
+        def poles(th):
+            p = _poles_from_params(th, n)
+            return p[[int(np.argmin(np.abs(p - r))) for r in ref]]
+
+        g = self._grad_theta(k, poles) * pr.w0  # (n, n_theta)
+        sl = self._th_slices[k]
+        C = self.cov[sl, sl]
+        var = np.einsum("pi,ij,pj->p", g.conj(), C, g).real
+        sd = np.sqrt(np.maximum(var, 0.0))
+        order = [int(np.argmin(np.abs(pr.poles - r * pr.w0))) for r in ref]
+        out = np.empty(n)
+        out[order] = sd
+        return out
+
+    def response_rel_std(self, k: int, f_hz: NDArray) -> NDArray:
+        """1-sigma relative uncertainty of path ``k``'s frequency response at ``f_hz``."""
+        pr = self.paths[k]
+        f = np.asarray(f_hz, dtype=float)
+        if self.cov is None:
+            return np.full(f.size, np.inf)
+        n, dc, w0 = pr.spec.order, pr.spec.dc, pr.w0
+        s = 2j * np.pi * f / w0
+        nsl = self._num_slices[k]
+        b_free = self._beta[nsl]
+
+        def response(th):
+            a_n = _den_from_params(th, n)
+            b = _asc_numerator(b_free, a_n, dc, n)
+            return np.polyval(b[::-1], s) / np.polyval(a_n, s)
+
+        G = response(self._theta[self._th_slices[k]])
+        a = np.polyval(_den_from_params(self._theta[self._th_slices[k]], n), s)
+        g_th = self._grad_theta(k, response)  # (f, n_theta)
+        first = 0 if dc is None else 1
+        g_b = np.column_stack([s**q / a for q in range(first, n)]) if n > first else None
+        idx = list(range(self._th_slices[k].start, self._th_slices[k].stop))
+        grads = [g_th]
+        if g_b is not None:
+            idx += list(range(self._theta.size + nsl.start, self._theta.size + nsl.stop))
+            grads.append(g_b)
+        g = np.column_stack(grads)
+        C = self.cov[np.ix_(idx, idx)]
+        var = np.einsum("fi,ij,fj->f", g.conj(), C, g).real
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.sqrt(np.maximum(var, 0.0)) / np.abs(G)
 
 
 # ------------------------------------------------------------ parametrisation
@@ -91,37 +217,32 @@ class OEFit:
 _SHIFT = 4.0
 
 
-def _den_from_params(x: NDArray, n: int) -> NDArray:
+def _factors(x: NDArray, n: int) -> list[NDArray]:
     theta = np.asarray(x) - _SHIFT
-    den = np.array([1.0])
-    for q in range(n // 2):
-        den = np.convolve(den, [1.0, np.exp(theta[2 * q]), np.exp(theta[2 * q + 1])])
+    out = [np.array([1.0, np.exp(theta[2 * q]), np.exp(theta[2 * q + 1])]) for q in range(n // 2)]
     if n % 2:
-        den = np.convolve(den, [1.0, np.exp(theta[-1])])
+        out.append(np.array([1.0, np.exp(theta[-1])]))
+    return out
+
+
+def _den_from_params(x: NDArray, n: int) -> NDArray:
+    den = np.array([1.0])
+    for f in _factors(x, n):
+        den = np.convolve(den, f)
     return den
 
 
-def _den_param_jacobian(x: NDArray, n: int) -> NDArray:
-    """``d a'_k / d x_q`` (k = 1..n): ``(n, n)``."""
-    theta = np.asarray(x) - _SHIFT
-    factors = [
-        np.array([1.0, np.exp(theta[2 * q]), np.exp(theta[2 * q + 1])]) for q in range(n // 2)
-    ]
-    if n % 2:
-        factors.append(np.array([1.0, np.exp(theta[-1])]))
-    J = np.zeros((n + 1, n))
-    col = 0
-    for f_idx, f in enumerate(factors):
-        rest = np.array([1.0])
-        for g_idx, g in enumerate(factors):
-            if g_idx != f_idx:
-                rest = np.convolve(rest, g)
-        for c in range(1, f.size):  # d f / d theta = f[c] at position c
-            df = np.zeros(f.size)
-            df[c] = f[c]
-            J[:, col] = np.convolve(rest, df)
-            col += 1
-    return J[1:]
+def _poles_from_params(x: NDArray, n: int) -> NDArray:
+    """Roots factor by factor (exact for repeated roots, unlike ``np.roots`` of the product)."""
+    out = []
+    for f in _factors(x, n):
+        if f.size == 2:
+            out.append(complex(-f[1]))
+        else:
+            disc = f[1] ** 2 - 4 * f[2]
+            r = np.sqrt(complex(disc))
+            out += [(-f[1] + r) / 2, (-f[1] - r) / 2]
+    return np.array(out, dtype=complex)
 
 
 def factor_params(poles: NDArray, n: int) -> NDArray:
@@ -165,54 +286,150 @@ def butterworth_poles(n: int, w: float) -> NDArray:
     return w * np.exp(1j * (np.pi / 2 + (2 * k + 1) * np.pi / (2 * n)))
 
 
-# ------------------------------------------------------------------ the fit
+def _asc_numerator(b_free: NDArray, den_n: NDArray, dc: float | None, n: int) -> NDArray:
+    """Normalised numerator, ascending powers (length ``n``), with the DC constraint."""
+    if dc is None:
+        return np.asarray(b_free, dtype=float)
+    return np.concatenate([[dc * den_n[-1]], b_free])
+
+
+def _bounds(n: int, w0: float, w_min: float, w_max: float):
+    lo_w, hi_w = w_min / w0, w_max / w0
+    lo, hi = [], []
+    for _ in range(n // 2):
+        lo += [np.log(2 * 0.005 * lo_w), np.log(lo_w**2)]
+        hi += [np.log(2 * hi_w), np.log(hi_w**2)]
+    if n % 2:
+        lo.append(np.log(lo_w))
+        hi.append(np.log(hi_w))
+    return np.array(lo) + _SHIFT, np.array(hi) + _SHIFT
+
+
+# ------------------------------------------------------------------ the problem
 class _Problem:
-    def __init__(self, u, y, dt, n, inputs, delay, n_est, w0):
-        self.n = n
-        self.inputs = list(inputs)
-        self.w0 = w0
-        self.dtn = dt * w0
-        self.u = shift(np.asarray(u, dtype=float)[:, self.inputs], delay - 1)
-        self.y = np.asarray(y, dtype=float)
-        self.n_est = n_est
+    """Stacked segments, the linear-parameter layout and the cached path simulations."""
 
-    def regressors(self, den_n: NDArray, rows: int | None = None) -> NDArray:
-        rows = self.y.size if rows is None else rows
-        phi = basis_responses(den_n, self.dtn, self.u[:rows])
-        return np.column_stack([phi, np.ones(rows)])
+    def __init__(self, segs, dt, paths, w0s, offset):
+        self.segs = segs
+        self.paths = list(paths)
+        self.w0 = [float(w) for w in w0s]
+        self.dtn = [dt * w for w in self.w0]
+        self.offset = bool(offset)
+        sizes = [s.y.size for s in segs]
+        self.starts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        self.R = int(self.starts[-1])
+        self.y = np.concatenate([s.y for s in segs])
+        est = np.zeros(self.R, dtype=bool)
+        for k, s in enumerate(segs):
+            est[self.starts[k] : self.starts[k] + s.n_est] = True
+        self.est = est
+        self.n_est = int(est.sum())
+        self.th_slices, k = [], 0
+        for p in self.paths:
+            self.th_slices.append(slice(k, k + p.order))
+            k += p.order
+        self.n_theta = k
+        self.num_slices, k = [], 0
+        for p in self.paths:
+            m = p.order - (p.dc is not None)
+            self.num_slices.append(slice(k, k + m))
+            k += m
+        self.n_num = k
+        self.n_modes = sum(p.order for p in self.paths)
+        self.per_seg = self.n_modes + int(self.offset)
+        self.n_lin = self.n_num + len(segs) * self.per_seg
+        self._cache: dict = {}
+        self._key = None
 
-    def solve(self, den_n: NDArray):
-        phi = self.regressors(den_n, self.n_est)
-        beta = _linear_ls(phi, self.y[: self.n_est])
-        return beta, self.y[: self.n_est] - phi @ beta
-
-    def den_derivative(self, den_n: NDArray, beta: NDArray, rows: int) -> NDArray:
-        """``d(Phi beta) / d a'_k`` for k = 1..n: ``(rows, n)``.
-
-        ``d/da_k (s^m / a) = -s^(m+n-k) / a^2``: all of them are responses of
-        the basis of ``a^2`` (degree 2n), weighted by the numerator coefficients.
-        """
-        n, m = self.n, len(self.inputs)
-        p = np.roots(den_n)
-        d2 = basis_responses(
-            np.convolve(den_n, den_n), self.dtn, self.u[:rows], poles=np.concatenate([p, p])
-        )
-        out = np.zeros((rows, n))
-        for j in range(m):
-            b = beta[j * n : (j + 1) * n]  # ascending powers of s'
-            blk = d2[:, j * 2 * n : (j + 1) * 2 * n]
-            for k in range(1, n + 1):
-                out[:, k - 1] -= blk[:, n - k : 2 * n - k] @ b
+    def path_blocks(self, k: int, th: NDArray):
+        """Forced columns (R, m), fixed part (R,), free columns (R, n) of path ``k``."""
+        key = (k, th.tobytes())
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        p = self.paths[k]
+        n = p.order
+        den_n = _den_from_params(th, n)
+        poles = _poles_from_params(th, n)
+        forced = np.empty((self.R, n))
+        free = np.empty((self.R, n))
+        for s, seg in enumerate(self.segs):
+            r = slice(self.starts[s], self.starts[s + 1])
+            forced[r], free[r] = path_responses(den_n, self.dtn[k], seg.u[:, p.inp], poles=poles)
+        if p.dc is None:
+            fixed = np.zeros(self.R)
+            cols = forced
+        else:
+            fixed = p.dc * den_n[-1] * forced[:, 0]
+            cols = forced[:, 1:]
+        out = (cols, fixed, free)
+        if len(self._cache) > 64:
+            self._cache.clear()
+        self._cache[key] = out
         return out
+
+    def assemble(self, theta: NDArray):
+        Phi = np.zeros((self.R, self.n_lin))
+        f = np.zeros(self.R)
+        mode0 = 0
+        for k in range(len(self.paths)):
+            cols, fixed, free = self.path_blocks(k, theta[self.th_slices[k]])
+            Phi[:, self.num_slices[k]] = cols
+            f += fixed
+            n = self.paths[k].order
+            for s in range(len(self.segs)):
+                r = slice(self.starts[s], self.starts[s + 1])
+                c0 = self.n_num + s * self.per_seg + mode0
+                Phi[r, c0 : c0 + n] = free[r]
+            mode0 += n
+        if self.offset:
+            for s in range(len(self.segs)):
+                r = slice(self.starts[s], self.starts[s + 1])
+                Phi[r, self.n_num + s * self.per_seg + self.n_modes] = 1.0
+        return Phi, f
 
     def _eval(self, theta: NDArray):
         key = theta.tobytes()
-        if getattr(self, "_key", None) != key:
-            den_n = _den_from_params(theta, self.n)
-            phi = self.regressors(den_n, self.n_est)
-            beta = _linear_ls(phi, self.y[: self.n_est])
-            self._key, self._cache = key, (den_n, phi, beta, self.y[: self.n_est] - phi @ beta)
-        return self._cache
+        if self._key != key:
+            Phi, f = self.assemble(theta)
+            PhiE = Phi[self.est]
+            beta = _linear_ls(PhiE, self.y[self.est] - f[self.est])
+            r = self.y[self.est] - f[self.est] - PhiE @ beta
+            self._key, self._state = key, (Phi, f, beta, r)
+        return self._state
+
+    def contribution(self, k: int, th: NDArray, beta: NDArray) -> NDArray:
+        """Path ``k``'s part of ``Phi beta + f`` (all rows), including its free response."""
+        cols, fixed, free = self.path_blocks(k, th)
+        out = cols @ beta[self.num_slices[k]] + fixed
+        mode0 = sum(p.order for p in self.paths[:k])
+        n = self.paths[k].order
+        for s in range(len(self.segs)):
+            r = slice(self.starts[s], self.starts[s + 1])
+            c0 = self.n_num + s * self.per_seg + mode0
+            out[r] += free[r] @ beta[c0 : c0 + n]
+        return out
+
+    def raw_jacobian(self, theta: NDArray, beta: NDArray, central: bool = True) -> NDArray:
+        """``d(Phi beta + f) / d theta`` at fixed ``beta`` (estimation rows).
+
+        Central differences, or forward ones (half the simulations) for the search.
+        """
+        D = np.empty((self.n_est, self.n_theta))
+        for k in range(len(self.paths)):
+            sl = self.th_slices[k]
+            th = theta[sl]
+            base = None if central else self.contribution(k, th, beta)[self.est]
+            for q in range(th.size):
+                e = np.zeros(th.size)
+                e[q] = FD_STEP
+                hi = self.contribution(k, th + e, beta)[self.est]
+                if central:
+                    lo = self.contribution(k, th - e, beta)[self.est]
+                    D[:, sl.start + q] = (hi - lo) / (2 * FD_STEP)
+                else:
+                    D[:, sl.start + q] = (hi - base) / FD_STEP
+        return D
 
     def residual(self, theta: NDArray) -> NDArray:
         r = self._eval(theta)[3]
@@ -222,16 +439,19 @@ class _Problem:
 
     def jacobian(self, theta: NDArray) -> NDArray:
         """Kaufman's variable-projection Jacobian ``-(I - P_Phi) dPhi/dtheta beta``."""
-        den_n, phi, beta, r = self._eval(theta)
+        Phi, _, beta, r = self._eval(theta)
         if not np.all(np.isfinite(r)):
             return np.zeros((self.n_est, theta.size))
-        D = self.den_derivative(den_n, beta, self.n_est) @ _den_param_jacobian(theta, self.n)
-        D = D - phi @ _linear_ls(phi, D)
+        D = self.raw_jacobian(theta, beta, central=False)
+        PhiE = Phi[self.est]
+        D = D - PhiE @ _linear_ls(PhiE, D)
         return -D
 
 
 def _linear_ls(phi: NDArray, y: NDArray) -> NDArray:
     """Least squares by column-scaled normal equations (Cholesky), SVD if ill-conditioned."""
+    if phi.shape[1] == 0:
+        return np.zeros((0,) + y.shape[1:])
     scale = np.sqrt(np.einsum("ij,ij->j", phi, phi))
     scale[scale == 0] = 1.0
     ps = phi / scale
@@ -247,76 +467,104 @@ def _linear_ls(phi: NDArray, y: NDArray) -> NDArray:
     return beta / (scale if beta.ndim == 1 else scale[:, None])
 
 
-def _bounds(n: int, w0: float, w_min: float, w_max: float):
-    lo_w, hi_w = w_min / w0, w_max / w0
-    lo, hi = [], []
-    for _ in range(n // 2):
-        lo += [np.log(2 * 0.005 * lo_w), np.log(lo_w**2)]
-        hi += [np.log(2 * hi_w), np.log(hi_w**2)]
-    if n % 2:
-        lo.append(np.log(lo_w))
-        hi.append(np.log(hi_w))
-    return np.array(lo) + _SHIFT, np.array(hi) + _SHIFT
+def _w0(poles: NDArray, w_min: float, w_max: float) -> float:
+    p = np.clip(np.abs(np.asarray(poles, dtype=complex)), w_min, w_max)
+    return float(np.exp(np.mean(np.log(p))))
 
 
+# ------------------------------------------------------------------ fitting
 def fit_oe(
-    u: NDArray,
-    y: NDArray,
+    segs: list[SegmentData],
     dt: float,
-    n: int,
-    inputs: list[int],
+    paths: list[PathSpec],
     *,
-    delay: int = 1,
-    n_est: int | None = None,
-    starts: list[NDArray],
+    starts: list[list[NDArray]],
     w_min: float,
     w_max: float,
+    offset: bool = False,
     max_nfev: int = 120,
 ) -> OEFit:
-    """Fit the MISO output-error model from several starting pole sets; keep the best.
+    """Fit the paths from several starting pole sets; keep the best.
 
     Parameters
     ----------
-    u
-        ``(N, 3)`` input deviations (m).
-    y
-        ``(N,)`` output deviation (m).
+    segs
+        The segments (inputs already delayed by the dead time, if any).
     dt
         Sample period (s).
-    n
-        Model order (number of poles).
-    inputs
-        Indices of the columns of ``u`` that drive this output.
-    delay
-        Samples from an input change to its first effect; 1 is the ZOH of a
-        strictly proper model, more adds a dead time of ``delay - 1`` samples.
-    n_est
-        Samples used for the fit (the first ``n_est``; the rest is held out).
+    paths
+        The paths of this output (the direct one first, by convention).
     starts
-        Initial continuous pole sets (rad/s), each of ``n`` poles.
+        Starting points: each a list with one array of continuous poles
+        (rad/s) per path.
     w_min, w_max
         Range of pole magnitudes (rad/s) the search may use.
+    offset
+        Fit a constant per segment.
+    max_nfev
+        Residual evaluations of the final search.
     """
-    n_est = y.size if n_est is None else n_est
-    # stage 1: a few iterations from every start; stage 2: converge from the best
     trials = []
-    for p0 in starts:
-        p0 = np.asarray(p0, dtype=complex)
-        if p0.size != n or not np.all(np.isfinite(p0)):
+    for start in starts:
+        if len(start) != len(paths):
             continue
-        w0 = float(np.exp(np.mean(np.log(np.clip(np.abs(p0), w_min, w_max)))))
-        prob = _Problem(u, y, dt, n, inputs, delay, n_est, w0)
-        lo, hi = _bounds(n, w0, w_min, w_max)
-        x0 = np.clip(factor_params(p0 / w0, n), lo + 1e-9, hi - 1e-9)
+        start = [np.asarray(p0, dtype=complex) for p0 in start]
+        if any(
+            p0.size != ps.order or not np.all(np.isfinite(p0))
+            for p0, ps in zip(start, paths, strict=True)
+        ):
+            continue
+        w0s = [_w0(p0, w_min, w_max) for p0 in start]
+        prob = _Problem(segs, dt, paths, w0s, offset)
+        lo, hi = _all_bounds(paths, w0s, w_min, w_max)
+        x0 = np.concatenate(
+            [factor_params(p0 / w, ps.order) for p0, w, ps in zip(start, w0s, paths, strict=True)]
+        )
+        x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
         sol = _search(prob, x0, lo, hi, SCREEN_NFEV if len(starts) > 1 else max_nfev)
         trials.append((float(sol.fun @ sol.fun), prob, sol, lo, hi))
     if not trials:
         raise ValueError("no valid starting poles")
-    cost, prob, sol, lo, hi = min(trials, key=lambda tr: tr[0])
+    _, prob, sol, lo, hi = min(trials, key=lambda tr: tr[0])
     if len(starts) > 1 and sol.status == 0:  # stopped by the screening budget
         sol = _search(prob, sol.x, lo, hi, max_nfev)
-    at_bound = bool(np.any(sol.x <= lo + 1e-3) or np.any(sol.x >= hi - 1e-3))
-    return _finish(prob, sol.x, at_bound)
+    near = (sol.x <= lo + 1e-3) | (sol.x >= hi - 1e-3)
+    return _finish(prob, sol.x, [bool(np.any(near[sl])) for sl in prob.th_slices])
+
+
+def evaluate_poles(
+    segs: list[SegmentData],
+    dt: float,
+    paths: list[PathSpec],
+    poles: list[NDArray],
+    *,
+    w_min: float,
+    w_max: float,
+    offset: bool = False,
+) -> OEFit:
+    """The model with the given (stable) poles: numerators and initial states by least squares.
+
+    Used for the poles found by another method (ARX, subspace); a pole
+    outside ``[w_min, w_max]`` in magnitude is flagged ``at_bound``.
+    """
+    w0s = [_w0(p, w_min, w_max) for p in poles]
+    prob = _Problem(segs, dt, paths, w0s, offset)
+    x = np.concatenate(
+        [
+            factor_params(np.asarray(p) / w, ps.order)
+            for p, w, ps in zip(poles, w0s, paths, strict=True)
+        ]
+    )
+    out = [
+        bool(np.any((np.abs(p) < w_min * (1 - 1e-9)) | (np.abs(p) > w_max * (1 + 1e-9))))
+        for p in poles
+    ]
+    return _finish(prob, x, out)
+
+
+def _all_bounds(paths, w0s, w_min, w_max):
+    b = [_bounds(p.order, w, w_min, w_max) for p, w in zip(paths, w0s, strict=True)]
+    return np.concatenate([x[0] for x in b]), np.concatenate([x[1] for x in b])
 
 
 def _search(prob: _Problem, x0: NDArray, lo: NDArray, hi: NDArray, nfev: int):
@@ -334,26 +582,62 @@ def _search(prob: _Problem, x0: NDArray, lo: NDArray, hi: NDArray, nfev: int):
     )
 
 
-def _finish(prob: _Problem, theta: NDArray, at_bound: bool) -> OEFit:
-    n, w0 = prob.n, prob.w0
-    den_n = _den_from_params(theta, n)
-    beta, r = prob.solve(den_n)
-    cov, sigma = _covariance(prob, den_n, beta, r)
-    return OEFit(
-        den=_den_phys(den_n, w0),
-        nums={j: _num_phys(beta[k * n : (k + 1) * n], w0, n) for k, j in enumerate(prob.inputs)},
-        offset=float(beta[-1]),
-        w0=w0,
-        cov=cov,
+def _finish(prob: _Problem, theta: NDArray, at_bound: list[bool]) -> OEFit:
+    Phi, f, beta, r = prob._eval(theta)
+    ne = prob.n_est
+    p = prob.n_theta + prob.n_lin
+    sigma = float(np.sqrt(r @ r / ne))
+    s2 = float(r @ r / max(ne - p, 1))
+    J = np.empty((ne, p))
+    J[:, : prob.n_theta] = prob.raw_jacobian(theta, beta)
+    J[:, prob.n_theta :] = Phi[prob.est]
+    try:
+        cov = s2 * np.linalg.pinv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov = None
+    results, contributions = [], []
+    for k, ps in enumerate(prob.paths):
+        th = theta[prob.th_slices[k]]
+        w0 = prob.w0[k]
+        den_n = _den_from_params(th, ps.order)
+        b_asc = _asc_numerator(beta[prob.num_slices[k]], den_n, ps.dc, ps.order)
+        results.append(
+            PathResult(
+                spec=ps,
+                den=den_n * w0 ** np.arange(ps.order + 1),
+                num=_num_phys(b_asc, w0, ps.order),
+                poles=_poles_from_params(th, ps.order) * w0,
+                w0=w0,
+                at_bound=at_bound[k],
+            )
+        )
+        cols, fixed, _free = prob.path_blocks(k, th)
+        forced = cols @ beta[prob.num_slices[k]] + fixed
+        contributions.append(
+            [forced[prob.starts[s] : prob.starts[s + 1]] for s in range(len(prob.segs))]
+        )
+    yhat_all = Phi @ beta + f
+    transient, offsets = [], []
+    for s in range(len(prob.segs)):
+        r_s = slice(prob.starts[s], prob.starts[s + 1])
+        forced_s = sum(c[s] for c in contributions)
+        transient.append(yhat_all[r_s] - forced_s)
+        c = float(beta[prob.n_num + s * prob.per_seg + prob.n_modes]) if prob.offset else 0.0
+        offsets.append(c)
+    fit = OEFit(
+        paths=results,
         sigma=sigma,
-        n_est=prob.n_est,
-        at_bound=at_bound,
+        n_est=ne,
+        contributions=contributions,
+        transient=transient,
+        offsets=offsets,
+        cov=cov,
+        _theta=np.asarray(theta, dtype=float).copy(),
+        _th_slices=prob.th_slices,
+        _num_slices=prob.num_slices,
+        _beta=beta,
     )
-
-
-def _den_phys(den_n: NDArray, w0: float) -> NDArray:
-    n = den_n.size - 1
-    return den_n * w0 ** np.arange(n + 1)
+    return fit
 
 
 def _num_phys(b_asc: NDArray, w0: float, n: int) -> NDArray:
@@ -361,69 +645,3 @@ def _num_phys(b_asc: NDArray, w0: float, n: int) -> NDArray:
     # b'(s') = sum_k b_k s'^k, times w0^n: coefficient of s^k is b_k w0^(n - k)
     k = np.arange(b_asc.size)
     return (b_asc * w0 ** (n - k))[::-1]
-
-
-def _normalise(den: NDArray, nums: dict[int, NDArray], w0: float):
-    n = den.size - 1
-    den_n = den / w0 ** np.arange(n + 1)
-    betas = []
-    for j in nums:
-        b = np.zeros(n)
-        asc = np.asarray(nums[j], dtype=float)[::-1]
-        b[: asc.size] = asc[:n]
-        betas.append(b / w0 ** (n - np.arange(n)))
-    return den_n, betas
-
-
-def _covariance(prob: _Problem, den_n: NDArray, beta: NDArray, r: NDArray):
-    n, ne = prob.n, prob.n_est
-    p = n + beta.size
-    dof = max(ne - p, 1)
-    sigma = float(np.sqrt(r @ r / ne))
-    s2 = float(r @ r / dof)
-    phi0 = prob.regressors(den_n, ne)
-    J = np.empty((ne, p))
-    J[:, :n] = prob.den_derivative(den_n, beta, ne)
-    J[:, n:] = phi0
-    try:
-        cov = s2 * np.linalg.pinv(J.T @ J)
-    except np.linalg.LinAlgError:
-        cov = None
-    return cov, sigma
-
-
-def evaluate_fixed(
-    u: NDArray,
-    y: NDArray,
-    dt: float,
-    den: NDArray,
-    nums: dict[int, NDArray],
-    *,
-    delay: int = 1,
-    n_est: int | None = None,
-) -> OEFit:
-    """Covariance and offset of a given model (from another method) on the same data.
-
-    The offset ``c`` is re-estimated; the coefficients are kept.
-    """
-    n = den.size - 1
-    inputs = list(nums)
-    w0 = float(np.exp(np.mean(np.log(np.maximum(np.abs(np.roots(den)), 1e-6)))))
-    n_est = y.size if n_est is None else n_est
-    prob = _Problem(u, y, dt, n, inputs, delay, n_est, w0)
-    den_n, betas = _normalise(den, nums, w0)
-    phi = prob.regressors(den_n, n_est)
-    pred = phi[:, :-1] @ np.concatenate(betas)
-    c = float(np.mean(y[:n_est] - pred))
-    beta = np.concatenate(betas + [np.array([c])])
-    r = y[:n_est] - phi @ beta
-    cov, sigma = _covariance(prob, den_n, beta, r)
-    return OEFit(
-        den=np.asarray(den, dtype=float),
-        nums={j: np.asarray(v, float) for j, v in nums.items()},
-        offset=c,
-        w0=w0,
-        cov=cov,
-        sigma=sigma,
-        n_est=n_est,
-    )

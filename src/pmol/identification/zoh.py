@@ -16,6 +16,8 @@ from pmol.errors import ModelError
 __all__ = [
     "companion_zoh",
     "basis_responses",
+    "free_responses",
+    "path_responses",
     "simulate_tf",
     "d2c_zoh",
     "pade1",
@@ -109,6 +111,118 @@ def basis_responses(den: NDArray, dt: float, u: NDArray, poles: NDArray | None =
             lagged[q:, q] = w[: N - q, j]
         out[:, j * n : (j + 1) * n] = lagged @ nums.T
     return out
+
+
+def free_responses(
+    den: NDArray, dt: float, n_samples: int, poles: NDArray | None = None
+) -> NDArray:
+    """Sampled free responses (zero input) of ``1 / den(s)`` from each unit initial state.
+
+    Column ``m`` is the first state (the output of ``1 / den``) of the
+    controllable companion form started at ``x(0) = e_m``. The ``n`` columns
+    span every free response of any output of a system with these poles
+    (the pair (companion ``A``, first state) is observable), so a linear
+    combination of them is the effect of an unknown initial state.
+
+    Parameters
+    ----------
+    den
+        Monic continuous denominator of degree ``n`` (highest power first).
+    dt
+        Sample period (same time unit as ``den``).
+    n_samples
+        Samples ``N`` (``k = 0 .. N - 1``).
+    poles
+        The roots of ``den`` when known.
+
+    Returns
+    -------
+    ndarray
+        ``(N, n)``.
+
+    Notes
+    -----
+    The first ``n`` samples come from powers of the discrete companion matrix;
+    the sequence continues with the recursion of the discrete characteristic
+    polynomial ``d(z)``: a sequence ``v`` that satisfies it is the impulse
+    response of ``c(z) / d(z)`` with ``c = (d * v)[:n]``, i.e. the FIR ``c``
+    applied to the impulse response of ``1 / d(z)`` (one recursion for all columns).
+    """
+    n = len(den) - 1
+    Ad, _ = companion_zoh(den, dt)
+    p = np.roots(den) if poles is None else np.asarray(poles)
+    dend = np.real(np.poly(np.exp(p * dt)))
+    first = np.empty((n, n))
+    row = np.zeros(n)
+    row[0] = 1.0
+    for k in range(n):
+        first[k] = row
+        row = row @ Ad
+    impulse = np.zeros(n_samples)
+    if n_samples:
+        impulse[0] = 1.0
+    h = signal.lfilter([1.0], dend, impulse)  # impulse response of 1 / d(z)
+    lagged = np.zeros((n_samples, n))
+    for q in range(n):
+        lagged[q:, q] = h[: n_samples - q]
+    C = np.column_stack([np.convolve(dend, first[:, m])[:n] for m in range(n)])
+    return lagged @ C
+
+
+def _fir(w: NDArray, taps: NDArray) -> NDArray:
+    """``(N, rows)``: each row of ``taps`` applied to ``w`` as a causal FIR filter."""
+    N = w.size
+    return np.column_stack([np.convolve(w, t)[:N] for t in taps])
+
+
+def path_responses(
+    den: NDArray, dt: float, u: NDArray, poles: NDArray | None = None
+) -> tuple[NDArray, NDArray]:
+    """:func:`basis_responses` of one input and :func:`free_responses`, in one pass.
+
+    Parameters
+    ----------
+    den
+        Monic continuous denominator of degree ``n``.
+    dt
+        Sample period.
+    u
+        ``(N,)`` input.
+    poles
+        The roots of ``den`` when known.
+
+    Returns
+    -------
+    forced, free : ndarray
+        ``(N, n)`` each: the responses of ``s^k / den`` to ``u`` from rest, and
+        the free responses from each unit initial state.
+    """
+    n = len(den) - 1
+    Ad, Bd = companion_zoh(den, dt)
+    p = np.roots(den) if poles is None else np.asarray(poles)
+    dend = np.real(np.poly(np.exp(p * dt)))
+    nums = np.zeros((n, n + 1))
+    E = np.eye(n)
+    nums[:, 1] = Bd[:, 0]
+    for k in range(1, n):
+        E = Ad @ E + dend[k] * np.eye(n)
+        nums[:, k + 1] = (E @ Bd)[:, 0]
+    first = np.empty((n, n))
+    row = np.zeros(n)
+    row[0] = 1.0
+    for k in range(n):
+        first[k] = row
+        row = row @ Ad
+    C = np.column_stack([np.convolve(dend, first[:, m])[:n] for m in range(n)])
+    N = u.shape[0]
+    x = np.zeros((N, 2))
+    x[:, 0] = u
+    if N:
+        x[0, 1] = 1.0
+    w = signal.lfilter([1.0], dend, x, axis=0)
+    forced = _fir(w[:, 0], nums)
+    free = _fir(w[:, 1], C.T)
+    return forced, free
 
 
 def simulate_tf(num: NDArray, den: NDArray, dt: float, u: NDArray) -> NDArray:
