@@ -7,6 +7,8 @@ import io
 import re
 from pathlib import Path
 
+import numpy as np
+
 COMMAND = "identify"
 HELP = "Identify a vehicle's closed loop (setpoint -> position) from a flight; write MODEL.toml."
 
@@ -26,8 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument(
         "record",
-        metavar="RECORD",
-        help="flight record (CSV or .parquet with t, setpoint_*, pos_*), or a PX4 .ulg log",
+        metavar="LOG_OR_RECORD",
+        help="a PX4 .ulg log, or a flight record (CSV or .parquet with t, setpoint_*, pos_*)",
     )
     parser.add_argument("--out", required=True, metavar="MODEL.toml", help="model file to write")
     parser.add_argument("--name", default=None, help="vehicle name (default: the record's)")
@@ -37,7 +39,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-coupling",
         action="store_true",
-        help="fit no cross terms (z setpoint -> y position, ...)",
+        help="try no coupling paths (z setpoint -> y position, ...)",
+    )
+    parser.add_argument(
+        "--free-dc",
+        action="store_true",
+        help="fit the DC gains (default: 1, a position loop with integral action)",
+    )
+    parser.add_argument(
+        "--no-offset",
+        action="store_true",
+        help="no constant disturbance per segment (default: estimated, e.g. a GPS bias)",
+    )
+    parser.add_argument(
+        "--allow-resonance",
+        action="store_true",
+        help="keep models with a pole pair damped below 0.2 (with a warning) instead of refusing",
     )
     parser.add_argument(
         "--method",
@@ -49,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--holdout",
         type=float,
         default=0.3,
-        help="fraction of samples at the end held out for the fit (default 0.3)",
+        help="fraction of every segment, at its end, held out for the fit (default 0.3)",
     )
     parser.add_argument(
         "--delay",
@@ -57,8 +74,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1,
         help="input-output delay in samples (default 1: zero-order hold only)",
     )
+    parser.add_argument("--axes", default=None, help="axes to look at, e.g. z (default: xyz)")
     parser.add_argument(
-        "--axes", default=None, help="axes to identify, e.g. z (default: every excited axis)"
+        "--min-fit",
+        type=float,
+        default=50.0,
+        help="axes whose held-out fit is below this (%%) are not identified (default 50)",
     )
     parser.add_argument(
         "--window",
@@ -66,7 +87,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs=2,
         metavar=("T0", "T1"),
         default=None,
-        help="use only the samples with T0 <= t <= T1 (s)",
+        help="use only the samples with T0 <= t <= T1 (s); segments are picked inside",
     )
     parser.add_argument(
         "--setpoint-topic", default="auto", help="for a .ulg log: setpoint topic (default: auto)"
@@ -80,24 +101,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load(args: argparse.Namespace):
+    """The record and its position-control mask ((N, 3) bool, or None)."""
     path = Path(args.record)
     if path.suffix.lower() == ".ulg":
         from pmol.io.ulog import import_ulog
 
-        return import_ulog(path, setpoint_topic=args.setpoint_topic).record
+        imp = import_ulog(path, setpoint_topic=args.setpoint_topic)
+        # an axis held over a NaN setpoint was not position-controlled there
+        return imp.record, ~np.asarray(imp.report.setpoint_nan_held, dtype=bool)
     from pmol.io.records import read_record
 
-    return read_record(path)
+    return read_record(path), None
 
 
 def run(args: argparse.Namespace) -> int:
-    """Identify, then write the model (and the plot) atomically; print the summary."""
+    """Identify, then write the model (and the plot) atomically; print the summary.
+
+    Exit 0 when at least one axis is identified (the others are listed with the
+    reason); no axis identified is an error (exit 2, nothing written).
+    """
     from pmol.identification import identify_record
     from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 
-    record = _load(args)
+    record, controlled = _load(args)
     if args.window is not None:
+        keep = (record.t >= args.window[0]) & (record.t <= args.window[1])
         record = record.window(*args.window)
+        if controlled is not None:
+            controlled = controlled[keep]
     name = args.name or re.sub(r"[^A-Za-z0-9_-]", "_", record.vehicle) or "vehicle"
     model = identify_record(
         record,
@@ -107,6 +138,11 @@ def run(args: argparse.Namespace) -> int:
         method=args.method,
         delay=args.delay,
         axes=args.axes,
+        min_fit=args.min_fit,
+        free_dc=args.free_dc,
+        offset=not args.no_offset,
+        allow_resonance=args.allow_resonance,
+        controlled=controlled,
         source=Path(args.record).name,
     )
     text = model.to_toml(name)
@@ -119,7 +155,14 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_text(args.out, text)
     print(f"pmol identify: vehicle {name!r} from {args.record}")
     print(model.summary())
-    print(f"wrote {args.out}" + (f" and {args.plot}" if png is not None else ""))
+    ok = ", ".join(model.axes)
+    missing = model.not_identified
+    print(
+        f"wrote {args.out}"
+        + (f" and {args.plot}" if png is not None else "")
+        + f": axes {ok} identified"
+        + (f"; {', '.join(missing)} not (see above)" if missing else "")
+    )
     if png is not None:
         atomic_write_bytes(args.plot, png)
     return 0

@@ -723,6 +723,9 @@ def _identify_axis(
         share = _held_motion_share(data)
         if ctx.holdout > 0 and share < 0.2:
             why += f"; the held-out parts carry only {100 * share:.0f} % of the setpoint motion"
+        refused = {n: v for n, v in scan.items() if isinstance(v, str)}
+        if refused:
+            why += "; refused orders: " + "; ".join(f"{n}: {v}" for n, v in refused.items())
         return AxisStatus(ax, False, why, times), None, None
     warnings = []
     dc = direct.dc_gain

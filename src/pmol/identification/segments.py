@@ -225,7 +225,10 @@ def pick_segments(
             best = max(best, ex)
         reason = None
         if not segs:
-            reason = _why_none(sp[:, i], finite, ctrl[:, i], gnd, usable, min_excitation)
+            longest = max((hi - lo for lo, hi in runs(usable)), default=0)
+            reason = _why_none(
+                sp[:, i], finite, ctrl[:, i], gnd, usable, min_excitation, longest, need, run_ptp
+            )
             if reason is None:
                 reason = (
                     f"too short: the excited runs are shorter than {need} samples "
@@ -248,13 +251,24 @@ def _no_excitation(ptp: float, min_excitation: float) -> str:
     )
 
 
-def _why_none(sp, finite, ctrl, gnd, usable, min_excitation) -> str | None:
+def _why_none(sp, finite, ctrl, gnd, usable, min_excitation, longest, need, run_ptp):
     if not finite.any():
         return "no finite setpoint and position samples"
     if not (finite & ctrl).any():
         return "not position-controlled anywhere in the record (velocity or manual control)"
     if not usable.any():
         return "only ground contact: the vehicle is on the ground whenever the axis is controlled"
-    if _ptp(sp[usable]) < min_excitation <= _ptp(sp[finite & ctrl & gnd]):
-        return "only ground contact: the setpoint moves only while the vehicle is on the ground"
+    moves_on_ground = _ptp(sp[finite & ctrl & gnd]) >= min_excitation
+    if not moves_on_ground:
+        return None
+    if run_ptp < min_excitation:
+        return (
+            "only ground contact: the setpoint moves while the vehicle is on the ground, "
+            f"by less than {min_excitation:g} m in the air"
+        )
+    if longest < need:
+        return (
+            "only ground contact: the setpoint moves while the vehicle is on the ground; "
+            f"no run in the air lasts {need} samples"
+        )
     return None
