@@ -3,12 +3,13 @@
 Every axis is treated on its own: the segments of the record that identify
 it are picked (:mod:`pmol.identification.segments`: finite, position
 controlled, airborne, excited; the last ``holdout`` of each segment is held
-out), its direct path is fitted by output error with the initial state of
-every segment estimated (:mod:`pmol.identification.oe`), coupling paths are
-added only when the held-out data ask for them, and the model is checked the
-way a flight-control engineer would (:mod:`pmol.identification.quality`). An
-axis that cannot be identified is reported with the reason; the call fails
-only when no axis is identified.
+out, more when that tail would be a quiet hover), its direct path is fitted
+by output error with the initial state of every segment estimated
+(:mod:`pmol.identification.oe`), coupling paths are added only when the
+held-out data ask for them, and the model is checked the way a
+flight-control engineer would (:mod:`pmol.identification.quality`). An axis
+that cannot be identified is reported with the reason; the call fails only
+when no axis is identified.
 
 Model
 -----
@@ -276,15 +277,16 @@ def _axis_data(i, ranges, u, ud, y, holdout) -> _AxisData:
 
 
 def _split(sp: NDArray, holdout: float) -> int:
-    """Estimation samples of a segment: the held-out tail holds ``holdout`` of the samples
-    and at least ``holdout`` of the setpoint's motion (sum of its increments), but the
-    estimation part keeps at least half of the samples."""
+    """Estimation samples of a segment: the first ``1 - holdout`` of them, unless the
+    held-out tail would then carry less than half its share of the setpoint's motion (sum of
+    the increments, e.g. a manoeuvre followed by a hover): then the split moves earlier, until
+    the tail holds ``holdout`` of the motion, keeping at least half of the samples."""
     L = sp.size
     by_samples = L - int(round(holdout * L))
     if holdout <= 0:
         return L
     cum = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(sp)))])
-    if cum[-1] <= 0:
+    if cum[-1] <= 0 or (cum[-1] - cum[by_samples - 1]) >= 0.5 * holdout * cum[-1]:
         return by_samples
     by_motion = int(np.searchsorted(cum, (1.0 - holdout) * cum[-1], side="left")) + 1
     return max(min(by_samples, by_motion), int(math.ceil(0.5 * L)))

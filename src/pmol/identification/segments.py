@@ -148,7 +148,7 @@ def ground_contact(z_setpoint: NDArray, z_pos: NDArray, dt: float) -> NDArray:
 def _trim(sp: NDArray, a: int, b: int, dt: float, min_excitation: float) -> tuple[int, int]:
     """``[a, b)`` trimmed to LEAD_S before the first and TAIL_S after the last setpoint motion."""
     s = sp[a:b]
-    q = max(0.5 * min_excitation, 0.05 * float(np.ptp(s)))
+    q = max(0.5 * min_excitation, 0.01 * float(np.ptp(s)))
     moved = np.flatnonzero(np.abs(s - s[0]) >= q)
     if moved.size == 0:
         return a, b
