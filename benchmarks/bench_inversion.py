@@ -29,7 +29,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from pmol.errors import LearningError
-from pmol.inverse.inversion import make_inverse
+from pmol.inverse.registry import make_inverse
 from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route

@@ -1,4 +1,4 @@
-"""Model inversion (pmol.inverse.inversion) against independent lifted computations.
+"""Model inversion (pmol.inverse) against independent lifted computations.
 
 The truth is built from the continuous transfer-function entries through scipy's
 ZOH discretisation (``tests/lifted.py`` style, no pmol state space): lifted
@@ -9,14 +9,14 @@ transfer functions evaluated from the discrete polynomials.
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
 from scipy import signal
 
 from pmol.errors import InputError, LearningError, ModelError
-from pmol.inverse.inversion import METHODS, Inverse, make_inverse
+from pmol.inverse.base import Inverse
+from pmol.inverse.registry import METHODS, make_inverse
 from pmol.lti.statespace import DiscreteSS, block_diag
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
@@ -523,14 +523,108 @@ def test_bad_arguments_are_named():
     assert inv.apply(np.zeros((0, 3)), None).shape == (0, 3)
 
 
-def test_a_ten_minute_flight_is_inverted_in_linear_time():
+def _zoh_advanced(entry: dict):
+    """``x -> (z P) x`` of one axis by ``lfilter`` on the ZOH polynomials (independent of pmol)."""
+    numd, den, _ = signal.cont2discrete((entry["num"], entry["den"]), DT, method="zoh")
+    num = np.ravel(numd)
+    return lambda v: signal.lfilter(num, den, np.append(v, 0.0))[1:]
+
+
+def test_a_ten_minute_flight_is_inverted_exactly_by_recursions():
+    """60 000 samples: each inverse solves its problem, in memory linear in N.
+
+    (Time is measured by ``benchmarks/bench_inversion.py``, not here.) The truth is
+    ``lfilter`` on the ZOH polynomials: the stable inverse reproduces ``x`` through
+    ``z P`` once the transient of the pre-actuation it cannot do has died out; the
+    norm-optimal one satisfies its normal equations. The traced peak memory stays
+    below 2 kB per sample (a lifted N x N matrix would need 29 GB).
+    """
+    import tracemalloc
+
     P = model("nmp")
     rng = np.random.default_rng(7)
-    x = np.cumsum(rng.normal(size=(60_000, 3)), axis=0) * 1e-3
-    for method in ("stable", "norm-optimal"):
-        inv = make_inverse(P, method)
-        t0 = time.perf_counter()
+    N = 60_000
+    x = np.cumsum(rng.normal(size=(N, 3)), axis=0) * 1e-3
+    w_s, w_d = 1e-6, 1e-5
+    for method, kw in (("stable", {}), ("norm-optimal", {"weights": (w_s, w_d)})):
+        inv = make_inverse(P, method, **kw)
+        tracemalloc.start()
         u = inv.apply(x, None)
-        t1 = time.perf_counter()
-        assert np.all(np.isfinite(u))
-        assert t1 - t0 < 3.0  # about 0.1 s on one core; generous for a shared machine
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert np.all(np.isfinite(u)) and peak < 2_000 * N
+        for i, a in enumerate("xyz"):
+            Pa = _zoh_advanced(NMP[a])
+            if method == "stable":
+                r = Pa(u[:, i]) - x[:, i]
+                assert np.abs(r[3000:]).max() < 1e-10 * np.abs(x[:, i]).max()
+                continue
+
+            def DTD(v):
+                d = v - np.append(0.0, v[:-1])
+                return d - np.append(d[1:], 0.0)
+
+            def PaT(v, Pa=Pa):  # Toeplitz: Pa' = J Pa J
+                return Pa(v[::-1])[::-1]
+
+            rhs = PaT(x[:, i])
+            res = PaT(Pa(u[:, i])) + w_s * u[:, i] + w_d * DTD(u[:, i]) - rhs
+            assert np.linalg.norm(res) <= 1e-10 * np.linalg.norm(rhs)
+
+
+# -- sample by sample --------------------------------------------------------------------------
+STEP_CASES = [
+    ("mp", "causal"),
+    ("mp-coupled", "causal"),
+    ("nmp", "stable"),
+    ("nmp-coupled", "stable"),
+    ("nmp", "zpetc"),
+    ("nmp", "norm-optimal"),
+    ("nmp-coupled", "norm-optimal"),
+]
+
+
+@pytest.mark.parametrize("key,method", STEP_CASES)
+@pytest.mark.parametrize("available", [None, -3, -1, 0, 1, 5, 60])
+def test_stepper_equals_apply(key, method, available):
+    """``stepper(a)``: push the record sample by sample, then ``finish``: ``apply(x, a)``."""
+    rng = np.random.default_rng(8)
+    x = np.cumsum(rng.normal(size=(240, 3)), axis=0) * 1e-2
+    inv = make_inverse(model(key), method, weights=(1e-6, 1e-5))
+    want = inv.apply(x, available)
+    st = inv.stepper(available)
+    got = []
+    for t, row in enumerate(x):
+        out = st.push(row.copy())
+        got.extend(out)
+        if available is not None:
+            # out as soon as its preview is in (at most `available`), never ahead of the input
+            assert st.lookahead <= max(available, 0)
+            assert len(got) == max(0, t + 1 - st.lookahead)
+    got.extend(st.finish())
+    got = np.array(got)
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * max(1.0, np.abs(want).max()))
+    sizes = st.buffer_sizes()
+    if available is None:
+        assert sizes == {"record": 0}  # handed over at finish
+    else:
+        assert max(sizes.values()) <= max(abs(available), st.lookahead) + 1
+
+
+def test_norm_optimal_stepper_costs_the_preview_not_the_record():
+    """One sample of the receding law: one product with a (m, m (a' + 1)) matrix and a model step.
+
+    The sizes are fixed by the preview ``a`` (``a' = min(a, taps)``), the same for a
+    record of 100 or 10 000 samples.
+    """
+    inv = make_inverse(model("nmp"), "norm-optimal")
+    for a in (0, 3, 12):
+        sizes = []
+        for n in (100, 10_000):
+            st = inv.stepper(a)
+            for row in np.ones((n, 3)):
+                st.push(row)
+            sizes.append(st.buffer_sizes())
+            assert st.matrix.shape == (3, 3 * (a + 1))
+        assert sizes[0] == sizes[1] == {"ring": a + 1}

@@ -220,7 +220,7 @@ def test_non_minimum_phase_target_causal_refused_auto_bounded_and_accurate():
     h, s = _source_flight(A, rd, lam)
     e0 = np.linalg.norm((rd - nmp.discrete.run(rd))[1:])
     cases = {
-        "stable": ((None, 1e-3), (40, 1e-3), (1, np.inf)),  # truncated at 1 sample: poor
+        "stable": ((None, 1e-3), (40, 1e-3)),
         "norm-optimal": ((None, 1e-3), (40, 1e-3), (1, 0.05), (0, 0.1)),
         "auto": ((None, 1e-3), (40, 1e-3), (1, 0.05), (0, 0.1)),
     }
@@ -233,6 +233,12 @@ def test_non_minimum_phase_target_causal_refused_auto_bounded_and_accurate():
             e = np.linalg.norm((rd - nmp.discrete.run(rd + res.shift))[1:])
             # ample preview: below 0.1 % of the no-learning error (issue 3); one sample: bounded
             assert e < bound * e0, (method, lead, e / e0)
+    # the stable inverse truncated at one sample of preview stays bounded but is worse than
+    # not learning at all (measured 78 x the no-learning error): why auto does not pick it
+    res = learn_shift("exact", nmp, [SourceTerm(A, lam, h, s, 1.0, 1, "A")], inverse="stable")
+    e = np.linalg.norm((rd - nmp.discrete.run(rd + res.shift))[1:])
+    assert np.all(np.isfinite(res.shift)) and np.abs(res.shift).max() < 100.0
+    assert e > 10 * e0
 
 
 def test_saturation_and_bad_arguments():

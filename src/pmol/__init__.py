@@ -30,7 +30,7 @@ _API = {
     "DiscreteSS": "pmol.lti.statespace",
     "Route": "pmol.references.routes",
     "ZeroPhaseFIR": "pmol.lti.zerophase",
-    "make_inverse": "pmol.inverse.inversion",
+    "make_inverse": "pmol.inverse.registry",
     "SourceTerm": "pmol.transfer.laws",
     "design_term": "pmol.transfer.laws",
     "learn_shift": "pmol.transfer.laws",

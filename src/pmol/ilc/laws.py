@@ -34,7 +34,7 @@ iteration and the trial map is exact (see :mod:`pmol.ilc.convergence`).
     ``L = gamma (z P)^-1``, the causal inverse of the nominal advanced loop. Its
     poles are the zeros of ``z P``, so for a non-minimum-phase model it would
     diverge and the law is refused. On request (``noncausal_inverse=True``) the
-    stable non-causal inverse of :func:`pmol.inverse.inversion.make_inverse`
+    stable non-causal inverse of :func:`pmol.inverse.registry.make_inverse`
     (``method="stable"``, over the whole record) is used instead. It is bounded
     but not a cure: on the 3rd-order loop (zero near -3.7) with an exact model it
     leaves 1e-5 of the no-learning error after one trial, its lifted trial map
@@ -61,31 +61,80 @@ matrix; ``k_d`` is in s. ``gamma``, ``lam`` and ``mu`` are dimensionless numbers
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import correlate1d
 
-from pmol.errors import InputError, LearningError, ModelError, PmolError
+from pmol.errors import InputError, LearningError, PmolError
 from pmol.ilc.norm_optimal import NormOptimalSolver
+from pmol.inverse.registry import make_inverse
+from pmol.lti.lq import LQTracking
 from pmol.lti.statespace import DiscreteSS, static_gain
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR, apply_with_preview
 from pmol.models.vehicle import VehicleModel
 
-__all__ = ["KINDS", "GAINS", "Q_EDGES", "IlcLaw", "as_q_filter", "block_toeplitz"]
+__all__ = [
+    "ILC_LAWS",
+    "IlcLawKind",
+    "KINDS",
+    "GAINS",
+    "Q_EDGES",
+    "IlcLaw",
+    "as_q_filter",
+    "block_toeplitz",
+]
 
-KINDS = ("p", "pd", "inverse", "norm-optimal")
-#: the gains each law takes, with their defaults
-GAINS: dict[str, dict[str, float]] = {
-    "p": {"kp": 1.0},
-    "pd": {"kp": 1.0, "kd": 0.0},
-    "inverse": {"gamma": 1.0},
-    "norm-optimal": {"lam": 1e-4, "mu": 0.0},
-}
-#: how ``Q`` treats the trial's ends (see the module doc)
-Q_EDGES = {"mirror": "mirror", "hold": "nearest"}
+
+@dataclass(frozen=True)
+class IlcLawKind:
+    """One entry of :data:`ILC_LAWS`: a law's name, gains (with defaults) and summary.
+
+    :meth:`design` is its factory (:meth:`IlcLaw.design` with this name).
+    """
+
+    name: str
+    gains: Mapping[str, float]
+    summary: str
+
+    def design(self, model: VehicleModel, **options: Any) -> IlcLaw:
+        """``IlcLaw.design(self.name, model, **options)``."""
+        return IlcLaw.design(self.name, model, **options)
+
+
+#: Every ILC law by the name a user writes (``[iterations] law``), in the docs' order.
+ILC_LAWS: Mapping[str, IlcLawKind] = MappingProxyType(
+    {
+        k.name: k
+        for k in (
+            IlcLawKind("p", MappingProxyType({"kp": 1.0}), "L = kp"),
+            IlcLawKind(
+                "pd",
+                MappingProxyType({"kp": 1.0, "kd": 0.0}),
+                "L = kp + kd (1 - z^-1) / dt",
+            ),
+            IlcLawKind(
+                "inverse",
+                MappingProxyType({"gamma": 1.0}),
+                "L = gamma (z P)^-1, the causal inverse (minimum-phase models)",
+            ),
+            IlcLawKind(
+                "norm-optimal",
+                MappingProxyType({"lam": 1e-4, "mu": 0.0}),
+                "L = (Pa'Pa + lam I + mu D'D)^-1 Pa', by the LQ-tracking Riccati solver",
+            ),
+        )
+    }
+)
+#: The names of :data:`ILC_LAWS`.
+KINDS: tuple[str, ...] = tuple(ILC_LAWS)
+#: the gains each law takes, with their defaults (from :data:`ILC_LAWS`)
+GAINS: dict[str, dict[str, float]] = {k: dict(v.gains) for k, v in ILC_LAWS.items()}
+#: how ``Q`` treats the trial's ends (see the module doc and :mod:`pmol.lti.zerophase`)
+Q_EDGES = ("mirror", "hold")
 
 
 def as_q_filter(q: ZeroPhaseFIR | float | None, dt: float) -> ZeroPhaseFIR:
@@ -205,17 +254,18 @@ class IlcLaw:
             ``"inverse"`` on a non-minimum-phase model, or a model without a
             one-sample inverse.
         """
-        if kind not in KINDS:
+        if kind not in ILC_LAWS:
             raise InputError("law", f"one of {list(KINDS)}", kind)
         if q_edges not in Q_EDGES:
             raise InputError("q_edges", f"one of {list(Q_EDGES)}", q_edges)
         if not isinstance(model, VehicleModel):
             raise InputError("model", "a VehicleModel (the nominal closed loop)", type(model))
         given = {"kp": kp, "kd": kd, "gamma": gamma, "lam": lam, "mu": mu}
-        wrong = sorted(k for k, v in given.items() if v is not None and k not in GAINS[kind])
+        defaults = ILC_LAWS[kind].gains
+        wrong = sorted(k for k, v in given.items() if v is not None and k not in defaults)
         if wrong:
-            raise InputError(f"gains of law {kind!r}", f"only {sorted(GAINS[kind])}", wrong)
-        values = {k: (given[k] if given[k] is not None else d) for k, d in GAINS[kind].items()}
+            raise InputError(f"gains of law {kind!r}", f"only {sorted(defaults)}", wrong)
+        values = {k: (given[k] if given[k] is not None else d) for k, d in defaults.items()}
         dt = model.dt
         qf = as_q_filter(q, dt)
         P = model.discrete
@@ -249,24 +299,16 @@ class IlcLaw:
 
     @staticmethod
     def _inverse(model: VehicleModel) -> DiscreteSS:
-        Pa = model.discrete.advanced(f"zP[{model.name}]")
+        """``inv(zP)``: the causal inverse of :mod:`pmol.inverse` (one check, ILC's advice)."""
         try:
-            inv = Pa.inverse(f"inv(zP[{model.name}])")
-        except ModelError as exc:  # singular C B: a higher relative degree
+            inv = make_inverse(model.discrete, "causal")
+        except LearningError as exc:
             raise LearningError(
-                f"law 'inverse': the closed loop of {model.name!r} has no one-sample inverse "
-                f"({exc}); use law 'norm-optimal'"
+                f"law 'inverse' on {model.name!r}: {exc}. For ILC use law 'norm-optimal' (a "
+                "bounded lifted inverse), or noncausal_inverse=True (a stable non-causal "
+                "inverse, noise-sensitive)"
             ) from None
-        zeros = inv.poles()
-        if zeros.size and np.max(np.abs(zeros)) >= 1.0 - 1e-9:
-            bad = zeros[np.abs(zeros) >= 1.0 - 1e-9]
-            raise LearningError(
-                f"law 'inverse': the sampled closed loop of {model.name!r} is non-minimum phase "
-                f"(zeros {np.round(bad, 4).tolist()} on or outside the unit circle), so its "
-                "causal inverse diverges; use law 'norm-optimal' (a bounded lifted inverse), "
-                "or noncausal_inverse=True (a stable non-causal inverse, noise-sensitive)"
-            )
-        return inv
+        return inv.recursion
 
     # -- properties --------------------------------------------------------------
     @property
@@ -296,15 +338,26 @@ class IlcLaw:
 
     # -- the update --------------------------------------------------------------
     def solver(self, samples: int) -> NormOptimalSolver:
-        """The (cached) Riccati solver of ``"norm-optimal"`` for ``samples`` samples."""
+        """The Riccati solver of ``"norm-optimal"`` for ``samples`` samples.
+
+        The gains (:class:`~pmol.lti.lq.LQTracking`) are computed once per law and
+        serve every trial length.
+        """
         if self.kind != "norm-optimal":
             raise InputError("law", "'norm-optimal' for a Riccati solver", self.kind)
-        if samples not in self._solvers:
-            self._solvers.clear()
-            self._solvers[samples] = NormOptimalSolver(
-                self.model.discrete.advanced(), samples, self.gains["lam"], self.gains["mu"]
+        if "lq" not in self._solvers:
+            self._solvers["lq"] = LQTracking(
+                self.model.discrete.advanced(),
+                input_weight=self.gains["lam"],
+                rate_weight=self.gains["mu"],
             )
-        return self._solvers[samples]
+        return NormOptimalSolver(
+            self.model.discrete.advanced(),
+            samples,
+            self.gains["lam"],
+            self.gains["mu"],
+            lq=self._solvers["lq"],
+        )
 
     def step(self, h: ArrayLike) -> NDArray[np.float64]:
         """``L e`` ``(N - 1, 3)`` (m), before ``Q``: the update of the reachable samples.
@@ -320,10 +373,7 @@ class IlcLaw:
 
     def apply_q(self, x: ArrayLike) -> NDArray[np.float64]:
         """``Q x`` over the whole record ``(n, c)``, the ends as set by ``q_edges``."""
-        x = np.asarray(x, dtype=float)
-        if self.q.half == 0:
-            return x.copy()
-        return correlate1d(x, self.q.taps, axis=0, mode=Q_EDGES[self.q_edges])
+        return apply_with_preview(x, self.q, None, edges=self.q_edges)
 
     def update(self, s: ArrayLike, h: ArrayLike) -> NDArray[np.float64]:
         """The next trial's shift ``(N, 3)`` (m): ``u = Q (s[:N-1] + L h[1:])``, ``u[-1]`` held.
@@ -393,11 +443,7 @@ class IlcLaw:
 
 
 def _stable_inverse(model: VehicleModel) -> Any:
-    """The stable non-causal inverse of ``z P`` from :mod:`pmol.inverse.inversion`, if any."""
-    try:
-        from pmol.inverse.inversion import make_inverse
-    except ImportError:  # pragma: no cover - the module is optional here
-        return None
+    """The stable non-causal inverse of ``z P`` (:mod:`pmol.inverse`), if any."""
     try:
         return make_inverse(model.discrete, "stable")
     except PmolError:

@@ -1,6 +1,6 @@
 """Tomizuka's zero-phase-error tracking controller, per axis.
 
-Helper of :mod:`pmol.inverse.inversion`.
+Helper of :mod:`pmol.inverse.kinds`.
 
 For one axis, ``z P = B(z^-1) / A(z^-1)`` (biproper after the one-sample advance)
 with ``B = B_s B_u``, ``B_u(z^-1) = prod (1 - zeta z^-1)`` over the zeros on or
@@ -27,8 +27,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.inverse.split import AntiCausal, SplitOperator, stable_split
+from pmol.errors import ModelError
+from pmol.inverse.split import SplitOperator, stable_split
+from pmol.lti.anticausal import AntiCausal
 from pmol.lti.statespace import DiscreteSS, block_diag
+from pmol.lti.zeros import one_step_inverse, split_zeros
 
 __all__ = ["fir_system", "zpetc_axis", "zpetc_split"]
 
@@ -53,7 +56,7 @@ def zpetc_axis(inv: DiscreteSS) -> tuple[DiscreteSS, NDArray, NDArray]:
     split, eig = stable_split(inv)
     if split.anti is None:
         return inv, np.ones(1), np.zeros(0, dtype=complex)
-    zeta = eig[np.abs(eig) > 1.0]
+    zeta = split_zeros(eig)[2]
     beta = np.real(np.poly(zeta))
     s = beta.size - 1
     dt = inv.dt
@@ -82,7 +85,10 @@ def zpetc_split(P: DiscreteSS) -> tuple[SplitOperator, list[NDArray]]:
     zetas = []
     for i in range(m):
         Pi = DiscreteSS(P.A, P.B[:, [i]], P.C[[i], :], np.zeros((1, 1)), P.dt, f"{P.name}[{i}]")
-        F1, beta, zeta = zpetc_axis(Pi.advanced().inverse())
+        inv = one_step_inverse(Pi).system
+        if inv is None:  # pragma: no cover - refused by the caller (singular C B)
+            raise ModelError(f"{Pi.name}: no one-sample inverse (C B = 0)")
+        F1, beta, zeta = zpetc_axis(inv)
         zetas.append(zeta)
         s = beta.size - 1
         bbar = beta / beta.sum() ** 2

@@ -402,26 +402,37 @@ class Stepper:
     """Runs a :class:`DiscreteSS` one sample at a time, holding its state.
 
     ``step(u_t)`` returns ``y_t`` and advances the state; the sequence of
-    outputs equals :meth:`DiscreteSS.run` on the stacked inputs.
+    outputs equals :meth:`DiscreteSS.run` on the stacked inputs. One sample is
+    one product ``[x+; y] = [[A, B], [C, D]] [x; u]`` on a preallocated vector.
     """
+
+    __slots__ = ("system", "_M", "_n", "_xu", "samples")
 
     def __init__(self, system: DiscreteSS, x0: ArrayLike | None = None) -> None:
         self.system = system
         n = system.n_states
-        self.x = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).reshape(n).copy()
         self._M = np.block([[system.A, system.B], [system.C, system.D]])
         self._n = n
+        self._xu = np.zeros(n + system.n_inputs)
+        if x0 is not None:
+            self._xu[:n] = np.asarray(x0, dtype=float).reshape(n)
         self.samples = 0
+
+    @property
+    def x(self) -> NDArray[np.float64]:
+        """The state (a copy)."""
+        return self._xu[: self._n].copy()
 
     def step(self, u: ArrayLike) -> NDArray[np.float64]:
         """Feed one input sample ``(m,)``; return the output sample ``(p,)``."""
-        u = np.asarray(u, dtype=float).reshape(self.system.n_inputs)
-        out = self._M @ np.concatenate([self.x, u])
-        self.x = out[: self._n]
+        xu = self._xu
+        xu[self._n :] = u
+        out = self._M @ xu
+        xu[: self._n] = out[: self._n]
         self.samples += 1
         return out[self._n :]
 
     def reset(self) -> None:
         """Back to rest."""
-        self.x = np.zeros(self._n)
+        self._xu[:] = 0.0
         self.samples = 0

@@ -43,7 +43,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, ModelError
-from pmol.inverse.inversion import Inverse, make_inverse
+from pmol.inverse.base import Inverse
+from pmol.inverse.registry import make_inverse
 from pmol.lti.statespace import DiscreteSS, check_dt, static_gain
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR, apply_with_preview
 from pmol.models.vehicle import VehicleModel
@@ -54,6 +55,7 @@ __all__ = [
     "SourceTerm",
     "design_term",
     "apply_term",
+    "term_warnings",
     "learn_shift",
     "LearnedShift",
 ]
@@ -104,15 +106,14 @@ class LawFilters:
     pre_h, pre_s
         Causal maps of ``h_k`` and ``s_k`` before the advance (``pre_s`` may be None).
     inverse
-        The inverse of ``z P`` (:mod:`pmol.inverse.inversion`): causal for a
-        minimum-phase learner, else stable or norm-optimal with preview.
+        The inverse of ``z P`` (:mod:`pmol.inverse.registry`): causal for a
+        minimum-phase learner, else stable or norm-optimal with preview; it runs
+        in batch and sample by sample (:mod:`pmol.transfer.streaming`).
     mid, post
         Causal maps around the seed law's second inverse (None for ``exact``).
     preview_needed
         Samples of source data beyond ``t`` that the term needs at ``t`` for
         the stated accuracy of every stage.
-    causal_inverse
-        ``inv(zP)`` as a recursion when it is stable (what the streaming learner runs).
     notes
         What the design found (factors divided out, the inverse chosen, ...).
     """
@@ -126,7 +127,6 @@ class LawFilters:
     q: ZeroPhaseFIR
     weight: float
     preview_needed: int
-    causal_inverse: DiscreteSS | None = None
     notes: tuple[str, ...] = ()
 
     @property
@@ -211,7 +211,7 @@ def design_term(
         Robust filter.
     inverse
         ``"auto"``, ``"causal"``, ``"zpetc"``, ``"stable"`` or ``"norm-optimal"``
-        (:func:`pmol.inverse.inversion.make_inverse`).
+        (:func:`pmol.inverse.registry.make_inverse`).
     available
         The source's lead (samples; ``None``: recorded), for the choice of the inverse.
     inverse_weights
@@ -239,9 +239,6 @@ def design_term(
     )
     notes = [f"inverse of z P[{learner.name}]: {inv.method}"]
     notes += [str(n) for n in getattr(inv, "notes", ())]
-    causal = None
-    if inv.method == "causal":
-        causal = P.advanced("zP").inverse("inv(zP)")
     Ttil, Tktil, r = _common_difference_factor(P, Pk)
     if r:
         notes.append(f"divided (1 - z^-1)^{r} out of T and T_k (integral action in both loops)")
@@ -279,7 +276,6 @@ def design_term(
         q=q,
         weight=float(weight),
         preview_needed=preview,
-        causal_inverse=causal,
         notes=tuple(notes),
     )
 
@@ -312,6 +308,26 @@ def apply_term(
         y = out + apply_with_preview(s, filters.q, b["q_s"])
         out = filters.post.run(filters.inverse.apply(filters.mid.run(y), b["inverse_outer"]))
     return filters.weight * out
+
+
+def term_warnings(filters: LawFilters, available: int | None, who: str) -> list[str]:
+    """What a term designed as ``filters`` warns about with the lead ``available``.
+
+    ``who`` names the learner and the source (``"target <- source0"``).
+    """
+    out = [f"{who}: {note}" for note in filters.notes if "drift" in note]
+    if available is not None and available < 1:
+        out.append(
+            f"{who}: the inverse needs 1 sample of preview, the source leads by {available}: "
+            f"the shift is applied {1 - available} sample(s) late"
+        )
+    elif available is not None and available < filters.preview_needed:
+        out.append(
+            f"{who}: the filters need {filters.preview_needed} samples of preview, the source "
+            f"leads by {available}: the inverse gets what there is first, the robust filter "
+            "holds the samples not yet flown at the last one flown"
+        )
+    return out
 
 
 @dataclass(frozen=True)
@@ -383,7 +399,7 @@ def learn_shift(
     """The learner's shift ``s = sum_k w_k s_k^``, saturated at ``max_shift`` (m).
 
     ``inverse`` chooses how the learner's loop is inverted
-    (:func:`pmol.inverse.inversion.make_inverse`).
+    (:func:`pmol.inverse.registry.make_inverse`).
 
     Non-finite values (which only an unstable filter could produce) are never
     emitted: from the first one on, the shift falls back to zero and a warning
@@ -412,9 +428,6 @@ def learn_shift(
             available=src.available,
             inverse_weights=inverse_weights,
         )
-        for note in filt.notes:
-            if "drift" in note:
-                warnings.append(f"{learner_name} <- {src.name}: {note}")
         avail = src.available
         preview.append(
             {
@@ -424,17 +437,7 @@ def learn_shift(
                 "inverse": filt.inverse.method,
             }
         )
-        if avail is not None and avail < 1:
-            warnings.append(
-                f"{learner_name} <- {src.name}: the inverse needs 1 sample of preview, the "
-                f"source leads by {avail}: the shift is applied {1 - avail} sample(s) late"
-            )
-        elif avail is not None and avail < filt.preview_needed:
-            warnings.append(
-                f"{learner_name} <- {src.name}: the filters need {filt.preview_needed} samples of "
-                f"preview, the source leads by {avail}: the inverse gets what there is first, the "
-                "robust filter holds the samples not yet flown at the last one flown"
-            )
+        warnings += term_warnings(filt, avail, f"{learner_name} <- {src.name}")
         total += apply_term(filt, src.h, src.s, avail)
         used.append(filt)
     bad = ~np.all(np.isfinite(total), axis=1)

@@ -1,0 +1,40 @@
+"""Zero-order-hold discretisation, done one way: scipy's ``cont2discrete``.
+
+A position setpoint is held between samples, so every continuous model in pmol
+is sampled with a zero-order hold: ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]``,
+``Cd = C``, ``Dd = D``. :func:`zoh` returns the sampled system;
+:func:`zoh_matrices` the pair ``(Ad, Bd)`` for callers that build their own
+output maps (a companion form whose states are the basis responses).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import signal
+
+from pmol.errors import InputError
+from pmol.lti.statespace import DiscreteSS
+
+__all__ = ["zoh", "zoh_matrices"]
+
+
+def zoh_matrices(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[NDArray, NDArray]:
+    """``(Ad, Bd)`` of the zero-order-hold sampling of ``x' = A x + B u`` at ``dt`` (s)."""
+    if not (np.isfinite(dt) and dt > 0):
+        raise InputError("dt", "a positive sample period in s", dt)
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    n, m = B.shape
+    Ad, Bd, _, _, _ = signal.cont2discrete(
+        (A, B, np.zeros((1, n)), np.zeros((1, m))), dt, method="zoh"
+    )
+    return Ad, Bd
+
+
+def zoh(
+    A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike, dt: float, name: str = "system"
+) -> DiscreteSS:
+    """The continuous ``(A, B, C, D)`` sampled with a zero-order hold at ``dt`` (s)."""
+    Ad, Bd = zoh_matrices(A, B, dt)
+    return DiscreteSS(Ad, Bd, C, D, dt, name)
