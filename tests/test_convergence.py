@@ -5,9 +5,10 @@ from __future__ import annotations
 import control
 import numpy as np
 
+from pmol.lti.frequency import frequency_grid
 from pmol.lti.zerophase import ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
-from pmol.transfer.convergence import convergence_check, frequency_grid
+from pmol.transfer.convergence import convergence_check
 from pmol.transfer.laws import design_term
 
 from conftest import SEED_A, SEED_B

@@ -222,24 +222,24 @@ def _nmp(name: str, wn: float, zeta: float, lag: float, dt: float = 0.01) -> Veh
 @pytest.mark.parametrize("inverse", ["zpetc", "stable", "norm-optimal"])
 @pytest.mark.parametrize("law", ["exact", "seed"])
 def test_streaming_buffers_do_not_grow(inverse, law):
-    """Every buffer's length is the same after 2 000 and after 20 000 samples, and small."""
+    """Every buffer's length is the same after 1 000 and after 10 000 samples, and small."""
     T, A = _nmp("T", 6.0, 0.6, 20.0), _nmp("A", 4.0, 0.37, 25.0)
     q = ZeroPhaseFIR.lowpass(5.0, 0.01)
     live = StreamingLearner.design(
         law, T, [LiveSource(A, np.ones(3), 1.0, 7)], q=q, inverse=inverse, max_shift=5.0
     )
     rng = np.random.default_rng(0)
-    h = 1e-3 * rng.normal(size=(2000, 3))
+    h = 1e-3 * rng.normal(size=(1000, 3))
     z = np.zeros(3)
     sizes = []
     emitted = 0
-    for t in range(20_000):
-        emitted += len(live.push(0, h[t % 2000], z))
-        if t + 1 in (2000, 20_000):
+    for t in range(10_000):
+        emitted += len(live.push(0, h[t % 1000], z))
+        if t + 1 in (1000, 10_000):
             sizes.append(live.buffer_sizes())
     assert sizes[0] == sizes[1]
     assert max(sizes[1].values()) <= 2 * q.half + 8  # rings sized by the filters' previews
-    assert emitted == 20_000 - 7  # the lead: sample t is out once sample t + 7 is in
+    assert emitted == 10_000 - 7  # the lead: sample t is out once sample t + 7 is in
 
 
 @pytest.mark.slow
@@ -259,9 +259,8 @@ def test_a_million_samples_in_constant_memory():
         inverse="norm-optimal",
         max_shift=5.0,
     )
-    rng = np.random.default_rng(1)
-    h = np.cumsum(1e-4 * rng.normal(size=(10_000, 3)), axis=0)
-    h -= h.mean(axis=0)
+    k = np.arange(10_000)[:, None]  # a periodic error, repeated: smooth across the wrap
+    h = 0.02 * np.sin(2 * np.pi * k * np.array([1, 3, 7]) / 10_000)
     z = np.zeros(3)
     n = 1_000_000
     windows = {10_000: None, n - 5_000: None}

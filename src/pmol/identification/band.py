@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.identification.oe import OEFit
+from pmol.lti.frequency import frequency_grid
 
 __all__ = ["MIN_SNR_DB", "MAX_REL_STD", "band_power", "relative_std", "trusted_band"]
 
@@ -35,11 +36,6 @@ MIN_SNR_DB = 10.0
 #: Largest 1-sigma relative uncertainty of the frequency response.
 MAX_REL_STD = 0.10
 _GRID = 240
-
-
-def frequency_grid(n: int, dt: float) -> NDArray:
-    """Logarithmic grid (Hz) from ``1 / (n dt)`` to just below Nyquist."""
-    return np.geomspace(1.0 / (n * dt), 0.5 / dt * 0.999, _GRID)
 
 
 def band_power(x: NDArray, dt: float, f: NDArray) -> NDArray:
@@ -116,7 +112,7 @@ def trusted_band(
         The grid (Hz), the response-to-error power ratio (dB) and the
         relative uncertainty on it.
     """
-    f = frequency_grid(response.shape[0], dt)
+    f = frequency_grid(dt, lowest_hz=1.0 / (response.shape[0] * dt), log_points=_GRID)
     ps = band_power(response, dt, f)
     pe = band_power(error, dt, f)
     with np.errstate(divide="ignore", invalid="ignore"):

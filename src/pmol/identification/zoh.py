@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from scipy import linalg, signal
 
 from pmol.errors import ModelError
+from pmol.lti.discretise import zoh_matrices
 
 __all__ = [
     "companion_zoh",
@@ -52,12 +53,12 @@ def companion_zoh(den: NDArray, dt: float) -> tuple[NDArray, NDArray]:
     """
     den = np.asarray(den, dtype=float)
     n = den.size - 1
-    M = np.zeros((n + 1, n + 1))
-    M[: n - 1, 1:n] = np.eye(n - 1)
-    M[n - 1, :n] = -den[1:][::-1]
-    M[n - 1, n] = 1.0
-    E = linalg.expm(M * dt)
-    return E[:n, :n], E[:n, n:]
+    A = np.zeros((n, n))
+    A[: n - 1, 1:n] = np.eye(n - 1)
+    A[n - 1, :] = -den[1:][::-1]
+    B = np.zeros((n, 1))
+    B[n - 1, 0] = 1.0
+    return zoh_matrices(A, B, dt)
 
 
 def basis_responses(den: NDArray, dt: float, u: NDArray, poles: NDArray | None = None) -> NDArray:

@@ -48,8 +48,9 @@ condition is ::
 20 dB per decade below ``above_hz / 3``. For a diagonal loop the uncertainty
 at the input, ``P (I + Delta W)``, gives the same condition.
 
-The frequency grid is 2001 linearly spaced points from 0 to Nyquist (inclusive)
-plus 400 log-spaced from 1 mHz; the supremum is the largest grid value.
+The frequency grid (:func:`pmol.lti.frequency.frequency_grid`) is 2001 linearly
+spaced points from 0 to Nyquist (inclusive) plus 400 log-spaced from 1 mHz; the
+supremum is the largest grid value.
 
 Every condition is ``value < 1``; a value within :data:`TOL` (1e-9) of 1 is
 reported as holding and marked *marginal* in the notes: these maps are
@@ -74,6 +75,8 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.ilc.laws import IlcLaw, block_toeplitz
+from pmol.lti.coupling import channel_groups
+from pmol.lti.frequency import frequency_grid
 from pmol.models.uncertainty import UncertaintyWeight
 from pmol.models.vehicle import VehicleModel
 
@@ -82,20 +85,11 @@ __all__ = [
     "UncertaintyWeight",
     "IlcConvergence",
     "ilc_convergence",
-    "ilc_frequency_grid",
     "lifted_trial_map",
 ]
 
 #: values within TOL of 1 count as holding (marginal, see the module doc)
 TOL = 1e-9
-
-
-def ilc_frequency_grid(dt: float) -> NDArray[np.float64]:
-    """Frequencies (Hz) from 0 to Nyquist: 2001 linear and 400 log-spaced points."""
-    nyq = 0.5 / dt
-    return np.unique(
-        np.concatenate([np.linspace(0, nyq, 2001), np.logspace(-3, np.log10(nyq), 400)])
-    )
 
 
 @dataclass(frozen=True)
@@ -209,19 +203,27 @@ def _select(H: NDArray[np.float64], ax: list[int]) -> NDArray[np.float64]:
 def axis_groups(law: IlcLaw, plant: VehicleModel, n: int) -> list[list[int]]:
     """Channel groups to evaluate separately.
 
-    ``[[0, 1, 2]]`` for a coupled loop, plant or law; for an axis-decoupled one the
-    distinct axes, e.g. ``[[0]]`` when all three axes are identical.
+    The groups of :func:`pmol.lti.coupling.channel_groups` over the law's model,
+    the plant and the law's filter (``[[0, 1, 2]]`` for a coupled loop, ``[[0],
+    [1, 2]]`` when only y and z interact); of identical single-axis groups only
+    the first is kept (e.g. ``[[0]]`` when all three axes are the same). ``n`` is
+    the trial length: axes count as identical when their first ``n`` Markov
+    parameters agree.
     """
+    systems = [law.model.discrete, plant.discrete]
+    if law.filter is not None:
+        systems.append(law.filter)
+    groups = channel_groups(*systems)
     mats = [law.model.discrete.markov(n + 1), plant.discrete.markov(n + 1)]
     if law.filter is not None:
         mats.append(law.filter.markov(n))
-    off = ~np.eye(3, dtype=bool)
-    for H in mats:
-        if np.abs(H[:, off]).max() > 1e-14 * max(1.0, np.abs(H).max()):
-            return [[0, 1, 2]]
-    groups: list[list[int]] = []
+    out: list[list[int]] = []
     seen: list[list[NDArray]] = []
-    for i in range(3):
+    for g in groups:
+        if len(g) > 1:
+            out.append(g)
+            continue
+        i = g[0]
         key = [H[:, i, i] for H in mats]
         same = (
             all(
@@ -232,8 +234,8 @@ def axis_groups(law: IlcLaw, plant: VehicleModel, n: int) -> list[list[int]]:
         )
         if not any(same):
             seen.append(key)
-            groups.append([i])
-    return groups
+            out.append(g)
+    return out
 
 
 def lifted_trial_map(
@@ -317,10 +319,10 @@ def ilc_convergence(
             "the H-infinity bound is its long-trial limit"
         )
     groups = axis_groups(ilc, plant, n)
-    if len(groups[0]) == 1:
+    if max(len(g) for g in groups) < 3:
         notes.append(
-            "loop and law are axis-decoupled: evaluated axis by axis "
-            f"({len(groups)} distinct axis/axes)"
+            "loop and law decouple into channel groups: evaluated group by group "
+            f"({len(groups)} distinct group(s): {groups})"
         )
     blocks = []
     for ax in groups:
@@ -346,7 +348,7 @@ def ilc_convergence(
     else:
         rho = max(float(np.max(np.abs(np.linalg.eigvals(b)))) for b in blocks)
 
-    f = ilc_frequency_grid(model.dt)
+    f = frequency_grid(model.dt, linear_points=2001, highest=1.0)
     z = np.exp(2j * np.pi * f * model.dt)
     zPL = z[:, None, None] * plant.discrete.freqresp(f) @ ilc.frequency_gain(f)
     qf = np.abs(ilc.q.response(f, model.dt))

@@ -12,6 +12,10 @@ The callers' choices, stated once:
   2001 linear from 0, both up to Nyquist inclusive;
 * the trusted band of an identified model (:mod:`pmol.identification.band`): 240
   log-spaced from ``1 / T`` (the record length) to 0.999 Nyquist.
+
+An integral over frequency (an H2 norm, :mod:`pmol.transfer.fusion`) is a mean
+over :func:`midpoint_grid` instead: the midpoints of a uniform grid from 0 to
+Nyquist (the midpoint rule).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 
-__all__ = ["frequency_grid"]
+__all__ = ["frequency_grid", "midpoint_grid"]
 
 
 def frequency_grid(
@@ -58,3 +62,11 @@ def frequency_grid(
     if linear_points:
         f = np.unique(np.concatenate([np.linspace(0.0, top, int(linear_points)), f]))
     return f
+
+
+def midpoint_grid(dt: float, points: int = 4096) -> NDArray[np.float64]:
+    """Midpoints (Hz) of ``points`` equal bands from 0 to Nyquist: ``mean(|H(f)|^2)`` over them
+    is the midpoint rule for ``(1 / f_N) int_0^f_N |H(f)|^2 df``."""
+    if not (np.isfinite(dt) and dt > 0):
+        raise InputError("dt", "a positive sample period in s", dt)
+    return (np.arange(int(points)) + 0.5) * (0.5 / dt) / int(points)

@@ -22,7 +22,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
 from pmol.errors import InputError, ModelError
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti.discretise import zoh
+from pmol.lti.zeros import one_step_inverse
 
 __all__ = ["AXES", "TransferEntry", "VehicleModel"]
 
@@ -145,8 +146,7 @@ class VehicleModel:
             raise ModelError(f"vehicle {name!r}: unstable continuous closed loop")
         if np.any(D != 0):
             raise ModelError(f"vehicle {name!r}: the closed loop must be strictly proper (D = 0)")
-        Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), self.dt, method="zoh")
-        self.discrete = DiscreteSS(Ad, Bd, Cd, Dd, self.dt, name=f"P[{name}]")
+        self.discrete = zoh(A, B, C, D, self.dt, name=f"P[{name}]")
 
     # -- construction ------------------------------------------------------------
     @staticmethod
@@ -283,7 +283,10 @@ class VehicleModel:
 
     def transmission_zeros(self) -> NDArray[np.complex128]:
         """Zeros of the discrete closed loop (poles of its one-sample-advance inverse)."""
-        return self.discrete.advanced().inverse().poles()
+        osi = one_step_inverse(self.discrete)
+        if osi.system is None:
+            raise ModelError(f"vehicle {self.name!r}: {osi.reason}")
+        return osi.zeros
 
     def step_peak(self, axis: int = 0, duration: float = 10.0) -> float:
         """Peak of the discrete response of ``axis`` to a unit setpoint step on ``axis``."""

@@ -6,7 +6,9 @@ learner's shift: directly (``S_k``) and through the source's error
 ``h_k = ... + F_k s_k`` (``H_k F_k``), so ``E_k = S_k - H_k P_k``. For the seed's law
 and commuting (diagonal) maps this is exactly the seed's expression; for the exact
 law with exact models it vanishes. The quantity is
-``sup_f sigma_max([E_1(f), ..., E_N(f)])`` over a frequency grid up to Nyquist.
+``sup_f sigma_max([E_1(f), ..., E_N(f)])`` over the frequency grid of
+:func:`pmol.lti.frequency.frequency_grid` (400 log-spaced points from 1 mHz to
+0.999 Nyquist).
 
 Robust version. With a multiplicative uncertainty ``P_k,true = (I + Delta_k W) P_k``
 (``|Delta_k| <= 1``, ``|W(f)|`` the weight), ``E_k,true = E_k - H_k Delta_k W P_k``,
@@ -25,16 +27,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from pmol.lti.frequency import frequency_grid
 from pmol.models.vehicle import VehicleModel
 from pmol.transfer.laws import LawFilters
 
-__all__ = ["ConvergenceReport", "convergence_check", "frequency_grid"]
-
-
-def frequency_grid(dt: float, points: int = 400) -> NDArray[np.float64]:
-    """Log-spaced frequencies (Hz) from 1e-3 Hz to just below Nyquist."""
-    nyq = 0.5 / dt
-    return np.logspace(-3, np.log10(0.999 * nyq), points)
+__all__ = ["ConvergenceReport", "convergence_check"]
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pmol.lti.frequency import midpoint_grid
 from pmol.transfer.laws import LawFilters
 
 __all__ = ["noise_std_estimate", "h2_gain_per_input", "FusionReport", "inverse_variance_weights"]
@@ -49,8 +50,7 @@ def h2_gain_per_input(filters: LawFilters, points: int = 4096) -> NDArray[np.flo
     input ``a`` gives the estimate a variance (summed over its three axes) of
     ``sigma^2`` times this gain.
     """
-    dt = filters.inverse.dt
-    f = (np.arange(points) + 0.5) * (0.5 / dt) / points  # midpoints of a uniform grid to Nyquist
+    f = midpoint_grid(filters.inverse.dt, points)
     H, _ = filters.frequency_maps(f)
     w = filters.weight if filters.weight != 0 else 1.0
     H = H / w
