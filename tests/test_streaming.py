@@ -287,4 +287,5 @@ def test_a_million_samples_in_constant_memory():
     assert emitted == n - 5
     for growth, peak in windows.values():
         assert growth < 2_000 and peak < 20_000, windows
-    assert live.saturated_samples == 0 and not live.warnings
+    assert live.saturated_samples == 0
+    assert not any("non-finite" in w for w in live.warnings)

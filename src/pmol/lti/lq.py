@@ -192,7 +192,8 @@ class LQTracking:
         self.Acl = self.Az - self.Bz @ K
         self.Ccl = self.Cz - self.Dz @ K
         # time-varying gains, index k - 1 for k steps to go (k = 1: the last sample)
-        self._Ks, self._Gs = Ks, Gs
+        self._Ks, self._Gs = np.array(Ks), np.array(Gs)
+        self._Fs = self.Az[None] - np.einsum("ij,kjl->kil", self.Bz, self._Ks)  # A - B K_k
         self.anti = AntiCausal(
             taps=(Gm @ self.Lr)[None],
             Ca=Gm @ self.Bz.T,
@@ -200,6 +201,7 @@ class LQTracking:
             Ba=self.Ccl.T @ self.Wy,
         )
         self.closed_loop = DiscreteSS(self.Acl, self.Bz, -K, np.eye(self.m), self.dt, "LQ loop")
+        self._systems: dict[str, DiscreteSS] = {}
 
     @property
     def riccati_steps(self) -> int:
@@ -217,38 +219,47 @@ class LQTracking:
             raise InputError("x", f"an array of shape (N, {self.p})", x.shape)
         N, m = x.shape[0], self.m
         r = x @ self.Lr.T  # (N, m)
+        xi, Bxi = x, self.Ccl.T @ self.Wy  # the stationary co-state is driven by Bxi xi_t
         if previous is not None:
             prev = np.asarray(previous, dtype=float)
             if prev.shape != (N, m):
                 raise InputError("previous", f"an array of shape ({N}, {m})", prev.shape)
             r = r + prev @ self.Wc.T
+            xi, Bxi = np.hstack([x, prev]), np.hstack([Bxi, -self.K.T @ self.Wc])
         q = x @ self.Lq.T  # (N, nz)
         Kc = len(self._Ks)
         ts = max(N - Kc, 0)  # t < ts: stationary gains
-        Az, Bz = self.Az, self.Bz
+        Bz = self.Bz
         nz = self.nz
+        # the time-varying end, t = ts .. N-1, with k = N - t steps to go (gain index k - 1)
+        idx = np.arange(N - ts - 1, -1, -1)
+        Ke, Ge, Fe = self._Ks[idx], self._Gs[idx], self._Fs[idx]
+        we = q[ts:] - np.einsum("tij,ti->tj", Ke, r[ts:])  # q_t - K_t' r_t
         # backward: co-state over the time-varying end, then the stationary part
         vnext = np.zeros((N, nz))  # v_{t+1}
         v = np.zeros(nz)
-        for t in range(N - 1, ts - 1, -1):
-            K = self._Ks[N - t - 1]
-            vnext[t] = v
-            v = (Az - Bz @ K).T @ v + q[t] - K.T @ r[t]
+        for i in range(N - ts - 1, -1, -1):
+            vnext[ts + i] = v
+            v = v @ Fe[i] + we[i]  # (A - B K_t)' v + w_t
         if ts:
-            w = q[:ts] - r[:ts] @ self.K
-            back = DiscreteSS(self.Acl.T, np.eye(nz), np.eye(nz), np.zeros((nz, nz)), self.dt)
-            # states v_ts, v_{ts-1}, ..., v_1 from the reversed record
-            vnext[:ts] = back.run(w[::-1], x0=v)[::-1]
+            # v_t = Acl' v_{t+1} + q_t - K' r_t = Acl' v_{t+1} + Bxi xi_t: states v_ts, ..., v_1
+            # from the reversed record
+            key = "back" if previous is None else "back+previous"
+            if key not in self._systems:  # kept: a system caches its chunk operators
+                self._systems[key] = DiscreteSS(
+                    self.Acl.T, Bxi, np.eye(nz), np.zeros((nz, Bxi.shape[1])), self.dt, key
+                )
+            vnext[:ts] = self._systems[key].run(xi[ts - 1 :: -1], x0=v)[::-1]
         u = np.zeros((N, m))
         z = np.zeros(nz)
         if ts:
             f = (r[:ts] + vnext[:ts] @ Bz) @ self.Gm.T
             u[:ts], z = self.closed_loop.run(f, return_state=True)
-        for t in range(ts, N):
-            k = N - t
-            K, Gm = self._Ks[k - 1], self._Gs[k - 1]
-            u[t] = -K @ z + Gm @ (r[t] + Bz.T @ vnext[t])
-            z = Az @ z + Bz @ u[t]
+        fe = np.einsum("tij,tj->ti", Ge, r[ts:] + vnext[ts:] @ Bz)  # M_t^-1 (r_t + B' v_{t+1})
+        bf = fe @ Bz.T
+        for i in range(N - ts):
+            u[ts + i] = fe[i] - Ke[i] @ z
+            z = Fe[i] @ z + bf[i]  # A z + B u = (A - B K_t) z + B f_t
         return u
 
     # -- receding window ----------------------------------------------------------------
