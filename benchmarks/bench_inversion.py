@@ -13,9 +13,19 @@ Timing: a 10-minute flight at 100 Hz (60 001 samples, 3 axes), each inverse
 timed (best of 3) in this process, as a ratio to the causal recursion
 ``inv(zP).run`` on the same data (which diverges here: its cost only).
 
+Scaling: the whole-record inverses on 6 001 and 60 001 samples, time per sample
+(linear in N: the two agree up to the fixed cost).
+
+Streaming: the exact law with one source, sample by sample
+(:class:`pmol.transfer.streaming.StreamingLearner`), per inverse, with and without
+a 5 Hz robust filter, at leads 1 and 5, on a 1-minute flight: microseconds per
+source sample (median of 3, the filters designed beforehand) and the ratio to the
+batch ``apply_term`` of the same filters on the same data in this process; the
+largest difference to the batch shift and the longest buffer.
+
 Run: ``python benchmarks/bench_inversion.py [--quick]``; prints the tables and
-writes ``benchmarks/results/inversion/error_vs_preview.csv``, ``.png`` and
-``timings.csv``.
+writes ``benchmarks/results/inversion/error_vs_preview.csv``, ``.png``,
+``timings.csv``, ``scaling.csv`` and ``streaming.csv``.
 """
 
 from __future__ import annotations
@@ -31,8 +41,11 @@ from matplotlib.figure import Figure
 from pmol.errors import LearningError
 from pmol.inverse.registry import make_inverse
 from pmol.io.atomic import atomic_write_bytes, atomic_write_text
+from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
+from pmol.transfer.laws import apply_term, design_term
+from pmol.transfer.streaming import StreamingLearner, StreamingTerm
 
 DT = 0.01
 OUT = Path(__file__).resolve().parent / "results" / "inversion"
@@ -172,6 +185,94 @@ def timings(rng: np.random.Generator, minutes: float) -> list[dict]:
     return rows
 
 
+def scaling(rng: np.random.Generator) -> list[dict]:
+    """Whole-record apply time per sample at two lengths (linear in N)."""
+    P = target().discrete
+    r = long_route(rng, 10.0)
+    x = advance(r - P.run(r))
+    rows = []
+    for m in ("stable", "zpetc", "norm-optimal"):
+        inv = make_inverse(P, m)
+        per = {}
+        for n in (6001, 60001):
+            per[n] = best_of(lambda inv=inv, n=n: inv.apply(x[:n], None)) / n
+        rows.append(
+            dict(
+                inverse=m,
+                us_per_sample_6001=1e6 * per[6001],
+                us_per_sample_60001=1e6 * per[60001],
+                ratio=per[60001] / per[6001],
+            )
+        )
+    return rows
+
+
+def _median_of(fn, repeat: int = 3) -> float:
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out))
+
+
+def _stream_case(tgt, src, lam, h, s, q, inverse: str, lead: int) -> dict:
+    """One streaming row: the term sample by sample against the batch ``apply_term``.
+
+    Both run the same designed filters (the design is not timed).
+    """
+    N = h.shape[0]
+    filt = design_term("exact", tgt, src, lam, q=q, inverse=inverse, available=lead)
+    want = apply_term(filt, h, s, lead)
+    t_batch = _median_of(lambda: apply_term(filt, h, s, lead))
+
+    def run():
+        live = StreamingLearner([StreamingTerm(filt, lead)])
+        out = []
+        t0 = time.perf_counter()
+        for t in range(N):
+            out.extend(live.push(0, h[t], s[t]))
+        out.extend(live.finish())
+        return time.perf_counter() - t0, live, np.array(out)
+
+    runs = [run() for _ in range(3)]
+    t_stream = float(np.median([r[0] for r in runs]))
+    _, live, got = runs[-1]
+    return dict(
+        inverse=filt.inverse.method,
+        q_half=q.half,
+        lead=lead,
+        samples=N,
+        us_per_sample=1e6 * t_stream / N,
+        ratio_to_batch=t_stream / t_batch,
+        max_abs_diff_m=float(np.abs(got - want).max()),
+        largest_buffer=max(live.buffer_sizes().values()),
+    )
+
+
+def streaming(rng: np.random.Generator, minutes: float) -> list[dict]:
+    """Per-sample cost of the streaming learner per inverse (see the module doc)."""
+    mp = {"num": [16.0], "den": [1.0, 2.96, 16.0]}
+    src_lag = {"num": [16.0 * 25.0], "den": list(np.polymul([1.0, 2.96, 16.0], [1.0, 25.0]))}
+    src_mp = {"num": [36.0], "den": [1.0, 7.2, 36.0]}
+    r = long_route(rng, minutes)
+    lam = np.array([2.0, 0.5, 0.5])
+    rows = []
+    for inverse in ("causal", "zpetc", "stable", "norm-optimal"):
+        if inverse == "causal":  # a minimum-phase learner: the only loop it applies to
+            tgt = VehicleModel.from_table("mp", {a: mp for a in "xyz"}, DT)
+            src = VehicleModel.from_table("source", {a: src_mp for a in "xyz"}, DT)
+        else:
+            tgt = target()
+            src = VehicleModel.from_table("source", {a: src_lag for a in "xyz"}, DT)
+        h = r * lam - src.discrete.run(r * lam) + 1e-3 * rng.normal(size=r.shape)
+        s = np.zeros_like(h)
+        for q in (IDENTITY, ZeroPhaseFIR.lowpass(5.0, DT)):
+            for lead in (1, 5):
+                rows.append(_stream_case(tgt, src, lam, h, s, q, inverse, lead))
+    return rows
+
+
 def figure(rows: list[dict], info: dict) -> bytes:
     fig = Figure(figsize=(7.5, 4.5), dpi=120)
     ax = fig.add_subplot()
@@ -271,7 +372,40 @@ def main() -> None:
         for r in trows
     ]
     atomic_write_text(OUT / "timings.csv", "\n".join(tl) + "\n")
-    print(f"\nwrote {OUT / 'error_vs_preview.csv'}, .png and timings.csv")
+
+    srows = scaling(np.random.default_rng(7))
+    print("\nwhole-record apply, us per sample at 6 001 and 60 001 samples (best of 3)")
+    for r in srows:
+        print(
+            f"{r['inverse']:<14} {r['us_per_sample_6001']:8.3f} {r['us_per_sample_60001']:8.3f} "
+            f"ratio {r['ratio']:.2f}"
+        )
+    sl = ["inverse,us_per_sample_6001,us_per_sample_60001,ratio"]
+    sl += [
+        f"{r['inverse']},{r['us_per_sample_6001']:.4g},{r['us_per_sample_60001']:.4g},"
+        f"{r['ratio']:.3g}"
+        for r in srows
+    ]
+    atomic_write_text(OUT / "scaling.csv", "\n".join(sl) + "\n")
+
+    strows = streaming(np.random.default_rng(11), 0.2 if args.quick else 1.0)
+    print(f"\nstreaming learner, exact law, one source, {strows[0]['samples']} samples")
+    print(
+        f"{'inverse':<14} {'K':>4} {'lead':>4} {'us/sample':>10} {'x batch':>8} {'max diff m':>11}"
+    )
+    for r in strows:
+        print(
+            f"{r['inverse']:<14} {r['q_half']:>4} {r['lead']:>4} {r['us_per_sample']:10.1f} "
+            f"{r['ratio_to_batch']:8.1f} {r['max_abs_diff_m']:11.1e}"
+        )
+    stl = ["inverse,q_half,lead,samples,us_per_sample,ratio_to_batch,max_abs_diff_m,largest_buffer"]
+    stl += [
+        f"{r['inverse']},{r['q_half']},{r['lead']},{r['samples']},{r['us_per_sample']:.4g},"
+        f"{r['ratio_to_batch']:.4g},{r['max_abs_diff_m']:.3g},{r['largest_buffer']}"
+        for r in strows
+    ]
+    atomic_write_text(OUT / "streaming.csv", "\n".join(stl) + "\n")
+    print(f"\nwrote {OUT}: error_vs_preview.csv, .png, timings.csv, scaling.csv, streaming.csv")
 
 
 if __name__ == "__main__":
