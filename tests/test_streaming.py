@@ -183,6 +183,30 @@ def test_streaming_equals_batch_for_two_live_sources(law, cutoff):
         assert live.saturated_samples == batch.saturated_samples
 
 
+def test_streaming_with_a_missing_axis_and_a_causal_post_filter_equals_batch():
+    from pmol.transfer.robust import CausalLowpass
+
+    table = {"x": SEED_A["x"], "y": SEED_A["y"], "identification": {"not_identified": ["z"]}}
+    A = VehicleModel.from_table("A", table, DT)
+    B = VehicleModel.from_table("B", SEED_B, DT)
+    rd = Route([[0, 0, 0], [1, 0, 0], [1, 1, 1]], "minjerk", 0.8, 0.4).sample(DT).deviation()
+    rng = np.random.default_rng(2)
+    h = rd - B.discrete.run(rd) + 1e-3 * rng.normal(size=rd.shape)
+    s = 0.01 * rng.normal(size=rd.shape)
+    post = CausalLowpass(4.0, DT).system
+    q = ZeroPhaseFIR.lowpass(6.0, DT)
+    for lead in (0, 3):
+        src = SourceTerm(A, np.ones(3), h, s, 1.0, lead, "A")
+        batch = learn_shift("exact", B, [src], q=q, post=post, max_shift=0.2)
+        assert not batch.axes[2] and np.all(batch.shift[:, 2] == 0)
+        live = StreamingLearner.design(
+            "exact", B, [LiveSource(A, np.ones(3), 1.0, lead, "A")], q=q, post=post, max_shift=0.2
+        )
+        got = _stream(live, [(h, s)], [lead], len(rd))
+        np.testing.assert_allclose(got, batch.shift, rtol=0, atol=1e-10)
+        assert live.warnings == batch.warnings
+
+
 def test_streaming_leads_are_checked_and_all_means_recorded():
     A = VehicleModel.from_table("A", SEED_A, DT)
     filt = design_term("exact", A, A, np.ones(3))

@@ -27,6 +27,11 @@ The API a live node calls
   samples held, as the batch law does). No ``push`` after it.
 * ``emitted``, ``saturated_samples``, ``warnings``, ``buffer_sizes()``.
 
+As the batch law, an axis without a model in the learner or a source is not
+learned (its samples are zeroed, its shift is zero: ``axes``), the inverse's
+input starts from rest under a robust filter (the start ramp), and a causal
+``post`` filter may run on the summed shift before the saturation.
+
 A lead ``L < 1`` (less than the one sample the inverse needs) makes the shift
 ``1 - L`` samples late, as in the batch law. A lead ``"all"`` (or ``None``: a
 recorded source) means the whole record is needed before the first sample:
@@ -55,11 +60,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.lti.statespace import stack_inputs
+from pmol.lti.statespace import DiscreteSS, stack_inputs
 from pmol.lti.stream import Advance, CausalStage, Chain, HeldStage
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
-from pmol.transfer.laws import LawFilters, apply_term, design_term, term_warnings
+from pmol.transfer.laws import (
+    LawFilters,
+    apply_term,
+    design_term,
+    learned_axes,
+    start_ramp,
+    term_warnings,
+)
 
 __all__ = ["LiveSource", "StreamingTerm", "StreamingLearner", "lead_of"]
 
@@ -82,6 +94,19 @@ class _Identity(HeldStage):
 
 def _q_stage(q: ZeroPhaseFIR, available: int) -> HeldStage:
     return q.stepper(available) if q.half else _Identity()
+
+
+class _StartRamp(HeldStage):
+    """Sample ``t < K`` times :func:`~pmol.transfer.laws.start_ramp` ``[t]``: the inverse
+    starts from rest under a robust filter of half-length ``K`` (as ``apply_term``)."""
+
+    def __init__(self, half: int) -> None:
+        super().__init__()
+        self._ramp = start_ramp(half).tolist()
+
+    def _feed(self, x: NDArray) -> NDArray:
+        t = self.fed - 1
+        return x * self._ramp[t] if t < len(self._ramp) else x
 
 
 class StreamingTerm:
@@ -118,14 +143,10 @@ class StreamingTerm:
         else:
             pre = filters.pre_h
         self._use_s = filters.pre_s is not None
-        self._main = Chain(
-            [
-                CausalStage(pre),
-                Advance(),
-                _q_stage(filters.q, b["q_h"]),
-                filters.inverse.stepper(b["inverse"]),
-            ]
-        )
+        stages = [CausalStage(pre), Advance(), _q_stage(filters.q, b["q_h"])]
+        if filters.q.half:
+            stages.append(_StartRamp(filters.q.half))
+        self._main = Chain([*stages, filters.inverse.stepper(b["inverse"])])
         self._seed = filters.mid is not None
         if self._seed:
             self._qs = _q_stage(filters.q, b["q_s"])
@@ -255,6 +276,14 @@ class StreamingLearner:
         its samples are ignored).
     max_shift
         Saturation (m, per axis), or None.
+    learner_name
+        For messages.
+    axes
+        The axes learned on (3 booleans, :func:`~pmol.transfer.laws.learned_axes`):
+        the sources' samples and the shift are zero on the others (default: all).
+    post
+        A causal filter run on the summed shift before the saturation, as
+        ``learn_shift(post=...)``.
     """
 
     def __init__(
@@ -263,12 +292,18 @@ class StreamingLearner:
         max_shift: float | None = None,
         *,
         learner_name: str = "target",
+        axes: ArrayLike | None = None,
+        post: DiscreteSS | None = None,
     ) -> None:
         self.terms = list(terms)
         if not any(t is not None for t in self.terms):
             raise InputError(f"{learner_name}: sources", "at least one source to learn from", 0)
         self.max_shift = max_shift
         self.learner_name = learner_name
+        mask = np.ones(3, dtype=bool) if axes is None else np.asarray(axes, dtype=bool)
+        self.axes = mask.reshape(3)
+        self._mask = None if self.axes.all() else self.axes
+        self._post = post.stepper().step if post is not None else None
         self._parts: list[deque[NDArray] | None] = [
             deque() if t is not None else None for t in self.terms
         ]
@@ -290,14 +325,17 @@ class StreamingLearner:
         inverse: str = "auto",
         inverse_weights: tuple[float, float] = (1e-8, 0.0),
         learner_name: str = "target",
+        post: DiscreteSS | None = None,
     ) -> StreamingLearner:
         """Design every term as :func:`~pmol.transfer.laws.learn_shift` does.
 
         ``push(k, ...)`` then takes the samples of ``sources[k]``; the design
-        warnings (late shifts, preview shortfalls) are in :attr:`warnings`.
+        warnings (axes not learned, late shifts, preview shortfalls) are in
+        :attr:`warnings`.
         """
         terms: list[StreamingTerm | None] = []
-        warnings: list[str] = []
+        used = [src.model for src in sources if src.weight != 0]
+        mask, warnings = learned_axes(learner, used, learner_name)
         for k, src in enumerate(sources):
             avail = lead_of(src.available, f"sources[{k}].available")
             if src.weight == 0:
@@ -316,7 +354,7 @@ class StreamingLearner:
             )
             warnings += term_warnings(filt, avail, f"{learner_name} <- {src.name}")
             terms.append(StreamingTerm(filt, avail))
-        out = cls(terms, max_shift, learner_name=learner_name)
+        out = cls(terms, max_shift, learner_name=learner_name, axes=mask, post=post)
         out.warnings.extend(warnings)
         return out
 
@@ -325,6 +363,9 @@ class StreamingLearner:
         term = self.terms[k]
         if term is None:
             return []
+        if self._mask is not None:  # no data enter from axes that are not learned
+            h = np.asarray(h, dtype=float) * self._mask
+            s = np.asarray(s, dtype=float) * self._mask
         self._parts[k].extend(term.push(h, s))
         return self._drain()
 
@@ -349,6 +390,10 @@ class StreamingLearner:
             total = parts[0].popleft()
             for p in parts[1:]:
                 total = total + p.popleft()
+            if self._mask is not None:
+                total = total * self._mask
+            if self._post is not None:
+                total = self._post(total).copy()
             vals = total.tolist()
             if self._failed or not all(map(math.isfinite, vals)):
                 if not self._failed:
