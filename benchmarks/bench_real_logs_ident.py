@@ -39,14 +39,23 @@ def shared_data() -> Path:
 
 
 def load(path: Path, topic: str | None):
-    """(record, controlled mask or None, note) with the importers pmol has today."""
-    if path.suffix.lower() == ".ulg":
-        from pmol.io.ulog import import_ulog
+    """(record, note): ``pmol.import_log``, as ``pmol identify`` reads a log."""
+    import warnings
 
-        imp = import_ulog(path, **({"setpoint_topic": topic} if topic else {}))
-        note = f"setpoint topic {imp.report.setpoint.name}"
-        return imp.record, ~np.asarray(imp.report.setpoint_nan_held, bool), note
-    raise LookupError("no DataFlash importer in pmol.io yet (the logs helper adds it)")
+    from pmol.io.logs import import_log
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        imp = import_log(path, **({"setpoint_topic": topic} if topic else {}))
+    rec = imp.record
+    segs = rec.segments(by_mode=False)
+    note = f"{rec.n_samples} samples at dt = {rec.dt:g} s, position-tracked " + (
+        ", ".join(f"{s.t_start:.1f}-{s.t_end:.1f} s {s.mode_name} {''.join(s.axes)}" for s in segs)
+        or "nowhere"
+    )
+    if caught:
+        note += "; import warnings: " + "; ".join(str(w.message) for w in caught)
+    return rec, note
 
 
 def _axis_row(model, a):
@@ -82,19 +91,15 @@ def run(logs: list[tuple[Path, str | None]]) -> list[dict]:
     for path, topic in logs:
         entry = {"log": f"{path.parent.name}/{path.name}", "topic": topic or "default"}
         try:
-            rec, ctrl, note = load(path, topic)
-        except LookupError as exc:
-            entry.update(result="pending", reason=str(exc))
-            rows.append(entry)
-            continue
+            rec, note = load(path, topic)
         except (PmolError, OSError, ValueError) as exc:
             entry.update(result="import failed", reason=str(exc))
             rows.append(entry)
             continue
-        entry["import"] = f"{rec.t.size} samples at dt = {rec.dt:g} s, {note}"
+        entry["import"] = note
         t0 = time.perf_counter()
         try:
-            model = identify_record(rec, controlled=ctrl, source=path.name)
+            model = identify_record(rec, source=path.name)
         except PmolError as exc:
             entry.update(
                 result="no axis identified",
@@ -124,9 +129,8 @@ def markdown(rows: list[dict]) -> str:
         "# Identification of the shared real logs",
         "",
         "`python benchmarks/bench_real_logs_ident.py --out benchmarks/results/real-logs`: "
-        "`identify_record` with the defaults (what `pmol identify LOG --out M.toml` runs), "
-        "on every log of `shared/data` (PX4 ULog with today's importer; ArduPilot DataFlash "
-        "waits for the `logs` helper's importer).",
+        "`pmol.import_log` then `identify_record` with the defaults (what "
+        "`pmol identify LOG --out M.toml` runs), on every log of `shared/data`.",
         "",
         "| log | axis | result | fit % | order | poles (rad/s) | damping | f_n (Hz) "
         "| trusted band (Hz) | segments (s) |",
@@ -173,9 +177,6 @@ def main() -> None:
         for path in sorted((data / sub).glob("*")):
             if path.suffix.lower() in (".ulg", ".bin", ".tlog"):
                 logs.append((path, None))
-    sample = data / "px4" / "sample_px4_events.ulg"
-    if sample.exists():  # the topic the position loop consumed at 10 Hz
-        logs.append((sample, "vehicle_local_position_setpoint"))
     rows = run(logs)
     text = markdown(rows)
     print(text)

@@ -59,12 +59,11 @@ def test_offboard_step_log_gives_x_and_y_from_the_default_command(shared_data, t
     assert "fit below threshold" in meta["z"]["reason"]
 
 
-def test_sample_log_gives_a_z_model(shared_data, tmp_path):
-    """x and y barely move (no excitation); z climbs 2 m and lands: identified without the
-    landing. The setpoint topic the position loop consumed at 10 Hz is
-    vehicle_local_position_setpoint (trajectory_setpoint is logged at 5 Hz)."""
+def test_sample_log_gives_a_z_model_without_the_landing(shared_data, tmp_path):
+    """x and y barely move (no excitation); z climbs 2 m and lands, its setpoint going 1 m
+    below the ground: identified from the default command, without the touch-down."""
     log = shared_data / "px4" / "sample_px4_events.ulg"
-    rc, out = _identify(log, tmp_path, "--setpoint-topic", "vehicle_local_position_setpoint")
+    rc, out = _identify(log, tmp_path)
     assert rc == 0
     vehicle = next(iter(tomllib.loads(out.read_text())["vehicles"].values()))
     meta = vehicle["identification"]
@@ -73,21 +72,52 @@ def test_sample_log_gives_a_z_model(shared_data, tmp_path):
     assert z["fit_percent"] > 85.0 and z["dc_gain"] == 1.0
     assert np.all(_poles(z).real < 0)
     t0, t1 = z["segments_s"][-1]
-    assert t1 < 26.3  # ends before the touch-down (the setpoint goes 1 m below the ground)
+    assert t1 < 26.0  # before the touch-down (the vehicle stops following at 26.2 s)
     for ax in "xy":
         assert meta[ax]["reason"].startswith("no excitation")
+    # issue 7: the window including the landing gave a fit of -61 %; here it is refused
+    from pmol.identification import identify_record
+    from pmol.io.logs import import_log
+
+    rec = import_log(log).record
+    run = rec.segments(axes="z", by_mode=False)[0]  # the position loop's own run
+    assert rec.t[run.stop - 1] > 27.0  # ... which includes the touch-down
+    with pytest.raises(ModelError, match="z: (fit below|no acceptable)"):
+        identify_record(rec, axes="z", segments=[(run.start, run.stop)])
+
+
+@pytest.mark.parametrize("name", ["dkla_log171.bin", "jd_2014-10-18_20-44-05.bin"])
+def test_ardupilot_loiter_logs_give_x_and_y(shared_data, tmp_path, name):
+    pytest.importorskip("pymavlink", reason='needs the "logs" extra')
+    rc, out = _identify(shared_data / "ardupilot" / name, tmp_path)
+    assert rc == 0
+    vehicle = next(iter(tomllib.loads(out.read_text())["vehicles"].values()))
+    meta = vehicle["identification"]
+    for ax in "xy":
+        info = meta[ax]
+        assert info["status"] == "identified", info
+        assert info["fit_percent"] >= 70.0 and info["dc_gain"] == 1.0
+        # velocity feed-forward: the position follows the stick-driven target within a
+        # sample or two; said so, not hidden
+        assert np.all(_poles(info).real < 0) and info["warnings"]
+    for seg in meta["x"]["segments_s"]:
+        assert seg[0] > 60.0 if name.startswith("dkla") else seg[0] > 12.0  # in the air
 
 
 def test_mission_log_explains_every_axis(shared_data):
-    """A 20 s gap-free span of a mission with a motor failure: nothing trustworthy, and
-    each axis says why."""
+    """A mission with holes in the log and a motor failure: whatever is identified is
+    checked and warned about; what is not says why."""
     from pmol.identification import identify_record
-    from pmol.io.ulog import import_ulog
+    from pmol.io.logs import import_log
 
-    imp = import_ulog(shared_data / "px4" / "mission_motor_failure.ulg")
-    with pytest.raises(ModelError) as err:
-        identify_record(imp.record, controlled=~imp.report.setpoint_nan_held)
-    msg = str(err.value)
-    for ax in "xyz":
-        assert f"{ax}: " in msg
-    assert "damping" in msg or "fit below threshold" in msg
+    with pytest.warns(UserWarning):  # no vehicle_control_mode in this old log
+        rec = import_log(shared_data / "px4" / "mission_motor_failure.ulg").record
+    model = identify_record(rec)
+    assert set(model.status) == {"x", "y", "z"}
+    for ax, st in model.status.items():
+        if st.identified:
+            m = model.axes[ax]
+            assert m.dc_gain == 1.0 and m.fit >= 50.0 and np.all(m.damping >= 0.2)
+        else:
+            assert st.reason
+    assert model.axes and model.not_identified

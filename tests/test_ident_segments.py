@@ -66,6 +66,13 @@ def test_only_ground_contact_is_named():
     sp[:, 2] = np.linspace(0.6, -1.0, t.size)
     segs = pick_segments(sp, pos, DT, axes="z")
     assert segs["z"].reason.startswith("only ground contact")
+    # in the air long enough but still: no excitation, and the ground motion is named
+    t, sp, pos = flight()
+    sp[:, 0] = 0.0
+    sp[t > 50, 0] = 0.5  # x moves only once the vehicle is on the ground
+    pos[:, 0] = 0.0
+    x = pick_segments(sp, pos, DT, axes="x")["x"]
+    assert x.reason.startswith("no excitation") and "only during ground contact" in x.reason
 
 
 def test_a_mode_mask_and_nan_split_the_runs():

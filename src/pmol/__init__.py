@@ -30,7 +30,7 @@ _API = {
     "DiscreteSS": "pmol.lti.statespace",
     "Route": "pmol.references.routes",
     "ZeroPhaseFIR": "pmol.lti.zerophase",
-    "make_inverse": "pmol.inverse.inversion",
+    "make_inverse": "pmol.inverse.registry",
     "SourceTerm": "pmol.transfer.laws",
     "design_term": "pmol.transfer.laws",
     "learn_shift": "pmol.transfer.laws",
@@ -47,6 +47,7 @@ _API = {
     "read_record": "pmol.io.records",
     "write_record": "pmol.io.records",
     "import_ulog": "pmol.io.ulog",
+    "import_log": "pmol.io.logs",
     "fly_rotorpy": "pmol.sim.rotorpy_backend",
     "fly_linear": "pmol.sim.linear",
 }

@@ -7,8 +7,6 @@ import io
 import re
 from pathlib import Path
 
-import numpy as np
-
 COMMAND = "identify"
 HELP = "Identify a vehicle's closed loop (setpoint -> position) from a flight; write MODEL.toml."
 
@@ -29,7 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "record",
         metavar="LOG_OR_RECORD",
-        help="a PX4 .ulg log, or a flight record (CSV or .parquet with t, setpoint_*, pos_*)",
+        help="a flight log (PX4 .ulg, ArduPilot .bin, MAVLink .tlog) or a pmol flight record "
+        "(.csv / .parquet)",
     )
     parser.add_argument("--out", required=True, metavar="MODEL.toml", help="model file to write")
     parser.add_argument("--name", default=None, help="vehicle name (default: the record's)")
@@ -90,7 +89,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="use only the samples with T0 <= t <= T1 (s); segments are picked inside",
     )
     parser.add_argument(
-        "--setpoint-topic", default="auto", help="for a .ulg log: setpoint topic (default: auto)"
+        "--setpoint-topic",
+        default="auto",
+        help="PX4 log: setpoint topic (default: auto, the one the position loop consumed)",
     )
     parser.add_argument(
         "--plot",
@@ -100,18 +101,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _load(args: argparse.Namespace):
-    """The record and its position-control mask ((N, 3) bool, or None)."""
-    path = Path(args.record)
-    if path.suffix.lower() == ".ulg":
-        from pmol.io.ulog import import_ulog
+def _is_record(path: Path) -> bool:
+    """A pmol flight record (Parquet, or CSV starting with its header), not a raw log."""
+    from pmol.io.records import CSV_PREFIX
 
-        imp = import_ulog(path, setpoint_topic=args.setpoint_topic)
-        # an axis held over a NaN setpoint was not position-controlled there
-        return imp.record, ~np.asarray(imp.report.setpoint_nan_held, dtype=bool)
+    if path.suffix.lower() == ".parquet":
+        return True
+    if path.suffix.lower() not in (".csv", ".txt"):
+        return False
+    with open(path, "rb") as fh:
+        first = fh.readline(65536).decode("utf-8", "replace")
+    return first.startswith(CSV_PREFIX) or ("setpoint_x" in first and "pos_x" in first)
+
+
+def _load(args: argparse.Namespace):
+    """The record: a pmol record as it is, a log (any autopilot) through ``pmol.import_log``.
+
+    An imported record keeps the whole flight with its modes; identification
+    picks the segments (``record.kept``, ground contact, excitation).
+    """
     from pmol.io.records import read_record
 
-    return read_record(path), None
+    path = Path(args.record)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    if _is_record(path):
+        return read_record(path)
+    from pmol.io.logs import import_log
+
+    return import_log(path, setpoint_topic=args.setpoint_topic).record
 
 
 def run(args: argparse.Namespace) -> int:
@@ -123,12 +141,9 @@ def run(args: argparse.Namespace) -> int:
     from pmol.identification import identify_record
     from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 
-    record, controlled = _load(args)
+    record = _load(args)
     if args.window is not None:
-        keep = (record.t >= args.window[0]) & (record.t <= args.window[1])
         record = record.window(*args.window)
-        if controlled is not None:
-            controlled = controlled[keep]
     name = args.name or re.sub(r"[^A-Za-z0-9_-]", "_", record.vehicle) or "vehicle"
     model = identify_record(
         record,
@@ -142,7 +157,6 @@ def run(args: argparse.Namespace) -> int:
         free_dc=args.free_dc,
         offset=not args.no_offset,
         allow_resonance=args.allow_resonance,
-        controlled=controlled,
         source=Path(args.record).name,
     )
     text = model.to_toml(name)

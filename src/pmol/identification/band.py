@@ -33,12 +33,13 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from pmol.lti.frequency import frequency_grid
+
 __all__ = [
     "MIN_SNR_DB",
     "MAX_REL_STD",
     "EXCITED_DB",
     "band_power",
-    "frequency_grid",
     "trusted_band",
     "excited_band",
 ]
@@ -55,9 +56,9 @@ _GRID = 240
 _WIDTH_OCT = 1.0
 
 
-def frequency_grid(n: int, dt: float) -> NDArray:
-    """Logarithmic grid (Hz) from ``1 / (n dt)`` to just below Nyquist."""
-    return np.geomspace(1.0 / (n * dt), 0.5 / dt * 0.999, _GRID)
+def _grid(n: int, dt: float) -> NDArray:
+    """240 log-spaced frequencies (Hz) from ``1 / (n dt)`` to 0.999 Nyquist."""
+    return frequency_grid(dt, lowest_hz=1.0 / (n * dt), log_points=_GRID)
 
 
 def band_power(x: NDArray, dt: float, f: NDArray) -> NDArray:
@@ -121,7 +122,7 @@ def trusted_band(
         relative uncertainty on it.
     """
     longest = max(np.asarray(r).size for r in responses)
-    f = frequency_grid(max(longest, 2), dt)
+    f = _grid(max(longest, 2), dt)
     ps = _summed_power(responses, dt, f)
     pe = _summed_power(errors, dt, f)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -153,7 +154,7 @@ def excited_band(inputs: Sequence[NDArray], dt: float) -> tuple[float, float]:
         Sample period (s).
     """
     longest = max(np.asarray(x).size for x in inputs)
-    f = frequency_grid(max(longest, 2), dt)
+    f = _grid(max(longest, 2), dt)
     p = _summed_power(inputs, dt, f)
     if not np.any(p > 0):
         return (math.nan, math.nan)

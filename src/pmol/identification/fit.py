@@ -54,6 +54,16 @@ scan stops at the first order that does not lower the held-out RMS error by
 more than :data:`ORDER_TOLERANCE`; the lowest order within that tolerance of
 the best is chosen (BIC with ``holdout=0``).
 
+Zeros
+-----
+A direct path starts with ``order - 1`` zeros (relative degree 1, which a
+loop with velocity feed-forward has). Once its order and couplings are
+chosen, its leading numerator coefficient is dropped (one zero fewer) while
+it is not significant (within :data:`ZERO_T` standard deviations of zero)
+and the held-out error does not grow: zeros the data do not show are not
+invented (a spurious zero in the right half plane makes every inverse of
+the model ring).
+
 Coupling paths
 --------------
 Every other setpoint axis that moves on the axis' segments is a candidate.
@@ -70,7 +80,7 @@ and determined, and it lowers the held-out RMS error by at least
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -135,6 +145,9 @@ MIN_SAMPLES = 40
 SAMPLES_PER_PARAMETER = 8
 #: Butterworth radii (rad/s) that start the output-error search besides ARX.
 START_RADII = (1.5, 6.0)
+#: The leading numerator coefficient of a direct path is dropped (one zero fewer) while
+#: its estimate is within this many standard deviations of zero.
+ZERO_T = 2.0
 #: A free DC gain further than this from 1 gets a warning.
 DC_WARN = 0.05
 
@@ -208,16 +221,26 @@ def _axes_arg(axes: Any) -> list[int]:
     return sorted(AXES.index(a) for a in axes)
 
 
-def _segments_arg(segments, u, y, dt, controlled, axes) -> dict[str, AxisSegments]:
+def _segments_arg(segments, u, y, dt, controlled, ground, axes) -> dict[str, AxisSegments]:
     N = u.shape[0]
     names = "".join(AXES[i] for i in axes)
     if controlled is not None:
         controlled = np.asarray(controlled)
         if controlled.shape != (N, 3) or controlled.dtype != bool:
             raise InputError("controlled", f"a bool array of shape ({N}, 3)", controlled.shape)
+    if ground is not None:
+        ground = np.asarray(ground)
+        if ground.shape != (N,) or ground.dtype != bool:
+            raise InputError("ground", f"a bool array of shape ({N},)", ground.shape)
     if isinstance(segments, str) and segments == "auto":
         return pick_segments(
-            u, y, dt, controlled=controlled, min_excitation=MIN_EXCITATION, axes=names
+            u,
+            y,
+            dt,
+            controlled=controlled,
+            ground=ground,
+            min_excitation=MIN_EXCITATION,
+            axes=names,
         )
     if segments is None:
         segments = [(0, N)]
@@ -404,7 +427,7 @@ def _n_params(paths: list[PathSpec], n_segs: int, offset: bool) -> int:
 
 
 def _direct_starts(data: _AxisData, n: int, ctx: _Ctx, extra, others) -> list[list[NDArray]]:
-    """Starting poles: the previous order's (``extra``), else ARX and Butterworth sets.
+    """Starting poles: the previous order's (``extra``), ARX's and Butterworth sets.
 
     ``others``: (spec, poles) of the coupling paths, appended to every start.
     """
@@ -420,10 +443,9 @@ def _direct_starts(data: _AxisData, n: int, ctx: _Ctx, extra, others) -> list[li
         starts.append([np.log(z) / ctx.dt] + tail)
     except (np.linalg.LinAlgError, ValueError):
         pass
-    if not extra:
-        for r in START_RADII:
-            r = float(np.clip(r, ctx.w_min * 2, ctx.w_max / 2))
-            starts.append([butterworth_poles(n, r)] + tail)
+    for r in START_RADII:
+        r = float(np.clip(r, ctx.w_min * 2, ctx.w_max / 2))
+        starts.append([butterworth_poles(n, r)] + tail)
     return starts
 
 
@@ -664,6 +686,41 @@ def _try_coupling(base: _Candidate, data: _AxisData, j: int, ctx: _Ctx):
     return (_Candidate(fit, data, ctx.dt, ctx.holdout), len(specs) - 1), None
 
 
+def _prune_zeros(cand: _Candidate, data: _AxisData, ctx: _Ctx) -> _Candidate:
+    """Raise the direct path's relative degree while its leading numerator coefficient is
+    not significant (|t| < :data:`ZERO_T`) and the held-out error does not grow."""
+    if ctx.method != "oe":
+        return cand
+    while True:
+        fit = cand.fit
+        spec = fit.paths[0].spec
+        sl = fit._num_slices[0]
+        if fit.cov is None or sl.stop == sl.start or spec.rel_degree >= spec.order:
+            return cand
+        k = fit._theta.size + sl.stop - 1
+        sd = math.sqrt(max(float(fit.cov[k, k]), 0.0))
+        if sd == 0 or abs(float(fit._beta[sl.stop - 1])) >= ZERO_T * sd:
+            return cand
+        specs = [replace(spec, rel_degree=spec.rel_degree + 1)] + [p.spec for p in fit.paths[1:]]
+        refit, _ = _try(
+            fit_oe,
+            data.segs,
+            ctx.dt,
+            specs,
+            starts=[[p.poles for p in fit.paths]],
+            w_min=ctx.w_min,
+            w_max=ctx.w_max,
+            offset=ctx.offset,
+        )
+        if refit is None:
+            return cand
+        c2 = _Candidate(refit, data, ctx.dt, ctx.holdout)
+        worse = ctx.holdout > 0 and c2.rms_held > cand.rms_held * (1 + ORDER_TOLERANCE)
+        if worse or c2.problem(ctx.allow_resonance, False) is not None:
+            return cand
+        cand = c2
+
+
 def _with_dead_time(num, den, tau):
     if tau <= 0:
         return num, den
@@ -712,8 +769,9 @@ def _identify_axis(
                 n: ("not tried", v) for n, v in scan2.items() if n not in scan
             }
             cand = cand2
-            for info in kept.values():
-                info["p"] = _wald(cand.fit, info["k"])
+    cand = _prune_zeros(cand, data, ctx)
+    for info in kept.values():
+        info["p"] = _wald(cand.fit, info["k"])
     fit = cand.fit
     direct = fit.paths[0]
     on = "held-out" if ctx.holdout > 0 else "estimation"
@@ -751,6 +809,15 @@ def _identify_axis(
         )
     elif cand.fast is not None:
         warnings.append(cand.fast)
+    zeros = np.roots(np.trim_zeros(direct.num, "f")) if np.count_nonzero(direct.num) > 1 else []
+    rhp = [z for z in np.atleast_1d(zeros) if z.real > 0]
+    if rhp:
+        fz = ", ".join(f"{abs(z) / (2 * math.pi):.3g}" for z in rhp)
+        warnings.append(
+            f"non-minimum-phase zero(s) at {fz} Hz (the trusted band ends at "
+            f"{cand.band[1]:.3g} Hz): an inverse of this model must be stable (non-causal), "
+            "with preview"
+        )
     if cand.underdamped is not None:
         warnings.append(cand.underdamped + " (kept: allow_resonance=True)")
     elif cand.resonance is not None:
@@ -849,6 +916,7 @@ def identify(
     allow_resonance: bool = False,
     segments: Any = "auto",
     controlled: Any = None,
+    ground: Any = None,
     t: Any = None,
     source: str = "",
 ) -> IdentifiedModel:
@@ -905,6 +973,9 @@ def identify(
     controlled
         ``(N, 3)`` bool: the position loop of that axis tracked the setpoint
         (flight modes); used by ``segments="auto"``.
+    ground
+        ``(N,)`` bool: the vehicle was on the ground (a land detector); added to
+        the ground contact found in the data; used by ``segments="auto"``.
     t
         ``(N,)`` sample times (s) for the reports; default ``k dt``.
     source
@@ -935,7 +1006,7 @@ def identify(
         len(dc_gain_range) == 2 and 0 < dc_gain_range[0] < dc_gain_range[1]
     ):
         raise InputError("dc_gain_range", "(low, high) with 0 < low < high, or None", dc_gain_range)
-    seginfo = _segments_arg(segments, u, y, dt, controlled, outputs)
+    seginfo = _segments_arg(segments, u, y, dt, controlled, ground, outputs)
     longest = max((b - a for s in seginfo.values() for a, b in s.segments), default=N)
     ctx = _Ctx(
         dt=dt,
@@ -993,24 +1064,29 @@ def identify(
 
 
 def identify_record(record: Any, **kwargs: Any) -> IdentifiedModel:
-    """Identify from a :class:`pmol.io.records.FlightRecord` (or anything like it).
+    """Identify from a :class:`pmol.io.records.FlightRecord`.
 
     ``u`` is the record's setpoint and ``y`` its position (one frame, one
-    origin); ``t`` its times. Keyword arguments go to :func:`identify`
-    (``controlled`` for the flight-mode mask); ``source`` defaults to the
-    record's source file or vehicle.
+    origin), ``t`` its times. A record imported from a log carries, per sample
+    and axis, why the position loop did not track there (``record.drop``):
+    samples on the ground (``LANDED``) count as ground contact, every other
+    reason as "not position-controlled". Keyword arguments go to
+    :func:`identify` (``controlled`` and ``ground`` override the record's);
+    ``source`` defaults to the record's source file or vehicle.
     """
-    for attr in ("setpoint", "pos", "dt"):
-        if not hasattr(record, attr):
-            raise InputError("record", "a FlightRecord (setpoint, pos, dt)", type(record).__name__)
+    from pmol.io.records import FlightRecord
+    from pmol.io.segments import Drop
+
+    if not isinstance(record, FlightRecord):
+        raise InputError("record", "a FlightRecord", type(record).__name__)
+    if record.n_samples < MIN_SAMPLES:
+        raise InputError("record", f"at least {MIN_SAMPLES} samples", f"{record.n_samples} samples")
+    kwargs.setdefault("source", str(record.meta.get("source", record.vehicle)))
+    kwargs.setdefault("t", np.asarray(record.t, dtype=float))
+    if record.drop is not None:
+        drop = np.asarray(record.drop, dtype=np.int64)
+        kwargs.setdefault("controlled", (drop & ~int(Drop.LANDED)) == 0)
+        kwargs.setdefault("ground", np.any(drop & int(Drop.LANDED), axis=1))
     sp = np.asarray(record.setpoint, dtype=float)
     pos = np.asarray(record.pos, dtype=float)
-    if sp.ndim != 2 or sp.shape[0] < 1 or pos.shape != sp.shape:
-        raise InputError("record", "setpoint and pos of shape (N, 3)", (sp.shape, pos.shape))
-    if sp.shape[0] < MIN_SAMPLES:
-        raise InputError("record", f"at least {MIN_SAMPLES} samples", f"{sp.shape[0]} samples")
-    meta = getattr(record, "meta", {}) or {}
-    kwargs.setdefault("source", str(meta.get("source", getattr(record, "vehicle", ""))))
-    t = getattr(record, "t", None)
-    kwargs.setdefault("t", None if t is None else np.asarray(t, dtype=float))
     return identify(sp, pos, float(record.dt), **kwargs)

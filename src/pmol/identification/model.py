@@ -146,6 +146,12 @@ class AxisModel:
         return natural_frequency_hz(self.poles)
 
     @property
+    def zeros(self) -> NDArray:
+        """Zeros of the direct path (rad/s; dead-time approximation included)."""
+        num = np.trim_zeros(np.asarray(self.num, dtype=float), "f")
+        return np.roots(num) if num.size > 1 else np.zeros(0, dtype=complex)
+
+    @property
     def nums(self) -> dict[str, NDArray]:
         """Input axis -> numerator of its path (the diagonal first)."""
         out = {self.axis: self.num}
@@ -297,7 +303,9 @@ class IdentifiedModel:
                 f"  {a}: fit {m.fit:.1f} % ({fit_on}), order {m.order}, DC gain {m.dc_gain:.3f}, "
                 f"trusted {lo:.3g}-{hi:.3g} Hz, segments {segs} s"
             )
+            zs = ", ".join(_pole_str(z) for z in _sorted_poles(m.zeros)) or "none"
             lines.append(f"     poles [{poles}] rad/s; damping [{zeta}]; f_n [{fn}] Hz")
+            lines.append(f"     zeros [{zs}] rad/s")
             if m.dead_time > 0:
                 lines.append(f"     dead time {m.dead_time:g} s (first-order Pade in the model)")
             for c in m.coupling.values():
@@ -436,6 +444,7 @@ class IdentifiedModel:
                 "excited_hz": [m.excited_hz[0], m.excited_hz[1]],
                 "poles": _pole_pairs(p),
                 "pole_std": _floats(m.pole_std[order_]),
+                "zeros": _pole_pairs(_sorted_poles(m.zeros)),
                 "damping": [round(float(z), 4) for z in damping(p)],
                 "natural_frequency_hz": [float(f) for f in natural_frequency_hz(p)],
                 "segments_s": [[t0, t1] for t0, t1 in m.segments],

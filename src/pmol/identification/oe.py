@@ -65,11 +65,18 @@ FD_STEP = 1e-6
 
 @dataclass(frozen=True)
 class PathSpec:
-    """One input-output path: input column, number of poles, fixed DC gain or ``None``."""
+    """One input-output path: input column, number of poles, fixed DC gain or ``None``,
+    relative degree (poles minus zeros, 1 to ``order``)."""
 
     inp: int
     order: int
     dc: float | None = None
+    rel_degree: int = 1
+
+    @property
+    def n_num(self) -> int:
+        """Coefficients of the numerator (degree ``order - rel_degree``)."""
+        return self.order - self.rel_degree + 1
 
 
 @dataclass(frozen=True)
@@ -198,7 +205,8 @@ class OEFit:
         a = np.polyval(_den_from_params(self._theta[self._th_slices[k]], n), s)
         g_th = self._grad_theta(k, response)  # (f, n_theta)
         first = 0 if dc is None else 1
-        g_b = np.column_stack([s**q / a for q in range(first, n)]) if n > first else None
+        m = pr.spec.n_num
+        g_b = np.column_stack([s**q / a for q in range(first, m)]) if m > first else None
         idx = list(range(self._th_slices[k].start, self._th_slices[k].stop))
         grads = [g_th]
         if g_b is not None:
@@ -287,7 +295,7 @@ def butterworth_poles(n: int, w: float) -> NDArray:
 
 
 def _asc_numerator(b_free: NDArray, den_n: NDArray, dc: float | None, n: int) -> NDArray:
-    """Normalised numerator, ascending powers (length ``n``), with the DC constraint."""
+    """Normalised numerator, ascending powers (``n_num`` coefficients), with the DC constraint."""
     if dc is None:
         return np.asarray(b_free, dtype=float)
     return np.concatenate([[dc * den_n[-1]], b_free])
@@ -331,7 +339,7 @@ class _Problem:
         self.n_theta = k
         self.num_slices, k = [], 0
         for p in self.paths:
-            m = p.order - (p.dc is not None)
+            m = p.n_num - (p.dc is not None)
             self.num_slices.append(slice(k, k + m))
             k += m
         self.n_num = k
@@ -358,10 +366,10 @@ class _Problem:
             forced[r], free[r] = path_responses(den_n, self.dtn[k], seg.u[:, p.inp], poles=poles)
         if p.dc is None:
             fixed = np.zeros(self.R)
-            cols = forced
+            cols = forced[:, : p.n_num]
         else:
             fixed = p.dc * den_n[-1] * forced[:, 0]
-            cols = forced[:, 1:]
+            cols = forced[:, 1 : p.n_num]
         out = (cols, fixed, free)
         if len(self._cache) > 64:
             self._cache.clear()

@@ -111,38 +111,48 @@ def ground_contact(z_setpoint: NDArray, z_pos: NDArray, dt: float) -> NDArray:
     record (within :data:`GROUND_HEIGHT`), does not move (slower than
     :data:`GROUND_SPEED`) and its setpoint is off the position by more than
     :data:`GROUND_ERROR` for at least :data:`GROUND_MIN_S`: a setpoint below
-    the ground it cannot reach (landing) or above it before the motors lift
-    it (take-off). A closed loop in the air would move. The mask then extends
-    on both sides while the error is above half :data:`GROUND_ERROR` (the
-    touch-down, where the vehicle stops following, and the lift-off), and by
-    :data:`GROUND_MARGIN_S` more.
-    Non-finite samples are not ground contact.
+    the ground it cannot reach (landing) or above it before the motors lift it
+    (take-off). A closed loop in the air would move. Still and low without a
+    setpoint counts too when within 1 s of such an unreachable setpoint (the
+    log stops the setpoint at touch-down). The mask
+    then extends on both sides while the error is above half
+    :data:`GROUND_ERROR` (the touch-down, where the vehicle stops following,
+    and the lift-off), and by :data:`GROUND_MARGIN_S` more. Samples without a
+    position are not ground contact.
     """
     zs = np.asarray(z_setpoint, dtype=float)
     zp = np.asarray(z_pos, dtype=float)
-    ok = np.isfinite(zs) & np.isfinite(zp)
+    pos_ok = np.isfinite(zp)
+    both = pos_ok & np.isfinite(zs)
     out = np.zeros(zp.size, dtype=bool)
-    if ok.sum() < 3:
+    if pos_ok.sum() < 3:
         return out
-    zmin = float(np.min(zp[ok]))
+    zmin = float(np.min(zp[pos_ok]))
+    k = np.arange(zp.size)
+    zf = np.interp(k, k[pos_ok], zp[pos_ok])  # positions only, bridged where missing
     w = max(1, int(round(0.5 / dt)))
-    zf = np.where(ok, zp, zmin)
-    speed = np.abs(np.gradient(zf, dt))
-    speed = np.convolve(speed, np.ones(w) / w, mode="same")
-    cand = ok & (zp <= zmin + GROUND_HEIGHT) & (speed < GROUND_SPEED)
-    err = np.abs(np.where(ok, zs - zp, 0.0))
-    cand &= err > GROUND_ERROR
+    speed = np.convolve(np.abs(np.gradient(zf, dt)), np.ones(w) / w, mode="same")
+    err = np.abs(np.where(both, zs - zp, 0.0))
+    cand = pos_ok & (zp <= zmin + GROUND_HEIGHT) & (speed < GROUND_SPEED)
+    cand &= (err > GROUND_ERROR) | ~both
     need = max(1, int(math.ceil(GROUND_MIN_S / dt)))
-    building = err > 0.5 * GROUND_ERROR  # touch-down / lift-off: the error builds up or decays
+    strong = both & (err > GROUND_ERROR)
+    building = both & (err > 0.5 * GROUND_ERROR)  # touch-down / lift-off
+    near = int(round(1.0 / dt))
     for a, b in runs(cand):
         if b - a < need:
             continue
+        if not strong[a:b].any():
+            # still, low, no setpoint: on the ground only next to a setpoint it could not reach
+            # (a hover under velocity control is still and low too, and tracks before and after)
+            if not (strong[max(0, a - near) : a].any() or strong[b : b + near].any()):
+                continue
         while a > 0 and building[a - 1]:
             a -= 1
         while b < zp.size and building[b]:
             b += 1
         out[a:b] = True
-    return _dilate(out, int(round(GROUND_MARGIN_S / dt))) & ok
+    return _dilate(out, int(round(GROUND_MARGIN_S / dt))) & pos_ok
 
 
 def _trim(sp: NDArray, a: int, b: int, dt: float, min_excitation: float) -> tuple[int, int]:
@@ -184,7 +194,8 @@ def pick_segments(
     min_excitation
         Least setpoint peak to peak (m) of a kept segment.
     ground
-        ``(N,)`` bool ground-contact mask; ``None``: :func:`ground_contact`.
+        ``(N,)`` bool: on the ground by another account (a land detector), added
+        to :func:`ground_contact`.
     axes
         Axes to look at.
     """
@@ -192,7 +203,9 @@ def pick_segments(
     po = np.asarray(pos, dtype=float)
     N = sp.shape[0]
     ctrl = np.ones((N, 3), dtype=bool) if controlled is None else np.asarray(controlled, bool)
-    gnd = ground_contact(sp[:, 2], po[:, 2], dt) if ground is None else np.asarray(ground, bool)
+    gnd = ground_contact(sp[:, 2], po[:, 2], dt)
+    if ground is not None:
+        gnd = gnd | np.asarray(ground, dtype=bool)
     need = max(MIN_SEGMENT_SAMPLES, int(math.ceil(MIN_SEGMENT_S / dt)))
     out: dict[str, AxisSegments] = {}
     for a in axes:
@@ -253,22 +266,22 @@ def _no_excitation(ptp: float, min_excitation: float) -> str:
 
 def _why_none(sp, finite, ctrl, gnd, usable, min_excitation, longest, need, run_ptp):
     if not finite.any():
-        return "no finite setpoint and position samples"
+        return "no setpoint or no position on this axis anywhere in the record"
     if not (finite & ctrl).any():
         return "not position-controlled anywhere in the record (velocity or manual control)"
     if not usable.any():
         return "only ground contact: the vehicle is on the ground whenever the axis is controlled"
-    moves_on_ground = _ptp(sp[finite & ctrl & gnd]) >= min_excitation
-    if not moves_on_ground:
+    on_ground = _ptp(sp[finite & ctrl & gnd])
+    if on_ground < min_excitation:
         return None
-    if run_ptp < min_excitation:
-        return (
-            "only ground contact: the setpoint moves while the vehicle is on the ground, "
-            f"by less than {min_excitation:g} m in the air"
-        )
     if longest < need:
         return (
             "only ground contact: the setpoint moves while the vehicle is on the ground; "
             f"no run in the air lasts {need} samples"
+        )
+    if run_ptp < min_excitation:
+        return (
+            f"{_no_excitation(run_ptp, min_excitation)}; it moves by {on_ground:.3g} m only "
+            "during ground contact"
         )
     return None
