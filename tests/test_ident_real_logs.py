@@ -57,6 +57,14 @@ def test_offboard_step_log_gives_x_and_y_from_the_default_command(shared_data, t
     # the z step is one event: held out, nothing is left to validate it on
     assert meta["z"]["status"] == "not identified" and "z" not in vehicle
     assert "fit below threshold" in meta["z"]["reason"]
+    # a partial vehicle that pmol reads back: the identified axes only
+    from pmol.models.files import load_vehicle_models
+
+    (vm,) = load_vehicle_models([out], 0.1).values()
+    u = np.zeros((300, 3))
+    u[20:, 0] = 1.0
+    step = vm.discrete.run(u)[:, 0]
+    assert step[-1] == pytest.approx(1.0, abs=1e-3) and 1.0 < step.max() < 1.1
 
 
 def test_sample_log_gives_a_z_model_without_the_landing(shared_data, tmp_path):

@@ -259,6 +259,7 @@ def test_too_few_samples_and_bad_arguments(excitation):
         ({"delay": 0}, "delay"),
         ({"segments": [(5, 3)]}, "segments"),
         ({"controlled": np.ones((5, 3), bool)}, "controlled"),
+        ({"ground": np.ones(5, bool)}, "ground"),
         ({"dc_gain_range": (2.0, 1.0)}, "dc_gain_range"),
     ]:
         with pytest.raises(InputError) as err:
