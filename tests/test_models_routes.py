@@ -67,7 +67,7 @@ def test_from_control_matches_tables_and_the_continuous_response():
         ({"num": [1.0], "den": [0.0, 1.0]}, "leading coefficient"),
         ({"num": "x", "den": [1.0, 1.0]}, "list of numbers"),
         ({"num": [1.0]}, r"vehicles\.V\.y\.den"),
-        ({"num": [1.0], "den": [1.0, 1.0], "gain": 2}, "only the keys"),
+        ({"num": [1.0], "den": [1.0, 1.0], "gain": 2}, r"y\.gain: expected one of the keys"),
     ],
 )
 def test_bad_models_name_vehicle_and_axis(entry, match):

@@ -144,7 +144,7 @@ def _mutate(path: str, value):
 BAD = [
     ("missing-dt", _mutate("dt", KeyError), r"dt: expected a value \(missing\)"),
     ("missing-waypoints", _mutate("reference.waypoints", KeyError), r"reference\.waypoints"),
-    ("wrong-type-dt", _mutate("dt", "fast"), r"dt: expected a number, found 'fast'"),
+    ("wrong-type-dt", _mutate("dt", "fast"), r"dt: expected a sample period > 0 s, found 'fast'"),
     ("wrong-type-scale", _mutate("sources.0.scale", "big"), r"sources\[0\]\.scale"),
     ("weights", _mutate("sources.0.weight", 0.7), r"sum to 1.*found 0\.7"),
     ("zero-scale", _mutate("sources.0.scale", [2.0, 0.0, 1.0]), r"sources\[0\]\.scale.*non-zero"),

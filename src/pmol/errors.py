@@ -38,6 +38,7 @@ class InputError(PmolError, ValueError):
         self.where = where
         self.expected = expected
         self.found = found
+        self.hint = hint
         msg = f"{where}: expected {expected}"
         if found is not None:
             msg += f", found {found!r}"

@@ -3,28 +3,82 @@
 Every sub-command lives in its own module of this package and defines
 
 * ``COMMAND``: its name on the command line,
-* ``HELP``: one line of help,
-* ``add_arguments(parser)``: its options,
-* ``run(args) -> int``: the library calls it makes; returns the exit status.
+* ``HELP``: one line of help, in sentence case without a final period,
+* ``add_arguments(parser)``: its options (every one with a ``help``; outputs
+  through :func:`pmol.cli._args.add_output`, input files through
+  :func:`~pmol.cli._args.add_input`),
+* ``run(args) -> int``: the library calls it makes; returns the exit status,
+* optionally ``WHERE``: library argument names mapped to its options
+  (e.g. ``{"cutoff_hz": "--lowpass-hz"}``), for errors raised by the library.
 
-Errors the user caused (:class:`pmol.errors.PmolError`, a missing file) end the
-program with status 2 and one line on stderr, never a traceback.
+A new module with these names is a new command: nothing else needs changing.
+
+Errors the user caused end the program with status 2 and one line on stderr,
+never a traceback: a usage error (with a pointer to ``--help``), a bad value or
+file (:class:`pmol.errors.PmolError`, naming the option or field as written),
+an output path that cannot be written (checked before anything is computed), a
+file the system refuses to read or write (:class:`OSError`). Warnings raised
+while a command runs are printed as one ``warning:`` line each after it
+succeeds, and dropped when it fails (the error line says what went wrong).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
+import re
 import sys
+import warnings
 from collections.abc import Sequence
+from types import ModuleType
 
-from pmol.errors import PmolError
+from pmol.errors import InputError, PmolError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "command_modules"]
 
 
-def _command_modules() -> list:
+class UsageError(Exception):
+    """An argparse usage error (raised instead of printing the usage and exiting)."""
+
+    def __init__(self, prog: str, message: str):
+        super().__init__(message)
+        self.prog = prog
+        self.message = message
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """The one help style: each option's help, then ``(default: ...)`` when it has one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (
+            "%(default)" in text
+            or action.required
+            or default in (None, False, argparse.SUPPRESS)
+            or isinstance(action, (argparse._HelpAction, argparse._VersionAction))
+        ):
+            return text
+        if isinstance(default, (list, tuple)):
+            default = " ".join(str(d) for d in default)
+        return f"{text} (default: {str(default).replace('%', '%%')})"
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (see :class:`UsageError`)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):  # type: ignore[override]
+        raise UsageError(self.prog, message)
+
+
+def command_modules() -> list[ModuleType]:
+    """The sub-command modules, by name."""
     mods = []
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
         if info.name.startswith("_"):
@@ -35,44 +89,145 @@ def _command_modules() -> list:
     return mods
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser() -> Parser:
     """Build the argument parser with every registered sub-command."""
     from pmol import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="pmol",
         description="Physical-Model-Oriented Learning: learn a UAV's setpoint shift "
         "from the flights of other UAVs.",
     )
     parser.add_argument("--version", action="version", version=f"pmol {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for mod in _command_modules():
-        p = sub.add_parser(mod.COMMAND, help=mod.HELP, description=mod.HELP)
+    for mod in command_modules():
+        p = sub.add_parser(mod.COMMAND, help=mod.HELP, description=mod.HELP + ".")
         mod.add_arguments(p)
-        p.set_defaults(_run=mod.run)
+        p.set_defaults(_run=mod.run, _where=getattr(mod, "WHERE", {}), _parser=p)
     return parser
+
+
+# ------------------------------------------------------------------ messages
+_CHOICE = re.compile(r"argument (?P<arg>\S+): invalid choice: (?P<found>.+?) \(choose from (.+)\)")
+
+
+def _usage_line(message: str) -> str:
+    """argparse's message in pmol's form: ``WHERE: expected ..., found ...``."""
+    m = _CHOICE.fullmatch(message)
+    if m:
+        choices = [c.strip().strip("'") for c in m.group(3).split(",")]
+        found = m.group("found").strip("'")
+        from pmol.validate import did_you_mean
+
+        hint = did_you_mean(found, choices)
+        msg = f"{m.group('arg')}: expected one of {choices}, found {found!r}"
+        return msg + (f" ({hint})" if hint else "")
+    if message.startswith("argument "):
+        return message[len("argument ") :]
+    return message
+
+
+def _option_names(args: argparse.Namespace) -> dict[str, str]:
+    """Library argument names (the options' dests) -> the options as typed."""
+    parser: argparse.ArgumentParser | None = getattr(args, "_parser", None)
+    names: dict[str, str] = {}
+    if parser is not None:
+        for action in parser._actions:
+            if action.option_strings:
+                names[action.dest] = max(action.option_strings, key=len)
+    names.update(getattr(args, "_where", {}))
+    return names
+
+
+def _renamed(exc: InputError, args: argparse.Namespace) -> str:
+    """The message of ``exc`` with a library argument name replaced by its option."""
+    msg = str(exc)
+    m = re.match(r"[A-Za-z_][A-Za-z0-9_]*", exc.where)
+    if m is None or not msg.startswith(exc.where):
+        return msg
+    rest = exc.where[m.end() :]
+    option = _option_names(args).get(m.group())
+    if option is None or (rest and rest[0] not in "[."):
+        return msg
+    return option + rest + msg[len(exc.where) :]
+
+
+def _check_paths(args: argparse.Namespace) -> None:
+    """The declared outputs, checked before the command runs (see :mod:`pmol.cli._args`)."""
+    from pmol.cli._args import INPUTS, OUTPUTS
+    from pmol.io.atomic import check_output_dir, check_output_file
+
+    inputs = {}
+    for dest, flag in getattr(args, INPUTS, []):
+        values = getattr(args, dest)
+        for v in values if isinstance(values, list) else [values]:
+            if v is not None:
+                inputs[os.path.realpath(v)] = flag
+    for dest, flag, kind in getattr(args, OUTPUTS, []):
+        value = getattr(args, dest)
+        if value is None:
+            continue
+        if kind == "file":
+            check_output_file(value, flag)
+            if os.path.realpath(value) in inputs:
+                raise InputError(
+                    flag,
+                    "a path other than the inputs",
+                    value,
+                    hint=f"it is the {inputs[os.path.realpath(value)]} file",
+                )
+        else:
+            check_output_dir(value, flag, force=bool(getattr(args, "force", False)))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pmol`` console script."""
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return int(args._run(args) or 0)
-    except PmolError as exc:
-        print(f"pmol {args.command}: error: {exc}", file=sys.stderr)
+        args, extra = parser.parse_known_args(argv)
+        if extra:
+            args._parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    except UsageError as exc:
+        print(
+            f"{exc.prog}: error: {_usage_line(exc.message)} (see {exc.prog} --help)",
+            file=sys.stderr,
+        )
         return 2
-    except FileNotFoundError as exc:
-        name = exc.filename if exc.filename is not None else exc
-        print(f"pmol {args.command}: error: file not found: {name}", file=sys.stderr)
+    prog = f"pmol {args.command}"
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
+            _check_paths(args)
+            status = int(args._run(args) or 0)
+    except InputError as exc:
+        print(f"{prog}: error: {_renamed(exc, args)}", file=sys.stderr)
+        return 2
+    except PmolError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"pmol {args.command}: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # the output went to a pipe that closed (e.g. `| head`)
         sys.stderr.close()
         return 0
+    except OSError as exc:
+        if exc.filename is None:
+            raise
+        print(f"{prog}: error: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(
+            f"{prog}: error: not enough memory for this input "
+            "(see PMOL_MEMORY_BUDGET in the README)",
+            file=sys.stderr,
+        )
+        return 2
+    for w in caught:
+        print(f"{prog}: warning: {str(w.message).splitlines()[0]}", file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -16,11 +16,12 @@ def fly_and_write(
     figures: bool = True,
     scenario_text: str | None = None,
     records: bool = False,
+    force: bool = False,
 ) -> int:
     """Run ``sc``, write its files into ``out`` and print the summary."""
     result = run_scenario(sc)
     extra = {"scenario.toml": scenario_text} if scenario_text else None
-    write_run(result, out, figures=figures, extra=extra, records=records)
+    write_run(result, out, figures=figures, extra=extra, records=records, force=force)
     print(f"pmol: scenario {sc.name!r}, {result.target.ref.shape[0]} samples at dt = {sc.dt} s")
     print(result.summary())
     print(f"wrote {Path(out) / 'metrics.json'}, series.csv" + (" and figures" if figures else ""))

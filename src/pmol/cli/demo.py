@@ -4,26 +4,27 @@ from __future__ import annotations
 
 import argparse
 
+from pmol.cli._args import add_output
 from pmol.cli._common import fly_and_write
 from pmol.scenario.builtin import builtin_names, builtin_text, load_builtin
 
 COMMAND = "demo"
-HELP = "run a built-in scenario (default: the seed's unified study) and write its report"
+HELP = "Run a built-in scenario (default: the seed's unified study) and write its outputs"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="pmol-demo", help="output directory (default: pmol-demo)")
+    add_output(p, kind="dir", default="pmol-demo", metavar="DIR", help="Output directory")
     p.add_argument(
         "--scenario",
         default="seed_unified",
         choices=builtin_names(),
-        help="built-in scenario (default: seed_unified)",
+        help="Built-in scenario",
     )
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-figures", action="store_true", help="Skip the PNG figures")
     p.add_argument(
         "--print-scenario",
         action="store_true",
-        help="print the scenario file and exit (a starting point for your own)",
+        help="Print the scenario file and exit (a starting point for your own)",
     )
 
 
@@ -33,5 +34,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     sc = load_builtin(args.scenario)
     return fly_and_write(
-        sc, args.out, figures=not args.no_figures, scenario_text=builtin_text(args.scenario)
+        sc,
+        args.out,
+        figures=not args.no_figures,
+        scenario_text=builtin_text(args.scenario),
+        force=args.force,
     )

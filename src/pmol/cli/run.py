@@ -5,21 +5,22 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pmol.cli._args import add_input, add_output
 from pmol.cli._common import fly_and_write
 from pmol.scenario.schema import load_scenario
 
 COMMAND = "run"
-HELP = "fly a scenario file (sources, learning, target) and write metrics, series and figures"
+HELP = "Fly a scenario file (sources, learning, target) and write metrics, series and figures"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", help="scenario file (TOML)")
-    p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    add_input(p, "scenario", metavar="SCENARIO.toml", help="Scenario file (TOML)")
+    add_output(p, kind="dir", required=True, metavar="DIR", help="Output directory")
+    p.add_argument("--no-figures", action="store_true", help="Skip the PNG figures")
     p.add_argument(
         "--records",
         action="store_true",
-        help="also write every flight as a flight record (DIR/records/*.csv)",
+        help="Also write every flight as a flight record (DIR/records/*.csv)",
     )
 
 
@@ -27,5 +28,10 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     text = Path(args.scenario).read_text()
     return fly_and_write(
-        sc, args.out, figures=not args.no_figures, scenario_text=text, records=args.records
+        sc,
+        args.out,
+        figures=not args.no_figures,
+        scenario_text=text,
+        records=args.records,
+        force=args.force,
     )

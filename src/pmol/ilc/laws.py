@@ -73,8 +73,17 @@ from pmol.ilc.norm_optimal import NormOptimalSolver
 from pmol.lti.statespace import DiscreteSS, static_gain
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
+from pmol.validate import gain_matrix, nonnegative, positive
 
-__all__ = ["KINDS", "GAINS", "Q_EDGES", "IlcLaw", "as_q_filter", "block_toeplitz"]
+__all__ = [
+    "KINDS",
+    "GAINS",
+    "GAIN_CHECKS",
+    "Q_EDGES",
+    "IlcLaw",
+    "as_q_filter",
+    "block_toeplitz",
+]
 
 KINDS = ("p", "pd", "inverse", "norm-optimal")
 #: the gains each law takes, with their defaults
@@ -83,6 +92,14 @@ GAINS: dict[str, dict[str, float]] = {
     "pd": {"kp": 1.0, "kd": 0.0},
     "inverse": {"gamma": 1.0},
     "norm-optimal": {"lam": 1e-4, "mu": 0.0},
+}
+#: how each gain is checked, ``check(where, value)`` (:mod:`pmol.validate`)
+GAIN_CHECKS = {
+    "kp": gain_matrix,
+    "kd": gain_matrix,
+    "gamma": positive,
+    "lam": nonnegative,
+    "mu": nonnegative,
 }
 #: how ``Q`` treats the trial's ends (see the module doc)
 Q_EDGES = {"mirror": "mirror", "hold": "nearest"}
@@ -97,29 +114,6 @@ def as_q_filter(q: ZeroPhaseFIR | float | None, dt: float) -> ZeroPhaseFIR:
     if isinstance(q, (int, float)) and not isinstance(q, bool):
         return ZeroPhaseFIR.lowpass(float(q), dt)
     raise InputError("q", "None, a ZeroPhaseFIR or a cutoff frequency in Hz", q)
-
-
-def _gain_matrix(where: str, value: Any) -> NDArray[np.float64]:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(where, "a number, 3 numbers or a 3 x 3 matrix", value) from None
-    if arr.ndim == 0:
-        arr = arr * np.eye(3)
-    elif arr.shape == (3,):
-        arr = np.diag(arr)
-    elif arr.shape != (3, 3):
-        raise InputError(where, "a number, 3 numbers or a 3 x 3 matrix", arr.shape)
-    if not np.all(np.isfinite(arr)):
-        raise InputError(where, "finite numbers", arr.tolist())
-    return arr
-
-
-def _positive(where: str, value: Any, *, strict: bool) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
-    if not ok or value < 0 or (strict and value == 0):
-        raise InputError(where, "a positive number" if strict else "a number >= 0", value)
-    return float(value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,15 +216,15 @@ class IlcLaw:
         gains: dict[str, Any] = {}
         filt: DiscreteSS | None
         if kind == "p":
-            gains["kp"] = _gain_matrix("kp", values["kp"])
+            gains["kp"] = gain_matrix("kp", values["kp"])
             filt = static_gain(gains["kp"], dt, "L[p]")
         elif kind == "pd":
-            Kp = gains["kp"] = _gain_matrix("kp", values["kp"])
-            Kd = gains["kd"] = _gain_matrix("kd", values["kd"])
+            Kp = gains["kp"] = gain_matrix("kp", values["kp"])
+            Kd = gains["kd"] = gain_matrix("kd", values["kd"])
             # y = Kp h + Kd (h - h[t-1]) / dt, state x[t] = h[t-1]
             filt = DiscreteSS(np.zeros((3, 3)), np.eye(3), -Kd / dt, Kp + Kd / dt, dt, "L[pd]")
         elif kind == "inverse":
-            g = gains["gamma"] = _positive("gamma", values["gamma"], strict=True)
+            g = gains["gamma"] = positive("gamma", values["gamma"])
             try:
                 filt = cls._inverse(model).scaled(left=g * np.eye(3))
             except LearningError as exc:
@@ -239,8 +233,8 @@ class IlcLaw:
                     raise exc from None
                 return cls(kind, model, qf, gains, None, q_edges, op)
         else:
-            gains["lam"] = _positive("lam", values["lam"], strict=False)
-            gains["mu"] = _positive("mu", values["mu"], strict=False)
+            gains["lam"] = nonnegative("lam", values["lam"])
+            gains["mu"] = nonnegative("mu", values["mu"])
             cb = P.markov(2)[1]
             if gains["lam"] == 0 and np.linalg.matrix_rank(cb) < 3:
                 raise InputError("lam", "a positive weight (C B is singular)", 0.0)

@@ -46,6 +46,11 @@ class ZeroPhaseFIR:
         """Half-length ``K``: the preview the filter needs (samples)."""
         return (len(self.taps) - 1) // 2
 
+    @staticmethod
+    def lowpass_half(cutoff_hz: float, dt: float) -> int:
+        """Default half-length of :meth:`lowpass`, ``K = ceil(2.25 / (cutoff_hz dt))`` (>= 3)."""
+        return max(3, int(np.ceil(2.25 / (cutoff_hz * dt))))
+
     @classmethod
     def lowpass(cls, cutoff_hz: float, dt: float, half: int | None = None) -> ZeroPhaseFIR:
         """Windowed-sinc low pass (Hamming) with cutoff ``cutoff_hz`` (Hz).
@@ -57,11 +62,9 @@ class ZeroPhaseFIR:
         """
         nyq = 0.5 / dt
         if not (isinstance(cutoff_hz, (int, float)) and 0 < cutoff_hz < nyq):
-            raise InputError(
-                "learning.robust_filter.cutoff_hz", f"a frequency in (0, {nyq:g}) Hz", cutoff_hz
-            )
+            raise InputError("cutoff_hz", f"a frequency in (0, {nyq:g}) Hz", cutoff_hz)
         if half is None:
-            half = max(3, int(np.ceil(2.25 / (cutoff_hz * dt))))
+            half = cls.lowpass_half(cutoff_hz, dt)
         taps = signal.firwin(2 * half + 1, cutoff_hz, fs=1.0 / dt, window="hamming")
         taps = 0.5 * (taps + taps[::-1])
         return cls(taps / taps.sum(), float(cutoff_hz))

@@ -13,6 +13,8 @@ setpoint to the y position, i.e. the entry ``P[y, z]``.
 
 from __future__ import annotations
 
+import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -23,11 +25,19 @@ from scipy import signal
 
 from pmol.errors import InputError, ModelError
 from pmol.lti.statespace import DiscreteSS
+from pmol.validate import AXES, only_keys, sample_period
 
 __all__ = ["AXES", "TransferEntry", "VehicleModel"]
 
-AXES = ("x", "y", "z")
 _AXIS_INDEX = {a: i for i, a in enumerate(AXES)}
+#: the keys of a ``[vehicles.NAME]`` table (``identification``: metadata written by
+#: ``pmol identify``; ``identify``: see the scenario format)
+TABLE_KEYS = ("x", "y", "z", "coupling", "identification", "identify", "description")
+#: range of the DC gain of a diagonal entry (position per position setpoint, m/m):
+#: about 1 for a position loop; outside it the units are not SI or the loop is broken
+DC_GAIN_RANGE = (1e-2, 1e2)
+#: highest order of one entry
+MAX_ORDER = 20
 
 
 def _coeffs(where: str, value: Any) -> NDArray[np.float64]:
@@ -35,13 +45,46 @@ def _coeffs(where: str, value: Any) -> NDArray[np.float64]:
         value = [value]
     if not isinstance(value, (list, tuple, np.ndarray)) or len(value) == 0:
         raise InputError(where, "a non-empty list of numbers (highest power first)", value)
+    if any(isinstance(v, (bool, str)) for v in value):
+        raise InputError(where, "a list of numbers", value)
     try:
         arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(where, "a list of numbers", value) from None
     if arr.ndim != 1 or not np.all(np.isfinite(arr)):
         raise InputError(where, "a flat list of finite numbers", value)
     return arr
+
+
+def _check_entry(e: TransferEntry, dt: float, *, diagonal: bool) -> None:
+    """An entry whose ZOH model at ``dt`` is finite and stable, with a sane DC gain."""
+    found = {"num": list(e.num), "den": list(e.den)}
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # scipy's BadCoefficients: judged below
+        try:
+            a, b, c, d = signal.tf2ss(e.num, e.den)
+            ad, bd, cd, _, _ = signal.cont2discrete((a, b, c, d), dt, method="zoh")
+            finite = all(np.all(np.isfinite(m)) for m in (a, b, c, ad, bd, cd))
+        except (ValueError, np.linalg.LinAlgError, OverflowError):
+            finite = False
+        if not finite:
+            raise InputError(
+                e.where, f"coefficients whose model at dt = {dt:g} s is finite (SI units)", found
+            )
+        radius = np.abs(np.linalg.eigvals(ad)).max() if ad.size else 0.0
+        if not radius < 1.0 - 1e-12:
+            raise ModelError(
+                f"{e.where}: unstable closed loop at dt = {dt:g} s (a discrete pole of radius "
+                f"{radius:.15g}; the poles are too close to the imaginary axis)"
+            )
+    gain = abs(e.dcgain()) if e.den[-1] != 0 else math.inf
+    lo, hi = DC_GAIN_RANGE
+    if diagonal and not lo <= gain <= hi:
+        raise InputError(
+            e.where,
+            f"a DC gain between {lo:g} and {hi:g} (position per setpoint, about 1 m/m)",
+            gain,
+        )
 
 
 @dataclass(frozen=True)
@@ -70,11 +113,14 @@ class TransferEntry:
         for key in ("num", "den"):
             if key not in table:
                 raise InputError(f"{where}.{key}", "a list of coefficients (missing)", None)
-        unknown = set(table) - {"num", "den"}
-        if unknown:
-            raise InputError(where, "only the keys num and den", sorted(unknown))
+        only_keys(where, table, ("num", "den"))
         num = np.trim_zeros(_coeffs(f"{where}.num", table["num"]), "f")
         den = _coeffs(f"{where}.den", table["den"])
+        if den.size > MAX_ORDER + 1:
+            raise InputError(
+                f"{where}.den", f"at most {MAX_ORDER + 1} coefficients (order <= {MAX_ORDER})",
+                f"{den.size} coefficients",
+            )
         if den[0] == 0:
             raise InputError(f"{where}.den", "a non-zero leading coefficient", den.tolist())
         if num.size == 0:
@@ -129,8 +175,7 @@ class VehicleModel:
         *,
         continuous: tuple[NDArray, NDArray, NDArray, NDArray] | None = None,
     ) -> None:
-        if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
-            raise InputError("dt", "a positive sample period in s", dt)
+        dt = sample_period("dt", dt)
         self.name = name
         self.dt = float(dt)
         self.entries = dict(entries or {})
@@ -179,11 +224,13 @@ class VehicleModel:
         where = where or f"vehicles.{name}"
         if not isinstance(table, Mapping):
             raise InputError(where, "a table with x, y, z entries", table)
+        dt = sample_period("dt", dt)
+        only_keys(where, table, TABLE_KEYS)
+        if not isinstance(table.get("description", ""), str):
+            raise InputError(f"{where}.description", "a string", table["description"])
+        if not isinstance(table.get("identification", {}), Mapping):
+            raise InputError(f"{where}.identification", "a table", table["identification"])
         entries: dict[tuple[int, int], TransferEntry] = {}
-        allowed = set(AXES) | {"coupling", "identification", "identify", "description"}
-        unknown = set(table) - allowed
-        if unknown:
-            raise InputError(where, f"keys among {sorted(allowed)}", sorted(unknown))
         for i, ax in enumerate(AXES):
             if ax not in table:
                 raise InputError(f"{where}.{ax}", "a table {num = [...], den = [...]} (missing)")
@@ -202,6 +249,8 @@ class VehicleModel:
                 )
             j, i = _AXIS_INDEX[key[0]], _AXIS_INDEX[key[1]]
             entries[(i, j)] = TransferEntry.parse(f"{where}.coupling.{key}", val)
+        for (i, j), e in entries.items():
+            _check_entry(e, dt, diagonal=i == j)
         return cls(name, entries, dt)
 
     @classmethod
@@ -236,6 +285,7 @@ class VehicleModel:
                     entries[(i, j)] = TransferEntry.parse(
                         f"vehicles.{name}.{axis}", {"num": num.tolist(), "den": list(sys.den[i][j])}
                     )
+                    _check_entry(entries[(i, j)], dt, diagonal=i == j)
             return cls(name, entries, dt)
         ss = control.ss(sys)
         return cls(name, None, dt, continuous=(ss.A, ss.B, ss.C, ss.D))

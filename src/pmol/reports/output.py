@@ -79,14 +79,16 @@ def write_run(
     figures: bool = True,
     extra: dict | None = None,
     records: bool = False,
+    force: bool = False,
 ) -> Path:
     """Write ``metrics.json``, ``series.csv`` and ``*.png`` of ``result`` into ``out``.
 
     ``extra`` maps file names to text written beside them; ``records`` also
-    writes every flight as a flight record, ``records/<flight>.csv``.
+    writes every flight as a flight record, ``records/<flight>.csv``. ``out`` is
+    replaced whole; one that pmol did not write is refused unless ``force``.
     """
     out = Path(out)
-    with staged_directory(out) as stage:
+    with staged_directory(out, force=force) as stage:
         write_series_csv(result.series(), stage / "series.csv")
         if records:
             from pmol.io.records import write_record

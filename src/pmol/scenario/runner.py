@@ -24,12 +24,18 @@ from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.references.routes import Reference
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.schema import Scenario
+from pmol.sim.backends import Simulator, make_simulator
 from pmol.sim.linear import measure
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.fusion import inverse_variance_weights
 from pmol.transfer.laws import LearnedShift, SourceTerm, design_term, learn_shift
 
 __all__ = ["run_scenario", "robust_filter"]
+
+
+def _simulator(sc: Scenario, vehicle: str) -> Simulator:
+    """What flies ``vehicle``: its ``[truth.vehicles]`` entry, else its nominal model."""
+    return make_simulator(vehicle, sc.truth_of(vehicle), sc.dt)
 
 
 def robust_filter(sc: Scenario) -> ZeroPhaseFIR:
@@ -48,7 +54,7 @@ def _fly(
     rng: np.random.Generator,
     noise: float,
 ) -> Flight:
-    pos = sc.simulator(vehicle).fly(ref.positions + shift, ref.origin)
+    pos = _simulator(sc, vehicle).fly(ref.positions + shift, ref.origin)
     meas = measure(pos, noise, rng)
     return Flight(label, vehicle, sc.dt, ref.positions, ref.origin, pos, meas, shift)
 
@@ -85,7 +91,7 @@ def identify_vehicles(sc: Scenario, rng: np.random.Generator) -> tuple[Scenario,
         exc = design_excitation(
             sc.dt, spec.duration, band_hz=spec.band_hz, amplitude=spec.amplitude, rng=rng, **lim
         )
-        pos = sc.simulator(name).fly(start + exc.route, start)
+        pos = _simulator(sc, name).fly(start + exc.route, start)
         meas = measure(pos, sc.truth.noise_std, rng)
         model = identify(
             exc.route,
@@ -115,7 +121,7 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
     """
     from pmol.ilc.trials import run_trials
 
-    sim = sc.simulator(sc.target)
+    sim = _simulator(sc, sc.target)
     origin = ref.origin
 
     def fly(setpoint_dev):

@@ -1,15 +1,27 @@
-"""Scenario files (TOML): parsing and validation.
+"""Scenario files (TOML): parsing and validation into a :class:`~pmol.scenario.spec.Scenario`.
 
-Every field is checked when the file is read, before anything is flown; an error
-names the field, what was expected and what was found. The format is described
-in the README; :data:`EXAMPLE` is a complete example.
+Every field of every table is checked when the file is read, before anything is
+flown: an unknown key is an error with a "did you mean" hint, and every error
+names the field as written in the file (``sources[0].scale``,
+``iterations.gains.lamda``), what was expected and what was found. Sizes that
+would exhaust memory (a tiny ``dt``, a huge number of trials) are refused here
+from the planned sample count (:mod:`pmol.scenario.checks`). Parsing builds no
+simulator: the truth tables become specs that the runner turns into simulators.
+The format is described in the README.
+
+The validation is written by hand on :mod:`pmol.validate` rather than with a
+schema library: msgspec (tried on this schema) reports ``Expected `float` > 0.0 -
+at `$.dt``` without the value found or a "did you mean", and the unions of the
+format (``lead = 3`` or ``"all"``, a number or three for a vector), the
+cross-field rules (weights summing to 1, relays flying ahead, cutoffs below
+Nyquist, gains of the chosen law) and the memory plan would still be code, so
+it would add a dependency and a second error format, not remove code.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +29,41 @@ import numpy as np
 
 from pmol.errors import InputError
 from pmol.models.vehicle import VehicleModel
-from pmol.references.routes import SHAPES, Route
-from pmol.sim.backends import LinearSimulator, Simulator, parse_simulator
-from pmol.validate import read_toml, tomllib  # noqa: F401  (re-exported)
+from pmol.references.files import REFERENCE_KEYS, coordinates, route_from_table
+from pmol.references.routes import Route
+from pmol.scenario.checks import check_run_size, ilc_gains, lowpass_cutoff
+from pmol.scenario.choices import (
+    ILC_LAWS,
+    INVERSES,
+    ITERATION_STARTS,
+    ROBUST_FILTERS,
+    TRANSFER_LAWS,
+    UNCERTAINTY_KINDS,
+)
+from pmol.scenario.schema_truth import parse_identify, parse_truth
+from pmol.scenario.spec import (
+    IdentifySpec,
+    IterationsSpec,
+    LearningSpec,
+    LimitsSpec,
+    Scenario,
+    SourceSpec,
+    TruthSpec,
+)
+from pmol.validate import (
+    choice,
+    identifier,
+    integer,
+    nonnegative,
+    only_keys,
+    positive,
+    read_toml,
+    required,
+    sample_period,
+    table,
+    tomllib,  # noqa: F401  (re-exported)
+    vector,
+)
 
 __all__ = [
     "Scenario",
@@ -27,298 +71,95 @@ __all__ = [
     "LearningSpec",
     "LimitsSpec",
     "TruthSpec",
+    "IterationsSpec",
+    "IdentifySpec",
+    "KEYS",
     "load_scenario",
     "parse_scenario",
     "read_toml",
 ]
 
-INVERSES = ("auto", "causal", "zpetc", "stable", "norm-optimal")
-ILC_LAWS = ("p", "pd", "inverse", "norm-optimal")
+#: The keys of every table of the format.
+KEYS: dict[str, tuple[str, ...]] = {
+    "scenario": (
+        "name",
+        "dt",
+        "reference",
+        "vehicles",
+        "target",
+        "sources",
+        "learning",
+        "limits",
+        "truth",
+        "iterations",
+    ),
+    "reference": REFERENCE_KEYS,
+    "target": ("vehicle",),
+    "sources": ("name", "vehicle", "scale", "start", "lead", "weight", "learns_from"),
+    "learning": ("law", "robust_filter", "inverse", "uncertainty", "inverse_weights"),
+    "learning.robust_filter": ("kind", "cutoff_hz"),
+    "learning.uncertainty": ("kind", "bound", "above_hz"),
+    "limits": ("max_shift", "max_speed", "max_accel"),
+    "iterations": ("trials", "law", "start", "gains"),
+}
+
+#: Largest scale factor: beyond it a scaled route stops being a flight.
+MAX_SCALE = 1e6
 
 
-def _number(where: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise InputError(where, "a number", value)
-    if positive and value <= 0:
-        raise InputError(where, "a positive number", value)
-    if nonneg and value < 0:
-        raise InputError(where, "a number >= 0", value)
-    return float(value)
-
-
-def _vector(where: str, value: Any, *, nonzero: bool = False) -> np.ndarray:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = [value] * 3
-    if not isinstance(value, list) or len(value) != 3:
-        raise InputError(where, "a list of 3 numbers [x, y, z]", value)
-    out = np.array([_number(f"{where}[{i}]", v) for i, v in enumerate(value)])
-    if nonzero and np.any(out == 0):
-        raise InputError(where, "non-zero scale factors (a zero scale cannot be inverted)", value)
+def _scale(where: str, value: Any) -> np.ndarray:
+    out = vector(where, value, nonzero=True)
+    mag = np.abs(out)
+    if np.any(mag > MAX_SCALE) or np.any(mag < 1.0 / MAX_SCALE):
+        raise InputError(
+            where,
+            f"non-zero scale factors with 1/{MAX_SCALE:g} <= |scale| <= {MAX_SCALE:g} "
+            "(a zero scale cannot be inverted)",
+            value,
+        )
     return out
 
 
-def _table(where: str, value: Any) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise InputError(where, "a table", value)
-    return value
-
-
-def _only(where: str, table: Mapping[str, Any], allowed: set[str]) -> None:
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise InputError(where, f"only the keys {sorted(allowed)}", unknown)
-
-
-def _req(where: str, table: Mapping[str, Any], key: str) -> Any:
-    if key not in table:
-        raise InputError(f"{where}.{key}" if where else key, "a value (missing)")
-    return table[key]
-
-
-@dataclass(frozen=True)
-class SourceSpec:
-    """One ``[[sources]]`` entry.
-
-    Attributes
-    ----------
-    index
-        0-based position in the file (the order of flight).
-    vehicle
-        Name of a ``[vehicles.*]`` entry.
-    scale
-        ``Lambda_k`` (3,), the diagonal of the route scaling.
-    start
-        Start point of the source's route (m).
-    lead
-        Samples ahead of the target, or ``None`` for ``"all"`` (recorded beforehand).
-    weight
-        ``alpha_k`` in the target's law (the weights sum to 1); ``None`` for
-        ``"auto"``: chosen from the data (:mod:`pmol.transfer.fusion`).
-    learns_from
-        Earlier sources this one learned from (a relay), equal weights.
-    """
-
-    index: int
-    vehicle: str
-    scale: np.ndarray
-    start: np.ndarray
-    lead: int | None
-    weight: float | None
-    learns_from: tuple[int, ...] = ()
-
-
-@dataclass(frozen=True)
-class LearningSpec:
-    """The ``[learning]`` table."""
-
-    law: str = "exact"
-    robust_filter: str = "none"
-    cutoff_hz: float | None = None
-    inverse: str = "auto"
-    uncertainty: dict[str, Any] | None = None
-    inverse_weights: tuple[float, float] = (1e-8, 0.0)
-
-
-@dataclass(frozen=True)
-class LimitsSpec:
-    """The ``[limits]`` table (m per axis)."""
-
-    max_shift: float | None = None
-    max_speed: float | None = None
-    max_accel: float | None = None
-
-    @property
-    def constrains_setpoint(self) -> bool:
-        """Whether a speed or acceleration limit needs the QP (a shift bound alone clips)."""
-        return self.max_speed is not None or self.max_accel is not None
-
-
-@dataclass(frozen=True)
-class TruthSpec:
-    """The ``[truth]`` table: what the simulator really flies."""
-
-    noise_std: float = 0.0
-    seed: int = 0
-    vehicles: dict[str, Simulator] = field(default_factory=dict)
-    source_noise_std: tuple[float, ...] | None = None
-
-    def noise_of(self, source: int | None) -> float:
-        """Measurement noise (m) of a source (``None``: the target)."""
-        if source is not None and self.source_noise_std is not None:
-            return self.source_noise_std[source]
-        return self.noise_std
-
-
-@dataclass(frozen=True)
-class IterationsSpec:
-    """The ``[iterations]`` table: trial-to-trial ILC of the target after transfer."""
-
-    trials: int = 0
-    law: str = "norm-optimal"
-    start: str = "transfer"
-    options: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class IdentifySpec:
-    """``[vehicles.NAME] identify = true``: identify the model from an excitation flight."""
-
-    duration: float = 40.0
-    amplitude: float = 0.3
-    band_hz: tuple[float, float] = (0.05, 3.0)
-    order: int | str = "auto"
-    max_speed: float | None = None
-    max_accel: float | None = None
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A validated scenario."""
-
-    name: str
-    dt: float
-    route: Route
-    vehicles: dict[str, VehicleModel]
-    target: str
-    sources: tuple[SourceSpec, ...]
-    learning: LearningSpec
-    limits: LimitsSpec
-    truth: TruthSpec
-    iterations: IterationsSpec = field(default_factory=IterationsSpec)
-    identify: dict[str, IdentifySpec] = field(default_factory=dict)
-    source_file: str | None = None
-
-    def simulator(self, vehicle: str) -> Simulator:
-        """What the simulator flies for ``vehicle`` (the truth, else the nominal model)."""
-        if vehicle in self.truth.vehicles:
-            return self.truth.vehicles[vehicle]
-        return LinearSimulator(self.vehicles[vehicle])
-
-
-def _parse_identify(where: str, table: Mapping[str, Any]) -> IdentifySpec:
-    if table.get("identify") is not True:
-        raise InputError(
-            f"{where}.identify", "true (or give x, y, z entries)", table.get("identify")
-        )
-    _only(where, table, {"identify", "identification"})
-    opts = _table(f"{where}.identification", table.get("identification", {}))
-    _only(
-        f"{where}.identification",
-        opts,
-        {"duration", "amplitude", "band_hz", "order", "max_speed", "max_accel"},
-    )
-    band = opts.get("band_hz", [0.05, 3.0])
-    if not isinstance(band, list) or len(band) != 2:
-        raise InputError(f"{where}.identification.band_hz", "[f_low, f_high] in Hz", band)
-    lo, hi = (_number(f"{where}.identification.band_hz", b, positive=True) for b in band)
-    if lo >= hi:
-        raise InputError(f"{where}.identification.band_hz", "f_low < f_high", band)
-    order = opts.get("order", "auto")
-    if order != "auto" and (isinstance(order, bool) or not isinstance(order, int) or order < 1):
-        raise InputError(f"{where}.identification.order", '"auto" or an order >= 1', order)
-    lim = {}
-    for key in ("max_speed", "max_accel"):
-        if key in opts:
-            lim[key] = _number(f"{where}.identification.{key}", opts[key], positive=True)
-    return IdentifySpec(
-        duration=_number(
-            f"{where}.identification.duration", opts.get("duration", 40.0), positive=True
-        ),
-        amplitude=_number(
-            f"{where}.identification.amplitude", opts.get("amplitude", 0.3), positive=True
-        ),
-        band_hz=(lo, hi),
-        order=order,
-        **lim,
-    )
-
-
-def _parse_vehicles(
-    table: Any, dt: float, where: str
-) -> tuple[dict[str, VehicleModel | None], dict[str, IdentifySpec]]:
-    t = _table(where, table)
-    if not t:
-        raise InputError(where, "at least one vehicle", {})
+def _vehicles(data: Mapping[str, Any], dt: float):
+    vt = table("vehicles", required("", data, "vehicles"))
+    if not vt:
+        raise InputError("vehicles", "at least one vehicle", {})
     models: dict[str, VehicleModel | None] = {}
     ident: dict[str, IdentifySpec] = {}
-    for k, v in t.items():
-        w = f"{where}.{k}"
+    for name, v in vt.items():
+        w = f"vehicles.{name}"
+        identifier("vehicles", name)
         if isinstance(v, Mapping) and "identify" in v:
-            ident[str(k)] = _parse_identify(w, v)
-            models[str(k)] = None
+            ident[name] = parse_identify(w, v, dt)
+            models[name] = None
         else:
-            models[str(k)] = VehicleModel.from_table(str(k), v, dt)
+            models[name] = VehicleModel.from_table(name, v, dt, where=w)
     return models, ident
 
 
-def _weight(where: str, value: Any) -> float | None:
-    if value == "auto":
-        return None
-    return _number(where, value, nonneg=True)
-
-
-def _parse_lead(where: str, value: Any) -> int | None:
+def _lead(where: str, value: Any) -> int | None:
     if value == "all":
         return None
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise InputError(where, 'a whole number of samples >= 0, or "all"', value)
-    return int(value)
+    return value
 
 
-def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> Scenario:
-    """Validate a scenario given as nested dicts (the parsed TOML)."""
-    _only(
-        "scenario",
-        data,
-        {
-            "name",
-            "dt",
-            "reference",
-            "vehicles",
-            "target",
-            "sources",
-            "learning",
-            "limits",
-            "truth",
-            "iterations",
-        },
-    )
-    name = str(data.get("name", Path(source_file).stem if source_file else "scenario"))
-    dt = _number("dt", _req("", data, "dt"), positive=True)
-
-    ref = _table("reference", _req("", data, "reference"))
-    _only("reference", ref, {"waypoints", "shape", "segment_time", "final_hold"})
-    shape = ref.get("shape", "minjerk")
-    if shape not in SHAPES:
-        raise InputError("reference.shape", f"one of {list(SHAPES)}", shape)
-    route = Route(
-        _req("reference", ref, "waypoints"),
-        shape,
-        _number("reference.segment_time", ref.get("segment_time", 1.5), positive=True),
-        _number("reference.final_hold", ref.get("final_hold", 1.5), nonneg=True),
-    )
-    if route.segment_time < dt:
-        raise InputError("reference.segment_time", f"at least dt = {dt} s", route.segment_time)
-
-    vehicles, identify = _parse_vehicles(_req("", data, "vehicles"), dt, "vehicles")
-
-    tgt = _table("target", _req("", data, "target"))
-    _only("target", tgt, {"vehicle"})
-    target = _req("target", tgt, "vehicle")
-    if target not in vehicles:
-        raise InputError("target.vehicle", f"one of the vehicles {sorted(vehicles)}", target)
-
-    raw_sources = _req("", data, "sources")
-    if not isinstance(raw_sources, list) or not raw_sources:
-        raise InputError("sources", "a list of [[sources]] tables (at least one)", raw_sources)
+def _sources(data: Mapping[str, Any], vehicles: Mapping[str, Any], route: Route):
+    raw = required("", data, "sources")
+    if not isinstance(raw, list) or not raw:
+        raise InputError("sources", "a list of [[sources]] tables (at least one)", raw)
     sources: list[SourceSpec] = []
-    for k, s in enumerate(raw_sources):
+    names: dict[str, int] = {}
+    for k, s in enumerate(raw):
         w = f"sources[{k}]"
-        s = _table(w, s)
-        _only(w, s, {"vehicle", "scale", "start", "lead", "weight", "learns_from"})
-        veh = _req(w, s, "vehicle")
-        if veh not in vehicles:
-            raise InputError(f"{w}.vehicle", f"one of the vehicles {sorted(vehicles)}", veh)
+        s = table(w, s)
+        only_keys(w, s, KEYS["sources"])
+        name = identifier(f"{w}.name", s.get("name", f"source{k}"))
+        if name in names:
+            raise InputError(f"{w}.name", f"a name not used by sources[{names[name]}]", name)
+        names[name] = k
+        veh = choice(f"{w}.vehicle", required(w, s, "vehicle"), list(vehicles))
         learns = s.get("learns_from", [])
         if not isinstance(learns, list) or any(
             isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < k for i in learns
@@ -326,7 +167,9 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
             raise InputError(
                 f"{w}.learns_from", f"a list of indices of earlier sources (< {k})", learns
             )
-        lead = _parse_lead(f"{w}.lead", s.get("lead", 1))
+        if len(set(learns)) != len(learns):
+            raise InputError(f"{w}.learns_from", "each earlier source at most once", learns)
+        lead = _lead(f"{w}.lead", s.get("lead", 1))
         for i in learns:
             lead_i = sources[i].lead
             if lead is None and lead_i is not None:
@@ -341,15 +184,17 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
                     f"sources flying ahead of source {k} (lead > {lead})",
                     f"source {i} with lead {lead_i}",
                 )
+        weight = s.get("weight", 1.0 / len(raw))
         sources.append(
             SourceSpec(
                 index=k,
                 vehicle=veh,
-                scale=_vector(f"{w}.scale", s.get("scale", [1.0, 1.0, 1.0]), nonzero=True),
-                start=_vector(f"{w}.start", s.get("start", list(route.waypoints[0]))),
+                scale=_scale(f"{w}.scale", s.get("scale", [1.0, 1.0, 1.0])),
+                start=coordinates(f"{w}.start", s.get("start", list(route.waypoints[0]))),
                 lead=lead,
-                weight=_weight(f"{w}.weight", s.get("weight", 1.0 / len(raw_sources))),
+                weight=None if weight == "auto" else nonnegative(f"{w}.weight", weight),
                 learns_from=tuple(int(i) for i in learns),
+                name=name,
             )
         )
     fixed = sum(s.weight for s in sources if s.weight is not None)
@@ -364,125 +209,107 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
             'fixed weights below 1, leaving a share for the "auto" ones',
             fixed,
         )
+    return tuple(sources)
 
-    lt = _table("learning", data.get("learning", {}))
-    _only("learning", lt, {"law", "robust_filter", "inverse", "uncertainty", "inverse_weights"})
-    law = lt.get("law", "exact")
-    if law not in ("seed", "exact"):
-        raise InputError("learning.law", "one of ['seed', 'exact']", law)
-    rf = _table("learning.robust_filter", lt.get("robust_filter", {"kind": "none"}))
-    _only("learning.robust_filter", rf, {"kind", "cutoff_hz"})
-    kind = rf.get("kind", "none")
+
+def _learning(data: Mapping[str, Any], dt: float, samples: int) -> LearningSpec:
+    lt = table("learning", data.get("learning", {}))
+    only_keys("learning", lt, KEYS["learning"])
+    law = choice("learning.law", lt.get("law", "exact"), TRANSFER_LAWS)
+    rf = table("learning.robust_filter", lt.get("robust_filter", {"kind": "none"}))
+    only_keys("learning.robust_filter", rf, KEYS["learning.robust_filter"])
+    kind = choice("learning.robust_filter.kind", rf.get("kind", "none"), ROBUST_FILTERS)
     cutoff = None
     if kind == "lowpass":
-        cutoff = _number(
+        cutoff = lowpass_cutoff(
             "learning.robust_filter.cutoff_hz",
-            _req("learning.robust_filter", rf, "cutoff_hz"),
-            positive=True,
+            required("learning.robust_filter", rf, "cutoff_hz"),
+            dt,
+            samples,
         )
-        if cutoff >= 0.5 / dt:
-            raise InputError(
-                "learning.robust_filter.cutoff_hz",
-                f"below the Nyquist frequency {0.5 / dt:g} Hz",
-                cutoff,
-            )
-    elif kind != "none":
-        raise InputError("learning.robust_filter.kind", "one of ['none', 'lowpass']", kind)
-    inverse = lt.get("inverse", "auto")
-    if inverse not in INVERSES:
-        raise InputError("learning.inverse", f"one of {list(INVERSES)}", inverse)
+    elif "cutoff_hz" in rf:
+        raise InputError(
+            "learning.robust_filter.cutoff_hz", 'no cutoff with kind = "none"', rf["cutoff_hz"]
+        )
+    inverse = choice("learning.inverse", lt.get("inverse", "auto"), INVERSES)
     unc = None
     if "uncertainty" in lt:
-        u = _table("learning.uncertainty", lt["uncertainty"])
-        _only("learning.uncertainty", u, {"kind", "bound", "above_hz"})
-        if u.get("kind", "multiplicative") != "multiplicative":
-            raise InputError("learning.uncertainty.kind", "'multiplicative'", u.get("kind"))
+        u = table("learning.uncertainty", lt["uncertainty"])
+        only_keys("learning.uncertainty", u, KEYS["learning.uncertainty"])
         unc = {
-            "kind": "multiplicative",
-            "bound": _number(
-                "learning.uncertainty.bound",
-                _req("learning.uncertainty", u, "bound"),
-                positive=True,
+            "kind": choice(
+                "learning.uncertainty.kind", u.get("kind", "multiplicative"), UNCERTAINTY_KINDS
             ),
-            "above_hz": _number(
-                "learning.uncertainty.above_hz", u.get("above_hz", 1.0), positive=True
+            "bound": positive(
+                "learning.uncertainty.bound", required("learning.uncertainty", u, "bound")
+            ),
+            "above_hz": positive(
+                "learning.uncertainty.above_hz", u.get("above_hz", 1.0), unit="Hz"
             ),
         }
     iw = lt.get("inverse_weights", [1e-8, 0.0])
     if not isinstance(iw, list) or len(iw) != 2:
         raise InputError("learning.inverse_weights", "[w_s, w_d], two numbers >= 0", iw)
-    iw = tuple(_number(f"learning.inverse_weights[{i}]", v, nonneg=True) for i, v in enumerate(iw))
+    iw = tuple(nonnegative(f"learning.inverse_weights[{i}]", v) for i, v in enumerate(iw))
     if sum(iw) == 0:
         raise InputError("learning.inverse_weights", "weights that are not both zero", list(iw))
-    learning = LearningSpec(law, kind, cutoff, inverse, unc, iw)
+    return LearningSpec(law, kind, cutoff, inverse, unc, iw)
 
-    lim = _table("limits", data.get("limits", {}))
-    _only("limits", lim, {"max_shift", "max_speed", "max_accel"})
-    limits = LimitsSpec(
-        **{
-            k: _number(f"limits.{k}", lim[k], positive=True)
-            for k in ("max_shift", "max_speed", "max_accel")
-            if k in lim
-        }
+
+def _limits(data: Mapping[str, Any]) -> LimitsSpec:
+    lim = table("limits", data.get("limits", {}))
+    only_keys("limits", lim, KEYS["limits"])
+    units = {"max_shift": "m", "max_speed": "m/s", "max_accel": "m/s^2"}
+    return LimitsSpec(**{k: positive(f"limits.{k}", v, unit=units[k]) for k, v in lim.items()})
+
+
+def _iterations(data: Mapping[str, Any], dt: float, samples: int) -> IterationsSpec:
+    it = table("iterations", data.get("iterations", {}))
+    only_keys("iterations", it, KEYS["iterations"])
+    trials = integer(
+        "iterations.trials", it.get("trials", 0), minimum=0, what="a whole number of trials"
+    )
+    law = choice("iterations.law", it.get("law", "norm-optimal"), ILC_LAWS)
+    start = choice("iterations.start", it.get("start", "transfer"), ITERATION_STARTS)
+    gains = ilc_gains("iterations.gains", law, it.get("gains", {}), dt, samples)
+    return IterationsSpec(trials, law, start, gains)
+
+
+def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> Scenario:
+    """Validate a scenario given as nested dicts (the parsed TOML)."""
+    data = table("scenario", data)
+    only_keys("", data, KEYS["scenario"])
+    name = data.get("name", Path(source_file).stem if source_file else "scenario")
+    if not isinstance(name, str) or not name.strip() or len(name) > 200:
+        raise InputError("name", "a non-empty string (at most 200 characters)", name)
+    dt = sample_period("dt", required("", data, "dt"))
+    route = route_from_table("reference", required("", data, "reference"), dt)
+    samples = int(round(route.duration / dt)) + 1
+    vehicles, identify = _vehicles(data, dt)
+    # the size first: every later check may allocate per sample
+    raw_sources = data.get("sources")
+    n_sources = len(raw_sources) if isinstance(raw_sources, list) else 1
+    raw_it = data.get("iterations")
+    trials = raw_it.get("trials", 0) if isinstance(raw_it, Mapping) else 0
+    check_run_size(
+        dt,
+        samples,
+        flights=n_sources + 2,
+        qp=isinstance(data.get("limits"), Mapping)
+        and any(k in data["limits"] for k in ("max_speed", "max_accel")),
+        trials=trials if isinstance(trials, int) and not isinstance(trials, bool) else 0,
+        identify={k: int(round(s.duration / dt)) + 1 for k, s in identify.items()},
     )
 
-    tr = _table("truth", data.get("truth", {}))
-    _only("truth", tr, {"noise_std", "seed", "vehicles", "source_noise_std"})
-    seed = tr.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise InputError("truth.seed", "a whole number", seed)
-    truth_vehicles = {}
-    if "vehicles" in tr:
-        tv = _table("truth.vehicles", tr["vehicles"])
-        for k in tv:
-            if k not in vehicles:
-                raise InputError(
-                    "truth.vehicles", f"names among the vehicles {sorted(vehicles)}", k
-                )
-        truth_vehicles = {
-            str(k): parse_simulator(str(k), v, dt, where=f"truth.vehicles.{k}")
-            for k, v in tv.items()
-        }
-    for k in identify:
-        if k not in truth_vehicles:
-            raise InputError(
-                f"vehicles.{k}.identify",
-                f"a [truth.vehicles.{k}] to fly the excitation flight on",
-                None,
-            )
-    src_noise = None
-    if "source_noise_std" in tr:
-        sn = tr["source_noise_std"]
-        if not isinstance(sn, list) or len(sn) != len(sources):
-            raise InputError(
-                "truth.source_noise_std",
-                f"a list of {len(sources)} numbers (m), one per source",
-                sn,
-            )
-        src_noise = tuple(
-            _number(f"truth.source_noise_std[{i}]", v, nonneg=True) for i, v in enumerate(sn)
-        )
-    truth = TruthSpec(
-        _number("truth.noise_std", tr.get("noise_std", 0.0), nonneg=True),
-        seed,
-        truth_vehicles,
-        src_noise,
-    )
-
-    it = _table("iterations", data.get("iterations", {}))
-    _only("iterations", it, {"trials", "law", "start", "gains"})
-    trials = it.get("trials", 0)
-    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 0:
-        raise InputError("iterations.trials", "a whole number of trials >= 0", trials)
-    ilc_law = it.get("law", "norm-optimal")
-    if ilc_law not in ILC_LAWS:
-        raise InputError("iterations.law", f"one of {list(ILC_LAWS)}", ilc_law)
-    start = it.get("start", "transfer")
-    if start not in ("transfer", "zero"):
-        raise InputError("iterations.start", "one of ['transfer', 'zero']", start)
-    gains = dict(_table("iterations.gains", it.get("gains", {})))
-    iterations = IterationsSpec(trials, ilc_law, start, gains)
-    if trials and limits.constrains_setpoint:
+    tgt = table("target", required("", data, "target"))
+    only_keys("target", tgt, KEYS["target"])
+    target = choice("target.vehicle", required("target", tgt, "vehicle"), list(vehicles))
+    sources = _sources(data, vehicles, route)
+    learning = _learning(data, dt, samples)
+    limits = _limits(data)
+    truth = parse_truth(data.get("truth", {}), vehicles, identify, len(sources), dt)
+    iterations = _iterations(data, dt, samples)
+    if iterations.trials and limits.constrains_setpoint:
         raise InputError(
             "iterations",
             "no speed or acceleration limits with ILC trials (the trials saturate at "
@@ -493,14 +320,13 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
                 if v is not None
             },
         )
-
     return Scenario(
         name=name,
         dt=dt,
         route=route,
         vehicles=vehicles,
         target=target,
-        sources=tuple(sources),
+        sources=sources,
         learning=learning,
         limits=limits,
         truth=truth,
@@ -513,3 +339,4 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
 def load_scenario(path: str | os.PathLike) -> Scenario:
     """Read and validate a scenario file."""
     return parse_scenario(read_toml(path), source_file=str(path))
+

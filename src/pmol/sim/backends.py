@@ -18,7 +18,6 @@ coupling, as in ``[vehicles]``) or a RotorPy vehicle::
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -34,7 +33,8 @@ __all__ = [
     "LinearSimulator",
     "RotorPySimulator",
     "SimulationError",
-    "parse_simulator",
+    "RotorPySpec",
+    "make_simulator",
 ]
 
 
@@ -75,16 +75,18 @@ class LinearSimulator:
         return {"backend": "linear", "vehicle": self.name}
 
 
-_ROTORPY_KEYS = {
-    "rotorpy",
-    "overrides",
-    "controller_overrides",
-    "feedforward",
-    "wind",
-    "aero",
-    "sim_rate_hz",
-    "engine",
-}
+@dataclass(frozen=True)
+class RotorPySpec:
+    """A validated RotorPy ``[truth.vehicles.NAME]`` table (see the module doc)."""
+
+    vehicle: str = "crazyflie"
+    overrides: dict[str, Any] = field(default_factory=dict)
+    controller_overrides: dict[str, Any] = field(default_factory=dict)
+    feedforward: str = "none"
+    wind: tuple[float, float, float] | None = None
+    aero: bool = True
+    sim_rate_hz: float | None = None
+    engine: str = "fast"
 
 
 @dataclass(frozen=True)
@@ -156,45 +158,26 @@ class RotorPySimulator:
         }
 
 
-def parse_simulator(name: str, table: Mapping[str, Any], dt: float, where: str) -> Simulator:
-    """A ``[truth.vehicles.NAME]`` table as a simulator (see the module doc)."""
-    if not isinstance(table, Mapping):
-        raise InputError(where, "a table", table)
-    if "rotorpy" not in table:
-        return LinearSimulator(VehicleModel.from_table(name, table, dt, where=where))
-    vehicle = table["rotorpy"]
-    if not isinstance(vehicle, str):
-        raise InputError(f"{where}.rotorpy", "the name of a RotorPy vehicle", vehicle)
-    overrides = dict(table.get("overrides", {}))
-    overrides.update({k: v for k, v in table.items() if k not in _ROTORPY_KEYS})
-    ctrl = table.get("controller_overrides", {})
-    if not isinstance(ctrl, Mapping):
-        raise InputError(f"{where}.controller_overrides", "a table of parameters", ctrl)
-    wind = table.get("wind")
-    if wind is not None:
-        if not isinstance(wind, list) or len(wind) != 3:
-            raise InputError(f"{where}.wind", "a list of 3 numbers (m/s)", wind)
-        wind = tuple(float(w) for w in wind)
-    ff = table.get("feedforward", "none")
-    if ff not in ("none", "derivatives"):
-        raise InputError(f"{where}.feedforward", "one of ['none', 'derivatives']", ff)
-    sim = RotorPySimulator(
-        name=name,
-        dt=dt,
-        vehicle=vehicle,
-        overrides=overrides,
-        controller_overrides=dict(ctrl),
-        feedforward=ff,
-        wind=wind,
-        aero=bool(table.get("aero", True)),
-        sim_rate_hz=table.get("sim_rate_hz"),
-        engine=table.get("engine", "fast"),
-    )
-    # validate the vehicle and every override now, before anything is flown
-    from pmol.sim.rotorpy_params import resolve_vehicle
+def make_simulator(name: str, truth: VehicleModel | RotorPySpec, dt: float) -> Simulator:
+    """The simulator of a validated ``[truth.vehicles.NAME]`` (or a nominal model).
 
-    try:
-        resolve_vehicle(vehicle, overrides or None, controller_overrides=dict(ctrl) or None)
-    except InputError as exc:
-        raise InputError(f"{where} ({exc.where})", exc.expected, exc.found) from None
-    return sim
+    The scenario parser validates the table into a :class:`VehicleModel` (a
+    linear closed loop) or a :class:`RotorPySpec`; the runner builds the
+    simulator from it with this function, when it flies.
+    """
+    if isinstance(truth, VehicleModel):
+        return LinearSimulator(truth)
+    if isinstance(truth, RotorPySpec):
+        return RotorPySimulator(
+            name=name,
+            dt=dt,
+            vehicle=truth.vehicle,
+            overrides=dict(truth.overrides),
+            controller_overrides=dict(truth.controller_overrides),
+            feedforward=truth.feedforward,
+            wind=truth.wind,
+            aero=truth.aero,
+            sim_rate_hz=truth.sim_rate_hz,
+            engine=truth.engine,
+        )
+    raise InputError(f"truth.vehicles.{name}", "a linear model or a RotorPy vehicle", truth)

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError, OptionalDependencyError
+from pmol.validate import did_you_mean
 
 __all__ = [
     "GAIN_NAMES",
@@ -124,7 +125,12 @@ class VehicleSetup:
 def _base_params(vehicle: object) -> dict[str, Any]:
     names = rotorpy_vehicles()
     if not isinstance(vehicle, str) or vehicle not in names:
-        raise InputError("vehicle", f"one of the RotorPy parameter sets {list(names)}", vehicle)
+        raise InputError(
+            "vehicle",
+            f"one of the RotorPy parameter sets {list(names)}",
+            vehicle,
+            hint=did_you_mean(vehicle, names),
+        )
     module = importlib.import_module(f"rotorpy.vehicles.{vehicle}_params")
     return copy.deepcopy(module.quad_params)
 
@@ -235,7 +241,7 @@ def resolve_vehicle(
                 "overrides",
                 f"parameter or gain names among {valid}",
                 key,
-                hint=f"{vehicle!r} has no scalar parameter {key!r}",
+                hint=did_you_mean(key, valid) or f"{vehicle!r} has no scalar parameter {key!r}",
             )
     _check_params("overrides", params)
 
@@ -248,7 +254,10 @@ def resolve_vehicle(
     for key, value in controller_overrides.items():
         if key not in CONTROLLER_MODEL_NAMES:
             raise InputError(
-                "controller_overrides", f"names among {list(CONTROLLER_MODEL_NAMES)}", key
+                "controller_overrides",
+                f"names among {list(CONTROLLER_MODEL_NAMES)}",
+                key,
+                hint=did_you_mean(key, CONTROLLER_MODEL_NAMES),
             )
         ctrl[key] = _real(f"controller_overrides[{key!r}]", value)
     _check_params("controller_overrides", ctrl)

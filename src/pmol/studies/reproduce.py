@@ -208,13 +208,15 @@ def comparison_table(rows: list[StudyRow]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_reproduction(rows: list[StudyRow], out: str | Path, figures: bool = True) -> None:
+def write_reproduction(
+    rows: list[StudyRow], out: str | Path, figures: bool = True, force: bool = False
+) -> None:
     """Write ``reproduce.md``, ``reproduce.json`` and one run directory per study."""
     from pmol.io.atomic import staged_directory
     from pmol.reports.output import json_dumps, write_run
 
     out = Path(out)
-    with staged_directory(out) as stage:
+    with staged_directory(out, force=force) as stage:
         for r in rows:
             write_run(
                 r.result,
