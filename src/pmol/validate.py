@@ -59,6 +59,7 @@ __all__ = [
     "uniform_times",
     "memory_budget",
     "check_memory",
+    "sample_count",
     "format_bytes",
 ]
 
@@ -372,3 +373,31 @@ def check_memory(where: str, planned_bytes: float, found: object, *, what: str =
             hint=f"{detail}about {format_bytes(planned_bytes)}; "
             f"raise the budget with {MEMORY_BUDGET_ENV}=... if the machine has it",
         )
+
+
+def sample_count(
+    duration: float,
+    dt: float,
+    bytes_per_sample: float,
+    *,
+    where_dt: str = "dt",
+    where_duration: str = "duration",
+) -> int:
+    """``round(duration / dt) + 1`` samples, refused up front if they exceed the budget.
+
+    The error names the one of ``dt`` and ``duration`` further from a usual value
+    (0.01 s and 100 s, on a log scale): ``dt = 1e-9`` names ``dt``, a duration of
+    ``1e12`` s names the duration.
+    """
+    n = duration / dt + 1.0
+    if not n * bytes_per_sample <= memory_budget():
+        off_dt = abs(math.log10(dt / 0.01))
+        off_duration = abs(math.log10(duration / 100.0))
+        where, found = (where_dt, dt) if off_dt >= off_duration else (where_duration, duration)
+        check_memory(
+            where,
+            n * bytes_per_sample,
+            found,
+            what=f"{duration:g} s at dt = {dt:g} s is {n:.3g} samples",
+        )
+    return int(round(duration / dt)) + 1

@@ -31,6 +31,8 @@ __all__ = [
     "fraction",
     "count",
     "input_file",
+    "axes",
+    "name",
     "add_output",
     "add_input",
     "OUTPUTS",
@@ -123,6 +125,26 @@ def input_file(text: str) -> str:
     if not os.access(p, os.R_OK):
         raise _fail("a readable file", text, "permission denied")
     return text
+
+
+def axes(text: str) -> str:
+    """Distinct axis letters among x, y, z, e.g. ``xyz`` or ``z``."""
+    from pmol.validate import AXES
+
+    if not text or any(a not in AXES for a in text) or len(set(text)) != len(text):
+        raise _fail("distinct letters among 'xyz', e.g. 'xyz' or 'z'", text)
+    return text
+
+
+def name(text: str) -> str:
+    """A safe name (see :func:`pmol.validate.identifier`)."""
+    from pmol.errors import InputError
+    from pmol.validate import identifier
+
+    try:
+        return identifier("", text)
+    except InputError as exc:
+        raise _fail(exc.expected, text) from None
 
 
 def _declare(parser: argparse.ArgumentParser, key: str, item: tuple) -> None:

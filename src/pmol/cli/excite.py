@@ -4,47 +4,55 @@ from __future__ import annotations
 
 import argparse
 
+from pmol.cli._args import add_output, axes, count, positive, sample_period
+from pmol.identification.excitation import KINDS, PHASES
+
 COMMAND = "excite"
-HELP = "Design an excitation route (multisine or PRBS) within speed/acceleration limits; CSV."
+HELP = "Design an excitation route (multisine or PRBS) within speed and acceleration limits"
+#: library argument names -> options, for the errors the library raises
+WHERE = {"band_hz": "--band"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol excite``."""
-    parser.add_argument("--dt", type=float, required=True, help="sample period (s)")
-    parser.add_argument("--duration", type=float, required=True, help="length (s)")
+    parser.add_argument("--dt", type=sample_period, required=True, help="Sample period (s)")
+    parser.add_argument("--duration", type=positive, required=True, help="Length (s)")
     parser.add_argument(
         "--band",
-        type=float,
+        type=positive,
         nargs=2,
         metavar=("F_LO", "F_HI"),
         default=(0.1, 2.0),
-        help="band to excite in Hz (default 0.1 2)",
+        help="Band to excite (Hz)",
     )
     parser.add_argument(
-        "--amplitude", type=float, default=0.5, help="largest deviation per axis (m, default 0.5)"
+        "--amplitude", type=positive, default=0.5, help="Largest deviation per axis (m)"
     )
     parser.add_argument(
-        "--max-speed", type=float, default=2.0, help="limit on the speed norm (m/s, default 2)"
+        "--max-speed", type=positive, default=2.0, help="Limit on the speed norm (m/s)"
     )
     parser.add_argument(
-        "--max-accel",
-        type=float,
-        default=4.0,
-        help="limit on the acceleration norm (m/s^2, default 4)",
-    )
-    parser.add_argument("--kind", choices=("multisine", "prbs"), default="multisine")
-    parser.add_argument(
-        "--phases",
-        choices=("schroeder", "random"),
-        default="schroeder",
-        help="multisine phases (default schroeder)",
-    )
-    parser.add_argument("--axes", default="xyz", help="axes to excite (default xyz)")
-    parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the random generator (random phases, PRBS)"
+        "--max-accel", type=positive, default=4.0, help="Limit on the acceleration norm (m/s^2)"
     )
     parser.add_argument(
-        "--out",
+        "--kind",
+        choices=KINDS,
+        default="multisine",
+        help="Signal: a multisine (chosen lines, lowest crest factor) or a smoothed PRBS",
+    )
+    parser.add_argument(
+        "--phases", choices=PHASES, default="schroeder", help="Phases of the multisine"
+    )
+    parser.add_argument("--axes", type=axes, default="xyz", help="Axes to excite")
+    parser.add_argument(
+        "--seed",
+        type=count(0),
+        default=0,
+        help="Seed of the random generator (random phases, PRBS)",
+    )
+    add_output(
+        parser,
+        kind="file",
         required=True,
         metavar="EXCITE.csv",
         help="CSV to write: t, ref_x.., setpoint_x.. (equal)",
@@ -55,8 +63,11 @@ def run(args: argparse.Namespace) -> int:
     """Design the route, write it atomically, print its properties."""
     import numpy as np
 
+    from pmol.errors import InputError
     from pmol.identification.excitation import design_excitation
 
+    if args.dt >= args.duration:
+        raise InputError("--dt", f"a period shorter than --duration = {args.duration:g} s", args.dt)
     ex = design_excitation(
         args.dt,
         args.duration,

@@ -7,8 +7,10 @@ import io
 import re
 from pathlib import Path
 
+from pmol.cli._args import add_input, add_output, axes, finite, name
+
 COMMAND = "identify"
-HELP = "Identify a vehicle's closed loop (setpoint -> position) from a flight; write MODEL.toml."
+HELP = "Identify a vehicle's closed loop (setpoint to position) from a flight; write MODEL.toml"
 
 
 def _order(text: str):
@@ -20,62 +22,81 @@ def _order(text: str):
         raise argparse.ArgumentTypeError(f"expected 'auto' or an integer, found {text!r}") from None
 
 
+def _whole(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, found {text!r}") from None
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol identify``."""
-    from pmol.identification.fit import METHODS
+    from pmol.identification.fit import MAX_ORDER, METHODS
+    from pmol.io.ulog import SETPOINT_TOPICS
 
-    parser.add_argument(
+    add_input(
+        parser,
         "record",
         metavar="RECORD",
-        help="flight record (CSV or .parquet with t, setpoint_*, pos_*), or a PX4 .ulg log",
+        help="Flight record (CSV or .parquet with t, setpoint_*, pos_*), or a PX4 .ulg log",
     )
-    parser.add_argument("--out", required=True, metavar="MODEL.toml", help="model file to write")
-    parser.add_argument("--name", default=None, help="vehicle name (default: the record's)")
+    add_output(parser, kind="file", required=True, metavar="MODEL.toml", help="Model file to write")
     parser.add_argument(
-        "--order", type=_order, default="auto", help="poles per axis, 1-4, or auto (default)"
+        "--name", type=name, default=None, help="Vehicle name (default: the record's)"
+    )
+    parser.add_argument(
+        "--order", type=_order, default="auto", help=f"Poles per axis, 1-{MAX_ORDER}, or auto"
     )
     parser.add_argument(
         "--no-coupling",
         action="store_true",
-        help="fit no cross terms (z setpoint -> y position, ...)",
+        help="Fit no cross terms (z setpoint to y position, ...)",
     )
     parser.add_argument(
         "--method",
         default="oe",
         choices=METHODS,
-        help="identification method (default: oe, output error)",
+        help="Identification method (oe: output error)",
     )
     parser.add_argument(
         "--holdout",
-        type=float,
+        type=finite,
         default=0.3,
-        help="fraction of samples at the end held out for the fit (default 0.3)",
+        help="Fraction of samples at the end held out to measure the fit",
     )
     parser.add_argument(
         "--delay",
-        type=int,
+        type=_whole,
         default=1,
-        help="input-output delay in samples (default 1: zero-order hold only)",
+        help="Input-output delay in samples (1: zero-order hold only)",
     )
     parser.add_argument(
-        "--axes", default=None, help="axes to identify, e.g. z (default: every excited axis)"
+        "--axes",
+        type=axes,
+        default=None,
+        help="Axes to identify, e.g. z (default: every excited axis)",
     )
     parser.add_argument(
         "--window",
-        type=float,
+        type=finite,
         nargs=2,
         metavar=("T0", "T1"),
         default=None,
-        help="use only the samples with T0 <= t <= T1 (s)",
+        help="Use only the samples with T0 <= t <= T1 (s)",
     )
     parser.add_argument(
-        "--setpoint-topic", default="auto", help="for a .ulg log: setpoint topic (default: auto)"
+        "--setpoint-topic",
+        default="auto",
+        choices=("auto", *SETPOINT_TOPICS),
+        help="For a .ulg log: the setpoint topic",
     )
-    parser.add_argument(
+    add_output(
+        parser,
         "--plot",
+        kind="file",
         default=None,
         metavar="FIG.png",
-        help="also write measured vs model and Bode plots",
+        help="Also write measured vs model and Bode plots",
     )
 
 
@@ -92,23 +113,42 @@ def _load(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     """Identify, then write the model (and the plot) atomically; print the summary."""
+    from pmol.errors import InputError
     from pmol.identification import identify_record
     from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 
     record = _load(args)
     if args.window is not None:
-        record = record.window(*args.window)
+        t0, t1 = args.window
+        if not t0 < t1:
+            raise InputError("--window", "T0 < T1", list(args.window))
+        try:
+            record = record.window(t0, t1)
+        except InputError as exc:
+            raise InputError(
+                "--window",
+                f"a window holding {exc.expected} of the record "
+                f"({record.t[0]:.3f} .. {record.t[-1]:.3f} s)",
+                list(args.window),
+            ) from None
     name = args.name or re.sub(r"[^A-Za-z0-9_-]", "_", record.vehicle) or "vehicle"
-    model = identify_record(
-        record,
-        order=args.order,
-        coupling=not args.no_coupling,
-        holdout=args.holdout,
-        method=args.method,
-        delay=args.delay,
-        axes=args.axes,
-        source=Path(args.record).name,
-    )
+    try:
+        model = identify_record(
+            record,
+            order=args.order,
+            coupling=not args.no_coupling,
+            holdout=args.holdout,
+            method=args.method,
+            delay=args.delay,
+            axes=args.axes,
+            source=Path(args.record).name,
+        )
+    except InputError as exc:
+        if exc.where.split("[")[0] in ("u", "y"):  # about the data: name the record
+            raise InputError(
+                f"{args.record}: {exc.where}", exc.expected, exc.found, hint=exc.hint
+            ) from None
+        raise
     text = model.to_toml(name)
     png = None
     if args.plot:
@@ -117,9 +157,9 @@ def run(args: argparse.Namespace) -> int:
         fig.savefig(buf, format=Path(args.plot).suffix.lstrip(".") or "png", dpi=110)
         png = buf.getvalue()
     atomic_write_text(args.out, text)
+    if png is not None:
+        atomic_write_bytes(args.plot, png)
     print(f"pmol identify: vehicle {name!r} from {args.record}")
     print(model.summary())
     print(f"wrote {args.out}" + (f" and {args.plot}" if png is not None else ""))
-    if png is not None:
-        atomic_write_bytes(args.plot, png)
     return 0

@@ -4,49 +4,58 @@ from __future__ import annotations
 
 import argparse
 
+from pmol.cli._args import add_input, add_output, positive, sample_period
+
 COMMAND = "import-ulog"
-HELP = "Import a PX4 ULog flight log as a uniformly sampled flight record (ENU, m)."
+HELP = "Import a PX4 ULog flight log as a uniformly sampled flight record (ENU, m)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol import-ulog``."""
     from pmol.io.ulog import SETPOINT_TOPICS
 
-    parser.add_argument("flight", metavar="FLIGHT.ulg", help="PX4 ULog file")
-    parser.add_argument(
-        "--out",
+    add_input(parser, "flight", metavar="FLIGHT.ulg", help="PX4 ULog file")
+    add_output(
+        parser,
+        kind="file",
         required=True,
         metavar="RECORD",
-        help="record to write: Parquet if it ends in .parquet, CSV otherwise",
+        help="Record to write: Parquet if it ends in .parquet, CSV otherwise",
     )
     parser.add_argument(
-        "--dt", type=float, default=None, help="sample period in s (default: the position rate)"
+        "--dt",
+        type=sample_period,
+        default=None,
+        metavar="S",
+        help="Sample period (s; default: the position topic's rate)",
     )
     parser.add_argument(
         "--setpoint-topic",
         default="auto",
         choices=("auto", *SETPOINT_TOPICS),
-        help="setpoint topic (default: auto, trajectory_setpoint if it has positions)",
+        help="Setpoint topic (auto: trajectory_setpoint if it has positions)",
     )
     parser.add_argument(
         "--max-gap",
-        type=float,
+        type=positive,
         default=None,
         metavar="S",
-        help="longest interval bridged, in s (default: 3 median periods of each topic)",
+        help="Longest interval bridged (s; default: 3 median periods of each topic)",
     )
     parser.add_argument(
         "--on-gap",
         choices=("cut", "raise"),
         default="cut",
-        help="on a longer gap: keep the longest gap-free span (cut) or fail (raise)",
+        help="On a longer gap: keep the longest gap-free span (cut) or fail (raise)",
     )
     parser.add_argument(
         "--keep-invalid",
         action="store_true",
-        help="use positions flagged xy_valid/z_valid false as measurements",
+        help="Use positions flagged xy_valid/z_valid false as measurements",
     )
-    parser.add_argument("--vehicle", default=None, help="vehicle name (default: the file stem)")
+    parser.add_argument(
+        "--vehicle", default=None, metavar="NAME", help="Vehicle name (default: the file stem)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

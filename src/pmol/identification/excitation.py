@@ -43,12 +43,19 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
+from pmol import validate
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io.atomic import atomic_path
 
 __all__ = ["Excitation", "design_excitation", "finite_differences", "power_in_band"]
 
-AXES = "xyz"
+AXES = "".join(validate.AXES)
+#: excitation signals
+KINDS = ("multisine", "prbs")
+#: multisine phase choices
+PHASES = ("schroeder", "random")
+#: planned bytes per sample of an excitation (measured peak growth: 230 B)
+EXCITATION_BYTES = 1024
 
 
 def finite_differences(route: NDArray, dt: float) -> tuple[NDArray, NDArray]:
@@ -188,17 +195,6 @@ class Excitation:
 
 
 # ------------------------------------------------------------------ checks
-def _positive(name: str, value: object, *, allow_zero: bool = False) -> float:
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    if ok:
-        v = float(value)
-        ok = math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
-    if not ok:
-        want = "a finite number >= 0" if allow_zero else "a finite number > 0"
-        raise InputError(name, want, value)
-    return v
-
-
 def _smoothstep(x: NDArray) -> NDArray:
     x = np.clip(x, 0.0, 1.0)
     return x**3 * (10 - 15 * x + 6 * x**2)
@@ -287,18 +283,18 @@ def design_excitation(
         For a bad argument (named), or a band that holds no frequency line
         for some axis at this duration.
     """
-    dt = _positive("dt", dt)
-    duration = _positive("duration", duration)
-    amplitude = _positive("amplitude", amplitude)
-    max_speed = _positive("max_speed", max_speed)
-    max_accel = _positive("max_accel", max_accel)
-    rest = _positive("rest", rest, allow_zero=True)
-    if kind not in ("multisine", "prbs"):
+    dt = validate.sample_period("dt", dt)
+    duration = validate.positive("duration", duration)
+    amplitude = validate.positive("amplitude", amplitude)
+    max_speed = validate.positive("max_speed", max_speed)
+    max_accel = validate.positive("max_accel", max_accel)
+    rest = validate.nonnegative("rest", rest)
+    if kind not in KINDS:
         raise InputError("kind", "'multisine' or 'prbs'", kind)
     if grid not in ("log", "linear"):
         raise InputError("grid", "'log' or 'linear'", grid)
-    lines_per_decade = _positive("lines_per_decade", lines_per_decade)
-    if phases not in ("schroeder", "random"):
+    lines_per_decade = validate.positive("lines_per_decade", lines_per_decade)
+    if phases not in PHASES:
         raise InputError("phases", "'schroeder' or 'random'", phases)
     try:
         f_lo, f_hi = (float(b) for b in band_hz)
@@ -315,7 +311,7 @@ def design_excitation(
     ):
         raise InputError("axes", "distinct letters among 'xyz', e.g. 'xyz' or 'z'", axes)
     active = [j for j, a in enumerate(AXES) if a in axes]
-    n = int(round(duration / dt)) + 1
+    n = validate.sample_count(duration, dt, EXCITATION_BYTES)
     n_rest = int(round(rest / dt))
     n_act = n - 2 * n_rest
     if n_act < 16:
@@ -328,7 +324,7 @@ def design_excitation(
     T = n_act * dt
     if fade is None:
         fade = 0.1 * T
-    fade = _positive("fade", fade)
+    fade = validate.positive("fade", fade)
     if 2 * fade > T:
         raise InputError("fade", f"at most half the active part ({T / 2:g} s)", fade)
     rng = np.random.default_rng() if rng is None else rng

@@ -404,6 +404,10 @@ def identify(
     orders = list(range(1, MAX_ORDER + 1)) if order == "auto" else [order]
     need = {n: max(MIN_SAMPLES, SAMPLES_PER_PARAMETER * (n + m_max * n + 1)) for n in orders}
     orders_ok = [n for n in orders if n_est >= need[n]]
+    if holdout > 0 and n_held < 10 and N >= MIN_SAMPLES and orders_ok:
+        raise InputError(
+            "holdout", f"0, or a fraction holding out at least 10 of the {N} samples", holdout
+        )
     if N < MIN_SAMPLES or not orders_ok or (holdout > 0 and n_held < 10):
         n0 = orders[0]
         want = max(need[n0], MIN_SAMPLES)

@@ -71,11 +71,10 @@ def _short(name: str) -> str:
     return name[:40] or "out"
 
 
-def _check_parent(path: Path, where: str, probe: bool) -> None:
-    anc, missing = _existing_ancestor(path.parent if path.name else path)
-    if not anc.is_dir():
-        raise InputError(where, "a path under a directory", str(path), hint=f"{anc} is a file")
-    limit = _name_max(anc)
+def _check_names(path: Path, where: str) -> Path:
+    """Refuse names over the file system's limits; return the nearest existing ancestor."""
+    anc, missing = _existing_ancestor(path)
+    limit = _name_max(anc if anc.is_dir() else anc.parent)
     for name in [*missing, path.name]:
         if len(os.fsencode(name)) > limit:
             raise InputError(
@@ -83,6 +82,19 @@ def _check_parent(path: Path, where: str, probe: bool) -> None:
                 f"names of at most {limit} bytes (the file system's limit)",
                 f"a name of {len(os.fsencode(name))} bytes",
             )
+    try:
+        path_max = int(os.pathconf(anc if anc.is_dir() else anc.parent, "PC_PATH_MAX"))
+    except (OSError, ValueError, AttributeError):  # pragma: no cover - not POSIX
+        path_max = 4096
+    if len(os.fsencode(str(path.absolute()))) >= path_max:
+        raise InputError(where, f"a path of less than {path_max} bytes", "a longer path")
+    return anc
+
+
+def _check_parent(path: Path, where: str, probe: bool) -> None:
+    anc, _ = _existing_ancestor(path.parent if path.name else path)
+    if not anc.is_dir():
+        raise InputError(where, "a path under a directory", str(path), hint=f"{anc} is a file")
     if probe:
         try:
             fd, tmp = tempfile.mkstemp(prefix=".pmol-probe-", dir=anc)
@@ -123,6 +135,7 @@ def check_output_file(path: str | os.PathLike, where: str = "", *, probe: bool =
     where = where or str(path)
     if not str(path):
         raise InputError(where, "a file path", str(path))
+    _check_names(p, where)
     if os.path.lexists(p):
         st = os.stat(p) if p.exists() else os.lstat(p)
         if not stat.S_ISREG(st.st_mode) and not stat.S_ISLNK(st.st_mode):
@@ -150,6 +163,7 @@ def check_output_dir(path: str | os.PathLike, where: str = "", *, force: bool = 
     where = where or str(path)
     if not str(path):
         raise InputError(where, "a directory path", str(path))
+    _check_names(p, where)
     if os.path.lexists(p) and not p.is_dir():
         raise InputError(where, "a directory (new, empty or written by pmol)", f"{p} is a file")
     if p.is_dir():

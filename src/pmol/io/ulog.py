@@ -53,6 +53,7 @@ import numpy as np
 
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io.records import FlightRecord
+from pmol.validate import check_memory, sample_period
 
 __all__ = [
     "import_ulog",
@@ -75,6 +76,8 @@ GAP_FACTOR = 3.0
 MISSING_FACTOR = 1.5
 #: Time tolerance (s) when comparing grid times with log timestamps (µs resolution).
 TIME_EPS = 1e-7
+#: planned bytes per sample of the resampling grid (arrays of the grid, the record, its file)
+ULOG_BYTES = 2048
 FRAME = "ENU (x = east = NED y, y = north = NED x, z = up = -NED z)"
 
 
@@ -312,7 +315,8 @@ def _load(source: Any, topics: list[str]) -> tuple[Any, str, Callable[[], list[s
         except ImportError as exc:
             raise OptionalDependencyError("pyulog", "logs", "reading PX4 ULog files") from exc
         try:
-            ulog = ULog(str(path), message_name_filter_list=topics)
+            with open(path, "rb") as fh:  # closed on a corrupt file too (pyulog leaves it open)
+                ulog = ULog(fh, message_name_filter_list=topics)
         except FileNotFoundError:
             raise
         except (ULogException, ValueError, IndexError, KeyError, EOFError, OSError) as exc:
@@ -321,7 +325,8 @@ def _load(source: Any, topics: list[str]) -> tuple[Any, str, Callable[[], list[s
 
         def all_topics() -> list[str]:
             try:
-                return sorted({d.name for d in ULog(str(path)).data_list})
+                with open(path, "rb") as fh:
+                    return sorted({d.name for d in ULog(fh).data_list})
             except Exception:  # only used for an error message: fall back to what was read
                 return sorted({d.name for d in ulog.data_list})
 
@@ -438,8 +443,8 @@ def import_ulog(
     OptionalDependencyError
         Without pyulog (extra ``pmol[logs]``).
     """
-    if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a finite period > 0 s", dt)
+    if dt is not None:
+        dt = sample_period("dt", dt)
     if max_gap is not None and not (
         isinstance(max_gap, (int, float)) and math.isfinite(max_gap) and max_gap > 0
     ):
@@ -551,7 +556,17 @@ def import_ulog(
     t_first = seg[0]
     if k0 < t_po.size and t_po[k0] - seg[0] < dt and t_po[k0] <= seg[1]:
         t_first = max(seg[0], float(t_po[k0]))
-    n = int(math.floor((seg[1] - t_first) / dt + 1e-9)) + 1
+    span = seg[1] - t_first
+    check_memory(
+        "dt", (span / dt + 1) * ULOG_BYTES, dt, what=f"{span:.3g} s of log at dt = {dt:g} s"
+    )
+    n = int(math.floor(span / dt + 1e-9)) + 1
+    if n < 2 and dt_source == "argument" and span > 0:
+        raise InputError("dt", f"a period at most the gap-free span of {span:.3f} s", dt)
+    if n < 2 and max_gap is not None:
+        raise InputError(
+            "max_gap", "an interval longer than the topics' sampling periods (s)", max_gap
+        )
     if n < 2:
         raise InputError(
             f"{name}: data",

@@ -33,9 +33,10 @@ _AXIS_INDEX = {a: i for i, a in enumerate(AXES)}
 #: the keys of a ``[vehicles.NAME]`` table (``identification``: metadata written by
 #: ``pmol identify``; ``identify``: see the scenario format)
 TABLE_KEYS = ("x", "y", "z", "coupling", "identification", "identify", "description")
-#: range of the DC gain of a diagonal entry (position per position setpoint, m/m):
-#: about 1 for a position loop; outside it the units are not SI or the loop is broken
-DC_GAIN_RANGE = (1e-2, 1e2)
+#: range of the DC gain of a diagonal entry (position per position setpoint, m/m): about
+#: 1 for a position loop (the range identification accepts, :mod:`pmol.identification.fit`);
+#: outside it the units are not SI or the loop does not hold position
+DC_GAIN_RANGE = (0.5, 2.0)
 #: highest order of one entry
 MAX_ORDER = 20
 
@@ -118,13 +119,14 @@ class TransferEntry:
         den = _coeffs(f"{where}.den", table["den"])
         if den.size > MAX_ORDER + 1:
             raise InputError(
-                f"{where}.den", f"at most {MAX_ORDER + 1} coefficients (order <= {MAX_ORDER})",
+                f"{where}.den",
+                f"at most {MAX_ORDER + 1} coefficients (order <= {MAX_ORDER})",
                 f"{den.size} coefficients",
             )
         if den[0] == 0:
             raise InputError(f"{where}.den", "a non-zero leading coefficient", den.tolist())
         if num.size == 0:
-            raise InputError(f"{where}.num", "a non-zero numerator", list(table["num"]))
+            raise InputError(f"{where}.num", "a non-zero numerator", table["num"])
         if num.size >= den.size:
             raise ModelError(
                 f"{where}: improper or biproper model (numerator degree {num.size - 1} >= "

@@ -17,13 +17,13 @@ import numpy as np
 from pmol.errors import InputError
 from pmol.references.routes import SHAPES, Route
 from pmol.validate import (
-    check_memory,
     choice,
     nonnegative,
     only_keys,
     positive,
     read_toml,
     required,
+    sample_count,
     sample_period,
     table,
     uniform_times,
@@ -51,7 +51,7 @@ def coordinates(where: str, value: Any) -> np.ndarray:
     """A point ``[x, y, z]`` (m), each coordinate within :data:`MAX_COORDINATE`."""
     out = vector(where, value, unit="m")
     if np.any(np.abs(out) > MAX_COORDINATE):
-        raise InputError(where, f"coordinates within +-{MAX_COORDINATE:g} m", list(value))
+        raise InputError(where, f"coordinates within +-{MAX_COORDINATE:g} m", value)
     return out
 
 
@@ -77,12 +77,14 @@ def _load_toml(p: Path) -> tuple[np.ndarray, float]:
         raise InputError(str(p), "a TOML file with dt and a [reference] table", sorted(data))
     dt = sample_period(f"{p}: dt", data["dt"])
     route = route_from_table(f"{p}: reference", data["reference"], dt)
-    samples = int(round(route.duration / dt)) + 1
-    check_memory(
-        f"{p}: dt",
-        samples * ROUTE_BYTES,
+    moving = (route.waypoints.shape[0] - 1) * route.segment_time
+    sample_count(
+        route.duration,
         dt,
-        what=f"{samples:.3g} samples over the {route.duration:g} s route",
+        ROUTE_BYTES,
+        where_dt=f"{p}: dt",
+        where_duration=f"{p}: reference."
+        + ("segment_time" if moving >= route.final_hold else "final_hold"),
     )
     return route.sample(dt).positions, dt
 
@@ -139,4 +141,3 @@ def load_route(path: str | os.PathLike) -> tuple[np.ndarray, float]:
     if p.suffix.lower() == ".toml":
         return _load_toml(p)
     return _load_csv(p)
-

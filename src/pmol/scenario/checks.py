@@ -19,7 +19,14 @@ from pmol.errors import InputError
 from pmol.ilc.laws import GAIN_CHECKS
 from pmol.lti.zerophase import ZeroPhaseFIR
 from pmol.scenario.choices import ILC_GAINS, ILC_OPTIONS
-from pmol.validate import check_memory, only_keys, positive, table
+from pmol.validate import (
+    check_memory,
+    memory_budget,
+    only_keys,
+    positive,
+    sample_count,
+    table,
+)
 
 __all__ = [
     "FLIGHT_BYTES",
@@ -63,9 +70,7 @@ def lowpass_cutoff(where: str, value: Any, dt: float, samples: int) -> float:
     return f
 
 
-def ilc_gains(
-    where: str, law: str, gains: Any, dt: float, samples: int
-) -> dict[str, Any]:
+def ilc_gains(where: str, law: str, gains: Any, dt: float, samples: int) -> dict[str, Any]:
     """``gains`` checked against ``law``: only its own gains (and ``q_hz``), each valid."""
     gains = table(where, gains)
     only_keys(where, gains, [*ILC_GAINS[law], *ILC_OPTIONS])
@@ -82,41 +87,38 @@ def ilc_gains(
 
 def check_run_size(
     dt: float,
-    samples: int,
+    duration: float,
     *,
+    where_duration: str,
     flights: int,
     qp: bool = False,
     trials: int = 0,
-    identify: Mapping[str, int] | None = None,
+    identify: Mapping[str, float] | None = None,
 ) -> None:
     """Refuse a run whose planned memory exceeds the budget, naming the field that drives it.
 
-    ``samples`` is the route's length at ``dt``, ``flights`` the flights of the
-    route (sources, target with and without learning), ``identify`` the samples
-    of each identification flight by vehicle name.
+    ``duration`` is the route's (s; ``where_duration`` the field that makes it
+    long), ``flights`` the flights of the route (sources, target with and
+    without learning), ``identify`` the duration (s) of each identification
+    flight by vehicle name.
     """
-    route = samples * (flights * FLIGHT_BYTES + (QP_BYTES if qp else 0))
+    samples = duration / dt + 1.0
+    per_sample = flights * FLIGHT_BYTES + (QP_BYTES if qp else 0)
     trial = samples * trials * TRIAL_BYTES
-    ident = {k: n * IDENTIFY_BYTES for k, n in (identify or {}).items()}
-    total = route + trial + sum(ident.values())
+    ident = {k: (d / dt + 1.0) * IDENTIFY_BYTES for k, d in (identify or {}).items()}
+    total = samples * per_sample + trial + sum(ident.values())
+    if total <= memory_budget():
+        return
     if ident and max(ident.values()) > total / 2:
         name = max(ident, key=ident.__getitem__)
-        check_memory(
-            f"vehicles.{name}.identification.duration",
-            total,
-            f"{identify[name]:.3g} samples at dt = {dt:g} s",
-            what="the identification flight",
+        sample_count(
+            identify[name],
+            dt,
+            total / (identify[name] / dt + 1.0),
+            where_duration=f"vehicles.{name}.identification.duration",
         )
     if trial > total / 2:
         check_memory(
-            "iterations.trials",
-            total,
-            trials,
-            what=f"{trials} trials of {samples} samples",
+            "iterations.trials", total, trials, what=f"{trials} trials of {samples:.3g} samples"
         )
-    check_memory(
-        "dt",
-        total,
-        dt,
-        what=f"{samples:.3g} samples x {flights} flights" + (" with the limits QP" if qp else ""),
-    )
+    sample_count(duration, dt, total / samples, where_duration=where_duration)

@@ -286,19 +286,21 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
     route = route_from_table("reference", required("", data, "reference"), dt)
     samples = int(round(route.duration / dt)) + 1
     vehicles, identify = _vehicles(data, dt)
-    # the size first: every later check may allocate per sample
+    # the size before anything that allocates per sample
     raw_sources = data.get("sources")
-    n_sources = len(raw_sources) if isinstance(raw_sources, list) else 1
     raw_it = data.get("iterations")
     trials = raw_it.get("trials", 0) if isinstance(raw_it, Mapping) else 0
+    moving = (route.waypoints.shape[0] - 1) * route.segment_time
     check_run_size(
         dt,
-        samples,
-        flights=n_sources + 2,
+        route.duration,
+        where_duration="reference."
+        + ("segment_time" if moving >= route.final_hold else "final_hold"),
+        flights=(len(raw_sources) if isinstance(raw_sources, list) else 1) + 2,
         qp=isinstance(data.get("limits"), Mapping)
         and any(k in data["limits"] for k in ("max_speed", "max_accel")),
         trials=trials if isinstance(trials, int) and not isinstance(trials, bool) else 0,
-        identify={k: int(round(s.duration / dt)) + 1 for k, s in identify.items()},
+        identify={k: s.duration for k, s in identify.items()},
     )
 
     tgt = table("target", required("", data, "target"))
@@ -339,4 +341,3 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
 def load_scenario(path: str | os.PathLike) -> Scenario:
     """Read and validate a scenario file."""
     return parse_scenario(read_toml(path), source_file=str(path))
-
