@@ -205,5 +205,5 @@ def test_cli_excite_bad_input_writes_nothing(tmp_path, capsys):
         ["excite", "--dt", "0.01", "--duration", "30", "--band", "0.1", "90", "--out", str(out)]
     )
     assert rc == 2
-    assert "band_hz" in capsys.readouterr().err
+    assert "--band" in capsys.readouterr().err
     assert not out.exists() and list(tmp_path.iterdir()) == []

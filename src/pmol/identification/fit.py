@@ -82,6 +82,7 @@ from pmol.identification.model import AXES, AxisModel, IdentifiedModel, nrmse_fi
 from pmol.identification.oe import OEFit, butterworth_poles, evaluate_fixed, fit_oe
 from pmol.identification.subspace import SUBSPACE_METHODS, fit_subspace
 from pmol.identification.zoh import pade1, simulate_tf
+from pmol.validate import sample_period
 
 __all__ = [
     "identify",
@@ -131,12 +132,7 @@ def _check_args(u, y, dt, order, holdout, method, delay, coupling_threshold, min
     y = _as_signal("y", y)
     if u.shape[0] != y.shape[0]:
         raise InputError("y", f"as many samples as u ({u.shape[0]})", y.shape[0])
-    if (
-        isinstance(dt, bool)
-        or not isinstance(dt, (int, float, np.integer, np.floating))
-        or not (math.isfinite(dt) and dt > 0)
-    ):
-        raise InputError("dt", "a finite sample period > 0 s", dt)
+    dt = sample_period("dt", dt)
     if order != "auto":
         if (
             isinstance(order, bool)

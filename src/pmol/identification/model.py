@@ -13,10 +13,9 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError, ModelError, OptionalDependencyError
 from pmol.io.atomic import atomic_write_text
+from pmol.validate import AXES
 
 __all__ = ["AxisModel", "IdentifiedModel", "nrmse_fit"]
-
-AXES = ("x", "y", "z")
 
 
 def nrmse_fit(y: NDArray, yhat: NDArray) -> float:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import os
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -37,6 +36,7 @@ import numpy as np
 
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io.atomic import atomic_path
+from pmol.validate import AXES, TIME_RTOL, sample_period, uniform_times
 
 __all__ = [
     "FlightRecord",
@@ -48,15 +48,10 @@ __all__ = [
     "SHIFT_ATOL",
 ]
 
-AXES = ("x", "y", "z")
 GROUPS = ("ref", "setpoint", "pos", "shift")
 #: Column names of a record file, in the order they are written.
 COLUMNS: tuple[str, ...] = ("t",) + tuple(f"{g}_{a}" for g in GROUPS for a in AXES)
 REQUIRED = ("t",) + tuple(f"{g}_{a}" for g in ("ref", "setpoint", "pos") for a in AXES)
-#: Allowed deviation of every time step (and of every ``t[k]`` from
-#: ``t[0] + k dt``) from ``dt``, relative to ``dt``: 0.1 %. Loose enough for
-#: times written with a few decimals, tight enough to catch a jittery log.
-TIME_RTOL = 1e-3
 #: ``shift`` must equal ``setpoint - ref`` to this many metres per metre of
 #: the largest coordinate (at least 1 m): float round-off only.
 SHIFT_ATOL = 1e-9
@@ -106,46 +101,8 @@ def _check_finite(a: np.ndarray, name: str, where: str, row: Callable[[int], str
     raise InputError(f"{where}column {col!r}", "finite values", f"{value} at {row(int(i))}")
 
 
-def _check_time(t: np.ndarray, dt: float | None, where: str, row: Callable[[int], str]) -> float:
-    """Check that ``t`` is strictly increasing and uniform; return ``dt``.
-
-    With ``dt=None`` the period is inferred: the median step to locate a bad
-    step, then ``(t[-1] - t[0]) / (N - 1)``.
-    """
-    d = np.diff(t)
-    back = np.flatnonzero(~(d > 0))
-    if back.size:
-        i = int(back[0]) + 1
-        raise InputError(
-            f"{where}column 't'",
-            "strictly increasing times (s)",
-            f"t = {float(t[i])!r} after {float(t[i - 1])!r} at {row(i)}",
-        )
-    expected = float(np.median(d)) if dt is None else float(dt)
-    tol = TIME_RTOL * expected
-    off = np.flatnonzero(np.abs(d - expected) > tol)
-    if off.size:
-        i = int(off[0]) + 1
-        raise InputError(
-            f"{where}column 't'",
-            f"uniform sampling with dt = {expected:.9g} s (within {tol:.3g} s)",
-            f"a step of {d[i - 1]:.9g} s at {row(i)}",
-            hint="resample the flight to a uniform dt first, e.g. with pmol import-ulog",
-        )
-    if dt is None:
-        expected = float((t[-1] - t[0]) / (t.size - 1))
-        tol = TIME_RTOL * expected
-    drift = np.abs(t - (t[0] + expected * np.arange(t.size)))
-    off = np.flatnonzero(drift > tol)
-    if off.size:
-        i = int(off[0])
-        raise InputError(
-            f"{where}column 't'",
-            f"t[k] = t[0] + k dt with dt = {expected:.9g} s (within {tol:.3g} s)",
-            f"t = {float(t[i])!r}, off by {drift[i]:.3g} s at {row(i)}",
-            hint="the steps drift: the real period differs from dt",
-        )
-    return expected
+#: one rule for uniform sampling (:func:`pmol.validate.uniform_times`)
+_check_time = uniform_times
 
 
 def _check_meta(meta: Any, where: str) -> dict:
@@ -264,8 +221,7 @@ class FlightRecord:
         if t is None:
             if dt is None:
                 raise InputError("t, dt", "the times t (s) or the period dt (s)", None)
-            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-                raise InputError("dt", "a finite period > 0 s", dt)
+            dt = sample_period("dt", dt)
             t = float(t0) + float(dt) * np.arange(n)
         else:
             t = np.asarray(t, dtype=np.float64)
@@ -451,8 +407,7 @@ def _validate(rec: FlightRecord, *, where: str, row: Callable[[int], str]) -> No
     dt = rec.dt
     if isinstance(dt, (np.floating, np.integer)):
         dt = float(dt)
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise InputError(f"{where}dt", "a finite period > 0 s", dt)
+    dt = sample_period(f"{where}dt", dt)
     _check_time(t, float(dt), where, row)
     big = max(np.max(np.abs(arrays["setpoint"])), np.max(np.abs(arrays["ref"])))
     scale_ref = max(1.0, float(big))

@@ -90,6 +90,7 @@ from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from pmol.errors import InputError, LearningError, ModelError, OptionalDependencyError
 from pmol.lti.statespace import DiscreteSS, check_dt
+from pmol.validate import AXES, sample_period
 
 __all__ = [
     "LIMITS",
@@ -106,7 +107,6 @@ __all__ = [
     "shift_objective",
 ]
 
-AXES = ("x", "y", "z")
 LIMITS = ("max_shift", "max_speed", "max_accel")
 _ORDER = {"max_shift": 0, "max_speed": 1, "max_accel": 2}
 _UNIT = {"max_shift": "m", "max_speed": "m/s", "max_accel": "m/s^2"}
@@ -1292,8 +1292,7 @@ def constrain_shift(
             f"{P.name}: the closed loop must be strictly proper (D = 0): a setpoint at t moves "
             "the position from t + 1 on"
         )
-    if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a positive sample period in s", dt)
+    dt = sample_period("dt", dt)
     check_dt(P.dt, float(dt), "constrain_shift: the model P and the data")
     dt = float(dt)
     ref = np.asarray(ref, dtype=float)

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, ModelError
+from pmol.validate import sample_period
 
 __all__ = ["DiscreteSS", "Stepper", "check_dt", "static_gain", "block_diag", "stack_inputs"]
 
@@ -83,8 +84,7 @@ class DiscreteSS:
         A = _as2d(f"{self.name}.A", A, (n, n))
         B = _as2d(f"{self.name}.B", np.asarray(self.B, dtype=float).reshape(n, m), (n, m))
         C = _as2d(f"{self.name}.C", np.asarray(self.C, dtype=float).reshape(p, n), (p, n))
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise InputError(f"{self.name}.dt", "a positive sample period in s", self.dt)
+        sample_period(f"{self.name}.dt", self.dt)
         for key, val in (("A", A), ("B", B), ("C", C), ("D", D)):
             if not np.all(np.isfinite(val)):
                 raise ModelError(f"{self.name}: matrix {key} has non-finite entries")

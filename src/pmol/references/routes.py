@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
+from pmol.validate import choice, nonnegative, positive, sample_period
 
 __all__ = ["SHAPES", "Route", "Reference"]
 
@@ -107,12 +108,9 @@ class Route:
             raise InputError("reference.waypoints", "at least 2 points [x, y, z] (m)", w.shape)
         if not np.all(np.isfinite(w)):
             raise InputError("reference.waypoints", "finite numbers", w.tolist())
-        if self.shape not in SHAPES:
-            raise InputError("reference.shape", f"one of {list(SHAPES)}", self.shape)
-        for name, val in (("segment_time", self.segment_time), ("final_hold", self.final_hold)):
-            ok = isinstance(val, (int, float)) and not isinstance(val, bool) and np.isfinite(val)
-            if not ok or val < 0 or (name == "segment_time" and val <= 0):
-                raise InputError(f"reference.{name}", "a positive number of seconds", val)
+        choice("reference.shape", self.shape, SHAPES)
+        positive("reference.segment_time", self.segment_time, unit="s")
+        nonnegative("reference.final_hold", self.final_hold, unit="s")
         object.__setattr__(self, "waypoints", w)
 
     @property
@@ -122,8 +120,7 @@ class Route:
 
     def sample(self, dt: float) -> Reference:
         """Sample the route at ``t_i = i dt``."""
-        if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
-            raise InputError("dt", "a positive sample period in s", dt)
+        dt = sample_period("dt", dt)
         n = int(round(self.duration / dt)) + 1
         t = np.arange(n) * dt
         w = self.waypoints

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError, PmolError
 from pmol.models.vehicle import VehicleModel
 from pmol.sim.linear import fly_linear
+from pmol.validate import AXES
 
 __all__ = [
     "Simulator",
@@ -142,7 +143,7 @@ class RotorPySimulator:
         )
         table = {
             ax: {"num": np.asarray(lin.num[i]).tolist(), "den": np.asarray(lin.den[i]).tolist()}
-            for i, ax in enumerate("xyz")
+            for i, ax in enumerate(AXES)
         }
         return VehicleModel.from_table(self.name, table, self.dt, where=f"linearised {self.name}")
 

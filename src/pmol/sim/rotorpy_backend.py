@@ -35,6 +35,7 @@ from pmol.sim.rotorpy_params import (
     resolve_vehicle,
     rotorpy_vehicles,
 )
+from pmol.validate import AXES, positive, sample_period
 
 __all__ = [
     "RotorPyFlight",
@@ -152,7 +153,7 @@ class RotorPyFlight:
             raise OptionalDependencyError("pandas", "frame", "RotorPyFlight.to_frame") from exc
         cols: dict[str, Any] = {}
         for name, arr in (("", self.pos), ("v", self.vel), ("sp_", self.setpoint)):
-            for k, ax in enumerate("xyz"):
+            for k, ax in enumerate(AXES):
                 cols[f"{name}{ax}"] = arr[:, k]
         for k, c in enumerate(("qx", "qy", "qz", "qw")):
             cols[c] = self.attitude[:, k]
@@ -253,19 +254,10 @@ def _array(where: str, value: object, shape: tuple[int | None, ...], what: str) 
     return arr
 
 
-def _positive(where: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InputError(where, "a positive number", value)
-    v = float(value)
-    if not (math.isfinite(v) and v > 0):
-        raise InputError(where, "a positive finite number", value)
-    return v
-
-
 def _substeps(dt: float, sim_rate_hz: float | None) -> int:
     if sim_rate_hz is None:
         return max(1, math.ceil(DEFAULT_SIM_RATE_HZ * dt - 1e-9))
-    rate = _positive("sim_rate_hz", sim_rate_hz)
+    rate = positive("sim_rate_hz", sim_rate_hz)
     k = rate * dt
     if round(k) < 1 or abs(k - round(k)) > 1e-6 * max(1.0, k):
         raise InputError(
@@ -491,7 +483,7 @@ def fly_rotorpy(
         RotorPy is not installed.
     """
     import_rotorpy()
-    dt = _positive("dt", dt)
+    dt = sample_period("dt", dt)
     sp = _array("setpoint", setpoint, (None, 3), "an array of shape (N, 3), N >= 2")
     if sp.shape[0] < 2:
         raise InputError("setpoint", "an array of shape (N, 3), N >= 2", sp.shape)
@@ -505,7 +497,7 @@ def fly_rotorpy(
     wind_obj = _wind(wind, bool(aero))
     p0 = sp[0].copy() if start is None else _array("start", start, (3,), "a (3,) position (m)")
     k = _substeps(dt, sim_rate_hz)
-    max_err = math.inf if max_error is None else _positive("max_error", max_error)
+    max_err = math.inf if max_error is None else positive("max_error", max_error)
     noise = float(setup.params.get("motor_noise_std", 0.0))
     if rng is not None and not isinstance(rng, np.random.Generator):
         raise InputError("rng", "a numpy.random.Generator or None", rng)

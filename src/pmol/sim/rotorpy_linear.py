@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
 from pmol.sim.rotorpy_params import _G, VehicleSetup, resolve_vehicle
+from pmol.validate import sample_period
 
 __all__ = ["RotorPyLinearModel", "linearize_rotorpy", "linearize_setup", "FEEDFORWARDS"]
 
@@ -128,8 +129,7 @@ class RotorPyLinearModel:
         import control
 
         dt = self.dt if dt is None else dt
-        if dt is None or not np.isfinite(dt) or dt <= 0:
-            raise InputError("dt", "a positive sample period (s)", dt)
+        dt = sample_period("dt", dt)
         out = []
         for k, (n, d) in enumerate(zip(self.num, self.den, strict=True)):
             if self.feedforward == "none":
@@ -166,8 +166,8 @@ def linearize_setup(
     """:func:`linearize_rotorpy` for an already resolved :class:`VehicleSetup`."""
     if feedforward not in FEEDFORWARDS:
         raise InputError("feedforward", f"one of {list(FEEDFORWARDS)}", feedforward)
-    if dt is not None and (isinstance(dt, bool) or not np.isfinite(dt) or dt <= 0):
-        raise InputError("dt", "a positive sample period (s) or None", dt)
+    if dt is not None:
+        dt = sample_period("dt", dt)
     p, c = setup.params, setup.ctrl_params
     tau = float(p["tau_m"])
     om = setup.hover_speeds
