@@ -102,22 +102,6 @@ class AxisModel:
         return out
 
 
-def _fmt(v: float) -> str:
-    return repr(float(v))
-
-
-def _arr(values) -> str:
-    return "[" + ", ".join(_fmt(v) for v in values) + "]"
-
-
-def _tf_inline(num: NDArray, den: NDArray) -> str:
-    return f"{{ num = {_arr(np.trim_zeros(np.asarray(num), 'f'))}, den = {_arr(den)} }}"
-
-
-def _toml_str(s: str) -> str:
-    return '"' + s.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
-
-
 def _check_name(name: object) -> str:
     ok = isinstance(name, str) and name and all(c.isalnum() or c in "_-" for c in name)
     if not ok:
@@ -324,12 +308,13 @@ class IdentifiedModel:
     def to_toml(self, name: str) -> str:
         """The model file text: ``[vehicles.NAME]`` entries and ``.identification``.
 
-        Coefficients are written with full precision (``repr`` of the float).
+        Written with ``tomli_w``; floats keep full precision (``repr``).
         Axes that were not identified are missing (noted in a comment and in
         ``identification.not_identified``): such a file is not a full vehicle.
         """
+        import tomli_w
+
         name = _check_name(name)
-        tab = self.to_table()
         lines = [
             f"# Closed loop of {name!r} identified by pmol ({self.method}) from "
             f"{self.source or 'data'}",
@@ -339,17 +324,8 @@ class IdentifiedModel:
         missing = [a for a in AXES if a not in self.axes]
         if missing:
             lines.append(f"# NOT identified (no excitation): {', '.join(missing)}")
-        lines.append(f"[vehicles.{name}]")
-        for a in AXES:
-            if a in tab:
-                lines.append(f"{a} = {_tf_inline(tab[a]['num'], tab[a]['den'])}")
-        for key, e in tab.get("coupling", {}).items():
-            lines.append(f"coupling.{key} = {_tf_inline(e['num'], e['den'])}")
-        lines.append("")
-        lines.append(f"[vehicles.{name}.identification]")
-        for key, value in tab["identification"].items():
-            lines.append(f"{key} = {_toml_value(value)}")
-        return "\n".join(lines) + "\n"
+        body = tomli_w.dumps({"vehicles": {name: _plain(self.to_table())}})
+        return "\n".join(lines) + "\n" + body
 
     def write(self, path: str | os.PathLike, name: str) -> Path:
         """Write :meth:`to_toml` to ``path`` atomically (nothing is left on error)."""
@@ -443,22 +419,16 @@ def _pole_str(p: complex) -> str:
     return f"{p.real:.4g}{p.imag:+.4g}j"
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return _toml_str(v)
+def _plain(v: Any) -> Any:
+    """``v`` with numpy scalars and tuples turned into the types ``tomli_w`` writes."""
     if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(type(v))
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_plain(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v)
+    return v
