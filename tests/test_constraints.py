@@ -282,7 +282,7 @@ def test_step_route_limits_hold_and_beat_clipping(limits):
 
 def test_repair_keeps_limits_exact_with_a_loose_solver():
     """OSQP at a loose tolerance leaves violations: the repair step must remove them all."""
-    pytest.importorskip("osqp")
+    pytest.importorskip("osqp", reason='needs the "qp" extra: pip install "pmol[qp]"')
     dt, n = 0.01, 200
     ref = step_route(n, 50, dt)
     P = model(SEED_B, dt)
@@ -379,7 +379,7 @@ def test_infeasible_limits_name_limit_axis_and_sample():
 
 
 def test_osqp_backend_agrees_on_an_easy_problem():
-    pytest.importorskip("osqp")
+    pytest.importorskip("osqp", reason='needs the "qp" extra: pip install "pmol[qp]"')
     dt, n = 0.05, 60
     ref = step_route(n, 15, dt)
     P = model(SEED_B, dt)
@@ -421,7 +421,7 @@ def test_bad_input_is_named():
 
 
 def test_result_frame_and_quantities():
-    pytest.importorskip("pandas")
+    pytest.importorskip("pandas", reason='needs the "frame" extra: pip install "pmol[frame]"')
     dt, n = 0.01, 200
     ref = step_route(n, 50, dt)
     s_hat = exact_inverse_shift(SEED_B, dt, ref)
@@ -438,7 +438,7 @@ def test_result_frame_and_quantities():
 
 def test_clarabel_reaches_the_same_optimum_and_meets_the_limits():
     """The maintained interior-point solver Clarabel as an independent check of ours."""
-    pytest.importorskip("clarabel")
+    pytest.importorskip("clarabel", reason='needs the "qp" extra: pip install "pmol[qp]"')
     dt, n, w = 0.05, 40, 1e-4
     wp = np.array([[4.0, 0.0, 1.0], [5.0, 0.0, 1.0], [5.0, -0.5, 1.3]])
     ref = Route(wp, "minjerk", 0.6, 1.0).sample(dt).positions[:n]

@@ -199,7 +199,7 @@ def test_arx_is_exact_without_noise(excitation):
 
 def test_nfoursid_without_noise(excitation):
     """The optional subspace method (nfoursid) is exact on noise-free data, too."""
-    pytest.importorskip("nfoursid")
+    pytest.importorskip("nfoursid", reason='needs the "sysid" extra: pip install "pmol[sysid]"')
     truth = {(0, 0): ([16.0], D2)}
     u = excitation.route[:2500]
     y = _simulate(truth, u, DT, 0.0, np.random.default_rng(0))

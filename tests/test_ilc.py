@@ -197,7 +197,6 @@ def test_inverse_law_refuses_a_non_minimum_phase_model(truth):
 
 
 def test_noncausal_inverse_on_request_for_a_non_minimum_phase_model(truth):
-    pytest.importorskip("pmol.inverse.inversion")
     law = IlcLaw.design("inverse", truth, noncausal_inverse=True)
     assert not law.causal
     r = route()

@@ -87,7 +87,9 @@ def test_csv_layout(tmp_path):
 
 
 def test_parquet_metadata_is_json_in_schema(tmp_path):
-    pq = pytest.importorskip("pyarrow.parquet")
+    pq = pytest.importorskip(
+        "pyarrow.parquet", reason='needs the "logs" extra: pip install "pmol[logs]"'
+    )
     rec = make_record(n=4)
     table = pq.read_table(write_record(rec, tmp_path / "r.parquet"))
     assert table.column_names == list(COLUMNS)
@@ -96,8 +98,10 @@ def test_parquet_metadata_is_json_in_schema(tmp_path):
 
 
 def test_plain_parquet_without_metadata(tmp_path):
-    pa = pytest.importorskip("pyarrow")
-    pq = pytest.importorskip("pyarrow.parquet")
+    pa = pytest.importorskip("pyarrow", reason='needs the "logs" extra: pip install "pmol[logs]"')
+    pq = pytest.importorskip(
+        "pyarrow.parquet", reason='needs the "logs" extra: pip install "pmol[logs]"'
+    )
     t = 0.02 * np.arange(6)
     cols = {"t": t}
     for g, off in (("ref", 0.0), ("setpoint", 0.5), ("pos", 0.1)):
@@ -221,7 +225,7 @@ def test_garbage_files(tmp_path):
     write_text(tmp_path / "j.csv", "# pmol-record {not json\nt,ref_x\n")
     with pytest.raises(InputError, match="JSON"):
         read_record(tmp_path / "j.csv")
-    pytest.importorskip("pyarrow")
+    pytest.importorskip("pyarrow", reason='needs the "logs" extra: pip install "pmol[logs]"')
     write_text(tmp_path / "k.parquet", "this is not parquet")
     with pytest.raises(InputError, match="Parquet"):
         read_record(tmp_path / "k.parquet")
@@ -327,7 +331,7 @@ def test_deviation_and_helpers():
 
 
 def test_to_frame():
-    pytest.importorskip("pandas")
+    pytest.importorskip("pandas", reason='needs the "frame" extra: pip install "pmol[frame]"')
     rec = make_record(n=6)
     df = rec.to_frame()
     assert list(df.columns) == list(COLUMNS)
@@ -358,7 +362,9 @@ def test_failed_csv_write_leaves_old_file(tmp_path, monkeypatch):
 
 
 def test_failed_parquet_write_leaves_old_file(tmp_path, monkeypatch):
-    pq = pytest.importorskip("pyarrow.parquet")
+    pq = pytest.importorskip(
+        "pyarrow.parquet", reason='needs the "logs" extra: pip install "pmol[logs]"'
+    )
     path = write_record(make_record(n=100, seed=1), tmp_path / "r.parquet")
     before = path.read_bytes()
 

@@ -79,7 +79,9 @@ rotorpy_only = pytest.mark.rotorpy
 
 @pytest.fixture(scope="module")
 def rp():
-    return pytest.importorskip("rotorpy")
+    return pytest.importorskip(
+        "rotorpy", reason='needs the "rotorpy" extra: pip install "pmol[rotorpy]"'
+    )
 
 
 @rotorpy_only
@@ -408,7 +410,7 @@ def test_motor_noise_uses_the_given_generator(rp):
 
 @rotorpy_only
 def test_to_frame(rp):
-    pytest.importorskip("pandas")
+    pytest.importorskip("pandas", reason='needs the "frame" extra: pip install "pmol[frame]"')
     from pmol.sim.rotorpy_backend import fly_rotorpy
 
     f = fly_rotorpy(_hover(11), DT)

@@ -107,7 +107,7 @@ def test_non_minimum_phase_target_uses_a_bounded_inverse_and_reports_it(tmp_path
 
 @pytest.mark.rotorpy
 def test_rotorpy_vehicles_identified_transfer_and_one_trial():
-    pytest.importorskip("rotorpy")
+    pytest.importorskip("rotorpy", reason='needs the "rotorpy" extra: pip install "pmol[rotorpy]"')
     data = base(
         reference={
             "waypoints": [[0, 0, 1], [1, 0, 1], [1, 1, 1.3], [0, 0, 1]],

@@ -29,7 +29,7 @@ def _px4_candidates() -> list[Path]:
 
 @pytest.fixture(scope="module")
 def real_log() -> Path:
-    pytest.importorskip("pyulog")
+    pytest.importorskip("pyulog", reason='needs the "logs" extra: pip install "pmol[logs]"')
     for c in _px4_candidates():
         if (c / LOG_NAME).is_file():
             return c / LOG_NAME
@@ -310,7 +310,7 @@ def test_ned_to_enu():
 
 
 def test_not_a_ulog(tmp_path):
-    pytest.importorskip("pyulog")
+    pytest.importorskip("pyulog", reason='needs the "logs" extra: pip install "pmol[logs]"')
     (tmp_path / "x.ulg").write_text("definitely not a ULog")
     with pytest.raises(InputError, match="a PX4 ULog file"):
         import_ulog(tmp_path / "x.ulg")
@@ -321,7 +321,7 @@ def test_not_a_ulog(tmp_path):
 # --------------------------------------------------------------------- CLI
 def test_cli_writes_record_and_report(real_log, tmp_path, capsys):
     out = tmp_path / "flight.parquet"
-    pytest.importorskip("pyarrow")
+    pytest.importorskip("pyarrow", reason='needs the "logs" extra: pip install "pmol[logs]"')
     assert main(["import-ulog", str(real_log), "--out", str(out)]) == 0
     text = capsys.readouterr().out
     for word in ("10 Hz", "5 Hz", "dt          0.1 s", "interpolated", "gaps        none"):
