@@ -411,6 +411,15 @@ for name, argv in DIR_COMMANDS.items():
         _cmd(f"{name}-out-empty", _with(argv, "--out", ""), "--out"),
     ]
 CASES += [
+    _cmd("identify-plot-format", [*IDENTIFY, "--plot", "{w}/p.xyz"], "--plot"),
+    _cmd(
+        "learn-out-is-its-route",
+        _with(_with(LEARN, "--route", "{w}/route.toml"), "--out", "{w}/route.toml"),
+        "--out",
+        setup=lambda w: (w / "route.toml").write_bytes(
+            Path(os.environ["PMOL_HARDENING_IN"], "route.toml").read_bytes()
+        ),
+    ),
     _cmd(
         "identify-plot-existing-dir",
         [*IDENTIFY, "--plot", "{w}/p"],

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import argparse
 import copy
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +14,7 @@ import pytest
 import tomli_w
 
 from pmol.cli import main
+from pmol.errors import InputError
 from pmol.scenario.builtin import builtin_names, builtin_text, load_builtin
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
@@ -184,8 +187,6 @@ def test_bad_input_exits_2_with_one_line_and_no_output(tmp_path, capsys, name, d
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith("pmol run: error: ")
-    import re
-
     assert re.search(pattern, err), err
     assert not out.exists()
     assert not list(tmp_path.glob(".out*"))  # no staging directory left behind
@@ -317,3 +318,183 @@ def test_learning_from_stored_flights_reproduces_the_live_result(tmp_path, capsy
     assert main(argv) == 2
     assert "scaled copy of the target's route" in capsys.readouterr().err
     assert not (tmp_path / "never.csv").exists()
+
+
+# ------------------------------------------------------------------ output directories
+def test_an_output_directory_is_replaced_whole_and_foreign_ones_need_force(tmp_path, capsys):
+    sc_path = _write(tmp_path, example())
+    out = tmp_path / "out"
+    argv = ["run", str(sc_path), "--out", str(out), "--no-figures"]
+    assert main(argv) == 0
+    (out / "stale.png").write_text("from an earlier run")
+    assert main(argv) == 0  # pmol wrote it: replaced whole, nothing stale survives
+    assert not (out / "stale.png").exists() and (out / "metrics.json").exists()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    capsys.readouterr()
+    assert main(["run", str(sc_path), "--out", str(mine), "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err and "--force" in err
+    assert (mine / "notes.txt").read_text() == "keep me"
+    assert main(["run", str(sc_path), "--out", str(mine), "--no-figures", "--force"]) == 0
+    assert not (mine / "notes.txt").exists() and (mine / "metrics.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine", "out", "sc.toml"]
+
+
+# ------------------------------------------------------------------ schema details
+def test_source_names_default_to_source_k_and_must_be_unique_safe_identifiers():
+    data = example()
+    data["sources"] = [
+        {"vehicle": "A", "weight": 0.5},
+        {"vehicle": "A", "weight": 0.5, "lead": 2, "name": "leader-2"},
+    ]
+    sc = parse_scenario(data)
+    assert [s.name for s in sc.sources] == ["source0", "leader-2"]
+    data["sources"][0]["name"] = "leader-2"
+    with pytest.raises(InputError, match=r"sources\[1\]\.name: expected a name not used"):
+        parse_scenario(data)
+    data["sources"][0]["name"] = "a/b"
+    with pytest.raises(InputError, match=r"sources\[0\]\.name"):
+        parse_scenario(data)
+
+
+@pytest.mark.parametrize(
+    "table,key,hint",
+    [
+        ("", "dtt", "dt"),
+        ("reference", "shap", "shape"),
+        ("learning", "lwa", "law"),
+        ("limits", "max_sped", "max_speed"),
+        ("truth", "noize_std", "noise_std"),
+        ("iterations", "trails", "trials"),
+    ],
+)
+def test_unknown_keys_name_the_key_and_suggest_the_closest(table, key, hint):
+    data = example()
+    (data.setdefault(table, {}) if table else data)[key] = 1
+    where = f"{table}.{key}" if table else key
+    with pytest.raises(InputError, match=rf"^{re.escape(where)}: .*did you mean '{hint}'\?"):
+        parse_scenario(data)
+
+
+def test_ilc_gains_are_checked_against_the_law_before_anything_flies(monkeypatch):
+    import pmol.scenario.runner as runner
+
+    data = example()
+    data["iterations"] = {"trials": 2, "law": "norm-optimal", "gains": {"lamda": 1e-4}}
+    monkeypatch.setattr(runner, "_fly", lambda *a, **k: pytest.fail("flew before the check"))
+    with pytest.raises(InputError, match=r"iterations\.gains\.lamda: .*did you mean 'lam'"):
+        run_scenario(parse_scenario(data))
+    data["iterations"]["gains"] = {"kp": 0.5}  # a gain of another law
+    with pytest.raises(InputError, match=r"iterations\.gains\.kp: expected one of the keys"):
+        parse_scenario(data)
+    data["iterations"] = {"trials": 1, "law": "pd", "gains": {"kp": [1, 1, 1], "kd": 0.01}}
+    assert parse_scenario(data).iterations.options == {"kp": [1, 1, 1], "kd": 0.01}
+
+
+def test_parsing_builds_no_simulator(monkeypatch):
+    import pmol.sim.backends as backends
+
+    def refuse(*a, **k):
+        raise AssertionError("a simulator was built while parsing")
+
+    monkeypatch.setattr(backends, "LinearSimulator", refuse)
+    data = example()
+    data["truth"]["vehicles"] = {"A": data["vehicles"]["B"]}
+    sc = parse_scenario(data)
+    assert sc.truth_of("A").name == "A" and sc.truth_of("B") is sc.vehicles["B"]
+
+
+def test_sizes_beyond_the_memory_budget_are_refused_from_the_sample_count(monkeypatch):
+    data = example()
+    data["dt"] = 1e-7  # 2.5e7 samples: refused, nothing allocated
+    with pytest.raises(InputError, match=r"^dt: expected a size within the memory budget of 4 GiB"):
+        parse_scenario(data)
+    monkeypatch.setenv("PMOL_MEMORY_BUDGET", "200K")
+    data["dt"] = 0.01  # 251 samples x 3 flights x 1 KiB planned
+    with pytest.raises(InputError, match=r"budget of 200 KiB"):
+        parse_scenario(data)
+    monkeypatch.setenv("PMOL_MEMORY_BUDGET", "128G")
+    data["dt"] = 1e-7
+    assert parse_scenario(data).dt == 1e-7  # a bigger machine may (parsing allocates nothing)
+
+
+# ------------------------------------------------------------------ the command line
+def _parsers():
+    from pmol.cli import build_parser
+
+    parser = build_parser()
+    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return parser, dict(subs.choices)
+
+
+def test_every_option_of_every_command_has_help_in_one_style_with_its_default():
+    from pmol.cli import HelpFormatter
+
+    _, commands = _parsers()
+    assert {"run", "demo", "reproduce", "learn", "identify", "import-ulog", "excite"} <= set(
+        commands
+    )
+    for name, sub in commands.items():
+        fmt = HelpFormatter(f"pmol {name}")
+        for action in sub._actions:
+            label = f"pmol {name} {'/'.join(action.option_strings) or action.dest}"
+            assert action.help, f"{label} has no help"
+            assert action.help[0].isupper() and not action.help.endswith("."), label
+            text = fmt._get_help_string(action)
+            flag = isinstance(action, (argparse._StoreTrueAction, argparse._HelpAction))
+            if action.option_strings and not action.required and not flag:
+                assert "default" in text, f"{label} does not say its default: {text!r}"
+    help_text = commands["reproduce"].format_help()
+    assert "(default: pmol-reproduce)" in help_text
+
+
+def test_choice_lists_come_from_the_registries():
+    from pmol.ilc.laws import KINDS
+    from pmol.inverse.inversion import METHODS
+    from pmol.scenario import choices
+    from pmol.transfer.laws import LAWS
+
+    assert choices.INVERSES is METHODS and choices.ILC_LAWS is KINDS
+    _, commands = _parsers()
+    law = next(a for a in commands["learn"]._actions if a.dest == "law")
+    assert tuple(law.choices) == LAWS
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for name in (*METHODS, *KINDS, *LAWS):
+        assert f'"{name}"' in readme, name
+
+
+def test_bash_completion_completes_commands_options_and_choices(tmp_path):
+    import shutil
+    import subprocess
+
+    from pmol.cli.completion import bash_script, zsh_script
+
+    parser, _ = _parsers()
+    script = tmp_path / "pmol.bash"
+    script.write_text(bash_script(parser))
+    bash = shutil.which("bash")
+    assert bash is not None
+    probe = (
+        f"source {script}\n"
+        'for w in "pmol ex" "pmol excite --ki" "pmol excite --kind m" "pmol completion z"; do\n'
+        '  read -a COMP_WORDS <<< "$w"; COMP_CWORD=$((${#COMP_WORDS[@]} - 1))\n'
+        '  _pmol_complete; echo "${COMPREPLY[*]}"\n'
+        "done\n"
+    )
+    got = subprocess.run([bash, "-c", probe], capture_output=True, text=True, check=True)
+    assert got.stdout.splitlines() == ["excite", "--kind", "multisine", "zsh"]
+    zsh = zsh_script(parser)
+    assert "bashcompinit" in zsh and "_pmol_complete()" in zsh
+
+
+def test_usage_errors_are_one_line_with_a_pointer_to_help(capsys):
+    assert main(["excite", "--dt", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        "pmol excite: error: the following arguments are required: --duration, --out "
+        "(see pmol excite --help)\n"
+    )
+    assert main(["lern"]) == 2
+    assert "did you mean 'learn'?" in capsys.readouterr().err

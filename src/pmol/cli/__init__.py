@@ -57,7 +57,9 @@ class HelpFormatter(argparse.HelpFormatter):
         if (
             "%(default)" in text
             or action.required
-            or default in (None, False, argparse.SUPPRESS)
+            or default is None
+            or default is False
+            or default == argparse.SUPPRESS
             or isinstance(action, (argparse._HelpAction, argparse._VersionAction))
         ):
             return text
@@ -71,7 +73,9 @@ class Parser(argparse.ArgumentParser):
 
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("formatter_class", HelpFormatter)
+        kwargs["add_help"] = False
         super().__init__(*args, **kwargs)
+        self.add_argument("-h", "--help", action="help", help="Show this help and exit")
 
     def error(self, message: str):  # type: ignore[override]
         raise UsageError(self.prog, message)
@@ -98,7 +102,12 @@ def build_parser() -> Parser:
         description="Physical-Model-Oriented Learning: learn a UAV's setpoint shift "
         "from the flights of other UAVs.",
     )
-    parser.add_argument("--version", action="version", version=f"pmol {__version__}")
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=f"pmol {__version__}",
+        help="Show the version and exit",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     for mod in command_modules():

@@ -56,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--method",
         default="oe",
         choices=METHODS,
-        help="Identification method (oe: output error)",
+        help="Identification method; oe is output error",
     )
     parser.add_argument(
         "--holdout",
@@ -68,7 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--delay",
         type=_whole,
         default=1,
-        help="Input-output delay in samples (1: zero-order hold only)",
+        help="Input-output delay in samples; 1 is the zero-order hold alone",
     )
     parser.add_argument(
         "--axes",
@@ -82,7 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs=2,
         metavar=("T0", "T1"),
         default=None,
-        help="Use only the samples with T0 <= t <= T1 (s)",
+        help="Use only the samples with T0 <= t <= T1 (s; default: the whole record)",
     )
     parser.add_argument(
         "--setpoint-topic",
@@ -96,7 +96,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         kind="file",
         default=None,
         metavar="FIG.png",
-        help="Also write measured vs model and Bode plots",
+        help="Also write measured vs model and Bode plots (default: no plot)",
     )
 
 
@@ -117,6 +117,12 @@ def run(args: argparse.Namespace) -> int:
     from pmol.identification import identify_record
     from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 
+    if args.plot:  # before the identification, which takes seconds
+        from matplotlib.figure import Figure
+
+        kinds = Figure().canvas.get_supported_filetypes()
+        if Path(args.plot).suffix.lstrip(".").lower() not in kinds:
+            raise InputError("--plot", f"a figure file ending in one of {sorted(kinds)}", args.plot)
     record = _load(args)
     if args.window is not None:
         t0, t1 = args.window
@@ -154,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         buf = io.BytesIO()
         fig = model.plot()
-        fig.savefig(buf, format=Path(args.plot).suffix.lstrip(".") or "png", dpi=110)
+        fig.savefig(buf, format=Path(args.plot).suffix.lstrip(".").lower(), dpi=110)
         png = buf.getvalue()
     atomic_write_text(args.out, text)
     if png is not None:

@@ -88,21 +88,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--weights",
         type=weights,
         default="auto",
-        help="'auto' (inverse-variance, from the data) or one weight per record, summing to 1",
+        help="Weights: 'auto' (inverse-variance, from the data) or one per record, summing to 1",
     )
     p.add_argument(
         "--lowpass-hz",
         type=positive,
         default=None,
         metavar="HZ",
-        help="Cutoff of the robust zero-phase low pass (Hz, below Nyquist; none by default)",
+        help="Cutoff of the robust zero-phase low pass (Hz, below Nyquist; default: no filter)",
     )
     p.add_argument(
         "--max-shift",
         type=positive,
         default=None,
         metavar="M",
-        help="Saturation of the shift (m, per axis; none by default)",
+        help="Saturation of the shift (m, per axis; default: none)",
     )
 
 
