@@ -498,3 +498,14 @@ def test_usage_errors_are_one_line_with_a_pointer_to_help(capsys):
     )
     assert main(["lern"]) == 2
     assert "did you mean 'learn'?" in capsys.readouterr().err
+
+
+def test_ci_runs_the_readmes_test_command():
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    blocks = re.findall(r"```bash\n(.*?)\n```", readme, flags=re.S)
+    demo, tests = blocks[0], blocks[1]
+    assert "pytest" in tests and "pmol demo" in demo
+    venv = re.compile(r"python3 -m venv (\S+)")
+    assert venv.search(demo).group(1) != venv.search(tests).group(1)  # one venv each
+    assert tests in (root / ".ci" / "run").read_text().splitlines()
