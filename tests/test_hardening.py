@@ -478,6 +478,18 @@ for label, argv, option, target in [
         ]
 CASES += [
     Case(
+        "run-input-huge-toml",
+        ["run", "{w}/huge.toml", "--out", "{w}/o"],
+        "huge.toml",
+        setup=_file("huge.toml", "# padding\n" * 2_000_000),
+    ),
+    Case(
+        "learn-target-dir-toml",
+        _with(LEARN, "--target", "{w}/t.toml"),
+        "t.toml",
+        setup=lambda w: (w / "t.toml").mkdir(),
+    ),
+    Case(
         "import-ulog-not-a-ulog",
         ["import-ulog", "{w}/x.ulg", "--out", "{w}/r.csv"],
         "x.ulg",

@@ -509,3 +509,22 @@ def test_ci_runs_the_readmes_test_command():
     venv = re.compile(r"python3 -m venv (\S+)")
     assert venv.search(demo).group(1) != venv.search(tests).group(1)  # one venv each
     assert tests in (root / ".ci" / "run").read_text().splitlines()
+
+
+def test_print_scenario_writes_nothing_and_checks_no_output(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "pmol-demo").mkdir()
+    (tmp_path / "pmol-demo" / "notes.txt").write_text("not pmol's")  # the default --out
+    assert main(["demo", "--print-scenario"]) == 0
+    assert "[[sources]]" in capsys.readouterr().out
+
+
+def test_an_output_given_as_a_link_replaces_the_directory_it_points_to(tmp_path):
+    sc_path = _write(tmp_path, example())
+    real = tmp_path / "real"
+    assert main(["run", str(sc_path), "--out", str(real), "--no-figures"]) == 0
+    link = tmp_path / "link"
+    link.symlink_to(real)
+    assert main(["run", str(sc_path), "--out", str(link), "--no-figures"]) == 0
+    assert link.is_symlink() and (real / "metrics.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real", "sc.toml"]

@@ -77,11 +77,17 @@ MEMORY_BUDGET_ENV = "PMOL_MEMORY_BUDGET"
 _DEFAULT_BUDGET = 4 * 2**30  # 4 GiB
 
 
+#: Largest TOML file read (scenario and model files are a few kB).
+MAX_TOML_BYTES = 16 * 2**20
+
+
 def read_toml(path: str | os.PathLike) -> dict[str, Any]:
     """Read a TOML file; a syntax error becomes an :class:`InputError` naming the file."""
     p = Path(path)
     with open(p, "rb") as fh:  # FileNotFoundError, IsADirectoryError propagate
-        data = fh.read()
+        data = fh.read(MAX_TOML_BYTES + 1)
+    if len(data) > MAX_TOML_BYTES:
+        raise InputError(str(p), f"a TOML file of at most {format_bytes(MAX_TOML_BYTES)}", None)
     try:
         return tomllib.loads(data.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

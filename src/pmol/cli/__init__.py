@@ -9,7 +9,9 @@ Every sub-command lives in its own module of this package and defines
   :func:`~pmol.cli._args.add_input`),
 * ``run(args) -> int``: the library calls it makes; returns the exit status,
 * optionally ``WHERE``: library argument names mapped to its options
-  (e.g. ``{"cutoff_hz": "--lowpass-hz"}``), for errors raised by the library.
+  (e.g. ``{"cutoff_hz": "--lowpass-hz"}``), for errors raised by the library,
+* optionally ``writes(args) -> bool``: whether this invocation writes its
+  outputs (``demo --print-scenario`` does not; they are then not checked).
 
 A new module with these names is a new command: nothing else needs changing.
 
@@ -113,7 +115,12 @@ def build_parser() -> Parser:
     for mod in command_modules():
         p = sub.add_parser(mod.COMMAND, help=mod.HELP, description=mod.HELP + ".")
         mod.add_arguments(p)
-        p.set_defaults(_run=mod.run, _where=getattr(mod, "WHERE", {}), _parser=p)
+        p.set_defaults(
+            _run=mod.run,
+            _where=getattr(mod, "WHERE", {}),
+            _writes=getattr(mod, "writes", None),
+            _parser=p,
+        )
     return parser
 
 
@@ -167,6 +174,9 @@ def _check_paths(args: argparse.Namespace) -> None:
     from pmol.cli._args import INPUTS, OUTPUTS
     from pmol.io.atomic import check_output_dir, check_output_file
 
+    writes = getattr(args, "_writes", None)
+    if writes is not None and not writes(args):
+        return
     inputs = {}
     for dest, flag in getattr(args, INPUTS, []):
         values = getattr(args, dest)

@@ -28,6 +28,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def writes(args: argparse.Namespace) -> bool:
+    """``--print-scenario`` writes nothing (so ``--out`` is not checked)."""
+    return not args.print_scenario
+
+
 def run(args: argparse.Namespace) -> int:
     if args.print_scenario:
         print(builtin_text(args.scenario), end="")

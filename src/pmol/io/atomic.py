@@ -243,6 +243,8 @@ def staged_directory(
     refused before the block runs, unless ``force`` (see :func:`check_output_dir`).
     """
     out = Path(out)
+    if out.is_symlink():  # replace the directory it points to, not the link
+        out = out.resolve()
     check_output_dir(out, where, force=force)
     parent = out.parent if str(out.parent) else Path(".")
     parent.mkdir(parents=True, exist_ok=True)
