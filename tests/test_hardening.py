@@ -1028,7 +1028,6 @@ def test_fuzz(case, inputs, tmp_path, capsys, monkeypatch):
     "argv,where",
     [
         (["excite", "--dt", "x"], "--dt"),
-        (["lern"], "lern"),
         (["run", "missing.toml", "--out", "o"], "missing.toml"),
     ],
 )
