@@ -226,7 +226,10 @@ def check(case: Case, inputs: Path, tmp_path: Path, capsys, monkeypatch) -> None
     line = lines[0]
     assert line.startswith("pmol") and " error: " in line, line
     assert "Traceback" not in err
-    if case.where is not None:
+    # a fuzzed value that is valid input may still give a shift the guard refuses to fly:
+    # that refusal is an answer (it names the fix), not an input error
+    refused = case.may_pass and "the shift is not flyable" in line
+    if case.where is not None and not refused:
         where = case.where.replace("{in}", str(inputs)).replace("{w}", str(work))
         assert where in line, f"{where!r} not named in: {line}"
     if case.usage:
@@ -402,12 +405,12 @@ for name, argv in DIR_COMMANDS.items():
         ),
         _cmd(f"{name}-out-cwd", _with(argv, "--out", "."), "--out", setup=_file("notes.txt")),
         _cmd(
-            f"{name}-out-cwd-force",
-            [*_with(argv, "--out", "."), "--force"],
+            f"{name}-out-cwd-overwrite",
+            [*_with(argv, "--out", "."), "--overwrite"],
             "--out",
             setup=_file("notes.txt"),
         ),
-        _cmd(f"{name}-out-parent-force", [*_with(argv, "--out", ".."), "--force"], "--out"),
+        _cmd(f"{name}-out-parent-overwrite", [*_with(argv, "--out", ".."), "--overwrite"], "--out"),
         _cmd(f"{name}-out-empty", _with(argv, "--out", ""), "--out"),
     ]
 CASES += [

@@ -49,7 +49,7 @@ def example() -> dict:
                 "weight": 1.0,
             }
         ],
-        "learning": {"law": "exact", "robust_filter": {"kind": "none"}},
+        "learning": {"law": "exact", "robust_filter": {"kind": "auto"}},
         "limits": {"max_shift": 5.0},
         "truth": {"noise_std": 0.0, "seed": 0},
     }
@@ -321,7 +321,7 @@ def test_learning_from_stored_flights_reproduces_the_live_result(tmp_path, capsy
 
 
 # ------------------------------------------------------------------ output directories
-def test_an_output_directory_is_replaced_whole_and_foreign_ones_need_force(tmp_path, capsys):
+def test_an_output_directory_is_replaced_whole_and_foreign_ones_need_overwrite(tmp_path, capsys):
     sc_path = _write(tmp_path, example())
     out = tmp_path / "out"
     argv = ["run", str(sc_path), "--out", str(out), "--no-figures"]
@@ -335,9 +335,9 @@ def test_an_output_directory_is_replaced_whole_and_foreign_ones_need_force(tmp_p
     capsys.readouterr()
     assert main(["run", str(sc_path), "--out", str(mine), "--no-figures"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--out" in err and "--force" in err
+    assert err.count("\n") == 1 and "--out" in err and "--overwrite" in err
     assert (mine / "notes.txt").read_text() == "keep me"
-    assert main(["run", str(sc_path), "--out", str(mine), "--no-figures", "--force"]) == 0
+    assert main(["run", str(sc_path), "--out", str(mine), "--no-figures", "--overwrite"]) == 0
     assert not (mine / "notes.txt").exists() and (mine / "metrics.json").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine", "out", "sc.toml"]
 

@@ -113,7 +113,8 @@ def build_parser() -> Parser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     for mod in command_modules():
-        p = sub.add_parser(mod.COMMAND, help=mod.HELP, description=mod.HELP + ".")
+        aliases = list(getattr(mod, "ALIASES", ()))
+        p = sub.add_parser(mod.COMMAND, aliases=aliases, help=mod.HELP, description=mod.HELP + ".")
         mod.add_arguments(p)
         p.set_defaults(
             _run=mod.run,
@@ -197,7 +198,7 @@ def _check_paths(args: argparse.Namespace) -> None:
                     hint=f"it is the {inputs[os.path.realpath(value)]} file",
                 )
         else:
-            check_output_dir(value, flag, force=bool(getattr(args, "force", False)))
+            check_output_dir(value, flag, overwrite=bool(getattr(args, "overwrite", False)))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

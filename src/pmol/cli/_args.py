@@ -10,7 +10,7 @@ option as the user wrote it (``pmol excite: error: --dt: expected a sample perio
   :func:`input_file`) turn a string into a checked value.
 * :func:`add_output` declares an output file or directory; the command line
   checks it up front (:func:`pmol.io.atomic.check_output_file`,
-  :func:`~pmol.io.atomic.check_output_dir`) and, for a directory, adds ``--force``.
+  :func:`~pmol.io.atomic.check_output_dir`) and, for a directory, adds ``--overwrite``.
 * :func:`add_input` declares an input file (checked to exist and be a file).
 """
 
@@ -160,18 +160,18 @@ def add_output(
     help: str,
     **kwargs: Any,
 ) -> argparse.Action:
-    """Declare an output ``flag``: ``kind`` ``"file"`` or ``"dir"`` (which adds ``--force``).
+    """Declare an output ``flag``: ``kind`` ``"file"`` or ``"dir"`` (which adds ``--overwrite``).
 
     The path is checked before the command runs; with ``"dir"`` a non-empty
-    directory that pmol did not write is refused unless ``--force`` is given.
+    directory that pmol did not write is refused unless ``--overwrite`` is given.
     """
     if kind not in ("file", "dir"):
         raise ValueError(kind)
     action = parser.add_argument(flag, help=help, **kwargs)
     _declare(parser, OUTPUTS, (action.dest, flag, kind))
-    if kind == "dir" and "--force" not in parser._option_string_actions:
+    if kind == "dir" and "--overwrite" not in parser._option_string_actions:
         parser.add_argument(
-            "--force",
+            "--overwrite",
             action="store_true",
             help="Replace the output directory even if pmol did not write it (deletes its files)",
         )

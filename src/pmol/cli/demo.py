@@ -43,5 +43,5 @@ def run(args: argparse.Namespace) -> int:
         args.out,
         figures=not args.no_figures,
         scenario_text=builtin_text(args.scenario),
-        force=args.force,
+        overwrite=args.overwrite,
     )

@@ -10,19 +10,26 @@ import numpy as np
 from pmol.cli._args import add_input, add_output, positive
 from pmol.errors import InputError
 from pmol.io.atomic import atomic_path
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.files import load_vehicle_models
 from pmol.references.files import load_route
 from pmol.reports.output import write_series_csv
-from pmol.scenario.choices import TRANSFER_LAWS
+from pmol.scenario.checks import lowpass_cutoff
+from pmol.scenario.choices import ROBUST_FILTERS, TRANSFER_LAWS
 from pmol.signals import rms_error
-from pmol.transfer.offline import learn_from_records
+from pmol.transfer.offline import ROUTE_TOLERANCE, learn_from_records, tracked_part
 from pmol.validate import AXES
 
 COMMAND = "learn"
 HELP = "Compute a vehicle's shift from stored flights of others and write its setpoint as CSV"
 #: library argument names -> options, for the errors the library raises
 WHERE = {"records": "--from", "cutoff_hz": "--lowpass-hz"}
+#: what a refused shift's message proposes, as this command's options
+CLI_FIXES = (
+    "a lower --lowpass-hz",
+    "larger --inverse-weights (e.g. 1e-4,1e-3)",
+    "--max-shift",
+    "--force to write it anyway",
+)
 
 
 def weights(text: str) -> list[float] | None:
@@ -38,6 +45,19 @@ def weights(text: str) -> list[float] | None:
             f"expected 'auto' or numbers >= 0 separated by commas, found {text!r}"
         )
     return out
+
+
+def inverse_weights(text: str) -> tuple[float, float]:
+    """``W_S,W_D``: two numbers >= 0, not both 0."""
+    try:
+        iw = tuple(float(w) for w in text.split(","))
+    except ValueError:
+        iw = ()
+    if len(iw) != 2 or not all(np.isfinite(w) and w >= 0 for w in iw) or sum(iw) == 0:
+        raise argparse.ArgumentTypeError(
+            f"expected two numbers W_S,W_D >= 0, not both 0, found {text!r}"
+        )
+    return iw
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -69,7 +89,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--route",
         required=True,
         metavar="ROUTE",
-        help="The target's route: TOML with dt and [reference], or CSV t, ref_x, ref_y, ref_z",
+        help="The target's route: TOML with dt and [reference], CSV t, ref_x, ref_y, ref_z, "
+        "or a flight record (its tracked part)",
     )
     add_output(
         p,
@@ -91,11 +112,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="Weights: 'auto' (inverse-variance, from the data) or one per record, summing to 1",
     )
     p.add_argument(
+        "--robust-filter",
+        choices=ROBUST_FILTERS,
+        default=None,
+        help="Robust filter (default: auto, chosen from the records' noise; lowpass with "
+        "--lowpass-hz is zero phase)",
+    )
+    p.add_argument(
         "--lowpass-hz",
         type=positive,
         default=None,
         metavar="HZ",
-        help="Cutoff of the robust zero-phase low pass (Hz, below Nyquist; default: no filter)",
+        help="Cutoff of the robust low pass (Hz, below Nyquist; implies --robust-filter "
+        "lowpass; default: none)",
+    )
+    p.add_argument(
+        "--inverse-weights",
+        type=inverse_weights,
+        default=(1e-8, 0.0),
+        metavar="W_S,W_D",
+        help="Weights of the norm-optimal inverse, e.g. 1e-4,1e-3",
     )
     p.add_argument(
         "--max-shift",
@@ -104,32 +140,60 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="M",
         help="Saturation of the shift (m, per axis; default: none)",
     )
+    p.add_argument(
+        "--route-tolerance",
+        type=positive,
+        default=ROUTE_TOLERANCE,
+        help="Relative residual up to which a record's route is a scaled copy of the target's",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="Write a shift that fails the flyability guard (chatters, leaves the route's "
+        "excursion or makes the predicted error worse), with a warning",
+    )
 
 
-def _lowpass(cutoff_hz: float | None, dt: float, samples: int) -> ZeroPhaseFIR:
-    if cutoff_hz is None:
-        return IDENTITY
-    nyq = 0.5 / dt
-    if cutoff_hz >= nyq:
-        raise InputError("--lowpass-hz", f"a cutoff below Nyquist = {nyq:g} Hz", cutoff_hz)
-    half = int(np.ceil(2.25 / (cutoff_hz * dt)))
-    if half >= samples:
-        raise InputError(
-            "--lowpass-hz",
-            f"a cutoff of at least {2.25 / ((samples - 1) * dt):.3g} Hz "
-            f"(the filter spans 2.25 periods: no longer than the route's {samples} samples)",
-            cutoff_hz,
-        )
-    return ZeroPhaseFIR.lowpass(cutoff_hz, dt)
+def _is_record(path: str) -> bool:
+    from pmol.io.records import CSV_PREFIX
+
+    p = Path(path)
+    if p.suffix.lower() == ".parquet":
+        return True
+    if p.suffix.lower() == ".toml" or not p.is_file():
+        return False
+    with open(p, errors="replace") as fh:
+        return fh.readline().startswith(CSV_PREFIX.rstrip())
+
+
+def _route_of(path: str) -> tuple[np.ndarray, float, list[str]]:
+    """The target's route: a route file, or the tracked part of a flight record's ``ref``."""
+    if not _is_record(path):
+        route, dt = load_route(path)
+        return route, dt, []
+    from pmol.io.records import read_record
+
+    part, note = tracked_part(read_record(path), where="--route")
+    route = part.ref.copy()
+    notes = [] if note is None else [note]
+    for i in np.flatnonzero(~np.all(np.isfinite(route), axis=0)):
+        route[:, i] = 0.0
+        notes.append(f"--route: axis {AXES[i]} is not tracked in the record: no motion there")
+    return route, part.dt, notes
 
 
 def run(args: argparse.Namespace) -> int:
     from pmol.io.records import read_record
 
-    route, dt = load_route(args.route)
+    route, dt, notes = _route_of(args.route)
+    kind = args.robust_filter or ("lowpass" if args.lowpass_hz is not None else "auto")
+    if kind in ("lowpass", "causal-lowpass") and args.lowpass_hz is None:
+        raise InputError("--lowpass-hz", f"a cutoff in Hz with --robust-filter {kind}", None)
+    if args.lowpass_hz is not None:
+        lowpass_cutoff("--lowpass-hz", args.lowpass_hz, dt, route.shape[0])
     files = list(args.models)
     target_path = Path(args.target)
-    if target_path.suffix.lower() == ".toml" and target_path.is_file():
+    if target_path.suffix.lower() == ".toml" and target_path.exists():
         target_models = load_vehicle_models([target_path], dt)
         if len(target_models) != 1:
             raise InputError("--target", "a model file with one vehicle", sorted(target_models))
@@ -140,8 +204,12 @@ def run(args: argparse.Namespace) -> int:
         if args.target not in models:
             raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
         target = models[args.target]
-    records = [read_record(r) for r in args.records]
-    q = _lowpass(args.lowpass_hz, dt, route.shape[0])
+    records = []
+    for k, path in enumerate(args.records):
+        part, note = tracked_part(read_record(path), where=f"record {k}")
+        records.append(part)
+        if note:
+            notes.append(note)
     res = learn_from_records(
         records,
         models,
@@ -149,8 +217,13 @@ def run(args: argparse.Namespace) -> int:
         route,
         law=args.law,
         weights=args.weights,
-        q=q,
+        robust_filter=kind,
+        cutoff_hz=args.lowpass_hz,
         max_shift=args.max_shift,
+        inverse_weights=args.inverse_weights,
+        route_tolerance=args.route_tolerance,
+        guard="warn" if args.force else "refuse",
+        fixes=CLI_FIXES,
     )
     t = np.arange(route.shape[0]) * dt
     cols = {"t": t}
@@ -170,7 +243,19 @@ def run(args: argparse.Namespace) -> int:
         f"predicted RMS error on the target's nominal model: {e0:.4g} m without, "
         f"{e1:.4g} m with the shift; max |shift| {np.abs(res.shift).max():.4g} m"
     )
-    for w in res.warnings:
+    rf = res.robust
+    print(
+        f"robust filter: {rf.kind}"
+        + (f" at {rf.cutoff_hz:.3g} Hz" if rf.cutoff_hz else "")
+        + (f" ({rf.reason})" if rf.requested == "auto" else "")
+    )
+    g = res.guard
+    print(
+        f"flyability: {'passed' if g.ok else 'FAILED (--force)'}; max |shift| "
+        f"{g.max_abs_shift_m:.4g} m of {g.bound_m:.4g} m ({g.bound_from}), chatter "
+        f"{g.chatter_rms_m:.3g} m of {g.chatter_limit_m:.3g} m"
+    )
+    for w in notes + res.warnings:
         print(f"warning: {w}")
     print(f"wrote {args.out}")
     return 0

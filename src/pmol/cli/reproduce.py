@@ -19,7 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     rows = reproduce_seed()
-    write_reproduction(rows, args.out, figures=not args.no_figures, force=args.force)
+    write_reproduction(rows, args.out, figures=not args.no_figures, overwrite=args.overwrite)
     print(comparison_table(rows), end="")
     print(f"wrote {Path(args.out) / 'reproduce.md'} and one directory per study")
     return 0

@@ -22,6 +22,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="Also write every flight as a flight record (DIR/records/*.csv)",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="Fly a learned shift that fails the flyability guard (chatters, leaves the "
+        "route's excursion or max_shift, or makes the predicted error worse), with a warning",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,5 +39,6 @@ def run(args: argparse.Namespace) -> int:
         figures=not args.no_figures,
         scenario_text=text,
         records=args.records,
-        force=args.force,
+        guard="warn" if args.force else "refuse",
+        overwrite=args.overwrite,
     )

@@ -9,7 +9,7 @@ in place of a good one, nor an output directory that looks complete.
   when complete, swaps it into place whole: nothing of an earlier run survives
   beside the new files. It marks what it writes with a :data:`MARKER` file and
   replaces only a directory that is new, empty or so marked; any other
-  directory is refused unless ``force=True`` (``--force`` on the command line).
+  directory is refused unless ``overwrite=True`` (``--overwrite`` on the command line).
 * :func:`check_output_file` / :func:`check_output_dir` find every problem of an
   output path (an existing file or directory in the way, a parent that is a
   file, a name over the file system's limit, a directory that cannot be
@@ -151,12 +151,12 @@ def _entries(p: Path) -> list[str]:
         raise InputError(str(p), "a directory pmol can read", exc.strerror or str(exc)) from None
 
 
-def check_output_dir(path: str | os.PathLike, where: str = "", *, force: bool = False) -> Path:
+def check_output_dir(path: str | os.PathLike, where: str = "", *, overwrite: bool = False) -> Path:
     """Check that a directory can be written (or replaced) at ``path``, before computing.
 
     Refused: an empty path, an existing file in the way, a parent that is a
     file, a name too long, a parent in which nothing can be created, the
-    current directory or one of its parents, and, unless ``force``, a non-empty
+    current directory or one of its parents, and, unless ``overwrite``, a non-empty
     directory that pmol did not write (no :data:`MARKER` in it).
     """
     p = Path(path)
@@ -177,12 +177,12 @@ def check_output_dir(path: str | os.PathLike, where: str = "", *, force: bool = 
                 hint="pmol replaces its output directory whole",
             )
         entries = _entries(p)
-        if entries and MARKER not in entries and not force:
+        if entries and MARKER not in entries and not overwrite:
             raise InputError(
                 where,
                 "a new or empty directory, or one pmol wrote",
                 f"{p} with {len(entries)} entries pmol did not write",
-                hint="choose another directory, or replace this one with --force",
+                hint="choose another directory, or replace this one with --overwrite",
             )
     _check_parent(p.resolve() if p.is_dir() else p, where, probe=True)
     return p
@@ -231,7 +231,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 @contextlib.contextmanager
 def staged_directory(
-    out: str | os.PathLike, *, force: bool = False, where: str = ""
+    out: str | os.PathLike, *, overwrite: bool = False, where: str = ""
 ) -> Iterator[Path]:
     """Yield a staging directory; on success it replaces ``out`` whole.
 
@@ -240,12 +240,12 @@ def staged_directory(
     ``out``, new, empty or written by pmol, is moved aside first and deleted
     after the swap). On an exception the staging directory is removed and
     ``out`` is left as it was. A non-empty ``out`` that pmol did not write is
-    refused before the block runs, unless ``force`` (see :func:`check_output_dir`).
+    refused before the block runs, unless ``overwrite`` (see :func:`check_output_dir`).
     """
     out = Path(out)
     if out.is_symlink():  # replace the directory it points to, not the link
         out = out.resolve()
-    check_output_dir(out, where, force=force)
+    check_output_dir(out, where, overwrite=overwrite)
     parent = out.parent if str(out.parent) else Path(".")
     parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{_short(out.name)}.", suffix=".staging", dir=parent))

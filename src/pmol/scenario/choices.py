@@ -12,6 +12,7 @@ from pmol.ilc.laws import KINDS as ILC_LAWS
 from pmol.inverse.inversion import METHODS as INVERSES
 from pmol.references.routes import SHAPES
 from pmol.transfer.laws import LAWS as TRANSFER_LAWS
+from pmol.transfer.robust import KINDS as ROBUST_FILTERS
 
 __all__ = [
     "INVERSES",
@@ -25,8 +26,6 @@ __all__ = [
     "UNCERTAINTY_KINDS",
 ]
 
-#: ``[learning] robust_filter.kind``
-ROBUST_FILTERS = ("none", "lowpass")
 #: ``[iterations] start``
 ITERATION_STARTS = ("transfer", "zero")
 #: ``[learning] uncertainty.kind``

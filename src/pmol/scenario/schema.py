@@ -216,11 +216,11 @@ def _learning(data: Mapping[str, Any], dt: float, samples: int) -> LearningSpec:
     lt = table("learning", data.get("learning", {}))
     only_keys("learning", lt, KEYS["learning"])
     law = choice("learning.law", lt.get("law", "exact"), TRANSFER_LAWS)
-    rf = table("learning.robust_filter", lt.get("robust_filter", {"kind": "none"}))
+    rf = table("learning.robust_filter", lt.get("robust_filter", {"kind": "auto"}))
     only_keys("learning.robust_filter", rf, KEYS["learning.robust_filter"])
-    kind = choice("learning.robust_filter.kind", rf.get("kind", "none"), ROBUST_FILTERS)
+    kind = choice("learning.robust_filter.kind", rf.get("kind", "auto"), ROBUST_FILTERS)
     cutoff = None
-    if kind == "lowpass":
+    if kind in ("lowpass", "causal-lowpass"):
         cutoff = lowpass_cutoff(
             "learning.robust_filter.cutoff_hz",
             required("learning.robust_filter", rf, "cutoff_hz"),
@@ -229,7 +229,7 @@ def _learning(data: Mapping[str, Any], dt: float, samples: int) -> LearningSpec:
         )
     elif "cutoff_hz" in rf:
         raise InputError(
-            "learning.robust_filter.cutoff_hz", 'no cutoff with kind = "none"', rf["cutoff_hz"]
+            "learning.robust_filter.cutoff_hz", f'no cutoff with kind = "{kind}"', rf["cutoff_hz"]
         )
     inverse = choice("learning.inverse", lt.get("inverse", "auto"), INVERSES)
     unc = None

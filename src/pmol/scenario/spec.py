@@ -75,7 +75,7 @@ class LearningSpec:
     """The ``[learning]`` table."""
 
     law: str = "exact"
-    robust_filter: str = "none"
+    robust_filter: str = "auto"
     cutoff_hz: float | None = None
     inverse: str = "auto"
     uncertainty: dict[str, Any] | None = None
