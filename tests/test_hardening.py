@@ -714,6 +714,49 @@ CASES += [
     _cmd("import-ulog-vehicle-slash", [*IMPORT, "--vehicle", ""], "--vehicle", needs="ulog"),
 ]
 
+# --- the newer options of learn and import
+CSVLOG = ["import", "{in}/ident.csv", "--format", "csv", "--out", "{w}/r.csv"]
+CASES += [
+    _cmd(
+        "learn-inverse-weights-zero", _with(LEARN, "--inverse-weights", "0,0"), "--inverse-weights"
+    ),
+    _cmd("learn-inverse-weights-text", _with(LEARN, "--inverse-weights", "a"), "--inverse-weights"),
+    _cmd(
+        "learn-inverse-weights-one", _with(LEARN, "--inverse-weights", "1e-4"), "--inverse-weights"
+    ),
+    _cmd("learn-route-tolerance-0", _with(LEARN, "--route-tolerance", "0"), "--route-tolerance"),
+    _cmd(
+        "learn-route-tolerance-nan", _with(LEARN, "--route-tolerance", "nan"), "--route-tolerance"
+    ),
+    _cmd("learn-robust-bogus", _with(LEARN, "--robust-filter", "magic"), "--robust-filter"),
+    _cmd("learn-robust-lowpass-no-hz", _with(LEARN, "--robust-filter", "lowpass"), "--lowpass-hz"),
+    _cmd("import-format-bogus", _with(CSVLOG, "--format", "xls"), "--format", usage=True),
+    _cmd("import-map-bogus", [*CSVLOG, "--map", "t=nope"], "--map"),
+    _cmd("import-map-unknown-key", [*CSVLOG, "--map", "tt=t"], "--map"),
+    _cmd("import-time-unit", [*CSVLOG, "--time-unit", "fortnight"], "--time-unit", usage=True),
+    _cmd("import-csv-max-gap--1", [*CSVLOG, "--max-gap", "-1"], "--max-gap"),
+    Case(
+        "import-garbage-bin",
+        ["import", "{w}/x.bin", "--out", "{w}/r.csv"],
+        "x.bin",
+        setup=_file("x.bin", b"\xa3\x95" + b"\x00" * 64),
+    ),
+    Case(
+        "import-garbage-tlog",
+        ["import", "{w}/x.tlog", "--out", "{w}/r.csv"],
+        "x.tlog",
+        setup=_file("x.tlog", b"\xfe\x09" + b"\x01" * 64),
+    ),
+    field_case(
+        "learning.robust_filter", {"kind": "causal-lowpass"}, "learning.robust_filter.cutoff_hz"
+    ),
+    field_case(
+        "learning.robust_filter",
+        {"kind": "auto", "cutoff_hz": 2.0},
+        "learning.robust_filter.cutoff_hz",
+    ),
+]
+
 # --- usage errors: one line with a pointer to --help
 CASES += [
     Case("usage-no-command", [], "COMMAND", usage=True),

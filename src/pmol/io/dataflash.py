@@ -126,6 +126,8 @@ def _read(path: Path, warns: list[str]) -> tuple[dict[str, list], int, int]:
             str(path), "an ArduPilot DataFlash log (.bin)", f"first bytes {data[:4]!r}"
         )
     clean, kept, skipped, why = dataflash_intact(data)
+    if not clean:
+        raise InputError(str(path), "an ArduPilot DataFlash log (.bin)", "no intact message")
     if why:
         what = []
         if "corrupt" in why:
