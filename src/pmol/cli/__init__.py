@@ -217,8 +217,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     prog = f"pmol {args.command}"
     caught: list[warnings.WarningMessage] = []
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("default")
+        with warnings.catch_warnings(record=True) as caught:  # the filters in force apply
             _check_paths(args)
             status = int(args._run(args) or 0)
     except InputError as exc:
@@ -233,10 +232,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the output went to a pipe that closed (e.g. `| head`)
         sys.stderr.close()
         return 0
-    except OSError as exc:
-        if exc.filename is None:
-            raise
-        print(f"{prog}: error: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
+    except OSError as exc:  # a file the system refuses to read or write (or a full disk)
+        what = exc.strerror or str(exc)
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        print(f"{prog}: error: {where}{what}", file=sys.stderr)
         return 2
     except MemoryError:
         print(
