@@ -12,7 +12,7 @@ from pmol.io.dataflash import dataflash_intact, import_dataflash
 from pmol.io.report import LogImportWarning
 from pmol.io.segments import Drop
 
-pytest.importorskip("pymavlink")
+pytest.importorskip("pymavlink", reason='needs the "logs" extra: pip install "pmol[logs]"')
 
 LOGS = {
     # file: (layout word, [(mode name, start, end, axes)] of the long segments)

@@ -7,8 +7,10 @@ import io
 import re
 from pathlib import Path
 
+from pmol.cli._args import add_input, add_output, axes, finite, name
+
 COMMAND = "identify"
-HELP = "Identify a vehicle's closed loop (setpoint -> position) from a flight; write MODEL.toml."
+HELP = "Identify a vehicle's closed loop (setpoint to position) from a flight; write MODEL.toml"
 
 
 def _order(text: str):
@@ -20,112 +22,122 @@ def _order(text: str):
         raise argparse.ArgumentTypeError(f"expected 'auto' or an integer, found {text!r}") from None
 
 
+def _whole(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, found {text!r}") from None
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol identify``."""
-    from pmol.identification.fit import METHODS
+    from pmol.identification.fit import MAX_ORDER, METHODS
+    from pmol.io.ulog import SETPOINT_TOPICS
 
-    parser.add_argument(
+    add_input(
+        parser,
         "record",
         metavar="LOG_OR_RECORD",
-        help="a flight log (PX4 .ulg, ArduPilot .bin, MAVLink .tlog) or a pmol flight record "
-        "(.csv / .parquet)",
+        help="A flight log (PX4 .ulg, ArduPilot .bin, MAVLink .tlog) or a pmol flight record "
+        "(.csv or .parquet with t, setpoint_*, pos_*)",
     )
-    parser.add_argument("--out", required=True, metavar="MODEL.toml", help="model file to write")
-    parser.add_argument("--name", default=None, help="vehicle name (default: the record's)")
+    add_output(parser, kind="file", required=True, metavar="MODEL.toml", help="Model file to write")
     parser.add_argument(
-        "--order", type=_order, default="auto", help="poles per axis, 1-4, or auto (default)"
+        "--name", type=name, default=None, help="Vehicle name (default: the record's)"
+    )
+    parser.add_argument(
+        "--order", type=_order, default="auto", help=f"Poles per axis, 1-{MAX_ORDER}, or auto"
     )
     parser.add_argument(
         "--no-coupling",
         action="store_true",
-        help="try no coupling paths (z setpoint -> y position, ...)",
+        help="Try no coupling paths (z setpoint to y position, ...)",
     )
     parser.add_argument(
         "--free-dc",
         action="store_true",
-        help="fit the DC gains (default: 1, a position loop with integral action)",
+        help="Fit the DC gains (default: 1, a position loop with integral action)",
     )
     parser.add_argument(
         "--no-offset",
         action="store_true",
-        help="no constant disturbance per segment (default: estimated, e.g. a GPS bias)",
+        help="Fit no constant disturbance per segment (default: one, e.g. a GPS bias)",
     )
     parser.add_argument(
         "--allow-resonance",
         action="store_true",
-        help="keep models with a pole pair damped below 0.2 (with a warning) instead of refusing",
+        help="Keep a model with a pole pair damped below 0.2, with a warning "
+        "(default: refuse that order)",
+    )
+    parser.add_argument(
+        "--min-fit",
+        type=finite,
+        default=50.0,
+        help="Axes whose held-out fit (%%) is below this are not identified",
     )
     parser.add_argument(
         "--method",
         default="oe",
         choices=METHODS,
-        help="identification method (default: oe, output error)",
+        help="Identification method; oe is output error",
     )
     parser.add_argument(
         "--holdout",
-        type=float,
+        type=finite,
         default=0.3,
-        help="fraction of every segment, at its end, held out for the fit (default 0.3)",
+        help="Fraction of every segment, at its end, held out to measure the fit",
     )
     parser.add_argument(
         "--delay",
-        type=int,
+        type=_whole,
         default=1,
-        help="input-output delay in samples (default 1: zero-order hold only)",
+        help="Input-output delay in samples; 1 is the zero-order hold alone",
     )
-    parser.add_argument("--axes", default=None, help="axes to look at, e.g. z (default: xyz)")
     parser.add_argument(
-        "--min-fit",
-        type=float,
-        default=50.0,
-        help="axes whose held-out fit is below this (%%) are not identified (default 50)",
+        "--axes",
+        type=axes,
+        default=None,
+        help="Axes to look at, e.g. z (default: xyz; those not excited are reported)",
     )
     parser.add_argument(
         "--window",
-        type=float,
+        type=finite,
         nargs=2,
         metavar=("T0", "T1"),
         default=None,
-        help="use only the samples with T0 <= t <= T1 (s); segments are picked inside",
+        help="Use only the samples with T0 <= t <= T1 (s; default: the whole record; "
+        "segments are picked inside)",
     )
     parser.add_argument(
         "--setpoint-topic",
         default="auto",
-        help="PX4 log: setpoint topic (default: auto, the one the position loop consumed)",
+        choices=("auto", *SETPOINT_TOPICS),
+        help="For a .ulg log: the setpoint topic (auto: the one the position loop consumed)",
     )
-    parser.add_argument(
+    add_output(
+        parser,
         "--plot",
+        kind="file",
         default=None,
         metavar="FIG.png",
-        help="also write measured vs model and Bode plots",
+        help="Also write measured vs model and Bode plots (default: no plot)",
     )
-
-
-def _is_record(path: Path) -> bool:
-    """A pmol flight record (Parquet, or CSV starting with its header), not a raw log."""
-    from pmol.io.records import CSV_PREFIX
-
-    if path.suffix.lower() == ".parquet":
-        return True
-    if path.suffix.lower() not in (".csv", ".txt"):
-        return False
-    with open(path, "rb") as fh:
-        first = fh.readline(65536).decode("utf-8", "replace")
-    return first.startswith(CSV_PREFIX) or ("setpoint_x" in first and "pos_x" in first)
 
 
 def _load(args: argparse.Namespace):
-    """The record: a pmol record as it is, a log (any autopilot) through ``pmol.import_log``.
+    """A pmol record as it is; a log of any autopilot through ``pmol.import_log``.
 
-    An imported record keeps the whole flight with its modes; identification
-    picks the segments (``record.kept``, ground contact, excitation).
+    ``.csv``, ``.txt`` and ``.parquet`` files are records (a raw CSV log goes
+    through ``pmol import --map`` first). An imported record keeps the whole
+    flight with its flight modes and drop masks; identification picks the
+    segments itself.
     """
     from pmol.io.records import read_record
 
     path = Path(args.record)
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
-    if _is_record(path):
+    if path.suffix.lower() in (".csv", ".txt", ".parquet"):
         return read_record(path)
     from pmol.io.logs import import_log
 
@@ -138,45 +150,69 @@ def run(args: argparse.Namespace) -> int:
     Exit 0 when at least one axis is identified (the others are listed with the
     reason); no axis identified is an error (exit 2, nothing written).
     """
+    from pmol.errors import InputError
     from pmol.identification import identify_record
     from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 
+    if args.plot:  # before the identification, which takes seconds
+        from matplotlib.figure import Figure
+
+        kinds = Figure().canvas.get_supported_filetypes()
+        if Path(args.plot).suffix.lstrip(".").lower() not in kinds:
+            raise InputError("--plot", f"a figure file ending in one of {sorted(kinds)}", args.plot)
     record = _load(args)
     if args.window is not None:
-        record = record.window(*args.window)
+        t0, t1 = args.window
+        if not t0 < t1:
+            raise InputError("--window", "T0 < T1", list(args.window))
+        try:
+            record = record.window(t0, t1)
+        except InputError as exc:
+            raise InputError(
+                "--window",
+                f"a window holding {exc.expected} of the record "
+                f"({record.t[0]:.3f} .. {record.t[-1]:.3f} s)",
+                list(args.window),
+            ) from None
     name = args.name or re.sub(r"[^A-Za-z0-9_-]", "_", record.vehicle) or "vehicle"
-    model = identify_record(
-        record,
-        order=args.order,
-        coupling=not args.no_coupling,
-        holdout=args.holdout,
-        method=args.method,
-        delay=args.delay,
-        axes=args.axes,
-        min_fit=args.min_fit,
-        free_dc=args.free_dc,
-        offset=not args.no_offset,
-        allow_resonance=args.allow_resonance,
-        source=Path(args.record).name,
-    )
+    try:
+        model = identify_record(
+            record,
+            order=args.order,
+            coupling=not args.no_coupling,
+            holdout=args.holdout,
+            method=args.method,
+            delay=args.delay,
+            axes=args.axes,
+            min_fit=args.min_fit,
+            free_dc=args.free_dc,
+            offset=not args.no_offset,
+            allow_resonance=args.allow_resonance,
+            source=Path(args.record).name,
+        )
+    except InputError as exc:
+        if exc.where.split("[")[0] in ("u", "y"):  # about the data: name the record
+            raise InputError(
+                f"{args.record}: {exc.where}", exc.expected, exc.found, hint=exc.hint
+            ) from None
+        raise
     text = model.to_toml(name)
     png = None
     if args.plot:
         buf = io.BytesIO()
         fig = model.plot()
-        fig.savefig(buf, format=Path(args.plot).suffix.lstrip(".") or "png", dpi=110)
+        fig.savefig(buf, format=Path(args.plot).suffix.lstrip(".").lower(), dpi=110)
         png = buf.getvalue()
     atomic_write_text(args.out, text)
+    if png is not None:
+        atomic_write_bytes(args.plot, png)
     print(f"pmol identify: vehicle {name!r} from {args.record}")
     print(model.summary())
-    ok = ", ".join(model.axes)
     missing = model.not_identified
     print(
         f"wrote {args.out}"
         + (f" and {args.plot}" if png is not None else "")
-        + f": axes {ok} identified"
+        + f": axes {', '.join(model.axes)} identified"
         + (f"; {', '.join(missing)} not (see above)" if missing else "")
     )
-    if png is not None:
-        atomic_write_bytes(args.plot, png)
     return 0

@@ -7,16 +7,22 @@ from pathlib import Path
 
 import numpy as np
 
+from pmol.cli._args import add_input, add_output, positive
 from pmol.errors import InputError
 from pmol.io.atomic import atomic_path
 from pmol.models.files import load_vehicle_models
 from pmol.references.files import load_route
 from pmol.reports.output import write_series_csv
+from pmol.scenario.checks import lowpass_cutoff
+from pmol.scenario.choices import ROBUST_FILTERS, TRANSFER_LAWS
 from pmol.signals import rms_error
 from pmol.transfer.offline import ROUTE_TOLERANCE, learn_from_records, tracked_part
-from pmol.transfer.robust import KINDS as ROBUST_KINDS
+from pmol.validate import AXES
 
 COMMAND = "learn"
+HELP = "Compute a vehicle's shift from stored flights of others and write its setpoint as CSV"
+#: library argument names -> options, for the errors the library raises
+WHERE = {"records": "--from", "cutoff_hz": "--lowpass-hz"}
 #: what a refused shift's message proposes, as this command's options
 CLI_FIXES = (
     "a lower --lowpass-hz",
@@ -24,73 +30,126 @@ CLI_FIXES = (
     "--max-shift",
     "--force to write it anyway",
 )
-HELP = "compute a vehicle's shift from stored flights of others and write its setpoint as CSV"
+
+
+def weights(text: str) -> list[float] | None:
+    """``"auto"`` or comma-separated weights >= 0 (their sum is checked against 1 later)."""
+    if text == "auto":
+        return None
+    try:
+        out = [float(w) for w in text.split(",")]
+    except ValueError:
+        out = []
+    if not out or not all(np.isfinite(w) and w >= 0 for w in out):
+        raise argparse.ArgumentTypeError(
+            f"expected 'auto' or numbers >= 0 separated by commas, found {text!r}"
+        )
+    return out
+
+
+def inverse_weights(text: str) -> tuple[float, float]:
+    """``W_S,W_D``: two numbers >= 0, not both 0."""
+    try:
+        iw = tuple(float(w) for w in text.split(","))
+    except ValueError:
+        iw = ()
+    if len(iw) != 2 or not all(np.isfinite(w) and w >= 0 for w in iw) or sum(iw) == 0:
+        raise argparse.ArgumentTypeError(
+            f"expected two numbers W_S,W_D >= 0, not both 0, found {text!r}"
+        )
+    return iw
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
+    add_input(
+        p,
         "--from",
         dest="records",
         nargs="+",
         required=True,
         metavar="RECORD",
-        help="flight records of the sources (Parquet or CSV)",
+        help="Flight records of the sources (Parquet or CSV)",
     )
-    p.add_argument(
+    add_input(
+        p,
         "--models",
         nargs="+",
         required=True,
         metavar="MODELS.toml",
-        help="files with the [vehicles.NAME] models of the sources and the target",
+        help="Files with the [vehicles.NAME] models of the sources and the target",
     )
     p.add_argument(
         "--target",
         required=True,
-        help="the target's vehicle name in the model files, or a model file of its own",
+        metavar="NAME",
+        help="The target's vehicle name in the model files, or a model file of its own",
     )
-    p.add_argument(
+    add_input(
+        p,
         "--route",
         required=True,
-        help="the target's route: TOML with dt and [reference], or CSV t, ref_x..",
+        metavar="ROUTE",
+        help="The target's route: TOML with dt and [reference], CSV t, ref_x, ref_y, ref_z, "
+        "or a flight record (its tracked part)",
     )
-    p.add_argument("--out", required=True, help="CSV of t, ref_*, setpoint_*, shift_*")
-    p.add_argument("--law", choices=["exact", "seed"], default="exact")
+    add_output(
+        p,
+        kind="file",
+        required=True,
+        metavar="SHIFT.csv",
+        help="CSV to write: t, ref_*, setpoint_*, shift_*",
+    )
+    p.add_argument(
+        "--law",
+        choices=TRANSFER_LAWS,
+        default="exact",
+        help="Learning law: exact, or the seed's approximate law",
+    )
     p.add_argument(
         "--weights",
+        type=weights,
         default="auto",
-        help='"auto" or comma-separated weights, one per record, summing to 1',
+        help="Weights: 'auto' (inverse-variance, from the data) or one per record, summing to 1",
     )
     p.add_argument(
         "--robust-filter",
-        choices=list(ROBUST_KINDS),
+        choices=ROBUST_FILTERS,
         default=None,
-        help='robust filter (default "auto": chosen from the records\' noise; "lowpass" with '
+        help="Robust filter (default: auto, chosen from the records' noise; lowpass with "
         "--lowpass-hz is zero phase)",
     )
     p.add_argument(
         "--lowpass-hz",
-        type=float,
+        type=positive,
         default=None,
-        help="cutoff (Hz) of the robust low pass (implies --robust-filter lowpass)",
+        metavar="HZ",
+        help="Cutoff of the robust low pass (Hz, below Nyquist; implies --robust-filter "
+        "lowpass; default: none)",
     )
     p.add_argument(
         "--inverse-weights",
-        default=None,
+        type=inverse_weights,
+        default=(1e-8, 0.0),
         metavar="W_S,W_D",
-        help="weights of the norm-optimal inverse, e.g. 1e-4,1e-3 (default 1e-8,0)",
+        help="Weights of the norm-optimal inverse, e.g. 1e-4,1e-3",
     )
-    p.add_argument("--max-shift", type=float, default=None, help="saturation (m, per axis)")
+    p.add_argument(
+        "--max-shift",
+        type=positive,
+        default=None,
+        metavar="M",
+        help="Saturation of the shift (m, per axis; default: none)",
+    )
     p.add_argument(
         "--route-tolerance",
-        type=float,
+        type=positive,
         default=ROUTE_TOLERANCE,
-        help="relative residual up to which a record's route is a scaled copy of the "
-        f"target's (default {ROUTE_TOLERANCE:g})",
+        help="Relative residual up to which a record's route is a scaled copy of the target's",
     )
     p.add_argument(
         "--force",
         action="store_true",
-        help="write a shift that fails the flyability guard (chatters, leaves the route's "
+        help="Write a shift that fails the flyability guard (chatters, leaves the route's "
         "excursion or makes the predicted error worse), with a warning",
     )
 
@@ -119,7 +178,7 @@ def _route_of(path: str) -> tuple[np.ndarray, float, list[str]]:
     notes = [] if note is None else [note]
     for i in np.flatnonzero(~np.all(np.isfinite(route), axis=0)):
         route[:, i] = 0.0
-        notes.append(f"--route: axis {'xyz'[i]} is not tracked in the record: no motion there")
+        notes.append(f"--route: axis {AXES[i]} is not tracked in the record: no motion there")
     return route, part.dt, notes
 
 
@@ -127,6 +186,11 @@ def run(args: argparse.Namespace) -> int:
     from pmol.io.records import read_record
 
     route, dt, notes = _route_of(args.route)
+    kind = args.robust_filter or ("lowpass" if args.lowpass_hz is not None else "auto")
+    if kind in ("lowpass", "causal-lowpass") and args.lowpass_hz is None:
+        raise InputError("--lowpass-hz", f"a cutoff in Hz with --robust-filter {kind}", None)
+    if args.lowpass_hz is not None:
+        lowpass_cutoff("--lowpass-hz", args.lowpass_hz, dt, route.shape[0])
     files = list(args.models)
     target_path = Path(args.target)
     if target_path.suffix.lower() == ".toml" and target_path.exists():
@@ -146,51 +210,26 @@ def run(args: argparse.Namespace) -> int:
         records.append(part)
         if note:
             notes.append(note)
-    if args.weights == "auto":
-        weights = None
-    else:
-        try:
-            weights = [float(w) for w in args.weights.split(",")]
-        except ValueError:
-            raise InputError(
-                "--weights", '"auto" or numbers separated by commas', args.weights
-            ) from None
-    kind = args.robust_filter or ("lowpass" if args.lowpass_hz is not None else "auto")
-    if kind in ("lowpass", "causal-lowpass") and args.lowpass_hz is None:
-        raise InputError("--lowpass-hz", f"a cutoff in Hz with --robust-filter {kind}", None)
-    iw = (1e-8, 0.0)
-    if args.inverse_weights is not None:
-        try:
-            iw = tuple(float(w) for w in args.inverse_weights.split(","))
-        except ValueError:
-            iw = ()
-        if len(iw) != 2 or not all(np.isfinite(w) and w >= 0 for w in iw) or sum(iw) == 0:
-            raise InputError(
-                "--inverse-weights", "two numbers W_S,W_D >= 0, not both 0", args.inverse_weights
-            )
     res = learn_from_records(
         records,
         models,
         target,
         route,
         law=args.law,
-        weights=weights,
+        weights=args.weights,
         robust_filter=kind,
         cutoff_hz=args.lowpass_hz,
         max_shift=args.max_shift,
-        inverse_weights=iw,
+        inverse_weights=args.inverse_weights,
         route_tolerance=args.route_tolerance,
         guard="warn" if args.force else "refuse",
         fixes=CLI_FIXES,
     )
     t = np.arange(route.shape[0]) * dt
     cols = {"t": t}
-    for i, ax in enumerate("xyz"):
-        cols[f"ref_{ax}"] = route[:, i]
-    for i, ax in enumerate("xyz"):
-        cols[f"setpoint_{ax}"] = route[:, i] + res.shift[:, i]
-    for i, ax in enumerate("xyz"):
-        cols[f"shift_{ax}"] = res.shift[:, i]
+    for group, values in (("ref", route), ("setpoint", route + res.shift), ("shift", res.shift)):
+        for i, ax in enumerate(AXES):
+            cols[f"{group}_{ax}"] = values[:, i]
     with atomic_path(args.out) as tmp:
         write_series_csv(cols, tmp)
     print(

@@ -109,6 +109,7 @@ from pmol.identification.oe import (
 from pmol.identification.segments import AxisSegments, pick_segments
 from pmol.identification.subspace import SUBSPACE_METHODS, fit_subspace
 from pmol.identification.zoh import pade1
+from pmol.validate import sample_period
 
 __all__ = [
     "identify",
@@ -173,12 +174,7 @@ def _check_args(u, y, dt, order, holdout, method, delay, coupling_threshold, min
         raise InputError("y", f"as many samples as u ({u.shape[0]})", y.shape[0])
     if u.shape[0] < MIN_SAMPLES:
         raise InputError("u", f"at least {MIN_SAMPLES} samples", f"{u.shape[0]} samples")
-    if (
-        isinstance(dt, bool)
-        or not isinstance(dt, (int, float, np.integer, np.floating))
-        or not (math.isfinite(dt) and dt > 0)
-    ):
-        raise InputError("dt", "a finite sample period > 0 s", dt)
+    dt = sample_period("dt", dt)
     if order != "auto":
         if (
             isinstance(order, bool)

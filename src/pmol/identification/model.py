@@ -14,10 +14,9 @@ from numpy.typing import NDArray
 from pmol.errors import InputError, ModelError, OptionalDependencyError
 from pmol.identification.quality import damping, natural_frequency_hz
 from pmol.io.atomic import atomic_write_text
+from pmol.validate import AXES
 
 __all__ = ["AxisModel", "AxisStatus", "CouplingModel", "IdentifiedModel", "nrmse_fit"]
-
-AXES = ("x", "y", "z")
 
 
 def nrmse_fit(y: NDArray, yhat: NDArray) -> float:
@@ -491,7 +490,7 @@ class IdentifiedModel:
             head.append(f"# axis {a} NOT identified: {why}")
         for w in self.warnings:
             head.append(f"# WARNING {w}")
-        return "\n".join(head) + "\n" + tomli_w.dumps({"vehicles": {name: tab}})
+        return "\n".join(head) + "\n" + tomli_w.dumps({"vehicles": {name: _plain(tab)}})
 
     def write(self, path: str | os.PathLike, name: str) -> Path:
         """Write :meth:`to_toml` to ``path`` atomically (nothing is left on error)."""
@@ -584,3 +583,18 @@ def _pole_str(p: complex) -> str:
     if abs(p.imag) < 1e-9 * max(1.0, abs(p)):
         return f"{p.real:.4g}"
     return f"{p.real:.4g}{p.imag:+.4g}j"
+
+
+def _plain(v: Any) -> Any:
+    """``v`` with numpy scalars and tuples turned into the types ``tomli_w`` writes."""
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_plain(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v)
+    return v

@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from pmol.validate import AXES
+
 __all__ = [
     "AxisSegments",
     "ground_contact",
@@ -40,7 +42,6 @@ __all__ = [
     "GROUND_HEIGHT",
 ]
 
-AXES = ("x", "y", "z")
 #: Seconds kept before the setpoint first moves in a run.
 LEAD_S = 2.0
 #: Seconds kept after the setpoint last moved in a run (the response settles).

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pmol.errors import InputError
+from pmol.validate import check_memory
 
 __all__ = [
     "Stream",
@@ -41,7 +42,7 @@ __all__ = [
     "prepare",
     "GAP_FACTOR",
     "MISSING_FACTOR",
-    "MAX_SAMPLES",
+    "GRID_BYTES",
     "MAX_COORDINATE",
 ]
 
@@ -51,8 +52,9 @@ GAP_FACTOR = 3.0
 MISSING_FACTOR = 1.5
 #: Time tolerance (s) when comparing grid times with log timestamps (µs resolution).
 TIME_EPS = 1e-7
-#: Records longer than this are refused up front (about 0.6 GB of arrays).
-MAX_SAMPLES = 5_000_000
+#: Planned bytes per grid sample (the grid's arrays, the record and its file); grids
+#: beyond the memory budget (:func:`pmol.validate.memory_budget`) are refused up front.
+GRID_BYTES = 1024
 #: |coordinate| above this (m) is not a local position: a corrupt value.
 MAX_COORDINATE = 1e6
 
@@ -288,19 +290,20 @@ def make_grid(
             f"{source}: time span", "setpoints and positions overlapping in time", spans
         )
     n_est = (hi - lo) / dt + 1
-    if n_est > MAX_SAMPLES:
-        raise InputError(
-            f"{source}: dt",
-            f"at most {MAX_SAMPLES:,} samples over the log's {hi - lo:.6g} s",
-            f"{n_est:,.0f} samples at dt = {dt:g} s",
-            hint="pass a larger --dt",
-        )
+    check_memory(
+        "dt",
+        n_est * GRID_BYTES,
+        dt,
+        what=f"{n_est:.3g} samples over the {hi - lo:.6g} s of {source}",
+    )
     t_first = lo
     t_pos = min(positions, key=lambda p: p[1].t_first)[0]
     k0 = int(np.searchsorted(t_pos, lo - TIME_EPS, side="left"))
     if k0 < t_pos.size and t_pos[k0] - lo < dt and t_pos[k0] <= hi:
         t_first = max(lo, float(t_pos[k0]))
     n = int(math.floor((hi - t_first) / dt + 1e-9)) + 1
+    if n < 2 and dt > hi - lo:
+        raise InputError("dt", f"a period shorter than the {hi - lo:.3f} s of {source}", dt)
     if n < 2:
         raise InputError(
             f"{source}: data", f"at least 2 samples at dt = {dt:.6g} s", f"{hi - lo:.3f} s"

@@ -14,9 +14,9 @@ from enum import IntFlag
 
 import numpy as np
 
-__all__ = ["Drop", "REASONS", "Segment", "find_segments", "drop_counts", "reason_names"]
+from pmol.validate import AXES
 
-AXES = ("x", "y", "z")
+__all__ = ["Drop", "REASONS", "Segment", "find_segments", "drop_counts", "reason_names"]
 
 
 class Drop(IntFlag):

@@ -25,7 +25,6 @@ or target sample (s). Bad packets (CRC errors, garbage) are skipped and counted.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +37,7 @@ from pmol.io.modes import ARDUCOPTER_MODE_AXES, ARDUCOPTER_MODES, axes_mask, px4
 from pmol.io.report import LogImport, finish_import, mode_spans
 from pmol.io.resample import Stream, default_dt, hold, interpolate, make_grid, prepare, state_at
 from pmol.io.segments import Drop
+from pmol.validate import sample_period
 
 __all__ = ["import_tlog"]
 
@@ -117,8 +117,8 @@ def import_tlog(
     path = Path(source)
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
-    if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a finite period > 0 s", dt)
+    if dt is not None:
+        dt = sample_period("dt", dt)
     name = str(path)
     warns: list[str] = []
     msgs, n_msgs, n_bad = _read(path)
