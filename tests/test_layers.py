@@ -16,7 +16,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "pmol"
 
 LAYERS: list[tuple[str, ...]] = [
     ("__init__", "errors"),
-    ("signals", "validate"),
+    ("signals", "validate", "progress"),
     ("lti",),
     ("models", "references", "io"),
     ("inverse", "sim", "limits"),

@@ -184,3 +184,12 @@ def add_input(parser: argparse.ArgumentParser, *names: str, help: str, **kwargs:
     action = parser.add_argument(*names, help=help, **kwargs)
     _declare(parser, INPUTS, (action.dest, names[0]))
     return action
+
+
+def add_quiet(parser: argparse.ArgumentParser) -> None:
+    """``--quiet``: no progress line on stderr (there is one only on a terminal)."""
+    parser.add_argument(
+        "--quiet",
+        action="store_true",
+        help="No progress display on stderr (shown only when stderr is a terminal)",
+    )

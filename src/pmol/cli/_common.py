@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pmol.progress import cli_progress
 from pmol.reports.output import write_run
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import Scenario
@@ -18,9 +19,19 @@ def fly_and_write(
     records: bool = False,
     guard: str = "refuse",
     overwrite: bool = False,
+    quiet: bool = False,
 ) -> int:
-    """Run ``sc``, write its files into ``out`` and print the summary."""
-    result = run_scenario(sc, guard=guard)
+    """Run ``sc``, write its files into ``out`` and print the summary.
+
+    A progress line is drawn on stderr while it runs, when stderr is a terminal
+    and not ``quiet``.
+    """
+    progress = cli_progress(quiet)
+    try:
+        result = run_scenario(sc, guard=guard, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
     extra = {"scenario.toml": scenario_text} if scenario_text else None
     write_run(result, out, figures=figures, extra=extra, records=records, overwrite=overwrite)
     print(f"pmol: scenario {sc.name!r}, {result.target.ref.shape[0]} samples at dt = {sc.dt} s")

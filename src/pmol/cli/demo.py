@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pmol.cli._args import add_output
+from pmol.cli._args import add_output, add_quiet
 from pmol.cli._common import fly_and_write
 from pmol.scenario.builtin import builtin_names, builtin_text, load_builtin
 
@@ -21,6 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="Built-in scenario",
     )
     p.add_argument("--no-figures", action="store_true", help="Skip the PNG figures")
+    add_quiet(p)
     p.add_argument(
         "--print-scenario",
         action="store_true",
@@ -44,4 +45,5 @@ def run(args: argparse.Namespace) -> int:
         figures=not args.no_figures,
         scenario_text=builtin_text(args.scenario),
         overwrite=args.overwrite,
+        quiet=args.quiet,
     )

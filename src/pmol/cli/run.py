@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pmol.cli._args import add_input, add_output
+from pmol.cli._args import add_input, add_output, add_quiet
 from pmol.cli._common import fly_and_write
 from pmol.scenario.schema import load_scenario
 
@@ -17,6 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_input(p, "scenario", metavar="SCENARIO.toml", help="Scenario file (TOML)")
     add_output(p, kind="dir", required=True, metavar="DIR", help="Output directory")
     p.add_argument("--no-figures", action="store_true", help="Skip the PNG figures")
+    add_quiet(p)
     p.add_argument(
         "--records",
         action="store_true",
@@ -41,4 +42,5 @@ def run(args: argparse.Namespace) -> int:
         records=args.records,
         guard="warn" if args.force else "refuse",
         overwrite=args.overwrite,
+        quiet=args.quiet,
     )

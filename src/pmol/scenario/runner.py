@@ -22,12 +22,14 @@ models where given.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
 
 from pmol.errors import InputError, LearningError
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.progress import Progress, report
 from pmol.references.routes import Reference
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.schema import Scenario
@@ -141,7 +143,9 @@ def _relative_available(lead_src: int | None, lead_learner: int | None) -> int |
     return lead_src - lead_learner
 
 
-def identify_vehicles(sc: Scenario, rng: np.random.Generator) -> tuple[Scenario, dict]:
+def identify_vehicles(
+    sc: Scenario, rng: np.random.Generator, progress: Callable[[str], None] | None = None
+) -> tuple[Scenario, dict]:
     """Identify every ``identify = true`` vehicle from an excitation flight of its truth.
 
     The excitation (a multisine within the vehicle's ``identification`` limits)
@@ -157,6 +161,8 @@ def identify_vehicles(sc: Scenario, rng: np.random.Generator) -> tuple[Scenario,
     vehicles = dict(sc.vehicles)
     start = sc.route.waypoints[0]
     for name, spec in sc.identify.items():
+        if progress is not None:
+            progress(f"identification flight and fit of {name}")
         lim = {
             k: v
             for k, v in (("max_speed", spec.max_speed), ("max_accel", spec.max_accel))
@@ -225,7 +231,9 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
     return res, final
 
 
-def run_scenario(sc: Scenario, *, guard: str = "refuse") -> RunResult:
+def run_scenario(
+    sc: Scenario, *, guard: str = "refuse", progress: Progress | None = None
+) -> RunResult:
     """Fly ``sc`` and return every flight, the learned shift and the checks.
 
     Parameters
@@ -236,11 +244,22 @@ def run_scenario(sc: Scenario, *, guard: str = "refuse") -> RunResult:
         ``"refuse"``: a learned shift that fails the flyability guard raises
         :class:`~pmol.transfer.guard.ShiftRefusedError` before it is flown;
         ``"warn"``: it is flown and the result carries the warning.
+    progress
+        Called with each step (:mod:`pmol.progress`): identification flights,
+        source flights, learning, the limits QP, the target's flights, trials.
     """
     if guard not in GUARD_MODES:
         raise InputError("guard", f"one of {list(GUARD_MODES)}", guard)
     rng = np.random.default_rng(sc.truth.seed)
-    sc, identified = identify_vehicles(sc, rng)
+    steps = len(sc.identify) + len(sc.sources) + 3 + (1 if sc.iterations.trials else 0)
+    done = 0
+
+    def step(what: str) -> None:
+        nonlocal done
+        done += 1
+        report(progress, what, done, steps)
+
+    sc, identified = identify_vehicles(sc, rng, progress=step if sc.identify else None)
     ref = sc.route.sample(sc.dt)
     N = ref.samples
     q = robust_filter(sc)
@@ -249,6 +268,7 @@ def run_scenario(sc: Scenario, *, guard: str = "refuse") -> RunResult:
     robust: dict[str, RobustChoice] = {}
     guards: dict[str, ShiftAssessment] = {}
     for spec in sc.sources:
+        step(f"flight of source{spec.index} ({spec.vehicle}, {N} samples)")
         src_ref = ref.transformed(spec.scale, spec.start)
         shift = np.zeros((N, 3))
         if spec.learns_from:
@@ -317,6 +337,7 @@ def run_scenario(sc: Scenario, *, guard: str = "refuse") -> RunResult:
         )
         for spec, w in zip(sc.sources, weights, strict=True)
     ]
+    step("learning the target's shift")
     learned, robust["target"] = _learn(
         sc,
         sc.target,
@@ -349,10 +370,12 @@ def run_scenario(sc: Scenario, *, guard: str = "refuse") -> RunResult:
             f"{constrained.cost_unconstrained:.3g} -> {constrained.cost_constrained:.3g} m^2)"
         )
     guards["target"] = _guard(sc, sc.target, ref, learned, "target", guard)
+    step(f"flights of the target ({sc.target}) with and without its shift")
     target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
     nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng, sc.truth.noise_std)
     trials = None
     if sc.iterations.trials:
+        step(f"{sc.iterations.trials} ILC trial(s) of the target")
         trials, target = _iterate(sc, ref, target, rng)
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
     post = robust["target"].post
