@@ -59,6 +59,7 @@ from pmol.io.resample import (
     state_at,
 )
 from pmol.io.segments import Drop
+from pmol.validate import sample_period
 
 __all__ = ["import_dataflash", "dataflash_intact", "DATAFLASH_MAGIC"]
 
@@ -125,6 +126,8 @@ def _read(path: Path, warns: list[str]) -> tuple[dict[str, list], int, int]:
             str(path), "an ArduPilot DataFlash log (.bin)", f"first bytes {data[:4]!r}"
         )
     clean, kept, skipped, why = dataflash_intact(data)
+    if not clean:
+        raise InputError(str(path), "an ArduPilot DataFlash log (.bin)", "no intact message")
     if why:
         what = []
         if "corrupt" in why:
@@ -260,8 +263,8 @@ def import_dataflash(
     path = Path(source)
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
-    if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a finite period > 0 s", dt)
+    if dt is not None:
+        dt = sample_period("dt", dt)
     name = str(path)
     warns: list[str] = []
     msgs, nbytes, intact = _read(path, warns)

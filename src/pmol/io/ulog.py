@@ -74,6 +74,7 @@ from pmol.io.resample import (
     state_at,
 )
 from pmol.io.segments import Drop
+from pmol.validate import sample_period
 
 __all__ = [
     "import_ulog",
@@ -347,8 +348,8 @@ def import_ulog(
     OptionalDependencyError
         Without pyulog (extra ``pmol[logs]``).
     """
-    if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a finite period > 0 s", dt)
+    if dt is not None:
+        dt = sample_period("dt", dt)
     if max_gap is not None and not (
         isinstance(max_gap, (int, float)) and math.isfinite(max_gap) and max_gap > 0
     ):

@@ -65,6 +65,7 @@ from pmol.limits.problem import (
 from pmol.limits.receding import Stats, WindowInfeasible, solve_receding, worst_status
 from pmol.limits.solve import DEFAULT_OSQP_OPTIONS, DEFAULT_SOLVER, SOLVERS, check_solver
 from pmol.lti.statespace import DiscreteSS, check_dt
+from pmol.validate import sample_period
 
 __all__ = [
     "LIMITS",
@@ -261,8 +262,7 @@ def _check_model(P: Any, dt: float) -> DiscreteSS:
             f"{P.name}: the closed loop must be strictly proper (D = 0): a setpoint at t moves "
             "the position from t + 1 on"
         )
-    if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a positive sample period in s", dt)
+    dt = sample_period("dt", dt)
     check_dt(P.dt, float(dt), "constrain_shift: the model P and the data")
     return P
 

@@ -63,6 +63,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
 from pmol.limits.problem import setpoint_quantities
+from pmol.validate import sample_period
 
 __all__ = ["SetpointGovernor", "GovernorCounts"]
 
@@ -135,7 +136,8 @@ class SetpointGovernor:
         route: ArrayLike | None = None,
         route_accel: float | None = None,
     ) -> None:
-        given = {"dt": dt, "limits.max_shift": max_shift, "limits.max_speed": max_speed,
+        dt = sample_period("dt", dt)
+        given = {"limits.max_shift": max_shift, "limits.max_speed": max_speed,
                  "limits.max_accel": max_accel}  # fmt: skip
         for name, v in given.items():
             if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and v > 0):

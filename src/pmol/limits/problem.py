@@ -46,6 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 from pmol.lti.statespace import DiscreteSS
+from pmol.validate import AXES
 
 __all__ = [
     "AXES",
@@ -60,7 +61,6 @@ __all__ = [
     "tracking_cost",
 ]
 
-AXES = ("x", "y", "z")
 LIMITS = ("max_shift", "max_speed", "max_accel")
 ORDER = {"max_shift": 0, "max_speed": 1, "max_accel": 2}
 UNIT = {"max_shift": "m", "max_speed": "m/s", "max_accel": "m/s^2"}

@@ -40,6 +40,7 @@ from pmol.limits.receding import Stats, axis_groups, worst_status
 from pmol.limits.repair import MARGIN, Check, repair
 from pmol.limits.solve import ACCEPTED, DEFAULT_SOLVER, INFEASIBLE, check_solver, make_solver
 from pmol.lti.statespace import DiscreteSS, check_dt
+from pmol.validate import sample_period
 
 __all__ = ["TrackingSolution", "BoundActivity", "solve_tracking_qp", "tracking_objective"]
 
@@ -207,8 +208,7 @@ def solve_tracking_qp(
     t_start = time.perf_counter()
     if not isinstance(G, DiscreteSS):
         raise InputError("G", "a DiscreteSS", type(G).__name__)
-    if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a positive sample period in s", dt)
+    dt = sample_period("dt", dt)
     check_dt(G.dt, float(dt), "solve_tracking_qp: the model G and the data")
     dt = float(dt)
     nu, ny = G.n_inputs, G.n_outputs
