@@ -241,38 +241,47 @@ def run_capped(solver: str, vehicle: str, n: int, timeout: float) -> dict:
 # -- the parts -------------------------------------------------------------------------------------
 
 
-def bench_solvers(sizes, repeats, timeout, base_mod) -> list[dict]:
+def bench_solvers(sizes, repeats, large_repeats, timeout, base_mod, solvers) -> list[dict]:
+    """Every solver on every problem; in-process ones round-robin over the repeats."""
     rows = []
+    stamp = time.strftime("%Y-%m-%d %H:%M")
     for vehicle in VEHICLES:
         timed_out: set[str] = set()
         for n in sizes:
             P, ref, s_hat = problem(vehicle, n)
-            base_obj = None
-            for solver in SOLVERS:
-                if solver.startswith("baseline") and base_mod is None:
-                    continue
-                row = {"vehicle": vehicle, "N": n, "solver": solver}
-                if solver in CAPPED:
-                    if solver in timed_out:
-                        row["status"] = "not run (timed out at a smaller N)"
-                        rows.append(row)
-                        continue
-                    out = run_capped(solver, vehicle, n, timeout)
-                    if "time-out" in str(out.get("status")) or "time_s" not in out:
-                        timed_out.add(solver)
-                    row.update(out)
-                else:
-                    reps = repeats if n < 60000 else 1
-                    outs = [run_one(solver, P, ref, s_hat, base_mod) for _ in range(reps)]
-                    out = outs[0]
-                    out["time_s"] = statistics.median(o["time_s"] for o in outs)
+            local = [s for s in solvers if s not in CAPPED
+                     and not (s.startswith("baseline") and base_mod is None)]  # fmt: skip
+            reps = repeats if n < 60000 else large_repeats
+            outs: dict[str, list] = {s: [] for s in local}
+            for _ in range(reps):
+                for solver in local:
+                    outs[solver].append(run_one(solver, P, ref, s_hat, base_mod))
+            base_obj = base_shift = None
+            for solver in [s for s in SOLVERS if s in solvers]:
+                row = {"vehicle": vehicle, "N": n, "solver": solver, "run": stamp}
+                if solver in outs:
+                    out = outs[solver][0]
+                    out["time_s"] = statistics.median(o["time_s"] for o in outs[solver])
+                    out["times_s"] = [o["time_s"] for o in outs[solver]]
                     out["repeats"] = reps
                     shift = out.pop("shift")
+                    for o in outs[solver][1:]:
+                        o.pop("shift", None)
                     if solver == "baseline":
                         base_obj, base_shift = out["objective"], shift
-                    elif base_obj is not None:
+                    elif base_shift is not None:
                         out["max_shift_diff_m"] = float(np.max(np.abs(shift - base_shift)))
                     row.update(out)
+                elif solver in CAPPED:
+                    if solver in timed_out:
+                        row["status"] = "not run (timed out at a smaller N)"
+                    else:
+                        out = run_capped(solver, vehicle, n, timeout)
+                        if "time-out" in str(out.get("status")) or "time_s" not in out:
+                            timed_out.add(solver)
+                        row.update(out)
+                else:
+                    continue
                 if base_obj is not None and "objective" in row:
                     row["objective_rel"] = row["objective"] / base_obj - 1.0
                 rows.append(row)
@@ -407,24 +416,31 @@ def write(rows, step, infeasible, governor, sizes) -> None:
         "# Limits QP: solvers side by side",
         "",
         f"Limits {LIMITS}, dt = {DT} s, random min-jerk route, s_hat = exact inverse (all three "
-        "limits bind). End-to-end `constrain_shift` wall time; median of the repeats (one run at "
-        "N = 60,000). Objective relative to the baseline (the former hand-written interior "
-        f"point with its polish, git {BASELINE_REV}); excess = largest violation of a limit by "
-        "the solver's own result before the repair, relative to the limit (<= 0: none).",
+        "limits bind). End-to-end `constrain_shift` wall time, median of the runs (the in-process "
+        "solvers take turns, round-robin, so that the machine's load falls on all alike; each "
+        "row's time is divided by the baseline's of the same session). OSQP and ProxQP run in a "
+        "child process with a time-out. Objective relative to the baseline (the former "
+        f"hand-written interior point with its polish, git {BASELINE_REV}); excess = largest "
+        "violation of a limit by the solver's own result before the repair, relative to the "
+        "limit (<= 0: none; -1e-9 is the tightening of the main QP). The machine (2 cores) was "
+        "shared with other jobs (load 5-9): absolute times are several times those of an idle "
+        "machine, the ratios are what to read.",
         "",
-        "| loop | N | solver | time (s) | time / baseline | iterations | objective - baseline "
-        "(rel.) | excess before repair | status |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| loop | N | solver | time (s) | runs | time / baseline | iterations | objective - "
+        "baseline (rel.) | excess before repair | status |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    base_t = {(r["vehicle"], r["N"]): r.get("time_s") for r in rows if r["solver"] == "baseline"}
+    base_t = {(r["vehicle"], r["N"], r.get("run")): r.get("time_s")
+              for r in rows if r["solver"] == "baseline"}  # fmt: skip
     for r in rows:
-        t, bt = r.get("time_s"), base_t.get((r["vehicle"], r["N"]))
+        t, bt = r.get("time_s"), base_t.get((r["vehicle"], r["N"], r.get("run")))
         ratio = "" if t is None or bt is None else f"{t / bt:.2f}"
         rel = r.get("objective_rel")
         ex = r.get("excess_before_repair")
         lines.append(
             f"| {r['vehicle']} | {r['N']:,} | {r['solver']} | "
-            f"{'' if t is None else f'{t:.3g}'} | {ratio} | {r.get('iterations', '')} | "
+            f"{'' if t is None else f'{t:.3g}'} | {r.get('repeats', 1)} | {ratio} | "
+            f"{r.get('iterations', '')} | "
             f"{'' if rel is None else f'{rel:+.1e}'} | {'' if ex is None else f'{ex:.1e}'} | "
             f"{r.get('status', '')} |"
         )
@@ -467,7 +483,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 60000])
     ap.add_argument("--quick", action="store_true", help="N = 1,000 only")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3, help="repeats below N = 60,000")
+    ap.add_argument("--large-repeats", type=int, default=3, help="repeats at N = 60,000")
+    ap.add_argument("--solvers", default=",".join(SOLVERS), help="comma-separated subset")
     ap.add_argument("--timeout", type=float, default=60.0, help="s per QP for OSQP / ProxQP")
     ap.add_argument(
         "--parts", default="solvers,step,infeasible,governor",
@@ -475,15 +493,26 @@ def main() -> None:
     )  # fmt: skip
     args = ap.parse_args()
     parts = set(args.parts.split(","))
+    solvers = args.solvers.split(",")
     sizes = [1000] if args.quick else args.sizes
     old = {}
-    if parts != {"solvers", "step", "infeasible", "governor"} and (OUT / "limits.json").exists():
+    partial = parts != {"solvers", "step", "infeasible", "governor"} or set(solvers) != set(SOLVERS)
+    if partial and (OUT / "limits.json").exists():
         old = json.loads((OUT / "limits.json").read_text())
     base_mod = load_baseline()
     if base_mod is None:
         print(f"baseline (git {BASELINE_REV}) not available: run inside the git checkout")
-    rows = bench_solvers(sizes, args.repeats, args.timeout, base_mod) if "solvers" in parts else (
-        old.get("solvers", []))  # fmt: skip
+    rows = old.get("solvers", [])
+    if "solvers" in parts:
+        new = bench_solvers(
+            sizes, args.repeats, args.large_repeats, args.timeout, base_mod, solvers
+        )
+        done = {(r["vehicle"], r["N"], r["solver"]) for r in new}
+        rows = [r for r in rows if (r["vehicle"], r["N"], r["solver"]) not in done] + new
+        order = {(v, n, s): i for i, (v, n, s) in enumerate(
+            (v, n, s) for v in VEHICLES for n in sorted({r["N"] for r in rows}) for s in SOLVERS
+        )}  # fmt: skip
+        rows.sort(key=lambda r: order[(r["vehicle"], r["N"], r["solver"])])
     step = bench_step_route(base_mod) if "step" in parts else old.get("step_route", {})
     print(step)
     infeasible = (
