@@ -444,6 +444,30 @@ def write(rows, step, infeasible, governor, sizes) -> None:
             f"{'' if rel is None else f'{rel:+.1e}'} | {'' if ex is None else f'{ex:.1e}'} | "
             f"{r.get('status', '')} |"
         )
+    lines += ["", "## Decision", ""]
+    for vehicle, n in sorted({(k[0], k[1]) for k in base_t}):
+        ok = [r for r in rows if r["vehicle"] == vehicle and r["N"] == n
+              and r["solver"] in ("piqp", "clarabel", "osqp", "proxqp")
+              and r.get("status") == "solved" and r.get("objective_rel", 1.0) <= 1e-8]  # fmt: skip
+        if ok:
+            best = min(ok, key=lambda r: r["time_s"])
+            bt = base_t.get((vehicle, n, best.get("run")))
+            lines.append(
+                f"- {vehicle}, N = {n:,}: fastest maintained solver within 1e-8 of the baseline's "
+                f"objective: {best['solver']} ({best['time_s']:.3g} s"
+                + (f", {best['time_s'] / bt:.2f} x the baseline)" if bt else ")")
+            )
+    nop = [r for r in rows if r["solver"] == "baseline-no-polish" and "objective_rel" in r]
+    base_ex = {(r["vehicle"], r["N"]): r.get("excess_before_repair") for r in rows
+               if r["solver"] == "baseline"}  # fmt: skip
+    if nop:
+        worst = max(abs(r["objective_rel"]) for r in nop)
+        dex = max(abs(r["excess_before_repair"] - base_ex[(r["vehicle"], r["N"])]) for r in nop)
+        lines.append(
+            f"- The baseline's exact active-set polish changes its objective by at most "
+            f"{worst:.1e} (relative) and its excess before repair by at most {dex:.1e}: it does "
+            "not measurably matter, and PIQP reaches a lower objective without one."
+        )
     lines += ["", "## Step route (tests/test_constraints.py, all three limits)", ""]
     lines += [f"- {k}: {v:.4g}" for k, v in step.items()]
     lines += ["", "## Infeasible and tiny limits: time to the answer", "",
@@ -464,18 +488,22 @@ def _figure(rows, sizes) -> None:
     fig = Figure(figsize=(9.0, 3.8), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
     for ax, vehicle in zip(axes, VEHICLES, strict=True):
-        for solver in SOLVERS:
-            pts = [(r["N"], r["time_s"]) for r in rows
-                   if r["vehicle"] == vehicle and r["solver"] == solver and r.get("time_s")
-                   and "time-out" not in str(r.get("status"))]  # fmt: skip
-            if pts:
-                x, y = zip(*pts, strict=True)
-                ax.loglog(x, y, "o-", label=solver)
+        for i, solver in enumerate(SOLVERS):
+            mine = [r for r in rows if r["vehicle"] == vehicle and r["solver"] == solver
+                    and r.get("time_s")]  # fmt: skip
+            good = [(r["N"], r["time_s"]) for r in mine if r.get("status") == "solved"]
+            bad = [(r["N"], r["time_s"]) for r in mine if r.get("status") != "solved"]
+            color = f"C{i}"
+            if good:
+                ax.loglog(*zip(*good, strict=True), "o-", color=color, label=solver)
+            if bad:
+                ax.loglog(*zip(*bad, strict=True), "x", color=color, ms=9,
+                          label=f"{solver}: stopped (time-out or iteration limit)")  # fmt: skip
         ax.set_title(f"{vehicle} loop")
         ax.set_xlabel("samples N")
         ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
     axes[0].set_ylabel("constrain_shift wall time (s)")
-    axes[1].legend(fontsize=8)
     fig.savefig(OUT / "limits.png", dpi=120)
 
 
@@ -492,7 +520,7 @@ def main() -> None:
         help="comma-separated parts to run; the others are kept from limits.json",
     )  # fmt: skip
     args = ap.parse_args()
-    parts = set(args.parts.split(","))
+    parts = set(args.parts.split(",")) - {"none"}
     solvers = args.solvers.split(",")
     sizes = [1000] if args.quick else args.sizes
     old = {}

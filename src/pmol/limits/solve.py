@@ -3,21 +3,23 @@
 Every adapter takes a :class:`~pmol.limits.problem.BandedQP` once (its matrices) and
 then solves it for any number of :class:`~pmol.limits.problem.QPData` (receding
 windows of one length share the structure). :data:`SOLVERS` is the one list of
-names; the scenario parser, the command line and the docs take theirs from it.
+names: a solver choice anywhere (scenario, command line, docs) takes its list from it.
 
 ``"piqp"`` (the default, a core dependency) is PIQP, a proximal interior-point
-method with a sparse LDL' factorisation. It was chosen from the benchmark
-``benchmarks/bench_limits.py`` (results in ``benchmarks/results/limits/``): on the
-limits QP at N = 1,000, 10,000 and 60,000 samples, decoupled and coupled, it was the
-fastest of Clarabel, PIQP, OSQP and ProxQP, faster than pmol's former hand-written
-banded interior point, and reached that solver's objective to 1e-9 relative (lower, in
-fact) without a polish. ``"clarabel"`` (extra ``pmol[qp]``) is an independent
-interior-point solver, kept as a cross-check; ``"osqp"`` (extra ``pmol[qp]``) is a
-first-order (ADMM) solver: this QP is badly conditioned (a tiny weight on the shift,
-a low-pass model, limits on high-frequency content), so it needs 10^4-10^5 iterations
-and still stops visibly away from the optimum; it is kept for comparison and is warm
-started from window to window. None of these uses BLAS threads, so no thread limit is
-needed.
+method with a sparse LDL' factorisation. It was chosen by ``benchmarks/bench_limits.py``
+(``benchmarks/results/limits/``): on the limits QP at N = 1,000, 10,000 and 60,000
+samples, decoupled and coupled, it was the fastest of Clarabel, PIQP, OSQP and ProxQP at
+every size, 0.53-0.75 times the time of pmol's former hand-written banded interior point
+(0.67 decoupled and 0.53 coupled at N = 60,000), and reached a lower objective than it
+(by 6e-10 to 2e-9, relative) without any polish. ``"clarabel"`` (extra ``pmol[qp]``), an
+independent interior-point solver, reaches the same objective at 1.3-2.3 times the
+baseline's time and is kept as a cross-check. ``"osqp"`` (extra ``pmol[qp]``) is a
+first-order (ADMM) method; this QP is badly conditioned (a tiny weight on the shift, a
+low-pass model, limits on high-frequency content): at N = 1,000 it stopped at its
+iteration limit (300,000) after 80 s, 1.4e-3 above the optimum and breaking a limit by
+6.6e-4 before the repair, so it is kept for comparison only (warm started from window to
+window). ProxQP needed more than 200 s at N = 1,000 and is not offered. None of these
+uses BLAS threads, so no thread limit is needed.
 """
 
 from __future__ import annotations
