@@ -14,9 +14,37 @@ from numpy.typing import NDArray
 from pmol.errors import InputError, ModelError, OptionalDependencyError
 from pmol.io.atomic import atomic_write_text
 
-__all__ = ["AxisModel", "IdentifiedModel", "nrmse_fit"]
+__all__ = [
+    "AxisModel",
+    "IdentifiedModel",
+    "nrmse_fit",
+    "resonances_outside_band",
+    "empirical_response",
+]
 
 AXES = ("x", "y", "z")
+
+
+def resonances_outside_band(
+    poles: NDArray, band_hz: tuple[float, float], max_damping: float = 1 / math.sqrt(2)
+) -> list[tuple[float, float]]:
+    """``(frequency in Hz, damping)`` of each resonant pole pair outside ``band_hz``.
+
+    A pair is resonant when its damping is below ``max_damping`` (a magnitude
+    peak exists); its natural frequency ``|p| / 2 pi`` outside the trusted band
+    means the data did not determine it. No band (NaN): every resonance counts.
+    """
+    lo, hi = band_hz
+    out = []
+    for p in np.asarray(poles, dtype=complex):
+        if p.imag <= 0:
+            continue
+        wn = abs(p)
+        zeta = -p.real / wn
+        fn = wn / (2 * math.pi)
+        if zeta < max_damping and (math.isnan(lo) or not lo <= fn <= hi):
+            out.append((float(fn), float(zeta)))
+    return out
 
 
 def nrmse_fit(y: NDArray, yhat: NDArray) -> float:
@@ -369,57 +397,86 @@ class IdentifiedModel:
         return VehicleModel.from_table(name, self.to_table(), self.dt if dt is None else dt)
 
     # ---------------------------------------------------------------- plot
-    def plot(self, path: str | os.PathLike | None = None):
+    def plot(self, path: str | os.PathLike | None = None, *, t0: float = 0.0):
         """Measured vs simulated output and Bode plots with the trusted band shaded.
 
-        Uses matplotlib's object API (no pyplot, safe without a display).
-        Saves to ``path`` (atomically) when given. Returns the ``Figure``.
+        ``t0`` is the time (s) of the first sample (the record's own clock, e.g.
+        the log's). The Bode panels show the model, the response measured from
+        the data (dots, where the data are coherent) and flag resonances outside
+        the trusted band. Uses matplotlib's object API (no pyplot, safe without a
+        display). Saves to ``path`` (atomically) when given. Returns the ``Figure``.
         """
         from matplotlib.figure import Figure
 
         names = list(self.axes)
-        fig = Figure(figsize=(4.2 * len(names), 9.0), layout="constrained")
+        fig = Figure(figsize=(4.4 * len(names), 9.0), layout="constrained")
         axs = fig.subplots(3, len(names), squeeze=False)
-        t = np.arange(self.n_samples) * self.dt
-        t_split = self.n_estimation * self.dt
+        t = t0 + np.arange(self.n_samples) * self.dt
+        t_split = t0 + self.n_estimation * self.dt
+        f_meas, H_meas, coh = empirical_response(self.u, self.y, self.dt)
         for c, a in enumerate(names):
             m = self.axes[a]
             i = AXES.index(a)
             ax = axs[0, c]
-            ax.plot(t, self.y[:, i], lw=0.8, color="0.3", label="measured")
-            ax.plot(t, self.yhat[:, i], lw=0.8, color="C0", label="model (simulated)")
-            ax.plot(t, self.u[:, i], lw=0.6, color="C1", alpha=0.5, label="setpoint")
+            ax.plot(t, self.u[:, i], lw=0.8, color="C1", alpha=0.6, label="setpoint")
+            ax.plot(t, self.y[:, i], lw=0.9, color="0.2", label="measured position")
+            ax.plot(t, self.yhat[:, i], lw=0.9, color="C0", ls="--", label="model (simulated)")
             if self.n_estimation < self.n_samples:
-                ax.axvspan(t_split, t[-1], color="C2", alpha=0.08, label="held out")
-            ax.set_title(f"{a}: fit {m.fit:.1f} %, order {m.order}")
-            ax.set_xlabel("t (s)")
-            ax.set_ylabel(f"{a} deviation (m)")
+                ax.axvspan(t_split, t[-1], color="C2", alpha=0.08, label="held out for the fit")
+            ax.set_title(f"{a}: held-out fit {m.fit:.1f} %, {m.order} poles", fontsize=10)
+            ax.set_xlabel("time (s)")
+            ax.set_ylabel(f"{a}, change from the first sample (m)")
             ax.legend(fontsize=7, loc="best")
             f = m._freq if m._freq is not None else np.geomspace(0.01, 0.5 / self.dt, 200)
             num, den = m.nums[a], m.den
             s = 2j * np.pi * f
             G = np.polyval(num, s) / np.polyval(den, s)
             mag, ph = axs[1, c], axs[2, c]
-            mag.semilogx(f, 20 * np.log10(np.abs(G)), color="C0", label=f"{a} -> {a}")
+            mag.semilogx(f, 20 * np.log10(np.abs(G)), color="C0", label=f"model, {a} setpoint")
             for j, numj in m.nums.items():
                 if j != a:
                     Gj = np.polyval(numj, s) / np.polyval(den, s)
                     mag.semilogx(
-                        f, 20 * np.log10(np.abs(Gj) + 1e-300), lw=0.8, label=f"coupling {j}{a}"
+                        f, 20 * np.log10(np.abs(Gj) + 1e-300), lw=0.8, label=f"coupling from {j}"
                     )
             ph.semilogx(f, np.degrees(np.unwrap(np.angle(G))), color="C0")
-            if m._snr_db is not None:
-                twin = mag.twinx()
-                twin.semilogx(f, m._snr_db, color="C1", lw=0.6, alpha=0.6)
-                twin.set_ylabel("response / error power (dB)", fontsize=7, color="C1")
-                twin.set_ylim(-40, 80)
+            if H_meas is not None:
+                ok = (coh[:, i] > 0.8) & (f_meas < 0.8 * 0.5 / self.dt)
+                if np.any(ok):
+                    h = H_meas[ok, i, i]
+                    mag.semilogx(
+                        f_meas[ok],
+                        20 * np.log10(np.abs(h)),
+                        "o",
+                        ms=3,
+                        color="0.35",
+                        label="measured (coherence > 0.8)",
+                    )
+                    ph.semilogx(f_meas[ok], np.degrees(np.angle(h)), "o", ms=3, color="0.35")
             lo, hi = m.band_hz
             for axx in (mag, ph):
                 if not math.isnan(lo):
-                    axx.axvspan(lo, hi, color="C2", alpha=0.12)
+                    lab = f"trusted band {lo:.3g}-{hi:.3g} Hz" if axx is mag else None
+                    axx.axvspan(lo, hi, color="C2", alpha=0.12, label=lab)
                 axx.grid(True, which="both", lw=0.3)
-            band = "no trusted band" if math.isnan(lo) else f"trusted {lo:.3g}-{hi:.3g} Hz"
-            mag.set_title(band)
+            for fn, zeta in resonances_outside_band(m.poles, m.band_hz):
+                right = fn > np.sqrt(f[0] * f[-1])  # label on the side with room
+                for axx in (mag, ph):
+                    axx.axvline(fn, color="C3", ls=":", lw=1.2)
+                mag.annotate(
+                    f"resonance {fn:.2g} Hz (damping {zeta:.2f})\n"
+                    "outside the trusted band:\nnot supported by the data",
+                    (fn, 0.97),
+                    xycoords=("data", "axes fraction"),
+                    ha="right" if right else "left",
+                    va="top",
+                    fontsize=7,
+                    color="C3",
+                    xytext=(-3 if right else 3, 0),
+                    textcoords="offset points",
+                )
+            band = " (no trusted band)" if math.isnan(lo) else ""
+            mag.set_title(f"{a}: frequency response, setpoint to position{band}", fontsize=10)
             mag.set_ylabel("magnitude (dB)")
             mag.legend(fontsize=7, loc="lower left")
             ph.set_ylabel("phase (deg)")
@@ -431,6 +488,47 @@ class IdentifiedModel:
             with atomic_path(path) as tmp:
                 fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110)
         return fig
+
+
+def empirical_response(
+    u: NDArray, y: NDArray, dt: float, segments: int = 8
+) -> tuple[NDArray, NDArray | None, NDArray]:
+    """The frequency response measured from data: ``(f_hz, H, coherence)``.
+
+    Welch cross-spectra of the first differences of ``u`` and ``y`` (``(N, 3)``;
+    the difference is the same filter on both, so ``H`` is unchanged) give
+    ``H(f) = S_yu S_uu^-1`` over the excited inputs (``(F, 3, 3)``, zero for
+    unexcited ones) and the ordinary coherence of each diagonal entry
+    (``(F, 3)``). ``H`` is ``None`` when no input moves.
+    """
+    from scipy import signal
+
+    du, dy = np.diff(np.asarray(u, float), axis=0), np.diff(np.asarray(y, float), axis=0)
+    n = du.shape[0]
+    nper = min(n // 2, max(16, n // segments))  # several segments: a meaningful coherence
+    exc = [j for j in range(du.shape[1]) if np.ptp(du[:, j]) > 0]
+    if not exc or n < 16:
+        return np.zeros(0), None, np.zeros((0, 3))
+    kw = dict(fs=1.0 / dt, nperseg=nper, detrend="constant")
+    f, _ = signal.welch(du[:, exc[0]], **kw)
+    Suu = np.zeros((f.size, len(exc), len(exc)), complex)
+    Syu = np.zeros((f.size, 3, len(exc)), complex)
+    for a, j in enumerate(exc):
+        for b, k in enumerate(exc):
+            Suu[:, a, b] = signal.csd(du[:, j], du[:, k], **kw)[1]
+        for i in range(3):
+            Syu[:, i, a] = signal.csd(du[:, j], dy[:, i], **kw)[1]
+    H = np.zeros((f.size, 3, 3), complex)
+    coh = np.zeros((f.size, 3))
+    keep = f > 0
+    Hx = np.linalg.solve(Suu[keep].transpose(0, 2, 1), Syu[keep].transpose(0, 2, 1))
+    H[np.ix_(keep, range(3), exc)] = Hx.transpose(0, 2, 1)
+    for a, j in enumerate(exc):
+        Syy = signal.welch(dy[:, j], **kw)[1]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            coh[:, j] = np.abs(Syu[:, j, a]) ** 2 / (Suu[:, a, a].real * Syy)
+    coh = np.nan_to_num(coh)
+    return f[keep], H[keep], coh[keep]
 
 
 def _sorted_poles(p: NDArray) -> NDArray:

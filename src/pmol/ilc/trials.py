@@ -162,9 +162,12 @@ class TrialsResult:
             ax.axhline(self.no_learning_rms_from_t1, color="k", lw=0.8, label="no learning")
         if self.noise_std > 0:
             ax.axhline(np.sqrt(3) * self.noise_std, color="0.5", ls=":", label="noise (3-D RMS)")
-        ax.set_xlabel("trial")
-        ax.set_ylabel("RMS error (m)")
-        ax.set_title(self.law.describe(), fontsize=9)
+        from matplotlib.ticker import MaxNLocator
+
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # trials are whole numbers
+        ax.set_xlabel("trial (0: the first flight)")
+        ax.set_ylabel("RMS tracking error (m)")
+        ax.set_title(f"Tracking error over the trials ({self.law.kind} ILC)", fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
         return fig

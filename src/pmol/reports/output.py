@@ -1,4 +1,4 @@
-"""Writing a run's files: ``metrics.json``, ``series.csv`` and the figures.
+"""Writing a run's files: ``metrics.json``, ``series.csv``, the figures and ``report.html``.
 
 Everything is written into a staging directory first and moved into place only
 when every file is complete (:func:`pmol.io.atomic.staged_directory`): an error
@@ -79,11 +79,16 @@ def write_run(
     figures: bool = True,
     extra: dict | None = None,
     records: bool = False,
+    fmt: str = "png",
+    report: bool = True,
 ) -> Path:
-    """Write ``metrics.json``, ``series.csv`` and ``*.png`` of ``result`` into ``out``.
+    """Write ``metrics.json``, ``series.csv``, figures and ``report.html`` of ``result``.
 
     ``extra`` maps file names to text written beside them; ``records`` also
-    writes every flight as a flight record, ``records/<flight>.csv``.
+    writes every flight as a flight record, ``records/<flight>.csv``; ``fmt``
+    is the figures' format (``"png"``, ``"svg"`` or ``"pdf"``; a PDF figure gets
+    a PNG beside it for the report); ``report`` writes ``report.html``
+    (:func:`pmol.reports.pages.write_report`, built from the files alone).
     """
     out = Path(out)
     with staged_directory(out) as stage:
@@ -97,11 +102,15 @@ def write_run(
         if figures:
             from pmol.reports.figures import run_figures, save_figures
 
-            save_figures(run_figures(result), stage)
+            save_figures(run_figures(result), stage, fmt=fmt)
         for name, text in (extra or {}).items():
             (stage / name).write_text(text)
         for name, model in getattr(result, "identified", {}).items():
             (stage / f"identified_{name}.toml").write_text(model.to_toml(name))
         # metrics last: its presence marks a complete directory even inside the stage
         (stage / "metrics.json").write_text(json_dumps(result.metrics()))
+        if report:
+            from pmol.reports.pages import write_report
+
+            write_report(stage)
     return out
