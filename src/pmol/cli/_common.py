@@ -2,11 +2,24 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from pmol.reports.output import write_run
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import Scenario
+
+
+def add_format_argument(p: argparse.ArgumentParser) -> None:
+    """``--format png|svg|pdf`` for the commands that write figures."""
+    p.add_argument(
+        "--format",
+        dest="fig_format",
+        choices=("png", "svg", "pdf"),
+        default="png",
+        help="figure format: png (default), svg or pdf (vector, for papers; a pdf "
+        "figure gets a png beside it for the HTML report)",
+    )
 
 
 def fly_and_write(
@@ -16,12 +29,16 @@ def fly_and_write(
     figures: bool = True,
     scenario_text: str | None = None,
     records: bool = False,
+    fmt: str = "png",
 ) -> int:
-    """Run ``sc``, write its files into ``out`` and print the summary."""
+    """Run ``sc``, write its files (and ``report.html``) into ``out``, print the summary."""
     result = run_scenario(sc)
     extra = {"scenario.toml": scenario_text} if scenario_text else None
-    write_run(result, out, figures=figures, extra=extra, records=records)
+    write_run(result, out, figures=figures, extra=extra, records=records, fmt=fmt)
     print(f"pmol: scenario {sc.name!r}, {result.target.ref.shape[0]} samples at dt = {sc.dt} s")
     print(result.summary())
-    print(f"wrote {Path(out) / 'metrics.json'}, series.csv" + (" and figures" if figures else ""))
+    print(
+        f"wrote {Path(out) / 'report.html'}, metrics.json, series.csv"
+        + (" and figures" if figures else "")
+    )
     return 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pmol.cli._common import fly_and_write
+from pmol.cli._common import add_format_argument, fly_and_write
 from pmol.scenario.builtin import builtin_names, builtin_text, load_builtin
 
 COMMAND = "demo"
@@ -19,7 +19,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=builtin_names(),
         help="built-in scenario (default: seed_unified)",
     )
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    add_format_argument(p)
     p.add_argument(
         "--print-scenario",
         action="store_true",
@@ -33,5 +34,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     sc = load_builtin(args.scenario)
     return fly_and_write(
-        sc, args.out, figures=not args.no_figures, scenario_text=builtin_text(args.scenario)
+        sc,
+        args.out,
+        figures=not args.no_figures,
+        fmt=args.fig_format,
+        scenario_text=builtin_text(args.scenario),
     )

@@ -74,8 +74,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--plot",
         default=None,
-        metavar="FIG.png",
-        help="also write measured vs model and Bode plots",
+        metavar="FIG",
+        help="where to write the figure (measured vs model, Bode plots; default: beside "
+        "MODEL.toml as MODEL.png, or the --format given)",
+    )
+    parser.add_argument(
+        "--format",
+        dest="fig_format",
+        choices=("png", "svg", "pdf"),
+        default="png",
+        help="figure format when --plot is not given (default png)",
+    )
+    parser.add_argument(
+        "--no-figures", action="store_true", help="write no figure (the report has none)"
     )
 
 
@@ -110,16 +121,33 @@ def run(args: argparse.Namespace) -> int:
         source=Path(args.record).name,
     )
     text = model.to_toml(name)
-    png = None
-    if args.plot:
-        buf = io.BytesIO()
-        fig = model.plot()
-        fig.savefig(buf, format=Path(args.plot).suffix.lstrip(".") or "png", dpi=110)
-        png = buf.getvalue()
-    atomic_write_text(args.out, text)
+    out = Path(args.out)
+    fig_path = None
+    figs: dict[Path, bytes] = {}
+    if not args.no_figures:
+        from pmol.reports.figures import FORMATS
+
+        fig_path = Path(args.plot) if args.plot else out.with_suffix(f".{args.fig_format}")
+        fmt = fig_path.suffix.lstrip(".").lower() or "png"
+        if fmt not in FORMATS:
+            from pmol.errors import InputError
+
+            raise InputError("--plot", f"a file ending in one of {list(FORMATS)}", fig_path.name)
+        fig = model.plot(t0=float(record.t[0]))
+        for p, f in [(fig_path, fmt)] + (
+            [(fig_path.with_suffix(".png"), "png")] if fmt == "pdf" else []
+        ):
+            buf = io.BytesIO()
+            fig.savefig(buf, format=f, dpi=110)
+            figs[p] = buf.getvalue()
+    atomic_write_text(out, text)
+    for p, data in figs.items():
+        atomic_write_bytes(p, data)
+    from pmol.reports.pages_files import identify_report
+
+    shown = next((p for p in figs if p.suffix in (".svg", ".png")), None)
+    report = identify_report(out, figure=shown).write(out.with_suffix(".html"))
     print(f"pmol identify: vehicle {name!r} from {args.record}")
     print(model.summary())
-    print(f"wrote {args.out}" + (f" and {args.plot}" if png is not None else ""))
-    if png is not None:
-        atomic_write_bytes(args.plot, png)
+    print(f"wrote {out}, {report}" + (f" and {fig_path}" if fig_path is not None else ""))
     return 0

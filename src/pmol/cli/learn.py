@@ -55,6 +55,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--lowpass-hz", type=float, default=None, help="robust low pass (Hz)")
     p.add_argument("--max-shift", type=float, default=None, help="saturation (m, per axis)")
+    p.add_argument(
+        "--format",
+        dest="fig_format",
+        choices=("png", "svg", "pdf"),
+        default="png",
+        help="format of the figure written beside SHIFT.csv (default png)",
+    )
+    p.add_argument("--no-figures", action="store_true", help="write no figure")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         cols[f"shift_{ax}"] = res.shift[:, i]
     with atomic_path(args.out) as tmp:
         write_series_csv(cols, tmp)
+    report = _write_report(args, records, res, route, t, dt)
     print(
         f"pmol learn: {len(records)} record(s), {route.shape[0]} samples at dt = {dt} s, "
         f"{args.law} law, target {target.name!r}"
@@ -111,5 +120,37 @@ def run(args: argparse.Namespace) -> int:
     )
     for w in res.warnings:
         print(f"warning: {w}")
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out} and {report}")
     return 0
+
+
+def _write_report(args, records, res, route, t, dt) -> Path:
+    """``SHIFT.json`` (what was learned), the figure and ``SHIFT.html`` beside ``SHIFT.csv``."""
+    from pmol.io.atomic import atomic_write_text
+    from pmol.reports.output import json_dumps
+    from pmol.reports.pages_files import learn_report
+
+    out = Path(args.out)
+    meta = {
+        "target": args.target,
+        "law": args.law,
+        "dt": dt,
+        "samples": int(route.shape[0]),
+        "lowpass_hz": args.lowpass_hz,
+        "max_shift_m": args.max_shift,
+        "records": [
+            {"file": str(f), "vehicle": r.vehicle, "scale": list(lam), "weight": w}
+            for f, r, lam, w in zip(args.records, records, res.scales, res.weights, strict=True)
+        ],
+        "predicted_rms_without_m": rms_error(res.predicted_error_without),
+        "predicted_rms_with_m": rms_error(res.predicted_error),
+        "max_abs_shift_m": float(np.abs(res.shift).max()),
+        "warnings": list(res.warnings),
+    }
+    atomic_write_text(out.with_suffix(".json"), json_dumps(meta))
+    if not args.no_figures:
+        from pmol.reports.figures import learn_figure, save_figure
+
+        fig = learn_figure(t, route, res.shift, res.predicted_error, res.predicted_error_without)
+        save_figure(fig, out.with_suffix(f".{args.fig_format}"))
+    return learn_report(out).write(out.with_suffix(".html"))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pmol.cli._common import fly_and_write
+from pmol.cli._common import add_format_argument, fly_and_write
 from pmol.scenario.schema import load_scenario
 
 COMMAND = "run"
@@ -15,7 +15,8 @@ HELP = "fly a scenario file (sources, learning, target) and write metrics, serie
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario file (TOML)")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    add_format_argument(p)
     p.add_argument(
         "--records",
         action="store_true",
@@ -27,5 +28,10 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     text = Path(args.scenario).read_text()
     return fly_and_write(
-        sc, args.out, figures=not args.no_figures, scenario_text=text, records=args.records
+        sc,
+        args.out,
+        figures=not args.no_figures,
+        fmt=args.fig_format,
+        scenario_text=text,
+        records=args.records,
     )

@@ -58,6 +58,10 @@ def _trial_flights(result) -> list[tuple[str, np.ndarray, np.ndarray, object]]:
     return out
 
 
+def _m(v: float) -> str:
+    return f"{v:,.0f} m" if v >= 10 else f"{v:.3g} m"
+
+
 def annotate_shift(ax, shift: np.ndarray, route_span: float) -> bool:
     """Mark a shift no vehicle can fly: a log-like scale and a plain-words note.
 
@@ -72,7 +76,7 @@ def annotate_shift(ax, shift: np.ndarray, route_span: float) -> bool:
     ax.text(
         0.02,
         0.97,
-        f"shift up to ±{peak:,.3g} m, alternating sample to sample by up to ±{alt:,.3g} m:\n"
+        f"shift up to ±{_m(peak)}, alternating sample to sample by up to ±{_m(alt)}:\n"
         "no vehicle can fly this (the inverse of a sharp route or of noise);\n"
         "bound it ([limits]), filter it (robust_filter) or use a smooth route",
         transform=ax.transAxes,
@@ -179,7 +183,7 @@ def timeseries_figure(result) -> Figure:
     style_axes(ax_log)
     ax_log.legend(fontsize=7, frameon=False, loc="lower right", ncol=2)
     axs_e[0].legend(fontsize=7, frameon=False, loc="upper right")
-    axs_s[0].legend(fontsize=7, frameon=False, loc="upper right")
+    axs_s[0].legend(fontsize=7, frameon=False, loc="lower right")
     axs_e[0].set_title("Tracking error r_ref - r", fontsize=10)
     axs_s[0].set_title("Setpoint shift s (the vehicle is commanded r_ref + s)", fontsize=10)
     ax_log.set_title("3-D tracking error, log scale (residuals below 1 mm visible)", fontsize=10)

@@ -32,8 +32,11 @@ def _pole(re: float, im: float) -> str:
     return f"{re:.4g}" if abs(im) < 1e-9 else f"{re:.4g}{im:+.4g}j"
 
 
-def identify_report(model_file: str | Path) -> Report:
-    """The page of an identified model file (``[vehicles.NAME.identification]``)."""
+def identify_report(model_file: str | Path, figure: str | Path | None = None) -> Report:
+    """The page of an identified model file (``[vehicles.NAME.identification]``).
+
+    ``figure`` is the identification figure (default: :func:`sidecar_figure`).
+    """
     from pmol.validate import read_toml
 
     path = Path(model_file)
@@ -138,7 +141,7 @@ def identify_report(model_file: str | Path) -> Report:
             ["pmol version", meta.get("pmol_version")],
         ],
     )
-    fig = sidecar_figure(path)
+    fig = Path(figure) if figure is not None else sidecar_figure(path)
     if fig is not None:
         sec = rep.section("Figures")
         sec.figure(

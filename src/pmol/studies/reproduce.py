@@ -1,16 +1,21 @@
 """The seed's three numerical studies (Sections III, IV and V), run and compared.
 
-The seed (Zheng, Chen, Liang, DSCC 2019) reports its results as figures. What
-can be read off its figure data is compared here with our numbers:
+The seed (Zheng, Chen, Liang, DSCC 2019) reports its results as figures. Its
+source holds the data of two of them (:mod:`pmol.studies.seed_figures`): the
+references of Sec. III (Fig. 2) and the references and flown paths of Sec. IV
+(Fig. 5). Read off them:
 
-* the training vehicle's peak on a 1 m step: 1.286 m (Fig. 6 data), which a
-  2nd-order closed loop with ``wn = 4 rad/s, zeta = 0.37`` reproduces;
-* the target's overshoot with learning on the same route: about 0.015 m
-  (Fig. 6 data: 3.513 m on a step to 3.5 m, i.e. 0.013 m).
+* the training vehicle's peak on a 1 m step: 1.286 m, which a 2nd-order closed
+  loop with ``wn = 4 rad/s, zeta = 0.37`` reproduces;
+* the target's overshoot with learning on the same route: 0.0155 m (its path
+  reaches x = 3.5155 m on the step to 3.5 m).
 
 Each study is flown with the seed's law (its high-gain approximations) and with
 the exact law, on the seed's step routes (sharp turns, 3 s per segment) and on
-minimum-jerk routes of the same waypoints.
+minimum-jerk routes of the same waypoints. :func:`compare_with_seed` then puts
+the seed's own curves beside pmol's (:mod:`pmol.studies.seed_compare`): distances,
+the step routes' segment time fitted to the seed's training path, and a search of
+the choices the seed does not state for its target overshoot.
 """
 
 from __future__ import annotations
@@ -26,7 +31,18 @@ from pmol.scenario.result import RunResult
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 
-__all__ = ["STUDIES", "StudyRow", "study_scenario", "reproduce_seed", "overshoot"]
+__all__ = [
+    "STUDIES",
+    "StudyRow",
+    "SeedComparison",
+    "study_scenario",
+    "reproduce_seed",
+    "compare_with_seed",
+    "overshoot",
+    "comparison_table",
+    "seed_table",
+    "write_reproduction",
+]
 
 _A = {"num": [16.0], "den": [1.0, 2.96, 16.0]}  # training: wn 4, zeta 0.37
 _B = {"num": [36.0], "den": [1.0, 7.2, 36.0]}  # target: wn 6, zeta 0.6
@@ -82,8 +98,8 @@ STUDIES: dict[str, dict[str, Any]] = {
     },
 }
 
-SEED_TRAINING_PEAK = 1.286  # m, on a 1 m step (figure data of Fig. 6)
-SEED_TARGET_OVERSHOOT = 0.015  # m, about (figure data of Fig. 6: 0.013 m)
+SEED_TRAINING_PEAK = 1.286  # m, on a 1 m step (figure data of Fig. 5)
+SEED_TARGET_OVERSHOOT = 0.0155  # m (figure data of Fig. 5: x reaches 3.5155 on a step to 3.5)
 
 
 def study_scenario(study: str, law: str, shape: str) -> dict[str, Any]:
@@ -150,10 +166,12 @@ class StudyRow:
         return {k: v for k, v in self.__dict__.items() if k != "result"}
 
 
-def reproduce_seed(shapes=("step", "minjerk"), laws=("seed", "exact")) -> list[StudyRow]:
-    """Fly every study with each route shape and law."""
+def reproduce_seed(
+    shapes=("step", "minjerk"), laws=("seed", "exact"), studies=tuple(STUDIES)
+) -> list[StudyRow]:
+    """Fly every study (of ``studies``) with each route shape and law."""
     rows = []
-    for study in STUDIES:
+    for study in studies:
         for shape in shapes:
             for law in laws:
                 data = study_scenario(study, law, shape)
@@ -203,13 +221,381 @@ def comparison_table(rows: list[StudyRow]) -> str:
     lines.append("")
     lines.append(
         f"Seed (read off its figure data): training peak {SEED_TRAINING_PEAK} m per m step; "
-        f"target overshoot with learning about {SEED_TARGET_OVERSHOOT} m (Sec. IV, Fig. 6)."
+        f"target overshoot with learning {SEED_TARGET_OVERSHOOT} m (Sec. IV, Fig. 5)."
     )
     return "\n".join(lines) + "\n"
 
 
-def write_reproduction(rows: list[StudyRow], out: str | Path, figures: bool = True) -> None:
-    """Write ``reproduce.md``, ``reproduce.json`` and one run directory per study."""
+@dataclass
+class SeedComparison:
+    """pmol against the seed's figure data (see :mod:`pmol.studies.seed_compare`).
+
+    Attributes
+    ----------
+    seed
+        What the seed's data say (:func:`pmol.studies.seed_compare.seed_numbers`).
+    segment_time
+        ``(T, rms, max)``: the step routes' segment time (s) fitted to the seed's
+        training path and the path distance there (m).
+    fitted
+        Law -> the Sec. IV step study flown with the fitted segment time.
+    search
+        Every setting of the unstated choices tried, with its target overshoot.
+    best
+        The setting whose target overshoot is closest to the seed's.
+    table
+        One dict per comparison: study, figure, quantity, seed, pmol, distance,
+        verdict and why.
+    """
+
+    seed: dict[str, Any]
+    segment_time: tuple[float, float, float]
+    fitted: dict[str, RunResult]
+    search: list[Any]
+    best: Any
+    table: list[dict[str, Any]]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able content (``seed_comparison.json``)."""
+        return {
+            "seed": {
+                "training_peak_per_m": self.seed["training_peak_per_m"],
+                "target_overshoot_m": self.seed["target_overshoot_m"],
+            },
+            "segment_time_s": self.segment_time[0],
+            "distance": "RMS and max over the seed's plotted points of the distance (m) to "
+            "the nearest point of pmol's path; the seed's paths carry no time stamps",
+            "table": self.table,
+            "search": [p.as_dict() for p in self.search],
+            "best": self.best.as_dict(),
+        }
+
+
+def _row(study, figure, what, seed, pmol, dist, verdict, why) -> dict[str, Any]:
+    return {
+        "study": study,
+        "figure": figure,
+        "what": what,
+        "seed": seed,
+        "pmol": pmol,
+        "distance_m": dist,
+        "verdict": verdict,
+        "why": why,
+    }
+
+
+def _find(rows: list[StudyRow], study: str, shape: str, law: str) -> StudyRow | None:
+    return next((r for r in rows if (r.study, r.shape, r.law) == (study, shape, law)), None)
+
+
+def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedComparison:
+    """Distances and verdicts against the seed's figure data; search its unstated choices.
+
+    ``rows`` are :func:`reproduce_seed` rows (the Sec. IV step rows are used when
+    present); ``grid`` is the search grid
+    (:data:`pmol.studies.seed_compare.DEFAULT_GRID` by default).
+    """
+    from pmol.studies.seed_compare import (
+        configure,
+        fit_segment_time,
+        path_distance,
+        search_choices,
+        seed_numbers,
+        verdict,
+    )
+    from pmol.studies.seed_figures import load_seed_figures
+
+    figs = load_seed_figures()
+    sn = seed_numbers(figs)
+    table = []
+    # Fig. 2: the references of Sec. III (and V, which reuses them)
+    f2 = figs["Reference2"]
+    refs = {s["legend"]: np.asarray(s["points"]) for s in f2["series"]}
+    for study in ("III", "V"):
+        sc = study_scenario(study, "exact", "step")
+        wp = np.asarray(sc["reference"]["waypoints"], float)
+        src = sc["sources"][0]
+        src_wp = np.asarray(src["start"]) + np.asarray(src["scale"]) * (wp - wp[0])
+        for legend, ours in (
+            ("Test reference for Training UAV", src_wp),
+            ("Test reference for Target UAV", wp),
+        ):
+            d = float(np.abs(refs[legend] - ours).max())
+            table.append(
+                _row(
+                    study,
+                    2,
+                    legend.replace("Test reference", "reference"),
+                    "10 waypoints",
+                    "10 waypoints",
+                    d,
+                    verdict(d),
+                    "the same waypoints: Lambda = diag(2, 0.5, 0.5), starts (0, 0, 0) and (4, 0, 0)"
+                    if d == 0
+                    else "the waypoints differ",
+                )
+            )
+        table.append(
+            _row(
+                study,
+                3 if study == "III" else 6,
+                "flown paths",
+                "no data",
+                "-",
+                None,
+                "not comparable",
+                "the seed's source holds this figure as an image only",
+            )
+        )
+    # Fig. 5: Sec. IV
+    base = study_scenario("IV", "seed", "step")
+    wp = np.asarray(base["reference"]["waypoints"], float)
+    for legend, ours in (("training_reference", wp - wp[0]), ("target_reference", wp)):
+        d = float(np.abs(sn[legend] - ours).max())
+        table.append(
+            _row(
+                "IV",
+                5,
+                legend.replace("_", " "),
+                "10 waypoints",
+                "10 waypoints",
+                d,
+                verdict(d),
+                "the same waypoints",
+            )
+        )
+    seg = fit_segment_time(base, sn["training_path"])
+    step3 = _find(rows, "IV", "step", "seed")
+    if step3 is not None:
+        d = path_distance(sn["training_path"], step3.result.sources[0].pos)
+        table.append(
+            _row(
+                "IV",
+                5,
+                "training path, 3 s segments",
+                "140 points",
+                "flight",
+                d[0],
+                verdict(d[0]),
+                f"max {d[1]:.3f} m: with 3 s per segment the vehicle settles at each corner, while "
+                "the seed's path turns before its first peak (the seed used shorter segments)",
+            )
+        )
+    table.append(
+        _row(
+            "IV",
+            5,
+            f"training path, {seg[0]:.3g} s segments (fitted)",
+            "140 points",
+            "flight",
+            seg[1],
+            verdict(seg[1]),
+            f"max {seg[2]:.3f} m: the best segment time for a wn = 4 rad/s, zeta = 0.37 loop on "
+            "every axis; what is left is the seed's unknown per-axis dynamics (its Fig. 4, "
+            "which the source lacks)",
+        )
+    )
+    pk = step3.training_peak_per_m if step3 is not None else float("nan")
+    table.append(
+        _row(
+            "IV",
+            5,
+            "training peak on the 1 m step (m)",
+            sn["training_peak_per_m"],
+            pk,
+            abs(pk - sn["training_peak_per_m"]),
+            verdict(abs(pk - sn["training_peak_per_m"])),
+            "zeta = 0.37 was chosen to reproduce it",
+        )
+    )
+    fitted_sc = dict(base)
+    fitted_sc["reference"] = dict(base["reference"], segment_time=seg[0])
+    fitted = {
+        law: run_scenario(parse_scenario(configure(fitted_sc, law, None, None, 1)))
+        for law in ("seed", "exact")
+    }
+    for law, res in fitted.items():
+        d = path_distance(sn["target_path"], res.target.pos)
+        table.append(
+            _row(
+                "IV",
+                5,
+                f"target path, {law} law, fitted segments",
+                "41 points",
+                "flight",
+                d[0],
+                verdict(d[0]),
+                f"max {d[1]:.3f} m; largest shift {np.abs(res.target.shift).max():.3g} m",
+            )
+        )
+    search = search_choices(fitted_sc, sn["target_path"], grid)
+    target_os = sn["target_overshoot_m"]
+    best = min(search, key=lambda p: (abs(p.target_overshoot_m - target_os), p.target_path_rms_m))
+    for law in ("seed", "exact"):
+        r = _find(rows, "IV", "step", law)
+        if r is not None:
+            table.append(
+                _row(
+                    "IV",
+                    5,
+                    f"target overshoot (m), {law} law, 3 s segments",
+                    target_os,
+                    r.target_overshoot_m,
+                    abs(r.target_overshoot_m - target_os),
+                    "matches"
+                    if abs(r.target_overshoot_m - target_os) < 0.005
+                    else "does not match",
+                    "the seed's law keeps its high-gain approximation error"
+                    if law == "seed"
+                    else f"zero error from t_1, with shifts up to {r.max_shift_m:.3g} m",
+                )
+            )
+    setting = (
+        f"{best.law} law, robust filter "
+        f"{'none' if best.cutoff_hz is None else f'{best.cutoff_hz:g} Hz'}, shift bound "
+        f"{'none' if best.max_shift is None else f'{best.max_shift:g} m'}, lead {best.lead}"
+    )
+    gap = abs(best.target_overshoot_m - target_os)
+    tamed = [p.target_overshoot_m for p in search if p.cutoff_hz is not None or p.max_shift]
+    floor = min(tamed) if tamed else float("nan")
+    table.append(
+        _row(
+            "IV",
+            5,
+            "target overshoot (m), closest searched setting",
+            target_os,
+            best.target_overshoot_m,
+            gap,
+            "matches" if gap < 0.005 else "does not match",
+            f"{setting} ({len(search)} settings tried); largest shift "
+            f"{best.max_abs_shift_m:.3g} m. Unfiltered, unbounded inversion reaches 0 m with "
+            f"huge shifts; every filtered or bounded setting leaves at least {floor:.3g} m at "
+            "the step's first corner, so the seed's figure cannot come from these choices alone",
+        )
+    )
+    return SeedComparison(sn, seg, fitted, search, best, table)
+
+
+def seed_table(cmp: SeedComparison) -> str:
+    """The seed-versus-pmol table as Markdown."""
+    lines = [
+        "| study | fig. | what | seed | pmol | distance (m) | verdict | why |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in cmp.table:
+        cells = [
+            r["study"],
+            str(r["figure"]),
+            r["what"],
+            _fmt(r["seed"]),
+            _fmt(r["pmol"]),
+            _fmt(r["distance_m"]),
+            r["verdict"],
+            r["why"],
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append(
+        "Distance: RMS over the seed's plotted points of the distance to the nearest point "
+        "of pmol's path (the seed's paths carry no time stamps, so no common time grid "
+        "exists); for numbers, the absolute difference."
+    )
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.3g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
+    return str(v)
+
+
+def overlay_figures(cmp: SeedComparison, rows: list[StudyRow]) -> dict[str, Any]:
+    """The overlay figures: Fig. 5 (Sec. IV) and Fig. 2 (Sec. III references)."""
+    from pmol.reports.fig_seed import overlay_figure
+    from pmol.reports.style import COLORS
+    from pmol.studies.seed_compare import path_distance
+
+    sn = cmp.seed
+    T = cmp.segment_time[0]
+    train_curves = []
+    step3 = _find(rows, "IV", "step", "seed")
+    if step3 is not None:
+        train_curves.append(("pmol, 3 s segments", step3.result.sources[0].pos, "0.55", "--"))
+    train_curves.append(
+        (f"pmol, {T:.3g} s segments (fitted)", cmp.fitted["seed"].sources[0].pos, "#2e933c", "-")
+    )
+    tgt_curves = [
+        ("pmol, seed law", cmp.fitted["seed"].target.pos, COLORS["nolearn"], "--"),
+        ("pmol, exact law", cmp.fitted["exact"].target.pos, COLORS["target"], "-"),
+    ]
+    d_seed = path_distance(sn["target_path"], cmp.fitted["seed"].target.pos)[0]
+    d_exact = path_distance(sn["target_path"], cmp.fitted["exact"].target.pos)[0]
+    fig5 = overlay_figure(
+        [
+            {
+                "title": "Training UAV (no learning)",
+                "seed": sn["training_path"],
+                "reference": sn["training_reference"],
+                "curves": train_curves,
+                "note": f"RMS distance {1000 * cmp.segment_time[1]:.0f} mm at {T:.3g} s",
+            },
+            {
+                "title": f"Target UAV, learning from it ({T:.3g} s segments)",
+                "seed": sn["target_path"],
+                "reference": sn["target_reference"],
+                "curves": tgt_curves,
+                "note": f"RMS distance: seed law {1000 * d_seed:.0f} mm, "
+                f"exact law {1000 * d_exact:.0f} mm",
+            },
+        ],
+        "Seed Fig. 5 (Sec. IV, its figure data as dots) against pmol",
+    )
+    f2 = {s["legend"]: np.asarray(s["points"]) for s in load_fig2()["series"]}
+    iii = _find(rows, "III", "step", "exact")
+    panels = []
+    if iii is not None:
+        panels = [
+            {
+                "title": "Training UAV reference (Sec. III)",
+                "seed": f2["Test reference for Training UAV"],
+                "curves": [("pmol route", iii.result.sources[0].ref, "#2e933c", "-")],
+            },
+            {
+                "title": "Target UAV reference (Sec. III)",
+                "seed": f2["Test reference for Target UAV"],
+                "curves": [("pmol route", iii.result.target.ref, COLORS["target"], "-")],
+            },
+        ]
+    out = {"seed_fig5_overlay": fig5}
+    if panels:
+        out["seed_fig2_overlay"] = overlay_figure(
+            panels, "Seed Fig. 2 (references, its figure data as dots) against pmol's routes"
+        )
+    return out
+
+
+def load_fig2() -> dict:
+    from pmol.studies.seed_figures import load_seed_figures
+
+    return load_seed_figures()["Reference2"]
+
+
+def write_reproduction(
+    rows: list[StudyRow],
+    out: str | Path,
+    figures: bool = True,
+    comparison: SeedComparison | None = None,
+    fmt: str = "png",
+) -> None:
+    """Write the study folders, the comparison with the seed, the figures and the report.
+
+    Files: ``reproduce.md`` (both tables), ``reproduce.json`` (the study rows),
+    ``seed_comparison.json``, the overlay figures ``seed_fig5_overlay`` and
+    ``seed_fig2_overlay``, ``report.html``, and one run folder per study (figures
+    for the step routes).
+    """
     from pmol.io.atomic import staged_directory
     from pmol.reports.output import json_dumps, write_run
 
@@ -220,6 +606,18 @@ def write_reproduction(rows: list[StudyRow], out: str | Path, figures: bool = Tr
                 r.result,
                 stage / f"{r.study}-{r.shape}-{r.law}",
                 figures=figures and r.shape == "step",
+                fmt=fmt,
             )
+        md = "# The seed's studies, reproduced by pmol\n\n" + comparison_table(rows)
+        if comparison is not None:
+            (stage / "seed_comparison.json").write_text(json_dumps(comparison.to_dict()))
+            md += "\n## Seed against pmol\n\n" + seed_table(comparison)
+            if figures:
+                from pmol.reports.figures import save_figures
+
+                save_figures(overlay_figures(comparison, rows), stage, fmt=fmt)
+        (stage / "reproduce.md").write_text(md)
         (stage / "reproduce.json").write_text(json_dumps([r.as_dict() for r in rows]))
-        (stage / "reproduce.md").write_text(comparison_table(rows))
+        from pmol.reports.pages import write_report
+
+        write_report(stage)

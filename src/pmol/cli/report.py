@@ -1,0 +1,24 @@
+"""``pmol report PATH``: rebuild the HTML report of an output folder or file from its files."""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "report"
+HELP = "rebuild report.html of an output folder (run, demo, reproduce) or file (identify, learn)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "path",
+        metavar="PATH",
+        help="output folder (metrics.json or reproduce.json), MODEL.toml or SHIFT.csv",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from pmol.reports.pages import write_report
+
+    path = write_report(args.path)
+    print(f"wrote {path}")
+    return 0
