@@ -47,13 +47,19 @@ def reproduce_report(directory: str | Path) -> Report:
         n_close = sum(r["verdict"] == "close" for r in t)
         n_no = sum(r["verdict"] == "does not match" for r in t)
         best = cmp["best"]
+        iv = {r["law"]: r for r in rows if r["study"] == "IV" and r["shape"] == "step"}
+        laws = "; ".join(
+            f"the {law} law gives {r['target_overshoot_m']:.3g} m (largest shift "
+            f"{r['max_shift_m']:,.0f} m)"
+            for law, r in iv.items()
+        )
         rep.set_answer(
             f"Of {len(t)} comparisons with the seed's figure data, {n_match} match, {n_close} "
             f"are close and {n_no} do not; the rest have no data in the seed's source. The "
             f"references match exactly. The seed's target overshoot "
-            f"({cmp['seed']['target_overshoot_m']:.4f} m) is not reproduced: the seed's own "
-            "law gives about 0.32 m, the exact law 0 m with shifts of hundreds of metres, and "
-            f"the closest of {len(cmp['search'])} settings of its unstated choices gives "
+            f"({cmp['seed']['target_overshoot_m']:.4f} m) is not reproduced"
+            + (f": on the 3 s step route {laws}" if laws else "")
+            + f"; the closest of {len(cmp['search'])} settings of its unstated choices gives "
             f"{best['target_overshoot_m']:.3g} m."
         )
         rep.headline(

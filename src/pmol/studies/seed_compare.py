@@ -58,9 +58,12 @@ def path_distance(points: np.ndarray, path: np.ndarray) -> tuple[float, float]:
     ab = b - a
     L2 = np.maximum((ab**2).sum(axis=1), 1e-300)
     d = np.empty(p.shape[0])
-    for k, q in enumerate(p):
-        t = np.clip(((q - a) * ab).sum(axis=1) / L2, 0.0, 1.0)
-        d[k] = np.sqrt((((a + t[:, None] * ab) - q) ** 2).sum(axis=1)).min()
+    block = max(1, 2_000_000 // max(a.shape[0], 1))  # points per block: ~2e6 pairs at a time
+    for k in range(0, p.shape[0], block):
+        q = p[k : k + block, None, :]  # (m, 1, 3)
+        t = np.clip(((q - a) * ab).sum(axis=2) / L2, 0.0, 1.0)  # (m, S)
+        foot = a + t[..., None] * ab
+        d[k : k + block] = np.sqrt(((foot - q) ** 2).sum(axis=2)).min(axis=1)
     return float(np.sqrt(np.mean(d**2))), float(d.max())
 
 
@@ -109,8 +112,8 @@ def fit_segment_time(
     """The step routes' segment time that brings the training flight closest to the seed's.
 
     ``scenario`` is a study scenario (TOML data); only the source flight is
-    used. Returns ``(segment_time, rms, max)`` (s, m, m): the best on a 0.02 s
-    grid from 0.3 s to 3 s, refined to 0.005 s around it.
+    used. Returns ``(segment_time, rms, max)`` (s, m, m): the best on a 0.1 s
+    grid from 0.3 s to 3 s, refined to 0.01 s and then 0.0025 s around it.
     """
     from pmol.references.routes import Route
 
@@ -128,11 +131,13 @@ def fit_segment_time(
         pos = model.discrete.run(r.positions - r.origin) + r.origin
         return path_distance(training_path, pos)
 
-    coarse = np.arange(0.3, 3.0001, 0.02) if grid is None else np.asarray(grid)
-    best = min(coarse, key=lambda T: dist(T)[0])
-    fine = np.arange(best - 0.02, best + 0.02001, 0.005) if grid is None else [best]
-    T = float(min(fine, key=lambda T: dist(T)[0]))
-    return (T, *dist(T))
+    coarse = np.arange(0.3, 3.0001, 0.1) if grid is None else np.asarray(grid)
+    best = float(min(coarse, key=lambda T: dist(T)[0]))
+    if grid is None:
+        for step in (0.01, 0.0025):
+            fine = best + step * np.arange(-9, 10)
+            best = float(min(fine[fine > 0], key=lambda T: dist(T)[0]))
+    return (round(best, 4), *dist(best))
 
 
 @dataclass(frozen=True)
