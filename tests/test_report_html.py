@@ -58,7 +58,9 @@ def test_derived_checks_state_what_the_numbers_imply():
     m = {
         "warnings": [],
         "convergence": {"value": 1.15, "holds": False, "bound": 1.0, "peak_hz": 0.7},
-        "target": {"preview": [{"source": "source0", "preview_needed": 60, "preview_available": 1}]},
+        "target": {
+            "preview": [{"source": "source0", "preview_needed": 60, "preview_available": 1}]
+        },
         "limits": {"solver": {"status": "solved inaccurate"}},
     }
     w = derived_checks(m)

@@ -521,7 +521,8 @@ def empirical_response(
     H = np.zeros((f.size, 3, 3), complex)
     coh = np.zeros((f.size, 3))
     keep = f > 0
-    Hx = np.linalg.solve(Suu[keep].transpose(0, 2, 1), Syu[keep].transpose(0, 2, 1))
+    # S_yu[i, j] = E[conj(U_j) Y_i] = (H S_uu^T)[i, j], so H = S_yu S_uu^-T
+    Hx = np.linalg.solve(Suu[keep], Syu[keep].transpose(0, 2, 1))
     H[np.ix_(keep, range(3), exc)] = Hx.transpose(0, 2, 1)
     for a, j in enumerate(exc):
         Syy = signal.welch(dy[:, j], **kw)[1]

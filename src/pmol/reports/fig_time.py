@@ -20,24 +20,10 @@ __all__ = [
     "timeseries_figure",
     "trials_figure",
     "learn_figure",
-    "setpoint_rates",
     "annotate_shift",
 ]
 
 _FLOOR = 1e-15  # m: the log panel shows errors down to this (rounding noise of the laws)
-
-
-def setpoint_rates(setpoint: np.ndarray, dt: float, start: np.ndarray) -> tuple:
-    """Per-axis speed and acceleration of a commanded setpoint ``(N, 3)``.
-
-    As the limits count them (:mod:`pmol.limits.constraints`): the vehicle rests
-    at ``start`` before the flight, ``c[-1] = c[-2] = start``. Returns
-    ``(speed, accel)``, each ``(N, 3)`` of magnitudes (m/s, m/s^2).
-    """
-    c = np.vstack([start, start, setpoint])
-    v = np.diff(c, axis=0) / dt
-    a = np.diff(c, n=2, axis=0) / dt**2
-    return np.abs(v[1:]), np.abs(a)
 
 
 def _trial_flights(result) -> list[tuple[str, np.ndarray, np.ndarray, object]]:
@@ -192,8 +178,12 @@ def timeseries_figure(result) -> Figure:
     bottom = ax_log
     if limits_row:
         t_ = result.target
-        v, a = setpoint_rates(t_.setpoint, sc.dt, t_.ref[0])
-        v0, a0 = setpoint_rates(t_.ref, sc.dt, t_.ref[0])
+        from pmol.limits.constraints import setpoint_quantities
+
+        q1 = setpoint_quantities(t_.ref, t_.shift, sc.dt, start=t_.ref[0])
+        q0 = setpoint_quantities(t_.ref, np.zeros_like(t_.shift), sc.dt, start=t_.ref[0])
+        v, a = np.abs(q1["max_speed"]), np.abs(q1["max_accel"])
+        v0, a0 = np.abs(q0["max_speed"]), np.abs(q0["max_accel"])
         ax_v = fig.add_subplot(gs[4, 0], sharex=axs_e[0])
         ax_a = fig.add_subplot(gs[4, 1], sharex=axs_e[0])
         for ax, q, q0, bound, name, unit in (
