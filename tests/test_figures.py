@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import COUPLED, SEED_A, SEED_B
 
 from pmol.models.vehicle import VehicleModel
 from pmol.reports.fig_freq import bode_figure, channel_groups
@@ -12,6 +11,8 @@ from pmol.reports.figures import run_figures, save_figures
 from pmol.reports.style import alternating_part, is_chattering
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
+
+from conftest import COUPLED, SEED_A, SEED_B
 
 DT = 0.01
 

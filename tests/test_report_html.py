@@ -8,12 +8,13 @@ import json
 import numpy as np
 import pytest
 import tomli_w
-from conftest import SEED_A, SEED_B
 
 from pmol.cli import main
 from pmol.errors import InputError
 from pmol.reports.html import Report, figure_data_uri, format_number
 from pmol.reports.pages import build_report, derived_checks, resonance_flags
+
+from conftest import SEED_A, SEED_B
 
 PNG_1PX = base64.b64decode(
     "iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="

@@ -7,10 +7,11 @@ from importlib import resources
 
 import numpy as np
 import pytest
-from conftest import shared_data_dir
 
 from pmol.studies.seed_compare import path_distance, seed_numbers, verdict
 from pmol.studies.seed_figures import load_seed_figures, parse_seed_figures
+
+from conftest import shared_data_dir
 
 
 def test_packaged_data_is_what_the_seed_source_holds():
