@@ -206,25 +206,77 @@ class VehicleModel:
 
     @classmethod
     def from_control(cls, name: str, system: Any, dt: float) -> VehicleModel:
-        """Build from a python-control ``TransferFunction`` or ``StateSpace`` (3 x 3).
+        """Build from python-control systems: one SISO loop per axis, or one 3 x 3 system.
 
-        A continuous system is discretised with zero-order hold; a discrete one
-        must have the same ``dt``.
+        Parameters
+        ----------
+        name
+            The vehicle's name.
+        system
+            Either a mapping ``{"x": Px, "y": Py, "z": Pz}`` of continuous SISO
+            ``TransferFunction`` or ``StateSpace`` objects (position setpoint of an
+            axis to its position), optionally with coupling entries named
+            ``"<input><output>"`` (``"zy"``: z setpoint to y position); or a
+            sequence ``[Px, Py, Pz]``; or one 3-input, 3-output continuous system
+            (``TransferFunction`` or ``StateSpace``, inputs and outputs ordered x, y, z).
+        dt
+            Sample period (s) of the zero-order-hold discretisation.
+
+        Returns
+        -------
+        VehicleModel
+            Continuous systems are discretised with zero-order hold at ``dt``; a
+            discrete system is refused (give the continuous loop).
+
+        Examples
+        --------
+        >>> import control
+        >>> P = control.tf([16.0], [1.0, 2.96, 16.0])
+        >>> VehicleModel.from_control("A", {"x": P, "y": P, "z": P}, 0.01)
+        VehicleModel('A', states=6, dt=0.01)
         """
         import control
 
+        if isinstance(system, Mapping) or (
+            isinstance(system, (list, tuple)) and not isinstance(system, str)
+        ):
+            items = (
+                dict(system)
+                if isinstance(system, Mapping)
+                else dict(zip(AXES, system, strict=False))
+            )
+            if not isinstance(system, Mapping) and len(system) != 3:
+                raise InputError(
+                    f"vehicles.{name}", "three SISO systems [x, y, z]", f"{len(system)} systems"
+                )
+            table: dict[str, Any] = {}
+            coupling: dict[str, Any] = {}
+            for key, sys in items.items():
+                where = f"vehicles.{name}.{key}"
+                entry = cls._siso_entry(where, sys, control)
+                if key in AXES:
+                    table[key] = entry
+                elif isinstance(key, str) and len(key) == 2:
+                    coupling[key] = entry
+                else:
+                    raise InputError(where, "an axis x, y, z or a coupling name like 'zy'", key)
+            if coupling:
+                table["coupling"] = coupling
+            return cls.from_table(name, table, dt)
         sys = system
+        if getattr(sys, "ninputs", None) == 1 and getattr(sys, "noutputs", None) == 1:
+            raise InputError(
+                f"vehicles.{name}",
+                "one SISO system per axis, e.g. {'x': P, 'y': P, 'z': P}, or a 3 x 3 system",
+                "a single SISO system",
+            )
         if getattr(sys, "ninputs", None) != 3 or getattr(sys, "noutputs", None) != 3:
             raise InputError(
                 f"vehicles.{name}",
-                "a 3-input, 3-output python-control system",
+                "a 3-input, 3-output python-control system, or one SISO system per axis",
                 (getattr(sys, "noutputs", None), getattr(sys, "ninputs", None)),
             )
-        if sys.dt not in (0, None) and sys.dt is not True:
-            raise ModelError(
-                f"vehicle {name!r}: give the continuous-time closed loop (found a discrete "
-                f"system with dt = {sys.dt}); pmol discretises it at the scenario's dt"
-            )
+        cls._check_continuous(name, sys)
         if isinstance(sys, control.TransferFunction):
             entries = {}
             for i in range(3):
@@ -239,6 +291,67 @@ class VehicleModel:
             return cls(name, entries, dt)
         ss = control.ss(sys)
         return cls(name, None, dt, continuous=(ss.A, ss.B, ss.C, ss.D))
+
+    @staticmethod
+    def _check_continuous(name: str, sys: Any) -> None:
+        if sys.dt not in (0, None) and sys.dt is not True:
+            raise ModelError(
+                f"vehicle {name!r}: give the continuous-time closed loop (found a discrete "
+                f"system with dt = {sys.dt}); pmol discretises it at the scenario's dt"
+            )
+
+    @classmethod
+    def _siso_entry(cls, where: str, sys: Any, control: Any) -> dict[str, list[float]]:
+        if not isinstance(sys, (control.TransferFunction, control.StateSpace)):
+            raise InputError(where, "a python-control TransferFunction or StateSpace", sys)
+        if sys.ninputs != 1 or sys.noutputs != 1:
+            raise InputError(where, "a SISO system", (sys.noutputs, sys.ninputs))
+        if sys.dt not in (0, None) and sys.dt is not True:
+            raise ModelError(
+                f"{where}: give the continuous-time closed loop (found a discrete system "
+                f"with dt = {sys.dt}); pmol discretises it at the scenario's dt"
+            )
+        tf = control.tf(sys)
+        num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
+        den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
+        # a state-space realisation leaves rounding residue (1e-15 s + 16): drop it
+        num = np.where(np.abs(num) < 1e-12 * np.abs(num).max(), 0.0, num)
+        return {"num": np.trim_zeros(num, "f").tolist(), "den": den.tolist()}
+
+    def to_control(self, discrete: bool = False, form: str = "ss") -> Any:
+        """The closed loop as a python-control system (3 inputs, 3 outputs, x, y, z).
+
+        Parameters
+        ----------
+        discrete
+            ``False`` (default): the continuous loop this model was built from;
+            ``True``: its zero-order-hold discretisation at :attr:`dt` (what pmol flies).
+        form
+            ``"ss"`` (default) a ``StateSpace``; ``"tf"`` a ``TransferFunction``
+            (its entries from the table when the model was given by entries).
+
+        Returns
+        -------
+        control.StateSpace or control.TransferFunction
+            Inputs ``sp_x, sp_y, sp_z`` (setpoints, m), outputs ``pos_x, pos_y, pos_z`` (m).
+        """
+        import control
+
+        if form not in ("ss", "tf"):
+            raise InputError("form", "'ss' or 'tf'", form)
+        names = dict(inputs=[f"sp_{a}" for a in AXES], outputs=[f"pos_{a}" for a in AXES])
+        if discrete:
+            d = self.discrete
+            sys = control.ss(d.A, d.B, d.C, d.D, self.dt, **names)
+        elif form == "tf" and self.entries:
+            num = [[[0.0] for _ in AXES] for _ in AXES]
+            den = [[[1.0] for _ in AXES] for _ in AXES]
+            for (i, j), e in self.entries.items():
+                num[i][j], den[i][j] = list(e.num), list(e.den)
+            return control.tf(num, den, **names)
+        else:
+            sys = control.ss(*self.continuous, **names)
+        return control.tf(sys) if form == "tf" else sys
 
     # -- analysis ----------------------------------------------------------------
     def frequency_response(self, f_hz: ArrayLike) -> NDArray[np.complex128]:
