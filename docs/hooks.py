@@ -1,0 +1,27 @@
+"""MkDocs hook: the scenario reference page, generated from pmol's schema at build time.
+
+The page (``scenario.md``) lists every table of the scenario format with its keys,
+read from the parser itself (:data:`pmol.scenario.schema.KEYS` when the schema
+exports it, else the key sets its validation calls check), the allowed values of
+every choice (:mod:`pmol.scenario.choices` when present) and the meaning of each
+key as the README's annotated format states it. Nothing is written into ``docs/``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "docs"))
+
+from scenario_reference import scenario_reference  # noqa: E402
+
+
+def on_files(files, config):
+    from mkdocs.structure.files import File
+
+    files.append(
+        File.generated(config, "scenario.md", content=scenario_reference(ROOT / "README.md"))
+    )
+    return files

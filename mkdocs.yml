@@ -1,0 +1,47 @@
+site_name: pmol
+site_description: "Physical-Model-Oriented Learning: a UAV learns its feedforward from the flights of other UAVs"
+repo_url: ""
+docs_dir: docs
+site_dir: site
+strict: true
+theme:
+  name: mkdocs
+  navigation_depth: 3
+nav:
+  - Home: index.md
+  - User guide: guide.md
+  - Reports and figures: figures.md
+  - Scenario reference: scenario.md
+  - Tutorial: tutorial.md
+  - Python API: api.md
+hooks:
+  - docs/hooks.py
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            show_signature_annotations: false
+            members_order: source
+            heading_level: 3
+            filters: ["!^_"]
+            show_if_no_docstring: false
+markdown_extensions:
+  - toc:
+      permalink: true
+  - admonition
+  - tables
+  - fenced_code
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+exclude_docs: |
+  hooks.py
+  scenario_reference.py
+  __pycache__/
