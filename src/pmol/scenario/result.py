@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -13,6 +13,13 @@ from pmol.models.vehicle import AXES
 from pmol.signals import max_error, rms_error
 from pmol.transfer.convergence import ConvergenceReport
 from pmol.transfer.laws import LearnedShift
+
+if TYPE_CHECKING:  # for the annotations only: nothing is imported at run time
+    from pmol.identification.model import IdentifiedModel
+    from pmol.ilc.trials import TrialsResult
+    from pmol.limits.constraints import ConstrainedShift
+    from pmol.scenario.schema import Scenario
+    from pmol.transfer.fusion import FusionReport
 
 __all__ = ["Flight", "RunResult"]
 
@@ -102,10 +109,39 @@ class RunResult:
     """Everything a scenario run produced.
 
     Use :meth:`metrics` for the numbers, :meth:`series` / :meth:`to_frame` for
-    the time series and :mod:`pmol.reports` for figures and files.
+    the time series and :mod:`pmol.reports` for figures, files and the HTML
+    report (:func:`pmol.reports.output.write_run`).
+
+    Attributes
+    ----------
+    scenario
+        The scenario as flown (identified vehicles filled in).
+    target, target_nolearn
+        The target's flight with its shift (the last ILC trial when trials ran)
+        and without.
+    sources
+        The sources' flights, in order.
+    learned
+        The target's learned shift and the filters used.
+    relay
+        Source index -> the shift it learned from earlier sources.
+    convergence
+        The seed's convergence quantity on the filters used.
+    warnings
+        Everything the run had to do or found, in plain words.
+    weights
+        The weights used (``"auto"`` ones resolved).
+    fusion
+        How ``"auto"`` weights were chosen, if any.
+    identified
+        Vehicle -> its identification, for vehicles identified during the run.
+    trials
+        The ILC trials, if ``[iterations]`` asked for them.
+    constrained
+        The limits QP's result, with speed or acceleration limits.
     """
 
-    scenario: Any
+    scenario: Scenario
     target: Flight
     target_nolearn: Flight
     sources: list[Flight]
@@ -114,10 +150,10 @@ class RunResult:
     convergence: ConvergenceReport
     warnings: list[str] = field(default_factory=list)
     weights: list[float] = field(default_factory=list)
-    fusion: Any = None
-    identified: dict[str, Any] = field(default_factory=dict)
-    trials: Any = None
-    constrained: Any = None
+    fusion: FusionReport | None = None
+    identified: dict[str, IdentifiedModel] = field(default_factory=dict)
+    trials: TrialsResult | None = None
+    constrained: ConstrainedShift | None = None
 
     @property
     def improvement(self) -> float:
@@ -227,7 +263,12 @@ class RunResult:
         return {"preview_needed": None, "preview_available": None}
 
     def series(self) -> dict[str, NDArray]:
-        """The columns of ``series.csv``, in order (absolute coordinates, m)."""
+        """The columns of ``series.csv``, in order (absolute coordinates, m).
+
+        With ILC trials the ``target_*`` columns are the last trial and
+        ``target_trial{j}_pos_*`` / ``target_trial{j}_shift_*`` hold every trial
+        (trial 0: the transfer flight, or the zero shift with ``start = "zero"``).
+        """
         cols: dict[str, NDArray] = {"t": self.target.t}
         cols.update(self.target.columns("target", shift=False))
         for i, ax in enumerate(AXES):
@@ -236,6 +277,13 @@ class RunResult:
             cols[f"target_shift_{ax}"] = self.target.shift[:, i]
         for k, fl in enumerate(self.sources):
             cols.update(fl.columns(f"source{k}"))
+        if self.trials is not None:
+            for j in range(len(self.trials.rms)):
+                pos = self.target.ref - self.trials.errors[j]
+                for i, ax in enumerate(AXES):
+                    cols[f"target_trial{j}_pos_{ax}"] = pos[:, i]
+                for i, ax in enumerate(AXES):
+                    cols[f"target_trial{j}_shift_{ax}"] = self.trials.shifts[j][:, i]
         return cols
 
     def to_frame(self):
