@@ -456,7 +456,7 @@ class IdentifiedModel:
             lo, hi = m.band_hz
             for axx in (mag, ph):
                 if not math.isnan(lo):
-                    lab = f"trusted band {lo:.3g}-{hi:.3g} Hz" if axx is mag else None
+                    lab = "trusted band" if axx is mag else None
                     axx.axvspan(lo, hi, color="C2", alpha=0.12, label=lab)
                 axx.grid(True, which="both", lw=0.3)
             for fn, zeta in resonances_outside_band(m.poles, m.band_hz):
@@ -475,8 +475,8 @@ class IdentifiedModel:
                     xytext=(-3 if right else 3, 0),
                     textcoords="offset points",
                 )
-            band = " (no trusted band)" if math.isnan(lo) else ""
-            mag.set_title(f"{a}: frequency response, setpoint to position{band}", fontsize=10)
+            band = "no trusted band" if math.isnan(lo) else f"trusted {lo:.3g}-{hi:.3g} Hz"
+            mag.set_title(f"{band} (shaded): {a} setpoint to position", fontsize=10)
             mag.set_ylabel("magnitude (dB)")
             mag.legend(fontsize=7, loc="lower left")
             ph.set_ylabel("phase (deg)")
