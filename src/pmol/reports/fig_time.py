@@ -9,8 +9,7 @@ from matplotlib.ticker import MaxNLocator
 from pmol.models.vehicle import AXES
 from pmol.reports.style import (
     COLORS,
-    alternating_part,
-    is_chattering,
+    shift_roughness,
     source_color,
     style_axes,
     trial_colors,
@@ -48,23 +47,32 @@ def _m(v: float) -> str:
     return f"{v:,.0f} m" if v >= 10 else f"{v:.3g} m"
 
 
-def annotate_shift(ax, shift: np.ndarray, route_span: float) -> bool:
-    """Mark a shift no vehicle can fly: a log-like scale and a plain-words note.
+def annotate_shift(ax, shift: np.ndarray, route_span: float) -> str | None:
+    """Mark a shift that is not fit to fly, in plain words (see :func:`shift_roughness`).
 
-    Returns whether the shift was flagged (see :func:`pmol.reports.style.is_chattering`).
+    An unflyable one also gets a log-like scale (its peak dwarfs the route).
+    Returns the level found (``"unflyable"``, ``"rough"`` or ``None``).
     """
-    if not is_chattering(shift, route_span):
-        return False
-    peak = float(np.abs(shift).max())
-    alt = float(np.abs(alternating_part(shift)).max())
-    if peak > 20 * max(route_span, 1e-3):
-        ax.set_yscale("symlog", linthresh=max(route_span, 0.1))
+    level, peak, alt = shift_roughness(shift, route_span)
+    if level is None:
+        return None
+    if level == "unflyable":
+        if peak > 20 * max(route_span, 1e-3):
+            ax.set_yscale("symlog", linthresh=max(route_span, 0.1))
+        text = (
+            f"shift up to ±{_m(peak)}, alternating sample to sample (RMS {_m(alt)}):\n"
+            "no vehicle can fly this (the inverse of a sharp route or of noise);\n"
+            "bound it ([limits]), filter it (robust_filter) or use a smooth route"
+        )
+    else:
+        text = (
+            f"rough shift: alternating sample to sample, RMS {_m(alt)}\n"
+            "(noise through the inverse); a robust low pass smooths it"
+        )
     ax.text(
         0.02,
         0.97,
-        f"shift up to ±{_m(peak)}, alternating sample to sample by up to ±{_m(alt)}:\n"
-        "no vehicle can fly this (the inverse of a sharp route or of noise);\n"
-        "bound it ([limits]), filter it (robust_filter) or use a smooth route",
+        text,
         transform=ax.transAxes,
         va="top",
         ha="left",
@@ -72,7 +80,7 @@ def annotate_shift(ax, shift: np.ndarray, route_span: float) -> bool:
         color="#b3261e",
         bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="#b3261e", lw=0.6, alpha=0.9),
     )
-    return True
+    return level
 
 
 def timeseries_figure(result) -> Figure:

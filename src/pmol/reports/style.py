@@ -16,6 +16,7 @@ __all__ = [
     "source_color",
     "trial_colors",
     "is_chattering",
+    "shift_roughness",
     "alternating_part",
 ]
 
@@ -66,16 +67,28 @@ def alternating_part(x: np.ndarray) -> np.ndarray:
     return 0.5 * x[1:-1] - 0.25 * (x[:-2] + x[2:])
 
 
-def is_chattering(shift: np.ndarray, route_span: float) -> bool:
-    """A shift no vehicle can fly: far larger than its route, or alternating.
+def shift_roughness(shift: np.ndarray, route_span: float) -> tuple[str | None, float, float]:
+    """How flyable a shift ``(N, k)`` is on a route of size ``route_span`` (m).
 
-    Flagged when ``max |s|`` exceeds 20 route spans, or its alternating part
-    (:func:`alternating_part`) exceeds 5 % of the route span (and 1 mm).
+    Returns ``(level, peak, alternating)`` with ``peak = max |s|`` and
+    ``alternating`` the RMS of :func:`alternating_part` (m). ``level`` is
+    ``"unflyable"`` when the peak exceeds 20 route spans or the alternating RMS
+    10 % of the span, ``"rough"`` when the alternating RMS exceeds 1 % of the span
+    (and 1 mm), else ``None``. A single jump (at ``t_0``) moves the RMS little.
     """
     s = np.asarray(shift, dtype=float)
     span = max(route_span, 1e-3)
+    peak = float(np.abs(s).max()) if s.size else 0.0
     if s.shape[0] < 3:
-        return False
-    peak = float(np.abs(s).max())
-    alt = float(np.abs(alternating_part(s)).max())
-    return peak > 20 * span or alt > max(0.05 * span, 1e-3)
+        return None, peak, 0.0
+    alt = float(np.sqrt(np.mean(alternating_part(s) ** 2, axis=0)).max())
+    if peak > 20 * span or alt > 0.1 * span:
+        return "unflyable", peak, alt
+    if alt > max(0.01 * span, 1e-3):
+        return "rough", peak, alt
+    return None, peak, alt
+
+
+def is_chattering(shift: np.ndarray, route_span: float) -> bool:
+    """Whether :func:`shift_roughness` finds the shift unflyable or rough."""
+    return shift_roughness(shift, route_span)[0] is not None
