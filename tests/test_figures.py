@@ -8,7 +8,6 @@ import pytest
 from pmol.models.vehicle import VehicleModel
 from pmol.reports.fig_freq import bode_figure, channel_groups
 from pmol.reports.figures import run_figures, save_figures
-from pmol.reports.style import alternating_part, is_chattering
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 
@@ -36,15 +35,22 @@ def _data(**over) -> dict:
     return data
 
 
-def test_alternating_part_is_exact_on_nyquist_and_blind_to_lines():
-    t = np.arange(200)
-    x = 0.3 * (-1.0) ** t + 0.01 * t + 2.0
-    np.testing.assert_allclose(alternating_part(x), 0.3 * (-1.0) ** t[1:-1], atol=1e-12)
-    assert np.abs(alternating_part(np.sin(2 * np.pi * 0.5 * t * DT))).max() < 1e-3
-    s = np.zeros((200, 3))
-    s[:, 1] = 0.2 * (-1.0) ** t  # 20 cm alternating on a 1 m route
-    assert is_chattering(s, 1.0) and not is_chattering(0.05 * np.sin(t * DT)[:, None], 1.0)
-    assert is_chattering(np.full((10, 1), 30.0), 1.0)  # 30 m shift on a 1 m route
+def test_an_unflyable_shift_is_flagged_with_the_guards_verdict():
+    # the seed's step route with the exact law: shifts of about 1,000 m, alternating
+    from pmol.studies.reproduce import study_scenario
+
+    data = study_scenario("IV", "exact", "step")
+    data["reference"]["waypoints"] = data["reference"]["waypoints"][:3]
+    res = run_scenario(parse_scenario(data), guard="warn")
+    assert not res.guard["target"].ok
+    ts = run_figures(res)["timeseries"]
+    shift_x = [ax for ax in ts.axes if ax.get_ylabel() == "shift x (m)"][0]
+    note = " ".join(t.get_text() for t in shift_x.texts)
+    assert "not flyable" in note and shift_x.get_yscale() == "symlog"
+    # a smooth route's shift passes: no note
+    ok = run_scenario(parse_scenario(_data()))
+    ts = run_figures(ok)["timeseries"]
+    assert not any("not flyable" in t.get_text() for ax in ts.axes for t in ax.texts)
 
 
 def test_channel_groups_merge_identical_axes_and_keep_couplings():

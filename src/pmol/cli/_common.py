@@ -30,9 +30,10 @@ def fly_and_write(
     scenario_text: str | None = None,
     records: bool = False,
     fmt: str = "png",
+    guard: str = "refuse",
 ) -> int:
     """Run ``sc``, write its files (and ``report.html``) into ``out``, print the summary."""
-    result = run_scenario(sc)
+    result = run_scenario(sc, guard=guard)
     extra = {"scenario.toml": scenario_text} if scenario_text else None
     write_run(result, out, figures=figures, extra=extra, records=records, fmt=fmt)
     print(f"pmol: scenario {sc.name!r}, {result.target.ref.shape[0]} samples at dt = {sc.dt} s")

@@ -22,6 +22,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="also write every flight as a flight record (DIR/records/*.csv)",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="fly a learned shift that fails the flyability guard (chatters, leaves the "
+        "route's excursion or max_shift, or makes the predicted error worse), with a warning",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,4 +40,5 @@ def run(args: argparse.Namespace) -> int:
         fmt=args.fig_format,
         scenario_text=text,
         records=args.records,
+        guard="warn" if args.force else "refuse",
     )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
@@ -9,7 +11,6 @@ from matplotlib.ticker import MaxNLocator
 from pmol.models.vehicle import AXES
 from pmol.reports.style import (
     COLORS,
-    shift_roughness,
     source_color,
     style_axes,
     trial_colors,
@@ -47,40 +48,47 @@ def _m(v: float) -> str:
     return f"{v:,.0f} m" if v >= 10 else f"{v:.3g} m"
 
 
-def annotate_shift(ax, shift: np.ndarray, route_span: float) -> str | None:
-    """Mark a shift that is not fit to fly, in plain words (see :func:`shift_roughness`).
+def annotate_shift(ax, assessment) -> bool:
+    """State the flyability guard's verdict on a shift in its panel, in plain words.
 
-    An unflyable one also gets a log-like scale (its peak dwarfs the route).
-    Returns the level found (``"unflyable"``, ``"rough"`` or ``None``).
+    ``assessment`` is a :class:`pmol.transfer.guard.ShiftAssessment` (the guard's
+    own measures: size against the route, content above a quarter of the sample
+    rate, predicted error). A shift the guard refuses gets a note naming what
+    failed, and a log-like scale when it dwarfs the route. Returns whether it failed.
     """
-    level, peak, alt = shift_roughness(shift, route_span)
-    if level is None:
-        return None
-    if level == "unflyable":
-        if peak > 20 * max(route_span, 1e-3):
-            ax.set_yscale("symlog", linthresh=max(route_span, 0.1))
-        text = (
-            f"shift up to ±{_m(peak)}, alternating sample to sample (RMS {_m(alt)}):\n"
-            "no vehicle can fly this (the inverse of a sharp route or of noise);\n"
-            "bound it ([limits]), filter it (robust_filter) or use a smooth route"
-        )
-    else:
-        text = (
-            f"rough shift: alternating sample to sample, RMS {_m(alt)}\n"
-            "(noise through the inverse); a robust low pass smooths it"
-        )
+    if assessment is None or assessment.ok:
+        return False
+    if assessment.max_abs_shift_m > 20 * max(assessment.bound_m, 1e-3):
+        ax.set_yscale("symlog", linthresh=max(assessment.bound_m, 0.1))
+    problems = "\n".join(textwrap.wrap("; ".join(assessment.problems), 70)[:4])
     ax.text(
         0.02,
         0.97,
-        text,
+        f"not flyable (the flyability guard refuses it):\n{problems}",
         transform=ax.transAxes,
         va="top",
         ha="left",
-        fontsize=7,
+        fontsize=6.5,
         color="#b3261e",
         bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="#b3261e", lw=0.6, alpha=0.9),
     )
-    return level
+    return True
+
+
+def _scale_kw(ax) -> dict:
+    if ax.get_yscale() == "symlog":
+        return {"linthresh": ax.yaxis.get_transform().linthresh}
+    return {}
+
+
+def _assess(result, shift: np.ndarray):
+    from pmol.transfer.guard import assess_shift
+
+    sc = result.scenario
+    t = result.target
+    return assess_shift(
+        t.ref, shift, sc.vehicles[sc.target], max_shift=sc.limits.max_shift, start=t.ref[0]
+    )
 
 
 def timeseries_figure(result) -> Figure:
@@ -105,7 +113,6 @@ def timeseries_figure(result) -> Figure:
     axs_s = [fig.add_subplot(gs[i, 1], sharex=axs_e[0]) for i in range(3)]
     ax_log = fig.add_subplot(gs[3, :], sharex=axs_e[0])
     flights = _trial_flights(result)
-    span = float(np.ptp(result.target.ref, axis=0).max())
     for i, ax_name in enumerate(AXES):
         ax = axs_e[i]
         for k, fl in enumerate(result.sources):
@@ -147,7 +154,12 @@ def timeseries_figure(result) -> Figure:
                 )
         ax2.set_ylabel(f"shift {ax_name} (m)", fontsize=9)
         style_axes(ax2)
-        annotate_shift(ax2, result.target.shift[:, i : i + 1], span)
+    verdict = (getattr(result, "guard", None) or {}).get("target") or _assess(
+        result, result.target.shift
+    )
+    if annotate_shift(axs_s[0], verdict):
+        for ax2 in axs_s[1:]:  # the same scale on every axis
+            ax2.set_yscale(axs_s[0].get_yscale(), **_scale_kw(axs_s[0]))
     for k, fl in enumerate(result.sources):
         ax_log.semilogy(
             tt,
@@ -254,13 +266,17 @@ def learn_figure(
     shift: np.ndarray,
     error_with: np.ndarray,
     error_without: np.ndarray,
+    assessment=None,
 ) -> Figure:
-    """A learned shift (``pmol learn``): route, predicted errors (log) and the shift per axis."""
+    """A learned shift (``pmol learn``): route, predicted errors (log) and the shift per axis.
+
+    ``assessment`` (the guard's :class:`~pmol.transfer.guard.ShiftAssessment`) adds its
+    verdict when the shift failed it.
+    """
     fig = Figure(figsize=(10, 7), layout="constrained")
     gs = fig.add_gridspec(3, 2)
     ax_r = fig.add_subplot(gs[0, 0])
     ax_e = fig.add_subplot(gs[0, 1], sharex=ax_r)
-    span = float(np.ptp(route, axis=0).max())
     for i, a in enumerate(AXES):
         ax_r.plot(t, route[:, i], lw=1.0, label=f"route {a}")
     ax_r.set_ylabel("position (m)", fontsize=9)
@@ -289,6 +305,7 @@ def learn_figure(
         ax.plot(t, shift[:, i], color=COLORS["target"], lw=1.0)
         ax.set_ylabel(f"shift {a} (m)", fontsize=9)
         style_axes(ax)
-        annotate_shift(ax, shift, span)
+        if i == 0:
+            annotate_shift(ax, assessment)
         ax.set_xlabel("time (s)", fontsize=9)
     return fig

@@ -153,6 +153,16 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
     return rep
 
 
+def _guard_text(g: dict | None) -> str:
+    if not g:
+        return "-"
+    verdict = "passed" if g["passed"] else "FAILED (written with --force)"
+    return (
+        f"{verdict}: largest shift {g['max_abs_shift_m']:.3g} m of {g['bound_m']:.3g} m, "
+        f"chatter {g['chatter_rms_m']:.3g} m of {g['chatter_limit_m']:.3g} m"
+    )
+
+
 def learn_report(shift_csv: str | Path) -> Report:
     """The page of a learned shift (``SHIFT.csv`` with ``SHIFT.json`` beside it)."""
     path = Path(shift_csv)
@@ -192,8 +202,10 @@ def learn_report(shift_csv: str | Path) -> Report:
         [
             ["law", m["law"]],
             ["sample period (s)", m["dt"]],
+            ["robust filter", m.get("robust_filter", "-")],
             ["robust low pass (Hz)", m.get("lowpass_hz")],
             ["shift bound (m)", m.get("max_shift_m")],
+            ["flyability guard", _guard_text(m.get("flyability"))],
             ["shift file", path.name],
         ],
     )

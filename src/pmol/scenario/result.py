@@ -139,6 +139,10 @@ class RunResult:
         The ILC trials, if ``[iterations]`` asked for them.
     constrained
         The limits QP's result, with speed or acceleration limits.
+    robust
+        The robust filter used and why (``robust_filter = "auto"`` chooses it).
+    guard
+        The flyability guard's verdict on the target's shift.
     """
 
     scenario: Scenario
@@ -154,6 +158,8 @@ class RunResult:
     identified: dict[str, IdentifiedModel] = field(default_factory=dict)
     trials: TrialsResult | None = None
     constrained: ConstrainedShift | None = None
+    robust: dict[str, Any] = field(default_factory=dict)
+    guard: dict[str, Any] = field(default_factory=dict)
 
     @property
     def improvement(self) -> float:
@@ -170,10 +176,12 @@ class RunResult:
             "dt": sc.dt,
             "samples": int(self.target.ref.shape[0]),
             "law": sc.learning.law,
-            "robust_filter": {
-                "kind": sc.learning.robust_filter,
-                "cutoff_hz": sc.learning.cutoff_hz,
-            },
+            "robust_filter": (
+                self.robust["target"].to_dict()
+                if "target" in self.robust
+                else {"kind": sc.learning.robust_filter, "cutoff_hz": sc.learning.cutoff_hz}
+            ),
+            "guard": {name: a.to_dict() for name, a in self.guard.items()},
             "target": {
                 "vehicle": self.target.vehicle,
                 "rms_error_m": self.target.rms_error,

@@ -175,7 +175,7 @@ def reproduce_seed(
         for shape in shapes:
             for law in laws:
                 data = study_scenario(study, law, shape)
-                res = run_scenario(parse_scenario(data))
+                res = run_scenario(parse_scenario(data), guard="warn")  # show, do not refuse
                 seg = data["reference"]["segment_time"]
                 wp = np.asarray(data["reference"]["waypoints"], dtype=float)
                 src = res.scenario.sources[0]
@@ -411,7 +411,7 @@ def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedCom
     fitted_sc = dict(base)
     fitted_sc["reference"] = dict(base["reference"], segment_time=seg[0])
     fitted = {
-        law: run_scenario(parse_scenario(configure(fitted_sc, law, None, None, 1)))
+        law: run_scenario(parse_scenario(configure(fitted_sc, law, None, None, 1)), guard="warn")
         for law in ("seed", "exact")
     }
     for law, res in fitted.items():

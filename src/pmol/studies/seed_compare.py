@@ -193,7 +193,7 @@ def search_choices(
     for law, cut, bound, lead in itertools.product(
         grid["law"], grid["cutoff_hz"], grid["max_shift"], grid["lead"]
     ):
-        res = run_scenario(parse_scenario(configure(scenario, law, cut, bound, lead)))
+        res = run_scenario(parse_scenario(configure(scenario, law, cut, bound, lead)), guard="warn")
         rms, mx = path_distance(target_path, res.target.pos)
         out.append(
             SearchPoint(

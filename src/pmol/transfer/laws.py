@@ -43,7 +43,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, ModelError
-from pmol.inverse.inversion import Inverse, make_inverse
+from pmol.inverse.base import Inverse
+from pmol.inverse.registry import make_inverse
 from pmol.lti.statespace import DiscreteSS, check_dt, static_gain
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR, apply_with_preview
 from pmol.models.vehicle import VehicleModel
@@ -54,8 +55,10 @@ __all__ = [
     "SourceTerm",
     "design_term",
     "apply_term",
+    "term_warnings",
     "learn_shift",
     "LearnedShift",
+    "learned_axes",
 ]
 
 LAWS = ("seed", "exact")
@@ -104,15 +107,14 @@ class LawFilters:
     pre_h, pre_s
         Causal maps of ``h_k`` and ``s_k`` before the advance (``pre_s`` may be None).
     inverse
-        The inverse of ``z P`` (:mod:`pmol.inverse.inversion`): causal for a
-        minimum-phase learner, else stable or norm-optimal with preview.
+        The inverse of ``z P`` (:mod:`pmol.inverse.registry`): causal for a
+        minimum-phase learner, else stable or norm-optimal with preview; it runs
+        in batch and sample by sample (:mod:`pmol.transfer.streaming`).
     mid, post
         Causal maps around the seed law's second inverse (None for ``exact``).
     preview_needed
         Samples of source data beyond ``t`` that the term needs at ``t`` for
         the stated accuracy of every stage.
-    causal_inverse
-        ``inv(zP)`` as a recursion when it is stable (what the streaming learner runs).
     notes
         What the design found (factors divided out, the inverse chosen, ...).
     """
@@ -126,7 +128,6 @@ class LawFilters:
     q: ZeroPhaseFIR
     weight: float
     preview_needed: int
-    causal_inverse: DiscreteSS | None = None
     notes: tuple[str, ...] = ()
 
     @property
@@ -211,7 +212,7 @@ def design_term(
         Robust filter.
     inverse
         ``"auto"``, ``"causal"``, ``"zpetc"``, ``"stable"`` or ``"norm-optimal"``
-        (:func:`pmol.inverse.inversion.make_inverse`).
+        (:func:`pmol.inverse.registry.make_inverse`).
     available
         The source's lead (samples; ``None``: recorded), for the choice of the inverse.
     inverse_weights
@@ -239,9 +240,6 @@ def design_term(
     )
     notes = [f"inverse of z P[{learner.name}]: {inv.method}"]
     notes += [str(n) for n in getattr(inv, "notes", ())]
-    causal = None
-    if inv.method == "causal":
-        causal = P.advanced("zP").inverse("inv(zP)")
     Ttil, Tktil, r = _common_difference_factor(P, Pk)
     if r:
         notes.append(f"divided (1 - z^-1)^{r} out of T and T_k (integral action in both loops)")
@@ -279,9 +277,32 @@ def design_term(
         q=q,
         weight=float(weight),
         preview_needed=preview,
-        causal_inverse=causal,
         notes=tuple(notes),
     )
+
+
+def start_ramp(half: int) -> NDArray[np.float64]:
+    """The raised-cosine ramp ``w[t]``, ``t = 0 .. half - 1``, from about 0 to about 1.
+
+    With a robust filter of half-length ``K``, the inverse's (low-passed) input is
+    multiplied by it on its first ``K`` samples (:func:`apply_term`). The inverse starts from rest
+    (the vehicle is at rest before ``t_0``), while the low-passed input at ``t_0``
+    averages ``K`` samples of the record: without the ramp a noisy start is a jump
+    at ``t_0``, which the inverse (gain of hundreds near Nyquist) turns into metres
+    of ringing. The route starts at rest, so its error there is small and the ramp
+    costs little.
+    """
+    t = np.arange(half)
+    return 0.5 - 0.5 * np.cos(np.pi * (t + 1) / (half + 1))
+
+
+def _start_from_rest(x: NDArray, half: int) -> NDArray:
+    if half == 0 or x.shape[0] == 0:
+        return x
+    n = min(half, x.shape[0])
+    out = x.copy()
+    out[:n] *= start_ramp(half)[:n, None]
+    return out
 
 
 def apply_term(
@@ -307,11 +328,32 @@ def apply_term(
         pre = pre + filters.pre_s.run(s)
     # advance: x[t] = pre[t + 1], i.e. source sample t + 1 is needed at t
     x = np.vstack([pre[1:], pre[-1:]])
-    out = filters.inverse.apply(apply_with_preview(x, filters.q, b["q_h"]), b["inverse"])
+    xq = _start_from_rest(apply_with_preview(x, filters.q, b["q_h"]), filters.q.half)
+    out = filters.inverse.apply(xq, b["inverse"])
     if filters.mid is not None:
         y = out + apply_with_preview(s, filters.q, b["q_s"])
         out = filters.post.run(filters.inverse.apply(filters.mid.run(y), b["inverse_outer"]))
     return filters.weight * out
+
+
+def term_warnings(filters: LawFilters, available: int | None, who: str) -> list[str]:
+    """What a term designed as ``filters`` warns about with the lead ``available``.
+
+    ``who`` names the learner and the source (``"target <- source0"``).
+    """
+    out = [f"{who}: {note}" for note in filters.notes if "drift" in note]
+    if available is not None and available < 1:
+        out.append(
+            f"{who}: the inverse needs 1 sample of preview, the source leads by {available}: "
+            f"the shift is applied {1 - available} sample(s) late"
+        )
+    elif available is not None and available < filters.preview_needed:
+        out.append(
+            f"{who}: the filters need {filters.preview_needed} samples of preview, the source "
+            f"leads by {available}: the inverse gets what there is first, the robust filter "
+            "holds the samples not yet flown at the last one flown"
+        )
+    return out
 
 
 @dataclass(frozen=True)
@@ -359,6 +401,8 @@ class LearnedShift:
         The filters used, one per source with non-zero weight.
     warnings : list of str
         What the learner had to do (fallbacks, preview shortfalls).
+    axes : ndarray of bool, shape (3,)
+        The axes learned on (:func:`learned_axes`); the others have no shift.
     """
 
     shift: NDArray[np.float64]
@@ -367,6 +411,39 @@ class LearnedShift:
     filters: list[LawFilters]
     preview: list[dict] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    axes: NDArray[np.bool_] = field(default_factory=lambda: np.ones(3, dtype=bool))
+
+
+def learned_axes(
+    learner: VehicleModel, sources: Sequence[VehicleModel], learner_name: str = "target"
+) -> tuple[NDArray[np.bool_], list[str]]:
+    """The axes a shift can be learned on, and why the others cannot.
+
+    An axis is learned when the learner and every source used have a model for it
+    (:attr:`~pmol.models.vehicle.VehicleModel.missing_axes`); the others get no shift.
+    """
+    mask = learner.learned_axes.copy()
+    why = []
+    for m in [learner, *sources]:
+        if m.missing_axes:
+            why.append(f"{m.name!r} has no model for {', '.join(m.missing_axes)}")
+        mask &= m.learned_axes
+    notes = []
+    if not mask.all():
+        off = [a for a, k in zip("xyz", mask, strict=True) if not k]
+        notes.append(
+            f"{learner_name}: no shift on axis {', '.join(off)} ({'; '.join(why)}): that axis "
+            "flies its route unchanged"
+        )
+        for m in [learner, *sources]:
+            for i, j in m.entries:
+                if i != j and mask[i] != mask[j]:
+                    notes.append(
+                        f"{learner_name}: {m.name!r} couples axis {'xyz'[j]} into {'xyz'[i]}, "
+                        "one of which is not learned: the shift on the learned one ignores "
+                        "that coupling"
+                    )
+    return mask, notes
 
 
 def learn_shift(
@@ -379,11 +456,14 @@ def learn_shift(
     inverse: str = "auto",
     learner_name: str = "target",
     inverse_weights: tuple[float, float] = (1e-8, 0.0),
+    post: DiscreteSS | None = None,
 ) -> LearnedShift:
     """The learner's shift ``s = sum_k w_k s_k^``, saturated at ``max_shift`` (m).
 
     ``inverse`` chooses how the learner's loop is inverted
-    (:func:`pmol.inverse.inversion.make_inverse`).
+    (:func:`pmol.inverse.registry.make_inverse`). ``post`` is a causal filter run
+    on the sum, from rest, before the saturation (a causal robust filter:
+    :class:`pmol.transfer.robust.CausalLowpass`).
 
     Non-finite values (which only an unstable filter could produce) are never
     emitted: from the first one on, the shift falls back to zero and a warning
@@ -396,11 +476,23 @@ def learn_shift(
     used: list[LawFilters] = []
     preview: list[dict] = []
     warnings: list[str] = []
+    mask, notes = learned_axes(learner, [s.model for s in sources if s.weight != 0], learner_name)
+    warnings += notes
     for src in sources:
         if src.h.shape != (N, 3) or src.s.shape != (N, 3):
             raise InputError(f"{src.name}.h", f"shape ({N}, 3)", src.h.shape)
         if src.weight == 0:
             continue
+        if not mask.all():  # no data enter from axes that are not learned
+            src = SourceTerm(
+                src.model,
+                src.scale,
+                src.h * mask,
+                src.s * mask,
+                src.weight,
+                src.available,
+                src.name,
+            )
         filt = design_term(
             law,
             learner,
@@ -412,9 +504,6 @@ def learn_shift(
             available=src.available,
             inverse_weights=inverse_weights,
         )
-        for note in filt.notes:
-            if "drift" in note:
-                warnings.append(f"{learner_name} <- {src.name}: {note}")
         avail = src.available
         preview.append(
             {
@@ -424,19 +513,12 @@ def learn_shift(
                 "inverse": filt.inverse.method,
             }
         )
-        if avail is not None and avail < 1:
-            warnings.append(
-                f"{learner_name} <- {src.name}: the inverse needs 1 sample of preview, the "
-                f"source leads by {avail}: the shift is applied {1 - avail} sample(s) late"
-            )
-        elif avail is not None and avail < filt.preview_needed:
-            warnings.append(
-                f"{learner_name} <- {src.name}: the filters need {filt.preview_needed} samples of "
-                f"preview, the source leads by {avail}: the inverse gets what there is first, the "
-                "robust filter holds the samples not yet flown at the last one flown"
-            )
+        warnings += term_warnings(filt, avail, f"{learner_name} <- {src.name}")
         total += apply_term(filt, src.h, src.s, avail)
         used.append(filt)
+    total *= mask
+    if post is not None:
+        total = post.run(total)
     bad = ~np.all(np.isfinite(total), axis=1)
     if np.any(bad):
         first = int(np.argmax(bad))
@@ -455,4 +537,4 @@ def learn_shift(
             warnings.append(
                 f"{learner_name}: the shift was saturated at {max_shift} m on {sat} of {N} samples"
             )
-    return LearnedShift(total, raw, sat, used, preview, warnings)
+    return LearnedShift(total, raw, sat, used, preview, warnings, mask)
