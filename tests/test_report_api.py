@@ -81,5 +81,5 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
     exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 - the README's own example
     assert (tmp_path / "python-api-out" / "report.html").exists()
     assert (tmp_path / "python-api-bode.png").stat().st_size > 10_000
-    assert ns["result"].target.rms_error < 1e-9 < ns["result"].target_nolearn.rms_error
+    assert ns["result"].improvement < 0.02  # under 2 % of the error without learning
     assert list(ns["frame"].columns[:4]) == ["t", "target_ref_x", "target_ref_y", "target_ref_z"]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pmol.cli import main
@@ -132,9 +133,16 @@ def test_identification_report_in_chromium(browser, shared_data, tmp_path, capsy
     assert main(argv) == 0
     capsys.readouterr()
     dom = _check_page(browser, tmp_path / "px4.html", tmp_path / "identify.png", 2, 1)
-    # the resonance at 0.84 Hz lies outside the trusted band (0.10-0.45 Hz): said plainly
+    # the fitted z loop resonates near 0.8 Hz, above the trusted band (which ends near
+    # 0.4 Hz): said plainly, with the numbers of the model file
+    from pmol.validate import tomllib
+
+    meta = tomllib.loads(model.read_text())["vehicles"]["sample_px4_events"]["identification"]
+    (re, im), _ = meta["poles"]["z"]
+    fn = np.hypot(re, im) / (2 * np.pi)
+    assert fn > meta["band_hz"]["z"][1]
+    assert f"a resonance at {fn:.3g} Hz" in dom["warnings"]
     assert "outside the trusted band" in dom["warnings"]
-    assert "0.839 Hz" in dom["warnings"]  # sqrt(2.454^2 + 4.667^2) / 2 pi
 
 
 def test_reproduce_report_in_chromium(browser, tmp_path):

@@ -364,9 +364,14 @@ def run_report(directory: str | os.PathLike) -> Report:
 
 
 def _robust_text(rf: dict | None) -> str:
-    if not rf or rf.get("kind") in (None, "none"):
+    if not rf:
         return "none"
-    return f"{rf['kind']}, cutoff {rf.get('cutoff_hz'):g} Hz"
+    text = rf.get("kind") or "none"
+    if rf.get("cutoff_hz") is not None:
+        text += f", cutoff {rf['cutoff_hz']:.3g} Hz"
+    if rf.get("requested") == "auto":
+        text += " (chosen: " + (rf.get("reason") or "auto") + ")"
+    return text
 
 
 def _preview_text(need: Any, avail: Any) -> str:
@@ -412,6 +417,36 @@ def _learning_section(rep: Report, m: dict) -> None:
             ],
             rows,
             caption="The learning filters used, one per source with a non-zero weight.",
+        )
+    guard = m.get("guard") or {}
+    if guard:
+        sec.subheading("Flyability guard")
+        rows = [
+            [
+                name,
+                "passed" if g.get("ok", not g.get("problems")) else "failed",
+                g.get("max_abs_shift_m"),
+                g.get("bound_m"),
+                g.get("chatter_rms_m"),
+                g.get("chatter_limit_m"),
+                g.get("predicted_ratio"),
+                "; ".join(g.get("problems", [])) or "-",
+            ]
+            for name, g in guard.items()
+        ]
+        sec.table(
+            [
+                "shift of",
+                "verdict",
+                "max |shift| (m)",
+                "bound (m)",
+                "chatter RMS (m)",
+                "chatter limit (m)",
+                "predicted error ratio",
+                "problems",
+            ],
+            rows,
+            caption="The guard's measures of each learned shift before it was flown.",
         )
     lim = m.get("limits")
     if lim:
