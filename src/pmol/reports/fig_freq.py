@@ -72,6 +72,7 @@ def bode_figure(
     roles: Mapping[str, str] | None = None,
     identified: Mapping[str, object] | None = None,
     preview: Sequence[dict] | None = None,
+    post=None,
 ) -> Figure:
     """Closed loops (left) and learning filters (right), magnitude over phase.
 
@@ -89,6 +90,9 @@ def bode_figure(
         measured response (dots) and the trusted band (shaded).
     preview
         ``metrics["target"]["preview"]``: preview each term needs and has.
+    post
+        The causal robust low pass applied to the learner's shift
+        (:class:`pmol.transfer.robust.CausalLowpass`), included in the filters.
     """
     models = list(models.values()) if isinstance(models, Mapping) else list(models)
     filters = list(filters or [])
@@ -98,6 +102,9 @@ def bode_figure(
     f = np.logspace(-2, np.log10(0.999 * 0.5 / dt), 300)
     P = [m.frequency_response(f) for m in models]
     maps = [flt.frequency_maps(f) for flt in filters]  # (H_k, S_k)
+    if post is not None:  # the causal robust low pass on the learner's whole shift
+        g = np.asarray(post.response(f)).reshape(-1)[:, None, None]
+        maps = [(g * H, g * S) for H, S in maps]
     groups = channel_groups(P + [H for H, _ in maps] + [S for _, S in maps])
     ncol = 2 if filters else 1
     fig = Figure(figsize=(5.6 * ncol + 0.6, 2.9 * len(groups) + 0.9), layout="constrained")
@@ -160,7 +167,7 @@ def bode_figure(
                     fontsize=7,
                     frameon=False,
                     loc="upper left",
-                    title=_preview_text(filters, preview) if g == 0 else None,
+                    title=_preview_text(filters, preview, post) if g == 0 else None,
                     title_fontsize=7,
                     alignment="left",
                 )
@@ -175,8 +182,10 @@ def bode_figure(
     return fig
 
 
-def _preview_text(filters: Sequence, preview: Sequence[dict] | None) -> str:
+def _preview_text(filters: Sequence, preview: Sequence[dict] | None, post=None) -> str:
     lines = []
+    if post is not None:
+        lines.append(f"with the causal robust low pass at {post.cutoff_hz:.3g} Hz")
     for k, flt in enumerate(filters):
         need = int(flt.inverse.preview_needed)
         have = None

@@ -51,6 +51,7 @@ def run_bode_figure(result) -> Figure:
         roles=roles,
         identified=result.identified,
         preview=result.learned.preview,
+        post=getattr((getattr(result, "robust", None) or {}).get("target"), "post", None),
     )
 
 

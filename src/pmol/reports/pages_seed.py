@@ -53,14 +53,30 @@ def reproduce_report(directory: str | Path) -> Report:
             f"{r['max_shift_m']:,.0f} m)"
             for law, r in iv.items()
         )
+        gap = abs(best["target_overshoot_m"] - cmp["seed"]["target_overshoot_m"])
+        cut = "none" if best["cutoff_hz"] is None else f"{best['cutoff_hz']:g} Hz"
+        bound = "none" if best["max_shift"] is None else f"{best['max_shift']:g} m"
+        setting = (
+            f"{best['law']} law, robust filter {cut}, shift bound {bound}, lead {best['lead']}"
+        )
+        closest = (
+            f"the closest of {len(cmp['search'])} settings of its unstated choices ({setting}) "
+            f"gives {best['target_overshoot_m']:.3g} m with shifts up to "
+            f"{best['max_abs_shift_m']:.3g} m"
+        )
         rep.set_answer(
             f"Of {len(t)} comparisons with the seed's figure data, {n_match} match, {n_close} "
             f"are close and {n_no} do not; the rest have no data in the seed's source. The "
-            f"references match exactly. The seed's target overshoot "
-            f"({cmp['seed']['target_overshoot_m']:.4f} m) is not reproduced"
-            + (f": on the 3 s step route {laws}" if laws else "")
-            + f"; the closest of {len(cmp['search'])} settings of its unstated choices gives "
-            f"{best['target_overshoot_m']:.3g} m."
+            "references match exactly. The seed's target overshoot "
+            f"({cmp['seed']['target_overshoot_m']:.4f} m) is not what either law gives as the "
+            "seed states it"
+            + (f" (on the 3 s step route {laws})" if laws else "")
+            + f"; {closest}"
+            + (
+                ": the seed's number is reached with a filter and a bound it does not state."
+                if gap < 0.005
+                else ", so the seed's figure is not reproduced."
+            )
         )
         rep.headline(
             [

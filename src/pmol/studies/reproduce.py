@@ -468,9 +468,16 @@ def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedCom
             gap,
             "matches" if gap < 0.005 else "does not match",
             f"{setting} ({len(search)} settings tried); largest shift "
-            f"{best.max_abs_shift_m:.3g} m. Unfiltered, unbounded inversion reaches 0 m with "
-            f"huge shifts; every filtered or bounded setting leaves at least {floor:.3g} m at "
-            "the step's first corner, so the seed's figure cannot come from these choices alone",
+            f"{best.max_abs_shift_m:.3g} m, target path RMS distance "
+            f"{best.target_path_rms_m:.3g} m. "
+            + (
+                "The seed's number is reached with a robust filter and a shift bound that "
+                "it does not state: a plausible reading of its unstated choices, not a proof"
+                if gap < 0.005
+                else f"Unfiltered, unbounded inversion reaches 0 m with huge shifts; every "
+                f"filtered or bounded setting leaves at least {floor:.3g} m at the step's first "
+                "corner, so the seed's figure cannot come from these choices alone"
+            ),
         )
     )
     return SeedComparison(sn, seg, fitted, search, best, table)
