@@ -73,7 +73,9 @@ def reproduce_report(directory: str | Path) -> Report:
             + (f" (on the 3 s step route {laws})" if laws else "")
             + f"; {closest}"
             + (
-                ": the seed's number is reached with a filter and a bound it does not state."
+                f" ({100 * best['rms_ratio']:.0f} % of the no-learning RMS error): the number is "
+                "reached, with a filter and a bound the seed does not state; see the table for "
+                "what the other settings near it do to the whole flight."
                 if gap < 0.005
                 else ", so the seed's figure is not reproduced."
             )

@@ -471,8 +471,7 @@ def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedCom
             f"{best.max_abs_shift_m:.3g} m, target path RMS distance "
             f"{best.target_path_rms_m:.3g} m. "
             + (
-                "The seed's number is reached with a robust filter and a shift bound that "
-                "it does not state: a plausible reading of its unstated choices, not a proof"
+                _near_text(search, target_os)
                 if gap < 0.005
                 else f"Unfiltered, unbounded inversion reaches 0 m with huge shifts; every "
                 f"filtered or bounded setting leaves at least {floor:.3g} m at the step's first "
@@ -481,6 +480,35 @@ def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedCom
         )
     )
     return SeedComparison(sn, seg, fitted, search, best, table)
+
+
+def _near_text(search: list, target_os: float, tol: float = 0.005, flyable_m: float = 5.0) -> str:
+    """What the settings within ``tol`` of the seed's overshoot do to the whole flight."""
+    near = [p for p in search if abs(p.target_overshoot_m - target_os) < tol]
+    fly = [p for p in near if p.max_abs_shift_m <= flyable_m]
+    out = f"{len(near)} settings land within {1000 * tol:.0f} mm of the seed's overshoot"
+    if fly:
+        lo = min(p.rms_ratio for p in fly)
+        hi = max(p.rms_ratio for p in fly)
+        out += (
+            f"; those with shifts up to {flyable_m:g} m leave {100 * lo:.0f}-{100 * hi:.0f} % "
+            "of the no-learning RMS error"
+        )
+    big = [p for p in near if p.max_abs_shift_m > flyable_m]
+    if big:
+        b = min(big, key=lambda p: p.rms_ratio)
+        out += (
+            f", the one that improves most ({100 * b.rms_ratio:.0f} %) needs shifts of "
+            f"{b.max_abs_shift_m:,.0f} m"
+        )
+    good = [p for p in fly if p.rms_ratio < 0.5]
+    out += ". The overshoot alone does not pin the seed's choices down" + (
+        ", and no flyable setting also halves the RMS error as the seed's 'significantly "
+        "enhanced' tracking suggests"
+        if not good
+        else ""
+    )
+    return out
 
 
 def seed_table(cmp: SeedComparison) -> str:
