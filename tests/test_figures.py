@@ -143,14 +143,16 @@ def test_empirical_response_recovers_a_known_loop():
     assert np.abs(H[ok, 0, 1]).max() < 0.05  # no coupling where there is none
 
 
-@pytest.mark.parametrize("fmt", ["png", "svg", "pdf"])
-def test_identification_figure_keeps_the_record_clock(fmt, tmp_path):
+def test_identification_figure_keeps_the_record_clock(tmp_path):
     from pmol.identification import design_excitation, identify
 
     model = VehicleModel.from_table("A", SEED_A, DT)
     exc = design_excitation(DT, 20.0, band_hz=(0.1, 2.0), rng=np.random.default_rng(0))
     y = model.discrete.run(exc.route)
     m = identify(exc.route, y, DT, order=2)
-    fig = m.plot(tmp_path / f"ident.{fmt}", t0=100.0)
+    for fmt in ("png", "svg", "pdf"):
+        fig = m.plot(tmp_path / f"ident.{fmt}", t0=100.0)
+        assert (tmp_path / f"ident.{fmt}").stat().st_size > 1000
     t = fig.axes[0].get_lines()[0].get_xdata()
-    assert t[0] == pytest.approx(100.0) and (tmp_path / f"ident.{fmt}").stat().st_size > 1000
+    assert t[0] == pytest.approx(100.0)
+    assert sum(ax.get_title().startswith("trusted") for ax in fig.axes) == 3  # one per axis

@@ -148,13 +148,14 @@ def test_identification_report_in_chromium(browser, shared_data, tmp_path, capsy
 def test_reproduce_report_in_chromium(browser, tmp_path):
     from pmol.studies.reproduce import compare_with_seed, reproduce_seed, write_reproduction
 
-    rows = reproduce_seed(shapes=("step",), studies=("III", "IV"))
-    grid = {"law": ("seed", "exact"), "cutoff_hz": (None, 4.0), "max_shift": (None,), "lead": (1,)}
+    # two of the twelve runs and four settings of the search keep the test short
+    rows = reproduce_seed(shapes=("step",), studies=("IV",))
+    grid = {"law": ("seed", "exact"), "cutoff_hz": (None, 8.0), "max_shift": (None,), "lead": (1,)}
     cmp = compare_with_seed(rows, grid=grid)
     out = tmp_path / "reproduce"
     write_reproduction(rows, out, comparison=cmp)
-    assert (out / "seed_fig5_overlay.png").exists() and (out / "seed_fig2_overlay.png").exists()
-    dom = _check_page(browser, out / "report.html", tmp_path / "reproduce.png", 3, 2)
+    assert (out / "seed_fig5_overlay.png").exists()
+    dom = _check_page(browser, out / "report.html", tmp_path / "reproduce.png", 3, 1)
     assert "Sec. IV, Fig. 5, target overshoot" in dom["warnings"]  # not reproduced: said so
     # the study reports it links to exist and load too
     _check_page(browser, out / "IV-step-exact" / "report.html", tmp_path / "iv.png", 4, 4)

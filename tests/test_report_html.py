@@ -133,13 +133,20 @@ def test_run_report_from_files(tmp_path, capsys):
     ]
 
 
-def test_pdf_figures_get_a_png_for_the_report(tmp_path, capsys):
-    out = tmp_path / "run"
-    assert main(["run", str(_scenario(tmp_path)), "--out", str(out), "--format", "pdf"]) == 0
-    capsys.readouterr()
-    assert (out / "bode.pdf").read_bytes()[:4] == b"%PDF"
-    assert (out / "bode.png").exists()
-    assert "data:image/png;base64," in (out / "report.html").read_text()
+def test_pdf_figures_get_a_png_for_the_report(tmp_path):
+    from matplotlib.figure import Figure
+
+    from pmol.reports.figures import save_figures
+    from pmol.reports.pages import figure_files
+
+    fig = Figure(figsize=(2, 2))
+    fig.add_subplot().plot([0, 1], [1, 0])
+    paths = save_figures({"small": fig}, tmp_path, fmt="pdf")
+    assert [p.name for p in paths] == ["small.pdf", "small.png"]
+    assert (tmp_path / "small.pdf").read_bytes()[:4] == b"%PDF"
+    assert figure_files(tmp_path) == {"small": tmp_path / "small.png"}  # what a report embeds
+    with pytest.raises(InputError, match="--format"):
+        save_figures({"small": fig}, tmp_path, fmt="eps")
 
 
 def test_report_command_refuses_what_it_cannot_read(tmp_path, capsys):
