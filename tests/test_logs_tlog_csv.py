@@ -71,7 +71,7 @@ def write_tlog(path, corrupt_every=0):
 
 
 def test_tlog_from_pymavlink_writer(tmp_path):
-    pytest.importorskip("pymavlink")
+    pytest.importorskip("pymavlink", reason='needs the "logs" extra: pip install "pmol[logs]"')
     path = write_tlog(tmp_path / "flight.tlog")
     assert detect_format(path) == "tlog"
     out = quiet(import_log, path)
@@ -95,7 +95,7 @@ def test_tlog_from_pymavlink_writer(tmp_path):
 
 
 def test_tlog_with_bad_packets(tmp_path):
-    pytest.importorskip("pymavlink")
+    pytest.importorskip("pymavlink", reason='needs the "logs" extra: pip install "pmol[logs]"')
     path = write_tlog(tmp_path / "bad.tlog", corrupt_every=20)
     with pytest.warns(LogImportWarning, match="bad packets"):
         out = import_log(path)
@@ -106,7 +106,7 @@ def test_tlog_with_bad_packets(tmp_path):
 
 
 def test_tlog_without_targets_is_refused_by_name(tmp_path):
-    pytest.importorskip("pymavlink")
+    pytest.importorskip("pymavlink", reason='needs the "logs" extra: pip install "pmol[logs]"')
     from pymavlink.dialects.v20 import ardupilotmega as mav2
 
     mav = mav2.MAVLink(None, srcSystem=1, srcComponent=1)

@@ -17,7 +17,7 @@ def add_format_argument(p: argparse.ArgumentParser) -> None:
         dest="fig_format",
         choices=("png", "svg", "pdf"),
         default="png",
-        help="figure format: png (default), svg or pdf (vector, for papers; a pdf "
+        help="Figure format: png, svg or pdf (vector, for papers; a pdf "
         "figure gets a png beside it for the HTML report)",
     )
 
@@ -31,11 +31,14 @@ def fly_and_write(
     records: bool = False,
     fmt: str = "png",
     guard: str = "refuse",
+    overwrite: bool = False,
 ) -> int:
     """Run ``sc``, write its files (and ``report.html``) into ``out``, print the summary."""
     result = run_scenario(sc, guard=guard)
     extra = {"scenario.toml": scenario_text} if scenario_text else None
-    write_run(result, out, figures=figures, extra=extra, records=records, fmt=fmt)
+    write_run(
+        result, out, figures=figures, extra=extra, records=records, fmt=fmt, overwrite=overwrite
+    )
     print(f"pmol: scenario {sc.name!r}, {result.target.ref.shape[0]} samples at dt = {sc.dt} s")
     print(result.summary())
     print(

@@ -7,8 +7,10 @@ import io
 import re
 from pathlib import Path
 
+from pmol.cli._args import add_input, add_output, axes, finite, name
+
 COMMAND = "identify"
-HELP = "Identify a vehicle's closed loop (setpoint -> position) from a flight; write MODEL.toml."
+HELP = "Identify a vehicle's closed loop (setpoint to position) from a flight; write MODEL.toml"
 
 
 def _order(text: str):
@@ -20,62 +22,81 @@ def _order(text: str):
         raise argparse.ArgumentTypeError(f"expected 'auto' or an integer, found {text!r}") from None
 
 
+def _whole(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, found {text!r}") from None
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol identify``."""
-    from pmol.identification.fit import METHODS
+    from pmol.identification.fit import MAX_ORDER, METHODS
+    from pmol.io.ulog import SETPOINT_TOPICS
 
-    parser.add_argument(
+    add_input(
+        parser,
         "record",
         metavar="RECORD",
-        help="flight record (CSV or .parquet with t, setpoint_*, pos_*), or a PX4 .ulg log",
+        help="Flight record (CSV or .parquet with t, setpoint_*, pos_*), or a PX4 .ulg log",
     )
-    parser.add_argument("--out", required=True, metavar="MODEL.toml", help="model file to write")
-    parser.add_argument("--name", default=None, help="vehicle name (default: the record's)")
+    add_output(parser, kind="file", required=True, metavar="MODEL.toml", help="Model file to write")
     parser.add_argument(
-        "--order", type=_order, default="auto", help="poles per axis, 1-4, or auto (default)"
+        "--name", type=name, default=None, help="Vehicle name (default: the record's)"
+    )
+    parser.add_argument(
+        "--order", type=_order, default="auto", help=f"Poles per axis, 1-{MAX_ORDER}, or auto"
     )
     parser.add_argument(
         "--no-coupling",
         action="store_true",
-        help="fit no cross terms (z setpoint -> y position, ...)",
+        help="Fit no cross terms (z setpoint to y position, ...)",
     )
     parser.add_argument(
         "--method",
         default="oe",
         choices=METHODS,
-        help="identification method (default: oe, output error)",
+        help="Identification method; oe is output error",
     )
     parser.add_argument(
         "--holdout",
-        type=float,
+        type=finite,
         default=0.3,
-        help="fraction of samples at the end held out for the fit (default 0.3)",
+        help="Fraction of samples at the end held out to measure the fit",
     )
     parser.add_argument(
         "--delay",
-        type=int,
+        type=_whole,
         default=1,
-        help="input-output delay in samples (default 1: zero-order hold only)",
+        help="Input-output delay in samples; 1 is the zero-order hold alone",
     )
     parser.add_argument(
-        "--axes", default=None, help="axes to identify, e.g. z (default: every excited axis)"
+        "--axes",
+        type=axes,
+        default=None,
+        help="Axes to identify, e.g. z (default: every excited axis)",
     )
     parser.add_argument(
         "--window",
-        type=float,
+        type=finite,
         nargs=2,
         metavar=("T0", "T1"),
         default=None,
-        help="use only the samples with T0 <= t <= T1 (s)",
+        help="Use only the samples with T0 <= t <= T1 (s; default: the whole record)",
     )
     parser.add_argument(
-        "--setpoint-topic", default="auto", help="for a .ulg log: setpoint topic (default: auto)"
+        "--setpoint-topic",
+        default="auto",
+        choices=("auto", *SETPOINT_TOPICS),
+        help="For a .ulg log: the setpoint topic",
     )
-    parser.add_argument(
+    add_output(
+        parser,
         "--plot",
+        kind="file",
         default=None,
         metavar="FIG",
-        help="where to write the figure (measured vs model, Bode plots; default: beside "
+        help="Where to write the figure (measured vs model, Bode plots; default: beside "
         "MODEL.toml as MODEL.png, or the --format given)",
     )
     parser.add_argument(
@@ -83,10 +104,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         dest="fig_format",
         choices=("png", "svg", "pdf"),
         default="png",
-        help="figure format when --plot is not given (default png)",
+        help="Figure format when --plot is not given",
     )
     parser.add_argument(
-        "--no-figures", action="store_true", help="write no figure (the report has none)"
+        "--no-figures", action="store_true", help="Write no figure (the report has none)"
     )
 
 
@@ -108,23 +129,48 @@ def _load(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     """Identify, then write the model (and the plot) atomically; print the summary."""
+    from pmol.errors import InputError
     from pmol.identification import identify_record
     from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 
+    if args.plot:  # before the identification, which takes seconds
+        from matplotlib.figure import Figure
+
+        kinds = Figure().canvas.get_supported_filetypes()
+        if Path(args.plot).suffix.lstrip(".").lower() not in kinds:
+            raise InputError("--plot", f"a figure file ending in one of {sorted(kinds)}", args.plot)
     record = _load(args)
     if args.window is not None:
-        record = record.window(*args.window)
+        t0, t1 = args.window
+        if not t0 < t1:
+            raise InputError("--window", "T0 < T1", list(args.window))
+        try:
+            record = record.window(t0, t1)
+        except InputError as exc:
+            raise InputError(
+                "--window",
+                f"a window holding {exc.expected} of the record "
+                f"({record.t[0]:.3f} .. {record.t[-1]:.3f} s)",
+                list(args.window),
+            ) from None
     name = args.name or re.sub(r"[^A-Za-z0-9_-]", "_", record.vehicle) or "vehicle"
-    model = identify_record(
-        record,
-        order=args.order,
-        coupling=not args.no_coupling,
-        holdout=args.holdout,
-        method=args.method,
-        delay=args.delay,
-        axes=args.axes,
-        source=Path(args.record).name,
-    )
+    try:
+        model = identify_record(
+            record,
+            order=args.order,
+            coupling=not args.no_coupling,
+            holdout=args.holdout,
+            method=args.method,
+            delay=args.delay,
+            axes=args.axes,
+            source=Path(args.record).name,
+        )
+    except InputError as exc:
+        if exc.where.split("[")[0] in ("u", "y"):  # about the data: name the record
+            raise InputError(
+                f"{args.record}: {exc.where}", exc.expected, exc.found, hint=exc.hint
+            ) from None
+        raise
     text = model.to_toml(name)
     out = Path(args.out)
     fig_path = None
@@ -135,8 +181,6 @@ def run(args: argparse.Namespace) -> int:
         fig_path = Path(args.plot) if args.plot else out.with_suffix(f".{args.fig_format}")
         fmt = fig_path.suffix.lstrip(".").lower() or "png"
         if fmt not in FORMATS:
-            from pmol.errors import InputError
-
             raise InputError("--plot", f"a file ending in one of {list(FORMATS)}", fig_path.name)
         fig = model.plot(t0=float(record.t[0]))
         for p, f in [(fig_path, fmt)] + (

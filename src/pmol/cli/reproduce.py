@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pmol.cli._args import add_output
+from pmol.cli._common import add_format_argument
 from pmol.studies.reproduce import (
     compare_with_seed,
     comparison_table,
@@ -14,28 +16,25 @@ from pmol.studies.reproduce import (
 )
 
 COMMAND = "reproduce"
-HELP = "run the seed's three numerical studies and compare them with the seed's figure data"
+HELP = "Run the seed's three numerical studies and compare them with the seed's figure data"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--out", default="pmol-reproduce", help="output directory (default: pmol-reproduce)"
-    )
-    p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument(
-        "--format",
-        dest="fig_format",
-        choices=("png", "svg", "pdf"),
-        default="png",
-        help="figure format: png (default), svg or pdf (a pdf figure gets a png beside it)",
-    )
+    add_output(p, kind="dir", default="pmol-reproduce", metavar="DIR", help="Output directory")
+    p.add_argument("--no-figures", action="store_true", help="Skip the figures")
+    add_format_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
     rows = reproduce_seed()
     cmp = compare_with_seed(rows)
     write_reproduction(
-        rows, args.out, figures=not args.no_figures, comparison=cmp, fmt=args.fig_format
+        rows,
+        args.out,
+        figures=not args.no_figures,
+        comparison=cmp,
+        fmt=args.fig_format,
+        overwrite=args.overwrite,
     )
     print(comparison_table(rows), end="")
     print()

@@ -21,7 +21,6 @@ axis without setpoint or position columns is dropped on every sample.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -42,10 +41,10 @@ from pmol.io.resample import (
     state_at,
 )
 from pmol.io.segments import Drop
+from pmol.validate import AXES, sample_period
 
 __all__ = ["import_csv", "parse_column_map", "MAP_KEYS", "TIME_UNITS", "LENGTH_UNITS"]
 
-AXES = ("x", "y", "z")
 MAP_KEYS = ("t", "mode") + tuple(f"{g}_{a}" for g in ("setpoint", "pos", "ref") for a in AXES)
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
@@ -174,8 +173,8 @@ def import_csv(
     frame = str(frame).lower()
     if frame not in ("enu", "ned"):
         raise InputError("--frame", "'enu' or 'ned'", frame)
-    if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a finite period > 0 s", dt)
+    if dt is not None:
+        dt = sample_period("dt", dt)
     name = str(path)
     wanted = list(dict.fromkeys(cmap.values()))
     cells, lines = _read_table(path, wanted, delimiter)

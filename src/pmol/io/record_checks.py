@@ -9,12 +9,7 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
-
-AXES = ("x", "y", "z")
-#: Allowed deviation of every time step (and of every ``t[k]`` from
-#: ``t[0] + k dt``) from ``dt``, relative to ``dt``: 0.1 %. Loose enough for
-#: times written with a few decimals, tight enough to catch a jittery log.
-TIME_RTOL = 1e-3
+from pmol.validate import AXES, TIME_RTOL, uniform_times  # noqa: F401  (TIME_RTOL re-exported)
 
 
 def _row(i: int) -> str:
@@ -61,46 +56,8 @@ def _check_finite(
     raise InputError(f"{where}column {col!r}", what, f"{value} at {row(int(i))}")
 
 
-def _check_time(t: np.ndarray, dt: float | None, where: str, row: Callable[[int], str]) -> float:
-    """Check that ``t`` is strictly increasing and uniform; return ``dt``.
-
-    With ``dt=None`` the period is inferred: the median step to locate a bad
-    step, then ``(t[-1] - t[0]) / (N - 1)``.
-    """
-    d = np.diff(t)
-    back = np.flatnonzero(~(d > 0))
-    if back.size:
-        i = int(back[0]) + 1
-        raise InputError(
-            f"{where}column 't'",
-            "strictly increasing times (s)",
-            f"t = {float(t[i])!r} after {float(t[i - 1])!r} at {row(i)}",
-        )
-    expected = float(np.median(d)) if dt is None else float(dt)
-    tol = TIME_RTOL * expected
-    off = np.flatnonzero(np.abs(d - expected) > tol)
-    if off.size:
-        i = int(off[0]) + 1
-        raise InputError(
-            f"{where}column 't'",
-            f"uniform sampling with dt = {expected:.9g} s (within {tol:.3g} s)",
-            f"a step of {d[i - 1]:.9g} s at {row(i)}",
-            hint="resample the flight to a uniform dt first, e.g. with pmol import-ulog",
-        )
-    if dt is None:
-        expected = float((t[-1] - t[0]) / (t.size - 1))
-        tol = TIME_RTOL * expected
-    drift = np.abs(t - (t[0] + expected * np.arange(t.size)))
-    off = np.flatnonzero(drift > tol)
-    if off.size:
-        i = int(off[0])
-        raise InputError(
-            f"{where}column 't'",
-            f"t[k] = t[0] + k dt with dt = {expected:.9g} s (within {tol:.3g} s)",
-            f"t = {float(t[i])!r}, off by {drift[i]:.3g} s at {row(i)}",
-            hint="the steps drift: the real period differs from dt",
-        )
-    return expected
+#: one rule for uniform sampling (:func:`pmol.validate.uniform_times`)
+_check_time = uniform_times
 
 
 def _check_meta(meta: Any, where: str) -> dict:

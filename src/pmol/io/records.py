@@ -64,7 +64,6 @@ Crazyflie log) use :func:`pmol.io.csvlog.import_csv` with a column map.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple
@@ -84,6 +83,7 @@ from pmol.io.record_checks import (
     _row,
 )
 from pmol.io.segments import AXES, Drop, Segment, drop_counts, find_segments
+from pmol.validate import sample_period
 
 __all__ = [
     "FlightRecord",
@@ -240,8 +240,7 @@ class FlightRecord:
         if t is None:
             if dt is None:
                 raise InputError("t, dt", "the times t (s) or the period dt (s)", None)
-            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-                raise InputError("dt", "a finite period > 0 s", dt)
+            dt = sample_period("dt", dt)
             t = float(t0) + float(dt) * np.arange(n)
         else:
             t = np.asarray(t, dtype=np.float64)
@@ -548,8 +547,7 @@ def _validate(rec: FlightRecord, *, where: str, row: Callable[[int], str]) -> No
     dt = rec.dt
     if isinstance(dt, (np.floating, np.integer)):
         dt = float(dt)
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise InputError(f"{where}dt", "a finite period > 0 s", dt)
+    dt = sample_period(f"{where}dt", dt)
     _check_time(t, float(dt), where, row)
     finite = {g: np.isfinite(a) for g, a in arrays.items()}
     both = finite["setpoint"] & finite["ref"]

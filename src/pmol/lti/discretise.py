@@ -13,16 +13,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
-from pmol.errors import InputError
 from pmol.lti.statespace import DiscreteSS
+from pmol.validate import sample_period
 
 __all__ = ["zoh", "zoh_matrices"]
 
 
 def zoh_matrices(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[NDArray, NDArray]:
     """``(Ad, Bd)`` of the zero-order-hold sampling of ``x' = A x + B u`` at ``dt`` (s)."""
-    if not (np.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a positive sample period in s", dt)
+    dt = sample_period("dt", dt)
     A = np.atleast_2d(np.asarray(A, dtype=float))
     B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     n, m = B.shape

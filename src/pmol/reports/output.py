@@ -81,6 +81,7 @@ def write_run(
     records: bool = False,
     fmt: str = "png",
     report: bool = True,
+    overwrite: bool = False,
 ) -> Path:
     """Write ``metrics.json``, ``series.csv``, figures and ``report.html`` of ``result``.
 
@@ -89,9 +90,11 @@ def write_run(
     is the figures' format (``"png"``, ``"svg"`` or ``"pdf"``; a PDF figure gets
     a PNG beside it for the report); ``report`` writes ``report.html``
     (:func:`pmol.reports.pages.write_report`, built from the files alone).
+    ``out`` is replaced whole; one that pmol did not write is refused unless
+    ``overwrite``.
     """
     out = Path(out)
-    with staged_directory(out) as stage:
+    with staged_directory(out, overwrite=overwrite) as stage:
         write_series_csv(result.series(), stage / "series.csv")
         if records:
             from pmol.io.records import write_record

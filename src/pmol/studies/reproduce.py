@@ -623,6 +623,7 @@ def write_reproduction(
     figures: bool = True,
     comparison: SeedComparison | None = None,
     fmt: str = "png",
+    overwrite: bool = False,
 ) -> None:
     """Write the study folders, the comparison with the seed, the figures and the report.
 
@@ -635,7 +636,7 @@ def write_reproduction(
     from pmol.reports.output import json_dumps, write_run
 
     out = Path(out)
-    with staged_directory(out) as stage:
+    with staged_directory(out, overwrite=overwrite) as stage:
         for r in rows:
             write_run(
                 r.result,
