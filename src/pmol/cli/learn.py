@@ -157,9 +157,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         dest="fig_format",
         choices=("png", "svg", "pdf"),
         default="png",
-        help="format of the figure written beside SHIFT.csv (default png)",
+        help="Format of the figure written beside SHIFT.csv",
     )
-    p.add_argument("--no-figures", action="store_true", help="write no figure")
+    p.add_argument("--no-figures", action="store_true", help="Write no figure")
 
 
 def _is_record(path: str) -> bool:

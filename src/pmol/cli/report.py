@@ -5,14 +5,14 @@ from __future__ import annotations
 import argparse
 
 COMMAND = "report"
-HELP = "rebuild report.html of an output folder (run, demo, reproduce) or file (identify, learn)"
+HELP = "Rebuild report.html of an output folder (run, demo, reproduce) or file (identify, learn)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "path",
         metavar="PATH",
-        help="output folder (metrics.json or reproduce.json), MODEL.toml or SHIFT.csv",
+        help="Output folder (metrics.json or reproduce.json), MODEL.toml or SHIFT.csv",
     )
 
 

@@ -495,7 +495,11 @@ def _figures_section(rep: Report, d: Path, skip: tuple[str, ...] = ()) -> Sectio
 
 
 def _files_section(rep: Report, d: Path) -> None:
-    files = sorted(p.name for p in d.iterdir() if p.is_file() and p.name != "report.html")
+    files = sorted(
+        p.name
+        for p in d.iterdir()
+        if p.is_file() and p.name != "report.html" and not p.name.startswith(".")
+    )
     if files:
         sec = rep.section("Files")
         sec.html("<ul>" + "".join(f'<li><a href="{f}">{f}</a></li>' for f in files) + "</ul>")
