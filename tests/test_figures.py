@@ -149,9 +149,10 @@ def test_identification_figure_keeps_the_record_clock(tmp_path):
     model = VehicleModel.from_table("A", SEED_A, DT)
     exc = design_excitation(DT, 20.0, band_hz=(0.1, 2.0), rng=np.random.default_rng(0))
     y = model.discrete.run(exc.route)
-    m = identify(exc.route, y, DT, order=2)
+    t = 100.0 + np.arange(exc.route.shape[0]) * DT  # the record's clock
+    m = identify(exc.route, y, DT, order=2, t=t)
     for fmt in ("png", "svg", "pdf"):
-        fig = m.plot(tmp_path / f"ident.{fmt}", t0=100.0)
+        fig = m.plot(tmp_path / f"ident.{fmt}")
         assert (tmp_path / f"ident.{fmt}").stat().st_size > 1000
     t = fig.axes[0].get_lines()[0].get_xdata()
     assert t[0] == pytest.approx(100.0)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from pmol.cli import main
@@ -133,16 +132,13 @@ def test_identification_report_in_chromium(browser, shared_data, tmp_path, capsy
     assert main(argv) == 0
     capsys.readouterr()
     dom = _check_page(browser, tmp_path / "px4.html", tmp_path / "identify.png", 2, 1)
-    # the fitted z loop resonates near 0.8 Hz, above the trusted band (which ends near
-    # 0.4 Hz): said plainly, with the numbers of the model file
+    # the fitted z loop has a gain peak outside its trusted band: said plainly, as the
+    # model file says it
     from pmol.validate import tomllib
 
     meta = tomllib.loads(model.read_text())["vehicles"]["sample_px4_events"]["identification"]
-    (re, im), _ = meta["poles"]["z"]
-    fn = np.hypot(re, im) / (2 * np.pi)
-    assert fn > meta["band_hz"]["z"][1]
-    assert f"a resonance at {fn:.3g} Hz" in dom["warnings"]
-    assert "outside the trusted band" in dom["warnings"]
+    said = [w for w in meta["z"]["warnings"] if "outside the trusted band" in w]
+    assert said and said[0][:60] in dom["warnings"]
 
 
 def test_reproduce_report_in_chromium(browser, tmp_path):

@@ -12,7 +12,7 @@ import tomli_w
 from pmol.cli import main
 from pmol.errors import InputError
 from pmol.reports.html import Report, figure_data_uri, format_number
-from pmol.reports.pages import build_report, derived_checks, resonance_flags
+from pmol.reports.pages import build_report, derived_checks
 
 from conftest import SEED_A, SEED_B
 
@@ -73,14 +73,19 @@ def test_derived_checks_state_what_the_numbers_imply():
     assert derived_checks(m) == []
 
 
-def test_resonance_flags_from_poles_and_band():
-    # poles -2.454 +- 4.667j: natural frequency 0.839 Hz, damping 0.465
-    poles = {"z": [[-2.454, -4.667], [-2.454, 4.667]]}
-    flags = resonance_flags(poles, {"z": [0.101, 0.453]})
-    assert len(flags) == 1 and "0.839 Hz" in flags[0] and "damping 0.47" in flags[0]
-    assert resonance_flags(poles, {"z": [0.1, 2.0]}) == []  # inside the band
-    # a well-damped pair (zeta > 0.707) has no resonant peak
-    assert resonance_flags({"z": [[-4.0, -1.0], [-4.0, 1.0]]}, {"z": [0.01, 0.02]}) == []
+def test_resonance_flag_uses_the_identifications_peak_criterion():
+    from pmol.identification.model import resonances_outside_band
+
+    # P = wn^2 / (s^2 + 2 zeta wn s + wn^2), zeta = 0.2: peak 1 / (2 zeta sqrt(1 - zeta^2))
+    zeta, wn = 0.2, 2 * np.pi * 1.0
+    num, den = [wn**2], [1.0, 2 * zeta * wn, wn**2]
+    peak_db = 20 * np.log10(1 / (2 * zeta * np.sqrt(1 - zeta**2)))
+    f_peak = np.sqrt(1 - 2 * zeta**2)  # Hz
+    [(f, db)] = resonances_outside_band(num, den, (0.05, 0.5), 5.0)
+    assert db == pytest.approx(peak_db, abs=0.01) and f == pytest.approx(f_peak, rel=0.01)
+    assert resonances_outside_band(num, den, (0.05, 2.0), 5.0) == []  # inside the band
+    well_damped = [1.0, 2 * 0.8 * wn, wn**2]  # no peak above 6 dB
+    assert resonances_outside_band(num, well_damped, (0.05, 0.5), 5.0) == []
 
 
 def _scenario(tmp_path):

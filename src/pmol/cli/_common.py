@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pmol.progress import cli_progress
 from pmol.reports.output import write_run
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import Scenario
@@ -32,9 +33,19 @@ def fly_and_write(
     fmt: str = "png",
     guard: str = "refuse",
     overwrite: bool = False,
+    quiet: bool = False,
 ) -> int:
-    """Run ``sc``, write its files (and ``report.html``) into ``out``, print the summary."""
-    result = run_scenario(sc, guard=guard)
+    """Run ``sc``, write its files (and ``report.html``) into ``out``, print the summary.
+
+    A progress line is drawn on stderr while it runs, when stderr is a terminal
+    and not ``quiet``.
+    """
+    progress = cli_progress(quiet)
+    try:
+        result = run_scenario(sc, guard=guard, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
     extra = {"scenario.toml": scenario_text} if scenario_text else None
     write_run(
         result, out, figures=figures, extra=extra, records=records, fmt=fmt, overwrite=overwrite

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pmol.cli._args import add_output
+from pmol.cli._args import add_output, add_quiet
 from pmol.cli._common import add_format_argument, fly_and_write
 from pmol.scenario.builtin import builtin_names, builtin_text, load_builtin
 
@@ -22,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-figures", action="store_true", help="Skip the figures")
     add_format_argument(p)
+    add_quiet(p)
     p.add_argument(
         "--print-scenario",
         action="store_true",
@@ -46,4 +47,5 @@ def run(args: argparse.Namespace) -> int:
         fmt=args.fig_format,
         scenario_text=builtin_text(args.scenario),
         overwrite=args.overwrite,
+        quiet=args.quiet,
     )

@@ -118,25 +118,6 @@ def derived_checks(m: dict) -> list[str]:
     return out
 
 
-def resonance_flags(poles: dict[str, list], band: dict[str, list]) -> list[str]:
-    """Plain-words flags of identified resonances outside each axis' trusted band."""
-    from pmol.identification.model import resonances_outside_band
-
-    out = []
-    for axis, pl in poles.items():
-        b = band.get(axis)
-        if b is None:
-            continue
-        p = np.array([complex(re, im) for re, im in pl])
-        for fn, zeta in resonances_outside_band(p, (float(b[0]), float(b[1]))):
-            out.append(
-                f"axis {axis}: a resonance at {fn:.3g} Hz (damping {zeta:.2f}) lies outside the "
-                f"trusted band {b[0]:.3g}-{b[1]:.3g} Hz: the data do not support it; do not "
-                "rely on the model (or a shift learned with it) there."
-            )
-    return out
-
-
 # ------------------------------------------------------------------ run page
 def _question(m: dict, sc: dict | None) -> str:
     t = m["target"]
@@ -228,7 +209,7 @@ def _identification_section(rep: Report, ident: dict, directory: Path) -> list[s
                     "-" if band is None else f"{band[0]:.3g}-{band[1]:.3g}",
                 ]
             )
-        flags += [f"vehicle {name}, {f}" for f in resonance_flags(d["poles"], d["trusted_band_hz"])]
+        flags += [f"vehicle {name}: {w}" for w in d.get("warnings", [])]
     sec.table(
         ["vehicle", "axis", "held-out fit (%)", "order", "poles (rad/s)", "trusted band (Hz)"],
         rows,

@@ -14,7 +14,6 @@ from pathlib import Path
 
 from pmol.errors import InputError
 from pmol.reports.html import Report, format_number
-from pmol.reports.pages import resonance_flags
 
 __all__ = ["identify_report", "learn_report", "sidecar_figure"]
 
@@ -30,6 +29,33 @@ def sidecar_figure(path: Path) -> Path | None:
 
 def _pole(re: float, im: float) -> str:
     return f"{re:.4g}" if abs(im) < 1e-9 else f"{re:.4g}{im:+.4g}j"
+
+
+_AXIS_KEYS = ("fit_percent", "order", "dc_gain", "band_hz", "poles", "dead_time", "offset")
+
+
+def _axes_meta(meta: dict) -> tuple[dict[str, dict], dict[str, str]]:
+    """``(identified axis -> its fields, not identified axis -> why)`` of either file layout.
+
+    pmol writes one ``[vehicles.NAME.identification.AXIS]`` table per axis; files of
+    earlier versions kept one table per field (``fit_percent = { z = ... }``).
+    """
+    axes: dict[str, dict] = {}
+    missing: dict[str, str] = {}
+    per_axis = {a: meta[a] for a in ("x", "y", "z") if isinstance(meta.get(a), dict)}
+    if per_axis:
+        for a, t in per_axis.items():
+            if t.get("status", "identified") == "identified":
+                axes[a] = t
+            else:
+                missing[a] = str(t.get("reason", t.get("status")))
+    else:
+        for a in meta.get("fit_percent", {}):
+            axes[a] = {k: meta[k][a] for k in _AXIS_KEYS if isinstance(meta.get(k), dict)}
+    nid = meta.get("not_identified", [])
+    for a in nid if isinstance(nid, list) else list(nid):
+        missing.setdefault(a, "the record does not excite it")
+    return axes, missing
 
 
 def identify_report(model_file: str | Path, figure: str | Path | None = None) -> Report:
@@ -50,8 +76,7 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
         raise InputError(
             str(path), f"[vehicles.{name}.identification] (written by pmol identify)", "missing"
         )
-    axes = list(meta.get("fit_percent", {}))
-    missing = list(meta.get("not_identified", []))
+    axes, missing = _axes_meta(meta)
     src = meta.get("source") or "the record"
     rep = Report(
         f"Identified closed loop of {name}",
@@ -60,61 +85,49 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
             f"judging from {src}, and over which frequencies can the model be trusted?"
         ),
     )
-    parts = []
-    for a in axes:
-        band = meta["band_hz"][a]
-        band_txt = (
-            "no trusted band"
-            if band[0] is None or (isinstance(band[0], float) and math.isnan(band[0]))
-            else f"trusted {band[0]:.3g}-{band[1]:.3g} Hz"
-        )
-        parts.append(
-            f"{a}: {meta['order'][a]} poles, held-out fit {meta['fit_percent'][a]:.1f} %, "
-            f"DC gain {meta['dc_gain'][a]:.3g}, {band_txt}"
-        )
+
+    def band_text(b) -> str:
+        if b is None or b[0] is None or (isinstance(b[0], float) and math.isnan(b[0])):
+            return "no trusted band"
+        return f"trusted {b[0]:.3g}-{b[1]:.3g} Hz"
+
+    parts = [
+        f"{a}: {t.get('order')} poles, held-out fit {t.get('fit_percent', float('nan')):.1f} %, "
+        f"DC gain {t.get('dc_gain', float('nan')):.3g}, {band_text(t.get('band_hz'))}"
+        for a, t in axes.items()
+    ]
     answer = "; ".join(parts) + "."
     if missing:
-        answer += f" Not identified (the record does not excite them): {', '.join(missing)}."
+        answer += f" Not identified: {', '.join(missing)}."
     rep.set_answer(answer)
     rep.headline(
-        [(f"fit {a}", f"{meta['fit_percent'][a]:.1f} %") for a in axes]
+        [(f"fit {a}", f"{t.get('fit_percent', float('nan')):.1f} %") for a, t in axes.items()]
         + [("method", meta.get("method", "-")), ("samples", meta.get("samples"))]
     )
-    warnings = resonance_flags(meta.get("poles", {}), meta.get("band_hz", {}))
-    for a in axes:
-        g = meta["dc_gain"][a]
-        if abs(g - 1) > 0.1:
+    warnings = [f"axis {a}: {w}" for a, t in axes.items() for w in t.get("warnings", [])]
+    for a, t in axes.items():
+        if t.get("fit_percent", 100.0) < 80:
             warnings.append(
-                f"axis {a}: DC gain {g:.3g}, far from 1: a position loop with integral action "
-                "tracks a constant setpoint exactly; the record may be too short or not at rest."
+                f"axis {a}: the model explains only {t['fit_percent']:.1f} % of the held-out data."
             )
-        if meta["fit_percent"][a] < 80:
-            warnings.append(
-                f"axis {a}: the model explains only {meta['fit_percent'][a]:.1f} % of the "
-                "held-out data."
-            )
-    if missing:
-        warnings.append(
-            f"axes {', '.join(missing)} were not identified: this file is not a full vehicle."
-        )
-    for k, why in (meta.get("dropped_coupling") or {}).items():
-        warnings.append(f"coupling {k} left out: {why}")
+    for a, why in missing.items():
+        warnings.append(f"axis {a} not identified ({why}): this file is not a full vehicle.")
     rep.warnings(warnings)
 
     sec = rep.section("Per axis")
     rows = []
-    for a in axes:
-        band = meta["band_hz"][a]
+    for a, t in axes.items():
+        band = t.get("band_hz") or [None, None]
         rows.append(
             [
                 a,
-                meta["fit_percent"][a],
-                meta["order"][a],
-                meta["dc_gain"][a],
-                ", ".join(_pole(re, im) for re, im in meta["poles"][a]),
+                t.get("fit_percent"),
+                t.get("order"),
+                t.get("dc_gain"),
+                ", ".join(_pole(re, im) for re, im in t.get("poles", [])),
                 f"{format_number(band[0], 3)}-{format_number(band[1], 3)}",
-                meta.get("dead_time", {}).get(a),
-                meta.get("offset", {}).get(a),
+                t.get("peak_db"),
+                t.get("dead_time"),
             ]
         )
     sec.table(
@@ -125,8 +138,8 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
             "DC gain",
             "poles (rad/s)",
             "trusted band (Hz)",
+            "gain peak (dB)",
             "dead time (s)",
-            "offset (m)",
         ],
         rows,
     )
@@ -138,8 +151,9 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
             ["sample period (s)", meta.get("dt")],
             ["samples", meta.get("samples")],
             ["held out (fraction, at the end)", meta.get("holdout")],
+            ["DC gain", meta.get("dc_gain") if isinstance(meta.get("dc_gain"), str) else "fitted"],
             ["pmol version", meta.get("pmol_version")],
-        ],
+        ]
     )
     fig = Path(figure) if figure is not None else sidecar_figure(path)
     if fig is not None:

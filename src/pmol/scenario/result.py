@@ -220,6 +220,7 @@ class RunResult:
                     "fit_percent": m.fit,
                     "poles": {k: [[p.real, p.imag] for p in v] for k, v in m.poles.items()},
                     "trusted_band_hz": m.band_hz,
+                    "warnings": list(getattr(m, "warnings", [])),
                     "model_file": f"identified_{name}.toml",
                 }
                 for name, m in self.identified.items()
