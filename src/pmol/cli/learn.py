@@ -247,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"robust filter: {rf.kind}"
         + (f" at {rf.cutoff_hz:.3g} Hz" if rf.cutoff_hz else "")
-        + (f" ({rf.reason})" if rf.requested == "auto" else "")
+        + (" (auto: the reason is in the warnings)" if rf.requested == "auto" else "")
     )
     g = res.guard
     print(

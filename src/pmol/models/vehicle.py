@@ -57,13 +57,24 @@ def _placeholder(where: str) -> TransferEntry:
 
 
 def _band_of(where: str, table: Mapping[str, Any]) -> dict[str, tuple[float, float]]:
-    """``identification.band_hz`` of an identified model: axis -> (low, high) Hz."""
+    """The trusted band (Hz) per axis of an identified model: ``identification.AXIS.band_hz``.
+
+    ``pmol identify`` writes it per axis; ``identification.band_hz = {axis = [lo, hi]}``
+    is read too.
+    """
     ident = table.get("identification", {})
-    band = ident.get("band_hz", {}) if isinstance(ident, Mapping) else {}
+    if not isinstance(ident, Mapping):
+        return {}
+    found: dict[str, tuple[str, Any]] = {}
+    flat = ident.get("band_hz", {})
+    if isinstance(flat, Mapping):
+        found.update({ax: (f"identification.band_hz.{ax}", v) for ax, v in flat.items()})
+    for ax in AXES:
+        sub = ident.get(ax)
+        if isinstance(sub, Mapping) and "band_hz" in sub:
+            found[ax] = (f"identification.{ax}.band_hz", sub["band_hz"])
     out = {}
-    if not isinstance(band, Mapping):
-        raise InputError(f"{where}.identification.band_hz", "a table axis = [low, high] (Hz)", band)
-    for ax, v in band.items():
+    for ax, (field, v) in found.items():
         ok = (
             ax in AXES
             and isinstance(v, (list, tuple))
@@ -72,9 +83,7 @@ def _band_of(where: str, table: Mapping[str, Any]) -> dict[str, tuple[float, flo
             and 0 <= v[0] < v[1]
         )
         if not ok:
-            raise InputError(
-                f"{where}.identification.band_hz.{ax}", "[low, high] in Hz, 0 <= low < high", v
-            )
+            raise InputError(f"{where}.{field}", "[low, high] in Hz, 0 <= low < high", v)
         out[ax] = (float(v[0]), float(v[1]))
     return out
 

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError, LearningError, ModelError
 from pmol.inverse.base import Inverse
 from pmol.inverse.registry import make_inverse
+from pmol.lti.coupling import channel_groups
 from pmol.lti.statespace import DiscreteSS, check_dt, static_gain
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR, apply_with_preview
 from pmol.models.vehicle import VehicleModel
@@ -85,6 +86,16 @@ def _common_difference_factor(P: DiscreteSS, Pk: DiscreteSS) -> tuple[DiscreteSS
             break
         T, Tk, r = T2, Tk2, r + 1
     return T, Tk, r
+
+
+def _same_loop(P: DiscreteSS, Pk: DiscreteSS) -> bool:
+    """Whether two closed loops are the same system (the same matrices)."""
+    if P is Pk:
+        return True
+    return all(
+        a.shape == b.shape and np.array_equal(a, b)
+        for a, b in ((P.A, Pk.A), (P.B, Pk.B), (P.C, Pk.C), (P.D, Pk.D))
+    )
 
 
 def _take(need: int, budget: int | None) -> tuple[int | None, int | None]:
@@ -240,6 +251,27 @@ def design_term(
     )
     notes = [f"inverse of z P[{learner.name}]: {inv.method}"]
     notes += [str(n) for n in getattr(inv, "notes", ())]
+    lam_inv = static_gain(np.diag(1.0 / lam), dt, "inv(Lambda)")
+    need = int(inv.preview_needed)
+    same = _same_loop(P, Pk) and (np.ptp(lam) == 0 or channel_groups(P) == [[0], [1], [2]])
+    if law == "exact" and same:
+        # the source is the learner's own loop: T~ Lambda^-1 T~_k^-1 = Lambda^-1 exactly
+        # (Lambda commutes with T), whatever the stability of T_k^-1 on its own
+        notes.append("the source's model is the learner's: T Lambda^-1 T_k^-1 = Lambda^-1")
+        pre_h, pre_s, mid, post = lam_inv, lam_inv @ Pk, None, None
+        preview = 1 + q.half + need
+        return LawFilters(
+            law=law,
+            pre_h=pre_h,
+            pre_s=pre_s,
+            inverse=inv,
+            mid=mid,
+            post=post,
+            q=q,
+            weight=float(weight),
+            preview_needed=preview,
+            notes=tuple(notes),
+        )
     Ttil, Tktil, r = _common_difference_factor(P, Pk)
     if r:
         notes.append(f"divided (1 - z^-1)^{r} out of T and T_k (integral action in both loops)")
@@ -248,15 +280,16 @@ def design_term(
     if rho >= 1.0 + 1e-9:
         raise LearningError(
             f"the open loop of source {source.name!r} is unstable (pole radius {rho:.4g} after "
-            f"removing {r} common integrator(s)): the law's T_k^-1 diverges"
+            f"removing {r} common integrator(s)): the law's T_k^-1 diverges; a closed loop "
+            "whose open loop P_k (I - P_k)^-1 is unstable cannot teach another vehicle by this "
+            "law: use it as a target, learn from its own flights (the same model), or identify "
+            "it again"
         )
     if rho >= 1.0 - 1e-9:
         notes.append(
             f"T_k^-1 of {source.name!r} keeps a pole on the unit circle (the two loops do not "
             "share their integral action): the shift can drift; saturation applies"
         )
-    lam_inv = static_gain(np.diag(1.0 / lam), dt, "inv(Lambda)")
-    need = int(inv.preview_needed)
     if law == "exact":
         chain = Ttil @ lam_inv @ Tk_inv  # T~ Lambda^-1 T~_k^-1, causal
         pre_h, pre_s, mid, post = chain, chain @ Pk, None, None
@@ -425,8 +458,9 @@ def learned_axes(
     mask = learner.learned_axes.copy()
     why = []
     for m in [learner, *sources]:
-        if m.missing_axes:
-            why.append(f"{m.name!r} has no model for {', '.join(m.missing_axes)}")
+        note = f"{m.name!r} has no model for {', '.join(m.missing_axes)}"
+        if m.missing_axes and note not in why:
+            why.append(note)
         mask &= m.learned_axes
     notes = []
     if not mask.all():

@@ -386,9 +386,11 @@ def learn_filtered(
         learned.warnings.append(f"{learner_name}: robust filter: {choice.reason}")
         return learned, choice
     fc = top if fc0 is None else min(top, fc0)
+    lowest = min(MIN_CUTOFF_HZ, top / 4.0)  # a trusted band may end below MIN_CUTOFF_HZ
     tried = 0
     inside = "" if band is None else f" (inside the models' trusted band, < {band:.3g} Hz)"
-    while fc >= MIN_CUTOFF_HZ * (1 - 1e-9):
+    choice = _candidate(fc, dt, choice_terms, CAUSAL_ORDERS[0])
+    while fc >= lowest * (1 - 1e-9):
         for order in CAUSAL_ORDERS:
             choice = _candidate(fc, dt, choice_terms, order)
             learned = learn(choice)
@@ -412,7 +414,7 @@ def learn_filtered(
                 break
         fc *= 0.8
     choice.reason = (
-        f"no low pass down to {MIN_CUTOFF_HZ:g} Hz makes the shift flyable (noise estimated up "
+        f"no low pass down to {lowest:.3g} Hz makes the shift flyable (noise estimated up "
         f"to {max(max(n) for n in noise):.3g} m): the last one tried is used"
     )
     choice.noise_std_m = noise
