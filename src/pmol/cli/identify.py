@@ -7,7 +7,8 @@ import io
 import re
 from pathlib import Path
 
-from pmol.cli._args import add_input, add_output, axes, finite, name
+from pmol.cli._args import add_input, add_output, add_quiet, axes, finite, name
+from pmol.progress import cli_progress
 
 COMMAND = "identify"
 HELP = "Identify a vehicle's closed loop (setpoint to position) from a flight; write MODEL.toml"
@@ -122,6 +123,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FIG.png",
         help="Also write measured vs model and Bode plots (default: no plot)",
     )
+    add_quiet(parser)
 
 
 def _load(args: argparse.Namespace):
@@ -175,6 +177,9 @@ def run(args: argparse.Namespace) -> int:
                 list(args.window),
             ) from None
     name = args.name or re.sub(r"[^A-Za-z0-9_-]", "_", record.vehicle) or "vehicle"
+    progress = cli_progress(args.quiet)
+    if progress is not None:
+        progress(f"identifying {Path(args.record).name} (segments, orders, couplings)")
     try:
         model = identify_record(
             record,
@@ -196,6 +201,9 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.record}: {exc.where}", exc.expected, exc.found, hint=exc.hint
             ) from None
         raise
+    finally:
+        if progress is not None:
+            progress.close()
     text = model.to_toml(name)
     png = None
     if args.plot:

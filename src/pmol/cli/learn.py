@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pmol.cli._args import add_input, add_output, positive
+from pmol.cli._args import add_input, add_output, add_quiet, positive
 from pmol.errors import InputError
 from pmol.io.atomic import atomic_path
 from pmol.models.files import load_vehicle_models
+from pmol.progress import cli_progress
 from pmol.references.files import load_route
 from pmol.reports.output import write_series_csv
 from pmol.scenario.checks import lowpass_cutoff
@@ -152,6 +153,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="Write a shift that fails the flyability guard (chatters, leaves the route's "
         "excursion or makes the predicted error worse), with a warning",
     )
+    add_quiet(p)
 
 
 def _is_record(path: str) -> bool:
@@ -210,21 +212,28 @@ def run(args: argparse.Namespace) -> int:
         records.append(part)
         if note:
             notes.append(note)
-    res = learn_from_records(
-        records,
-        models,
-        target,
-        route,
-        law=args.law,
-        weights=args.weights,
-        robust_filter=kind,
-        cutoff_hz=args.lowpass_hz,
-        max_shift=args.max_shift,
-        inverse_weights=args.inverse_weights,
-        route_tolerance=args.route_tolerance,
-        guard="warn" if args.force else "refuse",
-        fixes=CLI_FIXES,
-    )
+    progress = cli_progress(args.quiet)
+    if progress is not None:
+        progress(f"learning from {len(records)} record(s), {route.shape[0]} samples")
+    try:
+        res = learn_from_records(
+            records,
+            models,
+            target,
+            route,
+            law=args.law,
+            weights=args.weights,
+            robust_filter=kind,
+            cutoff_hz=args.lowpass_hz,
+            max_shift=args.max_shift,
+            inverse_weights=args.inverse_weights,
+            route_tolerance=args.route_tolerance,
+            guard="warn" if args.force else "refuse",
+            fixes=CLI_FIXES,
+        )
+    finally:
+        if progress is not None:
+            progress.close()
     t = np.arange(route.shape[0]) * dt
     cols = {"t": t}
     for group, values in (("ref", route), ("setpoint", route + res.shift), ("shift", res.shift)):
