@@ -248,8 +248,11 @@ def test_truncated_log_imports_what_is_intact(real_log, tmp_path, cut):
     path.write_bytes(data[:cut])
     intact, why = ulog_intact_bytes(data[:cut])
     assert why == "truncated" and cut - 1000 < intact < cut
-    with pytest.warns(LogImportWarning, match=rf"truncated.*{intact:,} of {cut:,} bytes"):
+    with warnings.catch_warnings(record=True) as caught:  # a short cut warns of more too
+        warnings.simplefilter("always")
         out = import_ulog(path, dt=0.1)
+    said = [str(w.message) for w in caught if issubclass(w.category, LogImportWarning)]
+    assert any(re.search(rf"truncated.*{intact:,} of {cut:,} bytes", s) for s in said), said
     full = quiet(real_log).record
     rec = out.record
     assert out.report.intact_bytes == intact and out.report.file_bytes == cut
