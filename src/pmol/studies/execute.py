@@ -68,12 +68,14 @@ def _error_text(exc: BaseException) -> str:
 
 
 def _worker_name() -> str:
-    try:
+    if "distributed" in sys.modules:  # inside a Dask worker (never imported just to ask)
         from distributed import get_worker
 
-        return str(get_worker().address)
-    except (ImportError, ValueError):
-        return f"local:{socket.gethostname()}:{os.getpid()}"
+        try:
+            return str(get_worker().address)
+        except ValueError:
+            pass
+    return f"local:{socket.gethostname()}:{os.getpid()}"
 
 
 def run_chunk(

@@ -306,6 +306,15 @@ def _transform(where: str, kind: str, arg: Any, base: Any) -> Any:
     return out
 
 
+def _fresh(obj: Any) -> Any:
+    """A deep copy that shares nothing, not even what the original shares with itself."""
+    if isinstance(obj, Mapping):
+        return {k: _fresh(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_fresh(v) for v in obj]
+    return copy.deepcopy(obj)
+
+
 def _truth_from_nominal(data: dict[str, Any], name: str) -> None:
     """Start ``truth.vehicles.NAME`` from a copy of the nominal ``vehicles.NAME`` if missing."""
     truth = data.get("truth", {})
@@ -313,7 +322,7 @@ def _truth_from_nominal(data: dict[str, Any], name: str) -> None:
         return
     nominal = _get(data, ["vehicles", name])
     if isinstance(nominal, Mapping) and "identify" not in nominal:
-        data.setdefault("truth", {}).setdefault("vehicles", {})[name] = copy.deepcopy(nominal)
+        data.setdefault("truth", {}).setdefault("vehicles", {})[name] = _fresh(nominal)
 
 
 def apply_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
@@ -321,7 +330,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> di
 
     Values are literals or transforms with concrete arguments (see :func:`resolve`).
     """
-    out = copy.deepcopy(dict(data))
+    out = _fresh(data)
     for key, value in overrides.items():
         parts = split_key(key)
         if parts[:2] == ["truth", "vehicles"] and len(parts) > 3:
@@ -330,7 +339,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> di
         if kind is not None:
             new = _transform(key, kind, value[kind], base_value(out, key))
         else:
-            new = copy.deepcopy(value)
+            new = _fresh(value)
         node, last = _walk(out, parts, key, create=True)
         node[last] = new
     return out
