@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 import tomli_w
-from conftest import SEED_A, SEED_B
 
 from pmol.cli import main
 from pmol.errors import InputError, ModelError
@@ -17,6 +16,8 @@ from pmol.scenario.schema import parse_scenario
 from pmol.studies.execute import metrics_row, run_sweep, store_for
 from pmol.studies.overrides import apply_overrides, check_value, resolve
 from pmol.studies.sweep import parse_sweep
+
+from conftest import SEED_A, SEED_B
 
 pytest.importorskip("pyarrow")
 pytest.importorskip("pandas")
@@ -102,10 +103,16 @@ def test_case_numbering_seeds_and_reproducibility():
     ss = np.random.SeedSequence(7, spawn_key=(13,))
     assert c.seed == int(ss.generate_state(1)[0]) == c.overrides["truth.seed"]
     assert c.params["truth.vehicles.B.x.den.2"] == np.random.default_rng(ss).normal(36.0, 3.6)
-    assert parse_sweep(spec_data := sweep(random={"samples": 4, "truth.noise_std": {"uniform": [0, 1]}})).case(2) == parse_sweep(spec_data).case(2)  # noqa: E501
+    assert parse_sweep(
+        spec_data := sweep(random={"samples": 4, "truth.noise_std": {"uniform": [0, 1]}})
+    ).case(2) == parse_sweep(spec_data).case(2)  # noqa: E501
     assert len({spec.case(i).seed for i in range(24)}) == 24
     paired = parse_sweep(
-        sweep(paired=True, grid={"sources.0.lead": [1, 5]}, random={"samples": 3, "truth.noise_std": {"uniform": [0, 1e-3]}})  # noqa: E501
+        sweep(
+            paired=True,
+            grid={"sources.0.lead": [1, 5]},
+            random={"samples": 3, "truth.noise_std": {"uniform": [0, 1e-3]}},
+        )  # noqa: E501
     )
     a, b = paired.case(1), paired.case(4)  # sample 1 at both grid points
     assert a.params["truth.noise_std"] == b.params["truth.noise_std"] and a.seed == b.seed

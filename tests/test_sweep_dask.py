@@ -7,16 +7,15 @@ import shutil
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import tomli_w
-from test_sweep import sweep
 
 from pmol.cli import main
 from pmol.studies.execute import run_sweep, store_for
 from pmol.studies.sweep import load_sweep
+from test_sweep import sweep
 
 distributed = pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
@@ -46,15 +45,32 @@ def cluster(tmp_path):
     procs = [
         subprocess.Popen(
             [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-            env=env, stdout=log, stderr=log, cwd=tmp_path,
+            env=env,
+            stdout=log,
+            stderr=log,
+            cwd=tmp_path,
         )
     ]
     for _ in range(2):
         procs.append(
             subprocess.Popen(
-                [dask, "worker", addr, "--host", "127.0.0.1", "--nthreads", "1",
-                 "--no-dashboard", "--no-nanny", "--death-timeout", "30"],
-                env=env, stdout=log, stderr=log, cwd=tmp_path,
+                [
+                    dask,
+                    "worker",
+                    addr,
+                    "--host",
+                    "127.0.0.1",
+                    "--nthreads",
+                    "1",
+                    "--no-dashboard",
+                    "--no-nanny",
+                    "--death-timeout",
+                    "30",
+                ],
+                env=env,
+                stdout=log,
+                stderr=log,
+                cwd=tmp_path,
             )
         )
     try:
@@ -90,8 +106,21 @@ def test_sweep_through_a_scheduler_equals_the_serial_sweep(tmp_path, cluster):
     )
     f = tmp_path / "s.toml"
     f.write_text(tomli_w.dumps(data))
-    assert main(["sweep", str(f), "--out", str(tmp_path / "d"), "--scheduler", addr,
-                 "--no-progress", "--no-figures"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                str(f),
+                "--out",
+                str(tmp_path / "d"),
+                "--scheduler",
+                addr,
+                "--no-progress",
+                "--no-figures",
+            ]
+        )
+        == 0
+    )
     spec = load_sweep(f)
     dist = store_for(spec, tmp_path / "d").read()
     assert sorted(dist["case"]) == list(range(12)) and (dist["status"] == "ok").all()

@@ -10,10 +10,10 @@ import time
 
 import pytest
 import tomli_w
-from test_sweep import sweep
 
 from pmol.studies.execute import run_sweep, store_for
 from pmol.studies.sweep import load_sweep
+from test_sweep import sweep
 
 pq = pytest.importorskip("pyarrow.parquet")
 pytest.importorskip("pandas")

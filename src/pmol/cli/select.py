@@ -27,8 +27,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--top", type=int, default=3, help="how many sources share the weights")
     p.add_argument(
-        "--out", default=None, help="write selection.json and selected.toml (the scenario "
-        "with the proposed sources and weights) into this directory"
+        "--out",
+        default=None,
+        help="write selection.json and selected.toml (the scenario "
+        "with the proposed sources and weights) into this directory",
     )
 
 

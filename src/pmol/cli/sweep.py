@@ -27,7 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "default: one per CPU)",
     )
     where.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
-    p.add_argument("--chunk", type=int, default=None, help="cases per task (default: [run] chunk or 8)")
+    p.add_argument(
+        "--chunk", type=int, default=None, help="cases per task (default: [run] chunk or 8)"
+    )
     p.add_argument(
         "--metric",
         default="rms_ratio",

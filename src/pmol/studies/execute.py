@@ -116,7 +116,10 @@ def run_chunk(
                 per = (time.perf_counter() - t0) / len(members)
                 for (case, _), res in zip(members, results, strict=True):
                     rows[case.index].update(
-                        status="ok", error=None, run_time_s=per, batched=True,
+                        status="ok",
+                        error=None,
+                        run_time_s=per,
+                        batched=True,
                         **metrics_row(res.metrics()),
                     )
         if results is None:
@@ -240,7 +243,9 @@ def _client(workers: int | None, scheduler: str | None):
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
-            raise InputError("--scheduler", "the address of a running Dask scheduler", scheduler) from exc
+            raise InputError(
+                "--scheduler", "the address of a running Dask scheduler", scheduler
+            ) from exc
         return client, None
     cluster = LocalCluster(
         n_workers=workers,
@@ -350,9 +355,7 @@ def _run_dask(client, spec, todo, size, window, kw, take) -> None:
         cases = next(chunks, None)
         if cases is None:
             return None
-        fut = client.submit(
-            run_chunk, spec.base, spec.base_file, cases, pure=False, **kw
-        )
+        fut = client.submit(run_chunk, spec.base, spec.base_file, cases, pure=False, **kw)
         pending[fut] = cases
         return fut
 
@@ -364,8 +367,13 @@ def _run_dask(client, spec, todo, size, window, kw, take) -> None:
         except Exception as exc:  # the task itself died (e.g. its worker was killed)
             rows = [
                 {
-                    "case": c.index, "sample": c.sample, "seed": c.seed, **c.params,
-                    "status": "lost", "error": _error_text(exc), "worker": "?",
+                    "case": c.index,
+                    "sample": c.sample,
+                    "seed": c.seed,
+                    **c.params,
+                    "status": "lost",
+                    "error": _error_text(exc),
+                    "worker": "?",
                 }
                 for c in cases
             ]

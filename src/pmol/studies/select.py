@@ -17,13 +17,14 @@ the error the target would be left with, predicted from the models alone:
     from ``h_k`` to the shift), so per target axis ``i`` the variance is
     ``sigma_k^2 sum_a ||(P H_k)[i, a]||_2^2`` (H2 norms on a uniform grid to Nyquist).
 ``uncertainty``
-    With ``[learning] uncertainty`` (``P_true = (I + Delta W) P``, ``|Delta| <= 1``):
-    a bound on the RMS error a model error of that size can add. The source's
-    error moves by ``Delta W P_k Lambda_k r`` and reaches the target through
-    ``P H_k``; the target's own model error moves its position by ``Delta W P s``.
-    By Parseval, ``sqrt(sum_f (sigma(P H_k) |W| sigma(P_k) |Lambda_k R(f)| +
-    |W| sigma(P) |S(f)|)^2) / N`` with ``R``, ``S`` the DFTs of the route and the
-    nominal shift (a worst case per frequency; the route treated as periodic).
+    With ``[learning] uncertainty`` (``P_true = (I + Delta W) P``, ``|Delta| <= 1``
+    for the target and every source): a bound on the RMS error such model errors
+    can add. The source's error moves by ``dh = -Delta_k W P_k Lambda_k r``, the shift
+    by ``H_k dh``, and the target's error by ``-Delta W P (r + s) - (I + Delta W) P H_k dh``.
+    Per frequency ``|de| <= |W| sigma(P) |R + S| + (1 + |W|) sum_k sigma(P H_k) |W|
+    sigma(P_k) |Lambda_k R|``, and by Parseval the RMS bound is the 2-norm of that
+    over the DFT bins divided by ``N`` (``R``, ``S`` the DFTs of the route and the
+    nominal shift: the flight treated as periodic, a prediction rather than a proof).
 
 The score is ``predicted = sqrt(nominal^2 + noise^2 + uncertainty^2)``; the
 seed's convergence quantity (robust with an uncertainty) is reported beside it
@@ -89,7 +90,9 @@ def predict_scenario(sc: Scenario) -> Prediction:
     """Predict the target's error for ``sc`` from its nominal models (see the module doc)."""
     if sc.identify:
         raise InputError(
-            "vehicles", "nominal models for every vehicle (identify them first)", sorted(sc.identify)
+            "vehicles",
+            "nominal models for every vehicle (identify them first)",
+            sorted(sc.identify),
         )
     nominal = replace(
         sc,
@@ -120,15 +123,15 @@ def predict_scenario(sc: Scenario) -> Prediction:
         N = ref.samples
         fk = np.fft.rfftfreq(N, dt)
         R = np.fft.rfft(ref.deviation(), axis=0)  # (nf, 3)
-        S = np.fft.rfft(res.target.shift, axis=0)
+        S = np.fft.rfft(ref.deviation() + res.target.shift, axis=0)
         w = W.magnitude(fk)
-        Pk_t = sc.vehicles[sc.target].discrete.freqresp(fk)
-        bound = w * _sigma_max(Pk_t) * np.linalg.norm(S, axis=1)
+        Pt = sc.vehicles[sc.target].discrete.freqresp(fk)
+        bound = w * _sigma_max(Pt) * np.linalg.norm(S, axis=1)
         for filt, (spec, model) in zip(filters, used, strict=True):
             H, _ = filt.frequency_maps(fk)
-            PH = _sigma_max(Pk_t @ H)
+            PH = _sigma_max(Pt @ H)
             Pk = _sigma_max(model.discrete.freqresp(fk))
-            bound = bound + PH * w * Pk * np.linalg.norm(R * spec.scale, axis=1)
+            bound = bound + (1 + w) * PH * w * Pk * np.linalg.norm(R * spec.scale, axis=1)
         # one-sided spectrum: the bins strictly between 0 and Nyquist count twice
         mult = np.full(fk.size, 2.0)
         mult[0] = 1.0
@@ -247,7 +250,10 @@ def _one_source(data: Mapping[str, Any], sources: Sequence[tuple[dict, float]]) 
     out["sources"] = [{**s, "weight": w} for s, w in sources]
     truth = dict(out.get("truth", {}))
     if "source_noise_std" in truth:  # one entry per source of the original list
-        old = {s.get("vehicle"): n for s, n in zip(data["sources"], truth["source_noise_std"])}
+        old = {
+            s.get("vehicle"): n
+            for s, n in zip(data["sources"], truth["source_noise_std"], strict=True)
+        }
         noise = truth.get("noise_std", 0.0)
         truth["source_noise_std"] = [old.get(s["vehicle"], noise) for s, _ in sources]
         out["truth"] = truth
@@ -281,7 +287,9 @@ def select_sources(
     vehicles = dict(base.get("vehicles", {}))
     for name, table in (candidates or {}).items():
         if name in vehicles:
-            raise InputError("--candidates", f"vehicle names not in the scenario {sorted(vehicles)}", name)
+            raise InputError(
+                "--candidates", f"vehicle names not in the scenario {sorted(vehicles)}", name
+            )
         vehicles[name] = copy.deepcopy(dict(table))
     base["vehicles"] = vehicles
     sc = parse_scenario(base, source_file=source_file)  # the scenario itself must be valid

@@ -115,7 +115,9 @@ class ResultStore:
                     f"{self.out} holds sweep {old.get('name')!r} (digest {old.get('digest')})",
                 )
         elif self.results.is_dir() and any(self.results.glob("*.parquet")):
-            raise InputError("--out", "a directory of one sweep (sweep.json is missing)", str(self.out))
+            raise InputError(
+                "--out", "a directory of one sweep (sweep.json is missing)", str(self.out)
+            )
         self.results.mkdir(parents=True, exist_ok=True)
         for stale in self.results.glob(".*.tmp"):  # a write interrupted by a kill
             stale.unlink()
@@ -140,9 +142,7 @@ class ResultStore:
         if not rows:
             return None
         pa, pq = _pa()
-        data = {
-            n: [_convert(r.get(n), k) for r in rows] for n, k in self.columns
-        }
+        data = {n: [_convert(r.get(n), k) for r in rows] for n, k in self.columns}
         table = pa.table(data, schema=self.schema)
         first = min(int(r["case"]) for r in rows)
         path = self.results / f"part-{time.time_ns():020d}-{first:09d}.parquet"

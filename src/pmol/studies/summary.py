@@ -114,7 +114,9 @@ def summarize(
     if len(ok):
         top = ok.sort_values(metric, ascending=False).head(5)
         for _, r in top.iterrows():
-            worst.append({"case": int(r["case"]), metric: float(r[metric])} | {p: r[p] for p in params})
+            worst.append(
+                {"case": int(r["case"]), metric: float(r[metric])} | {p: r[p] for p in params}
+            )
     failures = []
     if len(bad):
         counts = bad["error"].fillna("").str.slice(0, 160).value_counts()
@@ -236,14 +238,24 @@ def parameters_figure(s: SweepSummary):
         numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals)
         x = np.asarray(vals, float) if numeric else np.arange(len(vals))
         med = [r["median"] for r in rows]
-        ax.fill_between(x, [r["p10"] for r in rows], [r["p90"] for r in rows], color="#1f5fbf",
-                        alpha=0.2, lw=0, label="10-90 %")
+        ax.fill_between(
+            x,
+            [r["p10"] for r in rows],
+            [r["p90"] for r in rows],
+            color="#1f5fbf",
+            alpha=0.2,
+            lw=0,
+            label="10-90 %",
+        )
         ax.plot(x, med, "o-", color="#1f5fbf", ms=4, label="median")
         if not numeric:
             ax.set_xticks(x, [str(v)[:14] for v in vals], rotation=20, fontsize=8)
         ax.set_xlabel(col, fontsize=9)
         ax.set_ylabel(METRICS.get(s.metric, s.metric), fontsize=9)
-        if min(med) > 0 and max(r["p90"] for r in rows) / max(min(r["p10"] for r in rows), 1e-300) > 30:
+        if (
+            min(med) > 0
+            and max(r["p90"] for r in rows) / max(min(r["p10"] for r in rows), 1e-300) > 30
+        ):
             ax.set_yscale("log")
         _style(ax)
         if i == 0:

@@ -13,7 +13,7 @@ A sweep file (TOML)::
     [grid]                            # every combination
     "sources.0.lead" = [1, 5, "all"]
     "truth.noise_std" = [0.0, 0.001]
-    [zip]                             # lists of one length, advanced together (crossed with the grid)
+    [zip]                             # lists of one length, advanced together
     "sources.0.scale" = [[2, 1, 1], [1, 1, 1]]
     "sources.0.start" = [[0, 0, 0], [4, 0, 0]]
     [random]                          # Monte Carlo draws, crossed with grid and zip
@@ -208,7 +208,11 @@ class SweepSpec:
             overrides[key] = copy.deepcopy(v)
             params[column_name(key, v)] = _param(v)
         for key, spec in self.random.items():
-            base = base_value(apply_overrides(self.base, overrides), key) if is_transform(spec) else None
+            base = (
+                base_value(apply_overrides(self.base, overrides), key)
+                if is_transform(spec)
+                else None
+            )
             v = resolve(spec, rng, base)
             overrides[key] = v
             params[column_name(key, spec)] = _param(v)
@@ -258,7 +262,9 @@ def build_scenario(base: Mapping[str, Any], base_file: str | None, case: Case) -
         return parse_scenario(data, source_file=base_file)
     except InputError as exc:
         where = _blame(exc.where, case.overrides)
-        raise InputError(f"sweep case {case.index} ({where}): {exc.where}", exc.expected, exc.found)
+        raise InputError(
+            f"sweep case {case.index} ({where}): {exc.where}", exc.expected, exc.found
+        ) from None
     except PmolError as exc:
         where = _blame(str(exc).split(":", 1)[0], case.overrides)
         raise type(exc)(f"sweep case {case.index} ({where}): {exc}") from None
@@ -437,4 +443,3 @@ def load_sweep(path: str | Path) -> SweepSpec:
 def product_size(spec: SweepSpec) -> tuple[int, int, int]:
     """``(grid points, zip length, samples)``."""
     return spec.grid_points, spec.zip_length, spec.samples
-
