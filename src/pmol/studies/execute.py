@@ -42,6 +42,8 @@ def metrics_row(m: Mapping[str, Any]) -> dict[str, Any]:
     trials = m.get("trials")
     row = {
         "rms_error_m": t["rms_error_m"],
+        # with ILC trials the target's flight is the last trial's: this is the transfer alone
+        "rms_error_transfer_m": t["rms_error_m"] if trials is None else trials["rms_error_m"][0],
         "rms_error_without_learning_m": t["rms_error_without_learning_m"],
         "rms_ratio": t["rms_ratio"],
         "rms_error_from_t1_m": t["rms_error_from_t1_m"],
@@ -168,6 +170,7 @@ class SweepOutcome:
     failed: int
     lost: int
     seconds: float
+    startup_seconds: float
     validate_seconds: float
     workers: int
     mode: str
@@ -314,6 +317,7 @@ def run_sweep(
 
     kw = dict(batch_fleets=spec.run.batch_fleets, predict=spec.run.predict)
     t1 = time.perf_counter()
+    startup = 0.0
     try:
         if mode == "serial":
             for cases in _chunks(spec, todo, size):
@@ -322,6 +326,7 @@ def run_sweep(
             client, cluster = _client(
                 workers if workers is not None else (os.cpu_count() or 1), scheduler
             )
+            startup = time.perf_counter() - t1
             try:
                 n_workers = max(1, sum(client.nthreads().values()))
                 _run_dask(client, spec, todo, size, n_workers * spec.run.window, kw, take)
@@ -339,6 +344,7 @@ def run_sweep(
         failed=counts["failed"],
         lost=counts["lost"],
         seconds=time.perf_counter() - t1,
+        startup_seconds=startup,
         validate_seconds=tval,
         workers=n_workers,
         mode=mode,

@@ -29,6 +29,7 @@ METRIC_COLUMNS: list[tuple[str, str]] = [
     ("status", "str"),
     ("error", "str"),
     ("rms_error_m", "float"),
+    ("rms_error_transfer_m", "float"),
     ("rms_error_without_learning_m", "float"),
     ("rms_ratio", "float"),
     ("rms_error_from_t1_m", "float"),
