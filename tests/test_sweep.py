@@ -205,3 +205,33 @@ def test_a_failing_case_is_recorded_and_the_sweep_goes_on(tmp_path):
     assert "non-minimum phase" in df["error"][1] and np.isnan(df["rms_error_m"][1])
     md = (tmp_path / "o").joinpath("results").exists()
     assert md
+
+
+def test_summary_bands_and_worst_cases(tmp_path):
+    import pandas as pd
+
+    from pmol.studies.summary import write_summary
+
+    rng = np.random.default_rng(0)
+    n = 60
+    df = pd.DataFrame(
+        {
+            "case": np.arange(n),
+            "lead": np.repeat([1, 5, 20], n // 3),
+            "noise": rng.uniform(0, 1e-3, n),
+            "status": ["ok"] * (n - 2) + ["failed"] * 2,
+            "error": [None] * (n - 2) + ["LearningError: boom"] * 2,
+            "rms_ratio": rng.uniform(0, 1, n),
+            "rms_error_m": rng.uniform(0, 1, n),
+        }
+    )
+    s = write_summary(df, tmp_path, name="t", params=["lead", "noise"], random=["noise"])
+    ok = df[df.status == "ok"]
+    med = ok.groupby("lead")["rms_ratio"].median()
+    assert [r["median"] for r in s.per_parameter["lead"]] == pytest.approx(list(med))
+    assert sum(r["n"] for r in s.per_parameter["noise"]) == len(ok)  # ten bins of the draws
+    assert s.worst[0]["rms_ratio"] == ok["rms_ratio"].max()
+    assert s.failures == [("LearningError: boom", 2)]
+    text = (tmp_path / "summary.md").read_text()
+    assert "| 5 | 20 |" in text and "2 x `LearningError: boom`" in text
+    assert (tmp_path / "parameters.png").stat().st_size > 10_000

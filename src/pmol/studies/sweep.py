@@ -241,13 +241,14 @@ class SweepSpec:
 
         Raises the first error as one line naming the case and the key.
         """
-        seen: set[str] = set()
+        seen: set[bytes] = set()
         for case in self.cases():
-            sig = json.dumps(
+            text = json.dumps(
                 {k: v for k, v in case.overrides.items() if k != "truth.seed"},
                 sort_keys=True,
                 default=str,
             )
+            sig = hashlib.blake2b(text.encode(), digest_size=16).digest()  # 16 bytes a case
             if sig in seen:
                 continue
             seen.add(sig)
