@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from pmol.errors import InputError
-from pmol.studies.execute import run_sweep, store_for
+from pmol.studies.execute import column_orders, run_sweep, store_for
 from pmol.studies.summary import METRICS, write_summary
 from pmol.studies.sweep import load_sweep
 
@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         params=spec.columns(),
         random=random,
         metric=args.metric,
+        orders=column_orders(spec),
         figures=not args.no_figures,
         extra=extra,
     )

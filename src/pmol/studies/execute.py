@@ -33,7 +33,7 @@ from pmol.studies.batch import batchable, group_key, run_fleet
 from pmol.studies.store import METRIC_COLUMNS, ResultStore, column_type, finite_or_none
 from pmol.studies.sweep import Case, SweepSpec, build_scenario
 
-__all__ = ["run_sweep", "run_chunk", "metrics_row", "SweepOutcome", "store_for"]
+__all__ = ["run_sweep", "run_chunk", "metrics_row", "SweepOutcome", "store_for", "column_orders"]
 
 
 def metrics_row(m: Mapping[str, Any]) -> dict[str, Any]:
@@ -230,6 +230,17 @@ def store_for(spec: SweepSpec, out) -> ResultStore:
     for k in range(len(spec.base.get("sources", []))):
         cols += [(f"source{k}_rms_error_m", "float"), (f"source{k}_weight", "float")]
     return ResultStore(out, spec.digest(), cols)
+
+
+def column_orders(spec: SweepSpec) -> dict[str, list]:
+    """Each swept column's values in the sweep file's order, as the results store them."""
+    from pmol.studies.store import convert_value
+
+    out = {}
+    for name, values in spec.column_values().items():
+        kind = column_type(values)
+        out[name] = list(dict.fromkeys(convert_value(v, kind) for v in values))
+    return out
 
 
 def _chunks(spec: SweepSpec, todo: list[int], size: int) -> Iterator[list[Case]]:

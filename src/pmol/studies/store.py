@@ -22,7 +22,7 @@ from typing import Any
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io.atomic import atomic_path, atomic_write_text
 
-__all__ = ["ResultStore", "METRIC_COLUMNS", "column_type"]
+__all__ = ["ResultStore", "METRIC_COLUMNS", "column_type", "convert_value"]
 
 # (name, type) of the columns every row has, besides the case's swept parameters
 METRIC_COLUMNS: list[tuple[str, str]] = [
@@ -70,7 +70,7 @@ def column_type(values: Sequence[Any]) -> str:
     return "str"
 
 
-def _convert(value: Any, kind: str) -> Any:
+def convert_value(value: Any, kind: str) -> Any:
     if value is None:
         return None
     if kind == "str":
@@ -143,7 +143,7 @@ class ResultStore:
         if not rows:
             return None
         pa, pq = _pa()
-        data = {n: [_convert(r.get(n), k) for r in rows] for n, k in self.columns}
+        data = {n: [convert_value(r.get(n), k) for r in rows] for n, k in self.columns}
         table = pa.table(data, schema=self.schema)
         first = min(int(r["case"]) for r in rows)
         path = self.results / f"part-{time.time_ns():020d}-{first:09d}.parquet"

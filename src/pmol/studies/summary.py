@@ -12,7 +12,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,7 +66,9 @@ def _spearman(x, y) -> tuple[float, float]:
     return float(r.statistic), float(r.pvalue)
 
 
-def _bands(df, col: str, metric: str, random: bool) -> list[dict[str, Any]]:
+def _bands(
+    df, col: str, metric: str, random: bool, order: Sequence[Any] | None = None
+) -> list[dict[str, Any]]:
     x = df[col]
     if random and _numeric(x) and x.nunique() > 10:
         edges = np.unique(np.quantile(x, np.linspace(0, 1, 11)))
@@ -75,6 +77,9 @@ def _bands(df, col: str, metric: str, random: bool) -> list[dict[str, Any]]:
         groups = [(k, df[metric][bins == b]) for k, b in keys]
     else:
         groups = [(v, g[metric]) for v, g in df.groupby(col, sort=True)]
+        if order is not None:  # the sweep file's order (e.g. leads 1, 5, 20, "all")
+            rank = {v: i for i, v in enumerate(order)}
+            groups.sort(key=lambda vg: rank.get(vg[0], len(rank)))
     out = []
     for v, m in groups:
         m = m.to_numpy(dtype=float)
@@ -94,9 +99,18 @@ def _bands(df, col: str, metric: str, random: bool) -> list[dict[str, Any]]:
 
 
 def summarize(
-    df, *, name: str, params: Sequence[str], random: Sequence[str], metric: str = "rms_ratio"
+    df,
+    *,
+    name: str,
+    params: Sequence[str],
+    random: Sequence[str],
+    metric: str = "rms_ratio",
+    orders: Mapping[str, Sequence[Any]] | None = None,
 ) -> SweepSummary:
-    """The summary of a results frame (see the module doc)."""
+    """The summary of a results frame (see the module doc).
+
+    ``orders`` gives the order of a column's values in the tables (else sorted).
+    """
     ok = df[df["status"] == "ok"]
     bad = df[df["status"] != "ok"]
     m = ok[metric].to_numpy(dtype=float) if len(ok) else np.zeros(0)
@@ -107,7 +121,8 @@ def summarize(
         qs["max"] = float(m.max())
     per, rho = {}, {}
     for col in params:
-        per[col] = _bands(ok, col, metric, col in random) if len(ok) else []
+        order = (orders or {}).get(col)
+        per[col] = _bands(ok, col, metric, col in random, order) if len(ok) else []
         if len(ok) and _numeric(ok[col]):
             rho[col] = _spearman(ok[col].to_numpy(float), ok[metric].to_numpy(float))
     worst = []
@@ -288,6 +303,54 @@ def distributions_figure(df, s: SweepSummary, random: Sequence[str]):
     return fig
 
 
+def interaction_figure(df, s: SweepSummary, grid: Sequence[str], orders: Mapping[str, Sequence]):
+    """The metric against the first swept parameter, one line per value of the second,
+    one panel per value of the third (medians and 10-90 % bands)."""
+    from matplotlib.figure import Figure
+
+    ok = df[df["status"] == "ok"]
+    x, hue = grid[0], grid[1]
+    panel = grid[2] if len(grid) > 2 else None
+
+    def values(col):
+        got = list(dict.fromkeys(ok[col]))
+        order = list(orders.get(col, []))
+        return sorted(got, key=lambda v: order.index(v) if v in order else len(order) + 0)
+
+    panels = values(panel) if panel else [None]
+    ncol = min(len(panels), 3)
+    nrow = -(-len(panels) // ncol)
+    fig = Figure(figsize=(4.4 * ncol, 3.4 * nrow), constrained_layout=True)
+    xs = values(x)
+    colors = ["#1f5fbf", "#2e933c", "#d1495b", "#8c5fbf", "#e08a00", "#00a0a0"]
+    for i, pv in enumerate(panels):
+        ax = fig.add_subplot(nrow, ncol, i + 1)
+        sub = ok if panel is None else ok[ok[panel] == pv]
+        for j, hv in enumerate(values(hue)):
+            g = sub[sub[hue] == hv]
+            med, lo, hi = [], [], []
+            for xv in xs:
+                m = g.loc[g[x] == xv, s.metric].to_numpy(float)
+                m = m[np.isfinite(m)]
+                med.append(np.median(m) if m.size else np.nan)
+                lo.append(np.quantile(m, 0.1) if m.size else np.nan)
+                hi.append(np.quantile(m, 0.9) if m.size else np.nan)
+            c = colors[j % len(colors)]
+            pos = np.arange(len(xs))
+            ax.fill_between(pos, lo, hi, color=c, alpha=0.12, lw=0)
+            ax.plot(pos, med, "o-", color=c, ms=3.5, label=f"{hue} = {_fmt(hv)}")
+        ax.set_xticks(np.arange(len(xs)), [_fmt(v) for v in xs], fontsize=8)
+        ax.set_xlabel(x, fontsize=9)
+        ax.set_ylabel(METRICS.get(s.metric, s.metric), fontsize=9)
+        if panel is not None:
+            ax.set_title(f"{panel} = {_fmt(pv)}", fontsize=9)
+        _style(ax)
+        if i == 0:
+            ax.legend(fontsize=7, frameon=False)
+    fig.suptitle(f"sweep {s.name!r}: medians and 10-90 % bands", fontsize=10)
+    return fig
+
+
 def prediction_figure(df, s: SweepSummary):
     """Predicted against flown error, one colour per candidate."""
     from matplotlib.figure import Figure
@@ -325,16 +388,21 @@ def write_summary(
     params: Sequence[str],
     random: Sequence[str],
     metric: str = "rms_ratio",
+    orders: Mapping[str, Sequence[Any]] | None = None,
     figures: bool = True,
     extra: Sequence[str] = (),
 ) -> SweepSummary:
     """Write ``summary.md``, ``summary.json`` and the figures into ``out``."""
     out = Path(out)
-    s = summarize(df, name=name, params=params, random=random, metric=metric)
+    s = summarize(df, name=name, params=params, random=random, metric=metric, orders=orders)
     if figures and s.ok:
         _save(parameters_figure(s), out / "parameters.png")
         _save(distributions_figure(df, s, random), out / "distributions.png")
         s.figures += ["parameters.png", "distributions.png"]
+        grid = [c for c in params if c not in random]
+        if len(grid) >= 2:
+            _save(interaction_figure(df, s, grid, orders or {}), out / "interaction.png")
+            s.figures.append("interaction.png")
         if s.prediction is not None:
             _save(prediction_figure(df, s), out / "prediction.png")
             s.figures.append("prediction.png")
