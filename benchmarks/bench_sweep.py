@@ -79,24 +79,70 @@ def load() -> float:
 
 
 def timed(data: dict, workers: int, tmp: Path, label: str) -> dict:
+    """Run a sweep; wall time, and CPU time of this process and of the Dask workers.
+
+    With ``workers > 0`` the LocalCluster (as ``pmol sweep --workers N`` starts it)
+    is started here, so that its worker processes' CPU time can be read.
+    """
+    import psutil
+
     spec = parse_sweep(data)
     out = tmp / label
     shutil.rmtree(out, ignore_errors=True)
+    cluster = client = None
+    procs: list = []
+    startup = 0.0
+    if workers:
+        from distributed import Client, LocalCluster
+
+        t0 = time.perf_counter()
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=40,
+        )
+        client = Client(cluster)
+        client.wait_for_workers(workers)
+        startup = time.perf_counter() - t0
+        procs = [psutil.Process(pid) for pid in client.run(os.getpid).values()]
+    cpu0 = [sum(p.cpu_times()[:2]) for p in procs]
+    own0 = time.process_time()
     l0 = load()
-    t0 = time.perf_counter()
-    o = run_sweep(spec, out, workers=workers, progress=False, log=lambda s: None)
-    wall = time.perf_counter() - t0
+    try:
+        o = run_sweep(
+            spec,
+            out,
+            workers=0 if not workers else None,
+            scheduler=None if not workers else cluster.scheduler_address,
+            progress=False,
+            log=lambda s: None,
+        )
+        cpu_workers = sum(sum(p.cpu_times()[:2]) - c for p, c in zip(procs, cpu0, strict=True))
+        cpu_own = time.process_time() - own0
+    finally:
+        if client is not None:
+            client.close()
+            cluster.close()
     df = store_for(spec, out).read()
-    print(f"{label}: {o.ran} cases in {o.seconds:.1f} s ({o.failed} failed), load {l0:.1f}")
+    print(
+        f"{label}: {o.ran} cases in {o.seconds:.1f} s ({o.failed} failed), "
+        f"cpu {cpu_own + cpu_workers:.1f} s, load {l0:.1f}"
+    )
     return {
         "label": label,
         "cases": o.ran,
         "failed": o.failed,
         "seconds": o.seconds,
-        "startup_s": o.startup_seconds,
-        "wall_with_validation_s": wall,
+        "startup_s": startup,
+        "cpu_s": cpu_own + cpu_workers,
+        "cpu_client_s": cpu_own,
+        "cpu_workers_s": cpu_workers,
         "validate_s": o.validate_seconds,
         "per_case_ms": 1e3 * o.seconds / max(o.ran, 1),
+        "cpu_per_case_ms": 1e3 * (cpu_own + cpu_workers) / max(o.ran, 1),
         "workers": workers,
         "load_start": l0,
         "load_end": load(),
@@ -138,7 +184,12 @@ def main() -> None:
             runs["dask1"] = timed(lti_sweep(n, batch=False, chunk=8), 1, tmp, "dask1")
             runs["dask2"] = timed(lti_sweep(n, batch=False, chunk=8), 2, tmp, "dask2")
             s, d1, d2 = (runs[k]["seconds"] for k in ("serial", "dask1", "dask2"))
-            c1, c2 = runs["dask1"]["startup_s"], runs["dask2"]["startup_s"]
+            cs, cd1 = runs["serial"]["cpu_s"], runs["dask1"]["cpu_s"]
+            # the same comparison on 200 cases, interleaved, median of 3 (the load drifts)
+            rep = {k: [] for k in ("serial", "dask1", "dask2")}
+            for _ in range(3):
+                for k, w in (("serial", 0), ("dask1", 1), ("dask2", 2)):
+                    rep[k].append(timed(lti_sweep(200, batch=False, chunk=8), w, tmp, f"r-{k}"))
             res["lti"] = {
                 "cases": n,
                 "cluster_start_s": cluster_start_seconds(),
@@ -146,9 +197,18 @@ def main() -> None:
                     k: {a: b for a, b in v.items() if a not in ("rms", "frame")}
                     for k, v in runs.items()
                 },
-                "overhead_per_case_ms": 1e3 * (d1 - runs["dask1"]["startup_s"] - s) / n,
-                "scaling_efficiency_2_workers": (d1 - c1) / (2 * (d2 - c2)),
+                "overhead_per_case_ms": 1e3 * (d1 - s) / n,
+                "overhead_cpu_per_case_ms": 1e3 * (cd1 - cs) / n,
+                "scaling_efficiency_2_workers": d1 / (2 * d2),
                 "speedup_2_workers_over_serial": s / d2,
+                "repeat_200": {
+                    k: {
+                        "seconds_median": statistics.median(r["seconds"] for r in v),
+                        "cpu_s_median": statistics.median(r["cpu_s"] for r in v),
+                        "load": [r["load_start"] for r in v],
+                    }
+                    for k, v in rep.items()
+                },
                 "max_abs_diff_rms_m": float(
                     max(np.abs(runs[k]["rms"] - runs["serial"]["rms"]).max() for k in runs)
                 ),
@@ -215,22 +275,37 @@ def write_md(res: dict) -> None:
         lt = res["lti"]
         lines += [
             f"{lt['cases']} LTI Monte Carlo cases (seed's unified study, 1551 samples each); "
-            f"a LocalCluster of 2 workers starts in {lt['cluster_start_s']:.1f} s.",
+            f"a LocalCluster of 2 workers starts in {lt['cluster_start_s']:.1f} s. The machine "
+            "has 2 cores shared with other jobs (load average 6-9 throughout): wall times and "
+            "the scaling efficiency are those of a contended machine; CPU times are not.",
             "",
-            "| mode | workers | time (s) | of which cluster start (s) | per case (ms) "
+            "| mode | workers | wall (s) | wall per case (ms) | CPU (s) | CPU per case (ms) "
             "| load avg (start/end) |",
-            "|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|",
         ]
         for k, v in lt["runs"].items():
             lines.append(
-                f"| {k} | {v['workers']} | {v['seconds']:.1f} | {v['startup_s']:.1f} | "
-                f"{v['per_case_ms']:.1f} | {v['load_start']:.1f} / {v['load_end']:.1f} |"
+                f"| {k} | {v['workers']} | {v['seconds']:.1f} | {v['per_case_ms']:.1f} | "
+                f"{v['cpu_s']:.1f} | {v['cpu_per_case_ms']:.1f} | "
+                f"{v['load_start']:.1f} / {v['load_end']:.1f} |"
             )
+        r = lt["repeat_200"]
         lines += [
             "",
-            f"Dask overhead per case (1 worker - serial, cluster start excluded): "
-            f"{lt['overhead_per_case_ms']:.1f} ms; scaling efficiency on 2 workers (start "
-            f"excluded): {100 * lt['scaling_efficiency_2_workers']:.0f} %; "
+            "200 cases, the three modes interleaved three times (medians): "
+            + ", ".join(
+                f"{k} {v['seconds_median']:.1f} s wall / {v['cpu_s_median']:.1f} s CPU"
+                for k, v in r.items()
+            )
+            + f" (load {min(min(v['load']) for v in r.values()):.1f}"
+            f"-{max(max(v['load']) for v in r.values()):.1f}).",
+        ]
+        lines += [
+            "",
+            "Wall times exclude the cluster start. Dask overhead per case (1 worker - serial): "
+            f"{lt['overhead_per_case_ms']:.1f} ms wall, {lt['overhead_cpu_per_case_ms']:.1f} ms "
+            "CPU (workers and client together); scaling efficiency on 2 workers: "
+            f"{100 * lt['scaling_efficiency_2_workers']:.0f} %; "
             f"2 workers over serial: {lt['speedup_2_workers_over_serial']:.2f} x. Largest "
             f"difference of a row's RMS error between modes: {lt['max_abs_diff_rms_m']:.1e} m.",
         ]
@@ -240,12 +315,14 @@ def write_md(res: dict) -> None:
             "",
             f"## Batched fleets ({fl['fleet_size']} cases per fleet)",
             "",
-            "| mode | workers | time (s) | per case (ms) | load avg (start/end) |",
-            "|---|---|---|---|---|",
+            "| mode | workers | wall (s) | wall per case (ms) | CPU (s) | CPU per case (ms) "
+            "| load avg (start/end) |",
+            "|---|---|---|---|---|---|---|",
         ]
         for k, v in fl["runs"].items():
             lines.append(
                 f"| fleet {k} | {v['workers']} | {v['seconds']:.1f} | {v['per_case_ms']:.1f} | "
+                f"{v['cpu_s']:.1f} | {v['cpu_per_case_ms']:.1f} | "
                 f"{v['load_start']:.1f} / {v['load_end']:.1f} |"
             )
         lines += [
