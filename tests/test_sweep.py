@@ -170,7 +170,7 @@ def test_rows_equal_single_runs(tmp_path):
                 "truth.vehicles.B": {"wn_scale": {"uniform": [0.8, 1.2]}},
                 "truth.vehicles.A.x": {"extra_pole": {"log_uniform": [10, 40]}},
             },
-            run={"chunk": 3},
+            run={"chunk": 3, "guard": "warn"},  # noisy shifts are flown, as pmol run --force
         )
     )
     outcome = run_sweep(spec, tmp_path / "out", workers=0, progress=False, log=lambda s: None)
@@ -179,15 +179,24 @@ def test_rows_equal_single_runs(tmp_path):
     assert list(df["case"]) == list(range(6)) and bool(df["batched"].all())
     for case in spec.cases():
         row = df.iloc[case.index].to_dict()
-        res = run_scenario(parse_scenario(apply_overrides(spec.base, case.overrides)))
+        res = run_scenario(parse_scenario(apply_overrides(spec.base, case.overrides)), guard="warn")
         _close(row, metrics_row(res.metrics()))
         assert row["truth.vehicles.B:wn_scale"] == case.params["truth.vehicles.B:wn_scale"]
     for i in (1, 4):  # through the command line, from the case's scenario file
         f = tmp_path / f"case{i}.toml"
         f.write_text(tomli_w.dumps(spec.scenario_data(spec.case(i))))
-        assert main(["run", str(f), "--out", str(tmp_path / f"run{i}"), "--no-figures"]) == 0
+        out = str(tmp_path / f"run{i}")
+        assert main(["run", str(f), "--out", out, "--no-figures", "--force"]) == 0
         m = json.loads((tmp_path / f"run{i}" / "metrics.json").read_text())
         _close(df.iloc[i].to_dict(), metrics_row(m))
+
+
+def test_a_refused_shift_fails_its_case_only(tmp_path):
+    spec = parse_sweep(sweep(grid={"truth.noise_std": [0.0, 0.002]}))
+    run_sweep(spec, tmp_path / "o", workers=0, progress=False, log=lambda s: None)
+    df = store_for(spec, tmp_path / "o").read()
+    assert list(df["status"]) == ["ok", "failed"]
+    assert df["error"][1].startswith("ShiftRefusedError: target: the shift is not flyable")
 
 
 def test_a_failing_case_is_recorded_and_the_sweep_goes_on(tmp_path):

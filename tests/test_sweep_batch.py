@@ -12,6 +12,7 @@ from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 from pmol.studies.batch import batchable, fleet_run, run_fleet
 from pmol.studies.overrides import apply_overrides
+from pmol.transfer.guard import ShiftRefusedError
 from test_sweep import BASE
 
 from conftest import COUPLED, COUPLED_B, SEED_A, SEED_B
@@ -64,9 +65,9 @@ def _cases(base, overrides_list):
 
 def _check(cases):
     assert all(batchable(c) for c in cases)
-    fleet = run_fleet(cases)
+    fleet = run_fleet(cases, guard="warn")  # fly what the guard would refuse, to compare it
     for c, got in zip(cases, fleet, strict=True):
-        ref = run_scenario(c)
+        ref = run_scenario(c, guard="warn")
         assert _worst(got.metrics(), ref.metrics()) <= 1e-12
         for a, b in ((got.target, ref.target), (got.target_nolearn, ref.target_nolearn)):
             np.testing.assert_allclose(a.pos, b.pos, rtol=0, atol=1e-12)
@@ -93,8 +94,17 @@ TRUTHS = [
         {"sources.0.lead": "all", "limits.max_shift": 0.05},
         {"learning.inverse": "norm-optimal", "sources.0.lead": 8},
         {"learning.uncertainty": {"kind": "multiplicative", "bound": 0.3, "above_hz": 2.0}},
+        {"learning.robust_filter": {"kind": "causal-lowpass", "cutoff_hz": 4.0}},
     ],
-    ids=["exact", "seed-law", "lead0-late", "recorded-saturated", "norm-optimal", "robust"],
+    ids=[
+        "exact",
+        "seed-law",
+        "lead0-late",
+        "recorded-saturated",
+        "norm-optimal",
+        "robust",
+        "causal",
+    ],
 )
 def test_fleet_runs_equal_single_runs(setting):
     truths = TRUTHS[:2] if "learning.inverse" in setting else TRUTHS  # its design is slow
@@ -122,8 +132,27 @@ def test_fleet_with_two_coupled_sources_and_source_noise():
     _check(_cases(base, truths))
 
 
+def test_the_guard_refuses_the_same_cases_with_the_same_words():
+    cases = _cases(
+        BASE, [{**t, "truth.noise_std": n} for t, n in zip(TRUTHS, (0.0, 0.001, 0.0), strict=True)]
+    )
+    fleet = run_fleet(cases)
+    refused = 0
+    for c, got in zip(cases, fleet, strict=True):
+        try:
+            ref = run_scenario(c)
+        except ShiftRefusedError as exc:
+            assert isinstance(got, ShiftRefusedError) and str(got) == str(exc)
+            refused += 1
+        else:
+            assert _worst(got.metrics(), ref.metrics()) <= 1e-12
+    assert 0 < refused < len(cases)  # noise makes this shift chatter; clean data do not
+
+
 def test_what_a_fleet_cannot_run_is_not_batched():
     sc = _cases(BASE, [{"sources.0.weight": "auto"}])[0]
     assert not batchable(sc)
     sc = _cases(BASE, [{"iterations.trials": 1}])[0]
+    assert not batchable(sc)
+    sc = _cases(BASE, [{"learning.robust_filter": {"kind": "auto"}}])[0]
     assert not batchable(sc)

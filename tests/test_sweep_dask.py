@@ -102,7 +102,7 @@ def test_sweep_through_a_scheduler_equals_the_serial_sweep(tmp_path, cluster):
             "truth.noise_std": {"uniform": [0.0, 0.002]},
             "truth.vehicles.B": {"wn_scale": {"uniform": [0.85, 1.15]}},
         },
-        run={"chunk": 2},
+        run={"chunk": 2, "guard": "warn"},
     )
     f = tmp_path / "s.toml"
     f.write_text(tomli_w.dumps(data))

@@ -22,7 +22,7 @@ pytest.importorskip("pandas")
 def test_killed_sweep_resumes_without_rerunning_finished_cases(tmp_path):
     data = sweep(
         random={"samples": 40, "truth.noise_std": {"uniform": [0.0, 0.002]}},
-        run={"chunk": 1, "flush_rows": 1, "batch_fleets": False},
+        run={"chunk": 1, "flush_rows": 1, "batch_fleets": False, "guard": "warn"},
     )
     f = tmp_path / "s.toml"
     f.write_text(tomli_w.dumps(data))

@@ -18,8 +18,10 @@ axis (state dimensions padded with exact zeros) or shared by the whole fleet.
 
 A case qualifies (:func:`batchable`) when every vehicle flies a linear model
 and it has no identification, ILC trials, speed or acceleration limits (the
-QP), relays or ``"auto"`` weights; the inverse runs over the fleet axis when it
-is causal, and case by case (sharing its design) otherwise.
+QP), relays, ``"auto"`` weights or ``robust_filter = "auto"`` (both are chosen
+from each case's own data); the inverse runs over the fleet axis when it is
+causal, and case by case (sharing its design) otherwise. The flyability guard
+judges each case's shift as a single run does.
 """
 
 from __future__ import annotations
@@ -31,15 +33,25 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pmol.errors import InputError
 from pmol.lti.statespace import DiscreteSS
 from pmol.lti.zerophase import apply_with_preview
 from pmol.scenario.result import Flight, RunResult
-from pmol.scenario.runner import robust_filter
+from pmol.scenario.runner import GUARD_MODES, SCENARIO_FIXES
 from pmol.scenario.schema import Scenario
 from pmol.sim.backends import LinearSimulator
 from pmol.sim.linear import measure
 from pmol.transfer.convergence import convergence_check
-from pmol.transfer.laws import LawFilters, LearnedShift, design_term
+from pmol.transfer.guard import assess_shift
+from pmol.transfer.laws import (
+    LawFilters,
+    LearnedShift,
+    design_term,
+    learned_axes,
+    start_ramp,
+    term_warnings,
+)
+from pmol.transfer.robust import explicit_filter
 
 __all__ = ["fleet_run", "batchable", "group_key", "run_fleet"]
 
@@ -130,6 +142,8 @@ def batchable(sc: Scenario) -> bool:
         return False
     if any(s.weight is None or s.learns_from for s in sc.sources):
         return False
+    if sc.learning.robust_filter == "auto":  # chosen from each case's own data
+        return False
     return all(isinstance(sc.simulator(v), LinearSimulator) for v in sc.vehicles)
 
 
@@ -173,6 +187,11 @@ def _apply_term(filt: LawFilters, h: NDArray, available: int | None) -> NDArray:
     pre = fleet_run(filt.pre_h, h)
     x = np.concatenate([pre[:, 1:], pre[:, -1:]], axis=1)
     xq = _fleet(apply_with_preview(_channels(x), filt.q, b["q_h"]), K)
+    half = filt.q.half
+    if half and N:  # the inverse starts from rest: the low-passed input ramps in
+        n = min(half, N)
+        xq = xq.copy()
+        xq[:, :n] *= start_ramp(half)[:n, None]
     out = _inverse(filt, xq, b["inverse"])
     if filt.mid is not None:
         out = fleet_run(filt.post, _inverse(filt, fleet_run(filt.mid, out), b["inverse_outer"]))
@@ -201,14 +220,21 @@ def _truth_systems(cases: Sequence[Scenario], vehicle: str) -> list[DiscreteSS]:
     return [sc.simulator(vehicle).model.discrete for sc in cases]
 
 
-def run_fleet(cases: Sequence[Scenario]) -> list[RunResult]:
-    """Run cases that share everything but ``[truth]`` (:func:`group_key`) as one fleet."""
+def run_fleet(cases: Sequence[Scenario], *, guard: str = "refuse") -> list[RunResult | Exception]:
+    """Run cases that share everything but ``[truth]`` (:func:`group_key`) as one fleet.
+
+    Returns each case's result, or the error that stopped it (a shift the
+    flyability guard refuses, with ``guard = "refuse"``), in order.
+    """
+    if guard not in GUARD_MODES:
+        raise InputError("guard", f"one of {list(GUARD_MODES)}", guard)
     sc = cases[0]
     K = len(cases)
     rngs = [np.random.default_rng(c.truth.seed) for c in cases]
     ref = sc.route.sample(sc.dt)
     N = ref.samples
-    q = robust_filter(sc)
+    choice = explicit_filter(sc.learning.robust_filter, sc.learning.cutoff_hz, sc.dt)
+    post = None if choice.post is None else choice.post.system
     flights: list[list[Flight]] = [[] for _ in range(K)]
     for spec in sc.sources:
         src_ref = ref.transformed(spec.scale, spec.start)
@@ -230,10 +256,11 @@ def run_fleet(cases: Sequence[Scenario]) -> list[RunResult]:
             )
     weights = [spec.weight for spec in sc.sources]
     target = sc.vehicles[sc.target]
+    src_models = [sc.vehicles[s.vehicle] for s, w in zip(sc.sources, weights, strict=True) if w]
+    mask, design_warnings = learned_axes(target, src_models, "target")
     total = np.zeros((K, N, 3))
     used: list[LawFilters] = []
     preview: list[dict] = []
-    design_warnings: list[str] = []
     for spec, w in zip(sc.sources, weights, strict=True):
         if w == 0:
             continue
@@ -243,15 +270,12 @@ def run_fleet(cases: Sequence[Scenario]) -> list[RunResult]:
             sc.vehicles[spec.vehicle],
             spec.scale,
             weight=w,
-            q=q,
+            q=choice.q,
             inverse=sc.learning.inverse,
             available=spec.lead,
             inverse_weights=sc.learning.inverse_weights,
         )
         name = f"source{spec.index}"
-        for note in filt.notes:
-            if "drift" in note:
-                design_warnings.append(f"target <- {name}: {note}")
         avail = spec.lead
         preview.append(
             {
@@ -261,20 +285,15 @@ def run_fleet(cases: Sequence[Scenario]) -> list[RunResult]:
                 "inverse": filt.inverse.method,
             }
         )
-        if avail is not None and avail < 1:
-            design_warnings.append(
-                f"target <- {name}: the inverse needs 1 sample of preview, the "
-                f"source leads by {avail}: the shift is applied {1 - avail} sample(s) late"
-            )
-        elif avail is not None and avail < filt.preview_needed:
-            design_warnings.append(
-                f"target <- {name}: the filters need {filt.preview_needed} samples of "
-                f"preview, the source leads by {avail}: the inverse gets what there is first, the "
-                "robust filter holds the samples not yet flown at the last one flown"
-            )
+        design_warnings += term_warnings(filt, avail, f"target <- {name}")
         h = np.stack([flights[k][spec.index].measured_error for k in range(K)])
+        if not mask.all():
+            h = h * mask
         total += _apply_term(filt, h, avail)
         used.append(filt)
+    total *= mask
+    if post is not None:
+        total = fleet_run(post, total)
     learned = []
     max_shift = sc.limits.max_shift
     for k in range(K):
@@ -298,15 +317,47 @@ def run_fleet(cases: Sequence[Scenario]) -> list[RunResult]:
                 warnings.append(
                     f"target: the shift was saturated at {max_shift} m on {sat} of {N} samples"
                 )
-        learned.append(LearnedShift(shift, raw, sat, used, preview, warnings))
+        learned.append(LearnedShift(shift, raw, sat, used, preview, warnings, mask))
+    verdicts: list[Any] = []
+    for lk in learned:  # the flyability guard, case by case (as the runner's _guard)
+        a = assess_shift(
+            ref.positions,
+            lk.shift,
+            target,
+            max_shift=max_shift,
+            start=ref.origin,
+            saturated_samples=lk.saturated_samples,
+            axes=lk.axes,
+        )
+        if not a.ok:
+            if guard == "refuse":
+                try:
+                    a.enforce(fixes=SCENARIO_FIXES, where="target")
+                except Exception as exc:  # that case stops here, as a single run would
+                    verdicts.append(exc)
+                    continue
+            lk.warnings.append(f"target: flown although {a.problem_text()} (guard = warn)")
+        verdicts.append(a)
     shifts = np.stack([lk.shift for lk in learned])
     truth = _truth_systems(cases, sc.target)
     pos_t = _fly(truth, ref.positions + shifts, ref.origin)
     pos_n = _fly(truth, np.broadcast_to(ref.positions, (K, N, 3)), ref.origin)
-    src_models = [sc.vehicles[s.vehicle] for s, w in zip(sc.sources, weights, strict=True) if w]
-    conv = convergence_check(used, src_models, uncertainty=sc.learning.uncertainty)
-    out = []
+    conv = convergence_check(
+        used, src_models, uncertainty=sc.learning.uncertainty, post=choice.post
+    )
+    conv_warning = []
+    if not conv.holds:
+        kind = "robust convergence condition" if conv.uncertainty else "convergence condition"
+        conv_warning.append(
+            f"target: the {kind} fails (quantity {conv.value:.4g} >= {conv.bound:g}, peak at "
+            f"{conv.peak_hz:.3g} Hz): the learned shift may not reduce the error where the "
+            "models are wrong"
+        )
+    out: list[RunResult | Exception] = []
     for k, c in enumerate(cases):
+        if isinstance(verdicts[k], Exception):
+            out.append(verdicts[k])
+            continue
         meas_t = measure(pos_t[k], c.truth.noise_std, rngs[k])
         meas_n = measure(pos_n[k], c.truth.noise_std, rngs[k])
         fl_t = Flight(
@@ -331,8 +382,10 @@ def run_fleet(cases: Sequence[Scenario]) -> list[RunResult]:
                 learned=learned[k],
                 relay={},
                 convergence=conv,
-                warnings=list(learned[k].warnings),
+                warnings=list(learned[k].warnings) + conv_warning,
                 weights=list(weights),
+                robust={"target": choice},
+                guard={"target": verdicts[k]},
             )
         )
     return out

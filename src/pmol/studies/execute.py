@@ -87,6 +87,7 @@ def run_chunk(
     *,
     batch_fleets: bool = True,
     predict: bool = False,
+    guard: str = "refuse",
 ) -> list[dict[str, Any]]:
     """Run cases and return their rows (what a Dask task does); never raises for a case."""
     worker = _worker_name()
@@ -111,24 +112,23 @@ def run_chunk(
         if fleet:
             t0 = time.perf_counter()
             try:
-                results = run_fleet([sc for _, sc in members])
+                results = run_fleet([sc for _, sc in members], guard=guard)
             except Exception:  # a shared failure: run them one by one to record each
                 results = None
             else:
                 per = (time.perf_counter() - t0) / len(members)
                 for (case, _), res in zip(members, results, strict=True):
-                    rows[case.index].update(
-                        status="ok",
-                        error=None,
-                        run_time_s=per,
-                        batched=True,
-                        **metrics_row(res.metrics()),
-                    )
+                    row = rows[case.index]
+                    row.update(run_time_s=per, batched=True)
+                    if isinstance(res, Exception):
+                        row.update(status="failed", error=_error_text(res))
+                    else:
+                        row.update(status="ok", error=None, **metrics_row(res.metrics()))
         if results is None:
             for case, sc in members:
                 t0 = time.perf_counter()
                 try:
-                    res = run_scenario(sc)
+                    res = run_scenario(sc, guard=guard)
                     rows[case.index].update(status="ok", error=None, **metrics_row(res.metrics()))
                 except Exception as exc:
                     rows[case.index].update(status="failed", error=_error_text(exc))
@@ -326,7 +326,7 @@ def run_sweep(
         if bar is not None:
             bar.update(len(rows) - bad, bad)
 
-    kw = dict(batch_fleets=spec.run.batch_fleets, predict=spec.run.predict)
+    kw = dict(batch_fleets=spec.run.batch_fleets, predict=spec.run.predict, guard=spec.run.guard)
     t1 = time.perf_counter()
     startup = 0.0
     try:

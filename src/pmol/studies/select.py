@@ -11,11 +11,14 @@ the error the target would be left with, predicted from the models alone:
     :func:`pmol.scenario.runner.run_scenario`. What ``Q`` and a short preview
     cost, exactly.
 ``noise``
-    The expected RMS error from the source's measurement noise ``sigma_k``
+    The expected RMS error from the sources' measurement noise ``sigma_k``
     (``[truth] noise_std`` or ``source_noise_std``): white noise on ``h_k``
-    reaches the target's position through ``-P H_k`` (``H_k`` the term's map
-    from ``h_k`` to the shift), so per target axis ``i`` the variance is
-    ``sigma_k^2 sum_a ||(P H_k)[i, a]||_2^2`` (H2 norms on a uniform grid to Nyquist).
+    reaches the target's position through the term's filters, exactly as they
+    run (with the preview the lead gives: a short lead holds samples not yet flown
+    and the inverse amplifies the noise far more than its stationary response
+    says), then the target's nominal loop ``P``. The law is linear in ``h_k``, so
+    the error's mean square is estimated from :data:`NOISE_DRAWS` seeded white-noise
+    records run through it (saturation left out).
 ``uncertainty``
     With ``[learning] uncertainty`` (``P_true = (I + Delta W) P``, ``|Delta| <= 1``
     for the target and every source): a bound on the RMS error such model errors
@@ -47,10 +50,13 @@ from pmol.errors import InputError
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import IterationsSpec, Scenario, TruthSpec, parse_scenario
 from pmol.transfer.convergence import convergence_check
+from pmol.transfer.laws import apply_term
 
 __all__ = ["Prediction", "Selection", "predict_scenario", "select_sources"]
 
-_POINTS = 2048
+#: white-noise records run through the law for the noise part of a prediction
+NOISE_DRAWS = 16
+_NOISE_SEED = 20190  # the prediction is deterministic
 
 
 @dataclass(frozen=True)
@@ -86,6 +92,28 @@ def _sigma_max(G: np.ndarray) -> np.ndarray:
     return np.linalg.svd(G, compute_uv=False)[:, 0]
 
 
+def _noise_mean_square(sc: Scenario, res: Any, used: list) -> float:
+    """Mean square (m^2) of the target's error from the sources' noise (module doc)."""
+    sigmas = [sc.truth.noise_of(spec.index) for spec, _ in used]
+    if not any(sigmas):
+        return 0.0
+    N = res.target.ref.shape[0]
+    rng = np.random.default_rng(_NOISE_SEED)
+    post = res.robust["target"].post if "target" in res.robust else None
+    P = sc.vehicles[sc.target].discrete
+    total = 0.0
+    for _ in range(NOISE_DRAWS):
+        s = np.zeros((N, 3))
+        for filt, (spec, _), sigma in zip(res.learned.filters, used, sigmas, strict=True):
+            if sigma:
+                s += apply_term(filt, rng.normal(0.0, sigma, (N, 3)), np.zeros((N, 3)), spec.lead)
+        s *= res.learned.axes
+        if post is not None:
+            s = post.apply(s)
+        total += float(np.mean(np.sum(P.run(s) ** 2, axis=1)))
+    return total / NOISE_DRAWS
+
+
 def predict_scenario(sc: Scenario) -> Prediction:
     """Predict the target's error for ``sc`` from its nominal models (see the module doc)."""
     if sc.identify:
@@ -99,7 +127,7 @@ def predict_scenario(sc: Scenario) -> Prediction:
         truth=TruthSpec(noise_std=0.0, seed=sc.truth.seed),
         iterations=IterationsSpec(),
     )
-    res = run_scenario(nominal)
+    res = run_scenario(nominal, guard="warn")  # a prediction: nothing is flown
     filters = res.learned.filters
     used = [
         (spec, sc.vehicles[spec.vehicle])
@@ -107,13 +135,7 @@ def predict_scenario(sc: Scenario) -> Prediction:
         if w
     ]
     dt = sc.dt
-    f = (np.arange(_POINTS) + 0.5) * (0.5 / dt) / _POINTS
-    P = sc.vehicles[sc.target].discrete.freqresp(f)
-    noise_var = 0.0
-    for filt, (spec, _) in zip(filters, used, strict=True):
-        H, _ = filt.frequency_maps(f)
-        sigma = sc.truth.noise_of(spec.index)
-        noise_var += sigma**2 * float(np.sum(np.mean(np.abs(P @ H) ** 2, axis=0)))
+    noise_var = _noise_mean_square(sc, res, used)
     unc = None
     if sc.learning.uncertainty is not None:
         from pmol.models.uncertainty import UncertaintyWeight

@@ -24,6 +24,8 @@ A sweep file (TOML)::
     chunk = 8                         # cases per task
     batch_fleets = true               # vectorise LTI cases that share their nominal models
     predict = false                   # also record pmol select's predicted error per case
+    guard = "refuse"                  # a shift the flyability guard refuses fails its case;
+                                      # "warn": flown anyway, with the warning (pmol run --force)
 
 Values, distributions and transforms: :mod:`pmol.studies.overrides`.
 
@@ -68,7 +70,7 @@ __all__ = ["Case", "SweepSpec", "load_sweep", "parse_sweep", "MAX_CASES"]
 
 MAX_CASES = 1_000_000
 _TOP = {"name", "base", "seed", "paired", "set", "grid", "zip", "random", "run"}
-_RUN = {"chunk", "batch_fleets", "predict", "flush_rows", "flush_seconds", "window"}
+_RUN = {"chunk", "batch_fleets", "predict", "flush_rows", "flush_seconds", "window", "guard"}
 
 
 @dataclass(frozen=True)
@@ -106,6 +108,7 @@ class RunOptions:
     flush_rows: int = 64
     flush_seconds: float = 10.0
     window: int = 2
+    guard: str = "refuse"
 
 
 @dataclass(frozen=True)
@@ -428,6 +431,10 @@ def _run_options(table: Any) -> RunOptions:
             if not isinstance(table[key], bool):
                 raise InputError(f"run.{key}", "true or false", table[key])
             out[key] = table[key]
+    if "guard" in table:
+        if table["guard"] not in ("refuse", "warn"):
+            raise InputError("run.guard", "one of ['refuse', 'warn']", table["guard"])
+        out["guard"] = table["guard"]
     if "flush_seconds" in table:
         v = table["flush_seconds"]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
