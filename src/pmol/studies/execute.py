@@ -55,6 +55,8 @@ def metrics_row(m: Mapping[str, Any]) -> dict[str, Any]:
         "trials": 0 if trials is None else len(trials["rms_error_m"]) - 1,
         "trials_final_rms_m": None if trials is None else trials["rms_error_m"][-1],
         "inverse": ",".join(m["inverse"]),
+        "guard_ok": (m.get("guard") or {}).get("target", {}).get("ok"),
+        "chatter_rms_m": (m.get("guard") or {}).get("target", {}).get("chatter_rms_m"),
         "n_warnings": len(m["warnings"]),
         "warnings": "\n".join(m["warnings"]),
     }

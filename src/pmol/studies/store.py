@@ -41,6 +41,8 @@ METRIC_COLUMNS: list[tuple[str, str]] = [
     ("trials", "int"),
     ("trials_final_rms_m", "float"),
     ("inverse", "str"),
+    ("guard_ok", "bool"),
+    ("chatter_rms_m", "float"),
     ("n_warnings", "int"),
     ("warnings", "str"),
     ("predicted_error_m", "float"),

@@ -48,6 +48,7 @@ class SweepSummary:
     failures: list[tuple[str, int]]
     prediction: dict[str, Any] | None = None
     figures: list[str] = field(default_factory=list)
+    guard_refuses: int = 0
 
 
 def _numeric(s) -> bool:
@@ -156,8 +157,22 @@ def summarize(
             pred["spearman_candidates"] = _spearman(
                 g["predicted"].to_numpy(float), g["flown"].to_numpy(float)
             )[0]
+    refuses = 0
+    if "guard_ok" in ok and len(ok):
+        refuses = int((ok["guard_ok"] == False).sum())  # noqa: E712 (a nullable column)
     return SweepSummary(
-        name, metric, len(df), len(ok), len(bad), qs, per, rho, worst, failures, pred
+        name,
+        metric,
+        len(df),
+        len(ok),
+        len(bad),
+        qs,
+        per,
+        rho,
+        worst,
+        failures,
+        pred,
+        guard_refuses=refuses,
     )
 
 
@@ -174,6 +189,11 @@ def markdown(s: SweepSummary, extra: Sequence[str] = ()) -> str:
     label = METRICS.get(s.metric, s.metric)
     lines = [f"# Sweep {s.name!r}", ""]
     lines.append(f"{s.cases} cases: {s.ok} ok, {s.failed} failed.")
+    if s.guard_refuses:
+        lines.append(
+            f"{s.guard_refuses} of the cases flown have a shift the flyability guard refuses "
+            '(flown because [run] guard = "warn").'
+        )
     lines += list(extra)
     if s.quantiles:
         q = s.quantiles
