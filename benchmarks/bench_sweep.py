@@ -57,7 +57,8 @@ def lti_sweep(samples: int, *, batch: bool, chunk: int) -> dict:
             "truth.vehicles.A": {"extra_pole": {"log_uniform": [10.0, 40.0]}},
             "truth.noise_std": {"uniform": [0.0, 0.002]},
         },
-        "run": {"batch_fleets": batch, "chunk": chunk, "flush_rows": 200},
+        # the guard would refuse most noisy shifts of this setting: fly them, this measures time
+        "run": {"batch_fleets": batch, "chunk": chunk, "flush_rows": 200, "guard": "warn"},
     }
 
 
@@ -70,7 +71,7 @@ def rotorpy_sweep(samples: int) -> dict:
             "samples": samples,
             "truth.vehicles.B.mass": {"uniform": [0.03, 0.042]},  # kg: 0-40 % payload
         },
-        "run": {"chunk": 1, "flush_rows": 10},
+        "run": {"chunk": 1, "flush_rows": 10, "guard": "warn"},
     }
 
 

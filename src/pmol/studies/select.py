@@ -228,7 +228,9 @@ class Selection:
         for i, c in enumerate(self.candidates, 1):
             p = c.prediction
             if p is None:
-                rows.append((str(i), c.vehicle, "-", "-", "-", "-", c.error or "", "0"))
+                why = (c.error or "").split(":", 1)[-1].strip()
+                why = why if len(why) <= 48 else why[:45] + "..."
+                rows.append((str(i), c.vehicle, "-", "-", "-", "-", f"not usable: {why}", "0"))
                 continue
             u = "-" if p.uncertainty_error_m is None else f"{p.uncertainty_error_m:.3g}"
             conv = f"{p.convergence_value:.3g} ({'holds' if p.convergence_holds else 'fails'})"

@@ -348,17 +348,24 @@ def interaction_figure(df, s: SweepSummary, grid: Sequence[str], orders: Mapping
         sub = ok if panel is None else ok[ok[panel] == pv]
         for j, hv in enumerate(values(hue)):
             g = sub[sub[hue] == hv]
-            med, lo, hi = [], [], []
+            med, lo, hi, refused = [], [], [], []
             for xv in xs:
-                m = g.loc[g[x] == xv, s.metric].to_numpy(float)
+                sel = g[x] == xv
+                m = g.loc[sel, s.metric].to_numpy(float)
                 m = m[np.isfinite(m)]
                 med.append(np.median(m) if m.size else np.nan)
                 lo.append(np.quantile(m, 0.1) if m.size else np.nan)
                 hi.append(np.quantile(m, 0.9) if m.size else np.nan)
+                ok_guard = g.loc[sel, "guard_ok"] if "guard_ok" in g else None
+                refused.append(ok_guard is not None and (ok_guard == False).mean() > 0.5)  # noqa: E712
             c = colors[j % len(colors)]
             pos = np.arange(len(xs))
             ax.fill_between(pos, lo, hi, color=c, alpha=0.12, lw=0)
-            ax.plot(pos, med, "o-", color=c, ms=3.5, label=f"{hue} = {_fmt(hv)}")
+            ax.plot(pos, med, "-", color=c, lw=1.2, label=f"{hue} = {_fmt(hv)}")
+            r = np.asarray(refused, dtype=bool)
+            ax.plot(pos[~r], np.asarray(med)[~r], "o", color=c, ms=4)
+            if r.any():
+                ax.plot(pos[r], np.asarray(med)[r], "x", color=c, ms=7, mew=1.6)
         ax.set_xticks(np.arange(len(xs)), [_fmt(v) for v in xs], fontsize=8)
         ax.set_xlabel(x, fontsize=9)
         ax.set_ylabel(METRICS.get(s.metric, s.metric), fontsize=9)
@@ -367,7 +374,10 @@ def interaction_figure(df, s: SweepSummary, grid: Sequence[str], orders: Mapping
         _style(ax)
         if i == 0:
             ax.legend(fontsize=7, frameon=False)
-    fig.suptitle(f"sweep {s.name!r}: medians and 10-90 % bands", fontsize=10)
+    title = f"sweep {s.name!r}: medians and 10-90 % bands"
+    if "guard_ok" in ok and (ok["guard_ok"] == False).any():  # noqa: E712
+        title += "; x: the flyability guard refuses most of these shifts"
+    fig.suptitle(title, fontsize=10)
     return fig
 
 
