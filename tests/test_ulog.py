@@ -31,7 +31,7 @@ def quiet(*args, **kwargs):
 
 @pytest.fixture(scope="module")
 def px4_dir():
-    pytest.importorskip("pyulog")
+    pytest.importorskip("pyulog", reason='needs the "logs" extra: pip install "pmol[logs]"')
     from conftest import shared_data_dir
 
     d = shared_data_dir()
@@ -470,7 +470,7 @@ def test_ned_to_enu():
 
 
 def test_not_a_ulog(tmp_path):
-    pytest.importorskip("pyulog")
+    pytest.importorskip("pyulog", reason='needs the "logs" extra: pip install "pmol[logs]"')
     (tmp_path / "x.ulg").write_text("definitely not a ULog")
     with pytest.raises(InputError, match="a PX4 ULog file"):
         import_ulog(tmp_path / "x.ulg")
@@ -480,7 +480,7 @@ def test_not_a_ulog(tmp_path):
 
 # --------------------------------------------------------------------- CLI
 def test_cli_writes_record_and_report(real_log, tmp_path, capsys):
-    pytest.importorskip("pyarrow")
+    pytest.importorskip("pyarrow", reason='needs the "logs" extra: pip install "pmol[logs]"')
     out = tmp_path / "flight.parquet"
     assert main(["import-ulog", str(real_log), "--out", str(out)]) == 0
     text = capsys.readouterr().out

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 
+from pmol.cli._args import add_input, add_output, positive, sample_period
+
 COMMAND = "import"
 #: ``pmol import-ulog`` (the old command) still works.
 ALIASES = ("import-ulog",)
 HELP = (
     "Import a flight log (PX4 ULog, ArduPilot DataFlash .bin, MAVLink .tlog, CSV with a "
-    "column map) as a uniformly sampled flight record (ENU, m) with its flight modes."
+    "column map) as a uniformly sampled flight record (ENU, m) with its flight modes"
 )
 
 
@@ -19,71 +21,77 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from pmol.io.logs import FORMATS
     from pmol.io.ulog import SETPOINT_TOPICS
 
-    parser.add_argument("log", metavar="LOG", help="the flight log")
-    parser.add_argument(
-        "--out",
+    add_input(parser, "log", metavar="LOG", help="The flight log")
+    add_output(
+        parser,
+        kind="file",
         required=True,
         metavar="RECORD",
-        help="record to write: Parquet if it ends in .parquet, CSV otherwise",
+        help="Record to write: Parquet if it ends in .parquet, CSV otherwise",
     )
     parser.add_argument(
         "--format",
         default="auto",
         choices=("auto", *FORMATS),
-        help="log format (default: auto, from the first bytes, then the extension)",
+        help="Log format (auto: from the first bytes, then the extension)",
     )
     parser.add_argument(
-        "--dt", type=float, default=None, help="sample period in s (default: the position rate)"
+        "--dt",
+        type=sample_period,
+        default=None,
+        metavar="S",
+        help="Sample period (s; default: the position rate)",
     )
     parser.add_argument(
         "--setpoint-topic",
         default="auto",
         choices=("auto", *SETPOINT_TOPICS),
-        help="PX4: setpoint topic (default: auto, the one the position loop consumed at the "
-        "higher rate)",
+        help="PX4: setpoint topic (auto: the one the position loop consumed at the higher rate)",
     )
     parser.add_argument(
         "--map",
         default=None,
         metavar="KEY=COLUMN,...",
         help=f"CSV: column map, keys {', '.join(MAP_KEYS)} "
-        "(e.g. t=timestamp,setpoint_x=target_x,pos_x=otX,...)",
+        "(e.g. t=timestamp,setpoint_x=target_x,pos_x=otX,...; default: the pmol column names)",
     )
     parser.add_argument(
-        "--time-unit", default="s", choices=tuple(TIME_UNITS), help="CSV: unit of t (default s)"
+        "--time-unit", default="s", choices=tuple(TIME_UNITS), help="CSV: unit of t"
     )
     parser.add_argument(
         "--length-unit",
         default="m",
         choices=tuple(LENGTH_UNITS),
-        help="CSV: unit of positions (default m)",
+        help="CSV: unit of positions",
     )
     parser.add_argument(
         "--frame",
         default="enu",
         choices=("enu", "ned"),
-        help="CSV: axes of the file (default enu; ned is converted)",
+        help="CSV: axes of the file (ned is converted)",
     )
     parser.add_argument(
         "--max-gap",
-        type=float,
+        type=positive,
         default=None,
         metavar="S",
-        help="longest interval bridged, in s (default: 3 median periods of each stream)",
+        help="Longest interval bridged (s; default: 3 median periods of each stream)",
     )
     parser.add_argument(
         "--on-gap",
         choices=("mark", "cut", "raise"),
         default="mark",
-        help="on a longer gap: drop its samples (mark, default), keep the longest gap-free "
-        "span (cut) or fail (raise)",
+        help="On a longer gap: drop its samples (mark), keep the longest gap-free span (cut) "
+        "or fail (raise)",
     )
     parser.add_argument(
         "--keep-invalid",
         action="store_true",
         help="PX4: use positions flagged xy_valid/z_valid false as measurements",
     )
-    parser.add_argument("--vehicle", default=None, help="vehicle name (default: the file stem)")
+    parser.add_argument(
+        "--vehicle", default=None, metavar="NAME", help="Vehicle name (default: the file stem)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

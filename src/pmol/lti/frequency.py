@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
+from pmol.validate import sample_period
 
 __all__ = ["frequency_grid", "midpoint_grid"]
 
@@ -51,8 +52,7 @@ def frequency_grid(
     highest
         The top of both parts as a fraction of Nyquist, in (0, 1].
     """
-    if not (np.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a positive sample period in s", dt)
+    dt = sample_period("dt", dt)
     if not (0 < highest <= 1):
         raise InputError("highest", "a fraction of Nyquist in (0, 1]", highest)
     top = highest * 0.5 / dt
@@ -67,6 +67,5 @@ def frequency_grid(
 def midpoint_grid(dt: float, points: int = 4096) -> NDArray[np.float64]:
     """Midpoints (Hz) of ``points`` equal bands from 0 to Nyquist: ``mean(|H(f)|^2)`` over them
     is the midpoint rule for ``(1 / f_N) int_0^f_N |H(f)|^2 df``."""
-    if not (np.isfinite(dt) and dt > 0):
-        raise InputError("dt", "a positive sample period in s", dt)
+    dt = sample_period("dt", dt)
     return (np.arange(int(points)) + 0.5) * (0.5 / dt) / int(points)
