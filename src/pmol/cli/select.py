@@ -8,29 +8,35 @@ from pathlib import Path
 
 import tomli_w
 
+from pmol.cli._args import add_input, add_output, count
 from pmol.errors import InputError
-from pmol.io.atomic import atomic_write_text
+from pmol.io.atomic import staged_directory
 from pmol.studies.select import select_sources
 from pmol.validate import read_toml
 
 COMMAND = "select"
-HELP = "rank candidate sources for a target from their models, before anyone flies"
+HELP = "Rank candidate sources for a target from their models, before anyone flies"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", required=True, help="the target's scenario (TOML)")
+    add_input(p, "--scenario", required=True, metavar="S.toml", help="The target's scenario (TOML)")
     p.add_argument(
         "--candidates",
         default=None,
-        help="comma-separated model files with [vehicles.NAME] tables (default: every "
+        metavar="C1.toml,C2.toml",
+        help="Comma-separated model files with [vehicles.NAME] tables (default: every "
         "vehicle of the scenario but the target)",
     )
-    p.add_argument("--top", type=int, default=3, help="how many sources share the weights")
     p.add_argument(
-        "--out",
+        "--top", type=count(1), default=3, help="How many of the best sources share the weights"
+    )
+    add_output(
+        p,
+        kind="dir",
         default=None,
-        help="write selection.json and selected.toml (the scenario "
-        "with the proposed sources and weights) into this directory",
+        metavar="DIR",
+        help="Write selection.json and selected.toml (the scenario with the proposed sources "
+        "and weights) into this directory (default: print only)",
     )
 
 
@@ -52,8 +58,9 @@ def run(args: argparse.Namespace) -> int:
     print(sel.table())
     if args.out:
         out = Path(args.out)
-        atomic_write_text(out / "selection.json", json.dumps(sel.to_dict(), indent=2) + "\n")
-        if sel.scenario is not None:
-            atomic_write_text(out / "selected.toml", tomli_w.dumps(sel.scenario))
+        with staged_directory(out, overwrite=args.overwrite, where="--out") as stage:
+            (stage / "selection.json").write_text(json.dumps(sel.to_dict(), indent=2) + "\n")
+            if sel.scenario is not None:
+                (stage / "selected.toml").write_text(tomli_w.dumps(sel.scenario))
         print(f"wrote {out / 'selection.json'} and selected.toml")
     return 0

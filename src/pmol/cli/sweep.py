@@ -6,47 +6,60 @@ import argparse
 import sys
 from pathlib import Path
 
-from pmol.errors import InputError
+from pmol.cli._args import add_input, count
 from pmol.studies.execute import column_orders, run_sweep, store_for
 from pmol.studies.summary import METRICS, write_summary
 from pmol.studies.sweep import load_sweep
 
 COMMAND = "sweep"
-HELP = "run a sweep (grids, zipped lists, Monte Carlo draws) of a scenario, on Dask"
+HELP = "Run a sweep of a scenario (grids, zipped lists, Monte Carlo draws), on Dask"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("sweep", help="sweep file (TOML)")
-    p.add_argument("--out", required=True, help="output directory (results/, summary.md)")
+    add_input(p, "sweep", metavar="SWEEP.toml", help="Sweep file (TOML)")
+    # not add_output: a sweep's directory is resumed, never replaced (its results survive)
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="Output directory: results/ (Parquet), summary.md and figures; a rerun with "
+        "the same DIR runs only the cases not yet in it",
+    )
     where = p.add_mutually_exclusive_group()
     where.add_argument(
         "--workers",
-        type=int,
+        type=count(0),
         default=None,
-        help="start a local Dask cluster of N worker processes (0: run in this process; "
-        "default: one per CPU)",
+        metavar="N",
+        help="Start a local Dask cluster of N worker processes, 0 to run in this process "
+        "(default: one worker per CPU)",
     )
-    where.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
-    p.add_argument(
-        "--chunk", type=int, default=None, help="cases per task (default: [run] chunk or 8)"
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Address of a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: none, "
+        "a local cluster)",
     )
     p.add_argument(
-        "--metric",
-        default="rms_ratio",
-        choices=sorted(METRICS),
-        help="the metric of the summary (default: rms_ratio)",
+        "--chunk",
+        type=count(1),
+        default=None,
+        metavar="CASES",
+        help="Cases per task (default: [run] chunk of the sweep file, else 8)",
     )
-    p.add_argument("--no-figures", action="store_true", help="skip the summary figures")
-    p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.add_argument(
-        "--check", action="store_true", help="validate every case and exit without running"
+        "--metric", default="rms_ratio", choices=sorted(METRICS), help="The summary's metric"
+    )
+    p.add_argument("--no-figures", action="store_true", help="Skip the summary figures")
+    p.add_argument("--no-progress", action="store_true", help="No progress lines on stderr")
+    p.add_argument(
+        "--check", action="store_true", help="Validate every case and exit without running"
     )
 
 
 def run(args: argparse.Namespace) -> int:
     spec = load_sweep(args.sweep)
-    if args.chunk is not None and args.chunk < 1:
-        raise InputError("--chunk", "a number of cases >= 1", args.chunk)
     if args.check:
         n = spec.validate()
         print(f"pmol sweep: {spec.name!r}: {spec.n_cases} cases, {n} distinct scenarios, all valid")

@@ -36,10 +36,10 @@ from numpy.typing import NDArray
 from pmol.errors import InputError
 from pmol.lti.statespace import DiscreteSS
 from pmol.lti.zerophase import apply_with_preview
+from pmol.models.vehicle import VehicleModel
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.runner import GUARD_MODES, SCENARIO_FIXES
 from pmol.scenario.schema import Scenario
-from pmol.sim.backends import LinearSimulator
 from pmol.sim.linear import measure
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.guard import assess_shift
@@ -144,7 +144,7 @@ def batchable(sc: Scenario) -> bool:
         return False
     if sc.learning.robust_filter == "auto":  # chosen from each case's own data
         return False
-    return all(isinstance(sc.simulator(v), LinearSimulator) for v in sc.vehicles)
+    return all(isinstance(sc.truth_of(v), VehicleModel) for v in sc.vehicles)
 
 
 def group_key(data: Mapping[str, Any]) -> str:
@@ -217,7 +217,7 @@ def _fly(systems: list[DiscreteSS], setpoint: NDArray, start: NDArray) -> NDArra
 
 
 def _truth_systems(cases: Sequence[Scenario], vehicle: str) -> list[DiscreteSS]:
-    return [sc.simulator(vehicle).model.discrete for sc in cases]
+    return [sc.truth_of(vehicle).discrete for sc in cases]
 
 
 def run_fleet(cases: Sequence[Scenario], *, guard: str = "refuse") -> list[RunResult | Exception]:
