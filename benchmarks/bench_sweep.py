@@ -343,6 +343,7 @@ def write_md(res: dict) -> None:
             f"{rp['cases']} cases of `examples/rotorpy_transfer.toml` (identification of both "
             "vehicles, transfer, one ILC trial), payload 0-40 %, on 2 workers: "
             f"{rp['seconds']:.0f} s, {rp['per_case_ms'] / 1e3:.2f} s per case "
+            f"({rp['cpu_s'] / max(rp['cases'], 1):.2f} s of CPU) "
             f"(load {rp['load_start']:.1f} / {rp['load_end']:.1f}); {rp['ok']} ok, "
             f"{rp['failed']} failed. RMS error / without learning, transfer alone: median "
             f"{100 * rp['transfer_ratio_median']:.1f} %, 90 % {100 * rp['transfer_ratio_p90']:.1f} "
@@ -355,18 +356,24 @@ def write_md(res: dict) -> None:
 
 
 def figure(res: dict) -> None:
-    fig = Figure(figsize=(8, 3.6), constrained_layout=True)
+    fig = Figure(figsize=(8, 3.8), constrained_layout=True)
     ax = fig.add_subplot(1, 1, 1)
-    labels, vals = [], []
+    labels, wall, cpu = [], [], []
     for part in ("lti", "fleet"):
         for k, v in res.get(part, {}).get("runs", {}).items():
-            labels.append(f"{'fleet ' if part == 'fleet' else ''}{k}")
-            vals.append(v["per_case_ms"])
-    ax.barh(labels, vals, color="#1f5fbf")
-    for i, v in enumerate(vals):
-        ax.text(v, i, f" {v:.1f} ms", va="center", fontsize=8)
-    ax.set_xlabel("wall time per case (ms), 1,000 LTI Monte Carlo cases")
+            labels.append(f"{'fleets, ' if part == 'fleet' else ''}{k}")
+            wall.append(v["per_case_ms"])
+            cpu.append(v.get("cpu_per_case_ms", np.nan))
+    y = np.arange(len(labels))
+    ax.barh(y - 0.2, wall, 0.4, color="#1f5fbf", label="wall (shared machine)")
+    ax.barh(y + 0.2, cpu, 0.4, color="#2e933c", label="CPU, all processes")
+    for i, (w, c) in enumerate(zip(wall, cpu, strict=True)):
+        ax.text(w, i - 0.2, f" {w:.1f}", va="center", fontsize=7)
+        ax.text(c, i + 0.2, f" {c:.1f}", va="center", fontsize=7)
+    ax.set_yticks(y, labels)
+    ax.set_xlabel("ms per case, 1,000 LTI Monte Carlo cases")
     ax.invert_yaxis()
+    ax.legend(fontsize=8, frameon=False, loc="lower right")
     ax.grid(True, axis="x", color="0.9")
     fig.savefig(OUT / "sweep.png", dpi=110)
 
