@@ -39,7 +39,7 @@ from pmol.transfer.convergence import convergence_check
 from pmol.transfer.fusion import inverse_variance_weights
 from pmol.transfer.guard import ShiftAssessment, assess_shift
 from pmol.transfer.laws import LearnedShift, SourceTerm, design_term
-from pmol.transfer.robust import RobustChoice, learn_filtered
+from pmol.transfer.robust import RobustChoice, explicit_filter, learn_filtered
 
 __all__ = ["run_scenario", "robust_filter", "GUARD_MODES", "SCENARIO_FIXES"]
 
@@ -63,7 +63,7 @@ def _simulator(sc: Scenario, vehicle: str) -> Simulator:
 def robust_filter(sc: Scenario) -> ZeroPhaseFIR:
     """The scenario's zero-phase robust filter ``Q`` when it is given explicitly."""
     if sc.learning.robust_filter == "lowpass":
-        return ZeroPhaseFIR.lowpass(sc.learning.cutoff_hz, sc.dt)
+        return explicit_filter("lowpass", sc.learning.cutoff_hz, sc.dt).q
     return IDENTITY
 
 

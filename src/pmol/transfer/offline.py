@@ -30,12 +30,12 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.io.records import FlightRecord
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.lti.zerophase import IDENTITY
 from pmol.models.vehicle import AXES, VehicleModel
 from pmol.transfer.fusion import FusionReport, inverse_variance_weights
 from pmol.transfer.guard import ShiftAssessment, assess_shift
 from pmol.transfer.laws import LearnedShift, SourceTerm, design_term
-from pmol.transfer.robust import RobustChoice, learn_filtered
+from pmol.transfer.robust import RobustChoice, explicit_filter, learn_filtered
 
 __all__ = [
     "ROUTE_TOLERANCE",
@@ -200,7 +200,11 @@ def learn_from_records(
         raise InputError("guard", 'one of ["refuse", "warn"]', guard)
     route = np.asarray(route, dtype=float)
     N = route.shape[0]
-    q = ZeroPhaseFIR.lowpass(cutoff_hz, target.dt) if robust_filter == "lowpass" else IDENTITY
+    q = (
+        explicit_filter("lowpass", cutoff_hz, target.dt).q
+        if robust_filter == "lowpass"
+        else IDENTITY
+    )
     if not records:
         raise InputError("records", "at least one flight record", 0)
     weights = [None] * len(records) if weights is None else list(weights)

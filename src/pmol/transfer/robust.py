@@ -31,8 +31,8 @@ respond up there). A low pass on the learned shift is the seed's robust filter;
    otherwise a causal Butterworth low pass on the learner's shift
    (:class:`CausalLowpass`, order 2, else 4), which needs no preview but lags.
 
-``"lowpass"`` (zero phase, Hamming window) and ``"causal-lowpass"`` with a
-``cutoff_hz`` ask for a filter directly; ``"none"`` for none.
+``"lowpass"`` (zero phase, the same Kaiser window) and ``"causal-lowpass"`` with
+a ``cutoff_hz`` ask for a filter directly; ``"none"`` for none.
 """
 
 from __future__ import annotations
@@ -194,7 +194,7 @@ def explicit_filter(kind: str, cutoff_hz: float | None, dt: float) -> RobustChoi
     if cutoff_hz is None:
         raise InputError("learning.robust_filter.cutoff_hz", f"a cutoff in Hz for {kind}", None)
     if kind == "lowpass":
-        q = ZeroPhaseFIR.lowpass(float(cutoff_hz), dt)
+        q = ZeroPhaseFIR.lowpass(float(cutoff_hz), dt, window=WINDOW)
         return RobustChoice(
             "lowpass", q=q, cutoff_hz=float(cutoff_hz), requested=kind, reason="as asked"
         )
