@@ -20,8 +20,8 @@ from dataclasses import replace
 import numpy as np
 
 from pmol.errors import LearningError
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.references.routes import Reference
+from pmol.scenario.design import learner_terms, robust_filter
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.schema import Scenario
 from pmol.sim.linear import measure
@@ -30,13 +30,6 @@ from pmol.transfer.fusion import inverse_variance_weights
 from pmol.transfer.laws import LearnedShift, SourceTerm, design_term, learn_shift
 
 __all__ = ["run_scenario", "robust_filter"]
-
-
-def robust_filter(sc: Scenario) -> ZeroPhaseFIR:
-    """The scenario's robust filter ``Q``."""
-    if sc.learning.robust_filter == "lowpass":
-        return ZeroPhaseFIR.lowpass(sc.learning.cutoff_hz, sc.dt)
-    return IDENTITY
 
 
 def _fly(
@@ -51,14 +44,6 @@ def _fly(
     pos = sc.simulator(vehicle).fly(ref.positions + shift, ref.origin)
     meas = measure(pos, noise, rng)
     return Flight(label, vehicle, sc.dt, ref.positions, ref.origin, pos, meas, shift)
-
-
-def _relative_available(lead_src: int | None, lead_learner: int | None) -> int | None:
-    if lead_src is None:
-        return None
-    if lead_learner is None:  # pragma: no cover - rejected by the parser
-        raise AssertionError("a recorded source cannot learn from a live one")
-    return lead_src - lead_learner
 
 
 def identify_vehicles(sc: Scenario, rng: np.random.Generator) -> tuple[Scenario, dict]:
@@ -160,15 +145,15 @@ def run_scenario(sc: Scenario) -> RunResult:
         if spec.learns_from:
             terms = [
                 SourceTerm(
-                    model=sc.vehicles[sc.sources[i].vehicle],
-                    scale=sc.sources[i].scale / spec.scale,
-                    h=flights[i].measured_error,
-                    s=flights[i].shift,
-                    weight=1.0 / len(spec.learns_from),
-                    available=_relative_available(sc.sources[i].lead, spec.lead),
-                    name=f"source{i}",
+                    model=t.model,
+                    scale=t.scale,
+                    h=flights[t.source].measured_error,
+                    s=flights[t.source].shift,
+                    weight=t.weight,
+                    available=t.available,
+                    name=f"source{t.source}",
                 )
-                for i in spec.learns_from
+                for t in learner_terms(sc, spec.index)
             ]
             learned = learn_shift(
                 sc.learning.law,
@@ -217,15 +202,15 @@ def run_scenario(sc: Scenario) -> RunResult:
         weights = list(fusion.weights)
     terms = [
         SourceTerm(
-            model=sc.vehicles[spec.vehicle],
-            scale=spec.scale,
-            h=flights[spec.index].measured_error,
-            s=flights[spec.index].shift,
-            weight=w,
-            available=spec.lead,
-            name=f"source{spec.index}",
+            model=t.model,
+            scale=t.scale,
+            h=flights[t.source].measured_error,
+            s=flights[t.source].shift,
+            weight=t.weight,
+            available=t.available,
+            name=f"source{t.source}",
         )
-        for spec, w in zip(sc.sources, weights, strict=True)
+        for t in learner_terms(sc, None, weights)
     ]
     learned = learn_shift(
         sc.learning.law,

@@ -413,6 +413,44 @@ def _failure(s: list[float], r: list[float], max_error: float) -> tuple[str, str
     return None
 
 
+class _SampleStep:
+    """One sample of flight: ``k`` controller and integrator steps with the setpoint held.
+
+    Shared by :func:`fly_rotorpy` and :class:`pmol.sim.stepping.RotorPyStepper`.
+    ``__call__(s, i, row, setpoint) -> (s, saturated, failure)`` with ``failure``
+    None or ``(status, message, t_fail)``; ``row`` is the engine's setpoint row.
+    """
+
+    def __init__(self, eng, k, h, wind_obj, w_min, w_max, noise, rng, max_err):
+        self.eng, self.k, self.h, self.wind = eng, k, h, wind_obj
+        self.w_min, self.w_max, self.noise = w_min, w_max, noise
+        self.rng, self.max_err = rng, max_err
+
+    def __call__(self, s: list[float], i: int, row: int, setpoint: list[float]):
+        eng, k, h, w_min, w_max = self.eng, self.k, self.h, self.w_min, self.w_max
+        saturated = False
+        for j in range(k):
+            t = (i * k + j) * h
+            if self.wind is not None:
+                s[13:16] = _wind_at(self.wind, t, s[0:3])
+            raw = eng.control(row, t, s)
+            if not all(math.isfinite(c) for c in raw):
+                failure = ("diverged", "the SE3 controller returned non-finite rotor speeds")
+                return s, saturated, (*failure, (i * k + j + 1) * h)
+            if any(c < w_min or c > w_max for c in raw):
+                saturated = True
+            cmd = [min(max(c, w_min), w_max) for c in raw]
+            s = eng.step(s, cmd, h)
+            if self.noise > 0:
+                n_rot = len(s) - 16
+                om = np.asarray(s[16:]) + self.rng.normal(0.0, self.noise, n_rot)
+                s[16:] = np.clip(om, w_min, w_max).tolist()
+            failure = _failure(s, setpoint, self.max_err)
+            if failure is not None:
+                return s, saturated, (*failure, (i * k + j + 1) * h)
+        return s, saturated, None
+
+
 # ---------------------------------------------------------------------------
 # the flight
 
@@ -548,34 +586,17 @@ def fly_rotorpy(
     rows = sp.tolist()
 
     tic = time.perf_counter()
+    step = _SampleStep(eng, k, h, wind_obj, w_min, w_max, noise, rng, max_err)
     for i in range(N):
         states[i] = s
         if i == N - 1:
             break
-        failure = None
-        for j in range(k):
-            t = (i * k + j) * h
-            if wind_obj is not None:
-                s[13:16] = _wind_at(wind_obj, t, s[0:3])
-            raw = eng.control(i, t, s)
-            if not all(math.isfinite(c) for c in raw):
-                failure = ("diverged", "the SE3 controller returned non-finite rotor speeds")
-                break
-            if any(c < w_min or c > w_max for c in raw):
-                saturated[i] = True
-            cmd = [min(max(c, w_min), w_max) for c in raw]
-            s = eng.step(s, cmd, h)
-            if noise > 0:
-                om = np.asarray(s[16:]) + rng.normal(0.0, noise, n_rot)  # type: ignore[union-attr]
-                s[16:] = np.clip(om, w_min, w_max).tolist()
-            failure = _failure(s, rows[i], max_err)
-            if failure is not None:
-                break
+        s, saturated[i], failure = step(s, i, i, rows[i])
         if failure is not None:
             status = failure[0]
-            t_fail = (i * k + j + 1) * h
             message = (
-                f"{failure[1]} at t = {t_fail:.4g} s; kept the {i + 1} samples before it (of {N})"
+                f"{failure[1]} at t = {failure[2]:.4g} s; kept the {i + 1} samples before it "
+                f"(of {N})"
             )
             n_ok = i + 1
             break

@@ -1,0 +1,253 @@
+"""Starting nodes as the command line does: keys, Zenoh config, what flies, files.
+
+:func:`run_learner` and :func:`run_vehicle` are what ``pmol node learner`` and
+``pmol node vehicle`` call; they open the Zenoh session, run the node until it is done
+(:func:`pmol.live.runtime.run_node`), write its files and close everything. Files in
+``out``: ``<name>.csv`` (a vehicle's flight record, written as it flies),
+``<name>_status.json`` (the node's counters, rewritten every second and at the end)
+and, with ``timing``, ``<name>_timing.json`` (monotonic clock of every sample sent
+and shift received, for latency figures).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pmol.errors import InputError
+from pmol.io.atomic import atomic_write_text
+from pmol.live.auth import KeyRing, development_keys, load_keys
+from pmol.live.learner import LearnerNode, check_live_scenario, live_names
+from pmol.live.recorder import RecordWriter
+from pmol.live.runtime import run_node
+from pmol.live.transport import (
+    DEFAULT_ENDPOINT,
+    ZenohTransport,
+    load_config,
+    loopback_config,
+)
+from pmol.live.vehicle import SimIO, VehicleNode, vehicle_route
+from pmol.live.wire import TARGET, check_name
+from pmol.scenario.design import source_name
+from pmol.scenario.schema import Scenario
+from pmol.sim.backends import LinearSimulator, RotorPySimulator
+from pmol.sim.stepping import stepper_for
+
+__all__ = [
+    "node_keys",
+    "zenoh_config",
+    "run_learner",
+    "run_vehicle",
+    "make_simulator",
+    "write_json",
+]
+
+log = logging.getLogger("pmol.live")
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Write ``obj`` as JSON atomically (non-finite numbers as null)."""
+
+    def clean(o):
+        if isinstance(o, dict):
+            return {str(k): clean(v) for k, v in o.items()}
+        if isinstance(o, (list, tuple)):
+            return [clean(v) for v in o]
+        if isinstance(o, (float, np.floating)):
+            return float(o) if math.isfinite(o) else None
+        if isinstance(o, np.integer):
+            return int(o)
+        if isinstance(o, np.bool_):
+            return bool(o)
+        if isinstance(o, np.ndarray):
+            return clean(o.tolist())
+        return o
+
+    atomic_write_text(path, json.dumps(clean(obj), indent=1, allow_nan=False) + "\n")
+
+
+def node_keys(sc: Scenario, keys: str | os.PathLike | None, fleet: str) -> KeyRing:
+    """The key file's keys (every node of ``sc`` needs one), or development keys (warned)."""
+    names = live_names(sc)
+    if keys is None:
+        log.warning(
+            "no --keys: messages are signed with public development keys; anyone on the "
+            "network can forge them (make a key file with pmol node keys)"
+        )
+        return development_keys(fleet, names)
+    return load_keys(keys, needed=names)
+
+
+def zenoh_config(zenoh: str | os.PathLike | None, endpoint: str, *, listen: bool) -> Any:
+    """The ``--zenoh`` file, else a loopback peer that listens on ``endpoint`` (the learner)
+    or connects to it (a vehicle).
+
+    Returns a Zenoh config.
+    """
+    if zenoh is not None:
+        return load_config(zenoh)
+    if listen:
+        return loopback_config(listen=[endpoint])
+    return loopback_config(connect=[endpoint])
+
+
+class _StatusWriter:
+    def __init__(self, path: Path | None, period: float = 1.0) -> None:
+        self.path, self.period, self._next = path, period, 0.0
+
+    def __call__(self, node: Any, force: bool = False) -> None:
+        if self.path is None:
+            return
+        now = time.monotonic()
+        if force or now >= self._next:
+            self._next = now + self.period
+            write_json(self.path, node.status())
+
+
+def run_learner(
+    sc: Scenario,
+    *,
+    keys: str | os.PathLike | None = None,
+    zenoh: str | os.PathLike | None = None,
+    endpoint: str = DEFAULT_ENDPOINT,
+    fleet: str = "pmol",
+    out: str | os.PathLike | None = None,
+    window: int = 64,
+    timeout: float | None = None,
+    linger: float = 0.5,
+    stop: threading.Event | None = None,
+) -> dict:
+    """Run the learner of ``sc`` until every shift is out; return its status."""
+    check_name("--fleet", fleet)
+    check_live_scenario(sc)
+    node = LearnerNode(sc, node_keys(sc, keys, fleet), fleet=fleet, window=window)
+    out_dir = None if out is None else Path(out)
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    status = _StatusWriter(None if out_dir is None else out_dir / "learner_status.json")
+    transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=True))
+    try:
+        run_node(node, transport, stop=stop, linger=linger, timeout=timeout, on_tick=status)
+    finally:
+        transport.close()
+        status(node, force=True)
+    return node.status()
+
+
+def make_simulator(sc: Scenario, name: str, kind: str, rng: np.random.Generator | None):
+    """The stepping simulator of vehicle ``name``: ``"lti"`` (linear) or ``"rotorpy"``."""
+    vehicle = (
+        sc.target
+        if name == TARGET
+        else next(s.vehicle for k, s in enumerate(sc.sources) if source_name(sc, k) == name)
+    )
+    sim = sc.simulator(vehicle)
+    if kind == "lti":
+        if not isinstance(sim, LinearSimulator):
+            sim = LinearSimulator(sc.vehicles[vehicle])
+    elif kind == "rotorpy":
+        if not isinstance(sim, RotorPySimulator):
+            raise InputError(
+                "--sim rotorpy", f"a [truth.vehicles.{vehicle}] rotorpy = ... entry", vehicle
+            )
+    else:
+        raise InputError("--sim", "one of ['lti', 'rotorpy']", kind)
+    return stepper_for(sim, rng)
+
+
+def run_vehicle(
+    sc: Scenario,
+    name: str,
+    *,
+    sim: str | None = "lti",
+    mavlink: str | None = None,
+    fast: bool = False,
+    start_at: float | None = None,
+    keys: str | os.PathLike | None = None,
+    zenoh: str | os.PathLike | None = None,
+    endpoint: str = DEFAULT_ENDPOINT,
+    fleet: str = "pmol",
+    out: str | os.PathLike | None = None,
+    max_speed: float | None = None,
+    max_accel: float | None = None,
+    wait: float | None = None,
+    linger: float = 1.0,
+    timeout: float | None = None,
+    timing: bool = False,
+    stop: threading.Event | None = None,
+    mavlink_options: dict | None = None,
+) -> dict:
+    """Fly vehicle ``name`` of ``sc`` live; return its status."""
+    check_name("--fleet", fleet)
+    check_live_scenario(sc)
+    ref, scale, start, lead = vehicle_route(sc, name)
+    index = (
+        None
+        if name == TARGET
+        else next(k for k in range(len(sc.sources)) if source_name(sc, k) == name)
+    )
+    noise = sc.truth.noise_of(index)
+    # every vehicle draws its own noise (the batch run draws all flights from one stream)
+    rng = np.random.default_rng([sc.truth.seed, 0 if index is None else index + 1])
+    if mavlink is not None:
+        from pmol.live.mavlink import MavlinkIO
+
+        io = MavlinkIO(mavlink, sc.dt, ref, **(mavlink_options or {}))
+    else:
+        io = SimIO(make_simulator(sc, name, sim or "lti", rng), noise, rng)
+    if fast:
+        pacing, epoch = "lockstep", None
+    else:
+        pacing = "paced"
+        epoch = (time.time() + 2.0 + lead * sc.dt) if start_at is None else float(start_at)
+    out_dir = None if out is None else Path(out)
+    recorder = None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        recorder = RecordWriter(
+            out_dir / f"{name}.csv",
+            vehicle=name,
+            dt=sc.dt,
+            scale=scale,
+            start=start,
+            origin=sc.route.waypoints[0],
+            meta={"live": True, "fleet": fleet, "scenario": sc.name, "pacing": pacing},
+        )
+    node = VehicleNode(
+        sc,
+        name,
+        node_keys(sc, keys, fleet),
+        io,
+        fleet=fleet,
+        pacing=pacing,
+        epoch=epoch,
+        wait=wait,
+        max_speed=max_speed,
+        max_accel=max_accel,
+        recorder=recorder,
+    )
+    node.record_shift_times = timing
+    status = _StatusWriter(None if out_dir is None else out_dir / f"{name}_status.json")
+    transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=False))
+    try:
+        run_node(node, transport, stop=stop, linger=linger, timeout=timeout, on_tick=status)
+    finally:
+        transport.close()
+        io.close()
+        if recorder is not None:
+            recorder.close()
+        status(node, force=True)
+        if timing and out_dir is not None:
+            write_json(
+                out_dir / f"{name}_timing.json",
+                {"sample_sent": node.flight_wall, "shift_received": node.shift_wall},
+            )
+    return node.status()

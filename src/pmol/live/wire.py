@@ -1,0 +1,278 @@
+"""The wire contract of live nodes (version 1): key expressions and messages.
+
+Every message is a msgpack map published on a Zenoh key expression
+``pmol/<fleet>/<vehicle>/<kind>``; its HMAC-SHA256 tag (the raw 32 bytes) travels in
+the Zenoh attachment (:mod:`pmol.live.auth`). The README documents the contract for
+clients in other languages; this module is its reference implementation.
+
+Kinds and fields (``v`` = 1, ``fleet``, ``vehicle``, ``seq`` in every message)
+
+``sample`` (a vehicle, signed with its key)
+    ``i`` sample index on its route, ``t`` sender clock (s), ``ref``, ``pos``,
+    ``shift`` (3 floats each, ENU m, absolute ``ref`` and ``pos``; ``shift`` is the
+    shift the vehicle flew, ``setpoint = ref + shift``), optional ``resent`` (true:
+    sent again on request).
+``shift`` (the learner, signed with the learner's key)
+    ``i``, ``t``, ``shift`` and ``setpoint`` (3 floats) for ``vehicle``'s sample ``i``.
+``request`` (the learner, to a vehicle)
+    ``first``, ``stop``: send samples ``first <= i < stop`` again.
+``status`` (any node)
+    ``t`` and ``status``: a map of counters (drops by reason, latencies, ...).
+
+``vehicle`` is the vehicle the message is about (the key's segment): the sender of a
+sample, the receiver of a shift or a request, the node of a status. Decoding refuses
+(:class:`WireError` with a reason) anything oversized (more than
+:data:`MAX_MESSAGE_BYTES`), not a map, of an unknown version, of another fleet or
+vehicle than its key, with a missing or mistyped field or a non-finite number.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from pmol.errors import InputError, OptionalDependencyError
+
+__all__ = [
+    "VERSION",
+    "MAX_MESSAGE_BYTES",
+    "KINDS",
+    "LEARNER",
+    "TARGET",
+    "WireError",
+    "Sample",
+    "Shift",
+    "Request",
+    "Status",
+    "key_expr",
+    "parse_key",
+    "encode",
+    "decode",
+    "check_name",
+]
+
+VERSION = 1
+#: Largest accepted payload (bytes).
+MAX_MESSAGE_BYTES = 4096
+KINDS = ("sample", "shift", "request", "status")
+#: The learner's name (its key in the key file, its status key segment).
+LEARNER = "learner"
+#: The target's name on the wire.
+TARGET = "target"
+_MAX_UINT64 = 2**64 - 1
+
+
+class WireError(ValueError):
+    """A message that is refused; ``reason`` names the check that failed."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+def _msgpack():
+    try:
+        import msgpack
+    except ImportError as exc:
+        raise OptionalDependencyError("msgpack", "live", "the live wire format") from exc
+    return msgpack
+
+
+def check_name(where: str, name: str) -> str:
+    """A fleet or vehicle name usable as one key segment (letters, digits, ``_-.``)."""
+    ok = isinstance(name, str) and 0 < len(name) <= 64
+    ok = ok and all(c.isalnum() or c in "_-." for c in name) and name.isascii()
+    if not ok:
+        raise InputError(where, "a name of 1 to 64 ASCII letters, digits, '_', '-' or '.'", name)
+    return name
+
+
+def key_expr(fleet: str, vehicle: str, kind: str) -> str:
+    """``pmol/<fleet>/<vehicle>/<kind>``."""
+    if kind not in KINDS:
+        raise InputError("kind", f"one of {list(KINDS)}", kind)
+    return f"pmol/{fleet}/{vehicle}/{kind}"
+
+
+def parse_key(key: str) -> tuple[str, str, str] | None:
+    """``(fleet, vehicle, kind)`` of a pmol key expression, or None."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != "pmol" or parts[3] not in KINDS:
+        return None
+    return parts[1], parts[2], parts[3]
+
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Sample:
+    """A vehicle's sample ``i``: route, measured position and flown shift (ENU, m)."""
+
+    vehicle: str
+    seq: int
+    i: int
+    t: float
+    ref: Vec3
+    pos: Vec3
+    shift: Vec3
+    resent: bool = False
+    kind = "sample"
+
+
+@dataclass(frozen=True)
+class Shift:
+    """The learner's shift (and setpoint) for ``vehicle``'s sample ``i`` (ENU, m)."""
+
+    vehicle: str
+    seq: int
+    i: int
+    t: float
+    shift: Vec3
+    setpoint: Vec3
+    kind = "shift"
+
+
+@dataclass(frozen=True)
+class Request:
+    """Ask ``vehicle`` to send its samples ``first <= i < stop`` again."""
+
+    vehicle: str
+    seq: int
+    first: int
+    stop: int
+    kind = "request"
+
+
+@dataclass(frozen=True)
+class Status:
+    """A node's counters."""
+
+    vehicle: str
+    seq: int
+    t: float
+    status: dict[str, Any] = field(default_factory=dict)
+    kind = "status"
+
+
+Message = Sample | Shift | Request | Status
+_TYPES: dict[str, type] = {"sample": Sample, "shift": Shift, "request": Request, "status": Status}
+
+
+def encode(msg: Message, fleet: str) -> bytes:
+    """The msgpack payload of ``msg`` (raises :class:`WireError` when it is too large)."""
+    m: dict[str, Any] = {"v": VERSION, "fleet": fleet, "vehicle": msg.vehicle, "seq": int(msg.seq)}
+    if isinstance(msg, Sample):
+        m.update(i=int(msg.i), t=float(msg.t), ref=_list(msg.ref), pos=_list(msg.pos))
+        m["shift"] = _list(msg.shift)
+        if msg.resent:
+            m["resent"] = True
+    elif isinstance(msg, Shift):
+        m.update(i=int(msg.i), t=float(msg.t), shift=_list(msg.shift))
+        m["setpoint"] = _list(msg.setpoint)
+    elif isinstance(msg, Request):
+        m.update(first=int(msg.first), stop=int(msg.stop))
+    elif isinstance(msg, Status):
+        m.update(t=float(msg.t), status=msg.status)
+    else:
+        raise InputError("msg", "a Sample, Shift, Request or Status", type(msg).__name__)
+    data = _msgpack().packb(m, use_bin_type=True)
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise WireError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+    return data
+
+
+def _list(v) -> list[float]:
+    return [float(v[0]), float(v[1]), float(v[2])]
+
+
+def _int(m: Mapping, name: str) -> int:
+    x = m.get(name)
+    if isinstance(x, bool) or not isinstance(x, int) or not 0 <= x <= _MAX_UINT64:
+        raise WireError("malformed", f"{name!r} is not an unsigned integer")
+    return x
+
+
+def _float(m: Mapping, name: str) -> float:
+    x = m.get(name)
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise WireError("malformed", f"{name!r} is not a number")
+    x = float(x)
+    if not math.isfinite(x):
+        raise WireError("nonfinite", f"{name!r} = {x}")
+    return x
+
+
+def _vec(m: Mapping, name: str) -> Vec3:
+    x = m.get(name)
+    if not isinstance(x, (list, tuple)) or len(x) != 3:
+        raise WireError("malformed", f"{name!r} is not a list of 3 numbers")
+    out = []
+    for c in x:
+        if isinstance(c, bool) or not isinstance(c, (int, float)):
+            raise WireError("malformed", f"{name!r} is not a list of 3 numbers")
+        c = float(c)
+        if not math.isfinite(c):
+            raise WireError("nonfinite", f"{name!r} holds {c}")
+        out.append(c)
+    return (out[0], out[1], out[2])
+
+
+def decode(kind: str, payload: bytes, fleet: str, vehicle: str) -> Message:
+    """Decode and check a payload received on ``pmol/<fleet>/<vehicle>/<kind>``.
+
+    Raises
+    ------
+    WireError
+        With ``reason`` one of ``oversized``, ``malformed``, ``version``,
+        ``wrong_fleet``, ``wrong_vehicle``, ``nonfinite``.
+    """
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise WireError("oversized", f"{len(payload)} bytes > {MAX_MESSAGE_BYTES}")
+    msgpack = _msgpack()
+    try:
+        m = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True)
+    except Exception as exc:  # msgpack raises several unrelated types on bad input
+        raise WireError("malformed", f"not msgpack ({type(exc).__name__})") from None
+    if not isinstance(m, dict):
+        raise WireError("malformed", "not a map")
+    if m.get("v") != VERSION:
+        raise WireError("version", f"v = {m.get('v')!r}, this node speaks {VERSION}")
+    if m.get("fleet") != fleet:
+        raise WireError("wrong_fleet", f"fleet {m.get('fleet')!r} on a key of fleet {fleet!r}")
+    if m.get("vehicle") != vehicle:
+        raise WireError(
+            "wrong_vehicle", f"vehicle {m.get('vehicle')!r} on a key of vehicle {vehicle!r}"
+        )
+    seq = _int(m, "seq")
+    if kind == "sample":
+        resent = m.get("resent", False)
+        if not isinstance(resent, bool):
+            raise WireError("malformed", "'resent' is not a boolean")
+        return Sample(
+            vehicle,
+            seq,
+            _int(m, "i"),
+            _float(m, "t"),
+            _vec(m, "ref"),
+            _vec(m, "pos"),
+            _vec(m, "shift"),
+            resent,
+        )
+    if kind == "shift":
+        return Shift(
+            vehicle, seq, _int(m, "i"), _float(m, "t"), _vec(m, "shift"), _vec(m, "setpoint")
+        )
+    if kind == "request":
+        first, stop = _int(m, "first"), _int(m, "stop")
+        if stop < first:
+            raise WireError("malformed", f"request stop {stop} < first {first}")
+        return Request(vehicle, seq, first, stop)
+    if kind == "status":
+        st = m.get("status", {})
+        if not isinstance(st, dict):
+            raise WireError("malformed", "'status' is not a map")
+        return Status(vehicle, seq, _float(m, "t"), st)
+    raise WireError("malformed", f"unknown kind {kind!r}")
