@@ -49,6 +49,9 @@ class Fault:
         Sample indices to match (None: any).
     times
         ``(start, stop)`` send times (s, the transport's clock) to match.
+    resent
+        Whether the rule also applies to samples sent again on request (default: only
+        to the first transmission, as a lost packet is lost once).
     """
 
     kind: str
@@ -59,6 +62,7 @@ class Fault:
     seconds: float = 0.0
     copies: int = 1
     transform: Callable[[Packet], Packet] | None = None
+    resent: bool = False
     _set: frozenset[int] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -83,7 +87,7 @@ class Fault:
             return False
         if self.times is not None and not self.times[0] <= now < self.times[1]:
             return False
-        return True
+        return self.resent or not packet.resent
 
 
 class FaultPlan:

@@ -58,8 +58,9 @@ class RateLimitPlaceholder:
     ) -> None:
         self.dt = float(dt)
         self.max_shift = max_shift
-        self.max_speed = float(max_speed)
-        self.max_accel = float(max_accel)
+        # a relative margin of 1e-9 absorbs the rounding of ref + shift and its differences
+        self.max_speed = float(max_speed) * (1 - 1e-9)
+        self.max_accel = float(max_accel) * (1 - 1e-9)
         s0 = np.asarray(start, dtype=float).reshape(3)
         self._c1 = s0.copy()  # c_{t-1}
         self._v1 = np.zeros(3)  # (c_{t-1} - c_{t-2}) / dt

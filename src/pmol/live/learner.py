@@ -220,7 +220,7 @@ class LearnerNode:
         self.target_flown = 0
         self.learn_time = Histogram()
         self._next_status: float | None = None
-        self._started = time.time()
+        self._first_tick: float | None = None
         self.finished_at: float | None = None
 
     # ------------------------------------------------------------------ contract
@@ -251,18 +251,31 @@ class LearnerNode:
         times = [] if self._next_status is None else [self._next_status]
         if any(L.held for L in self._learners):
             times.append(now + 0.01)
-        for s in self._sources.values():
-            if s.window.ended:
-                continue
-            if s.gap_since is not None:
-                due = s.gap_since + self.gap_wait
-                if s.last_request is not None:
-                    due = max(due, s.last_request + self.retry)
-            else:
-                heard = s.last_heard if s.last_heard is not None else now
-                due = max(heard, s.last_request or heard) + self.watchdog
-            times.append(due)
+        for src in self._sources.values():
+            due = self._request_due(src, now)
+            if due is not None:
+                times.append(due)
         return min(times) if times else None
+
+    def _request_due(self, src: _Source, now: float) -> float | None:
+        """When the next request to ``src`` is due (one expression for tick and wake-up)."""
+        if src.window.ended:
+            return None
+        if src.gap_since is not None:
+            due = src.gap_since + self.gap_wait
+            if src.last_request is not None:
+                due = max(due, src.last_request + self.retry)
+            return due
+        # no known gap: ask again when the source has been silent for the watchdog time
+        heard = src.last_heard if src.last_heard is not None else self._started_at(now)
+        if src.last_request is not None:
+            heard = max(heard, src.last_request)
+        return heard + self.watchdog
+
+    def _started_at(self, now: float) -> float:
+        if self._first_tick is None:
+            self._first_tick = now
+        return self._first_tick
 
     # ------------------------------------------------------------------ inbound
     def on_message(self, key: str, payload: bytes, attachment: bytes | None, now: float) -> None:
@@ -299,6 +312,7 @@ class LearnerNode:
         if why is not None:
             if why != "duplicate" or not msg.resent:
                 self.drops.count(why, src.name, f"sample {msg.i}")
+            self._note_gap(src, now)
             return
         src.received += 1
         src.resent += bool(msg.resent)
@@ -313,11 +327,7 @@ class LearnerNode:
                 first = L.emitted
                 out = L.streaming.push(k, h, shift)
                 self._publish(L, first, out, now)
-        if src.window.has_gap:
-            if src.gap_since is None:
-                src.gap_since = now
-        else:
-            src.gap_since = None
+        self._note_gap(src, now)
         if src.window.ended:
             for li, _ in src.consumers:
                 L = self._learners[li]
@@ -330,6 +340,14 @@ class LearnerNode:
         if src.requested_stop and src.window.next >= src.requested_stop:
             src.requested_stop = 0
             src.last_request = None
+
+    @staticmethod
+    def _note_gap(src: _Source, now: float) -> None:
+        if src.window.has_gap:
+            if src.gap_since is None:
+                src.gap_since = now
+        else:
+            src.gap_since = None
 
     def _by_index(self, index: int) -> _Source:
         return next(s for s in self._sources.values() if s.index == index)
@@ -365,21 +383,13 @@ class LearnerNode:
         for L in self._learners:
             self._flush_held(L)
         for src in self._sources.values():
-            w = src.window
-            if w.ended:
-                continue
-            since = None if src.last_request is None else now - src.last_request
-            heard = src.last_heard is not None
-            if heard and now - src.last_heard >= self.watchdog:
+            if src.last_heard is not None and now - src.last_heard >= self.watchdog:
                 src.silent = True
-            if src.gap_since is not None and now - src.gap_since >= self.gap_wait:
-                due = since is None or since >= self.retry
-            elif not heard or src.silent:
-                due = since is None or since >= self.watchdog
-            else:
-                due = False
-            gap = w.missing() if due else None
-            if gap is None:
+            due = self._request_due(src, now)
+            if due is None or now < due:
+                continue
+            gap = src.window.missing()
+            if gap is None:  # pragma: no cover - a window that has not ended has a gap
                 continue
             first, stop = gap
             self._outbox.append(self.sender.request(src.name, first, stop))

@@ -52,6 +52,7 @@ class Packet(NamedTuple):
     attachment: bytes
     kind: str
     i: int | None = None
+    resent: bool = False
 
 
 class Sender:
@@ -64,7 +65,7 @@ class Sender:
         self.seq = SeqCounter() if seq is None else seq
         keys.tag(name, b"")  # fails now, naming the node, if it has no key
 
-    def _packet(self, msg: Message, i: int | None = None) -> Packet:
+    def _packet(self, msg: Message, i: int | None = None, resent: bool = False) -> Packet:
         payload = encode(msg, self.fleet)
         return Packet(
             key_expr(self.fleet, msg.vehicle, msg.kind),
@@ -72,6 +73,7 @@ class Sender:
             self.keys.tag(self.name, payload),
             msg.kind,
             i,
+            resent,
         )
 
     def sample(self, i, t, ref, pos, shift, *, resent: bool = False) -> Packet:
@@ -79,7 +81,7 @@ class Sender:
         msg = Sample(
             self.name, self.seq(), int(i), float(t), tuple(ref), tuple(pos), tuple(shift), resent
         )
-        return self._packet(msg, int(i))
+        return self._packet(msg, int(i), resent)
 
     def shift(self, vehicle: str, i: int, t: float, shift, setpoint) -> Packet:
         """The learner's shift for ``vehicle``'s sample ``i``."""
