@@ -36,6 +36,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     lp = sub.add_parser("learner", help="learn every vehicle's shift from the sources' samples")
     _common(lp)
     lp.add_argument("--window", type=int, default=64, help="reorder window per source (samples)")
+    lp.add_argument(
+        "--handshake",
+        action="store_true",
+        help="print ready on stdout once listening (for orchestration)",
+    )
     vp = sub.add_parser("vehicle", help="fly one vehicle of the scenario")
     _common(vp)
     vp.add_argument("--name", required=True, help='"target" or a source\'s name (source0, ...)')
@@ -56,10 +61,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     vp.add_argument(
         "--start-at",
-        type=float,
+        type=_start_at,
         default=None,
         help="Unix time (s) of the target's sample 0 (default: 2 s from now); "
-        "give every vehicle of the fleet the same",
+        "give every vehicle of the fleet the same; 'stdin': print ready once connected, "
+        "then read it from stdin",
     )
     vp.add_argument(
         "--max-speed",
@@ -103,6 +109,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     kp.add_argument("--out", required=True, help="key file to write (TOML, mode 0600)")
 
 
+def _start_at(text: str) -> float | str:
+    if text == "stdin":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError("a Unix time in seconds, or 'stdin'") from None
+
+
 def _logging(quiet: bool) -> None:
     if not quiet:
         logging.basicConfig(
@@ -134,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
             out=args.out,
             window=args.window,
             timeout=args.timeout,
+            handshake=args.handshake,
         )
         done = "done" if st["done"] else "stopped"
         print(

@@ -15,6 +15,7 @@ import json
 import logging
 import math
 import os
+import sys
 import threading
 import time
 from pathlib import Path
@@ -124,8 +125,12 @@ def run_learner(
     timeout: float | None = None,
     linger: float = 0.5,
     stop: threading.Event | None = None,
+    handshake: bool = False,
 ) -> dict:
-    """Run the learner of ``sc`` until every shift is out; return its status."""
+    """Run the learner of ``sc`` until every shift is out; return its status.
+
+    With ``handshake`` it prints ``ready`` on stdout once it listens.
+    """
     check_name("--fleet", fleet)
     check_live_scenario(sc)
     node = LearnerNode(sc, node_keys(sc, keys, fleet), fleet=fleet, window=window)
@@ -135,7 +140,15 @@ def run_learner(
     status = _StatusWriter(None if out_dir is None else out_dir / "learner_status.json")
     transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=True))
     try:
-        run_node(node, transport, stop=stop, linger=linger, timeout=timeout, on_tick=status)
+        run_node(
+            node,
+            transport,
+            stop=stop,
+            linger=linger,
+            timeout=timeout,
+            on_tick=status,
+            ready=lambda n: print("ready", flush=True) if handshake else None,
+        )
     finally:
         transport.close()
         status(node, force=True)
@@ -170,7 +183,7 @@ def run_vehicle(
     sim: str | None = "lti",
     mavlink: str | None = None,
     fast: bool = False,
-    start_at: float | None = None,
+    start_at: float | str | None = None,
     keys: str | os.PathLike | None = None,
     zenoh: str | os.PathLike | None = None,
     endpoint: str = DEFAULT_ENDPOINT,
@@ -185,7 +198,12 @@ def run_vehicle(
     stop: threading.Event | None = None,
     mavlink_options: dict | None = None,
 ) -> dict:
-    """Fly vehicle ``name`` of ``sc`` live; return its status."""
+    """Fly vehicle ``name`` of ``sc`` live; return its status.
+
+    ``start_at``: the Unix time (s) of the target's sample 0; ``"stdin"``: once connected
+    to the learner, print ``ready`` on stdout and read that time from a line of stdin
+    (the handshake of ``pmol live demo``); None: two seconds from now.
+    """
     check_name("--fleet", fleet)
     check_live_scenario(sc)
     ref, scale, start, lead = vehicle_route(sc, name)
@@ -203,11 +221,17 @@ def run_vehicle(
         io = MavlinkIO(mavlink, sc.dt, ref, **(mavlink_options or {}))
     else:
         io = SimIO(make_simulator(sc, name, sim or "lti", rng), noise, rng)
+    handshake = start_at == "stdin"
     if fast:
         pacing, epoch = "lockstep", None
     else:
         pacing = "paced"
-        epoch = (time.time() + 2.0 + lead * sc.dt) if start_at is None else float(start_at)
+        if start_at is None:
+            epoch = time.time() + 2.0 + lead * sc.dt
+        elif handshake:
+            epoch = math.inf  # set by the handshake
+        else:
+            epoch = float(start_at)
     out_dir = None if out is None else Path(out)
     recorder = None
     if out_dir is not None:
@@ -237,8 +261,25 @@ def run_vehicle(
     node.record_shift_times = timing
     status = _StatusWriter(None if out_dir is None else out_dir / f"{name}_status.json")
     transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=False))
+
+    def ready(n: VehicleNode) -> None:
+        if not handshake:
+            return
+        key = n.publishes()[-1]  # its status: the learner subscribes to it
+        t_end = time.monotonic() + 30.0
+        while not transport.matched(key) and time.monotonic() < t_end:
+            time.sleep(0.02)
+        print("ready", flush=True)
+        line = sys.stdin.readline().strip()
+        try:
+            n.epoch = float(line)
+        except ValueError:
+            raise InputError("stdin", "the start time (Unix s) after ready", line) from None
+
     try:
-        run_node(node, transport, stop=stop, linger=linger, timeout=timeout, on_tick=status)
+        run_node(
+            node, transport, stop=stop, linger=linger, timeout=timeout, on_tick=status, ready=ready
+        )
     finally:
         transport.close()
         io.close()

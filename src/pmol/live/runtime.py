@@ -26,6 +26,7 @@ def run_node(
     linger: float = 0.0,
     timeout: float | None = None,
     on_tick: Callable[[Any], None] | None = None,
+    ready: Callable[[Any], None] | None = None,
 ) -> None:
     """Run ``node`` on ``transport`` until it is done (then ``linger`` s more) or stopped.
 
@@ -45,6 +46,9 @@ def run_node(
         Give up after this many seconds.
     on_tick
         Called with the node after each round (status files, ...).
+    ready
+        Called with the node once its subscriptions and publishers are declared, before
+        the loop (a start handshake).
     """
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     for key in node.subscriptions():
@@ -53,6 +57,8 @@ def run_node(
     if declare is not None:
         transport.declare(declare())
     node.matched = transport.matched
+    if ready is not None:
+        ready(node)
     stop = stop or threading.Event()
     t0 = clock()
     done_at: float | None = None
@@ -80,7 +86,10 @@ def run_node(
             except queue.Empty:
                 item = None
         node.tick(clock())
+        sent = getattr(node, "sent", None)
         for p in node.take_outbox():
             transport.publish(p)
+            if sent is not None:
+                sent(p, time.monotonic())
         if on_tick is not None:
             on_tick(node)

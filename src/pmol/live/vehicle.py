@@ -209,6 +209,7 @@ class VehicleNode:
         self.recorder = recorder
         self.matched: Callable[[str], bool] = lambda key: True
         self._history = np.empty((self.length, 10))
+        self._published = np.zeros(self.length, dtype=bool)
         self._shifts = np.zeros((self.length, 3))  # received shifts by sample
         self._has = np.zeros(self.length, dtype=bool)
         self._resend: deque[int] = deque()
@@ -223,10 +224,12 @@ class VehicleNode:
             "flown_without_shift": 0,
             "resent": 0,
             "requests": 0,
+            "position_missing": 0,
         }
         self.fly_time = Histogram()
         self.started = False
-        self.flight_wall: list[float] = []  # wall time of each sample's publication
+        # monotonic time each sample was published (NaN: not yet or never)
+        self.flight_wall = np.full(self.length, np.nan)
         self.shift_wall: dict[int, float] = {}
         self.record_shift_times = False
         self._ramping = False
@@ -338,6 +341,8 @@ class VehicleNode:
                 return False  # lockstep: the learner does not listen yet
         if self.learns and self._has[i]:
             return True
+        if self.learns and i == 0:
+            return False  # lockstep: the flight starts with the first shift
         if not self.learns and i <= self._last_target_shift + self.lead + 1 + self.slack:
             return True
         if self._waiting_since is None:
@@ -346,12 +351,20 @@ class VehicleNode:
 
     def tick(self, now: float) -> None:
         """Send the status (at start, then every second), requested samples; fly what is due."""
+        if not self.started:
+            self.io.start(self.start)  # a real vehicle: engage offboard before the flight
+            self.started = True
+        idle = getattr(self.io, "idle", None)
+        if idle is not None:
+            idle(now)
         if self._next_status is None or now >= self._next_status:
             self._next_status = now + 1.0
             self._outbox.append(self.sender.status(now, self.status(now, compact=True)))
         for _ in range(min(len(self._resend), 256)):
             j = self._resend.popleft()
             self._resend_set.discard(j)
+            if not self._published[j]:
+                continue  # never sent (no position then): nothing to send again
             h = self._history[j]
             self._outbox.append(self.sender.sample(j, h[0], h[1:4], h[4:7], h[7:10], resent=True))
             self.counts["resent"] += 1
@@ -362,9 +375,6 @@ class VehicleNode:
     def _fly(self, now: float) -> None:
         tic = time.perf_counter()
         i = self.i
-        if not self.started:
-            self.io.start(self.start)
-            self.started = True
         pos = np.asarray(self.io.position(), dtype=float)
         ref = self.ref[i]
         if self.learns:
@@ -384,13 +394,26 @@ class VehicleNode:
         self._history[i, 1:4] = ref
         self._history[i, 4:7] = pos
         self._history[i, 7:10] = shift
-        self._outbox.append(self.sender.sample(i, t, ref, pos, shift))
-        if self.recorder is not None:
-            self.recorder.append(i * self.dt, ref, setpoint, pos, shift)
+        if np.all(np.isfinite(pos)):
+            self._outbox.append(self.sender.sample(i, t, ref, pos, shift))
+            self._published[i] = True
+            if self.recorder is not None:
+                self.recorder.append(i * self.dt, ref, setpoint, pos, shift)
+        else:
+            # no measurement: nothing to publish; the record ends here (it stays uniform)
+            self.counts["position_missing"] += 1
+            if self.recorder is not None:
+                self.recorder.close()
+                self.recorder = None
         self.max_abs_shift = max(self.max_abs_shift, float(np.max(np.abs(shift))))
         self.i += 1
         self.fly_time.add(time.perf_counter() - tic)
-        self.flight_wall.append(time.monotonic())
+
+    def sent(self, packet: Packet, t: float) -> None:
+        """The runtime published ``packet`` at monotonic time ``t`` (for latencies)."""
+        if packet.kind == "sample" and not packet.resent and packet.i is not None:
+            if np.isnan(self.flight_wall[packet.i]):
+                self.flight_wall[packet.i] = t
 
     def history(self) -> dict[str, NDArray[np.float64]]:
         """The flight so far: ``t``, ``ref``, ``pos``, ``shift`` (``(i, 3)``, m)."""

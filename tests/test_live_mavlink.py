@@ -1,0 +1,203 @@
+"""The MAVLink bridge against an autopilot that behaves as PX4's offboard interface does
+(:class:`pmol.live.autopilot_sim.OffboardAutopilot`), over UDP on 127.0.0.1."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from pmol.live.autopilot_sim import OffboardAutopilot
+from pmol.live.mavlink import (
+    MASK_POS,
+    MASK_POS_VEL_ACC,
+    MavlinkError,
+    MavlinkIO,
+    enu_to_ned,
+    import_mavutil,
+    route_derivatives,
+    type_mask,
+)
+from pmol.models.vehicle import VehicleModel
+from pmol.references.routes import Route
+from pmol.sim.stepping import LinearStepper
+
+pytest.importorskip("pymavlink")
+pytestmark = pytest.mark.live
+
+DT = 0.02
+E = {"num": [36.0], "den": [1.0, 7.2, 36.0]}
+MODEL = VehicleModel.from_table("B", {"x": E, "y": E, "z": {"num": [25.0], "den": [1, 8, 25]}}, DT)
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def route():
+    return Route([[1.0, 2.0, 3.0], [2.0, 2.5, 3.5]], "minjerk", 0.8, 0.4).sample(DT)
+
+
+def test_frames_and_type_masks():
+    v = np.array([[1.0, 2.0, 3.0], [-4.0, 5.0, -6.0]])
+    np.testing.assert_array_equal(enu_to_ned(v), [[2.0, 1.0, -3.0], [5.0, -4.0, 6.0]])
+    np.testing.assert_array_equal(enu_to_ned(enu_to_ned(v)), v)
+    # position + velocity + acceleration (+ yaw) = 2048, position (+ yaw) = 2552
+    assert type_mask(True, True) == 2048 and type_mask(False, True) == 2552
+    assert MASK_POS_VEL_ACC == type_mask(True, False) == 3072
+    assert MASK_POS == type_mask(False, False) == 3576
+
+
+def test_bridge_engages_offboard_streams_ned_and_the_loss_timeout_holds():
+    ref = route()
+    port = free_udp_port()
+    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.origin, DT) as ap:
+        io = MavlinkIO(f"udpout:127.0.0.1:{port}", DT, ref.positions, timeout=5.0)
+        io.start(ref.origin)
+        assert ap.mode == "OFFBOARD" and io.in_control() and io.autopilot == "px4"
+        t_first = ap.log.setpoints[0].t
+        t_on = next(t for t, m in ap.log.modes if m == "OFFBOARD")
+        assert t_on - t_first > 1.0  # engaged only after more than 1 s of stream
+        seen = []
+        t = time.monotonic()
+        for i in range(ref.samples):
+            seen.append(io.position())
+            io.command(ref.positions[i] + 0.01, i)
+            t += DT
+            time.sleep(max(0.0, t - time.monotonic()))
+        # the setpoints as the autopilot got them: NED, local frame, route feedforward
+        flown = [sp for sp in ap.log.setpoints if sp.t > t_on]
+        assert {sp.frame for sp in flown} == {1} and {sp.type_mask for sp in flown} == {3072}
+        vel, acc = route_derivatives(ref.positions, DT)
+        mid = ref.samples // 2
+        got = min(
+            flown,
+            key=lambda sp: np.abs(np.array(sp.pos) - enu_to_ned(ref.positions[mid] + 0.01)).sum(),
+        )
+        np.testing.assert_allclose(got.vel, enu_to_ned(vel[mid]), atol=1e-6)
+        np.testing.assert_allclose(got.acc, enu_to_ned(acc[mid]), atol=1e-5)
+        # it flew the model on them: what the bridge read is the model's flight on the
+        # same setpoints, give or take the ticks the two clocks are apart
+        seen = np.array(seen)
+        assert np.all(np.isfinite(seen[3:]))
+        model = LinearStepper(MODEL)
+        offline = [model.reset(ref.origin)] + [model.step(p + 0.01) for p in ref.positions]
+        offline = np.array(offline)[: ref.samples]
+        rms = min(
+            np.sqrt(np.mean((seen[10:-5] - offline[10 + lag : ref.samples - 5 + lag]) ** 2))
+            for lag in range(-3, 4)
+        )
+        assert rms < 5e-3
+        # the node dies (no hand-over): after COM_OF_LOSS_T = 1 s the autopilot holds
+        io._stop.set()
+        io._thread.join()
+        t_last = ap.log.setpoints[-1].t
+        time.sleep(1.4)
+        t_hold, mode = ap.log.modes[-1]
+        assert mode == "AUTO_LOITER" and 1.0 <= t_hold - t_last <= 1.2
+        held = [p for t_, p in ap.log.positions if t_ > t_hold + 0.3]
+        assert np.ptp(np.array(held), axis=0).max() < 0.02  # holds where it was
+        io._conn.close()
+
+
+def test_offboard_is_refused_without_a_stream_and_unarmed_vehicles_are_not_flown():
+    ref = route()
+    port = free_udp_port()
+    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.origin, DT) as ap:
+        mav = import_mavutil().mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255)
+        try:
+            for _ in range(6):  # 0.3 s of stream only
+                mav.mav.set_position_target_local_ned_send(
+                    0, 1, 1, 1, 3576, 2, 1, -3, 0, 0, 0, 0, 0, 0, 0, 0
+                )
+                time.sleep(0.05)
+            mav.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
+            ack = mav.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+            assert ack is not None and ack.result == 1  # MAV_RESULT_TEMPORARILY_REJECTED
+            assert ap.mode == "POSCTL"
+        finally:
+            mav.close()
+    port = free_udp_port()
+    sim = LinearStepper(MODEL)
+    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", sim, ref.origin, DT, armed=False):
+        io = MavlinkIO(f"udpout:127.0.0.1:{port}", DT, ref.positions, timeout=1.5)
+        with pytest.raises(MavlinkError, match="armed"):
+            io.start(ref.origin)
+        io.close()
+
+
+class NullTransport:
+    """A link to nowhere (this test flies one vehicle alone)."""
+
+    def __init__(self):
+        self.packets = []
+
+    def subscribe(self, key, callback):
+        pass
+
+    def declare(self, keys):
+        pass
+
+    def publish(self, p):
+        self.packets.append(p)
+
+    def matched(self, key):
+        return True
+
+
+def test_a_vehicle_node_flies_its_route_through_the_bridge(tmp_path):
+    from pmol.io.records import read_record
+    from pmol.live.auth import development_keys
+    from pmol.live.learner import live_names
+    from pmol.live.recorder import RecordWriter
+    from pmol.live.runtime import run_node
+    from pmol.live.vehicle import VehicleNode
+    from pmol.scenario.schema import parse_scenario
+
+    tab = {"x": E, "y": E, "z": E}
+    sc = parse_scenario(
+        {
+            "dt": DT,
+            "reference": {
+                "waypoints": [[0, 0, 1], [0.5, 0, 1]],
+                "segment_time": 0.6,
+                "final_hold": 0.2,
+            },
+            "vehicles": {"A": tab, "B": tab},
+            "target": {"vehicle": "B"},
+            "sources": [{"vehicle": "A", "lead": 1, "weight": 1.0}],
+        }
+    )
+    port = free_udp_port()
+    ref = sc.route.sample(DT)
+    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.origin, DT) as ap:
+        io = MavlinkIO(f"udpout:127.0.0.1:{port}", DT, ref.positions, timeout=5.0)
+        rec = RecordWriter(tmp_path / "source0.csv", vehicle="source0", dt=DT)
+        node = VehicleNode(
+            sc,
+            "source0",
+            development_keys("pmol", live_names(sc)),
+            io,
+            pacing="paced",
+            epoch=time.time() + 3.5,
+            recorder=rec,
+        )
+        link = NullTransport()
+        try:
+            run_node(node, link, timeout=15)
+        finally:
+            io.close()
+            rec.close()
+        assert node.done and node.counts["position_missing"] <= 2
+        samples = [p for p in link.packets if p.kind == "sample"]
+        assert len(samples) == ref.samples - node.counts["position_missing"]
+        flown = read_record(tmp_path / "source0.csv")
+        assert flown.n_samples >= ref.samples - 2
+        np.testing.assert_allclose(flown.pos[-1], ref.positions[-1], atol=0.05)
+        assert ap.mode == "AUTO_LOITER"  # handed back to a position hold
