@@ -138,7 +138,7 @@ def run_learner(
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
     status = _StatusWriter(None if out_dir is None else out_dir / "learner_status.json")
-    transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=True))
+    transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=True), congestion="block")
     try:
         run_node(
             node,
@@ -260,7 +260,9 @@ def run_vehicle(
     )
     node.record_shift_times = timing
     status = _StatusWriter(None if out_dir is None else out_dir / f"{name}_status.json")
-    transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=False))
+    transport = ZenohTransport(
+        zenoh_config(zenoh, endpoint, listen=False), congestion="block" if fast else "drop"
+    )
 
     def ready(n: VehicleNode) -> None:
         if not handshake:

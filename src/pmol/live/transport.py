@@ -68,6 +68,11 @@ def loopback_config(
     )
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
+    # a restarted learner is found again within 0.1 s, then within 1 s at the latest
+    cfg.insert_json5(
+        "connect/retry",
+        json.dumps({"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}),
+    )
     return cfg
 
 
@@ -127,9 +132,17 @@ class ZenohTransport:
         A Zenoh config (:func:`loopback_config`, :func:`load_config`).
     faults
         Applied to every published packet (tests).
+    congestion
+        ``"drop"`` (never block the caller: a vehicle's loop) or ``"block"`` (never drop:
+        the learner, and simulated vehicles on a virtual clock).
     """
 
-    def __init__(self, config: Any, faults: FaultPlan | None = None) -> None:
+    def __init__(
+        self, config: Any, faults: FaultPlan | None = None, *, congestion: str = "drop"
+    ) -> None:
+        if congestion not in ("drop", "block"):
+            raise InputError("congestion", "'drop' or 'block'", congestion)
+        self.congestion = congestion
         zenoh = import_zenoh()
         self._z = zenoh
         try:
@@ -152,7 +165,9 @@ class ZenohTransport:
             z = self._z
             pub = self.session.declare_publisher(
                 key,
-                congestion_control=z.CongestionControl.DROP,
+                congestion_control=z.CongestionControl.DROP
+                if self.congestion == "drop"
+                else z.CongestionControl.BLOCK,
                 priority=z.Priority.REAL_TIME,
                 express=True,
             )

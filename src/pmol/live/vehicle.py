@@ -158,7 +158,7 @@ class VehicleNode:
         pacing: str = "paced",
         epoch: float | None = None,
         wait: float | None = None,
-        stall: float = 1.0,
+        stall: float = 5.0,
         max_speed: float | None = None,
         max_accel: float | None = None,
         recorder=None,

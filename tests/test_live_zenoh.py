@@ -1,0 +1,328 @@
+"""Live nodes on real Zenoh sessions on 127.0.0.1 (peer mode, tcp/tls endpoints on free
+ports, scouting off): the demo in separate processes equals the batch run, faults on
+the link, a rogue and a replaying session, mutual TLS, a learner killed mid-flight."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pmol.io.records import read_record
+from pmol.limits.constraints import setpoint_quantities
+from pmol.live.auth import KeyRing, development_keys
+from pmol.live.faults import Fault, FaultPlan
+from pmol.live.learner import LearnerNode, live_names
+from pmol.live.link import Sender
+from pmol.live.runtime import run_node
+from pmol.live.transport import ZenohTransport, loopback_config, tls_config
+from pmol.live.vehicle import SimIO, VehicleNode
+from pmol.scenario.builtin import builtin_text, load_builtin
+from pmol.scenario.runner import run_scenario
+from pmol.scenario.schema import parse_scenario
+from pmol.sim.stepping import stepper_for
+
+zenoh = pytest.importorskip("zenoh")
+pytest.importorskip("msgpack")
+pytestmark = pytest.mark.live
+
+TAB_A = {k: {"num": [16.0], "den": [1.0, 2.96, 16.0]} for k in "xyz"}
+TAB_B = {k: {"num": [36.0], "den": [1.0, 7.2, 36.0]} for k in "xyz"}
+SHORT = {
+    "name": "short",
+    "dt": 0.01,
+    "reference": {
+        "waypoints": [[4, 0, 0], [5, 0, 0], [5, 1, 0.5]],
+        "shape": "minjerk",
+        "segment_time": 1.0,
+        "final_hold": 0.5,
+    },
+    "vehicles": {"A": TAB_A, "B": TAB_B},
+    "target": {"vehicle": "B"},
+    "sources": [
+        {"vehicle": "A", "scale": [2, 0.5, 0.5], "start": [0, 0, 0], "lead": 2, "weight": 1.0}
+    ],
+    "limits": {"max_shift": 1.0, "max_speed": 4.0, "max_accel": 200.0},
+}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def vehicle(sc, name, keys, **kw):
+    spec = sc.target if name == "target" else sc.sources[int(name[-1])].vehicle
+    return VehicleNode(sc, name, keys, SimIO(stepper_for(sc.simulator(spec))), **kw)
+
+
+def run_threads(pairs, timeout=30.0):
+    """Run (node, transport) pairs in threads until all are done; close the sessions."""
+    threads = [
+        threading.Thread(target=run_node, args=(n, t), kwargs={"timeout": timeout, "linger": 0.3})
+        for n, t in pairs
+    ]
+    try:
+        for th in threads:
+            th.start()
+            time.sleep(0.05)
+        for th in threads:
+            th.join(timeout + 5)
+    finally:
+        for _, t in pairs:
+            t.close()
+
+
+def test_cli_live_demo_fast_equals_batch_and_its_records_are_reusable(tmp_path, capsys):
+    from pmol.cli import main
+
+    assert main(["live", "demo", "--fast", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    for row in ("source0", "target, no learning", "target, exact law", "latency", "p99"):
+        assert row in out
+    sc = load_builtin("seed_unified")
+    batch = run_scenario(sc)
+    tgt = read_record(tmp_path / "target.csv")
+    src = read_record(tmp_path / "source0.csv")
+    np.testing.assert_allclose(tgt.shift, batch.target.shift, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tgt.pos, batch.target.pos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(src.pos, batch.sources[0].pos, rtol=0, atol=1e-9)
+    # the same table as pmol demo, with the live flight's numbers (equal to the batch's)
+    assert batch.summary().splitlines()[3] in out  # the learned target's row
+    status = json.loads((tmp_path / "target_status.json").read_text())
+    assert status["shifts_applied"] == 1551 and status["drops"]["total"] == 0
+    assert json.loads((tmp_path / "learner_status.json").read_text())["done"]
+    assert (tmp_path / "scenario.toml").read_text() == builtin_text("seed_unified")
+
+
+def test_lost_duplicated_rogue_and_replayed_messages_over_zenoh():
+    sc = parse_scenario(SHORT)
+    keys = development_keys("pmol", live_names(sc))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep_target = f"tcp/127.0.0.1:{free_port()}"  # the target listens too: the rogue gets in
+    learner = LearnerNode(sc, keys)
+    tgt = vehicle(sc, "target", keys, pacing="lockstep")
+    src = vehicle(sc, "source0", keys, pacing="lockstep")
+    lossy = FaultPlan(
+        [
+            Fault("drop", vehicle="source0", indices=range(100, 103)),
+            Fault("duplicate", vehicle="source0", indices=range(200, 205)),
+        ]
+    )
+    pairs = [
+        (learner, ZenohTransport(loopback_config(listen=[ep]))),
+        (tgt, ZenohTransport(loopback_config(listen=[ep_target], connect=[ep]))),
+        (src, ZenohTransport(loopback_config(connect=[ep]), faults=lossy)),
+    ]
+    # a rogue session: forged shifts (another key), then the learner's own shifts replayed
+    rogue = zenoh.open(loopback_config(connect=[ep, ep_target]))
+    captured = []
+    sniff = rogue.declare_subscriber(
+        "pmol/pmol/target/shift",
+        lambda s: captured.append((s.payload.to_bytes(), s.attachment.to_bytes())),
+    )
+    forger = Sender("pmol", "learner", KeyRing({"learner": b"f" * 32}))
+    stop = threading.Event()
+
+    def attack():
+        time.sleep(0.3)
+        i = 0
+        while not stop.is_set() and i < 400:
+            p = forger.shift("target", 50 + i, 0.0, [0.9] * 3, tgt.ref[min(50 + i, 300)] + 0.9)
+            rogue.put(p.key, p.payload, attachment=p.attachment)
+            if i % 20 == 0 and captured:
+                payload, att = captured[len(captured) // 2]
+                rogue.put("pmol/pmol/target/shift", payload, attachment=att)  # a replay
+            i += 1
+            time.sleep(0.002)
+
+    attacker = threading.Thread(target=attack)
+    attacker.start()
+    try:
+        run_threads(pairs)
+    finally:
+        stop.set()
+        attacker.join()
+        sniff.undeclare()
+        rogue.close()
+    batch = run_scenario(sc)
+    assert tgt._has.all()  # every shift reached the target in time
+    np.testing.assert_allclose(tgt._shifts, np.clip(batch.learned.raw, -1, 1), rtol=0, atol=1e-9)
+    # and it flew them (the governor binds only at the last sample, where the law jumps)
+    np.testing.assert_allclose(tgt.history()["shift"][:-1], tgt._shifts[:-1], rtol=0, atol=1e-9)
+    st = learner.status()
+    assert st["sources"]["source0"]["resent_received"] >= 3
+    assert learner.drops["replay"] == 5  # the network's duplicates
+    assert tgt.drops["bad_tag"] >= 100 and tgt.drops["replay"] + tgt.drops["late"] >= 1
+    assert tgt.counts["shifts_applied"] == tgt.length
+
+
+def _certs(d: Path) -> dict:
+    """A CA and a node certificate (127.0.0.1) signed by it, in ``d``."""
+    import datetime
+    import ipaddress
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+
+    d.mkdir(parents=True, exist_ok=True)
+    now = datetime.datetime.now(datetime.timezone.utc)
+
+    def pem(name, key, cert):
+        (d / f"{name}.key").write_bytes(
+            key.private_bytes(
+                serialization.Encoding.PEM,
+                serialization.PrivateFormat.PKCS8,
+                serialization.NoEncryption(),
+            )
+        )
+        (d / f"{name}.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+
+    def build(subject, issuer, pub, sign_key, ca):
+        b = (
+            x509.CertificateBuilder()
+            .subject_name(subject)
+            .issuer_name(issuer)
+            .public_key(pub)
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now - datetime.timedelta(minutes=5))
+            .not_valid_after(now + datetime.timedelta(hours=1))
+            .add_extension(x509.BasicConstraints(ca=ca, path_length=None), critical=True)
+        )
+        if not ca:
+            b = b.add_extension(
+                x509.SubjectAlternativeName([x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]),
+                critical=False,
+            )
+        return b.sign(sign_key, hashes.SHA256())
+
+    ca_key = ec.generate_private_key(ec.SECP256R1())
+    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "pmol test CA")])
+    pem("ca", ca_key, build(ca_name, ca_name, ca_key.public_key(), ca_key, True))
+    key = ec.generate_private_key(ec.SECP256R1())
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "pmol node")])
+    pem("node", key, build(name, ca_name, key.public_key(), ca_key, False))
+    return {"root_ca": d / "ca.pem", "certificate": d / "node.pem", "private_key": d / "node.key"}
+
+
+def test_mutual_tls_on_loopback(tmp_path):
+    pytest.importorskip("cryptography")
+    good = _certs(tmp_path / "fleet")
+    other = _certs(tmp_path / "other")  # a certificate from another CA
+    sc = parse_scenario(SHORT)
+    keys = development_keys("pmol", live_names(sc))
+    ep = f"tls/127.0.0.1:{free_port()}"
+    learner = LearnerNode(sc, keys)
+    tgt = vehicle(sc, "target", keys, pacing="lockstep")
+    src = vehicle(sc, "source0", keys, pacing="lockstep")
+    pairs = [
+        (learner, ZenohTransport(tls_config(loopback_config(listen=[ep]), **good))),
+        (tgt, ZenohTransport(tls_config(loopback_config(connect=[ep]), **good))),
+        (src, ZenohTransport(tls_config(loopback_config(connect=[ep]), **good))),
+    ]
+    no_cert = loopback_config(connect=[ep])
+    no_cert.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(good["root_ca"])))
+    other_ca = tls_config(loopback_config(connect=[ep]), **{**other, "root_ca": good["root_ca"]})
+    intruders = [zenoh.open(other_ca), zenoh.open(no_cert)]
+    try:
+        run_threads(pairs)
+        peers = [list(s.info.peers_zid()) for s in intruders]
+    finally:
+        for s in intruders:
+            s.close()
+    assert tgt.counts["shifts_applied"] == tgt.length  # the fleet flew over mTLS
+    assert peers == [[], []]  # no session without a certificate of the fleet's CA
+
+
+def test_a_learner_that_dies_mid_flight_ramps_the_target_then_catches_up():
+    sc = parse_scenario(SHORT)
+    keys = development_keys("pmol", live_names(sc))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    epoch = time.time() + 1.0
+    tgt = vehicle(sc, "target", keys, pacing="paced", epoch=epoch, wait=0.03)
+    src = vehicle(sc, "source0", keys, pacing="paced", epoch=epoch)
+    first, second = LearnerNode(sc, keys), LearnerNode(sc, keys)
+    t1 = ZenohTransport(loopback_config(listen=[ep]))
+    dead = threading.Event()
+    pairs = [
+        (tgt, ZenohTransport(loopback_config(connect=[ep]))),
+        (src, ZenohTransport(loopback_config(connect=[ep]))),
+    ]
+    th1 = threading.Thread(target=run_node, args=(first, t1), kwargs={"stop": dead})
+    th1.start()
+
+    def crash_and_restart():
+        time.sleep(max(0.0, epoch + 1.0 - time.time()))
+        dead.set()  # mid-flight (sample ~100 of 251): it stops and its session goes away
+        th1.join()
+        t1.close()
+        time.sleep(0.3)
+        t2 = ZenohTransport(loopback_config(listen=[ep]))
+        try:
+            run_node(second, t2, timeout=15, linger=0.3)
+        finally:
+            t2.close()
+
+    restart = threading.Thread(target=crash_and_restart)
+    restart.start()
+    run_threads(pairs, timeout=20)
+    restart.join()
+    assert second.done  # the new learner ran through the flight from sample 0 and finished
+    h = tgt.history()
+    q = setpoint_quantities(h["ref"], h["shift"], sc.dt, tgt.start)
+    for k, v in SHORT["limits"].items():
+        assert np.abs(q[k]).max() <= v
+    without = np.flatnonzero(~tgt._has)
+    assert without.size >= 25  # the outage flown without shifts, ramping
+    assert tgt._has[-60:].all()  # the end of the flight with them again
+    assert src.counts["resent"] >= 100
+
+
+def test_a_record_survives_kill_9_mid_flight(tmp_path):
+    import tomli_w
+
+    scen = tmp_path / "s.toml"
+    scen.write_text(tomli_w.dumps(SHORT))
+    start = time.time() + 5.0  # the process is up by then (imports take seconds here)
+    cmd = [
+        sys.executable,
+        "-m",
+        "pmol",
+        "node",
+        "vehicle",
+        "--scenario",
+        str(scen),
+        "--name",
+        "source0",
+        "--endpoint",
+        f"tcp/127.0.0.1:{free_port()}",
+        "--out",
+        str(tmp_path),
+        "--quiet",
+        "--start-at",
+        repr(start),
+    ]
+    p = subprocess.Popen(cmd, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    # no learner: a source flies alone; kill it at sample ~170 of 251
+    time.sleep(max(0.0, start + 1.7 - time.time()))
+    p.send_signal(signal.SIGKILL)
+    killed = time.time()
+    p.wait()
+    rec = read_record(tmp_path / "source0.csv")
+    flown = (killed - start) / 0.01
+    assert flown - 100 - 20 <= rec.n_samples <= flown + 5  # at most the last second lost
+    batch = run_scenario(parse_scenario(SHORT)).sources[0]
+    np.testing.assert_allclose(rec.pos, batch.pos[: rec.n_samples], rtol=0, atol=1e-12)
+    assert rec.meta["live"] and rec.vehicle == "source0"
