@@ -79,14 +79,14 @@ class KeyRing:
             key = self._keys[name]
         except KeyError:
             raise InputError("keys", f"a key for {name!r}", sorted(self._keys)) from None
-        return hmac.new(key, payload, hashlib.sha256).digest()
+        return hmac.digest(key, payload, "sha256")
 
     def verify(self, name: str, payload: bytes, tag: bytes | None) -> bool:
         """Whether ``tag`` is ``name``'s tag of ``payload`` (False for an unknown name)."""
         key = self._keys.get(name)
         if key is None or tag is None or len(tag) != TAG_BYTES:
             return False
-        return hmac.compare_digest(hmac.new(key, payload, hashlib.sha256).digest(), bytes(tag))
+        return hmac.compare_digest(hmac.digest(key, payload, "sha256"), bytes(tag))
 
 
 def _parse_hex(where: str, value: object) -> bytes:

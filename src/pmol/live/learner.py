@@ -95,6 +95,7 @@ class _Source:
     ref: NDArray[np.float64]
     window: ReorderWindow
     consumers: list[tuple[int, int]] = field(default_factory=list)  # (learner, term)
+    ref_list: list = field(default_factory=list)
     received: int = 0
     resent: int = 0
     last_heard: float | None = None
@@ -193,6 +194,7 @@ class LearnerNode:
                 ref.transformed(spec.scale, spec.start).positions,
                 ReorderWindow(window, self.length),
             )
+            self._sources[name].ref_list = self._sources[name].ref.tolist()
         by_index = {s.index: s for s in self._sources.values()}
         self._learners: list[_Learner] = []
         for spec in learners(sc):
@@ -296,18 +298,18 @@ class LearnerNode:
         src.last_heard = now
         src.silent = False
         if msg.i < self.length:
-            expected = src.ref[msg.i]
-            if np.max(np.abs(np.asarray(msg.ref) - expected)) > 1e-9 * max(
-                1.0, np.abs(expected).max()
-            ):
+            expected = src.ref_list[msg.i]
+            tol = 1e-9 * max(1.0, max(abs(e) for e in expected))
+            if max(abs(a - b) for a, b in zip(msg.ref, expected, strict=True)) > tol:
                 self.drops.count("mismatch", src.name, f"ref of sample {msg.i} is not the route's")
                 return
-        pos, ref, shift = np.asarray(msg.pos), np.asarray(msg.ref), np.asarray(msg.shift)
-        if np.max(np.abs(pos - ref)) > self.max_error or np.max(np.abs(shift)) > self.max_error:
+        off = max(abs(a - b) for a, b in zip(msg.pos, msg.ref, strict=True))
+        if off > self.max_error or max(abs(c) for c in msg.shift) > self.max_error:
             self.drops.count(
                 "absurd", src.name, f"sample {msg.i} off its route by > {self.max_error} m"
             )
             return
+        ref, pos, shift = np.array(msg.ref), np.array(msg.pos), np.array(msg.shift)
         why = src.window.offer(msg.i, (ref, pos, shift))
         if why is not None:
             if why != "duplicate" or not msg.resent:

@@ -305,6 +305,8 @@ class VehicleNode:
 
     def _take_shift(self, msg: Shift, now: float) -> None:
         i = msg.i
+        if self.record_shift_times and 0 <= i < self.length and i not in self.shift_wall:
+            self.shift_wall[i] = time.monotonic()  # in time or not: for latency figures
         if i >= self.length:
             self.drops.count("beyond_end", "learner", f"shift {i}")
             return
@@ -325,8 +327,6 @@ class VehicleNode:
         self._shifts[i] = shift
         self._has[i] = True
         self.counts["shifts_received"] += 1
-        if self.record_shift_times:
-            self.shift_wall[i] = time.monotonic()
 
     # ------------------------------------------------------------------ flying
     def _ready(self, now: float) -> bool:

@@ -207,17 +207,17 @@ def _float(m: Mapping, name: str) -> float:
 
 def _vec(m: Mapping, name: str) -> Vec3:
     x = m.get(name)
-    if not isinstance(x, (list, tuple)) or len(x) != 3:
+    if type(x) is not list or len(x) != 3:
         raise WireError("malformed", f"{name!r} is not a list of 3 numbers")
-    out = []
-    for c in x:
-        if isinstance(c, bool) or not isinstance(c, (int, float)):
+    a, b, c = x
+    for v in x:
+        t = type(v)
+        if t is not float and t is not int:
             raise WireError("malformed", f"{name!r} is not a list of 3 numbers")
-        c = float(c)
-        if not math.isfinite(c):
-            raise WireError("nonfinite", f"{name!r} holds {c}")
-        out.append(c)
-    return (out[0], out[1], out[2])
+    a, b, c = float(a), float(b), float(c)
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        raise WireError("nonfinite", f"{name!r} holds {[a, b, c]}")
+    return (a, b, c)
 
 
 def decode(kind: str, payload: bytes, fleet: str, vehicle: str) -> Message:
