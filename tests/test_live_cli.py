@@ -35,8 +35,8 @@ def _scenario(tmp_path, **change):
             "limits.max_accel",
         ),
         (["vehicle", "--name", "source0", "--fleet", "a/b"], "--fleet"),
-        (["vehicle", "--name", "source0", "--keys", "missing.toml"], "file not found"),
-        (["learner", "--zenoh", "missing.json5"], "file not found"),
+        (["vehicle", "--name", "source0", "--keys", "missing.toml"], "missing.toml"),
+        (["learner", "--zenoh", "missing.json5"], "missing.json5"),
     ],
 )
 def test_bad_node_arguments_exit_2_with_one_line(tmp_path, capsys, args, pattern):

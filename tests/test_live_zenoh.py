@@ -27,6 +27,7 @@ from pmol.live.runtime import run_node
 from pmol.live.transport import ZenohTransport, loopback_config, tls_config
 from pmol.live.vehicle import SimIO, VehicleNode
 from pmol.scenario.builtin import builtin_text, load_builtin
+from pmol.scenario.design import simulator_of
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 from pmol.sim.stepping import stepper_for
@@ -63,7 +64,7 @@ def free_port() -> int:
 
 def vehicle(sc, name, keys, **kw):
     spec = sc.target if name == "target" else sc.sources[int(name[-1])].vehicle
-    return VehicleNode(sc, name, keys, SimIO(stepper_for(sc.simulator(spec))), **kw)
+    return VehicleNode(sc, name, keys, SimIO(stepper_for(simulator_of(sc, spec))), **kw)
 
 
 def run_threads(pairs, timeout=30.0):

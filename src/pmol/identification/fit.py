@@ -82,6 +82,7 @@ from pmol.identification.model import AXES, AxisModel, IdentifiedModel, nrmse_fi
 from pmol.identification.oe import OEFit, butterworth_poles, evaluate_fixed, fit_oe
 from pmol.identification.subspace import SUBSPACE_METHODS, fit_subspace
 from pmol.identification.zoh import pade1, simulate_tf
+from pmol.validate import sample_period
 
 __all__ = [
     "identify",
@@ -131,12 +132,7 @@ def _check_args(u, y, dt, order, holdout, method, delay, coupling_threshold, min
     y = _as_signal("y", y)
     if u.shape[0] != y.shape[0]:
         raise InputError("y", f"as many samples as u ({u.shape[0]})", y.shape[0])
-    if (
-        isinstance(dt, bool)
-        or not isinstance(dt, (int, float, np.integer, np.floating))
-        or not (math.isfinite(dt) and dt > 0)
-    ):
-        raise InputError("dt", "a finite sample period > 0 s", dt)
+    dt = sample_period("dt", dt)
     if order != "auto":
         if (
             isinstance(order, bool)
@@ -404,6 +400,10 @@ def identify(
     orders = list(range(1, MAX_ORDER + 1)) if order == "auto" else [order]
     need = {n: max(MIN_SAMPLES, SAMPLES_PER_PARAMETER * (n + m_max * n + 1)) for n in orders}
     orders_ok = [n for n in orders if n_est >= need[n]]
+    if holdout > 0 and n_held < 10 and N >= MIN_SAMPLES and orders_ok:
+        raise InputError(
+            "holdout", f"0, or a fraction holding out at least 10 of the {N} samples", holdout
+        )
     if N < MIN_SAMPLES or not orders_ok or (holdout > 0 and n_held < 10):
         n0 = orders[0]
         want = max(need[n0], MIN_SAMPLES)

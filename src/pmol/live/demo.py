@@ -39,7 +39,7 @@ from pmol.live.wire import TARGET
 from pmol.scenario.design import learners, source_name
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import Scenario
+from pmol.scenario.spec import Scenario
 
 __all__ = ["LiveDemo", "live_demo", "free_port", "demo_limits"]
 

@@ -18,8 +18,8 @@ from pmol.live.faults import FaultPlan
 from pmol.live.learner import LearnerNode, live_names
 from pmol.live.vehicle import SimIO, VehicleNode
 from pmol.live.wire import TARGET
-from pmol.scenario.design import source_name
-from pmol.scenario.schema import Scenario
+from pmol.scenario.design import simulator_of, source_name
+from pmol.scenario.spec import Scenario
 from pmol.sim.stepping import stepper_for
 
 __all__ = ["VirtualFleet", "virtual_fleet"]
@@ -87,7 +87,7 @@ def virtual_fleet(
     ]
     for name, vehicle, index in entries:
         rng = np.random.default_rng([seed, 0 if index is None else index + 1])
-        io = SimIO(stepper_for(sc.simulator(vehicle), rng), sc.truth.noise_of(index), rng)
+        io = SimIO(stepper_for(simulator_of(sc, vehicle), rng), sc.truth.noise_of(index), rng)
         node = VehicleNode(
             sc,
             name,

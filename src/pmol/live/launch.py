@@ -37,8 +37,8 @@ from pmol.live.transport import (
 )
 from pmol.live.vehicle import SimIO, VehicleNode, vehicle_route
 from pmol.live.wire import TARGET, check_name
-from pmol.scenario.design import source_name
-from pmol.scenario.schema import Scenario
+from pmol.scenario.design import simulator_of, source_name
+from pmol.scenario.spec import Scenario
 from pmol.sim.backends import LinearSimulator, RotorPySimulator
 from pmol.sim.stepping import stepper_for
 
@@ -162,7 +162,7 @@ def make_simulator(sc: Scenario, name: str, kind: str, rng: np.random.Generator 
         if name == TARGET
         else next(s.vehicle for k, s in enumerate(sc.sources) if source_name(sc, k) == name)
     )
-    sim = sc.simulator(vehicle)
+    sim = simulator_of(sc, vehicle)
     if kind == "lti":
         if not isinstance(sim, LinearSimulator):
             sim = LinearSimulator(sc.vehicles[vehicle])

@@ -44,11 +44,18 @@ from pmol.live.link import Drops, Gate, Packet, Sender
 from pmol.live.reorder import ReorderWindow
 from pmol.live.stats import Histogram
 from pmol.live.wire import LEARNER, TARGET, Sample, check_name, key_expr
-from pmol.scenario.design import LearnerSpec, design_learner, learners, source_name
-from pmol.scenario.schema import Scenario
-from pmol.transfer.streaming import StreamingLearner, StreamingTerm
+from pmol.scenario.design import LearnerSpec, learners, source_name
+from pmol.scenario.spec import Scenario
+from pmol.transfer.robust import RobustChoice, explicit_filter
+from pmol.transfer.streaming import LiveSource, StreamingLearner
 
-__all__ = ["LearnerNode", "live_names", "check_live_scenario", "DEFAULT_MAX_ERROR"]
+__all__ = [
+    "LearnerNode",
+    "live_names",
+    "check_live_scenario",
+    "robust_choices",
+    "DEFAULT_MAX_ERROR",
+]
 
 #: Default largest plausible distance (m) between a sample's position and its route.
 DEFAULT_MAX_ERROR = 20.0
@@ -81,6 +88,25 @@ def check_live_scenario(sc: Scenario) -> None:
             raise InputError(
                 f"sources[{k}].name", f"a name other than {TARGET!r} and {LEARNER!r}", name
             )
+
+
+def robust_choices(sc: Scenario) -> dict[str, RobustChoice]:
+    """Each learner's robust filter: the scenario's, or with ``"auto"`` the batch run's.
+
+    ``"auto"`` chooses the filter from whole flights (:mod:`pmol.transfer.robust`): live,
+    the learner takes the choice ``pmol run`` makes on the scenario's own simulation
+    (its truth and noise), before the flight.
+    """
+    if sc.learning.robust_filter != "auto":
+        choice = explicit_filter(sc.learning.robust_filter, sc.learning.cutoff_hz, sc.dt)
+        return {spec.name: choice for spec in learners(sc)}
+    from pmol.scenario.runner import run_scenario
+
+    batch = run_scenario(sc, guard="warn")
+    return {
+        spec.name: batch.robust["target" if spec.source is None else f"source{spec.source}"]
+        for spec in learners(sc)
+    }
 
 
 def live_names(sc: Scenario) -> list[str]:
@@ -197,26 +223,33 @@ class LearnerNode:
             self._sources[name].ref_list = self._sources[name].ref.tolist()
         by_index = {s.index: s for s in self._sources.values()}
         self._learners: list[_Learner] = []
+        self.robust = robust_choices(sc)
         for spec in learners(sc):
-            designed = design_learner(sc, spec)
-            terms = [StreamingTerm(filt, term.available) for term, filt in designed]
+            choice = self.robust[spec.name]
+            batch_name = "target" if spec.source is None else f"source{spec.source}"
+            streaming = StreamingLearner.design(
+                sc.learning.law,
+                sc.vehicles[spec.vehicle],
+                [LiveSource(t.model, t.scale, t.weight, t.available, t.name) for t in spec.terms],
+                q=choice.q,
+                max_shift=sc.limits.max_shift,
+                inverse=sc.learning.inverse,
+                inverse_weights=sc.learning.inverse_weights,
+                learner_name=batch_name,
+                post=None if choice.post is None else choice.post.system,
+            )
             if spec.source is None:
                 lref = ref.positions
             else:
                 s = sc.sources[spec.source]
                 lref = ref.transformed(s.scale, s.start).positions
             li = len(self._learners)
+            used = [(k, t) for k, t in enumerate(spec.terms) if t.weight != 0]
             self._learners.append(
-                _Learner(
-                    spec,
-                    spec.name,
-                    lref,
-                    StreamingLearner(terms, max_shift=sc.limits.max_shift),
-                    [term.source for term, _ in designed],
-                )
+                _Learner(spec, spec.name, lref, streaming, [t.source for _, t in used])
             )
-            for k, (term, _) in enumerate(designed):
-                by_index[term.source].consumers.append((li, k))
+            for k, t in used:
+                by_index[t.source].consumers.append((li, k))
         self._outbox: list[Packet] = []
         self._heard: set[str] = set()
         self.target_flown = 0

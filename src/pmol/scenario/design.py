@@ -1,15 +1,16 @@
-"""Who learns from whom in a scenario, and with which filters.
+"""Who learns from whom in a scenario.
 
 One definition shared by the batch runner (:func:`pmol.scenario.runner.run_scenario`)
-and the live learner (:mod:`pmol.live.learner`), so that both design exactly the same
-filters:
+and the live learner (:mod:`pmol.live.learner`), so that both learn from the same
+terms and design the same filters from them:
 
 * a *learner* is the target or a source that ``learns_from`` earlier sources (a relay);
 * its *terms* are the sources it learns from, each with its route scaling relative to
-  the learner's, its weight and its lead over the learner (samples of preview);
-* :func:`design_learner` designs every term's filters with
-  :func:`pmol.transfer.laws.design_term`, with the arguments
-  :func:`pmol.transfer.laws.learn_shift` uses.
+  the learner's, its weight and its lead over the learner (samples of preview).
+
+The batch runner turns the terms into :class:`~pmol.transfer.laws.SourceTerm` (with
+the flights' data), the live learner into :class:`~pmol.transfer.streaming.LiveSource`;
+both designs go through :func:`pmol.transfer.laws.design_term` with the same arguments.
 """
 
 from __future__ import annotations
@@ -21,33 +22,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
-from pmol.scenario.schema import Scenario
-from pmol.transfer.laws import LawFilters, design_term
+from pmol.scenario.spec import Scenario
+from pmol.sim.backends import Simulator, make_simulator
 
-__all__ = [
-    "TermSpec",
-    "LearnerSpec",
-    "robust_filter",
-    "source_name",
-    "learner_terms",
-    "learners",
-    "design_learner",
-]
-
-
-def robust_filter(sc: Scenario) -> ZeroPhaseFIR:
-    """The scenario's robust filter ``Q``."""
-    if sc.learning.robust_filter == "lowpass":
-        return ZeroPhaseFIR.lowpass(sc.learning.cutoff_hz, sc.dt)
-    return IDENTITY
+__all__ = ["TermSpec", "LearnerSpec", "source_name", "simulator_of", "learner_terms", "learners"]
 
 
 def source_name(sc: Scenario, index: int) -> str:
     """The name of source ``index`` (``[[sources]] name``, default ``source<index>``)."""
-    name = getattr(sc.sources[index], "name", None)
-    return str(name) if name else f"source{index}"
+    return sc.sources[index].name or f"source{index}"
+
+
+def simulator_of(sc: Scenario, vehicle: str) -> Simulator:
+    """What flies ``vehicle``: its ``[truth.vehicles]`` entry, else its nominal model."""
+    return make_simulator(vehicle, sc.truth_of(vehicle), sc.dt)
 
 
 def _relative_available(lead_src: int | None, lead_learner: int | None) -> int | None:
@@ -147,30 +136,3 @@ def learners(sc: Scenario, weights: Sequence[float] | None = None) -> list[Learn
     ]
     out.append(LearnerSpec("target", sc.target, None, tuple(learner_terms(sc, None, weights))))
     return out
-
-
-def design_learner(sc: Scenario, spec: LearnerSpec) -> list[tuple[TermSpec, LawFilters]]:
-    """The filters of every term of ``spec`` with a non-zero weight.
-
-    The same call as :func:`pmol.transfer.laws.learn_shift` makes for each term.
-    """
-    q = robust_filter(sc)
-    learner = sc.vehicles[spec.vehicle]
-    return [
-        (
-            term,
-            design_term(
-                sc.learning.law,
-                learner,
-                term.model,
-                term.scale,
-                weight=term.weight,
-                q=q,
-                inverse=sc.learning.inverse,
-                available=term.available,
-                inverse_weights=sc.learning.inverse_weights,
-            ),
-        )
-        for term in spec.terms
-        if term.weight != 0
-    ]
