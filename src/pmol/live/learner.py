@@ -130,6 +130,7 @@ class _Source:
     requested_stop: int = 0
     requests: int = 0
     silent: bool = False
+    finished: bool = False
 
 
 @dataclass
@@ -363,14 +364,16 @@ class LearnerNode:
                 out = L.streaming.push(k, h, shift)
                 self._publish(L, first, out, now)
         self._note_gap(src, now)
-        if src.window.ended:
-            for li, _ in src.consumers:
+        if src.window.ended and not src.finished:
+            # its record ended: its terms emit what is left at once (the last sample held)
+            src.finished = True
+            for li, k in src.consumers:
                 L = self._learners[li]
-                if L.emitted < self.length and all(
-                    self._by_index(j).window.ended for j in L.sources
-                ):
-                    first = L.emitted
-                    self._publish(L, first, L.streaming.finish(), now)
+                first = L.emitted
+                out = L.streaming.finish(k)
+                if all(self._by_index(j).window.ended for j in L.sources):
+                    out += L.streaming.finish()
+                self._publish(L, first, out, now)
         # a request answered: ask for the rest at once
         if src.requested_stop and src.window.next >= src.requested_stop:
             src.requested_stop = 0

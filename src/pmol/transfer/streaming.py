@@ -369,13 +369,13 @@ class StreamingLearner:
         self._parts[k].extend(term.push(h, s))
         return self._drain()
 
-    def finish(self) -> list[NDArray[np.float64]]:
-        """Every source's record ended."""
-        for k, term in enumerate(self.terms):
-            if term is not None:
-                self._parts[k].extend(term.finish())
+    def finish(self, k: int | None = None) -> list[NDArray[np.float64]]:
+        """Every source's record ended; or only source ``k``'s (its term emits the rest)."""
+        for j, term in enumerate(self.terms):
+            if term is not None and (k is None or j == k):
+                self._parts[j].extend(term.finish())
         out = self._drain()
-        if self.saturated_samples:
+        if k is None and self.saturated_samples:
             self.warnings.append(
                 f"{self.learner_name}: the shift was saturated at {self.max_shift} m on "
                 f"{self.saturated_samples} of {self.emitted} samples"
