@@ -32,7 +32,7 @@ def _scenario(tmp_path, **change):
         (["vehicle", "--name", "target"], "max_speed and max_accel"),
         (
             ["vehicle", "--name", "target", "--max-speed", "2", "--max-accel", "-1"],
-            "limits.max_accel",
+            "--max-accel: expected a number > 0",
         ),
         (["vehicle", "--name", "source0", "--fleet", "a/b"], "--fleet"),
         (["vehicle", "--name", "source0", "--keys", "missing.toml"], "missing.toml"),

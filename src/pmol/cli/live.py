@@ -5,38 +5,36 @@ from __future__ import annotations
 import argparse
 import tempfile
 
+from pmol.cli._args import positive
 from pmol.scenario.builtin import builtin_names, builtin_text, load_builtin
 
 COMMAND = "live"
-HELP = "live flights: `pmol live demo` flies the demo with a learner and vehicles as processes"
+HELP = "Live flights: pmol live demo flies the demo with a learner and vehicles as processes"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    sub = p.add_subparsers(dest="action", metavar="ACTION")
+    sub = p.add_subparsers(dest="action", metavar="ACTION", help="What to do")
     sub.required = True
-    d = sub.add_parser("demo", help="fly the demo live on 127.0.0.1 and print its table")
+    d = sub.add_parser("demo", help="Fly the demo live on 127.0.0.1 and print its table")
     d.add_argument(
         "--out",
         default=None,
-        help="directory for the records, statuses and keys (default: a temporary one)",
+        help="Directory for the records, statuses and keys (default: a temporary one)",
     )
     d.add_argument(
-        "--scenario",
-        default="seed_unified",
-        choices=builtin_names(),
-        help="built-in scenario (default: seed_unified)",
+        "--scenario", default="seed_unified", choices=builtin_names(), help="Built-in scenario"
     )
     d.add_argument(
         "--fast",
         action="store_true",
-        help="a virtual clock: as fast as the messages go (default: real time)",
+        help="A virtual clock: as fast as the messages go (else real time)",
     )
-    d.add_argument("--timeout", type=float, default=300.0, help="seconds before giving up")
+    d.add_argument("--timeout", type=positive, default=300.0, help="Seconds before giving up")
     d.add_argument(
         "--wait",
-        type=float,
+        type=positive,
         default=0.05,
-        help="real time: seconds a sample waits for its shift (default 0.05)",
+        help="Real time: seconds a sample waits for its shift",
     )
 
 

@@ -6,92 +6,99 @@ import argparse
 import logging
 import sys
 
+from pmol.cli._args import add_input, add_output, count, finite, name, nonnegative, positive
 from pmol.errors import InputError
 
 COMMAND = "node"
-HELP = "run a live node: the learner, or a vehicle (simulated or over MAVLink)"
+HELP = "Run a live node: the learner, or a vehicle (simulated or over MAVLink)"
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--scenario", required=True, help="scenario file (TOML), the same for every node"
-    )
-    p.add_argument("--keys", default=None, help="key file (TOML [keys]: name = hex secret)")
-    p.add_argument("--zenoh", default=None, help="Zenoh config file (JSON5): endpoints, TLS")
+    add_input(p, "--scenario", required=True, help="Scenario file (TOML), the same for every node")
+    add_input(p, "--keys", default=None, help="Key file (TOML [keys]: name = hex secret)")
+    add_input(p, "--zenoh", default=None, help="Zenoh config file (JSON5): endpoints, TLS")
     p.add_argument(
         "--endpoint",
         default="tcp/127.0.0.1:7447",
-        help="without --zenoh: the learner listens here, vehicles connect here "
-        "(default tcp/127.0.0.1:7447)",
+        help="Without --zenoh: the learner listens here, vehicles connect here",
     )
-    p.add_argument("--fleet", default="pmol", help="<fleet> of the key expressions (default pmol)")
-    p.add_argument("--out", default=None, help="directory for the record and status files")
-    p.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")
-    p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
+    p.add_argument("--fleet", type=name, default="pmol", help="The <fleet> of the key expressions")
+    p.add_argument("--out", default=None, help="Directory for the record and status files")
+    p.add_argument("--timeout", type=positive, default=None, help="Give up after this many s")
+    p.add_argument("--quiet", action="store_true", help="No log lines on stderr")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    sub = p.add_subparsers(dest="role", metavar="ROLE")
+    sub = p.add_subparsers(dest="role", metavar="ROLE", help="The node to run")
     sub.required = True
-    lp = sub.add_parser("learner", help="learn every vehicle's shift from the sources' samples")
+    lp = sub.add_parser("learner", help="Learn every vehicle's shift from the sources' samples")
     _common(lp)
-    lp.add_argument("--window", type=int, default=64, help="reorder window per source (samples)")
+    lp.add_argument(
+        "--window", type=count(1), default=64, help="Reorder window per source (samples)"
+    )
     lp.add_argument(
         "--handshake",
         action="store_true",
-        help="print ready on stdout once listening (for orchestration)",
+        help="Print ready on stdout once listening (for orchestration)",
     )
-    vp = sub.add_parser("vehicle", help="fly one vehicle of the scenario")
+    vp = sub.add_parser("vehicle", help="Fly one vehicle of the scenario")
     _common(vp)
-    vp.add_argument("--name", required=True, help='"target" or a source\'s name (source0, ...)')
+    vp.add_argument(
+        "--name",
+        type=name,
+        required=True,
+        help="The vehicle: target or a source's name (source0, ...)",
+    )
     how = vp.add_mutually_exclusive_group()
     how.add_argument(
-        "--sim", choices=["lti", "rotorpy"], default=None, help="fly a simulator (default lti)"
+        "--sim",
+        choices=["lti", "rotorpy"],
+        default=None,
+        help="Fly a simulator (lti unless --mavlink)",
     )
     how.add_argument(
         "--mavlink",
         default=None,
         metavar="URL",
-        help="fly a PX4/ArduPilot autopilot, e.g. udpout:127.0.0.1:14540",
+        help="Fly a PX4/ArduPilot autopilot, e.g. udpout:127.0.0.1:14540",
     )
     vp.add_argument(
         "--fast",
         action="store_true",
-        help="virtual clock: fly as fast as the messages allow (simulators only)",
+        help="Virtual clock: fly as fast as the messages allow (simulators only)",
     )
     vp.add_argument(
         "--start-at",
         type=_start_at,
         default=None,
-        help="Unix time (s) of the target's sample 0 (default: 2 s from now); "
-        "give every vehicle of the fleet the same; 'stdin': print ready once connected, "
-        "then read it from stdin",
+        help="Unix time (s) of the target's sample 0, the same for the whole fleet; stdin: "
+        "print ready once connected, then read it from stdin (default: 2 s from now)",
     )
     vp.add_argument(
         "--max-speed",
-        type=float,
+        type=positive,
         default=None,
-        help="speed limit of the commanded setpoint (m/s; default [limits])",
+        help="Speed limit of the commanded setpoint (m/s; default: [limits])",
     )
     vp.add_argument(
         "--max-accel",
-        type=float,
+        type=positive,
         default=None,
-        help="acceleration limit of the commanded setpoint (m/s^2; default [limits])",
+        help="Acceleration limit of the commanded setpoint (m/s^2; default: [limits])",
     )
     vp.add_argument(
         "--wait",
-        type=float,
+        type=positive,
         default=None,
-        help="seconds a sample waits for its shift (default dt/2)",
+        help="Seconds a sample waits for its shift (default: dt/2)",
     )
     vp.add_argument(
         "--linger",
-        type=float,
+        type=nonnegative,
         default=1.0,
-        help="seconds to keep answering requests after the flight (default 1)",
+        help="Seconds to keep answering requests after the flight",
     )
-    vp.add_argument("--timing", action="store_true", help="write <name>_timing.json in --out")
+    vp.add_argument("--timing", action="store_true", help="Write <name>_timing.json in --out")
     vp.add_argument(
         "--feedforward",
         choices=["route", "none"],
@@ -100,13 +107,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     vp.add_argument(
         "--yaw-deg",
-        type=float,
+        type=finite,
         default=None,
-        help="MAVLink: yaw setpoint (deg, ENU: 0 = east); default: hold heading",
+        help="MAVLink: yaw setpoint (deg, ENU: 0 = east; default: hold heading)",
     )
-    kp = sub.add_parser("keys", help="write a key file with fresh secrets for every node")
-    kp.add_argument("--scenario", required=True, help="scenario file (TOML)")
-    kp.add_argument("--out", required=True, help="key file to write (TOML, mode 0600)")
+    kp = sub.add_parser("keys", help="Write a key file with fresh secrets for every node")
+    add_input(kp, "--scenario", required=True, help="Scenario file (TOML)")
+    add_output(kp, kind="file", required=True, help="Key file to write (TOML, mode 0600)")
 
 
 def _start_at(text: str) -> float | str:
@@ -115,7 +122,9 @@ def _start_at(text: str) -> float | str:
     try:
         return float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError("a Unix time in seconds, or 'stdin'") from None
+        raise argparse.ArgumentTypeError(
+            f"expected a Unix time (s) or stdin, found {text!r}"
+        ) from None
 
 
 def _logging(quiet: bool) -> None:
