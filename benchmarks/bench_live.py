@@ -294,6 +294,7 @@ def latency_run(n_sources: int, rate: float, duration: float, tmp: Path) -> dict
         "shifts_received": len(received),
         "shifts_in_time": target_st["shifts_applied"],
         "learner_time_per_sample_us": learner_st["learn_time_us"],
+        "learner_robust_filter": learner_st["robust_filter"]["target"],
         "learner_drops": learner_st["drops"]["by_reason"],
         "target_drops": target_st["drops"]["by_reason"],
         "load_average": load(),

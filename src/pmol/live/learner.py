@@ -479,6 +479,10 @@ class LearnerNode:
                 for L in self._learners
             },
             "learn_time_us": self.learn_time.summary(),
+            "robust_filter": {
+                name: {"kind": c.kind, "cutoff_hz": c.cutoff_hz, "half_length": c.q.half}
+                for name, c in self.robust.items()
+            },
             "target_flown": self.target_flown,
             "done": self.done,
         }
