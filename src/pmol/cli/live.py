@@ -33,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     d.add_argument(
         "--wait",
         type=positive,
-        default=0.05,
+        default=0.2,
         help="Real time: seconds a sample waits for its shift",
     )
 

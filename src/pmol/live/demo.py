@@ -11,7 +11,7 @@
 
 A vehicle that learns needs speed and acceleration limits: the scenario's, else 1.25
 times what the batch run's commanded setpoint reaches (printed). In real time a
-vehicle waits up to ``wait`` (50 ms) for a shift: the demo's processes share one
+vehicle waits up to ``wait`` (0.2 s) for a shift: the demo's processes share one
 machine, whose scheduler does not always run them on time (a simulator does not mind
 a late setpoint; a real vehicle flies it late, so on board ``--wait`` stays at dt / 2).
 """
@@ -144,7 +144,7 @@ def live_demo(
     timeout: float = 300.0,
     python: str = sys.executable,
     quiet: bool = True,
-    wait: float = 0.05,
+    wait: float = 0.2,
 ) -> LiveDemo:
     """Fly ``sc`` live in separate processes on loopback (see the module doc)."""
     check_live_scenario(sc)

@@ -121,9 +121,16 @@ def make_governor(
     max_speed: float,
     max_accel: float,
     start: ArrayLike,
+    *,
+    route: ArrayLike | None = None,
 ) -> TimedGovernor:
-    """The per-sample governor of a live vehicle, timed."""
-    for name, value in (("max_speed", max_speed), ("max_accel", max_accel)):
+    """The per-sample governor of a live vehicle, timed.
+
+    ``route`` (the vehicle's planned route, ``(N, 3)`` m) lets the governor check it
+    against the limits and brake with what the route leaves.
+    """
+    limits = (("max_shift", max_shift), ("max_speed", max_speed), ("max_accel", max_accel))
+    for name, value in limits:
         if value is None or not np.isfinite(value) or value <= 0:
             raise InputError(
                 f"limits.{name}", "a positive number for a vehicle that learns live", value
@@ -132,4 +139,8 @@ def make_governor(
         from pmol.limits.governor import SetpointGovernor
     except ImportError:
         return TimedGovernor(RateLimitPlaceholder(dt, max_shift, max_speed, max_accel, start))
-    return TimedGovernor(SetpointGovernor(dt, max_shift, max_speed, max_accel, start))
+    if route is None:
+        return TimedGovernor(SetpointGovernor(dt, max_shift, max_speed, max_accel, start))
+    return TimedGovernor(
+        SetpointGovernor(dt, max_shift, max_speed, max_accel, start, route=np.asarray(route))
+    )

@@ -201,7 +201,9 @@ class VehicleNode:
                     f"vehicle that learns live ({name}): the shift ramps under them",
                     {"max_speed": vmax, "max_accel": amax},
                 )
-            self.governor = make_governor(sc.dt, self.max_shift, vmax, amax, self.start)
+            self.governor = make_governor(
+                sc.dt, self.max_shift, vmax, amax, self.start, route=self.ref
+            )
             self.limits.update(max_speed=float(vmax), max_accel=float(amax))
         self.drops = Drops(name)
         self.gate = Gate(fleet, keys, live_names(sc), self.drops)
