@@ -7,7 +7,8 @@ import io
 import re
 from pathlib import Path
 
-from pmol.cli._args import add_input, add_output, axes, finite, name
+from pmol.cli._args import add_input, add_output, add_quiet, axes, finite, name
+from pmol.progress import cli_progress
 
 COMMAND = "identify"
 HELP = "Identify a vehicle's closed loop (setpoint to position) from a flight; write MODEL.toml"
@@ -37,8 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_input(
         parser,
         "record",
-        metavar="RECORD",
-        help="Flight record (CSV or .parquet with t, setpoint_*, pos_*), or a PX4 .ulg log",
+        metavar="LOG_OR_RECORD",
+        help="A flight log (PX4 .ulg, ArduPilot .bin, MAVLink .tlog) or a pmol flight record "
+        "(.csv or .parquet with t, setpoint_*, pos_*)",
     )
     add_output(parser, kind="file", required=True, metavar="MODEL.toml", help="Model file to write")
     parser.add_argument(
@@ -50,7 +52,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-coupling",
         action="store_true",
-        help="Fit no cross terms (z setpoint to y position, ...)",
+        help="Try no coupling paths (z setpoint to y position, ...)",
+    )
+    parser.add_argument(
+        "--free-dc",
+        action="store_true",
+        help="Fit the DC gains (default: 1, a position loop with integral action)",
+    )
+    parser.add_argument(
+        "--no-offset",
+        action="store_true",
+        help="Fit no constant disturbance per segment (default: one, e.g. a GPS bias)",
+    )
+    parser.add_argument(
+        "--allow-resonance",
+        action="store_true",
+        help="Keep a model with a pole pair damped below 0.2, with a warning "
+        "(default: refuse that order)",
+    )
+    parser.add_argument(
+        "--min-fit",
+        type=finite,
+        default=50.0,
+        help="Axes whose held-out fit (%%) is below this are not identified",
     )
     parser.add_argument(
         "--method",
@@ -62,7 +86,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--holdout",
         type=finite,
         default=0.3,
-        help="Fraction of samples at the end held out to measure the fit",
+        help="Fraction of every segment, at its end, held out to measure the fit",
     )
     parser.add_argument(
         "--delay",
@@ -74,7 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--axes",
         type=axes,
         default=None,
-        help="Axes to identify, e.g. z (default: every excited axis)",
+        help="Axes to look at, e.g. z (default: xyz; those not excited are reported)",
     )
     parser.add_argument(
         "--window",
@@ -82,13 +106,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs=2,
         metavar=("T0", "T1"),
         default=None,
-        help="Use only the samples with T0 <= t <= T1 (s; default: the whole record)",
+        help="Use only the samples with T0 <= t <= T1 (s; default: the whole record; "
+        "segments are picked inside)",
     )
     parser.add_argument(
         "--setpoint-topic",
         default="auto",
         choices=("auto", *SETPOINT_TOPICS),
-        help="For a .ulg log: the setpoint topic",
+        help="For a .ulg log: the setpoint topic (auto: the one the position loop consumed)",
     )
     add_output(
         parser,
@@ -98,26 +123,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FIG.png",
         help="Also write measured vs model and Bode plots (default: no plot)",
     )
+    add_quiet(parser)
 
 
 def _load(args: argparse.Namespace):
-    path = Path(args.record)
-    if path.suffix.lower() == ".ulg":
-        from pmol.io.ulog import import_ulog
+    """A pmol record as it is; a log of any autopilot through ``pmol.import_log``.
 
-        record = import_ulog(path, setpoint_topic=args.setpoint_topic).record
-        segments = record.segments(by_mode=False)
-        if not record.is_complete and segments:
-            # until identification picks segments itself: the longest position-tracked run
-            record = record.select(max(segments, key=lambda s: s.n_samples))
-        return record
+    ``.csv``, ``.txt`` and ``.parquet`` files are records (a raw CSV log goes
+    through ``pmol import --map`` first). An imported record keeps the whole
+    flight with its flight modes and drop masks; identification picks the
+    segments itself.
+    """
     from pmol.io.records import read_record
 
-    return read_record(path)
+    path = Path(args.record)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    if path.suffix.lower() in (".csv", ".txt", ".parquet"):
+        return read_record(path)
+    from pmol.io.logs import import_log
+
+    return import_log(path, setpoint_topic=args.setpoint_topic).record
 
 
 def run(args: argparse.Namespace) -> int:
-    """Identify, then write the model (and the plot) atomically; print the summary."""
+    """Identify, then write the model (and the plot) atomically; print the summary.
+
+    Exit 0 when at least one axis is identified (the others are listed with the
+    reason); no axis identified is an error (exit 2, nothing written).
+    """
     from pmol.errors import InputError
     from pmol.identification import identify_record
     from pmol.io.atomic import atomic_write_bytes, atomic_write_text
@@ -143,6 +177,9 @@ def run(args: argparse.Namespace) -> int:
                 list(args.window),
             ) from None
     name = args.name or re.sub(r"[^A-Za-z0-9_-]", "_", record.vehicle) or "vehicle"
+    progress = cli_progress(args.quiet)
+    if progress is not None:
+        progress(f"identifying {Path(args.record).name} (segments, orders, couplings)")
     try:
         model = identify_record(
             record,
@@ -152,6 +189,10 @@ def run(args: argparse.Namespace) -> int:
             method=args.method,
             delay=args.delay,
             axes=args.axes,
+            min_fit=args.min_fit,
+            free_dc=args.free_dc,
+            offset=not args.no_offset,
+            allow_resonance=args.allow_resonance,
             source=Path(args.record).name,
         )
     except InputError as exc:
@@ -160,6 +201,9 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.record}: {exc.where}", exc.expected, exc.found, hint=exc.hint
             ) from None
         raise
+    finally:
+        if progress is not None:
+            progress.close()
     text = model.to_toml(name)
     png = None
     if args.plot:
@@ -172,5 +216,11 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_bytes(args.plot, png)
     print(f"pmol identify: vehicle {name!r} from {args.record}")
     print(model.summary())
-    print(f"wrote {args.out}" + (f" and {args.plot}" if png is not None else ""))
+    missing = model.not_identified
+    print(
+        f"wrote {args.out}"
+        + (f" and {args.plot}" if png is not None else "")
+        + f": axes {', '.join(model.axes)} identified"
+        + (f"; {', '.join(missing)} not (see above)" if missing else "")
+    )
     return 0
