@@ -59,51 +59,67 @@ def test_bridge_engages_offboard_streams_ned_and_the_loss_timeout_holds():
     port = free_udp_port()
     with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.origin, DT) as ap:
         io = MavlinkIO(f"udpout:127.0.0.1:{port}", DT, ref.positions, timeout=5.0)
-        io.start(ref.origin)
-        assert ap.mode == "OFFBOARD" and io.in_control() and io.autopilot == "px4"
-        t_first = ap.log.setpoints[0].t
-        t_on = next(t for t, m in ap.log.modes if m == "OFFBOARD")
-        assert t_on - t_first > 1.0  # engaged only after more than 1 s of stream
-        seen = []
-        t = time.monotonic()
-        for i in range(ref.samples):
-            seen.append(io.position())
-            io.command(ref.positions[i] + 0.01, i)
-            t += DT
-            time.sleep(max(0.0, t - time.monotonic()))
-        # the setpoints as the autopilot got them: NED, local frame, route feedforward
-        flown = [sp for sp in ap.log.setpoints if sp.t > t_on]
-        assert {sp.frame for sp in flown} == {1} and {sp.type_mask for sp in flown} == {3072}
-        vel, acc = route_derivatives(ref.positions, DT)
-        mid = ref.samples // 2
-        got = min(
-            flown,
-            key=lambda sp: np.abs(np.array(sp.pos) - enu_to_ned(ref.positions[mid] + 0.01)).sum(),
-        )
-        np.testing.assert_allclose(got.vel, enu_to_ned(vel[mid]), atol=1e-6)
-        np.testing.assert_allclose(got.acc, enu_to_ned(acc[mid]), atol=1e-5)
-        # it flew the model on them: what the bridge read is the model's flight on the
-        # same setpoints, give or take the ticks the two clocks are apart
-        seen = np.array(seen)
-        assert np.all(np.isfinite(seen[3:]))
-        model = LinearStepper(MODEL)
-        offline = [model.reset(ref.origin)] + [model.step(p + 0.01) for p in ref.positions]
-        offline = np.array(offline)[: ref.samples]
-        rms = min(
-            np.sqrt(np.mean((seen[10:-5] - offline[10 + lag : ref.samples - 5 + lag]) ** 2))
-            for lag in range(-3, 4)
-        )
-        assert rms < 5e-3
-        # the node dies (no hand-over): after COM_OF_LOSS_T = 1 s the autopilot holds
-        io._stop.set()
-        io._thread.join()
-        t_last = ap.log.setpoints[-1].t
-        time.sleep(1.4)
-        t_hold, mode = ap.log.modes[-1]
-        assert mode == "AUTO_LOITER" and 1.0 <= t_hold - t_last <= 1.2
-        held = [p for t_, p in ap.log.positions if t_ > t_hold + 0.3]
-        assert np.ptp(np.array(held), axis=0).max() < 0.02  # holds where it was
-        io._conn.close()
+        try:
+            _fly_and_crash(ap, io, ref)
+        finally:
+            io._stop.set()  # the reader thread ends whatever happened
+            if io._thread is not None:
+                io._thread.join()
+            if io._conn is not None:
+                io._conn.close()
+
+
+def _fly_and_crash(ap, io, ref):
+    io.start(ref.origin)
+    assert ap.mode == "OFFBOARD" and io.in_control() and io.autopilot == "px4"
+    t_first = ap.log.setpoints[0].t
+    t_on = next(t for t, m in ap.log.modes if m == "OFFBOARD")
+    assert t_on - t_first > 1.0  # engaged only after more than 1 s of stream
+    seen = []
+    t = time.monotonic()
+    for i in range(ref.samples):
+        seen.append(io.position())
+        io.command(ref.positions[i] + 0.01, i)
+        t += DT
+        time.sleep(max(0.0, t - time.monotonic()))
+    # the setpoints as the autopilot got them: NED, local frame, route feedforward
+    flown = [sp for sp in ap.log.setpoints if sp.t > t_on]
+    assert {sp.frame for sp in flown} == {1} and {sp.type_mask for sp in flown} == {3072}
+    vel, acc = route_derivatives(ref.positions, DT)
+    mid = ref.samples // 2
+    got = min(
+        flown,
+        key=lambda sp: np.abs(np.array(sp.pos) - enu_to_ned(ref.positions[mid] + 0.01)).sum(),
+    )
+    np.testing.assert_allclose(got.vel, enu_to_ned(vel[mid]), atol=1e-6)
+    np.testing.assert_allclose(got.acc, enu_to_ned(acc[mid]), atol=1e-5)
+    # it flew the model: the positions it reported are the model's flight on the
+    # setpoints it held at each of its ticks (exactly), what the bridge read are those
+    # positions (float32 on the wire), and what it held are the bridge's setpoints
+    n = min(len(ap.log.positions), len(ap.log.held))  # the autopilot is still flying
+    log = list(zip(ap.log.positions[:n], ap.log.held[:n], strict=True))
+    model = LinearStepper(MODEL)
+    model.reset(ref.origin)
+    flown = np.array([p for (_, p), _ in log])
+    replay = np.array([model.step(sp) for _, sp in log])
+    np.testing.assert_allclose(flown, replay, rtol=0, atol=1e-12)
+    seen = np.array(seen)
+    assert np.isfinite(seen[3:]).all()
+    gap = np.abs(seen[3:, None, :] - flown[None, :, :]).max(axis=2).min(axis=1)
+    assert gap.max() < 1e-5
+    sent = ref.positions + 0.01
+    held = np.array([sp for (t, _), sp in log if t > t_on + 0.1])
+    miss = np.abs(held[:, None, :] - sent[None, :, :]).max(axis=2).min(axis=1)
+    assert miss.max() < 1e-5
+    # the node dies (no hand-over): after COM_OF_LOSS_T = 1 s the autopilot holds
+    io._stop.set()
+    io._thread.join()
+    t_last = ap.log.setpoints[-1].t
+    time.sleep(1.4)
+    t_hold, mode = ap.log.modes[-1]
+    assert mode == "AUTO_LOITER" and 1.0 <= t_hold - t_last <= 1.2
+    held = [p for t_, p in ap.log.positions if t_ > t_hold + 0.3]
+    assert np.ptp(np.array(held), axis=0).max() < 0.02  # holds where it was
 
 
 def test_offboard_is_refused_without_a_stream_and_unarmed_vehicles_are_not_flown():

@@ -260,7 +260,7 @@ def test_mutual_tls_on_loopback(tmp_path):
 
 
 def test_a_learner_that_dies_mid_flight_ramps_the_target_then_catches_up():
-    sc = parse_scenario(SHORT)
+    sc = parse_scenario({**SHORT, "reference": {**SHORT["reference"], "final_hold": 2.0}})
     keys = development_keys("pmol", live_names(sc))
     ep = f"tcp/127.0.0.1:{free_port()}"
     epoch = time.time() + 1.0
@@ -278,7 +278,7 @@ def test_a_learner_that_dies_mid_flight_ramps_the_target_then_catches_up():
 
     def crash_and_restart():
         time.sleep(max(0.0, epoch + 1.0 - time.time()))
-        dead.set()  # mid-flight (sample ~100 of 251): it stops and its session goes away
+        dead.set()  # mid-flight (sample ~100 of 401): it stops and its session goes away
         th1.join()
         t1.close()
         time.sleep(0.3)
@@ -299,7 +299,7 @@ def test_a_learner_that_dies_mid_flight_ramps_the_target_then_catches_up():
         assert np.abs(q[k]).max() <= v
     without = np.flatnonzero(~tgt._has)
     assert without.size >= 25  # the outage flown without shifts, ramping
-    assert tgt._has[-60:].mean() >= 0.9  # the end of the flight with them again
+    assert tgt._has[-100:].mean() >= 0.9  # the last second of the flight with them again
     assert src.counts["resent"] >= 100
 
 

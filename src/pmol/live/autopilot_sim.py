@@ -64,6 +64,7 @@ class _Log:
     modes: list[tuple[float, str]] = field(default_factory=list)
     setpoints: list[ReceivedSetpoint] = field(default_factory=list)
     positions: list[tuple[float, NDArray]] = field(default_factory=list)
+    held: list[NDArray] = field(default_factory=list)  # the setpoint flown at each tick (ENU)
     acks: list[tuple[float, int]] = field(default_factory=list)
 
 
@@ -232,6 +233,7 @@ class OffboardAutopilot:
                 except OSError:  # pragma: no cover - no peer yet
                     pass
                 self.log.positions.append((now - self._t0, self._pos.copy()))
+                self.log.held.append(sp.copy())
             if now >= next_hb or self._hb_now:
                 next_hb = now + 1.0
                 self._hb_now = False
