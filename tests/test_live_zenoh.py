@@ -138,17 +138,30 @@ def test_lost_duplicated_rogue_and_replayed_messages_over_zenoh():
     forger = Sender("pmol", "learner", KeyRing({"learner": b"f" * 32}))
     stop = threading.Event()
 
+    sent = {"forged": 0, "replayed": 0}
+
     def attack():
-        time.sleep(0.3)
-        i = 0
-        while not stop.is_set() and i < 400:
-            p = forger.shift("target", 50 + i, 0.0, [0.9] * 3, tgt.ref[min(50 + i, 300)] + 0.9)
-            rogue.put(p.key, p.payload, attachment=p.attachment)
-            if i % 20 == 0 and captured:
-                payload, att = captured[len(captured) // 2]
-                rogue.put("pmol/pmol/target/shift", payload, attachment=att)  # a replay
-            i += 1
-            time.sleep(0.002)
+        # once the flight is under way: 50 forged shifts, then 5 of the learner's own again
+        while tgt.i < 20 and not stop.is_set():
+            time.sleep(0.001)
+        for i in range(50):
+            j = min(tgt.i + 5 + i, tgt.length - 1)
+            p = forger.shift("target", j, 0.0, [0.9] * 3, tgt.ref[j] + 0.9)
+            rogue.put(
+                p.key,
+                p.payload,
+                attachment=p.attachment,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            sent["forged"] += 1
+        for payload, att in list(captured[:5]):
+            rogue.put(
+                "pmol/pmol/target/shift",
+                payload,
+                attachment=att,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            sent["replayed"] += 1
 
     attacker = threading.Thread(target=attack)
     attacker.start()
@@ -167,7 +180,8 @@ def test_lost_duplicated_rogue_and_replayed_messages_over_zenoh():
     st = learner.status()
     assert st["sources"]["source0"]["resent_received"] >= 3
     assert learner.drops["replay"] == 5  # the network's duplicates
-    assert tgt.drops["bad_tag"] >= 100 and tgt.drops["replay"] + tgt.drops["late"] >= 1
+    assert sent == {"forged": 50, "replayed": 5}
+    assert tgt.drops["bad_tag"] == 50 and tgt.drops["replay"] == 5
     assert tgt.counts["shifts_applied"] == tgt.length
 
 
