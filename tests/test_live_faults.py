@@ -236,7 +236,11 @@ def test_nan_and_absurd_values_are_dropped_and_asked_again(sc, batch_shift):
     ]
     fleet = fly(sc, faults, keys=keys)
     check_learner_equals_batch(fleet, batch_shift)
-    check_target(fleet)
+    tgt = check_target(fleet)
+    # the refused samples came again 2 samples later: those shifts were late, the
+    # target moved toward zero for them (the governor replay above) and came back
+    missed = without(tgt)
+    assert 0 < missed.size <= 12 and set(missed) <= set(range(118, 126)) | set(range(318, 326))
     d = fleet.learner.drops
     assert d["nonfinite"] == 3 and d["absurd"] == 2
     assert fleet.learner.status()["sources"]["source0"]["resent_received"] == 5

@@ -167,6 +167,7 @@ class NullTransport:
         return True
 
 
+@pytest.mark.slow
 def test_a_vehicle_node_flies_its_route_through_the_bridge(tmp_path):
     from pmol.io.records import read_record
     from pmol.live.auth import development_keys

@@ -84,6 +84,7 @@ def run_threads(pairs, timeout=30.0):
             t.close()
 
 
+@pytest.mark.slow
 def test_cli_live_demo_fast_equals_batch_and_its_records_are_reusable(tmp_path, capsys):
     from pmol.cli import main
 
@@ -317,6 +318,7 @@ def test_a_learner_that_dies_mid_flight_ramps_the_target_then_catches_up():
     assert src.counts["resent"] >= 100
 
 
+@pytest.mark.slow
 def test_a_record_survives_kill_9_mid_flight(tmp_path):
     import tomli_w
 
