@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from pmol.cli._args import add_output, add_quiet
-from pmol.cli._common import fly_and_write
+from pmol.cli._common import add_format_argument, fly_and_write
 from pmol.scenario.builtin import builtin_names, builtin_text, load_builtin
 
 COMMAND = "demo"
@@ -20,7 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=builtin_names(),
         help="Built-in scenario",
     )
-    p.add_argument("--no-figures", action="store_true", help="Skip the PNG figures")
+    p.add_argument("--no-figures", action="store_true", help="Skip the figures")
+    add_format_argument(p)
     add_quiet(p)
     p.add_argument(
         "--print-scenario",
@@ -43,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
         sc,
         args.out,
         figures=not args.no_figures,
+        fmt=args.fig_format,
         scenario_text=builtin_text(args.scenario),
         overwrite=args.overwrite,
         quiet=args.quiet,

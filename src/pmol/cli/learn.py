@@ -153,6 +153,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="Write a shift that fails the flyability guard (chatters, leaves the route's "
         "excursion or makes the predicted error worse), with a warning",
     )
+    p.add_argument(
+        "--format",
+        dest="fig_format",
+        choices=("png", "svg", "pdf"),
+        default="png",
+        help="Format of the figure written beside SHIFT.csv",
+    )
+    p.add_argument("--no-figures", action="store_true", help="Write no figure")
     add_quiet(p)
 
 
@@ -241,6 +249,7 @@ def run(args: argparse.Namespace) -> int:
             cols[f"{group}_{ax}"] = values[:, i]
     with atomic_path(args.out) as tmp:
         write_series_csv(cols, tmp)
+    report = _write_report(args, records, res, route, t, dt, notes)
     print(
         f"pmol learn: {len(records)} record(s), {route.shape[0]} samples at dt = {dt} s, "
         f"{args.law} law, target {target.name!r}"
@@ -266,5 +275,47 @@ def run(args: argparse.Namespace) -> int:
     )
     for w in notes + res.warnings:
         print(f"warning: {w}")
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out} and {report}")
     return 0
+
+
+def _write_report(args, records, res, route, t, dt, notes) -> Path:
+    """``SHIFT.json`` (what was learned), the figure and ``SHIFT.html`` beside ``SHIFT.csv``."""
+    from pmol.io.atomic import atomic_write_text
+    from pmol.reports.output import json_dumps
+    from pmol.reports.pages_files import learn_report
+
+    out = Path(args.out)
+    meta = {
+        "target": args.target,
+        "law": args.law,
+        "dt": dt,
+        "samples": int(route.shape[0]),
+        "robust_filter": res.robust.kind,
+        "lowpass_hz": res.robust.cutoff_hz,
+        "max_shift_m": args.max_shift,
+        "flyability": {
+            "passed": bool(res.guard.ok),
+            "max_abs_shift_m": res.guard.max_abs_shift_m,
+            "bound_m": res.guard.bound_m,
+            "chatter_rms_m": res.guard.chatter_rms_m,
+            "chatter_limit_m": res.guard.chatter_limit_m,
+        },
+        "records": [
+            {"file": str(f), "vehicle": r.vehicle, "scale": list(lam), "weight": w}
+            for f, r, lam, w in zip(args.records, records, res.scales, res.weights, strict=True)
+        ],
+        "predicted_rms_without_m": rms_error(res.predicted_error_without),
+        "predicted_rms_with_m": rms_error(res.predicted_error),
+        "max_abs_shift_m": float(np.abs(res.shift).max()),
+        "warnings": list(notes) + list(res.warnings),
+    }
+    atomic_write_text(out.with_suffix(".json"), json_dumps(meta))
+    if not args.no_figures:
+        from pmol.reports.figures import learn_figure, save_figure
+
+        fig = learn_figure(
+            t, route, res.shift, res.predicted_error, res.predicted_error_without, res.guard
+        )
+        save_figure(fig, out.with_suffix(f".{args.fig_format}"))
+    return learn_report(out).write(out.with_suffix(".html"))

@@ -1,4 +1,4 @@
-"""``pmol reproduce [--out DIR]``: the seed's three studies against its figure data."""
+"""``pmol reproduce [--out DIR]``: the seed's three studies against its own figure data."""
 
 from __future__ import annotations
 
@@ -6,20 +6,38 @@ import argparse
 from pathlib import Path
 
 from pmol.cli._args import add_output
-from pmol.studies.reproduce import comparison_table, reproduce_seed, write_reproduction
+from pmol.cli._common import add_format_argument
+from pmol.studies.reproduce import (
+    compare_with_seed,
+    comparison_table,
+    reproduce_seed,
+    seed_table,
+    write_reproduction,
+)
 
 COMMAND = "reproduce"
-HELP = "Run the seed's three numerical studies and compare with what the seed reports"
+HELP = "Run the seed's three numerical studies and compare them with the seed's figure data"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_output(p, kind="dir", default="pmol-reproduce", metavar="DIR", help="Output directory")
-    p.add_argument("--no-figures", action="store_true", help="Skip the PNG figures")
+    p.add_argument("--no-figures", action="store_true", help="Skip the figures")
+    add_format_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
     rows = reproduce_seed()
-    write_reproduction(rows, args.out, figures=not args.no_figures, overwrite=args.overwrite)
+    cmp = compare_with_seed(rows)
+    write_reproduction(
+        rows,
+        args.out,
+        figures=not args.no_figures,
+        comparison=cmp,
+        fmt=args.fig_format,
+        overwrite=args.overwrite,
+    )
     print(comparison_table(rows), end="")
-    print(f"wrote {Path(args.out) / 'reproduce.md'} and one directory per study")
+    print()
+    print(seed_table(cmp), end="")
+    print(f"wrote {Path(args.out) / 'report.html'}, reproduce.md and one directory per study")
     return 0

@@ -16,7 +16,34 @@ from pmol.identification.quality import damping, natural_frequency_hz
 from pmol.io.atomic import atomic_write_text
 from pmol.validate import AXES
 
-__all__ = ["AxisModel", "AxisStatus", "CouplingModel", "IdentifiedModel", "nrmse_fit"]
+__all__ = [
+    "AxisModel",
+    "AxisStatus",
+    "CouplingModel",
+    "IdentifiedModel",
+    "nrmse_fit",
+    "resonances_outside_band",
+    "empirical_response",
+]
+
+
+def resonances_outside_band(
+    num: NDArray, den: NDArray, band_hz: tuple[float, float], f_max_hz: float
+) -> list[tuple[float, float]]:
+    """``(frequency in Hz, peak in dB)`` of a resonant gain peak outside ``band_hz``.
+
+    The same criterion as the identification's warning
+    (:func:`pmol.identification.quality.peak_gain_db` above
+    :data:`~pmol.identification.quality.MAX_PEAK_DB`): a peak the data did not
+    determine when it lies outside the trusted band (or there is none).
+    """
+    from pmol.identification.quality import MAX_PEAK_DB, peak_gain_db
+
+    peak, where = peak_gain_db(np.asarray(num, float), np.asarray(den, float), f_max_hz)
+    lo, hi = band_hz
+    if peak > MAX_PEAK_DB and (math.isnan(lo) or not lo <= where <= hi):
+        return [(where, peak)]
+    return []
 
 
 def nrmse_fit(y: NDArray, yhat: NDArray) -> float:
@@ -512,55 +539,85 @@ class IdentifiedModel:
     def plot(self, path: str | os.PathLike | None = None):
         """Measured vs simulated output and Bode plots with the trusted band shaded.
 
-        Uses matplotlib's object API (no pyplot, safe without a display).
-        Saves to ``path`` (atomically) when given. Returns the ``Figure``.
+        Times are the record's own clock (:attr:`t`). The Bode panels show the
+        model, the response measured from the data (dots, where the data are
+        coherent) and flag resonances outside the trusted band. Uses matplotlib's
+        object API (no pyplot, safe without a display). Saves to ``path``
+        (atomically) when given. Returns the ``Figure``.
         """
         from matplotlib.figure import Figure
 
         names = list(self.axes)
         if not names:
             raise ModelError("no axis was identified: nothing to plot")
-        fig = Figure(figsize=(4.2 * len(names), 9.0), layout="constrained")
+        fig = Figure(figsize=(4.4 * len(names), 9.0), layout="constrained")
         axs = fig.subplots(3, len(names), squeeze=False)
         t = self.t
+        f_meas, H_meas, coh = empirical_response(self.u, self.y, self.dt)
         for c, a in enumerate(names):
             m = self.axes[a]
             i = AXES.index(a)
             ax = axs[0, c]
             inside = np.isfinite(self.yhat[:, i])
             meas = np.where(inside, self.y[:, i], np.nan)
-            ax.plot(t, meas, lw=0.8, color="0.3", label="measured")
-            ax.plot(t, self.yhat[:, i], lw=0.8, color="C0", label="model (simulated)")
-            ax.plot(t, self.u[:, i], lw=0.6, color="C1", alpha=0.5, label="setpoint")
+            ax.plot(t, self.u[:, i], lw=0.8, color="C1", alpha=0.6, label="setpoint")
+            ax.plot(t, meas, lw=0.9, color="0.2", label="measured position")
+            ax.plot(t, self.yhat[:, i], lw=0.9, color="C0", ls="--", label="model (simulated)")
             for k, (h0, h1) in enumerate(m.held_out):
-                ax.axvspan(h0, h1, color="C2", alpha=0.08, label="held out" if k == 0 else None)
-            ax.set_title(f"{a}: fit {m.fit:.1f} %, order {m.order}")
-            ax.set_xlabel("t (s)")
-            ax.set_ylabel(f"{a} (m)")
+                lab = "held out for the fit" if k == 0 else None
+                ax.axvspan(h0, h1, color="C2", alpha=0.08, label=lab)
+            ax.set_title(f"{a}: held-out fit {m.fit:.1f} %, {m.order} poles", fontsize=10)
+            ax.set_xlabel("time (s, the record's clock)")
+            ax.set_ylabel(f"{a}, change from the first sample (m)")
             ax.legend(fontsize=7, loc="best")
             f = m._freq if m._freq is not None else np.geomspace(0.01, 0.5 / self.dt, 200)
             s = 2j * np.pi * f
             G = np.polyval(m.num, s) / np.polyval(m.den, s)
             mag, ph = axs[1, c], axs[2, c]
-            mag.semilogx(f, 20 * np.log10(np.abs(G)), color="C0", label=f"{a} -> {a}")
+            mag.semilogx(f, 20 * np.log10(np.abs(G)), color="C0", label=f"model, {a} setpoint")
             for cm in m.coupling.values():
                 Gj = np.polyval(cm.num, s) / np.polyval(cm.den, s)
                 mag.semilogx(
                     f, 20 * np.log10(np.abs(Gj) + 1e-300), lw=0.8, label=f"coupling {cm.name}"
                 )
             ph.semilogx(f, np.degrees(np.unwrap(np.angle(G))), color="C0")
-            if m._snr_db is not None:
-                twin = mag.twinx()
-                twin.semilogx(f, m._snr_db, color="C1", lw=0.6, alpha=0.6)
-                twin.set_ylabel("response / error power (dB)", fontsize=7, color="C1")
-                twin.set_ylim(-40, 80)
+            if H_meas is not None:
+                ok = (coh[:, i] > 0.8) & (f_meas < 0.8 * 0.5 / self.dt)
+                if np.any(ok):
+                    h = H_meas[ok, i, i]
+                    mag.semilogx(
+                        f_meas[ok],
+                        20 * np.log10(np.abs(h)),
+                        "o",
+                        ms=3,
+                        color="0.35",
+                        label="measured (coherence > 0.8)",
+                    )
+                    ph.semilogx(f_meas[ok], np.degrees(np.angle(h)), "o", ms=3, color="0.35")
             lo, hi = m.band_hz
             for axx in (mag, ph):
                 if not math.isnan(lo):
-                    axx.axvspan(lo, hi, color="C2", alpha=0.12)
+                    lab = "trusted band" if axx is mag else None
+                    axx.axvspan(lo, hi, color="C2", alpha=0.12, label=lab)
                 axx.grid(True, which="both", lw=0.3)
+            for fn, peak in resonances_outside_band(m.num, m.den, m.band_hz, 0.5 / self.dt):
+                right = fn > np.sqrt(f[0] * f[-1])  # label on the side with room
+                for axx in (mag, ph):
+                    axx.axvline(fn, color="C3", ls=":", lw=1.2)
+                mag.annotate(
+                    f"resonance {peak:+.1f} dB at {fn:.2g} Hz\n"
+                    "outside the trusted band:\nnot supported by the data",
+                    (fn, 0.97),
+                    xycoords=("data", "axes fraction"),
+                    ha="right" if right else "left",
+                    va="top",
+                    fontsize=7,
+                    color="C3",
+                    xytext=(-3 if right else 3, 0),
+                    textcoords="offset points",
+                )
             band = "no trusted band" if math.isnan(lo) else f"trusted {lo:.3g}-{hi:.3g} Hz"
-            mag.set_title(band)
+            mag.set_title(f"{band} (shaded): {a} setpoint to position", fontsize=10)
             mag.set_ylabel("magnitude (dB)")
             mag.legend(fontsize=7, loc="lower left")
             ph.set_ylabel("phase (deg)")
@@ -572,6 +629,57 @@ class IdentifiedModel:
             with atomic_path(path) as tmp:
                 fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110)
         return fig
+
+
+def empirical_response(
+    u: NDArray, y: NDArray, dt: float, segments: int = 8
+) -> tuple[NDArray, NDArray | None, NDArray]:
+    """The frequency response measured from data: ``(f_hz, H, coherence)``.
+
+    Welch cross-spectra of the first differences of ``u`` and ``y`` (``(N, 3)``;
+    the difference is the same filter on both, so ``H`` is unchanged) give
+    ``H(f) = S_yu S_uu^-1`` over the excited inputs (``(F, 3, 3)``, zero for
+    unexcited ones) and the ordinary coherence of each diagonal entry
+    (``(F, 3)``). ``H`` is ``None`` when no input moves.
+    """
+    from scipy import signal
+
+    u, y = np.asarray(u, float), np.asarray(y, float)
+    ok = np.all(np.isfinite(u), axis=1) & np.all(np.isfinite(y), axis=1)
+    if not ok.all():  # the longest stretch without a gap
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
+        runs = edges.reshape(-1, 2)
+        if runs.size == 0:
+            return np.zeros(0), None, np.zeros((0, 3))
+        a, b = runs[np.argmax(runs[:, 1] - runs[:, 0])]
+        u, y = u[a:b], y[a:b]
+    du, dy = np.diff(u, axis=0), np.diff(y, axis=0)
+    n = du.shape[0]
+    nper = min(n // 2, max(16, n // segments))  # several segments: a meaningful coherence
+    exc = [j for j in range(du.shape[1]) if np.ptp(du[:, j]) > 0]
+    if not exc or n < 16:
+        return np.zeros(0), None, np.zeros((0, 3))
+    kw = dict(fs=1.0 / dt, nperseg=nper, detrend="constant")
+    f, _ = signal.welch(du[:, exc[0]], **kw)
+    Suu = np.zeros((f.size, len(exc), len(exc)), complex)
+    Syu = np.zeros((f.size, 3, len(exc)), complex)
+    for a, j in enumerate(exc):
+        for b, k in enumerate(exc):
+            Suu[:, a, b] = signal.csd(du[:, j], du[:, k], **kw)[1]
+        for i in range(3):
+            Syu[:, i, a] = signal.csd(du[:, j], dy[:, i], **kw)[1]
+    H = np.zeros((f.size, 3, 3), complex)
+    coh = np.zeros((f.size, 3))
+    keep = f > 0
+    # S_yu[i, j] = E[conj(U_j) Y_i] = (H S_uu^T)[i, j], so H = S_yu S_uu^-T
+    Hx = np.linalg.solve(Suu[keep], Syu[keep].transpose(0, 2, 1))
+    H[np.ix_(keep, range(3), exc)] = Hx.transpose(0, 2, 1)
+    for a, j in enumerate(exc):
+        Syy = signal.welch(dy[:, j], **kw)[1]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            coh[:, j] = np.abs(Syu[:, j, a]) ** 2 / (Suu[:, a, a].real * Syy)
+    coh = np.nan_to_num(coh)
+    return f[keep], H[keep], coh[keep]
 
 
 def _sorted_poles(p: NDArray) -> NDArray:
