@@ -315,18 +315,26 @@ def design_term(
 
 
 def start_ramp(half: int) -> NDArray[np.float64]:
-    """The raised-cosine ramp ``w[t]``, ``t = 0 .. half - 1``, from about 0 to about 1.
+    """The smooth ramp ``w[t]``, ``t = 0 .. half - 1``, from 0 to 1 with every derivative 0.
 
     With a robust filter of half-length ``K``, the inverse's (low-passed) input is
-    multiplied by it on its first ``K`` samples (:func:`apply_term`). The inverse starts from rest
-    (the vehicle is at rest before ``t_0``), while the low-passed input at ``t_0``
-    averages ``K`` samples of the record: without the ramp a noisy start is a jump
-    at ``t_0``, which the inverse (gain of hundreds near Nyquist) turns into metres
-    of ringing. The route starts at rest, so its error there is small and the ramp
-    costs little.
+    multiplied by it on its first ``K`` samples (:func:`apply_term`). The inverse
+    starts from rest (the vehicle is at rest before ``t_0``), while the low-passed
+    input at ``t_0`` averages ``K`` samples of the record: without the ramp a noisy
+    start is a jump at ``t_0``, which the inverse (gain of hundreds near Nyquist)
+    turns into metres of ringing. The ramp is ``psi(u) / (psi(u) + psi(1 - u))``,
+    ``psi(u) = exp(-1/u)``, ``u = (t + 1) / (K + 1)``: infinitely smooth at both ends,
+    since an inverse of a loop of relative degree ``n`` differentiates its input ``n``
+    times (a raised cosine, whose curvature jumps where it ends, left a 650 m/s^2
+    setpoint spike on the demo). The route starts at rest, so its error there is
+    small and the ramp costs little.
     """
-    t = np.arange(half)
-    return 0.5 - 0.5 * np.cos(np.pi * (t + 1) / (half + 1))
+    u = (np.arange(half) + 1.0) / (half + 1.0)
+
+    def psi(x: NDArray) -> NDArray:
+        return np.exp(-1.0 / x)
+
+    return psi(u) / (psi(u) + psi(1.0 - u))
 
 
 def _start_from_rest(x: NDArray, half: int) -> NDArray:
