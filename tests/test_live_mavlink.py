@@ -217,4 +217,9 @@ def test_a_vehicle_node_flies_its_route_through_the_bridge(tmp_path):
         flown = read_record(tmp_path / "source0.csv")
         assert flown.n_samples >= ref.samples - 2
         np.testing.assert_allclose(flown.pos[-1], ref.positions[-1], atol=0.05)
+        # the stream has stopped: after COM_OF_LOSS_T (1 s) the autopilot holds position
+        # (polled: on a loaded machine the node may return before the timeout has passed)
+        deadline = time.monotonic() + 5.0
+        while ap.mode != "AUTO_LOITER" and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert ap.mode == "AUTO_LOITER"  # handed back to a position hold

@@ -374,7 +374,16 @@ def apply_term(
     if filters.mid is not None:
         y = out + apply_with_preview(s, filters.q, b["q_s"])
         out = filters.post.run(filters.inverse.apply(filters.mid.run(y), b["inverse_outer"]))
-    return filters.weight * out
+    return filters.weight * _hold_last(out)
+
+
+def _hold_last(out: NDArray) -> NDArray:
+    """The last sample's shift moves no output inside the record (it acts at ``t_N``): hold
+    the one before, instead of what the inverse makes of the record's held last sample (a
+    braking jump of up to metres when the record ends in motion)."""
+    if out.shape[0] >= 2:
+        out[-1] = out[-2]
+    return out
 
 
 def term_warnings(filters: LawFilters, available: int | None, who: str) -> list[str]:

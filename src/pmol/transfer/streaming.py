@@ -129,6 +129,7 @@ class StreamingTerm:
         self.emitted = 0
         self._ended = False
         self._pending: deque[NDArray] = deque()
+        self._last_core: NDArray | None = None
         self._zero = np.zeros(3)
         if self.available is None:
             self.late = 0
@@ -204,6 +205,11 @@ class StreamingTerm:
             core = self._pair()
             core.extend(self._outer.finish())
         self._pending.extend(core)
+        # the record's last core sample is held at the one before (as apply_term)
+        if len(self._pending) >= 2:
+            self._pending[-1] = self._pending[-2]
+        elif self._pending and self._last_core is not None:
+            self._pending[-1] = self._last_core
         return self._drain()
 
     def _pair(self) -> list[NDArray]:
@@ -220,7 +226,8 @@ class StreamingTerm:
             if self.emitted < self.late:
                 out.append(self._zero.copy())
             elif self._pending:
-                out.append(w * self._pending.popleft())
+                self._last_core = self._pending.popleft()
+                out.append(w * self._last_core)
             else:
                 break
             self.emitted += 1
