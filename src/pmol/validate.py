@@ -55,6 +55,7 @@ __all__ = [
     "only_keys",
     "choice",
     "identifier",
+    "axis_letters",
     "sample_period",
     "uniform_times",
     "memory_budget",
@@ -283,6 +284,18 @@ def identifier(where: str, value: Any) -> str:
             where, "a name of letters, digits, '_' or '-' starting with a letter (<= 64)", value
         )
     return value
+
+
+def axis_letters(where: str, value: Any) -> list[int]:
+    """Distinct letters among ``"xyz"`` (e.g. ``"xz"``) as sorted axis indices."""
+    if (
+        not isinstance(value, str)
+        or not value
+        or any(a not in AXES for a in value)
+        or len(set(value)) != len(value)
+    ):
+        raise InputError(where, "distinct letters among 'xyz', e.g. 'xyz' or 'z'", value)
+    return sorted(AXES.index(a) for a in value)
 
 
 # ------------------------------------------------------------------ time

@@ -31,7 +31,7 @@ def _whole(text: str) -> int:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol identify``."""
-    from pmol.identification.fit import MAX_ORDER, METHODS
+    from pmol.identification.arguments import MAX_ORDER, METHODS
     from pmol.io.ulog import SETPOINT_TOPICS
 
     add_input(

@@ -14,8 +14,9 @@ The default method and its comparison with ARX and subspace methods are
 described in :mod:`pmol.identification.fit`.
 """
 
+from pmol.identification.arguments import METHODS
 from pmol.identification.excitation import Excitation, design_excitation
-from pmol.identification.fit import METHODS, identify, identify_record
+from pmol.identification.fit import identify, identify_record
 from pmol.identification.model import (
     AxisModel,
     AxisStatus,

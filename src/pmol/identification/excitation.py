@@ -303,14 +303,7 @@ def design_excitation(
     nyq = 0.5 / dt
     if not (math.isfinite(f_lo) and math.isfinite(f_hi) and 0 < f_lo < f_hi <= nyq):
         raise InputError("band_hz", f"0 < f_lo < f_hi <= Nyquist = {nyq:g} Hz", band_hz)
-    if (
-        not isinstance(axes, str)
-        or not axes
-        or any(a not in AXES for a in axes)
-        or len(set(axes)) != len(axes)
-    ):
-        raise InputError("axes", "distinct letters among 'xyz', e.g. 'xyz' or 'z'", axes)
-    active = [j for j, a in enumerate(AXES) if a in axes]
+    active = validate.axis_letters("axes", axes)
     n = validate.sample_count(duration, dt, EXCITATION_BYTES)
     n_rest = int(round(rest / dt))
     n_act = n - 2 * n_rest
