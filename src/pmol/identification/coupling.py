@@ -28,7 +28,8 @@ from pmol.identification.candidate import (
     n_params,
     try_fit,
 )
-from pmol.identification.oe import OEFit, PathSpec, butterworth_poles, fit_oe
+from pmol.identification.oe import OEFit, PathSpec, fit_oe
+from pmol.identification.oe_params import butterworth_poles
 from pmol.validate import AXES
 
 __all__ = [

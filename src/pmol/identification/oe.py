@@ -34,6 +34,14 @@ Numerics
   simulated paths (forward in the search, central for the covariance).
 * The covariance of all parameters is ``sigma^2 (J^T J)^-1`` with the
   Jacobian of the simulated output at the optimum (white residuals assumed).
+
+Modules: the parametrisation in :mod:`pmol.identification.oe_params`
+(:func:`~pmol.identification.oe_params.factor_params` and
+:func:`~pmol.identification.oe_params.butterworth_poles` are re-exported here), the
+variable-projection problem in :mod:`pmol.identification.oe_problem`; here the
+model's types (:class:`PathSpec`, :class:`SegmentData`, the fitted
+:class:`OEFit` with its uncertainties) and the fits (:func:`fit_oe`,
+:func:`evaluate_poles`).
 """
 
 from __future__ import annotations
@@ -42,9 +50,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import linalg, optimize
+from scipy import optimize
 
-from pmol.identification.zoh import path_responses
+from pmol.identification.oe_params import (
+    FD_STEP,
+    all_bounds,
+    asc_numerator,
+    butterworth_poles,
+    den_from_params,
+    factor_params,
+    norm_radius,
+    physical_numerator,
+    poles_from_params,
+)
+from pmol.identification.oe_problem import OEProblem
 
 __all__ = [
     "PathSpec",
@@ -59,8 +78,6 @@ __all__ = [
 
 #: Residual evaluations per start in the screening stage of :func:`fit_oe`.
 SCREEN_NFEV = 6
-#: Step of the central differences on the (log) denominator parameters.
-FD_STEP = 1e-6
 
 
 @dataclass(frozen=True)
@@ -169,10 +186,10 @@ class OEFit:
         n = pr.spec.order
         if self.cov is None:
             return np.full(n, np.nan)
-        ref = _poles_from_params(self._theta[self._th_slices[k]], n)
+        ref = poles_from_params(self._theta[self._th_slices[k]], n)
 
         def poles(th):
-            p = _poles_from_params(th, n)
+            p = poles_from_params(th, n)
             return p[[int(np.argmin(np.abs(p - r))) for r in ref]]
 
         g = self._grad_theta(k, poles) * pr.w0  # (n, n_theta)
@@ -197,12 +214,12 @@ class OEFit:
         b_free = self._beta[nsl]
 
         def response(th):
-            a_n = _den_from_params(th, n)
-            b = _asc_numerator(b_free, a_n, dc, n)
+            a_n = den_from_params(th, n)
+            b = asc_numerator(b_free, a_n, dc, n)
             return np.polyval(b[::-1], s) / np.polyval(a_n, s)
 
         G = response(self._theta[self._th_slices[k]])
-        a = np.polyval(_den_from_params(self._theta[self._th_slices[k]], n), s)
+        a = np.polyval(den_from_params(self._theta[self._th_slices[k]], n), s)
         g_th = self._grad_theta(k, response)  # (f, n_theta)
         first = 0 if dc is None else 1
         m = pr.spec.n_num
@@ -219,268 +236,6 @@ class OEFit:
             return np.sqrt(np.maximum(var, 0.0)) / np.abs(G)
 
 
-# ------------------------------------------------------------ parametrisation
-#: The search variables are ``log(coefficient) + _SHIFT``: scipy's trust region starts
-#: with a radius of ``|x0|``, which would be ~0 for log-coefficients near 0.
-_SHIFT = 4.0
-
-
-def _factors(x: NDArray, n: int) -> list[NDArray]:
-    theta = np.asarray(x) - _SHIFT
-    out = [np.array([1.0, np.exp(theta[2 * q]), np.exp(theta[2 * q + 1])]) for q in range(n // 2)]
-    if n % 2:
-        out.append(np.array([1.0, np.exp(theta[-1])]))
-    return out
-
-
-def _den_from_params(x: NDArray, n: int) -> NDArray:
-    den = np.array([1.0])
-    for f in _factors(x, n):
-        den = np.convolve(den, f)
-    return den
-
-
-def _poles_from_params(x: NDArray, n: int) -> NDArray:
-    """Roots factor by factor (exact for repeated roots, unlike ``np.roots`` of the product)."""
-    out = []
-    for f in _factors(x, n):
-        if f.size == 2:
-            out.append(complex(-f[1]))
-        else:
-            disc = f[1] ** 2 - 4 * f[2]
-            r = np.sqrt(complex(disc))
-            out += [(-f[1] + r) / 2, (-f[1] - r) / 2]
-    return np.array(out, dtype=complex)
-
-
-def factor_params(poles: NDArray, n: int) -> NDArray:
-    """Parameters of the stable factorisation closest to ``poles`` (normalised units).
-
-    Unstable poles are reflected into the left half plane, complex pairs go
-    into quadratic factors, real poles are paired slowest first (the fastest
-    real pole is the linear factor for odd ``n``).
-    """
-    p = np.asarray(poles, dtype=complex)
-    p = -np.abs(p.real) + 1j * p.imag
-    p = np.where(np.abs(p.real) < 1e-6, -1e-6 + 1j * p.imag, p)
-    cplx = p[p.imag > 1e-9]
-    real = np.sort(np.abs(p[np.abs(p.imag) <= 1e-9].real))
-    theta: list[float] = []
-    quads = [(-2 * c.real, abs(c) ** 2) for c in cplx]
-    linear = None
-    if n % 2:
-        if real.size:
-            linear, real = real[-1], real[:-1]
-        else:  # cannot happen for a real polynomial; be safe
-            c1, c0 = quads.pop()
-            linear = np.sqrt(c0)
-    for k in range(0, real.size - 1, 2):
-        quads.append((real[k] + real[k + 1], real[k] * real[k + 1]))
-    if real.size % 2:
-        quads.append((2 * real[-1], real[-1] ** 2))
-    quads = quads[: n // 2]
-    while len(quads) < n // 2:
-        quads.append((np.sqrt(2.0), 1.0))
-    for c1, c0 in quads:
-        theta += [np.log(max(c1, 1e-12)), np.log(max(c0, 1e-12))]
-    if n % 2:
-        theta.append(np.log(max(linear, 1e-12)))
-    return np.array(theta) + _SHIFT
-
-
-def butterworth_poles(n: int, w: float) -> NDArray:
-    """The ``n`` Butterworth poles of radius ``w``."""
-    k = np.arange(n)
-    return w * np.exp(1j * (np.pi / 2 + (2 * k + 1) * np.pi / (2 * n)))
-
-
-def _asc_numerator(b_free: NDArray, den_n: NDArray, dc: float | None, n: int) -> NDArray:
-    """Normalised numerator, ascending powers (``n_num`` coefficients), with the DC constraint."""
-    if dc is None:
-        return np.asarray(b_free, dtype=float)
-    return np.concatenate([[dc * den_n[-1]], b_free])
-
-
-def _bounds(n: int, w0: float, w_min: float, w_max: float):
-    lo_w, hi_w = w_min / w0, w_max / w0
-    lo, hi = [], []
-    for _ in range(n // 2):
-        lo += [np.log(2 * 0.005 * lo_w), np.log(lo_w**2)]
-        hi += [np.log(2 * hi_w), np.log(hi_w**2)]
-    if n % 2:
-        lo.append(np.log(lo_w))
-        hi.append(np.log(hi_w))
-    return np.array(lo) + _SHIFT, np.array(hi) + _SHIFT
-
-
-# ------------------------------------------------------------------ the problem
-class _Problem:
-    """Stacked segments, the linear-parameter layout and the cached path simulations."""
-
-    def __init__(self, segs, dt, paths, w0s, offset):
-        self.segs = segs
-        self.paths = list(paths)
-        self.w0 = [float(w) for w in w0s]
-        self.dtn = [dt * w for w in self.w0]
-        self.offset = bool(offset)
-        sizes = [s.y.size for s in segs]
-        self.starts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
-        self.R = int(self.starts[-1])
-        self.y = np.concatenate([s.y for s in segs])
-        est = np.zeros(self.R, dtype=bool)
-        for k, s in enumerate(segs):
-            est[self.starts[k] : self.starts[k] + s.n_est] = True
-        self.est = est
-        self.n_est = int(est.sum())
-        self.th_slices, k = [], 0
-        for p in self.paths:
-            self.th_slices.append(slice(k, k + p.order))
-            k += p.order
-        self.n_theta = k
-        self.num_slices, k = [], 0
-        for p in self.paths:
-            m = p.n_num - (p.dc is not None)
-            self.num_slices.append(slice(k, k + m))
-            k += m
-        self.n_num = k
-        self.n_modes = sum(p.order for p in self.paths)
-        self.per_seg = self.n_modes + int(self.offset)
-        self.n_lin = self.n_num + len(segs) * self.per_seg
-        self._cache: dict = {}
-        self._key = None
-
-    def path_blocks(self, k: int, th: NDArray):
-        """Forced columns (R, m), fixed part (R,), free columns (R, n) of path ``k``."""
-        key = (k, th.tobytes())
-        hit = self._cache.get(key)
-        if hit is not None:
-            return hit
-        p = self.paths[k]
-        n = p.order
-        den_n = _den_from_params(th, n)
-        poles = _poles_from_params(th, n)
-        forced = np.empty((self.R, n))
-        free = np.empty((self.R, n))
-        for s, seg in enumerate(self.segs):
-            r = slice(self.starts[s], self.starts[s + 1])
-            forced[r], free[r] = path_responses(den_n, self.dtn[k], seg.u[:, p.inp], poles=poles)
-        if p.dc is None:
-            fixed = np.zeros(self.R)
-            cols = forced[:, : p.n_num]
-        else:
-            fixed = p.dc * den_n[-1] * forced[:, 0]
-            cols = forced[:, 1 : p.n_num]
-        out = (cols, fixed, free)
-        if len(self._cache) > 64:
-            self._cache.clear()
-        self._cache[key] = out
-        return out
-
-    def assemble(self, theta: NDArray):
-        Phi = np.zeros((self.R, self.n_lin))
-        f = np.zeros(self.R)
-        mode0 = 0
-        for k in range(len(self.paths)):
-            cols, fixed, free = self.path_blocks(k, theta[self.th_slices[k]])
-            Phi[:, self.num_slices[k]] = cols
-            f += fixed
-            n = self.paths[k].order
-            for s in range(len(self.segs)):
-                r = slice(self.starts[s], self.starts[s + 1])
-                c0 = self.n_num + s * self.per_seg + mode0
-                Phi[r, c0 : c0 + n] = free[r]
-            mode0 += n
-        if self.offset:
-            for s in range(len(self.segs)):
-                r = slice(self.starts[s], self.starts[s + 1])
-                Phi[r, self.n_num + s * self.per_seg + self.n_modes] = 1.0
-        return Phi, f
-
-    def _eval(self, theta: NDArray):
-        key = theta.tobytes()
-        if self._key != key:
-            Phi, f = self.assemble(theta)
-            PhiE = Phi[self.est]
-            beta = _linear_ls(PhiE, self.y[self.est] - f[self.est])
-            r = self.y[self.est] - f[self.est] - PhiE @ beta
-            self._key, self._state = key, (Phi, f, beta, r)
-        return self._state
-
-    def contribution(self, k: int, th: NDArray, beta: NDArray) -> NDArray:
-        """Path ``k``'s part of ``Phi beta + f`` (all rows), including its free response."""
-        cols, fixed, free = self.path_blocks(k, th)
-        out = cols @ beta[self.num_slices[k]] + fixed
-        mode0 = sum(p.order for p in self.paths[:k])
-        n = self.paths[k].order
-        for s in range(len(self.segs)):
-            r = slice(self.starts[s], self.starts[s + 1])
-            c0 = self.n_num + s * self.per_seg + mode0
-            out[r] += free[r] @ beta[c0 : c0 + n]
-        return out
-
-    def raw_jacobian(self, theta: NDArray, beta: NDArray, central: bool = True) -> NDArray:
-        """``d(Phi beta + f) / d theta`` at fixed ``beta`` (estimation rows).
-
-        Central differences, or forward ones (half the simulations) for the search.
-        """
-        D = np.empty((self.n_est, self.n_theta))
-        for k in range(len(self.paths)):
-            sl = self.th_slices[k]
-            th = theta[sl]
-            base = None if central else self.contribution(k, th, beta)[self.est]
-            for q in range(th.size):
-                e = np.zeros(th.size)
-                e[q] = FD_STEP
-                hi = self.contribution(k, th + e, beta)[self.est]
-                if central:
-                    lo = self.contribution(k, th - e, beta)[self.est]
-                    D[:, sl.start + q] = (hi - lo) / (2 * FD_STEP)
-                else:
-                    D[:, sl.start + q] = (hi - base) / FD_STEP
-        return D
-
-    def residual(self, theta: NDArray) -> NDArray:
-        r = self._eval(theta)[3]
-        if not np.all(np.isfinite(r)):
-            return np.full(self.n_est, 1e3)
-        return r
-
-    def jacobian(self, theta: NDArray) -> NDArray:
-        """Kaufman's variable-projection Jacobian ``-(I - P_Phi) dPhi/dtheta beta``."""
-        Phi, _, beta, r = self._eval(theta)
-        if not np.all(np.isfinite(r)):
-            return np.zeros((self.n_est, theta.size))
-        D = self.raw_jacobian(theta, beta, central=False)
-        PhiE = Phi[self.est]
-        D = D - PhiE @ _linear_ls(PhiE, D)
-        return -D
-
-
-def _linear_ls(phi: NDArray, y: NDArray) -> NDArray:
-    """Least squares by column-scaled normal equations (Cholesky), SVD if ill-conditioned."""
-    if phi.shape[1] == 0:
-        return np.zeros((0,) + y.shape[1:])
-    scale = np.sqrt(np.einsum("ij,ij->j", phi, phi))
-    scale[scale == 0] = 1.0
-    ps = phi / scale
-    G = ps.T @ ps
-    try:
-        c, low = linalg.cho_factor(G)
-        if np.linalg.cond(G) < 1e10:
-            beta = linalg.cho_solve((c, low), ps.T @ y)
-            return beta / (scale if beta.ndim == 1 else scale[:, None])
-    except linalg.LinAlgError:
-        pass
-    beta, *_ = np.linalg.lstsq(ps, y, rcond=None)
-    return beta / (scale if beta.ndim == 1 else scale[:, None])
-
-
-def _w0(poles: NDArray, w_min: float, w_max: float) -> float:
-    p = np.clip(np.abs(np.asarray(poles, dtype=complex)), w_min, w_max)
-    return float(np.exp(np.mean(np.log(p))))
-
-
-# ------------------------------------------------------------------ fitting
 def fit_oe(
     segs: list[SegmentData],
     dt: float,
@@ -522,9 +277,9 @@ def fit_oe(
             for p0, ps in zip(start, paths, strict=True)
         ):
             continue
-        w0s = [_w0(p0, w_min, w_max) for p0 in start]
-        prob = _Problem(segs, dt, paths, w0s, offset)
-        lo, hi = _all_bounds(paths, w0s, w_min, w_max)
+        w0s = [norm_radius(p0, w_min, w_max) for p0 in start]
+        prob = OEProblem(segs, dt, paths, w0s, offset)
+        lo, hi = all_bounds(paths, w0s, w_min, w_max)
         x0 = np.concatenate(
             [factor_params(p0 / w, ps.order) for p0, w, ps in zip(start, w0s, paths, strict=True)]
         )
@@ -555,8 +310,8 @@ def evaluate_poles(
     Used for the poles found by another method (ARX, subspace); a pole
     outside ``[w_min, w_max]`` in magnitude is flagged ``at_bound``.
     """
-    w0s = [_w0(p, w_min, w_max) for p in poles]
-    prob = _Problem(segs, dt, paths, w0s, offset)
+    w0s = [norm_radius(p, w_min, w_max) for p in poles]
+    prob = OEProblem(segs, dt, paths, w0s, offset)
     x = np.concatenate(
         [
             factor_params(np.asarray(p) / w, ps.order)
@@ -570,12 +325,7 @@ def evaluate_poles(
     return _finish(prob, x, out)
 
 
-def _all_bounds(paths, w0s, w_min, w_max):
-    b = [_bounds(p.order, w, w_min, w_max) for p, w in zip(paths, w0s, strict=True)]
-    return np.concatenate([x[0] for x in b]), np.concatenate([x[1] for x in b])
-
-
-def _search(prob: _Problem, x0: NDArray, lo: NDArray, hi: NDArray, nfev: int):
+def _search(prob: OEProblem, x0: NDArray, lo: NDArray, hi: NDArray, nfev: int):
     return optimize.least_squares(
         prob.residual,
         x0,
@@ -590,7 +340,7 @@ def _search(prob: _Problem, x0: NDArray, lo: NDArray, hi: NDArray, nfev: int):
     )
 
 
-def _finish(prob: _Problem, theta: NDArray, at_bound: list[bool]) -> OEFit:
+def _finish(prob: OEProblem, theta: NDArray, at_bound: list[bool]) -> OEFit:
     Phi, f, beta, r = prob._eval(theta)
     ne = prob.n_est
     p = prob.n_theta + prob.n_lin
@@ -607,14 +357,14 @@ def _finish(prob: _Problem, theta: NDArray, at_bound: list[bool]) -> OEFit:
     for k, ps in enumerate(prob.paths):
         th = theta[prob.th_slices[k]]
         w0 = prob.w0[k]
-        den_n = _den_from_params(th, ps.order)
-        b_asc = _asc_numerator(beta[prob.num_slices[k]], den_n, ps.dc, ps.order)
+        den_n = den_from_params(th, ps.order)
+        b_asc = asc_numerator(beta[prob.num_slices[k]], den_n, ps.dc, ps.order)
         results.append(
             PathResult(
                 spec=ps,
                 den=den_n * w0 ** np.arange(ps.order + 1),
-                num=_num_phys(b_asc, w0, ps.order),
-                poles=_poles_from_params(th, ps.order) * w0,
+                num=physical_numerator(b_asc, w0, ps.order),
+                poles=poles_from_params(th, ps.order) * w0,
                 w0=w0,
                 at_bound=at_bound[k],
             )
@@ -646,10 +396,3 @@ def _finish(prob: _Problem, theta: NDArray, at_bound: list[bool]) -> OEFit:
         _beta=beta,
     )
     return fit
-
-
-def _num_phys(b_asc: NDArray, w0: float, n: int) -> NDArray:
-    """Normalised ascending numerator coefficients -> physical, highest power first."""
-    # b'(s') = sum_k b_k s'^k, times w0^n: coefficient of s^k is b_k w0^(n - k)
-    k = np.arange(b_asc.size)
-    return (b_asc * w0 ** (n - k))[::-1]

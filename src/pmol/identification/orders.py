@@ -47,7 +47,8 @@ from pmol.identification.candidate import (
     n_params,
     try_fit,
 )
-from pmol.identification.oe import OEFit, PathSpec, butterworth_poles, evaluate_poles, fit_oe
+from pmol.identification.oe import OEFit, PathSpec, evaluate_poles, fit_oe
+from pmol.identification.oe_params import butterworth_poles
 from pmol.identification.subspace import fit_subspace
 
 __all__ = ["ORDER_TOLERANCE", "START_RADII", "ZERO_T", "scan_orders", "prune_zeros"]
