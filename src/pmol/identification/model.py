@@ -1,4 +1,13 @@
-"""Result of an identification: per-axis models or why not, quality, TOML output, plots."""
+"""Result of an identification: per-axis models or why not, their quality, conversions.
+
+:class:`IdentifiedModel` holds, per axis, an :class:`AxisModel` (the direct path,
+its couplings, fit, poles, bands, warnings) or an :class:`AxisStatus` saying why
+the axis was not identified, with the data; its text summary, a frame, and the
+python-control and pmol model conversions are here. Its model file lives in
+:mod:`pmol.identification.model_file`, its plot in
+:mod:`pmol.identification.model_plot` (the methods ``to_table``, ``to_toml``,
+``write`` and ``plot`` call them).
+"""
 
 from __future__ import annotations
 
@@ -11,9 +20,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.errors import InputError, ModelError, OptionalDependencyError
-from pmol.identification.quality import damping, natural_frequency_hz
-from pmol.io.atomic import atomic_write_text
+from pmol.errors import ModelError, OptionalDependencyError
+from pmol.identification.model_file import model_table, model_toml, write_model
+from pmol.identification.model_plot import plot_model
+from pmol.identification.quality import damping, natural_frequency_hz, sorted_poles
 from pmol.validate import AXES
 
 __all__ = ["AxisModel", "AxisStatus", "CouplingModel", "IdentifiedModel", "nrmse_fit"]
@@ -185,21 +195,6 @@ class AxisStatus:
     segments: tuple[tuple[float, float], ...] = ()
 
 
-def _check_name(name: object) -> str:
-    ok = isinstance(name, str) and name and all(c.isalnum() or c in "_-" for c in name)
-    if not ok:
-        raise InputError("name", "a vehicle name of letters, digits, '_' or '-'", name)
-    return name
-
-
-def _floats(a) -> list[float]:
-    return [float(v) for v in np.asarray(a, dtype=float).ravel()]
-
-
-def _pole_pairs(p: NDArray) -> list[list[float]]:
-    return [[float(x.real), float(x.imag)] for x in p]
-
-
 @dataclass
 class IdentifiedModel:
     """Closed-loop model of a vehicle identified from one record.
@@ -302,7 +297,7 @@ class IdentifiedModel:
                 f"  {a}: fit {m.fit:.1f} % ({fit_on}), order {m.order}, DC gain {m.dc_gain:.3f}, "
                 f"trusted {lo:.3g}-{hi:.3g} Hz, segments {segs} s"
             )
-            zs = ", ".join(_pole_str(z) for z in _sorted_poles(m.zeros)) or "none"
+            zs = ", ".join(_pole_str(z) for z in sorted_poles(m.zeros)) or "none"
             lines.append(f"     poles [{poles}] rad/s; damping [{zeta}]; f_n [{fn}] Hz")
             lines.append(f"     zeros [{zs}] rad/s")
             if m.dead_time > 0:
@@ -339,7 +334,7 @@ class IdentifiedModel:
                     "dc_gain": m.dc_gain if m else math.nan,
                     "band_lo_hz": m.band_hz[0] if m else math.nan,
                     "band_hi_hz": m.band_hz[1] if m else math.nan,
-                    "poles": [complex(p) for p in _sorted_poles(m.poles)] if m else [],
+                    "poles": [complex(p) for p in sorted_poles(m.poles)] if m else [],
                     "coupling": ",".join(c.name for c in m.coupling.values()) if m else "",
                 }
             )
@@ -385,119 +380,18 @@ class IdentifiedModel:
         )
 
     def to_table(self) -> dict[str, Any]:
-        """The ``[vehicles.NAME]`` table: entries of the identified axes and the metadata."""
-        out: dict[str, Any] = {}
-        coupling = {}
-        for a in AXES:
-            m = self.axes.get(a)
-            if m is None:
-                continue
-            for name, (num, den) in m.entries().items():
-                tab = {"num": _floats(np.trim_zeros(np.asarray(num), "f")), "den": _floats(den)}
-                if len(name) == 1:
-                    out[name] = tab
-                else:
-                    coupling[name] = tab
-        if coupling:
-            out["coupling"] = coupling
-        out["identification"] = self._metadata()
-        return out
-
-    def _metadata(self) -> dict[str, Any]:
-        from pmol import __version__
-
-        meta: dict[str, Any] = {
-            "method": self.method,
-            "source": self.source,
-            "dt": self.dt,
-            "samples": self.n_samples,
-            "holdout": self.holdout,
-            "fit_on": "held-out" if self.holdout > 0 else "estimation",
-            "dc_gain": "free" if self.free_dc else "unit (P(0) = I: integral action)",
-            "pmol_version": __version__,
-            "identified": [a for a in AXES if a in self.axes],
-            "not_identified": [a for a in AXES if a in self.status and a not in self.axes],
-        }
-        for a in AXES:
-            st = self.status.get(a)
-            if st is None:
-                continue
-            if not st.identified:
-                meta[a] = {
-                    "status": "not identified",
-                    "reason": st.reason,
-                    "segments_s": [[t0, t1] for t0, t1 in st.segments],
-                }
-                continue
-            m = self.axes[a]
-            order_ = np.lexsort((m.poles.imag, np.abs(m.poles)))
-            p = m.poles[order_]
-            info: dict[str, Any] = {
-                "status": "identified",
-                "fit_percent": round(m.fit, 3),
-                "fit_estimation_percent": round(m.fit_estimation, 3),
-                "order": m.order,
-                "dc_gain": m.dc_gain,
-                "peak_db": round(m.peak_db, 3),
-                "band_hz": [m.band_hz[0], m.band_hz[1]],
-                "excited_hz": [m.excited_hz[0], m.excited_hz[1]],
-                "poles": _pole_pairs(p),
-                "pole_std": _floats(m.pole_std[order_]),
-                "zeros": _pole_pairs(_sorted_poles(m.zeros)),
-                "damping": [round(float(z), 4) for z in damping(p)],
-                "natural_frequency_hz": [float(f) for f in natural_frequency_hz(p)],
-                "segments_s": [[t0, t1] for t0, t1 in m.segments],
-                "held_out_s": [[t0, t1] for t0, t1 in m.held_out],
-                "dead_time": m.dead_time,
-                "residual_rms": m.residual_rms,
-                "coupling_kept": [c.name for c in m.coupling.values()],
-            }
-            if self.free_dc:
-                info["offsets"] = _floats(m.offsets)
-            if m.dropped:
-                info["coupling_dropped"] = {f"{j}{a}": why for j, why in m.dropped.items()}
-            for c in m.coupling.values():
-                info[f"coupling_{c.name}"] = {
-                    "poles": _pole_pairs(c.poles),
-                    "dc_gain": c.dc_gain,
-                    "contribution": c.contribution,
-                    "p_value": c.p_value,
-                    "held_out_gain": c.held_out_gain,
-                }
-            if m.warnings:
-                info["warnings"] = list(m.warnings)
-            meta[a] = info
-        return meta
+        """The ``[vehicles.NAME]`` table: entries of the identified axes and the metadata
+        (:func:`~pmol.identification.model_file.model_table`)."""
+        return model_table(self)
 
     def to_toml(self, name: str) -> str:
-        """The model file text: ``[vehicles.NAME]`` entries and ``.identification``.
-
-        Written by ``tomli_w`` (floats with full precision). Axes that were not
-        identified have no entry (``identification.<axis>.status = "not
-        identified"`` and the reason say why); such a file is a partial vehicle.
-        """
-        import tomli_w
-
-        name = _check_name(name)
-        tab = self.to_table()
-        head = [
-            f"# Closed loop of {name!r} identified by pmol ({self.method}) from "
-            f"{self.source or 'data'}",
-            "# continuous-time transfer functions from position setpoint to position,",
-            "# coefficients highest power of s first; pmol discretises them with ZOH.",
-        ]
-        for a, why in self.not_identified.items():
-            head.append(f"# axis {a} NOT identified: {why}")
-        for w in self.warnings:
-            head.append(f"# WARNING {w}")
-        return "\n".join(head) + "\n" + tomli_w.dumps({"vehicles": {name: _plain(tab)}})
+        """The model file text: ``[vehicles.NAME]`` entries and ``.identification``
+        (:func:`~pmol.identification.model_file.model_toml`)."""
+        return model_toml(self, name)
 
     def write(self, path: str | os.PathLike, name: str) -> Path:
         """Write :meth:`to_toml` to ``path`` atomically (nothing is left on error)."""
-        text = self.to_toml(name)
-        path = Path(path)
-        atomic_write_text(path, text)
-        return path
+        return write_model(self, path, name)
 
     def vehicle_model(self, name: str = "identified", dt: float | None = None):
         """A :class:`pmol.models.vehicle.VehicleModel` from the model file table.
@@ -510,91 +404,13 @@ class IdentifiedModel:
 
     # ---------------------------------------------------------------- plot
     def plot(self, path: str | os.PathLike | None = None):
-        """Measured vs simulated output and Bode plots with the trusted band shaded.
-
-        Uses matplotlib's object API (no pyplot, safe without a display).
-        Saves to ``path`` (atomically) when given. Returns the ``Figure``.
-        """
-        from matplotlib.figure import Figure
-
-        names = list(self.axes)
-        if not names:
-            raise ModelError("no axis was identified: nothing to plot")
-        fig = Figure(figsize=(4.2 * len(names), 9.0), layout="constrained")
-        axs = fig.subplots(3, len(names), squeeze=False)
-        t = self.t
-        for c, a in enumerate(names):
-            m = self.axes[a]
-            i = AXES.index(a)
-            ax = axs[0, c]
-            inside = np.isfinite(self.yhat[:, i])
-            meas = np.where(inside, self.y[:, i], np.nan)
-            ax.plot(t, meas, lw=0.8, color="0.3", label="measured")
-            ax.plot(t, self.yhat[:, i], lw=0.8, color="C0", label="model (simulated)")
-            ax.plot(t, self.u[:, i], lw=0.6, color="C1", alpha=0.5, label="setpoint")
-            for k, (h0, h1) in enumerate(m.held_out):
-                ax.axvspan(h0, h1, color="C2", alpha=0.08, label="held out" if k == 0 else None)
-            ax.set_title(f"{a}: fit {m.fit:.1f} %, order {m.order}")
-            ax.set_xlabel("t (s)")
-            ax.set_ylabel(f"{a} (m)")
-            ax.legend(fontsize=7, loc="best")
-            f = m._freq if m._freq is not None else np.geomspace(0.01, 0.5 / self.dt, 200)
-            s = 2j * np.pi * f
-            G = np.polyval(m.num, s) / np.polyval(m.den, s)
-            mag, ph = axs[1, c], axs[2, c]
-            mag.semilogx(f, 20 * np.log10(np.abs(G)), color="C0", label=f"{a} -> {a}")
-            for cm in m.coupling.values():
-                Gj = np.polyval(cm.num, s) / np.polyval(cm.den, s)
-                mag.semilogx(
-                    f, 20 * np.log10(np.abs(Gj) + 1e-300), lw=0.8, label=f"coupling {cm.name}"
-                )
-            ph.semilogx(f, np.degrees(np.unwrap(np.angle(G))), color="C0")
-            if m._snr_db is not None:
-                twin = mag.twinx()
-                twin.semilogx(f, m._snr_db, color="C1", lw=0.6, alpha=0.6)
-                twin.set_ylabel("response / error power (dB)", fontsize=7, color="C1")
-                twin.set_ylim(-40, 80)
-            lo, hi = m.band_hz
-            for axx in (mag, ph):
-                if not math.isnan(lo):
-                    axx.axvspan(lo, hi, color="C2", alpha=0.12)
-                axx.grid(True, which="both", lw=0.3)
-            band = "no trusted band" if math.isnan(lo) else f"trusted {lo:.3g}-{hi:.3g} Hz"
-            mag.set_title(band)
-            mag.set_ylabel("magnitude (dB)")
-            mag.legend(fontsize=7, loc="lower left")
-            ph.set_ylabel("phase (deg)")
-            ph.set_xlabel("frequency (Hz)")
-        if path is not None:
-            from pmol.io.atomic import atomic_path
-
-            path = Path(path)
-            with atomic_path(path) as tmp:
-                fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110)
-        return fig
-
-
-def _sorted_poles(p: NDArray) -> NDArray:
-    p = np.asarray(p, dtype=complex)
-    return p[np.lexsort((p.imag, np.abs(p)))]
+        """Measured vs simulated output and Bode plots with the trusted band shaded
+        (:func:`~pmol.identification.model_plot.plot_model`); saved to ``path`` when
+        given. Returns the matplotlib ``Figure``."""
+        return plot_model(self, path)
 
 
 def _pole_str(p: complex) -> str:
     if abs(p.imag) < 1e-9 * max(1.0, abs(p)):
         return f"{p.real:.4g}"
     return f"{p.real:.4g}{p.imag:+.4g}j"
-
-
-def _plain(v: Any) -> Any:
-    """``v`` with numpy scalars and tuples turned into the types ``tomli_w`` writes."""
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_plain(x) for x in v]
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v)
-    return v

@@ -31,6 +31,7 @@ __all__ = [
     "POLE_BAND_FACTOR",
     "damping",
     "natural_frequency_hz",
+    "sorted_poles",
     "peak_gain_db",
     "resonance",
     "unsupported_poles",
@@ -55,6 +56,12 @@ def damping(poles: NDArray) -> NDArray:
 def natural_frequency_hz(poles: NDArray) -> NDArray:
     """``|p| / (2 pi)`` of each pole (Hz)."""
     return np.abs(np.asarray(poles, dtype=complex)) / (2 * math.pi)
+
+
+def sorted_poles(p: NDArray) -> NDArray:
+    """Poles (or zeros) by magnitude, then imaginary part: the order of reports and files."""
+    p = np.asarray(p, dtype=complex)
+    return p[np.lexsort((p.imag, np.abs(p)))]
 
 
 def peak_gain_db(num: NDArray, den: NDArray, f_max_hz: float) -> tuple[float, float]:
