@@ -44,7 +44,8 @@ from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
-from pmol.transfer.laws import apply_term, design_term
+from pmol.transfer.design import design_term
+from pmol.transfer.laws import apply_term
 from pmol.transfer.streaming import StreamingLearner, StreamingTerm
 
 DT = 0.01

@@ -9,7 +9,7 @@ from pmol.lti.frequency import frequency_grid
 from pmol.lti.zerophase import ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.transfer.convergence import convergence_check
-from pmol.transfer.laws import design_term
+from pmol.transfer.design import design_term
 
 from conftest import SEED_A, SEED_B
 

@@ -9,7 +9,8 @@ from pmol.errors import InputError, LearningError
 from pmol.lti.zerophase import ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
-from pmol.transfer.laws import SourceTerm, apply_term, design_term, learn_shift
+from pmol.transfer.design import design_term
+from pmol.transfer.laws import SourceTerm, apply_term, learn_shift
 
 from conftest import COUPLED, COUPLED_B, SEED_A, SEED_B
 from lifted import exact_law, seed_law

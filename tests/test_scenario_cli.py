@@ -454,7 +454,7 @@ def test_choice_lists_come_from_the_registries():
     from pmol.ilc.laws import KINDS
     from pmol.inverse.registry import METHODS
     from pmol.scenario import choices
-    from pmol.transfer.laws import LAWS
+    from pmol.transfer.design import LAWS
 
     assert choices.INVERSES is METHODS and choices.ILC_LAWS is KINDS
     _, commands = _parsers()

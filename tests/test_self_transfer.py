@@ -8,7 +8,8 @@ import pytest
 from pmol.errors import LearningError
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
-from pmol.transfer.laws import SourceTerm, design_term, learn_shift
+from pmol.transfer.design import design_term
+from pmol.transfer.laws import SourceTerm, learn_shift
 
 from conftest import SEED_A, SEED_B
 

@@ -20,7 +20,8 @@ from pmol.references.routes import Route
 from pmol.scenario.builtin import load_builtin
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
-from pmol.transfer.laws import SourceTerm, design_term, learn_shift
+from pmol.transfer.design import design_term
+from pmol.transfer.laws import SourceTerm, learn_shift
 from pmol.transfer.streaming import LiveSource, StreamingLearner, StreamingTerm
 from pmol.validate import tomllib
 

@@ -32,7 +32,7 @@ _API = {
     "ZeroPhaseFIR": "pmol.lti.zerophase",
     "make_inverse": "pmol.inverse.registry",
     "SourceTerm": "pmol.transfer.laws",
-    "design_term": "pmol.transfer.laws",
+    "design_term": "pmol.transfer.design",
     "learn_shift": "pmol.transfer.laws",
     "convergence_check": "pmol.transfer.convergence",
     "StreamingTerm": "pmol.transfer.streaming",

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from pmol.lti.frequency import frequency_grid
 from pmol.models.vehicle import VehicleModel
-from pmol.transfer.laws import LawFilters
+from pmol.transfer.design import LawFilters
 
 __all__ = ["ConvergenceReport", "convergence_check"]
 

@@ -32,9 +32,10 @@ from pmol.errors import InputError
 from pmol.io.records import FlightRecord
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import AXES, VehicleModel
+from pmol.transfer.design import design_term
 from pmol.transfer.fusion import FusionReport, inverse_variance_weights
 from pmol.transfer.guard import ShiftAssessment, assess_shift
-from pmol.transfer.laws import LearnedShift, SourceTerm, design_term
+from pmol.transfer.laws import LearnedShift, SourceTerm
 from pmol.transfer.robust import RobustChoice, learn_filtered
 
 __all__ = [

@@ -48,9 +48,10 @@ from pmol.errors import InputError
 from pmol.lti.statespace import DiscreteSS, block_diag
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
+from pmol.transfer.design import LawFilters, design_term
 from pmol.transfer.fusion import noise_std_estimate
 from pmol.transfer.guard import CHATTER_FRACTION, assess_shift
-from pmol.transfer.laws import LawFilters, LearnedShift, SourceTerm, design_term, learn_shift
+from pmol.transfer.laws import LearnedShift, SourceTerm, learn_shift
 
 __all__ = [
     "KINDS",

@@ -1,7 +1,7 @@
 r"""The learning laws sample by sample, for live use, in bounded memory.
 
 :class:`StreamingTerm` runs one source term of a law with the very filter objects
-of :func:`pmol.transfer.laws.design_term` (every inverse: causal, stable, ZPETC,
+of :func:`pmol.transfer.design.design_term` (every inverse: causal, stable, ZPETC,
 norm-optimal), one source sample at a time; :class:`StreamingLearner` sums the
 terms, guards against non-finite values and saturates, like
 :func:`~pmol.transfer.laws.learn_shift`. Both give the batch numbers on the same
@@ -64,14 +64,8 @@ from pmol.lti.statespace import DiscreteSS, stack_inputs
 from pmol.lti.stream import Advance, CausalStage, Chain, HeldStage
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
-from pmol.transfer.laws import (
-    LawFilters,
-    apply_term,
-    design_term,
-    learned_axes,
-    start_ramp,
-    term_warnings,
-)
+from pmol.transfer.design import LawFilters, design_term
+from pmol.transfer.laws import apply_term, learned_axes, start_ramp, term_warnings
 
 __all__ = ["LiveSource", "StreamingTerm", "StreamingLearner", "lead_of"]
 
@@ -115,7 +109,7 @@ class StreamingTerm:
     Parameters
     ----------
     filters
-        The term's filters (from :func:`~pmol.transfer.laws.design_term`, designed
+        The term's filters (from :func:`~pmol.transfer.design.design_term`, designed
         with the same ``available`` for the same inverse as the batch law).
     available
         The source's lead over the learner in samples, or ``"all"`` / ``None``
