@@ -48,7 +48,7 @@ def test_missing_rotorpy_raises_optional_dependency(monkeypatch):
 
 
 def test_setpoint_derivatives_exact_on_quadratic():
-    from pmol.sim.rotorpy_backend import setpoint_derivatives
+    from pmol.sim.rotorpy_trajectory import setpoint_derivatives
 
     t = np.arange(20) * DT
     r = np.stack([0.5 * 3.0 * t**2, 2.0 * t, np.ones_like(t)], axis=1)
@@ -60,7 +60,7 @@ def test_setpoint_derivatives_exact_on_quadratic():
 
 
 def test_held_trajectory_holds_samples():
-    from pmol.sim.rotorpy_backend import HeldSetpointTrajectory
+    from pmol.sim.rotorpy_trajectory import HeldSetpointTrajectory
 
     sp = np.arange(15, dtype=float).reshape(5, 3)
     traj = HeldSetpointTrajectory(sp, 0.1)

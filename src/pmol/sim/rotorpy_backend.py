@@ -15,27 +15,34 @@ equations: ``"fast"`` (default) is pmol's float port of RotorPy's equations
 (:mod:`pmol.sim.rotorpy_dynamics`, checked against RotorPy in the tests),
 ``"rotorpy"`` calls RotorPy's own ``SE3Control.update`` and ``Multirotor.step``
 (its adaptive RK45 integrator), about 15 times slower.
+
+Here: :func:`fly_rotorpy`, its input checks and the limits at which a flight is
+stopped. The result type (:mod:`pmol.sim.rotorpy_flight`), the setpoint as a
+RotorPy trajectory (:mod:`pmol.sim.rotorpy_trajectory`), the engines
+(:mod:`pmol.sim.rotorpy_engines`), the linear model (:mod:`pmol.sim.rotorpy_linear`)
+and the parameter sets (:mod:`pmol.sim.rotorpy_params`) live in their modules; the
+public names of these (:class:`RotorPyFlight`, :class:`HeldSetpointTrajectory`,
+:func:`setpoint_derivatives`, :data:`ENGINES`, :func:`linearize_rotorpy`,
+:class:`RotorPyLinearModel`, :func:`rotorpy_vehicles`) are re-exported here, so
+``from pmol.sim.rotorpy_backend import RotorPyFlight`` keeps working.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pmol.errors import InputError, ModelError, OptionalDependencyError
+from pmol.errors import InputError
+from pmol.sim.rotorpy_engines import ENGINES, FastEngine, RotorPyEngine
+from pmol.sim.rotorpy_flight import RotorPyFlight
 from pmol.sim.rotorpy_linear import FEEDFORWARDS, RotorPyLinearModel, linearize_rotorpy
-from pmol.sim.rotorpy_params import (
-    VehicleSetup,
-    import_rotorpy,
-    resolve_vehicle,
-    rotorpy_vehicles,
-)
-from pmol.validate import AXES, positive, sample_period
+from pmol.sim.rotorpy_params import import_rotorpy, resolve_vehicle, rotorpy_vehicles
+from pmol.sim.rotorpy_trajectory import HeldSetpointTrajectory, setpoint_derivatives
+from pmol.validate import positive, sample_period
 
 __all__ = [
     "RotorPyFlight",
@@ -49,6 +56,7 @@ __all__ = [
     "MAX_SPEED",
     "MAX_BODY_RATE",
     "MAX_ERROR",
+    "ENGINES",
 ]
 
 DEFAULT_SIM_RATE_HZ = 500.0
@@ -59,180 +67,6 @@ MAX_BODY_RATE = 100.0
 #: Default distance (m) from the setpoint beyond which a flight is declared diverged
 #: (RotorPy's own fly-away limit).
 MAX_ERROR = 20.0
-ENGINES = ("fast", "rotorpy")
-
-
-# ---------------------------------------------------------------------------
-# result
-
-
-@dataclass(frozen=True, eq=False)
-class RotorPyFlight:
-    """One RotorPy flight sampled at pmol's sample times.
-
-    All series have the same length ``M``: ``M = N`` (the setpoint length) when
-    ``status == "ok"``, fewer when the flight was stopped (samples after the
-    failure are dropped, never filled with NaN).
-
-    Attributes
-    ----------
-    t
-        (M,) sample times ``i dt`` (s).
-    pos, vel
-        (M, 3) position (m) and velocity (m/s), world frame ENU, at ``t``.
-    setpoint
-        (M, 3) absolute position setpoint (m), sample ``i`` held over ``[t_i, t_i + dt)``.
-    dt
-        Sample period (s).
-    vehicle
-        RotorPy parameter set flown.
-    attitude
-        (M, 4) attitude quaternion ``[x, y, z, w]`` (body to world), as RotorPy.
-    thrust
-        (M,) collective rotor thrust ``k_eta sum(w_i^2)`` (N).
-    saturated
-        (M,) True where some rotor command was clipped to its speed limits during
-        ``[t_i, t_i + dt)``: the linear model does not hold there.
-    status
-        ``"ok"``, ``"crashed"`` (flipped over) or ``"diverged"`` (non-finite state or
-        command, speed above :data:`MAX_SPEED`, body rate above :data:`MAX_BODY_RATE`
-        or farther than ``max_error`` from the setpoint).
-    message
-        What happened, in words.
-    sim_rate_hz
-        Rate (Hz) of the controller and the integrator.
-    feedforward
-        ``"none"`` or ``"derivatives"``.
-    aero
-        Whether RotorPy's aerodynamic wrenches were on.
-    gains
-        SE3 gains flown (``kp_pos``, ``kd_pos``, ``kp_att``, ``kd_att``).
-    params
-        Physical parameters of the flown vehicle (RotorPy ``quad_params`` layout).
-    engine
-        ``"fast"`` or ``"rotorpy"``.
-    wall_time
-        Wall-clock time the simulation took (s).
-    """
-
-    t: NDArray[np.float64]
-    pos: NDArray[np.float64]
-    vel: NDArray[np.float64]
-    setpoint: NDArray[np.float64]
-    dt: float
-    vehicle: str
-    attitude: NDArray[np.float64]
-    thrust: NDArray[np.float64]
-    saturated: NDArray[np.bool_]
-    status: str
-    message: str
-    sim_rate_hz: float
-    feedforward: str
-    aero: bool
-    gains: dict[str, Any] = field(default_factory=dict)
-    params: dict[str, Any] = field(default_factory=dict, repr=False)
-    engine: str = "fast"
-    wall_time: float = 0.0
-
-    @property
-    def ok(self) -> bool:
-        """True when the whole flight was simulated."""
-        return self.status == "ok"
-
-    def raise_for_status(self) -> RotorPyFlight:
-        """Return ``self`` if ok, else raise :class:`~pmol.errors.ModelError` with the message."""
-        if not self.ok:
-            raise ModelError(f"RotorPy flight of {self.vehicle!r} {self.status}: {self.message}")
-        return self
-
-    def to_frame(self) -> Any:
-        """A pandas DataFrame indexed by ``t`` (needs the ``frame`` extra)."""
-        try:
-            import pandas as pd
-        except ImportError as exc:
-            raise OptionalDependencyError("pandas", "frame", "RotorPyFlight.to_frame") from exc
-        cols: dict[str, Any] = {}
-        for name, arr in (("", self.pos), ("v", self.vel), ("sp_", self.setpoint)):
-            for k, ax in enumerate(AXES):
-                cols[f"{name}{ax}"] = arr[:, k]
-        for k, c in enumerate(("qx", "qy", "qz", "qw")):
-            cols[c] = self.attitude[:, k]
-        cols["thrust"] = self.thrust
-        cols["saturated"] = self.saturated
-        return pd.DataFrame(cols, index=pd.Index(self.t, name="t"))
-
-
-# ---------------------------------------------------------------------------
-# setpoint as a RotorPy trajectory
-
-
-def setpoint_derivatives(
-    setpoint: NDArray[np.float64], dt: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Finite-difference velocity and acceleration (N, 3) of setpoint samples.
-
-    Central differences ``(r[i+1] - r[i-1]) / (2 dt)`` and
-    ``(r[i+1] - 2 r[i] + r[i-1]) / dt^2`` inside; one-sided velocity and the
-    neighbour's acceleration at the two ends (zero acceleration if N < 3).
-    """
-    r = np.asarray(setpoint, dtype=float)
-    vel = np.empty_like(r)
-    acc = np.zeros_like(r)
-    vel[0] = (r[1] - r[0]) / dt
-    vel[-1] = (r[-1] - r[-2]) / dt
-    if r.shape[0] >= 3:
-        vel[1:-1] = (r[2:] - r[:-2]) / (2 * dt)
-        acc[1:-1] = (r[2:] - 2 * r[1:-1] + r[:-2]) / dt**2
-        acc[0], acc[-1] = acc[1], acc[-2]
-    return vel, acc
-
-
-class HeldSetpointTrajectory:
-    """Setpoint samples as a RotorPy trajectory (``update(t) -> flat outputs``).
-
-    Sample ``i`` is held over ``[i dt, (i + 1) dt)``; the last one after. Usable
-    with RotorPy's own ``simulate()``.
-
-    Parameters
-    ----------
-    setpoint
-        (N, 3) absolute positions (m).
-    dt
-        Sample period (s).
-    feedforward
-        ``"none"``: zero velocity and acceleration; ``"derivatives"``: the held
-        finite differences of :func:`setpoint_derivatives`.
-    """
-
-    def __init__(self, setpoint: ArrayLike, dt: float, feedforward: str = "none"):
-        self.setpoint = np.asarray(setpoint, dtype=float)
-        self.dt = float(dt)
-        n = self.setpoint.shape[0]
-        if feedforward == "derivatives":
-            self.vel, self.acc = setpoint_derivatives(self.setpoint, self.dt)
-        else:
-            self.vel = np.zeros((n, 3))
-            self.acc = np.zeros((n, 3))
-        self._zero = np.zeros(3)
-
-    def index(self, t: float) -> int:
-        """Index of the sample held at time ``t`` (s)."""
-        i = math.floor(t / self.dt + 1e-9)
-        return min(max(i, 0), self.setpoint.shape[0] - 1)
-
-    def update(self, t: float) -> dict[str, Any]:
-        """RotorPy flat outputs at time ``t`` (s): yaw 0, higher derivatives 0."""
-        i = self.index(t)
-        return {
-            "x": self.setpoint[i].copy(),
-            "x_dot": self.vel[i].copy(),
-            "x_ddot": self.acc[i].copy(),
-            "x_dddot": self._zero.copy(),
-            "x_ddddot": self._zero.copy(),
-            "yaw": 0.0,
-            "yaw_dot": 0.0,
-            "yaw_ddot": 0.0,
-        }
 
 
 # ---------------------------------------------------------------------------
@@ -301,86 +135,7 @@ def _wind_at(wind: Any, t: float, x: NDArray[np.float64] | list[float]) -> list[
 
 
 # ---------------------------------------------------------------------------
-# engines: control(i, t, s) -> raw rotor command, step(s, cmd, h) -> new state
-
-
-class _FastEngine:
-    def __init__(self, setup: VehicleSetup, traj: HeldSetpointTrajectory, aero: bool):
-        from pmol.sim.rotorpy_dynamics import FastQuad, FastSE3
-
-        self.quad = FastQuad(setup.params, aero)
-        self.ctrl = FastSE3(
-            setup.ctrl_params, setup.kp_pos, setup.kd_pos, setup.kp_att, setup.kd_att
-        )
-        self.x = traj.setpoint.tolist()
-        self.v = traj.vel.tolist()
-        self.a = traj.acc.tolist()
-
-    def control(self, i: int, t: float, s: list[float]) -> list[float]:
-        try:
-            return self.ctrl.update(s, self.x[i], self.v[i], self.a[i])
-        except (ZeroDivisionError, ValueError, OverflowError):
-            return [math.nan] * self.quad.n
-
-    def step(self, s: list[float], cmd: list[float], h: float) -> list[float]:
-        f = self.quad.deriv
-        try:
-            k1 = f(s, cmd)
-            k2 = f([a + 0.5 * h * b for a, b in zip(s, k1, strict=True)], cmd)
-            k3 = f([a + 0.5 * h * b for a, b in zip(s, k2, strict=True)], cmd)
-            k4 = f([a + h * b for a, b in zip(s, k3, strict=True)], cmd)
-        except (ZeroDivisionError, ValueError, OverflowError):
-            return [math.nan] * len(s)
-        h6 = h / 6.0
-        out = [
-            a + h6 * (b + 2.0 * c + 2.0 * d + e)
-            for a, b, c, d, e in zip(s, k1, k2, k3, k4, strict=True)
-        ]
-        q = out[6:10]
-        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        if n > 0 and math.isfinite(n):
-            out[6:10] = [c / n for c in q]
-        return out
-
-
-class _RotorPyEngine:
-    def __init__(self, setup: VehicleSetup, traj: HeldSetpointTrajectory, aero: bool):
-        from rotorpy.controllers.quadrotor_control import SE3Control
-        from rotorpy.vehicles.multirotor import Multirotor
-
-        self.vehicle = Multirotor(setup.params, control_abstraction="cmd_motor_speeds", aero=aero)
-        self.vehicle.motor_noise = 0.0  # pmol adds it with the caller's Generator
-        self.ctrl = SE3Control(setup.ctrl_params)
-        self.ctrl.kp_pos = setup.kp_pos.copy()
-        self.ctrl.kd_pos = setup.kd_pos.copy()
-        self.ctrl.kp_att = setup.kp_att
-        self.ctrl.kd_att = setup.kd_att
-        self.traj = traj
-        self.n = int(setup.params["num_rotors"])
-
-    @staticmethod
-    def _dict(s: list[float]) -> dict[str, NDArray[np.float64]]:
-        a = np.asarray(s, dtype=float)
-        return {
-            "x": a[0:3],
-            "v": a[3:6],
-            "q": a[6:10],
-            "w": a[10:13],
-            "wind": a[13:16],
-            "rotor_speeds": a[16:],
-        }
-
-    def control(self, i: int, t: float, s: list[float]) -> list[float]:
-        with np.errstate(all="ignore"):
-            u = self.ctrl.update(t, self._dict(s), self.traj.update(t))
-        return np.asarray(u["cmd_motor_speeds"], dtype=float).tolist()
-
-    def step(self, s: list[float], cmd: list[float], h: float) -> list[float]:
-        with np.errstate(all="ignore"):
-            st = self.vehicle.step(self._dict(s), {"cmd_motor_speeds": np.asarray(cmd)}, h)
-        return np.concatenate(
-            [st["x"], st["v"], st["q"], st["w"], st["wind"], st["rotor_speeds"]]
-        ).tolist()
+# when a flight stops
 
 
 def _failure(s: list[float], r: list[float], max_error: float) -> tuple[str, str] | None:
@@ -505,10 +260,10 @@ def fly_rotorpy(
         raise InputError("rng", "a numpy.random.Generator (motor_noise_std > 0)", None)
 
     traj = HeldSetpointTrajectory(sp, dt, feedforward)
-    eng: _FastEngine | _RotorPyEngine = (
-        _FastEngine(setup, traj, bool(aero))
+    eng: FastEngine | RotorPyEngine = (
+        FastEngine(setup, traj, bool(aero))
         if engine == "fast"
-        else _RotorPyEngine(setup, traj, bool(aero))
+        else RotorPyEngine(setup, traj, bool(aero))
     )
     n_rot = setup.hover_speeds.size
     w_min = float(setup.params["rotor_speed_min"])
