@@ -13,7 +13,8 @@ from pmol.errors import InputError
 from pmol.io.records import read_record
 from pmol.io.report import LogImportWarning
 from pmol.io.segments import Drop
-from pmol.io.ulog import Gap, import_ulog, ned_to_enu, ulog_intact_bytes
+from pmol.io.ulog import Gap, import_ulog, ned_to_enu
+from pmol.io.ulog_file import ulog_intact_bytes
 
 PX4_LOGS = (
     "sample_px4_events.ulg",

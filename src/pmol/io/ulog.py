@@ -38,30 +38,28 @@ Truncated or corrupt files
 The message structure is walked independently of pyulog: a log that ends in the
 middle of a message, or whose structure breaks, imports what parsed before that
 point and warns with the bytes kept.
+
+Modules: reading the file (:mod:`pmol.io.ulog_file`;
+:func:`~pmol.io.ulog_file.ulog_intact_bytes` is re-exported here), the choice of
+the setpoint topic (:mod:`pmol.io.ulog_setpoint`), the flight states and drop
+masks (:mod:`pmol.io.ulog_states`); here the import itself, :func:`import_ulog`,
+and the frame change :func:`ned_to_enu`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
 import os
-import struct
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from pmol.errors import InputError, OptionalDependencyError
-from pmol.io.modes import PX4_NAV_STATE_AXES, PX4_NAV_STATES, axes_mask
-from pmol.io.report import (
-    ImportReport,
-    LogImport,
-    file_size,
-    finish_import,
-    mode_spans,
-)
+from pmol.errors import InputError
+from pmol.io.modes import PX4_NAV_STATES
+from pmol.io.report import ImportReport, LogImport, file_size, finish_import
 from pmol.io.resample import (
     Gap,
     Stream,
@@ -71,9 +69,11 @@ from pmol.io.resample import (
     interpolate,
     make_grid,
     prepare,
-    state_at,
 )
 from pmol.io.segments import Drop
+from pmol.io.ulog_file import find_topic, load_ulog, topic_times, ulog_intact_bytes
+from pmol.io.ulog_setpoint import choose_setpoint
+from pmol.io.ulog_states import flight_states
 from pmol.validate import sample_period
 
 __all__ = [
@@ -93,12 +93,7 @@ SETPOINT_TOPICS = ("trajectory_setpoint", "vehicle_local_position_setpoint")
 POSITION_TOPIC = "vehicle_local_position"
 STATE_TOPICS = ("vehicle_status", "vehicle_control_mode", "vehicle_land_detected")
 _FIELDS = (("position[0]", "position[1]", "position[2]"), ("x", "y", "z"))
-#: trajectory_setpoint counts as consumed when it equals the controller's setpoint
-#: to this (m, median over samples logged within PAIR_DT of each other).
-AGREE_M = 0.05
-PAIR_DT = 0.02
-ULOG_MAGIC = b"ULog\x01\x12\x35"
-_MSG_TYPES = frozenset(b"BFIMPQARSODLC")
+
 
 # backward-compatible names
 UlogImport = LogImport
@@ -112,107 +107,11 @@ def ned_to_enu(a: np.ndarray) -> np.ndarray:
     return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
 
 
-def ulog_intact_bytes(data: bytes) -> tuple[int, str]:
-    """Walk the ULog message structure: ``(bytes that parse, why it stops)``.
-
-    ``why`` is ``""`` for a complete file, else ``"truncated"`` (the last message
-    is cut off) or ``"corrupt"`` (an impossible message type or size).
-    """
-    n = len(data)
-    if n < 16 or data[:7] != ULOG_MAGIC:
-        return 0, "corrupt"
-    ofs = 16
-    unpack = struct.Struct("<HB").unpack_from
-    while ofs + 3 <= n:
-        size, typ = unpack(data, ofs)
-        if typ not in _MSG_TYPES:
-            return ofs, "corrupt"
-        end = ofs + 3 + size
-        if end > n:
-            return ofs, "truncated"
-        ofs = end
-    return (ofs, "") if ofs == n else (ofs, "truncated")
-
-
-# ------------------------------------------------------------------ loading
-def _parse(data: Any, topics: list[str]):
-    from pyulog import ULog
-    from pyulog.exceptions import ULogException
-
-    try:
-        return ULog(data, message_name_filter_list=topics)
-    except (ULogException, ValueError, IndexError, KeyError, EOFError, OSError, struct.error) as e:
-        return e
-
-
-def _load(source: Any, topics: list[str], warnings_: list[str]):
-    """Return (ulog-like object, source name, all-topics function, file bytes, intact bytes)."""
-    if not isinstance(source, (str, os.PathLike)):
-        if not hasattr(source, "data_list"):
-            raise InputError("source", "a ULog file path or a pyulog.ULog", type(source).__name__)
-        return source, repr(source), lambda: sorted({d.name for d in source.data_list}), None, None
-    path = Path(source)
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
-    try:
-        import pyulog  # noqa: F401
-    except ImportError as exc:
-        raise OptionalDependencyError("pyulog", "logs", "reading PX4 ULog files") from exc
-    data = path.read_bytes()
-    if data[:7] != ULOG_MAGIC:
-        raise InputError(str(path), "a PX4 ULog file", f"no ULog header (first bytes {data[:7]!r})")
-    intact, why = ulog_intact_bytes(data)
-    ulog = _parse(io.BytesIO(data), topics)
-    if isinstance(ulog, Exception) and why:
-        ulog = _parse(io.BytesIO(data[:intact]), topics)  # read what is intact
-    if isinstance(ulog, Exception):
-        raise InputError(str(path), "a PX4 ULog file", str(ulog) or type(ulog).__name__)
-    if why == "truncated":
-        warnings_.append(
-            f"the log ends in the middle of a message: truncated; imported the intact "
-            f"{intact:,} of {len(data):,} bytes"
-        )
-    elif why == "corrupt":
-        warnings_.append(
-            f"corrupt data at byte {intact:,} of {len(data):,}"
-            + (
-                "; pyulog resynchronised past it (data after it may be lost)"
-                if getattr(ulog, "file_corruption", False)
-                else ""
-            )
-        )
-    elif getattr(ulog, "file_corruption", False):
-        warnings_.append("pyulog found corrupt data and skipped it")
-
-    def all_topics() -> list[str]:
-        full = _parse(io.BytesIO(data), None)
-        found = full if not isinstance(full, Exception) else ulog
-        return sorted({d.name for d in found.data_list})
-
-    return ulog, str(path), all_topics, len(data), intact if why else len(data)
-
-
-def _topic(ulog: Any, name: str):
-    """The lowest instance (multi_id) of topic ``name``, or None."""
-    found = [d for d in ulog.data_list if d.name == name]
-    return min(found, key=lambda d: getattr(d, "multi_id", 0)) if found else None
-
-
 def _xyz(data: dict) -> tuple[np.ndarray, tuple[str, str, str]] | None:
     for names in _FIELDS:
         if all(n in data for n in names):
             return np.column_stack([np.asarray(data[n], dtype=np.float64) for n in names]), names
     return None
-
-
-def _times(data: dict, start_us: int, prefer_sample: bool = False) -> np.ndarray:
-    ts = np.asarray(data["timestamp"]).astype(np.int64)
-    if prefer_sample and "timestamp_sample" in data:
-        tss = np.asarray(data["timestamp_sample"]).astype(np.int64)
-        if np.all(tss > 0):
-            ts = tss
-    t = (ts - np.int64(start_us)).astype(np.float64) / 1e6
-    return np.where(ts > 0, t, np.nan)
 
 
 def _stream(d: Any, role: str, start_us: int) -> Stream | None:
@@ -223,71 +122,8 @@ def _stream(d: Any, role: str, start_us: int) -> Stream | None:
     enu = ned_to_enu(xyz)
     fields = (names[1], names[0], f"-{names[2]}")
     return Stream(
-        d.name, _times(d.data, start_us, role == "position"), enu, (0, 1, 2), fields, role
+        d.name, topic_times(d.data, start_us, role == "position"), enu, (0, 1, 2), fields, role
     )
-
-
-# ---------------------------------------------------------- setpoint choice
-def _finite_rate(s: Stream, source: str) -> tuple[float, float]:
-    t, v, st = prepare(s, source)
-    fin = np.isfinite(v).any(axis=1)
-    span = max(st.t_last - st.t_first, 1e-9)
-    return float(fin.sum() / span), st.rate
-
-
-def _agreement(a: Stream, b: Stream, source: str) -> tuple[int, float]:
-    """Pairs of samples of ``a`` and ``b`` logged within PAIR_DT, and the median
-    |difference| (m) where both are finite."""
-    ta, va, _ = prepare(a, source)
-    tb, vb, _ = prepare(b, source)
-    j = np.clip(np.searchsorted(tb, ta), 1, tb.size - 1)
-    j = np.where(np.abs(tb[j - 1] - ta) < np.abs(tb[j] - ta), j - 1, j)
-    close = np.abs(tb[j] - ta) <= PAIR_DT
-    d = np.abs(vb[j] - va)[close]
-    d = d[np.isfinite(d)]
-    return int(close.sum()), float(np.median(d)) if d.size else math.inf
-
-
-def _choose(cands: dict[str, Stream], wanted: str, source: str) -> tuple[Stream, str]:
-    ctrl, traj = cands.get("vehicle_local_position_setpoint"), cands.get("trajectory_setpoint")
-    rates = {k: _finite_rate(s, source) for k, s in cands.items()}
-
-    def desc(k: str) -> str:
-        fin, rate = rates[k]
-        return f"{k} {rate:.3g} Hz (finite {fin:.3g} Hz)"
-
-    if wanted != "auto":
-        if wanted not in cands:
-            raise InputError(
-                f"{source}: setpoint_topic",
-                f"a topic of the log with finite x, y, z: one of {sorted(cands)}",
-                wanted,
-            )
-        return cands[wanted], f"{desc(wanted)}, as asked"
-    if ctrl is not None and traj is not None:
-        n_pairs, med = _agreement(traj, ctrl, source)
-        consumed = n_pairs > 0 and med <= AGREE_M
-        how = (
-            f"trajectory_setpoint equals the controller's setpoint on {n_pairs} samples logged "
-            f"within {1e3 * PAIR_DT:.0f} ms (median |difference| {med:.3g} m)"
-            if consumed
-            else f"trajectory_setpoint differs from the controller's setpoint "
-            f"(median |difference| {med:.3g} m on {n_pairs} samples logged together)"
-        )
-        pick = (
-            "trajectory_setpoint"
-            if consumed
-            and rates["trajectory_setpoint"][0]
-            > (rates["vehicle_local_position_setpoint"][0] * 1.2)
-            else "vehicle_local_position_setpoint"
-        )
-        return cands[pick], (
-            f"{pick}: of what the position loop consumed, the higher rate "
-            f"({desc('vehicle_local_position_setpoint')}, the controller's own; "
-            f"{desc('trajectory_setpoint')}; {how})"
-        )
-    k = next(iter(cands))
-    return cands[k], f"{desc(k)}, the only setpoint topic with finite positions"
 
 
 # ------------------------------------------------------------------- import
@@ -362,7 +198,7 @@ def import_ulog(
         )
     warns: list[str] = []
     topics = [*SETPOINT_TOPICS, POSITION_TOPIC, *STATE_TOPICS]
-    ulog, name, all_topics, nbytes, intact = _load(source, topics, warns)
+    ulog, name, all_topics, nbytes, intact = load_ulog(source, topics, warns)
 
     start_us = getattr(ulog, "start_timestamp", None)
     if not start_us:
@@ -372,7 +208,7 @@ def import_ulog(
     # ---- streams
     cands = {}
     for topic in SETPOINT_TOPICS:
-        d = _topic(ulog, topic)
+        d = find_topic(ulog, topic)
         s = None if d is None else _stream(d, "setpoint", start_us)
         if s is not None and np.isfinite(s.values).any():
             cands[topic] = s
@@ -385,8 +221,8 @@ def import_ulog(
             f"a position setpoint topic with finite x, y, z, one of {list(SETPOINT_TOPICS)}",
             all_topics(),
         )
-    sp_stream, choice = _choose(cands, setpoint_topic, name)
-    po_topic = _topic(ulog, POSITION_TOPIC)
+    sp_stream, choice = choose_setpoint(cands, setpoint_topic, name)
+    po_topic = find_topic(ulog, POSITION_TOPIC)
     po_stream = None if po_topic is None else _stream(po_topic, "position", start_us)
     if po_stream is None:
         raise InputError(
@@ -425,7 +261,7 @@ def import_ulog(
         drop |= np.where(c.missing, int(Drop.NOT_CONSUMED), 0)
 
     # ---- modes, arming, control flags, land detector
-    mode, modes, control_from = _states(ulog, start_us, t, drop, name, warns)
+    mode, modes, control_from = flight_states(ulog, start_us, t, drop, name, warns)
     if getattr(ulog, "dropouts", None):
         total = sum(getattr(d, "duration", 0) for d in ulog.dropouts)
         dropouts = {"n": len(ulog.dropouts), "total_ms": int(total)}
@@ -475,70 +311,3 @@ def import_ulog(
         origin=origin,
         default_vehicle=Path(name).stem if isinstance(source, (str, os.PathLike)) else "px4",
     )
-
-
-def _field(d: Any, name: str) -> np.ndarray | None:
-    return None if d is None or name not in d.data else np.asarray(d.data[name])
-
-
-def _states(ulog, start_us, t, drop, name, warns) -> tuple[np.ndarray, tuple, str]:
-    """Apply arming, land detector and control-mode drops; return (mode per sample, spans)."""
-    vs = _topic(ulog, "vehicle_status")
-    nav = _field(vs, "nav_state")
-    if nav is None:
-        warns.append("no vehicle_status.nav_state: flight modes unknown, no sample kept")
-        drop |= int(Drop.NOT_POSITION_MODE)
-        return np.full(t.size, -1, dtype=np.int64), (), "unknown"
-    tv = _times(vs.data, start_us)
-    mode = state_at(tv, nav.astype(np.int64), t, -1).astype(np.int64)
-    modes = mode_spans(tv, nav.astype(np.int64), PX4_NAV_STATES, float(t[0]), float(t[-1]))
-    arming = _field(vs, "arming_state")
-    if arming is not None:
-        armed = state_at(tv, (arming == 2).astype(np.int8), t, 0).astype(bool)
-        drop[~armed] |= int(Drop.DISARMED)
-    else:
-        warns.append("no vehicle_status.arming_state: arming not checked")
-
-    vcm = _topic(ulog, "vehicle_control_mode")
-    xy, z = (
-        _field(vcm, "flag_control_position_enabled"),
-        _field(vcm, "flag_control_altitude_enabled"),
-    )
-    if xy is not None and z is not None:
-        tc = _times(vcm.data, start_us)
-        on = np.column_stack(
-            [
-                state_at(tc, xy.astype(np.int8), t, 0),
-                state_at(tc, xy.astype(np.int8), t, 0),
-                state_at(tc, z.astype(np.int8), t, 0),
-            ]
-        ).astype(bool)
-        how = (
-            "vehicle_control_mode.flag_control_position_enabled (x, y), "
-            "flag_control_altitude_enabled (z)"
-        )
-    else:
-        missing = (
-            "vehicle_control_mode"
-            if vcm is None
-            else "vehicle_control_mode.flag_control_position_enabled/altitude_enabled"
-        )
-        warns.append(
-            f"no {missing} in the log: position-controlled axes taken from nav_state "
-            "(POSCTL, MISSION, LOITER, RTL, OFFBOARD, TAKEOFF, LAND, ...: x, y, z; ALTCTL: z)"
-        )
-        table = np.array([axes_mask(PX4_NAV_STATE_AXES.get(int(m), "")) for m in range(64)])
-        on = np.where((mode >= 0)[:, None], table[np.clip(mode, 0, 63)], False)
-        how = "vehicle_status.nav_state (no vehicle_control_mode)"
-    drop[~on] |= int(Drop.NOT_POSITION_MODE)
-    drop[mode < 0] |= int(Drop.NOT_POSITION_MODE)
-
-    ld = _topic(ulog, "vehicle_land_detected")
-    landed = _field(ld, "landed")
-    if landed is not None:
-        tl = _times(ld.data, start_us)
-        on_ground = state_at(tl, landed.astype(np.int8), t, 1).astype(bool)
-        drop[on_ground] |= int(Drop.LANDED)
-    else:
-        warns.append("no vehicle_land_detected.landed: ground contact not detected")
-    return mode, modes, how
