@@ -155,7 +155,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _is_record(path: str) -> bool:
-    from pmol.io.records import CSV_PREFIX
+    from pmol.io.record_layout import CSV_PREFIX
 
     p = Path(path)
     if p.suffix.lower() == ".parquet":

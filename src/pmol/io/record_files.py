@@ -1,6 +1,6 @@
 """Record files: :func:`write_record` and :func:`read_record` (CSV or Parquet).
 
-The layout is described in :mod:`pmol.io.records`.
+The layout is described in :mod:`pmol.io.record_layout`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io.atomic import atomic_path
 from pmol.io.record_checks import AXES, _check_finite, _check_time
-from pmol.io.records import (
+from pmol.io.record_layout import (
     COLUMNS,
     CSV_PREFIX,
     FORMAT_VERSION,
@@ -24,8 +24,8 @@ from pmol.io.records import (
     META_KEY,
     MODE_COLUMNS,
     REQUIRED,
-    FlightRecord,
 )
+from pmol.io.records import FlightRecord
 
 __all__ = ["write_record", "read_record"]
 

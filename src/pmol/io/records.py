@@ -48,23 +48,22 @@ a constant, non-empty set of kept axes (:class:`pmol.io.segments.Segment`:
 Files
 -----
 ``write_record`` / ``read_record`` (:mod:`pmol.io.record_files`, also importable
-from here) use Parquet (needs ``pyarrow``, extra ``pmol[logs]``) when the path
-ends in ``.parquet``, CSV otherwise. Both hold the columns :data:`COLUMNS`,
-and a record with modes also ``mode, drop_x, drop_y, drop_z``
-(:data:`MODE_COLUMNS`, format version 2; a record without them is written as
-version 1, byte for byte as before). The scalar fields are kept as JSON: in the
-Parquet schema metadata under the key ``pmol-record``, and in CSV in a first
-comment line ``# pmol-record {json}``. Floats are written with 17 significant
-digits, so a CSV round trip is exact too (NaN is written ``nan``). A plain CSV
-(or Parquet) file written by anyone with at least the columns ``t,
+from here) write and read a record as CSV or Parquet; the layout (:data:`COLUMNS`,
+:data:`MODE_COLUMNS`, the JSON header) is described in :mod:`pmol.io.record_layout`.
+A plain CSV (or Parquet) file written by anyone with at least the columns ``t,
 ref_{x,y,z}, setpoint_{x,y,z}, pos_{x,y,z}`` (s, m) can be read: see
 :func:`read_record`. To bring in any other table (a motion-capture log, a
 Crazyflie log) use :func:`pmol.io.csvlog.import_csv` with a column map.
+
+Also importable from here: :data:`COLUMNS` and :data:`MODE_COLUMNS`
+(:mod:`pmol.io.record_layout`), :data:`TIME_RTOL` and :data:`SHIFT_ATOL` (the
+tolerances of :mod:`pmol.io.record_checks`), :class:`Drop` and :class:`Segment`
+(:mod:`pmol.io.segments`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple
 
@@ -72,17 +71,16 @@ import numpy as np
 
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io.record_checks import (
+    SHIFT_ATOL,
     TIME_RTOL,
     _as_float_array,
-    _as_int_array,
     _check_finite,
-    _check_meta,
-    _check_mode_names,
     _check_time,
-    _frozen,
     _row,
+    _validate_record,
 )
-from pmol.io.segments import AXES, Drop, Segment, drop_counts, find_segments
+from pmol.io.record_layout import COLUMNS, MODE_COLUMNS, record_columns, record_header
+from pmol.io.segments import Drop, Segment, drop_counts, find_segments
 from pmol.validate import sample_period
 
 __all__ = [
@@ -95,21 +93,6 @@ __all__ = [
     "TIME_RTOL",
     "SHIFT_ATOL",
 ]
-
-GROUPS = ("ref", "setpoint", "pos", "shift")
-#: Column names of a record file, in the order they are written.
-COLUMNS: tuple[str, ...] = ("t",) + tuple(f"{g}_{a}" for g in GROUPS for a in AXES)
-#: Extra columns of a record with flight modes (format version 2).
-MODE_COLUMNS: tuple[str, ...] = ("mode",) + tuple(f"drop_{a}" for a in AXES)
-REQUIRED = ("t",) + tuple(f"{g}_{a}" for g in ("ref", "setpoint", "pos") for a in AXES)
-#: ``shift`` must equal ``setpoint - ref`` to this many metres per metre of
-#: the largest coordinate (at least 1 m): float round-off only.
-SHIFT_ATOL = 1e-9
-META_KEY = "pmol-record"
-CSV_PREFIX = "# pmol-record "
-#: Newest file format: 1 = the columns COLUMNS; 2 = also MODE_COLUMNS and ``mode_names``.
-FORMAT_VERSION = 2
-_ALL_DROPS = sum(int(d) for d in Drop)
 
 
 class Deviation(NamedTuple):
@@ -186,7 +169,7 @@ class FlightRecord:
     mode_names: dict[int, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        _validate(self, where="", row=_row)
+        _validate_record(self, where="", row=_row)
 
     # ----------------------------------------------------------------- build
     @classmethod
@@ -477,33 +460,11 @@ class FlightRecord:
     def columns(self) -> dict[str, np.ndarray]:
         """The record as named columns: :data:`COLUMNS` (1-D float64 views), then
         :data:`MODE_COLUMNS` (int64) for a record with modes (missing ones: -1 / 0)."""
-        cols = {"t": self.t}
-        for g in GROUPS:
-            a = getattr(self, g)
-            for j, ax in enumerate(AXES):
-                cols[f"{g}_{ax}"] = a[:, j]
-        if self.has_modes:
-            cols["mode"] = self.modes()
-            drop = self.drop if self.drop is not None else np.zeros((self.n_samples, 3), np.int64)
-            for j, ax in enumerate(AXES):
-                cols[f"drop_{ax}"] = drop[:, j]
-        return cols
+        return record_columns(self)
 
     def header(self) -> dict:
         """The non-array fields as the JSON-able dict stored in files."""
-        head = {
-            "format": META_KEY,
-            "version": 2 if self.has_modes else 1,
-            "vehicle": self.vehicle,
-            "dt": self.dt,
-            "scale": self.scale.tolist(),
-            "start": self.start.tolist(),
-            "origin": self.origin.tolist(),
-            "meta": self.meta,
-        }
-        if self.has_modes:
-            head["mode_names"] = {str(k): v for k, v in self.mode_names.items()}
-        return head
+        return record_header(self)
 
     def to_frame(self):
         """A pandas DataFrame with the columns of :meth:`columns`; ``attrs`` holds :meth:`header`.
@@ -520,84 +481,6 @@ class FlightRecord:
         df = pd.DataFrame({k: np.array(v) for k, v in self.columns().items()})
         df.attrs.update(self.header())
         return df
-
-
-def _validate(rec: FlightRecord, *, where: str, row: Callable[[int], str]) -> None:
-    """Coerce and check every field of ``rec`` (called by ``__post_init__``)."""
-    set_ = object.__setattr__
-    if not isinstance(rec.vehicle, str) or not rec.vehicle.strip():
-        raise InputError(f"{where}vehicle", "a non-empty name", rec.vehicle)
-    t = np.asarray(rec.t, dtype=np.float64)
-    if t.ndim != 1 or t.size < 2:
-        raise InputError(f"{where}t", "shape (N,) with N >= 2", t.shape)
-    n = t.size
-    _check_finite(t, "t", where, row)
-    mode = None
-    if rec.mode is not None:
-        mode = _as_int_array(rec.mode, f"{where}mode", (n,), -1, 2**31 - 1)
-    drop, allowed = None, None
-    if rec.drop is not None:
-        drop = _as_int_array(rec.drop, f"{where}drop", (n, 3), 0, _ALL_DROPS)
-        allowed = drop != 0
-    arrays = {}
-    for g in GROUPS:
-        a = _as_float_array(getattr(rec, g), f"{where}{g}", (n, 3))
-        _check_finite(a, g, where, row, allowed)
-        arrays[g] = a
-    dt = rec.dt
-    if isinstance(dt, (np.floating, np.integer)):
-        dt = float(dt)
-    dt = sample_period(f"{where}dt", dt)
-    _check_time(t, float(dt), where, row)
-    finite = {g: np.isfinite(a) for g, a in arrays.items()}
-    both = finite["setpoint"] & finite["ref"]
-    if np.any(finite["shift"] != both):
-        i, j = np.argwhere(finite["shift"] != both)[0]
-        raise InputError(
-            f"{where}shift",
-            "shift = setpoint - ref (NaN exactly where setpoint or ref is NaN)",
-            f"{arrays['shift'][i, j]} in 'shift_{AXES[j]}' at {row(int(i))}",
-        )
-    big = max(
-        float(np.max(np.abs(arrays["setpoint"]), initial=0.0, where=finite["setpoint"])),
-        float(np.max(np.abs(arrays["ref"]), initial=0.0, where=finite["ref"])),
-    )
-    scale_ref = max(1.0, big)
-    err = np.where(both, np.abs(arrays["shift"] - (arrays["setpoint"] - arrays["ref"])), 0.0)
-    if err.max() > SHIFT_ATOL * scale_ref:
-        i, j = np.unravel_index(int(np.argmax(err)), err.shape)
-        raise InputError(
-            f"{where}shift",
-            "shift = setpoint - ref",
-            f"a difference of {err[i, j]:.3g} m in 'shift_{AXES[j]}' at {row(int(i))}",
-        )
-    vec = {}
-    kept_rows = np.flatnonzero(np.isfinite(arrays["ref"]).all(axis=1))
-    r0 = arrays["ref"][kept_rows[0]] if kept_rows.size else np.zeros(3)
-    for name, default in (("scale", np.ones(3)), ("start", r0), ("origin", r0)):
-        value = getattr(rec, name)
-        v = default if value is None else _as_float_array(value, f"{where}{name}", (3,))
-        if not np.all(np.isfinite(v)):
-            raise InputError(f"{where}{name}", "3 finite numbers", v.tolist())
-        vec[name] = v
-    if np.any(vec["scale"] == 0):
-        raise InputError(f"{where}scale", "non-zero factors", vec["scale"].tolist())
-    meta = _check_meta(rec.meta, f"{where}meta")
-    names = _check_mode_names(rec.mode_names, f"{where}mode_names")
-    set_(rec, "t", _frozen(t))
-    for g, a in arrays.items():
-        set_(rec, g, _frozen(a))
-    for name, v in vec.items():
-        set_(rec, name, _frozen(v))
-    for name, v in (("mode", mode), ("drop", drop)):
-        if v is not None:
-            v = v.copy()
-            v.setflags(write=False)
-        set_(rec, name, v)
-    set_(rec, "dt", float(dt))
-    set_(rec, "vehicle", rec.vehicle)
-    set_(rec, "meta", meta)
-    set_(rec, "mode_names", names)
 
 
 def __getattr__(name: str) -> Any:
