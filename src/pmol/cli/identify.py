@@ -7,7 +7,8 @@ import io
 import re
 from pathlib import Path
 
-from pmol.cli._args import add_input, add_output, axes, finite, name
+from pmol.cli._args import add_input, add_output, add_quiet, axes, finite, name
+from pmol.progress import cli_progress
 
 COMMAND = "identify"
 HELP = "Identify a vehicle's closed loop (setpoint to position) from a flight; write MODEL.toml"
@@ -119,9 +120,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--plot",
         kind="file",
         default=None,
-        metavar="FIG.png",
-        help="Also write measured vs model and Bode plots (default: no plot)",
+        metavar="FIG",
+        help="Where to write the figure (measured vs model, Bode plots; default: beside "
+        "MODEL.toml as MODEL.png, or the --format given)",
     )
+    parser.add_argument(
+        "--format",
+        dest="fig_format",
+        choices=("png", "svg", "pdf"),
+        default="png",
+        help="Figure format when --plot is not given",
+    )
+    parser.add_argument(
+        "--no-figures", action="store_true", help="Write no figure (the report has none)"
+    )
+    add_quiet(parser)
 
 
 def _load(args: argparse.Namespace):
@@ -175,6 +188,9 @@ def run(args: argparse.Namespace) -> int:
                 list(args.window),
             ) from None
     name = args.name or re.sub(r"[^A-Za-z0-9_-]", "_", record.vehicle) or "vehicle"
+    progress = cli_progress(args.quiet)
+    if progress is not None:
+        progress(f"identifying {Path(args.record).name} (segments, orders, couplings)")
     try:
         model = identify_record(
             record,
@@ -196,22 +212,40 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.record}: {exc.where}", exc.expected, exc.found, hint=exc.hint
             ) from None
         raise
+    finally:
+        if progress is not None:
+            progress.close()
     text = model.to_toml(name)
-    png = None
-    if args.plot:
-        buf = io.BytesIO()
-        fig = model.plot()
-        fig.savefig(buf, format=Path(args.plot).suffix.lstrip(".").lower(), dpi=110)
-        png = buf.getvalue()
-    atomic_write_text(args.out, text)
-    if png is not None:
-        atomic_write_bytes(args.plot, png)
+    out = Path(args.out)
+    fig_path = None
+    figs: dict[Path, bytes] = {}
+    if not args.no_figures:
+        from pmol.reports.figures import FORMATS
+
+        fig_path = Path(args.plot) if args.plot else out.with_suffix(f".{args.fig_format}")
+        fmt = fig_path.suffix.lstrip(".").lower() or "png"
+        if fmt not in FORMATS:
+            raise InputError("--plot", f"a file ending in one of {list(FORMATS)}", fig_path.name)
+        fig = model.plot()  # on the record's own clock
+        for p, f in [(fig_path, fmt)] + (
+            [(fig_path.with_suffix(".png"), "png")] if fmt == "pdf" else []
+        ):
+            buf = io.BytesIO()
+            fig.savefig(buf, format=f, dpi=110)
+            figs[p] = buf.getvalue()
+    atomic_write_text(out, text)
+    for p, data in figs.items():
+        atomic_write_bytes(p, data)
+    from pmol.reports.pages_files import identify_report
+
+    shown = next((p for p in figs if p.suffix in (".svg", ".png")), None)
+    report = identify_report(out, figure=shown).write(out.with_suffix(".html"))
     print(f"pmol identify: vehicle {name!r} from {args.record}")
     print(model.summary())
     missing = model.not_identified
     print(
-        f"wrote {args.out}"
-        + (f" and {args.plot}" if png is not None else "")
+        f"wrote {out}, {report}"
+        + (f" and {fig_path}" if fig_path is not None else "")
         + f": axes {', '.join(model.axes)} identified"
         + (f"; {', '.join(missing)} not (see above)" if missing else "")
     )

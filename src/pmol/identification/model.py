@@ -6,7 +6,9 @@ the axis was not identified, with the data; its text summary, a frame, and the
 python-control and pmol model conversions are here. Its model file lives in
 :mod:`pmol.identification.model_file`, its plot in
 :mod:`pmol.identification.model_plot` (the methods ``to_table``, ``to_toml``,
-``write`` and ``plot`` call them).
+``write`` and ``plot`` call them). :func:`resonances_outside_band`
+(:mod:`pmol.identification.quality`) and :func:`empirical_response`
+(:mod:`pmol.identification.empirical`) are re-exported here.
 """
 
 from __future__ import annotations
@@ -21,12 +23,26 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import ModelError, OptionalDependencyError
+from pmol.identification.empirical import empirical_response
 from pmol.identification.model_file import model_table, model_toml, write_model
 from pmol.identification.model_plot import plot_model
-from pmol.identification.quality import damping, natural_frequency_hz, sorted_poles
+from pmol.identification.quality import (
+    damping,
+    natural_frequency_hz,
+    resonances_outside_band,
+    sorted_poles,
+)
 from pmol.validate import AXES
 
-__all__ = ["AxisModel", "AxisStatus", "CouplingModel", "IdentifiedModel", "nrmse_fit"]
+__all__ = [
+    "AxisModel",
+    "AxisStatus",
+    "CouplingModel",
+    "IdentifiedModel",
+    "nrmse_fit",
+    "resonances_outside_band",
+    "empirical_response",
+]
 
 
 def nrmse_fit(y: NDArray, yhat: NDArray) -> float:
@@ -404,9 +420,14 @@ class IdentifiedModel:
 
     # ---------------------------------------------------------------- plot
     def plot(self, path: str | os.PathLike | None = None):
-        """Measured vs simulated output and Bode plots with the trusted band shaded
-        (:func:`~pmol.identification.model_plot.plot_model`); saved to ``path`` when
-        given. Returns the matplotlib ``Figure``."""
+        """Measured vs simulated output and Bode plots with the trusted band shaded.
+
+        Times are the record's own clock (:attr:`t`). The Bode panels show the
+        model, the response measured from the data (dots, where the data are
+        coherent) and flag resonances outside the trusted band
+        (:func:`~pmol.identification.model_plot.plot_model`). Saves to ``path``
+        (atomically) when given. Returns the matplotlib ``Figure``.
+        """
         return plot_model(self, path)
 
 

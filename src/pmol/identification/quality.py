@@ -34,6 +34,7 @@ __all__ = [
     "sorted_poles",
     "peak_gain_db",
     "resonance",
+    "resonances_outside_band",
     "unsupported_poles",
 ]
 
@@ -108,6 +109,22 @@ def resonance(
                 f"resonance: a gain peak of {peak:+.1f} dB (> {MAX_PEAK_DB:g} dB) at {where:.3g} Hz"
             )
     return None
+
+
+def resonances_outside_band(
+    num: NDArray, den: NDArray, band_hz: tuple[float, float], f_max_hz: float
+) -> list[tuple[float, float]]:
+    """``(frequency in Hz, peak in dB)`` of a resonant gain peak outside ``band_hz``.
+
+    The same criterion as the identification's warning
+    (:func:`peak_gain_db` above :data:`MAX_PEAK_DB`): a peak the data did not
+    determine when it lies outside the trusted band (or there is none).
+    """
+    peak, where = peak_gain_db(np.asarray(num, float), np.asarray(den, float), f_max_hz)
+    lo, hi = band_hz
+    if peak > MAX_PEAK_DB and (math.isnan(lo) or not lo <= where <= hi):
+        return [(where, peak)]
+    return []
 
 
 def _is_complex(p: NDArray) -> NDArray:
