@@ -29,7 +29,7 @@ __all__ = [
     "AxisData",
     "axis_data",
     "FitContext",
-    "n_params",
+    "samples_needed",
     "try_fit",
     "Candidate",
     "fmt_poles",
@@ -184,11 +184,17 @@ class FitContext:
     delay: int
 
 
-def n_params(paths: list[PathSpec], n_segs: int, offset: bool) -> int:
+def _n_params(paths: list[PathSpec], n_segs: int, offset: bool) -> int:
     """Estimated parameters of a model with ``paths`` on ``n_segs`` segments: denominators,
     free numerator coefficients, initial states and offsets."""
     n = sum(2 * p.order - (p.dc is not None) for p in paths)
     return n + n_segs * (sum(p.order for p in paths) + int(offset))
+
+
+def samples_needed(paths: list[PathSpec], data: AxisData, ctx: FitContext) -> int:
+    """Estimation samples a model with ``paths`` needs on the segments of ``data``:
+    :data:`SAMPLES_PER_PARAMETER` per estimated parameter."""
+    return SAMPLES_PER_PARAMETER * _n_params(paths, len(data.segs), ctx.offset)
 
 
 def try_fit(fun, *args, **kwargs):

@@ -20,12 +20,11 @@ from scipy import stats
 
 from pmol.identification import quality
 from pmol.identification.candidate import (
-    SAMPLES_PER_PARAMETER,
     AxisData,
     Candidate,
     FitContext,
     fmt_poles,
-    n_params,
+    samples_needed,
     try_fit,
 )
 from pmol.identification.oe import OEFit, PathSpec, fit_oe
@@ -168,7 +167,7 @@ def add_couplings(base: Candidate, data: AxisData, cands: list[int], ctx: FitCon
 
 def _try_coupling(base: Candidate, data: AxisData, j: int, ctx: FitContext):
     specs = [p.spec for p in base.fit.paths] + [_coupling_spec(j, ctx)]
-    need = SAMPLES_PER_PARAMETER * n_params(specs, len(data.segs), ctx.offset)
+    need = samples_needed(specs, data, ctx)
     if data.n_est < need:
         return None, f"too few samples for the path ({data.n_est} < {need})"
     known = [p.poles for p in base.fit.paths]

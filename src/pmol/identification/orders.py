@@ -39,12 +39,11 @@ from numpy.typing import NDArray
 from pmol.errors import ModelError
 from pmol.identification.arx import arx_continuous, fit_arx
 from pmol.identification.candidate import (
-    SAMPLES_PER_PARAMETER,
     AxisData,
     Candidate,
     FitContext,
     fmt_poles,
-    n_params,
+    samples_needed,
     try_fit,
 )
 from pmol.identification.oe import OEFit, PathSpec, evaluate_poles, fit_oe
@@ -130,9 +129,7 @@ def scan_orders(data: AxisData, orders: list[int], ctx: FitContext, others=()):
     prev = None
     best = math.inf
     for n in orders:
-        need = SAMPLES_PER_PARAMETER * n_params(
-            [_direct_spec(data.i, n, ctx)] + [sp for sp, _ in others], len(data.segs), ctx.offset
-        )
+        need = samples_needed([_direct_spec(data.i, n, ctx)] + [sp for sp, _ in others], data, ctx)
         if data.n_est < need:
             scan[n] = f"needs {need} estimation samples, the segments have {data.n_est}"
             break
