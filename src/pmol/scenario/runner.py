@@ -31,6 +31,7 @@ from pmol.errors import InputError, LearningError
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.progress import Progress, report
 from pmol.references.routes import Reference
+from pmol.scenario.design import learner_terms
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.schema import Scenario
 from pmol.sim.backends import Simulator, make_simulator
@@ -39,7 +40,7 @@ from pmol.transfer.convergence import convergence_check
 from pmol.transfer.fusion import inverse_variance_weights
 from pmol.transfer.guard import ShiftAssessment, assess_shift
 from pmol.transfer.laws import LearnedShift, SourceTerm, design_term
-from pmol.transfer.robust import RobustChoice, learn_filtered
+from pmol.transfer.robust import RobustChoice, explicit_filter, learn_filtered
 
 __all__ = ["run_scenario", "robust_filter", "GUARD_MODES", "SCENARIO_FIXES"]
 
@@ -63,7 +64,7 @@ def _simulator(sc: Scenario, vehicle: str) -> Simulator:
 def robust_filter(sc: Scenario) -> ZeroPhaseFIR:
     """The scenario's zero-phase robust filter ``Q`` when it is given explicitly."""
     if sc.learning.robust_filter == "lowpass":
-        return ZeroPhaseFIR.lowpass(sc.learning.cutoff_hz, sc.dt)
+        return explicit_filter("lowpass", sc.learning.cutoff_hz, sc.dt).q
     return IDENTITY
 
 
@@ -133,14 +134,6 @@ def _fly(
     pos = _simulator(sc, vehicle).fly(ref.positions + shift, ref.origin)
     meas = measure(pos, noise, rng)
     return Flight(label, vehicle, sc.dt, ref.positions, ref.origin, pos, meas, shift)
-
-
-def _relative_available(lead_src: int | None, lead_learner: int | None) -> int | None:
-    if lead_src is None:
-        return None
-    if lead_learner is None:  # pragma: no cover - rejected by the parser
-        raise AssertionError("a recorded source cannot learn from a live one")
-    return lead_src - lead_learner
 
 
 def identify_vehicles(
@@ -274,15 +267,15 @@ def run_scenario(
         if spec.learns_from:
             terms = [
                 SourceTerm(
-                    model=sc.vehicles[sc.sources[i].vehicle],
-                    scale=sc.sources[i].scale / spec.scale,
-                    h=flights[i].measured_error,
-                    s=flights[i].shift,
-                    weight=1.0 / len(spec.learns_from),
-                    available=_relative_available(sc.sources[i].lead, spec.lead),
-                    name=f"source{i}",
+                    model=t.model,
+                    scale=t.scale,
+                    h=flights[t.source].measured_error,
+                    s=flights[t.source].shift,
+                    weight=t.weight,
+                    available=t.available,
+                    name=f"source{t.source}",
                 )
-                for i in spec.learns_from
+                for t in learner_terms(sc, spec.index)
             ]
             name = f"source{spec.index}"
             learned, robust[name] = _learn(
@@ -327,15 +320,15 @@ def run_scenario(
         weights = list(fusion.weights)
     terms = [
         SourceTerm(
-            model=sc.vehicles[spec.vehicle],
-            scale=spec.scale,
-            h=flights[spec.index].measured_error,
-            s=flights[spec.index].shift,
-            weight=w,
-            available=spec.lead,
-            name=f"source{spec.index}",
+            model=t.model,
+            scale=t.scale,
+            h=flights[t.source].measured_error,
+            s=flights[t.source].shift,
+            weight=t.weight,
+            available=t.available,
+            name=f"source{t.source}",
         )
-        for spec, w in zip(sc.sources, weights, strict=True)
+        for t in learner_terms(sc, None, weights)
     ]
     step("learning the target's shift")
     learned, robust["target"] = _learn(
