@@ -122,7 +122,7 @@ def choices() -> dict[str, tuple[str, ...]]:
     except ImportError:
         schema = importlib.import_module("pmol.scenario.schema")
         get = {
-            "learning.law": importlib.import_module("pmol.transfer.laws").LAWS,
+            "learning.law": importlib.import_module("pmol.transfer.design").LAWS,
             "learning.inverse": schema.INVERSES,
             "learning.robust_filter.kind": ("none", "lowpass"),
             "iterations.law": schema.ILC_LAWS,

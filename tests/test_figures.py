@@ -129,7 +129,7 @@ def test_trials_plot_has_whole_trial_ticks():
 
 
 def test_empirical_response_recovers_a_known_loop():
-    from pmol.identification.model import empirical_response
+    from pmol.identification.empirical import empirical_response
 
     model = VehicleModel.from_table("A", SEED_A, DT)
     rng = np.random.default_rng(3)

@@ -74,7 +74,7 @@ def test_derived_checks_state_what_the_numbers_imply():
 
 
 def test_resonance_flag_uses_the_identifications_peak_criterion():
-    from pmol.identification.model import resonances_outside_band
+    from pmol.identification.quality import resonances_outside_band
 
     # P = wn^2 / (s^2 + 2 zeta wn s + wn^2), zeta = 0.2: peak 1 / (2 zeta sqrt(1 - zeta^2))
     zeta, wn = 0.2, 2 * np.pi * 1.0

@@ -1,4 +1,15 @@
-"""Result of an identification: per-axis models or why not, quality, TOML output, plots."""
+"""Result of an identification: per-axis models or why not, their quality, conversions.
+
+:class:`IdentifiedModel` holds, per axis, an :class:`AxisModel` (the direct path,
+its couplings, fit, poles, bands, warnings) or an :class:`AxisStatus` saying why
+the axis was not identified, with the data; its text summary, a frame, and the
+python-control and pmol model conversions are here. Its model file lives in
+:mod:`pmol.identification.model_file`, its plot in
+:mod:`pmol.identification.model_plot` (the methods ``to_table``, ``to_toml``,
+``write`` and ``plot`` call them). :func:`resonances_outside_band`
+(:mod:`pmol.identification.quality`) and :func:`empirical_response`
+(:mod:`pmol.identification.empirical`) are re-exported here.
+"""
 
 from __future__ import annotations
 
@@ -11,9 +22,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.errors import InputError, ModelError, OptionalDependencyError
-from pmol.identification.quality import damping, natural_frequency_hz
-from pmol.io.atomic import atomic_write_text
+from pmol.errors import ModelError, OptionalDependencyError
+from pmol.identification.empirical import empirical_response
+from pmol.identification.model_file import model_table, model_toml, write_model
+from pmol.identification.model_plot import plot_model
+from pmol.identification.quality import (
+    damping,
+    natural_frequency_hz,
+    resonances_outside_band,
+    sorted_poles,
+)
 from pmol.validate import AXES
 
 __all__ = [
@@ -25,25 +43,6 @@ __all__ = [
     "resonances_outside_band",
     "empirical_response",
 ]
-
-
-def resonances_outside_band(
-    num: NDArray, den: NDArray, band_hz: tuple[float, float], f_max_hz: float
-) -> list[tuple[float, float]]:
-    """``(frequency in Hz, peak in dB)`` of a resonant gain peak outside ``band_hz``.
-
-    The same criterion as the identification's warning
-    (:func:`pmol.identification.quality.peak_gain_db` above
-    :data:`~pmol.identification.quality.MAX_PEAK_DB`): a peak the data did not
-    determine when it lies outside the trusted band (or there is none).
-    """
-    from pmol.identification.quality import MAX_PEAK_DB, peak_gain_db
-
-    peak, where = peak_gain_db(np.asarray(num, float), np.asarray(den, float), f_max_hz)
-    lo, hi = band_hz
-    if peak > MAX_PEAK_DB and (math.isnan(lo) or not lo <= where <= hi):
-        return [(where, peak)]
-    return []
 
 
 def nrmse_fit(y: NDArray, yhat: NDArray) -> float:
@@ -212,21 +211,6 @@ class AxisStatus:
     segments: tuple[tuple[float, float], ...] = ()
 
 
-def _check_name(name: object) -> str:
-    ok = isinstance(name, str) and name and all(c.isalnum() or c in "_-" for c in name)
-    if not ok:
-        raise InputError("name", "a vehicle name of letters, digits, '_' or '-'", name)
-    return name
-
-
-def _floats(a) -> list[float]:
-    return [float(v) for v in np.asarray(a, dtype=float).ravel()]
-
-
-def _pole_pairs(p: NDArray) -> list[list[float]]:
-    return [[float(x.real), float(x.imag)] for x in p]
-
-
 @dataclass
 class IdentifiedModel:
     """Closed-loop model of a vehicle identified from one record.
@@ -329,7 +313,7 @@ class IdentifiedModel:
                 f"  {a}: fit {m.fit:.1f} % ({fit_on}), order {m.order}, DC gain {m.dc_gain:.3f}, "
                 f"trusted {lo:.3g}-{hi:.3g} Hz, segments {segs} s"
             )
-            zs = ", ".join(_pole_str(z) for z in _sorted_poles(m.zeros)) or "none"
+            zs = ", ".join(_pole_str(z) for z in sorted_poles(m.zeros)) or "none"
             lines.append(f"     poles [{poles}] rad/s; damping [{zeta}]; f_n [{fn}] Hz")
             lines.append(f"     zeros [{zs}] rad/s")
             if m.dead_time > 0:
@@ -366,7 +350,7 @@ class IdentifiedModel:
                     "dc_gain": m.dc_gain if m else math.nan,
                     "band_lo_hz": m.band_hz[0] if m else math.nan,
                     "band_hi_hz": m.band_hz[1] if m else math.nan,
-                    "poles": [complex(p) for p in _sorted_poles(m.poles)] if m else [],
+                    "poles": [complex(p) for p in sorted_poles(m.poles)] if m else [],
                     "coupling": ",".join(c.name for c in m.coupling.values()) if m else "",
                 }
             )
@@ -412,119 +396,18 @@ class IdentifiedModel:
         )
 
     def to_table(self) -> dict[str, Any]:
-        """The ``[vehicles.NAME]`` table: entries of the identified axes and the metadata."""
-        out: dict[str, Any] = {}
-        coupling = {}
-        for a in AXES:
-            m = self.axes.get(a)
-            if m is None:
-                continue
-            for name, (num, den) in m.entries().items():
-                tab = {"num": _floats(np.trim_zeros(np.asarray(num), "f")), "den": _floats(den)}
-                if len(name) == 1:
-                    out[name] = tab
-                else:
-                    coupling[name] = tab
-        if coupling:
-            out["coupling"] = coupling
-        out["identification"] = self._metadata()
-        return out
-
-    def _metadata(self) -> dict[str, Any]:
-        from pmol import __version__
-
-        meta: dict[str, Any] = {
-            "method": self.method,
-            "source": self.source,
-            "dt": self.dt,
-            "samples": self.n_samples,
-            "holdout": self.holdout,
-            "fit_on": "held-out" if self.holdout > 0 else "estimation",
-            "dc_gain": "free" if self.free_dc else "unit (P(0) = I: integral action)",
-            "pmol_version": __version__,
-            "identified": [a for a in AXES if a in self.axes],
-            "not_identified": [a for a in AXES if a in self.status and a not in self.axes],
-        }
-        for a in AXES:
-            st = self.status.get(a)
-            if st is None:
-                continue
-            if not st.identified:
-                meta[a] = {
-                    "status": "not identified",
-                    "reason": st.reason,
-                    "segments_s": [[t0, t1] for t0, t1 in st.segments],
-                }
-                continue
-            m = self.axes[a]
-            order_ = np.lexsort((m.poles.imag, np.abs(m.poles)))
-            p = m.poles[order_]
-            info: dict[str, Any] = {
-                "status": "identified",
-                "fit_percent": round(m.fit, 3),
-                "fit_estimation_percent": round(m.fit_estimation, 3),
-                "order": m.order,
-                "dc_gain": m.dc_gain,
-                "peak_db": round(m.peak_db, 3),
-                "band_hz": [m.band_hz[0], m.band_hz[1]],
-                "excited_hz": [m.excited_hz[0], m.excited_hz[1]],
-                "poles": _pole_pairs(p),
-                "pole_std": _floats(m.pole_std[order_]),
-                "zeros": _pole_pairs(_sorted_poles(m.zeros)),
-                "damping": [round(float(z), 4) for z in damping(p)],
-                "natural_frequency_hz": [float(f) for f in natural_frequency_hz(p)],
-                "segments_s": [[t0, t1] for t0, t1 in m.segments],
-                "held_out_s": [[t0, t1] for t0, t1 in m.held_out],
-                "dead_time": m.dead_time,
-                "residual_rms": m.residual_rms,
-                "coupling_kept": [c.name for c in m.coupling.values()],
-            }
-            if self.free_dc:
-                info["offsets"] = _floats(m.offsets)
-            if m.dropped:
-                info["coupling_dropped"] = {f"{j}{a}": why for j, why in m.dropped.items()}
-            for c in m.coupling.values():
-                info[f"coupling_{c.name}"] = {
-                    "poles": _pole_pairs(c.poles),
-                    "dc_gain": c.dc_gain,
-                    "contribution": c.contribution,
-                    "p_value": c.p_value,
-                    "held_out_gain": c.held_out_gain,
-                }
-            if m.warnings:
-                info["warnings"] = list(m.warnings)
-            meta[a] = info
-        return meta
+        """The ``[vehicles.NAME]`` table: entries of the identified axes and the metadata
+        (:func:`~pmol.identification.model_file.model_table`)."""
+        return model_table(self)
 
     def to_toml(self, name: str) -> str:
-        """The model file text: ``[vehicles.NAME]`` entries and ``.identification``.
-
-        Written by ``tomli_w`` (floats with full precision). Axes that were not
-        identified have no entry (``identification.<axis>.status = "not
-        identified"`` and the reason say why); such a file is a partial vehicle.
-        """
-        import tomli_w
-
-        name = _check_name(name)
-        tab = self.to_table()
-        head = [
-            f"# Closed loop of {name!r} identified by pmol ({self.method}) from "
-            f"{self.source or 'data'}",
-            "# continuous-time transfer functions from position setpoint to position,",
-            "# coefficients highest power of s first; pmol discretises them with ZOH.",
-        ]
-        for a, why in self.not_identified.items():
-            head.append(f"# axis {a} NOT identified: {why}")
-        for w in self.warnings:
-            head.append(f"# WARNING {w}")
-        return "\n".join(head) + "\n" + tomli_w.dumps({"vehicles": {name: _plain(tab)}})
+        """The model file text: ``[vehicles.NAME]`` entries and ``.identification``
+        (:func:`~pmol.identification.model_file.model_toml`)."""
+        return model_toml(self, name)
 
     def write(self, path: str | os.PathLike, name: str) -> Path:
         """Write :meth:`to_toml` to ``path`` atomically (nothing is left on error)."""
-        text = self.to_toml(name)
-        path = Path(path)
-        atomic_write_text(path, text)
-        return path
+        return write_model(self, path, name)
 
     def vehicle_model(self, name: str = "identified", dt: float | None = None):
         """A :class:`pmol.models.vehicle.VehicleModel` from the model file table.
@@ -541,168 +424,14 @@ class IdentifiedModel:
 
         Times are the record's own clock (:attr:`t`). The Bode panels show the
         model, the response measured from the data (dots, where the data are
-        coherent) and flag resonances outside the trusted band. Uses matplotlib's
-        object API (no pyplot, safe without a display). Saves to ``path``
-        (atomically) when given. Returns the ``Figure``.
+        coherent) and flag resonances outside the trusted band
+        (:func:`~pmol.identification.model_plot.plot_model`). Saves to ``path``
+        (atomically) when given. Returns the matplotlib ``Figure``.
         """
-        from matplotlib.figure import Figure
-
-        names = list(self.axes)
-        if not names:
-            raise ModelError("no axis was identified: nothing to plot")
-        fig = Figure(figsize=(4.4 * len(names), 9.0), layout="constrained")
-        axs = fig.subplots(3, len(names), squeeze=False)
-        t = self.t
-        f_meas, H_meas, coh = empirical_response(self.u, self.y, self.dt)
-        for c, a in enumerate(names):
-            m = self.axes[a]
-            i = AXES.index(a)
-            ax = axs[0, c]
-            inside = np.isfinite(self.yhat[:, i])
-            meas = np.where(inside, self.y[:, i], np.nan)
-            ax.plot(t, self.u[:, i], lw=0.8, color="C1", alpha=0.6, label="setpoint")
-            ax.plot(t, meas, lw=0.9, color="0.2", label="measured position")
-            ax.plot(t, self.yhat[:, i], lw=0.9, color="C0", ls="--", label="model (simulated)")
-            for k, (h0, h1) in enumerate(m.held_out):
-                lab = "held out for the fit" if k == 0 else None
-                ax.axvspan(h0, h1, color="C2", alpha=0.08, label=lab)
-            ax.set_title(f"{a}: held-out fit {m.fit:.1f} %, {m.order} poles", fontsize=10)
-            ax.set_xlabel("time (s, the record's clock)")
-            ax.set_ylabel(f"{a}, change from the first sample (m)")
-            ax.legend(fontsize=7, loc="best")
-            f = m._freq if m._freq is not None else np.geomspace(0.01, 0.5 / self.dt, 200)
-            s = 2j * np.pi * f
-            G = np.polyval(m.num, s) / np.polyval(m.den, s)
-            mag, ph = axs[1, c], axs[2, c]
-            mag.semilogx(f, 20 * np.log10(np.abs(G)), color="C0", label=f"model, {a} setpoint")
-            for cm in m.coupling.values():
-                Gj = np.polyval(cm.num, s) / np.polyval(cm.den, s)
-                mag.semilogx(
-                    f, 20 * np.log10(np.abs(Gj) + 1e-300), lw=0.8, label=f"coupling {cm.name}"
-                )
-            ph.semilogx(f, np.degrees(np.unwrap(np.angle(G))), color="C0")
-            if H_meas is not None:
-                ok = (coh[:, i] > 0.8) & (f_meas < 0.8 * 0.5 / self.dt)
-                if np.any(ok):
-                    h = H_meas[ok, i, i]
-                    mag.semilogx(
-                        f_meas[ok],
-                        20 * np.log10(np.abs(h)),
-                        "o",
-                        ms=3,
-                        color="0.35",
-                        label="measured (coherence > 0.8)",
-                    )
-                    ph.semilogx(f_meas[ok], np.degrees(np.angle(h)), "o", ms=3, color="0.35")
-            lo, hi = m.band_hz
-            for axx in (mag, ph):
-                if not math.isnan(lo):
-                    lab = "trusted band" if axx is mag else None
-                    axx.axvspan(lo, hi, color="C2", alpha=0.12, label=lab)
-                axx.grid(True, which="both", lw=0.3)
-            for fn, peak in resonances_outside_band(m.num, m.den, m.band_hz, 0.5 / self.dt):
-                right = fn > np.sqrt(f[0] * f[-1])  # label on the side with room
-                for axx in (mag, ph):
-                    axx.axvline(fn, color="C3", ls=":", lw=1.2)
-                mag.annotate(
-                    f"resonance {peak:+.1f} dB at {fn:.2g} Hz\n"
-                    "outside the trusted band:\nnot supported by the data",
-                    (fn, 0.97),
-                    xycoords=("data", "axes fraction"),
-                    ha="right" if right else "left",
-                    va="top",
-                    fontsize=7,
-                    color="C3",
-                    xytext=(-3 if right else 3, 0),
-                    textcoords="offset points",
-                )
-            band = "no trusted band" if math.isnan(lo) else f"trusted {lo:.3g}-{hi:.3g} Hz"
-            mag.set_title(f"{band} (shaded): {a} setpoint to position", fontsize=10)
-            mag.set_ylabel("magnitude (dB)")
-            mag.legend(fontsize=7, loc="lower left")
-            ph.set_ylabel("phase (deg)")
-            ph.set_xlabel("frequency (Hz)")
-        if path is not None:
-            from pmol.io.atomic import atomic_path
-
-            path = Path(path)
-            with atomic_path(path) as tmp:
-                fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110)
-        return fig
-
-
-def empirical_response(
-    u: NDArray, y: NDArray, dt: float, segments: int = 8
-) -> tuple[NDArray, NDArray | None, NDArray]:
-    """The frequency response measured from data: ``(f_hz, H, coherence)``.
-
-    Welch cross-spectra of the first differences of ``u`` and ``y`` (``(N, 3)``;
-    the difference is the same filter on both, so ``H`` is unchanged) give
-    ``H(f) = S_yu S_uu^-1`` over the excited inputs (``(F, 3, 3)``, zero for
-    unexcited ones) and the ordinary coherence of each diagonal entry
-    (``(F, 3)``). ``H`` is ``None`` when no input moves.
-    """
-    from scipy import signal
-
-    u, y = np.asarray(u, float), np.asarray(y, float)
-    ok = np.all(np.isfinite(u), axis=1) & np.all(np.isfinite(y), axis=1)
-    if not ok.all():  # the longest stretch without a gap
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
-        runs = edges.reshape(-1, 2)
-        if runs.size == 0:
-            return np.zeros(0), None, np.zeros((0, 3))
-        a, b = runs[np.argmax(runs[:, 1] - runs[:, 0])]
-        u, y = u[a:b], y[a:b]
-    du, dy = np.diff(u, axis=0), np.diff(y, axis=0)
-    n = du.shape[0]
-    nper = min(n // 2, max(16, n // segments))  # several segments: a meaningful coherence
-    exc = [j for j in range(du.shape[1]) if np.ptp(du[:, j]) > 0]
-    if not exc or n < 16:
-        return np.zeros(0), None, np.zeros((0, 3))
-    kw = dict(fs=1.0 / dt, nperseg=nper, detrend="constant")
-    f, _ = signal.welch(du[:, exc[0]], **kw)
-    Suu = np.zeros((f.size, len(exc), len(exc)), complex)
-    Syu = np.zeros((f.size, 3, len(exc)), complex)
-    for a, j in enumerate(exc):
-        for b, k in enumerate(exc):
-            Suu[:, a, b] = signal.csd(du[:, j], du[:, k], **kw)[1]
-        for i in range(3):
-            Syu[:, i, a] = signal.csd(du[:, j], dy[:, i], **kw)[1]
-    H = np.zeros((f.size, 3, 3), complex)
-    coh = np.zeros((f.size, 3))
-    keep = f > 0
-    # S_yu[i, j] = E[conj(U_j) Y_i] = (H S_uu^T)[i, j], so H = S_yu S_uu^-T
-    Hx = np.linalg.solve(Suu[keep], Syu[keep].transpose(0, 2, 1))
-    H[np.ix_(keep, range(3), exc)] = Hx.transpose(0, 2, 1)
-    for a, j in enumerate(exc):
-        Syy = signal.welch(dy[:, j], **kw)[1]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            coh[:, j] = np.abs(Syu[:, j, a]) ** 2 / (Suu[:, a, a].real * Syy)
-    coh = np.nan_to_num(coh)
-    return f[keep], H[keep], coh[keep]
-
-
-def _sorted_poles(p: NDArray) -> NDArray:
-    p = np.asarray(p, dtype=complex)
-    return p[np.lexsort((p.imag, np.abs(p)))]
+        return plot_model(self, path)
 
 
 def _pole_str(p: complex) -> str:
     if abs(p.imag) < 1e-9 * max(1.0, abs(p)):
         return f"{p.real:.4g}"
     return f"{p.real:.4g}{p.imag:+.4g}j"
-
-
-def _plain(v: Any) -> Any:
-    """``v`` with numpy scalars and tuples turned into the types ``tomli_w`` writes."""
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_plain(x) for x in v]
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v)
-    return v
