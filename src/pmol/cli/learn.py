@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pmol.cli._args import add_input, add_output, positive
+from pmol.cli._args import add_input, add_output, add_quiet, positive
 from pmol.errors import InputError
 from pmol.io.atomic import atomic_path
 from pmol.models.files import load_vehicle_models
+from pmol.progress import cli_progress
 from pmol.references.files import load_route
 from pmol.reports.output import write_series_csv
 from pmol.scenario.checks import lowpass_cutoff
@@ -152,10 +153,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="Write a shift that fails the flyability guard (chatters, leaves the route's "
         "excursion or makes the predicted error worse), with a warning",
     )
+    p.add_argument(
+        "--format",
+        dest="fig_format",
+        choices=("png", "svg", "pdf"),
+        default="png",
+        help="Format of the figure written beside SHIFT.csv",
+    )
+    p.add_argument("--no-figures", action="store_true", help="Write no figure")
+    add_quiet(p)
 
 
 def _is_record(path: str) -> bool:
-    from pmol.io.records import CSV_PREFIX
+    from pmol.io.record_layout import CSV_PREFIX
 
     p = Path(path)
     if p.suffix.lower() == ".parquet":
@@ -210,21 +220,28 @@ def run(args: argparse.Namespace) -> int:
         records.append(part)
         if note:
             notes.append(note)
-    res = learn_from_records(
-        records,
-        models,
-        target,
-        route,
-        law=args.law,
-        weights=args.weights,
-        robust_filter=kind,
-        cutoff_hz=args.lowpass_hz,
-        max_shift=args.max_shift,
-        inverse_weights=args.inverse_weights,
-        route_tolerance=args.route_tolerance,
-        guard="warn" if args.force else "refuse",
-        fixes=CLI_FIXES,
-    )
+    progress = cli_progress(args.quiet)
+    if progress is not None:
+        progress(f"learning from {len(records)} record(s), {route.shape[0]} samples")
+    try:
+        res = learn_from_records(
+            records,
+            models,
+            target,
+            route,
+            law=args.law,
+            weights=args.weights,
+            robust_filter=kind,
+            cutoff_hz=args.lowpass_hz,
+            max_shift=args.max_shift,
+            inverse_weights=args.inverse_weights,
+            route_tolerance=args.route_tolerance,
+            guard="warn" if args.force else "refuse",
+            fixes=CLI_FIXES,
+        )
+    finally:
+        if progress is not None:
+            progress.close()
     t = np.arange(route.shape[0]) * dt
     cols = {"t": t}
     for group, values in (("ref", route), ("setpoint", route + res.shift), ("shift", res.shift)):
@@ -232,6 +249,7 @@ def run(args: argparse.Namespace) -> int:
             cols[f"{group}_{ax}"] = values[:, i]
     with atomic_path(args.out) as tmp:
         write_series_csv(cols, tmp)
+    report = _write_report(args, records, res, route, t, dt, notes)
     print(
         f"pmol learn: {len(records)} record(s), {route.shape[0]} samples at dt = {dt} s, "
         f"{args.law} law, target {target.name!r}"
@@ -247,7 +265,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"robust filter: {rf.kind}"
         + (f" at {rf.cutoff_hz:.3g} Hz" if rf.cutoff_hz else "")
-        + (f" ({rf.reason})" if rf.requested == "auto" else "")
+        + (" (auto: the reason is in the warnings)" if rf.requested == "auto" else "")
     )
     g = res.guard
     print(
@@ -257,5 +275,47 @@ def run(args: argparse.Namespace) -> int:
     )
     for w in notes + res.warnings:
         print(f"warning: {w}")
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out} and {report}")
     return 0
+
+
+def _write_report(args, records, res, route, t, dt, notes) -> Path:
+    """``SHIFT.json`` (what was learned), the figure and ``SHIFT.html`` beside ``SHIFT.csv``."""
+    from pmol.io.atomic import atomic_write_text
+    from pmol.reports.output import json_dumps
+    from pmol.reports.pages_files import learn_report
+
+    out = Path(args.out)
+    meta = {
+        "target": args.target,
+        "law": args.law,
+        "dt": dt,
+        "samples": int(route.shape[0]),
+        "robust_filter": res.robust.kind,
+        "lowpass_hz": res.robust.cutoff_hz,
+        "max_shift_m": args.max_shift,
+        "flyability": {
+            "passed": bool(res.guard.ok),
+            "max_abs_shift_m": res.guard.max_abs_shift_m,
+            "bound_m": res.guard.bound_m,
+            "chatter_rms_m": res.guard.chatter_rms_m,
+            "chatter_limit_m": res.guard.chatter_limit_m,
+        },
+        "records": [
+            {"file": str(f), "vehicle": r.vehicle, "scale": list(lam), "weight": w}
+            for f, r, lam, w in zip(args.records, records, res.scales, res.weights, strict=True)
+        ],
+        "predicted_rms_without_m": rms_error(res.predicted_error_without),
+        "predicted_rms_with_m": rms_error(res.predicted_error),
+        "max_abs_shift_m": float(np.abs(res.shift).max()),
+        "warnings": list(notes) + list(res.warnings),
+    }
+    atomic_write_text(out.with_suffix(".json"), json_dumps(meta))
+    if not args.no_figures:
+        from pmol.reports.figures import learn_figure, save_figure
+
+        fig = learn_figure(
+            t, route, res.shift, res.predicted_error, res.predicted_error_without, res.guard
+        )
+        save_figure(fig, out.with_suffix(f".{args.fig_format}"))
+    return learn_report(out).write(out.with_suffix(".html"))

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from pmol.cli._args import add_input, add_output, add_quiet
-from pmol.cli._common import fly_and_write
+from pmol.cli._common import add_format_argument, fly_and_write
 from pmol.scenario.schema import load_scenario
 
 COMMAND = "run"
@@ -16,7 +16,8 @@ HELP = "Fly a scenario file (sources, learning, target) and write metrics, serie
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_input(p, "scenario", metavar="SCENARIO.toml", help="Scenario file (TOML)")
     add_output(p, kind="dir", required=True, metavar="DIR", help="Output directory")
-    p.add_argument("--no-figures", action="store_true", help="Skip the PNG figures")
+    p.add_argument("--no-figures", action="store_true", help="Skip the figures")
+    add_format_argument(p)
     add_quiet(p)
     p.add_argument(
         "--records",
@@ -38,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
         sc,
         args.out,
         figures=not args.no_figures,
+        fmt=args.fig_format,
         scenario_text=text,
         records=args.records,
         guard="warn" if args.force else "refuse",

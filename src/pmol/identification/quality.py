@@ -31,8 +31,10 @@ __all__ = [
     "POLE_BAND_FACTOR",
     "damping",
     "natural_frequency_hz",
+    "sorted_poles",
     "peak_gain_db",
     "resonance",
+    "resonances_outside_band",
     "unsupported_poles",
 ]
 
@@ -55,6 +57,12 @@ def damping(poles: NDArray) -> NDArray:
 def natural_frequency_hz(poles: NDArray) -> NDArray:
     """``|p| / (2 pi)`` of each pole (Hz)."""
     return np.abs(np.asarray(poles, dtype=complex)) / (2 * math.pi)
+
+
+def sorted_poles(p: NDArray) -> NDArray:
+    """Poles (or zeros) by magnitude, then imaginary part: the order of reports and files."""
+    p = np.asarray(p, dtype=complex)
+    return p[np.lexsort((p.imag, np.abs(p)))]
 
 
 def peak_gain_db(num: NDArray, den: NDArray, f_max_hz: float) -> tuple[float, float]:
@@ -101,6 +109,22 @@ def resonance(
                 f"resonance: a gain peak of {peak:+.1f} dB (> {MAX_PEAK_DB:g} dB) at {where:.3g} Hz"
             )
     return None
+
+
+def resonances_outside_band(
+    num: NDArray, den: NDArray, band_hz: tuple[float, float], f_max_hz: float
+) -> list[tuple[float, float]]:
+    """``(frequency in Hz, peak in dB)`` of a resonant gain peak outside ``band_hz``.
+
+    The same criterion as the identification's warning
+    (:func:`peak_gain_db` above :data:`MAX_PEAK_DB`): a peak the data did not
+    determine when it lies outside the trusted band (or there is none).
+    """
+    peak, where = peak_gain_db(np.asarray(num, float), np.asarray(den, float), f_max_hz)
+    lo, hi = band_hz
+    if peak > MAX_PEAK_DB and (math.isnan(lo) or not lo <= where <= hi):
+        return [(where, peak)]
+    return []
 
 
 def _is_complex(p: NDArray) -> NDArray:

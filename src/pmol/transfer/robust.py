@@ -31,8 +31,8 @@ respond up there). A low pass on the learned shift is the seed's robust filter;
    otherwise a causal Butterworth low pass on the learner's shift
    (:class:`CausalLowpass`, order 2, else 4), which needs no preview but lags.
 
-``"lowpass"`` (zero phase, Hamming window) and ``"causal-lowpass"`` with a
-``cutoff_hz`` ask for a filter directly; ``"none"`` for none.
+``"lowpass"`` (zero phase, the same Kaiser window) and ``"causal-lowpass"`` with
+a ``cutoff_hz`` ask for a filter directly; ``"none"`` for none.
 """
 
 from __future__ import annotations
@@ -48,9 +48,10 @@ from pmol.errors import InputError
 from pmol.lti.statespace import DiscreteSS, block_diag
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
+from pmol.transfer.design import LawFilters, design_term
 from pmol.transfer.fusion import noise_std_estimate
 from pmol.transfer.guard import CHATTER_FRACTION, assess_shift
-from pmol.transfer.laws import LawFilters, LearnedShift, SourceTerm, design_term, learn_shift
+from pmol.transfer.laws import LearnedShift, SourceTerm, learn_shift
 
 __all__ = [
     "KINDS",
@@ -194,7 +195,7 @@ def explicit_filter(kind: str, cutoff_hz: float | None, dt: float) -> RobustChoi
     if cutoff_hz is None:
         raise InputError("learning.robust_filter.cutoff_hz", f"a cutoff in Hz for {kind}", None)
     if kind == "lowpass":
-        q = ZeroPhaseFIR.lowpass(float(cutoff_hz), dt)
+        q = ZeroPhaseFIR.lowpass(float(cutoff_hz), dt, window=WINDOW)
         return RobustChoice(
             "lowpass", q=q, cutoff_hz=float(cutoff_hz), requested=kind, reason="as asked"
         )
@@ -386,9 +387,11 @@ def learn_filtered(
         learned.warnings.append(f"{learner_name}: robust filter: {choice.reason}")
         return learned, choice
     fc = top if fc0 is None else min(top, fc0)
+    lowest = min(MIN_CUTOFF_HZ, top / 4.0)  # a trusted band may end below MIN_CUTOFF_HZ
     tried = 0
     inside = "" if band is None else f" (inside the models' trusted band, < {band:.3g} Hz)"
-    while fc >= MIN_CUTOFF_HZ * (1 - 1e-9):
+    choice = _candidate(fc, dt, choice_terms, CAUSAL_ORDERS[0])
+    while fc >= lowest * (1 - 1e-9):
         for order in CAUSAL_ORDERS:
             choice = _candidate(fc, dt, choice_terms, order)
             learned = learn(choice)
@@ -412,7 +415,7 @@ def learn_filtered(
                 break
         fc *= 0.8
     choice.reason = (
-        f"no low pass down to {MIN_CUTOFF_HZ:g} Hz makes the shift flyable (noise estimated up "
+        f"no low pass down to {lowest:.3g} Hz makes the shift flyable (noise estimated up "
         f"to {max(max(n) for n in noise):.3g} m): the last one tried is used"
     )
     choice.noise_std_m = noise

@@ -1,7 +1,7 @@
 r"""The learning laws sample by sample, for live use, in bounded memory.
 
 :class:`StreamingTerm` runs one source term of a law with the very filter objects
-of :func:`pmol.transfer.laws.design_term` (every inverse: causal, stable, ZPETC,
+of :func:`pmol.transfer.design.design_term` (every inverse: causal, stable, ZPETC,
 norm-optimal), one source sample at a time; :class:`StreamingLearner` sums the
 terms, guards against non-finite values and saturates, like
 :func:`~pmol.transfer.laws.learn_shift`. Both give the batch numbers on the same
@@ -64,14 +64,8 @@ from pmol.lti.statespace import DiscreteSS, stack_inputs
 from pmol.lti.stream import Advance, CausalStage, Chain, HeldStage
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
-from pmol.transfer.laws import (
-    LawFilters,
-    apply_term,
-    design_term,
-    learned_axes,
-    start_ramp,
-    term_warnings,
-)
+from pmol.transfer.design import LawFilters, design_term
+from pmol.transfer.laws import apply_term, learned_axes, start_ramp, term_warnings
 
 __all__ = ["LiveSource", "StreamingTerm", "StreamingLearner", "lead_of"]
 
@@ -115,7 +109,7 @@ class StreamingTerm:
     Parameters
     ----------
     filters
-        The term's filters (from :func:`~pmol.transfer.laws.design_term`, designed
+        The term's filters (from :func:`~pmol.transfer.design.design_term`, designed
         with the same ``available`` for the same inverse as the batch law).
     available
         The source's lead over the learner in samples, or ``"all"`` / ``None``
@@ -129,6 +123,7 @@ class StreamingTerm:
         self.emitted = 0
         self._ended = False
         self._pending: deque[NDArray] = deque()
+        self._last_core: NDArray | None = None
         self._zero = np.zeros(3)
         if self.available is None:
             self.late = 0
@@ -204,6 +199,11 @@ class StreamingTerm:
             core = self._pair()
             core.extend(self._outer.finish())
         self._pending.extend(core)
+        # the record's last core sample is held at the one before (as apply_term)
+        if len(self._pending) >= 2:
+            self._pending[-1] = self._pending[-2]
+        elif self._pending and self._last_core is not None:
+            self._pending[-1] = self._last_core
         return self._drain()
 
     def _pair(self) -> list[NDArray]:
@@ -220,7 +220,8 @@ class StreamingTerm:
             if self.emitted < self.late:
                 out.append(self._zero.copy())
             elif self._pending:
-                out.append(w * self._pending.popleft())
+                self._last_core = self._pending.popleft()
+                out.append(w * self._last_core)
             else:
                 break
             self.emitted += 1
@@ -369,13 +370,13 @@ class StreamingLearner:
         self._parts[k].extend(term.push(h, s))
         return self._drain()
 
-    def finish(self) -> list[NDArray[np.float64]]:
-        """Every source's record ended."""
-        for k, term in enumerate(self.terms):
-            if term is not None:
-                self._parts[k].extend(term.finish())
+    def finish(self, k: int | None = None) -> list[NDArray[np.float64]]:
+        """Every source's record ended; or only source ``k``'s (its term emits the rest)."""
+        for j, term in enumerate(self.terms):
+            if term is not None and (k is None or j == k):
+                self._parts[j].extend(term.finish())
         out = self._drain()
-        if self.saturated_samples:
+        if k is None and self.saturated_samples:
             self.warnings.append(
                 f"{self.learner_name}: the shift was saturated at {self.max_shift} m on "
                 f"{self.saturated_samples} of {self.emitted} samples"
