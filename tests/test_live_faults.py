@@ -94,7 +94,12 @@ def check_limits(node):
 def governor_replay(node):
     """The target's shift, recomputed: the governor fed what arrived in time (else None)."""
     gov = make_governor(
-        DT, LIMITS["max_shift"], LIMITS["max_speed"], LIMITS["max_accel"], node.start
+        DT,
+        LIMITS["max_shift"],
+        LIMITS["max_speed"],
+        LIMITS["max_accel"],
+        node.start,
+        route=node.ref,  # as the node builds it: the route sets the braking authority
     )
     out = []
     for i in range(node.i):
