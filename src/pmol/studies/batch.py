@@ -47,8 +47,9 @@ from pmol.transfer.laws import (
     LawFilters,
     LearnedShift,
     design_term,
+    hold_last,
     learned_axes,
-    start_ramp,
+    ramp_in,
     term_warnings,
 )
 from pmol.transfer.robust import explicit_filter
@@ -187,15 +188,11 @@ def _apply_term(filt: LawFilters, h: NDArray, available: int | None) -> NDArray:
     pre = fleet_run(filt.pre_h, h)
     x = np.concatenate([pre[:, 1:], pre[:, -1:]], axis=1)
     xq = _fleet(apply_with_preview(_channels(x), filt.q, b["q_h"]), K)
-    half = filt.q.half
-    if half and N:  # the inverse starts from rest: the low-passed input ramps in
-        n = min(half, N)
-        xq = xq.copy()
-        xq[:, :n] *= start_ramp(half)[:n, None]
+    xq = ramp_in(xq, filt.q.half)  # the inverse starts from rest (as apply_term)
     out = _inverse(filt, xq, b["inverse"])
     if filt.mid is not None:
         out = fleet_run(filt.post, _inverse(filt, fleet_run(filt.mid, out), b["inverse_outer"]))
-    return filt.weight * out
+    return filt.weight * hold_last(out)
 
 
 def _fly(systems: list[DiscreteSS], setpoint: NDArray, start: NDArray) -> NDArray:

@@ -40,6 +40,8 @@ __all__ = [
     "learn_shift",
     "LearnedShift",
     "learned_axes",
+    "ramp_in",
+    "hold_last",
 ]
 
 
@@ -66,12 +68,25 @@ def start_ramp(half: int) -> NDArray[np.float64]:
     return psi(u) / (psi(u) + psi(1.0 - u))
 
 
-def _start_from_rest(x: NDArray, half: int) -> NDArray:
-    if half == 0 or x.shape[0] == 0:
+def ramp_in(x: NDArray, half: int) -> NDArray:
+    """``x`` (``(..., N, 3)``, samples on the second-last axis) times :func:`start_ramp` on
+    its first ``half`` samples: the inverse's input under a robust filter of that half-length."""
+    N = x.shape[-2]
+    if half == 0 or N == 0:
         return x
-    n = min(half, x.shape[0])
+    n = min(half, N)
     out = x.copy()
-    out[:n] *= start_ramp(half)[:n, None]
+    out[..., :n, :] *= start_ramp(half)[:n, None]
+    return out
+
+
+def hold_last(out: NDArray) -> NDArray:
+    """The last sample's shift moves no output inside the record (it acts at ``t_N``): hold
+    the one before (samples on the second-last axis), instead of what the inverse makes of
+    the record's held last sample (a braking jump of up to metres when the record ends in
+    motion)."""
+    if out.shape[-2] >= 2:
+        out[..., -1, :] = out[..., -2, :]
     return out
 
 
@@ -98,21 +113,12 @@ def apply_term(
         pre = pre + filters.pre_s.run(s)
     # advance: x[t] = pre[t + 1], i.e. source sample t + 1 is needed at t
     x = np.vstack([pre[1:], pre[-1:]])
-    xq = _start_from_rest(apply_with_preview(x, filters.q, b["q_h"]), filters.q.half)
+    xq = ramp_in(apply_with_preview(x, filters.q, b["q_h"]), filters.q.half)
     out = filters.inverse.apply(xq, b["inverse"])
     if filters.mid is not None:
         y = out + apply_with_preview(s, filters.q, b["q_s"])
         out = filters.post.run(filters.inverse.apply(filters.mid.run(y), b["inverse_outer"]))
-    return filters.weight * _hold_last(out)
-
-
-def _hold_last(out: NDArray) -> NDArray:
-    """The last sample's shift moves no output inside the record (it acts at ``t_N``): hold
-    the one before, instead of what the inverse makes of the record's held last sample (a
-    braking jump of up to metres when the record ends in motion)."""
-    if out.shape[0] >= 2:
-        out[-1] = out[-2]
-    return out
+    return filters.weight * hold_last(out)
 
 
 def term_warnings(filters: LawFilters, available: int | None, who: str) -> list[str]:
