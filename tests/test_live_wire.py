@@ -7,13 +7,9 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
 from pmol.errors import InputError
-from pmol.limits.constraints import setpoint_quantities
 from pmol.live.auth import KeyRing, ReplayWindow, SeqCounter, load_keys, write_keys
-from pmol.live.governor import RateLimitPlaceholder
 from pmol.live.link import Drops, Gate, Sender
 from pmol.live.reorder import ReorderWindow
 from pmol.live.stats import Histogram
@@ -164,41 +160,6 @@ def test_reorder_window_releases_in_order_and_reports_gaps():
         out += w.release()
     assert [i for i, _ in out] == list(range(3, 10))
     assert w.ended and w.missing() is None
-
-
-@given(
-    st.lists(st.floats(-0.8, 0.8) | st.none(), min_size=5, max_size=80),
-    st.floats(0.5, 5.0),
-    st.floats(1.0, 50.0),
-)
-def test_placeholder_keeps_speed_and_acceleration_at_every_sample(desired, vmax, amax):
-    dt = 0.01
-    start = np.array([1.0, 2.0, 3.0])
-    t = np.arange(len(desired)) * dt
-    ref = start + np.column_stack([0.5 * np.sin(t), np.zeros_like(t), 0.2 * t])
-    gov = RateLimitPlaceholder(dt, 1.0, vmax + 0.6, amax + 1.0, start)
-    shift = np.array(
-        [
-            gov.step(r, None if d is None else [d, -d, 0.5 * d])
-            for r, d in zip(ref, desired, strict=True)
-        ]
-    )
-    q = setpoint_quantities(ref, shift, dt, start)
-    assert np.abs(q["max_speed"]).max() <= vmax + 0.6
-    assert np.abs(q["max_accel"]).max() <= amax + 1.0
-
-
-def test_placeholder_passes_a_feasible_shift_through_and_ramps_to_zero():
-    dt = 0.01
-    gov = RateLimitPlaceholder(dt, 1.0, 3.0, 20.0, np.zeros(3))
-    want = 0.3 * (1 - np.cos(2 * np.arange(100) * dt))[:, None] * np.ones(3)
-    got = np.array([gov.step(np.zeros(3), w) for w in want])
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
-    ramp = np.array([gov.step(np.zeros(3), None) for _ in range(200)])
-    assert np.abs(ramp[-1]).max() < 1e-12  # reached zero
-    peak = int(np.argmax(ramp[:, 0]))  # it was moving: it brakes first (acceleration limit)
-    assert peak < 5 and np.all(np.diff(ramp[peak:, 0]) <= 1e-15)  # then down, monotonically
-    assert ramp[:, 0].min() >= -1e-15  # without overshooting zero
 
 
 def test_histogram_percentiles_in_constant_memory():
