@@ -191,7 +191,7 @@ def test_exact_model_inverse_with_gamma_1_zeroes_the_error_after_one_trial(nomin
 
 def test_inverse_law_refuses_a_non_minimum_phase_model(truth):
     # the 3rd-order loop has a sampling zero near -3.7: its causal inverse diverges
-    with pytest.raises(LearningError, match="non-minimum phase"):
+    with pytest.raises(LearningError, match=r"zeros \[-3\.\d+, -3\.\d+, -3\.\d+\] outside"):
         IlcLaw.design("inverse", truth)
     IlcLaw.design("norm-optimal", truth)  # the lifted law is bounded
 

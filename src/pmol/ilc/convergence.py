@@ -252,10 +252,11 @@ def lifted_trial_map(
     k = c * (n - 1)
     L1 = law.lifted_gain(n, ax)
     Pa = block_toeplitz(_select(plant.discrete.advanced().markov(n - 1), ax))
-    if law.q.half == 0:
+    R = law.lifted_leak(n, ax)
+    if law.q.half == 0 and not R.any():
         return np.eye(k) - Pa @ L1, "error"
     Q1 = np.kron(law.lifted_q(n - 1), np.eye(c))
-    return Q1 @ (np.eye(k) - L1 @ Pa), "shift"
+    return Q1 @ (np.eye(k) - R - L1 @ Pa), "shift"
 
 
 def ilc_convergence(

@@ -31,9 +31,14 @@ iteration and the trial map is exact (see :mod:`pmol.ilc.convergence`).
 ``"pd"``
     ``L = k_p + k_d (1 - z^-1) / dt``, run from rest (``e[-1] = 0``).
 ``"inverse"``
-    ``L = gamma (z P)^-1``, the causal inverse of the nominal advanced loop. Its
-    poles are the zeros of ``z P``, so for a non-minimum-phase model it would
-    diverge and the law is refused. On request (``noncausal_inverse=True``) the
+    ``L = gamma (z P)^-1``, the causal inverse of the nominal advanced loop: the
+    lifted ``Pa^-1`` of the finite trial (lower triangular, ``C B`` on the diagonal),
+    run as a recursion. Its poles are the zeros of ``z P``. Zeros on the unit
+    circle (within 1e-6, e.g. the zero at ``z = 1`` of an input-to-position loop
+    ``Gu`` with an integrating controller) make it grow at most polynomially over a
+    trial: accepted, the finite-trial inverse is exact and bounded. A zero outside
+    the circle makes it grow as ``|z|^t``: refused, naming the zeros. On request
+    (``noncausal_inverse=True``) the
     stable non-causal inverse of :func:`pmol.inverse.registry.make_inverse`
     (``method="stable"``, over the whole record) is used instead. It is bounded
     but not a cure: on the 3rd-order loop (zero near -3.7) with an exact model it
@@ -44,7 +49,17 @@ iteration and the trial map is exact (see :mod:`pmol.ilc.convergence`).
     ``L = (Pa' Pa + lam I + mu D' D)^-1 Pa'`` on the lifted trial (``Pa`` the
     lifted ``z P``, ``D`` the lifted first difference, both on the ``N - 1``
     reachable samples), computed exactly by a Riccati recursion
-    (:mod:`pmol.ilc.norm_optimal`), linear in ``N``.
+    (:mod:`pmol.ilc.norm_optimal`), linear in ``N``. ``rho > 0`` adds the penalty
+    ``rho |u_{j+1}|^2`` on the size of the adjustment itself (the peer's ``rho``;
+    ``lam`` weights the change ``u_{j+1} - u_j``): the update is then
+    ``u_{j+1} = (Pa'Pa + (lam + rho) I + mu D'D)^-1 ((Pa'Pa + lam I + mu D'D) u_j + Pa' e)``
+    and leaves an error ``rho``-sized instead of driving it to 0 (robust to noise).
+``"gradient"``
+    ``L = beta Pa'``, by a backward recursion (:mod:`pmol.ilc.gradient`); the
+    default ``beta = 1 / ||P||_inf^2``; ``beta >= 2 / ||P||_inf^2`` is refused.
+``"model-free"``
+    The gradient step measured with two more flights per trial, without a model
+    (:mod:`pmol.ilc.model_free`); ``alpha`` scales the probe, ``beta`` the step.
 
 ``Q`` at the trial's ends: the filter reaches beyond the record; by default the
 record is mirrored about its first and last sample (``q_edges="mirror"``), so
@@ -56,25 +71,38 @@ truth, the largest singular value of the trial map is 1.27 with held ends (not
 monotonic) and 0.48 with mirrored ones.
 
 Gains ``k_p``, ``k_d`` are a number, three numbers (one per axis) or a 3 x 3
-matrix; ``k_d`` is in s. ``gamma``, ``lam`` and ``mu`` are dimensionless numbers.
+matrix; ``k_d`` is in s. ``gamma``, ``lam``, ``mu``, ``rho``, ``alpha`` and ``beta`` are
+dimensionless numbers. Where the shift enters (the setpoint or the plant input) does
+not change a law: it is designed on the model of that entry (``Gr`` or ``Gu``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pmol.errors import InputError, LearningError, PmolError
+from pmol.errors import InputError
+from pmol.ilc.gradient import adjoint, check_step
+from pmol.ilc.kinds import (
+    GAIN_CHECKS,
+    GAINS,
+    ILC_LAWS,
+    KINDS,
+    Q_EDGES,
+    IlcLawKind,
+    as_q_filter,
+    block_toeplitz,
+    check_signal,
+    design_inverse,
+)
+from pmol.ilc.model_free import ROLLOUTS, Rollout, model_free_step
 from pmol.ilc.norm_optimal import NormOptimalSolver
-from pmol.inverse.registry import make_inverse
 from pmol.lti.lq import LQTracking
 from pmol.lti.statespace import DiscreteSS, static_gain
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR, apply_with_preview
+from pmol.lti.zerophase import ZeroPhaseFIR, apply_with_preview
 from pmol.models.vehicle import VehicleModel
 from pmol.validate import gain_matrix, nonnegative, positive
 
@@ -89,73 +117,6 @@ __all__ = [
     "as_q_filter",
     "block_toeplitz",
 ]
-
-
-@dataclass(frozen=True)
-class IlcLawKind:
-    """One entry of :data:`ILC_LAWS`: a law's name, gains (with defaults) and summary.
-
-    :meth:`design` is its factory (:meth:`IlcLaw.design` with this name).
-    """
-
-    name: str
-    gains: Mapping[str, float]
-    summary: str
-
-    def design(self, model: VehicleModel, **options: Any) -> IlcLaw:
-        """``IlcLaw.design(self.name, model, **options)``."""
-        return IlcLaw.design(self.name, model, **options)
-
-
-#: Every ILC law by the name a user writes (``[iterations] law``), in the docs' order.
-ILC_LAWS: Mapping[str, IlcLawKind] = MappingProxyType(
-    {
-        k.name: k
-        for k in (
-            IlcLawKind("p", MappingProxyType({"kp": 1.0}), "L = kp"),
-            IlcLawKind(
-                "pd",
-                MappingProxyType({"kp": 1.0, "kd": 0.0}),
-                "L = kp + kd (1 - z^-1) / dt",
-            ),
-            IlcLawKind(
-                "inverse",
-                MappingProxyType({"gamma": 1.0}),
-                "L = gamma (z P)^-1, the causal inverse (minimum-phase models)",
-            ),
-            IlcLawKind(
-                "norm-optimal",
-                MappingProxyType({"lam": 1e-4, "mu": 0.0}),
-                "L = (Pa'Pa + lam I + mu D'D)^-1 Pa', by the LQ-tracking Riccati solver",
-            ),
-        )
-    }
-)
-#: The names of :data:`ILC_LAWS`.
-KINDS: tuple[str, ...] = tuple(ILC_LAWS)
-#: the gains each law takes, with their defaults (from :data:`ILC_LAWS`)
-GAINS: dict[str, dict[str, float]] = {k: dict(v.gains) for k, v in ILC_LAWS.items()}
-#: how ``Q`` treats the trial's ends (see the module doc and :mod:`pmol.lti.zerophase`)
-Q_EDGES = ("mirror", "hold")
-#: how each gain is checked, ``check(where, value)`` (:mod:`pmol.validate`)
-GAIN_CHECKS = {
-    "kp": gain_matrix,
-    "kd": gain_matrix,
-    "gamma": positive,
-    "lam": nonnegative,
-    "mu": nonnegative,
-}
-
-
-def as_q_filter(q: ZeroPhaseFIR | float | None, dt: float) -> ZeroPhaseFIR:
-    """``None`` -> identity; a number -> a zero-phase low pass with that cutoff (Hz)."""
-    if q is None:
-        return IDENTITY
-    if isinstance(q, ZeroPhaseFIR):
-        return q
-    if isinstance(q, (int, float)) and not isinstance(q, bool):
-        return ZeroPhaseFIR.lowpass(float(q), dt)
-    raise InputError("q", "None, a ZeroPhaseFIR or a cutoff frequency in Hz", q)
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,6 +142,8 @@ class IlcLaw:
     inverse_op
         For ``"inverse"`` on a non-minimum-phase model: the stable non-causal
         inverse used instead of ``filter`` (else ``None``).
+    notes
+        What the design found (e.g. the zeros on the unit circle of an inverse).
     """
 
     kind: str
@@ -190,6 +153,7 @@ class IlcLaw:
     filter: DiscreteSS | None
     q_edges: str = "mirror"
     inverse_op: Any = None
+    notes: tuple[str, ...] = ()
     _solvers: dict = field(default_factory=dict, repr=False)
 
     # -- construction ------------------------------------------------------------
@@ -205,6 +169,9 @@ class IlcLaw:
         gamma: float | None = None,
         lam: float | None = None,
         mu: float | None = None,
+        rho: float | None = None,
+        alpha: float | None = None,
+        beta: float | None = None,
         q_edges: str = "mirror",
         noncausal_inverse: bool = False,
     ) -> IlcLaw:
@@ -213,17 +180,23 @@ class IlcLaw:
         Parameters
         ----------
         kind
-            ``"p"``, ``"pd"``, ``"inverse"`` or ``"norm-optimal"``.
+            One of :data:`KINDS`.
         model
-            Nominal closed loop.
+            Nominal loop from the law's signal to the position: the closed loop
+            ``Gr`` (shift at the setpoint) or ``Gu`` (at the plant input). For
+            ``"model-free"`` it gives ``dt``, the default step and the check only.
         q
             Robust filter: ``None`` (none), a :class:`ZeroPhaseFIR` or a cutoff in Hz.
         kp, kd
             P and D gains (``"p"``, ``"pd"``); ``kd`` in s.
         gamma
             Learning gain of ``"inverse"``.
-        lam, mu
-            Weights of ``"norm-optimal"`` (on the update and on its first difference).
+        lam, mu, rho
+            Weights of ``"norm-optimal"``: on the update, on its first difference and
+            on the adjusted shift itself.
+        alpha, beta
+            Probe scale (``"model-free"``) and step (``"gradient"``, ``"model-free"``;
+            default ``1 / ||P||_inf^2`` of ``model``).
         q_edges
             ``"mirror"`` (default) or ``"hold"``: ``Q`` at the trial's ends.
         noncausal_inverse
@@ -238,8 +211,8 @@ class IlcLaw:
         InputError
             Unknown law, a gain of another law, a bad value.
         LearningError
-            ``"inverse"`` on a non-minimum-phase model, or a model without a
-            one-sample inverse.
+            ``"inverse"`` on a model with zeros outside the unit circle or without
+            a one-sample inverse; a gradient step at or above its bound.
         """
         if kind not in ILC_LAWS:
             raise InputError("law", f"one of {list(KINDS)}", kind)
@@ -248,6 +221,7 @@ class IlcLaw:
         if not isinstance(model, VehicleModel):
             raise InputError("model", "a VehicleModel (the nominal closed loop)", type(model))
         given = {"kp": kp, "kd": kd, "gamma": gamma, "lam": lam, "mu": mu}
+        given |= {"rho": rho, "alpha": alpha, "beta": beta}
         defaults = ILC_LAWS[kind].gains
         wrong = sorted(k for k, v in given.items() if v is not None and k not in defaults)
         if wrong:
@@ -268,34 +242,28 @@ class IlcLaw:
             filt = DiscreteSS(np.zeros((3, 3)), np.eye(3), -Kd / dt, Kp + Kd / dt, dt, "L[pd]")
         elif kind == "inverse":
             g = gains["gamma"] = positive("gamma", values["gamma"])
-            try:
-                filt = cls._inverse(model).scaled(left=g * np.eye(3))
-            except LearningError as exc:
-                op = _stable_inverse(model) if noncausal_inverse else None
-                if op is None:
-                    raise exc from None
-                return cls(kind, model, qf, gains, None, q_edges, op)
+            filt, op, notes = design_inverse(model, noncausal_inverse)
+            if op is not None:
+                return cls(kind, model, qf, gains, None, q_edges, op, notes)
+            return cls(
+                kind, model, qf, gains, filt.scaled(left=g * np.eye(3)), q_edges, None, notes
+            )
+        elif kind in ("gradient", "model-free"):
+            if kind == "model-free":
+                gains["alpha"] = positive("alpha", values["alpha"])
+            b = values["beta"]
+            b = None if b is None else positive("beta", b)
+            gains["beta"] = check_step("beta", b, P, kind)
+            filt = None
         else:
             gains["lam"] = nonnegative("lam", values["lam"])
             gains["mu"] = nonnegative("mu", values["mu"])
+            gains["rho"] = nonnegative("rho", values["rho"])
             cb = P.markov(2)[1]
-            if gains["lam"] == 0 and np.linalg.matrix_rank(cb) < 3:
+            if gains["lam"] + gains["rho"] == 0 and np.linalg.matrix_rank(cb) < 3:
                 raise InputError("lam", "a positive weight (C B is singular)", 0.0)
             filt = None
         return cls(kind, model, qf, gains, filt, q_edges)
-
-    @staticmethod
-    def _inverse(model: VehicleModel) -> DiscreteSS:
-        """``inv(zP)``: the causal inverse of :mod:`pmol.inverse` (one check, ILC's advice)."""
-        try:
-            inv = make_inverse(model.discrete, "causal")
-        except LearningError as exc:
-            raise LearningError(
-                f"law 'inverse' on {model.name!r}: {exc}. For ILC use law 'norm-optimal' (a "
-                "bounded lifted inverse), or noncausal_inverse=True (a stable non-causal "
-                "inverse, noise-sensitive)"
-            ) from None
-        return inv.recursion
 
     # -- properties --------------------------------------------------------------
     @property
@@ -318,7 +286,12 @@ class IlcLaw:
                 parts.append(f"{k}={d[0]:g}" if same else f"{k}={np.round(v, 6).tolist()}")
             else:
                 parts.append(f"{k}={v:g}")
-        qs = "no Q" if self.q.half == 0 else f"Q low pass {self.q.cutoff_hz:g} Hz"
+        if self.q.half == 0:
+            qs = "no Q"
+        elif self.q.cutoff_hz is None:
+            qs = f"Q zero-phase FIR, {2 * self.q.half + 1} taps"
+        else:
+            qs = f"Q low pass {self.q.cutoff_hz:g} Hz"
         if self.inverse_op is not None:
             qs += "; stable non-causal inverse"
         return f"{self.kind} ({', '.join(parts)}; {qs})"
@@ -337,6 +310,7 @@ class IlcLaw:
                 self.model.discrete.advanced(),
                 input_weight=self.gains["lam"],
                 rate_weight=self.gains["mu"],
+                change_weight=self.gains["rho"],
             )
         return NormOptimalSolver(
             self.model.discrete.advanced(),
@@ -346,23 +320,42 @@ class IlcLaw:
             lq=self._solvers["lq"],
         )
 
-    def step(self, h: ArrayLike) -> NDArray[np.float64]:
+    @property
+    def rollouts(self) -> int:
+        """Extra flights per trial the update needs (2 for ``"model-free"``, else 0)."""
+        return ROLLOUTS if self.kind == "model-free" else 0
+
+    def step(
+        self, h: ArrayLike, s: ArrayLike | None = None, rollout: Rollout | None = None
+    ) -> NDArray[np.float64]:
         """``L e`` ``(N - 1, 3)`` (m), before ``Q``: the update of the reachable samples.
 
-        ``h`` is the measured error ``(N, 3)`` (m); ``e = h[1:]``.
+        ``h`` is the measured error ``(N, 3)`` (m); ``e = h[1:]``. ``s`` (the shift
+        flown, ``(N, 3)``) is needed by ``"norm-optimal"`` with ``rho > 0`` and by
+        ``"model-free"``, which also needs ``rollout`` (see :meth:`update`).
         """
-        h = _check_signal("h", h)
+        h = check_signal("h", h)
         if self.filter is not None:
             return self.filter.run(h[1:])
         if self.inverse_op is not None:
             return self.gains["gamma"] * self.inverse_op.apply(h[1:], None)
+        if self.kind == "gradient":
+            return self.gains["beta"] * adjoint(self.model.discrete.advanced(), h[1:])
+        s = np.zeros_like(h) if s is None else check_signal("s", s)
+        if self.kind == "model-free":
+            a, b = self.gains["alpha"], self.gains["beta"]
+            return model_free_step(s, h, rollout, a, b)[:-1]
+        if self.gains["rho"] > 0:  # the change du is penalised as rho |du + u|^2
+            return self.solver(h.shape[0] - 1).lq.solve(h[1:], previous=-s[:-1])
         return self.solver(h.shape[0] - 1).solve(h[1:])
 
     def apply_q(self, x: ArrayLike) -> NDArray[np.float64]:
         """``Q x`` over the whole record ``(n, c)``, the ends as set by ``q_edges``."""
         return apply_with_preview(x, self.q, None, edges=self.q_edges)
 
-    def update(self, s: ArrayLike, h: ArrayLike) -> NDArray[np.float64]:
+    def update(
+        self, s: ArrayLike, h: ArrayLike, rollout: Rollout | None = None
+    ) -> NDArray[np.float64]:
         """The next trial's shift ``(N, 3)`` (m): ``u = Q (s[:N-1] + L h[1:])``, ``u[-1]`` held.
 
         Parameters
@@ -371,12 +364,16 @@ class IlcLaw:
             The shift flown in this trial, ``(N, 3)`` (m).
         h
             The error measured in this trial, ``(N, 3)`` (m).
+        rollout
+            ``"model-free"`` only: flies a probe shift ``(N, 3)`` (entering where
+            ``s`` enters) and returns the measured position ``(N, 3)`` (m);
+            called :attr:`rollouts` times.
         """
-        s = _check_signal("s", s)
-        h = _check_signal("h", h)
+        s = check_signal("s", s)
+        h = check_signal("h", h)
         if s.shape != h.shape:
             raise InputError("s", f"the shape of h {h.shape}", s.shape)
-        u = self.apply_q(s[:-1] + self.step(h))
+        u = self.apply_q(s[:-1] + self.step(h, s, rollout))
         return np.vstack([u, u[-1:]])
 
     # -- operators for the analysis ------------------------------------------------
@@ -395,7 +392,9 @@ class IlcLaw:
         z = np.exp(2j * np.pi * f * self.dt)
         Pa = z[:, None, None] * self.model.discrete.freqresp(f)
         PaH = np.conj(np.transpose(Pa, (0, 2, 1)))
-        reg = self.gains["lam"] + self.gains["mu"] * np.abs(1 - 1 / z) ** 2
+        if self.kind in ("gradient", "model-free"):  # model-free: its model-based equivalent
+            return self.gains["beta"] * PaH
+        reg = self.gains["lam"] + self.gains["rho"] + self.gains["mu"] * np.abs(1 - 1 / z) ** 2
         return np.linalg.solve(PaH @ Pa + reg[:, None, None] * np.eye(3), PaH)
 
     def lifted_gain(self, samples: int, axes: list[int] | None = None) -> NDArray[np.float64]:
@@ -420,37 +419,25 @@ class IlcLaw:
                     out[:, c * t + i] = self.step(np.vstack([x[:1], x]))[:, ax].ravel()
             return out
         Pa = block_toeplitz(self.model.discrete.advanced().markov(m)[:, ax][:, :, ax])
+        if self.kind in ("gradient", "model-free"):
+            return self.gains["beta"] * Pa.T
+        return np.linalg.solve(self._lifted_lhs(Pa, c, m), Pa.T)
+
+    def _lifted_lhs(self, Pa: NDArray, c: int, m: int) -> NDArray[np.float64]:
         Dm = np.kron(np.eye(m) - np.eye(m, k=-1), np.eye(c))
-        lhs = Pa.T @ Pa + self.gains["lam"] * np.eye(c * m) + self.gains["mu"] * (Dm.T @ Dm)
-        return np.linalg.solve(lhs, Pa.T)
+        reg = (self.gains["lam"] + self.gains["rho"]) * np.eye(c * m)
+        return Pa.T @ Pa + reg + self.gains["mu"] * (Dm.T @ Dm)
+
+    def lifted_leak(self, samples: int, axes: list[int] | None = None) -> NDArray[np.float64]:
+        """``R`` of ``u_{j+1} = Q ((I - R) u_j + L e_j)``: ``rho (Pa'Pa + ...)^-1``, else 0."""
+        m = int(samples) - 1
+        ax = [0, 1, 2] if axes is None else list(axes)
+        c = len(ax)
+        if self.kind != "norm-optimal" or self.gains["rho"] == 0:
+            return np.zeros((c * m, c * m))
+        Pa = block_toeplitz(self.model.discrete.advanced().markov(m)[:, ax][:, :, ax])
+        return self.gains["rho"] * np.linalg.inv(self._lifted_lhs(Pa, c, m))
 
     def lifted_q(self, samples: int) -> NDArray[np.float64]:
         """``Q`` lifted over ``samples`` samples, ``(n, n)`` per channel, ends included."""
         return self.apply_q(np.eye(int(samples)))
-
-
-def _stable_inverse(model: VehicleModel) -> Any:
-    """The stable non-causal inverse of ``z P`` (:mod:`pmol.inverse`), if any."""
-    try:
-        return make_inverse(model.discrete, "stable")
-    except PmolError:
-        return None
-
-
-def block_toeplitz(H: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Lower block-Toeplitz ``T[t, s] = H[t - s]`` from ``H`` ``(n, p, m)``; ``(n p, n m)``."""
-    n, p, m = H.shape
-    T = np.zeros((n, p, n, m))
-    for k in range(n):
-        idx = np.arange(n - k)
-        T[idx + k, :, idx, :] = H[k]
-    return T.reshape(n * p, n * m)
-
-
-def _check_signal(where: str, x: ArrayLike) -> NDArray[np.float64]:
-    arr = np.asarray(x, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 2:
-        raise InputError(where, "an array of shape (N, 3) with N >= 2", arr.shape)
-    if not np.all(np.isfinite(arr)):
-        raise InputError(where, "finite values", "non-finite entries")
-    return arr

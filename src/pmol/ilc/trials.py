@@ -89,6 +89,8 @@ class TrialsResult:
         The conditions checked before flying (``None`` if not checked).
     warnings
         What the run found (failed conditions, saturation).
+    probe_flights
+        Extra flights the law made (``"model-free"``: 2 per trial), not counted as trials.
     """
 
     law: IlcLaw
@@ -105,6 +107,7 @@ class TrialsResult:
     noise_std: float
     convergence: IlcConvergence | None
     warnings: list[str] = field(default_factory=list)
+    probe_flights: int = 0
 
     @property
     def trials(self) -> int:
@@ -196,6 +199,25 @@ def _as_flight(fly: Any) -> Flight:
     return fly
 
 
+#: where the learned signal enters: added to the position setpoint, or to the plant input
+ENTRIES = ("setpoint", "input")
+
+
+def _as_entry_flight(fly: Any, entry: str) -> Callable[[NDArray, NDArray], ArrayLike]:
+    """``flight(r, s) -> pos``: ``fly(r + s)`` at the setpoint, ``fly(r, s)`` at the input."""
+    if entry not in ENTRIES:
+        raise InputError("entry", f"one of {list(ENTRIES)}", entry)
+    if entry == "setpoint":
+        f = _as_flight(fly)
+        return lambda r, s: f(r + s)
+    if isinstance(fly, tuple) and len(fly) == 2:  # (Gr, Gu) of the truth
+        gr, gu = (_as_flight(g) for g in fly)
+        return lambda r, s: np.asarray(gr(r)) + np.asarray(gu(s))
+    if not callable(fly):
+        raise InputError("fly", "fly(setpoint_dev, input) -> pos_dev, or a pair (Gr, Gu)", fly)
+    return fly
+
+
 def run_trials(
     fly: Flight | VehicleModel,
     model: VehicleModel,
@@ -210,6 +232,10 @@ def run_trials(
     gamma: float | None = None,
     lam: float | None = None,
     mu: float | None = None,
+    rho: float | None = None,
+    alpha: float | None = None,
+    beta: float | None = None,
+    entry: str = "setpoint",
     noise_std: float = 0.0,
     rng: np.random.Generator | None = None,
     uncertainty: Mapping[str, Any] | UncertaintyWeight | None = None,
@@ -225,9 +251,12 @@ def run_trials(
     fly
         The truth: ``fly(setpoint_dev (N, 3)) -> pos_dev (N, 3)`` (m, deviations
         from the start point), e.g. a nonlinear simulator; a :class:`VehicleModel`
-        flies its linear closed loop.
+        flies its linear closed loop. With ``entry="input"``:
+        ``fly(setpoint_dev, input (N, 3)) -> pos_dev``, or a pair ``(Gr, Gu)``
+        of the true loops (:class:`VehicleModel` or :class:`DiscreteSS`).
     model
-        The nominal model the law is designed on.
+        The nominal model the law is designed on: from the setpoint (``Gr``), or
+        from the plant input (``Gu``) with ``entry="input"``.
     ref
         The route: a :class:`~pmol.references.routes.Reference` or its deviation
         ``(N, 3)`` (m).
@@ -239,8 +268,11 @@ def run_trials(
     s0
         Shift of the first trial ``(N, 3)`` (m), e.g. transferred from other
         vehicles; ``None`` starts from zero (trial 0 is then the no-learning flight).
-    q, kp, kd, gamma, lam, mu
+    q, kp, kd, gamma, lam, mu, rho, alpha, beta
         Robust filter and gains of the law (see :meth:`IlcLaw.design`).
+    entry
+        Where the shift enters: ``"setpoint"`` (added to the position setpoint)
+        or ``"input"`` (added to the plant input, the controller kept).
     noise_std
         Measurement noise, white, per axis (m).
     rng
@@ -272,6 +304,7 @@ def run_trials(
     N = r.shape[0]
     if isinstance(law, IlcLaw):
         given = {"q": q, "kp": kp, "kd": kd, "gamma": gamma, "lam": lam, "mu": mu}
+        given |= {"rho": rho, "alpha": alpha, "beta": beta}
         extra = sorted(k for k, v in given.items() if v is not None)
         if extra:
             raise InputError("run_trials", "no q or gains with a designed IlcLaw", extra)
@@ -279,7 +312,9 @@ def run_trials(
             raise InputError("law", f"a law designed on model {model.name!r}", law.model.name)
         ilc = law
     else:
-        ilc = IlcLaw.design(law, model, q=q, kp=kp, kd=kd, gamma=gamma, lam=lam, mu=mu)
+        gains = {"kp": kp, "kd": kd, "gamma": gamma, "lam": lam, "mu": mu, "rho": rho}
+        gains |= {"alpha": alpha, "beta": beta}
+        ilc = IlcLaw.design(law, model, q=q, **gains)
     if not (isinstance(trials, (int, np.integer)) and trials >= 1):
         raise InputError("trials", "a positive number of flights", trials)
     if check not in ("warn", "raise", "off"):
@@ -290,7 +325,7 @@ def run_trials(
         raise InputError("rng", "a numpy.random.Generator when noise_std > 0", rng)
     if max_shift is not None and not (np.isfinite(max_shift) and max_shift > 0):
         raise InputError("max_shift", "a positive bound in m, or None", max_shift)
-    flight = _as_flight(fly)
+    flight = _as_entry_flight(fly, entry)
     if s0 is None:
         s = np.zeros((N, 3))
     else:
@@ -307,8 +342,8 @@ def run_trials(
             raise LearningError(f"{ilc.describe()}: " + "; ".join(failed))
         warnings.extend(failed)
 
-    def fly_once(setpoint: NDArray[np.float64], what: str) -> NDArray[np.float64]:
-        y = np.asarray(flight(setpoint), dtype=float)
+    def fly_once(shift: NDArray[np.float64], what: str) -> NDArray[np.float64]:
+        y = np.asarray(flight(r, shift), dtype=float)
         if y.shape != (N, 3):
             raise InputError(f"fly ({what})", f"positions of shape ({N}, 3)", y.shape)
         if not np.all(np.isfinite(y)):
@@ -317,7 +352,7 @@ def run_trials(
 
     base_rms = base_rms1 = None
     if baseline and s0 is not None:
-        h0 = r - fly_once(r, "no-learning flight")
+        h0 = r - fly_once(np.zeros_like(r), "no-learning flight")
         base_rms, base_rms1 = rms_error(h0), rms_error(h0, 1)
     shifts = np.empty((trials, N, 3))
     errors = np.empty((trials, N, 3))
@@ -325,10 +360,14 @@ def run_trials(
     saturated = 0
     for j in range(trials):
         shifts[j] = s
-        y = fly_once(r + s, f"trial {j}")
+        y = fly_once(s, f"trial {j}")
         errors[j] = r - y
         measured[j] = r - measure(y, noise_std, rng)
-        s = ilc.update(s, measured[j])
+
+        def probe(shift: NDArray[np.float64], j: int = j) -> NDArray[np.float64]:
+            return measure(fly_once(shift, f"trial {j} probe"), noise_std, rng)
+
+        s = ilc.update(s, measured[j], probe if ilc.rollouts else None)
         if not np.all(np.isfinite(s)):
             raise LearningError(f"trial {j}: the learned shift became non-finite (divergence)")
         if max_shift is not None:
@@ -358,4 +397,5 @@ def run_trials(
         noise_std=float(noise_std),
         convergence=conv,
         warnings=warnings,
+        probe_flights=ilc.rollouts * trials,
     )
