@@ -340,7 +340,9 @@ class IlcLaw:
         if self.inverse_op is not None:
             return self.gains["gamma"] * self.inverse_op.apply(h[1:], None)
         if self.kind == "gradient":
-            return self.gains["beta"] * adjoint(self.model.discrete.advanced(), h[1:])
+            if "adv" not in self._solvers:  # kept: it caches the adjoint's chunk operators
+                self._solvers["adv"] = self.model.discrete.advanced()
+            return self.gains["beta"] * adjoint(self._solvers["adv"], h[1:])
         s = np.zeros_like(h) if s is None else check_signal("s", s)
         if self.kind == "model-free":
             a, b = self.gains["alpha"], self.gains["beta"]
