@@ -19,8 +19,8 @@ error is its ``funnysin`` route run on x for ``N`` samples through the truth
 The two results are compared (largest difference of the updates). OpenBLAS runs
 on one thread. Median of ``--repeats`` updates (fewer at 60,000).
 
-Also the noise recipe of norm-optimal ILC (``--recipe``): lam, rho and Q on the
-peer's input case with measurement noise, last true error and largest shift.
+Also the noise recipe of norm-optimal ILC (``--recipe``): the error floor against lam,
+rho and Q on the peer's reference case with measurement noise.
 
 Run: ``python benchmarks/bench_ilc.py [--quick] [--recipe]``; writes
 ``benchmarks/results/ilc/bench.md``, ``bench.json`` (and ``recipe.md``, ``recipe.json``).
@@ -190,69 +190,80 @@ def write_bench(rows: list[dict]) -> None:
 
 
 def recipe() -> list[dict]:
-    """Norm-optimal on the peer's input case with noise: the effect of lam, rho and Q."""
+    """Norm-optimal ILC at the setpoint with noise: the error floor against lam, rho and Q.
+
+    The peer's reference case (nominal Gr, truth Jl = 1.5), 25 trials; the floor is
+    the RMS true error (x, from t_1) over trials 20-24, mean of 3 noise seeds. The
+    predicted noise floor of a mode learned with gain g = |P|^2 / (|P|^2 + lam) is
+    sigma sqrt(g / (2 - g)) (e_{j+1} = (1 - g) e_j - g n_j); |Gr| is about 1 in band.
+    """
     from pmol.ilc.trials import run_trials
 
-    gu = peer.vehicle("Gu")
-    truth = (peer.vehicle("Gr", True), peer.vehicle("Gu", True))
+    gr, truth = peer.vehicle("Gr"), peer.vehicle("Gr", True)
     r = peer.reference3()
     rows = []
-    for noise in (0.0, 0.001, 0.01):
+    for noise in (0.0, 0.005, 0.02):
         for lam, rho, q in [
             (1e-4, 0.0, None),
-            (1e-4, 1e-5, None),
-            (1e-3, 0.0, None),
             (1e-2, 0.0, None),
-            (1e-3, 1e-5, None),
-            (1e-3, 1e-4, None),
-            (1e-3, 0.0, 5.0),
-            (1e-3, 1e-5, 5.0),
+            (1.0, 0.0, None),
+            (4.0, 0.0, None),
+            (1.0, 1e-2, None),
+            (1.0, 1e-1, None),
+            (1e-4, 0.0, 2.0),
+            (1.0, 0.0, 2.0),
         ]:
-            errs, shifts = [], []
+            floors, shifts = [], []
             for seed in range(3 if noise else 1):
                 res = run_trials(
                     truth,
-                    gu,
+                    gr,
                     r,
-                    entry="input",
                     law="norm-optimal",
                     lam=lam,
                     rho=rho,
                     q=q,
-                    trials=10,
+                    trials=25,
                     noise_std=noise,
                     rng=np.random.default_rng(seed),
                     check="off",
                 )
-                errs.append(peer.error_norm(res.errors[-1]))
-                shifts.append(float(np.abs(res.shifts[-1]).max()))
+                e = res.errors[20:, 1:, 0]
+                floors.append(float(np.sqrt(np.mean(e**2))))
+                shifts.append(float(np.abs(res.shifts[20:]).max()))
+            g = 1.0 / (1.0 + lam)
             row = {
                 "noise": noise,
                 "lam": lam,
                 "rho": rho,
                 "q_hz": q,
-                "error_norm_trial10": float(np.mean(errs)),
-                "max_shift_trial10": float(np.mean(shifts)),
+                "rms_error_trials_20_24": float(np.mean(floors)),
+                "predicted_noise_floor": noise * float(np.sqrt(g / (2 - g))),
+                "max_shift": float(np.mean(shifts)),
             }
             rows.append(row)
             print(json.dumps(row), flush=True)
     lines = [
         "# Norm-optimal ILC: lam, rho and Q against measurement noise",
         "",
-        "The peer's input case (Gu, truth Jl = 1.5, funnysin, 472 samples), 10 trials,",
-        "white noise on the measured position (std, m); mean of 3 noise seeds. Error: the",
-        "2-norm of the true error of trial 10 (no noise: 2.63 without learning).",
+        "The peer's reference case (nominal Gr, truth Jl = 1.5, funnysin, 472 samples,",
+        "shift at the setpoint), 25 trials, white noise on the measured position (std, m).",
+        "Floor: RMS of the true x error from t_1 over trials 20-24, mean of 3 noise seeds.",
+        "Predicted noise floor: sigma sqrt(g / (2 - g)), g = 1 / (1 + lam) (|Gr| ~ 1 in band).",
         "",
-        "| noise (m) | lam | rho | Q | error norm, trial 10 | max abs shift |",
-        "|---|---|---|---|---|---|",
+        "| noise (m) | lam | rho | Q | RMS error, trials 20-24 (m) | predicted noise floor (m) "
+        "| max abs shift (m) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for x in rows:
         qs = "-" if x["q_hz"] is None else f"{x['q_hz']:g} Hz"
         lines.append(
             f"| {x['noise']:g} | {x['lam']:g} | {x['rho']:g} | {qs} | "
-            f"{x['error_norm_trial10']:.4f} | {x['max_shift_trial10']:.2f} |"
+            f"{x['rms_error_trials_20_24']:.5f} | {x['predicted_noise_floor']:.5f} | "
+            f"{x['max_shift']:.3f} |"
         )
     lines.append("")
+    OUT.mkdir(parents=True, exist_ok=True)
     atomic_write_text(OUT / "recipe.md", "\n".join(lines))
     atomic_write_text(OUT / "recipe.json", json.dumps(rows, indent=1))
     return rows
