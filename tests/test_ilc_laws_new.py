@@ -271,3 +271,65 @@ def test_scenario_iterations_take_the_new_laws(law, gains):
     bad = dict(data, iterations={"trials": 1, "law": law, "gains": {"kp": 1.0}})
     with pytest.raises(InputError, match="iterations.gains"):
         parse_scenario(bad)
+
+
+def _tf_table(which: str, jl: float) -> dict:
+    A, B, C, D = peer.closed_loops(jl)[which]
+    num, den = signal.ss2tf(A, B, C, D)
+    num = np.trim_zeros(np.where(np.abs(num[0]) < 1e-9, 0.0, num[0]), "f")
+    e = {"num": num.tolist(), "den": den.tolist()}
+    return {"x": e, "y": e, "z": e}
+
+
+def test_scenario_entry_input_learns_at_the_plant_input():
+    from pmol.scenario.runner import run_scenario
+    from pmol.scenario.schema import parse_scenario
+
+    data = {
+        "name": "input",
+        "dt": peer.TS,
+        "reference": {
+            "waypoints": [[0, 0, 0], [1, 0, 0], [1, 1, 0.5]],
+            "shape": "minjerk",
+            "segment_time": 2.0,
+            "final_hold": 1.0,
+        },
+        "vehicles": {"A": SEED_A, "T": _tf_table("Gr", 1.0)},
+        "target": {"vehicle": "T"},
+        "sources": [{"vehicle": "A", "start": [3, 0, 0], "lead": 1, "weight": 1.0}],
+        "learning": {"law": "exact"},
+        "truth": {"seed": 0, "vehicles": {"T": _tf_table("Gr", 1.5)}},
+        "iterations": {
+            "trials": 4,
+            "law": "norm-optimal",
+            "start": "zero",
+            "entry": "input",
+            "gains": {"lam": 1e-4, "rho": 1e-5},
+            "input_loop": _tf_table("Gu", 1.0),
+            "input_truth": _tf_table("Gu", 1.5),
+        },
+    }
+    res = run_scenario(parse_scenario(data))
+    rms = res.metrics()["trials"]["rms_error_m"]
+    assert all(b < a for a, b in zip(rms, rms[1:], strict=False))
+    # the same trials through run_trials with the fixture's state-space loops
+    r = res.trials.reference
+    truth = (peer.vehicle("Gr", True), peer.vehicle("Gu", True))
+    ref = run_trials(
+        truth,
+        peer.vehicle("Gu"),
+        r,
+        entry="input",
+        law="norm-optimal",
+        lam=1e-4,
+        rho=1e-5,
+        trials=5,
+    )
+    np.testing.assert_allclose(res.trials.rms, ref.rms, rtol=1e-6)
+    assert np.all(res.target.shift == 0)  # the setpoint was not shifted
+    bad = {**data, "iterations": {**data["iterations"], "start": "transfer"}}
+    with pytest.raises(InputError, match="iterations.start"):
+        parse_scenario(bad)
+    bad = {**data, "iterations": {**data["iterations"], "entry": "setpoint"}}
+    with pytest.raises(InputError, match="iterations.input_loop"):
+        parse_scenario(bad)

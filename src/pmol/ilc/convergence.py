@@ -312,7 +312,12 @@ def ilc_convergence(
     if not isinstance(plant, VehicleModel) or not np.isclose(plant.dt, model.dt, rtol=1e-9):
         raise InputError("plant", f"a VehicleModel with dt = {model.dt} s", plant)
     weight = UncertaintyWeight.parse(uncertainty)
-    notes: list[str] = []
+    notes: list[str] = list(ilc.notes)
+    if ilc.notes and ilc.kind == "inverse":
+        notes.append(
+            "the inverse's pole on the unit circle makes the long-trial (frequency) bound "
+            "infinite there; the lifted map is the finite trial's"
+        )
     n = int(min(N, max(3, max_lifted)))
     if n < N:
         notes.append(

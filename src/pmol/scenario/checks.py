@@ -18,6 +18,7 @@ from typing import Any
 from pmol.errors import InputError
 from pmol.ilc.laws import GAIN_CHECKS
 from pmol.lti.zerophase import ZeroPhaseFIR
+from pmol.models.vehicle import TransferEntry, VehicleModel
 from pmol.scenario.choices import ILC_GAINS, ILC_OPTIONS
 from pmol.validate import (
     check_memory,
@@ -35,6 +36,7 @@ __all__ = [
     "IDENTIFY_BYTES",
     "lowpass_cutoff",
     "ilc_gains",
+    "input_loop",
     "check_run_size",
 ]
 
@@ -83,6 +85,22 @@ def ilc_gains(where: str, law: str, gains: Any, dt: float, samples: int) -> dict
             GAIN_CHECKS[key](w, value)
             out[key] = value
     return out
+
+
+def input_loop(where: str, value: Any, dt: float, name: str) -> VehicleModel:
+    """``{x = {num, den}, y = ..., z = ...}``: a plant-input-to-position loop ``Gu``.
+
+    Continuous, per axis, strictly proper and stable like a vehicle's entry; its DC
+    gain is not checked (an integrating controller makes it 0).
+    """
+    tab = table(where, value)
+    only_keys(where, tab, ("x", "y", "z"))
+    entries = {}
+    for i, ax in enumerate("xyz"):
+        if ax not in tab:
+            raise InputError(f"{where}.{ax}", "a table {num = [...], den = [...]} (missing)")
+        entries[(i, i)] = TransferEntry.parse(f"{where}.{ax}", tab[ax])
+    return VehicleModel(name, entries, dt)
 
 
 def check_run_size(

@@ -23,11 +23,14 @@ __all__ = [
     "TRANSFER_LAWS",
     "ROBUST_FILTERS",
     "ITERATION_STARTS",
+    "ILC_ENTRIES",
     "UNCERTAINTY_KINDS",
 ]
 
 #: ``[iterations] start``
 ITERATION_STARTS = ("transfer", "zero")
+#: ``[iterations] entry``: where the learned signal enters (:data:`pmol.ilc.trials.ENTRIES`)
+ILC_ENTRIES = ("setpoint", "input")
 #: ``[learning] uncertainty.kind``
 UNCERTAINTY_KINDS = ("multiplicative",)
 #: ``[iterations] gains`` keys every law takes besides its own gains (:data:`ILC_GAINS`)

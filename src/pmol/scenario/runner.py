@@ -29,6 +29,7 @@ import numpy as np
 
 from pmol.errors import InputError, LearningError
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.models.vehicle import VehicleModel
 from pmol.progress import Progress, report
 from pmol.references.routes import Reference
 from pmol.scenario.design import learner_terms
@@ -203,9 +204,25 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
     opts = dict(sc.iterations.options)
     q = opts.pop("q_hz", None)
     s0 = transfer.shift if sc.iterations.start == "transfer" else None
+    model = sc.vehicles[sc.target]
+    entry = opts.pop("entry", "setpoint")
+    if entry == "input":  # the plant-input signal's response, added to the flight
+        if not isinstance(sc.truth_of(sc.target), VehicleModel):
+            raise InputError(
+                "iterations.entry",
+                '"setpoint" for a simulated (RotorPy) target: "input" adds the input\'s '
+                "response by superposition, exact for a linear truth only",
+                entry,
+            )
+        model, gu_true = opts.pop("input_model"), opts.pop("input_truth")
+        fly_sp = fly
+
+        def fly(setpoint_dev, input_dev):
+            return fly_sp(setpoint_dev) + gu_true.discrete.run(input_dev)
+
     res = run_trials(
         fly,
-        sc.vehicles[sc.target],
+        model,
         ref.deviation(),
         trials=sc.iterations.trials + 1,
         law=sc.iterations.law,
@@ -215,12 +232,14 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
         rng=rng,
         uncertainty=sc.learning.uncertainty,
         max_shift=sc.limits.max_shift,
+        entry=entry,
         **opts,
     )
     last = len(res.rms) - 1
     pos = ref.positions - res.errors[last]
     meas = ref.positions - res.measured[last]
-    final = Flight("target", sc.target, sc.dt, ref.positions, origin, pos, meas, res.shifts[last])
+    shift = res.shifts[last] if entry == "setpoint" else np.zeros_like(res.shifts[last])
+    final = Flight("target", sc.target, sc.dt, ref.positions, origin, pos, meas, shift)
     return res, final
 
 

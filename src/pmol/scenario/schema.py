@@ -31,8 +31,9 @@ from pmol.errors import InputError
 from pmol.models.vehicle import VehicleModel
 from pmol.references.files import REFERENCE_KEYS, coordinates, route_from_table
 from pmol.references.routes import Route
-from pmol.scenario.checks import check_run_size, ilc_gains, lowpass_cutoff
+from pmol.scenario.checks import check_run_size, ilc_gains, input_loop, lowpass_cutoff
 from pmol.scenario.choices import (
+    ILC_ENTRIES,
     ILC_LAWS,
     INVERSES,
     ITERATION_STARTS,
@@ -100,7 +101,7 @@ KEYS: dict[str, tuple[str, ...]] = {
     "learning.robust_filter": ("kind", "cutoff_hz"),
     "learning.uncertainty": ("kind", "bound", "above_hz"),
     "limits": ("max_shift", "max_speed", "max_accel"),
-    "iterations": ("trials", "law", "start", "gains"),
+    "iterations": ("trials", "law", "start", "gains", "entry", "input_loop", "input_truth"),
 }
 
 #: Largest scale factor: beyond it a scaled route stops being a flight.
@@ -272,6 +273,27 @@ def _iterations(data: Mapping[str, Any], dt: float, samples: int) -> IterationsS
     law = choice("iterations.law", it.get("law", "norm-optimal"), ILC_LAWS)
     start = choice("iterations.start", it.get("start", "transfer"), ITERATION_STARTS)
     gains = ilc_gains("iterations.gains", law, it.get("gains", {}), dt, samples)
+    entry = choice("iterations.entry", it.get("entry", "setpoint"), ILC_ENTRIES)
+    if entry == "input":  # the law learns a plant-input signal on the loop Gu
+        if start != "zero":
+            raise InputError(
+                "iterations.start",
+                '"zero" with entry = "input" (a transfer is a setpoint shift)',
+                start,
+            )
+        gu = input_loop(
+            "iterations.input_loop", required("iterations", it, "input_loop"), dt, "input-loop"
+        )
+        truth = it.get("input_truth")
+        gains["entry"] = entry
+        gains["input_model"] = gu
+        gains["input_truth"] = (
+            gu if truth is None else input_loop("iterations.input_truth", truth, dt, "input-truth")
+        )
+    else:
+        for key in ("input_loop", "input_truth"):
+            if key in it:
+                raise InputError(f"iterations.{key}", 'only with entry = "input"', "given")
     return IterationsSpec(trials, law, start, gains)
 
 
