@@ -99,6 +99,7 @@ def lifted(models, rd):
         w = (eye - Pt) @ (np.linalg.solve(eye - Pk, h) / lam)
         adv = np.concatenate([w[3:], w[-3:]])
         total += 0.25 * np.linalg.solve(Pa, adv)
+    total[-3:] = total[-6:-3]  # the law holds the last sample (it moves no output inside)
     y = Pt @ (rd.ravel() + total)
     return total.reshape(n, 3), rd - y.reshape(n, 3)
 
