@@ -29,6 +29,7 @@ import numpy as np
 
 from pmol.errors import InputError
 from pmol.reports.html import Report, Section, format_number
+from pmol.reports.pages_learning import learning_section, preview_text, robust_text
 
 __all__ = ["write_report", "build_report", "report_path", "FIGURE_CAPTIONS", "figure_files"]
 
@@ -265,7 +266,7 @@ def run_report(directory: str | os.PathLike) -> Report:
         ],
         ["target vehicle", t["vehicle"]],
         ["law", m["law"]],
-        ["robust filter", _robust_text(m.get("robust_filter"))],
+        ["robust filter", robust_text(m.get("robust_filter"))],
         ["inverse", ", ".join(m.get("inverse", [])) or "-"],
     ]
     if sc and "reference" in sc:
@@ -288,7 +289,7 @@ def run_report(directory: str | os.PathLike) -> Report:
                 s["rms_error_m"],
                 s["max_error_m"],
                 s["max_abs_shift_m"],
-                _preview_text(s.get("preview_needed"), s.get("preview_available")),
+                preview_text(s.get("preview_needed"), s.get("preview_available")),
             ]
         )
     rows.append(
@@ -336,130 +337,12 @@ def run_report(directory: str | os.PathLike) -> Report:
         header, rows = _axis_table(_read_series(d / "series.csv"), m)
         sec.table(header, rows, caption="Per axis (from series.csv).")
 
-    _learning_section(rep, m)
+    learning_section(rep, m)
     warnings += _identification_section(rep, m.get("identified") or {}, d)
     rep.warnings(warnings)
     _figures_section(rep, d)
     _files_section(rep, d)
     return rep
-
-
-def _robust_text(rf: dict | None) -> str:
-    if not rf:
-        return "none"
-    text = rf.get("kind") or "none"
-    if rf.get("cutoff_hz") is not None:
-        text += f", cutoff {rf['cutoff_hz']:.3g} Hz"
-    if rf.get("requested") == "auto":
-        text += " (chosen: " + (rf.get("reason") or "auto") + ")"
-    return text
-
-
-def _preview_text(need: Any, avail: Any) -> str:
-    if need is None:
-        return "-"
-    return f"{need} / {avail}"
-
-
-def _learning_section(rep: Report, m: dict) -> None:
-    sec = rep.section("Learning")
-    c = m.get("convergence") or {}
-    if c:
-        sec.paragraph(
-            f"Convergence quantity {c['value']:.4g} (bound {c.get('bound', 1):g}, "
-            f"{'holds' if c['holds'] else 'fails'}; peak at {c.get('peak_hz', float('nan')):.3g} "
-            "Hz)" + (" - robust to the stated model uncertainty." if c.get("robust") else ".")
-        )
-    filt = m.get("filters") or []
-    if filt:
-        rows = [
-            [
-                k,
-                f["law"],
-                f["weight"],
-                f["inverse"],
-                f["inverse_preview_needed"],
-                f["preview_needed"],
-                f["robust_filter_half_length"],
-                "; ".join(f.get("notes", [])),
-            ]
-            for k, f in enumerate(filt)
-        ]
-        sec.table(
-            [
-                "term",
-                "law",
-                "weight",
-                "inverse",
-                "inverse preview (samples)",
-                "term preview (samples)",
-                "robust filter half-length",
-                "notes",
-            ],
-            rows,
-            caption="The learning filters used, one per source with a non-zero weight.",
-        )
-    guard = m.get("guard") or {}
-    if guard:
-        sec.subheading("Flyability guard")
-        rows = [
-            [
-                name,
-                "passed" if g.get("ok", not g.get("problems")) else "failed",
-                g.get("max_abs_shift_m"),
-                g.get("bound_m"),
-                g.get("chatter_rms_m"),
-                g.get("chatter_limit_m"),
-                g.get("predicted_ratio"),
-                "; ".join(g.get("problems", [])) or "-",
-            ]
-            for name, g in guard.items()
-        ]
-        sec.table(
-            [
-                "shift of",
-                "verdict",
-                "max |shift| (m)",
-                "bound (m)",
-                "chatter RMS (m)",
-                "chatter limit (m)",
-                "predicted error ratio",
-                "problems",
-            ],
-            rows,
-            caption="The guard's measures of each learned shift before it was flown.",
-        )
-    lim = m.get("limits")
-    if lim:
-        sec.subheading("Limits")
-        rows = [
-            ["max shift", lim.get("max_shift_m"), "m"],
-            ["max speed", lim.get("max_speed_m_s"), "m/s"],
-            ["max acceleration", lim.get("max_accel_m_s2"), "m/s^2"],
-            ["method", lim.get("method"), ""],
-            ["saturated samples", lim.get("saturated_samples"), ""],
-        ]
-        if lim.get("solver"):
-            rows.append(["QP status", lim["solver"].get("status"), ""])
-        sec.table(["limit", "value", "unit"], rows)
-    tr = m.get("trials")
-    if tr:
-        sec.subheading("ILC trials")
-        rows = []
-        for j, (r, q) in enumerate(zip(tr["rms_error_m"], tr["rms_ratio"], strict=True)):
-            label = "transfer" if j == 0 and tr.get("start") == "transfer" else f"trial {j}"
-            rows.append([j, label, r, 100 * q])
-        sec.table(["flight", "what", "RMS error (m)", "of no learning (%)"], rows)
-        conv = tr.get("convergence") or {}
-        if conv:
-            sec.paragraph(
-                f"ILC convergence ({conv.get('law')}): spectral radius "
-                f"{format_number(conv.get('spectral_radius'))}, largest singular value "
-                f"{format_number(conv.get('sigma_max'))}, H-infinity "
-                f"{format_number(conv.get('hinf'))} "
-                f"({'monotonic' if conv.get('monotonic') else 'not monotonic'})."
-            )
-            sec.bullets(conv.get("notes", []))
 
 
 def _figures_section(rep: Report, d: Path, skip: tuple[str, ...] = ()) -> Section | None:
