@@ -89,6 +89,7 @@ def learn(source, source_model, target_model) -> dict:
         "chatter_rms_m": g.chatter_rms_m,
         "robust_filter": rf.kind,
         "cutoff_hz": rf.cutoff_hz,
+        "explained_pct": list(res.explained),
     }
 
 
@@ -136,23 +137,27 @@ def main() -> None:
         "`python benchmarks/bench_real_logs_learn.py`: each log's longest position-tracked "
         "run, its identified model (defaults), the defaults of `pmol learn` (exact law, "
         "`robust_filter` auto, flyability guard). Predicted: RMS error on the target's "
-        "nominal model from `t_1`, over the learned axes. *refused* is what `pmol learn` "
-        "does (exit 2, the reason and the fix named) unless `--force`.",
+        "nominal model from `t_1`, over the learned axes. *model explains*: the fit (%) "
+        "of the source's measured tracking error by its model's prediction "
+        "(`transfer.offline.explained_error`); below 50 % the shift is driven by error no "
+        "model predicts. *refused* is what `pmol learn` does (exit 2, the reason and the "
+        "fix named) unless `--force`.",
         "",
         "| case | outcome | axes | predicted RMS without / with (m) | max shift (m) | "
-        "bound (m) | filter | reason |",
-        "|---|---|---|---|---|---|---|---|",
+        "bound (m) | filter | model explains (%) | reason |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if r["outcome"] in ("no model", "error"):
-            lines.append(f"| {r['case']} | {r['outcome']} | | | | | | {r['reason']} |")
+            lines.append(f"| {r['case']} | {r['outcome']} | | | | | | | {r['reason']} |")
             continue
         cut = f" {r['cutoff_hz']:.3g} Hz" if r["cutoff_hz"] else ""
         lines.append(
             f"| {r['case']} | {r['outcome']} | {''.join(r['axes'])} | "
             f"{r['predicted_rms_without_m']:.3g} / {r['predicted_rms_with_m']:.3g} "
             f"({100 * r['predicted_ratio']:.0f} %) | {r['max_abs_shift_m']:.3g} | "
-            f"{r['bound_m']:.3g} | {r['robust_filter']}{cut} | {r['reason'] or '-'} |"
+            f"{r['bound_m']:.3g} | {r['robust_filter']}{cut} | "
+            f"{', '.join(f'{x:.0f}' for x in r['explained_pct'])} | {r['reason'] or '-'} |"
         )
     (out / "learn.md").write_text("\n".join(lines) + "\n")
 

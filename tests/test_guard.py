@@ -236,3 +236,27 @@ def test_a_route_that_is_not_a_scaled_copy_names_both_extents_and_the_option(tmp
     assert "route x" in err and "the record's x spans" in err and "the target's [3, 5.02] m" in err
     assert "--route-tolerance" in err
     assert main([*argv, "--route-tolerance", "0.05", "--force"]) == 0
+
+
+def test_explained_error_is_the_fit_of_the_measured_error_by_the_model():
+    """100 % when the error is the model's; 1 - 1/sqrt(2) with as much independent noise."""
+    from pmol.models.vehicle import VehicleModel
+    from pmol.transfer.offline import explained_error
+
+    dt = 0.01
+    model = VehicleModel.from_table("B", SEED_B, dt)
+    t = np.arange(3000)[:, None] * dt
+    ref = np.hstack([np.sin(0.5 * t), np.sin(t) * np.cos(0.5 * t), 0.2 * np.sin(0.3 * t)])
+    dev = ref - ref[0]
+    zero = np.zeros_like(ref)
+    e = dev - model.discrete.run(dev)
+    assert explained_error(model, ref, e, zero) == pytest.approx(100.0, abs=1e-9)
+    rng = np.random.default_rng(3)
+    m = model.learned_axes
+    a = e[1:, m]
+    sigma = np.linalg.norm(a - a.mean(axis=0)) / np.sqrt(a.size)
+    noisy = e + rng.normal(0.0, sigma, e.shape)
+    # ||noise|| / ||e + noise - mean|| -> 1 / sqrt(2) for independent noise of e's spread
+    expected = 100 * (1 - 1 / np.sqrt(2))
+    assert explained_error(model, ref, noisy, zero) == pytest.approx(expected, abs=2.0)
+    assert explained_error(model, ref, rng.normal(0.0, sigma, e.shape), zero) < 0.0

@@ -84,3 +84,5 @@ def test_between_two_ardupilot_loiter_flights(shared_data, tmp_path, capsys):
     _check_outcome(status, captured.err, out)
     # measured: the shift would make the error the models predict worse, so it is refused
     assert status == 2 and "predicted RMS error worse" in captured.err
+    # and why: the source's model predicts almost none of its measured tracking error
+    assert "record 0 (dkla_log171): its model explains" in captured.err

@@ -44,6 +44,7 @@ __all__ = [
     "tracked_part",
     "OfflineLearning",
     "learn_from_records",
+    "explained_error",
 ]
 
 #: the fixes a refused shift's message names (library keywords)
@@ -134,6 +135,29 @@ def route_scale(
     return lam
 
 
+#: fit (%) of a record's measured error by its model below which a refusal explains why
+EXPLAINED_MIN = 50.0
+
+
+def explained_error(model: VehicleModel, ref: NDArray, h: NDArray, shift: NDArray) -> float:
+    """How much of a record's measured tracking error its model predicts (fit, %).
+
+    ``100 (1 - ||h - e|| / ||h - mean(h)||)`` from ``t_1`` over the model's learned
+    axes, with ``h = r - y`` measured and ``e = d - P (d + s)``, ``d = r - r_0``, the
+    error the model predicts from rest (m). 100 % when the model explains the error
+    exactly; 0 % or less when it explains nothing of it (then a shift learned from
+    ``h`` cancels error that no model accounts for).
+    """
+    dev = ref - ref[0]
+    e = dev - model.discrete.run(dev + shift)
+    m = model.learned_axes
+    a, b = h[1:, m], e[1:, m]
+    spread = float(np.linalg.norm(a - a.mean(axis=0)))
+    if not a.size or spread == 0.0:
+        return 100.0
+    return float(100.0 * (1.0 - np.linalg.norm(a - b) / spread))
+
+
 @dataclass
 class OfflineLearning:
     """The shift learned from records and what it was built from."""
@@ -147,6 +171,7 @@ class OfflineLearning:
     warnings: list[str] = field(default_factory=list)
     robust: RobustChoice | None = None
     guard: ShiftAssessment | None = None
+    explained: list[float] = field(default_factory=list)
 
     @property
     def shift(self) -> NDArray[np.float64]:
@@ -211,7 +236,7 @@ def learn_from_records(
     weights = [None] * len(records) if weights is None else list(weights)
     if len(weights) != len(records):
         raise InputError("weights", f"{len(records)} weights, one per record", len(weights))
-    terms, scales, unit = [], [], []
+    terms, scales, unit, rec_refs = [], [], [], []
     for k, rec in enumerate(records):
         where = f"record {k} ({rec.vehicle})"
         if rec.vehicle not in models:
@@ -246,6 +271,7 @@ def learn_from_records(
         )
         scales.append(lam)
         terms.append(SourceTerm(model, lam, ref - pos, shift, 1.0, None, f"record{k}"))
+        rec_refs.append(ref)
         unit.append(
             design_term(law, target, model, lam, weight=1.0, q=q, inverse_weights=inverse_weights)
         )
@@ -282,10 +308,20 @@ def learn_from_records(
         axes=learned.axes,
     )
     warnings = list(learned.warnings)
+    explained = [explained_error(t.model, rec_refs[k], t.h, t.s) for k, t in enumerate(terms)]
+    if any(p.startswith("it makes the predicted RMS error worse") for p in verdict.problems):
+        for k, fit in enumerate(explained):
+            if fit < EXPLAINED_MIN:
+                verdict.problems.append(
+                    f"record {k} ({records[k].vehicle}): its model explains {fit:.0f} % of its "
+                    "measured tracking error (fit of r - y, from t_1), so the shift would cancel "
+                    "error no model predicts (wind, disturbances, noise, a start off the route): "
+                    "identify that vehicle from an excited flight (pmol excite)"
+                )
     if not verdict.ok:
         if guard == "refuse":
             verdict.enforce(fixes=fixes or OFFLINE_FIXES, where="target")
         warnings.append(f"target: written although {verdict.problem_text()} (guard = warn)")
     return OfflineLearning(
-        learned, scales, weights, fusion, e_with, e_without, warnings, choice, verdict
+        learned, scales, weights, fusion, e_with, e_without, warnings, choice, verdict, explained
     )
