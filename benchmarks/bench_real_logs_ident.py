@@ -71,6 +71,7 @@ def _axis_row(model, a):
         "axis": a,
         "status": "identified",
         "fit_percent": round(m.fit, 2),
+        "error_fit_percent": round(m.error_fit, 2),
         "order": m.order,
         "dc_gain": m.dc_gain,
         "poles": [[round(float(x.real), 4), round(float(x.imag), 4)] for x in p],
@@ -132,21 +133,24 @@ def markdown(rows: list[dict]) -> str:
         "`pmol.import_log` then `identify_record` with the defaults (what "
         "`pmol identify LOG --out M.toml` runs), on every log of `shared/data`.",
         "",
-        "| log | axis | result | fit % | order | poles (rad/s) | damping | f_n (Hz) "
-        "| trusted band (Hz) | segments (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "*error fit*: the fit (%) of the tracking error `r - y` by the model's `r - yhat` "
+        "on the same held-out samples; a shift learned with the model acts on that share.",
+        "",
+        "| log | axis | result | fit % | error fit % | order | poles (rad/s) | damping "
+        "| f_n (Hz) | trusted band (Hz) | segments (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     notes = []
     for r in rows:
         name = r["log"] + ("" if r["topic"] == "default" else f" ({r['topic']})")
         if "axes" not in r:
-            lines.append(f"| {name} | - | {r['result']}: {r.get('reason', '')} | | | | | | | |")
+            lines.append(f"| {name} | - | {r['result']}: {r.get('reason', '')} | | | | | | | | |")
             continue
         for ax in r["axes"]:
             if ax["status"] != "identified":
                 lines.append(
                     f"| {name} | {ax['axis']} | not identified: {ax.get('reason', '')} "
-                    "| | | | | | | |"
+                    "| | | | | | | | |"
                 )
                 continue
             lo, hi = ax["band_hz"]
@@ -155,13 +159,14 @@ def markdown(rows: list[dict]) -> str:
             kept = f"; coupling {', '.join(ax['coupling_kept'])}" if ax["coupling_kept"] else ""
             lines.append(
                 f"| {name} | {ax['axis']} | identified{kept} | {ax['fit_percent']:.1f} | "
-                f"{ax['order']} | {', '.join(_pole(p) for p in ax['poles'])} | "
+                f"{ax['error_fit_percent']:.1f} | {ax['order']} | "
+                f"{', '.join(_pole(p) for p in ax['poles'])} | "
                 f"{_fmt_list(ax['damping'], '{:.2f}')} | "
                 f"{_fmt_list(ax['natural_frequency_hz'])} | {band} | {segs} |"
             )
             for w in ax["warnings"]:
                 notes.append(f"- {name} {ax['axis']}: {w}")
-        lines.append(f"| {name} | | {r['import']}; {r['time_s']:.1f} s | | | | | | | |")
+        lines.append(f"| {name} | | {r['import']}; {r['time_s']:.1f} s | | | | | | | | |")
     if notes:
         lines += ["", "Warnings:", "", *notes]
     return "\n".join(lines) + "\n"

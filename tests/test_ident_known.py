@@ -180,3 +180,28 @@ def test_landing_is_left_out():
     # with the whole record as one segment the model is refused, as it should be
     with pytest.raises(ModelError):
         identify(u, y, DT, axes="z", coupling=False, segments=None, min_fit=80.0)
+
+
+def test_error_fit_is_what_the_true_loop_explains_of_the_tracking_error():
+    """``error_fit``: noise-free it is ~100 %; with noise, the truth's own error fit.
+
+    The expected value is computed from the truth alone: ``1 - ||n|| / ||e + n - mean||``
+    with ``e`` the true loop's error and ``n`` the measurement noise, over the record.
+    """
+    rng = np.random.default_rng(11)
+    ex = design_excitation(
+        DT, 60.0, band_hz=(0.05, 3.0), amplitude=0.5, max_speed=2.0, max_accel=15.0, rng=rng
+    )
+    u = ex.route
+    truth = {(0, 0): LOOP, (1, 1): LOOP, (2, 2): LOOP}
+    clean = simulate(truth, u, rng, noise=0.0)
+    m = identify(u, clean, DT, source="clean").axes["x"]
+    assert m.error_fit > 99.0
+    noise = 0.02  # 2 cm: a noticeable share of the loop's ~5-10 cm tracking error
+    n = noise * rng.standard_normal(clean.shape)
+    e = u[:, 0] - clean[:, 0] - n[:, 0]
+    expected = 100 * (1 - np.linalg.norm(n[:, 0]) / np.linalg.norm(e - e.mean()))
+    m = identify(u, clean + n, DT, source="noisy").axes["x"]
+    assert expected < 90.0  # the case is one where the noise matters
+    assert m.error_fit == pytest.approx(expected, abs=4.0), (m.error_fit, expected)
+    assert m.error_fit < m.fit  # a position fit flatters the model

@@ -173,6 +173,7 @@ def identify_axis(
         peak_db=cand.peak_db,
         fit=cand.fit_held,
         fit_estimation=cand.fit_est,
+        error_fit=cand.error_fit_held,
         band_hz=cand.band,
         excited_hz=cand.excited,
         coupling=coupling_models,

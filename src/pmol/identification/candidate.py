@@ -108,6 +108,13 @@ class Candidate:
             held = est
         self.fit_est = _fit_percent([a for a, _ in est], [b for _, b in est])
         self.fit_held = _fit_percent([a for a, _ in held], [b for _, b in held])
+        # the tracking error r - y against the model's r - yhat on the same samples
+        k0 = [s.n_est if holdout > 0 else 0 for s in segs]
+        k1 = [len(s.y) if holdout > 0 else s.n_est for s in segs]
+        r = [u[:, data.i] for u in data.raw_u]  # the setpoint, not delayed
+        err = [ri[a:b] - s.y[a:b] for ri, s, a, b in zip(r, segs, k0, k1, strict=True)]
+        err_hat = [ri[a:b] - h[a:b] for ri, h, a, b in zip(r, yhat, k0, k1, strict=True)]
+        self.error_fit_held = _fit_percent(err, err_hat)
         n_held = sum(a.size for a, _ in held)
         self.rms_held = math.sqrt(
             sum(float(np.sum((a - b) ** 2)) for a, b in held) / max(n_held, 1)

@@ -112,6 +112,12 @@ class AxisModel:
     fit, fit_estimation : float
         NRMSE fit (%) of the simulated output on the held-out samples (the
         estimation samples when ``holdout = 0``) and on the estimation samples.
+    error_fit : float
+        NRMSE fit (%) of the tracking error ``r - y`` by the model's ``r - yhat``
+        on the same samples as ``fit``. Much lower than ``fit`` (a position fit is
+        dominated by the setpoint): it says how much of the error a learned shift
+        built on this model can act on; below about 50 % most of the error is what
+        the model does not explain (wind, disturbances, noise).
     band_hz : tuple of float
         Trusted band ``(f_lo, f_hi)`` Hz (see :mod:`pmol.identification.band`).
     excited_hz : tuple of float
@@ -157,6 +163,7 @@ class AxisModel:
     residual_rms: float = math.nan
     order_scan: dict[int, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    error_fit: float = math.nan
     # for plots: frequency grid (Hz), response-to-error power ratio (dB), relative uncertainty
     _freq: NDArray | None = field(default=None, repr=False)
     _snr_db: NDArray | None = field(default=None, repr=False)
@@ -312,6 +319,15 @@ class IdentifiedModel:
             lines.append(
                 f"  {a}: fit {m.fit:.1f} % ({fit_on}), order {m.order}, DC gain {m.dc_gain:.3f}, "
                 f"trusted {lo:.3g}-{hi:.3g} Hz, segments {segs} s"
+            )
+            lines.append(
+                f"     tracking error r - y explained: {m.error_fit:.1f} % (same samples)"
+                + (
+                    ": most of the error is not in the model, learned shifts will act on "
+                    "little of it"
+                    if m.error_fit < 50
+                    else ""
+                )
             )
             zs = ", ".join(_pole_str(z) for z in sorted_poles(m.zeros)) or "none"
             lines.append(f"     poles [{poles}] rad/s; damping [{zeta}]; f_n [{fn}] Hz")

@@ -97,6 +97,7 @@ def _metadata(model: IdentifiedModel) -> dict[str, Any]:
             "status": "identified",
             "fit_percent": round(m.fit, 3),
             "fit_estimation_percent": round(m.fit_estimation, 3),
+            "error_fit_percent": round(m.error_fit, 3),
             "order": m.order,
             "dc_gain": m.dc_gain,
             "peak_db": round(m.peak_db, 3),

@@ -110,6 +110,12 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
             warnings.append(
                 f"axis {a}: the model explains only {t['fit_percent']:.1f} % of the held-out data."
             )
+        ef = t.get("error_fit_percent")
+        if ef is not None and ef < 50:
+            warnings.append(
+                f"axis {a}: the model explains {ef:.1f} % of the tracking error r - y (held-out): "
+                "a shift learned with it acts on little of the error."
+            )
     for a, why in missing.items():
         warnings.append(f"axis {a} not identified ({why}): this file is not a full vehicle.")
     rep.warnings(warnings)
@@ -122,6 +128,7 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
             [
                 a,
                 t.get("fit_percent"),
+                t.get("error_fit_percent"),
                 t.get("order"),
                 t.get("dc_gain"),
                 ", ".join(_pole(re, im) for re, im in t.get("poles", [])),
@@ -134,6 +141,7 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
         [
             "axis",
             "held-out fit (%)",
+            "tracking error explained (%)",
             "poles",
             "DC gain",
             "poles (rad/s)",
