@@ -92,6 +92,11 @@ def test_the_step_bound_is_proven_tight_and_refused_above():
         IlcLaw.design("gradient", model, beta=700.0)
     with pytest.raises(InputError):
         IlcLaw.design("gradient", model, beta=-1.0)
+    # model-free has no model to refuse a step with: the check reports it before flying
+    law = IlcLaw.design("model-free", model, beta=1000.0)
+    conv = ilc_convergence(model, law, peer.N)
+    assert not conv.monotonic and law.gains["beta"] == 1000.0
+    assert IlcLaw.design("model-free", model).gains["beta"] == pytest.approx(bound / 2)
 
 
 def test_default_gradient_converges_monotonically_on_a_coupled_truth():
@@ -183,7 +188,8 @@ def test_rho_leaves_a_bounded_error_and_resists_noise():
             rng=np.random.default_rng(0),
         )
         out[rho] = (peer.error_norm(res.errors[-1]), np.abs(res.next_shift).max())
-    assert out[1e-3][1] < out[0.0][1]  # the penalised shift is smaller
+    assert out[1e-3][1] < out[0.0][1]  # the penalised shift is smaller ...
+    assert out[1e-3][0] > out[0.0][0]  # ... and the leak leaves more error
 
 
 def test_inverse_of_gu_uses_the_finite_trial_inverse_and_says_so():

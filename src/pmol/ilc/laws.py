@@ -253,7 +253,9 @@ class IlcLaw:
                 gains["alpha"] = positive("alpha", values["alpha"])
             b = values["beta"]
             b = None if b is None else positive("beta", b)
-            gains["beta"] = check_step("beta", b, P, kind)
+            # model-free: a given step is the user's (no model to refuse it with); the
+            # model's bound gives the default and the pre-flight check only
+            gains["beta"] = b if kind == "model-free" and b else check_step("beta", b, P, kind)
             filt = None
         else:
             gains["lam"] = nonnegative("lam", values["lam"])
