@@ -339,3 +339,19 @@ def test_scenario_entry_input_learns_at_the_plant_input():
     bad = {**data, "iterations": {**data["iterations"], "entry": "setpoint"}}
     with pytest.raises(InputError, match="iterations.input_loop"):
         parse_scenario(bad)
+
+
+@pytest.mark.parametrize("zeta", [0.3, 0.01, 0.001])
+def test_hinf_norm_finds_a_sharp_resonance(zeta):
+    """Against a 400,000-point grid and the analytic continuous peak (ZOH at 100 Hz)."""
+    wn = 2 * np.pi * 3.1
+    m = VehicleModel.from_table(
+        "R", {a: {"num": [wn**2], "den": [1.0, 2 * zeta * wn, wn**2]} for a in "xyz"}, DT
+    )
+    f = np.linspace(0, 0.5 / DT, 400_001)
+    num, den, _ = signal.cont2discrete(([wn**2], [1.0, 2 * zeta * wn, wn**2]), DT, "zoh")
+    _, h = signal.freqz(np.ravel(num), den, worN=f, fs=1 / DT)
+    grid = np.abs(h).max()
+    got = hinf_norm(m.discrete)
+    assert got >= grid * (1 - 1e-9)
+    assert got <= grid * (1 + 1e-4)  # the grid is within 1e-4 of the peak
