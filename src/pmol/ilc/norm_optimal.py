@@ -23,8 +23,8 @@ The penalty ``rho`` on the adjusted shift itself (``rho |u_j + du|^2``, the
 peer's ``rho``; :class:`~pmol.ilc.laws.IlcLaw` with ``rho > 0``) is the same
 solver with ``change_weight = rho`` and ``previous = -u_j``.
 
-Choosing ``lam``, ``rho`` and ``Q`` from the noise level. Per singular mode of the loop (gain ``|P|``) the law learns with
-``g = |P|^2 / (|P|^2 + lam)``: the error of the mode shrinks by ``1 - g`` per
+Choosing ``lam``, ``rho`` and ``Q`` from the noise level. Per singular mode of
+the loop (gain ``|P|``) the law learns with ``g = |P|^2 / (|P|^2 + lam)``: the error of the mode shrinks by ``1 - g`` per
 trial and white measurement noise ``sigma`` leaves a floor
 ``sigma sqrt(g / (2 - g))`` (from ``e_{j+1} = (1 - g) e_j - g n_j``): ``sigma``
 itself for ``lam -> 0``, ``sigma / sqrt(3)`` for ``g = 1/2``. So:
