@@ -24,17 +24,18 @@ peer's ``rho``; :class:`~pmol.ilc.laws.IlcLaw` with ``rho > 0``) is the same
 solver with ``change_weight = rho`` and ``previous = -u_j``.
 
 Choosing ``lam``, ``rho`` and ``Q`` from the noise level. Per singular mode of
-the loop (gain ``|P|``) the law learns with ``g = |P|^2 / (|P|^2 + lam)``: the error of the mode shrinks by ``1 - g`` per
-trial and white measurement noise ``sigma`` leaves a floor
-``sigma sqrt(g / (2 - g))`` (from ``e_{j+1} = (1 - g) e_j - g n_j``): ``sigma``
-itself for ``lam -> 0``, ``sigma / sqrt(3)`` for ``g = 1/2``. So:
+the loop (gain ``|P|``) the law learns with ``g = |P|^2 / (|P|^2 + lam)``: the
+error of the mode shrinks by ``1 - g`` per trial and white measurement noise
+``sigma`` leaves a floor ``sigma sqrt(g / (2 - g))`` (from
+``e_{j+1} = (1 - g) e_j - g n_j``): ``sigma`` itself for ``lam -> 0``,
+``sigma / sqrt(3)`` for ``g = 1/2``. So:
 
 1. ``lam``: pick the floor you accept, ``e_f < sigma``; then
    ``g = 2 e_f^2 / (sigma^2 + e_f^2)`` and ``lam = |P_band|^2 (1 / g - 1)``, with
    ``|P_band|`` the loop's gain in the route's band (about 1 for a position loop
    ``Gr``; at most 0.056, its H-infinity norm, for the peer's input loop ``Gu``,
-   so ``lam`` scales by the square). It costs ``log(e_f / e_0) / log(1 - g)`` trials. Noiseless:
-   ``lam`` 1e-4 |P_band|^2 (about one trial).
+   so ``lam`` scales by the square). It costs ``log(e_f / e_0) / log(1 - g)``
+   trials. Noiseless: ``lam = 1e-4 |P_band|^2`` (about one trial).
 2. ``rho``: a leak. Each mode keeps ``rho / (|P|^2 + rho)`` of its error and its
    shift is at most ``1 / (2 sqrt(rho))`` times its error: modes with
    ``|P|^2 < rho`` (high frequencies, where model error and noise dominate)
