@@ -46,8 +46,9 @@ error of the mode shrinks by ``1 - g`` per trial and white measurement noise
 
 Measured (``benchmarks/results/ilc/recipe.md``: the peer's reference case, nominal
 ``Gr``, truth with 50 % more load inertia, 472 samples, RMS true error over trials
-20-24): with ``sigma = 5 mm``, ``lam = 1e-4`` gives 15.3 mm (noise amplified 3x
-above the in-band prediction, by the modes the truth does not share) and
+20-24): with ``sigma = 5 mm``, ``lam = 1e-4`` gives 15.3 mm, 3x the prediction
+(with the truth equal to the model it gives 4.5 mm, below the 5 mm predicted: the
+excess is the noise learned in modes where the truth's gain differs) and
 ``lam = 1e-2`` 6.0 mm (predicted floor 4.95 mm); with ``sigma = 20 mm``,
 ``lam = 1e-4`` gives 61 mm, ``1e-2`` 15.9 mm and ``1`` 12.2 mm (predicted floor
 11.5 mm; 11.7 mm without noise: the bias of slower learning). ``rho = 0.01``
