@@ -1,0 +1,356 @@
+r"""Norm-optimal ILC on a linear time-varying (LTV) model, re-linearised every trial.
+
+The laws of :mod:`pmol.ilc.laws` are designed once on one LTI closed loop ``P``.
+A nonlinear vehicle on an aggressive route is not one LTI loop: tilted, fast and
+with its rotors far from hover, its small-signal response changes along the
+route. Here the loop is linearised about the trajectory the last trial flew ::
+
+    x[t+1] = A_t x[t] + B_t u[t],     y[t] = C_t x[t]      (deviations, x[0] = 0)
+
+(:class:`LtvModel`; for RotorPy by :func:`pmol.sim.rotorpy_ltv.linearize_flight`),
+and the shift update of trial ``j`` is the norm-optimal one on that model ::
+
+    du = argmin ||e - Pa du||^2 + lam ||du||^2 + mu ||D du||^2,   s_{j+1} = Q (s_j + du)
+
+on the ``N - 1`` reachable samples, as :mod:`pmol.ilc.laws` (``e = h[1:]``,
+``u = s[:N-1]``, the last shift sample held), with the lifted LTV map
+``Pa[t, s] = C_{t+1} A_t ... A_{s+1} B_s`` (``s <= t``; lower block-triangular,
+not Toeplitz). :meth:`LtvModel.lifted` builds it densely (``O(N^2)`` memory, for
+checks); :func:`ltv_norm_optimal` solves the same minimiser exactly by a
+time-varying Riccati recursion on the state ``[x[t], u[t-1]]``, linear in ``N``.
+For an LTI model both equal the LTI law's update to rounding (the tests check
+this on pmol's linear simulator).
+
+:class:`LtvIlcLaw` is an :class:`~pmol.ilc.laws.IlcLaw` whose ``update(s, h)``
+re-linearises about the setpoint flown (the route plus ``s``) before solving, so
+:func:`pmol.ilc.trials.run_trials` runs it unchanged (with ``check="off"``: the
+LTI convergence conditions do not apply; :func:`run_ltv_trials` does this).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pmol.errors import InputError
+from pmol.ilc.laws import IlcLaw, as_q_filter
+from pmol.ilc.trials import TrialsResult, run_trials
+from pmol.lti.statespace import DiscreteSS
+from pmol.models.vehicle import VehicleModel
+from pmol.validate import nonnegative
+
+__all__ = [
+    "LtvModel",
+    "LtvIlcLaw",
+    "ltv_norm_optimal",
+    "rotorpy_linearizer",
+    "run_ltv_trials",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class LtvModel:
+    """A linear time-varying loop over one trial of ``N`` samples, strictly proper.
+
+    Attributes
+    ----------
+    A
+        ``(N - 1, n, n)``: ``x[t+1] = A_t x[t] + B_t u[t]``, ``t = 0 .. N - 2``.
+    B
+        ``(N - 1, n, m)``.
+    C
+        ``(N, p, n)``: ``y[t] = C_t x[t]`` (a ``(p, n)`` matrix is repeated).
+    dt
+        Sample period (s).
+    """
+
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+    dt: float
+
+    def __post_init__(self) -> None:
+        A = np.asarray(self.A, dtype=float)
+        B = np.asarray(self.B, dtype=float)
+        C = np.asarray(self.C, dtype=float)
+        if A.ndim != 3 or A.shape[1] != A.shape[2] or A.shape[0] < 1:
+            raise InputError("A", "an array (N - 1, n, n), N >= 2", A.shape)
+        M, n = A.shape[:2]
+        if B.ndim != 3 or B.shape[:2] != (M, n):
+            raise InputError("B", f"an array ({M}, {n}, m)", B.shape)
+        if C.ndim == 2:
+            C = np.broadcast_to(C, (M + 1, *C.shape))
+        if C.ndim != 3 or C.shape[0] != M + 1 or C.shape[2] != n:
+            raise InputError("C", f"an array ({M + 1}, p, {n}) or (p, {n})", C.shape)
+        for key, val in (("A", A), ("B", B), ("C", C)):
+            if not np.all(np.isfinite(val)):
+                raise InputError(key, "finite entries", "non-finite entries")
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "B", B)
+        object.__setattr__(self, "C", C)
+        object.__setattr__(self, "dt", float(self.dt))
+
+    @classmethod
+    def from_discrete(cls, system: DiscreteSS | VehicleModel, samples: int) -> LtvModel:
+        """The LTI ``system`` (``D = 0``) repeated over ``samples`` samples."""
+        ss = system.discrete if isinstance(system, VehicleModel) else system
+        if not isinstance(ss, DiscreteSS):
+            raise InputError("system", "a DiscreteSS or a VehicleModel", type(system))
+        if np.any(ss.D != 0):
+            raise InputError("system", "a strictly proper system (D = 0)", "D != 0")
+        N = int(samples)
+        if N < 2:
+            raise InputError("samples", "at least 2 samples", samples)
+        M = N - 1
+        return cls(
+            np.broadcast_to(ss.A, (M, *ss.A.shape)).copy(),
+            np.broadcast_to(ss.B, (M, *ss.B.shape)).copy(),
+            ss.C,
+            ss.dt,
+        )
+
+    @property
+    def samples(self) -> int:
+        """Trial length ``N``."""
+        return self.A.shape[0] + 1
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[1]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.B.shape[2]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.C.shape[1]
+
+    def response(self, u: ArrayLike) -> NDArray[np.float64]:
+        """Output ``y`` ``(N, p)`` for the input ``u`` ``(N, m)`` from ``x[0] = 0``.
+
+        ``y[0] = 0``; ``u[N - 1]`` moves no sample of the trial.
+        """
+        u = np.asarray(u, dtype=float)
+        N, m = self.samples, self.n_inputs
+        if u.shape != (N, m):
+            raise InputError("u", f"an array of shape ({N}, {m})", u.shape)
+        y = np.zeros((N, self.n_outputs))
+        x = np.zeros(self.n_states)
+        for t in range(N - 1):
+            x = self.A[t] @ x + self.B[t] @ u[t]
+            y[t + 1] = self.C[t + 1] @ x
+        return y
+
+    def lifted(self) -> NDArray[np.float64]:
+        """Dense ``Pa`` ``(p (N-1), m (N-1))`` on the reachable samples, sample-major.
+
+        ``Pa @ u[:N-1].ravel() == response(u)[1:].ravel()``. ``O(N^2)`` memory: for
+        checks and short trials.
+        """
+        M, n, m, p = self.samples - 1, self.n_states, self.n_inputs, self.n_outputs
+        out = np.zeros((M * p, M * m))
+        X = np.zeros((n, M * m))  # column block s: x[t + 1] for a unit u[s]
+        for t in range(M):
+            X[:, : t * m] = self.A[t] @ X[:, : t * m]
+            X[:, t * m : (t + 1) * m] = self.B[t]
+            out[t * p : (t + 1) * p, : (t + 1) * m] = self.C[t + 1] @ X[:, : (t + 1) * m]
+        return out
+
+
+def ltv_norm_optimal(
+    model: LtvModel, e: ArrayLike, lam: float, mu: float = 0.0
+) -> NDArray[np.float64]:
+    """The norm-optimal update ``du`` ``(N - 1, m)`` on ``model`` for the advanced error ``e``.
+
+    Minimises ``||e - Pa du||^2 + lam ||du||^2 + mu ||D du||^2`` (``D`` the first
+    difference, ``du[-1] = 0``) exactly, by a backward Riccati recursion on
+    ``z[t] = [x[t], du[t-1]]`` and a forward pass: ``O(N (n + m)^3)``.
+
+    Parameters
+    ----------
+    model
+        The LTV loop over a trial of ``N`` samples.
+    e
+        ``(N - 1, p)``: the error at ``t = 1 .. N - 1`` (m).
+    lam, mu
+        Weights (dimensionless, ``lam > 0`` unless every ``C_{t+1} B_t`` has full column rank).
+    """
+    lam = nonnegative("lam", lam)
+    mu = nonnegative("mu", mu)
+    e = np.asarray(e, dtype=float)
+    M, n, m, p = model.samples - 1, model.n_states, model.n_inputs, model.n_outputs
+    if e.shape != (M, p):
+        raise InputError("e", f"an array of shape ({M}, {p})", e.shape)
+    nz = n + m
+    # w = [x, u_prev, u]; z_next = F w = [A x + B u, u]; residual e - G w
+    Eu = np.zeros((m, nz + m))
+    Eu[:, nz:] = np.eye(m)
+    Ed = Eu.copy()
+    Ed[:, n:nz] = -np.eye(m)
+    Hreg = lam * (Eu.T @ Eu) + mu * (Ed.T @ Ed)
+    Ks = np.empty((M, m, nz))
+    ks = np.empty((M, m))
+    F = np.zeros((M, nz, nz + m))
+    F[:, :n, :n] = model.A
+    F[:, :n, nz:] = model.B
+    F[:, n:, nz:] = np.eye(m)
+    P = np.zeros((nz, nz))
+    pv = np.zeros(nz)
+    for t in range(M - 1, -1, -1):
+        C1 = model.C[t + 1]
+        G = np.zeros((p, nz + m))
+        G[:, :n] = C1 @ model.A[t]
+        G[:, nz:] = C1 @ model.B[t]
+        Ft = F[t]
+        Q = G.T @ G + Hreg + Ft.T @ P @ Ft
+        q = G.T @ e[t] + Ft.T @ pv
+        Quu, Quz = Q[nz:, nz:], Q[nz:, :nz]
+        try:
+            sol = np.linalg.solve(Quu, np.concatenate([-Quz, q[nz:, None]], axis=1))
+        except np.linalg.LinAlgError:
+            raise InputError("lam", "a positive weight (C B is singular)", lam) from None
+        K, k = sol[:, :nz], sol[:, nz]
+        Ks[t], ks[t] = K, k
+        P = Q[:nz, :nz] + Quz.T @ K
+        P = 0.5 * (P + P.T)
+        pv = q[:nz] + K.T @ q[nz:]
+    du = np.empty((M, m))
+    z = np.zeros(nz)
+    for t in range(M):
+        du[t] = Ks[t] @ z + ks[t]
+        z = F[t] @ np.concatenate([z, du[t]])
+    return du
+
+
+Linearizer = Callable[[NDArray[np.float64]], LtvModel]
+
+
+@dataclass(frozen=True, eq=False)
+class LtvIlcLaw(IlcLaw):
+    """Norm-optimal ILC re-linearised each trial about the last trial's flight.
+
+    Build it with :meth:`design_ltv`. ``update(s, h)`` linearises the loop about
+    the setpoint flown, ``route + s`` (deviations from the start point), with
+    ``linearize`` and applies :func:`ltv_norm_optimal`; then ``Q`` and the held
+    last sample, as every law. ``model`` (an LTI nominal loop) gives ``dt`` and a
+    name only. The models used are kept in ``history`` (one per update).
+
+    Attributes
+    ----------
+    route
+        ``(N, 3)`` the route (deviation from the start point, m).
+    linearize
+        ``linearize(setpoint_dev (N, 3)) -> LtvModel``.
+    history
+        The :class:`LtvModel` of each update so far.
+    """
+
+    route: NDArray[np.float64] | None = None
+    linearize: Linearizer | None = None
+    history: list = field(default_factory=list, repr=False)
+
+    @classmethod
+    def design_ltv(
+        cls,
+        nominal: VehicleModel,
+        route: ArrayLike,
+        linearize: Linearizer,
+        *,
+        lam: float = 1e-4,
+        mu: float = 0.0,
+        q: Any = None,
+        q_edges: str = "mirror",
+    ) -> LtvIlcLaw:
+        """The law for ``route`` ``(N, 3)`` (m, deviations), linearised by ``linearize``.
+
+        Parameters
+        ----------
+        nominal
+            An LTI model of the vehicle (its ``dt`` and name are used).
+        route
+            The route flown every trial, deviation from the start point (m).
+        linearize
+            ``linearize(setpoint_dev) -> LtvModel`` about the flight of that
+            setpoint (e.g. :func:`rotorpy_linearizer`).
+        lam, mu
+            Norm-optimal weights (dimensionless).
+        q, q_edges
+            Robust filter and its ends, as :meth:`IlcLaw.design`.
+        """
+        if not isinstance(nominal, VehicleModel):
+            raise InputError("nominal", "a VehicleModel", type(nominal))
+        if not callable(linearize):
+            raise InputError("linearize", "a callable setpoint_dev -> LtvModel", linearize)
+        r = np.asarray(route, dtype=float)
+        if r.ndim != 2 or r.shape[1] != 3 or r.shape[0] < 2 or not np.all(np.isfinite(r)):
+            raise InputError("route", "a finite array (N, 3), N >= 2", r.shape)
+        gains = {"lam": nonnegative("lam", lam), "mu": nonnegative("mu", mu)}
+        return cls(
+            kind="norm-optimal-ltv",
+            model=nominal,
+            q=as_q_filter(q, nominal.dt),
+            gains=gains,
+            filter=None,
+            q_edges=q_edges,
+            route=r.copy(),
+            linearize=linearize,
+        )
+
+    def update(self, s: ArrayLike, h: ArrayLike) -> NDArray[np.float64]:
+        """The next shift ``(N, 3)`` (m): re-linearise about ``route + s``, then the update."""
+        s = np.asarray(s, dtype=float)
+        h = np.asarray(h, dtype=float)
+        assert self.route is not None and self.linearize is not None
+        if s.shape != self.route.shape or h.shape != self.route.shape:
+            raise InputError("s, h", f"arrays of the route's shape {self.route.shape}", s.shape)
+        model = self.linearize(self.route + s)
+        if not isinstance(model, LtvModel) or model.samples != s.shape[0]:
+            raise InputError("linearize", f"an LtvModel over {s.shape[0]} samples", model)
+        self.history.append(model)
+        du = ltv_norm_optimal(model, h[1:], self.gains["lam"], self.gains["mu"])
+        u = self.apply_q(s[:-1] + du)
+        return np.vstack([u, u[-1:]])
+
+    def step(self, h: ArrayLike) -> NDArray[np.float64]:
+        """Not defined without the trajectory: use :meth:`update`."""
+        raise InputError("law", "update(s, h) (the LTV law linearises about route + s)", "step")
+
+    def lifted_gain(self, samples: int, axes: list[int] | None = None) -> NDArray[np.float64]:
+        raise InputError("law", "an LTI law for a lifted gain", self.kind)
+
+    def frequency_gain(self, f_hz: ArrayLike) -> NDArray[np.complex128]:
+        raise InputError("law", "an LTI law for a frequency gain", self.kind)
+
+
+def rotorpy_linearizer(origin: ArrayLike, dt: float, **vehicle: Any) -> Linearizer:
+    """``linearize(setpoint_dev) -> LtvModel`` for a RotorPy vehicle flown from ``origin``.
+
+    ``vehicle`` goes to :func:`pmol.sim.rotorpy_ltv.linearize_flight` (``vehicle``,
+    ``overrides``, ``controller_overrides``, ``aero``, ``sim_rate_hz``, ``wind``).
+    The linearised state starts at rest at ``origin`` (the deviation is zero there).
+    """
+    from pmol.sim.rotorpy_ltv import linearize_flight
+
+    o = np.asarray(origin, dtype=float).reshape(3)
+
+    def linearize(setpoint_dev: NDArray[np.float64]) -> LtvModel:
+        lin = linearize_flight(o + setpoint_dev, dt, start=o, **vehicle)
+        return LtvModel(lin.A, lin.B, lin.C, lin.dt)
+
+    return linearize
+
+
+def run_ltv_trials(fly: Any, law: LtvIlcLaw, *, trials: int, **options: Any) -> TrialsResult:
+    """:func:`pmol.ilc.trials.run_trials` with ``law`` on its route, ``check="off"``.
+
+    ``options``: ``s0``, ``noise_std``, ``rng``, ``max_shift``, ``baseline``.
+    Returns the :class:`~pmol.ilc.trials.TrialsResult`.
+    """
+    if not isinstance(law, LtvIlcLaw):
+        raise InputError("law", "an LtvIlcLaw (LtvIlcLaw.design_ltv)", type(law))
+    return run_trials(fly, law.model, law.route, trials=trials, law=law, check="off", **options)

@@ -1,0 +1,194 @@
+"""LTV lifted model and LTV norm-optimal ILC (pmol.ilc.ltv, pmol.sim.rotorpy_ltv).
+
+Independent truths: the lifted LTI trial map of ``tests/lifted.py`` (scipy transfer
+functions, no pmol state space); the dense lifted normal equations; the LTI law of
+:mod:`pmol.ilc.laws`; the scalar RotorPy port and re-simulated RotorPy flights.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from pmol.errors import InputError
+from pmol.ilc.laws import IlcLaw
+from pmol.ilc.ltv import LtvIlcLaw, LtvModel, ltv_norm_optimal, run_ltv_trials
+from pmol.ilc.trials import run_trials
+from pmol.models.vehicle import VehicleModel
+from pmol.sim.rotorpy_ltv import jacobians_along
+
+from conftest import COUPLED
+from lifted import lifted_advanced
+
+DT = 0.02
+N = 60
+HAS_ROTORPY = importlib.util.find_spec("rotorpy") is not None
+
+
+def _dense(Pa: np.ndarray, e: np.ndarray, lam: float, mu: float) -> np.ndarray:
+    """The norm-optimal minimiser from the lifted normal equations."""
+    M = e.shape[0]
+    m = Pa.shape[1] // M
+    Dm = np.kron(np.eye(M) - np.eye(M, k=-1), np.eye(m))
+    lhs = Pa.T @ Pa + lam * np.eye(M * m) + mu * Dm.T @ Dm
+    return np.linalg.solve(lhs, Pa.T @ e.ravel()).reshape(M, m)
+
+
+def _linearised_lti(model: VehicleModel, rng: np.random.Generator) -> LtvModel:
+    """The linear simulator's one-step map, linearised by finite differences along a flight."""
+    ss = model.discrete
+    u = rng.normal(size=(N, 3))
+    x = np.zeros((N, ss.n_states))
+    for t in range(N - 1):
+        x[t + 1] = ss.A @ x[t] + ss.B @ u[t]
+
+    def step(X, U):
+        return X @ ss.A.T + U @ ss.B.T
+
+    A, B = jacobians_along(step, x[:-1], u[:-1], np.full(ss.n_states, 1e-3), np.full(3, 1e-3))
+    return LtvModel(A, B, ss.C, DT)
+
+
+def test_ltv_of_the_linear_simulator_is_the_lti_lifted_map():
+    model = VehicleModel.from_table("C", COUPLED, DT)
+    ltv = _linearised_lti(model, np.random.default_rng(0))
+    ref = lifted_advanced(COUPLED, DT, N - 1)
+    got = ltv.lifted()
+    assert got.shape == ref.shape == (3 * (N - 1), 3 * (N - 1))
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10 * np.abs(ref).max())
+    # the forward recursion is the same map
+    u = np.random.default_rng(1).normal(size=(N, 3))
+    np.testing.assert_allclose(ltv.response(u)[1:].ravel(), ref @ u[:-1].ravel(), atol=1e-10)
+
+
+@pytest.mark.parametrize(("lam", "mu"), [(1e-4, 0.0), (1e-3, 1e-2)])
+def test_ltv_riccati_equals_the_lti_law_and_the_dense_solve(lam, mu):
+    model = VehicleModel.from_table("C", COUPLED, DT)
+    ltv = _linearised_lti(model, np.random.default_rng(2))
+    h = np.random.default_rng(3).normal(size=(N, 3))
+    got = ltv_norm_optimal(ltv, h[1:], lam, mu)
+    lti = IlcLaw.design("norm-optimal", model, lam=lam, mu=mu).step(h)
+    dense = _dense(lifted_advanced(COUPLED, DT, N - 1), h[1:], lam, mu)
+    scale = np.abs(dense).max()
+    np.testing.assert_allclose(got, dense, rtol=0, atol=1e-8 * scale)
+    np.testing.assert_allclose(lti, dense, rtol=0, atol=1e-8 * scale)
+
+
+def test_ltv_riccati_on_a_time_varying_model_equals_the_dense_solve():
+    rng = np.random.default_rng(4)
+    M, n, m, p = 40, 4, 2, 3
+    A = np.empty((M, n, n))
+    for t in range(M):  # a rotating, decaying state matrix: truly time varying
+        c, s = np.cos(0.1 * t), np.sin(0.1 * t)
+        rot = np.eye(n)
+        rot[:2, :2] = [[c, -s], [s, c]]
+        A[t] = 0.9 * rot @ np.diag([1.0, 0.8, 0.95, 0.7]) + 0.05 * rng.normal(size=(n, n))
+    B = rng.normal(size=(M, n, m))
+    C = rng.normal(size=(M + 1, p, n))
+    ltv = LtvModel(A, B, C, 0.01)
+    e = rng.normal(size=(M, p))
+    for lam, mu in ((1e-2, 0.0), (1e-3, 0.5)):
+        dense = _dense(ltv.lifted(), e, lam, mu)
+        got = ltv_norm_optimal(ltv, e, lam, mu)
+        np.testing.assert_allclose(got, dense, rtol=0, atol=1e-9 * np.abs(dense).max())
+    # the dense map is what response() does
+    u = rng.normal(size=(M + 1, m))
+    np.testing.assert_allclose(ltv.lifted() @ u[:-1].ravel(), ltv.response(u)[1:].ravel())
+
+
+def test_ltv_law_on_an_lti_truth_flies_as_the_lti_law():
+    model = VehicleModel.from_table("C", COUPLED, DT)
+    t = np.arange(N) * DT
+    ref = np.c_[np.sin(2 * t), 0.5 * (1 - np.cos(3 * t)), 0.3 * t]
+    law = LtvIlcLaw.design_ltv(
+        model, ref, lambda sp: LtvModel.from_discrete(model, sp.shape[0]), lam=1e-4, mu=1e-3
+    )
+    kw = {"noise_std": 1e-3}
+    got = run_ltv_trials(model, law, trials=3, rng=np.random.default_rng(7), **kw)
+    lti = run_trials(
+        model,
+        model,
+        ref,
+        trials=3,
+        law="norm-optimal",
+        lam=1e-4,
+        mu=1e-3,
+        check="off",
+        rng=np.random.default_rng(7),
+        **kw,
+    )
+    np.testing.assert_allclose(got.shifts, lti.shifts, rtol=0, atol=1e-9)
+    assert len(law.history) == 3
+    assert got.rms[-1] < 0.1 * got.rms[0]
+
+
+def test_bad_inputs_are_input_errors():
+    with pytest.raises(InputError, match="A"):
+        LtvModel(np.zeros((3, 2)), np.zeros((3, 2, 1)), np.zeros((1, 2)), 0.1)
+    with pytest.raises(InputError, match="B"):
+        LtvModel(np.zeros((3, 2, 2)), np.zeros((2, 2, 1)), np.zeros((1, 2)), 0.1)
+    ltv = LtvModel(np.zeros((3, 2, 2)), np.ones((3, 2, 1)), np.ones((1, 2)), 0.1)
+    with pytest.raises(InputError, match="e"):
+        ltv_norm_optimal(ltv, np.zeros((4, 1)), 1e-3)
+    with pytest.raises(InputError, match="lam"):
+        ltv_norm_optimal(ltv, np.zeros((3, 1)), -1.0)
+    with pytest.raises(InputError, match="dx"):
+        jacobians_along(lambda X, U: X, np.zeros((2, 2)), np.zeros((2, 1)), [0.0, 1.0], [1.0])
+
+
+# --------------------------------------------------------------------------- RotorPy
+
+rotorpy = pytest.mark.skipif(not HAS_ROTORPY, reason="RotorPy is not installed (extra 'rotorpy')")
+
+
+def _eight(dt: float, seconds: float, speed_scale: float = 1.0) -> np.ndarray:
+    """A figure-eight from rest (a smooth phase ramp), absolute, at 1 m height."""
+    t = np.arange(int(round(seconds / dt)) + 1) * dt
+    ramp = np.clip(t / 1.0, 0, 1) ** 2 * (3 - 2 * np.clip(t / 1.0, 0, 1))
+    phase = np.cumsum(ramp) * dt * 2 * np.pi / 3.0 * speed_scale
+    return np.c_[1.2 * np.sin(phase), 0.6 * np.sin(2 * phase), np.ones_like(t)]
+
+
+@rotorpy
+def test_batch_loop_reproduces_the_scalar_flight():
+    from pmol.sim.rotorpy_backend import fly_rotorpy
+    from pmol.sim.rotorpy_ltv import BatchLoop, linearize_flight
+    from pmol.sim.rotorpy_params import resolve_vehicle
+
+    sp = _eight(0.01, 1.5)
+    lin = linearize_flight(sp, 0.01, vehicle="crazyflie")
+    fl = fly_rotorpy(sp, 0.01, vehicle="crazyflie")
+    np.testing.assert_array_equal(lin.positions, fl.pos)
+    loop = BatchLoop(resolve_vehicle("crazyflie"), True, 0.01, 5)
+    full = np.zeros((lin.states.shape[0], 20))
+    full[:, loop.keep()] = lin.states
+    nxt = loop.sample(full[:-1], sp[:-1])[:, loop.keep()]
+    scale = np.abs(lin.states).max(axis=0)
+    assert np.all(np.abs(nxt - lin.states[1:]) <= 1e-10 * scale)
+
+
+@rotorpy
+def test_ltv_predicts_a_perturbed_rotorpy_flight_better_than_hover_lti():
+    from pmol.sim.backends import RotorPySimulator
+    from pmol.sim.rotorpy_backend import fly_rotorpy
+    from pmol.sim.rotorpy_ltv import linearize_flight
+
+    dt = 0.01
+    sp = _eight(dt, 3.0, speed_scale=1.5)  # up to about 3 m/s, 0.5 g sideways
+    lin = linearize_flight(sp, dt, vehicle="crazyflie")
+    ltv = LtvModel(lin.A, lin.B, lin.C, dt)
+    t = np.arange(sp.shape[0]) * dt
+    ds = np.zeros_like(sp)  # a 2 cm smooth bump on x and y
+    bump = 0.02 * np.sin(np.pi * np.clip((t - 0.8) / 1.5, 0, 1)) ** 2
+    ds[:, 0], ds[:, 1] = bump, -bump
+    base = fly_rotorpy(sp, dt, vehicle="crazyflie").pos
+    dy = fly_rotorpy(sp + ds, dt, vehicle="crazyflie").pos - base
+    hover = RotorPySimulator("cf", dt, "crazyflie").linearised()
+    err_ltv = np.abs(ltv.response(ds) - dy).max()
+    err_lti = np.abs(hover.discrete.run(ds) - dy).max()
+    # measured: |dy| 20 mm; LTV 1.4e-5 m off (second order in the bump), hover LTI 1.3e-3 m
+    assert np.abs(dy).max() > 0.015
+    assert err_ltv < 1e-3 * np.abs(dy).max()
+    assert err_ltv < 0.03 * err_lti
