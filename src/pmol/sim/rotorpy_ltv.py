@@ -311,8 +311,9 @@ class RotorPyLtv:
     Attributes
     ----------
     A, B
-        ``(N - 1, n, n)``, ``(N - 1, n, 3)``: ``x[t+1] - x_t = A_t (x[t] - x_t) + B_t (r[t] - r_t)``,
-        ``t = 0 .. N - 2``; states in SI (m, m/s, quaternion, rad/s, rotor rad/s).
+        ``(N - 1, n, n)``, ``(N - 1, n, 3)``: to first order
+        ``x[t+1] - x_{t+1} = A_t (x[t] - x_t) + B_t (r[t] - r_t)``, ``t = 0 .. N - 2``;
+        states in SI (m, m/s, quaternion, rad/s, rotor rad/s).
     C
         ``(3, n)``: the position.
     states
