@@ -1,0 +1,275 @@
+"""LTV against LTI norm-optimal ILC on RotorPy vehicles flying an aggressive figure-eight.
+
+Route: a figure-eight ``x = a sin(phi)``, ``y = (a / 2) sin(2 phi)`` at 1 m height,
+``a = 1.5 m``, one lap per 4.5 s at cruise (mean speed 2.0 m/s, peak 3.0 m/s,
+peak acceleration 6.2 m/s^2, about 32 deg of tilt), entered and left with 1 s
+smooth ramps of the phase rate from rest, then 0.5 s of hold: 8 s at 100 Hz
+(801 samples).
+
+Vehicles (RotorPy truth, SE3 controller, aerodynamics on, ``"fast"`` engine):
+
+* ``payload``: a Crazyflie with a 30 % payload its controller does not know about
+  (the target of ``examples/rotorpy_transfer.toml`` and ``bench_rotorpy.py``);
+* ``hummingbird``: RotorPy's Hummingbird.
+
+Designs, all norm-optimal (``lam = 1e-4``, ``mu = 0``, no Q), the same trials and
+noise draws (1 mm per axis, seeds 0, 1, 2); trial 0 flies the route unshifted,
+trials 1-3 the learned shifts:
+
+* ``LTI hover``: the law on the exact hover linearisation of the vehicle
+  (:meth:`pmol.sim.backends.RotorPySimulator.linearised`);
+* ``LTI identified``: the law on the model pmol identifies from a 40 s multisine
+  excitation flight (as ``bench_rotorpy.py`` does, 1 mm noise, seed 100);
+* ``LTV``: the law re-linearised each trial about the last trial's flight
+  (:class:`pmol.ilc.ltv.LtvIlcLaw`, :func:`pmol.sim.rotorpy_ltv.linearize_flight`).
+
+A check of the linearisations comes first: the effect of a 2 cm smooth bump on the
+setpoint (x and -y, 1.5 s long) on the no-learning flight, re-simulated, against
+each model's prediction.
+
+Run: ``python benchmarks/bench_ilc_ltv.py [--seeds 3] [--no-identified]``; writes
+``benchmarks/results/ilc/ltv.md``, ``ltv.json`` and ``ltv.png``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small dense LAPACK calls: no thread contention
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from pmol.ilc.ltv import LtvIlcLaw, LtvModel, rotorpy_linearizer, run_ltv_trials  # noqa: E402
+from pmol.ilc.trials import run_trials  # noqa: E402
+from pmol.sim.backends import RotorPySimulator  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "results" / "ilc"
+DT = 0.01
+ORIGIN = np.array([0.0, 0.0, 1.0])
+NOISE = 1e-3
+LAM = 1e-4
+TRIALS = 4  # trial 0 (no learning) and 3 learning trials
+VEHICLES = {
+    "payload": {
+        "vehicle": "crazyflie",
+        "overrides": {"mass": 0.0387},
+        "controller_overrides": {"mass": 0.03},
+    },
+    "hummingbird": {"vehicle": "hummingbird"},
+}
+COLORS = {"LTI hover": "#e08a00", "LTI identified": "#7a7a7a", "LTV": "#1f5fbf"}
+
+
+def figure_eight(
+    dt: float,
+    a: float = 1.5,
+    period: float = 4.5,
+    ramp: float = 1.0,
+    seconds: float = 8.0,
+    hold: float = 0.5,
+) -> np.ndarray:
+    """The route's deviation from its start point ``(N, 3)`` (m), see the module doc."""
+    t = np.arange(int(round(seconds / dt)) + 1) * dt
+    up = np.clip(t / ramp, 0, 1)
+    dn = np.clip((seconds - hold - t) / ramp, 0, 1)
+    rate = 2 * np.pi / period * up * up * (3 - 2 * up) * dn * dn * (3 - 2 * dn)
+    phase = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt)])
+    return np.c_[a * np.sin(phase), 0.5 * a * np.sin(2 * phase), np.zeros_like(t)]
+
+
+def identified(sim: RotorPySimulator, seconds: float):
+    from pmol.identification import design_excitation, identify
+
+    rng = np.random.default_rng(100)
+    exc = design_excitation(DT, seconds, band_hz=(0.05, 3.0), amplitude=0.3, rng=rng)
+    pos = sim.fly(ORIGIN + exc.route, ORIGIN)
+    meas = pos + rng.normal(0.0, NOISE, pos.shape)
+    model = identify(exc.route, meas - ORIGIN, DT, source="excitation flight")
+    return model.vehicle_model(sim.name, DT).with_unit_dc_gain()
+
+
+def prediction_check(sim, lin, route, models) -> dict:
+    """Max error (m) of each model's prediction of a 2 cm bump's effect on the flight."""
+    t = np.arange(route.shape[0]) * DT
+    ds = np.zeros_like(route)
+    bump = 0.02 * np.sin(np.pi * np.clip((t - 2.0) / 1.5, 0, 1)) ** 2
+    ds[:, 0], ds[:, 1] = bump, -bump
+    dy = sim.fly(ORIGIN + route + ds, ORIGIN) - sim.fly(ORIGIN + route, ORIGIN)
+    out = {"effect_max_m": float(np.abs(dy).max())}
+    out["LTV"] = float(np.abs(lin(route).response(ds) - dy).max())
+    for name, m in models.items():
+        out[name] = float(np.abs(m.discrete.run(ds) - dy).max())
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--no-identified", action="store_true")
+    ap.add_argument("--excitation-s", type=float, default=40.0)
+    args = ap.parse_args()
+    route = figure_eight(DT)
+    speed = np.linalg.norm(np.diff(route, axis=0), axis=1) / DT
+    rows, checks, keep = [], {}, {}
+    t_all = time.perf_counter()
+    for vname, kw in VEHICLES.items():
+        sim = RotorPySimulator(
+            vname,
+            DT,
+            kw["vehicle"],
+            overrides=kw.get("overrides", {}),
+            controller_overrides=kw.get("controller_overrides", {}),
+        )
+
+        def fly(sp, sim=sim):
+            return sim.fly(ORIGIN + sp, ORIGIN) - ORIGIN
+
+        lin = rotorpy_linearizer(ORIGIN, DT, **kw)
+        models = {"LTI hover": sim.linearised()}
+        if not args.no_identified:
+            t0 = time.perf_counter()
+            models["LTI identified"] = identified(sim, args.excitation_s)
+            print(f"{vname}: identified in {time.perf_counter() - t0:.0f} s")
+        checks[vname] = prediction_check(sim, lin, route, models)
+        print(f"{vname}: prediction check {checks[vname]}")
+        for seed in range(args.seeds):
+            for design in [*models, "LTV"]:
+                t0 = time.perf_counter()
+                if design == "LTV":
+                    law = LtvIlcLaw.design_ltv(models["LTI hover"], route, lin, lam=LAM)
+                    res = run_ltv_trials(
+                        fly, law, trials=TRIALS, noise_std=NOISE, rng=np.random.default_rng(seed)
+                    )
+                else:
+                    res = run_trials(
+                        fly,
+                        models[design],
+                        route,
+                        trials=TRIALS,
+                        law="norm-optimal",
+                        lam=LAM,
+                        check="off",
+                        noise_std=NOISE,
+                        rng=np.random.default_rng(seed),
+                    )
+                wall = time.perf_counter() - t0
+                rows.append(
+                    {
+                        "vehicle": vname,
+                        "design": design,
+                        "seed": seed,
+                        "rms_m": res.rms.tolist(),
+                        "max_error_m": np.abs(res.errors).max(axis=(1, 2)).tolist(),
+                        "shift_max_m": np.abs(res.shifts).max(axis=(1, 2)).tolist(),
+                        "wall_s": wall,
+                    }
+                )
+                if seed == 0:
+                    keep[(vname, design)] = res
+                print(
+                    f"{vname:12s} {design:15s} seed {seed}: RMS (mm) "
+                    f"{np.round(1e3 * res.rms, 2).tolist()}  [{wall:.0f} s]"
+                )
+    total = time.perf_counter() - t_all
+    OUT.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "route": "figure-eight a = 1.5 m, 4.5 s per lap, 8 s at 100 Hz",
+        "mean_speed_cruise_m_s": float(speed[150:600].mean()),
+        "peak_speed_m_s": float(speed.max()),
+        "noise_std_m": NOISE,
+        "lam": LAM,
+        "trials": TRIALS,
+        "seeds": args.seeds,
+        "wall_s": total,
+    }
+    (OUT / "ltv.json").write_text(
+        json.dumps({"meta": meta, "prediction_check": checks, "rows": rows}, indent=2) + "\n"
+    )
+    write_md(rows, checks, meta)
+    plot(keep, rows)
+    print((OUT / "ltv.md").read_text())
+
+
+def write_md(rows, checks, meta) -> None:
+    lines = [
+        "# LTV against LTI norm-optimal ILC on RotorPy vehicles",
+        "",
+        f"Route: figure-eight (a = 1.5 m, 4.5 s per lap; mean speed "
+        f"{meta['mean_speed_cruise_m_s']:.2f} m/s at cruise, peak {meta['peak_speed_m_s']:.2f} "
+        "m/s, peak acceleration 6.2 m/s^2), 8 s at 100 Hz from rest. Norm-optimal ILC, "
+        f"lam = {meta['lam']:g}, no Q, {1e3 * meta['noise_std_m']:g} mm position noise, "
+        f"seeds 0-{meta['seeds'] - 1} (the same noise draws for every design). Trial 0 flies "
+        "the route unshifted. RMS of the 3-D error over the whole flight, mean over seeds "
+        "(min-max). `benchmarks/bench_ilc_ltv.py`, "
+        f"{meta['wall_s'] / 60:.1f} min.",
+        "",
+        "| vehicle | design | trial 0 (mm) | trial 1 (mm) | trial 2 (mm) | trial 3 (mm) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v in VEHICLES:
+        designs = list(dict.fromkeys(r["design"] for r in rows if r["vehicle"] == v))
+        for d in designs:
+            R = 1e3 * np.array([r["rms_m"] for r in rows if r["vehicle"] == v and r["design"] == d])
+            cells = [
+                f"{R[:, j].mean():.2f} ({R[:, j].min():.2f}-{R[:, j].max():.2f})"
+                for j in range(R.shape[1])
+            ]
+            lines.append(f"| {v} | {d} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Linearisation check: a 2 cm smooth bump on the setpoint (x and -y, t = 2-3.5 s) "
+        "of the no-learning flight; largest error of each model's prediction of its effect "
+        "against the re-simulated flight.",
+        "",
+        "| vehicle | effect (mm) | LTV (mm) | " + " | ".join(
+            f"{k} (mm)" for k in next(iter(checks.values())) if k not in ("effect_max_m", "LTV")
+        ) + " |",
+        "|---|---|---|" + "---|" * (len(next(iter(checks.values()))) - 2),
+    ]
+    for v, c in checks.items():
+        others = [f"{1e3 * c[k]:.4f}" for k in c if k not in ("effect_max_m", "LTV")]
+        lines.append(
+            f"| {v} | {1e3 * c['effect_max_m']:.2f} | {1e3 * c['LTV']:.4f} | "
+            + " | ".join(others)
+            + " |"
+        )
+    (OUT / "ltv.md").write_text("\n".join(lines) + "\n")
+
+
+def plot(keep, rows) -> None:
+    fig = Figure(figsize=(11, 3.6 * len(VEHICLES)), constrained_layout=True)
+    axs = fig.subplots(len(VEHICLES), 2, squeeze=False)
+    for i, v in enumerate(VEHICLES):
+        ax, bx = axs[i]
+        for d, color in COLORS.items():
+            R = np.array([r["rms_m"] for r in rows if r["vehicle"] == v and r["design"] == d])
+            if R.size == 0:
+                continue
+            j = np.arange(R.shape[1])
+            ax.semilogy(j, R.mean(axis=0), "o-", color=color, label=d)
+            ax.fill_between(j, R.min(axis=0), R.max(axis=0), color=color, alpha=0.2)
+            res = keep[(v, d)]
+            t = np.arange(res.errors.shape[1]) * DT
+            bx.semilogy(t, np.linalg.norm(res.errors[-1], axis=1), color=color, lw=0.9, label=d)
+        ax.set_xticks(range(TRIALS))
+        ax.set_xlabel("trial")
+        ax.set_ylabel("RMS error (m)")
+        ax.set_title(f"{v}: error per trial (mean, min-max over seeds)", fontsize=10)
+        ax.grid(True, which="both", color="0.9")
+        ax.legend(fontsize=8, frameon=False)
+        bx.set_xlabel("time (s)")
+        bx.set_ylabel("|error| (m)")
+        bx.set_title(f"{v}: trial {TRIALS - 1}, seed 0", fontsize=10)
+        bx.grid(True, which="both", color="0.9")
+        bx.legend(fontsize=8, frameon=False)
+    fig.savefig(OUT / "ltv.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main()
