@@ -45,7 +45,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from pmol.ilc.ltv import LtvIlcLaw, LtvModel, rotorpy_linearizer, run_ltv_trials  # noqa: E402
+from pmol.ilc.ltv import LtvIlcLaw, rotorpy_linearizer, run_ltv_trials  # noqa: E402
 from pmol.ilc.trials import run_trials  # noqa: E402
 from pmol.sim.backends import RotorPySimulator  # noqa: E402
 
@@ -60,10 +60,18 @@ VEHICLES = {
         "vehicle": "crazyflie",
         "overrides": {"mass": 0.0387},
         "controller_overrides": {"mass": 0.03},
+        # what pmol is told of the vehicle when the payload is not known: the bare Crazyflie
+        "nominal": {"vehicle": "crazyflie"},
     },
     "hummingbird": {"vehicle": "hummingbird"},
 }
-COLORS = {"LTI hover": "#e08a00", "LTI identified": "#7a7a7a", "LTV": "#1f5fbf"}
+COLORS = {
+    "LTI hover": "#e08a00",
+    "LTI identified": "#7a7a7a",
+    "LTV": "#1f5fbf",
+    "LTI hover, no payload": "#d1495b",
+    "LTV, no payload": "#2a9d8f",
+}
 
 
 def figure_eight(
@@ -94,7 +102,7 @@ def identified(sim: RotorPySimulator, seconds: float):
     return model.vehicle_model(sim.name, DT).with_unit_dc_gain()
 
 
-def prediction_check(sim, lin, route, models) -> dict:
+def prediction_check(sim, lins, route, models) -> dict:
     """Max error (m) of each model's prediction of a 2 cm bump's effect on the flight."""
     t = np.arange(route.shape[0]) * DT
     ds = np.zeros_like(route)
@@ -102,7 +110,8 @@ def prediction_check(sim, lin, route, models) -> dict:
     ds[:, 0], ds[:, 1] = bump, -bump
     dy = sim.fly(ORIGIN + route + ds, ORIGIN) - sim.fly(ORIGIN + route, ORIGIN)
     out = {"effect_max_m": float(np.abs(dy).max())}
-    out["LTV"] = float(np.abs(lin(route).response(ds) - dy).max())
+    for name, lin in lins.items():
+        out[name] = float(np.abs(lin(route).response(ds) - dy).max())
     for name, m in models.items():
         out[name] = float(np.abs(m.discrete.run(ds) - dy).max())
     return out
@@ -130,19 +139,25 @@ def main() -> None:
         def fly(sp, sim=sim):
             return sim.fly(ORIGIN + sp, ORIGIN) - ORIGIN
 
-        lin = rotorpy_linearizer(ORIGIN, DT, **kw)
+        phys = {k: v for k, v in kw.items() if k != "nominal"}
+        lin = rotorpy_linearizer(ORIGIN, DT, **phys)
         models = {"LTI hover": sim.linearised()}
+        lins = {"LTV": lin}
+        if "nominal" in kw:
+            nom = RotorPySimulator(vname, DT, kw["nominal"]["vehicle"])
+            models["LTI hover, no payload"] = nom.linearised()
+            lins["LTV, no payload"] = rotorpy_linearizer(ORIGIN, DT, **kw["nominal"])
         if not args.no_identified:
             t0 = time.perf_counter()
             models["LTI identified"] = identified(sim, args.excitation_s)
             print(f"{vname}: identified in {time.perf_counter() - t0:.0f} s")
-        checks[vname] = prediction_check(sim, lin, route, models)
+        checks[vname] = prediction_check(sim, lins, route, models)
         print(f"{vname}: prediction check {checks[vname]}")
         for seed in range(args.seeds):
-            for design in [*models, "LTV"]:
+            for design in [*models, *lins]:
                 t0 = time.perf_counter()
-                if design == "LTV":
-                    law = LtvIlcLaw.design_ltv(models["LTI hover"], route, lin, lam=LAM)
+                if design in lins:
+                    law = LtvIlcLaw.design_ltv(models["LTI hover"], route, lins[design], lam=LAM)
                     res = run_ltv_trials(
                         fly, law, trials=TRIALS, noise_std=NOISE, rng=np.random.default_rng(seed)
                     )
@@ -227,18 +242,13 @@ def write_md(rows, checks, meta) -> None:
         "of the no-learning flight; largest error of each model's prediction of its effect "
         "against the re-simulated flight.",
         "",
-        "| vehicle | effect (mm) | LTV (mm) | " + " | ".join(
-            f"{k} (mm)" for k in next(iter(checks.values())) if k not in ("effect_max_m", "LTV")
-        ) + " |",
-        "|---|---|---|" + "---|" * (len(next(iter(checks.values()))) - 2),
+        "| vehicle | effect of the bump (mm) | model | prediction error (mm) |",
+        "|---|---|---|---|",
     ]
     for v, c in checks.items():
-        others = [f"{1e3 * c[k]:.4f}" for k in c if k not in ("effect_max_m", "LTV")]
-        lines.append(
-            f"| {v} | {1e3 * c['effect_max_m']:.2f} | {1e3 * c['LTV']:.4f} | "
-            + " | ".join(others)
-            + " |"
-        )
+        for k, val in c.items():
+            if k != "effect_max_m":
+                lines.append(f"| {v} | {1e3 * c['effect_max_m']:.2f} | {k} | {1e3 * val:.4f} |")
     (OUT / "ltv.md").write_text("\n".join(lines) + "\n")
 
 

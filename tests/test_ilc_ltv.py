@@ -47,7 +47,11 @@ def _linearised_lti(model: VehicleModel, rng: np.random.Generator) -> LtvModel:
     def step(X, U):
         return X @ ss.A.T + U @ ss.B.T
 
-    A, B = jacobians_along(step, x[:-1], u[:-1], np.full(ss.n_states, 1e-3), np.full(3, 1e-3))
+    h = (np.full(ss.n_states, 1e-3), np.full(3, 1e-3))
+    A, B = jacobians_along(step, x[:-1], u[:-1], *h, rows=100)  # a few samples per batch
+    A1, B1 = jacobians_along(step, x[:-1], u[:-1], *h)  # all in one batch
+    np.testing.assert_array_equal(A, A1)
+    np.testing.assert_array_equal(B, B1)
     return LtvModel(A, B, ss.C, DT)
 
 

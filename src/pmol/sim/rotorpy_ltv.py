@@ -15,14 +15,15 @@ of its own) and ``r`` the absolute position setpoint (m). About a flown trajecto
 ``(x_t, r_t)`` its Jacobians ``A_t = dF/dx``, ``B_t = dF/dr`` are taken by central
 differences (:func:`jacobians_along`), all samples at once: every perturbed
 one-sample flight starts from a recorded state, so the ``N (2 n + 2 m)`` of them
-are independent and are flown as one vectorised batch (:class:`BatchLoop`, a
+are independent and are flown in vectorised batches (:class:`BatchLoop`, a
 numpy port of :mod:`pmol.sim.rotorpy_dynamics`, checked against it in the tests).
 
-Steps (stated, relative to the scale of each component): ``1e-6`` m on position
+Steps (absolute, SI): ``1e-6`` m on position
 and setpoint, ``1e-6`` m/s on velocity, ``1e-7`` on the quaternion, ``1e-6`` rad/s
-on body rates, ``1e-6`` times the hover speed on rotor speeds. The central
-difference's truncation error is then below 1e-10 of the entries and rounding
-about 1e-9; a rotor command at its clip limit gives the one-sided slope there.
+on body rates, ``1e-6`` times the hover speed on rotor speeds. Scaling all steps by
+0.1, 10 or 100 changes the Jacobians by 1e-8 of their largest entry (measured on
+a Crazyflie figure-eight at 2 m/s): truncation and rounding are below that;
+a rotor command at its clip limit gives the one-sided slope there.
 
 Only the ``"fast"`` engine's equations (RK4 at the simulation rate), no
 derivative feedforward (``feedforward="none"``: the controller gets the held
@@ -63,6 +64,8 @@ def jacobians_along(
     inputs: ArrayLike,
     dx: ArrayLike,
     du: ArrayLike,
+    *,
+    rows: int = 8192,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Central-difference Jacobians of a one-step map along a trajectory.
 
@@ -76,12 +79,15 @@ def jacobians_along(
         ``(T, m)`` the inputs ``u_t`` there.
     dx, du
         ``(n,)`` and ``(m,)`` positive steps, in the units of each component.
+    rows
+        Largest batch per call of ``step`` (the samples are taken in chunks of
+        ``rows // (2 n + 2 m)``, which bounds the memory).
 
     Returns
     -------
     A, B
         ``(T, n, n)`` and ``(T, n, m)``: ``A_t = dF/dx``, ``B_t = dF/du`` at ``(x_t, u_t)``.
-        All ``T (2 n + 2 m)`` evaluations are made in one call of ``step``.
+        The ``T (2 n + 2 m)`` evaluations are made in a few batched calls of ``step``.
     """
     x = np.asarray(states, dtype=float)
     u = np.asarray(inputs, dtype=float)
@@ -99,8 +105,15 @@ def jacobians_along(
     E = np.diag(np.concatenate([hx, hu]))  # (d, d): perturbation j along row j
     pert = np.concatenate([E, -E])  # (2 d, d)
     base = np.concatenate([x, u], axis=1)  # (T, d)
-    W = (base[:, None, :] + pert[None, :, :]).reshape(T * 2 * d, d)
-    out = np.asarray(step(W[:, :n], W[:, n:]), dtype=float).reshape(T, 2, d, n)
+    out = np.empty((T, 2, d, n))
+    chunk = max(1, rows // (2 * d))  # samples per call of ``step``: bounded memory
+    for a in range(0, T, chunk):
+        b = min(T, a + chunk)
+        W = (base[a:b, None, :] + pert[None, :, :]).reshape((b - a) * 2 * d, d)
+        y = np.asarray(step(W[:, :n], W[:, n:]), dtype=float)
+        if y.shape != (W.shape[0], n):
+            raise InputError("step", f"a map returning ({W.shape[0]}, {n}) states", y.shape)
+        out[a:b] = y.reshape(b - a, 2, d, n)
     J = (out[:, 0] - out[:, 1]) / (2.0 * np.concatenate([hx, hu]))[None, :, None]  # (T, d, n)
     J = np.transpose(J, (0, 2, 1))  # (T, n, d)
     return J[:, :, :n].copy(), J[:, :, n:].copy()
