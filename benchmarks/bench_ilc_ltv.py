@@ -21,7 +21,15 @@ trials 1-3 the learned shifts:
 * ``LTI identified``: the law on the model pmol identifies from a 40 s multisine
   excitation flight (as ``bench_rotorpy.py`` does, 1 mm noise, seed 100);
 * ``LTV``: the law re-linearised each trial about the last trial's flight
-  (:class:`pmol.ilc.ltv.LtvIlcLaw`, :func:`pmol.sim.rotorpy_ltv.linearize_flight`).
+  (:class:`pmol.ilc.ltv.LtvIlcLaw`, :func:`pmol.sim.rotorpy_ltv.linearize_flight`);
+* ``LTV, 1st update on hover``: the same, but the first update (from the
+  no-learning flight, which lags the route by up to 1.5 m) on the hover model;
+* for ``payload``, ``LTI hover, no payload`` and ``LTV, no payload``: both laws on
+  the vehicle as its controller believes it (the bare Crazyflie): the payload is
+  not known to pmol either.
+
+``LTI hover`` and ``LTV`` know the vehicle's parameters (payload included): they
+linearise the same equations the truth flies, about hover or about the flight.
 
 A check of the linearisations comes first: the effect of a 2 cm smooth bump on the
 setpoint (x and -y, 1.5 s long) on the no-learning flight, re-simulated, against
@@ -45,7 +53,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from pmol.ilc.ltv import LtvIlcLaw, rotorpy_linearizer, run_ltv_trials  # noqa: E402
+from pmol.ilc.ltv import LtvIlcLaw, LtvModel, rotorpy_linearizer, run_ltv_trials  # noqa: E402
 from pmol.ilc.trials import run_trials  # noqa: E402
 from pmol.sim.backends import RotorPySimulator  # noqa: E402
 
@@ -71,6 +79,7 @@ COLORS = {
     "LTV": "#1f5fbf",
     "LTI hover, no payload": "#d1495b",
     "LTV, no payload": "#2a9d8f",
+    "LTV, 1st update on hover": "#6a4c93",
 }
 
 
@@ -91,6 +100,19 @@ def figure_eight(
     return np.c_[a * np.sin(phase), 0.5 * a * np.sin(2 * phase), np.zeros_like(t)]
 
 
+def hover_first(lin, hover):
+    """``lin``, except on its first call (the no-learning flight): the hover LTI model."""
+    calls = []
+
+    def linearize(sp):
+        calls.append(1)
+        if len(calls) == 1:
+            return LtvModel.from_discrete(hover, sp.shape[0])
+        return lin(sp)
+
+    return linearize
+
+
 def identified(sim: RotorPySimulator, seconds: float):
     from pmol.identification import design_excitation, identify
 
@@ -103,17 +125,26 @@ def identified(sim: RotorPySimulator, seconds: float):
 
 
 def prediction_check(sim, lins, route, models) -> dict:
-    """Max error (m) of each model's prediction of a 2 cm bump's effect on the flight."""
+    """Max and RMS error (m) of each model's prediction of a 2 cm bump's effect on the flight."""
     t = np.arange(route.shape[0]) * DT
     ds = np.zeros_like(route)
     bump = 0.02 * np.sin(np.pi * np.clip((t - 2.0) / 1.5, 0, 1)) ** 2
     ds[:, 0], ds[:, 1] = bump, -bump
     dy = sim.fly(ORIGIN + route + ds, ORIGIN) - sim.fly(ORIGIN + route, ORIGIN)
-    out = {"effect_max_m": float(np.abs(dy).max())}
-    for name, lin in lins.items():
-        out[name] = float(np.abs(lin(route).response(ds) - dy).max())
-    for name, m in models.items():
-        out[name] = float(np.abs(m.discrete.run(ds) - dy).max())
+
+    def rms(x):
+        return float(np.sqrt(np.mean(np.sum(x**2, axis=1))))
+
+    out = {"effect": {"max_m": float(np.abs(dy).max()), "rms_m": rms(dy)}}
+    preds = {name: lin(route).response(ds) for name, lin in lins.items()}
+    preds.update({name: m.discrete.run(ds) for name, m in models.items()})
+    for name, p in preds.items():
+        e = p - dy
+        out[name] = {
+            "max_m": float(np.abs(e).max()),
+            "rms_m": rms(e),
+            "max_z_m": float(np.abs(e[:, 2]).max()),
+        }
     return out
 
 
@@ -154,10 +185,12 @@ def main() -> None:
         checks[vname] = prediction_check(sim, lins, route, models)
         print(f"{vname}: prediction check {checks[vname]}")
         for seed in range(args.seeds):
-            for design in [*models, *lins]:
+            hover1 = hover_first(lin, models["LTI hover"])  # fresh: it counts its calls
+            runs = {**lins, "LTV, 1st update on hover": hover1}
+            for design in [*models, *runs]:
                 t0 = time.perf_counter()
-                if design in lins:
-                    law = LtvIlcLaw.design_ltv(models["LTI hover"], route, lins[design], lam=LAM)
+                if design in runs:
+                    law = LtvIlcLaw.design_ltv(models["LTI hover"], route, runs[design], lam=LAM)
                     res = run_ltv_trials(
                         fly, law, trials=TRIALS, noise_std=NOISE, rng=np.random.default_rng(seed)
                     )
@@ -242,13 +275,26 @@ def write_md(rows, checks, meta) -> None:
         "of the no-learning flight; largest error of each model's prediction of its effect "
         "against the re-simulated flight.",
         "",
-        "| vehicle | effect of the bump (mm) | model | prediction error (mm) |",
-        "|---|---|---|---|",
+        "| vehicle | model | max error (mm) | of which z (mm) | RMS error (mm) |",
+        "|---|---|---|---|---|",
     ]
     for v, c in checks.items():
+        eff = c["effect"]
+        lines.append(
+            f"| {v} | (effect of the bump) | {1e3 * eff['max_m']:.3f} | | "
+            f"{1e3 * eff['rms_m']:.3f} |"
+        )
         for k, val in c.items():
-            if k != "effect_max_m":
-                lines.append(f"| {v} | {1e3 * c['effect_max_m']:.2f} | {k} | {1e3 * val:.4f} |")
+            if k != "effect":
+                lines.append(
+                    f"| {v} | {k} | {1e3 * val['max_m']:.4f} | {1e3 * val['max_z_m']:.4f} | "
+                    f"{1e3 * val['rms_m']:.4f} |"
+                )
+    lines += [
+        "",
+        "The LTI models are decoupled per axis: the largest part of their error is the z "
+        "response to the lateral bump (the thrust tilts with it), which they predict as 0.",
+    ]
     (OUT / "ltv.md").write_text("\n".join(lines) + "\n")
 
 

@@ -147,12 +147,16 @@ def test_bad_inputs_are_input_errors():
 rotorpy = pytest.mark.skipif(not HAS_ROTORPY, reason="RotorPy is not installed (extra 'rotorpy')")
 
 
-def _eight(dt: float, seconds: float, speed_scale: float = 1.0) -> np.ndarray:
-    """A figure-eight from rest (a smooth phase ramp), absolute, at 1 m height."""
+def _eight(
+    dt: float, seconds: float, period: float = 3.0, a: float = 1.2, hold: float = 0.3
+) -> np.ndarray:
+    """A figure-eight from rest to rest (1 s smooth phase-rate ramps), absolute, 1 m high."""
     t = np.arange(int(round(seconds / dt)) + 1) * dt
-    ramp = np.clip(t / 1.0, 0, 1) ** 2 * (3 - 2 * np.clip(t / 1.0, 0, 1))
-    phase = np.cumsum(ramp) * dt * 2 * np.pi / 3.0 * speed_scale
-    return np.c_[1.2 * np.sin(phase), 0.6 * np.sin(2 * phase), np.ones_like(t)]
+    up = np.clip(t, 0, 1)
+    dn = np.clip(seconds - hold - t, 0, 1)
+    rate = 2 * np.pi / period * up * up * (3 - 2 * up) * dn * dn * (3 - 2 * dn)
+    phase = np.cumsum(rate) * dt
+    return np.c_[a * np.sin(phase), 0.5 * a * np.sin(2 * phase), np.ones_like(t)]
 
 
 @rotorpy
@@ -180,7 +184,7 @@ def test_ltv_predicts_a_perturbed_rotorpy_flight_better_than_hover_lti():
     from pmol.sim.rotorpy_ltv import linearize_flight
 
     dt = 0.01
-    sp = _eight(dt, 3.0, speed_scale=1.5)  # up to about 3 m/s, 0.5 g sideways
+    sp = _eight(dt, 3.0)  # up to 3.0 m/s and 1.1 g
     lin = linearize_flight(sp, dt, vehicle="crazyflie")
     ltv = LtvModel(lin.A, lin.B, lin.C, dt)
     t = np.arange(sp.shape[0]) * dt
@@ -192,7 +196,32 @@ def test_ltv_predicts_a_perturbed_rotorpy_flight_better_than_hover_lti():
     hover = RotorPySimulator("cf", dt, "crazyflie").linearised()
     err_ltv = np.abs(ltv.response(ds) - dy).max()
     err_lti = np.abs(hover.discrete.run(ds) - dy).max()
-    # measured: |dy| 20 mm; LTV 1.4e-5 m off (second order in the bump), hover LTI 1.3e-3 m
+    # measured: |dy| 15.8 mm; LTV 1.5e-5 m off (second order in the bump), hover LTI 8.5e-4 m
     assert np.abs(dy).max() > 0.015
     assert err_ltv < 1e-3 * np.abs(dy).max()
     assert err_ltv < 0.03 * err_lti
+
+
+@rotorpy
+def test_ltv_ilc_on_rotorpy_beats_the_hover_lti_law():
+    from pmol.ilc.ltv import rotorpy_linearizer
+    from pmol.sim.backends import RotorPySimulator
+
+    dt = 0.02
+    sp = _eight(dt, 4.0, period=3.0, a=1.0, hold=0.5)  # up to 3.0 m/s and 0.95 g
+    origin = sp[0]
+    route = sp - origin
+    sim = RotorPySimulator("cf", dt, "crazyflie")
+    hover = sim.linearised()
+
+    def fly(dev):
+        return sim.fly(origin + dev, origin) - origin
+
+    lti = run_trials(fly, hover, route, trials=4, law="norm-optimal", lam=1e-4, check="off")
+    law = LtvIlcLaw.design_ltv(hover, route, rotorpy_linearizer(origin, dt), lam=1e-4)
+    ltv = run_ltv_trials(fly, law, trials=4)
+    np.testing.assert_array_equal(ltv.rms[0], lti.rms[0])  # the same no-learning flight
+    assert len(law.history) == 4
+    # measured (mm): no learning 732; after 3 updates LTI 13.5, LTV 2.2
+    assert ltv.rms[3] < 0.3 * lti.rms[3]
+    assert ltv.rms[3] < 0.005 * ltv.rms[0]
