@@ -247,7 +247,8 @@ class LtvIlcLaw(IlcLaw):
     linearize
         ``linearize(setpoint_dev (N, 3)) -> LtvModel``.
     history
-        The :class:`LtvModel` of each update so far.
+        The :class:`LtvModel` of each update so far (``N n^2`` numbers each: 1.8 MB
+        for 800 samples of a quadrotor's 17 states).
     """
 
     route: NDArray[np.float64] | None = None
@@ -305,7 +306,8 @@ class LtvIlcLaw(IlcLaw):
         """The next shift ``(N, 3)`` (m): re-linearise about ``route + s``, then the update."""
         s = np.asarray(s, dtype=float)
         h = np.asarray(h, dtype=float)
-        assert self.route is not None and self.linearize is not None
+        if self.route is None or self.linearize is None:
+            raise InputError("law", "an LtvIlcLaw built by LtvIlcLaw.design_ltv", "no route")
         if s.shape != self.route.shape or h.shape != self.route.shape:
             raise InputError("s, h", f"arrays of the route's shape {self.route.shape}", s.shape)
         model = self.linearize(self.route + s)
