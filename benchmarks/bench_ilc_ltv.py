@@ -23,7 +23,7 @@ trials 1-3 the learned shifts:
 * ``LTV``: the law re-linearised each trial about the last trial's flight
   (:class:`pmol.ilc.ltv.LtvIlcLaw`, :func:`pmol.sim.rotorpy_ltv.linearize_flight`);
 * ``LTV, 1st update on hover``: the same, but the first update (from the
-  no-learning flight, which lags the route by up to 1.5 m) on the hover model;
+  no-learning flight, which is up to 1.4 m off the route) on the hover model;
 * for ``payload``, ``LTI hover, no payload`` and ``LTV, no payload``: both laws on
   the vehicle as its controller believes it (the bare Crazyflie): the payload is
   not known to pmol either.
@@ -269,6 +269,7 @@ def write_md(rows, checks, meta) -> None:
                 for j in range(R.shape[1])
             ]
             lines.append(f"| {v} | {d} | " + " | ".join(cells) + " |")
+    lines += ["", *findings(rows)]
     lines += [
         "",
         "Linearisation check: a 2 cm smooth bump on the setpoint (x and -y, t = 2-3.5 s) "
@@ -296,6 +297,38 @@ def write_md(rows, checks, meta) -> None:
         "response to the lateral bump (the thrust tilts with it), which they predict as 0.",
     ]
     (OUT / "ltv.md").write_text("\n".join(lines) + "\n")
+
+
+def findings(rows) -> list[str]:
+    """The comparison in words, from the measured means (mm)."""
+
+    def mean(v, d):
+        R = [r["rms_m"] for r in rows if r["vehicle"] == v and r["design"] == d]
+        return 1e3 * np.mean(R, axis=0) if R else None
+
+    def wall(v, d):
+        return np.mean([r["wall_s"] for r in rows if r["vehicle"] == v and r["design"] == d])
+
+    out = []
+    for v in VEHICLES:
+        lti, ltv, first = mean(v, "LTI hover"), mean(v, "LTV"), mean(v, "LTV, 1st update on hover")
+        out.append(
+            f"- {v}: after 3 trials LTV {ltv[3]:.2f} mm against LTI hover {lti[3]:.2f} mm "
+            f"({lti[3] / ltv[3]:.1f}x lower), after 2 trials {ltv[2]:.2f} against {lti[2]:.2f} "
+            f"mm ({lti[2] / ltv[2]:.1f}x). After 1 trial LTV is worse ({ltv[1]:.1f} against "
+            f"{lti[1]:.1f} mm): its first linearisation is about the no-learning flight, far "
+            f"from the route; the first update on the hover model and LTV after it gives "
+            f"{first[1]:.1f}, {first[2]:.2f}, {first[3]:.2f} mm. Wall time of 4 flights: "
+            f"LTI {wall(v, 'LTI hover'):.0f} s, LTV {wall(v, 'LTV'):.0f} s (4 linearisations)."
+        )
+    nl, nv = mean("payload", "LTI hover, no payload"), mean("payload", "LTV, no payload")
+    if nl is not None:
+        out.append(
+            f"- With the payload unknown to pmol as well (both laws on the bare Crazyflie), "
+            f"both converge slowly: after 3 trials LTV {nv[3]:.1f} mm, LTI {nl[3]:.1f} mm; "
+            "the LTV law's advantage needs a model of the vehicle that is right."
+        )
+    return out
 
 
 def plot(keep, rows) -> None:
