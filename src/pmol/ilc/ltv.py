@@ -25,6 +25,17 @@ this on pmol's linear simulator).
 re-linearises about the setpoint flown (the route plus ``s``) before solving, so
 :func:`pmol.ilc.trials.run_trials` runs it unchanged (with ``check="off"``: the
 LTI convergence conditions do not apply; :func:`run_ltv_trials` does this).
+The linearisation is about the model's flight of the setpoint flown (for RotorPy
+a deterministic re-simulation), not about the measured positions, so the
+measurement noise does not enter the model.
+
+Measured (``benchmarks/results/ilc/ltv.md``): on a 2 m/s figure-eight (8 s at
+100 Hz) the LTV law reaches 0.6 mm RMS after 3 trials where the same law on the
+hover linearisation is at 2.1 mm (Crazyflie with a payload) and 0.9 mm
+(Hummingbird), 5-6x lower after 2 trials; its first update, linearised about the
+no-learning flight that is far from the route, is worse than the hover model's.
+Cost per update: one re-simulation and ``N (2 n + 2 m)`` batched one-sample
+flights for the Jacobians (1-3 s for 800 samples), 0.1 s for the recursion.
 """
 
 from __future__ import annotations
@@ -37,7 +48,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.ilc.laws import IlcLaw, as_q_filter
+from pmol.ilc.laws import Q_EDGES, IlcLaw, as_q_filter
 from pmol.ilc.trials import TrialsResult, run_trials
 from pmol.lti.statespace import DiscreteSS
 from pmol.models.vehicle import VehicleModel
@@ -290,6 +301,8 @@ class LtvIlcLaw(IlcLaw):
         r = np.asarray(route, dtype=float)
         if r.ndim != 2 or r.shape[1] != 3 or r.shape[0] < 2 or not np.all(np.isfinite(r)):
             raise InputError("route", "a finite array (N, 3), N >= 2", r.shape)
+        if q_edges not in Q_EDGES:
+            raise InputError("q_edges", f"one of {list(Q_EDGES)}", q_edges)
         gains = {"lam": nonnegative("lam", lam), "mu": nonnegative("mu", mu)}
         return cls(
             kind="norm-optimal-ltv",
