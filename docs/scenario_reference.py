@@ -61,7 +61,7 @@ def _normalise(where: str) -> str:
 def keys_from_source() -> dict[str, tuple[str, ...]]:
     """Table -> keys, from the ``_only`` / ``only_keys`` calls of the parser's modules."""
     out: dict[str, tuple[str, ...]] = {}
-    files = sorted((SRC / "scenario").glob("*.py")) + [SRC / "models" / "vehicle.py"]
+    files = sorted((SRC / "scenario").glob("*.py")) + sorted((SRC / "models").glob("*.py"))
     for path in files:
         name = "pmol." + ".".join(path.relative_to(SRC).with_suffix("").parts)
         module = importlib.import_module(name)
@@ -88,6 +88,8 @@ def keys_from_source() -> dict[str, tuple[str, ...]]:
             keys = _literal_keys(arg, module)
             if where is not None and keys:
                 out.setdefault(_normalise(where), tuple(sorted(set(keys))))
+        if name == "pmol.models.entry":  # its table's name is a parameter: each path
+            out.setdefault("vehicles.NAME.PATH", ("den", "num"))
         if name == "pmol.models.vehicle":
             src = path.read_text()
             m = re.search(r"allowed = set\(AXES\) \| \{([^}]*)\}", src)
@@ -168,6 +170,15 @@ def scenario_reference(readme: Path) -> str:
     """The whole page."""
     keys = schema_keys()
     desc = readme_descriptions(readme)
+    # a vehicle's paths (x, y, z; coupling.zy, ...) are inline tables in the README
+    desc.setdefault(
+        "vehicles.NAME.PATH.num",
+        ("[16.0]", "numerator of the continuous transfer function, highest power first"),
+    )
+    desc.setdefault(
+        "vehicles.NAME.PATH.den",
+        ("[1.0, 2.96, 16.0]", "denominator, highest power first (DC gain num/den in [0.5, 2])"),
+    )
     allowed = choices()
     lines = [
         "# Scenario reference",
