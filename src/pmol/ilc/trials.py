@@ -367,7 +367,7 @@ def run_trials(
         def probe(shift: NDArray[np.float64], j: int = j) -> NDArray[np.float64]:
             return measure(fly_once(shift, f"trial {j} probe"), noise_std, rng)
 
-        s = ilc.update(s, measured[j], probe if ilc.rollouts else None)
+        s = ilc.update(s, measured[j], probe) if ilc.rollouts else ilc.update(s, measured[j])
         if not np.all(np.isfinite(s)):
             raise LearningError(f"trial {j}: the learned shift became non-finite (divergence)")
         if max_shift is not None:
