@@ -23,13 +23,14 @@ Example
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, OptionalDependencyError
+from pmol.ilc.constrained import ConstraintLog, TrialBounds, constrained_update, flown_activity
 from pmol.ilc.convergence import (
     IlcConvergence,
     UncertaintyWeight,
@@ -49,6 +50,7 @@ __all__ = [
     "IlcConvergence",
     "UncertaintyWeight",
     "TrialsResult",
+    "TrialBounds",
     "ilc_convergence",
     "run_trials",
     "rms_error",
@@ -89,6 +91,11 @@ class TrialsResult:
         The conditions checked before flying (``None`` if not checked).
     warnings
         What the run found (failed conditions, saturation).
+    bounds
+        The bounds every update met (``None``: unconstrained, or clipped at ``max_shift``).
+    constraints
+        Per-trial activity of each bound (:class:`~pmol.ilc.constrained.ConstraintLog`:
+        active samples, peak, violation on the flown trial, QP status), with ``bounds``.
     """
 
     law: IlcLaw
@@ -105,6 +112,8 @@ class TrialsResult:
     noise_std: float
     convergence: IlcConvergence | None
     warnings: list[str] = field(default_factory=list)
+    bounds: TrialBounds | None = None
+    constraints: ConstraintLog | None = None
 
     @property
     def trials(self) -> int:
@@ -144,7 +153,23 @@ class TrialsResult:
         }
         if self.no_learning_rms_from_t1 is not None:
             data["relative_from_t1"] = self.relative()
+        if self.constraints is not None:
+            rows = self.constraints.rows
+            per = [[r for r in rows if r.trial == j] for j in range(self.trials)]
+            data["active_samples"] = [sum(r.active for r in p) for p in per]
+            data["active_bounds"] = [
+                ", ".join(sorted({r.bound for r in p if r.active > 0})) for p in per
+            ]
+            data["max_violation"] = [max((r.violation for r in p), default=np.nan) for p in per]
+            data["qp_status"] = [p[0].status if p else "none" for p in per]
+            data["qp_iterations"] = [p[0].iterations if p else 0 for p in per]
         return pd.DataFrame(data)
+
+    def activity_frame(self) -> Any:
+        """One row per trial, bound and channel (needs pandas; needs ``bounds``)."""
+        if self.constraints is None:
+            raise InputError("bounds", "a constrained run (run_trials(..., bounds=...))", None)
+        return self.constraints.to_frame()
 
     def plot(self, ax: Any = None) -> Any:
         """Error per trial on a log scale; returns the matplotlib ``Figure``."""
@@ -217,6 +242,9 @@ def run_trials(
     check_samples: int = 300,
     max_shift: float | None = None,
     baseline: bool = False,
+    bounds: TrialBounds | None = None,
+    step: float = 1.0,
+    qp_solver: str | None = None,
 ) -> TrialsResult:
     """Fly ``trials`` trials, learning the shift from trial to trial.
 
@@ -258,6 +286,16 @@ def run_trials(
     baseline
         With ``s0`` given, also fly once with zero shift (not counted as a trial)
         to measure the no-learning error.
+    bounds
+        Constrained ILC (:mod:`pmol.ilc.constrained`): every update is a QP meeting the
+        setpoint limits on ``ref + s`` and the output bounds on the prediction; with
+        ``max_shift`` also given it joins the bounds. A first shift that breaks a
+        setpoint limit is projected onto the bounds before trial 0 (with a warning).
+    step
+        With ``bounds``: the fraction of the error each norm-optimal update aims to
+        remove (``0 < step <= 1``).
+    qp_solver
+        With ``bounds``: the QP solver (default PIQP, see :data:`pmol.limits.SOLVERS`).
 
     Returns
     -------
@@ -290,6 +328,19 @@ def run_trials(
         raise InputError("rng", "a numpy.random.Generator when noise_std > 0", rng)
     if max_shift is not None and not (np.isfinite(max_shift) and max_shift > 0):
         raise InputError("max_shift", "a positive bound in m, or None", max_shift)
+    notes: list[str] = []
+    if bounds is not None:
+        if not isinstance(bounds, TrialBounds):
+            raise InputError("bounds", "a TrialBounds, or None", type(bounds).__name__)
+        if max_shift is not None:
+            if bounds.max_shift is not None and bounds.max_shift != max_shift:
+                raise InputError(
+                    "max_shift", f"the bounds' max_shift {bounds.max_shift}", max_shift
+                )
+            bounds = replace(bounds, max_shift=max_shift)
+        max_shift = None  # the QP bounds it
+        if ilc.kind == "norm-optimal" and ilc.gains.get("mu", 0.0):
+            notes.append("bounds: the norm-optimal update with mu > 0 is projected onto them")
     flight = _as_flight(fly)
     if s0 is None:
         s = np.zeros((N, 3))
@@ -298,7 +349,7 @@ def run_trials(
         if s.shape != (N, 3) or not np.all(np.isfinite(s)):
             raise InputError("s0", f"a finite array of shape ({N}, 3)", s.shape)
         s = s.copy()
-    warnings: list[str] = []
+    warnings: list[str] = notes
     conv = None
     if check != "off":
         conv = ilc_convergence(model, ilc, N, uncertainty=uncertainty, max_lifted=check_samples)
@@ -323,12 +374,21 @@ def run_trials(
     errors = np.empty((trials, N, 3))
     measured = np.empty((trials, N, 3))
     saturated = 0
+    log = None if bounds is None else ConstraintLog()
+    sol = None
+    if bounds is not None and bounds.setpoint_limits:
+        s, sol = _first_within(model, r, s, bounds, qp_solver, warnings)
     for j in range(trials):
         shifts[j] = s
         y = fly_once(r + s, f"trial {j}")
         errors[j] = r - y
         measured[j] = r - measure(y, noise_std, rng)
-        s = ilc.update(s, measured[j])
+        if log is not None:
+            log.rows += flown_activity(j, bounds, r, r, s, y, model.dt, solution=sol)
+            log.solutions.append(sol)
+            s, sol = _constrained_step(ilc, r, s, measured[j], bounds, step, qp_solver)
+        else:
+            s = ilc.update(s, measured[j])
         if not np.all(np.isfinite(s)):
             raise LearningError(f"trial {j}: the learned shift became non-finite (divergence)")
         if max_shift is not None:
@@ -358,4 +418,43 @@ def run_trials(
         noise_std=float(noise_std),
         convergence=conv,
         warnings=warnings,
+        bounds=bounds,
+        constraints=log,
     )
+
+
+def _solver_kw(qp_solver: str | None) -> dict[str, str]:
+    return {} if qp_solver is None else {"solver": qp_solver}
+
+
+def _first_within(model, r, s, bounds, qp_solver, warnings):
+    """The first shift, projected onto the bounds if it breaks a setpoint limit."""
+    from pmol.limits.problem import setpoint_quantities
+
+    q = setpoint_quantities(r, s, model.dt)
+    if all(np.max(np.abs(q[k])) <= v for k, v in bounds.setpoint_limits.items()):
+        return s, None
+    P = model.discrete
+    h_pred = r - P.run(r + s)  # the nominal first flight
+    lam = 1e-8
+    sol = constrained_update(P, r, h_pred, s, bounds, lam=lam, s_hat=s, **_solver_kw(qp_solver))
+    warnings.append(
+        "bounds: the first shift broke a setpoint limit and was projected onto the bounds "
+        "(on the nominal model) before trial 0"
+    )
+    return sol.shift, sol
+
+
+def _constrained_step(ilc, r, s, h, bounds, step, qp_solver):
+    """One constrained update (:mod:`pmol.ilc.constrained`): the shift and its QP."""
+    P = ilc.model.discrete
+    kw = _solver_kw(qp_solver)
+    lam = float(ilc.gains.get("lam", 1e-8))
+    if ilc.kind == "norm-optimal" and not ilc.gains.get("mu", 0.0):
+        hf = ilc.apply_q(h) if ilc.q.half else h
+        rho = float(ilc.gains.get("rho", 0.0))
+        sol = constrained_update(P, r, hf, s, bounds, lam=lam, rho=rho, step=step, **kw)
+    else:
+        s_hat = ilc.update(s, h)
+        sol = constrained_update(P, r, h, s, bounds, lam=lam, s_hat=s_hat, **kw)
+    return sol.shift, sol

@@ -1,0 +1,342 @@
+r"""Constrained ILC: each trial's update is a QP of the limits layer.
+
+After trial ``j`` (shift ``s_j``, measured output ``y_j = r - h_j``) the next shift is ::
+
+    s_{j+1} = argmin_s  |W (y_j + step (r - y_j) - yhat(s))|^2
+                        + lam |s - s_j|^2 + rho |s|^2
+    yhat(s) = y_j + G (s - s_j)                     (the predicted next output)
+
+subject to, per axis and sample,
+
+* ``|s| <= max_shift`` (m),
+* ``|c[t] - c[t-1]| / dt <= max_speed``, ``|c[t] - 2 c[t-1] + c[t-2]| / dt^2 <= max_accel``
+  on the commanded setpoint ``c = route + s`` from rest at the start point,
+* ``y_min <= yhat(s) <= y_max``: a geofence box (per-axis position bounds) and an
+  overshoot bound ``o`` per axis (``min r - o <= yhat <= max r + o``: no axis leaves the
+  route's own range by more than ``o``); the tighter of the two is used.
+
+``G`` is the nominal lifted model from the learned signal to the outputs (the closed
+loop ``P`` when the signal is a setpoint shift, or ``G_u`` when it enters at the plant
+input); the prediction is made about the measured last trial, so the model only has
+to be right about the *change* of the shift. ``step = 1`` with no active bound is the
+norm-optimal update (``lam`` on the change, ``rho`` on the size); ``step < 1`` aims
+part of the way, the peer's step size (IterativeLearningControl2.jl's ConstrainedILC
+with ``alpha = 2 step`` and ``Q = q I, R = r I`` is ``lam = rho = (r / q) / 2`` at
+``step = 1/2``, ``alpha = 1``). A law other than norm-optimal is *projected*: its
+unconstrained next shift ``s_hat`` is taken to the nearest shift meeting every bound in
+the metric ``|G (s - s_hat)|^2 + lam |s - s_hat|^2`` (for norm-optimal with ``rho = 0``
+the same minimiser).
+
+The QP is :func:`pmol.limits.tracking.solve_tracking_qp` (banded, PIQP by default, every
+bound met on the prediction with zero tolerance after its repair step); infeasible
+setpoint limits are refused before any QP by :func:`pmol.limits.diagnose.check_limits`
+(a one-line :class:`~pmol.limits.diagnose.LimitsInfeasibleError` naming the field). The
+prediction at sample 0 (``D = 0``: no shift moves it) is not bounded: it is what was
+flown. With a robust filter ``Q`` the measured error is filtered (zero phase) before it
+enters the QP.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pmol.errors import InputError
+from pmol.limits.constraints import check_limit_value
+from pmol.limits.problem import ACTIVE_RTOL, setpoint_quantities
+from pmol.limits.solve import DEFAULT_SOLVER
+from pmol.limits.tracking import TrackingSolution, solve_tracking_qp
+from pmol.lti.statespace import DiscreteSS
+
+__all__ = [
+    "TrialBounds",
+    "TrialActivity",
+    "constrained_update",
+    "flown_activity",
+    "BOUND_NAMES",
+]
+
+#: the bounds a trial can have, in the order of the tables
+BOUND_NAMES = ("max_shift", "max_speed", "max_accel", "y_min", "y_max")
+
+
+def _per_axis(where: str, value: Any, n: int, *, positive: bool) -> NDArray | None:
+    if value is None:
+        return None
+    a = np.asarray(value, dtype=float)
+    try:
+        a = np.broadcast_to(a, (n,)).astype(float)
+    except ValueError:
+        raise InputError(where, f"a number or {n} numbers (one per axis)", value) from None
+    bad = np.isnan(a) | ((a <= 0) if positive else np.zeros(n, bool))
+    if np.any(bad):
+        raise InputError(where, "numbers > 0 (inf: open)" if positive else "numbers", value)
+    return a
+
+
+@dataclass(frozen=True)
+class TrialBounds:
+    """What every trial's update must meet (see the module doc).
+
+    Attributes
+    ----------
+    max_shift, max_speed, max_accel
+        Setpoint limits per axis (m, m/s, m/s^2), ``None`` for none.
+    geofence_min, geofence_max
+        Per-axis position bounds of the geofence box (m, in the frame of the route the
+        trials are given, i.e. deviations from the start point in :func:`run_trials`);
+        a number or one per axis, ``-inf``/``inf`` (or ``None``) leave a side open.
+    overshoot
+        Per-axis bound on how far the output may leave the route's range (m), ``None``
+        for none.
+    """
+
+    max_shift: float | None = None
+    max_speed: float | None = None
+    max_accel: float | None = None
+    geofence_min: ArrayLike | None = None
+    geofence_max: ArrayLike | None = None
+    overshoot: ArrayLike | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("max_shift", "max_speed", "max_accel"):
+            object.__setattr__(self, name, check_limit_value(name, getattr(self, name)))
+
+    @property
+    def setpoint_limits(self) -> dict[str, float]:
+        """The given setpoint limits by name."""
+        vals = (self.max_shift, self.max_speed, self.max_accel)
+        return {k: v for k, v in zip(BOUND_NAMES[:3], vals, strict=True) if v is not None}
+
+    @property
+    def bounds_outputs(self) -> bool:
+        """Whether any output bound is given."""
+        return any(v is not None for v in (self.geofence_min, self.geofence_max, self.overshoot))
+
+    @property
+    def any(self) -> bool:
+        """Whether anything is bounded."""
+        return bool(self.setpoint_limits) or self.bounds_outputs
+
+    def output_box(self, ref: ArrayLike) -> tuple[NDArray, NDArray]:
+        """``(y_min, y_max)`` per axis ``(ny,)`` for the route ``ref`` ``(N, ny)`` (m)."""
+        r = np.asarray(ref, dtype=float)
+        ny = r.shape[1]
+        lo = np.full(ny, -np.inf)
+        hi = np.full(ny, np.inf)
+        gmin = _per_axis("geofence_min", self.geofence_min, ny, positive=False)
+        gmax = _per_axis("geofence_max", self.geofence_max, ny, positive=False)
+        if gmin is not None:
+            lo = np.maximum(lo, gmin)
+        if gmax is not None:
+            hi = np.minimum(hi, gmax)
+        o = _per_axis("overshoot", self.overshoot, ny, positive=True)
+        if o is not None:
+            lo = np.maximum(lo, r.min(axis=0) - o)
+            hi = np.minimum(hi, r.max(axis=0) + o)
+        bad = np.flatnonzero(lo > hi)
+        if bad.size:
+            raise InputError(
+                "geofence_min",
+                "a box that contains the overshoot band on every axis",
+                f"empty on axis {int(bad[0])}: [{lo[bad[0]]:g}, {hi[bad[0]]:g}] m",
+            )
+        return lo, hi
+
+
+@dataclass(frozen=True)
+class TrialActivity:
+    """One bound on one channel in one trial: how it was used and how the flight met it.
+
+    ``active`` counts the samples where the QP's result sits on the bound (within
+    ``ACTIVE_RTOL``); ``violation`` is the largest amount the *flown* trial exceeded it
+    (m, m/s or m/s^2; ``<= 0``: met, the smallest margin). ``status``/``iterations`` are
+    the QP's that produced the trial's shift (``"none"`` for a trial flown without one).
+    """
+
+    trial: int
+    bound: str
+    channel: int
+    limit: float
+    active: int
+    peak: float
+    violation: float
+    status: str
+    iterations: int
+
+
+def constrained_update(
+    G: DiscreteSS,
+    ref: ArrayLike,
+    h: ArrayLike,
+    s: ArrayLike,
+    bounds: TrialBounds,
+    *,
+    lam: float,
+    rho: float = 0.0,
+    step: float = 1.0,
+    weight: ArrayLike | None = None,
+    route: ArrayLike | None = None,
+    start: ArrayLike | None = None,
+    s_hat: ArrayLike | None = None,
+    solver: str = DEFAULT_SOLVER,
+) -> TrackingSolution:
+    """The next trial's shift by the QP of the module doc.
+
+    Parameters
+    ----------
+    G
+        Nominal model from the learned signal ``(N, nu)`` to the outputs ``(N, ny)``.
+    ref
+        The output's reference ``r`` ``(N, ny)`` (m).
+    h
+        Measured error ``r - y_j`` of the last trial ``(N, ny)`` (m).
+    s
+        Shift (or input) flown in the last trial ``(N, nu)``.
+    bounds
+        The bounds.
+    lam, rho
+        Weights of ``|s - s_j|^2`` and ``|s|^2`` (dimensionless, >= 0, relative to ``W``).
+    step
+        ``0 < step <= 1``: the fraction of the error the update aims to remove.
+    weight
+        ``W``: a number, ``(ny,)`` or ``(ny, ny)`` (default the identity).
+    route
+        The route the shift is added to, for the speed and acceleration limits on
+        ``route + s`` ``(N, nu)`` (m; default ``ref``, which needs ``nu = ny``).
+    start
+        The commanded setpoint before the flight (default ``route[0]``).
+    s_hat
+        An unconstrained next shift to project instead (module doc); ``None``: the
+        norm-optimal QP.
+    solver
+        A QP solver of :data:`pmol.limits.solve.SOLVERS`.
+
+    Returns
+    -------
+    TrackingSolution
+        ``shift`` is ``s_{j+1}``, ``outputs`` its predicted output.
+    """
+    r = np.asarray(ref, dtype=float)
+    h = np.asarray(h, dtype=float)
+    s = np.asarray(s, dtype=float)
+    if r.ndim != 2 or h.shape != r.shape:
+        raise InputError("h", f"the shape of the reference {r.shape}", h.shape)
+    if s.ndim != 2 or s.shape != (r.shape[0], G.n_inputs):
+        raise InputError("s", f"an array of shape ({r.shape[0]}, {G.n_inputs})", s.shape)
+    if not (np.isfinite(step) and 0 < step <= 1):
+        raise InputError("step", "a fraction 0 < step <= 1", step)
+    for name, v in (("lam", lam), ("rho", rho)):
+        if not (np.isfinite(v) and v >= 0):
+            raise InputError(name, "a weight >= 0", v)
+    y = r - h
+    y0 = y - G.run(s)  # yhat(x) = y0 + G x
+    lo, hi = bounds.output_box(r)
+    y_min = np.broadcast_to(lo, r.shape).copy()
+    y_max = np.broadcast_to(hi, r.shape).copy()
+    if not np.any(G.D != 0):  # no shift moves the output at t_0: it is what was flown
+        y_min[0], y_max[0] = -np.inf, np.inf
+    lim = bounds.setpoint_limits
+    rt = r if route is None else np.asarray(route, dtype=float)
+    needs_route = "max_speed" in lim or "max_accel" in lim
+    if needs_route and rt.shape != s.shape:
+        raise InputError("route", f"an array of shape {s.shape}", rt.shape)
+    common = dict(
+        ref=rt if needs_route else None,
+        start=start,
+        y_min=y_min if bounds.bounds_outputs else None,
+        y_max=y_max if bounds.bounds_outputs else None,
+        solver=solver,
+        **lim,
+    )
+    if s_hat is None:
+        target = y + step * (r - y)
+        return solve_tracking_qp(
+            G, target, G.dt, y0=y0, s_prev=s, weight=weight, rho=lam, lam=rho, **common
+        )
+    sh = np.asarray(s_hat, dtype=float)
+    if sh.shape != s.shape:
+        raise InputError("s_hat", f"an array of shape {s.shape}", sh.shape)
+    return solve_tracking_qp(
+        G, y0 + G.run(sh), G.dt, y0=y0, s_prev=sh, weight=weight, rho=max(lam, 1e-8), **common
+    )
+
+
+def flown_activity(
+    trial: int,
+    bounds: TrialBounds,
+    ref: NDArray,
+    route: NDArray,
+    shift: NDArray,
+    y: NDArray,
+    dt: float,
+    *,
+    start: NDArray | None = None,
+    solution: TrackingSolution | None = None,
+) -> list[TrialActivity]:
+    """The activity of every bound in one flown trial (:class:`TrialActivity` rows).
+
+    ``y`` is the flown (true) output, ``shift`` the flown shift on ``route``;
+    ``solution`` the QP that produced the shift (``None`` for a trial without one).
+    """
+    status = "none" if solution is None else str(solution.solver.status)
+    iters = 0 if solution is None else int(solution.solver.iterations)
+    act = {}
+    if solution is not None:
+        act = {(a.bound, a.channel): a.active_samples for a in solution.activity}
+    rows: list[TrialActivity] = []
+    lim = bounds.setpoint_limits
+    if lim:
+        q = setpoint_quantities(route, shift, dt, start)
+        for name, v in lim.items():
+            for j in range(shift.shape[1]):
+                a = np.abs(q[name][:, j])
+                n = act.get((name, j), int(np.sum(a >= v * (1 - ACTIVE_RTOL))))
+                rows.append(
+                    TrialActivity(
+                        trial, name, j, v, n, float(a.max()), float(a.max() - v), status, iters
+                    )  # fmt: skip
+                )
+    if bounds.bounds_outputs:
+        lo, hi = bounds.output_box(ref)
+        first = 1  # the output at t_0 is not moved by any shift
+        for name, b, sign in (("y_min", lo, -1.0), ("y_max", hi, 1.0)):
+            for j in range(y.shape[1]):
+                if not np.isfinite(b[j]):
+                    continue
+                over = sign * (y[first:, j] - b[j])  # > 0: outside
+                peak = float(np.max(sign * y[first:, j]) * sign)
+                n = act.get((name, j), int(np.sum(over >= -ACTIVE_RTOL * max(abs(b[j]), 1.0))))
+                rows.append(
+                    TrialActivity(
+                        trial, name, j, float(b[j]), n, peak, float(over.max()), status, iters
+                    )  # fmt: skip
+                )
+    return rows
+
+
+@dataclass
+class ConstraintLog:
+    """Per-trial activity collected by :func:`pmol.ilc.trials.run_trials`."""
+
+    rows: list[TrialActivity] = field(default_factory=list)
+    solutions: list[TrackingSolution | None] = field(default_factory=list)
+
+    def to_frame(self) -> Any:
+        """One row per trial, bound and channel (needs pandas)."""
+        from pmol.errors import OptionalDependencyError
+
+        try:
+            import pandas as pd
+        except ImportError:
+            raise OptionalDependencyError("pandas", "frame", "constraint activity") from None
+        cols = list(TrialActivity.__dataclass_fields__)
+        return pd.DataFrame([[getattr(r, c) for c in cols] for r in self.rows], columns=cols)
+
+    def worst_violation(self, from_trial: int = 0) -> float:
+        """Largest flown violation over the trials ``>= from_trial`` (``-inf`` if none)."""
+        v = [r.violation for r in self.rows if r.trial >= from_trial]
+        return float(max(v)) if v else -np.inf
