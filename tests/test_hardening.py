@@ -951,10 +951,13 @@ CASES += [
     field_case("iterations.gains", {"q_hz": -1.0}, "iterations.gains.q_hz"),
     field_case("iterations.gains", {"q_hz": 1e9}, "iterations.gains.q_hz"),
     run_case(
-        "trials-with-speed-limit",
-        _mutated("limits.max_speed", 3.0, _mutated("iterations.trials", 1)),
-        "iterations",
+        "geofence-without-trials",
+        _mutated("limits.geofence_min", [-50.0, -50.0, -50.0]),
+        "limits.geofence_min",
     ),
+    field_case("limits.geofence_max", [1.0, "x", 2.0]),
+    field_case("limits.max_overshoot", -0.1),
+    field_case("iterations.step", 1.5),
 ]
 ROTORPY = [
     ({"rotorpy": "crazyflei"}, "truth.vehicles.A.rotorpy"),

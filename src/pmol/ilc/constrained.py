@@ -89,9 +89,11 @@ class TrialBounds:
         Per-axis position bounds of the geofence box (m, in the frame of the route the
         trials are given, i.e. deviations from the start point in :func:`run_trials`);
         a number or one per axis, ``-inf``/``inf`` (or ``None``) leave a side open.
-    overshoot
+    max_overshoot
         Per-axis bound on how far the output may leave the route's range (m), ``None``
         for none.
+    where
+        Prefix of the field names in messages (``"limits."`` for a scenario).
     """
 
     max_shift: float | None = None
@@ -99,11 +101,19 @@ class TrialBounds:
     max_accel: float | None = None
     geofence_min: ArrayLike | None = None
     geofence_max: ArrayLike | None = None
-    overshoot: ArrayLike | None = None
+    max_overshoot: ArrayLike | None = None
+    where: str = ""
 
     def __post_init__(self) -> None:
         for name in ("max_shift", "max_speed", "max_accel"):
             object.__setattr__(self, name, check_limit_value(name, getattr(self, name)))
+
+    @property
+    def output_fields(self) -> str:
+        """The given output bounds as their fields are named (``"limits.geofence_max"``)."""
+        names = [n for n in ("geofence_min", "geofence_max", "max_overshoot")
+                 if getattr(self, n) is not None]  # fmt: skip
+        return "/".join(f"{self.where}{n}" for n in names)
 
     @property
     def setpoint_limits(self) -> dict[str, float]:
@@ -114,7 +124,7 @@ class TrialBounds:
     @property
     def bounds_outputs(self) -> bool:
         """Whether any output bound is given."""
-        return any(v is not None for v in (self.geofence_min, self.geofence_max, self.overshoot))
+        return any(v is not None for v in (self.geofence_min, self.geofence_max, self.max_overshoot))
 
     @property
     def any(self) -> bool:
@@ -127,20 +137,21 @@ class TrialBounds:
         ny = r.shape[1]
         lo = np.full(ny, -np.inf)
         hi = np.full(ny, np.inf)
-        gmin = _per_axis("geofence_min", self.geofence_min, ny, positive=False)
-        gmax = _per_axis("geofence_max", self.geofence_max, ny, positive=False)
+        w = self.where
+        gmin = _per_axis(f"{w}geofence_min", self.geofence_min, ny, positive=False)
+        gmax = _per_axis(f"{w}geofence_max", self.geofence_max, ny, positive=False)
         if gmin is not None:
             lo = np.maximum(lo, gmin)
         if gmax is not None:
             hi = np.minimum(hi, gmax)
-        o = _per_axis("overshoot", self.overshoot, ny, positive=True)
+        o = _per_axis(f"{w}max_overshoot", self.max_overshoot, ny, positive=True)
         if o is not None:
             lo = np.maximum(lo, r.min(axis=0) - o)
             hi = np.minimum(hi, r.max(axis=0) + o)
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             raise InputError(
-                "geofence_min",
+                f"{w}geofence_min",
                 "a box that contains the overshoot band on every axis",
                 f"empty on axis {int(bad[0])}: [{lo[bad[0]]:g}, {hi[bad[0]]:g}] m",
             )
@@ -253,16 +264,27 @@ def constrained_update(
         **lim,
     )
     if s_hat is None:
-        target = y + step * (r - y)
+        target, centre, w_change, w_size = y + step * (r - y), s, lam, rho
+    else:
+        centre = np.asarray(s_hat, dtype=float)
+        if centre.shape != s.shape:
+            raise InputError("s_hat", f"an array of shape {s.shape}", centre.shape)
+        target, w_change, w_size = y0 + G.run(centre), max(lam, 1e-8), 0.0
+    try:
         return solve_tracking_qp(
-            G, target, G.dt, y0=y0, s_prev=s, weight=weight, rho=lam, lam=rho, **common
-        )
-    sh = np.asarray(s_hat, dtype=float)
-    if sh.shape != s.shape:
-        raise InputError("s_hat", f"an array of shape {s.shape}", sh.shape)
-    return solve_tracking_qp(
-        G, y0 + G.run(sh), G.dt, y0=y0, s_prev=sh, weight=weight, rho=max(lam, 1e-8), **common
-    )
+            G, target, G.dt, y0=y0, s_prev=centre, weight=weight, rho=w_change, lam=w_size,
+            **common,
+        )  # fmt: skip
+    except InputError as exc:
+        if not exc.where.startswith("y_min"):
+            raise
+        raise InputError(
+            bounds.output_fields,
+            "output bounds that some shift within the setpoint limits can meet on the "
+            "predicted next trial",
+            exc.found,
+            hint=exc.hint.replace("widen the output bounds", "widen them"),
+        ) from None
 
 
 def flown_activity(
@@ -335,6 +357,26 @@ class ConstraintLog:
             raise OptionalDependencyError("pandas", "frame", "constraint activity") from None
         cols = list(TrialActivity.__dataclass_fields__)
         return pd.DataFrame([[getattr(r, c) for c in cols] for r in self.rows], columns=cols)
+
+    def summary(self, trials: int) -> list[dict[str, Any]]:
+        """Per trial: active bounds, active samples, largest flown violation, QP status."""
+        out = []
+        for j in range(trials):
+            rows = [r for r in self.rows if r.trial == j]
+            worst = max(rows, key=lambda r: r.violation / max(abs(r.limit), 1e-300), default=None)
+            out.append(
+                {
+                    "trial": j,
+                    "active": {f"{r.bound}[{r.channel}]": r.active for r in rows if r.active},
+                    "active_samples": int(sum(r.active for r in rows)),
+                    "max_violation": None if worst is None else float(worst.violation),
+                    "worst_bound": None if worst is None else f"{worst.bound}[{worst.channel}]",
+                    "met": all(r.violation <= 0 for r in rows),
+                    "qp_status": rows[0].status if rows else "none",
+                    "qp_iterations": rows[0].iterations if rows else 0,
+                }
+            )
+        return out
 
     def worst_violation(self, from_trial: int = 0) -> float:
         """Largest flown violation over the trials ``>= from_trial`` (``-inf`` if none)."""

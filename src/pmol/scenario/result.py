@@ -232,12 +232,16 @@ class RunResult:
 
     def _limits(self) -> dict[str, Any] | None:
         lim = self.scenario.limits
-        if lim.max_shift is None and not lim.constrains_setpoint:
+        if lim.max_shift is None and not lim.constrains_setpoint and not lim.bounds_outputs:
             return None
+        vec = lambda v: None if v is None else [float(x) for x in v]  # noqa: E731
         out: dict[str, Any] = {
             "max_shift_m": lim.max_shift,
             "max_speed_m_s": lim.max_speed,
             "max_accel_m_s2": lim.max_accel,
+            "geofence_min_m": vec(lim.geofence_min),
+            "geofence_max_m": vec(lim.geofence_max),
+            "max_overshoot_m": vec(lim.max_overshoot),
             "method": "qp" if self.constrained is not None else "saturation",
             "saturated_samples": self.learned.saturated_samples,
         }
@@ -260,6 +264,7 @@ class RunResult:
             "rms_error_m": [float(v) for v in tr.rms],
             "rms_ratio": [float(v) / self.target_nolearn.rms_error for v in tr.rms],
             "convergence": conv,
+            "constraints": None if tr.constraints is None else tr.constraints.summary(tr.trials),
         }
 
     def _preview_of(self, name: str) -> dict[str, Any]:

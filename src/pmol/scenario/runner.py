@@ -203,6 +203,19 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
     opts = dict(sc.iterations.options)
     q = opts.pop("q_hz", None)
     s0 = transfer.shift if sc.iterations.start == "transfer" else None
+    lim = sc.limits
+    if lim.constrains_setpoint or lim.bounds_outputs:  # every update is a QP
+        from pmol.ilc.constrained import TrialBounds
+
+        opts["bounds"] = TrialBounds(
+            max_speed=lim.max_speed,
+            max_accel=lim.max_accel,
+            geofence_min=None if lim.geofence_min is None else lim.geofence_min - origin,
+            geofence_max=None if lim.geofence_max is None else lim.geofence_max - origin,
+            max_overshoot=lim.max_overshoot,
+            where="limits.",
+        )
+        opts["step"] = sc.iterations.step
     res = run_trials(
         fly,
         sc.vehicles[sc.target],

@@ -99,8 +99,15 @@ KEYS: dict[str, tuple[str, ...]] = {
     "learning": ("law", "robust_filter", "inverse", "uncertainty", "inverse_weights"),
     "learning.robust_filter": ("kind", "cutoff_hz"),
     "learning.uncertainty": ("kind", "bound", "above_hz"),
-    "limits": ("max_shift", "max_speed", "max_accel"),
-    "iterations": ("trials", "law", "start", "gains"),
+    "limits": (
+        "max_shift",
+        "max_speed",
+        "max_accel",
+        "geofence_min",
+        "geofence_max",
+        "max_overshoot",
+    ),
+    "iterations": ("trials", "law", "start", "gains", "step"),
 }
 
 #: Largest scale factor: beyond it a scaled route stops being a flight.
@@ -260,7 +267,27 @@ def _limits(data: Mapping[str, Any]) -> LimitsSpec:
     lim = table("limits", data.get("limits", {}))
     only_keys("limits", lim, KEYS["limits"])
     units = {"max_shift": "m", "max_speed": "m/s", "max_accel": "m/s^2"}
-    return LimitsSpec(**{k: positive(f"limits.{k}", v, unit=units[k]) for k, v in lim.items()})
+    out: dict[str, Any] = {
+        k: positive(f"limits.{k}", v, unit=units[k]) for k, v in lim.items() if k in units
+    }
+    for k in ("geofence_min", "geofence_max"):
+        if k in lim:
+            out[k] = coordinates(f"limits.{k}", lim[k])
+    if "geofence_min" in out and "geofence_max" in out:
+        bad = np.flatnonzero(out["geofence_min"] >= out["geofence_max"])
+        if bad.size:
+            raise InputError(
+                "limits.geofence_max",
+                "a box: geofence_max above geofence_min on every axis",
+                lim["geofence_max"],
+            )
+    if "max_overshoot" in lim:
+        out["max_overshoot"] = vector("limits.max_overshoot", lim["max_overshoot"], nonzero=True)
+        if np.any(out["max_overshoot"] <= 0):
+            raise InputError(
+                "limits.max_overshoot", "a bound > 0 in m (or three)", lim["max_overshoot"]
+            )
+    return LimitsSpec(**out)
 
 
 def _iterations(data: Mapping[str, Any], dt: float, samples: int) -> IterationsSpec:
@@ -272,7 +299,10 @@ def _iterations(data: Mapping[str, Any], dt: float, samples: int) -> IterationsS
     law = choice("iterations.law", it.get("law", "norm-optimal"), ILC_LAWS)
     start = choice("iterations.start", it.get("start", "transfer"), ITERATION_STARTS)
     gains = ilc_gains("iterations.gains", law, it.get("gains", {}), dt, samples)
-    return IterationsSpec(trials, law, start, gains)
+    step = positive("iterations.step", it.get("step", 1.0))
+    if step > 1.0:
+        raise InputError("iterations.step", "a fraction 0 < step <= 1 of the error", step)
+    return IterationsSpec(trials, law, start, gains, step)
 
 
 def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> Scenario:
@@ -298,7 +328,7 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
         + ("segment_time" if moving >= route.final_hold else "final_hold"),
         flights=(len(raw_sources) if isinstance(raw_sources, list) else 1) + 2,
         qp=isinstance(data.get("limits"), Mapping)
-        and any(k in data["limits"] for k in ("max_speed", "max_accel")),
+        and any(k in data["limits"] for k in KEYS["limits"][1:]),
         trials=trials if isinstance(trials, int) and not isinstance(trials, bool) else 0,
         identify={k: s.duration for k, s in identify.items()},
     )
@@ -311,16 +341,13 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
     limits = _limits(data)
     truth = parse_truth(data.get("truth", {}), vehicles, identify, len(sources), dt)
     iterations = _iterations(data, dt, samples)
-    if iterations.trials and limits.constrains_setpoint:
+    if limits.bounds_outputs and not iterations.trials:
+        given = [k for k in ("geofence_min", "geofence_max", "max_overshoot")
+                 if getattr(limits, k) is not None]  # fmt: skip
         raise InputError(
-            "iterations",
-            "no speed or acceleration limits with ILC trials (the trials saturate at "
-            "max_shift only; the QP is applied to the transferred shift)",
-            {
-                k: v
-                for k, v in (("max_speed", limits.max_speed), ("max_accel", limits.max_accel))
-                if v is not None
-            },
+            f"limits.{given[0]}",
+            "[iterations] trials >= 1 (output bounds constrain each ILC trial's update)",
+            "no ILC trials",
         )
     return Scenario(
         name=name,

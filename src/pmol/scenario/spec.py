@@ -84,11 +84,26 @@ class LearningSpec:
 
 @dataclass(frozen=True)
 class LimitsSpec:
-    """The ``[limits]`` table (m per axis)."""
+    """The ``[limits]`` table (per axis; the geofence in absolute positions, m).
+
+    ``geofence_min``/``geofence_max`` (3,) and ``max_overshoot`` (3,) bound the predicted
+    outputs of every ILC trial's update (:mod:`pmol.ilc.constrained`); they need
+    ``[iterations]``.
+    """
 
     max_shift: float | None = None
     max_speed: float | None = None
     max_accel: float | None = None
+    geofence_min: np.ndarray | None = None
+    geofence_max: np.ndarray | None = None
+    max_overshoot: np.ndarray | None = None
+
+    @property
+    def bounds_outputs(self) -> bool:
+        """Whether a geofence or an overshoot bound is given (ILC trials only)."""
+        return any(
+            v is not None for v in (self.geofence_min, self.geofence_max, self.max_overshoot)
+        )
 
     @property
     def constrains_setpoint(self) -> bool:
@@ -125,6 +140,7 @@ class IterationsSpec:
     law: str = "norm-optimal"
     start: str = "transfer"
     options: dict[str, Any] = field(default_factory=dict)
+    step: float = 1.0
 
 
 @dataclass(frozen=True)
