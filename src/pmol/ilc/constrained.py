@@ -124,7 +124,9 @@ class TrialBounds:
     @property
     def bounds_outputs(self) -> bool:
         """Whether any output bound is given."""
-        return any(v is not None for v in (self.geofence_min, self.geofence_max, self.max_overshoot))
+        return any(
+            v is not None for v in (self.geofence_min, self.geofence_max, self.max_overshoot)
+        )
 
     @property
     def any(self) -> bool:

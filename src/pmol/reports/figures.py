@@ -65,6 +65,10 @@ def run_figures(result) -> dict[str, Figure]:
     }
     if getattr(result, "trials", None) is not None:
         figs["trials"] = trials_figure(result)
+        if getattr(result.trials, "constraints", None) is not None:
+            from pmol.reports.fig_trials import trial_constraints_figure
+
+            figs["trial_constraints"] = trial_constraints_figure(result.trials)
     return figs
 
 

@@ -41,6 +41,8 @@ FIGURE_CAPTIONS = {
     "learning filters (source error and source shift to the target's shift).",
     "convergence": "The seed's convergence quantity against frequency, with the bound.",
     "trials": "RMS tracking error of every flight of the target: transfer, then each ILC trial.",
+    "trial_constraints": "Constrained ILC: the samples each bound was active in every "
+    "trial's update, and the worst flown violation relative to its bound (<= 0: met).",
     "identification": "Identification: measured and simulated outputs, the model's frequency "
     "response with the measured one and the trusted band.",
 }
@@ -450,6 +452,15 @@ def _learning_section(rep: Report, m: dict) -> None:
             label = "transfer" if j == 0 and tr.get("start") == "transfer" else f"trial {j}"
             rows.append([j, label, r, 100 * q])
         sec.table(["flight", "what", "RMS error (m)", "of no learning (%)"], rows)
+        if tr.get("constraints"):
+            from pmol.reports.fig_trials import trial_constraint_rows
+
+            sec.table(
+                ["trial", "active bounds (samples)", "max violation", "worst", "met", "QP"],
+                trial_constraint_rows(tr["constraints"]),
+                caption="Constraint activity per trial: flown violation (m, m/s, m/s^2) of "
+                "the worst bound, <= 0 where met; trial 0 flies before any QP.",
+            )
         conv = tr.get("convergence") or {}
         if conv:
             sec.paragraph(
