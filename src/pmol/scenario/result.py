@@ -358,6 +358,10 @@ class RunResult:
             t = m["trials"]
             steps = ", ".join(f"{100 * r:.2f} %" for r in t["rms_ratio"])
             lines.append(f"ILC trials ({t['law']}, from {t['start']}), RMS / no learning: {steps}")
+            if t.get("constraints"):
+                met = ", ".join("met" if c["met"] else f"{c['max_violation']:.3g} over"
+                                for c in t["constraints"])  # fmt: skip
+                lines.append(f"ILC trial bounds (flown, per trial): {met}")
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return "\n".join(lines)
