@@ -376,8 +376,8 @@ def run_trials(
     saturated = 0
     log = None if bounds is None else ConstraintLog()
     sol = None
-    if bounds is not None and bounds.setpoint_limits:
-        s, sol = _first_within(model, r, s, bounds, qp_solver, warnings)
+    if bounds is not None:
+        s, sol = _first_within(model, r, s, bounds, qp_solver, warnings, given=s0 is not None)
     for j in range(trials):
         shifts[j] = s
         y = fly_once(r + s, f"trial {j}")
@@ -427,20 +427,29 @@ def _solver_kw(qp_solver: str | None) -> dict[str, str]:
     return {} if qp_solver is None else {"solver": qp_solver}
 
 
-def _first_within(model, r, s, bounds, qp_solver, warnings):
-    """The first shift, projected onto the bounds if it breaks a setpoint limit."""
+def _first_within(model, r, s, bounds, qp_solver, warnings, *, given):
+    """The first shift, projected onto the bounds if it breaks one.
+
+    A setpoint limit always counts; an output bound (on the nominal prediction) only for
+    a given first shift (``s0``): a zero start stays the no-learning flight.
+    """
     from pmol.limits.problem import setpoint_quantities
 
     q = setpoint_quantities(r, s, model.dt)
-    if all(np.max(np.abs(q[k])) <= v for k, v in bounds.setpoint_limits.items()):
-        return s, None
+    broken = [k for k, v in bounds.setpoint_limits.items() if np.max(np.abs(q[k])) > v]
     P = model.discrete
-    h_pred = r - P.run(r + s)  # the nominal first flight
-    lam = 1e-8
-    sol = constrained_update(P, r, h_pred, s, bounds, lam=lam, s_hat=s, **_solver_kw(qp_solver))
+    y_pred = P.run(r + s)  # the nominal first flight
+    if given and bounds.bounds_outputs:
+        lo, hi = bounds.output_box(r)
+        if np.any(y_pred[1:] > hi) or np.any(y_pred[1:] < lo):
+            broken.append(bounds.output_fields)
+    if not broken:
+        return s, None
+    kw = _solver_kw(qp_solver)
+    sol = constrained_update(P, r, r - y_pred, s, bounds, lam=1e-8, s_hat=s, **kw)
     warnings.append(
-        "bounds: the first shift broke a setpoint limit and was projected onto the bounds "
-        "(on the nominal model) before trial 0"
+        f"bounds: the first shift broke {', '.join(broken)} and was projected onto the "
+        "bounds (on the nominal model) before trial 0"
     )
     return sol.shift, sol
 
