@@ -255,45 +255,59 @@ def test_an_infeasible_combination_is_refused_naming_the_field():
 def _peer_constrained():
     r = np.zeros((peer.N, 3))
     r[:, 0] = np.sign(peer.reference())  # the peer's hard-step reference sign(funnysin(t))
-    Gr, Gu = peer.vehicle("Gr").discrete, peer.vehicle("Gu")
-    yr = Gr.run(r)
+    Gr, Gu = peer.vehicle("Gr"), peer.vehicle("Gu")
+    return r, Gr, Gu
 
-    def fly(setpoint):  # the learned signal enters at the plant input: a = setpoint - r
-        return yr + Gu.discrete.run(setpoint - r)
 
-    return r, Gu, fly
+PEER_BOUNDS = TrialBounds(max_shift=25.0, geofence_min=-1.1, geofence_max=1.1)
+
+
+def _peer_checks(res):
+    y = _flown_outputs(res)
+    assert np.max(np.abs(res.shifts)) <= 25.0
+    assert np.max(np.abs(y[1:])) <= 1.1  # every trial after the first
+    assert np.max(np.abs(y[0])) > 1.2  # trial 1 flies before any QP, as the peer's
+    assert res.constraints.worst_violation(1) <= 0
+    return [peer.error_norm(e) for e in res.errors]
 
 
 def test_peer_constrained_case_with_the_peers_parameters_reproduces_its_number():
-    """ConstrainedILC(Q = 1000, R = 0.001, alpha = 1): step 1/2, lam = rho = 5e-7, G = Gu.
+    """ConstrainedILC(Q = 1000, R = 0.001, alpha = 1): step 1/2, lam = rho = 5e-7, at the input.
 
-    The learned signal is the plant input ``a`` through ``Gu`` (the peer's :input);
-    ``|a| <= 25`` is the shift bound, ``|y| <= 1.1`` the geofence; the model flies
-    (the peer's test has no ``actual``).
+    The learned signal is the plant input ``a`` through ``Gu`` (``entry="input"``, the
+    peer's :input); ``|a| <= 25`` is the shift bound, ``|y| <= 1.1`` the geofence; the
+    model flies (the peer's test has no ``actual``).
     """
-    r, Gu, fly = _peer_constrained()
-    b = TrialBounds(max_shift=25.0, geofence_min=-1.1, geofence_max=1.1)
-    a = np.zeros_like(r)
-    norms, peaks = [], []
-    for _ in range(5):
-        y = fly(r + a)
-        norms.append(peer.error_norm(r - y))
-        peaks.append(np.max(np.abs(y)))
-        a = constrained_update(Gu.discrete, r, r - y, a, b, lam=5e-7, rho=5e-7, step=0.5).shift
-        assert np.max(np.abs(a)) <= 25.0
+    r, Gr, Gu = _peer_constrained()
+    law = IlcLaw.design("norm-optimal", Gu, lam=5e-7, rho=5e-7)
+    res = run_trials((Gr, Gu), Gu, r, trials=5, law=law, bounds=PEER_BOUNDS, step=0.5,
+                     entry="input", check="off")  # fmt: skip
+    norms = _peer_checks(res)
     assert norms[-1] == pytest.approx(peer.PEER["constrained"], rel=1e-6)
-    assert all(p <= 1.1 for p in peaks[1:]) and peaks[0] > 1.2
+    # the overshoot bound 0.1 on the +-1 route is the same box
+    b = TrialBounds(max_shift=25.0, max_overshoot=0.1)
+    res2 = run_trials((Gr, Gu), Gu, r, trials=5, law=law, bounds=b, step=0.5,
+                      entry="input", check="off")  # fmt: skip
+    np.testing.assert_allclose(res2.errors, res.errors, atol=1e-7)
 
 
 def test_peer_constrained_case_pmol_meets_every_bound_from_trial_2_and_beats_the_peer():
-    """run_trials with pmol's norm-optimal law (lam 1e-6, step 1) on the same case."""
-    r, Gu, fly = _peer_constrained()
+    """pmol's norm-optimal law (lam 1e-6, step 1) on the same case, at the input."""
+    r, Gr, Gu = _peer_constrained()
     law = IlcLaw.design("norm-optimal", Gu, lam=1e-6)
-    b = TrialBounds(max_shift=25.0, geofence_min=-1.1, geofence_max=1.1)
-    res = run_trials(fly, Gu, r, trials=5, law=law, bounds=b, check="off")
-    y = _flown_outputs(res)
-    assert peer.error_norm(res.errors[-1]) <= peer.PEER["constrained"]
-    assert np.max(np.abs(y[1:])) <= 1.1
-    assert np.max(np.abs(res.shifts)) <= 25.0
-    assert np.max(np.abs(y[0])) > 1.2  # trial 1 flies before any QP, as the peer's
-    assert res.constraints.worst_violation(1) <= 0
+    res = run_trials((Gr, Gu), Gu, r, trials=5, law=law, bounds=PEER_BOUNDS, entry="input",
+                     check="off")  # fmt: skip
+    norms = _peer_checks(res)
+    assert norms[-1] <= peer.PEER["constrained"]
+    assert all(b < a for a, b in zip(norms, norms[1:], strict=False))
+
+
+def test_other_laws_are_projected_onto_the_bounds():
+    """p and gradient laws with bounds: every bound met on the flown trials (truth = model)."""
+    r, dt = _route()
+    P = VehicleModel.from_table("P", {a: FAST for a in "xyz"}, dt)
+    b = TrialBounds(max_shift=0.3, max_speed=2.2, max_accel=9.0, max_overshoot=0.01)
+    for law, gains in (("p", {"kp": 0.8}), ("gradient", {})):
+        res = run_trials(P, P, r, trials=4, law=law, bounds=b, check="off", **gains)
+        assert res.constraints.worst_violation(1) <= 0, law
+        assert res.rms[-1] < res.rms[0], law

@@ -57,6 +57,9 @@ __all__ = [
     "constrained_update",
     "flown_activity",
     "BOUND_NAMES",
+    "ConstraintLog",
+    "constrained_step",
+    "first_within",
 ]
 
 #: the bounds a trial can have, in the order of the tables
@@ -384,3 +387,51 @@ class ConstraintLog:
         """Largest flown violation over the trials ``>= from_trial`` (``-inf`` if none)."""
         v = [r.violation for r in self.rows if r.trial >= from_trial]
         return float(max(v)) if v else -np.inf
+
+
+def _solver_kw(qp_solver: str | None) -> dict[str, str]:
+    return {} if qp_solver is None else {"solver": qp_solver}
+
+
+def first_within(model, r, s, bounds, qp_solver, warnings, *, given):
+    """The first shift, projected onto the bounds if it breaks one.
+
+    A setpoint limit always counts; an output bound (on the nominal prediction) only for
+    a given first shift (``s0``): a zero start stays the no-learning flight.
+    """
+    q = setpoint_quantities(r, s, model.dt)
+    broken = [k for k, v in bounds.setpoint_limits.items() if np.max(np.abs(q[k])) > v]
+    P = model.discrete
+    y_pred = P.run(r + s)  # the nominal first flight
+    if given and bounds.bounds_outputs:
+        lo, hi = bounds.output_box(r)
+        if np.any(y_pred[1:] > hi) or np.any(y_pred[1:] < lo):
+            broken.append(bounds.output_fields)
+    if not broken:
+        return s, None
+    kw = _solver_kw(qp_solver)
+    sol = constrained_update(P, r, r - y_pred, s, bounds, lam=1e-8, s_hat=s, **kw)
+    warnings.append(
+        f"bounds: the first shift broke {', '.join(broken)} and was projected onto the "
+        "bounds (on the nominal model) before trial 0"
+    )
+    return sol.shift, sol
+
+
+def constrained_step(ilc, r, s, h, bounds, step, qp_solver, rollout):
+    """One constrained update (:mod:`pmol.ilc.constrained`): the shift and its QP.
+
+    ``ilc.model`` maps the shift to the outputs wherever it enters (``Gr`` at the
+    setpoint, ``Gu`` at the input): the prediction ``y_j + G (s - s_j)`` holds for both.
+    """
+    P = ilc.model.discrete
+    kw = _solver_kw(qp_solver)
+    lam = float(ilc.gains.get("lam", 1e-8))
+    if ilc.kind == "norm-optimal" and not ilc.gains.get("mu", 0.0):
+        hf = ilc.apply_q(h) if ilc.q.half else h
+        rho = float(ilc.gains.get("rho", 0.0))
+        sol = constrained_update(P, r, hf, s, bounds, lam=lam, rho=rho, step=step, **kw)
+    else:
+        s_hat = ilc.update(s, h, rollout)
+        sol = constrained_update(P, r, h, s, bounds, lam=lam, s_hat=s_hat, **kw)
+    return sol.shift, sol

@@ -30,7 +30,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, OptionalDependencyError
-from pmol.ilc.constrained import ConstraintLog, TrialBounds, constrained_update, flown_activity
+from pmol.ilc.constrained import (
+    ConstraintLog,
+    TrialBounds,
+    constrained_step,
+    first_within,
+    flown_activity,
+)
 from pmol.ilc.convergence import (
     IlcConvergence,
     UncertaintyWeight,
@@ -96,6 +102,8 @@ class TrialsResult:
     constraints
         Per-trial activity of each bound (:class:`~pmol.ilc.constrained.ConstraintLog`:
         active samples, peak, violation on the flown trial, QP status), with ``bounds``.
+    probe_flights
+        Extra flights the law made (``"model-free"``: 2 per trial), not counted as trials.
     """
 
     law: IlcLaw
@@ -114,6 +122,7 @@ class TrialsResult:
     warnings: list[str] = field(default_factory=list)
     bounds: TrialBounds | None = None
     constraints: ConstraintLog | None = None
+    probe_flights: int = 0
 
     @property
     def trials(self) -> int:
@@ -221,6 +230,25 @@ def _as_flight(fly: Any) -> Flight:
     return fly
 
 
+#: where the learned signal enters: added to the position setpoint, or to the plant input
+ENTRIES = ("setpoint", "input")
+
+
+def _as_entry_flight(fly: Any, entry: str) -> Callable[[NDArray, NDArray], ArrayLike]:
+    """``flight(r, s) -> pos``: ``fly(r + s)`` at the setpoint, ``fly(r, s)`` at the input."""
+    if entry not in ENTRIES:
+        raise InputError("entry", f"one of {list(ENTRIES)}", entry)
+    if entry == "setpoint":
+        f = _as_flight(fly)
+        return lambda r, s: f(r + s)
+    if isinstance(fly, tuple) and len(fly) == 2:  # (Gr, Gu) of the truth
+        gr, gu = (_as_flight(g) for g in fly)
+        return lambda r, s: np.asarray(gr(r)) + np.asarray(gu(s))
+    if not callable(fly):
+        raise InputError("fly", "fly(setpoint_dev, input) -> pos_dev, or a pair (Gr, Gu)", fly)
+    return fly
+
+
 def run_trials(
     fly: Flight | VehicleModel,
     model: VehicleModel,
@@ -235,6 +263,10 @@ def run_trials(
     gamma: float | None = None,
     lam: float | None = None,
     mu: float | None = None,
+    rho: float | None = None,
+    alpha: float | None = None,
+    beta: float | None = None,
+    entry: str = "setpoint",
     noise_std: float = 0.0,
     rng: np.random.Generator | None = None,
     uncertainty: Mapping[str, Any] | UncertaintyWeight | None = None,
@@ -253,9 +285,12 @@ def run_trials(
     fly
         The truth: ``fly(setpoint_dev (N, 3)) -> pos_dev (N, 3)`` (m, deviations
         from the start point), e.g. a nonlinear simulator; a :class:`VehicleModel`
-        flies its linear closed loop.
+        flies its linear closed loop. With ``entry="input"``:
+        ``fly(setpoint_dev, input (N, 3)) -> pos_dev``, or a pair ``(Gr, Gu)``
+        of the true loops (:class:`VehicleModel` or :class:`DiscreteSS`).
     model
-        The nominal model the law is designed on.
+        The nominal model the law is designed on: from the setpoint (``Gr``), or
+        from the plant input (``Gu``) with ``entry="input"``.
     ref
         The route: a :class:`~pmol.references.routes.Reference` or its deviation
         ``(N, 3)`` (m).
@@ -267,8 +302,11 @@ def run_trials(
     s0
         Shift of the first trial ``(N, 3)`` (m), e.g. transferred from other
         vehicles; ``None`` starts from zero (trial 0 is then the no-learning flight).
-    q, kp, kd, gamma, lam, mu
+    q, kp, kd, gamma, lam, mu, rho, alpha, beta
         Robust filter and gains of the law (see :meth:`IlcLaw.design`).
+    entry
+        Where the shift enters: ``"setpoint"`` (added to the position setpoint)
+        or ``"input"`` (added to the plant input, the controller kept).
     noise_std
         Measurement noise, white, per axis (m).
     rng
@@ -310,6 +348,7 @@ def run_trials(
     N = r.shape[0]
     if isinstance(law, IlcLaw):
         given = {"q": q, "kp": kp, "kd": kd, "gamma": gamma, "lam": lam, "mu": mu}
+        given |= {"rho": rho, "alpha": alpha, "beta": beta}
         extra = sorted(k for k, v in given.items() if v is not None)
         if extra:
             raise InputError("run_trials", "no q or gains with a designed IlcLaw", extra)
@@ -317,7 +356,9 @@ def run_trials(
             raise InputError("law", f"a law designed on model {model.name!r}", law.model.name)
         ilc = law
     else:
-        ilc = IlcLaw.design(law, model, q=q, kp=kp, kd=kd, gamma=gamma, lam=lam, mu=mu)
+        gains = {"kp": kp, "kd": kd, "gamma": gamma, "lam": lam, "mu": mu, "rho": rho}
+        gains |= {"alpha": alpha, "beta": beta}
+        ilc = IlcLaw.design(law, model, q=q, **gains)
     if not (isinstance(trials, (int, np.integer)) and trials >= 1):
         raise InputError("trials", "a positive number of flights", trials)
     if check not in ("warn", "raise", "off"):
@@ -339,9 +380,16 @@ def run_trials(
                 )
             bounds = replace(bounds, max_shift=max_shift)
         max_shift = None  # the QP bounds it
+        if entry == "input" and (bounds.max_speed is not None or bounds.max_accel is not None):
+            raise InputError(
+                "bounds",
+                "no max_speed or max_accel with entry='input' (the shift is a plant input; "
+                "the commanded setpoint stays the route)",
+                {"max_speed": bounds.max_speed, "max_accel": bounds.max_accel},
+            )
         if ilc.kind == "norm-optimal" and ilc.gains.get("mu", 0.0):
             notes.append("bounds: the norm-optimal update with mu > 0 is projected onto them")
-    flight = _as_flight(fly)
+    flight = _as_entry_flight(fly, entry)
     if s0 is None:
         s = np.zeros((N, 3))
     else:
@@ -358,8 +406,8 @@ def run_trials(
             raise LearningError(f"{ilc.describe()}: " + "; ".join(failed))
         warnings.extend(failed)
 
-    def fly_once(setpoint: NDArray[np.float64], what: str) -> NDArray[np.float64]:
-        y = np.asarray(flight(setpoint), dtype=float)
+    def fly_once(shift: NDArray[np.float64], what: str) -> NDArray[np.float64]:
+        y = np.asarray(flight(r, shift), dtype=float)
         if y.shape != (N, 3):
             raise InputError(f"fly ({what})", f"positions of shape ({N}, 3)", y.shape)
         if not np.all(np.isfinite(y)):
@@ -368,7 +416,7 @@ def run_trials(
 
     base_rms = base_rms1 = None
     if baseline and s0 is not None:
-        h0 = r - fly_once(r, "no-learning flight")
+        h0 = r - fly_once(np.zeros_like(r), "no-learning flight")
         base_rms, base_rms1 = rms_error(h0), rms_error(h0, 1)
     shifts = np.empty((trials, N, 3))
     errors = np.empty((trials, N, 3))
@@ -377,18 +425,27 @@ def run_trials(
     log = None if bounds is None else ConstraintLog()
     sol = None
     if bounds is not None:
-        s, sol = _first_within(model, r, s, bounds, qp_solver, warnings, given=s0 is not None)
+        if entry == "setpoint":
+            s, sol = first_within(model, r, s, bounds, qp_solver, warnings, given=s0 is not None)
+        elif bounds.max_shift is not None and np.max(np.abs(s)) > bounds.max_shift:
+            s = np.clip(s, -bounds.max_shift, bounds.max_shift)
+            warnings.append(f"bounds: the first input was clipped at max_shift {bounds.max_shift}")
     for j in range(trials):
         shifts[j] = s
-        y = fly_once(r + s, f"trial {j}")
+        y = fly_once(s, f"trial {j}")
         errors[j] = r - y
         measured[j] = r - measure(y, noise_std, rng)
+
+        def probe(shift: NDArray[np.float64], j: int = j) -> NDArray[np.float64]:
+            return measure(fly_once(shift, f"trial {j} probe"), noise_std, rng)
+
+        rollout = probe if ilc.rollouts else None
         if log is not None:
             log.rows += flown_activity(j, bounds, r, r, s, y, model.dt, solution=sol)
             log.solutions.append(sol)
-            s, sol = _constrained_step(ilc, r, s, measured[j], bounds, step, qp_solver)
+            s, sol = constrained_step(ilc, r, s, measured[j], bounds, step, qp_solver, rollout)
         else:
-            s = ilc.update(s, measured[j])
+            s = ilc.update(s, measured[j], rollout)
         if not np.all(np.isfinite(s)):
             raise LearningError(f"trial {j}: the learned shift became non-finite (divergence)")
         if max_shift is not None:
@@ -420,50 +477,5 @@ def run_trials(
         warnings=warnings,
         bounds=bounds,
         constraints=log,
+        probe_flights=ilc.rollouts * trials,
     )
-
-
-def _solver_kw(qp_solver: str | None) -> dict[str, str]:
-    return {} if qp_solver is None else {"solver": qp_solver}
-
-
-def _first_within(model, r, s, bounds, qp_solver, warnings, *, given):
-    """The first shift, projected onto the bounds if it breaks one.
-
-    A setpoint limit always counts; an output bound (on the nominal prediction) only for
-    a given first shift (``s0``): a zero start stays the no-learning flight.
-    """
-    from pmol.limits.problem import setpoint_quantities
-
-    q = setpoint_quantities(r, s, model.dt)
-    broken = [k for k, v in bounds.setpoint_limits.items() if np.max(np.abs(q[k])) > v]
-    P = model.discrete
-    y_pred = P.run(r + s)  # the nominal first flight
-    if given and bounds.bounds_outputs:
-        lo, hi = bounds.output_box(r)
-        if np.any(y_pred[1:] > hi) or np.any(y_pred[1:] < lo):
-            broken.append(bounds.output_fields)
-    if not broken:
-        return s, None
-    kw = _solver_kw(qp_solver)
-    sol = constrained_update(P, r, r - y_pred, s, bounds, lam=1e-8, s_hat=s, **kw)
-    warnings.append(
-        f"bounds: the first shift broke {', '.join(broken)} and was projected onto the "
-        "bounds (on the nominal model) before trial 0"
-    )
-    return sol.shift, sol
-
-
-def _constrained_step(ilc, r, s, h, bounds, step, qp_solver):
-    """One constrained update (:mod:`pmol.ilc.constrained`): the shift and its QP."""
-    P = ilc.model.discrete
-    kw = _solver_kw(qp_solver)
-    lam = float(ilc.gains.get("lam", 1e-8))
-    if ilc.kind == "norm-optimal" and not ilc.gains.get("mu", 0.0):
-        hf = ilc.apply_q(h) if ilc.q.half else h
-        rho = float(ilc.gains.get("rho", 0.0))
-        sol = constrained_update(P, r, hf, s, bounds, lam=lam, rho=rho, step=step, **kw)
-    else:
-        s_hat = ilc.update(s, h)
-        sol = constrained_update(P, r, h, s, bounds, lam=lam, s_hat=s_hat, **kw)
-    return sol.shift, sol
