@@ -311,3 +311,24 @@ def test_other_laws_are_projected_onto_the_bounds():
         res = run_trials(P, P, r, trials=4, law=law, bounds=b, check="off", **gains)
         assert res.constraints.worst_violation(1) <= 0, law
         assert res.rms[-1] < res.rms[0], law
+
+
+def test_an_output_margin_absorbs_the_model_error_of_the_peers_mismatched_truth():
+    """The peer's truth (Jl = 1.5) flies: with a 5 mm margin |y| <= 1.1 holds from trial 4.
+
+    Without it the flown peak approaches 1.1 from above (1.1143, 1.1005, 1.1001 in
+    trials 3-5): the prediction about the last trial is only as good as the model's
+    prediction of the change.
+    """
+    r, Gr, Gu = _peer_constrained()
+    truth = (peer.vehicle("Gr", True), peer.vehicle("Gu", True))
+    law = IlcLaw.design("norm-optimal", Gu, lam=1e-6)
+    b = TrialBounds(max_shift=25.0, geofence_min=-1.1, geofence_max=1.1, output_margin=0.005)
+    res = run_trials(truth, Gu, r, trials=5, law=law, bounds=b, entry="input", check="off")
+    y = _flown_outputs(res)
+    assert np.max(np.abs(y[3:])) <= 1.1
+    assert res.constraints.worst_violation(3) <= 0
+    sols = [s for s in res.constraints.solutions if s is not None]
+    assert all(np.max(np.abs(s.outputs[1:])) <= 1.1 - 0.005 for s in sols)  # the QP's own
+    with pytest.raises(InputError, match="output_margin"):
+        TrialBounds(output_margin=-1.0)

@@ -97,6 +97,10 @@ class TrialBounds:
         for none.
     where
         Prefix of the field names in messages (``"limits."`` for a scenario).
+    output_margin
+        The QP keeps its predicted outputs this far inside the output bounds (m, >= 0):
+        room for the model's error in the prediction of the change (the flown trial is
+        measured against the bounds themselves).
     """
 
     max_shift: float | None = None
@@ -106,10 +110,14 @@ class TrialBounds:
     geofence_max: ArrayLike | None = None
     max_overshoot: ArrayLike | None = None
     where: str = ""
+    output_margin: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("max_shift", "max_speed", "max_accel"):
             object.__setattr__(self, name, check_limit_value(name, getattr(self, name)))
+        m = self.output_margin
+        if not (isinstance(m, (int, float)) and np.isfinite(m) and m >= 0):
+            raise InputError("output_margin", "a margin >= 0 in m", m)
 
     @property
     def output_fields(self) -> str:
@@ -136,8 +144,11 @@ class TrialBounds:
         """Whether anything is bounded."""
         return bool(self.setpoint_limits) or self.bounds_outputs
 
-    def output_box(self, ref: ArrayLike) -> tuple[NDArray, NDArray]:
-        """``(y_min, y_max)`` per axis ``(ny,)`` for the route ``ref`` ``(N, ny)`` (m)."""
+    def output_box(self, ref: ArrayLike, *, margin: bool = False) -> tuple[NDArray, NDArray]:
+        """``(y_min, y_max)`` per axis ``(ny,)`` for the route ``ref`` ``(N, ny)`` (m).
+
+        ``margin``: moved inside by ``output_margin`` (what the QP keeps).
+        """
         r = np.asarray(ref, dtype=float)
         ny = r.shape[1]
         lo = np.full(ny, -np.inf)
@@ -153,6 +164,8 @@ class TrialBounds:
         if o is not None:
             lo = np.maximum(lo, r.min(axis=0) - o)
             hi = np.minimum(hi, r.max(axis=0) + o)
+        if margin:
+            lo, hi = lo + self.output_margin, hi - self.output_margin
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             raise InputError(
@@ -250,7 +263,7 @@ def constrained_update(
             raise InputError(name, "a weight >= 0", v)
     y = r - h
     y0 = y - G.run(s)  # yhat(x) = y0 + G x
-    lo, hi = bounds.output_box(r)
+    lo, hi = bounds.output_box(r, margin=True)
     y_min = np.broadcast_to(lo, r.shape).copy()
     y_max = np.broadcast_to(hi, r.shape).copy()
     if not np.any(G.D != 0):  # no shift moves the output at t_0: it is what was flown
@@ -404,7 +417,7 @@ def first_within(model, r, s, bounds, qp_solver, warnings, *, given):
     P = model.discrete
     y_pred = P.run(r + s)  # the nominal first flight
     if given and bounds.bounds_outputs:
-        lo, hi = bounds.output_box(r)
+        lo, hi = bounds.output_box(r, margin=True)
         if np.any(y_pred[1:] > hi) or np.any(y_pred[1:] < lo):
             broken.append(bounds.output_fields)
     if not broken:
