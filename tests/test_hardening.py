@@ -958,6 +958,7 @@ CASES += [
     field_case("limits.geofence_max", [1.0, "x", 2.0]),
     field_case("limits.max_overshoot", -0.1),
     field_case("iterations.step", 1.5),
+    field_case("iterations.output_margin", -0.01),
 ]
 ROTORPY = [
     ({"rotorpy": "crazyflei"}, "truth.vehicles.A.rotorpy"),

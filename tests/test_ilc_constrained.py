@@ -230,6 +230,11 @@ def test_pmol_run_writes_the_trial_constraints_to_the_report(tmp_path):
     html = (tmp_path / "o" / "report.html").read_text()
     assert "active bounds (samples)" in html
     assert "trial_constraints" in html
+    # [iterations] output_margin = 5 mm: the updates leave room for the model error
+    data = _scenario(lim, trials=2)
+    data["iterations"]["output_margin"] = 0.005
+    cons = run_scenario(parse_scenario(data)).metrics()["trials"]["constraints"]
+    assert cons[1]["met"] and cons[2]["met"]
 
 
 def test_an_infeasible_combination_is_refused_naming_the_field():

@@ -20,9 +20,11 @@ loop ``P`` when the signal is a setpoint shift, or ``G_u`` when it enters at the
 input); the prediction is made about the measured last trial, so the model only has
 to be right about the *change* of the shift. ``step = 1`` with no active bound is the
 norm-optimal update (``lam`` on the change, ``rho`` on the size); ``step < 1`` aims
-part of the way, the peer's step size (IterativeLearningControl2.jl's ConstrainedILC
-with ``alpha = 2 step`` and ``Q = q I, R = r I`` is ``lam = rho = (r / q) / 2`` at
-``step = 1/2``, ``alpha = 1``). A law other than norm-optimal is *projected*: its
+part of the way, the peer's step size: IterativeLearningControl2.jl's ConstrainedILC
+(``Q = q I``, ``R = r I``, step ``alpha``) minimises, divided by ``q``,
+``|(alpha/2) e - G d|^2 + (r/q) |s - (1 - alpha/2) s_j|^2``, which is this objective
+with ``step = alpha/2``, ``lam = (r/q)(1 - alpha/2)``, ``rho = (r/q) alpha/2`` (its test:
+``alpha = 1``, ``lam = rho = 5e-7``). A law other than norm-optimal is *projected*: its
 unconstrained next shift ``s_hat`` is taken to the nearest shift meeting every bound in
 the metric ``|G (s - s_hat)|^2 + lam |s - s_hat|^2`` (for norm-optimal with ``rho = 0``
 the same minimiser).

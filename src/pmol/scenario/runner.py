@@ -214,6 +214,7 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
             geofence_max=None if lim.geofence_max is None else lim.geofence_max - origin,
             max_overshoot=lim.max_overshoot,
             where="limits.",
+            output_margin=sc.iterations.output_margin,
         )
         opts["step"] = sc.iterations.step
     res = run_trials(

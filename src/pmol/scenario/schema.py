@@ -107,7 +107,7 @@ KEYS: dict[str, tuple[str, ...]] = {
         "geofence_max",
         "max_overshoot",
     ),
-    "iterations": ("trials", "law", "start", "gains", "step"),
+    "iterations": ("trials", "law", "start", "gains", "step", "output_margin"),
 }
 
 #: Largest scale factor: beyond it a scaled route stops being a flight.
@@ -302,7 +302,8 @@ def _iterations(data: Mapping[str, Any], dt: float, samples: int) -> IterationsS
     step = positive("iterations.step", it.get("step", 1.0))
     if step > 1.0:
         raise InputError("iterations.step", "a fraction 0 < step <= 1 of the error", step)
-    return IterationsSpec(trials, law, start, gains, step)
+    margin = nonnegative("iterations.output_margin", it.get("output_margin", 0.0), unit="m")
+    return IterationsSpec(trials, law, start, gains, step, margin)
 
 
 def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> Scenario:

@@ -141,6 +141,7 @@ class IterationsSpec:
     start: str = "transfer"
     options: dict[str, Any] = field(default_factory=dict)
     step: float = 1.0
+    output_margin: float = 0.0
 
 
 @dataclass(frozen=True)
