@@ -408,8 +408,17 @@ def _solver_kw(qp_solver: str | None) -> dict[str, str]:
     return {} if qp_solver is None else {"solver": qp_solver}
 
 
-def first_within(model, r, s, bounds, qp_solver, warnings, *, given):
-    """The first shift, projected onto the bounds if it breaks one.
+def first_within(
+    model: Any,
+    r: NDArray,
+    s: NDArray,
+    bounds: TrialBounds,
+    qp_solver: str | None,
+    warnings: list[str],
+    *,
+    given: bool,
+) -> tuple[NDArray, TrackingSolution | None]:
+    """The first shift (``model``: a VehicleModel), projected onto the bounds if it breaks one.
 
     A setpoint limit always counts; an output bound (on the nominal prediction) only for
     a given first shift (``s0``): a zero start stays the no-learning flight.
@@ -433,7 +442,16 @@ def first_within(model, r, s, bounds, qp_solver, warnings, *, given):
     return sol.shift, sol
 
 
-def constrained_step(ilc, r, s, h, bounds, step, qp_solver, rollout):
+def constrained_step(
+    ilc: Any,
+    r: NDArray,
+    s: NDArray,
+    h: NDArray,
+    bounds: TrialBounds,
+    step: float,
+    qp_solver: str | None,
+    rollout: Any,
+) -> tuple[NDArray, TrackingSolution]:
     """One constrained update (:mod:`pmol.ilc.constrained`): the shift and its QP.
 
     ``ilc.model`` maps the shift to the outputs wherever it enters (``Gr`` at the
