@@ -445,7 +445,11 @@ def run_trials(
             log.solutions.append(sol)
             s, sol = constrained_step(ilc, r, s, measured[j], bounds, step, qp_solver, rollout)
         else:
-            s = ilc.update(s, measured[j], rollout)
+            s = (
+                ilc.update(s, measured[j])
+                if rollout is None
+                else ilc.update(s, measured[j], rollout)
+            )
         if not np.all(np.isfinite(s)):
             raise LearningError(f"trial {j}: the learned shift became non-finite (divergence)")
         if max_shift is not None:
