@@ -42,6 +42,8 @@ FIGURE_CAPTIONS = {
     "learning filters (source error and source shift to the target's shift).",
     "convergence": "The seed's convergence quantity against frequency, with the bound.",
     "trials": "RMS tracking error of every flight of the target: transfer, then each ILC trial.",
+    "trial_constraints": "Constrained ILC: the samples each bound was active in every "
+    "trial's update, and the worst flown violation relative to its bound (<= 0: met).",
     "identification": "Identification: measured and simulated outputs, the model's frequency "
     "response with the measured one and the trusted band.",
 }

@@ -104,6 +104,17 @@ def learning_section(rep: Report, m: dict) -> None:
             ["max shift", lim.get("max_shift_m"), "m"],
             ["max speed", lim.get("max_speed_m_s"), "m/s"],
             ["max acceleration", lim.get("max_accel_m_s2"), "m/s^2"],
+        ]
+        rows += [
+            [label, ", ".join(f"{v:g}" for v in lim[key]), "m"]
+            for label, key in (
+                ("geofence min", "geofence_min_m"),
+                ("geofence max", "geofence_max_m"),
+                ("max overshoot", "max_overshoot_m"),
+            )  # fmt: skip
+            if lim.get(key)
+        ]
+        rows += [
             ["method", lim.get("method"), ""],
             ["saturated samples", lim.get("saturated_samples"), ""],
         ]
@@ -118,6 +129,15 @@ def learning_section(rep: Report, m: dict) -> None:
             label = "transfer" if j == 0 and tr.get("start") == "transfer" else f"trial {j}"
             rows.append([j, label, r, 100 * q])
         sec.table(["flight", "what", "RMS error (m)", "of no learning (%)"], rows)
+        if tr.get("constraints"):
+            from pmol.reports.fig_trials import trial_constraint_rows
+
+            sec.table(
+                ["trial", "active bounds (samples)", "max violation", "worst", "met", "QP"],
+                trial_constraint_rows(tr["constraints"]),
+                caption="Constraint activity per trial: flown violation (m, m/s, m/s^2) of "
+                "the worst bound, <= 0 where met; trial 0 flies before any QP.",
+            )
         conv = tr.get("convergence") or {}
         if conv:
             sec.paragraph(

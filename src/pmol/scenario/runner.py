@@ -220,6 +220,27 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
         def fly(setpoint_dev, input_dev):
             return fly_sp(setpoint_dev) + gu_true.discrete.run(input_dev)
 
+    lim = sc.limits
+    if entry == "input" and lim.constrains_setpoint:
+        raise InputError(
+            "limits.max_speed" if lim.max_speed is not None else "limits.max_accel",
+            'no speed or acceleration limit with iterations.entry = "input" (the setpoint '
+            "stays the route; max_shift bounds the input)",
+            lim.max_speed if lim.max_speed is not None else lim.max_accel,
+        )
+    if lim.constrains_setpoint or lim.bounds_outputs:  # every update is a QP
+        from pmol.ilc.constrained import TrialBounds
+
+        opts["bounds"] = TrialBounds(
+            max_speed=lim.max_speed,
+            max_accel=lim.max_accel,
+            geofence_min=None if lim.geofence_min is None else lim.geofence_min - origin,
+            geofence_max=None if lim.geofence_max is None else lim.geofence_max - origin,
+            max_overshoot=lim.max_overshoot,
+            where="limits.",
+            output_margin=sc.iterations.output_margin,
+        )
+        opts["step"] = sc.iterations.step
     res = run_trials(
         fly,
         model,
