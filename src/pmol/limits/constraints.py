@@ -53,6 +53,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, ModelError, OptionalDependencyError
 from pmol.limits.diagnose import LimitsInfeasibleError, check_limits
+from pmol.limits.outputs import (
+    OutputActivity,
+    output_activity,
+    output_box,
+    predicted_outputs,
+    solve_with_outputs,
+)
 from pmol.limits.problem import (
     ACTIVE_RTOL,
     AXES,
@@ -174,6 +181,10 @@ class ConstrainedShift:
         ``shift``.
     limits : dict
         The limits used (``None`` where not given).
+    outputs : tuple of OutputActivity
+        One entry per bounded side and axis of the output box (geofence, overshoot).
+    output_bounds : dict
+        The output bounds given, ``{"geofence_max": [x, y, z], ...}`` (m).
     """
 
     shift: NDArray[np.float64]
@@ -182,6 +193,13 @@ class ConstrainedShift:
     cost_unconstrained: float
     cost_constrained: float
     limits: dict[str, float | None] = field(default_factory=dict)
+    outputs: tuple[OutputActivity, ...] = ()
+    output_bounds: dict[str, list[float]] = field(default_factory=dict)
+
+    @property
+    def output_active_samples(self) -> int:
+        """Output-bound-axis-samples active, summed."""
+        return sum(a.active_samples for a in self.outputs)
 
     def activity_of(self, limit: str, axis: str) -> LimitActivity:
         """The :class:`LimitActivity` of ``limit`` on ``axis``."""
@@ -287,6 +305,10 @@ def constrain_shift(
     solver: str = DEFAULT_SOLVER,
     solver_options: Mapping[str, Any] | None = None,
     start: ArrayLike | None = None,
+    geofence_min: ArrayLike | None = None,
+    geofence_max: ArrayLike | None = None,
+    max_overshoot: ArrayLike | None = None,
+    names: Mapping[str, str] | None = None,
 ) -> ConstrainedShift:
     """The shift closest in nominal output to ``s_hat`` whose commanded setpoint meets the limits.
 
@@ -326,6 +348,17 @@ def constrain_shift(
         The commanded setpoint before the flight (m), where the vehicle rests:
         ``c[-1] = c[-2] = start`` (default ``ref[0]``; a route that jumps at ``t_0``,
         such as a step route, starts from its start point, not its first sample).
+    geofence_min, geofence_max, max_overshoot
+        Output bounds (m, a number or one per axis; :mod:`pmol.limits.outputs`): the
+        predicted flight ``y = start + P (ref - start + s)`` stays, from ``t_1`` on, inside
+        the geofence box (absolute positions, as ``ref``) and within ``max_overshoot`` of
+        the range of the route and its start point. With any of them the QP is
+        :func:`pmol.limits.tracking.solve_tracking_qp` (``G = P``, the same objective),
+        over the whole flight (``window`` must be ``None``); the returned shift meets them
+        with zero tolerance on that prediction.
+    names
+        How the fields are named in messages (default ``{"geofence_max":
+        "limits.geofence_max", ...}``; the command line passes its options).
 
     Returns
     -------
@@ -339,6 +372,11 @@ def constrain_shift(
         (:mod:`pmol.limits.diagnose`): it names the scenario field (``limits.max_shift``),
         the axis, the first sample where no setpoint is left, and the smallest feasible
         value of each limit.
+    OutputBoundsInfeasibleError
+        (an :class:`~pmol.errors.InputError`) where no shift within the setpoint limits keeps
+        the predicted flight inside the output bounds (LPs after the QP found no solution,
+        :func:`pmol.limits.outputs.check_output_bounds`), naming the field, the axis and the
+        smallest feasible value of each output bound.
     LearningError
         Where a receding window is too short to stay feasible, or the solver fails.
     OptionalDependencyError
@@ -370,9 +408,26 @@ def constrain_shift(
 
     q_hat = setpoint_quantities(ref, s_hat, dt, start)
     stats = Stats()
-    if all(np.all(np.abs(q_hat[k]) <= v) for k, v in limits.items()):
+    box = None
+    if any(v is not None for v in (geofence_min, geofence_max, max_overshoot)):
+        box = output_box(ref, start, geofence_min=geofence_min, geofence_max=geofence_max,
+                         max_overshoot=max_overshoot, names=names)  # fmt: skip
+        if window is not None and length < N:
+            raise InputError("window", "None (one QP over the flight) with output bounds", window)
+    y_hat = predicted_outputs(P, ref, s_hat, start) if box is not None else None
+    inside = box is None or bool(np.all(y_hat[1:] <= box.hi) and np.all(y_hat[1:] >= box.lo))
+    if inside and all(np.all(np.abs(q_hat[k]) <= v) for k, v in limits.items()):
         shift = s_hat.copy()
         status = "not needed"
+    elif box is not None:
+        shift, info_qp = solve_with_outputs(P, ref, s_hat, dt, limits, w, box, start, y_hat,
+                                       solver, solver_options)  # fmt: skip
+        stats.iterations, stats.solve_time = info_qp.iterations, info_qp.solve_time
+        stats.windows, stats.repaired = info_qp.windows, info_qp.repaired
+        if info_qp.excess_before_repair is not None:
+            stats.excess = info_qp.excess_before_repair
+        stats.notes.extend(info_qp.notes)
+        status = info_qp.status
     else:
         check_limits(ref, limits, dt, start)  # raises LimitsInfeasibleError, before any QP
         try:
@@ -434,4 +489,8 @@ def constrain_shift(
         cost_unconstrained=tracking_cost(P, ref, s_hat, start),
         cost_constrained=tracking_cost(P, ref, shift, start),
         limits=given,
+        outputs=()
+        if box is None
+        else output_activity(box, y_hat, predicted_outputs(P, ref, shift, start)),
+        output_bounds={} if box is None else {k: v.tolist() for k, v in box.given.items()},
     )
