@@ -24,6 +24,13 @@ COMMAND = "learn"
 HELP = "Compute a vehicle's shift from stored flights of others and write its setpoint as CSV"
 #: library argument names -> options, for the errors the library raises
 WHERE = {"records": "--from", "cutoff_hz": "--lowpass-hz"}
+#: the limits layer's field names -> this command's options (in its messages)
+BOUND_OPTIONS = {
+    "geofence_min": "--geofence-min",
+    "geofence_max": "--geofence-max",
+    "max_overshoot": "--max-overshoot",
+    "max_shift": "--max-shift",
+}
 #: what a refused shift's message proposes, as this command's options
 CLI_FIXES = (
     "a lower --lowpass-hz",
@@ -59,6 +66,30 @@ def inverse_weights(text: str) -> tuple[float, float]:
             f"expected two numbers W_S,W_D >= 0, not both 0, found {text!r}"
         )
     return iw
+
+
+def point(text: str) -> np.ndarray:
+    """``X,Y,Z``: three finite numbers (m)."""
+    try:
+        out = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        out = np.zeros(0)
+    if out.shape != (3,) or not np.all(np.isfinite(out)):
+        raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z in m, found {text!r}")
+    return out
+
+
+def overshoot(text: str) -> np.ndarray:
+    """``M`` or ``MX,MY,MZ``: numbers > 0 (m), one for every axis or one per axis."""
+    try:
+        out = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        out = np.zeros(0)
+    if out.shape not in ((1,), (3,)) or not np.all(np.isfinite(out) & (out > 0)):
+        raise argparse.ArgumentTypeError(
+            f"expected a number > 0 in m or three MX,MY,MZ, found {text!r}"
+        )
+    return np.broadcast_to(out, (3,)).copy()
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -142,6 +173,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="Saturation of the shift (m, per axis; default: none)",
     )
     p.add_argument(
+        "--geofence-min",
+        type=point,
+        default=None,
+        metavar="X,Y,Z",
+        help="Lower corner of the geofence box (m, in the route's coordinates): the shift "
+        "keeps the target's predicted flight inside (a limits QP; default: none)",
+    )
+    p.add_argument(
+        "--geofence-max",
+        type=point,
+        default=None,
+        metavar="X,Y,Z",
+        help="Upper corner of the geofence box (m; default: none)",
+    )
+    p.add_argument(
+        "--max-overshoot",
+        type=overshoot,
+        default=None,
+        metavar="M",
+        help="How far (m, one or three values) the predicted flight may leave the range of "
+        "the route on each axis (a limits QP; default: none)",
+    )
+    p.add_argument(
         "--route-tolerance",
         type=positive,
         default=ROUTE_TOLERANCE,
@@ -201,6 +255,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--lowpass-hz", f"a cutoff in Hz with --robust-filter {kind}", None)
     if args.lowpass_hz is not None:
         lowpass_cutoff("--lowpass-hz", args.lowpass_hz, dt, route.shape[0])
+    gmin, gmax = args.geofence_min, args.geofence_max
+    if gmin is not None and gmax is not None and np.any(gmin >= gmax):
+        raise InputError(
+            "--geofence-max",
+            "a box: --geofence-max above --geofence-min on every axis",
+            ",".join(f"{v:g}" for v in gmax),
+        )
     files = list(args.models)
     target_path = Path(args.target)
     if target_path.suffix.lower() == ".toml" and target_path.exists():
@@ -238,6 +299,10 @@ def run(args: argparse.Namespace) -> int:
             route_tolerance=args.route_tolerance,
             guard="warn" if args.force else "refuse",
             fixes=CLI_FIXES,
+            geofence_min=gmin,
+            geofence_max=gmax,
+            max_overshoot=args.max_overshoot,
+            names=BOUND_OPTIONS,
         )
     finally:
         if progress is not None:
@@ -273,6 +338,11 @@ def run(args: argparse.Namespace) -> int:
         f"{g.max_abs_shift_m:.4g} m of {g.bound_m:.4g} m ({g.bound_from}), chatter "
         f"{g.chatter_rms_m:.3g} m of {g.chatter_limit_m:.3g} m"
     )
+    for a in res.constrained.outputs if res.constrained is not None else ():
+        print(
+            f"bound {a.field} ({a.bound}) on {a.axis}: predicted {a.peak_before:.4g} m -> "
+            f"{a.peak_after:.4g} m against {a.value:.4g} m, {a.active_samples} active samples"
+        )
     for w in notes + res.warnings:
         print(f"warning: {w}")
     print(f"wrote {args.out} and {report}")
@@ -294,12 +364,21 @@ def _write_report(args, records, res, route, t, dt, notes) -> Path:
         "robust_filter": res.robust.kind,
         "lowpass_hz": res.robust.cutoff_hz,
         "max_shift_m": args.max_shift,
+        "geofence_min_m": None if args.geofence_min is None else args.geofence_min.tolist(),
+        "geofence_max_m": None if args.geofence_max is None else args.geofence_max.tolist(),
+        "max_overshoot_m": None if args.max_overshoot is None else args.max_overshoot.tolist(),
+        "output_activity": [
+            {**a.__dict__, "excess_after_m": a.excess_after} for a in res.constrained.outputs
+        ]
+        if res.constrained is not None
+        else [],
         "flyability": {
             "passed": bool(res.guard.ok),
             "max_abs_shift_m": res.guard.max_abs_shift_m,
             "bound_m": res.guard.bound_m,
             "chatter_rms_m": res.guard.chatter_rms_m,
             "chatter_limit_m": res.guard.chatter_limit_m,
+            "geofence_excess_m": res.guard.geofence_excess_m,
         },
         "records": [
             {"file": str(f), "vehicle": r.vehicle, "scale": list(lam), "weight": w}

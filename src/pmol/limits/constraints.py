@@ -236,6 +236,22 @@ class ConstrainedShift:
         return df
 
 
+WEIGHT_SHIFT = 1e-6
+"""Default ``weight_shift`` with setpoint limits only (a regulariser)."""
+
+WEIGHT_OUTPUTS = 1e-3
+"""Default ``weight_shift`` with output bounds.
+
+A prediction held on an output bound sample by sample asks for the inverse of ``P``'s
+sampling zero (near ``-1`` for a relative degree 2 loop held by a ZOH): a shift that
+alternates at the Nyquist frequency. The weight damps it: on a minimum-jerk route whose
+geofence cuts 3 cm off the target's flight (``tests/test_limits_geofence.py``), the
+shift's content above ``1 / (4 dt)`` was 3.9 cm RMS at ``1e-6``, 5.6 mm at ``1e-4`` and
+2.1 mm at ``1e-3`` (the guard's chatter limit there: 2 cm), for a nominal tracking cost
+of 0.1505, 0.1505 and 0.1506 m^2.
+"""
+
+
 def check_limit_value(name: str, value: float | None) -> float | None:
     """A limit as given (``None``: not given) checked to be positive and finite."""
     if value is None:
@@ -300,7 +316,7 @@ def constrain_shift(
     max_shift: float | None = None,
     max_speed: float | None = None,
     max_accel: float | None = None,
-    weight_shift: float = 1e-6,
+    weight_shift: float | None = None,
     window: int | tuple[int, int] | None = None,
     solver: str = DEFAULT_SOLVER,
     solver_options: Mapping[str, Any] | None = None,
@@ -332,7 +348,9 @@ def constrain_shift(
     max_shift, max_speed, max_accel
         Limits (m, m/s, m/s^2) on every axis; ``None`` leaves that limit out.
     weight_shift
-        Weight ``w >= 0`` of ``|s - s_hat|^2`` (dimensionless, relative to the output term).
+        Weight ``w >= 0`` of ``|s - s_hat|^2`` (dimensionless, relative to the output term);
+        default :data:`WEIGHT_SHIFT` (``1e-6``), or :data:`WEIGHT_OUTPUTS` (``1e-3``) with
+        output bounds.
     window
         ``None``: one QP over the whole flight. ``W`` (int): receding windows of ``W``
         samples, keeping the first ``W // 2``; ``(W, keep)`` sets both. The shift at
@@ -393,6 +411,9 @@ def constrain_shift(
         raise InputError("s_hat", f"an array of shape {ref.shape} (as ref)", s_hat.shape)
     _finite("ref", ref)
     _finite("s_hat", s_hat)
+    bounded = any(v is not None for v in (geofence_min, geofence_max, max_overshoot))
+    if weight_shift is None:
+        weight_shift = WEIGHT_OUTPUTS if bounded else WEIGHT_SHIFT
     w = float(weight_shift)
     if not (np.isfinite(w) and w >= 0):
         raise InputError("weight_shift", "a finite number >= 0", weight_shift)
@@ -409,7 +430,7 @@ def constrain_shift(
     q_hat = setpoint_quantities(ref, s_hat, dt, start)
     stats = Stats()
     box = None
-    if any(v is not None for v in (geofence_min, geofence_max, max_overshoot)):
+    if bounded:
         box = output_box(ref, start, geofence_min=geofence_min, geofence_max=geofence_max,
                          max_overshoot=max_overshoot, names=names)  # fmt: skip
         if window is not None and length < N:

@@ -121,6 +121,22 @@ def learning_section(rep: Report, m: dict) -> None:
         if lim.get("solver"):
             rows.append(["QP status", lim["solver"].get("status"), ""])
         sec.table(["limit", "value", "unit"], rows)
+        outs = lim.get("output_activity") or []
+        if outs:
+            sec.table(
+                ["bound", "axis", "value (m)", "predicted, learned shift (m)",
+                 "predicted, transfer shift (m)", "beyond (m)", "active samples"],
+                [
+                    [f"{a['field']} ({'max' if a['bound'] == 'y_max' else 'min'})", a["axis"],
+                     a["value"], a["peak_before"], a["peak_after"], a["excess_after_m"],
+                     a["active_samples"]]
+                    for a in outs
+                ],
+                caption="Output bounds on the transfer's predicted flight (target's nominal "
+                "model, from rest at the start point, from t_1): the extreme of the prediction "
+                "with the learned shift and with the shift flown, how far it is beyond the "
+                "bound (<= 0: inside), and the samples on the bound.",
+            )  # fmt: skip
     tr = m.get("trials")
     if tr:
         sec.subheading("ILC trials")

@@ -248,6 +248,10 @@ class RunResult:
         c = self.constrained
         if c is not None:
             out["activity"] = [dict(a.__dict__) for a in c.activity]
+            # the output bounds on the transfer's predicted flight (nominal model, absolute m)
+            out["output_activity"] = [
+                {**a.__dict__, "excess_after_m": a.excess_after} for a in c.outputs
+            ]
             out["solver"] = dict(c.solver.__dict__)
             out["cost_unconstrained_m2"] = c.cost_unconstrained
             out["cost_constrained_m2"] = c.cost_constrained

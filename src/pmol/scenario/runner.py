@@ -98,6 +98,34 @@ def _learn(
     )
 
 
+def _output_kw(sc: Scenario) -> dict:
+    """The ``[limits]`` output bounds as keywords of the limits layer (absolute, m)."""
+    lim = sc.limits
+    return {
+        "geofence_min": lim.geofence_min,
+        "geofence_max": lim.geofence_max,
+        "max_overshoot": lim.max_overshoot,
+    }
+
+
+def _transfer_limits(sc: Scenario, ref: Reference, s_hat: np.ndarray):
+    """The target's shift projected onto every ``[limits]`` bound by the limits QP."""
+    from pmol.limits.constraints import constrain_shift
+
+    lim = sc.limits
+    return constrain_shift(
+        sc.vehicles[sc.target].discrete,
+        ref.positions,
+        s_hat,
+        sc.dt,
+        max_shift=lim.max_shift,
+        max_speed=lim.max_speed,
+        max_accel=lim.max_accel,
+        start=ref.origin,
+        **(_output_kw(sc) if lim.bounds_outputs else {}),
+    )
+
+
 def _guard(
     sc: Scenario,
     learner: str,
@@ -107,6 +135,11 @@ def _guard(
     guard: str,
 ) -> ShiftAssessment:
     """Judge a learned shift before it is flown (refuse or warn, see the module doc)."""
+    box = None
+    if name == "target" and sc.limits.bounds_outputs:  # the geofence is the target's
+        from pmol.limits.outputs import output_box
+
+        box = output_box(ref.positions, ref.origin, **_output_kw(sc))
     a = assess_shift(
         ref.positions,
         learned.shift,
@@ -115,6 +148,7 @@ def _guard(
         start=ref.origin,
         saturated_samples=learned.saturated_samples,
         axes=learned.axes,
+        output_box=box,
     )
     if not a.ok:
         if guard == "refuse":
@@ -295,6 +329,8 @@ def run_scenario(
     sc, identified = identify_vehicles(sc, rng, progress=step if sc.identify else None)
     ref = sc.route.sample(sc.dt)
     N = ref.samples
+    if sc.limits.bounds_outputs:  # infeasible output bounds are refused before any flight
+        _transfer_limits(sc, ref, np.zeros((N, 3)))
     q = robust_filter(sc)
     flights: list[Flight] = []
     relay: dict[int, LearnedShift] = {}
@@ -371,35 +407,36 @@ def run_scenario(
         for t in learner_terms(sc, None, weights)
     ]
     step("learning the target's shift")
+    use_qp = sc.limits.constrains_setpoint or sc.limits.bounds_outputs
     learned, robust["target"] = _learn(
         sc,
         sc.target,
         terms,
         ref.positions,
         "target",
-        # with speed or acceleration limits the QP below bounds the shift too
-        max_shift=None if sc.limits.constrains_setpoint else sc.limits.max_shift,
+        # with speed, acceleration or output bounds the QP below bounds the shift too
+        max_shift=None if use_qp else sc.limits.max_shift,
         unit=unit,
+        # output bounds alone: the filter search judges the raw shift as without them
         verify=not sc.limits.constrains_setpoint,
     )
     constrained = None
-    if sc.limits.constrains_setpoint:
-        from pmol.limits.constraints import constrain_shift
-
-        constrained = constrain_shift(
-            sc.vehicles[sc.target].discrete,
-            ref.positions,
-            learned.raw,
-            sc.dt,
-            max_shift=sc.limits.max_shift,
-            max_speed=sc.limits.max_speed,
-            max_accel=sc.limits.max_accel,
-            start=ref.origin,
-        )
+    if use_qp:
+        constrained = _transfer_limits(sc, ref, learned.raw)
         learned.shift = constrained.shift
+        outs = ""
+        if constrained.outputs:
+            worst = max(constrained.outputs, key=lambda a: a.peak_before - a.value
+                        if a.bound == "y_max" else a.value - a.peak_before)  # fmt: skip
+            outs = (
+                f", {constrained.output_active_samples} active output-bound samples, predicted "
+                f"{worst.axis} {'max' if worst.bound == 'y_max' else 'min'} "
+                f"{worst.peak_before:.4g} -> {worst.peak_after:.4g} m against "
+                f"{worst.field} {worst.value:.4g} m"
+            )
         learned.warnings.append(
             f"target: the shift was projected onto the limits by a QP "
-            f"({constrained.active_samples} active limit samples, nominal tracking cost "
+            f"({constrained.active_samples} active limit samples{outs}, nominal tracking cost "
             f"{constrained.cost_unconstrained:.3g} -> {constrained.cost_constrained:.3g} m^2)"
         )
     guards["target"] = _guard(sc, sc.target, ref, learned, "target", guard)

@@ -374,14 +374,6 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
     limits = _limits(data)
     truth = parse_truth(data.get("truth", {}), vehicles, identify, len(sources), dt)
     iterations = _iterations(data, dt, samples)
-    if limits.bounds_outputs and not iterations.trials:
-        given = [k for k in ("geofence_min", "geofence_max", "max_overshoot")
-                 if getattr(limits, k) is not None]  # fmt: skip
-        raise InputError(
-            f"limits.{given[0]}",
-            "[iterations] trials >= 1 (output bounds constrain each ILC trial's update)",
-            "no ILC trials",
-        )
     return Scenario(
         name=name,
         dt=dt,

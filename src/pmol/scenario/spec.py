@@ -87,8 +87,8 @@ class LimitsSpec:
     """The ``[limits]`` table (per axis; the geofence in absolute positions, m).
 
     ``geofence_min``/``geofence_max`` (3,) and ``max_overshoot`` (3,) bound the predicted
-    outputs of every ILC trial's update (:mod:`pmol.ilc.constrained`); they need
-    ``[iterations]``.
+    flight of the transfer's shift (the limits QP, :mod:`pmol.limits.outputs`) and of
+    every ILC trial's update (:mod:`pmol.ilc.constrained`).
     """
 
     max_shift: float | None = None
@@ -100,7 +100,7 @@ class LimitsSpec:
 
     @property
     def bounds_outputs(self) -> bool:
-        """Whether a geofence or an overshoot bound is given (ILC trials only)."""
+        """Whether a geofence or an overshoot bound is given."""
         return any(
             v is not None for v in (self.geofence_min, self.geofence_max, self.max_overshoot)
         )

@@ -22,9 +22,14 @@ error on the target's nominal model:
   at the route's start, with and without the shift, RMS from ``t_1`` (the error
   at ``t_0`` is out of reach of any shift), over the learned axes.
 
+* with output bounds (a geofence box, an overshoot bound: :mod:`pmol.limits.outputs`),
+  the predicted flight ``r_0 + P (r - r_0 + s)`` from ``t_1`` against them
+  (``geofence_excess_m``, the largest distance outside, ``<= 0`` inside).
+
 The shift is refused (:class:`ShiftRefusedError`, exit 2 on the command line)
 when it makes the predicted error worse, exceeds the bound, chatters
-(``chatter_rms_m`` above :data:`CHATTER_FRACTION` of the bound), or is not finite.
+(``chatter_rms_m`` above :data:`CHATTER_FRACTION` of the bound), is not finite, or
+its predicted flight leaves the output bounds by more than :data:`GEOFENCE_TOL`.
 The message names the measured values and the fixes.
 """
 
@@ -37,11 +42,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import LearningError
+from pmol.limits.outputs import OutputBox
 from pmol.models.vehicle import AXES, VehicleModel
 
 __all__ = [
     "CHATTER_FRACTION",
     "SATURATED_FRACTION",
+    "GEOFENCE_TOL",
     "ShiftAssessment",
     "ShiftRefusedError",
     "assess_shift",
@@ -54,6 +61,9 @@ __all__ = [
 CHATTER_FRACTION = 0.01
 #: a shift saturated at max_shift on more than this fraction of the samples is refused
 SATURATED_FRACTION = 0.1
+#: distance (m) by which the predicted flight may leave the output bounds (rounding: the
+#: limits QP meets them with zero tolerance on its own evaluation of the prediction)
+GEOFENCE_TOL = 1e-9
 #: relative margin by which the predicted error with the shift may exceed the one without
 #: before the shift counts as making it worse (rounding)
 WORSE_RTOL = 1e-9
@@ -138,6 +148,9 @@ class ShiftAssessment:
     predicted_rms_with_m: float
     predicted_rms_without_m: float
     problems: list[str] = field(default_factory=list)
+    geofence_excess_m: float | None = None
+    predicted_max_m: list[float] | None = None
+    predicted_min_m: list[float] | None = None
 
     @property
     def ok(self) -> bool:
@@ -185,6 +198,7 @@ def assess_shift(
     start: ArrayLike | None = None,
     axes: ArrayLike | None = None,
     saturated_samples: int = 0,
+    output_box: OutputBox | None = None,
 ) -> ShiftAssessment:
     """Measure a shift on the target's route and nominal model, and judge it.
 
@@ -208,6 +222,9 @@ def assess_shift(
         Samples on which the learner saturated the shift at ``max_shift``: a shift
         that sits on its bound on more than :data:`SATURATED_FRACTION` of the
         samples is refused (the bound hides what the learner wanted).
+    output_box
+        Output bounds on the predicted flight (:func:`pmol.limits.outputs.output_box`,
+        absolute m): a predicted breach from ``t_1`` on is a problem.
 
     Returns
     -------
@@ -272,4 +289,22 @@ def assess_shift(
             f"it chatters ({chatter:.3g} m RMS above {0.25 / dt:.4g} Hz, limit {limit:.3g} m; "
             f"its steps change sign on {100 * a.sign_flip_fraction:.0f} % of the samples)"
         )
+    if output_box is not None and output_box.any:
+        y = (r0 + model.discrete.run(dev + s))[1:]
+        over_hi, over_lo = y - output_box.hi, output_box.lo - y
+        excess = float(max(over_hi.max(initial=-np.inf), over_lo.max(initial=-np.inf)))
+        a.geofence_excess_m = excess
+        a.predicted_max_m = [float(v) for v in y.max(axis=0)] if y.size else None
+        a.predicted_min_m = [float(v) for v in y.min(axis=0)] if y.size else None
+        if excess > GEOFENCE_TOL:
+            hi = over_hi.max(axis=0) >= over_lo.max(axis=0)
+            j = int(np.argmax(np.maximum(over_hi.max(axis=0), over_lo.max(axis=0))))
+            side = "hi" if hi[j] else "lo"
+            frm = (output_box.hi_from if side == "hi" else output_box.lo_from)[j]
+            bound = (output_box.hi if side == "hi" else output_box.lo)[j]
+            peak = y[:, j].max() if side == "hi" else y[:, j].min()
+            problems.append(
+                f"its predicted flight breaks {output_box.names[frm]} on {AXES[j]}: it reaches "
+                f"{peak:.4g} m, {excess:.3g} m beyond {bound:.4g} m (nominal model)"
+            )
     return a

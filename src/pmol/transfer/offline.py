@@ -14,6 +14,13 @@ record whose route is not a scaled copy of the target's (relative residual
 ``|a_rec - Lambda_a a_tgt| / max(|a_rec|, |a_tgt|)`` above ``tolerance``) is
 refused, naming the record, the axis and both routes' extents.
 
+Output bounds (``geofence_min``, ``geofence_max``, ``max_overshoot``: a geofence box in
+the route's coordinates and an overshoot bound, :mod:`pmol.limits.outputs`) project the
+learned shift onto them by the limits QP (with ``max_shift`` as a bound, not a
+saturation): its predicted flight on the target's nominal model, from rest at the
+route's first sample, stays inside. Bounds that no shift can meet are refused before
+anything is learned.
+
 The robust filter is chosen from the records' noise (``robust_filter="auto"``,
 :mod:`pmol.transfer.robust`) and the shift is judged by the flyability guard
 (:mod:`pmol.transfer.guard`) before it is returned: a shift that fails it raises
@@ -24,6 +31,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -172,6 +180,7 @@ class OfflineLearning:
     robust: RobustChoice | None = None
     guard: ShiftAssessment | None = None
     explained: list[float] = field(default_factory=list)
+    constrained: Any = None  # the limits QP's ConstrainedShift with output bounds, else None
 
     @property
     def shift(self) -> NDArray[np.float64]:
@@ -194,6 +203,10 @@ def learn_from_records(
     route_tolerance: float = ROUTE_TOLERANCE,
     guard: str = "refuse",
     fixes: Sequence[str] = (),
+    geofence_min: Any = None,
+    geofence_max: Any = None,
+    max_overshoot: Any = None,
+    names: Mapping[str, str] | None = None,
 ) -> OfflineLearning:
     """The target's shift on ``route`` (N, 3, absolute, m) from recorded flights.
 
@@ -221,6 +234,11 @@ def learn_from_records(
     guard
         ``"refuse"`` (a shift that fails the flyability guard raises
         :class:`~pmol.transfer.guard.ShiftRefusedError` naming ``fixes``) or ``"warn"``.
+    geofence_min, geofence_max, max_overshoot
+        Output bounds on the predicted flight (m, a number or one per axis; the geofence
+        in the route's coordinates): see the module doc.
+    names
+        How the bounds' fields are named in messages (the CLI passes its options).
     """
     if guard not in ("refuse", "warn"):
         raise InputError("guard", 'one of ["refuse", "warn"]', guard)
@@ -233,6 +251,17 @@ def learn_from_records(
     )
     if not records:
         raise InputError("records", "at least one flight record", 0)
+    bounds = {"geofence_min": geofence_min, "geofence_max": geofence_max,
+              "max_overshoot": max_overshoot}  # fmt: skip
+    bounds = {k: v for k, v in bounds.items() if v is not None}
+    box = None
+    if bounds:  # refused before anything is learned: the QP on the zero shift decides
+        from pmol.limits.constraints import constrain_shift
+        from pmol.limits.outputs import output_box
+
+        box = output_box(route, route[0], names=names, **bounds)
+        lim_kw = dict(max_shift=max_shift, start=route[0], names=names, **bounds)
+        constrain_shift(target, route, np.zeros_like(route), target.dt, **lim_kw)
     weights = [None] * len(records) if weights is None else list(weights)
     if len(weights) != len(records):
         raise InputError("weights", f"{len(records)} weights, one per record", len(weights))
@@ -292,10 +321,22 @@ def learn_from_records(
         kind=robust_filter,
         cutoff_hz=cutoff_hz,
         route=route,
-        max_shift=max_shift,
+        max_shift=None if box is not None else max_shift,  # with bounds: a QP bound
+        bound_m=max_shift,
         inverse_weights=inverse_weights,
         unit=unit if robust_filter == "auto" else None,
     )
+    constrained = None
+    if box is not None:
+        constrained = constrain_shift(target, route, learned.raw, target.dt, **lim_kw)
+        learned.shift = constrained.shift
+        if constrained.solver.status != "not needed":
+            learned.warnings.append(
+                f"target: the shift was projected onto the bounds by a QP "
+                f"({constrained.active_samples + constrained.output_active_samples} active "
+                f"bound samples, nominal tracking cost {constrained.cost_unconstrained:.3g} -> "
+                f"{constrained.cost_constrained:.3g} m^2)"
+            )
     dev = route - route[0]
     e_with = dev - target.discrete.run(dev + learned.shift)
     e_without = dev - target.discrete.run(dev)
@@ -306,6 +347,7 @@ def learn_from_records(
         max_shift=max_shift,
         saturated_samples=learned.saturated_samples,
         axes=learned.axes,
+        output_box=box,
     )
     warnings = list(learned.warnings)
     explained = [explained_error(t.model, rec_refs[k], t.h, t.s) for k, t in enumerate(terms)]
@@ -323,5 +365,6 @@ def learn_from_records(
             verdict.enforce(fixes=fixes or OFFLINE_FIXES, where="target")
         warnings.append(f"target: written although {verdict.problem_text()} (guard = warn)")
     return OfflineLearning(
-        learned, scales, weights, fusion, e_with, e_without, warnings, choice, verdict, explained
-    )
+        learned, scales, weights, fusion, e_with, e_without, warnings, choice, verdict, explained,
+        constrained,
+    )  # fmt: skip
