@@ -728,6 +728,29 @@ CASES += [
     _cmd(
         "learn-route-tolerance-nan", _with(LEARN, "--route-tolerance", "nan"), "--route-tolerance"
     ),
+    _cmd("learn-geofence-min-two", _with(LEARN, "--geofence-min", "1,2"), "--geofence-min"),
+    _cmd("learn-geofence-min-text", _with(LEARN, "--geofence-min", "a,b,c"), "--geofence-min"),
+    _cmd("learn-geofence-max-nan", _with(LEARN, "--geofence-max", "nan,1,1"), "--geofence-max"),
+    _cmd("learn-geofence-max-inf", _with(LEARN, "--geofence-max", "inf,1,1"), "--geofence-max"),
+    _cmd(
+        "learn-geofence-reversed",
+        [*LEARN, "--geofence-min", "1,1,1", "--geofence-max", "0,0,0"],
+        "--geofence-max",
+    ),
+    _cmd(
+        "learn-geofence-without-start",
+        _with(LEARN, "--geofence-min", "0.5,-5,-5"),
+        "--geofence-min",
+    ),
+    _cmd(
+        "learn-geofence-infeasible",
+        [*LEARN, "--max-shift", "0.01", "--geofence-max", "0.5,5,5"],
+        "--geofence-max",
+    ),
+    _cmd("learn-max-overshoot-0", _with(LEARN, "--max-overshoot", "0"), "--max-overshoot"),
+    _cmd("learn-max-overshoot--1", _with(LEARN, "--max-overshoot", "-1"), "--max-overshoot"),
+    _cmd("learn-max-overshoot-nan", _with(LEARN, "--max-overshoot", "nan"), "--max-overshoot"),
+    _cmd("learn-max-overshoot-two", _with(LEARN, "--max-overshoot", "1,2"), "--max-overshoot"),
     _cmd("learn-robust-bogus", _with(LEARN, "--robust-filter", "magic"), "--robust-filter"),
     _cmd("learn-robust-lowpass-no-hz", _with(LEARN, "--robust-filter", "lowpass"), "--lowpass-hz"),
     _cmd("import-format-bogus", _with(CSVLOG, "--format", "xls"), "--format", usage=True),
@@ -950,11 +973,19 @@ CASES += [
     field_case("iterations.gains", {"kp": 1.0}, "iterations.gains.kp"),
     field_case("iterations.gains", {"q_hz": -1.0}, "iterations.gains.q_hz"),
     field_case("iterations.gains", {"q_hz": 1e9}, "iterations.gains.q_hz"),
+    # output bounds apply to the transfer too: one no shift within max_shift can keep (the
+    # route reaches x = 1), and one that leaves out the start point
     run_case(
-        "geofence-without-trials",
-        _mutated("limits.geofence_min", [-50.0, -50.0, -50.0]),
+        "geofence-infeasible",
+        {**scenario(), "limits": {"max_shift": 0.01, "geofence_max": [0.5, 5.0, 5.0]}},
+        "limits.geofence_max",
+    ),
+    run_case(
+        "geofence-without-start",
+        _mutated("limits.geofence_min", [0.1, -5.0, -5.0]),
         "limits.geofence_min",
     ),
+    field_case("limits.geofence_min", [1.0, 1.0], "limits.geofence_min"),
     field_case("limits.geofence_max", [1.0, "x", 2.0]),
     field_case("limits.max_overshoot", -0.1),
     field_case("iterations.step", 1.5),

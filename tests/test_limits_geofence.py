@@ -130,8 +130,9 @@ def test_the_qp_equals_a_dense_slsqp_solution(table):
         {"type": "ineq", "fun": lambda x: a - np.abs(x)},
         {"type": "ineq", "fun": lambda x: v * dt - np.abs(np.diff(ext(x), axis=0)).ravel()},
     ]
-    ref_sol = optimize.minimize(obj, c.shift.ravel() * 0.9, jac=jac, constraints=cons,
-                                method="SLSQP", options={"maxiter": 500, "ftol": 1e-14})  # fmt: skip
+    opts = {"maxiter": 500, "ftol": 1e-14}
+    x0 = c.shift.ravel() * 0.9
+    ref_sol = optimize.minimize(obj, x0, jac=jac, constraints=cons, method="SLSQP", options=opts)
     assert ref_sol.success, ref_sol.message
     f_dense = ref_sol.fun
     assert abs(c.solver.objective - f_dense) <= 1e-6 * f_dense + 1e-12

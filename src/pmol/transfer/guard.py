@@ -27,7 +27,8 @@ error on the target's nominal model:
   (``geofence_excess_m``, the largest distance outside, ``<= 0`` inside).
 
 The shift is refused (:class:`ShiftRefusedError`, exit 2 on the command line)
-when it makes the predicted error worse, exceeds the bound, chatters
+when it makes the predicted error worse (unless the flight without it leaves the
+output bounds: then the bounds, not that flight, are the standard), exceeds the bound, chatters
 (``chatter_rms_m`` above :data:`CHATTER_FRACTION` of the bound), is not finite, or
 its predicted flight leaves the output bounds by more than :data:`GEOFENCE_TOL`.
 The message names the measured values and the fixes.
@@ -271,7 +272,14 @@ def assess_shift(
         predicted_rms_without_m=without,
         problems=problems,
     )
-    if with_ > without * (1 + WORSE_RTOL) + 1e-15:
+    y_free = None
+    if output_box is not None and output_box.any:
+        y_free = (r0 + model.discrete.run(dev))[1:]
+    # a flight without the shift that leaves the output bounds is no standard to keep
+    free_inside = y_free is None or bool(
+        np.all(y_free <= output_box.hi) and np.all(y_free >= output_box.lo)
+    )
+    if free_inside and with_ > without * (1 + WORSE_RTOL) + 1e-15:
         problems.append(
             f"it makes the predicted RMS error worse ({without:.4g} m -> {with_:.4g} m on the "
             "nominal model)"
