@@ -232,3 +232,13 @@ def test_pmol_learn_with_the_geofence_options(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--geofence-max" in err and "--geofence-max on x >=" in err
     assert "--max-shift = 0.01 m" in err
+
+
+def test_a_geofence_that_cuts_the_route_is_flown_although_the_error_grows():
+    # the route reaches x = 1; the box stops the flight at 0.5: the tracking error with the
+    # shift is larger than without, but the flight without it leaves the geofence
+    res = run_scenario(parse_scenario(_scenario({"max_shift": 5.0, "geofence_max": [0.5, 5, 5]})))
+    g = res.guard["target"]
+    assert g.ok and g.predicted_rms_with_m > g.predicted_rms_without_m
+    assert res.target.pos[:, 0].max() <= 0.5 + FLOWN_TOL
+    assert res.target_nolearn.pos[:, 0].max() > 0.99
