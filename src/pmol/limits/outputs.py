@@ -22,7 +22,8 @@ Infeasible bounds. The box must contain the start point (the vehicle rests there
 non-empty: checked in closed form (:func:`output_box`). Whether a shift within the
 setpoint limits keeps the predicted flight inside is a linear program on the banded
 structure of :class:`~pmol.limits.problem.BandedQP` (the shift and the model's states as
-variables, ``O(N)`` non-zeros), solved by HiGHS per independent axis group
+variables, ``O(N)`` non-zeros), solved by PIQP (HiGHS where PIQP is undecided) per
+independent axis group, after the QP found no solution
 (:func:`check_output_bounds`); where it has no solution, LPs with one bound as a variable
 give its smallest feasible value (the others unchanged), and
 :class:`OutputBoundsInfeasibleError` names the field, the axis and those values.
@@ -55,7 +56,6 @@ __all__ = [
 ]
 
 #: the output bounds, as the scenario's ``[limits]`` fields are named
-_METHOD = "highs"  # dual simplex: faster here than HiGHS' interior point (2-5x measured)
 OUTPUT_FIELDS = ("geofence_min", "geofence_max", "max_overshoot")
 
 
@@ -283,6 +283,41 @@ def _round(value: float, up: bool) -> float:
     return (math.ceil(f - 1e-6) if up else math.floor(f + 1e-6)) * 10.0**e
 
 
+def _lp(cost, A, b, E, e, lb) -> NDArray | None:
+    """``min cost' x`` s.t. ``A x <= b``, ``E x = e``, ``x >= lb``: the solution or ``None``.
+
+    PIQP first (the limits layer's solver, sparse). Measured on a whole infeasible-geofence
+    diagnosis (feasibility, the side, the smallest value): 0.15 s with PIQP against 1.3 s
+    with HiGHS alone at 2,101 samples decoupled, 0.46 s against 1.5 s coupled; at 12,101
+    samples 0.8 s against 12.8 s decoupled, 29 s against 157 s coupled. HiGHS (dual
+    simplex) decides where PIQP reports neither a solution nor primal infeasibility.
+    """
+    import piqp
+
+    n = cost.size
+    solver = piqp.SparseSolver()
+    solver.settings.eps_abs = solver.settings.eps_rel = 1e-9
+    solver.settings.max_iter = 200
+    rows = A.shape[0] > 0
+    solver.setup(
+        sparse.csc_matrix((n, n)), cost, E.tocsc(), e, A.tocsc() if rows else None,
+        np.full(A.shape[0], -np.inf) if rows else None, b if rows else None,
+        lb, np.full(n, np.inf),
+    )  # fmt: skip
+    status = str(solver.solve()).split(".")[-1]
+    if status == "PIQP_SOLVED":
+        x = np.array(solver.result.x, dtype=float)
+        if np.all(np.isfinite(x)):
+            return x
+    if status == "PIQP_PRIMAL_INFEASIBLE":
+        return None
+    from scipy.optimize import linprog
+
+    bounds = [(None if np.isinf(v) else v, None) for v in lb]
+    res = linprog(cost, A_ub=A, b_ub=b, A_eq=E, b_eq=e, bounds=bounds, method="highs")
+    return res.x if res.status == 0 else None
+
+
 class _GroupLP:
     """The LPs of one independent axis group: setpoint limits and the output rows."""
 
@@ -308,8 +343,6 @@ class _GroupLP:
         ``"lo"`` maximises ``t`` with ``y_i >= t``, ``"band"`` minimises ``o >= 0`` with
         ``lo_r - o <= y_i <= hi_r + o`` (``ref_value = (lo_r, hi_r)``).
         """
-        from scipy.optimize import linprog
-
         nz = self.qp.n_variables
         extra = 0 if free is None else 1
         rows, rhs = [], []
@@ -343,17 +376,17 @@ class _GroupLP:
         if extra:
             E = sparse.hstack([E, sparse.csr_matrix((E.shape[0], 1))], format="csr")
         cost = np.zeros(nz + extra)
-        bounds = [(None, None)] * (nz + extra)
+        lb = np.full(nz + extra, -np.inf)
         if free is not None:
             cost[-1] = -1.0 if free[1] == "lo" else 1.0
             if free[1] == "band":
-                bounds[-1] = (0.0, None)
-        A = sparse.vstack(rows, format="csr") if rows else None
-        b = np.concatenate(rhs) if rows else None
-        res = linprog(cost, A_ub=A, b_ub=b, A_eq=E, b_eq=e, bounds=bounds, method=_METHOD)
-        if res.status != 0:
+                lb[-1] = 0.0
+        A = sparse.vstack(rows, format="csr") if rows else sparse.csr_matrix((0, nz + extra))
+        b = np.concatenate(rhs) if rows else np.zeros(0)
+        x = _lp(cost, A, b, E, e, lb)
+        if x is None:
             return None
-        return 0.0 if free is None else float(res.x[-1])
+        return 0.0 if free is None else float(x[-1])
 
 
 def check_output_bounds(
