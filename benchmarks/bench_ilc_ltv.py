@@ -53,7 +53,13 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from pmol.ilc.ltv import LtvIlcLaw, LtvModel, rotorpy_linearizer, run_ltv_trials  # noqa: E402
+from pmol.ilc.ltv import (  # noqa: E402
+    LtvIlcLaw,
+    LtvModel,
+    rotorpy_linearizer,
+    rotorpy_predictor,
+    run_ltv_trials,
+)
 from pmol.ilc.trials import run_trials  # noqa: E402
 from pmol.sim.backends import RotorPySimulator  # noqa: E402
 
@@ -186,11 +192,18 @@ def main() -> None:
         print(f"{vname}: prediction check {checks[vname]}")
         for seed in range(args.seeds):
             hover1 = hover_first(lin, models["LTI hover"])  # fresh: it counts its calls
-            runs = {**lins, "LTV, 1st update on hover": hover1}
+            runs = {**lins, "LTV, 1st update on hover": hover1, "LTV, trust region": lin}
+            preds = {"LTV, trust region": rotorpy_predictor(ORIGIN, DT, **phys)}
             for design in [*models, *runs]:
                 t0 = time.perf_counter()
                 if design in runs:
-                    law = LtvIlcLaw.design_ltv(models["LTI hover"], route, runs[design], lam=LAM)
+                    law = LtvIlcLaw.design_ltv(
+                        models["LTI hover"],
+                        route,
+                        runs[design],
+                        lam=LAM,
+                        predict=preds.get(design),
+                    )
                     res = run_ltv_trials(
                         fly, law, trials=TRIALS, noise_std=NOISE, rng=np.random.default_rng(seed)
                     )
@@ -224,6 +237,7 @@ def main() -> None:
                     f"{vname:12s} {design:15s} seed {seed}: RMS (mm) "
                     f"{np.round(1e3 * res.rms, 2).tolist()}  [{wall:.0f} s]"
                 )
+    saturating = saturating_route(args.seeds)
     total = time.perf_counter() - t_all
     OUT.mkdir(parents=True, exist_ok=True)
     meta = {
@@ -237,14 +251,67 @@ def main() -> None:
         "wall_s": total,
     }
     (OUT / "ltv.json").write_text(
-        json.dumps({"meta": meta, "prediction_check": checks, "rows": rows}, indent=2) + "\n"
+        json.dumps(
+            {"meta": meta, "prediction_check": checks, "rows": rows, "saturating": saturating},
+            indent=2,
+        )
+        + "\n"
     )
-    write_md(rows, checks, meta)
+    write_md(rows, checks, meta, saturating)
     plot(keep, rows)
     print((OUT / "ltv.md").read_text())
 
 
-def write_md(rows, checks, meta) -> None:
+def saturating_route(seeds: int) -> dict:
+    """The Crazyflie on a min-jerk route whose peaks (2.8 m/s, 8.7 m/s^2) saturate its rotors.
+
+    LTI hover, the LTV law with full steps, and the LTV law with its trust region
+    (``predict``: ``lam`` raised tenfold until the model predicts a lower error).
+    """
+    from pmol.references.routes import Route
+
+    way = np.array([[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]], float)
+    ref = Route(way, shape="minjerk", segment_time=1.0, final_hold=0.5).sample(DT)
+    origin, route = ref.origin, ref.deviation()
+    sim = RotorPySimulator("crazyflie", DT, "crazyflie")
+    hover = sim.linearised()
+
+    def fly(dev):
+        return sim.fly(origin + dev, origin) - origin
+
+    out: dict = {"route": "min-jerk, 1.5 m segments in 1 s, 3.5 s at 100 Hz", "rows": []}
+    for seed in range(seeds):
+        for design in ("LTI hover", "LTV", "LTV, trust region"):
+            rng = np.random.default_rng(seed)
+            t0 = time.perf_counter()
+            if design == "LTI hover":
+                res = run_trials(
+                    fly, hover, route, trials=TRIALS, law="norm-optimal", lam=LAM,
+                    check="off", noise_std=NOISE, rng=rng,
+                )  # fmt: skip
+                lams = []
+            else:
+                pred = rotorpy_predictor(origin, DT) if design != "LTV" else None
+                law = LtvIlcLaw.design_ltv(
+                    hover, route, rotorpy_linearizer(origin, DT), lam=LAM, predict=pred
+                )
+                res = run_ltv_trials(fly, law, trials=TRIALS, noise_std=NOISE, rng=rng)
+                lams = list(law.steps)
+            out["rows"].append(
+                {
+                    "design": design,
+                    "seed": seed,
+                    "rms_m": res.rms.tolist(),
+                    "shift_max_m": np.abs(res.shifts).max(axis=(1, 2)).tolist(),
+                    "lam_per_update": lams,
+                    "wall_s": time.perf_counter() - t0,
+                }
+            )
+            print(f"saturating {design:18s} seed {seed}: {np.round(1e3 * res.rms, 1).tolist()}")
+    return out
+
+
+def write_md(rows, checks, meta, saturating=None) -> None:
     lines = [
         "# LTV against LTI norm-optimal ILC on RotorPy vehicles",
         "",
@@ -296,6 +363,32 @@ def write_md(rows, checks, meta) -> None:
         "The LTI models are decoupled per axis: the largest part of their error is the z "
         "response to the lateral bump (the thrust tilts with it), which they predict as 0.",
     ]
+    if saturating:
+        lines += [
+            "",
+            "## Where the rotors saturate",
+            "",
+            f"Crazyflie, {saturating['route']} (peak 2.8 m/s, 8.7 m/s^2), the same noise "
+            "and seeds. The full LTV step (Gauss-Newton on the linearisation) grows the "
+            "shift where the rotors saturate and diverges; the trust region raises `lam` "
+            "tenfold until the nonlinear model predicts a lower error "
+            "(`LtvIlcLaw.design_ltv(..., predict=rotorpy_predictor(...))`, what "
+            '`[iterations] law = "norm-optimal-ltv"` uses).',
+            "",
+            "| design | trial 0 (mm) | trial 1 (mm) | trial 2 (mm) | trial 3 (mm) | "
+            "max shift, last (m) | lam per update (seed 0) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for d in dict.fromkeys(r["design"] for r in saturating["rows"]):
+            rs = [r for r in saturating["rows"] if r["design"] == d]
+            R = 1e3 * np.array([r["rms_m"] for r in rs])
+            cells = [
+                f"{R[:, j].mean():.1f} ({R[:, j].min():.1f}-{R[:, j].max():.1f})"
+                for j in range(R.shape[1])
+            ]
+            shift = max(r["shift_max_m"][-1] for r in rs)
+            lams = ", ".join(f"{x:g}" for x in rs[0]["lam_per_update"]) or "-"
+            lines.append(f"| {d} | " + " | ".join(cells) + f" | {shift:.2f} | {lams} |")
     (OUT / "ltv.md").write_text("\n".join(lines) + "\n")
 
 

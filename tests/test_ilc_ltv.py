@@ -225,3 +225,44 @@ def test_ltv_ilc_on_rotorpy_beats_the_hover_lti_law():
     # measured (mm): no learning 732; after 3 updates LTI 13.5, LTV 2.2
     assert ltv.rms[3] < 0.3 * lti.rms[3]
     assert ltv.rms[3] < 0.005 * ltv.rms[0]
+
+
+@rotorpy
+def test_trust_region_keeps_the_ltv_law_converging_where_the_rotors_saturate():
+    """A 2.8 m/s, 8.7 m/s^2 min-jerk route: the full LTV step diverges, the trust region not.
+
+    Without ``predict`` the Gauss-Newton step on the linearisation grows the shift
+    to metres where the rotors saturate and the error rises from trial 1; with the
+    nonlinear model's prediction (``rotorpy_predictor``) ``lam`` is raised until the
+    predicted error falls, and the error falls on every trial.
+    """
+    from pmol.ilc.ltv import rotorpy_linearizer, rotorpy_predictor
+    from pmol.references.routes import Route
+    from pmol.sim.backends import RotorPySimulator
+
+    dt = 0.01
+    way = np.array([[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]], float)
+    ref = Route(way, shape="minjerk", segment_time=1.0, final_hold=0.5).sample(dt)
+    origin, route = ref.origin, ref.deviation()
+    sim = RotorPySimulator("cf", dt, "crazyflie")
+    hover = sim.linearised()
+
+    def fly(dev):
+        return sim.fly(origin + dev, origin) - origin
+
+    plain = LtvIlcLaw.design_ltv(hover, route, rotorpy_linearizer(origin, dt), lam=1e-4)
+    full = run_ltv_trials(fly, plain, trials=4)
+    law = LtvIlcLaw.design_ltv(
+        hover,
+        route,
+        rotorpy_linearizer(origin, dt),
+        lam=1e-4,
+        predict=rotorpy_predictor(origin, dt),
+    )
+    safe = run_ltv_trials(fly, law, trials=4)
+    # measured (mm, no noise): full steps 949, 130, 149, 252; trust region 949, 130, 85, 67
+    assert full.rms[3] > 1.5 * full.rms[1]
+    assert np.all(np.diff(safe.rms) < 0)
+    assert safe.rms[3] < 0.7 * safe.rms[1]
+    assert max(law.steps) > 1e-4  # lam was raised on some update
+    assert law.steps[0] == pytest.approx(1e-4)  # the first step passed as it was

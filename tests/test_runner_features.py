@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import tomli_w
 
 from pmol.cli import main
 from pmol.scenario.runner import run_scenario
@@ -191,3 +192,51 @@ def test_inverse_weights_trade_accuracy_for_smaller_noisy_shifts():
     )
     assert not first.guard["target"].ok
     assert any("flown although" in w for w in first.warnings)
+
+
+def _hover_table():
+    from pmol.sim.backends import RotorPySimulator
+
+    return RotorPySimulator("B", 0.01).linearised().to_table()
+
+
+@pytest.mark.rotorpy
+def test_ltv_law_in_a_scenario_learns_on_a_rotorpy_target():
+    """``[iterations] law = "norm-optimal-ltv"``: re-linearised about every trial's flight.
+
+    On a 2.8 m/s, 8.7 m/s^2 route (it saturates the rotors) the LTV law with its
+    trust region falls on every trial and is well below the LTI norm-optimal law on
+    the same nominal (hover) model after 2 trials; after 3 they are level.
+    """
+    pytest.importorskip("rotorpy", reason='needs the "rotorpy" extra: pip install "pmol[rotorpy]"')
+    tab = _hover_table()
+    rms = {}
+    for law in ("norm-optimal", "norm-optimal-ltv"):
+        data = base(
+            reference={
+                "waypoints": [[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]],
+                "shape": "minjerk",
+                "segment_time": 1.0,
+                "final_hold": 0.5,
+            },
+            vehicles={"A": tab, "B": tab},
+            truth={"seed": 0, "noise_std": 0.001, "vehicles": {"B": {"rotorpy": "crazyflie"}}},
+            iterations={"trials": 3, "law": law, "start": "zero"},
+        )
+        res = run_scenario(parse_scenario(data))
+        rms[law] = res.metrics()["trials"]["rms_error_m"]
+    ltv, lti = np.array(rms["norm-optimal-ltv"]), np.array(rms["norm-optimal"])
+    # measured (mm): LTI 949, 127, 111, 68; LTV 949, 129, 76, 67.6
+    assert ltv[0] == lti[0]  # the same no-learning flight
+    assert np.all(np.diff(ltv) < 0)
+    assert ltv[2] < 0.8 * lti[2] and ltv[3] < 1.2 * lti[3]
+
+
+def test_ltv_law_is_refused_for_a_linear_truth(tmp_path, capsys):
+    data = base(iterations={"trials": 1, "law": "norm-optimal-ltv"})
+    p = tmp_path / "s.toml"
+    p.write_text(tomli_w.dumps(data))
+    assert main(["run", str(p), "--out", str(tmp_path / "o"), "--no-figures"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "iterations.law" in err[0] and "RotorPy" in err[0]
+    assert not (tmp_path / "o").exists()

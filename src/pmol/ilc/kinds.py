@@ -89,6 +89,12 @@ ILC_LAWS: Mapping[str, IlcLawKind] = MappingProxyType(
                 MappingProxyType({"alpha": 1.0, "beta": None}),
                 "the gradient step from 2 probe flights per trial (time reversal), no model",
             ),
+            IlcLawKind(
+                "norm-optimal-ltv",
+                MappingProxyType({"lam": 1e-4, "mu": 0.0}),
+                "norm-optimal on the loop linearised about each trial's flight (RotorPy "
+                "targets; pmol.ilc.ltv)",
+            ),
         )
     }
 )

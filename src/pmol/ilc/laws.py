@@ -216,6 +216,13 @@ class IlcLaw:
         """
         if kind not in ILC_LAWS:
             raise InputError("law", f"one of {list(KINDS)}", kind)
+        if kind == "norm-optimal-ltv":
+            raise InputError(
+                "law",
+                "an LTI law here: 'norm-optimal-ltv' needs the route and a linearisation "
+                "(pmol.ilc.ltv.LtvIlcLaw.design_ltv)",
+                kind,
+            )
         if q_edges not in Q_EDGES:
             raise InputError("q_edges", f"one of {list(Q_EDGES)}", q_edges)
         if not isinstance(model, VehicleModel):

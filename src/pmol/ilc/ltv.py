@@ -59,6 +59,7 @@ __all__ = [
     "LtvIlcLaw",
     "ltv_norm_optimal",
     "rotorpy_linearizer",
+    "rotorpy_predictor",
     "run_ltv_trials",
 ]
 
@@ -239,6 +240,8 @@ def ltv_norm_optimal(
 
 
 Linearizer = Callable[[NDArray[np.float64]], LtvModel]
+#: ``predict(setpoint_dev (N, 3)) -> pos_dev (N, 3)``: the nonlinear model's flight (m)
+Predictor = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
 
 @dataclass(frozen=True, eq=False)
@@ -265,6 +268,9 @@ class LtvIlcLaw(IlcLaw):
     route: NDArray[np.float64] | None = None
     linearize: Linearizer | None = None
     history: list = field(default_factory=list, repr=False)
+    predict: Predictor | None = None
+    max_raises: int = 6
+    steps: list = field(default_factory=list, repr=False)
 
     @classmethod
     def design_ltv(
@@ -277,6 +283,8 @@ class LtvIlcLaw(IlcLaw):
         mu: float = 0.0,
         q: Any = None,
         q_edges: str = "mirror",
+        predict: Predictor | None = None,
+        max_raises: int = 6,
     ) -> LtvIlcLaw:
         """The law for ``route`` ``(N, 3)`` (m, deviations), linearised by ``linearize``.
 
@@ -293,6 +301,18 @@ class LtvIlcLaw(IlcLaw):
             Norm-optimal weights (dimensionless).
         q, q_edges
             Robust filter and its ends, as :meth:`IlcLaw.design`.
+        predict
+            ``predict(setpoint_dev) -> pos_dev``, the nonlinear model's flight (e.g.
+            :func:`rotorpy_predictor`). With it every update is a trust region
+            (Levenberg-Marquardt): ``lam`` is raised tenfold (up to ``max_raises``
+            times) until the error the model predicts for the next trial,
+            ``h - (f(r + s + du) - f(r + s))``, is below the measured one; if none
+            passes, the shift is kept. A full step on a linearisation can diverge
+            where the rotors saturate (measured: a 2.8 m/s, 8.7 m/s^2 route on the
+            Crazyflie, RMS error 130 -> 188 -> 338 mm over trials 1-3 without it).
+            The ``lam`` of each update is in :attr:`steps` (``inf``: kept).
+        max_raises
+            Tenfold raises of ``lam`` tried before the shift is kept (>= 0).
         """
         if not isinstance(nominal, VehicleModel):
             raise InputError("nominal", "a VehicleModel", type(nominal))
@@ -304,6 +324,10 @@ class LtvIlcLaw(IlcLaw):
         if q_edges not in Q_EDGES:
             raise InputError("q_edges", f"one of {list(Q_EDGES)}", q_edges)
         gains = {"lam": nonnegative("lam", lam), "mu": nonnegative("mu", mu)}
+        if predict is not None and not callable(predict):
+            raise InputError("predict", "None or a callable setpoint_dev -> pos_dev", predict)
+        if not (isinstance(max_raises, int) and 0 <= max_raises <= 30):
+            raise InputError("max_raises", "a whole number 0 .. 30", max_raises)
         return cls(
             kind="norm-optimal-ltv",
             model=nominal,
@@ -313,6 +337,8 @@ class LtvIlcLaw(IlcLaw):
             q_edges=q_edges,
             route=r.copy(),
             linearize=linearize,
+            predict=predict,
+            max_raises=max_raises,
         )
 
     def update(self, s: ArrayLike, h: ArrayLike) -> NDArray[np.float64]:
@@ -327,9 +353,40 @@ class LtvIlcLaw(IlcLaw):
         if not isinstance(model, LtvModel) or model.samples != s.shape[0]:
             raise InputError("linearize", f"an LtvModel over {s.shape[0]} samples", model)
         self.history.append(model)
-        du = ltv_norm_optimal(model, h[1:], self.gains["lam"], self.gains["mu"])
+        lam, mu = self.gains["lam"], self.gains["mu"]
+        if self.predict is None:
+            self.steps.append(lam)
+            return self._shift(s, ltv_norm_optimal(model, h[1:], lam, mu))
+        return self._trust_region(model, s, h)
+
+    def _shift(self, s: NDArray[np.float64], du: NDArray[np.float64]) -> NDArray[np.float64]:
         u = self.apply_q(s[:-1] + du)
         return np.vstack([u, u[-1:]])
+
+    def _trust_region(
+        self, model: LtvModel, s: NDArray[np.float64], h: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The update with the smallest ``lam 10^k`` whose model-predicted error falls."""
+        from pmol.sim.backends import SimulationError
+
+        if self.predict is None or self.route is None:
+            raise InputError("law", "an LtvIlcLaw with a route and predict", "none")
+        y0 = np.asarray(self.predict(self.route + s), dtype=float)
+        now = float(np.sqrt(np.mean(h[1:] ** 2)))
+        lam, mu = self.gains["lam"], self.gains["mu"]
+        for k in range(self.max_raises + 1):
+            weight = max(lam, 1e-12) * 10.0**k
+            cand = self._shift(s, ltv_norm_optimal(model, h[1:], weight, mu))
+            try:
+                y = np.asarray(self.predict(self.route + cand), dtype=float)
+            except SimulationError:  # the model crashes on this setpoint: a shorter step
+                continue
+            pred = h - (y - y0)
+            if np.all(np.isfinite(pred)) and float(np.sqrt(np.mean(pred[1:] ** 2))) < now:
+                self.steps.append(weight)
+                return cand
+        self.steps.append(float("inf"))
+        return s.copy()
 
     def step(self, h: ArrayLike) -> NDArray[np.float64]:
         """Not defined without the trajectory: use :meth:`update`."""
@@ -358,6 +415,33 @@ def rotorpy_linearizer(origin: ArrayLike, dt: float, **vehicle: Any) -> Lineariz
         return LtvModel(lin.A, lin.B, lin.C, lin.dt)
 
     return linearize
+
+
+def rotorpy_predictor(origin: ArrayLike, dt: float, **vehicle: Any) -> Predictor:
+    """``predict(setpoint_dev) -> pos_dev``: the RotorPy vehicle's flight from ``origin`` (m).
+
+    ``vehicle`` as :func:`rotorpy_linearizer` (the ``"fast"`` engine, no feedforward).
+    A flight that crashes raises :class:`~pmol.errors.SimulationError`.
+    """
+    from pmol.sim.backends import RotorPySimulator
+
+    o = np.asarray(origin, dtype=float).reshape(3)
+    wind = vehicle.get("wind")
+    sim = RotorPySimulator(
+        "model",
+        dt,
+        vehicle.get("vehicle", "crazyflie"),
+        overrides=dict(vehicle.get("overrides") or {}),
+        controller_overrides=dict(vehicle.get("controller_overrides") or {}),
+        wind=None if wind is None else tuple(float(w) for w in wind),
+        aero=vehicle.get("aero", True),
+        sim_rate_hz=vehicle.get("sim_rate_hz"),
+    )
+
+    def predict(setpoint_dev: NDArray[np.float64]) -> NDArray[np.float64]:
+        return sim.fly(o + setpoint_dev, o) - o
+
+    return predict
 
 
 def run_ltv_trials(fly: Any, law: LtvIlcLaw, *, trials: int, **options: Any) -> TrialsResult:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -241,12 +242,36 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
             output_margin=sc.iterations.output_margin,
         )
         opts["step"] = sc.iterations.step
+    law: Any = sc.iterations.law
+    if law == "norm-optimal-ltv":  # re-linearised about every trial's flight (schema-checked)
+        from pmol.ilc.ltv import LtvIlcLaw, rotorpy_linearizer, rotorpy_predictor
+
+        spec = sc.truth_of(sc.target)  # pmol's nonlinear model of the target is its truth
+        phys: dict[str, Any] = {
+            "vehicle": spec.vehicle,
+            "overrides": dict(spec.overrides) or None,
+            "controller_overrides": dict(spec.controller_overrides) or None,
+            "aero": spec.aero,
+            "sim_rate_hz": spec.sim_rate_hz,
+            "wind": None if spec.wind is None else list(spec.wind),
+        }
+        law = LtvIlcLaw.design_ltv(
+            model,
+            ref.deviation(),
+            rotorpy_linearizer(origin, sc.dt, **phys),
+            lam=opts.pop("lam", 1e-4),
+            mu=opts.pop("mu", 0.0),
+            q=q,
+            predict=rotorpy_predictor(origin, sc.dt, **phys),
+        )
+        q = None
+        opts["check"] = "off"  # the LTI conditions do not apply to the LTV law
     res = run_trials(
         fly,
         model,
         ref.deviation(),
         trials=sc.iterations.trials + 1,
-        law=sc.iterations.law,
+        law=law,
         s0=s0,
         q=q,
         noise_std=sc.truth.noise_std,

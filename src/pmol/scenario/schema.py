@@ -51,6 +51,7 @@ from pmol.scenario.spec import (
     SourceSpec,
     TruthSpec,
 )
+from pmol.sim.backends import RotorPySpec
 from pmol.validate import (
     choice,
     identifier,
@@ -338,6 +339,28 @@ def _iterations(data: Mapping[str, Any], dt: float, samples: int) -> IterationsS
     return IterationsSpec(trials, law, start, gains, step, margin)
 
 
+def _check_ltv(it: IterationsSpec, truth: Any) -> None:
+    """``norm-optimal-ltv`` linearises a RotorPy target about each flight: refuse the rest."""
+    if it.law != "norm-optimal-ltv" or not it.trials:
+        return
+    if not isinstance(truth, RotorPySpec):
+        raise InputError(
+            "iterations.law",
+            '"norm-optimal-ltv" with a RotorPy truth for the target ([truth.vehicles.TARGET] '
+            'backend = "rotorpy"); an LTI law for a linear truth',
+            "norm-optimal-ltv on a linear truth",
+        )
+    if truth.engine != "fast" or truth.feedforward != "none":
+        raise InputError(
+            "iterations.law",
+            '"norm-optimal-ltv" with the target\'s engine = "fast" and feedforward = "none" '
+            "(what its linearisation models)",
+            f"engine = {truth.engine!r}, feedforward = {truth.feedforward!r}",
+        )
+    if it.options.get("entry", "setpoint") != "setpoint":
+        raise InputError("iterations.entry", '"setpoint" with "norm-optimal-ltv"', "input")
+
+
 def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> Scenario:
     """Validate a scenario given as nested dicts (the parsed TOML)."""
     data = table("scenario", data)
@@ -374,6 +397,7 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
     limits = _limits(data)
     truth = parse_truth(data.get("truth", {}), vehicles, identify, len(sources), dt)
     iterations = _iterations(data, dt, samples)
+    _check_ltv(iterations, truth.vehicles.get(target))
     if limits.bounds_outputs and not iterations.trials:
         given = [k for k in ("geofence_min", "geofence_max", "max_overshoot")
                  if getattr(limits, k) is not None]  # fmt: skip
