@@ -11,6 +11,7 @@ import tomli_w
 from pmol.cli import main
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
+from pmol.transfer.guard import ShiftRefusedError
 
 from conftest import SEED_A, SEED_B
 
@@ -200,36 +201,51 @@ def _hover_table():
     return RotorPySimulator("B", 0.01).linearised().to_table()
 
 
+def _ltv_case(law: str, segment_time: float) -> dict:
+    tab = _hover_table()
+    return base(
+        reference={
+            "waypoints": [[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]],
+            "shape": "minjerk",
+            "segment_time": segment_time,
+            "final_hold": 0.5 if segment_time < 1.5 else 1.0,
+        },
+        vehicles={"A": tab, "B": tab},
+        truth={"seed": 0, "noise_std": 0.001, "vehicles": {"B": {"rotorpy": "crazyflie"}}},
+        iterations={"trials": 3, "law": law, "start": "zero"},
+    )
+
+
 @pytest.mark.rotorpy
 def test_ltv_law_in_a_scenario_learns_on_a_rotorpy_target():
     """``[iterations] law = "norm-optimal-ltv"``: re-linearised about every trial's flight.
 
-    On a 2.8 m/s, 8.7 m/s^2 route (it saturates the rotors) the LTV law with its
-    trust region falls on every trial and is well below the LTI norm-optimal law on
-    the same nominal (hover) model after 2 trials; after 3 they are level.
+    On a 1.4 m/s, 2.2 m/s^2 min-jerk route the LTV law is below the LTI
+    norm-optimal law on the same nominal (hover) model after 2 and 3 trials.
     """
     pytest.importorskip("rotorpy", reason='needs the "rotorpy" extra: pip install "pmol[rotorpy]"')
-    tab = _hover_table()
     rms = {}
     for law in ("norm-optimal", "norm-optimal-ltv"):
-        data = base(
-            reference={
-                "waypoints": [[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]],
-                "shape": "minjerk",
-                "segment_time": 1.0,
-                "final_hold": 0.5,
-            },
-            vehicles={"A": tab, "B": tab},
-            truth={"seed": 0, "noise_std": 0.001, "vehicles": {"B": {"rotorpy": "crazyflie"}}},
-            iterations={"trials": 3, "law": law, "start": "zero"},
-        )
-        res = run_scenario(parse_scenario(data))
-        rms[law] = res.metrics()["trials"]["rms_error_m"]
-    ltv, lti = np.array(rms["norm-optimal-ltv"]), np.array(rms["norm-optimal"])
-    # measured (mm): LTI 949, 127, 111, 68; LTV 949, 129, 76, 67.6
+        res = run_scenario(parse_scenario(_ltv_case(law, 2.0)))
+        rms[law] = np.array(res.metrics()["trials"]["rms_error_m"])
+    ltv, lti = rms["norm-optimal-ltv"], rms["norm-optimal"]
+    # measured (mm): LTV 567, 3.16, 0.54, 0.60; LTI 567, 2.55, 0.78, 0.80
     assert ltv[0] == lti[0]  # the same no-learning flight
-    assert np.all(np.diff(ltv) < 0)
-    assert ltv[2] < 0.8 * lti[2] and ltv[3] < 1.2 * lti[3]
+    assert ltv[1] < 0.01 * ltv[0] and ltv[2] < ltv[1]
+    assert ltv[2] < 0.8 * lti[2] and ltv[3] < lti[3]
+
+
+@pytest.mark.rotorpy
+def test_ilc_trials_are_guarded_a_runaway_shift_is_refused_before_it_flies():
+    """On a route the vehicle cannot fly (2.8 m/s, 8.7 m/s^2: its rotors saturate), the
+    trials learn shifts of metres; the guard stops them before such a shift flies."""
+    pytest.importorskip("rotorpy", reason='needs the "rotorpy" extra: pip install "pmol[rotorpy]"')
+    sc = parse_scenario(_ltv_case("norm-optimal", 1.0))
+    with pytest.raises(ShiftRefusedError, match=r"ILC trial \d: the shift is not flyable: it "
+                       r"reaches [\d.]+ m, beyond the route's excursion"):  # fmt: skip
+        run_scenario(sc)
+    res = run_scenario(sc, guard="warn")  # pmol run --force: flown, and said
+    assert any("ILC trial" in w and "guard = warn" in w for w in res.trials.warnings)
 
 
 def test_ltv_law_is_refused_for_a_linear_truth(tmp_path, capsys):

@@ -277,6 +277,7 @@ def run_trials(
     bounds: TrialBounds | None = None,
     step: float = 1.0,
     qp_solver: str | None = None,
+    before_flight: Callable[[int, NDArray[np.float64]], None] | None = None,
 ) -> TrialsResult:
     """Fly ``trials`` trials, learning the shift from trial to trial.
 
@@ -334,6 +335,9 @@ def run_trials(
         remove (``0 < step <= 1``).
     qp_solver
         With ``bounds``: the QP solver (default PIQP, see :data:`pmol.limits.SOLVERS`).
+    before_flight
+        ``before_flight(j, shift)`` before trial ``j`` flies ``shift`` (e.g. the
+        flyability guard of the scenario runner: it may raise to stop the trials).
 
     Returns
     -------
@@ -432,6 +436,8 @@ def run_trials(
             warnings.append(f"bounds: the first input was clipped at max_shift {bounds.max_shift}")
     for j in range(trials):
         shifts[j] = s
+        if before_flight is not None:
+            before_flight(j, s)
         y = fly_once(s, f"trial {j}")
         errors[j] = r - y
         measured[j] = r - measure(y, noise_std, rng)

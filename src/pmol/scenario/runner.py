@@ -27,6 +27,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from pmol.errors import InputError, LearningError
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
@@ -40,7 +41,7 @@ from pmol.sim.backends import Simulator, make_simulator
 from pmol.sim.linear import measure
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.fusion import inverse_variance_weights
-from pmol.transfer.guard import ShiftAssessment, assess_shift
+from pmol.transfer.guard import ShiftAssessment, ShiftRefusedError, assess_shift
 from pmol.transfer.laws import LearnedShift, SourceTerm, design_term
 from pmol.transfer.robust import RobustChoice, explicit_filter, learn_filtered
 
@@ -188,11 +189,47 @@ def identify_vehicles(
     return replace(sc, vehicles=vehicles), done
 
 
-def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Generator):
+def _trial_guard(sc: Scenario, ref: Reference, guard: str, warnings: list[str]):
+    """``before_flight(j, shift)`` for the ILC trials: the flyability guard on each shift.
+
+    The guard's bound (``max_shift``, else the route's excursion), chatter and
+    finiteness checks; not its predicted-error check (the trials learn from measured
+    errors, where the nominal model is what they correct).
+    """
+    model = sc.vehicles[sc.target]
+
+    def check(j: int, shift: NDArray[np.float64]) -> None:
+        if j == 0:  # the transferred shift passed the guard already (or is zero)
+            return
+        a = assess_shift(
+            ref.positions, shift, model, max_shift=sc.limits.max_shift, start=ref.origin
+        )
+        problems = [p for p in a.problems if not p.startswith("it makes the predicted")]
+        if not problems:
+            return
+        text = f"ILC trial {j}: the shift is not flyable: " + "; ".join(problems)
+        if guard == "refuse":
+            raise ShiftRefusedError(
+                text + "; fix: fewer trials ([iterations] trials), a bound ([limits] "
+                "max_shift), a larger lam or a low pass (gains q_hz), or pmol run --force"
+            )
+        warnings.append(text + " (guard = warn)")
+
+    return check
+
+
+def _iterate(
+    sc: Scenario,
+    ref: Reference,
+    transfer: Flight,
+    rng: np.random.Generator,
+    guard: str = "refuse",
+):
     """``[iterations]``: the target flies the route again, learning from its last flight.
 
     Trial 0 flies the transferred shift (or zero with ``start = "zero"``); the
-    returned flight is the last trial's.
+    returned flight is the last trial's. Each learned shift passes the flyability
+    guard's bound and chatter checks before it flies (:func:`_trial_guard`).
     """
     from pmol.ilc.trials import run_trials
 
@@ -243,6 +280,7 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
         )
         opts["step"] = sc.iterations.step
     law: Any = sc.iterations.law
+    guard_notes: list[str] = []
     if law == "norm-optimal-ltv":  # re-linearised about every trial's flight (schema-checked)
         from pmol.ilc.ltv import LtvIlcLaw, rotorpy_linearizer, rotorpy_predictor
 
@@ -279,8 +317,10 @@ def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Gene
         uncertainty=sc.learning.uncertainty,
         max_shift=sc.limits.max_shift,
         entry=entry,
+        before_flight=_trial_guard(sc, ref, guard, guard_notes) if entry == "setpoint" else None,
         **opts,
     )
+    res.warnings.extend(guard_notes)
     last = len(res.rms) - 1
     pos = ref.positions - res.errors[last]
     meas = ref.positions - res.measured[last]
@@ -434,7 +474,7 @@ def run_scenario(
     trials = None
     if sc.iterations.trials:
         step(f"{sc.iterations.trials} ILC trial(s) of the target")
-        trials, target = _iterate(sc, ref, target, rng)
+        trials, target = _iterate(sc, ref, target, rng, guard)
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
     post = robust["target"].post
     conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty, post=post)
