@@ -242,3 +242,20 @@ def test_a_geofence_that_cuts_the_route_is_flown_although_the_error_grows():
     assert g.ok and g.predicted_rms_with_m > g.predicted_rms_without_m
     assert res.target.pos[:, 0].max() <= 0.5 + FLOWN_TOL
     assert res.target_nolearn.pos[:, 0].max() > 0.99
+
+
+def test_the_report_shows_the_output_bounds_of_the_transfer(tmp_path):
+    import tomli_w
+
+    from pmol.cli import main
+
+    sc = _scenario({"max_shift": 2.0, "geofence_max": [0.97, 5.0, 5.0]})
+    (tmp_path / "sc.toml").write_text(tomli_w.dumps(sc))
+    with contextlib.redirect_stdout(None):
+        assert main(["run", str(tmp_path / "sc.toml"), "--out", str(tmp_path / "o"),
+                     "--no-figures"]) == 0  # fmt: skip
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    row = next(a for a in m["limits"]["output_activity"] if a["axis"] == "x")
+    assert row["field"] == "geofence_max" and row["excess_after_m"] <= 0
+    html = (tmp_path / "o" / "report.html").read_text()
+    assert "predicted, transfer shift (m)" in html and "geofence_max (max)" in html
