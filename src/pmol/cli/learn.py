@@ -170,7 +170,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=positive,
         default=None,
         metavar="M",
-        help="Saturation of the shift (m, per axis; default: none)",
+        help="Saturation of the shift (m, per axis; a bound of the QP with the geofence "
+        "options; default: none)",
     )
     p.add_argument(
         "--geofence-min",
