@@ -17,7 +17,8 @@ from scipy import optimize, signal
 
 from pmol.errors import InputError
 from pmol.limits.constraints import constrain_shift
-from pmol.limits.outputs import OutputBoundsInfeasibleError, predicted_outputs
+from pmol.limits.outputs import predicted_outputs
+from pmol.limits.outputs_feasible import OutputBoundsInfeasibleError
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 from pmol.scenario.runner import run_scenario

@@ -6,7 +6,11 @@
   and a norm-optimal ILC objective (one constrained trial update);
 * :class:`SetpointGovernor` (:mod:`pmol.limits.governor`): per-sample limits for live flight;
 * :data:`SOLVERS` (:mod:`pmol.limits.solve`): the QP solvers by name, default PIQP;
-* :func:`check_limits` (:mod:`pmol.limits.diagnose`): infeasible limits, found before any QP.
+* :func:`check_limits` (:mod:`pmol.limits.diagnose`): infeasible limits, found before any QP;
+* :func:`output_box` (:mod:`pmol.limits.outputs`): the geofence and overshoot bounds on the
+  predicted flight (``constrain_shift(..., geofence_max=...)``), and
+  :class:`OutputBoundsInfeasibleError` (:mod:`pmol.limits.outputs_feasible`) where no shift
+  meets them.
 """
 
 from pmol.limits.constraints import (
@@ -18,6 +22,8 @@ from pmol.limits.constraints import (
 )
 from pmol.limits.diagnose import LimitsInfeasibleError, check_limits
 from pmol.limits.governor import SetpointGovernor
+from pmol.limits.outputs import OutputActivity, output_box, predicted_outputs
+from pmol.limits.outputs_feasible import OutputBoundsInfeasibleError
 from pmol.limits.solve import DEFAULT_SOLVER, SOLVERS
 from pmol.limits.tracking import TrackingSolution, solve_tracking_qp
 
@@ -30,6 +36,10 @@ __all__ = [
     "LimitsInfeasibleError",
     "check_limits",
     "SetpointGovernor",
+    "OutputActivity",
+    "output_box",
+    "predicted_outputs",
+    "OutputBoundsInfeasibleError",
     "DEFAULT_SOLVER",
     "SOLVERS",
     "TrackingSolution",
