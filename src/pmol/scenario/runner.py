@@ -24,24 +24,22 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from pmol.errors import InputError, LearningError
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
-from pmol.models.vehicle import VehicleModel
 from pmol.progress import Progress, report
 from pmol.references.routes import Reference
 from pmol.scenario.design import learner_terms
+from pmol.scenario.iterations import iterate
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.schema import Scenario
 from pmol.sim.backends import Simulator, make_simulator
 from pmol.sim.linear import measure
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.fusion import inverse_variance_weights
-from pmol.transfer.guard import ShiftAssessment, ShiftRefusedError, assess_shift
+from pmol.transfer.guard import ShiftAssessment, assess_shift
 from pmol.transfer.laws import LearnedShift, SourceTerm, design_term
 from pmol.transfer.robust import RobustChoice, explicit_filter, learn_filtered
 
@@ -223,146 +221,6 @@ def identify_vehicles(
     return replace(sc, vehicles=vehicles), done
 
 
-def _trial_guard(sc: Scenario, ref: Reference, guard: str, warnings: list[str]):
-    """``before_flight(j, shift)`` for the ILC trials: the flyability guard on each shift.
-
-    The guard's bound (``max_shift``, else the route's excursion), chatter and
-    finiteness checks; not its predicted-error check (the trials learn from measured
-    errors, where the nominal model is what they correct).
-    """
-    model = sc.vehicles[sc.target]
-
-    def check(j: int, shift: NDArray[np.float64]) -> None:
-        if j == 0:  # the transferred shift passed the guard already (or is zero)
-            return
-        a = assess_shift(
-            ref.positions, shift, model, max_shift=sc.limits.max_shift, start=ref.origin
-        )
-        problems = [p for p in a.problems if not p.startswith("it makes the predicted")]
-        if not problems:
-            return
-        text = f"ILC trial {j}: the shift is not flyable: " + "; ".join(problems)
-        if guard == "refuse":
-            raise ShiftRefusedError(
-                text + "; fix: fewer trials ([iterations] trials), a bound ([limits] "
-                "max_shift), a larger lam or a low pass (gains q_hz), or pmol run --force"
-            )
-        warnings.append(text + " (guard = warn)")
-
-    return check
-
-
-def _iterate(
-    sc: Scenario,
-    ref: Reference,
-    transfer: Flight,
-    rng: np.random.Generator,
-    guard: str = "refuse",
-):
-    """``[iterations]``: the target flies the route again, learning from its last flight.
-
-    Trial 0 flies the transferred shift (or zero with ``start = "zero"``); the
-    returned flight is the last trial's. Each learned shift passes the flyability
-    guard's bound and chatter checks before it flies (:func:`_trial_guard`).
-    """
-    from pmol.ilc.trials import run_trials
-
-    sim = _simulator(sc, sc.target)
-    origin = ref.origin
-
-    def fly(setpoint_dev):
-        return sim.fly(origin + setpoint_dev, origin) - origin
-
-    opts = dict(sc.iterations.options)
-    q = opts.pop("q_hz", None)
-    s0 = transfer.shift if sc.iterations.start == "transfer" else None
-    model = sc.vehicles[sc.target]
-    entry = opts.pop("entry", "setpoint")
-    if entry == "input":  # the plant-input signal's response, added to the flight
-        if not isinstance(sc.truth_of(sc.target), VehicleModel):
-            raise InputError(
-                "iterations.entry",
-                '"setpoint" for a simulated (RotorPy) target: "input" adds the input\'s '
-                "response by superposition, exact for a linear truth only",
-                entry,
-            )
-        model, gu_true = opts.pop("input_model"), opts.pop("input_truth")
-        fly_sp = fly
-
-        def fly(setpoint_dev, input_dev):
-            return fly_sp(setpoint_dev) + gu_true.discrete.run(input_dev)
-
-    lim = sc.limits
-    if entry == "input" and lim.constrains_setpoint:
-        raise InputError(
-            "limits.max_speed" if lim.max_speed is not None else "limits.max_accel",
-            'no speed or acceleration limit with iterations.entry = "input" (the setpoint '
-            "stays the route; max_shift bounds the input)",
-            lim.max_speed if lim.max_speed is not None else lim.max_accel,
-        )
-    if lim.constrains_setpoint or lim.bounds_outputs:  # every update is a QP
-        from pmol.ilc.constrained import TrialBounds
-
-        opts["bounds"] = TrialBounds(
-            max_speed=lim.max_speed,
-            max_accel=lim.max_accel,
-            geofence_min=None if lim.geofence_min is None else lim.geofence_min - origin,
-            geofence_max=None if lim.geofence_max is None else lim.geofence_max - origin,
-            max_overshoot=lim.max_overshoot,
-            where="limits.",
-            output_margin=sc.iterations.output_margin,
-        )
-        opts["step"] = sc.iterations.step
-    law: Any = sc.iterations.law
-    guard_notes: list[str] = []
-    if law == "norm-optimal-ltv":  # re-linearised about every trial's flight (schema-checked)
-        from pmol.ilc.ltv import LtvIlcLaw, rotorpy_linearizer, rotorpy_predictor
-
-        spec = sc.truth_of(sc.target)  # pmol's nonlinear model of the target is its truth
-        phys: dict[str, Any] = {
-            "vehicle": spec.vehicle,
-            "overrides": dict(spec.overrides) or None,
-            "controller_overrides": dict(spec.controller_overrides) or None,
-            "aero": spec.aero,
-            "sim_rate_hz": spec.sim_rate_hz,
-            "wind": None if spec.wind is None else list(spec.wind),
-        }
-        law = LtvIlcLaw.design_ltv(
-            model,
-            ref.deviation(),
-            rotorpy_linearizer(origin, sc.dt, **phys),
-            lam=opts.pop("lam", 1e-4),
-            mu=opts.pop("mu", 0.0),
-            q=q,
-            predict=rotorpy_predictor(origin, sc.dt, **phys),
-        )
-        q = None
-        opts["check"] = "off"  # the LTI conditions do not apply to the LTV law
-    res = run_trials(
-        fly,
-        model,
-        ref.deviation(),
-        trials=sc.iterations.trials + 1,
-        law=law,
-        s0=s0,
-        q=q,
-        noise_std=sc.truth.noise_std,
-        rng=rng,
-        uncertainty=sc.learning.uncertainty,
-        max_shift=sc.limits.max_shift,
-        entry=entry,
-        before_flight=_trial_guard(sc, ref, guard, guard_notes) if entry == "setpoint" else None,
-        **opts,
-    )
-    res.warnings.extend(guard_notes)
-    last = len(res.rms) - 1
-    pos = ref.positions - res.errors[last]
-    meas = ref.positions - res.measured[last]
-    shift = res.shifts[last] if entry == "setpoint" else np.zeros_like(res.shifts[last])
-    final = Flight("target", sc.target, sc.dt, ref.positions, origin, pos, meas, shift)
-    return res, final
-
-
 def run_scenario(
     sc: Scenario, *, guard: str = "refuse", progress: Progress | None = None
 ) -> RunResult:
@@ -511,7 +369,7 @@ def run_scenario(
     trials = None
     if sc.iterations.trials:
         step(f"{sc.iterations.trials} ILC trial(s) of the target")
-        trials, target = _iterate(sc, ref, target, rng, guard)
+        trials, target = iterate(sc, ref, target, rng, guard)
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
     post = robust["target"].post
     conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty, post=post)
