@@ -337,3 +337,17 @@ def test_an_output_margin_absorbs_the_model_error_of_the_peers_mismatched_truth(
     assert all(np.max(np.abs(s.outputs[1:])) <= 1.1 - 0.005 for s in sols)  # the QP's own
     with pytest.raises(InputError, match="output_margin"):
         TrialBounds(output_margin=-1.0)
+
+
+def test_overshoot_band_includes_the_start_point_as_the_transfer_does():
+    """A route that steps away from its start: the vehicle starts at 0, inside the band."""
+    from pmol.limits.outputs import output_box
+
+    r = np.zeros((50, 3))
+    r[:, 0] = 1.0  # a 1 m step at t0 on x; y, z stay
+    lo, hi = TrialBounds(max_overshoot=0.1).output_box(r)
+    np.testing.assert_allclose(lo, [-0.1, -0.1, -0.1])
+    np.testing.assert_allclose(hi, [1.1, 0.1, 0.1])
+    box = output_box(r, start=np.zeros(3), max_overshoot=0.1)  # the transfer's
+    np.testing.assert_allclose(box.lo, lo)
+    np.testing.assert_allclose(box.hi, hi)

@@ -12,8 +12,9 @@ subject to, per axis and sample,
 * ``|c[t] - c[t-1]| / dt <= max_speed``, ``|c[t] - 2 c[t-1] + c[t-2]| / dt^2 <= max_accel``
   on the commanded setpoint ``c = route + s`` from rest at the start point,
 * ``y_min <= yhat(s) <= y_max``: a geofence box (per-axis position bounds) and an
-  overshoot bound ``o`` per axis (``min r - o <= yhat <= max r + o``: no axis leaves the
-  route's own range by more than ``o``); the tighter of the two is used.
+  overshoot bound ``o`` per axis (``min(r, 0) - o <= yhat <= max(r, 0) + o``: no axis
+  leaves the range of its route, start point included, by more than ``o``, as
+  :mod:`pmol.limits.outputs` for the transfer); the tighter of the two is used.
 
 ``G`` is the nominal lifted model from the learned signal to the outputs (the closed
 loop ``P`` when the signal is a setpoint shift, or ``G_u`` when it enters at the plant
@@ -164,8 +165,9 @@ class TrialBounds:
             hi = np.minimum(hi, gmax)
         o = _per_axis(f"{w}max_overshoot", self.max_overshoot, ny, positive=True)
         if o is not None:
-            lo = np.maximum(lo, r.min(axis=0) - o)
-            hi = np.minimum(hi, r.max(axis=0) + o)
+            # the route's range with its start point (0: deviations), as the transfer's
+            lo = np.maximum(lo, np.minimum(r.min(axis=0), 0.0) - o)
+            hi = np.minimum(hi, np.maximum(r.max(axis=0), 0.0) + o)
         if margin:
             lo, hi = lo + self.output_margin, hi - self.output_margin
         bad = np.flatnonzero(lo > hi)
