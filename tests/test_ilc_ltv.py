@@ -19,7 +19,7 @@ from pmol.ilc.trials import run_trials
 from pmol.models.vehicle import VehicleModel
 from pmol.sim.rotorpy_ltv import jacobians_along
 
-from conftest import COUPLED
+from conftest import COUPLED, SEED_B
 from lifted import lifted_advanced
 
 DT = 0.02
@@ -266,3 +266,26 @@ def test_trust_region_keeps_the_ltv_law_converging_where_the_rotors_saturate():
     assert safe.rms[3] < 0.7 * safe.rms[1]
     assert max(law.steps) > 1e-4  # lam was raised on some update
     assert law.steps[0] == pytest.approx(1e-4)  # the first step passed as it was
+
+
+def test_first_update_on_the_nominal_model_then_linearised():
+    """``first_update="nominal"``: update 1 is the LTI law's, later ones are linearised."""
+    model = VehicleModel.from_table("B", SEED_B, DT)
+    route = np.zeros((N, 3))
+    route[:, 0] = np.sin(np.linspace(0, 3, N))
+    calls = []
+
+    def linearize(sp):
+        calls.append(sp.copy())
+        return LtvModel.from_discrete(model, sp.shape[0])
+
+    law = LtvIlcLaw.design_ltv(model, route, linearize, lam=1e-3, first_update="nominal")
+    lti = IlcLaw.design("norm-optimal", model, lam=1e-3)
+    h = route - model.discrete.run(route)
+    s1 = law.update(np.zeros_like(route), h)
+    np.testing.assert_allclose(s1, lti.update(np.zeros_like(route), h), atol=1e-12)
+    assert calls == []  # the first update did not linearise
+    law.update(s1, h)
+    assert len(calls) == 1
+    with pytest.raises(InputError, match="first_update"):
+        LtvIlcLaw.design_ltv(model, route, linearize, first_update="hover")

@@ -229,8 +229,9 @@ def test_ltv_law_in_a_scenario_learns_on_a_rotorpy_target():
         res = run_scenario(parse_scenario(_ltv_case(law, 2.0)))
         rms[law] = np.array(res.metrics()["trials"]["rms_error_m"])
     ltv, lti = rms["norm-optimal-ltv"], rms["norm-optimal"]
-    # measured (mm): LTV 567, 3.16, 0.54, 0.60; LTI 567, 2.55, 0.78, 0.80
+    # measured (mm): LTV 567, 2.55, 0.53, 0.61; LTI 567, 2.55, 0.78, 0.80
     assert ltv[0] == lti[0]  # the same no-learning flight
+    assert ltv[1] == pytest.approx(lti[1], rel=1e-9)  # its first update is on the nominal
     assert ltv[1] < 0.01 * ltv[0] and ltv[2] < ltv[1]
     assert ltv[2] < 0.8 * lti[2] and ltv[3] < lti[3]
 

@@ -271,6 +271,7 @@ class LtvIlcLaw(IlcLaw):
     predict: Predictor | None = None
     max_raises: int = 6
     steps: list = field(default_factory=list, repr=False)
+    first_update: str = "linearised"
 
     @classmethod
     def design_ltv(
@@ -285,6 +286,7 @@ class LtvIlcLaw(IlcLaw):
         q_edges: str = "mirror",
         predict: Predictor | None = None,
         max_raises: int = 6,
+        first_update: str = "linearised",
     ) -> LtvIlcLaw:
         """The law for ``route`` ``(N, 3)`` (m, deviations), linearised by ``linearize``.
 
@@ -313,6 +315,12 @@ class LtvIlcLaw(IlcLaw):
             The ``lam`` of each update is in :attr:`steps` (``inf``: kept).
         max_raises
             Tenfold raises of ``lam`` tried before the shift is kept (>= 0).
+        first_update
+            ``"linearised"`` (every update on the linearisation) or ``"nominal"``: the
+            first update on ``nominal`` (an LTI model: the no-learning flight it would
+            linearise about is far from the route), the later ones linearised.
+            Measured (``benchmarks/results/ilc/ltv.md``, payload): trials 1-3 at 34.7,
+            2.08, 0.61 mm linearised, 22.5, 0.96, 0.60 mm nominal first.
         """
         if not isinstance(nominal, VehicleModel):
             raise InputError("nominal", "a VehicleModel", type(nominal))
@@ -324,6 +332,8 @@ class LtvIlcLaw(IlcLaw):
         if q_edges not in Q_EDGES:
             raise InputError("q_edges", f"one of {list(Q_EDGES)}", q_edges)
         gains = {"lam": nonnegative("lam", lam), "mu": nonnegative("mu", mu)}
+        if first_update not in ("linearised", "nominal"):
+            raise InputError("first_update", 'one of ["linearised", "nominal"]', first_update)
         if predict is not None and not callable(predict):
             raise InputError("predict", "None or a callable setpoint_dev -> pos_dev", predict)
         if not (isinstance(max_raises, int) and 0 <= max_raises <= 30):
@@ -339,6 +349,7 @@ class LtvIlcLaw(IlcLaw):
             linearize=linearize,
             predict=predict,
             max_raises=max_raises,
+            first_update=first_update,
         )
 
     def update(self, s: ArrayLike, h: ArrayLike) -> NDArray[np.float64]:
@@ -349,7 +360,10 @@ class LtvIlcLaw(IlcLaw):
             raise InputError("law", "an LtvIlcLaw built by LtvIlcLaw.design_ltv", "no route")
         if s.shape != self.route.shape or h.shape != self.route.shape:
             raise InputError("s, h", f"arrays of the route's shape {self.route.shape}", s.shape)
-        model = self.linearize(self.route + s)
+        if self.first_update == "nominal" and not self.history:
+            model = LtvModel.from_discrete(self.model, s.shape[0])
+        else:
+            model = self.linearize(self.route + s)
         if not isinstance(model, LtvModel) or model.samples != s.shape[0]:
             raise InputError("linearize", f"an LtvModel over {s.shape[0]} samples", model)
         self.history.append(model)

@@ -138,6 +138,7 @@ def iterate(
             mu=opts.pop("mu", 0.0),
             q=q,
             predict=rotorpy_predictor(origin, sc.dt, **phys),
+            first_update="nominal",  # the no-learning flight is far from the route
         )
         q = None
         opts["check"] = "off"  # the LTI conditions do not apply to the LTV law
