@@ -177,6 +177,9 @@ class IlcLaw:
     ) -> IlcLaw:
         """Design the law ``kind`` on the nominal ``model``.
 
+        Unset gains take the defaults in :data:`GAINS`; a gain the law does not use
+        is an error.
+
         Parameters
         ----------
         kind
@@ -202,9 +205,6 @@ class IlcLaw:
         noncausal_inverse
             ``"inverse"`` on a non-minimum-phase model: use the stable non-causal
             inverse instead of refusing (see the module doc; noise-sensitive).
-
-        Unset gains take the defaults in :data:`GAINS`; a gain the law does not use
-        is an error.
 
         Raises
         ------
