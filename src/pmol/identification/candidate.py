@@ -23,6 +23,7 @@ from pmol.errors import ModelError
 from pmol.identification import band as _band
 from pmol.identification import quality
 from pmol.identification.oe import OEFit, PathSpec, SegmentData
+from pmol.signals import fit_percent
 
 __all__ = [
     "SAMPLES_PER_PARAMETER",
@@ -83,15 +84,6 @@ def _split(sp: NDArray, holdout: float) -> int:
     return max(min(by_samples, by_motion), int(math.ceil(0.5 * L)))
 
 
-def _fit_percent(ys: list[NDArray], yhats: list[NDArray]) -> float:
-    """NRMSE fit over several segments (each about its own mean)."""
-    num = sum(float(np.sum((y - h) ** 2)) for y, h in zip(ys, yhats, strict=True))
-    den = sum(float(np.sum((y - y.mean()) ** 2)) for y in ys if y.size)
-    if den == 0:
-        return -math.inf
-    return float(100.0 * (1.0 - math.sqrt(num / den)))
-
-
 class Candidate:
     """One fitted model of one output: scores, band, what is wrong with it."""
 
@@ -106,15 +98,15 @@ class Candidate:
             held = [(s.y[s.n_est :], h[s.n_est :]) for s, h in zip(segs, yhat, strict=True)]
         else:
             held = est
-        self.fit_est = _fit_percent([a for a, _ in est], [b for _, b in est])
-        self.fit_held = _fit_percent([a for a, _ in held], [b for _, b in held])
+        self.fit_est = fit_percent([a for a, _ in est], [b for _, b in est])
+        self.fit_held = fit_percent([a for a, _ in held], [b for _, b in held])
         # the tracking error r - y against the model's r - yhat on the same samples
         k0 = [s.n_est if holdout > 0 else 0 for s in segs]
         k1 = [len(s.y) if holdout > 0 else s.n_est for s in segs]
         r = [u[:, data.i] for u in data.raw_u]  # the setpoint, not delayed
         err = [ri[a:b] - s.y[a:b] for ri, s, a, b in zip(r, segs, k0, k1, strict=True)]
         err_hat = [ri[a:b] - h[a:b] for ri, h, a, b in zip(r, yhat, k0, k1, strict=True)]
-        self.error_fit_held = _fit_percent(err, err_hat)
+        self.error_fit_held = fit_percent(err, err_hat)
         n_held = sum(a.size for a, _ in held)
         self.rms_held = math.sqrt(
             sum(float(np.sum((a - b) ** 2)) for a, b in held) / max(n_held, 1)

@@ -32,6 +32,7 @@ from pmol.identification.quality import (
     resonances_outside_band,
     sorted_poles,
 )
+from pmol.signals import EXPLAINED_MIN, fit_percent
 from pmol.validate import AXES
 
 __all__ = [
@@ -47,11 +48,7 @@ __all__ = [
 
 def nrmse_fit(y: NDArray, yhat: NDArray) -> float:
     """NRMSE fit in %: ``100 (1 - |y - yhat| / |y - mean(y)|)`` (1-D arrays)."""
-    y = np.asarray(y, dtype=float)
-    den = np.linalg.norm(y - y.mean())
-    if den == 0:
-        return -math.inf
-    return float(100.0 * (1.0 - np.linalg.norm(y - yhat) / den))
+    return fit_percent([np.asarray(y, dtype=float)], [np.asarray(yhat, dtype=float)])
 
 
 @dataclass
@@ -325,7 +322,7 @@ class IdentifiedModel:
                 + (
                     ": most of the error is not in the model, learned shifts will act on "
                     "little of it"
-                    if m.error_fit < 50
+                    if m.error_fit < EXPLAINED_MIN
                     else ""
                 )
             )

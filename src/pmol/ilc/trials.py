@@ -277,7 +277,7 @@ def run_trials(
     bounds: TrialBounds | None = None,
     step: float = 1.0,
     qp_solver: str | None = None,
-    before_flight: Callable[[int, NDArray[np.float64]], None] | None = None,
+    before_flight: Callable[[str, NDArray[np.float64]], None] | None = None,
 ) -> TrialsResult:
     """Fly ``trials`` trials, learning the shift from trial to trial.
 
@@ -336,8 +336,9 @@ def run_trials(
     qp_solver
         With ``bounds``: the QP solver (default PIQP, see :data:`pmol.limits.SOLVERS`).
     before_flight
-        ``before_flight(j, shift)`` before trial ``j`` flies ``shift`` (e.g. the
-        flyability guard of the scenario runner: it may raise to stop the trials).
+        ``before_flight(what, shift)`` before each flight (``what``: ``"trial j"``,
+        or ``"trial j probe"`` for a model-free law's probe flights) flies ``shift``
+        (e.g. the flyability guard of the scenario runner: it may raise to stop).
 
     Returns
     -------
@@ -437,12 +438,14 @@ def run_trials(
     for j in range(trials):
         shifts[j] = s
         if before_flight is not None:
-            before_flight(j, s)
+            before_flight(f"trial {j}", s)
         y = fly_once(s, f"trial {j}")
         errors[j] = r - y
         measured[j] = r - measure(y, noise_std, rng)
 
         def probe(shift: NDArray[np.float64], j: int = j) -> NDArray[np.float64]:
+            if before_flight is not None:  # a probe is a flight too
+                before_flight(f"trial {j} probe", shift)
             return measure(fly_once(shift, f"trial {j} probe"), noise_std, rng)
 
         rollout = probe if ilc.rollouts else None

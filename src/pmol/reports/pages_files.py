@@ -14,6 +14,7 @@ from pathlib import Path
 
 from pmol.errors import InputError
 from pmol.reports.html import Report, format_number
+from pmol.signals import EXPLAINED_MIN
 
 __all__ = ["identify_report", "learn_report", "sidecar_figure"]
 
@@ -111,7 +112,7 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
                 f"axis {a}: the model explains only {t['fit_percent']:.1f} % of the held-out data."
             )
         ef = t.get("error_fit_percent")
-        if ef is not None and ef < 50:
+        if ef is not None and ef < EXPLAINED_MIN:
             warnings.append(
                 f"axis {a}: the model explains {ef:.1f} % of the tracking error r - y (held-out): "
                 "a shift learned with it acts on little of the error."

@@ -27,28 +27,34 @@ __all__ = ["iterate", "trial_guard"]
 
 
 def trial_guard(sc: Scenario, ref: Reference, guard: str, warnings: list[str]):
-    """``before_flight(j, shift)`` for the ILC trials: the flyability guard on each shift.
+    """``before_flight(what, shift)`` for the ILC trials: the flyability guard on each flight.
 
     The guard's bound (``max_shift``, else the route's excursion), chatter and
-    finiteness checks; not its predicted-error check (the trials learn from measured
-    errors, where the nominal model is what they correct).
+    finiteness checks on every trial and probe flight; not its predicted-error check
+    (the trials learn from measured errors, where the nominal model is what they
+    correct).
     """
     model = sc.vehicles[sc.target]
 
-    def check(j: int, shift: NDArray[np.float64]) -> None:
-        if j == 0:  # the transferred shift passed the guard already (or is zero)
+    def check(what: str, shift: NDArray[np.float64]) -> None:
+        if what == "trial 0":  # the transferred shift passed the guard already (or is zero)
             return
         a = assess_shift(
-            ref.positions, shift, model, max_shift=sc.limits.max_shift, start=ref.origin
+            ref.positions,
+            shift,
+            model,
+            max_shift=sc.limits.max_shift,
+            start=ref.origin,
+            check_error=False,
         )
-        problems = [p for p in a.problems if not p.startswith("it makes the predicted")]
-        if not problems:
+        if a.ok:
             return
-        text = f"ILC trial {j}: the shift is not flyable: " + "; ".join(problems)
+        text = f"ILC {what}: the shift is not flyable: {a.problem_text()}"
         if guard == "refuse":
             raise ShiftRefusedError(
                 text + "; fix: fewer trials ([iterations] trials), a bound ([limits] "
-                "max_shift), a larger lam or a low pass (gains q_hz), or pmol run --force"
+                "max_shift), a larger lam or a low pass (gains q_hz), a smaller alpha "
+                "(model-free probes), or pmol run --force"
             )
         warnings.append(text + " (guard = warn)")
 

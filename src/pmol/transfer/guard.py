@@ -152,6 +152,8 @@ class ShiftAssessment:
     geofence_excess_m: float | None = None
     predicted_max_m: list[float] | None = None
     predicted_min_m: list[float] | None = None
+    #: the problem "it makes the predicted RMS error worse" was found
+    error_worse: bool = False
 
     @property
     def ok(self) -> bool:
@@ -200,6 +202,7 @@ def assess_shift(
     axes: ArrayLike | None = None,
     saturated_samples: int = 0,
     output_box: OutputBox | None = None,
+    check_error: bool = True,
 ) -> ShiftAssessment:
     """Measure a shift on the target's route and nominal model, and judge it.
 
@@ -226,6 +229,10 @@ def assess_shift(
     output_box
         Output bounds on the predicted flight (:func:`pmol.limits.outputs.output_box`,
         absolute m): a predicted breach from ``t_1`` on is a problem.
+    check_error
+        Whether a shift that makes the predicted error worse is a problem (off for
+        ILC trials, which learn from measured errors where the nominal model is what
+        they correct); the predicted errors are measured either way.
 
     Returns
     -------
@@ -247,8 +254,8 @@ def assess_shift(
         s = np.nan_to_num(s, nan=0.0, posinf=0.0, neginf=0.0)
     c = r + s
     dev = r - r0
-    e_without = dev - model.discrete.run(dev)
-    e_with = dev - model.discrete.run(dev + s)
+    y_free, y_with = model.discrete.run(dev), model.discrete.run(dev + s)  # nominal flights
+    e_without, e_with = dev - y_free, dev - y_with
     with_, without = _rms_from_t1(e_with, mask), _rms_from_t1(e_without, mask)
     biggest = float(np.abs(s).max()) if s.size else 0.0
     chatter = max(0.0, _high_band_rms(c, dt) - _high_band_rms(r, dt))
@@ -272,14 +279,13 @@ def assess_shift(
         predicted_rms_without_m=without,
         problems=problems,
     )
-    y_free = None
-    if output_box is not None and output_box.any:
-        y_free = (r0 + model.discrete.run(dev))[1:]
+    bounded = output_box is not None and output_box.any
     # a flight without the shift that leaves the output bounds is no standard to keep
-    free_inside = y_free is None or bool(
-        np.all(y_free <= output_box.hi) and np.all(y_free >= output_box.lo)
+    free_inside = not bounded or bool(
+        np.all((r0 + y_free)[1:] <= output_box.hi) and np.all((r0 + y_free)[1:] >= output_box.lo)
     )
-    if free_inside and with_ > without * (1 + WORSE_RTOL) + 1e-15:
+    if check_error and free_inside and with_ > without * (1 + WORSE_RTOL) + 1e-15:
+        a.error_worse = True
         problems.append(
             f"it makes the predicted RMS error worse ({without:.4g} m -> {with_:.4g} m on the "
             "nominal model)"
@@ -297,8 +303,8 @@ def assess_shift(
             f"it chatters ({chatter:.3g} m RMS above {0.25 / dt:.4g} Hz, limit {limit:.3g} m; "
             f"its steps change sign on {100 * a.sign_flip_fraction:.0f} % of the samples)"
         )
-    if output_box is not None and output_box.any:
-        y = (r0 + model.discrete.run(dev + s))[1:]
+    if bounded:
+        y = (r0 + y_with)[1:]
         over_hi, over_lo = y - output_box.hi, output_box.lo - y
         excess = float(max(over_hi.max(initial=-np.inf), over_lo.max(initial=-np.inf)))
         a.geofence_excess_m = excess

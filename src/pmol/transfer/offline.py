@@ -40,6 +40,7 @@ from pmol.errors import InputError
 from pmol.io.records import FlightRecord
 from pmol.lti.zerophase import IDENTITY
 from pmol.models.vehicle import AXES, VehicleModel
+from pmol.signals import EXPLAINED_MIN, fit_percent
 from pmol.transfer.design import design_term
 from pmol.transfer.fusion import FusionReport, inverse_variance_weights
 from pmol.transfer.guard import ShiftAssessment, assess_shift
@@ -143,10 +144,6 @@ def route_scale(
     return lam
 
 
-#: fit (%) of a record's measured error by its model below which a refusal explains why
-EXPLAINED_MIN = 50.0
-
-
 def explained_error(model: VehicleModel, ref: NDArray, h: NDArray, shift: NDArray) -> float:
     """How much of a record's measured tracking error its model predicts (fit, %).
 
@@ -159,11 +156,8 @@ def explained_error(model: VehicleModel, ref: NDArray, h: NDArray, shift: NDArra
     dev = ref - ref[0]
     e = dev - model.discrete.run(dev + shift)
     m = model.learned_axes
-    a, b = h[1:, m], e[1:, m]
-    spread = float(np.linalg.norm(a - a.mean(axis=0)))
-    if not a.size or spread == 0.0:
-        return 100.0
-    return float(100.0 * (1.0 - np.linalg.norm(a - b) / spread))
+    fit = fit_percent(list(h[1:, m].T), list(e[1:, m].T))
+    return 100.0 if fit == -np.inf else fit  # a constant error: nothing to explain
 
 
 @dataclass
@@ -351,7 +345,7 @@ def learn_from_records(
     )
     warnings = list(learned.warnings)
     explained = [explained_error(t.model, rec_refs[k], t.h, t.s) for k, t in enumerate(terms)]
-    if any(p.startswith("it makes the predicted RMS error worse") for p in verdict.problems):
+    if verdict.error_worse:
         for k, fit in enumerate(explained):
             if fit < EXPLAINED_MIN:
                 verdict.problems.append(
