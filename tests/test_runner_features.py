@@ -257,3 +257,17 @@ def test_ltv_law_is_refused_for_a_linear_truth(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "iterations.law" in err[0] and "RotorPy" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_model_free_probe_flights_pass_the_trial_guard():
+    """A model-free law's probe flights (alpha J h + s) are flights: the guard sees them."""
+    data = base(
+        iterations={"trials": 1, "law": "model-free", "start": "zero", "gains": {"alpha": 10.0}}
+    )
+    # alpha 10 on a 0.55 m error: a probe of about 5 m, beyond the route's 1.5 m excursion
+    with pytest.raises(ShiftRefusedError, match=r"ILC trial 0 probe: the shift is not flyable: "
+                       r"it reaches [\d.]+ m, beyond the route's excursion"):  # fmt: skip
+        run_scenario(parse_scenario(data))
+    data["iterations"]["gains"] = {"alpha": 1.0}  # probes within the bound
+    res = run_scenario(parse_scenario(data))
+    assert res.trials.probe_flights == 4
