@@ -467,6 +467,6 @@ def constrained_step(
         rho = float(ilc.gains.get("rho", 0.0))
         sol = constrained_update(P, r, hf, s, bounds, lam=lam, rho=rho, step=step, **kw)
     else:
-        s_hat = ilc.update(s, h) if rollout is None else ilc.update(s, h, rollout)
+        s_hat = ilc.update(s, h, rollout)
         sol = constrained_update(P, r, h, s, bounds, lam=lam, s_hat=s_hat, **kw)
     return sol.shift, sol

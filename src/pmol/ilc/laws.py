@@ -334,6 +334,11 @@ class IlcLaw:
         """Extra flights per trial the update needs (2 for ``"model-free"``, else 0)."""
         return ROLLOUTS if self.kind == "model-free" else 0
 
+    @property
+    def time_invariant(self) -> bool:
+        """Whether the law is one LTI filter (the lifted and frequency conditions apply)."""
+        return True
+
     def step(
         self, h: ArrayLike, s: ArrayLike | None = None, rollout: Rollout | None = None
     ) -> NDArray[np.float64]:

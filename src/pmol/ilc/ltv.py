@@ -23,8 +23,8 @@ this on pmol's linear simulator).
 
 :class:`LtvIlcLaw` is an :class:`~pmol.ilc.laws.IlcLaw` whose ``update(s, h)``
 re-linearises about the setpoint flown (the route plus ``s``) before solving, so
-:func:`pmol.ilc.trials.run_trials` runs it unchanged (with ``check="off"``: the
-LTI convergence conditions do not apply; :func:`run_ltv_trials` does this).
+:func:`pmol.ilc.trials.run_trials` runs it unchanged (it skips the convergence
+check, with a note: the LTI conditions do not apply; :attr:`LtvIlcLaw.time_invariant`).
 The linearisation is about the model's flight of the setpoint flown (for RotorPy
 a deterministic re-simulation), not about the measured positions, so the
 measurement noise does not enter the model.
@@ -78,12 +78,16 @@ class LtvModel:
         ``(N, p, n)``: ``y[t] = C_t x[t]`` (a ``(p, n)`` matrix is repeated).
     dt
         Sample period (s).
+    outputs
+        ``(N, p)`` or ``None``: the nonlinear flight the model was linearised about
+        (deviations, m), when the linearisation flew it (the trust region reuses it).
     """
 
     A: NDArray[np.float64]
     B: NDArray[np.float64]
     C: NDArray[np.float64]
     dt: float
+    outputs: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         A = np.asarray(self.A, dtype=float)
@@ -105,6 +109,11 @@ class LtvModel:
         object.__setattr__(self, "B", B)
         object.__setattr__(self, "C", C)
         object.__setattr__(self, "dt", float(self.dt))
+        if self.outputs is not None:
+            y = np.asarray(self.outputs, dtype=float)
+            if y.shape != (M + 1, C.shape[1]) or not np.all(np.isfinite(y)):
+                raise InputError("outputs", f"a finite array ({M + 1}, {C.shape[1]})", y.shape)
+            object.__setattr__(self, "outputs", y)
 
     @classmethod
     def from_discrete(cls, system: DiscreteSS | VehicleModel, samples: int) -> LtvModel:
@@ -352,8 +361,11 @@ class LtvIlcLaw(IlcLaw):
             first_update=first_update,
         )
 
-    def update(self, s: ArrayLike, h: ArrayLike) -> NDArray[np.float64]:
-        """The next shift ``(N, 3)`` (m): re-linearise about ``route + s``, then the update."""
+    def update(self, s: ArrayLike, h: ArrayLike, rollout: Any = None) -> NDArray[np.float64]:
+        """The next shift ``(N, 3)`` (m): re-linearise about ``route + s``, then the update.
+
+        ``rollout`` (probe flights) is not used: the law flies no probes.
+        """
         s = np.asarray(s, dtype=float)
         h = np.asarray(h, dtype=float)
         if self.route is None or self.linearize is None:
@@ -385,7 +397,10 @@ class LtvIlcLaw(IlcLaw):
 
         if self.predict is None or self.route is None:
             raise InputError("law", "an LtvIlcLaw with a route and predict", "none")
-        y0 = np.asarray(self.predict(self.route + s), dtype=float)
+        if model.outputs is not None:  # the linearisation flew route + s already
+            y0 = np.asarray(model.outputs, dtype=float)
+        else:
+            y0 = np.asarray(self.predict(self.route + s), dtype=float)
         now = float(np.sqrt(np.mean(h[1:] ** 2)))
         lam, mu = self.gains["lam"], self.gains["mu"]
         for k in range(self.max_raises + 1):
@@ -401,6 +416,11 @@ class LtvIlcLaw(IlcLaw):
                 return cand
         self.steps.append(float("inf"))
         return s.copy()
+
+    @property
+    def time_invariant(self) -> bool:
+        """``False``: re-linearised every trial, the LTI conditions do not apply."""
+        return False
 
     def step(self, h: ArrayLike) -> NDArray[np.float64]:
         """Not defined without the trajectory: use :meth:`update`."""
@@ -426,7 +446,7 @@ def rotorpy_linearizer(origin: ArrayLike, dt: float, **vehicle: Any) -> Lineariz
 
     def linearize(setpoint_dev: NDArray[np.float64]) -> LtvModel:
         lin = linearize_flight(o + setpoint_dev, dt, start=o, **vehicle)
-        return LtvModel(lin.A, lin.B, lin.C, lin.dt)
+        return LtvModel(lin.A, lin.B, lin.C, lin.dt, outputs=lin.positions - o)
 
     return linearize
 
@@ -459,11 +479,12 @@ def rotorpy_predictor(origin: ArrayLike, dt: float, **vehicle: Any) -> Predictor
 
 
 def run_ltv_trials(fly: Any, law: LtvIlcLaw, *, trials: int, **options: Any) -> TrialsResult:
-    """:func:`pmol.ilc.trials.run_trials` with ``law`` on its route, ``check="off"``.
+    """:func:`pmol.ilc.trials.run_trials` with ``law`` on its route (no LTI check applies).
 
     ``options``: ``s0``, ``noise_std``, ``rng``, ``max_shift``, ``baseline``.
     Returns the :class:`~pmol.ilc.trials.TrialsResult`.
     """
     if not isinstance(law, LtvIlcLaw):
         raise InputError("law", "an LtvIlcLaw (LtvIlcLaw.design_ltv)", type(law))
-    return run_trials(fly, law.model, law.route, trials=trials, law=law, check="off", **options)
+    options.setdefault("check", "off")
+    return run_trials(fly, law.model, law.route, trials=trials, law=law, **options)

@@ -404,7 +404,9 @@ def run_trials(
         s = s.copy()
     warnings: list[str] = notes
     conv = None
-    if check != "off":
+    if check != "off" and not ilc.time_invariant:
+        notes.append(f"{ilc.kind}: no convergence check (the law is re-designed every trial)")
+    elif check != "off":
         conv = ilc_convergence(model, ilc, N, uncertainty=uncertainty, max_lifted=check_samples)
         failed = conv.failures()
         if failed and check == "raise":
@@ -454,11 +456,7 @@ def run_trials(
             log.solutions.append(sol)
             s, sol = constrained_step(ilc, r, s, measured[j], bounds, step, qp_solver, rollout)
         else:
-            s = (
-                ilc.update(s, measured[j])
-                if rollout is None
-                else ilc.update(s, measured[j], rollout)
-            )
+            s = ilc.update(s, measured[j], rollout)
         if not np.all(np.isfinite(s)):
             raise LearningError(f"trial {j}: the learned shift became non-finite (divergence)")
         if max_shift is not None:

@@ -125,6 +125,7 @@ def iterate(
     law: Any = sc.iterations.law
     guard_notes: list[str] = []
     if law == "norm-optimal-ltv":  # re-linearised about every trial's flight (schema-checked)
+        from pmol.ilc.kinds import GAINS
         from pmol.ilc.ltv import LtvIlcLaw, rotorpy_linearizer, rotorpy_predictor
 
         spec = sc.truth_of(sc.target)  # pmol's nonlinear model of the target is its truth
@@ -140,14 +141,13 @@ def iterate(
             model,
             ref.deviation(),
             rotorpy_linearizer(origin, sc.dt, **phys),
-            lam=opts.pop("lam", 1e-4),
-            mu=opts.pop("mu", 0.0),
+            lam=opts.pop("lam", GAINS[law]["lam"]),
+            mu=opts.pop("mu", GAINS[law]["mu"]),
             q=q,
             predict=rotorpy_predictor(origin, sc.dt, **phys),
             first_update="nominal",  # the no-learning flight is far from the route
         )
         q = None
-        opts["check"] = "off"  # the LTI conditions do not apply to the LTV law
     res = run_trials(
         fly,
         model,
