@@ -270,4 +270,4 @@ def test_model_free_probe_flights_pass_the_trial_guard():
         run_scenario(parse_scenario(data))
     data["iterations"]["gains"] = {"alpha": 1.0}  # probes within the bound
     res = run_scenario(parse_scenario(data))
-    assert res.trials.probe_flights == 4
+    assert res.trials.probe_flights == 2  # 2 per update; none after the last flight

@@ -84,8 +84,9 @@ class TrialsResult:
         True error ``r - y`` of each trial (m).
     measured : ndarray, shape (trials, N, 3)
         The error as measured (with noise), which the law learns from (m).
-    next_shift : ndarray, shape (N, 3)
-        The shift learned from the last trial, for the next flight (m).
+    next_shift : ndarray, shape (N, 3), or None
+        The shift learned from the last trial, for the next flight (m); ``None``
+        when ``run_trials(final_update=False)``.
     rms, rms_from_t1 : ndarray, shape (trials,)
         RMS of the true 3-D error norm, over all samples and from ``t_1`` on (m).
     no_learning_rms, no_learning_rms_from_t1
@@ -112,7 +113,7 @@ class TrialsResult:
     shifts: NDArray[np.float64]
     errors: NDArray[np.float64]
     measured: NDArray[np.float64]
-    next_shift: NDArray[np.float64]
+    next_shift: NDArray[np.float64] | None
     rms: NDArray[np.float64]
     rms_from_t1: NDArray[np.float64]
     no_learning_rms: float | None
@@ -278,6 +279,7 @@ def run_trials(
     step: float = 1.0,
     qp_solver: str | None = None,
     before_flight: Callable[[str, NDArray[np.float64]], None] | None = None,
+    final_update: bool = True,
 ) -> TrialsResult:
     """Fly ``trials`` trials, learning the shift from trial to trial.
 
@@ -339,6 +341,10 @@ def run_trials(
         ``before_flight(what, shift)`` before each flight (``what``: ``"trial j"``,
         or ``"trial j probe"`` for a model-free law's probe flights) flies ``shift``
         (e.g. the flyability guard of the scenario runner: it may raise to stop).
+    final_update
+        Whether to learn from the last trial too (``next_shift``, the shift for the
+        next flight); ``False`` saves that update (for the LTV law a linearisation,
+        for the model-free law two probe flights) and ``next_shift`` is ``None``.
 
     Returns
     -------
@@ -444,6 +450,12 @@ def run_trials(
         y = fly_once(s, f"trial {j}")
         errors[j] = r - y
         measured[j] = r - measure(y, noise_std, rng)
+        if j == trials - 1 and not final_update:
+            if log is not None:
+                log.rows += flown_activity(j, bounds, r, r, s, y, model.dt, solution=sol)
+                log.solutions.append(sol)
+            s = None
+            break
 
         def probe(shift: NDArray[np.float64], j: int = j) -> NDArray[np.float64]:
             if before_flight is not None:  # a probe is a flight too
@@ -488,5 +500,5 @@ def run_trials(
         warnings=warnings,
         bounds=bounds,
         constraints=log,
-        probe_flights=ilc.rollouts * trials,
+        probe_flights=ilc.rollouts * (trials if final_update else trials - 1),
     )

@@ -162,6 +162,7 @@ def iterate(
         max_shift=sc.limits.max_shift,
         entry=entry,
         before_flight=trial_guard(sc, ref, guard, guard_notes) if entry == "setpoint" else None,
+        final_update=False,  # nothing flies after the last trial
         **opts,
     )
     res.warnings.extend(guard_notes)
