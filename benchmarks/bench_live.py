@@ -95,6 +95,7 @@ def emulate(args) -> None:
     from pmol.scenario.runner import run_scenario
     from pmol.scenario.schema import load_scenario
 
+    sys.setswitchinterval(2e-4)  # as the nodes (pmol.live.launch)
     sc = load_scenario(args.scenario)
     keys = load_keys(args.keys)
     batch = run_scenario(sc)
@@ -124,9 +125,15 @@ def emulate(args) -> None:
             if d <= 0:
                 break
             time.sleep(d if d > 0.002 else 0)  # spin the last 2 ms: publish on time
-        for k, snd in enumerate(senders):
-            ref, pos, sh = flights[k]
-            link.publish(snd.sample(j, time.time(), ref[j], pos[j], sh[j]))
+        # sign every source's sample first, then put them back to back (16 vehicles
+        # publish at the same instant; the puts only queue for Zenoh's transmit thread)
+        now = time.time()
+        pkts = [
+            snd.sample(j, now, ref[j], pos[j], sh[j])
+            for snd, (ref, pos, sh) in zip(senders, flights, strict=True)
+        ]
+        for k, pkt in enumerate(pkts):
+            link.publish(pkt)
             sent[k, j] = time.monotonic()
     # the raw round trip, at the same rate, with an echo process connected to us
     rtt = []
@@ -371,29 +378,47 @@ def memory_hour(hours: float) -> dict:
 
 
 # ------------------------------------------------------------------ report
-def markdown(res: dict) -> str:
+def _table(rows: list[dict]) -> list[str]:
+    lines = [
+        "| rate | sources | shifts in time / received / samples | latency p50 | p99 | max | "
+        "Zenoh RTT p50 | p99 | max | learner/sample p50 | p99 | load (1 min) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    nan = float("nan")
+    for r in rows:
+        la, z, ln = r["latency"], r["zenoh_round_trip"], r["learner_time_per_sample_us"]
+        lines.append(
+            f"| {r['rate_hz']:g} Hz | {r['sources']} | {r['shifts_in_time']} / "
+            f"{r['shifts_received']} / {r['samples']} | "
+            f"{la.get('p50_ms', nan):.3f} ms | {la.get('p99_ms', nan):.3f} ms | "
+            f"{la.get('max_ms', nan):.2f} ms | {z.get('p50_ms', nan):.3f} ms | "
+            f"{z.get('p99_ms', nan):.3f} ms | {z.get('max_ms', nan):.2f} ms | "
+            f"{ln.get('p50', nan):.0f} us | {ln.get('p99', nan):.0f} us | "
+            f"{r['load_average'][0]:.2f} |"
+        )
+    return lines
+
+
+def markdown(res: dict, before: dict | None = None) -> str:
     lines = [
         "# Live link: latency, learner time, memory",
         "",
         "`python benchmarks/bench_live.py` on a 2-core machine shared with other jobs "
-        "(load averages in `live.json`). Latency: source sample published -> target "
-        "shift received (the learner and the target as `pmol node` processes, the sources "
-        "emulated by one process), against Zenoh's raw round trip (ping -> echo -> pong, "
-        "same payload size and rate, same run).",
+        "(the load average of each run in the last column and in `live.json`). Latency: "
+        "source sample published -> target shift received (the learner and the target as "
+        "`pmol node` processes, the sources emulated by one process), against Zenoh's raw "
+        "round trip (ping -> echo -> pong, same payload size and rate, same run).",
         "",
-        "| rate | sources | shifts | latency p50 | p99 | max | Zenoh RTT p50 | p99 | max | "
-        "learner/sample p50 | p99 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "A shift is *in time* when it reached the target before the target flew its sample: "
+        "the target flies sample `i` at `epoch + i dt` if its shift is in, else `wait = dt/2` "
+        "later without it (counted `late` in its drops). With a lead of one sample the "
+        "source sample the shift needs is published at that same instant `epoch + i dt`, so "
+        "the whole chain (the emulator signing and putting 16 samples, two hops, the "
+        "learner) has `dt/2` (5 ms at 100 Hz, 1 ms at 500 Hz): shifts that miss it are "
+        "received, not lost.",
+        "",
+        *_table(res["latency"]),
     ]
-    for r in res["latency"]:
-        la, z, ln = r["latency"], r["zenoh_round_trip"], r["learner_time_per_sample_us"]
-        lines.append(
-            f"| {r['rate_hz']:g} Hz | {r['sources']} | {r['shifts_in_time']}/{r['samples']} | "
-            f"{la.get('p50_ms', float('nan')):.3f} ms | {la.get('p99_ms', float('nan')):.3f} ms | "
-            f"{la.get('max_ms', float('nan')):.2f} ms | {z.get('p50_ms', float('nan')):.3f} ms | "
-            f"{z.get('p99_ms', float('nan')):.3f} ms | {z.get('max_ms', float('nan')):.2f} ms | "
-            f"{ln.get('p50', float('nan')):.0f} us | {ln.get('p99', float('nan')):.0f} us |"
-        )
     lines += ["", "Streaming filters alone (this process, median of 3):", ""]
     lines += [
         f"- {s['sources']} sources: {s['us_per_source_sample']} us per source sample"
@@ -408,6 +433,29 @@ def markdown(res: dict) -> str:
         + f"; growth after the first 5 min: {m['rss_growth_mb_after_first_5_min']} MB.",
         "",
     ]
+    if before is not None:
+        lines += [
+            "## Before the latency work (`live_before.json`)",
+            "",
+            "Same benchmark before: express publishers (one socket write per put, in the "
+            "caller), each subscriber's callbacks in a Python thread of their own, the "
+            "status file (atomic write with fsync) and the record's fsync in the node's "
+            "loop, the emulator signing and putting one sample after the other, a shift "
+            "published only after the node's whole queue was handled.",
+            "",
+            *_table(before["latency"]),
+            "",
+        ]
+    if res.get("baseline_same_session"):
+        lines += [
+            "The code before the latency work, rerun just after on the same machine "
+            "(`baseline_same_session` in `live.json`; latency part only):",
+            "",
+            *_table(res["baseline_same_session"]),
+            "",
+        ]
+    if res.get("notes"):
+        lines += [res["notes"], ""]
     return "\n".join(lines)
 
 
@@ -442,8 +490,10 @@ def main() -> None:
         res["streaming"].append(streaming_time(n, 0.01))
     res["memory"] = memory_hour(0.1 if args.quick else 1.0)
     (out / "live.json").write_text(json.dumps(res, indent=1) + "\n")
-    (out / "live.md").write_text(markdown(res))
-    print(markdown(res))
+    before_path = out / "live_before.json"
+    before = json.loads(before_path.read_text()) if before_path.is_file() else None
+    (out / "live.md").write_text(markdown(res, before))
+    print(markdown(res, before))
 
 
 if __name__ == "__main__":

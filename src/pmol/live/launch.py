@@ -53,6 +53,16 @@ __all__ = [
 
 log = logging.getLogger("pmol.live")
 
+#: The interpreter's thread switch interval in a node (s; Python's default is 5 ms).
+#: Zenoh's threads hand each received message over under the GIL: while the node's loop
+#: computes, a message waits for the GIL up to this long before Python switches.
+SWITCH_INTERVAL = 2e-4
+
+
+def _prompt_switching() -> None:
+    if sys.getswitchinterval() > SWITCH_INTERVAL:
+        sys.setswitchinterval(SWITCH_INTERVAL)
+
 
 def write_json(path: str | os.PathLike, obj: Any) -> None:
     """Write ``obj`` as JSON atomically (non-finite numbers as null)."""
@@ -101,16 +111,63 @@ def zenoh_config(zenoh: str | os.PathLike | None, endpoint: str, *, listen: bool
 
 
 class _StatusWriter:
+    """Rewrites a node's status file every ``period`` s, off the node's loop.
+
+    The loop only takes the status (a dict, ~15 us); a writer thread serializes it and
+    writes it atomically (with an fsync: 2-7 ms on a loaded machine, which in the loop
+    delayed every sample that arrived meanwhile). ``force`` writes in the caller's
+    thread, after any write under way (the final status).
+    """
+
     def __init__(self, path: Path | None, period: float = 1.0) -> None:
         self.path, self.period, self._next = path, period, 0.0
+        self._pending: dict | None = None
+        self._cv = threading.Condition()
+        self._busy = False
+        self._thread: threading.Thread | None = None
 
     def __call__(self, node: Any, force: bool = False) -> None:
         if self.path is None:
             return
         now = time.monotonic()
-        if force or now >= self._next:
+        if force:
+            with self._cv:
+                self._pending = None
+                while self._busy:
+                    self._cv.wait()
+                self._busy = True
+            try:
+                write_json(self.path, node.status())
+            finally:
+                with self._cv:
+                    self._busy = False
+                    self._cv.notify_all()
+            return
+        if now >= self._next:
             self._next = now + self.period
-            write_json(self.path, node.status())
+            snapshot = node.status()
+            with self._cv:
+                self._pending = snapshot  # an unwritten older one is superseded
+                self._cv.notify_all()
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, daemon=True)
+                self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None or self._busy:
+                    self._cv.wait()
+                snapshot, self._pending = self._pending, None
+                self._busy = True
+            try:
+                write_json(self.path, snapshot)
+            except Exception as exc:  # pragma: no cover - a full disk: keep flying
+                log.warning("could not write %s: %s", self.path, exc)
+            finally:
+                with self._cv:
+                    self._busy = False
+                    self._cv.notify_all()
 
 
 def run_learner(
@@ -139,6 +196,7 @@ def run_learner(
         out_dir.mkdir(parents=True, exist_ok=True)
     status = _StatusWriter(None if out_dir is None else out_dir / "learner_status.json")
     transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=True), congestion="block")
+    _prompt_switching()
     try:
         run_node(
             node,
@@ -278,6 +336,7 @@ def run_vehicle(
         except ValueError:
             raise InputError("stdin", "the start time (Unix s) after ready", line) from None
 
+    _prompt_switching()
     try:
         run_node(
             node, transport, stop=stop, linger=linger, timeout=timeout, on_tick=status, ready=ready

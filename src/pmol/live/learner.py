@@ -141,6 +141,7 @@ class _Learner:
     streaming: StreamingLearner
     sources: list[int]
     held: list[Packet] = field(default_factory=list)
+    ref_list: list = field(default_factory=list)
     published: int = 0
     dropped_unheard: int = 0
 
@@ -247,7 +248,14 @@ class LearnerNode:
             li = len(self._learners)
             used = [(k, t) for k, t in enumerate(spec.terms) if t.weight != 0]
             self._learners.append(
-                _Learner(spec, spec.name, lref, streaming, [t.source for _, t in used])
+                _Learner(
+                    spec,
+                    spec.name,
+                    lref,
+                    streaming,
+                    [t.source for _, t in used],
+                    ref_list=lref.tolist(),
+                )
             )
             for k, t in used:
                 by_index[t.source].consumers.append((li, k))
@@ -331,20 +339,22 @@ class LearnerNode:
             return
         src.last_heard = now
         src.silent = False
+        # plain float arithmetic on the 3-tuples (numpy costs more than it saves here)
+        r0, r1, r2 = msg.ref
+        p0, p1, p2 = msg.pos
         if msg.i < self.length:
-            expected = src.ref_list[msg.i]
-            tol = 1e-9 * max(1.0, max(abs(e) for e in expected))
-            if max(abs(a - b) for a, b in zip(msg.ref, expected, strict=True)) > tol:
+            e0, e1, e2 = src.ref_list[msg.i]
+            tol = 1e-9 * max(1.0, abs(e0), abs(e1), abs(e2))
+            if max(abs(r0 - e0), abs(r1 - e1), abs(r2 - e2)) > tol:
                 self.drops.count("mismatch", src.name, f"ref of sample {msg.i} is not the route's")
                 return
-        off = max(abs(a - b) for a, b in zip(msg.pos, msg.ref, strict=True))
-        if off > self.max_error or max(abs(c) for c in msg.shift) > self.max_error:
-            self.drops.count(
-                "absurd", src.name, f"sample {msg.i} off its route by > {self.max_error} m"
-            )
+        s0, s1, s2 = shift = msg.shift
+        h = (r0 - p0, r1 - p1, r2 - p2)  # route - position: the same doubles as numpy's
+        lim = self.max_error
+        if max(abs(h[0]), abs(h[1]), abs(h[2])) > lim or max(abs(s0), abs(s1), abs(s2)) > lim:
+            self.drops.count("absurd", src.name, f"sample {msg.i} off its route by > {lim} m")
             return
-        ref, pos, shift = np.array(msg.ref), np.array(msg.pos), np.array(msg.shift)
-        why = src.window.offer(msg.i, (ref, pos, shift))
+        why = src.window.offer(msg.i, (h, shift))
         if why is not None:
             if why != "duplicate" or not msg.resent:
                 self.drops.count(why, src.name, f"sample {msg.i}")
@@ -356,8 +366,7 @@ class LearnerNode:
         self.learn_time.add(time.perf_counter() - tic)
 
     def _feed(self, src: _Source, now: float) -> None:
-        for _i, (ref, pos, shift) in src.window.release():
-            h = ref - pos
+        for _i, (h, shift) in src.window.release():
             for li, k in src.consumers:
                 L = self._learners[li]
                 first = L.emitted
@@ -391,9 +400,12 @@ class LearnerNode:
         return next(s for s in self._sources.values() if s.index == index)
 
     def _publish(self, L: _Learner, first: int, shifts: list[NDArray], now: float) -> None:
+        ref = L.ref_list
         for n, s in enumerate(shifts):
             i = first + n
-            pkt = self.sender.shift(L.vehicle, i, now, s, L.ref[i] + s)
+            s0, s1, s2 = s.tolist()
+            r0, r1, r2 = ref[i]
+            pkt = self.sender.shift(L.vehicle, i, now, (s0, s1, s2), (r0 + s0, r1 + s1, r2 + s2))
             L.held.append(pkt)
         self._flush_held(L)
 

@@ -179,19 +179,24 @@ class Gate:
         self._window = window
         self._max_skew = max_skew
         self._replay: dict[str, ReplayWindow] = {}
+        self._keys: dict[str, tuple[str, str, str]] = {}  # key -> (vehicle, kind, signer)
         self.admitted = 0
 
     def admit(self, key: str, payload: bytes, attachment: bytes | None) -> Message | None:
         """The decoded message, or None (counted) when any check fails."""
-        parsed = parse_key(key)
-        if parsed is None or parsed[0] != self.fleet:
-            self.drops.count("unknown_vehicle", "?", f"key {key!r}")
-            return None
-        _, vehicle, kind = parsed
-        if vehicle not in self.known:
-            self.drops.count("unknown_vehicle", vehicle, f"key {key!r}")
-            return None
-        signer = signer_of(kind, vehicle)
+        known = self._keys.get(key)
+        if known is None:
+            parsed = parse_key(key)
+            if parsed is None or parsed[0] != self.fleet:
+                self.drops.count("unknown_vehicle", "?", f"key {key!r}")
+                return None
+            _, vehicle, kind = parsed
+            if vehicle not in self.known:
+                self.drops.count("unknown_vehicle", vehicle, f"key {key!r}")
+                return None
+            # only the scenario's keys are remembered (a bounded set)
+            known = self._keys[key] = (vehicle, kind, signer_of(kind, vehicle))
+        vehicle, kind, signer = known
         if len(payload) > MAX_MESSAGE_BYTES:
             self.drops.count("oversized", signer, f"{len(payload)} bytes")
             return None

@@ -7,11 +7,18 @@ header and first two rows are written by :func:`~pmol.io.records.write_record` i
 whole lines at a time, every ``flush`` seconds (default 0.5 s) and on close, each
 append followed by ``fsync``. A ``kill -9`` therefore leaves a file that reads, with
 every sample flown up to the last append.
+
+The periodic appends (formatting, ``write``, ``fsync``: 2-7 ms on a loaded machine) run
+in a writer thread, in order, so that the vehicle's loop never waits for the disk;
+:meth:`RecordWriter.flush` and :meth:`RecordWriter.close` wait until everything
+handed over is on disk.
 """
 
 from __future__ import annotations
 
 import os
+import queue
+import threading
 import time
 from pathlib import Path
 
@@ -67,6 +74,9 @@ class RecordWriter:
         self._last_flush = time.monotonic()
         self.rows_written = 0
         self._closed = False
+        self._jobs: queue.Queue | None = None
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
 
     def append(
         self, t: float, ref: ArrayLike, setpoint: ArrayLike, pos: ArrayLike, shift: ArrayLike
@@ -79,7 +89,7 @@ class RecordWriter:
         if self._fd is None and len(self._rows) >= 2:
             self._start_file()
         elif self._fd is not None and time.monotonic() - self._last_flush >= self.flush_every:
-            self.flush()
+            self._hand_over()
 
     def _start_file(self) -> None:
         if tuple(COLUMNS) != _ROW:  # pragma: no cover - guards a change of the record format
@@ -104,20 +114,48 @@ class RecordWriter:
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
         self.flush()
 
-    def flush(self) -> None:
-        """Append the buffered rows (whole lines, one write) and fsync."""
+    def _hand_over(self) -> None:
+        """Give the buffered rows to the writer thread (started on first use)."""
         self._last_flush = time.monotonic()
         if self._fd is None or not self._rows:
             return
-        text = "".join(",".join(f"{x:.17g}" for x in row) + "\n" for row in self._rows)
-        data = text.encode("ascii")
-        view = memoryview(data)
+        if self._thread is None:
+            self._jobs = queue.Queue()
+            self._thread = threading.Thread(target=self._writer, daemon=True)
+            self._thread.start()
+        rows, self._rows = self._rows, []
+        self._jobs.put(rows)
+
+    def _writer(self) -> None:
+        while True:
+            rows = self._jobs.get()
+            try:
+                if rows is not None and self._error is None:
+                    self._append(rows)
+            except BaseException as exc:  # pragma: no cover - a full disk: report on close
+                self._error = exc
+            finally:
+                self._jobs.task_done()
+            if rows is None:
+                return
+
+    def _append(self, rows: list[list[float]]) -> None:
+        text = "".join(",".join(f"{x:.17g}" for x in row) + "\n" for row in rows)
+        view = memoryview(text.encode("ascii"))
         while view:
             n = os.write(self._fd, view)
             view = view[n:]
         os.fsync(self._fd)
-        self.rows_written += len(self._rows)
-        self._rows = []
+        self.rows_written += len(rows)
+
+    def flush(self) -> None:
+        """Append the buffered rows (whole lines, one write) and fsync; wait for it."""
+        self._hand_over()
+        if self._jobs is not None:
+            self._jobs.join()
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise err
 
     def close(self) -> None:
         """Append what is left and close the file."""
@@ -126,10 +164,16 @@ class RecordWriter:
         self._closed = True
         if self._fd is None and len(self._rows) == 1:
             self._rows = []  # one sample is no record
-        self.flush()
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
+        try:
+            self.flush()
+        finally:
+            if self._thread is not None:
+                self._jobs.put(None)
+                self._thread.join()
+                self._thread = None
+            if self._fd is not None:
+                os.close(self._fd)
+                self._fd = None
 
     def __enter__(self) -> RecordWriter:
         return self

@@ -3,7 +3,8 @@
 The node's own thread does all the work; Zenoh's callback threads only put the
 received messages in a queue (they must not block or call Zenoh). The loop sleeps
 until the next message or the node's next wake-up, hands every message to the node
-with the time it arrived, lets it tick and publishes what it produced.
+with the time it arrived (publishing at once what a message produced: a shift does not
+wait for the rest of the queue), lets it tick and publishes what it produced.
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ def run_node(
     if ready is not None:
         ready(node)
     stop = stop or threading.Event()
+    sent = getattr(node, "sent", None)
     t0 = clock()
     done_at: float | None = None
     while not stop.is_set():
@@ -81,15 +83,21 @@ def run_node(
             item = None
         while item is not None:
             node.on_message(*item)
+            # what a message made (a shift) leaves at once, not after the queue is drained
+            _publish(node, transport, sent)
             try:
                 item = inbox.get_nowait()
             except queue.Empty:
                 item = None
         node.tick(clock())
-        sent = getattr(node, "sent", None)
-        for p in node.take_outbox():
-            transport.publish(p)
-            if sent is not None:
-                sent(p, time.monotonic())
+        _publish(node, transport, sent)
         if on_tick is not None:
             on_tick(node)
+
+
+def _publish(node: Any, transport: Any, sent: Callable[[Any, float], None] | None) -> None:
+    out = node.take_outbox()
+    for p in out:
+        transport.publish(p)
+        if sent is not None:
+            sent(p, time.monotonic())

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
+from itertools import accumulate
 
 __all__ = ["Histogram"]
 
@@ -43,25 +45,32 @@ class Histogram:
 
     def percentile(self, q: float) -> float:
         """The ``q``-th percentile (0..100) in seconds (NaN when empty)."""
+        return self.percentiles([q])[0]
+
+    def percentiles(self, qs: list[float]) -> list[float]:
+        """Several percentiles (0..100) in seconds, from one pass over the bins."""
         if self.count == 0:
-            return math.nan
-        rank = max(1, math.ceil(q / 100.0 * self.count))
-        seen = 0
-        for b, n in enumerate(self._bins):
-            seen += n
-            if seen >= rank:
-                edge = self.LOW * self.STEP**b
-                return min(edge, self.max)
-        return self.max  # pragma: no cover
+            return [math.nan] * len(qs)
+        cum = list(accumulate(self._bins))  # C loops: ~30 us for the 2300 bins
+        out = []
+        for q in qs:
+            rank = max(1, math.ceil(q / 100.0 * self.count))
+            b = bisect_left(cum, rank)  # the first bin where the count reaches the rank
+            if b >= len(cum):  # pragma: no cover - rank <= count = cum[-1]
+                out.append(self.max)
+                continue
+            out.append(min(self.LOW * self.STEP**b, self.max))
+        return out
 
     def summary(self, scale: float = 1e6) -> dict:
         """``{"count", "p50", "p99", "max", "mean"}`` in ``1/scale`` s (default microseconds)."""
         if self.count == 0:
             return {"count": 0}
+        p50, p99 = self.percentiles([50, 99])
         return {
             "count": self.count,
-            "p50": round(self.percentile(50) * scale, 3),
-            "p99": round(self.percentile(99) * scale, 3),
+            "p50": round(p50 * scale, 3),
+            "p99": round(p99 * scale, 3),
             "max": round(self.max * scale, 3),
             "mean": round(self.total / self.count * scale, 3),
         }

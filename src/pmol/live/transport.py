@@ -8,10 +8,19 @@ connect to it), never all interfaces. :func:`load_config` reads a Zenoh JSON5 fi
 Zenoh's defaults (every interface, multicast). :func:`tls_config` writes the TLS and
 mutual-TLS (client certificate) settings.
 
-:class:`ZenohTransport` declares one publisher per key (express, real-time priority,
-``DROP`` congestion control: a node's loop never blocks on the network; what is lost is
-asked for again or ramps out), and subscribers whose callbacks only hand the message
-over (Zenoh's threads must not block or call Zenoh). Sessions are closed explicitly.
+:class:`ZenohTransport` declares one publisher per key (real-time priority, ``DROP``
+congestion control: a node's loop never blocks on the network; what is lost is asked
+for again or ramps out), and subscribers whose callbacks only hand the message over
+(Zenoh's threads must not block or call Zenoh). Sessions are closed explicitly.
+
+Publishers are not ``express`` by default: a put then only queues the message for
+Zenoh's transmit thread (about 2 us of the caller's CPU, against about 35 us for an
+express put, which writes to the socket in the caller), and the messages a node puts
+in one burst (a learner's shifts and requests, the samples of an emulated fleet) leave
+in one batch, hence one wake-up of the receiver. On loopback a single message is as
+fast either way (a round trip of 0.3-0.5 ms); a burst of 16 arrives whole in 0.4-0.5
+ms instead of 1.5 ms (``benchmarks/results/live/live.md``). Zenoh still sends a batch
+at once when nothing else is queued: batching delays messages only under back-pressure.
 """
 
 from __future__ import annotations
@@ -135,14 +144,23 @@ class ZenohTransport:
     congestion
         ``"drop"`` (never block the caller: a vehicle's loop) or ``"block"`` (never drop:
         the learner, and simulated vehicles on a virtual clock).
+    express
+        Declare the publishers ``express`` (each put written at once, in the caller's
+        thread, never batched); the default batches (see the module doc).
     """
 
     def __init__(
-        self, config: Any, faults: FaultPlan | None = None, *, congestion: str = "drop"
+        self,
+        config: Any,
+        faults: FaultPlan | None = None,
+        *,
+        congestion: str = "drop",
+        express: bool = False,
     ) -> None:
         if congestion not in ("drop", "block"):
             raise InputError("congestion", "'drop' or 'block'", congestion)
         self.congestion = congestion
+        self.express = bool(express)
         zenoh = import_zenoh()
         self._z = zenoh
         try:
@@ -169,7 +187,7 @@ class ZenohTransport:
                 if self.congestion == "drop"
                 else z.CongestionControl.BLOCK,
                 priority=z.Priority.REAL_TIME,
-                express=True,
+                express=self.express,
             )
             self._pubs[key] = pub
         return pub
@@ -211,7 +229,14 @@ class ZenohTransport:
                 None if att is None else att.to_bytes(),
             )
 
-        self._subs.append(self.session.declare_subscriber(key, _cb))
+        # run in Zenoh's receiving thread (our callback only queues): without it Zenoh
+        # runs each subscriber's callbacks in a Python thread of its own, one more
+        # thread to wake, and hand the interpreter lock to, per message
+        try:
+            handler = self._z.handlers.Callback(_cb, indirect=False)
+        except (AttributeError, TypeError):  # pragma: no cover - a Zenoh without it
+            handler = _cb
+        self._subs.append(self.session.declare_subscriber(key, handler))
 
     def matched(self, key: str) -> bool:
         """Whether a subscriber of ``key`` is connected."""

@@ -80,6 +80,22 @@ def _msgpack():
     return msgpack
 
 
+_UNPACKB = None
+_PACKB = None
+
+
+def _unpacker():
+    global _UNPACKB
+    _UNPACKB = _msgpack().unpackb
+    return _UNPACKB
+
+
+def _packer():
+    global _PACKB
+    _PACKB = _msgpack().packb
+    return _PACKB
+
+
 def check_name(where: str, name: str) -> str:
     """A fleet or vehicle name usable as one key segment (letters, digits, ``_-.``)."""
     ok = isinstance(name, str) and 0 < len(name) <= 64
@@ -178,7 +194,7 @@ def encode(msg: Message, fleet: str) -> bytes:
         m.update(t=float(msg.t), status=msg.status)
     else:
         raise InputError("msg", "a Sample, Shift, Request or Status", type(msg).__name__)
-    data = _msgpack().packb(m, use_bin_type=True)
+    data = (_PACKB or _packer())(m, use_bin_type=True)
     if len(data) > MAX_MESSAGE_BYTES:
         raise WireError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
     return data
@@ -205,17 +221,19 @@ def _float(m: Mapping, name: str) -> float:
     return x
 
 
+_NUMBER = (float, int)  # exact types: msgpack gives float or int, never bool for a number
+_isfinite = math.isfinite
+
+
 def _vec(m: Mapping, name: str) -> Vec3:
     x = m.get(name)
     if type(x) is not list or len(x) != 3:
         raise WireError("malformed", f"{name!r} is not a list of 3 numbers")
     a, b, c = x
-    for v in x:
-        t = type(v)
-        if t is not float and t is not int:
-            raise WireError("malformed", f"{name!r} is not a list of 3 numbers")
+    if type(a) not in _NUMBER or type(b) not in _NUMBER or type(c) not in _NUMBER:
+        raise WireError("malformed", f"{name!r} is not a list of 3 numbers")
     a, b, c = float(a), float(b), float(c)
-    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+    if not (_isfinite(a) and _isfinite(b) and _isfinite(c)):
         raise WireError("nonfinite", f"{name!r} holds {[a, b, c]}")
     return (a, b, c)
 
@@ -231,9 +249,9 @@ def decode(kind: str, payload: bytes, fleet: str, vehicle: str) -> Message:
     """
     if len(payload) > MAX_MESSAGE_BYTES:
         raise WireError("oversized", f"{len(payload)} bytes > {MAX_MESSAGE_BYTES}")
-    msgpack = _msgpack()
+    unpackb = _UNPACKB or _unpacker()
     try:
-        m = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True)
+        m = unpackb(payload, raw=False, strict_map_key=True, use_list=True)
     except Exception as exc:  # msgpack raises several unrelated types on bad input
         raise WireError("malformed", f"not msgpack ({type(exc).__name__})") from None
     if not isinstance(m, dict):
