@@ -288,6 +288,7 @@ def latency_run(n_sources: int, rate: float, duration: float, tmp: Path) -> dict
     received = {int(i): t for i, t in timing["shift_received"].items()}
     leads = {n: 1 for n in emu_res["sent"]}
     lat = end_to_end(emu_res["sent"], received, leads)
+    lat_first = end_to_end(emu_res["sent"], received, leads, since="first")
     learner_st = json.loads((d / "learner_status.json").read_text())
     target_st = json.loads((d / "target_status.json").read_text())
     rtt = np.asarray(emu_res["rtt"])
@@ -297,6 +298,7 @@ def latency_run(n_sources: int, rate: float, duration: float, tmp: Path) -> dict
         "sources": n_sources,
         "samples": N,
         "latency": summarize(lat),
+        "latency_from_first": summarize(lat_first),
         "zenoh_round_trip": summarize(rtt),
         "shifts_received": len(received),
         "shifts_in_time": target_st["shifts_applied"],
@@ -381,17 +383,20 @@ def memory_hour(hours: float) -> dict:
 def _table(rows: list[dict]) -> list[str]:
     lines = [
         "| rate | sources | shifts in time / received / samples | latency p50 | p99 | max | "
-        "Zenoh RTT p50 | p99 | max | learner/sample p50 | p99 | load (1 min) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "from first p50 | p99 | Zenoh RTT p50 | p99 | max | learner/sample p50 | p99 | "
+        "load (1 min) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     nan = float("nan")
     for r in rows:
         la, z, ln = r["latency"], r["zenoh_round_trip"], r["learner_time_per_sample_us"]
+        lf = r.get("latency_from_first", {})
         lines.append(
             f"| {r['rate_hz']:g} Hz | {r['sources']} | {r['shifts_in_time']} / "
             f"{r['shifts_received']} / {r['samples']} | "
             f"{la.get('p50_ms', nan):.3f} ms | {la.get('p99_ms', nan):.3f} ms | "
-            f"{la.get('max_ms', nan):.2f} ms | {z.get('p50_ms', nan):.3f} ms | "
+            f"{la.get('max_ms', nan):.2f} ms | {lf.get('p50_ms', nan):.3f} ms | "
+            f"{lf.get('p99_ms', nan):.3f} ms | {z.get('p50_ms', nan):.3f} ms | "
             f"{z.get('p99_ms', nan):.3f} ms | {z.get('max_ms', nan):.2f} ms | "
             f"{ln.get('p50', nan):.0f} us | {ln.get('p99', nan):.0f} us | "
             f"{r['load_average'][0]:.2f} |"

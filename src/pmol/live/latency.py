@@ -14,6 +14,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from pmol.errors import InputError
+
 __all__ = ["end_to_end", "summarize"]
 
 
@@ -21,6 +23,8 @@ def end_to_end(
     sent: Mapping[str, Sequence[float]],
     received: Mapping[int, float],
     leads: Mapping[str, int],
+    *,
+    since: str = "last",
 ) -> NDArray[np.float64]:
     """Latencies (s) of the target's shifts, in sample order.
 
@@ -32,7 +36,14 @@ def end_to_end(
         Per target sample ``i``, the monotonic time its shift was received.
     leads
         Per source the target learns from, its lead (samples).
+    since
+        ``"last"``: from the publication of the last of the samples the shift needs (the
+        chain's own latency); ``"first"``: from the first of them (what a vehicle that
+        waits for the shift sees when its sources publish at the same instant).
     """
+    if since not in ("last", "first"):
+        raise InputError("since", "'last' or 'first'", since)
+    pick = max if since == "last" else min
     out = []
     for i in sorted(received):
         need = []
@@ -44,7 +55,7 @@ def end_to_end(
                 break
             need.append(times[j])
         if need:
-            out.append(received[i] - max(need))
+            out.append(received[i] - pick(need))
     return np.asarray(out, dtype=float)
 
 
