@@ -45,14 +45,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pmol.errors import InputError, LearningError, ModelError, OptionalDependencyError
+from pmol.errors import InputError, LearningError, ModelError
 from pmol.limits.diagnose import LimitsInfeasibleError, check_limits
+from pmol.limits.outputs import (
+    output_activity,
+    output_box,
+    predicted_outputs,
+    solve_with_outputs,
+)
 from pmol.limits.problem import (
     ACTIVE_RTOL,
     AXES,
@@ -63,6 +68,7 @@ from pmol.limits.problem import (
     tracking_cost,
 )
 from pmol.limits.receding import Stats, WindowInfeasible, solve_receding, worst_status
+from pmol.limits.result import ConstrainedShift, LimitActivity, SolverInfo
 from pmol.limits.solve import DEFAULT_OSQP_OPTIONS, DEFAULT_SOLVER, SOLVERS, check_solver
 from pmol.lti.statespace import DiscreteSS, check_dt
 from pmol.validate import sample_period
@@ -85,137 +91,20 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class LimitActivity:
-    """How one limit on one axis was used.
+WEIGHT_SHIFT = 1e-6
+"""Default ``weight_shift`` with setpoint limits only (a regulariser)."""
 
-    Attributes
-    ----------
-    limit
-        ``"max_shift"``, ``"max_speed"`` or ``"max_accel"``.
-    axis
-        ``"x"``, ``"y"`` or ``"z"``.
-    bound
-        The limit (m, m/s or m/s^2).
-    active_samples
-        Samples where the constrained quantity of the result is within
-        :data:`ACTIVE_RTOL` (relative) of the bound.
-    peak_before
-        Largest ``|quantity|`` with ``s_hat`` (same unit as ``bound``).
-    peak_after
-        Largest ``|quantity|`` with the returned shift (never above ``bound``).
-    """
+WEIGHT_OUTPUTS = 1e-3
+"""Default ``weight_shift`` with output bounds.
 
-    limit: str
-    axis: str
-    bound: float
-    active_samples: int
-    peak_before: float
-    peak_after: float
-
-
-@dataclass(frozen=True)
-class SolverInfo:
-    """What the solver did.
-
-    Attributes
-    ----------
-    solver
-        The solver's name (a key of :data:`SOLVERS`).
-    status
-        The solver's status of the main solve (the worst over the windows), or
-        ``"not needed"`` when ``s_hat`` already met every limit.
-    iterations
-        Solver iterations, summed over the QPs solved, repair solves included.
-    time
-        Wall time of the whole call (s), set-up and checks included.
-    solve_time
-        Time spent inside the solver (s), summed over the QPs.
-    objective
-        The QP objective of the returned shift (m^2), see :func:`shift_objective`.
-    windows
-        Number of QPs solved: windows times independent axis groups (a decoupled
-        closed loop is solved axis by axis: 3 for the whole horizon).
-    repaired
-        QPs whose solution needed the feasibility repair (:mod:`pmol.limits.repair`).
-    excess_before_repair
-        The largest violation of a bound by a solver's result before any repair, relative
-        to the bound (``<= 0``: none; ``None`` where nothing was solved).
-    notes
-        Anything worth knowing.
-    """
-
-    solver: str
-    status: str
-    iterations: int
-    time: float
-    solve_time: float
-    objective: float
-    windows: int
-    repaired: int
-    excess_before_repair: float | None = None
-    notes: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class ConstrainedShift:
-    """A shift that keeps the commanded setpoint within its limits.
-
-    Attributes
-    ----------
-    shift : ndarray, shape (N, 3)
-        The shift (m) to add to the route.
-    activity : tuple of LimitActivity
-        One entry per given limit and axis.
-    solver : SolverInfo
-        Solver statistics.
-    cost_unconstrained, cost_constrained
-        Nominal tracking cost (m^2, :func:`tracking_cost`) with ``s_hat`` and with
-        ``shift``.
-    limits : dict
-        The limits used (``None`` where not given).
-    """
-
-    shift: NDArray[np.float64]
-    activity: tuple[LimitActivity, ...]
-    solver: SolverInfo
-    cost_unconstrained: float
-    cost_constrained: float
-    limits: dict[str, float | None] = field(default_factory=dict)
-
-    def activity_of(self, limit: str, axis: str) -> LimitActivity:
-        """The :class:`LimitActivity` of ``limit`` on ``axis``."""
-        for a in self.activity:
-            if a.limit == limit and a.axis == axis:
-                return a
-        raise InputError("limit", f"one of the given limits {sorted(self.limits)}", limit)
-
-    @property
-    def active_samples(self) -> int:
-        """Limit-axis-samples active, summed."""
-        return sum(a.active_samples for a in self.activity)
-
-    def to_frame(self):
-        """The activity as a pandas DataFrame (one row per limit and axis).
-
-        Raises
-        ------
-        OptionalDependencyError
-            If pandas is not installed (extra ``pmol[frame]``).
-        """
-        try:
-            import pandas as pd
-        except ImportError as exc:
-            raise OptionalDependencyError("pandas", "frame", "ConstrainedShift.to_frame") from exc
-        df = pd.DataFrame([a.__dict__ for a in self.activity])
-        df.attrs.update(
-            {
-                "status": self.solver.status,
-                "cost_unconstrained": self.cost_unconstrained,
-                "cost_constrained": self.cost_constrained,
-            }
-        )
-        return df
+A prediction held on an output bound sample by sample asks for the inverse of ``P``'s
+sampling zero (near ``-1`` for a relative degree 2 loop held by a ZOH): a shift that
+alternates at the Nyquist frequency. The weight damps it: on a minimum-jerk route whose
+geofence cuts 3 cm off the target's flight (``tests/test_limits_geofence.py``), the
+shift's content above ``1 / (4 dt)`` was 3.9 cm RMS at ``1e-6``, 5.6 mm at ``1e-4`` and
+2.1 mm at ``1e-3`` (the guard's chatter limit there: 2 cm), for a nominal tracking cost
+of 0.1505, 0.1505 and 0.1506 m^2.
+"""
 
 
 def check_limit_value(name: str, value: float | None) -> float | None:
@@ -282,11 +171,15 @@ def constrain_shift(
     max_shift: float | None = None,
     max_speed: float | None = None,
     max_accel: float | None = None,
-    weight_shift: float = 1e-6,
+    weight_shift: float | None = None,
     window: int | tuple[int, int] | None = None,
     solver: str = DEFAULT_SOLVER,
     solver_options: Mapping[str, Any] | None = None,
     start: ArrayLike | None = None,
+    geofence_min: ArrayLike | None = None,
+    geofence_max: ArrayLike | None = None,
+    max_overshoot: ArrayLike | None = None,
+    names: Mapping[str, str] | None = None,
 ) -> ConstrainedShift:
     """The shift closest in nominal output to ``s_hat`` whose commanded setpoint meets the limits.
 
@@ -310,7 +203,9 @@ def constrain_shift(
     max_shift, max_speed, max_accel
         Limits (m, m/s, m/s^2) on every axis; ``None`` leaves that limit out.
     weight_shift
-        Weight ``w >= 0`` of ``|s - s_hat|^2`` (dimensionless, relative to the output term).
+        Weight ``w >= 0`` of ``|s - s_hat|^2`` (dimensionless, relative to the output term);
+        default :data:`WEIGHT_SHIFT` (``1e-6``), or :data:`WEIGHT_OUTPUTS` (``1e-3``) with
+        output bounds.
     window
         ``None``: one QP over the whole flight. ``W`` (int): receding windows of ``W``
         samples, keeping the first ``W // 2``; ``(W, keep)`` sets both. The shift at
@@ -326,6 +221,17 @@ def constrain_shift(
         The commanded setpoint before the flight (m), where the vehicle rests:
         ``c[-1] = c[-2] = start`` (default ``ref[0]``; a route that jumps at ``t_0``,
         such as a step route, starts from its start point, not its first sample).
+    geofence_min, geofence_max, max_overshoot
+        Output bounds (m, a number or one per axis; :mod:`pmol.limits.outputs`): the
+        predicted flight ``y = start + P (ref - start + s)`` stays, from ``t_1`` on, inside
+        the geofence box (absolute positions, as ``ref``) and within ``max_overshoot`` of
+        the range of the route and its start point. With any of them the QP is
+        :func:`pmol.limits.tracking.solve_tracking_qp` (``G = P``, the same objective),
+        over the whole flight (``window`` must be ``None``); the returned shift meets them
+        with zero tolerance on that prediction.
+    names
+        How the fields are named in messages (default ``{"geofence_max":
+        "limits.geofence_max", ...}``; the command line passes its options).
 
     Returns
     -------
@@ -339,6 +245,11 @@ def constrain_shift(
         (:mod:`pmol.limits.diagnose`): it names the scenario field (``limits.max_shift``),
         the axis, the first sample where no setpoint is left, and the smallest feasible
         value of each limit.
+    OutputBoundsInfeasibleError
+        (an :class:`~pmol.errors.InputError`) where no shift within the setpoint limits keeps
+        the predicted flight inside the output bounds (LPs after the QP found no solution,
+        :func:`pmol.limits.outputs.check_output_bounds`), naming the field, the axis and the
+        smallest feasible value of each output bound.
     LearningError
         Where a receding window is too short to stay feasible, or the solver fails.
     OptionalDependencyError
@@ -355,6 +266,9 @@ def constrain_shift(
         raise InputError("s_hat", f"an array of shape {ref.shape} (as ref)", s_hat.shape)
     _finite("ref", ref)
     _finite("s_hat", s_hat)
+    bounded = any(v is not None for v in (geofence_min, geofence_max, max_overshoot))
+    if weight_shift is None:
+        weight_shift = WEIGHT_OUTPUTS if bounded else WEIGHT_SHIFT
     w = float(weight_shift)
     if not (np.isfinite(w) and w >= 0):
         raise InputError("weight_shift", "a finite number >= 0", weight_shift)
@@ -370,9 +284,26 @@ def constrain_shift(
 
     q_hat = setpoint_quantities(ref, s_hat, dt, start)
     stats = Stats()
-    if all(np.all(np.abs(q_hat[k]) <= v) for k, v in limits.items()):
+    box = None
+    if bounded:
+        box = output_box(ref, start, geofence_min=geofence_min, geofence_max=geofence_max,
+                         max_overshoot=max_overshoot, names=names)  # fmt: skip
+        if window is not None and length < N:
+            raise InputError("window", "None (one QP over the flight) with output bounds", window)
+    y_hat = predicted_outputs(P, ref, s_hat, start) if box is not None else None
+    inside = box is None or bool(np.all(y_hat[1:] <= box.hi) and np.all(y_hat[1:] >= box.lo))
+    if inside and all(np.all(np.abs(q_hat[k]) <= v) for k, v in limits.items()):
         shift = s_hat.copy()
         status = "not needed"
+    elif box is not None:
+        shift, info_qp = solve_with_outputs(P, ref, s_hat, dt, limits, w, box, start, y_hat,
+                                       solver, solver_options)  # fmt: skip
+        stats.iterations, stats.solve_time = info_qp.iterations, info_qp.solve_time
+        stats.windows, stats.repaired = info_qp.windows, info_qp.repaired
+        if info_qp.excess_before_repair is not None:
+            stats.excess = info_qp.excess_before_repair
+        stats.notes.extend(info_qp.notes)
+        status = info_qp.status
     else:
         check_limits(ref, limits, dt, start)  # raises LimitsInfeasibleError, before any QP
         try:
@@ -434,4 +365,8 @@ def constrain_shift(
         cost_unconstrained=tracking_cost(P, ref, s_hat, start),
         cost_constrained=tracking_cost(P, ref, shift, start),
         limits=given,
+        outputs=()
+        if box is None
+        else output_activity(box, y_hat, predicted_outputs(P, ref, shift, start)),
+        output_bounds={} if box is None else {k: v.tolist() for k, v in box.given.items()},
     )

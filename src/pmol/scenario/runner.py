@@ -29,10 +29,10 @@ import numpy as np
 
 from pmol.errors import InputError, LearningError
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
-from pmol.models.vehicle import VehicleModel
 from pmol.progress import Progress, report
 from pmol.references.routes import Reference
 from pmol.scenario.design import learner_terms
+from pmol.scenario.iterations import iterate
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.schema import Scenario
 from pmol.sim.backends import Simulator, make_simulator
@@ -98,6 +98,34 @@ def _learn(
     )
 
 
+def _output_kw(sc: Scenario) -> dict:
+    """The ``[limits]`` output bounds as keywords of the limits layer (absolute, m)."""
+    lim = sc.limits
+    return {
+        "geofence_min": lim.geofence_min,
+        "geofence_max": lim.geofence_max,
+        "max_overshoot": lim.max_overshoot,
+    }
+
+
+def _transfer_limits(sc: Scenario, ref: Reference, s_hat: np.ndarray):
+    """The target's shift projected onto every ``[limits]`` bound by the limits QP."""
+    from pmol.limits.constraints import constrain_shift
+
+    lim = sc.limits
+    return constrain_shift(
+        sc.vehicles[sc.target].discrete,
+        ref.positions,
+        s_hat,
+        sc.dt,
+        max_shift=lim.max_shift,
+        max_speed=lim.max_speed,
+        max_accel=lim.max_accel,
+        start=ref.origin,
+        **(_output_kw(sc) if lim.bounds_outputs else {}),
+    )
+
+
 def _guard(
     sc: Scenario,
     learner: str,
@@ -107,6 +135,11 @@ def _guard(
     guard: str,
 ) -> ShiftAssessment:
     """Judge a learned shift before it is flown (refuse or warn, see the module doc)."""
+    box = None
+    if name == "target" and sc.limits.bounds_outputs:  # the geofence is the target's
+        from pmol.limits.outputs import output_box
+
+        box = output_box(ref.positions, ref.origin, **_output_kw(sc))
     a = assess_shift(
         ref.positions,
         learned.shift,
@@ -115,6 +148,7 @@ def _guard(
         start=ref.origin,
         saturated_samples=learned.saturated_samples,
         axes=learned.axes,
+        output_box=box,
     )
     if not a.ok:
         if guard == "refuse":
@@ -187,83 +221,6 @@ def identify_vehicles(
     return replace(sc, vehicles=vehicles), done
 
 
-def _iterate(sc: Scenario, ref: Reference, transfer: Flight, rng: np.random.Generator):
-    """``[iterations]``: the target flies the route again, learning from its last flight.
-
-    Trial 0 flies the transferred shift (or zero with ``start = "zero"``); the
-    returned flight is the last trial's.
-    """
-    from pmol.ilc.trials import run_trials
-
-    sim = _simulator(sc, sc.target)
-    origin = ref.origin
-
-    def fly(setpoint_dev):
-        return sim.fly(origin + setpoint_dev, origin) - origin
-
-    opts = dict(sc.iterations.options)
-    q = opts.pop("q_hz", None)
-    s0 = transfer.shift if sc.iterations.start == "transfer" else None
-    model = sc.vehicles[sc.target]
-    entry = opts.pop("entry", "setpoint")
-    if entry == "input":  # the plant-input signal's response, added to the flight
-        if not isinstance(sc.truth_of(sc.target), VehicleModel):
-            raise InputError(
-                "iterations.entry",
-                '"setpoint" for a simulated (RotorPy) target: "input" adds the input\'s '
-                "response by superposition, exact for a linear truth only",
-                entry,
-            )
-        model, gu_true = opts.pop("input_model"), opts.pop("input_truth")
-        fly_sp = fly
-
-        def fly(setpoint_dev, input_dev):
-            return fly_sp(setpoint_dev) + gu_true.discrete.run(input_dev)
-
-    lim = sc.limits
-    if entry == "input" and lim.constrains_setpoint:
-        raise InputError(
-            "limits.max_speed" if lim.max_speed is not None else "limits.max_accel",
-            'no speed or acceleration limit with iterations.entry = "input" (the setpoint '
-            "stays the route; max_shift bounds the input)",
-            lim.max_speed if lim.max_speed is not None else lim.max_accel,
-        )
-    if lim.constrains_setpoint or lim.bounds_outputs:  # every update is a QP
-        from pmol.ilc.constrained import TrialBounds
-
-        opts["bounds"] = TrialBounds(
-            max_speed=lim.max_speed,
-            max_accel=lim.max_accel,
-            geofence_min=None if lim.geofence_min is None else lim.geofence_min - origin,
-            geofence_max=None if lim.geofence_max is None else lim.geofence_max - origin,
-            max_overshoot=lim.max_overshoot,
-            where="limits.",
-            output_margin=sc.iterations.output_margin,
-        )
-        opts["step"] = sc.iterations.step
-    res = run_trials(
-        fly,
-        model,
-        ref.deviation(),
-        trials=sc.iterations.trials + 1,
-        law=sc.iterations.law,
-        s0=s0,
-        q=q,
-        noise_std=sc.truth.noise_std,
-        rng=rng,
-        uncertainty=sc.learning.uncertainty,
-        max_shift=sc.limits.max_shift,
-        entry=entry,
-        **opts,
-    )
-    last = len(res.rms) - 1
-    pos = ref.positions - res.errors[last]
-    meas = ref.positions - res.measured[last]
-    shift = res.shifts[last] if entry == "setpoint" else np.zeros_like(res.shifts[last])
-    final = Flight("target", sc.target, sc.dt, ref.positions, origin, pos, meas, shift)
-    return res, final
-
-
 def run_scenario(
     sc: Scenario, *, guard: str = "refuse", progress: Progress | None = None
 ) -> RunResult:
@@ -295,6 +252,8 @@ def run_scenario(
     sc, identified = identify_vehicles(sc, rng, progress=step if sc.identify else None)
     ref = sc.route.sample(sc.dt)
     N = ref.samples
+    if sc.limits.bounds_outputs:  # infeasible output bounds are refused before any flight
+        _transfer_limits(sc, ref, np.zeros((N, 3)))
     q = robust_filter(sc)
     flights: list[Flight] = []
     relay: dict[int, LearnedShift] = {}
@@ -371,35 +330,36 @@ def run_scenario(
         for t in learner_terms(sc, None, weights)
     ]
     step("learning the target's shift")
+    use_qp = sc.limits.constrains_setpoint or sc.limits.bounds_outputs
     learned, robust["target"] = _learn(
         sc,
         sc.target,
         terms,
         ref.positions,
         "target",
-        # with speed or acceleration limits the QP below bounds the shift too
-        max_shift=None if sc.limits.constrains_setpoint else sc.limits.max_shift,
+        # with speed, acceleration or output bounds the QP below bounds the shift too
+        max_shift=None if use_qp else sc.limits.max_shift,
         unit=unit,
+        # output bounds alone: the filter search judges the raw shift as without them
         verify=not sc.limits.constrains_setpoint,
     )
     constrained = None
-    if sc.limits.constrains_setpoint:
-        from pmol.limits.constraints import constrain_shift
-
-        constrained = constrain_shift(
-            sc.vehicles[sc.target].discrete,
-            ref.positions,
-            learned.raw,
-            sc.dt,
-            max_shift=sc.limits.max_shift,
-            max_speed=sc.limits.max_speed,
-            max_accel=sc.limits.max_accel,
-            start=ref.origin,
-        )
+    if use_qp:
+        constrained = _transfer_limits(sc, ref, learned.raw)
         learned.shift = constrained.shift
+        outs = ""
+        if constrained.outputs:
+            worst = max(constrained.outputs, key=lambda a: a.peak_before - a.value
+                        if a.bound == "y_max" else a.value - a.peak_before)  # fmt: skip
+            outs = (
+                f", {constrained.output_active_samples} active output-bound samples, predicted "
+                f"{worst.axis} {'max' if worst.bound == 'y_max' else 'min'} "
+                f"{worst.peak_before:.4g} -> {worst.peak_after:.4g} m against "
+                f"{worst.field} {worst.value:.4g} m"
+            )
         learned.warnings.append(
             f"target: the shift was projected onto the limits by a QP "
-            f"({constrained.active_samples} active limit samples, nominal tracking cost "
+            f"({constrained.active_samples} active limit samples{outs}, nominal tracking cost "
             f"{constrained.cost_unconstrained:.3g} -> {constrained.cost_constrained:.3g} m^2)"
         )
     guards["target"] = _guard(sc, sc.target, ref, learned, "target", guard)
@@ -409,7 +369,7 @@ def run_scenario(
     trials = None
     if sc.iterations.trials:
         step(f"{sc.iterations.trials} ILC trial(s) of the target")
-        trials, target = _iterate(sc, ref, target, rng)
+        trials, target = iterate(sc, ref, target, rng, guard)
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
     post = robust["target"].post
     conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty, post=post)
