@@ -380,6 +380,11 @@ def memory_hour(hours: float) -> dict:
 
 
 # ------------------------------------------------------------------ report
+def _ms(d: dict, key: str, digits: int = 3) -> str:
+    x = d.get(key)
+    return "-" if x is None else f"{x:.{digits}f} ms"
+
+
 def _table(rows: list[dict]) -> list[str]:
     lines = [
         "| rate | sources | shifts in time / received / samples | latency p50 | p99 | max | "
@@ -387,18 +392,16 @@ def _table(rows: list[dict]) -> list[str]:
         "load (1 min) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    nan = float("nan")
     for r in rows:
         la, z, ln = r["latency"], r["zenoh_round_trip"], r["learner_time_per_sample_us"]
         lf = r.get("latency_from_first", {})
         lines.append(
             f"| {r['rate_hz']:g} Hz | {r['sources']} | {r['shifts_in_time']} / "
             f"{r['shifts_received']} / {r['samples']} | "
-            f"{la.get('p50_ms', nan):.3f} ms | {la.get('p99_ms', nan):.3f} ms | "
-            f"{la.get('max_ms', nan):.2f} ms | {lf.get('p50_ms', nan):.3f} ms | "
-            f"{lf.get('p99_ms', nan):.3f} ms | {z.get('p50_ms', nan):.3f} ms | "
-            f"{z.get('p99_ms', nan):.3f} ms | {z.get('max_ms', nan):.2f} ms | "
-            f"{ln.get('p50', nan):.0f} us | {ln.get('p99', nan):.0f} us | "
+            f"{_ms(la, 'p50_ms')} | {_ms(la, 'p99_ms')} | {_ms(la, 'max_ms', 2)} | "
+            f"{_ms(lf, 'p50_ms')} | {_ms(lf, 'p99_ms')} | "
+            f"{_ms(z, 'p50_ms')} | {_ms(z, 'p99_ms')} | {_ms(z, 'max_ms', 2)} | "
+            f"{ln.get('p50', float('nan')):.0f} us | {ln.get('p99', float('nan')):.0f} us | "
             f"{r['load_average'][0]:.2f} |"
         )
     return lines
