@@ -440,6 +440,13 @@ def markdown(res: dict, before: dict | None = None) -> str:
         + ", ".join(f"{p['virtual_s'] / 60:.0f} min {p['rss_mb']} MB" for p in m["rss"])
         + f"; growth after the first 5 min: {m['rss_growth_mb_after_first_5_min']} MB.",
         "",
+        "The vehicle keeps its whole flight (10 floats a sample, what a restarted learner "
+        "asks for) in buffers written through when the node starts, so their memory is "
+        "committed before take-off; allocated with `np.empty`/`np.zeros` (before "
+        "2026-12-22) the OS committed their pages as the flight filled them and the RSS "
+        "grew 29.9 MB over the hour (80 bytes x 360,051 samples = 28.8 MB) with no "
+        "Python allocation growing.",
+        "",
     ]
     if before is not None:
         lines += [
@@ -471,6 +478,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short flights, 6 virtual minutes")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument(
+        "--memory-only",
+        action="store_true",
+        help="rerun the one-hour memory flight only, keeping the latency results in live.json",
+    )
     ap.add_argument("--emulate", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
     for opt in ("--scenario", "--keys", "--endpoint", "--listen", "--result"):
@@ -484,6 +496,15 @@ def main() -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.memory_only:
+        res = json.loads((out / "live.json").read_text())
+        res["memory"] = memory_hour(0.1 if args.quick else 1.0)
+        (out / "live.json").write_text(json.dumps(res, indent=1) + "\n")
+        before_path = out / "live_before.json"
+        before = json.loads(before_path.read_text()) if before_path.is_file() else None
+        (out / "live.md").write_text(markdown(res, before))
+        print(markdown(res, before))
+        return None
     res = {"latency": [], "streaming": [], "memory": None}
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
         for rate, duration in (

@@ -351,3 +351,13 @@ def test_overshoot_band_includes_the_start_point_as_the_transfer_does():
     box = output_box(r, start=np.zeros(3), max_overshoot=0.1)  # the transfer's
     np.testing.assert_allclose(box.lo, lo)
     np.testing.assert_allclose(box.hi, hi)
+
+
+def test_relative_violation_of_a_bound_at_zero_stays_a_length():
+    """A floor at the start height (0 m in deviations): 1 um over it is 1e-6, not 1e294."""
+    from pmol.ilc.constrained import TrialActivity
+
+    at_zero = TrialActivity(0, "geofence_min", 2, 0.0, 3, 0.0, 1e-6, "solved", 10)
+    far = TrialActivity(0, "geofence_max", 0, 4.0, 3, 4.0, 0.02, "solved", 10)
+    assert at_zero.relative == pytest.approx(1e-6)
+    assert far.relative == pytest.approx(0.005)

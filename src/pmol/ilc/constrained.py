@@ -200,6 +200,16 @@ class TrialActivity:
     status: str
     iterations: int
 
+    @property
+    def relative(self) -> float:
+        """``violation / max(|limit|, 1)``: relative to the bound, in units below 1 unit.
+
+        A bound at 0 (a floor at the start height: bounds are deviations from the start
+        point) would make a relative measure explode; below one unit (1 m, 1 m/s,
+        1 m/s^2) the violation itself is compared.
+        """
+        return self.violation / max(abs(self.limit), 1.0)
+
 
 def constrained_update(
     G: DiscreteSS,
@@ -385,7 +395,7 @@ class ConstraintLog:
         out = []
         for j in range(trials):
             rows = [r for r in self.rows if r.trial == j]
-            worst = max(rows, key=lambda r: r.violation / max(abs(r.limit), 1e-300), default=None)
+            worst = max(rows, key=lambda r: r.relative, default=None)
             out.append(
                 {
                     "trial": j,

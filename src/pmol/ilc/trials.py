@@ -170,7 +170,9 @@ class TrialsResult:
             data["active_bounds"] = [
                 ", ".join(sorted({r.bound for r in p if r.active > 0})) for p in per
             ]
-            data["max_violation"] = [max((r.violation for r in p), default=np.nan) for p in per]
+            worst = [max(p, key=lambda r: r.relative) if p else None for p in per]
+            data["max_violation"] = [np.nan if w is None else w.violation for w in worst]
+            data["worst_bound"] = ["" if w is None else f"{w.bound}[{w.channel}]" for w in worst]
             data["qp_status"] = [p[0].status if p else "none" for p in per]
             data["qp_iterations"] = [p[0].iterations if p else 0 for p in per]
         return pd.DataFrame(data)

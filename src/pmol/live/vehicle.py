@@ -210,10 +210,13 @@ class VehicleNode:
         self.sender = Sender(fleet, name, keys)
         self.recorder = recorder
         self.matched: Callable[[str], bool] = lambda key: True
-        self._history = np.empty((self.length, 10))
-        self._published = np.zeros(self.length, dtype=bool)
-        self._shifts = np.zeros((self.length, 3))  # received shifts by sample
-        self._has = np.zeros(self.length, dtype=bool)
+        # The whole flight's buffers, written through now (np.full, not np.empty or
+        # np.zeros, whose pages the OS commits only as the flight fills them): a flight
+        # that would not fit in memory fails here, before take-off, not in the air.
+        self._history = np.full((self.length, 10), np.nan)
+        self._published = np.full(self.length, False)
+        self._shifts = np.full((self.length, 3), 0.0)  # received shifts by sample
+        self._has = np.full(self.length, False)
         self._resend: deque[int] = deque()
         self._resend_set: set[int] = set()
         self._outbox: list[Packet] = []

@@ -2,7 +2,8 @@
 
 One figure per run with ``[iterations]`` and bounds: for every trial, how many samples
 of each bound the update's QP left active (top), and how close the *flown* trial came
-to each bound, as the largest violation relative to the bound (bottom, ``<= 0``: met).
+to each bound, as the largest violation relative to the bound, or to 1 unit for a bound
+below 1 (bottom, ``<= 0``: met).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def trial_constraints_figure(trials) -> Figure:
     for r in rows:
         i = keys.index(_key(r))
         act[i, r.trial] = r.active
-        rel[i, r.trial] = r.violation / max(abs(r.limit), 1e-12)
+        rel[i, r.trial] = r.relative
     fig = Figure(figsize=(7.0, 5.2), layout="constrained")
     top, bot = fig.subplots(2, 1, sharex=True)
     j = np.arange(n)
@@ -57,7 +58,7 @@ def trial_constraints_figure(trials) -> Figure:
     bot.plot(j, worst, "o-", color=COLORS["target"], label="worst bound")
     bot.axhline(0.0, color=COLORS["limit"], lw=1.0, ls="--", label="the bound")
     bot.set_yscale("symlog", linthresh=1e-3)
-    bot.set_ylabel("flown violation / bound", fontsize=9)
+    bot.set_ylabel("flown violation / max(bound, 1)", fontsize=9)
     bot.set_xlabel("trial (0: the first flight, before any QP)", fontsize=9)
     bot.xaxis.set_major_locator(MaxNLocator(integer=True))
     bot.legend(fontsize=8, frameon=False)
