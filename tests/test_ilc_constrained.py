@@ -361,3 +361,17 @@ def test_relative_violation_of_a_bound_at_zero_stays_a_length():
     far = TrialActivity(0, "geofence_max", 0, 4.0, 3, 4.0, 0.02, "solved", 10)
     assert at_zero.relative == pytest.approx(1e-6)
     assert far.relative == pytest.approx(0.005)
+
+
+def test_an_empty_or_misplaced_box_names_the_field_that_made_it():
+    r = np.zeros((20, 3))
+    r[:, 0] = np.linspace(0.0, 1.0, 20)
+    with pytest.raises(InputError, match=r"^limits\.geofence_max: .*not empty.*geofence_min"):
+        TrialBounds(geofence_min=0.5, geofence_max=0.2, where="limits.").output_box(r)
+    with pytest.raises(InputError, match=r"^limits\.max_overshoot: .*not empty.*geofence_min"):
+        TrialBounds(geofence_min=[1.2, -1, -1], max_overshoot=0.1, where="limits.").output_box(r)
+    with pytest.raises(InputError, match=r"^limits\.geofence_min: .*start point"):
+        TrialBounds(geofence_min=[0.1, -1, -1], where="limits.").output_box(r)
+    with pytest.raises(InputError, match=r"^iterations\.output_margin"):
+        b = TrialBounds(geofence_min=-0.1, geofence_max=0.1, output_margin=0.2, where="limits.")
+        b.output_box(r[:, 1:], margin=True)

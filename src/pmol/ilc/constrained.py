@@ -159,6 +159,8 @@ class TrialBounds:
         w = self.where
         gmin = _per_axis(f"{w}geofence_min", self.geofence_min, ny, positive=False)
         gmax = _per_axis(f"{w}geofence_max", self.geofence_max, ny, positive=False)
+        lo_from = np.full(ny, "geofence_min", dtype=object)
+        hi_from = np.full(ny, "geofence_max", dtype=object)
         if gmin is not None:
             lo = np.maximum(lo, gmin)
         if gmax is not None:
@@ -166,17 +168,34 @@ class TrialBounds:
         o = _per_axis(f"{w}max_overshoot", self.max_overshoot, ny, positive=True)
         if o is not None:
             # the route's range with its start point (0: deviations), as the transfer's
-            lo = np.maximum(lo, np.minimum(r.min(axis=0), 0.0) - o)
-            hi = np.minimum(hi, np.maximum(r.max(axis=0), 0.0) + o)
+            band_lo = np.minimum(r.min(axis=0), 0.0) - o
+            band_hi = np.maximum(r.max(axis=0), 0.0) + o
+            lo_from[band_lo > lo], hi_from[band_hi < hi] = "max_overshoot", "max_overshoot"
+            lo, hi = np.maximum(lo, band_lo), np.minimum(hi, band_hi)
+        for j in range(ny):
+            if lo[j] > hi[j]:
+                raise InputError(
+                    f"{w}{hi_from[j]}",
+                    f"a box that is not empty on channel {j} (with {w}{lo_from[j]})",
+                    f"[{lo[j]:g}, {hi[j]:g}] m",
+                )
+            if not lo[j] <= 0.0 <= hi[j]:  # the vehicle rests at the start point
+                field = lo_from[j] if lo[j] > 0.0 else hi_from[j]
+                raise InputError(
+                    f"{w}{field}",
+                    f"a box that contains the start point on channel {j} (the vehicle rests "
+                    "there before the flight)",
+                    f"[{lo[j]:g}, {hi[j]:g}] m from the start point",
+                )
         if margin:
             lo, hi = lo + self.output_margin, hi - self.output_margin
-        bad = np.flatnonzero(lo > hi)
-        if bad.size:
-            raise InputError(
-                f"{w}geofence_min",
-                "a box that contains the overshoot band on every axis",
-                f"empty on axis {int(bad[0])}: [{lo[bad[0]]:g}, {hi[bad[0]]:g}] m",
-            )
+            if np.any(lo > hi):
+                raise InputError(
+                    "iterations.output_margin" if w == "limits." else "output_margin",
+                    "a margin below half the box's narrowest width, "
+                    f"{np.min(hi - lo) / 2 + self.output_margin:g} m",
+                    self.output_margin,
+                )
         return lo, hi
 
 
