@@ -355,3 +355,25 @@ def test_hinf_norm_finds_a_sharp_resonance(zeta):
     got = hinf_norm(m.discrete)
     assert got >= grid * (1 - 1e-9)
     assert got <= grid * (1 + 1e-4)  # the grid is within 1e-4 of the peak
+
+
+def test_frequency_condition_with_rho_is_the_shift_map_lam_over_p2_lam_rho():
+    """SISO per axis, no Q: the shift map's gain is ``lam / (|P|^2 + lam + rho)``.
+
+    Without the leak the condition read ``(lam + rho) / (|P|^2 + lam + rho)``.
+    """
+    from pmol.ilc.convergence import ilc_convergence
+    from pmol.lti.frequency import frequency_grid
+    from pmol.models.vehicle import VehicleModel
+
+    from conftest import SEED_B
+
+    model = VehicleModel.from_table("B", SEED_B, 0.01)
+    lam, rho = 1e-2, 0.5
+    law = IlcLaw.design("norm-optimal", model, lam=lam, rho=rho)
+    conv = ilc_convergence(model, law, 200)
+    f = frequency_grid(0.01, linear_points=2001, highest=1.0)
+    p2 = np.abs(model.discrete.freqresp(f)[:, 0, 0]) ** 2
+    expected = float(np.max(lam / (p2 + lam + rho)))
+    assert conv.hinf == pytest.approx(expected, rel=1e-9)
+    assert conv.hinf < float(np.max((lam + rho) / (p2 + lam + rho)))

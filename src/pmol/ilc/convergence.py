@@ -356,9 +356,14 @@ def ilc_convergence(
 
     f = frequency_grid(model.dt, linear_points=2001, highest=1.0)
     z = np.exp(2j * np.pi * f * model.dt)
-    zPL = z[:, None, None] * plant.discrete.freqresp(f) @ ilc.frequency_gain(f)
+    zP, Lf = z[:, None, None] * plant.discrete.freqresp(f), ilc.frequency_gain(f)
+    zPL = zP @ Lf
     qf = np.abs(ilc.q.response(f, model.dt))
-    s_err = np.linalg.svd(np.eye(3) - zPL, compute_uv=False)[:, 0]
+    R = ilc.frequency_leak(f)
+    if np.any(R):  # rho's leak: the map of the shift, I - R - L zP
+        s_err = np.linalg.svd(np.eye(3) - R - Lf @ zP, compute_uv=False)[:, 0]
+    else:
+        s_err = np.linalg.svd(np.eye(3) - zPL, compute_uv=False)[:, 0]
     gain = qf * s_err
     i = int(np.argmax(gain))
     robust = robust_peak = robust_gain = None

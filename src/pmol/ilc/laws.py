@@ -413,6 +413,21 @@ class IlcLaw:
         reg = self.gains["lam"] + self.gains["rho"] + self.gains["mu"] * np.abs(1 - 1 / z) ** 2
         return np.linalg.solve(PaH @ Pa + reg[:, None, None] * np.eye(3), PaH)
 
+    def frequency_leak(self, f_hz: ArrayLike) -> NDArray[np.complex128]:
+        """``R(e^{j w dt})`` ``(len(f), 3, 3)``, the long-trial limit of :meth:`lifted_leak`.
+
+        ``rho (Pa^H Pa + (lam + rho + mu |1 - e^{-j w dt}|^2) I)^-1`` for norm-optimal
+        with ``rho > 0``, else 0.
+        """
+        f = np.atleast_1d(np.asarray(f_hz, dtype=float))
+        if self.kind != "norm-optimal" or self.gains["rho"] == 0:
+            return np.zeros((f.size, 3, 3), dtype=complex)
+        z = np.exp(2j * np.pi * f * self.dt)
+        Pa = z[:, None, None] * self.model.discrete.freqresp(f)
+        PaH = np.conj(np.transpose(Pa, (0, 2, 1)))
+        reg = self.gains["lam"] + self.gains["rho"] + self.gains["mu"] * np.abs(1 - 1 / z) ** 2
+        return self.gains["rho"] * np.linalg.inv(PaH @ Pa + reg[:, None, None] * np.eye(3))
+
     def lifted_gain(self, samples: int, axes: list[int] | None = None) -> NDArray[np.float64]:
         """``L`` lifted on the ``n - 1`` reachable samples of a trial of ``n`` samples.
 
