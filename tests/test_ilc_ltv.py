@@ -289,3 +289,21 @@ def test_first_update_on_the_nominal_model_then_linearised():
     assert len(calls) == 1
     with pytest.raises(InputError, match="first_update"):
         LtvIlcLaw.design_ltv(model, route, linearize, first_update="hover")
+
+
+def test_a_designed_ltv_law_starts_every_run_afresh():
+    """Reusing one law: its second run's first update is again on the nominal model."""
+    model = VehicleModel.from_table("B", SEED_B, DT)
+    route = np.zeros((N, 3))
+    route[:, 0] = np.sin(np.linspace(0, 3, N))
+    calls = []
+
+    def linearize(sp):
+        calls.append(1)
+        return LtvModel.from_discrete(model, sp.shape[0])
+
+    law = LtvIlcLaw.design_ltv(model, route, linearize, lam=1e-3, first_update="nominal")
+    first = run_ltv_trials(model, law, trials=3)
+    second = run_ltv_trials(model, law, trials=3)
+    np.testing.assert_array_equal(first.rms, second.rms)
+    assert len(law.history) == 3 and len(calls) == 4  # 2 linearised updates per run

@@ -339,6 +339,9 @@ class IlcLaw:
         """Whether the law is one LTI filter (the lifted and frequency conditions apply)."""
         return True
 
+    def start_run(self) -> None:
+        """Called by :func:`~pmol.ilc.trials.run_trials` before the first trial (no state here)."""
+
     def step(
         self, h: ArrayLike, s: ArrayLike | None = None, rollout: Rollout | None = None
     ) -> NDArray[np.float64]:

@@ -422,6 +422,11 @@ class LtvIlcLaw(IlcLaw):
         """``False``: re-linearised every trial, the LTI conditions do not apply."""
         return False
 
+    def start_run(self) -> None:
+        """A new run: forget the last run's models and steps (``first_update`` counts anew)."""
+        self.history.clear()
+        self.steps.clear()
+
     def step(self, h: ArrayLike) -> NDArray[np.float64]:
         """Not defined without the trajectory: use :meth:`update`."""
         raise InputError("law", "update(s, h) (the LTV law linearises about route + s)", "step")

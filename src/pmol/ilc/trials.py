@@ -445,6 +445,7 @@ def run_trials(
         elif bounds.max_shift is not None and np.max(np.abs(s)) > bounds.max_shift:
             s = np.clip(s, -bounds.max_shift, bounds.max_shift)
             warnings.append(f"bounds: the first input was clipped at max_shift {bounds.max_shift}")
+    ilc.start_run()
     for j in range(trials):
         shifts[j] = s
         if before_flight is not None:
