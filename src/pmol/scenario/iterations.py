@@ -51,10 +51,11 @@ def trial_guard(sc: Scenario, ref: Reference, guard: str, warnings: list[str]):
             return
         text = f"ILC {what}: the shift is not flyable: {a.problem_text()}"
         if guard == "refuse":
+            probes = "a smaller alpha (the probes), " if sc.iterations.law == "model-free" else ""
             raise ShiftRefusedError(
                 text + "; fix: fewer trials ([iterations] trials), a bound ([limits] "
-                "max_shift), a larger lam or a low pass (gains q_hz), a smaller alpha "
-                "(model-free probes), or pmol run --force"
+                f"max_shift), a larger lam or a low pass (gains q_hz), {probes}or pmol run "
+                "--force"
             )
         warnings.append(text + " (guard = warn)")
 
