@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 import pytest
-from scipy import optimize, signal
+from scipy import optimize
 
 from pmol.errors import InputError
 from pmol.limits.constraints import constrain_shift
@@ -23,6 +23,7 @@ from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
+from test_limits_tracking import lifted_dense
 
 from conftest import COUPLED, SEED_A, SEED_B
 
@@ -85,19 +86,6 @@ def test_flown_target_stays_inside_the_geofence_that_the_unconstrained_shift_bre
     assert np.all(res.target.pos[1:] <= r.max(axis=0) + 0.002 + FLOWN_TOL)
 
 
-def _lifted(G, n):
-    ny, nu = G.n_outputs, G.n_inputs
-    L = np.zeros((n * ny, n * nu))
-    for j in range(nu):
-        u = np.zeros((n, nu))
-        u[0, j] = 1.0
-        _, y, _ = signal.dlsim((G.A, G.B, G.C, G.D, G.dt), u)
-        y = np.asarray(y).reshape(n, ny)
-        for s in range(n):
-            L[s * ny :, s * nu + j] = y[: n - s].ravel()
-    return L
-
-
 @pytest.mark.parametrize("table", [SEED_B, COUPLED])
 def test_the_qp_equals_a_dense_slsqp_solution(table):
     n, dt = 30, 0.02
@@ -109,7 +97,7 @@ def test_the_qp_equals_a_dense_slsqp_solution(table):
     gmax = np.array([0.5, 0.31, 0.5])
     kw = dict(max_shift=a, max_speed=v, geofence_max=gmax, max_overshoot=0.03, start=start)
     c = constrain_shift(P, ref, s_hat, dt, weight_shift=w, **kw)
-    L = _lifted(P, n)
+    L = lifted_dense(P, n)
     y_free = (start + P.run(ref - start)).ravel()
     hi = np.minimum(gmax, ref.max(axis=0) + 0.03)
     lo = ref.min(axis=0) - 0.03
