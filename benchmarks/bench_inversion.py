@@ -41,7 +41,7 @@ from matplotlib.figure import Figure
 from pmol.errors import LearningError
 from pmol.inverse.registry import make_inverse
 from pmol.io.atomic import atomic_write_bytes, atomic_write_text
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 from pmol.transfer.design import design_term

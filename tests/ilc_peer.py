@@ -28,8 +28,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import linalg, signal
 
-from pmol.lti.discretise import zoh
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS, zoh
 from pmol.models.vehicle import VehicleModel
 
 TS = 0.02

@@ -21,7 +21,7 @@ from pmol.limits.constraints import (
     constrain_shift,
     setpoint_quantities,
 )
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 

@@ -5,8 +5,7 @@ from __future__ import annotations
 import control
 import numpy as np
 
-from pmol.lti.frequency import frequency_grid
-from pmol.lti.zerophase import ZeroPhaseFIR
+from pmol.lti import ZeroPhaseFIR, frequency_grid
 from pmol.models.vehicle import VehicleModel
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.design import design_term

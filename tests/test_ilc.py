@@ -23,7 +23,7 @@ from pmol.ilc.trials import (
     rms_error,
     run_trials,
 )
-from pmol.lti.zerophase import ZeroPhaseFIR
+from pmol.lti import ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 

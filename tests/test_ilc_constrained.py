@@ -40,7 +40,7 @@ def lifted(G, n):
 
 
 def _siso(dt):
-    from pmol.lti.discretise import zoh
+    from pmol.lti import zoh
 
     A = np.array([[0.0, 1.0], [-16.0, -5.6]])
     return zoh(A, np.array([[0.0], [16.0]]), np.array([[1.0, 0.0]]), np.zeros((1, 1)), dt)

@@ -17,8 +17,7 @@ from pmol.errors import InputError, LearningError
 from pmol.ilc.gradient import adjoint, hinf_norm, lifted_norm, step_bound
 from pmol.ilc.laws import IlcLaw
 from pmol.ilc.trials import ilc_convergence, run_trials
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.zerophase import ZeroPhaseFIR
+from pmol.lti import DiscreteSS, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 
 from conftest import COUPLED, SEED_A
@@ -363,7 +362,7 @@ def test_frequency_condition_with_rho_is_the_shift_map_lam_over_p2_lam_rho():
     Without the leak the condition read ``(lam + rho) / (|P|^2 + lam + rho)``.
     """
     from pmol.ilc.convergence import ilc_convergence
-    from pmol.lti.frequency import frequency_grid
+    from pmol.lti import frequency_grid
     from pmol.models.vehicle import VehicleModel
 
     from conftest import SEED_B

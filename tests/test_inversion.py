@@ -17,7 +17,7 @@ from scipy import signal
 from pmol.errors import InputError, LearningError, ModelError
 from pmol.inverse.base import Inverse
 from pmol.inverse.registry import METHODS, make_inverse
-from pmol.lti.statespace import DiscreteSS, block_diag
+from pmol.lti import DiscreteSS, block_diag
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, LearningError
-from pmol.lti.zerophase import ZeroPhaseFIR
+from pmol.lti import ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 from pmol.transfer.design import design_term

@@ -16,7 +16,7 @@ from scipy import signal, sparse
 from pmol.errors import InputError
 from pmol.limits.constraints import constrain_shift
 from pmol.limits.tracking import solve_tracking_qp, tracking_objective
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 from pmol.models.vehicle import VehicleModel
 
 from conftest import COUPLED

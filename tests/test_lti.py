@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, ModelError
-from pmol.lti.statespace import DiscreteSS, block_diag, static_gain
+from pmol.lti import DiscreteSS, block_diag, static_gain
 from pmol.models.vehicle import VehicleModel
 
 from conftest import COUPLED, SEED_A
@@ -117,7 +117,7 @@ def _sqrtm(W: np.ndarray) -> np.ndarray:
 
 def test_lq_tracking_equals_the_lifted_least_squares_with_every_weight():
     """Per-channel and matrix weights, a rate weight and a change weight |u - p|^2_Wc."""
-    from pmol.lti.lq import LQTracking
+    from pmol.lti import LQTracking
 
     G = VehicleModel.from_table("C", COUPLED, DT).discrete.advanced()
     n, m = 70, 3
@@ -176,7 +176,7 @@ def test_lq_tracking_equals_the_lifted_least_squares_with_every_weight():
 
 
 def test_lq_tracking_refuses_weights_that_do_not_determine_the_input():
-    from pmol.lti.lq import LQTracking
+    from pmol.lti import LQTracking
 
     A, B, C = np.array([[0.5]]), np.array([[1.0]]), np.array([[1.0]])
     G = DiscreteSS(A, B, C, np.zeros((1, 1)), DT, "delay")  # D = 0: y does not see u_t
@@ -193,7 +193,7 @@ def test_lq_tracking_refuses_weights_that_do_not_determine_the_input():
 
 # -- frequency grid, channel groups, zeros, discretisation ---------------------------------------
 def test_frequency_grid_is_log_spaced_and_joins_a_linear_part():
-    from pmol.lti.frequency import frequency_grid, midpoint_grid
+    from pmol.lti import frequency_grid, midpoint_grid
 
     f = frequency_grid(DT)
     assert f.size == 400 and f[0] == pytest.approx(1e-3) and f[-1] == pytest.approx(49.95)
@@ -208,7 +208,7 @@ def test_frequency_grid_is_log_spaced_and_joins_a_linear_part():
 
 
 def test_channel_groups_and_restrict():
-    from pmol.lti.coupling import channel_groups, is_decoupled, restrict
+    from pmol.lti import channel_groups, is_decoupled, restrict
 
     from conftest import COUPLED_B
 
@@ -230,7 +230,7 @@ def test_channel_groups_and_restrict():
 def test_one_step_inverse_zeros_are_the_zoh_zeros_and_judge_minimum_phase():
     from scipy import signal
 
-    from pmol.lti.zeros import one_step_inverse
+    from pmol.lti import one_step_inverse
 
     lag = {"num": [16.0 * 20.0], "den": list(np.polymul([1.0, 2.96, 16.0], [1.0, 20.0]))}
     for table, mp in ((SEED_A, True), ({"x": lag, "y": lag, "z": lag}, False)):
@@ -250,7 +250,7 @@ def test_one_step_inverse_zeros_are_the_zoh_zeros_and_judge_minimum_phase():
 def test_zoh_is_python_controls_sampling():
     import control
 
-    from pmol.lti.discretise import zoh
+    from pmol.lti import zoh
 
     num, den = [16.0 * 20.0], np.polymul([1.0, 2.96, 16.0], [1.0, 20.0])
     ss = control.tf2ss(control.tf(num, den))
@@ -277,7 +277,7 @@ def _rest_rule(x, taps, available):
 def test_zero_phase_application_batch_stepper_and_edges(N):
     from scipy.ndimage import correlate1d
 
-    from pmol.lti.zerophase import ZeroPhaseFIR, apply_with_preview
+    from pmol.lti import ZeroPhaseFIR, apply_with_preview
 
     rng = np.random.default_rng(N)
     x = rng.normal(size=(N, 3))

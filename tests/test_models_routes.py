@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, ModelError
-from pmol.lti.zerophase import ZeroPhaseFIR, apply_with_preview
+from pmol.lti import ZeroPhaseFIR, apply_with_preview
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 

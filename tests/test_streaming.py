@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Route
 from pmol.scenario.builtin import load_builtin

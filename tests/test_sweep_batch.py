@@ -7,7 +7,7 @@ import copy
 import numpy as np
 import pytest
 
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 from pmol.studies.batch import batchable, fleet_run, run_fleet

@@ -33,7 +33,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.lti.frequency import frequency_grid
+from pmol.lti import frequency_grid
 
 __all__ = [
     "MIN_SNR_DB",

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from scipy import linalg, signal
 
 from pmol.errors import ModelError
-from pmol.lti.discretise import zoh_matrices
+from pmol.lti import zoh_matrices
 
 __all__ = [
     "companion_zoh",

@@ -52,7 +52,7 @@ from pmol.limits.constraints import check_limit_value
 from pmol.limits.problem import ACTIVE_RTOL, setpoint_quantities
 from pmol.limits.solve import DEFAULT_SOLVER
 from pmol.limits.tracking import TrackingSolution, solve_tracking_qp
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 
 __all__ = [
     "TrialBounds",

@@ -48,7 +48,7 @@ condition is ::
 20 dB per decade below ``above_hz / 3``. For a diagonal loop the uncertainty
 at the input, ``P (I + Delta W)``, gives the same condition.
 
-The frequency grid (:func:`pmol.lti.frequency.frequency_grid`) is 2001 linearly
+The frequency grid (:func:`pmol.lti.frequency_grid`) is 2001 linearly
 spaced points from 0 to Nyquist (inclusive) plus 400 log-spaced from 1 mHz; the
 supremum is the largest grid value.
 
@@ -75,8 +75,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.ilc.laws import IlcLaw, block_toeplitz
-from pmol.lti.coupling import channel_groups
-from pmol.lti.frequency import frequency_grid
+from pmol.lti import channel_groups, frequency_grid
 from pmol.models.uncertainty import UncertaintyWeight
 from pmol.models.vehicle import VehicleModel
 
@@ -203,7 +202,7 @@ def _select(H: NDArray[np.float64], ax: list[int]) -> NDArray[np.float64]:
 def axis_groups(law: IlcLaw, plant: VehicleModel, n: int) -> list[list[int]]:
     """Channel groups to evaluate separately.
 
-    The groups of :func:`pmol.lti.coupling.channel_groups` over the law's model,
+    The groups of :func:`pmol.lti.channel_groups` over the law's model,
     the plant and the law's filter (``[[0, 1, 2]]`` for a coupled loop, ``[[0],
     [1, 2]]`` when only y and z interact); of identical single-axis groups only
     the first is kept (e.g. ``[[0]]`` when all three axes are the same). ``n`` is

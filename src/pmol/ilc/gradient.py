@@ -42,8 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import optimize
 
 from pmol.errors import InputError, LearningError
-from pmol.lti.frequency import frequency_grid
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS, frequency_grid
 
 __all__ = ["adjoint", "hinf_norm", "lifted_norm", "step_bound", "check_step"]
 

@@ -18,9 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, PmolError
 from pmol.inverse.registry import make_inverse
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
-from pmol.lti.zeros import format_zeros, one_step_inverse, split_zeros
+from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, format_zeros, one_step_inverse, split_zeros
 from pmol.models.vehicle import VehicleModel
 from pmol.validate import gain_matrix, nonnegative, positive
 
@@ -102,7 +100,7 @@ ILC_LAWS: Mapping[str, IlcLawKind] = MappingProxyType(
 KINDS: tuple[str, ...] = tuple(ILC_LAWS)
 #: the gains each law takes, with their defaults (from :data:`ILC_LAWS`)
 GAINS: dict[str, dict[str, float]] = {k: dict(v.gains) for k, v in ILC_LAWS.items()}
-#: how ``Q`` treats the trial's ends (see the module doc and :mod:`pmol.lti.zerophase`)
+#: how ``Q`` treats the trial's ends (see the module doc and :mod:`pmol.lti`)
 Q_EDGES = ("mirror", "hold")
 #: how each gain is checked, ``check(where, value)`` (:mod:`pmol.validate`)
 GAIN_CHECKS = {

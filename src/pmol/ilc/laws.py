@@ -8,7 +8,7 @@ A vehicle flies the route ``r`` with the setpoint shift ``s_j`` and makes the er
 ``h^adv`` is the error advanced by one sample: ``P`` is strictly proper, so
 ``s[t]`` first moves ``y[t + 1]``, and the error at ``t = 0`` is unreachable and is
 dropped ("advance, then filter"). ``Q`` is an optional zero-phase low pass
-(:class:`~pmol.lti.zerophase.ZeroPhaseFIR`) applied to the whole trial: the last
+(:class:`~pmol.lti.ZeroPhaseFIR`) applied to the whole trial: the last
 trial's record is available in full.
 
 The reachable samples. ``e = h[1:]`` (``N - 1`` samples) is all that any shift
@@ -100,9 +100,7 @@ from pmol.ilc.kinds import (
 )
 from pmol.ilc.model_free import ROLLOUTS, Rollout, model_free_step
 from pmol.ilc.norm_optimal import NormOptimalSolver
-from pmol.lti.lq import LQTracking
-from pmol.lti.statespace import DiscreteSS, static_gain
-from pmol.lti.zerophase import ZeroPhaseFIR, apply_with_preview
+from pmol.lti import DiscreteSS, LQTracking, ZeroPhaseFIR, apply_with_preview, static_gain
 from pmol.models.vehicle import VehicleModel
 from pmol.validate import gain_matrix, nonnegative, positive
 
@@ -309,7 +307,7 @@ class IlcLaw:
     def solver(self, samples: int) -> NormOptimalSolver:
         """The Riccati solver of ``"norm-optimal"`` for ``samples`` samples.
 
-        The gains (:class:`~pmol.lti.lq.LQTracking`) are computed once per law and
+        The gains (:class:`~pmol.lti.LQTracking`) are computed once per law and
         serve every trial length.
         """
         if self.kind != "norm-optimal":

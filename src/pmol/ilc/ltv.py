@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError
 from pmol.ilc.laws import Q_EDGES, IlcLaw, as_q_filter
 from pmol.ilc.trials import TrialsResult, run_trials
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 from pmol.models.vehicle import VehicleModel
 from pmol.validate import nonnegative
 

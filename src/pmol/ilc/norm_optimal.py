@@ -1,4 +1,4 @@
-r"""Norm-optimal ILC update: the LQ-tracking solver of :mod:`pmol.lti.lq` on one trial.
+r"""Norm-optimal ILC update: the LQ-tracking solver of :mod:`pmol.lti` on one trial.
 
 The norm-optimal update of a trial of ``N`` samples is the minimiser ::
 
@@ -11,7 +11,7 @@ lifted first difference ``(D du)[t] = du[t] - du[t-1]`` with ``du[-1] = 0``
 (dimensionless: it penalises the sample-to-sample change of the update).
 
 ``Pa`` is dense, so the lifted solve costs ``O(N^3)``. The same minimiser is the
-finite-horizon LQ tracking problem of :class:`pmol.lti.lq.LQTracking` for
+finite-horizon LQ tracking problem of :class:`pmol.lti.LQTracking` for
 ``G = z P`` with ``input_weight = lam`` and ``rate_weight = mu`` (the very solver
 of the norm-optimal inverse): a backward Riccati recursion for the gains (once
 per law, whatever the trial length), then per trial one backward pass for the
@@ -64,8 +64,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.lti.lq import LQTracking
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS, LQTracking
 
 __all__ = ["NormOptimalSolver"]
 

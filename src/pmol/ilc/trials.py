@@ -43,7 +43,7 @@ from pmol.ilc.convergence import (
     ilc_convergence,
 )
 from pmol.ilc.laws import GAINS, KINDS, IlcLaw
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 from pmol.models.vehicle import VehicleModel
 from pmol.references.routes import Reference
 from pmol.signals import rms_error

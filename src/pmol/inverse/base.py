@@ -27,9 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, ModelError
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.stream import Stage
-from pmol.lti.zeros import UNIT_TOL
+from pmol.lti import UNIT_TOL, DiscreteSS, Stage
 
 __all__ = ["Inverse", "InverseBase", "check_available", "check_system"]
 
@@ -68,7 +66,7 @@ def check_available(available: object, where: str = "available") -> int | None:
 def check_system(P: object) -> DiscreteSS:
     """``P`` as a square strictly proper :class:`DiscreteSS`, else an error naming it."""
     if not isinstance(P, DiscreteSS):
-        raise InputError("P", "a pmol.lti.statespace.DiscreteSS closed loop", type(P).__name__)
+        raise InputError("P", "a pmol.lti.DiscreteSS closed loop", type(P).__name__)
     if P.n_inputs != P.n_outputs or P.n_inputs == 0:
         raise ModelError(
             f"{P.name}: only a square system can be inverted, found {P.n_outputs} outputs and "

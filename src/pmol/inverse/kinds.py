@@ -1,7 +1,7 @@
 r"""The four bounded inverses of ``z P`` and how each is built.
 
 ``causal``
-    ``inv(zP)`` (:func:`pmol.lti.zeros.one_step_inverse`), a recursion whose poles
+    ``inv(zP)`` (:func:`pmol.lti.one_step_inverse`), a recursion whose poles
     are the zeros of ``P``. Exact, needs no preview beyond ``x[t]``; refused for a
     non-minimum-phase ``P`` (it diverges).
 ``stable``
@@ -12,12 +12,12 @@ r"""The four bounded inverses of ``z P`` and how each is built.
     decays like ``|zeta|^-a`` for the unstable zero ``zeta`` nearest the circle.
 ``zpetc``
     Tomizuka's zero-phase-error tracking controller per axis (axis-decoupled
-    ``P`` only, :func:`pmol.lti.coupling.is_decoupled`): zero phase, unit DC gain,
+    ``P`` only, :func:`pmol.lti.is_decoupled`): zero phase, unit DC gain,
     ``s`` samples of preview for ``s`` unstable zeros; not exact at higher
     frequencies.
 ``norm-optimal``
     ``min |x - zP u|^2 + w_s |u|^2 + w_d |Delta u|^2`` by LQ tracking with preview
-    (:class:`pmol.lti.lq.LQTracking`, linear in ``N``): over the whole record it is
+    (:class:`pmol.lti.LQTracking`, linear in ``N``): over the whole record it is
     exactly the lifted ``(P'P + w_s I + w_d D'D)^-1 P' x``; with a finite preview
     it is the receding-horizon law whose model state follows the shift it has
     already output. Bounded for every ``P`` and preview.
@@ -37,12 +37,15 @@ from pmol.errors import LearningError
 from pmol.inverse.base import InverseBase, pairs
 from pmol.inverse.split import SplitOperator, stable_split
 from pmol.inverse.zpetc import zpetc_split
-from pmol.lti.anticausal import needed_preview
-from pmol.lti.coupling import is_decoupled
-from pmol.lti.lq import LQTracking
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.stream import Stage
-from pmol.lti.zeros import OneStepInverse, format_zeros
+from pmol.lti import (
+    DiscreteSS,
+    LQTracking,
+    OneStepInverse,
+    Stage,
+    format_zeros,
+    is_decoupled,
+    needed_preview,
+)
 
 __all__ = [
     "Design",
@@ -187,7 +190,7 @@ class Design:
     P
         The closed loop (checked: square, strictly proper, stable).
     osi
-        ``inv(zP)`` and the zeros (:func:`pmol.lti.zeros.one_step_inverse`).
+        ``inv(zP)`` and the zeros (:func:`pmol.lti.one_step_inverse`).
     preview, tol, weights
         As given to :func:`pmol.inverse.registry.make_inverse`.
     chosen_by

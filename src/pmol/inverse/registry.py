@@ -44,8 +44,7 @@ from pmol.inverse.kinds import (
     build_stable,
     build_zpetc,
 )
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.zeros import format_zeros, one_step_inverse
+from pmol.lti import DiscreteSS, format_zeros, one_step_inverse
 
 __all__ = ["InverseKind", "INVERSES", "METHODS", "make_inverse"]
 

@@ -4,20 +4,20 @@ An operator ``F`` from ``x`` ``(N, m)`` to ``u`` ``(N, p)`` is held as ::
 
     u[t] = (F_c x)[t] + sum_{k >= 0} G_k x[t + k]
 
-with ``F_c`` a *stable causal* :class:`~pmol.lti.statespace.DiscreteSS` and the
-anticausal taps ``G_k`` an :class:`~pmol.lti.anticausal.AntiCausal` (a few
+with ``F_c`` a *stable causal* :class:`~pmol.lti.DiscreteSS` and the
+anticausal taps ``G_k`` an :class:`~pmol.lti.AntiCausal` (a few
 explicit matrices followed by a geometric sequence with a stable ``M``). Nothing
 is ever run as an unstable recursion: ``F_c`` forwards, the geometric tail as a
 stable *backward* recursion (or as an FIR truncated at the preview).
 
-The preview rule (as in :func:`pmol.lti.zerophase.apply_with_preview`): the output
+The preview rule (as in :func:`pmol.lti.apply_with_preview`): the output
 at ``t`` is ``F`` applied to ``x_t``, the record with every sample after
 ``t + available`` replaced by ``x[t + available]``; after the end of the record the
 last sample is held; before its start the signal is at rest (zero deviation), the
 state a causal recursion starts from. The output at ``t`` therefore depends on
 ``x[.. t + available]`` only, for any integer ``available`` (negative: the data
 arrive late). :meth:`SplitOperator.stepper` gives the same numbers sample by
-sample in fixed memory (:class:`~pmol.lti.anticausal.AnticausalStepper`).
+sample in fixed memory (:class:`~pmol.lti.AnticausalStepper`).
 """
 
 from __future__ import annotations
@@ -29,10 +29,16 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from pmol.errors import ModelError
-from pmol.lti.anticausal import AntiCausal, AnticausalStepper, impulse_l1, needed_preview
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.stream import HeldStage, WholeRecord
-from pmol.lti.zeros import split_zeros
+from pmol.lti import (
+    AntiCausal,
+    AnticausalStepper,
+    DiscreteSS,
+    HeldStage,
+    WholeRecord,
+    impulse_l1,
+    needed_preview,
+    split_zeros,
+)
 
 __all__ = ["SplitOperator", "stable_split"]
 

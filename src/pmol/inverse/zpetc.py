@@ -29,9 +29,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import ModelError
 from pmol.inverse.split import SplitOperator, stable_split
-from pmol.lti.anticausal import AntiCausal
-from pmol.lti.statespace import DiscreteSS, block_diag
-from pmol.lti.zeros import one_step_inverse, split_zeros
+from pmol.lti import AntiCausal, DiscreteSS, block_diag, one_step_inverse, split_zeros
 
 __all__ = ["fir_system", "zpetc_axis", "zpetc_split"]
 

@@ -70,7 +70,7 @@ from pmol.limits.problem import (
 from pmol.limits.receding import Stats, WindowInfeasible, solve_receding, worst_status
 from pmol.limits.result import ConstrainedShift, LimitActivity, SolverInfo
 from pmol.limits.solve import DEFAULT_OSQP_OPTIONS, DEFAULT_SOLVER, SOLVERS, check_solver
-from pmol.lti.statespace import DiscreteSS, check_dt
+from pmol.lti import DiscreteSS, check_dt
 from pmol.validate import sample_period
 
 __all__ = [

@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError
 from pmol.limits.problem import ACTIVE_RTOL, AXES, UNIT
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 
 __all__ = [
     "OUTPUT_FIELDS",

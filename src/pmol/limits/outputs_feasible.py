@@ -19,7 +19,7 @@ from scipy import sparse
 from pmol.errors import InputError
 from pmol.limits.outputs import OUTPUT_FIELDS, OutputBox, predicted_outputs
 from pmol.limits.problem import AXES, UNIT, BandedQP
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 
 __all__ = ["OutputBoundsInfeasibleError", "check_output_bounds"]
 

@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 from pmol.validate import AXES
 
 __all__ = [

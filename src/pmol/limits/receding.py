@@ -34,7 +34,7 @@ from scipy import sparse
 from pmol.limits.problem import AXES, BandedQP, quantities
 from pmol.limits.repair import MARGIN, Check, repair
 from pmol.limits.solve import ACCEPTED, DEFAULT_SOLVER, INFEASIBLE, make_solver
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti import DiscreteSS
 
 __all__ = ["axis_groups", "Stats", "WindowInfeasible", "solve_receding"]
 

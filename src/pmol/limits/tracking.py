@@ -11,7 +11,7 @@ is
 subject to, per axis and sample, ``|s| <= max_shift``, speed and acceleration limits on
 the commanded setpoint ``c = ref + s`` (from rest at ``start``), and bounds on the
 predicted outputs ``y_min <= y0 + G s <= y_max`` (a geofence box, an overshoot bound;
-``+-inf`` leaves a side open). ``G`` is any :class:`~pmol.lti.statespace.DiscreteSS`
+``+-inf`` leaves a side open). ``G`` is any :class:`~pmol.lti.DiscreteSS`
 from rest (e.g. the nominal closed loop, or its one-sample-advanced form), ``y0`` the
 output without a shift.
 
@@ -39,7 +39,7 @@ from pmol.limits.problem import ACTIVE_RTOL, LIMITS, BandedQP, quantities
 from pmol.limits.receding import Stats, axis_groups, worst_status
 from pmol.limits.repair import MARGIN, Check, repair
 from pmol.limits.solve import ACCEPTED, DEFAULT_SOLVER, INFEASIBLE, check_solver, make_solver
-from pmol.lti.statespace import DiscreteSS, check_dt
+from pmol.lti import DiscreteSS, check_dt
 from pmol.validate import sample_period
 
 __all__ = ["TrackingSolution", "BoundActivity", "solve_tracking_qp", "tracking_objective"]

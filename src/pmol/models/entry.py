@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from pmol.errors import InputError, ModelError
-from pmol.lti.discretise import zoh_matrices
+from pmol.lti import zoh_matrices
 from pmol.validate import only_keys
 
 __all__ = ["DC_GAIN_RANGE", "MAX_ORDER", "TransferEntry", "check_entry"]

@@ -33,8 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
 from pmol.errors import InputError, ModelError
-from pmol.lti.discretise import zoh
-from pmol.lti.zeros import one_step_inverse
+from pmol.lti import one_step_inverse, zoh
 from pmol.models import vehicle_control
 from pmol.models.entry import DC_GAIN_RANGE as DC_GAIN_RANGE  # re-exported
 from pmol.models.entry import MAX_ORDER as MAX_ORDER  # re-exported

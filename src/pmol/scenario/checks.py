@@ -17,7 +17,7 @@ from typing import Any
 
 from pmol.errors import InputError
 from pmol.ilc.laws import GAIN_CHECKS
-from pmol.lti.zerophase import ZeroPhaseFIR
+from pmol.lti import ZeroPhaseFIR
 from pmol.models.vehicle import TransferEntry, VehicleModel
 from pmol.scenario.choices import ILC_GAINS, ILC_OPTIONS
 from pmol.validate import (
@@ -54,7 +54,7 @@ def lowpass_cutoff(where: str, value: Any, dt: float, samples: int) -> float:
     """A cutoff (Hz) below Nyquist whose zero-phase filter fits in the route.
 
     The low pass spans 2.25 periods of its cutoff on each side
-    (:meth:`~pmol.lti.zerophase.ZeroPhaseFIR.lowpass_half`); a filter longer than
+    (:meth:`~pmol.lti.ZeroPhaseFIR.lowpass_half`); a filter longer than
     the whole route is refused, which also bounds its size.
     """
     f = positive(where, value, unit="Hz")

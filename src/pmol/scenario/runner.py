@@ -28,7 +28,7 @@ from dataclasses import replace
 import numpy as np
 
 from pmol.errors import InputError, LearningError
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.progress import Progress, report
 from pmol.references.routes import Reference
 from pmol.scenario.design import learner_terms

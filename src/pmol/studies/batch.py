@@ -11,7 +11,7 @@ Each case's :class:`~pmol.scenario.result.RunResult` equals
 to 1e-12 m); its noise comes from its own ``[truth] seed``, drawn in the same
 order as a single run draws it.
 
-:func:`fleet_run` is the fleet version of :meth:`pmol.lti.statespace.DiscreteSS.run`
+:func:`fleet_run` is the fleet version of :meth:`pmol.lti.DiscreteSS.run`
 (the same chunked recursion: inside a chunk of 64 samples one matrix product,
 the state carried from chunk to chunk), for systems stacked along the fleet
 axis (state dimensions padded with exact zeros) or shared by the whole fleet.
@@ -34,8 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.zerophase import apply_with_preview
+from pmol.lti import DiscreteSS, apply_with_preview
 from pmol.models.vehicle import VehicleModel
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.runner import GUARD_MODES, SCENARIO_FIXES

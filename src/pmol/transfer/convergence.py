@@ -7,7 +7,7 @@ learner's shift: directly (``S_k``) and through the source's error
 and commuting (diagonal) maps this is exactly the seed's expression; for the exact
 law with exact models it vanishes. The quantity is
 ``sup_f sigma_max([E_1(f), ..., E_N(f)])`` over the frequency grid of
-:func:`pmol.lti.frequency.frequency_grid` (400 log-spaced points from 1 mHz to
+:func:`pmol.lti.frequency_grid` (400 log-spaced points from 1 mHz to
 0.999 Nyquist).
 
 Robust version. With a multiplicative uncertainty ``P_k,true = (I + Delta_k W) P_k``
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.lti.frequency import frequency_grid
+from pmol.lti import frequency_grid
 from pmol.models.vehicle import VehicleModel
 from pmol.transfer.design import LawFilters
 

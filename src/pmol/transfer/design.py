@@ -45,9 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError, LearningError, ModelError
 from pmol.inverse.base import Inverse
 from pmol.inverse.registry import make_inverse
-from pmol.lti.coupling import channel_groups
-from pmol.lti.statespace import DiscreteSS, check_dt, static_gain
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, channel_groups, check_dt, static_gain
 from pmol.models.vehicle import VehicleModel
 
 __all__ = ["LAWS", "LawFilters", "design_term"]

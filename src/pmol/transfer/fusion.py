@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pmol.lti.frequency import midpoint_grid
+from pmol.lti import midpoint_grid
 from pmol.transfer.design import LawFilters
 
 __all__ = ["noise_std_estimate", "h2_gain_per_input", "FusionReport", "inverse_variance_weights"]

@@ -25,8 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR, apply_with_preview
+from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, apply_with_preview
 from pmol.models.vehicle import VehicleModel
 from pmol.transfer.design import LAWS, LawFilters, design_term
 

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.io.records import FlightRecord
-from pmol.lti.zerophase import IDENTITY
+from pmol.lti import IDENTITY
 from pmol.models.vehicle import AXES, VehicleModel
 from pmol.signals import EXPLAINED_MIN, fit_percent
 from pmol.transfer.design import design_term

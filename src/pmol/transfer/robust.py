@@ -24,7 +24,7 @@ respond up there). A low pass on the learned shift is the seed's robust filter;
    low pass and the first that passes the guard with margin is kept (down to
    :data:`MIN_CUTOFF_HZ`; if none passes, the last is used and the guard refuses it).
    The cutoff stays inside the trusted band of identified models.
-4. The low pass is zero phase (:class:`~pmol.lti.zerophase.ZeroPhaseFIR` with a
+4. The low pass is zero phase (:class:`~pmol.lti.ZeroPhaseFIR` with a
    Kaiser window, :data:`WINDOW`: its -92 dB floor matters behind an inverse with
    a gain of thousands) when every source leads by the samples it needs (its
    half-length on top of the inverse's preview; recorded sources always do);
@@ -45,8 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
 from pmol.errors import InputError
-from pmol.lti.statespace import DiscreteSS, block_diag
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, block_diag
 from pmol.models.vehicle import VehicleModel
 from pmol.transfer.design import LawFilters, design_term
 from pmol.transfer.fusion import noise_std_estimate

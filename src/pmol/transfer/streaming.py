@@ -60,9 +60,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.lti.statespace import DiscreteSS, stack_inputs
-from pmol.lti.stream import Advance, CausalStage, Chain, HeldStage
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.lti import (
+    IDENTITY,
+    Advance,
+    CausalStage,
+    Chain,
+    DiscreteSS,
+    HeldStage,
+    ZeroPhaseFIR,
+    stack_inputs,
+)
 from pmol.models.vehicle import VehicleModel
 from pmol.transfer.design import LawFilters, design_term
 from pmol.transfer.laws import apply_term, learned_axes, start_ramp, term_warnings

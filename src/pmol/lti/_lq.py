@@ -47,9 +47,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import linalg as sla
 
 from pmol.errors import InputError
-from pmol.lti.anticausal import AntiCausal, AnticausalStepper
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.stream import HeldStage, WholeRecord
+from pmol.lti._anticausal import AntiCausal, AnticausalStepper
+from pmol.lti._statespace import DiscreteSS
+from pmol.lti._stream import HeldStage, WholeRecord
 
 __all__ = ["LQTracking", "weight_matrix"]
 

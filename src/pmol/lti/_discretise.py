@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti._statespace import DiscreteSS
 from pmol.validate import sample_period
 
 __all__ = ["zoh", "zoh_matrices"]

@@ -5,11 +5,11 @@ The taps ``G_k`` are a few explicit matrices followed by a geometric sequence
 an unstable recursion: the geometric tail of the whole record runs as a stable
 *backward* recursion, and with a finite preview ``a`` the sum is truncated at
 ``a`` with the sample ``x[t + a]`` held for every tap beyond it (the preview
-rule, see :mod:`pmol.lti.zerophase`). After the end of the record its last
+rule, see :mod:`pmol.lti`). After the end of the record its last
 sample is held.
 
 Used by the stable and ZPETC inverses (:mod:`pmol.inverse.split`) and by the
-LQ-tracking solver (:mod:`pmol.lti.lq`), whose preview law is such a sum.
+LQ-tracking solver (:mod:`pmol.lti`), whose preview law is such a sum.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 from scipy import signal
 
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.stream import HeldStage, Ring
+from pmol.lti._statespace import DiscreteSS
+from pmol.lti._stream import HeldStage, Ring
 
 __all__ = ["AntiCausal", "AnticausalStepper", "impulse_l1", "needed_preview"]
 

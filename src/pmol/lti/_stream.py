@@ -8,7 +8,7 @@ output per input, the same numbers as its batch counterpart on the whole record:
   ``t + lookahead`` is in;
 * ``finish()`` says the record ended and returns the remaining outputs,
   computed with the record's last sample held (the batch rule at the end of a
-  record, :mod:`pmol.lti.zerophase`).
+  record, :mod:`pmol.lti`).
 
 Every finite-preview stage holds a fixed amount of memory: its state vectors and
 a :class:`Ring` of the last few input samples (sized by its preview and filter
@@ -18,7 +18,7 @@ all available before the output is needed) keeps the record and emits at
 ``finish``.
 
 :class:`Chain` runs stages in series; :class:`CausalStage` wraps a
-:class:`~pmol.lti.statespace.DiscreteSS` (a causal recursion, lookahead 0);
+:class:`~pmol.lti.DiscreteSS` (a causal recursion, lookahead 0);
 :class:`Advance` is the one-sample advance ``x[t] = w[t + 1]``.
 """
 
@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti._statespace import DiscreteSS
 
 __all__ = [
     "Stage",

@@ -3,7 +3,7 @@
 A strictly proper closed loop ``P = (A, B, C, 0)`` moves its output one sample
 after its input; advanced by one sample it is ``z P = (A, B, C A, C B)``, and when
 the first Markov parameter ``C B`` is invertible its inverse is again a state-space
-system (:meth:`~pmol.lti.statespace.DiscreteSS.inverse`) whose poles are the
+system (:meth:`~pmol.lti.DiscreteSS.inverse`) whose poles are the
 transmission zeros of ``P`` (and ``m`` at the origin from the advance). The
 inverse is a stable recursion exactly when ``P`` is minimum phase: every zero
 strictly inside the unit circle, by :data:`UNIT_TOL`.
@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import ModelError
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti._statespace import DiscreteSS
 
 __all__ = ["UNIT_TOL", "OneStepInverse", "one_step_inverse", "split_zeros", "format_zeros"]
 

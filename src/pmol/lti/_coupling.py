@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import ModelError
-from pmol.lti.statespace import DiscreteSS
+from pmol.lti._statespace import DiscreteSS
 
 __all__ = ["channel_groups", "is_decoupled", "restrict"]
 

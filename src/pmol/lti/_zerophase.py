@@ -32,7 +32,7 @@ from scipy import signal
 from scipy.ndimage import correlate1d
 
 from pmol.errors import InputError
-from pmol.lti.stream import HeldStage, Ring
+from pmol.lti._stream import HeldStage, Ring
 
 __all__ = ["ZeroPhaseFIR", "ZeroPhaseStepper", "apply_with_preview", "IDENTITY", "EDGES"]
 
