@@ -42,7 +42,7 @@ from pmol.errors import LearningError
 from pmol.inverse.registry import make_inverse
 from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 from pmol.lti import IDENTITY, ZeroPhaseFIR
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 from pmol.transfer.design import design_term
 from pmol.transfer.laws import apply_term

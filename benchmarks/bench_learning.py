@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 from pmol.transfer.laws import SourceTerm, learn_shift
 

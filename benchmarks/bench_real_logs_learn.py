@@ -122,7 +122,7 @@ def main() -> None:
             rows.append({"case": case, "outcome": "no model", "reason": "a log has no model"})
             continue
         (rec_a, vm_a), (_, vm_b) = ga, gb
-        from pmol.models.vehicle import VehicleModel
+        from pmol.models import VehicleModel
 
         # the target's model at the source's sample period (both logs are at 10 Hz)
         vm_b = VehicleModel.from_table(vm_b.name, vm_b.to_table(), rec_a.dt)

@@ -88,9 +88,9 @@ def keys_from_source() -> dict[str, tuple[str, ...]]:
             keys = _literal_keys(arg, module)
             if where is not None and keys:
                 out.setdefault(_normalise(where), tuple(sorted(set(keys))))
-        if name == "pmol.models.entry":  # its table's name is a parameter: each path
+        if name == "pmol.models":  # its table's name is a parameter: each path
             out.setdefault("vehicles.NAME.PATH", ("den", "num"))
-        if name == "pmol.models.vehicle":
+        if name == "pmol.models":
             src = path.read_text()
             m = re.search(r"allowed = set\(AXES\) \| \{([^}]*)\}", src)
             if m:

@@ -29,7 +29,7 @@ import numpy as np
 from scipy import linalg, signal
 
 from pmol.lti import DiscreteSS, zoh
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 
 TS = 0.02
 #: samples of ``0 : Ts : 3 pi``

@@ -22,7 +22,7 @@ from pmol.limits.constraints import (
     setpoint_quantities,
 )
 from pmol.lti import DiscreteSS
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 
 from conftest import COUPLED, SEED_B

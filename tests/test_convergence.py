@@ -6,7 +6,7 @@ import control
 import numpy as np
 
 from pmol.lti import ZeroPhaseFIR, frequency_grid
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.design import design_term
 
@@ -57,7 +57,7 @@ def test_exact_law_quantity_vanishes_with_exact_models_and_two_sources_stack():
 
 
 def test_robust_quantity_bounds_every_perturbed_source_model():
-    from pmol.models.uncertainty import UncertaintyWeight
+    from pmol.models import UncertaintyWeight
 
     A = VehicleModel.from_table("A", SEED_A, DT)
     B = VehicleModel.from_table("B", SEED_B, DT)

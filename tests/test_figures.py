@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.reports.fig_freq import bode_figure, channel_groups
 from pmol.reports.figures import run_figures, save_figures
 from pmol.scenario.runner import run_scenario

@@ -44,7 +44,7 @@ def demo(noise: float, lead=1, robust=None, limits=True) -> dict:
 
 @pytest.fixture(scope="module")
 def model_b():
-    from pmol.models.vehicle import VehicleModel
+    from pmol.models import VehicleModel
 
     return VehicleModel.from_table("B", SEED_B, 0.01)
 
@@ -240,7 +240,7 @@ def test_a_route_that_is_not_a_scaled_copy_names_both_extents_and_the_option(tmp
 
 def test_explained_error_is_the_fit_of_the_measured_error_by_the_model():
     """100 % when the error is the model's; 1 - 1/sqrt(2) with as much independent noise."""
-    from pmol.models.vehicle import VehicleModel
+    from pmol.models import VehicleModel
     from pmol.transfer.offline import explained_error
 
     dt = 0.01

@@ -58,7 +58,7 @@ def test_offboard_step_log_gives_x_and_y_from_the_default_command(shared_data, t
     assert meta["z"]["status"] == "not identified" and "z" not in vehicle
     assert "fit below threshold" in meta["z"]["reason"]
     # a partial vehicle that pmol reads back: the identified axes only
-    from pmol.models.files import load_vehicle_models
+    from pmol.models import load_vehicle_models
 
     (vm,) = load_vehicle_models([out], 0.1).values()
     u = np.zeros((300, 3))

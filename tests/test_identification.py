@@ -167,7 +167,7 @@ def test_model_file_round_trip(second_order, tmp_path):
     assert x["natural_frequency_hz"][0] == pytest.approx(wn / (2 * math.pi), rel=0.05)
     assert set(x["coupling_dropped"]) == {"yx", "zx"}
     # pmol's own reader: the model file gives the same dynamics as python-control does
-    from pmol.models.files import load_vehicle_models
+    from pmol.models import load_vehicle_models
 
     vm = load_vehicle_models([path], DT)["quad_A"]
     t = np.arange(model.u.shape[0]) * DT

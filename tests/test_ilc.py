@@ -24,7 +24,7 @@ from pmol.ilc.trials import (
     run_trials,
 )
 from pmol.lti import ZeroPhaseFIR
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 
 from conftest import COUPLED, SEED_A

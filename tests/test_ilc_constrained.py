@@ -23,7 +23,7 @@ from pmol.ilc.constrained import TrialBounds, constrained_update
 from pmol.ilc.laws import IlcLaw
 from pmol.ilc.trials import run_trials
 from pmol.limits.diagnose import LimitsInfeasibleError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 

@@ -18,7 +18,7 @@ from pmol.ilc.gradient import adjoint, hinf_norm, lifted_norm, step_bound
 from pmol.ilc.laws import IlcLaw
 from pmol.ilc.trials import ilc_convergence, run_trials
 from pmol.lti import DiscreteSS, ZeroPhaseFIR
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 
 from conftest import COUPLED, SEED_A
 from lifted import lifted_advanced
@@ -363,7 +363,7 @@ def test_frequency_condition_with_rho_is_the_shift_map_lam_over_p2_lam_rho():
     """
     from pmol.ilc.convergence import ilc_convergence
     from pmol.lti import frequency_grid
-    from pmol.models.vehicle import VehicleModel
+    from pmol.models import VehicleModel
 
     from conftest import SEED_B
 

@@ -16,7 +16,7 @@ from pmol.errors import InputError
 from pmol.ilc.laws import IlcLaw
 from pmol.ilc.ltv import LtvIlcLaw, LtvModel, ltv_norm_optimal, run_ltv_trials
 from pmol.ilc.trials import run_trials
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.sim.rotorpy_ltv import jacobians_along
 
 from conftest import COUPLED, SEED_B

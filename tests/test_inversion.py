@@ -18,7 +18,7 @@ from pmol.errors import InputError, LearningError, ModelError
 from pmol.inverse.base import Inverse
 from pmol.inverse.registry import METHODS, make_inverse
 from pmol.lti import DiscreteSS, block_diag
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 
 from conftest import COUPLED

@@ -19,7 +19,7 @@ from pmol.errors import InputError
 from pmol.limits.constraints import constrain_shift
 from pmol.limits.outputs import predicted_outputs
 from pmol.limits.outputs_feasible import OutputBoundsInfeasibleError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario

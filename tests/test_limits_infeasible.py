@@ -14,7 +14,7 @@ from scipy.optimize import linprog
 from pmol.errors import InputError
 from pmol.limits import feasible
 from pmol.limits.constraints import LimitsInfeasibleError, constrain_shift, setpoint_quantities
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 
 from conftest import SEED_B

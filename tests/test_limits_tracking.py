@@ -17,7 +17,7 @@ from pmol.errors import InputError
 from pmol.limits.constraints import constrain_shift
 from pmol.limits.tracking import solve_tracking_qp, tracking_objective
 from pmol.lti import DiscreteSS
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 
 from conftest import COUPLED
 

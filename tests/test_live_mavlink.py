@@ -20,7 +20,7 @@ from pmol.live.mavlink import (
     route_derivatives,
     type_mask,
 )
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 from pmol.sim.stepping import LinearStepper
 

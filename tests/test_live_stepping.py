@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 from pmol.sim.backends import LinearSimulator, RotorPySimulator, SimulationError
 from pmol.sim.stepping import LinearStepper, stepper_for

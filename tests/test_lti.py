@@ -7,7 +7,7 @@ import pytest
 
 from pmol.errors import InputError, ModelError
 from pmol.lti import DiscreteSS, block_diag, static_gain
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 
 from conftest import COUPLED, SEED_A
 from lifted import lifted, stack, unstack

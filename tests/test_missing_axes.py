@@ -8,8 +8,7 @@ import tomli_w
 
 from pmol.cli import main
 from pmol.errors import InputError
-from pmol.models.files import load_vehicle_models
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel, load_vehicle_models
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 

@@ -8,7 +8,7 @@ import pytest
 
 from pmol.errors import InputError, ModelError
 from pmol.lti import ZeroPhaseFIR, apply_with_preview
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 
 from conftest import COUPLED, SEED_A

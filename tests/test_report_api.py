@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, ModelError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 
 from conftest import COUPLED, SEED_A
 

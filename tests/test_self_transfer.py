@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import LearningError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 from pmol.transfer.design import design_term
 from pmol.transfer.laws import SourceTerm, learn_shift

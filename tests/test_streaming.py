@@ -15,7 +15,7 @@ import pytest
 
 from pmol.errors import InputError
 from pmol.lti import IDENTITY, ZeroPhaseFIR
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 from pmol.scenario.builtin import load_builtin
 from pmol.scenario.runner import run_scenario

@@ -26,7 +26,7 @@ _API = {
     "parse_scenario": "pmol.scenario.schema",
     "run_scenario": "pmol.scenario.runner",
     "load_builtin": "pmol.scenario.builtin",
-    "VehicleModel": "pmol.models.vehicle",
+    "VehicleModel": "pmol.models",
     "DiscreteSS": "pmol.lti",
     "Route": "pmol.references.routes",
     "ZeroPhaseFIR": "pmol.lti",

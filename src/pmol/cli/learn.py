@@ -10,7 +10,7 @@ import numpy as np
 from pmol.cli._args import add_input, add_output, add_quiet, positive
 from pmol.errors import InputError
 from pmol.io.atomic import atomic_path
-from pmol.models.files import load_vehicle_models
+from pmol.models import load_vehicle_models
 from pmol.progress import cli_progress
 from pmol.references.files import load_route
 from pmol.reports.output import write_series_csv

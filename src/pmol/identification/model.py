@@ -423,11 +423,11 @@ class IdentifiedModel:
         return write_model(self, path, name)
 
     def vehicle_model(self, name: str = "identified", dt: float | None = None):
-        """A :class:`pmol.models.vehicle.VehicleModel` from the model file table.
+        """A :class:`pmol.models.VehicleModel` from the model file table.
 
         ``dt`` defaults to the data's sample period.
         """
-        from pmol.models.vehicle import VehicleModel
+        from pmol.models import VehicleModel
 
         return VehicleModel.from_table(name, self.to_table(), self.dt if dt is None else dt)
 

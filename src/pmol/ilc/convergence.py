@@ -76,8 +76,7 @@ from numpy.typing import NDArray
 from pmol.errors import InputError
 from pmol.ilc.laws import IlcLaw, block_toeplitz
 from pmol.lti import channel_groups, frequency_grid
-from pmol.models.uncertainty import UncertaintyWeight
-from pmol.models.vehicle import VehicleModel
+from pmol.models import UncertaintyWeight, VehicleModel
 
 __all__ = [
     "TOL",

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError, LearningError, PmolError
 from pmol.inverse.registry import make_inverse
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, format_zeros, one_step_inverse, split_zeros
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.validate import gain_matrix, nonnegative, positive
 
 __all__ = [

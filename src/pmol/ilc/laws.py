@@ -101,7 +101,7 @@ from pmol.ilc.kinds import (
 from pmol.ilc.model_free import ROLLOUTS, Rollout, model_free_step
 from pmol.ilc.norm_optimal import NormOptimalSolver
 from pmol.lti import DiscreteSS, LQTracking, ZeroPhaseFIR, apply_with_preview, static_gain
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.validate import gain_matrix, nonnegative, positive
 
 __all__ = [

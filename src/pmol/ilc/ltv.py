@@ -51,7 +51,7 @@ from pmol.errors import InputError
 from pmol.ilc.laws import Q_EDGES, IlcLaw, as_q_filter
 from pmol.ilc.trials import TrialsResult, run_trials
 from pmol.lti import DiscreteSS
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.validate import nonnegative
 
 __all__ = [

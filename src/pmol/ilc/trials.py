@@ -44,7 +44,7 @@ from pmol.ilc.convergence import (
 )
 from pmol.ilc.laws import GAINS, KINDS, IlcLaw
 from pmol.lti import DiscreteSS
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Reference
 from pmol.signals import rms_error
 from pmol.sim.linear import measure

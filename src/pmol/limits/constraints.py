@@ -193,7 +193,7 @@ def constrain_shift(
     ----------
     P
         The learner's nominal closed loop (3 inputs, 3 outputs, ``D = 0``, period ``dt``);
-        a :class:`~pmol.models.vehicle.VehicleModel` is accepted too (its ``discrete``).
+        a :class:`~pmol.models.VehicleModel` is accepted too (its ``discrete``).
     ref
         Route ``(N, 3)`` (m).
     s_hat

@@ -15,9 +15,10 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from pmol.models.vehicle import AXES, VehicleModel
+from pmol.models import VehicleModel
 from pmol.reports.style import COLORS, source_color, style_axes
 from pmol.transfer.convergence import ConvergenceReport
+from pmol.validate import AXES
 
 __all__ = ["bode_figure", "convergence_figure", "channel_groups"]
 

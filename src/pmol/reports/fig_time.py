@@ -8,13 +8,13 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from pmol.models.vehicle import AXES
 from pmol.reports.style import (
     COLORS,
     source_color,
     style_axes,
     trial_colors,
 )
+from pmol.validate import AXES
 
 __all__ = [
     "timeseries_figure",

@@ -12,8 +12,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from pmol.models.vehicle import AXES
 from pmol.reports.style import COLORS, style_axes
+from pmol.validate import AXES
 
 __all__ = ["trial_constraints_figure", "trial_constraint_rows"]
 

@@ -18,7 +18,7 @@ from typing import Any
 from pmol.errors import InputError
 from pmol.ilc.laws import GAIN_CHECKS
 from pmol.lti import ZeroPhaseFIR
-from pmol.models.vehicle import TransferEntry, VehicleModel
+from pmol.models import TransferEntry, VehicleModel
 from pmol.scenario.choices import ILC_GAINS, ILC_OPTIONS
 from pmol.validate import (
     check_memory,

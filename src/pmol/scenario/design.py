@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.scenario.spec import Scenario
 from pmol.sim.backends import Simulator, make_simulator
 

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Reference
 from pmol.scenario.result import Flight
 from pmol.scenario.spec import Scenario

@@ -9,10 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import OptionalDependencyError
-from pmol.models.vehicle import AXES
 from pmol.signals import max_error, rms_error
 from pmol.transfer.convergence import ConvergenceReport
 from pmol.transfer.laws import LearnedShift
+from pmol.validate import AXES
 
 if TYPE_CHECKING:  # for the annotations only: nothing is imported at run time
     from pmol.identification.model import IdentifiedModel

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.files import REFERENCE_KEYS, coordinates, route_from_table
 from pmol.references.routes import Route
 from pmol.scenario.checks import check_run_size, ilc_gains, input_loop, lowpass_cutoff

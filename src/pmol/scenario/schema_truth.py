@@ -1,7 +1,7 @@
 """Scenario files: the ``[truth]`` table and ``identify = true`` vehicles.
 
 A ``[truth.vehicles.NAME]`` table is validated into what the simulator will fly
-(a :class:`~pmol.models.vehicle.VehicleModel` or a
+(a :class:`~pmol.models.VehicleModel` or a
 :class:`~pmol.sim.backends.RotorPySpec`); nothing is built or flown here.
 """
 
@@ -13,7 +13,7 @@ from typing import Any
 
 from pmol.errors import InputError
 from pmol.identification.fit import MAX_ORDER
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.scenario.spec import IdentifySpec, TruthSpec, TruthVehicle
 from pmol.sim.backends import RotorPySpec
 from pmol.sim.rotorpy_backend import ENGINES

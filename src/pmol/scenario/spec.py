@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.references.routes import Route
 from pmol.sim.backends import RotorPySpec
 

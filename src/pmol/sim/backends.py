@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, PmolError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.sim.linear import fly_linear
 from pmol.validate import AXES
 

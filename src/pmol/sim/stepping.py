@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.sim.backends import LinearSimulator, RotorPySimulator, SimulationError, Simulator
 
 __all__ = ["SteppingSimulator", "LinearStepper", "RotorPyStepper", "stepper_for"]

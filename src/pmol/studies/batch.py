@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.lti import DiscreteSS, apply_with_preview
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.runner import GUARD_MODES, SCENARIO_FIXES
 from pmol.scenario.schema import Scenario

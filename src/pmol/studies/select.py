@@ -138,7 +138,7 @@ def predict_scenario(sc: Scenario) -> Prediction:
     noise_var = _noise_mean_square(sc, res, used)
     unc = None
     if sc.learning.uncertainty is not None:
-        from pmol.models.uncertainty import UncertaintyWeight
+        from pmol.models import UncertaintyWeight
 
         W = UncertaintyWeight.parse(sc.learning.uncertainty)
         ref = sc.route.sample(dt)

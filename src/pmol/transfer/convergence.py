@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.lti import frequency_grid
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.transfer.design import LawFilters
 
 __all__ = ["ConvergenceReport", "convergence_check"]
@@ -93,7 +93,7 @@ def convergence_check(
     """Evaluate the quantity for the terms ``filters`` of sources ``sources``.
 
     ``uncertainty`` (a table ``{kind = "multiplicative", bound, above_hz}`` or an
-    :class:`~pmol.models.uncertainty.UncertaintyWeight`) makes the check robust.
+    :class:`~pmol.models.UncertaintyWeight`) makes the check robust.
     ``post`` is a causal filter on the learner's whole shift (anything with a
     ``response(f_hz)``, e.g. :class:`pmol.transfer.robust.CausalLowpass`): every
     map is multiplied by it.
@@ -124,7 +124,7 @@ def convergence_check(
         return ConvergenceReport(
             value, bool(value < bound), bound, float(f[i]), tuple(per), f, sigma
         )
-    from pmol.models.uncertainty import UncertaintyWeight
+    from pmol.models import UncertaintyWeight
 
     w = UncertaintyWeight.parse(uncertainty)
     robust = sigma + w.magnitude(f) * np.sqrt(spread)

@@ -46,7 +46,7 @@ from pmol.errors import InputError, LearningError, ModelError
 from pmol.inverse.base import Inverse
 from pmol.inverse.registry import make_inverse
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, channel_groups, check_dt, static_gain
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 
 __all__ = ["LAWS", "LawFilters", "design_term"]
 

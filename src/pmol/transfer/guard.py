@@ -44,7 +44,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import LearningError
 from pmol.limits.outputs import OutputBox
-from pmol.models.vehicle import AXES, VehicleModel
+from pmol.models import VehicleModel
+from pmol.validate import AXES
 
 __all__ = [
     "CHATTER_FRACTION",
@@ -220,7 +221,7 @@ def assess_shift(
         Where the vehicle rests before the flight (m); default ``route[0]``.
     axes
         ``(3,)`` mask of the axes learned on (default: the model's
-        :attr:`~pmol.models.vehicle.VehicleModel.learned_axes`); the others are
+        :attr:`~pmol.models.VehicleModel.learned_axes`); the others are
         left out of the predicted error.
     saturated_samples
         Samples on which the learner saturated the shift at ``max_shift``: a shift

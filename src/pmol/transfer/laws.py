@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, apply_with_preview
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.transfer.design import LAWS, LawFilters, design_term
 
 __all__ = [
@@ -204,7 +204,7 @@ def learned_axes(
     """The axes a shift can be learned on, and why the others cannot.
 
     An axis is learned when the learner and every source used have a model for it
-    (:attr:`~pmol.models.vehicle.VehicleModel.missing_axes`); the others get no shift.
+    (:attr:`~pmol.models.VehicleModel.missing_axes`); the others get no shift.
     """
     mask = learner.learned_axes.copy()
     why = []

@@ -39,13 +39,14 @@ from numpy.typing import NDArray
 from pmol.errors import InputError
 from pmol.io.records import FlightRecord
 from pmol.lti import IDENTITY
-from pmol.models.vehicle import AXES, VehicleModel
+from pmol.models import VehicleModel
 from pmol.signals import EXPLAINED_MIN, fit_percent
 from pmol.transfer.design import design_term
 from pmol.transfer.fusion import FusionReport, inverse_variance_weights
 from pmol.transfer.guard import ShiftAssessment, assess_shift
 from pmol.transfer.laws import LearnedShift, SourceTerm
 from pmol.transfer.robust import RobustChoice, explicit_filter, learn_filtered
+from pmol.validate import AXES
 
 __all__ = [
     "ROUTE_TOLERANCE",

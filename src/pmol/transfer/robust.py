@@ -46,7 +46,7 @@ from scipy import signal
 
 from pmol.errors import InputError
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, block_diag
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.transfer.design import LawFilters, design_term
 from pmol.transfer.fusion import noise_std_estimate
 from pmol.transfer.guard import CHATTER_FRACTION, assess_shift

@@ -70,7 +70,7 @@ from pmol.lti import (
     ZeroPhaseFIR,
     stack_inputs,
 )
-from pmol.models.vehicle import VehicleModel
+from pmol.models import VehicleModel
 from pmol.transfer.design import LawFilters, design_term
 from pmol.transfer.laws import apply_term, learned_axes, start_ramp, term_warnings
 

@@ -12,7 +12,7 @@ import os
 from collections.abc import Iterable, Mapping
 
 from pmol.errors import InputError
-from pmol.models.vehicle import VehicleModel
+from pmol.models._vehicle import VehicleModel
 from pmol.validate import identifier, read_toml, sample_period
 
 __all__ = ["load_vehicle_models"]

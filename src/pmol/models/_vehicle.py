@@ -17,10 +17,10 @@ gets a placeholder loop (a first-order lag of unit DC gain, decoupled from the
 other axes) so that the 3 x 3 machinery runs, and nothing is learned on it: the
 learning laws give it no shift and say so (:attr:`VehicleModel.missing_axes`).
 
-Its pieces: :mod:`pmol.models.entry` (one entry, :class:`TransferEntry`),
-:mod:`pmol.models.vehicle_table` (the ``[vehicles.NAME]`` table, missing axes) and
-:mod:`pmol.models.vehicle_control` (to and from python-control). The names that moved
-there are importable from here too.
+Here too: the ``[vehicles.NAME]`` table read into entries (:func:`parse_entries`; one
+entry is a :class:`~pmol.models.TransferEntry`), and the loop to and from python-control
+systems (:meth:`VehicleModel.from_control`, :meth:`VehicleModel.to_control`; python-control
+is imported only when they run).
 """
 
 from __future__ import annotations
@@ -34,22 +34,167 @@ from scipy import signal
 
 from pmol.errors import InputError, ModelError
 from pmol.lti import one_step_inverse, zoh
-from pmol.models import vehicle_control
-from pmol.models.entry import DC_GAIN_RANGE as DC_GAIN_RANGE  # re-exported
-from pmol.models.entry import MAX_ORDER as MAX_ORDER  # re-exported
-from pmol.models.entry import TransferEntry
-from pmol.models.vehicle_table import (
-    AXIS_INDEX,
-    band_of,
-    missing_axes_of,
-    parse_entries,
-    placeholder_entry,
-)
-from pmol.models.vehicle_table import PLACEHOLDER_RAD_S as PLACEHOLDER_RAD_S  # re-exported
-from pmol.models.vehicle_table import TABLE_KEYS as TABLE_KEYS  # re-exported
-from pmol.validate import AXES, sample_period
+from pmol.models._entry import TransferEntry, check_entry
+from pmol.validate import AXES, only_keys, sample_period
 
-__all__ = ["AXES", "TransferEntry", "VehicleModel", "missing_axes_of"]
+#: axis name -> index (x 0, y 1, z 2)
+AXIS_INDEX = {a: i for i, a in enumerate(AXES)}
+#: the keys of a ``[vehicles.NAME]`` table (``identification``: metadata written by
+#: ``pmol identify``; ``identify``: see the scenario format)
+TABLE_KEYS = ("x", "y", "z", "coupling", "identification", "identify", "description")
+#: bandwidth (rad/s) of the placeholder loop of a missing axis: any stable, minimum-phase,
+#: decoupled loop works, since its axis is never learned on
+PLACEHOLDER_RAD_S = 10.0
+
+
+def placeholder_entry(where: str) -> TransferEntry:
+    """The loop of a missing axis: a unit-gain first-order lag at :data:`PLACEHOLDER_RAD_S`."""
+    return TransferEntry((PLACEHOLDER_RAD_S,), (1.0, PLACEHOLDER_RAD_S), where)
+
+
+def band_of(where: str, table: Mapping[str, Any]) -> dict[str, tuple[float, float]]:
+    """The trusted band (Hz) per axis of an identified model: ``identification.AXIS.band_hz``.
+
+    ``pmol identify`` writes it per axis; ``identification.band_hz = {axis = [lo, hi]}``
+    is read too.
+    """
+    ident = table.get("identification", {})
+    if not isinstance(ident, Mapping):
+        return {}
+    found: dict[str, tuple[str, Any]] = {}
+    flat = ident.get("band_hz", {})
+    if isinstance(flat, Mapping):
+        found.update({ax: (f"identification.band_hz.{ax}", v) for ax, v in flat.items()})
+    for ax in AXES:
+        sub = ident.get(ax)
+        if isinstance(sub, Mapping) and "band_hz" in sub:
+            found[ax] = (f"identification.{ax}.band_hz", sub["band_hz"])
+    out = {}
+    for ax, (field, v) in found.items():
+        ok = (
+            ax in AXES
+            and isinstance(v, (list, tuple))
+            and len(v) == 2
+            and all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in v)
+            and 0 <= v[0] < v[1]
+        )
+        if not ok:
+            raise InputError(f"{where}.{field}", "[low, high] in Hz, 0 <= low < high", v)
+        out[ax] = (float(v[0]), float(v[1]))
+    return out
+
+
+def missing_axes_of(where: str, table: Mapping[str, Any]) -> tuple[str, ...]:
+    """Axes a model table declares as not identified (``identification.not_identified``).
+
+    ``not_identified`` may be a list of axis names or a table ``axis = "reason"``.
+    """
+    ident = table.get("identification", {})
+    if not isinstance(ident, Mapping) or "not_identified" not in ident:
+        return ()
+    value = ident["not_identified"]
+    names = list(value) if isinstance(value, (list, tuple, Mapping)) else None
+    if names is None or any(n not in AXES for n in names) or len(set(names)) != len(names):
+        raise InputError(
+            f"{where}.identification.not_identified",
+            'a list of distinct axis names among "x", "y", "z" (or a table axis = "reason")',
+            value,
+        )
+    return tuple(a for a in AXES if a in names)
+
+
+def parse_entries(
+    where: str, table: Mapping[str, Any], dt: float
+) -> tuple[dict[tuple[int, int], TransferEntry], tuple[str, ...], float]:
+    """Read and check a ``[vehicles.NAME]`` table.
+
+    Parameters
+    ----------
+    where
+        The table's field name in error messages, e.g. ``"vehicles.A"``.
+    table
+        The table (see the module doc).
+    dt
+        Sample period (s) at which every entry's zero-order-hold model is checked.
+
+    Returns
+    -------
+    entries : dict
+        Entries keyed by ``(output, input)`` axis indices.
+    missing : tuple of str
+        The axes listed as not identified.
+    dt : float
+        The checked sample period (s).
+    """
+    if not isinstance(table, Mapping):
+        raise InputError(where, "a table with x, y, z entries", table)
+    dt = sample_period("dt", dt)
+    only_keys(where, table, TABLE_KEYS)
+    if not isinstance(table.get("description", ""), str):
+        raise InputError(f"{where}.description", "a string", table["description"])
+    if not isinstance(table.get("identification", {}), Mapping):
+        raise InputError(f"{where}.identification", "a table", table["identification"])
+    entries: dict[tuple[int, int], TransferEntry] = {}
+    missing = missing_axes_of(where, table)
+    for i, ax in enumerate(AXES):
+        if ax in missing:
+            if ax in table:
+                raise InputError(
+                    f"{where}.{ax}",
+                    "no entry for an axis listed in identification.not_identified",
+                    table[ax],
+                )
+            continue
+        if ax not in table:
+            raise InputError(
+                f"{where}.{ax}",
+                "a table {num = [...], den = [...]} (missing)",
+                hint="or list the axis in identification.not_identified",
+            )
+        entries[(i, i)] = TransferEntry.parse(f"{where}.{ax}", table[ax])
+    coupling = table.get("coupling", {})
+    if not isinstance(coupling, Mapping):
+        raise InputError(f"{where}.coupling", "a table of entries like zy = {num, den}", coupling)
+    for key, val in coupling.items():
+        if len(key) != 2 or key[0] not in AXES or key[1] not in AXES or key[0] == key[1]:
+            raise InputError(
+                f"{where}.coupling.{key}",
+                "a name '<input><output>' of two different axes, e.g. 'zy'",
+                key,
+            )
+        j, i = AXIS_INDEX[key[0]], AXIS_INDEX[key[1]]
+        entries[(i, j)] = TransferEntry.parse(f"{where}.coupling.{key}", val)
+    for (i, j), e in entries.items():
+        check_entry(e, dt, diagonal=i == j)
+    return entries, missing, dt
+
+
+def _check_continuous(name: str, sys: Any) -> None:
+    """Refuse a discrete-time system: pmol discretises the continuous loop itself."""
+    if sys.dt not in (0, None) and sys.dt is not True:
+        raise ModelError(
+            f"vehicle {name!r}: give the continuous-time closed loop (found a discrete "
+            f"system with dt = {sys.dt}); pmol discretises it at the scenario's dt"
+        )
+
+
+def _siso_entry(where: str, sys: Any, control: Any) -> dict[str, list[float]]:
+    """The ``{num, den}`` table of one continuous SISO python-control system."""
+    if not isinstance(sys, (control.TransferFunction, control.StateSpace)):
+        raise InputError(where, "a python-control TransferFunction or StateSpace", sys)
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise InputError(where, "a SISO system", (sys.noutputs, sys.ninputs))
+    if sys.dt not in (0, None) and sys.dt is not True:
+        raise ModelError(
+            f"{where}: give the continuous-time closed loop (found a discrete system "
+            f"with dt = {sys.dt}); pmol discretises it at the scenario's dt"
+        )
+    tf = control.tf(sys)
+    num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
+    den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
+    # a state-space realisation leaves rounding residue (1e-15 s + 16): drop it
+    num = np.where(np.abs(num) < 1e-12 * np.abs(num).max(), 0.0, num)
+    return {"num": np.trim_zeros(num, "f").tolist(), "den": den.tolist()}
 
 
 class VehicleModel:
@@ -189,7 +334,63 @@ class VehicleModel:
         >>> VehicleModel.from_control("A", {"x": P, "y": P, "z": P}, 0.01)
         VehicleModel('A', states=6, dt=0.01)
         """
-        return vehicle_control.from_control(cls, name, system, dt)
+        import control
+
+        if isinstance(system, Mapping) or (
+            isinstance(system, (list, tuple)) and not isinstance(system, str)
+        ):
+            items = (
+                dict(system)
+                if isinstance(system, Mapping)
+                else dict(zip(AXES, system, strict=False))
+            )
+            if not isinstance(system, Mapping) and len(system) != 3:
+                raise InputError(
+                    f"vehicles.{name}", "three SISO systems [x, y, z]", f"{len(system)} systems"
+                )
+            table: dict[str, Any] = {}
+            coupling: dict[str, Any] = {}
+            for key, sys in items.items():
+                where = f"vehicles.{name}.{key}"
+                entry = _siso_entry(where, sys, control)
+                if key in AXES:
+                    table[key] = entry
+                elif isinstance(key, str) and len(key) == 2:
+                    coupling[key] = entry
+                else:
+                    raise InputError(where, "an axis x, y, z or a coupling name like 'zy'", key)
+            if coupling:
+                table["coupling"] = coupling
+            return cls.from_table(name, table, dt)
+        sys = system
+        if getattr(sys, "ninputs", None) == 1 and getattr(sys, "noutputs", None) == 1:
+            raise InputError(
+                f"vehicles.{name}",
+                "one SISO system per axis, e.g. {'x': P, 'y': P, 'z': P}, or a 3 x 3 system",
+                "a single SISO system",
+            )
+        if getattr(sys, "ninputs", None) != 3 or getattr(sys, "noutputs", None) != 3:
+            raise InputError(
+                f"vehicles.{name}",
+                "a 3-input, 3-output python-control system, or one SISO system per axis",
+                (getattr(sys, "noutputs", None), getattr(sys, "ninputs", None)),
+            )
+        _check_continuous(name, sys)
+        if isinstance(sys, control.TransferFunction):
+            entries = {}
+            for i in range(3):
+                for j in range(3):
+                    num = np.asarray(sys.num[i][j], dtype=float)
+                    if not np.any(num):
+                        continue
+                    axis = AXES[i] if i == j else f"coupling.{AXES[j]}{AXES[i]}"
+                    entries[(i, j)] = TransferEntry.parse(
+                        f"vehicles.{name}.{axis}", {"num": num.tolist(), "den": list(sys.den[i][j])}
+                    )
+                    check_entry(entries[(i, j)], dt, diagonal=i == j)
+            return cls(name, entries, dt)
+        ss = control.ss(sys)
+        return cls(name, None, dt, continuous=(ss.A, ss.B, ss.C, ss.D))
 
     def to_control(self, discrete: bool = False, form: str = "ss") -> Any:
         """The closed loop as a python-control system (3 inputs, 3 outputs, x, y, z).
@@ -208,7 +409,23 @@ class VehicleModel:
         control.StateSpace or control.TransferFunction
             Inputs ``sp_x, sp_y, sp_z`` (setpoints, m), outputs ``pos_x, pos_y, pos_z`` (m).
         """
-        return vehicle_control.to_control(self, discrete, form)
+        import control
+
+        if form not in ("ss", "tf"):
+            raise InputError("form", "'ss' or 'tf'", form)
+        names = dict(inputs=[f"sp_{a}" for a in AXES], outputs=[f"pos_{a}" for a in AXES])
+        if discrete:
+            d = self.discrete
+            sys = control.ss(d.A, d.B, d.C, d.D, self.dt, **names)
+        elif form == "tf" and self.entries:
+            num = [[[0.0] for _ in AXES] for _ in AXES]
+            den = [[[1.0] for _ in AXES] for _ in AXES]
+            for (i, j), e in self.entries.items():
+                num[i][j], den[i][j] = list(e.num), list(e.den)
+            return control.tf(num, den, **names)
+        else:
+            sys = control.ss(*self.continuous, **names)
+        return control.tf(sys) if form == "tf" else sys
 
     # -- analysis ----------------------------------------------------------------
     def frequency_response(self, f_hz: ArrayLike) -> NDArray[np.complex128]:

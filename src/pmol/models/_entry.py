@@ -3,7 +3,7 @@
 An entry is read from ``{num = [...], den = [...]}`` (coefficients, highest power of
 ``s`` first) and must be a strictly proper, stable loop; :func:`check_entry` checks
 that its zero-order-hold model at a sample period is finite and stable and, for a
-diagonal entry, that its DC gain is about 1 m/m. :class:`~pmol.models.vehicle.VehicleModel`
+diagonal entry, that its DC gain is about 1 m/m. :class:`~pmol.models.VehicleModel`
 assembles the 3 x 3 closed loop from these entries.
 """
 
