@@ -268,7 +268,7 @@ def saturating_route(seeds: int) -> dict:
     LTI hover, the LTV law with full steps, and the LTV law with its trust region
     (``predict``: ``lam`` raised tenfold until the model predicts a lower error).
     """
-    from pmol.references.routes import Route
+    from pmol.references import Route
 
     way = np.array([[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]], float)
     ref = Route(way, shape="minjerk", segment_time=1.0, final_hold=0.5).sample(DT)

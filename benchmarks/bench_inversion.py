@@ -43,7 +43,7 @@ from pmol.inverse.registry import make_inverse
 from pmol.io.atomic import atomic_write_bytes, atomic_write_text
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 from pmol.transfer.design import design_term
 from pmol.transfer.laws import apply_term
 from pmol.transfer.streaming import StreamingLearner, StreamingTerm

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 from pmol.transfer.laws import SourceTerm, learn_shift
 
 DT = 0.01

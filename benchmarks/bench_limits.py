@@ -48,7 +48,7 @@ from pmol.limits.constraints import constrain_shift, setpoint_quantities  # noqa
 from pmol.limits.governor import SetpointGovernor  # noqa: E402
 from pmol.limits.problem import shift_objective, tracking_cost  # noqa: E402
 from pmol.models import VehicleModel  # noqa: E402
-from pmol.references.routes import Route  # noqa: E402
+from pmol.references import Route  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "limits"

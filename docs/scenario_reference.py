@@ -129,7 +129,7 @@ def choices() -> dict[str, tuple[str, ...]]:
             "learning.robust_filter.kind": ("none", "lowpass"),
             "iterations.law": schema.ILC_LAWS,
             "iterations.start": ("transfer", "zero"),
-            "reference.shape": tuple(importlib.import_module("pmol.references.routes").SHAPES),
+            "reference.shape": tuple(importlib.import_module("pmol.references").SHAPES),
             "learning.uncertainty.kind": ("multiplicative",),
         }
     return {k: tuple(v) for k, v in get.items()}

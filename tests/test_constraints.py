@@ -23,7 +23,7 @@ from pmol.limits.constraints import (
 )
 from pmol.lti import DiscreteSS
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 
 from conftest import COUPLED, SEED_B
 from lifted import lifted, stack, unstack

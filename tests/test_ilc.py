@@ -25,7 +25,7 @@ from pmol.ilc.trials import (
 )
 from pmol.lti import ZeroPhaseFIR
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 
 from conftest import COUPLED, SEED_A
 from lifted import lifted_advanced

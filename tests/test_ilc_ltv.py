@@ -237,7 +237,7 @@ def test_trust_region_keeps_the_ltv_law_converging_where_the_rotors_saturate():
     predicted error falls, and the error falls on every trial.
     """
     from pmol.ilc.ltv import rotorpy_linearizer, rotorpy_predictor
-    from pmol.references.routes import Route
+    from pmol.references import Route
     from pmol.sim.backends import RotorPySimulator
 
     dt = 0.01

@@ -19,7 +19,7 @@ from pmol.inverse.base import Inverse
 from pmol.inverse.registry import METHODS, make_inverse
 from pmol.lti import DiscreteSS, block_diag
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 
 from conftest import COUPLED
 from lifted import entries_of, markov

@@ -8,7 +8,7 @@ import pytest
 from pmol.errors import InputError, LearningError
 from pmol.lti import ZeroPhaseFIR
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 from pmol.transfer.design import design_term
 from pmol.transfer.laws import SourceTerm, apply_term, learn_shift
 

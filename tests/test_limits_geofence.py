@@ -20,7 +20,7 @@ from pmol.limits.constraints import constrain_shift
 from pmol.limits.outputs import predicted_outputs
 from pmol.limits.outputs_feasible import OutputBoundsInfeasibleError
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 from test_limits_tracking import lifted_dense

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from pmol.errors import InputError
 from pmol.limits.governor import SetpointGovernor
-from pmol.references.routes import Route
+from pmol.references import Route
 
 DT = 0.01
 LIM = {"max_shift": 0.3, "max_speed": 2.5, "max_accel": 8.0}

@@ -15,7 +15,7 @@ from pmol.errors import InputError
 from pmol.limits import feasible
 from pmol.limits.constraints import LimitsInfeasibleError, constrain_shift, setpoint_quantities
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 
 from conftest import SEED_B
 

@@ -12,7 +12,7 @@ from pmol.limits import DEFAULT_SOLVER, SOLVERS, constrain_shift
 from pmol.limits.problem import BandedQP
 from pmol.limits.solve import make_solver
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 
 from conftest import COUPLED
 

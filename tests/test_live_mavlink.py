@@ -21,7 +21,7 @@ from pmol.live.mavlink import (
     type_mask,
 )
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 from pmol.sim.stepping import LinearStepper
 
 pytest.importorskip("pymavlink")

@@ -7,7 +7,7 @@ import pytest
 
 from pmol.errors import InputError
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 from pmol.sim.backends import LinearSimulator, RotorPySimulator, SimulationError
 from pmol.sim.stepping import LinearStepper, stepper_for
 

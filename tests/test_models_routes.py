@@ -9,7 +9,7 @@ import pytest
 from pmol.errors import InputError, ModelError
 from pmol.lti import ZeroPhaseFIR, apply_with_preview
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 
 from conftest import COUPLED, SEED_A
 

@@ -7,7 +7,7 @@ import pytest
 
 from pmol.errors import LearningError
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 from pmol.transfer.design import design_term
 from pmol.transfer.laws import SourceTerm, learn_shift
 

@@ -16,7 +16,7 @@ import pytest
 from pmol.errors import InputError
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 from pmol.scenario.builtin import load_builtin
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario

@@ -28,7 +28,7 @@ _API = {
     "load_builtin": "pmol.scenario.builtin",
     "VehicleModel": "pmol.models",
     "DiscreteSS": "pmol.lti",
-    "Route": "pmol.references.routes",
+    "Route": "pmol.references",
     "ZeroPhaseFIR": "pmol.lti",
     "make_inverse": "pmol.inverse.registry",
     "SourceTerm": "pmol.transfer.laws",

@@ -12,7 +12,7 @@ from pmol.errors import InputError
 from pmol.io.atomic import atomic_path
 from pmol.models import load_vehicle_models
 from pmol.progress import cli_progress
-from pmol.references.files import load_route
+from pmol.references import load_route
 from pmol.reports.output import write_series_csv
 from pmol.scenario.checks import lowpass_cutoff
 from pmol.scenario.choices import ROBUST_FILTERS, TRANSFER_LAWS

@@ -45,7 +45,7 @@ from pmol.ilc.convergence import (
 from pmol.ilc.laws import GAINS, KINDS, IlcLaw
 from pmol.lti import DiscreteSS
 from pmol.models import VehicleModel
-from pmol.references.routes import Reference
+from pmol.references import Reference
 from pmol.signals import rms_error
 from pmol.sim.linear import measure
 
@@ -297,7 +297,7 @@ def run_trials(
         The nominal model the law is designed on: from the setpoint (``Gr``), or
         from the plant input (``Gu``) with ``entry="input"``.
     ref
-        The route: a :class:`~pmol.references.routes.Reference` or its deviation
+        The route: a :class:`~pmol.references.Reference` or its deviation
         ``(N, 3)`` (m).
     trials
         Number of flights (the first flies ``s0``).

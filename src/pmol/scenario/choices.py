@@ -10,7 +10,7 @@ from __future__ import annotations
 from pmol.ilc.laws import GAINS as ILC_GAINS
 from pmol.ilc.laws import KINDS as ILC_LAWS
 from pmol.inverse.registry import METHODS as INVERSES
-from pmol.references.routes import SHAPES
+from pmol.references import SHAPES
 from pmol.transfer.laws import LAWS as TRANSFER_LAWS
 from pmol.transfer.robust import KINDS as ROBUST_FILTERS
 

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.models import VehicleModel
-from pmol.references.routes import Reference
+from pmol.references import Reference
 from pmol.scenario.result import Flight
 from pmol.scenario.spec import Scenario
 from pmol.sim.backends import make_simulator

@@ -30,7 +30,7 @@ import numpy as np
 from pmol.errors import InputError, LearningError
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.progress import Progress, report
-from pmol.references.routes import Reference
+from pmol.references import Reference
 from pmol.scenario.design import learner_terms
 from pmol.scenario.iterations import iterate
 from pmol.scenario.result import Flight, RunResult

@@ -29,8 +29,7 @@ import numpy as np
 
 from pmol.errors import InputError
 from pmol.models import VehicleModel
-from pmol.references.files import REFERENCE_KEYS, coordinates, route_from_table
-from pmol.references.routes import Route
+from pmol.references import REFERENCE_KEYS, Route, coordinates, route_from_table
 from pmol.scenario.checks import check_run_size, ilc_gains, input_loop, lowpass_cutoff
 from pmol.scenario.choices import (
     ILC_ENTRIES,

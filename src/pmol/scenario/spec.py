@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from pmol.models import VehicleModel
-from pmol.references.routes import Route
+from pmol.references import Route
 from pmol.sim.backends import RotorPySpec
 
 __all__ = [

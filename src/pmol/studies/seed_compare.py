@@ -115,7 +115,7 @@ def fit_segment_time(
     used. Returns ``(segment_time, rms, max)`` (s, m, m): the best on a 0.1 s
     grid from 0.3 s to 3 s, refined to 0.01 s and then 0.0025 s around it.
     """
-    from pmol.references.routes import Route
+    from pmol.references import Route
 
     src = scenario["sources"][0]
     model = parse_scenario(scenario).vehicles[src["vehicle"]]

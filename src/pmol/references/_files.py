@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.references.routes import SHAPES, Route
+from pmol.references._routes import SHAPES, Route
 from pmol.validate import (
     choice,
     nonnegative,
