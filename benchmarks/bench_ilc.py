@@ -44,7 +44,7 @@ import numpy as np  # noqa: E402
 from scipy import linalg  # noqa: E402
 
 from pmol.ilc.laws import IlcLaw  # noqa: E402
-from pmol.io.atomic import atomic_write_text  # noqa: E402
+from pmol.io import atomic_write_text  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import ilc_peer as peer  # noqa: E402

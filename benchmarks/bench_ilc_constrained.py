@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 
 from pmol.ilc.constrained import TrialBounds, constrained_update  # noqa: E402
 from pmol.ilc.laws import IlcLaw, block_toeplitz  # noqa: E402
-from pmol.io.atomic import atomic_write_text  # noqa: E402
+from pmol.io import atomic_write_text  # noqa: E402
 from pmol.limits.problem import setpoint_quantities  # noqa: E402
 from pmol.models import VehicleModel  # noqa: E402
 

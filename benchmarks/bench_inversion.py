@@ -40,7 +40,7 @@ from matplotlib.figure import Figure
 
 from pmol.errors import LearningError
 from pmol.inverse.registry import make_inverse
-from pmol.io.atomic import atomic_write_bytes, atomic_write_text
+from pmol.io import atomic_write_bytes, atomic_write_text
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models import VehicleModel
 from pmol.references import Route

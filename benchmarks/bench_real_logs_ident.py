@@ -42,11 +42,11 @@ def load(path: Path, topic: str | None):
     """(record, note): ``pmol.import_log``, as ``pmol identify`` reads a log."""
     import warnings
 
-    from pmol.io.logs import import_log
+    from pmol.io import ImportOptions, import_log
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        imp = import_log(path, **({"setpoint_topic": topic} if topic else {}))
+        imp = import_log(path, ImportOptions(setpoint_topic=topic or "auto"))
     rec = imp.record
     segs = rec.segments(by_mode=False)
     note = f"{rec.n_samples} samples at dt = {rec.dt:g} s, position-tracked " + (

@@ -18,8 +18,7 @@ import time
 import warnings
 from pathlib import Path
 
-from pmol.io.logs import import_log
-from pmol.io.report import LogImportWarning
+from pmol.io.logs import LogImportWarning, import_log
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "real-logs"

@@ -101,7 +101,7 @@ def inputs(tmp_path_factory) -> Path:
         d / "route.csv", series[:, cols], delimiter=",", header="t,ref_x,ref_y,ref_z", comments=""
     )
     # a flight of A on the excitation route, as a record to identify
-    from pmol.io.records import FlightRecord, write_record
+    from pmol.io import FlightRecord, write_record
     from pmol.models import VehicleModel
     from pmol.sim.linear import fly_linear
 

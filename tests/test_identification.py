@@ -272,7 +272,7 @@ def test_too_few_samples_and_bad_arguments(excitation):
 
 # ----------------------------------------------------------------- records, CLI
 def _record(u, y, dt, vehicle="sim"):
-    from pmol.io.records import FlightRecord
+    from pmol.io import FlightRecord
 
     start = np.array([1.0, -2.0, 3.0])
     return FlightRecord.from_arrays(ref=u + start, pos=y + start, dt=dt, vehicle=vehicle)
@@ -294,7 +294,7 @@ def test_identify_record_and_too_short_record(second_order, excitation):
 
 
 def test_cli_identify(second_order, excitation, tmp_path, capsys):
-    from pmol.io.records import write_record
+    from pmol.io import write_record
 
     _, y, _ = second_order
     half = slice(0, 2001)  # 20 s are enough here
@@ -319,7 +319,7 @@ def test_cli_identify(second_order, excitation, tmp_path, capsys):
 
 def test_cli_identify_no_axis_is_an_error(excitation, tmp_path, capsys):
     """No excitation anywhere: exit 2, one line naming every axis' reason, nothing written."""
-    from pmol.io.records import write_record
+    from pmol.io import write_record
 
     u = np.zeros((2000, 3))
     rec = write_record(_record(u, u.copy(), DT, vehicle="still"), tmp_path / "still.csv")

@@ -169,7 +169,7 @@ class NullTransport:
 
 @pytest.mark.slow
 def test_a_vehicle_node_flies_its_route_through_the_bridge(tmp_path):
-    from pmol.io.records import read_record
+    from pmol.io import read_record
     from pmol.live.auth import development_keys
     from pmol.live.learner import live_names
     from pmol.live.recorder import RecordWriter

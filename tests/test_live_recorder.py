@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from pmol.io.records import read_record
+from pmol.io import read_record
 from pmol.live.recorder import RecordWriter
 from pmol.live.stats import Histogram
 

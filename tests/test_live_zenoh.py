@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pmol.io.records import read_record
+from pmol.io import read_record
 from pmol.limits.constraints import setpoint_quantities
 from pmol.live.auth import KeyRing, development_keys
 from pmol.live.faults import Fault, FaultPlan

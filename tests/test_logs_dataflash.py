@@ -8,9 +8,8 @@ import warnings
 import numpy as np
 import pytest
 
-from pmol.io.dataflash import dataflash_intact, import_dataflash
-from pmol.io.report import LogImportWarning
-from pmol.io.segments import Drop
+from pmol.io import Drop
+from pmol.io.logs import ImportOptions, LogImportWarning, dataflash_intact, import_dataflash
 
 pytest.importorskip("pymavlink", reason='needs the "logs" extra: pip install "pmol[logs]"')
 
@@ -29,10 +28,10 @@ LOGS = {
 }
 
 
-def quiet(*args, **kwargs):
+def quiet(source, **options):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LogImportWarning)
-        return import_dataflash(*args, **kwargs)
+        return import_dataflash(source, ImportOptions(**options))
 
 
 @pytest.fixture(scope="module")
@@ -231,7 +230,7 @@ def test_truncated_and_corrupt_dataflash(ap_dir, tmp_path):
         _, kept, _, why = dataflash_intact(data[:cut])
         assert why == "truncated" and cut - 600 < kept < cut
         with pytest.warns(LogImportWarning, match=rf"truncated.*{kept:,} of {cut:,} bytes"):
-            out = import_dataflash(p, dt=0.1)
+            out = import_dataflash(p, ImportOptions(dt=0.1))
         rec = out.record
         n = rec.n_samples
         assert n > 50 and out.report.intact_bytes == kept

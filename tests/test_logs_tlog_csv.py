@@ -10,11 +10,15 @@ import pytest
 
 from pmol.cli import main
 from pmol.errors import InputError
-from pmol.io.csvlog import import_csv, parse_column_map
-from pmol.io.logs import detect_format, import_log
-from pmol.io.records import read_record
-from pmol.io.report import LogImportWarning
-from pmol.io.segments import Drop
+from pmol.io import Drop, read_record
+from pmol.io.logs import (
+    ImportOptions,
+    LogImportWarning,
+    detect_format,
+    import_csv,
+    import_log,
+    parse_column_map,
+)
 
 
 def quiet(fn, *args, **kwargs):
@@ -153,7 +157,9 @@ MAP = (
 
 def test_optitrack_csv_with_column_map(tmp_path):
     path = write_optitrack(tmp_path / "ot.csv")
-    out = import_csv(path, columns=MAP, time_unit="ms", length_unit="mm", frame="ned")
+    out = import_csv(
+        path, ImportOptions(columns=MAP, time_unit="ms", length_unit="mm", frame="ned")
+    )
     rec, rep = out.record, out.report
     assert rec.dt == pytest.approx(0.01)
     # independent truth: the raw rows, last one at or before each grid time (zero-order hold)
@@ -181,7 +187,7 @@ def test_csv_map_errors(tmp_path):
     with pytest.raises(InputError, match="--map"):
         parse_column_map("t=timestamp,speed=v")
     with pytest.raises(InputError, match="column 'nope'"):
-        import_csv(path, columns="t=timestamp,setpoint_x=nope,pos_x=otX")
+        import_csv(path, ImportOptions(columns="t=timestamp,setpoint_x=nope,pos_x=otX"))
     with pytest.raises(InputError, match="--map"):
         import_log(path)  # a CSV needs a map
 

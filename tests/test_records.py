@@ -1,4 +1,4 @@
-"""Tests of pmol.io.records: the FlightRecord format, its files and its checks."""
+"""Tests of pmol.io: the FlightRecord format, its files and its checks."""
 
 from __future__ import annotations
 
@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.io import record_files
-from pmol.io.records import COLUMNS, FlightRecord, read_record, write_record
+from pmol.io import COLUMNS, FlightRecord, read_record, write_record
 
 DATA = Path(__file__).resolve().parent / "data" / "records"
 
@@ -354,7 +353,7 @@ def test_failed_csv_write_leaves_old_file(tmp_path, monkeypatch):
         yield "1,2,3\n"
         raise OSError("disk full")
 
-    monkeypatch.setattr(record_files, "_csv_chunks", failing)
+    monkeypatch.setattr("pmol.io._record._csv_chunks", failing)
     with pytest.raises(OSError, match="disk full"):
         write_record(make_record(n=5000, seed=2), path)
     assert path.read_bytes() == before
@@ -390,7 +389,7 @@ def test_parquet_without_pyarrow(tmp_path, monkeypatch):
 
 # ------------------------------------------------- modes and drops (format 2)
 def moded_record(n: int = 40) -> FlightRecord:
-    from pmol.io.segments import Drop
+    from pmol.io import Drop
 
     rec = make_record(n=n)
     drop = np.zeros((n, 3), dtype=np.int64)

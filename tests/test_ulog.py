@@ -1,4 +1,4 @@
-"""Tests of pmol.io.ulog (PX4 log import) and of ``pmol import-ulog``."""
+"""Tests of pmol.io.logs (PX4 log import) and of ``pmol import-ulog``."""
 
 from __future__ import annotations
 
@@ -11,11 +11,15 @@ import pytest
 
 from pmol.cli import main
 from pmol.errors import InputError
-from pmol.io.records import read_record
-from pmol.io.report import LogImportWarning
-from pmol.io.segments import Drop
-from pmol.io.ulog import Gap, import_ulog, ned_to_enu
-from pmol.io.ulog_file import ulog_intact_bytes
+from pmol.io import Drop, read_record
+from pmol.io.logs import (
+    Gap,
+    ImportOptions,
+    LogImportWarning,
+    import_ulog,
+    ned_to_enu,
+    ulog_intact_bytes,
+)
 
 PX4_LOGS = (
     "sample_px4_events.ulg",
@@ -25,10 +29,10 @@ PX4_LOGS = (
 )
 
 
-def quiet(*args, **kwargs):
+def quiet(source, **options):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LogImportWarning)
-        return import_ulog(*args, **kwargs)
+        return import_ulog(source, ImportOptions(**options))
 
 
 @pytest.fixture(scope="module")
@@ -252,7 +256,7 @@ def test_truncated_log_imports_what_is_intact(real_log, tmp_path, cut):
     assert why == "truncated" and cut - 1000 < intact < cut
     with warnings.catch_warnings(record=True) as caught:  # a short cut warns of more too
         warnings.simplefilter("always")
-        out = import_ulog(path, dt=0.1)
+        out = import_ulog(path, ImportOptions(dt=0.1))
     said = [str(w.message) for w in caught if issubclass(w.category, LogImportWarning)]
     assert any(re.search(rf"truncated.*{intact:,} of {cut:,} bytes", s) for s in said), said
     full = quiet(real_log).record
@@ -424,7 +428,7 @@ def test_synthetic_dt_and_ref_arguments():
     np.testing.assert_array_equal(rec.ref, 0.0)
     np.testing.assert_array_equal(rec.shift[rec.kept], rec.setpoint[rec.kept])
     with pytest.raises(InputError, match="dt"):
-        import_ulog(fake_log(), dt=0.0)
+        import_ulog(fake_log(), ImportOptions(dt=0.0))
 
 
 def test_missing_states_degrade_with_warnings():

@@ -173,7 +173,7 @@ def _renamed(exc: InputError, args: argparse.Namespace) -> str:
 def _check_paths(args: argparse.Namespace) -> None:
     """The declared outputs, checked before the command runs (see :mod:`pmol.cli._args`)."""
     from pmol.cli._args import INPUTS, OUTPUTS
-    from pmol.io.atomic import check_output_dir, check_output_file
+    from pmol.io import check_output_dir, check_output_file
 
     writes = getattr(args, "_writes", None)
     if writes is not None and not writes(args):

@@ -9,8 +9,8 @@ option as the user wrote it (``pmol excite: error: --dt: expected a sample perio
   :func:`nonnegative`, :func:`fraction`, :func:`count`, :func:`finite`,
   :func:`input_file`) turn a string into a checked value.
 * :func:`add_output` declares an output file or directory; the command line
-  checks it up front (:func:`pmol.io.atomic.check_output_file`,
-  :func:`~pmol.io.atomic.check_output_dir`) and, for a directory, adds ``--overwrite``.
+  checks it up front (:func:`pmol.io.check_output_file`,
+  :func:`~pmol.io.check_output_dir`) and, for a directory, adds ``--overwrite``.
 * :func:`add_input` declares an input file (checked to exist and be a file).
 """
 

@@ -33,7 +33,7 @@ def _whole(text: str) -> int:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol identify``."""
     from pmol.identification.arguments import MAX_ORDER, METHODS
-    from pmol.io.ulog import SETPOINT_TOPICS
+    from pmol.io.logs import SETPOINT_TOPICS
 
     add_input(
         parser,
@@ -145,16 +145,16 @@ def _load(args: argparse.Namespace):
     flight with its flight modes and drop masks; identification picks the
     segments itself.
     """
-    from pmol.io.records import read_record
+    from pmol.io import read_record
 
     path = Path(args.record)
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
     if path.suffix.lower() in (".csv", ".txt", ".parquet"):
         return read_record(path)
-    from pmol.io.logs import import_log
+    from pmol.io import ImportOptions, import_log
 
-    return import_log(path, setpoint_topic=args.setpoint_topic).record
+    return import_log(path, ImportOptions(setpoint_topic=args.setpoint_topic)).record
 
 
 def run(args: argparse.Namespace) -> int:
@@ -165,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
     """
     from pmol.errors import InputError
     from pmol.identification import identify_record
-    from pmol.io.atomic import atomic_write_bytes, atomic_write_text
+    from pmol.io import atomic_write_bytes, atomic_write_text
 
     if args.plot:  # before the identification, which takes seconds
         from matplotlib.figure import Figure

@@ -17,9 +17,7 @@ HELP = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol import``."""
-    from pmol.io.csvlog import LENGTH_UNITS, MAP_KEYS, TIME_UNITS
-    from pmol.io.logs import FORMATS
-    from pmol.io.ulog import SETPOINT_TOPICS
+    from pmol.io.logs import FORMATS, LENGTH_UNITS, MAP_KEYS, SETPOINT_TOPICS, TIME_UNITS
 
     add_input(parser, "log", metavar="LOG", help="The flight log")
     add_output(
@@ -98,9 +96,7 @@ def run(args: argparse.Namespace) -> int:
     """Import, write the record atomically, print the report."""
     import warnings
 
-    from pmol.io.logs import import_log
-    from pmol.io.record_files import write_record
-    from pmol.io.report import LogImportWarning
+    from pmol.io import ImportOptions, LogImportWarning, import_log, write_record
 
     fmt = args.format
     if getattr(args, "command", None) == "import-ulog" and fmt == "auto":
@@ -108,9 +104,7 @@ def run(args: argparse.Namespace) -> int:
     with warnings.catch_warnings():
         # the warnings are part of the report printed below
         warnings.simplefilter("ignore", LogImportWarning)
-        result = import_log(
-            args.log,
-            format=fmt,
+        options = ImportOptions(
             dt=args.dt,
             setpoint_topic=args.setpoint_topic,
             columns=args.map,
@@ -122,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
             require_valid=not args.keep_invalid,
             vehicle=args.vehicle,
         )
+        result = import_log(args.log, options, format=fmt)
     path = write_record(result.record, args.out)
     print(result.report.summary())
     rec = result.record

@@ -9,7 +9,7 @@ import numpy as np
 
 from pmol.cli._args import add_input, add_output, add_quiet, positive
 from pmol.errors import InputError
-from pmol.io.atomic import atomic_path
+from pmol.io import atomic_path
 from pmol.models import load_vehicle_models
 from pmol.progress import cli_progress
 from pmol.references import load_route
@@ -220,7 +220,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _is_record(path: str) -> bool:
-    from pmol.io.record_layout import CSV_PREFIX
+    from pmol.io import CSV_PREFIX
 
     p = Path(path)
     if p.suffix.lower() == ".parquet":
@@ -236,7 +236,7 @@ def _route_of(path: str) -> tuple[np.ndarray, float, list[str]]:
     if not _is_record(path):
         route, dt = load_route(path)
         return route, dt, []
-    from pmol.io.records import read_record
+    from pmol.io import read_record
 
     part, note = tracked_part(read_record(path), where="--route")
     route = part.ref.copy()
@@ -248,7 +248,7 @@ def _route_of(path: str) -> tuple[np.ndarray, float, list[str]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pmol.io.records import read_record
+    from pmol.io import read_record
 
     route, dt, notes = _route_of(args.route)
     kind = args.robust_filter or ("lowpass" if args.lowpass_hz is not None else "auto")
@@ -352,7 +352,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _write_report(args, records, res, route, t, dt, notes) -> Path:
     """``SHIFT.json`` (what was learned), the figure and ``SHIFT.html`` beside ``SHIFT.csv``."""
-    from pmol.io.atomic import atomic_write_text
+    from pmol.io import atomic_write_text
     from pmol.reports.output import json_dumps
     from pmol.reports.pages_files import learn_report
 

@@ -10,7 +10,7 @@ import tomli_w
 
 from pmol.cli._args import add_input, add_output, count
 from pmol.errors import InputError
-from pmol.io.atomic import staged_directory
+from pmol.io import staged_directory
 from pmol.studies.select import select_sources
 from pmol.validate import read_toml
 

@@ -45,7 +45,7 @@ from scipy import signal
 
 from pmol import validate
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.io.atomic import atomic_path
+from pmol.io import atomic_path
 
 __all__ = ["Excitation", "design_excitation", "finite_differences", "power_in_band"]
 

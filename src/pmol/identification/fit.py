@@ -49,7 +49,7 @@ Where the steps live
 * :mod:`pmol.identification.axis`: one axis from its segments to a model (the
   checks before it is accepted, its warnings);
 * here: :func:`identify` (arrays) and :func:`identify_record` (a
-  :class:`~pmol.io.records.FlightRecord`).
+  :class:`~pmol.io.FlightRecord`).
 
 The constants that govern these steps (:data:`METHODS`, :data:`MAX_ORDER`,
 :data:`ORDER_TOLERANCE`, :data:`COUPLING_P`, :data:`COUPLING_GAIN`,
@@ -276,7 +276,7 @@ def identify(
 
 
 def identify_record(record: Any, **kwargs: Any) -> IdentifiedModel:
-    """Identify from a :class:`pmol.io.records.FlightRecord`.
+    """Identify from a :class:`pmol.io.FlightRecord`.
 
     ``u`` is the record's setpoint and ``y`` its position (one frame, one
     origin), ``t`` its times. A record imported from a log carries, per sample
@@ -286,8 +286,7 @@ def identify_record(record: Any, **kwargs: Any) -> IdentifiedModel:
     :func:`identify` (``controlled`` and ``ground`` override the record's);
     ``source`` defaults to the record's source file or vehicle.
     """
-    from pmol.io.records import FlightRecord
-    from pmol.io.segments import Drop
+    from pmol.io import Drop, FlightRecord
 
     if not isinstance(record, FlightRecord):
         raise InputError("record", "a FlightRecord", type(record).__name__)

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.identification.quality import damping, natural_frequency_hz, sorted_poles
-from pmol.io.atomic import atomic_write_text
+from pmol.io import atomic_write_text
 from pmol.validate import AXES
 
 if TYPE_CHECKING:

@@ -115,7 +115,7 @@ def plot_model(model: IdentifiedModel, path: str | os.PathLike | None = None):
         ph.set_ylabel("phase (deg)")
         ph.set_xlabel("frequency (Hz)")
     if path is not None:
-        from pmol.io.atomic import atomic_path
+        from pmol.io import atomic_path
 
         path = Path(path)
         with atomic_path(path) as tmp:

@@ -32,7 +32,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from pmol.errors import InputError
-from pmol.io.atomic import atomic_path
+from pmol.io import atomic_path
 from pmol.validate import read_toml
 
 __all__ = [

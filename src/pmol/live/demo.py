@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pmol.errors import PmolError
-from pmol.io.records import read_record
+from pmol.io import read_record
 from pmol.limits.constraints import setpoint_quantities
 from pmol.live.auth import write_keys
 from pmol.live.latency import end_to_end, summarize

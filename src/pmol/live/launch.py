@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.io.atomic import atomic_write_text
+from pmol.io import atomic_write_text
 from pmol.live.auth import KeyRing, development_keys, load_keys
 from pmol.live.learner import LearnerNode, check_live_scenario, live_names
 from pmol.live.recorder import RecordWriter

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pmol.errors import InputError
-from pmol.io.records import COLUMNS, FlightRecord, write_record
+from pmol.io import COLUMNS, FlightRecord, write_record
 
 __all__ = ["RecordWriter"]
 

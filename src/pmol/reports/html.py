@@ -344,7 +344,7 @@ class Report:
 
     def write(self, path: str | os.PathLike) -> Path:
         """Write the page to ``path`` atomically; returns the path."""
-        from pmol.io.atomic import atomic_write_text
+        from pmol.io import atomic_write_text
 
         path = Path(path)
         atomic_write_text(path, self.render())

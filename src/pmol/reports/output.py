@@ -1,7 +1,7 @@
 """Writing a run's files: ``metrics.json``, ``series.csv``, the figures and ``report.html``.
 
 Everything is written into a staging directory first and moved into place only
-when every file is complete (:func:`pmol.io.atomic.staged_directory`): an error
+when every file is complete (:func:`pmol.io.staged_directory`): an error
 half-way never leaves an output directory that looks complete.
 """
 
@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from pmol.io.atomic import staged_directory
+from pmol.io import staged_directory
 
 __all__ = ["write_run", "write_series_csv", "json_dumps"]
 
@@ -49,8 +49,8 @@ def write_series_csv(columns: dict[str, np.ndarray], path: Path) -> None:
 
 
 def flight_records(result) -> dict[str, object]:
-    """Every flight of a run as a :class:`pmol.io.records.FlightRecord` (measured positions)."""
-    from pmol.io.records import FlightRecord
+    """Every flight of a run as a :class:`pmol.io.FlightRecord` (measured positions)."""
+    from pmol.io import FlightRecord
 
     sc = result.scenario
     origin = result.target.origin
@@ -97,7 +97,7 @@ def write_run(
     with staged_directory(out, overwrite=overwrite) as stage:
         write_series_csv(result.series(), stage / "series.csv")
         if records:
-            from pmol.io.records import write_record
+            from pmol.io import write_record
 
             (stage / "records").mkdir()
             for name, rec in flight_records(result).items():

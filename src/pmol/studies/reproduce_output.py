@@ -175,7 +175,7 @@ def write_reproduction(
     ``seed_fig2_overlay``, ``report.html``, and one run folder per study (figures
     for the step routes).
     """
-    from pmol.io.atomic import staged_directory
+    from pmol.io import staged_directory
     from pmol.reports.output import json_dumps, write_run
 
     out = Path(out)

@@ -2,7 +2,7 @@
 
 ``DIR/results/`` holds one Parquet file per flushed batch of rows
 (``part-<time>-<first case>.parquet``), each written under a hidden temporary
-name and renamed into place (:func:`pmol.io.atomic.atomic_path`): a sweep killed
+name and renamed into place (:func:`pmol.io.atomic_path`): a sweep killed
 at any moment leaves only complete files, which
 ``pandas.read_parquet(DIR / "results")`` reads as one table. ``DIR/sweep.json``
 records which sweep the directory belongs to (the digest of its cases); a rerun
@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.io.atomic import atomic_path, atomic_write_text
+from pmol.io import atomic_path, atomic_write_text
 
 __all__ = ["ResultStore", "METRIC_COLUMNS", "column_type", "convert_value"]
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from pmol.io.atomic import atomic_path, atomic_write_text
+from pmol.io import atomic_path, atomic_write_text
 
 __all__ = ["SweepSummary", "summarize", "write_summary"]
 

@@ -1,6 +1,6 @@
 """Learning from stored flights: the seed's "learning data file".
 
-Recorded flights of other vehicles (:class:`pmol.io.records.FlightRecord`, one
+Recorded flights of other vehicles (:class:`pmol.io.FlightRecord`, one
 per source) are turned into the shift a target vehicle needs on its own route.
 A record already flown is a source with ``lead = "all"``: the whole flight is
 available, so any preview the filters need is there.
@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
-from pmol.io.records import FlightRecord
+from pmol.io import FlightRecord
 from pmol.lti import IDENTITY
 from pmol.models import VehicleModel
 from pmol.signals import EXPLAINED_MIN, fit_percent
@@ -75,7 +75,7 @@ def tracked_part(record: FlightRecord, where: str = "record") -> tuple[FlightRec
 
     A complete record (every sample kept: a simulated flight, a clean log) is
     returned as it is. A record imported from an autopilot log with dropped samples
-    (:attr:`~pmol.io.records.FlightRecord.drop`: ground, other modes, NaN setpoints,
+    (:attr:`~pmol.io.FlightRecord.drop`: ground, other modes, NaN setpoints,
     gaps) is cut to its longest run of samples with one set of tracked axes, across
     mode changes; the axes not tracked there are NaN, and the learner must have no
     model for them (the caller checks). Returns the part and a note (None when

@@ -1,30 +1,29 @@
-"""What an import did: :class:`ImportReport`, and the step that builds the record."""
+"""What every log reader shares: its options, the record it builds, and the report.
+
+* :class:`ImportOptions`: what an import takes (grid, gaps, record fields, and the
+  options of one format);
+* :class:`LogFacts`: what a reader found besides its streams (modes, firmware, fields);
+* :func:`finish_import`: the record and its :class:`ImportReport` from a resampled log
+  (:class:`~pmol.io.logs._resample.Grid`) and the facts; a :class:`LogImport`.
+"""
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.io.records import FlightRecord
-from pmol.io.resample import Gap, StreamStats
-from pmol.io.segments import AXES, REASONS, Drop, Segment
-
-__all__ = [
-    "ImportReport",
-    "LogImport",
-    "LogImportWarning",
-    "ModeSpan",
-    "finish_import",
-    "mode_spans",
-    "FRAME",
-]
+from pmol.io._record import FlightRecord
+from pmol.io._segments import Drop, Segment
+from pmol.io.logs._resample import Gap, Grid, StreamStats
+from pmol.validate import AXES, sample_period
 
 FRAME = "ENU (x east, y north, z up), m"
 
@@ -59,7 +58,7 @@ class ImportReport:
     firmware
         Autopilot and version as the log states it ("" when unknown).
     streams
-        :class:`~pmol.io.resample.StreamStats` of every stream read (setpoints, positions).
+        :class:`~pmol.io.logs.StreamStats` of every stream read (setpoints, positions).
     setpoint_choice
         Which setpoint source was used and why.
     fields
@@ -75,7 +74,7 @@ class ImportReport:
     segments
         The record's segments (:meth:`FlightRecord.segments`).
     drops
-        Per axis: samples kept and samples per :class:`~pmol.io.segments.Drop` reason.
+        Per axis: samples kept and samples per :class:`~pmol.io.Drop` reason.
     n_samples, n_interpolated
         Samples of the record; position samples bridged across missing raw samples.
     max_time_offset
@@ -243,64 +242,139 @@ def mode_spans(
     return tuple(out)
 
 
-def finish_import(
-    *,
-    source: str,
-    fmt: str,
-    firmware: str,
-    t: np.ndarray,
-    dt: float,
-    dt_source: str,
-    setpoint: np.ndarray,
-    pos: np.ndarray,
-    drop: np.ndarray,
-    mode: np.ndarray,
-    mode_names: dict[int, str],
-    modes: tuple[ModeSpan, ...],
-    streams: tuple[StreamStats, ...],
-    setpoint_choice: str,
-    fields: dict[str, dict[str, str]],
-    gaps: tuple[Gap, ...],
-    n_interpolated: int,
-    max_time_offset: float,
-    warnings_: list[str],
-    file_bytes: int | None = None,
-    intact_bytes: int | None = None,
-    notes: dict | None = None,
-    on_gap: str = "mark",
-    ref: Callable[[np.ndarray], np.ndarray] | None = None,
-    vehicle: str | None = None,
-    scale: Any = None,
-    start: Any = None,
-    origin: Any = None,
-    default_vehicle: str = "vehicle",
-) -> LogImport:
-    """Build the record and its report from resampled arrays; issue the warnings."""
-    drop = np.asarray(drop, dtype=np.int64)
-    if on_gap not in ("mark", "cut", "raise"):
-        raise InputError("on_gap", "'mark', 'cut' or 'raise'", on_gap)
-    gap_rows = (drop & int(Drop.GAP)).any(axis=1)
-    if gaps and on_gap == "raise":
-        g = gaps[0]
+@dataclass(frozen=True)
+class ImportOptions:
+    """What an import takes, for every log format (:func:`~pmol.io.import_log`).
+
+    Attributes
+    ----------
+    dt
+        Grid period (s). Default: the position stream's typical period (mean of its
+        regular intervals, rounded to 3 significant digits).
+    max_gap
+        Longest interval (s) between two samples of a stream that is bridged.
+        Default: 3 x that stream's median period.
+    on_gap
+        ``"mark"`` (default): keep the whole flight, samples in gaps dropped (``GAP``);
+        ``"cut"``: keep the longest gap-free span; ``"raise"``: InputError.
+    ref
+        The route as a function of ``t`` (s since log start) returning (N, 3) ENU m;
+        default: the setpoint itself (``shift = 0``), or a CSV's ``ref_*`` columns.
+    vehicle, scale, start, origin
+        Record fields (:class:`~pmol.io.FlightRecord`); ``vehicle`` defaults to the
+        file's stem.
+    setpoint_topic, require_valid
+        PX4 ULog only: ``"auto"`` or one of ``SETPOINT_TOPICS``
+        (:func:`~pmol.io.logs.import_ulog`); treat positions flagged
+        ``xy_valid``/``z_valid`` false as invalid.
+    columns, time_unit, length_unit, frame, delimiter
+        CSV only (:func:`~pmol.io.logs.import_csv`; ``columns`` is required there): the
+        column map (a dict or ``"key=column,..."``), the units of the time and length
+        columns, the file's axes frame (``"enu"`` or ``"ned"``) and the cell separator.
+    """
+
+    dt: float | None = None
+    max_gap: float | None = None
+    on_gap: Literal["mark", "cut", "raise"] = "mark"
+    ref: Callable[[np.ndarray], np.ndarray] | None = None
+    vehicle: str | None = None
+    scale: Any = None
+    start: Any = None
+    origin: Any = None
+    setpoint_topic: str = "auto"
+    require_valid: bool = True
+    columns: Mapping[str, str] | str | None = None
+    time_unit: str = "s"
+    length_unit: str = "m"
+    frame: str = "enu"
+    delimiter: str = ","
+
+    def __post_init__(self) -> None:
+        if self.dt is not None:
+            object.__setattr__(self, "dt", sample_period("dt", self.dt))
+        gap = self.max_gap
+        if gap is not None and not (
+            isinstance(gap, (int, float)) and math.isfinite(gap) and gap > 0
+        ):
+            raise InputError("max_gap", "a finite duration > 0 s", gap)
+        if self.on_gap not in ("mark", "cut", "raise"):
+            raise InputError("on_gap", "'mark', 'cut' or 'raise'", self.on_gap)
+
+
+@dataclass(frozen=True, eq=False)
+class LogFacts:
+    """What a reader found in a log besides its resampled streams, for the record and report.
+
+    Attributes
+    ----------
+    source, fmt, firmware
+        The file, its format name and the autopilot and version ("" when unknown).
+    mode, mode_names, modes
+        Per grid sample the flight mode code (-1 unknown), the names of the codes, and
+        the mode spans as logged (:func:`mode_spans`).
+    setpoint_choice, fields
+        Which setpoint source was used and why; per ENU axis the setpoint and position
+        fields read.
+    warnings
+        What went wrong or was assumed (issued as :class:`LogImportWarning`).
+    file_bytes, intact_bytes, notes
+        File size, size of the part that parsed, format-specific facts.
+    default_vehicle
+        The record's vehicle name when :attr:`ImportOptions.vehicle` is not given.
+    route
+        The route the log itself holds (a CSV's ``ref_*`` columns), used when
+        :attr:`ImportOptions.ref` is not given.
+    """
+
+    source: str
+    fmt: str
+    firmware: str
+    mode: np.ndarray
+    mode_names: dict[int, str]
+    modes: tuple[ModeSpan, ...]
+    setpoint_choice: str
+    fields: dict[str, dict[str, str]]
+    warnings: list[str]
+    file_bytes: int | None = None
+    intact_bytes: int | None = None
+    notes: dict | None = None
+    default_vehicle: str = "vehicle"
+    route: Callable[[np.ndarray], np.ndarray] | None = None
+
+
+def _gap_span(grid: Grid, source: str, on_gap: str) -> slice:
+    """The samples kept: all, or the longest run without a gap (``on_gap="cut"``)."""
+    gap_rows = (grid.drop & int(Drop.GAP)).any(axis=1)
+    if grid.gaps and on_gap == "raise":
+        g = grid.gaps[0]
         raise InputError(
             f"{source}: {g.topic}",
             "no interval longer than max_gap",
-            f"{len(gaps)} gap(s), the first {g.start:.3f}..{g.end:.3f} s ({g.length:.3f} s)",
+            f"{len(grid.gaps)} gap(s), the first {g.start:.3f}..{g.end:.3f} s ({g.length:.3f} s)",
             hint="use on_gap='mark' (default) or 'cut', or a larger max_gap",
         )
-    sl = slice(0, t.size)
-    if on_gap == "cut" and gap_rows.any():
-        # the longest run of samples without a gap on any axis
-        m = np.concatenate([[False], ~gap_rows, [False]])
-        edges = np.flatnonzero(np.diff(m.astype(np.int8)))
-        runs = list(zip(edges[::2], edges[1::2], strict=True))
-        if not runs:
-            raise InputError(f"{source}: data", "a gap-free span", "gaps everywhere")
-        a, b = max(runs, key=lambda r: r[1] - r[0])
-        if b - a < 2:
-            raise InputError(f"{source}: data", "a gap-free span of at least 2 samples", b - a)
-        sl = slice(int(a), int(b))
-    t, setpoint, pos, drop, mode = t[sl], setpoint[sl], pos[sl], drop[sl], mode[sl]
+    if on_gap != "cut" or not gap_rows.any():
+        return slice(0, grid.t.size)
+    # the longest run of samples without a gap on any axis
+    m = np.concatenate([[False], ~gap_rows, [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    runs = list(zip(edges[::2], edges[1::2], strict=True))
+    if not runs:
+        raise InputError(f"{source}: data", "a gap-free span", "gaps everywhere")
+    a, b = max(runs, key=lambda r: r[1] - r[0])
+    if b - a < 2:
+        raise InputError(f"{source}: data", "a gap-free span of at least 2 samples", b - a)
+    return slice(int(a), int(b))
+
+
+def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImport:
+    """Build the record and its report from a resampled log; issue the warnings."""
+    source = facts.source
+    drop = np.asarray(grid.drop, dtype=np.int64)
+    sl = _gap_span(grid, source, options.on_gap)
+    t, setpoint, pos = grid.t[sl], grid.setpoint[sl], grid.pos[sl]
+    drop, mode = drop[sl], facts.mode[sl]
+    ref = options.ref if options.ref is not None else facts.route
     route = setpoint if ref is None else np.asarray(ref(t.copy()), dtype=np.float64)
     if route.shape != setpoint.shape:
         raise InputError("ref", f"a function of t returning shape {setpoint.shape}", route.shape)
@@ -309,54 +383,47 @@ def finish_import(
     if bad.any():  # pragma: no cover - a bug in an importer, not user input
         i, j = np.argwhere(bad)[0]
         raise AssertionError(f"sample {i} axis {AXES[j]} has no value and no drop reason")
-    if vehicle is None:
-        vehicle = default_vehicle
     record = FlightRecord.from_arrays(
         t=t,
-        dt=dt,
+        dt=grid.dt,
         ref=route,
         setpoint=setpoint,
         pos=pos,
-        vehicle=vehicle,
-        scale=scale,
-        start=start,
-        origin=origin,
+        vehicle=facts.default_vehicle if options.vehicle is None else options.vehicle,
+        scale=options.scale,
+        start=options.start,
+        origin=options.origin,
         mode=mode,
         drop=drop,
-        mode_names=mode_names,
+        mode_names=facts.mode_names,
     )
     lo, hi = float(t[0]), float(t[-1])
     report = ImportReport(
         source=source,
-        format=fmt,
-        firmware=firmware,
-        streams=streams,
-        setpoint_choice=setpoint_choice,
-        fields=fields,
-        dt=dt,
-        dt_source=dt_source,
+        format=facts.fmt,
+        firmware=facts.firmware,
+        streams=grid.streams,
+        setpoint_choice=facts.setpoint_choice,
+        fields=facts.fields,
+        dt=grid.dt,
+        dt_source=grid.dt_source,
         span=(lo, hi),
-        gaps=tuple(dict.fromkeys(g for g in gaps if g.end > lo and g.start < hi)),
-        modes=tuple(m for m in modes if m.end >= lo and m.start <= hi),
+        gaps=tuple(dict.fromkeys(g for g in grid.gaps if g.end > lo and g.start < hi)),
+        modes=tuple(m for m in facts.modes if m.end >= lo and m.start <= hi),
         segments=tuple(record.segments()),
         drops=record.drop_counts(),
         n_samples=record.n_samples,
-        n_interpolated=int(n_interpolated),
-        max_time_offset=float(max_time_offset),
-        warnings=tuple(warnings_),
-        file_bytes=file_bytes,
-        intact_bytes=intact_bytes,
-        notes=dict(notes or {}),
+        n_interpolated=int(grid.n_interpolated),
+        max_time_offset=float(grid.max_time_offset),
+        warnings=tuple(facts.warnings),
+        file_bytes=facts.file_bytes,
+        intact_bytes=facts.intact_bytes,
+        notes=dict(facts.notes or {}),
     )
     record = record._replace(meta={"import": report.to_dict()})
-    for w in warnings_:
+    for w in facts.warnings:
         warnings.warn(f"{Path(source).name}: {w}", LogImportWarning, stacklevel=3)
     return LogImport(record=record, report=report)
-
-
-def describe_reasons() -> str:
-    """The drop reasons, one per line (for help texts)."""
-    return "\n".join(f"{d.name}: {REASONS[d]}" for d in Drop)
 
 
 def file_size(source: Any) -> int | None:

@@ -1,9 +1,10 @@
 """From the irregular streams of a log to a uniform grid, without inventing data.
 
-Every importer (:mod:`pmol.io.ulog`, :mod:`pmol.io.dataflash`, :mod:`pmol.io.tlog`,
-:mod:`pmol.io.csvlog`) reads its log into :class:`Stream` objects (times in s,
-values already in ENU metres, one column per ENU axis, each column named as the
-log names it) and resamples them here:
+Every reader (one module per log format in :mod:`pmol.io.logs`) reads its log into
+:class:`Stream` objects (times in s, values already in ENU metres, one column per ENU
+axis, each column named as the log names it) and resamples them here, in one step
+(:func:`resample`: the grid, the setpoints and positions on it, and the drop reasons
+of missing data, as a :class:`Grid`):
 
 * setpoints are piecewise constant (:func:`hold`: the value at ``t`` is the last
   sample at or before ``t``, what a controller uses); a NaN sample is never
@@ -25,26 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pmol.errors import InputError
+from pmol.io._segments import Drop
 from pmol.validate import check_memory
-
-__all__ = [
-    "Stream",
-    "StreamStats",
-    "Gap",
-    "Resampled",
-    "clean_times",
-    "default_dt",
-    "make_grid",
-    "hold",
-    "interpolate",
-    "state_at",
-    "combine",
-    "prepare",
-    "GAP_FACTOR",
-    "MISSING_FACTOR",
-    "GRID_BYTES",
-    "MAX_COORDINATE",
-]
 
 #: Intervals longer than this many median periods are gaps when ``max_gap=None``.
 GAP_FACTOR = 3.0
@@ -430,3 +413,98 @@ def prepare(s: Stream, source: str) -> tuple[np.ndarray, np.ndarray, StreamStats
     """Clean a stream's times and values: ``(t, values, stats)`` (public form of the step
     :func:`hold` and :func:`interpolate` start with)."""
     return _prepare(s, source)
+
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """A log's setpoint and position streams on one uniform grid (:func:`resample`).
+
+    Attributes
+    ----------
+    t, dt, dt_source
+        The grid times (s), its period (s) and where the period came from.
+    setpoint, pos
+        (N, 3) ENU m; NaN where a sample has no value.
+    drop
+        (N, 3) :class:`~pmol.io.Drop` masks of the missing data (``GAP``,
+        ``NO_SETPOINT``, ``POSITION_INVALID``); readers add their own reasons in place.
+    streams, gaps
+        Stats of every stream resampled (setpoints first) and every gap, by time.
+    n_interpolated, max_time_offset
+        Position samples bridged across missing raw samples; the largest distance (s)
+        from a grid time to the nearest raw position sample.
+    """
+
+    t: np.ndarray
+    dt: float
+    dt_source: str
+    setpoint: np.ndarray
+    pos: np.ndarray
+    drop: np.ndarray
+    streams: tuple[StreamStats, ...]
+    gaps: tuple[Gap, ...]
+    n_interpolated: int
+    max_time_offset: float
+
+
+def resample(
+    setpoints: list[Stream],
+    positions: list[Stream],
+    dt: float | None,
+    max_gap: float | None,
+    source: str,
+    rate_of: str | None = None,
+) -> Grid:
+    """Setpoints held and positions interpolated on one grid, with the drops they imply.
+
+    Parameters
+    ----------
+    setpoints, positions
+        The streams (each covers some ENU axes; an axis no setpoint stream covers has
+        no target in the log and is dropped on every sample).
+    dt
+        Grid period (s), or ``None``: the rate of the position stream with the most
+        samples (:func:`default_dt`).
+    max_gap
+        Longest bridged interval (s); ``None``: :data:`GAP_FACTOR` median periods.
+    source
+        The log's name, for messages.
+    rate_of
+        How the report names the default period's origin (default: "<stream> rate").
+    """
+    preps_sp = [prepare(s, source) for s in setpoints]
+    preps_po = [prepare(s, source) for s in positions]
+    main = max(range(len(positions)), key=lambda i: preps_po[i][2].n_used)
+    if dt is not None:
+        dt_source = "argument"
+    else:
+        dt_source = rate_of or f"{positions[main].name} rate"
+        dt = default_dt(preps_po[main][0])
+    dt = float(dt)
+    t = make_grid([(p[0], p[2]) for p in preps_sp], [(p[0], p[2]) for p in preps_po], dt, source)
+    sp_parts = [hold(s, t, max_gap, source, p) for s, p in zip(setpoints, preps_sp, strict=True)]
+    po_parts = [
+        interpolate(s, t, max_gap, source, p) for s, p in zip(positions, preps_po, strict=True)
+    ]
+    sp, covered = combine(sp_parts, t.size)
+    po, _ = combine(po_parts, t.size)
+    drop = np.zeros((t.size, 3), dtype=np.int64)
+    drop |= np.where(sp["gap"] | po["gap"], int(Drop.GAP), 0)
+    drop |= np.where(sp["missing"], int(Drop.NO_SETPOINT), 0)
+    drop |= np.where(po["missing"], int(Drop.POSITION_INVALID), 0)
+    for a in range(3):
+        if not covered[a]:  # the log has no target for this axis: not a gap
+            drop[:, a] = int(Drop.NO_SETPOINT) | int(Drop.POSITION_INVALID)
+    parts = sp_parts + po_parts
+    return Grid(
+        t=t,
+        dt=dt,
+        dt_source=dt_source,
+        setpoint=sp["values"],
+        pos=po["values"],
+        drop=drop,
+        streams=tuple(p.stats for p in parts),
+        gaps=tuple(sorted((g for p in parts for g in p.gaps), key=lambda g: (g.start, g.end))),
+        n_interpolated=int(po["interpolated"].any(axis=1).sum()),
+        max_time_offset=max(p.max_time_offset for p in po_parts),
+    )

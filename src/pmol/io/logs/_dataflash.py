@@ -21,8 +21,8 @@ only; x and y are dropped as ``NO_SETPOINT``/``POSITION_INVALID``.
 Modes and states
 ----------------
 ``MODE.ModeNum`` (``Mode`` in older logs) is the record's ``mode`` (ArduCopter
-numbers, :data:`pmol.io.modes.ARDUCOPTER_MODES`); the axes each mode closes by
-position are :data:`pmol.io.modes.ARDUCOPTER_MODE_AXES`. ``EV`` events give
+numbers, :data:`pmol.io.logs.ARDUCOPTER_MODES`); the axes each mode closes by
+position are :data:`pmol.io.logs.ARDUCOPTER_MODE_AXES`. ``EV`` events give
 arming (10 ARMED, 11 DISARMED) and ground contact (28 NOT_LANDED, 18
 LAND_COMPLETE); without them those checks are skipped, with a warning.
 
@@ -39,29 +39,16 @@ import os
 import re
 import struct
 import tempfile
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.io.modes import ARDUCOPTER_MODE_AXES, ARDUCOPTER_MODES, axes_mask
-from pmol.io.report import LogImport, finish_import, mode_spans
-from pmol.io.resample import (
-    Stream,
-    combine,
-    default_dt,
-    hold,
-    interpolate,
-    make_grid,
-    prepare,
-    state_at,
-)
-from pmol.io.segments import Drop
-from pmol.validate import sample_period
-
-__all__ = ["import_dataflash", "dataflash_intact", "DATAFLASH_MAGIC"]
+from pmol.io._segments import Drop
+from pmol.io.logs._import import ImportOptions, LogFacts, LogImport, finish_import, mode_spans
+from pmol.io.logs._modes import ARDUCOPTER_MODE_AXES, ARDUCOPTER_MODES, axes_mask
+from pmol.io.logs._resample import Stream, resample, state_at
 
 DATAFLASH_MAGIC = b"\xa3\x95"
 _FMT_TYPE = 128
@@ -233,22 +220,11 @@ def _firmware(msgs: dict) -> str:
     return ""
 
 
-def import_dataflash(
-    source: str | os.PathLike,
-    *,
-    dt: float | None = None,
-    max_gap: float | None = None,
-    on_gap: Literal["mark", "cut", "raise"] = "mark",
-    ref: Callable[[np.ndarray], np.ndarray] | None = None,
-    vehicle: str | None = None,
-    scale: Any | None = None,
-    start: Any | None = None,
-    origin: Any | None = None,
-) -> LogImport:
+def import_dataflash(source: str | os.PathLike, options: ImportOptions | None = None) -> LogImport:
     """Read an ArduCopter DataFlash log into a uniform :class:`FlightRecord` with modes.
 
-    Parameters are those of :func:`pmol.io.ulog.import_ulog` (``dt`` defaults to
-    the position messages' rate).
+    Parameters are those of :func:`import_ulog` (``dt`` defaults to the position
+    messages' rate; ``setpoint_topic`` and ``require_valid`` are PX4's).
 
     Raises
     ------
@@ -260,11 +236,10 @@ def import_dataflash(
     OptionalDependencyError
         Without pymavlink (extra ``pmol[logs]``).
     """
+    options = options or ImportOptions()
     path = Path(source)
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
-    if dt is not None:
-        dt = sample_period("dt", dt)
     name = str(path)
     warns: list[str] = []
     msgs, nbytes, intact = _read(path, warns)
@@ -281,25 +256,8 @@ def import_dataflash(
             "position-controller messages: PSCN/PSCE/PSCD, PSC, NTUN or CTUN (DAlt, Alt)",
             found,
         )
-    preps_sp = [prepare(s, name) for s in sp_streams]
-    preps_po = [prepare(s, name) for s in po_streams]
-    main = max(range(len(po_streams)), key=lambda i: preps_po[i][2].n_used)
-    dt_source = "argument" if dt is not None else f"{po_streams[main].name} rate"
-    dt = float(dt) if dt is not None else default_dt(preps_po[main][0])
-    t = make_grid([(p[0], p[2]) for p in preps_sp], [(p[0], p[2]) for p in preps_po], dt, name)
-    sp_parts = [hold(s, t, max_gap, name, p) for s, p in zip(sp_streams, preps_sp, strict=True)]
-    po_parts = [
-        interpolate(s, t, max_gap, name, p) for s, p in zip(po_streams, preps_po, strict=True)
-    ]
-    sp, covered = combine(sp_parts, t.size)
-    po, _ = combine(po_parts, t.size)
-    drop = np.zeros((t.size, 3), dtype=np.int64)
-    drop |= np.where(sp["gap"] | po["gap"], int(Drop.GAP), 0)
-    drop |= np.where(sp["missing"], int(Drop.NO_SETPOINT), 0)
-    drop |= np.where(po["missing"], int(Drop.POSITION_INVALID), 0)
-    for a in range(3):
-        if not covered[a]:  # the log has no target for this axis: not a gap
-            drop[:, a] = int(Drop.NO_SETPOINT) | int(Drop.POSITION_INVALID)
+    grid = resample(sp_streams, po_streams, options.dt, options.max_gap, name)
+    t, drop = grid.t, grid.drop
 
     # ---- modes and events
     is_copter = bool(re.search(r"copter", firmware, re.I)) or not firmware
@@ -318,8 +276,6 @@ def import_dataflash(
     modes = mode_spans(tm, codes, names, float(t[0]), float(t[-1]))
     _events(msgs, t0, t, drop, warns)
 
-    streams = tuple(p.stats for p in sp_parts) + tuple(p.stats for p in po_parts)
-    gaps = sorted((g for p in sp_parts + po_parts for g in p.gaps), key=lambda g: (g.start, g.end))
     fields = {}
     for a, ax in enumerate("xyz"):
         s = next((s for s in sp_streams if a in s.axes), None)
@@ -328,37 +284,22 @@ def import_dataflash(
             "setpoint": s.field(a) if s else "none in the log",
             "position": p.field(a) if p else "none in the log",
         }
-    return finish_import(
+    facts = LogFacts(
         source=name,
         fmt="dataflash",
         firmware=firmware,
-        t=t,
-        dt=dt,
-        dt_source=dt_source,
-        setpoint=sp["values"],
-        pos=po["values"],
-        drop=drop,
         mode=mode,
         mode_names=names,
         modes=modes,
-        streams=streams,
         setpoint_choice=layout,
         fields=fields,
-        gaps=tuple(gaps),
-        n_interpolated=int(po["interpolated"].any(axis=1).sum()),
-        max_time_offset=max(p.max_time_offset for p in po_parts),
-        warnings_=warns,
+        warnings=warns,
         file_bytes=nbytes,
         intact_bytes=intact,
         notes={"log_start_s": t0, "layout": layout},
-        on_gap=on_gap,
-        ref=ref,
-        vehicle=vehicle,
-        scale=scale,
-        start=start,
-        origin=origin,
         default_vehicle=path.stem,
     )
+    return finish_import(grid, facts, options)
 
 
 def _events(msgs: dict, t0: float, t: np.ndarray, drop: np.ndarray, warns: list[str]) -> None:

@@ -26,20 +26,15 @@ or target sample (s). Bad packets (CRC errors, garbage) are skipped and counted.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal
 
 import numpy as np
 
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.io.modes import ARDUCOPTER_MODE_AXES, ARDUCOPTER_MODES, axes_mask, px4_custom_mode
-from pmol.io.report import LogImport, finish_import, mode_spans
-from pmol.io.resample import Stream, default_dt, hold, interpolate, make_grid, prepare, state_at
-from pmol.io.segments import Drop
-from pmol.validate import sample_period
-
-__all__ = ["import_tlog"]
+from pmol.io._segments import Drop
+from pmol.io.logs._import import ImportOptions, LogFacts, LogImport, finish_import, mode_spans
+from pmol.io.logs._modes import ARDUCOPTER_MODE_AXES, ARDUCOPTER_MODES, axes_mask, px4_custom_mode
+from pmol.io.logs._resample import Stream, resample, state_at
 
 MAV_FRAME_LOCAL_NED = 1
 AUTOPILOT_ARDUPILOT, AUTOPILOT_PX4 = 3, 12
@@ -88,21 +83,52 @@ def _read(path: Path) -> tuple[dict[str, list], int, int]:
     return out, n, bad
 
 
-def import_tlog(
-    source: str | os.PathLike,
-    *,
-    dt: float | None = None,
-    max_gap: float | None = None,
-    on_gap: Literal["mark", "cut", "raise"] = "mark",
-    ref: Callable[[np.ndarray], np.ndarray] | None = None,
-    vehicle: str | None = None,
-    scale: Any | None = None,
-    start: Any | None = None,
-    origin: Any | None = None,
-) -> LogImport:
+def _modes(msgs: dict, sysid: int, offset: float, t0: float, t: np.ndarray, drop, warns: list):
+    """Flight modes and arming from the vehicle's heartbeats (receive times - ``offset`` -
+    ``t0`` is ``t``); marks the drops in place: ``(mode per sample, names, spans, firmware)``."""
+    hb = [
+        m
+        for m in msgs["HEARTBEAT"]
+        if m.get_srcSystem() == sysid and m.get_srcComponent() == 1 and m.type != MAV_TYPE_GCS
+    ]
+    names: dict[int, str] = {}
+    mode = np.full(t.size, -1, dtype=np.int64)
+    modes: tuple = ()
+    firmware = ""
+    if not hb:
+        warns.append("no HEARTBEAT from the vehicle: flight modes unknown, no sample kept")
+        drop |= int(Drop.NOT_POSITION_MODE)
+    else:
+        th = np.array([m._timestamp for m in hb]) - offset - t0
+        ap = hb[-1].autopilot
+        codes = np.array([m.custom_mode for m in hb], dtype=np.int64)
+        if ap == AUTOPILOT_PX4:
+            firmware = "PX4"
+            names = {int(c): px4_custom_mode(int(c))[0] for c in np.unique(codes)}
+            axes = {int(c): px4_custom_mode(int(c))[1] for c in np.unique(codes)}
+        elif ap == AUTOPILOT_ARDUPILOT:
+            firmware = "ArduPilot"
+            names, axes = dict(ARDUCOPTER_MODES), dict(ARDUCOPTER_MODE_AXES)
+        else:
+            warns.append(f"autopilot {ap} is neither PX4 nor ArduPilot: modes not checked")
+            names = {int(c): f"mode {int(c)}" for c in np.unique(codes)}
+            axes = {int(c): "xyz" for c in np.unique(codes)}
+        mode = state_at(th, codes, t, -1).astype(np.int64)
+        uniq, inv = np.unique(mode, return_inverse=True)
+        table = np.array([axes_mask(axes.get(int(c), "")) for c in uniq], dtype=bool)
+        on = table[inv.ravel()]
+        drop[~on] |= int(Drop.NOT_POSITION_MODE)
+        armed = state_at(th, np.array([(m.base_mode & ARMED_FLAG) != 0 for m in hb]), t, False)
+        drop[~armed.astype(bool)] |= int(Drop.DISARMED)
+        modes = mode_spans(th, codes, names, float(t[0]), float(t[-1]))
+    return mode, names, modes, firmware
+
+
+def import_tlog(source: str | os.PathLike, options: ImportOptions | None = None) -> LogImport:
     """Read a MAVLink tlog into a uniform :class:`FlightRecord` (ENU) with modes.
 
-    Parameters are those of :func:`pmol.io.ulog.import_ulog`.
+    Parameters are those of :func:`import_ulog` (``setpoint_topic`` and ``require_valid``
+    are PX4's).
 
     Raises
     ------
@@ -114,11 +140,10 @@ def import_tlog(
     OptionalDependencyError
         Without pymavlink (extra ``pmol[logs]``).
     """
+    options = options or ImportOptions()
     path = Path(source)
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
-    if dt is not None:
-        dt = sample_period("dt", dt)
     name = str(path)
     warns: list[str] = []
     msgs, n_msgs, n_bad = _read(path)
@@ -162,53 +187,10 @@ def import_tlog(
     po_enu = np.column_stack([po_ned[:, 1], po_ned[:, 0], -po_ned[:, 2]])
     po_s = Stream("LOCAL_POSITION_NED", po_t, po_enu, (0, 1, 2), ("y", "x", "-z"), "position")
 
-    sp_p, po_p = prepare(sp_s, name), prepare(po_s, name)
-    dt_source = "argument" if dt is not None else "LOCAL_POSITION_NED rate"
-    dt = float(dt) if dt is not None else default_dt(po_p[0])
-    t = make_grid([(sp_p[0], sp_p[2])], [(po_p[0], po_p[2])], dt, name)
-    sp = hold(sp_s, t, max_gap, name, sp_p)
-    po = interpolate(po_s, t, max_gap, name, po_p)
-    drop = np.zeros((t.size, 3), dtype=np.int64)
-    drop |= np.where(sp.gap | po.gap, int(Drop.GAP), 0)
-    drop |= np.where(sp.missing, int(Drop.NO_SETPOINT), 0)
-    drop |= np.where(po.missing, int(Drop.POSITION_INVALID), 0)
+    grid = resample([sp_s], [po_s], options.dt, options.max_gap, name)
+    t, drop = grid.t, grid.drop
 
-    # ---- modes from the vehicle's heartbeats
-    hb = [
-        m
-        for m in msgs["HEARTBEAT"]
-        if m.get_srcSystem() == sysid and m.get_srcComponent() == 1 and m.type != MAV_TYPE_GCS
-    ]
-    names: dict[int, str] = {}
-    mode = np.full(t.size, -1, dtype=np.int64)
-    modes: tuple = ()
-    firmware = ""
-    if not hb:
-        warns.append("no HEARTBEAT from the vehicle: flight modes unknown, no sample kept")
-        drop |= int(Drop.NOT_POSITION_MODE)
-    else:
-        th = np.array([m._timestamp for m in hb]) - offset - t0
-        ap = hb[-1].autopilot
-        codes = np.array([m.custom_mode for m in hb], dtype=np.int64)
-        if ap == AUTOPILOT_PX4:
-            firmware = "PX4"
-            names = {int(c): px4_custom_mode(int(c))[0] for c in np.unique(codes)}
-            axes = {int(c): px4_custom_mode(int(c))[1] for c in np.unique(codes)}
-        elif ap == AUTOPILOT_ARDUPILOT:
-            firmware = "ArduPilot"
-            names, axes = dict(ARDUCOPTER_MODES), dict(ARDUCOPTER_MODE_AXES)
-        else:
-            warns.append(f"autopilot {ap} is neither PX4 nor ArduPilot: modes not checked")
-            names = {int(c): f"mode {int(c)}" for c in np.unique(codes)}
-            axes = {int(c): "xyz" for c in np.unique(codes)}
-        mode = state_at(th, codes, t, -1).astype(np.int64)
-        uniq, inv = np.unique(mode, return_inverse=True)
-        table = np.array([axes_mask(axes.get(int(c), "")) for c in uniq], dtype=bool)
-        on = table[inv.ravel()]
-        drop[~on] |= int(Drop.NOT_POSITION_MODE)
-        armed = state_at(th, np.array([(m.base_mode & ARMED_FLAG) != 0 for m in hb]), t, False)
-        drop[~armed.astype(bool)] |= int(Drop.DISARMED)
-        modes = mode_spans(th, codes, names, float(t[0]), float(t[-1]))
+    mode, names, modes, firmware = _modes(msgs, sysid, offset, t0, t, drop, warns)
     ext = [m for m in msgs["EXTENDED_SYS_STATE"] if m.get_srcSystem() == sysid]
     if ext:
         te = np.array([m._timestamp for m in ext]) - offset - t0
@@ -224,35 +206,20 @@ def import_tlog(
     fields = {
         ax: {"setpoint": sp_s.field(j), "position": po_s.field(j)} for j, ax in enumerate("xyz")
     }
-    return finish_import(
+    facts = LogFacts(
         source=name,
         fmt="tlog",
         firmware=firmware,
-        t=t,
-        dt=dt,
-        dt_source=dt_source,
-        setpoint=sp.values,
-        pos=po.values,
-        drop=drop,
         mode=mode,
         mode_names=names,
         modes=modes,
-        streams=(sp.stats, po.stats),
         setpoint_choice="POSITION_TARGET_LOCAL_NED (type_mask decides the valid axes: "
         f"position ignored on x {ignored[0]}, y {ignored[1]}, z {ignored[2]} samples)",
         fields=fields,
-        gaps=tuple(sorted(sp.gaps + po.gaps, key=lambda g: (g.start, g.end))),
-        n_interpolated=int(po.interpolated.any(axis=1).sum()),
-        max_time_offset=po.max_time_offset,
-        warnings_=warns,
+        warnings=warns,
         file_bytes=path.stat().st_size,
         intact_bytes=None,
         notes={"system_id": int(sysid), "boot_time_offset_s": offset, "t0_boot_s": t0},
-        on_gap=on_gap,
-        ref=ref,
-        vehicle=vehicle,
-        scale=scale,
-        start=start,
-        origin=origin,
         default_vehicle=path.stem,
     )
+    return finish_import(grid, facts, options)
