@@ -39,7 +39,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from pmol.errors import LearningError
-from pmol.inverse.registry import make_inverse
+from pmol.inverse import make_inverse
 from pmol.io import atomic_write_bytes, atomic_write_text
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models import VehicleModel

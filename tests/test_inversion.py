@@ -15,8 +15,7 @@ import pytest
 from scipy import signal
 
 from pmol.errors import InputError, LearningError, ModelError
-from pmol.inverse.base import Inverse
-from pmol.inverse.registry import METHODS, make_inverse
+from pmol.inverse import METHODS, Inverse, make_inverse
 from pmol.lti import DiscreteSS, block_diag
 from pmol.models import VehicleModel
 from pmol.references import Route

@@ -452,7 +452,7 @@ def test_every_option_of_every_command_has_help_in_one_style_with_its_default():
 
 def test_choice_lists_come_from_the_registries():
     from pmol.ilc.laws import KINDS
-    from pmol.inverse.registry import METHODS
+    from pmol.inverse import METHODS
     from pmol.scenario import choices
     from pmol.transfer.design import LAWS
 

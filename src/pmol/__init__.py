@@ -30,7 +30,7 @@ _API = {
     "DiscreteSS": "pmol.lti",
     "Route": "pmol.references",
     "ZeroPhaseFIR": "pmol.lti",
-    "make_inverse": "pmol.inverse.registry",
+    "make_inverse": "pmol.inverse",
     "SourceTerm": "pmol.transfer.laws",
     "design_term": "pmol.transfer.design",
     "learn_shift": "pmol.transfer.laws",

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, PmolError
-from pmol.inverse.registry import make_inverse
+from pmol.inverse import make_inverse
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, format_zeros, one_step_inverse, split_zeros
 from pmol.models import VehicleModel
 from pmol.validate import gain_matrix, nonnegative, positive

@@ -39,7 +39,7 @@ iteration and the trial map is exact (see :mod:`pmol.ilc.convergence`).
     trial: accepted, the finite-trial inverse is exact and bounded. A zero outside
     the circle makes it grow as ``|z|^t``: refused, naming the zeros. On request
     (``noncausal_inverse=True``) the
-    stable non-causal inverse of :func:`pmol.inverse.registry.make_inverse`
+    stable non-causal inverse of :func:`pmol.inverse.make_inverse`
     (``method="stable"``, over the whole record) is used instead. It is bounded
     but not a cure: on the 3rd-order loop (zero near -3.7) with an exact model it
     leaves 1e-5 of the no-learning error after one trial, its lifted trial map

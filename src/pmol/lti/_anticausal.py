@@ -8,7 +8,7 @@ an unstable recursion: the geometric tail of the whole record runs as a stable
 rule, see :mod:`pmol.lti`). After the end of the record its last
 sample is held.
 
-Used by the stable and ZPETC inverses (:mod:`pmol.inverse.split`) and by the
+Used by the stable and ZPETC inverses (:mod:`pmol.inverse`) and by the
 LQ-tracking solver (:mod:`pmol.lti`), whose preview law is such a sum.
 """
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pmol.ilc.laws import GAINS as ILC_GAINS
 from pmol.ilc.laws import KINDS as ILC_LAWS
-from pmol.inverse.registry import METHODS as INVERSES
+from pmol.inverse import METHODS as INVERSES
 from pmol.references import SHAPES
 from pmol.transfer.laws import LAWS as TRANSFER_LAWS
 from pmol.transfer.robust import KINDS as ROBUST_FILTERS

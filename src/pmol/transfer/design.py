@@ -43,8 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, ModelError
-from pmol.inverse.base import Inverse
-from pmol.inverse.registry import make_inverse
+from pmol.inverse import Inverse, make_inverse
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, channel_groups, check_dt, static_gain
 from pmol.models import VehicleModel
 
@@ -106,7 +105,7 @@ class LawFilters:
     pre_h, pre_s
         Causal maps of ``h_k`` and ``s_k`` before the advance (``pre_s`` may be None).
     inverse
-        The inverse of ``z P`` (:mod:`pmol.inverse.registry`): causal for a
+        The inverse of ``z P`` (:mod:`pmol.inverse`): causal for a
         minimum-phase learner, else stable or norm-optimal with preview; it runs
         in batch and sample by sample (:mod:`pmol.transfer.streaming`).
     mid, post
@@ -258,7 +257,7 @@ def design_term(
         Robust filter.
     inverse
         ``"auto"``, ``"causal"``, ``"zpetc"``, ``"stable"`` or ``"norm-optimal"``
-        (:func:`pmol.inverse.registry.make_inverse`).
+        (:func:`pmol.inverse.make_inverse`).
     available
         The source's lead (samples; ``None``: recorded), for the choice of the inverse.
     inverse_weights

@@ -246,7 +246,7 @@ def learn_shift(
     """The learner's shift ``s = sum_k w_k s_k^``, saturated at ``max_shift`` (m).
 
     ``inverse`` chooses how the learner's loop is inverted
-    (:func:`pmol.inverse.registry.make_inverse`). ``post`` is a causal filter run
+    (:func:`pmol.inverse.make_inverse`). ``post`` is a causal filter run
     on the sum, from rest, before the saturation (a causal robust filter:
     :class:`pmol.transfer.robust.CausalLowpass`).
 

@@ -1,6 +1,6 @@
 """Tomizuka's zero-phase-error tracking controller, per axis.
 
-Helper of :mod:`pmol.inverse.kinds`.
+Helper of :mod:`pmol.inverse`.
 
 For one axis, ``z P = B(z^-1) / A(z^-1)`` (biproper after the one-sample advance)
 with ``B = B_s B_u``, ``B_u(z^-1) = prod (1 - zeta z^-1)`` over the zeros on or
@@ -14,11 +14,11 @@ outside the unit circle. ZPETC (Tomizuka 1987) is ::
 unit gain at DC, a gain error at high frequency.
 
 ``F_1`` is built without polynomials: ``inv(zP) = d + H_s + H_u`` (stable and
-anti-stable parts, :func:`~pmol.inverse.split.stable_split`), so
+anti-stable parts, :func:`~pmol.inverse.stable_split`), so
 ``F_1 = inv(zP) B_u(q^-1) = (d + H_s) B_u(q^-1) + H_u B_u(q^-1)`` where the last
 term is an FIR of degree ``s`` (Cayley-Hamilton: ``B_u(z^-1) = z^-s det(zI - T22)``).
 The anticausal factor is then moved into the taps of a
-:class:`~pmol.inverse.split.SplitOperator`: ``q^k F_1`` is the causal
+:class:`~pmol.inverse.SplitOperator`: ``q^k F_1`` is the causal
 ``(A_1, B_1, C_1 A_1^k, f_k)`` plus ``sum_{j<k} f_j q^(k-j)``.
 """
 
@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import ModelError
-from pmol.inverse.split import SplitOperator, stable_split
+from pmol.inverse._split import SplitOperator, stable_split
 from pmol.lti import AntiCausal, DiscreteSS, block_diag, one_step_inverse, split_zeros
 
 __all__ = ["fir_system", "zpetc_axis", "zpetc_split"]

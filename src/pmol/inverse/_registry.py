@@ -7,7 +7,7 @@ with ``x[t]`` the output wanted at sample ``t + 1``, find ``u`` with
 user may write (``[learning] inverse = ...``, ``make_inverse(method=...)``) to its
 factory and a one-line summary; the scenario parser, the CLI choices and the
 docs take their lists from it (:data:`METHODS` is its keys, in order). The kinds
-are described in :mod:`pmol.inverse.kinds`; ``"auto"`` picks one:
+are described in :mod:`pmol.inverse`; ``"auto"`` picks one:
 
 ``"auto"``
     ``causal`` for a minimum-phase ``P``, else ``norm-optimal`` with the preview
@@ -17,7 +17,7 @@ are described in :mod:`pmol.inverse.kinds`; ``"auto"`` picks one:
 Previews count samples of ``x`` (already advanced by one): a source that flies
 ``L`` samples ahead of the learner gives ``available = L - 1`` (as in
 :func:`pmol.transfer.laws.apply_term`). Each inverse runs in batch (``apply``)
-and sample by sample (``stepper``), see :mod:`pmol.inverse.base`.
+and sample by sample (``stepper``), see :mod:`pmol.inverse`.
 
 Example
 -------
@@ -36,14 +36,8 @@ from types import MappingProxyType
 import numpy as np
 
 from pmol.errors import InputError, ModelError
-from pmol.inverse.base import Inverse, check_available, check_system
-from pmol.inverse.kinds import (
-    Design,
-    build_causal,
-    build_norm_optimal,
-    build_stable,
-    build_zpetc,
-)
+from pmol.inverse._base import Inverse, check_available, check_system
+from pmol.inverse._kinds import Design, build_causal, build_norm_optimal, build_stable, build_zpetc
 from pmol.lti import DiscreteSS, format_zeros, one_step_inverse
 
 __all__ = ["InverseKind", "INVERSES", "METHODS", "make_inverse"]

@@ -23,7 +23,7 @@ r"""The four bounded inverses of ``z P`` and how each is built.
     already output. Bounded for every ``P`` and preview.
 
 ``causal``, ``stable`` and ``zpetc`` output at ``t`` the operator applied to the
-record held beyond the preview (:mod:`pmol.inverse.split`). Every output is
+record held beyond the preview (:mod:`pmol.inverse`). Every output is
 finite for finite input; no unstable recursion is ever run forwards.
 """
 
@@ -34,9 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from pmol.errors import LearningError
-from pmol.inverse.base import InverseBase, pairs
-from pmol.inverse.split import SplitOperator, stable_split
-from pmol.inverse.zpetc import zpetc_split
+from pmol.inverse._base import InverseBase, pairs
+from pmol.inverse._split import SplitOperator, stable_split
+from pmol.inverse._zpetc import zpetc_split
 from pmol.lti import (
     DiscreteSS,
     LQTracking,
@@ -61,7 +61,7 @@ __all__ = [
 
 
 class _SplitInverse(InverseBase):
-    """An inverse held as a :class:`~pmol.inverse.split.SplitOperator`."""
+    """An inverse held as a :class:`~pmol.inverse.SplitOperator`."""
 
     def __init__(self, P: DiscreteSS, op: SplitOperator, **kw) -> None:
         self.operator = op
@@ -192,7 +192,7 @@ class Design:
     osi
         ``inv(zP)`` and the zeros (:func:`pmol.lti.one_step_inverse`).
     preview, tol, weights
-        As given to :func:`pmol.inverse.registry.make_inverse`.
+        As given to :func:`pmol.inverse.make_inverse`.
     chosen_by
         ``"user"`` or ``"auto"``.
     """
