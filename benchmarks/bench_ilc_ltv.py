@@ -17,11 +17,11 @@ noise draws (1 mm per axis, seeds 0, 1, 2); trial 0 flies the route unshifted,
 trials 1-3 the learned shifts:
 
 * ``LTI hover``: the law on the exact hover linearisation of the vehicle
-  (:meth:`pmol.sim.backends.RotorPySimulator.linearised`);
+  (:meth:`pmol.sim.RotorPySimulator.linearised`);
 * ``LTI identified``: the law on the model pmol identifies from a 40 s multisine
   excitation flight (as ``bench_rotorpy.py`` does, 1 mm noise, seed 100);
 * ``LTV``: the law re-linearised each trial about the last trial's flight
-  (:class:`pmol.ilc.ltv.LtvIlcLaw`, :func:`pmol.sim.rotorpy_ltv.linearize_flight`);
+  (:class:`pmol.ilc.ltv.LtvIlcLaw`, :func:`pmol.sim.rotorpy.linearize_flight`);
 * ``LTV, 1st update on hover``: the same, but the first update (from the
   no-learning flight, which is up to 1.4 m off the route) on the hover model;
 * for ``payload``, ``LTI hover, no payload`` and ``LTV, no payload``: both laws on
@@ -61,7 +61,7 @@ from pmol.ilc.ltv import (  # noqa: E402
     run_ltv_trials,
 )
 from pmol.ilc.trials import run_trials  # noqa: E402
-from pmol.sim.backends import RotorPySimulator  # noqa: E402
+from pmol.sim import RotorPySimulator  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "ilc"
 DT = 0.01

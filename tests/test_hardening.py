@@ -103,7 +103,7 @@ def inputs(tmp_path_factory) -> Path:
     # a flight of A on the excitation route, as a record to identify
     from pmol.io import FlightRecord, write_record
     from pmol.models import VehicleModel
-    from pmol.sim.linear import fly_linear
+    from pmol.sim import fly_linear
 
     exc = np.loadtxt(d / "exc.csv", delimiter=",", skiprows=1)
     ref = exc[:, 1:4]

@@ -1,4 +1,4 @@
-"""LTV lifted model and LTV norm-optimal ILC (pmol.ilc.ltv, pmol.sim.rotorpy_ltv).
+"""LTV lifted model and LTV norm-optimal ILC (pmol.ilc.ltv, pmol.sim.rotorpy).
 
 Independent truths: the lifted LTI trial map of ``tests/lifted.py`` (scipy transfer
 functions, no pmol state space); the dense lifted normal equations; the LTI law of
@@ -17,7 +17,7 @@ from pmol.ilc.laws import IlcLaw
 from pmol.ilc.ltv import LtvIlcLaw, LtvModel, ltv_norm_optimal, run_ltv_trials
 from pmol.ilc.trials import run_trials
 from pmol.models import VehicleModel
-from pmol.sim.rotorpy_ltv import jacobians_along
+from pmol.sim.rotorpy import jacobians_along
 
 from conftest import COUPLED, SEED_B
 from lifted import lifted_advanced
@@ -161,9 +161,7 @@ def _eight(
 
 @rotorpy
 def test_batch_loop_reproduces_the_scalar_flight():
-    from pmol.sim.rotorpy_backend import fly_rotorpy
-    from pmol.sim.rotorpy_ltv import BatchLoop, linearize_flight
-    from pmol.sim.rotorpy_params import resolve_vehicle
+    from pmol.sim.rotorpy import BatchLoop, fly_rotorpy, linearize_flight, resolve_vehicle
 
     sp = _eight(0.01, 1.5)
     lin = linearize_flight(sp, 0.01, vehicle="crazyflie")
@@ -179,9 +177,8 @@ def test_batch_loop_reproduces_the_scalar_flight():
 
 @rotorpy
 def test_ltv_predicts_a_perturbed_rotorpy_flight_better_than_hover_lti():
-    from pmol.sim.backends import RotorPySimulator
-    from pmol.sim.rotorpy_backend import fly_rotorpy
-    from pmol.sim.rotorpy_ltv import linearize_flight
+    from pmol.sim import RotorPySimulator
+    from pmol.sim.rotorpy import fly_rotorpy, linearize_flight
 
     dt = 0.01
     sp = _eight(dt, 3.0)  # up to 3.0 m/s and 1.1 g
@@ -205,7 +202,7 @@ def test_ltv_predicts_a_perturbed_rotorpy_flight_better_than_hover_lti():
 @rotorpy
 def test_ltv_ilc_on_rotorpy_beats_the_hover_lti_law():
     from pmol.ilc.ltv import rotorpy_linearizer
-    from pmol.sim.backends import RotorPySimulator
+    from pmol.sim import RotorPySimulator
 
     dt = 0.02
     sp = _eight(dt, 4.0, period=3.0, a=1.0, hold=0.5)  # up to 3.0 m/s and 0.95 g
@@ -238,7 +235,7 @@ def test_trust_region_keeps_the_ltv_law_converging_where_the_rotors_saturate():
     """
     from pmol.ilc.ltv import rotorpy_linearizer, rotorpy_predictor
     from pmol.references import Route
-    from pmol.sim.backends import RotorPySimulator
+    from pmol.sim import RotorPySimulator
 
     dt = 0.01
     way = np.array([[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]], float)

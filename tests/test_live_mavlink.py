@@ -22,7 +22,7 @@ from pmol.live.mavlink import (
 )
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.sim.stepping import LinearStepper
+from pmol.sim import LinearStepper
 
 pytest.importorskip("pymavlink")
 pytestmark = pytest.mark.live

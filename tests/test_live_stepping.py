@@ -8,8 +8,7 @@ import pytest
 from pmol.errors import InputError
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.sim.backends import LinearSimulator, RotorPySimulator, SimulationError
-from pmol.sim.stepping import LinearStepper, stepper_for
+from pmol.sim import LinearSimulator, LinearStepper, RotorPySimulator, SimulationError, stepper_for
 
 from conftest import COUPLED, SEED_A
 

@@ -30,7 +30,7 @@ from pmol.scenario.builtin import builtin_text, load_builtin
 from pmol.scenario.design import simulator_of
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
-from pmol.sim.stepping import stepper_for
+from pmol.sim import stepper_for
 
 zenoh = pytest.importorskip("zenoh")
 pytest.importorskip("msgpack")

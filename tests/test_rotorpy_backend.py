@@ -38,17 +38,17 @@ def _overshoot_rise(y: np.ndarray, t: np.ndarray) -> tuple[float, float]:
 
 
 def test_missing_rotorpy_raises_optional_dependency(monkeypatch):
-    from pmol.sim import rotorpy_backend
+    from pmol.sim import rotorpy
 
     monkeypatch.setitem(sys.modules, "rotorpy", None)
     with pytest.raises(OptionalDependencyError, match="rotorpy"):
-        rotorpy_backend.fly_rotorpy(_hover(3), DT)
+        rotorpy.fly_rotorpy(_hover(3), DT)
     with pytest.raises(OptionalDependencyError, match=r"pmol\[rotorpy\]"):
-        rotorpy_backend.linearize_rotorpy("crazyflie")
+        rotorpy.linearize_rotorpy("crazyflie")
 
 
 def test_setpoint_derivatives_exact_on_quadratic():
-    from pmol.sim.rotorpy_trajectory import setpoint_derivatives
+    from pmol.sim.rotorpy import setpoint_derivatives
 
     t = np.arange(20) * DT
     r = np.stack([0.5 * 3.0 * t**2, 2.0 * t, np.ones_like(t)], axis=1)
@@ -60,7 +60,7 @@ def test_setpoint_derivatives_exact_on_quadratic():
 
 
 def test_held_trajectory_holds_samples():
-    from pmol.sim.rotorpy_trajectory import HeldSetpointTrajectory
+    from pmol.sim.rotorpy import HeldSetpointTrajectory
 
     sp = np.arange(15, dtype=float).reshape(5, 3)
     traj = HeldSetpointTrajectory(sp, 0.1)
@@ -86,7 +86,7 @@ def rp():
 
 @rotorpy_only
 def test_vehicles_shipped(rp):
-    from pmol.sim.rotorpy_backend import rotorpy_vehicles
+    from pmol.sim.rotorpy import rotorpy_vehicles
 
     names = rotorpy_vehicles()
     assert {"crazyflie", "hummingbird"} <= set(names)
@@ -100,8 +100,7 @@ def test_fast_port_matches_rotorpy(rp, vehicle, aero):
     from rotorpy.controllers.quadrotor_control import SE3Control
     from rotorpy.vehicles.multirotor import Multirotor
 
-    from pmol.sim.rotorpy_dynamics import FastQuad, FastSE3
-    from pmol.sim.rotorpy_params import resolve_vehicle
+    from pmol.sim.rotorpy import FastQuad, FastSE3, resolve_vehicle
 
     setup = resolve_vehicle(vehicle, {"k_flap": 2e-6, "c_Dx": 0.01})
     ref_dyn = Multirotor(setup.params, aero=aero)
@@ -144,7 +143,7 @@ def test_fast_port_matches_rotorpy(rp, vehicle, aero):
 @rotorpy_only
 def test_engines_agree(rp):
     """The fast engine and RotorPy's own step (RK45) give the same flight."""
-    from pmol.sim.rotorpy_backend import fly_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy
 
     sp = _hover(31)
     sp[5:, 0] += 0.3
@@ -161,7 +160,7 @@ def test_engines_agree(rp):
 @rotorpy_only
 @pytest.mark.parametrize("vehicle", ["crazyflie", "hummingbird"])
 def test_hover_stays_put(rp, vehicle):
-    from pmol.sim.rotorpy_backend import fly_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy
 
     start = np.array([0.3, -0.2, 1.5])
     f = fly_rotorpy(np.tile(start, (501, 1)), DT, vehicle=vehicle)
@@ -175,8 +174,7 @@ def test_hover_stays_put(rp, vehicle):
 @rotorpy_only
 def test_constant_wind_offset_matches_rotor_drag(rp):
     """At rest in wind w, rotor drag k_d sum(w_i) w is balanced by kp m e: e = c w / kp."""
-    from pmol.sim.rotorpy_backend import fly_rotorpy
-    from pmol.sim.rotorpy_params import resolve_vehicle
+    from pmol.sim.rotorpy import fly_rotorpy, resolve_vehicle
 
     wind = np.array([1.0, -0.5, 0.0])
     f = fly_rotorpy(_hover(801), DT, vehicle="crazyflie", wind=wind)
@@ -196,7 +194,7 @@ def test_step_x_settles_like_linear_model(rp, vehicle):
     """0.5 m step in x: steady state, overshoot, rise time and shape vs the linear model."""
     import control
 
-    from pmol.sim.rotorpy_backend import fly_rotorpy, linearize_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy, linearize_rotorpy
 
     n = 601
     sp = _hover(n)
@@ -233,8 +231,7 @@ def test_linear_model_matches_rotorpy_jacobian(
     from rotorpy.controllers.quadrotor_control import SE3Control
     from rotorpy.vehicles.multirotor import Multirotor
 
-    from pmol.sim.rotorpy_linear import linearize_setup
-    from pmol.sim.rotorpy_params import resolve_vehicle
+    from pmol.sim.rotorpy import linearize_setup, resolve_vehicle
 
     setup = resolve_vehicle(vehicle, overrides, controller_overrides)
     lin = linearize_setup(setup, feedforward)
@@ -279,7 +276,7 @@ def test_discrete_model_predicts_small_flight(rp, feedforward):
     """A 2 cm single-axis manoeuvre follows the sampled linear model within 2 %."""
     import control
 
-    from pmol.sim.rotorpy_backend import fly_rotorpy, linearize_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy, linearize_rotorpy
 
     n, amp = 401, 0.02
     t = np.arange(n) * DT
@@ -297,7 +294,7 @@ def test_discrete_model_predicts_small_flight(rp, feedforward):
 
 @rotorpy_only
 def test_constant_shift_shifts_trajectory(rp):
-    from pmol.sim.rotorpy_backend import fly_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy
 
     n = 601
     sp = _hover(n)
@@ -316,7 +313,7 @@ def test_constant_shift_shifts_trajectory(rp):
 @rotorpy_only
 def test_heavier_vehicle_and_other_vehicle_differ(rp):
     """A 30 % payload the controller ignores sags and overshoots as its linear model says."""
-    from pmol.sim.rotorpy_backend import fly_rotorpy, linearize_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy, linearize_rotorpy
 
     n = 601
     sp = _hover(n)
@@ -346,7 +343,7 @@ def test_heavier_vehicle_and_other_vehicle_differ(rp):
 
 @rotorpy_only
 def test_bad_names_and_values_raise_input_error(rp):
-    from pmol.sim.rotorpy_backend import fly_rotorpy, linearize_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy, linearize_rotorpy
 
     sp = _hover(5)
     with pytest.raises(InputError, match="vehicle.*crazyflie.*hummingbird.*'nope'"):
@@ -377,7 +374,7 @@ def test_bad_names_and_values_raise_input_error(rp):
 
 @rotorpy_only
 def test_infeasible_jump_reports_status_not_nan(rp):
-    from pmol.sim.rotorpy_backend import fly_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy
 
     n = 301
     sp = _hover(n)
@@ -396,7 +393,7 @@ def test_infeasible_jump_reports_status_not_nan(rp):
 
 @rotorpy_only
 def test_motor_noise_uses_the_given_generator(rp):
-    from pmol.sim.rotorpy_backend import fly_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy
 
     sp = _hover(101)
     kw = dict(overrides={"motor_noise_std": 5.0})
@@ -411,7 +408,7 @@ def test_motor_noise_uses_the_given_generator(rp):
 @rotorpy_only
 def test_to_frame(rp):
     pytest.importorskip("pandas", reason='needs the "frame" extra: pip install "pmol[frame]"')
-    from pmol.sim.rotorpy_backend import fly_rotorpy
+    from pmol.sim.rotorpy import fly_rotorpy
 
     f = fly_rotorpy(_hover(11), DT)
     df = f.to_frame()

@@ -196,7 +196,7 @@ def test_inverse_weights_trade_accuracy_for_smaller_noisy_shifts():
 
 
 def _hover_table():
-    from pmol.sim.backends import RotorPySimulator
+    from pmol.sim import RotorPySimulator
 
     return RotorPySimulator("B", 0.01).linearised().to_table()
 

@@ -394,12 +394,10 @@ def test_ilc_gains_are_checked_against_the_law_before_anything_flies(monkeypatch
 
 
 def test_parsing_builds_no_simulator(monkeypatch):
-    import pmol.sim.backends as backends
-
     def refuse(*a, **k):
         raise AssertionError("a simulator was built while parsing")
 
-    monkeypatch.setattr(backends, "LinearSimulator", refuse)
+    monkeypatch.setattr("pmol.sim._backends.LinearSimulator", refuse)
     data = example()
     data["truth"]["vehicles"] = {"A": data["vehicles"]["B"]}
     sc = parse_scenario(data)

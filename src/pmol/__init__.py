@@ -54,8 +54,8 @@ _API = {
     "write_record": "pmol.io",
     "import_ulog": "pmol.io.logs",
     "import_log": "pmol.io.logs",
-    "fly_rotorpy": "pmol.sim.rotorpy_backend",
-    "fly_linear": "pmol.sim.linear",
+    "fly_rotorpy": "pmol.sim.rotorpy",
+    "fly_linear": "pmol.sim",
 }
 
 __all__ = ["__version__", *_API]

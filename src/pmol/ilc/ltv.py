@@ -7,7 +7,7 @@ route. Here the loop is linearised about the trajectory the last trial flew ::
 
     x[t+1] = A_t x[t] + B_t u[t],     y[t] = C_t x[t]      (deviations, x[0] = 0)
 
-(:class:`LtvModel`; for RotorPy by :func:`pmol.sim.rotorpy_ltv.linearize_flight`),
+(:class:`LtvModel`; for RotorPy by :func:`pmol.sim.rotorpy.linearize_flight`),
 and the shift update of trial ``j`` is the norm-optimal one on that model ::
 
     du = argmin ||e - Pa du||^2 + lam ||du||^2 + mu ||D du||^2,   s_{j+1} = Q (s_j + du)
@@ -393,7 +393,7 @@ class LtvIlcLaw(IlcLaw):
         self, model: LtvModel, s: NDArray[np.float64], h: NDArray[np.float64]
     ) -> NDArray[np.float64]:
         """The update with the smallest ``lam 10^k`` whose model-predicted error falls."""
-        from pmol.sim.backends import SimulationError
+        from pmol.sim import SimulationError
 
         if self.predict is None or self.route is None:
             raise InputError("law", "an LtvIlcLaw with a route and predict", "none")
@@ -441,11 +441,11 @@ class LtvIlcLaw(IlcLaw):
 def rotorpy_linearizer(origin: ArrayLike, dt: float, **vehicle: Any) -> Linearizer:
     """``linearize(setpoint_dev) -> LtvModel`` for a RotorPy vehicle flown from ``origin``.
 
-    ``vehicle`` goes to :func:`pmol.sim.rotorpy_ltv.linearize_flight` (``vehicle``,
+    ``vehicle`` goes to :func:`pmol.sim.rotorpy.linearize_flight` (``vehicle``,
     ``overrides``, ``controller_overrides``, ``aero``, ``sim_rate_hz``, ``wind``).
     The linearised state starts at rest at ``origin`` (the deviation is zero there).
     """
-    from pmol.sim.rotorpy_ltv import linearize_flight
+    from pmol.sim.rotorpy import linearize_flight
 
     o = np.asarray(origin, dtype=float).reshape(3)
 
@@ -462,7 +462,7 @@ def rotorpy_predictor(origin: ArrayLike, dt: float, **vehicle: Any) -> Predictor
     ``vehicle`` as :func:`rotorpy_linearizer` (the ``"fast"`` engine, no feedforward).
     A flight that crashes raises :class:`~pmol.errors.SimulationError`.
     """
-    from pmol.sim.backends import RotorPySimulator
+    from pmol.sim import RotorPySimulator
 
     o = np.asarray(origin, dtype=float).reshape(3)
     wind = vehicle.get("wind")

@@ -47,7 +47,7 @@ from pmol.lti import DiscreteSS
 from pmol.models import VehicleModel
 from pmol.references import Reference
 from pmol.signals import rms_error
-from pmol.sim.linear import measure
+from pmol.sim import measure
 
 __all__ = [
     "KINDS",

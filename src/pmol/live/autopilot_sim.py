@@ -39,7 +39,7 @@ from pmol.live.mavlink import (
     import_mavutil,
     px4_custom_mode,
 )
-from pmol.sim.stepping import SteppingSimulator
+from pmol.sim import SteppingSimulator
 
 __all__ = ["OffboardAutopilot", "ReceivedSetpoint"]
 

@@ -20,7 +20,7 @@ from pmol.live.vehicle import SimIO, VehicleNode
 from pmol.live.wire import TARGET
 from pmol.scenario.design import simulator_of, source_name
 from pmol.scenario.spec import Scenario
-from pmol.sim.stepping import stepper_for
+from pmol.sim import stepper_for
 
 __all__ = ["VirtualFleet", "virtual_fleet"]
 

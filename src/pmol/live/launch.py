@@ -39,8 +39,7 @@ from pmol.live.vehicle import SimIO, VehicleNode, vehicle_route
 from pmol.live.wire import TARGET, check_name
 from pmol.scenario.design import simulator_of, source_name
 from pmol.scenario.spec import Scenario
-from pmol.sim.backends import LinearSimulator, RotorPySimulator
-from pmol.sim.stepping import stepper_for
+from pmol.sim import LinearSimulator, RotorPySimulator, stepper_for
 
 __all__ = [
     "node_keys",

@@ -105,7 +105,7 @@ def import_mavutil():
 
 def route_derivatives(ref: NDArray[np.float64], dt: float) -> tuple[NDArray, NDArray]:
     """Velocity and acceleration of the route (central differences), ``(N, 3)`` each."""
-    from pmol.sim.rotorpy_backend import setpoint_derivatives
+    from pmol.sim.rotorpy import setpoint_derivatives
 
     return setpoint_derivatives(ref, dt)
 

@@ -38,7 +38,7 @@ from pmol.live.stats import Histogram
 from pmol.live.wire import TARGET, Request, Shift, check_name, key_expr
 from pmol.scenario.design import source_name
 from pmol.scenario.spec import Scenario
-from pmol.sim.stepping import SteppingSimulator
+from pmol.sim import SteppingSimulator
 
 __all__ = ["VehicleIO", "SimIO", "VehicleNode", "vehicle_route", "PACINGS"]
 

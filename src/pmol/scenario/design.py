@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from pmol.errors import InputError
 from pmol.models import VehicleModel
 from pmol.scenario.spec import Scenario
-from pmol.sim.backends import Simulator, make_simulator
+from pmol.sim import Simulator, make_simulator
 
 __all__ = ["TermSpec", "LearnerSpec", "source_name", "simulator_of", "learner_terms", "learners"]
 

@@ -20,7 +20,7 @@ from pmol.models import VehicleModel
 from pmol.references import Reference
 from pmol.scenario.result import Flight
 from pmol.scenario.spec import Scenario
-from pmol.sim.backends import make_simulator
+from pmol.sim import make_simulator
 from pmol.transfer.guard import ShiftRefusedError, assess_shift
 
 __all__ = ["iterate", "trial_guard"]

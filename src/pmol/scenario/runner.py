@@ -35,8 +35,7 @@ from pmol.scenario.design import learner_terms
 from pmol.scenario.iterations import iterate
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.schema import Scenario
-from pmol.sim.backends import Simulator, make_simulator
-from pmol.sim.linear import measure
+from pmol.sim import Simulator, make_simulator, measure
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.fusion import inverse_variance_weights
 from pmol.transfer.guard import ShiftAssessment, assess_shift

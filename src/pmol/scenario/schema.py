@@ -50,7 +50,7 @@ from pmol.scenario.spec import (
     SourceSpec,
     TruthSpec,
 )
-from pmol.sim.backends import RotorPySpec
+from pmol.sim import RotorPySpec
 from pmol.validate import (
     choice,
     identifier,

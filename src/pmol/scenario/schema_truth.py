@@ -2,7 +2,7 @@
 
 A ``[truth.vehicles.NAME]`` table is validated into what the simulator will fly
 (a :class:`~pmol.models.VehicleModel` or a
-:class:`~pmol.sim.backends.RotorPySpec`); nothing is built or flown here.
+:class:`~pmol.sim.RotorPySpec`); nothing is built or flown here.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from pmol.errors import InputError
 from pmol.identification.fit import MAX_ORDER
 from pmol.models import VehicleModel
 from pmol.scenario.spec import IdentifySpec, TruthSpec, TruthVehicle
-from pmol.sim.backends import RotorPySpec
-from pmol.sim.rotorpy_backend import ENGINES
+from pmol.sim import RotorPySpec
+from pmol.sim.rotorpy import ENGINES
 from pmol.validate import (
     boolean,
     choice,
@@ -104,7 +104,7 @@ def parse_rotorpy(name: str, tab: Mapping[str, Any], where: str) -> RotorPySpec:
         sim_rate_hz=None if rate is None else positive(f"{where}.sim_rate_hz", rate, unit="Hz"),
         engine=choice(f"{where}.engine", tab.get("engine", "fast"), ENGINES),
     )
-    from pmol.sim.rotorpy_params import resolve_vehicle
+    from pmol.sim.rotorpy import resolve_vehicle
 
     try:
         resolve_vehicle(vehicle, overrides or None, controller_overrides=ctrl or None)

@@ -13,7 +13,7 @@ import numpy as np
 
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.sim.backends import RotorPySpec
+from pmol.sim import RotorPySpec
 
 __all__ = [
     "Scenario",
@@ -116,7 +116,7 @@ class TruthSpec:
     """The ``[truth]`` table: what the simulator really flies.
 
     ``vehicles`` maps a vehicle name to its truth: a :class:`VehicleModel` (a
-    linear closed loop) or a :class:`~pmol.sim.backends.RotorPySpec`; a vehicle
+    linear closed loop) or a :class:`~pmol.sim.RotorPySpec`; a vehicle
     without one flies its nominal model.
     """
 

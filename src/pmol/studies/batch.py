@@ -39,7 +39,7 @@ from pmol.models import VehicleModel
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.runner import GUARD_MODES, SCENARIO_FIXES
 from pmol.scenario.schema import Scenario
-from pmol.sim.linear import measure
+from pmol.sim import measure
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.guard import assess_shift
 from pmol.transfer.laws import (
@@ -195,7 +195,7 @@ def _apply_term(filt: LawFilters, h: NDArray, available: int | None) -> NDArray:
 
 
 def _fly(systems: list[DiscreteSS], setpoint: NDArray, start: NDArray) -> NDArray:
-    """:func:`pmol.sim.linear.fly_linear` over the fleet; equal systems share their run."""
+    """:func:`pmol.sim.fly_linear` over the fleet; equal systems share their run."""
     keys = [b"".join(m.tobytes() for m in (s.A, s.B, s.C, s.D)) for s in systems]
     first: dict[bytes, int] = {}
     for k, key in enumerate(keys):

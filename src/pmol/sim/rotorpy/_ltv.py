@@ -1,6 +1,6 @@
 r"""The closed loop of a RotorPy vehicle linearised about a flown trajectory (LTV).
 
-About hover, :mod:`pmol.sim.rotorpy_linear` gives the loop from the position
+About hover, :func:`~pmol.sim.rotorpy.linearize_rotorpy` gives the loop from the position
 setpoint to the position as one linear time-invariant model. On an aggressive
 route the vehicle is tilted, fast and its rotors far from hover, and the
 small-signal loop changes along the route. This module gives that time-varying
@@ -15,8 +15,8 @@ of its own) and ``r`` the absolute position setpoint (m). About a flown trajecto
 ``(x_t, r_t)`` its Jacobians ``A_t = dF/dx``, ``B_t = dF/dr`` are taken by central
 differences (:func:`jacobians_along`), all samples at once: every perturbed
 one-sample flight starts from a recorded state, so the ``N (2 n + 2 m)`` of them
-are independent and are flown in vectorised batches (:class:`BatchLoop`, a
-numpy port of :mod:`pmol.sim.rotorpy_dynamics`, checked against it in the tests).
+are independent and are flown in vectorised batches (:class:`BatchLoop`: the
+equations of every flight, evaluated on arrays).
 
 Steps (absolute, SI): ``1e-6`` m on position
 and setpoint, ``1e-6`` m/s on velocity, ``1e-7`` on the quaternion, ``1e-6`` rad/s
@@ -32,7 +32,6 @@ setpoint only) and a constant or no wind are linearised.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -41,17 +40,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, ModelError
+from pmol.sim.rotorpy._dynamics import ARRAYS, FastQuad, FastSE3, rk4
+from pmol.sim.rotorpy._flight import RotorPySpec, rig
+from pmol.sim.rotorpy._setup import import_rotorpy
 from pmol.validate import sample_period
 
-__all__ = [
-    "BatchLoop",
-    "RotorPyLtv",
-    "jacobians_along",
-    "linearize_flight",
-    "STATE_NAMES",
-]
-
-_G = 9.81
 #: the components of the linearised state (``n`` rotor speeds follow)
 STATE_NAMES = ("x", "y", "z", "vx", "vy", "vz", "qx", "qy", "qz", "qw", "wx", "wy", "wz")
 # steps of the central differences (see the module doc)
@@ -119,33 +112,19 @@ def jacobians_along(
     return J[:, :, :n].copy(), J[:, :, n:].copy()
 
 
-def _rot(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(K, 3, 3)`` rotation matrices of the quaternions ``q`` ``(K, 4)`` [x, y, z, w]."""
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    x, y, z, w = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
-
-
 class BatchLoop:
-    """RotorPy's multirotor under its SE3 controller, vectorised over many states.
+    """RotorPy's multirotor under its SE3 controller, flown for many states at once.
 
-    The equations of :class:`pmol.sim.rotorpy_dynamics.FastQuad` and
-    :class:`~pmol.sim.rotorpy_dynamics.FastSE3` (yaw 0, no feedforward) on arrays
-    ``(K, 16 + n)`` of full RotorPy states, and the sample map of
-    :func:`~pmol.sim.rotorpy_backend.fly_rotorpy` with the ``"fast"`` engine
+    The equations of :class:`~pmol.sim.rotorpy.FastQuad` and
+    :class:`~pmol.sim.rotorpy.FastSE3` (yaw 0, no feedforward), evaluated on arrays
+    ``(K, 16 + n)`` of full RotorPy states (one array per state component), and the
+    sample map of :func:`~pmol.sim.rotorpy.fly_rotorpy` with the ``"fast"`` engine
     (``substeps`` controller and RK4 steps, the setpoint held).
 
     Parameters
     ----------
     setup
-        A resolved vehicle (:func:`pmol.sim.rotorpy_params.resolve_vehicle`).
+        A resolved vehicle (:func:`~pmol.sim.rotorpy.resolve_vehicle`).
     aero
         RotorPy's aerodynamic wrenches.
     dt
@@ -155,149 +134,28 @@ class BatchLoop:
     """
 
     def __init__(self, setup: Any, aero: bool, dt: float, substeps: int):
-        p, c = setup.params, setup.ctrl_params
-        self.n = int(setup.hover_speeds.size)
+        self.quad = FastQuad(setup.params, aero)
+        self.ctrl = FastSE3(
+            setup.ctrl_params, setup.kp_pos, setup.kd_pos, setup.kp_att, setup.kd_att
+        )
+        self.n = self.quad.n
         self.hover = np.asarray(setup.hover_speeds, dtype=float)
-        self.m = float(p["mass"])
-        J = np.array(
-            [
-                [p["Ixx"], p["Ixy"], p["Ixz"]],
-                [p["Ixy"], p["Iyy"], p["Iyz"]],
-                [p["Ixz"], p["Iyz"], p["Izz"]],
-            ],
-            dtype=float,
-        )
-        self.J, self.Ji = J, np.linalg.inv(J)
-        self.rpos = np.array([p["rotor_pos"][k] for k in p["rotor_pos"]], dtype=float)
-        self.dirs = np.asarray(p["rotor_directions"], dtype=float)
-        self.k_eta, self.k_m = float(p["k_eta"]), float(p["k_m"])
-        self.k_d, self.k_z, self.k_h, self.k_flap = (
-            float(p.get(k, 0.0)) for k in ("k_d", "k_z", "k_h", "k_flap")
-        )
-        self.cD = np.array([float(p.get(k, 0.0)) for k in ("c_Dx", "c_Dy", "c_Dz")])
-        self.tau = float(p["tau_m"])
-        self.w_min, self.w_max = float(p["rotor_speed_min"]), float(p["rotor_speed_max"])
-        self.aero = bool(aero)
-        # the controller's model
-        self.mc = float(c["mass"])
-        self.Jc = np.array(
-            [
-                [c["Ixx"], c["Ixy"], c["Ixz"]],
-                [c["Ixy"], c["Iyy"], c["Iyz"]],
-                [c["Ixz"], c["Iyz"], c["Izz"]],
-            ],
-            dtype=float,
-        )
-        self.kp, self.kd = np.asarray(setup.kp_pos, float), np.asarray(setup.kd_pos, float)
-        self.kp_att, self.kd_att = float(setup.kp_att), float(setup.kd_att)
-        self.k_eta_c = float(c["k_eta"])
-        cpos = np.array([c["rotor_pos"][k] for k in c["rotor_pos"]], dtype=float)
-        f_to_TM = np.vstack(
-            (
-                np.ones((1, self.n)),
-                np.cross(cpos, [0.0, 0.0, 1.0])[:, :2].T,
-                (c["k_m"] / c["k_eta"] * np.asarray(c["rotor_directions"], float)).reshape(1, -1),
-            )
-        )
-        self.TM_to_f = np.linalg.inv(f_to_TM)
         self.dt = float(dt)
         self.substeps = int(substeps)
-
-    def deriv(self, S: NDArray[np.float64], cmd: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``dS/dt`` ``(K, 16 + n)`` under the rotor commands ``cmd`` ``(K, n)`` (rad/s)."""
-        v, q, w, wind, om = S[:, 3:6], S[:, 6:10], S[:, 10:13], S[:, 13:16], S[:, 16:]
-        R = _rot(q)
-        qx, qy, qz, qw = q.T
-        w0, w1, w2 = w.T
-        dq = 0.5 * np.stack(
-            [
-                qw * w0 - qz * w1 + qy * w2,
-                qz * w0 + qw * w1 - qx * w2,
-                -qy * w0 + qx * w1 + qw * w2,
-                -qx * w0 - qy * w1 - qz * w2,
-            ],
-            axis=1,
-        )
-        b = np.einsum("kji,kj->ki", R, v - wind)  # body airspeed R^T (v - wind)
-        T = self.k_eta * om**2  # (K, n)
-        K = S.shape[0]
-        if self.aero:
-            loc = b[:, None, :] + np.cross(w[:, None, :], self.rpos[None, :, :])  # (K, n, 3)
-            T = T + self.k_h * (loc[..., 0] ** 2 + loc[..., 1] ** 2)
-            f = np.stack(
-                [
-                    -om * self.k_d * loc[..., 0],
-                    -om * self.k_d * loc[..., 1],
-                    T - om * self.k_z * loc[..., 2],
-                ],
-                axis=-1,
-            )
-            flap = self.k_flap * np.stack(
-                [-(om * loc[..., 1]).sum(1), (om * loc[..., 0]).sum(1), np.zeros(K)], axis=1
-            )
-        else:
-            f = np.zeros((K, self.n, 3))
-            f[..., 2] = T
-            flap = 0.0
-        F = f.sum(axis=1)
-        M = np.cross(self.rpos[None, :, :], f).sum(axis=1) + flap
-        M[:, 2] += (self.dirs * self.k_m * om**2).sum(axis=1)
-        if self.aero:
-            F = F - np.linalg.norm(b, axis=1, keepdims=True) * self.cD * b
-        dv = np.einsum("kij,kj->ki", R, F) / self.m
-        dv[:, 2] -= _G
-        Jw = w @ self.J.T
-        dw = (M - np.cross(w, Jw)) @ self.Ji.T
-        drot = (cmd - om) / self.tau
-        return np.concatenate([v, dv, dq, dw, np.zeros((K, 3)), drot], axis=1)
-
-    def control(self, S: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Raw rotor speed commands ``(K, n)`` (rad/s) of the SE3 controller for setpoints ``r``."""
-        x, v, w = S[:, 0:3], S[:, 3:6], S[:, 10:13]
-        Fd = self.mc * (-self.kp * (x - r) - self.kd * v)
-        Fd[:, 2] += self.mc * _G
-        R = _rot(S[:, 6:10])
-        u1 = np.einsum("ki,ki->k", Fd, R[:, :, 2])
-        b3 = Fd / np.linalg.norm(Fd, axis=1, keepdims=True)
-        nb = np.hypot(b3[:, 2], b3[:, 1])
-        b2 = np.stack([np.zeros_like(nb), b3[:, 2] / nb, -b3[:, 1] / nb], axis=1)
-        b1 = np.cross(b2, b3)
-        Bd = np.stack([b1, b2, b3], axis=1)  # rows: the desired body axes
-        Mx = np.einsum("kia,kaj->kij", Bd, R)  # R_des^T R
-        err = np.stack(
-            [
-                -0.5 * (Mx[:, 1, 2] - Mx[:, 2, 1]),
-                0.5 * (Mx[:, 0, 2] - Mx[:, 2, 0]),
-                -0.5 * (Mx[:, 0, 1] - Mx[:, 1, 0]),
-            ],
-            axis=1,
-        )
-        acc = -self.kp_att * err - self.kd_att * w
-        Jw = w @ self.Jc.T
-        TM = np.concatenate([u1[:, None], acc @ self.Jc.T + np.cross(w, Jw)], axis=1)
-        f = TM @ self.TM_to_f.T / self.k_eta_c
-        return np.sign(f) * np.sqrt(np.abs(f))
-
-    def rk4(
-        self, S: NDArray[np.float64], cmd: NDArray[np.float64], h: float
-    ) -> NDArray[np.float64]:
-        """One classic Runge-Kutta 4 step of ``h`` s, the quaternion renormalised."""
-        f = self.deriv
-        k1 = f(S, cmd)
-        k2 = f(S + 0.5 * h * k1, cmd)
-        k3 = f(S + 0.5 * h * k2, cmd)
-        k4 = f(S + h * k3, cmd)
-        out = S + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        out[:, 6:10] /= np.linalg.norm(out[:, 6:10], axis=1, keepdims=True)
-        return out
 
     def sample(self, S: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
         """Full states ``(K, 16 + n)`` one sample later, setpoints ``r`` ``(K, 3)`` held."""
         h = self.dt / self.substeps
-        for _ in range(self.substeps):
-            cmd = np.clip(self.control(S, r), self.w_min, self.w_max)
-            S = self.rk4(S, cmd, h)
-        return S
+        s = list(np.ascontiguousarray(np.asarray(S, dtype=float).T))
+        rr = list(np.ascontiguousarray(np.asarray(r, dtype=float).T))
+        zero = [0.0, 0.0, 0.0]
+        w_min, w_max = self.quad.w_min, self.quad.w_max
+        with np.errstate(all="ignore"):
+            for _ in range(self.substeps):
+                raw = self.ctrl.update(s, rr, zero, zero, ARRAYS)
+                cmd = [np.minimum(np.maximum(c, w_min), w_max) for c in raw]
+                s = rk4(self.quad.deriv, s, cmd, h, ARRAYS)
+        return np.column_stack(np.broadcast_arrays(*s))
 
     # -- the reduced state (no wind) ------------------------------------------------
     def keep(self) -> NDArray[np.intp]:
@@ -377,7 +235,7 @@ def linearize_flight(
     dt
         Sample period (s).
     vehicle, overrides, controller_overrides, aero, start, sim_rate_hz
-        As for :func:`pmol.sim.rotorpy_backend.fly_rotorpy` (no motor noise:
+        As for :func:`~pmol.sim.rotorpy.fly_rotorpy` (no motor noise:
         the vehicle's ``motor_noise_std`` must be 0).
     wind
         ``None`` or a constant ``(3,)`` wind velocity (m/s).
@@ -393,40 +251,30 @@ def linearize_flight(
     ModelError
         The nominal flight did not complete (crashed or diverged).
     """
-    from pmol.sim.rotorpy_backend import _SampleStep, _substeps, _wind
-    from pmol.sim.rotorpy_engines import FastEngine
-    from pmol.sim.rotorpy_params import import_rotorpy, resolve_vehicle
-    from pmol.sim.rotorpy_trajectory import HeldSetpointTrajectory
-
     import_rotorpy()
     dt = sample_period("dt", dt)
     sp = np.asarray(setpoint, dtype=float)
     if sp.ndim != 2 or sp.shape[1] != 3 or sp.shape[0] < 2 or not np.all(np.isfinite(sp)):
         raise InputError("setpoint", "a finite array of shape (N, 3), N >= 2", sp.shape)
-    setup = resolve_vehicle(vehicle, overrides, controller_overrides)
+    w = np.zeros(3) if wind is None else np.asarray(wind, dtype=float).reshape(3)
+    spec = RotorPySpec(
+        vehicle,
+        dict(overrides or {}),
+        dict(controller_overrides or {}),
+        wind=None if wind is None else w,
+        aero=bool(aero),
+        sim_rate_hz=sim_rate_hz,
+    )
+    setup = spec.resolve()
     if float(setup.params.get("motor_noise_std", 0.0)) > 0:
         raise InputError("overrides", "motor_noise_std = 0 (a deterministic flight)", "noise")
-    k = _substeps(dt, sim_rate_hz)
-    w = np.zeros(3) if wind is None else np.asarray(wind, dtype=float).reshape(3)
-    wind_obj = None if wind is None else _wind(w, bool(aero))
+    nominal = rig(spec, sp, dt, max_error=None, setup=setup)
+    k = nominal.step.k
     p0 = sp[0] if start is None else np.asarray(start, dtype=float).reshape(3)
-    eng = FastEngine(setup, HeldSetpointTrajectory(sp, dt, "none"), bool(aero))
-    w_min, w_max = float(setup.params["rotor_speed_min"]), float(setup.params["rotor_speed_max"])
-    step = _SampleStep(eng, k, dt / k, wind_obj, w_min, w_max, 0.0, None, math.inf)
-    N = sp.shape[0]
-    n_full = 16 + setup.hover_speeds.size
-    full = np.empty((N, n_full))
-    sat = np.zeros(N, dtype=bool)
-    s = [*p0.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, *w.tolist()]
-    s += setup.hover_speeds.tolist()
-    rows = sp.tolist()
-    for i in range(N):
-        full[i] = s
-        if i == N - 1:
-            break
-        s, sat[i], failure = step(s, i, i, rows[i])
-        if failure is not None:
-            raise ModelError(f"linearize_flight: the nominal flight {failure[0]}: {failure[1]}")
+    full, sat, failure = nominal.fly(sp, p0)
+    if failure is not None:
+        raise ModelError(f"linearize_flight: the nominal flight {failure[0]}: {failure[1]}")
+    n_full = full.shape[1]
     loop = BatchLoop(setup, bool(aero), dt, k)
     keep = loop.keep()
 

@@ -5,7 +5,7 @@ Each has ``control(i, t, s) -> raw rotor command`` (speeds, rad/s) and
 ``[x(3), v(3), q(4), w(3), wind(3), rotor_speeds(n)]`` as a list of floats:
 
 * :class:`FastEngine` (``"fast"``): pmol's float port of RotorPy's equations
-  (:mod:`pmol.sim.rotorpy_dynamics`) integrated with classic Runge-Kutta 4, the
+  (:class:`FastQuad`, :class:`FastSE3`) integrated with classic Runge-Kutta 4, the
   quaternion renormalised after each step; a failure of the arithmetic gives NaN;
 * :class:`RotorPyEngine` (``"rotorpy"``): RotorPy's own ``SE3Control.update`` and
   ``Multirotor.step`` (its adaptive RK45 integrator), about 15 times slower.
@@ -18,18 +18,15 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.sim.rotorpy_params import VehicleSetup
-from pmol.sim.rotorpy_trajectory import HeldSetpointTrajectory
-
-__all__ = ["ENGINES", "FastEngine", "RotorPyEngine"]
+from pmol.sim.rotorpy._dynamics import FastQuad, FastSE3, rk4
+from pmol.sim.rotorpy._setup import VehicleSetup
+from pmol.sim.rotorpy._trajectory import HeldSetpointTrajectory
 
 ENGINES = ("fast", "rotorpy")
 
 
 class FastEngine:
     def __init__(self, setup: VehicleSetup, traj: HeldSetpointTrajectory, aero: bool):
-        from pmol.sim.rotorpy_dynamics import FastQuad, FastSE3
-
         self.quad = FastQuad(setup.params, aero)
         self.ctrl = FastSE3(
             setup.ctrl_params, setup.kp_pos, setup.kd_pos, setup.kp_att, setup.kd_att
@@ -45,24 +42,10 @@ class FastEngine:
             return [math.nan] * self.quad.n
 
     def step(self, s: list[float], cmd: list[float], h: float) -> list[float]:
-        f = self.quad.deriv
         try:
-            k1 = f(s, cmd)
-            k2 = f([a + 0.5 * h * b for a, b in zip(s, k1, strict=True)], cmd)
-            k3 = f([a + 0.5 * h * b for a, b in zip(s, k2, strict=True)], cmd)
-            k4 = f([a + h * b for a, b in zip(s, k3, strict=True)], cmd)
+            return rk4(self.quad.deriv, s, cmd, h)
         except (ZeroDivisionError, ValueError, OverflowError):
             return [math.nan] * len(s)
-        h6 = h / 6.0
-        out = [
-            a + h6 * (b + 2.0 * c + 2.0 * d + e)
-            for a, b, c, d, e in zip(s, k1, k2, k3, k4, strict=True)
-        ]
-        q = out[6:10]
-        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        if n > 0 and math.isfinite(n):
-            out[6:10] = [c / n for c in q]
-        return out
 
 
 class RotorPyEngine:

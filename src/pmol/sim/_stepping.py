@@ -1,7 +1,7 @@
 """Simulators flown one sample at a time, for live nodes.
 
 A :class:`SteppingSimulator` flies the same vehicle as a batch
-:class:`~pmol.sim.backends.Simulator`, but takes its setpoint one sample at a time,
+:class:`~pmol.sim.Simulator`, but takes its setpoint one sample at a time,
 as a vehicle does in flight:
 
 * ``reset(start)`` puts the vehicle at rest at ``start`` and returns the position at
@@ -24,9 +24,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
 from pmol.models import VehicleModel
-from pmol.sim.backends import LinearSimulator, RotorPySimulator, SimulationError, Simulator
-
-__all__ = ["SteppingSimulator", "LinearStepper", "RotorPyStepper", "stepper_for"]
+from pmol.sim._backends import LinearSimulator, RotorPySimulator, SimulationError, Simulator
+from pmol.sim.rotorpy._flight import rig
 
 
 @runtime_checkable
@@ -108,42 +107,10 @@ class RotorPyStepper:
         self._state: list[float] | None = None
 
     def reset(self, start: ArrayLike) -> NDArray[np.float64]:
-        from pmol.sim import rotorpy_backend as rb
-        from pmol.sim.rotorpy_params import import_rotorpy, resolve_vehicle
-
-        import_rotorpy()
-        sim = self.sim
         p0 = _vec3("start", start)
-        setup = resolve_vehicle(
-            sim.vehicle, sim.overrides or None, sim.controller_overrides or None
-        )
-        traj = rb.HeldSetpointTrajectory(p0[None, :], sim.dt, "none")
-        aero = bool(sim.aero)
-        if sim.engine == "fast":
-            eng = rb._FastEngine(setup, traj, aero)
-        elif sim.engine == "rotorpy":
-            eng = rb._RotorPyEngine(setup, traj, aero)
-        else:
-            raise InputError("engine", f"one of {list(rb.ENGINES)}", sim.engine)
-        noise = float(setup.params.get("motor_noise_std", 0.0))
-        if noise > 0 and self.rng is None:
-            raise InputError("rng", "a numpy.random.Generator (motor_noise_std > 0)", None)
-        k = rb._substeps(sim.dt, sim.sim_rate_hz)
-        self._traj, self._eng = traj, eng
-        self._step = rb._SampleStep(
-            eng,
-            k,
-            sim.dt / k,
-            rb._wind(None if sim.wind is None else list(sim.wind), aero),
-            float(setup.params["rotor_speed_min"]),
-            float(setup.params["rotor_speed_max"]),
-            noise,
-            self.rng,
-            rb.MAX_ERROR,
-        )
-        # position, velocity, attitude [x, y, z, w], body rates, wind, rotor speeds
-        self._state = [*p0.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-        self._state += [0.0] * 6 + setup.hover_speeds.tolist()
+        flight = rig(self.sim.spec, p0[None, :], self.sim.dt, rng=self.rng)
+        self._traj, self._eng, self._step = flight.traj, flight.engine, flight.step
+        self._state = flight.initial_state(p0)
         self._i = 0
         return p0.copy()
 

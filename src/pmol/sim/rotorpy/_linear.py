@@ -1,7 +1,7 @@
 """Linear closed loop of a RotorPy vehicle under its SE3 controller, about hover.
 
 Small-signal model from the position setpoint to the position, per axis, derived
-from RotorPy's equations (see :mod:`pmol.sim.rotorpy_dynamics`) at hover
+from RotorPy's equations (see :mod:`pmol.sim.rotorpy`) at hover
 with yaw 0. With ``rho = (m_c / m) (k_eta / k_eta_c)`` (controller's model over the
 truth; 1 without ``controller_overrides``), rotor lag ``tau = tau_m`` and the
 commanded acceleration ``a = kp (r - p) - kd p' [+ kd r' + r'']``:
@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.sim.rotorpy_params import _G, VehicleSetup, resolve_vehicle
+from pmol.sim.rotorpy._setup import G, VehicleSetup, resolve_vehicle
 from pmol.validate import sample_period
 
 __all__ = ["RotorPyLinearModel", "linearize_rotorpy", "linearize_setup", "FEEDFORWARDS"]
@@ -195,7 +195,7 @@ def linearize_setup(
                 np.polymul([1.0, c_lin, 0.0], A),
                 rho * sigma * kpa * np.array([kd, kp]),
             )
-            den = np.polysub(den, _G * F * np.array([tau, 1.0, 0.0]))
+            den = np.polysub(den, G * F * np.array([tau, 1.0, 0.0]))
             num = rho * sigma * kpa * ff
             lags.append((D + sigma * kda) / (sigma * kpa))
         else:
@@ -206,7 +206,7 @@ def linearize_setup(
         lead = den[0]
         nums.append(_trim(num / lead))
         dens.append(_trim(den / lead))
-    offset = np.array([0.0, 0.0, -_G * (1.0 / rho - 1.0) / setup.kp_pos[2]])
+    offset = np.array([0.0, 0.0, -G * (1.0 / rho - 1.0) / setup.kp_pos[2]])
     return RotorPyLinearModel(
         vehicle=setup.name,
         num=tuple(nums),  # type: ignore[arg-type]
@@ -234,7 +234,7 @@ def linearize_rotorpy(
     Parameters
     ----------
     vehicle, overrides, controller_overrides, aero, feedforward
-        As for :func:`~pmol.sim.rotorpy_backend.fly_rotorpy`.
+        As for :func:`~pmol.sim.rotorpy.fly_rotorpy`.
     dt
         Sample period (s) kept for :meth:`RotorPyLinearModel.discrete`.
 

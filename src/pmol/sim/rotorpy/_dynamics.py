@@ -16,6 +16,11 @@ floats (about 15x faster). The equations are those of RotorPy 3.0:
 * the SE3 controller of Lee et al. with ``F_des = m (-kp e - kd e_dot + a_ff + g e3)``.
 
 The test suite checks both functions against RotorPy's own at random states.
+
+The equations are written once, on sequences of state components: Python floats for
+one vehicle (:data:`FLOATS`, the engine of every flight), or numpy arrays ``(K,)`` for
+``K`` vehicles at once (:data:`ARRAYS`, the batched flights of the linearisation);
+:func:`rk4` integrates them the same way for both.
 """
 
 from __future__ import annotations
@@ -26,14 +31,45 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FastQuad", "FastSE3"]
-
-_G = 9.81
+from pmol.sim.rotorpy._setup import G
 
 
-def _rot(qx: float, qy: float, qz: float, qw: float) -> tuple[float, ...]:
+class _Floats:
+    """Arithmetic of one vehicle: Python floats (fast for scalars)."""
+
+    sqrt = staticmethod(math.sqrt)
+    copysign = staticmethod(math.copysign)
+
+    @staticmethod
+    def unit(q: list[float]) -> list[float]:
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        if n > 0 and math.isfinite(n):
+            return [c / n for c in q]
+        return q
+
+
+class _Arrays:
+    """Arithmetic of many vehicles: each component a numpy array ``(K,)``."""
+
+    sqrt = staticmethod(np.sqrt)
+    copysign = staticmethod(np.copysign)
+
+    @staticmethod
+    def unit(q: list[Any]) -> list[Any]:
+        n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        ok = (n > 0) & np.isfinite(n)
+        return [np.where(ok, c / np.where(ok, n, 1.0), c) for c in q]
+
+
+#: One vehicle's state as a list of floats.
+FLOATS = _Floats()
+#: Many vehicles' states, component by component, as numpy arrays.
+ARRAYS = _Arrays()
+
+
+def _rot(qx: Any, qy: Any, qz: Any, qw: Any, ops: Any = FLOATS) -> tuple[Any, ...]:
     """Row-major rotation matrix of the (normalised) quaternion [x, y, z, w]."""
-    n = 1.0 / math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    n = 1.0 / ops.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     x, y, z, w = qx * n, qy * n, qz * n, qw * n
     return (
         1 - 2 * (y * y + z * z),
@@ -95,11 +131,14 @@ class FastQuad:
         self.w_max = float(params["rotor_speed_max"])
         self.aero = bool(aero)
 
-    def deriv(self, s: list[float], cmd: list[float]) -> list[float]:
-        """Time derivative of the state ``s`` (16 + n floats) under rotor command ``cmd``."""
+    def deriv(self, s: list, cmd: list, ops: Any = FLOATS) -> list:
+        """Time derivative of the state ``s`` (16 + n components) under rotor command ``cmd``.
+
+        The components are floats (``ops=FLOATS``) or arrays of one shape (``ARRAYS``).
+        """
         x0, x1, x2, v0, v1, v2, qx, qy, qz, qw, w0, w1, w2, a0, a1, a2 = s[:16]
         om = s[16:]
-        R = _rot(qx, qy, qz, qw)
+        R = _rot(qx, qy, qz, qw, ops)
         # quaternion derivative 0.5 G^T w (no norm penalty, as RotorPy)
         dq = (
             0.5 * (qw * w0 - qz * w1 + qy * w2),
@@ -145,14 +184,14 @@ class FastQuad:
             M1 += pz * f0 - px * f2
             M2 += px * f1 - py * f0 + d * k_m * w * w
         if aero:
-            nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+            nb = ops.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
             F0 -= nb * self.cD[0] * b0
             F1 -= nb * self.cD[1] * b1
             F2 -= nb * self.cD[2] * b2
         m = self.m
         dv0 = (R[0] * F0 + R[1] * F1 + R[2] * F2) / m
         dv1 = (R[3] * F0 + R[4] * F1 + R[5] * F2) / m
-        dv2 = (R[6] * F0 + R[7] * F1 + R[8] * F2 - m * _G) / m
+        dv2 = (R[6] * F0 + R[7] * F1 + R[8] * F2 - m * G) / m
         J, Ji = self.J, self.Ji
         h0 = J[0][0] * w0 + J[0][1] * w1 + J[0][2] * w2
         h1 = J[1][0] * w0 + J[1][1] * w1 + J[1][2] * w2
@@ -228,21 +267,22 @@ class FastSE3:
         )
         self.TM_to_f = tuple(tuple(float(v) for v in row) for row in np.linalg.inv(f_to_TM))
 
-    def update(
-        self, s: list[float], xd: list[float], vd: list[float], ad: list[float]
-    ) -> list[float]:
-        """Rotor speed commands (rad/s, before clipping) for state ``s`` and flat outputs."""
+    def update(self, s: list, xd: list, vd: list, ad: list, ops: Any = FLOATS) -> list:
+        """Rotor speed commands (rad/s, before clipping) for state ``s`` and flat outputs.
+
+        The components are floats (``ops=FLOATS``) or arrays of one shape (``ARRAYS``).
+        """
         x0, x1, x2, v0, v1, v2, qx, qy, qz, qw, w0, w1, w2 = s[:13]
         kp, kd, m = self.kp, self.kd, self.m
         Fd0 = m * (-kp[0] * (x0 - xd[0]) - kd[0] * (v0 - vd[0]) + ad[0])
         Fd1 = m * (-kp[1] * (x1 - xd[1]) - kd[1] * (v1 - vd[1]) + ad[1])
-        Fd2 = m * (-kp[2] * (x2 - xd[2]) - kd[2] * (v2 - vd[2]) + ad[2] + _G)
-        R = _rot(qx, qy, qz, qw)
+        Fd2 = m * (-kp[2] * (x2 - xd[2]) - kd[2] * (v2 - vd[2]) + ad[2] + G)
+        R = _rot(qx, qy, qz, qw, ops)
         u1 = Fd0 * R[2] + Fd1 * R[5] + Fd2 * R[8]
-        nF = math.sqrt(Fd0 * Fd0 + Fd1 * Fd1 + Fd2 * Fd2)
+        nF = ops.sqrt(Fd0 * Fd0 + Fd1 * Fd1 + Fd2 * Fd2)
         c0, c1, c2 = Fd0 / nF, Fd1 / nF, Fd2 / nF  # b3_des
         # b2_des = normalize(b3_des x [1, 0, 0]) for yaw 0
-        nb = math.sqrt(c2 * c2 + c1 * c1)
+        nb = ops.sqrt(c2 * c2 + c1 * c1)
         d0, d1, d2 = 0.0, c2 / nb, -c1 / nb
         # b1_des = b2_des x b3_des
         e0 = d1 * c2 - d2 * c1
@@ -275,5 +315,23 @@ class FastSE3:
         out = []
         for row in self.TM_to_f:
             f = (row[0] * TM[0] + row[1] * TM[1] + row[2] * TM[2] + row[3] * TM[3]) / self.k_eta
-            out.append(math.copysign(math.sqrt(abs(f)), f))
+            out.append(ops.copysign(ops.sqrt(abs(f)), f))
         return out
+
+
+def rk4(deriv: Any, s: list, cmd: list, h: float, ops: Any = FLOATS) -> list:
+    """One classic Runge-Kutta 4 step of ``h`` s of ``deriv``, the quaternion renormalised.
+
+    ``s`` and ``cmd`` are sequences of components (floats, or arrays with ``ARRAYS``).
+    """
+    k1 = deriv(s, cmd, ops)
+    k2 = deriv([a + 0.5 * h * b for a, b in zip(s, k1, strict=True)], cmd, ops)
+    k3 = deriv([a + 0.5 * h * b for a, b in zip(s, k2, strict=True)], cmd, ops)
+    k4 = deriv([a + h * b for a, b in zip(s, k3, strict=True)], cmd, ops)
+    h6 = h / 6.0
+    out = [
+        a + h6 * (b + 2.0 * c + 2.0 * d + e)
+        for a, b, c, d, e in zip(s, k1, k2, k3, k4, strict=True)
+    ]
+    out[6:10] = ops.unit(out[6:10])
+    return out

@@ -23,15 +23,6 @@ from numpy.typing import NDArray
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.validate import did_you_mean
 
-__all__ = [
-    "GAIN_NAMES",
-    "CONTROLLER_MODEL_NAMES",
-    "VehicleSetup",
-    "import_rotorpy",
-    "rotorpy_vehicles",
-    "resolve_vehicle",
-]
-
 #: Controller gains that ``overrides`` may set (SE3Control names).
 GAIN_NAMES = ("kp_pos", "kd_pos", "kp_att", "kd_att")
 #: Parameters of the controller's own vehicle model that ``controller_overrides`` may set.
@@ -49,7 +40,8 @@ _NONNEGATIVE = (
     "rotor_speed_min",
     "motor_noise_std",
 )
-_G = 9.81  # m/s^2, the value RotorPy's Multirotor and SE3Control use
+#: m/s^2, the value RotorPy's Multirotor and SE3Control use
+G = 9.81
 
 
 def import_rotorpy() -> ModuleType:
@@ -180,7 +172,7 @@ def _allocation(params: dict[str, Any]) -> NDArray[np.float64]:
 
 def hover_speeds(params: dict[str, Any]) -> NDArray[np.float64]:
     """Rotor speeds (rad/s) giving thrust ``m g`` and zero moment."""
-    f = np.linalg.solve(_allocation(params), [params["mass"] * _G, 0.0, 0.0, 0.0])
+    f = np.linalg.solve(_allocation(params), [params["mass"] * G, 0.0, 0.0, 0.0])
     if np.any(f < 0):
         raise InputError("vehicle", "a rotor layout that can hover with positive thrusts", f)
     return np.sqrt(f / params["k_eta"])

@@ -26,17 +26,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, PmolError
 from pmol.models import VehicleModel
-from pmol.sim.linear import fly_linear
+from pmol.sim._linear import fly_linear
+from pmol.sim.rotorpy._flight import RotorPySpec, fly_rotorpy
+from pmol.sim.rotorpy._linear import linearize_rotorpy
 from pmol.validate import AXES
-
-__all__ = [
-    "Simulator",
-    "LinearSimulator",
-    "RotorPySimulator",
-    "SimulationError",
-    "RotorPySpec",
-    "make_simulator",
-]
 
 
 class SimulationError(PmolError, RuntimeError):
@@ -57,7 +50,7 @@ class Simulator(Protocol):
 
 @dataclass(frozen=True)
 class LinearSimulator:
-    """Flies a linear closed loop (:func:`pmol.sim.linear.fly_linear`)."""
+    """Flies a linear closed loop (:func:`~pmol.sim.fly_linear`)."""
 
     model: VehicleModel
 
@@ -77,22 +70,8 @@ class LinearSimulator:
 
 
 @dataclass(frozen=True)
-class RotorPySpec:
-    """A validated RotorPy ``[truth.vehicles.NAME]`` table (see the module doc)."""
-
-    vehicle: str = "crazyflie"
-    overrides: dict[str, Any] = field(default_factory=dict)
-    controller_overrides: dict[str, Any] = field(default_factory=dict)
-    feedforward: str = "none"
-    wind: tuple[float, float, float] | None = None
-    aero: bool = True
-    sim_rate_hz: float | None = None
-    engine: str = "fast"
-
-
-@dataclass(frozen=True)
 class RotorPySimulator:
-    """Flies a RotorPy vehicle (:func:`pmol.sim.rotorpy_backend.fly_rotorpy`)."""
+    """Flies a RotorPy vehicle (:func:`~pmol.sim.rotorpy.fly_rotorpy`)."""
 
     name: str
     dt: float
@@ -105,23 +84,23 @@ class RotorPySimulator:
     sim_rate_hz: float | None = None
     engine: str = "fast"
 
-    def fly(self, setpoint: ArrayLike, start: ArrayLike) -> NDArray[np.float64]:
-        from pmol.sim.rotorpy_backend import fly_rotorpy
-
-        sp = np.asarray(setpoint, dtype=float)
-        flight = fly_rotorpy(
-            sp,
-            self.dt,
-            vehicle=self.vehicle,
-            overrides=self.overrides or None,
-            feedforward=self.feedforward,
-            wind=None if self.wind is None else list(self.wind),
-            start=start,
-            sim_rate_hz=self.sim_rate_hz,
-            aero=self.aero,
-            controller_overrides=self.controller_overrides or None,
-            engine=self.engine,
+    @property
+    def spec(self) -> RotorPySpec:
+        """What is flown, as one :class:`~pmol.sim.RotorPySpec`."""
+        return RotorPySpec(
+            self.vehicle,
+            dict(self.overrides),
+            dict(self.controller_overrides),
+            self.feedforward,
+            None if self.wind is None else list(self.wind),
+            self.aero,
+            self.sim_rate_hz,
+            self.engine,
         )
+
+    def fly(self, setpoint: ArrayLike, start: ArrayLike) -> NDArray[np.float64]:
+        sp = np.asarray(setpoint, dtype=float)
+        flight = fly_rotorpy(sp, self.dt, self.spec, start=start)
         if flight.status != "ok":
             raise SimulationError(
                 f"vehicle {self.name!r} ({self.vehicle} in RotorPy) {flight.status} at "
@@ -131,8 +110,6 @@ class RotorPySimulator:
 
     def linearised(self) -> VehicleModel:
         """The exact small-signal closed loop at hover, as a :class:`VehicleModel`."""
-        from pmol.sim.rotorpy_backend import linearize_rotorpy
-
         lin = linearize_rotorpy(
             self.vehicle,
             self.overrides or None,
