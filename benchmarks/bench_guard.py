@@ -20,9 +20,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from pmol.scenario.builtin import builtin_text  # noqa: E402
-from pmol.scenario.runner import run_scenario  # noqa: E402
-from pmol.scenario.schema import parse_scenario  # noqa: E402
+from pmol.scenario import (
+    builtin_text,  # noqa: E402
+    parse_scenario,  # noqa: E402
+    run_scenario,  # noqa: E402
+)
 from pmol.validate import tomllib  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "guard"

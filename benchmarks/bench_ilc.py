@@ -43,7 +43,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import linalg  # noqa: E402
 
-from pmol.ilc.laws import IlcLaw  # noqa: E402
+from pmol.ilc import IlcLaw  # noqa: E402
 from pmol.io import atomic_write_text  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -197,7 +197,7 @@ def recipe() -> list[dict]:
     predicted noise floor of a mode learned with gain g = |P|^2 / (|P|^2 + lam) is
     sigma sqrt(g / (2 - g)) (e_{j+1} = (1 - g) e_j - g n_j); |Gr| is about 1 in band.
     """
-    from pmol.ilc.trials import run_trials
+    from pmol.ilc import run_trials
 
     gr, truth = peer.vehicle("Gr"), peer.vehicle("Gr", True)
     r = peer.reference3()

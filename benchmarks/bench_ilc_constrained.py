@@ -9,7 +9,7 @@ the limits below. Per N, in one run:
 * ``riccati``: the unconstrained norm-optimal update, ``IlcLaw.update`` (Riccati, O(N));
 * ``dense``: the same update by a dense lifted solve ``(P'P + lam I)^-1 P' e`` per axis
   (the peer's approach; up to N = 5,000, one repeat at 5,000);
-* ``qp, no bound active``: :func:`pmol.ilc.constrained.constrained_update` with a wide
+* ``qp, no bound active``: :func:`pmol.ilc.constrained_update` with a wide
   ``max_shift`` only (the QP's overhead);
 * ``qp, binding``: the same with ``max_shift`` 0.3 m, ``max_speed`` 2.0 m/s,
   ``max_accel`` 3.2 m/s^2, a geofence box on x (|x| <= 1.52 m) and an overshoot of
@@ -36,10 +36,9 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from pmol.ilc.constrained import TrialBounds, constrained_update  # noqa: E402
-from pmol.ilc.laws import IlcLaw, block_toeplitz  # noqa: E402
+from pmol.ilc import IlcLaw, TrialBounds, block_toeplitz, constrained_update  # noqa: E402  # noqa: E402
 from pmol.io import atomic_write_text  # noqa: E402
-from pmol.limits.problem import setpoint_quantities  # noqa: E402
+from pmol.limits import setpoint_quantities  # noqa: E402
 from pmol.models import VehicleModel  # noqa: E402
 
 DT = 0.02

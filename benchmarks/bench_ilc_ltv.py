@@ -21,7 +21,7 @@ trials 1-3 the learned shifts:
 * ``LTI identified``: the law on the model pmol identifies from a 40 s multisine
   excitation flight (as ``bench_rotorpy.py`` does, 1 mm noise, seed 100);
 * ``LTV``: the law re-linearised each trial about the last trial's flight
-  (:class:`pmol.ilc.ltv.LtvIlcLaw`, :func:`pmol.sim.rotorpy.linearize_flight`);
+  (:class:`pmol.ilc.LtvIlcLaw`, :func:`pmol.sim.rotorpy.linearize_flight`);
 * ``LTV, 1st update on hover``: the same, but the first update (from the
   no-learning flight, which is up to 1.4 m off the route) on the hover model;
 * for ``payload``, ``LTI hover, no payload`` and ``LTV, no payload``: both laws on
@@ -53,14 +53,14 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from pmol.ilc.ltv import (  # noqa: E402
+from pmol.ilc import (
     LtvIlcLaw,
     LtvModel,
     rotorpy_linearizer,
     rotorpy_predictor,
     run_ltv_trials,
+    run_trials,  # noqa: E402
 )
-from pmol.ilc.trials import run_trials  # noqa: E402
 from pmol.sim import RotorPySimulator  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "ilc"

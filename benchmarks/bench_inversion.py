@@ -17,7 +17,7 @@ Scaling: the whole-record inverses on 6 001 and 60 001 samples, time per sample
 (linear in N: the two agree up to the fixed cost).
 
 Streaming: the exact law with one source, sample by sample
-(:class:`pmol.transfer.streaming.StreamingLearner`), per inverse, with and without
+(:class:`pmol.transfer.StreamingLearner`), per inverse, with and without
 a 5 Hz robust filter, at leads 1 and 5, on a 1-minute flight: microseconds per
 source sample (median of 3, the filters designed beforehand) and the ratio to the
 batch ``apply_term`` of the same filters on the same data in this process; the
@@ -44,9 +44,7 @@ from pmol.io import atomic_write_bytes, atomic_write_text
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.transfer.design import design_term
-from pmol.transfer.laws import apply_term
-from pmol.transfer.streaming import StreamingLearner, StreamingTerm
+from pmol.transfer import StreamingLearner, StreamingTerm, apply_term, design_term
 
 DT = 0.01
 OUT = Path(__file__).resolve().parent / "results" / "inversion"

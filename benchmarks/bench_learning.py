@@ -22,7 +22,7 @@ import numpy as np
 
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.transfer.laws import SourceTerm, learn_shift
+from pmol.transfer import SourceTerm, learn_shift
 
 DT = 0.01
 OUT = Path(__file__).resolve().parent / "results"

@@ -5,13 +5,13 @@ Run ``python benchmarks/bench_limits.py`` (``--quick`` for N = 1,000 only). For 
 vehicle, solved axis by axis) and a coupled one (``tests/conftest.py`` ``COUPLED``: one
 3-axis QP), the learned shift is the exact inverse of a random min-jerk route, which
 asks for ~100 m/s^2, so ``max_shift`` 0.15 m, ``max_speed`` 1.3 m/s and ``max_accel``
-10 m/s^2 all bind. Each solver runs :func:`pmol.limits.constraints.constrain_shift`
+10 m/s^2 all bind. Each solver runs :func:`pmol.limits.constrain_shift`
 end to end (set-up, checks and repair included):
 
 * the **baseline**: pmol's former hand-written banded interior point (with and without
   its exact active-set polish), loaded from git at ``BASELINE_REV`` (the commit before it
   was deleted) and run in this process;
-* **PIQP**, **Clarabel** (own APIs, through ``pmol.limits.solve``), **OSQP** (own API)
+* **PIQP**, **Clarabel** (own APIs, through ``pmol.limits``), **OSQP** (own API)
   and **ProxQP** (proxsuite, own API, an adapter local to this file), the first-order
   two in a child process with a wall-clock time-out (``--timeout``), reported as
   such, and not run at larger N once they timed out.
@@ -43,10 +43,15 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from pmol.errors import InputError, LearningError  # noqa: E402
-from pmol.limits import solve as qpsolve  # noqa: E402
-from pmol.limits.constraints import constrain_shift, setpoint_quantities  # noqa: E402
-from pmol.limits.governor import SetpointGovernor  # noqa: E402
-from pmol.limits.problem import shift_objective, tracking_cost  # noqa: E402
+from pmol.limits import SOLVERS as QP_SOLVERS  # noqa: E402
+from pmol.limits import (  # noqa: E402
+    QPResult,
+    SetpointGovernor,  # noqa: E402
+    constrain_shift,
+    setpoint_quantities,
+    shift_objective,
+    tracking_cost,
+)
 from pmol.models import VehicleModel  # noqa: E402
 from pmol.references import Route  # noqa: E402
 
@@ -75,7 +80,7 @@ CAPPED = {"osqp", "proxqp"}
 
 
 def load_baseline(rev: str = BASELINE_REV) -> types.ModuleType | None:
-    """The former ``pmol.limits.constraints`` (hand-written interior point) as a module."""
+    """The former ``pmol.limits`` (hand-written interior point) as a module."""
     try:
         src = subprocess.run(
             ["git", "-C", str(ROOT), "show", f"{rev}:src/pmol/limits/constraints.py"],
@@ -121,7 +126,7 @@ def no_polish(mod: types.ModuleType):
 
 
 class ProxQP:
-    """proxsuite's sparse ProxQP on :class:`pmol.limits.problem.BandedQP` (benchmark only)."""
+    """proxsuite's sparse ProxQP on :class:`pmol.limits.BandedQP` (benchmark only)."""
 
     name = "proxqp"
     package, extra = "proxsuite", "none (benchmark only)"
@@ -146,10 +151,10 @@ class ProxQP:
         st = str(solver.results.info.status).split(".")[-1]
         status = "solved" if st == "PROXQP_SOLVED" else st
         z = np.array(solver.results.x)
-        return qpsolve.QPResult(status, z, int(solver.results.info.iter), el)
+        return QPResult(status, z, int(solver.results.info.iter), el)
 
 
-qpsolve.SOLVERS.setdefault("proxqp", ProxQP)  # this process only: for the comparison
+QP_SOLVERS.setdefault("proxqp", ProxQP)  # this process only: for the comparison
 
 
 # -- problems -------------------------------------------------------------------------------------

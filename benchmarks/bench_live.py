@@ -91,9 +91,7 @@ def emulate(args) -> None:
     from pmol.live.auth import load_keys
     from pmol.live.link import Sender
     from pmol.live.transport import ZenohTransport, loopback_config
-    from pmol.scenario.design import source_name
-    from pmol.scenario.runner import run_scenario
-    from pmol.scenario.schema import load_scenario
+    from pmol.scenario import load_scenario, run_scenario, source_name
 
     sys.setswitchinterval(2e-4)  # as the nodes (pmol.live.launch)
     sc = load_scenario(args.scenario)
@@ -196,7 +194,7 @@ def latency_run(n_sources: int, rate: float, duration: float, tmp: Path) -> dict
     from pmol.live.demo import free_port
     from pmol.live.latency import end_to_end, summarize
     from pmol.live.learner import live_names
-    from pmol.scenario.schema import parse_scenario
+    from pmol.scenario import parse_scenario
 
     dt = 1.0 / rate
     data = scenario(n_sources, dt, duration)
@@ -315,7 +313,7 @@ def streaming_time(n_sources: int, dt: float, n: int = 3000) -> dict:
     """The streaming filters alone: time per source sample (median of 3 runs, us)."""
     from pmol.live.auth import development_keys
     from pmol.live.learner import LearnerNode, live_names
-    from pmol.scenario.schema import parse_scenario
+    from pmol.scenario import parse_scenario
 
     sc = parse_scenario(scenario(n_sources, dt, n * dt))
     h = 0.01 * np.ones(3)
@@ -340,7 +338,7 @@ def rss_mb() -> float:
 
 def memory_hour(hours: float) -> dict:
     from pmol.live.fleet import virtual_fleet
-    from pmol.scenario.schema import parse_scenario
+    from pmol.scenario import parse_scenario
 
     data = scenario(1, 0.01, hours * 3600.0)
     sc = parse_scenario(data)

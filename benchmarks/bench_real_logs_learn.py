@@ -50,7 +50,7 @@ def prepare(path: Path):
     """(tracked record, vehicle model at its dt) of one log, or the reason there is none."""
     from pmol.identification import identify_record
     from pmol.io.logs import import_log
-    from pmol.transfer.offline import tracked_part
+    from pmol.transfer import tracked_part
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -62,8 +62,7 @@ def prepare(path: Path):
 
 
 def learn(source, source_model, target_model) -> dict:
-    from pmol.transfer.guard import ShiftRefusedError
-    from pmol.transfer.offline import learn_from_records
+    from pmol.transfer import ShiftRefusedError, learn_from_records
 
     route = source.ref.copy()
     blank = ~(route == route).all(axis=0)  # NaN on an axis not tracked in the run

@@ -32,8 +32,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import parse_scenario, run_scenario
 from pmol.validate import read_toml
 
 ROOT = Path(__file__).resolve().parents[1]

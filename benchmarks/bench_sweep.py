@@ -6,7 +6,7 @@
    in this process, and on a LocalCluster of 1 and 2 worker processes. Overhead
    per case = (time on 1 worker - serial time) / cases; scaling efficiency =
    time on 1 worker / (2 x time on 2 workers).
-2. ``fleet``: the same cases in fleets of 50 (:mod:`pmol.studies.batch`), in
+2. ``fleet``: the same cases in fleets of 50 (:mod:`pmol.studies`), in
    this process and on 2 workers; the speed-up over one case at a time, and the
    largest difference of any row's RMS error from the one-at-a-time row.
    The in-process comparison is repeated on 200 cases (median of 3).
@@ -35,8 +35,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from pmol.studies.execute import run_sweep, store_for
-from pmol.studies.sweep import parse_sweep
+from pmol.studies import parse_sweep, run_sweep, store_for
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = Path(__file__).resolve().parent / "results" / "sweep"

@@ -33,7 +33,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from pmol.ilc.trials import IlcLaw, ilc_convergence, run_trials  # noqa: E402
+from pmol.ilc import IlcLaw, ilc_convergence, run_trials  # noqa: E402
 from pmol.io import atomic_path, atomic_write_text  # noqa: E402
 from pmol.models import VehicleModel  # noqa: E402
 from pmol.references import Route  # noqa: E402

@@ -1,9 +1,9 @@
 """MkDocs hook: the scenario reference page, generated from pmol's schema at build time.
 
 The page (``scenario.md``) lists every table of the scenario format with its keys,
-read from the parser itself (:data:`pmol.scenario.schema.KEYS` when the schema
+read from the parser itself (:data:`pmol.scenario.KEYS` when the schema
 exports it, else the key sets its validation calls check), the allowed values of
-every choice (:mod:`pmol.scenario.choices` when present) and the meaning of each
+every choice (:mod:`pmol.scenario` when present) and the meaning of each
 key as the README's annotated format states it. Nothing is written into ``docs/``.
 """
 

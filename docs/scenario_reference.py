@@ -1,10 +1,10 @@
 """The scenario reference (Markdown), generated from pmol's own parser.
 
-* Tables and keys: ``pmol.scenario.schema.KEYS`` when the schema exports it;
+* Tables and keys: ``pmol.scenario.KEYS`` when the schema exports it;
   otherwise (and for tables it does not list) the key sets that the validation
   calls of ``pmol/scenario/*.py`` and ``pmol/models/vehicle.py`` check (read from
   their source with :mod:`ast`, so the page cannot drift from the parser).
-* Allowed values: the registries the parser uses (``pmol.scenario.choices`` when
+* Allowed values: the registries the parser uses (``pmol.scenario`` when
   present, else the modules that implement the choices).
 * Meaning and an example value: the README's annotated scenario format.
 
@@ -101,7 +101,7 @@ def keys_from_source() -> dict[str, tuple[str, ...]]:
 
 def schema_keys() -> dict[str, tuple[str, ...]]:
     """Every table of the format and its keys (the schema's own list first)."""
-    schema = importlib.import_module("pmol.scenario.schema")
+    schema = importlib.import_module("pmol.scenario")
     keys = {k: tuple(v) for k, v in (getattr(schema, "KEYS", None) or {}).items()}
     for k, v in keys_from_source().items():
         keys.setdefault(k, v)
@@ -111,7 +111,7 @@ def schema_keys() -> dict[str, tuple[str, ...]]:
 def choices() -> dict[str, tuple[str, ...]]:
     """``table.key`` -> allowed values, from the registries the parser uses."""
     try:
-        c = importlib.import_module("pmol.scenario.choices")
+        c = importlib.import_module("pmol.scenario")
         get = {
             "learning.law": c.TRANSFER_LAWS,
             "learning.inverse": c.INVERSES,
@@ -122,9 +122,9 @@ def choices() -> dict[str, tuple[str, ...]]:
             "learning.uncertainty.kind": c.UNCERTAINTY_KINDS,
         }
     except ImportError:
-        schema = importlib.import_module("pmol.scenario.schema")
+        schema = importlib.import_module("pmol.scenario")
         get = {
-            "learning.law": importlib.import_module("pmol.transfer.design").LAWS,
+            "learning.law": importlib.import_module("pmol.transfer").LAWS,
             "learning.inverse": schema.INVERSES,
             "learning.robust_filter.kind": ("none", "lowpass"),
             "iterations.law": schema.ILC_LAWS,

@@ -1,4 +1,4 @@
-"""Limits on the commanded setpoint (pmol.limits.constraints, the QP).
+"""Limits on the commanded setpoint (pmol.limits, the QP).
 
 Independent truth: lifted (Toeplitz) models from tests/lifted.py (scipy transfer
 functions, no pmol code), dense QPs solved by scipy.optimize (lsq_linear, SLSQP),
@@ -15,7 +15,7 @@ import pytest
 from scipy.optimize import lsq_linear, minimize, nnls
 
 from pmol.errors import InputError, LearningError, ModelError, OptionalDependencyError
-from pmol.limits.constraints import (
+from pmol.limits import (
     ConstrainedShift,
     LimitsInfeasibleError,
     constrain_shift,

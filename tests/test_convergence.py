@@ -7,8 +7,7 @@ import numpy as np
 
 from pmol.lti import ZeroPhaseFIR, frequency_grid
 from pmol.models import VehicleModel
-from pmol.transfer.convergence import convergence_check
-from pmol.transfer.design import design_term
+from pmol.transfer import convergence_check, design_term
 
 from conftest import SEED_A, SEED_B
 

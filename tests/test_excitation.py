@@ -1,4 +1,4 @@
-"""Tests of pmol.identification.excitation: limits, rest at the ends, spectrum in the band."""
+"""Tests of pmol.identification: limits, rest at the ends, spectrum in the band."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from pmol.cli import main
 from pmol.errors import InputError
-from pmol.identification.excitation import design_excitation
+from pmol.identification import design_excitation
 
 
 def _diffs(x, dt):

@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 
 from pmol.models import VehicleModel
-from pmol.reports.fig_freq import bode_figure, channel_groups
-from pmol.reports.figures import run_figures, save_figures
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.reports import bode_figure, channel_groups, run_figures, save_figures
+from pmol.scenario import parse_scenario, run_scenario
 
 from conftest import COUPLED, SEED_A, SEED_B
 
@@ -37,7 +35,7 @@ def _data(**over) -> dict:
 
 def test_an_unflyable_shift_is_flagged_with_the_guards_verdict():
     # the seed's step route with the exact law: shifts of about 1,000 m, alternating
-    from pmol.studies.reproduce import study_scenario
+    from pmol.studies.seed import study_scenario
 
     data = study_scenario("IV", "exact", "step")
     data["reference"]["waypoints"] = data["reference"]["waypoints"][:3]
@@ -115,7 +113,7 @@ def test_run_figures_show_filters_limits_and_every_trial(tmp_path):
 
 
 def test_trials_plot_has_whole_trial_ticks():
-    from pmol.ilc.trials import run_trials
+    from pmol.ilc import run_trials
 
     model = VehicleModel.from_table("B", SEED_B, DT)
     ref = np.zeros((120, 3))
@@ -129,7 +127,7 @@ def test_trials_plot_has_whole_trial_ticks():
 
 
 def test_empirical_response_recovers_a_known_loop():
-    from pmol.identification.empirical import empirical_response
+    from pmol.identification import empirical_response
 
     model = VehicleModel.from_table("A", SEED_A, DT)
     rng = np.random.default_rng(3)

@@ -16,16 +16,15 @@ import pytest
 import tomli_w
 
 from pmol.cli import main
-from pmol.scenario.builtin import builtin_text
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
-from pmol.transfer.guard import (
+from pmol.scenario import builtin_text, parse_scenario, run_scenario
+from pmol.transfer import (
     CHATTER_FRACTION,
+    CausalLowpass,
     ShiftRefusedError,
     assess_shift,
+    noise_level,
     route_excursion,
 )
-from pmol.transfer.robust import CausalLowpass, noise_level
 from pmol.validate import tomllib
 
 from conftest import SEED_B
@@ -241,7 +240,7 @@ def test_a_route_that_is_not_a_scaled_copy_names_both_extents_and_the_option(tmp
 def test_explained_error_is_the_fit_of_the_measured_error_by_the_model():
     """100 % when the error is the model's; 1 - 1/sqrt(2) with as much independent noise."""
     from pmol.models import VehicleModel
-    from pmol.transfer.offline import explained_error
+    from pmol.transfer import explained_error
 
     dt = 0.01
     model = VehicleModel.from_table("B", SEED_B, dt)

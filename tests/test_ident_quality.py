@@ -1,4 +1,4 @@
-"""The checks an engineer makes on a model (pmol.identification.quality), on the numbers of
+"""The checks an engineer makes on a model (pmol.identification), on the numbers of
 the models issue 7 found accepted without a warning."""
 
 from __future__ import annotations
@@ -8,8 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from pmol.identification import quality
-from pmol.identification.band import excited_band
+from pmol.identification import (
+    damping,
+    excited_band,
+    fast_poles,
+    natural_frequency_hz,
+    peak_gain_db,
+    resonance,
+    unsupported_poles,
+)
 
 
 def pair(wn, zeta):
@@ -18,13 +25,13 @@ def pair(wn, zeta):
 
 def test_damping_and_natural_frequency():
     p = np.array([*pair(4.0, 0.37), -12.0])
-    assert quality.damping(p) == pytest.approx([0.37, 0.37, 1.0])
-    assert quality.natural_frequency_hz(p) == pytest.approx(np.array([4, 4, 12]) / (2 * np.pi))
+    assert damping(p) == pytest.approx([0.37, 0.37, 1.0])
+    assert natural_frequency_hz(p) == pytest.approx(np.array([4, 4, 12]) / (2 * np.pi))
 
 
 def test_peak_gain_of_a_second_order_loop_is_the_textbook_value():
     wn, zeta = 5.0, 0.16
-    peak_db, f = quality.peak_gain_db([wn**2], [1.0, 2 * zeta * wn, wn**2], 50.0)
+    peak_db, f = peak_gain_db([wn**2], [1.0, 2 * zeta * wn, wn**2], 50.0)
     Mr = 1.0 / (2 * zeta * math.sqrt(1 - zeta**2))
     assert peak_db == pytest.approx(20 * math.log10(Mr), abs=0.01)
     assert f == pytest.approx(wn * math.sqrt(1 - 2 * zeta**2) / (2 * math.pi), rel=1e-3)
@@ -35,7 +42,7 @@ def test_issue_z_resonance_is_a_resonance(zeta):
     """Accepted before: damping 0.095-0.16 (+13-17 dB)."""
     wn = 6.0
     p = np.array(pair(wn, zeta))
-    why = quality.resonance(p, [wn**2], np.real(np.poly(p)), 5.0)
+    why = resonance(p, [wn**2], np.real(np.poly(p)), 5.0)
     assert why is not None and "damping" in why
 
 
@@ -43,25 +50,25 @@ def test_a_peak_above_6_db_with_fine_damping_is_named():
     # damping 0.3 but a lead zero: |P| peaks at +9 dB
     num, den = [10.0, 60.0], [1.0, 4.0, 60.0]
     p = np.roots(den)
-    assert quality.damping(p).min() > 0.2
-    why = quality.resonance(p, num, den, 5.0)
+    assert damping(p).min() > 0.2
+    why = resonance(p, num, den, 5.0)
     assert why is not None and "gain peak" in why
-    assert quality.resonance(p, None, None, 5.0) is None  # damping alone is fine
+    assert resonance(p, None, None, 5.0) is None  # damping alone is fine
 
 
 def test_undamped_pair_far_above_the_excited_band_is_unsupported():
     """Accepted before: a nearly undamped pair at 15 rad/s from a setpoint moving below 0.3 Hz."""
     p = np.array([*pair(15.0, 0.02), -1.0])
-    why = quality.unsupported_poles(p, (0.02, 0.3), (0.02, 0.2))
+    why = unsupported_poles(p, (0.02, 0.3), (0.02, 0.2))
     assert why is not None and "2.39 Hz" in why
     # the same pair is supported when the setpoint excites up to 1 Hz
-    assert quality.unsupported_poles(p, (0.02, 1.0), (0.02, 0.2)) is None
+    assert unsupported_poles(p, (0.02, 1.0), (0.02, 0.2)) is None
     # a fast real pole above the band is a fast loop, noted but not refused
     fast = np.array([*pair(1.0, 0.7), -30.0])
-    assert quality.unsupported_poles(fast, (0.02, 0.3), (0.02, 0.2)) is None
-    assert "fast" in quality.fast_poles(fast, (0.02, 0.3))
+    assert unsupported_poles(fast, (0.02, 0.3), (0.02, 0.2)) is None
+    assert "fast" in fast_poles(fast, (0.02, 0.3))
     # no trusted band: nothing is supported
-    assert "no trusted band" in quality.unsupported_poles(fast, (0.02, 0.3), (math.nan, math.nan))
+    assert "no trusted band" in unsupported_poles(fast, (0.02, 0.3), (math.nan, math.nan))
 
 
 def test_excited_band_of_a_step_and_of_a_slow_sine():

@@ -1,17 +1,11 @@
-"""Which samples identify which axis (pmol.identification.segments), on constructed flights."""
+"""Which samples identify which axis (pmol.identification), on constructed flights."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pmol.identification.segments import (
-    LEAD_S,
-    TAIL_S,
-    ground_contact,
-    pick_segments,
-    runs,
-)
+from pmol.identification import LEAD_S, TAIL_S, ground_contact, pick_segments, runs
 
 DT = 0.1
 

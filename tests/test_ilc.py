@@ -15,17 +15,11 @@ import pytest
 from scipy import signal
 
 from pmol.errors import InputError, LearningError
-from pmol.ilc.norm_optimal import NormOptimalSolver
-from pmol.ilc.trials import (
-    IlcLaw,
-    UncertaintyWeight,
-    ilc_convergence,
-    rms_error,
-    run_trials,
-)
+from pmol.ilc import IlcLaw, NormOptimalSolver, ilc_convergence, run_trials
 from pmol.lti import ZeroPhaseFIR
-from pmol.models import VehicleModel
+from pmol.models import UncertaintyWeight, VehicleModel
 from pmol.references import Route
+from pmol.signals import rms_error
 
 from conftest import COUPLED, SEED_A
 from lifted import lifted_advanced

@@ -1,4 +1,4 @@
-"""Constrained ILC (pmol.ilc.constrained, run_trials(bounds=...), [iterations] with [limits]).
+"""Constrained ILC (pmol.ilc, run_trials(bounds=...), [iterations] with [limits]).
 
 Independent truths: the QP checked against a dense lifted solve (impulse responses by
 scipy.signal, the KKT system for the equality-only case, scipy.optimize's SLSQP with the
@@ -19,13 +19,10 @@ from scipy import optimize, signal
 
 import ilc_peer as peer
 from pmol.errors import InputError
-from pmol.ilc.constrained import TrialBounds, constrained_update
-from pmol.ilc.laws import IlcLaw
-from pmol.ilc.trials import run_trials
-from pmol.limits.diagnose import LimitsInfeasibleError
+from pmol.ilc import IlcLaw, TrialBounds, constrained_update, run_trials
+from pmol.limits import LimitsInfeasibleError
 from pmol.models import VehicleModel
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import parse_scenario, run_scenario
 
 SECOND = {"num": [16.0], "den": [1.0, 5.6, 16.0]}
 FAST = {"num": [36.0], "den": [1.0, 8.4, 36.0]}
@@ -341,7 +338,7 @@ def test_an_output_margin_absorbs_the_model_error_of_the_peers_mismatched_truth(
 
 def test_overshoot_band_includes_the_start_point_as_the_transfer_does():
     """A route that steps away from its start: the vehicle starts at 0, inside the band."""
-    from pmol.limits.outputs import output_box
+    from pmol.limits import output_box
 
     r = np.zeros((50, 3))
     r[:, 0] = 1.0  # a 1 m step at t0 on x; y, z stay
@@ -355,7 +352,7 @@ def test_overshoot_band_includes_the_start_point_as_the_transfer_does():
 
 def test_relative_violation_of_a_bound_at_zero_stays_a_length():
     """A floor at the start height (0 m in deviations): 1 um over it is 1e-6, not 1e294."""
-    from pmol.ilc.constrained import TrialActivity
+    from pmol.ilc import TrialActivity
 
     at_zero = TrialActivity(0, "geofence_min", 2, 0.0, 3, 0.0, 1e-6, "solved", 10)
     far = TrialActivity(0, "geofence_max", 0, 4.0, 3, 4.0, 0.02, "solved", 10)

@@ -14,9 +14,15 @@ from scipy import signal
 
 import ilc_peer as peer
 from pmol.errors import InputError, LearningError
-from pmol.ilc.gradient import adjoint, hinf_norm, lifted_norm, step_bound
-from pmol.ilc.laws import IlcLaw
-from pmol.ilc.trials import ilc_convergence, run_trials
+from pmol.ilc import (
+    IlcLaw,
+    adjoint,
+    hinf_norm,
+    ilc_convergence,
+    lifted_norm,
+    run_trials,
+    step_bound,
+)
 from pmol.lti import DiscreteSS, ZeroPhaseFIR
 from pmol.models import VehicleModel
 
@@ -249,8 +255,7 @@ def test_entry_input_needs_a_two_argument_flight():
     [("gradient", {}), ("model-free", {"alpha": 0.5}), ("norm-optimal", {"rho": 1e-4})],
 )
 def test_scenario_iterations_take_the_new_laws(law, gains):
-    from pmol.scenario.runner import run_scenario
-    from pmol.scenario.schema import parse_scenario
+    from pmol.scenario import parse_scenario, run_scenario
 
     from conftest import SEED_B
 
@@ -287,8 +292,7 @@ def _tf_table(which: str, jl: float) -> dict:
 
 
 def test_scenario_entry_input_learns_at_the_plant_input():
-    from pmol.scenario.runner import run_scenario
-    from pmol.scenario.schema import parse_scenario
+    from pmol.scenario import parse_scenario, run_scenario
 
     data = {
         "name": "input",
@@ -361,7 +365,7 @@ def test_frequency_condition_with_rho_is_the_shift_map_lam_over_p2_lam_rho():
 
     Without the leak the condition read ``(lam + rho) / (|P|^2 + lam + rho)``.
     """
-    from pmol.ilc.convergence import ilc_convergence
+    from pmol.ilc import ilc_convergence
     from pmol.lti import frequency_grid
     from pmol.models import VehicleModel
 

@@ -1,8 +1,8 @@
-"""LTV lifted model and LTV norm-optimal ILC (pmol.ilc.ltv, pmol.sim.rotorpy).
+"""LTV lifted model and LTV norm-optimal ILC (pmol.ilc, pmol.sim.rotorpy).
 
 Independent truths: the lifted LTI trial map of ``tests/lifted.py`` (scipy transfer
 functions, no pmol state space); the dense lifted normal equations; the LTI law of
-:mod:`pmol.ilc.laws`; the scalar RotorPy port and re-simulated RotorPy flights.
+:mod:`pmol.ilc`; the scalar RotorPy port and re-simulated RotorPy flights.
 """
 
 from __future__ import annotations
@@ -13,9 +13,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.ilc.laws import IlcLaw
-from pmol.ilc.ltv import LtvIlcLaw, LtvModel, ltv_norm_optimal, run_ltv_trials
-from pmol.ilc.trials import run_trials
+from pmol.ilc import IlcLaw, LtvIlcLaw, LtvModel, ltv_norm_optimal, run_ltv_trials, run_trials
 from pmol.models import VehicleModel
 from pmol.sim.rotorpy import jacobians_along
 
@@ -201,7 +199,7 @@ def test_ltv_predicts_a_perturbed_rotorpy_flight_better_than_hover_lti():
 
 @rotorpy
 def test_ltv_ilc_on_rotorpy_beats_the_hover_lti_law():
-    from pmol.ilc.ltv import rotorpy_linearizer
+    from pmol.ilc import rotorpy_linearizer
     from pmol.sim import RotorPySimulator
 
     dt = 0.02
@@ -233,7 +231,7 @@ def test_trust_region_keeps_the_ltv_law_converging_where_the_rotors_saturate():
     nonlinear model's prediction (``rotorpy_predictor``) ``lam`` is raised until the
     predicted error falls, and the error falls on every trial.
     """
-    from pmol.ilc.ltv import rotorpy_linearizer, rotorpy_predictor
+    from pmol.ilc import rotorpy_linearizer, rotorpy_predictor
     from pmol.references import Route
     from pmol.sim import RotorPySimulator
 

@@ -56,7 +56,7 @@ PMOL_CASES = {
 
 
 def run_pmol(case: str, **extra):
-    from pmol.ilc.trials import run_trials
+    from pmol.ilc import run_trials
 
     entry, kw, _ = PMOL_CASES[case]
     kw = {**kw, **extra}

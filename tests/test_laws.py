@@ -9,8 +9,7 @@ from pmol.errors import InputError, LearningError
 from pmol.lti import ZeroPhaseFIR
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.transfer.design import design_term
-from pmol.transfer.laws import SourceTerm, apply_term, learn_shift
+from pmol.transfer import SourceTerm, apply_term, design_term, learn_shift
 
 from conftest import COUPLED, COUPLED_B, SEED_A, SEED_B
 from lifted import exact_law, seed_law

@@ -32,7 +32,7 @@ RANK = {pkg: i for i, layer in enumerate(LAYERS) for pkg in layer}
 
 
 def _unit(module: str) -> str:
-    """``pmol.transfer.laws`` -> ``transfer``; ``pmol`` -> ``__init__``."""
+    """``pmol.transfer`` -> ``transfer``; ``pmol`` -> ``__init__``."""
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else "__init__"
 
@@ -86,9 +86,9 @@ def test_imports_go_only_downward(path: Path):
 def test_the_checker_sees_an_upward_import(tmp_path):
     """The check above can fail: an upward import in a module is reported."""
     f = tmp_path / "m.py"
-    f.write_text("def f():\n    from pmol.scenario.runner import run_scenario\n")
-    assert _imports(f) == [(2, "pmol.scenario.runner")]
-    assert RANK[_unit("pmol.scenario.runner")] > RANK["lti"]
+    f.write_text("def f():\n    from pmol.scenario import run_scenario\n")
+    assert _imports(f) == [(2, "pmol.scenario")]
+    assert RANK[_unit("pmol.scenario")] > RANK["lti"]
 
 
 def test_import_pmol_imports_nothing_optional():

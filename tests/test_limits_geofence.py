@@ -1,4 +1,4 @@
-"""Output bounds on the transfer's shift (pmol.limits.outputs): a geofence and an overshoot bound.
+"""Output bounds on the transfer's shift (pmol.limits): a geofence and an overshoot bound.
 
 Independent truths: the flown target (a linear truth equal to the nominal model, no noise)
 against the bounds; the same QP in dense lifted form (impulse responses by scipy.signal)
@@ -16,13 +16,10 @@ import pytest
 from scipy import optimize
 
 from pmol.errors import InputError
-from pmol.limits.constraints import constrain_shift
-from pmol.limits.outputs import predicted_outputs
-from pmol.limits.outputs_feasible import OutputBoundsInfeasibleError
+from pmol.limits import OutputBoundsInfeasibleError, constrain_shift, predicted_outputs
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import parse_scenario, run_scenario
 from test_limits_tracking import lifted_dense
 
 from conftest import COUPLED, SEED_A, SEED_B
@@ -71,8 +68,8 @@ def test_flown_target_stays_inside_the_geofence_that_the_unconstrained_shift_bre
     assert abs(gx["peak_after"] - pos[1:, 0].max()) < 1e-9
     assert m["guard"]["target"]["ok"] and m["guard"]["target"]["geofence_excess_m"] <= 0
     # the unconstrained shift, judged against the same box, is a guard problem
-    from pmol.limits.outputs import output_box
-    from pmol.transfer.guard import assess_shift
+    from pmol.limits import output_box
+    from pmol.transfer import assess_shift
 
     sc = parse_scenario(_scenario(lim))
     ref = sc.route.sample(DT)

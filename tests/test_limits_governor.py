@@ -1,4 +1,4 @@
-"""The live setpoint governor (pmol.limits.governor): limits at every sample, zero tolerance.
+"""The live setpoint governor (pmol.limits): limits at every sample, zero tolerance.
 
 Truth: the limits are re-evaluated here with numpy differences on the commanded setpoint
 ``c = ref + shift`` (``c[-1] = c[-2] = start``), with no tolerance at all.
@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pmol.errors import InputError
-from pmol.limits.governor import SetpointGovernor
+from pmol.limits import SetpointGovernor
 from pmol.references import Route
 
 DT = 0.01

@@ -12,8 +12,7 @@ import pytest
 from scipy.optimize import linprog
 
 from pmol.errors import InputError
-from pmol.limits import feasible
-from pmol.limits.constraints import LimitsInfeasibleError, constrain_shift, setpoint_quantities
+from pmol.limits import LimitsInfeasibleError, constrain_shift, setpoint_quantities, smallest_limits
 from pmol.models import VehicleModel
 from pmol.references import Route
 
@@ -147,12 +146,14 @@ def test_tiny_acceleration_limit_is_refused_with_values_that_work():
 
 def test_long_flights_get_a_bracket_whose_upper_value_is_feasible(monkeypatch):
     """Beyond the exact budget: a lower bound and a value that works (checked by the dense LP)."""
-    monkeypatch.setattr(feasible, "_EXACT", 200)  # the same code path as a 60,000-sample flight
+    monkeypatch.setattr(
+        "pmol.limits._feasible._EXACT", 200
+    )  # the same code path as a 60,000-sample flight
     wp = np.array([[0.0, 0.0, 1.0], [2.0, 1.0, 1.5], [0.0, 2.0, 1.0], [1.0, -1.0, 1.0]])
     ref = Route(wp, "minjerk", 1.5, 0.5).sample(DT).positions
     lim = {"max_shift": 0.05, "max_speed": 2.0, "max_accel": 0.5}
     r, r0 = ref[:, 0], ref[0, 0]
-    out = feasible.smallest_limits(r, r0, lim, DT, [(0, 200)])
+    out = smallest_limits(r, r0, lim, DT, [(0, 200)])
     truth = dense_smallest(r, r0, {"max_speed": 2.0, "max_accel": 0.5}, "max_shift")
     lo, hi = out["max_shift"]
     assert lo <= truth * (1 + 1e-6) and hi >= truth * (1 - 1e-6)

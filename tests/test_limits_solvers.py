@@ -1,4 +1,4 @@
-"""The solver registry (pmol.limits.solve): one list of names, each adapter on the same QP."""
+"""The solver registry (pmol.limits): one list of names, each adapter on the same QP."""
 
 from __future__ import annotations
 
@@ -8,9 +8,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.limits import DEFAULT_SOLVER, SOLVERS, constrain_shift
-from pmol.limits.problem import BandedQP
-from pmol.limits.solve import make_solver
+from pmol.limits import DEFAULT_SOLVER, SOLVERS, BandedQP, constrain_shift, make_solver
 from pmol.models import VehicleModel
 from pmol.references import Route
 

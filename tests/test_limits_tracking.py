@@ -1,4 +1,4 @@
-"""Constrained tracking QP (pmol.limits.tracking): the ILC update with output bounds.
+"""Constrained tracking QP (pmol.limits): the ILC update with output bounds.
 
 Independent truth: the same problem written in the dense lifted form (a lower-triangular
 Toeplitz matrix from impulse responses computed by scipy.signal, differences and bounds
@@ -14,8 +14,7 @@ import pytest
 from scipy import signal, sparse
 
 from pmol.errors import InputError
-from pmol.limits.constraints import constrain_shift
-from pmol.limits.tracking import solve_tracking_qp, tracking_objective
+from pmol.limits import constrain_shift, solve_tracking_qp, tracking_objective
 from pmol.lti import DiscreteSS
 from pmol.models import VehicleModel
 

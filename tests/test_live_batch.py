@@ -8,9 +8,7 @@ import numpy as np
 import pytest
 
 from pmol.live.fleet import virtual_fleet
-from pmol.scenario.builtin import load_builtin
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import load_builtin, parse_scenario, run_scenario
 
 pytest.importorskip("msgpack")
 

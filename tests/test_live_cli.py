@@ -6,7 +6,7 @@ import pytest
 import tomli_w
 
 from pmol.cli import main
-from pmol.scenario.builtin import builtin_text
+from pmol.scenario import builtin_text
 from pmol.validate import tomllib
 
 pytest.importorskip("zenoh")

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pmol.limits.constraints import setpoint_quantities
+from pmol.limits import setpoint_quantities
 from pmol.live.auth import KeyRing, development_keys
 from pmol.live.faults import Fault, FaultPlan
 from pmol.live.fleet import virtual_fleet
@@ -21,8 +21,7 @@ from pmol.live.governor import make_governor
 from pmol.live.learner import LearnerNode, live_names
 from pmol.live.link import Packet, Sender
 from pmol.live.wire import decode, encode, parse_key
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import parse_scenario, run_scenario
 
 pytest.importorskip("msgpack")
 

@@ -175,7 +175,7 @@ def test_a_vehicle_node_flies_its_route_through_the_bridge(tmp_path):
     from pmol.live.recorder import RecordWriter
     from pmol.live.runtime import run_node
     from pmol.live.vehicle import VehicleNode
-    from pmol.scenario.schema import parse_scenario
+    from pmol.scenario import parse_scenario
 
     tab = {"x": E, "y": E, "z": E}
     sc = parse_scenario(

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from pmol.io import read_record
-from pmol.limits.constraints import setpoint_quantities
+from pmol.limits import setpoint_quantities
 from pmol.live.auth import KeyRing, development_keys
 from pmol.live.faults import Fault, FaultPlan
 from pmol.live.learner import LearnerNode, live_names
@@ -26,10 +26,7 @@ from pmol.live.link import Sender
 from pmol.live.runtime import run_node
 from pmol.live.transport import ZenohTransport, loopback_config, tls_config
 from pmol.live.vehicle import SimIO, VehicleNode
-from pmol.scenario.builtin import builtin_text, load_builtin
-from pmol.scenario.design import simulator_of
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import builtin_text, load_builtin, parse_scenario, run_scenario, simulator_of
 from pmol.sim import stepper_for
 
 zenoh = pytest.importorskip("zenoh")

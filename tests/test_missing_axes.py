@@ -9,8 +9,7 @@ import tomli_w
 from pmol.cli import main
 from pmol.errors import InputError
 from pmol.models import VehicleModel, load_vehicle_models
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import parse_scenario, run_scenario
 
 from conftest import SEED_A, SEED_B
 

@@ -12,8 +12,7 @@ import time
 import pytest
 
 from pmol.progress import TerminalProgress, cli_progress, report
-from pmol.scenario.builtin import load_builtin
-from pmol.scenario.runner import run_scenario
+from pmol.scenario import load_builtin, run_scenario
 
 
 class FakeTTY(io.StringIO):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pmol.cli import main
-from pmol.transfer.guard import CHATTER_FRACTION, route_excursion
+from pmol.transfer import CHATTER_FRACTION, route_excursion
 
 pytest.importorskip("pyulog", reason='needs the "logs" extra: pip install "pmol[logs]"')
 pytest.importorskip("pymavlink", reason='needs the "logs" extra: pip install "pmol[logs]"')

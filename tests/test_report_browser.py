@@ -142,7 +142,7 @@ def test_identification_report_in_chromium(browser, shared_data, tmp_path, capsy
 
 
 def test_reproduce_report_in_chromium(browser, tmp_path):
-    from pmol.studies.reproduce import compare_with_seed, reproduce_seed, write_reproduction
+    from pmol.studies.seed import compare_with_seed, reproduce_seed, write_reproduction
 
     # two of the twelve runs and four settings of the search keep the test short
     rows = reproduce_seed(shapes=("step",), studies=("IV",))

@@ -11,8 +11,7 @@ import tomli_w
 
 from pmol.cli import main
 from pmol.errors import InputError
-from pmol.reports.html import Report, figure_data_uri, format_number
-from pmol.reports.pages import build_report, derived_checks
+from pmol.reports import Report, build_report, derived_checks, figure_data_uri, format_number
 
 from conftest import SEED_A, SEED_B
 
@@ -74,7 +73,7 @@ def test_derived_checks_state_what_the_numbers_imply():
 
 
 def test_resonance_flag_uses_the_identifications_peak_criterion():
-    from pmol.identification.quality import resonances_outside_band
+    from pmol.identification import resonances_outside_band
 
     # P = wn^2 / (s^2 + 2 zeta wn s + wn^2), zeta = 0.2: peak 1 / (2 zeta sqrt(1 - zeta^2))
     zeta, wn = 0.2, 2 * np.pi * 1.0
@@ -141,8 +140,7 @@ def test_run_report_from_files(tmp_path, capsys):
 def test_pdf_figures_get_a_png_for_the_report(tmp_path):
     from matplotlib.figure import Figure
 
-    from pmol.reports.figures import save_figures
-    from pmol.reports.pages import figure_files
+    from pmol.reports import figure_files, save_figures
 
     fig = Figure(figsize=(2, 2))
     fig.add_subplot().plot([0, 1], [1, 0])

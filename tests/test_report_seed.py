@@ -8,8 +8,13 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from pmol.studies.seed_compare import path_distance, seed_numbers, verdict
-from pmol.studies.seed_figures import load_seed_figures, parse_seed_figures
+from pmol.studies.seed import (
+    load_seed_figures,
+    parse_seed_figures,
+    path_distance,
+    seed_numbers,
+    verdict,
+)
 
 from conftest import shared_data_dir
 

@@ -9,9 +9,8 @@ import pytest
 import tomli_w
 
 from pmol.cli import main
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
-from pmol.transfer.guard import ShiftRefusedError
+from pmol.scenario import parse_scenario, run_scenario
+from pmol.transfer import ShiftRefusedError
 
 from conftest import SEED_A, SEED_B
 

@@ -15,9 +15,7 @@ import tomli_w
 
 from pmol.cli import main
 from pmol.errors import InputError
-from pmol.scenario.builtin import builtin_names, builtin_text, load_builtin
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import builtin_names, builtin_text, load_builtin, parse_scenario, run_scenario
 from pmol.validate import tomllib
 
 SECOND = {"num": [16.0], "den": [1.0, 2.96, 16.0]}
@@ -207,12 +205,11 @@ def test_a_failed_run_leaves_an_existing_output_untouched(tmp_path, monkeypatch)
     out = tmp_path / "out"
     assert main(["run", str(sc_path), "--out", str(out), "--no-figures"]) == 0
     before = (out / "metrics.json").read_bytes()
-    import pmol.reports.output as output
 
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(output, "write_series_csv", boom)
+    monkeypatch.setattr("pmol.reports._output.write_series_csv", boom)
     with pytest.raises(RuntimeError):
         main(["run", str(sc_path), "--out", str(out), "--no-figures"])
     assert (out / "metrics.json").read_bytes() == before
@@ -379,11 +376,10 @@ def test_unknown_keys_name_the_key_and_suggest_the_closest(table, key, hint):
 
 
 def test_ilc_gains_are_checked_against_the_law_before_anything_flies(monkeypatch):
-    import pmol.scenario.runner as runner
-
     data = example()
     data["iterations"] = {"trials": 2, "law": "norm-optimal", "gains": {"lamda": 1e-4}}
-    monkeypatch.setattr(runner, "_fly", lambda *a, **k: pytest.fail("flew before the check"))
+    fail = lambda *a, **k: pytest.fail("flew before the check")  # noqa: E731
+    monkeypatch.setattr("pmol.scenario._runner._fly", fail)
     with pytest.raises(InputError, match=r"iterations\.gains\.lamda: .*did you mean 'lam'"):
         run_scenario(parse_scenario(data))
     data["iterations"]["gains"] = {"kp": 0.5}  # a gain of another law
@@ -449,12 +445,12 @@ def test_every_option_of_every_command_has_help_in_one_style_with_its_default():
 
 
 def test_choice_lists_come_from_the_registries():
-    from pmol.ilc.laws import KINDS
+    from pmol.ilc import KINDS
     from pmol.inverse import METHODS
-    from pmol.scenario import choices
-    from pmol.transfer.design import LAWS
+    from pmol.scenario import ILC_LAWS, INVERSES
+    from pmol.transfer import LAWS
 
-    assert choices.INVERSES is METHODS and choices.ILC_LAWS is KINDS
+    assert INVERSES is METHODS and ILC_LAWS is KINDS
     _, commands = _parsers()
     law = next(a for a in commands["learn"]._actions if a.dest == "law")
     assert tuple(law.choices) == LAWS
@@ -463,15 +459,13 @@ def test_choice_lists_come_from_the_registries():
         assert f'"{name}"' in readme, name
 
 
-def test_bash_completion_completes_commands_options_and_choices(tmp_path):
+def test_bash_completion_completes_commands_options_and_choices(tmp_path, capsys):
     import shutil
     import subprocess
 
-    from pmol.cli.completion import bash_script, zsh_script
-
-    parser, _ = _parsers()
+    assert main(["completion", "bash"]) == 0  # the script, as users get it
     script = tmp_path / "pmol.bash"
-    script.write_text(bash_script(parser))
+    script.write_text(capsys.readouterr().out)
     bash = shutil.which("bash")
     assert bash is not None
     probe = (
@@ -483,7 +477,8 @@ def test_bash_completion_completes_commands_options_and_choices(tmp_path):
     )
     got = subprocess.run([bash, "-c", probe], capture_output=True, text=True, check=True)
     assert got.stdout.splitlines() == ["excite", "--kind", "multisine", "zsh"]
-    zsh = zsh_script(parser)
+    assert main(["completion", "zsh"]) == 0
+    zsh = capsys.readouterr().out
     assert "bashcompinit" in zsh and "_pmol_complete()" in zsh
 
 

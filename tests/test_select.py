@@ -10,12 +10,9 @@ import pytest
 import tomli_w
 
 from pmol.cli import main
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import parse_scenario, run_scenario
 from pmol.signals import rms_error
-from pmol.studies.batch import run_fleet
-from pmol.studies.overrides import apply_overrides
-from pmol.studies.select import predict_scenario, select_sources
+from pmol.studies import apply_overrides, predict_scenario, run_fleet, select_sources
 from pmol.validate import read_toml
 from test_sweep import BASE
 

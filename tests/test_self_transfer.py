@@ -8,8 +8,7 @@ import pytest
 from pmol.errors import LearningError
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.transfer.design import design_term
-from pmol.transfer.laws import SourceTerm, learn_shift
+from pmol.transfer import SourceTerm, design_term, learn_shift
 
 from conftest import SEED_A, SEED_B
 

@@ -1,6 +1,6 @@
 """The sample-by-sample learner gives the batch learner's numbers, in fixed memory.
 
-Truth: :func:`pmol.transfer.laws.learn_shift` on the same data (itself checked
+Truth: :func:`pmol.transfer.learn_shift` on the same data (itself checked
 against lifted matrices in ``test_laws.py``), for every inverse at leads 0, 1, 5
 and "all", on the demo scenario and on a non-minimum-phase scenario with two
 sources (3rd-order loops with an attitude lag: a ZOH zero near -3.5).
@@ -17,12 +17,15 @@ from pmol.errors import InputError
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.scenario.builtin import load_builtin
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
-from pmol.transfer.design import design_term
-from pmol.transfer.laws import SourceTerm, learn_shift
-from pmol.transfer.streaming import LiveSource, StreamingLearner, StreamingTerm
+from pmol.scenario import load_builtin, parse_scenario, run_scenario
+from pmol.transfer import (
+    LiveSource,
+    SourceTerm,
+    StreamingLearner,
+    StreamingTerm,
+    design_term,
+    learn_shift,
+)
 from pmol.validate import tomllib
 
 from conftest import COUPLED, COUPLED_B, SEED_A, SEED_B
@@ -185,7 +188,7 @@ def test_streaming_equals_batch_for_two_live_sources(law, cutoff):
 
 
 def test_streaming_with_a_missing_axis_and_a_causal_post_filter_equals_batch():
-    from pmol.transfer.robust import CausalLowpass
+    from pmol.transfer import CausalLowpass
 
     table = {"x": SEED_A["x"], "y": SEED_A["y"], "identification": {"not_identified": ["z"]}}
     A = VehicleModel.from_table("A", table, DT)

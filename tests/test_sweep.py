@@ -11,11 +11,16 @@ import tomli_w
 
 from pmol.cli import main
 from pmol.errors import InputError, ModelError
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
-from pmol.studies.execute import metrics_row, run_sweep, store_for
-from pmol.studies.overrides import apply_overrides, check_value, resolve
-from pmol.studies.sweep import parse_sweep
+from pmol.scenario import parse_scenario, run_scenario
+from pmol.studies import (
+    apply_overrides,
+    check_value,
+    metrics_row,
+    parse_sweep,
+    resolve,
+    run_sweep,
+    store_for,
+)
 
 from conftest import SEED_A, SEED_B
 
@@ -219,7 +224,7 @@ def test_a_failing_case_is_recorded_and_the_sweep_goes_on(tmp_path):
 def test_summary_bands_and_worst_cases(tmp_path):
     import pandas as pd
 
-    from pmol.studies.summary import write_summary
+    from pmol.studies import write_summary
 
     rng = np.random.default_rng(0)
     n = 60

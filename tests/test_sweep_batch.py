@@ -8,11 +8,9 @@ import numpy as np
 import pytest
 
 from pmol.lti import DiscreteSS
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
-from pmol.studies.batch import batchable, fleet_run, run_fleet
-from pmol.studies.overrides import apply_overrides
-from pmol.transfer.guard import ShiftRefusedError
+from pmol.scenario import parse_scenario, run_scenario
+from pmol.studies import apply_overrides, batchable, fleet_run, run_fleet
+from pmol.transfer import ShiftRefusedError
 from test_sweep import BASE
 
 from conftest import COUPLED, COUPLED_B, SEED_A, SEED_B

@@ -13,8 +13,7 @@ import pytest
 import tomli_w
 
 from pmol.cli import main
-from pmol.studies.execute import run_sweep, store_for
-from pmol.studies.sweep import load_sweep
+from pmol.studies import load_sweep, run_sweep, store_for
 from test_sweep import sweep
 
 distributed = pytest.importorskip("distributed")

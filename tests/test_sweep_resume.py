@@ -11,8 +11,7 @@ import time
 import pytest
 import tomli_w
 
-from pmol.studies.execute import run_sweep, store_for
-from pmol.studies.sweep import load_sweep
+from pmol.studies import load_sweep, run_sweep, store_for
 from test_sweep import sweep
 
 pq = pytest.importorskip("pyarrow.parquet")

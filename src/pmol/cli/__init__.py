@@ -13,7 +13,8 @@ Every sub-command lives in its own module of this package and defines
 * optionally ``writes(args) -> bool``: whether this invocation writes its
   outputs (``demo --print-scenario`` does not; they are then not checked).
 
-A new module with these names is a new command: nothing else needs changing.
+A new private module (``_name.py``) with these names is a new command: nothing else
+needs changing.
 
 Errors the user caused end the program with status 2 and one line on stderr,
 never a traceback: a usage error (with a pointer to ``--help``), a bad value or
@@ -84,10 +85,10 @@ class Parser(argparse.ArgumentParser):
 
 
 def command_modules() -> list[ModuleType]:
-    """The sub-command modules, by name."""
+    """The sub-command modules (the private modules with a ``COMMAND``), by name."""
     mods = []
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
-        if info.name.startswith("_"):
+        if info.name in ("_args", "_common"):
             continue
         mod = importlib.import_module(f"{__name__}.{info.name}")
         if hasattr(mod, "COMMAND"):

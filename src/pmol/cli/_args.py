@@ -23,22 +23,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = [
-    "finite",
-    "positive",
-    "nonnegative",
-    "sample_period",
-    "fraction",
-    "count",
-    "input_file",
-    "axes",
-    "name",
-    "add_output",
-    "add_input",
-    "OUTPUTS",
-    "INPUTS",
-]
-
 #: ``argparse`` defaults keys under which declared outputs and inputs are kept.
 OUTPUTS = "_pmol_outputs"
 INPUTS = "_pmol_inputs"

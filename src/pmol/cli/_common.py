@@ -6,9 +6,8 @@ import argparse
 from pathlib import Path
 
 from pmol.progress import cli_progress
-from pmol.reports.output import write_run
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import Scenario
+from pmol.reports import write_run
+from pmol.scenario import Scenario, run_scenario
 
 
 def add_format_argument(p: argparse.ArgumentParser) -> None:

@@ -1,0 +1,59 @@
+"""Iterative learning control: a vehicle learns its shift over repeated trials of one route.
+
+Trials
+    :func:`run_trials` (fly, update the shift, fly again) gives a :class:`TrialsResult`;
+    :func:`rms_error`. Constrained trials: :class:`TrialBounds`, :func:`constrained_update`
+    (one QP per trial through :func:`pmol.limits.solve_tracking_qp`), :class:`TrialActivity`.
+The laws
+    :class:`IlcLaw` (``"pd"``, ``"norm-optimal"``, ``"gradient"``, ``"model-free"``;
+    :data:`KINDS`, :data:`GAINS`, :data:`GAIN_CHECKS`), :class:`NormOptimalSolver`
+    (the lifted Riccati solution), the gradient law's :func:`adjoint`,
+    :func:`step_bound`, :func:`hinf_norm`, :func:`lifted_norm`, and
+    :func:`block_toeplitz`.
+Time-varying models
+    :class:`LtvModel`, :class:`LtvIlcLaw`, :func:`ltv_norm_optimal`,
+    :func:`run_ltv_trials`; :func:`rotorpy_linearizer` and :func:`rotorpy_predictor`
+    (the RotorPy loop linearised about each trial).
+Convergence
+    :func:`ilc_convergence`: the frequency-domain and lifted conditions of a law on a model.
+"""
+
+from pmol.ilc._constrained import TrialActivity, TrialBounds, constrained_update
+from pmol.ilc._convergence import ilc_convergence
+from pmol.ilc._gradient import adjoint, hinf_norm, lifted_norm, step_bound
+from pmol.ilc._laws import GAIN_CHECKS, GAINS, KINDS, IlcLaw, block_toeplitz
+from pmol.ilc._ltv import (
+    LtvIlcLaw,
+    LtvModel,
+    ltv_norm_optimal,
+    rotorpy_linearizer,
+    rotorpy_predictor,
+    run_ltv_trials,
+)
+from pmol.ilc._norm_optimal import NormOptimalSolver
+from pmol.ilc._trials import TrialsResult, run_trials
+
+__all__ = [
+    "TrialActivity",
+    "TrialBounds",
+    "constrained_update",
+    "ilc_convergence",
+    "adjoint",
+    "hinf_norm",
+    "lifted_norm",
+    "step_bound",
+    "GAINS",
+    "GAIN_CHECKS",
+    "IlcLaw",
+    "KINDS",
+    "block_toeplitz",
+    "LtvIlcLaw",
+    "LtvModel",
+    "ltv_norm_optimal",
+    "rotorpy_linearizer",
+    "rotorpy_predictor",
+    "run_ltv_trials",
+    "NormOptimalSolver",
+    "TrialsResult",
+    "run_trials",
+]

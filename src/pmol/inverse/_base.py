@@ -29,8 +29,6 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError, LearningError, ModelError
 from pmol.lti import UNIT_TOL, DiscreteSS, Stage
 
-__all__ = ["Inverse", "InverseBase", "check_available", "check_system"]
-
 _DEFAULT = object()
 
 

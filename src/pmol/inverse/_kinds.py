@@ -47,18 +47,6 @@ from pmol.lti import (
     needed_preview,
 )
 
-__all__ = [
-    "Design",
-    "CausalInverse",
-    "StableInverse",
-    "ZPETCInverse",
-    "NormOptimalInverse",
-    "build_causal",
-    "build_stable",
-    "build_zpetc",
-    "build_norm_optimal",
-]
-
 
 class _SplitInverse(InverseBase):
     """An inverse held as a :class:`~pmol.inverse.SplitOperator`."""

@@ -16,7 +16,7 @@ are described in :mod:`pmol.inverse`; ``"auto"`` picks one:
 
 Previews count samples of ``x`` (already advanced by one): a source that flies
 ``L`` samples ahead of the learner gives ``available = L - 1`` (as in
-:func:`pmol.transfer.laws.apply_term`). Each inverse runs in batch (``apply``)
+:func:`pmol.transfer.apply_term`). Each inverse runs in batch (``apply``)
 and sample by sample (``stepper``), see :mod:`pmol.inverse`.
 
 Example
@@ -39,8 +39,6 @@ from pmol.errors import InputError, ModelError
 from pmol.inverse._base import Inverse, check_available, check_system
 from pmol.inverse._kinds import Design, build_causal, build_norm_optimal, build_stable, build_zpetc
 from pmol.lti import DiscreteSS, format_zeros, one_step_inverse
-
-__all__ = ["InverseKind", "INVERSES", "METHODS", "make_inverse"]
 
 
 @dataclass(frozen=True)

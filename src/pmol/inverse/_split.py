@@ -40,8 +40,6 @@ from pmol.lti import (
     split_zeros,
 )
 
-__all__ = ["SplitOperator", "stable_split"]
-
 
 @dataclass(frozen=True, eq=False)
 class SplitOperator:

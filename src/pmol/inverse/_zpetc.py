@@ -31,8 +31,6 @@ from pmol.errors import ModelError
 from pmol.inverse._split import SplitOperator, stable_split
 from pmol.lti import AntiCausal, DiscreteSS, block_diag, one_step_inverse, split_zeros
 
-__all__ = ["fir_system", "zpetc_axis", "zpetc_split"]
-
 
 def fir_system(c: NDArray, dt: float, name: str = "FIR") -> DiscreteSS:
     """SISO ``y[t] = sum_k c_k x[t - k]`` as a delay line."""

@@ -29,16 +29,6 @@ from pathlib import Path
 
 from pmol.errors import InputError
 
-__all__ = [
-    "MARKER",
-    "atomic_write_bytes",
-    "atomic_write_text",
-    "atomic_path",
-    "staged_directory",
-    "check_output_file",
-    "check_output_dir",
-]
-
 #: File that :func:`staged_directory` puts in every directory it writes.
 MARKER = ".pmol-output"
 _MARKER_TEXT = (

@@ -16,8 +16,6 @@ import numpy as np
 
 from pmol.validate import AXES
 
-__all__ = ["Drop", "REASONS", "Segment", "find_segments", "drop_counts", "reason_names"]
-
 
 class Drop(IntFlag):
     """Why a sample of one axis is not "position loop tracking a setpoint" (bit mask)."""

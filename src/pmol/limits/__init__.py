@@ -1,47 +1,77 @@
-"""Limits on the commanded setpoint: the banded QP, its solvers, per-sample governing.
+"""Limits on the commanded setpoint: one banded QP, one solve path, per-sample governing.
 
-* :func:`constrain_shift` (:mod:`pmol.limits.constraints`): the learned shift projected onto
-  the limits by a QP, nearest in nominal output;
-* :func:`solve_tracking_qp` (:mod:`pmol.limits.tracking`): the same QP with output bounds
-  and a norm-optimal ILC objective (one constrained trial update);
-* :class:`SetpointGovernor` (:mod:`pmol.limits.governor`): per-sample limits for live flight;
-* :data:`SOLVERS` (:mod:`pmol.limits.solve`): the QP solvers by name, default PIQP;
-* :func:`check_limits` (:mod:`pmol.limits.diagnose`): infeasible limits, found before any QP;
-* :func:`output_box` (:mod:`pmol.limits.outputs`): the geofence and overshoot bounds on the
-  predicted flight (``constrain_shift(..., geofence_max=...)``), and
-  :class:`OutputBoundsInfeasibleError` (:mod:`pmol.limits.outputs_feasible`) where no shift
-  meets them.
+Shifts within limits
+    :func:`constrain_shift` (the learned shift projected onto the limits by a QP,
+    nearest in nominal output) gives a :class:`ConstrainedShift` (with its
+    :class:`LimitActivity`, :class:`OutputActivity` and :class:`SolverInfo`);
+    :func:`setpoint_quantities` (the shift, speed and acceleration of a commanded setpoint).
+Constrained trial updates
+    :func:`solve_tracking_qp` (the same QP with output bounds and a norm-optimal ILC
+    objective) gives a :class:`TrackingSolution`; :func:`tracking_objective`.
+Output bounds
+    :func:`output_box` (the geofence and overshoot bounds on the predicted flight,
+    an :class:`OutputBox`), :func:`predicted_outputs`; :class:`OutputBoundsInfeasibleError`
+    where no shift meets them.
+Infeasible limits
+    :func:`check_limits` (found before any QP, closed forms and one feasibility LP) and
+    :class:`LimitsInfeasibleError`; :func:`smallest_limits` (the smallest feasible values).
+The QP
+    :class:`BandedQP` (the one problem builder), :data:`SOLVERS` (the solvers by name,
+    :data:`DEFAULT_SOLVER` PIQP; an adapter takes a :class:`QPData` and returns a
+    :class:`QPResult`) and :func:`make_solver`; :func:`tracking_cost`,
+    :func:`shift_objective`, :data:`ACTIVE_RTOL`, :func:`check_limit_value`.
+Live flight
+    :class:`SetpointGovernor` (per-sample limits).
 """
 
-from pmol.limits.constraints import (
-    ConstrainedShift,
-    LimitActivity,
-    SolverInfo,
-    constrain_shift,
-    setpoint_quantities,
+from pmol.limits._constraints import constrain_shift
+from pmol.limits._diagnose import LimitsInfeasibleError, check_limits
+from pmol.limits._feasible import smallest_limits
+from pmol.limits._governor import SetpointGovernor
+from pmol.limits._outputs import (
+    OutputBoundsInfeasibleError,
+    OutputBox,
+    output_box,
+    predicted_outputs,
 )
-from pmol.limits.diagnose import LimitsInfeasibleError, check_limits
-from pmol.limits.governor import SetpointGovernor
-from pmol.limits.outputs import OutputActivity, output_box, predicted_outputs
-from pmol.limits.outputs_feasible import OutputBoundsInfeasibleError
-from pmol.limits.solve import DEFAULT_SOLVER, SOLVERS
-from pmol.limits.tracking import TrackingSolution, solve_tracking_qp
+from pmol.limits._problem import (
+    ACTIVE_RTOL,
+    BandedQP,
+    QPData,
+    check_limit_value,
+    setpoint_quantities,
+    shift_objective,
+    tracking_cost,
+)
+from pmol.limits._result import ConstrainedShift, OutputActivity
+from pmol.limits._solve import DEFAULT_OSQP_OPTIONS, DEFAULT_SOLVER, SOLVERS, QPResult, make_solver
+from pmol.limits._tracking import TrackingSolution, solve_tracking_qp, tracking_objective
 
 __all__ = [
-    "ConstrainedShift",
-    "LimitActivity",
-    "SolverInfo",
     "constrain_shift",
-    "setpoint_quantities",
     "LimitsInfeasibleError",
     "check_limits",
+    "smallest_limits",
     "SetpointGovernor",
-    "OutputActivity",
+    "OutputBoundsInfeasibleError",
+    "OutputBox",
     "output_box",
     "predicted_outputs",
-    "OutputBoundsInfeasibleError",
+    "ACTIVE_RTOL",
+    "BandedQP",
+    "QPData",
+    "check_limit_value",
+    "setpoint_quantities",
+    "shift_objective",
+    "tracking_cost",
+    "ConstrainedShift",
+    "OutputActivity",
+    "DEFAULT_OSQP_OPTIONS",
     "DEFAULT_SOLVER",
+    "QPResult",
     "SOLVERS",
+    "make_solver",
     "TrackingSolution",
     "solve_tracking_qp",
+    "tracking_objective",
 ]

@@ -31,15 +31,12 @@ import numpy as np
 
 from pmol.errors import PmolError
 from pmol.io import read_record
-from pmol.limits.constraints import setpoint_quantities
+from pmol.limits import setpoint_quantities
 from pmol.live.auth import write_keys
 from pmol.live.latency import end_to_end, summarize
 from pmol.live.learner import check_live_scenario, live_names
 from pmol.live.wire import TARGET
-from pmol.scenario.design import learners, source_name
-from pmol.scenario.result import Flight, RunResult
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.spec import Scenario
+from pmol.scenario import Flight, RunResult, Scenario, learners, run_scenario, source_name
 
 __all__ = ["LiveDemo", "live_demo", "free_port", "demo_limits"]
 

@@ -18,8 +18,7 @@ from pmol.live.faults import FaultPlan
 from pmol.live.learner import LearnerNode, live_names
 from pmol.live.vehicle import SimIO, VehicleNode
 from pmol.live.wire import TARGET
-from pmol.scenario.design import simulator_of, source_name
-from pmol.scenario.spec import Scenario
+from pmol.scenario import Scenario, simulator_of, source_name
 from pmol.sim import stepper_for
 
 __all__ = ["VirtualFleet", "virtual_fleet"]

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.limits.governor import SetpointGovernor
+from pmol.limits import SetpointGovernor
 from pmol.live.stats import Histogram
 
 __all__ = ["Governor", "TimedGovernor", "make_governor", "governor_kind"]

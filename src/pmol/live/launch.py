@@ -37,8 +37,7 @@ from pmol.live.transport import (
 )
 from pmol.live.vehicle import SimIO, VehicleNode, vehicle_route
 from pmol.live.wire import TARGET, check_name
-from pmol.scenario.design import simulator_of, source_name
-from pmol.scenario.spec import Scenario
+from pmol.scenario import Scenario, simulator_of, source_name
 from pmol.sim import LinearSimulator, RotorPySimulator, stepper_for
 
 __all__ = [

@@ -44,10 +44,8 @@ from pmol.live.link import Drops, Gate, Packet, Sender
 from pmol.live.reorder import ReorderWindow
 from pmol.live.stats import Histogram
 from pmol.live.wire import LEARNER, TARGET, Sample, check_name, key_expr
-from pmol.scenario.design import LearnerSpec, learners, source_name
-from pmol.scenario.spec import Scenario
-from pmol.transfer.robust import RobustChoice, explicit_filter
-from pmol.transfer.streaming import LiveSource, StreamingLearner
+from pmol.scenario import LearnerSpec, Scenario, learners, source_name
+from pmol.transfer import LiveSource, RobustChoice, StreamingLearner, explicit_filter
 
 __all__ = [
     "LearnerNode",
@@ -100,7 +98,7 @@ def robust_choices(sc: Scenario) -> dict[str, RobustChoice]:
     if sc.learning.robust_filter != "auto":
         choice = explicit_filter(sc.learning.robust_filter, sc.learning.cutoff_hz, sc.dt)
         return {spec.name: choice for spec in learners(sc)}
-    from pmol.scenario.runner import run_scenario
+    from pmol.scenario import run_scenario
 
     batch = run_scenario(sc, guard="warn")
     return {

@@ -36,8 +36,7 @@ from pmol.live.learner import check_live_scenario, live_names
 from pmol.live.link import Drops, Gate, Packet, Sender
 from pmol.live.stats import Histogram
 from pmol.live.wire import TARGET, Request, Shift, check_name, key_expr
-from pmol.scenario.design import source_name
-from pmol.scenario.spec import Scenario
+from pmol.scenario import Scenario, source_name
 from pmol.sim import SteppingSimulator
 
 __all__ = ["VehicleIO", "SimIO", "VehicleNode", "vehicle_route", "PACINGS"]

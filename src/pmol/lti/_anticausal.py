@@ -24,8 +24,6 @@ from scipy import signal
 from pmol.lti._statespace import DiscreteSS
 from pmol.lti._stream import HeldStage, Ring
 
-__all__ = ["AntiCausal", "AnticausalStepper", "impulse_l1", "needed_preview"]
-
 #: Tap norms are computed until the rest is this small relative to their sum.
 _NEGLIGIBLE = 1e-22
 #: Relative tail below which a longer preview changes nothing (below rounding).

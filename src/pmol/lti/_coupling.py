@@ -20,8 +20,6 @@ from numpy.typing import NDArray
 from pmol.errors import ModelError
 from pmol.lti._statespace import DiscreteSS
 
-__all__ = ["channel_groups", "is_decoupled", "restrict"]
-
 #: Relative size below which a cross transfer counts as zero.
 RTOL = 1e-12
 

@@ -16,8 +16,6 @@ from scipy import signal
 from pmol.lti._statespace import DiscreteSS
 from pmol.validate import sample_period
 
-__all__ = ["zoh", "zoh_matrices"]
-
 
 def zoh_matrices(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[NDArray, NDArray]:
     """``(Ad, Bd)`` of the zero-order-hold sampling of ``x' = A x + B u`` at ``dt`` (s)."""

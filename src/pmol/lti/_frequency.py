@@ -6,14 +6,14 @@ logarithmic (so slow dynamics are resolved) from ``lowest_hz`` to
 (so the band near Nyquist, where sampled inverses misbehave, is resolved too).
 The callers' choices, stated once:
 
-* the seed's convergence quantity (:mod:`pmol.transfer.convergence`): 400
+* the seed's convergence quantity (:mod:`pmol.transfer`): 400
   log-spaced points from 1 mHz to 0.999 Nyquist;
-* ILC conditions (:mod:`pmol.ilc.convergence`): 400 log-spaced from 1 mHz and
+* ILC conditions (:mod:`pmol.ilc`): 400 log-spaced from 1 mHz and
   2001 linear from 0, both up to Nyquist inclusive;
-* the trusted band of an identified model (:mod:`pmol.identification.band`): 240
+* the trusted band of an identified model (:mod:`pmol.identification`): 240
   log-spaced from ``1 / T`` (the record length) to 0.999 Nyquist.
 
-An integral over frequency (an H2 norm, :mod:`pmol.transfer.fusion`) is a mean
+An integral over frequency (an H2 norm, :mod:`pmol.transfer`) is a mean
 over :func:`midpoint_grid` instead: the midpoints of a uniform grid from 0 to
 Nyquist (the midpoint rule).
 """
@@ -25,8 +25,6 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.validate import sample_period
-
-__all__ = ["frequency_grid", "midpoint_grid"]
 
 
 def frequency_grid(

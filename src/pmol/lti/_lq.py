@@ -51,8 +51,6 @@ from pmol.lti._anticausal import AntiCausal, AnticausalStepper
 from pmol.lti._statespace import DiscreteSS
 from pmol.lti._stream import HeldStage, WholeRecord
 
-__all__ = ["LQTracking", "weight_matrix"]
-
 _RICCATI_RTOL = 1e-15
 _RICCATI_MAX = 20_000
 _STALL = 32  # steps without a smaller change ...

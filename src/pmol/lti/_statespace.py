@@ -28,8 +28,6 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError, ModelError
 from pmol.validate import sample_period
 
-__all__ = ["DiscreteSS", "Stepper", "check_dt", "static_gain", "block_diag", "stack_inputs"]
-
 _CHUNK = 64
 
 

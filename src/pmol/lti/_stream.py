@@ -33,16 +33,6 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError
 from pmol.lti._statespace import DiscreteSS
 
-__all__ = [
-    "Stage",
-    "Ring",
-    "HeldStage",
-    "CausalStage",
-    "Advance",
-    "WholeRecord",
-    "Chain",
-]
-
 
 @runtime_checkable
 class Stage(Protocol):

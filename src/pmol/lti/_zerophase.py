@@ -19,7 +19,7 @@ the output stays bounded and causal with respect to what the data give.
     mirrored about the first and last samples (``d c b | a b c d | c b a``,
     repeatedly for filters longer than the record), or both end samples held.
     A Q filter applied to a finished trial has no "before the start" to be at
-    rest in; :mod:`pmol.ilc.laws` measured why it mirrors by default.
+    rest in; :mod:`pmol.ilc` measured why it mirrors by default.
 """
 
 from __future__ import annotations
@@ -33,8 +33,6 @@ from scipy.ndimage import correlate1d
 
 from pmol.errors import InputError
 from pmol.lti._stream import HeldStage, Ring
-
-__all__ = ["ZeroPhaseFIR", "ZeroPhaseStepper", "apply_with_preview", "IDENTITY", "EDGES"]
 
 #: The edge rules of :func:`apply_with_preview` (see the module doc).
 EDGES = ("rest", "mirror", "hold")

@@ -23,8 +23,6 @@ from numpy.typing import NDArray
 from pmol.errors import ModelError
 from pmol.lti._statespace import DiscreteSS
 
-__all__ = ["UNIT_TOL", "OneStepInverse", "one_step_inverse", "split_zeros", "format_zeros"]
-
 #: Zeros (eigenvalues) within this distance of the unit circle count as on it.
 UNIT_TOL = 1e-9
 

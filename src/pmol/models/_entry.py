@@ -23,10 +23,8 @@ from pmol.errors import InputError, ModelError
 from pmol.lti import zoh_matrices
 from pmol.validate import only_keys
 
-__all__ = ["DC_GAIN_RANGE", "MAX_ORDER", "TransferEntry", "check_entry"]
-
 #: range of the DC gain of a diagonal entry (position per position setpoint, m/m): about
-#: 1 for a position loop (the range identification accepts, :mod:`pmol.identification.fit`);
+#: 1 for a position loop (the range identification accepts, :mod:`pmol.identification`);
 #: outside it the units are not SI or the loop does not hold position
 DC_GAIN_RANGE = (0.5, 2.0)
 #: highest order of one entry

@@ -15,8 +15,6 @@ from pmol.errors import InputError
 from pmol.models._vehicle import VehicleModel
 from pmol.validate import identifier, read_toml, sample_period
 
-__all__ = ["load_vehicle_models"]
-
 
 def load_vehicle_models(paths: Iterable[str | os.PathLike], dt: float) -> dict[str, VehicleModel]:
     """Every ``[vehicles.NAME]`` model in the files, discretised at ``dt``."""

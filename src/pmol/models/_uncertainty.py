@@ -3,8 +3,8 @@
 A multiplicative uncertainty says the true closed loop is ``(I + Delta W) P`` with
 ``|Delta| <= 1`` and ``|W(j 2 pi f)|`` the weight: small at low frequency, where a
 position loop's model is good, and ``bound`` above ``above_hz``. Both the transfer
-law's certificate (:mod:`pmol.transfer.convergence`) and the ILC conditions
-(:mod:`pmol.ilc.convergence`) use it.
+law's certificate (:mod:`pmol.transfer`) and the ILC conditions
+(:mod:`pmol.ilc`) use it.
 """
 
 from __future__ import annotations
@@ -17,8 +17,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-
-__all__ = ["UncertaintyWeight"]
 
 
 @dataclass(frozen=True)

@@ -30,15 +30,6 @@ from pmol.validate import (
     vector,
 )
 
-__all__ = [
-    "load_route",
-    "route_from_table",
-    "coordinates",
-    "REFERENCE_KEYS",
-    "MAX_COORDINATE",
-    "ROUTE_BYTES",
-]
-
 REFERENCE_KEYS = ("waypoints", "shape", "segment_time", "final_hold")
 #: Largest coordinate (m) of a waypoint or start point: beyond it a route (or its
 #: squares in the learning filters) stops being a flight.

@@ -24,8 +24,6 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError
 from pmol.validate import choice, nonnegative, positive, sample_period
 
-__all__ = ["SHAPES", "Route", "Reference"]
-
 SHAPES = ("step", "linear", "minjerk")
 
 

@@ -14,8 +14,6 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError
 from pmol.models import VehicleModel
 
-__all__ = ["fly_linear", "measure"]
-
 
 def fly_linear(model: VehicleModel, setpoint: ArrayLike, start: ArrayLike) -> NDArray[np.float64]:
     """Positions (N, 3) (m) of ``model`` commanded ``setpoint`` (N, 3) from rest at ``start``."""

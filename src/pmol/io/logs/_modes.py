@@ -9,15 +9,6 @@ command attitude or climb rate directly does not count.
 
 from __future__ import annotations
 
-__all__ = [
-    "PX4_NAV_STATES",
-    "PX4_NAV_STATE_AXES",
-    "ARDUCOPTER_MODES",
-    "ARDUCOPTER_MODE_AXES",
-    "px4_custom_mode",
-    "axes_mask",
-]
-
 #: PX4 ``vehicle_status.nav_state`` (msg/VehicleStatus.msg).
 PX4_NAV_STATES: dict[int, str] = {
     0: "MANUAL",

@@ -38,8 +38,6 @@ from pmol.errors import InputError
 from pmol.sim.rotorpy._setup import G, VehicleSetup, resolve_vehicle
 from pmol.validate import sample_period
 
-__all__ = ["RotorPyLinearModel", "linearize_rotorpy", "linearize_setup", "FEEDFORWARDS"]
-
 FEEDFORWARDS = ("none", "derivatives")
 
 

@@ -14,8 +14,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["setpoint_derivatives", "HeldSetpointTrajectory"]
-
 
 def setpoint_derivatives(
     setpoint: NDArray[np.float64], dt: float

@@ -1,0 +1,399 @@
+"""``pmol learn --from RECORD... --models M.toml --target NAME --route ROUTE --out SHIFT.csv``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from pmol.cli._args import add_input, add_output, add_quiet, positive
+from pmol.errors import InputError
+from pmol.io import atomic_path
+from pmol.models import load_vehicle_models
+from pmol.progress import cli_progress
+from pmol.references import load_route
+from pmol.reports import write_series_csv
+from pmol.scenario import ROBUST_FILTERS, TRANSFER_LAWS, lowpass_cutoff
+from pmol.signals import rms_error
+from pmol.transfer import ROUTE_TOLERANCE, learn_from_records, tracked_part
+from pmol.validate import AXES
+
+COMMAND = "learn"
+HELP = "Compute a vehicle's shift from stored flights of others and write its setpoint as CSV"
+#: library argument names -> options, for the errors the library raises
+WHERE = {"records": "--from", "cutoff_hz": "--lowpass-hz"}
+#: the limits layer's field names -> this command's options (in its messages)
+BOUND_OPTIONS = {
+    "geofence_min": "--geofence-min",
+    "geofence_max": "--geofence-max",
+    "max_overshoot": "--max-overshoot",
+    "max_shift": "--max-shift",
+}
+#: what a refused shift's message proposes, as this command's options
+CLI_FIXES = (
+    "a lower --lowpass-hz",
+    "larger --inverse-weights (e.g. 1e-4,1e-3)",
+    "--max-shift",
+    "--force to write it anyway",
+)
+
+
+def weights(text: str) -> list[float] | None:
+    """``"auto"`` or comma-separated weights >= 0 (their sum is checked against 1 later)."""
+    if text == "auto":
+        return None
+    try:
+        out = [float(w) for w in text.split(",")]
+    except ValueError:
+        out = []
+    if not out or not all(np.isfinite(w) and w >= 0 for w in out):
+        raise argparse.ArgumentTypeError(
+            f"expected 'auto' or numbers >= 0 separated by commas, found {text!r}"
+        )
+    return out
+
+
+def inverse_weights(text: str) -> tuple[float, float]:
+    """``W_S,W_D``: two numbers >= 0, not both 0."""
+    try:
+        iw = tuple(float(w) for w in text.split(","))
+    except ValueError:
+        iw = ()
+    if len(iw) != 2 or not all(np.isfinite(w) and w >= 0 for w in iw) or sum(iw) == 0:
+        raise argparse.ArgumentTypeError(
+            f"expected two numbers W_S,W_D >= 0, not both 0, found {text!r}"
+        )
+    return iw
+
+
+def point(text: str) -> np.ndarray:
+    """``X,Y,Z``: three finite numbers (m)."""
+    try:
+        out = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        out = np.zeros(0)
+    if out.shape != (3,) or not np.all(np.isfinite(out)):
+        raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z in m, found {text!r}")
+    return out
+
+
+def overshoot(text: str) -> np.ndarray:
+    """``M`` or ``MX,MY,MZ``: numbers > 0 (m), one for every axis or one per axis."""
+    try:
+        out = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        out = np.zeros(0)
+    if out.shape not in ((1,), (3,)) or not np.all(np.isfinite(out) & (out > 0)):
+        raise argparse.ArgumentTypeError(
+            f"expected a number > 0 in m or three MX,MY,MZ, found {text!r}"
+        )
+    return np.broadcast_to(out, (3,)).copy()
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_input(
+        p,
+        "--from",
+        dest="records",
+        nargs="+",
+        required=True,
+        metavar="RECORD",
+        help="Flight records of the sources (Parquet or CSV)",
+    )
+    add_input(
+        p,
+        "--models",
+        nargs="+",
+        required=True,
+        metavar="MODELS.toml",
+        help="Files with the [vehicles.NAME] models of the sources and the target",
+    )
+    p.add_argument(
+        "--target",
+        required=True,
+        metavar="NAME",
+        help="The target's vehicle name in the model files, or a model file of its own",
+    )
+    add_input(
+        p,
+        "--route",
+        required=True,
+        metavar="ROUTE",
+        help="The target's route: TOML with dt and [reference], CSV t, ref_x, ref_y, ref_z, "
+        "or a flight record (its tracked part)",
+    )
+    add_output(
+        p,
+        kind="file",
+        required=True,
+        metavar="SHIFT.csv",
+        help="CSV to write: t, ref_*, setpoint_*, shift_*",
+    )
+    p.add_argument(
+        "--law",
+        choices=TRANSFER_LAWS,
+        default="exact",
+        help="Learning law: exact, or the seed's approximate law",
+    )
+    p.add_argument(
+        "--weights",
+        type=weights,
+        default="auto",
+        help="Weights: 'auto' (inverse-variance, from the data) or one per record, summing to 1",
+    )
+    p.add_argument(
+        "--robust-filter",
+        choices=ROBUST_FILTERS,
+        default=None,
+        help="Robust filter (default: auto, chosen from the records' noise; lowpass with "
+        "--lowpass-hz is zero phase)",
+    )
+    p.add_argument(
+        "--lowpass-hz",
+        type=positive,
+        default=None,
+        metavar="HZ",
+        help="Cutoff of the robust low pass (Hz, below Nyquist; implies --robust-filter "
+        "lowpass; default: none)",
+    )
+    p.add_argument(
+        "--inverse-weights",
+        type=inverse_weights,
+        default=(1e-8, 0.0),
+        metavar="W_S,W_D",
+        help="Weights of the norm-optimal inverse, e.g. 1e-4,1e-3",
+    )
+    p.add_argument(
+        "--max-shift",
+        type=positive,
+        default=None,
+        metavar="M",
+        help="Saturation of the shift (m, per axis; a bound of the QP with the geofence "
+        "options; default: none)",
+    )
+    p.add_argument(
+        "--geofence-min",
+        type=point,
+        default=None,
+        metavar="X,Y,Z",
+        help="Lower corner of the geofence box (m, in the route's coordinates): the shift "
+        "keeps the target's predicted flight inside (a limits QP; default: none)",
+    )
+    p.add_argument(
+        "--geofence-max",
+        type=point,
+        default=None,
+        metavar="X,Y,Z",
+        help="Upper corner of the geofence box (m; default: none)",
+    )
+    p.add_argument(
+        "--max-overshoot",
+        type=overshoot,
+        default=None,
+        metavar="M",
+        help="How far (m, one or three values) the predicted flight may leave the range of "
+        "the route on each axis (a limits QP; default: none)",
+    )
+    p.add_argument(
+        "--route-tolerance",
+        type=positive,
+        default=ROUTE_TOLERANCE,
+        help="Relative residual up to which a record's route is a scaled copy of the target's",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="Write a shift that fails the flyability guard (chatters, leaves the route's "
+        "excursion or makes the predicted error worse), with a warning",
+    )
+    p.add_argument(
+        "--format",
+        dest="fig_format",
+        choices=("png", "svg", "pdf"),
+        default="png",
+        help="Format of the figure written beside SHIFT.csv",
+    )
+    p.add_argument("--no-figures", action="store_true", help="Write no figure")
+    add_quiet(p)
+
+
+def _is_record(path: str) -> bool:
+    from pmol.io import CSV_PREFIX
+
+    p = Path(path)
+    if p.suffix.lower() == ".parquet":
+        return True
+    if p.suffix.lower() == ".toml" or not p.is_file():
+        return False
+    with open(p, errors="replace") as fh:
+        return fh.readline().startswith(CSV_PREFIX.rstrip())
+
+
+def _route_of(path: str) -> tuple[np.ndarray, float, list[str]]:
+    """The target's route: a route file, or the tracked part of a flight record's ``ref``."""
+    if not _is_record(path):
+        route, dt = load_route(path)
+        return route, dt, []
+    from pmol.io import read_record
+
+    part, note = tracked_part(read_record(path), where="--route")
+    route = part.ref.copy()
+    notes = [] if note is None else [note]
+    for i in np.flatnonzero(~np.all(np.isfinite(route), axis=0)):
+        route[:, i] = 0.0
+        notes.append(f"--route: axis {AXES[i]} is not tracked in the record: no motion there")
+    return route, part.dt, notes
+
+
+def run(args: argparse.Namespace) -> int:
+    from pmol.io import read_record
+
+    route, dt, notes = _route_of(args.route)
+    kind = args.robust_filter or ("lowpass" if args.lowpass_hz is not None else "auto")
+    if kind in ("lowpass", "causal-lowpass") and args.lowpass_hz is None:
+        raise InputError("--lowpass-hz", f"a cutoff in Hz with --robust-filter {kind}", None)
+    if args.lowpass_hz is not None:
+        lowpass_cutoff("--lowpass-hz", args.lowpass_hz, dt, route.shape[0])
+    gmin, gmax = args.geofence_min, args.geofence_max
+    if gmin is not None and gmax is not None and np.any(gmin >= gmax):
+        raise InputError(
+            "--geofence-max",
+            "a box: --geofence-max above --geofence-min on every axis",
+            ",".join(f"{v:g}" for v in gmax),
+        )
+    files = list(args.models)
+    target_path = Path(args.target)
+    if target_path.suffix.lower() == ".toml" and target_path.exists():
+        target_models = load_vehicle_models([target_path], dt)
+        if len(target_models) != 1:
+            raise InputError("--target", "a model file with one vehicle", sorted(target_models))
+        target = next(iter(target_models.values()))
+        models = load_vehicle_models([f for f in files if Path(f) != target_path], dt)
+    else:
+        models = load_vehicle_models(files, dt)
+        if args.target not in models:
+            raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
+        target = models[args.target]
+    records = []
+    for k, path in enumerate(args.records):
+        part, note = tracked_part(read_record(path), where=f"record {k}")
+        records.append(part)
+        if note:
+            notes.append(note)
+    progress = cli_progress(args.quiet)
+    if progress is not None:
+        progress(f"learning from {len(records)} record(s), {route.shape[0]} samples")
+    try:
+        res = learn_from_records(
+            records,
+            models,
+            target,
+            route,
+            law=args.law,
+            weights=args.weights,
+            robust_filter=kind,
+            cutoff_hz=args.lowpass_hz,
+            max_shift=args.max_shift,
+            inverse_weights=args.inverse_weights,
+            route_tolerance=args.route_tolerance,
+            guard="warn" if args.force else "refuse",
+            fixes=CLI_FIXES,
+            geofence_min=gmin,
+            geofence_max=gmax,
+            max_overshoot=args.max_overshoot,
+            names=BOUND_OPTIONS,
+        )
+    finally:
+        if progress is not None:
+            progress.close()
+    t = np.arange(route.shape[0]) * dt
+    cols = {"t": t}
+    for group, values in (("ref", route), ("setpoint", route + res.shift), ("shift", res.shift)):
+        for i, ax in enumerate(AXES):
+            cols[f"{group}_{ax}"] = values[:, i]
+    with atomic_path(args.out) as tmp:
+        write_series_csv(cols, tmp)
+    report = _write_report(args, records, res, route, t, dt, notes)
+    print(
+        f"pmol learn: {len(records)} record(s), {route.shape[0]} samples at dt = {dt} s, "
+        f"{args.law} law, target {target.name!r}"
+    )
+    for k, (rec, lam, w) in enumerate(zip(records, res.scales, res.weights, strict=True)):
+        print(f"  record {k}: {rec.vehicle}, scale {np.round(lam, 4).tolist()}, weight {w:.4f}")
+    e1, e0 = rms_error(res.predicted_error), rms_error(res.predicted_error_without)
+    print(
+        f"predicted RMS error on the target's nominal model: {e0:.4g} m without, "
+        f"{e1:.4g} m with the shift; max |shift| {np.abs(res.shift).max():.4g} m"
+    )
+    rf = res.robust
+    print(
+        f"robust filter: {rf.kind}"
+        + (f" at {rf.cutoff_hz:.3g} Hz" if rf.cutoff_hz else "")
+        + (" (auto: the reason is in the warnings)" if rf.requested == "auto" else "")
+    )
+    g = res.guard
+    print(
+        f"flyability: {'passed' if g.ok else 'FAILED (--force)'}; max |shift| "
+        f"{g.max_abs_shift_m:.4g} m of {g.bound_m:.4g} m ({g.bound_from}), chatter "
+        f"{g.chatter_rms_m:.3g} m of {g.chatter_limit_m:.3g} m"
+    )
+    for a in res.constrained.outputs if res.constrained is not None else ():
+        print(
+            f"bound {a.field} ({a.bound}) on {a.axis}: predicted {a.peak_before:.4g} m -> "
+            f"{a.peak_after:.4g} m against {a.value:.4g} m, {a.active_samples} active samples"
+        )
+    for w in notes + res.warnings:
+        print(f"warning: {w}")
+    print(f"wrote {args.out} and {report}")
+    return 0
+
+
+def _write_report(args, records, res, route, t, dt, notes) -> Path:
+    """``SHIFT.json`` (what was learned), the figure and ``SHIFT.html`` beside ``SHIFT.csv``."""
+    from pmol.io import atomic_write_text
+    from pmol.reports import json_dumps, learn_report
+
+    out = Path(args.out)
+    meta = {
+        "target": args.target,
+        "law": args.law,
+        "dt": dt,
+        "samples": int(route.shape[0]),
+        "robust_filter": res.robust.kind,
+        "lowpass_hz": res.robust.cutoff_hz,
+        "max_shift_m": args.max_shift,
+        "geofence_min_m": None if args.geofence_min is None else args.geofence_min.tolist(),
+        "geofence_max_m": None if args.geofence_max is None else args.geofence_max.tolist(),
+        "max_overshoot_m": None if args.max_overshoot is None else args.max_overshoot.tolist(),
+        "output_activity": [
+            {**a.__dict__, "excess_after_m": a.excess_after} for a in res.constrained.outputs
+        ]
+        if res.constrained is not None
+        else [],
+        "flyability": {
+            "passed": bool(res.guard.ok),
+            "max_abs_shift_m": res.guard.max_abs_shift_m,
+            "bound_m": res.guard.bound_m,
+            "chatter_rms_m": res.guard.chatter_rms_m,
+            "chatter_limit_m": res.guard.chatter_limit_m,
+            "geofence_excess_m": res.guard.geofence_excess_m,
+        },
+        "records": [
+            {"file": str(f), "vehicle": r.vehicle, "scale": list(lam), "weight": w}
+            for f, r, lam, w in zip(args.records, records, res.scales, res.weights, strict=True)
+        ],
+        "predicted_rms_without_m": rms_error(res.predicted_error_without),
+        "predicted_rms_with_m": rms_error(res.predicted_error),
+        "max_abs_shift_m": float(np.abs(res.shift).max()),
+        "warnings": list(notes) + list(res.warnings),
+    }
+    atomic_write_text(out.with_suffix(".json"), json_dumps(meta))
+    if not args.no_figures:
+        from pmol.reports import learn_figure, save_figure
+
+        fig = learn_figure(
+            t, route, res.shift, res.predicted_error, res.predicted_error_without, res.guard
+        )
+        save_figure(fig, out.with_suffix(f".{args.fig_format}"))
+    return learn_report(out).write(out.with_suffix(".html"))

@@ -1,0 +1,199 @@
+"""``pmol node learner|vehicle|keys``: live nodes on Zenoh (see the README's live section)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from pmol.cli._args import add_input, add_output, count, finite, name, nonnegative, positive
+from pmol.errors import InputError
+
+COMMAND = "node"
+HELP = "Run a live node: the learner, or a vehicle (simulated or over MAVLink)"
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    add_input(p, "--scenario", required=True, help="Scenario file (TOML), the same for every node")
+    add_input(p, "--keys", default=None, help="Key file (TOML [keys]: name = hex secret)")
+    add_input(p, "--zenoh", default=None, help="Zenoh config file (JSON5): endpoints, TLS")
+    p.add_argument(
+        "--endpoint",
+        default="tcp/127.0.0.1:7447",
+        help="Without --zenoh: the learner listens here, vehicles connect here",
+    )
+    p.add_argument("--fleet", type=name, default="pmol", help="The <fleet> of the key expressions")
+    p.add_argument("--out", default=None, help="Directory for the record and status files")
+    p.add_argument("--timeout", type=positive, default=None, help="Give up after this many s")
+    p.add_argument("--quiet", action="store_true", help="No log lines on stderr")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="role", metavar="ROLE", help="The node to run")
+    sub.required = True
+    lp = sub.add_parser("learner", help="Learn every vehicle's shift from the sources' samples")
+    _common(lp)
+    lp.add_argument(
+        "--window", type=count(1), default=64, help="Reorder window per source (samples)"
+    )
+    lp.add_argument(
+        "--handshake",
+        action="store_true",
+        help="Print ready on stdout once listening (for orchestration)",
+    )
+    vp = sub.add_parser("vehicle", help="Fly one vehicle of the scenario")
+    _common(vp)
+    vp.add_argument(
+        "--name",
+        type=name,
+        required=True,
+        help="The vehicle: target or a source's name (source0, ...)",
+    )
+    how = vp.add_mutually_exclusive_group()
+    how.add_argument(
+        "--sim",
+        choices=["lti", "rotorpy"],
+        default=None,
+        help="Fly a simulator (lti unless --mavlink)",
+    )
+    how.add_argument(
+        "--mavlink",
+        default=None,
+        metavar="URL",
+        help="Fly a PX4/ArduPilot autopilot, e.g. udpout:127.0.0.1:14540",
+    )
+    vp.add_argument(
+        "--fast",
+        action="store_true",
+        help="Virtual clock: fly as fast as the messages allow (simulators only)",
+    )
+    vp.add_argument(
+        "--start-at",
+        type=_start_at,
+        default=None,
+        help="Unix time (s) of the target's sample 0, the same for the whole fleet; stdin: "
+        "print ready once connected, then read it from stdin (default: 2 s from now)",
+    )
+    vp.add_argument(
+        "--max-speed",
+        type=positive,
+        default=None,
+        help="Speed limit of the commanded setpoint (m/s; default: [limits])",
+    )
+    vp.add_argument(
+        "--max-accel",
+        type=positive,
+        default=None,
+        help="Acceleration limit of the commanded setpoint (m/s^2; default: [limits])",
+    )
+    vp.add_argument(
+        "--wait",
+        type=positive,
+        default=None,
+        help="Seconds a sample waits for its shift (default: dt/2)",
+    )
+    vp.add_argument(
+        "--linger",
+        type=nonnegative,
+        default=1.0,
+        help="Seconds to keep answering requests after the flight",
+    )
+    vp.add_argument("--timing", action="store_true", help="Write <name>_timing.json in --out")
+    vp.add_argument(
+        "--feedforward",
+        choices=["route", "none"],
+        default="route",
+        help="MAVLink: velocity and acceleration feedforward from the route",
+    )
+    vp.add_argument(
+        "--yaw-deg",
+        type=finite,
+        default=None,
+        help="MAVLink: yaw setpoint (deg, ENU: 0 = east; default: hold heading)",
+    )
+    kp = sub.add_parser("keys", help="Write a key file with fresh secrets for every node")
+    add_input(kp, "--scenario", required=True, help="Scenario file (TOML)")
+    add_output(kp, kind="file", required=True, help="Key file to write (TOML, mode 0600)")
+
+
+def _start_at(text: str) -> float | str:
+    if text == "stdin":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a Unix time (s) or stdin, found {text!r}"
+        ) from None
+
+
+def _logging(quiet: bool) -> None:
+    if not quiet:
+        logging.basicConfig(
+            level=logging.WARNING, format="pmol node: %(message)s", stream=sys.stderr
+        )
+
+
+def run(args: argparse.Namespace) -> int:
+    from pmol.live.learner import live_names
+    from pmol.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    if args.role == "keys":
+        from pmol.live.auth import write_keys
+
+        path = write_keys(args.out, live_names(sc))
+        print(f"wrote {path} with keys for {', '.join(live_names(sc))}")
+        return 0
+    _logging(args.quiet)
+    if args.role == "learner":
+        from pmol.live.launch import run_learner
+
+        st = run_learner(
+            sc,
+            keys=args.keys,
+            zenoh=args.zenoh,
+            endpoint=args.endpoint,
+            fleet=args.fleet,
+            out=args.out,
+            window=args.window,
+            timeout=args.timeout,
+            handshake=args.handshake,
+        )
+        done = "done" if st["done"] else "stopped"
+        print(
+            f"pmol node learner: {done}; "
+            + ", ".join(f"{k}: {v['published']} shifts" for k, v in st["learners"].items())
+            + f"; {st['drops']['total']} messages dropped"
+        )
+        return 0 if st["done"] else 1
+    from pmol.live.launch import run_vehicle
+
+    if args.fast and args.mavlink is not None:
+        raise InputError("--fast", "a simulator (a real vehicle flies in real time)", "--mavlink")
+    st = run_vehicle(
+        sc,
+        args.name,
+        sim=args.sim,
+        mavlink=args.mavlink,
+        fast=args.fast,
+        start_at=args.start_at,
+        keys=args.keys,
+        zenoh=args.zenoh,
+        endpoint=args.endpoint,
+        fleet=args.fleet,
+        out=args.out,
+        max_speed=args.max_speed,
+        max_accel=args.max_accel,
+        wait=args.wait,
+        linger=args.linger,
+        timeout=args.timeout,
+        timing=args.timing,
+        mavlink_options={"feedforward": args.feedforward, "yaw_deg": args.yaw_deg},
+    )
+    print(
+        f"pmol node vehicle {args.name}: flew {st['flown']} of {st['samples']} samples; "
+        f"{st['shifts_applied']} shifts applied, {st['flown_without_shift']} samples without; "
+        f"{st['drops']['total']} messages dropped"
+    )
+    return 0 if st["flown"] == st["samples"] else 1

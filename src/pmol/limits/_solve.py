@@ -1,0 +1,455 @@
+"""QP solvers for the banded problem: one registry, name -> adapter.
+
+Every adapter takes a :class:`~pmol.limits.BandedQP` once (its matrices) and
+then solves it for any number of :class:`~pmol.limits.QPData` (receding
+windows of one length share the structure). :data:`SOLVERS` is the one list of
+names: a solver choice anywhere (scenario, command line, docs) takes its list from it.
+
+``"piqp"`` (the default, a core dependency) is PIQP, a proximal interior-point
+method with a sparse LDL' factorisation. It was chosen by ``benchmarks/bench_limits.py``
+(``benchmarks/results/limits/``): on the limits QP at N = 1,000, 10,000 and 60,000
+samples, decoupled and coupled, it was the fastest of Clarabel, PIQP, OSQP and ProxQP at
+every size, 0.53-0.75 times the time of pmol's former hand-written banded interior point
+(0.67 decoupled and 0.53 coupled at N = 60,000), and reached a lower objective than it
+(by 6e-10 to 2e-9, relative) without any polish. ``"clarabel"`` (extra ``pmol[qp]``), an
+independent interior-point solver, reaches the same objective at 1.3-2.3 times the
+baseline's time and is kept as a cross-check. ``"osqp"`` (extra ``pmol[qp]``) is a
+first-order (ADMM) method; this QP is badly conditioned (a tiny weight on the shift, a
+low-pass model, limits on high-frequency content): at N = 1,000 it stopped at its
+iteration limit (300,000) after 80 s, 1.4e-3 above the optimum and breaking a limit by
+6.6e-4 before the repair, so it is kept for comparison only (warm started from window to
+window). ProxQP needed more than 200 s at N = 1,000 and is not offered. None of these
+uses BLAS threads, so no thread limit is needed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import sparse
+
+from pmol.errors import InputError, OptionalDependencyError
+from pmol.limits._problem import BandedQP, QPData
+
+ACCEPTED = frozenset({"solved", "solved inaccurate"})
+INFEASIBLE = frozenset({"primal infeasible", "primal infeasible inaccurate"})
+
+
+@dataclass
+class QPResult:
+    """What one solve gave: ``z`` (``None`` when the solver returned nothing usable)."""
+
+    status: str
+    z: NDArray | None
+    iterations: int
+    time: float
+    y: NDArray | None = None  # multipliers (OSQP's warm start only)
+
+
+def _set_options(settings: Any, options: Mapping[str, Any], solver: str) -> None:
+    for key, value in options.items():
+        if key.startswith("_") or not hasattr(settings, key):
+            raise InputError("solver_options", f"settings of the {solver} solver", key)
+        setattr(settings, key, value)
+
+
+class _PIQP:
+    """PIQP's sparse solver; set up once per structure, then only the vectors change."""
+
+    name = "piqp"
+    package, extra = "piqp", "core"
+
+    def __init__(self, qp: BandedQP, options: Mapping[str, Any]) -> None:
+        import piqp
+
+        self._piqp = piqp
+        self.qp = qp
+        self.P = sparse.triu(qp.H, format="csc")
+        self.E = qp.E.tocsc()
+        self.F = qp.F.tocsc()
+        self.options = {**DEFAULT_OPTIONS["piqp"], **_gap_tolerance(qp.n_variables), **options}
+        self.solver = None
+
+    def _new(self, data: QPData):
+        piqp = self._piqp
+        solver = piqp.SparseSolver()
+        _set_options(solver.settings, self.options, "piqp")
+        has_rows = self.F.shape[0] > 0
+        solver.setup(
+            self.P,
+            data.f,
+            self.E,
+            data.e,
+            self.F if has_rows else None,
+            data.lo if has_rows else None,
+            data.hi if has_rows else None,
+        )
+        return solver
+
+    def solve(self, data: QPData, warm: tuple | None = None) -> QPResult:
+        t0 = time.perf_counter()
+        if self.solver is None:
+            self.solver = self._new(data)
+        else:
+            kw = {"c": data.f, "b": data.e}
+            if self.F.shape[0]:
+                kw.update(h_l=data.lo, h_u=data.hi)
+            self.solver.update(**kw)
+        raw = self.solver.solve()
+        elapsed = time.perf_counter() - t0
+        res = self.solver.result
+        z = np.array(res.x, dtype=float)
+        status = _PIQP_STATUS.get(str(raw).split(".")[-1], str(raw))
+        info = res.info
+        if (
+            status == "maximum iterations reached"
+            and max(info.primal_res_rel, info.dual_res_rel, info.duality_gap_rel) <= 1e-8
+        ):
+            status = "solved inaccurate"  # stalled at rounding, short of a tight tolerance
+        ok = bool(np.all(np.isfinite(z)))
+        return QPResult(status, z if ok else None, int(res.info.iter), elapsed)
+
+
+def _gap_tolerance(n: int) -> dict[str, float]:
+    """PIQP's duality-gap tolerance for ``n`` variables: as tight as rounding allows.
+
+    The gap an interior point can reach is limited by rounding in the objective's ``O(n)``
+    terms: measured on the coupled limits QP, it stalls near ``4.6e-16 n`` relative (1.8e-11
+    at 39,000 variables), so ``1e-12`` is reached on small problems only and asking for it
+    on large ones runs to the iteration limit. The tolerance is four times that floor,
+    between ``1e-12`` (small problems: one more iteration, which also settles weakly active
+    bounds: KKT residual 1e-13 instead of 3e-7 on a 40-sample coupled problem) and
+    ``1e-10``.
+    """
+    eps = float(min(1e-10, max(1e-12, 2e-15 * n)))
+    return {"eps_duality_gap_abs": eps, "eps_duality_gap_rel": eps}
+
+
+_PIQP_STATUS = {
+    "PIQP_SOLVED": "solved",
+    "PIQP_MAX_ITER_REACHED": "maximum iterations reached",
+    "PIQP_PRIMAL_INFEASIBLE": "primal infeasible",
+    "PIQP_DUAL_INFEASIBLE": "dual infeasible",
+    "PIQP_NUMERICS": "numerical error",
+    "PIQP_UNSOLVED": "unsolved",
+}
+
+
+class _Clarabel:
+    """Clarabel: the dynamics as a zero cone, the finite bounds as a non-negative cone."""
+
+    name = "clarabel"
+    package, extra = "clarabel", "qp"
+
+    def __init__(self, qp: BandedQP, options: Mapping[str, Any]) -> None:
+        try:
+            import clarabel
+        except ImportError as exc:
+            raise OptionalDependencyError("clarabel", "qp", "the clarabel solver") from exc
+        self._cl = clarabel
+        self.qp = qp
+        self.P = sparse.triu(qp.H, format="csc")
+        self.E = qp.E.tocsr()
+        self.F = qp.F.tocsr()
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        _set_options(settings, {**DEFAULT_OPTIONS["clarabel"], **options}, "clarabel")
+        self.settings = settings
+
+    def solve(self, data: QPData, warm: tuple | None = None) -> QPResult:
+        cl = self._cl
+        up, dn = np.isfinite(data.hi), np.isfinite(data.lo)
+        A = sparse.vstack([self.E, self.F[up], -self.F[dn]], format="csc")
+        b = np.concatenate([data.e, data.hi[up], -data.lo[dn]])
+        cones = [cl.ZeroConeT(self.E.shape[0]), cl.NonnegativeConeT(int(up.sum() + dn.sum()))]
+        t0 = time.perf_counter()
+        solver = cl.DefaultSolver(self.P, data.f, A, b, cones, self.settings)
+        sol = solver.solve()
+        elapsed = time.perf_counter() - t0
+        z = np.asarray(sol.x, dtype=float)
+        raw = str(sol.status).split(".")[-1]
+        status = {
+            "Solved": "solved",
+            "AlmostSolved": "solved inaccurate",
+            "PrimalInfeasible": "primal infeasible",
+            "AlmostPrimalInfeasible": "primal infeasible inaccurate",
+            "MaxIterations": "maximum iterations reached",
+            "MaxTime": "time limit reached",
+        }.get(raw, raw)
+        ok = bool(z.size and np.all(np.isfinite(z)))
+        return QPResult(status, z if ok else None, int(sol.iterations), elapsed)
+
+
+class _OSQP:
+    """OSQP on the same structure, factorised once, re-bounded and warm started per window."""
+
+    name = "osqp"
+    package, extra = "osqp", "qp"
+
+    def __init__(self, qp: BandedQP, options: Mapping[str, Any]) -> None:
+        try:
+            import osqp
+        except ImportError as exc:
+            raise OptionalDependencyError("osqp", "qp", "the osqp solver") from exc
+        self.qp = qp
+        self.A = sparse.vstack([qp.E, qp.F], format="csc")
+        self.n_eq = qp.E.shape[0]
+        self.solver = osqp.OSQP()
+        zero = np.zeros(self.A.shape[0])
+        settings = {**DEFAULT_OSQP_OPTIONS, **options}
+        try:
+            self.solver.setup(
+                sparse.triu(qp.H, format="csc"),
+                np.zeros(qp.n_variables),
+                self.A,
+                zero,
+                zero,
+                **settings,
+            )
+        except (TypeError, ValueError) as exc:
+            raise InputError("solver_options", "settings of the osqp solver", str(exc)) from None
+
+    def solve(self, data: QPData, warm: tuple | None = None) -> QPResult:
+        self.solver.update(
+            q=data.f, l=np.concatenate([data.e, data.lo]), u=np.concatenate([data.e, data.hi])
+        )
+        if warm is not None and warm[0] is not None:
+            self.solver.warm_start(x=warm[0], y=warm[1])
+        t0 = time.perf_counter()
+        res = self.solver.solve(raise_error=False)
+        elapsed = time.perf_counter() - t0
+        ok = res.x is not None and bool(np.all(np.isfinite(res.x)))
+        return QPResult(
+            str(res.info.status),
+            np.array(res.x) if ok else None,
+            int(res.info.iter),
+            elapsed,
+            np.array(res.y) if ok and res.y is not None else None,
+        )
+
+    def shifted(self, r: QPResult, keep: int) -> tuple:
+        """Warm start for the window ``keep`` samples later: the previous solution, moved."""
+        if r.z is None:
+            return (None, None)
+        qp = self.qp
+        z = np.zeros_like(r.z)
+        z[: -keep * qp.block] = r.z[keep * qp.block :]
+        y = None
+        if r.y is not None:
+            y = np.zeros_like(r.y)
+            y[: self.n_eq - keep * qp.n] = r.y[keep * qp.n : self.n_eq]
+            rows = r.y[self.n_eq :].reshape(-1, qp.L, qp.nu)
+            ys = np.zeros_like(rows)
+            ys[:, : qp.L - keep] = rows[:, keep:]
+            y[self.n_eq :] = ys.ravel()
+        return (z, y)
+
+
+SOLVERS: dict[str, type] = {"piqp": _PIQP, "clarabel": _Clarabel, "osqp": _OSQP}
+"""Registry of the QP solvers, by the name a caller gives (``solver=...``)."""
+
+DEFAULT_SOLVER = "piqp"
+"""The solver used unless another is named (chosen from ``benchmarks/results/limits``)."""
+
+DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
+    "piqp": {
+        "eps_abs": 1e-10,
+        "eps_rel": 1e-10,
+        "max_iter": 100,
+    },
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+}
+"""Settings of the interior-point solvers unless ``solver_options`` overrides them.
+
+PIQP's duality-gap tolerance is set from the problem's size (``_gap_tolerance``)."""
+
+DEFAULT_OSQP_OPTIONS: dict[str, Any] = {
+    "eps_abs": 1e-7,
+    "eps_rel": 1e-7,
+    "max_iter": 100000,
+    "polishing": True,
+    "polish_refine_iter": 10,
+    "verbose": False,
+}
+"""OSQP settings used with ``solver="osqp"`` unless ``solver_options`` overrides them."""
+
+
+def make_solver(name: str, qp: BandedQP, options: Mapping[str, Any] | None = None):
+    """The adapter of solver ``name`` for the structure ``qp``.
+
+    Raises
+    ------
+    InputError
+        If ``name`` is not in :data:`SOLVERS` or an option is not a setting of that solver.
+    OptionalDependencyError
+        If the solver's package is not installed (``pip install "pmol[qp]"``).
+    """
+    if name not in SOLVERS:
+        raise InputError("solver", f"one of {list(SOLVERS)}", name)
+    return SOLVERS[name](qp, dict(options or {}))
+
+
+def check_solver(name: str) -> None:
+    """Raise as :func:`make_solver` would, before any work: unknown name or missing package."""
+    if name not in SOLVERS:
+        raise InputError("solver", f"one of {list(SOLVERS)}", name)
+    cls = SOLVERS[name]
+    try:
+        __import__(cls.package)
+    except ImportError as exc:
+        extra = cls.extra if cls.extra != "core" else "qp"
+        raise OptionalDependencyError(cls.package, extra, f"the {name} solver") from exc
+
+
+# -- the result checked exactly, repaired where the solver left an excess --------------
+MARGIN = 1e-9
+"""Relative tightening of every bound in the main QP."""
+
+REPAIR_MARGIN = 1e-6
+"""Smallest relative tightening of a repair QP."""
+
+REPAIR_MARGINS = (1e-3, 1e-2, 1e-1)
+"""Further tightenings tried, in order, when a repair QP's result still breaks a bound."""
+
+
+@dataclass
+class Check:
+    """The exact test of a candidate shift ``s`` ``(L, na)``.
+
+    Attributes
+    ----------
+    evaluate
+        ``s -> {name: values (L, ch)}``: every bounded quantity.
+    bounds
+        ``{name: (lo, hi)}``, each broadcastable to the values.
+    per_axis
+        Whether column ``j`` of every quantity depends on axis ``j`` of ``s`` alone (so the
+        repair may move each axis by its own amount).
+    """
+
+    evaluate: Callable[[NDArray], dict[str, NDArray]]
+    bounds: Mapping[str, tuple[NDArray, NDArray]]
+    per_axis: bool = True
+    na: int = 3
+    scales: dict[str, NDArray] = field(default_factory=dict)
+
+    def holds(self, q: Mapping[str, NDArray]) -> NDArray:
+        """Per axis (or one flag broadcast to every axis): every bound holds exactly."""
+        ok = np.ones(self.na if self.per_axis else 1, dtype=bool)
+        for name, (lo, hi) in self.bounds.items():
+            v = q[name]
+            if not v.shape[0]:
+                continue
+            good = np.all((v >= lo) & (v <= hi), axis=0)
+            ok &= good if self.per_axis else np.all(good)
+        return np.broadcast_to(ok, (self.na,)).copy()
+
+    def excess(self, q: Mapping[str, NDArray]) -> float:
+        """Largest violation relative to the bound's size (<= 0 where every bound holds)."""
+        worst = -np.inf
+        for name, (lo, hi) in self.bounds.items():
+            v = q[name]
+            if not v.shape[0]:
+                continue
+            scale = self._scale(name, lo, hi)
+            worst = max(worst, float(np.max(np.maximum(v - hi, lo - v) / scale)))
+        return worst
+
+    def _scale(self, name: str, lo: NDArray, hi: NDArray) -> NDArray:
+        if name not in self.scales:
+            size = np.maximum(
+                np.abs(np.where(np.isfinite(lo), lo, 0.0)),
+                np.abs(np.where(np.isfinite(hi), hi, 0.0)),
+            )
+            self.scales[name] = np.where(size > 0, size, 1.0)
+        return self.scales[name]
+
+    def factor(self, q0: Mapping[str, NDArray], q1: Mapping[str, NDArray]) -> NDArray:
+        """Smallest ``lam`` (per axis, or common) with ``(1 - lam) q0 + lam q1`` within bounds.
+
+        ``q1`` meets every bound; the quantities are affine in the shift.
+        """
+        lam = np.zeros(self.na)
+        for name, (lo, hi) in self.bounds.items():
+            a, b = q0[name], q1[name]
+            if not a.shape[0]:
+                continue
+            with np.errstate(divide="ignore", invalid="ignore"):
+                up = np.where(a > hi, (a - hi) / (a - b), 0.0)
+                dn = np.where(a < lo, (lo - a) / (b - a), 0.0)
+            need = np.max(np.maximum(up, dn), axis=0)
+            lam = np.maximum(lam, need if self.per_axis else np.max(need))
+        return np.clip(np.nan_to_num(lam, nan=1.0), 0.0, 1.0)
+
+
+def _toward(check: Check, s0: NDArray, q0: dict, s1: NDArray, q1: dict) -> NDArray:
+    """The point on ``[s0, s1]`` nearest ``s0`` (per axis where allowed) that meets every bound."""
+    lam = check.factor(q0, q1)
+    for _ in range(60):
+        s = (1.0 - lam[None, :]) * s0 + lam[None, :] * s1
+        ok = check.holds(check.evaluate(s))
+        if np.all(ok):
+            return s
+        # rounding: step a little further towards s1 where a bound still fails
+        lam = np.minimum(np.where(ok, lam, lam + 0.5 * (1.0 - lam) + 1e-16), 1.0)
+    return s1  # pragma: no cover - lam reaches 1, where s1 holds
+
+
+@dataclass
+class Repaired:
+    """The outcome of :func:`repair`: the shift (``None``: no strictly feasible point found)."""
+
+    shift: NDArray | None
+    excess: float
+    infeasible: bool = False  # a tighter QP was infeasible (the bounds leave no room)
+    solves: list = field(default_factory=list)
+
+
+def repair(
+    check: Check,
+    s0: NDArray,
+    tighter: Callable[[float], tuple[NDArray | None, object]],
+    extra: Iterable[NDArray] = (),
+) -> Repaired:
+    """Move ``s0`` towards a strictly feasible point until every bound holds exactly.
+
+    Parameters
+    ----------
+    check
+        The exact test.
+    s0
+        The solver's shift, which breaks some bound.
+    tighter
+        ``margin -> (shift or None, solver result)``: the QP with every bound tightened
+        by ``margin`` (relative); ``shift`` is ``None`` where that QP had no solution
+        (the result's ``status`` says whether it was infeasible).
+    extra
+        Further candidates known to be feasible (e.g. the route itself), tried last.
+    """
+    q0 = check.evaluate(s0)
+    viol = check.excess(q0)
+    out = Repaired(None, viol)
+    margins = (max(REPAIR_MARGIN, min(10.0 * max(viol, 0.0), 1e-3)), *REPAIR_MARGINS)
+    candidates: list = [lambda m=m: tighter(m) for m in margins]
+    candidates += [lambda s=s: (s, None) for s in extra]
+    for i, make in enumerate(candidates):
+        if out.infeasible and i < len(margins):
+            continue  # tighter still is infeasible too: only the extra candidates are left
+        s1, res = make()
+        if res is not None:
+            out.solves.append(res)
+            if s1 is None and "infeasible" in str(getattr(res, "status", "")):
+                out.infeasible = True
+        if s1 is None:
+            continue
+        q1 = check.evaluate(s1)
+        if not np.all(check.holds(q1)):
+            continue
+        out.shift = _toward(check, s0, q0, s1, q1)
+        return out
+    return out

@@ -1,0 +1,398 @@
+r"""Constrained tracking: the limits QP with output bounds and a norm-optimal ILC objective.
+
+One trial-to-trial update of constrained norm-optimal ILC (with an adjustment penalty)
+is
+
+.. math::
+
+    \min_s \; \sum_t |W_e (y_{target} - y_0 - G s)_t|^2
+          + \rho\, |s - s_{prev}|^2 + \lambda\, |s|^2
+
+subject to, per axis and sample, ``|s| <= max_shift``, speed and acceleration limits on
+the commanded setpoint ``c = ref + s`` (from rest at ``start``), and bounds on the
+predicted outputs ``y_min <= y0 + G s <= y_max`` (a geofence box, an overshoot bound;
+``+-inf`` leaves a side open). ``G`` is any :class:`~pmol.lti.DiscreteSS`
+from rest (e.g. the nominal closed loop, or its one-sample-advanced form), ``y0`` the
+output without a shift.
+
+It is the banded QP of :mod:`pmol.limits` centred on ``s_prev`` (the variables
+are the adjustment ``d = s - s_prev`` and ``G``'s states), solved by the same solvers,
+checked and repaired the same way: the returned shift meets every setpoint limit and
+every output bound on the prediction ``y0 + G s`` (computed by running ``G``) with zero
+tolerance. A decoupled ``G`` with a diagonal ``W_e`` is solved axis by axis.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pmol.errors import InputError, LearningError, OptionalDependencyError
+from pmol.limits._diagnose import check_limits
+from pmol.limits._problem import ACTIVE_RTOL, LIMITS, BandedQP, check_limit_value, quantities
+from pmol.limits._receding import Stats, axis_groups, worst_status
+from pmol.limits._result import SolverInfo
+from pmol.limits._solve import (
+    ACCEPTED,
+    DEFAULT_SOLVER,
+    INFEASIBLE,
+    MARGIN,
+    Check,
+    check_solver,
+    make_solver,
+    repair,
+)
+from pmol.lti import DiscreteSS, check_dt
+from pmol.validate import sample_period
+
+
+@dataclass(frozen=True)
+class BoundActivity:
+    """How one bound on one channel was used: samples within ``ACTIVE_RTOL`` of it, peak."""
+
+    bound: str  # "max_shift", "max_speed", "max_accel", "y_min" or "y_max"
+    channel: int
+    active_samples: int
+    peak: float
+
+
+@dataclass(frozen=True)
+class TrackingSolution:
+    """The update of one constrained trial.
+
+    Attributes
+    ----------
+    shift : ndarray, shape (N, nu)
+        The new shift ``s`` (m).
+    outputs : ndarray, shape (N, ny)
+        Its predicted outputs ``y0 + G s`` (m).
+    objective
+        The objective of the module doc at ``shift`` (m^2).
+    activity
+        One :class:`BoundActivity` per given bound and channel.
+    solver
+        Solver statistics.
+    """
+
+    shift: NDArray[np.float64]
+    outputs: NDArray[np.float64]
+    objective: float
+    activity: tuple[BoundActivity, ...]
+    solver: SolverInfo
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def active_samples(self) -> int:
+        """Bound-channel-samples active, summed."""
+        return sum(a.active_samples for a in self.activity)
+
+    def to_frame(self):
+        """The activity as a pandas DataFrame (one row per bound and channel)."""
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise OptionalDependencyError("pandas", "frame", "TrackingSolution.to_frame") from exc
+        return pd.DataFrame([a.__dict__ for a in self.activity])
+
+    def plot(self, dt: float, ax: Any = None) -> Any:
+        """Shift and predicted outputs against time (``dt`` in s); returns the axes."""
+        from matplotlib.figure import Figure
+
+        if ax is None:
+            ax = Figure(figsize=(6.0, 3.6), layout="constrained").subplots()
+        t = np.arange(self.shift.shape[0]) * dt
+        for j in range(self.outputs.shape[1]):
+            ax.plot(t, self.outputs[:, j], label=f"y[{j}] predicted")
+        for j in range(self.shift.shape[1]):
+            ax.plot(t, self.shift[:, j], "--", label=f"s[{j}]")
+        ax.set_xlabel("t (s)")
+        ax.legend()
+        return ax
+
+
+def tracking_objective(
+    G: DiscreteSS,
+    shift: ArrayLike,
+    target: ArrayLike,
+    *,
+    y0: ArrayLike | None = None,
+    s_prev: ArrayLike | None = None,
+    weight: ArrayLike | None = None,
+    rho: float = 0.0,
+    lam: float = 0.0,
+) -> float:
+    """The objective of :func:`solve_tracking_qp` at ``shift``, by running ``G`` (m^2)."""
+    s = np.asarray(shift, dtype=float)
+    tg = np.asarray(target, dtype=float)
+    e = tg - (0.0 if y0 is None else np.asarray(y0, dtype=float)) - G.run(s)
+    W = np.eye(tg.shape[1]) if weight is None else np.asarray(weight, dtype=float)
+    We = e * W if W.ndim <= 1 else e @ W.T
+    sp = 0.0 if s_prev is None else np.asarray(s_prev, dtype=float)
+    return float(np.sum(We**2) + rho * np.sum((s - sp) ** 2) + lam * np.sum(s**2))
+
+
+def _as_2d(name: str, x: ArrayLike | None, shape: tuple[int, int], default: float) -> NDArray:
+    if x is None:
+        return np.full(shape, default)
+    a = np.asarray(x, dtype=float)
+    try:
+        return np.broadcast_to(a, shape).astype(float)
+    except ValueError:
+        raise InputError(name, f"an array broadcastable to {shape}", a.shape) from None
+
+
+def solve_tracking_qp(
+    G: DiscreteSS,
+    target: ArrayLike,
+    dt: float,
+    *,
+    y0: ArrayLike | None = None,
+    s_prev: ArrayLike | None = None,
+    weight: ArrayLike | None = None,
+    rho: float = 0.0,
+    lam: float = 0.0,
+    ref: ArrayLike | None = None,
+    start: ArrayLike | None = None,
+    max_shift: float | None = None,
+    max_speed: float | None = None,
+    max_accel: float | None = None,
+    y_min: ArrayLike | None = None,
+    y_max: ArrayLike | None = None,
+    solver: str = DEFAULT_SOLVER,
+    solver_options: Mapping[str, Any] | None = None,
+) -> TrackingSolution:
+    """One constrained norm-optimal update (module doc): the shift ``s`` and its prediction.
+
+    Parameters
+    ----------
+    G
+        The model from the shift to the outputs (``nu`` inputs, ``ny`` outputs, period
+        ``dt``), from rest.
+    target
+        ``y_target`` ``(N, ny)`` (m).
+    dt
+        Sample period (s).
+    y0
+        Output without a shift ``(N, ny)`` (m, default 0).
+    s_prev
+        The last trial's shift ``(N, nu)`` (m, default 0): the QP's centre and the
+        reference of the adjustment penalty ``rho``.
+    weight
+        ``W_e``: a scalar, ``(ny,)`` (diagonal) or ``(ny, ny)`` (default the identity).
+    rho, lam
+        Weights (>= 0) of ``|s - s_prev|^2`` and ``|s|^2``; with ``rho = lam = 0`` the
+        shift on the last sample (which no output sees when ``D = 0``) is left free.
+    ref, start
+        Route ``(N, nu)`` (m) and the setpoint before the flight (default ``ref[0]``):
+        needed with ``max_speed`` or ``max_accel``, which bound ``c = ref + s``.
+    max_shift, max_speed, max_accel
+        Setpoint limits per axis (m, m/s, m/s^2); ``None`` leaves one out.
+    y_min, y_max
+        Output bounds, broadcastable to ``(N, ny)`` (m; ``-inf``/``inf`` or ``None``: open).
+    solver, solver_options
+        As in :func:`pmol.limits.constrain_shift`.
+
+    Returns
+    -------
+    TrackingSolution
+
+    Raises
+    ------
+    LimitsInfeasibleError
+        Where the setpoint limits alone cannot hold on ``ref`` (before any QP).
+    InputError
+        Where no shift within the limits meets the output bounds (naming ``y_min`` /
+        ``y_max``), or on bad arguments.
+    LearningError
+        If the solver fails on a feasible problem.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(G, DiscreteSS):
+        raise InputError("G", "a DiscreteSS", type(G).__name__)
+    dt = sample_period("dt", dt)
+    check_dt(G.dt, float(dt), "solve_tracking_qp: the model G and the data")
+    dt = float(dt)
+    nu, ny = G.n_inputs, G.n_outputs
+    tg = np.asarray(target, dtype=float)
+    if tg.ndim != 2 or tg.shape[1] != ny or tg.shape[0] < 1:
+        raise InputError("target", f"an array of shape (N, {ny})", tg.shape)
+    N = tg.shape[0]
+    y0a = _as_2d("y0", y0, (N, ny), 0.0)
+    sp = _as_2d("s_prev", s_prev, (N, nu), 0.0)
+    for name, arr in (("target", tg), ("y0", y0a), ("s_prev", sp)):
+        if not np.all(np.isfinite(arr)):
+            raise InputError(name, "finite values", "non-finite entries")
+    W = np.eye(ny) if weight is None else np.asarray(weight, dtype=float)
+    if W.ndim == 0:
+        W = np.full(ny, float(W))
+    if W.shape not in ((ny,), (ny, ny)) or not np.all(np.isfinite(W)):
+        raise InputError("weight", f"a finite ({ny},) or ({ny}, {ny}) array", W.shape)
+    rho, lam = float(rho), float(lam)
+    for name, v in (("rho", rho), ("lam", lam)):
+        if not (np.isfinite(v) and v >= 0):
+            raise InputError(name, "a finite number >= 0", v)
+    given = {name: check_limit_value(name, v) for name, v in
+             zip(LIMITS, (max_shift, max_speed, max_accel), strict=True)}  # fmt: skip
+    limits = {k: v for k, v in given.items() if v is not None}
+    needs_ref = "max_speed" in limits or "max_accel" in limits
+    if ref is None:
+        if needs_ref:
+            raise InputError("ref", "the route (N, nu) with max_speed or max_accel", None)
+        ra = np.zeros((N, nu))
+    else:
+        ra = np.asarray(ref, dtype=float)
+        if ra.shape != (N, nu) or not np.all(np.isfinite(ra)):
+            raise InputError("ref", f"a finite array of shape ({N}, {nu})", ra.shape)
+    st = ra[0].copy() if start is None else np.asarray(start, dtype=float).reshape(nu)
+    ylo = _as_2d("y_min", y_min, (N, ny), -np.inf)
+    yhi = _as_2d("y_max", y_max, (N, ny), np.inf)
+    if np.any(np.isnan(ylo)) or np.any(np.isnan(yhi)) or np.any(ylo > yhi):
+        raise InputError("y_min", "bounds with y_min <= y_max (no NaN)", "y_min > y_max")
+    check_solver(solver)
+    if needs_ref or limits.get("max_shift"):
+        check_limits(ra, limits, dt, st)
+
+    y_free = y0a + G.run(sp)  # the prediction at the centre s_prev
+    q = tg - y_free  # what G d should produce
+    r_in = rho + lam
+    p = -lam * sp / r_in if r_in > 0 else np.zeros_like(sp)
+    bounded = np.isfinite(ylo) | np.isfinite(yhi)
+    direct = bool(np.any(G.D != 0))
+    if not direct:  # y[0] = y0[0] + D s[0] = y0[0]: no shift moves it
+        out0 = y_free[0]
+        if np.any(out0 < ylo[0]) or np.any(out0 > yhi[0]):
+            raise InputError(
+                "y_min/y_max", "bounds that the output at sample 0 meets", out0.tolist(),
+                hint="no shift moves the output at t_0 (G has D = 0)",
+            )  # fmt: skip
+    stats = Stats()
+    shift = np.empty((N, nu))
+    diag_w = W.ndim == 1 or np.all(W == np.diag(np.diag(W)))
+    groups = axis_groups(G) if diag_w and nu == ny else [(list(range(nu)), G)]
+    wdiag = np.diag(W) if W.ndim == 2 else W
+    for axes, sub in groups:
+        outs = axes if len(groups) > 1 else list(range(ny))
+        Wg = (wdiag[outs] if diag_w else W) if len(groups) > 1 else W
+        shift[:, axes] = _solve_group(
+            sub, axes, outs, Wg, r_in, limits, dt, solver, solver_options or {}, stats,
+            q[:, outs], p[:, axes], sp[:, axes], ra[:, axes], st[axes],
+            y_free[:, outs], ylo[:, outs], yhi[:, outs], bounded[:, outs], direct,
+        )  # fmt: skip
+    outputs = y0a + G.run(shift)
+    activity = _activity(shift, outputs, ra, st, dt, limits, ylo, yhi)
+    info = SolverInfo(
+        solver=solver,
+        status=worst_status(stats.statuses),
+        iterations=stats.iterations,
+        time=time.perf_counter() - t_start,
+        solve_time=stats.solve_time,
+        objective=tracking_objective(G, shift, tg, y0=y0a, s_prev=sp, weight=W, rho=rho, lam=lam),
+        windows=stats.windows,
+        repaired=stats.repaired,
+        excess_before_repair=stats.excess if np.isfinite(stats.excess) else None,
+        notes=tuple(stats.notes),
+    )
+    return TrackingSolution(shift, outputs, info.objective, activity, info, info.notes)
+
+
+def _solve_group(
+    G, axes, outs, W, r_in, limits, dt, solver, options, stats, q, p, sp, ra, st,
+    y_free, ylo, yhi, bounded, direct,
+) -> NDArray:  # fmt: skip
+    N = q.shape[0]
+    scale = np.full(G.n_outputs, np.nan)
+    for j in range(G.n_outputs):
+        if bounded[:, j].any():
+            vals = np.abs(np.concatenate([ylo[:, j], yhi[:, j]]))
+            vals = vals[np.isfinite(vals)]
+            big = float(vals.max(initial=0.0))
+            scale[j] = big if big > 0 else 1.0
+    has_out = bool(np.isfinite(scale).any())
+    mask = np.ones(N)
+    qp = BandedQP(
+        G, N, dt=dt, limits=limits, input_weight=r_in, output_weight=W, output_mask=mask,
+        output_scale=scale if has_out else None,
+    )  # fmt: skip
+    backend = make_solver(solver, qp, options)
+    x0 = np.zeros(G.n_states)
+    cp = np.vstack([st, st])
+    c_known = ra + sp
+
+    def data(tighten):
+        return qp.vectors(
+            x0=x0, centre=sp, c_known=c_known, cp=cp, q=q, p=p, y_free=y_free,
+            y_lo=ylo, y_hi=yhi, tighten=tighten,
+        )  # fmt: skip
+
+    res = backend.solve(data(MARGIN))
+    stats.record(res)
+    stats.windows += 1
+    label = f" (axis {axes[0]})" if len(axes) == 1 else ""
+    if res.status in INFEASIBLE:
+        raise InputError(
+            "y_min/y_max",
+            "output bounds that some shift within the setpoint limits can meet",
+            f"none found{label}",
+            hint=f"the {solver} solver finds the QP primal infeasible; widen the output bounds",
+        )
+    if res.z is None:
+        raise LearningError(f"the {solver} solver failed (status {res.status!r}){label}")
+    s0 = sp + qp.decision(res.z)
+    first = 0 if direct else 1
+    bounds: dict[str, tuple] = {k: (-v, v) for k, v in limits.items()}
+    if has_out:
+        ch = np.flatnonzero(np.isfinite(scale))
+        bounds["outputs"] = (ylo[first:, ch], yhi[first:, ch])
+
+    def evaluate(s):
+        out = quantities(np.vstack([cp, ra + s]), s, dt)
+        if has_out:
+            out["outputs"] = (y_free + G.run(s - sp))[first:, ch]
+        return out
+
+    check = Check(evaluate, bounds, per_axis=not has_out or len(axes) == 1, na=len(axes))
+    q0 = evaluate(s0)
+    stats.excess = max(stats.excess, check.excess(q0))
+    if np.all(check.holds(q0)):
+        if res.status not in ACCEPTED:
+            stats.notes.append(f"the solver stopped with status {res.status!r}{label}")
+        return s0
+
+    def tighter(m):
+        r1 = backend.solve(data(m))
+        stats.record(r1, main=False)
+        ok = r1.status in ACCEPTED and r1.z is not None
+        return (sp + qp.decision(r1.z) if ok else None), r1
+
+    out = repair(check, s0, tighter, extra=[sp, np.zeros_like(sp)])
+    if out.shift is None:
+        raise LearningError(
+            f"the {solver} solver's result exceeds a bound by {out.excess:.3g} (relative)"
+            f"{label} and no strictly feasible point was found: the bounds leave almost no room"
+        )
+    stats.repaired += 1
+    return out.shift
+
+
+def _activity(shift, outputs, ra, st, dt, limits, ylo, yhi) -> tuple[BoundActivity, ...]:
+    q = quantities(np.vstack([st, st, ra + shift]), shift, dt)
+    act = []
+    for name, lim in limits.items():
+        for j in range(shift.shape[1]):
+            a = np.abs(q[name][:, j])
+            n = int(np.sum(a >= lim * (1.0 - ACTIVE_RTOL)))
+            act.append(BoundActivity(name, j, n, float(a.max())))
+    for name, b, sign in (("y_min", ylo, -1.0), ("y_max", yhi, 1.0)):
+        for j in range(outputs.shape[1]):
+            if not np.any(np.isfinite(b[:, j])):
+                continue
+            gap = sign * (b[:, j] - outputs[:, j])  # >= 0 where the bound holds
+            tol = ACTIVE_RTOL * np.maximum(np.abs(b[:, j]), 1.0)
+            n = int(np.sum(np.isfinite(gap) & (gap <= tol)))
+            act.append(BoundActivity(name, j, n, float(np.max(sign * outputs[:, j]) * sign)))
+    return tuple(act)

@@ -1,0 +1,211 @@
+"""The report page of ``pmol reproduce``: the seed's studies, and pmol against its figure data.
+
+Built from the folder's files alone: ``reproduce.json`` (one row per study,
+route shape and law), ``seed_comparison.json`` (distances, verdicts, the search
+of the seed's unstated choices), the overlay figures and the study folders
+(each with its own ``report.html``, linked).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pmol.reports._html import Report, figure_files, load_json
+
+_CAPTIONS = {
+    "seed_fig5_overlay": "The seed's Fig. 5 (Sec. IV): its plotted paths (black dots: the "
+    "points its figure file holds) against pmol's flights, top view (x-y) and side view (x-z).",
+    "seed_fig2_overlay": "The seed's Fig. 2 (Sec. III references) against pmol's routes.",
+}
+
+
+def _fmt(v: Any) -> Any:
+    return "-" if v is None else v
+
+
+def reproduce_report(directory: str | Path) -> Report:
+    """The page of a ``pmol reproduce`` folder."""
+    d = Path(directory)
+    rows = load_json(d / "reproduce.json")
+    cmp = load_json(d / "seed_comparison.json") if (d / "seed_comparison.json").exists() else None
+    rep = Report(
+        "The seed's studies, reproduced",
+        question=(
+            "Does pmol reproduce what the seed (Zheng, Chen, Liang, DSCC 2019) shows for "
+            "learning across scenarios (Sec. III), across vehicles (Sec. IV) and both (Sec. V), "
+            "and where it does not, why?"
+        ),
+    )
+    warnings = []
+    if cmp is not None:
+        t = cmp["table"]
+        n_match = sum(r["verdict"] == "matches" for r in t)
+        n_close = sum(r["verdict"] == "close" for r in t)
+        n_no = sum(r["verdict"] == "does not match" for r in t)
+        best = cmp["best"]
+        iv = {r["law"]: r for r in rows if r["study"] == "IV" and r["shape"] == "step"}
+        laws = "; ".join(
+            f"the {law} law gives {r['target_overshoot_m']:.3g} m (largest shift "
+            f"{r['max_shift_m']:,.0f} m)"
+            for law, r in iv.items()
+        )
+        gap = abs(best["target_overshoot_m"] - cmp["seed"]["target_overshoot_m"])
+        cut = "none" if best["cutoff_hz"] is None else f"{best['cutoff_hz']:g} Hz"
+        bound = "none" if best["max_shift"] is None else f"{best['max_shift']:g} m"
+        setting = (
+            f"{best['law']} law, robust filter {cut}, shift bound {bound}, lead {best['lead']}"
+        )
+        closest = (
+            f"the closest of {len(cmp['search'])} settings of its unstated choices ({setting}) "
+            f"gives {best['target_overshoot_m']:.3g} m with shifts up to "
+            f"{best['max_abs_shift_m']:.3g} m"
+        )
+        rep.set_answer(
+            f"Of {len(t)} comparisons with the seed's figure data, {n_match} match, {n_close} "
+            f"are close and {n_no} do not; the rest have no data in the seed's source. The "
+            "references match exactly. The seed's target overshoot "
+            f"({cmp['seed']['target_overshoot_m']:.4f} m) is not what either law gives as the "
+            "seed states it"
+            + (f" (on the 3 s step route {laws})" if laws else "")
+            + f"; {closest}"
+            + (
+                f" ({100 * best['rms_ratio']:.0f} % of the no-learning RMS error): the number is "
+                "reached, with a filter and a bound the seed does not state; see the table for "
+                "what the other settings near it do to the whole flight."
+                if gap < 0.005
+                else ", so the seed's figure is not reproduced."
+            )
+        )
+        rep.headline(
+            [
+                ("seed target overshoot", f"{cmp['seed']['target_overshoot_m']:.4f} m"),
+                ("closest pmol setting", f"{best['target_overshoot_m']:.3g} m"),
+                ("fitted segment time", f"{cmp['segment_time_s']:.3g} s"),
+                ("comparisons matching", f"{n_match} of {len(t)}"),
+            ]
+        )
+        for r in t:
+            if r["verdict"] == "does not match":
+                warnings.append(f"Sec. {r['study']}, Fig. {r['figure']}, {r['what']}: {r['why']}")
+    for r in rows:
+        if r["shape"] == "step" and r["max_shift_m"] > 100:
+            warnings.append(
+                f"Sec. {r['study']}, step route, {r['law']} law: the shift reaches "
+                f"{r['max_shift_m']:,.0f} m, alternating sample to sample. A step cannot be "
+                "tracked; this is the exact inverse of the seed's sharp route, not a flyable "
+                "setpoint (the minimum-jerk rows are)."
+            )
+    rep.warnings(warnings)
+
+    if cmp is not None:
+        sec = rep.section("Seed against pmol")
+        sec.paragraph(cmp["distance"] + "; for single numbers, the absolute difference.")
+        sec.table(
+            ["study", "fig.", "what", "seed", "pmol", "distance (m)", "verdict", "why"],
+            [
+                [
+                    r["study"],
+                    r["figure"],
+                    r["what"],
+                    _fmt(r["seed"]),
+                    _fmt(r["pmol"]),
+                    _fmt(r["distance_m"]),
+                    r["verdict"],
+                    r["why"],
+                ]
+                for r in cmp["table"]
+            ],
+            digits=3,
+        )
+        figs = figure_files(d)
+        for stem, cap in _CAPTIONS.items():
+            if stem in figs:
+                sec.figure(figs[stem], cap)
+        sec.subheading("The seed's unstated choices, searched")
+        search = sorted(
+            cmp["search"],
+            key=lambda p: abs(p["target_overshoot_m"] - cmp["seed"]["target_overshoot_m"]),
+        )
+        sec.paragraph(
+            f"Sec. IV step study with the fitted segment time ({cmp['segment_time_s']:.3g} s); "
+            f"the ten settings closest to the seed's target overshoot of "
+            f"{cmp['seed']['target_overshoot_m']:.4f} m, of {len(search)} tried."
+        )
+        sec.table(
+            [
+                "law",
+                "robust filter (Hz)",
+                "shift bound (m)",
+                "lead (samples)",
+                "target overshoot (m)",
+                "target path RMS distance (m)",
+                "RMS / no learning",
+                "largest shift (m)",
+            ],
+            [
+                [
+                    p["law"],
+                    _fmt(p["cutoff_hz"]),
+                    _fmt(p["max_shift"]),
+                    p["lead"],
+                    p["target_overshoot_m"],
+                    p["target_path_rms_m"],
+                    p["rms_ratio"],
+                    p["max_abs_shift_m"],
+                ]
+                for p in search[:10]
+            ],
+            digits=3,
+        )
+
+    sec = rep.section("Studies")
+    sec.paragraph(
+        "Each study flown with the seed's law and the exact law, on the seed's step routes "
+        "(3 s per segment) and on minimum-jerk routes through the same waypoints. Overshoot "
+        "is measured on the first step."
+    )
+    sec.table(
+        [
+            "study",
+            "route",
+            "law",
+            "training peak (m per m)",
+            "target overshoot, no learning (m)",
+            "target overshoot, learning (m)",
+            "target RMS, no learning (m)",
+            "target RMS, learning (m)",
+            "largest shift (m)",
+            "convergence",
+            "report",
+        ],
+        [
+            [
+                r["study"],
+                r["shape"],
+                r["law"],
+                r["training_peak_per_m"],
+                r["target_overshoot_nolearn_m"],
+                r["target_overshoot_m"],
+                r["rms_nolearn_m"],
+                r["rms_m"],
+                r["max_shift_m"],
+                r["convergence"],
+                f"{r['study']}-{r['shape']}-{r['law']}/report.html",
+            ]
+            for r in rows
+        ],
+        digits=3,
+    )
+    links = [
+        f"{r['study']}-{r['shape']}-{r['law']}"
+        for r in rows
+        if (d / f"{r['study']}-{r['shape']}-{r['law']}" / "report.html").exists()
+    ]
+    if links:
+        sec.html(
+            "<p>Reports of the studies: "
+            + ", ".join(f'<a href="{n}/report.html">{n}</a>' for n in links)
+            + ".</p>"
+        )
+    return rep

@@ -1,0 +1,355 @@
+"""Learning from stored flights: the seed's "learning data file".
+
+Recorded flights of other vehicles (:class:`pmol.io.FlightRecord`, one
+per source) are turned into the shift a target vehicle needs on its own route.
+A record already flown is a source with ``lead = "all"``: the whole flight is
+available, so any preview the filters need is there.
+
+The scaling ``Lambda_k`` between a record's route and the target's route is
+read off the data: per axis the least-squares factor between the two routes'
+deviations from their start points,
+``Lambda_a = <a_rec, a_tgt> / <a_tgt, a_tgt>`` with ``a = r_a - r_a[0]``
+(an axis on which neither moves keeps the scale stored in the record). A
+record whose route is not a scaled copy of the target's (relative residual
+``|a_rec - Lambda_a a_tgt| / max(|a_rec|, |a_tgt|)`` above ``tolerance``) is
+refused, naming the record, the axis and both routes' extents.
+
+Output bounds (``geofence_min``, ``geofence_max``, ``max_overshoot``: a geofence box in
+the route's coordinates and an overshoot bound, :mod:`pmol.limits`) project the
+learned shift onto them by the limits QP (with ``max_shift`` as a bound, not a
+saturation): its predicted flight on the target's nominal model, from rest at the
+route's first sample, stays inside. Bounds that no shift can meet are refused before
+anything is learned.
+
+The robust filter is chosen from the records' noise (``robust_filter="auto"``,
+:mod:`pmol.transfer`) and the shift is judged by the flyability guard
+(:mod:`pmol.transfer`) before it is returned: a shift that fails it raises
+:class:`~pmol.transfer.ShiftRefusedError` unless ``guard="warn"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pmol.errors import InputError
+from pmol.io import FlightRecord
+from pmol.lti import IDENTITY
+from pmol.models import VehicleModel
+from pmol.signals import EXPLAINED_MIN, fit_percent
+from pmol.transfer._design import design_term
+from pmol.transfer._fusion import FusionReport, inverse_variance_weights
+from pmol.transfer._guard import ShiftAssessment, assess_shift
+from pmol.transfer._laws import LearnedShift, SourceTerm
+from pmol.transfer._robust import RobustChoice, explicit_filter, learn_filtered
+from pmol.validate import AXES
+
+#: the fixes a refused shift's message names (library keywords)
+OFFLINE_FIXES = (
+    'a low pass (robust_filter="lowpass", cutoff_hz=...)',
+    "larger inverse weights (inverse_weights=(w_s, w_d), e.g. (1e-4, 1e-3))",
+    "a bound (max_shift=...)",
+    'guard="warn" to accept it anyway',
+)
+
+
+#: relative residual up to which a record's route counts as a scaled copy of the target's
+ROUTE_TOLERANCE = 1e-3
+
+
+def tracked_part(record: FlightRecord, where: str = "record") -> tuple[FlightRecord, str | None]:
+    """The part of a record where its position loop tracked the setpoint.
+
+    A complete record (every sample kept: a simulated flight, a clean log) is
+    returned as it is. A record imported from an autopilot log with dropped samples
+    (:attr:`~pmol.io.FlightRecord.drop`: ground, other modes, NaN setpoints,
+    gaps) is cut to its longest run of samples with one set of tracked axes, across
+    mode changes; the axes not tracked there are NaN, and the learner must have no
+    model for them (the caller checks). Returns the part and a note (None when
+    nothing was cut).
+    """
+    if record.is_complete:
+        return record, None
+    segs = record.segments(by_mode=False)
+    if not segs:
+        raise InputError(
+            f"{where}: samples", "a run where the position loop tracked its setpoint", "none"
+        )
+    best = max(segs, key=lambda s: (len(s.axes), s.n_samples))
+    note = (
+        f"{where}: learning on samples {best.start}..{best.stop - 1} "
+        f"({best.t_start:.2f}-{best.t_end:.2f} s, axes {''.join(best.axes)}), the longest run "
+        f"where the position loop tracked its setpoint ({record.n_samples} samples in the record)"
+    )
+    return record.select(best), note
+
+
+def _extent(x: NDArray) -> str:
+    return f"[{x.min():.4g}, {x.max():.4g}] m"
+
+
+def route_scale(
+    record_ref: NDArray,
+    target_ref: NDArray,
+    *,
+    where: str = "record",
+    tolerance: float = ROUTE_TOLERANCE,
+    default: NDArray | None = None,
+    option: str = "tolerance",
+) -> NDArray[np.float64]:
+    """Per-axis ``Lambda``: ``record_ref - record_ref[0] ~ Lambda (target_ref - target_ref[0])``.
+
+    On an axis where neither route moves the data say nothing: ``default`` (the
+    record's own stored scale) is kept there. ``option`` names the setting that
+    relaxes ``tolerance`` in the messages (the CLI passes ``--route-tolerance``).
+    """
+    rec = np.asarray(record_ref, dtype=float)
+    tgt = np.asarray(target_ref, dtype=float)
+    a, b = rec - rec[0], tgt - tgt[0]
+    lam = np.ones(3) if default is None else np.asarray(default, dtype=float).copy()
+    for i, ax in enumerate(AXES):
+        nb, na = np.linalg.norm(b[:, i]), np.linalg.norm(a[:, i])
+        extents = f"the record's {ax} spans {_extent(rec[:, i])}, the target's {_extent(tgt[:, i])}"
+        if nb <= tolerance * max(na, 1e-300) or nb < 1e-9:
+            rel = na / max(np.abs(a).max(), np.abs(b).max(), 1e-300) / np.sqrt(len(a))
+            if na > 1e-9 and rel > tolerance:
+                raise InputError(
+                    f"{where}: route {ax}",
+                    "no motion, as on the target's route",
+                    f"{na / np.sqrt(len(a)):.3g} m RMS",
+                    hint=f"{extents}; raise {option} to accept",
+                )
+            continue
+        lam[i] = float(a[:, i] @ b[:, i] / (nb**2))
+        resid = np.linalg.norm(a[:, i] - lam[i] * b[:, i]) / max(na, nb)
+        if abs(lam[i]) < 1e-9 or resid > tolerance:
+            raise InputError(
+                f"{where}: route {ax}",
+                f"a scaled copy of the target's route (relative residual <= {tolerance:g})",
+                f"residual {resid:.3g} with scale {lam[i]:.4g}",
+                hint=f"{extents}; raise {option} to accept",
+            )
+    return lam
+
+
+def explained_error(model: VehicleModel, ref: NDArray, h: NDArray, shift: NDArray) -> float:
+    """How much of a record's measured tracking error its model predicts (fit, %).
+
+    ``100 (1 - ||h - e|| / ||h - mean(h)||)`` from ``t_1`` over the model's learned
+    axes, with ``h = r - y`` measured and ``e = d - P (d + s)``, ``d = r - r_0``, the
+    error the model predicts from rest (m). 100 % when the model explains the error
+    exactly; 0 % or less when it explains nothing of it (then a shift learned from
+    ``h`` cancels error that no model accounts for).
+    """
+    dev = ref - ref[0]
+    e = dev - model.discrete.run(dev + shift)
+    m = model.learned_axes
+    fit = fit_percent(list(h[1:, m].T), list(e[1:, m].T))
+    return 100.0 if fit == -np.inf else fit  # a constant error: nothing to explain
+
+
+@dataclass
+class OfflineLearning:
+    """The shift learned from records and what it was built from."""
+
+    learned: LearnedShift
+    scales: list[NDArray[np.float64]]
+    weights: list[float]
+    fusion: FusionReport | None
+    predicted_error: NDArray[np.float64]
+    predicted_error_without: NDArray[np.float64]
+    warnings: list[str] = field(default_factory=list)
+    robust: RobustChoice | None = None
+    guard: ShiftAssessment | None = None
+    explained: list[float] = field(default_factory=list)
+    constrained: Any = None  # the limits QP's ConstrainedShift with output bounds, else None
+
+    @property
+    def shift(self) -> NDArray[np.float64]:
+        """The shift (N, 3), m."""
+        return self.learned.shift
+
+
+def learn_from_records(
+    records: Sequence,
+    models: Mapping[str, VehicleModel],
+    target: VehicleModel,
+    route: NDArray,
+    *,
+    law: str = "exact",
+    weights: Sequence[float | None] | None = None,
+    robust_filter: str = "auto",
+    cutoff_hz: float | None = None,
+    max_shift: float | None = None,
+    inverse_weights: tuple[float, float] = (1e-8, 0.0),
+    route_tolerance: float = ROUTE_TOLERANCE,
+    guard: str = "refuse",
+    fixes: Sequence[str] = (),
+    geofence_min: Any = None,
+    geofence_max: Any = None,
+    max_overshoot: Any = None,
+    names: Mapping[str, str] | None = None,
+) -> OfflineLearning:
+    """The target's shift on ``route`` (N, 3, absolute, m) from recorded flights.
+
+    Parameters
+    ----------
+    records
+        Flight records of the sources (their ``vehicle`` names a model in ``models``).
+    models
+        Nominal closed loops by vehicle name.
+    target
+        The target's nominal closed loop.
+    route
+        The target's route, sampled at the records' ``dt``.
+    weights
+        One per record, ``None`` for "auto" (default: all auto).
+    robust_filter, cutoff_hz
+        The robust filter (:data:`pmol.transfer.KINDS`; ``"auto"``: chosen from the
+        records' noise) and the cutoff (Hz) of an explicit low pass.
+    max_shift
+        Saturation (m, per axis); also the flyability guard's bound.
+    inverse_weights
+        ``(w_s, w_d)`` of the norm-optimal inverse.
+    route_tolerance
+        Relative residual up to which a record's route is a scaled copy of ``route``.
+    guard
+        ``"refuse"`` (a shift that fails the flyability guard raises
+        :class:`~pmol.transfer.ShiftRefusedError` naming ``fixes``) or ``"warn"``.
+    geofence_min, geofence_max, max_overshoot
+        Output bounds on the predicted flight (m, a number or one per axis; the geofence
+        in the route's coordinates): see the module doc.
+    names
+        How the bounds' fields are named in messages (the CLI passes its options).
+    """
+    if guard not in ("refuse", "warn"):
+        raise InputError("guard", 'one of ["refuse", "warn"]', guard)
+    route = np.asarray(route, dtype=float)
+    N = route.shape[0]
+    q = (
+        explicit_filter("lowpass", cutoff_hz, target.dt).q
+        if robust_filter == "lowpass"
+        else IDENTITY
+    )
+    if not records:
+        raise InputError("records", "at least one flight record", 0)
+    bounds = {"geofence_min": geofence_min, "geofence_max": geofence_max,
+              "max_overshoot": max_overshoot}  # fmt: skip
+    bounds = {k: v for k, v in bounds.items() if v is not None}
+    box = None
+    if bounds:  # refused before anything is learned: the QP on the zero shift decides
+        from pmol.limits import constrain_shift, output_box
+
+        box = output_box(route, route[0], names=names, **bounds)
+        lim_kw = dict(max_shift=max_shift, start=route[0], names=names, **bounds)
+        constrain_shift(target, route, np.zeros_like(route), target.dt, **lim_kw)
+    weights = [None] * len(records) if weights is None else list(weights)
+    if len(weights) != len(records):
+        raise InputError("weights", f"{len(records)} weights, one per record", len(weights))
+    terms, scales, unit, rec_refs = [], [], [], []
+    for k, rec in enumerate(records):
+        where = f"record {k} ({rec.vehicle})"
+        if rec.vehicle not in models:
+            raise InputError(
+                f"{where}: vehicle", f"one of the models {sorted(models)}", rec.vehicle
+            )
+        if not np.isclose(rec.dt, target.dt, rtol=1e-6):
+            raise InputError(f"{where}: dt", f"the route's dt = {target.dt} s", rec.dt)
+        if rec.ref.shape[0] < N:
+            raise InputError(f"{where}: samples", f"at least the route's {N}", rec.ref.shape[0])
+        ref, pos, shift = rec.ref[:N], rec.pos[:N], rec.shift[:N]
+        blank = ~np.all(np.isfinite(np.hstack([ref, pos, shift])).reshape(N, 3, 3), axis=(0, 1))
+        model = models[rec.vehicle]
+        for i in np.flatnonzero(blank):
+            if model.learned_axes[i]:
+                raise InputError(
+                    f"{where}: axis {AXES[i]}",
+                    f"data on every sample where the model of {rec.vehicle!r} has that axis",
+                    "dropped samples (not position tracking)",
+                    hint="cut the record to a tracked segment (pmol.transfer."
+                    "tracked_part), or list the axis in identification.not_identified",
+                )
+        if blank.any():  # no data and no model: nothing is learned there
+            ref, pos, shift = (np.where(blank, 0.0, a) for a in (ref, pos, shift))
+        lam = route_scale(
+            ref,
+            route,
+            where=where,
+            default=rec.scale,
+            tolerance=route_tolerance,
+            option="route_tolerance" if not fixes else "--route-tolerance",
+        )
+        scales.append(lam)
+        terms.append(SourceTerm(model, lam, ref - pos, shift, 1.0, None, f"record{k}"))
+        rec_refs.append(ref)
+        unit.append(
+            design_term(law, target, model, lam, weight=1.0, q=q, inverse_weights=inverse_weights)
+        )
+    fusion = None
+    if any(w is None for w in weights):
+        fusion = inverse_variance_weights(weights, [t.h for t in terms], unit)
+        weights = list(fusion.weights)
+    elif not np.isclose(sum(weights), 1.0, atol=1e-9):
+        raise InputError("weights", "weights that sum to 1", sum(weights))
+    terms = [
+        SourceTerm(t.model, t.scale, t.h, t.s, w, None, t.name)
+        for t, w in zip(terms, weights, strict=True)
+    ]
+    learned, choice = learn_filtered(
+        law,
+        target,
+        terms,
+        kind=robust_filter,
+        cutoff_hz=cutoff_hz,
+        route=route,
+        max_shift=None if box is not None else max_shift,  # with bounds: a QP bound
+        bound_m=max_shift,
+        inverse_weights=inverse_weights,
+        unit=unit if robust_filter == "auto" else None,
+    )
+    constrained = None
+    if box is not None:
+        constrained = constrain_shift(target, route, learned.raw, target.dt, **lim_kw)
+        learned.shift = constrained.shift
+        if constrained.solver.status != "not needed":
+            learned.warnings.append(
+                f"target: the shift was projected onto the bounds by a QP "
+                f"({constrained.active_samples + constrained.output_active_samples} active "
+                f"bound samples, nominal tracking cost {constrained.cost_unconstrained:.3g} -> "
+                f"{constrained.cost_constrained:.3g} m^2)"
+            )
+    dev = route - route[0]
+    e_with = dev - target.discrete.run(dev + learned.shift)
+    e_without = dev - target.discrete.run(dev)
+    verdict = assess_shift(
+        route,
+        learned.shift,
+        target,
+        max_shift=max_shift,
+        saturated_samples=learned.saturated_samples,
+        axes=learned.axes,
+        output_box=box,
+    )
+    warnings = list(learned.warnings)
+    explained = [explained_error(t.model, rec_refs[k], t.h, t.s) for k, t in enumerate(terms)]
+    if verdict.error_worse:
+        for k, fit in enumerate(explained):
+            if fit < EXPLAINED_MIN:
+                verdict.problems.append(
+                    f"record {k} ({records[k].vehicle}): its model explains {fit:.0f} % of its "
+                    "measured tracking error (fit of r - y, from t_1), so the shift would cancel "
+                    "error no model predicts (wind, disturbances, noise, a start off the route): "
+                    "identify that vehicle from an excited flight (pmol excite)"
+                )
+    if not verdict.ok:
+        if guard == "refuse":
+            verdict.enforce(fixes=fixes or OFFLINE_FIXES, where="target")
+        warnings.append(f"target: written although {verdict.problem_text()} (guard = warn)")
+    return OfflineLearning(
+        learned, scales, weights, fusion, e_with, e_without, warnings, choice, verdict, explained,
+        constrained,
+    )  # fmt: skip
