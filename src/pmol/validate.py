@@ -18,6 +18,7 @@ Constants
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import os
@@ -80,6 +81,29 @@ _DEFAULT_BUDGET = 4 * 2**30  # 4 GiB
 
 #: Largest TOML file read (scenario and model files are a few kB).
 MAX_TOML_BYTES = 16 * 2**20
+
+
+def options_of(cls: type, given: Any, fields: Mapping[str, Any], where: str) -> Any:
+    """The value object ``cls`` of a call: ``given`` (an instance), or one made of
+    ``fields`` (the keywords of the call, names of ``cls``'s fields); not both."""
+    if given is not None:
+        if fields:
+            raise InputError(where, f"a {cls.__name__} or its fields as keywords, not both",
+                             sorted(fields))  # fmt: skip
+        if not isinstance(given, cls):
+            raise InputError(where, f"a {cls.__name__}", type(given).__name__)
+        return given
+    known = {f.name for f in dataclasses.fields(cls)}
+    for key in fields:
+        if key not in known:
+            raise TypeError(f"{where}() got an unexpected keyword argument {key!r}")
+    return cls(**fields)
+
+
+def empty_axes(lo: Any, hi: Any) -> np.ndarray:
+    """The axes where the box ``[lo, hi]`` is empty: the one rule of geofences and output
+    boxes, ``lo < hi`` strictly on every axis (NaN counts as empty)."""
+    return np.flatnonzero(~(np.asarray(lo, dtype=float) < np.asarray(hi, dtype=float)))
 
 
 def read_toml(path: str | os.PathLike) -> dict[str, Any]:

@@ -115,6 +115,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("auto", *SETPOINT_TOPICS),
         help="For a .ulg log: the setpoint topic (auto: the one the position loop consumed)",
     )
+    _add_plot_options(parser)
+
+
+def _add_plot_options(parser: argparse.ArgumentParser):
+    """The options of pmol identify about its plot and report."""
     add_output(
         parser,
         "--plot",

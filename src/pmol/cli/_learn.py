@@ -17,7 +17,7 @@ from pmol.reports import write_series_csv
 from pmol.scenario import ROBUST_FILTERS, TRANSFER_LAWS, lowpass_cutoff
 from pmol.signals import rms_error
 from pmol.transfer import ROUTE_TOLERANCE, learn_from_records, tracked_part
-from pmol.validate import AXES
+from pmol.validate import AXES, empty_axes
 
 COMMAND = "learn"
 HELP = "Compute a vehicle's shift from stored flights of others and write its setpoint as CSV"
@@ -130,6 +130,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="SHIFT.csv",
         help="CSV to write: t, ref_*, setpoint_*, shift_*",
     )
+    _add_learning_options(p)
+
+
+def _add_learning_options(p: argparse.ArgumentParser):
+    """The options of pmol learn after its inputs and outputs: the law, filters, limits."""
     p.add_argument(
         "--law",
         choices=TRANSFER_LAWS,
@@ -256,7 +261,7 @@ def run(args: argparse.Namespace) -> int:
     if args.lowpass_hz is not None:
         lowpass_cutoff("--lowpass-hz", args.lowpass_hz, dt, route.shape[0])
     gmin, gmax = args.geofence_min, args.geofence_max
-    if gmin is not None and gmax is not None and np.any(gmin >= gmax):
+    if gmin is not None and gmax is not None and empty_axes(gmin, gmax).size:
         raise InputError(
             "--geofence-max",
             "a box: --geofence-max above --geofence-min on every axis",

@@ -25,8 +25,8 @@ Excitation
 from pmol.identification._arguments import MAX_ORDER, METHODS
 from pmol.identification._band import excited_band
 from pmol.identification._empirical import empirical_response
-from pmol.identification._excitation import KINDS, PHASES, design_excitation
-from pmol.identification._fit import identify, identify_record
+from pmol.identification._excitation import KINDS, PHASES, ExcitationOptions, design_excitation
+from pmol.identification._fit import IdentifyOptions, identify, identify_record
 from pmol.identification._model import IdentifiedModel
 from pmol.identification._quality import (
     damping,
@@ -44,9 +44,11 @@ __all__ = [
     "METHODS",
     "excited_band",
     "empirical_response",
+    "ExcitationOptions",
     "KINDS",
     "PHASES",
     "design_excitation",
+    "IdentifyOptions",
     "identify",
     "identify_record",
     "IdentifiedModel",

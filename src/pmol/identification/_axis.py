@@ -56,18 +56,7 @@ def identify_axis(
         return AxisStatus(ax, False, f"no acceptable model ({reasons})", times), None, None
     cands = []
     dropped: dict[str, str] = {}
-    if coupling:
-        for j in range(3):
-            if j == i:
-                continue
-            ok = all(np.all(np.isfinite(ud[a:b, j])) for a, b in seg.segments)
-            ex = max(float(np.ptp(ud[a:b, j])) if ok else 0.0 for a, b in seg.segments)
-            if ok and ex >= MIN_EXCITATION:
-                cands.append(j)
-            elif ok and ex > 0:
-                dropped[AXES[j]] = f"its setpoint moves by {ex:.2g} m only on the {ax} segments"
-            elif not ok:
-                dropped[AXES[j]] = f"its setpoint is not defined on the {ax} segments"
+    _coupling_candidates(i, seg, ud, coupling, ax, cands, dropped)
     kept: dict[int, dict] = {}
     if cands:
         cand, kept, more = add_couplings(cand, data, cands, ctx, thresh)
@@ -112,49 +101,10 @@ def identify_axis(
                 f"DC gain {dc:.3f}: a position loop with integral action has 1 "
                 "(without free_dc it is fixed to 1)"
             )
-    if cand.fast_limit:
-        warnings.append(
-            f"the loop settles within a sample: its pole sits at the fastest the log resolves "
-            f"({abs(direct.poles[0]):.3g} rad/s at dt = {ctx.dt:g} s); the model is a "
-            "one-sample lag"
-        )
-    elif cand.fast is not None:
-        warnings.append(cand.fast)
-    zeros = np.roots(np.trim_zeros(direct.num, "f")) if np.count_nonzero(direct.num) > 1 else []
-    rhp = [z for z in np.atleast_1d(zeros) if z.real > 0]
-    if rhp:
-        fz = ", ".join(f"{abs(z) / (2 * math.pi):.3g}" for z in rhp)
-        warnings.append(
-            f"non-minimum-phase zero(s) at {fz} Hz (the trusted band ends at "
-            f"{cand.band[1]:.3g} Hz): an inverse of this model must be stable (non-causal), "
-            "with preview"
-        )
-    if cand.underdamped is not None:
-        warnings.append(cand.underdamped + " (kept: allow_resonance=True)")
-    elif cand.resonance is not None:
-        lo, hi = cand.band
-        where = "inside" if cand.peak_f is not None and lo <= cand.peak_f <= hi else "outside"
-        warnings.append(
-            f"{cand.resonance}, {where} the trusted band {lo:.3g}-{hi:.3g} Hz: the vehicle "
-            "may amplify setpoints there; keep learned shifts below the band's upper edge"
-        )
+    _shape_warnings(ctx, cand, direct, warnings)
     tau = (ctx.delay - 1) * ctx.dt
     num, den = _with_dead_time(direct.num, direct.den, tau)
-    coupling_models = {}
-    for j, info in kept.items():
-        pr = fit.paths[info["k"]]
-        cn, cd = _with_dead_time(pr.num, pr.den, tau)
-        coupling_models[AXES[j]] = CouplingModel(
-            name=f"{AXES[j]}{ax}",
-            num=cn,
-            den=cd,
-            poles=pr.poles,
-            pole_std=fit.pole_std(info["k"]),
-            dc_gain=pr.dc_gain,
-            contribution=info["contrib"],
-            p_value=info["p"],
-            held_out_gain=info["gain"],
-        )
+    coupling_models = _coupling_models(ax, fit, kept, tau)
     held = [
         (float(t[a + s.n_est]), float(t[b - 1]))
         for (a, b), s in zip(seg.segments, data.segs, strict=True)
@@ -191,6 +141,72 @@ def identify_axis(
     for (a, b), h, s_u in zip(seg.segments, cand.yhat, data.segs, strict=True):
         yhat[a:b] = h + (y[a, i] - s_u.y[0])  # back to the record's coordinates
     return AxisStatus(ax, True, "", times), model, yhat
+
+
+def _coupling_candidates(i, seg: AxisSegments, ud, coupling, ax, cands, dropped):
+    """The other axes whose setpoints move enough on this axis' segments to test as couplings."""
+    if coupling:
+        for j in range(3):
+            if j == i:
+                continue
+            ok = all(np.all(np.isfinite(ud[a:b, j])) for a, b in seg.segments)
+            ex = max(float(np.ptp(ud[a:b, j])) if ok else 0.0 for a, b in seg.segments)
+            if ok and ex >= MIN_EXCITATION:
+                cands.append(j)
+            elif ok and ex > 0:
+                dropped[AXES[j]] = f"its setpoint moves by {ex:.2g} m only on the {ax} segments"
+            elif not ok:
+                dropped[AXES[j]] = f"its setpoint is not defined on the {ax} segments"
+
+
+def _shape_warnings(ctx: FitContext, cand, direct, warnings):
+    """What the direct path's shape warns about (fast poles, unstable zeros, damping)."""
+    if cand.fast_limit:
+        warnings.append(
+            f"the loop settles within a sample: its pole sits at the fastest the log resolves "
+            f"({abs(direct.poles[0]):.3g} rad/s at dt = {ctx.dt:g} s); the model is a "
+            "one-sample lag"
+        )
+    elif cand.fast is not None:
+        warnings.append(cand.fast)
+    zeros = np.roots(np.trim_zeros(direct.num, "f")) if np.count_nonzero(direct.num) > 1 else []
+    rhp = [z for z in np.atleast_1d(zeros) if z.real > 0]
+    if rhp:
+        fz = ", ".join(f"{abs(z) / (2 * math.pi):.3g}" for z in rhp)
+        warnings.append(
+            f"non-minimum-phase zero(s) at {fz} Hz (the trusted band ends at "
+            f"{cand.band[1]:.3g} Hz): an inverse of this model must be stable (non-causal), "
+            "with preview"
+        )
+    if cand.underdamped is not None:
+        warnings.append(cand.underdamped + " (kept: allow_resonance=True)")
+    elif cand.resonance is not None:
+        lo, hi = cand.band
+        where = "inside" if cand.peak_f is not None and lo <= cand.peak_f <= hi else "outside"
+        warnings.append(
+            f"{cand.resonance}, {where} the trusted band {lo:.3g}-{hi:.3g} Hz: the vehicle "
+            "may amplify setpoints there; keep learned shifts below the band's upper edge"
+        )
+
+
+def _coupling_models(ax, fit, kept, tau):
+    """The couplings kept, as :class:`CouplingModel` with the direct path's dead time."""
+    coupling_models = {}
+    for j, info in kept.items():
+        pr = fit.paths[info["k"]]
+        cn, cd = _with_dead_time(pr.num, pr.den, tau)
+        coupling_models[AXES[j]] = CouplingModel(
+            name=f"{AXES[j]}{ax}",
+            num=cn,
+            den=cd,
+            poles=pr.poles,
+            pole_std=fit.pole_std(info["k"]),
+            dc_gain=pr.dc_gain,
+            contribution=info["contrib"],
+            p_value=info["p"],
+            held_out_gain=info["gain"],
+        )
+    return coupling_models
 
 
 def _held_motion_share(data: AxisData) -> float:

@@ -38,6 +38,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +47,7 @@ from scipy import signal
 from pmol import validate
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io import atomic_path
+from pmol.validate import options_of
 
 AXES = "".join(validate.AXES)
 #: excitation signals
@@ -219,27 +221,37 @@ def _crest(x: NDArray) -> float:
     return float(np.max(np.abs(x)) / rms) if rms > 0 else math.nan
 
 
+@dataclass(frozen=True)
+class ExcitationOptions:
+    """What :func:`design_excitation` takes as options (its keywords; see there)."""
+
+    kind: str = "multisine"
+    band_hz: tuple[float, float] = (0.1, 2.0)
+    amplitude: float = 0.5
+    max_speed: float = 2.0
+    max_accel: float = 4.0
+    axes: str = "xyz"
+    phases: str = "schroeder"
+    rest: float = 1.0
+    fade: float | None = None
+    grid: str = "log"
+    lines_per_decade: float = 40.0
+
+
 def design_excitation(
     dt: float,
     duration: float,
+    options: ExcitationOptions | None = None,
     *,
-    kind: str = "multisine",
-    band_hz: tuple[float, float] = (0.1, 2.0),
-    amplitude: float = 0.5,
-    max_speed: float = 2.0,
-    max_accel: float = 4.0,
-    axes: str = "xyz",
     rng: np.random.Generator | None = None,
-    phases: str = "schroeder",
-    rest: float = 1.0,
-    fade: float | None = None,
-    grid: str = "log",
-    lines_per_decade: float = 40.0,
+    **fields: Any,
 ) -> Excitation:
     """Design an excitation route (setpoint deviation) for identification.
 
     Parameters
     ----------
+    options, **fields
+        A :class:`ExcitationOptions`, or its fields as keywords (below).
     dt
         Sample period (s).
     duration
@@ -281,6 +293,10 @@ def design_excitation(
         For a bad argument (named), or a band that holds no frequency line
         for some axis at this duration.
     """
+    o = options_of(ExcitationOptions, options, fields, "design_excitation")
+    kind, band_hz, amplitude, max_speed = o.kind, o.band_hz, o.amplitude, o.max_speed
+    max_accel, axes, phases, rest, fade = o.max_accel, o.axes, o.phases, o.rest, o.fade
+    grid, lines_per_decade = o.grid, o.lines_per_decade
     dt = validate.sample_period("dt", dt)
     duration = validate.positive("duration", duration)
     amplitude = validate.positive("amplitude", amplitude)
@@ -353,48 +369,10 @@ def design_excitation(
             hh, aa = h[k :: len(active)], amp[k :: len(active)]
             freqs[j] = hh / T
             ww = 2 * np.pi * hh / T
-            if phases == "schroeder":
-                # Schroeder phases for the power of position, speed and acceleration:
-                # keep the set that allows the largest scale under the three limits
-                ph = [_schroeder(hh, (aa * ww**p) ** 2) for p in (0, 1, 2)]
-            else:
-                ph = [rng.uniform(0, 2 * np.pi, hh.size) for _ in range(8)]
-            best, best_scale = None, -1.0
-            for phi in ph:
-                spec = np.zeros(n_act // 2 + 1, dtype=complex)
-                spec[hh] = 0.5 * n_act * aa * np.exp(1j * (phi - np.pi / 2))
-                x = np.fft.irfft(spec, n_act)  # = sum_k aa_k sin(2 pi hh_k t / T + phi_k)
-                v = np.fft.irfft(_deriv(spec, hh, ww, 1), n_act)
-                acc = np.fft.irfft(_deriv(spec, hh, ww, 2), n_act)
-                scale = min(
-                    amplitude / np.abs(x).max(),
-                    max_speed / np.abs(v).max(),
-                    max_accel / np.abs(acc).max(),
-                )
-                if scale > best_scale:
-                    best, best_scale = x, scale
-            raw[:, j] = best
+            limits = (amplitude, max_speed, max_accel)
+            raw[:, j] = _multisine_axis(hh, aa, ww, n_act, phases, rng, limits)
     else:
-        tc = max(dt, round(0.4 / f_hi / dt) * dt)
-        ck = int(round(tc / dt))
-        nbits = max(3, math.ceil(math.log2(1.0 / (f_lo * tc) + 1)))
-        state = rng.integers(0, 2, nbits)
-        if not state.any():
-            state[0] = 1
-        seq = signal.max_len_seq(nbits, state=state)[0].astype(float) * 2 - 1
-        period = seq.size
-        reps = math.ceil(n_act / (period * ck)) + 1
-        for k, j in enumerate(active):
-            s = np.roll(seq, -(k * period // len(active)))
-            raw[:, j] = np.repeat(np.tile(s, reps), ck)[:n_act]
-        t1 = max(dt, 2 * amplitude / max_speed)
-        t2 = max(dt, 4 * amplitude / (t1 * max_accel))
-        for tk in (t1, t2):
-            # a kernel longer than the signal would change its length (np.convolve "same"
-            # returns the longer of the two); the final scaling enforces the limits anyway
-            m = min(max(1, int(round(tk / dt))), max(1, n_act // 2))
-            kern = np.ones(m) / m
-            raw = np.column_stack([np.convolve(raw[:, c], kern, mode="same") for c in range(3)])
+        raw = _prbs(dt, (f_lo, f_hi), rng, n_act, active, (amplitude, max_speed, max_accel))
     crest = np.full(3, np.nan)
     win = _smoothstep(t_act / fade) * _smoothstep((T - dt - t_act) / fade)
     full = win >= 1.0 - 1e-12
@@ -438,3 +416,59 @@ def design_excitation(
         limiting=limiting,
         limits={"amplitude": amplitude, "max_speed": max_speed, "max_accel": max_accel},
     )
+
+
+def _multisine_axis(hh, aa, ww, n_act: int, phases: str, rng, limits) -> NDArray:
+    """One axis of a multisine: harmonics ``hh`` with amplitudes ``aa`` (rad/s ``ww``), the
+    phases (Schroeder's or random) allowing the largest scale under the three ``limits``."""
+    amplitude, max_speed, max_accel = limits
+    if phases == "schroeder":
+        # Schroeder phases for the power of position, speed and acceleration:
+        # keep the set that allows the largest scale under the three limits
+        ph = [_schroeder(hh, (aa * ww**p) ** 2) for p in (0, 1, 2)]
+    else:
+        ph = [rng.uniform(0, 2 * np.pi, hh.size) for _ in range(8)]
+    best, best_scale = None, -1.0
+    for phi in ph:
+        spec = np.zeros(n_act // 2 + 1, dtype=complex)
+        spec[hh] = 0.5 * n_act * aa * np.exp(1j * (phi - np.pi / 2))
+        x = np.fft.irfft(spec, n_act)  # = sum_k aa_k sin(2 pi hh_k t / T + phi_k)
+        v = np.fft.irfft(_deriv(spec, hh, ww, 1), n_act)
+        acc = np.fft.irfft(_deriv(spec, hh, ww, 2), n_act)
+        scale = min(
+            amplitude / np.abs(x).max(),
+            max_speed / np.abs(v).max(),
+            max_accel / np.abs(acc).max(),
+        )
+        if scale > best_scale:
+            best, best_scale = x, scale
+    return best
+
+
+def _prbs(dt: float, band, rng, n_act: int, active, limits) -> NDArray:
+    """A smoothed maximum-length PRBS on the ``active`` axes (``n_act`` samples), shifted in
+    phase from axis to axis, for the ``band`` (Hz) and the three ``limits``."""
+    f_lo, f_hi = band
+    amplitude, max_speed, max_accel = limits
+    raw = np.zeros((n_act, 3))
+    tc = max(dt, round(0.4 / f_hi / dt) * dt)
+    ck = int(round(tc / dt))
+    nbits = max(3, math.ceil(math.log2(1.0 / (f_lo * tc) + 1)))
+    state = rng.integers(0, 2, nbits)
+    if not state.any():
+        state[0] = 1
+    seq = signal.max_len_seq(nbits, state=state)[0].astype(float) * 2 - 1
+    period = seq.size
+    reps = math.ceil(n_act / (period * ck)) + 1
+    for k, j in enumerate(active):
+        s = np.roll(seq, -(k * period // len(active)))
+        raw[:, j] = np.repeat(np.tile(s, reps), ck)[:n_act]
+    t1 = max(dt, 2 * amplitude / max_speed)
+    t2 = max(dt, 4 * amplitude / (t1 * max_accel))
+    for tk in (t1, t2):
+        # a kernel longer than the signal would change its length (np.convolve "same"
+        # returns the longer of the two); the final scaling enforces the limits anyway
+        m = min(max(1, int(round(tk / dt))), max(1, n_act // 2))
+        kern = np.ones(m) / m
+        raw = np.column_stack([np.convolve(raw[:, c], kern, mode="same") for c in range(3)])
+    return raw

@@ -61,6 +61,7 @@ The constants that govern these steps (:data:`METHODS`, :data:`MAX_ORDER`,
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -77,7 +78,7 @@ from pmol.identification._arguments import (
 from pmol.identification._axis import identify_axis
 from pmol.identification._candidate import FitContext
 from pmol.identification._model import AxisModel, AxisStatus, IdentifiedModel
-from pmol.validate import AXES
+from pmol.validate import AXES, options_of
 
 
 def _delayed(u: NDArray, samples: int) -> NDArray:
@@ -90,33 +91,43 @@ def _delayed(u: NDArray, samples: int) -> NDArray:
 
 
 # -------------------------------------------------------------- the driver
+@dataclass(frozen=True)
+class IdentifyOptions:
+    """What :func:`identify` takes as options (its keywords; see there)."""
+
+    order: int | str = "auto"
+    coupling: bool = True
+    holdout: float = 0.3
+    method: str = "oe"
+    delay: int = 1
+    axes: str | None = None
+    coupling_threshold: float = 0.01
+    min_fit: float = 50.0
+    free_dc: bool = False
+    offset: bool = True
+    dc_gain_range: tuple[float, float] | None = (0.5, 2.0)
+    allow_resonance: bool = False
+
+
 def identify(
     u: Any,
     y: Any,
     dt: float,
+    options: IdentifyOptions | None = None,
     *,
-    order: int | str = "auto",
-    coupling: bool = True,
-    holdout: float = 0.3,
-    method: str = "oe",
-    delay: int = 1,
-    axes: str | None = None,
-    coupling_threshold: float = 0.01,
-    min_fit: float = 50.0,
-    free_dc: bool = False,
-    offset: bool = True,
-    dc_gain_range: tuple[float, float] | None = (0.5, 2.0),
-    allow_resonance: bool = False,
     segments: Any = "auto",
     controlled: Any = None,
     ground: Any = None,
     t: Any = None,
     source: str = "",
+    **fields: Any,
 ) -> IdentifiedModel:
     """Identify the closed loop from position setpoints ``u`` to positions ``y``.
 
     Parameters
     ----------
+    options, **fields
+        An :class:`IdentifyOptions`, or its fields as keywords (below).
     u
         ``(N, 3)`` commanded position setpoint (m); NaN where not defined.
     y
@@ -188,6 +199,10 @@ def identify(
     ModelError
         When no axis could be identified; the message gives every axis' reason.
     """
+    o = options_of(IdentifyOptions, options, fields, "identify")
+    order, coupling, holdout, method, delay = o.order, o.coupling, o.holdout, o.method, o.delay
+    axes, coupling_threshold, min_fit, free_dc = o.axes, o.coupling_threshold, o.min_fit, o.free_dc
+    offset, dc_gain_range, allow_resonance = o.offset, o.dc_gain_range, o.allow_resonance
     u, y, dt, order, holdout, delay = check_args(
         u, y, dt, order, holdout, method, delay, coupling_threshold, min_fit
     )

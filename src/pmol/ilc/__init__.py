@@ -1,7 +1,8 @@
 """Iterative learning control: a vehicle learns its shift over repeated trials of one route.
 
 Trials
-    :func:`run_trials` (fly, update the shift, fly again) gives a :class:`TrialsResult`;
+    :func:`run_trials` (fly, update the shift, fly again; :class:`TrialOptions`) gives a
+    :class:`TrialsResult`;
     :func:`rms_error`. Constrained trials: :class:`TrialBounds`, :func:`constrained_update`
     (one QP per trial through :func:`pmol.limits.solve_tracking_qp`), :class:`TrialActivity`.
 The laws
@@ -18,10 +19,10 @@ Convergence
     :func:`ilc_convergence`: the frequency-domain and lifted conditions of a law on a model.
 """
 
-from pmol.ilc._constrained import TrialActivity, TrialBounds, constrained_update
+from pmol.ilc._constrained import TrialActivity, TrialBounds, UpdateOptions, constrained_update
 from pmol.ilc._convergence import ilc_convergence
 from pmol.ilc._gradient import adjoint, hinf_norm, lifted_norm, step_bound
-from pmol.ilc._laws import GAIN_CHECKS, GAINS, KINDS, IlcLaw, block_toeplitz
+from pmol.ilc._laws import GAIN_CHECKS, GAINS, KINDS, IlcGains, IlcLaw, block_toeplitz
 from pmol.ilc._ltv import (
     LtvIlcLaw,
     LtvModel,
@@ -31,11 +32,12 @@ from pmol.ilc._ltv import (
     run_ltv_trials,
 )
 from pmol.ilc._norm_optimal import NormOptimalSolver
-from pmol.ilc._trials import TrialsResult, run_trials
+from pmol.ilc._trials import TrialOptions, TrialsResult, run_trials
 
 __all__ = [
     "TrialActivity",
     "TrialBounds",
+    "UpdateOptions",
     "constrained_update",
     "ilc_convergence",
     "adjoint",
@@ -44,6 +46,7 @@ __all__ = [
     "step_bound",
     "GAINS",
     "GAIN_CHECKS",
+    "IlcGains",
     "IlcLaw",
     "KINDS",
     "block_toeplitz",
@@ -54,6 +57,7 @@ __all__ = [
     "rotorpy_predictor",
     "run_ltv_trials",
     "NormOptimalSolver",
+    "TrialOptions",
     "TrialsResult",
     "run_trials",
 ]

@@ -57,6 +57,7 @@ from pmol.limits import (
     solve_tracking_qp,
 )
 from pmol.lti import DiscreteSS
+from pmol.validate import empty_axes, options_of
 
 #: the bounds a trial can have, in the order of the tables
 BOUND_NAMES = ("max_shift", "max_speed", "max_accel", "y_min", "y_max")
@@ -165,8 +166,9 @@ class TrialBounds:
             band_hi = np.maximum(r.max(axis=0), 0.0) + o
             lo_from[band_lo > lo], hi_from[band_hi < hi] = "max_overshoot", "max_overshoot"
             lo, hi = np.maximum(lo, band_lo), np.minimum(hi, band_hi)
+        empty = set(empty_axes(lo, hi).tolist())
         for j in range(ny):
-            if lo[j] > hi[j]:
+            if j in empty:
                 raise InputError(
                     f"{w}{hi_from[j]}",
                     f"a box that is not empty on channel {j} (with {w}{lo_from[j]})",
@@ -223,26 +225,36 @@ class TrialActivity:
         return self.violation / max(abs(self.limit), 1.0)
 
 
+@dataclass(frozen=True)
+class UpdateOptions:
+    """What :func:`constrained_update` takes as options (its keywords; see there)."""
+
+    rho: float = 0.0
+    step: float = 1.0
+    weight: ArrayLike | None = None
+    route: ArrayLike | None = None
+    start: ArrayLike | None = None
+    s_hat: ArrayLike | None = None
+    solver: str = DEFAULT_SOLVER
+
+
 def constrained_update(
     G: DiscreteSS,
     ref: ArrayLike,
     h: ArrayLike,
     s: ArrayLike,
     bounds: TrialBounds,
+    options: UpdateOptions | None = None,
     *,
     lam: float,
-    rho: float = 0.0,
-    step: float = 1.0,
-    weight: ArrayLike | None = None,
-    route: ArrayLike | None = None,
-    start: ArrayLike | None = None,
-    s_hat: ArrayLike | None = None,
-    solver: str = DEFAULT_SOLVER,
+    **fields: Any,
 ) -> TrackingSolution:
     """The next trial's shift by the QP of the module doc.
 
     Parameters
     ----------
+    options, **fields
+        A :class:`UpdateOptions`, or its fields as keywords (below).
     G
         Nominal model from the learned signal ``(N, nu)`` to the outputs ``(N, ny)``.
     ref
@@ -275,6 +287,9 @@ def constrained_update(
     TrackingSolution
         ``shift`` is ``s_{j+1}``, ``outputs`` its predicted output.
     """
+    o = options_of(UpdateOptions, options, fields, "constrained_update")
+    rho, step, weight, route, start, s_hat = o.rho, o.step, o.weight, o.route, o.start, o.s_hat
+    solver = o.solver
     r = np.asarray(ref, dtype=float)
     h = np.asarray(h, dtype=float)
     s = np.asarray(s, dtype=float)

@@ -103,7 +103,22 @@ from pmol.lti import (
     static_gain,
 )
 from pmol.models import VehicleModel
-from pmol.validate import gain_matrix, nonnegative, positive
+from pmol.validate import gain_matrix, nonnegative, options_of, positive
+
+
+@dataclass(frozen=True)
+class IlcGains:
+    """What :func:`design` takes as options (its keywords; see there)."""
+
+    q: ZeroPhaseFIR | float | None = None
+    kp: ArrayLike | None = None
+    kd: ArrayLike | None = None
+    gamma: float | None = None
+    lam: float | None = None
+    mu: float | None = None
+    rho: float | None = None
+    alpha: float | None = None
+    beta: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,18 +164,11 @@ class IlcLaw:
         cls,
         kind: str,
         model: VehicleModel,
+        options: IlcGains | None = None,
         *,
-        q: ZeroPhaseFIR | float | None = None,
-        kp: ArrayLike | None = None,
-        kd: ArrayLike | None = None,
-        gamma: float | None = None,
-        lam: float | None = None,
-        mu: float | None = None,
-        rho: float | None = None,
-        alpha: float | None = None,
-        beta: float | None = None,
         q_edges: str = "mirror",
         noncausal_inverse: bool = False,
+        **fields: Any,
     ) -> IlcLaw:
         """Design the law ``kind`` on the nominal ``model``.
 
@@ -169,6 +177,8 @@ class IlcLaw:
 
         Parameters
         ----------
+        options, **fields
+            A :class:`IlcGains`, or its fields as keywords (below).
         kind
             One of :data:`KINDS`.
         model
@@ -201,6 +211,9 @@ class IlcLaw:
             ``"inverse"`` on a model with zeros outside the unit circle or without
             a one-sample inverse; a gradient step at or above its bound.
         """
+        o = options_of(IlcGains, options, fields, "design")
+        q, kp, kd, gamma, lam, mu, rho = o.q, o.kp, o.kd, o.gamma, o.lam, o.mu, o.rho
+        alpha, beta = o.alpha, o.beta
         if kind not in ILC_LAWS:
             raise InputError("law", f"one of {list(KINDS)}", kind)
         if kind == "norm-optimal-ltv":

@@ -44,6 +44,7 @@ from pmol.models import UncertaintyWeight, VehicleModel
 from pmol.references import Reference
 from pmol.signals import rms_error
 from pmol.sim import measure
+from pmol.validate import options_of
 
 #: ``fly(setpoint_dev (N, 3)) -> pos_dev (N, 3)``, both in m, deviations from the start point
 Flight = Callable[[NDArray[np.float64]], ArrayLike]
@@ -235,36 +236,64 @@ def _as_entry_flight(fly: Any, entry: str) -> Callable[[NDArray, NDArray], Array
     return fly
 
 
+@dataclass(frozen=True)
+class TrialOptions:
+    """What :func:`run_trials` takes besides the flight, the model and the route.
+
+    The fields are the keywords of :func:`run_trials` (see there); the checks that need
+    neither the model nor the route run here, at construction.
+    """
+
+    trials: int
+    law: str | IlcLaw
+    s0: ArrayLike | None = None
+    q: Any = None
+    kp: ArrayLike | None = None
+    kd: ArrayLike | None = None
+    gamma: float | None = None
+    lam: float | None = None
+    mu: float | None = None
+    rho: float | None = None
+    alpha: float | None = None
+    beta: float | None = None
+    entry: str = "setpoint"
+    noise_std: float = 0.0
+    rng: np.random.Generator | None = None
+    uncertainty: Mapping[str, Any] | UncertaintyWeight | None = None
+    check: str = "warn"
+    check_samples: int = 300
+    max_shift: float | None = None
+    baseline: bool = False
+    bounds: TrialBounds | None = None
+    step: float = 1.0
+    qp_solver: str | None = None
+    before_flight: Callable[[str, NDArray[np.float64]], None] | None = None
+    final_update: bool = True
+
+    def __post_init__(self) -> None:
+        trials = self.trials
+        if not (isinstance(trials, (int, np.integer)) and trials >= 1):
+            raise InputError("trials", "a positive number of flights", trials)
+        if self.check not in ("warn", "raise", "off"):
+            raise InputError("check", "one of ['warn', 'raise', 'off']", self.check)
+        noise = self.noise_std
+        if not (isinstance(noise, (int, float)) and np.isfinite(noise) and noise >= 0):
+            raise InputError("noise_std", "a standard deviation >= 0 in m", noise)
+        if noise > 0 and not isinstance(self.rng, np.random.Generator):
+            raise InputError("rng", "a numpy.random.Generator when noise_std > 0", self.rng)
+        m = self.max_shift
+        if m is not None and not (np.isfinite(m) and m > 0):
+            raise InputError("max_shift", "a positive bound in m, or None", m)
+        if self.bounds is not None and not isinstance(self.bounds, TrialBounds):
+            raise InputError("bounds", "a TrialBounds, or None", type(self.bounds).__name__)
+
+
 def run_trials(
     fly: Flight | VehicleModel,
     model: VehicleModel,
     ref: ArrayLike | Reference,
-    *,
-    trials: int,
-    law: str | IlcLaw,
-    s0: ArrayLike | None = None,
-    q: Any = None,
-    kp: ArrayLike | None = None,
-    kd: ArrayLike | None = None,
-    gamma: float | None = None,
-    lam: float | None = None,
-    mu: float | None = None,
-    rho: float | None = None,
-    alpha: float | None = None,
-    beta: float | None = None,
-    entry: str = "setpoint",
-    noise_std: float = 0.0,
-    rng: np.random.Generator | None = None,
-    uncertainty: Mapping[str, Any] | UncertaintyWeight | None = None,
-    check: str = "warn",
-    check_samples: int = 300,
-    max_shift: float | None = None,
-    baseline: bool = False,
-    bounds: TrialBounds | None = None,
-    step: float = 1.0,
-    qp_solver: str | None = None,
-    before_flight: Callable[[str, NDArray[np.float64]], None] | None = None,
-    final_update: bool = True,
+    options: TrialOptions | None = None,
+    **fields: Any,
 ) -> TrialsResult:
     """Fly ``trials`` trials, learning the shift from trial to trial.
 
@@ -282,6 +311,8 @@ def run_trials(
     ref
         The route: a :class:`~pmol.references.Reference` or its deviation
         ``(N, 3)`` (m).
+    options, **fields
+        A :class:`TrialOptions`, or its fields as keywords: those below.
     trials
         Number of flights (the first flies ``s0``).
     law
@@ -340,6 +371,12 @@ def run_trials(
     LearningError
         ``check="raise"`` and a condition fails; a non-finite shift or flight.
     """
+    o = options_of(TrialOptions, options, fields, "run_trials")
+    trials, law, s0, q, kp, kd, gamma, lam = o.trials, o.law, o.s0, o.q, o.kp, o.kd, o.gamma, o.lam
+    mu, rho, alpha, beta, entry, noise_std = o.mu, o.rho, o.alpha, o.beta, o.entry, o.noise_std
+    rng, uncertainty, check, check_samples = o.rng, o.uncertainty, o.check, o.check_samples
+    max_shift, baseline, bounds, step = o.max_shift, o.baseline, o.bounds, o.step
+    qp_solver, before_flight, final_update = o.qp_solver, o.before_flight, o.final_update
     r = _as_route(ref, model.dt)
     N = r.shape[0]
     if isinstance(law, IlcLaw):
@@ -355,20 +392,8 @@ def run_trials(
         gains = {"kp": kp, "kd": kd, "gamma": gamma, "lam": lam, "mu": mu, "rho": rho}
         gains |= {"alpha": alpha, "beta": beta}
         ilc = IlcLaw.design(law, model, q=q, **gains)
-    if not (isinstance(trials, (int, np.integer)) and trials >= 1):
-        raise InputError("trials", "a positive number of flights", trials)
-    if check not in ("warn", "raise", "off"):
-        raise InputError("check", "one of ['warn', 'raise', 'off']", check)
-    if not (isinstance(noise_std, (int, float)) and np.isfinite(noise_std) and noise_std >= 0):
-        raise InputError("noise_std", "a standard deviation >= 0 in m", noise_std)
-    if noise_std > 0 and not isinstance(rng, np.random.Generator):
-        raise InputError("rng", "a numpy.random.Generator when noise_std > 0", rng)
-    if max_shift is not None and not (np.isfinite(max_shift) and max_shift > 0):
-        raise InputError("max_shift", "a positive bound in m, or None", max_shift)
     notes: list[str] = []
     if bounds is not None:
-        if not isinstance(bounds, TrialBounds):
-            raise InputError("bounds", "a TrialBounds, or None", type(bounds).__name__)
         if max_shift is not None:
             if bounds.max_shift is not None and bounds.max_shift != max_shift:
                 raise InputError(

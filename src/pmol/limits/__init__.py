@@ -1,13 +1,14 @@
 """Limits on the commanded setpoint: one banded QP, one solve path, per-sample governing.
 
-Shifts within limits
+Shifts within limits (:class:`Limits`: the fields of ``[limits]``)
     :func:`constrain_shift` (the learned shift projected onto the limits by a QP,
     nearest in nominal output) gives a :class:`ConstrainedShift` (with its
     :class:`LimitActivity`, :class:`OutputActivity` and :class:`SolverInfo`);
     :func:`setpoint_quantities` (the shift, speed and acceleration of a commanded setpoint).
 Constrained trial updates
     :func:`solve_tracking_qp` (the same QP with output bounds and a norm-optimal ILC
-    objective) gives a :class:`TrackingSolution`; :func:`tracking_objective`.
+    objective; :class:`TrackingOptions`) gives a :class:`TrackingSolution`;
+    :func:`tracking_objective`.
 Output bounds
     :func:`output_box` (the geofence and overshoot bounds on the predicted flight,
     an :class:`OutputBox`), :func:`predicted_outputs`; :class:`OutputBoundsInfeasibleError`
@@ -37,6 +38,7 @@ from pmol.limits._outputs import (
 from pmol.limits._problem import (
     ACTIVE_RTOL,
     BandedQP,
+    Limits,
     QPData,
     check_limit_value,
     setpoint_quantities,
@@ -45,7 +47,12 @@ from pmol.limits._problem import (
 )
 from pmol.limits._result import ConstrainedShift, OutputActivity
 from pmol.limits._solve import DEFAULT_OSQP_OPTIONS, DEFAULT_SOLVER, SOLVERS, QPResult, make_solver
-from pmol.limits._tracking import TrackingSolution, solve_tracking_qp, tracking_objective
+from pmol.limits._tracking import (
+    TrackingOptions,
+    TrackingSolution,
+    solve_tracking_qp,
+    tracking_objective,
+)
 
 __all__ = [
     "constrain_shift",
@@ -59,6 +66,7 @@ __all__ = [
     "predicted_outputs",
     "ACTIVE_RTOL",
     "BandedQP",
+    "Limits",
     "QPData",
     "check_limit_value",
     "setpoint_quantities",
@@ -71,6 +79,7 @@ __all__ = [
     "QPResult",
     "SOLVERS",
     "make_solver",
+    "TrackingOptions",
     "TrackingSolution",
     "solve_tracking_qp",
     "tracking_objective",

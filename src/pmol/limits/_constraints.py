@@ -56,7 +56,7 @@ from pmol.limits._outputs import output_activity, output_box, predicted_outputs,
 from pmol.limits._problem import (
     ACTIVE_RTOL,
     LIMITS,
-    check_limit_value,
+    Limits,
     setpoint_quantities,
     shift_objective,
     tracking_cost,
@@ -65,7 +65,7 @@ from pmol.limits._receding import Stats, WindowInfeasible, solve_receding, worst
 from pmol.limits._result import ConstrainedShift, LimitActivity, SolverInfo
 from pmol.limits._solve import DEFAULT_SOLVER, check_solver
 from pmol.lti import DiscreteSS, check_dt
-from pmol.validate import AXES, sample_period
+from pmol.validate import AXES, options_of, sample_period
 
 WEIGHT_SHIFT = 1e-6
 """Default ``weight_shift`` with setpoint limits only (a regulariser)."""
@@ -130,19 +130,15 @@ def constrain_shift(
     ref: ArrayLike,
     s_hat: ArrayLike,
     dt: float,
+    limits: Limits | None = None,
     *,
-    max_shift: float | None = None,
-    max_speed: float | None = None,
-    max_accel: float | None = None,
     weight_shift: float | None = None,
     window: int | tuple[int, int] | None = None,
     solver: str = DEFAULT_SOLVER,
     solver_options: Mapping[str, Any] | None = None,
     start: ArrayLike | None = None,
-    geofence_min: ArrayLike | None = None,
-    geofence_max: ArrayLike | None = None,
-    max_overshoot: ArrayLike | None = None,
     names: Mapping[str, str] | None = None,
+    **limit_fields: Any,
 ) -> ConstrainedShift:
     """The shift closest in nominal output to ``s_hat`` whose commanded setpoint meets the limits.
 
@@ -163,8 +159,10 @@ def constrain_shift(
         The learned shift ``(N, 3)`` (m).
     dt
         Sample period (s).
-    max_shift, max_speed, max_accel
-        Limits (m, m/s, m/s^2) on every axis; ``None`` leaves that limit out.
+    limits, **limit_fields
+        The :class:`Limits`, or their fields as keywords: ``max_shift``, ``max_speed``,
+        ``max_accel`` (m, m/s, m/s^2, on every axis; ``None`` leaves a limit out) and the
+        output bounds ``geofence_min``, ``geofence_max``, ``max_overshoot`` (below).
     weight_shift
         Weight ``w >= 0`` of ``|s - s_hat|^2`` (dimensionless, relative to the output term);
         default :data:`WEIGHT_SHIFT` (``1e-6``), or :data:`WEIGHT_OUTPUTS` (``1e-3``) with
@@ -219,6 +217,7 @@ def constrain_shift(
         If the named solver's package is not installed (``pip install "pmol[qp]"``).
     """
     t_start = time.perf_counter()
+    lim = options_of(Limits, limits, limit_fields, "constrain_shift")
     P = _check_model(P, dt)
     dt = float(dt)
     ref = np.asarray(ref, dtype=float)
@@ -229,15 +228,14 @@ def constrain_shift(
         raise InputError("s_hat", f"an array of shape {ref.shape} (as ref)", s_hat.shape)
     _finite("ref", ref)
     _finite("s_hat", s_hat)
-    bounded = any(v is not None for v in (geofence_min, geofence_max, max_overshoot))
+    bounded = lim.bounded
     if weight_shift is None:
         weight_shift = WEIGHT_OUTPUTS if bounded else WEIGHT_SHIFT
     w = float(weight_shift)
     if not (np.isfinite(w) and w >= 0):
         raise InputError("weight_shift", "a finite number >= 0", weight_shift)
-    given = {name: check_limit_value(name, v) for name, v in
-             zip(LIMITS, (max_shift, max_speed, max_accel), strict=True)}  # fmt: skip
-    limits = {k: v for k, v in given.items() if v is not None}
+    given = {name: getattr(lim, name) for name in LIMITS}
+    limits = lim.setpoint
     N = ref.shape[0]
     length, keep = _check_window(window, N)
     check_solver(solver)
@@ -249,8 +247,9 @@ def constrain_shift(
     stats = Stats()
     box = None
     if bounded:
-        box = output_box(ref, start, geofence_min=geofence_min, geofence_max=geofence_max,
-                         max_overshoot=max_overshoot, names=names)  # fmt: skip
+        box = output_box(ref, start, geofence_min=lim.geofence_min,
+                         geofence_max=lim.geofence_max, max_overshoot=lim.max_overshoot,
+                         names=names)  # fmt: skip
         if window is not None and length < N:
             raise InputError("window", "None (one QP over the flight) with output bounds", window)
     y_hat = predicted_outputs(P, ref, s_hat, start) if box is not None else None

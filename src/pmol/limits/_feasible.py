@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -121,8 +122,6 @@ def _window_lp(
     the window does not reach the flight's start or end); otherwise nothing outside the
     window constrains it (a relaxation), except the real start.
     """
-    from scipy.optimize import linprog
-
     N = r.size
     K = w1 - w0
     rw = r[w0:w1]
@@ -185,14 +184,12 @@ def _window_lp(
     cost = np.zeros(nv)
     if free is not None:
         cost[-1] = 1.0
-    res = linprog(
-        cost, A_ub=A_ub[keep], b_ub=b_ub[keep], bounds=np.column_stack([lb, ub]), method="highs"
-    )
-    if res.status != 0:
+    x = solve_lp(cost, A_ub[keep], b_ub[keep], (lb, ub))
+    if x is None:
         return None
     if free is None:
         return 0.0
-    return float(res.x[-1])
+    return float(x[-1])
 
 
 def margin(limits: Mapping[str, float], dt: float) -> int:
@@ -403,3 +400,54 @@ def first_sample(r: NDArray, r0: float, limits: Mapping[str, float], dt: float, 
                 hi = mid
         return hi
     return wins[-1][1] - 1 if wins else 0  # pragma: no cover - infeasible axes only
+
+
+def solve_lp(
+    cost: NDArray,
+    A_ub: Any,
+    b_ub: NDArray,
+    bounds: tuple[NDArray, NDArray],
+    A_eq: Any = None,
+    b_eq: NDArray | None = None,
+    *,
+    interior_first: bool = False,
+) -> NDArray | None:
+    """The one feasibility LP of the limits: ``min cost' x`` subject to ``A_ub x <= b_ub``,
+    ``A_eq x = b_eq`` and ``lo <= x <= hi`` (``bounds = (lo, hi)``, infinite: open).
+
+    Returns the solution, or ``None`` if the LP is infeasible (or no solver decides).
+    HiGHS (scipy's dual simplex) solves it; with ``interior_first``, PIQP's sparse
+    interior point is tried first (measured on a whole infeasible-geofence diagnosis:
+    feasibility, the side, the smallest value: 0.15 s with PIQP against 1.3 s with
+    HiGHS alone at 2,101 samples decoupled, 0.46 s against 1.5 s coupled; at 12,101
+    samples 0.8 s against 12.8 s decoupled, 29 s against 157 s coupled), and HiGHS
+    decides where PIQP reports neither a solution nor primal infeasibility.
+    """
+    lo, hi = (np.asarray(v, dtype=float) for v in bounds)
+    if interior_first:
+        import piqp
+
+        n = cost.size
+        solver = piqp.SparseSolver()
+        solver.settings.eps_abs = solver.settings.eps_rel = 1e-9
+        solver.settings.max_iter = 200
+        rows = A_ub.shape[0] > 0
+        solver.setup(
+            sparse.csc_matrix((n, n)), cost, A_eq.tocsc(), b_eq, A_ub.tocsc() if rows else None,
+            np.full(A_ub.shape[0], -np.inf) if rows else None, b_ub if rows else None,
+            lo, hi,
+        )  # fmt: skip
+        status = str(solver.solve()).split(".")[-1]
+        if status == "PIQP_SOLVED":
+            x = np.array(solver.result.x, dtype=float)
+            if np.all(np.isfinite(x)):
+                return x
+        if status == "PIQP_PRIMAL_INFEASIBLE":
+            return None
+    from scipy.optimize import linprog
+
+    res = linprog(
+        cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=np.column_stack([lo, hi]),
+        method="highs",
+    )  # fmt: skip
+    return res.x if res.status == 0 else None

@@ -41,10 +41,11 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 from pmol.errors import InputError, LearningError
+from pmol.limits._feasible import solve_lp
 from pmol.limits._problem import ACTIVE_RTOL, UNIT, BandedQP
 from pmol.limits._result import OutputActivity
 from pmol.lti import DiscreteSS
-from pmol.validate import AXES
+from pmol.validate import AXES, empty_axes
 
 #: the output bounds, as the scenario's ``[limits]`` fields are named
 OUTPUT_FIELDS = ("geofence_min", "geofence_max", "max_overshoot")
@@ -162,13 +163,14 @@ def output_box(
         lo_from.append(lf)
         hi_from.append(hf)
     box = OutputBox(lo, hi, tuple(lo_from), tuple(hi_from), given, rng, nm)
-    for j in range(3):
-        if lo[j] > hi[j]:
-            raise InputError(
-                nm[hi_from[j] or "geofence_max"],
-                f"a box that is not empty on axis {AXES[j]} (with {nm[lo_from[j]]})",
-                f"[{lo[j]:.6g}, {hi[j]:.6g}] m",
-            )
+    empty = empty_axes(lo, hi)
+    if empty.size:
+        j = int(empty[0])
+        raise InputError(
+            nm[hi_from[j] or "geofence_max"],
+            f"a box that is not empty on axis {AXES[j]} (with {nm[lo_from[j]]})",
+            f"[{lo[j]:.6g}, {hi[j]:.6g}] m",
+        )
     for j in range(3):
         for side, bound, frm, bad in (("max", hi[j], hi_from[j], r0[j] > hi[j]),
                                       ("min", lo[j], lo_from[j], r0[j] < lo[j])):  # fmt: skip
@@ -270,41 +272,6 @@ def _round(value: float, up: bool) -> float:
     return (math.ceil(f - 1e-6) if up else math.floor(f + 1e-6)) * 10.0**e
 
 
-def _lp(cost, A, b, E, e, lb) -> NDArray | None:
-    """``min cost' x`` s.t. ``A x <= b``, ``E x = e``, ``x >= lb``: the solution or ``None``.
-
-    PIQP first (the limits layer's solver, sparse). Measured on a whole infeasible-geofence
-    diagnosis (feasibility, the side, the smallest value): 0.15 s with PIQP against 1.3 s
-    with HiGHS alone at 2,101 samples decoupled, 0.46 s against 1.5 s coupled; at 12,101
-    samples 0.8 s against 12.8 s decoupled, 29 s against 157 s coupled. HiGHS (dual
-    simplex) decides where PIQP reports neither a solution nor primal infeasibility.
-    """
-    import piqp
-
-    n = cost.size
-    solver = piqp.SparseSolver()
-    solver.settings.eps_abs = solver.settings.eps_rel = 1e-9
-    solver.settings.max_iter = 200
-    rows = A.shape[0] > 0
-    solver.setup(
-        sparse.csc_matrix((n, n)), cost, E.tocsc(), e, A.tocsc() if rows else None,
-        np.full(A.shape[0], -np.inf) if rows else None, b if rows else None,
-        lb, np.full(n, np.inf),
-    )  # fmt: skip
-    status = str(solver.solve()).split(".")[-1]
-    if status == "PIQP_SOLVED":
-        x = np.array(solver.result.x, dtype=float)
-        if np.all(np.isfinite(x)):
-            return x
-    if status == "PIQP_PRIMAL_INFEASIBLE":
-        return None
-    from scipy.optimize import linprog
-
-    bounds = [(None if np.isinf(v) else v, None) for v in lb]
-    res = linprog(cost, A_ub=A, b_ub=b, A_eq=E, b_eq=e, bounds=bounds, method="highs")
-    return res.x if res.status == 0 else None
-
-
 class _GroupLP:
     """The LPs of one independent axis group: setpoint limits and the output rows."""
 
@@ -370,7 +337,7 @@ class _GroupLP:
                 lb[-1] = 0.0
         A = sparse.vstack(rows, format="csr") if rows else sparse.csr_matrix((0, nz + extra))
         b = np.concatenate(rhs) if rows else np.zeros(0)
-        x = _lp(cost, A, b, E, e, lb)
+        x = solve_lp(cost, A, b, (lb, np.full(lb.size, np.inf)), E, e, interior_first=True)
         if x is None:
             return None
         return 0.0 if free is None else float(x[-1])

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -363,3 +364,42 @@ def check_limit_value(name: str, value: float | None) -> float | None:
     if not (np.isfinite(v) and v > 0):
         raise InputError(name, f"a positive finite number in {UNIT[name]} or None", value)
     return v
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The limits on a shift: the fields of a scenario's ``[limits]`` table.
+
+    Attributes
+    ----------
+    max_shift, max_speed, max_accel
+        Limits (m, m/s, m/s^2) on every axis of the shift and of the commanded setpoint's
+        speed and acceleration; ``None`` leaves that limit out (checked positive and
+        finite here, naming the field).
+    geofence_min, geofence_max, max_overshoot
+        Output bounds (m, a number or one per axis) on the predicted flight: the geofence
+        box (absolute positions) and how far it may leave the range of the route and its
+        start point (checked with the route, :func:`~pmol.limits.output_box`).
+    """
+
+    max_shift: float | None = None
+    max_speed: float | None = None
+    max_accel: float | None = None
+    geofence_min: Any = None
+    geofence_max: Any = None
+    max_overshoot: Any = None
+
+    def __post_init__(self) -> None:
+        for name in LIMITS:
+            object.__setattr__(self, name, check_limit_value(name, getattr(self, name)))
+
+    @property
+    def setpoint(self) -> dict[str, float]:
+        """The setpoint limits given, by name (``max_shift``, ``max_speed``, ``max_accel``)."""
+        return {k: getattr(self, k) for k in LIMITS if getattr(self, k) is not None}
+
+    @property
+    def bounded(self) -> bool:
+        """Whether any output bound (geofence, overshoot) is given."""
+        return any(v is not None for v in (self.geofence_min, self.geofence_max,
+                                             self.max_overshoot))  # fmt: skip

@@ -35,11 +35,9 @@ from pmol.limits._problem import BandedQP, quantities
 from pmol.limits._solve import (
     ACCEPTED,
     DEFAULT_SOLVER,
-    INFEASIBLE,
-    MARGIN,
     Check,
     make_solver,
-    repair,
+    solve_checked,
 )
 from pmol.lti import DiscreteSS
 from pmol.validate import AXES
@@ -161,38 +159,28 @@ def _solve_window(
     def data(tighten):
         return qp.vectors(x0=x0, centre=shat_w, c_known=c_known, cp=cp, tighten=tighten)
 
-    res = win.solver.solve(data(MARGIN), warm)
-    stats.record(res)
-    stats.windows += 1
-    status = res.status
-    if status in INFEASIBLE or res.z is None:
-        raise WindowInfeasible(t0, status)
-    s0 = shat_w + qp.decision(res.z)
     check = Check(
         evaluate=lambda s: quantities(np.vstack([cp, ref_w + s]), s, dt),
         bounds={k: (-v, v) for k, v in limits.items()},
         per_axis=True,
         na=qp.nu,
     )
-    q0 = check.evaluate(s0)
-    stats.excess = max(stats.excess, check.excess(q0))
-    if np.all(check.holds(q0)):
+    route = [np.zeros_like(shat_w)]  # the route itself, where it connects to what was committed
+    solved = solve_checked(
+        win.solver, data, qp.decision, shat_w, check, stats, warm=warm,
+        repairer=win.repairer, extra=route,
+    )  # fmt: skip
+    res, out = solved.res, solved.repaired
+    status = res.status
+    if solved.shift is None and out is None:
+        raise WindowInfeasible(t0, status)
+    if out is None:
         if status not in ACCEPTED:
             stats.notes.append(
                 f"window at sample {t0}{label}: the solver stopped with status {status!r}; "
                 "the result meets the limits but may be suboptimal"
             )
-        return s0, res
-    repairer = win.repairer()
-
-    def tighter(margin):
-        r1 = repairer.solve(data(margin))
-        stats.record(r1, main=False)
-        ok = r1.status in ACCEPTED and r1.z is not None
-        return (shat_w + qp.decision(r1.z) if ok else None), r1
-
-    route = [np.zeros_like(s0)]  # the route itself, where it connects to what was committed
-    out = repair(check, s0, tighter, extra=route)
+        return solved.shift, res
     if out.shift is not None:
         stats.repaired += 1
         if out.excess > 1e-3:
@@ -234,14 +222,15 @@ def solve_receding(
         label = f" (axis {AXES[axes[0]]})" if len(groups) > 1 else ""
         shift[:, axes] = _solve_group(
             solver, options, sub, ref[:, axes], s_hat[:, axes], dt, limits, w,
-            length, keep, stats, label, start[axes],
+            (length, keep), stats, label, start[axes],
         )  # fmt: skip
     return shift
 
 
 def _solve_group(
-    solver, options, P, ref, s_hat, dt, limits, w, length, keep, stats, label, start
+    solver, options, P, ref, s_hat, dt, limits, w, window, stats, label, start
 ) -> NDArray:
+    length, keep = window
     N, na = ref.shape
     shift = np.empty_like(s_hat)
     c_ext = np.empty((N + 2, na))  # c[-2], c[-1], c[0], ...

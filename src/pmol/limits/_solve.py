@@ -453,3 +453,83 @@ def repair(
         out.shift = _toward(check, s0, q0, s1, q1)
         return out
     return out
+
+
+@dataclass
+class Solved:
+    """The outcome of :func:`solve_checked`.
+
+    Attributes
+    ----------
+    shift
+        The shift meeting every bound exactly, or ``None``: the solver gave no solution
+        (``res.status`` says why) or its repair found no strictly feasible point.
+    res
+        The solver's result of the first, main solve.
+    repaired
+        The repair (:class:`Repaired`) when the first result exceeded a bound, else ``None``.
+    """
+
+    shift: NDArray | None
+    res: QPResult
+    repaired: Repaired | None = None
+
+
+def solve_checked(
+    solver: Any,
+    data: Callable[[float], QPData],
+    decision: Callable[[NDArray], NDArray],
+    centre: NDArray,
+    check: Check,
+    stats: Any,
+    *,
+    warm: tuple | None = None,
+    repairer: Any = None,
+    extra: Iterable[NDArray] = (),
+) -> Solved:
+    """The one solve path of the limits QP: solve, check the result exactly, repair.
+
+    Parameters
+    ----------
+    solver
+        A solver adapter (:func:`make_solver`): ``solve(data, warm) -> QPResult``. The
+        solver call is here and only here (a structure-exploiting solver slots in as one
+        more adapter of :data:`SOLVERS`).
+    data
+        ``data(tighten) -> QPData``: the problem's vectors with the bounds tightened by
+        ``tighten`` (relative).
+    decision, centre
+        The shift is ``centre + decision(z)`` for the solver's ``z``.
+    check
+        The exact bounds the shift must meet (:class:`Check`).
+    stats
+        Counts solves, iterations and the largest excess (``record(res, main=...)``,
+        ``windows``, ``excess``).
+    warm
+        A warm start for the first solve.
+    repairer
+        ``repairer() -> adapter`` of the repair's solves, made only when a repair is
+        needed (default: ``solver``).
+    extra
+        Points known to meet the bounds, tried by the repair (:func:`repair`).
+    """
+    res = solver.solve(data(MARGIN), warm)
+    stats.record(res)
+    stats.windows += 1
+    if res.status in INFEASIBLE or res.z is None:
+        return Solved(None, res)
+    s0 = centre + decision(res.z)
+    q0 = check.evaluate(s0)
+    stats.excess = max(stats.excess, check.excess(q0))
+    if np.all(check.holds(q0)):
+        return Solved(s0, res)
+    again = solver if repairer is None else repairer()
+
+    def tighter(margin: float):
+        r1 = again.solve(data(margin))
+        stats.record(r1, main=False)
+        ok = r1.status in ACCEPTED and r1.z is not None
+        return (centre + decision(r1.z) if ok else None), r1
+
+    out = repair(check, s0, tighter, extra=list(extra))
+    return Solved(out.shift, res, out)

@@ -24,6 +24,7 @@ tolerance. A decoupled ``G`` with a diagonal ``W_e`` is solved axis by axis.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -34,21 +35,20 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, LearningError, OptionalDependencyError
 from pmol.limits._diagnose import check_limits
-from pmol.limits._problem import ACTIVE_RTOL, LIMITS, BandedQP, check_limit_value, quantities
+from pmol.limits._problem import ACTIVE_RTOL, BandedQP, Limits, quantities
 from pmol.limits._receding import Stats, axis_groups, worst_status
 from pmol.limits._result import SolverInfo
 from pmol.limits._solve import (
     ACCEPTED,
     DEFAULT_SOLVER,
     INFEASIBLE,
-    MARGIN,
     Check,
     check_solver,
     make_solver,
-    repair,
+    solve_checked,
 )
 from pmol.lti import DiscreteSS, check_dt
-from pmol.validate import sample_period
+from pmol.validate import options_of, sample_period
 
 
 @dataclass(frozen=True)
@@ -146,25 +146,31 @@ def _as_2d(name: str, x: ArrayLike | None, shape: tuple[int, int], default: floa
         raise InputError(name, f"an array broadcastable to {shape}", a.shape) from None
 
 
+@dataclass(frozen=True)
+class TrackingOptions:
+    """What :func:`solve_tracking_qp` takes besides the model, target and limits (its
+    keywords; see there)."""
+
+    y0: ArrayLike | None = None
+    s_prev: ArrayLike | None = None
+    weight: ArrayLike | None = None
+    rho: float = 0.0
+    lam: float = 0.0
+    ref: ArrayLike | None = None
+    start: ArrayLike | None = None
+    y_min: ArrayLike | None = None
+    y_max: ArrayLike | None = None
+    solver: str = DEFAULT_SOLVER
+    solver_options: Mapping[str, Any] | None = None
+
+
 def solve_tracking_qp(
     G: DiscreteSS,
     target: ArrayLike,
     dt: float,
-    *,
-    y0: ArrayLike | None = None,
-    s_prev: ArrayLike | None = None,
-    weight: ArrayLike | None = None,
-    rho: float = 0.0,
-    lam: float = 0.0,
-    ref: ArrayLike | None = None,
-    start: ArrayLike | None = None,
-    max_shift: float | None = None,
-    max_speed: float | None = None,
-    max_accel: float | None = None,
-    y_min: ArrayLike | None = None,
-    y_max: ArrayLike | None = None,
-    solver: str = DEFAULT_SOLVER,
-    solver_options: Mapping[str, Any] | None = None,
+    limits: Limits | None = None,
+    options: TrackingOptions | None = None,
+    **fields: Any,
 ) -> TrackingSolution:
     """One constrained norm-optimal update (module doc): the shift ``s`` and its prediction.
 
@@ -190,6 +196,10 @@ def solve_tracking_qp(
     ref, start
         Route ``(N, nu)`` (m) and the setpoint before the flight (default ``ref[0]``):
         needed with ``max_speed`` or ``max_accel``, which bound ``c = ref + s``.
+    limits, options, **fields
+        The setpoint :class:`Limits` (``max_shift``, ``max_speed``, ``max_accel`` per axis,
+        m, m/s, m/s^2; ``None`` leaves one out) and the :class:`TrackingOptions` (the
+        other parameters here), or their fields as keywords.
     max_shift, max_speed, max_accel
         Setpoint limits per axis (m, m/s, m/s^2); ``None`` leaves one out.
     y_min, y_max
@@ -211,6 +221,15 @@ def solve_tracking_qp(
     LearningError
         If the solver fails on a feasible problem.
     """
+    names = {f.name for f in dataclasses.fields(Limits)}
+    lim = options_of(Limits, limits, {k: v for k, v in fields.items() if k in names}, "limits")
+    if lim.bounded:
+        raise InputError("limits", "setpoint limits only (output bounds: y_min, y_max)", lim)
+    o = options_of(TrackingOptions, options, {k: v for k, v in fields.items() if k not in names},
+                   "solve_tracking_qp")  # fmt: skip
+    y0, s_prev, weight, rho, lam = o.y0, o.s_prev, o.weight, o.rho, o.lam
+    ref, start, y_min, y_max = o.ref, o.start, o.y_min, o.y_max
+    solver, solver_options = o.solver, o.solver_options
     t_start = time.perf_counter()
     if not isinstance(G, DiscreteSS):
         raise InputError("G", "a DiscreteSS", type(G).__name__)
@@ -236,9 +255,7 @@ def solve_tracking_qp(
     for name, v in (("rho", rho), ("lam", lam)):
         if not (np.isfinite(v) and v >= 0):
             raise InputError(name, "a finite number >= 0", v)
-    given = {name: check_limit_value(name, v) for name, v in
-             zip(LIMITS, (max_shift, max_speed, max_accel), strict=True)}  # fmt: skip
-    limits = {k: v for k, v in given.items() if v is not None}
+    limits = lim.setpoint
     needs_ref = "max_speed" in limits or "max_accel" in limits
     if ref is None:
         if needs_ref:
@@ -278,11 +295,13 @@ def solve_tracking_qp(
     for axes, sub in groups:
         outs = axes if len(groups) > 1 else list(range(ny))
         Wg = (wdiag[outs] if diag_w else W) if len(groups) > 1 else W
-        shift[:, axes] = _solve_group(
-            sub, axes, outs, Wg, r_in, limits, dt, solver, solver_options or {}, stats,
-            q[:, outs], p[:, axes], sp[:, axes], ra[:, axes], st[axes],
-            y_free[:, outs], ylo[:, outs], yhi[:, outs], bounded[:, outs], direct,
+        group = _Group(
+            sub, axes, Wg, q[:, outs], p[:, axes], sp[:, axes], ra[:, axes], st[axes],
+            y_free[:, outs], ylo[:, outs], yhi[:, outs], bounded[:, outs],
         )  # fmt: skip
+        shift[:, axes] = _solve_group(
+            group, r_in, limits, dt, solver, solver_options or {}, stats, direct
+        )
     outputs = y0a + G.run(shift)
     activity = _activity(shift, outputs, ra, st, dt, limits, ylo, yhi)
     info = SolverInfo(
@@ -300,10 +319,27 @@ def solve_tracking_qp(
     return TrackingSolution(shift, outputs, info.objective, activity, info, info.notes)
 
 
-def _solve_group(
-    G, axes, outs, W, r_in, limits, dt, solver, options, stats, q, p, sp, ra, st,
-    y_free, ylo, yhi, bounded, direct,
-) -> NDArray:  # fmt: skip
+@dataclass(frozen=True, eq=False)
+class _Group:
+    """One independent axis group of the tracking QP: its model and its data."""
+
+    G: DiscreteSS
+    axes: list[int]
+    W: Any
+    q: NDArray
+    p: NDArray
+    sp: NDArray
+    ra: NDArray
+    st: NDArray
+    y_free: NDArray
+    ylo: NDArray
+    yhi: NDArray
+    bounded: NDArray
+
+
+def _solve_group(g: _Group, r_in, limits, dt, solver, options, stats, direct) -> NDArray:
+    G, axes, W, q, p, sp, ra, st = g.G, g.axes, g.W, g.q, g.p, g.sp, g.ra, g.st
+    y_free, ylo, yhi, bounded = g.y_free, g.ylo, g.yhi, g.bounded
     N = q.shape[0]
     scale = np.full(G.n_outputs, np.nan)
     for j in range(G.n_outputs):
@@ -329,20 +365,6 @@ def _solve_group(
             y_lo=ylo, y_hi=yhi, tighten=tighten,
         )  # fmt: skip
 
-    res = backend.solve(data(MARGIN))
-    stats.record(res)
-    stats.windows += 1
-    label = f" (axis {axes[0]})" if len(axes) == 1 else ""
-    if res.status in INFEASIBLE:
-        raise InputError(
-            "y_min/y_max",
-            "output bounds that some shift within the setpoint limits can meet",
-            f"none found{label}",
-            hint=f"the {solver} solver finds the QP primal infeasible; widen the output bounds",
-        )
-    if res.z is None:
-        raise LearningError(f"the {solver} solver failed (status {res.status!r}){label}")
-    s0 = sp + qp.decision(res.z)
     first = 0 if direct else 1
     bounds: dict[str, tuple] = {k: (-v, v) for k, v in limits.items()}
     if has_out:
@@ -356,20 +378,24 @@ def _solve_group(
         return out
 
     check = Check(evaluate, bounds, per_axis=not has_out or len(axes) == 1, na=len(axes))
-    q0 = evaluate(s0)
-    stats.excess = max(stats.excess, check.excess(q0))
-    if np.all(check.holds(q0)):
+    solved = solve_checked(
+        backend, data, qp.decision, sp, check, stats, extra=[sp, np.zeros_like(sp)]
+    )
+    res, out = solved.res, solved.repaired
+    label = f" (axis {axes[0]})" if len(axes) == 1 else ""
+    if res.status in INFEASIBLE:
+        raise InputError(
+            "y_min/y_max",
+            "output bounds that some shift within the setpoint limits can meet",
+            f"none found{label}",
+            hint=f"the {solver} solver finds the QP primal infeasible; widen the output bounds",
+        )
+    if res.z is None:
+        raise LearningError(f"the {solver} solver failed (status {res.status!r}){label}")
+    if out is None:
         if res.status not in ACCEPTED:
             stats.notes.append(f"the solver stopped with status {res.status!r}{label}")
-        return s0
-
-    def tighter(m):
-        r1 = backend.solve(data(m))
-        stats.record(r1, main=False)
-        ok = r1.status in ACCEPTED and r1.z is not None
-        return (sp + qp.decision(r1.z) if ok else None), r1
-
-    out = repair(check, s0, tighter, extra=[sp, np.zeros_like(sp)])
+        return solved.shift
     if out.shift is None:
         raise LearningError(
             f"the {solver} solver's result exceeds a bound by {out.excess:.3g} (relative)"

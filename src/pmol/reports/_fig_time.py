@@ -184,6 +184,14 @@ def timeseries_figure(result) -> Figure:
     for ax in axs_e[:2] + axs_s[:2] + axs_e[2:] + axs_s[2:]:
         ax.tick_params(labelbottom=False)
     bottom = ax_log
+    bottom = _limits_row(result, ax_log, axs_e, fig, gs, lim, limits_row, sc, tt, bottom)
+    if bottom is not None:
+        bottom.set_xlabel("time (s)", fontsize=9)
+    return fig
+
+
+def _limits_row(result, ax_log, axs_e, fig, gs, lim, limits_row, sc, tt, bottom):
+    """The row of the commanded setpoint's speed and acceleration against their limits."""
     if limits_row:
         t_ = result.target
         from pmol.limits import setpoint_quantities
@@ -209,9 +217,7 @@ def timeseries_figure(result) -> Figure:
             ax.set_xlabel("time (s)", fontsize=9)
         ax_log.tick_params(labelbottom=False)
         bottom = None
-    if bottom is not None:
-        bottom.set_xlabel("time (s)", fontsize=9)
-    return fig
+    return bottom
 
 
 def trials_figure(result) -> Figure:

@@ -256,6 +256,18 @@ def run_report(directory: str | os.PathLike) -> Report:
     if sc_text:
         sec.details("scenario.toml (the complete file)", sc_text)
 
+    _flights_section(d, m, rep, t)
+
+    learning_section(rep, m)
+    warnings += _identification_section(rep, m.get("identified") or {}, d)
+    rep.warnings(warnings)
+    _figures_section(rep, d)
+    _files_section(rep, d)
+    return rep
+
+
+def _flights_section(d, m, rep, t):
+    """The flights of the run: sources and target, one row each."""
     sec = rep.section("Flights")
     rows = []
     for s in m.get("sources", []):
@@ -316,13 +328,6 @@ def run_report(directory: str | os.PathLike) -> Report:
     if (d / "series.csv").exists():
         header, rows = _axis_table(_read_series(d / "series.csv"), m)
         sec.table(header, rows, caption="Per axis (from series.csv).")
-
-    learning_section(rep, m)
-    warnings += _identification_section(rep, m.get("identified") or {}, d)
-    rep.warnings(warnings)
-    _figures_section(rep, d)
-    _files_section(rep, d)
-    return rep
 
 
 def _figures_section(rep: Report, d: Path, skip: tuple[str, ...] = ()) -> Section | None:

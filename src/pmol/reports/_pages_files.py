@@ -119,6 +119,33 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
         warnings.append(f"axis {a} not identified ({why}): this file is not a full vehicle.")
     rep.warnings(warnings)
 
+    _per_axis_section(axes, rep)
+    sec = rep.section("Data")
+    sec.facts(
+        [
+            ["source", src],
+            ["method", meta.get("method")],
+            ["sample period (s)", meta.get("dt")],
+            ["samples", meta.get("samples")],
+            ["held out (fraction, at the end)", meta.get("holdout")],
+            ["DC gain", meta.get("dc_gain") if isinstance(meta.get("dc_gain"), str) else "fitted"],
+            ["pmol version", meta.get("pmol_version")],
+        ]
+    )
+    fig = Path(figure) if figure is not None else sidecar_figure(path)
+    if fig is not None:
+        sec = rep.section("Figures")
+        sec.figure(
+            fig,
+            "Measured and simulated outputs (held-out part shaded), the model's frequency "
+            "response with the response measured from the data and the trusted band.",
+        )
+    rep.section("Model file").details(f"{path.name} (the complete file)", path.read_text())
+    return rep
+
+
+def _per_axis_section(axes, rep):
+    """The table of the identified axes."""
     sec = rep.section("Per axis")
     rows = []
     for a, t in axes.items():
@@ -150,28 +177,6 @@ def identify_report(model_file: str | Path, figure: str | Path | None = None) ->
         ],
         rows,
     )
-    sec = rep.section("Data")
-    sec.facts(
-        [
-            ["source", src],
-            ["method", meta.get("method")],
-            ["sample period (s)", meta.get("dt")],
-            ["samples", meta.get("samples")],
-            ["held out (fraction, at the end)", meta.get("holdout")],
-            ["DC gain", meta.get("dc_gain") if isinstance(meta.get("dc_gain"), str) else "fitted"],
-            ["pmol version", meta.get("pmol_version")],
-        ]
-    )
-    fig = Path(figure) if figure is not None else sidecar_figure(path)
-    if fig is not None:
-        sec = rep.section("Figures")
-        sec.figure(
-            fig,
-            "Measured and simulated outputs (held-out part shaded), the model's frequency "
-            "response with the response measured from the data and the trusted band.",
-        )
-    rep.section("Model file").details(f"{path.name} (the complete file)", path.read_text())
-    return rep
 
 
 def _guard_text(g: dict | None) -> str:

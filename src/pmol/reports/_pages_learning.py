@@ -96,6 +96,13 @@ def learning_section(rep: Report, m: dict) -> None:
             caption="The guard's measures of each learned shift before it was flown.",
         )
     lim = m.get("limits")
+    _limits_part(lim, sec)
+    tr = m.get("trials")
+    _trials_part(sec, tr)
+
+
+def _limits_part(lim, sec):
+    """The limits on the shift and how they were used."""
     if lim:
         sec.subheading("Limits")
         rows = [
@@ -135,7 +142,10 @@ def learning_section(rep: Report, m: dict) -> None:
                 "with the learned shift and with the shift flown, how far it is beyond the "
                 "bound (<= 0: inside), and the samples on the bound.",
             )  # fmt: skip
-    tr = m.get("trials")
+
+
+def _trials_part(sec, tr):
+    """The ILC trials of the run."""
     if tr:
         sec.subheading("ILC trials")
         rows = []

@@ -38,6 +38,25 @@ def reproduce_report(directory: str | Path) -> Report:
         ),
     )
     warnings = []
+    _comparison_warnings(cmp, rep, rows, warnings)
+    for r in rows:
+        if r["shape"] == "step" and r["max_shift_m"] > 100:
+            warnings.append(
+                f"Sec. {r['study']}, step route, {r['law']} law: the shift reaches "
+                f"{r['max_shift_m']:,.0f} m, alternating sample to sample. A step cannot be "
+                "tracked; this is the exact inverse of the seed's sharp route, not a flyable "
+                "setpoint (the minimum-jerk rows are)."
+            )
+    rep.warnings(warnings)
+
+    _seed_section(cmp, d, rep)
+
+    _studies_section(d, rep, rows)
+    return rep
+
+
+def _comparison_warnings(cmp, rep, rows, warnings):
+    """The summary of the comparison with the seed, as the page's first warnings."""
     if cmp is not None:
         t = cmp["table"]
         n_match = sum(r["verdict"] == "matches" for r in t)
@@ -88,16 +107,10 @@ def reproduce_report(directory: str | Path) -> Report:
         for r in t:
             if r["verdict"] == "does not match":
                 warnings.append(f"Sec. {r['study']}, Fig. {r['figure']}, {r['what']}: {r['why']}")
-    for r in rows:
-        if r["shape"] == "step" and r["max_shift_m"] > 100:
-            warnings.append(
-                f"Sec. {r['study']}, step route, {r['law']} law: the shift reaches "
-                f"{r['max_shift_m']:,.0f} m, alternating sample to sample. A step cannot be "
-                "tracked; this is the exact inverse of the seed's sharp route, not a flyable "
-                "setpoint (the minimum-jerk rows are)."
-            )
-    rep.warnings(warnings)
 
+
+def _seed_section(cmp, d, rep):
+    """The seed's numbers against pmol's, and the search of its unstated choices."""
     if cmp is not None:
         sec = rep.section("Seed against pmol")
         sec.paragraph(cmp["distance"] + "; for single numbers, the absolute difference.")
@@ -159,6 +172,9 @@ def reproduce_report(directory: str | Path) -> Report:
             digits=3,
         )
 
+
+def _studies_section(d, rep, rows):
+    """The table of every study flown, with links to its folders."""
     sec = rep.section("Studies")
     sec.paragraph(
         "Each study flown with the seed's law and the exact law, on the seed's step routes "
@@ -208,4 +224,3 @@ def reproduce_report(directory: str | Path) -> Report:
             + ", ".join(f'<a href="{n}/report.html">{n}</a>' for n in links)
             + ".</p>"
         )
-    return rep

@@ -263,41 +263,7 @@ def run_scenario(
     relay: dict[int, LearnedShift] = {}
     robust: dict[str, RobustChoice] = {}
     guards: dict[str, ShiftAssessment] = {}
-    for spec in sc.sources:
-        step(f"flight of source{spec.index} ({spec.vehicle}, {N} samples)")
-        src_ref = ref.transformed(spec.scale, spec.start)
-        shift = np.zeros((N, 3))
-        if spec.learns_from:
-            terms = [
-                SourceTerm(
-                    model=t.model,
-                    scale=t.scale,
-                    h=flights[t.source].measured_error,
-                    s=flights[t.source].shift,
-                    weight=t.weight,
-                    available=t.available,
-                    name=f"source{t.source}",
-                )
-                for t in learner_terms(sc, spec.index)
-            ]
-            name = f"source{spec.index}"
-            learned, robust[name] = _learn(
-                sc, spec.vehicle, terms, src_ref.positions, name, max_shift=sc.limits.max_shift
-            )
-            guards[name] = _guard(sc, spec.vehicle, src_ref, learned, name, guard)
-            relay[spec.index] = learned
-            shift = learned.shift
-        flights.append(
-            _fly(
-                sc,
-                f"source{spec.index}",
-                spec.vehicle,
-                src_ref,
-                shift,
-                rng,
-                sc.truth.noise_of(spec.index),
-            )
-        )
+    _fly_sources(sc, guard, N, flights, guards, ref, relay, rng, robust, step)
 
     weights = [spec.weight for spec in sc.sources]
     fusion = None
@@ -348,24 +314,7 @@ def run_scenario(
         verify=not sc.limits.constrains_setpoint,
     )
     constrained = None
-    if use_qp:
-        constrained = _transfer_limits(sc, ref, learned.raw)
-        learned.shift = constrained.shift
-        outs = ""
-        if constrained.outputs:
-            worst = max(constrained.outputs, key=lambda a: a.peak_before - a.value
-                        if a.bound == "y_max" else a.value - a.peak_before)  # fmt: skip
-            outs = (
-                f", {constrained.output_active_samples} active output-bound samples, predicted "
-                f"{worst.axis} {'max' if worst.bound == 'y_max' else 'min'} "
-                f"{worst.peak_before:.4g} -> {worst.peak_after:.4g} m against "
-                f"{worst.field} {worst.value:.4g} m"
-            )
-        learned.warnings.append(
-            f"target: the shift was projected onto the limits by a QP "
-            f"({constrained.active_samples} active limit samples{outs}, nominal tracking cost "
-            f"{constrained.cost_unconstrained:.3g} -> {constrained.cost_constrained:.3g} m^2)"
-        )
+    constrained = _constrain(sc, learned, ref, use_qp, constrained)
     guards["target"] = _guard(sc, sc.target, ref, learned, "target", guard)
     step(f"flights of the target ({sc.target}) with and without its shift")
     target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
@@ -409,3 +358,65 @@ def run_scenario(
         robust=robust,
         guard=guards,
     )
+
+
+def _fly_sources(sc: Scenario, guard: str, N, flights, guards, ref, relay, rng, robust, step):
+    """Fly every source (and relay learners), in order: their flights, relayed shifts, guards."""
+    for spec in sc.sources:
+        step(f"flight of source{spec.index} ({spec.vehicle}, {N} samples)")
+        src_ref = ref.transformed(spec.scale, spec.start)
+        shift = np.zeros((N, 3))
+        if spec.learns_from:
+            terms = [
+                SourceTerm(
+                    model=t.model,
+                    scale=t.scale,
+                    h=flights[t.source].measured_error,
+                    s=flights[t.source].shift,
+                    weight=t.weight,
+                    available=t.available,
+                    name=f"source{t.source}",
+                )
+                for t in learner_terms(sc, spec.index)
+            ]
+            name = f"source{spec.index}"
+            learned, robust[name] = _learn(
+                sc, spec.vehicle, terms, src_ref.positions, name, max_shift=sc.limits.max_shift
+            )
+            guards[name] = _guard(sc, spec.vehicle, src_ref, learned, name, guard)
+            relay[spec.index] = learned
+            shift = learned.shift
+        flights.append(
+            _fly(
+                sc,
+                f"source{spec.index}",
+                spec.vehicle,
+                src_ref,
+                shift,
+                rng,
+                sc.truth.noise_of(spec.index),
+            )
+        )
+
+
+def _constrain(sc: Scenario, learned, ref, use_qp, constrained):
+    """The learned shift within the limits (the one QP path), and the constrained result."""
+    if use_qp:
+        constrained = _transfer_limits(sc, ref, learned.raw)
+        learned.shift = constrained.shift
+        outs = ""
+        if constrained.outputs:
+            worst = max(constrained.outputs, key=lambda a: a.peak_before - a.value
+                        if a.bound == "y_max" else a.value - a.peak_before)  # fmt: skip
+            outs = (
+                f", {constrained.output_active_samples} active output-bound samples, predicted "
+                f"{worst.axis} {'max' if worst.bound == 'y_max' else 'min'} "
+                f"{worst.peak_before:.4g} -> {worst.peak_after:.4g} m against "
+                f"{worst.field} {worst.value:.4g} m"
+            )
+        learned.warnings.append(
+            f"target: the shift was projected onto the limits by a QP "
+            f"({constrained.active_samples} active limit samples{outs}, nominal tracking cost "
+            f"{constrained.cost_unconstrained:.3g} -> {constrained.cost_constrained:.3g} m^2)"
+        )
+    return constrained

@@ -52,6 +52,7 @@ from pmol.scenario._spec import (
 from pmol.sim import RotorPySpec
 from pmol.validate import (
     choice,
+    empty_axes,
     identifier,
     integer,
     nonnegative,
@@ -270,7 +271,7 @@ def _limits(data: Mapping[str, Any]) -> LimitsSpec:
         if k in lim:
             out[k] = coordinates(f"limits.{k}", lim[k])
     if "geofence_min" in out and "geofence_max" in out:
-        bad = np.flatnonzero(out["geofence_min"] >= out["geofence_max"])
+        bad = empty_axes(out["geofence_min"], out["geofence_max"])
         if bad.size:
             raise InputError(
                 "limits.geofence_max",

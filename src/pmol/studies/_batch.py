@@ -40,11 +40,11 @@ from pmol.scenario import GUARD_MODES, SCENARIO_FIXES, Flight, RunResult, Scenar
 from pmol.sim import measure
 from pmol.transfer import (
     LawFilters,
-    LearnedShift,
     assess_shift,
     convergence_check,
     design_term,
     explicit_filter,
+    finish_shift,
     hold_last,
     learned_axes,
     ramp_in,
@@ -289,27 +289,8 @@ def run_fleet(cases: Sequence[Scenario], *, guard: str = "refuse") -> list[RunRe
     learned = []
     max_shift = sc.limits.max_shift
     for k in range(K):
-        shift = total[k]
         warnings = list(design_warnings)
-        bad = ~np.all(np.isfinite(shift), axis=1)
-        if np.any(bad):
-            first = int(np.argmax(bad))
-            shift[first:] = 0.0
-            warnings.append(
-                f"target: the learned shift became non-finite at sample {first}; "
-                "it falls back to zero from there"
-            )
-        raw = shift.copy()
-        sat = 0
-        if max_shift is not None:
-            hit = np.any(np.abs(shift) > max_shift, axis=1)
-            sat = int(hit.sum())
-            shift = np.clip(shift, -max_shift, max_shift)
-            if sat:
-                warnings.append(
-                    f"target: the shift was saturated at {max_shift} m on {sat} of {N} samples"
-                )
-        learned.append(LearnedShift(shift, raw, sat, used, preview, warnings, mask))
+        learned.append(finish_shift(total[k], max_shift, "target", used, preview, warnings, mask))
     verdicts: list[Any] = []
     for lk in learned:  # the flyability guard, case by case (as the runner's _guard)
         a = assess_shift(

@@ -4,7 +4,8 @@ The law
     :func:`design_term` (:data:`LAWS`: ``"seed"``, ``"exact"``) designs a
     :class:`SourceTerm` per source vehicle (:class:`LawFilters`); :func:`learn_shift`
     applies the terms to the sources' flights (:func:`apply_term`, :func:`ramp_in`,
-    :func:`hold_last`, :func:`learned_axes`, :func:`term_warnings`) and gives a
+    :func:`hold_last`, :func:`learned_axes`, :func:`term_warnings`, :func:`finish_shift`)
+    and gives a
     :class:`LearnedShift`.
 From records
     :func:`learn_from_records` (flight records of the sources, an optional route,
@@ -37,6 +38,7 @@ from pmol.transfer._laws import (
     LearnedShift,
     SourceTerm,
     apply_term,
+    finish_shift,
     hold_last,
     learn_shift,
     learned_axes,
@@ -45,6 +47,7 @@ from pmol.transfer._laws import (
 )
 from pmol.transfer._offline import (
     ROUTE_TOLERANCE,
+    LearningOptions,
     explained_error,
     learn_from_records,
     tracked_part,
@@ -52,6 +55,7 @@ from pmol.transfer._offline import (
 from pmol.transfer._robust import (
     KINDS,
     CausalLowpass,
+    FilterOptions,
     RobustChoice,
     explicit_filter,
     learn_filtered,
@@ -75,16 +79,19 @@ __all__ = [
     "LearnedShift",
     "SourceTerm",
     "apply_term",
+    "finish_shift",
     "hold_last",
     "learn_shift",
     "learned_axes",
     "ramp_in",
     "term_warnings",
+    "LearningOptions",
     "ROUTE_TOLERANCE",
     "explained_error",
     "learn_from_records",
     "tracked_part",
     "CausalLowpass",
+    "FilterOptions",
     "KINDS",
     "RobustChoice",
     "explicit_filter",

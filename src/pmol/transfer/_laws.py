@@ -290,12 +290,22 @@ def learn_shift(
     total *= mask
     if post is not None:
         total = post.run(total)
+    return finish_shift(total, max_shift, learner_name, used, preview, warnings, mask)
+
+
+def finish_shift(
+    total: NDArray, max_shift: float | None, who: str, used, preview, warnings: list, mask
+) -> LearnedShift:
+    """The summed terms ``total`` ``(N, 3)`` as the learned shift: zero from the first
+    non-finite sample on, saturated at ``max_shift`` (m), each with a warning; ``used``,
+    ``preview``, ``mask`` and ``warnings`` go into the :class:`LearnedShift`."""
+    N = total.shape[0]
     bad = ~np.all(np.isfinite(total), axis=1)
     if np.any(bad):
         first = int(np.argmax(bad))
         total[first:] = 0.0
         warnings.append(
-            f"{learner_name}: the learned shift became non-finite at sample {first}; "
+            f"{who}: the learned shift became non-finite at sample {first}; "
             "it falls back to zero from there"
         )
     raw = total.copy()
@@ -306,6 +316,6 @@ def learn_shift(
         total = np.clip(total, -max_shift, max_shift)
         if sat:
             warnings.append(
-                f"{learner_name}: the shift was saturated at {max_shift} m on {sat} of {N} samples"
+                f"{who}: the shift was saturated at {max_shift} m on {sat} of {N} samples"
             )
     return LearnedShift(total, raw, sat, used, preview, warnings, mask)

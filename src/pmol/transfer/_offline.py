@@ -29,9 +29,10 @@ The robust filter is chosen from the records' noise (``robust_filter="auto"``,
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,7 +47,7 @@ from pmol.transfer._fusion import FusionReport, inverse_variance_weights
 from pmol.transfer._guard import ShiftAssessment, assess_shift
 from pmol.transfer._laws import LearnedShift, SourceTerm
 from pmol.transfer._robust import RobustChoice, explicit_filter, learn_filtered
-from pmol.validate import AXES
+from pmol.validate import AXES, options_of
 
 #: the fixes a refused shift's message names (library keywords)
 OFFLINE_FIXES = (
@@ -55,6 +56,9 @@ OFFLINE_FIXES = (
     "a bound (max_shift=...)",
     'guard="warn" to accept it anyway',
 )
+
+if TYPE_CHECKING:
+    from pmol.limits import Limits
 
 
 #: relative residual up to which a record's route counts as a scaled copy of the target's
@@ -174,30 +178,38 @@ class OfflineLearning:
         return self.learned.shift
 
 
+@dataclass(frozen=True)
+class LearningOptions:
+    """What :func:`learn_from_records` takes besides the records, models, route and
+    limits (its keywords; see there)."""
+
+    law: str = "exact"
+    weights: Sequence[float | None] | None = None
+    robust_filter: str = "auto"
+    cutoff_hz: float | None = None
+    inverse_weights: tuple[float, float] = (1e-8, 0.0)
+    route_tolerance: float = ROUTE_TOLERANCE
+    guard: str = "refuse"
+    fixes: Sequence[str] = ()
+    names: Mapping[str, str] | None = None
+
+
 def learn_from_records(
     records: Sequence,
     models: Mapping[str, VehicleModel],
     target: VehicleModel,
     route: NDArray,
-    *,
-    law: str = "exact",
-    weights: Sequence[float | None] | None = None,
-    robust_filter: str = "auto",
-    cutoff_hz: float | None = None,
-    max_shift: float | None = None,
-    inverse_weights: tuple[float, float] = (1e-8, 0.0),
-    route_tolerance: float = ROUTE_TOLERANCE,
-    guard: str = "refuse",
-    fixes: Sequence[str] = (),
-    geofence_min: Any = None,
-    geofence_max: Any = None,
-    max_overshoot: Any = None,
-    names: Mapping[str, str] | None = None,
+    options: LearningOptions | None = None,
+    limits: Limits | None = None,
+    **fields: Any,
 ) -> OfflineLearning:
     """The target's shift on ``route`` (N, 3, absolute, m) from recorded flights.
 
     Parameters
     ----------
+    options, limits, **fields
+        The :class:`LearningOptions` and the :class:`~pmol.limits.Limits` (``max_shift``,
+        the output bounds), or their fields as keywords (below).
     records
         Flight records of the sources (their ``vehicle`` names a model in ``models``).
     models
@@ -226,6 +238,21 @@ def learn_from_records(
     names
         How the bounds' fields are named in messages (the CLI passes its options).
     """
+    from pmol.limits import Limits
+
+    lim_names = {f.name for f in dataclasses.fields(Limits)}
+    lim = options_of(
+        Limits, limits, {k: v for k, v in fields.items() if k in lim_names}, "learn_from_records"
+    )
+    o = options_of(
+        LearningOptions, options, {k: v for k, v in fields.items() if k not in lim_names},
+        "learn_from_records",
+    )  # fmt: skip
+    law, weights, robust_filter, cutoff_hz = o.law, o.weights, o.robust_filter, o.cutoff_hz
+    inverse_weights, route_tolerance, guard = o.inverse_weights, o.route_tolerance, o.guard
+    fixes, names = o.fixes, o.names
+    max_shift, geofence_min, geofence_max = lim.max_shift, lim.geofence_min, lim.geofence_max
+    max_overshoot = lim.max_overshoot
     if guard not in ("refuse", "warn"):
         raise InputError("guard", 'one of ["refuse", "warn"]', guard)
     route = np.asarray(route, dtype=float)

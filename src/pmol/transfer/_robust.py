@@ -39,6 +39,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,6 +52,7 @@ from pmol.transfer._design import LawFilters, design_term
 from pmol.transfer._fusion import noise_std_estimate
 from pmol.transfer._guard import CHATTER_FRACTION, assess_shift
 from pmol.transfer._laws import LearnedShift, SourceTerm, learn_shift
+from pmol.validate import options_of
 
 #: the robust filter kinds of ``[learning] robust_filter``
 KINDS = ("auto", "none", "lowpass", "causal-lowpass")
@@ -252,22 +254,30 @@ def _band_top(models: Sequence[VehicleModel]) -> float | None:
     return min(tops) if tops else None
 
 
+@dataclass(frozen=True)
+class FilterOptions:
+    """What :func:`learn_filtered` takes as options (its keywords; see there)."""
+
+    kind: str = "auto"
+    cutoff_hz: float | None = None
+    max_shift: float | None = None
+    bound_m: float | None = None
+    inverse: str = "auto"
+    inverse_weights: tuple[float, float] = (1e-8, 0.0)
+    learner_name: str = "target"
+    unit: Sequence[LawFilters | None] | None = None
+    verify: bool = True
+
+
 def learn_filtered(
     law: str,
     learner: VehicleModel,
     terms: Sequence[SourceTerm],
+    options: FilterOptions | None = None,
     *,
-    kind: str = "auto",
-    cutoff_hz: float | None = None,
     route: ArrayLike,
-    max_shift: float | None = None,
-    bound_m: float | None = None,
-    inverse: str = "auto",
-    inverse_weights: tuple[float, float] = (1e-8, 0.0),
-    learner_name: str = "target",
-    unit: Sequence[LawFilters | None] | None = None,
     start: ArrayLike | None = None,
-    verify: bool = True,
+    **fields: Any,
 ) -> tuple[LearnedShift, RobustChoice]:
     """:func:`~pmol.transfer.learn_shift` with the robust filter of ``kind``.
 
@@ -281,6 +291,8 @@ def learn_filtered(
 
     Parameters
     ----------
+    options, **fields
+        A :class:`FilterOptions`, or its fields as keywords (below).
     route
         The learner's route ``(N, 3)`` (m, absolute), as flown.
     max_shift
@@ -298,6 +310,10 @@ def learn_filtered(
     -------
     (LearnedShift, RobustChoice)
     """
+    o = options_of(FilterOptions, options, fields, "learn_filtered")
+    kind, cutoff_hz, max_shift, bound_m = o.kind, o.cutoff_hz, o.max_shift, o.bound_m
+    inverse, inverse_weights, learner_name = o.inverse, o.inverse_weights, o.learner_name
+    unit, verify = o.unit, o.verify
 
     def learn(choice: RobustChoice) -> LearnedShift:
         return learn_shift(

@@ -14,6 +14,15 @@ from typing import Any
 import numpy as np
 
 from pmol.scenario import RunResult, parse_scenario, run_scenario
+from pmol.studies.seed._distances import (
+    configure,
+    fit_segment_time,
+    path_distance,
+    search_choices,
+    seed_numbers,
+    verdict,
+)
+from pmol.studies.seed._figures import load_seed_figures
 from pmol.studies.seed._studies import StudyRow, find_row, study_scenario
 
 
@@ -82,75 +91,12 @@ def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedCom
     present); ``grid`` is the search grid
     (:data:`pmol.studies.seed.DEFAULT_GRID` by default).
     """
-    from pmol.studies.seed._distances import (
-        configure,
-        fit_segment_time,
-        path_distance,
-        search_choices,
-        seed_numbers,
-        verdict,
-    )
-    from pmol.studies.seed._figures import load_seed_figures
 
     figs = load_seed_figures()
     sn = seed_numbers(figs)
     table = []
     # Fig. 2: the references of Sec. III (and V, which reuses them)
-    f2 = figs["Reference2"]
-    refs = {s["legend"]: np.asarray(s["points"]) for s in f2["series"]}
-    for study in ("III", "V"):
-        sc = study_scenario(study, "exact", "step")
-        wp = np.asarray(sc["reference"]["waypoints"], float)
-        src = sc["sources"][0]
-        src_wp = np.asarray(src["start"]) + np.asarray(src["scale"]) * (wp - wp[0])
-        for legend, ours in (
-            ("Test reference for Training UAV", src_wp),
-            ("Test reference for Target UAV", wp),
-        ):
-            d = float(np.abs(refs[legend] - ours).max())
-            table.append(
-                _row(
-                    study,
-                    2,
-                    legend.replace("Test reference", "reference"),
-                    "10 waypoints",
-                    "10 waypoints",
-                    d,
-                    verdict(d),
-                    "the same waypoints: Lambda = diag(2, 0.5, 0.5), starts (0, 0, 0) and (4, 0, 0)"
-                    if d == 0
-                    else "the waypoints differ",
-                )
-            )
-        table.append(
-            _row(
-                study,
-                3 if study == "III" else 6,
-                "flown paths",
-                "no data",
-                "-",
-                None,
-                "not comparable",
-                "the seed's source holds this figure as an image only",
-            )
-        )
-    # Fig. 5: Sec. IV
-    base = study_scenario("IV", "seed", "step")
-    wp = np.asarray(base["reference"]["waypoints"], float)
-    for legend, ours in (("training_reference", wp - wp[0]), ("target_reference", wp)):
-        d = float(np.abs(sn[legend] - ours).max())
-        table.append(
-            _row(
-                "IV",
-                5,
-                legend.replace("_", " "),
-                "10 waypoints",
-                "10 waypoints",
-                d,
-                verdict(d),
-                "the same waypoints",
-            )
-        )
+    base = _reference_rows(figs, sn, table)
     seg = fit_segment_time(base, sn["training_path"])
     step3 = find_row(rows, "IV", "step", "seed")
     if step3 is not None:
@@ -215,6 +161,72 @@ def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedCom
                 f"max {d[1]:.3f} m; largest shift {np.abs(res.target.shift).max():.3g} m",
             )
         )
+    best, search = _search_rows(rows, grid, fitted_sc, sn, table)
+    return SeedComparison(sn, seg, fitted, search, best, table)
+
+
+def _reference_rows(figs, sn, table):
+    """The references of Sec. III/V and of Sec. IV against the seed's, one row each."""
+    f2 = figs["Reference2"]
+    refs = {s["legend"]: np.asarray(s["points"]) for s in f2["series"]}
+    for study in ("III", "V"):
+        sc = study_scenario(study, "exact", "step")
+        wp = np.asarray(sc["reference"]["waypoints"], float)
+        src = sc["sources"][0]
+        src_wp = np.asarray(src["start"]) + np.asarray(src["scale"]) * (wp - wp[0])
+        for legend, ours in (
+            ("Test reference for Training UAV", src_wp),
+            ("Test reference for Target UAV", wp),
+        ):
+            d = float(np.abs(refs[legend] - ours).max())
+            table.append(
+                _row(
+                    study,
+                    2,
+                    legend.replace("Test reference", "reference"),
+                    "10 waypoints",
+                    "10 waypoints",
+                    d,
+                    verdict(d),
+                    "the same waypoints: Lambda = diag(2, 0.5, 0.5), starts (0, 0, 0) and (4, 0, 0)"
+                    if d == 0
+                    else "the waypoints differ",
+                )
+            )
+        table.append(
+            _row(
+                study,
+                3 if study == "III" else 6,
+                "flown paths",
+                "no data",
+                "-",
+                None,
+                "not comparable",
+                "the seed's source holds this figure as an image only",
+            )
+        )
+    # Fig. 5: Sec. IV
+    base = study_scenario("IV", "seed", "step")
+    wp = np.asarray(base["reference"]["waypoints"], float)
+    for legend, ours in (("training_reference", wp - wp[0]), ("target_reference", wp)):
+        d = float(np.abs(sn[legend] - ours).max())
+        table.append(
+            _row(
+                "IV",
+                5,
+                legend.replace("_", " "),
+                "10 waypoints",
+                "10 waypoints",
+                d,
+                verdict(d),
+                "the same waypoints",
+            )
+        )
+    return base
+
+
+def _search_rows(rows: list[StudyRow], grid: dict | None, fitted_sc, sn, table):
+    """The search of the seed's unstated choices for its target overshoot, and its rows."""
     search = search_choices(fitted_sc, sn["target_path"], grid)
     target_os = sn["target_overshoot_m"]
     best = min(search, key=lambda p: (abs(p.target_overshoot_m - target_os), p.target_path_rms_m))
@@ -266,7 +278,7 @@ def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedCom
             ),
         )
     )
-    return SeedComparison(sn, seg, fitted, search, best, table)
+    return best, search
 
 
 def _near_text(search: list, target_os: float, tol: float = 0.005, flyable_m: float = 5.0) -> str:
