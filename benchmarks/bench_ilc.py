@@ -43,6 +43,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import linalg  # noqa: E402
 
+from _common import median_time
 from pmol.ilc import IlcLaw  # noqa: E402
 from pmol.io import atomic_write_text  # noqa: E402
 
@@ -93,15 +94,6 @@ def dense_gain(kind: str, g: dict, h1: np.ndarray) -> np.ndarray:
     return g["beta"] * Pa.T  # gradient
 
 
-def timed(fn, repeats: int) -> tuple[float, object]:
-    ts, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts)), out
-
-
 def bench(sizes: list[int], repeats: int) -> list[dict]:
     model, truth = peer.vehicle("Gr"), peer.vehicle("Gr", True)
     rows = []
@@ -122,7 +114,7 @@ def bench(sizes: list[int], repeats: int) -> list[dict]:
                 law.solver(m)
             t_design = time.perf_counter() - t0
             law.update(s, h, probe)  # warm the caches (chunk operators)
-            t_upd, u = timed(partial(law.update, s, h, probe), rep)
+            t_upd, u = median_time(partial(law.update, s, h, probe), rep)
             row = {
                 "law": kind,
                 "N": n,
@@ -139,7 +131,7 @@ def bench(sizes: list[int], repeats: int) -> list[dict]:
                 L = peer.toeplitz(mk_t) if kind == "model-free" else dense_gain(kind, g, mk)
                 t_build = time.perf_counter() - t0
                 upd = partial(dense_update, kind, g, L, s, h)
-                t_dense, ud = timed(upd, rep)
+                t_dense, ud = median_time(upd, rep)
                 row |= {
                     "dense_build_s": t_build,
                     "dense_update_s": t_dense,

@@ -30,12 +30,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from _common import median_time, second_order_table
 from pmol.ilc import IlcLaw, TrialBounds, block_toeplitz, constrained_update  # noqa: E402  # noqa: E402
 from pmol.io import atomic_write_text  # noqa: E402
 from pmol.limits import setpoint_quantities  # noqa: E402
@@ -58,8 +57,7 @@ WIDE = TrialBounds(max_shift=100.0)
 
 
 def loop(name: str, wn: float, zeta: float) -> VehicleModel:
-    tf = {"num": [wn**2], "den": [1.0, 2 * zeta * wn, wn**2]}
-    return VehicleModel.from_table(name, {a: tf for a in "xyz"}, DT)
+    return VehicleModel.from_table(name, second_order_table(wn, zeta), DT)
 
 
 def route(n: int) -> np.ndarray:
@@ -69,15 +67,6 @@ def route(n: int) -> np.ndarray:
     return np.column_stack(
         [1.5 * ramp * np.sin(w * t), 0.75 * ramp * np.sin(2 * w * t), np.zeros(n)]
     )
-
-
-def timed(fn, repeats: int):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
 
 
 def dense_update(P: VehicleModel, s: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -107,15 +96,17 @@ def bench(n: int, repeats: int) -> list[dict]:
     h = r - T.discrete.run(r)
     law = IlcLaw.design("norm-optimal", P, lam=LAM)
     rows = []
-    t, s_ric = timed(lambda: law.update(s, h), repeats)
+    t, s_ric = median_time(lambda: law.update(s, h), repeats)
     rows.append({"N": n, "method": "riccati (unconstrained)", "time_s": t})
     if n <= DENSE_MAX:
-        t, s_den = timed(lambda: dense_update(P, s, h), 1 if n > 2000 else repeats)
+        t, s_den = median_time(lambda: dense_update(P, s, h), 1 if n > 2000 else repeats)
         err = float(np.max(np.abs(s_den[:-1] - s_ric[:-1])))
         rows.append({"N": n, "method": "dense lifted (unconstrained)", "time_s": t,
                      "max_diff_to_riccati_m": err})  # fmt: skip
     for label, b in (("qp, no bound active", WIDE), ("qp, binding", BINDING)):
-        t, sol = timed(lambda b=b: constrained_update(P.discrete, r, h, s, b, lam=LAM), repeats)
+        t, sol = median_time(
+            lambda b=b: constrained_update(P.discrete, r, h, s, b, lam=LAM), repeats
+        )
         row = {
             "N": n,
             "method": label,

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from _common import best_time, median_time
 from pmol.errors import LearningError
 from pmol.inverse import make_inverse
 from pmol.io import atomic_write_bytes, atomic_write_text
@@ -127,15 +128,6 @@ def long_route(rng: np.random.Generator, minutes: float = 10.0) -> np.ndarray:
     return r[:n]
 
 
-def best_of(fn, repeat: int = 3) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def timings(rng: np.random.Generator, minutes: float) -> list[dict]:
     P = target().discrete
     r = long_route(rng, minutes)
@@ -146,7 +138,7 @@ def timings(rng: np.random.Generator, minutes: float) -> list[dict]:
         with np.errstate(all="ignore"):
             raw.run(x)
 
-    base = best_of(causal_recursion)
+    base = best_time(causal_recursion)[0]
     rows = [
         dict(
             what="causal recursion inv(zP).run (diverges: cost only)",
@@ -166,9 +158,9 @@ def timings(rng: np.random.Generator, minutes: float) -> list[dict]:
         ("auto", 5),
     ]
     for m, a in cases:
-        design = best_of(lambda m=m, a=a: make_inverse(P, m, preview=a))
+        design = best_time(lambda m=m, a=a: make_inverse(P, m, preview=a))[0]
         inv = make_inverse(P, m, preview=a)
-        t = best_of(lambda inv=inv, a=a: inv.apply(x, a))
+        t = best_time(lambda inv=inv, a=a: inv.apply(x, a))[0]
         label = m if m != "auto" else f"auto -> {inv.method}"
         rows.append(
             dict(
@@ -194,7 +186,7 @@ def scaling(rng: np.random.Generator) -> list[dict]:
         inv = make_inverse(P, m)
         per = {}
         for n in (6001, 60001):
-            per[n] = best_of(lambda inv=inv, n=n: inv.apply(x[:n], None)) / n
+            per[n] = best_time(lambda inv=inv, n=n: inv.apply(x[:n], None))[0] / n
         rows.append(
             dict(
                 inverse=m,
@@ -206,15 +198,6 @@ def scaling(rng: np.random.Generator) -> list[dict]:
     return rows
 
 
-def _median_of(fn, repeat: int = 3) -> float:
-    out = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return float(np.median(out))
-
-
 def _stream_case(tgt, src, lam, h, s, q, inverse: str, lead: int) -> dict:
     """One streaming row: the term sample by sample against the batch ``apply_term``.
 
@@ -223,7 +206,7 @@ def _stream_case(tgt, src, lam, h, s, q, inverse: str, lead: int) -> dict:
     N = h.shape[0]
     filt = design_term("exact", tgt, src, lam, q=q, inverse=inverse, available=lead)
     want = apply_term(filt, h, s, lead)
-    t_batch = _median_of(lambda: apply_term(filt, h, s, lead))
+    t_batch = median_time(lambda: apply_term(filt, h, s, lead))[0]
 
     def run():
         live = StreamingLearner([StreamingTerm(filt, lead)])

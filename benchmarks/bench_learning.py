@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 
+from _common import best_time, second_order_table
 from pmol.models import VehicleModel
 from pmol.references import Route
 from pmol.transfer import SourceTerm, learn_shift
@@ -28,18 +28,13 @@ DT = 0.01
 OUT = Path(__file__).resolve().parent / "results"
 
 
-def second(wn, zeta):
-    e = {"num": [wn**2], "den": [1.0, 2 * zeta * wn, wn**2]}
-    return {"x": e, "y": e, "z": e}
-
-
 MODELS = {
-    "target": second(6.0, 0.6),
-    "s0": second(4.0, 0.37),
-    "s1": second(5.0, 0.5),
-    "s2": second(3.5, 0.45),
+    "target": second_order_table(6.0, 0.6),
+    "s0": second_order_table(4.0, 0.37),
+    "s1": second_order_table(5.0, 0.5),
+    "s2": second_order_table(3.5, 0.45),
     "s3": {
-        **second(4.5, 0.4),
+        **second_order_table(4.5, 0.4),
         "coupling": {"zy": {"num": [0.5, 0.0], "den": [1.0, 6.0, 9.0]}},
     },
 }
@@ -104,16 +99,6 @@ def lifted(models, rd):
     return total.reshape(n, 3), rd - y.reshape(n, 3)
 
 
-def timed(fn, *args, repeat=3):
-    best = np.inf
-    out = None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn(*args)
-        best = min(best, time.perf_counter() - t0)
-    return best, out
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke run)")
@@ -123,8 +108,8 @@ def main() -> None:
     rows = []
     for dur in cut:
         rd = route(dur)
-        t_rec, (s_rec, e_rec) = timed(recursive, models, rd)
-        t_lift, (s_lift, e_lift) = timed(lifted, models, rd, repeat=1)
+        t_rec, (s_rec, e_rec) = best_time(lambda rd=rd: recursive(models, rd))
+        t_lift, (s_lift, e_lift) = best_time(lambda rd=rd: lifted(models, rd), 1)
         diff = float(np.abs(s_rec - s_lift).max() / np.abs(s_lift).max())
         rows.append(
             {
@@ -145,7 +130,7 @@ def main() -> None:
     scaling = []
     for dur in [60.0, 150.0] if args.quick else [60.0, 150.0, 300.0, 600.0]:
         rd = route(dur)
-        t_rec, (_, e_rec) = timed(recursive, models, rd, repeat=2)
+        t_rec, (_, e_rec) = best_time(lambda rd=rd: recursive(models, rd), 2)
         scaling.append(
             {
                 "duration_s": dur,

@@ -237,6 +237,21 @@ class ExcitationOptions:
     grid: str = "log"
     lines_per_decade: float = 40.0
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "amplitude", validate.positive("amplitude", self.amplitude))
+        object.__setattr__(self, "max_speed", validate.positive("max_speed", self.max_speed))
+        object.__setattr__(self, "max_accel", validate.positive("max_accel", self.max_accel))
+        object.__setattr__(self, "rest", validate.nonnegative("rest", self.rest))
+        if self.kind not in KINDS:
+            raise InputError("kind", "'multisine' or 'prbs'", self.kind)
+        if self.grid not in ("log", "linear"):
+            raise InputError("grid", "'log' or 'linear'", self.grid)
+        object.__setattr__(
+            self, "lines_per_decade", validate.positive("lines_per_decade", self.lines_per_decade)
+        )
+        if self.phases not in PHASES:
+            raise InputError("phases", "'schroeder' or 'random'", self.phases)
+
 
 def design_excitation(
     dt: float,
@@ -299,17 +314,6 @@ def design_excitation(
     grid, lines_per_decade = o.grid, o.lines_per_decade
     dt = validate.sample_period("dt", dt)
     duration = validate.positive("duration", duration)
-    amplitude = validate.positive("amplitude", amplitude)
-    max_speed = validate.positive("max_speed", max_speed)
-    max_accel = validate.positive("max_accel", max_accel)
-    rest = validate.nonnegative("rest", rest)
-    if kind not in KINDS:
-        raise InputError("kind", "'multisine' or 'prbs'", kind)
-    if grid not in ("log", "linear"):
-        raise InputError("grid", "'log' or 'linear'", grid)
-    lines_per_decade = validate.positive("lines_per_decade", lines_per_decade)
-    if phases not in PHASES:
-        raise InputError("phases", "'schroeder' or 'random'", phases)
     try:
         f_lo, f_hi = (float(b) for b in band_hz)
     except (TypeError, ValueError):
@@ -380,6 +384,30 @@ def design_excitation(
         crest[j] = _crest(raw[full, j] - raw[full, j].mean())
     x = raw * win[:, None]
     # scale each axis to its own limits, then all together for the norms
+    limits = (amplitude, max_speed, max_accel)
+    route, v, a, limiting = _scaled_route(x, dt, active, limits, (n, n_rest, n_act))
+    return Excitation(
+        t=np.arange(n) * dt,
+        route=route,
+        dt=dt,
+        kind=kind,
+        band_hz=(f_lo, f_hi),
+        axes="".join(AXES[j] for j in active),
+        frequencies_hz=tuple(freqs),
+        crest_factor=crest,
+        peak=np.max(np.abs(route), axis=0),
+        peak_speed=float(np.max(np.linalg.norm(v, axis=1))),
+        peak_accel=float(np.max(np.linalg.norm(a, axis=1))),
+        band_power=power_in_band(route, dt, (f_lo, f_hi)),
+        limiting=limiting,
+        limits={"amplitude": amplitude, "max_speed": max_speed, "max_accel": max_accel},
+    )
+
+
+def _scaled_route(x, dt: float, active, limits, sizes):
+    """Each axis scaled to its own limits, then the whole route (between rests) to the norms."""
+    amplitude, max_speed, max_accel = limits
+    n, n_rest, n_act = sizes
     for j in active:
         v, a = finite_differences(x[:, j : j + 1], dt)
         s = min(
@@ -400,22 +428,7 @@ def design_excitation(
     g = 1.0 / max(1.0, ratios[limiting]) * (1 - 1e-9)
     route *= g
     v, a = finite_differences(route, dt)
-    return Excitation(
-        t=np.arange(n) * dt,
-        route=route,
-        dt=dt,
-        kind=kind,
-        band_hz=(f_lo, f_hi),
-        axes="".join(AXES[j] for j in active),
-        frequencies_hz=tuple(freqs),
-        crest_factor=crest,
-        peak=np.max(np.abs(route), axis=0),
-        peak_speed=float(np.max(np.linalg.norm(v, axis=1))),
-        peak_accel=float(np.max(np.linalg.norm(a, axis=1))),
-        band_power=power_in_band(route, dt, (f_lo, f_hi)),
-        limiting=limiting,
-        limits={"amplitude": amplitude, "max_speed": max_speed, "max_accel": max_accel},
-    )
+    return route, v, a, limiting
 
 
 def _multisine_axis(hh, aa, ww, n_act: int, phases: str, rng, limits) -> NDArray:

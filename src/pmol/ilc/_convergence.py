@@ -320,29 +320,7 @@ def ilc_convergence(
             "loop and law decouple into channel groups: evaluated group by group "
             f"({len(groups)} distinct group(s): {groups})"
         )
-    blocks = []
-    for ax in groups:
-        M, space = lifted_trial_map(ilc, plant, n, ax)
-        blocks.append(M)
-    lower = ilc.causal and ilc.q.half == 0
-    symmetric = all(np.allclose(b, b.T, rtol=0, atol=1e-13 * np.abs(b).max()) for b in blocks)
-    if symmetric:
-        # e.g. norm-optimal on its own model: E = I - Pa (Pa'Pa + R)^-1 Pa' is symmetric
-        sigma = max(float(np.abs(np.linalg.eigvalsh(0.5 * (b + b.T))).max()) for b in blocks)
-    else:
-        sigma = max(float(np.linalg.norm(b, 2)) for b in blocks)
-    if lower:
-        # the diagonal block of E, I - CB L0, for all three axes at once
-        d = np.eye(3) - plant.discrete.markov(2)[1] @ ilc.filter.markov(1)[0]
-        rho = float(np.max(np.abs(np.linalg.eigvals(d))))
-        notes.append(
-            "lifted map lower block-triangular Toeplitz: its eigenvalues are those of the "
-            "diagonal block I - CB L0, spectral radius max |eig(I - CB L0)|"
-        )
-    elif symmetric:
-        rho = sigma
-    else:
-        rho = max(float(np.max(np.abs(np.linalg.eigvals(b)))) for b in blocks)
+    lower, rho, sigma, space = _lifted_blocks(plant, groups, ilc, n, notes)
 
     f = frequency_grid(model.dt, linear_points=2001, highest=1.0)
     z = np.exp(2j * np.pi * f * model.dt)
@@ -398,3 +376,31 @@ def ilc_convergence(
         robust_gain=robust_gain,
         notes=tuple(notes),
     )
+
+
+def _lifted_blocks(plant: VehicleModel | None, groups, ilc, n, notes):
+    """The lifted blocks of the law on the plant, per axis group, and their spectral radius."""
+    blocks = []
+    for ax in groups:
+        M, space = lifted_trial_map(ilc, plant, n, ax)
+        blocks.append(M)
+    lower = ilc.causal and ilc.q.half == 0
+    symmetric = all(np.allclose(b, b.T, rtol=0, atol=1e-13 * np.abs(b).max()) for b in blocks)
+    if symmetric:
+        # e.g. norm-optimal on its own model: E = I - Pa (Pa'Pa + R)^-1 Pa' is symmetric
+        sigma = max(float(np.abs(np.linalg.eigvalsh(0.5 * (b + b.T))).max()) for b in blocks)
+    else:
+        sigma = max(float(np.linalg.norm(b, 2)) for b in blocks)
+    if lower:
+        # the diagonal block of E, I - CB L0, for all three axes at once
+        d = np.eye(3) - plant.discrete.markov(2)[1] @ ilc.filter.markov(1)[0]
+        rho = float(np.max(np.abs(np.linalg.eigvals(d))))
+        notes.append(
+            "lifted map lower block-triangular Toeplitz: its eigenvalues are those of the "
+            "diagonal block I - CB L0, spectral radius max |eig(I - CB L0)|"
+        )
+    elif symmetric:
+        rho = sigma
+    else:
+        rho = max(float(np.max(np.abs(np.linalg.eigvals(b)))) for b in blocks)
+    return lower, rho, sigma, space

@@ -108,7 +108,8 @@ from pmol.validate import gain_matrix, nonnegative, options_of, positive
 
 @dataclass(frozen=True)
 class IlcGains:
-    """What :func:`design` takes as options (its keywords; see there)."""
+    """The gains of an ILC law: what :meth:`IlcLaw.design` and :func:`run_trials` take
+    (``q`` the robust filter, the gains of each kind: see :meth:`IlcLaw.design`)."""
 
     q: ZeroPhaseFIR | float | None = None
     kp: ArrayLike | None = None

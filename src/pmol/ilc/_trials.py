@@ -22,6 +22,7 @@ Example
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -38,7 +39,7 @@ from pmol.ilc._constrained import (
     flown_activity,
 )
 from pmol.ilc._convergence import IlcConvergence, ilc_convergence
-from pmol.ilc._laws import IlcLaw
+from pmol.ilc._laws import IlcGains, IlcLaw
 from pmol.lti import DiscreteSS
 from pmol.models import UncertaintyWeight, VehicleModel
 from pmol.references import Reference
@@ -247,15 +248,7 @@ class TrialOptions:
     trials: int
     law: str | IlcLaw
     s0: ArrayLike | None = None
-    q: Any = None
-    kp: ArrayLike | None = None
-    kd: ArrayLike | None = None
-    gamma: float | None = None
-    lam: float | None = None
-    mu: float | None = None
-    rho: float | None = None
-    alpha: float | None = None
-    beta: float | None = None
+    gains: IlcGains | None = None
     entry: str = "setpoint"
     noise_std: float = 0.0
     rng: np.random.Generator | None = None
@@ -312,7 +305,8 @@ def run_trials(
         The route: a :class:`~pmol.references.Reference` or its deviation
         ``(N, 3)`` (m).
     options, **fields
-        A :class:`TrialOptions`, or its fields as keywords: those below.
+        A :class:`TrialOptions`, or its fields as keywords: those below; the law's gains
+        (``q``, ``kp``, ... ``beta``) are an :class:`IlcGains` (``gains``) or keywords.
     trials
         Number of flights (the first flies ``s0``).
     law
@@ -371,9 +365,14 @@ def run_trials(
     LearningError
         ``check="raise"`` and a condition fails; a non-finite shift or flight.
     """
+    names = {f.name for f in dataclasses.fields(IlcGains)}
+    given = {k: fields.pop(k) for k in list(fields) if k in names}
     o = options_of(TrialOptions, options, fields, "run_trials")
-    trials, law, s0, q, kp, kd, gamma, lam = o.trials, o.law, o.s0, o.q, o.kp, o.kd, o.gamma, o.lam
-    mu, rho, alpha, beta, entry, noise_std = o.mu, o.rho, o.alpha, o.beta, o.entry, o.noise_std
+    g = options_of(IlcGains, o.gains, given, "run_trials")
+    q, kp, kd, gamma, lam, mu, rho, alpha, beta = (
+        g.q, g.kp, g.kd, g.gamma, g.lam, g.mu, g.rho, g.alpha, g.beta
+    )  # fmt: skip
+    trials, law, s0, entry, noise_std = o.trials, o.law, o.s0, o.entry, o.noise_std
     rng, uncertainty, check, check_samples = o.rng, o.uncertainty, o.check, o.check_samples
     max_shift, baseline, bounds, step = o.max_shift, o.baseline, o.bounds, o.step
     qp_solver, before_flight, final_update = o.qp_solver, o.before_flight, o.final_update

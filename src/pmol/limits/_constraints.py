@@ -220,14 +220,7 @@ def constrain_shift(
     lim = options_of(Limits, limits, limit_fields, "constrain_shift")
     P = _check_model(P, dt)
     dt = float(dt)
-    ref = np.asarray(ref, dtype=float)
-    s_hat = np.asarray(s_hat, dtype=float)
-    if ref.ndim != 2 or ref.shape[1] != 3 or ref.shape[0] < 1:
-        raise InputError("ref", "an array of shape (N, 3) with N >= 1", ref.shape)
-    if s_hat.shape != ref.shape:
-        raise InputError("s_hat", f"an array of shape {ref.shape} (as ref)", s_hat.shape)
-    _finite("ref", ref)
-    _finite("s_hat", s_hat)
+    ref, s_hat = _checked_route(ref, s_hat)
     bounded = lim.bounded
     if weight_shift is None:
         weight_shift = WEIGHT_OUTPUTS if bounded else WEIGHT_SHIFT
@@ -294,20 +287,7 @@ def constrain_shift(
     q = setpoint_quantities(ref, shift, dt, start)
     if not all(np.all(np.abs(q[k]) <= v) for k, v in limits.items()):  # pragma: no cover
         raise LearningError("internal error: the constrained shift exceeds a limit")
-    activity = []
-    for name, lim in limits.items():
-        for ax in range(3):
-            a = np.abs(q[name][:, ax])
-            activity.append(
-                LimitActivity(
-                    limit=name,
-                    axis=AXES[ax],
-                    bound=lim,
-                    active_samples=int(np.sum(a >= lim * (1.0 - ACTIVE_RTOL))),
-                    peak_before=float(np.max(np.abs(q_hat[name][:, ax]))),
-                    peak_after=float(np.max(a)),
-                )
-            )
+    activity = _activity(limits, q, q_hat)
     info = SolverInfo(
         solver=solver,
         status=status,
@@ -332,3 +312,35 @@ def constrain_shift(
         else output_activity(box, y_hat, predicted_outputs(P, ref, shift, start)),
         output_bounds={} if box is None else {k: v.tolist() for k, v in box.given.items()},
     )
+
+
+def _checked_route(ref: ArrayLike, s_hat: ArrayLike):
+    """The route and the learned shift as finite (N, 3) arrays of one shape."""
+    ref = np.asarray(ref, dtype=float)
+    s_hat = np.asarray(s_hat, dtype=float)
+    if ref.ndim != 2 or ref.shape[1] != 3 or ref.shape[0] < 1:
+        raise InputError("ref", "an array of shape (N, 3) with N >= 1", ref.shape)
+    if s_hat.shape != ref.shape:
+        raise InputError("s_hat", f"an array of shape {ref.shape} (as ref)", s_hat.shape)
+    _finite("ref", ref)
+    _finite("s_hat", s_hat)
+    return ref, s_hat
+
+
+def _activity(limits: Limits | None, q, q_hat):
+    """How each setpoint limit was used, per axis."""
+    activity = []
+    for name, lim in limits.items():
+        for ax in range(3):
+            a = np.abs(q[name][:, ax])
+            activity.append(
+                LimitActivity(
+                    limit=name,
+                    axis=AXES[ax],
+                    bound=lim,
+                    active_samples=int(np.sum(a >= lim * (1.0 - ACTIVE_RTOL))),
+                    peak_before=float(np.max(np.abs(q_hat[name][:, ax]))),
+                    peak_after=float(np.max(a)),
+                )
+            )
+    return activity

@@ -266,39 +266,7 @@ def run_scenario(
     _fly_sources(sc, guard, N, flights, guards, ref, relay, rng, robust, step)
 
     weights = [spec.weight for spec in sc.sources]
-    fusion = None
-    unit = None
-    if any(w is None for w in weights):
-        unit = [
-            design_term(
-                sc.learning.law,
-                sc.vehicles[sc.target],
-                sc.vehicles[spec.vehicle],
-                spec.scale,
-                weight=1.0,
-                q=q,
-                inverse=sc.learning.inverse,
-                available=spec.lead,
-                inverse_weights=sc.learning.inverse_weights,
-            )
-            for spec in sc.sources
-        ]
-        fusion = inverse_variance_weights(
-            weights, [flights[spec.index].measured_error for spec in sc.sources], unit
-        )
-        weights = list(fusion.weights)
-    terms = [
-        SourceTerm(
-            model=t.model,
-            scale=t.scale,
-            h=flights[t.source].measured_error,
-            s=flights[t.source].shift,
-            weight=t.weight,
-            available=t.available,
-            name=f"source{t.source}",
-        )
-        for t in learner_terms(sc, None, weights)
-    ]
+    fusion, terms, unit, weights = _source_terms(sc, flights, q, weights)
     step("learning the target's shift")
     use_qp = sc.limits.constrains_setpoint or sc.limits.bounds_outputs
     learned, robust["target"] = _learn(
@@ -358,6 +326,44 @@ def run_scenario(
         robust=robust,
         guard=guards,
     )
+
+
+def _source_terms(sc: Scenario, flights, q, weights):
+    """The learning terms of the sources (auto weights fused by inverse variance first)."""
+    fusion = None
+    unit = None
+    if any(w is None for w in weights):
+        unit = [
+            design_term(
+                sc.learning.law,
+                sc.vehicles[sc.target],
+                sc.vehicles[spec.vehicle],
+                spec.scale,
+                weight=1.0,
+                q=q,
+                inverse=sc.learning.inverse,
+                available=spec.lead,
+                inverse_weights=sc.learning.inverse_weights,
+            )
+            for spec in sc.sources
+        ]
+        fusion = inverse_variance_weights(
+            weights, [flights[spec.index].measured_error for spec in sc.sources], unit
+        )
+        weights = list(fusion.weights)
+    terms = [
+        SourceTerm(
+            model=t.model,
+            scale=t.scale,
+            h=flights[t.source].measured_error,
+            s=flights[t.source].shift,
+            weight=t.weight,
+            available=t.available,
+            name=f"source{t.source}",
+        )
+        for t in learner_terms(sc, None, weights)
+    ]
+    return fusion, terms, unit, weights
 
 
 def _fly_sources(sc: Scenario, guard: str, N, flights, guards, ref, relay, rng, robust, step):

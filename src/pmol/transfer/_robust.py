@@ -357,21 +357,7 @@ def learn_filtered(
             none.reason = "none needed: the unfiltered shift passes the flyability guard"
             return learned, none
     choice_terms = []
-    for k, tm in used:
-        filt = None if unit is None else unit[k]
-        if filt is None:
-            filt = design_term(
-                law,
-                learner,
-                tm.model,
-                tm.scale,
-                weight=1.0,
-                q=IDENTITY,
-                inverse=inverse,
-                available=tm.available,
-                inverse_weights=inverse_weights,
-            )
-        choice_terms.append((filt, tm.h, tm.available, tm.weight))
+    _choice_terms(law, learner, choice_terms, inverse, inverse_weights, unit, used)
     band = _band_top([learner, *(tm.model for _, tm in used)])
     top = 0.45 / dt if band is None else min(0.45 / dt, band)
     fc0, noise = predicted_cutoff(choice_terms, dt=dt, bound_m=bound, top_hz=top)
@@ -425,3 +411,30 @@ def learn_filtered(
     choice.noise_std_m = noise
     learned.warnings.append(f"{learner_name}: robust filter: {choice.reason}")
     return learned, choice
+
+
+def _choice_terms(
+    law: str,
+    learner: VehicleModel,
+    choice_terms,
+    inverse,
+    inverse_weights,
+    unit,
+    used,
+):
+    """The terms the filter choice predicts from, one per used source."""
+    for k, tm in used:
+        filt = None if unit is None else unit[k]
+        if filt is None:
+            filt = design_term(
+                law,
+                learner,
+                tm.model,
+                tm.scale,
+                weight=1.0,
+                q=IDENTITY,
+                inverse=inverse,
+                available=tm.available,
+                inverse_weights=inverse_weights,
+            )
+        choice_terms.append((filt, tm.h, tm.available, tm.weight))

@@ -28,7 +28,14 @@ import numpy as np
 
 from pmol.errors import InputError
 from pmol.io._segments import Drop
-from pmol.io.logs._import import ImportOptions, LogFacts, LogImport, finish_import, mode_spans
+from pmol.io.logs._import import (
+    ImportOptions,
+    LogFacts,
+    LogImport,
+    finish_import,
+    log_path,
+    mode_spans,
+)
 from pmol.io.logs._resample import Grid, Stream, hold, resample, state_at
 from pmol.validate import AXES
 
@@ -213,9 +220,7 @@ def import_csv(source: str | os.PathLike, options: ImportOptions) -> LogImport:
         frame), ``delimiter`` (cell separator); ``dt`` defaults to the typical
         interval of the position samples.
     """
-    path = Path(source)
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
+    path = log_path(source)
     cmap = _column_map(options)
     frame, lu = str(options.frame).lower(), LENGTH_UNITS[options.length_unit]
     name = str(path)

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from pmol.errors import InputError
-from pmol.io.logs._import import ImportOptions, LogImport
+from pmol.io.logs._import import ImportOptions, LogImport, log_path
 
 _MAVLINK_STX = (0xFE, 0xFD)
 
@@ -169,8 +169,7 @@ def import_log(
     fmt = detect_format(source) if format == "auto" else format
     if fmt not in FORMATS:
         raise InputError("--format", f"auto or one of {', '.join(FORMATS)}", format)
-    if not Path(source).is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(source))
+    log_path(source)
     defaults = ImportOptions()
     for other in FORMATS.values():
         for field, flag in other.exclusive:

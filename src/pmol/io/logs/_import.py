@@ -434,3 +434,11 @@ def file_size(source: Any) -> int | None:
         except OSError:
             return None
     return None
+
+
+def log_path(source: str | os.PathLike) -> Path:
+    """The log file ``source`` as a path; :class:`FileNotFoundError` if it is not a file."""
+    path = Path(source)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    return path

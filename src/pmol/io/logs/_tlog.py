@@ -32,7 +32,14 @@ import numpy as np
 
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io._segments import Drop
-from pmol.io.logs._import import ImportOptions, LogFacts, LogImport, finish_import, mode_spans
+from pmol.io.logs._import import (
+    ImportOptions,
+    LogFacts,
+    LogImport,
+    finish_import,
+    log_path,
+    mode_spans,
+)
 from pmol.io.logs._modes import ARDUCOPTER_MODE_AXES, ARDUCOPTER_MODES, axes_mask, px4_custom_mode
 from pmol.io.logs._resample import Stream, resample, state_at
 
@@ -141,9 +148,7 @@ def import_tlog(source: str | os.PathLike, options: ImportOptions | None = None)
         Without pymavlink (extra ``pmol[logs]``).
     """
     options = options or ImportOptions()
-    path = Path(source)
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
+    path = log_path(source)
     name = str(path)
     warns: list[str] = []
     msgs, n_msgs, n_bad = _read(path)
