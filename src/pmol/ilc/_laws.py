@@ -186,23 +186,26 @@ class IlcLaw:
             Nominal loop from the law's signal to the position: the closed loop
             ``Gr`` (shift at the setpoint) or ``Gu`` (at the plant input). For
             ``"model-free"`` it gives ``dt``, the default step and the check only.
-        q
-            Robust filter: ``None`` (none), a :class:`ZeroPhaseFIR` or a cutoff in Hz.
-        kp, kd
-            P and D gains (``"p"``, ``"pd"``); ``kd`` in s.
-        gamma
-            Learning gain of ``"inverse"``.
-        lam, mu, rho
-            Weights of ``"norm-optimal"``: on the update, on its first difference and
-            on the adjusted shift itself.
-        alpha, beta
-            Probe scale (``"model-free"``) and step (``"gradient"``, ``"model-free"``;
-            default ``1 / ||P||_inf^2`` of ``model``).
         q_edges
             ``"mirror"`` (default) or ``"hold"``: ``Q`` at the trial's ends.
         noncausal_inverse
             ``"inverse"`` on a non-minimum-phase model: use the stable non-causal
             inverse instead of refusing (see the module doc; noise-sensitive).
+
+        Other Parameters
+        ----------------
+        q : optional
+            Robust filter: ``None`` (none), a :class:`ZeroPhaseFIR` or a cutoff in Hz.
+        kp, kd : optional
+            P and D gains (``"p"``, ``"pd"``); ``kd`` in s.
+        gamma : optional
+            Learning gain of ``"inverse"``.
+        lam, mu, rho : optional
+            Weights of ``"norm-optimal"``: on the update, on its first difference and
+            on the adjusted shift itself.
+        alpha, beta : optional
+            Probe scale (``"model-free"``) and step (``"gradient"``, ``"model-free"``;
+            default ``1 / ||P||_inf^2`` of ``model``).
 
         Raises
         ------

@@ -307,51 +307,54 @@ def run_trials(
     options, **fields
         A :class:`TrialOptions`, or its fields as keywords: those below; the law's gains
         (``q``, ``kp``, ... ``beta``) are an :class:`IlcGains` (``gains``) or keywords.
-    trials
+
+    Other Parameters
+    ----------------
+    trials : optional
         Number of flights (the first flies ``s0``).
-    law
+    law : optional
         A law name (see :data:`KINDS`), designed with ``q`` and the gains, or an
         :class:`IlcLaw`.
-    s0
+    s0 : optional
         Shift of the first trial ``(N, 3)`` (m), e.g. transferred from other
         vehicles; ``None`` starts from zero (trial 0 is then the no-learning flight).
-    q, kp, kd, gamma, lam, mu, rho, alpha, beta
+    q, kp, kd, gamma, lam, mu, rho, alpha, beta : optional
         Robust filter and gains of the law (see :meth:`IlcLaw.design`).
-    entry
+    entry : optional
         Where the shift enters: ``"setpoint"`` (added to the position setpoint)
         or ``"input"`` (added to the plant input, the controller kept).
-    noise_std
+    noise_std : optional
         Measurement noise, white, per axis (m).
-    rng
+    rng : optional
         Random generator for the noise (needed when ``noise_std > 0``).
-    uncertainty
+    uncertainty : optional
         Model uncertainty weight for the robust condition
         (``{"kind": "multiplicative", "bound": 0.3, "above_hz": 2.0}``).
-    check
+    check : optional
         ``"warn"`` (failed conditions go to ``warnings``), ``"raise"`` (refuse to
         fly: :class:`LearningError`) or ``"off"``.
-    check_samples
+    check_samples : optional
         Trial length of the lifted check (dense matrices; see :func:`ilc_convergence`).
-    max_shift
+    max_shift : optional
         Saturation of the shift (m, per axis); ``None`` for none.
-    baseline
+    baseline : optional
         With ``s0`` given, also fly once with zero shift (not counted as a trial)
         to measure the no-learning error.
-    bounds
+    bounds : optional
         Constrained ILC (:mod:`pmol.ilc`): every update is a QP meeting the
         setpoint limits on ``ref + s`` and the output bounds on the prediction; with
         ``max_shift`` also given it joins the bounds. A first shift that breaks a
         setpoint limit is projected onto the bounds before trial 0 (with a warning).
-    step
+    step : optional
         With ``bounds``: the fraction of the error each norm-optimal update aims to
         remove (``0 < step <= 1``).
-    qp_solver
+    qp_solver : optional
         With ``bounds``: the QP solver (default PIQP, see :data:`pmol.limits.SOLVERS`).
-    before_flight
+    before_flight : optional
         ``before_flight(what, shift)`` before each flight (``what``: ``"trial j"``,
         or ``"trial j probe"`` for a model-free law's probe flights) flies ``shift``
         (e.g. the flyability guard of the scenario runner: it may raise to stop).
-    final_update
+    final_update : optional
         Whether to learn from the last trial too (``next_shift``, the shift for the
         next flight); ``False`` saves that update (for the LTV law a linearisation,
         for the model-free law two probe flights) and ``next_shift`` is ``None``.

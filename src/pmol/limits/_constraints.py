@@ -182,7 +182,13 @@ def constrain_shift(
         The commanded setpoint before the flight (m), where the vehicle rests:
         ``c[-1] = c[-2] = start`` (default ``ref[0]``; a route that jumps at ``t_0``,
         such as a step route, starts from its start point, not its first sample).
-    geofence_min, geofence_max, max_overshoot
+    names
+        How the fields are named in messages (default ``{"geofence_max":
+        "limits.geofence_max", ...}``; the command line passes its options).
+
+    Other Parameters
+    ----------------
+    geofence_min, geofence_max, max_overshoot : optional
         Output bounds (m, a number or one per axis; :mod:`pmol.limits`): the
         predicted flight ``y = start + P (ref - start + s)`` stays, from ``t_1`` on, inside
         the geofence box (absolute positions, as ``ref``) and within ``max_overshoot`` of
@@ -190,9 +196,6 @@ def constrain_shift(
         :func:`pmol.limits.solve_tracking_qp` (``G = P``, the same objective),
         over the whole flight (``window`` must be ``None``); the returned shift meets them
         with zero tolerance on that prediction.
-    names
-        How the fields are named in messages (default ``{"geofence_max":
-        "limits.geofence_max", ...}``; the command line passes its options).
 
     Returns
     -------

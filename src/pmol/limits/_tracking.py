@@ -183,28 +183,31 @@ def solve_tracking_qp(
         ``y_target`` ``(N, ny)`` (m).
     dt
         Sample period (s).
-    y0
-        Output without a shift ``(N, ny)`` (m, default 0).
-    s_prev
-        The last trial's shift ``(N, nu)`` (m, default 0): the QP's centre and the
-        reference of the adjustment penalty ``rho``.
-    weight
-        ``W_e``: a scalar, ``(ny,)`` (diagonal) or ``(ny, ny)`` (default the identity).
-    rho, lam
-        Weights (>= 0) of ``|s - s_prev|^2`` and ``|s|^2``; with ``rho = lam = 0`` the
-        shift on the last sample (which no output sees when ``D = 0``) is left free.
-    ref, start
-        Route ``(N, nu)`` (m) and the setpoint before the flight (default ``ref[0]``):
-        needed with ``max_speed`` or ``max_accel``, which bound ``c = ref + s``.
     limits, options, **fields
         The setpoint :class:`Limits` (``max_shift``, ``max_speed``, ``max_accel`` per axis,
         m, m/s, m/s^2; ``None`` leaves one out) and the :class:`TrackingOptions` (the
         other parameters here), or their fields as keywords.
-    max_shift, max_speed, max_accel
+
+    Other Parameters
+    ----------------
+    y0 : optional
+        Output without a shift ``(N, ny)`` (m, default 0).
+    s_prev : optional
+        The last trial's shift ``(N, nu)`` (m, default 0): the QP's centre and the
+        reference of the adjustment penalty ``rho``.
+    weight : optional
+        ``W_e``: a scalar, ``(ny,)`` (diagonal) or ``(ny, ny)`` (default the identity).
+    rho, lam : optional
+        Weights (>= 0) of ``|s - s_prev|^2`` and ``|s|^2``; with ``rho = lam = 0`` the
+        shift on the last sample (which no output sees when ``D = 0``) is left free.
+    ref, start : optional
+        Route ``(N, nu)`` (m) and the setpoint before the flight (default ``ref[0]``):
+        needed with ``max_speed`` or ``max_accel``, which bound ``c = ref + s``.
+    max_shift, max_speed, max_accel : optional
         Setpoint limits per axis (m, m/s, m/s^2); ``None`` leaves one out.
-    y_min, y_max
+    y_min, y_max : optional
         Output bounds, broadcastable to ``(N, ny)`` (m; ``-inf``/``inf`` or ``None``: open).
-    solver, solver_options
+    solver, solver_options : optional
         As in :func:`pmol.limits.constrain_shift`.
 
     Returns

@@ -218,25 +218,29 @@ def learn_from_records(
         The target's nominal closed loop.
     route
         The target's route, sampled at the records' ``dt``.
-    weights
+
+    Other Parameters
+    ----------------
+    weights : optional
         One per record, ``None`` for "auto" (default: all auto).
-    robust_filter, cutoff_hz
+    robust_filter, cutoff_hz : optional
         The robust filter (:data:`pmol.transfer.KINDS`; ``"auto"``: chosen from the
         records' noise) and the cutoff (Hz) of an explicit low pass.
-    max_shift
+    max_shift : optional
         Saturation (m, per axis); also the flyability guard's bound.
-    inverse_weights
+    inverse_weights : optional
         ``(w_s, w_d)`` of the norm-optimal inverse.
-    route_tolerance
+    route_tolerance : optional
         Relative residual up to which a record's route is a scaled copy of ``route``.
-    guard
+    guard : optional
         ``"refuse"`` (a shift that fails the flyability guard raises
         :class:`~pmol.transfer.ShiftRefusedError` naming ``fixes``) or ``"warn"``.
-    geofence_min, geofence_max, max_overshoot
+    geofence_min, geofence_max, max_overshoot : optional
         Output bounds on the predicted flight (m, a number or one per axis; the geofence
         in the route's coordinates): see the module doc.
-    names
+    names : optional
         How the bounds' fields are named in messages (the CLI passes its options).
+
     """
     from pmol.limits import Limits
 
