@@ -125,6 +125,7 @@ def tracking_objective(
     weight: ArrayLike | None = None,
     rho: float = 0.0,
     lam: float = 0.0,
+    sample_weight: ArrayLike | None = None,
 ) -> float:
     """The objective of :func:`solve_tracking_qp` at ``shift``, by running ``G`` (m^2)."""
     s = np.asarray(shift, dtype=float)
@@ -132,6 +133,8 @@ def tracking_objective(
     e = tg - (0.0 if y0 is None else np.asarray(y0, dtype=float)) - G.run(s)
     W = np.eye(tg.shape[1]) if weight is None else np.asarray(weight, dtype=float)
     We = e * W if W.ndim <= 1 else e @ W.T
+    if sample_weight is not None:
+        We = We * np.sqrt(np.asarray(sample_weight, dtype=float))[:, None]
     sp = 0.0 if s_prev is None else np.asarray(s_prev, dtype=float)
     return float(np.sum(We**2) + rho * np.sum((s - sp) ** 2) + lam * np.sum(s**2))
 
@@ -160,6 +163,7 @@ class TrackingOptions:
     start: ArrayLike | None = None
     y_min: ArrayLike | None = None
     y_max: ArrayLike | None = None
+    sample_weight: ArrayLike | None = None
     solver: str = DEFAULT_SOLVER
     solver_options: Mapping[str, Any] | None = None
 
@@ -207,6 +211,9 @@ def solve_tracking_qp(
         Setpoint limits per axis (m, m/s, m/s^2); ``None`` leaves one out.
     y_min, y_max : optional
         Output bounds, broadcastable to ``(N, ny)`` (m; ``-inf``/``inf`` or ``None``: open).
+    sample_weight : optional
+        ``(N,)`` weights >= 0 of each sample's tracking term (default ones; 0 leaves a
+        sample out of the objective, e.g. a take-off step that no shift should chase).
     solver, solver_options : optional
         As in :func:`pmol.limits.constrain_shift`.
 
@@ -233,6 +240,7 @@ def solve_tracking_qp(
     y0, s_prev, weight, rho, lam = o.y0, o.s_prev, o.weight, o.rho, o.lam
     ref, start, y_min, y_max = o.ref, o.start, o.y_min, o.y_max
     solver, solver_options = o.solver, o.solver_options
+    sample_weight = o.sample_weight
     t_start = time.perf_counter()
     if not isinstance(G, DiscreteSS):
         raise InputError("G", "a DiscreteSS", type(G).__name__)
@@ -273,6 +281,12 @@ def solve_tracking_qp(
     yhi = _as_2d("y_max", y_max, (N, ny), np.inf)
     if np.any(np.isnan(ylo)) or np.any(np.isnan(yhi)) or np.any(ylo > yhi):
         raise InputError("y_min", "bounds with y_min <= y_max (no NaN)", "y_min > y_max")
+    if sample_weight is None:
+        mask = np.ones(N)
+    else:
+        mask = np.asarray(sample_weight, dtype=float).reshape(-1)
+        if mask.shape != (N,) or not np.all(np.isfinite(mask)) or np.any(mask < 0):
+            raise InputError("sample_weight", f"({N},) finite weights >= 0", mask.shape)
     check_solver(solver)
     if needs_ref or limits.get("max_shift"):
         check_limits(ra, limits, dt, st)
@@ -300,7 +314,7 @@ def solve_tracking_qp(
         Wg = (wdiag[outs] if diag_w else W) if len(groups) > 1 else W
         group = _Group(
             sub, axes, Wg, q[:, outs], p[:, axes], sp[:, axes], ra[:, axes], st[axes],
-            y_free[:, outs], ylo[:, outs], yhi[:, outs], bounded[:, outs],
+            y_free[:, outs], ylo[:, outs], yhi[:, outs], bounded[:, outs], mask,
         )  # fmt: skip
         shift[:, axes] = _solve_group(
             group, r_in, limits, dt, solver, solver_options or {}, stats, direct
@@ -313,7 +327,10 @@ def solve_tracking_qp(
         iterations=stats.iterations,
         time=time.perf_counter() - t_start,
         solve_time=stats.solve_time,
-        objective=tracking_objective(G, shift, tg, y0=y0a, s_prev=sp, weight=W, rho=rho, lam=lam),
+        objective=tracking_objective(
+            G, shift, tg, y0=y0a, s_prev=sp, weight=W, rho=rho, lam=lam,
+            sample_weight=None if sample_weight is None else mask,
+        ),  # fmt: skip
         windows=stats.windows,
         repaired=stats.repaired,
         excess_before_repair=stats.excess if np.isfinite(stats.excess) else None,
@@ -338,6 +355,7 @@ class _Group:
     ylo: NDArray
     yhi: NDArray
     bounded: NDArray
+    mask: NDArray
 
 
 def _solve_group(g: _Group, r_in, limits, dt, solver, options, stats, direct) -> NDArray:
@@ -352,7 +370,7 @@ def _solve_group(g: _Group, r_in, limits, dt, solver, options, stats, direct) ->
             big = float(vals.max(initial=0.0))
             scale[j] = big if big > 0 else 1.0
     has_out = bool(np.isfinite(scale).any())
-    mask = np.ones(N)
+    mask = g.mask
     qp = BandedQP(
         G, N, dt=dt, limits=limits, input_weight=r_in, output_weight=W, output_mask=mask,
         output_scale=scale if has_out else None,

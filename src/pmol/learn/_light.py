@@ -1,0 +1,341 @@
+r"""Light closed-loop models for real data: a rough inverse is all learning needs.
+
+Per axis, from position setpoint ``u`` to position ``y`` (m), continuous time, sampled
+with a zero-order hold at ``dt``, each with a dead time ``tau`` (s, fractional samples by
+linear interpolation of the held input):
+
+``"delay"``
+    ``e^{-tau s}``: a unit gain with the measured delay (``tau`` only).
+``"lag1"``
+    ``K e^{-tau s} / (T s + 1)``.
+``"lag2"``
+    ``K e^{-tau s} w^2 / (s^2 + 2 zeta w s + w^2)``.
+
+:func:`fit_light` fits one kind by output error on one or more segments of a flight (the
+residual of each segment is counted from :data:`SETTLE` s after its start unless the
+segment starts at rest), with each segment's initial state estimated (linear in the
+residual, solved inside every evaluation: variable projection), the input before a
+segment held at its first value. Parameters are bounded (:data:`BOUNDS`). The fit is
+scored by the NRMSE fit of the position and of the tracking error ``u - y``
+(:attr:`LightModel.fit`, :attr:`LightModel.error_fit`, %).
+
+A :class:`LightModel` gives its discrete state space (:meth:`LightModel.discrete`, the
+delay as a chain of states), its response (:meth:`LightModel.run`) and frequency response.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import expm
+from scipy.optimize import least_squares
+from scipy.signal import lfilter
+
+from pmol.errors import InputError
+from pmol.lti import DiscreteSS
+
+__all__ = ["KINDS", "BOUNDS", "SETTLE", "LightModel", "fit_light", "nrmse"]
+
+#: The kinds of light model, simplest first.
+KINDS = ("delay", "lag1", "lag2")
+#: Parameter bounds: dead time (s), gain, time constant (s), natural frequency (rad/s),
+#: damping ratio.
+BOUNDS = {
+    "tau": (0.0, 1.5),
+    "K": (0.5, 2.0),
+    "T": (0.01, 5.0),
+    "w": (0.2, 60.0),
+    "zeta": (0.05, 3.0),
+}
+#: A segment that does not start at rest is scored from this long after its start (s).
+SETTLE = 1.0
+
+_PARAMS = {"delay": ("tau",), "lag1": ("tau", "K", "T"), "lag2": ("tau", "K", "w", "zeta")}
+
+
+def nrmse(y: ArrayLike, yhat: ArrayLike) -> float:
+    """NRMSE fit (%): ``100 (1 - |y - yhat| / |y - mean(y)|)``; -inf for a constant ``y``."""
+    y = np.asarray(y, dtype=float)
+    yhat = np.asarray(yhat, dtype=float)
+    den = float(np.linalg.norm(y - y.mean()))
+    if den == 0.0:
+        return -math.inf
+    return 100.0 * (1.0 - float(np.linalg.norm(y - yhat)) / den)
+
+
+def _tf(kind: str, p: dict[str, float]) -> tuple[NDArray, NDArray]:
+    """Continuous numerator and denominator (highest power first), without the dead time."""
+    if kind == "delay":
+        return np.array([1.0]), np.array([1.0])
+    if kind == "lag1":
+        return np.array([p["K"]]), np.array([p["T"], 1.0])
+    w, z = p["w"], p["zeta"]
+    return np.array([p["K"] * w * w]), np.array([1.0, 2.0 * z * w, w * w])
+
+
+def _zoh_core(kind: str, p: dict[str, float], dt: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """ZOH state space of the rational part (controllable canonical form)."""
+    num, den = _tf(kind, p)
+    n = den.size - 1
+    if n == 0:
+        return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[0] / den[0]]])
+    num, den = num / den[0], den / den[0]
+    Ac = np.zeros((n, n))
+    Ac[0, :] = -den[1:]
+    Ac[1:, :-1] = np.eye(n - 1)
+    Bc = np.zeros((n, 1))
+    Bc[0, 0] = 1.0
+    Cc = np.zeros((1, n))
+    Cc[0, n - num.size:] = num  # strictly proper: num of degree < n
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = Ac * dt
+    M[:n, n:] = Bc * dt
+    E = expm(M)
+    return E[:n, :n], E[:n, n:], Cc, np.zeros((1, 1))
+
+
+def _delay_weights(tau: float, dt: float) -> tuple[int, float]:
+    m = int(math.floor(tau / dt + 1e-12))
+    return m, tau / dt - m
+
+
+def _delayed(u: NDArray, tau: float, dt: float) -> NDArray:
+    """``u(t - tau)`` on the grid, the input before the start held at ``u[0]``."""
+    m, f = _delay_weights(tau, dt)
+    pad = np.concatenate([np.full(m + 1, u[0]), u])
+    a = pad[1 : u.size + 1]  # u[k - m]
+    b = pad[0 : u.size]  # u[k - m - 1]
+    return (1.0 - f) * a + f * b
+
+
+@dataclass(frozen=True)
+class LightModel:
+    """One light model of one axis (see the module doc)."""
+
+    kind: str
+    params: tuple[tuple[str, float], ...]
+    dt: float
+    fit: float = math.nan
+    error_fit: float = math.nan
+    n_samples: int = 0
+
+    @property
+    def p(self) -> dict[str, float]:
+        """The parameters by name."""
+        return dict(self.params)
+
+    @property
+    def tau(self) -> float:
+        """Dead time (s)."""
+        return self.p["tau"]
+
+    @property
+    def dc_gain(self) -> float:
+        """Steady-state gain."""
+        return 1.0 if self.kind == "delay" else self.p["K"]
+
+    def describe(self) -> str:
+        """One line: kind and parameters with units."""
+        p = self.p
+        units = {"tau": "s", "K": "", "T": "s", "w": "rad/s", "zeta": ""}
+        parts = [f"{k} {v:.3g}{(' ' + units[k]) if units[k] else ''}" for k, v in p.items()]
+        return f"{self.kind} ({', '.join(parts)})"
+
+    def _filter(self) -> tuple[NDArray, NDArray]:
+        """Discrete transfer function ``b/a`` (in ``z^-1``) of the rational part."""
+        A, B, C, D = _zoh_core(self.kind, self.p, self.dt)
+        n = A.shape[0]
+        if n == 0:
+            return np.array([D[0, 0]]), np.array([1.0])
+        a = np.poly(A)
+        # numerator: C adj(zI - A) B + D a; via Markov parameters
+        h = [D[0, 0]]
+        x = B[:, 0]
+        for _ in range(n):
+            h.append(float(C[0] @ x))
+            x = A @ x
+        b = np.convolve(a, h)[: n + 1]
+        return b, a
+
+    def run(self, u: ArrayLike, zi_basis: bool = False) -> NDArray | tuple[NDArray, NDArray]:
+        """Response to ``u`` (``(N,)`` m) from rest at ``u[0]`` held before the start.
+
+        With ``zi_basis``, also the ``(N, n)`` free responses of the rational part's
+        states (the initial-state basis of an output-error fit).
+        """
+        u = np.asarray(u, dtype=float)
+        b, a = self._filter()
+        ud = _delayed(u, self.tau, self.dt)
+        # from rest at u[0]: the steady state of b/a for a constant input u[0]
+        dc = float(np.sum(b) / np.sum(a))
+        y = lfilter(b, a, ud - u[0]) + dc * u[0]
+        if not zi_basis:
+            return y
+        n = a.size - 1
+        basis = np.zeros((u.size, n))
+        for i in range(n):
+            zi = np.zeros(n)
+            zi[i] = 1.0
+            basis[:, i] = lfilter(b, a, np.zeros(u.size), zi=zi)[0]
+        return y, basis
+
+    def discrete(self, name: str = "light") -> DiscreteSS:
+        """The model as a :class:`~pmol.lti.DiscreteSS` (the dead time as states)."""
+        A, B, C, D = _zoh_core(self.kind, self.p, self.dt)
+        n = A.shape[0]
+        m, f = _delay_weights(self.tau, self.dt)
+        nd = m + 1 if f > 0 else m  # states u[k-1] .. u[k-m-1]
+        N = n + nd
+        Aa = np.zeros((N, N))
+        Ba = np.zeros((N, 1))
+        if nd:
+            Ba[n, 0] = 1.0
+            for j in range(1, nd):
+                Aa[n + j, n + j - 1] = 1.0
+        # the rational part's input w[k] = (1 - f) u[k - m] + f u[k - m - 1]
+        cw = np.zeros(N)
+        dw = 0.0
+        for lag, wt in ((m, 1.0 - f), (m + 1, f)):
+            if wt == 0.0:
+                continue
+            if lag == 0:
+                dw += wt
+            else:
+                cw[n + lag - 1] += wt
+        if n:
+            Aa[:n, :n] = A
+            Aa[:n, :] += B @ cw[None, :]
+            Ba[:n, 0] += B[:, 0] * dw
+            Ca = np.zeros((1, N))
+            Ca[0, :n] = C[0]
+            Da = np.zeros((1, 1))
+        else:  # pure delay: y = w
+            Ca = cw[None, :] * D[0, 0]
+            Da = np.array([[dw * D[0, 0]]])
+        return DiscreteSS(Aa, Ba, Ca, Da, self.dt, name=name)
+
+    def frequency_response(self, f_hz: ArrayLike) -> NDArray[np.complex128]:
+        """Continuous-time response at ``f_hz`` (Hz), dead time included."""
+        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+        num, den = _tf(self.kind, self.p)
+        return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * self.tau)
+
+
+def _unpack(kind: str, x: NDArray) -> dict[str, float]:
+    return dict(zip(_PARAMS[kind], (float(v) for v in x)))
+
+
+def _residuals(kind, x, dt, segments, scored):
+    model = LightModel(kind, tuple(_unpack(kind, x).items()), dt)
+    out = []
+    for (u, y), sc in zip(segments, scored):
+        yhat, basis = model.run(u, zi_basis=True)
+        r = y - yhat
+        if basis.shape[1] and not sc.start_at_rest:
+            # initial state by least squares on the scored samples (variable projection)
+            Bs = basis[sc.slice]
+            coef, *_ = np.linalg.lstsq(Bs, r[sc.slice], rcond=None)
+            r = r - basis @ coef
+        out.append(r[sc.slice])
+    return np.concatenate(out)
+
+
+@dataclass(frozen=True)
+class _Scored:
+    slice: slice
+    start_at_rest: bool
+
+
+def _grid_start(kind: str, dt: float, segments, scored) -> NDArray:
+    """A coarse grid over the parameters; the best point starts the local search."""
+    taus = [0.0, 0.05, 0.15, 0.3, 0.5]
+    grids = {
+        "delay": [[t] for t in taus],
+        "lag1": [[t, 1.0, T] for t in taus for T in (0.1, 0.3, 0.7, 1.5)],
+        "lag2": [[t, 1.0, w, z] for t in taus for w in (1.0, 2.0, 4.0, 8.0) for z in (0.4, 0.8)],
+    }[kind]
+    best = None
+    for g in grids:
+        x = np.array(g, dtype=float)
+        c = float(np.sum(_residuals(kind, x, dt, segments, scored) ** 2))
+        if best is None or c < best[0]:
+            best = (c, x)
+    return best[1]
+
+
+def fit_light(
+    kind: str,
+    segments: list[tuple[ArrayLike, ArrayLike]],
+    dt: float,
+    *,
+    at_rest: list[bool] | None = None,
+    where: str = "model",
+) -> LightModel:
+    """Fit one light model (see the module doc) on ``segments`` of one axis.
+
+    Parameters
+    ----------
+    kind
+        One of :data:`KINDS`.
+    segments
+        ``[(u, y), ...]``: setpoint and position (m) of each segment, finite.
+    dt
+        Sample period (s).
+    at_rest
+        Per segment: it starts at rest (the vehicle still, at its setpoint's steady
+        state: no initial state to estimate, scored from the first sample).
+    where
+        Name in error messages.
+    """
+    if kind not in KINDS:
+        raise InputError(where, f"one of {', '.join(KINDS)}", kind)
+    segs, scored = [], []
+    at_rest = at_rest or [False] * len(segments)
+    settle = int(round(SETTLE / dt))
+    for (u, y), rest in zip(segments, at_rest):
+        u = np.asarray(u, dtype=float)
+        y = np.asarray(y, dtype=float)
+        if u.size < 8 or u.size != y.size or not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+            continue
+        start = 0 if rest else min(settle, u.size // 4)
+        segs.append((u, y))
+        scored.append(_Scored(slice(start, u.size), bool(rest)))
+    if not segs:
+        raise InputError(where, "at least one finite segment of 8 samples or more", "none")
+    names = _PARAMS[kind]
+    lo = np.array([BOUNDS[n][0] for n in names])
+    hi = np.array([BOUNDS[n][1] for n in names])
+    x0 = np.clip(_grid_start(kind, dt, segs, scored), lo + 1e-9, hi - 1e-9)
+    sol = least_squares(
+        lambda x: _residuals(kind, x, dt, segs, scored),
+        x0,
+        bounds=(lo, hi),
+        x_scale="jac",
+        max_nfev=60 * (len(names) + 1),
+    )
+    params = tuple(_unpack(kind, sol.x).items())
+    model = LightModel(kind, params, dt)
+    ys, yh, es, eh = [], [], [], []
+    for (u, y), sc in zip(segs, scored):
+        yhat, basis = model.run(u, zi_basis=True)
+        r = y - yhat
+        if basis.shape[1] and not sc.start_at_rest:
+            coef, *_ = np.linalg.lstsq(basis[sc.slice], r[sc.slice], rcond=None)
+            yhat = yhat + basis @ coef
+        ys.append(y[sc.slice])
+        yh.append(yhat[sc.slice])
+        es.append((u - y)[sc.slice])
+        eh.append((u - yhat)[sc.slice])
+    y_all, yh_all = np.concatenate(ys), np.concatenate(yh)
+    e_all, eh_all = np.concatenate(es), np.concatenate(eh)
+    return LightModel(
+        kind,
+        params,
+        dt,
+        fit=nrmse(y_all, yh_all),
+        error_fit=nrmse(e_all, eh_all),
+        n_samples=int(y_all.size),
+    )
