@@ -57,6 +57,7 @@ __all__ = [
     "SETTLE_HOLD",
     "MAX_SETTLE",
     "SETTLE_FRACTION",
+    "CLIMB_RATE",
     "BAND_FLOOR",
     "BAND_QUANTILE",
 ]
@@ -77,6 +78,8 @@ JUMP_MIN = 0.1
 SETTLE_HOLD = 0.5
 #: Settled also within this fraction of the step (the climb's height, the jump's size).
 SETTLE_FRACTION = 0.2
+#: The climb has ended when the setpoint rises slower than this (m/s).
+CLIMB_RATE = 0.1
 #: Longest transient cut after a step (s); longer is a warning.
 MAX_SETTLE = 5.0
 #: Smallest band of an axis (m).
@@ -192,6 +195,7 @@ def _settings() -> dict:
         "settle_hold_s": SETTLE_HOLD,
         "max_settle_s": MAX_SETTLE,
         "settle_fraction": SETTLE_FRACTION,
+        "climb_rate_m_s": CLIMB_RATE,
         "band": f"quantile {BAND_QUANTILE:g} of |pos - setpoint| over the run's middle half, "
         f">= {BAND_FLOOR:g} m",
     }
@@ -282,6 +286,17 @@ def _settle(ok: NDArray[np.bool_], start: int, stop: int, hold: int) -> int | No
     return None
 
 
+def _climb_end(z: NDArray, a: int, b: int, dt: float) -> int:
+    """Where the setpoint height has stopped climbing: the end of the first span of
+    :data:`SETTLE_HOLD` s from ``a`` over which it changes less than :data:`CLIMB_RATE`."""
+    span = max(int(round(SETTLE_HOLD / dt)), 1)
+    for k in range(a, max(b - span, a)):
+        dz = z[k + span] - z[k]
+        if np.isfinite(dz) and abs(dz) <= CLIMB_RATE * span * dt:
+            return k + span
+    return a
+
+
 def flying_window(t: ArrayLike, setpoint: ArrayLike, pos: ArrayLike) -> FlyingWindow:
     """Find where the vehicle flies (see the module doc).
 
@@ -335,6 +350,24 @@ def flying_window(t: ArrayLike, setpoint: ArrayLike, pos: ArrayLike) -> FlyingWi
                 f"another flight in the log ({t[r0]:.2f}..{t[r1 - 1]:.2f} s) is left out: "
                 "the window is the longest one"
             )
+    hold = max(int(round(SETTLE_HOLD / dt)), 1)
+    if ground is not None:  # back on the ground while the setpoint flies: a crash
+        with np.errstate(invalid="ignore"):
+            up = np.flatnonzero(po[a:b, 2] > ground + MIN_HEIGHT)
+            if up.size:
+                lo = a + int(up[0])
+                grounded = (po[lo:b, 2] <= ground + MIN_HEIGHT / 2) & (
+                    sp[lo:b, 2] > ground + 3 * MIN_HEIGHT
+                )
+                down = [r for r in _runs(grounded) if r[1] - r[0] >= hold]
+                if down:
+                    c = lo + down[0][0]
+                    warnings.append(
+                        f"the vehicle is on the ground from {t[c]:.2f} s while its setpoint "
+                        f"is {3 * MIN_HEIGHT:g} m or more above it (a crash?); cut from there"
+                    )
+                    cut(c, b, "on the ground while the setpoint flies (a crash?)")
+                    b = c
     length = b - a
     mid = slice(a + length // 4, b - length // 4)
     if mid.stop - mid.start < 2:
@@ -349,7 +382,6 @@ def flying_window(t: ArrayLike, setpoint: ArrayLike, pos: ArrayLike) -> FlyingWi
             ]
         )
     band = np.maximum(np.nan_to_num(q, nan=BAND_FLOOR), BAND_FLOOR)
-    hold = max(int(round(SETTLE_HOLD / dt)), 1)
     bound = max(int(round(MAX_SETTLE / dt)), hold)
     lag = max(int(round(JUMP_SPAN / dt)), 1)
     events, _ = _jump_events(sp, a, b, lag, mid)
@@ -368,35 +400,36 @@ def flying_window(t: ArrayLike, setpoint: ArrayLike, pos: ArrayLike) -> FlyingWi
         j0, j1, _, jumped = takeoff
         cut(a, j0, f"take-off and hover, before the take-off step at {t[j0]:.2f} s")
         axes = [_AXES.index(c) for c in jumped]
-        before = sp[max(j0 - 1, 0)]
-        size = np.abs(sp - before)  # the step, per axis (after it: constant or the route)
+        size = np.abs(sp[min(j1, n - 1)] - sp[max(j0 - 1, 0)])  # the step, per axis
         from_ = j1
     else:
         j0, jumped = a, ""
         axes = [2]
-        base = ground if ground is not None else (po[a, 2] if np.isfinite(po[a, 2]) else 0.0)
-        size = np.zeros_like(sp)
-        size[:, 2] = np.abs(sp[:, 2] - base)  # the climb
-        from_ = a
+        from_ = _climb_end(sp[:, 2], a, b, dt)
+        base = ground if ground is not None else (po[a, 2] if np.isfinite(po[a, 2]) else sp[a, 2])
+        size = np.zeros(3)
+        size[2] = abs(sp[from_, 2] - base) if np.isfinite(sp[from_, 2]) else 0.0
     with np.errstate(invalid="ignore"):
-        allow = np.maximum(band[None, :], SETTLE_FRACTION * np.nan_to_num(size))
-        ok = np.all(np.abs(err[:, axes]) <= allow[:, axes], axis=1)
+        allow = np.maximum(band, SETTLE_FRACTION * np.nan_to_num(size))
+        ok = np.all(np.abs(err[:, axes]) <= allow[axes], axis=1)
     end_search = min(from_ + bound, b)
     s = _settle(ok, from_, end_search, hold)
     names = "".join(_AXES[k] for k in axes)
     bands = ", ".join(f"{_AXES[k]} {band[k]:.3f} m" for k in axes)
     what = "the take-off step" if takeoff is not None else "the climb"
+    size_txt = ", ".join(f"{_AXES[k]} {size[k]:.2f} m" for k in axes)
     if s is None:
         s = end_search
         warnings.append(
             f"{what} did not settle within {MAX_SETTLE:g} s (the error of {names} beyond "
-            f"its band: {bands}, or {SETTLE_FRACTION:.0%} of the step); cut {MAX_SETTLE:g} s"
+            f"its band: {bands}, or {SETTLE_FRACTION:.0%} of the step: {size_txt}); "
+            f"cut {MAX_SETTLE:g} s"
         )
     cut(
         j0,
         s,
-        f"{what}'s transient: until the error of {names} stayed within its band ({bands}) "
-        f"or {SETTLE_FRACTION:.0%} of the step for {SETTLE_HOLD:g} s",
+        f"{what} and its transient: until the error of {names} stayed within its band "
+        f"({bands}) or {SETTLE_FRACTION:.0%} of the step ({size_txt}) for {SETTLE_HOLD:g} s",
     )
     start = s
 
