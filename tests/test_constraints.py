@@ -21,9 +21,9 @@ from pmol.limits.constraints import (
     constrain_shift,
     setpoint_quantities,
 )
-from pmol.lti.statespace import DiscreteSS
-from pmol.models.vehicle import VehicleModel
-from pmol.references.routes import Route
+from pmol.lti import DiscreteSS
+from pmol.models import VehicleModel
+from pmol.references import Route
 
 from conftest import COUPLED, SEED_B
 from lifted import lifted, stack, unstack

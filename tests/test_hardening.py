@@ -101,9 +101,9 @@ def inputs(tmp_path_factory) -> Path:
         d / "route.csv", series[:, cols], delimiter=",", header="t,ref_x,ref_y,ref_z", comments=""
     )
     # a flight of A on the excitation route, as a record to identify
-    from pmol.io.records import FlightRecord, write_record
-    from pmol.models.vehicle import VehicleModel
-    from pmol.sim.linear import fly_linear
+    from pmol.io import FlightRecord, write_record
+    from pmol.models import VehicleModel
+    from pmol.sim import fly_linear
 
     exc = np.loadtxt(d / "exc.csv", delimiter=",", skiprows=1)
     ref = exc[:, 1:4]

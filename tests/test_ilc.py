@@ -23,9 +23,9 @@ from pmol.ilc.trials import (
     rms_error,
     run_trials,
 )
-from pmol.lti.zerophase import ZeroPhaseFIR
-from pmol.models.vehicle import VehicleModel
-from pmol.references.routes import Route
+from pmol.lti import ZeroPhaseFIR
+from pmol.models import VehicleModel
+from pmol.references import Route
 
 from conftest import COUPLED, SEED_A
 from lifted import lifted_advanced

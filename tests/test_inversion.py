@@ -15,11 +15,10 @@ import pytest
 from scipy import signal
 
 from pmol.errors import InputError, LearningError, ModelError
-from pmol.inverse.base import Inverse
-from pmol.inverse.registry import METHODS, make_inverse
-from pmol.lti.statespace import DiscreteSS, block_diag
-from pmol.models.vehicle import VehicleModel
-from pmol.references.routes import Route
+from pmol.inverse import METHODS, Inverse, make_inverse
+from pmol.lti import DiscreteSS, block_diag
+from pmol.models import VehicleModel
+from pmol.references import Route
 
 from conftest import COUPLED
 from lifted import entries_of, markov

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pmol.io.records import read_record
+from pmol.io import read_record
 from pmol.limits.constraints import setpoint_quantities
 from pmol.live.auth import KeyRing, development_keys
 from pmol.live.faults import Fault, FaultPlan
@@ -30,7 +30,7 @@ from pmol.scenario.builtin import builtin_text, load_builtin
 from pmol.scenario.design import simulator_of
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
-from pmol.sim.stepping import stepper_for
+from pmol.sim import stepper_for
 
 zenoh = pytest.importorskip("zenoh")
 pytest.importorskip("msgpack")

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, ModelError
-from pmol.lti.zerophase import ZeroPhaseFIR, apply_with_preview
-from pmol.models.vehicle import VehicleModel
-from pmol.references.routes import Route
+from pmol.lti import ZeroPhaseFIR, apply_with_preview
+from pmol.models import VehicleModel
+from pmol.references import Route
 
 from conftest import COUPLED, SEED_A
 

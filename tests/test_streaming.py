@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
-from pmol.models.vehicle import VehicleModel
-from pmol.references.routes import Route
+from pmol.lti import IDENTITY, ZeroPhaseFIR
+from pmol.models import VehicleModel
+from pmol.references import Route
 from pmol.scenario.builtin import load_builtin
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario

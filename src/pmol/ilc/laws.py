@@ -8,7 +8,7 @@ A vehicle flies the route ``r`` with the setpoint shift ``s_j`` and makes the er
 ``h^adv`` is the error advanced by one sample: ``P`` is strictly proper, so
 ``s[t]`` first moves ``y[t + 1]``, and the error at ``t = 0`` is unreachable and is
 dropped ("advance, then filter"). ``Q`` is an optional zero-phase low pass
-(:class:`~pmol.lti.zerophase.ZeroPhaseFIR`) applied to the whole trial: the last
+(:class:`~pmol.lti.ZeroPhaseFIR`) applied to the whole trial: the last
 trial's record is available in full.
 
 The reachable samples. ``e = h[1:]`` (``N - 1`` samples) is all that any shift
@@ -39,7 +39,7 @@ iteration and the trial map is exact (see :mod:`pmol.ilc.convergence`).
     trial: accepted, the finite-trial inverse is exact and bounded. A zero outside
     the circle makes it grow as ``|z|^t``: refused, naming the zeros. On request
     (``noncausal_inverse=True``) the
-    stable non-causal inverse of :func:`pmol.inverse.registry.make_inverse`
+    stable non-causal inverse of :func:`pmol.inverse.make_inverse`
     (``method="stable"``, over the whole record) is used instead. It is bounded
     but not a cure: on the 3rd-order loop (zero near -3.7) with an exact model it
     leaves 1e-5 of the no-learning error after one trial, its lifted trial map
@@ -100,10 +100,8 @@ from pmol.ilc.kinds import (
 )
 from pmol.ilc.model_free import ROLLOUTS, Rollout, model_free_step
 from pmol.ilc.norm_optimal import NormOptimalSolver
-from pmol.lti.lq import LQTracking
-from pmol.lti.statespace import DiscreteSS, static_gain
-from pmol.lti.zerophase import ZeroPhaseFIR, apply_with_preview
-from pmol.models.vehicle import VehicleModel
+from pmol.lti import DiscreteSS, LQTracking, ZeroPhaseFIR, apply_with_preview, static_gain
+from pmol.models import VehicleModel
 from pmol.validate import gain_matrix, nonnegative, positive
 
 __all__ = [
@@ -309,7 +307,7 @@ class IlcLaw:
     def solver(self, samples: int) -> NormOptimalSolver:
         """The Riccati solver of ``"norm-optimal"`` for ``samples`` samples.
 
-        The gains (:class:`~pmol.lti.lq.LQTracking`) are computed once per law and
+        The gains (:class:`~pmol.lti.LQTracking`) are computed once per law and
         serve every trial length.
         """
         if self.kind != "norm-optimal":

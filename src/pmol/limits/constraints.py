@@ -70,7 +70,7 @@ from pmol.limits.problem import (
 from pmol.limits.receding import Stats, WindowInfeasible, solve_receding, worst_status
 from pmol.limits.result import ConstrainedShift, LimitActivity, SolverInfo
 from pmol.limits.solve import DEFAULT_OSQP_OPTIONS, DEFAULT_SOLVER, SOLVERS, check_solver
-from pmol.lti.statespace import DiscreteSS, check_dt
+from pmol.lti import DiscreteSS, check_dt
 from pmol.validate import sample_period
 
 __all__ = [
@@ -193,7 +193,7 @@ def constrain_shift(
     ----------
     P
         The learner's nominal closed loop (3 inputs, 3 outputs, ``D = 0``, period ``dt``);
-        a :class:`~pmol.models.vehicle.VehicleModel` is accepted too (its ``discrete``).
+        a :class:`~pmol.models.VehicleModel` is accepted too (its ``discrete``).
     ref
         Route ``(N, 3)`` (m).
     s_hat

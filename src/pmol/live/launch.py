@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.io.atomic import atomic_write_text
+from pmol.io import atomic_write_text
 from pmol.live.auth import KeyRing, development_keys, load_keys
 from pmol.live.learner import LearnerNode, check_live_scenario, live_names
 from pmol.live.recorder import RecordWriter
@@ -39,8 +39,7 @@ from pmol.live.vehicle import SimIO, VehicleNode, vehicle_route
 from pmol.live.wire import TARGET, check_name
 from pmol.scenario.design import simulator_of, source_name
 from pmol.scenario.spec import Scenario
-from pmol.sim.backends import LinearSimulator, RotorPySimulator
-from pmol.sim.stepping import stepper_for
+from pmol.sim import LinearSimulator, RotorPySimulator, stepper_for
 
 __all__ = [
     "node_keys",

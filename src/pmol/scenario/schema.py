@@ -28,9 +28,8 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.models.vehicle import VehicleModel
-from pmol.references.files import REFERENCE_KEYS, coordinates, route_from_table
-from pmol.references.routes import Route
+from pmol.models import VehicleModel
+from pmol.references import REFERENCE_KEYS, Route, coordinates, route_from_table
 from pmol.scenario.checks import check_run_size, ilc_gains, input_loop, lowpass_cutoff
 from pmol.scenario.choices import (
     ILC_ENTRIES,
@@ -51,7 +50,7 @@ from pmol.scenario.spec import (
     SourceSpec,
     TruthSpec,
 )
-from pmol.sim.backends import RotorPySpec
+from pmol.sim import RotorPySpec
 from pmol.validate import (
     choice,
     identifier,

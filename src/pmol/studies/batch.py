@@ -11,7 +11,7 @@ Each case's :class:`~pmol.scenario.result.RunResult` equals
 to 1e-12 m); its noise comes from its own ``[truth] seed``, drawn in the same
 order as a single run draws it.
 
-:func:`fleet_run` is the fleet version of :meth:`pmol.lti.statespace.DiscreteSS.run`
+:func:`fleet_run` is the fleet version of :meth:`pmol.lti.DiscreteSS.run`
 (the same chunked recursion: inside a chunk of 64 samples one matrix product,
 the state carried from chunk to chunk), for systems stacked along the fleet
 axis (state dimensions padded with exact zeros) or shared by the whole fleet.
@@ -34,13 +34,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.zerophase import apply_with_preview
-from pmol.models.vehicle import VehicleModel
+from pmol.lti import DiscreteSS, apply_with_preview
+from pmol.models import VehicleModel
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.runner import GUARD_MODES, SCENARIO_FIXES
 from pmol.scenario.schema import Scenario
-from pmol.sim.linear import measure
+from pmol.sim import measure
 from pmol.transfer.convergence import convergence_check
 from pmol.transfer.guard import assess_shift
 from pmol.transfer.laws import (
@@ -196,7 +195,7 @@ def _apply_term(filt: LawFilters, h: NDArray, available: int | None) -> NDArray:
 
 
 def _fly(systems: list[DiscreteSS], setpoint: NDArray, start: NDArray) -> NDArray:
-    """:func:`pmol.sim.linear.fly_linear` over the fleet; equal systems share their run."""
+    """:func:`pmol.sim.fly_linear` over the fleet; equal systems share their run."""
     keys = [b"".join(m.tobytes() for m in (s.A, s.B, s.C, s.D)) for s in systems]
     first: dict[bytes, int] = {}
     for k, key in enumerate(keys):

@@ -7,7 +7,7 @@ learner's shift: directly (``S_k``) and through the source's error
 and commuting (diagonal) maps this is exactly the seed's expression; for the exact
 law with exact models it vanishes. The quantity is
 ``sup_f sigma_max([E_1(f), ..., E_N(f)])`` over the frequency grid of
-:func:`pmol.lti.frequency.frequency_grid` (400 log-spaced points from 1 mHz to
+:func:`pmol.lti.frequency_grid` (400 log-spaced points from 1 mHz to
 0.999 Nyquist).
 
 Robust version. With a multiplicative uncertainty ``P_k,true = (I + Delta_k W) P_k``
@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.lti.frequency import frequency_grid
-from pmol.models.vehicle import VehicleModel
+from pmol.lti import frequency_grid
+from pmol.models import VehicleModel
 from pmol.transfer.design import LawFilters
 
 __all__ = ["ConvergenceReport", "convergence_check"]
@@ -93,7 +93,7 @@ def convergence_check(
     """Evaluate the quantity for the terms ``filters`` of sources ``sources``.
 
     ``uncertainty`` (a table ``{kind = "multiplicative", bound, above_hz}`` or an
-    :class:`~pmol.models.uncertainty.UncertaintyWeight`) makes the check robust.
+    :class:`~pmol.models.UncertaintyWeight`) makes the check robust.
     ``post`` is a causal filter on the learner's whole shift (anything with a
     ``response(f_hz)``, e.g. :class:`pmol.transfer.robust.CausalLowpass`): every
     map is multiplied by it.
@@ -124,7 +124,7 @@ def convergence_check(
         return ConvergenceReport(
             value, bool(value < bound), bound, float(f[i]), tuple(per), f, sigma
         )
-    from pmol.models.uncertainty import UncertaintyWeight
+    from pmol.models import UncertaintyWeight
 
     w = UncertaintyWeight.parse(uncertainty)
     robust = sigma + w.magnitude(f) * np.sqrt(spread)

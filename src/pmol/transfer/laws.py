@@ -25,9 +25,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.lti.statespace import DiscreteSS
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR, apply_with_preview
-from pmol.models.vehicle import VehicleModel
+from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, apply_with_preview
+from pmol.models import VehicleModel
 from pmol.transfer.design import LAWS, LawFilters, design_term
 
 __all__ = [
@@ -205,7 +204,7 @@ def learned_axes(
     """The axes a shift can be learned on, and why the others cannot.
 
     An axis is learned when the learner and every source used have a model for it
-    (:attr:`~pmol.models.vehicle.VehicleModel.missing_axes`); the others get no shift.
+    (:attr:`~pmol.models.VehicleModel.missing_axes`); the others get no shift.
     """
     mask = learner.learned_axes.copy()
     why = []
@@ -247,7 +246,7 @@ def learn_shift(
     """The learner's shift ``s = sum_k w_k s_k^``, saturated at ``max_shift`` (m).
 
     ``inverse`` chooses how the learner's loop is inverted
-    (:func:`pmol.inverse.registry.make_inverse`). ``post`` is a causal filter run
+    (:func:`pmol.inverse.make_inverse`). ``post`` is a causal filter run
     on the sum, from rest, before the saturation (a causal robust filter:
     :class:`pmol.transfer.robust.CausalLowpass`).
 
