@@ -23,8 +23,8 @@ from pmol.live._crazyflie import (
     log_period_ms,
 )
 from pmol.live._crazyflie_sim import CrazyflieSim
-from pmol.models.vehicle import VehicleModel
-from pmol.sim.stepping import LinearStepper
+from pmol.models import VehicleModel
+from pmol.sim import LinearStepper
 
 pytest.importorskip("cflib")
 pytest.importorskip("msgpack")
@@ -111,6 +111,14 @@ class Loopback:
             for p in self.packets
             if p.kind == "sample"
         ]
+
+
+def wait_for(cond, timeout=1.0):
+    """The peer gets the packets a moment after they are sent."""
+    t_end = time.monotonic() + timeout
+    while not cond() and time.monotonic() < t_end:
+        time.sleep(0.01)
+    assert cond()
 
 
 def keys_for(sc):
@@ -201,6 +209,7 @@ def _stop_mid_flight(fault, **options):
             st = fly(cf, sc, link, options=CrazyflieOptions(**options))
         finally:
             timer.cancel()
+        time.sleep(0.3)  # the last packets reach the peer
         return st, cf, link
 
 
@@ -209,7 +218,7 @@ def test_a_lost_downlink_is_an_emergency_stop():
     reason = st["crazyflie"]["emergency_stop"]
     assert reason is not None and reason.startswith("link lost"), reason
     assert 0 < st["flown"] < link.ref.shape[0]
-    assert cf.state == "locked"  # the uplink works: the emergency stop arrived
+    wait_for(lambda: cf.state == "locked")  # the uplink works: the emergency stop arrived
     kinds = [r for _, r in cf.log.stops]
     assert "stop setpoint" in kinds and "emergency stop" in kinds
     t_silent = 1.2
@@ -231,7 +240,7 @@ def test_a_diverging_estimate_is_a_guard_violation():
     )
     reason = st["crazyflie"]["emergency_stop"]
     assert reason is not None and reason.startswith("guard: x is"), reason
-    assert cf.state == "locked"
+    wait_for(lambda: cf.state == "locked")
     # the last position published was within the guard
     last = link.samples()[-1]
     assert abs(last.pos[0] - (last.ref[0] + last.shift[0])) <= 0.3 + 0.1
@@ -258,7 +267,7 @@ def test_the_box_guard_and_the_start_checks():
             io.guard = box
             with pytest.raises(CrazyflieStopped, match="outside the box"):
                 io.command(np.array([0.0, 0.0, 2.0]), 0)
-            assert cf.state == "locked"
+            wait_for(lambda: cf.state == "locked")
         finally:
             io.close()
 

@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pmol.sim.stepping import SteppingSimulator
+from pmol.sim import SteppingSimulator
 
 __all__ = ["CrazyflieSim", "LOG_TOC", "PROTOCOL_VERSION"]
 
