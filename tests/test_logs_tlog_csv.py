@@ -157,9 +157,11 @@ MAP = (
 
 def test_optitrack_csv_with_column_map(tmp_path):
     path = write_optitrack(tmp_path / "ot.csv")
-    out = import_csv(
-        path, ImportOptions(columns=MAP, time_unit="ms", length_unit="mm", frame="ned")
+    # the whole file (no flying window): this checks the resampling of every row
+    opts = ImportOptions(
+        columns=MAP, time_unit="ms", length_unit="mm", frame="ned", flying_window=False
     )
+    out = import_csv(path, opts)
     rec, rep = out.record, out.report
     assert rec.dt == pytest.approx(0.01)
     # independent truth: the raw rows, last one at or before each grid time (zero-order hold)

@@ -54,8 +54,18 @@ class LogFormat:
     label
         The format in messages ("a PX4 ULog").
     exclusive
-        :class:`~pmol.io.ImportOptions` fields only this format takes: with another
-        format a value other than the default is refused, naming its CLI ``flag``.
+        :class:`~pmol.io.ImportOptions` fields only this format (and the others that
+        list them) takes: with another format a value other than the default is
+        refused, naming its CLI ``flag``.
+    window
+        Whether an import cuts the flying window by default
+        (:attr:`~pmol.io.ImportOptions.flying_window`): yes for logs that do not say
+        where the vehicle flew (CSV, Crazyflie, ROS bags); no for autopilot logs,
+        whose flight modes and drop reasons (``LANDED``, ``DISARMED``,
+        ``NOT_POSITION_MODE``) already mark it per sample, and whose steps are often
+        the excitation an identification needs.
+    folder
+        The log may be a folder (a rosbag2 bag).
     """
 
     name: str
@@ -65,6 +75,8 @@ class LogFormat:
     text: bool = False
     label: str = ""
     exclusive: tuple[tuple[str, str], ...] = ()
+    window: bool = False
+    folder: bool = False
 
     def read(self, source: Any, options: ImportOptions) -> LogImport:
         """Read ``source`` with this format's reader."""
@@ -74,6 +86,24 @@ class LogFormat:
 
 def _is_tlog(head: bytes, path: Path) -> bool:
     return len(head) > 9 and head[8] in _MAVLINK_STX and path.suffix.lower() != ".csv"
+
+
+def _is_crazyflie(head: bytes, path: Path) -> bool:
+    """A delimited header naming Crazyflie log variables (ctrltarget, stateEstimate, ...)."""
+    from pmol.io.logs._crazyflie import looks_like_crazyflie
+
+    try:
+        text = head.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return False
+    for line in text.splitlines():
+        if line.strip() and not line.lstrip().startswith("#"):
+            for sep in (",", ";", "\t"):
+                if sep in line:
+                    names = [c.strip().strip('"') for c in line.split(sep)]
+                    return looks_like_crazyflie(names)
+            return False
+    return False
 
 
 #: The log formats by name, in the order their first bytes are tested.
@@ -103,12 +133,37 @@ FORMATS: dict[str, LogFormat] = {
             label="a MAVLink telemetry log",
         ),
         LogFormat(
+            "rosbag",
+            "pmol.io.logs._rosbag:import_rosbag",
+            (".bag", ".mcap", ".db3"),
+            magic=lambda head, path: head.startswith((b"#ROSBAG V2.0", b"\x89MCAP")),
+            label="a ROS bag",
+            exclusive=(
+                ("setpoint_topic", "--setpoint-topic"),
+                ("pos_topic", "--pos-topic"),
+                ("ref_topic", "--ref-topic"),
+                ("child_frame", "--frame CHILD"),
+                ("stamps", "--time"),
+            ),
+            window=True,
+            folder=True,
+        ),
+        LogFormat(
+            "crazyflie",
+            "pmol.io.logs._crazyflie:import_crazyflie",
+            (),
+            magic=_is_crazyflie,
+            label="a Crazyflie log",
+            window=True,
+        ),
+        LogFormat(
             "csv",
             "pmol.io.logs._csv:import_csv",
             (".csv", ".txt"),
             text=True,
             label="a CSV log (--format csv)",
             exclusive=(("columns", "--map"),),
+            window=True,
         ),
     )
 }
@@ -125,6 +180,16 @@ def detect_format(path: str | os.PathLike) -> str:
         If neither the bytes nor the extension tell.
     """
     path = Path(path)
+    if path.is_dir():
+        from pmol.io.logs._rosbag import is_bag
+
+        if is_bag(path):
+            return "rosbag"
+        raise InputError(
+            f"{path.name}: --format",
+            "a log file, or a rosbag2 folder (with metadata.yaml)",
+            "a folder",
+        )
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
     with open(path, "rb") as fh:
@@ -169,12 +234,15 @@ def import_log(
     fmt = detect_format(source) if format == "auto" else format
     if fmt not in FORMATS:
         raise InputError("--format", f"auto or one of {', '.join(FORMATS)}", format)
-    if not Path(source).is_file():
+    p = Path(source)
+    if not (p.is_file() or (FORMATS[fmt].folder and p.is_dir())):
         raise FileNotFoundError(2, "No such file or directory", str(source))
     defaults = ImportOptions()
+    mine = {f for f, _ in FORMATS[fmt].exclusive}
     for other in FORMATS.values():
         for field, flag in other.exclusive:
             value = getattr(options, field)
-            if other.name != fmt and value != getattr(defaults, field):
-                raise InputError(flag, f"only with {other.label}", value)
+            if field not in mine and value != getattr(defaults, field):
+                takers = [f.label for f in FORMATS.values() if field in dict(f.exclusive)]
+                raise InputError(flag, f"only with {' or '.join(takers)}", value)
     return FORMATS[fmt].read(source, options)

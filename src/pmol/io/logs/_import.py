@@ -85,6 +85,9 @@ class ImportReport:
         Size of the file and of the part that parsed (equal for an intact log).
     notes
         Format-specific facts (logger dropouts, bad packets, ...).
+    window
+        The flying window kept (:meth:`pmol.io.FlyingWindow.to_dict`: its span, what
+        was cut and why), or None when the whole log is kept.
     """
 
     source: str
@@ -108,6 +111,7 @@ class ImportReport:
     intact_bytes: int | None = None
     notes: dict[str, Any] = field(default_factory=dict)
     frame: str = FRAME
+    window: dict | None = None
 
     def stream(self, role: str) -> StreamStats:
         """The first stream of ``role`` (``"setpoint"`` or ``"position"``)."""
@@ -147,6 +151,7 @@ class ImportReport:
             "file_bytes": self.file_bytes,
             "intact_bytes": self.intact_bytes,
             "notes": self.notes,
+            "window": self.window,
         }
 
     def summary(self) -> str:
@@ -177,6 +182,23 @@ class ImportReport:
             f"{self.n_interpolated} positions interpolated across missing samples, nothing "
             "across gaps"
         )
+        if "alignment" in self.notes:
+            lines.append(f"aligned     {self.notes['alignment']}")
+        if "position_source" in self.notes:
+            lines.append(f"position    {self.notes['position_source']}")
+        w = self.window
+        if w is None:
+            lines.append("window      none: the whole log is kept")
+        else:
+            how = {"found": "found in the data", "given": "given (--window)"}.get(w["source"], "")
+            ground = f"; ground {w['ground_m']:.3f} m" if w.get("ground_m") is not None else ""
+            lines.append(
+                f"window      {w['t_start']:.2f} .. {w['t_end']:.2f} s ({how}{ground}); cut:"
+            )
+            for c in w["cuts"]:
+                lines.append(
+                    f"            {c['t_start']:8.2f} .. {c['t_end']:8.2f} s  {c['reason']}"
+                )
         if self.modes:
             txt = ", ".join(f"{m.name} {m.start:.1f}-{m.end:.1f}" for m in self.modes)
             lines.append(f"modes       {txt} s")
@@ -263,10 +285,23 @@ class ImportOptions:
     vehicle, scale, start, origin
         Record fields (:class:`~pmol.io.FlightRecord`); ``vehicle`` defaults to the
         file's stem.
-    setpoint_topic, require_valid
-        PX4 ULog only: ``"auto"`` or one of ``SETPOINT_TOPICS``
-        (:func:`~pmol.io.logs.import_ulog`); treat positions flagged
-        ``xy_valid``/``z_valid`` false as invalid.
+    window, flying_window
+        The part of the log kept: ``window=(t0, t1)`` (s since the log's start; None
+        for either end: the log's) overrides; else, with ``flying_window`` true, the
+        flying window found in the data (:func:`~pmol.io.flying_window`: off the
+        ground, after the take-off step, before the landing); false: the whole log;
+        None (default): the format's choice (:attr:`~pmol.io.logs.LogFormat.window`:
+        found for CSV, Crazyflie logs and ROS bags; not for autopilot logs, whose
+        flight modes mark the samples).
+    setpoint_topic
+        PX4 ULog: ``"auto"`` or one of ``SETPOINT_TOPICS``
+        (:func:`~pmol.io.logs.import_ulog`). ROS bag: the setpoint topic (required).
+    require_valid
+        PX4 ULog only: treat positions flagged ``xy_valid``/``z_valid`` false as invalid.
+    pos_topic, ref_topic, child_frame, stamps
+        ROS bag only (:func:`~pmol.io.logs.import_rosbag`): the position topic
+        (required), the route's topic (default: the setpoint), the child frame of a TF
+        topic, and the times used: ``"header"`` stamps or ``"record"`` (receive) times.
     columns, time_unit, length_unit, frame, delimiter
         CSV only (:func:`~pmol.io.logs.import_csv`; ``columns`` is required there): the
         column map (a dict or ``"key=column,..."``), the units of the time and length
@@ -281,8 +316,14 @@ class ImportOptions:
     scale: Any = None
     start: Any = None
     origin: Any = None
+    window: tuple[float | None, float | None] | None = None
+    flying_window: bool | None = None
     setpoint_topic: str = "auto"
     require_valid: bool = True
+    pos_topic: str | None = None
+    ref_topic: str | None = None
+    child_frame: str | None = None
+    stamps: str = "header"
     columns: Mapping[str, str] | str | None = None
     time_unit: str = "s"
     length_unit: str = "m"
@@ -299,6 +340,16 @@ class ImportOptions:
             raise InputError("max_gap", "a finite duration > 0 s", gap)
         if self.on_gap not in ("mark", "cut", "raise"):
             raise InputError("on_gap", "'mark', 'cut' or 'raise'", self.on_gap)
+        if self.stamps not in ("header", "record"):
+            raise InputError("--time", "'header' or 'record'", self.stamps)
+        if self.window is not None:
+            w = tuple(self.window)
+            ok = len(w) == 2 and all(
+                v is None or (isinstance(v, (int, float)) and math.isfinite(v)) for v in w
+            )
+            if not ok or (w[0] is not None and w[1] is not None and not w[0] < w[1]):
+                raise InputError("--window", "T0:T1 (s, T0 < T1; either may be empty)", w)
+            object.__setattr__(self, "window", w)
 
 
 @dataclass(frozen=True, eq=False)
@@ -374,6 +425,11 @@ def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImp
     sl = _gap_span(grid, source, options.on_gap)
     t, setpoint, pos = grid.t[sl], grid.setpoint[sl], grid.pos[sl]
     drop, mode = drop[sl], facts.mode[sl]
+    warnings_ = list(facts.warnings)
+    window = _window(t, setpoint, pos, drop, options, warnings_, facts.fmt)
+    if window is not None:
+        ws = window.slice
+        t, setpoint, pos, drop, mode = t[ws], setpoint[ws], pos[ws], drop[ws], mode[ws]
     ref = options.ref if options.ref is not None else facts.route
     route = setpoint if ref is None else np.asarray(ref(t.copy()), dtype=np.float64)
     if route.shape != setpoint.shape:
@@ -415,15 +471,50 @@ def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImp
         n_samples=record.n_samples,
         n_interpolated=int(grid.n_interpolated),
         max_time_offset=float(grid.max_time_offset),
-        warnings=tuple(facts.warnings),
+        warnings=tuple(warnings_),
         file_bytes=facts.file_bytes,
         intact_bytes=facts.intact_bytes,
         notes=dict(facts.notes or {}),
+        window=None if window is None else window.to_dict(),
     )
     record = record._replace(meta={"import": report.to_dict()})
-    for w in facts.warnings:
+    for w in warnings_:
         warnings.warn(f"{Path(source).name}: {w}", LogImportWarning, stacklevel=3)
     return LogImport(record=record, report=report)
+
+
+def _window(t, setpoint, pos, drop, options: ImportOptions, warnings_: list[str], fmt_name: str):
+    """The window to keep (:class:`~pmol.io.FlyingWindow`), or None for the whole log.
+
+    The window is the flight's, not a property of one format: it is found here, for
+    every reader, on the grid's values where they are kept (``drop == 0``). The record
+    keeps only the window (it is the flight pmol learns from; the drop mask stays for
+    what is missing inside it); the report says what was cut and why.
+    """
+    from pmol.io._window import flying_window, window_between
+
+    if options.window is not None:
+        return window_between(t, *options.window)
+    use = options.flying_window
+    if use is None:
+        from pmol.io.logs._formats import FORMATS
+
+        fmt = FORMATS.get(fmt_name)
+        use = fmt.window if fmt is not None else True
+    if not use:
+        return None
+    kept = drop == 0
+    sp = np.where(kept, setpoint, np.nan)
+    po = np.where(kept, pos, np.nan)
+    try:
+        w = flying_window(t, sp, po)
+    except InputError as exc:
+        warnings_.append(
+            f"no flying window found ({exc}); the whole log is kept (--window T0:T1 to choose)"
+        )
+        return None
+    warnings_.extend(w.warnings)
+    return w
 
 
 def file_size(source: Any) -> int | None:
