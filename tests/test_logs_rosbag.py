@@ -3,6 +3,8 @@ shared NanoBench ``B2_circle_fast_rep2``), read back topic by topic and imported
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -106,3 +108,98 @@ def test_bad_bags_are_one_line_naming_the_topic(tmp_path, flight):
     (tmp_path / "x.txt").write_text("hello")
     with pytest.raises(InputError, match="a ROS bag"):
         list_bag(tmp_path / "x.txt")
+
+
+def _match(rec, t_src, pos, sp, t0):
+    """p99 of |record - source| (m) for positions (interpolated) and setpoints (held)."""
+    tq = rec.t + t0
+    want_pos = np.column_stack([np.interp(tq, t_src, pos[:, k]) for k in range(3)])
+    i = np.clip(np.searchsorted(t_src, tq + 1e-7, side="right") - 1, 0, t_src.size - 1)
+    kept = rec.kept.all(axis=1)
+    ep = np.abs(rec.pos - want_pos)[kept]
+    es = np.abs(rec.setpoint - sp[i])[kept]
+    return float(np.quantile(ep, 0.99)), float(np.quantile(es, 0.99))
+
+
+@pytest.mark.parametrize(
+    "storage, pos_kind, setpoint_every",
+    [
+        ("sqlite3", "pose", 1),
+        ("mcap", "pose", 1),
+        ("sqlite3", "odometry", 1),
+        ("mcap", "tf", 1),
+        ("ros1", "pose", 1),
+        ("mcap", "pose", 4),  # setpoints at 25 Hz, positions at 100 Hz
+    ],
+)
+def test_a_bag_of_a_real_flight_imports_to_1_cm(
+    tmp_path, flight, storage, pos_kind, setpoint_every
+):
+    from pmol.io import ImportOptions, import_log
+
+    t, pos, sp = flight
+    path = tmp_path / ("bag.bag" if storage == "ros1" else "bag")
+    write_bag(path, t, pos, sp, storage=storage, pos_kind=pos_kind, setpoint_every=setpoint_every)
+    opts = ImportOptions(
+        pos_topic="/tf" if pos_kind == "tf" else "/cf1/pose",
+        setpoint_topic="/cf1/cmd_position",
+        child_frame="cf1" if pos_kind == "tf" else None,
+        vehicle="cf1",
+    )
+    out = import_log(path, opts)
+    rec, rep = out.record, out.report
+    assert rep.format == "rosbag" and rec.vehicle == "cf1"
+    # the flying window: after the take-off step (the setpoint's jump at ~5.5 s)
+    w = rep.window
+    assert w["source"] == "found" and 5.5 < w["t_start"] < 7.0 and w["t_end"] > 35.0
+    assert rec.dt == pytest.approx(0.01)
+    # the setpoint topic at its own rate: held on the grid (as the bag holds it)
+    sp_held = sp[::setpoint_every]
+    t_held = t[::setpoint_every]
+    t0 = rep.notes["t0_s"]
+    ep, _ = _match(rec, t, pos, sp, t0)
+    _, es = _match(rec, t_held, pos[::setpoint_every], sp_held, t0)
+    assert ep < 0.01 and es < 0.01, (ep, es)
+    if setpoint_every == 1:
+        _, es_src = _match(rec, t, pos, sp, t0)
+        assert es_src < 0.01
+    assert "held" in rep.notes["alignment"] and "interpolated" in rep.notes["alignment"]
+    assert f"{100 / setpoint_every:.3g} Hz" in rep.notes["alignment"]
+
+
+def test_record_times_and_the_cli(tmp_path, flight, capsys):
+    from pmol.cli import main
+    from pmol.io import read_record
+
+    t, pos, sp = flight
+    path = write_bag(tmp_path / "bag", t, pos, sp, storage="mcap")
+    assert main(["import", str(path), "--list"]) == 0
+    text = capsys.readouterr().out
+    assert "/cf1/pose" in text and "geometry_msgs/PoseStamped" in text and "rate (Hz)" in text
+    assert re.search(r"/cf1/pose +geometry_msgs/PoseStamped +4225 +(99\.9|100\.0) ", text)
+    out = tmp_path / "r.csv"
+    argv = ["import", str(path), "--pos-topic", "/cf1/pose", "--setpoint-topic"]
+    argv += ["/cf1/cmd_position", "--vehicle", "cf1", "--out", str(out), "--time", "record"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "window" in text and "aligned" in text and "record (receive) times" in text
+    rec = read_record(out)
+    assert rec.vehicle == "cf1" and rec.meta["import"]["notes"]["time"].startswith("record")
+    # a given window
+    out2 = tmp_path / "r2.csv"
+    argv2 = [a if a != str(out) else str(out2) for a in argv] + ["--window", "10:20"]
+    assert main(argv2) == 0
+    rec2 = read_record(out2)
+    assert rec2.t[0] == pytest.approx(10.0, abs=0.011) and rec2.t[-1] == pytest.approx(
+        20.0, abs=0.011
+    )
+    capsys.readouterr()
+    # errors: one line, exit 2
+    bad = ["import", str(path), "--pos-topic", "/cf1/nope", "--setpoint-topic"]
+    bad += ["/cf1/cmd_position", "--out", str(tmp_path / "x.csv")]
+    assert main(bad) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "/cf1/nope" in err and "/cf1/pose" in err
+    assert main(["import", str(path), "--out", str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--pos-topic" in err and "/cf1/pose (geometry_msgs/PoseStamped)" in err

@@ -3,29 +3,78 @@
 from __future__ import annotations
 
 import argparse
+import math
+from pathlib import Path
 
-from pmol.cli._args import add_input, add_output, positive, sample_period
+from pmol.cli._args import add_input, add_output, input_file, positive, sample_period
 
 COMMAND = "import"
 #: ``pmol import-ulog`` (the old command) still works.
 ALIASES = ("import-ulog",)
 HELP = (
-    "Import a flight log (PX4 ULog, ArduPilot DataFlash .bin, MAVLink .tlog, CSV with a "
-    "column map) as a uniformly sampled flight record (ENU, m) with its flight modes"
+    "Import a flight log (PX4 ULog, ArduPilot DataFlash .bin, MAVLink .tlog, a ROS bag, a "
+    "Crazyflie log, CSV with a column map) as a uniformly sampled flight record (ENU, m) "
+    "with its flight modes and its flying window"
 )
+
+
+def log_path(text: str) -> str:
+    """An existing, readable log file, or a rosbag2 folder (with ``metadata.yaml``)."""
+    p = Path(text)
+    if p.is_dir():
+        if (p / "metadata.yaml").is_file():
+            return text
+        raise argparse.ArgumentTypeError(
+            f"expected a log file or a rosbag2 folder, found {text!r} (a folder without "
+            "metadata.yaml)"
+        )
+    return input_file(text)
+
+
+def window(text: str) -> tuple[float | None, float | None] | str:
+    """``T0:T1`` (s since the log's start; either may be empty) or ``auto``."""
+    if text == "auto":
+        return text
+    a, sep, b = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        t0 = float(a) if a.strip() else None
+        t1 = float(b) if b.strip() else None
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected T0:T1 (s; either may be empty) or auto, found {text!r}"
+        ) from None
+    if any(v is not None and not math.isfinite(v) for v in (t0, t1)) or (
+        t0 is not None and t1 is not None and not t0 < t1
+    ):
+        raise argparse.ArgumentTypeError(f"expected T0:T1 with finite T0 < T1, found {text!r}")
+    return (t0, t1)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol import``."""
     from pmol.io.logs import FORMATS, LENGTH_UNITS, MAP_KEYS, SETPOINT_TOPICS, TIME_UNITS
 
-    add_input(parser, "log", metavar="LOG", help="The flight log")
+    add_input(
+        parser,
+        "log",
+        metavar="LOG",
+        type=log_path,
+        help="The flight log (a file, or a rosbag2 folder)",
+    )
     add_output(
         parser,
         kind="file",
-        required=True,
+        required=False,
         metavar="RECORD",
-        help="Record to write: Parquet if it ends in .parquet, CSV otherwise",
+        help="Record to write: Parquet if it ends in .parquet, CSV otherwise (needed but "
+        "with --list)",
+    )
+    parser.add_argument(
+        "--list",
+        action="store_true",
+        help="ROS bag: list its topics (types, messages, rates, TF frames) and stop",
     )
     parser.add_argument(
         "--format",
@@ -43,8 +92,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--setpoint-topic",
         default="auto",
-        choices=("auto", *SETPOINT_TOPICS),
-        help="PX4: setpoint topic (auto: the one the position loop consumed at the higher rate)",
+        metavar="TOPIC",
+        help=f"PX4: setpoint topic, auto or one of {', '.join(SETPOINT_TOPICS)} (auto: the "
+        "one the position loop consumed at the higher rate); ROS bag: the setpoint topic",
+    )
+    parser.add_argument(
+        "--pos-topic", default=None, metavar="TOPIC", help="ROS bag: the position topic"
+    )
+    parser.add_argument(
+        "--ref-topic",
+        default=None,
+        metavar="TOPIC",
+        help="ROS bag: the route's topic (default: the setpoint)",
+    )
+    parser.add_argument(
+        "--time",
+        dest="stamps",
+        choices=("header", "record"),
+        default="header",
+        help="ROS bag: times from the header stamps (default) or the record (receive) times",
+    )
+    parser.add_argument(
+        "--window",
+        type=window,
+        default=None,
+        metavar="T0:T1",
+        help="Keep T0..T1 s (either may be empty), or auto: the flying window found in the "
+        "data (default for CSV, Crazyflie logs and ROS bags)",
+    )
+    parser.add_argument(
+        "--no-window",
+        action="store_true",
+        help="Keep the whole log (no flying window)",
     )
     parser.add_argument(
         "--map",
@@ -64,9 +143,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--frame",
-        default="enu",
-        choices=("enu", "ned"),
-        help="CSV: axes of the file (ned is converted)",
+        default=None,
+        metavar="FRAME",
+        help="CSV: axes of the file, enu (default) or ned (converted); ROS bag: the child "
+        "frame of a TF topic",
     )
     parser.add_argument(
         "--max-gap",
@@ -96,27 +176,57 @@ def run(args: argparse.Namespace) -> int:
     """Import, write the record atomically, print the report."""
     import warnings
 
+    from pmol.errors import InputError
     from pmol.io import ImportOptions, LogImportWarning, import_log, write_record
+    from pmol.io.logs import detect_format
 
     fmt = args.format
     if getattr(args, "command", None) == "import-ulog" and fmt == "auto":
         fmt = "ulog"
+    resolved = detect_format(args.log) if fmt == "auto" else fmt
+    if args.list:
+        if resolved != "rosbag":
+            raise InputError("--list", "a ROS bag", resolved)
+        from pmol.io.logs._rosbag import list_bag
+
+        print("\n".join(list_bag(args.log).lines()))
+        return 0
+    if args.out is None:
+        raise InputError("--out", "the record to write (RECORD)", None)
+    if args.window is not None and args.no_window:
+        raise InputError("--no-window", "either --window or --no-window", "both")
+    frame, child = "enu", None
+    if args.frame is not None:
+        if resolved == "rosbag":
+            child = args.frame
+        elif args.frame.lower() in ("enu", "ned"):
+            frame = args.frame.lower()
+        else:
+            raise InputError("--frame", "enu or ned (a CSV's axes)", args.frame)
+    span = args.window if isinstance(args.window, tuple) else None
+    flying = False if args.no_window else (True if args.window == "auto" else None)
     with warnings.catch_warnings():
         # the warnings are part of the report printed below
         warnings.simplefilter("ignore", LogImportWarning)
         options = ImportOptions(
             dt=args.dt,
             setpoint_topic=args.setpoint_topic,
+            pos_topic=args.pos_topic,
+            ref_topic=args.ref_topic,
+            child_frame=child,
+            stamps=args.stamps,
+            window=span,
+            flying_window=flying,
             columns=args.map,
             time_unit=args.time_unit,
             length_unit=args.length_unit,
-            frame=args.frame,
+            frame=frame,
             max_gap=args.max_gap,
             on_gap=args.on_gap,
             require_valid=not args.keep_invalid,
             vehicle=args.vehicle,
         )
-        result = import_log(args.log, options, format=fmt)
+        result = import_log(args.log, options, format=resolved)
     path = write_record(result.record, args.out)
     print(result.report.summary())
     rec = result.record

@@ -177,7 +177,10 @@ class FlyingWindow:
             "takeoff_step_s": self.takeoff_step,
             "landing_step_s": self.landing_step,
             "jumped": self.jumped,
-            "band_m": dict(zip(_AXES, self.band, strict=True)),
+            "band_m": {
+                a: (float(v) if math.isfinite(v) else None)
+                for a, v in zip(_AXES, self.band, strict=True)
+            },
             "cuts": [c.to_dict() for c in self.cuts],
             "warnings": list(self.warnings),
             "settings": dict(self.settings),
@@ -338,6 +341,7 @@ def flying_window(t: ArrayLike, setpoint: ArrayLike, pos: ArrayLike) -> FlyingWi
         level = "the ground" if ground is None else f"{ground:.3f} m + {MIN_HEIGHT:g} m"
         raise InputError("flying window", f"a setpoint above {level}", "none in the flight")
     a, b = max(runs, key=lambda r: r[1] - r[0])
+    b_run = b
     why_ground = (
         f"setpoint at or below the ground ({ground:.3f} m from {ground_from}) + {MIN_HEIGHT:g} m"
         if ground is not None
@@ -472,7 +476,7 @@ def flying_window(t: ArrayLike, setpoint: ArrayLike, pos: ArrayLike) -> FlyingWi
                 "setpoint (a crash, or an estimator that diverges?); that part is cut"
             )
         stop = new_stop
-    cut(b, n, why_ground if ground is not None else "no setpoint")
+    cut(b_run, n, why_ground if ground is not None else "no setpoint")
     cuts.sort(key=lambda c: c.start)
     if stop - start < 2:
         raise InputError("flying window", "at least 2 samples", stop - start)

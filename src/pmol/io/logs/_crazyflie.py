@@ -26,7 +26,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["CrazyflieColumns", "crazyflie_columns", "looks_like_crazyflie", "POSITION_SOURCES"]
+__all__ = [
+    "CrazyflieColumns",
+    "crazyflie_columns",
+    "looks_like_crazyflie",
+    "import_crazyflie",
+    "POSITION_SOURCES",
+]
 
 #: Position sources, in order of preference: (label, variable per axis).
 POSITION_SOURCES: tuple[tuple[str, tuple[str, str, str]], ...] = (
@@ -185,3 +191,52 @@ def unwrap_timestamp_ms(values):
     for k in jumps:
         v[k + 1 :] += 2**24
     return v
+
+
+def import_crazyflie(source, options):
+    """Read a Crazyflie log (see the module doc) into a record; the reader of
+    ``--format crazyflie`` (:func:`pmol.io.import_log`).
+
+    Parameters
+    ----------
+    source
+        The CSV file.
+    options
+        :class:`~pmol.io.ImportOptions` (``delimiter``, ``dt``, gaps, window, record
+        fields; the columns are found by name).
+    """
+    import os
+    from pathlib import Path
+
+    import numpy as np
+
+    from pmol.io.logs._csv import _header, _numbers, _read_table, import_table
+
+    path = Path(os.fspath(source))
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    names, _, _ = _header(path, options.delimiter)
+    cols = crazyflie_columns(names, where=f"{path.name}: --format crazyflie")
+    if cols.time_unit == "s":  # an unnamed unit: the samples' spacing decides
+        cells, lines = _read_table(path, [cols.map["t"]], options.delimiter)
+        tv = _numbers(cells[cols.map["t"]], cols.map["t"], path, lines)
+        cols = crazyflie_columns(names, time_values=tv, where=f"{path.name}: --format crazyflie")
+    notes = {"crazyflie": cols.notes(), "position_source": cols.position_source}
+    if cols.yaw_column is not None:
+        cells, lines = _read_table(path, [cols.yaw_column], options.delimiter)
+        yaw = _numbers(cells[cols.yaw_column], cols.yaw_column, path, lines)
+        if np.any(np.isfinite(yaw)):
+            notes["crazyflie"]["yaw_setpoint"] = (
+                f"{cols.yaw_column} in degrees (the firmware's unit), "
+                f"{np.nanmin(yaw):.3g} to {np.nanmax(yaw):.3g} deg; not part of the record"
+            )
+    return import_table(
+        path,
+        cols.map,
+        options,
+        fmt="crazyflie",
+        setpoint_choice=cols.setpoint_source,
+        time_unit=cols.time_unit,
+        times=unwrap_timestamp_ms if cols.wraps else None,
+        notes=notes,
+    )

@@ -12,8 +12,14 @@ of the keys are those of the file's frame: with ``frame="ned"``, ``setpoint_x``
 is north and is converted to ENU (x east = NED y, y north = NED x, z up = -NED
 z). Units: ``time_unit`` s/ms/us, ``length_unit`` m/cm/mm.
 
-Times need not be uniform: the samples are resampled like a log's
-(:mod:`pmol.io.logs`). An empty or NaN cell is a missing value: a missing
+Files as they are found: any column order; cells quoted or not (``"1.5"``, a quoted
+header name, a delimiter inside quotes); **vector cells**, one column holding a vector
+such as ``"[0.12, -0.40, 1.01]"`` (or ``(...)``, or numbers separated by spaces or
+``;``), mapped element by element with ``COLUMN[k]`` (``pos_x=p[0],pos_y=p[1]``; a
+column whose name really is ``p[0]`` is taken as it is). Times need not be uniform:
+jittered or irregular time stamps are resampled onto a regular grid like a log's
+(:mod:`pmol.io.logs`), and the report says so (``timing``: the spread of the
+intervals). An empty or NaN cell is a missing value: a missing
 setpoint is not held (``NO_SETPOINT``), a missing position is interpolated only
 between valid samples at most ``max_gap`` apart (else ``POSITION_INVALID``). An
 axis without setpoint or position columns is dropped on every sample.
@@ -21,7 +27,10 @@ axis without setpoint or position columns is dropped on every sample.
 
 from __future__ import annotations
 
+import csv
 import os
+import re
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -56,8 +65,26 @@ def parse_column_map(text: str, where: str = "--map") -> dict[str, str]:
     return out
 
 
-def _read_table(path: Path, wanted: list[str], delimiter: str) -> tuple[dict, np.ndarray]:
-    """Columns ``wanted`` (str cells) and the file line number of each row."""
+_VECTOR = re.compile(r"^(?P<col>.+)\[(?P<k>\d+)\]$")
+
+
+def _split_spec(spec: str, names: list[str]) -> tuple[str, int | None]:
+    """``"p[1]"`` -> ``("p", 1)`` unless the file has a column named ``p[1]``."""
+    m = _VECTOR.match(spec)
+    if m is None or spec in names or spec.lower() in (n.lower() for n in names):
+        return spec, None
+    return m.group("col").strip(), int(m.group("k"))
+
+
+def _column_index(names: list[str], col: str) -> int | None:
+    hits = [i for i, n in enumerate(names) if n == col] or [
+        i for i, n in enumerate(names) if n.lower() == col.lower()
+    ]
+    return hits[0] if hits else None
+
+
+def _header(path: Path, delimiter: str) -> tuple[list[str], list[str], int]:
+    """The column names, the file's lines and the index of the header line."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -68,27 +95,57 @@ def _read_table(path: Path, wanted: list[str], delimiter: str) -> tuple[dict, np
         k += 1
     if k >= len(lines):
         raise InputError(path.name, "a header line with the column names", "an empty file")
-    names = [c.strip() for c in lines[k].split(delimiter)]
-    index = {}
-    for col in wanted:
-        hits = [i for i, n in enumerate(names) if n == col] or [
-            i for i, n in enumerate(names) if n.lower() == col.lower()
-        ]
-        if not hits:
+    names = [c.strip() for c in next(csv.reader([lines[k]], delimiter=delimiter))]
+    return names, lines, k
+
+
+def _read_table(path: Path, wanted: list[str], delimiter: str) -> tuple[dict, np.ndarray]:
+    """Columns ``wanted`` (str cells; ``COL[k]``: element ``k`` of a vector cell) and the
+    file line number of each row."""
+    names, lines, k = _header(path, delimiter)
+    specs = {}
+    for want in wanted:
+        col, elem = _split_spec(want, names)
+        i = _column_index(names, col)
+        if i is None:
             raise InputError(f"{path.name}: --map", f"a column {col!r} in the file", names)
-        index[col] = hits[0]
+        specs[want] = (i, elem, col)
     rows, line_no = [], []
     width = len(names)
-    for n, ln in enumerate(lines[k + 1 :], start=k + 2):
-        if not ln.strip() or ln.lstrip().startswith("#"):
-            continue
-        cells = ln.split(delimiter)
+    body = [(n, ln) for n, ln in enumerate(lines[k + 1 :], start=k + 2)]
+    body = [(n, ln) for n, ln in body if ln.strip() and not ln.lstrip().startswith("#")]
+    try:
+        parsed = list(csv.reader([ln for _, ln in body], delimiter=delimiter))
+    except csv.Error as exc:  # pragma: no cover - the csv module is lenient
+        raise InputError(path.name, "CSV rows", str(exc)) from None
+    for (n, _), cells in zip(body, parsed, strict=True):
         if len(cells) < width:
             cells += [""] * (width - len(cells))
-        rows.append([cells[index[c]].strip() for c in wanted])
+        row = []
+        for want in wanted:
+            i, elem, col = specs[want]
+            cell = cells[i].strip()
+            if elem is not None:
+                cell = _element(cell, elem, f"{path.name}: line {n}, column {col!r}")
+            row.append(cell)
+        rows.append(row)
         line_no.append(n)
     cols = {c: [r[j] for r in rows] for j, c in enumerate(wanted)}
     return cols, np.array(line_no, dtype=np.int64)
+
+
+def _element(cell: str, k: int, where: str) -> str:
+    """Element ``k`` of a vector cell (``[a, b, c]``, ``(a b c)``, ``a;b;c``); an empty cell
+    stays empty (missing)."""
+    inner = cell.strip()
+    if inner in _NAN_CELLS:
+        return ""
+    if inner[:1] in "[(" and inner[-1:] in "])":
+        inner = inner[1:-1]
+    parts = [p for p in re.split(r"[,;\s]+", inner.strip()) if p]
+    if k >= len(parts):
+        raise InputError(where, f"a vector with an element {k}", cell)
+    return parts[k]
 
 
 def _numbers(cells: list[str], col: str, path: Path, lines: np.ndarray) -> np.ndarray:
@@ -100,10 +157,31 @@ def _numbers(cells: list[str], col: str, path: Path, lines: np.ndarray) -> np.nd
         try:
             out[i] = float(c)
         except ValueError:
+            hint = " (a vector cell: map one element, COLUMN[k])" if c[:1] in "[(" else ""
             raise InputError(
-                f"{path.name}: line {lines[i]}, column {col!r}", "a number", c
+                f"{path.name}: line {lines[i]}, column {col!r}", f"a number{hint}", c
             ) from None
     return out
+
+
+def timing_note(t: np.ndarray, dt: float) -> str | None:
+    """What the time stamps were like when they are not regular (some interval more than
+    10 % from the median), else None."""
+    t = np.asarray(t, dtype=float)
+    d = np.diff(np.sort(t[np.isfinite(t)]))
+    d = d[d > 0]
+    if d.size < 2:
+        return None
+    med = float(np.median(d))
+    off = np.abs(d - med) > 0.1 * med
+    if not off.any():
+        return None
+    return (
+        f"irregular time stamps ({int(off.sum())} of {d.size} intervals more than 10% from "
+        f"the median {med * 1e3:.4g} ms; {d.min() * 1e3:.4g} to {d.max() * 1e3:.4g} ms, "
+        f"standard deviation {np.std(d) * 1e3:.3g} ms): resampled onto a regular grid of "
+        f"{dt * 1e3:.4g} ms"
+    )
 
 
 def _column_map(options: ImportOptions) -> dict[str, str]:
@@ -217,12 +295,36 @@ def import_csv(source: str | os.PathLike, options: ImportOptions) -> LogImport:
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
     cmap = _column_map(options)
+    frame = str(options.frame).lower()
+    choice = f"column map ({frame.upper()}, {options.time_unit}, {options.length_unit})"
+    return import_table(path, cmap, options, fmt="csv", setpoint_choice=choice)
+
+
+def import_table(
+    path: Path,
+    cmap: dict[str, str],
+    options: ImportOptions,
+    *,
+    fmt: str,
+    setpoint_choice: str,
+    time_unit: str | None = None,
+    times: Callable[[np.ndarray], np.ndarray] | None = None,
+    notes: dict | None = None,
+    warnings: list[str] | None = None,
+) -> LogImport:
+    """The import of a table whose column map is known (CSV, Crazyflie logs).
+
+    ``time_unit`` overrides the options'; ``times`` maps the raw time column (in its
+    unit's numbers) before scaling (e.g. unwrapping a clock).
+    """
     frame, lu = str(options.frame).lower(), LENGTH_UNITS[options.length_unit]
+    unit = options.time_unit if time_unit is None else time_unit
     name = str(path)
     wanted = list(dict.fromkeys(cmap.values()))
     cells, lines = _read_table(path, wanted, options.delimiter)
     num = {k: _numbers(cells[c], c, path, lines) for k, c in cmap.items() if k != "mode"}
-    t_raw = num["t"] * TIME_UNITS[options.time_unit]
+    raw_t = num["t"] if times is None else times(num["t"])
+    t_raw = raw_t * TIME_UNITS[unit]
     finite_t = t_raw[np.isfinite(t_raw)]
     if finite_t.size < 2:
         raise InputError(f"{path.name}: column {cmap['t']!r}", "at least 2 times", finite_t.size)
@@ -245,21 +347,23 @@ def import_csv(source: str | os.PathLike, options: ImportOptions) -> LogImport:
             "setpoint": sp_s.field(j) if j in sp_s.axes else "none in the file",
             "position": po_s.field(j) if j in po_s.axes else "none in the file",
         }
+    all_notes = {"t0_s": t0, "map": cmap, **(notes or {})}
+    timing = timing_note(tt, grid.dt)
+    if timing is not None:
+        all_notes["timing"] = timing
     facts = LogFacts(
         source=name,
-        fmt="csv",
+        fmt=fmt,
         firmware="",
         mode=mode,
         mode_names=names,
         modes=modes,
-        setpoint_choice=(
-            f"column map ({frame.upper()}, {options.time_unit}, {options.length_unit})"
-        ),
+        setpoint_choice=setpoint_choice,
         fields=fields,
-        warnings=[],
+        warnings=list(warnings or []),
         file_bytes=path.stat().st_size,
         intact_bytes=None,
-        notes={"t0_s": t0, "map": cmap},
+        notes=all_notes,
         default_vehicle=path.stem,
         route=route,
     )

@@ -182,6 +182,8 @@ class ImportReport:
             f"{self.n_interpolated} positions interpolated across missing samples, nothing "
             "across gaps"
         )
+        if "timing" in self.notes:
+            lines.append(f"timing      {self.notes['timing']}")
         if "alignment" in self.notes:
             lines.append(f"aligned     {self.notes['alignment']}")
         if "position_source" in self.notes:

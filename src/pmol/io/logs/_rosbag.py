@@ -205,8 +205,8 @@ class TopicInfo:
             "type": self.msgtype,
             "count": self.count,
             "rate_hz": self.rate_hz if math.isfinite(self.rate_hz) else None,
-            "t_first": self.t_first,
-            "t_last": self.t_last,
+            "t_first": self.t_first if math.isfinite(self.t_first) else None,
+            "t_last": self.t_last if math.isfinite(self.t_last) else None,
             "frames": list(self.frames),
             "position": self.has_position,
         }
@@ -436,3 +436,119 @@ def read_topic(
         n_skipped=n_skip,
         frame_id=frame_id,
     )
+
+
+def import_rosbag(source: str | os.PathLike, options: Any) -> Any:
+    """Read a ROS bag into a record (the reader of ``--format rosbag``).
+
+    The position topic (``options.pos_topic``) and the setpoint topic
+    (``options.setpoint_topic``) are read (:func:`read_topic`), at their own rates, and
+    aligned on one grid by the resampler every log shares
+    (:func:`pmol.io.logs._resample.resample`): setpoints held (zero-order), positions
+    interpolated linearly, nothing across an interval longer than ``max_gap`` (by
+    default 3 median periods of each topic), the grid at the position topic's rate
+    unless ``dt`` is given. A route topic (``options.ref_topic``) is held on the grid
+    as the setpoint is. Times are relative to the earliest message read.
+    """
+    from pmol.io.logs._import import LogFacts, finish_import
+    from pmol.io.logs._resample import Stream, hold, resample
+
+    p = Path(source)
+    if not p.exists():
+        raise FileNotFoundError(2, "No such file or directory", str(p))
+    info = list_bag(p)
+    with_pos = ", ".join(f"{t.name} ({_short(t.msgtype)})" for t in info.topics if t.has_position)
+    if not options.pos_topic:
+        raise InputError(
+            f"{p.name}: --pos-topic", f"the position topic, one of: {with_pos or 'none'}", None
+        )
+    if not options.setpoint_topic or options.setpoint_topic == "auto":
+        raise InputError(
+            f"{p.name}: --setpoint-topic",
+            f"the setpoint topic, one of: {with_pos or 'none'}",
+            None,
+        )
+    frame, time = options.child_frame, options.stamps
+
+    def read(topic: str, role: str) -> BagTopic:
+        ti = info.topic(topic)
+        fr = frame if ti is not None and ti.frames else None
+        return read_topic(p, topic, frame=fr, time=time, role=role, info=info)
+
+    po = read(options.pos_topic, "position")
+    sp = read(options.setpoint_topic, "setpoint")
+    rt = read(options.ref_topic, "route") if options.ref_topic else None
+    t0 = min(float(po.t[0]), float(sp.t[0]))
+    label = str(p)
+    axes, fields = (0, 1, 2), tuple(f"{{}}.{a}" for a in "xyz")
+
+    def stream(bt: BagTopic, role: str) -> Stream:
+        f = tuple(s.format(bt.field) for s in fields)
+        return Stream(bt.topic, bt.t - t0, bt.xyz, axes, f, role)
+
+    sp_s, po_s = stream(sp, "setpoint"), stream(po, "position")
+    try:
+        grid = resample([sp_s], [po_s], options.dt, options.max_gap, label, f"{po.topic} rate")
+    except InputError as exc:
+        if time == "header":
+            raise InputError(
+                exc.where,
+                exc.expected,
+                exc.found,
+                hint="their header stamps may be on different clocks: try --time record",
+            ) from None
+        raise
+    route = None
+    if rt is not None:
+        from pmol.io._segments import Drop
+
+        r = hold(stream(rt, "setpoint"), grid.t, options.max_gap, label)
+        grid.drop[...] |= np.where(r.gap | r.missing, int(Drop.NO_SETPOINT), 0)
+        ref_values, gt = r.values, grid.t
+
+        def route(tq: np.ndarray) -> np.ndarray:
+            return ref_values[np.searchsorted(gt, tq - 1e-9)]
+
+    st = {s.name: s for s in grid.streams}
+    sp_rate, po_rate = st[sp.topic].rate, st[po.topic].rate
+    alignment = (
+        f"one grid of {grid.dt:.6g} s ({grid.dt_source}): setpoints {sp.topic} "
+        f"({sp_rate:.3g} Hz) held, positions {po.topic} ({po_rate:.3g} Hz) interpolated "
+        "linearly, nothing across intervals longer than max_gap"
+        + (f"; route {rt.topic} held" if rt is not None else "")
+    )
+    warnings_: list[str] = []
+    for bt in (po, sp, rt):
+        if bt is not None and bt.n_record_time:
+            warnings_.append(
+                f"{bt.topic}: {bt.n_record_time} messages have no header stamp (zero); "
+                "their record times are used"
+            )
+    fields_ = {
+        a: {"setpoint": sp_s.field(j), "position": po_s.field(j)} for j, a in enumerate("xyz")
+    }
+    facts = LogFacts(
+        source=label,
+        fmt="rosbag",
+        firmware=info.storage,
+        mode=np.full(grid.t.size, -1, dtype=np.int64),
+        mode_names={},
+        modes=(),
+        setpoint_choice=f"topic {sp.note()}",
+        fields=fields_,
+        warnings=warnings_,
+        file_bytes=None,
+        intact_bytes=None,
+        notes={
+            "t0_s": t0,
+            "time": "header stamps" if time == "header" else "record (receive) times",
+            "position": po.note(),
+            "setpoint": sp.note(),
+            "route": None if rt is None else rt.note(),
+            "alignment": alignment,
+            "topics": [t.to_dict() for t in info.topics],
+        },
+        default_vehicle=p.stem if p.is_file() else p.name,
+        route=route,
+    )
+    return finish_import(grid, facts, options)
