@@ -207,6 +207,8 @@ def check(case: Case, inputs: Path, tmp_path: Path, capsys, monkeypatch) -> None
             pytest.skip(
                 "shared/data/px4 not found (set PMOL_SHARED or put shared/ beside the repo)"
             )
+    if case.needs == "rosbags":
+        pytest.importorskip("rosbags", reason='needs the "ros" extra: pip install "pmol[ros]"')
     if case.needs == "rotorpy":
         pytest.importorskip(
             "rotorpy", reason='needs the "rotorpy" extra: pip install "pmol[rotorpy]"'
@@ -777,6 +779,120 @@ CASES += [
         "learning.robust_filter",
         {"kind": "auto", "cutoff_hz": 2.0},
         "learning.robust_filter.cutoff_hz",
+    ),
+]
+
+# --- CSV as found in the wild, Crazyflie logs and ROS bags (import)
+WILD_MAP = "t=t,pos_x=p[0],pos_y=p[1],pos_z=p[2],setpoint_x=s[0],setpoint_y=s[1],setpoint_z=s[2]"
+WILD = "t,p,s\n" + "".join(
+    f'{i / 100:.2f},"[{i / 100:.2f}, 0, 1]","[{i / 100:.2f}, 0, 1]"\n' for i in range(20)
+)
+CFLOG = "Timestamp,stateEstimate.x,stateEstimate.y,stateEstimate.z,ctrltarget.x,ctrltarget.y\n"
+WILDLOG = ["import", "{w}/wild.csv", "--out", "{w}/r.csv", "--map", WILD_MAP]
+BAG = ["import", "{w}/bag", "--pos-topic", "/cf1/pose", "--setpoint-topic", "/cf1/sp"]
+BAG += ["--out", "{w}/r.csv"]
+
+
+def _bag(truncate: bool = False, kind: str = "pose") -> Callable[[Path], None]:
+    """A rosbag2 (MCAP) folder with /cf1/pose (PoseStamped, or a String) and /cf1/sp."""
+
+    def setup(w: Path) -> None:
+        sys.path.insert(0, str(Path(__file__).parent))
+        from rosbag_writer import write_bag
+
+        t = 100.0 + 0.01 * np.arange(50)
+        p = np.column_stack([np.zeros(50), np.zeros(50), np.ones(50)])
+        write_bag(w / "bag", t, p, p, storage="mcap", setpoint_topic="/cf1/sp")
+        if truncate:
+            f = next((w / "bag").glob("*.mcap"))
+            f.write_bytes(f.read_bytes()[:400])
+
+    return setup
+
+
+CASES += [
+    Case(
+        "import-wild-vector-short",
+        [*WILDLOG[:-1], WILD_MAP.replace("p[2]", "p[5]")],
+        "column 'p'",
+        setup=_file("wild.csv", WILD),
+    ),
+    Case(
+        "import-wild-vector-whole",
+        [*WILDLOG[:-1], WILD_MAP.replace("p[0]", "p")],
+        "column 'p'",
+        setup=_file("wild.csv", WILD),
+    ),
+    Case(
+        "import-wild-no-common-axis",
+        [*WILDLOG[:-1], "t=t,pos_x=p[0],setpoint_y=s[1]"],
+        "--map",
+        setup=_file("wild.csv", WILD),
+    ),
+    Case(
+        "import-wild-text-time",
+        WILDLOG,
+        "line 3, column 't'",
+        setup=_file("wild.csv", WILD.replace("\n0.01,", "\nsoon,", 1)),
+    ),
+    Case(
+        "import-wild-quote-open",
+        WILDLOG,
+        "wild.csv",
+        setup=_file("wild.csv", 't,p,s\n0,"[1, 2, 3],"[1,2,3]"\n'),
+    ),
+    Case(
+        "import-crazyflie-no-setpoint-z",
+        ["import", "{w}/cf.csv", "--format", "crazyflie", "--out", "{w}/r.csv"],
+        "ctrltarget",
+        setup=_file("cf.csv", CFLOG + "0,0,0,0,0,0\n"),
+    ),
+    Case(
+        "import-bag-folder-without-metadata",
+        [*BAG[:2], "--out", "{w}/r.csv"],
+        "bag",
+        setup=lambda w: (w / "bag").mkdir(),
+        usage=False,
+    ),
+    Case(
+        "import-bag-missing-topic",
+        _with(BAG, "--pos-topic", "/cf1/odom"),
+        "/cf1/odom",
+        setup=_bag(),
+        needs="rosbags",
+    ),
+    Case(
+        "import-bag-no-pos-topic",
+        _with(BAG, "--pos-topic", None),
+        "--pos-topic",
+        setup=_bag(),
+        needs="rosbags",
+    ),
+    Case("import-bag-truncated", BAG, "bag", setup=_bag(truncate=True), needs="rosbags"),
+    Case(
+        "import-bag-frame-on-csv",
+        [*WILDLOG, "--frame", "cf1"],
+        "--frame",
+        setup=_file("wild.csv", WILD),
+    ),
+    Case(
+        "import-window-reversed",
+        [*WILDLOG, "--window", "5:1"],
+        "--window",
+        usage=True,
+        setup=_file("wild.csv", WILD),
+    ),
+    Case(
+        "import-window-outside",
+        [*WILDLOG, "--window", "100:200"],
+        "--window",
+        setup=_file("wild.csv", WILD),
+    ),
+    Case(
+        "import-list-not-a-bag",
+        ["import", "{w}/wild.csv", "--list"],
+        "--list",
+        setup=_file("wild.csv", WILD),
     ),
 ]
 

@@ -192,7 +192,12 @@ def run(args: argparse.Namespace) -> int:
         print("\n".join(list_bag(args.log).lines()))
         return 0
     if args.out is None:
-        raise InputError("--out", "the record to write (RECORD)", None)
+        raise InputError(
+            "--out",
+            "the record to write (RECORD)",
+            None,
+            hint="only --list needs none; see pmol import --help",
+        )
     if args.window is not None and args.no_window:
         raise InputError("--no-window", "either --window or --no-window", "both")
     frame, child = "enu", None

@@ -10,6 +10,10 @@ Flight logs (:mod:`pmol.io.logs`: one module per format)
     :func:`import_log` with :class:`ImportOptions` gives a :class:`LogImport` (the
     record and its :class:`ImportReport`; :class:`LogImportWarning`); :data:`FORMATS`
     is the registry of formats, :func:`detect_format` recognises one.
+The flying window (where in a log the vehicle flies; every import applies it or says
+why not)
+    :func:`flying_window` gives a :class:`FlyingWindow` (its span, the ground level,
+    and every :class:`Cut` with its reason); :func:`window_between` is an override.
 Files written whole or not at all
     :func:`atomic_path`, :func:`atomic_write_text`, :func:`atomic_write_bytes`,
     :func:`staged_directory`; :func:`check_output_file`, :func:`check_output_dir`.
@@ -34,6 +38,7 @@ from pmol.io._record import (
     write_record,
 )
 from pmol.io._segments import REASONS, Drop, Segment, drop_counts, find_segments
+from pmol.io._window import Cut, FlyingWindow, flying_window, window_between
 from pmol.io.logs import (
     FORMATS,
     ImportOptions,
@@ -58,6 +63,10 @@ __all__ = [
     "Segment",
     "find_segments",
     "drop_counts",
+    "flying_window",
+    "window_between",
+    "FlyingWindow",
+    "Cut",
     "import_log",
     "ImportOptions",
     "LogImport",

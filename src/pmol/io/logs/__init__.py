@@ -14,7 +14,10 @@ The readers (``reader(source, options) -> LogImport``)
     DataFlash ``.bin``; :func:`dataflash_intact`), :func:`import_tlog` (MAVLink
     telemetry), :func:`import_csv` (any CSV through a column map:
     :func:`parse_column_map`, :data:`MAP_KEYS`, :data:`TIME_UNITS`,
-    :data:`LENGTH_UNITS`).
+    :data:`LENGTH_UNITS`), :func:`import_crazyflie` (Crazyflie logs: cflib's log
+    variable names or NanoBench's columns, found by name), :func:`import_rosbag` (ROS
+    bags without ROS: rosbag2 SQLite3/MCAP and ROS 1; :func:`list_bag` lists a bag's
+    topics, :data:`POSITION_TYPES` the message types read).
 The report
     :class:`ImportReport` (streams as :class:`StreamStats`, gaps as :class:`Gap`, modes
     as :class:`ModeSpan`).
@@ -24,6 +27,7 @@ interpolated, nothing across gaps) and marks why samples are dropped
 (:class:`pmol.io.Drop`).
 """
 
+from pmol.io.logs._crazyflie import import_crazyflie
 from pmol.io.logs._csv import LENGTH_UNITS, MAP_KEYS, TIME_UNITS, import_csv, parse_column_map
 from pmol.io.logs._dataflash import dataflash_intact, import_dataflash
 from pmol.io.logs._formats import FORMATS, LogFormat, detect_format, import_log
@@ -35,6 +39,7 @@ from pmol.io.logs._import import (
     ModeSpan,
 )
 from pmol.io.logs._resample import Gap, StreamStats
+from pmol.io.logs._rosbag import POSITION_TYPES, BagInfo, TopicInfo, import_rosbag, list_bag
 from pmol.io.logs._tlog import import_tlog
 from pmol.io.logs._ulog import (
     POSITION_TOPIC,
@@ -69,4 +74,10 @@ __all__ = [
     "MAP_KEYS",
     "TIME_UNITS",
     "LENGTH_UNITS",
+    "import_crazyflie",
+    "import_rosbag",
+    "list_bag",
+    "BagInfo",
+    "TopicInfo",
+    "POSITION_TYPES",
 ]
