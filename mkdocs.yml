@@ -11,6 +11,11 @@ nav:
   - Home: index.md
   - User guide: guide.md
   - Reports and figures: figures.md
+  - Your logs:
+      - Crazyflie: crazyflie.md
+      - ROS 2: ros2.md
+      - PX4: px4.md
+      - ArduPilot: ardupilot.md
   - Scenario reference: scenario.md
   - Tutorial: tutorial.md
   - Python API: api.md

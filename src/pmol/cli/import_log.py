@@ -68,8 +68,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         kind="file",
         required=False,
         metavar="RECORD",
-        help="Record to write: Parquet if it ends in .parquet, CSV otherwise (needed but "
-        "with --list)",
+        help="Record to write: Parquet if it ends in .parquet, CSV otherwise (default: none, "
+        "which only --list allows)",
     )
     parser.add_argument(
         "--list",
@@ -97,7 +97,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "one the position loop consumed at the higher rate); ROS bag: the setpoint topic",
     )
     parser.add_argument(
-        "--pos-topic", default=None, metavar="TOPIC", help="ROS bag: the position topic"
+        "--pos-topic",
+        default=None,
+        metavar="TOPIC",
+        help="ROS bag: the position topic (default: none; a bag needs it)",
     )
     parser.add_argument(
         "--ref-topic",
