@@ -65,7 +65,7 @@ class Loopback:
     learner's shift for ``i + 1`` (signed with the learner's key); sample 0's shift is in
     before the flight."""
 
-    def __init__(self, sc, keys, shift):
+    def __init__(self, sc, keys, shift, until=None):
         from pmol.live.link import Sender
         from pmol.live.vehicle import vehicle_route
         from pmol.live.wire import LEARNER
@@ -74,12 +74,13 @@ class Loopback:
         self.keys = keys
         self.learner = Sender("pmol", LEARNER, keys)
         self.shift = np.asarray(shift, dtype=float)
+        self.until = until  # the learner falls silent after this sample
         self.packets = []
         self.callbacks = {}
         self.lock = threading.Lock()
 
     def _send_shift(self, i):
-        if i >= self.ref.shape[0]:
+        if i >= self.ref.shape[0] or (self.until is not None and i > self.until):
             return
         p = self.learner.shift("target", i, 0.0, self.shift, self.ref[i] + self.shift)
         cb = self.callbacks.get(p.key)
@@ -197,6 +198,27 @@ def test_a_loopback_flight_samples_out_shifts_in(commander):
             kinds = [k for _, k, _ in cf.log.setpoints]
             last_pos = max(i for i, k in enumerate(kinds) if k == "position")
             assert kinds[last_pos + 1 : last_pos + 3] == ["go_to", "notify_stop"]
+
+
+def test_a_silent_learner_decays_the_shift_and_the_stream_goes_on():
+    sc = scenario()
+    shift = np.array([0.05, -0.03, 0.02])
+    with peer() as cf:
+        link = Loopback(sc, keys_for(sc), shift, until=40)
+        st = fly(cf, sc, link, options=CrazyflieOptions(approach_speed=1.0))
+        n = link.ref.shape[0]
+        assert st["flown"] == n and st["crazyflie"]["emergency_stop"] is None
+        assert st["flown_without_shift"] == n - 41
+        flown = np.array([s.shift for s in link.samples()])
+        np.testing.assert_allclose(flown[40], shift, atol=1e-9)  # in force while it comes
+        assert np.abs(flown[-1]).max() < np.abs(shift).max() / 2  # then it decays
+        # the setpoints kept coming at the sample rate: no level-out, and every sample
+        # reached the Crazyflie as route + the shift flown
+        assert "level-out" not in [s for _, s, _ in cf.log.states]
+        got = np.array([v[:3] for _, k, v in cf.log.setpoints if k == "position"])
+        want = np.array(link.ref) + flown
+        miss = np.abs(want[:, None, :] - got[None, :, :]).max(axis=2).min(axis=1)
+        assert miss.max() < 1e-6
 
 
 def _stop_mid_flight(fault, **options):
