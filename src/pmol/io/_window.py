@@ -6,8 +6,9 @@ positions, ENU m; NaN where a value is missing) and finds, from the data alone:
 1. **The ground level**: the median height of the vehicle at rest before take-off (its
    position still within :data:`REST_SPREAD` for at least :data:`REST_MIN` s from the
    start of the log, while the setpoint is absent or below it: a vehicle on the ground
-   does not follow a setpoint below it); else at rest after landing; else unknown (a
-   log that starts and ends in the air: no ground cut).
+   does not follow a setpoint below it; and no higher than the lowest the vehicle ever
+   is, plus half :data:`MIN_HEIGHT`: not a hover); else at rest after landing; else
+   unknown (a log that starts and ends in the air: no ground cut).
 2. **Where it flies**: the longest run of samples whose setpoint is above the ground
    level by more than :data:`MIN_HEIGHT` (with an unknown ground, the run of finite
    setpoints).
@@ -246,7 +247,10 @@ def _rest(po: NDArray, sp: NDArray, dt: float, from_end: bool) -> tuple[float, i
     below = ~np.isfinite(s) | (s < z - REST_SPREAD / 3)
     if below.mean() < 0.5:
         return None
-    return float(np.median(z)), k
+    level = float(np.median(z))
+    if level > float(np.nanmin(po[:, 2])) + MIN_HEIGHT / 2:
+        return None  # not the lowest the vehicle ever is: a hover, not the ground
+    return level, k
 
 
 def _jump_events(sp: NDArray, lo: int, hi: int, lag: int, mid: slice):
