@@ -205,16 +205,12 @@ def import_crazyflie(source, options):
         :class:`~pmol.io.ImportOptions` (``delimiter``, ``dt``, gaps, window, record
         fields; the columns are found by name).
     """
-    import os
-    from pathlib import Path
-
     import numpy as np
 
     from pmol.io.logs._csv import _header, _numbers, _read_table, import_table
+    from pmol.io.logs._import import log_path
 
-    path = Path(os.fspath(source))
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
+    path = log_path(source)
     names, _, _ = _header(path, options.delimiter)
     cols = crazyflie_columns(names, where=f"{path.name}: --format crazyflie")
     if cols.time_unit == "s":  # an unnamed unit: the samples' spacing decides

@@ -37,7 +37,14 @@ import numpy as np
 
 from pmol.errors import InputError
 from pmol.io._segments import Drop
-from pmol.io.logs._import import ImportOptions, LogFacts, LogImport, finish_import, mode_spans
+from pmol.io.logs._import import (
+    ImportOptions,
+    LogFacts,
+    LogImport,
+    finish_import,
+    log_path,
+    mode_spans,
+)
 from pmol.io.logs._resample import Grid, Stream, hold, resample, state_at
 from pmol.validate import AXES
 
@@ -291,9 +298,7 @@ def import_csv(source: str | os.PathLike, options: ImportOptions) -> LogImport:
         frame), ``delimiter`` (cell separator); ``dt`` defaults to the typical
         interval of the position samples.
     """
-    path = Path(source)
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
+    path = log_path(source)
     cmap = _column_map(options)
     frame = str(options.frame).lower()
     choice = f"column map ({frame.upper()}, {options.time_unit}, {options.length_unit})"

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from pmol.errors import InputError
-from pmol.io.logs._import import ImportOptions, LogImport
+from pmol.io.logs._import import ImportOptions, LogImport, log_path
 
 _MAVLINK_STX = (0xFE, 0xFD)
 
@@ -235,8 +235,8 @@ def import_log(
     if fmt not in FORMATS:
         raise InputError("--format", f"auto or one of {', '.join(FORMATS)}", format)
     p = Path(source)
-    if not (p.is_file() or (FORMATS[fmt].folder and p.is_dir())):
-        raise FileNotFoundError(2, "No such file or directory", str(source))
+    if not (FORMATS[fmt].folder and p.is_dir()):
+        log_path(source)
     defaults = ImportOptions()
     mine = {f for f, _ in FORMATS[fmt].exclusive}
     for other in FORMATS.values():

@@ -527,3 +527,12 @@ def file_size(source: Any) -> int | None:
         except OSError:
             return None
     return None
+
+
+def log_path(source: str | os.PathLike, *, folder: bool = False) -> Path:
+    """The log ``source`` as a path; :class:`FileNotFoundError` if it is not a file (or,
+    with ``folder``, a directory: a rosbag2 bag)."""
+    path = Path(source)
+    if not (path.is_file() or (folder and path.is_dir())):
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    return path

@@ -450,12 +450,10 @@ def import_rosbag(source: str | os.PathLike, options: Any) -> Any:
     unless ``dt`` is given. A route topic (``options.ref_topic``) is held on the grid
     as the setpoint is. Times are relative to the earliest message read.
     """
-    from pmol.io.logs._import import LogFacts, finish_import
+    from pmol.io.logs._import import LogFacts, finish_import, log_path
     from pmol.io.logs._resample import Stream, hold, resample
 
-    p = Path(source)
-    if not p.exists():
-        raise FileNotFoundError(2, "No such file or directory", str(p))
+    p = log_path(source, folder=True)
     info = list_bag(p)
     with_pos = ", ".join(f"{t.name} ({_short(t.msgtype)})" for t in info.topics if t.has_position)
     if not options.pos_topic:
