@@ -7,13 +7,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.io._window import (
-    MAX_SETTLE,
-    MIN_HEIGHT,
-    SETTLE_HOLD,
-    flying_window,
-    window_between,
-)
+from pmol.io import flying_window, window_between
 
 DT = 0.01
 
@@ -66,6 +60,21 @@ def flight(ground=0.05, hover=1.0, route_s=20.0, step=True, land=True, rest=2.0)
     return t, sp, pos, marks
 
 
+def _settings():
+    t, sp, pos, _ = flight()
+    return flying_window(t, sp, pos).settings
+
+
+SETTINGS = None
+
+
+def setting(key):
+    global SETTINGS
+    if SETTINGS is None:
+        SETTINGS = _settings()
+    return SETTINGS[key]
+
+
 def test_a_flight_with_take_off_step_and_landing():
     t, sp, pos, m = flight(ground=0.05)
     w = flying_window(t, sp, pos)
@@ -77,7 +86,9 @@ def test_a_flight_with_take_off_step_and_landing():
     assert m["step"] < w.t_start < m["step"] + 2.0
     assert w.t_end < m["landing"]
     k = w.start
-    assert np.all(np.abs(pos - sp)[k : k + int(SETTLE_HOLD / DT), 0] <= w.band[0] + 1e-12)
+    assert np.all(
+        np.abs(pos - sp)[k : k + int(setting("settle_hold_s") / DT), 0] <= w.band[0] + 1e-12
+    )
     reasons = " | ".join(c.reason for c in w.cuts)
     assert "take-off and hover" in reasons and "landing" in reasons and "ground" in reasons
     assert not w.warnings
@@ -86,7 +97,9 @@ def test_a_flight_with_take_off_step_and_landing():
     assert spans[0][0] == 0 and spans[-1][1] == t.size
     assert all(a[1] == b[0] for a, b in zip(spans, spans[1:], strict=False))
     d = w.to_dict()
-    assert d["ground_m"] == pytest.approx(0.05) and d["settings"]["min_height_m"] == MIN_HEIGHT
+    assert d["ground_m"] == pytest.approx(0.05) and d["settings"]["min_height_m"] == setting(
+        "min_height_m"
+    )
 
 
 def test_the_ground_is_measured_not_assumed():
@@ -102,7 +115,9 @@ def test_a_route_without_a_jump_cuts_the_climb():
     t, sp, pos, m = flight(step=False)
     w = flying_window(t, sp, pos)
     assert w.jumped == "" and w.takeoff_step is None
-    assert m["climb"] + 2.0 < w.t_start < m["climb"] + 2.0 + MAX_SETTLE  # after the ramp
+    assert (
+        m["climb"] + 2.0 < w.t_start < m["climb"] + 2.0 + setting("max_settle_s")
+    )  # after the ramp
     assert any("climb" in c.reason for c in w.cuts)
 
 
@@ -128,9 +143,11 @@ def test_an_end_that_is_not_a_landing_warns():
 def test_a_step_that_never_settles_is_bounded_and_warned():
     t, sp, pos, m = flight(route_s=60.0)  # its band comes from the middle of the flight
     k = int(m["step"] / DT)
-    pos[k : k + int((MAX_SETTLE + 2) / DT), 0] = 5.0  # far off for longer than the bound
+    pos[k : k + int((setting("max_settle_s") + 2) / DT), 0] = (
+        5.0  # far off for longer than the bound
+    )
     w = flying_window(t, sp, pos)
-    assert w.t_start == pytest.approx(m["step"] + MAX_SETTLE, abs=0.1)
+    assert w.t_start == pytest.approx(m["step"] + setting("max_settle_s"), abs=0.1)
     assert any("did not settle" in x for x in w.warnings)
 
 
@@ -166,7 +183,7 @@ def test_the_shared_crazyflie_flights(shared_data):
         t, sp, po = _shared(f)
         w = flying_window(t, sp, po)
         assert 0.04 < w.ground < 0.08, f.name
-        climb = t[np.argmax(sp[:, 2] > w.ground + MIN_HEIGHT)]
+        climb = t[np.argmax(sp[:, 2] > w.ground + setting("min_height_m"))]
         # after take-off: the setpoint has reached its flying height, the vehicle too
         assert w.t_start > climb + 1.0, f.name
         assert np.abs(po[w.start, 2] - sp[w.start, 2]) < 0.25, f.name

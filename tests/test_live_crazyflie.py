@@ -1,5 +1,5 @@
 """The Crazyflie bridge (cflib) against a CRTP peer on cflib's UDP driver, on 127.0.0.1
-(:class:`pmol.live._crazyflie_sim.CrazyflieSim`: it answers the connection, the log TOC and
+(:class:`pmol.live.crazyflie_sim.CrazyflieSim`: it answers the connection, the log TOC and
 log blocks, and flies the commanders as the firmware does, watchdog included)."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.live._crazyflie import (
+from pmol.live.crazyflie import (
     WDT_SHUTDOWN,
     WDT_STABILIZE,
     CrazyflieError,
@@ -22,7 +22,7 @@ from pmol.live._crazyflie import (
     fly_crazyflie,
     log_period_ms,
 )
-from pmol.live._crazyflie_sim import CrazyflieSim
+from pmol.live.crazyflie_sim import CrazyflieSim
 from pmol.models import VehicleModel
 from pmol.sim import LinearStepper
 
@@ -41,7 +41,7 @@ def peer(**kw) -> CrazyflieSim:
 
 
 def scenario():
-    from pmol.scenario.schema import parse_scenario
+    from pmol.scenario import parse_scenario
 
     tab = {"x": E, "y": E, "z": E}
     return parse_scenario(
@@ -137,8 +137,7 @@ def fly(cf, sc, link, **kw):
         keys_for(sc),
         link,
         epoch=time.time() + 0.6,
-        linger=0.2,
-        timeout=20,
+        run={"linger": 0.2, "timeout": 20},
         **kw,
     )
 

@@ -10,8 +10,7 @@ import pytest
 from pmol.cli import main
 from pmol.errors import InputError
 from pmol.io import ImportOptions, import_log, read_record
-from pmol.io.logs import detect_format
-from pmol.io.logs._crazyflie import crazyflie_columns, looks_like_crazyflie, unwrap_timestamp_ms
+from pmol.io.logs import crazyflie_columns, detect_format, looks_like_crazyflie
 
 
 @pytest.fixture
@@ -135,8 +134,6 @@ def test_columns_found_by_name():
         crazyflie_columns(["t", "stateEstimate.x", "stateEstimate.y", "stateEstimate.z"])
     with pytest.raises(InputError, match="a time column"):
         crazyflie_columns(names[:2] + names[3:])
-    v = unwrap_timestamp_ms([2**24 - 20, 2**24 - 10, 0, 10])
-    np.testing.assert_array_equal(np.diff(v), [10, 10, 10])
 
 
 def test_the_cli_on_a_shared_flight(tmp_path, flights, capsys):

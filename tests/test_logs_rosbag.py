@@ -12,7 +12,7 @@ from pmol.errors import InputError
 
 pytest.importorskip("rosbags")
 
-from pmol.io.logs._rosbag import list_bag, read_topic  # noqa: E402
+from pmol.io.logs import list_bag, read_topic  # noqa: E402
 
 from rosbag_writer import write_bag  # noqa: E402
 

@@ -52,6 +52,42 @@ def window(text: str) -> tuple[float | None, float | None] | str:
     return (t0, t1)
 
 
+def _add_bag_and_window_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ROS bag options and the flying window's."""
+    parser.add_argument(
+        "--pos-topic",
+        default=None,
+        metavar="TOPIC",
+        help="ROS bag: the position topic (default: none; a bag needs it)",
+    )
+    parser.add_argument(
+        "--ref-topic",
+        default=None,
+        metavar="TOPIC",
+        help="ROS bag: the route's topic (default: the setpoint)",
+    )
+    parser.add_argument(
+        "--time",
+        dest="stamps",
+        choices=("header", "record"),
+        default="header",
+        help="ROS bag: times from the header stamps or the record (receive) times",
+    )
+    parser.add_argument(
+        "--window",
+        type=window,
+        default=None,
+        metavar="T0:T1",
+        help="Keep T0..T1 s (either may be empty), or auto: the flying window found in the "
+        "data (default for CSV, Crazyflie logs and ROS bags)",
+    )
+    parser.add_argument(
+        "--no-window",
+        action="store_true",
+        help="Keep the whole log (no flying window)",
+    )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pmol import``."""
     from pmol.io.logs import FORMATS, LENGTH_UNITS, MAP_KEYS, SETPOINT_TOPICS, TIME_UNITS
@@ -96,38 +132,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"PX4: setpoint topic, auto or one of {', '.join(SETPOINT_TOPICS)} (auto: the "
         "one the position loop consumed at the higher rate); ROS bag: the setpoint topic",
     )
-    parser.add_argument(
-        "--pos-topic",
-        default=None,
-        metavar="TOPIC",
-        help="ROS bag: the position topic (default: none; a bag needs it)",
-    )
-    parser.add_argument(
-        "--ref-topic",
-        default=None,
-        metavar="TOPIC",
-        help="ROS bag: the route's topic (default: the setpoint)",
-    )
-    parser.add_argument(
-        "--time",
-        dest="stamps",
-        choices=("header", "record"),
-        default="header",
-        help="ROS bag: times from the header stamps (default) or the record (receive) times",
-    )
-    parser.add_argument(
-        "--window",
-        type=window,
-        default=None,
-        metavar="T0:T1",
-        help="Keep T0..T1 s (either may be empty), or auto: the flying window found in the "
-        "data (default for CSV, Crazyflie logs and ROS bags)",
-    )
-    parser.add_argument(
-        "--no-window",
-        action="store_true",
-        help="Keep the whole log (no flying window)",
-    )
+    _add_bag_and_window_arguments(parser)
     parser.add_argument(
         "--map",
         default=None,
@@ -190,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
     if args.list:
         if resolved != "rosbag":
             raise InputError("--list", "a ROS bag", resolved)
-        from pmol.io.logs._rosbag import list_bag
+        from pmol.io.logs import list_bag
 
         print("\n".join(list_bag(args.log).lines()))
         return 0

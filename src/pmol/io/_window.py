@@ -304,6 +304,180 @@ def _climb_end(z: NDArray, a: int, b: int, dt: float) -> int:
     return a
 
 
+class _Search:
+    """The state of one search: the flight's arrays, the cuts and warnings so far."""
+
+    def __init__(self, t: NDArray, sp: NDArray, po: NDArray, dt: float) -> None:
+        self.t, self.sp, self.po, self.dt = t, sp, po, dt
+        self.n = t.size
+        self.err = po - sp
+        self.cuts: list[Cut] = []
+        self.warnings: list[str] = []
+        self.hold = max(int(round(SETTLE_HOLD / dt)), 1)
+        self.bound = max(int(round(MAX_SETTLE / dt)), self.hold)
+        self.ground: float | None = None
+        self.why_ground = "no setpoint"
+
+    def cut(self, a: int, b: int, reason: str) -> None:
+        if b > a:
+            self.cuts.append(Cut(a, b, float(self.t[a]), float(self.t[b - 1]), reason))
+
+    def airborne_run(self) -> tuple[int, int]:
+        """The ground level, and the longest run of setpoints above it."""
+        sp, po, t = self.sp, self.po, self.t
+        rest, where = _rest(po, sp, self.dt, from_end=False), "the rest before take-off"
+        if rest is None:
+            rest, where = _rest(po, sp, self.dt, from_end=True), "the rest after landing"
+        self.ground = None if rest is None else rest[0]
+        with np.errstate(invalid="ignore"):
+            if self.ground is None:
+                air = np.all(np.isfinite(sp), axis=1)
+            else:
+                air = np.isfinite(sp[:, 2]) & (sp[:, 2] > self.ground + MIN_HEIGHT)
+                self.why_ground = (
+                    f"setpoint at or below the ground ({self.ground:.3f} m from {where}) "
+                    f"+ {MIN_HEIGHT:g} m"
+                )
+        runs = _runs(air)
+        if not runs:
+            level = "the ground" if self.ground is None else f"{self.ground:.3f} m"
+            raise InputError(
+                "flying window", f"a setpoint above {level} + {MIN_HEIGHT:g} m", "none"
+            )
+        a, b = max(runs, key=lambda r: r[1] - r[0])
+        for r0, r1 in runs:
+            if (r0, r1) != (a, b):
+                self.warnings.append(
+                    f"another flight in the log ({t[r0]:.2f}..{t[r1 - 1]:.2f} s) is left "
+                    "out: the window is the longest one"
+                )
+        return a, b
+
+    def crash(self, a: int, b: int) -> int:
+        """Where the vehicle is back on the ground while its setpoint flies (or ``b``)."""
+        g, po, sp = self.ground, self.po, self.sp
+        if g is None:
+            return b
+        with np.errstate(invalid="ignore"):
+            up = np.flatnonzero(po[a:b, 2] > g + MIN_HEIGHT)
+            if not up.size:
+                return b
+            lo = a + int(up[0])
+            grounded = (po[lo:b, 2] <= g + MIN_HEIGHT / 2) & (sp[lo:b, 2] > g + 3 * MIN_HEIGHT)
+        down = [r for r in _runs(grounded) if r[1] - r[0] >= self.hold]
+        if not down:
+            return b
+        c = lo + down[0][0]
+        self.warnings.append(
+            f"the vehicle is on the ground from {self.t[c]:.2f} s while its setpoint is "
+            f"{3 * MIN_HEIGHT:g} m or more above it (a crash?); cut from there"
+        )
+        self.cut(c, b, "on the ground while the setpoint flies (a crash?)")
+        return c
+
+    def band(self, mid: slice) -> NDArray:
+        """Each axis's tracking-error band over ``mid``."""
+        with np.errstate(invalid="ignore"):
+            q = np.array(
+                [
+                    np.nanquantile(np.abs(self.err[mid, k]), BAND_QUANTILE)
+                    if np.any(np.isfinite(self.err[mid, k]))
+                    else np.nan
+                    for k in range(3)
+                ]
+            )
+        return np.maximum(np.nan_to_num(q, nan=BAND_FLOOR), BAND_FLOOR)
+
+    def takeoff(self, a: int, b: int, head: list, band: NDArray) -> tuple[int, tuple | None]:
+        """The window's start: after the take-off step (or the climb) has settled."""
+        sp, po, err, t, n = self.sp, self.po, self.err, self.t, self.n
+        if self.ground is not None:  # a jump while still on the ground is the climb's
+            with np.errstate(invalid="ignore"):
+                airborne = po[:, 2] > self.ground + MIN_HEIGHT
+            head = [e for e in head if airborne[min(e[1], n - 1)]]
+        step = max(head, key=lambda e: e[2]) if head else None
+        if step is not None:
+            j0, j1, _, jumped = step
+            self.cut(a, j0, f"take-off and hover, before the take-off step at {t[j0]:.2f} s")
+            axes = [_AXES.index(c) for c in jumped]
+            size = np.abs(sp[min(j1, n - 1)] - sp[max(j0 - 1, 0)])  # the step, per axis
+            from_ = j1
+        else:
+            j0, axes = a, [2]
+            from_ = _climb_end(sp[:, 2], a, b, self.dt)
+            base = self.ground if self.ground is not None else po[a, 2]
+            base = base if np.isfinite(base) else sp[a, 2]
+            size = np.zeros(3)
+            size[2] = abs(sp[from_, 2] - base) if np.isfinite(sp[from_, 2]) else 0.0
+        with np.errstate(invalid="ignore"):
+            allow = np.maximum(band, SETTLE_FRACTION * np.nan_to_num(size))
+            ok = np.all(np.abs(err[:, axes]) <= allow[axes], axis=1)
+        end = min(from_ + self.bound, b)
+        s = _settle(ok, from_, end, self.hold)
+        names = "".join(_AXES[k] for k in axes)
+        bands = ", ".join(f"{_AXES[k]} {band[k]:.3f} m" for k in axes)
+        sizes = ", ".join(f"{_AXES[k]} {size[k]:.2f} m" for k in axes)
+        what = "the take-off step" if step is not None else "the climb"
+        if s is None:
+            s = end
+            self.warnings.append(
+                f"{what} did not settle within {MAX_SETTLE:g} s (the error of {names} beyond "
+                f"its band: {bands}, or {SETTLE_FRACTION:.0%} of the step: {sizes}); "
+                f"cut {MAX_SETTLE:g} s"
+            )
+        self.cut(
+            j0,
+            s,
+            f"{what} and its transient: until the error of {names} stayed within its band "
+            f"({bands}) or {SETTLE_FRACTION:.0%} of the step ({sizes}) for {SETTLE_HOLD:g} s",
+        )
+        return s, step
+
+    def landing(self, start: int, b: int, tail: list, band: NDArray) -> tuple[int, tuple | None]:
+        """The window's end: before the landing step, and before an end not tracked."""
+        t = self.t
+        step = max(tail, key=lambda e: e[2]) if tail else None
+        if step is not None and step[0] <= start:
+            step = None
+        stop = b
+        if step is not None:
+            stop = step[0]
+            self.cut(stop, b, f"the landing, from the landing step at {t[stop]:.2f} s")
+        axes = [k for k in range(3) if np.any(np.isfinite(self.err[start:b, k]))]
+        ok = _within(self.err, band, axes, self.hold)
+        k, run, new_stop = stop, 0, None
+        while k > start:
+            run = run + 1 if ok[k - 1] else 0
+            if run >= self.hold:
+                new_stop = k + self.hold - 1
+                break
+            k -= 1
+        if new_stop is None:
+            raise InputError(
+                "flying window",
+                f"a stretch of {SETTLE_HOLD:g} s with every axis within its tracking band",
+                f"none between {t[start]:.2f} and {t[stop - 1]:.2f} s",
+                hint="give the window (--window T0:T1) or import without it (--no-window)",
+            )
+        if new_stop < stop:
+            lost = float(t[stop - 1] - t[new_stop - 1])
+            bands = ", ".join(f"{_AXES[i]} {band[i]:.3f} m" for i in axes)
+            self.cut(
+                new_stop,
+                stop,
+                f"the end the vehicle does not track: an error beyond its band ({bands}) "
+                f"from {t[new_stop]:.2f} s",
+            )
+            if lost > MAX_SETTLE and step is None:
+                self.warnings.append(
+                    f"the flight does not end in a landing: from {t[new_stop]:.2f} s to "
+                    f"{t[stop - 1]:.2f} s ({lost:.1f} s) the position does not track the "
+                    "setpoint (a crash, or an estimator that diverges?); that part is cut"
+                )
+            stop = new_stop
+        return stop, step
+
+
 def flying_window(t: ArrayLike, setpoint: ArrayLike, pos: ArrayLike) -> FlyingWindow:
     """Find where the vehicle flies (see the module doc).
 
@@ -320,168 +494,22 @@ def flying_window(t: ArrayLike, setpoint: ArrayLike, pos: ArrayLike) -> FlyingWi
         If the arrays do not fit, or no setpoint is ever above the ground.
     """
     t, sp, po, dt = _check(t, setpoint, pos)
-    n = t.size
-    err = po - sp
-    warnings: list[str] = []
-    cuts: list[Cut] = []
-
-    def cut(a: int, b: int, reason: str) -> None:
-        if b > a:
-            cuts.append(Cut(a, b, float(t[a]), float(t[b - 1]), reason))
-
-    rest = _rest(po, sp, dt, from_end=False)
-    ground_from = "the rest before take-off"
-    if rest is None:
-        rest = _rest(po, sp, dt, from_end=True)
-        ground_from = "the rest after landing"
-    ground = None if rest is None else rest[0]
-    with np.errstate(invalid="ignore"):
-        if ground is None:
-            air = np.all(np.isfinite(sp), axis=1)
-        else:
-            air = np.isfinite(sp[:, 2]) & (sp[:, 2] > ground + MIN_HEIGHT)
-    runs = _runs(air)
-    if not runs:
-        level = "the ground" if ground is None else f"{ground:.3f} m + {MIN_HEIGHT:g} m"
-        raise InputError("flying window", f"a setpoint above {level}", "none in the flight")
-    a, b = max(runs, key=lambda r: r[1] - r[0])
-    b_run = b
-    why_ground = (
-        f"setpoint at or below the ground ({ground:.3f} m from {ground_from}) + {MIN_HEIGHT:g} m"
-        if ground is not None
-        else "no setpoint"
-    )
-    cut(0, a, why_ground)
-    for r0, r1 in runs:
-        if (r0, r1) != (a, b):
-            warnings.append(
-                f"another flight in the log ({t[r0]:.2f}..{t[r1 - 1]:.2f} s) is left out: "
-                "the window is the longest one"
-            )
-    hold = max(int(round(SETTLE_HOLD / dt)), 1)
-    if ground is not None:  # back on the ground while the setpoint flies: a crash
-        with np.errstate(invalid="ignore"):
-            up = np.flatnonzero(po[a:b, 2] > ground + MIN_HEIGHT)
-            if up.size:
-                lo = a + int(up[0])
-                grounded = (po[lo:b, 2] <= ground + MIN_HEIGHT / 2) & (
-                    sp[lo:b, 2] > ground + 3 * MIN_HEIGHT
-                )
-                down = [r for r in _runs(grounded) if r[1] - r[0] >= hold]
-                if down:
-                    c = lo + down[0][0]
-                    warnings.append(
-                        f"the vehicle is on the ground from {t[c]:.2f} s while its setpoint "
-                        f"is {3 * MIN_HEIGHT:g} m or more above it (a crash?); cut from there"
-                    )
-                    cut(c, b, "on the ground while the setpoint flies (a crash?)")
-                    b = c
+    f = _Search(t, sp, po, dt)
+    a, b_run = f.airborne_run()
+    f.cut(0, a, f.why_ground)
+    b = f.crash(a, b_run)
     length = b - a
     mid = slice(a + length // 4, b - length // 4)
     if mid.stop - mid.start < 2:
         mid = slice(a, b)
-    with np.errstate(invalid="ignore"):
-        q = np.array(
-            [
-                np.nanquantile(np.abs(err[mid, k]), BAND_QUANTILE)
-                if np.any(np.isfinite(err[mid, k]))
-                else np.nan
-                for k in range(3)
-            ]
-        )
-    band = np.maximum(np.nan_to_num(q, nan=BAND_FLOOR), BAND_FLOOR)
-    bound = max(int(round(MAX_SETTLE / dt)), hold)
-    lag = max(int(round(JUMP_SPAN / dt)), 1)
-    events, _ = _jump_events(sp, a, b, lag, mid)
+    band = f.band(mid)
+    events, _ = _jump_events(sp, a, b, max(int(round(JUMP_SPAN / dt)), 1), mid)
     third = max(length // 3, 1)
     head = [e for e in events if e[0] < a + third]
     tail = [e for e in events if e[0] >= b - third and e not in head]
-
-    # take-off: before the step, and its transient
-    if ground is not None:  # a jump while still on the ground is part of the climb
-        with np.errstate(invalid="ignore"):
-            airborne = po[:, 2] > ground + MIN_HEIGHT
-        head = [e for e in head if airborne[min(e[1], n - 1)]]
-    takeoff = max(head, key=lambda e: e[2]) if head else None
-    finite_axes = [k for k in range(3) if np.any(np.isfinite(err[a:b, k]))]
-    if takeoff is not None:
-        j0, j1, _, jumped = takeoff
-        cut(a, j0, f"take-off and hover, before the take-off step at {t[j0]:.2f} s")
-        axes = [_AXES.index(c) for c in jumped]
-        size = np.abs(sp[min(j1, n - 1)] - sp[max(j0 - 1, 0)])  # the step, per axis
-        from_ = j1
-    else:
-        j0, jumped = a, ""
-        axes = [2]
-        from_ = _climb_end(sp[:, 2], a, b, dt)
-        base = ground if ground is not None else (po[a, 2] if np.isfinite(po[a, 2]) else sp[a, 2])
-        size = np.zeros(3)
-        size[2] = abs(sp[from_, 2] - base) if np.isfinite(sp[from_, 2]) else 0.0
-    with np.errstate(invalid="ignore"):
-        allow = np.maximum(band, SETTLE_FRACTION * np.nan_to_num(size))
-        ok = np.all(np.abs(err[:, axes]) <= allow[axes], axis=1)
-    end_search = min(from_ + bound, b)
-    s = _settle(ok, from_, end_search, hold)
-    names = "".join(_AXES[k] for k in axes)
-    bands = ", ".join(f"{_AXES[k]} {band[k]:.3f} m" for k in axes)
-    what = "the take-off step" if takeoff is not None else "the climb"
-    size_txt = ", ".join(f"{_AXES[k]} {size[k]:.2f} m" for k in axes)
-    if s is None:
-        s = end_search
-        warnings.append(
-            f"{what} did not settle within {MAX_SETTLE:g} s (the error of {names} beyond "
-            f"its band: {bands}, or {SETTLE_FRACTION:.0%} of the step: {size_txt}); "
-            f"cut {MAX_SETTLE:g} s"
-        )
-    cut(
-        j0,
-        s,
-        f"{what} and its transient: until the error of {names} stayed within its band "
-        f"({bands}) or {SETTLE_FRACTION:.0%} of the step ({size_txt}) for {SETTLE_HOLD:g} s",
-    )
-    start = s
-
-    # landing: from its step on, then an end the vehicle does not track
-    stop = b
-    landing = max(tail, key=lambda e: e[2]) if tail else None
-    if landing is not None and landing[0] <= start:
-        landing = None
-    if landing is not None:
-        stop = landing[0]
-        cut(stop, b, f"the landing, from the landing step at {t[stop]:.2f} s")
-    ok_all = _within(err, band, finite_axes, hold)
-    k, run, new_stop = stop, 0, None
-    while k > start:
-        run = run + 1 if ok_all[k - 1] else 0
-        if run >= hold:
-            new_stop = k + hold - 1
-            break
-        k -= 1
-    if new_stop is None:
-        raise InputError(
-            "flying window",
-            f"a stretch of {SETTLE_HOLD:g} s with every axis within its tracking band",
-            f"none between {t[start]:.2f} and {t[stop - 1]:.2f} s",
-            hint="give the window (--window T0:T1) or import without it (--no-window)",
-        )
-    if new_stop < stop:
-        lost = float(t[stop - 1] - t[new_stop - 1])
-        bands_all = ", ".join(f"{_AXES[i]} {band[i]:.3f} m" for i in finite_axes)
-        cut(
-            new_stop,
-            stop,
-            f"the end the vehicle does not track: an error beyond its band ({bands_all}) "
-            f"from {t[new_stop]:.2f} s",
-        )
-        if lost > MAX_SETTLE and landing is None:
-            warnings.append(
-                f"the flight does not end in a landing: from {t[new_stop]:.2f} s to "
-                f"{t[stop - 1]:.2f} s ({lost:.1f} s) the position does not track the "
-                "setpoint (a crash, or an estimator that diverges?); that part is cut"
-            )
-        stop = new_stop
-    cut(b_run, n, why_ground if ground is not None else "no setpoint")
-    cuts.sort(key=lambda c: c.start)
+    start, takeoff = f.takeoff(a, b, head, band)
+    stop, landing = f.landing(start, b, tail, band)
+    f.cut(b_run, t.size, f.why_ground)
     if stop - start < 2:
         raise InputError("flying window", "at least 2 samples", stop - start)
     return FlyingWindow(
@@ -489,15 +517,15 @@ def flying_window(t: ArrayLike, setpoint: ArrayLike, pos: ArrayLike) -> FlyingWi
         stop=int(stop),
         t_start=float(t[start]),
         t_end=float(t[stop - 1]),
-        ground=ground,
-        cuts=tuple(cuts),
+        ground=f.ground,
+        cuts=tuple(sorted(f.cuts, key=lambda c: c.start)),
         band=tuple(float(v) for v in band),
         takeoff_step=None if takeoff is None else float(t[takeoff[0]]),
-        landing_step=None if landing is None or landing[0] <= start else float(t[landing[0]]),
-        jumped=jumped,
+        landing_step=None if landing is None else float(t[landing[0]]),
+        jumped="" if takeoff is None else takeoff[3],
         source="found",
-        warnings=tuple(warnings),
-        n_samples=n,
+        warnings=tuple(f.warnings),
+        n_samples=t.size,
         settings=_settings(),
     )
 

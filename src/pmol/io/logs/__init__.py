@@ -15,9 +15,10 @@ The readers (``reader(source, options) -> LogImport``)
     telemetry), :func:`import_csv` (any CSV through a column map:
     :func:`parse_column_map`, :data:`MAP_KEYS`, :data:`TIME_UNITS`,
     :data:`LENGTH_UNITS`), :func:`import_crazyflie` (Crazyflie logs: cflib's log
-    variable names or NanoBench's columns, found by name), :func:`import_rosbag` (ROS
+    variable names or NanoBench's columns, found by name: :func:`crazyflie_columns`,
+    :func:`looks_like_crazyflie`), :func:`import_rosbag` (ROS
     bags without ROS: rosbag2 SQLite3/MCAP and ROS 1; :func:`list_bag` lists a bag's
-    topics, :data:`POSITION_TYPES` the message types read).
+    topics, :func:`read_topic` reads one, :data:`POSITION_TYPES` the message types read).
 The report
     :class:`ImportReport` (streams as :class:`StreamStats`, gaps as :class:`Gap`, modes
     as :class:`ModeSpan`).
@@ -27,7 +28,12 @@ interpolated, nothing across gaps) and marks why samples are dropped
 (:class:`pmol.io.Drop`).
 """
 
-from pmol.io.logs._crazyflie import import_crazyflie
+from pmol.io.logs._crazyflie import (
+    CrazyflieColumns,
+    crazyflie_columns,
+    import_crazyflie,
+    looks_like_crazyflie,
+)
 from pmol.io.logs._csv import LENGTH_UNITS, MAP_KEYS, TIME_UNITS, import_csv, parse_column_map
 from pmol.io.logs._dataflash import dataflash_intact, import_dataflash
 from pmol.io.logs._formats import FORMATS, LogFormat, detect_format, import_log
@@ -39,7 +45,15 @@ from pmol.io.logs._import import (
     ModeSpan,
 )
 from pmol.io.logs._resample import Gap, StreamStats
-from pmol.io.logs._rosbag import POSITION_TYPES, BagInfo, TopicInfo, import_rosbag, list_bag
+from pmol.io.logs._rosbag import (
+    POSITION_TYPES,
+    BagInfo,
+    BagTopic,
+    TopicInfo,
+    import_rosbag,
+    list_bag,
+    read_topic,
+)
 from pmol.io.logs._tlog import import_tlog
 from pmol.io.logs._ulog import (
     POSITION_TOPIC,
@@ -75,9 +89,14 @@ __all__ = [
     "TIME_UNITS",
     "LENGTH_UNITS",
     "import_crazyflie",
+    "crazyflie_columns",
+    "looks_like_crazyflie",
+    "CrazyflieColumns",
     "import_rosbag",
     "list_bag",
+    "read_topic",
     "BagInfo",
+    "BagTopic",
     "TopicInfo",
     "POSITION_TYPES",
 ]

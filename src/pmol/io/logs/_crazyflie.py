@@ -207,20 +207,20 @@ def import_crazyflie(source, options):
     """
     import numpy as np
 
-    from pmol.io.logs._csv import _header, _numbers, _read_table, import_table
+    from pmol.io.logs._csv import import_table, parse_numbers, read_header, read_table
     from pmol.io.logs._import import log_path
 
     path = log_path(source)
-    names, _, _ = _header(path, options.delimiter)
+    names, _, _ = read_header(path, options.delimiter)
     cols = crazyflie_columns(names, where=f"{path.name}: --format crazyflie")
     if cols.time_unit == "s":  # an unnamed unit: the samples' spacing decides
-        cells, lines = _read_table(path, [cols.map["t"]], options.delimiter)
-        tv = _numbers(cells[cols.map["t"]], cols.map["t"], path, lines)
+        cells, lines = read_table(path, [cols.map["t"]], options.delimiter)
+        tv = parse_numbers(cells[cols.map["t"]], cols.map["t"], path, lines)
         cols = crazyflie_columns(names, time_values=tv, where=f"{path.name}: --format crazyflie")
     notes = {"crazyflie": cols.notes(), "position_source": cols.position_source}
     if cols.yaw_column is not None:
-        cells, lines = _read_table(path, [cols.yaw_column], options.delimiter)
-        yaw = _numbers(cells[cols.yaw_column], cols.yaw_column, path, lines)
+        cells, lines = read_table(path, [cols.yaw_column], options.delimiter)
+        yaw = parse_numbers(cells[cols.yaw_column], cols.yaw_column, path, lines)
         if np.any(np.isfinite(yaw)):
             notes["crazyflie"]["yaw_setpoint"] = (
                 f"{cols.yaw_column} in degrees (the firmware's unit), "

@@ -90,7 +90,7 @@ def _column_index(names: list[str], col: str) -> int | None:
     return hits[0] if hits else None
 
 
-def _header(path: Path, delimiter: str) -> tuple[list[str], list[str], int]:
+def read_header(path: Path, delimiter: str) -> tuple[list[str], list[str], int]:
     """The column names, the file's lines and the index of the header line."""
     try:
         text = path.read_text(encoding="utf-8-sig")
@@ -106,10 +106,10 @@ def _header(path: Path, delimiter: str) -> tuple[list[str], list[str], int]:
     return names, lines, k
 
 
-def _read_table(path: Path, wanted: list[str], delimiter: str) -> tuple[dict, np.ndarray]:
+def read_table(path: Path, wanted: list[str], delimiter: str) -> tuple[dict, np.ndarray]:
     """Columns ``wanted`` (str cells; ``COL[k]``: element ``k`` of a vector cell) and the
     file line number of each row."""
-    names, lines, k = _header(path, delimiter)
+    names, lines, k = read_header(path, delimiter)
     specs = {}
     for want in wanted:
         col, elem = _split_spec(want, names)
@@ -155,7 +155,7 @@ def _element(cell: str, k: int, where: str) -> str:
     return parts[k]
 
 
-def _numbers(cells: list[str], col: str, path: Path, lines: np.ndarray) -> np.ndarray:
+def parse_numbers(cells: list[str], col: str, path: Path, lines: np.ndarray) -> np.ndarray:
     out = np.empty(len(cells))
     for i, c in enumerate(cells):
         if c in _NAN_CELLS:
@@ -326,8 +326,8 @@ def import_table(
     unit = options.time_unit if time_unit is None else time_unit
     name = str(path)
     wanted = list(dict.fromkeys(cmap.values()))
-    cells, lines = _read_table(path, wanted, options.delimiter)
-    num = {k: _numbers(cells[c], c, path, lines) for k, c in cmap.items() if k != "mode"}
+    cells, lines = read_table(path, wanted, options.delimiter)
+    num = {k: parse_numbers(cells[c], c, path, lines) for k, c in cmap.items() if k != "mode"}
     raw_t = num["t"] if times is None else times(num["t"])
     t_raw = raw_t * TIME_UNITS[unit]
     finite_t = t_raw[np.isfinite(t_raw)]
@@ -371,5 +371,6 @@ def import_table(
         notes=all_notes,
         default_vehicle=path.stem,
         route=route,
+        window_default=True,
     )
     return finish_import(grid, facts, options)

@@ -57,13 +57,6 @@ class LogFormat:
         :class:`~pmol.io.ImportOptions` fields only this format (and the others that
         list them) takes: with another format a value other than the default is
         refused, naming its CLI ``flag``.
-    window
-        Whether an import cuts the flying window by default
-        (:attr:`~pmol.io.ImportOptions.flying_window`): yes for logs that do not say
-        where the vehicle flew (CSV, Crazyflie, ROS bags); no for autopilot logs,
-        whose flight modes and drop reasons (``LANDED``, ``DISARMED``,
-        ``NOT_POSITION_MODE``) already mark it per sample, and whose steps are often
-        the excitation an identification needs.
     folder
         The log may be a folder (a rosbag2 bag).
     """
@@ -75,7 +68,6 @@ class LogFormat:
     text: bool = False
     label: str = ""
     exclusive: tuple[tuple[str, str], ...] = ()
-    window: bool = False
     folder: bool = False
 
     def read(self, source: Any, options: ImportOptions) -> LogImport:
@@ -145,7 +137,6 @@ FORMATS: dict[str, LogFormat] = {
                 ("child_frame", "--frame CHILD"),
                 ("stamps", "--time"),
             ),
-            window=True,
             folder=True,
         ),
         LogFormat(
@@ -154,7 +145,6 @@ FORMATS: dict[str, LogFormat] = {
             (),
             magic=_is_crazyflie,
             label="a Crazyflie log",
-            window=True,
         ),
         LogFormat(
             "csv",
@@ -163,7 +153,6 @@ FORMATS: dict[str, LogFormat] = {
             text=True,
             label="a CSV log (--format csv)",
             exclusive=(("columns", "--map"),),
-            window=True,
         ),
     )
 }

@@ -292,9 +292,9 @@ class ImportOptions:
         for either end: the log's) overrides; else, with ``flying_window`` true, the
         flying window found in the data (:func:`~pmol.io.flying_window`: off the
         ground, after the take-off step, before the landing); false: the whole log;
-        None (default): the format's choice (:attr:`~pmol.io.logs.LogFormat.window`:
-        found for CSV, Crazyflie logs and ROS bags; not for autopilot logs, whose
-        flight modes mark the samples).
+        None (default): the reader's choice (:attr:`LogFacts.window_default`: found
+        for CSV, Crazyflie logs and ROS bags; not for autopilot logs, whose flight
+        modes mark the samples).
     setpoint_topic
         PX4 ULog: ``"auto"`` or one of ``SETPOINT_TOPICS``
         (:func:`~pmol.io.logs.import_ulog`). ROS bag: the setpoint topic (required).
@@ -377,6 +377,13 @@ class LogFacts:
     route
         The route the log itself holds (a CSV's ``ref_*`` columns), used when
         :attr:`ImportOptions.ref` is not given.
+    window_default
+        Whether the import cuts the flying window unless told
+        (:attr:`ImportOptions.flying_window` None): yes for logs that do not say where
+        the vehicle flew (CSV, Crazyflie logs, ROS bags); no for autopilot logs, whose
+        flight modes and drop reasons (``LANDED``, ``DISARMED``, ``NOT_POSITION_MODE``)
+        already mark it per sample, and whose steps are often the excitation an
+        identification needs.
     """
 
     source: str
@@ -393,6 +400,7 @@ class LogFacts:
     notes: dict | None = None
     default_vehicle: str = "vehicle"
     route: Callable[[np.ndarray], np.ndarray] | None = None
+    window_default: bool = False
 
 
 def _gap_span(grid: Grid, source: str, on_gap: str) -> slice:
@@ -428,7 +436,7 @@ def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImp
     t, setpoint, pos = grid.t[sl], grid.setpoint[sl], grid.pos[sl]
     drop, mode = drop[sl], facts.mode[sl]
     warnings_ = list(facts.warnings)
-    window = _window(t, setpoint, pos, drop, options, warnings_, facts.fmt)
+    window = _window(t, setpoint, pos, drop, options, warnings_, facts.window_default)
     if window is not None:
         ws = window.slice
         t, setpoint, pos, drop, mode = t[ws], setpoint[ws], pos[ws], drop[ws], mode[ws]
@@ -485,7 +493,7 @@ def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImp
     return LogImport(record=record, report=report)
 
 
-def _window(t, setpoint, pos, drop, options: ImportOptions, warnings_: list[str], fmt_name: str):
+def _window(t, setpoint, pos, drop, options: ImportOptions, warnings_: list[str], window_default):
     """The window to keep (:class:`~pmol.io.FlyingWindow`), or None for the whole log.
 
     The window is the flight's, not a property of one format: it is found here, for
@@ -497,12 +505,7 @@ def _window(t, setpoint, pos, drop, options: ImportOptions, warnings_: list[str]
 
     if options.window is not None:
         return window_between(t, *options.window)
-    use = options.flying_window
-    if use is None:
-        from pmol.io.logs._formats import FORMATS
-
-        fmt = FORMATS.get(fmt_name)
-        use = fmt.window if fmt is not None else True
+    use = window_default if options.flying_window is None else options.flying_window
     if not use:
         return None
     kept = drop == 0

@@ -548,5 +548,6 @@ def import_rosbag(source: str | os.PathLike, options: Any) -> Any:
         },
         default_vehicle=p.stem if p.is_file() else p.name,
         route=route,
+        window_default=True,
     )
     return finish_import(grid, facts, options)

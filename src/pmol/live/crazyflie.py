@@ -51,7 +51,7 @@ then ramps it to zero; this module measures and commands the Crazyflie. What it 
   a link it was given (``crazyflie=``) it leaves the Crazyflie hovering there, under the
   high-level commander, to the caller.
 
-Tested without hardware against :class:`pmol.live._crazyflie_sim.CrazyflieSim`, a CRTP
+Tested without hardware against :class:`pmol.live.crazyflie_sim.CrazyflieSim`, a CRTP
 peer on cflib's UDP driver (cflib has no debug driver any more).
 """
 
@@ -61,6 +61,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -561,13 +562,8 @@ def fly_crazyflie(
     crazyflie: Any = None,
     fleet: str = "pmol",
     epoch: float | None = None,
-    wait: float | None = None,
-    max_speed: float | None = None,
-    max_accel: float | None = None,
-    recorder: Any = None,
-    linger: float = 1.0,
-    timeout: float | None = None,
-    stop: threading.Event | None = None,
+    node: Mapping[str, Any] | None = None,
+    run: Mapping[str, Any] | None = None,
 ) -> dict:
     """Fly vehicle ``name`` of scenario ``sc`` on the Crazyflie at ``uri``; return its status.
 
@@ -576,15 +572,33 @@ def fly_crazyflie(
     ``pmol/<fleet>/<name>/...``, signed with ``keys``, a
     :class:`~pmol.live.auth.KeyRing`) on ``transport`` (a
     :class:`~pmol.live.transport.ZenohTransport` or anything with its methods), flying
-    a :class:`CrazyflieIO`. ``epoch`` is the time (Unix s) of the target's sample 0
-    (default: 3 s from now). An emergency stop ends the flight: the status's
-    ``crazyflie.emergency_stop`` names the reason, and fewer samples are flown.
+    a :class:`CrazyflieIO`.
+
+    Parameters
+    ----------
+    uri, options, crazyflie
+        As for :class:`CrazyflieIO`.
+    sc, name, keys, fleet
+        The scenario, the vehicle's name in it, the fleet's keys and the key prefix.
+    transport
+        What carries the messages.
+    epoch
+        Time (Unix s) of the target's sample 0 (default: 3 s from now).
+    node
+        More arguments of the vehicle node: ``wait``, ``max_speed``, ``max_accel``,
+        ``recorder``, ...
+    run
+        Arguments of :func:`~pmol.live.runtime.run_node`: ``linger`` (default 1 s),
+        ``timeout``, ``stop``, ...
+
+    An emergency stop ends the flight: the status's ``crazyflie.emergency_stop`` names
+    the reason, and fewer samples are flown.
     """
     from pmol.live.runtime import run_node
     from pmol.live.vehicle import VehicleNode
 
     io = CrazyflieIO(uri, sc.dt, options, crazyflie=crazyflie)
-    node = VehicleNode(
+    vehicle = VehicleNode(
         sc,
         name,
         keys,
@@ -592,17 +606,14 @@ def fly_crazyflie(
         fleet=fleet,
         pacing="paced",
         epoch=time.time() + 3.0 if epoch is None else float(epoch),
-        wait=wait,
-        max_speed=max_speed,
-        max_accel=max_accel,
-        recorder=recorder,
+        **dict(node or {}),
     )
     try:
-        run_node(node, transport, stop=stop, linger=linger, timeout=timeout)
+        run_node(vehicle, transport, **{"linger": 1.0, **dict(run or {})})
     except CrazyflieStopped:
         pass
     finally:
         io.close()
-    out = node.status()
+    out = vehicle.status()
     out["crazyflie"] = io.status()
     return out
