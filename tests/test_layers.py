@@ -22,6 +22,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("inverse", "sim", "limits"),
     ("identification",),
     ("transfer", "ilc"),
+    ("learn",),
     ("scenario",),
     ("reports", "live"),
     ("studies",),

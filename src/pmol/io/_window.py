@@ -50,6 +50,7 @@ __all__ = [
     "flying_window",
     "window_between",
     "MIN_HEIGHT",
+    "LEAD_IN",
     "REST_SPREAD",
     "REST_MIN",
     "JUMP_SPAN",
@@ -65,6 +66,8 @@ __all__ = [
 
 #: A setpoint this far above the ground level (m) is a flying setpoint.
 MIN_HEIGHT = 0.1
+#: Rest on the ground kept before the take-off (s): the flight starts at rest.
+LEAD_IN = 0.5
 #: The position of a vehicle at rest stays within this (m, every axis).
 REST_SPREAD = 0.03
 #: Shortest rest (s) that gives a ground level.
@@ -152,6 +155,32 @@ class FlyingWindow:
         return slice(self.start, self.stop)
 
     @property
+    def flight(self) -> slice:
+        """The flight: from :data:`LEAD_IN` s of rest before the take-off to the landing
+        (the ground cut on both sides, nothing else), or to the window's end where it cut a
+        crash or an end the vehicle did not track (a warning). A record keeps this: the
+        take-off and the landing are flown, repeat, and identify the vertical loop; the
+        window says where the route is tracked."""
+        dt = self._dt
+        start, stop = 0, self.n_samples
+        for c in self.cuts:
+            if c.start == 0 and "ground" in c.reason:
+                start = max(0, c.stop - int(round(LEAD_IN / dt)))
+            elif c.stop == self.n_samples and "ground" in c.reason:
+                stop = c.start
+        # what the window cut at its end, before the ground: a landing's descent (kept) or,
+        # longer than MAX_SETTLE, a crash or an end the vehicle did not track (cut)
+        if (stop - self.stop) * dt > MAX_SETTLE:
+            stop = self.stop
+        if self.source != "found":
+            start, stop = self.start, self.stop
+        return slice(min(start, self.start), max(stop, self.stop))
+
+    @property
+    def _dt(self) -> float:
+        return (self.t_end - self.t_start) / max(self.stop - self.start - 1, 1)
+
+    @property
     def duration(self) -> float:
         """``t_end - t_start`` (s)."""
         return self.t_end - self.t_start
@@ -173,6 +202,8 @@ class FlyingWindow:
             "t_start": self.t_start,
             "t_end": self.t_end,
             "samples": self.stop - self.start,
+            "flight_t": [self.t_start - (self.start - self.flight.start) * self._dt,
+                         self.t_end + (self.flight.stop - self.stop) * self._dt],
             "of_samples": self.n_samples,
             "ground_m": self.ground,
             "takeoff_step_s": self.takeoff_step,

@@ -30,7 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import expm
 from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
@@ -93,8 +92,25 @@ def _zoh_core(kind: str, p: dict[str, float], dt: float) -> tuple[NDArray, NDArr
     M = np.zeros((n + 1, n + 1))
     M[:n, :n] = Ac * dt
     M[:n, n:] = Bc * dt
-    E = expm(M)
+    E = _expm_small(M)
     return E[:n, :n], E[:n, n:], Cc, np.zeros((1, 1))
+
+
+def _expm_small(M: NDArray) -> NDArray:
+    """``exp(M)`` of a small matrix: scaling and squaring with a degree-12 Taylor series
+    (relative error below 1e-15 once ``|M| / 2^s <= 0.5``); scipy's ``expm`` costs a
+    millisecond of overhead per call, and a fit calls this thousands of times."""
+    norm = float(np.max(np.sum(np.abs(M), axis=1))) if M.size else 0.0
+    s = max(0, int(np.ceil(np.log2(norm / 0.5))) if norm > 0.5 else 0)
+    X = M / (2.0**s)
+    E = np.eye(M.shape[0])
+    term = np.eye(M.shape[0])
+    for k in range(1, 13):
+        term = term @ X / k
+        E = E + term
+    for _ in range(s):
+        E = E @ E
+    return E
 
 
 def _delay_weights(tau: float, dt: float) -> tuple[int, float]:
@@ -102,10 +118,11 @@ def _delay_weights(tau: float, dt: float) -> tuple[int, float]:
     return m, tau / dt - m
 
 
-def _delayed(u: NDArray, tau: float, dt: float) -> NDArray:
-    """``u(t - tau)`` on the grid, the input before the start held at ``u[0]``."""
+def _delayed(u: NDArray, tau: float, dt: float, before: float | None = None) -> NDArray:
+    """``u(t - tau)`` on the grid, the input before the start held at ``before``
+    (default ``u[0]``)."""
     m, f = _delay_weights(tau, dt)
-    pad = np.concatenate([np.full(m + 1, u[0]), u])
+    pad = np.concatenate([np.full(m + 1, u[0] if before is None else before), u])
     a = pad[1 : u.size + 1]  # u[k - m]
     b = pad[0 : u.size]  # u[k - m - 1]
     return (1.0 - f) * a + f * b
@@ -160,18 +177,21 @@ class LightModel:
         b = np.convolve(a, h)[: n + 1]
         return b, a
 
-    def run(self, u: ArrayLike, zi_basis: bool = False) -> NDArray | tuple[NDArray, NDArray]:
-        """Response to ``u`` (``(N,)`` m) from rest at ``u[0]`` held before the start.
+    def run(self, u: ArrayLike, zi_basis: bool = False, y0: float | None = None
+            ) -> NDArray | tuple[NDArray, NDArray]:  # fmt: skip
+        """Response to ``u`` (``(N,)`` m) from rest: at the steady state of the input
+        ``u[0]`` held before the start, or (``y0``) at rest at the position ``y0`` (the
+        input before the start ``y0 / dc_gain``: a vehicle on the ground, a hover).
 
         With ``zi_basis``, also the ``(N, n)`` free responses of the rational part's
         states (the initial-state basis of an output-error fit).
         """
         u = np.asarray(u, dtype=float)
         b, a = self._filter()
-        ud = _delayed(u, self.tau, self.dt)
-        # from rest at u[0]: the steady state of b/a for a constant input u[0]
         dc = float(np.sum(b) / np.sum(a))
-        y = lfilter(b, a, ud - u[0]) + dc * u[0]
+        before = u[0] if y0 is None else float(y0) / dc
+        ud = _delayed(u, self.tau, self.dt, before)
+        y = lfilter(b, a, ud - before) + dc * before
         if not zi_basis:
             return y
         n = a.size - 1
@@ -181,6 +201,25 @@ class LightModel:
             zi[i] = 1.0
             basis[:, i] = lfilter(b, a, np.zeros(u.size), zi=zi)[0]
         return y, basis
+
+    def predict(self, u: ArrayLike, y: ArrayLike, fit: ArrayLike | None = None,
+                at_rest: bool = False) -> NDArray:  # fmt: skip
+        """The response to ``u`` over a segment whose measured positions are ``y``: from
+        rest at ``u[0]`` when ``at_rest``, else with the initial state fitted (least
+        squares) on the samples where ``fit`` is true (default all, from :data:`SETTLE` s)."""
+        u = np.asarray(u, dtype=float)
+        y = np.asarray(y, dtype=float)
+        yhat, basis = self.run(u, zi_basis=True, y0=y[0] if at_rest else None)
+        if at_rest or not basis.shape[1]:
+            return yhat
+        if fit is None:
+            fit = np.zeros(u.size, dtype=bool)
+            fit[min(int(round(SETTLE / self.dt)), u.size // 4):] = True
+        fit = np.asarray(fit, dtype=bool)
+        if np.count_nonzero(fit) < basis.shape[1]:
+            return yhat
+        coef, *_ = np.linalg.lstsq(basis[fit], (y - yhat)[fit], rcond=None)
+        return yhat + basis @ coef
 
     def discrete(self, name: str = "light") -> DiscreteSS:
         """The model as a :class:`~pmol.lti.DiscreteSS` (the dead time as states)."""
@@ -232,7 +271,7 @@ def _residuals(kind, x, dt, segments, scored):
     model = LightModel(kind, tuple(_unpack(kind, x).items()), dt)
     out = []
     for (u, y), sc in zip(segments, scored):
-        yhat, basis = model.run(u, zi_basis=True)
+        yhat, basis = model.run(u, zi_basis=True, y0=y[0] if sc.start_at_rest else None)
         r = y - yhat
         if basis.shape[1] and not sc.start_at_rest:
             # initial state by least squares on the scored samples (variable projection)
@@ -249,21 +288,21 @@ class _Scored:
     start_at_rest: bool
 
 
-def _grid_start(kind: str, dt: float, segments, scored) -> NDArray:
-    """A coarse grid over the parameters; the best point starts the local search."""
-    taus = [0.0, 0.05, 0.15, 0.3, 0.5]
+def _grid_starts(kind: str, dt: float, segments, scored, keep: int = 3) -> list[NDArray]:
+    """A coarse grid over the parameters; the ``keep`` best points start local searches."""
+    taus = [0.0, 0.05, 0.15, 0.3, 0.5, 0.8]
     grids = {
         "delay": [[t] for t in taus],
         "lag1": [[t, 1.0, T] for t in taus for T in (0.1, 0.3, 0.7, 1.5)],
-        "lag2": [[t, 1.0, w, z] for t in taus for w in (1.0, 2.0, 4.0, 8.0) for z in (0.4, 0.8)],
-    }[kind]
-    best = None
+        "lag2": [[t, 1.0, w, z] for t in taus for w in (0.7, 1.5, 3.0, 6.0, 12.0)
+                 for z in (0.4, 0.7, 1.0)],
+    }[kind]  # fmt: skip
+    costs = []
     for g in grids:
         x = np.array(g, dtype=float)
-        c = float(np.sum(_residuals(kind, x, dt, segments, scored) ** 2))
-        if best is None or c < best[0]:
-            best = (c, x)
-    return best[1]
+        costs.append((float(np.sum(_residuals(kind, x, dt, segments, scored) ** 2)), x))
+    costs.sort(key=lambda c: c[0])
+    return [c[1] for c in costs[:keep]]
 
 
 def fit_light(
@@ -285,8 +324,9 @@ def fit_light(
     dt
         Sample period (s).
     at_rest
-        Per segment: it starts at rest (the vehicle still, at its setpoint's steady
-        state: no initial state to estimate, scored from the first sample).
+        Per segment: it starts at rest (the vehicle still at its first position ``y[0]``,
+        e.g. on the ground before a take-off: no initial state to estimate, scored from the
+        first sample).
     where
         Name in error messages.
     """
@@ -308,19 +348,23 @@ def fit_light(
     names = _PARAMS[kind]
     lo = np.array([BOUNDS[n][0] for n in names])
     hi = np.array([BOUNDS[n][1] for n in names])
-    x0 = np.clip(_grid_start(kind, dt, segs, scored), lo + 1e-9, hi - 1e-9)
-    sol = least_squares(
-        lambda x: _residuals(kind, x, dt, segs, scored),
-        x0,
-        bounds=(lo, hi),
-        x_scale="jac",
-        max_nfev=60 * (len(names) + 1),
-    )
+    sol = None
+    for x0 in _grid_starts(kind, dt, segs, scored):
+        x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+        r = least_squares(
+            lambda x: _residuals(kind, x, dt, segs, scored),
+            x0,
+            bounds=(lo, hi),
+            x_scale="jac",
+            max_nfev=60 * (len(names) + 1),
+        )
+        if sol is None or r.cost < sol.cost:
+            sol = r
     params = tuple(_unpack(kind, sol.x).items())
     model = LightModel(kind, params, dt)
     ys, yh, es, eh = [], [], [], []
     for (u, y), sc in zip(segs, scored):
-        yhat, basis = model.run(u, zi_basis=True)
+        yhat, basis = model.run(u, zi_basis=True, y0=y[0] if sc.start_at_rest else None)
         r = y - yhat
         if basis.shape[1] and not sc.start_at_rest:
             coef, *_ = np.linalg.lstsq(basis[sc.slice], r[sc.slice], rcond=None)

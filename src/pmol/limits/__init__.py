@@ -21,12 +21,24 @@ The QP
     :data:`DEFAULT_SOLVER` PIQP; an adapter takes a :class:`QPData` and returns a
     :class:`QPResult`) and :func:`make_solver`; :func:`tracking_cost`,
     :func:`shift_objective`, :data:`ACTIVE_RTOL`, :func:`check_limit_value`.
+The vehicle's envelope (what the flight a shift produces may ask of it)
+    :class:`FlightEnvelope` (speed, acceleration, tilt, lead, the shift's rates), the
+    presets :data:`AIRFRAMES` (:func:`airframe_envelope`), :func:`envelope_from_parameters`
+    (PX4 / ArduPilot parameters), :func:`envelope_bounds`, :data:`G_ACCEL`.
 Live flight
     :class:`SetpointGovernor` (per-sample limits).
 """
 
 from pmol.limits._constraints import constrain_shift
 from pmol.limits._diagnose import LimitsInfeasibleError, check_limits
+from pmol.limits._envelope import (
+    AIRFRAMES,
+    G_ACCEL,
+    FlightEnvelope,
+    airframe_envelope,
+    envelope_bounds,
+    envelope_from_parameters,
+)
 from pmol.limits._feasible import smallest_limits
 from pmol.limits._governor import SetpointGovernor
 from pmol.limits._outputs import (
@@ -58,6 +70,12 @@ __all__ = [
     "constrain_shift",
     "LimitsInfeasibleError",
     "check_limits",
+    "AIRFRAMES",
+    "G_ACCEL",
+    "FlightEnvelope",
+    "airframe_envelope",
+    "envelope_bounds",
+    "envelope_from_parameters",
     "smallest_limits",
     "SetpointGovernor",
     "OutputBoundsInfeasibleError",

@@ -188,7 +188,8 @@ class BandedQP:
         ``W``: ``(ny, ny)`` (or ``(ny,)`` diagonal) weight of the output residual.
     output_mask
         ``m``: ``(L,)`` weight per sample of the output term (default 1 from sample 1 on,
-        0 at sample 0, which no shift moves when ``D = 0``).
+        0 at sample 0, which no shift moves when ``D = 0``), or ``(L, ny)``: per sample and
+        output channel (``|diag(m_k)^(1/2) W r_k|^2``).
     output_scale
         ``(ny,)`` normalisation of the output bound rows, ``nan`` for a channel without
         bounds; ``None``: no output bounds.
@@ -233,7 +234,10 @@ class BandedQP:
         else:
             mask = np.asarray(output_mask, dtype=float)
         self.mask = mask
-        self.M = sparse.kron(sparse.diags(mask), sparse.csr_matrix(W.T @ W)).tocsr()
+        if mask.ndim == 2:  # a weight per sample and output channel: W' diag(m_k) W
+            self.M = sparse.block_diag([W.T @ (m[:, None] * W) for m in mask], format="csr")
+        else:
+            self.M = sparse.kron(sparse.diags(mask), sparse.csr_matrix(W.T @ W)).tocsr()
         YtM = (self.Y.T @ self.M).tocsr()
         self._YtM = YtM
         self.Rd = sparse.kron(sparse.identity(L), sparse.diags(r)).tocsr()

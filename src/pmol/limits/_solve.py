@@ -346,7 +346,9 @@ class Check:
             if not v.shape[0]:
                 continue
             good = np.all((v >= lo) & (v <= hi), axis=0)
-            ok &= good if self.per_axis else np.all(good)
+            # a quantity with other columns than the axes (a single-axis group's several
+            # outputs) holds or fails as a whole
+            ok &= good if self.per_axis and good.shape == ok.shape else np.all(good)
         return np.broadcast_to(ok, (self.na,)).copy()
 
     def excess(self, q: Mapping[str, NDArray]) -> float:
@@ -383,7 +385,8 @@ class Check:
                 up = np.where(a > hi, (a - hi) / (a - b), 0.0)
                 dn = np.where(a < lo, (lo - a) / (b - a), 0.0)
             need = np.max(np.maximum(up, dn), axis=0)
-            lam = np.maximum(lam, need if self.per_axis else np.max(need))
+            per = self.per_axis and np.shape(need) == lam.shape
+            lam = np.maximum(lam, need if per else np.max(need))
         return np.clip(np.nan_to_num(lam, nan=1.0), 0.0, 1.0)
 
 

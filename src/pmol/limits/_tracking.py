@@ -134,7 +134,8 @@ def tracking_objective(
     W = np.eye(tg.shape[1]) if weight is None else np.asarray(weight, dtype=float)
     We = e * W if W.ndim <= 1 else e @ W.T
     if sample_weight is not None:
-        We = We * np.sqrt(np.asarray(sample_weight, dtype=float))[:, None]
+        sw = np.asarray(sample_weight, dtype=float)
+        We = We * np.sqrt(sw if sw.ndim == 2 else sw[:, None])
     sp = 0.0 if s_prev is None else np.asarray(s_prev, dtype=float)
     return float(np.sum(We**2) + rho * np.sum((s - sp) ** 2) + lam * np.sum(s**2))
 
@@ -213,7 +214,8 @@ def solve_tracking_qp(
         Output bounds, broadcastable to ``(N, ny)`` (m; ``-inf``/``inf`` or ``None``: open).
     sample_weight : optional
         ``(N,)`` weights >= 0 of each sample's tracking term (default ones; 0 leaves a
-        sample out of the objective, e.g. a take-off step that no shift should chase).
+        sample out of the objective, e.g. a take-off step that no shift should chase), or
+        ``(N, ny)``: per sample and output channel.
     solver, solver_options : optional
         As in :func:`pmol.limits.constrain_shift`.
 
@@ -284,9 +286,10 @@ def solve_tracking_qp(
     if sample_weight is None:
         mask = np.ones(N)
     else:
-        mask = np.asarray(sample_weight, dtype=float).reshape(-1)
-        if mask.shape != (N,) or not np.all(np.isfinite(mask)) or np.any(mask < 0):
-            raise InputError("sample_weight", f"({N},) finite weights >= 0", mask.shape)
+        mask = np.asarray(sample_weight, dtype=float)
+        if mask.shape not in ((N,), (N, ny)) or not np.all(np.isfinite(mask)) or np.any(mask < 0):
+            raise InputError("sample_weight", f"({N},) or ({N}, {ny}) finite weights >= 0",
+                             mask.shape)  # fmt: skip
     check_solver(solver)
     if needs_ref or limits.get("max_shift"):
         check_limits(ra, limits, dt, st)
@@ -314,7 +317,8 @@ def solve_tracking_qp(
         Wg = (wdiag[outs] if diag_w else W) if len(groups) > 1 else W
         group = _Group(
             sub, axes, Wg, q[:, outs], p[:, axes], sp[:, axes], ra[:, axes], st[axes],
-            y_free[:, outs], ylo[:, outs], yhi[:, outs], bounded[:, outs], mask,
+            y_free[:, outs], ylo[:, outs], yhi[:, outs], bounded[:, outs],
+            mask if mask.ndim == 1 else mask[:, outs],
         )  # fmt: skip
         shift[:, axes] = _solve_group(
             group, r_in, limits, dt, solver, solver_options or {}, stats, direct

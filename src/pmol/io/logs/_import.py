@@ -437,8 +437,8 @@ def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImp
     drop, mode = drop[sl], facts.mode[sl]
     warnings_ = list(facts.warnings)
     window = _window(t, setpoint, pos, drop, options, warnings_, facts.window_default)
-    if window is not None:
-        ws = window.slice
+    if window is not None:  # the flight (take-off to landing); the window is in the report
+        ws = window.flight
         t, setpoint, pos, drop, mode = t[ws], setpoint[ws], pos[ws], drop[ws], mode[ws]
     ref = options.ref if options.ref is not None else facts.route
     route = setpoint if ref is None else np.asarray(ref(t.copy()), dtype=np.float64)
@@ -498,8 +498,10 @@ def _window(t, setpoint, pos, drop, options: ImportOptions, warnings_: list[str]
 
     The window is the flight's, not a property of one format: it is found here, for
     every reader, on the grid's values where they are kept (``drop == 0``). The record
-    keeps only the window (it is the flight pmol learns from; the drop mask stays for
-    what is missing inside it); the report says what was cut and why.
+    keeps the flight (:attr:`~pmol.io.FlyingWindow.flight`: from the rest before the
+    take-off to the landing, the ground cut, a crash cut; the take-off identifies the
+    vertical loop and the landing is flown again next time); the report says where the
+    vehicle tracks its route (the window), what was cut and why.
     """
     from pmol.io._window import flying_window, window_between
 
