@@ -25,6 +25,7 @@ from pmol.scenario import (
     parse_scenario,  # noqa: E402
     run_scenario,  # noqa: E402
 )
+from pmol.signals import rms_error
 from pmol.validate import tomllib  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "guard"
@@ -41,7 +42,7 @@ def case(noise: float, lead, robust: str, seed: int) -> dict:
     g = res.guard["target"]
     rf = res.metrics()["robust_filter"]
     return {
-        "ratio": res.target.rms_error / res.target_nolearn.rms_error,
+        "ratio": rms_error(res.target.error) / rms_error(res.target_nolearn.error),
         "max_shift_m": g.max_abs_shift_m,
         "chatter_m": g.chatter_rms_m,
         "ok": g.ok,

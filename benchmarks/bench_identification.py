@@ -13,7 +13,7 @@ the wall time (median over seeds). The subspace methods need the optional
 packages sippy_unipi and nfoursid.
 
 "Mid-flight" cases start the record with the setpoint 0.44 m away from the
-position, each signal taken from its first sample (as ``identify_record``
+position, each signal taken from its first sample (as ``identify(flight)``
 does with a log cut from a flight; issue 7: an offset-fitting output error
 returned -22.8 instead of -12 rad/s there). The pmol 0.1 figures (same cases,
 seeds 0-9, its ``oe``) are quoted in the results for comparison.

@@ -272,7 +272,7 @@ def saturating_route(seeds: int) -> dict:
 
     way = np.array([[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]], float)
     ref = Route(way, shape="minjerk", segment_time=1.0, final_hold=0.5).sample(DT)
-    origin, route = ref.origin, ref.deviation()
+    origin, route = ref.start, ref.deviation()
     sim = RotorPySimulator("crazyflie", DT, "crazyflie")
     hover = sim.linearised()
 

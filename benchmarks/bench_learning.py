@@ -22,7 +22,7 @@ import numpy as np
 from _common import best_time, second_order_table
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.transfer import SourceTerm, learn_shift
+from pmol.transfer import SourceTerm, combine_terms
 
 DT = 0.01
 OUT = Path(__file__).resolve().parent / "results"
@@ -62,7 +62,7 @@ def recursive(models, rd):
         lam = np.asarray(SCALES[k])
         h = rd * lam - P.discrete.run(rd * lam)
         terms.append(SourceTerm(P, lam, h, np.zeros_like(rd), 0.25, LEADS[k], f"s{k}"))
-    res = learn_shift("exact", models["target"], terms)
+    res = combine_terms("exact", models["target"], terms)
     y = models["target"].discrete.run(rd + res.shift)
     return res.shift, rd - y
 

@@ -104,7 +104,7 @@ def emulate(args) -> None:
     )
     names = [source_name(sc, k) for k in range(len(sc.sources))]
     senders = [Sender("pmol", n, keys) for n in names]
-    flights = [(f.ref.tolist(), f.measured.tolist(), f.shift.tolist()) for f in batch.sources]
+    flights = [(f.route.tolist(), f.measured.tolist(), f.shift.tolist()) for f in batch.sources]
     keys_ = [f"pmol/pmol/{n}/sample" for n in names]
     link.declare(keys_)
     t_end = time.monotonic() + 30

@@ -47,7 +47,7 @@ def load(path: Path, topic: str | None):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         imp = import_log(path, ImportOptions(setpoint_topic=topic or "auto"))
-    rec = imp.record
+    rec = imp.flight
     segs = rec.segments(by_mode=False)
     note = f"{rec.n_samples} samples at dt = {rec.dt:g} s, position-tracked " + (
         ", ".join(f"{s.t_start:.1f}-{s.t_end:.1f} s {s.mode_name} {''.join(s.axes)}" for s in segs)
@@ -86,7 +86,7 @@ def _axis_row(model, a):
 
 
 def run(logs: list[tuple[Path, str | None]]) -> list[dict]:
-    from pmol.identification import identify_record
+    from pmol.identification import identify
 
     rows = []
     for path, topic in logs:
@@ -100,7 +100,7 @@ def run(logs: list[tuple[Path, str | None]]) -> list[dict]:
         entry["import"] = note
         t0 = time.perf_counter()
         try:
-            model = identify_record(rec, source=path.name)
+            model = identify(rec, source=path.name)
         except PmolError as exc:
             entry.update(
                 result="no axis identified",
@@ -130,7 +130,7 @@ def markdown(rows: list[dict]) -> str:
         "# Identification of the shared real logs",
         "",
         "`python benchmarks/bench_real_logs_ident.py --out benchmarks/results/real-logs`: "
-        "`pmol.import_log` then `identify_record` with the defaults (what "
+        "`pmol.import_log` then `identify(flight)` with the defaults (what "
         "`pmol identify LOG --out M.toml` runs), on every log of `shared/data`.",
         "",
         "*error fit*: the fit (%) of the tracking error `r - y` by the model's `r - yhat` "

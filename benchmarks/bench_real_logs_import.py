@@ -42,7 +42,7 @@ def row(path: Path, repeat: int) -> dict:
             warnings.simplefilter("ignore", LogImportWarning)
             out = import_log(path)
         times.append(time.perf_counter() - t0)
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     segs = [s for s in rec.segments() if s.n_samples >= 20]
     short = len(rec.segments()) - len(segs)
     kept = {ax: d["kept"] for ax, d in rep.drops.items()}

@@ -3,7 +3,7 @@
 Run: ``python benchmarks/bench_real_logs_learn.py [--out benchmarks/results/real-logs]``
 
 For every shared log with at least one identified axis (``pmol.import_log``, then
-``identify_record`` with the defaults, as ``pmol identify`` does), and for pairs of
+``identify(flight)`` with the defaults, as ``pmol identify`` does), and for pairs of
 logs (the target's model flying the source's route):
 
 * ``self``: the vehicle learns from its own flight, on the same route, with its
@@ -48,14 +48,14 @@ PAIRS = (
 
 def prepare(path: Path):
     """(tracked record, vehicle model at its dt) of one log, or the reason there is none."""
-    from pmol.identification import identify_record
+    from pmol.identification import identify
     from pmol.io.logs import import_log
     from pmol.transfer import tracked_part
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rec = import_log(path).record
-        model = identify_record(rec, source=path.name)
+        rec = import_log(path).flight
+        model = identify(rec, source=path.name)
     vm = model.vehicle_model(rec.vehicle, rec.dt)
     part, _ = tracked_part(rec)
     return part, vm

@@ -33,6 +33,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from pmol.scenario import parse_scenario, run_scenario
+from pmol.signals import rms_error
 from pmol.validate import read_toml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,7 +62,7 @@ def main() -> None:
             res = run_scenario(parse_scenario(d))
             wall = time.perf_counter() - t0
             rms = res.metrics()["trials"]["rms_error_m"]
-            base = res.target_nolearn.rms_error
+            base = rms_error(res.target_nolearn.error)
             row = {
                 "case": name,
                 "seed": seed,
@@ -70,7 +71,7 @@ def main() -> None:
                 "one_trial_rms_m": rms[1],
                 "transfer_reduction": 1 - rms[0] / base,
                 "one_trial_reduction": 1 - rms[1] / base,
-                "source_rms_m": res.sources[0].rms_error,
+                "source_rms_m": rms_error(res.sources[0].error),
                 "identified_fit_percent": {
                     v: {a: round(f, 2) for a, f in m.fit.items()} for v, m in res.identified.items()
                 },

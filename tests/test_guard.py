@@ -17,6 +17,7 @@ import tomli_w
 
 from pmol.cli import main
 from pmol.scenario import builtin_text, parse_scenario, run_scenario
+from pmol.signals import rms_error
 from pmol.transfer import (
     CHATTER_FRACTION,
     CausalLowpass,
@@ -138,8 +139,8 @@ def test_defaults_make_noisy_demo_shifts_flyable_and_better_than_no_learning(noi
     res = run_scenario(parse_scenario(demo(noise, lead=lead, limits=False)))
     g = res.guard["target"]
     assert g.ok
-    assert g.max_abs_shift_m <= route_excursion(res.target.ref)
-    assert res.target.rms_error < res.target_nolearn.rms_error
+    assert g.max_abs_shift_m <= route_excursion(res.target.route)
+    assert rms_error(res.target.error) < rms_error(res.target_nolearn.error)
     rf = res.metrics()["robust_filter"]
     # recorded sources get a zero-phase low pass, a source one sample ahead a causal one
     assert rf["kind"] == ("lowpass" if lead == "all" else "causal-lowpass")
@@ -150,7 +151,7 @@ def test_defaults_make_noisy_demo_shifts_flyable_and_better_than_no_learning(noi
 def test_without_noise_the_exact_law_stays_exact():
     res = run_scenario(parse_scenario(demo(0.0)))
     assert res.metrics()["robust_filter"]["kind"] == "none"
-    assert res.target.rms_error_from_t1 < 1e-12
+    assert rms_error(res.target.error, 1) < 1e-12
 
 
 def test_no_filter_on_noisy_data_is_refused_before_anything_flies(tmp_path, capsys):

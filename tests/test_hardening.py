@@ -101,7 +101,7 @@ def inputs(tmp_path_factory) -> Path:
         d / "route.csv", series[:, cols], delimiter=",", header="t,ref_x,ref_y,ref_z", comments=""
     )
     # a flight of A on the excitation route, as a record to identify
-    from pmol.io import FlightRecord, write_record
+    from pmol.io import Flight, write_record
     from pmol.models import VehicleModel
     from pmol.sim import fly_linear
 
@@ -110,7 +110,7 @@ def inputs(tmp_path_factory) -> Path:
     model = VehicleModel.from_table("A", sc["vehicles"]["A"], 0.01)
     pos = fly_linear(model, ref, np.zeros(3))
     pos = pos + 1e-4 * np.random.default_rng(0).standard_normal(pos.shape)
-    write_record(FlightRecord.from_arrays(ref=ref, pos=pos, dt=0.01, vehicle="A"), d / "ident.csv")
+    write_record(Flight.from_arrays(route=ref, pos=pos, dt=0.01, vehicle="A"), d / "ident.csv")
     for p in d.rglob("*"):
         if p.is_file():
             p.chmod(0o444)

@@ -84,14 +84,14 @@ def test_sample_log_gives_a_z_model_without_the_landing(shared_data, tmp_path):
     for ax in "xy":
         assert meta[ax]["reason"].startswith("no excitation")
     # issue 7: the window including the landing gave a fit of -61 %; here it is refused
-    from pmol.identification import identify_record
+    from pmol.identification import identify
     from pmol.io.logs import import_log
 
-    rec = import_log(log).record
+    rec = import_log(log).flight
     run = rec.segments(axes="z", by_mode=False)[0]  # the position loop's own run
     assert rec.t[run.stop - 1] > 27.0  # ... which includes the touch-down
     with pytest.raises(ModelError, match="z: (fit below|no acceptable)"):
-        identify_record(rec, axes="z", segments=[(run.start, run.stop)])
+        identify(rec, axes="z", segments=[(run.start, run.stop)])
 
 
 @pytest.mark.parametrize("name", ["dkla_log171.bin", "jd_2014-10-18_20-44-05.bin"])
@@ -115,12 +115,12 @@ def test_ardupilot_loiter_logs_give_x_and_y(shared_data, tmp_path, name):
 def test_mission_log_explains_every_axis(shared_data):
     """A mission with holes in the log and a motor failure: whatever is identified is
     checked and warned about; what is not says why."""
-    from pmol.identification import identify_record
+    from pmol.identification import identify
     from pmol.io.logs import import_log
 
     with pytest.warns(UserWarning):  # no vehicle_control_mode in this old log
-        rec = import_log(shared_data / "px4" / "mission_motor_failure.ulg").record
-    model = identify_record(rec)
+        rec = import_log(shared_data / "px4" / "mission_motor_failure.ulg").flight
+    model = identify(rec)
     assert set(model.status) == {"x", "y", "z"}
     for ax, st in model.status.items():
         if st.identified:

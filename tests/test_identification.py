@@ -16,7 +16,7 @@ import pytest
 
 from pmol.cli import main
 from pmol.errors import InputError, ModelError
-from pmol.identification import design_excitation, identify, identify_record
+from pmol.identification import design_excitation, identify
 
 try:
     import tomllib
@@ -272,16 +272,16 @@ def test_too_few_samples_and_bad_arguments(excitation):
 
 # ----------------------------------------------------------------- records, CLI
 def _record(u, y, dt, vehicle="sim"):
-    from pmol.io import FlightRecord
+    from pmol.io import Flight
 
     start = np.array([1.0, -2.0, 3.0])
-    return FlightRecord.from_arrays(ref=u + start, pos=y + start, dt=dt, vehicle=vehicle)
+    return Flight.from_arrays(route=u + start, pos=y + start, dt=dt, vehicle=vehicle)
 
 
-def test_identify_record_and_too_short_record(second_order, excitation):
+def test_identify_a_flight_and_too_short_a_flight(second_order, excitation):
     truth, y, model = second_order
     rec = _record(excitation.route, y, DT)
-    m = identify_record(rec, coupling=False, axes="x")
+    m = identify(rec, coupling=False, axes="x")
     # same data in another origin: same model
     assert m.axes["x"].fit == pytest.approx(model.axes["x"].fit, abs=0.2)
     assert np.allclose(
@@ -289,8 +289,8 @@ def test_identify_record_and_too_short_record(second_order, excitation):
     )
     short = _record(excitation.route[:25], y[:25], DT)
     with pytest.raises(InputError) as err:
-        identify_record(short)
-    assert err.value.where == "record"
+        identify(short)
+    assert err.value.where == "flight"
 
 
 def test_cli_identify(second_order, excitation, tmp_path, capsys):

@@ -188,7 +188,7 @@ def test_iterations_with_speed_and_accel_limits_meet_them_on_every_trial(start):
     lim = {"max_shift": 0.6, "max_speed": 2.6, "max_accel": 7.0}  # route: 2.5 m/s, 5.1 m/s^2
     res = run_scenario(parse_scenario(_scenario(lim, start=start)))
     tr = res.trials
-    ref, origin = res.target.ref, res.target.origin
+    ref, origin = res.target.route, res.target.start
     for j in range(tr.trials):
         c = np.vstack([origin, origin, ref + tr.shifts[j]])
         v = np.diff(c, axis=0)[1:] / 0.02

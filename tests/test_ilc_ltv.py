@@ -238,7 +238,7 @@ def test_trust_region_keeps_the_ltv_law_converging_where_the_rotors_saturate():
     dt = 0.01
     way = np.array([[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]], float)
     ref = Route(way, shape="minjerk", segment_time=1.0, final_hold=0.5).sample(dt)
-    origin, route = ref.origin, ref.deviation()
+    origin, route = ref.start, ref.deviation()
     sim = RotorPySimulator("cf", dt, "crazyflie")
     hover = sim.linearised()
 

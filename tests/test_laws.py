@@ -9,7 +9,7 @@ from pmol.errors import InputError, LearningError
 from pmol.lti import ZeroPhaseFIR
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.transfer import SourceTerm, apply_term, design_term, learn_shift
+from pmol.transfer import SourceTerm, apply_term, combine_terms, design_term
 
 from conftest import COUPLED, COUPLED_B, SEED_A, SEED_B
 from lifted import exact_law, seed_law
@@ -77,7 +77,7 @@ def test_exact_law_gives_zero_error_from_t1(case, tables):
     )
     rd = _route("step" if case == "step-route" else "minjerk")
     h, s = _source_flight(src, rd, lam)
-    res = learn_shift("exact", tgt, [SourceTerm(src, lam, h, s, 1.0, 1, "k")])
+    res = combine_terms("exact", tgt, [SourceTerm(src, lam, h, s, 1.0, 1, "k")])
     err = rd - tgt.discrete.run(rd + res.shift)
     base = rd - tgt.discrete.run(rd)
     assert np.abs(base[1:]).max() > 0.05  # there is something to learn
@@ -94,9 +94,9 @@ def test_seed_law_is_exact_for_identical_vehicles_and_approximate_otherwise():
     rd = _route()
     lam = np.array([2.0, 0.5, 0.5])
     h, s = _source_flight(A, rd, lam)
-    same = learn_shift("seed", A, [SourceTerm(A, lam, h, s, 1.0, 1, "k")]).shift
+    same = combine_terms("seed", A, [SourceTerm(A, lam, h, s, 1.0, 1, "k")]).shift
     assert np.abs(rd - A.discrete.run(rd + same))[1:].max() < 1e-9
-    other = learn_shift("seed", B, [SourceTerm(A, lam, h, s, 1.0, 1, "k")]).shift
+    other = combine_terms("seed", B, [SourceTerm(A, lam, h, s, 1.0, 1, "k")]).shift
     e = rd - B.discrete.run(rd + other)
     e0 = rd - B.discrete.run(rd)
     ratio = np.sqrt((e**2).sum() / (e0**2).sum())
@@ -127,15 +127,15 @@ def test_relay_uses_the_alpha_s_term():
     lam0, lam1 = np.array([2.0, 0.5, 0.5]), np.array([1.0, 1.5, 1.0])
     h0, s0 = _source_flight(A, rd, lam0)
     # source 1 (vehicle C) learns from source 0 with the relative scale lam0 / lam1
-    s1 = learn_shift("exact", C, [SourceTerm(A, lam0 / lam1, h0, s0, 1.0, 2, "0")]).shift
+    s1 = combine_terms("exact", C, [SourceTerm(A, lam0 / lam1, h0, s0, 1.0, 2, "0")]).shift
     assert np.abs(s1).max() > 0.05
     h1, _ = _source_flight(C, rd, lam1, s1)
     # source 1 tracks its own route: its error is (numerically) zero from t_1 on
     assert np.abs(h1[1:]).max() < 1e-9
     for law in ("exact", "seed"):
-        tgt = learn_shift(law, B, [SourceTerm(C, lam1, h1, s1, 1.0, 1, "1")]).shift
+        tgt = combine_terms(law, B, [SourceTerm(C, lam1, h1, s1, 1.0, 1, "1")]).shift
         # with h1 ~ 0 everything the target learns comes through alpha s_k
-        without_s = learn_shift(law, B, [SourceTerm(C, lam1, h1, 0 * s1, 1.0, 1, "1")]).shift
+        without_s = combine_terms(law, B, [SourceTerm(C, lam1, h1, 0 * s1, 1.0, 1, "1")]).shift
         assert np.abs(without_s).max() < 1e-6
         if law == "exact":
             assert np.abs(rd - B.discrete.run(rd + tgt))[1:].max() < 1e-9
@@ -154,13 +154,13 @@ def test_two_sources_with_half_weights():
     hA, sA = _source_flight(A, rd, lamA)
     hD, sD = _source_flight(D, rd, lamD)
     terms = [SourceTerm(A, lamA, hA, sA, 0.5, 1, "A"), SourceTerm(D, lamD, hD, sD, 0.5, 3, "D")]
-    both = learn_shift("exact", B, terms).shift
+    both = combine_terms("exact", B, terms).shift
     assert np.abs(rd - B.discrete.run(rd + both))[1:].max() < 1e-9
     # each term is an estimate of the same shift: the sum of halves equals either alone
-    alone = learn_shift("exact", B, [SourceTerm(A, lamA, hA, sA, 1.0, 1, "A")]).shift
+    alone = combine_terms("exact", B, [SourceTerm(A, lamA, hA, sA, 1.0, 1, "A")]).shift
     np.testing.assert_allclose(both, alone, atol=1e-9)
     # weights that do not sum to one give a shift that is off by their sum
-    doubled = learn_shift(
+    doubled = combine_terms(
         "exact",
         B,
         [SourceTerm(A, lamA, hA, sA, 1.0, 1, "A"), SourceTerm(D, lamD, hD, sD, 1.0, 3, "D")],
@@ -197,7 +197,7 @@ def test_zero_lead_is_refused_gracefully_with_a_bounded_late_shift():
     A, B = _models(("A", SEED_A), ("B", SEED_B))
     rd = _route()
     h, s = _source_flight(A, rd, np.ones(3))
-    res = learn_shift("exact", B, [SourceTerm(A, np.ones(3), h, s, 1.0, 0, "A")])
+    res = combine_terms("exact", B, [SourceTerm(A, np.ones(3), h, s, 1.0, 0, "A")])
     assert any("1 sample(s) late" in w for w in res.warnings)
     assert np.all(np.isfinite(res.shift))
     e = rd - B.discrete.run(rd + res.shift)
@@ -228,7 +228,7 @@ def test_non_minimum_phase_target_causal_refused_auto_bounded_and_accurate():
     }
     for method, leads in cases.items():
         for lead, bound in leads:
-            res = learn_shift(
+            res = combine_terms(
                 "exact", nmp, [SourceTerm(A, lam, h, s, 1.0, lead, "A")], inverse=method
             )
             assert np.all(np.isfinite(res.shift))
@@ -237,7 +237,7 @@ def test_non_minimum_phase_target_causal_refused_auto_bounded_and_accurate():
             assert e < bound * e0, (method, lead, e / e0)
     # the stable inverse truncated at one sample of preview stays bounded but is worse than
     # not learning at all (measured 78 x the no-learning error): why auto does not pick it
-    res = learn_shift("exact", nmp, [SourceTerm(A, lam, h, s, 1.0, 1, "A")], inverse="stable")
+    res = combine_terms("exact", nmp, [SourceTerm(A, lam, h, s, 1.0, 1, "A")], inverse="stable")
     e = np.linalg.norm((rd - nmp.discrete.run(rd + res.shift))[1:])
     assert np.all(np.isfinite(res.shift)) and np.abs(res.shift).max() < 100.0
     assert e > 10 * e0
@@ -247,7 +247,7 @@ def test_saturation_and_bad_arguments():
     A, B = _models(("A", SEED_A), ("B", SEED_B))
     rd = _route("step")
     h, s = _source_flight(A, rd, np.ones(3))
-    res = learn_shift("exact", B, [SourceTerm(A, np.ones(3), h, s, 1.0, 1, "A")], max_shift=0.5)
+    res = combine_terms("exact", B, [SourceTerm(A, np.ones(3), h, s, 1.0, 1, "A")], max_shift=0.5)
     assert np.abs(res.shift).max() <= 0.5
     assert res.saturated_samples > 0 and np.abs(res.raw).max() > 0.5
     assert any("saturated" in w for w in res.warnings)

@@ -16,12 +16,13 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "pmol"
 
 LAYERS: list[tuple[str, ...]] = [
     ("__init__", "errors"),
-    ("signals", "validate", "progress"),
+    ("signals", "validate", "progress", "results"),
     ("lti",),
     ("models", "references", "io"),
     ("inverse", "sim", "limits"),
     ("identification",),
     ("transfer", "ilc"),
+    ("learn",),
     ("scenario",),
     ("reports", "live"),
     ("studies",),

@@ -73,13 +73,13 @@ def test_flown_target_stays_inside_the_geofence_that_the_unconstrained_shift_bre
 
     sc = parse_scenario(_scenario(lim))
     ref = sc.route.sample(DT)
-    box = output_box(ref.positions, ref.origin, geofence_max=[0.97, 5.0, 1.19])
+    box = output_box(ref.positions, ref.start, geofence_max=[0.97, 5.0, 1.19])
     a = assess_shift(ref.positions, free.learned.shift, sc.vehicles["B"], max_shift=2.0,
-                     start=ref.origin, output_box=box)  # fmt: skip
+                     start=ref.start, output_box=box)  # fmt: skip
     assert not a.ok and any("limits.geofence_max on x" in p for p in a.problems)
     # max_overshoot: the same with the band around the route's range (start included)
     res = run_scenario(parse_scenario(_scenario({"max_shift": 2.0, "max_overshoot": 0.002})))
-    r = res.target.ref
+    r = res.target.route
     assert np.all(res.target.pos[1:] <= r.max(axis=0) + 0.002 + FLOWN_TOL)
 
 
@@ -134,7 +134,7 @@ def test_the_qp_equals_a_dense_slsqp_solution(table):
 def test_an_infeasible_geofence_is_refused_naming_the_field_and_the_smallest_value():
     P = VehicleModel.from_table("B", SEED_B, DT)
     ref = Route([[0, 0, 1], [1, 0, 1], [1, 1, 1.2]], "minjerk", 1.0, 0.5).sample(DT)
-    r, st = ref.positions, ref.origin
+    r, st = ref.positions, ref.start
     kw = dict(max_shift=0.02, start=st)
     with pytest.raises(OutputBoundsInfeasibleError) as exc:
         constrain_shift(P, r, np.zeros_like(r), DT, geofence_max=[0.9, 5, 5], **kw)

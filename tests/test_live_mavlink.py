@@ -57,7 +57,7 @@ def test_frames_and_type_masks():
 def test_bridge_engages_offboard_streams_ned_and_the_loss_timeout_holds():
     ref = route()
     port = free_udp_port()
-    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.origin, DT) as ap:
+    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.start, DT) as ap:
         io = MavlinkIO(f"udpout:127.0.0.1:{port}", DT, ref.positions, timeout=5.0)
         try:
             _fly_and_crash(ap, io, ref)
@@ -70,7 +70,7 @@ def test_bridge_engages_offboard_streams_ned_and_the_loss_timeout_holds():
 
 
 def _fly_and_crash(ap, io, ref):
-    io.start(ref.origin)
+    io.start(ref.start)
     assert ap.mode == "OFFBOARD" and io.in_control() and io.autopilot == "px4"
     t_first = ap.log.setpoints[0].t
     t_on = next(t for t, m in ap.log.modes if m == "OFFBOARD")
@@ -99,7 +99,7 @@ def _fly_and_crash(ap, io, ref):
     n = min(len(ap.log.positions), len(ap.log.held))  # the autopilot is still flying
     log = list(zip(ap.log.positions[:n], ap.log.held[:n], strict=True))
     model = LinearStepper(MODEL)
-    model.reset(ref.origin)
+    model.reset(ref.start)
     flown = np.array([p for (_, p), _ in log])
     replay = np.array([model.step(sp) for _, sp in log])
     np.testing.assert_allclose(flown, replay, rtol=0, atol=1e-12)
@@ -125,7 +125,7 @@ def _fly_and_crash(ap, io, ref):
 def test_offboard_is_refused_without_a_stream_and_unarmed_vehicles_are_not_flown():
     ref = route()
     port = free_udp_port()
-    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.origin, DT) as ap:
+    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.start, DT) as ap:
         mav = import_mavutil().mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255)
         try:
             for _ in range(6):  # 0.3 s of stream only
@@ -141,10 +141,10 @@ def test_offboard_is_refused_without_a_stream_and_unarmed_vehicles_are_not_flown
             mav.close()
     port = free_udp_port()
     sim = LinearStepper(MODEL)
-    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", sim, ref.origin, DT, armed=False):
+    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", sim, ref.start, DT, armed=False):
         io = MavlinkIO(f"udpout:127.0.0.1:{port}", DT, ref.positions, timeout=1.5)
         with pytest.raises(MavlinkError, match="armed"):
-            io.start(ref.origin)
+            io.start(ref.start)
         io.close()
 
 
@@ -193,7 +193,7 @@ def test_a_vehicle_node_flies_its_route_through_the_bridge(tmp_path):
     )
     port = free_udp_port()
     ref = sc.route.sample(DT)
-    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.origin, DT) as ap:
+    with OffboardAutopilot(f"udpin:127.0.0.1:{port}", LinearStepper(MODEL), ref.start, DT) as ap:
         io = MavlinkIO(f"udpout:127.0.0.1:{port}", DT, ref.positions, timeout=5.0)
         rec = RecordWriter(tmp_path / "source0.csv", vehicle="source0", dt=DT)
         node = VehicleNode(

@@ -29,8 +29,8 @@ def test_linear_stepping_equals_the_batch_flight(table):
     rng = np.random.default_rng(3)
     setpoint = ref.positions + 0.05 * rng.normal(size=ref.positions.shape)
     sim = LinearSimulator(model)
-    batch = sim.fly(setpoint, ref.origin)
-    live = _fly_stepping(stepper_for(sim), setpoint, ref.origin)
+    batch = sim.fly(setpoint, ref.start)
+    live = _fly_stepping(stepper_for(sim), setpoint, ref.start)
     assert live.shape == batch.shape
     np.testing.assert_allclose(live, batch, rtol=0, atol=1e-12)
 
@@ -49,8 +49,8 @@ def test_rotorpy_stepping_equals_the_batch_flight():
     pytest.importorskip("rotorpy")
     sim = RotorPySimulator(name="cf", dt=0.01, vehicle="crazyflie", wind=(0.5, 0.0, 0.0))
     ref = Route([[0, 0, 1], [0.3, 0, 1.1], [0.3, 0.2, 1.0]], "minjerk", 0.5, 0.2).sample(0.01)
-    batch = sim.fly(ref.positions, ref.origin)
-    live = _fly_stepping(stepper_for(sim), ref.positions, ref.origin)
+    batch = sim.fly(ref.positions, ref.start)
+    live = _fly_stepping(stepper_for(sim), ref.positions, ref.start)
     np.testing.assert_allclose(live, batch, rtol=0, atol=1e-12)
 
 

@@ -65,7 +65,7 @@ def independent_modes(path):
 @pytest.mark.parametrize("name", sorted(LOGS))
 def test_shared_logs_import_with_segments_following_modes(ap_dir, name):
     out = quiet(ap_dir / name)
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     layout, expected = LOGS[name]
     assert layout in rep.setpoint_choice
     long = [s for s in rec.segments() if s.duration > 5.0]
@@ -97,7 +97,7 @@ def test_loiter_log_values_match_ntun(ap_dir):
     from pymavlink import DFReader
 
     path = ap_dir / "dkla_log171.bin"
-    rec = quiet(path).record
+    rec = quiet(path).flight
     r = DFReader.DFReader_binary(str(path), zero_time_base=False)
     t0, rows, ctun = None, [], []
     while True:
@@ -129,7 +129,7 @@ def test_loiter_log_values_match_ntun(ap_dir):
 
 def test_long_disarmed_gap_is_reported_not_bridged(ap_dir):
     out = quiet(ap_dir / "bag_sample.bin")
-    rec = out.record
+    rec = out.flight
     long = [g for g in out.report.gaps if g.length > 600]
     assert long and all(g.topic in ("PSC", "CTUN") for g in long)
     mid = (rec.t > 100) & (rec.t < 600)
@@ -201,7 +201,7 @@ def test_synthetic_copter_41_log(tmp_path):
     first = r.recv_match(type="PSCN")
     assert first.TPN == pytest.approx(0.0) and first.PN == pytest.approx(-0.05)
     out = quiet(path)
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     assert "PSCN/PSCE/PSCD" in rep.setpoint_choice and "4.5.7" in rep.firmware
     assert rep.fields["z"] == {"setpoint": "-PSCD.TPD", "position": "-PSCD.PD"}
     t = rec.t - rec.t[0]
@@ -223,7 +223,7 @@ def test_synthetic_copter_41_log(tmp_path):
 # ------------------------------------------------------------------ damage
 def test_truncated_and_corrupt_dataflash(ap_dir, tmp_path):
     data = (ap_dir / "bag_sample.bin").read_bytes()
-    full = quiet(ap_dir / "bag_sample.bin", dt=0.1).record
+    full = quiet(ap_dir / "bag_sample.bin", dt=0.1).flight
     for cut in (200_003, 400_001, 700_007):
         p = tmp_path / f"cut{cut}.bin"
         p.write_bytes(data[:cut])
@@ -231,7 +231,7 @@ def test_truncated_and_corrupt_dataflash(ap_dir, tmp_path):
         assert why == "truncated" and cut - 600 < kept < cut
         with pytest.warns(LogImportWarning, match=rf"truncated.*{kept:,} of {cut:,} bytes"):
             out = import_dataflash(p, ImportOptions(dt=0.1))
-        rec = out.record
+        rec = out.flight
         n = rec.n_samples
         assert n > 50 and out.report.intact_bytes == kept
         np.testing.assert_allclose(rec.t, full.t[:n], atol=1e-9)
@@ -247,4 +247,4 @@ def test_truncated_and_corrupt_dataflash(ap_dir, tmp_path):
     with pytest.warns(LogImportWarning, match="corrupt bytes"):
         out = import_dataflash(p)
     assert out.report.intact_bytes < len(b)
-    assert [s.mode_name for s in out.record.segments() if s.duration > 5][:1] == ["AUTO"]
+    assert [s.mode_name for s in out.flight.segments() if s.duration > 5][:1] == ["AUTO"]

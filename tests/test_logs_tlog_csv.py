@@ -79,7 +79,7 @@ def test_tlog_from_pymavlink_writer(tmp_path):
     path = write_tlog(tmp_path / "flight.tlog")
     assert detect_format(path) == "tlog"
     out = quiet(import_log, path)
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     assert rep.format == "tlog" and rep.firmware == "ArduPilot"
     t = rec.t - rec.t[0]
     assert rec.dt == pytest.approx(0.1) and rec.t[0] == pytest.approx(0.0, abs=1e-6)
@@ -103,7 +103,7 @@ def test_tlog_with_bad_packets(tmp_path):
     path = write_tlog(tmp_path / "bad.tlog", corrupt_every=20)
     with pytest.warns(LogImportWarning, match="bad packets"):
         out = import_log(path)
-    assert out.record.n_samples > 150
+    assert out.flight.n_samples > 150
     # every 20th target packet (i % 20 == 5) was broken: 10 lost, counted, nothing invented
     assert "skipped 10 bad packets" in out.report.warnings[0]
     assert out.report.setpoint.n_raw == 201 - 10 and out.report.position.n_raw == 201
@@ -160,7 +160,7 @@ def test_optitrack_csv_with_column_map(tmp_path):
     out = import_csv(
         path, ImportOptions(columns=MAP, time_unit="ms", length_unit="mm", frame="ned")
     )
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     assert rec.dt == pytest.approx(0.01)
     # independent truth: the raw rows, last one at or before each grid time (zero-order hold)
     raw = np.genfromtxt(path, delimiter=",", skip_header=1, usecols=range(7))

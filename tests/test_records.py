@@ -1,4 +1,4 @@
-"""Tests of pmol.io: the FlightRecord format, its files and its checks."""
+"""Tests of pmol.io: the Flight format, its files and its checks."""
 
 from __future__ import annotations
 
@@ -10,18 +10,18 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.io import COLUMNS, FlightRecord, read_record, write_record
+from pmol.io import COLUMNS, Flight, read_record, write_record
 
 DATA = Path(__file__).resolve().parent / "data" / "records"
 
 
-def make_record(n: int = 200, seed: int = 1, dt: float = 0.01, t0: float = 2.5) -> FlightRecord:
+def make_record(n: int = 200, seed: int = 1, dt: float = 0.01, t0: float = 2.5) -> Flight:
     rng = np.random.default_rng(seed)
     ref = np.cumsum(rng.normal(scale=0.1, size=(n, 3)), axis=0) + [3.0, -1.0, 2.0]
     shift = rng.normal(scale=1e-2, size=(n, 3))
     pos = ref + rng.normal(scale=0.05, size=(n, 3))
-    return FlightRecord.from_arrays(
-        ref=ref,
+    return Flight.from_arrays(
+        route=ref,
         shift=shift,
         pos=pos,
         dt=dt,
@@ -55,7 +55,7 @@ def test_round_trip_is_bit_exact(tmp_path, ext):
     out = write_record(rec, tmp_path / f"flight.{ext}")
     back = read_record(out)
     assert back.equals(rec)
-    for f in ("t", "ref", "setpoint", "pos", "shift", "scale", "start", "origin"):
+    for f in ("t", "route", "setpoint", "pos", "shift", "scale", "start", "origin"):
         assert getattr(back, f).dtype == np.float64
         np.testing.assert_array_equal(getattr(back, f), getattr(rec, f))
     assert back.dt == rec.dt and back.vehicle == "crazyflie-2"
@@ -81,7 +81,7 @@ def test_csv_layout(tmp_path):
     assert len(lines) == 2 + 3
     # repr-exact: each value parses back to the same double
     first = [float(v) for v in lines[2].split(",")]
-    assert first[0] == rec.t[0] and first[1:4] == list(rec.ref[0])
+    assert first[0] == rec.t[0] and first[1:4] == list(rec.route[0])
     assert first[10:13] == list(rec.shift[0])
 
 
@@ -120,7 +120,9 @@ def test_plain_user_csv():
     np.testing.assert_array_equal(rec.t, t)
     assert rec.dt == pytest.approx(0.1, rel=1e-12)
     assert rec.vehicle == "plain_user"
-    np.testing.assert_allclose(rec.ref, np.column_stack([0.5 * t, np.ones(11), 2 * t]), atol=1e-12)
+    np.testing.assert_allclose(
+        rec.route, np.column_stack([0.5 * t, np.ones(11), 2 * t]), atol=1e-12
+    )
     np.testing.assert_allclose(
         rec.pos, np.column_stack([0.45 * t, np.full(11, 0.99), 1.9 * t]), atol=1e-12
     )
@@ -204,13 +206,13 @@ def test_drift_is_caught(tmp_path):
     steps = 0.1 * (1 + 8e-4 * np.repeat([-1.0, 0.0, 1.0], 133))  # median step 0.1 s
     t = np.concatenate([[0.0], np.cumsum(steps)])
     with pytest.raises(InputError, match="off by"):
-        FlightRecord.from_arrays(ref=np.zeros((400, 3)), pos=np.zeros((400, 3)), t=t)
+        Flight.from_arrays(route=np.zeros((400, 3)), pos=np.zeros((400, 3)), t=t)
 
 
 def test_rounded_times_are_accepted():
     """Times written with 6 decimals at 300 Hz are uniform within TIME_RTOL."""
     t = np.round(np.arange(3000) / 300.0, 6)
-    rec = FlightRecord.from_arrays(ref=np.zeros((3000, 3)), pos=np.zeros((3000, 3)), t=t)
+    rec = Flight.from_arrays(route=np.zeros((3000, 3)), pos=np.zeros((3000, 3)), t=t)
     assert rec.dt == pytest.approx(1 / 300, rel=1e-6)
 
 
@@ -243,31 +245,31 @@ def test_constructor_checks():
     n = 5
     z = np.zeros((n, 3))
     t = 0.1 * np.arange(n)
-    ok = dict(t=t, ref=z, setpoint=z, pos=z, shift=z, vehicle="v", dt=0.1)
-    FlightRecord(**ok)
+    ok = dict(t=t, route=z, setpoint=z, pos=z, shift=z, vehicle="v", dt=0.1)
+    Flight(**ok)
     with pytest.raises(InputError, match=r"pos: expected shape \(5, 3\)"):
-        FlightRecord(**{**ok, "pos": np.zeros((n, 2))})
+        Flight(**{**ok, "pos": np.zeros((n, 2))})
     bad = z.copy()
     bad[2, 2] = np.inf
     with pytest.raises(InputError, match=r"'ref_z'.*inf at row 2"):
-        FlightRecord(**{**ok, "ref": bad, "setpoint": bad})
+        Flight(**{**ok, "route": bad, "setpoint": bad})
     with pytest.raises(InputError, match="dt = 0.2"):
-        FlightRecord(**{**ok, "dt": 0.2})
+        Flight(**{**ok, "dt": 0.2})
     with pytest.raises(InputError, match="dt"):
-        FlightRecord(**{**ok, "dt": -0.1})
+        Flight(**{**ok, "dt": -0.1})
     with pytest.raises(InputError, match=r"shift_y.*row 0"):
-        FlightRecord(**{**ok, "shift": z + [0, 1e-6, 0]})
+        Flight(**{**ok, "shift": z + [0, 1e-6, 0]})
     with pytest.raises(InputError, match="vehicle"):
-        FlightRecord(**{**ok, "vehicle": ""})
+        Flight(**{**ok, "vehicle": ""})
     with pytest.raises(InputError, match="scale"):
-        FlightRecord(**{**ok, "scale": [1.0, 0.0, 1.0]})
+        Flight(**{**ok, "scale": [1.0, 0.0, 1.0]})
     with pytest.raises(InputError, match="meta"):
-        FlightRecord(**{**ok, "meta": {"x": np.zeros(2)}})
+        Flight(**{**ok, "meta": {"x": np.zeros(2)}})
     with pytest.raises(InputError, match="meta"):
-        FlightRecord(**{**ok, "meta": {"x": float("nan")}})
+        Flight(**{**ok, "meta": {"x": float("nan")}})
     with pytest.raises(InputError, match="N >= 2"):
-        FlightRecord(
-            **{**ok, "t": t[:1], "ref": z[:1], "setpoint": z[:1], "pos": z[:1], "shift": z[:1]}
+        Flight(
+            **{**ok, "t": t[:1], "route": z[:1], "setpoint": z[:1], "pos": z[:1], "shift": z[:1]}
         )
 
 
@@ -278,24 +280,24 @@ def test_record_is_immutable():
     with pytest.raises(ValueError):
         rec.pos[0, 0] = 1.0
     src = np.zeros((10, 3))
-    r2 = FlightRecord.from_arrays(ref=src, pos=src, dt=0.1)
+    r2 = Flight.from_arrays(route=src, pos=src, dt=0.1)
     src[0, 0] = 5.0  # the record holds a copy
-    assert r2.ref[0, 0] == 0.0
+    assert r2.route[0, 0] == 0.0
 
 
 def test_from_arrays_variants():
     ref = np.column_stack([np.arange(4.0), np.zeros(4), np.ones(4)])
     sp = ref + [0.1, 0.0, -0.2]
-    r = FlightRecord.from_arrays(ref=ref, setpoint=sp, pos=ref, t=[1.0, 1.5, 2.0, 2.5])
+    r = Flight.from_arrays(route=ref, setpoint=sp, pos=ref, t=[1.0, 1.5, 2.0, 2.5])
     assert r.dt == 0.5 and r.vehicle == "vehicle"
     np.testing.assert_allclose(r.shift, np.tile([0.1, 0.0, -0.2], (4, 1)), atol=1e-15)
-    r0 = FlightRecord.from_arrays(ref=ref, pos=ref, dt=0.25)
+    r0 = Flight.from_arrays(route=ref, pos=ref, dt=0.25)
     np.testing.assert_array_equal(r0.shift, 0.0)
     np.testing.assert_array_equal(r0.t, [0.0, 0.25, 0.5, 0.75])
     with pytest.raises(InputError, match="shift"):
-        FlightRecord.from_arrays(ref=ref, pos=ref, setpoint=sp, shift=np.zeros((4, 3)), dt=0.1)
+        Flight.from_arrays(route=ref, pos=ref, setpoint=sp, shift=np.zeros((4, 3)), dt=0.1)
     with pytest.raises(InputError, match="t, dt"):
-        FlightRecord.from_arrays(ref=ref, pos=ref)
+        Flight.from_arrays(route=ref, pos=ref)
 
 
 def test_deviation_and_helpers():
@@ -303,19 +305,25 @@ def test_deviation_and_helpers():
     ref = np.array([[1.0, 2.0, 3.0], [1.5, 2.0, 3.5], [2.0, 2.0, 4.0]])
     shift = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, -0.1]])
     pos = np.array([[1.1, 2.0, 2.9], [1.3, 2.1, 3.2], [1.9, 2.0, 3.8]])
-    rec = FlightRecord.from_arrays(
-        ref=ref, shift=shift, pos=pos, t=t, scale=[2.0, 1.0, 0.5], start=[1, 2, 3], origin=[0, 0, 0]
+    rec = Flight.from_arrays(
+        route=ref,
+        shift=shift,
+        pos=pos,
+        t=t,
+        scale=[2.0, 1.0, 0.5],
+        start=[1, 2, 3],
+        origin=[0, 0, 0],
     )
     d = rec.deviation()
-    np.testing.assert_allclose(d.ref, [[0, 0, 0], [0.5, 0, 0.5], [1.0, 0, 1.0]], atol=1e-15)
+    np.testing.assert_allclose(d.route, [[0, 0, 0], [0.5, 0, 0.5], [1.0, 0, 1.0]], atol=1e-15)
     np.testing.assert_allclose(d.setpoint, [[0, 0, 0], [0.6, 0, 0.5], [1.2, 0, 0.9]], atol=1e-15)
     np.testing.assert_allclose(d.pos, [[0, 0, 0], [0.2, 0.1, 0.3], [0.8, 0, 0.9]], atol=1e-15)
     np.testing.assert_allclose(
-        rec.deviation(pos_about="ref").pos,
+        rec.deviation(pos_about="route").pos,
         [[0.1, 0, -0.1], [0.3, 0.1, 0.2], [0.9, 0, 0.8]],
         atol=1e-15,
     )
-    np.testing.assert_allclose(rec.tracking_error(), pos - ref)
+    np.testing.assert_allclose(rec.error, ref - pos)
     # route transform: start + scale (r - origin) and back
     np.testing.assert_allclose(rec.map_route([1.0, 1.0, 2.0]), [3.0, 3.0, 4.0])
     r = np.random.default_rng(3).normal(size=(7, 3))
@@ -323,7 +331,7 @@ def test_deviation_and_helpers():
     s2 = rec.with_shift(np.full((3, 3), 0.5))
     np.testing.assert_allclose(s2.setpoint, ref + 0.5)
     np.testing.assert_array_equal(s2.pos, pos)
-    w = rec.with_ref(rec.setpoint)
+    w = rec.with_route(rec.setpoint)
     np.testing.assert_array_equal(w.shift, 0.0)
     win = rec.window(0.05, 0.25)
     assert len(win) == 2 and win.t[0] == pytest.approx(0.1)
@@ -388,7 +396,7 @@ def test_parquet_without_pyarrow(tmp_path, monkeypatch):
 
 
 # ------------------------------------------------- modes and drops (format 2)
-def moded_record(n: int = 40) -> FlightRecord:
+def moded_record(n: int = 40) -> Flight:
     from pmol.io import Drop
 
     rec = make_record(n=n)
@@ -398,9 +406,9 @@ def moded_record(n: int = 40) -> FlightRecord:
     mode = np.where(np.arange(n) < 30, 5, 2)
     sp = rec.setpoint.copy()
     sp[20:25, :2] = np.nan  # no setpoint there: NaN, not held
-    return FlightRecord.from_arrays(
+    return Flight.from_arrays(
         t=rec.t,
-        ref=sp,
+        route=sp,
         setpoint=sp,
         pos=rec.pos,
         vehicle="copter",
@@ -469,12 +477,12 @@ def test_nan_only_where_dropped():
     drop = rec.drop.copy()
     drop[22, 0] = 0  # claims the NaN sample is kept
     with pytest.raises(InputError, match=r"column 'ref_x'.*kept.*row 22"):
-        FlightRecord.from_arrays(
-            t=rec.t, ref=rec.ref, setpoint=rec.setpoint, pos=rec.pos, mode=rec.mode, drop=drop
+        Flight.from_arrays(
+            t=rec.t, route=rec.route, setpoint=rec.setpoint, pos=rec.pos, mode=rec.mode, drop=drop
         )
     with pytest.raises(InputError, match="drop"):
-        FlightRecord.from_arrays(
-            t=rec.t, ref=rec.ref, setpoint=rec.setpoint, pos=rec.pos, drop=np.full((40, 3), -1)
+        Flight.from_arrays(
+            t=rec.t, route=rec.route, setpoint=rec.setpoint, pos=rec.pos, drop=np.full((40, 3), -1)
         )
     with pytest.raises(InputError, match=r"column 'ref_x'.*finite"):
-        FlightRecord.from_arrays(t=rec.t, ref=rec.ref, setpoint=rec.setpoint, pos=rec.pos)
+        Flight.from_arrays(t=rec.t, route=rec.route, setpoint=rec.setpoint, pos=rec.pos)

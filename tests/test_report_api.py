@@ -55,10 +55,19 @@ def test_to_control_round_trips():
     np.testing.assert_allclose(resp, m.discrete.freqresp(F), atol=1e-12)
 
 
+def test_one_siso_system_is_the_loop_of_every_axis():
+    """A SISO system given for a vehicle applies to every axis (issue 17): the model is the
+    one of the same system given per axis, and a discrete one is still refused."""
+    P = _tf(SEED_A["x"])
+    one = VehicleModel.from_control("A", P, DT)
+    each = VehicleModel.from_control("A", {"x": P, "y": P, "z": P}, DT)
+    np.testing.assert_array_equal(one.frequency_response(F), each.frequency_response(F))
+    with pytest.raises(ModelError, match="continuous-time"):
+        VehicleModel.from_control("A", control.c2d(P, DT), DT)
+
+
 def test_from_control_refuses_what_it_cannot_use():
     P = _tf(SEED_A["x"])
-    with pytest.raises(InputError, match="one SISO system per axis"):
-        VehicleModel.from_control("A", P, DT)
     with pytest.raises(ModelError, match="continuous-time"):
         VehicleModel.from_control("A", {"x": P, "y": P, "z": control.c2d(P, DT)}, DT)
     with pytest.raises(InputError, match=r"vehicles\.A\.w"):

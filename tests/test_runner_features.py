@@ -10,6 +10,7 @@ import tomli_w
 
 from pmol.cli import main
 from pmol.scenario import parse_scenario, run_scenario
+from pmol.signals import rms_error
 from pmol.transfer import ShiftRefusedError
 
 from conftest import SEED_A, SEED_B
@@ -63,7 +64,7 @@ def test_identified_vehicles_replace_missing_models_and_learning_still_works():
     np.testing.assert_allclose(
         res.scenario.vehicles["A"].continuous_dcgain(), np.eye(3), atol=1e-12
     )
-    assert res.target.rms_error < 0.05 * res.target_nolearn.rms_error
+    assert rms_error(res.target.error) < 0.05 * rms_error(res.target_nolearn.error)
     assert res.metrics()["identified"]["A"]["fit_percent"]["x"] > 95.0
 
 
@@ -139,7 +140,7 @@ def test_rotorpy_vehicles_identified_transfer_and_one_trial():
     data["sources"][0].update(lead="all", scale=[1.5, 1.5, 1.0], start=[3.0, 0.0, 1.0])
     res = run_scenario(parse_scenario(data))
     rms = res.metrics()["trials"]["rms_error_m"]
-    base_rms = res.target_nolearn.rms_error
+    base_rms = rms_error(res.target_nolearn.error)
     assert rms[0] < 0.5 * base_rms  # one-shot transfer: at least 50 % less error
     assert rms[1] < 0.2 * base_rms  # plus one ILC trial: at least 80 % less
 
@@ -151,7 +152,7 @@ def test_speed_and_acceleration_limits_hold_on_the_commanded_setpoint(shape):
     res = run_scenario(parse_scenario(data))
     c = res.target.setpoint
     dt = res.scenario.dt
-    r0 = res.target.origin[None, :]  # at rest at the start point before the flight
+    r0 = res.target.start[None, :]  # at rest at the start point before the flight
     ext = np.vstack([r0, r0, c])
     v = np.diff(ext, axis=0)[1:] / dt
     a = np.diff(ext, n=2, axis=0) / dt**2
@@ -161,10 +162,10 @@ def test_speed_and_acceleration_limits_hold_on_the_commanded_setpoint(shape):
     m = res.metrics()["limits"]
     assert m["method"] == "qp" and m["cost_constrained_m2"] >= m["cost_unconstrained_m2"]
     # the limits cost accuracy, and the constrained shift still helps a lot
-    assert res.target.rms_error > 1e-6
+    assert rms_error(res.target.error) > 1e-6
     # a step route cannot be followed at 1.5 m/s: there the limits leave little to gain
     bound = 0.2 if shape == "minjerk" else 1.0
-    assert res.target.rms_error < bound * res.target_nolearn.rms_error
+    assert rms_error(res.target.error) < bound * rms_error(res.target_nolearn.error)
     assert any(a["active_samples"] > 0 for a in m["activity"])
 
 
@@ -180,7 +181,7 @@ def test_inverse_weights_trade_accuracy_for_smaller_noisy_shifts():
         res = run_scenario(parse_scenario(data), guard="warn")  # measure even unflyable ones
         assert res.learned.filters[0].inverse.describe()["weights"] == w
         peaks.append(np.abs(res.target.shift).max())
-        ratios.append(res.target.rms_error / res.target_nolearn.rms_error)
+        ratios.append(rms_error(res.target.error) / rms_error(res.target_nolearn.error))
         chatter.append(res.guard["target"].chatter_rms_m)
     assert peaks[0] > 5 * peaks[1] and peaks[1] > 4 * peaks[2]  # less and less noise passes
     assert ratios[0] < ratios[1] < ratios[2] < 0.3  # at some cost in accuracy

@@ -16,6 +16,7 @@ import tomli_w
 from pmol.cli import main
 from pmol.errors import InputError
 from pmol.scenario import builtin_names, builtin_text, load_builtin, parse_scenario, run_scenario
+from pmol.signals import rms_error
 from pmol.validate import tomllib
 
 SECOND = {"num": [16.0], "den": [1.0, 2.96, 16.0]}
@@ -120,7 +121,7 @@ def test_noise_and_truth_mismatch_are_honoured():
     r1 = run_scenario(parse_scenario(data))
     r2 = run_scenario(parse_scenario(data))
     np.testing.assert_array_equal(r1.target.shift, r2.target.shift)  # seeded, repeatable
-    assert 1e-4 < r1.target.rms_error < r1.target_nolearn.rms_error
+    assert 1e-4 < rms_error(r1.target.error) < rms_error(r1.target_nolearn.error)
     data["truth"]["seed"] = 4
     r3 = run_scenario(parse_scenario(data))
     assert not np.array_equal(r1.target.shift, r3.target.shift)
@@ -230,7 +231,7 @@ def test_auto_weights_beat_equal_weights_on_a_noisy_and_a_clean_source():
             s["weight"] = 0.5 if mode == "equal" else "auto"
         results[mode] = run_scenario(parse_scenario(data))
     auto, equal = results["auto"], results["equal"]
-    assert auto.target.rms_error < 0.5 * equal.target.rms_error
+    assert rms_error(auto.target.error) < 0.5 * rms_error(equal.target.error)
     w = auto.fusion.weights
     assert w[1] > 0.95 and np.isclose(sum(w), 1.0)
     # the noise estimates recover the simulated noise levels (251 samples per axis: the MAD

@@ -35,7 +35,7 @@ def test_noise_prediction_matches_monte_carlo(lead):
     data = _base(**over, **{"truth.source_noise_std": [sigma], "truth.noise_std": 0.0})
     pred = predict_scenario(parse_scenario(data))
     nominal = run_scenario(parse_scenario(_base(**over)), guard="warn")
-    assert pred.nominal_error_m == pytest.approx(nominal.target.rms_error, rel=1e-12)
+    assert pred.nominal_error_m == pytest.approx(rms_error(nominal.target.error), rel=1e-12)
     cases = [parse_scenario(apply_overrides(data, {"truth.seed": s})) for s in range(40)]
     runs = run_fleet(cases, guard="warn")
     ms = np.mean([rms_error(r.target.pos - nominal.target.pos) ** 2 for r in runs])
@@ -67,7 +67,7 @@ def test_the_uncertainty_bound_covers_the_extreme_model_errors():
                 "truth.vehicles.B": _perturbed(SEED_B, db, 0.3, 2.0),
             }
             flown = run_scenario(parse_scenario(apply_overrides(data, truth)))
-            extra.append(flown.target.rms_error - pred.nominal_error_m)
+            extra.append(rms_error(flown.target.error) - pred.nominal_error_m)
     assert max(extra) <= pred.uncertainty_error_m
     assert max(extra) >= 0.05 * pred.uncertainty_error_m  # and it is not vacuous
 
@@ -134,7 +134,7 @@ def test_select_command(tmp_path, capsys):
     assert {c["vehicle"] for c in blob["candidates"]} == {"K", "L"}
     sc = parse_scenario(read_toml(tmp_path / "o" / "selected.toml"))
     flown = run_scenario(sc, guard="warn")  # 1 mm of noise, lead 1: the guard would refuse
-    assert np.isfinite(flown.target.rms_error)
+    assert np.isfinite(rms_error(flown.target.error))
     rc = main(
         ["select", "--scenario", str(tmp_path / "s.toml"), "--candidates", str(tmp_path / "s.toml")]
     )

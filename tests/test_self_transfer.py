@@ -8,7 +8,7 @@ import pytest
 from pmol.errors import LearningError
 from pmol.models import VehicleModel
 from pmol.references import Route
-from pmol.transfer import SourceTerm, design_term, learn_shift
+from pmol.transfer import SourceTerm, combine_terms, design_term
 
 from conftest import SEED_A, SEED_B
 
@@ -29,7 +29,7 @@ def test_self_transfer_is_exact_with_the_learners_own_model(table):
     m = VehicleModel.from_table("V", table, DT)
     ref, h = _flight(m, scale=(2.0, 2.0, 2.0))
     term = SourceTerm(m, np.array([2.0, 2.0, 2.0]), h, np.zeros_like(h), 1.0, None, "self")
-    s = learn_shift("exact", m, [term]).shift
+    s = combine_terms("exact", m, [term]).shift
     err = ref - m.discrete.run(ref + s)
     assert np.abs(err[1:]).max() < 1e-9
 

@@ -1,6 +1,6 @@
 """The sample-by-sample learner gives the batch learner's numbers, in fixed memory.
 
-Truth: :func:`pmol.transfer.learn_shift` on the same data (itself checked
+Truth: :func:`pmol.transfer.combine_terms` on the same data (itself checked
 against lifted matrices in ``test_laws.py``), for every inverse at leads 0, 1, 5
 and "all", on the demo scenario and on a non-minimum-phase scenario with two
 sources (3rd-order loops with an attitude lag: a ZOH zero near -3.5).
@@ -23,8 +23,8 @@ from pmol.transfer import (
     SourceTerm,
     StreamingLearner,
     StreamingTerm,
+    combine_terms,
     design_term,
-    learn_shift,
 )
 from pmol.validate import tomllib
 
@@ -123,7 +123,7 @@ def _case(flown, key, law, inverse, lead):
         for sp, (h, s), L in zip(sc.sources, data, leads, strict=True)
     ]
     kw = dict(q=q, max_shift=sc.limits.max_shift, inverse=inverse)
-    batch = learn_shift(law, target, srcs, **kw)
+    batch = combine_terms(law, target, srcs, **kw)
     live = StreamingLearner.design(
         law,
         target,
@@ -174,7 +174,7 @@ def test_streaming_equals_batch_for_two_live_sources(law, cutoff):
         srcs.append(SourceTerm(model, lam, h, s, 0.5, lead, model.name))
     q = ZeroPhaseFIR.lowpass(cutoff, DT) if cutoff else ZeroPhaseFIR(np.ones(1))
     for tgt in (B, D):
-        batch = learn_shift(law, tgt, srcs, q=q, max_shift=0.3)
+        batch = combine_terms(law, tgt, srcs, q=q, max_shift=0.3)
         terms = [
             StreamingTerm(
                 design_term(law, tgt, s.model, s.scale, weight=s.weight, q=q), s.available
@@ -201,7 +201,7 @@ def test_streaming_with_a_missing_axis_and_a_causal_post_filter_equals_batch():
     q = ZeroPhaseFIR.lowpass(6.0, DT)
     for lead in (0, 3):
         src = SourceTerm(A, np.ones(3), h, s, 1.0, lead, "A")
-        batch = learn_shift("exact", B, [src], q=q, post=post, max_shift=0.2)
+        batch = combine_terms("exact", B, [src], q=q, post=post, max_shift=0.2)
         assert not batch.axes[2] and np.all(batch.shift[:, 2] == 0)
         live = StreamingLearner.design(
             "exact", B, [LiveSource(A, np.ones(3), 1.0, lead, "A")], q=q, post=post, max_shift=0.2
@@ -232,7 +232,7 @@ def test_streaming_zero_lead_is_late_like_the_batch():
     rd = Route([[0, 0, 0], [1, 0, 0], [1, 1, 1]], "minjerk", 0.8, 0.4).sample(DT).deviation()
     h = rd - A.discrete.run(rd)
     src = SourceTerm(A, np.ones(3), h, np.zeros_like(h), 1.0, 0, "A")
-    batch = learn_shift("exact", B, [src])
+    batch = combine_terms("exact", B, [src])
     live = StreamingLearner([StreamingTerm(design_term("exact", B, A, np.ones(3)), 0)])
     got = []
     for t in range(len(rd)):

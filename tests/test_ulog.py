@@ -78,7 +78,7 @@ def imported(real_log):
 
 # ------------------------------------------------------------ the real log
 def test_real_log_takeoff_is_up_about_2m(imported):
-    rec, rep = imported.record, imported.report
+    rec, rep = imported.flight, imported.report
     z_sp, z = rec.setpoint[:, 2], rec.pos[:, 2]
     kept = rec.kept[:, 2]
     ground = np.nanmedian(z[:20])
@@ -94,7 +94,7 @@ def test_real_log_takeoff_is_up_about_2m(imported):
 
 
 def test_real_log_grid_and_nothing_held(imported, real_log):
-    rec = imported.record
+    rec = imported.flight
     assert rec.dt == 0.1 and imported.report.dt_source == "vehicle_local_position rate"
     np.testing.assert_allclose(np.diff(rec.t), 0.1, rtol=0, atol=1e-12)
     raw = raw_topics(real_log, {"vehicle_local_position_setpoint"})
@@ -111,7 +111,7 @@ def test_real_log_grid_and_nothing_held(imported, real_log):
 
 
 def test_real_log_positions_match_raw(imported, real_log):
-    rec = imported.record
+    rec = imported.flight
     raw = raw_topics(real_log, {"vehicle_local_position"})
     _, lp = raw["vehicle_local_position"]
     from pyulog import ULog
@@ -133,7 +133,7 @@ def test_real_log_positions_match_raw(imported, real_log):
 
 def test_real_log_segments_follow_modes(imported, real_log):
     """Every kept sample: armed, position enabled, in the nav_state read by pyulog."""
-    rec = imported.record
+    rec = imported.flight
     raw = raw_topics(real_log, {"vehicle_status", "vehicle_land_detected"})
     tv, vs = raw["vehicle_status"]
     nav = zoh(tv, vs["nav_state"], rec.t)
@@ -154,7 +154,7 @@ def test_real_log_segments_follow_modes(imported, real_log):
 
 
 def test_real_log_report_counts(imported):
-    rep, rec = imported.report, imported.record
+    rep, rec = imported.report, imported.flight
     for stats in (rep.position, rep.setpoint):
         assert stats.n_used + stats.n_dropped == stats.n_raw == 313
     assert rep.n_samples == rec.n_samples
@@ -171,7 +171,7 @@ def test_real_log_report_counts(imported):
 
 def test_trajectory_setpoint_not_consumed_is_dropped(real_log):
     out = quiet(real_log, setpoint_topic="trajectory_setpoint")
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     assert rep.setpoint.name == "trajectory_setpoint"
     assert rep.setpoint.rate == pytest.approx(5.0, rel=0.05)
     raw = raw_topics(real_log, {"vehicle_local_position_setpoint"})
@@ -187,7 +187,7 @@ def test_trajectory_setpoint_not_consumed_is_dropped(real_log):
 @pytest.mark.parametrize("name", PX4_LOGS)
 def test_every_px4_log_imports_and_segments_are_consistent(px4_dir, name):
     out = quiet(px4_dir / name)
-    rec = out.record
+    rec = out.flight
     assert rec.n_samples > 200 and rec.has_modes
     segs = rec.segments()
     assert segs, "no segment"
@@ -208,7 +208,7 @@ def test_every_px4_log_imports_and_segments_are_consistent(px4_dir, name):
 def test_position_mode_log_drops_velocity_controlled_axes(px4_dir):
     path = px4_dir / "posctl_battery_brownout.ulg"
     out = quiet(path)
-    rec = out.record
+    rec = out.flight
     raw = raw_topics(path, {"vehicle_local_position_setpoint"})
     t_sp, sp = raw["vehicle_local_position_setpoint"]
     nan_x = np.isnan(zoh(t_sp, sp["y"], rec.t))  # ENU x = NED y
@@ -230,7 +230,7 @@ def test_mission_log_without_control_mode_warns_and_reports_holes(px4_dir):
     holes = quiet(path, setpoint_topic="trajectory_setpoint").report
     long = [g for g in holes.gaps if g.topic == "trajectory_setpoint" and g.length > 1.0]
     assert len(long) >= 5 and max(g.length for g in long) == pytest.approx(1.81, abs=0.02)
-    rec = quiet(path, setpoint_topic="trajectory_setpoint").record
+    rec = quiet(path, setpoint_topic="trajectory_setpoint").flight
     for g in long:
         inside = (rec.t > g.start + 1e-6) & (rec.t < g.end - 1e-6)
         assert np.all(rec.drop[inside] & Drop.GAP) and np.all(np.isnan(rec.setpoint[inside]))
@@ -238,7 +238,7 @@ def test_mission_log_without_control_mode_warns_and_reports_holes(px4_dir):
 
 
 def test_offboard_log_has_one_offboard_segment(px4_dir):
-    rec = quiet(px4_dir / "offboard_step_gps_interference.ulg").record
+    rec = quiet(px4_dir / "offboard_step_gps_interference.ulg").flight
     segs = rec.segments(min_samples=20)
     assert [s.mode_name for s in segs] == ["OFFBOARD"]
     assert segs[0].duration > 50 and segs[0].axes == ("x", "y", "z")
@@ -259,8 +259,8 @@ def test_truncated_log_imports_what_is_intact(real_log, tmp_path, cut):
         out = import_ulog(path, ImportOptions(dt=0.1))
     said = [str(w.message) for w in caught if issubclass(w.category, LogImportWarning)]
     assert any(re.search(rf"truncated.*{intact:,} of {cut:,} bytes", s) for s in said), said
-    full = quiet(real_log).record
-    rec = out.record
+    full = quiet(real_log).flight
+    rec = out.flight
     assert out.report.intact_bytes == intact and out.report.file_bytes == cut
     # what is there is the start of the full flight, sample for sample
     n = rec.n_samples
@@ -281,7 +281,7 @@ def test_flipped_bytes_do_not_break_the_import(real_log, tmp_path):
         out = import_ulog(path)
     assert any(issubclass(w.category, LogImportWarning) for w in caught)
     assert out.report.intact_bytes < len(data)
-    assert out.record.n_samples > 30 and np.all(np.abs(out.record.pos[out.record.kept]) < 1e6)
+    assert out.flight.n_samples > 30 and np.all(np.abs(out.flight.pos[out.flight.kept]) < 1e6)
 
 
 def test_intact_walk():
@@ -366,7 +366,7 @@ def fake_log(sp_fields=("position[0]", "position[1]", "position[2]"), states=Tru
 
 def test_synthetic_resampling_by_hand():
     out = quiet(fake_log())
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     t = 0.1 * np.arange(31)  # 0 .. 3.0 s, the gap 2.0 .. 2.5 s marked, not cut
     np.testing.assert_allclose(rec.t, t, atol=1e-12)
     assert rec.dt == 0.1 and rec.vehicle == "px4"
@@ -412,10 +412,10 @@ def test_synthetic_resampling_by_hand():
 
 def test_synthetic_cut_and_raise():
     out = quiet(fake_log(), on_gap="cut")
-    assert out.record.t[0] == pytest.approx(0.0) and out.record.t[-1] == pytest.approx(2.0)
+    assert out.flight.t[0] == pytest.approx(0.0) and out.flight.t[-1] == pytest.approx(2.0)
     with pytest.raises(InputError, match=r"vehicle_local_position.*2\.000\.\.2\.500"):
         quiet(fake_log(), on_gap="raise")
-    bridged = quiet(fake_log(), max_gap=0.6).record
+    bridged = quiet(fake_log(), max_gap=0.6).flight
     k = int(np.argmin(np.abs(bridged.t - 2.2)))
     assert bridged.pos[k, 2] == pytest.approx(4.0 + (6.25 - 4.0) * 0.2 / 0.5, abs=1e-12)
     assert bridged.kept[k, 2]
@@ -423,7 +423,7 @@ def test_synthetic_cut_and_raise():
 
 def test_synthetic_dt_and_ref_arguments():
     out = quiet(fake_log(), dt=0.2, ref=lambda t: np.zeros((t.size, 3)), vehicle="x500")
-    rec = out.record
+    rec = out.flight
     assert out.report.dt_source == "argument" and rec.n_samples == 16 and rec.vehicle == "x500"
     np.testing.assert_array_equal(rec.ref, 0.0)
     np.testing.assert_array_equal(rec.shift[rec.kept], rec.setpoint[rec.kept])
@@ -434,19 +434,19 @@ def test_synthetic_dt_and_ref_arguments():
 def test_missing_states_degrade_with_warnings():
     with pytest.warns(LogImportWarning, match="nav_state"):
         out = import_ulog(fake_log(states=False))
-    assert out.record.segments() == []  # modes unknown: nothing kept
+    assert out.flight.segments() == []  # modes unknown: nothing kept
     log = fake_log()
     log.data_list = [d for d in log.data_list if d.name != "vehicle_control_mode"]
     with pytest.warns(LogImportWarning, match="vehicle_control_mode"):
         out = import_ulog(log)
     # nav_state fallback: POSCTL xyz, ALTCTL z, as with the flags
-    np.testing.assert_array_equal(out.record.drop, quiet(fake_log()).record.drop)
+    np.testing.assert_array_equal(out.flight.drop, quiet(fake_log()).flight.drop)
 
 
 def test_old_px4_field_names():
     old = quiet(fake_log(sp_fields=("x", "y", "z")))
     new = quiet(fake_log())
-    np.testing.assert_array_equal(old.record.setpoint, new.record.setpoint)
+    np.testing.assert_array_equal(old.flight.setpoint, new.flight.setpoint)
     assert old.report.fields["x"]["setpoint"] == "trajectory_setpoint.y"
     assert new.report.fields["z"]["setpoint"] == "-trajectory_setpoint.position[2]"
 
@@ -497,7 +497,7 @@ def test_cli_writes_record_and_report(real_log, tmp_path, capsys):
         assert word in text
     rec = read_record(out)
     assert rec.vehicle == "sample_px4_events" and rec.dt == 0.1
-    assert rec.equals(quiet(real_log).record)
+    assert rec.equals(quiet(real_log).flight)
     assert main(["import", str(real_log), "--out", str(tmp_path / "f.csv"), "--dt", "0.2"]) == 0
     back = read_record(tmp_path / "f.csv")
     assert back.dt == 0.2 and [s.mode_name for s in back.segments()][0] == "TAKEOFF"

@@ -11,6 +11,23 @@ Conventions
 * Every model and signal carries its ``dt``; combining mismatched ones is an error.
 * Signals fed to the learning laws are deviations from the flight's start point.
 
+The Python path
+---------------
+::
+
+    import control, pmol
+    A = pmol.VehicleModel.from_control("A", control.tf([16], [1, 2.96, 16]), 0.01)
+    B = pmol.VehicleModel.from_control("B", control.tf([36], [1, 7.2, 36]), 0.01)
+    route = pmol.Route([[0, 0, 0], [1, 0, 0], [1, 1, 0.5]]).sample(0.01)
+    src = pmol.fly(A, route.transformed(scale=[2, 0.5, 0.5], start=[4, 0, 0]))
+    learned = pmol.learn_shift(B, [src], law="exact", lead=1)
+    after = pmol.fly(B, route, shift=learned)       # a pmol.Flight
+    after.rms_error, after.plot(compare=pmol.fly(B, route)), after.to_frame()
+
+Real data: ``pmol.load_flight(path)`` (any log format), ``pmol.identify(flight)``,
+``pmol.learn_shift(vehicle, [flight], route=...)``. Every result has the protocol
+:class:`Result` (``dt``, ``warnings``, ``ok``, ``message``, ``plot()``, ``to_frame()``).
+
 The names below are imported on first use, so ``import pmol`` stays fast.
 """
 
@@ -22,18 +39,29 @@ from typing import Any
 __version__ = "0.1.0"
 
 _API = {
+    # the Python path: models, routes, flights, learning
+    "VehicleModel": "pmol.models",
+    "Route": "pmol.references",
+    "SampledRoute": "pmol.references",
+    "Flight": "pmol.io",
+    "fly": "pmol.sim",
+    "learn_shift": "pmol.learn",
+    "LearnedShift": "pmol.transfer",
+    "load_flight": "pmol.io",
+    "identify": "pmol.identification",
+    "Result": "pmol.results",
+    # scenarios
     "load_scenario": "pmol.scenario",
     "parse_scenario": "pmol.scenario",
     "run_scenario": "pmol.scenario",
     "load_builtin": "pmol.scenario",
-    "VehicleModel": "pmol.models",
+    # the parts
     "DiscreteSS": "pmol.lti",
-    "Route": "pmol.references",
     "ZeroPhaseFIR": "pmol.lti",
     "make_inverse": "pmol.inverse",
     "SourceTerm": "pmol.transfer",
     "design_term": "pmol.transfer",
-    "learn_shift": "pmol.transfer",
+    "combine_terms": "pmol.transfer",
     "convergence_check": "pmol.transfer",
     "StreamingTerm": "pmol.transfer",
     "StreamingLearner": "pmol.transfer",
@@ -47,15 +75,15 @@ _API = {
     "TrialBounds": "pmol.ilc",
     "LtvIlcLaw": "pmol.ilc",
     "assess_shift": "pmol.transfer",
-    "identify": "pmol.identification",
     "design_excitation": "pmol.identification",
-    "FlightRecord": "pmol.io",
     "read_record": "pmol.io",
     "write_record": "pmol.io",
+    "write_shift": "pmol.io",
     "import_ulog": "pmol.io.logs",
     "import_log": "pmol.io.logs",
     "fly_rotorpy": "pmol.sim.rotorpy",
     "fly_linear": "pmol.sim",
+    "RotorPySpec": "pmol.sim",
 }
 
 __all__ = ["__version__", *_API]

@@ -49,7 +49,7 @@ def fly_and_write(
     write_run(
         result, out, figures=figures, extra=extra, records=records, fmt=fmt, overwrite=overwrite
     )
-    print(f"pmol: scenario {sc.name!r}, {result.target.ref.shape[0]} samples at dt = {sc.dt} s")
+    print(f"pmol: scenario {sc.name!r}, {result.target.n_samples} samples at dt = {sc.dt} s")
     print(result.summary())
     print(
         f"wrote {Path(out) / 'report.html'}, metrics.json, series.csv"

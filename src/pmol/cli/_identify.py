@@ -159,7 +159,7 @@ def _load(args: argparse.Namespace):
         return read_record(path)
     from pmol.io import ImportOptions, import_log
 
-    return import_log(path, ImportOptions(setpoint_topic=args.setpoint_topic)).record
+    return import_log(path, ImportOptions(setpoint_topic=args.setpoint_topic)).flight
 
 
 def run(args: argparse.Namespace) -> int:
@@ -169,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     reason); no axis identified is an error (exit 2, nothing written).
     """
     from pmol.errors import InputError
-    from pmol.identification import identify_record
+    from pmol.identification import identify
     from pmol.io import atomic_write_bytes, atomic_write_text
 
     if args.plot:  # before the identification, which takes seconds
@@ -197,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
     if progress is not None:
         progress(f"identifying {Path(args.record).name} (segments, orders, couplings)")
     try:
-        model = identify_record(
+        model = identify(
             record,
             order=args.order,
             coupling=not args.no_coupling,

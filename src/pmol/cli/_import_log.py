@@ -117,8 +117,8 @@ def run(args: argparse.Namespace) -> int:
             vehicle=args.vehicle,
         )
         result = import_log(args.log, options, format=fmt)
-    path = write_record(result.record, args.out)
+    path = write_record(result.flight, args.out)
     print(result.report.summary())
-    rec = result.record
+    rec = result.flight
     print(f"wrote       {path} ({rec.n_samples} samples, vehicle {rec.vehicle!r})")
     return 0

@@ -9,11 +9,10 @@ import numpy as np
 
 from pmol.cli._args import add_input, add_output, add_quiet, positive
 from pmol.errors import InputError
-from pmol.io import atomic_path
+from pmol.io import write_shift
 from pmol.models import load_vehicle_models
 from pmol.progress import cli_progress
 from pmol.references import load_route
-from pmol.reports import write_series_csv
 from pmol.scenario import ROBUST_FILTERS, TRANSFER_LAWS, lowpass_cutoff
 from pmol.signals import rms_error
 from pmol.transfer import ROUTE_TOLERANCE, learn_from_records, tracked_part
@@ -223,27 +222,17 @@ def _add_learning_options(p: argparse.ArgumentParser):
     add_quiet(p)
 
 
-def _is_record(path: str) -> bool:
-    from pmol.io import CSV_PREFIX
-
-    p = Path(path)
-    if p.suffix.lower() == ".parquet":
-        return True
-    if p.suffix.lower() == ".toml" or not p.is_file():
-        return False
-    with open(p, errors="replace") as fh:
-        return fh.readline().startswith(CSV_PREFIX.rstrip())
-
-
 def _route_of(path: str) -> tuple[np.ndarray, float, list[str]]:
     """The target's route: a route file, or the tracked part of a flight record's ``ref``."""
-    if not _is_record(path):
+    from pmol.io import is_record_file
+
+    if not is_record_file(path):
         route, dt = load_route(path)
         return route, dt, []
     from pmol.io import read_record
 
     part, note = tracked_part(read_record(path), where="--route")
-    route = part.ref.copy()
+    route = part.route.copy()
     notes = [] if note is None else [note]
     for i in np.flatnonzero(~np.all(np.isfinite(route), axis=0)):
         route[:, i] = 0.0
@@ -313,12 +302,7 @@ def run(args: argparse.Namespace) -> int:
         if progress is not None:
             progress.close()
     t = np.arange(route.shape[0]) * dt
-    cols = {"t": t}
-    for group, values in (("ref", route), ("setpoint", route + res.shift), ("shift", res.shift)):
-        for i, ax in enumerate(AXES):
-            cols[f"{group}_{ax}"] = values[:, i]
-    with atomic_path(args.out) as tmp:
-        write_series_csv(cols, tmp)
+    write_shift(args.out, res.learned, route, dt=dt)
     report = _write_report(args, records, res, route, t, dt, notes)
     print(
         f"pmol learn: {len(records)} record(s), {route.shape[0]} samples at dt = {dt} s, "

@@ -1,7 +1,7 @@
 """Identification of closed-loop vehicle models from flight data, and excitation design.
 
 Identifying
-    :func:`identify` / :func:`identify_record`: per axis, the continuous-time transfer
+    :func:`identify` (a :class:`pmol.Flight`, or arrays): per axis, the continuous-time transfer
     function from position setpoint to position (and coupling paths with their own
     dynamics, when the held-out data ask for them), from the segments of the flight that
     identify it (:func:`pick_segments`, :class:`AxisSegments`, :func:`ground_contact`,
@@ -26,7 +26,7 @@ from pmol.identification._arguments import MAX_ORDER, METHODS
 from pmol.identification._band import excited_band
 from pmol.identification._empirical import empirical_response
 from pmol.identification._excitation import KINDS, PHASES, ExcitationOptions, design_excitation
-from pmol.identification._fit import IdentifyOptions, identify, identify_record
+from pmol.identification._fit import IdentifyOptions, identify
 from pmol.identification._model import IdentifiedModel
 from pmol.identification._quality import (
     damping,
@@ -50,7 +50,6 @@ __all__ = [
     "design_excitation",
     "IdentifyOptions",
     "identify",
-    "identify_record",
     "IdentifiedModel",
     "damping",
     "fast_poles",

@@ -48,8 +48,7 @@ Where the steps live
 * :mod:`pmol.identification`: the selection of coupling paths;
 * :mod:`pmol.identification`: one axis from its segments to a model (the
   checks before it is accepted, its warnings);
-* here: :func:`identify` (arrays) and :func:`identify_record` (a
-  :class:`~pmol.io.FlightRecord`).
+* here: :func:`identify` (a :class:`~pmol.io.Flight`, or arrays).
 
 The constants that govern these steps (:data:`METHODS`, :data:`MAX_ORDER`,
 :data:`ORDER_TOLERANCE`, :data:`COUPLING_P`, :data:`COUPLING_GAIN`,
@@ -111,8 +110,8 @@ class IdentifyOptions:
 
 def identify(
     u: Any,
-    y: Any,
-    dt: float,
+    y: Any = None,
+    dt: float | None = None,
     options: IdentifyOptions | None = None,
     *,
     segments: Any = "auto",
@@ -124,12 +123,21 @@ def identify(
 ) -> IdentifiedModel:
     """Identify the closed loop from position setpoints ``u`` to positions ``y``.
 
+    ``identify(flight)`` identifies from a :class:`pmol.Flight` (a log imported with
+    :func:`pmol.load_flight`, a simulated flight): ``u`` is its setpoint, ``y`` its
+    position, ``t`` its times, and a flight imported from a log says per sample and axis
+    why the position loop did not track there (``flight.drop``): samples on the ground
+    (``LANDED``) count as ground contact, every other reason as "not
+    position-controlled" (``controlled`` and ``ground`` override it); ``source``
+    defaults to its source file or vehicle.
+
     Parameters
     ----------
     options, **fields
         An :class:`IdentifyOptions`, or its fields as keywords (below).
     u
-        ``(N, 3)`` commanded position setpoint (m); NaN where not defined.
+        A :class:`~pmol.io.Flight` (then no ``y`` or ``dt``), or ``(N, 3)`` commanded
+        position setpoint (m); NaN where not defined.
     y
         ``(N, 3)`` measured position (m), in the same frame and origin as
         ``u`` (any common origin: each segment is taken relative to its first
@@ -199,6 +207,14 @@ def identify(
     ModelError
         When no axis could be identified; the message gives every axis' reason.
     """
+    from pmol.io import Flight
+
+    if isinstance(u, Flight):
+        if y is not None or dt is not None:
+            raise InputError("y, dt", "nothing beside a Flight (its pos and dt are used)", (y, dt))
+        u, y, dt, t, controlled, ground, source = _flight_signals(u, t, controlled, ground, source)
+    elif y is None or dt is None:
+        raise InputError("u", "a Flight, or setpoints u with positions y and dt", type(u).__name__)
     o = options_of(IdentifyOptions, options, fields, "identify")
     order, coupling, holdout, method, delay = o.order, o.coupling, o.holdout, o.method, o.delay
     axes, coupling_threshold, min_fit, free_dc = o.axes, o.coupling_threshold, o.min_fit, o.free_dc
@@ -272,29 +288,18 @@ def identify(
     )
 
 
-def identify_record(record: Any, **kwargs: Any) -> IdentifiedModel:
-    """Identify from a :class:`pmol.io.FlightRecord`.
+def _flight_signals(flight: Any, t: Any, controlled: Any, ground: Any, source: str):
+    """``u, y, dt, t, controlled, ground, source`` of a flight for :func:`identify`."""
+    from pmol.io import Drop
 
-    ``u`` is the record's setpoint and ``y`` its position (one frame, one
-    origin), ``t`` its times. A record imported from a log carries, per sample
-    and axis, why the position loop did not track there (``record.drop``):
-    samples on the ground (``LANDED``) count as ground contact, every other
-    reason as "not position-controlled". Keyword arguments go to
-    :func:`identify` (``controlled`` and ``ground`` override the record's);
-    ``source`` defaults to the record's source file or vehicle.
-    """
-    from pmol.io import Drop, FlightRecord
-
-    if not isinstance(record, FlightRecord):
-        raise InputError("record", "a FlightRecord", type(record).__name__)
-    if record.n_samples < MIN_SAMPLES:
-        raise InputError("record", f"at least {MIN_SAMPLES} samples", f"{record.n_samples} samples")
-    kwargs.setdefault("source", str(record.meta.get("source", record.vehicle)))
-    kwargs.setdefault("t", np.asarray(record.t, dtype=float))
-    if record.drop is not None:
-        drop = np.asarray(record.drop, dtype=np.int64)
-        kwargs.setdefault("controlled", (drop & ~int(Drop.LANDED)) == 0)
-        kwargs.setdefault("ground", np.any(drop & int(Drop.LANDED), axis=1))
-    sp = np.asarray(record.setpoint, dtype=float)
-    pos = np.asarray(record.pos, dtype=float)
-    return identify(sp, pos, float(record.dt), **kwargs)
+    if flight.n_samples < MIN_SAMPLES:
+        raise InputError("flight", f"at least {MIN_SAMPLES} samples", f"{flight.n_samples} samples")
+    source = source or str(flight.meta.get("source", flight.vehicle))
+    t = np.asarray(flight.t, dtype=float) if t is None else t
+    if flight.drop is not None:
+        drop = np.asarray(flight.drop, dtype=np.int64)
+        controlled = (drop & ~int(Drop.LANDED)) == 0 if controlled is None else controlled
+        ground = np.any(drop & int(Drop.LANDED), axis=1) if ground is None else ground
+    u = np.asarray(flight.setpoint, dtype=float)
+    y = np.asarray(flight.pos, dtype=float)
+    return u, y, float(flight.dt), t, controlled, ground, source

@@ -42,7 +42,7 @@ from pmol.ilc._convergence import IlcConvergence, ilc_convergence
 from pmol.ilc._laws import IlcGains, IlcLaw
 from pmol.lti import DiscreteSS
 from pmol.models import UncertaintyWeight, VehicleModel
-from pmol.references import Reference
+from pmol.references import SampledRoute
 from pmol.signals import rms_error
 from pmol.sim import measure
 from pmol.validate import options_of
@@ -196,13 +196,13 @@ class TrialsResult:
 
 
 def _as_route(ref: Any, dt: float) -> NDArray[np.float64]:
-    if isinstance(ref, Reference):
+    if isinstance(ref, SampledRoute):
         if not np.isclose(ref.dt, dt, rtol=1e-9):
             raise InputError("ref.dt", f"the model's sample period {dt} s", ref.dt)
         return ref.deviation()
     r = np.asarray(ref, dtype=float)
     if r.ndim != 2 or r.shape[1] != 3 or r.shape[0] < 2:
-        raise InputError("ref", "a Reference or an array (N, 3) of deviations, N >= 2", r.shape)
+        raise InputError("ref", "a SampledRoute or an array (N, 3) of deviations, N >= 2", r.shape)
     if not np.all(np.isfinite(r)):
         raise InputError("ref", "finite positions", "non-finite entries")
     return r
@@ -284,7 +284,7 @@ class TrialOptions:
 def run_trials(
     fly: Flight | VehicleModel,
     model: VehicleModel,
-    ref: ArrayLike | Reference,
+    ref: ArrayLike | SampledRoute,
     options: TrialOptions | None = None,
     **fields: Any,
 ) -> TrialsResult:
@@ -302,7 +302,7 @@ def run_trials(
         The nominal model the law is designed on: from the setpoint (``Gr``), or
         from the plant input (``Gu``) with ``entry="input"``.
     ref
-        The route: a :class:`~pmol.references.Reference` or its deviation
+        The route: a :class:`~pmol.references.SampledRoute` or its deviation
         ``(N, 3)`` (m).
     options, **fields
         A :class:`TrialOptions`, or its fields as keywords: those below; the law's gains

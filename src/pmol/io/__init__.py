@@ -1,11 +1,15 @@
-"""Input and output: flight records and their files, flight logs, atomic writes.
+"""Input and output: flights and their files, flight logs, shift files, atomic writes.
 
-Flight records
-    :class:`FlightRecord` (one flight on a uniform grid: route, setpoint, position,
-    shift, and per sample the flight mode and :class:`Drop` reasons), its
-    :class:`Deviation`, its flying :class:`Segment` runs; :func:`read_record` /
-    :func:`write_record` (CSV or Parquet; :data:`COLUMNS`, :data:`MODE_COLUMNS`,
-    :data:`CSV_PREFIX`).
+Flights
+    :class:`Flight` (one flight on a uniform grid, simulated or recorded: route,
+    setpoint, position, shift, measured positions, the model that flew it, and per
+    sample the flight mode and :class:`Drop` reasons), its :class:`Deviation`, its
+    flying :class:`Segment` runs; :meth:`Flight.save` / :meth:`Flight.load`, or
+    :func:`write_record` / :func:`read_record` (CSV or Parquet; :data:`COLUMNS`,
+    :data:`MODE_COLUMNS`, :data:`CSV_PREFIX`); :func:`load_flight` (any file: a
+    flight's own, or a log of any format; :func:`is_record_file` tells them apart).
+Shift files
+    :func:`write_shift` (a learned shift on its route: :data:`SHIFT_COLUMNS`).
 Flight logs (:mod:`pmol.io.logs`: one module per format)
     :func:`import_log` with :class:`ImportOptions` gives a :class:`LogImport` (the
     record and its :class:`ImportReport`; :class:`LogImportWarning`); :data:`FORMATS`
@@ -23,17 +27,19 @@ from pmol.io._atomic import (
     check_output_file,
     staged_directory,
 )
+from pmol.io._load import is_record_file, load_flight
 from pmol.io._record import (
     COLUMNS,
     CSV_PREFIX,
     MODE_COLUMNS,
     SHIFT_ATOL,
     Deviation,
-    FlightRecord,
+    Flight,
     read_record,
     write_record,
 )
 from pmol.io._segments import REASONS, Drop, Segment, drop_counts, find_segments
+from pmol.io._shift import SHIFT_COLUMNS, write_shift
 from pmol.io.logs import (
     FORMATS,
     ImportOptions,
@@ -45,7 +51,11 @@ from pmol.io.logs import (
 )
 
 __all__ = [
-    "FlightRecord",
+    "Flight",
+    "load_flight",
+    "is_record_file",
+    "write_shift",
+    "SHIFT_COLUMNS",
     "Deviation",
     "read_record",
     "write_record",

@@ -1,54 +1,32 @@
-"""Flight records: one file format for one flight.
+"""The flight: one type for every flown or recorded flight, and its file format.
 
-A :class:`FlightRecord` holds, on a uniform time grid ``t`` (s, period ``dt``),
+A :class:`Flight` (simulated by :func:`pmol.fly` or a scenario, imported from a log,
+an ILC trial, recorded live) holds, on a uniform time grid ``t`` (s, period ``dt``),
 
-* ``ref`` (N, 3) m: the route the vehicle was meant to fly,
-* ``setpoint`` (N, 3) m: what was commanded, ``setpoint = ref + shift``,
-* ``pos`` (N, 3) m: the measured position,
-* ``shift`` (N, 3) m: ``setpoint - ref`` (the feedforward that was applied),
+* ``route`` (N, 3) m: the route the vehicle was meant to fly,
+* ``setpoint`` (N, 3) m: what was commanded, ``setpoint = route + shift``,
+* ``pos`` (N, 3) m: the position (the true one of a simulated flight, the
+  measured one of real data),
+* ``shift`` (N, 3) m: ``setpoint - route`` (the feedforward that was applied),
+* ``measured`` (N, 3) m: the positions as a learner received them (``pos`` unless
+  given: a simulated flight measured with noise),
 
-plus the route transform of the vehicle (``ref = start + diag(scale) (r - origin)``
-for a nominal route ``r``), its name and a free, JSON-able ``meta`` dict. Axes
-are ENU (x east, y north, z up), metres.
+plus the route transform of the vehicle (``route = start + diag(scale) (r - origin)``
+for a nominal route ``r``), its name, the linear ``model`` that flew it (simulated
+flights; ``None`` for real data) and a free, JSON-able ``meta`` dict. Axes are ENU
+(x east, y north, z up), metres. ``error = route - pos`` and ``rms_error`` (per axis)
+say how well it flew; :meth:`Flight.plot` draws it, :meth:`Flight.to_frame` gives a
+pandas table, :meth:`Flight.save` / :meth:`Flight.load` write and read its file.
 
-Flight modes and segments (records imported from autopilot logs)
-----------------------------------------------------------------
-A record made by :func:`pmol.io.logs.import_log` keeps the whole flight and says,
-per sample, what the autopilot was doing:
-
-* ``mode`` (N,) int: the flight mode, as the autopilot numbers it (PX4
-  ``vehicle_status.nav_state``, ArduCopter mode number, ...; -1 unknown), with
-  ``mode_names`` {code: name} (e.g. ``{5: "LOITER"}``);
-* ``drop`` (N, 3) int, per ENU axis: a bit mask of
-  :class:`pmol.io.Drop` reasons why that sample is *not* "the position
-  loop tracking a position setpoint" (``GAP``, ``DISARMED``, ``LANDED``,
-  ``NOT_POSITION_MODE``, ``NO_SETPOINT``, ``NOT_CONSUMED``,
-  ``POSITION_INVALID``); 0 = kept. ``record.kept`` is ``drop == 0``.
-
-Where a sample is dropped on an axis, ``setpoint``/``ref``/``shift``/``pos`` of
-that axis may be NaN (nothing is held or interpolated to fill it); wherever it
-is kept they are finite. A record without ``drop`` is complete (every value
-finite), as records of simulated flights are; ``record.is_complete`` tells.
-
-For identification, pick segments::
-
-    for seg in record.segments(axes="xy", min_samples=100):   # x and y both tracked
-        part = record.select(seg)       # a FlightRecord of samples seg.start:seg.stop
-        part.setpoint[:, :2], part.pos[:, :2]   # finite on the segment's axes
-        seg.mode_name, seg.t_start, seg.t_end, seg.axes
-
-``record.segments()`` (no ``axes``) gives runs with a constant flight mode and
-a constant, non-empty set of kept axes (:class:`pmol.io.Segment`:
-``start``, ``stop`` (indices, stop exclusive), ``t_start``, ``t_end``, ``mode``,
-``mode_name``, ``axes``); ``by_mode=False`` merges across mode changes.
-``record.drop_counts()`` counts samples per reason and axis. The import report
-(segments, modes, rates, topics chosen, gaps, warnings) is in
-``record.meta["import"]``.
+Flights imported from autopilot logs carry per-sample flight modes (``mode``,
+``mode_names``) and drop masks (``drop``, :class:`pmol.io.Drop` reasons; ``kept``), and
+are cut into tracked segments (:meth:`Flight.segments`, :meth:`Flight.select`): see the
+docs page "Flights and their files".
 
 Files
 -----
-:func:`write_record` / :func:`read_record` write and read a record as CSV or Parquet.
-They use Parquet
+:meth:`Flight.save` / :meth:`Flight.load` (or :func:`write_record` / :func:`read_record`)
+write and read a flight as CSV or Parquet. They use Parquet
 (needs ``pyarrow``, extra ``pmol[logs]``) when the path ends in ``.parquet``, CSV
 otherwise. Both hold the columns :data:`COLUMNS`, and a record with modes also
 ``mode, drop_x, drop_y, drop_z`` (:data:`MODE_COLUMNS`, format version 2; a record
@@ -59,13 +37,15 @@ key ``pmol-record`` (:data:`META_KEY`), and in CSV in a first comment line
 significant digits, so a CSV round trip is exact too (NaN is written ``nan``). A
 plain CSV (or Parquet) file written by anyone with at least the columns
 :data:`REQUIRED` (``t, ref_{x,y,z}, setpoint_{x,y,z}, pos_{x,y,z}``, s and m) can be
-read. To bring in any other table (a motion-capture log, a
+read. The file's ``ref_*`` columns are the flight's ``route``; ``measured`` and ``model``
+are not written (a file holds ``pos``: write the measured positions as ``pos`` to keep
+them). To bring in any other table (a motion-capture log, a
 Crazyflie log) use :func:`pmol.io.logs.import_csv` with a column map.
 
 Checks
 ------
 Every field is checked at construction (:func:`_validate_record`); ``shift`` must equal
-``setpoint - ref`` within :data:`SHIFT_ATOL`, ``t`` be uniform within
+``setpoint - route`` within :data:`SHIFT_ATOL`, ``t`` be uniform within
 :data:`~pmol.validate.TIME_RTOL`.
 """
 
@@ -87,10 +67,11 @@ from pmol.io._segments import Drop, Segment, drop_counts, find_segments
 from pmol.validate import AXES, sample_period, uniform_times
 
 # -- the file layout -------------------------------------------------------------------
-#: The (N, 3) signals of a record, in the order their columns are written.
-GROUPS = ("ref", "setpoint", "pos", "shift")
+#: The (N, 3) signals of a flight as its file names them (column prefix, attribute),
+#: in the order their columns are written: the file's ``ref_*`` columns hold the route.
+GROUPS = (("ref", "route"), ("setpoint", "setpoint"), ("pos", "pos"), ("shift", "shift"))
 #: Column names of a record file, in the order they are written.
-COLUMNS: tuple[str, ...] = ("t",) + tuple(f"{g}_{a}" for g in GROUPS for a in AXES)
+COLUMNS: tuple[str, ...] = ("t",) + tuple(f"{g}_{a}" for g, _ in GROUPS for a in AXES)
 #: Extra columns of a record with flight modes (format version 2).
 MODE_COLUMNS: tuple[str, ...] = ("mode",) + tuple(f"drop_{a}" for a in AXES)
 REQUIRED = ("t",) + tuple(f"{g}_{a}" for g in ("ref", "setpoint", "pos") for a in AXES)
@@ -100,12 +81,12 @@ CSV_PREFIX = "# pmol-record "
 FORMAT_VERSION = 2
 
 
-def record_columns(rec: FlightRecord) -> dict[str, np.ndarray]:
-    """The record as named columns: :data:`COLUMNS` (1-D float64 views), then
-    :data:`MODE_COLUMNS` (int64) for a record with modes (missing ones: -1 / 0)."""
+def record_columns(rec: Flight) -> dict[str, np.ndarray]:
+    """The flight as named columns: :data:`COLUMNS` (1-D float64 views), then
+    :data:`MODE_COLUMNS` (int64) for a flight with modes (missing ones: -1 / 0)."""
     cols = {"t": rec.t}
-    for g in GROUPS:
-        a = getattr(rec, g)
+    for g, attr in GROUPS:
+        a = getattr(rec, attr)
         for j, ax in enumerate(AXES):
             cols[f"{g}_{ax}"] = a[:, j]
     if rec.has_modes:
@@ -116,7 +97,7 @@ def record_columns(rec: FlightRecord) -> dict[str, np.ndarray]:
     return cols
 
 
-def record_header(rec: FlightRecord) -> dict:
+def record_header(rec: Flight) -> dict:
     """The non-array fields as the JSON-able dict stored in files."""
     head = {
         "format": META_KEY,
@@ -134,7 +115,7 @@ def record_header(rec: FlightRecord) -> dict:
 
 
 # -- checks ----------------------------------------------------------------------------
-#: ``shift`` must equal ``setpoint - ref`` to this many metres per metre of
+#: ``shift`` must equal ``setpoint - route`` to this many metres per metre of
 #: the largest coordinate (at least 1 m): float round-off only.
 SHIFT_ATOL = 1e-9
 _ALL_DROPS = sum(int(d) for d in Drop)
@@ -224,7 +205,7 @@ def _as_int_array(value: Any, where: str, shape: tuple[int, ...], lo: int, hi: i
     return a.astype(np.int64)
 
 
-def _validate_record(rec: FlightRecord, *, where: str, row: Callable[[int], str]) -> None:
+def _validate_record(rec: Flight, *, where: str, row: Callable[[int], str]) -> None:
     """Coerce and check every field of ``rec`` (called by ``__post_init__``)."""
     set_ = object.__setattr__
     if not isinstance(rec.vehicle, str) or not rec.vehicle.strip():
@@ -242,40 +223,44 @@ def _validate_record(rec: FlightRecord, *, where: str, row: Callable[[int], str]
         drop = _as_int_array(rec.drop, f"{where}drop", (n, 3), 0, _ALL_DROPS)
         allowed = drop != 0
     arrays = {}
-    for g in GROUPS:
-        a = _as_float_array(getattr(rec, g), f"{where}{g}", (n, 3))
+    for g, attr in GROUPS:
+        a = _as_float_array(getattr(rec, attr), f"{where}{attr}", (n, 3))
         _check_finite(a, g, where, row, allowed)
-        arrays[g] = a
+        arrays[attr] = a
+    measured = None
+    if rec.measured is not None:
+        measured = _as_float_array(rec.measured, f"{where}measured", (n, 3))
+        _check_finite(measured, "measured", where, row, allowed)
     dt = rec.dt
     if isinstance(dt, (np.floating, np.integer)):
         dt = float(dt)
     dt = sample_period(f"{where}dt", dt)
     _check_time(t, float(dt), where, row)
     finite = {g: np.isfinite(a) for g, a in arrays.items()}
-    both = finite["setpoint"] & finite["ref"]
+    both = finite["setpoint"] & finite["route"]
     if np.any(finite["shift"] != both):
         i, j = np.argwhere(finite["shift"] != both)[0]
         raise InputError(
             f"{where}shift",
-            "shift = setpoint - ref (NaN exactly where setpoint or ref is NaN)",
+            "shift = setpoint - route (NaN exactly where setpoint or route is NaN)",
             f"{arrays['shift'][i, j]} in 'shift_{AXES[j]}' at {row(int(i))}",
         )
     big = max(
         float(np.max(np.abs(arrays["setpoint"]), initial=0.0, where=finite["setpoint"])),
-        float(np.max(np.abs(arrays["ref"]), initial=0.0, where=finite["ref"])),
+        float(np.max(np.abs(arrays["route"]), initial=0.0, where=finite["route"])),
     )
     scale_ref = max(1.0, big)
-    err = np.where(both, np.abs(arrays["shift"] - (arrays["setpoint"] - arrays["ref"])), 0.0)
+    err = np.where(both, np.abs(arrays["shift"] - (arrays["setpoint"] - arrays["route"])), 0.0)
     if err.max() > SHIFT_ATOL * scale_ref:
         i, j = np.unravel_index(int(np.argmax(err)), err.shape)
         raise InputError(
             f"{where}shift",
-            "shift = setpoint - ref",
+            "shift = setpoint - route",
             f"a difference of {err[i, j]:.3g} m in 'shift_{AXES[j]}' at {row(int(i))}",
         )
     vec = {}
-    kept_rows = np.flatnonzero(np.isfinite(arrays["ref"]).all(axis=1))
-    r0 = arrays["ref"][kept_rows[0]] if kept_rows.size else np.zeros(3)
+    kept_rows = np.flatnonzero(np.isfinite(arrays["route"]).all(axis=1))
+    r0 = arrays["route"][kept_rows[0]] if kept_rows.size else np.zeros(3)
     for name, default in (("scale", np.ones(3)), ("start", r0), ("origin", r0)):
         value = getattr(rec, name)
         v = default if value is None else _as_float_array(value, f"{where}{name}", (3,))
@@ -286,9 +271,13 @@ def _validate_record(rec: FlightRecord, *, where: str, row: Callable[[int], str]
         raise InputError(f"{where}scale", "non-zero factors", vec["scale"].tolist())
     meta = _check_meta(rec.meta, f"{where}meta")
     names = _check_mode_names(rec.mode_names, f"{where}mode_names")
+    model_dt = getattr(rec.model, "dt", None)
+    if model_dt is not None and not np.isclose(float(model_dt), float(dt), rtol=1e-9):
+        raise InputError(f"{where}model.dt", f"the flight's dt = {dt} s", model_dt)
     set_(rec, "t", _frozen(t))
     for g, a in arrays.items():
         set_(rec, g, _frozen(a))
+    set_(rec, "measured", rec.pos if measured is None else _frozen(measured))
     for name, v in vec.items():
         set_(rec, name, _frozen(v))
     for name, v in (("mode", mode), ("drop", drop)):
@@ -303,49 +292,66 @@ def _validate_record(rec: FlightRecord, *, where: str, row: Callable[[int], str]
 
 
 class Deviation(NamedTuple):
-    """Signals of a flight relative to its first sample (see :meth:`FlightRecord.deviation`)."""
+    """Signals of a flight relative to its first sample (see :meth:`Flight.deviation`)."""
 
-    ref: np.ndarray
+    route: np.ndarray
     setpoint: np.ndarray
     pos: np.ndarray
 
 
+#: the fields of a :class:`Flight`, in order
+_FIELDS = (
+    "t", "route", "setpoint", "pos", "shift", "vehicle", "dt", "scale", "start", "origin",
+    "meta", "mode", "drop", "mode_names", "measured", "model",
+)  # fmt: skip
+
+
 @dataclass(frozen=True, eq=False)
-class FlightRecord:
+class Flight:
     """One flight on a uniform time grid (immutable; arrays are read-only copies).
+
+    Every flight is one: simulated (:func:`pmol.fly`, a scenario's flights, ILC trials),
+    imported from a log (:func:`pmol.load_flight`), or recorded live.
 
     Parameters
     ----------
     t
         (N,) s, strictly increasing, uniform: every step and every
         ``t[k] - t[0] - k dt`` within :data:`TIME_RTOL` ``* dt``; N >= 2.
-    ref
-        (N, 3) m, the route (x, y, z).
+    route
+        (N, 3) m, the route (x, y, z): what the vehicle was meant to fly.
     setpoint
-        (N, 3) m, the commanded position, ``ref + shift``.
+        (N, 3) m, the commanded position, ``route + shift``.
     pos
-        (N, 3) m, the measured position.
+        (N, 3) m, the position (true for a simulated flight, measured for real data).
     shift
-        (N, 3) m, ``setpoint - ref`` (checked to :data:`SHIFT_ATOL` m per metre).
+        (N, 3) m, ``setpoint - route`` (checked to :data:`SHIFT_ATOL` m per metre).
     vehicle
         Name of the vehicle, non-empty.
     dt
         Sample period (s), consistent with ``t``.
     scale, start, origin
-        (3,) route transform: ``ref = start + diag(scale) (r - origin)`` for
-        the nominal route ``r``. Defaults: ones, ``ref[0]``, ``ref[0]``.
+        (3,) route transform: ``route = start + diag(scale) (r - origin)`` for
+        the nominal route ``r``. Defaults: ones, ``route[0]``, ``route[0]``.
         ``scale`` must be finite and non-zero.
     meta
         Free JSON-able dict (source file, import report, ...); stored as a
-        deep copy.
+        deep copy. ``meta["flight"]`` names the flight in a run (:attr:`label`).
     mode
         (N,) integer flight-mode codes (-1 unknown), or None (no mode known).
     drop
         (N, 3) integer :class:`Drop` masks per ENU axis (0 = kept), or None
-        (every sample kept). Where non-zero, the four signals of that axis may
+        (every sample kept). Where non-zero, the signals of that axis may
         be NaN; where zero they must be finite.
     mode_names
         {code: name} of the flight modes.
+    measured
+        (N, 3) m, the positions as a learner received them (with sensor noise);
+        ``None``: ``pos``.
+    model
+        The :class:`~pmol.models.VehicleModel` that flew it (simulated flights), or
+        ``None`` (real data, or a simulator without a linear model); its ``dt`` must
+        be the flight's.
 
     Raises
     ------
@@ -361,7 +367,7 @@ class FlightRecord:
     """
 
     t: np.ndarray
-    ref: np.ndarray
+    route: np.ndarray
     setpoint: np.ndarray
     pos: np.ndarray
     shift: np.ndarray
@@ -374,6 +380,8 @@ class FlightRecord:
     mode: np.ndarray | None = None
     drop: np.ndarray | None = None
     mode_names: dict[int, str] = field(default_factory=dict)
+    measured: np.ndarray | None = None
+    model: Any = None
 
     def __post_init__(self) -> None:
         _validate_record(self, where="", row=_row)
@@ -383,7 +391,7 @@ class FlightRecord:
     def from_arrays(
         cls,
         *,
-        ref: Any,
+        route: Any,
         pos: Any,
         setpoint: Any | None = None,
         shift: Any | None = None,
@@ -391,37 +399,37 @@ class FlightRecord:
         dt: float | None = None,
         t0: float = 0.0,
         **fields: Any,
-    ) -> FlightRecord:
-        """Build a record, filling what can be derived.
+    ) -> Flight:
+        """Build a flight, filling what can be derived.
 
         Parameters
         ----------
-        ref, pos
+        route, pos
             (N, 3) m.
         setpoint, shift
-            (N, 3) m; give either (the other is derived: ``setpoint = ref +
-            shift``, ``shift = setpoint - ref``), both (checked), or neither
+            (N, 3) m; give either (the other is derived: ``setpoint = route +
+            shift``, ``shift = setpoint - route``), both (checked), or neither
             (``shift = 0``, the setpoint is the route).
         t, dt, t0
             Give ``t`` (s; ``dt`` is inferred as ``(t[-1] - t[0]) / (N - 1)``
             if not given) or ``dt`` (s; then ``t = t0 + k dt``).
         **fields
-            The other fields of :class:`FlightRecord` (``vehicle``, default
+            The other fields of :class:`Flight` (``vehicle``, default
             ``"vehicle"``; ``scale``, ``start``, ``origin``, ``meta``, ``mode``, ``drop``,
-            ``mode_names``).
+            ``mode_names``, ``measured``, ``model``).
         """
-        ref = np.asarray(ref, dtype=np.float64)
-        if ref.ndim != 2 or ref.shape[1] != 3:
-            raise InputError("ref", "shape (N, 3)", ref.shape)
-        n = ref.shape[0]
+        route = np.asarray(route, dtype=np.float64)
+        if route.ndim != 2 or route.shape[1] != 3:
+            raise InputError("route", "shape (N, 3)", route.shape)
+        n = route.shape[0]
         if setpoint is None and shift is None:
-            shift = np.zeros_like(ref)
+            shift = np.zeros_like(route)
         if setpoint is None:
             shift = _as_float_array(shift, "shift", (n, 3))
-            setpoint = ref + shift
+            setpoint = route + shift
         elif shift is None:
             setpoint = _as_float_array(setpoint, "setpoint", (n, 3))
-            shift = setpoint - ref
+            shift = setpoint - route
         if t is None:
             if dt is None:
                 raise InputError("t, dt", "the times t (s) or the period dt (s)", None)
@@ -437,7 +445,9 @@ class FlightRecord:
         fields.setdefault("vehicle", "vehicle")
         fields["meta"] = dict(fields.get("meta") or {})
         fields["mode_names"] = dict(fields.get("mode_names") or {})
-        return cls(t=t, ref=ref, setpoint=setpoint, pos=pos, shift=shift, dt=float(dt), **fields)
+        return cls(
+            t=t, route=route, setpoint=setpoint, pos=pos, shift=shift, dt=float(dt), **fields
+        )
 
     # ---------------------------------------------------------------- basics
     def __len__(self) -> int:
@@ -453,11 +463,37 @@ class FlightRecord:
         """``t[-1] - t[0]`` (s)."""
         return float(self.t[-1] - self.t[0])
 
-    def equals(self, other: FlightRecord) -> bool:
-        """True when every field of ``other`` is bit-identical to this one's (NaN equals NaN)."""
-        if not isinstance(other, FlightRecord):
+    @property
+    def label(self) -> str:
+        """The flight's name in a run (``meta["flight"]``: ``"target"``, ``"source0"``,
+        ...), else the vehicle's."""
+        return str(self.meta.get("flight", self.vehicle))
+
+    @property
+    def error(self) -> np.ndarray:
+        """``route - pos`` (N, 3) m: how far the vehicle was behind its route."""
+        return self.route - self.pos
+
+    @property
+    def measured_error(self) -> np.ndarray:
+        """``route - measured`` (N, 3) m: the error as a learner sees it (its ``h``)."""
+        return self.route - self.measured
+
+    @property
+    def rms_error(self) -> np.ndarray:
+        """(3,) m: the RMS of :attr:`error` per axis, over the samples kept on that axis
+        (NaN on an axis without any)."""
+        e2 = np.where(self.kept, self.error, np.nan) ** 2
+        n = np.sum(np.isfinite(e2), axis=0)
+        total = np.nansum(e2, axis=0)
+        return np.sqrt(np.divide(total, n, out=np.full(3, np.nan), where=n > 0))
+
+    def equals(self, other: Flight) -> bool:
+        """True when every field of ``other`` is bit-identical to this one's (NaN equals
+        NaN; the same ``model`` object, or none on both)."""
+        if not isinstance(other, Flight):
             return False
-        arrays = ("t", "ref", "setpoint", "pos", "shift", "scale", "start", "origin")
+        arrays = ("t", "route", "setpoint", "pos", "shift", "scale", "start", "origin")
 
         def same(a, b) -> bool:
             if a is None or b is None:
@@ -466,18 +502,20 @@ class FlightRecord:
 
         return (
             all(same(getattr(self, f), getattr(other, f)) for f in arrays)
+            and same(self.measured, other.measured)
             and same(self.mode, other.mode)
             and same(self.drop, other.drop)
             and self.mode_names == other.mode_names
             and self.vehicle == other.vehicle
             and self.dt == other.dt
             and self.meta == other.meta
+            and self.model is other.model
         )
 
     # -------------------------------------------------------- modes, segments
     @property
     def has_modes(self) -> bool:
-        """True when the record carries flight modes or drop masks (file format 2)."""
+        """True when the flight carries flight modes or drop masks (file format 2)."""
         return self.mode is not None or self.drop is not None
 
     @property
@@ -525,7 +563,7 @@ class FlightRecord:
         Returns
         -------
         list of Segment
-            In time order; a complete record without modes gives one segment
+            In time order; a complete flight without modes gives one segment
             of all samples and axes (mode -1).
         """
         drop = self.drop if self.drop is not None else np.zeros((self.n_samples, 3), np.int64)
@@ -539,8 +577,8 @@ class FlightRecord:
             min_samples=min_samples,
         )
 
-    def select(self, segment: Segment | slice | tuple[int, int]) -> FlightRecord:
-        """The samples of ``segment`` (or ``(start, stop)`` indices) as a record (at least 2)."""
+    def select(self, segment: Segment | slice | tuple[int, int]) -> Flight:
+        """The samples of ``segment`` (or ``(start, stop)`` indices) as a flight (at least 2)."""
         if isinstance(segment, Segment):
             a, b = segment.start, segment.stop
         elif isinstance(segment, slice):
@@ -559,33 +597,29 @@ class FlightRecord:
         return drop_counts(drop)
 
     # -------------------------------------------------------------- helpers
-    def deviation(self, *, pos_about: Literal["own", "ref"] = "own") -> Deviation:
+    def deviation(self, *, pos_about: Literal["own", "route"] = "own") -> Deviation:
         """Signals as deviations from the first sample, for identification/learning.
 
         Returns
         -------
         Deviation
-            ``ref - ref[0]``, ``setpoint - ref[0]`` and, with
+            ``route - route[0]``, ``setpoint - route[0]`` and, with
             ``pos_about="own"`` (default) ``pos - pos[0]``, with
-            ``pos_about="ref"`` ``pos - ref[0]``; each (N, 3) m. Subtracting
+            ``pos_about="route"`` ``pos - route[0]``; each (N, 3) m. Subtracting
             ``pos[0]`` removes a constant offset of the position estimate at
             the start (the vehicle is taken to be at rest on its route there);
-            ``"ref"`` keeps that initial tracking error in the signal.
-            ``setpoint - ref[0]`` equals ``(ref - ref[0]) + shift``. On a
-            record with dropped samples, take a segment first (:meth:`select`).
+            ``"route"`` keeps that initial tracking error in the signal.
+            ``setpoint - route[0]`` equals ``(route - route[0]) + shift``. On a
+            flight with dropped samples, take a segment first (:meth:`select`).
         """
-        r0 = self.ref[0]
+        r0 = self.route[0]
         if pos_about == "own":
             p0 = self.pos[0]
-        elif pos_about == "ref":
+        elif pos_about == "route":
             p0 = r0
         else:
-            raise InputError("pos_about", "'own' or 'ref'", pos_about)
-        return Deviation(ref=self.ref - r0, setpoint=self.setpoint - r0, pos=self.pos - p0)
-
-    def tracking_error(self) -> np.ndarray:
-        """``pos - ref`` (N, 3) m: how far the vehicle was from its route."""
-        return self.pos - self.ref
+            raise InputError("pos_about", "'own' or 'route'", pos_about)
+        return Deviation(route=self.route - r0, setpoint=self.setpoint - r0, pos=self.pos - p0)
 
     def map_route(self, r: Any) -> np.ndarray:
         """Map nominal route points ``r`` (..., 3) m to this vehicle.
@@ -600,56 +634,39 @@ class FlightRecord:
         p = np.asarray(p, dtype=np.float64)
         return self.origin + (p - self.start) / self.scale
 
-    def with_shift(self, shift: Any) -> FlightRecord:
-        """A copy commanding ``setpoint = ref + shift`` (pos kept as it is)."""
-        shift = _as_float_array(shift, "shift", self.ref.shape)
-        return self._replace(setpoint=self.ref + shift, shift=shift)
+    def with_shift(self, shift: Any) -> Flight:
+        """A copy commanding ``setpoint = route + shift`` (pos kept as it is)."""
+        shift = _as_float_array(shift, "shift", self.route.shape)
+        return self._replace(setpoint=self.route + shift, shift=shift)
 
-    def with_ref(self, ref: Any) -> FlightRecord:
-        """A copy with route ``ref`` and the same setpoint: ``shift = setpoint - ref``."""
-        ref = _as_float_array(ref, "ref", self.ref.shape)
-        return self._replace(ref=ref, shift=self.setpoint - ref)
+    def with_route(self, route: Any) -> Flight:
+        """A copy with route ``route`` and the same setpoint: ``shift = setpoint - route``."""
+        route = _as_float_array(route, "route", self.route.shape)
+        return self._replace(route=route, shift=self.setpoint - route)
 
-    def window(self, t_start: float, t_stop: float) -> FlightRecord:
+    def window(self, t_start: float, t_stop: float) -> Flight:
         """The samples with ``t_start <= t <= t_stop`` (s); at least 2."""
         keep = (self.t >= t_start) & (self.t <= t_stop)
         if keep.sum() < 2:
             raise InputError("window", "at least 2 samples", int(keep.sum()))
         return self._take(keep)
 
-    def _take(self, index: Any) -> FlightRecord:
-        fields = {f: getattr(self, f)[index] for f in ("t", "ref", "setpoint", "pos", "shift")}
-        for f in ("mode", "drop"):
-            if getattr(self, f) is not None:
-                fields[f] = getattr(self, f)[index]
+    def _take(self, index: Any) -> Flight:
+        names = ("t", "route", "setpoint", "pos", "shift", "measured", "mode", "drop")
+        fields = {f: getattr(self, f)[index] for f in names if getattr(self, f) is not None}
         return self._replace(**fields)
 
-    def _replace(self, **changes: Any) -> FlightRecord:
-        fields = {
-            f: getattr(self, f)
-            for f in (
-                "t",
-                "ref",
-                "setpoint",
-                "pos",
-                "shift",
-                "vehicle",
-                "dt",
-                "scale",
-                "start",
-                "origin",
-                "meta",
-                "mode",
-                "drop",
-                "mode_names",
-            )
-        }
+    def _replace(self, **changes: Any) -> Flight:
+        fields = {f: getattr(self, f) for f in _FIELDS}
+        if fields["measured"] is self.pos:  # measured defaults to pos: keep it so
+            fields["measured"] = None
         fields.update(changes)
-        return FlightRecord(**fields)
+        return Flight(**fields)
 
+    # ---------------------------------------------------------- tables, files
     def columns(self) -> dict[str, np.ndarray]:
-        """The record as named columns: :data:`COLUMNS` (1-D float64 views), then
-        :data:`MODE_COLUMNS` (int64) for a record with modes (missing ones: -1 / 0)."""
+        """The flight as named columns: :data:`COLUMNS` (1-D float64 views), then
+        :data:`MODE_COLUMNS` (int64) for a flight with modes (missing ones: -1 / 0)."""
         return record_columns(self)
 
     def header(self) -> dict:
@@ -657,7 +674,8 @@ class FlightRecord:
         return record_header(self)
 
     def to_frame(self):
-        """A pandas DataFrame with the columns of :meth:`columns`; ``attrs`` holds :meth:`header`.
+        """A pandas DataFrame with the columns of :meth:`columns` (the file's columns:
+        ``ref_*`` is the route); ``attrs`` holds :meth:`header`.
 
         Raises
         ------
@@ -667,10 +685,30 @@ class FlightRecord:
         try:
             import pandas as pd
         except ImportError as exc:
-            raise OptionalDependencyError("pandas", "frame", "FlightRecord.to_frame") from exc
+            raise OptionalDependencyError("pandas", "frame", "Flight.to_frame") from exc
         df = pd.DataFrame({k: np.array(v) for k, v in self.columns().items()})
         df.attrs.update(self.header())
         return df
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the flight's file (:func:`write_record`: CSV, or Parquet for ``.parquet``)."""
+        return write_record(self, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, *, vehicle: str | None = None) -> Flight:
+        """Read a flight's file (:func:`read_record`)."""
+        return read_record(path, vehicle=vehicle)
+
+    def plot(self, compare: Flight | None = None, *, title: str | None = None):
+        """A matplotlib figure: per axis the route and the position (left) and the error
+        ``route - pos`` (right), with ``compare``'s position and error beside them.
+
+        A figure that cannot be drawn is never an exception: the figure shows why, and a
+        warning says so (:func:`pmol.results.safe_figure`).
+        """
+        from pmol.io._plot import flight_figure
+
+        return flight_figure(self, compare, title)
 
 
 # -- files -----------------------------------------------------------------------------
@@ -706,8 +744,8 @@ def _csv_chunks(data: np.ndarray) -> Iterator[str]:
         yield buf.getvalue()
 
 
-def write_record(record: FlightRecord, path: str | os.PathLike) -> Path:
-    """Write ``record`` to ``path`` atomically; return the path.
+def write_record(record: Flight, path: str | os.PathLike) -> Path:
+    """Write the flight ``record`` to ``path`` atomically; return the path.
 
     Parquet when ``path`` ends in ``.parquet`` (needs pyarrow), CSV otherwise.
     A failure part-way leaves any existing file at ``path`` untouched.
@@ -717,8 +755,8 @@ def write_record(record: FlightRecord, path: str | os.PathLike) -> Path:
     OptionalDependencyError
         For Parquet without pyarrow (extra ``pmol[logs]``); nothing is written.
     """
-    if not isinstance(record, FlightRecord):
-        raise InputError("record", "a FlightRecord", type(record).__name__)
+    if not isinstance(record, Flight):
+        raise InputError("record", "a Flight", type(record).__name__)
     path = Path(path)
     header = json.dumps(record.header(), allow_nan=False, separators=(",", ":"))
     cols = record.columns()
@@ -747,8 +785,8 @@ def write_record(record: FlightRecord, path: str | os.PathLike) -> Path:
 
 
 # ---------------------------------------------------------------------- read
-def read_record(path: str | os.PathLike, *, vehicle: str | None = None) -> FlightRecord:
-    """Read a record written by :func:`write_record`, or a plain CSV/Parquet table.
+def read_record(path: str | os.PathLike, *, vehicle: str | None = None) -> Flight:
+    """Read a flight written by :func:`write_record`, or a plain CSV/Parquet table.
 
     Parameters
     ----------
@@ -814,14 +852,14 @@ def read_record(path: str | os.PathLike, *, vehicle: str | None = None) -> Fligh
     if mode is not None:
         _check_finite(mode, "mode", where, row)
     groups = {}
-    for g in GROUPS:
+    for g, attr in GROUPS:
         if all(f"{g}_{a}" in cols for a in AXES):
-            groups[g] = np.column_stack([cols[f"{g}_{a}"] for a in AXES])
-            _check_finite(groups[g], g, where, row, allowed)
+            groups[attr] = np.column_stack([cols[f"{g}_{a}"] for a in AXES])
+            _check_finite(groups[attr], g, where, row, allowed)
     if "setpoint" not in groups:
-        groups["setpoint"] = groups["ref"] + groups["shift"]
+        groups["setpoint"] = groups["route"] + groups["shift"]
     if "shift" not in groups:
-        groups["shift"] = groups["setpoint"] - groups["ref"]
+        groups["shift"] = groups["setpoint"] - groups["route"]
     dt_file = header.get("dt") if header else None
     dt = _check_time(t, dt_file, where, row)
     if header is None:
@@ -841,7 +879,7 @@ def read_record(path: str | os.PathLike, *, vehicle: str | None = None) -> Fligh
         mode_names=header.get("mode_names", {}),
     )
     try:
-        return FlightRecord(**rec_kwargs)
+        return Flight(**rec_kwargs)
     except InputError as exc:
         raise InputError(f"{where}{exc.where}", exc.expected, exc.found) from exc
 

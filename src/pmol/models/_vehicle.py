@@ -305,14 +305,17 @@ class VehicleModel:
 
     @classmethod
     def from_control(cls, name: str, system: Any, dt: float) -> VehicleModel:
-        """Build from python-control systems: one SISO loop per axis, or one 3 x 3 system.
+        """Build from python-control systems: one SISO loop for every axis, one per axis,
+        or one 3 x 3 system.
 
         Parameters
         ----------
         name
             The vehicle's name.
         system
-            Either a mapping ``{"x": Px, "y": Py, "z": Pz}`` of continuous SISO
+            One continuous SISO system (``TransferFunction`` or ``StateSpace``): the
+            loop of every axis, x, y and z alike; or a mapping
+            ``{"x": Px, "y": Py, "z": Pz}`` of continuous SISO
             ``TransferFunction`` or ``StateSpace`` objects (position setpoint of an
             axis to its position), optionally with coupling entries named
             ``"<input><output>"`` (``"zy"``: z setpoint to y position); or a
@@ -331,6 +334,8 @@ class VehicleModel:
         --------
         >>> import control
         >>> P = control.tf([16.0], [1.0, 2.96, 16.0])
+        >>> VehicleModel.from_control("A", P, 0.01)      # every axis
+        VehicleModel('A', states=6, dt=0.01)
         >>> VehicleModel.from_control("A", {"x": P, "y": P, "z": P}, 0.01)
         VehicleModel('A', states=6, dt=0.01)
         """
@@ -364,11 +369,7 @@ class VehicleModel:
             return cls.from_table(name, table, dt)
         sys = system
         if getattr(sys, "ninputs", None) == 1 and getattr(sys, "noutputs", None) == 1:
-            raise InputError(
-                f"vehicles.{name}",
-                "one SISO system per axis, e.g. {'x': P, 'y': P, 'z': P}, or a 3 x 3 system",
-                "a single SISO system",
-            )
+            return cls.from_control(name, {ax: sys for ax in AXES}, dt)  # the loop of every axis
         if getattr(sys, "ninputs", None) != 3 or getattr(sys, "noutputs", None) != 3:
             raise InputError(
                 f"vehicles.{name}",

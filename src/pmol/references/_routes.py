@@ -36,8 +36,13 @@ def _blend(shape: str, tau: NDArray) -> NDArray:
 
 
 @dataclass(frozen=True)
-class Reference:
-    """A sampled route: ``positions[i]`` (m) at ``t[i] = i dt`` (s).
+class SampledRoute:
+    """A sampled route: ``positions[i]`` (m) at ``t[i] = i dt`` (s), and its transform.
+
+    A route sampled from waypoints (:meth:`Route.sample`) starts at its first
+    waypoint; :meth:`transformed` scales it about its start point and moves it to a
+    new one. The route keeps that transform, ``positions = start + diag(scale)
+    (r - origin)`` for the nominal route ``r``, as a :class:`pmol.Flight` does.
 
     Attributes
     ----------
@@ -45,13 +50,34 @@ class Reference:
         Absolute positions, m.
     dt : float
         Sample period, s.
+    start : ndarray, shape (3,)
+        The route's start point ``positions[0]`` (m): deviations are taken about it.
+    scale : ndarray, shape (3,)
+        The scaling from the nominal route (ones for a route as sampled).
     origin : ndarray, shape (3,)
-        The start point the route is expressed about (its first waypoint).
+        The nominal route's start point (its first waypoint; ``start`` by default).
     """
 
     positions: NDArray[np.float64]
     dt: float
-    origin: NDArray[np.float64]
+    start: NDArray[np.float64]
+    scale: NDArray[np.float64] | None = None
+    origin: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        pos = np.asarray(self.positions, dtype=float)
+        if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 2:
+            raise InputError("route.positions", "shape (N, 3) with N >= 2", pos.shape)
+        dt = sample_period("route.dt", self.dt)
+        start = np.asarray(self.start, dtype=float).reshape(3)
+        scale = np.ones(3) if self.scale is None else np.asarray(self.scale, float).reshape(3)
+        if np.any(scale == 0) or not np.all(np.isfinite(scale)):
+            raise InputError("route.scale", "three finite non-zero numbers", scale.tolist())
+        origin = start if self.origin is None else np.asarray(self.origin, float).reshape(3)
+        for name, value in (("positions", pos), ("start", start), ("scale", scale),
+                            ("origin", origin)):  # fmt: skip
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "dt", float(dt))
 
     @property
     def samples(self) -> int:
@@ -65,13 +91,14 @@ class Reference:
 
     def deviation(self) -> NDArray[np.float64]:
         """Positions relative to the start point, ``(N, 3)``."""
-        return self.positions - self.origin
+        return self.positions - self.start
 
-    def transformed(self, scale: ArrayLike, start: ArrayLike) -> Reference:
-        """``start + diag(scale) (r - origin)``: a scaled route with a new start point."""
+    def transformed(self, scale: ArrayLike, start: ArrayLike) -> SampledRoute:
+        """``start + diag(scale) (r - self.start)``: scaled about the start point, moved to
+        a new one (the transform composes: the result's ``scale`` is ``self.scale * scale``)."""
         lam = np.asarray(scale, dtype=float).reshape(3)
         s0 = np.asarray(start, dtype=float).reshape(3)
-        return Reference(s0 + self.deviation() * lam, self.dt, s0)
+        return SampledRoute(s0 + self.deviation() * lam, self.dt, s0, self.scale * lam, self.origin)
 
 
 @dataclass(frozen=True)
@@ -116,7 +143,7 @@ class Route:
         """``D = (m - 1) T + final_hold`` (s)."""
         return (self.waypoints.shape[0] - 1) * self.segment_time + self.final_hold
 
-    def sample(self, dt: float) -> Reference:
+    def sample(self, dt: float) -> SampledRoute:
         """Sample the route at ``t_i = i dt``."""
         dt = sample_period("dt", dt)
         n = int(round(self.duration / dt)) + 1
@@ -131,4 +158,4 @@ class Route:
         ji = j[inside]
         tau = np.clip(t[inside] / T - ji, 0.0, 1.0)
         out[inside] = w[ji] + _blend(self.shape, tau)[:, None] * (w[ji + 1] - w[ji])
-        return Reference(out, float(dt), w[0].copy())
+        return SampledRoute(out, float(dt), w[0].copy())

@@ -6,6 +6,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from pmol.reports._style import COLORS, REF, source_color
+from pmol.signals import rms_error
 
 
 def _route_axes(ax, title: str) -> None:
@@ -54,13 +55,13 @@ def run_story(result) -> dict:
     sc = result.scenario
     n = result.target_nolearn
     tr = result.trials
-    steps = [("without learning", n.pos, COLORS["nolearn"], "--", n.rms_error)]
+    steps = [("without learning", n.pos, COLORS["nolearn"], "--", rms_error(n.error))]
     law = f"{sc.learning.law} law"
     if tr is None:
         t = result.target
-        steps.append((f"with learning ({law})", t.pos, COLORS["target"], "-", t.rms_error))
+        steps.append((f"with learning ({law})", t.pos, COLORS["target"], "-", rms_error(t.error)))
     else:
-        ref = result.target.ref
+        ref = result.target.route
         first = "transfer" if sc.iterations.start == "transfer" else "trial 0 (zero shift)"
         steps.append(
             (f"{first} ({law})", ref - tr.errors[0], COLORS["transfer"], "-", float(tr.rms[0]))
@@ -93,21 +94,21 @@ def routes_figure(result) -> Figure:
     axs = [fig.add_subplot(1, 2, 1, projection="3d"), fig.add_subplot(1, 2, 2, projection="3d")]
     pts = []
     for k, fl in enumerate(result.sources):
-        axs[0].plot(*fl.ref.T, **REF, label="reference" if k == 0 else None)
+        axs[0].plot(*fl.route.T, **REF, label="reference" if k == 0 else None)
         axs[0].plot(*fl.pos.T, color=source_color(k), lw=1.2, label=f"{fl.label} ({fl.vehicle})")
-        mark_start_end(axs[0], fl.ref, label=k == 0)
-        pts.append(np.vstack([fl.ref, fl.pos]))
+        mark_start_end(axs[0], fl.route, label=k == 0)
+        pts.append(np.vstack([fl.route, fl.pos]))
     _equal_3d(axs[0], np.vstack(pts))
     _route_axes(axs[0], "Training vehicles: reference and flight")
     axs[0].legend(loc="upper left", fontsize=8, frameon=False)
 
     t = result.target
     story = run_story(result)["steps"]
-    axs[1].plot(*t.ref.T, **REF, label="reference")
+    axs[1].plot(*t.route.T, **REF, label="reference")
     for label, pos, color, ls, _ in story:
         axs[1].plot(*pos.T, color=color, lw=1.2 if ls == "-" else 1.0, ls=ls, label=label)
-    mark_start_end(axs[1], t.ref)
-    _equal_3d(axs[1], np.vstack([t.ref] + [s[1] for s in story]))
+    mark_start_end(axs[1], t.route)
+    _equal_3d(axs[1], np.vstack([t.route] + [s[1] for s in story]))
     rms = " → ".join(_mm(s[4]) for s in story)
     _route_axes(axs[1], f"Target {t.vehicle}: RMS error {rms}")
     axs[1].legend(loc="upper left", fontsize=8, frameon=False)

@@ -9,6 +9,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from pmol.reports._style import COLORS, source_color, style_axes, trial_colors
+from pmol.signals import rms_error
 from pmol.validate import AXES
 
 _FLOOR = 1e-15  # m: the log panel shows errors down to this (rounding noise of the laws)
@@ -75,7 +76,7 @@ def _assess(result, shift: np.ndarray):
     sc = result.scenario
     t = result.target
     return assess_shift(
-        t.ref, shift, sc.vehicles[sc.target], max_shift=sc.limits.max_shift, start=t.ref[0]
+        t.route, shift, sc.vehicles[sc.target], max_shift=sc.limits.max_shift, start=t.route[0]
     )
 
 
@@ -196,8 +197,8 @@ def _limits_row(result, ax_log, axs_e, fig, gs, lim, limits_row, sc, tt, bottom)
         t_ = result.target
         from pmol.limits import setpoint_quantities
 
-        q1 = setpoint_quantities(t_.ref, t_.shift, sc.dt, start=t_.ref[0])
-        q0 = setpoint_quantities(t_.ref, np.zeros_like(t_.shift), sc.dt, start=t_.ref[0])
+        q1 = setpoint_quantities(t_.route, t_.shift, sc.dt, start=t_.route[0])
+        q0 = setpoint_quantities(t_.route, np.zeros_like(t_.shift), sc.dt, start=t_.route[0])
         v, a = np.abs(q1["max_speed"]), np.abs(q1["max_accel"])
         v0, a0 = np.abs(q0["max_speed"]), np.abs(q0["max_accel"])
         ax_v = fig.add_subplot(gs[4, 0], sharex=axs_e[0])
@@ -229,7 +230,7 @@ def trials_figure(result) -> Figure:
     ax.semilogy(j, tr.rms_from_t1, "o-", color=COLORS["target"], label="RMS error from t_1")
     ax.semilogy(j, tr.rms, ".--", color="0.5", label="RMS error, all samples")
     ax.axhline(
-        result.target_nolearn.rms_error,
+        rms_error(result.target_nolearn.error),
         color=COLORS["nolearn"],
         ls="--",
         lw=1.0,

@@ -47,24 +47,21 @@ def write_series_csv(columns: dict[str, np.ndarray], path: Path) -> None:
 
 
 def flight_records(result) -> dict[str, object]:
-    """Every flight of a run as a :class:`pmol.io.FlightRecord` (measured positions)."""
-    from pmol.io import FlightRecord
+    """Every flight of a run as a :class:`pmol.io.Flight` (measured positions)."""
+    from pmol.io import Flight
 
     sc = result.scenario
-    origin = result.target.origin
     out = {}
-    specs = {f"source{s.index}": s for s in sc.sources}
     for fl in [*result.sources, result.target, result.target_nolearn]:
-        spec = specs.get(fl.label)
-        out[fl.label] = FlightRecord.from_arrays(
-            ref=fl.ref,
+        out[fl.label] = Flight.from_arrays(
+            route=fl.route,
             pos=fl.measured,
             shift=fl.shift,
             dt=fl.dt,
             vehicle=fl.vehicle,
-            scale=spec.scale if spec is not None else np.ones(3),
-            start=fl.origin,
-            origin=origin,
+            scale=fl.scale,
+            start=fl.start,
+            origin=fl.origin,
             meta={"scenario": sc.name, "flight": fl.label},
         )
     return out

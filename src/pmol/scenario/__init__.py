@@ -9,7 +9,7 @@ Reading
 Running
     :func:`run_scenario` flies the sources, learns the target's shift, applies the limits
     and the guard, flies the target, and gives a :class:`RunResult` (each flight a
-    :class:`Flight`); :data:`GUARD_MODES`, :data:`SCENARIO_FIXES`.
+    :class:`pmol.Flight`); :data:`GUARD_MODES`, :data:`SCENARIO_FIXES`.
 Live nodes
     :func:`learners`, :class:`LearnerSpec`, :func:`simulator_of`, :func:`source_name`.
 The choice lists
@@ -35,7 +35,7 @@ from pmol.scenario._choices import (
     UNCERTAINTY_KINDS,
 )
 from pmol.scenario._design import LearnerSpec, learners, simulator_of, source_name
-from pmol.scenario._result import Flight, RunResult
+from pmol.scenario._result import RunResult
 from pmol.scenario._runner import GUARD_MODES, SCENARIO_FIXES, run_scenario
 from pmol.scenario._schema import KEYS, load_scenario, parse_scenario
 from pmol.scenario._spec import (
@@ -67,7 +67,6 @@ __all__ = [
     "learners",
     "simulator_of",
     "source_name",
-    "Flight",
     "RunResult",
     "GUARD_MODES",
     "SCENARIO_FIXES",

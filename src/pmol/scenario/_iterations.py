@@ -16,15 +16,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
+from pmol.io import Flight
 from pmol.models import VehicleModel
-from pmol.references import Reference
-from pmol.scenario._result import Flight
+from pmol.references import SampledRoute
 from pmol.scenario._spec import Scenario
-from pmol.sim import make_simulator
+from pmol.sim import flight_on, make_simulator
 from pmol.transfer import ShiftRefusedError, assess_shift
 
 
-def trial_guard(sc: Scenario, ref: Reference, guard: str, warnings: list[str]):
+def trial_guard(sc: Scenario, ref: SampledRoute, guard: str, warnings: list[str]):
     """``before_flight(what, shift)`` for the ILC trials: the flyability guard on each flight.
 
     The guard's bound (``max_shift``, else the route's excursion), chatter and
@@ -42,7 +42,7 @@ def trial_guard(sc: Scenario, ref: Reference, guard: str, warnings: list[str]):
             shift,
             model,
             max_shift=sc.limits.max_shift,
-            start=ref.origin,
+            start=ref.start,
             check_error=False,
         )
         if a.ok:
@@ -62,7 +62,7 @@ def trial_guard(sc: Scenario, ref: Reference, guard: str, warnings: list[str]):
 
 def iterate(
     sc: Scenario,
-    ref: Reference,
+    ref: SampledRoute,
     transfer: Flight,
     rng: np.random.Generator,
     guard: str = "refuse",
@@ -76,7 +76,7 @@ def iterate(
     from pmol.ilc import run_trials
 
     sim = make_simulator(sc.target, sc.truth_of(sc.target), sc.dt)
-    origin = ref.origin
+    origin = ref.start
 
     def fly(setpoint_dev):
         return sim.fly(origin + setpoint_dev, origin) - origin
@@ -168,5 +168,9 @@ def iterate(
     pos = ref.positions - res.errors[last]
     meas = ref.positions - res.measured[last]
     shift = res.shifts[last] if entry == "setpoint" else np.zeros_like(res.shifts[last])
-    final = Flight("target", sc.target, sc.dt, ref.positions, origin, pos, meas, shift)
+    truth = sc.truth_of(sc.target)
+    final = flight_on(
+        ref, pos, shift, vehicle=sc.target, measured=meas, label="target",
+        model=truth if isinstance(truth, VehicleModel) else None,
+    )  # fmt: skip
     return res, final

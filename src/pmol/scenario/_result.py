@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import OptionalDependencyError
+from pmol.io import Flight
 from pmol.signals import max_error, rms_error
 from pmol.transfer import ConvergenceReport, LearnedShift
 from pmol.validate import AXES
@@ -21,84 +22,16 @@ if TYPE_CHECKING:  # for the annotations only: nothing is imported at run time
     from pmol.transfer import FusionReport
 
 
-@dataclass(frozen=True)
-class Flight:
-    """One flight: reference, true and measured positions, shift (all ``(N, 3)``, m).
-
-    Attributes
-    ----------
-    label
-        ``"target"``, ``"target_nolearn"`` or ``"source<k>"``.
-    vehicle
-        The vehicle's name.
-    dt
-        Sample period (s).
-    ref
-        The route (absolute).
-    origin
-        The route's start point.
-    pos
-        True positions.
-    measured
-        Positions as the learner received them (with noise).
-    shift
-        The setpoint shift the vehicle flew with; the setpoint is ``ref + shift``.
-    """
-
-    label: str
-    vehicle: str
-    dt: float
-    ref: NDArray[np.float64]
-    origin: NDArray[np.float64]
-    pos: NDArray[np.float64]
-    measured: NDArray[np.float64]
-    shift: NDArray[np.float64]
-
-    @property
-    def t(self) -> NDArray[np.float64]:
-        """Sample times (s)."""
-        return np.arange(self.ref.shape[0]) * self.dt
-
-    @property
-    def setpoint(self) -> NDArray[np.float64]:
-        """Commanded setpoint ``ref + shift`` (m)."""
-        return self.ref + self.shift
-
-    @property
-    def error(self) -> NDArray[np.float64]:
-        """True tracking error ``ref - pos`` (m)."""
-        return self.ref - self.pos
-
-    @property
-    def measured_error(self) -> NDArray[np.float64]:
-        """Tracking error as measured, ``ref - measured`` (m): the learner's ``h``."""
-        return self.ref - self.measured
-
-    @property
-    def rms_error(self) -> float:
-        """RMS of the 3-D true error (m)."""
-        return rms_error(self.error)
-
-    @property
-    def rms_error_from_t1(self) -> float:
-        """RMS of the 3-D true error from sample 1 on (m): what a shift can reach."""
-        return rms_error(self.error[1:])
-
-    @property
-    def max_error(self) -> float:
-        """Largest 3-D true error (m)."""
-        return max_error(self.error)
-
-    def columns(self, prefix: str, *, shift: bool = True) -> dict[str, NDArray]:
-        """Named columns ``{prefix}_ref_x`` ... for the series table."""
-        out = {}
-        groups = [("ref", self.ref), ("pos", self.pos)]
-        if shift:
-            groups.append(("shift", self.shift))
-        for key, arr in groups:
-            for i, ax in enumerate(AXES):
-                out[f"{prefix}_{key}_{ax}"] = arr[:, i]
-        return out
+def _columns(fl: Flight, prefix: str, *, shift: bool = True) -> dict[str, NDArray]:
+    """A flight's columns ``{prefix}_ref_x`` ... of the series table (``ref``: its route)."""
+    out = {}
+    groups = [("ref", fl.route), ("pos", fl.pos)]
+    if shift:
+        groups.append(("shift", fl.shift))
+    for key, arr in groups:
+        for i, ax in enumerate(AXES):
+            out[f"{prefix}_{key}_{ax}"] = arr[:, i]
+    return out
 
 
 @dataclass
@@ -161,8 +94,8 @@ class RunResult:
     @property
     def improvement(self) -> float:
         """RMS error with learning over RMS error without (lower is better)."""
-        base = self.target_nolearn.rms_error
-        return self.target.rms_error / base if base > 0 else float("nan")
+        base = rms_error(self.target_nolearn.error)
+        return rms_error(self.target.error) / base if base > 0 else float("nan")
 
     def metrics(self) -> dict[str, Any]:
         """The content of ``metrics.json``."""
@@ -171,7 +104,7 @@ class RunResult:
         return {
             "scenario": sc.name,
             "dt": sc.dt,
-            "samples": int(self.target.ref.shape[0]),
+            "samples": int(self.target.n_samples),
             "law": sc.learning.law,
             "robust_filter": (
                 self.robust["target"].to_dict()
@@ -181,11 +114,11 @@ class RunResult:
             "guard": {name: a.to_dict() for name, a in self.guard.items()},
             "target": {
                 "vehicle": self.target.vehicle,
-                "rms_error_m": self.target.rms_error,
-                "max_error_m": self.target.max_error,
-                "rms_error_without_learning_m": self.target_nolearn.rms_error,
-                "rms_error_from_t1_m": self.target.rms_error_from_t1,
-                "max_error_without_learning_m": self.target_nolearn.max_error,
+                "rms_error_m": rms_error(self.target.error),
+                "max_error_m": max_error(self.target.error),
+                "rms_error_without_learning_m": rms_error(self.target_nolearn.error),
+                "rms_error_from_t1_m": rms_error(self.target.error, 1),
+                "max_error_without_learning_m": max_error(self.target_nolearn.error),
                 "rms_ratio": self.improvement,
                 "max_abs_shift_m": float(np.max(np.abs(self.target.shift))),
                 "saturated_samples": self.learned.saturated_samples,
@@ -202,8 +135,8 @@ class RunResult:
                     "weight_auto": spec.weight is None,
                     "learns_from": list(spec.learns_from),
                     **self._preview_of(f"source{spec.index}"),
-                    "rms_error_m": fl.rms_error,
-                    "max_error_m": fl.max_error,
+                    "rms_error_m": rms_error(fl.error),
+                    "max_error_m": max_error(fl.error),
                     "max_abs_shift_m": float(np.max(np.abs(fl.shift))),
                 }
                 for spec, fl in zip(sc.sources, self.sources, strict=True)
@@ -263,7 +196,7 @@ class RunResult:
             "law": self.scenario.iterations.law,
             "start": self.scenario.iterations.start,
             "rms_error_m": [float(v) for v in tr.rms],
-            "rms_ratio": [float(v) / self.target_nolearn.rms_error for v in tr.rms],
+            "rms_ratio": [float(v) / rms_error(self.target_nolearn.error) for v in tr.rms],
             "convergence": conv,
             "constraints": None if tr.constraints is None else tr.constraints.summary(tr.trials),
         }
@@ -285,16 +218,16 @@ class RunResult:
         (trial 0: the transfer flight, or the zero shift with ``start = "zero"``).
         """
         cols: dict[str, NDArray] = {"t": self.target.t}
-        cols.update(self.target.columns("target", shift=False))
+        cols.update(_columns(self.target, "target", shift=False))
         for i, ax in enumerate(AXES):
             cols[f"target_pos_nolearn_{ax}"] = self.target_nolearn.pos[:, i]
         for i, ax in enumerate(AXES):
             cols[f"target_shift_{ax}"] = self.target.shift[:, i]
         for k, fl in enumerate(self.sources):
-            cols.update(fl.columns(f"source{k}"))
+            cols.update(_columns(fl, f"source{k}"))
         if self.trials is not None:
             for j in range(len(self.trials.rms)):
-                pos = self.target.ref - self.trials.errors[j]
+                pos = self.target.route - self.trials.errors[j]
                 for i, ax in enumerate(AXES):
                     cols[f"target_trial{j}_pos_{ax}"] = pos[:, i]
                 for i, ax in enumerate(AXES):

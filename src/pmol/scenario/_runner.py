@@ -28,14 +28,15 @@ from dataclasses import replace
 import numpy as np
 
 from pmol.errors import InputError, LearningError
+from pmol.io import Flight
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.progress import Progress, report
-from pmol.references import Reference
+from pmol.references import SampledRoute
 from pmol.scenario._design import learner_terms
 from pmol.scenario._iterations import iterate
-from pmol.scenario._result import Flight, RunResult
+from pmol.scenario._result import RunResult
 from pmol.scenario._spec import Scenario
-from pmol.sim import Simulator, make_simulator, measure
+from pmol.sim import Simulator, fly, make_simulator, measure
 from pmol.transfer import (
     LearnedShift,
     RobustChoice,
@@ -112,7 +113,7 @@ def _output_kw(sc: Scenario) -> dict:
     }
 
 
-def _transfer_limits(sc: Scenario, ref: Reference, s_hat: np.ndarray):
+def _transfer_limits(sc: Scenario, ref: SampledRoute, s_hat: np.ndarray):
     """The target's shift projected onto every ``[limits]`` bound by the limits QP."""
     from pmol.limits import constrain_shift
 
@@ -125,7 +126,7 @@ def _transfer_limits(sc: Scenario, ref: Reference, s_hat: np.ndarray):
         max_shift=lim.max_shift,
         max_speed=lim.max_speed,
         max_accel=lim.max_accel,
-        start=ref.origin,
+        start=ref.start,
         **(_output_kw(sc) if lim.bounds_outputs else {}),
     )
 
@@ -133,7 +134,7 @@ def _transfer_limits(sc: Scenario, ref: Reference, s_hat: np.ndarray):
 def _guard(
     sc: Scenario,
     learner: str,
-    ref: Reference,
+    ref: SampledRoute,
     learned: LearnedShift,
     name: str,
     guard: str,
@@ -143,13 +144,13 @@ def _guard(
     if name == "target" and sc.limits.bounds_outputs:  # the geofence is the target's
         from pmol.limits import output_box
 
-        box = output_box(ref.positions, ref.origin, **_output_kw(sc))
+        box = output_box(ref.positions, ref.start, **_output_kw(sc))
     a = assess_shift(
         ref.positions,
         learned.shift,
         sc.vehicles[learner],
         max_shift=sc.limits.max_shift,
-        start=ref.origin,
+        start=ref.start,
         saturated_samples=learned.saturated_samples,
         axes=learned.axes,
         output_box=box,
@@ -157,7 +158,7 @@ def _guard(
     if not a.ok:
         if guard == "refuse":
             a.enforce(fixes=SCENARIO_FIXES, where=name)
-        learned.warnings.append(f"{name}: flown although {a.problem_text()} (guard = warn)")
+        learned.warnings += (f"{name}: flown although {a.problem_text()} (guard = warn)",)
     return a
 
 
@@ -165,14 +166,12 @@ def _fly(
     sc: Scenario,
     label: str,
     vehicle: str,
-    ref: Reference,
+    ref: SampledRoute,
     shift: np.ndarray,
     rng: np.random.Generator,
     noise: float,
 ) -> Flight:
-    pos = _simulator(sc, vehicle).fly(ref.positions + shift, ref.origin)
-    meas = measure(pos, noise, rng)
-    return Flight(label, vehicle, sc.dt, ref.positions, ref.origin, pos, meas, shift)
+    return fly(_simulator(sc, vehicle), ref, shift, noise=noise, rng=rng, label=label)
 
 
 def identify_vehicles(
@@ -294,7 +293,7 @@ def run_scenario(
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
     post = robust["target"].post
     conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty, post=post)
-    warnings = [w for r in relay.values() for w in r.warnings] + learned.warnings
+    warnings = [w for r in relay.values() for w in r.warnings] + list(learned.warnings)
     if not conv.holds:
         kind = "robust convergence condition" if conv.uncertainty else "convergence condition"
         warnings.append(
@@ -420,9 +419,9 @@ def _constrain(sc: Scenario, learned, ref, use_qp, constrained):
                 f"{worst.peak_before:.4g} -> {worst.peak_after:.4g} m against "
                 f"{worst.field} {worst.value:.4g} m"
             )
-        learned.warnings.append(
+        learned.warnings += (
             f"target: the shift was projected onto the limits by a QP "
             f"({constrained.active_samples} active limit samples{outs}, nominal tracking cost "
-            f"{constrained.cost_unconstrained:.3g} -> {constrained.cost_constrained:.3g} m^2)"
+            f"{constrained.cost_unconstrained:.3g} -> {constrained.cost_constrained:.3g} m^2)",
         )
     return constrained

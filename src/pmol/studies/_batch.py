@@ -34,10 +34,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
+from pmol.io import Flight
 from pmol.lti import DiscreteSS, apply_with_preview
 from pmol.models import VehicleModel
-from pmol.scenario import GUARD_MODES, SCENARIO_FIXES, Flight, RunResult, Scenario
-from pmol.sim import measure
+from pmol.scenario import GUARD_MODES, SCENARIO_FIXES, RunResult, Scenario
+from pmol.sim import flight_on, measure
 from pmol.transfer import (
     LawFilters,
     assess_shift,
@@ -212,6 +213,11 @@ def _truth_systems(cases: Sequence[Scenario], vehicle: str) -> list[DiscreteSS]:
     return [sc.truth_of(vehicle).discrete for sc in cases]
 
 
+def _linear_truth(sc: Scenario, vehicle: str) -> VehicleModel | None:
+    truth = sc.truth_of(vehicle)
+    return truth if isinstance(truth, VehicleModel) else None
+
+
 def run_fleet(cases: Sequence[Scenario], *, guard: str = "refuse") -> list[RunResult | Exception]:
     """Run cases that share everything but ``[truth]`` (:func:`group_key`) as one fleet.
 
@@ -231,20 +237,19 @@ def run_fleet(cases: Sequence[Scenario], *, guard: str = "refuse") -> list[RunRe
     for spec in sc.sources:
         src_ref = ref.transformed(spec.scale, spec.start)
         sp = np.broadcast_to(src_ref.positions, (K, N, 3))
-        pos = _fly(_truth_systems(cases, spec.vehicle), sp, src_ref.origin)
+        pos = _fly(_truth_systems(cases, spec.vehicle), sp, src_ref.start)
         for k, c in enumerate(cases):
             meas = measure(pos[k], c.truth.noise_of(spec.index), rngs[k])
             flights[k].append(
-                Flight(
-                    f"source{spec.index}",
-                    spec.vehicle,
-                    sc.dt,
-                    src_ref.positions,
-                    src_ref.origin,
+                flight_on(
+                    src_ref,
                     pos[k],
-                    meas,
                     np.zeros((N, 3)),
-                )
+                    vehicle=spec.vehicle,
+                    measured=meas,
+                    model=_linear_truth(c, spec.vehicle),
+                    label=f"source{spec.index}",
+                )  # fmt: skip
             )
     weights = [spec.weight for spec in sc.sources]
     target = sc.vehicles[sc.target]
@@ -298,7 +303,7 @@ def run_fleet(cases: Sequence[Scenario], *, guard: str = "refuse") -> list[RunRe
             lk.shift,
             target,
             max_shift=max_shift,
-            start=ref.origin,
+            start=ref.start,
             saturated_samples=lk.saturated_samples,
             axes=lk.axes,
         )
@@ -309,12 +314,12 @@ def run_fleet(cases: Sequence[Scenario], *, guard: str = "refuse") -> list[RunRe
                 except Exception as exc:  # that case stops here, as a single run would
                     verdicts.append(exc)
                     continue
-            lk.warnings.append(f"target: flown although {a.problem_text()} (guard = warn)")
+            lk.warnings += (f"target: flown although {a.problem_text()} (guard = warn)",)
         verdicts.append(a)
     shifts = np.stack([lk.shift for lk in learned])
     truth = _truth_systems(cases, sc.target)
-    pos_t = _fly(truth, ref.positions + shifts, ref.origin)
-    pos_n = _fly(truth, np.broadcast_to(ref.positions, (K, N, 3)), ref.origin)
+    pos_t = _fly(truth, ref.positions + shifts, ref.start)
+    pos_n = _fly(truth, np.broadcast_to(ref.positions, (K, N, 3)), ref.start)
     conv = convergence_check(
         used, src_models, uncertainty=sc.learning.uncertainty, post=choice.post
     )
@@ -333,19 +338,11 @@ def run_fleet(cases: Sequence[Scenario], *, guard: str = "refuse") -> list[RunRe
             continue
         meas_t = measure(pos_t[k], c.truth.noise_std, rngs[k])
         meas_n = measure(pos_n[k], c.truth.noise_std, rngs[k])
-        fl_t = Flight(
-            "target", c.target, c.dt, ref.positions, ref.origin, pos_t[k], meas_t, learned[k].shift
-        )
-        fl_n = Flight(
-            "target_nolearn",
-            c.target,
-            c.dt,
-            ref.positions,
-            ref.origin,
-            pos_n[k],
-            meas_n,
-            np.zeros((N, 3)),
-        )
+        truth = _linear_truth(c, c.target)
+        fl_t = flight_on(ref, pos_t[k], learned[k].shift, vehicle=c.target, measured=meas_t,
+                         model=truth, label="target")  # fmt: skip
+        fl_n = flight_on(ref, pos_n[k], np.zeros((N, 3)), vehicle=c.target, measured=meas_n,
+                         model=truth, label="target_nolearn")  # fmt: skip
         out.append(
             RunResult(
                 scenario=c,

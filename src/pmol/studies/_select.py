@@ -48,6 +48,7 @@ import numpy as np
 
 from pmol.errors import InputError
 from pmol.scenario import IterationsSpec, Scenario, TruthSpec, parse_scenario, run_scenario
+from pmol.signals import rms_error
 from pmol.transfer import apply_term, convergence_check
 
 #: white-noise records run through the law for the noise part of a prediction
@@ -93,7 +94,7 @@ def _noise_mean_square(sc: Scenario, res: Any, used: list) -> float:
     sigmas = [sc.truth.noise_of(spec.index) for spec, _ in used]
     if not any(sigmas):
         return 0.0
-    N = res.target.ref.shape[0]
+    N = res.target.n_samples
     rng = np.random.default_rng(_NOISE_SEED)
     post = res.robust["target"].post if "target" in res.robust else None
     P = sc.vehicles[sc.target].discrete
@@ -158,7 +159,7 @@ def predict_scenario(sc: Scenario) -> Prediction:
         unc = float(np.sqrt(np.sum(mult * bound**2)) / N)
     conv = convergence_check(filters, [m for _, m in used], uncertainty=sc.learning.uncertainty)
     return Prediction(
-        nominal_error_m=res.target.rms_error,
+        nominal_error_m=rms_error(res.target.error),
         noise_error_m=float(np.sqrt(noise_var)),
         uncertainty_error_m=unc,
         convergence_value=conv.value,

@@ -2,7 +2,7 @@
 
 The law
     :func:`design_term` (:data:`LAWS`: ``"seed"``, ``"exact"``) designs a
-    :class:`SourceTerm` per source vehicle (:class:`LawFilters`); :func:`learn_shift`
+    :class:`SourceTerm` per source vehicle (:class:`LawFilters`); :func:`combine_terms`
     applies the terms to the sources' flights (:func:`apply_term`, :func:`ramp_in`,
     :func:`hold_last`, :func:`learned_axes`, :func:`term_warnings`, :func:`finish_shift`)
     and gives a
@@ -10,7 +10,7 @@ The law
 From records
     :func:`learn_from_records` (flight records of the sources, an optional route,
     limits): the whole offline flow; :func:`tracked_part`, :func:`explained_error`,
-    :data:`ROUTE_TOLERANCE`.
+    :data:`ROUTE_TOLERANCE`; :func:`weigh_terms` (given or inverse-variance weights).
 Robust filters
     :func:`learn_filtered` (:data:`KINDS` of Q filter, :class:`RobustChoice`,
     :class:`CausalLowpass`, :func:`explicit_filter`, :func:`noise_level`); fusion of
@@ -38,9 +38,9 @@ from pmol.transfer._laws import (
     LearnedShift,
     SourceTerm,
     apply_term,
+    combine_terms,
     finish_shift,
     hold_last,
-    learn_shift,
     learned_axes,
     ramp_in,
     term_warnings,
@@ -51,6 +51,7 @@ from pmol.transfer._offline import (
     explained_error,
     learn_from_records,
     tracked_part,
+    weigh_terms,
 )
 from pmol.transfer._robust import (
     KINDS,
@@ -81,7 +82,7 @@ __all__ = [
     "apply_term",
     "finish_shift",
     "hold_last",
-    "learn_shift",
+    "combine_terms",
     "learned_axes",
     "ramp_in",
     "term_warnings",
@@ -90,6 +91,7 @@ __all__ = [
     "explained_error",
     "learn_from_records",
     "tracked_part",
+    "weigh_terms",
     "CausalLowpass",
     "FilterOptions",
     "KINDS",

@@ -7,13 +7,12 @@ the robust filter ``Q`` (a zero-phase low pass) and run under the preview rule.
 :func:`pmol.transfer.design_term`, where the laws and their notation are
 written) on a source's error and shift, under the preview rule: the lead the source
 gives is shared between the inverse and the robust filter, and the inverse starts
-from rest (:func:`start_ramp`). :func:`learn_shift` designs and applies the term of
+from rest (:func:`start_ramp`). :func:`combine_terms` designs and applies the term of
 every source (:class:`SourceTerm`), sums them on the axes that can be learned
 (:func:`learned_axes`), refuses non-finite values and saturates the sum
 (:class:`LearnedShift`).
 
-``LAWS``, ``LawFilters`` and ``design_term`` live in :mod:`pmol.transfer` and
-are re-exported here: ``from pmol.transfer import design_term`` keeps working.
+(:func:`pmol.learn_shift` turns flights into these terms and calls :func:`combine_terms`.)
 """
 
 from __future__ import annotations
@@ -27,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import InputError
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, apply_with_preview
 from pmol.models import VehicleModel
+from pmol.results import frame, safe_figure, series_figure
 from pmol.transfer._design import LawFilters, design_term
 
 
@@ -157,7 +157,9 @@ class SourceTerm:
 
 @dataclass
 class LearnedShift:
-    """A learned shift with what was done to keep it bounded.
+    """A learned shift with what was done to keep it bounded (:class:`pmol.Result`).
+
+    :func:`pmol.fly` and :func:`pmol.io.write_shift` take it as it is.
 
     Attributes
     ----------
@@ -169,10 +171,17 @@ class LearnedShift:
         Samples where at least one axis hit ``max_shift``.
     filters : list of LawFilters
         The filters used, one per source with non-zero weight.
-    warnings : list of str
+    preview : list of dict
+        Per source: the preview its filters need and the lead it gives.
+    warnings : tuple of str
         What the learner had to do (fallbacks, preview shortfalls).
     axes : ndarray of bool, shape (3,)
         The axes learned on (:func:`learned_axes`); the others have no shift.
+    dt : float or None
+        Sample period (s) of the shift (the learner's model's).
+    fallback_at : int or None
+        The first sample where the sum became non-finite (the shift is zero from
+        there on); ``None`` when it never did.
     """
 
     shift: NDArray[np.float64]
@@ -180,8 +189,56 @@ class LearnedShift:
     saturated_samples: int
     filters: list[LawFilters]
     preview: list[dict] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
+    warnings: tuple[str, ...] = ()
     axes: NDArray[np.bool_] = field(default_factory=lambda: np.ones(3, dtype=bool))
+    dt: float | None = None
+    fallback_at: int | None = None
+
+    def __post_init__(self) -> None:
+        self.warnings = tuple(self.warnings)
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Sample times ``i dt`` (s) of the shift (``i`` without a ``dt``)."""
+        return np.arange(self.shift.shape[0]) * (1.0 if self.dt is None else self.dt)
+
+    @property
+    def ok(self) -> bool:
+        """True when some axis was learned and the shift stayed finite throughout."""
+        return self.fallback_at is None and bool(np.any(self.axes))
+
+    @property
+    def message(self) -> str:
+        """One line: the shift's size, or why it is not ok."""
+        if self.fallback_at is not None:
+            return (
+                f"the learned shift became non-finite at sample {self.fallback_at} and is zero "
+                "from there on"
+            )
+        if not np.any(self.axes):
+            return "no axis could be learned: the shift is zero"
+        axes = "".join(a for a, k in zip("xyz", self.axes, strict=True) if k)
+        sat = f", saturated on {self.saturated_samples} samples" if self.saturated_samples else ""
+        return (
+            f"learned shift on axes {axes}: {self.shift.shape[0]} samples, max |shift| "
+            f"{float(np.max(np.abs(self.shift), initial=0.0)):.4g} m{sat}"
+        )
+
+    def plot(self):
+        """The shift per axis (and before saturation, where it was saturated)."""
+        series = {"shift": self.shift}
+        if self.saturated_samples:
+            series["before saturation"] = self.raw
+        return safe_figure(
+            lambda: series_figure(self.t, series, title=self.message), "the learned shift"
+        )
+
+    def to_frame(self):
+        """``t``, ``shift_{x,y,z}`` and ``raw_{x,y,z}`` (m) as a DataFrame."""
+        cols = {"t": self.t}
+        for name, a in (("shift", self.shift), ("raw", self.raw)):
+            cols.update({f"{name}_{ax}": a[:, i] for i, ax in enumerate("xyz")})
+        return frame(cols, attrs={"dt": self.dt}, what="LearnedShift.to_frame")
 
 
 def learned_axes(
@@ -217,7 +274,7 @@ def learned_axes(
     return mask, notes
 
 
-def learn_shift(
+def combine_terms(
     law: str,
     learner: VehicleModel,
     sources: Sequence[SourceTerm],
@@ -229,7 +286,9 @@ def learn_shift(
     inverse_weights: tuple[float, float] = (1e-8, 0.0),
     post: DiscreteSS | None = None,
 ) -> LearnedShift:
-    """The learner's shift ``s = sum_k w_k s_k^``, saturated at ``max_shift`` (m).
+    """The learner's shift ``s = sum_k w_k s_k^`` of source terms, saturated at
+    ``max_shift`` (m): the law on data already turned into terms (:class:`SourceTerm`);
+    :func:`pmol.learn_shift` takes flights.
 
     ``inverse`` chooses how the learner's loop is inverted
     (:func:`pmol.inverse.make_inverse`). ``post`` is a causal filter run
@@ -290,17 +349,25 @@ def learn_shift(
     total *= mask
     if post is not None:
         total = post.run(total)
-    return finish_shift(total, max_shift, learner_name, used, preview, warnings, mask)
+    return finish_shift(total, max_shift, learner_name, used, preview, warnings, mask, learner.dt)
 
 
 def finish_shift(
-    total: NDArray, max_shift: float | None, who: str, used, preview, warnings: list, mask
+    total: NDArray,
+    max_shift: float | None,
+    who: str,
+    used,
+    preview,
+    warnings: list,
+    mask,
+    dt: float | None = None,
 ) -> LearnedShift:
     """The summed terms ``total`` ``(N, 3)`` as the learned shift: zero from the first
     non-finite sample on, saturated at ``max_shift`` (m), each with a warning; ``used``,
-    ``preview``, ``mask`` and ``warnings`` go into the :class:`LearnedShift`."""
+    ``preview``, ``mask``, ``warnings`` and ``dt`` go into the :class:`LearnedShift`."""
     N = total.shape[0]
     bad = ~np.all(np.isfinite(total), axis=1)
+    first = None
     if np.any(bad):
         first = int(np.argmax(bad))
         total[first:] = 0.0
@@ -318,4 +385,4 @@ def finish_shift(
             warnings.append(
                 f"{who}: the shift was saturated at {max_shift} m on {sat} of {N} samples"
             )
-    return LearnedShift(total, raw, sat, used, preview, warnings, mask)
+    return LearnedShift(total, raw, sat, used, preview, tuple(warnings), mask, dt, first)

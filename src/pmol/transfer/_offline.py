@@ -1,6 +1,6 @@
 """Learning from stored flights: the seed's "learning data file".
 
-Recorded flights of other vehicles (:class:`pmol.io.FlightRecord`, one
+Recorded flights of other vehicles (:class:`pmol.io.Flight`, one
 per source) are turned into the shift a target vehicle needs on its own route.
 A record already flown is a source with ``lead = "all"``: the whole flight is
 available, so any preview the filters need is there.
@@ -38,11 +38,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError
-from pmol.io import FlightRecord
-from pmol.lti import IDENTITY
+from pmol.io import Flight
+from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models import VehicleModel
 from pmol.signals import EXPLAINED_MIN, fit_percent
-from pmol.transfer._design import design_term
+from pmol.transfer._design import LawFilters, design_term
 from pmol.transfer._fusion import FusionReport, inverse_variance_weights
 from pmol.transfer._guard import ShiftAssessment, assess_shift
 from pmol.transfer._laws import LearnedShift, SourceTerm
@@ -65,12 +65,12 @@ if TYPE_CHECKING:
 ROUTE_TOLERANCE = 1e-3
 
 
-def tracked_part(record: FlightRecord, where: str = "record") -> tuple[FlightRecord, str | None]:
+def tracked_part(record: Flight, where: str = "record") -> tuple[Flight, str | None]:
     """The part of a record where its position loop tracked the setpoint.
 
     A complete record (every sample kept: a simulated flight, a clean log) is
     returned as it is. A record imported from an autopilot log with dropped samples
-    (:attr:`~pmol.io.FlightRecord.drop`: ground, other modes, NaN setpoints,
+    (:attr:`~pmol.io.Flight.drop`: ground, other modes, NaN setpoints,
     gaps) is cut to its longest run of samples with one set of tracked axes, across
     mode changes; the axes not tracked there are NaN, and the learner must have no
     model for them (the caller checks). Returns the part and a note (None when
@@ -154,6 +154,45 @@ def explained_error(model: VehicleModel, ref: NDArray, h: NDArray, shift: NDArra
     m = model.learned_axes
     fit = fit_percent(list(h[1:, m].T), list(e[1:, m].T))
     return 100.0 if fit == -np.inf else fit  # a constant error: nothing to explain
+
+
+def weigh_terms(
+    law: str,
+    target: VehicleModel,
+    terms: Sequence[SourceTerm],
+    weights: Sequence[float | None] | None,
+    *,
+    q: ZeroPhaseFIR = IDENTITY,
+    inverse_weights: tuple[float, float] = (1e-8, 0.0),
+    what: str = "source",
+) -> tuple[list[SourceTerm], list[float], FusionReport | None, list[LawFilters]]:
+    """The terms with their weights, one per term (``None``: all "auto").
+
+    "Auto" weights are fused by inverse variance of the terms' measured errors
+    through their unit-weight filters (:func:`inverse_variance_weights`); given weights
+    must sum to 1. Returns the weighted terms, the weights, the fusion report (``None``
+    without auto weights) and the unit-weight filters (one per term: the robust
+    filter's search predicts from them).
+    """
+    weights = [None] * len(terms) if weights is None else list(weights)
+    if len(weights) != len(terms):
+        raise InputError("weights", f"{len(terms)} weights, one per {what}", len(weights))
+    unit = [
+        design_term(law, target, t.model, t.scale, weight=1.0, q=q, available=t.available,
+                    inverse_weights=inverse_weights)
+        for t in terms
+    ]  # fmt: skip
+    fusion = None
+    if any(w is None for w in weights):
+        fusion = inverse_variance_weights(weights, [t.h for t in terms], unit)
+        weights = list(fusion.weights)
+    elif not np.isclose(sum(weights), 1.0, atol=1e-9):
+        raise InputError("weights", "weights that sum to 1", sum(weights))
+    weighted = [
+        SourceTerm(t.model, t.scale, t.h, t.s, float(w), t.available, t.name)
+        for t, w in zip(terms, weights, strict=True)
+    ]
+    return weighted, [float(w) for w in weights], fusion, unit
 
 
 @dataclass
@@ -278,10 +317,7 @@ def learn_from_records(
         box = output_box(route, route[0], names=names, **bounds)
         lim_kw = dict(max_shift=max_shift, start=route[0], names=names, **bounds)
         constrain_shift(target, route, np.zeros_like(route), target.dt, **lim_kw)
-    weights = [None] * len(records) if weights is None else list(weights)
-    if len(weights) != len(records):
-        raise InputError("weights", f"{len(records)} weights, one per record", len(weights))
-    terms, scales, unit, rec_refs = [], [], [], []
+    terms, scales, rec_refs = [], [], []
     for k, rec in enumerate(records):
         where = f"record {k} ({rec.vehicle})"
         if rec.vehicle not in models:
@@ -290,9 +326,9 @@ def learn_from_records(
             )
         if not np.isclose(rec.dt, target.dt, rtol=1e-6):
             raise InputError(f"{where}: dt", f"the route's dt = {target.dt} s", rec.dt)
-        if rec.ref.shape[0] < N:
-            raise InputError(f"{where}: samples", f"at least the route's {N}", rec.ref.shape[0])
-        ref, pos, shift = rec.ref[:N], rec.pos[:N], rec.shift[:N]
+        if rec.route.shape[0] < N:
+            raise InputError(f"{where}: samples", f"at least the route's {N}", rec.route.shape[0])
+        ref, pos, shift = rec.route[:N], rec.pos[:N], rec.shift[:N]
         blank = ~np.all(np.isfinite(np.hstack([ref, pos, shift])).reshape(N, 3, 3), axis=(0, 1))
         model = models[rec.vehicle]
         for i in np.flatnonzero(blank):
@@ -317,19 +353,9 @@ def learn_from_records(
         scales.append(lam)
         terms.append(SourceTerm(model, lam, ref - pos, shift, 1.0, None, f"record{k}"))
         rec_refs.append(ref)
-        unit.append(
-            design_term(law, target, model, lam, weight=1.0, q=q, inverse_weights=inverse_weights)
-        )
-    fusion = None
-    if any(w is None for w in weights):
-        fusion = inverse_variance_weights(weights, [t.h for t in terms], unit)
-        weights = list(fusion.weights)
-    elif not np.isclose(sum(weights), 1.0, atol=1e-9):
-        raise InputError("weights", "weights that sum to 1", sum(weights))
-    terms = [
-        SourceTerm(t.model, t.scale, t.h, t.s, w, None, t.name)
-        for t, w in zip(terms, weights, strict=True)
-    ]
+    terms, weights, fusion, unit = weigh_terms(
+        law, target, terms, weights, q=q, inverse_weights=inverse_weights, what="record"
+    )
     learned, choice = learn_filtered(
         law,
         target,
@@ -347,11 +373,11 @@ def learn_from_records(
         constrained = constrain_shift(target, route, learned.raw, target.dt, **lim_kw)
         learned.shift = constrained.shift
         if constrained.solver.status != "not needed":
-            learned.warnings.append(
+            learned.warnings += (
                 f"target: the shift was projected onto the bounds by a QP "
                 f"({constrained.active_samples + constrained.output_active_samples} active "
                 f"bound samples, nominal tracking cost {constrained.cost_unconstrained:.3g} -> "
-                f"{constrained.cost_constrained:.3g} m^2)"
+                f"{constrained.cost_constrained:.3g} m^2)",
             )
     dev = route - route[0]
     e_with = dev - target.discrete.run(dev + learned.shift)

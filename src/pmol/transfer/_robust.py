@@ -51,7 +51,7 @@ from pmol.models import VehicleModel
 from pmol.transfer._design import LawFilters, design_term
 from pmol.transfer._fusion import noise_std_estimate
 from pmol.transfer._guard import CHATTER_FRACTION, assess_shift
-from pmol.transfer._laws import LearnedShift, SourceTerm, learn_shift
+from pmol.transfer._laws import LearnedShift, SourceTerm, combine_terms
 from pmol.validate import options_of
 
 #: the robust filter kinds of ``[learning] robust_filter``
@@ -279,7 +279,7 @@ def learn_filtered(
     start: ArrayLike | None = None,
     **fields: Any,
 ) -> tuple[LearnedShift, RobustChoice]:
-    """:func:`~pmol.transfer.learn_shift` with the robust filter of ``kind``.
+    """:func:`~pmol.transfer.combine_terms` with the robust filter of ``kind``.
 
     ``"auto"`` (module doc) learns the shift with no filter, then with low passes
     of falling cutoff, and keeps the first shift that the flyability guard
@@ -316,7 +316,7 @@ def learn_filtered(
     unit, verify = o.unit, o.verify
 
     def learn(choice: RobustChoice) -> LearnedShift:
-        return learn_shift(
+        return combine_terms(
             law,
             learner,
             terms,
@@ -374,7 +374,7 @@ def learn_filtered(
             f"shift within {100 * NOISE_FRACTION:g} % of its bound ({bound:.3g} m)"
         )
         learned = learn(choice)
-        learned.warnings.append(f"{learner_name}: robust filter: {choice.reason}")
+        learned.warnings += (f"{learner_name}: robust filter: {choice.reason}",)
         return learned, choice
     fc = top if fc0 is None else min(top, fc0)
     lowest = min(MIN_CUTOFF_HZ, top / 4.0)  # a trusted band may end below MIN_CUTOFF_HZ
@@ -399,7 +399,7 @@ def learn_filtered(
                     f"passes the flyability guard with margin ({tried} cutoff(s) tried)"
                 )
                 choice.noise_std_m = noise
-                learned.warnings.append(f"{learner_name}: robust filter: {choice.reason}")
+                learned.warnings += (f"{learner_name}: robust filter: {choice.reason}",)
                 return learned, choice
             if choice.kind == "lowpass":
                 break
@@ -409,7 +409,7 @@ def learn_filtered(
         f"to {max(max(n) for n in noise):.3g} m): the last one tried is used"
     )
     choice.noise_std_m = noise
-    learned.warnings.append(f"{learner_name}: robust filter: {choice.reason}")
+    learned.warnings += (f"{learner_name}: robust filter: {choice.reason}",)
     return learned, choice
 
 

@@ -4,7 +4,7 @@ r"""The learning laws sample by sample, for live use, in bounded memory.
 of :func:`pmol.transfer.design_term` (every inverse: causal, stable, ZPETC,
 norm-optimal), one source sample at a time; :class:`StreamingLearner` sums the
 terms, guards against non-finite values and saturates, like
-:func:`~pmol.transfer.learn_shift`. Both give the batch numbers on the same
+:func:`~pmol.transfer.combine_terms`. Both give the batch numbers on the same
 data (the tests check 1e-10 for every inverse at leads 0, 1, 5 and "all").
 
 The API a live node calls
@@ -289,7 +289,7 @@ class StreamingLearner:
         the sources' samples and the shift are zero on the others (default: all).
     post
         A causal filter run on the summed shift before the saturation, as
-        ``learn_shift(post=...)``.
+        ``combine_terms(post=...)``.
     """
 
     def __init__(
@@ -333,7 +333,7 @@ class StreamingLearner:
         learner_name: str = "target",
         post: DiscreteSS | None = None,
     ) -> StreamingLearner:
-        """Design every term as :func:`~pmol.transfer.learn_shift` does.
+        """Design every term as :func:`~pmol.transfer.combine_terms` does.
 
         ``push(k, ...)`` then takes the samples of ``sources[k]``; the design
         warnings (axes not learned, late shifts, preview shortfalls) are in

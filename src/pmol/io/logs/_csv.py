@@ -207,7 +207,7 @@ def _modes(raw: list[str], tt: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, d
 
 
 def import_csv(source: str | os.PathLike, options: ImportOptions) -> LogImport:
-    """Read a CSV log with a column map into a uniform :class:`FlightRecord` (ENU).
+    """Read a CSV log with a column map into a uniform :class:`Flight` (ENU).
 
     Parameters
     ----------

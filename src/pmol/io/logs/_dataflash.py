@@ -228,7 +228,7 @@ def _firmware(msgs: dict) -> str:
 
 
 def import_dataflash(source: str | os.PathLike, options: ImportOptions | None = None) -> LogImport:
-    """Read an ArduCopter DataFlash log into a uniform :class:`FlightRecord` with modes.
+    """Read an ArduCopter DataFlash log into a uniform :class:`Flight` with modes.
 
     Parameters are those of :func:`import_ulog` (``dt`` defaults to the position
     messages' rate; ``setpoint_topic`` and ``require_valid`` are PX4's).

@@ -15,7 +15,7 @@ The CLI's ``--format`` choices come from it. A new format is one new module in
   :func:`~pmol.io.logs.import_csv`.
 
 Each gives a :class:`~pmol.io.LogImport`: a record with per-sample flight modes and
-drop reasons (see :class:`~pmol.io.FlightRecord`) and an :class:`~pmol.io.ImportReport`.
+drop reasons (see :class:`~pmol.io.Flight`) and an :class:`~pmol.io.ImportReport`.
 """
 
 from __future__ import annotations

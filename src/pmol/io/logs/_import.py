@@ -20,7 +20,7 @@ from typing import Any, Literal
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.io._record import FlightRecord
+from pmol.io._record import Flight
 from pmol.io._segments import Drop, Segment
 from pmol.io.logs._resample import Gap, Grid, StreamStats
 from pmol.validate import AXES, sample_period
@@ -72,7 +72,7 @@ class ImportReport:
     modes
         The flight modes over the record, as logged (:class:`ModeSpan`).
     segments
-        The record's segments (:meth:`FlightRecord.segments`).
+        The record's segments (:meth:`Flight.segments`).
     drops
         Per axis: samples kept and samples per :class:`~pmol.io.Drop` reason.
     n_samples, n_interpolated
@@ -212,10 +212,46 @@ class ImportReport:
 
 @dataclass(frozen=True)
 class LogImport:
-    """Result of an import: the record and how it was made."""
+    """Result of an import: the flight and how it was made (:class:`pmol.Result`).
 
-    record: FlightRecord
+    ``ok`` when the flight has at least one segment where the position loop tracked
+    its setpoint (something to identify or learn from); ``warnings`` are the report's.
+    """
+
+    flight: Flight
     report: ImportReport
+
+    @property
+    def dt(self) -> float:
+        """The flight's grid period (s)."""
+        return self.flight.dt
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """What the import lost or assumed (the report's warnings)."""
+        return tuple(self.report.warnings)
+
+    @property
+    def ok(self) -> bool:
+        """True when some samples were position tracking (:attr:`ImportReport.segments`)."""
+        return bool(self.report.segments)
+
+    @property
+    def message(self) -> str:
+        """One line: the log, its samples and segments, or why there is nothing to use."""
+        r = self.report
+        what = f"{Path(str(r.source)).name} ({r.format}): {r.n_samples} samples at {r.dt:g} s"
+        if not self.ok:
+            return f"{what}; no segment where the position loop tracked its setpoint"
+        return f"{what}, {len(r.segments)} tracked segment(s), {len(self.warnings)} warning(s)"
+
+    def plot(self, **kwargs: Any):
+        """The flight's figure (:meth:`pmol.Flight.plot`)."""
+        return self.flight.plot(**kwargs)
+
+    def to_frame(self):
+        """The flight's table (:meth:`pmol.Flight.to_frame`)."""
+        return self.flight.to_frame()
 
 
 def mode_spans(
@@ -261,7 +297,7 @@ class ImportOptions:
         The route as a function of ``t`` (s since log start) returning (N, 3) ENU m;
         default: the setpoint itself (``shift = 0``), or a CSV's ``ref_*`` columns.
     vehicle, scale, start, origin
-        Record fields (:class:`~pmol.io.FlightRecord`); ``vehicle`` defaults to the
+        Record fields (:class:`~pmol.io.Flight`); ``vehicle`` defaults to the
         file's stem.
     setpoint_topic, require_valid
         PX4 ULog only: ``"auto"`` or one of ``SETPOINT_TOPICS``
@@ -383,10 +419,10 @@ def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImp
     if bad.any():  # pragma: no cover - a bug in an importer, not user input
         i, j = np.argwhere(bad)[0]
         raise AssertionError(f"sample {i} axis {AXES[j]} has no value and no drop reason")
-    record = FlightRecord.from_arrays(
+    record = Flight.from_arrays(
         t=t,
         dt=grid.dt,
-        ref=route,
+        route=route,
         setpoint=setpoint,
         pos=pos,
         vehicle=facts.default_vehicle if options.vehicle is None else options.vehicle,
@@ -423,7 +459,7 @@ def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImp
     record = record._replace(meta={"import": report.to_dict()})
     for w in facts.warnings:
         warnings.warn(f"{Path(source).name}: {w}", LogImportWarning, stacklevel=3)
-    return LogImport(record=record, report=report)
+    return LogImport(flight=record, report=report)
 
 
 def file_size(source: Any) -> int | None:

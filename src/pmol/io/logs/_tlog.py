@@ -132,7 +132,7 @@ def _modes(msgs: dict, sysid: int, offset: float, t0: float, t: np.ndarray, drop
 
 
 def import_tlog(source: str | os.PathLike, options: ImportOptions | None = None) -> LogImport:
-    """Read a MAVLink tlog into a uniform :class:`FlightRecord` (ENU) with modes.
+    """Read a MAVLink tlog into a uniform :class:`Flight` (ENU) with modes.
 
     Parameters are those of :func:`import_ulog` (``setpoint_topic`` and ``require_valid``
     are PX4's).

@@ -1,4 +1,4 @@
-"""Import a PX4 flight log (ULog) as a :class:`~pmol.io.FlightRecord`.
+"""Import a PX4 flight log (ULog) as a :class:`~pmol.io.Flight`.
 
 Needs the optional package ``pyulog`` (extra ``pmol[logs]``).
 
@@ -393,7 +393,7 @@ def _firmware(ulog: Any) -> str:
 
 
 def import_ulog(source: str | os.PathLike | Any, options: ImportOptions | None = None) -> LogImport:
-    """Read a PX4 ULog and resample it to a uniform :class:`FlightRecord` (ENU) with modes.
+    """Read a PX4 ULog and resample it to a uniform :class:`Flight` (ENU) with modes.
 
     Parameters
     ----------
@@ -409,7 +409,7 @@ def import_ulog(source: str | os.PathLike | Any, options: ImportOptions | None =
     Returns
     -------
     LogImport
-        ``.record`` (``mode``, ``drop``; ``meta["import"]`` holds
+        ``.flight`` (``mode``, ``drop``; ``meta["import"]`` holds
         ``report.to_dict()``) and ``.report``.
 
     Raises

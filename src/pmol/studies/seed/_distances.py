@@ -117,7 +117,7 @@ def fit_segment_time(
         r = Route(src_wp.tolist(), "step", float(T), ref.get("final_hold", 3.0)).sample(
             scenario["dt"]
         )
-        pos = model.discrete.run(r.positions - r.origin) + r.origin
+        pos = model.discrete.run(r.positions - r.start) + r.start
         return path_distance(training_path, pos)
 
     coarse = np.arange(0.3, 3.0001, 0.1) if grid is None else np.asarray(grid)
@@ -148,9 +148,9 @@ class SearchPoint:
 
 
 def _overshoot(flight, step_to: np.ndarray, segment_time: float) -> float:
-    d = step_to - flight.origin
+    d = step_to - flight.start
     n = min(int(round(2 * segment_time / flight.dt)), flight.pos.shape[0])
-    along = (flight.pos[:n] - flight.origin) @ (d / np.linalg.norm(d))
+    along = (flight.pos[:n] - flight.start) @ (d / np.linalg.norm(d))
     return float(along.max() - np.linalg.norm(d))
 
 

@@ -128,12 +128,12 @@ def overlay_figures(cmp: SeedComparison, rows: list[StudyRow]) -> dict[str, Any]
             {
                 "title": "Training UAV reference (Sec. III)",
                 "seed": f2["Test reference for Training UAV"],
-                "curves": [("pmol route", iii.result.sources[0].ref, "#2e933c", "-")],
+                "curves": [("pmol route", iii.result.sources[0].route, "#2e933c", "-")],
             },
             {
                 "title": "Target UAV reference (Sec. III)",
                 "seed": f2["Test reference for Target UAV"],
-                "curves": [("pmol route", iii.result.target.ref, COLORS["target"], "-")],
+                "curves": [("pmol route", iii.result.target.route, COLORS["target"], "-")],
             },
         ]
     out = {"seed_fig5_overlay": fig5}

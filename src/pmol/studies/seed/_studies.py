@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from pmol.scenario import RunResult, parse_scenario, run_scenario
+from pmol.signals import rms_error
 
 _A = {"num": [16.0], "den": [1.0, 2.96, 16.0]}  # training: wn 4, zeta 0.37
 _B = {"num": [36.0], "den": [1.0, 7.2, 36.0]}  # target: wn 6, zeta 0.6
@@ -111,10 +112,10 @@ def overshoot(flight, first_waypoint, segment_time: float) -> tuple[float, float
     largest position along it within the first two segments (the response of a
     step overshoots after the segment ends on a smooth route).
     """
-    d = np.asarray(first_waypoint, dtype=float) - flight.origin
+    d = np.asarray(first_waypoint, dtype=float) - flight.start
     step = float(np.linalg.norm(d))
     n = min(int(round(2 * segment_time / flight.dt)), flight.pos.shape[0])
-    along = (flight.pos[:n] - flight.origin) @ (d / step)
+    along = (flight.pos[:n] - flight.start) @ (d / step)
     peak = float(along.max())
     return peak / step, peak - step
 
@@ -165,9 +166,9 @@ def reproduce_seed(
                         src_peak,
                         tgt_os,
                         tgt_os0,
-                        res.target.rms_error,
-                        res.target.rms_error_from_t1,
-                        res.target_nolearn.rms_error,
+                        rms_error(res.target.error),
+                        rms_error(res.target.error, 1),
+                        rms_error(res.target_nolearn.error),
                         float(np.abs(res.target.shift).max()),
                         res.convergence.value,
                         res,
