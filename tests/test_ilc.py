@@ -285,7 +285,7 @@ def test_norm_optimal_converges_monotonically_with_mismatch_and_noise(nominal, t
         check_samples=150,
     )
     # the designer's check (nominal model + 30 % uncertainty above 2 Hz) holds
-    assert res.warnings == []
+    assert res.warnings == ()
     conv = res.convergence
     assert conv.asymptotic and conv.monotonic and conv.robust_holds
     # observed: each trial's true error below the last, within the noise (0.1 x 2 mm)

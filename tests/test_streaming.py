@@ -153,7 +153,7 @@ def test_streaming_equals_batch_for_every_inverse_and_lead(flown, key, inverse, 
     scale = max(1.0, float(np.abs(batch.shift).max()))
     np.testing.assert_allclose(got, batch.shift, rtol=0, atol=1e-10 * scale)
     assert live.saturated_samples == batch.saturated_samples
-    assert live.warnings == batch.warnings
+    assert tuple(live.warnings) == batch.warnings
     if lead == "all":  # the recorded terms keep their record and emit at finish
         assert any(k.endswith("record") for k in live.buffer_sizes())
 
@@ -208,7 +208,7 @@ def test_streaming_with_a_missing_axis_and_a_causal_post_filter_equals_batch():
         )
         got = _stream(live, [(h, s)], [lead], len(rd))
         np.testing.assert_allclose(got, batch.shift, rtol=0, atol=1e-10)
-        assert live.warnings == batch.warnings
+        assert tuple(live.warnings) == batch.warnings
 
 
 def test_streaming_leads_are_checked_and_all_means_recorded():

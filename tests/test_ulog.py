@@ -425,7 +425,7 @@ def test_synthetic_dt_and_ref_arguments():
     out = quiet(fake_log(), dt=0.2, ref=lambda t: np.zeros((t.size, 3)), vehicle="x500")
     rec = out.flight
     assert out.report.dt_source == "argument" and rec.n_samples == 16 and rec.vehicle == "x500"
-    np.testing.assert_array_equal(rec.ref, 0.0)
+    np.testing.assert_array_equal(rec.route, 0.0)
     np.testing.assert_array_equal(rec.shift[rec.kept], rec.setpoint[rec.kept])
     with pytest.raises(InputError, match="dt"):
         import_ulog(fake_log(), ImportOptions(dt=0.0))

@@ -19,7 +19,8 @@ identified model, a log import, a guard's verdict, a study, ...) satisfies
 
 :func:`frame` builds the frame from named columns, :func:`series_figure` the figure of
 per-axis time series and :func:`message_figure` the figure of a message;
-:func:`check_result` says what a type lacks of the protocol.
+:func:`check_result` says what a type lacks of the protocol; :class:`ResultBase` gives a
+result type its ``plot()`` and ``to_frame()`` from a ``_figure()`` and ``_columns()``.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ __all__ = [
     "one_line",
     "check_result",
     "PROTOCOL",
+    "ResultBase",
 ]
 
 #: the names of the protocol: attributes, then methods
@@ -156,7 +158,8 @@ def safe_figure(draw: Callable[[], Any], what: str):
 
 
 def frame(columns: Mapping[str, Any], *, attrs: Mapping[str, Any] | None = None, what: str = ""):
-    """A :class:`pandas.DataFrame` of named columns (equal lengths), ``attrs`` attached.
+    """A :class:`pandas.DataFrame` of named columns (equal lengths; a scalar is one row,
+    a row of a 2-D array one cell), ``attrs`` attached.
 
     Raises
     ------
@@ -167,7 +170,15 @@ def frame(columns: Mapping[str, Any], *, attrs: Mapping[str, Any] | None = None,
         import pandas as pd
     except ImportError as exc:
         raise OptionalDependencyError("pandas", "frame", what or "to_frame") from exc
-    df = pd.DataFrame({k: np.asarray(v) if np.ndim(v) else [v] for k, v in columns.items()})
+    cols: dict[str, Any] = {}
+    for k, v in columns.items():
+        if isinstance(v, np.ndarray):
+            cols[k] = v if v.ndim == 1 else list(v)
+        elif isinstance(v, (list, tuple)):
+            cols[k] = list(v)
+        else:
+            cols[k] = [v]
+    df = pd.DataFrame(cols)
     if attrs:
         df.attrs.update(dict(attrs))
     return df
@@ -193,3 +204,36 @@ def check_result(obj: Any) -> list[str]:
         if not callable(getattr(obj, n)):
             bad.append(f"{n} is not callable")
     return bad
+
+
+def _flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            out.update(_flat(v, f"{prefix}{k}."))
+        elif v is None or isinstance(v, (str, bool, int, float, np.generic)):
+            out[f"{prefix}{k}"] = v
+        else:
+            out[f"{prefix}{k}"] = repr(v) if not isinstance(v, (list, tuple)) else list(v)
+    return out
+
+
+class ResultBase:
+    """``plot()`` and ``to_frame()`` of a result type, from its ``_figure()`` (default: a
+    figure of its :attr:`message`) and its ``_columns()`` (default: one row of its
+    ``to_dict()``, nested keys joined by dots)."""
+
+    def plot(self):
+        """The result's figure; one that cannot be drawn shows why (:func:`safe_figure`)."""
+        return safe_figure(self._figure, f"the figure of {type(self).__name__}")
+
+    def to_frame(self):
+        """The result's numbers as a pandas DataFrame."""
+        return frame(self._columns(), what=f"{type(self).__name__}.to_frame")
+
+    def _figure(self):
+        return message_figure(one_line(self.message), title=type(self).__name__)
+
+    def _columns(self) -> dict[str, Any]:
+        row = _flat(self.to_dict())  # type: ignore[attr-defined]
+        return {k: [v] for k, v in row.items()}

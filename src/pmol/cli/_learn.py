@@ -332,7 +332,7 @@ def run(args: argparse.Namespace) -> int:
             f"bound {a.field} ({a.bound}) on {a.axis}: predicted {a.peak_before:.4g} m -> "
             f"{a.peak_after:.4g} m against {a.value:.4g} m, {a.active_samples} active samples"
         )
-    for w in notes + res.warnings:
+    for w in [*notes, *res.warnings]:
         print(f"warning: {w}")
     print(f"wrote {args.out} and {report}")
     return 0

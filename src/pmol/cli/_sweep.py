@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         extra=extra,
     )
     print(
-        f"pmol sweep: {spec.name!r}: {s.ok} ok, {s.failed} failed of {spec.n_cases}; "
+        f"pmol sweep: {spec.name!r}: {s.cases_ok} ok, {s.failed} failed of {spec.n_cases}; "
         f"ran {outcome.ran} in {outcome.seconds:.1f} s; wrote {Path(args.out) / 'results'}/ "
         "and summary.md"
     )

@@ -31,6 +31,7 @@ from pmol.identification._quality import (
     sorted_poles,
 )
 from pmol.io import atomic_write_text
+from pmol.results import safe_figure
 from pmol.signals import EXPLAINED_MIN, fit_percent
 from pmol.validate import AXES
 
@@ -233,6 +234,8 @@ class IdentifiedModel:
     u, y, yhat : ndarray
         ``(N, 3)`` setpoint and position (m, one common origin per axis) and
         the model's simulated output (NaN outside the segments).
+
+    ``ok`` when every axis looked at was identified (:class:`pmol.Result`).
     """
 
     axes: dict[str, AxisModel]
@@ -276,9 +279,21 @@ class IdentifiedModel:
         return {a: s.reason for a, s in self.status.items() if not s.identified}
 
     @property
-    def warnings(self) -> list[str]:
+    def warnings(self) -> tuple[str, ...]:
         """Every axis' warnings, prefixed with the axis."""
-        return [f"{a}: {w}" for a, m in self.axes.items() for w in m.warnings]
+        return tuple(f"{a}: {w}" for a, m in self.axes.items() for w in m.warnings)
+
+    @property
+    def ok(self) -> bool:
+        """True when every axis looked at was identified."""
+        return not self.not_identified
+
+    @property
+    def message(self) -> str:
+        """One line: the fit of every identified axis and why the others were not."""
+        parts = [f"{a} fit {m.fit:.1f} %" for a, m in self.axes.items()]
+        parts += [f"{a} not identified ({why})" for a, why in self.not_identified.items()]
+        return f"{self.method} model at dt = {self.dt:g} s: " + "; ".join(parts)
 
     def summary(self) -> str:
         """Per-axis fit, poles, damping and trusted band, or why not, as lines of text."""
@@ -428,9 +443,17 @@ class IdentifiedModel:
         model, the response measured from the data (dots, where the data are
         coherent) and flag resonances outside the trusted band
         (:func:`~pmol.identification.plot_model`). Saves to ``path``
-        (atomically) when given. Returns the matplotlib ``Figure``.
+        (atomically) when given. Returns the matplotlib ``Figure`` (one that cannot be
+        drawn shows why: :func:`pmol.results.safe_figure`).
         """
-        return plot_model(self, path)
+        fig = safe_figure(lambda: plot_model(self), "the figure of the identified model")
+        if path is not None:
+            from pmol.io import atomic_path
+
+            path = Path(path)
+            with atomic_path(path) as tmp:
+                fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110)
+        return fig
 
 
 def _pole_str(p: complex) -> str:

@@ -2,7 +2,7 @@
 
 Trials
     :func:`run_trials` (fly, update the shift, fly again; :class:`TrialOptions`) gives a
-    :class:`TrialsResult`;
+    :class:`TrialsResult` (each trial a :class:`pmol.Flight`: :attr:`TrialsResult.flights`);
     :func:`rms_error`. Constrained trials: :class:`TrialBounds`, :func:`constrained_update`
     (one QP per trial through :func:`pmol.limits.solve_tracking_qp`), :class:`TrialActivity`.
 The laws
@@ -16,11 +16,12 @@ Time-varying models
     :func:`run_ltv_trials`; :func:`rotorpy_linearizer` and :func:`rotorpy_predictor`
     (the RotorPy loop linearised about each trial).
 Convergence
-    :func:`ilc_convergence`: the frequency-domain and lifted conditions of a law on a model.
+    :func:`ilc_convergence` (an :class:`IlcConvergence`): the frequency-domain and lifted
+    conditions of a law on a model.
 """
 
 from pmol.ilc._constrained import TrialActivity, TrialBounds, UpdateOptions, constrained_update
-from pmol.ilc._convergence import ilc_convergence
+from pmol.ilc._convergence import IlcConvergence, ilc_convergence
 from pmol.ilc._gradient import adjoint, hinf_norm, lifted_norm, step_bound
 from pmol.ilc._laws import GAIN_CHECKS, GAINS, KINDS, IlcGains, IlcLaw, block_toeplitz
 from pmol.ilc._ltv import (
@@ -35,6 +36,7 @@ from pmol.ilc._norm_optimal import NormOptimalSolver
 from pmol.ilc._trials import TrialOptions, TrialsResult, run_trials
 
 __all__ = [
+    "IlcConvergence",
     "TrialActivity",
     "TrialBounds",
     "UpdateOptions",

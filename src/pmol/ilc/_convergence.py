@@ -77,13 +77,14 @@ from pmol.errors import InputError
 from pmol.ilc._laws import IlcLaw, block_toeplitz
 from pmol.lti import channel_groups, frequency_grid
 from pmol.models import UncertaintyWeight, VehicleModel
+from pmol.results import ResultBase
 
 #: values within TOL of 1 count as holding (marginal, see the module doc)
 TOL = 1e-9
 
 
 @dataclass(frozen=True)
-class IlcConvergence:
+class IlcConvergence(ResultBase):
     """Convergence conditions of one law on one plant (see the module doc).
 
     Attributes
@@ -135,6 +136,46 @@ class IlcConvergence:
     gain: NDArray[np.float64]
     robust_gain: NDArray[np.float64] | None
     notes: tuple[str, ...] = ()
+
+    @property
+    def dt(self) -> None:
+        """None: conditions on the trial map, no time series."""
+        return None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The conditions that fail, in words (:meth:`failures`)."""
+        return tuple(self.failures())
+
+    @property
+    def ok(self) -> bool:
+        """True when every condition checked holds."""
+        return not self.failures()
+
+    @property
+    def message(self) -> str:
+        """One line: the quantities against 1, or the first condition that fails."""
+        if not self.ok:
+            return self.failures()[0]
+        return (
+            f"{self.law} on {self.plant!r}: spectral radius {self.spectral_radius:.3g}, "
+            f"sigma_max {self.sigma_max:.3g}, sup |Q (1 - zPL)| {self.hinf:.3g} (all < 1)"
+        )
+
+    def _figure(self):
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(6.0, 3.4), layout="constrained")
+        ax = fig.add_subplot()
+        ax.semilogx(self.f_hz, self.gain, label="|Q (1 - zPL)|")
+        if self.robust_gain is not None:
+            ax.semilogx(self.f_hz, self.robust_gain, label="robust")
+        ax.axhline(1.0, color="k", lw=0.8, ls="--")
+        ax.set_xlabel("f (Hz)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(self.message[:100], fontsize=9)
+        return fig
 
     def failures(self) -> list[str]:
         """The conditions that fail, in words (empty when all hold)."""

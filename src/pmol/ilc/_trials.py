@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -40,15 +40,17 @@ from pmol.ilc._constrained import (
 )
 from pmol.ilc._convergence import IlcConvergence, ilc_convergence
 from pmol.ilc._laws import IlcGains, IlcLaw
+from pmol.io import Flight
 from pmol.lti import DiscreteSS
 from pmol.models import UncertaintyWeight, VehicleModel
 from pmol.references import SampledRoute
+from pmol.results import safe_figure
 from pmol.signals import rms_error
-from pmol.sim import measure
+from pmol.sim import flight_on, measure
 from pmol.validate import options_of
 
 #: ``fly(setpoint_dev (N, 3)) -> pos_dev (N, 3)``, both in m, deviations from the start point
-Flight = Callable[[NDArray[np.float64]], ArrayLike]
+FlyFunction = Callable[[NDArray[np.float64]], ArrayLike]
 
 
 @dataclass
@@ -90,6 +92,11 @@ class TrialsResult:
         active samples, peak, violation on the flown trial, QP status), with ``bounds``.
     probe_flights
         Extra flights the law made (``"model-free"``: 2 per trial), not counted as trials.
+    vehicle
+        The name of the vehicle flown (its nominal model's), for :attr:`flights`.
+
+    ``ok`` when the error (from ``t_1``) of the last trial is no larger than the first's
+    and every bound held on the flown trials (:class:`pmol.Result`).
     """
 
     law: IlcLaw
@@ -105,15 +112,57 @@ class TrialsResult:
     no_learning_rms_from_t1: float | None
     noise_std: float
     convergence: IlcConvergence | None
-    warnings: list[str] = field(default_factory=list)
+    warnings: tuple[str, ...] = ()
     bounds: TrialBounds | None = None
     constraints: ConstraintLog | None = None
     probe_flights: int = 0
+    vehicle: str = "vehicle"
+
+    def __post_init__(self) -> None:
+        self.warnings = tuple(self.warnings)
 
     @property
     def trials(self) -> int:
         """Number of trials flown."""
         return int(self.rms.size)
+
+    @property
+    def flights(self) -> tuple[Flight, ...]:
+        """Every trial as a :class:`pmol.Flight` (deviations from the start point: the
+        route starts at 0; ``measured`` is what the law learned from)."""
+        route = SampledRoute(self.reference, self.dt, np.zeros(3))
+        return tuple(
+            flight_on(
+                route,
+                self.reference - e,
+                s,
+                vehicle=self.vehicle,
+                measured=self.reference - m,
+                label=f"trial {j}",
+            )  # fmt: skip
+            for j, (e, m, s) in enumerate(zip(self.errors, self.measured, self.shifts, strict=True))
+        )
+
+    @property
+    def ok(self) -> bool:
+        """True when the last trial's error (from ``t_1``) is no larger than the first's
+        and no bound was violated on a flown trial."""
+        held = self.constraints is None or self.constraints.worst_violation() <= 0
+        return bool(self.rms_from_t1[-1] <= self.rms_from_t1[0]) and held
+
+    @property
+    def message(self) -> str:
+        """One line: the trials, the law and the error from the first trial to the last."""
+        a, b = float(self.rms_from_t1[0]), float(self.rms_from_t1[-1])
+        text = (
+            f"{self.trials} trial(s) of {self.law.kind} ILC: RMS error from t_1 "
+            f"{a:.4g} -> {b:.4g} m"
+        )
+        if self.constraints is not None and self.constraints.worst_violation() > 0:
+            text += f"; a bound was violated by {self.constraints.worst_violation():.3g}"
+        elif b > a:
+            text += ": the error grew"
+        return text
 
     def relative(self) -> NDArray[np.float64]:
         """``rms_from_t1`` over the no-learning one (needs a no-learning flight)."""
@@ -169,7 +218,11 @@ class TrialsResult:
         return self.constraints.to_frame()
 
     def plot(self, ax: Any = None) -> Any:
-        """Error per trial on a log scale; returns the matplotlib ``Figure``."""
+        """Error per trial on a log scale; returns the matplotlib ``Figure`` (one that
+        cannot be drawn shows why: :func:`pmol.results.safe_figure`)."""
+        return safe_figure(lambda: self._figure(ax), "the figure of the ILC trials")
+
+    def _figure(self, ax: Any) -> Any:
         from matplotlib.figure import Figure
 
         if ax is None:
@@ -208,7 +261,7 @@ def _as_route(ref: Any, dt: float) -> NDArray[np.float64]:
     return r
 
 
-def _as_flight(fly: Any) -> Flight:
+def _as_fly(fly: Any) -> FlyFunction:
     if isinstance(fly, VehicleModel):
         return fly.discrete.run
     if isinstance(fly, DiscreteSS):
@@ -227,10 +280,10 @@ def _as_entry_flight(fly: Any, entry: str) -> Callable[[NDArray, NDArray], Array
     if entry not in ENTRIES:
         raise InputError("entry", f"one of {list(ENTRIES)}", entry)
     if entry == "setpoint":
-        f = _as_flight(fly)
+        f = _as_fly(fly)
         return lambda r, s: f(r + s)
     if isinstance(fly, tuple) and len(fly) == 2:  # (Gr, Gu) of the truth
-        gr, gu = (_as_flight(g) for g in fly)
+        gr, gu = (_as_fly(g) for g in fly)
         return lambda r, s: np.asarray(gr(r)) + np.asarray(gu(s))
     if not callable(fly):
         raise InputError("fly", "fly(setpoint_dev, input) -> pos_dev, or a pair (Gr, Gu)", fly)
@@ -282,7 +335,7 @@ class TrialOptions:
 
 
 def run_trials(
-    fly: Flight | VehicleModel,
+    fly: FlyFunction | VehicleModel,
     model: VehicleModel,
     ref: ArrayLike | SampledRoute,
     options: TrialOptions | None = None,
@@ -514,4 +567,5 @@ def run_trials(
         bounds=bounds,
         constraints=log,
         probe_flights=ilc.rollouts * (trials if final_update else trials - 1),
+        vehicle=getattr(model, "name", "vehicle"),
     )

@@ -314,6 +314,7 @@ def constrain_shift(
         if box is None
         else output_activity(box, y_hat, predicted_outputs(P, ref, shift, start)),
         output_bounds={} if box is None else {k: v.tolist() for k, v in box.given.items()},
+        dt=float(dt),
     )
 
 

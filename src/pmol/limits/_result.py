@@ -14,6 +14,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pmol.errors import InputError, OptionalDependencyError
+from pmol.results import safe_figure, series_figure
+
+#: how far (m) a predicted output may go beyond its bound and still count as within
+OUTPUT_SLACK = 1e-6
 
 
 @dataclass(frozen=True)
@@ -155,6 +159,48 @@ class ConstrainedShift:
     limits: dict[str, float | None] = field(default_factory=dict)
     outputs: tuple[OutputActivity, ...] = ()
     output_bounds: dict[str, list[float]] = field(default_factory=dict)
+    dt: float | None = None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The solver's notes, an inaccurate solve, and output bounds the prediction
+        still leaves (by more than :data:`OUTPUT_SLACK` m)."""
+        out = list(self.solver.notes)
+        if "inaccurate" in str(self.solver.status):
+            out.append(
+                f"the limits QP ended {self.solver.status!r}: the limits are met on the "
+                "setpoint (repaired), the shift may be short of optimal"
+            )
+        out += [
+            f"the predicted {a.axis} goes {a.excess_after:.3g} m beyond {a.field} {a.value:.4g} m"
+            for a in self.outputs
+            if a.excess_after > OUTPUT_SLACK
+        ]
+        return tuple(out)
+
+    @property
+    def ok(self) -> bool:
+        """True when the predicted flight stays within every output bound (the setpoint
+        limits always hold: the solver's result is checked and repaired)."""
+        return all(a.excess_after <= OUTPUT_SLACK for a in self.outputs)
+
+    @property
+    def message(self) -> str:
+        """One line: the solver, the active samples and the nominal tracking cost."""
+        head = "shift within its limits" if self.ok else "output bounds not met"
+        return (
+            f"{head}: {self.solver.solver} {self.solver.status}, {self.active_samples} active "
+            f"limit samples, {self.output_active_samples} active output-bound samples, nominal "
+            f"tracking cost {self.cost_unconstrained:.3g} -> {self.cost_constrained:.3g} m^2"
+        )
+
+    def plot(self):
+        """The constrained shift per axis."""
+        t = np.arange(self.shift.shape[0]) * (self.dt or 1.0)
+        return safe_figure(
+            lambda: series_figure(t, {"shift": self.shift}, title=self.message),
+            "the constrained shift",
+        )
 
     @property
     def output_active_samples(self) -> int:

@@ -48,6 +48,7 @@ from pmol.limits._solve import (
     solve_checked,
 )
 from pmol.lti import DiscreteSS, check_dt
+from pmol.results import safe_figure
 from pmol.validate import options_of, sample_period
 
 
@@ -85,11 +86,30 @@ class TrackingSolution:
     activity: tuple[BoundActivity, ...]
     solver: SolverInfo
     notes: tuple[str, ...] = field(default=())
+    dt: float | None = None
 
     @property
     def active_samples(self) -> int:
         """Bound-channel-samples active, summed."""
         return sum(a.active_samples for a in self.activity)
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The solver's notes."""
+        return tuple(self.notes)
+
+    @property
+    def ok(self) -> bool:
+        """True when the solver's status is a solve (the bounds are checked and repaired)."""
+        return self.solver.status not in INFEASIBLE
+
+    @property
+    def message(self) -> str:
+        """One line: the solver, its status, the active samples and the objective."""
+        return (
+            f"tracking QP: {self.solver.solver} {self.solver.status}, {self.active_samples} "
+            f"active bound samples, objective {self.objective:.4g} m^2"
+        )
 
     def to_frame(self):
         """The activity as a pandas DataFrame (one row per bound and channel)."""
@@ -99,20 +119,24 @@ class TrackingSolution:
             raise OptionalDependencyError("pandas", "frame", "TrackingSolution.to_frame") from exc
         return pd.DataFrame([a.__dict__ for a in self.activity])
 
-    def plot(self, dt: float, ax: Any = None) -> Any:
-        """Shift and predicted outputs against time (``dt`` in s); returns the axes."""
+    def plot(self, ax: Any = None) -> Any:
+        """Shift and predicted outputs against time; returns the matplotlib ``Figure``
+        (one that cannot be drawn shows why: :func:`pmol.results.safe_figure`)."""
+        return safe_figure(lambda: self._figure(ax), "the figure of the tracking QP")
+
+    def _figure(self, ax: Any) -> Any:
         from matplotlib.figure import Figure
 
         if ax is None:
             ax = Figure(figsize=(6.0, 3.6), layout="constrained").subplots()
-        t = np.arange(self.shift.shape[0]) * dt
+        t = np.arange(self.shift.shape[0]) * (self.dt or 1.0)
         for j in range(self.outputs.shape[1]):
             ax.plot(t, self.outputs[:, j], label=f"y[{j}] predicted")
         for j in range(self.shift.shape[1]):
             ax.plot(t, self.shift[:, j], "--", label=f"s[{j}]")
-        ax.set_xlabel("t (s)")
+        ax.set_xlabel("t (s)" if self.dt else "sample")
         ax.legend()
-        return ax
+        return ax.figure
 
 
 def tracking_objective(
@@ -319,7 +343,7 @@ def solve_tracking_qp(
         excess_before_repair=stats.excess if np.isfinite(stats.excess) else None,
         notes=tuple(stats.notes),
     )
-    return TrackingSolution(shift, outputs, info.objective, activity, info, info.notes)
+    return TrackingSolution(shift, outputs, info.objective, activity, info, info.notes, float(dt))
 
 
 @dataclass(frozen=True, eq=False)

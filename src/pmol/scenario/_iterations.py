@@ -163,7 +163,7 @@ def iterate(
         final_update=False,  # nothing flies after the last trial
         **opts,
     )
-    res.warnings.extend(guard_notes)
+    res.warnings += tuple(guard_notes)
     last = len(res.rms) - 1
     pos = ref.positions - res.errors[last]
     meas = ref.positions - res.measured[last]

@@ -82,7 +82,7 @@ class RunResult:
     learned: LearnedShift
     relay: dict[int, LearnedShift]
     convergence: ConvergenceReport
-    warnings: list[str] = field(default_factory=list)
+    warnings: tuple[str, ...] = ()
     weights: list[float] = field(default_factory=list)
     fusion: FusionReport | None = None
     identified: dict[str, IdentifiedModel] = field(default_factory=dict)
@@ -90,6 +90,38 @@ class RunResult:
     constrained: ConstrainedShift | None = None
     robust: dict[str, Any] = field(default_factory=dict)
     guard: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.warnings = tuple(self.warnings)
+
+    @property
+    def dt(self) -> float:
+        """The scenario's sample period (s)."""
+        return self.scenario.dt
+
+    @property
+    def ok(self) -> bool:
+        """True when learning lowered the target's RMS error and every learned shift passed
+        the flyability guard (a shift flown with ``guard="warn"`` past it is not ok)."""
+        return bool(self.improvement < 1.0) and all(g.ok for g in self.guard.values())
+
+    @property
+    def message(self) -> str:
+        """One line: the target's RMS error with and without learning."""
+        e1, e0 = rms_error(self.target.error), rms_error(self.target_nolearn.error)
+        text = (
+            f"scenario {self.scenario.name!r}: target RMS error {e1:.4g} m with learning, "
+            f"{e0:.4g} m without ({100 * self.improvement:.3g} %)"
+        )
+        refused = [name for name, g in self.guard.items() if not g.ok]
+        if refused:
+            text += f"; flown past the flyability guard: {', '.join(refused)}"
+        return text
+
+    def plot(self):
+        """The target's flight with learning against without (:meth:`pmol.Flight.plot`);
+        :mod:`pmol.reports` draws the run's report figures."""
+        return self.target.plot(compare=self.target_nolearn, title=self.message)
 
     @property
     def improvement(self) -> float:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pmol.errors import InputError, OptionalDependencyError, PmolError
+from pmol.results import ResultBase
 from pmol.scenario import run_scenario
 from pmol.studies._batch import batchable, group_key, run_fleet
 from pmol.studies._store import METRIC_COLUMNS, ResultStore, column_type, finite_or_none
@@ -161,8 +162,9 @@ def _predict(sc: Any) -> float | None:
 
 # -- the client side ----------------------------------------------------------------------------
 @dataclass
-class SweepOutcome:
-    """What a call of :func:`run_sweep` did."""
+class SweepOutcome(ResultBase):
+    """What a call of :func:`run_sweep` did (:class:`pmol.Result`: ``ok`` when no case
+    failed or was lost)."""
 
     cases: int
     skipped: int
@@ -177,7 +179,36 @@ class SweepOutcome:
 
     @property
     def rate(self) -> float:
+        """Cases run per second."""
         return self.ran / self.seconds if self.seconds > 0 else float("nan")
+
+    @property
+    def dt(self) -> None:
+        """None: cases, not a time series."""
+        return None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Cases that failed or were lost (their errors are in the store)."""
+        out = [f"{self.failed} case(s) failed"] if self.failed else []
+        return tuple(out + ([f"{self.lost} case(s) lost"] if self.lost else []))
+
+    @property
+    def ok(self) -> bool:
+        """True when no case failed or was lost."""
+        return self.failed == 0 and self.lost == 0
+
+    @property
+    def message(self) -> str:
+        """One line: the cases run, skipped and failed, and the rate."""
+        return (
+            f"{self.ran} of {self.cases} case(s) run ({self.skipped} already done), "
+            f"{self.failed} failed, {self.lost} lost, {self.rate:.3g} cases/s ({self.mode})"
+        )
+
+    def to_dict(self) -> dict:
+        """The counts and times."""
+        return dict(self.__dict__, rate=self.rate)
 
 
 class Progress:

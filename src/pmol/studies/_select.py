@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
+from pmol.results import ResultBase
 from pmol.scenario import IterationsSpec, Scenario, TruthSpec, parse_scenario, run_scenario
 from pmol.signals import rms_error
 from pmol.transfer import apply_term, convergence_check
@@ -57,8 +58,9 @@ _NOISE_SEED = 20190  # the prediction is deterministic
 
 
 @dataclass(frozen=True)
-class Prediction:
-    """The predicted error of a scenario's transfer (m), and its parts."""
+class Prediction(ResultBase):
+    """The predicted error of a scenario's transfer (m), and its parts
+    (:class:`pmol.Result`: ``ok`` when the convergence condition holds)."""
 
     nominal_error_m: float
     noise_error_m: float
@@ -73,7 +75,33 @@ class Prediction:
         u = self.uncertainty_error_m or 0.0
         return float(np.sqrt(self.nominal_error_m**2 + self.noise_error_m**2 + u**2))
 
+    @property
+    def dt(self) -> None:
+        """None: a prediction, no time series."""
+        return None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The convergence condition, when it fails."""
+        if self.convergence_holds:
+            return ()
+        return (f"the convergence condition fails (quantity {self.convergence_value:.4g} >= 1)",)
+
+    @property
+    def ok(self) -> bool:
+        """Whether the convergence condition holds."""
+        return bool(self.convergence_holds)
+
+    @property
+    def message(self) -> str:
+        """One line: the predicted RMS error and its parts."""
+        return (
+            f"predicted RMS error {self.predicted_error_m:.4g} m (nominal "
+            f"{self.nominal_error_m:.4g} m, noise {self.noise_error_m:.4g} m)"
+        )
+
     def to_dict(self) -> dict[str, Any]:
+        """JSON-able summary."""
         return {
             "predicted_error_m": self.predicted_error_m,
             "nominal_error_m": self.nominal_error_m,
@@ -185,8 +213,9 @@ class Candidate:
 
 
 @dataclass
-class Selection:
-    """Candidates ranked by predicted error (best first) and the proposed weights."""
+class Selection(ResultBase):
+    """Candidates ranked by predicted error (best first) and the proposed weights
+    (:class:`pmol.Result`: ``ok`` when some candidate has a prediction)."""
 
     target: str
     candidates: list[Candidate]
@@ -195,7 +224,36 @@ class Selection:
 
     @property
     def ranking(self) -> list[str]:
+        """The candidates' vehicles, best first."""
         return [c.vehicle for c in self.candidates]
+
+    @property
+    def dt(self) -> None:
+        """None: a ranking, no time series."""
+        return None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Candidates that could not be predicted, and why."""
+        return tuple(f"{c.vehicle}: {c.error}" for c in self.candidates if c.prediction is None)
+
+    @property
+    def ok(self) -> bool:
+        """True when some candidate has a prediction."""
+        return any(c.prediction is not None for c in self.candidates)
+
+    @property
+    def message(self) -> str:
+        """One line: the ranking and the weights proposed."""
+        if not self.ok:
+            return f"target {self.target!r}: no candidate could be predicted"
+        w = ", ".join(f"{v} {x:.3g}" for v, x in self.weights().items())
+        return f"target {self.target!r}: sources ranked {', '.join(self.ranking)}; weights {w}"
+
+    def _columns(self) -> dict:
+        rows = [c.to_dict() for c in self.candidates]
+        keys = ("vehicle", "weight", "predicted_error_m", "error")
+        return {k: [r.get(k) for r in rows] for k in keys}
 
     def weights(self) -> dict[str, float]:
         return {c.vehicle: c.weight for c in self.candidates if c.weight > 0}

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from pmol.io import atomic_path, atomic_write_text
+from pmol.results import ResultBase
 
 METRICS = {
     "rms_ratio": "RMS error with / without learning",
@@ -31,13 +32,14 @@ METRICS = {
 
 
 @dataclass
-class SweepSummary:
-    """The numbers of ``summary.md``; ``figures`` are file names in the output directory."""
+class SweepSummary(ResultBase):
+    """The numbers of ``summary.md``; ``figures`` are file names in the output directory
+    (:class:`pmol.Result`: ``ok`` when no case failed; ``cases_ok`` counts the others)."""
 
     name: str
     metric: str
     cases: int
-    ok: int
+    cases_ok: int
     failed: int
     quantiles: dict[str, float]
     per_parameter: dict[str, list[dict[str, Any]]]
@@ -47,6 +49,31 @@ class SweepSummary:
     prediction: dict[str, Any] | None = None
     figures: list[str] = field(default_factory=list)
     guard_refuses: int = 0
+
+    @property
+    def dt(self) -> None:
+        """None: a table over cases."""
+        return None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The failures, each with its count."""
+        return tuple(f"{n} case(s) failed: {why}" for why, n in self.failures)
+
+    @property
+    def ok(self) -> bool:
+        """True when every case ran."""
+        return self.failed == 0
+
+    @property
+    def message(self) -> str:
+        """One line: the cases and the metric's median."""
+        med = self.quantiles.get("p50")
+        at = "" if med is None else f", median {self.metric} {med:.4g}"
+        return f"sweep {self.name!r}: {self.cases_ok} of {self.cases} case(s) ok{at}"
+
+    def _columns(self) -> dict:
+        return {"quantile": list(self.quantiles), self.metric: list(self.quantiles.values())}
 
 
 def _numeric(s) -> bool:
@@ -186,7 +213,7 @@ def markdown(s: SweepSummary, extra: Sequence[str] = ()) -> str:
     """The text of ``summary.md``."""
     label = METRICS.get(s.metric, s.metric)
     lines = [f"# Sweep {s.name!r}", ""]
-    lines.append(f"{s.cases} cases: {s.ok} ok, {s.failed} failed.")
+    lines.append(f"{s.cases} cases: {s.cases_ok} ok, {s.failed} failed.")
     if s.guard_refuses:
         lines.append(
             f"{s.guard_refuses} of the cases flown have a shift the flyability guard refuses "
@@ -293,7 +320,7 @@ def parameters_figure(s: SweepSummary):
         _style(ax)
         if i == 0:
             ax.legend(fontsize=8, frameon=False)
-    fig.suptitle(f"sweep {s.name!r}: {s.ok} cases", fontsize=10)
+    fig.suptitle(f"sweep {s.name!r}: {s.cases_ok} cases", fontsize=10)
     return fig
 
 
@@ -423,7 +450,7 @@ def write_summary(
     """Write ``summary.md``, ``summary.json`` and the figures into ``out``."""
     out = Path(out)
     s = summarize(df, name=name, params=params, random=random, metric=metric, orders=orders)
-    if figures and s.ok:
+    if figures and s.cases_ok:
         _save(parameters_figure(s), out / "parameters.png")
         _save(distributions_figure(df, s, random), out / "distributions.png")
         s.figures += ["parameters.png", "distributions.png"]

@@ -8,9 +8,9 @@ The law
     and gives a
     :class:`LearnedShift`.
 From records
-    :func:`learn_from_records` (flight records of the sources, an optional route,
-    limits): the whole offline flow; :func:`tracked_part`, :func:`explained_error`,
-    :data:`ROUTE_TOLERANCE`; :func:`weigh_terms` (given or inverse-variance weights).
+    :func:`learn_from_records` (flights of the sources, an optional route, limits): the
+    whole offline flow, an :class:`OfflineLearning`; :func:`tracked_part`,
+    :func:`explained_error`, :data:`ROUTE_TOLERANCE`; :func:`weigh_terms` (given or inverse-variance weights).
 Robust filters
     :func:`learn_filtered` (:data:`KINDS` of Q filter, :class:`RobustChoice`,
     :class:`CausalLowpass`, :func:`explicit_filter`, :func:`noise_level`); fusion of
@@ -48,6 +48,7 @@ from pmol.transfer._laws import (
 from pmol.transfer._offline import (
     ROUTE_TOLERANCE,
     LearningOptions,
+    OfflineLearning,
     explained_error,
     learn_from_records,
     tracked_part,
@@ -65,6 +66,7 @@ from pmol.transfer._robust import (
 from pmol.transfer._streaming import LiveSource, StreamingLearner, StreamingTerm
 
 __all__ = [
+    "OfflineLearning",
     "ConvergenceReport",
     "convergence_check",
     "LAWS",

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.lti import midpoint_grid
+from pmol.results import ResultBase
 from pmol.transfer._design import LawFilters
 
 
@@ -56,8 +57,8 @@ def h2_gain_per_input(filters: LawFilters, points: int = 4096) -> NDArray[np.flo
 
 
 @dataclass(frozen=True)
-class FusionReport:
-    """How the weights were chosen.
+class FusionReport(ResultBase):
+    """How the weights were chosen (:class:`pmol.Result`; always ``ok``).
 
     Attributes
     ----------
@@ -76,7 +77,37 @@ class FusionReport:
     noise_std_m: tuple[tuple[float, float, float], ...]
     variance: tuple[float, ...]
 
+    @property
+    def dt(self) -> None:
+        """None: weights, no time series."""
+        return None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Nothing: the weights are a choice, not a check."""
+        return ()
+
+    @property
+    def ok(self) -> bool:
+        """True: weights were chosen."""
+        return True
+
+    @property
+    def message(self) -> str:
+        """One line: the weights, auto ones marked."""
+        marks = [" (auto)" if a else "" for a in self.auto]
+        w = ", ".join(f"{v:.3g}{m}" for v, m in zip(self.weights, marks, strict=True))
+        return f"weights by inverse variance of each estimate's noise: {w}"
+
+    def _columns(self) -> dict:
+        return {
+            "weight": list(self.weights),
+            "auto": list(self.auto),
+            "variance_m2": list(self.variance),
+        }
+
     def to_dict(self) -> dict:
+        """JSON-able summary (``metrics.json`` ``fusion``)."""
         return {
             "weights": list(self.weights),
             "auto": list(self.auto),

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from pmol.errors import LearningError
 from pmol.limits import OutputBox
 from pmol.models import VehicleModel
+from pmol.results import ResultBase, one_line
 from pmol.validate import AXES
 
 #: a shift chatters when its RMS content above a quarter of the sample rate exceeds this
@@ -117,10 +118,11 @@ def _difference(c: NDArray, start: NDArray, dt: float, order: int) -> NDArray:
 
 
 @dataclass
-class ShiftAssessment:
+class ShiftAssessment(ResultBase):
     """What the guard measured on a shift, and its verdict (see the module doc).
 
-    Lengths in m, speeds in m/s, accelerations in m/s^2.
+    Lengths in m, speeds in m/s, accelerations in m/s^2. ``ok`` when the shift passed
+    every check; ``warnings`` are the failed checks (:class:`pmol.Result`).
     """
 
     samples: int
@@ -170,7 +172,41 @@ class ShiftAssessment:
         """The failed checks with their figures, ``"; "``-separated."""
         return "; ".join(self.problems)
 
-    def message(self, fixes: Sequence[str] = (), where: str = "") -> str:
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The failed checks, with their figures."""
+        return tuple(self.problems)
+
+    @property
+    def message(self) -> str:
+        """One line: the verdict with the shift's size and the predicted error ratio."""
+        if not self.ok:
+            return self.refusal()
+        return (
+            f"the shift is flyable: max |shift| {self.max_abs_shift_m:.4g} m of "
+            f"{self.bound_m:.4g} m, chatter {self.chatter_rms_m:.3g} m RMS, predicted RMS "
+            f"error ratio {self.predicted_ratio:.3g}"
+        )
+
+    def _figure(self):
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(6.5, 3.0), layout="constrained")
+        ax = fig.add_subplot()
+        rows = [
+            ("max |shift| (m)", self.max_abs_shift_m, self.bound_m),
+            ("chatter RMS (m)", self.chatter_rms_m, self.chatter_limit_m),
+            ("predicted RMS error (m)", self.predicted_rms_with_m, self.predicted_rms_without_m),
+        ]
+        y = np.arange(len(rows))
+        ax.barh(y, [r[1] for r in rows], color="#1f5fbf", label="the shift")
+        ax.plot([r[2] for r in rows], y, "k|", ms=18, mew=2, label="limit / without the shift")
+        ax.set_yticks(y, [r[0] for r in rows], fontsize=8)
+        ax.legend(fontsize=8)
+        ax.set_title(one_line(self.message)[:110], fontsize=8)
+        return fig
+
+    def refusal(self, fixes: Sequence[str] = (), where: str = "") -> str:
         """One line: what failed, with the figures, and the fixes."""
         text = f"{where + ': ' if where else ''}the shift is not flyable: {self.problem_text()}"
         if fixes:
@@ -180,7 +216,7 @@ class ShiftAssessment:
     def enforce(self, *, fixes: Sequence[str] = (), where: str = "") -> None:
         """Raise :class:`ShiftRefusedError` naming the problems and ``fixes`` unless :attr:`ok`."""
         if not self.ok:
-            raise ShiftRefusedError(self.message(fixes, where))
+            raise ShiftRefusedError(self.refusal(fixes, where))
 
 
 def assess_shift(

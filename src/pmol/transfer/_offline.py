@@ -41,7 +41,8 @@ from pmol.errors import InputError
 from pmol.io import Flight
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models import VehicleModel
-from pmol.signals import EXPLAINED_MIN, fit_percent
+from pmol.results import ResultBase
+from pmol.signals import EXPLAINED_MIN, fit_percent, rms_error
 from pmol.transfer._design import LawFilters, design_term
 from pmol.transfer._fusion import FusionReport, inverse_variance_weights
 from pmol.transfer._guard import ShiftAssessment, assess_shift
@@ -196,8 +197,9 @@ def weigh_terms(
 
 
 @dataclass
-class OfflineLearning:
-    """The shift learned from records and what it was built from."""
+class OfflineLearning(ResultBase):
+    """The shift learned from records and what it was built from (:class:`pmol.Result`:
+    ``ok`` when the flyability guard passed it; the figure and table are the shift's)."""
 
     learned: LearnedShift
     scales: list[NDArray[np.float64]]
@@ -205,16 +207,50 @@ class OfflineLearning:
     fusion: FusionReport | None
     predicted_error: NDArray[np.float64]
     predicted_error_without: NDArray[np.float64]
-    warnings: list[str] = field(default_factory=list)
+    warnings: tuple[str, ...] = ()
     robust: RobustChoice | None = None
     guard: ShiftAssessment | None = None
     explained: list[float] = field(default_factory=list)
     constrained: Any = None  # the limits QP's ConstrainedShift with output bounds, else None
 
+    def __post_init__(self) -> None:
+        self.warnings = tuple(self.warnings)
+
     @property
     def shift(self) -> NDArray[np.float64]:
         """The shift (N, 3), m."""
         return self.learned.shift
+
+    @property
+    def dt(self) -> float | None:
+        """The shift's sample period (s)."""
+        return self.learned.dt
+
+    @property
+    def ok(self) -> bool:
+        """True when the learned shift is ok and the flyability guard passed it."""
+        return self.learned.ok and (self.guard is None or self.guard.ok)
+
+    @property
+    def message(self) -> str:
+        """One line: the predicted RMS error with and without the shift, or the verdict."""
+        if self.guard is not None and not self.guard.ok:
+            return self.guard.message
+        if not self.learned.ok:
+            return self.learned.message
+        e1, e0 = rms_error(self.predicted_error), rms_error(self.predicted_error_without)
+        return (
+            f"shift from {len(self.scales)} record(s): predicted RMS error {e0:.4g} m without, "
+            f"{e1:.4g} m with it"
+        )
+
+    def plot(self):
+        """The learned shift's figure."""
+        return self.learned.plot()
+
+    def to_frame(self):
+        """The learned shift's table."""
+        return self.learned.to_frame()
 
 
 @dataclass(frozen=True)

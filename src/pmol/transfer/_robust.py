@@ -48,6 +48,7 @@ from scipy import signal
 from pmol.errors import InputError
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, block_diag
 from pmol.models import VehicleModel
+from pmol.results import ResultBase, one_line
 from pmol.transfer._design import LawFilters, design_term
 from pmol.transfer._fusion import noise_std_estimate
 from pmol.transfer._guard import CHATTER_FRACTION, assess_shift
@@ -107,8 +108,8 @@ class CausalLowpass:
 
 
 @dataclass
-class RobustChoice:
-    """The robust filter used, and why.
+class RobustChoice(ResultBase):
+    """The robust filter used, and why (:class:`pmol.Result`; always ``ok``).
 
     Attributes
     ----------
@@ -138,6 +139,27 @@ class RobustChoice:
     reason: str = ""
     noise_std_m: list[list[float]] = field(default_factory=list)
     predicted_noise_rms_m: float | None = None
+
+    @property
+    def dt(self) -> None:
+        """None: a filter choice, no time series."""
+        return None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Nothing: the choice is said in :attr:`message`."""
+        return ()
+
+    @property
+    def ok(self) -> bool:
+        """True: a filter was chosen."""
+        return True
+
+    @property
+    def message(self) -> str:
+        """One line: the filter and why."""
+        cut = "" if self.cutoff_hz is None else f" at {self.cutoff_hz:.3g} Hz"
+        return one_line(f"robust filter {self.kind}{cut}: {self.reason or self.requested}")
 
     def to_dict(self) -> dict:
         """JSON-able summary (``metrics.json`` ``robust_filter``)."""

@@ -23,6 +23,7 @@ from pmol.errors import InputError
 from pmol.io._record import Flight
 from pmol.io._segments import Drop, Segment
 from pmol.io.logs._resample import Gap, Grid, StreamStats
+from pmol.results import frame, safe_figure
 from pmol.validate import AXES, sample_period
 
 FRAME = "ENU (x east, y north, z up), m"
@@ -49,7 +50,8 @@ class ModeSpan:
 
 @dataclass(frozen=True, eq=False)
 class ImportReport:
-    """How a log became a record.
+    """How a log became a flight (:class:`pmol.Result`: ``ok`` when some samples were
+    position tracking; its figure shows the tracked segments).
 
     Attributes
     ----------
@@ -108,6 +110,47 @@ class ImportReport:
     intact_bytes: int | None = None
     notes: dict[str, Any] = field(default_factory=dict)
     frame: str = FRAME
+
+    @property
+    def ok(self) -> bool:
+        """True when some samples were position tracking (:attr:`segments`)."""
+        return bool(self.segments)
+
+    @property
+    def message(self) -> str:
+        """One line: the log, its samples and segments, or why there is nothing to use."""
+        what = f"{Path(str(self.source)).name} ({self.format}): {self.n_samples} samples at "
+        what += f"{self.dt:g} s"
+        if not self.ok:
+            return f"{what}; no segment where the position loop tracked its setpoint"
+        return f"{what}, {len(self.segments)} tracked segment(s), {len(self.warnings)} warning(s)"
+
+    def plot(self):
+        """The tracked segments per axis over the log's time (a figure that cannot be
+        drawn shows why)."""
+        return safe_figure(self._figure, "the figure of the import report")
+
+    def _figure(self):
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(7.0, 2.6), layout="constrained")
+        ax = fig.add_subplot()
+        for seg in self.segments:
+            for ax_name in seg.axes:
+                i = AXES.index(ax_name)
+                ax.plot([seg.t_start, seg.t_end], [i, i], lw=6, solid_capstyle="butt",
+                        color="#1f5fbf")  # fmt: skip
+        ax.set_yticks(range(3), list(AXES))
+        ax.set_xlim(*self.span)
+        ax.set_xlabel("t (s)")
+        ax.set_title(self.message, fontsize=8)
+        return fig
+
+    def to_frame(self):
+        """One row per tracked segment (start, stop, times, mode, axes)."""
+        rows = [s.to_dict() for s in self.segments]
+        keys = list(rows[0]) if rows else ["start", "stop", "t_start", "t_end", "mode", "axes"]
+        return frame({k: [r.get(k) for r in rows] for k in keys}, what="ImportReport.to_frame")
 
     def stream(self, role: str) -> StreamStats:
         """The first stream of ``role`` (``"setpoint"`` or ``"position"``)."""
@@ -233,17 +276,13 @@ class LogImport:
 
     @property
     def ok(self) -> bool:
-        """True when some samples were position tracking (:attr:`ImportReport.segments`)."""
-        return bool(self.report.segments)
+        """True when some samples were position tracking (:attr:`ImportReport.ok`)."""
+        return self.report.ok
 
     @property
     def message(self) -> str:
-        """One line: the log, its samples and segments, or why there is nothing to use."""
-        r = self.report
-        what = f"{Path(str(r.source)).name} ({r.format}): {r.n_samples} samples at {r.dt:g} s"
-        if not self.ok:
-            return f"{what}; no segment where the position loop tracked its setpoint"
-        return f"{what}, {len(r.segments)} tracked segment(s), {len(self.warnings)} warning(s)"
+        """The report's one line (:attr:`ImportReport.message`)."""
+        return self.report.message
 
     def plot(self, **kwargs: Any):
         """The flight's figure (:meth:`pmol.Flight.plot`)."""

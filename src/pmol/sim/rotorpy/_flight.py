@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, ModelError, OptionalDependencyError
+from pmol.results import safe_figure, series_figure
 from pmol.sim.rotorpy._engines import ENGINES, FastEngine, RotorPyEngine
 from pmol.sim.rotorpy._linear import FEEDFORWARDS
 from pmol.sim.rotorpy._setup import VehicleSetup, import_rotorpy, resolve_vehicle
@@ -490,8 +491,27 @@ class RotorPyFlight:
 
     @property
     def ok(self) -> bool:
-        """True when the whole flight was simulated."""
+        """True when the whole flight was simulated (``status`` says what else happened)."""
         return self.status == "ok"
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Samples where a rotor command was clipped (the linear model does not hold)."""
+        n = int(np.count_nonzero(self.saturated))
+        if not n:
+            return ()
+        return (
+            f"rotor speed commands clipped on {n} of {self.t.size} samples: the linear model "
+            "does not hold there",
+        )
+
+    def plot(self) -> Any:
+        """Setpoint and position per axis (a figure that cannot be drawn shows why)."""
+        series = {"setpoint": self.setpoint, "position": self.pos}
+        return safe_figure(
+            lambda: series_figure(self.t, series, title=f"RotorPy {self.vehicle}: {self.message}"),
+            "the figure of the RotorPy flight",
+        )
 
     def raise_for_status(self) -> RotorPyFlight:
         """Return ``self`` if ok, else raise :class:`~pmol.errors.ModelError` with the message."""

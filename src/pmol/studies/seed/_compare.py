@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from pmol.results import ResultBase
 from pmol.scenario import RunResult, parse_scenario, run_scenario
 from pmol.studies.seed._distances import (
     configure,
@@ -27,8 +28,10 @@ from pmol.studies.seed._studies import StudyRow, find_row, study_scenario
 
 
 @dataclass
-class SeedComparison:
-    """pmol against the seed's figure data (see :mod:`pmol.studies.seed`).
+class SeedComparison(ResultBase):
+    """pmol against the seed's figure data (see :mod:`pmol.studies.seed`;
+    :class:`pmol.Result`: ``ok`` when no comparison "does not match", the table is its
+    frame).
 
     Attributes
     ----------
@@ -54,6 +57,38 @@ class SeedComparison:
     search: list[Any]
     best: Any
     table: list[dict[str, Any]]
+
+    @property
+    def dt(self) -> None:
+        """None: a table of comparisons."""
+        return None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The comparisons that do not match, with why."""
+        return tuple(
+            f"study {r['study']}, Fig. {r['figure']}, {r['what']}: does not match ({r['why']})"
+            for r in self.table
+            if r["verdict"] == "does not match"
+        )
+
+    @property
+    def ok(self) -> bool:
+        """True when every comparison matches or is close."""
+        return not self.warnings
+
+    @property
+    def message(self) -> str:
+        """One line: how many comparisons match, are close or do not."""
+        v = [r["verdict"] for r in self.table]
+        return (
+            f"{len(v)} comparisons with the seed's figures: {v.count('matches')} match, "
+            f"{v.count('close')} close, {v.count('does not match')} do not match"
+        )
+
+    def _columns(self) -> dict[str, Any]:
+        keys = ("study", "figure", "what", "seed", "pmol", "distance_m", "verdict", "why")
+        return {k: [r[k] for r in self.table] for k in keys}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able content (``seed_comparison.json``)."""

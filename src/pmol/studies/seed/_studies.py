@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from pmol.results import ResultBase
 from pmol.scenario import RunResult, parse_scenario, run_scenario
 from pmol.signals import rms_error
 
@@ -121,8 +122,9 @@ def overshoot(flight, first_waypoint, segment_time: float) -> tuple[float, float
 
 
 @dataclass(frozen=True)
-class StudyRow:
-    """One line of the comparison table."""
+class StudyRow(ResultBase):
+    """One line of the comparison table: one study, route shape and law, and its run
+    (:class:`pmol.Result`: the run's ``dt``, ``warnings``, ``ok`` and figure)."""
 
     study: str
     shape: str
@@ -138,7 +140,38 @@ class StudyRow:
     result: RunResult
 
     def as_dict(self) -> dict[str, Any]:
+        """The row's numbers (without the run)."""
         return {k: v for k, v in self.__dict__.items() if k != "result"}
+
+    def _columns(self) -> dict[str, Any]:
+        return {k: [v] for k, v in self.as_dict().items()}
+
+    @property
+    def dt(self) -> float:
+        """The run's sample period (s)."""
+        return self.result.dt
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The run's warnings."""
+        return self.result.warnings
+
+    @property
+    def ok(self) -> bool:
+        """Whether the run is ok (:attr:`pmol.scenario.RunResult.ok`)."""
+        return self.result.ok
+
+    @property
+    def message(self) -> str:
+        """One line: the study, shape, law and the target's error with and without."""
+        return (
+            f"study {self.study}, {self.shape} route, {self.law} law: target RMS error "
+            f"{self.rms_m:.4g} m ({self.rms_nolearn_m:.4g} m without), overshoot "
+            f"{self.target_overshoot_m:.4g} m"
+        )
+
+    def _figure(self):
+        return self.result.plot()
 
 
 def reproduce_seed(
