@@ -138,7 +138,8 @@ def _results(tmp_path, flown):
     out.append(("SweepOutcome (run_sweep)", outcome))
     df = pd.DataFrame({"case": [0, 1, 2], "status": ["ok", "ok", "failed"],
                        "error": [None, None, "boom"], "lead": [1, 2, 3],
-                       "rms_ratio": [0.1, 0.2, np.nan], "rms_error_m": [0.01, 0.02, np.nan]})  # fmt: skip
+                       "rms_ratio": [0.1, 0.2, np.nan],
+                       "rms_error_m": [0.01, 0.02, np.nan]})  # fmt: skip
     out.append(
         (
             "SweepSummary (write_summary)",

@@ -10,7 +10,8 @@ The law
 From records
     :func:`learn_from_records` (flights of the sources, an optional route, limits): the
     whole offline flow, an :class:`OfflineLearning`; :func:`tracked_part`,
-    :func:`explained_error`, :data:`ROUTE_TOLERANCE`; :func:`weigh_terms` (given or inverse-variance weights).
+    :func:`explained_error`, :data:`ROUTE_TOLERANCE`; :func:`weigh_terms` (given or
+    inverse-variance weights).
 Robust filters
     :func:`learn_filtered` (:data:`KINDS` of Q filter, :class:`RobustChoice`,
     :class:`CausalLowpass`, :func:`explicit_filter`, :func:`noise_level`); fusion of
