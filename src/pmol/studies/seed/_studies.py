@@ -164,11 +164,13 @@ class StudyRow(ResultBase):
     @property
     def message(self) -> str:
         """One line: the study, shape, law and the target's error with and without."""
-        return (
+        text = (
             f"study {self.study}, {self.shape} route, {self.law} law: target RMS error "
             f"{self.rms_m:.4g} m ({self.rms_nolearn_m:.4g} m without), overshoot "
             f"{self.target_overshoot_m:.4g} m"
         )
+        refused = [name for name, g in self.result.guard.items() if not g.ok]
+        return text + (f"; flown past the flyability guard: {', '.join(refused)}" if refused else "")
 
     def _figure(self):
         return self.result.plot()
