@@ -10,8 +10,16 @@ theme:
 nav:
   - Home: index.md
   - User guide: guide.md
-  - Reports and figures: figures.md
+  - The Python path: python.md
+  - Flights and their files: flights.md
+  - Scenario files: scenarios.md
   - Scenario reference: scenario.md
+  - The laws, the guard and convergence: laws.md
+  - Trial-to-trial ILC: ilc.md
+  - Studies: studies.md
+  - Live flights: live.md
+  - Reports and figures: figures.md
+  - Conventions and layout: layout.md
   - Tutorial: tutorial.md
   - Python API: api.md
 hooks:

@@ -4,7 +4,7 @@ The page (``scenario.md``) lists every table of the scenario format with its key
 read from the parser itself (:data:`pmol.scenario.KEYS` when the schema
 exports it, else the key sets its validation calls check), the allowed values of
 every choice (:mod:`pmol.scenario` when present) and the meaning of each
-key as the README's annotated format states it. Nothing is written into ``docs/``.
+key as the annotated format of ``docs/scenarios.md`` states it. Nothing is written into ``docs/``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from scenario_reference import scenario_reference  # noqa: E402
 def on_files(files, config):
     from mkdocs.structure.files import File
 
-    files.append(
-        File.generated(config, "scenario.md", content=scenario_reference(ROOT / "README.md"))
-    )
+    page = scenario_reference(ROOT / "docs" / "scenarios.md")
+    files.append(File.generated(config, "scenario.md", content=page))
     return files

@@ -6,7 +6,7 @@
   their source with :mod:`ast`, so the page cannot drift from the parser).
 * Allowed values: the registries the parser uses (``pmol.scenario`` when
   present, else the modules that implement the choices).
-* Meaning and an example value: the README's annotated scenario format.
+* Meaning and an example value: the annotated scenario format of ``docs/scenarios.md``.
 
 Run as a script to print the page.
 """
@@ -136,7 +136,8 @@ def choices() -> dict[str, tuple[str, ...]]:
 
 
 def readme_descriptions(readme: Path) -> dict[str, tuple[str, str]]:
-    """``table.key`` -> (example value, meaning) from the README's annotated format."""
+    """``table.key`` -> (example value, meaning) from the annotated format (the section
+    ``## Scenario format`` of ``readme``: ``docs/scenarios.md``)."""
     text = readme.read_text()
     sec = text.split("## Scenario format", 1)[-1].split("\n## ", 1)[0]
     out: dict[str, tuple[str, str]] = {}
@@ -170,7 +171,7 @@ def scenario_reference(readme: Path) -> str:
     """The whole page."""
     keys = schema_keys()
     desc = readme_descriptions(readme)
-    # a vehicle's paths (x, y, z; coupling.zy, ...) are inline tables in the README
+    # a vehicle's paths (x, y, z; coupling.zy, ...) are inline tables in the annotated format
     desc.setdefault(
         "vehicles.NAME.PATH.num",
         ("[16.0]", "numerator of the continuous transfer function, highest power first"),
@@ -184,7 +185,7 @@ def scenario_reference(readme: Path) -> str:
         "# Scenario reference",
         "",
         "Generated from pmol's parser when the docs are built: the tables and keys it",
-        "accepts, the allowed values of every choice, and (from the README's annotated",
+        "accepts, the allowed values of every choice, and (from the docs' annotated",
         "example) what each key means. Any other key is an error that names it. Units:",
         "s, m, m/s, m/s^2, Hz.",
         "",
@@ -211,4 +212,4 @@ def scenario_reference(readme: Path) -> str:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    print(scenario_reference(Path(__file__).resolve().parents[1] / "README.md"))
+    print(scenario_reference(Path(__file__).resolve().parent / "scenarios.md"))

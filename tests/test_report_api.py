@@ -1,4 +1,4 @@
-"""The Python API the README shows: from_control / to_control, and the README example itself."""
+"""The Python API the docs show: from_control / to_control, and the docs' complete example."""
 
 from __future__ import annotations
 
@@ -80,14 +80,16 @@ def test_from_control_refuses_what_it_cannot_use():
         VehicleModel.from_control("A", {"x": P, "y": P, "z": control.append(P, P)}, DT)
 
 
-def test_readme_python_example_runs(tmp_path, monkeypatch):
+def test_docs_complete_python_example_runs(tmp_path, monkeypatch):
+    """The complete example of the docs' Python page (it was the README's ``## Python API``;
+    the README's own ten lines run in tests/test_examples.py)."""
     pytest.importorskip("pandas")
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = readme.split("## Python API", 1)[1]
+    page = (Path(__file__).resolve().parents[1] / "docs" / "python.md").read_text()
+    section = page.split("## A complete example", 1)[1]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     monkeypatch.chdir(tmp_path)
     ns: dict = {}
-    exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 - the README's own example
+    exec(compile(code, "docs/python.md", "exec"), ns)  # noqa: S102 - the page's own example
     assert (tmp_path / "python-api-out" / "report.html").exists()
     assert (tmp_path / "python-api-bode.png").stat().st_size > 10_000
     assert ns["result"].improvement < 0.02  # under 2 % of the error without learning

@@ -34,7 +34,7 @@ def test_scenario_reference_lists_every_table_the_parser_checks():
     keys = schema_keys()
     for table in ("scenario", "reference", "sources", "learning", "limits", "truth"):
         assert table in keys
-    page = scenario_reference(ROOT / "README.md")
+    page = scenario_reference(ROOT / "docs" / "scenarios.md")
     for k in keys["learning"]:
         assert f"| `{k}` |" in page
     assert "`norm-optimal`" in page and "`minjerk`" in page

@@ -455,9 +455,10 @@ def test_choice_lists_come_from_the_registries():
     _, commands = _parsers()
     law = next(a for a in commands["learn"]._actions if a.dest == "law")
     assert tuple(law.choices) == LAWS
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    # the annotated scenario format (moved from the README to the docs site) names them all
+    page = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
     for name in (*METHODS, *KINDS, *LAWS):
-        assert f'"{name}"' in readme, name
+        assert f'"{name}"' in page, name
 
 
 def test_bash_completion_completes_commands_options_and_choices(tmp_path, capsys):

@@ -144,41 +144,6 @@ def identify(
         setpoint, and its initial state is estimated).
     dt
         Sample period (s).
-    order
-        ``"auto"`` (1..4, see :mod:`pmol.identification`) or the number of poles
-        of each direct path.
-    coupling
-        Try coupling paths from the other excited setpoint axes (kept only when
-        significant on held-out data).
-    holdout
-        Fraction of every segment, at its end, held out: the model is fitted on
-        the rest and its fit is reported on these (the simulation runs through
-        the whole segment). 0 reports the fit on the estimation samples.
-    method
-        ``"oe"`` (default), ``"arx"``, or with optional packages ``"n4sid"``,
-        ``"moesp"`` (sippy_unipi) and ``"nfoursid"``.
-    delay
-        Samples from a setpoint change to its first effect on the position: 1
-        is the zero-order hold alone; ``d > 1`` adds a dead time of ``(d - 1)
-        dt``, exported as a first-order Padé factor.
-    axes
-        Output axes to look at, e.g. ``"z"``; default ``"xyz"``.
-    coupling_threshold
-        Smallest RMS of a kept coupling path's contribution, relative to the
-        RMS deviation of the output.
-    min_fit
-        Axes whose fit (%) is below this are not identified.
-    free_dc
-        Fit the DC gains instead of ``P(0) = I``.
-    offset
-        Estimate a constant per segment: a steady disturbance between setpoint
-        and position (an estimator bias, wind). The initial state of every
-        segment is estimated in any case.
-    dc_gain_range
-        With ``free_dc``: accepted DC gains of the direct paths; ``None`` accepts any.
-    allow_resonance
-        Keep models that resonate (damping below 0.2 or a gain peak above
-        6 dB) with a warning instead of refusing that order.
     segments
         ``"auto"`` (:func:`~pmol.identification.pick_segments`),
         ``None`` (the whole record is one segment) or a list of
@@ -193,6 +158,44 @@ def identify(
         ``(N,)`` sample times (s) for the reports; default ``k dt``.
     source
         Where the data came from, written into the metadata.
+
+    Other Parameters
+    ----------------
+    order : optional
+        ``"auto"`` (1..4, see :mod:`pmol.identification`) or the number of poles
+        of each direct path.
+    coupling : optional
+        Try coupling paths from the other excited setpoint axes (kept only when
+        significant on held-out data).
+    holdout : optional
+        Fraction of every segment, at its end, held out: the model is fitted on
+        the rest and its fit is reported on these (the simulation runs through
+        the whole segment). 0 reports the fit on the estimation samples.
+    method : optional
+        ``"oe"`` (default), ``"arx"``, or with optional packages ``"n4sid"``,
+        ``"moesp"`` (sippy_unipi) and ``"nfoursid"``.
+    delay : optional
+        Samples from a setpoint change to its first effect on the position: 1
+        is the zero-order hold alone; ``d > 1`` adds a dead time of ``(d - 1)
+        dt``, exported as a first-order Padé factor.
+    axes : optional
+        Output axes to look at, e.g. ``"z"``; default ``"xyz"``.
+    coupling_threshold : optional
+        Smallest RMS of a kept coupling path's contribution, relative to the
+        RMS deviation of the output.
+    min_fit : optional
+        Axes whose fit (%) is below this are not identified.
+    free_dc : optional
+        Fit the DC gains instead of ``P(0) = I``.
+    offset : optional
+        Estimate a constant per segment: a steady disturbance between setpoint
+        and position (an estimator bias, wind). The initial state of every
+        segment is estimated in any case.
+    dc_gain_range : optional
+        With ``free_dc``: accepted DC gains of the direct paths; ``None`` accepts any.
+    allow_resonance : optional
+        Keep models that resonate (damping below 0.2 or a gain peak above
+        6 dB) with a warning instead of refusing that order.
 
     Returns
     -------

@@ -170,7 +170,9 @@ class StudyRow(ResultBase):
             f"{self.target_overshoot_m:.4g} m"
         )
         refused = [name for name, g in self.result.guard.items() if not g.ok]
-        return text + (f"; flown past the flyability guard: {', '.join(refused)}" if refused else "")
+        if refused:
+            text += f"; flown past the flyability guard: {', '.join(refused)}"
+        return text
 
     def _figure(self):
         return self.result.plot()
