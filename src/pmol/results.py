@@ -19,8 +19,10 @@ identified model, a log import, a guard's verdict, a study, ...) satisfies
 
 :func:`frame` builds the frame from named columns, :func:`series_figure` the figure of
 per-axis time series and :func:`message_figure` the figure of a message;
+:func:`frequency_figure` that of curves over frequency against a bound;
 :func:`check_result` says what a type lacks of the protocol; :class:`ResultBase` gives a
-result type its ``plot()`` and ``to_frame()`` from a ``_figure()`` and ``_columns()``.
+result type its ``plot()`` and ``to_frame()`` from a ``_figure()`` and ``_columns()``,
+:class:`StaticResult` also ``dt = None`` and no warnings (a result without time series).
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ __all__ = [
     "check_result",
     "PROTOCOL",
     "ResultBase",
+    "StaticResult",
+    "frequency_figure",
 ]
 
 #: the names of the protocol: attributes, then methods
@@ -134,6 +138,26 @@ def series_figure(
         axs[0].legend(fontsize=8, loc="best")
     if title:
         fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def frequency_figure(
+    f_hz: Any, curves: Mapping[str, Any], *, bound: float = 1.0, title: str = "",
+    ylabel: str = "sigma_max",
+):  # fmt: skip
+    """``curves`` (name -> values over ``f_hz``, Hz, log axis) against the ``bound``."""
+    fig = _figure_class()(figsize=(6.0, 3.4), layout="constrained")
+    ax = fig.add_subplot()
+    for name, y in curves.items():
+        if y is not None:
+            ax.semilogx(f_hz, y, label=name)
+    ax.axhline(bound, color="k", lw=0.8, ls="--", label="bound")
+    ax.set_xlabel("f (Hz)")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title[:110], fontsize=9)
     return fig
 
 
@@ -237,3 +261,18 @@ class ResultBase:
     def _columns(self) -> dict[str, Any]:
         row = _flat(self.to_dict())  # type: ignore[attr-defined]
         return {k: [v] for k, v in row.items()}
+
+
+class StaticResult(ResultBase):
+    """A result without time series: ``dt`` is ``None`` and, unless the type says
+    otherwise, it has no warnings (its verdict is ``ok``)."""
+
+    @property
+    def dt(self) -> None:
+        """None: no time series."""
+        return None
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Nothing beside the verdict."""
+        return ()

@@ -77,14 +77,14 @@ from pmol.errors import InputError
 from pmol.ilc._laws import IlcLaw, block_toeplitz
 from pmol.lti import channel_groups, frequency_grid
 from pmol.models import UncertaintyWeight, VehicleModel
-from pmol.results import ResultBase
+from pmol.results import StaticResult, frequency_figure
 
 #: values within TOL of 1 count as holding (marginal, see the module doc)
 TOL = 1e-9
 
 
 @dataclass(frozen=True)
-class IlcConvergence(ResultBase):
+class IlcConvergence(StaticResult):
     """Convergence conditions of one law on one plant (see the module doc).
 
     Attributes
@@ -138,11 +138,6 @@ class IlcConvergence(ResultBase):
     notes: tuple[str, ...] = ()
 
     @property
-    def dt(self) -> None:
-        """None: conditions on the trial map, no time series."""
-        return None
-
-    @property
     def warnings(self) -> tuple[str, ...]:
         """The conditions that fail, in words (:meth:`failures`)."""
         return tuple(self.failures())
@@ -163,19 +158,8 @@ class IlcConvergence(ResultBase):
         )
 
     def _figure(self):
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(6.0, 3.4), layout="constrained")
-        ax = fig.add_subplot()
-        ax.semilogx(self.f_hz, self.gain, label="|Q (1 - zPL)|")
-        if self.robust_gain is not None:
-            ax.semilogx(self.f_hz, self.robust_gain, label="robust")
-        ax.axhline(1.0, color="k", lw=0.8, ls="--")
-        ax.set_xlabel("f (Hz)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title(self.message[:100], fontsize=9)
-        return fig
+        curves = {"|Q (1 - zPL)|": self.gain, "robust": self.robust_gain}
+        return frequency_figure(self.f_hz, curves, title=self.message, ylabel="gain")
 
     def failures(self) -> list[str]:
         """The conditions that fail, in words (empty when all hold)."""

@@ -64,6 +64,7 @@ import numpy as np
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io._atomic import atomic_path
 from pmol.io._segments import Drop, Segment, drop_counts, find_segments
+from pmol.results import frame
 from pmol.validate import AXES, sample_period, uniform_times
 
 # -- the file layout -------------------------------------------------------------------
@@ -682,13 +683,8 @@ class Flight:
         OptionalDependencyError
             If pandas is not installed (extra ``pmol[frame]``).
         """
-        try:
-            import pandas as pd
-        except ImportError as exc:
-            raise OptionalDependencyError("pandas", "frame", "Flight.to_frame") from exc
-        df = pd.DataFrame({k: np.array(v) for k, v in self.columns().items()})
-        df.attrs.update(self.header())
-        return df
+        cols = {k: np.array(v) for k, v in self.columns().items()}
+        return frame(cols, attrs=self.header(), what="Flight.to_frame")
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the flight's file (:func:`write_record`: CSV, or Parquet for ``.parquet``)."""

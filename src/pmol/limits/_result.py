@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.errors import InputError, OptionalDependencyError
-from pmol.results import safe_figure, series_figure
+from pmol.errors import InputError
+from pmol.results import frame, safe_figure, series_figure
 
 #: how far (m) a predicted output may go beyond its bound and still count as within
 OUTPUT_SLACK = 1e-6
@@ -128,6 +128,12 @@ class SolverInfo:
     notes: tuple[str, ...] = ()
 
 
+def activity_columns(rows) -> dict[str, list]:
+    """Rows of activity records (dataclasses) as columns of a table, one row each."""
+    dicts = [r.__dict__ for r in rows]
+    return {k: [d[k] for d in dicts] for k in (dicts[0] if dicts else {})}
+
+
 @dataclass(frozen=True)
 class ConstrainedShift:
     """A shift that keeps the commanded setpoint within its limits.
@@ -227,16 +233,9 @@ class ConstrainedShift:
         OptionalDependencyError
             If pandas is not installed (extra ``pmol[frame]``).
         """
-        try:
-            import pandas as pd
-        except ImportError as exc:
-            raise OptionalDependencyError("pandas", "frame", "ConstrainedShift.to_frame") from exc
-        df = pd.DataFrame([a.__dict__ for a in self.activity])
-        df.attrs.update(
-            {
-                "status": self.solver.status,
-                "cost_unconstrained": self.cost_unconstrained,
-                "cost_constrained": self.cost_constrained,
-            }
-        )
-        return df
+        attrs = {
+            "status": self.solver.status,
+            "cost_unconstrained": self.cost_unconstrained,
+            "cost_constrained": self.cost_constrained,
+        }
+        return frame(activity_columns(self.activity), attrs=attrs, what="ConstrainedShift.to_frame")

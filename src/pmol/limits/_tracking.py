@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pmol.errors import InputError, LearningError, OptionalDependencyError
+from pmol.errors import InputError, LearningError
 from pmol.limits._diagnose import check_limits
 from pmol.limits._problem import ACTIVE_RTOL, BandedQP, Limits, quantities
 from pmol.limits._receding import Stats, axis_groups, worst_status
-from pmol.limits._result import SolverInfo
+from pmol.limits._result import SolverInfo, activity_columns
 from pmol.limits._solve import (
     ACCEPTED,
     DEFAULT_SOLVER,
@@ -48,7 +48,7 @@ from pmol.limits._solve import (
     solve_checked,
 )
 from pmol.lti import DiscreteSS, check_dt
-from pmol.results import safe_figure
+from pmol.results import frame, safe_figure
 from pmol.validate import options_of, sample_period
 
 
@@ -113,11 +113,7 @@ class TrackingSolution:
 
     def to_frame(self):
         """The activity as a pandas DataFrame (one row per bound and channel)."""
-        try:
-            import pandas as pd
-        except ImportError as exc:
-            raise OptionalDependencyError("pandas", "frame", "TrackingSolution.to_frame") from exc
-        return pd.DataFrame([a.__dict__ for a in self.activity])
+        return frame(activity_columns(self.activity), what="TrackingSolution.to_frame")
 
     def plot(self, ax: Any = None) -> Any:
         """Shift and predicted outputs against time; returns the matplotlib ``Figure``

@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pmol.errors import OptionalDependencyError
 from pmol.io import Flight
+from pmol.results import frame
 from pmol.signals import max_error, rms_error
 from pmol.transfer import ConvergenceReport, LearnedShift
 from pmol.validate import AXES
@@ -268,11 +268,7 @@ class RunResult:
 
     def to_frame(self):
         """The series as a :class:`pandas.DataFrame` (needs pandas)."""
-        try:
-            import pandas as pd
-        except ImportError:  # pragma: no cover
-            raise OptionalDependencyError("pandas", "frame", "RunResult.to_frame") from None
-        return pd.DataFrame(self.series())
+        return frame(self.series(), what="RunResult.to_frame")
 
     def summary(self) -> str:
         """A short table for the terminal."""

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pmol.errors import InputError, OptionalDependencyError, PmolError
-from pmol.results import ResultBase
+from pmol.results import StaticResult
 from pmol.scenario import run_scenario
 from pmol.studies._batch import batchable, group_key, run_fleet
 from pmol.studies._store import METRIC_COLUMNS, ResultStore, column_type, finite_or_none
@@ -162,7 +162,7 @@ def _predict(sc: Any) -> float | None:
 
 # -- the client side ----------------------------------------------------------------------------
 @dataclass
-class SweepOutcome(ResultBase):
+class SweepOutcome(StaticResult):
     """What a call of :func:`run_sweep` did (:class:`pmol.Result`: ``ok`` when no case
     failed or was lost)."""
 
@@ -181,11 +181,6 @@ class SweepOutcome(ResultBase):
     def rate(self) -> float:
         """Cases run per second."""
         return self.ran / self.seconds if self.seconds > 0 else float("nan")
-
-    @property
-    def dt(self) -> None:
-        """None: cases, not a time series."""
-        return None
 
     @property
     def warnings(self) -> tuple[str, ...]:

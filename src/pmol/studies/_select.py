@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.results import ResultBase
+from pmol.results import StaticResult
 from pmol.scenario import IterationsSpec, Scenario, TruthSpec, parse_scenario, run_scenario
 from pmol.signals import rms_error
 from pmol.transfer import apply_term, convergence_check
@@ -58,7 +58,7 @@ _NOISE_SEED = 20190  # the prediction is deterministic
 
 
 @dataclass(frozen=True)
-class Prediction(ResultBase):
+class Prediction(StaticResult):
     """The predicted error of a scenario's transfer (m), and its parts
     (:class:`pmol.Result`: ``ok`` when the convergence condition holds)."""
 
@@ -74,11 +74,6 @@ class Prediction(ResultBase):
         """``sqrt(nominal^2 + noise^2 + uncertainty^2)`` (m)."""
         u = self.uncertainty_error_m or 0.0
         return float(np.sqrt(self.nominal_error_m**2 + self.noise_error_m**2 + u**2))
-
-    @property
-    def dt(self) -> None:
-        """None: a prediction, no time series."""
-        return None
 
     @property
     def warnings(self) -> tuple[str, ...]:
@@ -213,7 +208,7 @@ class Candidate:
 
 
 @dataclass
-class Selection(ResultBase):
+class Selection(StaticResult):
     """Candidates ranked by predicted error (best first) and the proposed weights
     (:class:`pmol.Result`: ``ok`` when some candidate has a prediction)."""
 
@@ -226,11 +221,6 @@ class Selection(ResultBase):
     def ranking(self) -> list[str]:
         """The candidates' vehicles, best first."""
         return [c.vehicle for c in self.candidates]
-
-    @property
-    def dt(self) -> None:
-        """None: a ranking, no time series."""
-        return None
 
     @property
     def warnings(self) -> tuple[str, ...]:

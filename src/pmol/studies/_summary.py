@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from pmol.io import atomic_path, atomic_write_text
-from pmol.results import ResultBase
+from pmol.results import StaticResult
 
 METRICS = {
     "rms_ratio": "RMS error with / without learning",
@@ -32,7 +32,7 @@ METRICS = {
 
 
 @dataclass
-class SweepSummary(ResultBase):
+class SweepSummary(StaticResult):
     """The numbers of ``summary.md``; ``figures`` are file names in the output directory
     (:class:`pmol.Result`: ``ok`` when no case failed; ``cases_ok`` counts the others)."""
 
@@ -49,11 +49,6 @@ class SweepSummary(ResultBase):
     prediction: dict[str, Any] | None = None
     figures: list[str] = field(default_factory=list)
     guard_refuses: int = 0
-
-    @property
-    def dt(self) -> None:
-        """None: a table over cases."""
-        return None
 
     @property
     def warnings(self) -> tuple[str, ...]:

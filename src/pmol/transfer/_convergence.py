@@ -29,12 +29,12 @@ from numpy.typing import NDArray
 
 from pmol.lti import frequency_grid
 from pmol.models import VehicleModel
-from pmol.results import ResultBase
+from pmol.results import StaticResult, frequency_figure
 from pmol.transfer._design import LawFilters
 
 
 @dataclass(frozen=True)
-class ConvergenceReport(ResultBase):
+class ConvergenceReport(StaticResult):
     """The convergence quantity and where it peaks (:class:`pmol.Result`: ``ok`` is
     :attr:`holds`; the figure is ``sigma`` over frequency against the bound).
 
@@ -65,16 +65,6 @@ class ConvergenceReport(ResultBase):
     uncertainty: dict | None = None
 
     @property
-    def dt(self) -> None:
-        """None: a condition over frequency, no time series."""
-        return None
-
-    @property
-    def warnings(self) -> tuple[str, ...]:
-        """Nothing beside the verdict (:attr:`ok`)."""
-        return ()
-
-    @property
     def ok(self) -> bool:
         """Whether the condition holds."""
         return bool(self.holds)
@@ -90,20 +80,8 @@ class ConvergenceReport(ResultBase):
         )
 
     def _figure(self):
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(6.0, 3.4), layout="constrained")
-        ax = fig.add_subplot()
-        ax.semilogx(self.f_hz, self.sigma, color="#1f5fbf", label="nominal")
-        if self.robust_sigma is not None:
-            ax.semilogx(self.f_hz, self.robust_sigma, color="#e08a00", label="robust")
-        ax.axhline(self.bound, color="k", lw=0.8, ls="--", label="bound")
-        ax.set_xlabel("f (Hz)")
-        ax.set_ylabel("sigma_max")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title(self.message, fontsize=9)
-        return fig
+        curves = {"nominal": self.sigma, "robust": self.robust_sigma}
+        return frequency_figure(self.f_hz, curves, bound=self.bound, title=self.message)
 
     def to_dict(self) -> dict:
         """JSON-able summary."""

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.lti import midpoint_grid
-from pmol.results import ResultBase
+from pmol.results import StaticResult
 from pmol.transfer._design import LawFilters
 
 
@@ -57,7 +57,7 @@ def h2_gain_per_input(filters: LawFilters, points: int = 4096) -> NDArray[np.flo
 
 
 @dataclass(frozen=True)
-class FusionReport(ResultBase):
+class FusionReport(StaticResult):
     """How the weights were chosen (:class:`pmol.Result`; always ``ok``).
 
     Attributes
@@ -76,16 +76,6 @@ class FusionReport(ResultBase):
     auto: tuple[bool, ...]
     noise_std_m: tuple[tuple[float, float, float], ...]
     variance: tuple[float, ...]
-
-    @property
-    def dt(self) -> None:
-        """None: weights, no time series."""
-        return None
-
-    @property
-    def warnings(self) -> tuple[str, ...]:
-        """Nothing: the weights are a choice, not a check."""
-        return ()
 
     @property
     def ok(self) -> bool:

@@ -48,7 +48,7 @@ from scipy import signal
 from pmol.errors import InputError
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, block_diag
 from pmol.models import VehicleModel
-from pmol.results import ResultBase, one_line
+from pmol.results import StaticResult, one_line
 from pmol.transfer._design import LawFilters, design_term
 from pmol.transfer._fusion import noise_std_estimate
 from pmol.transfer._guard import CHATTER_FRACTION, assess_shift
@@ -108,7 +108,7 @@ class CausalLowpass:
 
 
 @dataclass
-class RobustChoice(ResultBase):
+class RobustChoice(StaticResult):
     """The robust filter used, and why (:class:`pmol.Result`; always ``ok``).
 
     Attributes
@@ -139,16 +139,6 @@ class RobustChoice(ResultBase):
     reason: str = ""
     noise_std_m: list[list[float]] = field(default_factory=list)
     predicted_noise_rms_m: float | None = None
-
-    @property
-    def dt(self) -> None:
-        """None: a filter choice, no time series."""
-        return None
-
-    @property
-    def warnings(self) -> tuple[str, ...]:
-        """Nothing: the choice is said in :attr:`message`."""
-        return ()
 
     @property
     def ok(self) -> bool:

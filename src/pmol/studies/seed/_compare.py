@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from pmol.results import ResultBase
+from pmol.results import StaticResult
 from pmol.scenario import RunResult, parse_scenario, run_scenario
 from pmol.studies.seed._distances import (
     configure,
@@ -28,7 +28,7 @@ from pmol.studies.seed._studies import StudyRow, find_row, study_scenario
 
 
 @dataclass
-class SeedComparison(ResultBase):
+class SeedComparison(StaticResult):
     """pmol against the seed's figure data (see :mod:`pmol.studies.seed`;
     :class:`pmol.Result`: ``ok`` when no comparison "does not match", the table is its
     frame).
@@ -57,11 +57,6 @@ class SeedComparison(ResultBase):
     search: list[Any]
     best: Any
     table: list[dict[str, Any]]
-
-    @property
-    def dt(self) -> None:
-        """None: a table of comparisons."""
-        return None
 
     @property
     def warnings(self) -> tuple[str, ...]:
