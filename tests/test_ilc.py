@@ -404,7 +404,7 @@ def test_run_trials_input_errors(nominal):
         run_trials(nominal, nominal, r, trials=2, law="pid")
     with pytest.raises(InputError, match="gains of law 'p'"):
         run_trials(nominal, nominal, r, trials=2, law="p", kd=0.1)
-    with pytest.raises(InputError, match="ref"):
+    with pytest.raises(InputError, match="route"):
         run_trials(nominal, nominal, r[:, :2], trials=2, law="p")
     with pytest.raises(InputError, match="s0"):
         run_trials(nominal, nominal, r, trials=2, law="p", s0=np.zeros((3, 3)))

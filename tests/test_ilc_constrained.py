@@ -126,7 +126,7 @@ def _route(n=250, dt=0.02):
 
 
 def _flown_outputs(res):
-    return res.reference - res.errors  # (trials, N, 3): the flown positions
+    return res.route - res.errors  # (trials, N, 3): the flown positions
 
 
 @pytest.mark.parametrize("truth_is_model", [True, False], ids=["exact-model", "mismatched"])

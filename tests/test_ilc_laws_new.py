@@ -322,7 +322,7 @@ def test_scenario_entry_input_learns_at_the_plant_input():
     rms = res.metrics()["trials"]["rms_error_m"]
     assert all(b < a for a, b in zip(rms, rms[1:], strict=False))
     # the same trials through run_trials with the fixture's state-space loops
-    r = res.trials.reference
+    r = res.trials.route
     truth = (peer.vehicle("Gr", True), peer.vehicle("Gu", True))
     ref = run_trials(
         truth,

@@ -15,7 +15,7 @@ conditions of a law on lifted operators and in frequency. The laws are in
 Example
 -------
 >>> law = IlcLaw.design("norm-optimal", model, lam=1e-4)          # doctest: +SKIP
->>> res = run_trials(truth, model, ref, trials=5, law=law,         # doctest: +SKIP
+>>> res = run_trials(truth, model, route, trials=5, law=law,         # doctest: +SKIP
 ...                  noise_std=0.002, rng=np.random.default_rng(0))
 >>> res.to_frame()                                                 # doctest: +SKIP
 """
@@ -63,13 +63,13 @@ class TrialsResult:
         The law used.
     dt
         Sample period (s).
-    reference : ndarray, shape (N, 3)
+    route : ndarray, shape (N, 3)
         The route (deviation from the start point, m).
     shifts : ndarray, shape (trials, N, 3)
         The shift flown in each trial (m).
     errors : ndarray, shape (trials, N, 3)
         True error ``r - y`` of each trial (m).
-    measured : ndarray, shape (trials, N, 3)
+    measured_errors : ndarray, shape (trials, N, 3)
         The error as measured (with noise), which the law learns from (m).
     next_shift : ndarray, shape (N, 3), or None
         The shift learned from the last trial, for the next flight (m); ``None``
@@ -101,10 +101,10 @@ class TrialsResult:
 
     law: IlcLaw
     dt: float
-    reference: NDArray[np.float64]
+    route: NDArray[np.float64]
     shifts: NDArray[np.float64]
     errors: NDArray[np.float64]
-    measured: NDArray[np.float64]
+    measured_errors: NDArray[np.float64]
     next_shift: NDArray[np.float64] | None
     rms: NDArray[np.float64]
     rms_from_t1: NDArray[np.float64]
@@ -130,17 +130,19 @@ class TrialsResult:
     def flights(self) -> tuple[Flight, ...]:
         """Every trial as a :class:`pmol.Flight` (deviations from the start point: the
         route starts at 0; ``measured`` is what the law learned from)."""
-        route = SampledRoute(self.reference, self.dt, np.zeros(3))
+        route = SampledRoute(self.route, self.dt, np.zeros(3))
         return tuple(
             flight_on(
                 route,
-                self.reference - e,
+                self.route - e,
                 s,
                 vehicle=self.vehicle,
-                measured=self.reference - m,
+                measured=self.route - m,
                 label=f"trial {j}",
             )  # fmt: skip
-            for j, (e, m, s) in enumerate(zip(self.errors, self.measured, self.shifts, strict=True))
+            for j, (e, m, s) in enumerate(
+                zip(self.errors, self.measured_errors, self.shifts, strict=True)
+            )
         )
 
     @property
@@ -191,7 +193,9 @@ class TrialsResult:
             "trial": np.arange(self.trials),
             "rms_m": self.rms,
             "rms_from_t1_m": self.rms_from_t1,
-            "measured_rms_m": [np.sqrt(np.mean(np.sum(m**2, axis=1))) for m in self.measured],
+            "measured_rms_m": [
+                np.sqrt(np.mean(np.sum(m**2, axis=1))) for m in self.measured_errors
+            ],
             "shift_rms_m": [np.sqrt(np.mean(np.sum(s**2, axis=1))) for s in self.shifts],
             "shift_max_m": np.abs(self.shifts).max(axis=(1, 2)),
         }
@@ -248,16 +252,18 @@ class TrialsResult:
         return fig
 
 
-def _as_route(ref: Any, dt: float) -> NDArray[np.float64]:
-    if isinstance(ref, SampledRoute):
-        if not np.isclose(ref.dt, dt, rtol=1e-9):
-            raise InputError("ref.dt", f"the model's sample period {dt} s", ref.dt)
-        return ref.deviation()
-    r = np.asarray(ref, dtype=float)
+def _as_route(route: Any, dt: float) -> NDArray[np.float64]:
+    if isinstance(route, SampledRoute):
+        if not np.isclose(route.dt, dt, rtol=1e-9):
+            raise InputError("route.dt", f"the model's sample period {dt} s", route.dt)
+        return route.deviation()
+    r = np.asarray(route, dtype=float)
     if r.ndim != 2 or r.shape[1] != 3 or r.shape[0] < 2:
-        raise InputError("ref", "a SampledRoute or an array (N, 3) of deviations, N >= 2", r.shape)
+        raise InputError(
+            "route", "a SampledRoute or an array (N, 3) of deviations, N >= 2", r.shape
+        )
     if not np.all(np.isfinite(r)):
-        raise InputError("ref", "finite positions", "non-finite entries")
+        raise InputError("route", "finite positions", "non-finite entries")
     return r
 
 
@@ -337,7 +343,7 @@ class TrialOptions:
 def run_trials(
     fly: FlyFunction | VehicleModel,
     model: VehicleModel,
-    ref: ArrayLike | SampledRoute,
+    route: ArrayLike | SampledRoute,
     options: TrialOptions | None = None,
     **fields: Any,
 ) -> TrialsResult:
@@ -354,7 +360,7 @@ def run_trials(
     model
         The nominal model the law is designed on: from the setpoint (``Gr``), or
         from the plant input (``Gu``) with ``entry="input"``.
-    ref
+    route
         The route: a :class:`~pmol.references.SampledRoute` or its deviation
         ``(N, 3)`` (m).
     options, **fields
@@ -395,7 +401,7 @@ def run_trials(
         to measure the no-learning error.
     bounds : optional
         Constrained ILC (:mod:`pmol.ilc`): every update is a QP meeting the
-        setpoint limits on ``ref + s`` and the output bounds on the prediction; with
+        setpoint limits on ``route + s`` and the output bounds on the prediction; with
         ``max_shift`` also given it joins the bounds. A first shift that breaks a
         setpoint limit is projected onto the bounds before trial 0 (with a warning).
     step : optional
@@ -432,7 +438,7 @@ def run_trials(
     rng, uncertainty, check, check_samples = o.rng, o.uncertainty, o.check, o.check_samples
     max_shift, baseline, bounds, step = o.max_shift, o.baseline, o.bounds, o.step
     qp_solver, before_flight, final_update = o.qp_solver, o.before_flight, o.final_update
-    r = _as_route(ref, model.dt)
+    r = _as_route(route, model.dt)
     N = r.shape[0]
     if isinstance(law, IlcLaw):
         given = {"q": q, "kp": kp, "kd": kd, "gamma": gamma, "lam": lam, "mu": mu}
@@ -552,10 +558,10 @@ def run_trials(
     return TrialsResult(
         law=ilc,
         dt=model.dt,
-        reference=r,
+        route=r,
         shifts=shifts,
         errors=errors,
-        measured=measured,
+        measured_errors=measured,
         next_shift=s,
         rms=rms,
         rms_from_t1=rms1,

@@ -166,7 +166,7 @@ def iterate(
     res.warnings += tuple(guard_notes)
     last = len(res.rms) - 1
     pos = ref.positions - res.errors[last]
-    meas = ref.positions - res.measured[last]
+    meas = ref.positions - res.measured_errors[last]
     shift = res.shifts[last] if entry == "setpoint" else np.zeros_like(res.shifts[last])
     truth = sc.truth_of(sc.target)
     final = flight_on(

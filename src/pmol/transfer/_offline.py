@@ -141,7 +141,7 @@ def route_scale(
     return lam
 
 
-def explained_error(model: VehicleModel, ref: NDArray, h: NDArray, shift: NDArray) -> float:
+def explained_error(model: VehicleModel, route: NDArray, h: NDArray, shift: NDArray) -> float:
     """How much of a record's measured tracking error its model predicts (fit, %).
 
     ``100 (1 - ||h - e|| / ||h - mean(h)||)`` from ``t_1`` over the model's learned
@@ -150,7 +150,7 @@ def explained_error(model: VehicleModel, ref: NDArray, h: NDArray, shift: NDArra
     exactly; 0 % or less when it explains nothing of it (then a shift learned from
     ``h`` cancels error that no model accounts for).
     """
-    dev = ref - ref[0]
+    dev = route - route[0]
     e = dev - model.discrete.run(dev + shift)
     m = model.learned_axes
     fit = fit_percent(list(h[1:, m].T), list(e[1:, m].T))
