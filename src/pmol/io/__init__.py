@@ -12,7 +12,7 @@ Shift files
     :func:`write_shift` (a learned shift on its route: :data:`SHIFT_COLUMNS`).
 Flight logs (:mod:`pmol.io.logs`: one module per format)
     :func:`import_log` with :class:`ImportOptions` gives a :class:`LogImport` (the
-    record and its :class:`ImportReport`; :class:`LogImportWarning`); :data:`FORMATS`
+    flight and its :class:`ImportReport`; :class:`LogImportWarning`); :data:`FORMATS`
     is the registry of formats, :func:`detect_format` recognises one.
 Files written whole or not at all
     :func:`atomic_path`, :func:`atomic_write_text`, :func:`atomic_write_bytes`,
