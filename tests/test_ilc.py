@@ -285,7 +285,7 @@ def test_norm_optimal_converges_monotonically_with_mismatch_and_noise(nominal, t
         check_samples=150,
     )
     # the designer's check (nominal model + 30 % uncertainty above 2 Hz) holds
-    assert res.warnings == []
+    assert res.warnings == ()
     conv = res.convergence
     assert conv.asymptotic and conv.monotonic and conv.robust_holds
     # observed: each trial's true error below the last, within the noise (0.1 x 2 mm)
@@ -404,7 +404,7 @@ def test_run_trials_input_errors(nominal):
         run_trials(nominal, nominal, r, trials=2, law="pid")
     with pytest.raises(InputError, match="gains of law 'p'"):
         run_trials(nominal, nominal, r, trials=2, law="p", kd=0.1)
-    with pytest.raises(InputError, match="ref"):
+    with pytest.raises(InputError, match="route"):
         run_trials(nominal, nominal, r[:, :2], trials=2, law="p")
     with pytest.raises(InputError, match="s0"):
         run_trials(nominal, nominal, r, trials=2, law="p", s0=np.zeros((3, 3)))

@@ -32,7 +32,7 @@ def test_every_row_reaches_the_file_in_order(tmp_path, flush):
     got = read_record(path)
     assert got.n_samples == len(x) and rec.rows_written == len(x)
     # the rows are written with 17 significant digits: they read back exactly
-    np.testing.assert_array_equal(got.ref, x[:, 0:3])
+    np.testing.assert_array_equal(got.route, x[:, 0:3])
     np.testing.assert_array_equal(got.setpoint, x[:, 3:6])
     np.testing.assert_array_equal(got.pos, x[:, 6:9])
     np.testing.assert_array_equal(got.shift, x[:, 9:12])

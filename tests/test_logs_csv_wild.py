@@ -52,7 +52,7 @@ def test_vector_and_quoted_cells_in_any_order(tmp_path):
     path = tmp_path / "wild.csv"
     write_wild(path, t, sp, pos, order=["sp", "note", "stamp", "p"])
     out = import_csv(path, ImportOptions(columns=MAP, flying_window=False))
-    rec = out.record
+    rec = out.flight
     np.testing.assert_allclose(rec.pos, pos[: rec.n_samples], atol=1e-6)
     np.testing.assert_allclose(rec.setpoint, sp[: rec.n_samples], atol=1e-6)
     assert "timing" not in out.report.notes  # regular stamps: nothing to say
@@ -64,7 +64,7 @@ def test_jittered_times_are_resampled_and_said(tmp_path):
     path = tmp_path / "jitter.csv"
     write_wild(path, t, sp, pos)
     out = import_log(path, ImportOptions(columns=MAP, flying_window=False))
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     assert np.allclose(np.diff(rec.t), rec.dt)  # a regular grid
     assert rec.dt == pytest.approx(0.01, rel=0.02)
     assert "irregular time stamps" in rep.notes["timing"] and "regular grid" in rep.notes["timing"]

@@ -30,13 +30,13 @@ from pathlib import Path
 import numpy as np
 
 from pmol.errors import PmolError
-from pmol.io import read_record
+from pmol.io import Flight, read_record
 from pmol.limits import setpoint_quantities
 from pmol.live.auth import write_keys
 from pmol.live.latency import end_to_end, summarize
 from pmol.live.learner import check_live_scenario, live_names
 from pmol.live.wire import TARGET
-from pmol.scenario import Flight, RunResult, Scenario, learners, run_scenario, source_name
+from pmol.scenario import RunResult, Scenario, learners, run_scenario, source_name
 
 __all__ = ["LiveDemo", "live_demo", "free_port", "demo_limits"]
 
@@ -65,7 +65,7 @@ def _await_ready(procs: dict, timeout: float) -> None:
 def demo_limits(sc: Scenario, batch: RunResult) -> dict[str, float]:
     """Speed and acceleration limits: the scenario's, else 1.25 x the batch run's peaks."""
     q = [
-        setpoint_quantities(f.ref, f.shift, sc.dt, f.origin) for f in [batch.target, *batch.sources]
+        setpoint_quantities(f.route, f.shift, sc.dt, f.start) for f in [batch.target, *batch.sources]
     ]
     out = {}
     for key in ("max_speed", "max_accel"):
@@ -120,15 +120,9 @@ class LiveDemo:
 
 def _flight(label: str, vehicle: str, sc: Scenario, path: Path) -> Flight:
     rec = read_record(path)
-    return Flight(
-        label,
-        vehicle,
-        sc.dt,
-        np.array(rec.ref),
-        np.array(rec.origin),
-        np.array(rec.pos),
-        np.array(rec.pos),
-        np.array(rec.shift),
+    return Flight.from_arrays(
+        route=rec.route, pos=rec.pos, shift=rec.shift, dt=sc.dt, vehicle=vehicle,
+        scale=rec.scale, start=rec.start, origin=rec.origin, meta={"flight": label},
     )
 
 

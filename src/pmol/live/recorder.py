@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pmol.errors import InputError
-from pmol.io import COLUMNS, FlightRecord, write_record
+from pmol.io import COLUMNS, Flight, write_record
 
 __all__ = ["RecordWriter"]
 
@@ -42,7 +42,7 @@ class RecordWriter:
     path
         The record file (``.csv``).
     vehicle, dt, scale, start, origin, meta
-        As in :class:`pmol.io.records.FlightRecord`.
+        As in :class:`pmol.Flight`.
     flush
         Seconds (wall clock) between two appends to the file.
     """
@@ -95,10 +95,10 @@ class RecordWriter:
         if tuple(COLUMNS) != _ROW:  # pragma: no cover - guards a change of the record format
             raise RuntimeError(f"the record columns are {COLUMNS}, RecordWriter writes {_ROW}")
         a = np.asarray(self._rows[:2])
-        rec = FlightRecord.from_arrays(
+        rec = Flight.from_arrays(
             t=a[:, 0],
             dt=self.dt,
-            ref=a[:, 1:4],
+            route=a[:, 1:4],
             setpoint=a[:, 4:7],
             pos=a[:, 7:10],
             shift=a[:, 10:13],

@@ -48,10 +48,11 @@ from scipy import signal
 from pmol.errors import InputError
 from pmol.lti import IDENTITY, DiscreteSS, ZeroPhaseFIR, block_diag
 from pmol.models import VehicleModel
+from pmol.results import StaticResult, one_line
 from pmol.transfer._design import LawFilters, design_term
 from pmol.transfer._fusion import noise_std_estimate
 from pmol.transfer._guard import CHATTER_FRACTION, assess_shift
-from pmol.transfer._laws import LearnedShift, SourceTerm, learn_shift
+from pmol.transfer._laws import LearnedShift, SourceTerm, combine_terms
 from pmol.validate import options_of
 
 #: the robust filter kinds of ``[learning] robust_filter``
@@ -107,8 +108,8 @@ class CausalLowpass:
 
 
 @dataclass
-class RobustChoice:
-    """The robust filter used, and why.
+class RobustChoice(StaticResult):
+    """The robust filter used, and why (:class:`pmol.Result`; always ``ok``).
 
     Attributes
     ----------
@@ -138,6 +139,17 @@ class RobustChoice:
     reason: str = ""
     noise_std_m: list[list[float]] = field(default_factory=list)
     predicted_noise_rms_m: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        """True: a filter was chosen."""
+        return True
+
+    @property
+    def message(self) -> str:
+        """One line: the filter and why."""
+        cut = "" if self.cutoff_hz is None else f" at {self.cutoff_hz:.3g} Hz"
+        return one_line(f"robust filter {self.kind}{cut}: {self.reason or self.requested}")
 
     def to_dict(self) -> dict:
         """JSON-able summary (``metrics.json`` ``robust_filter``)."""
@@ -279,7 +291,7 @@ def learn_filtered(
     start: ArrayLike | None = None,
     **fields: Any,
 ) -> tuple[LearnedShift, RobustChoice]:
-    """:func:`~pmol.transfer.learn_shift` with the robust filter of ``kind``.
+    """:func:`~pmol.transfer.combine_terms` with the robust filter of ``kind``.
 
     ``"auto"`` (module doc) learns the shift with no filter, then with low passes
     of falling cutoff, and keeps the first shift that the flyability guard
@@ -316,7 +328,7 @@ def learn_filtered(
     unit, verify = o.unit, o.verify
 
     def learn(choice: RobustChoice) -> LearnedShift:
-        return learn_shift(
+        return combine_terms(
             law,
             learner,
             terms,
@@ -374,7 +386,7 @@ def learn_filtered(
             f"shift within {100 * NOISE_FRACTION:g} % of its bound ({bound:.3g} m)"
         )
         learned = learn(choice)
-        learned.warnings.append(f"{learner_name}: robust filter: {choice.reason}")
+        learned.warnings += (f"{learner_name}: robust filter: {choice.reason}",)
         return learned, choice
     fc = top if fc0 is None else min(top, fc0)
     lowest = min(MIN_CUTOFF_HZ, top / 4.0)  # a trusted band may end below MIN_CUTOFF_HZ
@@ -399,7 +411,7 @@ def learn_filtered(
                     f"passes the flyability guard with margin ({tried} cutoff(s) tried)"
                 )
                 choice.noise_std_m = noise
-                learned.warnings.append(f"{learner_name}: robust filter: {choice.reason}")
+                learned.warnings += (f"{learner_name}: robust filter: {choice.reason}",)
                 return learned, choice
             if choice.kind == "lowpass":
                 break
@@ -409,7 +421,7 @@ def learn_filtered(
         f"to {max(max(n) for n in noise):.3g} m): the last one tried is used"
     )
     choice.noise_std_m = noise
-    learned.warnings.append(f"{learner_name}: robust filter: {choice.reason}")
+    learned.warnings += (f"{learner_name}: robust filter: {choice.reason}",)
     return learned, choice
 
 
