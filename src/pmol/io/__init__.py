@@ -43,8 +43,8 @@ from pmol.io._record import (
     write_record,
 )
 from pmol.io._segments import REASONS, Drop, Segment, drop_counts, find_segments
-from pmol.io._window import Cut, FlyingWindow, flying_window, window_between
 from pmol.io._shift import SHIFT_COLUMNS, write_shift
+from pmol.io._window import Cut, FlyingWindow, flying_window, window_between
 from pmol.io.logs import (
     FORMATS,
     ImportOptions,

@@ -65,7 +65,8 @@ def _await_ready(procs: dict, timeout: float) -> None:
 def demo_limits(sc: Scenario, batch: RunResult) -> dict[str, float]:
     """Speed and acceleration limits: the scenario's, else 1.25 x the batch run's peaks."""
     q = [
-        setpoint_quantities(f.route, f.shift, sc.dt, f.start) for f in [batch.target, *batch.sources]
+        setpoint_quantities(f.route, f.shift, sc.dt, f.start)
+        for f in [batch.target, *batch.sources]
     ]
     out = {}
     for key in ("max_speed", "max_accel"):
@@ -121,8 +122,15 @@ class LiveDemo:
 def _flight(label: str, vehicle: str, sc: Scenario, path: Path) -> Flight:
     rec = read_record(path)
     return Flight.from_arrays(
-        route=rec.route, pos=rec.pos, shift=rec.shift, dt=sc.dt, vehicle=vehicle,
-        scale=rec.scale, start=rec.start, origin=rec.origin, meta={"flight": label},
+        route=rec.route,
+        pos=rec.pos,
+        shift=rec.shift,
+        dt=sc.dt,
+        vehicle=vehicle,
+        scale=rec.scale,
+        start=rec.start,
+        origin=rec.origin,
+        meta={"flight": label},
     )
 
 
