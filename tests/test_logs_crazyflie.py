@@ -41,7 +41,7 @@ def test_every_shared_flight_within_1_cm_over_its_window(flights):
         assert detect_format(f) == "crazyflie", f.name
         with pytest.warns() if f.stem == "B2_circle_medium_rep3" else _nowarn():
             out = import_log(f, ImportOptions())
-        rec, rep = out.record, out.report
+        rec, rep = out.flight, out.report
         assert rep.format == "crazyflie"
         a = _source(f)
         ep, es = _match(rec, a, rep.notes["t0_s"], ("px", "py", "pz"))
@@ -104,7 +104,7 @@ def test_cflib_names_and_a_wrapping_clock(tmp_path, flights, mocap, wrap):
     a = _cflib_log(src, path, mocap=mocap, wrap=wrap)
     assert detect_format(path) == "crazyflie"
     out = import_log(path)
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     want = ("px", "py", "pz") if mocap else tuple(f"est_stateEstimate_{k}" for k in "xyz")
     # times are ms: rebuild the source's times as the file has them (rounded to 1 ms)
     a = a.copy()

@@ -147,7 +147,7 @@ def test_a_bag_of_a_real_flight_imports_to_1_cm(
         vehicle="cf1",
     )
     out = import_log(path, opts)
-    rec, rep = out.record, out.report
+    rec, rep = out.flight, out.report
     assert rep.format == "rosbag" and rec.vehicle == "cf1"
     # the flying window: after the take-off step (the setpoint's jump at ~5.5 s)
     w = rep.window

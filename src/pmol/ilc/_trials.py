@@ -15,7 +15,7 @@ conditions of a law on lifted operators and in frequency. The laws are in
 Example
 -------
 >>> law = IlcLaw.design("norm-optimal", model, lam=1e-4)          # doctest: +SKIP
->>> res = run_trials(truth, model, ref, trials=5, law=law,         # doctest: +SKIP
+>>> res = run_trials(truth, model, route, trials=5, law=law,         # doctest: +SKIP
 ...                  noise_std=0.002, rng=np.random.default_rng(0))
 >>> res.to_frame()                                                 # doctest: +SKIP
 """
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -40,15 +40,17 @@ from pmol.ilc._constrained import (
 )
 from pmol.ilc._convergence import IlcConvergence, ilc_convergence
 from pmol.ilc._laws import IlcGains, IlcLaw
+from pmol.io import Flight
 from pmol.lti import DiscreteSS
 from pmol.models import UncertaintyWeight, VehicleModel
-from pmol.references import Reference
+from pmol.references import SampledRoute
+from pmol.results import safe_figure
 from pmol.signals import rms_error
-from pmol.sim import measure
+from pmol.sim import flight_on, measure
 from pmol.validate import options_of
 
 #: ``fly(setpoint_dev (N, 3)) -> pos_dev (N, 3)``, both in m, deviations from the start point
-Flight = Callable[[NDArray[np.float64]], ArrayLike]
+FlyFunction = Callable[[NDArray[np.float64]], ArrayLike]
 
 
 @dataclass
@@ -61,13 +63,13 @@ class TrialsResult:
         The law used.
     dt
         Sample period (s).
-    reference : ndarray, shape (N, 3)
+    route : ndarray, shape (N, 3)
         The route (deviation from the start point, m).
     shifts : ndarray, shape (trials, N, 3)
         The shift flown in each trial (m).
     errors : ndarray, shape (trials, N, 3)
         True error ``r - y`` of each trial (m).
-    measured : ndarray, shape (trials, N, 3)
+    measured_errors : ndarray, shape (trials, N, 3)
         The error as measured (with noise), which the law learns from (m).
     next_shift : ndarray, shape (N, 3), or None
         The shift learned from the last trial, for the next flight (m); ``None``
@@ -90,14 +92,19 @@ class TrialsResult:
         active samples, peak, violation on the flown trial, QP status), with ``bounds``.
     probe_flights
         Extra flights the law made (``"model-free"``: 2 per trial), not counted as trials.
+    vehicle
+        The name of the vehicle flown (its nominal model's), for :attr:`flights`.
+
+    ``ok`` when the error (from ``t_1``) of the last trial is no larger than the first's
+    and every bound held on the flown trials (:class:`pmol.Result`).
     """
 
     law: IlcLaw
     dt: float
-    reference: NDArray[np.float64]
+    route: NDArray[np.float64]
     shifts: NDArray[np.float64]
     errors: NDArray[np.float64]
-    measured: NDArray[np.float64]
+    measured_errors: NDArray[np.float64]
     next_shift: NDArray[np.float64] | None
     rms: NDArray[np.float64]
     rms_from_t1: NDArray[np.float64]
@@ -105,15 +112,59 @@ class TrialsResult:
     no_learning_rms_from_t1: float | None
     noise_std: float
     convergence: IlcConvergence | None
-    warnings: list[str] = field(default_factory=list)
+    warnings: tuple[str, ...] = ()
     bounds: TrialBounds | None = None
     constraints: ConstraintLog | None = None
     probe_flights: int = 0
+    vehicle: str = "vehicle"
+
+    def __post_init__(self) -> None:
+        self.warnings = tuple(self.warnings)
 
     @property
     def trials(self) -> int:
         """Number of trials flown."""
         return int(self.rms.size)
+
+    @property
+    def flights(self) -> tuple[Flight, ...]:
+        """Every trial as a :class:`pmol.Flight` (deviations from the start point: the
+        route starts at 0; ``measured`` is what the law learned from)."""
+        route = SampledRoute(self.route, self.dt, np.zeros(3))
+        return tuple(
+            flight_on(
+                route,
+                self.route - e,
+                s,
+                vehicle=self.vehicle,
+                measured=self.route - m,
+                label=f"trial {j}",
+            )  # fmt: skip
+            for j, (e, m, s) in enumerate(
+                zip(self.errors, self.measured_errors, self.shifts, strict=True)
+            )
+        )
+
+    @property
+    def ok(self) -> bool:
+        """True when the last trial's error (from ``t_1``) is no larger than the first's
+        and no bound was violated on a flown trial."""
+        held = self.constraints is None or self.constraints.worst_violation() <= 0
+        return bool(self.rms_from_t1[-1] <= self.rms_from_t1[0]) and held
+
+    @property
+    def message(self) -> str:
+        """One line: the trials, the law and the error from the first trial to the last."""
+        a, b = float(self.rms_from_t1[0]), float(self.rms_from_t1[-1])
+        text = (
+            f"{self.trials} trial(s) of {self.law.kind} ILC: RMS error from t_1 "
+            f"{a:.4g} -> {b:.4g} m"
+        )
+        if self.constraints is not None and self.constraints.worst_violation() > 0:
+            text += f"; a bound was violated by {self.constraints.worst_violation():.3g}"
+        elif b > a:
+            text += ": the error grew"
+        return text
 
     def relative(self) -> NDArray[np.float64]:
         """``rms_from_t1`` over the no-learning one (needs a no-learning flight)."""
@@ -142,7 +193,9 @@ class TrialsResult:
             "trial": np.arange(self.trials),
             "rms_m": self.rms,
             "rms_from_t1_m": self.rms_from_t1,
-            "measured_rms_m": [np.sqrt(np.mean(np.sum(m**2, axis=1))) for m in self.measured],
+            "measured_rms_m": [
+                np.sqrt(np.mean(np.sum(m**2, axis=1))) for m in self.measured_errors
+            ],
             "shift_rms_m": [np.sqrt(np.mean(np.sum(s**2, axis=1))) for s in self.shifts],
             "shift_max_m": np.abs(self.shifts).max(axis=(1, 2)),
         }
@@ -169,7 +222,11 @@ class TrialsResult:
         return self.constraints.to_frame()
 
     def plot(self, ax: Any = None) -> Any:
-        """Error per trial on a log scale; returns the matplotlib ``Figure``."""
+        """Error per trial on a log scale; returns the matplotlib ``Figure`` (one that
+        cannot be drawn shows why: :func:`pmol.results.safe_figure`)."""
+        return safe_figure(lambda: self._figure(ax), "the figure of the ILC trials")
+
+    def _figure(self, ax: Any) -> Any:
         from matplotlib.figure import Figure
 
         if ax is None:
@@ -195,20 +252,22 @@ class TrialsResult:
         return fig
 
 
-def _as_route(ref: Any, dt: float) -> NDArray[np.float64]:
-    if isinstance(ref, Reference):
-        if not np.isclose(ref.dt, dt, rtol=1e-9):
-            raise InputError("ref.dt", f"the model's sample period {dt} s", ref.dt)
-        return ref.deviation()
-    r = np.asarray(ref, dtype=float)
+def _as_route(route: Any, dt: float) -> NDArray[np.float64]:
+    if isinstance(route, SampledRoute):
+        if not np.isclose(route.dt, dt, rtol=1e-9):
+            raise InputError("route.dt", f"the model's sample period {dt} s", route.dt)
+        return route.deviation()
+    r = np.asarray(route, dtype=float)
     if r.ndim != 2 or r.shape[1] != 3 or r.shape[0] < 2:
-        raise InputError("ref", "a Reference or an array (N, 3) of deviations, N >= 2", r.shape)
+        raise InputError(
+            "route", "a SampledRoute or an array (N, 3) of deviations, N >= 2", r.shape
+        )
     if not np.all(np.isfinite(r)):
-        raise InputError("ref", "finite positions", "non-finite entries")
+        raise InputError("route", "finite positions", "non-finite entries")
     return r
 
 
-def _as_flight(fly: Any) -> Flight:
+def _as_fly(fly: Any) -> FlyFunction:
     if isinstance(fly, VehicleModel):
         return fly.discrete.run
     if isinstance(fly, DiscreteSS):
@@ -227,10 +286,10 @@ def _as_entry_flight(fly: Any, entry: str) -> Callable[[NDArray, NDArray], Array
     if entry not in ENTRIES:
         raise InputError("entry", f"one of {list(ENTRIES)}", entry)
     if entry == "setpoint":
-        f = _as_flight(fly)
+        f = _as_fly(fly)
         return lambda r, s: f(r + s)
     if isinstance(fly, tuple) and len(fly) == 2:  # (Gr, Gu) of the truth
-        gr, gu = (_as_flight(g) for g in fly)
+        gr, gu = (_as_fly(g) for g in fly)
         return lambda r, s: np.asarray(gr(r)) + np.asarray(gu(s))
     if not callable(fly):
         raise InputError("fly", "fly(setpoint_dev, input) -> pos_dev, or a pair (Gr, Gu)", fly)
@@ -282,9 +341,9 @@ class TrialOptions:
 
 
 def run_trials(
-    fly: Flight | VehicleModel,
+    fly: FlyFunction | VehicleModel,
     model: VehicleModel,
-    ref: ArrayLike | Reference,
+    route: ArrayLike | SampledRoute,
     options: TrialOptions | None = None,
     **fields: Any,
 ) -> TrialsResult:
@@ -301,8 +360,8 @@ def run_trials(
     model
         The nominal model the law is designed on: from the setpoint (``Gr``), or
         from the plant input (``Gu``) with ``entry="input"``.
-    ref
-        The route: a :class:`~pmol.references.Reference` or its deviation
+    route
+        The route: a :class:`~pmol.references.SampledRoute` or its deviation
         ``(N, 3)`` (m).
     options, **fields
         A :class:`TrialOptions`, or its fields as keywords: those below; the law's gains
@@ -342,7 +401,7 @@ def run_trials(
         to measure the no-learning error.
     bounds : optional
         Constrained ILC (:mod:`pmol.ilc`): every update is a QP meeting the
-        setpoint limits on ``ref + s`` and the output bounds on the prediction; with
+        setpoint limits on ``route + s`` and the output bounds on the prediction; with
         ``max_shift`` also given it joins the bounds. A first shift that breaks a
         setpoint limit is projected onto the bounds before trial 0 (with a warning).
     step : optional
@@ -379,7 +438,7 @@ def run_trials(
     rng, uncertainty, check, check_samples = o.rng, o.uncertainty, o.check, o.check_samples
     max_shift, baseline, bounds, step = o.max_shift, o.baseline, o.bounds, o.step
     qp_solver, before_flight, final_update = o.qp_solver, o.before_flight, o.final_update
-    r = _as_route(ref, model.dt)
+    r = _as_route(route, model.dt)
     N = r.shape[0]
     if isinstance(law, IlcLaw):
         given = {"q": q, "kp": kp, "kd": kd, "gamma": gamma, "lam": lam, "mu": mu}
@@ -499,10 +558,10 @@ def run_trials(
     return TrialsResult(
         law=ilc,
         dt=model.dt,
-        reference=r,
+        route=r,
         shifts=shifts,
         errors=errors,
-        measured=measured,
+        measured_errors=measured,
         next_shift=s,
         rms=rms,
         rms_from_t1=rms1,
@@ -514,4 +573,5 @@ def run_trials(
         bounds=bounds,
         constraints=log,
         probe_flights=ilc.rollouts * (trials if final_update else trials - 1),
+        vehicle=getattr(model, "name", "vehicle"),
     )

@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.io import FlightRecord, flying_window
+from pmol.io import Flight, flying_window
 from pmol.learn._align import Alignment, align_route
 from pmol.learn._light import KINDS, LightModel, fit_light, nrmse
 from pmol.learn._repeat import RepeatEstimate, repeating_error, route_fundamental
@@ -338,7 +338,7 @@ class DataShift:
 
 @dataclass
 class _Source:
-    record: FlightRecord
+    record: Flight
     span: slice  # the samples learned from
     warnings: list[str]
     at_rest: bool  # the span starts with the vehicle at rest (take-off)
@@ -346,11 +346,11 @@ class _Source:
     applied: NDArray  # (N, 3) the shift it flew
 
 
-def _source(rec: FlightRecord, opts: DataOptions, k: int, n_flights: int) -> _Source:
+def _source(rec: Flight, opts: DataOptions, k: int, n_flights: int) -> _Source:
     warnings: list[str] = []
     name = f"flights[{k}]"
     t, sp, pos = rec.t, rec.setpoint, rec.pos
-    valid = rec.kept & np.isfinite(sp) & np.isfinite(pos) & np.isfinite(rec.ref)
+    valid = rec.kept & np.isfinite(sp) & np.isfinite(pos) & np.isfinite(rec.route)
     if opts.window is not None:
         t0, t1 = opts.window
         lo = -np.inf if t0 is None else float(t0)
@@ -759,7 +759,7 @@ def _route_array(route: Any, dt: float) -> NDArray:
     return r
 
 
-def _envelope(opts: DataOptions, rec: FlightRecord) -> FlightEnvelope:
+def _envelope(opts: DataOptions, rec: Flight) -> FlightEnvelope:
     env = opts.envelope
     if isinstance(env, FlightEnvelope):
         return env
@@ -776,7 +776,7 @@ def _envelope(opts: DataOptions, rec: FlightRecord) -> FlightEnvelope:
 
 def learn_from_data(
     vehicle: Any,
-    flights: Sequence[FlightRecord],
+    flights: Sequence[Flight],
     *,
     route: Any = None,
     options: DataOptions | None = None,
@@ -791,7 +791,7 @@ def learn_from_data(
         learns from its own flights), or its identified model (an
         :class:`~pmol.identification.IdentifiedModel`; a candidate of the validation).
     flights
-        The earlier flights (:class:`~pmol.io.FlightRecord`), oldest first, on one grid.
+        The earlier flights (:class:`~pmol.io.Flight`), oldest first, on one grid.
     route
         ``(M, 3)`` the next route (m, on the flights' grid), a record or a sampled route
         (its ``ref`` / ``route`` and ``dt``); None: the last flight's own route.
@@ -808,8 +808,8 @@ def learn_from_data(
         On bad input (naming it), or a route that lies nowhere in the last flight.
     """
     opts = options_of(DataOptions, options, fields, "learn_from_data")
-    flights = list(flights) if not isinstance(flights, FlightRecord) else [flights]
-    if not flights or not all(isinstance(f, FlightRecord) for f in flights):
+    flights = list(flights) if not isinstance(flights, Flight) else [flights]
+    if not flights or not all(isinstance(f, Flight) for f in flights):
         raise InputError("flights", "one or more flight records", type(flights).__name__)
     dt = float(flights[-1].dt)
     for k, f in enumerate(flights):
@@ -818,7 +818,7 @@ def learn_from_data(
     last = flights[-1]
     r = _route_array(route, dt)
     if r is None:
-        r = np.where(np.isfinite(last.ref), last.ref, np.nan)
+        r = np.where(np.isfinite(last.route), last.route, np.nan)
         r = r[np.all(np.isfinite(r), axis=1)]
     M = r.shape[0]
     t = np.arange(M) * dt
@@ -830,7 +830,7 @@ def learn_from_data(
         warnings.extend(s.warnings)
     alignments, placed = [], []
     for k, src in enumerate(sources):
-        q = np.where(np.all(src.valid, axis=1)[:, None], src.record.ref, np.nan)
+        q = np.where(np.all(src.valid, axis=1)[:, None], src.record.route, np.nan)
         is_last = k == len(sources) - 1
         try:
             al = align_route(q, r, dt, offset=opts.offset if is_last else None,
@@ -868,11 +868,11 @@ def learn_from_data(
     ranked = sorted((-v[0].error_fit, i) for i, v in models.items())
     for i in range(3):
         ax = AXES[i]
-        errors = [p.take(src.record.ref[:, i] - src.record.pos[:, i])
+        errors = [p.take(src.record.route[:, i] - src.record.pos[:, i])
                   for src, laps in same_shift for p in laps]  # fmt: skip
         rep = repeating_error(errors, dt, f0)
         covered = rep.covered & ~ground
-        e_raw = best.take(src_last.record.ref[:, i] - src_last.record.pos[:, i])
+        e_raw = best.take(src_last.record.route[:, i] - src_last.record.pos[:, i])
         src_err[:, i] = np.where(covered, e_raw, np.nan)
         e_rms = float(np.sqrt(np.nanmean(src_err[:, i] ** 2))) if covered.any() else math.nan
         fallback = ""

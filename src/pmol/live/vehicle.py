@@ -101,7 +101,7 @@ def vehicle_route(sc: Scenario, name: str) -> tuple[NDArray[np.float64], NDArray
     """``(ref, scale, start, lead)`` of vehicle ``name`` (``target`` or a source's name)."""
     ref = sc.route.sample(sc.dt)
     if name == TARGET:
-        return ref.positions, np.ones(3), ref.origin, 0
+        return ref.positions, np.ones(3), ref.start, 0
     for k, spec in enumerate(sc.sources):
         if source_name(sc, k) == name:
             return (

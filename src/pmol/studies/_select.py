@@ -47,7 +47,9 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
+from pmol.results import StaticResult
 from pmol.scenario import IterationsSpec, Scenario, TruthSpec, parse_scenario, run_scenario
+from pmol.signals import rms_error
 from pmol.transfer import apply_term, convergence_check
 
 #: white-noise records run through the law for the noise part of a prediction
@@ -56,8 +58,9 @@ _NOISE_SEED = 20190  # the prediction is deterministic
 
 
 @dataclass(frozen=True)
-class Prediction:
-    """The predicted error of a scenario's transfer (m), and its parts."""
+class Prediction(StaticResult):
+    """The predicted error of a scenario's transfer (m), and its parts
+    (:class:`pmol.Result`: ``ok`` when the convergence condition holds)."""
 
     nominal_error_m: float
     noise_error_m: float
@@ -72,7 +75,28 @@ class Prediction:
         u = self.uncertainty_error_m or 0.0
         return float(np.sqrt(self.nominal_error_m**2 + self.noise_error_m**2 + u**2))
 
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The convergence condition, when it fails."""
+        if self.convergence_holds:
+            return ()
+        return (f"the convergence condition fails (quantity {self.convergence_value:.4g} >= 1)",)
+
+    @property
+    def ok(self) -> bool:
+        """Whether the convergence condition holds."""
+        return bool(self.convergence_holds)
+
+    @property
+    def message(self) -> str:
+        """One line: the predicted RMS error and its parts."""
+        return (
+            f"predicted RMS error {self.predicted_error_m:.4g} m (nominal "
+            f"{self.nominal_error_m:.4g} m, noise {self.noise_error_m:.4g} m)"
+        )
+
     def to_dict(self) -> dict[str, Any]:
+        """JSON-able summary."""
         return {
             "predicted_error_m": self.predicted_error_m,
             "nominal_error_m": self.nominal_error_m,
@@ -93,7 +117,7 @@ def _noise_mean_square(sc: Scenario, res: Any, used: list) -> float:
     sigmas = [sc.truth.noise_of(spec.index) for spec, _ in used]
     if not any(sigmas):
         return 0.0
-    N = res.target.ref.shape[0]
+    N = res.target.n_samples
     rng = np.random.default_rng(_NOISE_SEED)
     post = res.robust["target"].post if "target" in res.robust else None
     P = sc.vehicles[sc.target].discrete
@@ -158,7 +182,7 @@ def predict_scenario(sc: Scenario) -> Prediction:
         unc = float(np.sqrt(np.sum(mult * bound**2)) / N)
     conv = convergence_check(filters, [m for _, m in used], uncertainty=sc.learning.uncertainty)
     return Prediction(
-        nominal_error_m=res.target.rms_error,
+        nominal_error_m=rms_error(res.target.error),
         noise_error_m=float(np.sqrt(noise_var)),
         uncertainty_error_m=unc,
         convergence_value=conv.value,
@@ -184,8 +208,9 @@ class Candidate:
 
 
 @dataclass
-class Selection:
-    """Candidates ranked by predicted error (best first) and the proposed weights."""
+class Selection(StaticResult):
+    """Candidates ranked by predicted error (best first) and the proposed weights
+    (:class:`pmol.Result`: ``ok`` when some candidate has a prediction)."""
 
     target: str
     candidates: list[Candidate]
@@ -194,7 +219,31 @@ class Selection:
 
     @property
     def ranking(self) -> list[str]:
+        """The candidates' vehicles, best first."""
         return [c.vehicle for c in self.candidates]
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Candidates that could not be predicted, and why."""
+        return tuple(f"{c.vehicle}: {c.error}" for c in self.candidates if c.prediction is None)
+
+    @property
+    def ok(self) -> bool:
+        """True when some candidate has a prediction."""
+        return any(c.prediction is not None for c in self.candidates)
+
+    @property
+    def message(self) -> str:
+        """One line: the ranking and the weights proposed."""
+        if not self.ok:
+            return f"target {self.target!r}: no candidate could be predicted"
+        w = ", ".join(f"{v} {x:.3g}" for v, x in self.weights().items())
+        return f"target {self.target!r}: sources ranked {', '.join(self.ranking)}; weights {w}"
+
+    def _columns(self) -> dict:
+        rows = [c.to_dict() for c in self.candidates]
+        keys = ("vehicle", "weight", "predicted_error_m", "error")
+        return {k: [r.get(k) for r in rows] for k in keys}
 
     def weights(self) -> dict[str, float]:
         return {c.vehicle: c.weight for c in self.candidates if c.weight > 0}

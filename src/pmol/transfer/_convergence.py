@@ -29,12 +29,14 @@ from numpy.typing import NDArray
 
 from pmol.lti import frequency_grid
 from pmol.models import VehicleModel
+from pmol.results import StaticResult, frequency_figure
 from pmol.transfer._design import LawFilters
 
 
 @dataclass(frozen=True)
-class ConvergenceReport:
-    """The convergence quantity and where it peaks.
+class ConvergenceReport(StaticResult):
+    """The convergence quantity and where it peaks (:class:`pmol.Result`: ``ok`` is
+    :attr:`holds`; the figure is ``sigma`` over frequency against the bound).
 
     Attributes
     ----------
@@ -61,6 +63,25 @@ class ConvergenceReport:
     nominal_holds: bool | None = None
     robust_sigma: NDArray[np.float64] | None = None
     uncertainty: dict | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Whether the condition holds."""
+        return bool(self.holds)
+
+    @property
+    def message(self) -> str:
+        """One line: the quantity against its bound, and where it peaks."""
+        kind = "robust convergence quantity" if self.uncertainty else "convergence quantity"
+        rel = "<" if self.holds else ">="
+        return (
+            f"{kind} {self.value:.4g} {rel} {self.bound:g} "
+            f"({'holds' if self.holds else 'fails'}; peak at {self.peak_hz:.3g} Hz)"
+        )
+
+    def _figure(self):
+        curves = {"nominal": self.sigma, "robust": self.robust_sigma}
+        return frequency_figure(self.f_hz, curves, bound=self.bound, title=self.message)
 
     def to_dict(self) -> dict:
         """JSON-able summary."""

@@ -20,9 +20,10 @@ from typing import Any, Literal
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.io._record import FlightRecord
+from pmol.io._record import Flight
 from pmol.io._segments import Drop, Segment
 from pmol.io.logs._resample import Gap, Grid, StreamStats
+from pmol.results import frame, safe_figure
 from pmol.validate import AXES, sample_period
 
 FRAME = "ENU (x east, y north, z up), m"
@@ -49,7 +50,8 @@ class ModeSpan:
 
 @dataclass(frozen=True, eq=False)
 class ImportReport:
-    """How a log became a record.
+    """How a log became a flight (:class:`pmol.Result`: ``ok`` when some samples were
+    position tracking; its figure shows the tracked segments).
 
     Attributes
     ----------
@@ -72,7 +74,7 @@ class ImportReport:
     modes
         The flight modes over the record, as logged (:class:`ModeSpan`).
     segments
-        The record's segments (:meth:`FlightRecord.segments`).
+        The record's segments (:meth:`Flight.segments`).
     drops
         Per axis: samples kept and samples per :class:`~pmol.io.Drop` reason.
     n_samples, n_interpolated
@@ -112,6 +114,47 @@ class ImportReport:
     notes: dict[str, Any] = field(default_factory=dict)
     frame: str = FRAME
     window: dict | None = None
+
+    @property
+    def ok(self) -> bool:
+        """True when some samples were position tracking (:attr:`segments`)."""
+        return bool(self.segments)
+
+    @property
+    def message(self) -> str:
+        """One line: the log, its samples and segments, or why there is nothing to use."""
+        what = f"{Path(str(self.source)).name} ({self.format}): {self.n_samples} samples at "
+        what += f"{self.dt:g} s"
+        if not self.ok:
+            return f"{what}; no segment where the position loop tracked its setpoint"
+        return f"{what}, {len(self.segments)} tracked segment(s), {len(self.warnings)} warning(s)"
+
+    def plot(self):
+        """The tracked segments per axis over the log's time (a figure that cannot be
+        drawn shows why)."""
+        return safe_figure(self._figure, "the figure of the import report")
+
+    def _figure(self):
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(7.0, 2.6), layout="constrained")
+        ax = fig.add_subplot()
+        for seg in self.segments:
+            for ax_name in seg.axes:
+                i = AXES.index(ax_name)
+                ax.plot([seg.t_start, seg.t_end], [i, i], lw=6, solid_capstyle="butt",
+                        color="#1f5fbf")  # fmt: skip
+        ax.set_yticks(range(3), list(AXES))
+        ax.set_xlim(*self.span)
+        ax.set_xlabel("t (s)")
+        ax.set_title(self.message, fontsize=8)
+        return fig
+
+    def to_frame(self):
+        """One row per tracked segment (start, stop, times, mode, axes)."""
+        rows = [s.to_dict() for s in self.segments]
+        keys = list(rows[0]) if rows else ["start", "stop", "t_start", "t_end", "mode", "axes"]
+        return frame({k: [r.get(k) for r in rows] for k in keys}, what="ImportReport.to_frame")
 
     def stream(self, role: str) -> StreamStats:
         """The first stream of ``role`` (``"setpoint"`` or ``"position"``)."""
@@ -236,10 +279,42 @@ class ImportReport:
 
 @dataclass(frozen=True)
 class LogImport:
-    """Result of an import: the record and how it was made."""
+    """Result of an import: the flight and how it was made (:class:`pmol.Result`).
 
-    record: FlightRecord
+    ``ok`` when the flight has at least one segment where the position loop tracked
+    its setpoint (something to identify or learn from); ``warnings`` are the report's.
+    """
+
+    flight: Flight
     report: ImportReport
+
+    @property
+    def dt(self) -> float:
+        """The flight's grid period (s)."""
+        return self.flight.dt
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """What the import lost or assumed (the report's warnings)."""
+        return tuple(self.report.warnings)
+
+    @property
+    def ok(self) -> bool:
+        """True when some samples were position tracking (:attr:`ImportReport.ok`)."""
+        return self.report.ok
+
+    @property
+    def message(self) -> str:
+        """The report's one line (:attr:`ImportReport.message`)."""
+        return self.report.message
+
+    def plot(self, **kwargs: Any):
+        """The flight's figure (:meth:`pmol.Flight.plot`)."""
+        return self.flight.plot(**kwargs)
+
+    def to_frame(self):
+        """The flight's table (:meth:`pmol.Flight.to_frame`)."""
+        return self.flight.to_frame()
 
 
 def mode_spans(
@@ -285,7 +360,7 @@ class ImportOptions:
         The route as a function of ``t`` (s since log start) returning (N, 3) ENU m;
         default: the setpoint itself (``shift = 0``), or a CSV's ``ref_*`` columns.
     vehicle, scale, start, origin
-        Record fields (:class:`~pmol.io.FlightRecord`); ``vehicle`` defaults to the
+        Record fields (:class:`~pmol.io.Flight`); ``vehicle`` defaults to the
         file's stem.
     window, flying_window
         The part of the log kept: ``window=(t0, t1)`` (s since the log's start; None
@@ -449,10 +524,10 @@ def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImp
     if bad.any():  # pragma: no cover - a bug in an importer, not user input
         i, j = np.argwhere(bad)[0]
         raise AssertionError(f"sample {i} axis {AXES[j]} has no value and no drop reason")
-    record = FlightRecord.from_arrays(
+    record = Flight.from_arrays(
         t=t,
         dt=grid.dt,
-        ref=route,
+        route=route,
         setpoint=setpoint,
         pos=pos,
         vehicle=facts.default_vehicle if options.vehicle is None else options.vehicle,
@@ -490,7 +565,7 @@ def finish_import(grid: Grid, facts: LogFacts, options: ImportOptions) -> LogImp
     record = record._replace(meta={"import": report.to_dict()})
     for w in warnings_:
         warnings.warn(f"{Path(source).name}: {w}", LogImportWarning, stacklevel=3)
-    return LogImport(record=record, report=report)
+    return LogImport(flight=record, report=report)
 
 
 def _window(t, setpoint, pos, drop, options: ImportOptions, warnings_: list[str], window_default):

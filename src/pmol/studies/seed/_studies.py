@@ -16,7 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from pmol.results import ResultBase
 from pmol.scenario import RunResult, parse_scenario, run_scenario
+from pmol.signals import rms_error
 
 _A = {"num": [16.0], "den": [1.0, 2.96, 16.0]}  # training: wn 4, zeta 0.37
 _B = {"num": [36.0], "den": [1.0, 7.2, 36.0]}  # target: wn 6, zeta 0.6
@@ -111,17 +113,18 @@ def overshoot(flight, first_waypoint, segment_time: float) -> tuple[float, float
     largest position along it within the first two segments (the response of a
     step overshoots after the segment ends on a smooth route).
     """
-    d = np.asarray(first_waypoint, dtype=float) - flight.origin
+    d = np.asarray(first_waypoint, dtype=float) - flight.start
     step = float(np.linalg.norm(d))
     n = min(int(round(2 * segment_time / flight.dt)), flight.pos.shape[0])
-    along = (flight.pos[:n] - flight.origin) @ (d / step)
+    along = (flight.pos[:n] - flight.start) @ (d / step)
     peak = float(along.max())
     return peak / step, peak - step
 
 
 @dataclass(frozen=True)
-class StudyRow:
-    """One line of the comparison table."""
+class StudyRow(ResultBase):
+    """One line of the comparison table: one study, route shape and law, and its run
+    (:class:`pmol.Result`: the run's ``dt``, ``warnings``, ``ok`` and figure)."""
 
     study: str
     shape: str
@@ -137,7 +140,42 @@ class StudyRow:
     result: RunResult
 
     def as_dict(self) -> dict[str, Any]:
+        """The row's numbers (without the run)."""
         return {k: v for k, v in self.__dict__.items() if k != "result"}
+
+    def _columns(self) -> dict[str, Any]:
+        return {k: [v] for k, v in self.as_dict().items()}
+
+    @property
+    def dt(self) -> float:
+        """The run's sample period (s)."""
+        return self.result.dt
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The run's warnings."""
+        return self.result.warnings
+
+    @property
+    def ok(self) -> bool:
+        """Whether the run is ok (:attr:`pmol.scenario.RunResult.ok`)."""
+        return self.result.ok
+
+    @property
+    def message(self) -> str:
+        """One line: the study, shape, law and the target's error with and without."""
+        text = (
+            f"study {self.study}, {self.shape} route, {self.law} law: target RMS error "
+            f"{self.rms_m:.4g} m ({self.rms_nolearn_m:.4g} m without), overshoot "
+            f"{self.target_overshoot_m:.4g} m"
+        )
+        refused = [name for name, g in self.result.guard.items() if not g.ok]
+        if refused:
+            text += f"; flown past the flyability guard: {', '.join(refused)}"
+        return text
+
+    def _figure(self):
+        return self.result.plot()
 
 
 def reproduce_seed(
@@ -165,9 +203,9 @@ def reproduce_seed(
                         src_peak,
                         tgt_os,
                         tgt_os0,
-                        res.target.rms_error,
-                        res.target.rms_error_from_t1,
-                        res.target_nolearn.rms_error,
+                        rms_error(res.target.error),
+                        rms_error(res.target.error, 1),
+                        rms_error(res.target_nolearn.error),
                         float(np.abs(res.target.shift).max()),
                         res.convergence.value,
                         res,
