@@ -301,8 +301,9 @@ def align_route(
         lag = float(offset) / dt
         index = _placement_index(lag, m, n, valid)
         if np.count_nonzero(np.isfinite(index)) < 2:
-            raise InputError("--offset", f"an offset that overlaps the source ({n * dt:.2f} s)",
-                             f"{offset} s")
+            raise InputError(
+                "--offset", f"an offset that overlaps the source ({n * dt:.2f} s)", f"{offset} s"
+            )
         res = _residual(q, r, index)
         return Alignment(dt, (_finish(q, r, lag, index, res, warp, dt, valid),), "given")
     lags, cost, motion, count = _match_costs(q, r)
@@ -312,9 +313,12 @@ def align_route(
     # local minima below the tolerance, at least one route length apart unless the route
     # repeats itself (laps): separation by the route's own self-similarity
     cand = [
-        j for j in range(rel.size)
-        if np.isfinite(rel[j]) and rel[j] <= tolerance
-        and (j == 0 or rel[j] <= rel[j - 1]) and (j == rel.size - 1 or rel[j] < rel[j + 1])
+        j
+        for j in range(rel.size)
+        if np.isfinite(rel[j])
+        and rel[j] <= tolerance
+        and (j == 0 or rel[j] <= rel[j - 1])
+        and (j == rel.size - 1 or rel[j] < rel[j + 1])
     ]
     if not cand:
         best = float(np.min(rel)) if np.isfinite(rel).any() else float("inf")

@@ -65,8 +65,10 @@ def nrmse(y: ArrayLike, yhat: ArrayLike) -> float:
     return 100.0 * (1.0 - float(np.linalg.norm(y - yhat)) / den)
 
 
-def _tf(kind: str, p: dict[str, float]) -> tuple[NDArray, NDArray]:
+def _tf(kind: str, p: dict[str, float], num=(), den=()) -> tuple[NDArray, NDArray]:
     """Continuous numerator and denominator (highest power first), without the dead time."""
+    if kind == "tf":
+        return np.asarray(num, dtype=float), np.asarray(den, dtype=float)
     if kind == "delay":
         return np.array([1.0]), np.array([1.0])
     if kind == "lag1":
@@ -75,25 +77,34 @@ def _tf(kind: str, p: dict[str, float]) -> tuple[NDArray, NDArray]:
     return np.array([p["K"] * w * w]), np.array([1.0, 2.0 * z * w, w * w])
 
 
-def _zoh_core(kind: str, p: dict[str, float], dt: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+def _zoh_core(kind: str, p: dict[str, float], dt: float, num=(), den=()
+              ) -> tuple[NDArray, NDArray, NDArray, NDArray]:  # fmt: skip
     """ZOH state space of the rational part (controllable canonical form)."""
-    num, den = _tf(kind, p)
+    num, den = _tf(kind, p, num, den)
     n = den.size - 1
     if n == 0:
         return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[0] / den[0]]])
     num, den = num / den[0], den / den[0]
+    d_direct = 0.0
+    if num.size == den.size:  # biproper: the direct term, then the strictly proper rest
+        d_direct = float(num[0])
+        num = (
+            np.trim_zeros(num - d_direct * den, "f")[-(den.size - 1) :]
+            if num.size > 1
+            else np.zeros(1)
+        )
     Ac = np.zeros((n, n))
     Ac[0, :] = -den[1:]
     Ac[1:, :-1] = np.eye(n - 1)
     Bc = np.zeros((n, 1))
     Bc[0, 0] = 1.0
     Cc = np.zeros((1, n))
-    Cc[0, n - num.size:] = num  # strictly proper: num of degree < n
+    Cc[0, n - num.size :] = num  # strictly proper: num of degree < n
     M = np.zeros((n + 1, n + 1))
     M[:n, :n] = Ac * dt
     M[:n, n:] = Bc * dt
     E = _expm_small(M)
-    return E[:n, :n], E[:n, n:], Cc, np.zeros((1, 1))
+    return E[:n, :n], E[:n, n:], Cc, np.array([[d_direct]])
 
 
 def _expm_small(M: NDArray) -> NDArray:
@@ -138,6 +149,8 @@ class LightModel:
     fit: float = math.nan
     error_fit: float = math.nan
     n_samples: int = 0
+    num: tuple[float, ...] = ()
+    den: tuple[float, ...] = ()
 
     @property
     def p(self) -> dict[str, float]:
@@ -152,10 +165,21 @@ class LightModel:
     @property
     def dc_gain(self) -> float:
         """Steady-state gain."""
+        if self.kind == "tf":
+            return float(self.num[-1] / self.den[-1]) if self.den[-1] != 0 else math.inf
         return 1.0 if self.kind == "delay" else self.p["K"]
+
+    @classmethod
+    def from_tf(cls, num, den, dt: float, tau: float = 0.0) -> LightModel:
+        """An identified continuous transfer function ``num / den`` (highest power first)
+        with a dead time ``tau`` (s), as a light model of kind ``"tf"``."""
+        return cls("tf", (("tau", float(tau)),), float(dt), num=tuple(float(v) for v in num),
+                   den=tuple(float(v) for v in den))  # fmt: skip
 
     def describe(self) -> str:
         """One line: kind and parameters with units."""
+        if self.kind == "tf":
+            return f"identified (order {len(self.den) - 1}, DC gain {self.dc_gain:.3g})"
         p = self.p
         units = {"tau": "s", "K": "", "T": "s", "w": "rad/s", "zeta": ""}
         parts = [f"{k} {v:.3g}{(' ' + units[k]) if units[k] else ''}" for k, v in p.items()]
@@ -163,7 +187,7 @@ class LightModel:
 
     def _filter(self) -> tuple[NDArray, NDArray]:
         """Discrete transfer function ``b/a`` (in ``z^-1``) of the rational part."""
-        A, B, C, D = _zoh_core(self.kind, self.p, self.dt)
+        A, B, C, D = _zoh_core(self.kind, self.p, self.dt, self.num, self.den)
         n = A.shape[0]
         if n == 0:
             return np.array([D[0, 0]]), np.array([1.0])
@@ -214,7 +238,7 @@ class LightModel:
             return yhat
         if fit is None:
             fit = np.zeros(u.size, dtype=bool)
-            fit[min(int(round(SETTLE / self.dt)), u.size // 4):] = True
+            fit[min(int(round(SETTLE / self.dt)), u.size // 4) :] = True
         fit = np.asarray(fit, dtype=bool)
         if np.count_nonzero(fit) < basis.shape[1]:
             return yhat
@@ -223,7 +247,7 @@ class LightModel:
 
     def discrete(self, name: str = "light") -> DiscreteSS:
         """The model as a :class:`~pmol.lti.DiscreteSS` (the dead time as states)."""
-        A, B, C, D = _zoh_core(self.kind, self.p, self.dt)
+        A, B, C, D = _zoh_core(self.kind, self.p, self.dt, self.num, self.den)
         n = A.shape[0]
         m, f = _delay_weights(self.tau, self.dt)
         nd = m + 1 if f > 0 else m  # states u[k-1] .. u[k-m-1]
@@ -250,7 +274,8 @@ class LightModel:
             Ba[:n, 0] += B[:, 0] * dw
             Ca = np.zeros((1, N))
             Ca[0, :n] = C[0]
-            Da = np.zeros((1, 1))
+            Ca[0, :] += D[0, 0] * cw
+            Da = np.array([[D[0, 0] * dw]])
         else:  # pure delay: y = w
             Ca = cw[None, :] * D[0, 0]
             Da = np.array([[dw * D[0, 0]]])
@@ -259,18 +284,18 @@ class LightModel:
     def frequency_response(self, f_hz: ArrayLike) -> NDArray[np.complex128]:
         """Continuous-time response at ``f_hz`` (Hz), dead time included."""
         s = 2j * np.pi * np.asarray(f_hz, dtype=float)
-        num, den = _tf(self.kind, self.p)
+        num, den = _tf(self.kind, self.p, self.num, self.den)
         return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * self.tau)
 
 
 def _unpack(kind: str, x: NDArray) -> dict[str, float]:
-    return dict(zip(_PARAMS[kind], (float(v) for v in x)))
+    return dict(zip(_PARAMS[kind], (float(v) for v in x), strict=False))
 
 
 def _residuals(kind, x, dt, segments, scored):
     model = LightModel(kind, tuple(_unpack(kind, x).items()), dt)
     out = []
-    for (u, y), sc in zip(segments, scored):
+    for (u, y), sc in zip(segments, scored, strict=False):
         yhat, basis = model.run(u, zi_basis=True, y0=y[0] if sc.start_at_rest else None)
         r = y - yhat
         if basis.shape[1] and not sc.start_at_rest:
@@ -335,10 +360,14 @@ def fit_light(
     segs, scored = [], []
     at_rest = at_rest or [False] * len(segments)
     settle = int(round(SETTLE / dt))
-    for (u, y), rest in zip(segments, at_rest):
+    for (u, y), rest in zip(segments, at_rest, strict=False):
         u = np.asarray(u, dtype=float)
         y = np.asarray(y, dtype=float)
-        if u.size < 8 or u.size != y.size or not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+        if (
+            u.size < 8
+            or u.size != y.size
+            or not (np.all(np.isfinite(u)) and np.all(np.isfinite(y)))
+        ):
             continue
         start = 0 if rest else min(settle, u.size // 4)
         segs.append((u, y))
@@ -363,7 +392,7 @@ def fit_light(
     params = tuple(_unpack(kind, sol.x).items())
     model = LightModel(kind, params, dt)
     ys, yh, es, eh = [], [], [], []
-    for (u, y), sc in zip(segs, scored):
+    for (u, y), sc in zip(segs, scored, strict=False):
         yhat, basis = model.run(u, zi_basis=True, y0=y[0] if sc.start_at_rest else None)
         r = y - yhat
         if basis.shape[1] and not sc.start_at_rest:

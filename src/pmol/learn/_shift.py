@@ -171,8 +171,8 @@ def learn_shift(
         lead = integer("lead", lead, minimum=0)
     real = [k for k, f in enumerate(flights) if f.model is None]
     if real and law == "auto":
-        return learn_from_data(vehicle, flights, route=route,
-                               options=options if isinstance(options, DataOptions) else None)  # fmt: skip
+        data = options if isinstance(options, DataOptions) else None
+        return learn_from_data(vehicle, flights, route=route, options=data)
     if real:
         raise InputError(
             "flights",

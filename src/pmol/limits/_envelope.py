@@ -256,4 +256,5 @@ def envelope_bounds(limit: float, base: ArrayLike) -> NDArray[np.float64]:
     """Per-sample bound on ``|quantity|``: ``limit``, or the unshifted flight's own value
     where that already exceeds it (the shift may not make it worse there)."""
     b = np.abs(np.asarray(base, dtype=float))
-    return np.maximum(float(limit), b * (1.0 + 1e-9))
+    # a margin above the flown value wider than any solver's tightening of its bounds
+    return np.maximum(float(limit), b * (1.0 + 1e-6) + 1e-9)

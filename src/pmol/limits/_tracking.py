@@ -170,6 +170,27 @@ def _as_2d(name: str, x: ArrayLike | None, shape: tuple[int, int], default: floa
         raise InputError(name, f"an array broadcastable to {shape}", a.shape) from None
 
 
+def _output_weight(weight: ArrayLike | None, ny: int) -> NDArray:
+    """``W_e`` checked: the identity, a ``(ny,)`` diagonal or a ``(ny, ny)`` matrix."""
+    W = np.eye(ny) if weight is None else np.asarray(weight, dtype=float)
+    if W.ndim == 0:
+        W = np.full(ny, float(W))
+    if W.shape not in ((ny,), (ny, ny)) or not np.all(np.isfinite(W)):
+        raise InputError("weight", f"a finite ({ny},) or ({ny}, {ny}) array", W.shape)
+    return W
+
+
+def _sample_weight(sample_weight: ArrayLike | None, N: int, ny: int) -> NDArray:
+    """The weights per sample (``(N,)``) or per sample and channel (``(N, ny)``), checked."""
+    if sample_weight is None:
+        return np.ones(N)
+    mask = np.asarray(sample_weight, dtype=float)
+    if mask.shape not in ((N,), (N, ny)) or not np.all(np.isfinite(mask)) or np.any(mask < 0):
+        raise InputError("sample_weight", f"({N},) or ({N}, {ny}) finite weights >= 0",
+                         mask.shape)  # fmt: skip
+    return mask
+
+
 @dataclass(frozen=True)
 class TrackingOptions:
     """What :func:`solve_tracking_qp` takes besides the model, target and limits (its
@@ -279,11 +300,7 @@ def solve_tracking_qp(
     for name, arr in (("target", tg), ("y0", y0a), ("s_prev", sp)):
         if not np.all(np.isfinite(arr)):
             raise InputError(name, "finite values", "non-finite entries")
-    W = np.eye(ny) if weight is None else np.asarray(weight, dtype=float)
-    if W.ndim == 0:
-        W = np.full(ny, float(W))
-    if W.shape not in ((ny,), (ny, ny)) or not np.all(np.isfinite(W)):
-        raise InputError("weight", f"a finite ({ny},) or ({ny}, {ny}) array", W.shape)
+    W = _output_weight(weight, ny)
     rho, lam = float(rho), float(lam)
     for name, v in (("rho", rho), ("lam", lam)):
         if not (np.isfinite(v) and v >= 0):
@@ -303,13 +320,7 @@ def solve_tracking_qp(
     yhi = _as_2d("y_max", y_max, (N, ny), np.inf)
     if np.any(np.isnan(ylo)) or np.any(np.isnan(yhi)) or np.any(ylo > yhi):
         raise InputError("y_min", "bounds with y_min <= y_max (no NaN)", "y_min > y_max")
-    if sample_weight is None:
-        mask = np.ones(N)
-    else:
-        mask = np.asarray(sample_weight, dtype=float)
-        if mask.shape not in ((N,), (N, ny)) or not np.all(np.isfinite(mask)) or np.any(mask < 0):
-            raise InputError("sample_weight", f"({N},) or ({N}, {ny}) finite weights >= 0",
-                             mask.shape)  # fmt: skip
+    mask = _sample_weight(sample_weight, N, ny)
     check_solver(solver)
     if needs_ref or limits.get("max_shift"):
         check_limits(ra, limits, dt, st)

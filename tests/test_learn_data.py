@@ -1,0 +1,302 @@
+"""The data-driven learner (pmol.learn): alignment, light models, what repeats, the flyable
+shift, against independent truth (known offsets and laps, simulated loops with known
+parameters, analytic repeating signals) and on the shared real Crazyflie flights."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete, lfilter
+
+from pmol import Flight
+from pmol.errors import InputError
+from pmol.learn import (
+    DataOptions,
+    LightModel,
+    align_route,
+    fit_light,
+    learn_from_data,
+    learn_shift,
+    repeating_error,
+)
+from pmol.limits import AIRFRAMES, FlightEnvelope, airframe_envelope
+
+DT = 0.01
+
+
+@pytest.fixture
+def rng():
+    """A seeded generator (random numbers only through a Generator passed in)."""
+    return np.random.default_rng(20261225)
+
+
+def circle(t, radius=1.0, omega=1.0, z=1.0):
+    return np.column_stack([radius * np.cos(omega * t), radius * np.sin(omega * t), z + 0 * t])
+
+
+# -- alignment ---------------------------------------------------------------------------
+
+
+def test_alignment_finds_a_fractional_offset():
+    t = np.arange(3000) * DT
+    src = circle(t)
+    true = 2.37  # s: the route starts 237 samples into the source
+    rt = np.arange(1500) * DT + true
+    route = circle(rt)
+    al = align_route(src, route, DT, warp=False)
+    assert al.laps >= 1
+    best = min(al.placements, key=lambda p: p.residual)
+    assert best.offset == pytest.approx(true, abs=0.002)  # a fifth of a sample
+    assert best.residual < 1e-3
+    a, b = best.covered
+    assert (a, b) == (0, 1500)
+
+
+def test_alignment_of_one_lap_finds_every_lap():
+    period = 2 * np.pi  # s at omega = 1
+    t = np.arange(int(4.5 * period / DT)) * DT
+    src = circle(t)
+    lap = circle(np.arange(int(period / DT)) * DT + 1.0)
+    al = align_route(src, lap, DT, warp=False)
+    offsets = sorted(p.offset for p in al.placements if p.n_covered == lap.shape[0])
+    assert len(offsets) == 4
+    assert np.allclose(np.diff(offsets), period, atol=0.02)
+    assert offsets[0] == pytest.approx(1.0, abs=0.01)
+
+
+def test_alignment_covers_part_of_a_longer_route_and_refuses_another():
+    t = np.arange(2000) * DT
+    src = circle(t)
+    route = circle(np.arange(3000) * DT - 5.0)  # starts 5 s before the source, longer
+    al = align_route(src, route, DT, warp=False)
+    best = al.best
+    assert best.offset == pytest.approx(-5.0, abs=0.01)
+    assert best.covered == (500, 2500)
+    other = np.column_stack([np.linspace(0, 3, 800), np.zeros(800), np.ones(800)])
+    with pytest.raises(InputError, match="route"):
+        align_route(src, other, DT)
+
+
+def test_alignment_follows_a_slow_time_drift():
+    t = np.arange(4000) * DT
+    warp = t + 0.004 * t  # the source runs 0.4 % slow: 16 samples over 40 s
+    src = circle(warp * 1.0)
+    route = circle(t)
+    fixed = align_route(src, route, DT, warp=False).best
+    warped = align_route(src, route, DT, warp=True).best
+    assert warped.warped and warped.residual < 0.5 * fixed.residual
+
+
+# -- light models ----------------------------------------------------------------------------
+
+
+def _lag2(u, tau, w, z, K, dt=DT, y0=None):
+    b, a, _ = cont2discrete(([K * w * w], [1, 2 * z * w, w * w]), dt, method="zoh")
+    b, a = np.ravel(b), np.ravel(a)
+    t = np.arange(u.size) * dt
+    pre = u[0] if y0 is None else y0 / K
+    ud = np.interp(t - tau, t, u, left=pre)
+    return lfilter(b, a, ud - pre) + K * pre
+
+
+def test_fit_light_recovers_a_known_loop(rng):
+    t = np.arange(4000) * DT
+    u = 0.5 * np.sin(0.9 * t) + 0.3 * np.sin(2.3 * t + 1.0)
+    u[:100] = 0.0
+    y = _lag2(u, 0.12, 2.4, 0.55, 1.0) + rng.normal(0.0, 0.002, t.size)
+    m = fit_light("lag2", [(u, y)], DT, at_rest=[True])
+    p = m.p
+    assert p["tau"] == pytest.approx(0.12, abs=0.02)
+    assert p["w"] == pytest.approx(2.4, rel=0.05)
+    assert p["zeta"] == pytest.approx(0.55, rel=0.08)
+    assert p["K"] == pytest.approx(1.0, abs=0.02)
+    assert m.fit > 95.0
+
+
+def test_light_model_state_space_equals_its_recursion():
+    m = LightModel("lag2", (("tau", 0.137), ("K", 1.02), ("w", 2.2), ("zeta", 0.6)), DT)
+    u = np.sin(np.arange(1500) * DT * 1.3)
+    u[0] = 0.0
+    y_tf = m.run(u)
+    y_ss = m.discrete().run(u[:, None])[:, 0]
+    assert np.max(np.abs(y_tf - y_ss)) < 1e-12
+    # against scipy's ZOH of the same loop, with the dead time as an interpolated input
+    assert np.max(np.abs(y_tf - _lag2(u, 0.137, 2.2, 0.6, 1.02))) < 1e-9
+
+
+# -- what repeats ------------------------------------------------------------------------
+
+
+def test_all_laps_beat_one_lap(rng):
+    n = 1200
+    t = np.arange(n) * DT
+    repeating = 0.2 * np.sin(2 * np.pi * 0.3 * t) + 0.05 * np.sin(2 * np.pi * 1.1 * t)
+    laps = [repeating + rng.normal(0.0, 0.03, n) for _ in range(5)]
+    nxt = repeating + rng.normal(0.0, 0.03, n)
+    one = repeating_error(laps[-1:], DT, 0.3)
+    many = repeating_error(laps, DT, 0.3)
+    err_one = np.sqrt(np.mean((nxt - one.error) ** 2))
+    err_many = np.sqrt(np.mean((nxt - many.error) ** 2))
+    assert err_many < err_one
+    # the estimate of the repeating part: the mean of 5 laps has 1/5 of the noise power
+    assert np.sqrt(np.mean((many.error - repeating) ** 2)) < 0.6 * np.sqrt(
+        np.mean((laps[-1] - repeating) ** 2)
+    )
+    assert many.placements == 5 and 0.0 < many.repeat_fraction <= 1.0
+
+
+# -- the learner on a simulated "real" vehicle ---------------------------------------------
+
+
+def _fly(route, shift, dist, rng, noise=0.001):
+    """A vehicle with a known lag2 loop per axis, a repeating disturbance and noise."""
+    sp = route + shift
+    pos = np.column_stack([_lag2(sp[:, i], 0.05, 2.5, 0.6, 1.0, y0=route[0, i])
+                           for i in range(3)])  # fmt: skip
+    pos = pos + dist + rng.normal(0.0, noise, pos.shape)
+    return Flight.from_arrays(route=route, setpoint=sp, pos=pos, dt=DT, vehicle="cf")
+
+
+def _route(n=3600):
+    t = np.arange(n) * DT
+    r = circle(t, radius=0.8, omega=0.8)
+    ramp = np.clip((t - 1.0) / 1.0, 0.0, 1.0)  # start at rest at the circle's start point
+    return r, 0.08 * np.column_stack([np.sin(0.8 * t), np.cos(1.6 * t), np.sin(2.4 * t)]) * ramp[:, None]
+
+
+def test_learning_removes_what_repeats_and_keeps_the_envelope(rng):
+    route, dist = _route()
+    f1 = _fly(route, np.zeros_like(route), dist, rng)
+    learned = learn_from_data(None, [f1], route=route, envelope="crazyflie")
+    assert learned.ok and learned.dt == DT and learned.shift.shape == route.shape
+    assert np.all(np.isfinite(learned.shift))
+    f2 = _fly(route, learned.shift, dist, rng)
+    before = np.sqrt(np.mean(f1.error[300:] ** 2, axis=0))
+    after = np.sqrt(np.mean(f2.error[300:] ** 2, axis=0))
+    assert np.all(after < 0.35 * before), (before, after)
+    # flyable: the shift's own speed and acceleration within the Crazyflie envelope
+    env = airframe_envelope("crazyflie")
+    v = np.abs(np.diff(learned.shift, axis=0)) / DT
+    a = np.abs(np.diff(learned.shift, 2, axis=0)) / DT**2
+    assert v.max() <= env.shift_speed * (1 + 1e-6)
+    assert a.max() <= env.shift_accel * (1 + 1e-3)
+    # the prediction by a model that did not produce the shift is close to the flight
+    for ax in learned.axes:
+        assert ax.learned, ax.reason
+        assert ax.predicted_ratio < 0.5
+
+
+def test_iterating_builds_on_the_flown_shift(rng):
+    route, dist = _route()
+    f1 = _fly(route, np.zeros_like(route), dist, rng)
+    s1 = learn_from_data(None, [f1], route=route).shift
+    f2 = _fly(route, s1, dist * 1.3, rng)  # the disturbance grew: one update is not enough
+    s2 = learn_from_data(None, [f2], route=route)
+    assert np.allclose(s2.previous, s1, atol=1e-9)
+    f3 = _fly(route, s2.shift, dist * 1.3, rng)
+    e2 = np.sqrt(np.mean(f2.error[300:] ** 2))
+    e3 = np.sqrt(np.mean(f3.error[300:] ** 2))
+    assert e3 < 0.8 * e2
+
+
+def test_learn_shift_sends_real_flights_to_the_data_learner(rng):
+    route, dist = _route(2400)
+    f1 = _fly(route, np.zeros_like(route), dist, rng)
+    out = learn_shift(None, [f1], route=route)
+    assert type(out).__name__ == "DataShift" and out.ok
+
+
+def test_a_vehicle_that_holds_a_steady_error_is_not_learned_on_that_axis(rng):
+    route, dist = _route()
+    dist = dist.copy()
+    dist[:, 2] = 0.0
+    f1 = _fly(route, np.zeros_like(route), dist, rng)
+    pos = f1.pos.copy()
+    pos[400:, 2] -= 0.1  # stuck 10 cm low with a constant height setpoint
+    f1 = Flight.from_arrays(route=f1.route, setpoint=f1.setpoint, pos=pos, dt=DT, vehicle="cf")
+    out = learn_from_data(None, [f1], route=route)
+    z = out.axes[2]
+    assert not z.learned and "steady error" in z.reason
+    assert np.all(out.shift[:, 2] == 0.0)
+
+
+def test_bad_input_names_the_argument():
+    with pytest.raises(InputError, match="flights"):
+        learn_from_data(None, [], route=np.zeros((10, 3)))
+    with pytest.raises(InputError, match="envelope"):
+        DataOptions(envelope="jumbo-jet")
+    with pytest.raises(InputError, match="folds"):
+        DataOptions(folds=1)
+    with pytest.raises(InputError, match="tilt"):
+        FlightEnvelope(tilt=95.0)
+    assert set(AIRFRAMES) >= {"crazyflie", "px4", "ardupilot", "multirotor"}
+
+
+# -- the shared real Crazyflie flights ----------------------------------------------------
+
+
+def _judge(u, y, dt):
+    """An independent judge: 2nd order + dead time, output error, from rest (scipy only)."""
+    from scipy.optimize import least_squares
+
+    def sim(th, uu, y0):
+        return _lag2(uu, th[0], th[1], th[2], th[3], dt, y0=y0)
+
+    best = None
+    for tau in (0.0, 0.2):
+        for w in (1.5, 3.0):
+            r = least_squares(lambda th: sim(th, u, y[0]) - y, [tau, w, 0.6, 1.0],
+                              bounds=([0, 0.1, 0.05, 0.3], [2, 60, 4, 3]))  # fmt: skip
+            if best is None or r.cost < best.cost:
+                best = r
+    return lambda s: sim(best.x, s, 0.0)
+
+
+def test_a_real_crazyflie_pair_learns_what_repeats(shared_data):
+    from pmol import load_flight
+
+    folder = shared_data / "crazyflie"
+    last = load_flight(folder / "B2_circle_fast_rep2.csv")
+    nxt = load_flight(folder / "B2_circle_fast_rep3.csv")
+    learned = learn_from_data(None, [last], route=nxt.route)
+    fly = np.flatnonzero(nxt.setpoint[:, 2] > 0.45)
+    w = slice(fly[0] + 200, fly[-1] + 1)  # the window of the data's ceiling.py
+    e = nxt.route - nxt.pos
+    ceilings = (0.116, 0.136, 0.234)  # the data's README
+    for i in range(3):
+        pred = e[:, i] - _judge(nxt.setpoint[:, i], nxt.pos[:, i], nxt.dt)(learned.shift[:, i])
+        ratio = math.sqrt(np.mean(pred[w] ** 2) / np.mean(e[w, i] ** 2))
+        # x: the route's 1 m step at its start is no flyable shift's (its flyable optimum
+        # measured 0.18): within 0.05 of it; y, z within 0.05 of the ceiling
+        bound = 0.18 + 0.06 if i == 0 else ceilings[i] + 0.05
+        assert ratio <= bound, (i, ratio)
+
+
+def test_the_crash_is_not_learned_from(shared_data):
+    from pmol import load_flight
+
+    folder = shared_data / "crazyflie"
+    crash = load_flight(folder / "B2_circle_medium_rep3.csv")
+    other = load_flight(folder / "B2_circle_medium_rep2.csv")
+    learned = learn_from_data(None, [crash], route=other.route)
+    assert any("does not" in w and "track" in w for w in learned.warnings), learned.warnings
+    fly = np.flatnonzero(other.setpoint[:, 2] > 0.45)
+    w = slice(fly[0] + 200, fly[-1] + 1)
+    e = other.route - other.pos
+    for i in range(3):
+        pred = e[:, i] - _judge(other.setpoint[:, i], other.pos[:, i], other.dt)(
+            learned.shift[:, i]
+        )
+        assert math.sqrt(np.mean(pred[w] ** 2) / np.mean(e[w, i] ** 2)) <= 1.02
+
+
+def test_a_flight_whose_height_does_not_repeat_is_refused_on_z(shared_data):
+    from pmol import load_flight
+
+    folder = shared_data / "crazyflie"
+    low = load_flight(folder / "B3_figure8_medium_rep3.csv")  # flies 0.1 m low all along
+    learned = learn_from_data(None, [low], route=low.route)
+    assert not learned.axes[2].learned and "steady error" in learned.axes[2].reason
+    assert learned.axes[0].learned and learned.axes[1].learned
