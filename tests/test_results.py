@@ -44,7 +44,7 @@ RESULT_TYPES = {
     "TrackingSolution", "ShiftAssessment", "ConvergenceReport", "FusionReport",
     "RobustChoice", "OfflineLearning", "TrialsResult", "IlcConvergence", "RunResult",
     "Prediction", "Selection", "SweepOutcome", "SweepSummary", "StudyRow", "SeedComparison",
-    "RotorPyFlight",
+    "RotorPyFlight", "DataShift",
 }  # fmt: skip
 #: public classes with an ``ok`` or ``message`` that are not results: the solver's raw
 #: answer (a plug-in contract of :mod:`pmol.limits`)
@@ -148,6 +148,8 @@ def _results(tmp_path, flown):
             ),
         )
     )
+    own = pmol.fly(A, route)  # the route flown once: the data-driven learner learns from it
+    out.append(("DataShift (learn_from_data)", pmol.learn.learn_from_data(None, [own], route=route)))
     return out
 
 

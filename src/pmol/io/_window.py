@@ -202,8 +202,10 @@ class FlyingWindow:
             "t_start": self.t_start,
             "t_end": self.t_end,
             "samples": self.stop - self.start,
-            "flight_t": [self.t_start - (self.start - self.flight.start) * self._dt,
-                         self.t_end + (self.flight.stop - self.stop) * self._dt],
+            "flight_t": [
+                self.t_start - (self.start - self.flight.start) * self._dt,
+                self.t_end + (self.flight.stop - self.stop) * self._dt,
+            ],
             "of_samples": self.n_samples,
             "ground_m": self.ground,
             "takeoff_step_s": self.takeoff_step,

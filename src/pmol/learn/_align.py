@@ -103,7 +103,7 @@ class Placement:
         if not ok.any():
             return out
         k = self.index[ok]
-        i0 = np.clip(np.floor(k).astype(int), 0, x.shape[0] - 1)
+        i0 = np.clip(np.floor(k + 1e-9).astype(int), 0, x.shape[0] - 1)
         i1 = np.clip(i0 + 1, 0, x.shape[0] - 1)
         f = (k - i0)[:, None]
         out[ok] = (1.0 - f) * x[i0] + f * x[i1]
@@ -181,14 +181,21 @@ def _refine(cost: NDArray, j: int) -> float:
     return 0.0
 
 
-def _placement_index(lag: float, m: int, n_src: int, valid: NDArray) -> NDArray:
-    idx = np.arange(m) + lag
-    inside = (idx >= 0) & (idx <= n_src - 1)
-    ok = np.zeros(m, dtype=bool)
-    k0 = np.clip(np.floor(idx).astype(int), 0, n_src - 1)
-    k1 = np.clip(k0 + 1, 0, n_src - 1)
+def _covered(idx: NDArray, n_src: int, valid: NDArray) -> NDArray:
+    """Fractional source indices ``idx`` whose neighbours are valid samples (an index on a
+    sample needs only that one); NaN elsewhere."""
+    inside = (idx >= -1e-3) & (idx <= n_src - 1 + 1e-3)  # a thousandth of a sample out: in
+    idx = np.clip(idx, 0.0, n_src - 1.0)
+    k0 = np.clip(np.floor(idx + 1e-9).astype(int), 0, n_src - 1)
+    frac = idx - k0
+    k1 = np.clip(k0 + (frac > 1e-9), 0, n_src - 1)
+    ok = np.zeros(idx.size, dtype=bool)
     ok[inside] = valid[k0[inside]] & valid[k1[inside]]
     return np.where(ok, idx, np.nan)
+
+
+def _placement_index(lag: float, m: int, n_src: int, valid: NDArray) -> NDArray:
+    return _covered(np.arange(m) + lag, n_src, valid)
 
 
 def _residual(q: NDArray, r: NDArray, index: NDArray) -> float:
@@ -240,13 +247,7 @@ def _warp(q: NDArray, r: NDArray, lag: float, dt: float, valid: NDArray) -> NDAr
     if len(centres) < 2:
         return _placement_index(lag, m, n, valid)
     local = np.interp(np.arange(m), centres, lags)
-    idx = np.arange(m) + local
-    inside = (idx >= 0) & (idx <= n - 1)
-    k0 = np.clip(np.floor(idx).astype(int), 0, n - 1)
-    k1 = np.clip(k0 + 1, 0, n - 1)
-    ok = np.zeros(m, dtype=bool)
-    ok[inside] = valid[k0[inside]] & valid[k1[inside]]
-    return np.where(ok, idx, np.nan)
+    return _covered(np.arange(m) + local, n, valid)
 
 
 def align_route(

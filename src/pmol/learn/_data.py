@@ -479,12 +479,18 @@ def _context(placed, r, dt, opts, last_flight, warnings) -> _Context:
     base = best.take(src_last.record.pos)
     ground, climb = route_parts(r, dt, base)
     prev[ground] = 0.0
-    group = [
-        (src, laps) for src, laps in placed
-        if np.allclose(np.nan_to_num(laps[0].take(src.applied)), prev, atol=1e-9)
-    ]  # fmt: skip
+
+    def same_shift(src, laps) -> bool:
+        p = max(laps, key=lambda q: (q.n_covered, -q.residual))
+        flown = p.take(src.applied)
+        ok = np.all(np.isfinite(flown), axis=1) & ~ground
+        return bool(np.allclose(flown[ok], prev[ok], atol=1e-6))
+
+    group = [(src, laps) for src, laps in placed[:-1] if same_shift(src, laps)]
+    group.append(placed[-1])
     if len(group) < len(placed):
-        warnings.append("flights that flew another shift than the last are not averaged in")
+        warnings.append("flights that flew another shift than the last are not averaged in "
+                        "(their errors are of another setpoint)")  # fmt: skip
     f0 = route_fundamental(r[~ground] if (~ground).sum() > 8 else r, dt)
     return _Context(r, dt, opts, _envelope(opts, last_flight), src_last, best, group, prev,
                     base, ground, climb, f0)  # fmt: skip

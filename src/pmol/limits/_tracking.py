@@ -363,7 +363,14 @@ def solve_tracking_qp(
         time=time.perf_counter() - t_start,
         solve_time=stats.solve_time,
         objective=tracking_objective(
-            G, shift, tg, y0=y0a, s_prev=sp, weight=W, rho=rho, lam=lam,
+            G,
+            shift,
+            tg,
+            y0=y0a,
+            s_prev=sp,
+            weight=W,
+            rho=rho,
+            lam=lam,
             sample_weight=None if sample_weight is None else mask,
         ),  # fmt: skip
         windows=stats.windows,
