@@ -149,7 +149,9 @@ def _results(tmp_path, flown):
         )
     )
     own = pmol.fly(A, route)  # the route flown once: the data-driven learner learns from it
-    out.append(("DataShift (learn_from_data)", pmol.learn.learn_from_data(None, [own], route=route)))
+    out.append(
+        ("DataShift (learn_from_data)", pmol.learn.learn_from_data(None, [own], route=route))
+    )
     return out
 
 

@@ -8,8 +8,15 @@ from pathlib import Path
 import numpy as np
 
 from pmol.cli._args import add_input, add_output, add_quiet, positive
+from pmol.cli._learn_data import (
+    add_data_options,
+    learn_on_route,
+    print_summary,
+    route_from,
+    write_outputs,
+)
 from pmol.errors import InputError
-from pmol.io import write_shift
+from pmol.io import is_record_file, write_shift
 from pmol.models import load_vehicle_models
 from pmol.progress import cli_progress
 from pmol.references import load_route
@@ -136,9 +143,11 @@ def _add_learning_options(p: argparse.ArgumentParser):
     """The options of pmol learn after its inputs and outputs: the law, filters, limits."""
     p.add_argument(
         "--law",
-        choices=TRANSFER_LAWS,
-        default="exact",
-        help="Learning law: exact, or the seed's approximate law",
+        choices=("auto", "data", *TRANSFER_LAWS),
+        default="auto",
+        help="Learning law: data (learn from the flights' own data, for real flights), "
+        "exact, or the seed's approximate law; auto: data when a record was imported from "
+        "a log, else exact",
     )
     p.add_argument(
         "--weights",
@@ -220,12 +229,11 @@ def _add_learning_options(p: argparse.ArgumentParser):
     )
     p.add_argument("--no-figures", action="store_true", help="Write no figure")
     add_quiet(p)
+    add_data_options(p)
 
 
 def _route_of(path: str) -> tuple[np.ndarray, float, list[str]]:
     """The target's route: a route file, or the tracked part of a flight record's ``ref``."""
-    from pmol.io import is_record_file
-
     if not is_record_file(path):
         route, dt = load_route(path)
         return route, dt, []
@@ -240,9 +248,76 @@ def _route_of(path: str) -> tuple[np.ndarray, float, list[str]]:
     return route, part.dt, notes
 
 
+def _refuse(args: argparse.Namespace, given: tuple, expected: str) -> None:
+    """Exit 2 on the first option of ``given`` (``(flag, value)``) that was set."""
+    for flag, value in given:
+        if value is not None:
+            raise InputError(flag, expected, value)
+
+
+def _real_records(args: argparse.Namespace) -> list | None:
+    """The records when the data learner takes them (``--law data``, or ``auto`` with a
+    record imported from a log), else None (``auto`` becomes ``exact``)."""
+    from pmol.io import read_record
+
+    if args.law in ("auto", "data"):
+        full = [read_record(p) for p in args.records]
+        if args.law == "data" or any(_is_real(r) for r in full):
+            return full
+        args.law = "exact"
+    _refuse(args, (("--offset", args.offset), ("--window", args.window),
+                   ("--applied", args.applied)),
+            "--law data (real flights) for this option")  # fmt: skip
+    return None
+
+
+def _is_real(rec) -> bool:
+    """Whether a record is a real flight (imported from a log) rather than a simulated one."""
+    return "import" in (rec.meta or {})
+
+
+def _run_data(args: argparse.Namespace, records: list) -> int:
+    """``--law data``: :func:`pmol.learn.learn_from_data` on the records (real flights)."""
+    _refuse(args, (("--max-shift", args.max_shift), ("--geofence-min", args.geofence_min),
+                   ("--geofence-max", args.geofence_max), ("--max-overshoot", args.max_overshoot),
+                   ("--lowpass-hz", args.lowpass_hz), ("--robust-filter", args.robust_filter)),
+            "no such bound with --law data (the shift keeps the vehicle's flight envelope: "
+            "--envelope)")  # fmt: skip
+    route, dt_route = route_from(args.route)
+    models = load_vehicle_models(list(args.models), records[-1].dt)
+    names = sorted({r.vehicle for r in records})
+    notes = []
+    vehicle = models.get(args.target)
+    if vehicle is None:
+        raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
+    if args.target not in names:
+        notes.append(f"--target {args.target}: the flights are of {', '.join(names)}; their "
+                     "error is taken as what repeats on the target (another closed loop: the "
+                     "learner judges the shift on the flights' data only)")  # fmt: skip
+        vehicle = None
+    progress = cli_progress(args.quiet)
+    if progress is not None:
+        progress(f"learning from {len(records)} real flight(s), {route.shape[0]} samples")
+    try:
+        res, shift, more = learn_on_route(vehicle, records, route, dt_route, args)
+    finally:
+        if progress is not None:
+            progress.close()
+    notes += more
+    files = [str(f) for f in args.records]
+    report = write_outputs(args.out, res, route, shift, dt_route, files, notes,
+                            not args.no_figures, args.fig_format)  # fmt: skip
+    print_summary(res, shift, files, notes)
+    print(f"wrote {args.out} and {report}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from pmol.io import read_record
 
+    real = _real_records(args)
+    if real is not None:
+        return _run_data(args, real)
     route, dt, notes = _route_of(args.route)
     kind = args.robust_filter or ("lowpass" if args.lowpass_hz is not None else "auto")
     if kind in ("lowpass", "causal-lowpass") and args.lowpass_hz is None:

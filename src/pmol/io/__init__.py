@@ -9,7 +9,8 @@ Flights
     :data:`MODE_COLUMNS`, :data:`CSV_PREFIX`); :func:`load_flight` (any file: a
     flight's own, or a log of any format; :func:`is_record_file` tells them apart).
 Shift files
-    :func:`write_shift` (a learned shift on its route: :data:`SHIFT_COLUMNS`).
+    :func:`write_shift` (a learned shift on its route: :data:`SHIFT_COLUMNS`),
+    :func:`read_shift` (:class:`ShiftFile`).
 Flight logs (:mod:`pmol.io.logs`: one module per format)
     :func:`import_log` with :class:`ImportOptions` gives a :class:`LogImport` (the
     flight and its :class:`ImportReport`; :class:`LogImportWarning`); :data:`FORMATS`
@@ -43,7 +44,7 @@ from pmol.io._record import (
     write_record,
 )
 from pmol.io._segments import REASONS, Drop, Segment, drop_counts, find_segments
-from pmol.io._shift import SHIFT_COLUMNS, write_shift
+from pmol.io._shift import SHIFT_COLUMNS, ShiftFile, read_shift, write_shift
 from pmol.io._window import Cut, FlyingWindow, flying_window, window_between
 from pmol.io.logs import (
     FORMATS,
@@ -61,6 +62,8 @@ __all__ = [
     "is_record_file",
     "write_shift",
     "SHIFT_COLUMNS",
+    "ShiftFile",
+    "read_shift",
     "Deviation",
     "read_record",
     "write_record",

@@ -9,12 +9,13 @@ Learning
 From real flights
     :func:`learn_from_data` (:class:`DataOptions`) gives a :class:`DataShift` (per axis an
     :class:`AxisLearning`): the route placed in the last flights (:func:`align_route`,
-    :class:`Alignment`, :class:`Placement`), what repeats (:func:`repeating_error`,
+    :class:`Alignment`, :class:`Placement`; a flown shift file: :func:`place_shift`), what
+    repeats (:func:`repeating_error`,
     :class:`RepeatEstimate`, :func:`route_fundamental`), light models chosen on held-out
     data (:func:`fit_light`, :class:`LightModel`, :data:`KINDS`) and the flyable shift.
 """
 
-from pmol.learn._align import Alignment, Placement, align_route
+from pmol.learn._align import Alignment, Placement, align_route, place_shift
 from pmol.learn._data import AxisLearning, DataOptions, DataShift, learn_from_data
 from pmol.learn._light import KINDS, LightModel, fit_light
 from pmol.learn._repeat import RepeatEstimate, repeating_error, route_fundamental
@@ -26,6 +27,7 @@ __all__ = [
     "Alignment",
     "Placement",
     "align_route",
+    "place_shift",
     "AxisLearning",
     "DataOptions",
     "DataShift",

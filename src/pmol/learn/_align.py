@@ -375,3 +375,51 @@ def _self_period(r: NDArray, dt: float) -> float:
         elif best is not None and d > 0.2 * total:
             break
     return (best[0] if best else m) * dt
+
+
+def place_shift(
+    flight_setpoint: ArrayLike,
+    setpoint: ArrayLike,
+    shift: ArrayLike,
+    dt: float,
+    *,
+    offset: float | None = None,
+    where: str = "applied",
+) -> NDArray[np.float64]:
+    """The shift a flight flew, on its own grid, from the shift file it flew.
+
+    The file's setpoint (``route + shift``) is placed in the flight's setpoint as a route
+    is (:func:`align_route`, one placement, no warp) and its shift is read at every
+    flight sample the placement covers (zero elsewhere).
+
+    Parameters
+    ----------
+    flight_setpoint
+        ``(N, 3)`` the setpoint the flight recorded (m; NaN where none).
+    setpoint, shift
+        ``(M, 3)`` the shift file's setpoint and shift (m), period ``dt``.
+    dt
+        Sample period (s) of both.
+    offset
+        Given offset (s, flight time minus file time), else found.
+    where
+        The file's name in error messages.
+
+    Returns
+    -------
+    ``(N, 3)`` the shift flown (m).
+    """
+    q = np.asarray(flight_setpoint, dtype=float)
+    s = np.asarray(shift, dtype=float)
+    place = align_route(q, setpoint, dt, offset=offset, warp=False, where=where).best
+    out = np.zeros((q.shape[0], 3))
+    if place.n_covered < 2:
+        return out
+    # no warp: the file's sample k lies at flight sample k + offset / dt, to half a sample
+    # beyond its ends (a fractional offset leaves the end samples inside)
+    k = place.offset / dt + np.arange(s.shape[0])
+    n = np.arange(q.shape[0])
+    inside = (n >= k[0] - 0.5) & (n <= k[-1] + 0.5) & np.all(np.isfinite(q), axis=1)
+    for i in range(3):
+        out[inside, i] = np.interp(n[inside], k, s[:, i])
+    return out

@@ -74,31 +74,43 @@ class _PIQP:
         self.F = qp.F.tocsc()
         self.options = {**DEFAULT_OPTIONS["piqp"], **_gap_tolerance(qp.n_variables), **options}
         self.solver = None
+        self._rows: np.ndarray | None = None
 
     def _new(self, data: QPData):
         piqp = self._piqp
         solver = piqp.SparseSolver()
         _set_options(solver.settings, self.options, "piqp")
-        has_rows = self.F.shape[0] > 0
+        # rows free on both sides are left out (PIQP would zero them and say so on stdout)
+        self._rows = _bounded_rows(data)
+        F = self.F[self._rows] if self._rows is not None else self.F
+        has_rows = F.shape[0] > 0
         solver.setup(
             self.P,
             data.f,
             self.E,
             data.e,
-            self.F if has_rows else None,
-            data.lo if has_rows else None,
-            data.hi if has_rows else None,
+            F if has_rows else None,
+            self._take(data.lo) if has_rows else None,
+            self._take(data.hi) if has_rows else None,
         )
         return solver
 
+    def _take(self, v: np.ndarray) -> np.ndarray:
+        return v if self._rows is None else v[self._rows]
+
     def solve(self, data: QPData, warm: tuple | None = None) -> QPResult:
         t0 = time.perf_counter()
-        if self.solver is None:
+        rows = _bounded_rows(data) if self.F.shape[0] else None
+        same = self.solver is not None and (
+            (rows is None and self._rows is None)
+            or (rows is not None and self._rows is not None and np.array_equal(rows, self._rows))
+        )
+        if not same:
             self.solver = self._new(data)
         else:
             kw = {"c": data.f, "b": data.e}
-            if self.F.shape[0]:
-                kw.update(h_l=data.lo, h_u=data.hi)
+            if self.F.shape[0] and (self._rows is None or self._rows.any()):
+                kw.update(h_l=self._take(data.lo), h_u=self._take(data.hi))
             self.solver.update(**kw)
         raw = self.solver.solve()
         elapsed = time.perf_counter() - t0
@@ -113,6 +125,14 @@ class _PIQP:
             status = "solved inaccurate"  # stalled at rounding, short of a tight tolerance
         ok = bool(np.all(np.isfinite(z)))
         return QPResult(status, z if ok else None, int(res.info.iter), elapsed)
+
+
+def _bounded_rows(data: QPData) -> np.ndarray | None:
+    """The rows with a finite bound on some side (None: all of them)."""
+    if data.lo is None or data.hi is None or not len(data.lo):
+        return None
+    keep = np.isfinite(data.lo) | np.isfinite(data.hi)
+    return None if keep.all() else keep
 
 
 def _gap_tolerance(n: int) -> dict[str, float]:

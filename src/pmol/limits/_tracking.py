@@ -210,6 +210,20 @@ class TrackingOptions:
     solver_options: Mapping[str, Any] | None = None
 
 
+def _route_and_start(ref, start, needs_ref: bool, N: int, nu: int) -> tuple[NDArray, NDArray]:
+    """The route ``(N, nu)`` (zeros when no limit needs it) and the setpoint before it."""
+    if ref is None:
+        if needs_ref:
+            raise InputError("ref", "the route (N, nu) with max_speed or max_accel", None)
+        ra = np.zeros((N, nu))
+    else:
+        ra = np.asarray(ref, dtype=float)
+        if ra.shape != (N, nu) or not np.all(np.isfinite(ra)):
+            raise InputError("ref", f"a finite array of shape ({N}, {nu})", ra.shape)
+    st = ra[0].copy() if start is None else np.asarray(start, dtype=float).reshape(nu)
+    return ra, st
+
+
 def solve_tracking_qp(
     G: DiscreteSS,
     target: ArrayLike,
@@ -307,15 +321,7 @@ def solve_tracking_qp(
             raise InputError(name, "a finite number >= 0", v)
     limits = lim.setpoint
     needs_ref = "max_speed" in limits or "max_accel" in limits
-    if ref is None:
-        if needs_ref:
-            raise InputError("ref", "the route (N, nu) with max_speed or max_accel", None)
-        ra = np.zeros((N, nu))
-    else:
-        ra = np.asarray(ref, dtype=float)
-        if ra.shape != (N, nu) or not np.all(np.isfinite(ra)):
-            raise InputError("ref", f"a finite array of shape ({N}, {nu})", ra.shape)
-    st = ra[0].copy() if start is None else np.asarray(start, dtype=float).reshape(nu)
+    ra, st = _route_and_start(ref, start, needs_ref, N, nu)
     ylo = _as_2d("y_min", y_min, (N, ny), -np.inf)
     yhi = _as_2d("y_max", y_max, (N, ny), np.inf)
     if np.any(np.isnan(ylo)) or np.any(np.isnan(yhi)) or np.any(ylo > yhi):

@@ -7,6 +7,7 @@ HTML pages
     :class:`Report` and :class:`Section` (a self-contained page, :func:`format_number`,
     :func:`figure_data_uri`); :func:`build_report` / :func:`write_report` (the page of a
     run, with :func:`derived_checks`), :func:`identify_report`, :func:`learn_report`,
+    :func:`data_learn_report`,
     :func:`reproduce_report` (the seed reproduction).
 Figures
     :func:`run_figures`, :func:`save_figures`, :func:`save_figure` (:data:`FORMATS`);
@@ -31,7 +32,7 @@ from pmol.reports._html import (
 )
 from pmol.reports._output import json_dumps, write_run, write_series_csv
 from pmol.reports._pages import build_report, derived_checks, write_report
-from pmol.reports._pages_files import identify_report, learn_report
+from pmol.reports._pages_files import data_learn_report, identify_report, learn_report
 from pmol.reports._pages_seed import reproduce_report
 from pmol.reports._style import COLORS
 
@@ -62,6 +63,7 @@ __all__ = [
     "write_report",
     "identify_report",
     "learn_report",
+    "data_learn_report",
     "reproduce_report",
     "COLORS",
 ]

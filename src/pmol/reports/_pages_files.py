@@ -241,3 +241,78 @@ def learn_report(shift_csv: str | Path) -> Report:
             fig, "The route, the predicted error with and without the shift, and the shift."
         )
     return rep
+
+
+def data_learn_report(shift_csv: str | Path) -> Report:
+    """The page of a shift learned from real flights (``SHIFT.csv``, ``SHIFT.json`` beside it:
+    :meth:`pmol.learn.DataShift.header` and the files)."""
+    path = Path(shift_csv)
+    m = json.loads(path.with_suffix(".json").read_text())
+    files = m.get("files") or m.get("sources") or []
+    rep = Report(
+        "Learned shift from real flights",
+        question=(
+            f"Which setpoint shift should the vehicle fly on its next route, learned from "
+            f"{len(files)} earlier flight(s) of it ({', '.join(map(str, files))})?"
+        ),
+    )
+    axes = m.get("axes", [])
+    learned = [a for a in axes if a.get("learned")]
+    if learned:
+        rep.set_answer(
+            "Learned on "
+            + ", ".join(
+                f"{a['axis']} (error {a['error_rms_m']:.4g} m, predicted "
+                f"{a['predicted_rms_m']:.4g} m, {a['predicted_ratio']:.2f})"
+                for a in learned
+            )  # fmt: skip
+            + ". The predictions are by a model fitted to the flight that did not choose the "
+            "shift; they are predictions, not a flight."
+        )
+    else:
+        rep.set_answer("No axis was learned: the shift is the one already flown (or zero). "
+                       "The reasons are below.")  # fmt: skip
+    rep.headline(
+        [
+            ("axes learned", f"{len(learned)} of {len(axes)}"),
+            ("largest shift", f"{m.get('max_abs_shift_m', 0.0):.4g} m"),
+            ("samples", m.get("samples")),
+            ("laps found", ", ".join(str(a.get("laps")) for a in m.get("alignment", []))),
+        ]
+    )
+    rep.warnings(m.get("warnings", []))
+
+    def ceiling(a: dict) -> str:
+        # what repeats bounds what any learner removes: 1 - repeat fraction is left
+        f = a.get("repeat_fraction")
+        return "-" if f is None else f"{max(0.0, 1.0 - f):.2f}"
+
+    rep.section("Per axis").table(
+        ["axis", "learned", "error before (m)", "predicted after (m)", "ratio",
+         "left by what does not repeat", "model", "band (Hz)", "binding", "why"],
+        [[a["axis"], "yes" if a.get("learned") else "no", format_number(a.get("error_rms_m")),
+          format_number(a.get("predicted_rms_m")), format_number(a.get("predicted_ratio")),
+          ceiling(a), a.get("model") or "-", str(a.get("band_hz") or "-"),
+          ", ".join(a.get("binding") or {}) or "-", a.get("reason", "")]
+         for a in axes],
+    )  # fmt: skip
+    rows = []
+    for k, al in enumerate(m.get("alignment", [])):
+        for j, p in enumerate(al.get("placements", [])):
+            rows.append([files[k] if k < len(files) else k, f"{j + 1} of {al.get('laps')}",
+                         al.get("source"), p["offset_s"], f"{p['covered_s'][0]:.2f}-"
+                         f"{p['covered_s'][1]:.2f}", p["residual"], p["warped"]])  # fmt: skip
+    rep.section("Where the route lies in the flights").table(
+        ["flight", "lap", "found or given", "offset (s)", "route covered (s)", "residual",
+         "warped"], rows,
+    )  # fmt: skip
+    env = m.get("envelope") or {}
+    rep.section("Flight envelope kept").facts([[k, v] for k, v in env.items()])
+    fig = sidecar_figure(path)
+    if fig is not None:
+        rep.section("Figures").figure(
+            fig,
+            "Per axis: the last flight's error on the route, the error predicted with the "
+            "shift (by the judging model), and the shift.",
+        )
+    return rep
