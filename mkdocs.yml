@@ -11,6 +11,7 @@ nav:
   - Home: index.md
   - User guide: guide.md
   - The Python path: python.md
+  - Learning from real flights: real-flights.md
   - Flights and their files: flights.md
   - Scenario files: scenarios.md
   - Your logs:

@@ -63,6 +63,7 @@ def test_the_examples_are_the_ones_ci_runs():
     assert SCRIPTS == [
         "limits.py",
         "live_loopback.py",
+        "real_flights.py",
         "seed_study.py",
         "ten_line_path.py",
         "trial_ilc.py",
@@ -72,7 +73,14 @@ def test_the_examples_are_the_ones_ci_runs():
 @pytest.mark.parametrize(
     "name", [s for s in SCRIPTS if s not in ("live_loopback.py", "ten_line_path.py")]
 )
-def test_example_runs(name, tmp_path):
+def test_example_runs(name, tmp_path, monkeypatch):
+    if name == "real_flights.py":  # real Crazyflie flights: the shared data
+        from conftest import shared_data_dir
+
+        data = shared_data_dir()
+        if data is None:
+            pytest.skip("shared/data not found (set PMOL_SHARED or put shared/ beside the repo)")
+        monkeypatch.setenv("PMOL_SHARED", str(data.parent))
     done = _run(name, tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     assert list(tmp_path.glob("*.png")), "the example writes its figures"

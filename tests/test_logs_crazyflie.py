@@ -47,11 +47,16 @@ def test_every_shared_flight_within_1_cm_over_its_window(flights):
         ep, es = _match(rec, a, rep.notes["t0_s"], ("px", "py", "pz"))
         assert ep < 0.01 and es < 0.01, (f.name, ep, es)
         # the window starts after the take-off: the setpoint is at its flying height and
-        # the vehicle there too; the ground is left out
+        # the vehicle there too; the record keeps the flight, from 0.5 s of rest on the
+        # ground before the take-off (a step response the learner uses) to the landing
         w = rep.window
         assert w["source"] == "found" and 0.04 < w["ground_m"] < 0.08
-        assert rec.t[0] > 4.0 and rec.setpoint[0, 2] > w["ground_m"] + 0.4
-        assert abs(rec.pos[0, 2] - rec.setpoint[0, 2]) < 0.25
+        k = int(np.searchsorted(rec.t, w["t_start"] - 1e-9))
+        assert w["t_start"] > 4.0 and rec.setpoint[k, 2] > w["ground_m"] + 0.4
+        assert abs(rec.pos[k, 2] - rec.setpoint[k, 2]) < 0.25
+        assert w["flight_t"][0] == pytest.approx(rec.t[0], abs=1e-6)
+        assert abs(rec.pos[0, 2] - w["ground_m"]) < 0.02  # at rest on the ground
+        assert rec.setpoint[0, 2] < w["ground_m"] + 0.1
         assert "motion capture (px, py, pz)" in rep.notes["position_source"]
         assert "degrees" in rep.notes["crazyflie"]["yaw_setpoint"]
         if f.stem == "B2_circle_medium_rep3":  # the estimator diverges at ~32 s

@@ -53,6 +53,8 @@ def test_self_transfer_of_a_px4_offboard_flight(shared_data, tmp_path, capsys):
         str(rec),
         "--out",
         str(out),
+        "--law",
+        "exact",  # the model-based law on a real record: its guard (the data learner below)
     ]
     capsys.readouterr()
     status = main(argv)
@@ -77,6 +79,8 @@ def test_between_two_ardupilot_loiter_flights(shared_data, tmp_path, capsys):
         str(src),
         "--out",
         str(out),
+        "--law",
+        "exact",
     ]
     capsys.readouterr()
     status = main(argv)
@@ -86,3 +90,32 @@ def test_between_two_ardupilot_loiter_flights(shared_data, tmp_path, capsys):
     assert status == 2 and "predicted RMS error worse" in captured.err
     # and why: the source's model predicts almost none of its measured tracking error
     assert "record 0 (dkla_log171): its model explains" in captured.err
+
+
+@pytest.mark.parametrize(
+    ("name", "airframe"),
+    [("px4/offboard_step_gps_interference.ulg", "px4"), ("ardupilot/dkla_log171.bin", "ardupilot")],
+)
+def test_real_records_go_to_the_data_learner_and_keep_the_envelope(
+    shared_data, tmp_path, capsys, name, airframe
+):
+    from pmol.io import read_shift
+    from pmol.limits import airframe_envelope
+
+    rec, model, stem = _prepare(shared_data, tmp_path, name)
+    out = tmp_path / "shift.csv"
+    argv = ["learn", "--from", str(rec), "--models", str(model), "--target", stem, "--route",
+            str(rec), "--out", str(out), "--no-figures", "--quiet"]  # fmt: skip
+    capsys.readouterr()
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "lap 1 of 1" in text  # the route found in the flight, printed
+    sf = read_shift(out)
+    assert sf.header["learner"] == "pmol.learn.learn_from_data"
+    assert np.all(np.isfinite(sf.shift))
+    # the shift's own rates within the airframe's envelope (the learner's constraints)
+    env = airframe_envelope(airframe)
+    v = np.abs(np.diff(sf.shift, axis=0)) / sf.dt
+    a = np.abs(np.diff(sf.shift, 2, axis=0)) / sf.dt**2
+    assert v.max() <= env.shift_speed * (1 + 1e-3) + 1e-9
+    assert a.max() <= env.shift_accel * (1 + 1e-2) + 1e-9

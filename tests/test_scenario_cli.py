@@ -453,8 +453,10 @@ def test_choice_lists_come_from_the_registries():
 
     assert INVERSES is METHODS and ILC_LAWS is KINDS
     _, commands = _parsers()
+    from pmol.learn import LAWS as LEARN_LAWS
+
     law = next(a for a in commands["learn"]._actions if a.dest == "law")
-    assert tuple(law.choices) == LAWS
+    assert tuple(law.choices) == LEARN_LAWS and set(LAWS) < set(LEARN_LAWS)
     # the annotated scenario format (moved from the README to the docs site) names them all
     page = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
     for name in (*METHODS, *KINDS, *LAWS):

@@ -45,12 +45,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", dest="log_format", default="auto", choices=("auto", *FORMATS),
                    help="Log format (auto: detected)")  # fmt: skip
     p.add_argument("--map", default=None, metavar="KEY=COLUMN,...",
-                   help="CSV logs: the column map (as pmol import --map)")  # fmt: skip
+                   help="CSV logs: the column map (as pmol import --map; default: the names "
+                   "found)")  # fmt: skip
     p.add_argument("--vehicle", default=None, metavar="NAME",
                    help="Vehicle name (default: the file stem)")  # fmt: skip
     add_input(p, "--model", default=None, metavar="MODEL.toml",
               help="The vehicle's identified model (pmol identify): one more candidate of "
-              "the held-out validation")  # fmt: skip
+              "the held-out validation (default: none)")  # fmt: skip
     add_data_options(p)
     p.add_argument("--fig-format", choices=("png", "svg", "pdf"), default="png",
                    help="Format of the figure written beside SHIFT.csv")  # fmt: skip

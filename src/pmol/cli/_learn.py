@@ -17,10 +17,11 @@ from pmol.cli._learn_data import (
 )
 from pmol.errors import InputError
 from pmol.io import is_record_file, write_shift
+from pmol.learn import LAWS
 from pmol.models import load_vehicle_models
 from pmol.progress import cli_progress
 from pmol.references import load_route
-from pmol.scenario import ROBUST_FILTERS, TRANSFER_LAWS, lowpass_cutoff
+from pmol.scenario import ROBUST_FILTERS, lowpass_cutoff
 from pmol.signals import rms_error
 from pmol.transfer import ROUTE_TOLERANCE, learn_from_records, tracked_part
 from pmol.validate import AXES, empty_axes
@@ -143,7 +144,7 @@ def _add_learning_options(p: argparse.ArgumentParser):
     """The options of pmol learn after its inputs and outputs: the law, filters, limits."""
     p.add_argument(
         "--law",
-        choices=("auto", "data", *TRANSFER_LAWS),
+        choices=LAWS,
         default="auto",
         help="Learning law: data (learn from the flights' own data, for real flights), "
         "exact, or the seed's approximate law; auto: data when a record was imported from "
@@ -284,14 +285,22 @@ def _run_data(args: argparse.Namespace, records: list) -> int:
             "no such bound with --law data (the shift keeps the vehicle's flight envelope: "
             "--envelope)")  # fmt: skip
     route, dt_route = route_from(args.route)
-    models = load_vehicle_models(list(args.models), records[-1].dt)
+    dt = records[-1].dt
+    target_path = Path(args.target)
+    if target_path.suffix.lower() == ".toml" and target_path.exists():
+        models = load_vehicle_models([target_path], dt)
+        if len(models) != 1:
+            raise InputError("--target", "a model file with one vehicle", sorted(models))
+        target_name, vehicle = next(iter(models.items()))
+    else:
+        models = load_vehicle_models(list(args.models), dt)
+        target_name, vehicle = args.target, models.get(args.target)
+        if vehicle is None:
+            raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
     names = sorted({r.vehicle for r in records})
     notes = []
-    vehicle = models.get(args.target)
-    if vehicle is None:
-        raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
-    if args.target not in names:
-        notes.append(f"--target {args.target}: the flights are of {', '.join(names)}; their "
+    if target_name not in names:
+        notes.append(f"--target {target_name}: the flights are of {', '.join(names)}; their "
                      "error is taken as what repeats on the target (another closed loop: the "
                      "learner judges the shift on the flights' data only)")  # fmt: skip
         vehicle = None

@@ -71,7 +71,7 @@ def add_data_options(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="SHIFT.csv",
         help="The shift file the last flight flew (when its log holds only the setpoint): "
-        "the next shift builds on it",
+        "the next shift builds on it (default: the shift its record holds, or none)",
     )
     p.add_argument(
         "--envelope",

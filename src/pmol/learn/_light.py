@@ -15,7 +15,9 @@ linear interpolation of the held input):
 residual of each segment is counted from :data:`SETTLE` s after its start unless the
 segment starts at rest), with each segment's initial state estimated (linear in the
 residual, solved inside every evaluation: variable projection), the input before a
-segment held at its first value. Parameters are bounded (:data:`BOUNDS`). The fit is
+segment held at its first value, on the data averaged down to :data:`FIT_DT` (the same
+moving average on ``u`` and ``y``: no delay between them). Parameters are bounded
+(:data:`BOUNDS`). The fit is
 scored by the NRMSE fit of the position and of the tracking error ``u - y``
 (:attr:`LightModel.fit`, :attr:`LightModel.error_fit`, %).
 
@@ -36,7 +38,7 @@ from scipy.signal import lfilter
 from pmol.errors import InputError
 from pmol.lti import DiscreteSS
 
-__all__ = ["KINDS", "BOUNDS", "SETTLE", "LightModel", "fit_light", "nrmse"]
+__all__ = ["KINDS", "BOUNDS", "SETTLE", "FIT_DT", "LightModel", "fit_light", "nrmse"]
 
 #: The kinds of light model, simplest first.
 KINDS = ("delay", "lag1", "lag2")
@@ -51,6 +53,9 @@ BOUNDS = {
 }
 #: A segment that does not start at rest is scored from this long after its start (s).
 SETTLE = 1.0
+#: Fits run on the data averaged down to this period (s) at most: the loops they describe
+#: roll off below 2 Hz, and a fit at 50 Hz costs half of one at 100 Hz.
+FIT_DT = 0.02
 
 _PARAMS = {"delay": ("tau",), "lag1": ("tau", "K", "T"), "lag2": ("tau", "K", "w", "zeta")}
 
@@ -313,6 +318,17 @@ class _Scored:
     start_at_rest: bool
 
 
+def _average_down(x: NDArray, q: int) -> NDArray:
+    """``x`` averaged over ``q`` samples and taken every ``q``-th (the first sample kept
+    as it is: a rest before a take-off stays a rest)."""
+    if q == 1 or x.size < 2 * q:
+        return x
+    n = (x.size // q) * q
+    avg = x[:n].reshape(-1, q).mean(axis=1)
+    avg[0] = x[0]
+    return avg
+
+
 def _grid_starts(kind: str, dt: float, segments, scored, keep: int = 3) -> list[NDArray]:
     """A coarse grid over the parameters; the ``keep`` best points start local searches."""
     taus = [0.0, 0.05, 0.15, 0.3, 0.5, 0.8]
@@ -359,10 +375,12 @@ def fit_light(
         raise InputError(where, f"one of {', '.join(KINDS)}", kind)
     segs, scored = [], []
     at_rest = at_rest or [False] * len(segments)
-    settle = int(round(SETTLE / dt))
+    q = max(1, int(FIT_DT / dt + 1e-9))
+    fdt = dt * q
+    settle = int(round(SETTLE / fdt))
     for (u, y), rest in zip(segments, at_rest, strict=False):
-        u = np.asarray(u, dtype=float)
-        y = np.asarray(y, dtype=float)
+        u = _average_down(np.asarray(u, dtype=float), q)
+        y = _average_down(np.asarray(y, dtype=float), q)
         if (
             u.size < 8
             or u.size != y.size
@@ -377,11 +395,14 @@ def fit_light(
     names = _PARAMS[kind]
     lo = np.array([BOUNDS[n][0] for n in names])
     hi = np.array([BOUNDS[n][1] for n in names])
+    if "w" in names:  # a mode the sampling resolves: at most half the Nyquist frequency
+        k = names.index("w")
+        hi[k] = max(lo[k] * 2, min(hi[k], 0.5 * math.pi / fdt))
     sol = None
-    for x0 in _grid_starts(kind, dt, segs, scored):
+    for x0 in _grid_starts(kind, fdt, segs, scored):
         x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
         r = least_squares(
-            lambda x: _residuals(kind, x, dt, segs, scored),
+            lambda x: _residuals(kind, x, fdt, segs, scored),
             x0,
             bounds=(lo, hi),
             x_scale="jac",
@@ -390,7 +411,7 @@ def fit_light(
         if sol is None or r.cost < sol.cost:
             sol = r
     params = tuple(_unpack(kind, sol.x).items())
-    model = LightModel(kind, params, dt)
+    model = LightModel(kind, params, fdt)
     ys, yh, es, eh = [], [], [], []
     for (u, y), sc in zip(segs, scored, strict=False):
         yhat, basis = model.run(u, zi_basis=True, y0=y[0] if sc.start_at_rest else None)

@@ -41,8 +41,9 @@ from pmol.transfer import (
 from pmol.validate import AXES, choice, integer, options_of
 
 #: the laws of :func:`learn_shift`: ``"auto"`` is ``"exact"`` on flights that carry a
-#: model and the data-driven learner otherwise
-LAWS = ("auto", "exact", "seed")
+#: model and the data-driven learner otherwise; ``"data"`` is the data-driven learner
+#: (:func:`learn_from_data`) always; ``"exact"`` and ``"seed"`` are model-based
+LAWS = ("auto", "data", "exact", "seed")
 
 
 def _flights(flights: Any) -> list[Flight]:
@@ -170,7 +171,7 @@ def learn_shift(
     if lead is not None:
         lead = integer("lead", lead, minimum=0)
     real = [k for k, f in enumerate(flights) if f.model is None]
-    if real and law == "auto":
+    if law == "data" or (real and law == "auto"):
         data = options if isinstance(options, DataOptions) else None
         return learn_from_data(vehicle, flights, route=route, options=data)
     if real:
