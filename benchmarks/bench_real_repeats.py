@@ -59,6 +59,8 @@ HERE = Path(__file__).resolve().parent
 AXES = "xyz"
 #: the criteria of the issue
 SLACK, WORST, CEILING_MAX = 0.05, 1.02, 0.6
+#: the shift's ramp-in (s) at the start of a lap taken as the next route (not judged)
+RAMP = 3.0
 
 
 def shared_crazyflie(given: str | None) -> Path | None:
@@ -281,7 +283,12 @@ def _period(route, dt):
 
 
 def judge_laps(last_path, next_path, env):
-    """All laps of the last flight against its last lap alone, on one lap of the next."""
+    """All laps of the last flight against each lap alone, on one lap of the next.
+
+    The next route is one lap in the middle of the next flight; the shift starts from zero
+    at its first sample (the flight before it flew none), so the first :data:`RAMP` s of the
+    lap are the shift's ramp-in, the same whatever was learned: the ratio is taken after it.
+    """
     last, nxt = _load(last_path), _load(next_path)
     w = _window(nxt)
     T = _period(nxt.route[w], nxt.dt)
@@ -292,29 +299,37 @@ def judge_laps(last_path, next_path, env):
     lap = nxt.route[a : a + m]
     wl = slice(w.start, None)
     out = {"last": last_path.name, "next": next_path.name, "period_s": round(T, 3)}
-    every = learn_from_data(None, [last], route=lap)
-    # the last lap alone: the part of the last flight where the last placement lies
-    idx = every.alignments[0].placements[-1].index
-    k0, k1 = np.nanmin(idx), np.nanmax(idx)
-    win = (last.t[0] + (k0 - 10) * last.dt, last.t[0] + (k1 + 10) * last.dt)
     e = nxt.route - nxt.pos
     judges = [judge_fit(nxt.setpoint[wl, i], nxt.pos[wl, i], nxt.dt) for i in range(3)]
-    for name in ("all laps", "last lap"):
-        try:
-            res = every if name == "all laps" else learn_from_data(None, [last], route=lap,
-                                                                   window=win)  # fmt: skip
-        except pmol.errors.PmolError as exc:
-            return {**out, "skipped": str(exc)}
-        ratios = []
+    seg = slice(a - w.start + int(RAMP / nxt.dt), a - w.start + m)
+
+    def ratios(res):
+        r = []
         for i, th in enumerate(judges):
             s = np.zeros(nxt.n_samples)
             s[a : a + m] = res.shift[:, i]
             pred = e[wl, i] - judge_effect(th, s[wl], nxt.dt)
-            seg = slice(a - w.start + int(1.0 / nxt.dt), a - w.start + m)  # after 1 s
-            ratios.append(round(_rms(pred[seg]) / _rms(e[wl, i][seg]), 4))
-        out[name] = {"ratios": ratios, "placements": [al.laps for al in res.alignments]}
-    out["all laps beat one lap"] = bool(
-        np.mean(out["all laps"]["ratios"][:2]) < np.mean(out["last lap"]["ratios"][:2])
+            r.append(round(_rms(pred[seg]) / _rms(e[wl, i][seg]), 4))
+        return r
+
+    try:
+        every = learn_from_data(None, [last], route=lap)
+        singles = []
+        for p in every.alignments[0].placements:  # each lap alone: where it lies
+            k0, k1 = np.nanmin(p.index), np.nanmax(p.index)
+            win = (last.t[0] + (k0 - 10) * last.dt, last.t[0] + (k1 + 10) * last.dt)
+            singles.append(ratios(learn_from_data(None, [last], route=lap, window=win)))
+    except pmol.errors.PmolError as exc:  # e.g. a helix: its laps differ in height
+        return {**out, "skipped": str(exc)}
+    out["laps"] = len(singles)
+    out["all laps"] = ratios(every)
+    out["last lap"] = singles[-1]
+    out["mean of single laps"] = [round(float(np.mean([s[i] for s in singles])), 4)
+                                  for i in range(3)]  # fmt: skip
+    xy = slice(0, 2)  # the axes the laps move (z is held during a lap)
+    out["all laps beat one lap"] = bool(np.mean(out["all laps"][xy]) < np.mean(out["last lap"][xy]))
+    out["all laps beat the mean single lap"] = bool(
+        np.mean(out["all laps"][xy]) < np.mean(out["mean of single laps"][xy])
     )
     return out
 
@@ -349,14 +364,17 @@ def _table(rows, laps) -> str:
         lines.append(f"| {r['last']} | {r['flight_s']} | {r['import_s']:.2f} | {ident} | "
                      f"{r['learn_s']:.2f} |")  # fmt: skip
     if laps:
-        lines += ["", "Laps: one lap of the next flight as the route; learning from every lap of "
-                  "the last flight against its last lap alone (ratios x, y, z on that lap).", "",
-                  "| last -> next | period (s) | all laps | last lap | all beat one |",
-                  "|---|---|---|---|---|"]  # fmt: skip
+        lines += ["", "Laps: one lap in the middle of the next flight as the route; learning "
+                  "from every lap of the last flight against each lap alone (ratios x, y, z "
+                  f"on that lap, after the shift's {RAMP:g} s ramp-in).", "",
+                  "| last -> next | period (s) | laps | all laps | last lap | mean single lap "
+                  "| all beat last (x, y) | all beat mean single (x, y) |",
+                  "|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for r in laps:
-            lines.append(f"| {r['last']} -> {r['next']} | {r['period_s']} | "
-                         f"{r['all laps']['ratios']} | {r['last lap']['ratios']} | "
-                         f"{r['all laps beat one lap']} |")  # fmt: skip
+            lines.append(f"| {r['last']} -> {r['next']} | {r['period_s']} | {r['laps']} | "
+                         f"{r['all laps']} | {r['last lap']} | {r['mean of single laps']} | "
+                         f"{r['all laps beat one lap']} | "
+                         f"{r['all laps beat the mean single lap']} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -390,8 +408,8 @@ def main(argv=None) -> int:
                     print(f"  laps: skipped: {lp['skipped']}", flush=True)
                 elif lp is not None:
                     laps.append(lp)
-                    print(f"  laps: all {lp['all laps']['ratios']} vs last "
-                          f"{lp['last lap']['ratios']}", flush=True)  # fmt: skip
+                    print(f"  laps: all {lp['all laps']} vs last {lp['last lap']}, mean "
+                          f"single {lp['mean of single laps']}", flush=True)  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = {
@@ -402,6 +420,8 @@ def main(argv=None) -> int:
                      "worse": sum(a["verdict"] == "WORSE" for r in rows for a in r["axes"]),
                      "not_applicable": sum(a["verdict"] == "n/a" for r in rows for a in r["axes"]),
                      "laps_all_beat_one": sum(lp["all laps beat one lap"] for lp in laps),
+                     "laps_all_beat_mean_single": sum(lp["all laps beat the mean single lap"]
+                                                      for lp in laps),
                      "laps_cases": len(laps)},
         "python": sys.version.split()[0], "pmol": pmol.__version__,
     }  # fmt: skip

@@ -237,6 +237,20 @@ def test_a_vehicle_that_holds_a_steady_error_is_not_learned_on_that_axis(rng):
     assert np.all(out.shift[:, 2] == 0.0)
 
 
+def test_an_axis_the_route_does_not_move_is_not_learned_from_one_flight(rng):
+    # learned from the circles only (after the take-off): z's route is constant there, and
+    # its error a disturbance that one flight cannot show to repeat
+    route, dist = _route()
+    dist = dist.copy()
+    dist[:, 2] = 0.03 * rng.standard_normal(dist.shape[0]).cumsum() / 30  # a random walk
+    f1 = _fly(route, np.zeros_like(route), dist, rng)
+    out = learn_from_data(None, [f1], route=route[400:], window=(4.0, None))
+    z = out.axes[2]
+    assert not z.learned and "does not move z" in z.reason, z.reason
+    assert np.all(out.shift[:, 2] == 0.0)
+    assert out.axes[0].learned and out.axes[1].learned
+
+
 def test_bad_input_names_the_argument():
     with pytest.raises(InputError, match="flights"):
         learn_from_data(None, [], route=np.zeros((10, 3)))

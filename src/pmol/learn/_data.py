@@ -526,6 +526,12 @@ def _learn_axis(ctx: _Context, i: int, models: dict):
         return (AxisLearning(ax, False, "no axis of the source is excited: no model",
                              repeat=rep, error_rms=e_rms), None, err, err)  # fmt: skip
     model, scores, note, judge = chosen
+    if i not in models and rep.placements < 2:
+        why = (f"the route does not move {ax} where it is learned from (or no model explains "
+               f"its positions): its error there is the vehicle's disturbance, and one flight "
+               "cannot tell whether it repeats (fly the route again, or several laps)")  # fmt: skip
+        return (AxisLearning(ax, False, why, model.describe(), scores, note, rep, e_rms,
+                             e_rms), None, err, err)  # fmt: skip
     steady = steady_error(ctx.last, i, dt)
     if steady:
         return (AxisLearning(ax, False, steady, model.describe(), scores, note, rep, e_rms,
