@@ -251,6 +251,31 @@ def test_an_axis_the_route_does_not_move_is_not_learned_from_one_flight(rng):
     assert out.axes[0].learned and out.axes[1].learned
 
 
+def test_flight_for_predicts_the_other_vehicles_flight_exactly(rng):
+    import control
+
+    from pmol import VehicleModel
+    from pmol.learn import flight_for
+
+    route, dist = _route(1500)
+    ga, gb = ([4.0], [1.0, 2.8, 4.0]), ([9.0], [1.0, 4.2, 9.0])
+    A = VehicleModel.from_control("A", control.tf(*ga), DT)
+    B = VehicleModel.from_control("B", control.tf(*gb), DT)
+
+    def fly(g):  # scipy's ZOH discretisation, from rest at the first setpoint
+        num, den, _ = cont2discrete(g, DT, "zoh")
+        return np.column_stack([lfilter(np.ravel(num), den, route[:, i] - route[0, i])
+                                for i in range(3)]) + route[0] + dist  # fmt: skip
+
+    fa = Flight.from_arrays(route=route, pos=fly(ga), dt=DT, vehicle="A")
+    fb = flight_for(B, fa, A)
+    assert fb.vehicle == "B" and fb.meta["across"]["from"] == "A"
+    assert np.allclose(fb.pos, fly(gb), atol=1e-9)  # B's flight with A's disturbance
+    assert np.allclose(flight_for(A, fa, A).pos, fa.pos, atol=1e-12)
+    with pytest.raises(InputError, match="dt"):
+        flight_for(VehicleModel.from_control("C", control.tf(*gb), 0.02), fa, A)
+
+
 def test_bad_input_names_the_argument():
     with pytest.raises(InputError, match="flights"):
         learn_from_data(None, [], route=np.zeros((10, 3)))

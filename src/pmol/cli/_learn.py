@@ -17,7 +17,7 @@ from pmol.cli._learn_data import (
 )
 from pmol.errors import InputError
 from pmol.io import is_record_file, write_shift
-from pmol.learn import LAWS
+from pmol.learn import LAWS, flight_for
 from pmol.models import load_vehicle_models
 from pmol.progress import cli_progress
 from pmol.references import load_route
@@ -286,24 +286,31 @@ def _run_data(args: argparse.Namespace, records: list) -> int:
             "--envelope)")  # fmt: skip
     route, dt_route = route_from(args.route)
     dt = records[-1].dt
+    models = load_vehicle_models(list(args.models), dt)
     target_path = Path(args.target)
     if target_path.suffix.lower() == ".toml" and target_path.exists():
-        models = load_vehicle_models([target_path], dt)
-        if len(models) != 1:
-            raise InputError("--target", "a model file with one vehicle", sorted(models))
-        target_name, vehicle = next(iter(models.items()))
+        own = load_vehicle_models([target_path], dt)
+        if len(own) != 1:
+            raise InputError("--target", "a model file with one vehicle", sorted(own))
+        target_name, vehicle = next(iter(own.items()))
     else:
-        models = load_vehicle_models(list(args.models), dt)
         target_name, vehicle = args.target, models.get(args.target)
         if vehicle is None:
             raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
-    names = sorted({r.vehicle for r in records})
     notes = []
-    if target_name not in names:
-        notes.append(f"--target {target_name}: the flights are of {', '.join(names)}; their "
-                     "error is taken as what repeats on the target (another closed loop: the "
-                     "learner judges the shift on the flights' data only)")  # fmt: skip
-        vehicle = None
+    others = sorted({r.vehicle for r in records if r.vehicle != target_name})
+    if others:
+        # another vehicle's flight: the flight the target would have flown in its place
+        missing = [v for v in others if v not in models]
+        if missing:
+            raise InputError("--models", "a model of every flight's vehicle (to predict the "
+                             f"target's flight from it), missing {missing}", sorted(models))  # fmt: skip
+        records = [r if r.vehicle == target_name else flight_for(vehicle, r, models[r.vehicle])
+                   for r in records]  # fmt: skip
+        notes.append(f"--target {target_name}: learned from the flight(s) of "
+                     f"{', '.join(others)} as {target_name} would have flown them: their "
+                     "positions plus the difference of the two identified closed loops' "
+                     "responses to the setpoint flown (pmol.learn.flight_for)")  # fmt: skip
     progress = cli_progress(args.quiet)
     if progress is not None:
         progress(f"learning from {len(records)} real flight(s), {route.shape[0]} samples")

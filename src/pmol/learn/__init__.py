@@ -13,8 +13,12 @@ From real flights
     repeats (:func:`repeating_error`,
     :class:`RepeatEstimate`, :func:`route_fundamental`), light models chosen on held-out
     data (:func:`fit_light`, :class:`LightModel`, :data:`KINDS`) and the flyable shift.
+Across vehicles
+    :func:`flight_for`: the flight another vehicle would have flown in place of a real
+    flight (through the two identified closed loops), for :func:`learn_from_data`.
 """
 
+from pmol.learn._across import flight_for
 from pmol.learn._align import Alignment, Placement, align_route, place_shift
 from pmol.learn._data import AxisLearning, DataOptions, DataShift, learn_from_data
 from pmol.learn._light import KINDS, LightModel, fit_light
@@ -24,6 +28,7 @@ from pmol.learn._shift import LAWS, learn_shift
 __all__ = [
     "LAWS",
     "learn_shift",
+    "flight_for",
     "Alignment",
     "Placement",
     "align_route",
