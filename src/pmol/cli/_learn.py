@@ -304,7 +304,8 @@ def _run_data(args: argparse.Namespace, records: list) -> int:
         missing = [v for v in others if v not in models]
         if missing:
             raise InputError("--models", "a model of every flight's vehicle (to predict the "
-                             f"target's flight from it), missing {missing}", sorted(models))  # fmt: skip
+                             f"target's flight from it), missing {missing}",
+                             sorted(models))  # fmt: skip
         records = [r if r.vehicle == target_name else flight_for(vehicle, r, models[r.vehicle])
                    for r in records]  # fmt: skip
         notes.append(f"--target {target_name}: learned from the flight(s) of "
