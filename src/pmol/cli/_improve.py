@@ -16,10 +16,9 @@ import numpy as np
 from pmol.cli._args import add_input, add_output, add_quiet
 from pmol.cli._learn_data import (
     add_data_options,
+    finish,
     learn_on_route,
-    print_summary,
     route_from,
-    write_outputs,
 )
 
 COMMAND = "improve"
@@ -89,9 +88,4 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if progress is not None:
             progress.close()
-    files = [str(f) for f in args.logs]
-    report = write_outputs(args.out, res, route, shift, dt_route, files, notes,
-                           not args.no_figures, args.fig_format)  # fmt: skip
-    print_summary(res, shift, files, notes)
-    print(f"wrote {args.out} and {report}")
-    return 0
+    return finish(args, res, route, shift, dt_route, [str(f) for f in args.logs], notes)

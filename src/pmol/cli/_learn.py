@@ -10,10 +10,9 @@ import numpy as np
 from pmol.cli._args import add_input, add_output, add_quiet, positive
 from pmol.cli._learn_data import (
     add_data_options,
+    finish,
     learn_on_route,
-    print_summary,
     route_from,
-    write_outputs,
 )
 from pmol.errors import InputError
 from pmol.io import is_record_file, write_shift
@@ -321,12 +320,7 @@ def _run_data(args: argparse.Namespace, records: list) -> int:
         if progress is not None:
             progress.close()
     notes += more
-    files = [str(f) for f in args.records]
-    report = write_outputs(args.out, res, route, shift, dt_route, files, notes,
-                            not args.no_figures, args.fig_format)  # fmt: skip
-    print_summary(res, shift, files, notes)
-    print(f"wrote {args.out} and {report}")
-    return 0
+    return finish(args, res, route, shift, dt_route, [str(f) for f in args.records], notes)
 
 
 def run(args: argparse.Namespace) -> int:

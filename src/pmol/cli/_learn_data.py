@@ -187,3 +187,13 @@ def print_summary(res: DataShift, shift: np.ndarray, files: list[str], notes: li
         print(f"warning: {w}")
     print(f"max |shift| {float(np.abs(shift).max()) if shift.size else 0.0:.4g} m on "
           f"{' '.join(AXES)}")  # fmt: skip
+
+
+def finish(args: Any, res: DataShift, route: np.ndarray, shift: np.ndarray, dt_route: float,
+           files: list[str], notes: list[str]) -> int:  # fmt: skip
+    """Write the outputs (:func:`write_outputs`), print the summary; the exit status."""
+    report = write_outputs(args.out, res, route, shift, dt_route, files, notes,
+                           not args.no_figures, args.fig_format)  # fmt: skip
+    print_summary(res, shift, files, notes)
+    print(f"wrote {args.out} and {report}")
+    return 0
