@@ -12,13 +12,15 @@ Figures
     :func:`run_figures`, :func:`save_figures`, :func:`save_figure` (:data:`FORMATS`);
     :func:`timeseries_figure`, :func:`routes_figure`, :func:`bode_figure`,
     :func:`convergence_figure`, :func:`trials_figure`, :func:`learn_figure`,
-    :func:`overlay_figure`; :func:`channel_groups` (which response channels share a
-    panel); :data:`COLORS`.
+    :func:`overlay_figure`, :func:`seed_bode_figure` (:data:`SEED_BODE_COLORS`),
+    :func:`learning_loop_figure` (the seed's figures); :func:`channel_groups` (which
+    response channels share a panel); :data:`COLORS`.
 """
 
 from pmol.reports._fig_freq import bode_figure, channel_groups, convergence_figure
 from pmol.reports._fig_routes import routes_figure
-from pmol.reports._fig_seed import overlay_figure
+from pmol.reports._fig_seed import SEED_BODE_COLORS, overlay_figure, seed_bode_figure
+from pmol.reports._fig_seed_loop import learning_loop_figure
 from pmol.reports._fig_time import learn_figure, timeseries_figure, trials_figure
 from pmol.reports._figures import FORMATS, run_figures, save_figure, save_figures
 from pmol.reports._html import (
@@ -40,7 +42,10 @@ __all__ = [
     "channel_groups",
     "convergence_figure",
     "routes_figure",
+    "SEED_BODE_COLORS",
     "overlay_figure",
+    "seed_bode_figure",
+    "learning_loop_figure",
     "learn_figure",
     "timeseries_figure",
     "trials_figure",

@@ -3,11 +3,14 @@
 Built from the folder's files alone: ``reproduce.json`` (one row per study,
 route shape and law), ``seed_comparison.json`` (distances, verdicts, the search
 of the seed's unstated choices), the overlay figures and the study folders
-(each with its own ``report.html``, linked).
+(each with its own ``report.html``, linked), and ``seed_gallery.json``: the seed's six
+figures with their captions (a figure that failed to draw, or whose file is missing,
+gets a placeholder and a warning; the page is built all the same).
 """
 
 from __future__ import annotations
 
+from html import escape
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +21,10 @@ _CAPTIONS = {
     "points its figure file holds) against pmol's flights, top view (x-y) and side view (x-z).",
     "seed_fig2_overlay": "The seed's Fig. 2 (Sec. III references) against pmol's routes.",
 }
+
+
+def _e(v: Any) -> str:
+    return escape(str(v))
 
 
 def _fmt(v: Any) -> Any:
@@ -47,9 +54,10 @@ def reproduce_report(directory: str | Path) -> Report:
                 "tracked; this is the exact inverse of the seed's sharp route, not a flyable "
                 "setpoint (the minimum-jerk rows are)."
             )
-    rep.warnings(warnings)
 
     _seed_section(cmp, d, rep)
+    _gallery_section(d, rep, warnings)
+    rep.warnings(warnings)
 
     _studies_section(d, rep, rows)
     return rep
@@ -131,10 +139,11 @@ def _seed_section(cmp, d, rep):
             ],
             digits=3,
         )
-        figs = figure_files(d)
-        for stem, cap in _CAPTIONS.items():
-            if stem in figs:
-                sec.figure(figs[stem], cap)
+        if not (d / "seed_gallery.json").exists():  # a folder written before the gallery
+            figs = figure_files(d)
+            for stem, cap in _CAPTIONS.items():
+                if stem in figs:
+                    sec.figure(figs[stem], cap)
         sec.subheading("The seed's unstated choices, searched")
         search = sorted(
             cmp["search"],
@@ -224,3 +233,43 @@ def _studies_section(d, rep, rows):
             + ", ".join(f'<a href="{n}/report.html">{n}</a>' for n in links)
             + ".</p>"
         )
+
+
+def _gallery_section(d: Path, rep: Report, warnings: list[str]) -> None:
+    """The seed's six figures, in its order, each with its caption or a placeholder."""
+    path = d / "seed_gallery.json"
+    if not path.exists():
+        return
+    try:
+        items = load_json(path)["figures"]
+    except Exception as exc:  # noqa: BLE001 - a bad index never takes the page
+        warnings.append(f"seed_gallery.json could not be read ({exc}): no seed figures shown")
+        return
+    figs = figure_files(d)
+    sec = rep.section("The seed's figures")
+    drawn = sum(1 for it in items if it.get("stem") in figs and not it.get("error"))
+    sec.paragraph(
+        f"The seed has {len(items)} figures; {drawn} are drawn here, each beside the seed's "
+        "own data where its source holds them (Figs. 2 and 5: the points of its figure "
+        "files; Figs. 3 and 6: the references of Fig. 2; Fig. 4: the damping its Fig. 5 "
+        "data imply). Each caption says what matches and what does not."
+    )
+    for it in items:
+        sec.subheading(f"Fig. {it.get('figure')}: {it.get('title', '')}")
+        stem = it.get("stem", "")
+        err = it.get("error")
+        if stem in figs and not err:
+            try:
+                sec.figure(figs[stem], it.get("caption"))
+                continue
+            except Exception as exc:  # noqa: BLE001 - an unreadable file: a placeholder
+                err = f"{type(exc).__name__}: {exc}"
+        why = err or f"its file {stem}.* is missing from the folder"
+        warnings.append(f"Seed Fig. {it.get('figure')} ({it.get('title', '')}) not drawn: {why}")
+        sec.html(
+            '<div class="placeholder" role="img" style="border:1px dashed #999;'
+            'padding:1.5em;color:#555;text-align:center">'
+            f"Seed Fig. {_e(it.get('figure'))} could not be drawn: {_e(why)}</div>"
+        )
+        if it.get("caption"):
+            sec.paragraph(it["caption"])

@@ -22,12 +22,15 @@ The studies and their runs: :data:`STUDIES`, :class:`StudyRow`, :func:`study_sce
 :data:`SEED_TARGET_OVERSHOOT`). Against the seed's figure data: :func:`compare_with_seed`
 (:class:`SeedComparison`), :func:`load_seed_figures`, :func:`path_distance`. The tables,
 figures and output folder: :func:`comparison_table`, :func:`seed_table`,
-:func:`write_reproduction`, :func:`load_fig2`, :func:`overlay_figures`.
+:func:`write_reproduction`, :func:`load_fig2`, :func:`overlay_figures`. Every one of the
+seed's six figures, drawn beside its data with a caption of what matches:
+:func:`seed_gallery` (:data:`GALLERY`, :class:`GalleryFigure`), :func:`write_gallery`.
 """
 
 from pmol.studies.seed._compare import SeedComparison, compare_with_seed
 from pmol.studies.seed._distances import path_distance, seed_numbers, verdict
 from pmol.studies.seed._figures import load_seed_figures, parse_seed_figures
+from pmol.studies.seed._gallery import GALLERY, GalleryFigure, seed_gallery, write_gallery
 from pmol.studies.seed._output import (
     comparison_table,
     load_fig2,
@@ -53,6 +56,10 @@ __all__ = [
     "verdict",
     "load_seed_figures",
     "parse_seed_figures",
+    "GALLERY",
+    "GalleryFigure",
+    "seed_gallery",
+    "write_gallery",
     "comparison_table",
     "load_fig2",
     "overlay_figures",

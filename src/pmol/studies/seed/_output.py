@@ -162,8 +162,9 @@ def write_reproduction(
     """Write the study folders, the comparison with the seed, the figures and the report.
 
     Files: ``reproduce.md`` (both tables), ``reproduce.json`` (the study rows),
-    ``seed_comparison.json``, the overlay figures ``seed_fig5_overlay`` and
-    ``seed_fig2_overlay``, ``report.html``, and one run folder per study (figures
+    ``seed_comparison.json``, the seed's six figures (``seed_fig1_loop`` to
+    ``seed_fig6_sec5``, see :func:`pmol.studies.seed.seed_gallery`) and
+    ``seed_gallery.json`` (their captions), ``report.html``, and one run folder per study (figures
     for the step routes).
     """
     from pmol.io import staged_directory
@@ -183,9 +184,9 @@ def write_reproduction(
             (stage / "seed_comparison.json").write_text(json_dumps(comparison.to_dict()))
             md += "\n## Seed against pmol\n\n" + seed_table(comparison)
             if figures:
-                from pmol.reports import save_figures
+                from pmol.studies.seed._gallery import seed_gallery, write_gallery
 
-                save_figures(overlay_figures(comparison, rows), stage, fmt=fmt)
+                write_gallery(seed_gallery(comparison, rows), stage, fmt=fmt)
         (stage / "reproduce.md").write_text(md)
         (stage / "reproduce.json").write_text(json_dumps([r.as_dict() for r in rows]))
         from pmol.reports import write_report
