@@ -1,12 +1,12 @@
 """report.html in a real browser: headless Chromium (Debian's) driven by Playwright.
 
-For a run, an identification (a real PX4 log) and ``pmol reproduce`` (two of its
-studies), the page is loaded from disk with the network off; the test checks the
-DOM (tables, headline, warnings), that every image decoded (``naturalWidth > 0``),
-that nothing was fetched and nothing logged an error, that the page reflows on a
-phone-sized viewport (no sideways scrolling of the page itself) and that the
-print style hides the navigation. A full-page screenshot is kept in the test's
-temp directory.
+For a run, an identification (a real PX4 log) and ``pmol reproduce`` (its step
+studies, with all six of the seed's figures), the page is loaded from disk with
+the network off; the test checks the DOM (tables, headline, warnings), that every
+image decoded (``naturalWidth > 0``), that nothing was fetched and nothing logged
+an error, that the page reflows on a phone-sized viewport (no sideways scrolling
+of the page itself) and that the print style hides the navigation. A full-page
+screenshot is kept in the test's temp directory.
 """
 
 from __future__ import annotations
@@ -142,16 +142,31 @@ def test_identification_report_in_chromium(browser, shared_data, tmp_path, capsy
 
 
 def test_reproduce_report_in_chromium(browser, tmp_path):
-    from pmol.studies.seed import compare_with_seed, reproduce_seed, write_reproduction
+    from pmol.studies.seed import GALLERY, compare_with_seed, reproduce_seed, write_reproduction
 
-    # two of the twelve runs and four settings of the search keep the test short
-    rows = reproduce_seed(shapes=("step",), studies=("IV",))
+    # the six step runs of the twelve and four settings of the search keep the test short
+    rows = reproduce_seed(shapes=("step",))
     grid = {"law": ("seed", "exact"), "cutoff_hz": (None, 8.0), "max_shift": (None,), "lead": (1,)}
     cmp = compare_with_seed(rows, grid=grid)
     out = tmp_path / "reproduce"
     write_reproduction(rows, out, comparison=cmp)
-    assert (out / "seed_fig5_overlay.png").exists()
-    dom = _check_page(browser, out / "report.html", tmp_path / "reproduce.png", 3, 1)
+    assert all((out / f"{stem}.png").exists() for stem in GALLERY)
+    dom = _check_page(browser, out / "report.html", tmp_path / "reproduce.png", 3, 6)
     assert "Sec. IV, Fig. 5, target overshoot" in dom["warnings"]  # not reproduced: said so
+    # every seed figure is there, decoded, with its caption, in the seed's order
+    page = browser.new_page()
+    page.goto((out / "report.html").resolve().as_uri(), wait_until="load")
+    figs = page.evaluate(
+        """() => [...document.querySelectorAll('figure')].map(f => {
+            const i = f.querySelector('img');
+            return [i.naturalWidth, (f.querySelector('figcaption') || {}).textContent || ''];
+        })"""
+    )
+    placeholders = page.evaluate("document.querySelectorAll('.placeholder').length")
+    page.close()
+    seed = [cap for w, cap in figs if cap.startswith("Seed Fig. ")]
+    assert [int(c.split()[2]) for c in seed] == [1, 2, 3, 4, 5, 6]
+    assert all(w > 0 for w, _ in figs) and placeholders == 0
+    assert "pmol's training loop peaks at" in seed[3] and "RMS distance" in seed[4]
     # the study reports it links to exist and load too
     _check_page(browser, out / "IV-step-exact" / "report.html", tmp_path / "iv.png", 4, 4)

@@ -18,7 +18,12 @@ from pmol.studies.seed import (
     write_reproduction,
 )
 
-SMALL_GRID = {"law": ("seed", "exact"), "cutoff_hz": (None, 8.0), "max_shift": (None,), "lead": (1,)}
+SMALL_GRID = {
+    "law": ("seed", "exact"),
+    "cutoff_hz": (None, 8.0),
+    "max_shift": (None,),
+    "lead": (1,),
+}
 
 
 @pytest.fixture(scope="module")

@@ -30,11 +30,16 @@ seed's six figures, drawn beside its data with a caption of what matches:
 from pmol.studies.seed._compare import SeedComparison, compare_with_seed
 from pmol.studies.seed._distances import path_distance, seed_numbers, verdict
 from pmol.studies.seed._figures import load_seed_figures, parse_seed_figures
-from pmol.studies.seed._gallery import GALLERY, GalleryFigure, seed_gallery, write_gallery
-from pmol.studies.seed._output import (
-    comparison_table,
+from pmol.studies.seed._gallery import (
+    GALLERY,
+    GalleryFigure,
     load_fig2,
     overlay_figures,
+    seed_gallery,
+    write_gallery,
+)
+from pmol.studies.seed._output import (
+    comparison_table,
     seed_table,
     write_reproduction,
 )

@@ -218,8 +218,8 @@ def _flights_figure(cmp: SeedComparison, rows: list[StudyRow], study: str, fig_n
     ]
     fig = overlay_figure(
         panels,
-        f"Seed Fig. {fig_no}: {STUDIES[study]['title']}, flown by pmol (the seed's "
-        "figure is an image only; dots: its references)",
+        f"Seed Fig. {fig_no}: {STUDIES[study]['title']}, flown by pmol\n(the seed's "
+        "figure is an image only; dots: its references, Fig. 2 data)",
     )
     nums = {
         "training_peak_per_m": seed_row.training_peak_per_m,
@@ -370,6 +370,77 @@ def _fig4(cmp: SeedComparison, rows: list[StudyRow]):
     return fig, cap, nums
 
 
+def overlay_figures(cmp: SeedComparison, rows: list[StudyRow]) -> dict[str, Any]:
+    """The overlay figures: Fig. 5 (Sec. IV) and Fig. 2 (Sec. III references)."""
+    from pmol.reports import COLORS, overlay_figure
+    from pmol.studies.seed._distances import path_distance
+
+    sn = cmp.seed
+    T = cmp.segment_time[0]
+    train_curves = []
+    step3 = find_row(rows, "IV", "step", "seed")
+    if step3 is not None:
+        train_curves.append(("pmol, 3 s segments", step3.result.sources[0].pos, "0.55", "--"))
+    train_curves.append(
+        (f"pmol, {T:.3g} s segments (fitted)", cmp.fitted["seed"].sources[0].pos, "#2e933c", "-")
+    )
+    tgt_curves = [
+        ("pmol, seed law", cmp.fitted["seed"].target.pos, COLORS["nolearn"], "--"),
+        ("pmol, exact law", cmp.fitted["exact"].target.pos, COLORS["target"], "-"),
+    ]
+    d_seed = path_distance(sn["target_path"], cmp.fitted["seed"].target.pos)[0]
+    d_exact = path_distance(sn["target_path"], cmp.fitted["exact"].target.pos)[0]
+    fig5 = overlay_figure(
+        [
+            {
+                "title": "Training UAV (no learning)",
+                "seed": sn["training_path"],
+                "reference": sn["training_reference"],
+                "curves": train_curves,
+                "note": f"RMS distance {1000 * cmp.segment_time[1]:.0f} mm at {T:.3g} s",
+            },
+            {
+                "title": f"Target UAV, learning from it ({T:.3g} s segments)",
+                "seed": sn["target_path"],
+                "reference": sn["target_reference"],
+                "curves": tgt_curves,
+                "note": f"RMS distance: seed law {1000 * d_seed:.0f} mm, "
+                f"exact law {1000 * d_exact:.0f} mm",
+            },
+        ],
+        "Seed Fig. 5 (Sec. IV, its figure data as dots) against pmol",
+    )
+    f2 = {s["legend"]: np.asarray(s["points"]) for s in load_fig2()["series"]}
+    iii = find_row(rows, "III", "step", "exact")
+    panels = []
+    if iii is not None:
+        panels = [
+            {
+                "title": "Training UAV reference (Sec. III)",
+                "seed": f2["Test reference for Training UAV"],
+                "curves": [("pmol route", iii.result.sources[0].route, "#2e933c", "-")],
+            },
+            {
+                "title": "Target UAV reference (Sec. III)",
+                "seed": f2["Test reference for Target UAV"],
+                "curves": [("pmol route", iii.result.target.route, COLORS["target"], "-")],
+            },
+        ]
+    out = {"seed_fig5_overlay": fig5}
+    if panels:
+        out["seed_fig2_overlay"] = overlay_figure(
+            panels, "Seed Fig. 2 (references, its figure data as dots) against pmol's routes"
+        )
+    return out
+
+
+def load_fig2() -> dict:
+    """The seed's Fig. 2 data (the references of Sec. III)."""
+    from pmol.studies.seed._figures import load_seed_figures
+
+    return load_seed_figures()["Reference2"]
+
+
 _BUILDERS: dict[str, Callable] = {
     "seed_fig1_loop": _fig1,
     "seed_fig3_sec3": _fig3,
@@ -388,8 +459,6 @@ def seed_gallery(
     returned with ``figure = None`` and ``error`` set.
     """
     if overlays is None:
-        from pmol.studies.seed._output import overlay_figures
-
         try:
             overlays = overlay_figures(cmp, rows)
         except Exception as exc:  # noqa: BLE001 - a failed figure never takes the report
