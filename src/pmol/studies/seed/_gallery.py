@@ -93,8 +93,9 @@ def _fig1(cmp: SeedComparison, rows: list[StudyRow]):
     cap = (
         "Seed Fig. 1 (the learning in the target UAV's loop). The seed's source holds this "
         "figure as an image only (an empty \\includegraphics), so there is nothing to "
-        "compare point by point: it is drawn here from the seed's Sec. II, Eq. (8) and "
-        "Algorithm 1, with pmol's signal names. Matches the seed: the shift s is added to "
+        "compare point by point: it is drawn here from the seed's Sec. II, its unified law "
+        "(Sec. V) and Algorithm 1, with pmol's signal names. Matches the seed: the shift s "
+        "is added to "
         "the target's setpoint r_d (the vehicle's own loop is untouched), the training UAV "
         "flies one sample ahead, its error h_k goes through L_k and its own shift s_k "
         "through alpha_k, then M_k^-1 and Lambda_k^-1, summed over the sources. Differs: "

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from pmol.studies.seed._compare import SeedComparison
-from pmol.studies.seed._gallery import seed_gallery, write_gallery
+from pmol.studies.seed._gallery import GalleryFigure, seed_gallery, write_gallery
 from pmol.studies.seed._studies import (
     SEED_TARGET_OVERSHOOT,
     SEED_TRAINING_PEAK,
@@ -77,6 +77,19 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def gallery_markdown(items: list[GalleryFigure]) -> str:
+    """The seed's figures as Markdown: each image (or why it is missing) and its caption."""
+    lines = []
+    for it in items:
+        lines.append(f"### Fig. {it.figure_number}: {it.title}\n")
+        if it.file and not it.error:
+            lines.append(f"![Seed Fig. {it.figure_number}]({it.file})\n")
+        else:
+            lines.append(f"*Not drawn: {it.error or 'no file'}.*\n")
+        lines.append(it.caption + "\n")
+    return "\n".join(lines)
+
+
 def write_reproduction(
     rows: list[StudyRow],
     out: str | Path,
@@ -84,8 +97,11 @@ def write_reproduction(
     comparison: SeedComparison | None = None,
     fmt: str = "png",
     overwrite: bool = False,
-) -> None:
+) -> list[GalleryFigure]:
     """Write the study folders, the comparison with the seed, the figures and the report.
+
+    Returns the seed's figures (:func:`pmol.studies.seed.seed_gallery`; empty
+    without ``comparison`` or ``figures``), each with its file or its error.
 
     Files: ``reproduce.md`` (both tables), ``reproduce.json`` (the study rows),
     ``seed_comparison.json``, the seed's six figures (``seed_fig1_loop`` to
@@ -97,6 +113,7 @@ def write_reproduction(
     from pmol.reports import json_dumps, write_run
 
     out = Path(out)
+    gallery: list[GalleryFigure] = []
     with staged_directory(out, overwrite=overwrite) as stage:
         for r in rows:
             write_run(
@@ -110,9 +127,11 @@ def write_reproduction(
             (stage / "seed_comparison.json").write_text(json_dumps(comparison.to_dict()))
             md += "\n## Seed against pmol\n\n" + seed_table(comparison)
             if figures:
-                write_gallery(seed_gallery(comparison, rows), stage, fmt=fmt)
+                gallery = write_gallery(seed_gallery(comparison, rows), stage, fmt=fmt)
+                md += "\n## The seed's figures\n\n" + gallery_markdown(gallery)
         (stage / "reproduce.md").write_text(md)
         (stage / "reproduce.json").write_text(json_dumps([r.as_dict() for r in rows]))
         from pmol.reports import write_report
 
         write_report(stage)
+    return gallery
