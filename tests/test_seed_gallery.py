@@ -126,3 +126,20 @@ def test_a_missing_figure_file_is_a_placeholder(flown, gallery, tmp_path):
     (out / "reproduce.json").write_text(json.dumps([r.as_dict() for r in rows]))
     page = reproduce_report(out).render()
     assert page.count("<img ") == 5 and "seed_fig1_loop.* is missing" in page
+
+
+@pytest.mark.slow
+def test_pmol_reproduce_shows_all_six(tmp_path, capsys):
+    from pmol.cli import main
+
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out)]) == 0
+    said = capsys.readouterr()
+    assert "the seed's figures: 6 of 6 drawn" in said.out and "not drawn" not in said.err
+    html = (out / "report.html").read_text()
+    caps = [c for c in html.split("<figcaption>")[1:] if c.startswith("Seed Fig. ")]
+    assert [int(c.split()[2]) for c in caps] == [1, 2, 3, 4, 5, 6]
+    index = json.loads((out / "seed_gallery.json").read_text())["figures"]
+    assert all((out / it["file"]).exists() and it["error"] is None for it in index)
+    md = (out / "reproduce.md").read_text()
+    assert md.count("![Seed Fig. ") == 6
