@@ -99,9 +99,10 @@ def _fig1(cmp: SeedComparison, rows: list[StudyRow]):
         "the target's setpoint r_d (the vehicle's own loop is untouched), the training UAV "
         "flies one sample ahead, its error h_k goes through L_k and its own shift s_k "
         "through alpha_k, then M_k^-1 and Lambda_k^-1, summed over the sources. Differs: "
-        "pmol's L_k is alpha_k P_k^-1 (the seed's Eq. (6) drops a minus sign, see the "
-        "algorithm notes), and pmol's exact law replaces the M_k^-1 block (the seed's "
-        "high-gain approximation) by the exact map -F^-1 T Lambda_k^-1 T_k^-1."
+        "pmol's L_k for identical vehicles is alpha_k P^-1 (the seed's Eq. (6) drops a "
+        "minus sign, see the algorithm notes), and pmol's exact law replaces the M_k^-1 "
+        "block (the seed's high-gain approximation) by the exact map "
+        "-F^-1 T Lambda_k^-1 T_k^-1."
     )
     return learning_loop_figure(), cap, {}
 
@@ -171,12 +172,21 @@ def _fig5(cmp: SeedComparison, rows: list[StudyRow], overlays: dict):
             f"{np.abs(res.target.shift).max():,.0f} m."
         )
     b = cmp.best
-    parts.append(
-        f"The seed's target overshoot is reached ({b.target_overshoot_m:.4f} m) only with "
-        "choices the seed does not state (the closest of the searched settings: "
+    setting = (
         f"{b.law} law, robust filter {'none' if b.cutoff_hz is None else f'{b.cutoff_hz:g} Hz'}"
-        f", shift bound {'none' if b.max_shift is None else f'{b.max_shift:g} m'}); see the "
-        "table above. Top: x-y view; bottom: x-z view."
+        f", shift bound {'none' if b.max_shift is None else f'{b.max_shift:g} m'}"
+    )
+    gap = abs(b.target_overshoot_m - sn["target_overshoot_m"])
+    nums["closest_searched_overshoot_m"] = b.target_overshoot_m
+    parts.append(
+        (
+            f"The seed's target overshoot is reached ({b.target_overshoot_m:.4f} m, "
+            f"{1000 * gap:.1f} mm away) only with choices the seed does not state ({setting})"
+            if gap < 0.005
+            else f"None of the {len(cmp.search)} settings searched reaches the seed's target "
+            f"overshoot (closest: {b.target_overshoot_m:.4f} m, {setting})"
+        )
+        + "; see the table above. Top: x-y view; bottom: x-z view."
     )
     return overlays["seed_fig5_overlay"], " ".join(parts), nums
 
@@ -253,18 +263,38 @@ def _law_words(row: StudyRow) -> str:
     )
 
 
+def _refs_words(cmp: SeedComparison, study: str) -> str:
+    """How pmol's references of ``study`` compare with the seed's Fig. 2 waypoints."""
+    d = [float(r["distance_m"]) for r in cmp.table if r["figure"] == 2 and r["study"] == study]
+    if not d:
+        return "the dots are the seed's references (Fig. 2 data)"
+    worst = max(d)
+    return "the dots are the seed's references (Fig. 2 data), " + (
+        "which pmol's match exactly"
+        if worst == 0
+        else f"from which pmol's are up to {worst:.3g} m away (does not match)"
+    )
+
+
+def _left_words(row: StudyRow) -> str:
+    return (
+        f"from the second sample on (the first, where the route jumps at t_0, no shift can "
+        f"change) the {row.law} law leaves {_m(row.rms_from_t1_m)} RMS"
+    )
+
+
 def _fig3(cmp: SeedComparison, rows: list[StudyRow]):
     fig, nums = _flights_figure(cmp, rows, "III", 3)
     s, e = _need(rows, "III", "seed"), _need(rows, "III", "exact")
     cap = (
         "Seed Fig. 3 (Sec. III: the same dynamics, wn = 4 rad/s, zeta = 0.37, and the "
         "references of Fig. 2; 3 s step segments). The seed's source holds this figure as "
-        "two images only: its flown paths cannot be compared; the dots are the seed's "
-        "references (Fig. 2 data), which pmol's match exactly. The seed says the target "
-        "tracks 'with very small overshoot and oscillations' and is 'significantly "
-        f"enhanced': {_law_words(s)}; {_law_words(e)}. What is left is the error at the "
-        "steps' first samples, which no shift can change; the shifts are those of the exact "
-        "inverse of a step route, not a flyable setpoint. Top: x-y; bottom: x-z."
+        f"two images only: its flown paths cannot be compared; {_refs_words(cmp, 'III')}. "
+        "The seed says the target tracks 'with very small overshoot and oscillations' and "
+        f"is 'significantly enhanced': {_law_words(s)}; {_law_words(e)}. What is left: "
+        f"{_left_words(s)}, the exact law {_m(e.rms_from_t1_m)}. The shifts are those of the "
+        "exact inverse of a step route, not a flyable setpoint (the minimum-jerk rows of "
+        "the table below are). Top: x-y; bottom: x-z."
     )
     return fig, cap, nums
 
@@ -275,12 +305,11 @@ def _fig6(cmp: SeedComparison, rows: list[StudyRow]):
     cap = (
         "Seed Fig. 6 (Sec. V: training wn = 4 rad/s, zeta = 0.37 on Lambda r_d; target "
         "wn = 6 rad/s, zeta = 0.6 on r_d; 3 s step segments). The seed's source holds no "
-        "data for this figure (an empty \\input): its flown paths cannot be compared; the "
-        "dots are the seed's references (Fig. 2 data), which pmol's match exactly. The seed "
-        "says the target is 'significantly enhanced in terms of smaller overshoot and "
-        f"tracking error': {_law_words(s)}; {_law_words(e)}. The seed's law keeps the error "
-        "of its high-gain approximation (T_k ~ T M_k), which the exact law removes. Top: "
-        "x-y; bottom: x-z."
+        "data for this figure (an empty \\input): its flown paths cannot be compared; "
+        f"{_refs_words(cmp, 'V')}. The seed says the target is 'significantly enhanced in "
+        f"terms of smaller overshoot and tracking error': {_law_words(s)}; {_law_words(e)}. "
+        f"What is left: {_left_words(s)} (the error of its high-gain approximation T_k ~ "
+        f"T M_k), the exact law {_m(e.rms_from_t1_m)}. Top: x-y; bottom: x-z."
     )
     return fig, cap, nums
 
@@ -348,10 +377,10 @@ def _fig4(cmp: SeedComparison, rows: list[StudyRow]):
         "exact_law_h_max_db": float(20 * np.log10(np.abs(He[:, 0, 0]).max())),
     }
     cap = (
-        "Seed Fig. 4 (Bode plots of the closed loops, setpoint to position; red the training "
-        "UAV, blue the target, as in the seed). The seed's source holds this figure as an "
-        "image only and states no numbers for it, so only one thing can be compared: the "
-        "training loop's damping. The seed's Fig. 5 data peak at "
+        "Seed Fig. 4 (Bode plots of the closed loops, setpoint to position, continuous time; "
+        "red the training UAV, blue the target, as in the seed). The seed's source holds "
+        "this figure as an image only and states no numbers for it, so only one thing can "
+        "be compared: the training loop's damping. The seed's Fig. 5 data peak at "
         f"{cmp.seed['training_peak_per_m']:.4f} m on a 1 m step, which for a 2nd-order loop "
         f"means zeta = {zeta:.3f} and a resonant "
         f"peak of {mr_db:.2f} dB (dotted); pmol's training loop peaks at {pk_train:.2f} dB "
