@@ -171,6 +171,7 @@ def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedCom
             "zeta = 0.37 was chosen to reproduce it",
         )
     )
+    table += _bode_rows(base, sn)
     fitted_sc = dict(base)
     fitted_sc["reference"] = dict(base["reference"], segment_time=seg[0])
     fitted = {
@@ -193,6 +194,41 @@ def compare_with_seed(rows: list[StudyRow], grid: dict | None = None) -> SeedCom
         )
     best, search = _search_rows(rows, grid, fitted_sc, sn, table)
     return SeedComparison(sn, seg, fitted, search, best, table)
+
+
+def _bode_rows(base: dict, sn: dict) -> list[dict[str, Any]]:
+    """Fig. 4: the training loop's resonant peak against the one the Fig. 5 data imply."""
+    os_ = sn["training_peak_per_m"] - 1.0
+    lg = np.log(os_)
+    zeta = float(-lg / np.sqrt(np.pi**2 + lg**2))
+    implied = float(-20 * np.log10(2 * zeta * np.sqrt(1 - zeta**2)))
+    model = parse_scenario(base).vehicles[base["sources"][0]["vehicle"]]
+    f = np.linspace(0.01, 0.5 / model.dt, 20_000)
+    ours = float(20 * np.log10(np.abs(model.frequency_response(f)[:, 0, 0]).max()))
+    return [
+        _row(
+            "IV",
+            4,
+            "training loop's resonant peak (dB)",
+            implied,
+            ours,
+            abs(ours - implied),
+            "matches" if abs(ours - implied) < 0.05 else "does not match",
+            f"the seed's Fig. 4 is an image only; its Fig. 5 peak implies zeta = {zeta:.3f} "
+            "for a 2nd-order loop (the difference is in dB)",
+        ),
+        _row(
+            "IV",
+            4,
+            "the rest of the Bode plots",
+            "no data",
+            "-",
+            None,
+            "not comparable",
+            "the seed's source holds the figure as an image only; it is a 3 x 3 grid with "
+            "coupling channels, pmol's loops are decoupled",
+        ),
+    ]
 
 
 def _reference_rows(figs, sn, table):
