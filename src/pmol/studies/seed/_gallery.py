@@ -141,8 +141,8 @@ def _fig5(cmp: SeedComparison, rows: list[StudyRow], overlays: dict):
         "training_path_max_m": seg_max,
     }
     parts = [
-        "Seed Fig. 5 (Sec. IV, training wn = 4 rad/s, zeta = 0.37; target wn = 6 rad/s, "
-        "zeta = 0.6; the same reference). Dots: the seed's plotted paths (140 and 41 points "
+        "Seed Fig. 5 (Sec. IV: the same reference; pmol's loops, which the seed does not "
+        "state: training wn = 4 rad/s, zeta = 0.37, target wn = 6 rad/s, zeta = 0.6). Dots: the seed's plotted paths (140 and 41 points "
         "of its figure file, read exactly: no digitising); lines: pmol's flights."
     ]
     step3 = find_row(rows, "IV", "step", "seed")
@@ -287,8 +287,8 @@ def _fig3(cmp: SeedComparison, rows: list[StudyRow]):
     fig, nums = _flights_figure(cmp, rows, "III", 3)
     s, e = _need(rows, "III", "seed"), _need(rows, "III", "exact")
     cap = (
-        "Seed Fig. 3 (Sec. III: the same dynamics, wn = 4 rad/s, zeta = 0.37, and the "
-        "references of Fig. 2; 3 s step segments). The seed's source holds this figure as "
+        "Seed Fig. 3 (Sec. III: the same dynamics, pmol's wn = 4 rad/s, zeta = 0.37, and "
+        "the references of Fig. 2; 3 s step segments, which the seed does not state). The seed's source holds this figure as "
         f"two images only: its flown paths cannot be compared; {_refs_words(cmp, 'III')}. "
         "The seed says the target tracks 'with very small overshoot and oscillations' and "
         f"is 'significantly enhanced': {_law_words(s)}; {_law_words(e)}. What is left: "
@@ -303,8 +303,9 @@ def _fig6(cmp: SeedComparison, rows: list[StudyRow]):
     fig, nums = _flights_figure(cmp, rows, "V", 6)
     s, e = _need(rows, "V", "seed"), _need(rows, "V", "exact")
     cap = (
-        "Seed Fig. 6 (Sec. V: training wn = 4 rad/s, zeta = 0.37 on Lambda r_d; target "
-        "wn = 6 rad/s, zeta = 0.6 on r_d; 3 s step segments). The seed's source holds no "
+        "Seed Fig. 6 (Sec. V; pmol's loops and segments, which the seed does not state: "
+        "training wn = 4 rad/s, zeta = 0.37 on Lambda r_d, target wn = 6 rad/s, zeta = 0.6 "
+        "on r_d, 3 s step segments). The seed's source holds no "
         "data for this figure (an empty \\input): its flown paths cannot be compared; "
         f"{_refs_words(cmp, 'V')}. The seed says the target is 'significantly enhanced in "
         f"terms of smaller overshoot and tracking error': {_law_words(s)}; {_law_words(e)}. "
