@@ -142,7 +142,8 @@ def _fig5(cmp: SeedComparison, rows: list[StudyRow], overlays: dict):
     }
     parts = [
         "Seed Fig. 5 (Sec. IV: the same reference; pmol's loops, which the seed does not "
-        "state: training wn = 4 rad/s, zeta = 0.37, target wn = 6 rad/s, zeta = 0.6). Dots: the seed's plotted paths (140 and 41 points "
+        "state: training wn = 4 rad/s, zeta = 0.37, target wn = 6 rad/s, zeta = 0.6). "
+        "Dots: the seed's plotted paths (140 and 41 points "
         "of its figure file, read exactly: no digitising); lines: pmol's flights."
     ]
     step3 = find_row(rows, "IV", "step", "seed")
@@ -288,7 +289,8 @@ def _fig3(cmp: SeedComparison, rows: list[StudyRow]):
     s, e = _need(rows, "III", "seed"), _need(rows, "III", "exact")
     cap = (
         "Seed Fig. 3 (Sec. III: the same dynamics, pmol's wn = 4 rad/s, zeta = 0.37, and "
-        "the references of Fig. 2; 3 s step segments, which the seed does not state). The seed's source holds this figure as "
+        "the references of Fig. 2; 3 s step segments, which the seed does not state). "
+        "The seed's source holds this figure as "
         f"two images only: its flown paths cannot be compared; {_refs_words(cmp, 'III')}. "
         "The seed says the target tracks 'with very small overshoot and oscillations' and "
         f"is 'significantly enhanced': {_law_words(s)}; {_law_words(e)}. What is left: "
