@@ -83,6 +83,18 @@ def _comparison_warnings(cmp, rep, rows, warnings):
         setting = (
             f"{best['law']} law, robust filter {cut}, shift bound {bound}, lead {best['lead']}"
         )
+        unstated = (
+            " and ".join(
+                w
+                for w, on in (
+                    ("a robust filter", best["cutoff_hz"] is not None),
+                    ("a shift bound", best["max_shift"] is not None),
+                    (f"a lead of {best['lead']} samples", best["lead"] != 1),
+                )
+                if on
+            )
+            or "choices"
+        )
         closest = (
             f"the closest of {len(cmp['search'])} settings of its unstated choices ({setting}) "
             f"gives {best['target_overshoot_m']:.3g} m with shifts up to "
@@ -98,7 +110,7 @@ def _comparison_warnings(cmp, rep, rows, warnings):
             + f"; {closest}"
             + (
                 f" ({100 * best['rms_ratio']:.0f} % of the no-learning RMS error): the number is "
-                "reached, with a filter and a bound the seed does not state; see the table for "
+                f"reached, with {unstated} the seed does not state; see the table for "
                 "what the other settings near it do to the whole flight."
                 if gap < 0.005
                 else ", so the seed's figure is not reproduced."
