@@ -71,6 +71,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default: refuse that order)",
     )
     parser.add_argument(
+        "--no-fallback",
+        action="store_true",
+        help="Leave an axis that is not identified out of the model file (default: a named "
+        "fallback, the best identified axis' model or a delay model, flagged as assumed)",
+    )
+    parser.add_argument(
         "--min-fit",
         type=finite,
         default=50.0,
@@ -170,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
     """
     from pmol.errors import InputError
     from pmol.identification import identify
-    from pmol.io import atomic_write_bytes, atomic_write_text
+    from pmol.io import atomic_write_text
 
     if args.plot:  # before the identification, which takes seconds
         from matplotlib.figure import Figure
@@ -209,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
             free_dc=args.free_dc,
             offset=not args.no_offset,
             allow_resonance=args.allow_resonance,
+            fallback=not args.no_fallback,
             source=Path(args.record).name,
         )
     except InputError as exc:
@@ -220,38 +227,75 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if progress is not None:
             progress.close()
-    text = model.to_toml(name)
     out = Path(args.out)
-    fig_path = None
-    figs: dict[Path, bytes] = {}
-    if not args.no_figures:
-        from pmol.reports import FORMATS
+    atomic_write_text(out, model.to_toml(name))  # the model first: no figure can lose it
+    fig_path = _write_figures(args, model, out) if not args.no_figures else None
+    report = _write_report(out, fig_path)
+    print(f"pmol identify: vehicle {name!r} from {args.record}")
+    print(model.summary())
+    missing = model.not_identified
+    assumed = ", ".join(f"{a} ({f.source})" for a, f in model.assumed.items())
+    unassumed = [a for a in missing if a not in model.assumed]
+    written = [str(p) for p in (report, fig_path) if p is not None]
+    print(
+        f"wrote {out}"
+        + "".join(f", {p}" for p in written)
+        + f": axes {', '.join(model.axes)} identified"
+        + (f"; assumed {assumed} (not identified, see above)" if assumed else "")
+        + (f"; {', '.join(unassumed)} not (see above)" if unassumed else "")
+    )
+    return 0
 
-        fig_path = Path(args.plot) if args.plot else out.with_suffix(f".{args.fig_format}")
-        fmt = fig_path.suffix.lstrip(".").lower() or "png"
-        if fmt not in FORMATS:
-            raise InputError("--plot", f"a file ending in one of {list(FORMATS)}", fig_path.name)
-        fig = model.plot()  # on the record's own clock
+
+def _write_figures(args: argparse.Namespace, model, out: Path) -> Path | None:
+    """The figure (and its PNG beside a PDF), after the model; a failure is a warning."""
+    import warnings
+
+    from pmol.errors import InputError
+    from pmol.io import atomic_write_bytes
+    from pmol.reports import FORMATS
+    from pmol.results import FigureWarning
+
+    fig_path = Path(args.plot) if args.plot else out.with_suffix(f".{args.fig_format}")
+    fmt = fig_path.suffix.lstrip(".").lower() or "png"
+    if fmt not in FORMATS:
+        raise InputError("--plot", f"a file ending in one of {list(FORMATS)}", fig_path.name)
+    try:
+        fig = model.plot()  # on the record's own clock; a drawing failure is a message figure
         for p, f in [(fig_path, fmt)] + (
             [(fig_path.with_suffix(".png"), "png")] if fmt == "pdf" else []
         ):
             buf = io.BytesIO()
             fig.savefig(buf, format=f, dpi=110)
-            figs[p] = buf.getvalue()
-    atomic_write_text(out, text)
-    for p, data in figs.items():
-        atomic_write_bytes(p, data)
-    from pmol.reports import identify_report
+            atomic_write_bytes(p, buf.getvalue())
+    except Exception as exc:  # noqa: BLE001 - the model is written: a figure never fails the run
+        warnings.warn(
+            f"the figure {fig_path} could not be written ({type(exc).__name__}: {exc}); "
+            f"the model {out} is written",
+            FigureWarning,
+            stacklevel=2,
+        )
+        return None
+    return fig_path
 
-    shown = next((p for p in figs if p.suffix in (".svg", ".png")), None)
-    report = identify_report(out, figure=shown).write(out.with_suffix(".html"))
-    print(f"pmol identify: vehicle {name!r} from {args.record}")
-    print(model.summary())
-    missing = model.not_identified
-    print(
-        f"wrote {out}, {report}"
-        + (f" and {fig_path}" if fig_path is not None else "")
-        + f": axes {', '.join(model.axes)} identified"
-        + (f"; {', '.join(missing)} not (see above)" if missing else "")
-    )
-    return 0
+
+def _write_report(out: Path, fig_path: Path | None) -> Path | None:
+    """The HTML page of the model file; a failure is a warning (the model is written)."""
+    import warnings
+
+    from pmol.reports import identify_report
+    from pmol.results import FigureWarning
+
+    shown = fig_path if fig_path is not None and fig_path.suffix in (".svg", ".png") else None
+    if shown is None and fig_path is not None and fig_path.with_suffix(".png").is_file():
+        shown = fig_path.with_suffix(".png")
+    try:
+        return identify_report(out, figure=shown).write(out.with_suffix(".html"))
+    except Exception as exc:  # noqa: BLE001 - the model is written: a report never fails the run
+        warnings.warn(
+            f"the report of {out} could not be written ({type(exc).__name__}: {exc}); "
+            "the model is written",
+            FigureWarning,
+            stacklevel=2,
+        )
+        return None

@@ -17,7 +17,7 @@ import numpy as np
 
 from pmol.identification._arguments import MIN_EXCITATION
 from pmol.identification._candidate import AxisData, FitContext, axis_data
-from pmol.identification._coupling import add_couplings, wald_p_value
+from pmol.identification._coupling import add_couplings, wald_test
 from pmol.identification._model import AxisModel, AxisStatus, CouplingModel
 from pmol.identification._orders import prune_zeros, scan_orders
 from pmol.identification._segments import AxisSegments
@@ -71,7 +71,7 @@ def identify_axis(
             cand = cand2
     cand = prune_zeros(cand, data, ctx)
     for info in kept.values():
-        info["p"] = wald_p_value(cand.fit, info["k"])
+        info["chi2"], info["p"] = wald_test(cand.fit, info["k"])
     fit = cand.fit
     direct = fit.paths[0]
     on = "held-out" if ctx.holdout > 0 else "estimation"
@@ -205,6 +205,7 @@ def _coupling_models(ax, fit, kept, tau):
             contribution=info["contrib"],
             p_value=info["p"],
             held_out_gain=info["gain"],
+            wald_chi2=info["chi2"],
         )
     return coupling_models
 

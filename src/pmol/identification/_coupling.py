@@ -44,13 +44,14 @@ def _coupling_spec(j: int, ctx: FitContext) -> PathSpec:
     return PathSpec(j, COUPLING_ORDER, None if ctx.free_dc else 0.0)
 
 
-def wald_p_value(fit: OEFit, k: int) -> float:
-    """p-value of 'the free numerator coefficients of path k are zero'."""
+def wald_test(fit: OEFit, k: int) -> tuple[float, float]:
+    """``(chi2, p)`` of the Wald test of 'the free numerator coefficients of path k are
+    zero' (``chi2`` with as many degrees of freedom as coefficients)."""
     if fit.cov is None:
-        return 0.0
+        return math.inf, 0.0
     sl = fit._num_slices[k]
     if sl.stop == sl.start:
-        return 1.0
+        return 0.0, 1.0
     beta = fit._beta[sl]
     off = len(fit._theta)
     C = fit.cov[off + sl.start : off + sl.stop, off + sl.start : off + sl.stop]
@@ -58,7 +59,12 @@ def wald_p_value(fit: OEFit, k: int) -> float:
         chi2 = float(beta @ np.linalg.solve(C, beta))
     except np.linalg.LinAlgError:
         chi2 = float(beta @ np.linalg.pinv(C) @ beta)
-    return float(stats.chi2.sf(chi2, beta.size))
+    return chi2, float(stats.chi2.sf(chi2, beta.size))
+
+
+def wald_p_value(fit: OEFit, k: int) -> float:
+    """p-value of :func:`wald_test`."""
+    return wald_test(fit, k)[1]
 
 
 def _increment_corr(data: AxisData, j: int, others: list[int]) -> tuple[float, int]:

@@ -51,9 +51,12 @@ def empirical_response(
     H = np.zeros((f.size, 3, 3), complex)
     coh = np.zeros((f.size, 3))
     keep = f > 0
-    # S_yu[i, j] = E[conj(U_j) Y_i] = (H S_uu^T)[i, j], so H = S_yu S_uu^-T
-    Hx = np.linalg.solve(Suu[keep], Syu[keep].transpose(0, 2, 1))
-    H[np.ix_(keep, range(3), exc)] = Hx.transpose(0, 2, 1)
+    # S_yu[i, j] = E[conj(U_j) Y_i] = (H S_uu^T)[i, j], so H = S_yu S_uu^-T. Where two
+    # inputs move together (an oval: x and y setpoints in fixed phase), S_uu is singular
+    # at some frequencies and H is not determined there: the pseudo-inverse gives the
+    # least-norm H (np.linalg.solve raised LinAlgError and lost the figure).
+    Hx = Syu[keep] @ np.linalg.pinv(Suu[keep].transpose(0, 2, 1), rcond=1e-9, hermitian=False)
+    H[np.ix_(keep, range(3), exc)] = Hx
     for a, j in enumerate(exc):
         Syy = signal.welch(dy[:, j], **kw)[1]
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -76,6 +76,7 @@ from pmol.identification._arguments import (
 )
 from pmol.identification._axis import identify_axis
 from pmol.identification._candidate import FitContext
+from pmol.identification._fallback import fallbacks
 from pmol.identification._model import AxisModel, AxisStatus, IdentifiedModel
 from pmol.validate import AXES, options_of
 
@@ -106,6 +107,7 @@ class IdentifyOptions:
     offset: bool = True
     dc_gain_range: tuple[float, float] | None = (0.5, 2.0)
     allow_resonance: bool = False
+    fallback: bool = True
 
 
 def identify(
@@ -196,6 +198,11 @@ def identify(
     allow_resonance : optional
         Keep models that resonate (damping below 0.2 or a gain peak above
         6 dB) with a warning instead of refusing that order.
+    fallback : optional
+        Give every axis looked at that is not identified a named fallback
+        (``IdentifiedModel.assumed``; :mod:`pmol.identification`): the model of the
+        best identified axis or a delay model, whichever fits its data best. The model
+        file then has an entry for every axis, flagged ``identification.assumed``.
 
     Returns
     -------
@@ -274,6 +281,7 @@ def identify(
     if not results:
         why = "; ".join(f"{a}: {s.reason}" for a, s in status.items())
         raise ModelError(f"no axis could be identified ({why})")
+    assumed = fallbacks(status, results, seginfo, u, y, dt) if o.fallback else {}
     return IdentifiedModel(
         axes=results,
         status=status,
@@ -288,6 +296,7 @@ def identify(
         u=u,
         y=y,
         yhat=yhat,
+        assumed=assumed,
     )
 
 

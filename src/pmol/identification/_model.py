@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError, ModelError, OptionalDependencyError
 from pmol.identification._empirical import empirical_response
+from pmol.identification._fallback import AssumedAxis
 from pmol.identification._quality import (
     damping,
     natural_frequency_hz,
@@ -60,6 +61,9 @@ class CouplingModel:
         Wald test of "the path is zero" on the estimation data.
     held_out_gain : float
         Relative drop of the held-out RMS error when the path is added.
+    wald_chi2 : float
+        The Wald statistic of that test (chi-square with as many degrees of freedom as
+        the path has free numerator coefficients).
     """
 
     name: str
@@ -71,6 +75,7 @@ class CouplingModel:
     contribution: float
     p_value: float
     held_out_gain: float
+    wald_chi2: float = math.nan
 
 
 @dataclass
@@ -234,6 +239,10 @@ class IdentifiedModel:
     u, y, yhat : ndarray
         ``(N, 3)`` setpoint and position (m, one common origin per axis) and
         the model's simulated output (NaN outside the segments).
+    assumed : dict
+        Axis not identified -> the :class:`~pmol.identification.AssumedAxis` (the
+        model of another axis, or a delay model) written in its place, flagged in the
+        model file (``identification.assumed``).
 
     ``ok`` when every axis looked at was identified (:class:`pmol.Result`).
     """
@@ -251,6 +260,7 @@ class IdentifiedModel:
     u: NDArray = field(repr=False)
     y: NDArray = field(repr=False)
     yhat: NDArray = field(repr=False)
+    assumed: dict[str, AssumedAxis] = field(default_factory=dict)
 
     # ------------------------------------------------------------- reports
     @property
@@ -292,7 +302,11 @@ class IdentifiedModel:
     def message(self) -> str:
         """One line: the fit of every identified axis and why the others were not."""
         parts = [f"{a} fit {m.fit:.1f} %" for a, m in self.axes.items()]
-        parts += [f"{a} not identified ({why})" for a, why in self.not_identified.items()]
+        parts += [
+            f"{a} not identified ({why})"
+            + (f", assumed: {self.assumed[a].source}" if a in self.assumed else "")
+            for a, why in self.not_identified.items()
+        ]
         return f"{self.method} model at dt = {self.dt:g} s: " + "; ".join(parts)
 
     def summary(self) -> str:
@@ -306,6 +320,8 @@ class IdentifiedModel:
                 continue
             if not st.identified:
                 lines.append(f"  {a}: NOT identified: {st.reason}")
+                if a in self.assumed:
+                    lines.append(f"     ASSUMED instead: {_assumed_line(self.assumed[a])}")
                 continue
             m = self.axes[a]
             order_ = np.lexsort((m.poles.imag, np.abs(m.poles)))
@@ -340,7 +356,8 @@ class IdentifiedModel:
                     f"     coupling {c.name} kept: DC {c.dc_gain:.3g}, poles "
                     f"[{', '.join(_pole_str(p) for p in c.poles)}] rad/s, "
                     f"{100 * c.contribution:.2g} % of the output, held-out error "
-                    f"-{100 * c.held_out_gain:.2g} %"
+                    f"-{100 * c.held_out_gain:.2g} %, Wald chi2 {c.wald_chi2:.3g} "
+                    f"(p = {c.p_value:.2g})"
                 )
             for j, why in m.dropped.items():
                 lines.append(f"     coupling {j}{a} dropped: {why}")
@@ -456,6 +473,17 @@ class IdentifiedModel:
         return fig
 
 
+def _assumed_line(f: AssumedAxis) -> str:
+    how = (
+        "no data on the axis to judge it"
+        if math.isnan(f.fit)
+        else f"fit {f.fit:.1f} %, tracking error explained {f.error_fit:.1f} % on the axis' data"
+    )
+    delay = "" if math.isnan(f.delay_s) else f", measured delay {f.delay_s:.3g} s"
+    others = ", ".join(f"{k} {v:.1f} %" for k, v in f.scores.items() if k != f.source)
+    return f"{f.source} ({how}{delay})" + (f"; candidates: {others}" if others else "")
+
+
 def _pole_str(p: complex) -> str:
     if abs(p.imag) < 1e-9 * max(1.0, abs(p)):
         return f"{p.real:.4g}"
@@ -492,6 +520,8 @@ def model_table(model: IdentifiedModel) -> dict[str, Any]:
                 out[name] = tab
             else:
                 coupling[name] = tab
+    for a, f in model.assumed.items():
+        out[a] = {"num": _floats(np.trim_zeros(f.num, "f")), "den": _floats(f.den)}
     if coupling:
         out["coupling"] = coupling
     out["identification"] = _metadata(model)
@@ -511,18 +541,26 @@ def _metadata(model: IdentifiedModel) -> dict[str, Any]:
         "dc_gain": "free" if model.free_dc else "unit (P(0) = I: integral action)",
         "pmol_version": __version__,
         "identified": [a for a in AXES if a in model.axes],
-        "not_identified": [a for a in AXES if a in model.status and a not in model.axes],
+        "not_identified": [
+            a
+            for a in AXES
+            if a in model.status and a not in model.axes and a not in model.assumed
+        ],
     }
+    if model.assumed:
+        meta["assumed"] = {a: f.source for a, f in model.assumed.items()}
     for a in AXES:
         st = model.status.get(a)
         if st is None:
             continue
         if not st.identified:
             meta[a] = {
-                "status": "not identified",
+                "status": "assumed" if a in model.assumed else "not identified",
                 "reason": st.reason,
                 "segments_s": [[t0, t1] for t0, t1 in st.segments],
             }
+            if a in model.assumed:
+                meta[a].update(_assumed_meta(model.assumed[a]))
             continue
         m = model.axes[a]
         order_ = np.lexsort((m.poles.imag, np.abs(m.poles)))
@@ -558,12 +596,25 @@ def _metadata(model: IdentifiedModel) -> dict[str, Any]:
                 "dc_gain": c.dc_gain,
                 "contribution": c.contribution,
                 "p_value": c.p_value,
+                "wald_chi2": c.wald_chi2,
                 "held_out_gain": c.held_out_gain,
             }
         if m.warnings:
             info["warnings"] = list(m.warnings)
         meta[a] = info
     return meta
+
+
+def _assumed_meta(f: AssumedAxis) -> dict[str, Any]:
+    out: dict[str, Any] = {"assumed": f.source}
+    if not math.isnan(f.fit):
+        out["fit_percent"] = round(f.fit, 3)
+        out["error_fit_percent"] = round(f.error_fit, 3)
+    if not math.isnan(f.delay_s):
+        out["delay_s"] = f.delay_s
+    if f.scores:
+        out["candidates_fit_percent"] = dict(f.scores)
+    return out
 
 
 def model_toml(model: IdentifiedModel, name: str) -> str:
@@ -585,6 +636,8 @@ def model_toml(model: IdentifiedModel, name: str) -> str:
     ]
     for a, why in model.not_identified.items():
         head.append(f"# axis {a} NOT identified: {why}")
+        if a in model.assumed:
+            head.append(f"#   ASSUMED instead: {model.assumed[a].source} (identification.assumed)")
     for w in model.warnings:
         head.append(f"# WARNING {w}")
     return "\n".join(head) + "\n" + tomli_w.dumps({"vehicles": {name: _plain(tab)}})

@@ -17,6 +17,12 @@ gets a placeholder loop (a first-order lag of unit DC gain, decoupled from the
 other axes) so that the 3 x 3 machinery runs, and nothing is learned on it: the
 learning laws give it no shift and say so (:attr:`VehicleModel.missing_axes`).
 
+An axis may also be *assumed*: not identified, but given a named fallback by ``pmol
+identify`` (the model of another axis, or a delay model), with an entry like any other
+and the flag ``identification.assumed = {z = "model of x"}``. It is a full loop, so
+everything runs on it; :attr:`VehicleModel.assumed` says what was assumed, so that a
+learner can say so.
+
 Here too: the ``[vehicles.NAME]`` table read into entries (:func:`parse_entries`; one
 entry is a :class:`~pmol.models.TransferEntry`), and the loop to and from python-control
 systems (:meth:`VehicleModel.from_control`, :meth:`VehicleModel.to_control`; python-control
@@ -101,6 +107,30 @@ def missing_axes_of(where: str, table: Mapping[str, Any]) -> tuple[str, ...]:
             value,
         )
     return tuple(a for a in AXES if a in names)
+
+
+def assumed_axes_of(where: str, table: Mapping[str, Any]) -> dict[str, str]:
+    """Axes a model table flags as assumed (``identification.assumed = {axis = "what"}``):
+    each must have its entry."""
+    ident = table.get("identification", {})
+    if not isinstance(ident, Mapping) or "assumed" not in ident:
+        return {}
+    value = ident["assumed"]
+    ok = isinstance(value, Mapping) and all(
+        k in AXES and isinstance(v, str) and v for k, v in value.items()
+    )
+    if not ok:
+        raise InputError(
+            f"{where}.identification.assumed",
+            'a table axis = "what was assumed" (e.g. z = "model of x")',
+            value,
+        )
+    for ax in value:
+        if ax not in table:
+            raise InputError(
+                f"{where}.{ax}", "an entry {num, den} for an axis flagged as assumed", "none"
+            )
+    return {a: str(value[a]) for a in AXES if a in value}
 
 
 def parse_entries(
@@ -220,6 +250,9 @@ class VehicleModel:
         The discretised closed loop ``P`` (3 inputs, 3 outputs, ``D = 0``).
     missing_axes : tuple of str
         The axes that were not identified (placeholder loops, never learned on).
+    assumed : dict
+        Axis -> what was assumed for it (a model file's ``identification.assumed``):
+        not identified, a named fallback in its place (see the module doc).
     """
 
     def __init__(
@@ -238,6 +271,9 @@ class VehicleModel:
         self.missing_axes = tuple(a for a in AXES if a in set(missing))
         #: the band (Hz) per axis where an identified model is trusted; empty if not identified
         self.trusted_band_hz: dict[str, tuple[float, float]] = {}
+        #: axis -> what was assumed for it (``identification.assumed``: not identified, a
+        #: named fallback such as "model of x" or "delay model" in its place)
+        self.assumed: dict[str, str] = {}
         if len(self.missing_axes) == len(AXES):
             raise InputError(f"vehicles.{name}", "at least one identified axis", "none")
         gone = {AXIS_INDEX[a] for a in self.missing_axes}
@@ -301,6 +337,7 @@ class VehicleModel:
         entries, missing, dt = parse_entries(where, table, dt)
         model = cls(name, entries, dt, missing=missing)
         model.trusted_band_hz = band_of(where, table)
+        model.assumed = assumed_axes_of(where, table)
         return model
 
     @classmethod
@@ -508,6 +545,8 @@ class VehicleModel:
             out["coupling"] = coupling
         if self.missing_axes:
             out["identification"] = {"not_identified": list(self.missing_axes)}
+        if self.assumed:
+            out.setdefault("identification", {})["assumed"] = dict(self.assumed)
         return out
 
     @property

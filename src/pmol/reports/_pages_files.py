@@ -47,7 +47,11 @@ def _axes_meta(meta: dict) -> tuple[dict[str, dict], dict[str, str]]:
             if t.get("status", "identified") == "identified":
                 axes[a] = t
             else:
-                missing[a] = str(t.get("reason", t.get("status")))
+                missing[a] = str(t.get("reason", t.get("status"))) + (
+                    f"; assumed instead: {t['assumed']} (identification.assumed)"
+                    if t.get("assumed")
+                    else ""
+                )
     else:
         for a in meta.get("fit_percent", {}):
             axes[a] = {k: meta[k][a] for k in _AXIS_KEYS if isinstance(meta.get(k), dict)}
