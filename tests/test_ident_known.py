@@ -147,7 +147,7 @@ def test_unexcited_axis_is_reported_and_the_others_identified():
     ex = design_excitation(DT, 30.0, band_hz=(0.1, 3.0), amplitude=0.5, axes="xz")
     truth = {(0, 0): LOOP, (1, 1): LOOP, (2, 2): LOOP}
     y = simulate(truth, ex.route, rng)
-    model = identify(ex.route, y, DT, coupling=False)
+    model = identify(ex.route, y, DT, coupling=False, fallback=False)
     assert set(model.axes) == {"x", "z"}
     assert model.not_identified["y"].startswith("no excitation")
     assert "y: NOT identified: no excitation" in model.summary()
