@@ -13,10 +13,14 @@ import pytest
 
 from pmol.cli import main
 from pmol.errors import InputError
-from pmol.identification import design_excitation, empirical_response, identify
-from pmol.identification._fallback import delay_entry, measured_delay
+from pmol.identification import (
+    delay_entry,
+    design_excitation,
+    empirical_response,
+    identify,
+    measured_delay,
+)
 from pmol.models import VehicleModel, load_vehicle_models
-
 from test_ident_known import DT, LOOP, simulate
 
 try:

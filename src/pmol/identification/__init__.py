@@ -7,6 +7,10 @@ Identifying
     identify it (:func:`pick_segments`, :class:`AxisSegments`, :func:`ground_contact`,
     :func:`runs`, :data:`LEAD_S`, :data:`TAIL_S`), with the initial state estimated by
     output-error identification; methods :data:`METHODS`, orders up to :data:`MAX_ORDER`.
+Fallbacks
+    An axis that is not identified gets a named fallback, an :class:`AssumedAxis` (the
+    best identified axis' model, or a delay model :func:`delay_entry` with the delay
+    :func:`measured_delay`), flagged ``identification.assumed`` in the model file.
 The result
     :class:`IdentifiedModel` (per axis an :class:`AxisModel` or the
     :class:`AxisStatus` why not, :class:`CouplingModel` paths): held-out fit
@@ -26,6 +30,7 @@ from pmol.identification._arguments import MAX_ORDER, METHODS
 from pmol.identification._band import excited_band
 from pmol.identification._empirical import empirical_response
 from pmol.identification._excitation import KINDS, PHASES, ExcitationOptions, design_excitation
+from pmol.identification._fallback import AssumedAxis, delay_entry, measured_delay
 from pmol.identification._fit import IdentifyOptions, identify
 from pmol.identification._model import IdentifiedModel
 from pmol.identification._quality import (
@@ -40,6 +45,9 @@ from pmol.identification._quality import (
 from pmol.identification._segments import LEAD_S, TAIL_S, ground_contact, pick_segments, runs
 
 __all__ = [
+    "AssumedAxis",
+    "delay_entry",
+    "measured_delay",
     "MAX_ORDER",
     "METHODS",
     "excited_band",

@@ -12,13 +12,16 @@ resonance), and the model with the dead time as a Pade factor.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from pmol.identification._arguments import MIN_EXCITATION
-from pmol.identification._candidate import AxisData, FitContext, axis_data
+from pmol.identification._band import excited_band
+from pmol.identification._candidate import AxisData, Candidate, FitContext, axis_data, try_fit
 from pmol.identification._coupling import add_couplings, wald_test
 from pmol.identification._model import AxisModel, AxisStatus, CouplingModel
+from pmol.identification._oe import SegmentData, fit_oe
 from pmol.identification._orders import prune_zeros, scan_orders
 from pmol.identification._segments import AxisSegments
 from pmol.identification._zoh import pade1
@@ -26,6 +29,14 @@ from pmol.validate import AXES
 
 #: A free DC gain further than this from 1 gets a warning.
 DC_WARN = 0.05
+#: The search (orders, couplings, zeros) runs on the record decimated so that its Nyquist
+#: frequency stays at least this many times above the highest excited frequency of any
+#: input; the chosen model is then refitted at the full rate.
+SCREEN_MARGIN = 10.0
+#: Largest decimation of the search.
+MAX_DECIMATION = 10
+#: Fewest estimation samples the decimated search keeps.
+SCREEN_MIN_SAMPLES = 400
 
 
 def _with_dead_time(num, den, tau):
@@ -50,26 +61,23 @@ def identify_axis(
     data = axis_data(i, seg.segments, u, ud, y, ctx.holdout)
     if ctx.holdout > 0 and any(s.y.size - s.n_est < 2 for s in data.segs):
         return AxisStatus(ax, False, "segments too short to hold data out", times), None, None
-    scan, cand = scan_orders(data, orders, ctx)
+    cands: list[int] = []
+    dropped: dict[str, str] = {}
+    _coupling_candidates(i, seg, ud, coupling, ax, cands, dropped)
+    q = _decimation(data, ctx)
+    found = None
+    if q > 1:  # search on the decimated record, refit the choice at the full rate
+        data_q, ctx_q = _decimated(data, q), replace(ctx, dt=ctx.dt * q, w_max=ctx.w_max / q)
+        scan, cand, kept, more = _search(data_q, ctx_q, orders, cands, thresh)
+        found = None if cand is None else _refit(cand, data, ctx)
+        if found is not None:
+            cand, dropped = found, dropped | more
+    if found is None:
+        scan, cand, kept, more = _search(data, ctx, orders, cands, thresh)
+        dropped.update(more)
     if cand is None:
         reasons = "; ".join(f"order {n}: {why}" for n, why in scan.items())
         return AxisStatus(ax, False, f"no acceptable model ({reasons})", times), None, None
-    cands = []
-    dropped: dict[str, str] = {}
-    _coupling_candidates(i, seg, ud, coupling, ax, cands, dropped)
-    kept: dict[int, dict] = {}
-    if cands:
-        cand, kept, more = add_couplings(cand, data, cands, ctx, thresh)
-        dropped.update(more)
-    if kept:  # the order of the direct path again, now with the couplings in the model
-        others = [(p.spec, p.poles) for p in cand.fit.paths[1:]]
-        scan2, cand2 = scan_orders(data, orders, ctx, others)
-        if cand2 is not None:
-            scan = {n: (v, scan2.get(n, "not tried")) for n, v in scan.items()} | {
-                n: ("not tried", v) for n, v in scan2.items() if n not in scan
-            }
-            cand = cand2
-    cand = prune_zeros(cand, data, ctx)
     for info in kept.values():
         info["chi2"], info["p"] = wald_test(cand.fit, info["k"])
     fit = cand.fit
@@ -141,6 +149,79 @@ def identify_axis(
     for (a, b), h, s_u in zip(seg.segments, cand.yhat, data.segs, strict=True):
         yhat[a:b] = h + (y[a, i] - s_u.y[0])  # back to the record's coordinates
     return AxisStatus(ax, True, "", times), model, yhat
+
+
+def _search(data: AxisData, ctx: FitContext, orders, cands, thresh):
+    """The order scan, the couplings, the order again with them, the zeros:
+    ``(scan, candidate or None, kept couplings, dropped couplings)``."""
+    scan, cand = scan_orders(data, orders, ctx)
+    kept: dict[int, dict] = {}
+    dropped: dict[str, str] = {}
+    if cand is None:
+        return scan, None, kept, dropped
+    if cands:
+        cand, kept, dropped = add_couplings(cand, data, cands, ctx, thresh)
+    if kept:  # the order of the direct path again, now with the couplings in the model
+        others = [(p.spec, p.poles) for p in cand.fit.paths[1:]]
+        scan2, cand2 = scan_orders(data, orders, ctx, others)
+        if cand2 is not None:
+            scan = {n: (v, scan2.get(n, "not tried")) for n, v in scan.items()} | {
+                n: ("not tried", v) for n, v in scan2.items() if n not in scan
+            }
+            cand = cand2
+    return scan, prune_zeros(cand, data, ctx), kept, dropped
+
+
+def _decimation(data: AxisData, ctx: FitContext) -> int:
+    """How much the search may decimate (1: not): :data:`SCREEN_MARGIN` of the highest
+    excited frequency of every input below the decimated Nyquist frequency."""
+    if ctx.method != "oe":
+        return 1
+    his = [excited_band([s.u[:, j] for s in data.segs], ctx.dt)[1] for j in range(3)]
+    hi = max((h for h in his if math.isfinite(h)), default=math.nan)
+    if not hi > 0:
+        return 1
+    q = int(min(MAX_DECIMATION, math.floor(0.5 / ctx.dt / (SCREEN_MARGIN * hi))))
+    while q > 1 and data.n_est // q < SCREEN_MIN_SAMPLES:
+        q -= 1
+    return max(q, 1)
+
+
+def _decimated(data: AxisData, q: int) -> AxisData:
+    """Every segment at ``q`` times the sample period: the setpoint held over each new
+    sample is the mean of the original ones (a smooth setpoint then shows no lag of half a
+    sample), the position is sampled at its start."""
+
+    def mean(u):
+        n = (u.shape[0] // q) * q
+        return u[:n].reshape(-1, q, u.shape[1]).mean(axis=1)
+
+    segs, raw = [], []
+    for s, r in zip(data.segs, data.raw_u, strict=True):
+        uq = mean(s.u)
+        segs.append(SegmentData(uq, s.y[: uq.shape[0] * q : q], max(s.n_est // q, 1)))
+        raw.append(mean(r))
+    return AxisData(data.i, list(data.ranges), segs, raw)
+
+
+def _refit(cand: Candidate, data: AxisData, ctx: FitContext) -> Candidate | None:
+    """The model the decimated search chose, refitted at the full rate from its poles;
+    None when that fit fails or is refused (then the search runs at the full rate)."""
+    specs = [p.spec for p in cand.fit.paths]
+    fit, _ = try_fit(
+        fit_oe,
+        data.segs,
+        ctx.dt,
+        specs,
+        starts=[[p.poles for p in cand.fit.paths]],
+        w_min=ctx.w_min,
+        w_max=ctx.w_max,
+        offset=ctx.offset,
+    )
+    if fit is None:
+        return None
+    out = Candidate(fit, data, ctx.dt, ctx.holdout)
+    return None if out.problem(ctx.allow_resonance, False) is not None else out
 
 
 def _coupling_candidates(i, seg: AxisSegments, ud, coupling, ax, cands, dropped):

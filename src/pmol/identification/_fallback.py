@@ -13,9 +13,9 @@ learn``, the 3 x 3 machinery) can run. :func:`fallbacks` gives it one of:
   stable, minimum phase and strictly proper (an inverse of it is well behaved).
 
 Where the axis has data (its setpoint moves by :data:`MIN_EXCITATION` at least), every
-candidate is simulated on it (from rest at the first measured position) and the one with the best NRMSE fit of the position is
-kept; without data the best identified axis' model is kept (a delay model only
-when no axis was identified, with the delay measured on the other axes). The
+candidate is simulated on it (from rest at the first measured position) and the
+one with the best NRMSE fit of the position is kept; without data the best
+identified axis' model is kept. The
 model file flags such an axis (``identification.assumed``): it is an assumption,
 not an identification.
 """

@@ -542,9 +542,7 @@ def _metadata(model: IdentifiedModel) -> dict[str, Any]:
         "pmol_version": __version__,
         "identified": [a for a in AXES if a in model.axes],
         "not_identified": [
-            a
-            for a in AXES
-            if a in model.status and a not in model.axes and a not in model.assumed
+            a for a in AXES if a in model.status and a not in model.axes and a not in model.assumed
         ],
     }
     if model.assumed:
