@@ -175,7 +175,7 @@ def _search(data: AxisData, ctx: FitContext, orders, cands, thresh):
 def _decimation(data: AxisData, ctx: FitContext) -> int:
     """How much the search may decimate (1: not): :data:`SCREEN_MARGIN` of the highest
     excited frequency of every input below the decimated Nyquist frequency."""
-    if ctx.method != "oe":
+    if ctx.method != "oe" or not ctx.decimate:
         return 1
     his = [excited_band([s.u[:, j] for s in data.segs], ctx.dt)[1] for j in range(3)]
     hi = max((h for h in his if math.isfinite(h)), default=math.nan)

@@ -159,7 +159,8 @@ def fmt_poles(p: NDArray) -> str:
 class FitContext:
     """The settings every fit of one :func:`~pmol.identification.identify` call shares:
     sample period (s), method, holdout, DC gain and offset choices, the range of pole
-    magnitudes ``w_min..w_max`` (rad/s) and the delay (samples)."""
+    magnitudes ``w_min..w_max`` (rad/s), the delay (samples) and whether the search may
+    run on the decimated record."""
 
     dt: float
     method: str
@@ -170,6 +171,7 @@ class FitContext:
     w_min: float
     w_max: float
     delay: int
+    decimate: bool = True
 
 
 def _n_params(paths: list[PathSpec], n_segs: int, offset: bool) -> int:

@@ -108,6 +108,7 @@ class IdentifyOptions:
     dc_gain_range: tuple[float, float] | None = (0.5, 2.0)
     allow_resonance: bool = False
     fallback: bool = True
+    decimate: bool = True
 
 
 def identify(
@@ -203,6 +204,11 @@ def identify(
         (``IdentifiedModel.assumed``; :mod:`pmol.identification`): the model of the
         best identified axis or a delay model, whichever fits its data best. The model
         file then has an entry for every axis, flagged ``identification.assumed``.
+    decimate : optional
+        Let the search (orders, couplings, zeros) run on the record decimated while its
+        Nyquist frequency stays 10 times above the highest excited frequency (a
+        Crazyflie route at 100 Hz: 5 to 10 times fewer samples); the chosen model is
+        always refitted at the full rate. False searches at the full rate (slower).
 
     Returns
     -------
@@ -253,6 +259,7 @@ def identify(
         w_min=1.0 / (longest * dt),
         w_max=0.9 * math.pi / dt,
         delay=delay,
+        decimate=bool(o.decimate),
     )
     orders = list(range(1, MAX_ORDER + 1)) if order == "auto" else [order]
     ud = _delayed(u, delay - 1)
