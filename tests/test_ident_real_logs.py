@@ -54,13 +54,18 @@ def test_offboard_step_log_gives_x_and_y_from_the_default_command(shared_data, t
         other = "y" if ax == "x" else "x"
         assert info["coupling_dropped"][f"{other}{ax}"].startswith("not identifiable")
         assert ax in vehicle and vehicle[ax]["den"][0] == 1.0
-    # the z step is one event: held out, nothing is left to validate it on
-    assert meta["z"]["status"] == "not identified" and "z" not in vehicle
+    # the z step is one event: held out, nothing is left to validate it on; z gets a named
+    # fallback (the model of x or y, or a delay model), flagged as assumed
+    assert meta["z"]["status"] == "assumed" and "z" in vehicle
     assert "fit below threshold" in meta["z"]["reason"]
-    # a partial vehicle that pmol reads back: the identified axes only
+    assert meta["assumed"]["z"] == meta["z"]["assumed"]
+    assert meta["z"]["assumed"] in ("model of x", "model of y", "delay model")
+    assert "assumed z (" in text
+    # a vehicle that pmol reads back, z flagged as assumed
     from pmol.models import load_vehicle_models
 
     (vm,) = load_vehicle_models([out], 0.1).values()
+    assert vm.assumed == {"z": meta["z"]["assumed"]} and vm.missing_axes == ()
     u = np.zeros((300, 3))
     u[20:, 0] = 1.0
     step = vm.discrete.run(u)[:, 0]
