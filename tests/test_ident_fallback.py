@@ -149,3 +149,21 @@ def test_cli_writes_the_model_when_the_figure_fails(y_held, tmp_path, monkeypatc
     models = load_vehicle_models([out], DT)
     assert models["v"].assumed["y"].startswith("model of")
     assert not (tmp_path / "m.png").exists()
+
+
+def test_no_axis_identified_still_answers_with_delay_models_that_explain_the_data():
+    """Every axis refused (``min_fit`` 99.9 %), but the data show a delay: the answer is a
+    delay model per axis, flagged; a record whose positions do not follow the setpoint
+    stays an error (test_identification.py)."""
+    rng = np.random.default_rng(5)
+    ex = design_excitation(DT, 30.0, band_hz=(0.05, 1.0), amplitude=0.5, rng=rng)
+    u = ex.route
+    k = 30
+    y = np.vstack([np.repeat(u[:1], k, axis=0), u[:-k]]) + 0.002 * rng.standard_normal(u.shape)
+    model = identify(u, y, DT, coupling=False, min_fit=99.9, order=1)
+    assert model.axes == {} and set(model.assumed) == {"x", "y", "z"}
+    for f in model.assumed.values():
+        assert f.source == "delay model" and f.delay_s == pytest.approx(k * DT, abs=0.01)
+        assert f.fit > 50.0
+    table = tomllib.loads(model.to_toml("v"))["vehicles"]["v"]
+    assert VehicleModel.from_table("v", table, DT).assumed == dict.fromkeys("xyz", "delay model")

@@ -171,8 +171,9 @@ def _load(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     """Identify, then write the model (and the plot) atomically; print the summary.
 
-    Exit 0 when at least one axis is identified (the others are listed with the
-    reason); no axis identified is an error (exit 2, nothing written).
+    The model is written first, then the figure and the report (their failures are
+    warnings). Exit 0 when at least one axis has a model, identified or assumed (the
+    others are listed with the reason); nothing to write is an error (exit 2).
     """
     from pmol.errors import InputError
     from pmol.identification import identify
@@ -240,7 +241,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"wrote {out}"
         + "".join(f", {p}" for p in written)
-        + f": axes {', '.join(model.axes)} identified"
+        + (f": axes {', '.join(model.axes)} identified" if model.axes else ": NO axis identified")
         + (f"; assumed {assumed} (not identified, see above)" if assumed else "")
         + (f"; {', '.join(unassumed)} not (see above)" if unassumed else "")
     )

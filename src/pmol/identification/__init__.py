@@ -10,7 +10,8 @@ Identifying
 Fallbacks
     An axis that is not identified gets a named fallback, an :class:`AssumedAxis` (the
     best identified axis' model, or a delay model :func:`delay_entry` with the delay
-    :func:`measured_delay`), flagged ``identification.assumed`` in the model file.
+    :func:`measured_delay`), flagged ``identification.assumed`` in the model file; with
+    no axis identified, delay models that explain :data:`ALONE_MIN_FIT` of their data.
 The result
     :class:`IdentifiedModel` (per axis an :class:`AxisModel` or the
     :class:`AxisStatus` why not, :class:`CouplingModel` paths): held-out fit
@@ -30,7 +31,12 @@ from pmol.identification._arguments import MAX_ORDER, METHODS
 from pmol.identification._band import excited_band
 from pmol.identification._empirical import empirical_response
 from pmol.identification._excitation import KINDS, PHASES, ExcitationOptions, design_excitation
-from pmol.identification._fallback import AssumedAxis, delay_entry, measured_delay
+from pmol.identification._fallback import (
+    ALONE_MIN_FIT,
+    AssumedAxis,
+    delay_entry,
+    measured_delay,
+)
 from pmol.identification._fit import IdentifyOptions, identify
 from pmol.identification._model import IdentifiedModel
 from pmol.identification._quality import (
@@ -45,6 +51,7 @@ from pmol.identification._quality import (
 from pmol.identification._segments import LEAD_S, TAIL_S, ground_contact, pick_segments, runs
 
 __all__ = [
+    "ALONE_MIN_FIT",
     "AssumedAxis",
     "delay_entry",
     "measured_delay",

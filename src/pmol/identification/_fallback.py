@@ -15,7 +15,8 @@ learn``, the 3 x 3 machinery) can run. :func:`fallbacks` gives it one of:
 Where the axis has data (its setpoint moves by :data:`MIN_EXCITATION` at least), every
 candidate is simulated on it (from rest at the first measured position) and the
 one with the best NRMSE fit of the position is kept; without data the best
-identified axis' model is kept. The
+identified axis' model is kept. When no axis is identified, delay models answer
+alone, for the axes whose data they explain (:data:`ALONE_MIN_FIT`). The
 model file flags such an axis (``identification.assumed``): it is an assumption,
 not an identification.
 """
@@ -38,6 +39,9 @@ from pmol.validate import AXES
 MAX_DELAY_S = 5.0
 #: Fewest samples of data on which a candidate is scored.
 MIN_SCORE_SAMPLES = 50
+#: When no axis is identified, a delay model answers for an axis only if it explains at
+#: least this NRMSE fit (%) of the axis' data (an integrating or unrelated record does not).
+ALONE_MIN_FIT = 50.0
 
 
 @dataclass

@@ -76,7 +76,7 @@ from pmol.identification._arguments import (
 )
 from pmol.identification._axis import identify_axis
 from pmol.identification._candidate import FitContext
-from pmol.identification._fallback import fallbacks
+from pmol.identification._fallback import ALONE_MIN_FIT, fallbacks
 from pmol.identification._model import AxisModel, AxisStatus, IdentifiedModel
 from pmol.validate import AXES, options_of
 
@@ -221,7 +221,9 @@ def identify(
     InputError
         Bad arguments (named), too few samples.
     ModelError
-        When no axis could be identified; the message gives every axis' reason.
+        When no axis could be identified and no delay model explains any axis' data
+        (fit at least :data:`~pmol.identification.ALONE_MIN_FIT`); the message gives
+        every axis' reason.
     """
     from pmol.io import Flight
 
@@ -285,10 +287,12 @@ def identify(
         if m is not None:
             results[AXES[i]] = m
             yhat[:, i] = yh
-    if not results:
-        why = "; ".join(f"{a}: {s.reason}" for a, s in status.items())
-        raise ModelError(f"no axis could be identified ({why})")
     assumed = fallbacks(status, results, seginfo, u, y, dt) if o.fallback else {}
+    if not results:  # only delay models that explain their axis' data well enough
+        assumed = {a: f for a, f in assumed.items() if f.fit >= ALONE_MIN_FIT}
+        if not assumed:
+            why = "; ".join(f"{a}: {s.reason}" for a, s in status.items())
+            raise ModelError(f"no axis could be identified ({why})")
     return IdentifiedModel(
         axes=results,
         status=status,
