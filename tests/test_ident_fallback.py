@@ -167,3 +167,19 @@ def test_no_axis_identified_still_answers_with_delay_models_that_explain_the_dat
         assert f.fit > 50.0
     table = tomllib.loads(model.to_toml("v"))["vehicles"]["v"]
     assert VehicleModel.from_table("v", table, DT).assumed == dict.fromkeys("xyz", "delay model")
+
+
+def test_learning_says_what_was_assumed():
+    from pmol.transfer import learned_axes
+
+    entry = {"num": [4.0], "den": [1.0, 4.0]}
+    table = {
+        "x": entry,
+        "y": entry,
+        "z": entry,
+        "identification": {"assumed": {"z": "delay model"}},
+    }
+    target = VehicleModel.from_table("T", table, DT)
+    mask, notes = learned_axes(target, [])
+    assert mask.tolist() == [True, True, True]
+    assert any("axis z was not identified" in n and "delay model" in n for n in notes)

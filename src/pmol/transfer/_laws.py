@@ -247,7 +247,9 @@ def learned_axes(
     """The axes a shift can be learned on, and why the others cannot.
 
     An axis is learned when the learner and every source used have a model for it
-    (:attr:`~pmol.models.VehicleModel.missing_axes`); the others get no shift.
+    (:attr:`~pmol.models.VehicleModel.missing_axes`); the others get no shift. An axis
+    whose model was assumed (:attr:`~pmol.models.VehicleModel.assumed`: not identified,
+    a named fallback in its place) is learned, and a note says what was assumed.
     """
     mask = learner.learned_axes.copy()
     why = []
@@ -271,6 +273,13 @@ def learned_axes(
                         "one of which is not learned: the shift on the learned one ignores "
                         "that coupling"
                     )
+    for m in [learner, *sources]:
+        for ax, what in getattr(m, "assumed", {}).items():
+            if mask["xyz".index(ax)]:
+                notes.append(
+                    f"{learner_name}: {m.name!r} axis {ax} was not identified: its model is "
+                    f"assumed ({what}); the shift on {ax} rests on that assumption"
+                )
     return mask, notes
 
 
