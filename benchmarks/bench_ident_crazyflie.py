@@ -2,10 +2,11 @@
 and the known coupling case of issue 18 (item 5).
 
 Run: ``python benchmarks/bench_ident_crazyflie.py [--out benchmarks/results/identification]
-[--repeats 3]``
+[--repeats 2] [--records DIR --tag NAME]``
 
 Per flight of ``$PMOL_SHARED/data/crazyflie`` (or ``shared/data`` beside the repo):
-import it as ``pmol import`` does (``pmol.import_log``), then time
+import it as ``pmol import`` does (``pmol.import_log``; or read ``DIR/<flight>.csv``, records
+written by ``pmol import``, e.g. of another version), then time
 :func:`pmol.identification.identify` with the defaults (``order="auto"``, couplings),
 twice in the same process: the default path (the search on the decimated record, the
 choice refitted at the full rate) and the full-rate search (``decimate=False``, the code
@@ -82,13 +83,13 @@ def axis_rows(model):
     return rows
 
 
-def flights(repeats):
+def flights(repeats, records=None):
     from pmol.identification import identify
-    from pmol.io import import_log
+    from pmol.io import import_log, read_record
 
     out = []
     for path in sorted((shared_data() / "crazyflie").glob("*.csv")):
-        rec = import_log(path).flight
+        rec = read_record(records / path.name) if records else import_log(path).flight
         t_new, c_new, m_new = timed(lambda rec=rec: identify(rec), repeats)
         t_old, c_old, m_old = timed(lambda rec=rec: identify(rec, decimate=False), repeats)
         out.append(
@@ -165,12 +166,21 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=results_dir("identification"))
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--records", type=Path, default=None, help="read DIR/<flight>.csv records")
+    ap.add_argument("--tag", default="", help="suffix of the result files")
     args = ap.parse_args()
-    res = {"flights": flights(args.repeats), "coupling": coupling_case(args.seeds)}
+    res = {
+        "records": str(args.records) if args.records else "pmol.import_log of this checkout",
+        "flights": flights(args.repeats, args.records),
+        "coupling": coupling_case(args.seeds),
+    }
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "crazyflie.json").write_text(json.dumps(res, indent=1))
+    stem = "crazyflie" + (f"-{args.tag}" if args.tag else "")
+    (args.out / f"{stem}.json").write_text(json.dumps(res, indent=1))
     lines = [
         "# identify on the shared Crazyflie flights (order auto, couplings)",
+        "",
+        f"Records: {res['records']}.",
         "",
         "Best of the repeats; default = the search decimated, the choice refitted at the full "
         "rate; full rate = `decimate=False` (the search before). 2 shared cores.",
@@ -201,7 +211,7 @@ def main() -> None:
             f"(p {r['zy_p_value']}), held-out gain {r['zy_held_out_gain']}, other couplings "
             f"{r['other_couplings']}; diagonal plant: couplings {r['diagonal_plant_couplings']}"
         )
-    (args.out / "crazyflie.md").write_text("\n".join(lines) + "\n")
+    (args.out / f"{stem}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -96,7 +96,11 @@ def test_sample_log_gives_a_z_model_without_the_landing(shared_data, tmp_path):
     run = rec.segments(axes="z", by_mode=False)[0]  # the position loop's own run
     assert rec.t[run.stop - 1] > 27.0  # ... which includes the touch-down
     with pytest.raises(ModelError, match="z: (fit below|no acceptable)"):
-        identify(rec, axes="z", segments=[(run.start, run.stop)])
+        identify(rec, axes="z", segments=[(run.start, run.stop)], fallback=False)
+    # with the fallback it still answers, and says it is an assumption, not a model
+    m = identify(rec, axes="z", segments=[(run.start, run.stop)])
+    assert m.axes == {} and m.not_identified["z"].startswith(("fit below", "no acceptable"))
+    assert m.assumed["z"].source == "delay model" and m.assumed["z"].fit >= 50.0
 
 
 @pytest.mark.parametrize("name", ["dkla_log171.bin", "jd_2014-10-18_20-44-05.bin"])

@@ -45,6 +45,9 @@ GROUND_HEIGHT = 0.5
 #: ... for at least this long (s); the mask is widened by ``GROUND_MARGIN_S`` on each side.
 GROUND_MIN_S = 0.5
 GROUND_MARGIN_S = 0.5
+#: On the ground the vehicle is still horizontally too: slower than this (m/s, over 0.5 s;
+#: above the drift of a GPS position at rest, below a route flown in the air).
+GROUND_XY_SPEED = 0.2
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,19 @@ def runs(mask: NDArray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
+def _xy_speed(xy: NDArray, dt: float, w: int) -> NDArray:
+    """Horizontal speed (m/s), averaged over ``w`` samples; 0 where not measured."""
+    k = np.arange(xy.shape[0])
+    sp = np.zeros(xy.shape[0])
+    for j in range(xy.shape[1]):
+        ok = np.isfinite(xy[:, j])
+        if ok.sum() < 3:
+            continue
+        f = np.interp(k, k[ok], xy[ok, j])
+        sp += np.gradient(f, dt) ** 2
+    return np.convolve(np.sqrt(sp), np.ones(w) / w, mode="same")
+
+
 def _dilate(mask: NDArray, k: int) -> NDArray:
     if k <= 0 or not mask.any():
         return mask
@@ -91,7 +107,9 @@ def _dilate(mask: NDArray, k: int) -> NDArray:
     return c > 0.5
 
 
-def ground_contact(z_setpoint: NDArray, z_pos: NDArray, dt: float) -> NDArray:
+def ground_contact(
+    z_setpoint: NDArray, z_pos: NDArray, dt: float, xy_pos: NDArray | None = None
+) -> NDArray:
     """Samples where the vehicle sits on the ground, from the z setpoint and position alone.
 
     The vehicle is on the ground when z is near its lowest value of the
@@ -105,7 +123,10 @@ def ground_contact(z_setpoint: NDArray, z_pos: NDArray, dt: float) -> NDArray:
     then extends on both sides while the error is above half
     :data:`GROUND_ERROR` (the touch-down, where the vehicle stops following,
     and the lift-off), and by :data:`GROUND_MARGIN_S` more. Samples without a
-    position are not ground contact.
+    position are not ground contact. With ``xy_pos`` (``(N, 2)``, m), the vehicle must
+    also be still horizontally (slower than :data:`GROUND_XY_SPEED`): a record cut to the
+    flying window has no ground, and a low, level flight (z within
+    :data:`GROUND_HEIGHT` of its lowest, lagging its setpoint) is not one.
     """
     zs = np.asarray(z_setpoint, dtype=float)
     zp = np.asarray(z_pos, dtype=float)
@@ -121,6 +142,8 @@ def ground_contact(z_setpoint: NDArray, z_pos: NDArray, dt: float) -> NDArray:
     speed = np.convolve(np.abs(np.gradient(zf, dt)), np.ones(w) / w, mode="same")
     err = np.abs(np.where(both, zs - zp, 0.0))
     cand = pos_ok & (zp <= zmin + GROUND_HEIGHT) & (speed < GROUND_SPEED)
+    if xy_pos is not None:
+        cand &= _xy_speed(np.asarray(xy_pos, dtype=float), dt, w) < GROUND_XY_SPEED
     cand &= (err > GROUND_ERROR) | ~both
     need = max(1, int(math.ceil(GROUND_MIN_S / dt)))
     strong = both & (err > GROUND_ERROR)
@@ -190,7 +213,7 @@ def pick_segments(
     po = np.asarray(pos, dtype=float)
     N = sp.shape[0]
     ctrl = np.ones((N, 3), dtype=bool) if controlled is None else np.asarray(controlled, bool)
-    gnd = ground_contact(sp[:, 2], po[:, 2], dt)
+    gnd = ground_contact(sp[:, 2], po[:, 2], dt, xy_pos=po[:, :2])
     if ground is not None:
         gnd = gnd | np.asarray(ground, dtype=bool)
     need = max(MIN_SEGMENT_SAMPLES, int(math.ceil(MIN_SEGMENT_S / dt)))
