@@ -197,7 +197,8 @@ def main() -> None:
                 cells.append(f"{ax['fit_percent']} %{cp}")
             elif ax["status"] == "assumed":
                 fit = ax["fit_percent_on_axis_data"]
-                cells.append(f"assumed: {ax['assumed']} ({fit} %)")
+                how = "no data on the axis" if fit is None else f"{fit} % of its data"
+                cells.append(f"assumed: {ax['assumed']} ({how})")
             else:
                 cells.append("not identified")
         lines.append(
