@@ -177,9 +177,14 @@ def test_landing_is_left_out():
     assert m.fit > 90.0
     assert m.segments[-1][1] < (k_land + 300) * DT  # the ground contact is out
     assert pole_error(m.poles, np.roots(D3)) < 0.15
-    # with the whole record as one segment the model is refused, as it should be
+    # with the whole record as one segment the model is refused, as it should be ...
+    kw = dict(axes="z", coupling=False, segments=None, min_fit=80.0)
     with pytest.raises(ModelError):
-        identify(u, y, DT, axes="z", coupling=False, segments=None, min_fit=80.0)
+        identify(u, y, DT, fallback=False, **kw)
+    # ... and with the fallback the answer is an assumption, flagged, not a model
+    whole = identify(u, y, DT, **kw)
+    assert whole.axes == {} and whole.not_identified["z"]
+    assert whole.assumed["z"].source == "delay model"
 
 
 def test_error_fit_is_what_the_true_loop_explains_of_the_tracking_error():
