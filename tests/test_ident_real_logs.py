@@ -54,13 +54,18 @@ def test_offboard_step_log_gives_x_and_y_from_the_default_command(shared_data, t
         other = "y" if ax == "x" else "x"
         assert info["coupling_dropped"][f"{other}{ax}"].startswith("not identifiable")
         assert ax in vehicle and vehicle[ax]["den"][0] == 1.0
-    # the z step is one event: held out, nothing is left to validate it on
-    assert meta["z"]["status"] == "not identified" and "z" not in vehicle
+    # the z step is one event: held out, nothing is left to validate it on; z gets a named
+    # fallback (the model of x or y, or a delay model), flagged as assumed
+    assert meta["z"]["status"] == "assumed" and "z" in vehicle
     assert "fit below threshold" in meta["z"]["reason"]
-    # a partial vehicle that pmol reads back: the identified axes only
+    assert meta["assumed"]["z"] == meta["z"]["assumed"]
+    assert meta["z"]["assumed"] in ("model of x", "model of y", "delay model")
+    assert "assumed z (" in text
+    # a vehicle that pmol reads back, z flagged as assumed
     from pmol.models import load_vehicle_models
 
     (vm,) = load_vehicle_models([out], 0.1).values()
+    assert vm.assumed == {"z": meta["z"]["assumed"]} and vm.missing_axes == ()
     u = np.zeros((300, 3))
     u[20:, 0] = 1.0
     step = vm.discrete.run(u)[:, 0]
@@ -91,7 +96,11 @@ def test_sample_log_gives_a_z_model_without_the_landing(shared_data, tmp_path):
     run = rec.segments(axes="z", by_mode=False)[0]  # the position loop's own run
     assert rec.t[run.stop - 1] > 27.0  # ... which includes the touch-down
     with pytest.raises(ModelError, match="z: (fit below|no acceptable)"):
-        identify(rec, axes="z", segments=[(run.start, run.stop)])
+        identify(rec, axes="z", segments=[(run.start, run.stop)], fallback=False)
+    # with the fallback it still answers, and says it is an assumption, not a model
+    m = identify(rec, axes="z", segments=[(run.start, run.stop)])
+    assert m.axes == {} and m.not_identified["z"].startswith(("fit below", "no acceptable"))
+    assert m.assumed["z"].source == "delay model" and m.assumed["z"].fit >= 50.0
 
 
 @pytest.mark.parametrize("name", ["dkla_log171.bin", "jd_2014-10-18_20-44-05.bin"])

@@ -76,6 +76,7 @@ from pmol.identification._arguments import (
 )
 from pmol.identification._axis import identify_axis
 from pmol.identification._candidate import FitContext
+from pmol.identification._fallback import ALONE_MIN_FIT, fallbacks
 from pmol.identification._model import AxisModel, AxisStatus, IdentifiedModel
 from pmol.validate import AXES, options_of
 
@@ -106,6 +107,8 @@ class IdentifyOptions:
     offset: bool = True
     dc_gain_range: tuple[float, float] | None = (0.5, 2.0)
     allow_resonance: bool = False
+    fallback: bool = True
+    decimate: bool = True
 
 
 def identify(
@@ -196,6 +199,16 @@ def identify(
     allow_resonance : optional
         Keep models that resonate (damping below 0.2 or a gain peak above
         6 dB) with a warning instead of refusing that order.
+    fallback : optional
+        Give every axis looked at that is not identified a named fallback
+        (``IdentifiedModel.assumed``; :mod:`pmol.identification`): the model of the
+        best identified axis or a delay model, whichever fits its data best. The model
+        file then has an entry for every axis, flagged ``identification.assumed``.
+    decimate : optional
+        Let the search (orders, couplings, zeros) run on the record decimated while its
+        Nyquist frequency stays 10 times above the highest excited frequency (a
+        Crazyflie route at 100 Hz: 5 to 10 times fewer samples); the chosen model is
+        always refitted at the full rate. False searches at the full rate (slower).
 
     Returns
     -------
@@ -208,7 +221,9 @@ def identify(
     InputError
         Bad arguments (named), too few samples.
     ModelError
-        When no axis could be identified; the message gives every axis' reason.
+        When no axis could be identified and no delay model explains any axis' data
+        (fit at least :data:`~pmol.identification.ALONE_MIN_FIT`); the message gives
+        every axis' reason.
     """
     from pmol.io import Flight
 
@@ -246,6 +261,7 @@ def identify(
         w_min=1.0 / (longest * dt),
         w_max=0.9 * math.pi / dt,
         delay=delay,
+        decimate=bool(o.decimate),
     )
     orders = list(range(1, MAX_ORDER + 1)) if order == "auto" else [order]
     ud = _delayed(u, delay - 1)
@@ -271,9 +287,12 @@ def identify(
         if m is not None:
             results[AXES[i]] = m
             yhat[:, i] = yh
-    if not results:
-        why = "; ".join(f"{a}: {s.reason}" for a, s in status.items())
-        raise ModelError(f"no axis could be identified ({why})")
+    assumed = fallbacks(status, results, seginfo, u, y, dt) if o.fallback else {}
+    if not results:  # only delay models that explain their axis' data well enough
+        assumed = {a: f for a, f in assumed.items() if f.fit >= ALONE_MIN_FIT}
+        if not assumed:
+            why = "; ".join(f"{a}: {s.reason}" for a, s in status.items())
+            raise ModelError(f"no axis could be identified ({why})")
     return IdentifiedModel(
         axes=results,
         status=status,
@@ -288,6 +307,7 @@ def identify(
         u=u,
         y=y,
         yhat=yhat,
+        assumed=assumed,
     )
 
 
