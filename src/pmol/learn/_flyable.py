@@ -339,15 +339,15 @@ def fine_scale(model: LightModel, s: NDArray, prev: NDArray, route: NDArray, bas
 def route_parts(route: NDArray, dt: float, base: NDArray) -> tuple[NDArray, NDArray]:
     """``ground`` (samples before the route's take-off: no shift) and ``climb`` (the
     take-off, until the vehicle first reaches the route's height: out of the objective on
-    every axis; a take-off is flown, not tracked), ``(M,)`` bool.
+    every axis; a take-off is flown, not tracked: ground effect, skids), ``(M,)`` bool.
 
     The take-off is where the route's height first rises more than :data:`STEP_MIN` m
     above where the vehicle starts (``base``: the last flight's positions placed on the
     route, ``(M, 3)``, NaN where uncovered), in the route's first third: a jump or a ramp.
     Samples before it with the route held at its first height are the ground. The climb
     ends when the route's height has stopped rising (no faster than 1 cm/s for 0.2 s) and
-    the vehicle first reaches it, at most :data:`CLIMB_MAX` s later. What follows (an
-    overshoot, its settling) repeats and is learned.
+    the vehicle first reaches it (or settles below it: its height still to 1 cm over
+    0.2 s for 0.5 s), at most :data:`CLIMB_MAX` s later. What follows (an overshoot, its settling) repeats and is learned.
     """
     M = route.shape[0]
     ground = np.zeros(M, dtype=bool)
@@ -374,6 +374,16 @@ def route_parts(route: NDArray, dt: float, base: NDArray) -> tuple[NDArray, NDAr
             break
     gap = z[top:] - bz[top:]
     reached = np.flatnonzero(np.isfinite(gap) & (gap <= 0.0))
+    # or it has settled below (a vehicle that holds an offset): its height moved less than
+    # 1 cm in 0.2 s for 0.5 s
+    lag = max(int(round(0.2 / dt)), 1)
+    still = np.abs(bz[top + lag :] - bz[top : bz.size - lag]) < 0.01
+    hold_s = max(int(round(0.5 / dt)), 1)
+    run_len = np.convolve(still.astype(float), np.ones(hold_s), "valid") >= hold_s - 0.5
+    settled = np.flatnonzero(run_len)
     most = int(round(CLIMB_MAX / dt))  # a vehicle that never gets there: its climb is over
-    climb[k : top + min(int(reached[0]) if reached.size else most, most)] = True
+    ends = [most] + [int(v[0]) + extra for v, extra in ((reached, 0), (settled, lag + hold_s))
+                     if v.size]  # fmt: skip
+    end = top + min(ends)
+    climb[k:end] = True
     return ground, climb
