@@ -35,6 +35,7 @@ import re
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 from types import ModuleType
 
 from pmol.errors import InputError, PmolError
@@ -84,20 +85,38 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(self.prog, message)
 
 
-def command_modules() -> list[ModuleType]:
-    """The sub-command modules (the private modules with a ``COMMAND``), by name."""
+_NAMES = re.compile(r"^(COMMAND|ALIASES)\s*=\s*(.+)$", re.M)
+
+
+def _declared(info: pkgutil.ModuleInfo) -> set[str]:
+    """The command names a module declares (``COMMAND``, ``ALIASES``), read from its source
+    without importing it (its imports are the command's cost, paid only when it runs)."""
+    try:
+        text = (Path(__path__[0]) / f"{info.name}.py").read_text(encoding="utf-8")
+    except OSError:
+        return set()
+    return set(re.findall(r"[\"']([\w-]+)[\"']", " ".join(v for _, v in _NAMES.findall(text))))
+
+
+def command_modules(only: str | None = None) -> list[ModuleType]:
+    """The sub-command modules (the private modules with a ``COMMAND``), by name; with
+    ``only``, just the module of that command (all of them if none declares it)."""
+    infos = [i for i in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name)
+             if i.name not in ("_args", "_common")]  # fmt: skip
+    if only is not None:
+        chosen = [i for i in infos if only in _declared(i)]
+        infos = chosen or infos
     mods = []
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
-        if info.name in ("_args", "_common"):
-            continue
+    for info in infos:
         mod = importlib.import_module(f"{__name__}.{info.name}")
         if hasattr(mod, "COMMAND"):
             mods.append(mod)
     return mods
 
 
-def build_parser() -> Parser:
-    """Build the argument parser with every registered sub-command."""
+def build_parser(only: str | None = None) -> Parser:
+    """Build the argument parser with every registered sub-command (with ``only``: just
+    that command's, so that a command imports only what it uses)."""
     from pmol import __version__
 
     parser = Parser(
@@ -113,7 +132,7 @@ def build_parser() -> Parser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for mod in command_modules():
+    for mod in command_modules(only):
         aliases = list(getattr(mod, "ALIASES", ()))
         p = sub.add_parser(mod.COMMAND, aliases=aliases, help=mod.HELP, description=mod.HELP + ".")
         mod.add_arguments(p)
@@ -204,9 +223,11 @@ def _check_paths(args: argparse.Namespace) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pmol`` console script."""
-    parser = build_parser()
+    words = list(sys.argv[1:] if argv is None else argv)
+    first = next((w for w in words if not w.startswith("-")), None)
+    parser = build_parser(first)
     try:
-        args, extra = parser.parse_known_args(argv)
+        args, extra = parser.parse_known_args(words)
         if extra:
             args._parser.error(f"unrecognized arguments: {' '.join(extra)}")
     except UsageError as exc:
