@@ -347,7 +347,8 @@ def route_parts(route: NDArray, dt: float, base: NDArray) -> tuple[NDArray, NDAr
     Samples before it with the route held at its first height are the ground. The climb
     ends when the route's height has stopped rising (no faster than 1 cm/s for 0.2 s) and
     the vehicle first reaches it (or settles below it: its height still to 1 cm over
-    0.2 s for 0.5 s), at most :data:`CLIMB_MAX` s later. What follows (an overshoot, its settling) repeats and is learned.
+    0.2 s for 0.5 s), at most :data:`CLIMB_MAX` s later. What follows (an overshoot, its
+    settling) repeats and is learned.
     """
     M = route.shape[0]
     ground = np.zeros(M, dtype=bool)
