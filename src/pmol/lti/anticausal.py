@@ -264,6 +264,7 @@ class AnticausalStepper(HeldStage):
     ) -> None:
         super().__init__()
         a = int(a)
+        self.parallel, self.series, self.late = parallel, series, a < 0
         self._series = series.stepper().step if series is not None else None
         self._par = None
         self._late = a < 0

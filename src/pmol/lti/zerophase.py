@@ -208,5 +208,10 @@ class ZeroPhaseStepper(HeldStage):
             return None
         return self._w @ self._ring.view()
 
+    @property
+    def weights(self) -> NDArray[np.float64]:
+        """The weights of the ring (oldest sample first): output ``t`` is ``weights @ ring``."""
+        return self._w
+
     def buffer_sizes(self) -> dict[str, int]:
         return {"ring": len(self._ring)}

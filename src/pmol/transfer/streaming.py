@@ -61,8 +61,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
 from pmol.lti.statespace import DiscreteSS, stack_inputs
+from pmol.lti.anticausal import AnticausalStepper
 from pmol.lti.stream import Advance, CausalStage, Chain, HeldStage
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
+from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR, ZeroPhaseStepper
 from pmol.models.vehicle import VehicleModel
 from pmol.transfer.design import LawFilters, design_term
 from pmol.transfer.laws import apply_term, learned_axes, start_ramp, term_warnings
@@ -99,6 +100,7 @@ class _StartRamp(HeldStage):
         self._ramp = start_ramp(half).tolist()
 
     def _feed(self, x: NDArray) -> NDArray:
+        np.copyto(self._last, x)
         t = self.fed - 1
         return x * self._ramp[t] if t < len(self._ramp) else x
 
@@ -285,6 +287,11 @@ class StreamingLearner:
     post
         A causal filter run on the summed shift before the saturation, as
         ``learn_shift(post=...)``.
+    batched
+        Step the terms whose filter chains have the same structure together (one
+        product per stage and round of samples for all of them, see
+        :meth:`groups`); their records must then end with the same number of
+        samples. False: every term alone (its own chain of calls per sample).
     """
 
     def __init__(
@@ -295,6 +302,7 @@ class StreamingLearner:
         learner_name: str = "target",
         axes: ArrayLike | None = None,
         post: DiscreteSS | None = None,
+        batched: bool = True,
     ) -> None:
         self.terms = list(terms)
         if not any(t is not None for t in self.terms):
@@ -305,10 +313,27 @@ class StreamingLearner:
         self.axes = mask.reshape(3)
         self._mask = None if self.axes.all() else self.axes
         self._post = post.stepper().step if post is not None else None
+        # where each term's samples go: (group, position) or (None, None): its own chain
+        self._route: list[tuple[_TermGroup | None, int | None]] = [(None, None)] * len(self.terms)
+        self._groups: list[_TermGroup] = []
+        self._group_parts: list[deque[NDArray]] = []
+        by_sig: dict[tuple, list[int]] = {}
+        for k, t in enumerate(self.terms):
+            sig = None if t is None or not batched else _term_signature(t)
+            if sig is not None:
+                by_sig.setdefault(sig, []).append(k)
+        for ks in by_sig.values():
+            group = _TermGroup([self.terms[k] for k in ks])
+            self._groups.append(group)
+            self._group_parts.append(deque())
+            for g, k in enumerate(ks):
+                self._route[k] = (group, g)
         self._parts: list[deque[NDArray] | None] = [
-            deque() if t is not None else None for t in self.terms
+            deque() if t is not None and self._route[k][0] is None else None
+            for k, t in enumerate(self.terms)
         ]
-        self._live = [p for p in self._parts if p is not None]
+        self._part_of = {id(g): p for g, p in zip(self._groups, self._group_parts, strict=True)}
+        self._live = [p for p in self._parts if p is not None] + self._group_parts
         self._failed = False
         self.saturated_samples = 0
         self.warnings: list[str] = []
@@ -367,14 +392,34 @@ class StreamingLearner:
         if self._mask is not None:  # no data enter from axes that are not learned
             h = np.asarray(h, dtype=float) * self._mask
             s = np.asarray(s, dtype=float) * self._mask
-        self._parts[k].extend(term.push(h, s))
+        group, g = self._route[k]
+        if group is not None:
+            ready = group.offer(g, h, s)
+            if not ready:
+                return []
+            self._part_of[id(group)].extend(ready)
+        else:
+            self._parts[k].extend(term.push(h, s))
         return self._drain()
+
+    @property
+    def groups(self) -> list[list[int]]:
+        """The terms stepped together (indices into :attr:`terms`), one list per group."""
+        out: dict[int, list[int]] = {}
+        for k, (group, _) in enumerate(self._route):
+            if group is not None:
+                out.setdefault(id(group), []).append(k)
+        return list(out.values())
 
     def finish(self, k: int | None = None) -> list[NDArray[np.float64]]:
         """Every source's record ended; or only source ``k``'s (its term emits the rest)."""
         for j, term in enumerate(self.terms):
             if term is not None and (k is None or j == k):
-                self._parts[j].extend(term.finish())
+                group, g = self._route[j]
+                if group is None:
+                    self._parts[j].extend(term.finish())
+                else:
+                    self._part_of[id(group)].extend(group.end(g))
         out = self._drain()
         if k is None and self.saturated_samples:
             self.warnings.append(
@@ -415,8 +460,425 @@ class StreamingLearner:
         """Lengths of every buffer (the terms' and the queues of finished term samples)."""
         out = {}
         for k, (term, part) in enumerate(zip(self.terms, self._parts, strict=True)):
-            if term is None:
+            if term is None or part is None:
                 continue
             out.update({f"{k}.{name}": v for name, v in term.buffer_sizes().items()})
             out[f"{k}.queue"] = len(part)
+        for i, (group, part) in enumerate(zip(self._groups, self._group_parts, strict=True)):
+            out.update({f"group{i}.{name}": v for name, v in group.buffer_sizes().items()})
+            out[f"group{i}.queue"] = len(part)
+        return out
+
+
+# ---------------------------------------------------------------------------- batched
+# Terms of one learner whose filter chains have the same structure (the same stage kinds,
+# sizes and previews: typically every live source of a target) are stepped together:
+# each stage holds the states of all of them in one array and advances them with one
+# product per round of samples, instead of one Python call chain per source. The
+# numbers are those of the per-term stages (the same products, summed in another
+# order: a few ulp).
+
+
+class _BatchedStage:
+    """Base of the batched stages: one ``(n, c)`` input per call, the last one held.
+
+    ``_hold()`` is the last input (subclasses that keep it anyway, in a ring or a
+    state vector, return theirs instead of a copy made at every sample).
+    """
+
+    lookahead = 0
+
+    def __init__(self, n: int, channels: int) -> None:
+        self.received = 0
+        self.emitted = 0
+        self.fed = 0
+        self._last = np.zeros((n, channels))
+
+    def push(self, x: NDArray) -> NDArray | None:
+        self.received += 1
+        self.fed += 1
+        y = self._feed(x)
+        if y is not None:
+            self.emitted += 1
+        return y
+
+    def _hold(self) -> NDArray:
+        return self._last
+
+    def finish(self) -> list[NDArray]:
+        out = []
+        last = self._hold().copy()
+        while self.emitted < self.received:
+            self.fed += 1
+            y = self._feed(last)
+            if y is not None:
+                out.append(y.copy())
+                self.emitted += 1
+        return out
+
+    def _feed(self, x: NDArray) -> NDArray | None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def buffer_sizes(self) -> dict[str, int]:
+        return {}
+
+
+class _BatchedSS:
+    """Several :class:`DiscreteSS` of the same input and output sizes, stepped together.
+
+    The states are zero-padded to the largest; one sample is one stacked product
+    ``[x+; y] = [[A, B], [C, D]] [x; u]`` for all systems (a plain product for one),
+    between two buffers used in turn: the new state is written where the next
+    product reads it, the next input over the outputs once they are used.
+    """
+
+    def __init__(self, systems: Sequence[DiscreteSS]) -> None:
+        n = len(systems)
+        nx = max(s.n_states for s in systems)
+        m, p = systems[0].n_inputs, systems[0].n_outputs
+        M = np.zeros((n, nx + p, nx + m))
+        for k, s in enumerate(systems):
+            r = s.n_states
+            M[k, :r, :r], M[k, :r, nx:] = s.A, s.B
+            M[k, nx:, :r], M[k, nx:, nx:] = s.C, s.D
+        self._nx, self._m, self._p = nx, m, p
+        w = nx + max(m, p)
+        self._bufs = (np.zeros((n, w)), np.zeros((n, w)))
+        self._which = 0
+        if n == 1:
+            self._M = M[0]
+            self._ins = [b[0, : nx + m] for b in self._bufs]
+            self._outs = [b[0, : nx + p] for b in self._bufs]
+        else:
+            self._M = M
+            self._ins = [b[:, : nx + m, None] for b in self._bufs]
+            self._outs = [b[:, : nx + p, None] for b in self._bufs]
+        self._u = [b[:, nx : nx + m] for b in self._bufs]
+        self._y = [b[:, nx : nx + p] for b in self._bufs]
+
+    def step(self, u: NDArray) -> NDArray:
+        """Feed ``u`` ``(n, m)``; the outputs ``(n, p)`` (a view, valid until the next step)."""
+        i = self._which
+        self._u[i][...] = u
+        np.matmul(self._M, self._ins[i], out=self._outs[1 - i])
+        self._which = 1 - i
+        return self._y[1 - i]
+
+    @property
+    def last_input(self) -> NDArray:
+        """The input of the last step ``(n, m)`` (zeros before the first)."""
+        return self._u[1 - self._which]
+
+
+class _BatchedRing:
+    """The last ``length`` inputs of ``n`` terms, stored twice so a window is one slice."""
+
+    def __init__(self, length: int, n: int, channels: int) -> None:
+        self.length = max(int(length), 1)
+        self._buf = np.zeros((n, 2 * self.length, channels))
+        self._i = 0
+
+    def append(self, x: NDArray) -> None:
+        i, L = self._i, self.length
+        self._buf[:, i] = x
+        self._buf[:, i + L] = x
+        self._i = i + 1 if i + 1 < L else 0
+
+    def newest(self) -> NDArray:
+        return self._buf[:, self._i - 1 + self.length]
+
+    def window(self) -> NDArray:
+        """``(n, length, channels)``, oldest first (a view)."""
+        return self._buf[:, self._i : self._i + self.length]
+
+    def oldest(self) -> NDArray:
+        return self._buf[:, self._i]
+
+
+class _BCausal(_BatchedStage):
+    def __init__(self, systems: Sequence[DiscreteSS]) -> None:
+        super().__init__(len(systems), systems[0].n_inputs)
+        self._ss = _BatchedSS(systems)
+
+    def _feed(self, x: NDArray) -> NDArray:
+        return self._ss.step(x)
+
+    def _hold(self) -> NDArray:
+        return self._ss.last_input
+
+
+class _BAdvance(_BatchedStage):
+    lookahead = 1
+
+    def _feed(self, x: NDArray) -> NDArray | None:
+        np.copyto(self._last, x)
+        return x if self.received > 1 else None
+
+    def finish(self) -> list[NDArray]:
+        if self.emitted < self.received:
+            self.emitted += 1
+            return [self._last.copy()]
+        return []
+
+
+class _BFir(_BatchedStage):
+    """:class:`~pmol.lti.zerophase.ZeroPhaseStepper` of every term (the same weights)."""
+
+    def __init__(self, stage: ZeroPhaseStepper, n: int, channels: int) -> None:
+        super().__init__(n, channels)
+        self.lookahead = stage.lookahead
+        self._w = np.array(stage.weights)
+        self._ring = _BatchedRing(self._w.size, n, channels)
+
+    def _feed(self, x: NDArray) -> NDArray | None:
+        self._ring.append(x)
+        if self.fed <= self.lookahead:
+            return None
+        return np.matmul(self._w, self._ring.window())
+
+    def _hold(self) -> NDArray:
+        return self._ring.newest()
+
+    def buffer_sizes(self) -> dict[str, int]:
+        return {"ring": self._ring.length}
+
+
+class _BRamp(_BatchedStage):
+    def __init__(self, ramp: list[float], n: int, channels: int) -> None:
+        super().__init__(n, channels)
+        self._ramp = ramp
+
+    def _feed(self, x: NDArray) -> NDArray:
+        t = self.fed - 1
+        return x * self._ramp[t] if t < len(self._ramp) else x
+
+
+class _BAnticausal(_BatchedStage):
+    """:class:`~pmol.lti.anticausal.AnticausalStepper` (preview ``>= 0``) of every term."""
+
+    def __init__(self, stages: Sequence[AnticausalStepper], channels: int) -> None:
+        n = len(stages)
+        super().__init__(n, channels)
+        st = stages[0]
+        self.lookahead = st.lookahead
+        L = st.lookahead + 1
+        self._ring = _BatchedRing(L, n, channels)
+        self._W = None
+        if st.matrix is not None:
+            self._W = np.stack([s.matrix for s in stages])
+            self._win = (n, L * channels, 1)
+        self._direct = L == 1
+        self._par = _BatchedSS([s.parallel for s in stages]) if st.parallel is not None else None
+        self._ser = _BatchedSS([s.series for s in stages]) if st.series is not None else None
+
+    def _feed(self, x: NDArray) -> NDArray | None:
+        if self._direct:  # no preview: the ring would hold x alone
+            if self._par is None:
+                np.copyto(self._last, x)
+            xs, oldest = x[:, :, None], x
+        else:
+            ring = self._ring
+            ring.append(x)
+            if self.fed <= self.lookahead:
+                return None
+            xs, oldest = ring.window().reshape(self._win), ring.oldest()
+        u = None
+        if self._W is not None:
+            u = np.matmul(self._W, xs)[:, :, 0]
+        if self._par is not None:
+            c = self._par.step(oldest)
+            u = c if u is None else u + c
+        return self._ser.step(u) if self._ser is not None else u
+
+    def _hold(self) -> NDArray:
+        if self._direct:
+            return self._last if self._par is None else self._par.last_input
+        return self._ring.newest()
+
+    def buffer_sizes(self) -> dict[str, int]:
+        return {"ring": self._ring.length}
+
+
+def _stage_signature(st: object) -> tuple | None:
+    """What must be equal for stages to be stepped together (None: not batched)."""
+    if isinstance(st, CausalStage):
+        return ("ss", st.system.n_inputs, st.system.n_outputs)
+    if isinstance(st, Advance):
+        return ("advance",)
+    if isinstance(st, _Identity):
+        return ("identity",)
+    if isinstance(st, _StartRamp):
+        return ("ramp", tuple(st._ramp))
+    if isinstance(st, ZeroPhaseStepper):
+        return ("fir", st.lookahead, tuple(np.asarray(st.weights).tolist()))
+    if isinstance(st, AnticausalStepper) and not st.late:
+        w = None if st.matrix is None else st.matrix.shape
+
+        def dims(s: DiscreteSS | None) -> tuple | None:
+            return None if s is None else (s.n_inputs, s.n_outputs)
+
+        return ("anticausal", st.lookahead, w, dims(st.parallel), dims(st.series))
+    return None
+
+
+def _term_signature(term: StreamingTerm) -> tuple | None:
+    """The batching key of a term (None: it runs alone)."""
+    if term._rows is not None or term._seed:
+        return None
+    sig = [("late", term.late, "s" if term._use_s else "h")]
+    for st in term._main.stages:
+        s = _stage_signature(st)
+        if s is None:
+            return None
+        sig.append(s)
+    return tuple(sig)
+
+
+def _batched_stage(stages: Sequence[object], channels: int) -> _BatchedStage | None:
+    st, n = stages[0], len(stages)
+    if isinstance(st, CausalStage):
+        return _BCausal([s.system for s in stages])
+    if isinstance(st, Advance):
+        return _BAdvance(n, channels)
+    if isinstance(st, _Identity):
+        return None  # passes samples through
+    if isinstance(st, _StartRamp):
+        return _BRamp(st._ramp, n, channels)
+    if isinstance(st, ZeroPhaseStepper):
+        return _BFir(st, n, channels)
+    return _BAnticausal(stages, channels)
+
+
+class _TermGroup:
+    """Terms with the same :func:`_term_signature`, stepped together round by round.
+
+    Each term's samples wait in a ring of rounds until every term of the group has
+    its sample of that round; the round is then one call through the batched stages,
+    and the group's output is the weighted sum of its terms (one part of the shift).
+    """
+
+    def __init__(self, terms: Sequence[StreamingTerm], rounds: int = 8) -> None:
+        self.n = n = len(terms)
+        t0 = terms[0]
+        self.late = t0.late
+        self._use_s = t0._use_s
+        self.weights = np.array([t.filters.weight for t in terms], dtype=float)
+        self._stages: list[_BatchedStage] = []
+        channels = 6 if self._use_s else 3
+        for column in zip(*(t._main.stages for t in terms), strict=True):
+            st = _batched_stage(column, channels)
+            if st is not None:
+                self._stages.append(st)
+            channels = 3
+        self._rounds = np.zeros((max(int(rounds), 2), n, 6))
+        self._count = [0] * self._rounds.shape[0]
+        self._taken = [0] * n  # samples each term has delivered
+        self._ended = [False] * n
+        self.received = 0  # rounds stepped
+        self.emitted = 0
+        self._pending: deque[NDArray] = deque()
+        self._last_core: NDArray | None = None
+        self._finished = False
+        self._zero = np.zeros(3)
+
+    def offer(self, g: int, h: ArrayLike, s: ArrayLike) -> list[NDArray[np.float64]]:
+        """Term ``g``'s next sample; the group's outputs now ready (a round completed)."""
+        if self._finished or self._ended[g]:
+            raise InputError("push", "no samples after finish()", None)
+        j = self._taken[g]
+        R = self._rounds.shape[0]
+        if j - self.received >= R:
+            self._grow()
+            R = self._rounds.shape[0]
+        slot = j % R
+        row = self._rounds[slot, g]
+        try:
+            row[:3] = h
+            row[3:] = s
+        except ValueError:
+            raise InputError("push(h, s)", "two samples of 3 numbers (x, y, z)", (h, s)) from None
+        self._taken[g] = j + 1
+        c = self._count[slot] + 1
+        if c < self.n:
+            self._count[slot] = c
+            return []
+        self._count[slot] = 0
+        return self._step(self._rounds[slot])
+
+    def _grow(self) -> None:
+        """Double the ring of rounds (a term far ahead of another), keeping each slot."""
+        R = self._rounds.shape[0]
+        new = np.zeros((2 * R, self.n, 6))
+        count = [0] * (2 * R)
+        for j in range(self.received, max(self._taken)):
+            new[j % (2 * R)] = self._rounds[j % R]
+            count[j % (2 * R)] = self._count[j % R]
+        self._rounds, self._count = new, count
+
+    def _step(self, U: NDArray) -> list[NDArray[np.float64]]:
+        x: NDArray | None = U if self._use_s else U[:, :3]
+        for st in self._stages:
+            x = st.push(x)
+            if x is None:
+                break
+        self.received += 1
+        if x is not None:
+            self._pending.append(self.weights @ x)
+        return self._drain()
+
+    def end(self, g: int) -> list[NDArray[np.float64]]:
+        """Term ``g``'s record ended; once every term's has, the group emits the rest."""
+        self._ended[g] = True
+        return self.finish() if all(self._ended) else []
+
+    def finish(self) -> list[NDArray[np.float64]]:
+        if self._finished:
+            return []
+        if any(j != self.received for j in self._taken):
+            raise InputError(
+                "finish",
+                "terms stepped together to end with the same number of samples "
+                "(StreamingLearner(..., batched=False) runs each term alone)",
+                list(self._taken),
+            )
+        self._finished = True
+        carry: list[NDArray] = []
+        for st in self._stages:
+            out: list[NDArray] = []
+            for c in carry:
+                y = st.push(c)
+                if y is not None:
+                    out.append(y.copy())
+            out.extend(st.finish())
+            carry = out
+        self._pending.extend(self.weights @ c for c in carry)
+        # the record's last core sample is held at the one before (as apply_term)
+        if len(self._pending) >= 2:
+            self._pending[-1] = self._pending[-2].copy()
+        elif self._pending and self._last_core is not None:
+            self._pending[-1] = self._last_core.copy()
+        return self._drain()
+
+    def _drain(self) -> list[NDArray[np.float64]]:
+        out = []
+        while self.emitted < self.received:
+            if self.emitted < self.late:
+                out.append(self._zero.copy())
+            elif self._pending:
+                self._last_core = self._pending.popleft()
+                out.append(self._last_core)
+            else:
+                break
+            self.emitted += 1
+        if self._finished:
+            self._pending.clear()
+        return out
+
+    def buffer_sizes(self) -> dict[str, int]:
+        out = {}
+        for i, st in enumerate(self._stages):
+            for k, v in st.buffer_sizes().items():
+                out[f"{i}.{type(st).__name__}.{k}"] = v
+        out["rounds"] = self._rounds.shape[0]
+        out["pending"] = len(self._pending)
         return out
