@@ -1,8 +1,8 @@
 """Every fault of the live link, on a virtual clock: limits hold at every sample, the shift
 ramps, the nodes count what they dropped, and the learner never invents data.
 
-The nodes are the real ones (:mod:`pmol.live.learner`, :mod:`pmol.live.vehicle`) on the
-in-process :class:`~pmol.live.bus.VirtualBus`; faults are injected on the link. Three
+The nodes are the real ones (:mod:`pmol.live._learner`, :mod:`pmol.live._vehicle`) on the
+in-process :class:`~pmol.live._bus.VirtualBus`; faults are injected on the link. Three
 independent truths: the batch run (the learner's published shifts must equal its
 learned shift), a replay of the governor on what the target received (its flown shift
 must equal it), and the limits recomputed from the flown setpoint (zero tolerance).
@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 from pmol.limits.constraints import setpoint_quantities
-from pmol.live.auth import KeyRing, development_keys
-from pmol.live.faults import Fault, FaultPlan
-from pmol.live.fleet import virtual_fleet
-from pmol.live.governor import make_governor
-from pmol.live.learner import LearnerNode, live_names
-from pmol.live.link import Packet, Sender
-from pmol.live.wire import decode, encode, parse_key
+from pmol.live._auth import KeyRing, development_keys
+from pmol.live._faults import Fault, FaultPlan
+from pmol.live._fleet import virtual_fleet
+from pmol.live._governor import make_governor
+from pmol.live._learner import LearnerNode, live_names
+from pmol.live._link import Packet, Sender
+from pmol.live._wire import decode, encode, parse_key
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 
@@ -92,7 +92,8 @@ def check_limits(node):
 
 
 def governor_replay(node):
-    """The target's shift, recomputed: the governor fed what arrived in time (else None)."""
+    """The target's shift, recomputed: the governor fed what arrived in time, else the
+    fallback (the last flown shift held ``hold`` s, then linearly to zero over ``decay`` s)."""
     gov = make_governor(
         DT,
         LIMITS["max_shift"],
@@ -101,10 +102,18 @@ def governor_replay(node):
         node.start,
         route=node.ref,  # as the node builds it: the route sets the braking authority
     )
-    out = []
+    hold, decay = node.fallback.hold, node.fallback.decay
+    out, held, missing = [], np.zeros(3), 0
     for i in range(node.i):
-        desired = node._shifts[i] if node._has[i] else None
-        out.append(gov.step(node.ref[i], desired))
+        if node._has[i]:
+            missing = 0
+            out.append(gov.step(node.ref[i], node._shifts[i]))
+            held = out[-1]
+            continue
+        missing += 1
+        t = missing * DT
+        factor = 1.0 if t <= hold else max(0.0, 1.0 - (t - hold) / decay)
+        out.append(gov.step(node.ref[i], held * factor))
     return np.array(out)
 
 
@@ -154,16 +163,18 @@ def test_lost_samples_are_asked_again_and_nothing_is_invented(sc, batch_shift):
     assert tgt.drops["late"] == missed.size
 
 
-def test_late_samples_wait_in_the_window_and_the_shift_ramps(sc, batch_shift):
+def test_late_samples_wait_in_the_window_and_the_shift_holds_then_decays(sc, batch_shift):
     fleet = fly(sc, [Fault("delay", vehicle="source0", indices=range(250, 260), seconds=0.15)])
     check_learner_equals_batch(fleet, batch_shift)
     tgt = check_target(fleet)
     missed = without(tgt)
     assert 10 <= missed.size <= 30
     h = tgt.history()["shift"]
-    # while it waits, the target's shift moves away from the learned one toward zero
-    gap = missed[-1]
-    assert np.linalg.norm(h[gap]) < np.linalg.norm(batch_shift[gap])
+    # while it waits, the target holds its last flown shift (the governor brakes the
+    # shift's motion onto it: the replay above checks it exactly), then decays it to zero
+    first, gap = missed[0], missed[-1]
+    assert np.linalg.norm(h[gap]) < np.linalg.norm(h[first - 1])
+    assert tgt.counts["held"] >= 1 and tgt.counts["decayed"] >= 1
     # asked for again after 2 samples, sent again; the late originals come as duplicates
     assert fleet.learner.status()["sources"]["source0"]["resent_received"] == 10
     assert fleet.learner.drops.by_reason == {"duplicate": 10}

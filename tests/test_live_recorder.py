@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pmol.io.records import read_record
-from pmol.live.recorder import RecordWriter
-from pmol.live.stats import Histogram
+from pmol.live._recorder import RecordWriter
+from pmol.live._stats import Histogram
 
 
 def _rows(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -83,7 +83,7 @@ def test_status_file_is_written_off_the_loop_and_the_final_one_wins(tmp_path):
     import json
     import time
 
-    from pmol.live.launch import _StatusWriter
+    from pmol.live._launch import _StatusWriter
 
     class Node:
         n = 0

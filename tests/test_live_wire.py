@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.live.auth import KeyRing, ReplayWindow, SeqCounter, load_keys, write_keys
-from pmol.live.link import Drops, Gate, Sender
-from pmol.live.reorder import ReorderWindow
-from pmol.live.stats import Histogram
-from pmol.live.wire import (
+from pmol.live._auth import KeyRing, ReplayWindow, SeqCounter, load_keys, write_keys
+from pmol.live._link import Drops, Gate, Sender
+from pmol.live._reorder import ReorderWindow
+from pmol.live._stats import Histogram
+from pmol.live._wire import (
     MAX_MESSAGE_BYTES,
     Sample,
     Shift,

@@ -135,19 +135,19 @@ def _logging(quiet: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pmol.live.learner import live_names
+    from pmol.live._learner import live_names
     from pmol.scenario.schema import load_scenario
 
     sc = load_scenario(args.scenario)
     if args.role == "keys":
-        from pmol.live.auth import write_keys
+        from pmol.live._auth import write_keys
 
         path = write_keys(args.out, live_names(sc))
         print(f"wrote {path} with keys for {', '.join(live_names(sc))}")
         return 0
     _logging(args.quiet)
     if args.role == "learner":
-        from pmol.live.launch import run_learner
+        from pmol.live._launch import run_learner
 
         st = run_learner(
             sc,
@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
             + f"; {st['drops']['total']} messages dropped"
         )
         return 0 if st["done"] else 1
-    from pmol.live.launch import run_vehicle
+    from pmol.live._launch import run_vehicle
 
     if args.fast and args.mavlink is not None:
         raise InputError("--fast", "a simulator (a real vehicle flies in real time)", "--mavlink")

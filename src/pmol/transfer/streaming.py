@@ -120,6 +120,7 @@ class StreamingTerm:
 
     def __init__(self, filters: LawFilters, available: int | str | None) -> None:
         self.filters = filters
+        self.weight = float(filters.weight)  # the term's share (a live learner may reweight)
         self.available = lead_of(available)
         self.received = 0
         self.emitted = 0
@@ -217,7 +218,7 @@ class StreamingTerm:
     def _drain(self) -> list[NDArray[np.float64]]:
         # term sample t is zero for t < late, else the core sample t - late
         out = []
-        w = self.filters.weight
+        w = self.weight
         while self.emitted < self.received:
             if self.emitted < self.late:
                 out.append(self._zero.copy())
@@ -334,6 +335,7 @@ class StreamingLearner:
         ]
         self._part_of = {id(g): p for g, p in zip(self._groups, self._group_parts, strict=True)}
         self._live = [p for p in self._parts if p is not None] + self._group_parts
+        self._dropped: set[int] = set()
         self._failed = False
         self.saturated_samples = 0
         self.warnings: list[str] = []
@@ -392,6 +394,8 @@ class StreamingLearner:
         if self._mask is not None:  # no data enter from axes that are not learned
             h = np.asarray(h, dtype=float) * self._mask
             s = np.asarray(s, dtype=float) * self._mask
+        if k in self._dropped:
+            return []
         group, g = self._route[k]
         if group is not None:
             ready = group.offer(g, h, s)
@@ -401,6 +405,50 @@ class StreamingLearner:
         else:
             self._parts[k].extend(term.push(h, s))
         return self._drain()
+
+    def drop(self, k: int, weights: Sequence[float] | None = None) -> list[NDArray[np.float64]]:
+        """Stop learning from source ``k`` (a node that sheds it); return the shifts now ready.
+
+        Its term leaves the sum: from its next sample on, as if its weight were 0 (its
+        filters run on zeros in a batched group, or stop). ``weights``: the new weights
+        of every term (e.g. the others' renormalized; default: unchanged). The shift
+        then is that of the remaining sources: no longer the batch law's.
+        """
+        term = self.terms[k]
+        if term is None or k in self._dropped:
+            return []
+        self._dropped.add(k)
+        group, g = self._route[k]
+        if group is not None:
+            ready = group.drop(g)
+            if ready:
+                self._part_of[id(group)].extend(ready)
+        else:
+            part = self._parts[k]
+            self._live = [p for p in self._live if p is not part]
+        if weights is not None:
+            self.reweight(weights)
+        if not self._live:
+            return []
+        return self._drain()
+
+    def reweight(self, weights: Sequence[float]) -> None:
+        """Set every term's weight (from the next term sample each makes)."""
+        if len(weights) != len(self.terms):
+            raise InputError("weights", f"{len(self.terms)} weights", len(weights))
+        for k, (term, w) in enumerate(zip(self.terms, weights, strict=True)):
+            if term is None:
+                continue
+            group, g = self._route[k]
+            if group is not None:
+                group.weights[g] = float(w)
+            else:
+                term.weight = float(w)
+
+    @property
+    def dropped(self) -> set[int]:
+        """Sources no longer learned from (:meth:`drop`)."""
+        return set(self._dropped)
 
     @property
     def groups(self) -> list[list[int]]:
@@ -415,6 +463,8 @@ class StreamingLearner:
         """Every source's record ended; or only source ``k``'s (its term emits the rest)."""
         for j, term in enumerate(self.terms):
             if term is not None and (k is None or j == k):
+                if j in self._dropped and self._route[j][0] is None:
+                    continue
                 group, g = self._route[j]
                 if group is None:
                     self._parts[j].extend(term.finish())
@@ -430,7 +480,9 @@ class StreamingLearner:
 
     def _drain(self) -> list[NDArray[np.float64]]:
         parts = self._live
-        ready = min(len(p) for p in parts)
+        if not parts:
+            return []
+        ready = len(parts[0]) if len(parts) == 1 else min(map(len, parts))
         out = []
         for _ in range(ready):
             total = parts[0].popleft()
@@ -780,6 +832,29 @@ class _TermGroup:
         self._last_core: NDArray | None = None
         self._finished = False
         self._zero = np.zeros(3)
+        self._needed = n  # terms a round waits for (the dropped ones run on zeros)
+        self._dropped = [False] * n
+
+    def drop(self, g: int) -> list[NDArray[np.float64]]:
+        """Term ``g`` gets no more samples: zeros from its next round on (weight it 0)."""
+        if self._dropped[g]:
+            return []
+        self._dropped[g] = True
+        self._ended[g] = True
+        R = self._rounds.shape[0]
+        for j in range(self.received, self._taken[g]):
+            self._count[j % R] -= 1  # its samples already in: the round no longer waits for it
+        self._rounds[:, g] = 0.0
+        self._taken[g] = self.received
+        self._needed -= 1
+        out: list[NDArray[np.float64]] = []
+        if self._needed == 0:
+            return out
+        while self._count[self.received % R] >= self._needed and self.received < max(self._taken):
+            slot = self.received % R
+            self._count[slot] = 0
+            out.extend(self._step(self._rounds[slot]))
+        return out
 
     def offer(self, g: int, h: ArrayLike, s: ArrayLike) -> list[NDArray[np.float64]]:
         """Term ``g``'s next sample; the group's outputs now ready (a round completed)."""
@@ -799,7 +874,7 @@ class _TermGroup:
             raise InputError("push(h, s)", "two samples of 3 numbers (x, y, z)", (h, s)) from None
         self._taken[g] = j + 1
         c = self._count[slot] + 1
-        if c < self.n:
+        if c < self._needed:
             self._count[slot] = c
             return []
         self._count[slot] = 0
@@ -834,7 +909,7 @@ class _TermGroup:
     def finish(self) -> list[NDArray[np.float64]]:
         if self._finished:
             return []
-        if any(j != self.received for j in self._taken):
+        if any(j != self.received for j, d in zip(self._taken, self._dropped) if not d):
             raise InputError(
                 "finish",
                 "terms stepped together to end with the same number of samples "

@@ -1,7 +1,7 @@
 """Fault injection on the link: lost, late, duplicated, reordered and silenced messages.
 
 A :class:`FaultPlan` is applied to every packet a transport publishes
-(:class:`pmol.live.bus.VirtualBus`, :class:`pmol.live.transport.ZenohTransport`): it
+(:class:`pmol.live._bus.VirtualBus`, :class:`pmol.live._transport.ZenohTransport`): it
 says how many copies of the packet go out and how late. Rules select packets by
 vehicle (the key segment), kind and sample index (or send time)::
 
@@ -23,8 +23,8 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 from pmol.errors import InputError
-from pmol.live.link import Packet
-from pmol.live.wire import parse_key
+from pmol.live._link import Packet
+from pmol.live._wire import parse_key
 
 __all__ = ["Fault", "FaultPlan", "FAULTS"]
 

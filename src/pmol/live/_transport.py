@@ -34,8 +34,8 @@ from pathlib import Path
 from typing import Any
 
 from pmol.errors import InputError, OptionalDependencyError
-from pmol.live.faults import FaultPlan
-from pmol.live.link import Packet
+from pmol.live._faults import FaultPlan
+from pmol.live._link import Packet
 
 __all__ = [
     "DEFAULT_ENDPOINT",
@@ -172,6 +172,7 @@ class ZenohTransport:
         self.faults = faults
         self._pubs: dict[str, Any] = {}
         self._subs: list[Any] = []
+        self._local: list[Any] = []
         self._lock = threading.Lock()
         self._timers: list[threading.Timer] = []
         self._closed = False
@@ -238,6 +239,31 @@ class ZenohTransport:
             handler = _cb
         self._subs.append(self.session.declare_subscriber(key, handler))
 
+    def channel(self, key: str, capacity: int = 1 << 16) -> Any:
+        """A subscriber of ``key`` (wildcards allowed) whose samples wait in a Zenoh FIFO.
+
+        Its ``recv()`` blocks (without the interpreter lock) and ``try_recv()`` does not:
+        the caller's thread takes the messages out itself, and Zenoh's threads never
+        run Python for them (with a callback they take the interpreter lock for every
+        message, which delays a burst of them: ``benchmarks/results/live/live.md``).
+        A full channel makes Zenoh wait (no message is dropped silently): ``capacity``
+        is large, the node sheds load long before.
+        """
+        sub = self.session.declare_subscriber(key, self._z.handlers.FifoChannel(int(capacity)))
+        self._subs.append(sub)
+        return sub
+
+    def local_publisher(self, key: str) -> Any:
+        """A publisher whose puts reach only this session's own subscribers (a doorbell)."""
+        z = self._z
+        pub = self.session.declare_publisher(
+            key,
+            congestion_control=z.CongestionControl.DROP,
+            allowed_destination=z.Locality.SESSION_LOCAL,
+        )
+        self._local.append(pub)
+        return pub
+
     def matched(self, key: str) -> bool:
         """Whether a subscriber of ``key`` is connected."""
         try:
@@ -258,7 +284,7 @@ class ZenohTransport:
                 s.undeclare()
             except Exception:  # pragma: no cover
                 pass
-        for p in self._pubs.values():
+        for p in [*self._pubs.values(), *self._local]:
             try:
                 p.undeclare()
             except Exception:  # pragma: no cover

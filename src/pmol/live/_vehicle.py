@@ -5,11 +5,11 @@ each sample ``i`` it
 
 1. measures its position (a stepping simulator or the autopilot: :class:`VehicleIO`);
 2. a vehicle that learns (the target, a relay source) takes the learner's shift for
-   ``i`` through the governor (:mod:`pmol.live.governor`): within ``[limits]`` at every
+   ``i`` through the governor (:mod:`pmol.live._governor`): within ``[limits]`` at every
    sample, ramping to zero while no shift comes;
 3. commands ``setpoint = ref_i + shift_i``;
 4. publishes ``(i, t, ref_i, pos_i, shift_i)``, keeps it to send again on request, and
-   appends it to its record (:mod:`pmol.live.recorder`).
+   appends it to its record (:mod:`pmol.live._recorder`).
 
 Timing. *Paced* (real time): source ``k`` with lead ``L_k`` flies sample ``i`` at
 ``epoch + (i - L_k) dt``; a vehicle that learns flies it as soon as its shift is in,
@@ -21,28 +21,34 @@ the target's last published shift; ``stall`` seconds without progress fly on wit
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.live.auth import KeyRing
-from pmol.live.governor import TimedGovernor, governor_kind, make_governor
-from pmol.live.learner import check_live_scenario, live_names
-from pmol.live.link import Drops, Gate, Packet, Sender
-from pmol.live.stats import Histogram
-from pmol.live.wire import TARGET, Request, Shift, check_name, key_expr
+from pmol.live._auth import KeyRing
+from pmol.live._governor import TimedGovernor, governor_kind, make_governor
+from pmol.live._guard import ShiftFallback
+from pmol.live._learner import check_live_scenario, live_names
+from pmol.live._link import Drops, Gate, Packet, Sender
+from pmol.live._prior import PriorShift
+from pmol.live._stats import Histogram
+from pmol.live._wire import TARGET, Request, Shift, check_name, key_expr
 from pmol.scenario.design import source_name
 from pmol.scenario.spec import Scenario
 from pmol.sim.stepping import SteppingSimulator
 
-__all__ = ["VehicleIO", "SimIO", "VehicleNode", "vehicle_route", "PACINGS"]
+__all__ = ["VehicleIO", "SimIO", "VehicleNode", "VehicleOptions", "vehicle_route", "PACINGS"]
 
 PACINGS = ("paced", "lockstep")
+
+log = logging.getLogger("pmol.live")
 
 
 class VehicleIO(Protocol):
@@ -115,6 +121,50 @@ def vehicle_route(sc: Scenario, name: str) -> tuple[NDArray[np.float64], NDArray
     raise InputError("--name", f"one of the scenario's vehicles {names}", name)
 
 
+@dataclass(frozen=True)
+class VehicleOptions:
+    """How a vehicle node flies (see the module doc for the pacings).
+
+    Attributes
+    ----------
+    pacing
+        ``"paced"`` (needs ``epoch``) or ``"lockstep"``.
+    epoch
+        Paced: the time (s, the node's clock) of the target's sample 0.
+    wait
+        Paced: seconds after its time a sample waits for its shift (default ``dt / 2``).
+    stall
+        Lockstep: seconds without progress before flying on without a shift.
+    max_speed, max_accel
+        Limits of the commanded setpoint (m/s, m/s^2) of a vehicle that learns
+        (default the scenario's ``[limits]``; needed).
+    slack
+        Lockstep: samples a source may run ahead beyond its lead.
+    fallback
+        What a vehicle that learns flies while no shift comes
+        (:class:`~pmol.live._guard.ShiftFallback`: hold, then decay to zero).
+    prior
+        A shift learned from its own previous flight of the route, added to the shift
+        it flies from the first sample (:class:`~pmol.live._prior.PriorShift`).
+    """
+
+    pacing: str = "paced"
+    epoch: float | None = None
+    wait: float | None = None
+    stall: float = 5.0
+    max_speed: float | None = None
+    max_accel: float | None = None
+    slack: int = 2
+    fallback: ShiftFallback = field(default_factory=ShiftFallback)
+    prior: PriorShift | None = None
+
+    def __post_init__(self) -> None:
+        if self.pacing not in PACINGS:
+            raise InputError("pacing", f"one of {list(PACINGS)}", self.pacing)
+        if self.pacing == "paced" and self.epoch is None:
+            raise InputError("epoch", "the start time of a paced flight", None)
+
+
 class VehicleNode:
     """One vehicle of a scenario's live flight (see the module doc).
 
@@ -127,24 +177,13 @@ class VehicleNode:
     keys
         Every node's key.
     io
-        What flies: :class:`SimIO` or :class:`pmol.live.mavlink.MavlinkIO`.
+        What flies: :class:`SimIO` or :class:`pmol.live._mavlink.MavlinkIO`.
     fleet
         ``<fleet>`` of the key expressions.
-    pacing
-        ``"paced"`` (needs ``epoch``) or ``"lockstep"``.
-    epoch
-        Paced: the time (s, the node's clock) of the target's sample 0.
-    wait
-        Paced: seconds after its time a sample waits for its shift (default ``dt / 2``).
-    stall
-        Lockstep: seconds without progress before flying on without a shift.
-    max_speed, max_accel
-        Limits of the commanded setpoint (m/s, m/s^2) of a vehicle that learns
-        (default the scenario's ``[limits]``; needed).
+    options
+        :class:`VehicleOptions`; keyword arguments of the same names override it.
     recorder
-        Where the flight is recorded (:class:`pmol.live.recorder.RecordWriter`), or None.
-    slack
-        Lockstep: samples a source may run ahead beyond its lead.
+        Where the flight is recorded (:class:`pmol.live._recorder.RecordWriter`), or None.
     """
 
     def __init__(
@@ -155,32 +194,33 @@ class VehicleNode:
         io: VehicleIO,
         *,
         fleet: str = "pmol",
-        pacing: str = "paced",
-        epoch: float | None = None,
-        wait: float | None = None,
-        stall: float = 5.0,
-        max_speed: float | None = None,
-        max_accel: float | None = None,
+        options: VehicleOptions | None = None,
         recorder=None,
-        slack: int = 2,
+        **overrides,
     ) -> None:
         check_live_scenario(sc)
         check_name("fleet", fleet)
-        if pacing not in PACINGS:
-            raise InputError("pacing", f"one of {list(PACINGS)}", pacing)
-        if pacing == "paced" and epoch is None:
-            raise InputError("epoch", "the start time of a paced flight", None)
+        if options is None:
+            known = set(VehicleOptions.__dataclass_fields__)
+            bad = sorted(set(overrides) - known)
+            if bad:
+                raise InputError("VehicleNode", f"options among {sorted(known)}", bad)
+            options = VehicleOptions(**overrides)
+        elif overrides:
+            options = replace(options, **overrides)
+        self.options = opts = options
         self.sc = sc
         self.name = name
         self.fleet = fleet
         self.keys = keys
         self.io = io
-        self.pacing = pacing
-        self.epoch = epoch
+        self.pacing = opts.pacing
+        self.epoch = opts.epoch
         self.dt = sc.dt
-        self.wait = sc.dt / 2 if wait is None else float(wait)
-        self.stall = float(stall)
-        self.slack = int(slack)
+        self.wait = sc.dt / 2 if opts.wait is None else float(opts.wait)
+        self.stall = float(opts.stall)
+        self.slack = int(opts.slack)
+        self.fallback = opts.fallback
         self.ref, self.scale, self.start, self.lead = vehicle_route(sc, name)
         self.length = self.ref.shape[0]
         if name == TARGET:
@@ -192,8 +232,8 @@ class VehicleNode:
         self.governor: TimedGovernor | None = None
         self.limits = {"max_shift": self.max_shift}
         if self.learns:
-            vmax = sc.limits.max_speed if max_speed is None else max_speed
-            amax = sc.limits.max_accel if max_accel is None else max_accel
+            vmax = sc.limits.max_speed if opts.max_speed is None else opts.max_speed
+            amax = sc.limits.max_accel if opts.max_accel is None else opts.max_accel
             if vmax is None or amax is None:
                 raise InputError(
                     "limits",
@@ -205,11 +245,18 @@ class VehicleNode:
                 sc.dt, self.max_shift, vmax, amax, self.start, route=self.ref
             )
             self.limits.update(max_speed=float(vmax), max_accel=float(amax))
+        self.prior = opts.prior
+        if self.prior is not None and self.prior.shift.shape != self.ref.shape:
+            raise InputError(
+                "prior", f"a shift for the {self.length} samples of {name}'s route",
+                self.prior.shift.shape,
+            )  # fmt: skip
         self.drops = Drops(name)
         self.gate = Gate(fleet, keys, live_names(sc), self.drops)
         self.sender = Sender(fleet, name, keys)
         self.recorder = recorder
         self.matched: Callable[[str], bool] = lambda key: True
+        self.boot = time.time()  # in the status: a learner sees a restart as a new boot
         # The whole flight's buffers, written through now (np.full, not np.empty or
         # np.zeros, whose pages the OS commits only as the flight fills them): a flight
         # that would not fit in memory fails here, before take-off, not in the air.
@@ -230,7 +277,14 @@ class VehicleNode:
             "resent": 0,
             "requests": 0,
             "position_missing": 0,
+            "held": 0,
+            "decayed": 0,
+            "zeroed": 0,
+            "recoveries": 0,
+            "longest_gap_samples": 0,
         }
+        self._missing = 0  # samples flown since the last shift came
+        self._held_shift = np.zeros(3)  # the last safe (flown) live shift
         self.fly_time = Histogram()
         self.started = False
         # monotonic time each sample was published (NaN: not yet or never)
@@ -383,13 +437,11 @@ class VehicleNode:
         pos = np.asarray(self.io.position(), dtype=float)
         ref = self.ref[i]
         if self.learns:
-            desired = self._shifts[i] if self._has[i] else None
+            desired = self._desired(i)
             shift = self.governor.step(ref, desired)
-            if desired is None:
-                self.counts["flown_without_shift"] += 1
-            else:
-                self.counts["shifts_applied"] += 1
-            self._ramping = desired is None
+            live = shift if self.prior is None else shift - self.prior.shift[i]
+            if self._has[i]:
+                self._held_shift = live  # the last safe shift: what was flown
         else:
             shift = np.zeros(3)
         setpoint = ref + shift
@@ -413,6 +465,36 @@ class VehicleNode:
         self.max_abs_shift = max(self.max_abs_shift, float(np.max(np.abs(shift))))
         self.i += 1
         self.fly_time.add(time.perf_counter() - tic)
+
+    def _desired(self, i: int) -> NDArray[np.float64]:
+        """The shift asked of the governor at sample ``i``: the learner's, else the fallback."""
+        prior = None if self.prior is None else self.prior.shift[i]
+        if self._has[i]:
+            self.counts["shifts_applied"] += 1
+            if self._missing:
+                self.counts["recoveries"] += 1
+                log.warning(
+                    "%s: shifts again from sample %d after %d without", self.name, i, self._missing
+                )
+            self._missing = 0
+            self._ramping = False
+            live = self._shifts[i]
+            return live if prior is None else live + prior
+        self.counts["flown_without_shift"] += 1
+        self._missing += 1
+        m = self._missing
+        self.counts["longest_gap_samples"] = max(self.counts["longest_gap_samples"], m)
+        fb = self.fallback
+        phase = fb.phase(m, self.dt)
+        self.counts[{"hold": "held", "decay": "decayed", "zero": "zeroed"}[phase]] += 1
+        if m == 1:
+            log.warning(
+                "%s: no shift for sample %d: holding the last safe shift %.2f s, then to zero "
+                "by %.2f s", self.name, i, fb.hold, fb.zero_after,
+            )  # fmt: skip
+        self._ramping = phase != "hold"
+        live = self._held_shift * fb.factor(m, self.dt)
+        return live if prior is None else live + prior
 
     def sent(self, packet: Packet, t: float) -> None:
         """The runtime published ``packet`` at monotonic time ``t`` (for latencies)."""
@@ -449,6 +531,14 @@ class VehicleNode:
             if compact
             else self.drops.as_dict(),
             "fly_time_us": self.fly_time.summary(),
+            "fallback": {
+                "hold_s": self.fallback.hold,
+                "decay_s": self.fallback.decay,
+                "zero_after_s": self.fallback.zero_after,
+                "missing_now": self._missing,
+            },
+            "prior": None if self.prior is None else self.prior.describe(),
+            "boot": self.boot,
             "done": self.done,
         }
         if self.governor is not None:

@@ -2,7 +2,7 @@
 
 Every message is a msgpack map published on a Zenoh key expression
 ``pmol/<fleet>/<vehicle>/<kind>``; its HMAC-SHA256 tag (the raw 32 bytes) travels in
-the Zenoh attachment (:mod:`pmol.live.auth`). The README documents the contract for
+the Zenoh attachment (:mod:`pmol.live._auth`). The README documents the contract for
 clients in other languages; this module is its reference implementation.
 
 Kinds and fields (``v`` = 1, ``fleet``, ``vehicle``, ``seq`` in every message)
@@ -50,6 +50,8 @@ __all__ = [
     "parse_key",
     "encode",
     "decode",
+    "decode_sample",
+    "encode_shift",
     "check_name",
 ]
 
@@ -200,6 +202,14 @@ def encode(msg: Message, fleet: str) -> bytes:
     return data
 
 
+def encode_shift(fleet: str, vehicle: str, seq: int, i: int, t: float, shift, setpoint) -> bytes:
+    """The payload of a :class:`Shift` (the bytes of :func:`encode`), from plain numbers."""
+    m = {"v": VERSION, "fleet": fleet, "vehicle": vehicle, "seq": seq, "i": i, "t": t}
+    m["shift"] = shift
+    m["setpoint"] = setpoint
+    return (_PACKB or _packer())(m, use_bin_type=True)
+
+
 def _list(v) -> list[float]:
     return [float(v[0]), float(v[1]), float(v[2])]
 
@@ -227,7 +237,7 @@ _isfinite = math.isfinite
 
 def _vec(m: Mapping, name: str) -> Vec3:
     x = m.get(name)
-    if type(x) is not list or len(x) != 3:
+    if type(x) is not tuple or len(x) != 3:
         raise WireError("malformed", f"{name!r} is not a list of 3 numbers")
     a, b, c = x
     if type(a) not in _NUMBER or type(b) not in _NUMBER or type(c) not in _NUMBER:
@@ -236,6 +246,47 @@ def _vec(m: Mapping, name: str) -> Vec3:
     if not (_isfinite(a) and _isfinite(b) and _isfinite(c)):
         raise WireError("nonfinite", f"{name!r} holds {[a, b, c]}")
     return (a, b, c)
+
+
+def _map(payload: bytes, fleet: str, vehicle: str) -> dict:
+    """The checked msgpack map of a payload (size, map, version, fleet, vehicle)."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise WireError("oversized", f"{len(payload)} bytes > {MAX_MESSAGE_BYTES}")
+    unpackb = _UNPACKB or _unpacker()
+    try:
+        # arrays as tuples: half the time of lists, and immutable
+        m = unpackb(payload, raw=False, strict_map_key=True, use_list=False)
+    except Exception as exc:  # msgpack raises several unrelated types on bad input
+        raise WireError("malformed", f"not msgpack ({type(exc).__name__})") from None
+    if type(m) is not dict:
+        raise WireError("malformed", "not a map")
+    if m.get("v") != VERSION:
+        raise WireError("version", f"v = {m.get('v')!r}, this node speaks {VERSION}")
+    if m.get("fleet") != fleet:
+        raise WireError("wrong_fleet", f"fleet {m.get('fleet')!r} on a key of fleet {fleet!r}")
+    if m.get("vehicle") != vehicle:
+        raise WireError(
+            "wrong_vehicle", f"vehicle {m.get('vehicle')!r} on a key of vehicle {vehicle!r}"
+        )
+    return m
+
+
+SampleFields = tuple[int, int, float, Vec3, Vec3, Vec3, bool]
+
+
+def decode_sample(payload: bytes, fleet: str, vehicle: str) -> SampleFields:
+    """``(seq, i, t, ref, pos, shift, resent)`` of a ``sample`` payload, checked as
+    :func:`decode` checks it (the learner's path for every source sample: no object)."""
+    m = _map(payload, fleet, vehicle)
+    seq, i = m.get("seq"), m.get("i")
+    if type(seq) is not int or not 0 <= seq <= _MAX_UINT64:
+        raise WireError("malformed", "'seq' is not an unsigned integer")
+    if type(i) is not int or not 0 <= i <= _MAX_UINT64:
+        raise WireError("malformed", "'i' is not an unsigned integer")
+    resent = m.get("resent", False)
+    if type(resent) is not bool:
+        raise WireError("malformed", "'resent' is not a boolean")
+    return (seq, i, _float(m, "t"), _vec(m, "ref"), _vec(m, "pos"), _vec(m, "shift"), resent)
 
 
 def decode(kind: str, payload: bytes, fleet: str, vehicle: str) -> Message:
@@ -247,38 +298,10 @@ def decode(kind: str, payload: bytes, fleet: str, vehicle: str) -> Message:
         With ``reason`` one of ``oversized``, ``malformed``, ``version``,
         ``wrong_fleet``, ``wrong_vehicle``, ``nonfinite``.
     """
-    if len(payload) > MAX_MESSAGE_BYTES:
-        raise WireError("oversized", f"{len(payload)} bytes > {MAX_MESSAGE_BYTES}")
-    unpackb = _UNPACKB or _unpacker()
-    try:
-        m = unpackb(payload, raw=False, strict_map_key=True, use_list=True)
-    except Exception as exc:  # msgpack raises several unrelated types on bad input
-        raise WireError("malformed", f"not msgpack ({type(exc).__name__})") from None
-    if not isinstance(m, dict):
-        raise WireError("malformed", "not a map")
-    if m.get("v") != VERSION:
-        raise WireError("version", f"v = {m.get('v')!r}, this node speaks {VERSION}")
-    if m.get("fleet") != fleet:
-        raise WireError("wrong_fleet", f"fleet {m.get('fleet')!r} on a key of fleet {fleet!r}")
-    if m.get("vehicle") != vehicle:
-        raise WireError(
-            "wrong_vehicle", f"vehicle {m.get('vehicle')!r} on a key of vehicle {vehicle!r}"
-        )
-    seq = _int(m, "seq")
     if kind == "sample":
-        resent = m.get("resent", False)
-        if not isinstance(resent, bool):
-            raise WireError("malformed", "'resent' is not a boolean")
-        return Sample(
-            vehicle,
-            seq,
-            _int(m, "i"),
-            _float(m, "t"),
-            _vec(m, "ref"),
-            _vec(m, "pos"),
-            _vec(m, "shift"),
-            resent,
-        )
+        return Sample(vehicle, *decode_sample(payload, fleet, vehicle))
+    m = _map(payload, fleet, vehicle)
+    seq = _int(m, "seq")
     if kind == "shift":
         return Shift(
             vehicle, seq, _int(m, "i"), _float(m, "t"), _vec(m, "shift"), _vec(m, "setpoint")

@@ -3,7 +3,7 @@
 ENU (pmol) and NED (MAVLink) meet here and nowhere else: ``ned = (y, x, -z)`` of
 ``enu = (x, y, z)`` (:func:`enu_to_ned`, its own inverse).
 
-What it does, as :class:`~pmol.live.vehicle.VehicleIO`:
+What it does, as :class:`~pmol.live._vehicle.VehicleIO`:
 
 * waits for the autopilot's heartbeat (PX4 or ArduPilot), and for it to be armed:
   pmol never arms, takes off or lands a vehicle;

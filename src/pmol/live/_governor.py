@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
 from pmol.limits.governor import SetpointGovernor
-from pmol.live.stats import Histogram
+from pmol.live._stats import Histogram
 
 __all__ = ["Governor", "TimedGovernor", "make_governor", "governor_kind"]
 

@@ -25,7 +25,7 @@ from typing import Any
 
 from numpy.typing import ArrayLike, NDArray
 
-from pmol.live.mavlink import (
+from pmol.live._mavlink import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_DO_SET_MODE,
     MAV_FRAME_LOCAL_NED,

@@ -3,13 +3,13 @@
 Every received message passes these checks (:class:`Gate`), in this order:
 
 1. the key is a pmol key of this fleet and a known vehicle (``unknown_vehicle``);
-2. at most :data:`~pmol.live.wire.MAX_MESSAGE_BYTES` (``oversized``);
+2. at most :data:`~pmol.live._wire.MAX_MESSAGE_BYTES` (``oversized``);
 3. the HMAC tag of the expected signer (``bad_tag``; ``unsigned`` when absent): a
    vehicle signs its samples and status, the learner signs shifts and requests;
-4. the payload decodes and matches its key (:func:`pmol.live.wire.decode`:
+4. the payload decodes and matches its key (:func:`pmol.live._wire.decode`:
    ``malformed``, ``version``, ``wrong_fleet``, ``wrong_vehicle``, ``nonfinite``);
 5. the sequence number is new (``replay``, ``stale_seq``:
-   :class:`pmol.live.auth.ReplayWindow`).
+   :class:`pmol.live._auth.ReplayWindow`).
 
 Refused messages are counted by reason and by sender (:class:`Drops`) and logged
 (the first few of each kind, then every thousandth); nodes add their own reasons
@@ -23,8 +23,8 @@ from collections import Counter
 from collections.abc import Iterable
 from typing import NamedTuple
 
-from pmol.live.auth import KeyRing, ReplayWindow, SeqCounter
-from pmol.live.wire import (
+from pmol.live._auth import KeyRing, ReplayWindow, SeqCounter
+from pmol.live._wire import (
     LEARNER,
     MAX_MESSAGE_BYTES,
     Message,
@@ -53,6 +53,7 @@ class Packet(NamedTuple):
     kind: str
     i: int | None = None
     resent: bool = False
+    born: int = 0  # perf_counter_ns when the message that made it was taken in (0: unknown)
 
 
 class Sender:
@@ -159,7 +160,7 @@ class Gate:
     drops
         Where refusals are counted.
     window, max_skew
-        Of each sender's :class:`~pmol.live.auth.ReplayWindow` (s).
+        Of each sender's :class:`~pmol.live._auth.ReplayWindow` (s).
     """
 
     def __init__(
@@ -181,6 +182,13 @@ class Gate:
         self._replay: dict[str, ReplayWindow] = {}
         self._keys: dict[str, tuple[str, str, str]] = {}  # key -> (vehicle, kind, signer)
         self.admitted = 0
+
+    def replay_window(self, signer: str) -> ReplayWindow:
+        """The replay window of ``signer`` (shared by every path that admits its messages)."""
+        rw = self._replay.get(signer)
+        if rw is None:
+            rw = self._replay[signer] = ReplayWindow(self._window, self._max_skew)
+        return rw
 
     def admit(self, key: str, payload: bytes, attachment: bytes | None) -> Message | None:
         """The decoded message, or None (counted) when any check fails."""
@@ -211,10 +219,7 @@ class Gate:
         except WireError as exc:
             self.drops.count(exc.reason, signer, str(exc))
             return None
-        rw = self._replay.get(signer)
-        if rw is None:
-            rw = self._replay[signer] = ReplayWindow(self._window, self._max_skew)
-        why = rw.check(msg.seq)
+        why = self.replay_window(signer).check(msg.seq)
         if why is not None:
             self.drops.count(why, signer, f"seq {msg.seq}")
             return None

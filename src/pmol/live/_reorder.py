@@ -5,7 +5,7 @@ arrives ahead of a missing one waits in the window (at most ``size`` of them); o
 that arrives too far ahead (``overflow``), twice (``duplicate``) or beyond the
 route's end (``beyond_end``) is refused. Nothing is ever invented for a missing
 sample: the window waits for it (the learner asks the vehicle to send it again,
-:mod:`pmol.live.learner`) and reports the gap (:meth:`ReorderWindow.missing`).
+:mod:`pmol.live._learner`) and reports the gap (:meth:`ReorderWindow.missing`).
 """
 
 from __future__ import annotations
@@ -63,6 +63,17 @@ class ReorderWindow:
             return "overflow"
         self._waiting[i] = item
         return None
+
+    def in_order(self, i: int) -> bool:
+        """Whether sample ``i`` is the next one and nothing waits (:meth:`take` it at once)."""
+        return i == self.next and not self._waiting and i < self.length
+
+    def take(self, i: int) -> None:
+        """Release sample ``i`` at once (it must be :meth:`in_order`): what
+        ``offer(i, item)`` then ``release()`` would do, without holding it."""
+        self.next = i + 1
+        if i > self.highest:
+            self.highest = i
 
     def release(self) -> list[tuple[int, Any]]:
         """The samples now in order, ``[(i, item), ...]`` (removed from the window)."""

@@ -7,7 +7,7 @@
 3. the vehicles' records (``<name>.csv``), statuses and timings are read back and the
    flight is summed up in the table of ``pmol demo`` (the target's row without
    learning is the simulator's flight with no shift), plus the difference to the batch
-   run and the end-to-end latency (:mod:`pmol.live.latency`).
+   run and the end-to-end latency (:mod:`pmol.live._latency`).
 
 A vehicle that learns needs speed and acceleration limits: the scenario's, else 1.25
 times what the batch run's commanded setpoint reaches (printed). In real time a
@@ -32,10 +32,10 @@ import numpy as np
 from pmol.errors import PmolError
 from pmol.io.records import read_record
 from pmol.limits.constraints import setpoint_quantities
-from pmol.live.auth import write_keys
-from pmol.live.latency import end_to_end, summarize
-from pmol.live.learner import check_live_scenario, live_names
-from pmol.live.wire import TARGET
+from pmol.live._auth import write_keys
+from pmol.live._latency import end_to_end, summarize
+from pmol.live._learner import check_live_scenario, live_names
+from pmol.live._wire import TARGET
 from pmol.scenario.design import learners, source_name
 from pmol.scenario.result import Flight, RunResult
 from pmol.scenario.runner import run_scenario

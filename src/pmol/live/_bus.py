@@ -1,9 +1,9 @@
 """An in-process link on a virtual clock: nodes, messages and faults as discrete events.
 
 :class:`VirtualBus` carries the same packets between the same node objects as
-:class:`pmol.live.transport.ZenohTransport` does between processes, but in one thread
+:class:`pmol.live._transport.ZenohTransport` does between processes, but in one thread
 and on a virtual clock: every message takes ``latency`` seconds (plus what a
-:class:`~pmol.live.faults.FaultPlan` adds), nodes wake when they ask to
+:class:`~pmol.live._faults.FaultPlan` adds), nodes wake when they ask to
 (``next_wakeup``). Runs are deterministic and faster than real time, which is what
 fault tests and long benchmarks need; the Zenoh tests check the real link.
 """
@@ -15,8 +15,8 @@ import itertools
 from collections import defaultdict
 from typing import Any
 
-from pmol.live.faults import FaultPlan
-from pmol.live.link import Packet
+from pmol.live._faults import FaultPlan
+from pmol.live._link import Packet
 
 __all__ = ["VirtualBus"]
 

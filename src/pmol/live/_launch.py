@@ -2,7 +2,7 @@
 
 :func:`run_learner` and :func:`run_vehicle` are what ``pmol node learner`` and
 ``pmol node vehicle`` call; they open the Zenoh session, run the node until it is done
-(:func:`pmol.live.runtime.run_node`), write its files and close everything. Files in
+(:func:`pmol.live._runtime.run_node`), write its files and close everything. Files in
 ``out``: ``<name>.csv`` (a vehicle's flight record, written as it flies),
 ``<name>_status.json`` (the node's counters, rewritten every second and at the end)
 and, with ``timing``, ``<name>_timing.json`` (monotonic clock of every sample sent
@@ -25,18 +25,18 @@ import numpy as np
 
 from pmol.errors import InputError
 from pmol.io.atomic import atomic_write_text
-from pmol.live.auth import KeyRing, development_keys, load_keys
-from pmol.live.learner import LearnerNode, check_live_scenario, live_names
-from pmol.live.recorder import RecordWriter
-from pmol.live.runtime import run_node
-from pmol.live.transport import (
+from pmol.live._auth import KeyRing, development_keys, load_keys
+from pmol.live._learner import LearnerNode, check_live_scenario, live_names
+from pmol.live._recorder import RecordWriter
+from pmol.live._runtime import run_learner_node, run_node
+from pmol.live._transport import (
     DEFAULT_ENDPOINT,
     ZenohTransport,
     load_config,
     loopback_config,
 )
-from pmol.live.vehicle import SimIO, VehicleNode, vehicle_route
-from pmol.live.wire import TARGET, check_name
+from pmol.live._vehicle import SimIO, VehicleNode, vehicle_route
+from pmol.live._wire import TARGET, check_name
 from pmol.scenario.design import simulator_of, source_name
 from pmol.scenario.spec import Scenario
 from pmol.sim.backends import LinearSimulator, RotorPySimulator
@@ -198,7 +198,7 @@ def run_learner(
     transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=True), congestion="block")
     _prompt_switching()
     try:
-        run_node(
+        run_learner_node(
             node,
             transport,
             stop=stop,
@@ -274,7 +274,7 @@ def run_vehicle(
     # every vehicle draws its own noise (the batch run draws all flights from one stream)
     rng = np.random.default_rng([sc.truth.seed, 0 if index is None else index + 1])
     if mavlink is not None:
-        from pmol.live.mavlink import MavlinkIO
+        from pmol.live._mavlink import MavlinkIO
 
         io = MavlinkIO(mavlink, sc.dt, ref, **(mavlink_options or {}))
     else:

@@ -1,8 +1,8 @@
 """A scenario's whole live fleet in one process: the learner and every vehicle on a
-:class:`~pmol.live.bus.VirtualBus` (a virtual clock), for tests, benchmarks and trials.
+:class:`~pmol.live._bus.VirtualBus` (a virtual clock), for tests, benchmarks and trials.
 
 The nodes are the very objects the command line runs on Zenoh
-(:class:`~pmol.live.learner.LearnerNode`, :class:`~pmol.live.vehicle.VehicleNode`,
+(:class:`~pmol.live._learner.LearnerNode`, :class:`~pmol.live._vehicle.VehicleNode`,
 flying stepping simulators); only the link differs.
 """
 
@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pmol.live.auth import KeyRing, development_keys
-from pmol.live.bus import VirtualBus
-from pmol.live.faults import FaultPlan
-from pmol.live.learner import LearnerNode, live_names
-from pmol.live.vehicle import SimIO, VehicleNode
-from pmol.live.wire import TARGET
+from pmol.live._auth import KeyRing, development_keys
+from pmol.live._bus import VirtualBus
+from pmol.live._faults import FaultPlan
+from pmol.live._learner import LearnerNode, live_names
+from pmol.live._vehicle import SimIO, VehicleNode
+from pmol.live._wire import TARGET
 from pmol.scenario.design import simulator_of, source_name
 from pmol.scenario.spec import Scenario
 from pmol.sim.stepping import stepper_for

@@ -1,0 +1,922 @@
+"""The learner node: the sources' samples in, every learning vehicle's shift out.
+
+It designs the same filters as the batch runner (:mod:`pmol.scenario.design`) and
+runs them sample by sample (:mod:`pmol.transfer.streaming`): for each learner (the
+target, and every relay source that ``learns_from`` others) the shift for its sample
+``i`` is published as soon as the samples of its sources it needs are in (the
+preview their leads give). With nothing lost the shifts equal the batch run's.
+
+The path of a source sample (timed per stage, :class:`~pmol.live._stats.StageTimes`)
+is short and allocates little: the key selects the source (its HMAC key's pad states,
+its replay window and reorder window found in one dictionary look-up), the tag is
+verified and the payload decoded into plain numbers once, and the sample is written
+into its learners' rounds; the sample that completes a round steps every source of it
+in one call (:class:`~pmol.transfer.streaming.StreamingLearner`, batched), and the
+shift it makes is guarded, encoded and signed once, then published at once.
+
+Faults (each counted in :meth:`LearnerNode.status`)
+
+* refused messages (the checks of :class:`pmol.live._link.Gate`), plus ``absurd`` (a
+  position farther than ``max_error`` from its route, a shift beyond it) and
+  ``mismatch`` (a route sample that is not the scenario's);
+* lost, late, duplicated and reordered samples: each source's samples pass a
+  :class:`~pmol.live._reorder.ReorderWindow`; a gap is never filled with invented data:
+  after ``gap_wait`` the learner asks the vehicle to send the missing samples again
+  (``request`` messages, repeated every ``retry``), and the learner whose term needs
+  them waits, publishing nothing (the vehicles then hold and decay their last shift);
+* a source that stops (nothing for ``watchdog`` s: ``stops``, asked again) or comes
+  back (``resumes``), or restarts (its status carries another ``boot``: ``restarts``);
+* a restart of the learner: a new one asks every source for its flight from sample 0,
+  runs through it and catches up (the vehicles drop the stale shifts).
+
+Load. A node that cannot keep up says so and sheds load by a stated rule
+(:class:`ShedPolicy`): when its inbox has not been empty for ``patience`` s, it
+measures what it handled in that time against what arrives (``n / dt`` samples a
+second from ``n`` sources), keeps as many sources as it can handle with a margin and
+stops learning from the others: the lowest-weighted first (the last in the
+scenario's order among equals), for every learner that uses them, whose remaining
+weights are renormalized (the shift is then the other sources' law, no longer the
+batch's). Their messages are then skipped at the key (counted per source), the
+backlog drains, and the shed sources, the time and the reason are in the status.
+Nothing is queued without bound and no shift is dropped unsaid.
+
+Partitions. ``LearnerOptions.learners`` names the learners (vehicles) one node
+serves: a fleet larger than a node splits across several learner nodes, each
+subscribed to the samples of its learners' sources only (:func:`split_learners`),
+with the same keys and messages: Zenoh routes them wherever the nodes run.
+
+A vehicle's shifts are sent once the learner has heard from it (any message: its
+status at start, a sample), so that none is lost before it subscribed; until then the
+last ``window`` of them are held.
+
+The node is transport-free: :meth:`on_message` and :meth:`tick` take the time, and
+:meth:`take_outbox` returns the packets to publish (:mod:`pmol.live._runtime`,
+:mod:`pmol.live._bus`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from pmol.errors import InputError
+from pmol.live._auth import KeyRing, ReplayWindow
+from pmol.live._guard import BoundGuard, ShiftGuard
+from pmol.live._link import Drops, Gate, Packet, Sender
+from pmol.live._prior import PriorShift
+from pmol.live._reorder import ReorderWindow
+from pmol.live._stats import StageTimes
+from pmol.live._wire import (
+    LEARNER,
+    MAX_MESSAGE_BYTES,
+    TARGET,
+    Sample,
+    Status,
+    WireError,
+    check_name,
+    decode_sample,
+    encode_shift,
+    key_expr,
+)
+from pmol.scenario.design import LearnerSpec, learners, source_name
+from pmol.scenario.spec import Scenario
+from pmol.transfer.robust import RobustChoice, explicit_filter
+from pmol.transfer.streaming import LiveSource, StreamingLearner
+
+__all__ = [
+    "LearnerNode",
+    "LearnerOptions",
+    "ShedPolicy",
+    "live_names",
+    "learner_names",
+    "split_learners",
+    "check_live_scenario",
+    "robust_choices",
+    "DEFAULT_MAX_ERROR",
+]
+
+log = logging.getLogger("pmol.live")
+
+#: Default largest plausible distance (m) between a sample's position and its route.
+DEFAULT_MAX_ERROR = 20.0
+
+_RECEIVE, _VERIFY, _DECODE, _LEARN, _GUARD, _ENCODE, _SIGN, _PUBLISH, _ROUND = range(9)
+_ns = time.perf_counter_ns
+
+
+def check_live_scenario(sc: Scenario) -> None:
+    """Refuse what cannot be flown live: recorded sources and ``"auto"`` weights."""
+    for spec in sc.sources:
+        if spec.lead is None:
+            raise InputError(
+                f"sources[{spec.index}].lead",
+                'a lead in samples for a live flight (a "all" source is a recorded flight: '
+                "use pmol learn)",
+                "all",
+            )
+        if spec.weight is None:
+            raise InputError(
+                f"sources[{spec.index}].weight",
+                'a fixed weight for a live flight ("auto" needs the whole flights)',
+                "auto",
+            )
+    if sc.iterations.trials:
+        raise InputError(
+            "iterations.trials", "0 for a live flight (trials are batch)", sc.iterations.trials
+        )
+    for k in range(len(sc.sources)):
+        name = source_name(sc, k)
+        check_name(f"sources[{k}].name", name)
+        if name in (TARGET, LEARNER):
+            raise InputError(
+                f"sources[{k}].name", f"a name other than {TARGET!r} and {LEARNER!r}", name
+            )
+
+
+def robust_choices(sc: Scenario) -> dict[str, RobustChoice]:
+    """Each learner's robust filter: the scenario's, or with ``"auto"`` the batch run's.
+
+    ``"auto"`` chooses the filter from whole flights (:mod:`pmol.transfer.robust`): live,
+    the learner takes the choice ``pmol run`` makes on the scenario's own simulation
+    (its truth and noise), before the flight.
+    """
+    if sc.learning.robust_filter != "auto":
+        choice = explicit_filter(sc.learning.robust_filter, sc.learning.cutoff_hz, sc.dt)
+        return {spec.name: choice for spec in learners(sc)}
+    from pmol.scenario.runner import run_scenario
+
+    batch = run_scenario(sc, guard="warn")
+    return {
+        spec.name: batch.robust["target" if spec.source is None else f"source{spec.source}"]
+        for spec in learners(sc)
+    }
+
+
+def live_names(sc: Scenario) -> list[str]:
+    """Every node of a live flight: the learner, the target and the sources."""
+    return [LEARNER, TARGET] + [source_name(sc, k) for k in range(len(sc.sources))]
+
+
+def learner_names(sc: Scenario) -> list[str]:
+    """The vehicles that learn (their names on the wire): the relays, then the target."""
+    return [TARGET if spec.source is None else spec.name for spec in learners(sc)]
+
+
+def split_learners(sc: Scenario, nodes: int) -> list[tuple[str, ...]]:
+    """The scenario's learners over ``nodes`` learner nodes, balanced by their sources.
+
+    Greedy: the learner with the most sources first, each to the node with the fewest
+    sources so far (ties: the lower node). Deterministic: every node computes the same.
+    """
+    if isinstance(nodes, bool) or not isinstance(nodes, int) or nodes < 1:
+        raise InputError("nodes", "a whole number of learner nodes >= 1", nodes)
+    specs = learners(sc)
+    names = learner_names(sc)
+    load = [0] * nodes
+    parts: list[list[str]] = [[] for _ in range(nodes)]
+    order = sorted(range(len(specs)), key=lambda j: (-len(specs[j].terms), j))
+    for j in order:
+        k = min(range(nodes), key=lambda n: (load[n], n))
+        parts[k].append(names[j])
+        load[k] += len(specs[j].terms)
+    return [tuple(n for n in names if n in p) for p in parts]
+
+
+@dataclass(frozen=True)
+class ShedPolicy:
+    """When a learner node that cannot keep up sheds sources (see the module doc).
+
+    Attributes
+    ----------
+    enabled
+        False: never shed (the backlog then grows: only for tests and benchmarks of it).
+    patience
+        Seconds the inbox may stay non-empty before the node counts as behind.
+    margin
+        Keep the sources whose samples arrive at most this fraction of the rate the
+        node handled while behind.
+    """
+
+    enabled: bool = True
+    patience: float = 0.5
+    margin: float = 0.85
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.patience) and self.patience > 0):
+            raise InputError("shed.patience", "a positive number of seconds", self.patience)
+        if not (0 < self.margin <= 1):
+            raise InputError("shed.margin", "a fraction in (0, 1]", self.margin)
+
+
+@dataclass(frozen=True)
+class LearnerOptions:
+    """A learner node's options (the defaults suit a loopback or LAN fleet).
+
+    Attributes
+    ----------
+    window
+        Reorder window per source (samples).
+    gap_wait
+        Seconds a gap may last before the missing samples are asked for (default two
+        samples).
+    retry
+        Seconds between two requests for the same samples (default ten samples, at
+        least 20 ms).
+    watchdog
+        Seconds without a sample after which a source counts as stopped.
+    status_period
+        Seconds between two status messages.
+    max_error
+        Largest plausible distance (m, per axis) of a position from its route.
+    learners
+        The learners (vehicle names: ``target``, relays) this node serves; None: all.
+    shed
+        When the node sheds load (:class:`ShedPolicy`).
+    """
+
+    window: int = 64
+    gap_wait: float | None = None
+    retry: float | None = None
+    watchdog: float = 0.25
+    status_period: float = 1.0
+    max_error: float = DEFAULT_MAX_ERROR
+    learners: tuple[str, ...] | None = None
+    shed: ShedPolicy = field(default_factory=ShedPolicy)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
+            raise InputError("window", "a whole number of samples >= 1", self.window)
+        for name in ("watchdog", "status_period", "max_error"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(name, "a positive number", v)
+        if self.learners is not None:
+            object.__setattr__(self, "learners", tuple(self.learners))
+
+
+class _Source:
+    """One source as the node knows it (slots: the per-sample path reads them often)."""
+
+    __slots__ = (
+        "name", "index", "key", "ref", "ref_list", "window", "consumers", "signer",
+        "replay", "received", "resent", "last_heard", "gap_since", "last_request",
+        "requested_stop", "requests", "silent", "finished", "heard", "shed",
+        "shed_messages", "stops", "resumes", "restarts", "boot", "rewinds", "weight",
+    )  # fmt: skip
+
+    def __init__(self, name: str, index: int, key: str, ref, window: ReorderWindow) -> None:
+        self.name, self.index, self.key = name, index, key
+        self.ref = ref
+        self.ref_list = ref.tolist()
+        self.window = window
+        self.consumers: list[tuple[_Learner, int]] = []  # (learner, term)
+        self.signer = None
+        self.replay: ReplayWindow | None = None
+        self.received = self.resent = self.requests = self.requested_stop = 0
+        self.last_heard: float | None = None
+        self.gap_since: float | None = None
+        self.last_request: float | None = None
+        self.silent = self.finished = self.heard = self.shed = False
+        self.shed_messages = self.stops = self.resumes = self.restarts = self.rewinds = 0
+        self.boot: object = None
+        self.weight = 0.0  # its weight in the learners that use it, summed (shedding order)
+
+
+@dataclass
+class _Learner:
+    spec: LearnerSpec
+    name: str
+    vehicle: str  # its name on the wire
+    key: str  # its shift key
+    ref_list: list
+    streaming: StreamingLearner
+    sources: list[_Source]
+    weights: list[float]  # the designed weights, by term
+    prior: list | None = None
+    held: list[Packet] = field(default_factory=list)
+    published: int = 0
+    dropped_unheard: int = 0
+    withheld: int = 0
+    prior_saturated: int = 0
+    starved: bool = False
+    matched: bool = False
+
+    @property
+    def emitted(self) -> int:
+        return self.streaming.emitted
+
+
+class LearnerNode:
+    """The learner of a scenario's live flight (see the module doc).
+
+    Parameters
+    ----------
+    sc
+        The scenario (the same file as the vehicles').
+    keys
+        Every node's key (:func:`pmol.live._auth.load_keys`).
+    fleet
+        ``<fleet>`` of the key expressions.
+    options
+        :class:`LearnerOptions`; keyword arguments of the same names override it.
+    guard
+        The per-sample guard of every shift (:class:`~pmol.live._guard.ShiftGuard`;
+        default :class:`~pmol.live._guard.BoundGuard` at ``max_shift``).
+    priors
+        ``{learner vehicle: PriorShift}``: added to what the node learns for it
+        (:mod:`pmol.live._prior`).
+    """
+
+    name = LEARNER
+
+    def __init__(
+        self,
+        sc: Scenario,
+        keys: KeyRing,
+        *,
+        fleet: str = "pmol",
+        options: LearnerOptions | None = None,
+        guard: ShiftGuard | None = None,
+        priors: Mapping[str, PriorShift] | None = None,
+        **overrides,
+    ) -> None:
+        check_live_scenario(sc)
+        check_name("fleet", fleet)
+        opts = options or LearnerOptions()
+        if overrides:
+            known = set(LearnerOptions.__dataclass_fields__)
+            bad = sorted(set(overrides) - known)
+            if bad:
+                raise InputError("LearnerNode", f"options among {sorted(known)}", bad)
+            opts = replace(opts, **overrides)
+        self.options = opts
+        self.sc = sc
+        self.fleet = fleet
+        self.keys = keys
+        self.drops = Drops(LEARNER)
+        self.gate = Gate(fleet, keys, live_names(sc), self.drops)
+        self.sender = Sender(fleet, LEARNER, keys)
+        self._signer = keys.signer(LEARNER)
+        self.gap_wait = 2 * sc.dt if opts.gap_wait is None else float(opts.gap_wait)
+        self.retry = max(10 * sc.dt, 0.02) if opts.retry is None else float(opts.retry)
+        self.watchdog = float(opts.watchdog)
+        self.status_period = float(opts.status_period)
+        self.max_error = float(opts.max_error)
+        self.shed_policy = opts.shed
+        self.guard: ShiftGuard = BoundGuard(sc.limits.max_shift) if guard is None else guard
+        self.matched: Callable[[str], bool] = lambda key: True
+        self.times = StageTimes()
+        self._raw = [self.times.raw(k) for k in range(len(self.times.stages))]
+        route = sc.route.sample(sc.dt)
+        self.length = route.samples
+        self.robust = robust_choices(sc)
+        self._build(sc, route, opts, priors or {})
+        self._outbox: list[Packet] = []
+        self._heard: set[str] = set()
+        self.target_flown = 0
+        self.received_ns = 0  # set by the runtime: when it took the current message in
+        self._pub_ns = 0
+        self._next_status: float | None = None
+        self._first_tick: float | None = None
+        self._scan_at = -math.inf
+        self.finished_at: float | None = None
+        self.admitted = 0
+        self.other_partition = 0
+        self._handled = 0  # source samples taken in (for the shedding rule)
+        self._idle_at: float | None = None
+        self._handled_at_idle = 0
+        self._shed_wait_until = -math.inf
+        self.shed_events: list[dict] = []
+
+    # ------------------------------------------------------------------ design
+    def _build(self, sc: Scenario, route, opts: LearnerOptions, priors) -> None:
+        specs = learners(sc)
+        wire = learner_names(sc)
+        serve = set(wire) if opts.learners is None else set(opts.learners)
+        unknown = sorted(serve - set(wire))
+        if unknown or not serve:
+            raise InputError("learners", f"some of the scenario's learners {wire}", unknown or [])
+        bad = sorted(set(priors) - serve)
+        if bad:
+            raise InputError("priors", f"learners this node serves {sorted(serve)}", bad)
+        self._learners: list[_Learner] = []
+        self._sources: dict[str, _Source] = {}
+        by_index: dict[int, _Source] = {}
+
+        def source(index: int) -> _Source:
+            if index not in by_index:
+                spec = sc.sources[index]
+                name = source_name(sc, index)
+                src = _Source(
+                    name,
+                    index,
+                    key_expr(self.fleet, name, "sample"),
+                    route.transformed(spec.scale, spec.start).positions,
+                    ReorderWindow(opts.window, self.length),
+                )
+                src.signer = self.keys.signer(name)
+                src.replay = self.gate.replay_window(name)
+                by_index[index] = self._sources[name] = src
+            return by_index[index]
+
+        for spec, vehicle in zip(specs, wire, strict=True):
+            if vehicle not in serve:
+                continue
+            choice = self.robust[spec.name]
+            streaming = StreamingLearner.design(
+                sc.learning.law,
+                sc.vehicles[spec.vehicle],
+                [LiveSource(t.model, t.scale, t.weight, t.available, t.name) for t in spec.terms],
+                q=choice.q,
+                max_shift=sc.limits.max_shift,
+                inverse=sc.learning.inverse,
+                inverse_weights=sc.learning.inverse_weights,
+                learner_name="target" if spec.source is None else f"source{spec.source}",
+                post=None if choice.post is None else choice.post.system,
+            )
+            if spec.source is None:
+                lref = route.positions
+            else:
+                s = sc.sources[spec.source]
+                lref = route.transformed(s.scale, s.start).positions
+            prior = priors.get(vehicle)
+            L = _Learner(
+                spec,
+                spec.name,
+                vehicle,
+                key_expr(self.fleet, vehicle, "shift"),
+                lref.tolist(),
+                streaming,
+                [],
+                [t.weight for t in spec.terms],
+                prior=None if prior is None else prior.rows(),
+            )
+            for k, t in enumerate(spec.terms):
+                if t.weight == 0:
+                    continue
+                src = source(t.source)
+                src.consumers.append((L, k))
+                src.weight += abs(t.weight)
+                L.sources.append(src)
+            self._learners.append(L)
+        self._by_key = {s.key: s for s in self._sources.values()}
+        # samples of the scenario's other sources (another node's partition): skipped
+        mine = set(self._sources)
+        self._foreign = {
+            key_expr(self.fleet, source_name(sc, k), "sample")
+            for k in range(len(sc.sources))
+            if source_name(sc, k) not in mine
+        }
+        self._priors = {k: v.describe() for k, v in priors.items()}
+
+    # ------------------------------------------------------------------ contract
+    def subscriptions(self) -> list[str]:
+        """Its sources' samples; its learners' samples and every vehicle's status."""
+        keys = [s.key for s in self._sources.values()]
+        own = [L.vehicle for L in self._learners if L.vehicle not in self._sources]
+        keys += [key_expr(self.fleet, v, "sample") for v in own]
+        vehicles = dict.fromkeys([L.vehicle for L in self._learners] + list(self._sources))
+        return keys + [key_expr(self.fleet, n, "status") for n in vehicles]
+
+    def publishes(self) -> list[str]:
+        """The keys this node publishes on (shifts, requests, status)."""
+        keys = [L.key for L in self._learners]
+        keys += [key_expr(self.fleet, name, "request") for name in self._sources]
+        return keys + [key_expr(self.fleet, LEARNER, "status")]
+
+    @property
+    def done(self) -> bool:
+        """Every learner published its whole flight's shift (or has no source left)."""
+        return all(
+            (L.emitted >= self.length or L.starved) and not L.held for L in self._learners
+        )
+
+    def take_outbox(self) -> list[Packet]:
+        """The packets to publish, in order."""
+        out, self._outbox = self._outbox, []
+        return out
+
+    def next_wakeup(self, now: float) -> float | None:
+        """When :meth:`tick` must run next."""
+        t = self._scan_at
+        if self._next_status is not None:
+            t = min(t, self._next_status)
+        if any(L.held for L in self._learners):
+            t = min(t, now + 0.01)
+        if self._idle_at is not None and self.shed_policy.enabled:
+            t = min(t, max(self._idle_at + self.shed_policy.patience, self._shed_wait_until))
+        return None if t == math.inf else t
+
+    def note_idle(self, now: float) -> None:
+        """The runtime found the inbox empty at ``now`` (the node is keeping up)."""
+        self._idle_at = now
+        self._handled_at_idle = self._handled
+
+    def _request_due(self, src: _Source, now: float) -> float | None:
+        """When the next request to ``src`` is due (one expression for tick and wake-up)."""
+        if src.window.ended or src.shed:
+            return None
+        if src.gap_since is not None:
+            due = src.gap_since + self.gap_wait
+            if src.last_request is not None:
+                due = max(due, src.last_request + self.retry)
+            return due
+        # no known gap: ask again when the source has been silent for the watchdog time
+        heard = src.last_heard if src.last_heard is not None else self._started_at(now)
+        if src.last_request is not None:
+            heard = max(heard, src.last_request)
+        return heard + self.watchdog
+
+    def _started_at(self, now: float) -> float:
+        if self._first_tick is None:
+            self._first_tick = now
+        return self._first_tick
+
+    # ------------------------------------------------------------------ inbound
+    def on_message(self, key: str, payload: bytes, attachment: bytes | None, now: float) -> None:
+        """Handle one received message."""
+        src = self._by_key.get(key)
+        if src is not None:
+            self._on_sample(src, payload, attachment, now)
+            return
+        if key in self._foreign:
+            self.other_partition += 1
+            return
+        msg = self.gate.admit(key, payload, attachment)
+        if msg is None:
+            return
+        self.admitted += 1
+        self._heard.add(msg.vehicle)
+        if isinstance(msg, Status):
+            self._on_status(msg, now)
+        elif isinstance(msg, Sample):
+            self.target_flown = max(self.target_flown, msg.i + 1)
+
+    def _on_status(self, msg: Status, now: float) -> None:
+        src = self._sources.get(msg.vehicle)
+        if src is None:
+            return
+        boot = msg.status.get("boot")
+        if boot is not None and src.boot is not None and boot != src.boot:
+            src.restarts += 1
+            log.warning("learner: %s restarted (its boot changed)", src.name)
+        if boot is not None:
+            src.boot = boot
+
+    def _on_sample(self, src: _Source, payload: bytes, attachment, now: float) -> None:
+        t0 = _ns()
+        if src.shed:
+            src.shed_messages += 1
+            return
+        self._handled += 1
+        name = src.name
+        if len(payload) > MAX_MESSAGE_BYTES:
+            self.drops.count("oversized", name, f"{len(payload)} bytes")
+            return
+        if attachment is None:
+            self.drops.count("unsigned", name, src.key)
+            return
+        if not src.signer.verify(payload, attachment):
+            self.drops.count("bad_tag", name, src.key)
+            return
+        t1 = _ns()
+        try:
+            seq, i, _t, ref, pos, shift, resent = decode_sample(payload, self.fleet, name)
+        except WireError as exc:
+            self.drops.count(exc.reason, name, str(exc))
+            return
+        why = src.replay.check(seq)
+        if why is not None:
+            self.drops.count(why, name, f"seq {seq}")
+            return
+        t2 = _ns()
+        raw = self._raw
+        raw[_VERIFY].append(t1 - t0)
+        raw[_DECODE].append(t2 - t1)
+        self.admitted += 1
+        if not src.heard:
+            src.heard = True
+            self._heard.add(name)
+        self._pub_ns = 0
+        self._take(src, i, ref, pos, shift, resent, now)
+        raw[_LEARN].append(_ns() - t2 - self._pub_ns)
+
+    def _take(self, src: _Source, i: int, ref, pos, shift, resent: bool, now: float) -> None:
+        """The learner's checks, the reorder window and the rounds of one admitted sample."""
+        src.last_heard = now
+        if src.silent:
+            src.silent = False
+            src.resumes += 1
+            log.warning("learner: %s is back (sample %d)", src.name, i)
+        # plain float arithmetic on the 3-tuples (numpy costs more than it saves here)
+        r0, r1, r2 = ref
+        p0, p1, p2 = pos
+        if i < self.length:
+            e0, e1, e2 = src.ref_list[i]
+            tol = 1e-9 * max(1.0, abs(e0), abs(e1), abs(e2))
+            if abs(r0 - e0) > tol or abs(r1 - e1) > tol or abs(r2 - e2) > tol:
+                self.drops.count("mismatch", src.name, f"ref of sample {i} is not the route's")
+                return
+        s0, s1, s2 = shift
+        h = (r0 - p0, r1 - p1, r2 - p2)  # route - position: the same doubles as numpy's
+        lim = self.max_error
+        if max(abs(h[0]), abs(h[1]), abs(h[2])) > lim or max(abs(s0), abs(s1), abs(s2)) > lim:
+            self.drops.count("absurd", src.name, f"sample {i} off its route by > {lim} m")
+            return
+        w = src.window
+        if w.in_order(i):  # the usual case: straight through, nothing held
+            w.take(i)
+            src.received += 1
+            src.resent += resent
+            self._learn(src, i, h, shift, now)
+        else:
+            why = w.offer(i, (h, shift))
+            if why is not None:
+                if why == "duplicate" and not resent and i + 2 * w.size < w.next:
+                    src.rewinds += 1  # far behind, not asked for: a vehicle flying again?
+                if why != "duplicate" or not resent:
+                    self.drops.count(why, src.name, f"sample {i}")
+                self._note_gap(src, now)
+                return
+            src.received += 1
+            src.resent += resent
+            for j, (hj, sj) in w.release():
+                self._learn(src, j, hj, sj, now)
+        self._note_gap(src, now)
+        if w.ended and not src.finished:
+            self._finish_source(src, now)
+        # a request answered: ask for the rest at once
+        if src.requested_stop and w.next >= src.requested_stop:
+            src.requested_stop = 0
+            src.last_request = None
+            self._scan_at = now
+
+    def _learn(self, src: _Source, i: int, h, shift, now: float) -> None:
+        for L, k in src.consumers:
+            first = L.streaming.emitted
+            out = L.streaming.push(k, h, shift)
+            if out:
+                self._emit(L, first, out, now)
+
+    def _finish_source(self, src: _Source, now: float) -> None:
+        # its record ended: its terms emit what is left at once (the last sample held)
+        src.finished = True
+        for L, k in src.consumers:
+            first = L.emitted
+            out = L.streaming.finish(k)
+            if all(s.window.ended or s.shed for s in L.sources):
+                out += L.streaming.finish()
+            if out:
+                self._emit(L, first, out, now)
+
+    def _note_gap(self, src: _Source, now: float) -> None:
+        if src.window.has_gap:
+            if src.gap_since is None:
+                src.gap_since = now
+                self._scan_at = min(self._scan_at, now + self.gap_wait)
+        else:
+            src.gap_since = None
+
+    # ------------------------------------------------------------------ outbound
+    def _emit(self, L: _Learner, first: int, shifts: list, now: float) -> None:
+        """Guard, encode and sign the shifts ``first, first + 1, ...`` of ``L``; hold them."""
+        t_in = _ns()
+        raw = self._raw
+        ref = L.ref_list
+        bound = self.sc.limits.max_shift
+        guard = self.guard
+        for n, s in enumerate(shifts):
+            i = first + n
+            if i >= self.length:
+                break
+            t0 = _ns()
+            v = s.tolist()
+            if L.prior is not None:
+                v = [a + b for a, b in zip(v, L.prior[i], strict=True)]
+                if bound is not None and max(map(abs, v)) > bound:
+                    L.prior_saturated += 1
+                    v = [min(max(a, -bound), bound) for a in v]
+            g = guard.check(L.vehicle, i, ref[i], (v[0], v[1], v[2]))
+            t1 = _ns()
+            raw[_GUARD].append(t1 - t0)
+            if g is None:
+                L.withheld += 1
+                continue
+            s0, s1, s2 = g
+            r0, r1, r2 = ref[i]
+            payload = encode_shift(
+                self.fleet, L.vehicle, self.sender.seq(), i, now, [s0, s1, s2],
+                [r0 + s0, r1 + s1, r2 + s2],
+            )  # fmt: skip
+            t2 = _ns()
+            tag = self._signer.tag(payload)
+            t3 = _ns()
+            raw[_ENCODE].append(t2 - t1)
+            raw[_SIGN].append(t3 - t2)
+            L.held.append(Packet(L.key, payload, tag, "shift", i, False, self.received_ns))
+        self._flush_held(L)
+        self._pub_ns += _ns() - t_in
+
+    def _flush_held(self, L: _Learner) -> None:
+        if not L.held:
+            return
+        if not L.matched:
+            L.matched = L.vehicle in self._heard and self.matched(L.key)
+        if not L.matched:
+            # not heard from the vehicle yet (so maybe not subscribed): keep the last
+            # window's worth, drop older ones
+            keep = self.options.window
+            if len(L.held) > keep:
+                L.dropped_unheard += len(L.held) - keep
+                del L.held[: len(L.held) - keep]
+            return
+        self._outbox.extend(L.held)
+        L.published += len(L.held)
+        L.held = []
+
+    # ------------------------------------------------------------------ time
+    def tick(self, now: float) -> None:
+        """Ask for missing samples, watch silent sources, shed load, publish the status."""
+        for L in self._learners:
+            self._flush_held(L)
+        if now >= self._scan_at:
+            self._scan(now)
+        if self._next_status is None:
+            self._next_status = now + self.status_period
+        elif now >= self._next_status:
+            self._next_status = now + self.status_period
+            self._outbox.append(self.sender.status(now, self.status(now, compact=True)))
+        if self.shed_policy.enabled and self._idle_at is not None:
+            self._maybe_shed(now)
+        self.times.check()
+        if self.done and self.finished_at is None:
+            self.finished_at = now
+
+    def _scan(self, now: float) -> None:
+        """Every source: stopped?, requests due; when the next scan is due."""
+        nxt = math.inf
+        for src in self._sources.values():
+            if src.shed:
+                continue
+            if (
+                not src.silent
+                and src.last_heard is not None
+                and now - src.last_heard >= self.watchdog
+                and not src.window.ended
+            ):
+                src.silent = True
+                src.stops += 1
+                log.warning("learner: %s stopped (nothing for %.2f s)", src.name, self.watchdog)
+            due = self._request_due(src, now)
+            if due is None:
+                continue
+            if now >= due:
+                gap = src.window.missing()
+                if gap is None:  # pragma: no cover - a window that has not ended has a gap
+                    continue
+                first, stop = gap
+                self._outbox.append(self.sender.request(src.name, first, stop))
+                src.requests += 1
+                src.last_request = now
+                src.requested_stop = stop
+                due = self._request_due(src, now)
+            if due is not None:
+                nxt = min(nxt, due)
+        self._scan_at = nxt
+
+    # ------------------------------------------------------------------ load
+    def _maybe_shed(self, now: float) -> None:
+        """The shedding rule of the module doc (:class:`ShedPolicy`)."""
+        pol = self.shed_policy
+        busy = now - self._idle_at
+        if busy < pol.patience or now < self._shed_wait_until:
+            return
+        active = [s for s in self._sources.values() if not s.shed and not s.window.ended]
+        handled = self._handled - self._handled_at_idle
+        if not active or handled <= 0:
+            return
+        arriving = len(active) / self.sc.dt  # every source sends a sample per dt
+        capacity = handled / busy
+        keep = int(math.floor(len(active) * pol.margin * min(1.0, capacity / arriving)))
+        keep = min(keep, len(active) - 1)
+        order = sorted(active, key=lambda s: (s.weight, -s.index))  # shed first
+        shed = order[: len(active) - keep]
+        for src in shed:
+            self._shed_source(src, now)
+        event = {
+            "t": now,
+            "sources": [s.name for s in shed],
+            "busy_s": round(busy, 3),
+            "handled_per_s": round(capacity, 1),
+            "arriving_per_s": round(arriving, 1),
+            "kept": keep,
+        }
+        self.shed_events.append(event)
+        log.warning(
+            "learner: behind for %.2f s (handled %.0f samples/s of %.0f arriving): shed %d "
+            "source(s) %s; the shift is now the remaining %d sources' law",
+            busy, capacity, arriving, len(shed), [s.name for s in shed], keep,
+        )  # fmt: skip
+        # give the backlog time to drain before judging again
+        self._shed_wait_until = now + pol.patience
+        self._idle_at = now
+        self._handled_at_idle = self._handled
+
+    def _shed_source(self, src: _Source, now: float) -> None:
+        """Stop learning from ``src``: its terms leave, the others' weights are renormalized."""
+        src.shed = True
+        for L, k in src.consumers:
+            total = sum(L.spec.terms[j].weight for j in range(len(L.weights)))
+            L.weights[k] = 0.0
+            rest = sum(L.weights)
+            if rest != 0:
+                L.weights = [w * total / rest for w in L.weights]
+            first = L.emitted
+            out = L.streaming.drop(k, L.weights)
+            if rest == 0:
+                L.starved = True
+                log.warning("learner: %s has no source left: it gets no more shifts", L.vehicle)
+            if out:
+                self._emit(L, first, out, now)
+
+    # ------------------------------------------------------------------ status
+    def status(self, now: float | None = None, *, compact: bool = False) -> dict:
+        """Counters: drops by reason, per source and per learner, stage times (us), load."""
+        now = time.time() if now is None else now
+        sources = {
+            s.name: {
+                "received": s.received,
+                "resent_received": s.resent,
+                "next": s.window.next,
+                "waiting": s.window.waiting,
+                "requests": s.requests,
+                "silent": s.silent,
+                "stops": s.stops,
+                "resumes": s.resumes,
+                "restarts": s.restarts,
+                "rewinds": s.rewinds,
+                "ended": s.window.ended,
+                "shed": s.shed,
+                "shed_messages": s.shed_messages,
+            }
+            for s in self._sources.values()
+        }
+        stages = self.times.summary()
+        out = {
+            "node": LEARNER,
+            "fleet": self.fleet,
+            "authenticated": self.keys.authenticated,
+            "samples": self.length,
+            "serves": [L.vehicle for L in self._learners],
+            "drops": self.drops.as_dict()
+            if not compact
+            else {"total": self.drops.total, "by_reason": dict(self.drops.by_reason)},
+            "sources": sources,
+            "learners": {
+                L.name: {
+                    "vehicle": L.vehicle,
+                    "emitted": L.emitted,
+                    "published": L.published,
+                    "held": len(L.held),
+                    "dropped_unheard": L.dropped_unheard,
+                    "withheld_by_guard": L.withheld,
+                    "prior_saturated": L.prior_saturated,
+                    "starved": L.starved,
+                    "saturated": L.streaming.saturated_samples,
+                    "batched_groups": [len(g) for g in L.streaming.groups],
+                    "warnings": list(L.streaming.warnings),
+                }
+                for L in self._learners
+            },
+            "stages_us": stages,
+            "learn_time_us": stages["learn"],
+            "shed": {
+                "policy": {
+                    "enabled": self.shed_policy.enabled,
+                    "patience_s": self.shed_policy.patience,
+                    "margin": self.shed_policy.margin,
+                },
+                "events": list(self.shed_events),
+                "sources": [s.name for s in self._sources.values() if s.shed],
+                "messages": sum(s.shed_messages for s in self._sources.values()),
+            },
+            "other_partition_messages": self.other_partition,
+            "priors": self._priors,
+            "robust_filter": {
+                name: {"kind": c.kind, "cutoff_hz": c.cutoff_hz, "half_length": c.q.half}
+                for name, c in self.robust.items()
+            },
+            "target_flown": self.target_flown,
+            "done": self.done,
+        }
+        if compact:
+            out.pop("sources")
+            out.pop("stages_us")
+            for v in out["learners"].values():
+                v.pop("warnings")
+        return out
