@@ -41,6 +41,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="Print ready on stdout once listening (for orchestration)",
     )
+    lp.add_argument(
+        "--stats",
+        action="store_true",
+        help="Print the time of every stage (receive ... publish) at the end",
+    )
+    part = lp.add_mutually_exclusive_group()
+    part.add_argument(
+        "--learners",
+        default=None,
+        metavar="NAMES",
+        help="Serve only these learning vehicles (comma-separated, e.g. target,source3)",
+    )
+    part.add_argument(
+        "--partition",
+        default=None,
+        metavar="I/N",
+        help="Serve share I of N of the learning vehicles (0-based; N nodes split the fleet)",
+    )
+    lp.add_argument(
+        "--prior",
+        action="append",
+        default=None,
+        metavar="NAME=SHIFT.csv",
+        help="Add a shift learned from NAME's previous flight to what is learned for it",
+    )
+    lp.add_argument(
+        "--no-shed", action="store_true", help="Never shed load (a node behind then only queues)"
+    )
     vp = sub.add_parser("vehicle", help="Fly one vehicle of the scenario")
     _common(vp)
     vp.add_argument(
@@ -100,6 +128,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     vp.add_argument("--timing", action="store_true", help="Write <name>_timing.json in --out")
     vp.add_argument(
+        "--prior",
+        default=None,
+        metavar="SHIFT.csv",
+        help="Add the shift learned from this vehicle's previous flight of the route",
+    )
+    vp.add_argument(
+        "--hold",
+        type=nonnegative,
+        default=0.05,
+        help="Seconds the last safe shift is held when no shift comes (then it decays)",
+    )
+    vp.add_argument(
+        "--decay",
+        type=nonnegative,
+        default=0.5,
+        help="Seconds of the linear decay of a held shift to zero",
+    )
+    vp.add_argument(
         "--feedforward",
         choices=["route", "none"],
         default="route",
@@ -135,65 +181,111 @@ def _logging(quiet: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pmol.live._learner import live_names
+    from pmol.live import live_names
     from pmol.scenario.schema import load_scenario
 
     sc = load_scenario(args.scenario)
     if args.role == "keys":
-        from pmol.live._auth import write_keys
+        from pmol.live import write_keys
 
         path = write_keys(args.out, live_names(sc))
         print(f"wrote {path} with keys for {', '.join(live_names(sc))}")
         return 0
     _logging(args.quiet)
     if args.role == "learner":
-        from pmol.live._launch import run_learner
+        return _learner(args, sc)
+    return _vehicle(args, sc)
 
-        st = run_learner(
-            sc,
-            keys=args.keys,
-            zenoh=args.zenoh,
-            endpoint=args.endpoint,
-            fleet=args.fleet,
-            out=args.out,
-            window=args.window,
-            timeout=args.timeout,
-            handshake=args.handshake,
-        )
-        done = "done" if st["done"] else "stopped"
-        print(
-            f"pmol node learner: {done}; "
-            + ", ".join(f"{k}: {v['published']} shifts" for k, v in st["learners"].items())
-            + f"; {st['drops']['total']} messages dropped"
-        )
-        return 0 if st["done"] else 1
-    from pmol.live._launch import run_vehicle
+
+def _link(args):
+    from pmol.live import NodeLink
+
+    return NodeLink(keys=args.keys, zenoh=args.zenoh, endpoint=args.endpoint, fleet=args.fleet)
+
+
+def _served(args, sc) -> tuple[str, ...] | None:
+    from pmol.live import split_learners
+
+    if args.learners is not None:
+        return tuple(n.strip() for n in args.learners.split(",") if n.strip())
+    if args.partition is None:
+        return None
+    try:
+        i, n = (int(x) for x in args.partition.split("/"))
+    except ValueError:
+        raise InputError("--partition", "I/N with whole numbers, e.g. 0/2", args.partition) from None
+    if not 0 <= i < n:
+        raise InputError("--partition", "I/N with 0 <= I < N", args.partition)
+    return split_learners(sc, n)[i]
+
+
+def _priors(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise InputError("--prior", "NAME=SHIFT.csv", item)
+        out[name] = path
+    return out
+
+
+def _learner(args, sc) -> int:
+    from pmol.live import LearnerOptions, NodeRun, ShedPolicy, run_learner
+
+    options = LearnerOptions(
+        window=args.window,
+        learners=_served(args, sc),
+        shed=ShedPolicy(enabled=not args.no_shed),
+    )
+    st = run_learner(
+        sc,
+        link=_link(args),
+        run=NodeRun(
+            out=args.out, timeout=args.timeout, handshake=args.handshake, stats=args.stats
+        ),
+        options=options,
+        priors=_priors(args.prior or []),
+    )
+    done = "done" if st["done"] else "stopped"
+    shed = st["shed"]["sources"]
+    print(
+        f"pmol node learner: {done}; "
+        + ", ".join(f"{v['vehicle']}: {v['published']} shifts" for v in st["learners"].values())
+        + f"; {st['drops']['total']} messages dropped"
+        + (f"; shed {len(shed)} source(s) to keep up: {', '.join(shed)}" if shed else "")
+    )
+    return 0 if st["done"] else 1
+
+
+def _vehicle(args, sc) -> int:
+    from pmol.live import NodeRun, ShiftFallback, VehicleFlight, run_vehicle
 
     if args.fast and args.mavlink is not None:
         raise InputError("--fast", "a simulator (a real vehicle flies in real time)", "--mavlink")
-    st = run_vehicle(
-        sc,
-        args.name,
+    flight = VehicleFlight(
         sim=args.sim,
         mavlink=args.mavlink,
+        mavlink_options={"feedforward": args.feedforward, "yaw_deg": args.yaw_deg},
         fast=args.fast,
         start_at=args.start_at,
-        keys=args.keys,
-        zenoh=args.zenoh,
-        endpoint=args.endpoint,
-        fleet=args.fleet,
-        out=args.out,
         max_speed=args.max_speed,
         max_accel=args.max_accel,
         wait=args.wait,
-        linger=args.linger,
-        timeout=args.timeout,
+        fallback=ShiftFallback(hold=args.hold, decay=args.decay),
+        prior=args.prior,
         timing=args.timing,
-        mavlink_options={"feedforward": args.feedforward, "yaw_deg": args.yaw_deg},
+    )
+    st = run_vehicle(
+        sc,
+        args.name,
+        link=_link(args),
+        run=NodeRun(out=args.out, timeout=args.timeout, linger=args.linger),
+        flight=flight,
     )
     print(
         f"pmol node vehicle {args.name}: flew {st['flown']} of {st['samples']} samples; "
-        f"{st['shifts_applied']} shifts applied, {st['flown_without_shift']} samples without; "
+        f"{st['shifts_applied']} shifts applied, {st['flown_without_shift']} samples without "
+        f"(held {st['held']}, decaying {st['decayed']}, at zero {st['zeroed']}); "
         f"{st['drops']['total']} messages dropped"
     )
     return 0 if st["flown"] == st["samples"] else 1

@@ -25,7 +25,7 @@ from typing import Protocol, runtime_checkable
 
 from pmol.errors import InputError
 
-__all__ = ["ShiftGuard", "BoundGuard", "ShiftFallback", "Vec3"]
+__all__ = ["ShiftGuard", "BoundGuard", "ShiftFallback"]
 
 Vec3 = tuple[float, float, float]
 

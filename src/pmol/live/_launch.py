@@ -18,6 +18,7 @@ import os
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,9 @@ import numpy as np
 from pmol.errors import InputError
 from pmol.io.atomic import atomic_write_text
 from pmol.live._auth import KeyRing, development_keys, load_keys
-from pmol.live._learner import LearnerNode, check_live_scenario, live_names
+from pmol.live._guard import ShiftFallback
+from pmol.live._learner import LearnerNode, LearnerOptions, check_live_scenario, live_names
+from pmol.live._prior import load_prior
 from pmol.live._recorder import RecordWriter
 from pmol.live._runtime import run_learner_node, run_node
 from pmol.live._transport import (
@@ -35,7 +38,7 @@ from pmol.live._transport import (
     load_config,
     loopback_config,
 )
-from pmol.live._vehicle import SimIO, VehicleNode, vehicle_route
+from pmol.live._vehicle import SimIO, VehicleNode, VehicleOptions, vehicle_route
 from pmol.live._wire import TARGET, check_name
 from pmol.scenario.design import simulator_of, source_name
 from pmol.scenario.spec import Scenario
@@ -43,6 +46,9 @@ from pmol.sim.backends import LinearSimulator, RotorPySimulator
 from pmol.sim.stepping import stepper_for
 
 __all__ = [
+    "NodeLink",
+    "NodeRun",
+    "VehicleFlight",
     "node_keys",
     "zenoh_config",
     "run_learner",
@@ -170,46 +176,99 @@ class _StatusWriter:
                     self._cv.notify_all()
 
 
+@dataclass(frozen=True)
+class NodeLink:
+    """How a node reaches the fleet.
+
+    Attributes
+    ----------
+    keys
+        Key file (TOML ``[keys]``); None: public development keys (warned).
+    zenoh
+        Zenoh config file (JSON5); None: a loopback peer on ``endpoint``.
+    endpoint
+        Without ``zenoh``: the learner listens here, vehicles connect here.
+    fleet
+        The ``<fleet>`` of the key expressions.
+    """
+
+    keys: str | os.PathLike | None = None
+    zenoh: str | os.PathLike | None = None
+    endpoint: str = DEFAULT_ENDPOINT
+    fleet: str = "pmol"
+
+
+@dataclass(frozen=True)
+class NodeRun:
+    """How long a node runs and what it writes.
+
+    Attributes
+    ----------
+    out
+        Directory of its files (status, record, timing); None: none.
+    timeout
+        Give up after this many seconds.
+    linger
+        Seconds to keep serving after the node is done (None: the node's default).
+    handshake
+        Print ``ready`` on stdout once connected (orchestration).
+    stats
+        Print the stage times (:class:`~pmol.live._stats.StageTimes`) at the end.
+    """
+
+    out: str | os.PathLike | None = None
+    timeout: float | None = None
+    linger: float | None = None
+    handshake: bool = False
+    stats: bool = False
+
+
 def run_learner(
     sc: Scenario,
     *,
-    keys: str | os.PathLike | None = None,
-    zenoh: str | os.PathLike | None = None,
-    endpoint: str = DEFAULT_ENDPOINT,
-    fleet: str = "pmol",
-    out: str | os.PathLike | None = None,
-    window: int = 64,
-    timeout: float | None = None,
-    linger: float = 0.5,
+    link: NodeLink = NodeLink(),
+    run: NodeRun = NodeRun(),
+    options: LearnerOptions | None = None,
+    priors: dict[str, str | os.PathLike] | None = None,
     stop: threading.Event | None = None,
-    handshake: bool = False,
 ) -> dict:
     """Run the learner of ``sc`` until every shift is out; return its status.
 
-    With ``handshake`` it prints ``ready`` on stdout once it listens.
+    ``priors``: ``{learner vehicle: SHIFT.csv}`` (:mod:`pmol.live._prior`).
     """
-    check_name("--fleet", fleet)
+    check_name("--fleet", link.fleet)
     check_live_scenario(sc)
-    node = LearnerNode(sc, node_keys(sc, keys, fleet), fleet=fleet, window=window)
-    out_dir = None if out is None else Path(out)
+    loaded = {}
+    for name, path in (priors or {}).items():
+        ref, _, _, _ = vehicle_route(sc, name)
+        loaded[name] = load_prior(path, ref, sc.dt)
+    node = LearnerNode(
+        sc, node_keys(sc, link.keys, link.fleet), fleet=link.fleet, options=options, priors=loaded
+    )
+    out_dir = None if run.out is None else Path(run.out)
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
     status = _StatusWriter(None if out_dir is None else out_dir / "learner_status.json")
-    transport = ZenohTransport(zenoh_config(zenoh, endpoint, listen=True), congestion="block")
+    transport = ZenohTransport(
+        zenoh_config(link.zenoh, link.endpoint, listen=True),
+        congestion="block",
+    )
     _prompt_switching()
     try:
         run_learner_node(
             node,
             transport,
             stop=stop,
-            linger=linger,
-            timeout=timeout,
+            linger=0.5 if run.linger is None else run.linger,
+            timeout=run.timeout,
             on_tick=status,
-            ready=lambda n: print("ready", flush=True) if handshake else None,
+            ready=lambda n: print("ready", flush=True) if run.handshake else None,
         )
     finally:
         transport.close()
         status(node, force=True)
+    if run.stats:
+        print(node.times.table(), flush=True)
     return node.status()
 
 
@@ -234,63 +293,70 @@ def make_simulator(sc: Scenario, name: str, kind: str, rng: np.random.Generator 
     return stepper_for(sim, rng)
 
 
+@dataclass(frozen=True)
+class VehicleFlight:
+    """What a vehicle node flies and how (``pmol node vehicle``).
+
+    Attributes
+    ----------
+    sim
+        ``"lti"`` or ``"rotorpy"`` (a stepping simulator), unless ``mavlink``.
+    mavlink
+        A MAVLink URL (an autopilot), with ``mavlink_options`` for
+        :class:`~pmol.live._mavlink.MavlinkIO`.
+    fast
+        A virtual clock (lockstep): as fast as the messages allow (simulators only).
+    start_at
+        The Unix time (s) of the target's sample 0; ``"stdin"``: once connected, print
+        ``ready`` and read it from stdin; None: two seconds from now.
+    max_speed, max_accel, wait, fallback
+        Of :class:`~pmol.live._vehicle.VehicleOptions`.
+    prior
+        ``SHIFT.csv`` learned from its own previous flight (:mod:`pmol.live._prior`).
+    timing
+        Write ``<name>_timing.json`` (every sample sent and shift received).
+    """
+
+    sim: str | None = "lti"
+    mavlink: str | None = None
+    mavlink_options: dict | None = None
+    fast: bool = False
+    start_at: float | str | None = None
+    max_speed: float | None = None
+    max_accel: float | None = None
+    wait: float | None = None
+    fallback: ShiftFallback = ShiftFallback()
+    prior: str | os.PathLike | None = None
+    timing: bool = False
+
+
 def run_vehicle(
     sc: Scenario,
     name: str,
     *,
-    sim: str | None = "lti",
-    mavlink: str | None = None,
-    fast: bool = False,
-    start_at: float | str | None = None,
-    keys: str | os.PathLike | None = None,
-    zenoh: str | os.PathLike | None = None,
-    endpoint: str = DEFAULT_ENDPOINT,
-    fleet: str = "pmol",
-    out: str | os.PathLike | None = None,
-    max_speed: float | None = None,
-    max_accel: float | None = None,
-    wait: float | None = None,
-    linger: float = 1.0,
-    timeout: float | None = None,
-    timing: bool = False,
+    link: NodeLink = NodeLink(),
+    run: NodeRun = NodeRun(),
+    flight: VehicleFlight = VehicleFlight(),
     stop: threading.Event | None = None,
-    mavlink_options: dict | None = None,
 ) -> dict:
-    """Fly vehicle ``name`` of ``sc`` live; return its status.
-
-    ``start_at``: the Unix time (s) of the target's sample 0; ``"stdin"``: once connected
-    to the learner, print ``ready`` on stdout and read that time from a line of stdin
-    (the handshake of ``pmol live demo``); None: two seconds from now.
-    """
+    """Fly vehicle ``name`` of ``sc`` live; return its status (see :class:`VehicleFlight`)."""
+    fleet = link.fleet
     check_name("--fleet", fleet)
     check_live_scenario(sc)
     ref, scale, start, lead = vehicle_route(sc, name)
-    index = (
-        None
-        if name == TARGET
-        else next(k for k in range(len(sc.sources)) if source_name(sc, k) == name)
-    )
-    noise = sc.truth.noise_of(index)
-    # every vehicle draws its own noise (the batch run draws all flights from one stream)
-    rng = np.random.default_rng([sc.truth.seed, 0 if index is None else index + 1])
-    if mavlink is not None:
-        from pmol.live._mavlink import MavlinkIO
-
-        io = MavlinkIO(mavlink, sc.dt, ref, **(mavlink_options or {}))
-    else:
-        io = SimIO(make_simulator(sc, name, sim or "lti", rng), noise, rng)
-    handshake = start_at == "stdin"
-    if fast:
+    io = _vehicle_io(sc, name, ref, flight)
+    handshake = flight.start_at == "stdin"
+    if flight.fast:
         pacing, epoch = "lockstep", None
     else:
         pacing = "paced"
-        if start_at is None:
+        if flight.start_at is None:
             epoch = time.time() + 2.0 + lead * sc.dt
         elif handshake:
             epoch = math.inf  # set by the handshake
         else:
-            epoch = float(start_at)
-    out_dir = None if out is None else Path(out)
+            epoch = float(flight.start_at)
+    out_dir = None if run.out is None else Path(run.out)
     recorder = None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -303,43 +369,40 @@ def run_vehicle(
             origin=sc.route.waypoints[0],
             meta={"live": True, "fleet": fleet, "scenario": sc.name, "pacing": pacing},
         )
+    prior = None if flight.prior is None else load_prior(flight.prior, ref, sc.dt)
     node = VehicleNode(
         sc,
         name,
-        node_keys(sc, keys, fleet),
+        node_keys(sc, link.keys, fleet),
         io,
         fleet=fleet,
-        pacing=pacing,
-        epoch=epoch,
-        wait=wait,
-        max_speed=max_speed,
-        max_accel=max_accel,
+        options=VehicleOptions(
+            pacing=pacing,
+            epoch=epoch,
+            wait=flight.wait,
+            max_speed=flight.max_speed,
+            max_accel=flight.max_accel,
+            fallback=flight.fallback,
+            prior=prior,
+        ),
         recorder=recorder,
     )
-    node.record_shift_times = timing
+    node.record_shift_times = flight.timing
     status = _StatusWriter(None if out_dir is None else out_dir / f"{name}_status.json")
     transport = ZenohTransport(
-        zenoh_config(zenoh, endpoint, listen=False), congestion="block" if fast else "drop"
+        zenoh_config(link.zenoh, link.endpoint, listen=False),
+        congestion="block" if flight.fast else "drop",
     )
-
-    def ready(n: VehicleNode) -> None:
-        if not handshake:
-            return
-        key = n.publishes()[-1]  # its status: the learner subscribes to it
-        t_end = time.monotonic() + 30.0
-        while not transport.matched(key) and time.monotonic() < t_end:
-            time.sleep(0.02)
-        print("ready", flush=True)
-        line = sys.stdin.readline().strip()
-        try:
-            n.epoch = float(line)
-        except ValueError:
-            raise InputError("stdin", "the start time (Unix s) after ready", line) from None
-
     _prompt_switching()
     try:
         run_node(
-            node, transport, stop=stop, linger=linger, timeout=timeout, on_tick=status, ready=ready
+            node,
+            transport,
+            stop=stop,
+            linger=1.0 if run.linger is None else run.linger,
+            timeout=run.timeout,
+            on_tick=status,
+            ready=(lambda n: _start_handshake(n, transport)) if handshake else None,
         )
     finally:
         transport.close()
@@ -347,9 +410,39 @@ def run_vehicle(
         if recorder is not None:
             recorder.close()
         status(node, force=True)
-        if timing and out_dir is not None:
+        if flight.timing and out_dir is not None:
             write_json(
                 out_dir / f"{name}_timing.json",
                 {"sample_sent": node.flight_wall, "shift_received": node.shift_wall},
             )
     return node.status()
+
+
+def _vehicle_io(sc: Scenario, name: str, ref, flight: VehicleFlight):
+    """What flies: the autopilot over MAVLink, or the vehicle's simulator (its own noise)."""
+    if flight.mavlink is not None:
+        from pmol.live._mavlink import MavlinkIO
+
+        return MavlinkIO(flight.mavlink, sc.dt, ref, **(flight.mavlink_options or {}))
+    index = (
+        None
+        if name == TARGET
+        else next(k for k in range(len(sc.sources)) if source_name(sc, k) == name)
+    )
+    # every vehicle draws its own noise (the batch run draws all flights from one stream)
+    rng = np.random.default_rng([sc.truth.seed, 0 if index is None else index + 1])
+    return SimIO(make_simulator(sc, name, flight.sim or "lti", rng), sc.truth.noise_of(index), rng)
+
+
+def _start_handshake(node: VehicleNode, transport: ZenohTransport) -> None:
+    """Once the learner listens to this vehicle: ``ready`` on stdout, the start time from stdin."""
+    key = node.publishes()[-1]  # its status: the learner subscribes to it
+    t_end = time.monotonic() + 30.0
+    while not transport.matched(key) and time.monotonic() < t_end:
+        time.sleep(0.02)
+    print("ready", flush=True)
+    line = sys.stdin.readline().strip()
+    try:
+        node.epoch = float(line)
+    except ValueError:
+        raise InputError("stdin", "the start time (Unix s) after ready", line) from None

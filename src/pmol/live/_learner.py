@@ -32,8 +32,9 @@ Faults (each counted in :meth:`LearnerNode.status`)
 Load. A node that cannot keep up says so and sheds load by a stated rule
 (:class:`ShedPolicy`): when its inbox has not been empty for ``patience`` s, it
 measures what it handled in that time against what arrives (``n / dt`` samples a
-second from ``n`` sources), keeps as many sources as it can handle with a margin and
-stops learning from the others: the lowest-weighted first (the last in the
+second from ``n`` sources), keeps as many sources as it can handle with a margin (but
+at least half of them and one, then judges again ``patience`` s later) and stops
+learning from the others: the lowest-weighted first (the last in the
 scenario's order among equals), for every learner that uses them, whose remaining
 weights are renormalized (the shift is then the other sources' law, no longer the
 batch's). Their messages are then skipped at the key (counted per source), the
@@ -203,7 +204,7 @@ class ShedPolicy:
     """
 
     enabled: bool = True
-    patience: float = 0.5
+    patience: float = 1.0
     margin: float = 0.85
 
     def __post_init__(self) -> None:
@@ -392,6 +393,13 @@ class LearnerNode:
         self._handled_at_idle = 0
         self._shed_wait_until = -math.inf
         self.shed_events: list[dict] = []
+        self.warm_lead = min(0.25 * sc.dt, 1e-3)
+        self._round_i = -1  # the newest sample index seen, and when it first came
+        self._round_at = 0.0
+        self._rehearse_at: float | None = None
+        self._last_sample = None
+        self.rehearsals = 0
+        self.rehearse_ns = 0
 
     # ------------------------------------------------------------------ design
     def _build(self, sc: Scenario, route, opts: LearnerOptions, priors) -> None:
@@ -512,6 +520,39 @@ class LearnerNode:
             t = min(t, max(self._idle_at + self.shed_policy.patience, self._shed_wait_until))
         return None if t == math.inf else t
 
+    def rehearse_at(self) -> float | None:
+        """When to :meth:`rehearse` next: just before the next round is due (None: not now)."""
+        return self._rehearse_at
+
+    def rehearse(self) -> None:
+        """Run the path of a sample on copies, just before the next round comes.
+
+        A node that sleeps between rounds on a processor shared with other work finds
+        its code and data evicted from the caches when the next round wakes it: the
+        first microseconds of every stage then cost ten times more. This runs every
+        stage of a sample (verify, decode, the streaming products, encode, sign) on the
+        last payload and on scratch buffers, changing no state, about ``warm_lead``
+        before the next round is due (``warm_lead``: a quarter of a sample, at most
+        1 ms, before one sample after the first message of the last round). Its cost is counted in ``rehearsals`` and the ``rehearse`` time.
+        """
+        self._rehearse_at = None
+        last = self._last_sample
+        if last is None:
+            return
+        t0 = _ns()
+        src, payload, tag = last
+        src.signer.verify(payload, tag)
+        try:
+            decode_sample(payload, self.fleet, src.name)
+        except WireError:  # pragma: no cover - it was admitted
+            pass
+        for L in self._learners:
+            L.streaming.rehearse()
+        body = encode_shift(self.fleet, TARGET, 0, 0, 0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        self._signer.tag(body)
+        self.rehearsals += 1
+        self.rehearse_ns += _ns() - t0
+
     def note_idle(self, now: float) -> None:
         """The runtime found the inbox empty at ``now`` (the node is keeping up)."""
         self._idle_at = now
@@ -603,6 +644,9 @@ class LearnerNode:
             src.heard = True
             self._heard.add(name)
         self._pub_ns = 0
+        self._last_sample = (src, payload, attachment)
+        if i > self._round_i:
+            self._round_i, self._round_at = i, now
         self._take(src, i, ref, pos, shift, resent, now)
         raw[_LEARN].append(_ns() - t2 - self._pub_ns)
 
@@ -659,7 +703,7 @@ class LearnerNode:
     def _learn(self, src: _Source, i: int, h, shift, now: float) -> None:
         for L, k in src.consumers:
             first = L.streaming.emitted
-            out = L.streaming.push(k, h, shift)
+            out = L.streaming.push_values(k, h, shift)
             if out:
                 self._emit(L, first, out, now)
 
@@ -668,9 +712,9 @@ class LearnerNode:
         src.finished = True
         for L, k in src.consumers:
             first = L.emitted
-            out = L.streaming.finish(k)
+            out = L.streaming.finish_values(k)
             if all(s.window.ended or s.shed for s in L.sources):
-                out += L.streaming.finish()
+                out += L.streaming.finish_values()
             if out:
                 self._emit(L, first, out, now)
 
@@ -695,7 +739,7 @@ class LearnerNode:
             if i >= self.length:
                 break
             t0 = _ns()
-            v = s.tolist()
+            v = s
             if L.prior is not None:
                 v = [a + b for a, b in zip(v, L.prior[i], strict=True)]
                 if bound is not None and max(map(abs, v)) > bound:
@@ -720,6 +764,8 @@ class LearnerNode:
             raw[_SIGN].append(t3 - t2)
             L.held.append(Packet(L.key, payload, tag, "shift", i, False, self.received_ns))
         self._flush_held(L)
+        # the next round comes one sample after this one's first message
+        self._rehearse_at = self._round_at + self.sc.dt - self.warm_lead
         self._pub_ns += _ns() - t_in
 
     def _flush_held(self, L: _Learner) -> None:
@@ -803,7 +849,11 @@ class LearnerNode:
         arriving = len(active) / self.sc.dt  # every source sends a sample per dt
         capacity = handled / busy
         keep = int(math.floor(len(active) * pol.margin * min(1.0, capacity / arriving)))
+        # one step at a time: at most half of them, never the last one
+        keep = max(keep, len(active) // 2, 1)
         keep = min(keep, len(active) - 1)
+        if keep < 1:
+            return
         order = sorted(active, key=lambda s: (s.weight, -s.index))  # shed first
         shed = order[: len(active) - keep]
         for src in shed:
@@ -906,6 +956,11 @@ class LearnerNode:
                 "messages": sum(s.shed_messages for s in self._sources.values()),
             },
             "other_partition_messages": self.other_partition,
+            "rehearsals": {
+                "count": self.rehearsals,
+                "total_ms": round(self.rehearse_ns / 1e6, 3),
+                "lead_ms": round(self.warm_lead * 1e3, 3),
+            },
             "priors": self._priors,
             "robust_filter": {
                 name: {"kind": c.kind, "cutoff_hz": c.cutoff_hz, "half_length": c.q.half}

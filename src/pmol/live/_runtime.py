@@ -24,6 +24,7 @@ its load shedding watches, and times the ``receive``, ``publish`` and ``round`` 
 
 from __future__ import annotations
 
+import gc
 import math
 import queue
 import threading
@@ -74,6 +75,7 @@ def run_node(
     for key in node.subscriptions():
         transport.subscribe(key, lambda k, p, a: inbox.put((k, p, a, clock())))
     _declare(node, transport, ready)
+    _quiet_gc()
     stop = stop or threading.Event()
     sent = getattr(node, "sent", None)
     t0 = clock()
@@ -107,6 +109,18 @@ def run_node(
         _publish(node, transport, sent)
         if on_tick is not None:
             on_tick(node)
+
+
+def _quiet_gc() -> None:
+    """Keep the garbage collector's full passes off the loop.
+
+    A node's long-lived objects (its routes, filters, buffers: tens of thousands of
+    containers) are moved out of the collector's sight (``gc.freeze``): the per-sample
+    path makes no reference cycles (its garbage goes by reference counting), and a full
+    collection walking everything stalled the loop for up to 0.3 s in the benchmark.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def _declare(node: Any, transport: Any, ready: Callable[[Any], None] | None) -> None:
@@ -187,18 +201,23 @@ def run_learner_node(
     on_tick: Callable[[Any], None] | None = None,
     ready: Callable[[Any], None] | None = None,
     tick_every: float = 0.005,
+    warm: bool = False,
 ) -> None:
     """Run a learner on ``transport`` from channels (see the module doc).
 
     The parameters are :func:`run_node`'s; ``tick_every``: seconds between two ticks while
-    messages keep coming (requests, status, the shedding rule do not wait for a pause).
+    messages keep coming (requests, status, the shedding rule do not wait for a pause);
+    ``warm``: let the node rehearse its path just before each round is due
+    (:meth:`~pmol.live._learner.LearnerNode.rehearse`).
     """
     fleet = node.fleet
     bell_key = f"pmol/{fleet}/{node.name}/sample"
     samples = transport.channel(f"pmol/{fleet}/*/sample")
     status = transport.channel(f"pmol/{fleet}/*/status", capacity=4096)
     bell = Doorbell(transport.local_publisher(bell_key), clock)
+    warm_pub = transport.local_publisher(f"pmol/{fleet}/{node.name}/warm")  # no subscriber
     _declare(node, transport, ready)
+    _quiet_gc()
     stop = stop or threading.Event()
     times = node.times
     raw_receive, raw_publish, raw_round = (times.raw(k) for k in (_RECEIVE, _PUBLISH, _ROUND))
@@ -223,8 +242,18 @@ def run_learner_node(
                 wake = min(wake, done_at + linger)
             if timeout is not None:
                 wake = min(wake, t0 + timeout)
-            bell.at(wake)
+            rehearse = getattr(node, "rehearse_at", None) if warm else None
+            warm_at = None if rehearse is None else rehearse()
+            bell.at(wake if warm_at is None else min(wake, warm_at))
             smp = samples.recv()
+            if warm_at is not None and str(smp.key_expr) == bell_key and clock() >= warm_at:
+                # the next round is due: warm the caches (the path of a message too), then
+                # wait for it
+                smp.payload.to_bytes()
+                node.rehearse()
+                warm_pub.put(b"")
+                bell.at(wake)
+                smp = samples.recv()
             next_tick = clock() + tick_every
             while smp is not None:
                 t_in = _ns()

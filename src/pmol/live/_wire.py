@@ -276,17 +276,41 @@ SampleFields = tuple[int, int, float, Vec3, Vec3, Vec3, bool]
 
 def decode_sample(payload: bytes, fleet: str, vehicle: str) -> SampleFields:
     """``(seq, i, t, ref, pos, shift, resent)`` of a ``sample`` payload, checked as
-    :func:`decode` checks it (the learner's path for every source sample: no object)."""
+    :func:`decode` checks it: the learner's path for every source sample, one function
+    (no message object, no helper calls: a node that sleeps between rounds runs it with
+    cold caches, where every call and allocation counts)."""
     m = _map(payload, fleet, vehicle)
-    seq, i = m.get("seq"), m.get("i")
+    get = m.get
+    seq, i, t = get("seq"), get("i"), get("t")
     if type(seq) is not int or not 0 <= seq <= _MAX_UINT64:
         raise WireError("malformed", "'seq' is not an unsigned integer")
     if type(i) is not int or not 0 <= i <= _MAX_UINT64:
         raise WireError("malformed", "'i' is not an unsigned integer")
-    resent = m.get("resent", False)
+    if type(t) is not float:
+        t = _float(m, "t")
+    ref, pos, shift = get("ref"), get("pos"), get("shift")
+    # the usual case, three tuples of three floats (msgpack's doubles), tested at once
+    if not (
+        type(ref) is tuple and type(pos) is tuple and type(shift) is tuple
+        and len(ref) == 3 and len(pos) == 3 and len(shift) == 3
+        and type(ref[0]) is float and type(ref[1]) is float and type(ref[2]) is float
+        and type(pos[0]) is float and type(pos[1]) is float and type(pos[2]) is float
+        and type(shift[0]) is float and type(shift[1]) is float and type(shift[2]) is float
+    ):  # fmt: skip
+        ref, pos, shift = _vec(m, "ref"), _vec(m, "pos"), _vec(m, "shift")
+    # x * 0.0 is 0.0 for a finite x and NaN for NaN or an infinity
+    z = (t + ref[0] + ref[1] + ref[2] + pos[0] + pos[1] + pos[2] + shift[0] + shift[1]
+         + shift[2]) * 0.0  # fmt: skip
+    if z != 0.0 and not _isfinite(t):
+        raise WireError("nonfinite", f"'t' = {t}")
+    if z != 0.0:
+        _vec(m, "ref"), _vec(m, "pos"), _vec(m, "shift")  # raises, naming the field
+        if not all(map(_isfinite, (*ref, *pos, *shift))):  # pragma: no cover - overflow only
+            raise WireError("nonfinite", "a vector holds a non-finite number")
+    resent = get("resent", False)
     if type(resent) is not bool:
         raise WireError("malformed", "'resent' is not a boolean")
-    return (seq, i, _float(m, "t"), _vec(m, "ref"), _vec(m, "pos"), _vec(m, "shift"), resent)
+    return (seq, i, t, ref, pos, shift, resent)
 
 
 def decode(kind: str, payload: bytes, fleet: str, vehicle: str) -> Message:

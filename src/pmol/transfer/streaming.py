@@ -52,6 +52,7 @@ in the interleaving. One sample costs a fixed number of small matrix products,
 from __future__ import annotations
 
 import math
+import struct
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -60,8 +61,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.lti.statespace import DiscreteSS, stack_inputs
 from pmol.lti.anticausal import AnticausalStepper
+from pmol.lti.statespace import DiscreteSS, stack_inputs
 from pmol.lti.stream import Advance, CausalStage, Chain, HeldStage
 from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR, ZeroPhaseStepper
 from pmol.models.vehicle import VehicleModel
@@ -313,18 +314,22 @@ class StreamingLearner:
         mask = np.ones(3, dtype=bool) if axes is None else np.asarray(axes, dtype=bool)
         self.axes = mask.reshape(3)
         self._mask = None if self.axes.all() else self.axes
+        self._mask_f = tuple(float(x) for x in self.axes)
         self._post = post.stepper().step if post is not None else None
         # where each term's samples go: (group, position) or (None, None): its own chain
-        self._route: list[tuple[_TermGroup | None, int | None]] = [(None, None)] * len(self.terms)
-        self._groups: list[_TermGroup] = []
-        self._group_parts: list[deque[NDArray]] = []
+        self._route: list[tuple[_TermGroup | _FastGroup | None, int | None]] = [
+            (None, None)
+        ] * len(self.terms)
+        self._groups: list[_TermGroup | _FastGroup] = []
+        self._group_parts: list[deque[tuple]] = []
         by_sig: dict[tuple, list[int]] = {}
         for k, t in enumerate(self.terms):
             sig = None if t is None or not batched else _term_signature(t)
             if sig is not None:
                 by_sig.setdefault(sig, []).append(k)
-        for ks in by_sig.values():
-            group = _TermGroup([self.terms[k] for k in ks])
+        for sig, ks in by_sig.items():
+            members = [self.terms[k] for k in ks]
+            group = _FastGroup(members) if _fast_chain(sig) else _TermGroup(members)
             self._groups.append(group)
             self._group_parts.append(deque())
             for g, k in enumerate(ks):
@@ -336,6 +341,12 @@ class StreamingLearner:
         self._part_of = {id(g): p for g, p in zip(self._groups, self._group_parts, strict=True)}
         self._live = [p for p in self._parts if p is not None] + self._group_parts
         self._dropped: set[int] = set()
+        # the common case: the group's outputs are the shift (only the checks of _drain)
+        self._solo = (
+            self._groups[0]
+            if len(self._live) == 1 and self._groups and self._mask is None and post is None
+            else None
+        )
         self._failed = False
         self.saturated_samples = 0
         self.warnings: list[str] = []
@@ -388,6 +399,13 @@ class StreamingLearner:
 
     def push(self, k: int, h: ArrayLike, s: ArrayLike) -> list[NDArray[np.float64]]:
         """Feed a sample of source ``k``; return the learner's shift samples now ready."""
+        return [np.array(v) for v in self.push_values(k, h, s)]
+
+    def push_values(self, k: int, h: ArrayLike, s: ArrayLike) -> list[tuple[float, float, float]]:
+        """:meth:`push`, the shift samples as tuples of floats (a live node's path)."""
+        if self._solo is not None:  # one group of every term, no mask, no post filter
+            out = self._solo.offer(self._route[k][1], h, s) if k not in self._dropped else []
+            return self._limit(out) if out else out
         term = self.terms[k]
         if term is None:
             return []
@@ -403,10 +421,10 @@ class StreamingLearner:
                 return []
             self._part_of[id(group)].extend(ready)
         else:
-            self._parts[k].extend(term.push(h, s))
+            self._parts[k].extend(tuple(v.tolist()) for v in term.push(h, s))
         return self._drain()
 
-    def drop(self, k: int, weights: Sequence[float] | None = None) -> list[NDArray[np.float64]]:
+    def drop(self, k: int, weights: Sequence[float] | None = None) -> list[tuple[float, ...]]:
         """Stop learning from source ``k`` (a node that sheds it); return the shifts now ready.
 
         Its term leaves the sum: from its next sample on, as if its weight were 0 (its
@@ -444,6 +462,16 @@ class StreamingLearner:
                 group.weights[g] = float(w)
             else:
                 term.weight = float(w)
+        for group in self._groups:
+            group.reweight()
+
+    def rehearse(self) -> None:
+        """Run a round's products on scratch buffers: its state is not changed.
+
+        For a live node waiting for its next round (the caches warm when it comes).
+        """
+        for group in self._groups:
+            group.rehearse()
 
     @property
     def dropped(self) -> set[int]:
@@ -461,16 +489,20 @@ class StreamingLearner:
 
     def finish(self, k: int | None = None) -> list[NDArray[np.float64]]:
         """Every source's record ended; or only source ``k``'s (its term emits the rest)."""
+        return [np.array(v) for v in self.finish_values(k)]
+
+    def finish_values(self, k: int | None = None) -> list[tuple[float, float, float]]:
+        """:meth:`finish`, the shift samples as tuples of floats."""
         for j, term in enumerate(self.terms):
             if term is not None and (k is None or j == k):
                 if j in self._dropped and self._route[j][0] is None:
                     continue
                 group, g = self._route[j]
                 if group is None:
-                    self._parts[j].extend(term.finish())
+                    self._parts[j].extend(tuple(v.tolist()) for v in term.finish())
                 else:
                     self._part_of[id(group)].extend(group.end(g))
-        out = self._drain()
+        out = self._drain()  # the solo group's outputs went to its part: the same checks
         if k is None and self.saturated_samples:
             self.warnings.append(
                 f"{self.learner_name}: the shift was saturated at {self.max_shift} m on "
@@ -478,33 +510,57 @@ class StreamingLearner:
             )
         return out
 
-    def _drain(self) -> list[NDArray[np.float64]]:
-        parts = self._live
-        if not parts:
-            return []
-        ready = len(parts[0]) if len(parts) == 1 else min(map(len, parts))
+    def _limit(self, values: list[tuple]) -> list[tuple[float, float, float]]:
+        """:meth:`_drain`'s checks on the outputs of the only group (the shift itself)."""
+        bound = self.max_shift
         out = []
-        for _ in range(ready):
-            total = parts[0].popleft()
-            for p in parts[1:]:
-                total = total + p.popleft()
-            if self._mask is not None:
-                total = total * self._mask
-            if self._post is not None:
-                total = self._post(total).copy()
-            vals = total.tolist()
-            if self._failed or not all(map(math.isfinite, vals)):
+        for a, b, c in values:
+            if self._failed or not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
                 if not self._failed:
                     self.warnings.append(
                         f"{self.learner_name}: the learned shift became non-finite at sample "
                         f"{self.emitted}; it falls back to zero from there"
                     )
                 self._failed = True
-                total, vals = np.zeros(3), [0.0, 0.0, 0.0]
-            if self.max_shift is not None and max(map(abs, vals)) > self.max_shift:
+                a = b = c = 0.0
+            if bound is not None and (abs(a) > bound or abs(b) > bound or abs(c) > bound):
                 self.saturated_samples += 1
-                total = np.clip(total, -self.max_shift, self.max_shift)
-            out.append(total)
+                a, b, c = (min(max(a, -bound), bound), min(max(b, -bound), bound),
+                           min(max(c, -bound), bound))  # fmt: skip
+            out.append((a, b, c))
+        self.emitted += len(out)
+        return out
+
+    def _drain(self) -> list[tuple[float, float, float]]:
+        parts = self._live
+        if not parts:
+            return []
+        ready = len(parts[0]) if len(parts) == 1 else min(map(len, parts))
+        out = []
+        bound = self.max_shift
+        for _ in range(ready):
+            a, b, c = parts[0].popleft()
+            for p in parts[1:]:
+                x, y, z = p.popleft()
+                a, b, c = a + x, b + y, c + z
+            if self._mask is not None:
+                m = self._mask_f
+                a, b, c = a * m[0], b * m[1], c * m[2]
+            if self._post is not None:
+                a, b, c = self._post(np.array([a, b, c])).tolist()
+            if self._failed or not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+                if not self._failed:
+                    self.warnings.append(
+                        f"{self.learner_name}: the learned shift became non-finite at sample "
+                        f"{self.emitted}; it falls back to zero from there"
+                    )
+                self._failed = True
+                a = b = c = 0.0
+            if bound is not None and max(abs(a), abs(b), abs(c)) > bound:
+                self.saturated_samples += 1
+                a, b, c = (min(max(a, -bound), bound), min(max(b, -bound), bound),
+                           min(max(c, -bound), bound))  # fmt: skip
+            out.append((a, b, c))
             self.emitted += 1
         return out
 
@@ -751,6 +807,256 @@ class _BAnticausal(_BatchedStage):
         return {"ring": self._ring.length}
 
 
+def _ss_arrays(sys: DiscreteSS | None, W: NDArray | None = None) -> tuple[NDArray, ...]:
+    """``(A, B, C, D)`` of ``sys`` with ``W`` added to ``D`` (``sys`` None: the gain ``W``)."""
+    if sys is None:
+        m = W.shape[1]
+        return np.zeros((0, 0)), np.zeros((0, m)), np.zeros((W.shape[0], 0)), np.array(W)
+    D = sys.D if W is None else sys.D + W
+    return sys.A, sys.B, sys.C, D
+
+
+def _cascade(first: tuple, second: tuple) -> tuple[NDArray, ...]:
+    """``second`` after ``first`` (state ``[x1; x2]``)."""
+    A1, B1, C1, D1 = first
+    A2, B2, C2, D2 = second
+    n1, n2 = A1.shape[0], A2.shape[0]
+    A = np.zeros((n1 + n2, n1 + n2))
+    A[:n1, :n1], A[n1:, :n1], A[n1:, n1:] = A1, B2 @ C1, A2
+    B = np.vstack([B1, B2 @ D1])
+    return A, B, np.hstack([D2 @ C1, C2]), D2 @ D1
+
+
+class _FastGroup:
+    """Terms whose chain is ``[causal pre, advance, inverse without preview]``, stepped together.
+
+    The chain of every live source of a minimum-phase learner without a robust filter
+    (a causal inverse, ``inverse`` = ``causal`` or ``auto``). After its first sample the
+    advance only relabels, so the pre-filter and the inverse run as one system (their
+    series connection, state ``[x_pre; x_inv]``). A round of samples is then two
+    products for all terms: the weighted sum of their outputs (one row of matrices
+    ``[w_k C_k, w_k D_k]`` against every term's ``[x; u]``) and their next states (a
+    stacked product). The samples are written straight into the round's buffer
+    (``struct``, no numpy call), the output read out the same way: a round touches
+    little code, which matters on a processor shared with other work, where the node
+    finds its caches cold at every round. The products are the stages', associated
+    differently (the tests check 1e-10 against the batch law).
+
+    Rounds wait in a ring of buffers ``[x; u]`` (a term ahead of another writes its
+    next samples into the next slots); output ``t`` is out once every term's sample
+    ``t + 1`` is in, as with the stages.
+    """
+
+    def __init__(self, terms: Sequence[StreamingTerm], rounds: int = 8) -> None:
+        self.n = n = len(terms)
+        t0 = terms[0]
+        self.late = t0.late
+        self._use_s = t0._use_s
+        pre = [t._main.stages[0].system for t in terms]
+        inv = [t._main.stages[-1] for t in terms]
+        self.weights = np.array([t.weight for t in terms], dtype=float)
+        invs = []
+        for st in inv:
+            sys = _ss_arrays(st.parallel, st.matrix)
+            if st.series is not None:
+                sys = _cascade(sys, _ss_arrays(st.series))
+            invs.append(sys)
+        m, q, pp = pre[0].n_inputs, pre[0].n_outputs, invs[0][3].shape[0]
+        n1 = max(s.n_states for s in pre)
+        n2 = max(v[0].shape[0] for v in invs)
+        N = n1 + n2
+        self._N, self._m, self._n1, self._q, self._p = N, m, n1, q, pp
+        self._AB = np.zeros((n, N, N + m))  # next state from [x; u]
+        self._M0 = np.zeros((n, n1, n1 + m))  # the first sample: the pre-filter alone
+        self._CD = np.zeros((n, pp, N + m))  # each term's output from [x; u]
+        self._pre_out = np.zeros((n, q, N + m))  # the pre-filter's output (the record's end)
+        self._inv_out = np.zeros((n, pp, N + q))  # the inverse's output from [x; y_pre]
+        for k, (P, V) in enumerate(zip(pre, invs, strict=True)):
+            r1, r2 = P.n_states, V[0].shape[0]
+            idx = np.r_[0:r1, n1 : n1 + r2]  # padded state positions
+            A, B, C, D = _cascade((P.A, P.B, P.C, P.D), V)
+            self._AB[k][np.ix_(idx, idx)] = A
+            self._AB[k][idx, N:] = B
+            self._M0[k, :r1, :r1], self._M0[k, :r1, n1:] = P.A, P.B
+            self._CD[k][:, idx], self._CD[k][:, N:] = C, D
+            self._pre_out[k][:, :r1], self._pre_out[k][:, N:] = P.C, P.D
+            self._inv_out[k][:, n1 : n1 + r2], self._inv_out[k][:, N:] = V[2], V[3]
+        self._single = n == 1
+        self._R = max(int(rounds), 2)
+        self._alloc(self._R)
+        self._y = np.zeros(pp)
+        self._ymv = memoryview(self._y).cast("B")
+        self._fmt = f"{pp}d"
+        self._in_fmt = "6d" if self._use_s else "3d"
+        self._count = [0] * self._R
+        self._taken = [0] * n
+        self._ended = [False] * n
+        self._dropped = [False] * n
+        self._needed = n
+        self.received = 0  # rounds stepped
+        self.emitted = 0
+        self._pending: deque[tuple] = deque()
+        self._last_core: tuple | None = None
+        self._finished = False
+        self._zero = (0.0,) * pp
+        self._set_weights()
+
+    def _alloc(self, R: int) -> None:
+        self._slots = np.zeros((R, self.n, self._N + self._m))
+        self._mv = memoryview(self._slots).cast("B")
+
+    def _set_weights(self) -> None:
+        n, W = self.n, self._N + self._m
+        self._out = np.zeros((self._p, n * W))  # [w_1 C_1 D_1, ..., w_n C_n D_n]
+        for k in range(n):
+            self._out[:, k * W : (k + 1) * W] = self.weights[k] * self._CD[k]
+
+    def reweight(self) -> None:
+        """After a change of :attr:`weights` (from the next round on)."""
+        self._set_weights()
+
+    def offer(self, g: int, h, s) -> list[tuple]:
+        """Term ``g``'s next sample; the group's outputs now ready (a round completed)."""
+        if self._finished or self._ended[g]:
+            raise InputError("push", "no samples after finish()", None)
+        j = self._taken[g]
+        if j - self.received >= self._R - 1:  # keep the slot after the current one free
+            self._grow()
+        slot = j % self._R
+        off = ((slot * self.n + g) * (self._N + self._m) + self._N) * 8
+        try:
+            if self._use_s:
+                struct.pack_into("6d", self._mv, off, h[0], h[1], h[2], s[0], s[1], s[2])
+            else:
+                struct.pack_into("3d", self._mv, off, h[0], h[1], h[2])
+        except (TypeError, IndexError, struct.error):
+            raise InputError("push(h, s)", "two samples of 3 numbers (x, y, z)", (h, s)) from None
+        self._taken[g] = j + 1
+        c = self._count[slot] + 1
+        if c < self._needed:
+            self._count[slot] = c
+            return []
+        self._count[slot] = 0
+        return self._step()
+
+    def _grow(self) -> None:
+        """Double the ring of rounds (a term far ahead of another), keeping every slot."""
+        R, old, count = self._R, self._slots, self._count
+        self._R = 2 * R
+        self._alloc(self._R)
+        self._count = [0] * self._R
+        for j in range(self.received, max(self._taken) + 1):
+            self._slots[j % self._R] = old[j % R]
+            self._count[j % self._R] = count[j % R]
+
+    def _step(self) -> list[tuple]:
+        R, j = self._R, self.received
+        cur, nxt = self._slots[j % R], self._slots[(j + 1) % R]
+        N, n1 = self._N, self._n1
+        if j == 0:  # the advance drops it: the pre-filter alone, from rest
+            nxt[:, :N] = 0.0
+            xu = np.concatenate([cur[:, :n1], cur[:, N:]], axis=1)
+            nxt[:, :n1] = np.matmul(self._M0, xu[:, :, None])[:, :, 0]
+            self.received = 1
+            return self._drain()
+        self._out.dot(cur.reshape(-1), out=self._y)
+        if self._single:
+            np.matmul(self._AB[0], cur[0], out=nxt[0, :N])
+        else:
+            np.matmul(self._AB, cur[:, :, None], out=nxt[:, :N, None])
+        self.received = j + 1
+        self._pending.append(struct.unpack_from(self._fmt, self._ymv))
+        return self._drain()
+
+    def rehearse(self) -> None:
+        """A round's products on scratch buffers (the state untouched): warms the caches.
+
+        A live node that waits for its next round runs this just before it comes (a
+        processor shared with other work evicts its code and data while it sleeps).
+        """
+        if not hasattr(self, "_scratch"):
+            self._scratch = (np.zeros_like(self._slots[0]), np.zeros_like(self._slots[0]),
+                             np.zeros_like(self._y))  # fmt: skip
+            self._scratch_mv = memoryview(self._scratch[2]).cast("B")
+        a, b, y = self._scratch
+        struct.pack_into(self._in_fmt, memoryview(a).cast("B"), self._N * 8, *([0.0] * (6 if self._use_s else 3)))
+        self._out.dot(a.reshape(-1), out=y)
+        if self._single:
+            np.matmul(self._AB[0], a[0], out=b[0, : self._N])
+        else:
+            np.matmul(self._AB, a[:, :, None], out=b[:, : self._N, None])
+        struct.unpack_from(self._fmt, self._scratch_mv)
+
+    def drop(self, g: int) -> list[tuple]:
+        """Term ``g`` gets no more samples: zeros from its next round on (its weight 0)."""
+        if self._dropped[g]:
+            return []
+        self._dropped[g] = self._ended[g] = True
+        R = self._R
+        for j in range(self.received, self._taken[g]):
+            self._count[j % R] -= 1  # its samples already in: the round no longer waits for it
+        self._slots[:, g, self._N :] = 0.0
+        self._taken[g] = self.received
+        self._needed -= 1
+        out: list[tuple] = []
+        while self._needed and self._count[self.received % R] >= self._needed and (
+            self.received < max(self._taken)
+        ):
+            self._count[self.received % R] = 0
+            out.extend(self._step())
+        return out
+
+    def end(self, g: int) -> list[tuple]:
+        """Term ``g``'s record ended; once every term's has, the group emits the rest."""
+        self._ended[g] = True
+        return self.finish() if all(self._ended) else []
+
+    def finish(self) -> list[tuple]:
+        if self._finished:
+            return []
+        if any(j != self.received for j, d in zip(self._taken, self._dropped, strict=True) if not d):
+            raise InputError(
+                "finish",
+                "terms stepped together to end with the same number of samples "
+                "(StreamingLearner(..., batched=False) runs each term alone)",
+                list(self._taken),
+            )
+        self._finished = True
+        if self.received:
+            # the advance holds the pre-filter's last output: once more through the inverse
+            R, j = self._R, self.received - 1
+            last, state = self._slots[j % R], self._slots[(j + 1) % R]
+            N = self._N
+            y_pre = np.matmul(self._pre_out, last[:, :, None])[:, :, 0]
+            xy = np.concatenate([state[:, :N], y_pre], axis=1)
+            out = np.matmul(self._inv_out, xy[:, :, None])[:, :, 0]
+            self._pending.append(tuple((self.weights @ out).tolist()))
+        # the record's last core sample is held at the one before (as apply_term)
+        if len(self._pending) >= 2:
+            self._pending[-1] = self._pending[-2]
+        elif self._pending and self._last_core is not None:
+            self._pending[-1] = self._last_core
+        return self._drain()
+
+    def _drain(self) -> list[tuple]:
+        out = []
+        while self.emitted < self.received:
+            if self.emitted < self.late:
+                out.append(self._zero)
+            elif self._pending:
+                self._last_core = self._pending.popleft()
+                out.append(self._last_core)
+            else:
+                break
+            self.emitted += 1
+        if self._finished:
+            self._pending.clear()
+        return out
+
+    def buffer_sizes(self) -> dict[str, int]:
+        return {"state": self._N, "rounds": self._R, "pending": len(self._pending)}
+
+
 def _stage_signature(st: object) -> tuple | None:
     """What must be equal for stages to be stepped together (None: not batched)."""
     if isinstance(st, CausalStage):
@@ -786,6 +1092,15 @@ def _term_signature(term: StreamingTerm) -> tuple | None:
     return tuple(sig)
 
 
+def _fast_chain(sig: tuple) -> bool:
+    """Whether a signature is ``[pre, advance, inverse without preview]`` (:class:`_FastGroup`)."""
+    kinds = [x[0] for x in sig[1:] if x[0] != "identity"]
+    if kinds != ["ss", "advance", "anticausal"]:
+        return False
+    anti = next(x for x in sig[1:] if x[0] == "anticausal")
+    return anti[1] == 0  # no preview: the ring would hold one sample
+
+
 def _batched_stage(stages: Sequence[object], channels: int) -> _BatchedStage | None:
     st, n = stages[0], len(stages)
     if isinstance(st, CausalStage):
@@ -817,7 +1132,9 @@ class _TermGroup:
         self.weights = np.array([t.filters.weight for t in terms], dtype=float)
         self._stages: list[_BatchedStage] = []
         channels = 6 if self._use_s else 3
-        for column in zip(*(t._main.stages for t in terms), strict=True):
+        columns = [c for c in zip(*(t._main.stages for t in terms), strict=True)
+                   if not isinstance(c[0], _Identity)]  # fmt: skip
+        for column in columns:
             st = _batched_stage(column, channels)
             if st is not None:
                 self._stages.append(st)
@@ -831,7 +1148,7 @@ class _TermGroup:
         self._pending: deque[NDArray] = deque()
         self._last_core: NDArray | None = None
         self._finished = False
-        self._zero = np.zeros(3)
+        self._zero = (0.0, 0.0, 0.0)
         self._needed = n  # terms a round waits for (the dropped ones run on zeros)
         self._dropped = [False] * n
 
@@ -898,8 +1215,14 @@ class _TermGroup:
                 break
         self.received += 1
         if x is not None:
-            self._pending.append(self.weights @ x)
+            self._pending.append(tuple((self.weights @ x).tolist()))
         return self._drain()
+
+    def rehearse(self) -> None:
+        """Nothing to warm here (only :class:`_FastGroup` rehearses)."""
+
+    def reweight(self) -> None:
+        """After a change of :attr:`weights` (they are read at every round)."""
 
     def end(self, g: int) -> list[NDArray[np.float64]]:
         """Term ``g``'s record ended; once every term's has, the group emits the rest."""
@@ -926,19 +1249,19 @@ class _TermGroup:
                     out.append(y.copy())
             out.extend(st.finish())
             carry = out
-        self._pending.extend(self.weights @ c for c in carry)
+        self._pending.extend(tuple((self.weights @ c).tolist()) for c in carry)
         # the record's last core sample is held at the one before (as apply_term)
         if len(self._pending) >= 2:
-            self._pending[-1] = self._pending[-2].copy()
+            self._pending[-1] = self._pending[-2]
         elif self._pending and self._last_core is not None:
-            self._pending[-1] = self._last_core.copy()
+            self._pending[-1] = self._last_core
         return self._drain()
 
     def _drain(self) -> list[NDArray[np.float64]]:
         out = []
         while self.emitted < self.received:
             if self.emitted < self.late:
-                out.append(self._zero.copy())
+                out.append(self._zero)
             elif self._pending:
                 self._last_core = self._pending.popleft()
                 out.append(self._last_core)
