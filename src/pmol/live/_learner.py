@@ -77,11 +77,11 @@ from pmol.live._wire import (
     MAX_MESSAGE_BYTES,
     TARGET,
     Sample,
+    SampleDecoder,
+    ShiftEncoder,
     Status,
     WireError,
     check_name,
-    decode_sample,
-    encode_shift,
     key_expr,
 )
 from pmol.scenario.design import LearnerSpec, learners, source_name
@@ -268,6 +268,7 @@ class _Source:
         "replay", "received", "resent", "last_heard", "gap_since", "last_request",
         "requested_stop", "requests", "silent", "finished", "heard", "shed",
         "shed_messages", "stops", "resumes", "restarts", "boot", "rewinds", "weight",
+        "decode",
     )  # fmt: skip
 
     def __init__(self, name: str, index: int, key: str, ref, window: ReorderWindow) -> None:
@@ -277,6 +278,7 @@ class _Source:
         self.window = window
         self.consumers: list[tuple[_Learner, int]] = []  # (learner, term)
         self.signer = None
+        self.decode = None
         self.replay: ReplayWindow | None = None
         self.received = self.resent = self.requests = self.requested_stop = 0
         self.last_heard: float | None = None
@@ -299,6 +301,7 @@ class _Learner:
     sources: list[_Source]
     weights: list[float]  # the designed weights, by term
     prior: list | None = None
+    encode: ShiftEncoder | None = None
     held: list[Packet] = field(default_factory=list)
     published: int = 0
     dropped_unheard: int = 0
@@ -428,6 +431,7 @@ class LearnerNode:
                     ReorderWindow(opts.window, self.length),
                 )
                 src.signer = self.keys.signer(name)
+                src.decode = SampleDecoder(self.fleet, name)
                 src.replay = self.gate.replay_window(name)
                 by_index[index] = self._sources[name] = src
             return by_index[index]
@@ -463,6 +467,7 @@ class LearnerNode:
                 [],
                 [t.weight for t in spec.terms],
                 prior=None if prior is None else prior.rows(),
+                encode=ShiftEncoder(self.fleet, vehicle),
             )
             for k, t in enumerate(spec.terms):
                 if t.weight == 0:
@@ -543,13 +548,13 @@ class LearnerNode:
         src, payload, tag = last
         src.signer.verify(payload, tag)
         try:
-            decode_sample(payload, self.fleet, src.name)
+            src.decode(payload)
         except WireError:  # pragma: no cover - it was admitted
             pass
         for L in self._learners:
             L.streaming.rehearse()
-        body = encode_shift(self.fleet, TARGET, 0, 0, 0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-        self._signer.tag(body)
+        L = self._learners[0]
+        self._signer.tag(L.encode(0, 0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
         self.rehearsals += 1
         self.rehearse_ns += _ns() - t0
 
@@ -557,6 +562,7 @@ class LearnerNode:
         """The runtime found the inbox empty at ``now`` (the node is keeping up)."""
         self._idle_at = now
         self._handled_at_idle = self._handled
+        self.times.check()  # bin the stage times now, between rounds
 
     def _request_due(self, src: _Source, now: float) -> float | None:
         """When the next request to ``src`` is due (one expression for tick and wake-up)."""
@@ -627,7 +633,7 @@ class LearnerNode:
             return
         t1 = _ns()
         try:
-            seq, i, _t, ref, pos, shift, resent = decode_sample(payload, self.fleet, name)
+            seq, i, _t, ref, pos, shift, resent = src.decode(payload)
         except WireError as exc:
             self.drops.count(exc.reason, name, str(exc))
             return
@@ -753,10 +759,7 @@ class LearnerNode:
                 continue
             s0, s1, s2 = g
             r0, r1, r2 = ref[i]
-            payload = encode_shift(
-                self.fleet, L.vehicle, self.sender.seq(), i, now, [s0, s1, s2],
-                [r0 + s0, r1 + s1, r2 + s2],
-            )  # fmt: skip
+            payload = L.encode(self.sender.seq(), i, now, g, (r0 + s0, r1 + s1, r2 + s2))
             t2 = _ns()
             tag = self._signer.tag(payload)
             t3 = _ns()
@@ -799,7 +802,6 @@ class LearnerNode:
             self._outbox.append(self.sender.status(now, self.status(now, compact=True)))
         if self.shed_policy.enabled and self._idle_at is not None:
             self._maybe_shed(now)
-        self.times.check()
         if self.done and self.finished_at is None:
             self.finished_at = now
 
@@ -898,6 +900,8 @@ class LearnerNode:
     def status(self, now: float | None = None, *, compact: bool = False) -> dict:
         """Counters: drops by reason, per source and per learner, stage times (us), load."""
         now = time.time() if now is None else now
+        if compact:
+            return self._compact_status()
         sources = {
             s.name: {
                 "received": s.received,
@@ -969,9 +973,22 @@ class LearnerNode:
             "target_flown": self.target_flown,
             "done": self.done,
         }
-        if compact:
-            out.pop("sources")
-            out.pop("stages_us")
-            for v in out["learners"].values():
-                v.pop("warnings")
         return out
+
+    def _compact_status(self) -> dict:
+        """What the status message carries every second: counters only (cheap to make)."""
+        return {
+            "node": LEARNER,
+            "fleet": self.fleet,
+            "serves": [L.vehicle for L in self._learners],
+            "drops": {"total": self.drops.total, "by_reason": dict(self.drops.by_reason)},
+            "learners": {
+                L.name: {"emitted": L.emitted, "published": L.published, "held": len(L.held),
+                         "withheld_by_guard": L.withheld, "starved": L.starved}
+                for L in self._learners
+            },  # fmt: skip
+            "shed": [s.name for s in self._sources.values() if s.shed],
+            "stopped": [s.name for s in self._sources.values() if s.silent],
+            "target_flown": self.target_flown,
+            "done": self.done,
+        }

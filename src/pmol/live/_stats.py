@@ -105,7 +105,7 @@ class StageTimes:
     """
 
     BINS = 66 << _SUB
-    FLUSH = 4096
+    FLUSH = 1024
 
     def __init__(self, stages: tuple[str, ...] = STAGES) -> None:
         self.stages = tuple(stages)
@@ -124,7 +124,7 @@ class StageTimes:
         """Add one duration (ns) to stage number ``stage``."""
         r = self._raw[stage]
         r.append(ns)
-        if len(r) >= self.FLUSH:
+        if len(r) >= 8 * self.FLUSH:  # nobody called check(): bin it now
             self._flush(stage)
 
     def check(self) -> None:

@@ -29,6 +29,7 @@ vehicle than its key, with a missing or mistyped field or a non-finite number.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -52,6 +53,8 @@ __all__ = [
     "decode",
     "decode_sample",
     "encode_shift",
+    "ShiftEncoder",
+    "SampleDecoder",
     "check_name",
 ]
 
@@ -203,11 +206,37 @@ def encode(msg: Message, fleet: str) -> bytes:
 
 
 def encode_shift(fleet: str, vehicle: str, seq: int, i: int, t: float, shift, setpoint) -> bytes:
-    """The payload of a :class:`Shift` (the bytes of :func:`encode`), from plain numbers."""
-    m = {"v": VERSION, "fleet": fleet, "vehicle": vehicle, "seq": seq, "i": i, "t": t}
-    m["shift"] = shift
-    m["setpoint"] = setpoint
-    return (_PACKB or _packer())(m, use_bin_type=True)
+    """The payload of a :class:`Shift` from plain numbers (:class:`ShiftEncoder`'s bytes)."""
+    return ShiftEncoder(fleet, vehicle)(seq, i, t, shift, setpoint)
+
+
+class ShiftEncoder:
+    """The ``shift`` payloads of one vehicle, written by one ``struct`` call.
+
+    The same msgpack map as :func:`encode` (same keys, order and values) with ``seq``
+    and ``i`` always as 64-bit unsigned integers and every number a double: a fixed
+    layout, so a payload is one pack of the numbers into it (msgpack allows any width
+    for an integer; every decoder reads it as :func:`encode`'s).
+    """
+
+    __slots__ = ("_pack", "_head")
+
+    def __init__(self, fleet: str, vehicle: str) -> None:
+        packb = _PACKB or _packer()
+        self._head = b"\x88" + packb({"v": VERSION, "fleet": fleet, "vehicle": vehicle})[1:]
+        self._head += b"\xa3seq\xcf"
+        self._pack = struct.Struct(
+            f">{len(self._head)}sQ3sQ3sd8sd1sd1sd11sd1sd1sd"
+        ).pack
+
+    def __call__(self, seq: int, i: int, t: float, shift, setpoint) -> bytes:
+        if not (0 <= seq <= _MAX_UINT64 and 0 <= i <= _MAX_UINT64):
+            raise WireError("malformed", "seq and i are unsigned 64-bit integers")
+        return self._pack(
+            self._head, seq, b"\xa1i\xcf", i, b"\xa1t\xcb", t,
+            b"\xa5shift\x93\xcb", shift[0], b"\xcb", shift[1], b"\xcb", shift[2],
+            b"\xa8setpoint\x93\xcb", setpoint[0], b"\xcb", setpoint[1], b"\xcb", setpoint[2],
+        )  # fmt: skip
 
 
 def _list(v) -> list[float]:
@@ -311,6 +340,71 @@ def decode_sample(payload: bytes, fleet: str, vehicle: str) -> SampleFields:
     if type(resent) is not bool:
         raise WireError("malformed", "'resent' is not a boolean")
     return (seq, i, t, ref, pos, shift, resent)
+
+
+_U64, _U32, _U16 = struct.Struct(">Q"), struct.Struct(">I"), struct.Struct(">H")
+_SAMPLE_TAIL = struct.Struct(">3sd6sd1sd1sd6sd1sd1sd8sd1sd1sd")
+_SAMPLE_MARKS = (b"\xa1t\xcb", b"\xa3ref\x93\xcb", b"\xcb", b"\xcb", b"\xa3pos\x93\xcb",
+                 b"\xcb", b"\xcb", b"\xa5shift\x93\xcb", b"\xcb", b"\xcb")  # fmt: skip
+
+
+def _uint(b: bytes, o: int) -> tuple[int, int]:
+    """A msgpack unsigned integer at ``o``: ``(value, next offset)``, ``(-1, o)`` if not one."""
+    c = b[o]
+    if c < 0x80:
+        return c, o + 1
+    if c == 0xCF:
+        return _U64.unpack_from(b, o + 1)[0], o + 9
+    if c == 0xCE:
+        return _U32.unpack_from(b, o + 1)[0], o + 5
+    if c == 0xCD:
+        return _U16.unpack_from(b, o + 1)[0], o + 3
+    if c == 0xCC:
+        return b[o + 1], o + 2
+    return -1, o
+
+
+class SampleDecoder:
+    """:func:`decode_sample` for one vehicle, with a short path for pmol's own layout.
+
+    A sample as :func:`encode` writes it (keys in its order, doubles for every number)
+    is read with one ``struct`` call after its constant head is compared; anything
+    else (another client's valid encoding, or garbage) goes to :func:`decode_sample`,
+    which decides. The numbers, and what is refused, are the same either way.
+    """
+
+    __slots__ = ("fleet", "vehicle", "_heads")
+
+    def __init__(self, fleet: str, vehicle: str) -> None:
+        self.fleet, self.vehicle = fleet, vehicle
+        packb = _PACKB or _packer()
+        body = packb({"v": VERSION, "fleet": fleet, "vehicle": vehicle})[1:] + b"\xa3seq"
+        self._heads = (b"\x89" + body, b"\x8a" + body)
+
+    def __call__(self, payload: bytes) -> SampleFields:
+        head = self._heads[0]
+        resent = False
+        if not payload.startswith(head):
+            head = self._heads[1]
+            if not payload.startswith(head) or not payload.endswith(b"\xa6resent\xc3"):
+                return decode_sample(payload, self.fleet, self.vehicle)
+            resent = True
+        o = len(head)
+        seq, o = _uint(payload, o)
+        if seq < 0 or payload[o : o + 2] != b"\xa1i":
+            return decode_sample(payload, self.fleet, self.vehicle)
+        i, o = _uint(payload, o + 2)
+        if i < 0 or len(payload) != o + _SAMPLE_TAIL.size + (8 if resent else 0):
+            return decode_sample(payload, self.fleet, self.vehicle)
+        v = _SAMPLE_TAIL.unpack_from(payload, o)
+        if v[0::2] != _SAMPLE_MARKS:
+            return decode_sample(payload, self.fleet, self.vehicle)
+        t = v[1]
+        ref, pos, shift = (v[3], v[5], v[7]), (v[9], v[11], v[13]), (v[15], v[17], v[19])
+        z = (t + v[3] + v[5] + v[7] + v[9] + v[11] + v[13] + v[15] + v[17] + v[19]) * 0.0
+        if z != 0.0:  # a non-finite number (or an overflowing sum): the long path decides
+            return decode_sample(payload, self.fleet, self.vehicle)
+        return (seq, i, t, ref, pos, shift, resent)
 
 
 def decode(kind: str, payload: bytes, fleet: str, vehicle: str) -> Message:
