@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pmol.live._fleet import virtual_fleet
+from pmol.live import virtual_fleet
 from pmol.scenario.builtin import load_builtin
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario

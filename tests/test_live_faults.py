@@ -1,8 +1,8 @@
 """Every fault of the live link, on a virtual clock: limits hold at every sample, the shift
 ramps, the nodes count what they dropped, and the learner never invents data.
 
-The nodes are the real ones (:mod:`pmol.live._learner`, :mod:`pmol.live._vehicle`) on the
-in-process :class:`~pmol.live._bus.VirtualBus`; faults are injected on the link. Three
+The nodes are the real ones (:class:`pmol.live.LearnerNode`, :class:`pmol.live.VehicleNode`) on the
+in-process :class:`~pmol.live.VirtualBus`; faults are injected on the link. Three
 independent truths: the batch run (the learner's published shifts must equal its
 learned shift), a replay of the governor on what the target received (its flown shift
 must equal it), and the limits recomputed from the flown setpoint (zero tolerance).
@@ -14,13 +14,21 @@ import numpy as np
 import pytest
 
 from pmol.limits.constraints import setpoint_quantities
-from pmol.live._auth import KeyRing, development_keys
-from pmol.live._faults import Fault, FaultPlan
-from pmol.live._fleet import virtual_fleet
-from pmol.live._governor import make_governor
-from pmol.live._learner import LearnerNode, live_names
-from pmol.live._link import Packet, Sender
-from pmol.live._wire import decode, encode, parse_key
+from pmol.live import (
+    Fault,
+    FaultPlan,
+    KeyRing,
+    LearnerNode,
+    Packet,
+    Sender,
+    decode,
+    development_keys,
+    encode,
+    live_names,
+    make_governor,
+    parse_key,
+    virtual_fleet,
+)
 from pmol.scenario.runner import run_scenario
 from pmol.scenario.schema import parse_scenario
 

@@ -1,5 +1,5 @@
 """The MAVLink bridge against an autopilot that behaves as PX4's offboard interface does
-(:class:`pmol.live._autopilot_sim.OffboardAutopilot`), over UDP on 127.0.0.1."""
+(:class:`pmol.live.OffboardAutopilot`), over UDP on 127.0.0.1."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ import time
 import numpy as np
 import pytest
 
-from pmol.live._autopilot_sim import OffboardAutopilot
-from pmol.live._mavlink import (
+from pmol.live import (
     MASK_POS,
     MASK_POS_VEL_ACC,
     MavlinkError,
     MavlinkIO,
+    OffboardAutopilot,
     enu_to_ned,
     import_mavutil,
     route_derivatives,
@@ -170,11 +170,7 @@ class NullTransport:
 @pytest.mark.slow
 def test_a_vehicle_node_flies_its_route_through_the_bridge(tmp_path):
     from pmol.io.records import read_record
-    from pmol.live._auth import development_keys
-    from pmol.live._learner import live_names
-    from pmol.live._recorder import RecordWriter
-    from pmol.live._runtime import run_node
-    from pmol.live._vehicle import VehicleNode
+    from pmol.live import RecordWriter, VehicleNode, development_keys, live_names, run_node
     from pmol.scenario.schema import parse_scenario
 
     tab = {"x": E, "y": E, "z": E}

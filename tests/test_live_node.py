@@ -79,8 +79,12 @@ def fleet_scenario(n: int = 4, *, relays: int = 0, duration: float = 3.0, robust
     return {
         "name": f"node-{n}",
         "dt": DT,
-        "reference": {"waypoints": wp.tolist(), "shape": "minjerk", "segment_time": 1.0,
-                      "final_hold": 0.5},  # fmt: skip
+        "reference": {
+            "waypoints": wp.tolist(),
+            "shape": "minjerk",
+            "segment_time": 1.0,
+            "final_hold": 0.5,
+        },  # fmt: skip
         "vehicles": vehicles,
         "target": {"vehicle": "B"},
         "sources": sources,
@@ -139,7 +143,9 @@ def test_signer_from_pad_states_is_hmac_sha256(nbytes):
 
 
 def test_decode_sample_equals_decode_and_refuses_what_it_refuses():
-    msg = WireSample("source3", 2**63 + 7, 41, 0.41, (1.0, -2.0, 3.5), (1.1, -2.1, 3.4), (0, 0, 0.25))
+    msg = WireSample(
+        "source3", 2**63 + 7, 41, 0.41, (1.0, -2.0, 3.5), (1.1, -2.1, 3.4), (0, 0, 0.25)
+    )
     payload = encode(msg, "pmol")
     seq, i, t, ref, pos, shift, resent = decode_sample(payload, "pmol", "source3")
     assert decode("sample", payload, "pmol", "source3") == WireSample(

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from pmol.io.records import read_record
-from pmol.live._recorder import RecordWriter
-from pmol.live._stats import Histogram
+from pmol.live import Histogram, RecordWriter
 
 
 def _rows(n: int, rng: np.random.Generator) -> np.ndarray:

@@ -9,19 +9,25 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.live._auth import KeyRing, ReplayWindow, SeqCounter, load_keys, write_keys
-from pmol.live._link import Drops, Gate, Sender
-from pmol.live._reorder import ReorderWindow
-from pmol.live._stats import Histogram
-from pmol.live._wire import (
+from pmol.live import (
     MAX_MESSAGE_BYTES,
+    Drops,
+    Gate,
+    Histogram,
+    KeyRing,
+    ReorderWindow,
+    ReplayWindow,
     Sample,
+    Sender,
+    SeqCounter,
     Shift,
     WireError,
     decode,
     encode,
     key_expr,
+    load_keys,
     parse_key,
+    write_keys,
 )
 
 msgpack = pytest.importorskip("msgpack")

@@ -19,13 +19,21 @@ import pytest
 
 from pmol.io.records import read_record
 from pmol.limits.constraints import setpoint_quantities
-from pmol.live._auth import KeyRing, development_keys
-from pmol.live._faults import Fault, FaultPlan
-from pmol.live._learner import LearnerNode, live_names
-from pmol.live._link import Sender
-from pmol.live._runtime import run_node
-from pmol.live._transport import ZenohTransport, loopback_config, tls_config
-from pmol.live._vehicle import SimIO, VehicleNode
+from pmol.live import (
+    Fault,
+    FaultPlan,
+    KeyRing,
+    LearnerNode,
+    Sender,
+    SimIO,
+    VehicleNode,
+    ZenohTransport,
+    development_keys,
+    live_names,
+    loopback_config,
+    run_node,
+    tls_config,
+)
 from pmol.scenario.builtin import builtin_text, load_builtin
 from pmol.scenario.design import simulator_of
 from pmol.scenario.runner import run_scenario

@@ -39,8 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pmol.live._demo import live_demo
-    from pmol.live._transport import import_zenoh
+    from pmol.live import live_demo
+    from pmol.live import import_zenoh
 
     import_zenoh()  # says which extra to install before anything starts
     sc = load_builtin(args.scenario)

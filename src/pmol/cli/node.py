@@ -31,6 +31,14 @@ def _common(p: argparse.ArgumentParser) -> None:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="role", metavar="ROLE", help="The node to run")
     sub.required = True
+    _learner_arguments(sub)
+    _vehicle_arguments(sub)
+    kp = sub.add_parser("keys", help="Write a key file with fresh secrets for every node")
+    add_input(kp, "--scenario", required=True, help="Scenario file (TOML)")
+    add_output(kp, kind="file", required=True, help="Key file to write (TOML, mode 0600)")
+
+
+def _learner_arguments(sub) -> None:
     lp = sub.add_parser("learner", help="Learn every vehicle's shift from the sources' samples")
     _common(lp)
     lp.add_argument(
@@ -69,6 +77,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     lp.add_argument(
         "--no-shed", action="store_true", help="Never shed load (a node behind then only queues)"
     )
+
+
+def _vehicle_arguments(sub) -> None:
     vp = sub.add_parser("vehicle", help="Fly one vehicle of the scenario")
     _common(vp)
     vp.add_argument(
@@ -157,9 +168,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="MAVLink: yaw setpoint (deg, ENU: 0 = east; default: hold heading)",
     )
-    kp = sub.add_parser("keys", help="Write a key file with fresh secrets for every node")
-    add_input(kp, "--scenario", required=True, help="Scenario file (TOML)")
-    add_output(kp, kind="file", required=True, help="Key file to write (TOML, mode 0600)")
 
 
 def _start_at(text: str) -> float | str:
@@ -213,7 +221,9 @@ def _served(args, sc) -> tuple[str, ...] | None:
     try:
         i, n = (int(x) for x in args.partition.split("/"))
     except ValueError:
-        raise InputError("--partition", "I/N with whole numbers, e.g. 0/2", args.partition) from None
+        raise InputError(
+            "--partition", "I/N with whole numbers, e.g. 0/2", args.partition
+        ) from None
     if not 0 <= i < n:
         raise InputError("--partition", "I/N with 0 <= I < N", args.partition)
     return split_learners(sc, n)[i]
@@ -240,9 +250,7 @@ def _learner(args, sc) -> int:
     st = run_learner(
         sc,
         link=_link(args),
-        run=NodeRun(
-            out=args.out, timeout=args.timeout, handshake=args.handshake, stats=args.stats
-        ),
+        run=NodeRun(out=args.out, timeout=args.timeout, handshake=args.handshake, stats=args.stats),
         options=options,
         priors=_priors(args.prior or []),
     )

@@ -88,7 +88,9 @@ from pmol.live._mavlink import (
     MavlinkError,
     MavlinkIO,
     enu_to_ned,
+    import_mavutil,
     px4_custom_mode,
+    route_derivatives,
     type_mask,
 )
 from pmol.live._prior import PRIOR_COLUMNS, PriorShift, load_prior
@@ -238,6 +240,8 @@ __all__ = [
     "PX4_OFFBOARD",
     "PX4_AUTO_LOITER",
     "px4_custom_mode",
+    "import_mavutil",
+    "route_derivatives",
     "OffboardAutopilot",
     "ReceivedSetpoint",
 ]

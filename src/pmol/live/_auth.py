@@ -81,10 +81,15 @@ class Signer:
         """Whether ``tag`` is the tag of ``payload`` (compared in constant time)."""
         if tag is None or len(tag) != TAG_BYTES:
             return False
-        return hmac.compare_digest(self.tag(payload), tag)
+        inner = self._inner.copy()
+        inner.update(payload)
+        outer = self._outer.copy()
+        outer.update(inner.digest())
+        return _compare(outer.digest(), tag)
 
 
 _BLOCK = 64  # SHA-256's block size (bytes)
+_compare = hmac.compare_digest
 
 
 class KeyRing:
@@ -231,6 +236,17 @@ class ReplayWindow:
 
     def check(self, seq: int) -> str | None:
         """Accept ``seq`` (None) or say why not: ``"stale_seq"`` or ``"replay"``."""
+        newest = self.newest
+        if newest is not None and seq > newest:  # the usual case: the newest yet
+            self._seen.add(seq)
+            order = self._order
+            order.append(seq)
+            self.newest = seq
+            cut = seq - self.width
+            if order[0] < cut:
+                while order and order[0] < cut:
+                    self._seen.discard(order.popleft())
+            return None
         if seq <= self.floor:
             return "stale_seq"
         if self.newest is not None:

@@ -135,6 +135,29 @@ def _flight(label: str, vehicle: str, sc: Scenario, path: Path) -> Flight:
     )
 
 
+def _start_nodes(sc, base, common, names, limits, *, fast, wait, timeout) -> dict:
+    """The learner, then every vehicle; paced: one start time for all once connected."""
+    learning = {L.name for L in learners(sc)}
+    pipes = dict(stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs = {"learner": subprocess.Popen(base + ["learner", *common, "--handshake"], **pipes)}
+    _await_ready({"learner": procs["learner"]}, timeout)  # the learner listens first
+    for name in names:
+        cmd = base + ["vehicle", *common, "--name", name, "--timing"]
+        cmd += ["--fast"] if fast else ["--start-at", "stdin", "--wait", repr(wait)]
+        if name in learning:
+            cmd += ["--max-speed", repr(limits["max_speed"])]
+            cmd += ["--max-accel", repr(limits["max_accel"])]
+        procs[name] = subprocess.Popen(cmd, **pipes)
+    if not fast:
+        # every vehicle connected: one start time for all, a second ahead
+        _await_ready({n: procs[n] for n in names}, timeout)
+        start_at = time.time() + 1.0
+        for name in names:
+            procs[name].stdin.write(f"{start_at!r}\n")
+            procs[name].stdin.flush()
+    return procs
+
+
 def live_demo(
     sc: Scenario,
     scenario_text: str,
@@ -170,29 +193,8 @@ def live_demo(
         str(timeout),
     ] + (["--quiet"] if quiet else [])
     names = [TARGET] + [source_name(sc, k) for k in range(len(sc.sources))]
-    learning = {L.name for L in learners(sc)}
     tic = time.monotonic()
-    pipes = dict(stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    procs = {"learner": subprocess.Popen(base + ["learner", *common, "--handshake"], **pipes)}
-    _await_ready({"learner": procs["learner"]}, timeout)  # the learner listens first
-    for name in names:
-        cmd = base + ["vehicle", *common, "--name", name, "--timing"]
-        cmd += ["--fast"] if fast else ["--start-at", "stdin", "--wait", repr(wait)]
-        if name in learning:
-            cmd += [
-                "--max-speed",
-                repr(limits["max_speed"]),
-                "--max-accel",
-                repr(limits["max_accel"]),
-            ]
-        procs[name] = subprocess.Popen(cmd, **pipes)
-    if not fast:
-        # every vehicle connected: one start time for all, a second ahead
-        _await_ready({n: procs[n] for n in names}, timeout)
-        start_at = time.time() + 1.0
-        for name in names:
-            procs[name].stdin.write(f"{start_at!r}\n")
-            procs[name].stdin.flush()
+    procs = _start_nodes(sc, base, common, names, limits, fast=fast, wait=wait, timeout=timeout)
     failed = []
     try:
         for name, p in procs.items():

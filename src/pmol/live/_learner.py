@@ -60,10 +60,8 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
-
-import numpy as np
 
 from pmol.errors import InputError
 from pmol.live._auth import KeyRing, ReplayWindow
@@ -274,7 +272,7 @@ class _Source:
     def __init__(self, name: str, index: int, key: str, ref, window: ReorderWindow) -> None:
         self.name, self.index, self.key = name, index, key
         self.ref = ref
-        self.ref_list = ref.tolist()
+        self.ref_list = [tuple(r) for r in ref.tolist()]  # compared with a sample's tuple
         self.window = window
         self.consumers: list[tuple[_Learner, int]] = []  # (learner, term)
         self.signer = None
@@ -505,9 +503,7 @@ class LearnerNode:
     @property
     def done(self) -> bool:
         """Every learner published its whole flight's shift (or has no source left)."""
-        return all(
-            (L.emitted >= self.length or L.starved) and not L.held for L in self._learners
-        )
+        return all((L.emitted >= self.length or L.starved) and not L.held for L in self._learners)
 
     def take_outbox(self) -> list[Packet]:
         """The packets to publish, in order."""
@@ -538,7 +534,8 @@ class LearnerNode:
         stage of a sample (verify, decode, the streaming products, encode, sign) on the
         last payload and on scratch buffers, changing no state, about ``warm_lead``
         before the next round is due (``warm_lead``: a quarter of a sample, at most
-        1 ms, before one sample after the first message of the last round). Its cost is counted in ``rehearsals`` and the ``rehearse`` time.
+        1 ms, before one sample after the first message of the last round). Its cost
+        is counted in ``rehearsals`` and their total time.
         """
         self._rehearse_at = None
         last = self._last_sample
@@ -664,20 +661,23 @@ class LearnerNode:
             src.resumes += 1
             log.warning("learner: %s is back (sample %d)", src.name, i)
         # plain float arithmetic on the 3-tuples (numpy costs more than it saves here)
-        r0, r1, r2 = ref
-        p0, p1, p2 = pos
-        if i < self.length:
+        if i < self.length and ref != src.ref_list[i]:  # the route's own doubles, usually
             e0, e1, e2 = src.ref_list[i]
+            r0, r1, r2 = ref
             tol = 1e-9 * max(1.0, abs(e0), abs(e1), abs(e2))
             if abs(r0 - e0) > tol or abs(r1 - e1) > tol or abs(r2 - e2) > tol:
                 self.drops.count("mismatch", src.name, f"ref of sample {i} is not the route's")
                 return
         s0, s1, s2 = shift
-        h = (r0 - p0, r1 - p1, r2 - p2)  # route - position: the same doubles as numpy's
+        h0, h1, h2 = ref[0] - pos[0], ref[1] - pos[1], ref[2] - pos[2]  # numpy's doubles too
         lim = self.max_error
-        if max(abs(h[0]), abs(h[1]), abs(h[2])) > lim or max(abs(s0), abs(s1), abs(s2)) > lim:
+        if not (
+            -lim <= h0 <= lim and -lim <= h1 <= lim and -lim <= h2 <= lim
+            and -lim <= s0 <= lim and -lim <= s1 <= lim and -lim <= s2 <= lim
+        ):  # fmt: skip
             self.drops.count("absurd", src.name, f"sample {i} off its route by > {lim} m")
             return
+        h = (h0, h1, h2)
         w = src.window
         if w.in_order(i):  # the usual case: straight through, nothing held
             w.take(i)
@@ -983,8 +983,13 @@ class LearnerNode:
             "serves": [L.vehicle for L in self._learners],
             "drops": {"total": self.drops.total, "by_reason": dict(self.drops.by_reason)},
             "learners": {
-                L.name: {"emitted": L.emitted, "published": L.published, "held": len(L.held),
-                         "withheld_by_guard": L.withheld, "starved": L.starved}
+                L.name: {
+                    "emitted": L.emitted,
+                    "published": L.published,
+                    "held": len(L.held),
+                    "withheld_by_guard": L.withheld,
+                    "starved": L.starved,
+                }
                 for L in self._learners
             },  # fmt: skip
             "shed": [s.name for s in self._sources.values() if s.shed],

@@ -48,6 +48,8 @@ __all__ = [
     "PX4_OFFBOARD",
     "PX4_AUTO_LOITER",
     "px4_custom_mode",
+    "import_mavutil",
+    "route_derivatives",
 ]
 
 IGNORE_PX, IGNORE_PY, IGNORE_PZ = 1, 2, 4

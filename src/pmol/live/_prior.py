@@ -77,12 +77,18 @@ def _read(path: Path) -> dict[str, NDArray]:
     missing = [c for c in PRIOR_COLUMNS if c not in names]
     if missing:
         raise InputError(
-            f"{path.name}: columns", f"the columns of pmol learn's SHIFT.csv {list(PRIOR_COLUMNS)}",
-            names, hint=f"missing {missing}",
+            f"{path.name}: columns",
+            f"the columns of pmol learn's SHIFT.csv {list(PRIOR_COLUMNS)}",
+            names,
+            hint=f"missing {missing}",
         )
     try:
         data = np.loadtxt(
-            path, delimiter=",", skiprows=1, ndmin=2, usecols=[names.index(c) for c in PRIOR_COLUMNS]
+            path,
+            delimiter=",",
+            skiprows=1,
+            ndmin=2,
+            usecols=[names.index(c) for c in PRIOR_COLUMNS],
         )
     except ValueError as exc:
         raise InputError(str(path), "numbers in every row", None, hint=str(exc)) from None

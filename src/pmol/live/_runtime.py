@@ -202,14 +202,17 @@ def run_learner_node(
     ready: Callable[[Any], None] | None = None,
     tick_every: float = 0.005,
     warm: bool = False,
+    spin: float = 5e-5,
 ) -> None:
     """Run a learner on ``transport`` from channels (see the module doc).
 
     The parameters are :func:`run_node`'s; ``tick_every``: seconds between two ticks while
     messages keep coming (requests, status, the shedding rule do not wait for a pause);
     ``warm``: let the node rehearse its path just before each round is due
-    (:meth:`~pmol.live._learner.LearnerNode.rehearse`).
+    (:meth:`~pmol.live._learner.LearnerNode.rehearse`); ``spin``: seconds to keep looking
+    for the next message of a burst before sleeping (0: sleep at once).
     """
+    spin_ns = int(spin * 1e9)
     fleet = node.fleet
     bell_key = f"pmol/{fleet}/{node.name}/sample"
     samples = transport.channel(f"pmol/{fleet}/*/sample")
@@ -277,6 +280,12 @@ def run_learner_node(
                         _tick(node, status, publish, clock, on_tick)
                         next_tick = now + tick_every
                 smp = samples.try_recv()
+                if smp is None and spin > 0:
+                    # the rest of a burst is usually microseconds away: look again for a
+                    # moment before sleeping (each sleep and wake-up may cost the processor)
+                    t_spin = _ns() + spin_ns
+                    while smp is None and _ns() < t_spin:
+                        smp = samples.try_recv()
             node.note_idle(clock())
             _tick(node, status, publish, clock, on_tick)
     finally:

@@ -198,7 +198,9 @@ class StageTimes:
 
     def table(self) -> str:
         """The summary as aligned text (``pmol node ... --stats``)."""
-        head = f"{'stage':<9} {'count':>9} {'p50 us':>9} {'p99 us':>9} {'max us':>10} {'total ms':>10}"
+        head = (
+            f"{'stage':<9} {'count':>9} {'p50 us':>9} {'p99 us':>9} {'max us':>10} {'total ms':>10}"
+        )
         rows = [head]
         for name, d in self.summary().items():
             if not d["count"]:

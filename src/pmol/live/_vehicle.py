@@ -232,19 +232,7 @@ class VehicleNode:
         self.governor: TimedGovernor | None = None
         self.limits = {"max_shift": self.max_shift}
         if self.learns:
-            vmax = sc.limits.max_speed if opts.max_speed is None else opts.max_speed
-            amax = sc.limits.max_accel if opts.max_accel is None else opts.max_accel
-            if vmax is None or amax is None:
-                raise InputError(
-                    "limits",
-                    "[limits] max_speed and max_accel (or --max-speed/--max-accel) for a "
-                    f"vehicle that learns live ({name}): the shift ramps under them",
-                    {"max_speed": vmax, "max_accel": amax},
-                )
-            self.governor = make_governor(
-                sc.dt, self.max_shift, vmax, amax, self.start, route=self.ref
-            )
-            self.limits.update(max_speed=float(vmax), max_accel=float(amax))
+            self._make_governor(sc, opts)
         self.prior = opts.prior
         if self.prior is not None and self.prior.shift.shape != self.ref.shape:
             raise InputError(
@@ -257,13 +245,7 @@ class VehicleNode:
         self.recorder = recorder
         self.matched: Callable[[str], bool] = lambda key: True
         self.boot = time.time()  # in the status: a learner sees a restart as a new boot
-        # The whole flight's buffers, written through now (np.full, not np.empty or
-        # np.zeros, whose pages the OS commits only as the flight fills them): a flight
-        # that would not fit in memory fails here, before take-off, not in the air.
-        self._history = np.full((self.length, 10), np.nan)
-        self._published = np.full(self.length, False)
-        self._shifts = np.full((self.length, 3), 0.0)  # received shifts by sample
-        self._has = np.full(self.length, False)
+        self._buffers()
         self._resend: deque[int] = deque()
         self._resend_set: set[int] = set()
         self._outbox: list[Packet] = []
@@ -294,6 +276,28 @@ class VehicleNode:
         self._ramping = False
         self.max_abs_shift = 0.0
         self._next_status: float | None = None
+
+    def _make_governor(self, sc: Scenario, opts: VehicleOptions) -> None:
+        vmax = sc.limits.max_speed if opts.max_speed is None else opts.max_speed
+        amax = sc.limits.max_accel if opts.max_accel is None else opts.max_accel
+        if vmax is None or amax is None:
+            raise InputError(
+                "limits",
+                "[limits] max_speed and max_accel (or --max-speed/--max-accel) for a "
+                f"vehicle that learns live ({self.name}): the shift ramps under them",
+                {"max_speed": vmax, "max_accel": amax},
+            )
+        self.governor = make_governor(sc.dt, self.max_shift, vmax, amax, self.start, route=self.ref)
+        self.limits.update(max_speed=float(vmax), max_accel=float(amax))
+
+    def _buffers(self) -> None:
+        # The whole flight's buffers, written through now (np.full, not np.empty or
+        # np.zeros, whose pages the OS commits only as the flight fills them): a flight
+        # that would not fit in memory fails here, before take-off, not in the air.
+        self._history = np.full((self.length, 10), np.nan)
+        self._published = np.full(self.length, False)
+        self._shifts = np.full((self.length, 3), 0.0)  # received shifts by sample
+        self._has = np.full(self.length, False)
 
     # ------------------------------------------------------------------ contract
     def subscriptions(self) -> list[str]:

@@ -225,9 +225,7 @@ class ShiftEncoder:
         packb = _PACKB or _packer()
         self._head = b"\x88" + packb({"v": VERSION, "fleet": fleet, "vehicle": vehicle})[1:]
         self._head += b"\xa3seq\xcf"
-        self._pack = struct.Struct(
-            f">{len(self._head)}sQ3sQ3sd8sd1sd1sd11sd1sd1sd"
-        ).pack
+        self._pack = struct.Struct(f">{len(self._head)}sQ3sQ3sd8sd1sd1sd11sd1sd1sd").pack
 
     def __call__(self, seq: int, i: int, t: float, shift, setpoint) -> bytes:
         if not (0 <= seq <= _MAX_UINT64 and 0 <= i <= _MAX_UINT64):
@@ -390,7 +388,10 @@ class SampleDecoder:
                 return decode_sample(payload, self.fleet, self.vehicle)
             resent = True
         o = len(head)
-        seq, o = _uint(payload, o)
+        if payload[o] == 0xCF:  # pmol's senders: seq is microseconds, 8 bytes
+            seq, o = _U64.unpack_from(payload, o + 1)[0], o + 9
+        else:
+            seq, o = _uint(payload, o)
         if seq < 0 or payload[o : o + 2] != b"\xa1i":
             return decode_sample(payload, self.fleet, self.vehicle)
         i, o = _uint(payload, o + 2)

@@ -1,7 +1,7 @@
 """Who learns from whom in a scenario.
 
 One definition shared by the batch runner (:func:`pmol.scenario.runner.run_scenario`)
-and the live learner (:mod:`pmol.live._learner`), so that both learn from the same
+and the live learner (:class:`pmol.live.LearnerNode`), so that both learn from the same
 terms and design the same filters from them:
 
 * a *learner* is the target or a source that ``learns_from`` earlier sources (a relay);

@@ -317,9 +317,9 @@ class StreamingLearner:
         self._mask_f = tuple(float(x) for x in self.axes)
         self._post = post.stepper().step if post is not None else None
         # where each term's samples go: (group, position) or (None, None): its own chain
-        self._route: list[tuple[_TermGroup | _FastGroup | None, int | None]] = [
-            (None, None)
-        ] * len(self.terms)
+        self._route: list[tuple[_TermGroup | _FastGroup | None, int | None]] = [(None, None)] * len(
+            self.terms
+        )
         self._groups: list[_TermGroup | _FastGroup] = []
         self._group_parts: list[deque[tuple]] = []
         by_sig: dict[tuple, list[int]] = {}
@@ -979,7 +979,9 @@ class _FastGroup:
                              np.zeros_like(self._y))  # fmt: skip
             self._scratch_mv = memoryview(self._scratch[2]).cast("B")
         a, b, y = self._scratch
-        struct.pack_into(self._in_fmt, memoryview(a).cast("B"), self._N * 8, *([0.0] * (6 if self._use_s else 3)))
+        struct.pack_into(
+            self._in_fmt, memoryview(a).cast("B"), self._N * 8, *([0.0] * (6 if self._use_s else 3))
+        )
         self._out.dot(a.reshape(-1), out=y)
         if self._single:
             np.matmul(self._AB[0], a[0], out=b[0, : self._N])
@@ -999,8 +1001,10 @@ class _FastGroup:
         self._taken[g] = self.received
         self._needed -= 1
         out: list[tuple] = []
-        while self._needed and self._count[self.received % R] >= self._needed and (
-            self.received < max(self._taken)
+        while (
+            self._needed
+            and self._count[self.received % R] >= self._needed
+            and (self.received < max(self._taken))
         ):
             self._count[self.received % R] = 0
             out.extend(self._step())
@@ -1014,7 +1018,9 @@ class _FastGroup:
     def finish(self) -> list[tuple]:
         if self._finished:
             return []
-        if any(j != self.received for j, d in zip(self._taken, self._dropped, strict=True) if not d):
+        if any(
+            j != self.received for j, d in zip(self._taken, self._dropped, strict=True) if not d
+        ):
             raise InputError(
                 "finish",
                 "terms stepped together to end with the same number of samples "
@@ -1232,7 +1238,9 @@ class _TermGroup:
     def finish(self) -> list[NDArray[np.float64]]:
         if self._finished:
             return []
-        if any(j != self.received for j, d in zip(self._taken, self._dropped) if not d):
+        if any(
+            j != self.received for j, d in zip(self._taken, self._dropped, strict=True) if not d
+        ):
             raise InputError(
                 "finish",
                 "terms stepped together to end with the same number of samples "
