@@ -37,6 +37,26 @@ def _scenario(tmp_path, **change):
         (["vehicle", "--name", "source0", "--fleet", "a/b"], "--fleet"),
         (["vehicle", "--name", "source0", "--keys", "missing.toml"], "missing.toml"),
         (["learner", "--zenoh", "missing.json5"], "missing.json5"),
+        (["learner", "--partition", "2/2"], "--partition: expected I/N with 0 <= I < N"),
+        (["learner", "--partition", "half"], "--partition: expected I/N"),
+        (["learner", "--learners", "source0"], "learners: expected some of the scenario's"),
+        (["learner", "--prior", "target"], "--prior: expected NAME=SHIFT.csv"),
+        (["learner", "--prior", "target=missing.csv"], "--prior"),
+        (
+            [
+                "vehicle",
+                "--name",
+                "target",
+                "--max-speed",
+                "2",
+                "--max-accel",
+                "9",
+                "--prior",
+                "missing.csv",
+            ],
+            "--prior",
+        ),  # fmt: skip
+        (["vehicle", "--name", "source0", "--decay", "-1"], "--decay"),
     ],
 )
 def test_bad_node_arguments_exit_2_with_one_line(tmp_path, capsys, args, pattern):

@@ -363,3 +363,43 @@ def test_a_record_survives_kill_9_mid_flight(tmp_path):
     batch = run_scenario(parse_scenario(SHORT)).sources[0]
     np.testing.assert_allclose(rec.pos, batch.pos[: rec.n_samples], rtol=0, atol=1e-12)
     assert rec.meta["live"] and rec.vehicle == "source0"
+
+
+def test_the_learner_s_channel_loop_over_zenoh_equals_batch_and_times_its_stages(tmp_path):
+    """``pmol node learner``'s loop (samples drained from a Zenoh channel, a doorbell for its
+    timers) against lockstep vehicles on real sessions: every shift equals the batch run's,
+    the stage histogram saw every sample, and a source that falls silent is asked again."""
+    from pmol.live import STAGES, run_learner_node
+
+    sc = parse_scenario(SHORT)
+    keys = development_keys("pmol", live_names(sc))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    learner = LearnerNode(sc, keys)
+    tgt = vehicle(sc, "target", keys, pacing="lockstep")
+    src = vehicle(sc, "source0", keys, pacing="lockstep")
+    lossy = FaultPlan([Fault("drop", vehicle="source0", indices=range(50, 53))])
+    lt = ZenohTransport(loopback_config(listen=[ep]), congestion="block")
+    pairs = [
+        (tgt, ZenohTransport(loopback_config(connect=[ep]), congestion="block")),
+        (src, ZenohTransport(loopback_config(connect=[ep]), faults=lossy, congestion="block")),
+    ]
+    th = threading.Thread(
+        target=run_learner_node, args=(learner, lt), kwargs={"timeout": 30.0, "linger": 0.3}
+    )
+    th.start()
+    time.sleep(0.2)
+    try:
+        run_threads(pairs)
+    finally:
+        th.join(35)
+        lt.close()
+    assert learner.done and tgt.i == tgt.length
+    batch = np.clip(run_scenario(sc).learned.raw, -1.0, 1.0)
+    np.testing.assert_allclose(tgt._shifts[tgt._has], batch[tgt._has], rtol=0, atol=1e-9)
+    assert tgt._has.sum() == tgt.length
+    st = learner.status()
+    assert st["sources"]["source0"]["resent_received"] >= 3
+    stages = st["stages_us"]
+    assert set(stages) == set(STAGES)
+    assert stages["verify"]["count"] >= tgt.length and stages["publish"]["count"] >= tgt.length
+    assert stages["round"]["count"] >= tgt.length - 3  # a shift made by a message
