@@ -256,14 +256,24 @@ class Fleet:
         ]
         top = self.offset
         self.packets: list[list] = [[] for _ in range(self.rounds)]
+        from pmol.live import SeqCounter
+
         self.senders = []
+        t0 = time.time_ns()  # every sequence counts up from now by one: the resent samples
+        # and a relay's status, made later from the same sender, stay the newest
         for k, (name, lead) in enumerate(zip(self.names, self.leads, strict=True)):
-            snd = Sender(FLEET, name, self.keys)
+            snd = Sender(FLEET, name, self.keys, SeqCounter(clock=lambda: t0))
             ref, pos, sh = flights[k]
             for j in range(self.length):
                 m = j - lead + top
                 self.packets[m].append(snd.sample(j, j * self.dt, ref[j], pos[j], sh[j]))
             self.senders.append(snd)  # its sequence goes on: a resent sample is the newest
+
+    def sender_of(self, vehicle: str):
+        """The pre-signing sender of a source (None: not a source, or signing live)."""
+        if vehicle in self.names and getattr(self, "senders", None):
+            return self.senders[self.names.index(vehicle)]
+        return None
 
     def batch_shift(self, vehicle: str) -> np.ndarray:
         if vehicle == "target":
@@ -331,7 +341,9 @@ def play(fleet: Fleet, endpoint: str | list[str], *, faults=None, drain: float =
         time.sleep(0.01)
     time.sleep(0.5)  # the echo and every node subscribed (matching says only "some")
     for v in fleet.learners:  # every learning vehicle says it is there (as at its start)
-        st = Sender(FLEET, v, fleet.keys).status(time.time(), {"node": v})
+        # a relay is a source too: its status continues its samples' sequence numbers
+        snd = fleet.sender_of(v) or Sender(FLEET, v, fleet.keys)
+        st = snd.status(time.time(), {"node": v})
         session.put(st.key, st.payload, attachment=st.attachment)
     time.sleep(0.3)
     sent = np.zeros(fleet.rounds, dtype=np.int64)
@@ -605,7 +617,7 @@ def node_run(
     return ana
 
 
-CALM = {"limit": 3.0, "wait": 60.0}
+CALM = {"limit": 3.0, "wait": 30.0}
 
 
 def calm(limit: float, wait: float) -> float:

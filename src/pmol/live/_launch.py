@@ -64,6 +64,12 @@ log = logging.getLogger("pmol.live")
 #: computes, a message waits for the GIL up to this long before Python switches.
 SWITCH_INTERVAL = 2e-4
 
+#: A learner rehearses its path before each round (:meth:`LearnerNode.rehearse`) when its
+#: rounds are this far apart (s) or more: at 100 Hz its round took 311-377 us instead of
+#: 410-440 us (p50, three runs each, a 2-core machine at load 2.4); at 500 Hz the cost of
+#: a rehearsal every 2 ms (a wake-up of the doorbell and the products again) is not worth it.
+WARM_DT = 5e-3
+
 
 def _prompt_switching() -> None:
     if sys.getswitchinterval() > SWITCH_INTERVAL:
@@ -258,6 +264,7 @@ def run_learner(
         run_learner_node(
             node,
             transport,
+            warm=sc.dt >= WARM_DT,
             stop=stop,
             linger=0.5 if run.linger is None else run.linger,
             timeout=run.timeout,
