@@ -554,3 +554,26 @@ def test_a_source_that_stops_comes_back_and_restarts_is_detected():
     assert st["source1"]["restarts"] == 1
     assert st["source0"]["stops"] == 0 and st["source0"]["restarts"] == 0
     assert fleet.learner.done
+
+
+def test_a_source_stopped_for_good_is_dropped_and_the_target_learns_again():
+    from pmol.live import Fault, FaultPlan
+
+    sc = parse_scenario(fleet_scenario(3, duration=6.0))
+    plan = FaultPlan([Fault("silence", vehicle="source2", message=None, times=(2.0, 99.0))])
+    fleet = virtual_fleet(
+        sc, faults=plan, epoch=1.0, max_speed=100, max_accel=1e5,
+        learner_kwargs={"drop_after": 1.0},
+    )  # fmt: skip
+    fleet.run(until=12.0)
+    st = fleet.learner.status()
+    assert st["shed"]["dropped_stopped"] == ["source2"] and st["shed"]["sources"] == []
+    assert st["sources"]["source2"]["dropped_stopped"] and st["sources"]["source2"]["stops"] == 1
+    w = fleet.learner._learners[0].weights
+    assert w[2] == 0 and sum(w) == pytest.approx(1.0)
+    tgt = fleet.target
+    assert fleet.learner.done and tgt.i == tgt.length
+    missed = np.flatnonzero(~tgt._has[: tgt.i])
+    # it waited for the stopped source about watchdog + drop_after, then shifts again
+    assert missed.size > 0 and missed.max() < missed.min() + int(round(1.6 / DT))
+    assert tgt._has[missed.max() + 1 :].all()

@@ -139,6 +139,9 @@ def _vehicle_arguments(sub) -> None:
     )
     vp.add_argument("--timing", action="store_true", help="Write <name>_timing.json in --out")
     vp.add_argument(
+        "--stats", action="store_true", help="Print the time of a sample flown and of the governor"
+    )
+    vp.add_argument(
         "--prior",
         default=None,
         metavar="SHIFT.csv",
@@ -290,6 +293,11 @@ def _vehicle(args, sc) -> int:
         run=NodeRun(out=args.out, timeout=args.timeout, linger=args.linger),
         flight=flight,
     )
+    if args.stats:
+        for label, key in (("fly", "fly_time_us"), ("governor", None)):
+            d = st[key] if key else st.get("governor", {}).get("step_time_us", {})
+            if d.get("count"):
+                print(f"{label:<9} {d['count']:>9} p50 {d['p50']:.1f} us, p99 {d['p99']:.1f} us")
     print(
         f"pmol node vehicle {args.name}: flew {st['flown']} of {st['samples']} samples; "
         f"{st['shifts_applied']} shifts applied, {st['flown_without_shift']} samples without "

@@ -106,10 +106,13 @@ class LiveDemo:
                 f"shifts): p50 {lat['p50_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms, "
                 f"max {lat['max_ms']:.3f} ms"
             )
-        ln = self.statuses.get("learner", {}).get("learn_time_us", {})
-        if ln.get("count"):
+        stages = self.statuses.get("learner", {}).get("stages_us", {})
+        if stages.get("verify", {}).get("count"):
             lines.append(
-                f"learner time per source sample: p50 {ln['p50']:.0f} us, p99 {ln['p99']:.0f} us"
+                "learner stages, p50 / p99 us: "
+                + ", ".join(
+                    f"{k} {v['p50']:.1f} / {v['p99']:.0f}" for k, v in stages.items() if v["count"]
+                )
             )
         tgt = self.statuses.get(TARGET, {})
         drops = sum(s.get("drops", {}).get("total", 0) for s in self.statuses.values())

@@ -26,6 +26,9 @@ Faults (each counted in :meth:`LearnerNode.status`)
   them waits, publishing nothing (the vehicles then hold and decay their last shift);
 * a source that stops (nothing for ``watchdog`` s: ``stops``, asked again) or comes
   back (``resumes``), or restarts (its status carries another ``boot``: ``restarts``);
+  one stopped for ``drop_after`` s (2 s) is dropped: its learners go on without it (the
+  others' weights renormalized, ``dropped_stopped``) instead of waiting for the rest of
+  the flight;
 * a restart of the learner: a new one asks every source for its flight from sample 0,
   runs through it and catches up (the vehicles drop the stale shifts).
 
@@ -236,6 +239,11 @@ class LearnerOptions:
         The learners (vehicle names: ``target``, relays) this node serves; None: all.
     shed
         When the node sheds load (:class:`ShedPolicy`).
+    drop_after
+        Seconds a source may stay stopped before its learners go on without it (its
+        term leaves, the others' weights are renormalized, as when load is shed; the
+        rounds of the others wait for it until then, in memory that grows with the
+        time); None: wait for it as long as the flight lasts.
     """
 
     window: int = 64
@@ -246,6 +254,7 @@ class LearnerOptions:
     max_error: float = DEFAULT_MAX_ERROR
     learners: tuple[str, ...] | None = None
     shed: ShedPolicy = field(default_factory=ShedPolicy)
+    drop_after: float | None = 2.0
 
     def __post_init__(self) -> None:
         if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
@@ -256,6 +265,10 @@ class LearnerOptions:
                 raise InputError(name, "a positive number", v)
         if self.learners is not None:
             object.__setattr__(self, "learners", tuple(self.learners))
+        if self.drop_after is not None and not (
+            isinstance(self.drop_after, (int, float)) and self.drop_after > 0
+        ):
+            raise InputError("drop_after", "a positive number of seconds, or None", self.drop_after)
 
 
 class _Source:
@@ -266,7 +279,7 @@ class _Source:
         "replay", "received", "resent", "last_heard", "gap_since", "last_request",
         "requested_stop", "requests", "silent", "finished", "heard", "shed",
         "shed_messages", "stops", "resumes", "restarts", "boot", "rewinds", "weight",
-        "decode",
+        "decode", "dropped",
     )  # fmt: skip
 
     def __init__(self, name: str, index: int, key: str, ref, window: ReorderWindow) -> None:
@@ -282,7 +295,7 @@ class _Source:
         self.last_heard: float | None = None
         self.gap_since: float | None = None
         self.last_request: float | None = None
-        self.silent = self.finished = self.heard = self.shed = False
+        self.silent = self.finished = self.heard = self.shed = self.dropped = False
         self.shed_messages = self.stops = self.resumes = self.restarts = self.rewinds = 0
         self.boot: object = None
         self.weight = 0.0  # its weight in the learners that use it, summed (shedding order)
@@ -820,6 +833,20 @@ class LearnerNode:
                 src.silent = True
                 src.stops += 1
                 log.warning("learner: %s stopped (nothing for %.2f s)", src.name, self.watchdog)
+            drop_after = self.options.drop_after
+            if (
+                src.silent
+                and drop_after is not None
+                and now - src.last_heard >= drop_after
+                and not src.window.ended
+            ):
+                log.warning(
+                    "learner: %s stopped %.1f s ago: its learners go on without it (the "
+                    "others' weights renormalized)", src.name, drop_after,
+                )  # fmt: skip
+                src.dropped = True
+                self._shed_source(src, now)
+                continue
             due = self._request_due(src, now)
             if due is None:
                 continue
@@ -915,7 +942,8 @@ class LearnerNode:
                 "restarts": s.restarts,
                 "rewinds": s.rewinds,
                 "ended": s.window.ended,
-                "shed": s.shed,
+                "shed": s.shed and not s.dropped,
+                "dropped_stopped": s.dropped,
                 "shed_messages": s.shed_messages,
             }
             for s in self._sources.values()
@@ -956,7 +984,8 @@ class LearnerNode:
                     "margin": self.shed_policy.margin,
                 },
                 "events": list(self.shed_events),
-                "sources": [s.name for s in self._sources.values() if s.shed],
+                "sources": [s.name for s in self._sources.values() if s.shed and not s.dropped],
+                "dropped_stopped": [s.name for s in self._sources.values() if s.dropped],
                 "messages": sum(s.shed_messages for s in self._sources.values()),
             },
             "other_partition_messages": self.other_partition,
