@@ -320,8 +320,6 @@ def play(fleet: Fleet, endpoint: str | list[str], *, faults=None, drain: float =
     """
     import zenoh
 
-    from pmol.live import Sender
-
     sys.setswitchinterval(2e-4)
     session = zenoh.open(loopback(connect=[endpoint] if isinstance(endpoint, str) else endpoint))
     pubs = {
@@ -335,16 +333,11 @@ def play(fleet: Fleet, endpoint: str | list[str], *, faults=None, drain: float =
     rx = Receiver(session, f"pmol/{FLEET}/*/shift")
     rx_echo = Receiver(session, ECHO_KEY)
     req = session.declare_subscriber(f"pmol/{FLEET}/*/request", zenoh.handlers.FifoChannel(4096))
-    status = Sender(FLEET, "target", fleet.keys)
     t_end = time.monotonic() + 20
     while not all(p.matching_status.matching for p in pubs.values()) and time.monotonic() < t_end:
         time.sleep(0.01)
     time.sleep(0.5)  # the echo and every node subscribed (matching says only "some")
-    for v in fleet.learners:  # every learning vehicle says it is there (as at its start)
-        # a relay is a source too: its status continues its samples' sequence numbers
-        snd = fleet.sender_of(v) or Sender(FLEET, v, fleet.keys)
-        st = snd.status(time.time(), {"node": v})
-        session.put(st.key, st.payload, attachment=st.attachment)
+    announce(fleet, session)  # every vehicle says it is there, and paced (as at its start)
     time.sleep(0.3)
     sent = np.zeros(fleet.rounds, dtype=np.int64)
     sent_end = np.zeros(fleet.rounds, dtype=np.int64)
@@ -377,8 +370,7 @@ def play(fleet: Fleet, endpoint: str | list[str], *, faults=None, drain: float =
         if faults is not None:
             resends += answer_requests(fleet, req, pubs)
         if m % int(round(1.0 / fleet.dt)) == 0:
-            status = Sender(FLEET, "target", fleet.keys).status(time.time(), {"node": "target"})
-            session.put(status.key, status.payload, attachment=status.attachment)
+            announce(fleet, session)
     t_stop = time.monotonic() + drain
     while time.monotonic() < t_stop:
         if faults is not None:
@@ -397,6 +389,21 @@ def play(fleet: Fleet, endpoint: str | list[str], *, faults=None, drain: float =
         "echo": list(rx_echo.got),
         "resends": resends,
     }
+
+
+def announce(fleet: Fleet, session) -> None:
+    """Every vehicle's status, as a vehicle sends it at start and every second: its name and
+    its pacing (a source's continues its samples' sequence numbers)."""
+    from pmol.live import Sender
+
+    if not hasattr(fleet, "_status_senders"):
+        fleet._status_senders = {
+            v: fleet.sender_of(v) or Sender(FLEET, v, fleet.keys)
+            for v in dict.fromkeys([*fleet.learners, *fleet.names])
+        }
+    for v, snd in fleet._status_senders.items():
+        st = snd.status(time.time(), {"node": v, "pacing": "paced"})
+        session.put(st.key, st.payload, attachment=st.attachment)
 
 
 def pubs_put(pubs, p) -> None:
@@ -782,7 +789,7 @@ def endurance_run(n: int, rate: float, minutes: float, tmp: Path) -> dict:
     node_lat, node_m = r["learners"]["target"]["_lat"], r["learners"]["target"]["_i"]
     echo_lat, echo_m = r["echo"]["_lat"], r["echo"]["_m"] - fleet.offset
     minutes_out = []
-    n_min = int(np.ceil(fleet.length / per_round))
+    n_min = int(fleet.length // per_round)  # whole minutes only
     for k in range(n_min):
         nl = node_lat[(node_m >= k * per_round) & (node_m < (k + 1) * per_round)]
         el = echo_lat[(echo_m >= k * per_round) & (echo_m < (k + 1) * per_round)]
@@ -1044,11 +1051,13 @@ def markdown(res: dict) -> str:
         lines += ["", "## Load shed", ""]
         for c, r in shed:
             for ev in r["shed_events"]:
+                names = ev["sources"]
+                which = ", ".join(names) if len(names) <= 4 else f"{names[0]} ... {names[-1]}"
                 lines.append(
                     f"- {c['sources']} sources at {c['rate_hz']:g} Hz: behind for {ev['busy_s']} s "
-                    f"(handled {ev['handled_per_s']} samples/s of {ev['arriving_per_s']} "
-                    f"arriving), shed {len(ev['sources'])} ({', '.join(ev['sources'])}), kept "
-                    f"{ev['kept']}; {r['shed_messages']} messages skipped in the run"
+                    f"(samples {ev.get('lag_s', 0)} s late; handled {ev['handled_per_s']} "
+                    f"samples/s of {ev['arriving_per_s']} arriving), shed {len(names)} ({which}), "
+                    f"kept {ev['kept']}; {r['shed_messages']} messages skipped in the run"
                 )
     for key, title in (("partition", "Several targets over several learner nodes"),
                        ("faults", "Faults over Zenoh"), ("virtual_faults", "Faults, virtual clock"),

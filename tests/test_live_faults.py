@@ -305,7 +305,7 @@ def test_rogue_publisher_and_replayed_messages_are_ignored(sc, batch_shift):
                     rogue_src.sample(
                         i + 1,
                         0.0,
-                        fleet.learner._sources["source0"].ref[i + 1],
+                        fleet.learner._sources["source0"].route.at(i + 1),
                         [0, 0, 0],
                         [0, 0, 0],
                     )

@@ -577,3 +577,37 @@ def test_a_source_stopped_for_good_is_dropped_and_the_target_learns_again():
     # it waited for the stopped source about watchdog + drop_after, then shifts again
     assert missed.size > 0 and missed.max() < missed.min() + int(round(1.6 / DT))
     assert tgt._has[missed.max() + 1 :].all()
+
+
+def test_paced_samples_that_come_later_and_later_make_the_node_shed():
+    """The backlog is upstream (Zenoh's threads, sockets): the inbox empties at every round,
+    but a paced source's samples come later and later against their earliest."""
+    sc = parse_scenario(fleet_scenario(8, duration=4.0))
+    batch = run_scenario(sc)
+    keys, packets = samples(sc, batch)
+    node = LearnerNode(sc, keys, options=LearnerOptions(shed=ShedPolicy(patience=0.5)))
+    for k in range(8):  # each source's status: it flies in real time
+        st = Sender("pmol", f"source{k}", keys).status(0.0, {"pacing": "paced"})
+        node.on_message(st.key, st.payload, st.attachment, 0.0)
+    st = Sender("pmol", "target", keys).status(0.0, {})
+    node.on_message(st.key, st.payload, st.attachment, 0.0)
+    N = len(packets[0])
+    for j in range(N):
+        now = 1.0 + j * DT * 1.25  # the samples arrive 25 % slower than they are flown
+        for src in packets:
+            p = src[j]
+            node.on_message(p.key, p.payload, p.attachment, now)
+        node.note_idle(now)
+        node.tick(now)
+        node.take_outbox()
+    ev = node.status()["shed"]["events"]
+    assert ev and ev[0]["lag_s"] > 0.1 and ev[0]["handled_per_s"] < ev[0]["arriving_per_s"]
+    # handled 1/1.25 of what arrives, with a 15 % margin: keep floor(8 0.85 0.8) = 5
+    assert ev[0]["kept"] == 5 and len(ev[0]["sources"]) == 3
+    # a paced node on time sheds nothing (the same samples, on time)
+    calm = LearnerNode(sc, keys, options=LearnerOptions(shed=ShedPolicy(patience=0.5)))
+    for k in range(8):
+        st = Sender("pmol", f"source{k}", keys).status(0.0, {"pacing": "paced"})
+        calm.on_message(st.key, st.payload, st.attachment, 0.0)
+    feed(calm, keys, packets)
+    assert calm.status()["shed"]["events"] == []

@@ -125,7 +125,7 @@ def zenoh_config(zenoh: str | os.PathLike | None, endpoint: str, *, listen: bool
 class _StatusWriter:
     """Rewrites a node's status file every ``period`` s, off the node's loop.
 
-    The loop only takes the status (a dict, ~15 us); a writer thread serializes it and
+    The loop only takes the status (a dict); a writer thread serializes it and
     writes it atomically (with an fsync: 2-7 ms on a loaded machine, which in the loop
     delayed every sample that arrived meanwhile). ``force`` writes in the caller's
     thread, after any write under way (the final status).
@@ -254,7 +254,9 @@ def run_learner(
     out_dir = None if run.out is None else Path(run.out)
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
-    status = _StatusWriter(None if out_dir is None else out_dir / "learner_status.json")
+    # every 5 s: the learner's full status (its stage histograms, every source) takes
+    # milliseconds to make in its loop; the one-second status message is the compact one
+    status = _StatusWriter(None if out_dir is None else out_dir / "learner_status.json", period=5.0)
     transport = ZenohTransport(
         zenoh_config(link.zenoh, link.endpoint, listen=True),
         congestion="block",

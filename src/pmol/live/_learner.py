@@ -33,7 +33,9 @@ Faults (each counted in :meth:`LearnerNode.status`)
   runs through it and catches up (the vehicles drop the stale shifts).
 
 Load. A node that cannot keep up says so and sheds load by a stated rule
-(:class:`ShedPolicy`): when its inbox has not been empty for ``patience`` s, it
+(:class:`ShedPolicy`): when its inbox has not been empty for ``patience`` s, or the
+samples of its paced sources (their status says so) have come more than ``max_lag``
+later than their earliest for that long, it
 measures what it handled in that time against what arrives (``n / dt`` samples a
 second from ``n`` sources), keeps as many sources as it can handle with a margin (but
 at least half of them and one, then judges again ``patience`` s later) and stops
@@ -65,6 +67,9 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.live._auth import KeyRing, ReplayWindow
@@ -202,11 +207,17 @@ class ShedPolicy:
     margin
         Keep the sources whose samples arrive at most this fraction of the rate the
         node handled while behind.
+    max_lag
+        Seconds (at least ten samples) a paced source's samples may come later than its
+        earliest did before the node counts as behind: a backlog upstream of its inbox
+        (in Zenoh's threads or the sockets, when the node's process gets too little of
+        the processor) that an emptying inbox does not show.
     """
 
     enabled: bool = True
     patience: float = 1.0
     margin: float = 0.85
+    max_lag: float = 0.02
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.patience) and self.patience > 0):
@@ -271,21 +282,50 @@ class LearnerOptions:
             raise InputError("drop_after", "a positive number of seconds, or None", self.drop_after)
 
 
+class _Route:
+    """A vehicle's route, sample by sample, from the scenario's route stored once.
+
+    ``start + (r - origin) * scale`` per axis, the operations of
+    :meth:`~pmol.references.routes.Reference.transformed` on the same doubles (the same
+    numbers), or the route itself (the target): a node keeps one route for all its
+    sources (48 bytes a sample), not one each.
+    """
+
+    __slots__ = ("_dev", "_pos", "start", "scale")
+
+    def __init__(self, dev, pos, scale=None, start=None) -> None:
+        self._dev, self._pos = dev, pos
+        self.scale = None if scale is None else tuple(float(x) for x in scale)
+        self.start = None if start is None else tuple(float(x) for x in start)
+
+    def at(self, i: int) -> tuple[float, float, float]:
+        k = 3 * i
+        if self.scale is None:
+            p = self._pos
+            return (p[k], p[k + 1], p[k + 2])
+        d, (a, b, c), (x, y, z) = self._dev, self.start, self.scale
+        return (a + d[k] * x, b + d[k + 1] * y, c + d[k + 2] * z)
+
+    def array(self) -> NDArray[np.float64]:
+        """The whole route ``(N, 3)`` (a copy)."""
+        n = len(self._pos) // 3
+        return np.array([self.at(i) for i in range(n)]).reshape(n, 3)
+
+
 class _Source:
     """One source as the node knows it (slots: the per-sample path reads them often)."""
 
     __slots__ = (
-        "name", "index", "key", "ref", "ref_list", "window", "consumers", "signer",
+        "name", "index", "key", "route", "window", "consumers", "signer",
         "replay", "received", "resent", "last_heard", "gap_since", "last_request",
         "requested_stop", "requests", "silent", "finished", "heard", "shed",
         "shed_messages", "stops", "resumes", "restarts", "boot", "rewinds", "weight",
-        "decode", "dropped",
+        "decode", "dropped", "paced", "base",
     )  # fmt: skip
 
-    def __init__(self, name: str, index: int, key: str, ref, window: ReorderWindow) -> None:
+    def __init__(self, name: str, index: int, key: str, route: _Route, window) -> None:
         self.name, self.index, self.key = name, index, key
-        self.ref = ref
-        self.ref_list = [tuple(r) for r in ref.tolist()]  # compared with a sample's tuple
+        self.route = route
         self.window = window
         self.consumers: list[tuple[_Learner, int]] = []  # (learner, term)
         self.signer = None
@@ -298,6 +338,8 @@ class _Source:
         self.silent = self.finished = self.heard = self.shed = self.dropped = False
         self.shed_messages = self.stops = self.resumes = self.restarts = self.rewinds = 0
         self.boot: object = None
+        self.paced = False  # its status says it flies in real time: one sample per dt
+        self.base = math.inf  # min over its samples of (arrival - i dt): its on-time arrival
         self.weight = 0.0  # its weight in the learners that use it, summed (shedding order)
 
 
@@ -307,11 +349,11 @@ class _Learner:
     name: str
     vehicle: str  # its name on the wire
     key: str  # its shift key
-    ref_list: list
+    route: _Route
     streaming: StreamingLearner
     sources: list[_Source]
     weights: list[float]  # the designed weights, by term
-    prior: list | None = None
+    prior: memoryview | None = None
     encode: ShiftEncoder | None = None
     held: list[Packet] = field(default_factory=list)
     published: int = 0
@@ -407,6 +449,9 @@ class LearnerNode:
         self._handled_at_idle = 0
         self._shed_wait_until = -math.inf
         self.shed_events: list[dict] = []
+        self._lag = 0.0  # the last paced sample's lateness against its source's earliest
+        self._behind_since: float | None = None
+        self._handled_at_behind = 0
         self.warm_lead = min(0.25 * sc.dt, 1e-3)
         self._round_i = -1  # the newest sample index seen, and when it first came
         self._round_at = 0.0
@@ -429,6 +474,12 @@ class LearnerNode:
         self._learners: list[_Learner] = []
         self._sources: dict[str, _Source] = {}
         by_index: dict[int, _Source] = {}
+        # the scenario's route once, flat (memoryviews index as Python floats)
+        self._route_arrays = (
+            np.ascontiguousarray(route.deviation()),
+            np.ascontiguousarray(route.positions),
+        )
+        dev, pos = (memoryview(a).cast("B").cast("d") for a in self._route_arrays)
 
         def source(index: int) -> _Source:
             if index not in by_index:
@@ -438,7 +489,7 @@ class LearnerNode:
                     name,
                     index,
                     key_expr(self.fleet, name, "sample"),
-                    route.transformed(spec.scale, spec.start).positions,
+                    _Route(dev, pos, spec.scale, spec.start),
                     ReorderWindow(opts.window, self.length),
                 )
                 src.signer = self.keys.signer(name)
@@ -463,21 +514,21 @@ class LearnerNode:
                 post=None if choice.post is None else choice.post.system,
             )
             if spec.source is None:
-                lref = route.positions
+                lroute = _Route(dev, pos)
             else:
                 s = sc.sources[spec.source]
-                lref = route.transformed(s.scale, s.start).positions
+                lroute = _Route(dev, pos, s.scale, s.start)
             prior = priors.get(vehicle)
             L = _Learner(
                 spec,
                 spec.name,
                 vehicle,
                 key_expr(self.fleet, vehicle, "shift"),
-                lref.tolist(),
+                lroute,
                 streaming,
                 [],
                 [t.weight for t in spec.terms],
-                prior=None if prior is None else prior.rows(),
+                prior=None if prior is None else memoryview(prior.flat()).cast("B").cast("d"),
                 encode=ShiftEncoder(self.fleet, vehicle),
             )
             for k, t in enumerate(spec.terms):
@@ -624,6 +675,7 @@ class LearnerNode:
             log.warning("learner: %s restarted (its boot changed)", src.name)
         if boot is not None:
             src.boot = boot
+        src.paced = msg.status.get("pacing") == "paced"
 
     def _on_sample(self, src: _Source, payload: bytes, attachment, now: float) -> None:
         t0 = _ns()
@@ -669,13 +721,19 @@ class LearnerNode:
     def _take(self, src: _Source, i: int, ref, pos, shift, resent: bool, now: float) -> None:
         """The learner's checks, the reorder window and the rounds of one admitted sample."""
         src.last_heard = now
+        if src.paced and not resent:
+            # how late it comes against its earliest: the backlog upstream of this loop
+            d = now - i * self.sc.dt
+            if d < src.base:
+                src.base = d
+            self._lag = d - src.base
         if src.silent:
             src.silent = False
             src.resumes += 1
             log.warning("learner: %s is back (sample %d)", src.name, i)
         # plain float arithmetic on the 3-tuples (numpy costs more than it saves here)
-        if i < self.length and ref != src.ref_list[i]:  # the route's own doubles, usually
-            e0, e1, e2 = src.ref_list[i]
+        if i < self.length and ref != src.route.at(i):  # the route's own doubles, usually
+            e0, e1, e2 = src.route.at(i)
             r0, r1, r2 = ref
             tol = 1e-9 * max(1.0, abs(e0), abs(e1), abs(e2))
             if abs(r0 - e0) > tol or abs(r1 - e1) > tol or abs(r2 - e2) > tol:
@@ -750,7 +808,7 @@ class LearnerNode:
         """Guard, encode and sign the shifts ``first, first + 1, ...`` of ``L``; hold them."""
         t_in = _ns()
         raw = self._raw
-        ref = L.ref_list
+        at = L.route.at
         bound = self.sc.limits.max_shift
         guard = self.guard
         for n, s in enumerate(shifts):
@@ -759,19 +817,21 @@ class LearnerNode:
                 break
             t0 = _ns()
             v = s
+            ref = at(i)
             if L.prior is not None:
-                v = [a + b for a, b in zip(v, L.prior[i], strict=True)]
+                pr, k = L.prior, 3 * i
+                v = [v[0] + pr[k], v[1] + pr[k + 1], v[2] + pr[k + 2]]
                 if bound is not None and max(map(abs, v)) > bound:
                     L.prior_saturated += 1
                     v = [min(max(a, -bound), bound) for a in v]
-            g = guard.check(L.vehicle, i, ref[i], (v[0], v[1], v[2]))
+            g = guard.check(L.vehicle, i, ref, (v[0], v[1], v[2]))
             t1 = _ns()
             raw[_GUARD].append(t1 - t0)
             if g is None:
                 L.withheld += 1
                 continue
             s0, s1, s2 = g
-            r0, r1, r2 = ref[i]
+            r0, r1, r2 = ref
             payload = L.encode(self.sender.seq(), i, now, g, (r0 + s0, r1 + s1, r2 + s2))
             t2 = _ns()
             tag = self._signer.tag(payload)
@@ -813,7 +873,7 @@ class LearnerNode:
         elif now >= self._next_status:
             self._next_status = now + self.status_period
             self._outbox.append(self.sender.status(now, self.status(now, compact=True)))
-        if self.shed_policy.enabled and self._idle_at is not None:
+        if self.shed_policy.enabled:
             self._maybe_shed(now)
         if self.done and self.finished_at is None:
             self.finished_at = now
@@ -868,11 +928,25 @@ class LearnerNode:
     def _maybe_shed(self, now: float) -> None:
         """The shedding rule of the module doc (:class:`ShedPolicy`)."""
         pol = self.shed_policy
-        busy = now - self._idle_at
-        if busy < pol.patience or now < self._shed_wait_until:
+        if now < self._shed_wait_until:
             return
+        # behind: the inbox has not been empty, or paced samples come later and later
+        lagging = self._lag > max(pol.max_lag, 10 * self.sc.dt)
+        if lagging and self._behind_since is None:
+            self._behind_since, self._handled_at_behind = now, self._handled
+        elif not lagging:
+            self._behind_since = None
+        since = [t for t in (self._idle_at, self._behind_since) if t is not None]
+        if not since:
+            return
+        start = min(since)
+        busy = now - start
+        if busy < pol.patience:
+            return
+        handled = self._handled - (
+            self._handled_at_idle if start == self._idle_at else self._handled_at_behind
+        )
         active = [s for s in self._sources.values() if not s.shed and not s.window.ended]
-        handled = self._handled - self._handled_at_idle
         if not active or handled <= 0:
             return
         arriving = len(active) / self.sc.dt  # every source sends a sample per dt
@@ -883,6 +957,9 @@ class LearnerNode:
         keep = min(keep, len(active) - 1)
         if keep < 1:
             return
+        self._shed(active, keep, now, busy, capacity, arriving)
+
+    def _shed(self, active, keep: int, now: float, busy: float, capacity, arriving) -> None:
         order = sorted(active, key=lambda s: (s.weight, -s.index))  # shed first
         shed = order[: len(active) - keep]
         for src in shed:
@@ -891,20 +968,26 @@ class LearnerNode:
             "t": now,
             "sources": [s.name for s in shed],
             "busy_s": round(busy, 3),
+            "lag_s": round(self._lag, 4),
             "handled_per_s": round(capacity, 1),
             "arriving_per_s": round(arriving, 1),
             "kept": keep,
         }
         self.shed_events.append(event)
         log.warning(
-            "learner: behind for %.2f s (handled %.0f samples/s of %.0f arriving): shed %d "
-            "source(s) %s; the shift is now the remaining %d sources' law",
-            busy, capacity, arriving, len(shed), [s.name for s in shed], keep,
+            "learner: behind for %.2f s (samples %.3f s late; handled %.0f samples/s of %.0f "
+            "arriving): shed %d source(s) %s; the shift is now the remaining %d sources' law",
+            busy, self._lag, capacity, arriving, len(shed), [s.name for s in shed], keep,
         )  # fmt: skip
         # give the backlog time to drain before judging again
+        pol = self.shed_policy
         self._shed_wait_until = now + pol.patience
         self._idle_at = now
         self._handled_at_idle = self._handled
+        self._behind_since = None
+        for s in self._sources.values():
+            s.base = math.inf  # the queues drain: measure lateness afresh
+        self._lag = 0.0
 
     def _shed_source(self, src: _Source, now: float) -> None:
         """Stop learning from ``src``: its terms leave, the others' weights are renormalized."""

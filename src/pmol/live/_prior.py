@@ -52,9 +52,9 @@ class PriorShift:
     covered: int
     ref_error: float
 
-    def rows(self) -> list[tuple[float, float, float]]:
-        """The shift as Python floats, one tuple per sample (for the per-sample paths)."""
-        return [tuple(r) for r in self.shift.tolist()]
+    def flat(self) -> NDArray[np.float64]:
+        """The shift as one contiguous vector, sample-major (for the per-sample paths)."""
+        return np.ascontiguousarray(self.shift, dtype=float).reshape(-1)
 
     def describe(self) -> dict:
         """JSON-able summary (status files)."""
