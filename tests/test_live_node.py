@@ -611,3 +611,28 @@ def test_paced_samples_that_come_later_and_later_make_the_node_shed():
         calm.on_message(st.key, st.payload, st.attachment, 0.0)
     feed(calm, keys, packets)
     assert calm.status()["shed"]["events"] == []
+
+
+def test_dropping_a_source_that_lags_the_others_makes_no_jump():
+    """The others are some rounds ahead: the drop completes those rounds, on the new weights
+    (with the old ones the dropped term's filters, fed zeros, kicked the shift to its
+    saturation)."""
+    sc = parse_scenario(fleet_scenario(4))
+    batch = run_scenario(sc)
+    live = _design(sc, batched=True)
+    flights = [(f.measured_error, f.shift) for f in batch.sources]
+    N = flights[0][0].shape[0]
+    out, dropped = [], False
+    for t in range(N):
+        for k, (h, s) in enumerate(flights):
+            if k == 3 and t >= 120:  # source 3 falls behind at 120 ...
+                if t == 125 and not dropped:  # ... and is dropped 5 rounds later
+                    out += live.drop(3, [1 / 3, 1 / 3, 1 / 3, 0.0])
+                    dropped = True
+                continue
+            out += live.push_values(k, h[t], s[t])
+    out += live.finish_values()
+    got = np.array(out)
+    raw = np.clip(batch.learned.raw, -5, 5)
+    assert got.shape == raw.shape and live.saturated_samples == 0
+    np.testing.assert_allclose(got, raw, rtol=0, atol=1e-6)  # exact models: the same shift

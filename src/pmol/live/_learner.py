@@ -565,6 +565,12 @@ class LearnerNode:
         return keys + [key_expr(self.fleet, LEARNER, "status")]
 
     @property
+    def sample_rate(self) -> float:
+        """Samples a second that arrive from every sample key of the fleet (its sources and
+        the others', as a wildcard subscription gets them)."""
+        return (len(self.sc.sources) + 1) / self.sc.dt
+
+    @property
     def done(self) -> bool:
         """Every learner published its whole flight's shift (or has no source left)."""
         return all((L.emitted >= self.length or L.starved) and not L.held for L in self._learners)

@@ -111,6 +111,32 @@ def run_node(
             on_tick(node)
 
 
+def _trimmer() -> Callable[[], None] | None:
+    """glibc's ``malloc_trim(0)``, or None elsewhere.
+
+    What a burst of messages needed (Zenoh's queued samples, its buffers, Python's
+    objects) is freed when it is over, but glibc keeps the freed pages in its arenas, one
+    per thread: the resident size would only grow, one backlog after the other. Trimmed
+    between rounds every :data:`TRIM_EVERY` s, it follows what the node holds.
+    """
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+        trim = libc.malloc_trim if libc is not None else None
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        return None
+    if trim is None:  # pragma: no cover
+        return None
+    return lambda: trim(0)
+
+
+#: Seconds between two ``malloc_trim`` of a learner's loop (when its inbox is empty).
+TRIM_EVERY = 10.0
+
+
 def _quiet_gc() -> None:
     """Keep the garbage collector's full passes off the loop.
 
@@ -215,7 +241,14 @@ def run_learner_node(
     spin_ns = int(spin * 1e9)
     fleet = node.fleet
     bell_key = f"pmol/{fleet}/{node.name}/sample"
-    samples = transport.channel(f"pmol/{fleet}/*/sample")
+    # half a second of every sample of the fleet, at least 4096: a node further behind
+    # makes Zenoh wait (the senders' puts then block) rather than queue without bound;
+    # it sheds load long before (:class:`~pmol.live._learner.ShedPolicy`)
+    rate = getattr(node, "sample_rate", None)
+    capacity = 1 << 16 if rate is None else max(4096, int(0.5 * rate))
+    samples = transport.channel(f"pmol/{fleet}/*/sample", capacity=capacity)
+    trim = _trimmer()
+    next_trim = clock() + TRIM_EVERY
     status = transport.channel(f"pmol/{fleet}/*/status", capacity=4096)
     bell = Doorbell(transport.local_publisher(bell_key), clock)
     warm_pub = transport.local_publisher(f"pmol/{fleet}/{node.name}/warm")  # no subscriber
@@ -286,7 +319,11 @@ def run_learner_node(
                     t_spin = _ns() + spin_ns
                     while smp is None and _ns() < t_spin:
                         smp = samples.try_recv()
-            node.note_idle(clock())
+            now = clock()
+            node.note_idle(now)
+            if trim is not None and now >= next_trim:
+                trim()
+                next_trim = now + TRIM_EVERY
             _tick(node, status, publish, clock, on_tick)
     finally:
         bell.close()

@@ -427,25 +427,31 @@ class StreamingLearner:
     def drop(self, k: int, weights: Sequence[float] | None = None) -> list[tuple[float, ...]]:
         """Stop learning from source ``k`` (a node that sheds it); return the shifts now ready.
 
-        Its term leaves the sum: from its next sample on, as if its weight were 0 (its
-        filters run on zeros in a batched group, or stop). ``weights``: the new weights
-        of every term (e.g. the others' renormalized; default: unchanged). The shift
-        then is that of the remaining sources: no longer the batch law's.
+        Its term leaves the sum at once, its weight 0 (its filters run on zeros in a
+        batched group, or stop). ``weights``: the new weights of every term (e.g. the
+        others' renormalized; default: the others unchanged), in force before the
+        rounds that the drop completes. The shift then is that of the remaining
+        sources: no longer the batch law's.
         """
         term = self.terms[k]
         if term is None or k in self._dropped:
             return []
         self._dropped.add(k)
+        # the new weights first: the rounds the drop completes (the others were ahead)
+        # run its term on zeros, which must not count with its old weight
+        if weights is not None:
+            self.reweight(weights)
         group, g = self._route[k]
         if group is not None:
+            if weights is None:
+                group.weights[g] = 0.0
+                group.reweight()
             ready = group.drop(g)
             if ready:
                 self._part_of[id(group)].extend(ready)
         else:
             part = self._parts[k]
             self._live = [p for p in self._live if p is not part]
-        if weights is not None:
-            self.reweight(weights)
         if not self._live:
             return []
         return self._drain()
