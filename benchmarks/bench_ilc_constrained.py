@@ -9,7 +9,7 @@ the limits below. Per N, in one run:
 * ``riccati``: the unconstrained norm-optimal update, ``IlcLaw.update`` (Riccati, O(N));
 * ``dense``: the same update by a dense lifted solve ``(P'P + lam I)^-1 P' e`` per axis
   (the peer's approach; up to N = 5,000, one repeat at 5,000);
-* ``qp, no bound active``: :func:`pmol.ilc.constrained.constrained_update` with a wide
+* ``qp, no bound active``: :func:`pmol.ilc.constrained_update` with a wide
   ``max_shift`` only (the QP's overhead);
 * ``qp, binding``: the same with ``max_shift`` 0.3 m, ``max_speed`` 2.0 m/s,
   ``max_accel`` 3.2 m/s^2, a geofence box on x (|x| <= 1.52 m) and an overshoot of
@@ -30,17 +30,15 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from pmol.ilc.constrained import TrialBounds, constrained_update  # noqa: E402
-from pmol.ilc.laws import IlcLaw, block_toeplitz  # noqa: E402
-from pmol.io.atomic import atomic_write_text  # noqa: E402
-from pmol.limits.problem import setpoint_quantities  # noqa: E402
-from pmol.models.vehicle import VehicleModel  # noqa: E402
+from _common import median_time, second_order_table
+from pmol.ilc import IlcLaw, TrialBounds, block_toeplitz, constrained_update  # noqa: E402  # noqa: E402
+from pmol.io import atomic_write_text  # noqa: E402
+from pmol.limits import setpoint_quantities  # noqa: E402
+from pmol.models import VehicleModel  # noqa: E402
 
 DT = 0.02
 LAM = 1e-4
@@ -59,8 +57,7 @@ WIDE = TrialBounds(max_shift=100.0)
 
 
 def loop(name: str, wn: float, zeta: float) -> VehicleModel:
-    tf = {"num": [wn**2], "den": [1.0, 2 * zeta * wn, wn**2]}
-    return VehicleModel.from_table(name, {a: tf for a in "xyz"}, DT)
+    return VehicleModel.from_table(name, second_order_table(wn, zeta), DT)
 
 
 def route(n: int) -> np.ndarray:
@@ -70,15 +67,6 @@ def route(n: int) -> np.ndarray:
     return np.column_stack(
         [1.5 * ramp * np.sin(w * t), 0.75 * ramp * np.sin(2 * w * t), np.zeros(n)]
     )
-
-
-def timed(fn, repeats: int):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
 
 
 def dense_update(P: VehicleModel, s: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -108,15 +96,17 @@ def bench(n: int, repeats: int) -> list[dict]:
     h = r - T.discrete.run(r)
     law = IlcLaw.design("norm-optimal", P, lam=LAM)
     rows = []
-    t, s_ric = timed(lambda: law.update(s, h), repeats)
+    t, s_ric = median_time(lambda: law.update(s, h), repeats)
     rows.append({"N": n, "method": "riccati (unconstrained)", "time_s": t})
     if n <= DENSE_MAX:
-        t, s_den = timed(lambda: dense_update(P, s, h), 1 if n > 2000 else repeats)
+        t, s_den = median_time(lambda: dense_update(P, s, h), 1 if n > 2000 else repeats)
         err = float(np.max(np.abs(s_den[:-1] - s_ric[:-1])))
         rows.append({"N": n, "method": "dense lifted (unconstrained)", "time_s": t,
                      "max_diff_to_riccati_m": err})  # fmt: skip
     for label, b in (("qp, no bound active", WIDE), ("qp, binding", BINDING)):
-        t, sol = timed(lambda b=b: constrained_update(P.discrete, r, h, s, b, lam=LAM), repeats)
+        t, sol = median_time(
+            lambda b=b: constrained_update(P.discrete, r, h, s, b, lam=LAM), repeats
+        )
         row = {
             "N": n,
             "method": label,

@@ -17,11 +17,11 @@ noise draws (1 mm per axis, seeds 0, 1, 2); trial 0 flies the route unshifted,
 trials 1-3 the learned shifts:
 
 * ``LTI hover``: the law on the exact hover linearisation of the vehicle
-  (:meth:`pmol.sim.backends.RotorPySimulator.linearised`);
+  (:meth:`pmol.sim.RotorPySimulator.linearised`);
 * ``LTI identified``: the law on the model pmol identifies from a 40 s multisine
   excitation flight (as ``bench_rotorpy.py`` does, 1 mm noise, seed 100);
 * ``LTV``: the law re-linearised each trial about the last trial's flight
-  (:class:`pmol.ilc.ltv.LtvIlcLaw`, :func:`pmol.sim.rotorpy_ltv.linearize_flight`);
+  (:class:`pmol.ilc.LtvIlcLaw`, :func:`pmol.sim.rotorpy.linearize_flight`);
 * ``LTV, 1st update on hover``: the same, but the first update (from the
   no-learning flight, which is up to 1.4 m off the route) on the hover model;
 * for ``payload``, ``LTI hover, no payload`` and ``LTV, no payload``: both laws on
@@ -53,15 +53,15 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from pmol.ilc.ltv import (  # noqa: E402
+from pmol.ilc import (
     LtvIlcLaw,
     LtvModel,
     rotorpy_linearizer,
     rotorpy_predictor,
     run_ltv_trials,
+    run_trials,  # noqa: E402
 )
-from pmol.ilc.trials import run_trials  # noqa: E402
-from pmol.sim.backends import RotorPySimulator  # noqa: E402
+from pmol.sim import RotorPySimulator  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "ilc"
 DT = 0.01
@@ -268,11 +268,11 @@ def saturating_route(seeds: int) -> dict:
     LTI hover, the LTV law with full steps, and the LTV law with its trust region
     (``predict``: ``lam`` raised tenfold until the model predicts a lower error).
     """
-    from pmol.references.routes import Route
+    from pmol.references import Route
 
     way = np.array([[0, 0, 1], [1.5, 0, 1], [1.5, 1.5, 1.3], [0, 0, 1]], float)
     ref = Route(way, shape="minjerk", segment_time=1.0, final_hold=0.5).sample(DT)
-    origin, route = ref.origin, ref.deviation()
+    origin, route = ref.start, ref.deviation()
     sim = RotorPySimulator("crazyflie", DT, "crazyflie")
     hover = sim.linearised()
 

@@ -17,7 +17,7 @@ Scaling: the whole-record inverses on 6 001 and 60 001 samples, time per sample
 (linear in N: the two agree up to the fixed cost).
 
 Streaming: the exact law with one source, sample by sample
-(:class:`pmol.transfer.streaming.StreamingLearner`), per inverse, with and without
+(:class:`pmol.transfer.StreamingLearner`), per inverse, with and without
 a 5 Hz robust filter, at leads 1 and 5, on a 1-minute flight: microseconds per
 source sample (median of 3, the filters designed beforehand) and the ratio to the
 batch ``apply_term`` of the same filters on the same data in this process; the
@@ -38,15 +38,14 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from _common import best_time, median_time
 from pmol.errors import LearningError
-from pmol.inverse.registry import make_inverse
-from pmol.io.atomic import atomic_write_bytes, atomic_write_text
-from pmol.lti.zerophase import IDENTITY, ZeroPhaseFIR
-from pmol.models.vehicle import VehicleModel
-from pmol.references.routes import Route
-from pmol.transfer.design import design_term
-from pmol.transfer.laws import apply_term
-from pmol.transfer.streaming import StreamingLearner, StreamingTerm
+from pmol.inverse import make_inverse
+from pmol.io import atomic_write_bytes, atomic_write_text
+from pmol.lti import IDENTITY, ZeroPhaseFIR
+from pmol.models import VehicleModel
+from pmol.references import Route
+from pmol.transfer import StreamingLearner, StreamingTerm, apply_term, design_term
 
 DT = 0.01
 OUT = Path(__file__).resolve().parent / "results" / "inversion"
@@ -129,15 +128,6 @@ def long_route(rng: np.random.Generator, minutes: float = 10.0) -> np.ndarray:
     return r[:n]
 
 
-def best_of(fn, repeat: int = 3) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def timings(rng: np.random.Generator, minutes: float) -> list[dict]:
     P = target().discrete
     r = long_route(rng, minutes)
@@ -148,7 +138,7 @@ def timings(rng: np.random.Generator, minutes: float) -> list[dict]:
         with np.errstate(all="ignore"):
             raw.run(x)
 
-    base = best_of(causal_recursion)
+    base = best_time(causal_recursion)[0]
     rows = [
         dict(
             what="causal recursion inv(zP).run (diverges: cost only)",
@@ -168,9 +158,9 @@ def timings(rng: np.random.Generator, minutes: float) -> list[dict]:
         ("auto", 5),
     ]
     for m, a in cases:
-        design = best_of(lambda m=m, a=a: make_inverse(P, m, preview=a))
+        design = best_time(lambda m=m, a=a: make_inverse(P, m, preview=a))[0]
         inv = make_inverse(P, m, preview=a)
-        t = best_of(lambda inv=inv, a=a: inv.apply(x, a))
+        t = best_time(lambda inv=inv, a=a: inv.apply(x, a))[0]
         label = m if m != "auto" else f"auto -> {inv.method}"
         rows.append(
             dict(
@@ -196,7 +186,7 @@ def scaling(rng: np.random.Generator) -> list[dict]:
         inv = make_inverse(P, m)
         per = {}
         for n in (6001, 60001):
-            per[n] = best_of(lambda inv=inv, n=n: inv.apply(x[:n], None)) / n
+            per[n] = best_time(lambda inv=inv, n=n: inv.apply(x[:n], None))[0] / n
         rows.append(
             dict(
                 inverse=m,
@@ -208,15 +198,6 @@ def scaling(rng: np.random.Generator) -> list[dict]:
     return rows
 
 
-def _median_of(fn, repeat: int = 3) -> float:
-    out = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return float(np.median(out))
-
-
 def _stream_case(tgt, src, lam, h, s, q, inverse: str, lead: int) -> dict:
     """One streaming row: the term sample by sample against the batch ``apply_term``.
 
@@ -225,7 +206,7 @@ def _stream_case(tgt, src, lam, h, s, q, inverse: str, lead: int) -> dict:
     N = h.shape[0]
     filt = design_term("exact", tgt, src, lam, q=q, inverse=inverse, available=lead)
     want = apply_term(filt, h, s, lead)
-    t_batch = _median_of(lambda: apply_term(filt, h, s, lead))
+    t_batch = median_time(lambda: apply_term(filt, h, s, lead))[0]
 
     def run():
         live = StreamingLearner([StreamingTerm(filt, lead)])

@@ -184,8 +184,7 @@ class Fleet:
 
     def __init__(self, data: dict, tmp: Path, *, signed: bool = True) -> None:
         from pmol.live import learner_names, live_names, load_keys, write_keys
-        from pmol.scenario.design import source_name
-        from pmol.scenario.schema import parse_scenario
+        from pmol.scenario import parse_scenario, source_name
 
         self.data = data
         self.sc = sc = parse_scenario(data)
@@ -248,11 +247,11 @@ class Fleet:
 
     def _sign(self) -> None:
         from pmol.live import Sender
-        from pmol.scenario.runner import run_scenario
+        from pmol.scenario import run_scenario
 
         self.batch = run_scenario(self.sc)
         flights = [
-            (f.ref.tolist(), f.measured.tolist(), f.shift.tolist()) for f in self.batch.sources
+            (f.route.tolist(), f.measured.tolist(), f.shift.tolist()) for f in self.batch.sources
         ]
         top = self.offset
         self.packets: list[list] = [[] for _ in range(self.rounds)]
@@ -424,7 +423,7 @@ def answer_requests(fleet: Fleet, req, pubs) -> int:
         f = fleet.batch.sources[k]
         snd = fleet.senders[k]
         for j in range(r.first, min(r.stop, fleet.length)):
-            p = snd.sample(j, j * fleet.dt, f.ref[j], f.measured[j], f.shift[j], resent=True)
+            p = snd.sample(j, j * fleet.dt, f.route[j], f.measured[j], f.shift[j], resent=True)
             pubs_put(pubs, p)
             n += 1
         msg = req.try_recv()
@@ -835,8 +834,8 @@ def streaming_step(n: int, rounds: int = 2000) -> dict:
     import timeit
 
     from pmol.live import LearnerNode, development_keys, live_names
-    from pmol.scenario.schema import parse_scenario
-    from pmol.transfer.streaming import StreamingLearner
+    from pmol.scenario import parse_scenario
+    from pmol.transfer import StreamingLearner
 
     sc = parse_scenario(scenario(n, 0.002, rounds * 0.004))
     node = LearnerNode(sc, development_keys(FLEET, live_names(sc)))
@@ -858,7 +857,7 @@ def streaming_step(n: int, rounds: int = 2000) -> dict:
 
 def StreamingTerm_copy(term):
     """A fresh term of the same design (its own state)."""
-    from pmol.transfer.streaming import StreamingTerm
+    from pmol.transfer import StreamingTerm
 
     return StreamingTerm(term.filters, term.available)
 
@@ -869,8 +868,7 @@ def virtual_faults() -> dict:
     import logging
 
     from pmol.live import Fault, FaultPlan, decode, parse_key, virtual_fleet
-    from pmol.scenario.runner import run_scenario
-    from pmol.scenario.schema import parse_scenario
+    from pmol.scenario import parse_scenario, run_scenario
 
     logging.getLogger("pmol.live").setLevel(logging.ERROR)  # the faults are the point here
     data = scenario(4, 0.01, 6.0)

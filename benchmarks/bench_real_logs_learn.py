@@ -3,7 +3,7 @@
 Run: ``python benchmarks/bench_real_logs_learn.py [--out benchmarks/results/real-logs]``
 
 For every shared log with at least one identified axis (``pmol.import_log``, then
-``identify_record`` with the defaults, as ``pmol identify`` does), and for pairs of
+``identify(flight)`` with the defaults, as ``pmol identify`` does), and for pairs of
 logs (the target's model flying the source's route):
 
 * ``self``: the vehicle learns from its own flight, on the same route, with its
@@ -48,22 +48,21 @@ PAIRS = (
 
 def prepare(path: Path):
     """(tracked record, vehicle model at its dt) of one log, or the reason there is none."""
-    from pmol.identification import identify_record
+    from pmol.identification import identify
     from pmol.io.logs import import_log
-    from pmol.transfer.offline import tracked_part
+    from pmol.transfer import tracked_part
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rec = import_log(path).record
-        model = identify_record(rec, source=path.name)
+        rec = import_log(path).flight
+        model = identify(rec, source=path.name)
     vm = model.vehicle_model(rec.vehicle, rec.dt)
     part, _ = tracked_part(rec)
     return part, vm
 
 
 def learn(source, source_model, target_model) -> dict:
-    from pmol.transfer.guard import ShiftRefusedError
-    from pmol.transfer.offline import learn_from_records
+    from pmol.transfer import ShiftRefusedError, learn_from_records
 
     route = source.ref.copy()
     blank = ~(route == route).all(axis=0)  # NaN on an axis not tracked in the run
@@ -122,7 +121,7 @@ def main() -> None:
             rows.append({"case": case, "outcome": "no model", "reason": "a log has no model"})
             continue
         (rec_a, vm_a), (_, vm_b) = ga, gb
-        from pmol.models.vehicle import VehicleModel
+        from pmol.models import VehicleModel
 
         # the target's model at the source's sample period (both logs are at 10 Hz)
         vm_b = VehicleModel.from_table(vm_b.name, vm_b.to_table(), rec_a.dt)

@@ -1,12 +1,12 @@
 """The scenario reference (Markdown), generated from pmol's own parser.
 
-* Tables and keys: ``pmol.scenario.schema.KEYS`` when the schema exports it;
+* Tables and keys: ``pmol.scenario.KEYS`` when the schema exports it;
   otherwise (and for tables it does not list) the key sets that the validation
   calls of ``pmol/scenario/*.py`` and ``pmol/models/vehicle.py`` check (read from
   their source with :mod:`ast`, so the page cannot drift from the parser).
-* Allowed values: the registries the parser uses (``pmol.scenario.choices`` when
+* Allowed values: the registries the parser uses (``pmol.scenario`` when
   present, else the modules that implement the choices).
-* Meaning and an example value: the README's annotated scenario format.
+* Meaning and an example value: the annotated scenario format of ``docs/scenarios.md``.
 
 Run as a script to print the page.
 """
@@ -88,9 +88,9 @@ def keys_from_source() -> dict[str, tuple[str, ...]]:
             keys = _literal_keys(arg, module)
             if where is not None and keys:
                 out.setdefault(_normalise(where), tuple(sorted(set(keys))))
-        if name == "pmol.models.entry":  # its table's name is a parameter: each path
+        if name == "pmol.models":  # its table's name is a parameter: each path
             out.setdefault("vehicles.NAME.PATH", ("den", "num"))
-        if name == "pmol.models.vehicle":
+        if name == "pmol.models":
             src = path.read_text()
             m = re.search(r"allowed = set\(AXES\) \| \{([^}]*)\}", src)
             if m:
@@ -101,7 +101,7 @@ def keys_from_source() -> dict[str, tuple[str, ...]]:
 
 def schema_keys() -> dict[str, tuple[str, ...]]:
     """Every table of the format and its keys (the schema's own list first)."""
-    schema = importlib.import_module("pmol.scenario.schema")
+    schema = importlib.import_module("pmol.scenario")
     keys = {k: tuple(v) for k, v in (getattr(schema, "KEYS", None) or {}).items()}
     for k, v in keys_from_source().items():
         keys.setdefault(k, v)
@@ -111,7 +111,7 @@ def schema_keys() -> dict[str, tuple[str, ...]]:
 def choices() -> dict[str, tuple[str, ...]]:
     """``table.key`` -> allowed values, from the registries the parser uses."""
     try:
-        c = importlib.import_module("pmol.scenario.choices")
+        c = importlib.import_module("pmol.scenario")
         get = {
             "learning.law": c.TRANSFER_LAWS,
             "learning.inverse": c.INVERSES,
@@ -122,21 +122,22 @@ def choices() -> dict[str, tuple[str, ...]]:
             "learning.uncertainty.kind": c.UNCERTAINTY_KINDS,
         }
     except ImportError:
-        schema = importlib.import_module("pmol.scenario.schema")
+        schema = importlib.import_module("pmol.scenario")
         get = {
-            "learning.law": importlib.import_module("pmol.transfer.design").LAWS,
+            "learning.law": importlib.import_module("pmol.transfer").LAWS,
             "learning.inverse": schema.INVERSES,
             "learning.robust_filter.kind": ("none", "lowpass"),
             "iterations.law": schema.ILC_LAWS,
             "iterations.start": ("transfer", "zero"),
-            "reference.shape": tuple(importlib.import_module("pmol.references.routes").SHAPES),
+            "reference.shape": tuple(importlib.import_module("pmol.references").SHAPES),
             "learning.uncertainty.kind": ("multiplicative",),
         }
     return {k: tuple(v) for k, v in get.items()}
 
 
 def readme_descriptions(readme: Path) -> dict[str, tuple[str, str]]:
-    """``table.key`` -> (example value, meaning) from the README's annotated format."""
+    """``table.key`` -> (example value, meaning) from the annotated format (the section
+    ``## Scenario format`` of ``readme``: ``docs/scenarios.md``)."""
     text = readme.read_text()
     sec = text.split("## Scenario format", 1)[-1].split("\n## ", 1)[0]
     out: dict[str, tuple[str, str]] = {}
@@ -170,7 +171,7 @@ def scenario_reference(readme: Path) -> str:
     """The whole page."""
     keys = schema_keys()
     desc = readme_descriptions(readme)
-    # a vehicle's paths (x, y, z; coupling.zy, ...) are inline tables in the README
+    # a vehicle's paths (x, y, z; coupling.zy, ...) are inline tables in the annotated format
     desc.setdefault(
         "vehicles.NAME.PATH.num",
         ("[16.0]", "numerator of the continuous transfer function, highest power first"),
@@ -184,7 +185,7 @@ def scenario_reference(readme: Path) -> str:
         "# Scenario reference",
         "",
         "Generated from pmol's parser when the docs are built: the tables and keys it",
-        "accepts, the allowed values of every choice, and (from the README's annotated",
+        "accepts, the allowed values of every choice, and (from the docs' annotated",
         "example) what each key means. Any other key is an error that names it. Units:",
         "s, m, m/s, m/s^2, Hz.",
         "",
@@ -211,4 +212,4 @@ def scenario_reference(readme: Path) -> str:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    print(scenario_reference(Path(__file__).resolve().parents[1] / "README.md"))
+    print(scenario_reference(Path(__file__).resolve().parent / "scenarios.md"))

@@ -28,9 +28,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import linalg, signal
 
-from pmol.lti.discretise import zoh
-from pmol.lti.statespace import DiscreteSS
-from pmol.models.vehicle import VehicleModel
+from pmol.lti import DiscreteSS, zoh
+from pmol.models import VehicleModel
 
 TS = 0.02
 #: samples of ``0 : Ts : 3 pi``

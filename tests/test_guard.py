@@ -16,16 +16,16 @@ import pytest
 import tomli_w
 
 from pmol.cli import main
-from pmol.scenario.builtin import builtin_text
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
-from pmol.transfer.guard import (
+from pmol.scenario import builtin_text, parse_scenario, run_scenario
+from pmol.signals import rms_error
+from pmol.transfer import (
     CHATTER_FRACTION,
+    CausalLowpass,
     ShiftRefusedError,
     assess_shift,
+    noise_level,
     route_excursion,
 )
-from pmol.transfer.robust import CausalLowpass, noise_level
 from pmol.validate import tomllib
 
 from conftest import SEED_B
@@ -44,7 +44,7 @@ def demo(noise: float, lead=1, robust=None, limits=True) -> dict:
 
 @pytest.fixture(scope="module")
 def model_b():
-    from pmol.models.vehicle import VehicleModel
+    from pmol.models import VehicleModel
 
     return VehicleModel.from_table("B", SEED_B, 0.01)
 
@@ -139,8 +139,8 @@ def test_defaults_make_noisy_demo_shifts_flyable_and_better_than_no_learning(noi
     res = run_scenario(parse_scenario(demo(noise, lead=lead, limits=False)))
     g = res.guard["target"]
     assert g.ok
-    assert g.max_abs_shift_m <= route_excursion(res.target.ref)
-    assert res.target.rms_error < res.target_nolearn.rms_error
+    assert g.max_abs_shift_m <= route_excursion(res.target.route)
+    assert rms_error(res.target.error) < rms_error(res.target_nolearn.error)
     rf = res.metrics()["robust_filter"]
     # recorded sources get a zero-phase low pass, a source one sample ahead a causal one
     assert rf["kind"] == ("lowpass" if lead == "all" else "causal-lowpass")
@@ -151,7 +151,7 @@ def test_defaults_make_noisy_demo_shifts_flyable_and_better_than_no_learning(noi
 def test_without_noise_the_exact_law_stays_exact():
     res = run_scenario(parse_scenario(demo(0.0)))
     assert res.metrics()["robust_filter"]["kind"] == "none"
-    assert res.target.rms_error_from_t1 < 1e-12
+    assert rms_error(res.target.error, 1) < 1e-12
 
 
 def test_no_filter_on_noisy_data_is_refused_before_anything_flies(tmp_path, capsys):
@@ -240,8 +240,8 @@ def test_a_route_that_is_not_a_scaled_copy_names_both_extents_and_the_option(tmp
 
 def test_explained_error_is_the_fit_of_the_measured_error_by_the_model():
     """100 % when the error is the model's; 1 - 1/sqrt(2) with as much independent noise."""
-    from pmol.models.vehicle import VehicleModel
-    from pmol.transfer.offline import explained_error
+    from pmol.models import VehicleModel
+    from pmol.transfer import explained_error
 
     dt = 0.01
     model = VehicleModel.from_table("B", SEED_B, dt)

@@ -16,7 +16,7 @@ import pytest
 
 from pmol.cli import main
 from pmol.errors import InputError, ModelError
-from pmol.identification import design_excitation, identify, identify_record
+from pmol.identification import design_excitation, identify
 
 try:
     import tomllib
@@ -167,7 +167,7 @@ def test_model_file_round_trip(second_order, tmp_path):
     assert x["natural_frequency_hz"][0] == pytest.approx(wn / (2 * math.pi), rel=0.05)
     assert set(x["coupling_dropped"]) == {"yx", "zx"}
     # pmol's own reader: the model file gives the same dynamics as python-control does
-    from pmol.models.files import load_vehicle_models
+    from pmol.models import load_vehicle_models
 
     vm = load_vehicle_models([path], DT)["quad_A"]
     t = np.arange(model.u.shape[0]) * DT
@@ -272,16 +272,16 @@ def test_too_few_samples_and_bad_arguments(excitation):
 
 # ----------------------------------------------------------------- records, CLI
 def _record(u, y, dt, vehicle="sim"):
-    from pmol.io.records import FlightRecord
+    from pmol.io import Flight
 
     start = np.array([1.0, -2.0, 3.0])
-    return FlightRecord.from_arrays(ref=u + start, pos=y + start, dt=dt, vehicle=vehicle)
+    return Flight.from_arrays(route=u + start, pos=y + start, dt=dt, vehicle=vehicle)
 
 
-def test_identify_record_and_too_short_record(second_order, excitation):
+def test_identify_a_flight_and_too_short_a_flight(second_order, excitation):
     truth, y, model = second_order
     rec = _record(excitation.route, y, DT)
-    m = identify_record(rec, coupling=False, axes="x")
+    m = identify(rec, coupling=False, axes="x")
     # same data in another origin: same model
     assert m.axes["x"].fit == pytest.approx(model.axes["x"].fit, abs=0.2)
     assert np.allclose(
@@ -289,12 +289,12 @@ def test_identify_record_and_too_short_record(second_order, excitation):
     )
     short = _record(excitation.route[:25], y[:25], DT)
     with pytest.raises(InputError) as err:
-        identify_record(short)
-    assert err.value.where == "record"
+        identify(short)
+    assert err.value.where == "flight"
 
 
 def test_cli_identify(second_order, excitation, tmp_path, capsys):
-    from pmol.io.records import write_record
+    from pmol.io import write_record
 
     _, y, _ = second_order
     half = slice(0, 2001)  # 20 s are enough here
@@ -319,7 +319,7 @@ def test_cli_identify(second_order, excitation, tmp_path, capsys):
 
 def test_cli_identify_no_axis_is_an_error(excitation, tmp_path, capsys):
     """No excitation anywhere: exit 2, one line naming every axis' reason, nothing written."""
-    from pmol.io.records import write_record
+    from pmol.io import write_record
 
     u = np.zeros((2000, 3))
     rec = write_record(_record(u, u.copy(), DT, vehicle="still"), tmp_path / "still.csv")

@@ -1,4 +1,4 @@
-"""Output bounds on the transfer's shift (pmol.limits.outputs): a geofence and an overshoot bound.
+"""Output bounds on the transfer's shift (pmol.limits): a geofence and an overshoot bound.
 
 Independent truths: the flown target (a linear truth equal to the nominal model, no noise)
 against the bounds; the same QP in dense lifted form (impulse responses by scipy.signal)
@@ -16,13 +16,10 @@ import pytest
 from scipy import optimize
 
 from pmol.errors import InputError
-from pmol.limits.constraints import constrain_shift
-from pmol.limits.outputs import predicted_outputs
-from pmol.limits.outputs_feasible import OutputBoundsInfeasibleError
-from pmol.models.vehicle import VehicleModel
-from pmol.references.routes import Route
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.limits import OutputBoundsInfeasibleError, constrain_shift, predicted_outputs
+from pmol.models import VehicleModel
+from pmol.references import Route
+from pmol.scenario import parse_scenario, run_scenario
 from test_limits_tracking import lifted_dense
 
 from conftest import COUPLED, SEED_A, SEED_B
@@ -71,18 +68,18 @@ def test_flown_target_stays_inside_the_geofence_that_the_unconstrained_shift_bre
     assert abs(gx["peak_after"] - pos[1:, 0].max()) < 1e-9
     assert m["guard"]["target"]["ok"] and m["guard"]["target"]["geofence_excess_m"] <= 0
     # the unconstrained shift, judged against the same box, is a guard problem
-    from pmol.limits.outputs import output_box
-    from pmol.transfer.guard import assess_shift
+    from pmol.limits import output_box
+    from pmol.transfer import assess_shift
 
     sc = parse_scenario(_scenario(lim))
     ref = sc.route.sample(DT)
-    box = output_box(ref.positions, ref.origin, geofence_max=[0.97, 5.0, 1.19])
+    box = output_box(ref.positions, ref.start, geofence_max=[0.97, 5.0, 1.19])
     a = assess_shift(ref.positions, free.learned.shift, sc.vehicles["B"], max_shift=2.0,
-                     start=ref.origin, output_box=box)  # fmt: skip
+                     start=ref.start, output_box=box)  # fmt: skip
     assert not a.ok and any("limits.geofence_max on x" in p for p in a.problems)
     # max_overshoot: the same with the band around the route's range (start included)
     res = run_scenario(parse_scenario(_scenario({"max_shift": 2.0, "max_overshoot": 0.002})))
-    r = res.target.ref
+    r = res.target.route
     assert np.all(res.target.pos[1:] <= r.max(axis=0) + 0.002 + FLOWN_TOL)
 
 
@@ -137,7 +134,7 @@ def test_the_qp_equals_a_dense_slsqp_solution(table):
 def test_an_infeasible_geofence_is_refused_naming_the_field_and_the_smallest_value():
     P = VehicleModel.from_table("B", SEED_B, DT)
     ref = Route([[0, 0, 1], [1, 0, 1], [1, 1, 1.2]], "minjerk", 1.0, 0.5).sample(DT)
-    r, st = ref.positions, ref.origin
+    r, st = ref.positions, ref.start
     kw = dict(max_shift=0.02, start=st)
     with pytest.raises(OutputBoundsInfeasibleError) as exc:
         constrain_shift(P, r, np.zeros_like(r), DT, geofence_max=[0.9, 5, 5], **kw)

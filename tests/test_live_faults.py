@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pmol.limits.constraints import setpoint_quantities
+from pmol.limits import setpoint_quantities
 from pmol.live import (
     Fault,
     FaultPlan,
@@ -29,8 +29,7 @@ from pmol.live import (
     parse_key,
     virtual_fleet,
 )
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
+from pmol.scenario import parse_scenario, run_scenario
 
 pytest.importorskip("msgpack")
 

@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from pmol.io.records import read_record
+from pmol.io import read_record
 from pmol.live import Histogram, RecordWriter
 
 
@@ -31,7 +31,7 @@ def test_every_row_reaches_the_file_in_order(tmp_path, flush):
     got = read_record(path)
     assert got.n_samples == len(x) and rec.rows_written == len(x)
     # the rows are written with 17 significant digits: they read back exactly
-    np.testing.assert_array_equal(got.ref, x[:, 0:3])
+    np.testing.assert_array_equal(got.route, x[:, 0:3])
     np.testing.assert_array_equal(got.setpoint, x[:, 3:6])
     np.testing.assert_array_equal(got.pos, x[:, 6:9])
     np.testing.assert_array_equal(got.shift, x[:, 9:12])
@@ -82,7 +82,7 @@ def test_status_file_is_written_off_the_loop_and_the_final_one_wins(tmp_path):
     import json
     import time
 
-    from pmol.live._launch import _StatusWriter
+    from pmol.live import StatusWriter
 
     class Node:
         n = 0
@@ -92,7 +92,7 @@ def test_status_file_is_written_off_the_loop_and_the_final_one_wins(tmp_path):
             return {"n": self.n}
 
     node, path = Node(), tmp_path / "s.json"
-    w = _StatusWriter(path, period=0.0)
+    w = StatusWriter(path, period=0.0)
     for _ in range(20):
         w(node)
     assert w._thread is not None and w._thread is not threading.current_thread()

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pmol.io.records import read_record
-from pmol.limits.constraints import setpoint_quantities
+from pmol.io import read_record
+from pmol.limits import setpoint_quantities
 from pmol.live import (
     Fault,
     FaultPlan,
@@ -34,11 +34,8 @@ from pmol.live import (
     run_node,
     tls_config,
 )
-from pmol.scenario.builtin import builtin_text, load_builtin
-from pmol.scenario.design import simulator_of
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
-from pmol.sim.stepping import stepper_for
+from pmol.scenario import builtin_text, load_builtin, parse_scenario, run_scenario, simulator_of
+from pmol.sim import stepper_for
 
 zenoh = pytest.importorskip("zenoh")
 pytest.importorskip("msgpack")

@@ -6,9 +6,8 @@ import argparse
 from pathlib import Path
 
 from pmol.progress import cli_progress
-from pmol.reports.output import write_run
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import Scenario
+from pmol.reports import write_run
+from pmol.scenario import Scenario, run_scenario
 
 
 def add_format_argument(p: argparse.ArgumentParser) -> None:
@@ -50,7 +49,7 @@ def fly_and_write(
     write_run(
         result, out, figures=figures, extra=extra, records=records, fmt=fmt, overwrite=overwrite
     )
-    print(f"pmol: scenario {sc.name!r}, {result.target.ref.shape[0]} samples at dt = {sc.dt} s")
+    print(f"pmol: scenario {sc.name!r}, {result.target.n_samples} samples at dt = {sc.dt} s")
     print(result.summary())
     print(
         f"wrote {Path(out) / 'report.html'}, metrics.json, series.csv"

@@ -28,13 +28,16 @@ Links
     :class:`VirtualBus`, :func:`virtual_fleet`, :class:`FaultPlan`, :class:`Fault`.
 Running from the command line
     :func:`run_learner`, :func:`run_vehicle` (:class:`NodeLink`, :class:`NodeRun`,
-    :class:`VehicleFlight`), :func:`live_demo`.
+    :class:`VehicleFlight`, :class:`StatusWriter`), :func:`live_demo`.
 Measuring
     :class:`StageTimes` (per-stage times of a node), :class:`Histogram`,
     :func:`end_to_end`, :func:`summarize`; :class:`RecordWriter`.
 Autopilots
     :class:`MavlinkIO` and its helpers; :class:`OffboardAutopilot` (a PX4-like
-    offboard autopilot to test it).
+    offboard autopilot to test it). :class:`CrazyflieIO` (a Crazyflie over cflib:
+    :class:`CrazyflieOptions`, :class:`CrazyflieGuard`, the emergency stop
+    :class:`CrazyflieStopped`), :func:`fly_crazyflie`; :class:`CrazyflieSim` (a CRTP
+    peer on cflib's UDP driver to test it).
 """
 
 from pmol.live._auth import (
@@ -50,6 +53,20 @@ from pmol.live._auth import (
 )
 from pmol.live._autopilot_sim import OffboardAutopilot, ReceivedSetpoint
 from pmol.live._bus import VirtualBus
+from pmol.live._crazyflie import (
+    COMMANDERS,
+    POSITION_VARIABLES,
+    WDT_SHUTDOWN,
+    WDT_STABILIZE,
+    CrazyflieError,
+    CrazyflieGuard,
+    CrazyflieIO,
+    CrazyflieOptions,
+    CrazyflieStopped,
+    fly_crazyflie,
+    log_period_ms,
+)
+from pmol.live._crazyflie_sim import LOG_TOC, PROTOCOL_VERSION, CrazyflieSim
 from pmol.live._demo import LiveDemo, demo_limits, free_port, live_demo
 from pmol.live._faults import FAULTS, Fault, FaultPlan
 from pmol.live._fleet import VirtualFleet, virtual_fleet
@@ -59,6 +76,7 @@ from pmol.live._latency import end_to_end, summarize
 from pmol.live._launch import (
     NodeLink,
     NodeRun,
+    StatusWriter,
     VehicleFlight,
     make_simulator,
     node_keys,
@@ -218,6 +236,7 @@ __all__ = [
     "zenoh_config",
     "make_simulator",
     "write_json",
+    "StatusWriter",
     "LiveDemo",
     "live_demo",
     "free_port",
@@ -244,4 +263,18 @@ __all__ = [
     "route_derivatives",
     "OffboardAutopilot",
     "ReceivedSetpoint",
+    "CrazyflieIO",
+    "CrazyflieGuard",
+    "CrazyflieOptions",
+    "CrazyflieStopped",
+    "CrazyflieError",
+    "fly_crazyflie",
+    "log_period_ms",
+    "POSITION_VARIABLES",
+    "WDT_STABILIZE",
+    "WDT_SHUTDOWN",
+    "COMMANDERS",
+    "CrazyflieSim",
+    "LOG_TOC",
+    "PROTOCOL_VERSION",
 ]

@@ -18,9 +18,8 @@ from pmol.live._faults import FaultPlan
 from pmol.live._learner import LearnerNode, live_names
 from pmol.live._vehicle import SimIO, VehicleNode
 from pmol.live._wire import TARGET
-from pmol.scenario.design import simulator_of, source_name
-from pmol.scenario.spec import Scenario
-from pmol.sim.stepping import stepper_for
+from pmol.scenario import Scenario, simulator_of, source_name
+from pmol.sim import stepper_for
 
 __all__ = ["VirtualFleet", "virtual_fleet"]
 

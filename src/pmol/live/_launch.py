@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from pmol.errors import InputError
-from pmol.io.atomic import atomic_write_text
+from pmol.io import atomic_write_text
 from pmol.live._auth import KeyRing, development_keys, load_keys
 from pmol.live._guard import ShiftFallback
 from pmol.live._learner import LearnerNode, LearnerOptions, check_live_scenario, live_names
@@ -40,10 +40,8 @@ from pmol.live._transport import (
 )
 from pmol.live._vehicle import SimIO, VehicleNode, VehicleOptions, vehicle_route
 from pmol.live._wire import TARGET, check_name
-from pmol.scenario.design import simulator_of, source_name
-from pmol.scenario.spec import Scenario
-from pmol.sim.backends import LinearSimulator, RotorPySimulator
-from pmol.sim.stepping import stepper_for
+from pmol.scenario import Scenario, simulator_of, source_name
+from pmol.sim import LinearSimulator, RotorPySimulator, stepper_for
 
 __all__ = [
     "NodeLink",
@@ -55,6 +53,7 @@ __all__ = [
     "run_vehicle",
     "make_simulator",
     "write_json",
+    "StatusWriter",
 ]
 
 log = logging.getLogger("pmol.live")
@@ -122,7 +121,7 @@ def zenoh_config(zenoh: str | os.PathLike | None, endpoint: str, *, listen: bool
     return loopback_config(connect=[endpoint])
 
 
-class _StatusWriter:
+class StatusWriter:
     """Rewrites a node's status file every ``period`` s, off the node's loop.
 
     The loop only takes the status (a dict); a writer thread serializes it and
@@ -256,7 +255,7 @@ def run_learner(
         out_dir.mkdir(parents=True, exist_ok=True)
     # every 5 s: the learner's full status (its stage histograms, every source) takes
     # milliseconds to make in its loop; the one-second status message is the compact one
-    status = _StatusWriter(None if out_dir is None else out_dir / "learner_status.json", period=5.0)
+    status = StatusWriter(None if out_dir is None else out_dir / "learner_status.json", period=5.0)
     transport = ZenohTransport(
         zenoh_config(link.zenoh, link.endpoint, listen=True),
         congestion="block",
@@ -397,7 +396,7 @@ def run_vehicle(
         recorder=recorder,
     )
     node.record_shift_times = flight.timing
-    status = _StatusWriter(None if out_dir is None else out_dir / f"{name}_status.json")
+    status = StatusWriter(None if out_dir is None else out_dir / f"{name}_status.json")
     transport = ZenohTransport(
         zenoh_config(link.zenoh, link.endpoint, listen=False),
         congestion="block" if flight.fast else "drop",

@@ -1,7 +1,7 @@
 """The learner node: the sources' samples in, every learning vehicle's shift out.
 
-It designs the same filters as the batch runner (:mod:`pmol.scenario.design`) and
-runs them sample by sample (:mod:`pmol.transfer.streaming`): for each learner (the
+It designs the same filters as the batch runner (:mod:`pmol.scenario`) and
+runs them sample by sample (:mod:`pmol.transfer`): for each learner (the
 target, and every relay source that ``learns_from`` others) the shift for its sample
 ``i`` is published as soon as the samples of its sources it needs are in (the
 preview their leads give). With nothing lost the shifts equal the batch run's.
@@ -11,7 +11,7 @@ is short and allocates little: the key selects the source (its HMAC key's pad st
 its replay window and reorder window found in one dictionary look-up), the tag is
 verified and the payload decoded into plain numbers once, and the sample is written
 into its learners' rounds; the sample that completes a round steps every source of it
-in one call (:class:`~pmol.transfer.streaming.StreamingLearner`, batched), and the
+in one call (:class:`~pmol.transfer.StreamingLearner`, batched), and the
 shift it makes is guarded, encoded and signed once, then published at once.
 
 Faults (each counted in :meth:`LearnerNode.status`)
@@ -90,10 +90,8 @@ from pmol.live._wire import (
     check_name,
     key_expr,
 )
-from pmol.scenario.design import LearnerSpec, learners, source_name
-from pmol.scenario.spec import Scenario
-from pmol.transfer.robust import RobustChoice, explicit_filter
-from pmol.transfer.streaming import LiveSource, StreamingLearner
+from pmol.scenario import LearnerSpec, Scenario, learners, source_name
+from pmol.transfer import LiveSource, RobustChoice, StreamingLearner, explicit_filter
 
 __all__ = [
     "LearnerNode",
@@ -148,14 +146,14 @@ def check_live_scenario(sc: Scenario) -> None:
 def robust_choices(sc: Scenario) -> dict[str, RobustChoice]:
     """Each learner's robust filter: the scenario's, or with ``"auto"`` the batch run's.
 
-    ``"auto"`` chooses the filter from whole flights (:mod:`pmol.transfer.robust`): live,
+    ``"auto"`` chooses the filter from whole flights (:mod:`pmol.transfer`): live,
     the learner takes the choice ``pmol run`` makes on the scenario's own simulation
     (its truth and noise), before the flight.
     """
     if sc.learning.robust_filter != "auto":
         choice = explicit_filter(sc.learning.robust_filter, sc.learning.cutoff_hz, sc.dt)
         return {spec.name: choice for spec in learners(sc)}
-    from pmol.scenario.runner import run_scenario
+    from pmol.scenario import run_scenario
 
     batch = run_scenario(sc, guard="warn")
     return {

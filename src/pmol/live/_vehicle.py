@@ -40,9 +40,8 @@ from pmol.live._link import Drops, Gate, Packet, Sender
 from pmol.live._prior import PriorShift
 from pmol.live._stats import Histogram
 from pmol.live._wire import TARGET, Request, Shift, check_name, key_expr
-from pmol.scenario.design import source_name
-from pmol.scenario.spec import Scenario
-from pmol.sim.stepping import SteppingSimulator
+from pmol.scenario import Scenario, source_name
+from pmol.sim import SteppingSimulator
 
 __all__ = ["VehicleIO", "SimIO", "VehicleNode", "VehicleOptions", "vehicle_route", "PACINGS"]
 
@@ -108,7 +107,7 @@ def vehicle_route(sc: Scenario, name: str) -> tuple[NDArray[np.float64], NDArray
     """``(ref, scale, start, lead)`` of vehicle ``name`` (``target`` or a source's name)."""
     ref = sc.route.sample(sc.dt)
     if name == TARGET:
-        return ref.positions, np.ones(3), ref.origin, 0
+        return ref.positions, np.ones(3), ref.start, 0
     for k, spec in enumerate(sc.sources):
         if source_name(sc, k) == name:
             return (
