@@ -85,17 +85,7 @@ from pmol.live._launch import (
     write_json,
     zenoh_config,
 )
-from pmol.live._learner import (
-    DEFAULT_MAX_ERROR,
-    LearnerNode,
-    LearnerOptions,
-    ShedPolicy,
-    check_live_scenario,
-    learner_names,
-    live_names,
-    robust_choices,
-    split_learners,
-)
+from pmol.live._learner import LearnerNode
 from pmol.live._link import Drops, Gate, Packet, Sender, signer_of
 from pmol.live._mavlink import (
     MASK_POS,
@@ -115,6 +105,16 @@ from pmol.live._prior import PRIOR_COLUMNS, PriorShift, load_prior
 from pmol.live._recorder import RecordWriter
 from pmol.live._reorder import ReorderWindow
 from pmol.live._runtime import Doorbell, run_learner_node, run_node
+from pmol.live._setup import (
+    DEFAULT_MAX_ERROR,
+    LearnerOptions,
+    ShedPolicy,
+    check_live_scenario,
+    learner_names,
+    live_names,
+    robust_choices,
+    split_learners,
+)
 from pmol.live._stats import STAGES, Histogram, StageTimes
 from pmol.live._transport import (
     DEFAULT_ENDPOINT,

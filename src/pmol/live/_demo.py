@@ -34,7 +34,7 @@ from pmol.io import Flight, read_record
 from pmol.limits import setpoint_quantities
 from pmol.live._auth import write_keys
 from pmol.live._latency import end_to_end, summarize
-from pmol.live._learner import check_live_scenario, live_names
+from pmol.live._setup import check_live_scenario, live_names
 from pmol.live._wire import TARGET
 from pmol.scenario import RunResult, Scenario, learners, run_scenario, source_name
 

@@ -15,7 +15,8 @@ import numpy as np
 from pmol.live._auth import KeyRing, development_keys
 from pmol.live._bus import VirtualBus
 from pmol.live._faults import FaultPlan
-from pmol.live._learner import LearnerNode, live_names
+from pmol.live._learner import LearnerNode
+from pmol.live._setup import live_names
 from pmol.live._vehicle import SimIO, VehicleNode
 from pmol.live._wire import TARGET
 from pmol.scenario import Scenario, simulator_of, source_name

@@ -28,10 +28,11 @@ from pmol.errors import InputError
 from pmol.io import atomic_write_text
 from pmol.live._auth import KeyRing, development_keys, load_keys
 from pmol.live._guard import ShiftFallback
-from pmol.live._learner import LearnerNode, LearnerOptions, check_live_scenario, live_names
+from pmol.live._learner import LearnerNode
 from pmol.live._prior import load_prior
 from pmol.live._recorder import RecordWriter
 from pmol.live._runtime import run_learner_node, run_node
+from pmol.live._setup import LearnerOptions, check_live_scenario, live_names
 from pmol.live._transport import (
     DEFAULT_ENDPOINT,
     ZenohTransport,

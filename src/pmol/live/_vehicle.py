@@ -35,9 +35,9 @@ from pmol.errors import InputError
 from pmol.live._auth import KeyRing
 from pmol.live._governor import TimedGovernor, governor_kind, make_governor
 from pmol.live._guard import ShiftFallback
-from pmol.live._learner import check_live_scenario, live_names
 from pmol.live._link import Drops, Gate, Packet, Sender
 from pmol.live._prior import PriorShift
+from pmol.live._setup import check_live_scenario, live_names
 from pmol.live._stats import Histogram
 from pmol.live._wire import TARGET, Request, Shift, check_name, key_expr
 from pmol.scenario import Scenario, source_name
