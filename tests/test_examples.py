@@ -8,7 +8,6 @@ README's, and to print a ratio under 0.05.
 
 from __future__ import annotations
 
-import importlib
 import os
 import re
 import subprocess
@@ -37,14 +36,6 @@ fig = after.plot(compare=before)
 ratio = after.rms_error / before.rms_error
 print(f"{float(np.max(ratio)):.3e}")   # well under 0.05
 """
-
-
-def _live_pending() -> bool:
-    """``pmol.live`` does not have its public API yet (the live session brings it)."""
-    try:
-        return not hasattr(importlib.import_module("pmol.live"), "live_demo")
-    except ImportError:
-        return True
 
 
 def _run(name: str, out: Path) -> subprocess.CompletedProcess:
@@ -91,12 +82,6 @@ def test_the_ten_line_path_runs_exactly_as_written(tmp_path):
 
 
 @pytest.mark.live
-@pytest.mark.xfail(
-    _live_pending(),
-    reason="pmol.live's public API (live_demo) and its move to pmol.Flight come with the "
-    "live session (issue 19); see /work/notes/s2-report.md",
-    strict=True,
-)
 def test_live_loopback_example_runs(tmp_path):
     pytest.importorskip("zenoh")
     done = _run("live_loopback.py", tmp_path)
