@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 
 from pmol.cli._args import add_input, add_output, count, finite, name, nonnegative, positive
 from pmol.errors import InputError
 
 COMMAND = "node"
-HELP = "Run a live node: the learner, or a vehicle (simulated or over MAVLink)"
+HELP = "Run a live node: the learner, or a vehicle (simulated, over MAVLink, or a Crazyflie)"
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -93,13 +94,20 @@ def _vehicle_arguments(sub) -> None:
         "--sim",
         choices=["lti", "rotorpy"],
         default=None,
-        help="Fly a simulator (lti unless --mavlink)",
+        help="Fly a simulator (lti unless --mavlink or --crazyflie)",
     )
     how.add_argument(
         "--mavlink",
         default=None,
         metavar="URL",
         help="Fly a PX4/ArduPilot autopilot, e.g. udpout:127.0.0.1:14540",
+    )
+    how.add_argument(
+        "--crazyflie",
+        type=_crazyflie_uri,
+        default=None,
+        metavar="URI",
+        help="Fly a Crazyflie (cflib), e.g. radio://0/80/2M/E7E7E7E7E7 or udp://127.0.0.1:19850",
     )
     vp.add_argument(
         "--fast",
@@ -169,8 +177,72 @@ def _vehicle_arguments(sub) -> None:
         "--yaw-deg",
         type=finite,
         default=None,
-        help="MAVLink: yaw setpoint (deg, ENU: 0 = east; default: hold heading)",
+        help="MAVLink: yaw setpoint (deg, ENU: 0 = east; default: hold heading); "
+        "Crazyflie: yaw setpoint (deg, its frame; default 0)",
     )
+    _crazyflie_arguments(vp)
+
+
+def _crazyflie_arguments(vp: argparse.ArgumentParser) -> None:
+    """The Crazyflie's options (``--crazyflie URI`` only; defaults of CrazyflieOptions)."""
+    vp.add_argument(
+        "--commander",
+        choices=["low", "high"],
+        default=None,
+        help="Crazyflie: the low-level commander (send_position_setpoint, default) or the "
+        "high-level one (go_to)",
+    )
+    vp.add_argument(
+        "--takeoff",
+        action="store_true",
+        help="Crazyflie: take off and fly to the route's start (default: it must already "
+        "fly within 0.3 m of it)",
+    )
+    vp.add_argument(
+        "--max-error",
+        type=positive,
+        default=None,
+        help="Crazyflie: emergency stop when the position is further than this from the "
+        "setpoint on any axis (m; default 1)",
+    )
+    vp.add_argument(
+        "--link-timeout",
+        type=positive,
+        default=None,
+        help="Crazyflie: seconds without a position that count as a lost link, an "
+        "emergency stop (default 0.5)",
+    )
+    vp.add_argument(
+        "--box",
+        type=_box,
+        default=None,
+        metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
+        help="Crazyflie: emergency stop when the position or the setpoint leaves this box (m)",
+    )
+
+
+def _crazyflie_uri(text: str) -> str:
+    from pmol.live import check_crazyflie_uri
+
+    try:
+        return check_crazyflie_uri(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc).partition(": ")[2]) from None
+
+
+def _box(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    expected = "six numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX (m) with each min < max"
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if (
+        len(v) != 6
+        or not all(math.isfinite(x) for x in v)
+        or any(v[k] >= v[k + 3] for k in range(3))
+    ):
+        raise argparse.ArgumentTypeError(f"expected {expected}, found {text!r}")
+    return tuple(v[:3]), tuple(v[3:])
 
 
 def _start_at(text: str) -> float | str:
@@ -185,10 +257,15 @@ def _start_at(text: str) -> float | str:
 
 
 def _logging(quiet: bool) -> None:
-    if not quiet:
+    """pmol's log lines on stderr (none with ``--quiet``, not even warnings); cflib's are
+    not shown (its link errors are multi-line; the node says what failed in one line)."""
+    if quiet:
+        logging.getLogger().addHandler(logging.NullHandler())  # no last-resort printing
+    else:
         logging.basicConfig(
             level=logging.WARNING, format="pmol node: %(message)s", stream=sys.stderr
         )
+    logging.getLogger("cflib").setLevel(logging.CRITICAL)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -268,15 +345,45 @@ def _learner(args, sc) -> int:
     return 0 if st["done"] else 1
 
 
+#: The Crazyflie's options on the command line, and their CrazyflieGuard fields.
+CRAZYFLIE_FLAGS = {
+    "commander": "--commander",
+    "takeoff": "--takeoff",
+    "max_error": "--max-error",
+    "link_timeout": "--link-timeout",
+    "box": "--box",
+}
+
+
+def _crazyflie_options(args):
+    """The :class:`~pmol.live.CrazyflieOptions` of the command line (None without
+    ``--crazyflie``; its options without it are refused, naming the first)."""
+    given = {k: getattr(args, k) for k in CRAZYFLIE_FLAGS if getattr(args, k) not in (None, False)}
+    if args.crazyflie is None:
+        if given:
+            k = next(iter(given))
+            raise InputError(CRAZYFLIE_FLAGS[k], "--crazyflie URI (a Crazyflie option)", given[k])
+        return None
+    from pmol.live import CrazyflieGuard, CrazyflieOptions
+
+    guard = {k: given[k] for k in ("max_error", "link_timeout", "box") if k in given}
+    return CrazyflieOptions(
+        commander=args.commander or "low",
+        yaw_deg=0.0 if args.yaw_deg is None else args.yaw_deg,
+        takeoff=args.takeoff,
+        guard=CrazyflieGuard(**guard),
+    )
+
+
 def _vehicle(args, sc) -> int:
     from pmol.live import NodeRun, ShiftFallback, VehicleFlight, run_vehicle
 
-    if args.fast and args.mavlink is not None:
-        raise InputError("--fast", "a simulator (a real vehicle flies in real time)", "--mavlink")
     flight = VehicleFlight(
         sim=args.sim,
         mavlink=args.mavlink,
         mavlink_options={"feedforward": args.feedforward, "yaw_deg": args.yaw_deg},
+        crazyflie=args.crazyflie,
+        crazyflie_options=_crazyflie_options(args),
         fast=args.fast,
         start_at=args.start_at,
         max_speed=args.max_speed,
@@ -298,10 +405,12 @@ def _vehicle(args, sc) -> int:
             d = st[key] if key else st.get("governor", {}).get("step_time_us", {})
             if d.get("count"):
                 print(f"{label:<9} {d['count']:>9} p50 {d['p50']:.1f} us, p99 {d['p99']:.1f} us")
+    stop = st.get("crazyflie", {}).get("emergency_stop")
     print(
         f"pmol node vehicle {args.name}: flew {st['flown']} of {st['samples']} samples; "
         f"{st['shifts_applied']} shifts applied, {st['flown_without_shift']} samples without "
         f"(held {st['held']}, decaying {st['decayed']}, at zero {st['zeroed']}); "
         f"{st['drops']['total']} messages dropped"
+        + ("" if stop is None else f"; emergency stop: {stop}")
     )
     return 0 if st["flown"] == st["samples"] else 1

@@ -36,8 +36,8 @@ Autopilots
     :class:`MavlinkIO` and its helpers; :class:`OffboardAutopilot` (a PX4-like
     offboard autopilot to test it). :class:`CrazyflieIO` (a Crazyflie over cflib:
     :class:`CrazyflieOptions`, :class:`CrazyflieGuard`, the emergency stop
-    :class:`CrazyflieStopped`), :func:`fly_crazyflie`; :class:`CrazyflieSim` (a CRTP
-    peer on cflib's UDP driver to test it).
+    :class:`CrazyflieStopped`), :func:`fly_crazyflie`, :func:`check_crazyflie_uri`;
+    :class:`CrazyflieSim` (a CRTP peer on cflib's UDP driver to test it).
 """
 
 from pmol.live._auth import (
@@ -74,10 +74,12 @@ from pmol.live._governor import Governor, TimedGovernor, governor_kind, make_gov
 from pmol.live._guard import BoundGuard, ShiftFallback, ShiftGuard
 from pmol.live._latency import end_to_end, summarize
 from pmol.live._launch import (
+    CRAZYFLIE_SCHEMES,
     NodeLink,
     NodeRun,
     StatusWriter,
     VehicleFlight,
+    check_crazyflie_uri,
     make_simulator,
     node_keys,
     run_learner,
@@ -275,6 +277,8 @@ __all__ = [
     "WDT_SHUTDOWN",
     "COMMANDERS",
     "CrazyflieSim",
+    "check_crazyflie_uri",
+    "CRAZYFLIE_SCHEMES",
     "LOG_TOC",
     "PROTOCOL_VERSION",
 ]

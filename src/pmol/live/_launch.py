@@ -18,6 +18,7 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ import numpy as np
 from pmol.errors import InputError
 from pmol.io import atomic_write_text
 from pmol.live._auth import KeyRing, development_keys, load_keys
+from pmol.live._crazyflie import CrazyflieIO, CrazyflieOptions, CrazyflieStopped
 from pmol.live._guard import ShiftFallback
 from pmol.live._learner import LearnerNode
 from pmol.live._prior import load_prior
@@ -55,6 +57,8 @@ __all__ = [
     "make_simulator",
     "write_json",
     "StatusWriter",
+    "check_crazyflie_uri",
+    "CRAZYFLIE_SCHEMES",
 ]
 
 log = logging.getLogger("pmol.live")
@@ -69,6 +73,10 @@ SWITCH_INTERVAL = 2e-4
 #: 410-440 us (p50, three runs each, a 2-core machine at load 2.4); at 500 Hz the cost of
 #: a rehearsal every 2 ms (a wake-up of the doorbell and the products again) is not worth it.
 WARM_DT = 5e-3
+
+#: The link schemes of cflib's drivers (``cflib/crtp``): the Crazyradio, USB, UDP (a
+#: simulator), and a TCP or serial bridge.
+CRAZYFLIE_SCHEMES = ("radio", "usb", "udp", "tcp", "serial")
 
 
 def _prompt_switching() -> None:
@@ -131,8 +139,11 @@ class StatusWriter:
     thread, after any write under way (the final status).
     """
 
-    def __init__(self, path: Path | None, period: float = 1.0) -> None:
+    def __init__(
+        self, path: Path | None, period: float = 1.0, extra: Callable[[], dict] | None = None
+    ) -> None:
         self.path, self.period, self._next = path, period, 0.0
+        self.extra = extra
         self._pending: dict | None = None
         self._cv = threading.Condition()
         self._busy = False
@@ -149,7 +160,7 @@ class StatusWriter:
                     self._cv.wait()
                 self._busy = True
             try:
-                write_json(self.path, node.status())
+                write_json(self.path, self.status_of(node))
             finally:
                 with self._cv:
                     self._busy = False
@@ -157,13 +168,20 @@ class StatusWriter:
             return
         if now >= self._next:
             self._next = now + self.period
-            snapshot = node.status()
+            snapshot = self.status_of(node)
             with self._cv:
                 self._pending = snapshot  # an unwritten older one is superseded
                 self._cv.notify_all()
             if self._thread is None:
                 self._thread = threading.Thread(target=self._run, daemon=True)
                 self._thread.start()
+
+    def status_of(self, node: Any) -> dict:
+        """``node.status()`` with the ``extra`` entries (what the file holds)."""
+        out = node.status()
+        if self.extra is not None:
+            out.update(self.extra())
+        return out
 
     def _run(self) -> None:
         while True:
@@ -309,10 +327,16 @@ class VehicleFlight:
     Attributes
     ----------
     sim
-        ``"lti"`` or ``"rotorpy"`` (a stepping simulator), unless ``mavlink``.
+        ``"lti"`` or ``"rotorpy"`` (a stepping simulator), unless ``mavlink`` or
+        ``crazyflie``.
     mavlink
         A MAVLink URL (an autopilot), with ``mavlink_options`` for
         :class:`~pmol.live._mavlink.MavlinkIO`.
+    crazyflie
+        A cflib URI (a Crazyflie: ``radio://0/80/2M/E7E7E7E7E7``, ``udp://HOST:PORT``),
+        flown by :class:`~pmol.live._crazyflie.CrazyflieIO` with ``crazyflie_options``
+        (commander, guard: the emergency stop on a lost link or a guard violation ends
+        the flight, and the status's ``crazyflie.emergency_stop`` says why).
     fast
         A virtual clock (lockstep): as fast as the messages allow (simulators only).
     start_at
@@ -329,6 +353,8 @@ class VehicleFlight:
     sim: str | None = "lti"
     mavlink: str | None = None
     mavlink_options: dict | None = None
+    crazyflie: str | None = None
+    crazyflie_options: CrazyflieOptions | None = None
     fast: bool = False
     start_at: float | str | None = None
     max_speed: float | None = None
@@ -337,6 +363,27 @@ class VehicleFlight:
     fallback: ShiftFallback = ShiftFallback()
     prior: str | os.PathLike | None = None
     timing: bool = False
+
+    def __post_init__(self) -> None:
+        real = [f for f, v in (("--mavlink", self.mavlink), ("--crazyflie", self.crazyflie)) if v]
+        if len(real) > 1:
+            raise InputError("--crazyflie", "one vehicle: a MAVLink autopilot or a Crazyflie", real)
+        if self.fast and real:
+            raise InputError("--fast", "a simulator (a real vehicle flies in real time)", real[0])
+        if self.crazyflie is not None:
+            check_crazyflie_uri(self.crazyflie)
+
+
+def check_crazyflie_uri(uri: str) -> str:
+    """``uri`` if it is a cflib URI (``radio://``, ``usb://``, ``udp://``, ...), else refused."""
+    scheme, sep, rest = str(uri).partition("://")
+    if not sep or scheme not in CRAZYFLIE_SCHEMES or not rest:
+        raise InputError(
+            "--crazyflie",
+            "a cflib URI (" + ", ".join(f"{s}://..." for s in CRAZYFLIE_SCHEMES) + ")",
+            uri,
+        )
+    return uri
 
 
 def run_vehicle(
@@ -397,7 +444,8 @@ def run_vehicle(
         recorder=recorder,
     )
     node.record_shift_times = flight.timing
-    status = StatusWriter(None if out_dir is None else out_dir / f"{name}_status.json")
+    extra = (lambda: {"crazyflie": io.status()}) if isinstance(io, CrazyflieIO) else None
+    status = StatusWriter(None if out_dir is None else out_dir / f"{name}_status.json", extra=extra)
     transport = ZenohTransport(
         zenoh_config(link.zenoh, link.endpoint, listen=False),
         congestion="block" if flight.fast else "drop",
@@ -413,6 +461,8 @@ def run_vehicle(
             on_tick=status,
             ready=(lambda n: _start_handshake(n, transport)) if handshake else None,
         )
+    except CrazyflieStopped as exc:  # the motors are off: the flight ends here, said
+        log.error("%s: %s after %d of %d samples", name, exc, node.i, node.length)
     finally:
         transport.close()
         io.close()
@@ -424,7 +474,7 @@ def run_vehicle(
                 out_dir / f"{name}_timing.json",
                 {"sample_sent": node.flight_wall, "shift_received": node.shift_wall},
             )
-    return node.status()
+    return status.status_of(node)
 
 
 def _vehicle_io(sc: Scenario, name: str, ref, flight: VehicleFlight):
@@ -433,6 +483,8 @@ def _vehicle_io(sc: Scenario, name: str, ref, flight: VehicleFlight):
         from pmol.live._mavlink import MavlinkIO
 
         return MavlinkIO(flight.mavlink, sc.dt, ref, **(flight.mavlink_options or {}))
+    if flight.crazyflie is not None:
+        return CrazyflieIO(flight.crazyflie, sc.dt, flight.crazyflie_options)
     index = (
         None
         if name == TARGET
