@@ -126,6 +126,12 @@ def keys_for(sc):
     return development_keys("pmol", live_names(sc))
 
 
+#: Seconds from the call to the flight's sample 0: the bridge connects and starts in them
+#: (0.6 s was not always enough on a loaded 2-core machine: the first samples were then
+#: flown back to back, before their shifts were in).
+LEAD_IN = 1.5
+
+
 def fly(cf, sc, link, **kw):
     return fly_crazyflie(
         cf.uri,
@@ -133,7 +139,7 @@ def fly(cf, sc, link, **kw):
         "target",
         keys_for(sc),
         link,
-        epoch=time.time() + 0.6,
+        epoch=time.time() + LEAD_IN,
         run={"linger": 0.2, "timeout": 20},
         **kw,
     )
@@ -221,7 +227,7 @@ def _stop_mid_flight(fault, **options):
     sc = scenario()
     with peer() as cf:
         link = Loopback(sc, keys_for(sc), [0.0, 0.0, 0.0])
-        timer = threading.Timer(1.2, fault, args=(cf,))
+        timer = threading.Timer(LEAD_IN + 0.6, fault, args=(cf,))
         timer.start()
         try:
             st = fly(cf, sc, link, options=CrazyflieOptions(**options))
@@ -239,7 +245,7 @@ def test_a_lost_downlink_is_an_emergency_stop():
     wait_for(lambda: cf.state == "locked")  # the uplink works: the emergency stop arrived
     kinds = [r for _, r in cf.log.stops]
     assert "stop setpoint" in kinds and "emergency stop" in kinds
-    t_silent = 1.2
+    t_silent = LEAD_IN + 0.6
     t_stop = min(t for t, r in cf.log.stops if r == "emergency stop")
     # within link_timeout (0.5 s) of the last position, plus a tick
     assert t_stop - t_silent < CrazyflieGuard().link_timeout + 0.3

@@ -43,9 +43,8 @@ from pmol.live import (
     virtual_fleet,
 )
 from pmol.live import Sample as WireSample
-from pmol.scenario.runner import run_scenario
-from pmol.scenario.schema import parse_scenario
-from pmol.transfer.streaming import LiveSource, StreamingLearner, StreamingTerm
+from pmol.scenario import parse_scenario, run_scenario
+from pmol.transfer import LiveSource, StreamingLearner, StreamingTerm
 
 pytest.importorskip("msgpack")
 
@@ -99,8 +98,8 @@ def samples(sc, batch):
     out = []
     for k, f in enumerate(batch.sources):
         snd = Sender("pmol", f"source{k}", keys)
-        out.append([snd.sample(j, j * DT, f.ref[j], f.measured[j], f.shift[j])
-                    for j in range(f.ref.shape[0])])  # fmt: skip
+        out.append([snd.sample(j, j * DT, f.route[j], f.measured[j], f.shift[j])
+                    for j in range(f.route.shape[0])])  # fmt: skip
     return keys, out
 
 
@@ -222,7 +221,7 @@ def test_stage_times_are_a_fixed_histogram_within_its_resolution():
 
 
 def _design(sc, *, batched: bool):
-    from pmol.scenario.design import learners
+    from pmol.scenario import learners
 
     spec = learners(sc)[-1]
     L = StreamingLearner.design(
