@@ -188,6 +188,20 @@ def test_a_lost_link_is_an_emergency_stop_said_and_exit_1(fleet):
     assert state == "locked"  # the uplink still works: the emergency stop arrived
 
 
+def test_a_guard_violation_is_an_emergency_stop(fleet):
+    """``--max-error`` reaches the bridge's guard: an estimate that drifts away stops it."""
+    scen, out, fly = fleet
+    with _peer() as cf:
+        done = fly(cf, "--max-error", "0.3", fault=lambda c: c.diverge([3.0, 0.0, 0.0]))
+        time.sleep(0.3)
+        stops = [r for _, r in cf.log.stops]
+    assert done.returncode == 1, done.stderr[-3000:]
+    assert "emergency stop: guard: x is" in done.stdout.strip().splitlines()[-1]
+    st = json.loads((out / "target_status.json").read_text())
+    assert st["crazyflie"]["emergency_stop"].startswith("guard: x is")
+    assert "emergency stop" in stops
+
+
 @pytest.mark.parametrize(
     "args, option",
     [
