@@ -483,6 +483,12 @@ def test_a_prior_shift_is_aligned_by_time_and_refused_on_another_route(tmp_path)
     bad.write_text("t,ref_x\n0,1\n")
     with pytest.raises(InputError, match="columns"):
         load_prior(bad, route, DT)
+    # a shift file with pmol's header lines above the columns (how it was learned)
+    from pmol.io import write_shift
+
+    noted = write_shift(tmp_path / "noted.csv", shift, route, dt=DT, header={"lead": 1})
+    assert noted.read_text().startswith("# pmol lead: 1\n")
+    np.testing.assert_allclose(load_prior(noted, route, DT).shift, shift, rtol=0, atol=1e-15)
 
 
 def test_a_prior_shift_is_added_from_the_first_sample_by_the_learner(tmp_path):

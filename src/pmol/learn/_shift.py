@@ -25,6 +25,7 @@ import numpy as np
 
 from pmol.errors import InputError
 from pmol.io import Flight
+from pmol.learn._data import DataOptions, learn_from_data
 from pmol.lti import IDENTITY
 from pmol.models import VehicleModel
 from pmol.references import SampledRoute
@@ -40,8 +41,9 @@ from pmol.transfer import (
 from pmol.validate import AXES, choice, integer, options_of
 
 #: the laws of :func:`learn_shift`: ``"auto"`` is ``"exact"`` on flights that carry a
-#: model and the data-driven learner otherwise
-LAWS = ("auto", "exact", "seed")
+#: model and the data-driven learner otherwise; ``"data"`` is the data-driven learner
+#: (:func:`learn_from_data`) always; ``"exact"`` and ``"seed"`` are model-based
+LAWS = ("auto", "data", "exact", "seed")
 
 
 def _flights(flights: Any) -> list[Flight]:
@@ -114,19 +116,8 @@ def _term(
     )
 
 
-def _data_learner():
-    """:func:`pmol.learn._data.learn_from_data` when that module exists, else None."""
-    try:
-        from pmol.learn._data import learn_from_data
-    except ModuleNotFoundError as exc:
-        if exc.name != "pmol.learn._data":
-            raise
-        return None
-    return learn_from_data
-
-
 def learn_shift(
-    vehicle: VehicleModel,
+    vehicle: Any,
     flights: Sequence[Flight],
     *,
     route: Any = None,
@@ -139,7 +130,8 @@ def learn_shift(
     Parameters
     ----------
     vehicle
-        The learner's nominal model (:class:`~pmol.models.VehicleModel`).
+        The learner's nominal model (:class:`~pmol.models.VehicleModel`); for real
+        flights also ``None`` or the vehicle's name (it learns from its own flights).
     flights
         Flights of other vehicles (:class:`pmol.Flight`): simulated ones carry their
         ``model``; real ones (imported logs) do not.
@@ -155,41 +147,42 @@ def learn_shift(
         Samples each flight is ahead of the learner (it learns while they fly);
         ``None``: the flights were recorded beforehand (any preview is there).
     options
-        A :class:`~pmol.transfer.LearningOptions`: ``weights`` (one per flight;
+        For real flights a :class:`~pmol.learn.DataOptions`; else a
+        :class:`~pmol.transfer.LearningOptions`: ``weights`` (one per flight;
         ``None``: one flight weighs 1, several are fused by inverse variance), the
         robust filter (``robust_filter``, ``cutoff_hz``), ``inverse_weights`` and
         ``route_tolerance``; its ``law`` is this function's ``law``.
 
     Returns
     -------
-    LearnedShift
-        ``shift`` (N, 3) m on ``route``, ``t``, ``dt``, ``warnings``, ``ok``.
+    LearnedShift or DataShift
+        ``shift`` (N, 3) m on ``route``, ``t``, ``dt``, ``warnings``, ``ok``, ``message``
+        (a :class:`~pmol.learn.DataShift` for real flights).
 
     Raises
     ------
     InputError
-        Naming ``flights`` for flights without a model under ``"exact"``/``"seed"``
-        (or under ``"auto"`` before the data learner exists); a flight shorter than the
-        route, with another ``dt``, or whose route is not the route transformed.
+        Naming ``flights`` for flights without a model under ``"exact"``/``"seed"``; a
+        flight shorter than the route, with another ``dt``, or whose route is not the
+        route transformed.
     """
     flights = _flights(flights)
     law = choice("law", law, LAWS)
     if lead is not None:
         lead = integer("lead", lead, minimum=0)
-    if not isinstance(vehicle, VehicleModel):
-        raise InputError("vehicle", "a VehicleModel (the learner's model)", type(vehicle).__name__)
     real = [k for k, f in enumerate(flights) if f.model is None]
-    if real and law == "auto":
-        learner = _data_learner()
-        if learner is not None:
-            return learner(vehicle, flights, route=route, options=options)
+    if law == "data" or (real and law == "auto"):
+        data = options if isinstance(options, DataOptions) else None
+        return learn_from_data(vehicle, flights, route=route, options=data)
     if real:
         raise InputError(
             "flights",
-            "flights with a vehicle model (simulated), or the data learner"
-            + (f" (law={law!r} is model-based)" if law != "auto" else ""),
+            f"flights with a vehicle model (simulated): law={law!r} is model-based "
+            "(law='auto' learns real flights from their data)",
             f"{len(real)} of {len(flights)} flight(s) without a model (real data): flights{real}",
         )
+    if not isinstance(vehicle, VehicleModel):
+        raise InputError("vehicle", "a VehicleModel (the learner's model)", type(vehicle).__name__)
     o = options_of(LearningOptions, options, {}, "learn_shift")
     law = "exact" if law == "auto" else law
     r = _route_of(route, flights, vehicle.dt)

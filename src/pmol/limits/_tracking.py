@@ -145,6 +145,7 @@ def tracking_objective(
     weight: ArrayLike | None = None,
     rho: float = 0.0,
     lam: float = 0.0,
+    sample_weight: ArrayLike | None = None,
 ) -> float:
     """The objective of :func:`solve_tracking_qp` at ``shift``, by running ``G`` (m^2)."""
     s = np.asarray(shift, dtype=float)
@@ -152,6 +153,9 @@ def tracking_objective(
     e = tg - (0.0 if y0 is None else np.asarray(y0, dtype=float)) - G.run(s)
     W = np.eye(tg.shape[1]) if weight is None else np.asarray(weight, dtype=float)
     We = e * W if W.ndim <= 1 else e @ W.T
+    if sample_weight is not None:
+        sw = np.asarray(sample_weight, dtype=float)
+        We = We * np.sqrt(sw if sw.ndim == 2 else sw[:, None])
     sp = 0.0 if s_prev is None else np.asarray(s_prev, dtype=float)
     return float(np.sum(We**2) + rho * np.sum((s - sp) ** 2) + lam * np.sum(s**2))
 
@@ -164,6 +168,27 @@ def _as_2d(name: str, x: ArrayLike | None, shape: tuple[int, int], default: floa
         return np.broadcast_to(a, shape).astype(float)
     except ValueError:
         raise InputError(name, f"an array broadcastable to {shape}", a.shape) from None
+
+
+def _output_weight(weight: ArrayLike | None, ny: int) -> NDArray:
+    """``W_e`` checked: the identity, a ``(ny,)`` diagonal or a ``(ny, ny)`` matrix."""
+    W = np.eye(ny) if weight is None else np.asarray(weight, dtype=float)
+    if W.ndim == 0:
+        W = np.full(ny, float(W))
+    if W.shape not in ((ny,), (ny, ny)) or not np.all(np.isfinite(W)):
+        raise InputError("weight", f"a finite ({ny},) or ({ny}, {ny}) array", W.shape)
+    return W
+
+
+def _sample_weight(sample_weight: ArrayLike | None, N: int, ny: int) -> NDArray:
+    """The weights per sample (``(N,)``) or per sample and channel (``(N, ny)``), checked."""
+    if sample_weight is None:
+        return np.ones(N)
+    mask = np.asarray(sample_weight, dtype=float)
+    if mask.shape not in ((N,), (N, ny)) or not np.all(np.isfinite(mask)) or np.any(mask < 0):
+        raise InputError("sample_weight", f"({N},) or ({N}, {ny}) finite weights >= 0",
+                         mask.shape)  # fmt: skip
+    return mask
 
 
 @dataclass(frozen=True)
@@ -180,8 +205,23 @@ class TrackingOptions:
     start: ArrayLike | None = None
     y_min: ArrayLike | None = None
     y_max: ArrayLike | None = None
+    sample_weight: ArrayLike | None = None
     solver: str = DEFAULT_SOLVER
     solver_options: Mapping[str, Any] | None = None
+
+
+def _route_and_start(ref, start, needs_ref: bool, N: int, nu: int) -> tuple[NDArray, NDArray]:
+    """The route ``(N, nu)`` (zeros when no limit needs it) and the setpoint before it."""
+    if ref is None:
+        if needs_ref:
+            raise InputError("ref", "the route (N, nu) with max_speed or max_accel", None)
+        ra = np.zeros((N, nu))
+    else:
+        ra = np.asarray(ref, dtype=float)
+        if ra.shape != (N, nu) or not np.all(np.isfinite(ra)):
+            raise InputError("ref", f"a finite array of shape ({N}, {nu})", ra.shape)
+    st = ra[0].copy() if start is None else np.asarray(start, dtype=float).reshape(nu)
+    return ra, st
 
 
 def solve_tracking_qp(
@@ -227,6 +267,10 @@ def solve_tracking_qp(
         Setpoint limits per axis (m, m/s, m/s^2); ``None`` leaves one out.
     y_min, y_max : optional
         Output bounds, broadcastable to ``(N, ny)`` (m; ``-inf``/``inf`` or ``None``: open).
+    sample_weight : optional
+        ``(N,)`` weights >= 0 of each sample's tracking term (default ones; 0 leaves a
+        sample out of the objective, e.g. a take-off step that no shift should chase), or
+        ``(N, ny)``: per sample and output channel.
     solver, solver_options : optional
         As in :func:`pmol.limits.constrain_shift`.
 
@@ -253,6 +297,7 @@ def solve_tracking_qp(
     y0, s_prev, weight, rho, lam = o.y0, o.s_prev, o.weight, o.rho, o.lam
     ref, start, y_min, y_max = o.ref, o.start, o.y_min, o.y_max
     solver, solver_options = o.solver, o.solver_options
+    sample_weight = o.sample_weight
     t_start = time.perf_counter()
     if not isinstance(G, DiscreteSS):
         raise InputError("G", "a DiscreteSS", type(G).__name__)
@@ -269,30 +314,19 @@ def solve_tracking_qp(
     for name, arr in (("target", tg), ("y0", y0a), ("s_prev", sp)):
         if not np.all(np.isfinite(arr)):
             raise InputError(name, "finite values", "non-finite entries")
-    W = np.eye(ny) if weight is None else np.asarray(weight, dtype=float)
-    if W.ndim == 0:
-        W = np.full(ny, float(W))
-    if W.shape not in ((ny,), (ny, ny)) or not np.all(np.isfinite(W)):
-        raise InputError("weight", f"a finite ({ny},) or ({ny}, {ny}) array", W.shape)
+    W = _output_weight(weight, ny)
     rho, lam = float(rho), float(lam)
     for name, v in (("rho", rho), ("lam", lam)):
         if not (np.isfinite(v) and v >= 0):
             raise InputError(name, "a finite number >= 0", v)
     limits = lim.setpoint
     needs_ref = "max_speed" in limits or "max_accel" in limits
-    if ref is None:
-        if needs_ref:
-            raise InputError("ref", "the route (N, nu) with max_speed or max_accel", None)
-        ra = np.zeros((N, nu))
-    else:
-        ra = np.asarray(ref, dtype=float)
-        if ra.shape != (N, nu) or not np.all(np.isfinite(ra)):
-            raise InputError("ref", f"a finite array of shape ({N}, {nu})", ra.shape)
-    st = ra[0].copy() if start is None else np.asarray(start, dtype=float).reshape(nu)
+    ra, st = _route_and_start(ref, start, needs_ref, N, nu)
     ylo = _as_2d("y_min", y_min, (N, ny), -np.inf)
     yhi = _as_2d("y_max", y_max, (N, ny), np.inf)
     if np.any(np.isnan(ylo)) or np.any(np.isnan(yhi)) or np.any(ylo > yhi):
         raise InputError("y_min", "bounds with y_min <= y_max (no NaN)", "y_min > y_max")
+    mask = _sample_weight(sample_weight, N, ny)
     check_solver(solver)
     if needs_ref or limits.get("max_shift"):
         check_limits(ra, limits, dt, st)
@@ -321,6 +355,7 @@ def solve_tracking_qp(
         group = _Group(
             sub, axes, Wg, q[:, outs], p[:, axes], sp[:, axes], ra[:, axes], st[axes],
             y_free[:, outs], ylo[:, outs], yhi[:, outs], bounded[:, outs],
+            mask if mask.ndim == 1 else mask[:, outs],
         )  # fmt: skip
         shift[:, axes] = _solve_group(
             group, r_in, limits, dt, solver, solver_options or {}, stats, direct
@@ -333,7 +368,17 @@ def solve_tracking_qp(
         iterations=stats.iterations,
         time=time.perf_counter() - t_start,
         solve_time=stats.solve_time,
-        objective=tracking_objective(G, shift, tg, y0=y0a, s_prev=sp, weight=W, rho=rho, lam=lam),
+        objective=tracking_objective(
+            G,
+            shift,
+            tg,
+            y0=y0a,
+            s_prev=sp,
+            weight=W,
+            rho=rho,
+            lam=lam,
+            sample_weight=None if sample_weight is None else mask,
+        ),  # fmt: skip
         windows=stats.windows,
         repaired=stats.repaired,
         excess_before_repair=stats.excess if np.isfinite(stats.excess) else None,
@@ -358,6 +403,7 @@ class _Group:
     ylo: NDArray
     yhi: NDArray
     bounded: NDArray
+    mask: NDArray
 
 
 def _solve_group(g: _Group, r_in, limits, dt, solver, options, stats, direct) -> NDArray:
@@ -372,7 +418,7 @@ def _solve_group(g: _Group, r_in, limits, dt, solver, options, stats, direct) ->
             big = float(vals.max(initial=0.0))
             scale[j] = big if big > 0 else 1.0
     has_out = bool(np.isfinite(scale).any())
-    mask = np.ones(N)
+    mask = g.mask
     qp = BandedQP(
         G, N, dt=dt, limits=limits, input_weight=r_in, output_weight=W, output_mask=mask,
         output_scale=scale if has_out else None,

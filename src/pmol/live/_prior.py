@@ -1,7 +1,8 @@
 """A shift learned from a vehicle's own previous flight, applied live from the first sample.
 
 ``pmol learn`` writes ``SHIFT.csv`` with the columns ``t, ref_x, ref_y, ref_z,
-setpoint_x, ..., shift_x, shift_y, shift_z`` (s, m; absolute route positions).
+setpoint_x, ..., shift_x, shift_y, shift_z`` (s, m; absolute route positions), below
+optional ``#`` lines (:func:`pmol.io.write_shift`'s header: how it was learned).
 :func:`load_prior` reads one and aligns it on a vehicle's live route by time: sample
 ``i`` of the route (at ``i dt``) gets the file's shift at the same time from its first
 row, interpolated linearly between rows (the files of the same route and rate are
@@ -68,9 +69,13 @@ class PriorShift:
 
 
 def _read(path: Path) -> dict[str, NDArray]:
+    header, skip = "", 0
     try:
-        with path.open(encoding="utf-8") as fh:
-            header = fh.readline()
+        with path.open(encoding="utf-8", errors="replace") as fh:
+            for skip, line in enumerate(fh, 1):  # noqa: B007
+                if line.strip() and not line.lstrip().startswith("#"):
+                    header = line  # the ``# pmol <key>: ...`` lines above it say how it was learned
+                    break
     except OSError as exc:
         raise InputError("--prior", "a readable SHIFT.csv (pmol learn --out)", str(exc)) from None
     names = [h.strip() for h in header.strip().split(",")]
@@ -86,7 +91,8 @@ def _read(path: Path) -> dict[str, NDArray]:
         data = np.loadtxt(
             path,
             delimiter=",",
-            skiprows=1,
+            comments="#",
+            skiprows=skip,
             ndmin=2,
             usecols=[names.index(c) for c in PRIOR_COLUMNS],
         )
