@@ -292,6 +292,7 @@ class CrazyflieIO:
                 self._cf = None
                 first = failed[0].strip().splitlines()[0] if failed[0].strip() else "?"
                 raise CrazyflieError(f"{self.uri}: connection failed: {first}")
+            _stop_latency_pings(cf)
         else:
             self._cf.connection_lost.add_callback(self._on_lost)
         self._event("connected", f"CRTP protocol {self.protocol}")
@@ -545,6 +546,26 @@ class CrazyflieIO:
             "emergency_stop": self.stopped,
             "events": [list(e) for e in self.events],
         }
+
+
+def _stop_latency_pings(cf: Any) -> None:
+    """Stop cflib's latency pings (a thread that pings every 0.1 s from connection on).
+
+    In cflib 0.1.34, when the link fails that thread and the driver's receive thread can
+    each take the link error at once and wait for the other: the ping thread closes the
+    driver (joining the receive thread) while the receive thread stops the link
+    statistics (joining the ping thread); the node's own sends then wait forever for
+    cflib's send lock (seen when the peer went away, on a loaded machine). The bridge
+    does not use the latency figures; without that thread only the receive thread and
+    the node's sends see link errors, and neither waits for the other. Links opened by
+    the caller are left as they are.
+    """
+    stats = getattr(cf, "link_statistics", None)
+    if stats is not None:
+        try:
+            stats.stop()
+        except Exception:  # pragma: no cover - another cflib's statistics
+            pass
 
 
 def _fmt(v: ArrayLike) -> str:
