@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pmol.live.fleet import virtual_fleet
+from pmol.live import virtual_fleet
 from pmol.scenario import load_builtin, parse_scenario, run_scenario
 
 pytest.importorskip("msgpack")

@@ -1,5 +1,5 @@
 """The Crazyflie bridge (cflib) against a CRTP peer on cflib's UDP driver, on 127.0.0.1
-(:class:`pmol.live.crazyflie_sim.CrazyflieSim`: it answers the connection, the log TOC and
+(:class:`pmol.live.CrazyflieSim`: it answers the connection, the log TOC and
 log blocks, and flies the commanders as the firmware does, watchdog included)."""
 
 from __future__ import annotations
@@ -11,18 +11,18 @@ import numpy as np
 import pytest
 
 from pmol.errors import InputError
-from pmol.live.crazyflie import (
+from pmol.live import (
     WDT_SHUTDOWN,
     WDT_STABILIZE,
     CrazyflieError,
     CrazyflieGuard,
     CrazyflieIO,
     CrazyflieOptions,
+    CrazyflieSim,
     CrazyflieStopped,
     fly_crazyflie,
     log_period_ms,
 )
-from pmol.live.crazyflie_sim import CrazyflieSim
 from pmol.models import VehicleModel
 from pmol.sim import LinearStepper
 
@@ -66,9 +66,7 @@ class Loopback:
     before the flight."""
 
     def __init__(self, sc, keys, shift, until=None):
-        from pmol.live.link import Sender
-        from pmol.live.vehicle import vehicle_route
-        from pmol.live.wire import LEARNER
+        from pmol.live import LEARNER, Sender, vehicle_route
 
         self.ref = vehicle_route(sc, "target")[0]
         self.keys = keys
@@ -105,7 +103,7 @@ class Loopback:
             self._send_shift(p.i + 1)
 
     def samples(self):
-        from pmol.live.wire import decode
+        from pmol.live import decode
 
         return [
             decode("sample", p.payload, "pmol", "target")
@@ -123,10 +121,15 @@ def wait_for(cond, timeout=1.0):
 
 
 def keys_for(sc):
-    from pmol.live.auth import development_keys
-    from pmol.live.learner import live_names
+    from pmol.live import development_keys, live_names
 
     return development_keys("pmol", live_names(sc))
+
+
+#: Seconds from the call to the flight's sample 0: the bridge connects and starts in them
+#: (0.6 s was not always enough on a loaded 2-core machine: the first samples were then
+#: flown back to back, before their shifts were in).
+LEAD_IN = 1.5
 
 
 def fly(cf, sc, link, **kw):
@@ -136,7 +139,7 @@ def fly(cf, sc, link, **kw):
         "target",
         keys_for(sc),
         link,
-        epoch=time.time() + 0.6,
+        epoch=time.time() + LEAD_IN,
         run={"linger": 0.2, "timeout": 20},
         **kw,
     )
@@ -224,7 +227,7 @@ def _stop_mid_flight(fault, **options):
     sc = scenario()
     with peer() as cf:
         link = Loopback(sc, keys_for(sc), [0.0, 0.0, 0.0])
-        timer = threading.Timer(1.2, fault, args=(cf,))
+        timer = threading.Timer(LEAD_IN + 0.6, fault, args=(cf,))
         timer.start()
         try:
             st = fly(cf, sc, link, options=CrazyflieOptions(**options))
@@ -242,7 +245,7 @@ def test_a_lost_downlink_is_an_emergency_stop():
     wait_for(lambda: cf.state == "locked")  # the uplink works: the emergency stop arrived
     kinds = [r for _, r in cf.log.stops]
     assert "stop setpoint" in kinds and "emergency stop" in kinds
-    t_silent = 1.2
+    t_silent = LEAD_IN + 0.6
     t_stop = min(t for t, r in cf.log.stops if r == "emergency stop")
     # within link_timeout (0.5 s) of the last position, plus a tick
     assert t_stop - t_silent < CrazyflieGuard().link_timeout + 0.3

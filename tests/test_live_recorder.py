@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from pmol.io import read_record
-from pmol.live.recorder import RecordWriter
-from pmol.live.stats import Histogram
+from pmol.live import Histogram, RecordWriter
 
 
 def _rows(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -83,7 +82,7 @@ def test_status_file_is_written_off_the_loop_and_the_final_one_wins(tmp_path):
     import json
     import time
 
-    from pmol.live.launch import _StatusWriter
+    from pmol.live import StatusWriter
 
     class Node:
         n = 0
@@ -93,7 +92,7 @@ def test_status_file_is_written_off_the_loop_and_the_final_one_wins(tmp_path):
             return {"n": self.n}
 
     node, path = Node(), tmp_path / "s.json"
-    w = _StatusWriter(path, period=0.0)
+    w = StatusWriter(path, period=0.0)
     for _ in range(20):
         w(node)
     assert w._thread is not None and w._thread is not threading.current_thread()

@@ -8,9 +8,6 @@
 * other packages, tests, benchmarks and docs import public names only (no ``._private``
   module in an import);
 * no module over 1,000 lines, no function over 12 parameters, at most 3 over 100 code lines.
-
-The live package (``pmol.live``) is restructured by its own session: its module names are
-left alone here, and its two functions over 12 parameters are listed in ``OWNED_ELSEWHERE``.
 """
 
 from __future__ import annotations
@@ -24,9 +21,6 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "pmol"
 
-# Known, owned by the live-performance session (issue 19); remove when it lands.
-OWNED_ELSEWHERE = {("pmol.live.launch", "run_vehicle"), ("pmol.live.vehicle", "__init__")}
-NOT_PRIVATISED = ("pmol.live",)  # its modules keep their names (owned by the live session)
 MAX_LINES = 1000
 MAX_PARAMETERS = 12
 LONG_LINES = 100
@@ -207,7 +201,7 @@ def test_no_reexport_shims():
 def test_implementation_modules_are_private():
     bad = []
     for m, p in MODULES.items():
-        if m in PACKAGES or m.startswith(NOT_PRIVATISED) or m.count(".") < 2:
+        if m in PACKAGES or m.count(".") < 2:
             continue
         if not p.name.startswith("_"):
             bad.append(m)
@@ -218,8 +212,6 @@ def test_implementation_modules_are_private():
 def test_package_namespace_is_curated(package):
     """A catalogue docstring and an explicit ``__all__`` of names the ``__init__`` has."""
     tree = TREES[package]
-    if package.startswith(NOT_PRIVATISED) and package != "pmol":
-        pytest.skip("owned by the live session")
     assert ast.get_docstring(tree), f"{package}: no catalogue docstring"
     names = _all(tree)
     assert names, f"{package}: no __all__"
@@ -255,11 +247,7 @@ def test_no_module_over_1000_lines():
 
 
 def test_no_function_over_12_parameters():
-    bad = [
-        (m, f, n)
-        for m, f, n, _ in _functions()
-        if n > MAX_PARAMETERS and (m, f) not in OWNED_ELSEWHERE
-    ]
+    bad = [(m, f, n) for m, f, n, _ in _functions() if n > MAX_PARAMETERS]
     assert bad == []
 
 

@@ -11,8 +11,9 @@ Structure
     :func:`split_zeros`, :func:`format_zeros`, :data:`UNIT_TOL` (the one-sample-advance
     inverse and the minimum-phase check).
 Filters and preview
-    :class:`ZeroPhaseFIR`, :data:`IDENTITY`, :func:`apply_with_preview` (robust Q
-    filters and the preview rule); :class:`AntiCausal`, :class:`AnticausalStepper`,
+    :class:`ZeroPhaseFIR` (:class:`ZeroPhaseStepper` sample by sample), :data:`IDENTITY`,
+    :func:`apply_with_preview` (robust Q filters and the preview rule);
+    :class:`AntiCausal`, :class:`AnticausalStepper`,
     :func:`needed_preview`, :func:`impulse_l1` (sums over the samples ahead);
     :class:`LQTracking` (LQ tracking with preview: the one Riccati solver).
 Streaming
@@ -31,7 +32,7 @@ from pmol.lti._frequency import frequency_grid, midpoint_grid
 from pmol.lti._lq import LQTracking
 from pmol.lti._statespace import DiscreteSS, block_diag, check_dt, stack_inputs, static_gain
 from pmol.lti._stream import Advance, CausalStage, Chain, HeldStage, Ring, Stage, WholeRecord
-from pmol.lti._zerophase import IDENTITY, ZeroPhaseFIR, apply_with_preview
+from pmol.lti._zerophase import IDENTITY, ZeroPhaseFIR, ZeroPhaseStepper, apply_with_preview
 from pmol.lti._zeros import UNIT_TOL, OneStepInverse, format_zeros, one_step_inverse, split_zeros
 
 __all__ = [
@@ -61,6 +62,7 @@ __all__ = [
     "WholeRecord",
     "IDENTITY",
     "ZeroPhaseFIR",
+    "ZeroPhaseStepper",
     "apply_with_preview",
     "OneStepInverse",
     "UNIT_TOL",

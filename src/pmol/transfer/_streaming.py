@@ -66,13 +66,20 @@ from pmol.lti import (
     CausalStage,
     Chain,
     DiscreteSS,
-    HeldStage,
     ZeroPhaseFIR,
     stack_inputs,
 )
 from pmol.models import VehicleModel
+from pmol.transfer._batched import (
+    FastGroup,
+    StartRamp,
+    TermGroup,
+    fast_chain,
+    q_stage,
+    stage_signature,
+)
 from pmol.transfer._design import LawFilters, design_term
-from pmol.transfer._laws import apply_term, learned_axes, start_ramp, term_warnings
+from pmol.transfer._laws import apply_term, learned_axes, term_warnings
 
 
 def lead_of(available: object, where: str = "available") -> int | None:
@@ -82,30 +89,6 @@ def lead_of(available: object, where: str = "available") -> int | None:
     if isinstance(available, bool) or not isinstance(available, (int, np.integer)):
         raise InputError(where, 'a whole number of samples, or "all" (recorded)', available)
     return int(available)
-
-
-class _Identity(HeldStage):
-    """Passes samples through (a robust filter of half-length 0)."""
-
-    def _feed(self, x: NDArray) -> NDArray:
-        return x
-
-
-def _q_stage(q: ZeroPhaseFIR, available: int) -> HeldStage:
-    return q.stepper(available) if q.half else _Identity()
-
-
-class _StartRamp(HeldStage):
-    """Sample ``t < K`` times :func:`~pmol.transfer.start_ramp` ``[t]``: the inverse
-    starts from rest under a robust filter of half-length ``K`` (as ``apply_term``)."""
-
-    def __init__(self, half: int) -> None:
-        super().__init__()
-        self._ramp = start_ramp(half).tolist()
-
-    def _feed(self, x: NDArray) -> NDArray:
-        t = self.fed - 1
-        return x * self._ramp[t] if t < len(self._ramp) else x
 
 
 class StreamingTerm:
@@ -123,6 +106,7 @@ class StreamingTerm:
 
     def __init__(self, filters: LawFilters, available: int | str | None) -> None:
         self.filters = filters
+        self.weight = float(filters.weight)  # the term's share (a live learner may reweight)
         self.available = lead_of(available)
         self.received = 0
         self.emitted = 0
@@ -143,13 +127,13 @@ class StreamingTerm:
         else:
             pre = filters.pre_h
         self._use_s = filters.pre_s is not None
-        stages = [CausalStage(pre), Advance(), _q_stage(filters.q, b["q_h"])]
+        stages = [CausalStage(pre), Advance(), q_stage(filters.q, b["q_h"])]
         if filters.q.half:
-            stages.append(_StartRamp(filters.q.half))
+            stages.append(StartRamp(filters.q.half))
         self._main = Chain([*stages, filters.inverse.stepper(b["inverse"])])
         self._seed = filters.mid is not None
         if self._seed:
-            self._qs = _q_stage(filters.q, b["q_s"])
+            self._qs = q_stage(filters.q, b["q_s"])
             self._outer = Chain(
                 [
                     CausalStage(filters.mid),
@@ -220,7 +204,7 @@ class StreamingTerm:
     def _drain(self) -> list[NDArray[np.float64]]:
         # term sample t is zero for t < late, else the core sample t - late
         out = []
-        w = self.filters.weight
+        w = self.weight
         while self.emitted < self.received:
             if self.emitted < self.late:
                 out.append(self._zero.copy())
@@ -290,6 +274,11 @@ class StreamingLearner:
     post
         A causal filter run on the summed shift before the saturation, as
         ``combine_terms(post=...)``.
+    batched
+        Step the terms whose filter chains have the same structure together (one
+        product per stage and round of samples for all of them, see
+        :meth:`groups`); their records must then end with the same number of
+        samples. False: every term alone (its own chain of calls per sample).
     """
 
     def __init__(
@@ -300,6 +289,7 @@ class StreamingLearner:
         learner_name: str = "target",
         axes: ArrayLike | None = None,
         post: DiscreteSS | None = None,
+        batched: bool = True,
     ) -> None:
         self.terms = list(terms)
         if not any(t is not None for t in self.terms):
@@ -309,11 +299,39 @@ class StreamingLearner:
         mask = np.ones(3, dtype=bool) if axes is None else np.asarray(axes, dtype=bool)
         self.axes = mask.reshape(3)
         self._mask = None if self.axes.all() else self.axes
+        self._mask_f = tuple(float(x) for x in self.axes)
         self._post = post.stepper().step if post is not None else None
+        # where each term's samples go: (group, position) or (None, None): its own chain
+        self._route: list[tuple[TermGroup | FastGroup | None, int | None]] = [(None, None)] * len(
+            self.terms
+        )
+        self._groups: list[TermGroup | FastGroup] = []
+        self._group_parts: list[deque[tuple]] = []
+        by_sig: dict[tuple, list[int]] = {}
+        for k, t in enumerate(self.terms):
+            sig = None if t is None or not batched else _term_signature(t)
+            if sig is not None:
+                by_sig.setdefault(sig, []).append(k)
+        for sig, ks in by_sig.items():
+            members = [self.terms[k] for k in ks]
+            group = FastGroup(members) if fast_chain(sig) else TermGroup(members)
+            self._groups.append(group)
+            self._group_parts.append(deque())
+            for g, k in enumerate(ks):
+                self._route[k] = (group, g)
         self._parts: list[deque[NDArray] | None] = [
-            deque() if t is not None else None for t in self.terms
+            deque() if t is not None and self._route[k][0] is None else None
+            for k, t in enumerate(self.terms)
         ]
-        self._live = [p for p in self._parts if p is not None]
+        self._part_of = {id(g): p for g, p in zip(self._groups, self._group_parts, strict=True)}
+        self._live = [p for p in self._parts if p is not None] + self._group_parts
+        self._dropped: set[int] = set()
+        # the common case: the group's outputs are the shift (only the checks of _drain)
+        self._solo = (
+            self._groups[0]
+            if len(self._live) == 1 and self._groups and self._mask is None and post is None
+            else None
+        )
         self._failed = False
         self.saturated_samples = 0
         self.warnings: list[str] = []
@@ -366,21 +384,116 @@ class StreamingLearner:
 
     def push(self, k: int, h: ArrayLike, s: ArrayLike) -> list[NDArray[np.float64]]:
         """Feed a sample of source ``k``; return the learner's shift samples now ready."""
+        return [np.array(v) for v in self.push_values(k, h, s)]
+
+    def push_values(self, k: int, h: ArrayLike, s: ArrayLike) -> list[tuple[float, float, float]]:
+        """:meth:`push`, the shift samples as tuples of floats (a live node's path)."""
+        if self._solo is not None:  # one group of every term, no mask, no post filter
+            out = self._solo.offer(self._route[k][1], h, s) if k not in self._dropped else []
+            return self._limit(out) if out else out
         term = self.terms[k]
         if term is None:
             return []
         if self._mask is not None:  # no data enter from axes that are not learned
             h = np.asarray(h, dtype=float) * self._mask
             s = np.asarray(s, dtype=float) * self._mask
-        self._parts[k].extend(term.push(h, s))
+        if k in self._dropped:
+            return []
+        group, g = self._route[k]
+        if group is not None:
+            ready = group.offer(g, h, s)
+            if not ready:
+                return []
+            self._part_of[id(group)].extend(ready)
+        else:
+            self._parts[k].extend(tuple(v.tolist()) for v in term.push(h, s))
         return self._drain()
+
+    def drop(self, k: int, weights: Sequence[float] | None = None) -> list[tuple[float, ...]]:
+        """Stop learning from source ``k`` (a node that sheds it); return the shifts now ready.
+
+        Its term leaves the sum at once, its weight 0 (its filters run on zeros in a
+        batched group, or stop). ``weights``: the new weights of every term (e.g. the
+        others' renormalized; default: the others unchanged), in force before the
+        rounds that the drop completes. The shift then is that of the remaining
+        sources: no longer the batch law's.
+        """
+        term = self.terms[k]
+        if term is None or k in self._dropped:
+            return []
+        self._dropped.add(k)
+        # the new weights first: the rounds the drop completes (the others were ahead)
+        # run its term on zeros, which must not count with its old weight
+        if weights is not None:
+            self.reweight(weights)
+        group, g = self._route[k]
+        if group is not None:
+            if weights is None:
+                group.weights[g] = 0.0
+                group.reweight()
+            ready = group.drop(g)
+            if ready:
+                self._part_of[id(group)].extend(ready)
+        else:
+            part = self._parts[k]
+            self._live = [p for p in self._live if p is not part]
+        if not self._live:
+            return []
+        return self._drain()
+
+    def reweight(self, weights: Sequence[float]) -> None:
+        """Set every term's weight (from the next term sample each makes)."""
+        if len(weights) != len(self.terms):
+            raise InputError("weights", f"{len(self.terms)} weights", len(weights))
+        for k, (term, w) in enumerate(zip(self.terms, weights, strict=True)):
+            if term is None:
+                continue
+            group, g = self._route[k]
+            if group is not None:
+                group.weights[g] = float(w)
+            else:
+                term.weight = float(w)
+        for group in self._groups:
+            group.reweight()
+
+    def rehearse(self) -> None:
+        """Run a round's products on scratch buffers: its state is not changed.
+
+        For a live node waiting for its next round (the caches warm when it comes).
+        """
+        for group in self._groups:
+            group.rehearse()
+
+    @property
+    def dropped(self) -> set[int]:
+        """Sources no longer learned from (:meth:`drop`)."""
+        return set(self._dropped)
+
+    @property
+    def groups(self) -> list[list[int]]:
+        """The terms stepped together (indices into :attr:`terms`), one list per group."""
+        out: dict[int, list[int]] = {}
+        for k, (group, _) in enumerate(self._route):
+            if group is not None:
+                out.setdefault(id(group), []).append(k)
+        return list(out.values())
 
     def finish(self, k: int | None = None) -> list[NDArray[np.float64]]:
         """Every source's record ended; or only source ``k``'s (its term emits the rest)."""
+        return [np.array(v) for v in self.finish_values(k)]
+
+    def finish_values(self, k: int | None = None) -> list[tuple[float, float, float]]:
+        """:meth:`finish`, the shift samples as tuples of floats."""
         for j, term in enumerate(self.terms):
             if term is not None and (k is None or j == k):
-                self._parts[j].extend(term.finish())
-        out = self._drain()
+                if j in self._dropped and self._route[j][0] is None:
+                    continue
+                group, g = self._route[j]
+                if group is None:
+                    self._parts[j].extend(tuple(v.tolist()) for v in term.finish())
+                else:
+                    self._part_of[id(group)].extend(group.end(g))
+        out = self._drain()  # the solo group's outputs went to its part: the same checks
         if k is None and self.saturated_samples:
             self.warnings.append(
                 f"{self.learner_name}: the shift was saturated at {self.max_shift} m on "
@@ -388,31 +501,57 @@ class StreamingLearner:
             )
         return out
 
-    def _drain(self) -> list[NDArray[np.float64]]:
-        parts = self._live
-        ready = min(len(p) for p in parts)
+    def _limit(self, values: list[tuple]) -> list[tuple[float, float, float]]:
+        """:meth:`_drain`'s checks on the outputs of the only group (the shift itself)."""
+        bound = self.max_shift
         out = []
-        for _ in range(ready):
-            total = parts[0].popleft()
-            for p in parts[1:]:
-                total = total + p.popleft()
-            if self._mask is not None:
-                total = total * self._mask
-            if self._post is not None:
-                total = self._post(total).copy()
-            vals = total.tolist()
-            if self._failed or not all(map(math.isfinite, vals)):
+        for a, b, c in values:
+            if self._failed or not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
                 if not self._failed:
                     self.warnings.append(
                         f"{self.learner_name}: the learned shift became non-finite at sample "
                         f"{self.emitted}; it falls back to zero from there"
                     )
                 self._failed = True
-                total, vals = np.zeros(3), [0.0, 0.0, 0.0]
-            if self.max_shift is not None and max(map(abs, vals)) > self.max_shift:
+                a = b = c = 0.0
+            if bound is not None and (abs(a) > bound or abs(b) > bound or abs(c) > bound):
                 self.saturated_samples += 1
-                total = np.clip(total, -self.max_shift, self.max_shift)
-            out.append(total)
+                a, b, c = (min(max(a, -bound), bound), min(max(b, -bound), bound),
+                           min(max(c, -bound), bound))  # fmt: skip
+            out.append((a, b, c))
+        self.emitted += len(out)
+        return out
+
+    def _drain(self) -> list[tuple[float, float, float]]:
+        parts = self._live
+        if not parts:
+            return []
+        ready = len(parts[0]) if len(parts) == 1 else min(map(len, parts))
+        out = []
+        bound = self.max_shift
+        for _ in range(ready):
+            a, b, c = parts[0].popleft()
+            for p in parts[1:]:
+                x, y, z = p.popleft()
+                a, b, c = a + x, b + y, c + z
+            if self._mask is not None:
+                m = self._mask_f
+                a, b, c = a * m[0], b * m[1], c * m[2]
+            if self._post is not None:
+                a, b, c = self._post(np.array([a, b, c])).tolist()
+            if self._failed or not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+                if not self._failed:
+                    self.warnings.append(
+                        f"{self.learner_name}: the learned shift became non-finite at sample "
+                        f"{self.emitted}; it falls back to zero from there"
+                    )
+                self._failed = True
+                a = b = c = 0.0
+            if bound is not None and max(abs(a), abs(b), abs(c)) > bound:
+                self.saturated_samples += 1
+                a, b, c = (min(max(a, -bound), bound), min(max(b, -bound), bound),
+                           min(max(c, -bound), bound))  # fmt: skip
+            out.append((a, b, c))
             self.emitted += 1
         return out
 
@@ -420,8 +559,24 @@ class StreamingLearner:
         """Lengths of every buffer (the terms' and the queues of finished term samples)."""
         out = {}
         for k, (term, part) in enumerate(zip(self.terms, self._parts, strict=True)):
-            if term is None:
+            if term is None or part is None:
                 continue
             out.update({f"{k}.{name}": v for name, v in term.buffer_sizes().items()})
             out[f"{k}.queue"] = len(part)
+        for i, (group, part) in enumerate(zip(self._groups, self._group_parts, strict=True)):
+            out.update({f"group{i}.{name}": v for name, v in group.buffer_sizes().items()})
+            out[f"group{i}.queue"] = len(part)
         return out
+
+
+def _term_signature(term: StreamingTerm) -> tuple | None:
+    """The batching key of a term (None: it runs alone)."""
+    if term._rows is not None or term._seed:
+        return None
+    sig = [("late", term.late, "s" if term._use_s else "h")]
+    for st in term._main.stages:
+        s = stage_signature(st)
+        if s is None:
+            return None
+        sig.append(s)
+    return tuple(sig)

@@ -7,7 +7,7 @@
 3. the vehicles' records (``<name>.csv``), statuses and timings are read back and the
    flight is summed up in the table of ``pmol demo`` (the target's row without
    learning is the simulator's flight with no shift), plus the difference to the batch
-   run and the end-to-end latency (:mod:`pmol.live.latency`).
+   run and the end-to-end latency (:mod:`pmol.live._latency`).
 
 A vehicle that learns needs speed and acceleration limits: the scenario's, else 1.25
 times what the batch run's commanded setpoint reaches (printed). In real time a
@@ -32,10 +32,10 @@ import numpy as np
 from pmol.errors import PmolError
 from pmol.io import Flight, read_record
 from pmol.limits import setpoint_quantities
-from pmol.live.auth import write_keys
-from pmol.live.latency import end_to_end, summarize
-from pmol.live.learner import check_live_scenario, live_names
-from pmol.live.wire import TARGET
+from pmol.live._auth import write_keys
+from pmol.live._latency import end_to_end, summarize
+from pmol.live._setup import check_live_scenario, live_names
+from pmol.live._wire import TARGET
 from pmol.scenario import RunResult, Scenario, learners, run_scenario, source_name
 
 __all__ = ["LiveDemo", "live_demo", "free_port", "demo_limits"]
@@ -104,10 +104,13 @@ class LiveDemo:
                 f"shifts): p50 {lat['p50_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms, "
                 f"max {lat['max_ms']:.3f} ms"
             )
-        ln = self.statuses.get("learner", {}).get("learn_time_us", {})
-        if ln.get("count"):
+        stages = self.statuses.get("learner", {}).get("stages_us", {})
+        if stages.get("verify", {}).get("count"):
             lines.append(
-                f"learner time per source sample: p50 {ln['p50']:.0f} us, p99 {ln['p99']:.0f} us"
+                "learner stages, p50 / p99 us: "
+                + ", ".join(
+                    f"{k} {v['p50']:.1f} / {v['p99']:.0f}" for k, v in stages.items() if v["count"]
+                )
             )
         tgt = self.statuses.get(TARGET, {})
         drops = sum(s.get("drops", {}).get("total", 0) for s in self.statuses.values())
@@ -132,6 +135,29 @@ def _flight(label: str, vehicle: str, sc: Scenario, path: Path) -> Flight:
         origin=rec.origin,
         meta={"flight": label},
     )
+
+
+def _start_nodes(sc, base, common, names, limits, *, fast, wait, timeout) -> dict:
+    """The learner, then every vehicle; paced: one start time for all once connected."""
+    learning = {L.name for L in learners(sc)}
+    pipes = dict(stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs = {"learner": subprocess.Popen(base + ["learner", *common, "--handshake"], **pipes)}
+    _await_ready({"learner": procs["learner"]}, timeout)  # the learner listens first
+    for name in names:
+        cmd = base + ["vehicle", *common, "--name", name, "--timing"]
+        cmd += ["--fast"] if fast else ["--start-at", "stdin", "--wait", repr(wait)]
+        if name in learning:
+            cmd += ["--max-speed", repr(limits["max_speed"])]
+            cmd += ["--max-accel", repr(limits["max_accel"])]
+        procs[name] = subprocess.Popen(cmd, **pipes)
+    if not fast:
+        # every vehicle connected: one start time for all, a second ahead
+        _await_ready({n: procs[n] for n in names}, timeout)
+        start_at = time.time() + 1.0
+        for name in names:
+            procs[name].stdin.write(f"{start_at!r}\n")
+            procs[name].stdin.flush()
+    return procs
 
 
 def live_demo(
@@ -169,29 +195,8 @@ def live_demo(
         str(timeout),
     ] + (["--quiet"] if quiet else [])
     names = [TARGET] + [source_name(sc, k) for k in range(len(sc.sources))]
-    learning = {L.name for L in learners(sc)}
     tic = time.monotonic()
-    pipes = dict(stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    procs = {"learner": subprocess.Popen(base + ["learner", *common, "--handshake"], **pipes)}
-    _await_ready({"learner": procs["learner"]}, timeout)  # the learner listens first
-    for name in names:
-        cmd = base + ["vehicle", *common, "--name", name, "--timing"]
-        cmd += ["--fast"] if fast else ["--start-at", "stdin", "--wait", repr(wait)]
-        if name in learning:
-            cmd += [
-                "--max-speed",
-                repr(limits["max_speed"]),
-                "--max-accel",
-                repr(limits["max_accel"]),
-            ]
-        procs[name] = subprocess.Popen(cmd, **pipes)
-    if not fast:
-        # every vehicle connected: one start time for all, a second ahead
-        _await_ready({n: procs[n] for n in names}, timeout)
-        start_at = time.time() + 1.0
-        for name in names:
-            procs[name].stdin.write(f"{start_at!r}\n")
-            procs[name].stdin.flush()
+    procs = _start_nodes(sc, base, common, names, limits, fast=fast, wait=wait, timeout=timeout)
     failed = []
     try:
         for name, p in procs.items():

@@ -1,8 +1,8 @@
 """The Crazyflie bridge: a live vehicle node flying a Bitcraze Crazyflie (cflib).
 
-:class:`CrazyflieIO` is a :class:`~pmol.live.vehicle.VehicleIO`: the vehicle node
-(:class:`~pmol.live.vehicle.VehicleNode`) publishes its samples and takes the learner's
-shifts (the wire contract, :mod:`pmol.live.wire`) and its governor holds a stale shift,
+:class:`CrazyflieIO` is a :class:`~pmol.live.VehicleIO`: the vehicle node
+(:class:`~pmol.live.VehicleNode`) publishes its samples and takes the learner's
+shifts (the wire contract, :mod:`pmol.live`) and its governor holds a stale shift,
 then ramps it to zero; this module measures and commands the Crazyflie. What it does:
 
 * **Position** from the log subsystem: one log block of ``stateEstimate.x/y/z`` (float)
@@ -51,7 +51,7 @@ then ramps it to zero; this module measures and commands the Crazyflie. What it 
   a link it was given (``crazyflie=``) it leaves the Crazyflie hovering there, under the
   high-level commander, to the caller.
 
-Tested without hardware against :class:`pmol.live.crazyflie_sim.CrazyflieSim`, a CRTP
+Tested without hardware against :class:`pmol.live.CrazyflieSim`, a CRTP
 peer on cflib's UDP driver (cflib has no debug driver any more).
 """
 
@@ -292,6 +292,7 @@ class CrazyflieIO:
                 self._cf = None
                 first = failed[0].strip().splitlines()[0] if failed[0].strip() else "?"
                 raise CrazyflieError(f"{self.uri}: connection failed: {first}")
+            _stop_latency_pings(cf)
         else:
             self._cf.connection_lost.add_callback(self._on_lost)
         self._event("connected", f"CRTP protocol {self.protocol}")
@@ -547,6 +548,26 @@ class CrazyflieIO:
         }
 
 
+def _stop_latency_pings(cf: Any) -> None:
+    """Stop cflib's latency pings (a thread that pings every 0.1 s from connection on).
+
+    In cflib 0.1.34, when the link fails that thread and the driver's receive thread can
+    each take the link error at once and wait for the other: the ping thread closes the
+    driver (joining the receive thread) while the receive thread stops the link
+    statistics (joining the ping thread); the node's own sends then wait forever for
+    cflib's send lock (seen when the peer went away, on a loaded machine). The bridge
+    does not use the latency figures; without that thread only the receive thread and
+    the node's sends see link errors, and neither waits for the other. Links opened by
+    the caller are left as they are.
+    """
+    stats = getattr(cf, "link_statistics", None)
+    if stats is not None:
+        try:
+            stats.stop()
+        except Exception:  # pragma: no cover - another cflib's statistics
+            pass
+
+
 def _fmt(v: ArrayLike) -> str:
     return "(" + ", ".join(f"{float(x):.2f}" for x in np.asarray(v).ravel()) + ")"
 
@@ -568,10 +589,10 @@ def fly_crazyflie(
     """Fly vehicle ``name`` of scenario ``sc`` on the Crazyflie at ``uri``; return its status.
 
     The entry point of ``pmol node vehicle --crazyflie URI``: a paced
-    :class:`~pmol.live.vehicle.VehicleNode` (its key expressions
+    :class:`~pmol.live.VehicleNode` (its key expressions
     ``pmol/<fleet>/<name>/...``, signed with ``keys``, a
-    :class:`~pmol.live.auth.KeyRing`) on ``transport`` (a
-    :class:`~pmol.live.transport.ZenohTransport` or anything with its methods), flying
+    :class:`~pmol.live.KeyRing`) on ``transport`` (a
+    :class:`~pmol.live.ZenohTransport` or anything with its methods), flying
     a :class:`CrazyflieIO`.
 
     Parameters
@@ -588,14 +609,14 @@ def fly_crazyflie(
         More arguments of the vehicle node: ``wait``, ``max_speed``, ``max_accel``,
         ``recorder``, ...
     run
-        Arguments of :func:`~pmol.live.runtime.run_node`: ``linger`` (default 1 s),
+        Arguments of :func:`~pmol.live.run_node`: ``linger`` (default 1 s),
         ``timeout``, ``stop``, ...
 
     An emergency stop ends the flight: the status's ``crazyflie.emergency_stop`` names
     the reason, and fewer samples are flown.
     """
-    from pmol.live.runtime import run_node
-    from pmol.live.vehicle import VehicleNode
+    from pmol.live._runtime import run_node
+    from pmol.live._vehicle import VehicleNode
 
     io = CrazyflieIO(uri, sc.dt, options, crazyflie=crazyflie)
     vehicle = VehicleNode(
