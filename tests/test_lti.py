@@ -297,3 +297,19 @@ def test_zero_phase_application_batch_stepper_and_edges(N):
         apply_with_preview(x, fir, None, edges="wrap")
     with pytest.raises(InputError, match="available"):
         apply_with_preview(x, fir, 3, edges="mirror")
+
+
+def test_expm_small_and_zoh_against_scipy():
+    from scipy import linalg, signal
+
+    from pmol.lti import expm_small, zoh_matrices
+
+    rng = np.random.default_rng(7)
+    for scale in (1e-3, 0.3, 4.0, 60.0):  # below and above the scaling threshold
+        M = scale * rng.standard_normal((5, 5))
+        ref = linalg.expm(M)
+        assert np.allclose(expm_small(M), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    A, B = rng.standard_normal((4, 4)), rng.standard_normal((4, 2))
+    Ad, Bd = zoh_matrices(A, B, 0.01)
+    Ad2, Bd2, *_ = signal.cont2discrete((A, B, np.eye(4), np.zeros((4, 2))), 0.01, "zoh")
+    assert np.allclose(Ad, Ad2, atol=1e-14) and np.allclose(Bd, Bd2, atol=1e-15)

@@ -12,10 +12,7 @@ from numpy.typing import NDArray
 from scipy import linalg, signal
 
 from pmol.errors import ModelError
-
-#: Taylor degree of :func:`expm_small` (after scaling to a norm of at most 1/2: the
-#: truncation is below 1e-15 relative).
-EXPM_DEGREE = 13
+from pmol.lti import expm_small
 
 
 def shift(u: NDArray, samples: int) -> NDArray:
@@ -55,22 +52,6 @@ def companion_zoh(den: NDArray, dt: float) -> tuple[NDArray, NDArray]:
     M[n - 1, n] = dt
     E = expm_small(M)
     return E[:n, :n], E[:n, n:]
-
-
-def expm_small(M: NDArray) -> NDArray:
-    """The matrix exponential of a small square matrix: scaling and squaring of a Taylor
-    series (pure numpy; :func:`scipy.linalg.expm` costs about 30 times more on a 3 x 3,
-    and the identification calls it thousands of times)."""
-    norm = float(np.abs(M).sum(axis=0).max()) if M.size else 0.0
-    s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
-    X = M / 2.0**s
-    eye = np.eye(M.shape[0])
-    E = eye + X / EXPM_DEGREE
-    for k in range(EXPM_DEGREE - 1, 0, -1):
-        E = eye + (X @ E) / k
-    for _ in range(s):
-        E = E @ E
-    return E
 
 
 def basis_responses(den: NDArray, dt: float, u: NDArray, poles: NDArray | None = None) -> NDArray:

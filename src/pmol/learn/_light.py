@@ -36,7 +36,7 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from pmol.errors import InputError
-from pmol.lti import DiscreteSS
+from pmol.lti import DiscreteSS, expm_small
 
 __all__ = ["KINDS", "BOUNDS", "SETTLE", "FIT_DT", "LightModel", "fit_light", "nrmse"]
 
@@ -108,25 +108,8 @@ def _zoh_core(kind: str, p: dict[str, float], dt: float, num=(), den=()
     M = np.zeros((n + 1, n + 1))
     M[:n, :n] = Ac * dt
     M[:n, n:] = Bc * dt
-    E = _expm_small(M)
+    E = expm_small(M)
     return E[:n, :n], E[:n, n:], Cc, np.array([[d_direct]])
-
-
-def _expm_small(M: NDArray) -> NDArray:
-    """``exp(M)`` of a small matrix: scaling and squaring with a degree-12 Taylor series
-    (relative error below 1e-15 once ``|M| / 2^s <= 0.5``); scipy's ``expm`` costs a
-    millisecond of overhead per call, and a fit calls this thousands of times."""
-    norm = float(np.max(np.sum(np.abs(M), axis=1))) if M.size else 0.0
-    s = max(0, int(np.ceil(np.log2(norm / 0.5))) if norm > 0.5 else 0)
-    X = M / (2.0**s)
-    E = np.eye(M.shape[0])
-    term = np.eye(M.shape[0])
-    for k in range(1, 13):
-        term = term @ X / k
-        E = E + term
-    for _ in range(s):
-        E = E @ E
-    return E
 
 
 def _delay_weights(tau: float, dt: float) -> tuple[int, float]:

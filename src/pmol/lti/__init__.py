@@ -3,7 +3,7 @@
 Systems
     :class:`DiscreteSS` (a discrete state-space system that runs as a recursion, in
     batch or sample by sample), :func:`block_diag`, :func:`stack_inputs`,
-    :func:`static_gain`, :func:`check_dt`; :func:`zoh` / :func:`zoh_matrices`
+    :func:`static_gain`, :func:`check_dt`; :func:`zoh` / :func:`zoh_matrices` (:func:`expm_small`)
     (zero-order-hold discretisation, scipy's ``cont2discrete``).
 Structure
     :func:`channel_groups`, :func:`is_decoupled`, :func:`restrict` (which channels of a
@@ -27,7 +27,7 @@ Frequency
 
 from pmol.lti._anticausal import AntiCausal, AnticausalStepper, impulse_l1, needed_preview
 from pmol.lti._coupling import channel_groups, is_decoupled, restrict
-from pmol.lti._discretise import zoh, zoh_matrices
+from pmol.lti._discretise import expm_small, zoh, zoh_matrices
 from pmol.lti._frequency import frequency_grid, midpoint_grid
 from pmol.lti._lq import LQTracking
 from pmol.lti._statespace import DiscreteSS, block_diag, check_dt, stack_inputs, static_gain
@@ -45,6 +45,7 @@ __all__ = [
     "restrict",
     "zoh",
     "zoh_matrices",
+    "expm_small",
     "frequency_grid",
     "midpoint_grid",
     "LQTracking",
