@@ -274,6 +274,18 @@ def test_flight_for_predicts_the_other_vehicles_flight_exactly(rng):
     assert np.allclose(flight_for(A, fa, A).pos, fa.pos, atol=1e-12)
     with pytest.raises(InputError, match="dt"):
         flight_for(VehicleModel.from_control("C", control.tf(*gb), 0.02), fa, A)
+    # A's loop explains its x, y errors (a repeating disturbance on top: explained > 0.5 on
+    # x, y by construction of the sizes) but not a 0.2 m offset it holds on z: across
+    # vehicles z is not learned, and the learner says why
+    off = dist.copy()
+    off[:, 2] += 0.2 * (np.arange(off.shape[0]) > 100)
+    fa2 = Flight.from_arrays(route=route, pos=fly(ga) - dist + off, dt=DT, vehicle="A")
+    fb2 = flight_for(B, fa2, A)
+    ex = fb2.meta["across"]["explained"]
+    assert ex[2] < 0.5, ex
+    out = learn_from_data(B, [fb2], route=route)
+    assert not out.axes[2].learned and "across vehicles" in out.axes[2].reason
+    assert np.all(out.shift[:, 2] == 0.0)
 
 
 def test_bad_input_names_the_argument():
@@ -283,6 +295,9 @@ def test_bad_input_names_the_argument():
         DataOptions(envelope="jumbo-jet")
     with pytest.raises(InputError, match="folds"):
         DataOptions(folds=1)
+    with pytest.raises(InputError, match="axes"):
+        DataOptions(axes="xw")
+    assert DataOptions(axes="ZX").axes == "xz"
     with pytest.raises(InputError, match="tilt"):
         FlightEnvelope(tilt=95.0)
     assert set(AIRFRAMES) >= {"crazyflie", "px4", "ardupilot", "multirotor"}

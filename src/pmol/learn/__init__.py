@@ -18,7 +18,7 @@ Across vehicles
     flight (through the two identified closed loops), for :func:`learn_from_data`.
 """
 
-from pmol.learn._across import flight_for
+from pmol.learn._across import ACROSS_EXPLAINED, flight_for
 from pmol.learn._align import Alignment, Placement, align_route, place_shift
 from pmol.learn._data import AxisLearning, DataOptions, DataShift, learn_from_data
 from pmol.learn._light import KINDS, LightModel, fit_light
@@ -29,6 +29,7 @@ __all__ = [
     "LAWS",
     "learn_shift",
     "flight_for",
+    "ACROSS_EXPLAINED",
     "Alignment",
     "Placement",
     "align_route",

@@ -10,9 +10,12 @@ loops (from rest at the flight's first setpoint), so that the data-driven learne
 fitted on B's predicted response, A's disturbances are kept as measured, and the route,
 its alignment and the flying window are A's. With ``G_A = G_B`` the flight is A's own.
 
-What the two models do not explain (a difference of the loops beyond their fit, a
-disturbance that B would not meet) is not predicted: the learner's own held-out
-validation and judge then decide, per axis, whether a shift is worth flying.
+What A's loop does not explain of A's own error (an offset its controller holds, a
+disturbance) is A's: it need not carry over to B. So :func:`flight_for` measures, per
+axis, how much of A's tracking error (over its flying window) A's identified loop
+explains, ``1 - RMS(e_A - e_model) / RMS(e_A)``, ``e_model = r - G_A u``; the learner
+learns across vehicles only the axes where it is at least :data:`ACROSS_EXPLAINED`
+(``meta["across"]["explained"]``), and says why for the others.
 """
 
 from __future__ import annotations
@@ -24,7 +27,11 @@ import numpy as np
 from pmol.errors import InputError
 from pmol.io import Flight
 
-__all__ = ["flight_for"]
+__all__ = ["flight_for", "ACROSS_EXPLAINED"]
+
+#: Across vehicles, an axis is learned only where the source's loop explains at least this
+#: fraction of the source's own tracking error (module doc).
+ACROSS_EXPLAINED = 0.5
 
 
 def _held(x: np.ndarray) -> np.ndarray:
@@ -37,6 +44,24 @@ def _held(x: np.ndarray) -> np.ndarray:
     idx = np.maximum.accumulate(idx)
     idx[: int(np.argmax(ok))] = int(np.argmax(ok))
     return out[idx]
+
+
+def _explained(flight: Flight, y_model: np.ndarray) -> list[float]:
+    """Per axis, the fraction of the flight's tracking error its loop explains (module
+    doc), over its flying window (the import's, else the whole flight)."""
+    w = ((flight.meta or {}).get("import") or {}).get("window") or {}
+    t0, t1 = w.get("t_start", -np.inf), w.get("t_end", np.inf)
+    inside = (flight.t >= t0) & (flight.t <= t1)
+    out = []
+    for i in range(3):
+        e = flight.route[:, i] - flight.pos[:, i]
+        ok = inside & flight.kept[:, i] & np.isfinite(e)
+        if np.count_nonzero(ok) < 8 or not np.any(e[ok]):
+            out.append(0.0)
+            continue
+        miss = e[ok] - (flight.route[ok, i] - y_model[ok, i])
+        out.append(float(1.0 - np.sqrt(np.mean(miss**2) / np.mean(e[ok] ** 2))))
+    return out
 
 
 def flight_for(target, flight: Flight, source) -> Flight:
@@ -54,7 +79,8 @@ def flight_for(target, flight: Flight, source) -> Flight:
     -------
     Flight
         The same flight with ``pos = pos + (G_target - G_source) (setpoint - setpoint_0)``,
-        the target's name, and ``meta["across"]`` saying so.
+        the target's name, and ``meta["across"]`` saying so (with the fraction of the
+        flight's error the source's loop explains, per axis).
 
     Raises
     ------
@@ -70,9 +96,11 @@ def flight_for(target, flight: Flight, source) -> Flight:
             raise InputError(name, "a 3 x 3 closed loop (x, y, z)", (d.n_outputs, d.n_inputs))
     sp = _held(np.asarray(flight.setpoint, dtype=float))
     u = sp - sp[0]
-    delta = target.discrete.run(u) - source.discrete.run(u)
+    ya = source.discrete.run(u)
+    delta = target.discrete.run(u) - ya
     meta = {**(flight.meta or {}), "across": {"from": flight.vehicle, "to": target.name,
             "rule": "pos + (G_to - G_from) (setpoint - setpoint[0])",
-            "max_change_m": float(np.max(np.abs(delta)))}}  # fmt: skip
+            "max_change_m": float(np.max(np.abs(delta))),
+            "explained": _explained(flight, sp[0] + ya)}}  # fmt: skip
     return dataclasses.replace(flight, pos=flight.pos + delta, vehicle=target.name, meta=meta,
                                measured=None, model=None)  # fmt: skip

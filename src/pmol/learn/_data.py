@@ -49,6 +49,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io import Flight
+from pmol.learn._across import ACROSS_EXPLAINED
 from pmol.learn._align import Alignment, align_route
 from pmol.learn._choose import choose_model
 from pmol.learn._flyable import AxisTarget, flyable_shift, route_parts
@@ -83,6 +84,8 @@ class DataOptions:
         flying window found).
     warp
         Follow the slow drift in time between the flights (see :mod:`pmol.learn._align`).
+    axes
+        The axes to learn (``"xyz"``, ``"xy"``, ...); the others keep the shift flown.
     kinds
         The light models to try (:data:`pmol.learn.KINDS`).
     folds
@@ -103,6 +106,7 @@ class DataOptions:
     offset: float | None = None
     window: tuple[float | None, float | None] | None = None
     warp: bool = True
+    axes: str = "xyz"
     kinds: tuple[str, ...] = KINDS
     folds: int = 2
     min_improvement: float = 0.05
@@ -116,6 +120,10 @@ class DataOptions:
             name = str(self.envelope)
             if name != "auto" and name.lower() not in AIRFRAMES:
                 raise InputError("envelope", f"'auto' or one of {', '.join(AIRFRAMES)}", name)
+        axes = str(self.axes).lower()
+        if not axes or any(a not in AXES for a in axes) or len(set(axes)) != len(axes):
+            raise InputError("axes", "some of x, y, z, each once (e.g. 'xy')", self.axes)
+        object.__setattr__(self, "axes", "".join(a for a in AXES if a in axes))
         kinds = tuple(self.kinds)
         bad = [k for k in kinds if k not in KINDS]
         if not kinds or bad:
@@ -402,8 +410,14 @@ def learn_from_data(
     predicted = np.full(r.shape, np.nan)
     src_err = np.full(r.shape, np.nan)
     axes_out = []
+    foreign = _across_reasons(flights)
     for i in range(3):
-        learned, d, pred, err = _learn_axis(ctx, i, models)
+        if AXES[i] not in opts.axes or i in foreign:
+            why = foreign.get(i, "not asked (options.axes)")
+            learned, d, pred, err = AxisLearning(AXES[i], False, why), None, src_err[:, i], \
+                src_err[:, i]  # fmt: skip
+        else:
+            learned, d, pred, err = _learn_axis(ctx, i, models)
         axes_out.append(learned)
         src_err[:, i], predicted[:, i] = err, pred
         if learned.learned:
@@ -418,6 +432,21 @@ def learn_from_data(
         alignments=tuple(alignments), envelope=ctx.env,
         sources=tuple(f.vehicle for f in flights), warnings=tuple(warnings),
     )  # fmt: skip
+
+
+def _across_reasons(flights: list[Flight]) -> dict[int, str]:
+    """Axes not to learn across vehicles (:func:`pmol.learn.flight_for`), with the reason."""
+    out: dict[int, str] = {}
+    for k, f in enumerate(flights):
+        across = (f.meta or {}).get("across") or {}
+        for i, frac in enumerate(across.get("explained") or ()):
+            if frac < ACROSS_EXPLAINED and i not in out:
+                out[i] = (f"across vehicles: {across.get('from')}'s identified loop explains "
+                          f"{100 * max(frac, 0.0):.0f} % of its own error on {AXES[i]} "
+                          f"(flights[{k}]; at least {100 * ACROSS_EXPLAINED:.0f} % needed): the "
+                          "rest (an offset its controller holds, disturbances) is its own and "
+                          f"need not carry over to {f.vehicle}")  # fmt: skip
+    return out
 
 
 def _inputs(flights: Any, route: Any) -> tuple[list[Flight], NDArray, float]:
