@@ -144,6 +144,7 @@ def test_a_shift_file_keeps_its_header_and_reads_back(tmp_path):
         (["--window", "5:2"], "--window"),
         (["--offset", "nan"], "--offset"),
         (["--envelope", "jumbo"], "--envelope"),
+        (["--axes", "xw"], "--axes"),
     ],
 )
 def test_improve_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, needle):

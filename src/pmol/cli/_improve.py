@@ -26,7 +26,7 @@ HELP = (
     "Learn the next flight's shift from the last real flight(s) of a route (any log "
     "format) and write it with a report"
 )
-WHERE = {"flights": "LOG", "route": "--route"}
+WHERE = {"flights": "LOG", "route": "--route", "axes": "--axes"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

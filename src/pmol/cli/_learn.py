@@ -28,7 +28,7 @@ from pmol.validate import AXES, empty_axes
 COMMAND = "learn"
 HELP = "Compute a vehicle's shift from stored flights of others and write its setpoint as CSV"
 #: library argument names -> options, for the errors the library raises
-WHERE = {"records": "--from", "cutoff_hz": "--lowpass-hz"}
+WHERE = {"records": "--from", "cutoff_hz": "--lowpass-hz", "axes": "--axes"}
 #: the limits layer's field names -> this command's options (in its messages)
 BOUND_OPTIONS = {
     "geofence_min": "--geofence-min",

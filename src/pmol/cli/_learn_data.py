@@ -47,6 +47,14 @@ def seconds(text: str) -> float:
     return v
 
 
+def axes_arg(text: str) -> str:
+    """Some of x, y, z, each once, for ``--axes``."""
+    t = text.strip().lower()
+    if not t or any(c not in "xyz" for c in t) or len(set(t)) != len(t):
+        raise argparse.ArgumentTypeError(f"expected some of x, y, z (e.g. xy), found {text!r}")
+    return t
+
+
 def add_data_options(p: argparse.ArgumentParser) -> None:
     """The options of learning from real flights (``--offset``, ``--window``, ...)."""
     p.add_argument(
@@ -74,6 +82,13 @@ def add_data_options(p: argparse.ArgumentParser) -> None:
         "the next shift builds on it (default: the shift its record holds, or none)",
     )
     p.add_argument(
+        "--axes",
+        type=axes_arg,
+        default="xyz",
+        metavar="AXES",
+        help="The axes to learn, e.g. xy (the others keep the shift flown)",
+    )
+    p.add_argument(
         "--envelope",
         choices=("auto", *sorted(AIRFRAMES)),
         default="auto",
@@ -92,7 +107,7 @@ def options_from(args: argparse.Namespace, flights: list[Flight], dt: float) -> 
         applied = place_shift(flights[-1].setpoint, sf.setpoint, sf.shift, dt,
                               where="--applied")  # fmt: skip
     return DataOptions(envelope=args.envelope, offset=args.offset, window=args.window,
-                       applied=applied)  # fmt: skip
+                       applied=applied, axes=args.axes)  # fmt: skip
 
 
 def route_from(path: str) -> tuple[np.ndarray, float]:
