@@ -555,10 +555,16 @@ def _learn_axis(ctx: _Context, i: int, models: dict):
         return (AxisLearning(ax, False, "no axis of the source is excited: no model",
                              repeat=rep, error_rms=e_rms), None, err, err)  # fmt: skip
     model, scores, note, judge = chosen
-    if i not in models and rep.placements < 2:
+    flown = sum(1 for _, laps in ctx.group if laps)
+    ri = r[covered, i] if covered.any() else r[:, i]
+    moves = ri.size > 1 and (
+        np.std(ri) >= EXCITE_MIN or np.abs(np.diff(ri)).max() >= 5 * EXCITE_MIN
+    )
+    if (i not in models or not moves) and flown < 2:
         why = (f"the route does not move {ax} where it is learned from (or no model explains "
                f"its positions): its error there is the vehicle's disturbance, and one flight "
-               "cannot tell whether it repeats (fly the route again, or several laps)")  # fmt: skip
+               "cannot tell whether it repeats from flight to flight (its laps share the "
+               "flight's offsets and battery): learn from two flights or more")  # fmt: skip
         return (AxisLearning(ax, False, why, model.describe(), scores, note, rep, e_rms,
                              e_rms), None, err, err)  # fmt: skip
     steady = steady_error(ctx.last, i, dt)
