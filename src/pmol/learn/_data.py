@@ -556,7 +556,7 @@ def _learn_axis(ctx: _Context, i: int, models: dict):
                              repeat=rep, error_rms=e_rms), None, err, err)  # fmt: skip
     model, scores, note, judge = chosen
     flown = sum(1 for _, laps in ctx.group if laps)
-    ri = r[covered, i] if covered.any() else r[:, i]
+    ri = r[rep.covered, i] if rep.covered.any() else r[:, i]  # its take-off counts
     moves = ri.size > 1 and (
         np.std(ri) >= EXCITE_MIN or np.abs(np.diff(ri)).max() >= 5 * EXCITE_MIN
     )
