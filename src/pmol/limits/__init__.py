@@ -25,6 +25,13 @@ The vehicle's envelope (what the flight a shift produces may ask of it)
     :class:`FlightEnvelope` (speed, acceleration, tilt, lead, the shift's rates), the
     presets :data:`AIRFRAMES` (:func:`airframe_envelope`), :func:`envelope_from_parameters`
     (PX4 / ArduPilot parameters), :func:`envelope_bounds`, :data:`G_ACCEL`.
+The physics guard (the flight a shift produces, checked and repaired)
+    :func:`check_flight` (a :class:`FlightCheck`: speed, acceleration, tilt, lead, the
+    shift's rates, the geofence, on the predicted flight, with the model's uncertainty
+    band), :func:`repair_shift` (the constrained optimum, a :class:`FlightRepair`),
+    :func:`flight_quantities`, :func:`flight_channels` (the model augmented with the
+    envelope's channels, for the limits QP); :func:`envelope_of` (an envelope from a name,
+    a table or parameters).
 Live flight
     :class:`SetpointGovernor` (per-sample limits).
 """
@@ -38,8 +45,17 @@ from pmol.limits._envelope import (
     airframe_envelope,
     envelope_bounds,
     envelope_from_parameters,
+    envelope_of,
 )
 from pmol.limits._feasible import smallest_limits
+from pmol.limits._flight import (
+    FlightCheck,
+    FlightRepair,
+    check_flight,
+    flight_channels,
+    flight_quantities,
+    repair_shift,
+)
 from pmol.limits._governor import SetpointGovernor
 from pmol.limits._outputs import (
     OutputBoundsInfeasibleError,
@@ -76,7 +92,14 @@ __all__ = [
     "airframe_envelope",
     "envelope_bounds",
     "envelope_from_parameters",
+    "envelope_of",
     "smallest_limits",
+    "FlightCheck",
+    "FlightRepair",
+    "check_flight",
+    "flight_channels",
+    "flight_quantities",
+    "repair_shift",
     "SetpointGovernor",
     "OutputBoundsInfeasibleError",
     "OutputBox",

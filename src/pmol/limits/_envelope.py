@@ -47,6 +47,7 @@ __all__ = [
     "airframe_envelope",
     "envelope_from_parameters",
     "envelope_bounds",
+    "envelope_of",
     "G_ACCEL",
 ]
 
@@ -258,3 +259,50 @@ def envelope_bounds(limit: float, base: ArrayLike) -> NDArray[np.float64]:
     b = np.abs(np.asarray(base, dtype=float))
     # a margin above the flown value wider than any solver's tightening of its bounds
     return np.maximum(float(limit), b * (1.0 + 1e-6) + 1e-9)
+
+
+def envelope_of(spec: Any, where: str = "envelope") -> FlightEnvelope:
+    """An envelope from a :class:`FlightEnvelope`, an airframe's name (:data:`AIRFRAMES`)
+    or a table (a scenario's ``[envelope]``): ``airframe`` (the preset it starts from,
+    default none) and any field (a number, or ``"none"`` / ``false`` to leave it out).
+
+    Every value is checked before anything is solved: a negative, zero or NaN limit, a
+    tilt of 90 deg or more, or an unknown field raises :class:`~pmol.errors.InputError`
+    naming ``where`` and the field.
+    """
+    if isinstance(spec, FlightEnvelope):
+        return spec
+    if isinstance(spec, str):
+        try:
+            return airframe_envelope(spec)
+        except InputError:
+            raise InputError(where, f"one of {', '.join(AIRFRAMES)} or a table", spec) from None
+    if not isinstance(spec, Mapping):
+        raise InputError(where, "an airframe's name or a table of limits", spec)
+    data = dict(spec)
+    base = FlightEnvelope()
+    if "airframe" in data:
+        name = data.pop("airframe")
+        if str(name).lower() not in AIRFRAMES:
+            raise InputError(f"{where}.airframe", f"one of {', '.join(AIRFRAMES)}", name)
+        base = AIRFRAMES[str(name).lower()]
+    unknown = sorted(set(data) - set(_UNITS) - {"name", "source"})
+    if unknown:
+        raise InputError(f"{where}.{unknown[0]}", f"one of airframe, {', '.join(_UNITS)}",
+                         data[unknown[0]])  # fmt: skip
+    changes: dict[str, Any] = {}
+    for key, v in data.items():
+        if key in ("name", "source"):
+            changes[key] = str(v)
+        elif v is None or v is False or (isinstance(v, str) and v.lower() == "none"):
+            changes[key] = None
+        else:
+            try:
+                FlightEnvelope(**{key: v})
+            except InputError as exc:
+                raise InputError(f"{where}.{key}", f"a positive finite number in {_UNITS[key]} "
+                                 "(or none)", v) from exc  # fmt: skip
+            changes[key] = float(v)
+    if "name" not in changes and changes:
+        changes["name"] = f"{base.name} (changed: {', '.join(sorted(changes))})"
+    return base.replace(**changes)

@@ -22,7 +22,9 @@ Streaming
 Checks
     :func:`convergence_check` (:class:`ConvergenceReport`); :func:`assess_shift`
     (:class:`ShiftAssessment`, :class:`ShiftRefusedError`, :func:`route_excursion`,
-    :data:`CHATTER_FRACTION`): the guard against a shift that would do harm.
+    :data:`CHATTER_FRACTION`): the guard against a shift that would do harm, with the
+    physics guard on the predicted flight; :func:`guard_shift` (the guard with repair to
+    the constrained optimum, :data:`EXPLAIN_FACTOR`).
 """
 
 from pmol.transfer._convergence import ConvergenceReport, convergence_check
@@ -30,9 +32,11 @@ from pmol.transfer._design import LAWS, LawFilters, design_term
 from pmol.transfer._fusion import FusionReport, inverse_variance_weights
 from pmol.transfer._guard import (
     CHATTER_FRACTION,
+    EXPLAIN_FACTOR,
     ShiftAssessment,
     ShiftRefusedError,
     assess_shift,
+    guard_shift,
     route_excursion,
 )
 from pmol.transfer._laws import (
@@ -79,6 +83,8 @@ __all__ = [
     "ShiftAssessment",
     "ShiftRefusedError",
     "assess_shift",
+    "guard_shift",
+    "EXPLAIN_FACTOR",
     "route_excursion",
     "LearnedShift",
     "SourceTerm",

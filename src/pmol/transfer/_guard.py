@@ -36,14 +36,22 @@ The message names the measured values and the fixes.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import LearningError
-from pmol.limits import OutputBox
+from pmol.limits import (
+    FlightCheck,
+    FlightEnvelope,
+    FlightRepair,
+    OutputBox,
+    check_flight,
+    repair_shift,
+)
 from pmol.models import VehicleModel
 from pmol.results import ResultBase, one_line
 from pmol.validate import AXES
@@ -147,6 +155,10 @@ class ShiftAssessment(ResultBase):
     predicted_min_m: list[float] | None = None
     #: the problem "it makes the predicted RMS error worse" was found
     error_worse: bool = False
+    #: the physics guard on the predicted flight (None without an envelope)
+    flight: FlightCheck | None = None
+    #: how the shift was repaired (None: not asked to)
+    repair: FlightRepair | None = None
 
     @property
     def ok(self) -> bool:
@@ -164,6 +176,12 @@ class ShiftAssessment(ResultBase):
         """JSON-able fields (``metrics.json`` ``guard``)."""
         out = asdict(self)
         out["axes"] = list(self.axes)
+        out["flight"] = None if self.flight is None else self.flight.to_dict()
+        out["repair"] = None if self.repair is None else {
+            "status": self.repair.status, "binding": self.repair.binding,
+            "rms_given_m": self.repair.rms_given, "rms_repaired_m": self.repair.rms_repaired,
+            "rms_without_m": self.repair.rms_without, "message": self.repair.message,
+        }  # fmt: skip
         out["ok"] = self.ok
         out["predicted_ratio"] = self.predicted_ratio
         return out
@@ -230,6 +248,7 @@ def assess_shift(
     saturated_samples: int = 0,
     output_box: OutputBox | None = None,
     check_error: bool = True,
+    flight: Mapping[str, Any] | None = None,
 ) -> ShiftAssessment:
     """Measure a shift on the target's route and nominal model, and judge it.
 
@@ -260,6 +279,12 @@ def assess_shift(
         Whether a shift that makes the predicted error worse is a problem (off for
         ILC trials, which learn from measured errors where the nominal model is what
         they correct); the predicted errors are measured either way.
+    flight
+        The physics guard's settings (:func:`pmol.limits.check_flight`): ``envelope``
+        (a :class:`~pmol.limits.FlightEnvelope`; without it the predicted flight is not
+        checked), ``uncertainty``, ``base_shift``; and ``measured_error`` ``(N, 3)`` (m,
+        the error the shift cancels, on real data without a trusted model: a shift that
+        asks for more than :data:`EXPLAIN_FACTOR` times it is a problem).
 
     Returns
     -------
@@ -317,9 +342,9 @@ def assess_shift(
             f"it makes the predicted RMS error worse ({without:.4g} m -> {with_:.4g} m on the "
             "nominal model)"
         )
-    if biggest > bound * (1 + 1e-9):
-        what = "max_shift" if bound_from == "max_shift" else "the route's excursion"
-        problems.append(f"it reaches {biggest:.4g} m, beyond {what} of {bound:.4g} m")
+    if bound_from == "max_shift" and biggest > bound * (1 + 1e-9):
+        problems.append(f"it reaches {biggest:.4g} m, beyond max_shift of {bound:.4g} m")
+    _physics(a, r, s, model, r0, output_box, flight or {})
     if a.saturated_fraction > SATURATED_FRACTION:
         problems.append(
             f"it sits on max_shift = {bound:.4g} m on {100 * a.saturated_fraction:.0f} % of "
@@ -330,7 +355,7 @@ def assess_shift(
             f"it chatters ({chatter:.3g} m RMS above {0.25 / dt:.4g} Hz, limit {limit:.3g} m; "
             f"its steps change sign on {100 * a.sign_flip_fraction:.0f} % of the samples)"
         )
-    if bounded:
+    if bounded and a.flight is None:
         y = (r0 + y_with)[1:]
         over_hi, over_lo = y - output_box.hi, output_box.lo - y
         excess = float(max(over_hi.max(initial=-np.inf), over_lo.max(initial=-np.inf)))
@@ -349,3 +374,83 @@ def assess_shift(
                 f"{peak:.4g} m, {excess:.3g} m beyond {bound:.4g} m (nominal model)"
             )
     return a
+
+
+#: On real data without a trusted model, a shift may ask for at most this many times the
+#: largest measured error it cancels (per axis): more is the sign of a wrong model.
+EXPLAIN_FACTOR = 2.0
+
+
+def _physics(a: ShiftAssessment, r, s, model: VehicleModel, r0, box, flight) -> None:
+    """The physics guard's problems on ``a``: the predicted flight against the envelope,
+    and the shift against the measured error it cancels."""
+    env: FlightEnvelope | None = flight.get("envelope")
+    if env is not None:
+        a.flight = check_flight(
+            model.discrete, r, s, env, start=r0, box=box,
+            uncertainty=flight.get("uncertainty"), base_shift=flight.get("base_shift"),
+        )  # fmt: skip
+        a.problems.extend(f"its predicted flight breaks {b}" for b in a.flight.breaches)
+    measured = flight.get("measured_error")
+    if measured is not None:
+        e = np.abs(np.nan_to_num(np.asarray(measured, dtype=float))).max(axis=0)
+        ask = np.abs(s).max(axis=0)
+        for i in np.flatnonzero(ask > EXPLAIN_FACTOR * e + 1e-9):
+            a.problems.append(
+                f"on {AXES[i]} it asks for {ask[i]:.4g} m, more than {EXPLAIN_FACTOR:g} x the "
+                f"largest measured error it cancels ({e[i]:.4g} m): the model is not trusted"
+            )
+
+
+def guard_shift(
+    route: ArrayLike,
+    shift: ArrayLike,
+    model: VehicleModel,
+    envelope: FlightEnvelope,
+    **options: Any,
+) -> tuple[NDArray[np.float64], ShiftAssessment]:
+    """The physics guard with repair: the shift to fly and its assessment.
+
+    A shift whose predicted flight keeps every limit is returned as it is; one that
+    breaks a limit is replaced by the constrained optimum
+    (:func:`pmol.limits.repair_shift`: the binding limits and the tracking they cost are
+    in ``assessment.repair``); when no feasible shift beats no shift, the zero shift is
+    returned and ``assessment`` is not ``ok`` (its one-line reason in ``problems``). Call
+    it per window in live flight with that window's route and shift.
+
+    Parameters
+    ----------
+    route, shift, model
+        As in :func:`assess_shift`.
+    envelope
+        The vehicle's envelope.
+    **options
+        ``start``, ``axes``, ``max_shift``, ``output_box``, ``saturated_samples``,
+        ``check_error`` (as in :func:`assess_shift`), ``uncertainty`` (a
+        :class:`~pmol.models.UncertaintyWeight`), ``solver``.
+
+    Returns
+    -------
+    shift : ndarray, shape (N, 3)
+        The shift to fly (m).
+    assessment : ShiftAssessment
+    """
+    start, axes = options.get("start"), options.get("axes")
+    box, unc = options.get("output_box"), options.get("uncertainty")
+    mask = model.learned_axes if axes is None else np.asarray(axes, dtype=bool).reshape(3)
+    r = np.asarray(route, dtype=float)
+    rep = repair_shift(
+        model.discrete, r, shift, envelope, start=r[0] if start is None else start, box=box,
+        uncertainty=unc, axes=mask, max_shift=options.get("max_shift"),
+        solver=options.get("solver"),
+    )  # fmt: skip
+    a = assess_shift(
+        r, rep.shift, model, max_shift=options.get("max_shift"), start=start, axes=mask,
+        saturated_samples=options.get("saturated_samples", 0) if rep.status == "not needed"
+        else 0, output_box=box, check_error=options.get("check_error", True),
+        flight={"envelope": envelope, "uncertainty": unc},
+    )  # fmt: skip
+    a.repair = rep
+    if not rep.ok:
+        a.problems.insert(0, rep.reason)
+    return rep.shift, a

@@ -45,7 +45,7 @@ from pmol.results import ResultBase
 from pmol.signals import EXPLAINED_MIN, fit_percent, rms_error
 from pmol.transfer._design import LawFilters, design_term
 from pmol.transfer._fusion import FusionReport, inverse_variance_weights
-from pmol.transfer._guard import ShiftAssessment, assess_shift
+from pmol.transfer._guard import ShiftAssessment, assess_shift, guard_shift
 from pmol.transfer._laws import LearnedShift, SourceTerm
 from pmol.transfer._robust import RobustChoice, explicit_filter, learn_filtered
 from pmol.validate import AXES, options_of
@@ -267,6 +267,42 @@ class LearningOptions:
     guard: str = "refuse"
     fixes: Sequence[str] = ()
     names: Mapping[str, str] | None = None
+    envelope: Any = "auto"
+    uncertainty: Any = None
+
+
+def target_envelope(envelope: Any, target: VehicleModel) -> Any:
+    """The target's envelope: a :class:`~pmol.limits.FlightEnvelope`, an airframe's name,
+    ``"auto"`` (the target's name where it is an airframe, else ``"multirotor"``) or None."""
+    from pmol.limits import AIRFRAMES, FlightEnvelope, envelope_of
+
+    if envelope is None or isinstance(envelope, FlightEnvelope):
+        return envelope
+    if str(envelope) == "auto":
+        return AIRFRAMES.get(str(target.name).lower(), AIRFRAMES["multirotor"])
+    return envelope_of(envelope)
+
+
+def _judge(route, learned: LearnedShift, target, max_shift, box, o) -> ShiftAssessment:
+    """The physics guard on the learned shift: repaired where it breaks a limit (with
+    ``guard="refuse"``), judged as it is otherwise; the repair is in ``learned``'s
+    warnings and shift."""
+    env = target_envelope(o.envelope, target)
+    kw = dict(max_shift=max_shift, axes=learned.axes, output_box=box)
+    if env is None or o.guard == "warn":
+        return assess_shift(
+            route, learned.shift, target, saturated_samples=learned.saturated_samples,
+            flight=None if env is None else {"envelope": env, "uncertainty": o.uncertainty},
+            **kw,
+        )  # fmt: skip
+    shift, verdict = guard_shift(
+        route, learned.shift, target, env, saturated_samples=learned.saturated_samples,
+        uncertainty=o.uncertainty, **kw,
+    )  # fmt: skip
+    if verdict.repair is not None and verdict.repair.status == "repaired":
+        learned.shift = shift
+        learned.warnings += (f"target: {verdict.repair.message}",)
+    return verdict
 
 
 def learn_from_records(
@@ -315,6 +351,16 @@ def learn_from_records(
         in the route's coordinates): see the module doc.
     names : optional
         How the bounds' fields are named in messages (the CLI passes its options).
+    envelope : optional
+        The target's :class:`~pmol.limits.FlightEnvelope` (or an airframe's name; default
+        ``"auto"``: the target's name where it is one of :data:`pmol.limits.AIRFRAMES`,
+        else ``"multirotor"``): the physics guard checks the shift's predicted flight
+        against it and, with ``guard="refuse"``, repairs a shift that breaks a limit to
+        the constrained optimum (:func:`pmol.transfer.guard_shift`); ``None``: no
+        envelope.
+    uncertainty : optional
+        The target model's :class:`~pmol.models.UncertaintyWeight` (the band the
+        predicted flight is checked with).
 
     """
     from pmol.limits import Limits
@@ -415,18 +461,10 @@ def learn_from_records(
                 f"bound samples, nominal tracking cost {constrained.cost_unconstrained:.3g} -> "
                 f"{constrained.cost_constrained:.3g} m^2)",
             )
+    verdict = _judge(route, learned, target, max_shift, box, o)
     dev = route - route[0]
     e_with = dev - target.discrete.run(dev + learned.shift)
     e_without = dev - target.discrete.run(dev)
-    verdict = assess_shift(
-        route,
-        learned.shift,
-        target,
-        max_shift=max_shift,
-        saturated_samples=learned.saturated_samples,
-        axes=learned.axes,
-        output_box=box,
-    )
     warnings = list(learned.warnings)
     explained = [explained_error(t.model, rec_refs[k], t.h, t.s) for k, t in enumerate(terms)]
     if verdict.error_worse:
