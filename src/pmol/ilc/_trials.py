@@ -319,7 +319,7 @@ class TrialOptions:
     bounds: TrialBounds | None = None
     step: float = 1.0
     qp_solver: str | None = None
-    before_flight: Callable[[str, NDArray[np.float64]], None] | None = None
+    before_flight: Callable[[str, NDArray[np.float64]], NDArray[np.float64] | None] | None = None
     final_update: bool = True
 
     def __post_init__(self) -> None:
@@ -412,7 +412,9 @@ def run_trials(
     before_flight : optional
         ``before_flight(what, shift)`` before each flight (``what``: ``"trial j"``,
         or ``"trial j probe"`` for a model-free law's probe flights) flies ``shift``
-        (e.g. the flyability guard of the scenario runner: it may raise to stop).
+        (e.g. the physics guard of the scenario runner): it may raise to stop, or return
+        the shift a trial flies instead (its repair, or the last safe shift; a probe's
+        return is ignored).
     final_update : optional
         Whether to learn from the last trial too (``next_shift``, the shift for the
         next flight); ``False`` saves that update (for the LTV law a linearisation,
@@ -516,9 +518,11 @@ def run_trials(
             warnings.append(f"bounds: the first input was clipped at max_shift {bounds.max_shift}")
     ilc.start_run()
     for j in range(trials):
-        shifts[j] = s
         if before_flight is not None:
-            before_flight(f"trial {j}", s)
+            instead = before_flight(f"trial {j}", s)
+            if instead is not None:  # the guard's repair, or the last safe shift
+                s = np.asarray(instead, dtype=float).reshape(N, 3).copy()
+        shifts[j] = s
         y = fly_once(s, f"trial {j}")
         errors[j] = r - y
         measured[j] = r - measure(y, noise_std, rng)

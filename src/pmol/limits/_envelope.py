@@ -195,9 +195,26 @@ def _generic() -> FlightEnvelope:
     )
 
 
+def _rotorpy_crazyflie() -> FlightEnvelope:
+    # RotorPy's Crazyflie (rotorpy/vehicles/crazyflie_params.py: mass 0.03 kg, k_eta 2.3e-8
+    # N/(rad/s)^2, rotor_speed_max 2500 rad/s, 4 rotors): thrust / weight 1.954, so the
+    # tilt at which the thrust still holds the weight is acos(1 / 1.954) = 59.2 deg and the
+    # vertical acceleration at most (1.954 - 1) g. Its SE3 controller saturates no velocity
+    # and takes any setpoint: no lead and no setpoint rate limit.
+    tw = 4 * 2.3e-8 * 2500.0**2 / (0.03 * G_ACCEL)
+    return FlightEnvelope(
+        accel_z=(tw - 1.0) * G_ACCEL,
+        tilt=math.degrees(math.acos(1.0 / tw)),
+        name="rotorpy-crazyflie",
+        source="RotorPy crazyflie_params.py (thrust / weight 1.95; SE3Control: no velocity "
+        "saturation)",
+    )
+
+
 #: The presets by airframe class.
 AIRFRAMES: Mapping[str, FlightEnvelope] = {
     "crazyflie": _crazyflie(),
+    "rotorpy-crazyflie": _rotorpy_crazyflie(),
     "px4": _px4(),
     "ardupilot": _ardupilot(),
     "multirotor": _generic(),

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pmol.errors import InputError, LearningError
+from pmol.errors import InputError, LearningError, OptionalDependencyError
 from pmol.limits._envelope import G_ACCEL, FlightEnvelope, envelope_bounds
 from pmol.limits._outputs import OutputBox
 from pmol.lti import DiscreteSS
@@ -65,6 +65,9 @@ CHANNELS = ("position", "speed", "accel", "lead", "shift_speed", "shift_accel", 
 FLIGHT_TOL = 1e-6
 #: Tightening rounds of :func:`repair_shift` after the first solve.
 REPAIR_ROUNDS = 4
+#: Solvers tried after the one asked for, where one fails on the repair QP (which the zero
+#: shift shows to be feasible).
+FALLBACK = ("piqp", "clarabel")
 #: Weight of the shift's rate in the repair's objective (relative, s^2): no chattering.
 RATE_WEIGHT = 1e-4
 _UNIT = {"speed": "m/s", "accel": "m/s^2", "accel_z": "m/s^2", "tilt": "deg", "lead": "m",
@@ -407,9 +410,11 @@ def _solve_groups(model: DiscreteSS, ctx: dict, scale: dict[str, float], solver:
         y_b = sub.run(dev[:, axes])
         y0 = np.hstack([y_b, _diff(y_b, dt, 1), _diff(y_b, dt, 2), dev[:, axes] - y_b,
                         np.zeros((N, 3 * m))])  # fmt: skip
-        target = y0.copy()
-        target[:, :m] += sub.run(s_hat[:, axes])
-        target[:, m:] = 0.0
+        target = np.zeros_like(y0)
+        if ctx["objective"] == "tracking":
+            target[:, :m] = dev[:, axes]
+        else:
+            target[:, :m] = y_b + sub.run(s_hat[:, axes])
         w = np.zeros(7 * m)
         w[:m] = 1.0
         w[4 * m : 5 * m] = math.sqrt(RATE_WEIGHT) * dt
@@ -418,10 +423,18 @@ def _solve_groups(model: DiscreteSS, ctx: dict, scale: dict[str, float], solver:
         lo, hi = _group_bounds(ctx, axes, scale)
         scale_obj = max(float(np.sum(target[1:, :m] ** 2)), 1e-12)
         extra = {} if ctx["max_shift"] is None else {"max_shift": ctx["max_shift"]}
-        sol = solve_tracking_qp(
-            Ga, target, dt, y0=y0, weight=w, lam=1e-9 * scale_obj / N, y_min=lo, y_max=hi,
-            sample_weight=sw, solver=solver, **extra,
-        )  # fmt: skip
+        failure: Exception | None = None
+        for name in dict.fromkeys([solver, *FALLBACK]):
+            try:
+                sol = solve_tracking_qp(
+                    Ga, target, dt, y0=y0, weight=w, lam=1e-9 * scale_obj / N, y_min=lo,
+                    y_max=hi, sample_weight=sw, solver=name, **extra,
+                )  # fmt: skip
+                break
+            except (InputError, LearningError, OptionalDependencyError) as exc:
+                failure = exc  # the zero shift meets every bound: the next solver
+        else:
+            raise LearningError(f"no solver solved the repair QP ({failure})")
         out[:, axes] = sol.shift
     return out
 
@@ -458,6 +471,7 @@ def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
     solver = options.pop("solver", None) or DEFAULT_SOLVER
     axes = options.pop("axes", None)
     max_shift = options.pop("max_shift", None)
+    objective = options.pop("objective", "nearest")
     mask = np.ones(3, bool) if axes is None else np.asarray(axes, dtype=bool).reshape(3)
     r = np.asarray(route, dtype=float)
     s_hat = np.nan_to_num(np.asarray(shift, dtype=float))
@@ -478,7 +492,8 @@ def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
     bb = {k: (_band(v, dt, unc) if k in ("speed", "accel", "lead") else np.zeros_like(v))
           for k, v in qb.items()}  # fmt: skip
     ctx = dict(env=envelope, qb=qb, bb=bb, N=r.shape[0], box=options.get("box"), r0=r0,
-               dev=dev, s_hat=s_hat, max_shift=max_shift)  # fmt: skip
+               dev=dev, s_hat=s_hat, max_shift=max_shift,
+               objective=objective)  # fmt: skip
     scale: dict[str, float] = {}
     s, check = s_hat, before
     for _ in range(REPAIR_ROUNDS + 1):

@@ -17,45 +17,63 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.io import Flight
-from pmol.models import VehicleModel
+from pmol.models import UncertaintyWeight, VehicleModel
 from pmol.references import SampledRoute
 from pmol.scenario._spec import Scenario
 from pmol.sim import flight_on, make_simulator
-from pmol.transfer import ShiftRefusedError, assess_shift
+from pmol.transfer import ShiftRefusedError, assess_shift, guard_shift
 
 
 def trial_guard(sc: Scenario, ref: SampledRoute, guard: str, warnings: list[str]):
-    """``before_flight(what, shift)`` for the ILC trials: the flyability guard on each flight.
+    """``before_flight(what, shift)`` for the ILC trials: the physics guard on each flight.
 
-    The guard's bound (``max_shift``, else the route's excursion), chatter and
-    finiteness checks on every trial and probe flight; not its predicted-error check
-    (the trials learn from measured errors, where the nominal model is what they
-    correct).
+    Every trial's shift is checked on its predicted flight against the target's envelope
+    (:meth:`Scenario.envelope_of`; the guard's chatter, finiteness and ``max_shift``
+    checks too, not its predicted-error check: the trials learn from measured errors,
+    where the nominal model is what they correct). A trial whose update breaks a limit
+    flies its constrained optimum (:func:`pmol.transfer.guard_shift`); where none is
+    found, the update is not applied: the last safe shift flies again and the trials go
+    on (a warning says so). A model-free law's probe that breaks a limit is refused with
+    ``guard = "refuse"``.
     """
     model = sc.vehicles[sc.target]
+    env = sc.envelope_of(sc.target)
+    unc = UncertaintyWeight.parse(sc.learning.uncertainty)
+    flight = None if env is None else {"envelope": env, "uncertainty": unc}
+    kw = dict(max_shift=sc.limits.max_shift, start=ref.start, check_error=False)
+    last_safe: list[NDArray[np.float64]] = []
 
-    def check(what: str, shift: NDArray[np.float64]) -> None:
+    def check(what: str, shift: NDArray[np.float64]) -> NDArray[np.float64] | None:
         if what == "trial 0":  # the transferred shift passed the guard already (or is zero)
-            return
-        a = assess_shift(
-            ref.positions,
-            shift,
-            model,
-            max_shift=sc.limits.max_shift,
-            start=ref.start,
-            check_error=False,
-        )
+            last_safe[:] = [shift.copy()]
+            return None
+        if what.endswith("probe"):
+            a = assess_shift(ref.positions, shift, model, flight=flight, **kw)
+            if a.ok:
+                return None
+            text = f"ILC {what}: the shift is not flyable: {a.problem_text()}"
+            if guard == "refuse":
+                raise ShiftRefusedError(
+                    text + "; fix: a smaller alpha (the probes), fewer trials ([iterations] "
+                    "trials), a bound ([limits] max_shift) or pmol run --force"
+                )
+            warnings.append(text + " (guard = warn)")
+            return None
+        if env is None or guard != "refuse":
+            a = assess_shift(ref.positions, shift, model, flight=flight, **kw)
+            if not a.ok:
+                warnings.append(f"ILC {what}: flown although {a.problem_text()} (guard = warn)")
+            return None
+        fixed, a = guard_shift(ref.positions, shift, model, env, uncertainty=unc, **kw)
         if a.ok:
-            return
-        text = f"ILC {what}: the shift is not flyable: {a.problem_text()}"
-        if guard == "refuse":
-            probes = "a smaller alpha (the probes), " if sc.iterations.law == "model-free" else ""
-            raise ShiftRefusedError(
-                text + "; fix: fewer trials ([iterations] trials), a bound ([limits] "
-                f"max_shift), a larger lam or a low pass (gains q_hz), {probes}or pmol run "
-                "--force"
-            )
-        warnings.append(text + " (guard = warn)")
+            if a.repair is not None and a.repair.status == "repaired":
+                warnings.append(f"ILC {what}: {a.repair.message}")
+            last_safe[:] = [fixed.copy()]
+            return fixed if a.repair is not None and a.repair.status == "repaired" else None
+        keep = last_safe[0] if last_safe else np.zeros_like(shift)
+        warnings.append(f"ILC {what}: the update is not applied ({a.problem_text()}): the last "
+                        "safe shift flies again")  # fmt: skip
+        return keep
 
     return check
 

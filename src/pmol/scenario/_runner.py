@@ -30,6 +30,7 @@ import numpy as np
 from pmol.errors import InputError, LearningError
 from pmol.io import Flight
 from pmol.lti import IDENTITY, ZeroPhaseFIR
+from pmol.models import UncertaintyWeight
 from pmol.progress import Progress, report
 from pmol.references import SampledRoute
 from pmol.scenario._design import learner_terms
@@ -46,8 +47,10 @@ from pmol.transfer import (
     convergence_check,
     design_term,
     explicit_filter,
+    guard_shift,
     inverse_variance_weights,
     learn_filtered,
+    no_envelope_note,
 )
 
 #: what the flyability guard does with a shift that fails it
@@ -145,16 +148,23 @@ def _guard(
         from pmol.limits import output_box
 
         box = output_box(ref.positions, ref.start, **_output_kw(sc))
-    a = assess_shift(
-        ref.positions,
-        learned.shift,
-        sc.vehicles[learner],
-        max_shift=sc.limits.max_shift,
-        start=ref.start,
-        saturated_samples=learned.saturated_samples,
-        axes=learned.axes,
-        output_box=box,
-    )
+    env = sc.envelope_of(learner)
+    if env is None and sc.envelope != "auto" or env is None and name != "target":
+        pass  # envelope = false, or a relaying source: no note
+    elif env is None:
+        learned.warnings += (f"{name}: {no_envelope_note(learner)}",)
+    kw = dict(max_shift=sc.limits.max_shift, start=ref.start, axes=learned.axes, output_box=box,
+              saturated_samples=learned.saturated_samples)  # fmt: skip
+    unc = UncertaintyWeight.parse(sc.learning.uncertainty)
+    if env is None or guard != "refuse":
+        flight = None if env is None else {"envelope": env, "uncertainty": unc}
+        a = assess_shift(ref.positions, learned.shift, sc.vehicles[learner], flight=flight, **kw)
+    else:  # the physics guard: a shift that breaks a limit flies its constrained optimum
+        shift, a = guard_shift(ref.positions, learned.shift, sc.vehicles[learner], env,
+                               uncertainty=unc, **kw)  # fmt: skip
+        if a.repair is not None and a.repair.status == "repaired":
+            learned.shift = shift
+            learned.warnings += (f"{name}: {a.repair.message}",)
     if not a.ok:
         if guard == "refuse":
             a.enforce(fixes=SCENARIO_FIXES, where=name)

@@ -77,6 +77,7 @@ KEYS: dict[str, tuple[str, ...]] = {
         "sources",
         "learning",
         "limits",
+        "envelope",
         "truth",
         "iterations",
     ),
@@ -260,6 +261,20 @@ def _learning(data: Mapping[str, Any], dt: float, samples: int) -> LearningSpec:
     return LearningSpec(law, kind, cutoff, inverse, unc, iw)
 
 
+def _envelope(data: Mapping[str, Any]) -> Any:
+    """``[envelope]``: the target's flight envelope (``airframe`` and limits), checked here
+    (a bad limit exits 2 before anything flies); ``envelope = false``: none; absent:
+    ``"auto"``."""
+    from pmol.limits import envelope_of
+
+    if "envelope" not in data:
+        return "auto"
+    spec = data["envelope"]
+    if spec is False:
+        return None
+    return envelope_of(spec, "envelope")
+
+
 def _limits(data: Mapping[str, Any]) -> LimitsSpec:
     lim = table("limits", data.get("limits", {}))
     only_keys("limits", lim, KEYS["limits"])
@@ -396,6 +411,7 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
         iterations=iterations,
         identify=identify,
         source_file=source_file,
+        envelope=_envelope(data),
     )
 
 

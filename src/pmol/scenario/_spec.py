@@ -161,7 +161,23 @@ class Scenario:
     iterations: IterationsSpec = field(default_factory=IterationsSpec)
     identify: dict[str, IdentifySpec] = field(default_factory=dict)
     source_file: str | None = None
+    #: the target's ``[envelope]`` (a FlightEnvelope), "auto" (from the vehicle) or None
+    envelope: Any = "auto"
 
     def truth_of(self, vehicle: str) -> TruthVehicle:
         """What the simulator flies for ``vehicle``: its truth, else its nominal model."""
         return self.truth.vehicles.get(vehicle, self.vehicles[vehicle])
+
+    def envelope_of(self, vehicle: str) -> Any:
+        """The flight envelope of ``vehicle`` (a :class:`~pmol.limits.FlightEnvelope`, or
+        None with ``envelope = false``): the target's ``[envelope]`` where given, else from
+        its truth (a RotorPy vehicle with a preset: ``rotorpy-NAME`` in
+        :data:`pmol.limits.AIRFRAMES`) or its name (an airframe's), else None (no
+        physics known: the runner warns)."""
+        from pmol.limits import AIRFRAMES
+
+        if vehicle == self.target and self.envelope != "auto":
+            return self.envelope
+        name = getattr(self.truth_of(vehicle), "vehicle", None)
+        key = f"rotorpy-{name}".lower() if isinstance(name, str) else ""
+        return AIRFRAMES.get(key, AIRFRAMES.get(str(vehicle).lower()))

@@ -8,7 +8,7 @@ The law
     and gives a
     :class:`LearnedShift`.
 From records
-    :func:`learn_from_records` (flights of the sources, an optional route, limits): the
+    :func:`learn_from_records` (:func:`target_envelope`, :func:`no_envelope_note`; flights of the sources, an optional route, limits): the
     whole offline flow, an :class:`OfflineLearning`; :func:`tracked_part`,
     :func:`explained_error`, :data:`ROUTE_TOLERANCE`; :func:`weigh_terms` (given or
     inverse-variance weights).
@@ -56,6 +56,8 @@ from pmol.transfer._offline import (
     OfflineLearning,
     explained_error,
     learn_from_records,
+    no_envelope_note,
+    target_envelope,
     tracked_part,
     weigh_terms,
 )
@@ -99,6 +101,8 @@ __all__ = [
     "ROUTE_TOLERANCE",
     "explained_error",
     "learn_from_records",
+    "no_envelope_note",
+    "target_envelope",
     "tracked_part",
     "weigh_terms",
     "CausalLowpass",

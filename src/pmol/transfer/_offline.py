@@ -273,14 +273,21 @@ class LearningOptions:
 
 def target_envelope(envelope: Any, target: VehicleModel) -> Any:
     """The target's envelope: a :class:`~pmol.limits.FlightEnvelope`, an airframe's name,
-    ``"auto"`` (the target's name where it is an airframe, else ``"multirotor"``) or None."""
+    ``"auto"`` (the target's name where it is an airframe, else None) or None."""
     from pmol.limits import AIRFRAMES, FlightEnvelope, envelope_of
 
     if envelope is None or isinstance(envelope, FlightEnvelope):
         return envelope
     if str(envelope) == "auto":
-        return AIRFRAMES.get(str(target.name).lower(), AIRFRAMES["multirotor"])
+        return AIRFRAMES.get(str(target.name).lower())
     return envelope_of(envelope)
+
+
+def no_envelope_note(name: str) -> str:
+    """The warning of a shift judged without a flight envelope."""
+    return (f"no flight envelope for {name!r} (not a known airframe): its predicted flight "
+            "is not checked against speed, acceleration, tilt or lead limits; give one "
+            "([envelope] airframe = ... in a scenario, --envelope on the command line)")
 
 
 def _judge(route, learned: LearnedShift, target, max_shift, box, o) -> ShiftAssessment:
@@ -288,6 +295,8 @@ def _judge(route, learned: LearnedShift, target, max_shift, box, o) -> ShiftAsse
     ``guard="refuse"``), judged as it is otherwise; the repair is in ``learned``'s
     warnings and shift."""
     env = target_envelope(o.envelope, target)
+    if env is None:
+        learned.warnings += (f"target: {no_envelope_note(target.name)}",)
     kw = dict(max_shift=max_shift, axes=learned.axes, output_box=box)
     if env is None or o.guard == "warn":
         return assess_shift(
@@ -354,7 +363,7 @@ def learn_from_records(
     envelope : optional
         The target's :class:`~pmol.limits.FlightEnvelope` (or an airframe's name; default
         ``"auto"``: the target's name where it is one of :data:`pmol.limits.AIRFRAMES`,
-        else ``"multirotor"``): the physics guard checks the shift's predicted flight
+        else none, with a warning): the physics guard checks the shift's predicted flight
         against it and, with ``guard="refuse"``, repairs a shift that breaks a limit to
         the constrained optimum (:func:`pmol.transfer.guard_shift`); ``None``: no
         envelope.
