@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from pmol.progress import cli_progress
@@ -36,12 +37,18 @@ def fly_and_write(
 ) -> int:
     """Run ``sc``, write its files (and ``report.html``) into ``out``, print the summary.
 
+    With ILC trials, every trial is appended to ``out.trials.jsonl`` as soon as it ends
+    (:class:`pmol.ilc.TrialsFile`), moved to ``out/trials.jsonl`` when the run succeeds.
+
     A progress line is drawn on stderr while it runs, when stderr is a terminal
     and not ``quiet``.
     """
     progress = cli_progress(quiet)
+    # every ILC trial is appended here as it ends (kept there if the run fails; moved into
+    # DIR as trials.jsonl when it succeeds)
+    trials = Path(str(out).rstrip("/\\") + ".trials.jsonl") if sc.iterations.trials else None
     try:
-        result = run_scenario(sc, guard=guard, progress=progress)
+        result = run_scenario(sc, guard=guard, progress=progress, trials_file=trials)
     finally:
         if progress is not None:
             progress.close()
@@ -49,6 +56,8 @@ def fly_and_write(
     write_run(
         result, out, figures=figures, extra=extra, records=records, fmt=fmt, overwrite=overwrite
     )
+    if trials is not None and trials.exists():
+        os.replace(trials, Path(out) / "trials.jsonl")
     print(f"pmol: scenario {sc.name!r}, {result.target.n_samples} samples at dt = {sc.dt} s")
     print(result.summary())
     print(

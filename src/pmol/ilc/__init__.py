@@ -5,6 +5,8 @@ Trials
     :class:`TrialsResult` (each trial a :class:`pmol.Flight`: :attr:`TrialsResult.flights`);
     :func:`rms_error`. Constrained trials: :class:`TrialBounds`, :func:`constrained_update`
     (one QP per trial through :func:`pmol.limits.solve_tracking_qp`), :class:`TrialActivity`.
+    Noise: :func:`choose_q` (the Q-filter from the data, a :class:`QChoice`); the trials
+    file every trial is appended to as it ends: :class:`TrialsFile`, :func:`read_trials`.
 The laws
     :class:`IlcLaw` (``"pd"``, ``"norm-optimal"``, ``"gradient"``, ``"model-free"``;
     :data:`KINDS`, :data:`GAINS`, :data:`GAIN_CHECKS`), :class:`NormOptimalSolver`
@@ -32,6 +34,7 @@ from pmol.ilc._ltv import (
     rotorpy_predictor,
     run_ltv_trials,
 )
+from pmol.ilc._noise import QChoice, TrialsFile, choose_q, read_trials
 from pmol.ilc._norm_optimal import NormOptimalSolver
 from pmol.ilc._trials import TrialOptions, TrialsResult, run_trials
 
@@ -58,6 +61,10 @@ __all__ = [
     "rotorpy_linearizer",
     "rotorpy_predictor",
     "run_ltv_trials",
+    "QChoice",
+    "TrialsFile",
+    "choose_q",
+    "read_trials",
     "NormOptimalSolver",
     "TrialOptions",
     "TrialsResult",

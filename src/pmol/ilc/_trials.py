@@ -23,6 +23,7 @@ Example
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
@@ -40,6 +41,7 @@ from pmol.ilc._constrained import (
 )
 from pmol.ilc._convergence import IlcConvergence, ilc_convergence
 from pmol.ilc._laws import IlcGains, IlcLaw
+from pmol.ilc._noise import QChoice, TrialsFile, choose_q, lowpass
 from pmol.io import Flight
 from pmol.lti import DiscreteSS
 from pmol.models import UncertaintyWeight, VehicleModel
@@ -94,6 +96,11 @@ class TrialsResult:
         Extra flights the law made (``"model-free"``: 2 per trial), not counted as trials.
     vehicle
         The name of the vehicle flown (its nominal model's), for :attr:`flights`.
+    q_choices
+        The Q-filter chosen from the data before each update (:class:`~pmol.ilc.QChoice`),
+        with ``q_from_data``.
+    trials_file
+        The trials file every trial was appended to as it ended (None: none).
 
     ``ok`` when the error (from ``t_1``) of the last trial is no larger than the first's
     and every bound held on the flown trials (:class:`pmol.Result`).
@@ -117,6 +124,8 @@ class TrialsResult:
     constraints: ConstraintLog | None = None
     probe_flights: int = 0
     vehicle: str = "vehicle"
+    q_choices: tuple[QChoice, ...] = ()
+    trials_file: str | None = None
 
     def __post_init__(self) -> None:
         self.warnings = tuple(self.warnings)
@@ -321,6 +330,8 @@ class TrialOptions:
     qp_solver: str | None = None
     before_flight: Callable[[str, NDArray[np.float64]], NDArray[np.float64] | None] | None = None
     final_update: bool = True
+    q_from_data: bool = True
+    trials_file: str | os.PathLike | None = None
 
     def __post_init__(self) -> None:
         trials = self.trials
@@ -415,6 +426,15 @@ def run_trials(
         (e.g. the physics guard of the scenario runner): it may raise to stop, or return
         the shift a trial flies instead (its repair, or the last safe shift; a probe's
         return is ignored).
+    q_from_data : optional
+        Without a ``q`` of the law's own (and with noise in the data): each update learns
+        from the measured error low-passed at the top of the band where it repeats,
+        chosen from the trials flown (noise from trial-to-trial differences,
+        :func:`~pmol.ilc.choose_q`), so that it never chatters.
+    trials_file : optional
+        A JSON-lines file (:class:`~pmol.ilc.TrialsFile`) every trial is appended to as
+        soon as it ends (shift, positions, true and measured error), so that nothing
+        flown is lost on any failure.
     final_update : optional
         Whether to learn from the last trial too (``next_shift``, the shift for the
         next flight); ``False`` saves that update (for the LTV law a linearisation,
@@ -517,6 +537,9 @@ def run_trials(
             s = np.clip(s, -bounds.max_shift, bounds.max_shift)
             warnings.append(f"bounds: the first input was clipped at max_shift {bounds.max_shift}")
     ilc.start_run()
+    tfile = None if o.trials_file is None else TrialsFile(o.trials_file, model.dt)
+    auto_q = o.q_from_data and q is None and not isinstance(law, IlcLaw)
+    q_choices: list[QChoice] = []
     for j in range(trials):
         if before_flight is not None:
             instead = before_flight(f"trial {j}", s)
@@ -526,6 +549,13 @@ def run_trials(
         y = fly_once(s, f"trial {j}")
         errors[j] = r - y
         measured[j] = r - measure(y, noise_std, rng)
+        if tfile is not None:
+            tfile.write(j, s, y, errors[j], measured[j])
+        h = measured[j]
+        if auto_q:
+            qc = choose_q(measured[: j + 1], shifts[: j + 1], model, model.dt)
+            q_choices.append(qc)
+            h = lowpass(h, model.dt, qc.cutoff_hz)
         if j == trials - 1 and not final_update:
             if log is not None:
                 log.rows += flown_activity(j, bounds, r, r, s, y, model.dt, solution=sol)
@@ -542,11 +572,14 @@ def run_trials(
         if log is not None:
             log.rows += flown_activity(j, bounds, r, r, s, y, model.dt, solution=sol)
             log.solutions.append(sol)
-            s, sol = constrained_step(ilc, r, s, measured[j], bounds, step, qp_solver, rollout)
+            s_next, sol = constrained_step(ilc, r, s, h, bounds, step, qp_solver, rollout)
         else:
-            s = ilc.update(s, measured[j], rollout)
-        if not np.all(np.isfinite(s)):
-            raise LearningError(f"trial {j}: the learned shift became non-finite (divergence)")
+            s_next = ilc.update(s, h, rollout)
+        if not np.all(np.isfinite(s_next)):  # not applied: the last input flies again
+            warnings.append(f"trial {j}: the update became non-finite (divergence): not "
+                            "applied, the last shift flies again")  # fmt: skip
+            s_next = s.copy()
+        s = s_next
         if max_shift is not None:
             hit = np.abs(s) > max_shift
             saturated += int(np.any(hit, axis=1).sum())
@@ -578,4 +611,6 @@ def run_trials(
         constraints=log,
         probe_flights=ilc.rollouts * (trials if final_update else trials - 1),
         vehicle=getattr(model, "name", "vehicle"),
+        q_choices=tuple(q_choices),
+        trials_file=None if tfile is None else str(tfile.path),
     )

@@ -388,7 +388,8 @@ def _group_bounds(ctx: dict, axes: list[int], scale: dict[str, float]) -> tuple[
             key = "accel_z" if name == "accel" and i == 2 else name
             if name == "accel" and i < 2:
                 key = "accel_xy"
-            b = envelope_bounds(lim[i] * scale.get(key, 1.0), qb[name][:, i] + ctx["bb"][name][:, i])
+            base = np.abs(qb[name][:, i]) + ctx["bb"][name][:, i]
+            b = envelope_bounds(lim[i] * scale.get(key, 1.0), base)
             lo[:, c * m + k], hi[:, c * m + k] = -b, b
     box: OutputBox | None = ctx["box"]
     if box is not None and box.any:
@@ -511,8 +512,13 @@ def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
                     scale[key] = scale.get(key, 1.0) / (ratio * (1 + 1e-3))
     e_rep = rms(s)
     if not check.ok:
-        return _refused(s_hat, before, e_given, e_none,
-                        "its constrained optimum still breaks " + "; ".join(check.breaches))
+        return _refused(
+            s_hat,
+            before,
+            e_given,
+            e_none,
+            "its constrained optimum still breaks " + "; ".join(check.breaches),
+        )
     if e_rep >= e_none:
         return _refused(s_hat, before, e_given, e_none,
                         f"no shift within the limits beats no shift (predicted RMS error "

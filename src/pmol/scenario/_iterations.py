@@ -84,6 +84,7 @@ def iterate(
     transfer: Flight,
     rng: np.random.Generator,
     guard: str = "refuse",
+    trials_file: Any = None,
 ):
     """``[iterations]``: the target flies the route again, learning from its last flight.
 
@@ -179,6 +180,7 @@ def iterate(
         entry=entry,
         before_flight=trial_guard(sc, ref, guard, guard_notes) if entry == "setpoint" else None,
         final_update=False,  # nothing flies after the last trial
+        trials_file=trials_file,
         **opts,
     )
     res.warnings += tuple(guard_notes)

@@ -22,6 +22,7 @@ models where given.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import replace
 
@@ -235,7 +236,11 @@ def identify_vehicles(
 
 
 def run_scenario(
-    sc: Scenario, *, guard: str = "refuse", progress: Progress | None = None
+    sc: Scenario,
+    *,
+    guard: str = "refuse",
+    progress: Progress | None = None,
+    trials_file: str | os.PathLike | None = None,
 ) -> RunResult:
     """Fly ``sc`` and return every flight, the learned shift and the checks.
 
@@ -250,6 +255,9 @@ def run_scenario(
     progress
         Called with each step (:mod:`pmol.progress`): identification flights,
         source flights, learning, the limits QP, the target's flights, trials.
+    trials_file
+        With ``[iterations]``: a file every ILC trial is appended to as soon as it ends
+        (:class:`pmol.ilc.TrialsFile`).
     """
     if guard not in GUARD_MODES:
         raise InputError("guard", f"one of {list(GUARD_MODES)}", guard)
@@ -299,7 +307,7 @@ def run_scenario(
     trials = None
     if sc.iterations.trials:
         step(f"{sc.iterations.trials} ILC trial(s) of the target")
-        trials, target = iterate(sc, ref, target, rng, guard)
+        trials, target = iterate(sc, ref, target, rng, guard, trials_file=trials_file)
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
     post = robust["target"].post
     conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty, post=post)

@@ -8,7 +8,7 @@ The law
     and gives a
     :class:`LearnedShift`.
 From records
-    :func:`learn_from_records` (:func:`target_envelope`, :func:`no_envelope_note`; flights of the sources, an optional route, limits): the
+    :func:`learn_from_records` (flights of the sources, an optional route, limits): the
     whole offline flow, an :class:`OfflineLearning`; :func:`tracked_part`,
     :func:`explained_error`, :data:`ROUTE_TOLERANCE`; :func:`weigh_terms` (given or
     inverse-variance weights).

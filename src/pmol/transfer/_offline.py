@@ -285,9 +285,11 @@ def target_envelope(envelope: Any, target: VehicleModel) -> Any:
 
 def no_envelope_note(name: str) -> str:
     """The warning of a shift judged without a flight envelope."""
-    return (f"no flight envelope for {name!r} (not a known airframe): its predicted flight "
-            "is not checked against speed, acceleration, tilt or lead limits; give one "
-            "([envelope] airframe = ... in a scenario, --envelope on the command line)")
+    return (
+        f"no flight envelope for {name!r} (not a known airframe): its predicted flight "
+        "is not checked against speed, acceleration, tilt or lead limits; give one "
+        "([envelope] airframe = ... in a scenario, --envelope on the command line)"
+    )
 
 
 def _judge(route, learned: LearnedShift, target, max_shift, box, o) -> ShiftAssessment:
