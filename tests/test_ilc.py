@@ -360,6 +360,7 @@ def test_unfiltered_inverse_with_model_mismatch_diverges(nominal, truth):
         law="inverse",
         noise_std=0.002,
         rng=np.random.default_rng(3),
+        q_from_data=False,  # unfiltered (the Q-filter from the data stops the growth)
     )
     rel = res.relative()
     assert rel[1] < 0.3  # the first update helps ...

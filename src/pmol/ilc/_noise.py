@@ -38,8 +38,15 @@ __all__ = ["choose_q", "lowpass", "QChoice", "TrialsFile", "SNR_MIN", "Q_MIN_HZ"
 
 #: The error repeats where its periodogram stands this many times above the noise's.
 SNR_MIN = 10.0
+#: Noise below this fraction of the largest error is negligible: no filter.
+NOISE_NEGLIGIBLE = 1e-5
 #: The data-chosen cutoff is never below this (Hz).
 Q_MIN_HZ = 0.2
+#: The noise is read off the band above ``TOP_BAND`` of the Nyquist frequency, where it
+#: is flat: the band from ``NOISE_BAND`` holds no more than ``FLAT_RATIO`` times its power.
+NOISE_BAND = 0.6
+TOP_BAND = 0.8
+FLAT_RATIO = 2.0
 #: Bins of the periodogram's moving average.
 SMOOTH_BINS = 5
 
@@ -60,9 +67,24 @@ class QChoice:
         return f"Q-filter from the data: noise ({mm}) mm ({self.source}), cutoff {cut}"
 
 
-def _mad_sigma(x: NDArray, factor: float) -> NDArray:
-    med = np.median(x, axis=0)
-    return 1.4826 * np.median(np.abs(x - med), axis=0) / factor
+def _detrend(x: NDArray) -> NDArray:
+    """``x`` less the line through its first and last samples (no jump at the wrap)."""
+    ramp = np.linspace(0.0, 1.0, x.shape[0])[:, None]
+    return x - x[0] - ramp * (x[-1] - x[0])
+
+
+def _high_band_sigma(x: NDArray, dt: float, copies: float) -> NDArray:
+    """The white noise's standard deviation per column of ``x`` from its periodogram in the
+    top of the band (module doc), ``copies`` the number of noise records summed in ``x``;
+    0 where that band is not flat (a falling spectrum is the flight's, not noise)."""
+    n = x.shape[0]
+    spec = np.abs(np.fft.rfft(_detrend(x), axis=0)) ** 2
+    f = np.fft.rfftfreq(n, dt) / (0.5 / dt)
+    low = np.median(spec[(f >= NOISE_BAND) & (f < TOP_BAND)], axis=0)
+    top = np.median(spec[f >= TOP_BAND], axis=0)
+    # the median of a chi-square(2) periodogram is ln 2 times its mean
+    sigma = np.sqrt(top / (np.log(2.0) * copies * n))
+    return np.where(low < FLAT_RATIO * np.maximum(top, 1e-300), sigma, 0.0)
 
 
 def choose_q(measured: NDArray, shifts: NDArray, model, dt: float) -> QChoice:
@@ -86,20 +108,19 @@ def choose_q(measured: NDArray, shifts: NDArray, model, dt: float) -> QChoice:
     """
     h = np.asarray(measured, dtype=float)
     k, N = h.shape[0], h.shape[1]
+    if N < 16:
+        return QChoice(np.zeros(3), None, "too short a trial")
     if k >= 2:
         ds = shifts[-1] - shifts[-2]
         d = h[-1] - h[-2] + model.discrete.run(ds)
-        sigma = _mad_sigma(np.diff(d, axis=0), 2.0)
+        sigma = _high_band_sigma(d, dt, 2.0)
         source = f"trials {k - 2} and {k - 1}"
-    else:
-        sigma = _mad_sigma(np.diff(h[-1], n=2, axis=0), np.sqrt(6.0))
-        source = "one trial's second differences"
+    else:  # one trial shows no repetition (nor the noise apart from the flight): no filter
+        return QChoice(np.zeros(3), None, "one trial: nothing repeats yet")
     scale = max(float(np.abs(h[-1]).max()), 1e-12)
-    if N < 16 or float(sigma.max()) <= 1e-9 * scale:
+    if float(sigma.max()) <= NOISE_NEGLIGIBLE * scale:
         return QChoice(sigma, None, source)
-    e = h[-1]
-    ramp = np.linspace(0.0, 1.0, N)[:, None]
-    e = e - e[0] - ramp * (e[-1] - e[0])
+    e = _detrend(h[-1])
     spec = np.abs(np.fft.rfft(e, axis=0)) ** 2
     kernel = np.ones(SMOOTH_BINS) / SMOOTH_BINS
     smooth = np.column_stack([np.convolve(spec[:, a], kernel, mode="same") for a in range(3)])

@@ -61,10 +61,15 @@ def trial_guard(sc: Scenario, ref: SampledRoute, guard: str, warnings: list[str]
             return None
         if env is None or guard != "refuse":
             a = assess_shift(ref.positions, shift, model, flight=flight, **kw)
-            if not a.ok:
-                warnings.append(f"ILC {what}: flown although {a.problem_text()} (guard = warn)")
-            return None
-        fixed, a = guard_shift(ref.positions, shift, model, env, uncertainty=unc, **kw)
+            if a.ok or guard != "refuse":
+                if not a.ok:
+                    warnings.append(f"ILC {what}: flown although {a.problem_text()} (guard = "
+                                    "warn)")  # fmt: skip
+                last_safe[:] = [shift.copy()] if a.ok else last_safe
+                return None
+            fixed = shift
+        else:
+            fixed, a = guard_shift(ref.positions, shift, model, env, uncertainty=unc, **kw)
         if a.ok:
             if a.repair is not None and a.repair.status == "repaired":
                 warnings.append(f"ILC {what}: {a.repair.message}")
