@@ -86,15 +86,17 @@ def test_a_shift_that_smooths_the_routes_own_jump_is_not_chatter(model_b):
     assert a.chatter_rms_m == 0.0
 
 
-def test_bound_is_the_excursion_or_max_shift(model_b):
+def test_the_route_excursion_is_no_rule_any_more_max_shift_is(model_b):
+    """A shift beyond the route's excursion is not refused for that (issue 18: the proxy
+    refused good shifts); the user's max_shift still bounds it."""
     r = _route()
     big = np.zeros_like(r)
     big[100:300, 1] = 1.5 * np.sin(np.linspace(0, np.pi, 200))  # smooth but 1.5 m > 1.118 m
     a = assess_shift(r, big, model_b)
     assert a.bound_from == "excursion" and a.bound_m == pytest.approx(route_excursion(r))
-    assert any("beyond the route's excursion" in p for p in a.problems)
-    b = assess_shift(r, big, model_b, max_shift=2.0)
-    assert b.bound_m == 2.0 and not any("beyond" in p for p in b.problems)
+    assert not any("beyond" in p for p in a.problems)
+    b = assess_shift(r, big, model_b, max_shift=1.0)
+    assert b.bound_m == 1.0 and any("beyond max_shift" in p for p in b.problems)
 
 
 def test_a_shift_that_makes_the_predicted_error_worse_is_refused(model_b):

@@ -538,7 +538,7 @@ def run_trials(
             warnings.append(f"bounds: the first input was clipped at max_shift {bounds.max_shift}")
     ilc.start_run()
     tfile = None if o.trials_file is None else TrialsFile(o.trials_file, model.dt)
-    auto_q = o.q_from_data and q is None and not isinstance(law, IlcLaw)
+    auto_q = o.q_from_data and q is None and getattr(ilc.q, "half", 1) == 0
     q_choices: list[QChoice] = []
     for j in range(trials):
         if before_flight is not None:
