@@ -376,6 +376,7 @@ def run(args: argparse.Namespace) -> int:
             inverse_weights=args.inverse_weights,
             route_tolerance=args.route_tolerance,
             guard="warn" if args.force else "refuse",
+            envelope=args.envelope,  # the physics guard: repaired to the constrained optimum
             fixes=CLI_FIXES,
             geofence_min=gmin,
             geofence_max=gmax,
@@ -406,10 +407,12 @@ def run(args: argparse.Namespace) -> int:
         + (" (auto: the reason is in the warnings)" if rf.requested == "auto" else "")
     )
     g = res.guard
+    physics = "no envelope" if g.flight is None else g.flight.message
+    if g.repair is not None and g.repair.status == "repaired":
+        physics += " (repaired: " + ", ".join(g.repair.binding) + " bind)"
     print(
-        f"flyability: {'passed' if g.ok else 'FAILED (--force)'}; max |shift| "
-        f"{g.max_abs_shift_m:.4g} m of {g.bound_m:.4g} m ({g.bound_from}), chatter "
-        f"{g.chatter_rms_m:.3g} m of {g.chatter_limit_m:.3g} m"
+        f"flyability: {'passed' if g.ok else 'FAILED (--force)'}; {physics}; max |shift| "
+        f"{g.max_abs_shift_m:.4g} m, chatter {g.chatter_rms_m:.3g} m of {g.chatter_limit_m:.3g} m"
     )
     for a in res.constrained.outputs if res.constrained is not None else ():
         print(

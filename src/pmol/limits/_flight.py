@@ -361,8 +361,9 @@ class FlightRepair:
         if self.status == "refused":
             return f"no shift is flown: {self.reason}"
         bind = ", ".join(k for k, v in self.binding.items()) or "none"
+        broke = "; ".join(self.before.breaches) or "max_shift, clipped"
         return (
-            f"repaired to the constrained optimum (it broke {'; '.join(self.before.breaches)}): "
+            f"repaired to the constrained optimum (it broke {broke}): "
             f"binding {bind}; predicted RMS error {self.rms_given:.4g} m as learned -> "
             f"{self.rms_repaired:.4g} m repaired ({self.rms_without:.4g} m without a shift)"
         )
@@ -484,9 +485,10 @@ def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
     def rms(s):
         return _rms((dev - model.run(dev + s))[:, mask])
 
+    force = bool(options.pop("force", False))
     before = check_flight(model, r, s_hat, envelope, **options)
     e_given, e_none = rms(s_hat), rms(np.zeros_like(s_hat))
-    if before.ok:
+    if before.ok and not force:
         return FlightRepair(s_hat, "not needed", before, before, {}, e_given, e_given, e_none)
     qb = exempt_quantities(model, dev, np.zeros_like(dev))
     unc = options.get("uncertainty")

@@ -30,6 +30,7 @@ import numpy as np
 
 from pmol.errors import InputError, LearningError
 from pmol.io import Flight
+from pmol.limits import FlightEnvelope
 from pmol.lti import IDENTITY, ZeroPhaseFIR
 from pmol.models import UncertaintyWeight
 from pmol.progress import Progress, report
@@ -157,12 +158,16 @@ def _guard(
     kw = dict(max_shift=sc.limits.max_shift, start=ref.start, axes=learned.axes, output_box=box,
               saturated_samples=learned.saturated_samples)  # fmt: skip
     unc = UncertaintyWeight.parse(sc.learning.uncertainty)
-    if env is None or guard != "refuse":
+    if guard != "refuse":
         flight = None if env is None else {"envelope": env, "uncertainty": unc}
         a = assess_shift(ref.positions, learned.shift, sc.vehicles[learner], flight=flight, **kw)
     else:  # the physics guard: a shift that breaks a limit flies its constrained optimum
-        shift, a = guard_shift(ref.positions, learned.shift, sc.vehicles[learner], env,
-                               uncertainty=unc, **kw)  # fmt: skip
+        raw = learned.raw if box is None and not sc.limits.constrains_setpoint else None
+        shift, a = guard_shift(ref.positions, learned.shift, sc.vehicles[learner],
+                               env or FlightEnvelope(name="none"), uncertainty=unc, raw=raw,
+                               **kw)  # fmt: skip
+        if env is None:
+            a.flight = None
         if a.repair is not None and a.repair.status == "repaired":
             learned.shift = shift
             learned.warnings += (f"{name}: {a.repair.message}",)

@@ -427,7 +427,9 @@ def guard_shift(
     **options
         ``start``, ``axes``, ``max_shift``, ``output_box``, ``saturated_samples``,
         ``check_error`` (as in :func:`assess_shift`), ``uncertainty`` (a
-        :class:`~pmol.models.UncertaintyWeight`), ``solver``.
+        :class:`~pmol.models.UncertaintyWeight`), ``solver``, ``raw`` (the shift before
+        ``max_shift`` clipped it: clipped on more than :data:`SATURATED_FRACTION` of the
+        samples, its constrained optimum with ``max_shift`` as a bound is flown).
 
     Returns
     -------
@@ -439,15 +441,19 @@ def guard_shift(
     box, unc = options.get("output_box"), options.get("uncertainty")
     mask = model.learned_axes if axes is None else np.asarray(axes, dtype=bool).reshape(3)
     r = np.asarray(route, dtype=float)
+    sat, raw = options.get("saturated_samples", 0), options.get("raw")
+    max_shift = options.get("max_shift")
+    # a shift clipped at max_shift on many samples: the constrained optimum of the raw one
+    clipped = raw is not None and max_shift is not None and sat > SATURATED_FRACTION * len(r)
     rep = repair_shift(
-        model.discrete, r, shift, envelope, start=r[0] if start is None else start, box=box,
-        uncertainty=unc, axes=mask, max_shift=options.get("max_shift"),
-        solver=options.get("solver"),
+        model.discrete, r, raw if clipped else shift, envelope, start=r[0] if start is None
+        else start, box=box, uncertainty=unc, axes=mask, max_shift=max_shift,
+        solver=options.get("solver"), force=clipped,
     )  # fmt: skip
     a = assess_shift(
-        r, rep.shift, model, max_shift=options.get("max_shift"), start=start, axes=mask,
-        saturated_samples=options.get("saturated_samples", 0) if rep.status == "not needed"
-        else 0, output_box=box, check_error=options.get("check_error", True),
+        r, rep.shift, model, max_shift=max_shift, start=start, axes=mask,
+        saturated_samples=sat if rep.status == "not needed" else 0, output_box=box,
+        check_error=options.get("check_error", True),
         flight={"envelope": envelope, "uncertainty": unc},
     )  # fmt: skip
     a.repair = rep

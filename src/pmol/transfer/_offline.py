@@ -296,20 +296,24 @@ def _judge(route, learned: LearnedShift, target, max_shift, box, o) -> ShiftAsse
     """The physics guard on the learned shift: repaired where it breaks a limit (with
     ``guard="refuse"``), judged as it is otherwise; the repair is in ``learned``'s
     warnings and shift."""
+    from pmol.limits import FlightEnvelope
     env = target_envelope(o.envelope, target)
     if env is None:
         learned.warnings += (f"target: {no_envelope_note(target.name)}",)
     kw = dict(max_shift=max_shift, axes=learned.axes, output_box=box)
-    if env is None or o.guard == "warn":
+    if o.guard == "warn":
         return assess_shift(
             route, learned.shift, target, saturated_samples=learned.saturated_samples,
             flight=None if env is None else {"envelope": env, "uncertainty": o.uncertainty},
             **kw,
         )  # fmt: skip
     shift, verdict = guard_shift(
-        route, learned.shift, target, env, saturated_samples=learned.saturated_samples,
-        uncertainty=o.uncertainty, **kw,
+        route, learned.shift, target, env or FlightEnvelope(name="none"),
+        saturated_samples=learned.saturated_samples, uncertainty=o.uncertainty,
+        raw=learned.raw if box is None else None, **kw,
     )  # fmt: skip
+    if env is None:
+        verdict.flight = None
     if verdict.repair is not None and verdict.repair.status == "repaired":
         learned.shift = shift
         learned.warnings += (f"target: {verdict.repair.message}",)
