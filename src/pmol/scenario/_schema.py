@@ -95,6 +95,18 @@ KEYS: dict[str, tuple[str, ...]] = {
         "geofence_max",
         "max_overshoot",
     ),
+    "envelope": (
+        "airframe",
+        "speed",
+        "accel",
+        "accel_z",
+        "tilt",
+        "lead",
+        "shift_speed",
+        "shift_accel",
+        "name",
+        "source",
+    ),
     "iterations": (
         "trials",
         "law",
@@ -272,6 +284,8 @@ def _envelope(data: Mapping[str, Any]) -> Any:
     spec = data["envelope"]
     if spec is False:
         return None
+    if isinstance(spec, Mapping):
+        only_keys("envelope", spec, KEYS["envelope"])
     return envelope_of(spec, "envelope")
 
 
