@@ -104,11 +104,11 @@ def run_case(seed: int, work: Path) -> dict:
             shifts[label] = read_shift(out).shift
     route, dt = load_route(scen)
     P = load_vehicle_models([run_dir / "identified_B.toml"], dt)["B"].discrete
-    free = fly_rotorpy(route, dt, vehicle="crazyflie")
+    free = fly_rotorpy(route, dt, vehicle="crazyflie", start=route[0])
     rows = {"seed": seed, "run_s": wall_run, "no_shift_rms_m": _rms(route - free.pos)}
     forced = None
     for label, s in shifts.items():
-        f = fly_rotorpy(route + s, dt, vehicle="crazyflie")
+        f = fly_rotorpy(route + s, dt, vehicle="crazyflie", start=route[0])  # at rest there
         e = _rms(route - f.pos)
         forced = e if label == "forced" else forced
         row = {"exit": codes[label], "flown_rms_m": e, "learn_s": times[label],

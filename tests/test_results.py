@@ -20,7 +20,7 @@ import pmol
 from pmol.identification import design_excitation
 from pmol.ilc import ilc_convergence, run_trials
 from pmol.io import ImportOptions, import_log
-from pmol.limits import constrain_shift, solve_tracking_qp
+from pmol.limits import AIRFRAMES, check_flight, constrain_shift, repair_shift, solve_tracking_qp
 from pmol.results import FigureWarning, Result, check_result, safe_figure
 from pmol.scenario import parse_scenario, run_scenario
 from pmol.studies import parse_sweep, predict_scenario, run_sweep, select_sources, write_summary
@@ -44,7 +44,7 @@ RESULT_TYPES = {
     "TrackingSolution", "ShiftAssessment", "ConvergenceReport", "FusionReport",
     "RobustChoice", "OfflineLearning", "TrialsResult", "IlcConvergence", "RunResult",
     "Prediction", "Selection", "SweepOutcome", "SweepSummary", "StudyRow", "SeedComparison",
-    "RotorPyFlight", "DataShift",
+    "RotorPyFlight", "DataShift", "FlightCheck", "FlightRepair",
 }  # fmt: skip
 #: public classes with an ``ok`` or ``message`` that are not results: the solver's raw
 #: answer (a plug-in contract of :mod:`pmol.limits`)
@@ -116,6 +116,9 @@ def _results(tmp_path, flown):
     target = B.discrete.run(route.deviation())
     out.append(("TrackingSolution", solve_tracking_qp(B.discrete, target, DT, max_shift=0.5)))
     out.append(("ShiftAssessment", assess_shift(route.positions, learned.shift, B)))
+    env = AIRFRAMES["crazyflie"].replace(lead=0.01)
+    out.append(("FlightCheck", check_flight(B.discrete, route.positions, learned.shift, env)))
+    out.append(("FlightRepair", repair_shift(B.discrete, route.positions, learned.shift, env)))
     out.append(("ConvergenceReport", convergence_check(learned.filters, [A])))
     out.append(
         ("FusionReport", inverse_variance_weights([None], [src.measured_error], learned.filters))

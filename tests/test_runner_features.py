@@ -237,14 +237,24 @@ def test_ltv_law_in_a_scenario_learns_on_a_rotorpy_target():
 
 
 @pytest.mark.rotorpy
-def test_ilc_trials_are_guarded_a_runaway_shift_is_refused_before_it_flies():
+def test_ilc_trials_are_guarded_a_runaway_shift_never_flies():
     """On a route the vehicle cannot fly (2.8 m/s, 8.7 m/s^2: its rotors saturate), the
-    trials learn shifts of metres; the guard stops them before such a shift flies."""
+    trials learn shifts of metres; the physics guard repairs each to the constrained
+    optimum, or keeps the last safe shift: no flown shift's predicted flight breaks the
+    envelope (issue 18: repair, not refusal)."""
     pytest.importorskip("rotorpy", reason='needs the "rotorpy" extra: pip install "pmol[rotorpy]"')
+    from pmol.limits import check_flight
+
     sc = parse_scenario(_ltv_case("norm-optimal", 1.0))
-    with pytest.raises(ShiftRefusedError, match=r"ILC trial \d: the shift is not flyable: it "
-                       r"reaches [\d.]+ m, beyond the route's excursion"):  # fmt: skip
-        run_scenario(sc)
+    env = sc.envelope_of(sc.target)
+    assert env.name == "rotorpy-crazyflie"
+    res = run_scenario(sc)
+    ref = sc.route.sample(sc.dt)
+    model = sc.vehicles[sc.target].discrete
+    for s in res.trials.shifts:
+        assert check_flight(model, ref.positions, s, env, start=ref.start).ok
+    assert any("ILC trial" in w and ("repaired" in w or "not applied" in w)
+               for w in res.trials.warnings)  # fmt: skip
     res = run_scenario(sc, guard="warn")  # pmol run --force: flown, and said
     assert any("ILC trial" in w and "guard = warn" in w for w in res.trials.warnings)
 
@@ -264,10 +274,12 @@ def test_model_free_probe_flights_pass_the_trial_guard():
     data = base(
         iterations={"trials": 1, "law": "model-free", "start": "zero", "gains": {"alpha": 10.0}}
     )
-    # alpha 10 on a 0.55 m error: a probe of about 5 m, beyond the route's 1.5 m excursion
+    data["envelope"] = {"airframe": "multirotor"}
+    # alpha 10 on a 0.55 m error: a probe of about 5 m, far beyond the multirotor's envelope
     with pytest.raises(ShiftRefusedError, match=r"ILC trial 0 probe: the shift is not flyable: "
-                       r"it reaches [\d.]+ m, beyond the route's excursion"):  # fmt: skip
+                       r"its predicted flight breaks"):  # fmt: skip
         run_scenario(parse_scenario(data))
-    data["iterations"]["gains"] = {"alpha": 1.0}  # probes within the bound
+    data["iterations"]["gains"] = {"alpha": 1.0}
+    data.pop("envelope")  # an abstract vehicle: no envelope, the probes fly
     res = run_scenario(parse_scenario(data))
     assert res.trials.probe_flights == 2  # 2 per update; none after the last flight

@@ -538,7 +538,9 @@ def run_trials(
             warnings.append(f"bounds: the first input was clipped at max_shift {bounds.max_shift}")
     ilc.start_run()
     tfile = None if o.trials_file is None else TrialsFile(o.trials_file, model.dt)
-    auto_q = o.q_from_data and q is None and getattr(ilc.q, "half", 1) == 0
+    # (not for constrained updates: their QP reads the flown positions off the error, near
+    # the bounds, where a low pass would smear them)
+    auto_q = o.q_from_data and q is None and getattr(ilc.q, "half", 1) == 0 and bounds is None
     q_choices: list[QChoice] = []
     for j in range(trials):
         if before_flight is not None:

@@ -29,8 +29,9 @@ penalty) whose predicted flight keeps every limit, through the one limits QP
 (:func:`~pmol.limits.solve_tracking_qp`) on the model augmented with the envelope's
 channels (:func:`flight_channels`); a limit that still breaks on the full check (the
 tilt, which couples the axes, or the uncertainty band) is tightened and the QP solved
-again. It names the limits that bind and what that costs in predicted tracking error,
-and refuses (``ok`` False, one line) only when no feasible shift beats no shift.
+again (and, as a last resort, the result scaled back towards no shift, which keeps every
+limit, as far as needed). It names the limits that bind and what that costs in predicted
+tracking error, and refuses (``ok`` False, one line) only when no feasible shift beats no shift.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from pmol.errors import InputError, LearningError, OptionalDependencyError
 from pmol.limits._envelope import G_ACCEL, FlightEnvelope, envelope_bounds
 from pmol.limits._outputs import OutputBox
 from pmol.lti import DiscreteSS
+from pmol.results import StaticResult
 
 __all__ = [
     "flight_channels",
@@ -61,10 +63,12 @@ __all__ = [
 
 #: The channels of :func:`flight_channels`, in order (one block of ``m`` outputs each).
 CHANNELS = ("position", "speed", "accel", "lead", "shift_speed", "shift_accel", "shift")
+#: Bisection steps of the last resort, the repaired shift scaled back towards no shift.
+SCALE_STEPS = 20
 #: Relative margin by which a predicted quantity may exceed its bound (rounding).
 FLIGHT_TOL = 1e-6
 #: Tightening rounds of :func:`repair_shift` after the first solve.
-REPAIR_ROUNDS = 4
+REPAIR_ROUNDS = 6
 #: Solvers tried after the one asked for, where one fails on the repair QP (which the zero
 #: shift shows to be feasible).
 FALLBACK = ("piqp", "clarabel")
@@ -198,7 +202,7 @@ def _limit_array(env: FlightEnvelope, name: str) -> NDArray | None:
 
 
 @dataclass(frozen=True)
-class FlightCheck:
+class FlightCheck(StaticResult):
     """What :func:`check_flight` measured: per limit the peak, its bound and the breaches.
 
     Attributes
@@ -317,7 +321,7 @@ def check_flight(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
 
 
 @dataclass(frozen=True)
-class FlightRepair:
+class FlightRepair(StaticResult):
     """What :func:`repair_shift` did.
 
     Attributes
@@ -352,6 +356,13 @@ class FlightRepair:
     def ok(self) -> bool:
         """Whether a shift is to be flown (not refused)."""
         return self.status != "refused"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able fields (not the shift)."""
+        return {"status": self.status, "binding": dict(self.binding),
+                "rms_given_m": self.rms_given, "rms_repaired_m": self.rms_repaired,
+                "rms_without_m": self.rms_without, "reason": self.reason,
+                "before": self.before.to_dict(), "after": self.check.to_dict()}  # fmt: skip
 
     @property
     def message(self) -> str:
@@ -507,11 +518,9 @@ def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
         check = check_flight(model, r, s, envelope, **options)
         if check.ok:
             break
-        for name, ratio in check.excess.items():  # tighten what still breaks, and again
-            if ratio > 1 + FLIGHT_TOL and name != "geofence":
-                keys = ["accel_xy"] if name in ("tilt", "accel") else [name]
-                for key in keys:
-                    scale[key] = scale.get(key, 1.0) / (ratio * (1 + 1e-3))
+        _tighten(scale, check)
+    if not check.ok:  # scaled back towards no shift (which keeps every limit) as far as needed
+        s, check = _scaled_back(model, r, s, envelope, options)
     e_rep = rms(s)
     if not check.ok:
         return _refused(
@@ -526,6 +535,40 @@ def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
                         f"no shift within the limits beats no shift (predicted RMS error "
                         f"{e_rep:.4g} m with the best, {e_none:.4g} m without)")  # fmt: skip
     return FlightRepair(s, "repaired", check, before, _binding(check), e_given, e_rep, e_none)
+
+
+def _scaled_back(model, r, s, envelope, options) -> tuple[NDArray, FlightCheck]:
+    """The largest ``alpha s`` (``0 <= alpha <= 1``, bisection) whose predicted flight keeps
+    the envelope: the zero shift does (the limits exempt the flight without a shift)."""
+    lo, hi = 0.0, 1.0
+    best = check_flight(model, r, 0.0 * s, envelope, **options)
+    for _ in range(SCALE_STEPS):
+        mid = 0.5 * (lo + hi)
+        c = check_flight(model, r, mid * s, envelope, **options)
+        if c.ok:
+            lo, best = mid, c
+        else:
+            hi = mid
+    return lo * s, best
+
+
+def _tighten(scale: dict[str, float], check: FlightCheck) -> None:
+    """Tighten, in place, the bounds of the QP whose limits the full check still finds
+    broken (the tilt couples the axes: its tangent's ratio scales the horizontal
+    acceleration, and the vertical one a little)."""
+    for name, ratio in check.excess.items():
+        if ratio <= 1 + FLIGHT_TOL or name == "geofence":
+            continue
+        if name == "tilt":
+            val, lim = check.peaks["tilt"]
+            r = math.tan(math.radians(min(val, 89.0))) / math.tan(math.radians(lim))
+            changes = {"accel_xy": r * 1.01, "accel_z": 1.05}
+        elif name == "accel":
+            changes = {"accel_xy": ratio * 1.001, "accel_z": ratio * 1.001}
+        else:
+            changes = {name: ratio * 1.001}
+        for key, f in changes.items():
+            scale[key] = scale.get(key, 1.0) / f
 
 
 def _refused(s_hat, before, e_given, e_none, reason) -> FlightRepair:
