@@ -9,7 +9,8 @@ Reading
 Running
     :func:`run_scenario` flies the sources, learns the target's shift, applies the limits
     and the guard, flies the target, and gives a :class:`RunResult` (each flight a
-    :class:`pmol.Flight`); :data:`GUARD_MODES`, :data:`SCENARIO_FIXES`.
+    :class:`pmol.Flight`); :func:`guard_learned` (the physics guard with repair on a learned
+    shift); :data:`GUARD_MODES`, :data:`SCENARIO_FIXES`.
 Live nodes
     :func:`learners`, :class:`LearnerSpec`, :func:`simulator_of`, :func:`source_name`.
 The choice lists
@@ -36,7 +37,7 @@ from pmol.scenario._choices import (
 )
 from pmol.scenario._design import LearnerSpec, learners, simulator_of, source_name
 from pmol.scenario._result import RunResult
-from pmol.scenario._runner import GUARD_MODES, SCENARIO_FIXES, run_scenario
+from pmol.scenario._runner import GUARD_MODES, SCENARIO_FIXES, guard_learned, run_scenario
 from pmol.scenario._schema import KEYS, load_scenario, parse_scenario
 from pmol.scenario._spec import (
     IdentifySpec,
@@ -71,6 +72,7 @@ __all__ = [
     "GUARD_MODES",
     "SCENARIO_FIXES",
     "run_scenario",
+    "guard_learned",
     "KEYS",
     "load_scenario",
     "parse_scenario",

@@ -136,7 +136,7 @@ def _transfer_limits(sc: Scenario, ref: SampledRoute, s_hat: np.ndarray):
     )
 
 
-def _guard(
+def guard_learned(
     sc: Scenario,
     learner: str,
     ref: SampledRoute,
@@ -144,7 +144,30 @@ def _guard(
     name: str,
     guard: str,
 ) -> ShiftAssessment:
-    """Judge a learned shift before it is flown (refuse or warn, see the module doc)."""
+    """Judge a learned shift before it is flown: the physics guard on the learner's
+    envelope (:meth:`Scenario.envelope_of`), a shift that breaks a limit repaired to the
+    constrained optimum (``learned.shift`` replaced, the repair in its warnings); refuse
+    (:class:`~pmol.transfer.ShiftRefusedError`) or warn, per ``guard``, when it fails.
+
+    Parameters
+    ----------
+    sc
+        The scenario.
+    learner
+        The learning vehicle's name.
+    ref
+        Its sampled route.
+    learned
+        The learned shift (changed in place where repaired).
+    name
+        ``"target"`` or ``"sourceK"`` (in messages; the geofence is the target's).
+    guard
+        ``"refuse"`` or ``"warn"``.
+
+    Returns
+    -------
+    ShiftAssessment
+    """
     box = None
     if name == "target" and sc.limits.bounds_outputs:  # the geofence is the target's
         from pmol.limits import output_box
@@ -305,7 +328,7 @@ def run_scenario(
     )
     constrained = None
     constrained = _constrain(sc, learned, ref, use_qp, constrained)
-    guards["target"] = _guard(sc, sc.target, ref, learned, "target", guard)
+    guards["target"] = guard_learned(sc, sc.target, ref, learned, "target", guard)
     step(f"flights of the target ({sc.target}) with and without its shift")
     target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
     nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng, sc.truth.noise_std)
@@ -411,7 +434,7 @@ def _fly_sources(sc: Scenario, guard: str, N, flights, guards, ref, relay, rng, 
             learned, robust[name] = _learn(
                 sc, spec.vehicle, terms, src_ref.positions, name, max_shift=sc.limits.max_shift
             )
-            guards[name] = _guard(sc, spec.vehicle, src_ref, learned, name, guard)
+            guards[name] = guard_learned(sc, spec.vehicle, src_ref, learned, name, guard)
             relay[spec.index] = learned
             shift = learned.shift
         flights.append(

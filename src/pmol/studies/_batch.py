@@ -37,11 +37,10 @@ from pmol.errors import InputError
 from pmol.io import Flight
 from pmol.lti import DiscreteSS, apply_with_preview
 from pmol.models import VehicleModel
-from pmol.scenario import GUARD_MODES, SCENARIO_FIXES, RunResult, Scenario
+from pmol.scenario import GUARD_MODES, RunResult, Scenario, guard_learned
 from pmol.sim import flight_on, measure
 from pmol.transfer import (
     LawFilters,
-    assess_shift,
     convergence_check,
     design_term,
     explicit_filter,
@@ -297,25 +296,11 @@ def run_fleet(cases: Sequence[Scenario], *, guard: str = "refuse") -> list[RunRe
         warnings = list(design_warnings)
         learned.append(finish_shift(total[k], max_shift, "target", used, preview, warnings, mask))
     verdicts: list[Any] = []
-    for lk in learned:  # the flyability guard, case by case (as the runner's _guard)
-        a = assess_shift(
-            ref.positions,
-            lk.shift,
-            target,
-            max_shift=max_shift,
-            start=ref.start,
-            saturated_samples=lk.saturated_samples,
-            axes=lk.axes,
-        )
-        if not a.ok:
-            if guard == "refuse":
-                try:
-                    a.enforce(fixes=SCENARIO_FIXES, where="target")
-                except Exception as exc:  # that case stops here, as a single run would
-                    verdicts.append(exc)
-                    continue
-            lk.warnings += (f"target: flown although {a.problem_text()} (guard = warn)",)
-        verdicts.append(a)
+    for lk in learned:  # the flyability guard, case by case (the runner's guard_learned)
+        try:
+            verdicts.append(guard_learned(sc, sc.target, ref, lk, "target", guard))
+        except Exception as exc:  # that case stops here, as a single run would
+            verdicts.append(exc)
     shifts = np.stack([lk.shift for lk in learned])
     truth = _truth_systems(cases, sc.target)
     pos_t = _fly(truth, ref.positions + shifts, ref.start)
