@@ -310,3 +310,18 @@ def test_the_noisy_scenario_does_not_abort_and_writes_trials(tmp_path, capsys):
     assert rms[-1] < 0.5 * rms[0]
     _, rows = read_trials(out / "trials.jsonl")
     assert len(rows) == 6
+
+
+def test_the_target_s_log_parameters_set_its_envelope(model_b):
+    from types import SimpleNamespace
+
+    from pmol.transfer import target_envelope
+
+    params = {"MPC_XY_VEL_MAX": 3.0, "MPC_TILTMAX_AIR": 25.0, "MPC_XY_P": 1.5}
+    rec = SimpleNamespace(vehicle="B", meta={"import": {"notes": {"parameters": params}}})
+    env = target_envelope("auto", model_b, [rec])
+    assert env.speed == 3.0 and env.tilt == 25.0 and env.lead == pytest.approx(2.0)
+    assert "parameters" in env.source and env.accel == AIRFRAMES["px4"].accel
+    assert target_envelope("auto", model_b, []) is None  # 'B' is no airframe: none
+    other = SimpleNamespace(vehicle="A", meta=rec.meta)  # a source's log: not the target's
+    assert target_envelope("crazyflie", model_b, [other]) == AIRFRAMES["crazyflie"]

@@ -271,16 +271,30 @@ class LearningOptions:
     uncertainty: Any = None
 
 
-def target_envelope(envelope: Any, target: VehicleModel) -> Any:
+def target_envelope(envelope: Any, target: VehicleModel, records: Sequence = ()) -> Any:
     """The target's envelope: a :class:`~pmol.limits.FlightEnvelope`, an airframe's name,
-    ``"auto"`` (the target's name where it is an airframe, else None) or None."""
-    from pmol.limits import AIRFRAMES, FlightEnvelope, envelope_of
+    ``"auto"`` (the target's name where it is an airframe, else None) or None; with the
+    limits the PX4 / ArduPilot parameters of the target's own records set
+    (:func:`pmol.limits.envelope_from_parameters`: ``auto`` then starts from ``px4`` or
+    ``ardupilot``)."""
+    from pmol.limits import AIRFRAMES, FlightEnvelope, envelope_from_parameters, envelope_of
 
-    if envelope is None or isinstance(envelope, FlightEnvelope):
-        return envelope
-    if str(envelope) == "auto":
-        return AIRFRAMES.get(str(target.name).lower())
-    return envelope_of(envelope)
+    params: dict[str, float] = {}
+    for rec in records:
+        if rec.vehicle == target.name:
+            notes = ((rec.meta or {}).get("import") or {}).get("notes") or {}
+            params.update(notes.get("parameters") or {})
+    if envelope is None:
+        return None
+    if isinstance(envelope, FlightEnvelope):
+        env = envelope
+    elif str(envelope) == "auto":
+        env = AIRFRAMES.get(str(target.name).lower())
+        if env is None and params:
+            env = AIRFRAMES["px4" if any(k.startswith("MPC_") for k in params) else "ardupilot"]
+    else:
+        env = envelope_of(envelope)
+    return env if env is None or not params else envelope_from_parameters(env, params)
 
 
 def no_envelope_note(name: str) -> str:
@@ -292,12 +306,12 @@ def no_envelope_note(name: str) -> str:
     )
 
 
-def _judge(route, learned: LearnedShift, target, max_shift, box, o) -> ShiftAssessment:
+def _judge(route, learned: LearnedShift, target, max_shift, box, o, records) -> ShiftAssessment:
     """The physics guard on the learned shift: repaired where it breaks a limit (with
     ``guard="refuse"``), judged as it is otherwise; the repair is in ``learned``'s
     warnings and shift."""
     from pmol.limits import FlightEnvelope
-    env = target_envelope(o.envelope, target)
+    env = target_envelope(o.envelope, target, records)
     if env is None:
         learned.warnings += (f"target: {no_envelope_note(target.name)}",)
     kw = dict(max_shift=max_shift, axes=learned.axes, output_box=box)
@@ -476,7 +490,7 @@ def learn_from_records(
                 f"bound samples, nominal tracking cost {constrained.cost_unconstrained:.3g} -> "
                 f"{constrained.cost_constrained:.3g} m^2)",
             )
-    verdict = _judge(route, learned, target, max_shift, box, o)
+    verdict = _judge(route, learned, target, max_shift, box, o, records)
     dev = route - route[0]
     e_with = dev - target.discrete.run(dev + learned.shift)
     e_without = dev - target.discrete.run(dev)

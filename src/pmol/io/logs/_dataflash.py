@@ -47,6 +47,7 @@ import numpy as np
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io._segments import Drop
 from pmol.io.logs._import import (
+    ENVELOPE_PARAMETERS,
     ImportOptions,
     LogFacts,
     LogImport,
@@ -61,7 +62,7 @@ DATAFLASH_MAGIC = b"\xa3\x95"
 _FMT_TYPE = 128
 _FMT_LEN = 89
 EV_ARMED, EV_DISARMED, EV_LAND_COMPLETE, EV_NOT_LANDED = 10, 11, 18, 28
-_TYPES = ["MSG", "VER", "MODE", "EV", "NTUN", "PSC", "PSCN", "PSCE", "PSCD", "CTUN"]
+_TYPES = ["MSG", "VER", "MODE", "EV", "NTUN", "PSC", "PSCN", "PSCE", "PSCD", "CTUN", "PARM"]
 
 
 def dataflash_intact(data: bytes) -> tuple[bytes, int, int, str]:
@@ -301,10 +302,24 @@ def import_dataflash(source: str | os.PathLike, options: ImportOptions | None = 
         warnings=warns,
         file_bytes=nbytes,
         intact_bytes=intact,
-        notes={"log_start_s": t0, "layout": layout},
+        notes={"log_start_s": t0, "layout": layout, "parameters": _parameters(msgs)},
         default_vehicle=path.stem,
     )
     return finish_import(grid, facts, options)
+
+
+def _parameters(msgs: dict) -> dict[str, float]:
+    """The PARM values that set the flight envelope (:data:`ENVELOPE_PARAMETERS`; the last
+    value of each)."""
+    out: dict[str, float] = {}
+    for _, m in msgs.get("PARM", []):
+        name = str(getattr(m, "Name", ""))
+        if name in ENVELOPE_PARAMETERS:
+            try:
+                out[name] = float(m.Value)
+            except (TypeError, ValueError):
+                continue
+    return out
 
 
 def _events(msgs: dict, t0: float, t: np.ndarray, drop: np.ndarray, warns: list[str]) -> None:

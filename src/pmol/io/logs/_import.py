@@ -28,6 +28,13 @@ from pmol.validate import AXES, sample_period
 
 FRAME = "ENU (x east, y north, z up), m"
 
+#: The autopilot parameters a log's import keeps (``meta["import"]["notes"]["parameters"]``):
+#: those that set the vehicle's flight envelope (:func:`pmol.limits.envelope_from_parameters`).
+ENVELOPE_PARAMETERS = (
+    "MPC_XY_VEL_MAX", "MPC_ACC_HOR_MAX", "MPC_TILTMAX_AIR", "MPC_XY_P",
+    "WPNAV_SPEED", "WPNAV_ACCEL", "ANGLE_MAX", "PSC_POSXY_P",
+)  # fmt: skip
+
 
 class LogImportWarning(UserWarning):
     """An import went through but lost or could not check something (truncated log,

@@ -61,6 +61,7 @@ import numpy as np
 from pmol.errors import InputError, OptionalDependencyError
 from pmol.io._segments import Drop
 from pmol.io.logs._import import (
+    ENVELOPE_PARAMETERS,
     ImportOptions,
     LogFacts,
     LogImport,
@@ -384,6 +385,18 @@ def _position(ulog: Any, start_us: int, name: str, require_valid: bool, all_topi
     return Stream(po_stream.name, po_stream.t, v, po_stream.axes, po_stream.fields, "position")
 
 
+def _envelope_parameters(ulog: Any) -> dict[str, float]:
+    """The log's parameters that set the flight envelope (:data:`ENVELOPE_PARAMETERS`)."""
+    params = getattr(ulog, "initial_parameters", None) or {}
+    out = {}
+    for key in ENVELOPE_PARAMETERS:
+        try:
+            out[key] = float(params[key])
+        except (KeyError, TypeError, ValueError):
+            continue
+    return out
+
+
 def _firmware(ulog: Any) -> str:
     ver = getattr(ulog, "msg_info_dict", {}) or {}
     if "ver_sw_release" not in ver:
@@ -477,6 +490,7 @@ def import_ulog(source: str | os.PathLike | Any, options: ImportOptions | None =
             "logger_dropouts": dropouts,
             "log_start_us": start_us,
             "position_control_from": control_from,
+            "parameters": _envelope_parameters(ulog),
         },
         default_vehicle=Path(name).stem if isinstance(source, (str, os.PathLike)) else "px4",
     )
