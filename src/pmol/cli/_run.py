@@ -27,8 +27,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--force",
         action="store_true",
-        help="Fly a learned shift that fails the flyability guard (chatters, leaves the "
-        "route's excursion or max_shift, or makes the predicted error worse), with a warning",
+        help="Fly a learned shift as learned, with a warning where it fails the flyability "
+        "guard (its predicted flight breaks the vehicle's envelope, it chatters, exceeds "
+        "max_shift or makes the predicted error worse); without it such a shift flies its "
+        "constrained optimum",
     )
 
 
