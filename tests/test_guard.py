@@ -156,20 +156,25 @@ def test_without_noise_the_exact_law_stays_exact():
     assert rms_error(res.target.error, 1) < 1e-12
 
 
-def test_no_filter_on_noisy_data_is_refused_before_anything_flies(tmp_path, capsys):
+def test_no_filter_on_noisy_data_is_repaired_not_refused(tmp_path, capsys):
+    """Noise through the unfiltered inverse: a shift saturated at max_shift on almost every
+    sample that chatters. The guard flies the constrained optimum of the raw shift instead
+    (issue 18: repair, not refusal); --force flies it as learned, with the warning."""
     path = tmp_path / "noisy.toml"
     path.write_text(tomli_w.dumps(demo(0.001, robust={"kind": "none"})))
     out = tmp_path / "out"
-    assert main(["run", str(path), "--out", str(out), "--no-figures"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not flyable" in err[0] and "chatters" in err[0]
-    assert "robust_filter" in err[0] and "--force" in err[0]  # names the fix
-    assert not out.exists()
+    assert main(["run", str(path), "--out", str(out), "--no-figures"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["guard"]["target"]["ok"]
+    assert any("repaired to the constrained optimum" in w for w in m["warnings"])
+    assert m["guard"]["target"]["max_abs_shift_m"] < 1.0  # measured 0.68 m (5 m clipped)
     # --force flies it, and the warning says what the guard found
-    assert main(["run", str(path), "--out", str(out), "--no-figures", "--force"]) == 0
+    capsys.readouterr()
+    assert main(["run", str(path), "--out", str(out), "--no-figures", "--force",
+                 "--overwrite"]) == 0  # fmt: skip
     m = json.loads((out / "metrics.json").read_text())
     assert not m["guard"]["target"]["ok"]
-    assert any("flown although" in w for w in m["warnings"])
+    assert any("flown although" in w and "chatters" in w for w in m["warnings"])
 
 
 def test_learn_refuses_a_chattering_shift_and_names_its_options(tmp_path, capsys):
