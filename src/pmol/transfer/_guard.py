@@ -355,7 +355,7 @@ def assess_shift(
             f"it chatters ({chatter:.3g} m RMS above {0.25 / dt:.4g} Hz, limit {limit:.3g} m; "
             f"its steps change sign on {100 * a.sign_flip_fraction:.0f} % of the samples)"
         )
-    if bounded and a.flight is None:
+    if bounded:  # named by the bounds' fields (the physics guard's own geofence line is left out)
         y = (r0 + y_with)[1:]
         over_hi, over_lo = y - output_box.hi, output_box.lo - y
         excess = float(max(over_hi.max(initial=-np.inf), over_lo.max(initial=-np.inf)))
@@ -390,7 +390,8 @@ def _physics(a: ShiftAssessment, r, s, model: VehicleModel, r0, box, flight) -> 
             model.discrete, r, s, env, start=r0, box=box,
             uncertainty=flight.get("uncertainty"), base_shift=flight.get("base_shift"),
         )  # fmt: skip
-        a.problems.extend(f"its predicted flight breaks {b}" for b in a.flight.breaches)
+        a.problems.extend(f"its predicted flight breaks {b}" for b in a.flight.breaches
+                          if not b.startswith("geofence"))  # fmt: skip
     measured = flight.get("measured_error")
     if measured is not None:
         e = np.abs(np.nan_to_num(np.asarray(measured, dtype=float))).max(axis=0)
