@@ -131,9 +131,10 @@ def test_fleet_with_two_coupled_sources_and_source_noise():
 
 
 def test_the_guard_refuses_the_same_cases_with_the_same_words():
-    cases = _cases(
-        BASE, [{**t, "truth.noise_std": n} for t, n in zip(TRUTHS, (0.0, 0.001, 0.0), strict=True)]
-    )
+    cases = _cases(  # max_shift far above the shift: the noisy one chatters unclipped
+        BASE, [{**t, "truth.noise_std": n, "limits.max_shift": 200.0}
+               for t, n in zip(TRUTHS, (0.0, 0.001, 0.0), strict=True)],
+    )  # fmt: skip
     fleet = run_fleet(cases)
     refused = 0
     for c, got in zip(cases, fleet, strict=True):
