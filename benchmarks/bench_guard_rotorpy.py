@@ -87,7 +87,8 @@ def run_case(seed: int, work: Path) -> dict:
     scen.write_text(tomli_w.dumps(pair(seed)))
     run_dir = work / "run"
     t0 = time.perf_counter()
-    assert pmol(["run", str(scen), "--out", str(run_dir), "--records", "--no-figures", "--quiet"]) == 0
+    args = ["run", str(scen), "--out", str(run_dir), "--records", "--no-figures", "--quiet"]
+    assert pmol(args) == 0
     wall_run = time.perf_counter() - t0
     learn = ["learn", "--from", str(run_dir / "records" / "source0.csv"), "--models",
              str(run_dir / "identified_A.toml"), str(run_dir / "identified_B.toml"),
