@@ -86,15 +86,17 @@ def test_a_shift_that_smooths_the_routes_own_jump_is_not_chatter(model_b):
     assert a.chatter_rms_m == 0.0
 
 
-def test_bound_is_the_excursion_or_max_shift(model_b):
+def test_the_route_excursion_is_no_rule_any_more_max_shift_is(model_b):
+    """A shift beyond the route's excursion is not refused for that (issue 18: the proxy
+    refused good shifts); the user's max_shift still bounds it."""
     r = _route()
     big = np.zeros_like(r)
     big[100:300, 1] = 1.5 * np.sin(np.linspace(0, np.pi, 200))  # smooth but 1.5 m > 1.118 m
     a = assess_shift(r, big, model_b)
     assert a.bound_from == "excursion" and a.bound_m == pytest.approx(route_excursion(r))
-    assert any("beyond the route's excursion" in p for p in a.problems)
-    b = assess_shift(r, big, model_b, max_shift=2.0)
-    assert b.bound_m == 2.0 and not any("beyond" in p for p in b.problems)
+    assert not any("beyond" in p for p in a.problems)
+    b = assess_shift(r, big, model_b, max_shift=1.0)
+    assert b.bound_m == 1.0 and any("beyond max_shift" in p for p in b.problems)
 
 
 def test_a_shift_that_makes_the_predicted_error_worse_is_refused(model_b):
@@ -154,20 +156,25 @@ def test_without_noise_the_exact_law_stays_exact():
     assert rms_error(res.target.error, 1) < 1e-12
 
 
-def test_no_filter_on_noisy_data_is_refused_before_anything_flies(tmp_path, capsys):
+def test_no_filter_on_noisy_data_is_repaired_not_refused(tmp_path, capsys):
+    """Noise through the unfiltered inverse: a shift saturated at max_shift on almost every
+    sample that chatters. The guard flies the constrained optimum of the raw shift instead
+    (issue 18: repair, not refusal); --force flies it as learned, with the warning."""
     path = tmp_path / "noisy.toml"
     path.write_text(tomli_w.dumps(demo(0.001, robust={"kind": "none"})))
     out = tmp_path / "out"
-    assert main(["run", str(path), "--out", str(out), "--no-figures"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not flyable" in err[0] and "chatters" in err[0]
-    assert "robust_filter" in err[0] and "--force" in err[0]  # names the fix
-    assert not out.exists()
+    assert main(["run", str(path), "--out", str(out), "--no-figures"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["guard"]["target"]["ok"]
+    assert any("repaired to the constrained optimum" in w for w in m["warnings"])
+    assert m["guard"]["target"]["max_abs_shift_m"] < 1.0  # measured 0.68 m (5 m clipped)
     # --force flies it, and the warning says what the guard found
-    assert main(["run", str(path), "--out", str(out), "--no-figures", "--force"]) == 0
+    capsys.readouterr()
+    assert main(["run", str(path), "--out", str(out), "--no-figures", "--force",
+                 "--overwrite"]) == 0  # fmt: skip
     m = json.loads((out / "metrics.json").read_text())
     assert not m["guard"]["target"]["ok"]
-    assert any("flown although" in w for w in m["warnings"])
+    assert any("flown although" in w and "chatters" in w for w in m["warnings"])
 
 
 def test_learn_refuses_a_chattering_shift_and_names_its_options(tmp_path, capsys):

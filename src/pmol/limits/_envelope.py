@@ -47,6 +47,7 @@ __all__ = [
     "airframe_envelope",
     "envelope_from_parameters",
     "envelope_bounds",
+    "envelope_of",
     "G_ACCEL",
 ]
 
@@ -194,9 +195,26 @@ def _generic() -> FlightEnvelope:
     )
 
 
+def _rotorpy_crazyflie() -> FlightEnvelope:
+    # RotorPy's Crazyflie (rotorpy/vehicles/crazyflie_params.py: mass 0.03 kg, k_eta 2.3e-8
+    # N/(rad/s)^2, rotor_speed_max 2500 rad/s, 4 rotors): thrust / weight 1.954, so the
+    # tilt at which the thrust still holds the weight is acos(1 / 1.954) = 59.2 deg and the
+    # vertical acceleration at most (1.954 - 1) g. Its SE3 controller saturates no velocity
+    # and takes any setpoint: no lead and no setpoint rate limit.
+    tw = 4 * 2.3e-8 * 2500.0**2 / (0.03 * G_ACCEL)
+    return FlightEnvelope(
+        accel_z=(tw - 1.0) * G_ACCEL,
+        tilt=math.degrees(math.acos(1.0 / tw)),
+        name="rotorpy-crazyflie",
+        source="RotorPy crazyflie_params.py (thrust / weight 1.95; SE3Control: no velocity "
+        "saturation)",
+    )
+
+
 #: The presets by airframe class.
 AIRFRAMES: Mapping[str, FlightEnvelope] = {
     "crazyflie": _crazyflie(),
+    "rotorpy-crazyflie": _rotorpy_crazyflie(),
     "px4": _px4(),
     "ardupilot": _ardupilot(),
     "multirotor": _generic(),
@@ -258,3 +276,50 @@ def envelope_bounds(limit: float, base: ArrayLike) -> NDArray[np.float64]:
     b = np.abs(np.asarray(base, dtype=float))
     # a margin above the flown value wider than any solver's tightening of its bounds
     return np.maximum(float(limit), b * (1.0 + 1e-6) + 1e-9)
+
+
+def envelope_of(spec: Any, where: str = "envelope") -> FlightEnvelope:
+    """An envelope from a :class:`FlightEnvelope`, an airframe's name (:data:`AIRFRAMES`)
+    or a table (a scenario's ``[envelope]``): ``airframe`` (the preset it starts from,
+    default none) and any field (a number, or ``"none"`` / ``false`` to leave it out).
+
+    Every value is checked before anything is solved: a negative, zero or NaN limit, a
+    tilt of 90 deg or more, or an unknown field raises :class:`~pmol.errors.InputError`
+    naming ``where`` and the field.
+    """
+    if isinstance(spec, FlightEnvelope):
+        return spec
+    if isinstance(spec, str):
+        try:
+            return airframe_envelope(spec)
+        except InputError:
+            raise InputError(where, f"one of {', '.join(AIRFRAMES)} or a table", spec) from None
+    if not isinstance(spec, Mapping):
+        raise InputError(where, "an airframe's name or a table of limits", spec)
+    data = dict(spec)
+    base = FlightEnvelope()
+    if "airframe" in data:
+        name = data.pop("airframe")
+        if str(name).lower() not in AIRFRAMES:
+            raise InputError(f"{where}.airframe", f"one of {', '.join(AIRFRAMES)}", name)
+        base = AIRFRAMES[str(name).lower()]
+    unknown = sorted(set(data) - set(_UNITS) - {"name", "source"})
+    if unknown:
+        raise InputError(f"{where}.{unknown[0]}", f"one of airframe, {', '.join(_UNITS)}",
+                         data[unknown[0]])  # fmt: skip
+    changes: dict[str, Any] = {}
+    for key, v in data.items():
+        if key in ("name", "source"):
+            changes[key] = str(v)
+        elif v is None or v is False or (isinstance(v, str) and v.lower() == "none"):
+            changes[key] = None
+        else:
+            try:
+                FlightEnvelope(**{key: v})
+            except InputError as exc:
+                raise InputError(f"{where}.{key}", f"a positive finite number in {_UNITS[key]} "
+                                 "(or none)", v) from exc  # fmt: skip
+            changes[key] = float(v)
+    if "name" not in changes and changes:
+        changes["name"] = f"{base.name} (changed: {', '.join(sorted(changes))})"
+    return base.replace(**changes)

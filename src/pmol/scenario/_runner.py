@@ -22,6 +22,7 @@ models where given.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import replace
 
@@ -29,7 +30,9 @@ import numpy as np
 
 from pmol.errors import InputError, LearningError
 from pmol.io import Flight
+from pmol.limits import FlightEnvelope
 from pmol.lti import IDENTITY, ZeroPhaseFIR
+from pmol.models import UncertaintyWeight
 from pmol.progress import Progress, report
 from pmol.references import SampledRoute
 from pmol.scenario._design import learner_terms
@@ -46,8 +49,10 @@ from pmol.transfer import (
     convergence_check,
     design_term,
     explicit_filter,
+    guard_shift,
     inverse_variance_weights,
     learn_filtered,
+    no_envelope_note,
 )
 
 #: what the flyability guard does with a shift that fails it
@@ -131,7 +136,7 @@ def _transfer_limits(sc: Scenario, ref: SampledRoute, s_hat: np.ndarray):
     )
 
 
-def _guard(
+def guard_learned(
     sc: Scenario,
     learner: str,
     ref: SampledRoute,
@@ -139,22 +144,56 @@ def _guard(
     name: str,
     guard: str,
 ) -> ShiftAssessment:
-    """Judge a learned shift before it is flown (refuse or warn, see the module doc)."""
+    """Judge a learned shift before it is flown: the physics guard on the learner's
+    envelope (:meth:`Scenario.envelope_of`), a shift that breaks a limit repaired to the
+    constrained optimum (``learned.shift`` replaced, the repair in its warnings); refuse
+    (:class:`~pmol.transfer.ShiftRefusedError`) or warn, per ``guard``, when it fails.
+
+    Parameters
+    ----------
+    sc
+        The scenario.
+    learner
+        The learning vehicle's name.
+    ref
+        Its sampled route.
+    learned
+        The learned shift (changed in place where repaired).
+    name
+        ``"target"`` or ``"sourceK"`` (in messages; the geofence is the target's).
+    guard
+        ``"refuse"`` or ``"warn"``.
+
+    Returns
+    -------
+    ShiftAssessment
+    """
     box = None
     if name == "target" and sc.limits.bounds_outputs:  # the geofence is the target's
         from pmol.limits import output_box
 
         box = output_box(ref.positions, ref.start, **_output_kw(sc))
-    a = assess_shift(
-        ref.positions,
-        learned.shift,
-        sc.vehicles[learner],
-        max_shift=sc.limits.max_shift,
-        start=ref.start,
-        saturated_samples=learned.saturated_samples,
-        axes=learned.axes,
-        output_box=box,
-    )
+    env = sc.envelope_of(learner)
+    if env is None and sc.envelope != "auto" or env is None and name != "target":
+        pass  # envelope = false, or a relaying source: no note
+    elif env is None:
+        learned.warnings += (f"{name}: {no_envelope_note(learner)}",)
+    kw = dict(max_shift=sc.limits.max_shift, start=ref.start, axes=learned.axes, output_box=box,
+              saturated_samples=learned.saturated_samples)  # fmt: skip
+    unc = UncertaintyWeight.parse(sc.learning.uncertainty)
+    if guard != "refuse":
+        flight = None if env is None else {"envelope": env, "uncertainty": unc}
+        a = assess_shift(ref.positions, learned.shift, sc.vehicles[learner], flight=flight, **kw)
+    else:  # the physics guard: a shift that breaks a limit flies its constrained optimum
+        raw = learned.raw if box is None and not sc.limits.constrains_setpoint else None
+        shift, a = guard_shift(ref.positions, learned.shift, sc.vehicles[learner],
+                               env or FlightEnvelope(name="none"), uncertainty=unc, raw=raw,
+                               **kw)  # fmt: skip
+        if env is None:
+            a.flight = None
+        if a.repair is not None and a.repair.status == "repaired":
+            learned.shift = shift
+            learned.warnings += (f"{name}: {a.repair.message}",)
     if not a.ok:
         if guard == "refuse":
             a.enforce(fixes=SCENARIO_FIXES, where=name)
@@ -225,7 +264,11 @@ def identify_vehicles(
 
 
 def run_scenario(
-    sc: Scenario, *, guard: str = "refuse", progress: Progress | None = None
+    sc: Scenario,
+    *,
+    guard: str = "refuse",
+    progress: Progress | None = None,
+    trials_file: str | os.PathLike | None = None,
 ) -> RunResult:
     """Fly ``sc`` and return every flight, the learned shift and the checks.
 
@@ -240,6 +283,9 @@ def run_scenario(
     progress
         Called with each step (:mod:`pmol.progress`): identification flights,
         source flights, learning, the limits QP, the target's flights, trials.
+    trials_file
+        With ``[iterations]``: a file every ILC trial is appended to as soon as it ends
+        (:class:`pmol.ilc.TrialsFile`).
     """
     if guard not in GUARD_MODES:
         raise InputError("guard", f"one of {list(GUARD_MODES)}", guard)
@@ -282,14 +328,14 @@ def run_scenario(
     )
     constrained = None
     constrained = _constrain(sc, learned, ref, use_qp, constrained)
-    guards["target"] = _guard(sc, sc.target, ref, learned, "target", guard)
+    guards["target"] = guard_learned(sc, sc.target, ref, learned, "target", guard)
     step(f"flights of the target ({sc.target}) with and without its shift")
     target = _fly(sc, "target", sc.target, ref, learned.shift, rng, sc.truth.noise_std)
     nolearn = _fly(sc, "target_nolearn", sc.target, ref, np.zeros((N, 3)), rng, sc.truth.noise_std)
     trials = None
     if sc.iterations.trials:
         step(f"{sc.iterations.trials} ILC trial(s) of the target")
-        trials, target = iterate(sc, ref, target, rng, guard)
+        trials, target = iterate(sc, ref, target, rng, guard, trials_file=trials_file)
     used = [sc.vehicles[spec.vehicle] for spec, w in zip(sc.sources, weights, strict=True) if w]
     post = robust["target"].post
     conv = convergence_check(learned.filters, used, uncertainty=sc.learning.uncertainty, post=post)
@@ -388,7 +434,7 @@ def _fly_sources(sc: Scenario, guard: str, N, flights, guards, ref, relay, rng, 
             learned, robust[name] = _learn(
                 sc, spec.vehicle, terms, src_ref.positions, name, max_shift=sc.limits.max_shift
             )
-            guards[name] = _guard(sc, spec.vehicle, src_ref, learned, name, guard)
+            guards[name] = guard_learned(sc, spec.vehicle, src_ref, learned, name, guard)
             relay[spec.index] = learned
             shift = learned.shift
         flights.append(

@@ -77,6 +77,7 @@ KEYS: dict[str, tuple[str, ...]] = {
         "sources",
         "learning",
         "limits",
+        "envelope",
         "truth",
         "iterations",
     ),
@@ -93,6 +94,18 @@ KEYS: dict[str, tuple[str, ...]] = {
         "geofence_min",
         "geofence_max",
         "max_overshoot",
+    ),
+    "envelope": (
+        "airframe",
+        "speed",
+        "accel",
+        "accel_z",
+        "tilt",
+        "lead",
+        "shift_speed",
+        "shift_accel",
+        "name",
+        "source",
     ),
     "iterations": (
         "trials",
@@ -260,6 +273,22 @@ def _learning(data: Mapping[str, Any], dt: float, samples: int) -> LearningSpec:
     return LearningSpec(law, kind, cutoff, inverse, unc, iw)
 
 
+def _envelope(data: Mapping[str, Any]) -> Any:
+    """``[envelope]``: the target's flight envelope (``airframe`` and limits), checked here
+    (a bad limit exits 2 before anything flies); ``envelope = false``: none; absent:
+    ``"auto"``."""
+    from pmol.limits import envelope_of
+
+    if "envelope" not in data:
+        return "auto"
+    spec = data["envelope"]
+    if spec is False:
+        return None
+    if isinstance(spec, Mapping):
+        only_keys("envelope", spec, KEYS["envelope"])
+    return envelope_of(spec, "envelope")
+
+
 def _limits(data: Mapping[str, Any]) -> LimitsSpec:
     lim = table("limits", data.get("limits", {}))
     only_keys("limits", lim, KEYS["limits"])
@@ -396,6 +425,7 @@ def parse_scenario(data: Mapping[str, Any], source_file: str | None = None) -> S
         iterations=iterations,
         identify=identify,
         source_file=source_file,
+        envelope=_envelope(data),
     )
 
 

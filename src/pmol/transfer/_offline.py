@@ -45,7 +45,7 @@ from pmol.results import ResultBase
 from pmol.signals import EXPLAINED_MIN, fit_percent, rms_error
 from pmol.transfer._design import LawFilters, design_term
 from pmol.transfer._fusion import FusionReport, inverse_variance_weights
-from pmol.transfer._guard import ShiftAssessment, assess_shift
+from pmol.transfer._guard import ShiftAssessment, assess_shift, guard_shift
 from pmol.transfer._laws import LearnedShift, SourceTerm
 from pmol.transfer._robust import RobustChoice, explicit_filter, learn_filtered
 from pmol.validate import AXES, options_of
@@ -267,6 +267,71 @@ class LearningOptions:
     guard: str = "refuse"
     fixes: Sequence[str] = ()
     names: Mapping[str, str] | None = None
+    envelope: Any = "auto"
+    uncertainty: Any = None
+
+
+def target_envelope(envelope: Any, target: VehicleModel, records: Sequence = ()) -> Any:
+    """The target's envelope: a :class:`~pmol.limits.FlightEnvelope`, an airframe's name,
+    ``"auto"`` (the target's name where it is an airframe, else None) or None; with the
+    limits the PX4 / ArduPilot parameters of the target's own records set
+    (:func:`pmol.limits.envelope_from_parameters`: ``auto`` then starts from ``px4`` or
+    ``ardupilot``)."""
+    from pmol.limits import AIRFRAMES, FlightEnvelope, envelope_from_parameters, envelope_of
+
+    params: dict[str, float] = {}
+    for rec in records:
+        if rec.vehicle == target.name:
+            notes = ((rec.meta or {}).get("import") or {}).get("notes") or {}
+            params.update(notes.get("parameters") or {})
+    if envelope is None:
+        return None
+    if isinstance(envelope, FlightEnvelope):
+        env = envelope
+    elif str(envelope) == "auto":
+        env = AIRFRAMES.get(str(target.name).lower())
+        if env is None and params:
+            env = AIRFRAMES["px4" if any(k.startswith("MPC_") for k in params) else "ardupilot"]
+    else:
+        env = envelope_of(envelope)
+    return env if env is None or not params else envelope_from_parameters(env, params)
+
+
+def no_envelope_note(name: str) -> str:
+    """The warning of a shift judged without a flight envelope."""
+    return (
+        f"no flight envelope for {name!r} (not a known airframe): its predicted flight "
+        "is not checked against speed, acceleration, tilt or lead limits; give one "
+        "([envelope] airframe = ... in a scenario, --envelope on the command line)"
+    )
+
+
+def _judge(route, learned: LearnedShift, target, max_shift, box, o, records) -> ShiftAssessment:
+    """The physics guard on the learned shift: repaired where it breaks a limit (with
+    ``guard="refuse"``), judged as it is otherwise; the repair is in ``learned``'s
+    warnings and shift."""
+    from pmol.limits import FlightEnvelope
+    env = target_envelope(o.envelope, target, records)
+    if env is None:
+        learned.warnings += (f"target: {no_envelope_note(target.name)}",)
+    kw = dict(max_shift=max_shift, axes=learned.axes, output_box=box)
+    if o.guard == "warn":
+        return assess_shift(
+            route, learned.shift, target, saturated_samples=learned.saturated_samples,
+            flight=None if env is None else {"envelope": env, "uncertainty": o.uncertainty},
+            **kw,
+        )  # fmt: skip
+    shift, verdict = guard_shift(
+        route, learned.shift, target, env or FlightEnvelope(name="none"),
+        saturated_samples=learned.saturated_samples, uncertainty=o.uncertainty,
+        raw=learned.raw if box is None else None, **kw,
+    )  # fmt: skip
+    if env is None:
+        verdict.flight = None
+    if verdict.repair is not None and verdict.repair.status == "repaired":
+        learned.shift = shift
+        learned.warnings += (f"target: {verdict.repair.message}",)
+    return verdict
 
 
 def learn_from_records(
@@ -315,6 +380,16 @@ def learn_from_records(
         in the route's coordinates): see the module doc.
     names : optional
         How the bounds' fields are named in messages (the CLI passes its options).
+    envelope : optional
+        The target's :class:`~pmol.limits.FlightEnvelope` (or an airframe's name; default
+        ``"auto"``: the target's name where it is one of :data:`pmol.limits.AIRFRAMES`,
+        else none, with a warning): the physics guard checks the shift's predicted flight
+        against it and, with ``guard="refuse"``, repairs a shift that breaks a limit to
+        the constrained optimum (:func:`pmol.transfer.guard_shift`); ``None``: no
+        envelope.
+    uncertainty : optional
+        The target model's :class:`~pmol.models.UncertaintyWeight` (the band the
+        predicted flight is checked with).
 
     """
     from pmol.limits import Limits
@@ -415,18 +490,10 @@ def learn_from_records(
                 f"bound samples, nominal tracking cost {constrained.cost_unconstrained:.3g} -> "
                 f"{constrained.cost_constrained:.3g} m^2)",
             )
+    verdict = _judge(route, learned, target, max_shift, box, o, records)
     dev = route - route[0]
     e_with = dev - target.discrete.run(dev + learned.shift)
     e_without = dev - target.discrete.run(dev)
-    verdict = assess_shift(
-        route,
-        learned.shift,
-        target,
-        max_shift=max_shift,
-        saturated_samples=learned.saturated_samples,
-        axes=learned.axes,
-        output_box=box,
-    )
     warnings = list(learned.warnings)
     explained = [explained_error(t.model, rec_refs[k], t.h, t.s) for k, t in enumerate(terms)]
     if verdict.error_worse:
