@@ -217,9 +217,9 @@ def _scenario(tmp_path, extra: str) -> str:
 @pytest.mark.parametrize(
     "extra",
     [
-        "\n[envelope]\nairframe = \"crazyflie\"\nspeed = -1.0\n",
+        '\n[envelope]\nairframe = "crazyflie"\nspeed = -1.0\n',
         "\n[envelope]\ntilt = nan\n",
-        "\n[envelope]\nairframe = \"blimp\"\n",
+        '\n[envelope]\nairframe = "blimp"\n',
     ],
 )
 def test_bad_limits_exit_2_with_one_line_before_any_flight(tmp_path, capsys, extra):
@@ -234,9 +234,7 @@ def _ilc_case():
     nominal = VehicleModel.from_table("B", SEED_B, DT)
     import control
 
-    truth = VehicleModel.from_control(
-        "B-true", control.tf([720.0], [1.0, 27.2, 180.0, 720.0]), DT
-    )
+    truth = VehicleModel.from_control("B-true", control.tf([720.0], [1.0, 27.2, 180.0, 720.0]), DT)
     route = Route([[0, 0, 0], [1, 0, 0], [1, 1, 0.5]], segment_time=1.5).sample(DT)
     return nominal, truth, route
 

@@ -311,6 +311,7 @@ def _judge(route, learned: LearnedShift, target, max_shift, box, o, records) -> 
     ``guard="refuse"``), judged as it is otherwise; the repair is in ``learned``'s
     warnings and shift."""
     from pmol.limits import FlightEnvelope
+
     env = target_envelope(o.envelope, target, records)
     if env is None:
         learned.warnings += (f"target: {no_envelope_note(target.name)}",)
