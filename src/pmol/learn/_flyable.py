@@ -5,7 +5,8 @@ rate penalised (a first-order roll-off at :data:`RATE_OVER_BAND` times the top o
 is learned in, :func:`learn_top`), subject to the vehicle's
 :class:`~pmol.limits.FlightEnvelope` on the predicted flight (its speed, acceleration, the
 setpoint's lead on it) and on the shift's own rates, through the one QP path
-(:func:`pmol.limits.solve_tracking_qp`) with an :func:`augmented` model; on a grid
+(:func:`pmol.limits.solve_tracking_qp`) with the model augmented by the envelope's channels
+(:func:`pmol.limits.flight_channels`); on a grid
 decimated to what the band needs (:func:`qp_step`), the shift then interpolated (a C2
 cubic spline) and scaled back where the route's grid needs it (:func:`fine_scale`).
 :func:`route_parts` finds the ground and the take-off climb of a route.
@@ -21,11 +22,17 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError, LearningError, OptionalDependencyError
 from pmol.learn._light import LightModel
-from pmol.limits import DEFAULT_SOLVER, FlightEnvelope, envelope_bounds, solve_tracking_qp
+from pmol.limits import (
+    DEFAULT_SOLVER,
+    FlightEnvelope,
+    envelope_bounds,
+    flight_channels,
+    solve_tracking_qp,
+)
 from pmol.lti import DiscreteSS
 from pmol.validate import AXES
 
-__all__ = ["flyable_shift", "augmented", "smooth", "learn_top", "bandwidth", "qp_step",
+__all__ = ["flyable_shift", "smooth", "learn_top", "bandwidth", "qp_step",
            "route_parts",
     "envelope_quantities",
     "fine_scale",
@@ -47,35 +54,6 @@ FINE_SLACK = 0.02
 CLIMB_MAX = 5.0
 #: A change of the route by more than this (m) within 0.05 s is a step.
 STEP_MIN = 0.1
-
-
-def augmented(G: DiscreteSS, dt: float) -> DiscreteSS:
-    """``d -> [G d, diff(G d)/dt, diff2(G d)/dt^2, d - G d, diff(d), d]``: the states of
-    ``G`` plus its last two outputs and the last input (for the differences)."""
-    A, B, C, D = G.A, G.B, G.C, G.D
-    n = A.shape[0]
-    d0 = float(D[0, 0])
-    # states: x (n), p = y[k-1], q = y[k-2], r = d[k-1]
-    Aa = np.zeros((n + 3, n + 3))
-    Aa[:n, :n] = A
-    Aa[n, :n] = C[0]
-    Aa[n + 1, n] = 1.0
-    Ba = np.zeros((n + 3, 1))
-    Ba[:n] = B
-    Ba[n, 0] = d0
-    Ba[n + 2, 0] = 1.0
-    y = np.zeros(n + 3)
-    y[:n] = C[0]
-    Cv = y.copy()
-    Cv[n] -= 1.0
-    Ca = y.copy()
-    Ca[n] -= 2.0
-    Ca[n + 1] += 1.0
-    Cr = np.zeros(n + 3)
-    Cr[n + 2] = -1.0
-    Cout = np.vstack([y, Cv / dt, Ca / dt**2, -y, Cr, np.zeros(n + 3)])
-    Dout = np.array([[d0], [d0 / dt], [d0 / dt**2], [1.0 - d0], [1.0], [1.0]])
-    return DiscreteSS(Aa, Ba, Cout, Dout, dt, name="augmented")
 
 
 def smooth(x: NDArray, dt: float, fc: float) -> NDArray:
@@ -214,7 +192,7 @@ def flyable_shift(
     fc = 0.25 / dtc
     ec = smooth(e, dt, fc)[kc]
     G = dataclasses.replace(model, dt=dtc).discrete(name=f"{AXES[i]} model")
-    Ga = augmented(G, dtc)
+    Ga = flight_channels(G, dtc)  # [y, dy, d2y, lead, dd/dt, d2d/dt2, d]
     prevc = prev[kc]
     free = G.run(prevc[:, None])[:, 0]
     yb = smooth(base, dt, min(BASE_SMOOTH_HZ, fc))[kc] - free  # the flight without a shift
@@ -222,12 +200,12 @@ def flyable_shift(
     Mc = kc.size
     vel = np.r_[0.0, np.diff(yb)] / dtc
     acc = np.r_[0.0, 0.0, np.diff(yb, 2)] / dtc**2
-    y0 = np.column_stack([yb, vel, acc, rc - yb, np.zeros(Mc), np.zeros(Mc)])
+    y0 = np.column_stack([yb, vel, acc, rc - yb, np.zeros((Mc, 3))])
     vel_base = vel + np.r_[0.0, np.diff(free)] / dtc
     acc_base = acc + np.r_[0.0, 0.0, np.diff(free, 2)] / dtc**2
     lead_base = rc + prevc - (yb + free)
-    lo = np.full((Mc, 6), -np.inf)
-    hi = np.full((Mc, 6), np.inf)
+    lo = np.full((Mc, 7), -np.inf)
+    hi = np.full((Mc, 7), np.inf)
     names = []
     for name, j, lim, basev in (("speed", 1, env.speed, vel_base),
                                 ("accel", 2, env.axis_accel(i), acc_base),
@@ -239,7 +217,7 @@ def flyable_shift(
     lo[:2, 1:3], hi[:2, 1:3] = -np.inf, np.inf  # not differences of the flight yet
     gc = ground[kc]
     # no shift on the ground: the shift channel is d - G d + (G d) ... bound s itself
-    target = np.column_stack([y0[:, 0] + free + ec, np.zeros((Mc, 5))])
+    target = np.column_stack([y0[:, 0] + free + ec, np.zeros((Mc, 6))])
     limits: dict[str, float] = {}
     if env.shift_speed is not None:
         limits["max_speed"] = env.shift_speed
@@ -253,14 +231,14 @@ def flyable_shift(
     f_top = learn_top(band_hi, model, dt)
 
     mu_rate = (1.0 / (2.0 * np.pi * RATE_OVER_BAND * f_top * dtc)) ** 2
-    weight = np.array([1.0, 0.0, 0.0, 0.0, np.sqrt(mu_rate), 0.0])
-    sw = np.column_stack([wc, np.zeros((Mc, 3)), np.ones(Mc), np.zeros(Mc)])
+    weight = np.array([1.0, 0.0, 0.0, 0.0, np.sqrt(mu_rate) * dtc, 0.0, 0.0])  # on dd
+    sw = np.column_stack([wc, np.zeros((Mc, 3)), np.ones(Mc), np.zeros((Mc, 2))])
     # the shift itself: the flown one on the ground and at the first sample (the vehicle
     # flies the route from there: the shift starts from it)
     fixed = gc.copy()
     fixed[0] = True
-    lo[fixed, 5] = prevc[fixed] - 1e-9
-    hi[fixed, 5] = prevc[fixed] + 1e-9
+    lo[fixed, 6] = prevc[fixed] - 1e-9
+    hi[fixed, 6] = prevc[fixed] + 1e-9
     args = dict(
         y0=y0, s_prev=prevc[:, None], weight=weight, lam=lam * scale / max(Mc, 1),
         ref=np.zeros((Mc, 1)), start=np.zeros(1), y_min=lo, y_max=hi, sample_weight=sw,
