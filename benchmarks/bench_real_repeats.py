@@ -321,6 +321,9 @@ def judge_laps(last_path, next_path, env):
             singles.append(ratios(learn_from_data(None, [last], route=lap, window=win)))
     except pmol.errors.PmolError as exc:  # e.g. a helix: its laps differ in height
         return {**out, "skipped": str(exc)}
+    if len(singles) < 2:  # the lap lies once in the last flight: no laps to compare
+        return {**out, "skipped": "the lap lies once in the last flight (its other laps differ: "
+                "a helix climbs)"}  # fmt: skip
     out["laps"] = len(singles)
     out["all laps"] = ratios(every)
     out["last lap"] = singles[-1]
