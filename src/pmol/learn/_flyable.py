@@ -247,10 +247,13 @@ def flyable_shift(
     sol = None
     for name in dict.fromkeys([solver or DEFAULT_SOLVER, *QP_FALLBACK]):
         try:
-            sol = solve_tracking_qp(Ga, target, dtc, solver=name, **args)
-            break
+            got = solve_tracking_qp(Ga, target, dtc, solver=name, **args)
         except (InputError, LearningError, OptionalDependencyError):
             continue  # a solver that fails on a problem the flown shift meets: the next one
+        sol = sol or got
+        if got.solver.status in ("solved", "solved inaccurate"):
+            sol = got
+            break  # else (stopped at its iteration limit) the next solver, this one kept
     if sol is None:  # the flown shift keeps every bound: keep it
         return prev.copy(), {"no solver solved the QP: the flown shift is kept": 1}
     sc = np.where(gc, prevc, sol.shift[:, 0])
