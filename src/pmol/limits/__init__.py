@@ -21,6 +21,10 @@ The QP
     :data:`DEFAULT_SOLVER` PIQP; an adapter takes a :class:`QPData` and returns a
     :class:`QPResult`) and :func:`make_solver`; :func:`tracking_cost`,
     :func:`shift_objective`, :data:`ACTIVE_RTOL`, :func:`check_limit_value`.
+The O(N) solver (``solver="ocp"``)
+    :class:`StageQP` (the QP in its optimal-control form), :func:`solve_stage_qp` (a
+    stage-wise interior point, Riccati recursion; :data:`OCP_OPTIONS`) gives an
+    :class:`OCPResult`.
 The vehicle's envelope (what the flight a shift produces may ask of it)
     :class:`FlightEnvelope` (speed, acceleration, tilt, lead, the shift's rates), the
     presets :data:`AIRFRAMES` (:func:`airframe_envelope`), :func:`envelope_from_parameters`
@@ -41,6 +45,7 @@ from pmol.limits._envelope import (
 )
 from pmol.limits._feasible import smallest_limits
 from pmol.limits._governor import SetpointGovernor
+from pmol.limits._ocp import OCP_OPTIONS, OCPResult, StageQP, solve_stage_qp
 from pmol.limits._outputs import (
     OutputBoundsInfeasibleError,
     OutputBox,
@@ -90,6 +95,10 @@ __all__ = [
     "setpoint_quantities",
     "shift_objective",
     "tracking_cost",
+    "OCP_OPTIONS",
+    "OCPResult",
+    "StageQP",
+    "solve_stage_qp",
     "ConstrainedShift",
     "OutputActivity",
     "DEFAULT_OSQP_OPTIONS",

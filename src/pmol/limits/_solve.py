@@ -20,6 +20,12 @@ iteration limit (300,000) after 80 s, 1.4e-3 above the optimum and breaking a li
 6.6e-4 before the repair, so it is kept for comparison only (warm started from window to
 window). ProxQP needed more than 200 s at N = 1,000 and is not offered. None of these
 uses BLAS threads, so no thread limit is needed.
+
+``"ocp"`` (no extra package; fast with numba, extra ``pmol[fast]``) is pmol's stage-wise
+interior point (:func:`~pmol.limits.solve_stage_qp`): the same QP in its optimal-control
+form, ``O(N)`` per Newton step (a compiled Riccati recursion, or numpy and LAPACK's banded
+Cholesky without numba). Its figures against Clarabel and PIQP are in
+``benchmarks/results/limits/``.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from numpy.typing import NDArray
 from scipy import sparse
 
 from pmol.errors import InputError, OptionalDependencyError
+from pmol.limits._ocp import BandedOCP
 from pmol.limits._problem import BandedQP, QPData
 
 ACCEPTED = frozenset({"solved", "solved inaccurate"})
@@ -270,7 +277,21 @@ class _OSQP:
         return (z, y)
 
 
-SOLVERS: dict[str, type] = {"piqp": _PIQP, "clarabel": _Clarabel, "osqp": _OSQP}
+class _OCP:
+    """pmol's stage-wise interior point (:func:`~pmol.limits.solve_stage_qp`), same structure."""
+
+    name = "ocp"
+    package, extra = "numpy", "core"
+
+    def __init__(self, qp: BandedQP, options: Mapping[str, Any]) -> None:
+        self.inner = BandedOCP(qp, options)
+
+    def solve(self, data: QPData, warm: tuple | None = None) -> QPResult:
+        r = self.inner.solve(data)
+        return QPResult(r.status, r.info.get("z"), r.iterations, r.time)
+
+
+SOLVERS: dict[str, type] = {"piqp": _PIQP, "clarabel": _Clarabel, "osqp": _OSQP, "ocp": _OCP}
 """Registry of the QP solvers, by the name a caller gives (``solver=...``)."""
 
 DEFAULT_SOLVER = "piqp"

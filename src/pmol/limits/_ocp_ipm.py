@@ -1,0 +1,284 @@
+"""Mehrotra's predictor-corrector interior point on the stage form (:func:`ipm`).
+
+The method and its tolerances are in the module doc of :mod:`pmol.limits._ocp`: one
+Gondzio centrality corrector per iteration, the Newton system by a Riccati recursion
+(:class:`~pmol.limits._ocp_factor.RiccatiFactor`, compiled; residuals and directions then
+fused into compiled kernels too) or by the Schur complement
+(:class:`~pmol.limits._ocp_factor.SchurFactor`, numpy and LAPACK), infeasibility by a
+Farkas certificate on the iterates' multipliers, a stall test and an iteration limit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pmol.errors import InputError
+from pmol.limits._ocp_factor import RiccatiFactor, SchurFactor
+from pmol.limits._ocp_kernels import compiled
+from pmol.limits._ocp_stages import (
+    Stages,
+    e_mul,
+    et_mul,
+    g_mul,
+    gt_mul,
+    h_mul,
+    hessian_runs,
+    sparse_entries,
+    sparse_rows,
+)
+
+__all__ = ["ipm", "step_length", "resolve_backend", "STALLED_FARKAS"]
+
+STALLED_FARKAS = 1e-6
+"""Farkas tolerance of a run that stalls: the Schur path's multipliers, computed from the
+normal equations, reach the certificate only to about 1e-9 relative (``eps_infeasible``)
+while they grow without bound; a stall on such a ray is infeasibility, not rounding."""
+
+
+def step_length(v: NDArray, dv: NDArray, mask: NDArray) -> float:
+    """Largest step in ``(0, 1]`` that keeps ``v + a dv >= 0`` where ``mask``."""
+    kernels = compiled()
+    if kernels is not None:
+        return float(kernels["step"](v, dv, mask))
+    neg = mask & (dv < 0)
+    if not neg.any():
+        return 1.0
+    return float(min(1.0, np.min(-v[neg] / dv[neg])))
+
+
+def resolve_backend(backend: str) -> str:
+    """``"riccati"`` or ``"schur"`` for the option ``backend`` (``"auto"``: riccati with numba)."""
+    if backend not in ("auto", "riccati", "schur"):
+        raise InputError("solver_options backend", "'auto', 'riccati' or 'schur'", backend)
+    if backend == "auto":
+        return "riccati" if compiled() is not None else "schur"
+    if backend == "riccati" and compiled() is None:
+        raise InputError(
+            "solver_options backend", "'schur' or 'auto' (numba is not installed)", backend
+        )
+    return backend
+
+
+@dataclass
+class _Run:
+    """What every iteration of one interior point shares."""
+
+    st: Stages
+    opts: Mapping[str, Any]
+    backend: str
+    refine: int
+    ml: NDArray
+    mh: NDArray
+    lo: NDArray
+    hi: NDArray
+    e_vec: NDArray
+    m_tot: int
+    scale_p: float
+    scale_d: float
+    fused: bool
+    sp: tuple | None = None
+    buffers: tuple | None = None  # (rl, rh, re, rd, rw) of the fused kernels
+
+    def factor(self, sigma: NDArray):
+        kind = RiccatiFactor if self.backend == "riccati" else SchurFactor
+        return kind(self.st, sigma)
+
+    def gmul(self, w: NDArray) -> NDArray:
+        return g_mul(self.st.G, w, self.sp)
+
+    def gtmul(self, v: NDArray) -> NDArray:
+        return gt_mul(self.st.G, v, self.sp)
+
+
+def _setup(st: Stages, opts: Mapping[str, Any]) -> _Run:
+    b, K, nw = st.f.shape
+    ml, mh = np.isfinite(st.lo), np.isfinite(st.hi)
+    lo = np.where(ml, st.lo, 0.0)
+    hi = np.where(mh, st.hi, 0.0)
+    e_vec = np.zeros((b, K, st.na))
+    e_vec[:, 0] = st.xi0
+    e_vec[:, 1:] = st.c
+    scale_p = 1.0 + max(np.max(np.abs(e_vec)), np.max(np.abs(lo)), np.max(np.abs(hi)))
+    backend = resolve_backend(opts["backend"])
+    refine = opts["refine"]
+    refine = (0 if backend == "riccati" else 2) if refine is None else int(refine)
+    run = _Run(
+        st, opts, backend, refine, ml, mh, lo, hi, e_vec, max(int(ml.sum() + mh.sum()), 1),
+        scale_p, 1.0 + float(np.max(np.abs(st.f))), backend == "riccati" and refine == 0,
+    )  # fmt: skip
+    if backend == "riccati":
+        st.sparse = (sparse_rows(st.G), sparse_entries(st.F))
+        st.runs = hessian_runs(st.H)
+        run.sp = st.sparse[0]
+    if run.fused:
+        run.buffers = (np.zeros(st.lo.shape), np.zeros(st.lo.shape), np.zeros((b, K, st.na)),
+                       np.zeros((b, K, nw)), np.zeros((b, K, nw)))  # fmt: skip
+    return run
+
+
+def _residuals(run: _Run, state: tuple) -> tuple:
+    """``(rl, rh, re, rd)`` and ``(m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta)``."""
+    st, ml, mh, lo, hi, e_vec = run.st, run.ml, run.mh, run.lo, run.hi, run.e_vec
+    w, y, sl, sh, zl, zh = state
+    if run.fused:
+        rl, rh, re, rd, _ = run.buffers
+        norms = compiled()["residuals"](
+            (*st.runs, st.f), run.sp, st.sparse[1], st.na, state, (lo, hi, ml, mh, e_vec),
+            (rl, rh, re, rd),
+        )  # fmt: skip
+        re[np.abs(re) <= 1e-15 * run.scale_p] = 0.0  # dynamics at rounding: no correction
+        return (rl, rh, re, rd), norms
+    gw = run.gmul(w)
+    rl = ml * (gw - sl - lo)
+    rh = mh * (gw + sh - hi)
+    re = e_mul(st, w) - e_vec
+    lin = h_mul(st.H, w, run.sp is not None) + st.f
+    dual = et_mul(st, y) + run.gtmul(zh - zl)
+    rd = lin + dual
+    gap = float(np.sum(sl * zl * ml) + np.sum(sh * zh * mh))
+    pobj = float(0.5 * np.sum(w * (lin - st.f)) + np.sum(st.f * w))
+    beta = float(-np.sum(e_vec * y) + np.sum(lo * zl * ml) - np.sum(hi * zh * mh))
+    norms = (np.max(np.abs(re)), np.max(np.abs(rl)), np.max(np.abs(rh)), np.max(np.abs(rd)),
+             np.max(np.abs(lin)), np.max(np.abs(dual)), gap, pobj, beta)  # fmt: skip
+    return (rl, rh, re, rd), norms
+
+
+def _direction(run: _Run, nt, state: tuple, res: tuple, want_dy: bool = True) -> tuple:
+    """``(dw, dy, dsl, dsh, dzl, dzh)`` for the complementarity targets ``rcl, rch``."""
+    _, _, sl, sh, zl, zh = state
+    rcl, rch, rd, re, rl, rh = res
+    ml, mh, st = run.ml, run.mh, run.st
+    if run.fused:
+        b, K, nw = st.f.shape
+        out = (np.empty((b, K, nw)), np.empty((b, K, st.na))) + tuple(
+            np.empty(sl.shape) for _ in range(4)
+        )
+        compiled()["direction"](
+            run.sp, st.sparse[1], st.na, st.work, (ml, mh), (sl, sh, zl, zh),
+            (rd, re, rl, rh, rcl, rch), run.buffers[4], out, want_dy,
+        )  # fmt: skip
+        return out
+    rw = -rd - run.gtmul(ml * (rcl + zl * rl) / sl) + run.gtmul(mh * (rch - zh * rh) / sh)
+    dw, dy = nt.refined(rw, re, run.refine)
+    gdw = run.gmul(dw)
+    dsl = ml * (gdw + rl)
+    dsh = mh * (-rh - gdw)
+    dzl = ml * (-rcl - zl * dsl) / sl
+    dzh = mh * (-rch - zh * dsh) / sh
+    return dw, dy, dsl, dsh, dzl, dzh
+
+
+def _length(run: _Run, d: tuple, state: tuple) -> float:
+    _, _, sl, sh, zl, zh = state
+    a_p = min(step_length(sl, d[2], run.ml), step_length(sh, d[3], run.mh))
+    a_d = min(step_length(zl, d[4], run.ml), step_length(zh, d[5], run.mh))
+    return min(a_p, a_d)
+
+
+def _step(run: _Run, nt, state: tuple, resid: tuple, mu: float, pobj: float) -> tuple:
+    """One predictor-corrector step (with Gondzio's correctors) from ``state``."""
+    ml, mh, eps = run.ml, run.mh, float(run.opts["eps"])
+    w, y, sl, sh, zl, zh = state
+    rl, rh, re, rd = resid
+    aff = _direction(run, nt, state, (ml * sl * zl, mh * sh * zh, rd, re, rl, rh), False)
+    _, _, dsl, dsh, dzl, dzh = aff
+    a_p = min(step_length(sl, dsl, ml), step_length(sh, dsh, mh))
+    a_d = min(step_length(zl, dzl, ml), step_length(zh, dzh, mh))
+    mu_aff = float(
+        (np.sum(ml * (sl + a_p * dsl) * (zl + a_d * dzl))
+         + np.sum(mh * (sh + a_p * dsh) * (zh + a_d * dzh))) / run.m_tot
+    )  # fmt: skip
+    sig = min(1.0, (mu_aff / mu) ** 3) if mu > 0 else 0.0
+    # corrector; the target never below the tolerance (a smaller one only ill-conditions)
+    target = max(sig * mu, 0.1 * eps * (1.0 + abs(pobj)) / run.m_tot)
+    rcl = ml * (sl * zl + dsl * dzl - target)
+    rch = mh * (sh * zh + dsh * dzh - target)
+    d = _direction(run, nt, state, (rcl, rch, rd, re, rl, rh))
+    a = _length(run, d, state)
+    # Gondzio's centrality correctors: push the trial point's products into a band
+    zero = (np.zeros_like(rd), np.zeros_like(re), np.zeros_like(rl), np.zeros_like(rl))
+    for _ in range(int(run.opts["correctors"])):
+        if a >= 0.999:
+            break
+        at = min(1.0, 1.5 * a + 0.1)
+        vl = ml * (sl + at * d[2]) * (zl + at * d[4])
+        vh = mh * (sh + at * d[3]) * (zh + at * d[5])
+        tl = ml * np.maximum(np.clip(vl, 0.1 * target, 10.0 * target) - vl, -10.0 * target)
+        th = mh * np.maximum(np.clip(vh, 0.1 * target, 10.0 * target) - vh, -10.0 * target)
+        c = _direction(run, nt, state, (-tl, -th, *zero))
+        d2 = tuple(x + v for x, v in zip(d, c, strict=True))
+        a2 = _length(run, d2, state)
+        if a2 < 1.01 * a:
+            break
+        d, a = d2, a2
+    dw, dy, dsl, dsh, dzl, dzh = d
+    a = min(1.0, 0.995 * a)
+    return (w + a * dw, y + a * dy, np.where(ml, sl + a * dsl, 1.0),
+            np.where(mh, sh + a * dsh, 1.0), ml * (zl + a * dzl), mh * (zh + a * dzh))  # fmt: skip
+
+
+def _start(run: _Run) -> tuple:
+    """The equality-constrained minimiser with a unit barrier weight, slacks at least 1."""
+    st, ml, mh, lo, hi = run.st, run.ml, run.mh, run.lo, run.hi
+    nt = run.factor(ml.astype(float) + mh.astype(float))
+    rw0 = -st.f + run.gtmul(ml * lo + mh * hi)
+    w, y = nt.refined(rw0, -run.e_vec, run.refine)
+    gw = run.gmul(w)
+    sl = np.where(ml, np.maximum(gw - lo, 1.0), 1.0)
+    sh = np.where(mh, np.maximum(hi - gw, 1.0), 1.0)
+    return w, y, sl, sh, ml * 1.0, mh * 1.0
+
+
+def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
+    """Mehrotra predictor-corrector on ``st``; returns ``(status, w, iterations, info)``."""
+    run = _setup(st, opts)
+    eps, eps_dual = float(opts["eps"]), float(opts["eps_dual"])
+    state = _start(run)
+    status, it = "maximum iterations reached", 0
+    info: dict = {}
+    best: tuple = (np.inf, 0, state[0], info)
+    for it in range(1, int(opts["max_iter"]) + 1):
+        resid, norms = _residuals(run, state)
+        m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta = norms
+        mu = gap / run.m_tot
+        pres = max(m_re, m_rl, m_rh) / run.scale_p
+        dres = m_rd / (run.scale_d + m_lin)
+        rgap = gap / (1.0 + abs(pobj))
+        info = {"primal_residual": pres, "dual_residual": dres, "gap": rgap}
+        merit = max(pres, dres, rgap)
+        if pres <= eps and rgap <= eps and dres <= eps_dual:
+            status = "solved"
+            break
+        if beta > 0 and m_dual <= float(opts["eps_infeasible"]) * beta:
+            status = "primal infeasible"  # the multipliers are a Farkas certificate
+            break
+        if merit < 0.9 * best[0]:
+            best = (merit, it, state[0], info)
+        elif it - best[1] >= (2 if merit <= float(opts["eps_inaccurate"]) else 10):
+            status = "stalled"  # at the rounding floor of the Newton steps, or lost
+            if beta > 0 and m_dual <= STALLED_FARKAS * beta:
+                status = "primal infeasible"  # stalled on a ray of growing multipliers
+            break
+        _, _, sl, sh, zl, zh = state
+        try:
+            nt = run.factor(run.ml * zl / sl + run.mh * zh / sh)
+        except np.linalg.LinAlgError:
+            status = "numerical error"
+            break
+        if not np.isfinite(mu):
+            status = "numerical error"
+            break
+        state = _step(run, nt, state, resid, mu, pobj)
+    w = state[0]
+    if status in ("maximum iterations reached", "stalled", "numerical error") and best[0] < np.inf:
+        merit, _, w, info = best
+        if merit <= float(opts["eps_inaccurate"]):
+            status = "solved inaccurate"
+    info["iterations"] = it
+    info["backend"] = run.backend
+    return status, w, it, info
