@@ -1,64 +1,61 @@
-"""Benchmark: the limits QP on every candidate solver, side by side in one run.
+"""Benchmark: the limits QP on pmol's stage-wise interior point against Clarabel, one run.
 
-Run ``python benchmarks/bench_limits.py`` (``--quick`` for N = 1,000 only). For N =
+Run ``python benchmarks/bench_limits.py`` (``--quick``: N = 1,000 only). It needs no git
+history: every solver runs in this process, in this run, on the same problem.
+
+The problem (the one :func:`pmol.limits.constrain_shift` solves): for N =
 1,000, 10,000 and 60,000 samples at 100 Hz, on a decoupled loop (the seed's target
-vehicle, solved axis by axis) and a coupled one (``tests/conftest.py`` ``COUPLED``: one
-3-axis QP), the learned shift is the exact inverse of a random min-jerk route, which
-asks for ~100 m/s^2, so ``max_shift`` 0.15 m, ``max_speed`` 1.3 m/s and ``max_accel``
-10 m/s^2 all bind. Each solver runs :func:`pmol.limits.constrain_shift`
-end to end (set-up, checks and repair included):
+vehicle on three axes) and a coupled one (``tests/conftest.py`` ``COUPLED``), the learned
+shift ``s_hat`` is the exact inverse of a random min-jerk route, which asks for about
+100 m/s^2, so ``max_shift`` 0.15 m, ``max_speed`` 1.3 m/s and ``max_accel`` 10 m/s^2 all
+bind. The QP is ``min sum_{k>=1} |P d|^2 + w |d|^2`` over ``d = s - s_hat`` with the
+three limits on the commanded setpoint ``c = r + s`` (at rest at ``r_0`` before the
+flight), ``w = 1e-6``.
 
-* the **baseline**: pmol's former hand-written banded interior point (with and without
-  its exact active-set polish), loaded from git at ``BASELINE_REV`` (the commit before it
-  was deleted) and run in this process;
-* **PIQP**, **Clarabel** (own APIs, through ``pmol.limits``), **OSQP** (own API)
-  and **ProxQP** (proxsuite, own API, an adapter local to this file), the first-order
-  two in a child process with a wall-clock time-out (``--timeout``), reported as
-  such, and not run at larger N once they timed out.
+Solvers (all given the same stage-wise data):
 
-Recorded per run: wall time (median of ``--repeats``; one run at N = 60,000), solver
-iterations, the objective relative to the baseline's, and the largest limit violation of
-the solver's own result before the repair (relative to the limit). Also: the step route
-of ``tests/test_constraints.py`` (nominal tracking cost with the QP and with clipping),
-the time to the error on infeasible limits (old: after the solver failed; new: decided
-up front), and the per-sample time of the live governor. Results:
-``benchmarks/results/limits/limits.{md,json,csv,png}``.
+* **clarabel** (the baseline): Clarabel on a sparse state-space form of the QP written in
+  this file (variables ``(d, x)``, the dynamics as equality rows, the limits as rows), at
+  pmol's tolerances (1e-10);
+* **ocp**: :func:`pmol.limits.solve_stage_qp`, compiled Riccati backend (numba);
+  its one-off compilation (or cache load) is timed apart, on a 50-sample problem;
+* **ocp-schur**: the same interior point on its numpy + LAPACK backend (no numba), at
+  N <= 10,000 unless ``--schur-all``;
+* **piqp**: today's default path (PIQP on pmol's general sparse form,
+  ``pmol.limits.make_solver``), for reference.
+
+Recorded per run: wall time and CPU time of this process (median of ``--repeats`` below
+N = 60,000, one run at 60,000), both as a ratio to Clarabel's in the same run, the
+iterations, the objective relative to Clarabel's, the largest difference of the shift
+relative to Clarabel's, and the largest limit excess of the returned shift (relative to
+the limit; <= 0: none). The machine is shared (2 cores, other jobs): the load average is
+recorded, and the CPU-time ratio is the fairer one. Results:
+``benchmarks/results/limits/limits.{md,json}``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import os
 import statistics
-import subprocess
 import sys
 import time
-import types
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from scipy import sparse  # noqa: E402
 
-from pmol.errors import InputError, LearningError  # noqa: E402
-from pmol.limits import SOLVERS as QP_SOLVERS  # noqa: E402
-from pmol.limits import (  # noqa: E402
-    QPResult,
-    SetpointGovernor,  # noqa: E402
-    constrain_shift,
-    setpoint_quantities,
-    shift_objective,
-    tracking_cost,
-)
+from pmol.limits import BandedQP, StageQP, make_solver, solve_stage_qp  # noqa: E402
 from pmol.models import VehicleModel  # noqa: E402
 from pmol.references import Route  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "limits"
-BASELINE_REV = "1e5d073"  # src/pmol/limits/constraints.py with the hand-written interior point
 DT = 0.01
+W_SHIFT = 1e-6
 LIMITS = {"max_shift": 0.15, "max_speed": 1.3, "max_accel": 10.0}
 VEHICLES = {
     "decoupled": {ax: {"num": [36.0], "den": [1.0, 7.2, 36.0]} for ax in "xyz"},
@@ -72,92 +69,11 @@ VEHICLES = {
         },
     },
 }
-SOLVERS = ["baseline", "baseline-no-polish", "piqp", "clarabel", "osqp", "proxqp"]
-CAPPED = {"osqp", "proxqp"}
+SOLVERS = ["clarabel", "ocp", "ocp-schur", "piqp"]
+TARGET = {"time_s": 2.0, "ratio": 0.10, "N": 60000}
 
 
-# -- the baseline, from git ---------------------------------------------------------------------
-
-
-def load_baseline(rev: str = BASELINE_REV) -> types.ModuleType | None:
-    """The former ``pmol.limits`` (hand-written interior point) as a module."""
-    try:
-        src = subprocess.run(
-            ["git", "-C", str(ROOT), "show", f"{rev}:src/pmol/limits/constraints.py"],
-            capture_output=True, text=True, check=True,
-        ).stdout  # fmt: skip
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    mod = types.ModuleType("pmol_limits_baseline")
-    mod.__file__ = f"<git {rev}>"
-    sys.modules[mod.__name__] = mod
-    exec(compile(src, mod.__file__, "exec"), mod.__dict__)
-    # record the violation of each window's first (main) interior-point result
-    orig = mod._InteriorPoint.solve
-    mod.EXCESS = []
-
-    def solve(self, e, lo, hi, warm=None):
-        res = orig(self, e, lo, hi, warm)
-        if not getattr(self, "_seen", False) and res.z is not None and hi.size:
-            g = self.st.G @ res.z
-            mod.EXCESS.append(float(max(np.max(g - hi - 1e-9), np.max(lo - 1e-9 - g))))
-        self._seen = True
-        return res
-
-    mod._InteriorPoint.solve = solve
-    return mod
-
-
-def no_polish(mod: types.ModuleType):
-    """Context: the baseline with its exact active-set polish switched off."""
-
-    class _Ctx:
-        def __enter__(self):
-            self.saved = mod._InteriorPoint._polish
-            mod._InteriorPoint._polish = lambda self, *a: None
-
-        def __exit__(self, *exc):
-            mod._InteriorPoint._polish = self.saved
-
-    return _Ctx()
-
-
-# -- ProxQP: a benchmark-only adapter on the same structure -------------------------------------
-
-
-class ProxQP:
-    """proxsuite's sparse ProxQP on :class:`pmol.limits.BandedQP` (benchmark only)."""
-
-    name = "proxqp"
-    package, extra = "proxsuite", "none (benchmark only)"
-
-    def __init__(self, qp, options):
-        import proxsuite
-
-        self.px, self.qp = proxsuite, qp
-
-    def solve(self, data, warm=None):
-        px, qp = self.px, self.qp
-        F = qp.F.tocsc()
-        solver = px.proxqp.sparse.QP(qp.n_variables, qp.E.shape[0], F.shape[0])
-        solver.settings.eps_abs = 1e-9
-        solver.settings.eps_rel = 0.0
-        solver.settings.verbose = False
-        solver.settings.max_iter = 100000
-        t0 = time.perf_counter()
-        solver.init(qp.H.tocsc(), data.f, qp.E.tocsc(), data.e, F, data.lo, data.hi)
-        solver.solve()
-        el = time.perf_counter() - t0
-        st = str(solver.results.info.status).split(".")[-1]
-        status = "solved" if st == "PROXQP_SOLVED" else st
-        z = np.array(solver.results.x)
-        return QPResult(status, z, int(solver.results.info.iter), el)
-
-
-QP_SOLVERS.setdefault("proxqp", ProxQP)  # this process only: for the comparison
-
-
-# -- problems -------------------------------------------------------------------------------------
+# -- the problem ----------------------------------------------------------------------------
 
 
 def route(n: int, seed: int) -> np.ndarray:
@@ -173,343 +89,256 @@ def exact_shift(P, ref) -> np.ndarray:
     return P.advanced().inverse().run(np.vstack([rd[1:], rd[-1:]])) - rd
 
 
+def stage_problem(P, ref, s_hat) -> StageQP:
+    """The limits QP in the stage-wise form: ``u = d = s - s_hat``, ``u_{-1} = u_{-2} = 0``."""
+    n = ref.shape[0]
+    c = ref + s_hat
+    ext = np.vstack([ref[:1], ref[:1], c])  # at rest at r_0 before the flight
+    d1 = np.diff(ext, axis=0)
+    v, a = LIMITS["max_speed"] * DT, LIMITS["max_accel"] * DT**2
+    mask = np.ones(n)
+    mask[0] = 0.0  # y_0 = C x_0: no shift moves it (D = 0)
+    return StageQP(
+        A=P.A, B=P.B, C=P.C, D=P.D, N=n, R=np.full(P.n_inputs, W_SHIFT), mask=mask,
+        u_lo=-LIMITS["max_shift"] - s_hat, u_hi=LIMITS["max_shift"] - s_hat,
+        du_lo=-v - d1[1:], du_hi=v - d1[1:],
+        ddu_lo=-a - np.diff(d1, axis=0), ddu_hi=a - np.diff(d1, axis=0),
+    )  # fmt: skip
+
+
 def problem(vehicle: str, n: int, seed: int = 7):
     P = VehicleModel.from_table(vehicle, VEHICLES[vehicle], DT).discrete
     ref = route(n, seed)
-    return P, ref, exact_shift(P, ref)
+    s_hat = exact_shift(P, ref)
+    return P, ref, s_hat, stage_problem(P, ref, s_hat)
 
 
-def check(ref, shift, limits=LIMITS) -> float:
-    q = setpoint_quantities(ref, shift, DT)
-    return max(float(np.max(np.abs(q[k])) / v - 1.0) for k, v in limits.items())
-
-
-def run_one(solver: str, P, ref, s_hat, base_mod, options=None) -> dict:
-    """One end-to-end call; returns its figures."""
-    t0 = time.perf_counter()
-    if solver.startswith("baseline"):
-        base_mod.EXCESS.clear()
-        if solver == "baseline-no-polish":
-            with no_polish(base_mod):
-                res = base_mod.constrain_shift(P, ref, s_hat, DT, **LIMITS)
-        else:
-            res = base_mod.constrain_shift(P, ref, s_hat, DT, **LIMITS)
-        excess = max(base_mod.EXCESS, default=float("nan"))
-    else:
-        res = constrain_shift(P, ref, s_hat, DT, solver=solver, solver_options=options, **LIMITS)
-        excess = res.solver.excess_before_repair
-    elapsed = time.perf_counter() - t0
-    return {
-        "time_s": elapsed,
-        "solve_time_s": res.solver.solve_time,
-        "iterations": res.solver.iterations,
-        "status": res.solver.status,
-        "objective": shift_objective(P, res.shift, s_hat, 1e-6),
-        "excess_before_repair": excess,
-        "excess_after": check(ref, res.shift),
-        "repaired": res.solver.repaired,
-        "shift": res.shift,
+def excess(ref, shift) -> float:
+    """Largest limit excess of ``ref + shift``, relative to the limit (<= 0: none)."""
+    c = ref + shift
+    ext = np.vstack([ref[:1], ref[:1], c])
+    d1 = np.diff(ext, axis=0)
+    vals = {
+        "max_shift": np.abs(shift),
+        "max_speed": np.abs(d1[1:]) / DT,
+        "max_accel": np.abs(np.diff(d1, axis=0)) / DT**2,
     }
+    return max(float(np.max(vals[k]) / v - 1.0) for k, v in LIMITS.items())
 
 
-def _child(conn, solver, vehicle, n, options):
-    P, ref, s_hat = problem(vehicle, n)
-    try:
-        out = run_one(solver, P, ref, s_hat, None, options)
-        out.pop("shift")
-        conn.send(("ok", out))
-    except Exception as exc:  # reported, not raised: the parent keeps going
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+def objective(qp: StageQP, u: np.ndarray) -> float:
+    """The QP's objective at ``u``, from a simulation written here."""
+    y = _simulate(qp, u)
+    return float(np.sum(qp.mask[:, None] * y**2) + np.sum(qp.R * u**2))
 
 
-def run_capped(solver: str, vehicle: str, n: int, timeout: float) -> dict:
-    ctx = mp.get_context("fork")
-    a, b = ctx.Pipe(duplex=False)
-    options = {"time_limit": timeout} if solver == "osqp" else None
-    p = ctx.Process(target=_child, args=(b, solver, vehicle, n, options))
-    t0 = time.perf_counter()
-    p.start()
-    ready = a.poll(timeout * 3 + 30)  # OSQP stops itself per QP; ProxQP cannot
-    if not ready:
-        p.kill()
-        p.join()
-        return {"status": f"time-out (> {time.perf_counter() - t0:.0f} s, killed)"}
-    kind, out = a.recv()
-    p.join()
-    if kind != "ok":
-        return {"status": out}
-    if "time limit" in str(out["status"]) or "time_limit" in str(out["status"]):
-        out["status"] = f"time-out ({timeout:g} s per QP): {out['status']}"
+def _simulate(qp: StageQP, u: np.ndarray) -> np.ndarray:
+    x = np.zeros(qp.A.shape[0])
+    y = np.empty((qp.N, qp.C.shape[0]))
+    A, B, C, D = qp.A, qp.B, qp.C, qp.D
+    for k in range(qp.N):
+        y[k] = C @ x + D @ u[k]
+        x = A @ x + B @ u[k]
+    return y
+
+
+# -- the baseline: Clarabel on a sparse state-space form written here ------------------------
+
+
+def clarabel_solve(qp: StageQP) -> dict:
+    """Variables ``(u_0..u_{N-1}, x_0..x_N)``; dynamics as a zero cone, limits as rows."""
+    import clarabel
+
+    n, nu, _ = qp.dims
+    N = qp.N
+    nU, nX = N * nu, (N + 1) * n
+    I_N = sparse.identity(N, format="csr")
+    U = sparse.hstack([sparse.identity(nU), sparse.csr_matrix((nU, nX))], format="csr")
+    Xk = sparse.hstack([sparse.csr_matrix((N * n, nU)), sparse.identity(N * n),
+                        sparse.csr_matrix((N * n, n))], format="csr")  # fmt: skip
+    Y = (
+        sparse.kron(I_N, sparse.csr_matrix(qp.C)) @ Xk
+        + sparse.kron(I_N, sparse.csr_matrix(qp.D)) @ U
+    )
+    M = sparse.kron(sparse.diags(qp.mask), sparse.identity(qp.C.shape[0]))
+    P = 2.0 * (Y.T @ M @ Y + U.T @ sparse.kron(I_N, sparse.diags(qp.R)) @ U)
+    q = np.zeros(nU + nX)
+    X0 = sparse.hstack([sparse.csr_matrix((n, nU)), sparse.identity(n),
+                        sparse.csr_matrix((n, N * n))], format="csr")  # fmt: skip
+    Xn = sparse.hstack([sparse.csr_matrix((N * n, nU + n)), sparse.identity(N * n)], format="csr")
+    dyn = Xn - sparse.kron(I_N, sparse.csr_matrix(qp.A)) @ Xk
+    dyn = dyn - sparse.kron(I_N, sparse.csr_matrix(qp.B)) @ U
+    Aeq = sparse.vstack([X0, dyn], format="csr")
+    beq = np.zeros(Aeq.shape[0])
+    D1 = sparse.kron(sparse.identity(N) - sparse.eye(N, k=-1), sparse.identity(nu))
+    rows = [U, D1 @ U, D1 @ D1 @ U]
+    lo = np.concatenate([qp.u_lo.ravel(), qp.du_lo.ravel(), qp.ddu_lo.ravel()])
+    hi = np.concatenate([qp.u_hi.ravel(), qp.du_hi.ravel(), qp.ddu_hi.ravel()])
+    G = sparse.vstack(rows, format="csr")
+    A = sparse.vstack([Aeq, G, -G], format="csc")
+    b = np.concatenate([beq, hi, -lo])
+    cones = [clarabel.ZeroConeT(Aeq.shape[0]), clarabel.NonnegativeConeT(2 * G.shape[0])]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
+    Pu = sparse.triu(P, format="csc")
+    sol = clarabel.DefaultSolver(Pu, q, A, b, cones, settings).solve()
+    z = np.asarray(sol.x)
+    return {"status": str(sol.status).split(".")[-1], "iterations": int(sol.iterations),
+            "u": z[:nU].reshape(N, nu)}  # fmt: skip
+
+
+# -- the solvers ------------------------------------------------------------------------------
+
+
+def run(solver: str, P, ref, s_hat, qp: StageQP) -> dict:
+    """One solve; wall and CPU time of the solve alone (the set-up of the data excluded)."""
+    if solver == "piqp":
+        bq = BandedQP(P, qp.N, dt=DT, limits=LIMITS, input_weight=W_SHIFT)
+        data = bq.vectors(x0=np.zeros(P.n_states), centre=s_hat, c_known=ref + s_hat,
+                          cp=np.vstack([ref[:1], ref[:1]]))  # fmt: skip
+        t0, c0 = time.perf_counter(), time.process_time()
+        r = make_solver("piqp", bq).solve(data)
+        t, c = time.perf_counter() - t0, time.process_time() - c0
+        u = bq.decision(r.z) if r.z is not None else None
+        return {"time_s": t, "cpu_s": c, "status": r.status, "iterations": r.iterations, "u": u}
+    t0, c0 = time.perf_counter(), time.process_time()
+    if solver == "clarabel":
+        out = clarabel_solve(qp)
+    else:
+        backend = "riccati" if solver == "ocp" else "schur"
+        r = solve_stage_qp(qp, {"backend": backend})
+        out = {"status": r.status, "iterations": r.iterations, "u": r.u}
+    out["time_s"], out["cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
     return out
 
 
-# -- the parts -------------------------------------------------------------------------------------
+def warm_up() -> float:
+    """Compile (or load from the cache) the Riccati kernels: the one-off cost, in s."""
+    if not _have_numba():
+        return float("nan")
+    t0 = time.perf_counter()
+    _, _, _, qp = problem("coupled", 50)
+    solve_stage_qp(qp)
+    _, _, _, qp = problem("decoupled", 50)
+    solve_stage_qp(qp)
+    return time.perf_counter() - t0
 
 
-def bench_solvers(sizes, repeats, large_repeats, timeout, base_mod, solvers) -> list[dict]:
-    """Every solver on every problem; in-process ones round-robin over the repeats."""
+def bench(sizes, repeats, solvers, schur_all) -> list[dict]:
     rows = []
-    stamp = time.strftime("%Y-%m-%d %H:%M")
     for vehicle in VEHICLES:
-        timed_out: set[str] = set()
         for n in sizes:
-            P, ref, s_hat = problem(vehicle, n)
-            local = [s for s in solvers if s not in CAPPED
-                     and not (s.startswith("baseline") and base_mod is None)]  # fmt: skip
-            reps = repeats if n < 60000 else large_repeats
-            outs: dict[str, list] = {s: [] for s in local}
-            for _ in range(reps):
-                for solver in local:
-                    outs[solver].append(run_one(solver, P, ref, s_hat, base_mod))
-            base_obj = base_shift = None
-            for solver in [s for s in SOLVERS if s in solvers]:
-                row = {"vehicle": vehicle, "N": n, "solver": solver, "run": stamp}
-                if solver in outs:
-                    out = outs[solver][0]
-                    out["time_s"] = statistics.median(o["time_s"] for o in outs[solver])
-                    out["times_s"] = [o["time_s"] for o in outs[solver]]
-                    out["repeats"] = reps
-                    shift = out.pop("shift")
-                    for o in outs[solver][1:]:
-                        o.pop("shift", None)
-                    if solver == "baseline":
-                        base_obj, base_shift = out["objective"], shift
-                    elif base_shift is not None:
-                        out["max_shift_diff_m"] = float(np.max(np.abs(shift - base_shift)))
-                    row.update(out)
-                elif solver in CAPPED:
-                    if solver in timed_out:
-                        row["status"] = "not run (timed out at a smaller N)"
-                    else:
-                        out = run_capped(solver, vehicle, n, timeout)
-                        if "time-out" in str(out.get("status")) or "time_s" not in out:
-                            timed_out.add(solver)
-                        row.update(out)
-                else:
+            P, ref, s_hat, qp = problem(vehicle, n)
+            reps = 1 if n >= 60000 else repeats
+            runs: dict[str, list] = {s: [] for s in solvers}
+            for _ in range(reps):  # round-robin: the machine's load falls on all alike
+                for s in solvers:
+                    if s == "ocp" and not _have_numba():
+                        continue
+                    if s == "ocp-schur" and n > 10000 and not schur_all:
+                        continue
+                    runs[s].append(run(s, P, ref, s_hat, qp))
+            base = runs["clarabel"]
+            t_base = statistics.median(r["time_s"] for r in base)
+            c_base = statistics.median(r["cpu_s"] for r in base)
+            u_base = base[0]["u"]
+            o_base = objective(qp, u_base)
+            for s in solvers:
+                if not runs[s]:
                     continue
-                if base_obj is not None and "objective" in row:
-                    row["objective_rel"] = row["objective"] / base_obj - 1.0
+                r0 = runs[s][0]
+                t = statistics.median(r["time_s"] for r in runs[s])
+                c = statistics.median(r["cpu_s"] for r in runs[s])
+                u = r0["u"]
+                row = {
+                    "vehicle": vehicle, "N": n, "solver": s, "runs": len(runs[s]),
+                    "time_s": t, "cpu_s": c, "time_ratio": t / t_base, "cpu_ratio": c / c_base,
+                    "iterations": r0["iterations"], "status": r0["status"],
+                    "load": os.getloadavg()[0],
+                }  # fmt: skip
+                if u is not None:
+                    o = objective(qp, u)
+                    row["objective"] = o
+                    row["objective_rel"] = (o - o_base) / abs(o_base)
+                    row["shift_diff_rel"] = float(
+                        np.max(np.abs(u - u_base)) / np.max(np.abs(u_base))
+                    )
+                    row["excess"] = excess(ref, s_hat + u)
                 rows.append(row)
                 print(_line(row), flush=True)
     return rows
 
 
-def _line(row) -> str:
-    t = row.get("time_s")
-    rel = row.get("objective_rel")
-    ex = row.get("excess_before_repair")
+def _fmt(v, spec):
+    return "" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
+
+
+def _line(r) -> str:
     return (
-        f"{row['vehicle']:>9} {row['N']:>6} {row['solver']:>18} "
-        f"{'' if t is None else f'{t:9.2f} s'} it {row.get('iterations', '-')!s:>6} "
-        f"obj {'' if rel is None else f'{rel:+.1e}'} excess {'' if ex is None else f'{ex:.1e}'} "
-        f"{row.get('status', '')}"
+        f"| {r['vehicle']} | {r['N']:,} | {r['solver']} | {_fmt(r['time_s'], '.3g')} | "
+        f"{_fmt(r['cpu_s'], '.3g')} | {_fmt(r['time_ratio'], '.3f')} | "
+        f"{_fmt(r['cpu_ratio'], '.3f')} | {r['iterations']} | "
+        f"{_fmt(r.get('objective_rel'), '+.1e')} | {_fmt(r.get('shift_diff_rel'), '.1e')} | "
+        f"{_fmt(r.get('excess'), '.1e')} | {r['status']} | {r['load']:.1f} |"
     )
 
 
-def step_route(n, at):
-    ref = np.zeros((n, 3))
-    ref[at:, 0] = 1.0
-    ref[2 * at :, 1] = -0.5
-    ref[:, 2] = 0.1 * np.sin(2 * np.pi * 0.5 * np.arange(n) * DT)
-    return ref + np.array([4.0, 0.0, 1.0])
-
-
-def bench_step_route(base_mod) -> dict:
-    """The step route of tests/test_constraints.py: nominal tracking cost, QP vs clipping."""
-    table = VEHICLES["decoupled"]
-    P = VehicleModel.from_table("B", table, DT).discrete
-    ref = step_route(500, 120)
-    s_hat = exact_shift(P, ref)
-    lim = {"max_shift": 0.7, "max_speed": 2.5, "max_accel": 10.0}
-    out = {}
-    new = constrain_shift(P, ref, s_hat, DT, **lim)
-    out["cost_qp_m2"] = tracking_cost(P, ref, new.shift)
-    if base_mod is not None:
-        old = base_mod.constrain_shift(P, ref, s_hat, DT, **lim)
-        out["cost_qp_baseline_m2"] = tracking_cost(P, ref, old.shift)
-    c_hat = ref + np.clip(s_hat, -lim["max_shift"], lim["max_shift"])
-    c = np.empty_like(c_hat)
-    p2 = p1 = ref[0].copy()
-    v, a, m = lim["max_speed"] * DT, lim["max_accel"] * DT**2, lim["max_shift"]
-    for t in range(500):  # the causal limiter of the test
-        lo = np.maximum(p1 - v, 2 * p1 - p2 - a)
-        hi = np.minimum(p1 + v, 2 * p1 - p2 + a)
-        blo, bhi = np.maximum(lo, ref[t] - m), np.minimum(hi, ref[t] + m)
-        ok = blo <= bhi
-        lo, hi = np.where(ok, blo, lo), np.where(ok, bhi, hi)
-        c[t] = np.clip(c_hat[t], lo, np.maximum(lo, hi))
-        p2, p1 = p1, c[t]
-    out["cost_clip_limiter_m2"] = tracking_cost(P, ref, c - ref)
-    return out
-
-
-def bench_infeasible(sizes, base_mod) -> list[dict]:
-    """Time to the error on infeasible limits (and to the answer on tiny feasible ones)."""
-    rows = []
-    P = VehicleModel.from_table("B", VEHICLES["decoupled"], DT).discrete
-    for n in sizes:
-        t = np.arange(n) * DT
-        fast = np.zeros((n, 3))
-        fast[:, 1] = 2.0 * t  # 2 m/s against max_speed 1.5
-        s_fast = np.zeros((n, 3))
-        s_fast[n // 3, 0] = 1.0
-        ref = route(n, 7)
-        cases = {
-            "speed (route 2 m/s, max_speed 1.5, max_shift 0.1)": (
-                fast, s_fast, {"max_shift": 0.1, "max_speed": 1.5}),
-            "tiny max_accel 1e-3 on a min-jerk route": (
-                ref, exact_shift(P, ref), {"max_shift": 0.15, "max_speed": 1.3, "max_accel": 1e-3}),
-            "tiny feasible max_shift 1e-6": (
-                ref, exact_shift(P, ref), {"max_shift": 1e-6, "max_speed": 3.0, "max_accel": 50.0}),
-        }  # fmt: skip
-        for name, (r, s, lim) in cases.items():
-            for who in ("new", "baseline"):
-                if who == "baseline" and (base_mod is None or n > 10000):
-                    continue
-                fn = constrain_shift if who == "new" else base_mod.constrain_shift
-                t0 = time.perf_counter()
-                try:
-                    fn(P, r, s, DT, **lim)
-                    answer = "solved"
-                except (InputError, LearningError) as exc:
-                    answer = str(exc)
-                rows.append({"case": name, "N": n, "who": who,
-                             "time_s": time.perf_counter() - t0, "answer": answer})  # fmt: skip
-                print(f"{name:>52} {n:>6} {who:>8} {rows[-1]['time_s']:7.2f} s  {answer[:150]}")
-    return rows
-
-
-def bench_governor(n: int = 60000, repeats: int = 3) -> dict:
-    ref = route(n, 3)
-    q = setpoint_quantities(ref, np.zeros_like(ref), DT)
-    rng = np.random.default_rng(5)
-    desired = rng.normal(0.0, 0.2, (n, 3))
-    times = []
-    worst = -np.inf
-    for _ in range(repeats):
-        g = SetpointGovernor(DT, 0.3, 2.5, 8.0, ref[0], route=ref)
-        out = np.empty((n, 3))
-        t0 = time.perf_counter()
-        for i in range(n):
-            out[i] = g.step(ref[i], desired[i] if i % 1000 < 900 else None)
-        times.append((time.perf_counter() - t0) / n)
-        worst = max(worst, check(ref, out, {"max_shift": 0.3, "max_speed": 2.5, "max_accel": 8.0}))
-    return {
-        "samples": n,
-        "us_per_sample_median": 1e6 * statistics.median(times),
-        "route_speed_max": float(np.max(np.abs(q["max_speed"]))),
-        "route_accel_max": float(np.max(np.abs(q["max_accel"]))),
-        "worst_relative_excess": worst,
-    }
-
-
-# -- output ----------------------------------------------------------------------------------------
-
-
-def write(rows, step, infeasible, governor, sizes) -> None:
+def write(rows, compile_s, sizes) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
-    keys = ["vehicle", "N", "solver", "time_s", "iterations", "objective_rel",
-            "excess_before_repair", "excess_after", "max_shift_diff_m", "status"]  # fmt: skip
-    with open(OUT / "limits.csv", "w") as fh:
-        fh.write(",".join(keys) + "\n")
-        for r in rows:
-            fh.write(",".join("" if r.get(k) is None else str(r.get(k)) for k in keys) + "\n")
-    data = {"limits": LIMITS, "dt": DT, "baseline_rev": BASELINE_REV, "solvers": rows,
-            "step_route": step, "infeasible": infeasible, "governor": governor}  # fmt: skip
-    (OUT / "limits.json").write_text(json.dumps(data, indent=2, default=str) + "\n")
+    meta = {
+        "limits": LIMITS, "dt": DT, "weight_shift": W_SHIFT, "sizes": sizes,
+        "numba": _numba_version(), "compile_or_cache_load_s": compile_s,
+        "cpu_count": os.cpu_count(), "python": sys.version.split()[0], "target": TARGET,
+    }  # fmt: skip
+    (OUT / "limits.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
+    head = (
+        "| loop | N | solver | wall (s) | CPU (s) | wall / Clarabel | CPU / Clarabel | "
+        "iterations | objective - Clarabel (rel.) | shift diff. (rel.) | excess | status | load |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
     lines = [
-        "# Limits QP: solvers side by side",
-        "",
-        f"Limits {LIMITS}, dt = {DT} s, random min-jerk route, s_hat = exact inverse (all three "
-        "limits bind). End-to-end `constrain_shift` wall time, median of the runs (the in-process "
-        "solvers take turns, round-robin, so that the machine's load falls on all alike; each "
-        "row's time is divided by the baseline's of the same session). OSQP and ProxQP run in a "
-        "child process with a time-out. Objective relative to the baseline (the former "
-        f"hand-written interior point with its polish, git {BASELINE_REV}); excess = largest "
-        "violation of a limit by the solver's own result before the repair, relative to the "
-        "limit (<= 0: none; -1e-9 is the tightening of the main QP). The machine (2 cores) was "
-        "shared with other jobs (load 5-9): absolute times are several times those of an idle "
-        "machine, the ratios are what to read.",
-        "",
-        "| loop | N | solver | time (s) | runs | time / baseline | iterations | objective - "
-        "baseline (rel.) | excess before repair | status |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "# Limits QP: pmol's stage-wise interior point against Clarabel\n",
+        f"Limits {LIMITS}, dt = {DT} s, shift weight {W_SHIFT}, random min-jerk route, "
+        "s_hat = exact inverse (all three limits bind). Each solver gets the same stage-wise "
+        "problem; Clarabel (the baseline) solves a sparse state-space form written in the "
+        "benchmark; times are of the solve alone, medians of the runs (one run at N = 60,000), "
+        "the solvers taking turns. Ratios are to Clarabel in the same run. The machine has "
+        f"{os.cpu_count()} cores shared with other jobs (load average in the last column): "
+        "wall times include waiting for a core, the CPU-time ratio is the fairer one. "
+        "Excess: the largest limit violation of the returned shift relative to the limit "
+        "(<= 0: none).\n",
+        f"numba {meta['numba']}; the kernels' one-off compilation or cache load: "
+        f"{_fmt(compile_s, '.2f')} s (not in the times).\n",
+        head + "\n".join(_line(r) for r in rows) + "\n",
+        "## Against the target (issue 18: N = 60,000 in at most 2 s, at most 0.10 of Clarabel)\n",
     ]
-    base_t = {(r["vehicle"], r["N"], r.get("run")): r.get("time_s")
-              for r in rows if r["solver"] == "baseline"}  # fmt: skip
     for r in rows:
-        t, bt = r.get("time_s"), base_t.get((r["vehicle"], r["N"], r.get("run")))
-        ratio = "" if t is None or bt is None else f"{t / bt:.2f}"
-        rel = r.get("objective_rel")
-        ex = r.get("excess_before_repair")
-        lines.append(
-            f"| {r['vehicle']} | {r['N']:,} | {r['solver']} | "
-            f"{'' if t is None else f'{t:.3g}'} | {r.get('repeats', 1)} | {ratio} | "
-            f"{r.get('iterations', '')} | "
-            f"{'' if rel is None else f'{rel:+.1e}'} | {'' if ex is None else f'{ex:.1e}'} | "
-            f"{r.get('status', '')} |"
-        )
-    lines += ["", "## Decision", ""]
-    for vehicle, n in sorted({(k[0], k[1]) for k in base_t}):
-        ok = [r for r in rows if r["vehicle"] == vehicle and r["N"] == n
-              and r["solver"] in ("piqp", "clarabel", "osqp", "proxqp")
-              and r.get("status") == "solved" and r.get("objective_rel", 1.0) <= 1e-8]  # fmt: skip
-        if ok:
-            best = min(ok, key=lambda r: r["time_s"])
-            bt = base_t.get((vehicle, n, best.get("run")))
+        if r["solver"] == "ocp" and r["N"] == TARGET["N"]:
+            ok_t = r["time_s"] <= TARGET["time_s"]
+            ok_r = r["time_ratio"] <= TARGET["ratio"]
             lines.append(
-                f"- {vehicle}, N = {n:,}: fastest maintained solver within 1e-8 of the baseline's "
-                f"objective: {best['solver']} ({best['time_s']:.3g} s"
-                + (f", {best['time_s'] / bt:.2f} x the baseline)" if bt else ")")
+                f"- {r['vehicle']}: {r['time_s']:.2f} s wall ({'met' if ok_t else 'not met'}), "
+                f"{r['time_ratio']:.3f} of Clarabel's wall time and {r['cpu_ratio']:.3f} of its "
+                f"CPU time ({'met' if ok_r else 'not met'}); objective "
+                f"{r.get('objective_rel', float('nan')):+.1e} relative to Clarabel's."
             )
-    nop = [r for r in rows if r["solver"] == "baseline-no-polish" and "objective_rel" in r]
-    base_ex = {(r["vehicle"], r["N"]): r.get("excess_before_repair") for r in rows
-               if r["solver"] == "baseline"}  # fmt: skip
-    if nop:
-        worst = max(abs(r["objective_rel"]) for r in nop)
-        dex = max(abs(r["excess_before_repair"] - base_ex[(r["vehicle"], r["N"])]) for r in nop)
-        lines.append(
-            f"- The baseline's exact active-set polish changes its objective by at most "
-            f"{worst:.1e} (relative) and its excess before repair by at most {dex:.1e}: it does "
-            "not measurably matter, and PIQP reaches a lower objective without one."
-        )
-    lines += ["", "## Step route (tests/test_constraints.py, all three limits)", ""]
-    lines += [f"- {k}: {v:.4g}" for k, v in step.items()]
-    lines += ["", "## Infeasible and tiny limits: time to the answer", "",
-              "| case | N | who | time (s) | answer |", "|---|---|---|---|---|"]  # fmt: skip
-    for r in infeasible:
-        ans = r["answer"].replace("|", "/")
-        lines.append(f"| {r['case']} | {r['N']:,} | {r['who']} | {r['time_s']:.2f} | {ans} |")
-    lines += ["", "## Live governor", ""]
-    lines += [f"- {k}: {v:.4g}" if isinstance(v, float) else f"- {k}: {v}"
-              for k, v in governor.items()]  # fmt: skip
     (OUT / "limits.md").write_text("\n".join(lines) + "\n")
-    _figure(rows, sizes)
 
 
-def _figure(rows, sizes) -> None:
-    from matplotlib.figure import Figure
+def _have_numba() -> bool:
+    import importlib.util
 
-    fig = Figure(figsize=(9.0, 3.8), layout="constrained")
-    axes = fig.subplots(1, 2, sharey=True)
-    for ax, vehicle in zip(axes, VEHICLES, strict=True):
-        for i, solver in enumerate(SOLVERS):
-            mine = [r for r in rows if r["vehicle"] == vehicle and r["solver"] == solver
-                    and r.get("time_s")]  # fmt: skip
-            good = [(r["N"], r["time_s"]) for r in mine if r.get("status") == "solved"]
-            bad = [(r["N"], r["time_s"]) for r in mine if r.get("status") != "solved"]
-            color = f"C{i}"
-            if good:
-                ax.loglog(*zip(*good, strict=True), "o-", color=color, label=solver)
-            if bad:
-                ax.loglog(*zip(*bad, strict=True), "x", color=color, ms=9,
-                          label=f"{solver}: stopped (time-out or iteration limit)")  # fmt: skip
-        ax.set_title(f"{vehicle} loop")
-        ax.set_xlabel("samples N")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    axes[0].set_ylabel("constrain_shift wall time (s)")
-    fig.savefig(OUT / "limits.png", dpi=120)
+    return importlib.util.find_spec("numba") is not None
+
+
+def _numba_version() -> str | None:
+    try:
+        import numba
+
+        return numba.__version__
+    except ImportError:
+        return None
 
 
 def main() -> None:
@@ -517,45 +346,19 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 60000])
     ap.add_argument("--quick", action="store_true", help="N = 1,000 only")
     ap.add_argument("--repeats", type=int, default=3, help="repeats below N = 60,000")
-    ap.add_argument("--large-repeats", type=int, default=3, help="repeats at N = 60,000")
     ap.add_argument("--solvers", default=",".join(SOLVERS), help="comma-separated subset")
-    ap.add_argument("--timeout", type=float, default=60.0, help="s per QP for OSQP / ProxQP")
-    ap.add_argument(
-        "--parts", default="solvers,step,infeasible,governor",
-        help="comma-separated parts to run; the others are kept from limits.json",
-    )  # fmt: skip
+    ap.add_argument("--schur-all", action="store_true", help="ocp-schur at every N")
+    ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args()
-    parts = set(args.parts.split(",")) - {"none"}
-    solvers = args.solvers.split(",")
     sizes = [1000] if args.quick else args.sizes
-    old = {}
-    partial = parts != {"solvers", "step", "infeasible", "governor"} or set(solvers) != set(SOLVERS)
-    if partial and (OUT / "limits.json").exists():
-        old = json.loads((OUT / "limits.json").read_text())
-    base_mod = load_baseline()
-    if base_mod is None:
-        print(f"baseline (git {BASELINE_REV}) not available: run inside the git checkout")
-    rows = old.get("solvers", [])
-    if "solvers" in parts:
-        new = bench_solvers(
-            sizes, args.repeats, args.large_repeats, args.timeout, base_mod, solvers
-        )
-        done = {(r["vehicle"], r["N"], r["solver"]) for r in new}
-        rows = [r for r in rows if (r["vehicle"], r["N"], r["solver"]) not in done] + new
-        order = {(v, n, s): i for i, (v, n, s) in enumerate(
-            (v, n, s) for v in VEHICLES for n in sorted({r["N"] for r in rows}) for s in SOLVERS
-        )}  # fmt: skip
-        rows.sort(key=lambda r: order[(r["vehicle"], r["N"], r["solver"])])
-    step = bench_step_route(base_mod) if "step" in parts else old.get("step_route", {})
-    print(step)
-    infeasible = (
-        bench_infeasible([s for s in sizes if s in (10000, 60000)] or sizes, base_mod)
-        if "infeasible" in parts
-        else old.get("infeasible", [])
-    )
-    governor = bench_governor() if "governor" in parts else old.get("governor", {})
-    print(governor)
-    write(rows, step, infeasible, governor, sorted({r["N"] for r in rows}) or sizes)
+    solvers = args.solvers.split(",")
+    if "clarabel" not in solvers:
+        solvers = ["clarabel", *solvers]
+    compile_s = warm_up()
+    print(f"kernels: {compile_s:.2f} s to compile or load")
+    rows = bench(sizes, args.repeats, solvers, args.schur_all)
+    if not args.no_write:
+        write(rows, compile_s, sizes)
 
 
 if __name__ == "__main__":

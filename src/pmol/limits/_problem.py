@@ -235,7 +235,10 @@ class BandedQP:
             mask = np.asarray(output_mask, dtype=float)
         self.mask = mask
         if mask.ndim == 2:  # a weight per sample and output channel: W' diag(m_k) W
-            self.M = sparse.block_diag([W.T @ (m[:, None] * W) for m in mask], format="csr")
+            blocks = np.einsum("ci,kc,cj->kij", W, mask, W)  # one (ny, ny) block per sample
+            self.M = sparse.bsr_matrix(
+                (blocks, np.arange(L), np.arange(L + 1)), shape=(L * ny, L * ny)
+            ).tocsr()
         else:
             self.M = sparse.kron(sparse.diags(mask), sparse.csr_matrix(W.T @ W)).tocsr()
         YtM = (self.Y.T @ self.M).tocsr()
