@@ -80,7 +80,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmol.errors import InputError
-from pmol.limits._ocp_ipm import ipm
+from pmol.limits._ocp_ipm import ipm, resolve_backend
 from pmol.limits._ocp_stages import build_stages, components, sub_block
 
 __all__ = ["StageQP", "OCPResult", "OCP_OPTIONS", "solve_stage_qp", "BandedOCP"]
@@ -305,6 +305,8 @@ def solve_stage_qp(qp: StageQP, options: Mapping[str, Any] | None = None) -> OCP
     n, nu, ny = qp.dims
     N = qp.N
     comps = components(qp)
+    # the fused Riccati kernels read a weight per sample and channel as weighted rows
+    split = resolve_backend(opts["backend"]) == "riccati" and opts["refine"] in (None, 0)
     groups: dict[tuple, list] = {}
     for comp in comps:
         ins, sts, outs = comp
@@ -315,7 +317,7 @@ def solve_stage_qp(qp: StageQP, options: Mapping[str, Any] | None = None) -> OCP
     statuses, iters, infos = [], 0, []
     for members in groups.values():
         blocks = [sub_block(qp, *m) for m in members]
-        st = build_stages(blocks)
+        st = build_stages(blocks, split=split)
         status, w, it, info = ipm(st, opts)
         statuses.append(status)
         iters = max(iters, it)

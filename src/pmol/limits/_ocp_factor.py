@@ -160,7 +160,8 @@ class RiccatiFactor(Factor):
         if H is st.H and st.runs is None:
             st.runs = hessian_runs(H)
         runs = st.runs if H is st.H else hessian_runs(H)
-        self.floored = factor(runs, st.sparse[0], sigma, st.sparse[1], na, st.work)
+        hess = (*runs, *st.weights)
+        self.floored = factor(hess, st.sparse[0], sigma, st.sparse[1], na, st.work)
         self.shift = 0.0
         self.last = 0.0
 

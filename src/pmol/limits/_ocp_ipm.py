@@ -128,7 +128,8 @@ def _residuals(run: _Run, state: tuple) -> tuple:
     if run.fused:
         rl, rh, re, rd, _ = run.buffers
         norms = compiled()["residuals"](
-            (*st.runs, st.f), run.sp, st.sparse[1], st.na, state, (lo, hi, ml, mh, e_vec),
+            (*st.runs, st.f, *st.weights), run.sp, st.sparse[1], st.na, state,
+            (lo, hi, ml, mh, e_vec),
             (rl, rh, re, rd),
         )  # fmt: skip
         re[np.abs(re) <= 1e-15 * run.scale_p] = 0.0  # dynamics at rounding: no correction

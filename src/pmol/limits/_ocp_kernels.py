@@ -17,8 +17,8 @@ import numpy as np
 
 __all__ = ["KERNELS", "compiled"]
 
-KERNELS = ("factor", "solve", "gmul", "gtmul", "hmul", "emul", "etmul", "step", "residuals",
-           "direction")  # fmt: skip
+KERNELS = ("add_rows", "add_product", "factor", "solve", "gmul", "gtmul", "hmul", "emul",
+           "etmul", "step", "residuals", "direction")  # fmt: skip
 """The kernels :func:`compiled` returns, in this order."""
 
 _STATE: dict = {}
@@ -43,9 +43,40 @@ def compiled() -> dict | None:
     return _STATE["kernels"]
 
 
+def add_rows(M, cols, vals, ptr, weights):
+    """``M += sum_r weights_r g_r g_r'`` for the sparse rows ``g_r`` (``cols, vals, ptr``)."""
+    for r in range(weights.shape[0]):
+        s = weights[r]
+        if s == 0.0:
+            continue
+        for a in range(ptr[r], ptr[r + 1]):
+            ca, va = cols[a], vals[a] * s
+            for c in range(ptr[r], ptr[r + 1]):
+                M[ca, cols[c]] += va * vals[c]
+
+
+def add_product(out, w, cols, vals, ptr, weights):
+    """``out += sum_r weights_r g_r (g_r' w)`` for the sparse rows ``g_r``."""
+    for r in range(weights.shape[0]):
+        s = weights[r]
+        if s == 0.0:
+            continue
+        g = 0.0
+        for a in range(ptr[r], ptr[r + 1]):
+            g += vals[a] * w[cols[a]]
+        g *= s
+        for a in range(ptr[r], ptr[r + 1]):
+            out[cols[a]] += vals[a] * g
+
+
 def factor(hess, gsp, sigma, fsp, na, work):
-    """Riccati factor of the Newton system (backward pass); the count of floored pivots."""
-    Hu, hidx = hess
+    """Riccati factor of the Newton system (backward pass); the count of floored pivots.
+
+    ``hess = (Hu, hidx, wc, wv, wp, wm)``: the stage Hessians as their runs, plus the
+    weighted output rows ``sum_c wm_kc v_c v_c'`` (sparse ``v_c``; none when ``wm`` has no
+    columns), kept apart so that per-sample weights do not make every stage's block new.
+    """
+    Hu, hidx, Wc, Wv, Wp, Wm = hess
     Gc, Gv, Gp = gsp
     Fi, Fj, Fv = fsp
     P, Luu, Kxi = work
@@ -53,7 +84,6 @@ def factor(hess, gsp, sigma, fsp, na, work):
     nw = Hu.shape[2]
     nu = nw - na
     N = K - 1
-    nr = sigma.shape[2]
     PF = np.empty((na, nw))
     M = np.empty((nw, nw))
     bad = 0
@@ -66,14 +96,8 @@ def factor(hess, gsp, sigma, fsp, na, work):
             sk = sigma[bi, k]
             # M = H_k + sum_r sigma_r g_r g_r' (+ F' P_{k+1} F below)
             M[:, :] = Hk
-            for r in range(nr):
-                s = sk[r]
-                if s == 0.0:
-                    continue
-                for a in range(gp[r], gp[r + 1]):
-                    ca, va = gc[a], gv[a] * s
-                    for c in range(gp[r], gp[r + 1]):
-                        M[ca, gc[c]] += va * gv[c]
+            add_rows(M, gc, gv, gp, sk)
+            add_rows(M, Wc[bi], Wv[bi], Wp[bi], Wm[bi, k])
             Pk = P[bi, k]
             if k == N:
                 Pk[:, :] = M[:na, :na]
@@ -331,7 +355,7 @@ def step(v, dv, mask):
 
 def residuals(hess, gsp, fsp, na, prim, bnd, out):
     """The residuals (into ``out``), their norms, the gap, the objective and Farkas' beta."""
-    Hu, hidx, f = hess
+    Hu, hidx, f, Wc, Wv, Wp, Wm = hess
     gc, gv, gp = gsp
     fi, fj, fv = fsp
     w, y, sl, sh, zl, zh = prim
@@ -347,14 +371,16 @@ def residuals(hess, gsp, fsp, na, prim, bnd, out):
             wk, yk = w[bi, k], y[bi, k]
             rdk = rd[bi, k]
             Hk = Hu[bi, hidx[bi, k]]
-            # lin = H w + f, and the objective
+            # lin = H w + f (+ the weighted output rows), and the objective
             for i in range(nw):
                 s = f[bi, k, i]
                 for j in range(nw):
                     s += Hk[i, j] * wk[j]
-                pobj += 0.5 * wk[i] * (s - f[bi, k, i]) + f[bi, k, i] * wk[i]
-                m_lin = max(m_lin, abs(s))
                 rdk[i] = s
+            add_product(rdk, wk, Wc[bi], Wv[bi], Wp[bi], Wm[bi, k])
+            for i in range(nw):
+                pobj += 0.5 * wk[i] * (rdk[i] - f[bi, k, i]) + f[bi, k, i] * wk[i]
+                m_lin = max(m_lin, abs(rdk[i]))
             # dual = E' y + G' (zh - zl)
             dual[:] = 0.0
             for i in range(na):

@@ -107,12 +107,19 @@ class Stages:
     sparse: tuple | None = None  # nonzeros of G and F (the Riccati path)
     runs: tuple | None = None  # H as its distinct consecutive blocks and an index per stage
     work: tuple | None = None  # the Riccati factor's buffers
+    # weighted output rows kept out of H (Riccati path, a weight per sample and channel):
+    # (cols, vals, ptr) of the rows v_c = sqrt(2) (W [C D])_c and their weights (b, K, ny)
+    weights: tuple | None = None
 
     def finish(self) -> None:
         """The rows' outer products and the regularisation flag, once filled."""
         nw = self.G.shape[2]
         self.GG = np.einsum("bri,brj->brij", self.G, self.G).reshape(self.G.shape[0], -1, nw * nw)
         self.has_reg = bool(np.any(self.reg))
+        if self.weights is None:  # none: empty rows
+            b, K = self.f.shape[:2]
+            none = np.zeros((b, 1), dtype=np.int64)
+            self.weights = (none, np.zeros((b, 1)), none, np.zeros((b, K, 0)))
 
 
 def telescoping(A: NDArray, B: NDArray, Ru: NDArray) -> tuple[float, NDArray]:
@@ -206,9 +213,12 @@ def _dynamics(st: Stages, bi: int, qp: StageQP, mem: int) -> None:
         st.xi0[bi, im2] = qp.u_prev[0]
 
 
-def _objective(st: Stages, bi: int, qp: StageQP, mem: int) -> float:
+def _objective(st: Stages, bi: int, qp: StageQP, mem: int, rows: NDArray | None) -> float:
     """Block ``bi``'s stage Hessians and linear terms, made definite (module doc of
-    :mod:`pmol.limits._ocp`); returns the telescoping term's ``rho``."""
+    :mod:`pmol.limits._ocp`); returns the telescoping term's ``rho``.
+
+    ``rows`` (``(b, ny, nw)``, a weight per sample and channel on the Riccati path): the
+    output term's rows go there, not into ``H`` (:attr:`Stages.weights`)."""
     n, nu, ny = qp.dims
     N, K, na = qp.N, qp.N + 1, st.na
     nw = na + nu
@@ -223,7 +233,10 @@ def _objective(st: Stages, bi: int, qp: StageQP, mem: int) -> float:
         H[:N] += qp.mask[:, None, None] * (2.0 * WCD.T @ WCD)
         f[:N] += -2.0 * qp.mask[:, None] * ((qp.q @ qp.W.T) @ WCD)
     else:  # a weight per sample and output channel
-        H[:N] += 2.0 * np.einsum("kc,ca,cb->kab", qp.mask, WCD, WCD)
+        if rows is None:
+            H[:N] += 2.0 * np.einsum("kc,ca,cb->kab", qp.mask, WCD, WCD)
+        else:
+            rows[bi] = np.sqrt(2.0) * WCD
         f[:N] += -2.0 * ((qp.q @ qp.W.T) * qp.mask) @ WCD
     f[:N, :n] += qp.gx
     f[:N, iu] += qp.gu
@@ -283,8 +296,12 @@ def _regularise(st: Stages, bi: int, qp: StageQP, mem: int, rho: float) -> None:
             reg[2:, n + nu + zero] = floor
 
 
-def build_stages(blocks: list[StageQP]) -> Stages:
-    """The augmented, definite stage form of a batch of blocks of equal dimensions."""
+def build_stages(blocks: list[StageQP], split: bool = False) -> Stages:
+    """The augmented, definite stage form of a batch of blocks of equal dimensions.
+
+    ``split``: a weight per sample and channel is kept out of ``H``, as weighted rows
+    (:attr:`Stages.weights`; only the fused Riccati kernels read them).
+    """
     qp0 = blocks[0]
     n, nu, _ = qp0.dims
     N, K = qp0.N, qp0.N + 1
@@ -300,11 +317,19 @@ def build_stages(blocks: list[StageQP]) -> Stages:
         lo=np.full((bsz, K, nr), -np.inf), hi=np.full((bsz, K, nr), np.inf),
         na=na, nu=nu, reg=np.zeros((bsz, K, nw)),
     )  # fmt: skip
+    wrows = None
+    if split and qp0.mask.ndim == 2:
+        wrows = np.zeros((bsz, qp0.dims[2], nw))
     for bi, qp in enumerate(blocks):
         _fill_rows(st, bi, qp, rows)
         _dynamics(st, bi, qp, mem)
-        rho = _objective(st, bi, qp, mem)
+        rho = _objective(st, bi, qp, mem, wrows)
         _regularise(st, bi, qp, mem, rho)
+    if wrows is not None:
+        wm = np.zeros((bsz, K, wrows.shape[1]))
+        for bi, qp in enumerate(blocks):
+            wm[bi, :N] = qp.mask
+        st.weights = (*sparse_rows(wrows), wm)
     st.finish()
     return st
 
