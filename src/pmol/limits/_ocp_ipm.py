@@ -242,7 +242,8 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
     state = _start(run)
     status, it = "maximum iterations reached", 0
     info: dict = {}
-    best: tuple = (np.inf, 0, state[0], info)
+    best: tuple = (np.inf, 0)  # the last 10 % improvement of the merit: the stall test
+    lowest: tuple = (np.inf, state[0], info)
     for it in range(1, int(opts["max_iter"]) + 1):
         resid, norms = _residuals(run, state)
         m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta = norms
@@ -258,8 +259,10 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
         if beta > 0 and m_dual <= float(opts["eps_infeasible"]) * beta:
             status = "primal infeasible"  # the multipliers are a Farkas certificate
             break
+        if merit < lowest[0]:  # returned if the run stops short of the tolerances
+            lowest = (merit, state[0], info)
         if merit < 0.9 * best[0]:
-            best = (merit, it, state[0], info)
+            best = (merit, it)
         elif it - best[1] >= (2 if merit <= float(opts["eps_inaccurate"]) else 10):
             status = "stalled"  # at the rounding floor of the Newton steps, or lost
             if beta > 0 and m_dual <= STALLED_FARKAS * beta:
@@ -276,8 +279,9 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
             break
         state = _step(run, nt, state, resid, mu, pobj)
     w = state[0]
-    if status in ("maximum iterations reached", "stalled", "numerical error") and best[0] < np.inf:
-        merit, _, w, info = best
+    short = status in ("maximum iterations reached", "stalled", "numerical error")
+    if short and lowest[0] < np.inf:
+        merit, w, info = lowest
         if merit <= float(opts["eps_inaccurate"]):
             status = "solved inaccurate"
     info["iterations"] = it
