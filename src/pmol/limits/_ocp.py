@@ -345,11 +345,11 @@ def solve_stage_qp(qp: StageQP, options: Mapping[str, Any] | None = None) -> OCP
                      {"blocks": len(comps), "batches": len(groups), "parts": infos})  # fmt: skip
 
 
-# -- the adapter to the banded form of pmol.limits.problem ------------------------------------
+# -- the adapter to the banded form of pmol.limits.BandedQP -----------------------------------
 
 
 class BandedOCP:
-    """This solver behind the banded form (``pmol.limits.problem.BandedQP``, duck-typed).
+    """This solver behind the banded form (:class:`pmol.limits.BandedQP`, duck-typed).
 
     The stacked variables ``z = (d_0, x_1, d_1, x_2, ...)``, the dynamics' right-hand side
     ``e`` and the normalised bound rows are mapped back to the stage-wise problem; the
