@@ -23,8 +23,8 @@ The QP
     :func:`shift_objective`, :data:`ACTIVE_RTOL`, :func:`check_limit_value`.
 The O(N) solver (``solver="ocp"``)
     :class:`StageQP` (the QP in its optimal-control form), :func:`solve_stage_qp` (a
-    stage-wise interior point, Riccati recursion; :data:`OCP_OPTIONS`) gives an
-    :class:`OCPResult`.
+    stage-wise interior point, Riccati recursion; :data:`OCP_OPTIONS`): status, ``u``,
+    ``x``, iterations, time and objective (a solver's record, like :class:`QPResult`).
 The vehicle's envelope (what the flight a shift produces may ask of it)
     :class:`FlightEnvelope` (speed, acceleration, tilt, lead, the shift's rates), the
     presets :data:`AIRFRAMES` (:func:`airframe_envelope`), :func:`envelope_from_parameters`
@@ -45,7 +45,7 @@ from pmol.limits._envelope import (
 )
 from pmol.limits._feasible import smallest_limits
 from pmol.limits._governor import SetpointGovernor
-from pmol.limits._ocp import OCP_OPTIONS, OCPResult, StageQP, solve_stage_qp
+from pmol.limits._ocp import OCP_OPTIONS, StageQP, solve_stage_qp
 from pmol.limits._outputs import (
     OutputBoundsInfeasibleError,
     OutputBox,
@@ -96,7 +96,6 @@ __all__ = [
     "shift_objective",
     "tracking_cost",
     "OCP_OPTIONS",
-    "OCPResult",
     "StageQP",
     "solve_stage_qp",
     "ConstrainedShift",
