@@ -4,17 +4,17 @@ A position setpoint is held between samples, so every continuous model in pmol
 is sampled with a zero-order hold: ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]``,
 ``Cd = C``, ``Dd = D``. :func:`zoh` returns the sampled system;
 :func:`zoh_matrices` the pair ``(Ad, Bd)`` for callers that build their own
-output maps (a companion form whose states are the basis responses). The matrix
-exponential is :func:`expm_small` (scaling and squaring of a Taylor series, pure numpy:
-:func:`scipy.linalg.expm` costs about 30 times more on a 3 x 3, and fits call it
-thousands of times) up to :data:`SMALL` states, :func:`scipy.linalg.expm` above.
+output maps (a companion form whose states are the basis responses), by scipy's
+``cont2discrete``. Fits that sample thousands of candidate models use
+:func:`expm_small` (scaling and squaring of a Taylor series, pure numpy:
+:func:`scipy.linalg.expm` costs about 30 times more on a 3 x 3).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import linalg
+from scipy import signal
 
 from pmol.lti._statespace import DiscreteSS
 from pmol.validate import sample_period
@@ -22,10 +22,6 @@ from pmol.validate import sample_period
 #: Taylor degree of :func:`expm_small` (after scaling to a norm of at most 1/2: the
 #: truncation is below 1e-15 relative).
 EXPM_DEGREE = 13
-#: Up to this many rows, :func:`zoh_matrices` uses :func:`expm_small`.
-SMALL = 16
-
-
 def expm_small(M: ArrayLike) -> NDArray:
     """The matrix exponential of a small square matrix (module doc)."""
     M = np.asarray(M, dtype=float)
@@ -47,11 +43,10 @@ def zoh_matrices(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[NDArray, NDArra
     A = np.atleast_2d(np.asarray(A, dtype=float))
     B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A * dt
-    M[:n, n:] = B * dt
-    E = expm_small(M) if n + m <= SMALL else linalg.expm(M)
-    return E[:n, :n], E[:n, n:]
+    Ad, Bd, _, _, _ = signal.cont2discrete(
+        (A, B, np.zeros((1, n)), np.zeros((1, m))), dt, method="zoh"
+    )
+    return Ad, Bd
 
 
 def zoh(
