@@ -22,6 +22,8 @@ from pmol.validate import sample_period
 #: Taylor degree of :func:`expm_small` (after scaling to a norm of at most 1/2: the
 #: truncation is below 1e-15 relative).
 EXPM_DEGREE = 13
+
+
 def expm_small(M: ArrayLike) -> NDArray:
     """The matrix exponential of a small square matrix (module doc)."""
     M = np.asarray(M, dtype=float)
