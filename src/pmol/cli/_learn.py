@@ -217,8 +217,9 @@ def _add_learning_options(p: argparse.ArgumentParser):
     p.add_argument(
         "--force",
         action="store_true",
-        help="Write a shift that fails the flyability guard (chatters, leaves the route's "
-        "excursion or makes the predicted error worse), with a warning",
+        help="Model-based laws: write the learned shift as it is when the physics guard "
+        "finds it unflyable (its predicted flight breaks the envelope, it chatters or it "
+        "makes the predicted error worse), with a warning, instead of the repaired one",
     )
     p.add_argument(
         "--format",
