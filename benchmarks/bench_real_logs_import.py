@@ -5,7 +5,7 @@ each log in ``shared/data/px4`` and ``shared/data/ardupilot`` it imports with th
 defaults of ``pmol import`` and tabulates: format, firmware, duration, rate of the
 setpoint and position streams, the setpoint source chosen, the segments kept (mode,
 axes, span), the samples dropped per reason, the gaps and warnings, and the import
-time (median of ``--repeat`` runs). Never reads ``shared/holdout``.
+time (median of ``--repeat`` runs). Reads ``shared/data`` only.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ of each 40 s flight, and **laps**: where the last flight flies the next route se
 times (one lap of a circle taken as the next route), learning from all laps against
 learning from the last lap alone, judged the same way on that lap of the next flight.
 
-Never reads ``holdout/`` (nor NanoBench's B7/B8 flights or Neural-Fly data).
+Reads only the shared data's Crazyflie folder.
 """
 
 from __future__ import annotations

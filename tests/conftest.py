@@ -53,7 +53,7 @@ def tables():
 def shared_data_dir() -> Path | None:
     """``shared/data`` (real flight logs flown by others): ``$PMOL_SHARED/data`` or beside the repo.
 
-    Never ``shared/holdout``: that is kept for evaluation.
+    Only that folder: the tests read no other flights.
     """
     repo = Path(__file__).resolve().parents[1]
     cands = []

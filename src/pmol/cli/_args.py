@@ -56,6 +56,29 @@ def positive(text: str) -> float:
     return value
 
 
+def seconds(text: str) -> float:
+    """A finite number of seconds (any sign)."""
+    return _float(text, "a finite number of seconds")
+
+
+def time_span(text: str, *, also: str = "") -> tuple[float | None, float | None]:
+    """``T0:T1`` (s; either side may be empty; finite, ``T0 < T1``); ``also`` names the
+    other values the option takes, for the message."""
+    a, sep, b = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        t0 = float(a) if a.strip() else None
+        t1 = float(b) if b.strip() else None
+    except ValueError:
+        raise _fail(f"T0:T1 (s; either may be empty){also}", text) from None
+    if any(v is not None and not math.isfinite(v) for v in (t0, t1)) or (
+        t0 is not None and t1 is not None and not t0 < t1
+    ):
+        raise _fail("T0:T1 with finite T0 < T1", text)
+    return (t0, t1)
+
+
 def nonnegative(text: str) -> float:
     """A finite number >= 0."""
     value = _float(text, "a number >= 0")

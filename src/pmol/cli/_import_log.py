@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
-from pmol.cli._args import add_input, add_output, input_file, positive, sample_period
+from pmol.cli._args import (
+    add_input,
+    add_output,
+    input_file,
+    positive,
+    sample_period,
+    time_span,
+)
 
 COMMAND = "import"
 #: ``pmol import-ulog`` (the old command) still works.
@@ -33,23 +39,7 @@ def log_path(text: str) -> str:
 
 def window(text: str) -> tuple[float | None, float | None] | str:
     """``T0:T1`` (s since the log's start; either may be empty) or ``auto``."""
-    if text == "auto":
-        return text
-    a, sep, b = text.partition(":")
-    try:
-        if not sep:
-            raise ValueError
-        t0 = float(a) if a.strip() else None
-        t1 = float(b) if b.strip() else None
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected T0:T1 (s; either may be empty) or auto, found {text!r}"
-        ) from None
-    if any(v is not None and not math.isfinite(v) for v in (t0, t1)) or (
-        t0 is not None and t1 is not None and not t0 < t1
-    ):
-        raise argparse.ArgumentTypeError(f"expected T0:T1 with finite T0 < T1, found {text!r}")
-    return (t0, t1)
+    return text if text == "auto" else time_span(text, also=" or auto")
 
 
 def _add_bag_and_window_arguments(parser: argparse.ArgumentParser) -> None:

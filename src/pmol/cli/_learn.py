@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -256,20 +257,33 @@ def _refuse(args: argparse.Namespace, given: tuple, expected: str) -> None:
             raise InputError(flag, expected, value)
 
 
-def _real_records(args: argparse.Namespace) -> list | None:
-    """The records when the data learner takes them (``--law data``, or ``auto`` with a
-    record imported from a log), else None (``auto`` becomes ``exact``)."""
-    from pmol.io import read_record
-
-    if args.law in ("auto", "data"):
-        full = [read_record(p) for p in args.records]
-        if args.law == "data" or any(_is_real(r) for r in full):
-            return full
+def _data_law(args: argparse.Namespace, records: list) -> bool:
+    """Whether the data learner takes the records (``--law data``, or ``auto`` with a record
+    imported from a log); else ``auto`` becomes ``exact`` and the data options are refused."""
+    if args.law == "data" or (args.law == "auto" and any(_is_real(r) for r in records)):
+        return True
+    if args.law == "auto":
         args.law = "exact"
     _refuse(args, (("--offset", args.offset), ("--window", args.window),
                    ("--applied", args.applied)),
             "--law data (real flights) for this option")  # fmt: skip
-    return None
+    return False
+
+
+def _models_and_target(args: argparse.Namespace, dt: float) -> tuple[dict, str, Any]:
+    """The vehicles of ``--models`` (at ``dt``), the target's name and model: ``--target``
+    names one of them or is a model file of its own (then left out of the others)."""
+    target_path = Path(args.target)
+    if target_path.suffix.lower() == ".toml" and target_path.exists():
+        own = load_vehicle_models([target_path], dt)
+        if len(own) != 1:
+            raise InputError("--target", "a model file with one vehicle", sorted(own))
+        models = load_vehicle_models([f for f in args.models if Path(f) != target_path], dt)
+        return models, *next(iter(own.items()))
+    models = load_vehicle_models(list(args.models), dt)
+    if args.target not in models:
+        raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
+    return models, args.target, models[args.target]
 
 
 def _is_real(rec) -> bool:
@@ -285,18 +299,7 @@ def _run_data(args: argparse.Namespace, records: list) -> int:
             "no such bound with --law data (the shift keeps the vehicle's flight envelope: "
             "--envelope)")  # fmt: skip
     route, dt_route = route_from(args.route)
-    dt = records[-1].dt
-    models = load_vehicle_models(list(args.models), dt)
-    target_path = Path(args.target)
-    if target_path.suffix.lower() == ".toml" and target_path.exists():
-        own = load_vehicle_models([target_path], dt)
-        if len(own) != 1:
-            raise InputError("--target", "a model file with one vehicle", sorted(own))
-        target_name, vehicle = next(iter(own.items()))
-    else:
-        target_name, vehicle = args.target, models.get(args.target)
-        if vehicle is None:
-            raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
+    models, target_name, vehicle = _models_and_target(args, records[-1].dt)
     notes = []
     others = sorted({r.vehicle for r in records if r.vehicle != target_name})
     if others:
@@ -327,9 +330,9 @@ def _run_data(args: argparse.Namespace, records: list) -> int:
 def run(args: argparse.Namespace) -> int:
     from pmol.io import read_record
 
-    real = _real_records(args)
-    if real is not None:
-        return _run_data(args, real)
+    full = [read_record(p) for p in args.records]
+    if _data_law(args, full):
+        return _run_data(args, full)
     route, dt, notes = _route_of(args.route)
     kind = args.robust_filter or ("lowpass" if args.lowpass_hz is not None else "auto")
     if kind in ("lowpass", "causal-lowpass") and args.lowpass_hz is None:
@@ -343,22 +346,10 @@ def run(args: argparse.Namespace) -> int:
             "a box: --geofence-max above --geofence-min on every axis",
             ",".join(f"{v:g}" for v in gmax),
         )
-    files = list(args.models)
-    target_path = Path(args.target)
-    if target_path.suffix.lower() == ".toml" and target_path.exists():
-        target_models = load_vehicle_models([target_path], dt)
-        if len(target_models) != 1:
-            raise InputError("--target", "a model file with one vehicle", sorted(target_models))
-        target = next(iter(target_models.values()))
-        models = load_vehicle_models([f for f in files if Path(f) != target_path], dt)
-    else:
-        models = load_vehicle_models(files, dt)
-        if args.target not in models:
-            raise InputError("--target", f"one of the vehicles {sorted(models)}", args.target)
-        target = models[args.target]
+    models, _, target = _models_and_target(args, dt)
     records = []
-    for k, path in enumerate(args.records):
-        part, note = tracked_part(read_record(path), where=f"record {k}")
+    for k, rec in enumerate(full):
+        part, note = tracked_part(rec, where=f"record {k}")
         records.append(part)
         if note:
             notes.append(note)

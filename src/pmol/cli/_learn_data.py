@@ -8,43 +8,17 @@ Both call :func:`pmol.learn.learn_from_data` and write the same outputs: ``SHIFT
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pmol.cli._args import add_input
+from pmol.cli._args import add_input, seconds, time_span
 from pmol.errors import InputError
 from pmol.io import Flight, read_shift, write_shift
 from pmol.learn import DataOptions, DataShift, learn_from_data, place_shift
 from pmol.limits import AIRFRAMES
 from pmol.validate import AXES
-
-
-def window(text: str) -> tuple[float | None, float | None]:
-    """``T0:T1`` (s; either side may be empty) for ``--window``."""
-    parts = text.split(":")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"expected T0:T1 (seconds), found {text!r}")
-    try:
-        t0, t1 = (float(p) if p.strip() else None for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected T0:T1 (seconds), found {text!r}") from None
-    if t0 is not None and t1 is not None and not t1 > t0:
-        raise argparse.ArgumentTypeError(f"expected T1 > T0, found {text!r}")
-    return t0, t1
-
-
-def seconds(text: str) -> float:
-    """A finite number of seconds for ``--offset``."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, found {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected finite seconds, found {text!r}")
-    return v
 
 
 def axes_arg(text: str) -> str:
@@ -67,7 +41,7 @@ def add_data_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--window",
-        type=window,
+        type=time_span,
         default=None,
         metavar="T0:T1",
         help="The part of the flights to learn from (s, flight time; default: the flying "
