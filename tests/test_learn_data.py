@@ -115,6 +115,20 @@ def test_fit_light_recovers_a_known_loop(rng):
     assert m.fit > 95.0
 
 
+def test_a_fit_on_a_bound_of_its_family_says_so(rng):
+    t = np.arange(4000) * DT
+    u = 0.5 * np.sin(0.9 * t) + 0.3 * np.sin(2.3 * t + 1.0)
+    u[:100] = 0.0
+    # a resonance lighter than the family's lightest damping (0.05)
+    y = _lag2(u, 0.05, 3.0, 0.01, 1.0) + rng.normal(0.0, 0.001, t.size)
+    m = fit_light("lag2", [(u, y)], DT, at_rest=[True])
+    assert m.at_bound == ("zeta",) and m.p["zeta"] == pytest.approx(0.05, abs=1e-3)
+    assert "at its bound: zeta" in m.describe()
+    # a loop the family describes: no flag (no dead time is no bound of note)
+    y = _lag2(u, 0.0, 2.4, 0.55, 1.0) + rng.normal(0.0, 0.001, t.size)
+    assert fit_light("lag2", [(u, y)], DT, at_rest=[True]).at_bound == ()
+
+
 def test_light_model_state_space_equals_its_recursion():
     m = LightModel("lag2", (("tau", 0.137), ("K", 1.02), ("w", 2.2), ("zeta", 0.6)), DT)
     u = np.sin(np.arange(1500) * DT * 1.3)
@@ -200,6 +214,34 @@ def test_learning_removes_what_repeats_and_keeps_the_envelope(rng):
     for ax in learned.axes:
         assert ax.learned, ax.reason
         assert ax.predicted_ratio < 0.95
+
+
+def test_a_10_hz_log_with_noise_learns_as_a_100_hz_one(rng):
+    """An autopilot's 10 Hz log (ArduPilot, many PX4 topics): the position noise
+    differentiated twice is no acceleration of the vehicle's, and must not scale the shift
+    back (it did, to a fifth, before the route's-grid check smoothed as the QP does)."""
+    dt = 0.1
+    step = int(round(dt / DT))
+    route, dist = _route(3600)
+    route, dist = route[::step], dist[::step]
+
+    def fly(shift):
+        sp = route + shift
+        pos = np.column_stack([_lag2(sp[:, i], 0.1, 2.5, 0.6, 1.0, dt=dt, y0=route[0, i])
+                               for i in range(3)])  # fmt: skip
+        pos = pos + dist + rng.normal(0.0, 0.01, pos.shape)
+        return Flight.from_arrays(route=route, setpoint=sp, pos=pos, dt=dt, vehicle="ap")
+
+    f1 = fly(np.zeros_like(route))
+    learned = learn_from_data(None, [f1], route=route, envelope="ardupilot")
+    assert learned.ok and learned.dt == dt
+    f2 = fly(learned.shift)
+    before = np.sqrt(np.mean(f1.error[30:, :2] ** 2, axis=0))
+    after = np.sqrt(np.mean(f2.error[30:, :2] ** 2, axis=0))
+    assert np.all(after < 0.5 * before), (before, after)
+    for ax in learned.axes[:2]:
+        assert ax.learned, ax.reason
+        assert not any(k.startswith("scaled to") for k in ax.binding), ax.binding
 
 
 def test_iterating_builds_on_the_flown_shift(rng):

@@ -174,6 +174,27 @@ def test_guard_shift_returns_the_repair_and_an_ok_assessment(model_b):
     assert d["repair"]["status"] == "repaired" and d["flight"]["ok"]
 
 
+def test_a_chattering_shift_inside_the_envelope_is_repaired_not_refused(model_b):
+    from pmol.transfer import assess_shift
+
+    r = _route()
+    clean = _ideal(model_b, r) * 0.8 / 1.5
+    rng = np.random.default_rng(1)
+    noise = 0.01 * rng.standard_normal(clean.shape) * (np.arange(len(r)) > 20)[:, None]
+    rough = clean + noise
+    env = AIRFRAMES["px4"].replace(shift_speed=50.0, shift_accel=1e5)  # rates do not bind
+    assert check_flight(model_b.discrete, r, rough, env).ok
+    given = assess_shift(r, rough, model_b)
+    assert given.chatter_rms_m > given.chatter_limit_m  # the guard alone would refuse it
+    shift, a = guard_shift(r, rough, model_b, env)
+    assert a.ok and a.repair.status == "repaired", a.problems
+    assert a.chatter_rms_m < 0.1 * a.chatter_limit_m
+    assert a.repair.rms_repaired <= a.repair.rms_given * (1 + 1e-3)  # no tracking lost
+    # an independent measure: the repaired shift is nearer the clean one than the noisy one
+    rms = float(np.sqrt(np.mean((shift - clean) ** 2)))
+    assert rms < 0.6 * float(np.sqrt(np.mean(noise**2)))
+
+
 def test_more_than_the_measured_error_explains_is_a_problem(model_b):
     from pmol.transfer import assess_shift
 

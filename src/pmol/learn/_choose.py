@@ -3,7 +3,8 @@
 :func:`validate_models`: the flight's span in blocks; the first (the take-off, where the
 vehicle is most excited) always trains; every candidate fitted on the other blocks
 predicts each held-out block's tracking error. :func:`choose_model`: the best held-out fit
-(or, where no candidate explains the held-out error, the best fit to the whole flight), and
+(or, where no candidate explains the held-out error, the best fit to the whole flight; a
+fit that ends on a bound of its family only where every one does), and
 as its judge the best other candidate: the model that produced a shift never judges it
 alone.
 """
@@ -104,8 +105,10 @@ def choose_model(src: Source, i: int, kinds: tuple[str, ...], given: LightModel 
     positions.
 
     The candidate with the best held-out error fit wins (where no candidate explains the
-    held-out parts, :data:`EXPLAINED`, the best fit to the whole flight); its judge is the
-    best other candidate: the model that produced a shift never judges it alone.
+    held-out parts, :data:`EXPLAINED`, the best fit to the whole flight), among those that do
+    not end on a bound of their family (:attr:`~pmol.learn.LightModel.at_bound`) if any;
+    its judge is the best other candidate: the model that produced a shift never judges it
+    alone.
     """
     scores, note = validate_models(src, i, kinds, given, dt, folds)
     segs, rest = segments(src, i)
@@ -128,6 +131,9 @@ def choose_model(src: Source, i: int, kinds: tuple[str, ...], given: LightModel 
     score = {k: scores.get(k, fits[k].error_fit) for k in fits}
     if not scores:
         note = note or "chosen on its fit to the whole flight"
-    order = sorted(fits, key=lambda k: -score[k])
+    # a fit on a bound of its family (LightModel.at_bound) comes after every one that is not
+    order = sorted(fits, key=lambda k: (bool(fits[k].at_bound), -score[k]))
+    if fits[order[0]].at_bound:
+        note = "; ".join(filter(None, [note, "every candidate ends on a bound of its family"]))
     judge = fits[order[1]] if len(order) > 1 else fits[order[0]]
     return fits[order[0]], scores, order[0], note, judge

@@ -56,7 +56,7 @@ from pmol.learn._flyable import AxisTarget, flyable_shift, route_parts
 from pmol.learn._light import KINDS, LightModel
 from pmol.learn._repeat import RepeatEstimate, repeating_error, route_fundamental
 from pmol.learn._source import EXCITE_MIN, Source, excited, source_of, steady_error
-from pmol.limits import AIRFRAMES, FlightEnvelope, airframe_envelope
+from pmol.limits import AIRFRAMES, FlightEnvelope, airframe_envelope, envelope_from_parameters
 from pmol.validate import AXES, options_of
 
 __all__ = ["DataOptions", "AxisLearning", "DataShift", "learn_from_data", "LAP_COVERAGE"]
@@ -75,7 +75,9 @@ class DataOptions:
         The vehicle's :class:`~pmol.limits.FlightEnvelope`, an airframe name
         (:data:`pmol.limits.AIRFRAMES`), or ``"auto"`` (from the log's format: a
         Crazyflie log -> ``"crazyflie"``, a PX4 ULog -> ``"px4"``, an ArduPilot log ->
-        ``"ardupilot"``, else ``"multirotor"``).
+        ``"ardupilot"``, else ``"multirotor"``); a preset (named or ``"auto"``) takes the
+        limits the log's own parameters set (``MPC_XY_VEL_MAX``, ``MPC_ACC_HOR_MAX``,
+        ``MPC_TILTMAX_AIR``, ``WPNAV_SPEED``, ``WPNAV_ACCEL``, ``ANGLE_MAX``).
     offset
         Source time minus route time (s) of the route's placement in the last flight, or
         None (found).
@@ -339,15 +341,21 @@ def _route_array(route: Any, dt: float) -> NDArray:
 
 
 def _envelope(opts: DataOptions, rec: Flight) -> FlightEnvelope:
+    """The envelope the shift keeps: the one given, else an airframe's preset (named, or
+    from the log's format) with the limits the log's own parameters set (PX4 ``MPC_*``,
+    ArduPilot ``WPNAV_*`` / ``ANGLE_MAX``: :func:`pmol.limits.envelope_from_parameters`)."""
     env = opts.envelope
     if isinstance(env, FlightEnvelope):
         return env
+    imp = (rec.meta or {}).get("import") or {}
     if str(env) != "auto":
-        return airframe_envelope(str(env))
-    fmt = str(((rec.meta or {}).get("import") or {}).get("format", "")).lower()
-    name = {"crazyflie": "crazyflie", "ulog": "px4", "dataflash": "ardupilot",
-            "tlog": "ardupilot"}.get(fmt, "multirotor")  # fmt: skip
-    return airframe_envelope(name)
+        base = airframe_envelope(str(env))
+    else:
+        fmt = str(imp.get("format", "")).lower()
+        base = airframe_envelope({"crazyflie": "crazyflie", "ulog": "px4", "dataflash": "ardupilot",
+                                  "tlog": "ardupilot"}.get(fmt, "multirotor"))  # fmt: skip
+    params = (imp.get("notes") or {}).get("parameters") or {}
+    return envelope_from_parameters(base, params) if params else base
 
 
 # -- the learner ------------------------------------------------------------------------------

@@ -261,7 +261,7 @@ def flyable_shift(
     # the envelope on the route's own grid: the interpolated shift is scaled back towards
     # the flown one (which keeps it: every bound holds there or was relaxed to it) as far
     # as any bound needs (exact: every quantity is affine in the scale)
-    alpha = fine_scale(model, s, prev, route, base, env, i, dt)
+    alpha = fine_scale(model, s, prev, route, base, env, i, dt, fc=min(BASE_SMOOTH_HZ, fc))
     s = prev + alpha * (s - prev)
     binding = {} if alpha >= 1.0 - 1e-6 else {f"scaled to {alpha:.3f} on the route's grid": 1}
     for name, j in names:
@@ -292,11 +292,16 @@ def envelope_quantities(G: DiscreteSS, s: NDArray, yb: NDArray, route: NDArray, 
 
 
 def fine_scale(model: LightModel, s: NDArray, prev: NDArray, route: NDArray, base: NDArray,
-               env: FlightEnvelope, i: int, dt: float) -> float:  # fmt: skip
+               env: FlightEnvelope, i: int, dt: float, fc: float = BASE_SMOOTH_HZ
+               ) -> float:  # fmt: skip
     """The largest ``alpha`` in [0, 1] for which ``prev + alpha (s - prev)`` keeps the
-    envelope on the route's grid (bounds relaxed where the flown shift exceeds them)."""
+    envelope on the route's grid (bounds relaxed where the flown shift exceeds them).
+
+    ``fc`` (Hz) is the low pass of the last flight's positions, as the QP's (its noise
+    differentiated is not the vehicle's: on a 10 Hz log, unfiltered, it scaled good shifts
+    back to a fifth)."""
     G = model.discrete()
-    yb = smooth(base, dt, BASE_SMOOTH_HZ) - G.run(prev[:, None])[:, 0]
+    yb = smooth(base, dt, fc) - G.run(prev[:, None])[:, 0]
     q0 = envelope_quantities(G, prev, yb, route, dt)
     q1 = envelope_quantities(G, s, yb, route, dt)
     limits = {"speed": env.speed, "accel": env.axis_accel(i), "lead": env.lead,

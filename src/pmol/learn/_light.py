@@ -17,7 +17,10 @@ segment starts at rest), with each segment's initial state estimated (linear in 
 residual, solved inside every evaluation: variable projection), the input before a
 segment held at its first value, on the data averaged down to :data:`FIT_DT` (the same
 moving average on ``u`` and ``y``: no delay between them). Parameters are bounded
-(:data:`BOUNDS`). The fit is
+(:data:`BOUNDS`); a fit that ends on a bound the kind cannot reach by turning into a
+simpler one (:data:`SUSPECT_BOUNDS`: a gain of 0.5 or 2, the lightest damping, the slowest
+mode, the longest lag or dead time) says so (:attr:`LightModel.at_bound`): the family does
+not describe the data there, and the learner (:func:`~pmol.learn.learn_from_data`) prefers the others. The fit is
 scored by the NRMSE fit of the position and of the tracking error ``u - y``
 (:attr:`LightModel.fit`, :attr:`LightModel.error_fit`, %).
 
@@ -38,7 +41,16 @@ from scipy.signal import lfilter
 from pmol.errors import InputError
 from pmol.lti import DiscreteSS, expm_small
 
-__all__ = ["KINDS", "BOUNDS", "SETTLE", "FIT_DT", "LightModel", "fit_light", "nrmse"]
+__all__ = [
+    "KINDS",
+    "BOUNDS",
+    "SUSPECT_BOUNDS",
+    "SETTLE",
+    "FIT_DT",
+    "LightModel",
+    "fit_light",
+    "nrmse",
+]
 
 #: The kinds of light model, simplest first.
 KINDS = ("delay", "lag1", "lag2")
@@ -51,6 +63,13 @@ BOUNDS = {
     "w": (0.2, 60.0),
     "zeta": (0.05, 3.0),
 }
+#: The bounds a fit may not end on without saying so (name -> "lo" / "hi"): those where the
+#: model does not simply become a simpler kind (no dead time, no lag, a mode faster than the
+#: sampling resolves, an overdamped mode are that, and are not listed).
+SUSPECT_BOUNDS = {"K": ("lo", "hi"), "T": ("hi",), "w": ("lo",), "zeta": ("lo",),
+                  "tau": ("hi",)}  # fmt: skip
+#: Relative distance to a bound (of the bound's span) that counts as on it.
+BOUND_TOL = 1e-3
 #: A segment that does not start at rest is scored from this long after its start (s).
 SETTLE = 1.0
 #: Fits run on the data averaged down to this period (s) at most: the loops they describe
@@ -139,6 +158,8 @@ class LightModel:
     n_samples: int = 0
     num: tuple[float, ...] = ()
     den: tuple[float, ...] = ()
+    #: The parameters that ended on a bound of :data:`SUSPECT_BOUNDS` (``"zeta"``, ...).
+    at_bound: tuple[str, ...] = ()
 
     @property
     def p(self) -> dict[str, float]:
@@ -171,7 +192,8 @@ class LightModel:
         p = self.p
         units = {"tau": "s", "K": "", "T": "s", "w": "rad/s", "zeta": ""}
         parts = [f"{k} {v:.3g}{(' ' + units[k]) if units[k] else ''}" for k, v in p.items()]
-        return f"{self.kind} ({', '.join(parts)})"
+        flag = f"; at its bound: {', '.join(self.at_bound)}" if self.at_bound else ""
+        return f"{self.kind} ({', '.join(parts)}{flag})"
 
     def _filter(self) -> tuple[NDArray, NDArray]:
         """Discrete transfer function ``b/a`` (in ``z^-1``) of the rational part."""
@@ -394,6 +416,10 @@ def fit_light(
         if sol is None or r.cost < sol.cost:
             sol = r
     params = tuple(_unpack(kind, sol.x).items())
+    tol = BOUND_TOL * (hi - lo)
+    sides = {"lo": sol.x <= lo + tol, "hi": sol.x >= hi - tol}
+    at_bound = tuple(n for j, n in enumerate(names)
+                     if any(sides[side][j] for side in SUSPECT_BOUNDS.get(n, ())))  # fmt: skip
     model = LightModel(kind, params, fdt)
     ys, yh, es, eh = [], [], [], []
     for (u, y), sc in zip(segs, scored, strict=False):
@@ -415,4 +441,5 @@ def fit_light(
         fit=nrmse(y_all, yh_all),
         error_fit=nrmse(e_all, eh_all),
         n_samples=int(y_all.size),
+        at_bound=at_bound,
     )

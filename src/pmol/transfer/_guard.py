@@ -403,6 +403,15 @@ def _physics(a: ShiftAssessment, r, s, model: VehicleModel, r0, box, flight) -> 
             )
 
 
+def _assess_repair(r, rep, model, max_shift, start, mask, sat, box, unc, envelope, check_error):
+    """:func:`assess_shift` of a repair's shift (saturation counts only when not repaired)."""
+    return assess_shift(
+        r, rep.shift, model, max_shift=max_shift, start=start, axes=mask,
+        saturated_samples=sat if rep.status == "not needed" else 0, output_box=box,
+        check_error=check_error, flight={"envelope": envelope, "uncertainty": unc},
+    )  # fmt: skip
+
+
 def guard_shift(
     route: ArrayLike,
     shift: ArrayLike,
@@ -415,9 +424,10 @@ def guard_shift(
     A shift whose predicted flight keeps every limit is returned as it is; one that
     breaks a limit is replaced by the constrained optimum
     (:func:`pmol.limits.repair_shift`: the binding limits and the tracking they cost are
-    in ``assessment.repair``); when no feasible shift beats no shift, the zero shift is
-    returned and ``assessment`` is not ``ok`` (its one-line reason in ``problems``). Call
-    it per window in live flight with that window's route and shift.
+    in ``assessment.repair``), and so is one that keeps every limit but chatters (its
+    optimum drops the content no loop responds to); when no feasible shift beats no
+    shift, the zero shift is returned and ``assessment`` is not ``ok`` (its one-line
+    reason in ``problems``). Call it per window in live flight with that window's route and shift.
 
     Parameters
     ----------
@@ -451,12 +461,18 @@ def guard_shift(
         else start, box=box, uncertainty=unc, axes=mask, max_shift=max_shift,
         solver=options.get("solver"), force=clipped,
     )  # fmt: skip
-    a = assess_shift(
-        r, rep.shift, model, max_shift=max_shift, start=start, axes=mask,
-        saturated_samples=sat if rep.status == "not needed" else 0, output_box=box,
-        check_error=options.get("check_error", True),
-        flight={"envelope": envelope, "uncertainty": unc},
-    )  # fmt: skip
+    a = _assess_repair(r, rep, model, max_shift, start, mask, sat, box, unc, envelope,
+                       options.get("check_error", True))  # fmt: skip
+    if rep.status == "not needed" and a.chatter_rms_m > a.chatter_limit_m:
+        # inside the envelope but rough: its constrained optimum (the repair's objective
+        # weighs the shift's rate) is the same shift less the content no loop responds to
+        rep = repair_shift(
+            model.discrete, r, shift, envelope, start=r[0] if start is None else start,
+            box=box, uncertainty=unc, axes=mask, max_shift=max_shift,
+            solver=options.get("solver"), force=True,
+        )  # fmt: skip
+        a = _assess_repair(r, rep, model, max_shift, start, mask, sat, box, unc, envelope,
+                           options.get("check_error", True))  # fmt: skip
     a.repair = rep
     if not rep.ok:
         a.problems.insert(0, rep.reason)
