@@ -27,6 +27,7 @@ from pmol.limits import (
     FlightEnvelope,
     envelope_bounds,
     flight_channels,
+    flight_quantities,
     solve_tracking_qp,
 )
 from pmol.lti import DiscreteSS
@@ -34,7 +35,6 @@ from pmol.validate import AXES
 
 __all__ = ["flyable_shift", "smooth", "learn_top", "bandwidth", "qp_step",
            "route_parts",
-    "envelope_quantities",
     "fine_scale",
     "QP_FALLBACK",
     "FINE_SLACK",
@@ -274,23 +274,6 @@ def flyable_shift(
     return s, binding
 
 
-def envelope_quantities(G: DiscreteSS, s: NDArray, yb: NDArray, route: NDArray, dt: float
-                        ) -> dict[str, NDArray]:  # fmt: skip
-    """The quantities the envelope bounds for a shift ``s`` (``(M,)`` m) through ``G``
-    (from rest), on the flight ``yb`` without a shift: the predicted flight's speed and
-    acceleration, the setpoint's lead on it, the shift's own speed and acceleration (from
-    rest before the route)."""
-    y = yb + G.run(s[:, None])[:, 0]
-    ext = np.concatenate([[0.0, 0.0], s])
-    return {
-        "speed": np.diff(y) / dt,
-        "accel": np.diff(y, 2) / dt**2,
-        "lead": route + s - y,
-        "shift_speed": np.diff(ext)[1:] / dt,
-        "shift_accel": np.diff(ext, 2) / dt**2,
-    }
-
-
 def fine_scale(model: LightModel, s: NDArray, prev: NDArray, route: NDArray, base: NDArray,
                env: FlightEnvelope, i: int, dt: float, fc: float = BASE_SMOOTH_HZ
                ) -> float:  # fmt: skip
@@ -302,17 +285,15 @@ def fine_scale(model: LightModel, s: NDArray, prev: NDArray, route: NDArray, bas
     back to a fifth)."""
     G = model.discrete()
     yb = smooth(base, dt, fc) - G.run(prev[:, None])[:, 0]
-    q0 = envelope_quantities(G, prev, yb, route, dt)
-    q1 = envelope_quantities(G, s, yb, route, dt)
+    q0, q1 = (_quantities(G, d, yb, route, dt) for d in (prev, s))
     limits = {"speed": env.speed, "accel": env.axis_accel(i), "lead": env.lead,
               "shift_speed": env.shift_speed, "shift_accel": env.shift_accel}  # fmt: skip
     alpha = 1.0
     for name, lim in limits.items():
         if lim is None:
             continue
-        a, b = q0[name], q1[name]
         skip = 2 if name in ("speed", "accel") else 0  # not differences of the flight yet
-        a, b = a[skip:], b[skip:]
+        a, b = q0[name][skip:, 0], q1[name][skip:, 0]
         bound = envelope_bounds(lim, a) + FINE_SLACK * lim
         step = b - a
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -320,6 +301,17 @@ def fine_scale(model: LightModel, s: NDArray, prev: NDArray, route: NDArray, bas
             dn = np.where(step < 0, (-bound - a) / step, np.inf)
         alpha = min(alpha, float(np.min(np.minimum(up, dn), initial=np.inf)))
     return float(np.clip(alpha, 0.0, 1.0) * (1.0 - 1e-9))
+
+
+def _quantities(G: DiscreteSS, s: NDArray, yb: NDArray, route: NDArray, dt: float) -> dict:
+    """The envelope's quantities (:func:`pmol.limits.flight_quantities`, one axis) of the
+    shift ``s`` (``(M,)`` m) through ``G`` on the flight ``yb`` without a shift."""
+    y = yb + G.run(s[:, None])[:, 0]
+
+    def col(v):  # the axis in the first column (the others, and the tilt, unused)
+        return np.column_stack([v, np.zeros((v.size, 2))])
+
+    return flight_quantities(col(y), col(route + s - y), col(s), dt)
 
 
 def route_parts(route: NDArray, dt: float, base: NDArray) -> tuple[NDArray, NDArray]:

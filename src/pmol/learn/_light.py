@@ -20,9 +20,9 @@ moving average on ``u`` and ``y``: no delay between them). Parameters are bounde
 (:data:`BOUNDS`); a fit that ends on a bound the kind cannot reach by turning into a
 simpler one (:data:`SUSPECT_BOUNDS`: a gain of 0.5 or 2, the lightest damping, the slowest
 mode, the longest lag or dead time) says so (:attr:`LightModel.at_bound`): the family does
-not describe the data there, and the learner (:func:`~pmol.learn.learn_from_data`) prefers the others. The fit is
-scored by the NRMSE fit of the position and of the tracking error ``u - y``
-(:attr:`LightModel.fit`, :attr:`LightModel.error_fit`, %).
+not describe the data there, and the learner (:func:`~pmol.learn.learn_from_data`)
+prefers the others. The fit is scored by the NRMSE fit of the position and of the
+tracking error ``u - y`` (:attr:`LightModel.fit`, :attr:`LightModel.error_fit`, %).
 
 A :class:`LightModel` gives its discrete state space (:meth:`LightModel.discrete`, the
 delay as a chain of states), its response (:meth:`LightModel.run`) and frequency response.
