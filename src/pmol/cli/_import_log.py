@@ -143,8 +143,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--frame",
         default=None,
         metavar="FRAME",
-        help="CSV: axes of the file, enu (default) or ned (converted); ROS bag: the child "
-        "frame of a TF topic",
+        help="CSV, Neural-Fly: axes of the file, enu (default) or ned (converted); ROS bag: the "
+        "child frame of a TF topic",
     )
     parser.add_argument(
         "--max-gap",

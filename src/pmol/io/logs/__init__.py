@@ -16,7 +16,9 @@ The readers (``reader(source, options) -> LogImport``)
     :func:`parse_column_map`, :data:`MAP_KEYS`, :data:`TIME_UNITS`,
     :data:`LENGTH_UNITS`), :func:`import_crazyflie` (Crazyflie logs: cflib's log
     variable names or NanoBench's columns, found by name: :func:`crazyflie_columns`,
-    :func:`looks_like_crazyflie`), :func:`import_rosbag` (ROS
+    :func:`looks_like_crazyflie`), :func:`import_neuralfly` (the Neural-Fly data set's
+    experiment files: :func:`looks_like_neuralfly`, :data:`NEURALFLY_FIELDS`),
+    :func:`import_rosbag` (ROS
     bags without ROS: rosbag2 SQLite3/MCAP and ROS 1; :func:`list_bag` lists a bag's
     topics, :func:`read_topic` reads one, :data:`POSITION_TYPES` the message types read).
 The report
@@ -44,6 +46,7 @@ from pmol.io.logs._import import (
     LogImportWarning,
     ModeSpan,
 )
+from pmol.io.logs._neuralfly import NEURALFLY_FIELDS, import_neuralfly, looks_like_neuralfly
 from pmol.io.logs._resample import Gap, StreamStats
 from pmol.io.logs._rosbag import (
     POSITION_TYPES,
@@ -91,6 +94,9 @@ __all__ = [
     "import_crazyflie",
     "crazyflie_columns",
     "looks_like_crazyflie",
+    "import_neuralfly",
+    "looks_like_neuralfly",
+    "NEURALFLY_FIELDS",
     "CrazyflieColumns",
     "import_rosbag",
     "list_bag",

@@ -80,22 +80,35 @@ def _is_tlog(head: bytes, path: Path) -> bool:
     return len(head) > 9 and head[8] in _MAVLINK_STX and path.suffix.lower() != ".csv"
 
 
-def _is_crazyflie(head: bytes, path: Path) -> bool:
-    """A delimited header naming Crazyflie log variables (ctrltarget, stateEstimate, ...)."""
-    from pmol.io.logs._crazyflie import looks_like_crazyflie
-
+def _header_names(head: bytes) -> list[str]:
+    """The column names of a delimited text's header line (``[]``: none)."""
     try:
         text = head.decode("utf-8-sig")
     except UnicodeDecodeError:
-        return False
+        return []
     for line in text.splitlines():
         if line.strip() and not line.lstrip().startswith("#"):
             for sep in (",", ";", "\t"):
                 if sep in line:
-                    names = [c.strip().strip('"') for c in line.split(sep)]
-                    return looks_like_crazyflie(names)
-            return False
-    return False
+                    return [c.strip().strip('"') for c in line.split(sep)]
+            return []
+    return []
+
+
+def _is_crazyflie(head: bytes, path: Path) -> bool:
+    """A delimited header naming Crazyflie log variables (ctrltarget, stateEstimate, ...)."""
+    from pmol.io.logs._crazyflie import looks_like_crazyflie
+
+    names = _header_names(head)
+    return bool(names) and looks_like_crazyflie(names)
+
+
+def _is_neuralfly(head: bytes, path: Path) -> bool:
+    """A delimited header with a Neural-Fly experiment's columns (t, p, p_d)."""
+    from pmol.io.logs._neuralfly import looks_like_neuralfly
+
+    names = _header_names(head)
+    return bool(names) and looks_like_neuralfly(names)
 
 
 #: The log formats by name, in the order their first bytes are tested.
@@ -145,6 +158,13 @@ FORMATS: dict[str, LogFormat] = {
             (),
             magic=_is_crazyflie,
             label="a Crazyflie log",
+        ),
+        LogFormat(
+            "neuralfly",
+            "pmol.io.logs._neuralfly:import_neuralfly",
+            (),
+            magic=_is_neuralfly,
+            label="a Neural-Fly experiment file",
         ),
         LogFormat(
             "csv",
