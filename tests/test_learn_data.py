@@ -101,11 +101,17 @@ def _lag2(u, tau, w, z, K, dt=DT, y0=None):
     return lfilter(b, a, ud - pre) + K * pre
 
 
-def test_fit_light_recovers_a_known_loop(rng):
-    t = np.arange(4000) * DT
+def _excitation(n=4000):
+    """Two sines after 1 s at rest (m)."""
+    t = np.arange(n) * DT
     u = 0.5 * np.sin(0.9 * t) + 0.3 * np.sin(2.3 * t + 1.0)
     u[:100] = 0.0
-    y = _lag2(u, 0.12, 2.4, 0.55, 1.0) + rng.normal(0.0, 0.002, t.size)
+    return u
+
+
+def test_fit_light_recovers_a_known_loop(rng):
+    u = _excitation()
+    y = _lag2(u, 0.12, 2.4, 0.55, 1.0) + rng.normal(0.0, 0.002, u.size)
     m = fit_light("lag2", [(u, y)], DT, at_rest=[True])
     p = m.p
     assert p["tau"] == pytest.approx(0.12, abs=0.02)
@@ -116,16 +122,14 @@ def test_fit_light_recovers_a_known_loop(rng):
 
 
 def test_a_fit_on_a_bound_of_its_family_says_so(rng):
-    t = np.arange(4000) * DT
-    u = 0.5 * np.sin(0.9 * t) + 0.3 * np.sin(2.3 * t + 1.0)
-    u[:100] = 0.0
+    u = _excitation()
     # a resonance lighter than the family's lightest damping (0.05)
-    y = _lag2(u, 0.05, 3.0, 0.01, 1.0) + rng.normal(0.0, 0.001, t.size)
+    y = _lag2(u, 0.05, 3.0, 0.01, 1.0) + rng.normal(0.0, 0.001, u.size)
     m = fit_light("lag2", [(u, y)], DT, at_rest=[True])
     assert m.at_bound == ("zeta",) and m.p["zeta"] == pytest.approx(0.05, abs=1e-3)
     assert "at its bound: zeta" in m.describe()
     # a loop the family describes: no flag (no dead time is no bound of note)
-    y = _lag2(u, 0.0, 2.4, 0.55, 1.0) + rng.normal(0.0, 0.001, t.size)
+    y = _lag2(u, 0.0, 2.4, 0.55, 1.0) + rng.normal(0.0, 0.001, u.size)
     assert fit_light("lag2", [(u, y)], DT, at_rest=[True]).at_bound == ()
 
 
