@@ -144,6 +144,17 @@ def test_light_model_state_space_equals_its_recursion():
     assert np.max(np.abs(y_tf - _lag2(u, 0.137, 2.2, 0.6, 1.02))) < 1e-9
 
 
+@pytest.mark.parametrize("tau", [0.3, 0.7 - 0.4, 0.1 * 3, 0.29999999999999, 0.0])
+def test_a_dead_time_of_whole_samples_in_rounding_is_those_samples(tau):
+    """0.7 - 0.4 s is 29.999999999999993 samples of 0.01 s: 30 states, no fraction."""
+    m = LightModel("lag1", (("tau", tau), ("K", 1.0), ("T", 0.2)), DT)
+    G = m.discrete()
+    assert G.A.shape == (1 + round(tau / DT),) * 2
+    u = np.sin(np.arange(400) * DT * 2.0)
+    u[0] = 0.0
+    assert np.max(np.abs(G.run(u[:, None])[:, 0] - m.run(u))) < 1e-12
+
+
 # -- what repeats ------------------------------------------------------------------------
 
 

@@ -132,8 +132,12 @@ def _zoh_core(kind: str, p: dict[str, float], dt: float, num=(), den=()
 
 
 def _delay_weights(tau: float, dt: float) -> tuple[int, float]:
-    m = int(math.floor(tau / dt + 1e-12))
-    return m, tau / dt - m
+    """``tau / dt`` as whole samples ``m`` and a fraction ``f`` in ``[0, 1)`` (a delay within
+    1e-9 of a sample is that sample: no fraction of either sign from rounding)."""
+    x = tau / dt
+    m = int(math.floor(x + 1e-9))
+    f = x - m
+    return m, (0.0 if f < 1e-9 else f)
 
 
 def _delayed(u: NDArray, tau: float, dt: float, before: float | None = None) -> NDArray:
