@@ -259,6 +259,32 @@ def test_a_10_hz_log_with_noise_learns_as_a_100_hz_one(rng):
         assert not any(k.startswith("scaled to") for k in ax.binding), ax.binding
 
 
+def test_a_pure_dead_time_is_learned_in_full(rng):
+    """A loop that is a 0.3 s dead time (30 samples, the learner's light model exactly):
+    on its QP PIQP and Clarabel stop "inaccurate" at a quarter of the shift; the learner
+    goes on to a solver that solves it, and the next flight tracks."""
+    n = 2000
+    t = np.arange(n) * DT
+    route = np.column_stack([np.sin(t), np.cos(t), 1.0 + 0 * t])
+
+    def fly(shift):
+        sp = route + shift
+        pos = np.vstack([np.tile(sp[0], (30, 1)), sp[:-30]]) + rng.normal(0, 0.002, sp.shape)
+        return Flight.from_arrays(route=route, setpoint=sp, pos=pos, dt=DT, vehicle="d")
+
+    f1 = fly(np.zeros_like(route))
+    learned = learn_from_data(None, [f1], route=route, axes="x")
+    x = learned.axes[0]
+    assert x.learned and x.model.startswith("delay"), x.reason
+    ideal = np.sin(t + 0.3) - np.sin(t)
+    assert np.abs(learned.shift[:, 0]).max() == pytest.approx(np.abs(ideal).max(), rel=0.05)
+    f2 = fly(learned.shift)
+    late = t > 3.0  # after the ramp-in from the flown (zero) shift
+    e1 = np.sqrt(np.mean(f1.error[late, 0] ** 2))
+    e2 = np.sqrt(np.mean(f2.error[late, 0] ** 2))
+    assert e2 < 0.1 * e1, (e1, e2)
+
+
 def test_iterating_builds_on_the_flown_shift(rng):
     route, dist = _route()
     f1 = _fly(route, np.zeros_like(route), dist, rng)

@@ -45,8 +45,9 @@ __all__ = ["flyable_shift", "smooth", "learn_top", "bandwidth", "qp_step",
 #: (speed, acceleration): its measurement noise differentiated is not the vehicle's.
 BASE_SMOOTH_HZ = 5.0
 #: Solvers tried, in order, after the one asked for, where a solver fails on a problem the
-#: flown shift (feasible by construction) shows to be feasible.
-QP_FALLBACK = ("piqp", "clarabel")
+#: flown shift (feasible by construction) shows to be feasible, or stops short of its
+#: tolerance.
+QP_FALLBACK = ("ocp", "piqp", "clarabel")
 #: On the route's grid, a bound the flown shift already meets or was relaxed to may be
 #: exceeded by this fraction of the limit (the QP's grid samples the flight more coarsely).
 FINE_SLACK = 0.02
@@ -250,10 +251,14 @@ def flyable_shift(
             got = solve_tracking_qp(Ga, target, dtc, solver=name, **args)
         except (InputError, LearningError, OptionalDependencyError):
             continue  # a solver that fails on a problem the flown shift meets: the next one
-        sol = sol or got
-        if got.solver.status in ("solved", "solved inaccurate"):
+        if got.solver.status == "solved":
             sol = got
-            break  # else (stopped at its iteration limit) the next solver, this one kept
+            break
+        # short of its tolerance (inaccurate, its iteration limit): the next solver, the
+        # lowest objective so far kept (on a 0.3 s dead time PIQP and Clarabel both stopped
+        # "inaccurate" at a quarter of the shift that the Riccati solver found in 18 steps)
+        if sol is None or got.objective < sol.objective:
+            sol = got
     if sol is None:  # the flown shift keeps every bound: keep it
         return prev.copy(), {"no solver solved the QP: the flown shift is kept": 1}
     sc = np.where(gc, prevc, sol.shift[:, 0])
