@@ -285,6 +285,30 @@ def test_a_pure_dead_time_is_learned_in_full(rng):
     assert e2 < 0.1 * e1, (e1, e2)
 
 
+def test_what_the_import_said_is_said_once(tmp_path, rng):
+    """A position gap splits the log: the import says which flights it left out, and the
+    learner (which finds the same window) does not say it again."""
+    from pmol.io import ImportOptions, import_log
+
+    t = np.arange(3000) * DT
+    sp = np.column_stack([np.sin(t), np.cos(t), 1.0 + 0 * t])
+    pos = np.vstack([np.tile(sp[0], (30, 1)), sp[:-30]]) + rng.normal(0, 0.002, sp.shape)
+    pos[500:700] = np.nan
+    path = tmp_path / "gap.csv"
+    rows = ["t,sx,sy,sz,px,py,pz"] + [
+        ",".join("" if not np.isfinite(v) else f"{v:.6f}" for v in (t[k], *sp[k], *pos[k]))
+        for k in range(t.size)
+    ]
+    path.write_text("\n".join(rows) + "\n")
+    cmap = "t=t,setpoint_x=sx,setpoint_y=sy,setpoint_z=sz,pos_x=px,pos_y=py,pos_z=pz"
+    with pytest.warns(UserWarning):
+        f = import_log(path, ImportOptions(columns=cmap)).flight
+    learned = learn_from_data(None, [f], route=f.route, axes="y")
+    said = [w.replace("as imported: ", "") for w in learned.warnings]
+    assert any("left out" in w for w in said)
+    assert len(said) == len(set(said)), said
+
+
 def test_iterating_builds_on_the_flown_shift(rng):
     route, dist = _route()
     f1 = _fly(route, np.zeros_like(route), dist, rng)

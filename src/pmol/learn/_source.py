@@ -69,8 +69,7 @@ def source_of(rec: Flight, k: int, *, window: tuple | None = None, applied: Any 
             # the flight: from the rest before the take-off to the landing (its descent is
             # flown and repeats); a crash or an end not tracked is cut (said)
             span = fw.flight
-            for w in fw.warnings:
-                warnings.append(f"{name}: {w}")
+            warnings.extend(f"{name}: {w}" for w in fw.warnings if w not in imported)
             if span.stop < rec.n_samples:
                 lost = (rec.n_samples - span.stop) * rec.dt
                 warnings.append(f"{name}: the last {lost:.2f} s are not learned from (the "
