@@ -285,27 +285,56 @@ def test_a_pure_dead_time_is_learned_in_full(rng):
     assert e2 < 0.1 * e1, (e1, e2)
 
 
-def test_what_the_import_said_is_said_once(tmp_path, rng):
-    """A position gap splits the log: the import says which flights it left out, and the
-    learner (which finds the same window) does not say it again."""
-    from pmol.io import ImportOptions, import_log
+def _csv_flight(tmp_path, name, t, sp, pos):
+    """The arrays as a CSV log, imported (what the import finds is in its report)."""
+    import warnings
 
-    t = np.arange(3000) * DT
-    sp = np.column_stack([np.sin(t), np.cos(t), 1.0 + 0 * t])
-    pos = np.vstack([np.tile(sp[0], (30, 1)), sp[:-30]]) + rng.normal(0, 0.002, sp.shape)
-    pos[500:700] = np.nan
-    path = tmp_path / "gap.csv"
+    from pmol.io import ImportOptions, LogImportWarning, import_log
+
+    path = tmp_path / name
     rows = ["t,sx,sy,sz,px,py,pz"] + [
         ",".join("" if not np.isfinite(v) else f"{v:.6f}" for v in (t[k], *sp[k], *pos[k]))
         for k in range(t.size)
     ]
     path.write_text("\n".join(rows) + "\n")
     cmap = "t=t,setpoint_x=sx,setpoint_y=sy,setpoint_z=sz,pos_x=px,pos_y=py,pos_z=pz"
-    with pytest.warns(UserWarning):
-        f = import_log(path, ImportOptions(columns=cmap)).flight
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LogImportWarning)
+        return import_log(path, ImportOptions(columns=cmap)).flight
+
+
+def _delayed_circle(rng, n=3000):
+    t = np.arange(n) * DT
+    sp = np.column_stack([np.sin(t), np.cos(t), 1.0 + 0 * t])
+    pos = np.vstack([np.tile(sp[0], (30, 1)), sp[:-30]]) + rng.normal(0, 0.002, sp.shape)
+    return t, sp, pos
+
+
+def test_a_gap_in_the_data_is_no_landing(tmp_path, rng):
+    """2 s without positions in the middle of a flight (the setpoint still flying): one
+    flight with missing samples, learned from both sides, not two flights."""
+    t, sp, pos = _delayed_circle(rng)
+    pos[500:700] = np.nan
+    f = _csv_flight(tmp_path, "gap.csv", t, sp, pos)
+    learned = learn_from_data(None, [f], route=f.route, axes="y")
+    assert not any("left out" in w for w in learned.warnings), learned.warnings
+    y = learned.axes[1]
+    assert y.learned and y.predicted_ratio < 0.2, y.reason
+
+
+def test_what_the_import_said_is_said_once(tmp_path, rng):
+    """Two flights in one log, a landing between them: the import says which it left out,
+    and the learner (which finds the same window) does not say it again."""
+    t, sp, pos = _delayed_circle(rng, 4000)
+    ground = (t < 1.0) | ((t > 12.0) & (t < 20.0))
+    sp[ground] = [0.0, 1.0, 0.0]  # on the ground: the setpoint below the vehicle
+    pos = np.vstack([np.tile(sp[0], (30, 1)), sp[:-30]])
+    pos[:, 2] = np.maximum(pos[:, 2], 0.05)  # it sits on its skids
+    pos = pos + rng.normal(0, 0.001, sp.shape)
+    f = _csv_flight(tmp_path, "two.csv", t, sp, pos)
     learned = learn_from_data(None, [f], route=f.route, axes="y")
     said = [w.replace("as imported: ", "") for w in learned.warnings]
-    assert any("left out" in w for w in said)
+    assert any("left out" in w for w in said), said
     assert len(said) == len(set(said)), said
 
 

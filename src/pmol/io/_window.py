@@ -371,6 +371,12 @@ class _Search:
                     f"setpoint at or below the ground ({self.ground:.3f} m from {where}) "
                     f"+ {MIN_HEIGHT:g} m"
                 )
+        # missing samples between airborne ones are a gap in the data, not a landing: the
+        # flight goes on through them (they stay missing)
+        missing = ~np.all(np.isfinite(sp), axis=1)
+        for r0, r1 in _runs(missing):
+            if r0 > 0 and r1 < air.size and air[r0 - 1] and air[r1]:
+                air[r0:r1] = True
         runs = _runs(air)
         if not runs:
             level = "the ground" if self.ground is None else f"{self.ground:.3f} m"
