@@ -433,7 +433,8 @@ def learn_from_data(
     uncovered = ~np.any(np.isfinite(src_err), axis=1) & ~ctx.ground
     if uncovered.any():
         warnings.append(f"{int(uncovered.sum())} route samples ({uncovered.sum() * dt:.2f} s) lie "
-                        "outside the flights: no shift there")  # fmt: skip
+                        "outside the flights: no error measured there, the shift only bridges them "
+                        "within the limits")  # fmt: skip
     return DataShift(
         t=np.arange(r.shape[0]) * dt, dt=dt, route=r, shift=shift, previous=ctx.prev,
         predicted_error=predicted, source_error=src_err, axes=tuple(axes_out),
