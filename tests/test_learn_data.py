@@ -338,6 +338,37 @@ def test_what_the_import_said_is_said_once(tmp_path, rng):
     assert len(said) == len(set(said)), said
 
 
+def test_an_update_is_never_more_than_twice_the_error_it_cancels(rng):
+    """A vehicle far too slow for its route (a 0.8 s lag on a 0.8 Hz sine): its inverse asks
+    for about four times the error; without a trusted model that is the sign of a wrong
+    one (pmol.transfer.EXPLAIN_FACTOR), so the update is scaled back to twice the error,
+    said, and still helps."""
+    from pmol.transfer import EXPLAIN_FACTOR
+
+    n = 3000
+    t = np.arange(n) * DT
+    route = np.column_stack([0.2 * np.sin(2 * np.pi * 0.8 * t), 0 * t, 1.0 + 0 * t])
+    b, a, _ = cont2discrete(([1.0], [0.8, 1.0]), DT, method="zoh")
+
+    def fly(shift):
+        sp = route + shift
+        x = lfilter(np.ravel(b), np.ravel(a), sp[:, 0])
+        pos = np.column_stack([x, sp[:, 1], sp[:, 2]]) + rng.normal(0, 0.001, sp.shape)
+        return Flight.from_arrays(route=route, setpoint=sp, pos=pos, dt=DT, vehicle="slow")
+
+    f1 = fly(np.zeros_like(route))
+    learned = learn_from_data(None, [f1], route=route, axes="x",
+                              envelope="rotorpy-crazyflie")  # fmt: skip
+    x = learned.axes[0]
+    assert x.learned, x.reason
+    peak_e = np.abs(x.repeat.error[x.repeat.covered]).max()
+    assert np.abs(learned.shift[:, 0]).max() <= EXPLAIN_FACTOR * peak_e * (1 + 1e-9)
+    assert any("x the largest error it cancels" in k for k in x.binding), x.binding
+    f2 = fly(learned.shift)
+    late = t > 5.0
+    assert np.sqrt(np.mean(f2.error[late, 0] ** 2)) < 0.8 * np.sqrt(np.mean(f1.error[late, 0] ** 2))
+
+
 def test_iterating_builds_on_the_flown_shift(rng):
     route, dist = _route()
     f1 = _fly(route, np.zeros_like(route), dist, rng)

@@ -57,6 +57,7 @@ from pmol.learn._light import KINDS, LightModel
 from pmol.learn._repeat import RepeatEstimate, repeating_error, route_fundamental
 from pmol.learn._source import EXCITE_MIN, Source, excited, source_of, steady_error
 from pmol.limits import AIRFRAMES, FlightEnvelope, airframe_envelope, envelope_from_parameters
+from pmol.transfer import EXPLAIN_FACTOR
 from pmol.validate import AXES, options_of
 
 __all__ = ["DataOptions", "AxisLearning", "DataShift", "learn_from_data", "LAP_COVERAGE"]
@@ -587,6 +588,16 @@ def _learn_axis(ctx: _Context, i: int, models: dict):
     d, binding = flyable_shift(
         model, target, ctx.env, i, dt, rep.band_hz[1], lam=opts.lam, solver=opts.solver
     )
+    # no trusted model of a real vehicle: an update larger than EXPLAIN_FACTOR x the largest
+    # error it cancels is the sign of a wrong one; scaled back to that (every limit still
+    # holds: the update's quantities are affine in its scale, and the flown shift keeps them)
+    peak_e = float(np.max(np.abs(e_learn[covered]), initial=0.0))
+    ask = float(np.max(np.abs(d - ctx.prev[:, i]), initial=0.0))
+    if ask > EXPLAIN_FACTOR * peak_e > 0.0:
+        a = EXPLAIN_FACTOR * peak_e / ask
+        d = ctx.prev[:, i] + a * (d - ctx.prev[:, i])
+        binding[f"scaled to {a:.3f}: at most {EXPLAIN_FACTOR:g} x the largest error it "
+                f"cancels ({peak_e:.3g} m)"] = 1  # fmt: skip
     pred = e_raw - judge.discrete().run((d - ctx.prev[:, i])[:, None])[:, 0]
     pred = np.where(covered, pred, np.nan)
     p_rms = float(np.sqrt(np.nanmean(pred**2))) if covered.any() else math.nan
