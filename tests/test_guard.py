@@ -177,7 +177,7 @@ def test_no_filter_on_noisy_data_is_repaired_not_refused(tmp_path, capsys):
     assert any("flown although" in w and "chatters" in w for w in m["warnings"])
 
 
-def test_learn_refuses_a_chattering_shift_and_names_its_options(tmp_path, capsys):
+def test_learn_repairs_a_chattering_shift_and_says_so(tmp_path, capsys):
     data = demo(0.002, lead="all", limits=False)
     sc = tmp_path / "sc.toml"
     sc.write_text(tomli_w.dumps(data))
@@ -198,11 +198,24 @@ def test_learn_refuses_a_chattering_shift_and_names_its_options(tmp_path, capsys
         "1",
     ]
     out = tmp_path / "shift.csv"
-    assert main([*base, "--out", str(out), "--robust-filter", "none"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not flyable" in err[0]
-    assert "--lowpass-hz" in err[0] and "--inverse-weights" in err[0] and "--force" in err[0]
-    assert not out.exists()
+    # noise through the exact inverse, unfiltered: tens of metres of chatter; repaired to the
+    # constrained optimum (the repair weighs the shift's rate), not refused (issue 18)
+    assert main([*base, "--out", str(out), "--robust-filter", "none"]) == 0
+    printed = capsys.readouterr()
+    assert "flyability: passed" in printed.out and "(repaired" in printed.out
+    assert "repaired to the constrained optimum" in printed.out + printed.err
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    shift, route = rows[:, 7:10], rows[:, 1:4]
+    assert np.abs(shift).max() <= route_excursion(route)
+
+    # no chatter by the guard's measure, computed here with an FFT: the content of the
+    # setpoint above a quarter of the sample rate, less the route's, within 1 % of the bound
+    def high(x):
+        f = np.fft.rfftfreq(x.shape[0], 0.01)
+        X = np.fft.rfft(x - x.mean(axis=0), axis=0)
+        return np.sqrt(np.sum(np.abs(X[f > 25.0]) ** 2) * 2 / x.shape[0] ** 2)
+
+    assert high(route + shift) - high(route) < 0.01 * route_excursion(route)
     # the default (auto) learns a flyable shift from the same record, and says what it chose
     assert main([*base, "--out", str(out)]) == 0
     printed = capsys.readouterr().out

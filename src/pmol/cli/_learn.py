@@ -403,7 +403,8 @@ def run(args: argparse.Namespace) -> int:
     g = res.guard
     physics = "no envelope" if g.flight is None else g.flight.message
     if g.repair is not None and g.repair.status == "repaired":
-        physics += " (repaired: " + ", ".join(g.repair.binding) + " bind)"
+        physics += (f" (repaired: {', '.join(g.repair.binding)} bind)" if g.repair.binding
+                    else " (repaired)")  # fmt: skip
     print(
         f"flyability: {'passed' if g.ok else 'FAILED (--force)'}; {physics}; max |shift| "
         f"{g.max_abs_shift_m:.4g} m, chatter {g.chatter_rms_m:.3g} m of {g.chatter_limit_m:.3g} m"
