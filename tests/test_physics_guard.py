@@ -159,7 +159,7 @@ def test_refused_only_when_no_feasible_shift_beats_no_shift(model_b):
     env = AIRFRAMES["crazyflie"].replace(lead=0.02)
     rep = repair_shift(model_b.discrete, r, harmful, env)
     assert rep.status == "refused" and not rep.ok
-    assert "no shift within the limits beats no shift" in rep.message
+    assert "the nearest shift within the limits does not beat no shift" in rep.message
     assert "\n" not in rep.message
     np.testing.assert_array_equal(rep.shift, 0.0)
 

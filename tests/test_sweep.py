@@ -197,9 +197,9 @@ def test_rows_equal_single_runs(tmp_path):
 
 
 def test_a_refused_shift_fails_its_case_only(tmp_path):
-    # max_shift far above the shift: the noisy one chatters unclipped (a clipped one would
-    # fly its constrained optimum instead, issue 18)
-    spec = parse_sweep(sweep(grid={"truth.noise_std": [0.0, 0.002]},
+    # 0.3 m of position noise: the learned shift is noise through an inverse, and even its
+    # nearest flyable version does not beat no shift (a mere chatter is repaired, issue 18)
+    spec = parse_sweep(sweep(grid={"truth.noise_std": [0.0, 0.3]},
                              set={"limits.max_shift": 200.0}))  # fmt: skip
     run_sweep(spec, tmp_path / "o", workers=0, progress=False, log=lambda s: None)
     df = store_for(spec, tmp_path / "o").read()

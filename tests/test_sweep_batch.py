@@ -131,9 +131,9 @@ def test_fleet_with_two_coupled_sources_and_source_noise():
 
 
 def test_the_guard_refuses_the_same_cases_with_the_same_words():
-    cases = _cases(  # max_shift far above the shift: the noisy one chatters unclipped
+    cases = _cases(  # 0.3 m of noise: not even the nearest flyable shift beats no shift
         BASE, [{**t, "truth.noise_std": n, "limits.max_shift": 200.0}
-               for t, n in zip(TRUTHS, (0.0, 0.001, 0.0), strict=True)],
+               for t, n in zip(TRUTHS, (0.0, 0.3, 0.0), strict=True)],
     )  # fmt: skip
     fleet = run_fleet(cases)
     refused = 0
@@ -145,7 +145,7 @@ def test_the_guard_refuses_the_same_cases_with_the_same_words():
             refused += 1
         else:
             assert _worst(got.metrics(), ref.metrics()) <= 1e-12
-    assert 0 < refused < len(cases)  # noise makes this shift chatter; clean data do not
+    assert 0 < refused < len(cases)  # noise makes this shift harmful; clean data do not
 
 
 def test_what_a_fleet_cannot_run_is_not_batched():

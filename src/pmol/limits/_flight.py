@@ -532,7 +532,7 @@ def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
         )
     if e_rep >= e_none:
         return _refused(s_hat, before, e_given, e_none,
-                        f"no shift within the limits beats no shift (predicted RMS error "
+                        f"the nearest shift within the limits does not beat no shift (predicted RMS error "
                         f"{e_rep:.4g} m with the best, {e_none:.4g} m without)")  # fmt: skip
     return FlightRepair(s, "repaired", check, before, _binding(check), e_given, e_rep, e_none)
 
