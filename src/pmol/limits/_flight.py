@@ -31,7 +31,8 @@ channels (:func:`flight_channels`); a limit that still breaks on the full check 
 tilt, which couples the axes, or the uncertainty band) is tightened and the QP solved
 again (and, as a last resort, the result scaled back towards no shift, which keeps every
 limit, as far as needed). It names the limits that bind and what that costs in predicted
-tracking error, and refuses (``ok`` False, one line) only when no feasible shift beats no shift.
+tracking error, and refuses (``ok`` False, one line) only when that optimum (the nearest
+shift within the limits) does not beat no shift.
 """
 
 from __future__ import annotations
@@ -463,7 +464,7 @@ def _binding(check: FlightCheck) -> dict[str, float]:
 def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
                  envelope: FlightEnvelope, **options: Any) -> FlightRepair:  # fmt: skip
     """The shift to fly: ``shift`` if its predicted flight keeps every limit, else the
-    constrained optimum (module doc); refused when no feasible shift beats no shift.
+    constrained optimum (module doc); refused when that optimum does not beat no shift.
 
     Parameters
     ----------
@@ -532,8 +533,9 @@ def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
         )
     if e_rep >= e_none:
         return _refused(s_hat, before, e_given, e_none,
-                        f"the nearest shift within the limits does not beat no shift (predicted RMS error "
-                        f"{e_rep:.4g} m with the best, {e_none:.4g} m without)")  # fmt: skip
+                        f"the nearest shift within the limits does not beat no shift "
+                        f"(predicted RMS error {e_rep:.4g} m with it, {e_none:.4g} m "
+                        "without)")  # fmt: skip
     return FlightRepair(s, "repaired", check, before, _binding(check), e_given, e_rep, e_none)
 
 
