@@ -11,7 +11,10 @@ Nodes
     :func:`live_names`, :func:`learner_names`, :func:`check_live_scenario`,
     :func:`robust_choices`, :func:`vehicle_route`.
 Per-sample hooks
-    :class:`ShiftGuard` (the guard of every shift; :class:`BoundGuard`),
+    :class:`ShiftGuard` (the guard of every shift): :class:`FlightGuard` (the physics
+    guard, the node's default where a learner has a model and an envelope: a
+    :class:`FlightPredictor` per vehicle, :func:`node_guard`, :func:`guard_status`,
+    :data:`GUARD_LIMITS`), :class:`BoundGuard` (finite and within ``max_shift``),
     :class:`ShiftFallback` (a vehicle without shift: hold, then decay),
     :class:`PriorShift` and :func:`load_prior` (a shift from a previous flight),
     :func:`make_governor` (:class:`Governor`, :class:`TimedGovernor`).
@@ -70,6 +73,13 @@ from pmol.live._crazyflie_sim import LOG_TOC, PROTOCOL_VERSION, CrazyflieSim
 from pmol.live._demo import LiveDemo, demo_limits, free_port, live_demo
 from pmol.live._faults import FAULTS, Fault, FaultPlan
 from pmol.live._fleet import VirtualFleet, virtual_fleet
+from pmol.live._flight_guard import (
+    GUARD_LIMITS,
+    FlightGuard,
+    FlightPredictor,
+    guard_status,
+    node_guard,
+)
 from pmol.live._governor import Governor, TimedGovernor, governor_kind, make_governor
 from pmol.live._guard import BoundGuard, ShiftFallback, ShiftGuard
 from pmol.live._latency import end_to_end, summarize
@@ -169,6 +179,11 @@ __all__ = [
     # per-sample hooks
     "ShiftGuard",
     "BoundGuard",
+    "FlightGuard",
+    "FlightPredictor",
+    "node_guard",
+    "guard_status",
+    "GUARD_LIMITS",
     "ShiftFallback",
     "PriorShift",
     "load_prior",

@@ -73,7 +73,8 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.live._auth import KeyRing, ReplayWindow
-from pmol.live._guard import BoundGuard, ShiftGuard
+from pmol.live._flight_guard import guard_status, node_guard
+from pmol.live._guard import ShiftGuard
 from pmol.live._link import Drops, Gate, Packet, Sender
 from pmol.live._prior import PriorShift
 from pmol.live._reorder import ReorderWindow
@@ -180,6 +181,7 @@ class _Learner:
     weights: list[float]  # the designed weights, by term
     prior: memoryview | None = None
     encode: ShiftEncoder | None = None
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # where it rests before the flight
     held: list[Packet] = field(default_factory=list)
     published: int = 0
     dropped_unheard: int = 0
@@ -208,7 +210,9 @@ class LearnerNode:
         :class:`LearnerOptions`; keyword arguments of the same names override it.
     guard
         The per-sample guard of every shift (:class:`~pmol.live._guard.ShiftGuard`;
-        default :class:`~pmol.live._guard.BoundGuard` at ``max_shift``).
+        default: the physics guard, :class:`~pmol.live._flight_guard.FlightGuard`, for
+        the learners with a model and an envelope, :class:`~pmol.live._guard.BoundGuard`
+        at ``max_shift`` for the others: :func:`~pmol.live._flight_guard.node_guard`).
     priors
         ``{learner vehicle: PriorShift}``: added to what the node learns for it
         (:mod:`pmol.live._prior`).
@@ -250,7 +254,6 @@ class LearnerNode:
         self.status_period = float(opts.status_period)
         self.max_error = float(opts.max_error)
         self.shed_policy = opts.shed
-        self.guard: ShiftGuard = BoundGuard(sc.limits.max_shift) if guard is None else guard
         self.matched: Callable[[str], bool] = lambda key: True
         self.times = StageTimes()
         self._raw = [self.times.raw(k) for k in range(len(self.times.stages))]
@@ -258,6 +261,11 @@ class LearnerNode:
         self.length = route.samples
         self.robust = robust_choices(sc)
         self._build(sc, route, opts, priors or {})
+        if guard is None:  # the physics guard where a learner has a model and an envelope
+            guard = node_guard(sc, {L.vehicle: (L.spec.vehicle, L.route.at, L.start,
+                                                L.spec.source is None)
+                                    for L in self._learners}, self.length)  # fmt: skip
+        self.guard: ShiftGuard = guard
         self._outbox: list[Packet] = []
         self._heard: set[str] = set()
         self.target_flown = 0
@@ -340,9 +348,11 @@ class LearnerNode:
             )
             if spec.source is None:
                 lroute = _Route(dev, pos)
+                lstart = tuple(float(x) for x in route.start)
             else:
                 s = sc.sources[spec.source]
                 lroute = _Route(dev, pos, s.scale, s.start)
+                lstart = tuple(float(x) for x in s.start)
             prior = priors.get(vehicle)
             L = _Learner(
                 spec,
@@ -355,6 +365,7 @@ class LearnerNode:
                 [t.weight for t in spec.terms],
                 prior=None if prior is None else memoryview(prior.flat()).cast("B").cast("d"),
                 encode=ShiftEncoder(self.fleet, vehicle),
+                start=lstart,
             )
             for k, t in enumerate(spec.terms):
                 if t.weight == 0:
@@ -889,6 +900,7 @@ class LearnerNode:
                 }
                 for L in self._learners
             },
+            "guard": guard_status(self.guard),
             "stages_us": stages,
             "learn_time_us": stages["learn"],
             "shed": {
@@ -935,6 +947,7 @@ class LearnerNode:
                 }
                 for L in self._learners
             },  # fmt: skip
+            "guard": guard_status(self.guard, compact=True),
             "shed": [s.name for s in self._sources.values() if s.shed],
             "stopped": [s.name for s in self._sources.values() if s.silent],
             "target_flown": self.target_flown,

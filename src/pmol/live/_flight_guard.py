@@ -1,0 +1,585 @@
+"""The physics guard live: every shift checked on the flight it produces, and repaired.
+
+:class:`FlightPredictor` is the streaming form of :func:`pmol.limits.check_flight` for
+one learning vehicle. It keeps the state of the target's model augmented with the
+envelope's channels (:func:`pmol.limits.flight_channels`: the positions, their speed and
+acceleration, the setpoint's lead, the shift's own rates) and advances it **once per
+sample** with the shift sent, so that every quantity ``check_flight`` measures at sample
+``i`` is known at sample ``i`` exactly (the flight without the shift, which the limits
+exempt, is advanced the same way, a fixed horizon ahead).
+
+A shift for sample ``i`` is accepted when the flight it produces keeps the envelope at
+sample ``i`` **and** over a horizon after it if the vehicle then had to fly its fallback
+(:class:`~pmol.live.ShiftFallback`: the shift held, then decayed to zero, the flight a
+lost link gives): that horizon is what lets the guard brake in time (a speed or a
+geofence is reached long after the setpoint that causes it). Every quantity is affine
+in the shift of sample ``i``, so both checks are one matrix product per sample. A shift
+that breaks a limit is **repaired**: projected (the nearest shift, Euclidean) onto the
+shifts that keep every limit with a small ``margin`` (the tilt through a 16-sided inner
+polygon of its cone), or, where that projection fails, moved from the shift the vehicle
+flew last (which the previous check accepted) towards the learned one as far as the
+limits allow. Never a NaN, never a jump beyond the shift's rate limits. The limits that
+bind are counted by name (:meth:`FlightPredictor.status`), and so is a sample where the
+flight breaks a limit that no shift could keep (the past made it unavoidable).
+
+Limits the flight without the shift already exceeds, or that the route itself asks
+for, bound the shift not to make it worse there, as in ``check_flight``. Where the
+guard does not bind, the shift is sent unchanged: live equals batch.
+
+:class:`FlightGuard` is the node's :class:`~pmol.live.ShiftGuard`: a predictor per
+learning vehicle with a model and an envelope, :class:`~pmol.live.BoundGuard` for the
+others; :func:`node_guard` builds the node's default.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pmol.errors import InputError
+from pmol.limits import G_ACCEL, FlightEnvelope, OutputBox, flight_channels
+from pmol.live._guard import BoundGuard, ShiftFallback
+from pmol.lti import DiscreteSS
+
+__all__ = ["FlightPredictor", "FlightGuard", "node_guard", "guard_status", "GUARD_LIMITS"]
+
+Vec3 = tuple[float, float, float]
+
+#: The limits the guard checks, in the order of its counts.
+GUARD_LIMITS = ("geofence", "speed", "accel", "lead", "shift_speed", "shift_accel", "tilt",
+                "max_shift")  # fmt: skip
+#: Relative tolerance of a quantity over its bound (that of :func:`pmol.limits.check_flight`).
+TOL = 1e-6
+#: Sides of the inner polygon of the tilt cone in the repair.
+TILT_SIDES = 16
+#: Iterations of the repair's active-set projection, and of its bisection fallback.
+PROJECT_ITERS = 40
+BISECT_STEPS = 24
+# the channel blocks of flight_channels (3 rows each): position, speed, accel, lead,
+# shift_speed, shift_accel (the shift itself, block 6, is not checked)
+_CH = 18
+_NAMES = ("geofence", "speed", "accel", "lead", "shift_speed", "shift_accel")
+
+
+def _horizon_points(n: int) -> NDArray[np.int64]:
+    """Sample offsets checked ahead: every one up to 16, then about 15 % apart, and ``n``."""
+    pts = list(range(min(n, 16) + 1))
+    k = 16.0
+    while k < n:
+        k *= 1.15
+        pts.append(min(int(round(k)), n))
+    return np.unique(np.array(pts, dtype=np.int64))
+
+
+def _tilt1(ax: float, ay: float, az: float) -> float:
+    """:func:`_tilt` of one acceleration (plain floats)."""
+    return math.degrees(math.atan2(math.hypot(ax, ay), max(G_ACCEL + az, 1e-9)))
+
+
+def _tilt(ax, ay, az):
+    """The tilt (deg) an acceleration needs: ``atan(|a_xy| / (g + a_z))``."""
+    return np.degrees(np.arctan2(np.hypot(ax, ay), np.maximum(G_ACCEL + az, 1e-9)))
+
+
+class _Plan:
+    """One way on after a sample, checked with it: the rows ``K z + M s`` of the flight's
+    channels at the sample offsets ``points`` (``"hold"``: the shift held; ``"fallback"``:
+    the vehicle's fallback, held then decayed), ``tail`` s past its end."""
+
+    __slots__ = ("kind", "horizon", "points", "K", "M", "inf", "accel_rows")
+
+    def __init__(self, kind: str, Ga: DiscreteSS, dt: float, fb: ShiftFallback, tail: float):
+        self.kind = kind
+        span = tail + (fb.hold + fb.decay if kind == "fallback" else 0.0)
+        self.horizon = H = max(1, int(math.ceil(span / dt)))
+        self.points = pts = _horizon_points(H)
+        C, D = Ga.C[:_CH], Ga.D[:_CH]
+        # out(i + k) = C A^k z + [C sum_j A^(k-1-j) B f_j + D f_k] s, f the shift's profile
+        na = Ga.A.shape[0]
+        P, V = np.eye(na), np.zeros((na, 3))
+        K, M, want = [], [], set(pts.tolist())
+        for k in range(H + 1):
+            f = 1.0 if k == 0 or kind == "hold" else fb.factor(k, dt)
+            if k in want:
+                K.append(C @ P)
+                M.append(C @ V + D * f)
+            V = Ga.A @ V + Ga.B * f
+            P = Ga.A @ P
+        self.K = np.vstack(K)  # (R, na), R = 18 per point
+        self.M = np.vstack(M)  # (R, 3)
+        npts = len(pts)
+        self.accel_rows = (np.arange(npts)[:, None] * _CH + 6 + np.arange(3)).ravel()
+        inf = np.zeros((npts, _CH))
+        inf[1:, 12:18] = np.inf  # the shift's rates: at the sample itself only
+        self.inf = inf.ravel()
+
+
+class FlightPredictor:
+    """The streaming physics guard of one learning vehicle (see the module doc).
+
+    Parameters
+    ----------
+    model
+        The vehicle's closed loop from setpoint to position ``(3, 3)`` (discrete, period
+        ``dt``: a :class:`~pmol.models.VehicleModel`'s ``discrete``).
+    envelope
+        Its :class:`~pmol.limits.FlightEnvelope`.
+    route_at
+        ``route_at(i)``: its route at sample ``i`` (absolute, m), for ``0 <= i < length``.
+    length
+        Samples of the route.
+    start
+        Where it rests before the flight (m; the deviations are from it).
+    options
+        ``max_shift`` (m per axis, or None), ``box`` (an :class:`~pmol.limits.OutputBox`,
+        the geofence), ``ahead`` (the flight checked after the sample: ``"hold"``, the shift
+        held for ``tail`` s, default, or ``"fallback"``, the vehicle's fallback, held and
+        decayed, then ``tail`` s), ``fallback`` (the vehicle's
+        :class:`~pmol.live.ShiftFallback`), ``tail`` (s, default 0.5), ``margin``
+        (relative, how far inside a limit a repaired shift is put, default 0.005).
+    """
+
+    def __init__(
+        self,
+        model: DiscreteSS,
+        envelope: FlightEnvelope,
+        route_at: Callable[[int], Vec3],
+        length: int,
+        start: Vec3,
+        **options: Any,
+    ) -> None:
+        unknown = set(options) - {"max_shift", "box", "fallback", "tail", "margin", "ahead"}
+        if unknown:
+            raise InputError("FlightPredictor", "max_shift, box, ahead, fallback, tail, margin",
+                             sorted(unknown))  # fmt: skip
+        if model.n_inputs != 3 or model.n_outputs != 3:
+            raise InputError("model", "a (3, 3) closed loop", (model.n_outputs, model.n_inputs))
+        self.envelope = envelope
+        self.dt = dt = float(model.dt)
+        self.route_at, self.length = route_at, int(length)
+        self.start = np.asarray(start, dtype=float).reshape(3)
+        ms = options.get("max_shift")
+        self.max_shift = None if ms is None else float(ms)
+        self.box: OutputBox | None = options.get("box")
+        if self.box is not None and not self.box.any:
+            self.box = None
+        fb: ShiftFallback = options.get("fallback") or ShiftFallback()
+        self.margin = float(options.get("margin", 0.005))
+        tail = float(options.get("tail", 0.5))
+        ahead = options.get("ahead", "both")
+        if ahead not in ("both", "hold", "fallback"):
+            raise InputError("ahead", "'both', 'hold' or 'fallback'", ahead)
+        self.ahead = ahead
+        Ga = flight_channels(model, dt)
+        self._A, self._B = Ga.A, Ga.B
+        self._C, self._D = Ga.C[:_CH], Ga.D[:_CH]
+        kinds = ("fallback", "hold") if ahead == "both" else (ahead,)
+        self._plans = [_Plan(kind, Ga, dt, fb, tail) for kind in kinds]
+        self.horizon = H = max(p.horizon for p in self._plans)
+        na = Ga.A.shape[0]
+        # limits per channel row (inf: none); the shift's rates at the point k = 0 only
+        lim = np.full(_CH, np.inf)
+        for b, name in ((1, "speed"), (3, "lead"), (4, "shift_speed"), (5, "shift_accel")):
+            v = getattr(envelope, name)
+            if v is not None:
+                lim[3 * b : 3 * b + 3] = v
+        for j in range(3):
+            a = envelope.axis_accel(j)
+            if a is not None:
+                lim[6 + j] = a
+        self._lim = lim
+        self._tilt_lim = envelope.tilt
+        # the flight without the shift (and the route's own rates) a horizon ahead, with
+        # the bounds it gives every sample (check: the limits with check_flight's tolerance;
+        # repair: ``margin`` inside them), in rings of H + 1 samples
+        self._ring_n = rn = H + 1
+        # one ring, gathered once a sample: base | lo_c | hi_c | lo_r | hi_r | tilts
+        self._ring = np.zeros((rn, 5 * _CH + 3))
+        r = self._ring
+        self._base, self._lo_c, self._hi_c, self._lo_r, self._hi_r = (
+            r[:, k * _CH : (k + 1) * _CH] for k in range(5)
+        )
+        self._tan2_c, self._tilt_c, self._tilt_r = r[:, 90], r[:, 91], r[:, 92]
+        self._na = na
+        self.counts = {name: 0 for name in GUARD_LIMITS}
+        self.breach_counts = {name: 0 for name in GUARD_LIMITS}
+        self.checked = self.repaired = self.infeasible = self.breaches = 0
+        self.non_finite = self.gaps = self.restarts = 0
+        self.largest_change = 0.0
+        #: the predicted flight at the last sample checked, ``(18,)``: position (deviation
+        #: from ``start``), speed, accel, lead, the shift's speed and accel (3 each)
+        self.now = np.zeros(_CH)
+        self._reset()
+
+    # ------------------------------------------------------------------ state
+    def _reset(self) -> None:
+        self._z = np.zeros(self._na)
+        self._zb = np.zeros(self._na)
+        self._next = 0
+        self._base_upto = -1  # the last sample of the flight without the shift in the ring
+        self._last = np.zeros(3)
+        self._last_i = -1
+        self._advance_base(self.horizon)
+
+    def _dev(self, j: int) -> NDArray[np.float64]:
+        j = min(max(j, 0), self.length - 1)
+        return np.asarray(self.route_at(j), dtype=float) - self.start
+
+    def _advance_base(self, upto: int) -> None:
+        A, B, C, D = self._A, self._B, self._C, self._D
+        while self._base_upto < upto:
+            j = self._base_upto + 1
+            d = self._dev(j)
+            # flight_channels on the route's deviation: the flight without the shift (its
+            # position, speed, accel, lead) and, in the shift's blocks, the route's own rates
+            b = C @ self._zb + D @ d
+            self._zb = A @ self._zb + B @ d
+            self._store(j, b)
+            self._base_upto = j
+
+    def _store(self, j: int, b: NDArray) -> None:
+        """Sample ``j`` of the flight without the shift, and its bounds, into the rings."""
+        k = j % self._ring_n
+        lim, m = self._lim, self.margin
+        ex = np.abs(b)
+        ex[3:9] = np.maximum(ex[3:9], ex[12:18])  # the route's own speed and accel too
+        ex[12:18] = 0.0
+        exempt = ex > lim
+        allowed = np.where(exempt, ex * (1 + TOL) + 1e-9, lim)
+        self._hi_c[k] = allowed * (1 + TOL)
+        self._hi_r[k] = np.where(exempt, allowed, allowed * (1 - m))
+        self._lo_c[k], self._lo_r[k] = -self._hi_c[k], -self._hi_r[k]
+        if self.box is not None and j >= 1:  # the geofence, from t_1 (as check_flight)
+            lo, hi = self.box.lo - self.start, self.box.hi - self.start
+            self._lo_c[k, :3], self._hi_c[k, :3] = lo - 1e-9, hi + 1e-9
+            self._lo_r[k, :3], self._hi_r[k, :3] = lo + 1e-6, hi - 1e-6
+        else:
+            self._lo_c[k, :3] = self._lo_r[k, :3] = -np.inf
+            self._hi_c[k, :3] = self._hi_r[k, :3] = np.inf
+        if self._tilt_lim is not None:
+            tl = self._tilt_lim
+            tb = max(_tilt1(b[6], b[7], b[8]), _tilt1(b[15], b[16], b[17]))
+            T = tb * (1 + TOL) + 1e-9 if tb > tl else tl
+            self._tilt_c[k] = T * (1 + TOL)
+            self._tan2_c[k] = math.tan(math.radians(min(T * (1 + TOL), 89.99))) ** 2
+            self._tilt_r[k] = T if tb > tl else T * (1 - m)
+        b = b.copy()
+        b[12:18] = 0.0  # the shift's rates have no part without the shift
+        self._base[k] = b
+
+    def _step(self, s: NDArray) -> None:
+        self._z = self._A @ self._z + self._B @ s
+
+    # ------------------------------------------------------------------ bounds
+    def _gather(self, plan: _Plan, i: int):
+        """``(idx, q0, check bounds, repair bounds)`` of every row at sample ``i``: the
+        quantities without this sample's shift (``q0 + M s`` with it); bounds are
+        ``(lo, hi, tilt)`` (tilt in deg per point, or None)."""
+        idx = (i + plan.points) % self._ring_n
+        g = self._ring[idx]
+        q0 = plan.K @ self._z
+        q0 += g[:, :_CH].ravel()
+        inf = plan.inf
+        tl = self._tilt_lim is not None
+        chk = (g[:, _CH : 2 * _CH].ravel() - inf, g[:, 2 * _CH : 3 * _CH].ravel() + inf,
+               g[:, 91] if tl else None, g[:, 90] if tl else None)  # fmt: skip
+        rep = (g[:, 3 * _CH : 4 * _CH].ravel() - inf, g[:, 4 * _CH : 5 * _CH].ravel() + inf,
+               g[:, 92] if tl else None)  # fmt: skip
+        return q0, chk, rep
+
+    def _passes(self, plan: _Plan, q, chk, s) -> bool:
+        lo, hi, _, tan2 = chk
+        if (q > hi).any() or (q < lo).any():
+            return False
+        if tan2 is not None:
+            a = q[plan.accel_rows]
+            ax, ay, az = a[0::3], a[1::3], a[2::3]
+            gz = G_ACCEL + az
+            if (gz <= 0).any() or (ax * ax + ay * ay > tan2 * gz * gz).any():
+                return False
+        ms = self.max_shift
+        return ms is None or float(np.abs(s).max()) <= ms * (1 + 1e-12)
+
+    def _violation(self, plan: _Plan, s, q0, lo, hi, tilt) -> NDArray[np.float64]:
+        """Per limit in :data:`GUARD_LIMITS`, the worst excess of ``s`` over the bounds
+        (relative; the geofence in m; <= 0: kept)."""
+        q = q0 + plan.M @ s
+        scale = np.maximum(np.abs(np.where(q > 0, hi, lo)), 1e-12)
+        scale[np.isinf(scale)] = 1.0
+        scale.reshape(-1, _CH)[:, :3] = 1.0
+        with np.errstate(invalid="ignore"):
+            over = np.maximum(q - hi, lo - q) / scale
+        over = np.nan_to_num(over, nan=-1.0, neginf=-1.0).reshape(-1, _CH)
+        out = np.full(len(GUARD_LIMITS), -1.0)
+        for b in range(6):
+            out[b] = over[:, 3 * b : 3 * b + 3].max()
+        if tilt is not None:
+            a = q[plan.accel_rows].reshape(-1, 3)
+            t = _tilt(a[:, 0], a[:, 1], a[:, 2])
+            out[6] = float(np.max(t / tilt - 1.0))
+        if self.max_shift is not None:
+            out[7] = float(np.max(np.abs(s)) / self.max_shift - 1.0)
+        return out
+
+    # ------------------------------------------------------------------ check
+    def check(self, i: int, ref: Vec3, shift: Vec3) -> Vec3:
+        """The shift to send for sample ``i``: ``shift`` when its predicted flight keeps
+        every limit, else its repair (module doc). Advances the prediction by one sample."""
+        if i != self._next:
+            self._catch_up(i)
+        self._advance_base(i + self.horizon)
+        self.checked += 1
+        s = np.array(shift, dtype=float)
+        if not np.all(np.isfinite(s)):
+            self.non_finite += 1
+            s = self._last.copy()
+        for plan in self._plans:  # kept now and on one way on: sent as learned
+            q0, chk, rep = self._gather(plan, i)
+            q = q0 + plan.M @ s
+            if self._passes(plan, q, chk, s):
+                break
+        else:
+            s = self._repair(i, s)
+            plan = self._plans[0]
+            q0, chk, rep = self._gather(plan, i)
+            q = q0 + plan.M @ s
+        self.now = q[:_CH]  # what check_flight measures at sample i
+        self._count_now(q, chk)
+        change = float(np.abs(s - self._last).max())
+        if change > self.largest_change:
+            self.largest_change = change
+        self._step(s)
+        self._last, self._last_i, self._next = s, i, i + 1
+        return (float(s[0]), float(s[1]), float(s[2]))
+
+    def _count_now(self, q, chk) -> None:
+        lo, hi, tilt = chk[0][:_CH], chk[1][:_CH], chk[2]
+        q = q[:_CH]
+        over = (q > hi) | (q < lo)
+        t_over = tilt is not None and _tilt1(q[6], q[7], q[8]) > tilt[0]
+        if not (over.any() or t_over):
+            return
+        self.breaches += 1
+        for b in range(6):
+            if over[3 * b : 3 * b + 3].any():
+                self.breach_counts[_NAMES[b]] += 1
+        if t_over:
+            self.breach_counts["tilt"] += 1
+
+    def _catch_up(self, i: int) -> None:
+        """A sample not the next: after a gap (shifts withheld upstream) the vehicle flew its
+        fallback; a rewind (the learner restarted its flight) starts the prediction again."""
+        if i < self._next:
+            self.restarts += 1
+            self._reset()
+        fb = ShiftFallback()
+        while self._next < i:
+            j = self._next
+            self._advance_base(j + self.horizon)
+            f = fb.factor(j - self._last_i, self.dt) if self._last_i >= 0 else 0.0
+            s = self._last * f
+            self._step(s)
+            self._next = j + 1
+            self.gaps += 1
+        if self._last_i >= 0:
+            self._last = self._last * fb.factor(i - self._last_i, self.dt)
+
+    # ------------------------------------------------------------------ repair
+    def _repair(self, i: int, s_hat: NDArray) -> NDArray[np.float64]:
+        """The nearest shift that keeps every limit now and on one of the ways on (each
+        plan's projection in turn), else the farthest towards ``s_hat`` from the last shift
+        (bisection), else the least breaking; the binding limits counted."""
+        self.repaired += 1
+        tried = []
+        for plan in self._plans:
+            q0, chk, rep = self._gather(plan, i)
+            chk = chk[:3]
+            tried.append((plan, q0, chk, rep))
+            s = self._project(plan, s_hat, q0, *rep)
+            if s is not None and not np.any(self._violation(plan, s, q0, *chk) > 0):
+                return self._note(plan, s_hat, s, q0, chk)
+        for plan, q0, chk, rep in tried:
+            s = self._bisect(plan, s_hat, q0, chk, rep)
+            if s is not None:
+                return self._note(plan, s_hat, s, q0, chk)
+        self.infeasible += 1
+        plan, q0, chk, _ = tried[0]
+        a = self._violation(plan, self._last, q0, *chk).max()
+        b = self._violation(plan, s_hat, q0, *chk).max()
+        return self._note(plan, s_hat, self._last.copy() if a <= b else s_hat, q0, chk)
+
+    def _note(self, plan, s_hat, s, q0, chk) -> NDArray[np.float64]:
+        v = self._violation(plan, s_hat, q0, *chk)
+        after = self._violation(plan, s, q0, *chk)
+        for name, before, a in zip(GUARD_LIMITS, v, after, strict=True):
+            if before > 0 or a > -2.5 * self.margin:
+                self.counts[name] += 1
+        return s
+
+    def _rows(self, plan: _Plan, q0, lo, hi, tilt):
+        """The repair's constraints ``G s <= h``."""
+        M = plan.M
+        ok = np.abs(M).max(axis=1) > 1e-12 * max(float(np.abs(M).max()), 1e-300)
+        up = ok & np.isfinite(hi)
+        dn = ok & np.isfinite(lo)
+        rows_g = [M[up], -M[dn]]
+        rows_h = [hi[up] - q0[up], q0[dn] - lo[dn]]
+        if tilt is not None:
+            a0 = q0[plan.accel_rows].reshape(-1, 3)
+            Ma = M[plan.accel_rows].reshape(-1, 3, 3)
+            th = np.linspace(0, 2 * np.pi, TILT_SIDES, endpoint=False)
+            u = np.stack([np.cos(th), np.sin(th)], axis=1)  # (S, 2)
+            c = np.tan(np.radians(np.minimum(tilt, 89.0))) * math.cos(math.pi / TILT_SIDES)
+            g = np.einsum("sk,pkj->psj", u, Ma[:, :2, :]) - c[:, None, None] * Ma[:, None, 2, :]
+            h = c[:, None] * (G_ACCEL + a0[:, None, 2]) - np.einsum("sk,pk->ps", u, a0[:, :2])
+            keep = np.abs(g).max(axis=2) > 1e-12
+            rows_g.append(g[keep])
+            rows_h.append(h[keep])
+        if self.max_shift is not None:
+            e = np.eye(3)
+            rows_g += [e, -e]
+            rows_h += [np.full(3, self.max_shift * (1 - 1e-9))] * 2
+        return np.vstack(rows_g), np.concatenate(rows_h)
+
+    def _project(self, plan: _Plan, s_hat, q0, lo, hi, tilt) -> NDArray | None:
+        """``argmin |s - s_hat|`` subject to ``G s <= h`` (a dual active set, three unknowns)."""
+        G, h = self._rows(plan, q0, lo, hi, tilt)
+        norm = np.linalg.norm(G, axis=1)
+        norm[norm == 0] = 1.0
+        G, h = G / norm[:, None], h / norm
+        s = s_hat.copy()
+        active: list[int] = []
+        for _ in range(PROJECT_ITERS):
+            r = G @ s - h
+            j = int(np.argmax(r))
+            if r[j] <= 1e-12:
+                return s
+            if j in active:
+                return None
+            active.append(j)
+            while True:
+                Ga = G[active]
+                lam = np.linalg.lstsq(Ga @ Ga.T, Ga @ s_hat - h[active], rcond=None)[0]
+                if len(active) > 1 and lam.min() < 0:
+                    active.pop(int(np.argmin(lam)))
+                    continue
+                break
+            s = s_hat - Ga.T @ lam
+        return None
+
+    def _bisect(self, plan: _Plan, s_hat, q0, exact, shrunk) -> NDArray[np.float64] | None:
+        """From the shift flown last towards ``s_hat``, as far as the limits allow (None:
+        the last shift itself no longer keeps them)."""
+        safe = self._last
+        if np.any(self._violation(plan, safe, q0, *shrunk) > 0):
+            return None
+        lo_t, hi_t = 0.0, 1.0
+        for _ in range(BISECT_STEPS):
+            mid = 0.5 * (lo_t + hi_t)
+            if np.any(self._violation(plan, safe + mid * (s_hat - safe), q0, *shrunk) > 0):
+                hi_t = mid
+            else:
+                lo_t = mid
+        return safe + lo_t * (s_hat - safe)
+
+    # ------------------------------------------------------------------ report
+    def status(self) -> dict[str, Any]:
+        """Counts: shifts checked, repaired (and the limits that bound, by name), those no
+        shift could repair, samples whose flight broke a limit, gaps, restarts."""
+        return {
+            "envelope": self.envelope.describe(),
+            "horizon_s": round(self.horizon * self.dt, 6),
+            "checked": self.checked,
+            "repaired": self.repaired,
+            "binding": {k: v for k, v in self.counts.items() if v},
+            "infeasible": self.infeasible,
+            "breaches": self.breaches,
+            "breached": {k: v for k, v in self.breach_counts.items() if v},
+            "non_finite": self.non_finite,
+            "gap_samples": self.gaps,
+            "restarts": self.restarts,
+            "largest_change_m": self.largest_change,
+        }
+
+
+class FlightGuard:
+    """The node's guard: a :class:`FlightPredictor` per vehicle that has one, else
+    :class:`~pmol.live.BoundGuard` at ``max_shift``."""
+
+    def __init__(self, predictors: Mapping[str, FlightPredictor], max_shift: float | None) -> None:
+        self.predictors = dict(predictors)
+        self.bound = BoundGuard(max_shift)
+
+    def check(self, vehicle: str, i: int, ref: Vec3, shift: Vec3) -> Vec3 | None:
+        p = self.predictors.get(vehicle)
+        if p is None:
+            return self.bound.check(vehicle, i, ref, shift)
+        return p.check(i, ref, shift)
+
+    def status(self) -> dict[str, Any]:
+        """``kind`` and, per guarded vehicle, :meth:`FlightPredictor.status`."""
+        return {"kind": "flight", "vehicles": {k: p.status() for k, p in self.predictors.items()}}
+
+
+def node_guard(sc: Any, learners: Mapping[str, tuple[str, Callable[[int], Vec3], Vec3, bool]],
+               length: int) -> FlightGuard | BoundGuard:  # fmt: skip
+    """The learner node's default guard.
+
+    Parameters
+    ----------
+    sc
+        The scenario.
+    learners
+        ``{wire name: (vehicle, route_at, start, is_target)}`` of the node's learners.
+    length
+        Samples of the flight.
+
+    Returns
+    -------
+    FlightGuard | BoundGuard
+        A :class:`FlightGuard` where some learner has a model and an envelope
+        (:meth:`~pmol.scenario.Scenario.envelope_of`), else a :class:`BoundGuard`.
+    """
+    preds: dict[str, FlightPredictor] = {}
+    for wire, (vehicle, route_at, start, is_target) in learners.items():
+        env = sc.envelope_of(vehicle)
+        model = sc.vehicles.get(vehicle)
+        if env is None or model is None:
+            continue
+        box = None
+        lim = sc.limits
+        if is_target and lim.bounds_outputs:
+            from pmol.limits import output_box
+
+            route = np.array([route_at(j) for j in range(length)])
+            box = output_box(route, np.asarray(start, float), geofence_min=lim.geofence_min,
+                             geofence_max=lim.geofence_max,
+                             max_overshoot=lim.max_overshoot)  # fmt: skip
+        preds[wire] = FlightPredictor(model.discrete, env, route_at, length, start,
+                                      max_shift=lim.max_shift, box=box)  # fmt: skip
+    if not preds:
+        return BoundGuard(sc.limits.max_shift)
+    return FlightGuard(preds, sc.limits.max_shift)
+
+
+def guard_status(guard: Any, *, compact: bool = False) -> dict[str, Any]:
+    """What a node's status says of its guard: ``kind`` (``flight``, ``bound`` or the
+    class's name) and, for the physics guard, its counts per vehicle (``compact``: shifts
+    repaired, infeasible and breaches only)."""
+    if isinstance(guard, FlightGuard):
+        st = guard.status()
+        if compact:
+            keep = ("repaired", "infeasible", "breaches", "binding")
+            st["vehicles"] = {v: {k: d[k] for k in keep} for v, d in st["vehicles"].items()}
+        return st
+    if isinstance(guard, BoundGuard):
+        return {"kind": "bound", "max_shift": guard.max_shift}
+    status = getattr(guard, "status", None)
+    out = {"kind": type(guard).__name__}
+    if callable(status):
+        out.update(status())
+    return out
