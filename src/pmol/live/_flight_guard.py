@@ -56,12 +56,15 @@ GUARD_LIMITS = ("geofence", "speed", "accel", "lead", "shift_speed", "shift_acce
 TOL = 1e-6
 #: Sides of the inner polygon of the tilt cone in the repair.
 TILT_SIDES = 16
+#: Samples of the flight without the shift computed at once (ahead of the horizon).
+CHUNK = 32
 #: Iterations of the repair's active-set projection, and of its bisection fallback.
 PROJECT_ITERS = 40
 BISECT_STEPS = 24
 # the channel blocks of flight_channels (3 rows each): position, speed, accel, lead,
 # shift_speed, shift_accel (the shift itself, block 6, is not checked)
 _CH = 18
+_FAST = 40  # the check ring's columns: lo - base, hi - base (18 each), base accel, tan^2 tilt
 _NAMES = ("geofence", "speed", "accel", "lead", "shift_speed", "shift_accel")
 
 
@@ -90,7 +93,7 @@ class _Plan:
     channels at the sample offsets ``points`` (``"hold"``: the shift held; ``"fallback"``:
     the vehicle's fallback, held then decayed), ``tail`` s past its end."""
 
-    __slots__ = ("kind", "horizon", "points", "K", "M", "inf", "accel_rows")
+    __slots__ = ("kind", "horizon", "points", "K", "M", "accel_rows")
 
     def __init__(self, kind: str, Ga: DiscreteSS, dt: float, fb: ShiftFallback, tail: float):
         self.kind = kind
@@ -109,13 +112,16 @@ class _Plan:
                 M.append(C @ V + D * f)
             V = Ga.A @ V + Ga.B * f
             P = Ga.A @ P
-        self.K = np.vstack(K)  # (R, na), R = 18 per point
-        self.M = np.vstack(M)  # (R, 3)
         npts = len(pts)
+        self.K = np.vstack(K).reshape(npts, _CH, na)
+        self.M = np.vstack(M).reshape(npts, _CH, 3)
+        # the shift's rates are checked at the sample itself only: their rows further on
+        # are zero (within any bound)
+        self.K[1:, 12:18] = 0.0
+        self.M[1:, 12:18] = 0.0
+        self.K = self.K.reshape(npts * _CH, na)
+        self.M = self.M.reshape(npts * _CH, 3)
         self.accel_rows = (np.arange(npts)[:, None] * _CH + 6 + np.arange(3)).ravel()
-        inf = np.zeros((npts, _CH))
-        inf[1:, 12:18] = np.inf  # the shift's rates: at the sample itself only
-        self.inf = inf.ravel()
 
 
 class FlightPredictor:
@@ -196,7 +202,10 @@ class FlightPredictor:
         # the flight without the shift (and the route's own rates) a horizon ahead, with
         # the bounds it gives every sample (check: the limits with check_flight's tolerance;
         # repair: ``margin`` inside them), in rings of H + 1 samples
-        self._ring_n = rn = H + 1
+        # the flight without the shift is computed CHUNK samples at a time (one product
+        # with the model's Markov parameters, O(1) a sample), the ring holds H + CHUNK
+        self._ring_n = rn = H + CHUNK + 1
+        self._chunk_maps(Ga)
         # one ring, gathered once a sample: base | lo_c | hi_c | lo_r | hi_r | tilts
         self._ring = np.zeros((rn, 5 * _CH + 3))
         r = self._ring
@@ -204,6 +213,7 @@ class FlightPredictor:
             r[:, k * _CH : (k + 1) * _CH] for k in range(5)
         )
         self._tan2_c, self._tilt_c, self._tilt_r = r[:, 90], r[:, 91], r[:, 92]
+        self._fast_ring = np.zeros((rn + H + 1, _FAST))
         self._na = na
         self.counts = {name: 0 for name in GUARD_LIMITS}
         self.breach_counts = {name: 0 for name in GUARD_LIMITS}
@@ -229,47 +239,87 @@ class FlightPredictor:
         j = min(max(j, 0), self.length - 1)
         return np.asarray(self.route_at(j), dtype=float) - self.start
 
-    def _advance_base(self, upto: int) -> None:
-        A, B, C, D = self._A, self._B, self._C, self._D
-        while self._base_upto < upto:
-            j = self._base_upto + 1
-            d = self._dev(j)
-            # flight_channels on the route's deviation: the flight without the shift (its
-            # position, speed, accel, lead) and, in the shift's blocks, the route's own rates
-            b = C @ self._zb + D @ d
-            self._zb = A @ self._zb + B @ d
-            self._store(j, b)
-            self._base_upto = j
+    def _chunk_maps(self, Ga: DiscreteSS) -> None:
+        """The maps of :meth:`_advance_base`: ``CHUNK`` samples of the channels from the state
+        and the route's deviations, and the state after them."""
+        A, B, C, D = Ga.A, Ga.B, Ga.C[:_CH], Ga.D[:_CH]
+        na, L = A.shape[0], CHUNK
+        O = np.zeros((L * _CH, na))
+        T = np.zeros((L * _CH, L * 3))
+        P = np.eye(na)
+        markov = [D]  # the response at lag 0, 1, ...: D, C B, C A B, ...
+        Ak_B = B
+        for k in range(L):
+            O[k * _CH : (k + 1) * _CH] = C @ P
+            P = A @ P
+            if k + 1 < L:
+                markov.append(C @ Ak_B)
+                Ak_B = A @ Ak_B
+        for k in range(L):
+            for m in range(k + 1):
+                T[k * _CH : (k + 1) * _CH, m * 3 : (m + 1) * 3] = markov[k - m]
+        W = np.zeros((na, L * 3))
+        Ak_B = B
+        for m in range(L - 1, -1, -1):
+            W[:, m * 3 : (m + 1) * 3] = Ak_B
+            Ak_B = A @ Ak_B
+        self._chunk = (O, T, P, W)
 
-    def _store(self, j: int, b: NDArray) -> None:
-        """Sample ``j`` of the flight without the shift, and its bounds, into the rings."""
-        k = j % self._ring_n
+    def _advance_base(self, upto: int) -> None:
+        """The flight without the shift (flight_channels on the route's deviation: its
+        position, speed, accel, lead and, in the shift's blocks, the route's own rates)
+        and its bounds, into the ring up to sample ``upto`` at least."""
+        O, T, AL, W = self._chunk
+        while self._base_upto < upto:
+            j0 = self._base_upto + 1
+            last, at = self.length - 1, self.route_at
+            d = np.array([at(min(j, last)) for j in range(j0, j0 + CHUNK)])
+            d = (d - self.start).ravel()
+            b = (O @ self._zb + T @ d).reshape(CHUNK, _CH)
+            self._zb = AL @ self._zb + W @ d
+            self._store(j0, b)
+            self._base_upto = j0 + CHUNK - 1
+
+    def _store(self, j0: int, b: NDArray) -> None:
+        """Samples ``j0, j0 + 1, ...`` of the flight without the shift (rows of ``b``) and
+        their bounds into the ring."""
+        k = (j0 + np.arange(len(b))) % self._ring_n
         lim, m = self._lim, self.margin
         ex = np.abs(b)
-        ex[3:9] = np.maximum(ex[3:9], ex[12:18])  # the route's own speed and accel too
-        ex[12:18] = 0.0
+        ex[:, 3:9] = np.maximum(ex[:, 3:9], ex[:, 12:18])  # the route's own speed and accel
+        ex[:, 12:18] = 0.0
         exempt = ex > lim
         allowed = np.where(exempt, ex * (1 + TOL) + 1e-9, lim)
-        self._hi_c[k] = allowed * (1 + TOL)
-        self._hi_r[k] = np.where(exempt, allowed, allowed * (1 - m))
-        self._lo_c[k], self._lo_r[k] = -self._hi_c[k], -self._hi_r[k]
-        if self.box is not None and j >= 1:  # the geofence, from t_1 (as check_flight)
+        hi_c = allowed * (1 + TOL)
+        hi_r = np.where(exempt, allowed, allowed * (1 - m))
+        lo_c, lo_r = -hi_c, -hi_r
+        lo_c[:, :3] = lo_r[:, :3] = -np.inf
+        hi_c[:, :3] = hi_r[:, :3] = np.inf
+        if self.box is not None:  # the geofence, from t_1 (as check_flight)
             lo, hi = self.box.lo - self.start, self.box.hi - self.start
-            self._lo_c[k, :3], self._hi_c[k, :3] = lo - 1e-9, hi + 1e-9
-            self._lo_r[k, :3], self._hi_r[k, :3] = lo + 1e-6, hi - 1e-6
-        else:
-            self._lo_c[k, :3] = self._lo_r[k, :3] = -np.inf
-            self._hi_c[k, :3] = self._hi_r[k, :3] = np.inf
+            on = j0 + np.arange(len(b)) >= 1
+            lo_c[on, :3], hi_c[on, :3] = lo - 1e-9, hi + 1e-9
+            lo_r[on, :3], hi_r[on, :3] = lo + 1e-6, hi - 1e-6
+        self._lo_c[k], self._hi_c[k], self._lo_r[k], self._hi_r[k] = lo_c, hi_c, lo_r, hi_r
         if self._tilt_lim is not None:
             tl = self._tilt_lim
-            tb = max(_tilt1(b[6], b[7], b[8]), _tilt1(b[15], b[16], b[17]))
-            T = tb * (1 + TOL) + 1e-9 if tb > tl else tl
+            tb = np.maximum(_tilt(b[:, 6], b[:, 7], b[:, 8]), _tilt(b[:, 15], b[:, 16], b[:, 17]))
+            over = tb > tl
+            T = np.where(over, tb * (1 + TOL) + 1e-9, tl)
             self._tilt_c[k] = T * (1 + TOL)
-            self._tan2_c[k] = math.tan(math.radians(min(T * (1 + TOL), 89.99))) ** 2
-            self._tilt_r[k] = T if tb > tl else T * (1 - m)
+            self._tan2_c[k] = np.tan(np.radians(np.minimum(T * (1 + TOL), 89.99))) ** 2
+            self._tilt_r[k] = np.where(over, T, T * (1 - m))
         b = b.copy()
-        b[12:18] = 0.0  # the shift's rates have no part without the shift
+        b[:, 12:18] = 0.0  # the shift's rates have no part without the shift
         self._base[k] = b
+        fast = np.empty((len(b), _FAST))
+        fast[:, :_CH] = lo_c - b
+        fast[:, _CH : 2 * _CH] = hi_c - b
+        fast[:, 36:39] = b[:, 6:9]
+        fast[:, 39] = self._tan2_c[k] if self._tilt_lim is not None else np.inf
+        self._fast_ring[k] = fast
+        twin = k + self._ring_n < len(self._fast_ring)  # the doubled ring: no modulo to read
+        self._fast_ring[k[twin] + self._ring_n] = fast[twin]
 
     def _step(self, s: NDArray) -> None:
         self._z = self._A @ self._z + self._B @ s
@@ -283,26 +333,29 @@ class FlightPredictor:
         g = self._ring[idx]
         q0 = plan.K @ self._z
         q0 += g[:, :_CH].ravel()
-        inf = plan.inf
         tl = self._tilt_lim is not None
-        chk = (g[:, _CH : 2 * _CH].ravel() - inf, g[:, 2 * _CH : 3 * _CH].ravel() + inf,
-               g[:, 91] if tl else None, g[:, 90] if tl else None)  # fmt: skip
-        rep = (g[:, 3 * _CH : 4 * _CH].ravel() - inf, g[:, 4 * _CH : 5 * _CH].ravel() + inf,
+        chk = (g[:, _CH : 2 * _CH].ravel(), g[:, 2 * _CH : 3 * _CH].ravel(),
+               g[:, 91] if tl else None)  # fmt: skip
+        rep = (g[:, 3 * _CH : 4 * _CH].ravel(), g[:, 4 * _CH : 5 * _CH].ravel(),
                g[:, 92] if tl else None)  # fmt: skip
         return q0, chk, rep
 
-    def _passes(self, plan: _Plan, q, chk, s) -> bool:
-        lo, hi, _, tan2 = chk
-        if (q > hi).any() or (q < lo).any():
-            return False
-        if tan2 is not None:
-            a = q[plan.accel_rows]
-            ax, ay, az = a[0::3], a[1::3], a[2::3]
-            gz = G_ACCEL + az
-            if (gz <= 0).any() or (ax * ax + ay * ay > tan2 * gz * gz).any():
-                return False
-        ms = self.max_shift
-        return ms is None or float(np.abs(s).max()) <= ms * (1 + 1e-12)
+    def _fast(self, plan: _Plan, i: int, s: NDArray) -> NDArray | None:
+        """The predicted channels less the flight without the shift, ``(P, 18)``, when
+        ``s`` keeps every limit on ``plan`` (None when it does not): a few array operations
+        on the check ring (bounds less that flight, its accelerations, the tilt's tan^2)."""
+        g = self._fast_ring[plan.points + i % self._ring_n]
+        q = plan.K @ self._z
+        q += plan.M @ s
+        q = q.reshape(-1, _CH)
+        if (q < g[:, :_CH]).any() or (q > g[:, _CH : 2 * _CH]).any():
+            return None
+        if self._tilt_lim is not None:
+            a = q[:, 6:9] + g[:, 36:39]
+            gz = a[:, 2] + G_ACCEL
+            if (gz <= 0).any() or (a[:, 0] ** 2 + a[:, 1] ** 2 > g[:, 39] * gz * gz).any():
+                return None
+        return q
 
     def _violation(self, plan: _Plan, s, q0, lo, hi, tilt) -> NDArray[np.float64]:
         """Per limit in :data:`GUARD_LIMITS`, the worst excess of ``s`` over the bounds
@@ -333,22 +386,27 @@ class FlightPredictor:
             self._catch_up(i)
         self._advance_base(i + self.horizon)
         self.checked += 1
+        a, b, c = shift
         s = np.array(shift, dtype=float)
-        if not np.all(np.isfinite(s)):
+        if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
             self.non_finite += 1
             s = self._last.copy()
-        for plan in self._plans:  # kept now and on one way on: sent as learned
-            q0, chk, rep = self._gather(plan, i)
-            q = q0 + plan.M @ s
-            if self._passes(plan, q, chk, s):
-                break
-        else:
+        ms = self.max_shift
+        q = None
+        if ms is None or max(abs(s[0]), abs(s[1]), abs(s[2])) <= ms * (1 + 1e-12):
+            for plan in self._plans:  # kept now and on one way on: sent as learned
+                q = self._fast(plan, i, s)
+                if q is not None:
+                    break
+        if q is None:
             s = self._repair(i, s)
             plan = self._plans[0]
-            q0, chk, rep = self._gather(plan, i)
+            q0, chk, _ = self._gather(plan, i)
             q = q0 + plan.M @ s
-        self.now = q[:_CH]  # what check_flight measures at sample i
-        self._count_now(q, chk)
+            self._count_now(q, chk)  # a breach no shift could avoid (kept otherwise)
+            self.now = q[:_CH]
+        else:  # what check_flight measures at sample i
+            self.now = q[0] + self._base[i % self._ring_n]
         change = float(np.abs(s - self._last).max())
         if change > self.largest_change:
             self.largest_change = change
