@@ -98,7 +98,15 @@ def scenario(n: int, dt: float, duration: float, *, relays: int = 0) -> dict:
         "sources": sources,
         "learning": {"robust_filter": {"kind": "none"}},
         "limits": {"max_shift": 5.0, "max_speed": 100.0, "max_accel": 1e5},
+        # the target's envelope: the physics guard runs live (PX4's defaults; no limit on
+        # the shift's own acceleration, which a learned shift at 500 Hz exceeds at every
+        # segment of a min-jerk route: the guard would then repair, and live != batch)
+        "envelope": ENVELOPE,
     }
+
+
+#: The target's flight envelope in every fleet of the benchmark.
+ENVELOPE = {"airframe": "px4", "shift_accel": "none"}
 
 
 def load() -> float:
@@ -660,9 +668,22 @@ def summarize_run(r: dict, vehicle: str = "target") -> dict:
         "shed_events": st["shed"]["events"],
         "node_published": sum(v["published"] for v in st["learners"].values()),
         "withheld": sum(v["withheld_by_guard"] for v in st["learners"].values()),
+        "guard": _guard_brief(st.get("guard")),
         "stages_us": st["stages_us"],
         "load": r["load"],
     }
+
+
+def _guard_brief(g: dict | None) -> dict:
+    """The node's guard: its kind and, for the physics guard, the target's counts."""
+    if not g:
+        return {}
+    out = {"kind": g.get("kind")}
+    v = g.get("vehicles", {}).get("target")
+    if v:
+        out.update({k: v[k] for k in ("checked", "repaired", "binding", "infeasible",
+                                     "breaches", "envelope")})  # fmt: skip
+    return out
 
 
 def config_runs(
@@ -1043,6 +1064,23 @@ def markdown(res: dict) -> str:
     lines += ["", "## Where the node's time goes (first run of each; p50 / p99 us per sample "
               "or shift; `round` is the node's part of the latency)", "",
               *_stage_table(res["grid"])]  # fmt: skip
+    lines += ["", "## The physics guard live (the target's shifts, first run of each)", "",
+              "| sources x rate | guard | checked | repaired | binding | infeasible | breaches "
+              "| guard stage p50 / p99 (us) |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for c in res["grid"]:
+        r = c["runs"][0]
+        g, gs = r.get("guard") or {}, r["stages_us"].get("guard", {})
+        lines.append(
+            f"| {c['sources']} x {c['rate_hz']:g} Hz | {g.get('kind', '-')} | "
+            f"{g.get('checked', '-')} | {g.get('repaired', '-')} | "
+            f"{', '.join(f'{k} {v}' for k, v in (g.get('binding') or {}).items()) or '-'} | "
+            f"{g.get('infeasible', '-')} | {g.get('breaches', '-')} | "
+            f"{gs.get('p50', 0):.1f} / {gs.get('p99', 0):.0f} |"
+        )
+    env = next((r["guard"].get("envelope") for c in res["grid"] for r in c["runs"]
+                if (r.get("guard") or {}).get("envelope")), None)  # fmt: skip
+    if env:
+        lines += ["", f"Envelope: {env}."]
     shed = [(c, r) for c in res["grid"] for r in c["runs"] + c.get("alone", [])
             if r["shed_events"]]  # fmt: skip
     if shed:

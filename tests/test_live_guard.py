@@ -74,15 +74,18 @@ def batch():
     return sc, sc.vehicles[sc.target].discrete, f.route, f.shift
 
 
-def stream(model, route, shift, env, **options):
+def stream(model, route, shift, env, *, prepare=True, **options):
     """The guard run sample by sample over a whole flight: the predictor, the shifts sent
-    and the predicted flight it streamed (``(N, 18)``)."""
+    and the predicted flight it streamed (``(N, 18)``); ``prepare``: as the node does
+    between shifts (else every check is the full one)."""
     p = FlightPredictor(model, env, lambda i: tuple(route[i]), len(route), tuple(route[0]),
                         **options)  # fmt: skip
     out, now = [], []
     for i in range(len(route)):
         out.append(p.check(i, tuple(route[i]), tuple(shift[i])))
         now.append(p.now.copy())
+        if prepare:
+            p.prepare()
     return p, np.array(out), np.array(now)
 
 
@@ -92,9 +95,11 @@ def rms(model, route, shift):
     return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
 
-def test_streamed_prediction_is_the_batch_flight(batch):
+@pytest.mark.parametrize("prepare", [False, True])
+def test_streamed_prediction_is_the_batch_flight(batch, prepare):
     sc, model, route, shift = batch
-    p, out, now = stream(model, route, shift, FlightEnvelope(**LOOSE), max_shift=5.0)
+    env = FlightEnvelope(**LOOSE)
+    p, out, now = stream(model, route, shift, env, prepare=prepare, max_shift=5.0)
     dev = route - route[0]
     y = model.run(dev + shift)  # the batch prediction, independently
     q = flight_quantities(y, dev + shift - y, shift, DT)
@@ -106,10 +111,14 @@ def test_streamed_prediction_is_the_batch_flight(batch):
     np.testing.assert_array_equal(out, shift)
     st = p.status()
     assert st["checked"] == len(route) and st["repaired"] == 0 and st["breaches"] == 0
+    # prepared, nearly every shift is taken by the box check (six comparisons)
+    assert st["in_box"] > (0.9 * len(route) if prepare else -1)
+    assert st["in_box"] == 0 or prepare
 
 
+@pytest.mark.parametrize("prepare", [False, True])
 @pytest.mark.parametrize("limit", ["speed", "accel", "tilt", "lead", "shift_speed", "shift_accel"])
-def test_a_breaking_shift_is_repaired_so_that_check_flight_passes(batch, limit):
+def test_a_breaking_shift_is_repaired_so_that_check_flight_passes(batch, limit, prepare):
     sc, model, route, shift = batch
 
     # the learned shift with a sharp 30 cm bump added on x (up and down in 0.1 s each,
@@ -127,7 +136,7 @@ def test_a_breaking_shift_is_repaired_so_that_check_flight_passes(batch, limit):
         kw["accel_z"] = kw["accel"]
     env = FlightEnvelope(**kw)
     assert not check_flight(model, route, shift, env).ok
-    p, out, _ = stream(model, route, shift, env, max_shift=5.0)
+    p, out, _ = stream(model, route, shift, env, prepare=prepare, max_shift=5.0)
     after = check_flight(model, route, out, env)
     assert after.ok, after.breaches
     st = p.status()

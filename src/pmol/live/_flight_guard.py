@@ -220,9 +220,7 @@ class FlightPredictor:
         self.checked = self.repaired = self.infeasible = self.breaches = 0
         self.non_finite = self.gaps = self.restarts = 0
         self.largest_change = 0.0
-        #: the predicted flight at the last sample checked, ``(18,)``: position (deviation
-        #: from ``start``), speed, accel, lead, the shift's speed and accel (3 each)
-        self.now = np.zeros(_CH)
+        self.in_box = 0
         self._reset()
 
     # ------------------------------------------------------------------ state
@@ -232,7 +230,11 @@ class FlightPredictor:
         self._next = 0
         self._base_upto = -1  # the last sample of the flight without the shift in the ring
         self._last = np.zeros(3)
+        self._prev = self._last
         self._last_i = -1
+        self._pending: tuple[int, NDArray] | None = None
+        self._box: tuple | None = None
+        self._now = np.zeros(_CH)
         self._advance_base(self.horizon)
 
     def _dev(self, j: int) -> NDArray[np.float64]:
@@ -381,12 +383,21 @@ class FlightPredictor:
     # ------------------------------------------------------------------ check
     def check(self, i: int, ref: Vec3, shift: Vec3) -> Vec3:
         """The shift to send for sample ``i``: ``shift`` when its predicted flight keeps
-        every limit, else its repair (module doc). Advances the prediction by one sample."""
+        every limit, else its repair (module doc). Advances the prediction by one sample
+        (the model's step itself waits for :meth:`prepare` or the next check)."""
+        self._flush()
         if i != self._next:
             self._catch_up(i)
-        self._advance_base(i + self.horizon)
         self.checked += 1
         a, b, c = shift
+        box = self._box
+        if box is not None and box[0] == i:  # prepared: a box of shifts that keep every limit
+            _, c0, c1, c2, r = box
+            if -r <= a - c0 <= r and -r <= b - c1 <= r and -r <= c - c2 <= r:
+                self.in_box += 1
+                self._last_i, self._next, self._pending = i, i + 1, (i, shift)
+                return (float(a), float(b), float(c))
+        self._advance_base(i + self.horizon)
         s = np.array(shift, dtype=float)
         if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
             self.non_finite += 1
@@ -402,17 +413,74 @@ class FlightPredictor:
             s = self._repair(i, s)
             plan = self._plans[0]
             q0, chk, _ = self._gather(plan, i)
-            q = q0 + plan.M @ s
-            self._count_now(q, chk)  # a breach no shift could avoid (kept otherwise)
-            self.now = q[:_CH]
-        else:  # what check_flight measures at sample i
-            self.now = q[0] + self._base[i % self._ring_n]
-        change = float(np.abs(s - self._last).max())
+            self._count_now(q0 + plan.M @ s, chk)  # a breach no shift could avoid
+        self._last_i, self._next, self._pending = i, i + 1, (i, s)
+        return (float(s[0]), float(s[1]), float(s[2]))
+
+    def _flush(self) -> None:
+        """The model's step with the shift of the last check (and what it predicts there)."""
+        if self._pending is None:
+            return
+        i, s = self._pending
+        self._pending = None
+        s = np.asarray(s, dtype=float)
+        self._prev, self._last = self._last, s
+        change = float(np.abs(s - self._prev).max())
         if change > self.largest_change:
             self.largest_change = change
+        self._now = self._C @ self._z + self._D @ s + self._base[i % self._ring_n]
         self._step(s)
-        self._last, self._last_i, self._next = s, i, i + 1
-        return (float(s[0]), float(s[1]), float(s[2]))
+
+    @property
+    def now(self) -> NDArray[np.float64]:
+        """The predicted flight at the last sample checked, ``(18,)``: position (deviation
+        from ``start``), speed, accel, lead, the shift's speed and accel (3 each)."""
+        self._flush()
+        return self._now
+
+    def prepare(self) -> None:
+        """Get the next check ready (call it after the last shift left): the model's step,
+        the unshifted flight a horizon ahead, and a box around the shift extrapolated from
+        the last two within which every shift keeps every limit on the fallback's way on
+        (:meth:`check` then takes a shift in it with six comparisons)."""
+        self._flush()
+        i = self._next
+        self._advance_base(i + self.horizon)
+        self._box = None
+        plan = self._plans[0]
+        g = self._fast_ring[plan.points + i % self._ring_n]
+        pre = (plan.K @ self._z).reshape(-1, _CH)
+        c = 2.0 * self._last - self._prev
+        M = plan.M
+        mc = (M @ c).reshape(-1, _CH)
+        lo, hi = g[:, :_CH] - pre - mc, g[:, _CH : 2 * _CH] - pre - mc  # slack: lo <= M d <= hi
+        if (lo > 0).any() or (hi < 0).any():
+            return
+        w = np.abs(M).sum(axis=1).reshape(-1, _CH)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = float(np.nanmin(np.minimum(hi, -lo) / w))
+        if self.max_shift is not None:
+            rho = min(rho, self.max_shift - float(np.abs(c).max()))
+        if self._tilt_lim is not None:
+            rho = self._tilt_box(plan, pre + mc, g, rho)
+        if rho > 0 and math.isfinite(rho):
+            self._box = (i, float(c[0]), float(c[1]), float(c[2]), rho * (1 - 1e-9))
+        elif rho > 0:
+            self._box = (i, float(c[0]), float(c[1]), float(c[2]), 1e9)
+
+    def _tilt_box(self, plan: _Plan, q, g, rho: float) -> float:
+        """``rho`` halved until every acceleration within the box keeps the tilt."""
+        a = q[:, 6:9] + g[:, 36:39]
+        k = np.abs(plan.M[plan.accel_rows]).sum(axis=1).reshape(-1, 3)
+        tan2 = g[:, 39]
+        for _ in range(8):
+            r = min(rho, 1e3)
+            ax, ay = np.abs(a[:, 0]) + k[:, 0] * r, np.abs(a[:, 1]) + k[:, 1] * r
+            gz = G_ACCEL + a[:, 2] - k[:, 2] * r
+            if (gz > 0).all() and (ax * ax + ay * ay <= tan2 * gz * gz).all():
+                return rho
+            rho = r * 0.25
+        return 0.0
 
     def _count_now(self, q, chk) -> None:
         lo, hi, tilt = chk[0][:_CH], chk[1][:_CH], chk[2]
@@ -434,6 +502,7 @@ class FlightPredictor:
         if i < self._next:
             self.restarts += 1
             self._reset()
+        self._box = None
         fb = ShiftFallback()
         while self._next < i:
             j = self._next
@@ -444,7 +513,7 @@ class FlightPredictor:
             self._next = j + 1
             self.gaps += 1
         if self._last_i >= 0:
-            self._last = self._last * fb.factor(i - self._last_i, self.dt)
+            self._last = self._prev = self._last * fb.factor(i - self._last_i, self.dt)
 
     # ------------------------------------------------------------------ repair
     def _repair(self, i: int, s_hat: NDArray) -> NDArray[np.float64]:
@@ -552,6 +621,7 @@ class FlightPredictor:
             "envelope": self.envelope.describe(),
             "horizon_s": round(self.horizon * self.dt, 6),
             "checked": self.checked,
+            "in_box": self.in_box,
             "repaired": self.repaired,
             "binding": {k: v for k, v in self.counts.items() if v},
             "infeasible": self.infeasible,
@@ -577,6 +647,12 @@ class FlightGuard:
         if p is None:
             return self.bound.check(vehicle, i, ref, shift)
         return p.check(i, ref, shift)
+
+    def prepare(self) -> None:
+        """:meth:`FlightPredictor.prepare` of every vehicle that was checked since."""
+        for p in self.predictors.values():
+            if p._pending is not None:
+                p.prepare()
 
     def status(self) -> dict[str, Any]:
         """``kind`` and, per guarded vehicle, :meth:`FlightPredictor.status`."""

@@ -266,6 +266,7 @@ class LearnerNode:
                                                 L.spec.source is None)
                                     for L in self._learners}, self.length)  # fmt: skip
         self.guard: ShiftGuard = guard
+        self._prepare = getattr(guard, "prepare", None)
         self._outbox: list[Packet] = []
         self._heard: set[str] = set()
         self.target_flown = 0
@@ -460,6 +461,14 @@ class LearnerNode:
         self._signer.tag(L.encode(0, 0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
         self.rehearsals += 1
         self.rehearse_ns += _ns() - t0
+
+    def after_publish(self) -> None:
+        """The shifts just made have left: the guard gets its next check ready (the physics
+        guard's model step and box, :meth:`~pmol.live._flight_guard.FlightGuard.prepare`),
+        off the path of the next shift."""
+        prepare = self._prepare
+        if prepare is not None:
+            prepare()
 
     def note_idle(self, now: float) -> None:
         """The runtime found the inbox empty at ``now`` (the node is keeping up)."""

@@ -258,6 +258,7 @@ def run_learner_node(
     times = node.times
     raw_receive, raw_publish, raw_round = (times.raw(k) for k in (_RECEIVE, _PUBLISH, _ROUND))
     publish = transport.publish
+    after = getattr(node, "after_publish", None)
     stopper = threading.Thread(target=_ring_on, args=(stop, bell), daemon=True)
     stopper.start()
     t0 = clock()
@@ -309,6 +310,8 @@ def run_learner_node(
                         raw_publish.append(t_done - t_put)
                         if p.born:
                             raw_round.append(t_done - p.born)
+                    if out and after is not None:
+                        after()  # the guard's next check got ready, off the shift's path
                     if now >= next_tick:
                         _tick(node, status, publish, clock, on_tick)
                         next_tick = now + tick_every
