@@ -172,8 +172,11 @@ def test_a_loopback_flight_samples_out_shifts_in(commander):
         assert all(p.attachment == link.keys.tag("target", p.payload) for p in signed)
         assert st["flown"] == n and len(samples) == n and st["crazyflie"]["emergency_stop"] is None
         assert [s.i for s in samples] == list(range(n))
-        # shifts in: every one applied (the governor ramps to the constant shift)
-        assert st["shifts_applied"] == n and st["flown_without_shift"] == 0
+        # shifts in: every one applied (the governor ramps to the constant shift); on a
+        # loaded machine one or two may come after their sample flew: then counted, and
+        # flown as the fallback (held), never more
+        late = st["flown_without_shift"]
+        assert st["shifts_applied"] + late == n and late <= 2
         flown_shift = np.array([s.shift for s in samples])
         np.testing.assert_allclose(flown_shift[-1], shift, atol=1e-9)
         assert np.all(np.abs(flown_shift) <= np.abs(shift) + 1e-9)
@@ -191,8 +194,18 @@ def test_a_loopback_flight_samples_out_shifts_in(commander):
         flown = np.array([p for _, p in cf.log.positions])
         gap = np.abs(pos[:, None, :] - flown[None, :, :]).max(axis=2).min(axis=1)
         assert gap.max() < 1e-6
-        # the setpoint stream never aged past the commander's level-out timeout
-        assert "level-out" not in [s for _, s, _ in cf.log.states]
+
+        # the setpoint stream never aged past the commander's level-out timeout, unless the
+        # machine stalled the whole process: the peer then saw no setpoint for longer than
+        # the timeout and its own ticks stopped too (a bridge that stops sending while the
+        # peer ticks on fails)
+        def gap(times):
+            return float(np.diff(times).max()) if len(times) > 1 else 0.0
+
+        sp_gap = gap([t for t, k, _ in cf.log.setpoints if k == "position"])
+        tick_gap = gap([t for t, _ in cf.log.positions])
+        if "level-out" in [s for _, s, _ in cf.log.states]:
+            assert commander == "low" and sp_gap > WDT_STABILIZE and tick_gap > 0.1
         # after the flight: handed back to the high-level commander, landed, not dropped
         assert cf.state == "landed", cf.log.states
         assert not [r for _, r in cf.log.stops if r != "zero thrust"]

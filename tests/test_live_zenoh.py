@@ -349,14 +349,25 @@ def test_a_record_survives_kill_9_mid_flight(tmp_path):
         repr(start),
     ]
     p = subprocess.Popen(cmd, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
-    # no learner: a source flies alone; kill it at sample ~170 of 251
-    time.sleep(max(0.0, start + 1.7 - time.time()))
+    # no learner: a source flies alone; kill it mid-flight, once its record holds 100 of
+    # its 251 samples (on its own progress, not the wall clock: a loaded machine starts
+    # the process late or runs it slowly, which is not what this tests)
+    path = tmp_path / "source0.csv"
+    seen, t_end = 0, time.time() + 60.0
+    while seen < 100 and p.poll() is None and time.time() < t_end:
+        time.sleep(0.02)
+        try:
+            seen = read_record(path).n_samples
+        except Exception:  # not there yet, or no whole sample yet
+            seen = 0
     p.send_signal(signal.SIGKILL)
     killed = time.time()
     p.wait()
-    rec = read_record(tmp_path / "source0.csv")
+    assert p.returncode == -signal.SIGKILL and seen >= 100  # killed while it flew
+    rec = read_record(path)
     flown = (killed - start) / 0.01
-    assert flown - 100 - 20 <= rec.n_samples <= flown + 5  # at most the last second lost
+    # nothing the record held is lost; no sample in it that was not flown yet; mid-flight
+    assert seen <= rec.n_samples <= min(flown + 5, 250)
     batch = run_scenario(parse_scenario(SHORT)).sources[0]
     np.testing.assert_allclose(rec.pos, batch.pos[: rec.n_samples], rtol=0, atol=1e-12)
     assert rec.meta["live"] and rec.vehicle == "source0"
