@@ -715,6 +715,9 @@ class LearnerNode:
     # ------------------------------------------------------------------ time
     def tick(self, now: float) -> None:
         """Ask for missing samples, watch silent sources, shed load, publish the status."""
+        # bin the stage times: their staging lists stay short even when the inbox is never
+        # empty (a backlog, shedding), where the runtime's idle call would not come
+        self.times.check()
         for L in self._learners:
             self._flush_held(L)
         if now >= self._scan_at:
