@@ -69,11 +69,12 @@ _NAMES = ("geofence", "speed", "accel", "lead", "shift_speed", "shift_accel")
 
 
 def _horizon_points(n: int) -> NDArray[np.int64]:
-    """Sample offsets checked ahead: every one up to 16, then about 15 % apart, and ``n``."""
-    pts = list(range(min(n, 16) + 1))
-    k = 16.0
+    """Sample offsets checked ahead: every one up to 8, then about 30 % apart, and ``n``
+    (few rows: the products stay in the processor's caches)."""
+    pts = list(range(min(n, 8) + 1))
+    k = 8.0
     while k < n:
-        k *= 1.15
+        k *= 1.3
         pts.append(min(int(round(k)), n))
     return np.unique(np.array(pts, dtype=np.int64))
 
@@ -93,7 +94,7 @@ class _Plan:
     channels at the sample offsets ``points`` (``"hold"``: the shift held; ``"fallback"``:
     the vehicle's fallback, held then decayed), ``tail`` s past its end."""
 
-    __slots__ = ("kind", "horizon", "points", "K", "M", "accel_rows")
+    __slots__ = ("kind", "horizon", "points", "K", "M", "accel_rows", "KM", "inv_w", "k_acc")
 
     def __init__(self, kind: str, Ga: DiscreteSS, dt: float, fb: ShiftFallback, tail: float):
         self.kind = kind
@@ -122,6 +123,13 @@ class _Plan:
         self.K = self.K.reshape(npts * _CH, na)
         self.M = self.M.reshape(npts * _CH, 3)
         self.accel_rows = (np.arange(npts)[:, None] * _CH + 6 + np.arange(3)).ravel()
+        # for prepare(): one product gives the channels with a shift, and each row's reach
+        # in a box of half-width 1 (its |M| row sum; inf where the shift has no part)
+        self.KM = np.hstack([self.K, self.M])
+        w = np.abs(self.M).sum(axis=1).reshape(npts, _CH)
+        with np.errstate(divide="ignore"):
+            self.inv_w = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), np.inf)
+        self.k_acc = np.abs(self.M[self.accel_rows]).sum(axis=1).reshape(-1, 3)
 
 
 class FlightPredictor:
@@ -215,6 +223,7 @@ class FlightPredictor:
         self._tan2_c, self._tilt_c, self._tilt_r = r[:, 90], r[:, 91], r[:, 92]
         self._fast_ring = np.zeros((rn + H + 1, _FAST))
         self._na = na
+        self._zc = np.zeros(na + 3)  # the state and a shift, for one product in prepare()
         self.counts = {name: 0 for name in GUARD_LIMITS}
         self.breach_counts = {name: 0 for name in GUARD_LIMITS}
         self.checked = self.repaired = self.infeasible = self.breaches = 0
@@ -449,29 +458,26 @@ class FlightPredictor:
         self._box = None
         plan = self._plans[0]
         g = self._fast_ring[plan.points + i % self._ring_n]
-        pre = (plan.K @ self._z).reshape(-1, _CH)
         c = 2.0 * self._last - self._prev
-        M = plan.M
-        mc = (M @ c).reshape(-1, _CH)
-        lo, hi = g[:, :_CH] - pre - mc, g[:, _CH : 2 * _CH] - pre - mc  # slack: lo <= M d <= hi
-        if (lo > 0).any() or (hi < 0).any():
+        self._zc[: self._na] = self._z
+        self._zc[self._na :] = c
+        q = (plan.KM @ self._zc).reshape(-1, _CH)  # the channels with the shift c
+        slack = np.minimum(g[:, _CH : 2 * _CH] - q, q - g[:, :_CH])
+        if (slack < 0).any():
             return
-        w = np.abs(M).sum(axis=1).reshape(-1, _CH)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rho = float(np.nanmin(np.minimum(hi, -lo) / w))
+        with np.errstate(invalid="ignore"):
+            rho = float(np.nanmin(slack * plan.inv_w))  # a row |M d| <= |M| rho
         if self.max_shift is not None:
             rho = min(rho, self.max_shift - float(np.abs(c).max()))
         if self._tilt_lim is not None:
-            rho = self._tilt_box(plan, pre + mc, g, rho)
-        if rho > 0 and math.isfinite(rho):
-            self._box = (i, float(c[0]), float(c[1]), float(c[2]), rho * (1 - 1e-9))
-        elif rho > 0:
-            self._box = (i, float(c[0]), float(c[1]), float(c[2]), 1e9)
+            rho = self._tilt_box(plan, q, g, rho)
+        if rho > 0:
+            self._box = (i, float(c[0]), float(c[1]), float(c[2]), min(rho * (1 - 1e-9), 1e9))
 
     def _tilt_box(self, plan: _Plan, q, g, rho: float) -> float:
         """``rho`` halved until every acceleration within the box keeps the tilt."""
         a = q[:, 6:9] + g[:, 36:39]
-        k = np.abs(plan.M[plan.accel_rows]).sum(axis=1).reshape(-1, 3)
+        k = plan.k_acc
         tan2 = g[:, 39]
         for _ in range(8):
             r = min(rho, 1e3)
