@@ -64,6 +64,9 @@ BISECT_STEPS = 24
 # the channel blocks of flight_channels (3 rows each): position, speed, accel, lead,
 # shift_speed, shift_accel (the shift itself, block 6, is not checked)
 _CH = 18
+# the unit directions of the tilt cone's inner polygon in the repair, (TILT_SIDES, 2)
+_SIDES = np.stack([np.cos(np.arange(TILT_SIDES) * 2 * np.pi / TILT_SIDES),
+                   np.sin(np.arange(TILT_SIDES) * 2 * np.pi / TILT_SIDES)], axis=1)  # fmt: skip
 _FAST = 40  # the check ring's columns: lo - base, hi - base (18 each), base accel, tan^2 tilt
 _NAMES = ("geofence", "speed", "accel", "lead", "shift_speed", "shift_accel")
 
@@ -94,7 +97,8 @@ class _Plan:
     channels at the sample offsets ``points`` (``"hold"``: the shift held; ``"fallback"``:
     the vehicle's fallback, held then decayed), ``tail`` s past its end."""
 
-    __slots__ = ("kind", "horizon", "points", "K", "M", "accel_rows", "KM", "inv_w", "k_acc")
+    __slots__ = ("kind", "horizon", "points", "K", "M", "accel_rows", "KM", "inv_w", "k_acc",
+                 "live", "u_ma", "ma_z")  # fmt: skip
 
     def __init__(self, kind: str, Ga: DiscreteSS, dt: float, fb: ShiftFallback, tail: float):
         self.kind = kind
@@ -130,6 +134,12 @@ class _Plan:
         with np.errstate(divide="ignore"):
             self.inv_w = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), np.inf)
         self.k_acc = np.abs(self.M[self.accel_rows]).sum(axis=1).reshape(-1, 3)
+        # for the repair: the rows the shift reaches, the tilt polygon's directions applied
+        # to the accelerations' rows
+        self.live = np.abs(self.M).max(axis=1) > 1e-12 * max(float(np.abs(self.M).max()), 1e-300)
+        ma = self.M[self.accel_rows].reshape(-1, 3, 3)
+        self.u_ma = np.einsum("sk,pkj->psj", _SIDES, ma[:, :2, :])
+        self.ma_z = ma[:, 2, :]
 
 
 class FlightPredictor:
@@ -375,9 +385,7 @@ class FlightPredictor:
         scale = np.maximum(np.abs(np.where(q > 0, hi, lo)), 1e-12)
         scale[np.isinf(scale)] = 1.0
         scale.reshape(-1, _CH)[:, :3] = 1.0
-        with np.errstate(invalid="ignore"):
-            over = np.maximum(q - hi, lo - q) / scale
-        over = np.nan_to_num(over, nan=-1.0, neginf=-1.0).reshape(-1, _CH)
+        over = (np.maximum(q - hi, lo - q) / scale).reshape(-1, _CH)  # -inf: no bound
         out = np.full(len(GUARD_LIMITS), -1.0)
         for b in range(6):
             out[b] = over[:, 3 * b : 3 * b + 3].max()
@@ -531,23 +539,28 @@ class FlightPredictor:
         for plan in self._plans:
             q0, chk, rep = self._gather(plan, i)
             chk = chk[:3]
-            tried.append((plan, q0, chk, rep))
-            s = self._project(plan, s_hat, q0, *rep)
-            if s is not None and not np.any(self._violation(plan, s, q0, *chk) > 0):
-                return self._note(plan, s_hat, s, q0, chk)
-        for plan, q0, chk, rep in tried:
+            v = self._violation(plan, s_hat, q0, *chk)
+            tried.append((plan, q0, chk, rep, v))
+            # the tilt's polygon only where the tilt comes near its limit (the result is
+            # checked on the exact cone below)
+            near = v[6] > -0.2
+            s = self._project(plan, s_hat, q0, *rep[:2], rep[2] if near else None)
+            if s is not None:
+                after = self._violation(plan, s, q0, *chk)
+                if not np.any(after > 0):
+                    return self._note(s, v, after)
+        for plan, q0, chk, rep, v in tried:
             s = self._bisect(plan, s_hat, q0, chk, rep)
             if s is not None:
-                return self._note(plan, s_hat, s, q0, chk)
+                return self._note(s, v, self._violation(plan, s, q0, *chk))
         self.infeasible += 1
-        plan, q0, chk, _ = tried[0]
-        a = self._violation(plan, self._last, q0, *chk).max()
-        b = self._violation(plan, s_hat, q0, *chk).max()
-        return self._note(plan, s_hat, self._last.copy() if a <= b else s_hat, q0, chk)
+        plan, q0, chk, _, v = tried[0]
+        a = self._violation(plan, self._last, q0, *chk)
+        s = self._last.copy() if a.max() <= v.max() else s_hat
+        return self._note(s, v, a if s is not s_hat else v)
 
-    def _note(self, plan, s_hat, s, q0, chk) -> NDArray[np.float64]:
-        v = self._violation(plan, s_hat, q0, *chk)
-        after = self._violation(plan, s, q0, *chk)
+    def _note(self, s, v, after) -> NDArray[np.float64]:
+        """Count the limits ``s_hat`` broke (``v``) or ``s`` reaches (``after``)."""
         for name, before, a in zip(GUARD_LIMITS, v, after, strict=True):
             if before > 0 or a > -2.5 * self.margin:
                 self.counts[name] += 1
@@ -556,19 +569,15 @@ class FlightPredictor:
     def _rows(self, plan: _Plan, q0, lo, hi, tilt):
         """The repair's constraints ``G s <= h``."""
         M = plan.M
-        ok = np.abs(M).max(axis=1) > 1e-12 * max(float(np.abs(M).max()), 1e-300)
-        up = ok & np.isfinite(hi)
-        dn = ok & np.isfinite(lo)
+        up = plan.live & np.isfinite(hi)
+        dn = plan.live & np.isfinite(lo)
         rows_g = [M[up], -M[dn]]
         rows_h = [hi[up] - q0[up], q0[dn] - lo[dn]]
         if tilt is not None:
             a0 = q0[plan.accel_rows].reshape(-1, 3)
-            Ma = M[plan.accel_rows].reshape(-1, 3, 3)
-            th = np.linspace(0, 2 * np.pi, TILT_SIDES, endpoint=False)
-            u = np.stack([np.cos(th), np.sin(th)], axis=1)  # (S, 2)
             c = np.tan(np.radians(np.minimum(tilt, 89.0))) * math.cos(math.pi / TILT_SIDES)
-            g = np.einsum("sk,pkj->psj", u, Ma[:, :2, :]) - c[:, None, None] * Ma[:, None, 2, :]
-            h = c[:, None] * (G_ACCEL + a0[:, None, 2]) - np.einsum("sk,pk->ps", u, a0[:, :2])
+            g = plan.u_ma - c[:, None, None] * plan.ma_z[:, None, :]
+            h = c[:, None] * (G_ACCEL + a0[:, None, 2]) - a0[:, :2] @ _SIDES.T
             keep = np.abs(g).max(axis=2) > 1e-12
             rows_g.append(g[keep])
             rows_h.append(h[keep])
