@@ -94,6 +94,7 @@ OCP_OPTIONS: dict[str, Any] = {
     "correctors": 1,  # most Gondzio centrality correctors per iteration
     "eps_inaccurate": 1e-7,  # a run that stops short of eps but within this: inaccurate
     "backend": "auto",  # "riccati" (compiled, needs numba), "schur" (numpy + LAPACK), "auto"
+    "specialise": 20000,  # stages (all blocks) from which the kernels are size-specialised
 }
 """Settings of the interior point unless ``options`` overrides them."""
 

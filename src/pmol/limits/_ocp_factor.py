@@ -141,7 +141,9 @@ class RiccatiFactor(Factor):
     """The Newton system factorised by a Riccati recursion (compiled; stage order)."""
 
     def __init__(self, st: Stages, sigma: NDArray) -> None:
-        factor = compiled()["factor"]
+        if st.kernels is None:
+            st.kernels = compiled()
+        factor = st.kernels["factor"]
         self.st = st
         self.sigma = sigma
         b, K, nw = st.f.shape
@@ -151,6 +153,7 @@ class RiccatiFactor(Factor):
         if st.work is None:  # one set of buffers per problem, reused by every iteration
             st.work = (np.empty((b, K, na, na)), np.zeros((b, K, nw - na, nw - na)),
                        np.empty((b, K, nw - na, na)))  # fmt: skip
+            st.scratch = (np.empty((b, K, na)), np.empty((b, K, nw - na)))
         self.P, self.Luu, self.Kxi = st.work
         H = st.H
         if st.has_reg:
@@ -175,6 +178,6 @@ class RiccatiFactor(Factor):
         st = self.st
         dw = np.empty_like(rw)
         dy = np.empty(re.shape)
-        compiled()["solve"](np.ascontiguousarray(rw), np.ascontiguousarray(re), st.sparse[1],
-                            st.na, st.work, dw, dy, True)  # fmt: skip
+        st.kernels["solve"](np.ascontiguousarray(rw), np.ascontiguousarray(re), st.sparse[1],
+                            st.na, st.work, st.scratch, (dw, dy), True)  # fmt: skip
         return dw, dy

@@ -83,6 +83,8 @@ class _Run:
     fused: bool
     sp: tuple | None = None
     buffers: tuple | None = None  # (rl, rh, re, rd, rw) of the fused kernels
+    dirs: tuple | None = None  # the fused path's directions: predictor, corrector, Gondzio
+    spare: tuple | None = None  # (rcl, rch, sigma, zero rd, zero re, zero rl) of the fused path
 
     def factor(self, sigma: NDArray):
         kind = RiccatiFactor if self.backend == "riccati" else SchurFactor
@@ -115,9 +117,18 @@ def _setup(st: Stages, opts: Mapping[str, Any]) -> _Run:
         st.sparse = (sparse_rows(st.G), sparse_entries(st.F))
         st.runs = hessian_runs(st.H)
         run.sp = st.sparse[0]
+        dims = (st.na, nw - st.na, st.G.shape[1], st.sparse[1][0].shape[1])
+        st.kernels = compiled(dims if b * K >= int(opts["specialise"]) else None)
     if run.fused:
         run.buffers = (np.zeros(st.lo.shape), np.zeros(st.lo.shape), np.zeros((b, K, st.na)),
                        np.zeros((b, K, nw)), np.zeros((b, K, nw)))  # fmt: skip
+        run.dirs = tuple(
+            (np.zeros((b, K, nw)), np.zeros((b, K, st.na)))
+            + tuple(np.zeros(st.lo.shape) for _ in range(4))
+            for _ in range(3)
+        )
+        rows = tuple(np.zeros(st.lo.shape) for _ in range(4))
+        run.spare = (*rows[:3], np.zeros((b, K, nw)), np.zeros((b, K, st.na)), rows[3])
     return run
 
 
@@ -127,7 +138,7 @@ def _residuals(run: _Run, state: tuple) -> tuple:
     w, y, sl, sh, zl, zh = state
     if run.fused:
         rl, rh, re, rd, _ = run.buffers
-        norms = compiled()["residuals"](
+        norms = st.kernels["residuals"](
             (*st.runs, st.f, *st.weights), run.sp, st.sparse[1], st.na, state,
             (lo, hi, ml, mh, e_vec),
             (rl, rh, re, rd),
@@ -159,9 +170,9 @@ def _direction(run: _Run, nt, state: tuple, res: tuple, want_dy: bool = True) ->
         out = (np.empty((b, K, nw)), np.empty((b, K, st.na))) + tuple(
             np.empty(sl.shape) for _ in range(4)
         )
-        compiled()["direction"](
-            run.sp, st.sparse[1], st.na, st.work, (ml, mh), (sl, sh, zl, zh),
-            (rd, re, rl, rh, rcl, rch), run.buffers[4], out, want_dy,
+        st.kernels["direction"](
+            run.sp, st.sparse[1], st.na, st.work, st.scratch, (ml, mh), (sl, sh, zl, zh),
+            (rd, re, rl, rh, rcl, rch), out, want_dy,
         )  # fmt: skip
         return out
     rw = -rd - run.gtmul(ml * (rcl + zl * rl) / sl) + run.gtmul(mh * (rch - zh * rh) / sh)
@@ -223,6 +234,56 @@ def _step(run: _Run, nt, state: tuple, resid: tuple, mu: float, pobj: float) -> 
             np.where(mh, sh + a * dsh, 1.0), ml * (zl + a * dzl), mh * (zh + a * dzh))  # fmt: skip
 
 
+def _sigma(run: _Run, state: tuple) -> NDArray:
+    """The barrier weights of the rows, ``ml zl / sl + mh zh / sh``."""
+    _, _, sl, sh, zl, zh = state
+    if not run.fused:
+        return run.ml * zl / sl + run.mh * zh / sh
+    out = run.spare[2]
+    run.st.kernels["barrier"]((run.ml, run.mh), state[2:], out)
+    return out
+
+
+def _fused_direction(run: _Run, out: tuple, prim: tuple, res: tuple, want_dy: bool) -> tuple:
+    """A direction of the fused path into ``out``; its primal and dual step lengths."""
+    st = run.st
+    a_p, a_d = st.kernels["direction"](
+        run.sp, st.sparse[1], st.na, st.work, st.scratch, (run.ml, run.mh), prim, res, out,
+        want_dy,
+    )  # fmt: skip
+    return a_p, a_d
+
+
+def _fused_step(run: _Run, state: tuple, resid: tuple, mu: float, pobj: float) -> tuple:
+    """:func:`_step` on the compiled path: preallocated buffers, vector work in kernels."""
+    k = run.st.kernels
+    masks, eps = (run.ml, run.mh), float(run.opts["eps"])
+    prim = state[2:]
+    rl, rh, re, rd = resid
+    aff, d, c = run.dirs
+    rcl, rch, _, zrd, zre, zrl = run.spare
+    k["centring"](masks, prim, aff, 0.0, False, (rcl, rch))
+    a_p, a_d = _fused_direction(run, aff, prim, (rd, re, rl, rh, rcl, rch), False)
+    mu_aff = k["affine_mu"](masks, prim, aff, a_p, a_d) / run.m_tot
+    sig = min(1.0, (mu_aff / mu) ** 3) if mu > 0 else 0.0
+    # corrector; the target never below the tolerance (a smaller one only ill-conditions)
+    target = max(sig * mu, 0.1 * eps * (1.0 + abs(pobj)) / run.m_tot)
+    k["centring"](masks, prim, aff, target, True, (rcl, rch))
+    a = min(_fused_direction(run, d, prim, (rd, re, rl, rh, rcl, rch), True))
+    for _ in range(int(run.opts["correctors"])):  # Gondzio's centrality correctors
+        if a >= 0.999:
+            break
+        k["band"](masks, prim, d, min(1.0, 1.5 * a + 0.1), target, (rcl, rch))
+        _fused_direction(run, c, prim, (zrd, zre, zrl, zrl, rcl, rch), True)
+        a2 = k["trial_length"](masks, prim, d, c)
+        if a2 < 1.01 * a:
+            break
+        k["accumulate"](d, c)
+        a = a2
+    k["update"](state, d, min(1.0, 0.995 * a), masks)
+    return state
+
+
 def _start(run: _Run) -> tuple:
     """The equality-constrained minimiser with a unit barrier weight, slacks at least 1."""
     st, ml, mh, lo, hi = run.st, run.ml, run.mh, run.lo, run.hi
@@ -232,7 +293,8 @@ def _start(run: _Run) -> tuple:
     gw = run.gmul(w)
     sl = np.where(ml, np.maximum(gw - lo, 1.0), 1.0)
     sh = np.where(mh, np.maximum(hi - gw, 1.0), 1.0)
-    return w, y, sl, sh, ml * 1.0, mh * 1.0
+    state = (w, y, sl, sh, ml * 1.0, mh * 1.0)
+    return tuple(np.ascontiguousarray(v, dtype=float) for v in state)
 
 
 def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
@@ -260,7 +322,7 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
             status = "primal infeasible"  # the multipliers are a Farkas certificate
             break
         if merit < lowest[0]:  # returned if the run stops short of the tolerances
-            lowest = (merit, state[0], info)
+            lowest = (merit, state[0].copy(), info)
         if merit < 0.9 * best[0]:
             best = (merit, it)
         elif it - best[1] >= (2 if merit <= float(opts["eps_inaccurate"]) else 10):
@@ -268,16 +330,18 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
             if beta > 0 and m_dual <= STALLED_FARKAS * beta:
                 status = "primal infeasible"  # stalled on a ray of growing multipliers
             break
-        _, _, sl, sh, zl, zh = state
-        try:
-            nt = run.factor(run.ml * zl / sl + run.mh * zh / sh)
-        except np.linalg.LinAlgError:
-            status = "numerical error"
-            break
         if not np.isfinite(mu):
             status = "numerical error"
             break
-        state = _step(run, nt, state, resid, mu, pobj)
+        try:
+            nt = run.factor(_sigma(run, state))
+        except np.linalg.LinAlgError:
+            status = "numerical error"
+            break
+        if run.fused:
+            state = _fused_step(run, state, resid, mu, pobj)
+        else:
+            state = _step(run, nt, state, resid, mu, pobj)
     w = state[0]
     short = status in ("maximum iterations reached", "stalled", "numerical error")
     if short and lowest[0] < np.inf:

@@ -13,34 +13,96 @@ numpy's batched passes over small blocks are overhead-bound (about 1 GFlop/s on 
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
 import numpy as np
 
 __all__ = ["KERNELS", "compiled"]
 
-KERNELS = ("add_rows", "add_product", "factor", "solve", "gmul", "gtmul", "hmul", "emul",
-           "etmul", "step", "residuals", "direction")  # fmt: skip
+KERNELS = ("add_rows", "add_product", "factor", "_backward_stage", "_forward_stage",
+           "_multiplier", "backward", "solve", "gmul", "gtmul", "hmul", "emul",
+           "etmul", "step", "residuals", "direction", "barrier", "centring", "affine_mu",
+           "trial_length", "accumulate", "update", "band")  # fmt: skip
 """The kernels :func:`compiled` returns, in this order."""
 
 _STATE: dict = {}
 
 
-def compiled() -> dict | None:
-    """``{name: compiled kernel}`` (compiled once per process; ``None`` without numba)."""
+def compiled(dims: tuple[int, ...] | None = None) -> dict | None:
+    """``{name: compiled kernel}`` (compiled once per process; ``None`` without numba).
+
+    ``dims = (na, nu, nr, nz)`` (augmented state, decisions, rows per stage, nonzeros of
+    ``F``): the kernels specialised to these sizes (:func:`specialised`), or the generic
+    ones where that is not possible.
+    """
+    if dims is not None and compiled() is not None:
+        return specialised(tuple(int(v) for v in dims))
     if "kernels" not in _STATE:
         try:
             import numba
         except ImportError:
             _STATE["kernels"] = None
             return None
-        jit = numba.njit(cache=True, fastmath=True, nogil=True)
+        jit = numba.njit(cache=True, fastmath=True, nogil=True, error_model="numpy")
         space = globals()
         # replaced in the module's namespace, so that kernels calling kernels (direction
         # calls solve) find the compiled one when they are compiled
+        inline = numba.njit(cache=True, fastmath=True, nogil=True, error_model="numpy",
+                            inline="always")  # fmt: skip
         for name in KERNELS:
             if not hasattr(space[name], "py_func"):
-                space[name] = jit(space[name])
+                space[name] = (inline if name.startswith("_") else jit)(space[name])
         _STATE["kernels"] = {name: space[name] for name in KERNELS}
     return _STATE["kernels"]
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("PMOL_KERNEL_CACHE")
+    if root:
+        return Path(root)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "pmol" / "kernels"
+
+
+def specialised(dims: tuple[int, ...]) -> dict:
+    """The kernels with the stage sizes ``dims = (na, nu, nr, nz)`` as constants.
+
+    This module's source, its size lines (marked ``# dims``) replaced by constants, is
+    written once to a cache directory (``$PMOL_KERNEL_CACHE``, else ``~/.cache/pmol``) and
+    imported, so that numba compiles loops of known trip counts (unrolled, vectorised) and
+    caches them on disk like the generic ones. Without a writable cache: the generic ones.
+    """
+    key = ("special", dims)
+    if key in _STATE:
+        return _STATE[key]
+    na, nu, nr, nz = dims
+    src = Path(__file__).read_text()
+    tag = hashlib.sha1(src.encode()).hexdigest()[:10]
+    consts = f"na = {na}\nnu = {nu}\nnw = {na + nu}\nnr = {nr}\nnz = {nz}\n"
+    lines = [ln for ln in src.splitlines() if not ln.endswith("# dims")]
+    at = lines.index("import numpy as np") + 1
+    text = "\n".join(lines[:at] + [consts] + lines[at:]) + "\n"
+    name = f"ocp_kernels_{tag}_{na}_{nu}_{nr}_{nz}"
+    path = _cache_dir() / f"{name}.py"
+    try:
+        if not path.exists() or path.read_text() != text:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # numba's cache finds its module by name
+        spec.loader.exec_module(module)
+        kernels = module.compiled()
+    except OSError:
+        kernels = compiled()
+    _STATE[key] = kernels
+    return kernels
 
 
 def add_rows(M, cols, vals, ptr, weights):
@@ -69,53 +131,59 @@ def add_product(out, w, cols, vals, ptr, weights):
             out[cols[a]] += vals[a] * g
 
 
-def factor(hess, gsp, sigma, fsp, na, work):
+def factor(hess, gsp, sigma, fsp, na_, work):
     """Riccati factor of the Newton system (backward pass); the count of floored pivots.
 
     ``hess = (Hu, hidx, wc, wv, wp, wm)``: the stage Hessians as their runs, plus the
     weighted output rows ``sum_c wm_kc v_c v_c'`` (sparse ``v_c``; none when ``wm`` has no
     columns), kept apart so that per-sample weights do not make every stage's block new.
+    Arrays are indexed directly (no views in the stage loop: a view costs reference counts).
     """
     Hu, hidx, Wc, Wv, Wp, Wm = hess
     Gc, Gv, Gp = gsp
     Fi, Fj, Fv = fsp
     P, Luu, Kxi = work
     b, K = hidx.shape
-    nw = Hu.shape[2]
-    nu = nw - na
+    na = na_  # dims
+    nw = Hu.shape[2]  # dims
+    nu = nw - na  # dims
+    nz = Fi.shape[1]  # dims
+    nrow = sigma.shape[2]
     N = K - 1
     PF = np.empty((na, nw))
     M = np.empty((nw, nw))
     bad = 0
-    nz = Fi.shape[1]
     for bi in range(b):
-        fi_, fj_, fv_ = Fi[bi], Fj[bi], Fv[bi]
-        gc, gv, gp = Gc[bi], Gv[bi], Gp[bi]
         for k in range(N, -1, -1):
-            Hk = Hu[bi, hidx[bi, k]]
-            sk = sigma[bi, k]
+            h = hidx[bi, k]
+            for i in range(nw):
+                for j in range(nw):
+                    M[i, j] = Hu[bi, h, i, j]
             # M = H_k + sum_r sigma_r g_r g_r' (+ F' P_{k+1} F below)
-            M[:, :] = Hk
-            add_rows(M, gc, gv, gp, sk)
+            for r in range(nrow):
+                sr = sigma[bi, k, r]
+                if sr != 0.0:
+                    for a in range(Gp[bi, r], Gp[bi, r + 1]):
+                        ca, va = Gc[bi, a], Gv[bi, a] * sr
+                        for c in range(Gp[bi, r], Gp[bi, r + 1]):
+                            M[ca, Gc[bi, c]] += va * Gv[bi, c]
             add_rows(M, Wc[bi], Wv[bi], Wp[bi], Wm[bi, k])
-            Pk = P[bi, k]
             if k == N:
-                Pk[:, :] = M[:na, :na]
+                for i in range(na):
+                    for j in range(na):
+                        P[bi, k, i, j] = M[i, j]
                 continue
-            Pn = P[bi, k + 1]
-            PF[:, :] = 0.0
+            for i in range(na):
+                for j in range(nw):
+                    PF[i, j] = 0.0
             for t in range(nz):
-                fi, fj, fv = fi_[t], fj_[t], fv_[t]
-                if fv != 0.0:
-                    for i in range(na):
-                        PF[i, fj] += Pn[fi, i] * fv  # P symmetric: row fi
+                fi, fj, fv = Fi[bi, t], Fj[bi, t], Fv[bi, t]
+                for i in range(na):
+                    PF[i, fj] += P[bi, k + 1, fi, i] * fv  # P symmetric: row fi
             for t in range(nz):
-                fi, fj, fv = fi_[t], fj_[t], fv_[t]
-                if fv != 0.0:
-                    for j in range(nw):
-                        M[fj, j] += fv * PF[fi, j]
-            L = Luu[bi, k]
-            Kx = Kxi[bi, k]
+                fi, fj, fv = Fi[bi, t], Fj[bi, t], Fv[bi, t]
+                for j in range(nw):
+                    M[fj, j] += fv * PF[fi, j]
             scale = 0.0
             for i in range(nu):
                 scale = max(scale, abs(M[na + i, na + i]))
@@ -123,147 +191,155 @@ def factor(hess, gsp, sigma, fsp, na, work):
             for j in range(nu):
                 d = M[na + j, na + j]
                 for c in range(j):
-                    d -= L[j, c] * L[j, c]
+                    d -= Luu[bi, k, j, c] * Luu[bi, k, j, c]
                 if d <= tiny:
                     d = tiny
                     bad += 1
                 ljj = np.sqrt(d)
-                L[j, j] = ljj
+                Luu[bi, k, j, j] = ljj
                 for i in range(j + 1, nu):
                     v = M[na + i, na + j]
                     for c in range(j):
-                        v -= L[i, c] * L[j, c]
-                    L[i, j] = v / ljj
+                        v -= Luu[bi, k, i, c] * Luu[bi, k, j, c]
+                    Luu[bi, k, i, j] = v / ljj
             # Kxi = M_uu^-1 M_u,xi (rows of M_u,xi are contiguous)
-            for i in range(nu):
-                for col in range(na):
-                    Kx[i, col] = M[na + i, col]
             for i in range(nu):  # forward, row-wise
-                for c in range(i):
-                    lic = L[i, c]
-                    for col in range(na):
-                        Kx[i, col] -= lic * Kx[c, col]
-                inv = 1.0 / L[i, i]
+                inv = 1.0 / Luu[bi, k, i, i]
                 for col in range(na):
-                    Kx[i, col] *= inv
+                    v = M[na + i, col]
+                    for c in range(i):
+                        v -= Luu[bi, k, i, c] * Kxi[bi, k, c, col]
+                    Kxi[bi, k, i, col] = v * inv
             for i in range(nu - 1, -1, -1):  # backward
-                for c in range(i + 1, nu):
-                    lci = L[c, i]
-                    for col in range(na):
-                        Kx[i, col] -= lci * Kx[c, col]
-                inv = 1.0 / L[i, i]
+                inv = 1.0 / Luu[bi, k, i, i]
                 for col in range(na):
-                    Kx[i, col] *= inv
-            # P_k = M_xixi - M_xi,u Kxi
+                    v = Kxi[bi, k, i, col]
+                    for c in range(i + 1, nu):
+                        v -= Luu[bi, k, c, i] * Kxi[bi, k, c, col]
+                    Kxi[bi, k, i, col] = v * inv
+            # P_k = M_xixi - M_xi,u Kxi (the lower triangle, mirrored: symmetric)
             for i in range(na):
-                for j in range(na):
-                    Pk[i, j] = M[i, j]
-            for c in range(nu):
-                for i in range(na):
-                    mic = M[i, na + c]
-                    for j in range(na):
-                        Pk[i, j] -= mic * Kx[c, j]
-            for i in range(na):  # symmetrise
-                for j in range(i):
-                    v = 0.5 * (Pk[i, j] + Pk[j, i])
-                    Pk[i, j] = v
-                    Pk[j, i] = v
+                for j in range(i + 1):
+                    v = 0.5 * (M[i, j] + M[j, i])
+                    for c in range(nu):
+                        v -= 0.5 * (M[i, na + c] * Kxi[bi, k, c, j]
+                                    + M[j, na + c] * Kxi[bi, k, c, i])  # fmt: skip
+                    P[bi, k, i, j] = v
+                    P[bi, k, j, i] = v
     return bad
 
 
-def solve(rw, re, fsp, na, work, dw, dy, want_dy):
-    """``(dw, dy)`` of the factorised Newton system (backward and forward passes)."""
-    Fi, Fj, Fv = fsp
-    P, Luu, Kxi = work
-    b, K, nw = rw.shape
-    nu = nw - na
+def backward(rw, re, fsp, na_, work, scratch):
+    """The backward pass of a solve of right-hand side ``rw``: ``p_k``, ``kappa_k``."""
+    p = scratch[0]
+    b, K = rw.shape[:2]
+    na = na_  # dims
+    nw = rw.shape[2]  # dims
     N = K - 1
-    p = np.empty((K, na))
-    kap = np.empty((K, nu))
     v = np.empty(na)
     m = np.empty(nw)
-    nz = Fi.shape[1]
     for bi in range(b):
-        fi_, fj_, fv_ = Fi[bi], Fj[bi], Fv[bi]
         for i in range(na):
-            p[N, i] = -rw[bi, N, i]
+            p[bi, N, i] = -rw[bi, N, i]
         for k in range(N - 1, -1, -1):
-            Pn = P[bi, k + 1]
-            rn = re[bi, k + 1]
-            pn = p[k + 1]
-            zero = True
-            for j in range(na):
-                if rn[j] != 0.0:
-                    zero = False
-                    break
-            if zero:  # the dynamics hold: no P_{k+1} d term
-                for i in range(na):
-                    v[i] = pn[i]
-            else:
-                for i in range(na):
-                    s = pn[i]
-                    Pi = Pn[i]
-                    for j in range(na):
-                        s -= Pi[j] * rn[j]
-                    v[i] = s
-            rk = rw[bi, k]
             for j in range(nw):
-                m[j] = -rk[j]
-            for t in range(nz):
-                m[fj_[t]] += fv_[t] * v[fi_[t]]
-            L = Luu[bi, k]
-            Kx = Kxi[bi, k]
-            ka = kap[k]
-            for i in range(nu):
-                s = -m[na + i]
-                for c in range(i):
-                    s -= L[i, c] * ka[c]
-                ka[i] = s / L[i, i]
-            for i in range(nu - 1, -1, -1):
-                s = ka[i]
-                for c in range(i + 1, nu):
-                    s -= L[c, i] * ka[c]
-                ka[i] = s / L[i, i]
-            pk = p[k]
-            for i in range(na):
-                pk[i] = m[i]
-            for c in range(nu):
-                mc = m[na + c]
-                Kc = Kx[c]
-                for i in range(na):
-                    pk[i] -= Kc[i] * mc
-        dwb, dyb, reb = dw[bi], dy[bi], re[bi]
+                m[j] = -rw[bi, k, j]
+            _backward_stage(bi, k, re, fsp, work, scratch, v, m)
+    return 0
+
+
+def _backward_stage(bi, k, re, fsp, work, scratch, v, m):
+    """One stage of the backward pass, ``m = -rw_k`` given."""
+    Fi, Fj, Fv = fsp
+    P, Luu, Kxi = work
+    p, kap = scratch
+    na = v.shape[0]  # dims
+    nu = m.shape[0] - na  # dims
+    nz = Fi.shape[1]  # dims
+    zero = True
+    for j in range(na):
+        if re[bi, k + 1, j] != 0.0:
+            zero = False
+            break
+    if zero:  # the dynamics hold: no P_{k+1} d term
         for i in range(na):
-            dwb[0, i] = -reb[0, i]
+            v[i] = p[bi, k + 1, i]
+    else:
+        for i in range(na):
+            s = p[bi, k + 1, i]
+            for j in range(na):
+                s -= P[bi, k + 1, i, j] * re[bi, k + 1, j]
+            v[i] = s
+    for t in range(nz):
+        m[Fj[bi, t]] += Fv[bi, t] * v[Fi[bi, t]]
+    for i in range(nu):
+        s = -m[na + i]
+        for c in range(i):
+            s -= Luu[bi, k, i, c] * kap[bi, k, c]
+        kap[bi, k, i] = s / Luu[bi, k, i, i]
+    for i in range(nu - 1, -1, -1):
+        s = kap[bi, k, i]
+        for c in range(i + 1, nu):
+            s -= Luu[bi, k, c, i] * kap[bi, k, c]
+        kap[bi, k, i] = s / Luu[bi, k, i, i]
+    for i in range(na):
+        s = m[i]
+        for c in range(nu):
+            s -= Kxi[bi, k, c, i] * m[na + c]
+        p[bi, k, i] = s
+
+
+def _forward_stage(bi, k, re, fsp, work, scratch, dw):
+    """``u_k`` of stage ``k`` and the state part of stage ``k + 1`` (forward pass)."""
+    Fi, Fj, Fv = fsp
+    P, Luu, Kxi = work
+    p, kap = scratch
+    na = P.shape[2]  # dims
+    nu = kap.shape[2]  # dims
+    nz = Fi.shape[1]  # dims
+    for i in range(nu):
+        s = kap[bi, k, i]
+        for j in range(na):
+            s -= Kxi[bi, k, i, j] * dw[bi, k, j]
+        dw[bi, k, na + i] = s
+    for i in range(na):
+        dw[bi, k + 1, i] = -re[bi, k + 1, i]
+    for t in range(nz):
+        dw[bi, k + 1, Fi[bi, t]] += Fv[bi, t] * dw[bi, k, Fj[bi, t]]
+
+
+def _multiplier(bi, k, work, scratch, dw, dy):
+    """``dy_k = -(p_k + P_k dw_k)``."""
+    P = work[0]
+    p = scratch[0]
+    na = P.shape[2]  # dims
+    for i in range(na):
+        s = p[bi, k, i]
+        for j in range(na):
+            s += P[bi, k, i, j] * dw[bi, k, j]
+        dy[bi, k, i] = -s
+
+
+def solve(rw, re, fsp, na_, work, scratch, out, want_dy):
+    """``(dw, dy)`` (into ``out``) of the factorised Newton system (backward and forward)."""
+    dw, dy = out
+    b, K = rw.shape[:2]
+    na = na_  # dims
+    nw = rw.shape[2]  # dims
+    nu = nw - na  # dims
+    N = K - 1
+    backward(rw, re, fsp, na, work, scratch)
+    for bi in range(b):
+        for i in range(na):
+            dw[bi, 0, i] = -re[bi, 0, i]
         for k in range(N):
-            Kx = Kxi[bi, k]
-            wk = dwb[k]
-            for i in range(nu):
-                s = kap[k, i]
-                Ki = Kx[i]
-                for j in range(na):
-                    s -= Ki[j] * wk[j]
-                wk[na + i] = s
-            wn = dwb[k + 1]
-            for i in range(na):
-                wn[i] = -reb[k + 1, i]
-            for t in range(nz):
-                wn[fi_[t]] += fv_[t] * wk[fj_[t]]
+            _forward_stage(bi, k, re, fsp, work, scratch, dw)
+            if want_dy:
+                _multiplier(bi, k, work, scratch, dw, dy)
         for i in range(nu):
-            dwb[N, na + i] = rw[bi, N, na + i]  # the dummy decision (unit weight)
-        if not want_dy:
-            continue
-        for k in range(K):
-            Pk = P[bi, k]
-            wk = dwb[k]
-            pk = p[k]
-            yk = dyb[k]
-            for i in range(na):
-                s = pk[i]
-                Pi = Pk[i]
-                for j in range(na):
-                    s += Pi[j] * wk[j]
-                yk[i] = -s
+            dw[bi, N, na + i] = rw[bi, N, na + i]  # the dummy decision (unit weight)
+        if want_dy:
+            _multiplier(bi, N, work, scratch, dw, dy)
 
 
 def gmul(gsp, w, out):
@@ -353,7 +429,7 @@ def step(v, dv, mask):
     return a
 
 
-def residuals(hess, gsp, fsp, na, prim, bnd, out):
+def residuals(hess, gsp, fsp, na_, prim, bnd, out):
     """The residuals (into ``out``), their norms, the gap, the objective and Farkas' beta."""
     Hu, hidx, f, Wc, Wv, Wp, Wm = hess
     gc, gv, gp = gsp
@@ -361,8 +437,11 @@ def residuals(hess, gsp, fsp, na, prim, bnd, out):
     w, y, sl, sh, zl, zh = prim
     lo, hi, ml, mh, ev = bnd
     rl, rh, re, rd = out
-    b, K, nw = w.shape
-    nr = sl.shape[2]
+    b, K = w.shape[:2]
+    na = na_  # dims
+    nw = w.shape[2]  # dims
+    nr = sl.shape[2]  # dims
+    nz = fi.shape[1]  # dims
     m_re = m_rl = m_rh = m_rd = m_lin = m_dual = 0.0
     gap = pobj = beta = 0.0
     dual = np.zeros(nw)
@@ -387,7 +466,7 @@ def residuals(hess, gsp, fsp, na, prim, bnd, out):
                 dual[i] += yk[i]
             if k < K - 1:
                 yn = y[bi, k + 1]
-                for t in range(fi.shape[1]):
+                for t in range(nz):
                     dual[fj[bi, t]] -= fv[bi, t] * yn[fi[bi, t]]
             for r in range(nr):
                 g = 0.0
@@ -423,46 +502,67 @@ def residuals(hess, gsp, fsp, na, prim, bnd, out):
                 beta -= ev[bi, k, i] * yk[i]
             if k > 0:
                 wp = w[bi, k - 1]
-                for t in range(fi.shape[1]):
+                for t in range(nz):
                     rek[fi[bi, t]] -= fv[bi, t] * wp[fj[bi, t]]
             for i in range(na):
                 m_re = max(m_re, abs(rek[i]))
     return m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta
 
 
-def direction(gsp, fsp, na, work, masks, prim, res, rw, out, want_dy):
-    """A Newton direction (into ``out``) and its primal and dual step lengths."""
+def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
+    """A Newton direction (into ``out``) and its primal and dual step lengths.
+
+    One backward pass (the right-hand side of each stage formed on the way) and one
+    forward pass (each stage's slack and dual steps recovered on the way).
+    """
     gc, gv, gp = gsp
     ml, mh = masks
     sl, sh, zl, zh = prim
     rd, re, rl, rh, rcl, rch = res
     dw, dy, dsl, dsh, dzl, dzh = out
-    b, K, nw = rd.shape
-    nr = sl.shape[2]
+    p, kap = scratch
+    b, K = rd.shape[:2]
+    na = na_  # dims
+    nw = rd.shape[2]  # dims
+    nu = nw - na  # dims
+    nr = sl.shape[2]  # dims
+    N = K - 1
+    v = np.empty(na)
+    m = np.empty(nw)
     for bi in range(b):
-        for k in range(K):
-            rwk = rw[bi, k]
+        for k in range(N, -1, -1):
             for i in range(nw):
-                rwk[i] = -rd[bi, k, i]
+                m[i] = rd[bi, k, i]  # m = -rw, rw = -rd + G' v
             for r in range(nr):
-                v = 0.0
+                x = 0.0
                 if ml[bi, k, r]:
-                    v -= (rcl[bi, k, r] + zl[bi, k, r] * rl[bi, k, r]) / sl[bi, k, r]
+                    x -= (rcl[bi, k, r] + zl[bi, k, r] * rl[bi, k, r]) / sl[bi, k, r]
                 if mh[bi, k, r]:
-                    v += (rch[bi, k, r] - zh[bi, k, r] * rh[bi, k, r]) / sh[bi, k, r]
-                if v != 0.0:
+                    x += (rch[bi, k, r] - zh[bi, k, r] * rh[bi, k, r]) / sh[bi, k, r]
+                if x != 0.0:
                     for a in range(gp[bi, r], gp[bi, r + 1]):
-                        rwk[gc[bi, a]] += gv[bi, a] * v
-    solve(rw, re, fsp, na, work, dw, dy, want_dy)
+                        m[gc[bi, a]] -= gv[bi, a] * x
+            if k == N:
+                for i in range(na):
+                    p[bi, N, i] = m[i]
+                for i in range(nu):
+                    dw[bi, N, na + i] = -m[na + i]  # the dummy decision (unit weight)
+            else:
+                _backward_stage(bi, k, re, fsp, work, scratch, v, m)
     a_p = 1.0
     a_d = 1.0
     for bi in range(b):
+        for i in range(na):
+            dw[bi, 0, i] = -re[bi, 0, i]
         for k in range(K):
-            dwk = dw[bi, k]
+            if k < N:
+                _forward_stage(bi, k, re, fsp, work, scratch, dw)
+            if want_dy:
+                _multiplier(bi, k, work, scratch, dw, dy)
             for r in range(nr):
                 g = 0.0
                 for a in range(gp[bi, r], gp[bi, r + 1]):
-                    g += gv[bi, a] * dwk[gc[bi, a]]
+                    g += gv[bi, a] * dw[bi, k, gc[bi, a]]
                 if ml[bi, k, r]:
                     ds = g + rl[bi, k, r]
                     dz = (-rcl[bi, k, r] - zl[bi, k, r] * ds) / sl[bi, k, r]
@@ -484,3 +584,109 @@ def direction(gsp, fsp, na, work, masks, prim, res, rw, out, want_dy):
                 else:
                     dsh[bi, k, r] = dzh[bi, k, r] = 0.0
     return a_p, a_d
+
+
+# -- the interior point's vector work, fused (no numpy temporaries per iteration) ------------
+
+
+def barrier(masks, prim, out):
+    """``out = ml zl / sl + mh zh / sh`` (the barrier weights of the rows)."""
+    ml, mh = masks[0].ravel(), masks[1].ravel()
+    sl, sh, zl, zh = prim[0].ravel(), prim[1].ravel(), prim[2].ravel(), prim[3].ravel()
+    o = out.ravel()
+    for i in range(o.size):
+        v = 0.0
+        if ml[i]:
+            v += zl[i] / sl[i]
+        if mh[i]:
+            v += zh[i] / sh[i]
+        o[i] = v
+
+
+def centring(masks, prim, d, target, second, out):
+    """``rc = m (s z - target)`` (``+ ds dz`` if ``second``) for both sides, into ``out``."""
+    for side in range(2):
+        m = masks[side].ravel()
+        s, z = prim[side].ravel(), prim[2 + side].ravel()
+        ds, dz = d[2 + side].ravel(), d[4 + side].ravel()
+        o = out[side].ravel()
+        for i in range(o.size):
+            if m[i]:
+                v = s[i] * z[i] - target
+                if second:
+                    v += ds[i] * dz[i]
+                o[i] = v
+            else:
+                o[i] = 0.0
+
+
+def affine_mu(masks, prim, d, a_p, a_d):
+    """``sum m (s + a_p ds) (z + a_d dz)`` over both sides."""
+    tot = 0.0
+    for side in range(2):
+        m = masks[side].ravel()
+        s, z = prim[side].ravel(), prim[2 + side].ravel()
+        ds, dz = d[2 + side].ravel(), d[4 + side].ravel()
+        for i in range(m.size):
+            if m[i]:
+                tot += (s[i] + a_p * ds[i]) * (z[i] + a_d * dz[i])
+    return tot
+
+
+def band(masks, prim, d, at, target, out):
+    """Gondzio's targets: ``-m max(clip(v, 0.1 t, 10 t) - v, -10 t)`` at the trial point."""
+    for side in range(2):
+        m = masks[side].ravel()
+        s, z = prim[side].ravel(), prim[2 + side].ravel()
+        ds, dz = d[2 + side].ravel(), d[4 + side].ravel()
+        o = out[side].ravel()
+        for i in range(o.size):
+            if m[i]:
+                v = (s[i] + at * ds[i]) * (z[i] + at * dz[i])
+                t = min(max(v, 0.1 * target), 10.0 * target) - v
+                o[i] = -max(t, -10.0 * target)
+            else:
+                o[i] = 0.0
+
+
+def trial_length(masks, prim, d, c):
+    """The common primal-dual step length of the direction ``d + c``."""
+    a = 1.0
+    for side in range(2):
+        m = masks[side].ravel()
+        for part in range(2):  # slack, then dual
+            v = prim[2 * part + side].ravel()
+            x, y = d[2 + 2 * part + side].ravel(), c[2 + 2 * part + side].ravel()
+            for i in range(m.size):
+                if m[i]:
+                    dv = x[i] + y[i]
+                    if dv < 0.0:
+                        a = min(a, -v[i] / dv)
+    return a
+
+
+def accumulate(d, c):
+    """``d += c`` for every part of a direction."""
+    for j in range(len(d)):
+        x, y = d[j].ravel(), c[j].ravel()
+        for i in range(x.size):
+            x[i] += y[i]
+
+
+def update(state, d, a, masks):
+    """The step in place: ``v += a dv``; slacks of absent rows 1, their duals 0."""
+    for j in range(2):
+        x, y = state[j].ravel(), d[j].ravel()
+        for i in range(x.size):
+            x[i] += a * y[i]
+    for side in range(2):
+        m = masks[side].ravel()
+        s, z = state[2 + side].ravel(), state[4 + side].ravel()
+        ds, dz = d[2 + side].ravel(), d[4 + side].ravel()
+        for i in range(m.size):
+            if m[i]:
+                s[i] += a * ds[i]
+                z[i] += a * dz[i]
+            else:
+                s[i] = 1.0
+                z[i] = 0.0

@@ -107,9 +107,11 @@ class Stages:
     sparse: tuple | None = None  # nonzeros of G and F (the Riccati path)
     runs: tuple | None = None  # H as its distinct consecutive blocks and an index per stage
     work: tuple | None = None  # the Riccati factor's buffers
+    scratch: tuple | None = None  # the Riccati solves' buffers (p, kappa)
     # weighted output rows kept out of H (Riccati path, a weight per sample and channel):
     # (cols, vals, ptr) of the rows v_c = sqrt(2) (W [C D])_c and their weights (b, K, ny)
     weights: tuple | None = None
+    kernels: dict | None = None  # the compiled kernels of this batch (sizes specialised)
 
     def finish(self) -> None:
         """The rows' outer products and the regularisation flag, once filled."""
