@@ -25,8 +25,8 @@ def problem():
 
 
 def test_registry_names_the_default_and_refuses_others():
-    assert DEFAULT_SOLVER == "piqp" and DEFAULT_SOLVER in SOLVERS
-    assert list(SOLVERS) == ["piqp", "clarabel", "osqp", "ocp"]
+    assert DEFAULT_SOLVER == "auto" and DEFAULT_SOLVER in SOLVERS
+    assert list(SOLVERS) == ["piqp", "clarabel", "osqp", "ocp", "auto"]
     P, ref, s_hat, dt = problem()
     qp = BandedQP(P, 10, dt=dt, limits={"max_shift": 1.0}, input_weight=1e-6)
     with pytest.raises(InputError, match="solver"):

@@ -18,8 +18,8 @@ Infeasible limits
     :class:`LimitsInfeasibleError`; :func:`smallest_limits` (the smallest feasible values).
 The QP
     :class:`BandedQP` (the one problem builder), :data:`SOLVERS` (the solvers by name,
-    :data:`DEFAULT_SOLVER` PIQP; an adapter takes a :class:`QPData` and returns a
-    :class:`QPResult`) and :func:`make_solver`; :func:`tracking_cost`,
+    :data:`DEFAULT_SOLVER` ``"auto"``: ocp or PIQP by size; an adapter takes a
+    :class:`QPData` and returns a :class:`QPResult`) and :func:`make_solver`; :func:`tracking_cost`,
     :func:`shift_objective`, :data:`ACTIVE_RTOL`, :func:`check_limit_value`.
 The O(N) solver (``solver="ocp"``)
     :class:`StageQP` (the QP in its optimal-control form), :func:`solve_stage_qp` (a

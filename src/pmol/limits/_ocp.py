@@ -52,9 +52,19 @@ with one Gondzio centrality corrector per iteration.
   a problem without a feasible point stops with ``"primal infeasible"``, and an iteration
   limit and a stall test bound every run. Bounds that are empty (``lo > hi``), NaN, or
   that no first value meets together (from ``u_prev``) are refused at construction.
-* Termination: primal residual and duality gap relative 1e-10, dual residual 1e-8 (on
+* Termination: primal residual and duality gap relative ``eps``, dual residual 1e-8 (on
   the badly conditioned limits QP, weight 1e-6 on the shift, the dual residual's
   rounding floor is 1e-9 relative; the objective then agrees with Clarabel's to 1e-10).
+  ``eps`` follows the size as PIQP's gap tolerance does (``pmol.limits._solve``): the
+  gap an interior point reaches is bound by rounding in the objective's ``O(n)`` terms,
+  so ``eps = min(1e-10, max(1e-12, 2e-15 n))`` for ``n`` variables (1e-12 on small
+  problems, where 1e-10 leaves weakly active bounds settled to only about 1e-5).
+* Polish: a solved run's active rows (``z > s``) are taken as equalities and that QP is
+  solved by the method of multipliers on the same Riccati factorisation (rows the result
+  breaks added, wrong-signed multipliers dropped, twice at most); the result replaces the
+  interior point's iterate if it is primal and dual feasible with the KKT residuals within
+  the tolerances (``info["polished"]``). On degenerate active sets (dependent rows) it is
+  often refused; the interior point's iterate is then returned.
 
 Why this linear algebra (measured on this machine, ``benchmarks/bench_limits.py``): a
 banded LU of the interleaved KKT (``solve_banded``) needs the accelerations' bandwidth
@@ -86,7 +96,7 @@ from pmol.limits._ocp_stages import build_stages, components, sub_block
 __all__ = ["StageQP", "OCPResult", "OCP_OPTIONS", "solve_stage_qp", "BandedOCP"]
 
 OCP_OPTIONS: dict[str, Any] = {
-    "eps": 1e-10,  # relative primal residual and duality gap tolerance
+    "eps": None,  # relative primal residual and gap tolerance (None: from the size, module doc)
     "eps_dual": 1e-8,  # relative dual residual tolerance (its rounding floor, module doc)
     "max_iter": 100,
     "eps_infeasible": 1e-9,  # Farkas certificate tolerance
@@ -94,6 +104,7 @@ OCP_OPTIONS: dict[str, Any] = {
     "correctors": 1,  # most Gondzio centrality correctors per iteration
     "eps_inaccurate": 1e-7,  # a run that stops short of eps but within this: inaccurate
     "backend": "auto",  # "riccati" (compiled, needs numba), "schur" (numpy + LAPACK), "auto"
+    "polish": 10,  # most steps of the active-set polish after a solve (0: none)
     "specialise": 20000,  # stages (all blocks) from which the kernels are size-specialised
 }
 """Settings of the interior point unless ``options`` overrides them."""

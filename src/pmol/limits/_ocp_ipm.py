@@ -297,8 +297,94 @@ def _start(run: _Run) -> tuple:
     return tuple(np.ascontiguousarray(v, dtype=float) for v in state)
 
 
+def _active(run: _Run, state: tuple) -> tuple[NDArray, NDArray]:
+    """The rows the interior point ends on: lower and upper bound (``z > s``), one side each."""
+    _, _, sl, sh, zl, zh = state
+    low = run.ml & (zl > sl)
+    up = run.mh & (zh > sh)
+    both = low & up
+    low &= ~(both & (zh > zl))
+    up &= ~(both & ~(zh > zl))
+    return low, up
+
+
+def _kkt(run: _Run, w: NDArray, y: NDArray, lam: NDArray, active: tuple) -> tuple:
+    """The state of ``(w, y)`` with the row multipliers ``lam`` on the active rows."""
+    low, up = active
+    zl = np.where(low, -lam, 0.0)
+    zh = np.where(up, lam, 0.0)
+    gw = run.gmul(w)
+    sl = np.where(run.ml, gw - run.lo, 1.0)
+    sh = np.where(run.mh, run.hi - gw, 1.0)
+    return tuple(np.ascontiguousarray(v, dtype=float) for v in (w, y, sl, sh, zl, zh))
+
+
+def _polish(run: _Run, state: tuple, info: dict) -> tuple | None:
+    """The active-set polish: the optimum of the equality-constrained QP on the active rows.
+
+    The rows the interior point ends on are taken as equalities; the QP is solved by the
+    method of multipliers from the interior point's iterate and multipliers, each step one
+    solve of the Newton system with the penalty ``rho`` on those rows (factorised once per
+    active set). Rows the result breaks are added, rows whose multiplier has the wrong sign
+    dropped, and the QP solved again (at most ``polish_sets`` active sets). The result is
+    accepted if it is primal feasible on every row (to ``eps`` relative), its multipliers
+    have the right sign (to ``eps_dual`` of the largest) and its KKT residuals are within
+    the tolerances: the optimum to rounding, where the interior point settles weakly active
+    bounds only to about ``sqrt(eps)``. Otherwise ``None`` (the interior point's iterate).
+    """
+    st, eps, eps_dual = run.st, float(run.opts["eps"]), float(run.opts["eps_dual"])
+    low, up = _active(run, state)
+    w, y = state[0].copy(), state[1].copy()
+    lam = np.where(up, state[5], 0.0) - np.where(low, state[4], 0.0)
+    H = st.runs[0] if st.runs is not None else st.H
+    rho = 1e4 * (1.0 + float(np.max(np.abs(H))))
+    tol_p, ok = eps * run.scale_p, False
+    for _ in range(2):
+        w, y, lam = _equality_qp(run, (w, y, lam), (low, up), rho)
+        new = _kkt(run, w, y, lam, (low, up))
+        _, norms = _residuals(run, new)
+        m_re, m_rl, m_rh, m_rd, m_lin = norms[:5]
+        zmax = max(float(np.max(np.abs(lam))), 1.0)
+        broken_l = run.ml & ~low & (new[2] < -tol_p)
+        broken_h = run.mh & ~up & (new[3] < -tol_p)
+        wrong_l = low & (new[4] < -eps_dual * zmax)
+        wrong_h = up & (new[5] < -eps_dual * zmax)
+        info["polish_rows"] = (int(np.sum(broken_l | broken_h)), int(np.sum(wrong_l | wrong_h)))
+        if not (broken_l.any() or broken_h.any() or wrong_l.any() or wrong_h.any()):
+            ok = max(m_re, m_rl, m_rh) <= tol_p and m_rd <= eps_dual * (run.scale_d + m_lin)
+            break
+        low = (low & ~wrong_l) | broken_l
+        up = (up & ~wrong_h) | broken_h
+        lam = np.where(low | up, lam, 0.0)
+    info["polished"] = bool(ok)
+    return new if ok else None
+
+
+def _equality_qp(run: _Run, start: tuple, active: tuple, rho: float) -> tuple:
+    """``(w, y, lam)``: the QP with the ``active`` rows as equalities (method of multipliers)."""
+    eps = float(run.opts["eps"])
+    w, y, lam = start
+    low, up = active
+    rows = (low | up).astype(float)
+    b = np.where(low, run.lo, 0.0) + np.where(up, run.hi, 0.0)
+    nt = run.factor(rho * rows)
+    for _ in range(int(run.opts["polish"])):
+        (_, _, re, rd), norms = _residuals(run, _kkt(run, w, y, lam, active))
+        viol = rows * (run.gmul(w) - b)
+        small = max(float(np.max(np.abs(viol))), norms[0]) <= 1e-3 * eps * run.scale_p
+        if small and norms[3] <= 1e-3 * eps * (run.scale_d + norms[4]):
+            break
+        dw, dy = nt.solve(-(rd + run.gtmul(rho * viol)), re.copy())
+        w = w + dw
+        y = y + dy
+        lam = lam + rho * rows * (viol + run.gmul(dw))  # not G (w + dw) - b: w may be large
+    return w, y, lam
+
+
 def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
     """Mehrotra predictor-corrector on ``st``; returns ``(status, w, iterations, info)``."""
+    if opts["eps"] is None:  # the size's tolerance (module doc of pmol.limits._ocp)
+        opts = {**opts, "eps": float(min(1e-10, max(1e-12, 2e-15 * st.f.size)))}
     run = _setup(st, opts)
     eps, eps_dual = float(opts["eps"]), float(opts["eps_dual"])
     state = _start(run)
@@ -343,6 +429,10 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
         else:
             state = _step(run, nt, state, resid, mu, pobj)
     w = state[0]
+    if status == "solved" and int(opts["polish"]) > 0:
+        polished = _polish(run, state, info)
+        if polished is not None:
+            w = polished[0]
     short = status in ("maximum iterations reached", "stalled", "numerical error")
     if short and lowest[0] < np.inf:
         merit, w, info = lowest

@@ -5,7 +5,19 @@ then solves it for any number of :class:`~pmol.limits.QPData` (receding
 windows of one length share the structure). :data:`SOLVERS` is the one list of
 names: a solver choice anywhere (scenario, command line, docs) takes its list from it.
 
-``"piqp"`` (the default, a core dependency) is PIQP, a proximal interior-point
+``"auto"`` (the default) is ``"ocp"`` on a QP of at least :data:`AUTO_OCP_SAMPLES`
+(3,000) samples when numba is installed, PIQP otherwise. Measured on this machine
+(``constrain_shift``, the benchmark's problem, warm process): ``ocp`` takes 0.87-1.3 times
+PIQP's time decoupled (1.3 at 1,000 samples, 0.87 at 3,000-10,000) and 0.61-0.78 coupled;
+on the learner's tracking QPs (3,000-3,600 samples, up to 87 states) 0.55
+(``results/limits/learner.md``); at N = 60,000 see ``results/limits/limits.md``. But a
+process that uses it pays once for importing numba and loading its cached kernels (0.8 s
+here, 1.9 s under load; 12-20 s on the very first use, which compiles them), which a
+small problem never earns back: a 300-sample ``constrain_shift`` takes 0.05 s on PIQP and
+0.81 s on ``ocp`` in a fresh process. Both reach the same optimum (the tests of every
+caller pass with either as the default).
+
+``"piqp"`` (a core dependency) is PIQP, a proximal interior-point
 method with a sparse LDL' factorisation. It was chosen by ``benchmarks/bench_limits.py``
 (``benchmarks/results/limits/``): on the limits QP at N = 1,000, 10,000 and 60,000
 samples, decoupled and coupled, it was the fastest of Clarabel, PIQP, OSQP and ProxQP at
@@ -30,6 +42,7 @@ Cholesky without numba). Its figures against Clarabel and PIQP are in
 
 from __future__ import annotations
 
+import importlib.util
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -291,11 +304,36 @@ class _OCP:
         return QPResult(r.status, r.info.get("z"), r.iterations, r.time)
 
 
-SOLVERS: dict[str, type] = {"piqp": _PIQP, "clarabel": _Clarabel, "osqp": _OSQP, "ocp": _OCP}
+AUTO_OCP_SAMPLES = 3000
+"""Samples per QP from which ``"auto"`` takes ``"ocp"`` (when numba is installed)."""
+
+
+def _have_numba() -> bool:
+    """Whether numba can be imported (found without importing it: that takes a second)."""
+    return importlib.util.find_spec("numba") is not None
+
+
+class _Auto:
+    """The default: ``"ocp"`` (compiled) from :data:`AUTO_OCP_SAMPLES` samples, else PIQP."""
+
+    name = "auto"
+    package, extra = "piqp", "core"
+
+    def __init__(self, qp: BandedQP, options: Mapping[str, Any]) -> None:
+        self.name = "ocp" if _have_numba() and qp.L >= AUTO_OCP_SAMPLES else "piqp"
+        self.inner = SOLVERS[self.name](qp, options)
+
+    def solve(self, data: QPData, warm: tuple | None = None) -> QPResult:
+        return self.inner.solve(data, warm)
+
+
+SOLVERS: dict[str, type] = {
+    "piqp": _PIQP, "clarabel": _Clarabel, "osqp": _OSQP, "ocp": _OCP, "auto": _Auto,
+}  # fmt: skip
 """Registry of the QP solvers, by the name a caller gives (``solver=...``)."""
 
-DEFAULT_SOLVER = "piqp"
-"""The solver used unless another is named (chosen from ``benchmarks/results/limits``)."""
+DEFAULT_SOLVER = "auto"
+"""The solver used unless another is named (module doc: ``"ocp"`` or PIQP by size)."""
 
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "piqp": {
