@@ -214,14 +214,18 @@ def run(solver: str, P, ref, s_hat, qp: StageQP) -> dict:
 
 
 def warm_up() -> float:
-    """Compile (or load from the cache) the Riccati kernels: the one-off cost, in s."""
+    """Compile (or load from the cache) the Riccati kernels: the one-off cost, in s.
+
+    Both the generic kernels and the ones specialised to the benchmark's stage sizes (which
+    the large problems use), on 50-sample problems of the same models.
+    """
     if not _have_numba():
         return float("nan")
     t0 = time.perf_counter()
-    _, _, _, qp = problem("coupled", 50)
-    solve_stage_qp(qp)
-    _, _, _, qp = problem("decoupled", 50)
-    solve_stage_qp(qp)
+    for vehicle in VEHICLES:
+        _, _, _, qp = problem(vehicle, 50)
+        solve_stage_qp(qp)
+        solve_stage_qp(qp, {"specialise": 0})
     return time.perf_counter() - t0
 
 

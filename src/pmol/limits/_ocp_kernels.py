@@ -563,24 +563,27 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
                 g = 0.0
                 for a in range(gp[bi, r], gp[bi, r + 1]):
                     g += gv[bi, a] * dw[bi, k, gc[bi, a]]
+                # a step ratio is divided out only where it shortens the step
                 if ml[bi, k, r]:
+                    s_, z_ = sl[bi, k, r], zl[bi, k, r]
                     ds = g + rl[bi, k, r]
-                    dz = (-rcl[bi, k, r] - zl[bi, k, r] * ds) / sl[bi, k, r]
+                    dz = (-rcl[bi, k, r] - z_ * ds) / s_
                     dsl[bi, k, r], dzl[bi, k, r] = ds, dz
-                    if ds < 0.0:
-                        a_p = min(a_p, -sl[bi, k, r] / ds)
-                    if dz < 0.0:
-                        a_d = min(a_d, -zl[bi, k, r] / dz)
+                    if ds * a_p < -s_:
+                        a_p = -s_ / ds
+                    if dz * a_d < -z_:
+                        a_d = -z_ / dz
                 else:
                     dsl[bi, k, r] = dzl[bi, k, r] = 0.0
                 if mh[bi, k, r]:
+                    s_, z_ = sh[bi, k, r], zh[bi, k, r]
                     ds = -rh[bi, k, r] - g
-                    dz = (-rch[bi, k, r] - zh[bi, k, r] * ds) / sh[bi, k, r]
+                    dz = (-rch[bi, k, r] - z_ * ds) / s_
                     dsh[bi, k, r], dzh[bi, k, r] = ds, dz
-                    if ds < 0.0:
-                        a_p = min(a_p, -sh[bi, k, r] / ds)
-                    if dz < 0.0:
-                        a_d = min(a_d, -zh[bi, k, r] / dz)
+                    if ds * a_p < -s_:
+                        a_p = -s_ / ds
+                    if dz * a_d < -z_:
+                        a_d = -z_ / dz
                 else:
                     dsh[bi, k, r] = dzh[bi, k, r] = 0.0
     return a_p, a_d
