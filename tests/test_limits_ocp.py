@@ -292,3 +292,29 @@ def test_a_weight_per_sample_and_channel_gives_the_independent_optimum(model, ba
     res = solve_stage_qp(qp, {"backend": backend, "eps": 1e-12})
     assert res.status in ("solved", "solved inaccurate")
     assert res.objective == pytest.approx(qp.objective(u_ref, x_ref), rel=RTOL)
+
+
+@pytest.mark.skipif(not importlib.util.find_spec("numba"), reason="the Riccati path needs numba")
+@pytest.mark.parametrize("outputs", [False, True], ids=["limits", "limits+outputs"])
+@pytest.mark.parametrize("model", [decoupled_model, coupled_model], ids=["decoupled", "coupled"])
+def test_the_polish_settles_weakly_active_bounds_at_the_default_tolerance(model, outputs):
+    """Default options: the active-set polish is accepted and the solution agrees with
+    Clarabel's to 2e-7 of its largest value (without it: 1e-7 to 6e-7, measured)."""
+    qp = make_problem(model, outputs=outputs)
+    _, u_ref, x_ref = reference_solve(qp)
+    res = solve_stage_qp(qp)
+    assert res.status == "solved" and all(p["polished"] for p in res.info["parts"])
+    assert np.max(np.abs(res.u - u_ref)) <= 2e-7 * np.max(np.abs(u_ref))
+    assert res.objective == pytest.approx(qp.objective(u_ref, x_ref), rel=1e-9)
+
+
+@pytest.mark.skipif(not importlib.util.find_spec("numba"), reason="the Riccati path needs numba")
+@pytest.mark.parametrize("model", [decoupled_model, coupled_model], ids=["decoupled", "coupled"])
+def test_the_size_specialised_kernels_give_the_generic_kernels_result(model):
+    """Two implementations of the same kernels: sizes as constants (``specialise: 0``, a
+    generated module) and read from the arrays; the same iterates to rounding (1e-9)."""
+    qp = make_problem(model, outputs=True)
+    generic = solve_stage_qp(qp, {"specialise": 10**9})
+    special = solve_stage_qp(qp, {"specialise": 0})
+    assert special.iterations == generic.iterations
+    assert np.max(np.abs(special.u - generic.u)) <= 1e-9 * np.max(np.abs(generic.u))

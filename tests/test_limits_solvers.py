@@ -35,6 +35,16 @@ def test_registry_names_the_default_and_refuses_others():
         constrain_shift(P, ref, s_hat, dt, max_shift=0.2, solver_options={"no_such": 1})
 
 
+def test_the_default_takes_ocp_on_long_problems_with_numba_and_piqp_on_short_ones():
+    from pmol.limits import AUTO_OCP_SAMPLES
+
+    P, *_ = problem()
+    for L in (AUTO_OCP_SAMPLES - 1, AUTO_OCP_SAMPLES):
+        qp = BandedQP(P, L, dt=0.05, limits={"max_shift": 1.0}, input_weight=1e-6)
+        long = L >= AUTO_OCP_SAMPLES and importlib.util.find_spec("numba") is not None
+        assert make_solver("auto", qp).name == ("ocp" if long else "piqp")
+
+
 @pytest.mark.parametrize("name", list(SOLVERS))
 def test_every_registered_solver_meets_the_limits_at_the_same_optimum(name):
     if importlib.util.find_spec(SOLVERS[name].package) is None:

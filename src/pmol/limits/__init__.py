@@ -18,9 +18,10 @@ Infeasible limits
     :class:`LimitsInfeasibleError`; :func:`smallest_limits` (the smallest feasible values).
 The QP
     :class:`BandedQP` (the one problem builder), :data:`SOLVERS` (the solvers by name,
-    :data:`DEFAULT_SOLVER` ``"auto"``: ocp or PIQP by size; an adapter takes a
-    :class:`QPData` and returns a :class:`QPResult`) and :func:`make_solver`; :func:`tracking_cost`,
-    :func:`shift_objective`, :data:`ACTIVE_RTOL`, :func:`check_limit_value`.
+    :data:`DEFAULT_SOLVER` ``"auto"``: ocp from :data:`AUTO_OCP_SAMPLES` samples with
+    numba, else PIQP; an adapter takes a :class:`QPData` and returns a :class:`QPResult`)
+    and :func:`make_solver`; :func:`tracking_cost`, :func:`shift_objective`,
+    :data:`ACTIVE_RTOL`, :func:`check_limit_value`.
 The O(N) solver (``solver="ocp"``)
     :class:`StageQP` (the QP in its optimal-control form), :func:`solve_stage_qp` (a
     stage-wise interior point, Riccati recursion; :data:`OCP_OPTIONS`): status, ``u``,
@@ -79,7 +80,14 @@ from pmol.limits._problem import (
     tracking_cost,
 )
 from pmol.limits._result import ConstrainedShift, OutputActivity
-from pmol.limits._solve import DEFAULT_OSQP_OPTIONS, DEFAULT_SOLVER, SOLVERS, QPResult, make_solver
+from pmol.limits._solve import (
+    AUTO_OCP_SAMPLES,
+    DEFAULT_OSQP_OPTIONS,
+    DEFAULT_SOLVER,
+    SOLVERS,
+    QPResult,
+    make_solver,
+)
 from pmol.limits._tracking import (
     TrackingOptions,
     TrackingSolution,
@@ -125,6 +133,7 @@ __all__ = [
     "OutputActivity",
     "DEFAULT_OSQP_OPTIONS",
     "DEFAULT_SOLVER",
+    "AUTO_OCP_SAMPLES",
     "QPResult",
     "SOLVERS",
     "make_solver",

@@ -9,6 +9,15 @@ Riccati factor (cost-to-go, Cholesky factor of ``M_uu``, gain), reused across it
 
 Why compiled: a Python loop over 60,000 stages costs about a second per factorisation, and
 numpy's batched passes over small blocks are overhead-bound (about 1 GFlop/s on 5 x 5).
+
+Measured at N = 60,000 (the benchmark's problems, ``benchmarks/bench_limits.py``): the
+interior point's vector work as kernels on preallocated buffers (numpy's temporaries cost
+page faults on every iteration: up to 5 s of system time per solve), one backward and one
+forward pass per direction (the right-hand side and the recovery of the slack and dual
+steps fused into them), numba's numpy error model (no zero-division branch per division:
+the factor 35 -> 22 ms decoupled) and the sizes as constants (:func:`specialised`: the solve
+1.3-1.5 times faster). Stage helpers (``_backward_stage`` ...) are inlined: a call per
+stage with arrays costs their reference counts.
 """
 
 from __future__ import annotations
