@@ -25,14 +25,24 @@ def problem():
 
 
 def test_registry_names_the_default_and_refuses_others():
-    assert DEFAULT_SOLVER == "piqp" and DEFAULT_SOLVER in SOLVERS
-    assert list(SOLVERS) == ["piqp", "clarabel", "osqp", "ocp"]
+    assert DEFAULT_SOLVER == "auto" and DEFAULT_SOLVER in SOLVERS
+    assert list(SOLVERS) == ["piqp", "clarabel", "osqp", "ocp", "auto"]
     P, ref, s_hat, dt = problem()
     qp = BandedQP(P, 10, dt=dt, limits={"max_shift": 1.0}, input_weight=1e-6)
     with pytest.raises(InputError, match="solver"):
         make_solver("ipm", qp)
     with pytest.raises(InputError, match="solver_options"):
         constrain_shift(P, ref, s_hat, dt, max_shift=0.2, solver_options={"no_such": 1})
+
+
+def test_the_default_takes_ocp_on_long_problems_with_numba_and_piqp_on_short_ones():
+    from pmol.limits import AUTO_OCP_SAMPLES
+
+    P, *_ = problem()
+    for L in (AUTO_OCP_SAMPLES - 1, AUTO_OCP_SAMPLES):
+        qp = BandedQP(P, L, dt=0.05, limits={"max_shift": 1.0}, input_weight=1e-6)
+        long = L >= AUTO_OCP_SAMPLES and importlib.util.find_spec("numba") is not None
+        assert make_solver("auto", qp).name == ("ocp" if long else "piqp")
 
 
 @pytest.mark.parametrize("name", list(SOLVERS))

@@ -83,6 +83,8 @@ class _Run:
     fused: bool
     sp: tuple | None = None
     buffers: tuple | None = None  # (rl, rh, re, rd, rw) of the fused kernels
+    dirs: tuple | None = None  # the fused path's directions: predictor, corrector, Gondzio
+    spare: tuple | None = None  # (rcl, rch, sigma, zero rd, zero re, zero rl) of the fused path
 
     def factor(self, sigma: NDArray):
         kind = RiccatiFactor if self.backend == "riccati" else SchurFactor
@@ -115,9 +117,18 @@ def _setup(st: Stages, opts: Mapping[str, Any]) -> _Run:
         st.sparse = (sparse_rows(st.G), sparse_entries(st.F))
         st.runs = hessian_runs(st.H)
         run.sp = st.sparse[0]
+        dims = (st.na, nw - st.na, st.G.shape[1], st.sparse[1][0].shape[1])
+        st.kernels = compiled(dims if b * K >= int(opts["specialise"]) else None)
     if run.fused:
         run.buffers = (np.zeros(st.lo.shape), np.zeros(st.lo.shape), np.zeros((b, K, st.na)),
                        np.zeros((b, K, nw)), np.zeros((b, K, nw)))  # fmt: skip
+        run.dirs = tuple(
+            (np.zeros((b, K, nw)), np.zeros((b, K, st.na)))
+            + tuple(np.zeros(st.lo.shape) for _ in range(4))
+            for _ in range(3)
+        )
+        rows = tuple(np.zeros(st.lo.shape) for _ in range(4))
+        run.spare = (*rows[:3], np.zeros((b, K, nw)), np.zeros((b, K, st.na)), rows[3])
     return run
 
 
@@ -127,7 +138,7 @@ def _residuals(run: _Run, state: tuple) -> tuple:
     w, y, sl, sh, zl, zh = state
     if run.fused:
         rl, rh, re, rd, _ = run.buffers
-        norms = compiled()["residuals"](
+        norms = st.kernels["residuals"](
             (*st.runs, st.f, *st.weights), run.sp, st.sparse[1], st.na, state,
             (lo, hi, ml, mh, e_vec),
             (rl, rh, re, rd),
@@ -159,9 +170,9 @@ def _direction(run: _Run, nt, state: tuple, res: tuple, want_dy: bool = True) ->
         out = (np.empty((b, K, nw)), np.empty((b, K, st.na))) + tuple(
             np.empty(sl.shape) for _ in range(4)
         )
-        compiled()["direction"](
-            run.sp, st.sparse[1], st.na, st.work, (ml, mh), (sl, sh, zl, zh),
-            (rd, re, rl, rh, rcl, rch), run.buffers[4], out, want_dy,
+        st.kernels["direction"](
+            run.sp, st.sparse[1], st.na, st.work, st.scratch, (ml, mh), (sl, sh, zl, zh),
+            (rd, re, rl, rh, rcl, rch), out, want_dy,
         )  # fmt: skip
         return out
     rw = -rd - run.gtmul(ml * (rcl + zl * rl) / sl) + run.gtmul(mh * (rch - zh * rh) / sh)
@@ -223,6 +234,56 @@ def _step(run: _Run, nt, state: tuple, resid: tuple, mu: float, pobj: float) -> 
             np.where(mh, sh + a * dsh, 1.0), ml * (zl + a * dzl), mh * (zh + a * dzh))  # fmt: skip
 
 
+def _sigma(run: _Run, state: tuple) -> NDArray:
+    """The barrier weights of the rows, ``ml zl / sl + mh zh / sh``."""
+    _, _, sl, sh, zl, zh = state
+    if not run.fused:
+        return run.ml * zl / sl + run.mh * zh / sh
+    out = run.spare[2]
+    run.st.kernels["barrier"]((run.ml, run.mh), state[2:], out)
+    return out
+
+
+def _fused_direction(run: _Run, out: tuple, prim: tuple, res: tuple, want_dy: bool) -> tuple:
+    """A direction of the fused path into ``out``; its primal and dual step lengths."""
+    st = run.st
+    a_p, a_d = st.kernels["direction"](
+        run.sp, st.sparse[1], st.na, st.work, st.scratch, (run.ml, run.mh), prim, res, out,
+        want_dy,
+    )  # fmt: skip
+    return a_p, a_d
+
+
+def _fused_step(run: _Run, state: tuple, resid: tuple, mu: float, pobj: float) -> tuple:
+    """:func:`_step` on the compiled path: preallocated buffers, vector work in kernels."""
+    k = run.st.kernels
+    masks, eps = (run.ml, run.mh), float(run.opts["eps"])
+    prim = state[2:]
+    rl, rh, re, rd = resid
+    aff, d, c = run.dirs
+    rcl, rch, _, zrd, zre, zrl = run.spare
+    k["centring"](masks, prim, aff, 0.0, False, (rcl, rch))
+    a_p, a_d = _fused_direction(run, aff, prim, (rd, re, rl, rh, rcl, rch), False)
+    mu_aff = k["affine_mu"](masks, prim, aff, a_p, a_d) / run.m_tot
+    sig = min(1.0, (mu_aff / mu) ** 3) if mu > 0 else 0.0
+    # corrector; the target never below the tolerance (a smaller one only ill-conditions)
+    target = max(sig * mu, 0.1 * eps * (1.0 + abs(pobj)) / run.m_tot)
+    k["centring"](masks, prim, aff, target, True, (rcl, rch))
+    a = min(_fused_direction(run, d, prim, (rd, re, rl, rh, rcl, rch), True))
+    for _ in range(int(run.opts["correctors"])):  # Gondzio's centrality correctors
+        if a >= 0.999:
+            break
+        k["band"](masks, prim, d, min(1.0, 1.5 * a + 0.1), target, (rcl, rch))
+        _fused_direction(run, c, prim, (zrd, zre, zrl, zrl, rcl, rch), True)
+        a2 = k["trial_length"](masks, prim, d, c)
+        if a2 < 1.01 * a:
+            break
+        k["accumulate"](d, c)
+        a = a2
+    k["update"](state, d, min(1.0, 0.995 * a), masks)
+    return state
+
+
 def _start(run: _Run) -> tuple:
     """The equality-constrained minimiser with a unit barrier weight, slacks at least 1."""
     st, ml, mh, lo, hi = run.st, run.ml, run.mh, run.lo, run.hi
@@ -232,11 +293,98 @@ def _start(run: _Run) -> tuple:
     gw = run.gmul(w)
     sl = np.where(ml, np.maximum(gw - lo, 1.0), 1.0)
     sh = np.where(mh, np.maximum(hi - gw, 1.0), 1.0)
-    return w, y, sl, sh, ml * 1.0, mh * 1.0
+    state = (w, y, sl, sh, ml * 1.0, mh * 1.0)
+    return tuple(np.ascontiguousarray(v, dtype=float) for v in state)
+
+
+def _active(run: _Run, state: tuple) -> tuple[NDArray, NDArray]:
+    """The rows the interior point ends on: lower and upper bound (``z > s``), one side each."""
+    _, _, sl, sh, zl, zh = state
+    low = run.ml & (zl > sl)
+    up = run.mh & (zh > sh)
+    both = low & up
+    low &= ~(both & (zh > zl))
+    up &= ~(both & ~(zh > zl))
+    return low, up
+
+
+def _kkt(run: _Run, w: NDArray, y: NDArray, lam: NDArray, active: tuple) -> tuple:
+    """The state of ``(w, y)`` with the row multipliers ``lam`` on the active rows."""
+    low, up = active
+    zl = np.where(low, -lam, 0.0)
+    zh = np.where(up, lam, 0.0)
+    gw = run.gmul(w)
+    sl = np.where(run.ml, gw - run.lo, 1.0)
+    sh = np.where(run.mh, run.hi - gw, 1.0)
+    return tuple(np.ascontiguousarray(v, dtype=float) for v in (w, y, sl, sh, zl, zh))
+
+
+def _polish(run: _Run, state: tuple, info: dict) -> tuple | None:
+    """The active-set polish: the optimum of the equality-constrained QP on the active rows.
+
+    The rows the interior point ends on are taken as equalities; the QP is solved by the
+    method of multipliers from the interior point's iterate and multipliers, each step one
+    solve of the Newton system with the penalty ``rho`` on those rows (factorised once per
+    active set). Rows the result breaks are added, rows whose multiplier has the wrong sign
+    dropped, and the QP solved again (at most ``polish_sets`` active sets). The result is
+    accepted if it is primal feasible on every row (to ``eps`` relative), its multipliers
+    have the right sign (to ``eps_dual`` of the largest) and its KKT residuals are within
+    the tolerances: the optimum to rounding, where the interior point settles weakly active
+    bounds only to about ``sqrt(eps)``. Otherwise ``None`` (the interior point's iterate).
+    """
+    st, eps, eps_dual = run.st, float(run.opts["eps"]), float(run.opts["eps_dual"])
+    low, up = _active(run, state)
+    w, y = state[0].copy(), state[1].copy()
+    lam = np.where(up, state[5], 0.0) - np.where(low, state[4], 0.0)
+    H = st.runs[0] if st.runs is not None else st.H
+    rho = 1e4 * (1.0 + float(np.max(np.abs(H))))
+    tol_p, ok = eps * run.scale_p, False
+    for _ in range(2):
+        w, y, lam = _equality_qp(run, (w, y, lam), (low, up), rho)
+        new = _kkt(run, w, y, lam, (low, up))
+        _, norms = _residuals(run, new)
+        m_re, m_rl, m_rh, m_rd, m_lin = norms[:5]
+        zmax = max(float(np.max(np.abs(lam))), 1.0)
+        broken_l = run.ml & ~low & (new[2] < -tol_p)
+        broken_h = run.mh & ~up & (new[3] < -tol_p)
+        wrong_l = low & (new[4] < -eps_dual * zmax)
+        wrong_h = up & (new[5] < -eps_dual * zmax)
+        info["polish_rows"] = (int(np.sum(broken_l | broken_h)), int(np.sum(wrong_l | wrong_h)))
+        if not (broken_l.any() or broken_h.any() or wrong_l.any() or wrong_h.any()):
+            ok = max(m_re, m_rl, m_rh) <= tol_p and m_rd <= eps_dual * (run.scale_d + m_lin)
+            break
+        low = (low & ~wrong_l) | broken_l
+        up = (up & ~wrong_h) | broken_h
+        lam = np.where(low | up, lam, 0.0)
+    info["polished"] = bool(ok)
+    return new if ok else None
+
+
+def _equality_qp(run: _Run, start: tuple, active: tuple, rho: float) -> tuple:
+    """``(w, y, lam)``: the QP with the ``active`` rows as equalities (method of multipliers)."""
+    eps = float(run.opts["eps"])
+    w, y, lam = start
+    low, up = active
+    rows = (low | up).astype(float)
+    b = np.where(low, run.lo, 0.0) + np.where(up, run.hi, 0.0)
+    nt = run.factor(rho * rows)
+    for _ in range(int(run.opts["polish"])):
+        (_, _, re, rd), norms = _residuals(run, _kkt(run, w, y, lam, active))
+        viol = rows * (run.gmul(w) - b)
+        small = max(float(np.max(np.abs(viol))), norms[0]) <= 1e-3 * eps * run.scale_p
+        if small and norms[3] <= 1e-3 * eps * (run.scale_d + norms[4]):
+            break
+        dw, dy = nt.solve(-(rd + run.gtmul(rho * viol)), re.copy())
+        w = w + dw
+        y = y + dy
+        lam = lam + rho * rows * (viol + run.gmul(dw))  # not G (w + dw) - b: w may be large
+    return w, y, lam
 
 
 def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
     """Mehrotra predictor-corrector on ``st``; returns ``(status, w, iterations, info)``."""
+    if opts["eps"] is None:  # the size's tolerance (module doc of pmol.limits._ocp)
+        opts = {**opts, "eps": float(min(1e-10, max(1e-12, 2e-15 * st.f.size)))}
     run = _setup(st, opts)
     eps, eps_dual = float(opts["eps"]), float(opts["eps_dual"])
     state = _start(run)
@@ -260,7 +408,7 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
             status = "primal infeasible"  # the multipliers are a Farkas certificate
             break
         if merit < lowest[0]:  # returned if the run stops short of the tolerances
-            lowest = (merit, state[0], info)
+            lowest = (merit, state[0].copy(), info)
         if merit < 0.9 * best[0]:
             best = (merit, it)
         elif it - best[1] >= (2 if merit <= float(opts["eps_inaccurate"]) else 10):
@@ -268,17 +416,23 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
             if beta > 0 and m_dual <= STALLED_FARKAS * beta:
                 status = "primal infeasible"  # stalled on a ray of growing multipliers
             break
-        _, _, sl, sh, zl, zh = state
-        try:
-            nt = run.factor(run.ml * zl / sl + run.mh * zh / sh)
-        except np.linalg.LinAlgError:
-            status = "numerical error"
-            break
         if not np.isfinite(mu):
             status = "numerical error"
             break
-        state = _step(run, nt, state, resid, mu, pobj)
+        try:
+            nt = run.factor(_sigma(run, state))
+        except np.linalg.LinAlgError:
+            status = "numerical error"
+            break
+        if run.fused:
+            state = _fused_step(run, state, resid, mu, pobj)
+        else:
+            state = _step(run, nt, state, resid, mu, pobj)
     w = state[0]
+    if status == "solved" and int(opts["polish"]) > 0:
+        polished = _polish(run, state, info)
+        if polished is not None:
+            w = polished[0]
     short = status in ("maximum iterations reached", "stalled", "numerical error")
     if short and lowest[0] < np.inf:
         merit, w, info = lowest
