@@ -30,8 +30,9 @@ unconstrained next shift ``s_hat`` is taken to the nearest shift meeting every b
 the metric ``|G (s - s_hat)|^2 + lam |s - s_hat|^2`` (for norm-optimal with ``rho = 0``
 the same minimiser).
 
-The QP is :func:`pmol.limits.solve_tracking_qp` (banded, PIQP by default, every
-bound met on the prediction with zero tolerance after its repair step); infeasible
+The QP is :func:`pmol.limits.solve_tracking_qp` (banded, ``"auto"`` by default: the
+Riccati solver ``ocp`` from 3,000 samples with ``pmol[fast]``, else PIQP; every bound
+met on the prediction with zero tolerance after its repair step); infeasible
 setpoint limits are refused before any QP by :func:`pmol.limits.check_limits`
 (a one-line :class:`~pmol.limits.LimitsInfeasibleError` naming the field). The
 prediction at sample 0 (``D = 0``: no shift moves it) is not bounded: it is what was

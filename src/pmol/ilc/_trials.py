@@ -419,7 +419,7 @@ def run_trials(
         With ``bounds``: the fraction of the error each norm-optimal update aims to
         remove (``0 < step <= 1``).
     qp_solver : optional
-        With ``bounds``: the QP solver (default PIQP, see :data:`pmol.limits.SOLVERS`).
+        With ``bounds``: the QP solver (default ``"auto"``, see :data:`pmol.limits.SOLVERS`).
     before_flight : optional
         ``before_flight(what, shift)`` before each flight (``what``: ``"trial j"``,
         or ``"trial j probe"`` for a model-free law's probe flights) flies ``shift``

@@ -173,8 +173,9 @@ def constrain_shift(
         sample ``t`` then uses data at most ``W - 1`` samples ahead
         (:mod:`pmol.limits`).
     solver
-        A name in :data:`SOLVERS`: ``"piqp"`` (default, no extra package), ``"clarabel"``
-        or ``"osqp"`` (extra ``pmol[qp]``); see :mod:`pmol.limits`.
+        A name in :data:`SOLVERS`: ``"auto"`` (default: ``"ocp"`` from 3,000 samples with
+        ``pmol[fast]``, else ``"piqp"``), ``"piqp"`` (no extra package), ``"ocp"``,
+        ``"clarabel"`` or ``"osqp"`` (extra ``pmol[qp]``); see :mod:`pmol.limits`.
     solver_options
         Settings of that solver (attribute names of its settings), overriding
         :data:`pmol.limits.DEFAULT_OPTIONS` (or :data:`DEFAULT_OSQP_OPTIONS`).

@@ -472,7 +472,7 @@ def repair_shift(model: DiscreteSS, route: ArrayLike, shift: ArrayLike,
         As in :func:`check_flight`.
     **options
         ``start``, ``box``, ``uncertainty`` as in :func:`check_flight`; ``solver`` (a name
-        in :data:`~pmol.limits.SOLVERS`, default PIQP); ``axes`` (``(3,)`` mask of the
+        in :data:`~pmol.limits.SOLVERS`, default ``"auto"``); ``axes`` (``(3,)`` mask of the
         axes whose tracking error counts, default all).
 
     Returns
