@@ -302,7 +302,44 @@ def _cascade(first: tuple, second: tuple) -> tuple[NDArray, ...]:
     return A, B, np.hstack([D2 @ C1, C2]), D2 @ D1
 
 
-class FastGroup:
+class _Outputs:
+    """What the groups share: the rounds' outputs queue until every term's next sample is
+    in (zeros for the samples before the learner can act, ``late``), and at the record's
+    end its last core sample is held at the one before (as ``apply_term``)."""
+
+    late: int
+
+    def _init_outputs(self, zero: tuple) -> None:
+        self.received = 0  # rounds stepped
+        self.emitted = 0
+        self._pending: deque[tuple] = deque()
+        self._last_core: tuple | None = None
+        self._finished = False
+        self._zero = zero
+
+    def _hold_last(self) -> None:
+        if len(self._pending) >= 2:
+            self._pending[-1] = self._pending[-2]
+        elif self._pending and self._last_core is not None:
+            self._pending[-1] = self._last_core
+
+    def _drain(self) -> list[tuple]:
+        out = []
+        while self.emitted < self.received:
+            if self.emitted < self.late:
+                out.append(self._zero)
+            elif self._pending:
+                self._last_core = self._pending.popleft()
+                out.append(self._last_core)
+            else:
+                break
+            self.emitted += 1
+        if self._finished:
+            self._pending.clear()
+        return out
+
+
+class FastGroup(_Outputs):
     """Terms whose chain is ``[causal pre, advance, inverse without preview]``, stepped together.
 
     The chain of every live source of a minimum-phase learner without a robust filter
@@ -368,12 +405,7 @@ class FastGroup:
         self._ended = [False] * n
         self._dropped = [False] * n
         self._needed = n
-        self.received = 0  # rounds stepped
-        self.emitted = 0
-        self._pending: deque[tuple] = deque()
-        self._last_core: tuple | None = None
-        self._finished = False
-        self._zero = (0.0,) * pp
+        self._init_outputs((0.0,) * pp)
         self._set_weights()
 
     def _alloc(self, R: int) -> None:
@@ -512,27 +544,8 @@ class FastGroup:
             xy = np.concatenate([state[:, :N], y_pre], axis=1)
             out = np.matmul(self._inv_out, xy[:, :, None])[:, :, 0]
             self._pending.append(tuple((self.weights @ out).tolist()))
-        # the record's last core sample is held at the one before (as apply_term)
-        if len(self._pending) >= 2:
-            self._pending[-1] = self._pending[-2]
-        elif self._pending and self._last_core is not None:
-            self._pending[-1] = self._last_core
+        self._hold_last()
         return self._drain()
-
-    def _drain(self) -> list[tuple]:
-        out = []
-        while self.emitted < self.received:
-            if self.emitted < self.late:
-                out.append(self._zero)
-            elif self._pending:
-                self._last_core = self._pending.popleft()
-                out.append(self._last_core)
-            else:
-                break
-            self.emitted += 1
-        if self._finished:
-            self._pending.clear()
-        return out
 
     def buffer_sizes(self) -> dict[str, int]:
         return {"state": self._N, "rounds": self._R, "pending": len(self._pending)}
@@ -584,7 +597,7 @@ def batched_stage(stages: Sequence[object], channels: int) -> _BatchedStage | No
     return _BAnticausal(stages, channels)
 
 
-class TermGroup:
+class TermGroup(_Outputs):
     """Terms with the same signature (:func:`stage_signature` of every stage), stepped
     together round by round.
 
@@ -612,12 +625,7 @@ class TermGroup:
         self._count = [0] * self._rounds.shape[0]
         self._taken = [0] * n  # samples each term has delivered
         self._ended = [False] * n
-        self.received = 0  # rounds stepped
-        self.emitted = 0
-        self._pending: deque[NDArray] = deque()
-        self._last_core: NDArray | None = None
-        self._finished = False
-        self._zero = (0.0, 0.0, 0.0)
+        self._init_outputs((0.0, 0.0, 0.0))
         self._needed = n  # terms a round waits for (the dropped ones run on zeros)
         self._dropped = [False] * n
 
@@ -721,27 +729,8 @@ class TermGroup:
             out.extend(st.finish())
             carry = out
         self._pending.extend(tuple((self.weights @ c).tolist()) for c in carry)
-        # the record's last core sample is held at the one before (as apply_term)
-        if len(self._pending) >= 2:
-            self._pending[-1] = self._pending[-2]
-        elif self._pending and self._last_core is not None:
-            self._pending[-1] = self._last_core
+        self._hold_last()
         return self._drain()
-
-    def _drain(self) -> list[NDArray[np.float64]]:
-        out = []
-        while self.emitted < self.received:
-            if self.emitted < self.late:
-                out.append(self._zero)
-            elif self._pending:
-                self._last_core = self._pending.popleft()
-                out.append(self._last_core)
-            else:
-                break
-            self.emitted += 1
-        if self._finished:
-            self._pending.clear()
-        return out
 
     def buffer_sizes(self) -> dict[str, int]:
         out = {}
