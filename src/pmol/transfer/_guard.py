@@ -403,15 +403,6 @@ def _physics(a: ShiftAssessment, r, s, model: VehicleModel, r0, box, flight) -> 
             )
 
 
-def _assess_repair(r, rep, model, max_shift, start, mask, sat, box, unc, envelope, check_error):
-    """:func:`assess_shift` of a repair's shift (saturation counts only when not repaired)."""
-    return assess_shift(
-        r, rep.shift, model, max_shift=max_shift, start=start, axes=mask,
-        saturated_samples=sat if rep.status == "not needed" else 0, output_box=box,
-        check_error=check_error, flight={"envelope": envelope, "uncertainty": unc},
-    )  # fmt: skip
-
-
 def guard_shift(
     route: ArrayLike,
     shift: ArrayLike,
@@ -456,23 +447,29 @@ def guard_shift(
     max_shift = options.get("max_shift")
     # a shift clipped at max_shift on many samples: the constrained optimum of the raw one
     clipped = raw is not None and max_shift is not None and sat > SATURATED_FRACTION * len(r)
-    rep = repair_shift(
-        model.discrete, r, raw if clipped else shift, envelope, start=r[0] if start is None
-        else start, box=box, uncertainty=unc, axes=mask, max_shift=max_shift,
-        solver=options.get("solver"), force=clipped,
-    )  # fmt: skip
-    a = _assess_repair(r, rep, model, max_shift, start, mask, sat, box, unc, envelope,
-                       options.get("check_error", True))  # fmt: skip
+
+    def repair(s: NDArray, force: bool) -> FlightRepair:
+        return repair_shift(
+            model.discrete, r, s, envelope, start=r[0] if start is None else start, box=box,
+            uncertainty=unc, axes=mask, max_shift=max_shift, solver=options.get("solver"),
+            force=force,
+        )  # fmt: skip
+
+    def assess(rep: FlightRepair) -> ShiftAssessment:  # saturation counts unless repaired
+        return assess_shift(
+            r, rep.shift, model, max_shift=max_shift, start=start, axes=mask,
+            saturated_samples=sat if rep.status == "not needed" else 0, output_box=box,
+            check_error=options.get("check_error", True),
+            flight={"envelope": envelope, "uncertainty": unc},
+        )  # fmt: skip
+
+    rep = repair(raw if clipped else shift, clipped)
+    a = assess(rep)
     if rep.status == "not needed" and a.chatter_rms_m > a.chatter_limit_m:
         # inside the envelope but rough: its constrained optimum (the repair's objective
         # weighs the shift's rate) is the same shift less the content no loop responds to
-        rep = repair_shift(
-            model.discrete, r, shift, envelope, start=r[0] if start is None else start,
-            box=box, uncertainty=unc, axes=mask, max_shift=max_shift,
-            solver=options.get("solver"), force=True,
-        )  # fmt: skip
-        a = _assess_repair(r, rep, model, max_shift, start, mask, sat, box, unc, envelope,
-                           options.get("check_error", True))  # fmt: skip
+        rep = repair(shift, True)
+        a = assess(rep)
     a.repair = rep
     if not rep.ok:
         a.problems.insert(0, rep.reason)
