@@ -67,8 +67,41 @@ _CH = 18
 # the unit directions of the tilt cone's inner polygon in the repair, (TILT_SIDES, 2)
 _SIDES = np.stack([np.cos(np.arange(TILT_SIDES) * 2 * np.pi / TILT_SIDES),
                    np.sin(np.arange(TILT_SIDES) * 2 * np.pi / TILT_SIDES)], axis=1)  # fmt: skip
-_FAST = 40  # the check ring's columns: lo - base, hi - base (18 each), base accel, tan^2 tilt
 _NAMES = ("geofence", "speed", "accel", "lead", "shift_speed", "shift_accel")
+# with a band, the channel rows 18:36 are U = q + W q (9) and V = q - W q (9) of speed,
+# accel and lead: |q| + |W q| <= A is U and V in [-A, A]; the name of each block of 3 rows
+_BLOCK_NAMES = (0, 1, 2, 3, 4, 5, 1, 2, 3, 1, 2, 3)
+
+
+def _band_filter(uncertainty: Any, dt: float) -> tuple[float, float, float, NDArray, NDArray]:
+    """The uncertainty weight's high pass as :func:`pmol.limits.check_flight` applies it
+    (``scipy.signal.bilinear`` of ``bound s / (s + wc)``): ``(b0, p, g, b, a)``, the
+    recursion ``w_n = b0 q_n + xi_n``, ``xi_(n+1) = g q_n + p xi_n`` (``lfilter``'s state)."""
+    from scipy.signal import bilinear
+
+    wc = 2 * np.pi * uncertainty.corner_hz
+    b, a = bilinear([uncertainty.bound, 0.0], [1.0, wc], fs=1.0 / dt)
+    b, a = np.asarray(b, float) / a[0], np.asarray(a, float) / a[0]
+    b0, b1, a1 = float(b[0]), float(b[1]), float(a[1])
+    return b0, -a1, b1 - a1 * b0, b, a
+
+
+def _banded_channels(model: DiscreteSS, dt: float, band: tuple | None) -> DiscreteSS:
+    """The 18 channel rows of :func:`pmol.limits.flight_channels` and, with a band (from
+    :func:`_band_filter`), the rows ``U``, ``V`` of speed, accel and lead, the filter's
+    state (9) appended to the model's."""
+    Ga = flight_channels(model, dt)
+    A, B, C, D = Ga.A, Ga.B, Ga.C[:_CH], Ga.D[:_CH]
+    if band is None:
+        return DiscreteSS(A, B, C, D, dt, name=Ga.name)
+    b0, p, g = band[:3]
+    na, Cq, Dq = A.shape[0], C[3:12], D[3:12]
+    eye, z = np.eye(9), np.zeros((na, 9))
+    Ab = np.block([[A, z], [g * Cq, p * eye]])
+    Bb = np.vstack([B, g * Dq])
+    Cb = np.block([[C, np.zeros((_CH, 9))], [(1 + b0) * Cq, eye], [(1 - b0) * Cq, -eye]])
+    Db = np.vstack([D, (1 + b0) * Dq, (1 - b0) * Dq])
+    return DiscreteSS(Ab, Bb, Cb, Db, dt, name=f"{Ga.name} with the uncertainty band")
 
 
 def _horizon_points(n: int) -> NDArray[np.int64]:
@@ -98,14 +131,16 @@ class _Plan:
     the vehicle's fallback, held then decayed), ``tail`` s past its end."""
 
     __slots__ = ("kind", "horizon", "points", "K", "M", "accel_rows", "KM", "inv_w", "k_acc",
-                 "live", "u_ma", "ma_z")  # fmt: skip
+                 "live", "u_ma", "ma_z", "pk", "lpos", "lneg")  # fmt: skip
 
-    def __init__(self, kind: str, Ga: DiscreteSS, dt: float, fb: ShiftFallback, tail: float):
+    def __init__(self, kind: str, Ga: DiscreteSS, dt: float, fb: ShiftFallback, tail: float,
+                 band: tuple | None = None):  # fmt: skip
         self.kind = kind
         span = tail + (fb.hold + fb.decay if kind == "fallback" else 0.0)
         self.horizon = H = max(1, int(math.ceil(span / dt)))
         self.points = pts = _horizon_points(H)
-        C, D = Ga.C[:_CH], Ga.D[:_CH]
+        C, D = Ga.C, Ga.D
+        ch = C.shape[0]
         # out(i + k) = C A^k z + [C sum_j A^(k-1-j) B f_j + D f_k] s, f the shift's profile
         na = Ga.A.shape[0]
         P, V = np.eye(na), np.zeros((na, 3))
@@ -118,19 +153,19 @@ class _Plan:
             V = Ga.A @ V + Ga.B * f
             P = Ga.A @ P
         npts = len(pts)
-        self.K = np.vstack(K).reshape(npts, _CH, na)
-        self.M = np.vstack(M).reshape(npts, _CH, 3)
+        self.K = np.vstack(K).reshape(npts, ch, na)
+        self.M = np.vstack(M).reshape(npts, ch, 3)
         # the shift's rates are checked at the sample itself only: their rows further on
         # are zero (within any bound)
         self.K[1:, 12:18] = 0.0
         self.M[1:, 12:18] = 0.0
-        self.K = self.K.reshape(npts * _CH, na)
-        self.M = self.M.reshape(npts * _CH, 3)
-        self.accel_rows = (np.arange(npts)[:, None] * _CH + 6 + np.arange(3)).ravel()
+        self.K = self.K.reshape(npts * ch, na)
+        self.M = self.M.reshape(npts * ch, 3)
+        self.accel_rows = (np.arange(npts)[:, None] * ch + 6 + np.arange(3)).ravel()
         # for prepare(): one product gives the channels with a shift, and each row's reach
         # in a box of half-width 1 (its |M| row sum; inf where the shift has no part)
         self.KM = np.hstack([self.K, self.M])
-        w = np.abs(self.M).sum(axis=1).reshape(npts, _CH)
+        w = np.abs(self.M).sum(axis=1).reshape(npts, ch)
         with np.errstate(divide="ignore"):
             self.inv_w = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), np.inf)
         self.k_acc = np.abs(self.M[self.accel_rows]).sum(axis=1).reshape(-1, 3)
@@ -140,6 +175,14 @@ class _Plan:
         ma = self.M[self.accel_rows].reshape(-1, 3, 3)
         self.u_ma = np.einsum("sk,pkj->psj", _SIDES, ma[:, :2, :])
         self.ma_z = ma[:, 2, :]
+        # the tilt's band at the points k: its filter state there is p^k xi_0 plus the
+        # horizon's tilts weighted g p^m (m < k), within [-lneg, lpos] x their largest
+        if band is not None:
+            b0, p, g = band[:3]
+            c = g * p ** np.arange(H + 1, dtype=float)
+            cpos = np.concatenate([[0.0], np.cumsum(np.maximum(c, 0.0))])
+            cneg = np.concatenate([[0.0], np.cumsum(np.maximum(-c, 0.0))])
+            self.pk, self.lpos, self.lneg = p ** pts.astype(float), cpos[pts], cneg[pts]
 
 
 class FlightPredictor:
@@ -164,7 +207,11 @@ class FlightPredictor:
         held for ``tail`` s, default, or ``"fallback"``, the vehicle's fallback, held and
         decayed, then ``tail`` s), ``fallback`` (the vehicle's
         :class:`~pmol.live.ShiftFallback`), ``tail`` (s, default 0.5), ``margin``
-        (relative, how far inside a limit a repaired shift is put, default 0.005).
+        (relative, how far inside a limit a repaired shift is put, default 0.005),
+        ``uncertainty`` (a :class:`~pmol.models.UncertaintyWeight`: speed, accel, lead and
+        tilt are checked with its band, ``|q| + |W q|``, as in ``check_flight``; module
+        doc), ``repair`` (default True; False: every finite shift is sent as given and
+        only counted, in ``breaches``, where its flight breaks a limit at its sample).
     """
 
     def __init__(
@@ -176,10 +223,11 @@ class FlightPredictor:
         start: Vec3,
         **options: Any,
     ) -> None:
-        unknown = set(options) - {"max_shift", "box", "fallback", "tail", "margin", "ahead"}
+        known = {"max_shift", "box", "fallback", "tail", "margin", "ahead", "uncertainty",
+                 "repair"}  # fmt: skip
+        unknown = set(options) - known
         if unknown:
-            raise InputError("FlightPredictor", "max_shift, box, ahead, fallback, tail, margin",
-                             sorted(unknown))  # fmt: skip
+            raise InputError("FlightPredictor", ", ".join(sorted(known)), sorted(unknown))
         if model.n_inputs != 3 or model.n_outputs != 3:
             raise InputError("model", "a (3, 3) closed loop", (model.n_outputs, model.n_inputs))
         self.envelope = envelope
@@ -198,15 +246,19 @@ class FlightPredictor:
         if ahead not in ("both", "hold", "fallback"):
             raise InputError("ahead", "'both', 'hold' or 'fallback'", ahead)
         self.ahead = ahead
-        Ga = flight_channels(model, dt)
-        self._A, self._B = Ga.A, Ga.B
-        self._C, self._D = Ga.C[:_CH], Ga.D[:_CH]
+        self.repair_shifts = bool(options.get("repair", True))
+        self.uncertainty = unc = options.get("uncertainty")
+        self._band = band = None if unc is None else _band_filter(unc, dt)
+        Ga = _banded_channels(model, dt, band)
+        self._ch = ch = Ga.C.shape[0]  # 18, or 36 with the band's rows U and V
+        self._block_names = _BLOCK_NAMES[: ch // 3]
+        self._A, self._B, self._C, self._D = Ga.A, Ga.B, Ga.C, Ga.D
         kinds = ("fallback", "hold") if ahead == "both" else (ahead,)
-        self._plans = [_Plan(kind, Ga, dt, fb, tail) for kind in kinds]
+        self._plans = [_Plan(kind, Ga, dt, fb, tail, band) for kind in kinds]
         self.horizon = H = max(p.horizon for p in self._plans)
         na = Ga.A.shape[0]
         # limits per channel row (inf: none); the shift's rates at the point k = 0 only
-        lim = np.full(_CH, np.inf)
+        lim = np.full(ch, np.inf)
         for b, name in ((1, "speed"), (3, "lead"), (4, "shift_speed"), (5, "shift_accel")):
             v = getattr(envelope, name)
             if v is not None:
@@ -215,6 +267,9 @@ class FlightPredictor:
             a = envelope.axis_accel(j)
             if a is not None:
                 lim[6 + j] = a
+        if band is not None:  # speed, accel and lead bounded through U and V only
+            lim[18:27] = lim[27:36] = lim[3:12]
+            lim[3:12] = np.inf
         self._lim = lim
         self._tilt_lim = envelope.tilt
         # the flight without the shift (and the route's own rates) a horizon ahead, with
@@ -225,13 +280,14 @@ class FlightPredictor:
         self._ring_n = rn = H + CHUNK + 1
         self._chunk_maps(Ga)
         # one ring, gathered once a sample: base | lo_c | hi_c | lo_r | hi_r | tilts
-        self._ring = np.zeros((rn, 5 * _CH + 3))
+        self._ring = np.zeros((rn, 5 * ch + 3))
         r = self._ring
         self._base, self._lo_c, self._hi_c, self._lo_r, self._hi_r = (
-            r[:, k * _CH : (k + 1) * _CH] for k in range(5)
+            r[:, k * ch : (k + 1) * ch] for k in range(5)
         )
-        self._tan2_c, self._tilt_c, self._tilt_r = r[:, 90], r[:, 91], r[:, 92]
-        self._fast_ring = np.zeros((rn + H + 1, _FAST))
+        self._tan2_c, self._tilt_c, self._tilt_r = r[:, 5 * ch], r[:, 5 * ch + 1], r[:, 5 * ch + 2]
+        # the check ring: lo - base, hi - base (ch each), base accel, tan^2 tilt, tilt
+        self._fast_ring = np.zeros((rn + H + 1, 2 * ch + 5))
         self._na = na
         self._zc = np.zeros(na + 3)  # the state and a shift, for one product in prepare()
         self.counts = {name: 0 for name in GUARD_LIMITS}
@@ -253,7 +309,11 @@ class FlightPredictor:
         self._last_i = -1
         self._pending: tuple[int, NDArray] | None = None
         self._box: tuple | None = None
-        self._now = np.zeros(_CH)
+        self._now = np.zeros(self._ch)
+        # the band's filter states: of the tilt flown (its xi at the next sample), and of
+        # the exempt flight's quantities (speed, accel, lead; tilt) as _store goes
+        self._xt = 0.0
+        self._ex_zi, self._ext_zi = np.zeros((1, 9)), np.zeros(1)
         self._advance_base(self.horizon)
 
     def _dev(self, j: int) -> NDArray[np.float64]:
@@ -263,22 +323,22 @@ class FlightPredictor:
     def _chunk_maps(self, Ga: DiscreteSS) -> None:
         """The maps of :meth:`_advance_base`: ``CHUNK`` samples of the channels from the state
         and the route's deviations, and the state after them."""
-        A, B, C, D = Ga.A, Ga.B, Ga.C[:_CH], Ga.D[:_CH]
-        na, L = A.shape[0], CHUNK
-        O = np.zeros((L * _CH, na))
-        T = np.zeros((L * _CH, L * 3))
+        A, B, C, D = Ga.A, Ga.B, Ga.C, Ga.D
+        na, L, ch = A.shape[0], CHUNK, self._ch
+        O = np.zeros((L * ch, na))
+        T = np.zeros((L * ch, L * 3))
         P = np.eye(na)
         markov = [D]  # the response at lag 0, 1, ...: D, C B, C A B, ...
         Ak_B = B
         for k in range(L):
-            O[k * _CH : (k + 1) * _CH] = C @ P
+            O[k * ch : (k + 1) * ch] = C @ P
             P = A @ P
             if k + 1 < L:
                 markov.append(C @ Ak_B)
                 Ak_B = A @ Ak_B
         for k in range(L):
             for m in range(k + 1):
-                T[k * _CH : (k + 1) * _CH, m * 3 : (m + 1) * 3] = markov[k - m]
+                T[k * ch : (k + 1) * ch, m * 3 : (m + 1) * 3] = markov[k - m]
         W = np.zeros((na, L * 3))
         Ak_B = B
         for m in range(L - 1, -1, -1):
@@ -296,7 +356,7 @@ class FlightPredictor:
             last, at = self.length - 1, self.route_at
             d = np.array([at(min(j, last)) for j in range(j0, j0 + CHUNK)])
             d = (d - self.start).ravel()
-            b = (O @ self._zb + T @ d).reshape(CHUNK, _CH)
+            b = (O @ self._zb + T @ d).reshape(CHUNK, self._ch)
             self._zb = AL @ self._zb + W @ d
             self._store(j0, b)
             self._base_upto = j0 + CHUNK - 1
@@ -309,6 +369,15 @@ class FlightPredictor:
         ex = np.abs(b)
         ex[:, 3:9] = np.maximum(ex[:, 3:9], ex[:, 12:18])  # the route's own speed and accel
         ex[:, 12:18] = 0.0
+        band = self._band
+        if band is not None:  # the exempt flight with its band (causal, as check_flight)
+            from scipy.signal import lfilter
+
+            q = ex[:, 3:12].copy()
+            q[:, 6:9] = b[:, 9:12]  # the lead's band is that of the signed lead
+            w, self._ex_zi = lfilter(band[3], band[4], q, axis=0, zi=self._ex_zi)
+            ex[:, 18:27] = ex[:, 27:36] = ex[:, 3:12] + np.abs(w)
+            ex[:, 3:12] = 0.0
         exempt = ex > lim
         allowed = np.where(exempt, ex * (1 + TOL) + 1e-9, lim)
         hi_c = allowed * (1 + TOL)
@@ -325,6 +394,11 @@ class FlightPredictor:
         if self._tilt_lim is not None:
             tl = self._tilt_lim
             tb = np.maximum(_tilt(b[:, 6], b[:, 7], b[:, 8]), _tilt(b[:, 15], b[:, 16], b[:, 17]))
+            if band is not None:
+                from scipy.signal import lfilter
+
+                w, self._ext_zi = lfilter(band[3], band[4], tb, zi=self._ext_zi)
+                tb = tb + np.abs(w)
             over = tb > tl
             T = np.where(over, tb * (1 + TOL) + 1e-9, tl)
             self._tilt_c[k] = T * (1 + TOL)
@@ -333,11 +407,14 @@ class FlightPredictor:
         b = b.copy()
         b[:, 12:18] = 0.0  # the shift's rates have no part without the shift
         self._base[k] = b
-        fast = np.empty((len(b), _FAST))
-        fast[:, :_CH] = lo_c - b
-        fast[:, _CH : 2 * _CH] = hi_c - b
-        fast[:, 36:39] = b[:, 6:9]
-        fast[:, 39] = self._tan2_c[k] if self._tilt_lim is not None else np.inf
+        ch = self._ch
+        fast = np.empty((len(b), 2 * ch + 5))
+        fast[:, :ch] = lo_c - b
+        fast[:, ch : 2 * ch] = hi_c - b
+        fast[:, 2 * ch : 2 * ch + 3] = b[:, 6:9]
+        tl = self._tilt_lim is not None
+        fast[:, 2 * ch + 3] = self._tan2_c[k] if tl else np.inf
+        fast[:, 2 * ch + 4] = self._tilt_c[k] if tl else np.inf
         self._fast_ring[k] = fast
         twin = k + self._ring_n < len(self._fast_ring)  # the doubled ring: no modulo to read
         self._fast_ring[k[twin] + self._ring_n] = fast[twin]
@@ -352,30 +429,64 @@ class FlightPredictor:
         ``(lo, hi, tilt)`` (tilt in deg per point, or None)."""
         idx = (i + plan.points) % self._ring_n
         g = self._ring[idx]
+        ch = self._ch
         q0 = plan.K @ self._z
-        q0 += g[:, :_CH].ravel()
+        q0 += g[:, :ch].ravel()
         tl = self._tilt_lim is not None
-        chk = (g[:, _CH : 2 * _CH].ravel(), g[:, 2 * _CH : 3 * _CH].ravel(),
-               g[:, 91] if tl else None)  # fmt: skip
-        rep = (g[:, 3 * _CH : 4 * _CH].ravel(), g[:, 4 * _CH : 5 * _CH].ravel(),
-               g[:, 92] if tl else None)  # fmt: skip
+        chk = (g[:, ch : 2 * ch].ravel(), g[:, 2 * ch : 3 * ch].ravel(),
+               g[:, 5 * ch + 1] if tl else None)  # fmt: skip
+        rep = (g[:, 3 * ch : 4 * ch].ravel(), g[:, 4 * ch : 5 * ch].ravel(),
+               g[:, 5 * ch + 2] if tl else None)  # fmt: skip
         return q0, chk, rep
+
+    def _tilt_band(self, plan: _Plan, t: NDArray) -> NDArray[np.float64]:
+        """The tilt at the points with its band's bound (deg; ``t`` without a band): at the
+        sample itself exactly ``t + |b0 t + xi|``; further on the filter's state is bounded
+        by the largest tilt at the points before (module doc)."""
+        if self._band is None:
+            return t
+        b0 = self._band[0]
+        before = np.zeros_like(t)
+        before[1:] = np.maximum.accumulate(t[:-1])
+        w = b0 * t + plan.pk * self._xt
+        return t + np.maximum(w + plan.lpos * before, plan.lneg * before - w)
+
+    def _tilt_caps(self, plan: _Plan, T: NDArray) -> NDArray[np.float64]:
+        """Caps on the tilt at the points (deg) that keep :meth:`_tilt_band` within ``T``
+        (the repair's cone; ``T`` itself without a band)."""
+        if self._band is None:
+            return T
+        b0, c = self._band[0], plan.pk * self._xt
+        c1 = (T - c) / (1 + b0)  # no tilt above it keeps T
+        before = np.zeros_like(c1)
+        before[1:] = np.maximum.accumulate(c1[:-1])
+        cap = (T - c - plan.lpos * before) / (1 + b0)
+        if b0 < 1:
+            cap = np.minimum(cap, (T + c - plan.lneg * before) / (1 - b0))
+        return np.maximum(cap, 0.0)
 
     def _fast(self, plan: _Plan, i: int, s: NDArray) -> NDArray | None:
         """The predicted channels less the flight without the shift, ``(P, 18)``, when
         ``s`` keeps every limit on ``plan`` (None when it does not): a few array operations
         on the check ring (bounds less that flight, its accelerations, the tilt's tan^2)."""
         g = self._fast_ring[plan.points + i % self._ring_n]
+        ch = self._ch
         q = plan.K @ self._z
         q += plan.M @ s
-        q = q.reshape(-1, _CH)
-        if (q < g[:, :_CH]).any() or (q > g[:, _CH : 2 * _CH]).any():
+        q = q.reshape(-1, ch)
+        if (q < g[:, :ch]).any() or (q > g[:, ch : 2 * ch]).any():
             return None
         if self._tilt_lim is not None:
-            a = q[:, 6:9] + g[:, 36:39]
+            a = q[:, 6:9] + g[:, 2 * ch : 2 * ch + 3]
             gz = a[:, 2] + G_ACCEL
-            if (gz <= 0).any() or (a[:, 0] ** 2 + a[:, 1] ** 2 > g[:, 39] * gz * gz).any():
-                return None
+            if self._band is not None:
+                t = self._tilt_band(plan, _tilt(a[:, 0], a[:, 1], a[:, 2]))
+                if (t > g[:, 2 * ch + 4]).any():
+                    return None
+            else:
+                tan2 = g[:, 2 * ch + 3]
+                if (gz <= 0).any() or (a[:, 0] ** 2 + a[:, 1] ** 2 > tan2 * gz * gz).any():
+                    return None
         return q
 
     def _violation(self, plan: _Plan, s, q0, lo, hi, tilt) -> NDArray[np.float64]:
@@ -384,14 +495,16 @@ class FlightPredictor:
         q = q0 + plan.M @ s
         scale = np.maximum(np.abs(np.where(q > 0, hi, lo)), 1e-12)
         scale[np.isinf(scale)] = 1.0
-        scale.reshape(-1, _CH)[:, :3] = 1.0
-        over = (np.maximum(q - hi, lo - q) / scale).reshape(-1, _CH)  # -inf: no bound
+        ch = self._ch
+        scale.reshape(-1, ch)[:, :3] = 1.0
+        over = (np.maximum(q - hi, lo - q) / scale).reshape(-1, ch // 3, 3)  # -inf: no bound
         out = np.full(len(GUARD_LIMITS), -1.0)
-        for b in range(6):
-            out[b] = over[:, 3 * b : 3 * b + 3].max()
+        out[:6] = -np.inf
+        for b, worst in zip(self._block_names, over.max(axis=(0, 2)), strict=True):
+            out[b] = max(out[b], worst)
         if tilt is not None:
             a = q[plan.accel_rows].reshape(-1, 3)
-            t = _tilt(a[:, 0], a[:, 1], a[:, 2])
+            t = self._tilt_band(plan, _tilt(a[:, 0], a[:, 1], a[:, 2]))
             out[6] = float(np.max(t / tilt - 1.0))
         if self.max_shift is not None:
             out[7] = float(np.max(np.abs(s)) / self.max_shift - 1.0)
@@ -427,10 +540,12 @@ class FlightPredictor:
                 if q is not None:
                     break
         if q is None:
-            s = self._repair(i, s)
+            if self.repair_shifts:
+                s = self._repair(i, s)
             plan = self._plans[0]
             q0, chk, _ = self._gather(plan, i)
-            self._count_now(q0 + plan.M @ s, chk)  # a breach no shift could avoid
+            self._count_now(q0 + plan.M @ s, chk)  # a breach no shift could avoid (or, not
+            # repairing, the shift's own)
         self._last_i, self._next, self._pending = i, i + 1, (i, s)
         return (float(s[0]), float(s[1]), float(s[2]))
 
@@ -446,14 +561,21 @@ class FlightPredictor:
         if change > self.largest_change:
             self.largest_change = change
         self._now = self._C @ self._z + self._D @ s + self._base[i % self._ring_n]
+        self._flown(self._now)
         self._step(s)
+
+    def _flown(self, q: NDArray) -> None:
+        """The tilt's band filter, one sample on with the flight's channels ``q`` there."""
+        if self._band is not None and self._tilt_lim is not None:
+            _, p, g = self._band[:3]
+            self._xt = g * _tilt1(q[6], q[7], q[8]) + p * self._xt
 
     @property
     def now(self) -> NDArray[np.float64]:
         """The predicted flight at the last sample checked, ``(18,)``: position (deviation
         from ``start``), speed, accel, lead, the shift's speed and accel (3 each)."""
         self._flush()
-        return self._now
+        return self._now[:_CH]
 
     def prepare(self) -> None:
         """Get the next check ready (call it after the last shift left): the model's step,
@@ -469,8 +591,9 @@ class FlightPredictor:
         c = 2.0 * self._last - self._prev
         self._zc[: self._na] = self._z
         self._zc[self._na :] = c
-        q = (plan.KM @ self._zc).reshape(-1, _CH)  # the channels with the shift c
-        slack = np.minimum(g[:, _CH : 2 * _CH] - q, q - g[:, :_CH])
+        ch = self._ch
+        q = (plan.KM @ self._zc).reshape(-1, ch)  # the channels with the shift c
+        slack = np.minimum(g[:, ch : 2 * ch] - q, q - g[:, :ch])
         if (slack < 0).any():
             return
         with np.errstate(invalid="ignore"):
@@ -484,29 +607,44 @@ class FlightPredictor:
 
     def _tilt_box(self, plan: _Plan, q, g, rho: float) -> float:
         """``rho`` halved until every acceleration within the box keeps the tilt."""
-        a = q[:, 6:9] + g[:, 36:39]
+        ch = self._ch
+        a = q[:, 6:9] + g[:, 2 * ch : 2 * ch + 3]
         k = plan.k_acc
-        tan2 = g[:, 39]
+        tan2, tilt = g[:, 2 * ch + 3], g[:, 2 * ch + 4]
+        if self._band is not None and self._band[0] >= 1:
+            return 0.0  # the band's bound is not monotone in the tilt: no box
         for _ in range(8):
             r = min(rho, 1e3)
             ax, ay = np.abs(a[:, 0]) + k[:, 0] * r, np.abs(a[:, 1]) + k[:, 1] * r
             gz = G_ACCEL + a[:, 2] - k[:, 2] * r
-            if (gz > 0).all() and (ax * ax + ay * ay <= tan2 * gz * gz).all():
-                return rho
+            if (gz > 0).all():
+                if self._band is None:
+                    if (ax * ax + ay * ay <= tan2 * gz * gz).all():
+                        return rho
+                else:  # the largest tilt in the box at every point, with its band
+                    t = np.degrees(np.arctan2(np.hypot(ax, ay), gz))
+                    if (self._tilt_band(plan, t) <= tilt).all():
+                        return rho
             rho = r * 0.25
         return 0.0
 
     def _count_now(self, q, chk) -> None:
-        lo, hi, tilt = chk[0][:_CH], chk[1][:_CH], chk[2]
-        q = q[:_CH]
+        ch = self._ch
+        lo, hi, tilt = chk[0][:ch], chk[1][:ch], chk[2]
+        q = q[:ch]
         over = (q > hi) | (q < lo)
-        t_over = tilt is not None and _tilt1(q[6], q[7], q[8]) > tilt[0]
+        t_over = False
+        if tilt is not None:
+            t = _tilt1(q[6], q[7], q[8])
+            if self._band is not None:  # exactly t + |W t| at the sample itself
+                t += abs(self._band[0] * t + self._xt)
+            t_over = t > tilt[0]
         if not (over.any() or t_over):
             return
         self.breaches += 1
-        for b in range(6):
-            if over[3 * b : 3 * b + 3].any():
-                self.breach_counts[_NAMES[b]] += 1
+        blocks = over.reshape(-1, 3).any(axis=1)
+        for name in {_NAMES[n] for n, hit in zip(self._block_names, blocks, strict=True) if hit}:
+            self.breach_counts[name] += 1
         if t_over:
             self.breach_counts["tilt"] += 1
 
@@ -523,6 +661,7 @@ class FlightPredictor:
             self._advance_base(j + self.horizon)
             f = fb.factor(j - self._last_i, self.dt) if self._last_i >= 0 else 0.0
             s = self._last * f
+            self._flown(self._C @ self._z + self._D @ s + self._base[j % self._ring_n])
             self._step(s)
             self._next = j + 1
             self.gaps += 1
@@ -544,7 +683,8 @@ class FlightPredictor:
             # the tilt's polygon only where the tilt comes near its limit (the result is
             # checked on the exact cone below)
             near = v[6] > -0.2
-            s = self._project(plan, s_hat, q0, *rep[:2], rep[2] if near else None)
+            caps = self._tilt_caps(plan, rep[2]) if near else None
+            s = self._project(plan, s_hat, q0, *rep[:2], caps)
             if s is not None:
                 after = self._violation(plan, s, q0, *chk)
                 if not np.any(after > 0):
