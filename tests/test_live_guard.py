@@ -22,6 +22,7 @@ from pmol.live import (
     node_guard,
     virtual_fleet,
 )
+from pmol.models import UncertaintyWeight
 from pmol.scenario import parse_scenario, run_scenario
 
 pytest.importorskip("msgpack")
@@ -87,6 +88,10 @@ def stream(model, route, shift, env, *, prepare=True, **options):
         if prepare:
             p.prepare()
     return p, np.array(out), np.array(now)
+
+
+#: The model uncertainty of the band's tests: 30 % from 3 Hz (the corner at 1 Hz).
+BAND = UncertaintyWeight(0.3, 3.0)
 
 
 def rms(model, route, shift):
@@ -225,3 +230,114 @@ def test_live_repairs_to_the_envelope():
     assert after.ok, after.breaches
     st = fleet.learner.status(0.0)["guard"]["vehicles"]["target"]
     assert st["repaired"] > 0 and "lead" in st["binding"] and st["breaches"] == 0
+
+
+def _bumped(route, shift):
+    """The learned shift with a sharp 30 cm bump on x (up and down in 0.1 s each)."""
+
+    def step(k):
+        tau = np.clip((np.arange(len(route)) - k) / 10.0, 0.0, 1.0)
+        return 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+
+    shift = shift.copy()
+    shift[:, 0] += 0.3 * (step(150) - step(170))
+    return shift
+
+
+def _envelope(limit: str, value: float) -> FlightEnvelope:
+    kw = dict(LOOSE, **{limit: value})
+    if limit == "accel":
+        kw["accel_z"] = value
+    return FlightEnvelope(**kw)
+
+
+def _verdicts(model, route, shift, env, **options):
+    """Per sample, whether the live guard (checking only) finds the flight broken there."""
+    p = FlightPredictor(model, env, lambda i: tuple(route[i]), len(route), tuple(route[0]),
+                        max_shift=5.0, repair=False, **options)  # fmt: skip
+    out = []
+    for i in range(len(route)):
+        before = p.breaches
+        assert p.check(i, tuple(route[i]), tuple(shift[i])) == tuple(shift[i])  # as given
+        p.prepare()
+        out.append(p.breaches > before)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("limit", ["speed", "accel", "tilt", "lead"])
+def test_the_band_verdict_per_sample_is_check_flights(batch, limit):
+    sc, model, route, shift = batch
+    # a limit 1 % above the learned flight's peak: kept without the band, broken with it
+    peak = check_flight(model, route, shift, FlightEnvelope(**LOOSE)).peaks[limit][0]
+    env = _envelope(limit, 1.01 * peak)
+    assert check_flight(model, route, shift, env).ok
+    assert not check_flight(model, route, shift, env, uncertainty=BAND).ok
+
+    # the truth, per sample: does the flight up to it (batch, the same band) keep the limits
+    def kept(n):
+        return check_flight(model, route[:n], shift[:n], env, uncertainty=BAND).ok
+
+    truth = np.array([not kept(i + 1) for i in range(len(route))])
+    live = _verdicts(model, route, shift, env, uncertainty=BAND)
+    np.testing.assert_array_equal(np.maximum.accumulate(live), truth)
+    # without the band the live guard finds nothing broken: the band is what binds
+    assert not _verdicts(model, route, shift, env).any()
+
+
+@pytest.mark.parametrize("prepare", [False, True])
+@pytest.mark.parametrize("case", ["band only", "bump"])
+@pytest.mark.parametrize("limit", ["speed", "accel", "tilt", "lead"])
+def test_a_shift_breaking_the_band_is_repaired_so_that_check_flight_passes(batch, limit, case,
+                                                                            prepare):  # fmt: skip
+    sc, model, route, shift = batch
+    if case == "band only":  # the nominal flight keeps the limit, its band does not
+        peak = check_flight(model, route, shift, FlightEnvelope(**LOOSE)).peaks[limit][0]
+        env = _envelope(limit, 1.01 * peak)
+        assert check_flight(model, route, shift, env).ok
+    else:  # a bump well beyond the limit with its band
+        shift = _bumped(route, shift)
+        peak = check_flight(model, route, shift, FlightEnvelope(**LOOSE),
+                            uncertainty=BAND).peaks[limit][0]  # fmt: skip
+        env = _envelope(limit, 0.8 * peak)
+    assert not check_flight(model, route, shift, env, uncertainty=BAND).ok
+    p, out, _ = stream(model, route, shift, env, prepare=prepare, max_shift=5.0,
+                       uncertainty=BAND)  # fmt: skip
+    after = check_flight(model, route, out, env, uncertainty=BAND)
+    assert after.ok, after.breaches
+    st = p.status()
+    assert st["repaired"] > 0 and st["infeasible"] == 0 and st["breaches"] == 0
+    assert set(st["binding"]) == {limit}
+    assert "band 0.3 above 3 Hz" in st["envelope"]
+    assert np.all(np.isfinite(out))
+    assert rms(model, route, out) < 0.5 * rms(model, route, 0 * shift)
+
+
+def test_the_node_guard_checks_the_scenarios_band():
+    d = scenario(dict(LOOSE))
+    d["learning"]["uncertainty"] = {"kind": "multiplicative", "bound": 0.3, "above_hz": 3.0}
+    sc = parse_scenario(d)
+    guard = node_guard(sc, {"target": ("B", lambda i: (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True)},
+                       10)  # fmt: skip
+    assert guard.predictors["target"].uncertainty == BAND
+    assert node_guard(parse_scenario(scenario(dict(LOOSE))), {"t": ("B", lambda i: (0.0,) * 3,
+                      (0.0,) * 3, True)}, 10).predictors["t"].uncertainty is None  # fmt: skip
+    # where the guard does not bind (with the band), live equals batch
+    batch = run_scenario(sc, guard="warn")
+    fleet = virtual_fleet(sc, max_speed=100.0, max_accel=1e5).run()
+    np.testing.assert_allclose(fleet.target.history()["shift"], batch.target.shift, rtol=0,
+                               atol=1e-9)  # fmt: skip
+    st = fleet.learner.status(0.0)["guard"]["vehicles"]["target"]
+    assert st["repaired"] == 0 and "band 0.3 above 3 Hz" in st["envelope"]
+    # a speed limit the learned flight keeps, but not with its band: the node repairs it
+    model, route = sc.vehicles[sc.target].discrete, batch.target.route
+    peak = check_flight(model, route, batch.target.shift, FlightEnvelope(**LOOSE)).peaks
+    d["envelope"] = dict(LOOSE, speed=1.01 * peak["speed"][0])
+    tight = parse_scenario(d)
+    env = tight.envelope_of(tight.target)
+    assert not check_flight(model, route, batch.target.shift, env, uncertainty=BAND).ok
+    fleet = virtual_fleet(tight, max_speed=100.0, max_accel=1e5).run()
+    sent = fleet.target.history()["shift"]
+    after = check_flight(model, route, sent, env, uncertainty=BAND)
+    assert after.ok, after.breaches
+    st = fleet.learner.status(0.0)["guard"]["vehicles"]["target"]
+    assert st["repaired"] > 0 and "speed" in st["binding"] and st["breaches"] == 0

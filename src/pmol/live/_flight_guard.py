@@ -26,6 +26,25 @@ Limits the flight without the shift already exceeds, or that the route itself as
 for, bound the shift not to make it worse there, as in ``check_flight``. Where the
 guard does not bind, the shift is sent unchanged: live equals batch.
 
+**The uncertainty band.** Given a model uncertainty (``uncertainty``, a
+:class:`~pmol.models.UncertaintyWeight`; :func:`node_guard` passes the scenario's
+``[learning] uncertainty``), speed, accel, lead and tilt are checked with the band, as
+``check_flight`` checks them: ``|q| + |W q| <= limit``, ``W`` the weight's high pass
+``bound s / (s + wc)`` discretised by ``scipy.signal.bilinear`` and run causally from zero
+at sample 0 (``w_n = b0 q_n + xi_n``, ``xi_(n+1) = g q_n + p xi_n``); the limits the
+flight without the shift exceeds with its band exempt as there. For speed, accel and
+lead ``W q`` is linear: the filter's state rides on the model's (9 more states), and
+``|q| + |W q| <= A`` is ``U = q + W q`` and ``V = q - W q`` within ``[-A, A]``, 18 more
+channel rows, affine in the shift, **exact** at the sample and over the horizon (O(1) a
+sample; the repair projects onto them as onto the others). The tilt is not linear: at the
+sample itself its band is exact, ``t + |b0 t + xi| <= T`` with ``xi`` the filter's state
+from the tilts flown (the repair's cone takes the cap on ``t`` this gives, exact for
+``b0 < 1``); at the horizon's points ``k`` the state is bounded, **conservatively**, from
+``p^k xi`` and the largest tilt at the points before (``xi_k`` lies within
+``p^k xi - lneg_k t_max, p^k xi + lpos_k t_max``; the tilts between points, as every
+quantity's, are not checked). Cost (one core, the node's guard stage with
+:meth:`~FlightPredictor.prepare`, the test flight): BAND_COST.
+
 :class:`FlightGuard` is the node's :class:`~pmol.live.ShiftGuard`: a predictor per
 learning vehicle with a model and an envelope, :class:`~pmol.live.BoundGuard` for the
 others; :func:`node_guard` builds the node's default.
@@ -771,9 +790,14 @@ class FlightPredictor:
     # ------------------------------------------------------------------ report
     def status(self) -> dict[str, Any]:
         """Counts: shifts checked, repaired (and the limits that bound, by name), those no
-        shift could repair, samples whose flight broke a limit, gaps, restarts."""
+        shift could repair, samples whose flight broke a limit, gaps, restarts; the
+        envelope's description names the uncertainty band it is checked with."""
+        band = self.uncertainty
+        env = self.envelope.describe()
+        if band is not None:
+            env += f"; band {band.bound:g} above {band.above_hz:g} Hz"
         return {
-            "envelope": self.envelope.describe(),
+            "envelope": env,
             "horizon_s": round(self.horizon * self.dt, 6),
             "checked": self.checked,
             "in_box": self.in_box,
@@ -831,8 +855,13 @@ def node_guard(sc: Any, learners: Mapping[str, tuple[str, Callable[[int], Vec3],
     -------
     FlightGuard | BoundGuard
         A :class:`FlightGuard` where some learner has a model and an envelope
-        (:meth:`~pmol.scenario.Scenario.envelope_of`), else a :class:`BoundGuard`.
+        (:meth:`~pmol.scenario.Scenario.envelope_of`), else a :class:`BoundGuard`; its
+        predictors check the band of the scenario's ``[learning] uncertainty`` (if any), as
+        the batch guard does.
     """
+    from pmol.models import UncertaintyWeight
+
+    unc = UncertaintyWeight.parse(sc.learning.uncertainty)
     preds: dict[str, FlightPredictor] = {}
     for wire, (vehicle, route_at, start, is_target) in learners.items():
         env = sc.envelope_of(vehicle)
@@ -849,7 +878,8 @@ def node_guard(sc: Any, learners: Mapping[str, tuple[str, Callable[[int], Vec3],
                              geofence_max=lim.geofence_max,
                              max_overshoot=lim.max_overshoot)  # fmt: skip
         preds[wire] = FlightPredictor(model.discrete, env, route_at, length, start,
-                                      max_shift=lim.max_shift, box=box)  # fmt: skip
+                                      max_shift=lim.max_shift, box=box,
+                                      uncertainty=unc)  # fmt: skip
     if not preds:
         return BoundGuard(sc.limits.max_shift)
     return FlightGuard(preds, sc.limits.max_shift)
