@@ -42,8 +42,11 @@ from the tilts flown (the repair's cone takes the cap on ``t`` this gives, exact
 ``b0 < 1``); at the horizon's points ``k`` the state is bounded, **conservatively**, from
 ``p^k xi`` and the largest tilt at the points before (``xi_k`` lies within
 ``p^k xi - lneg_k t_max, p^k xi + lpos_k t_max``; the tilts between points, as every
-quantity's, are not checked). Cost (one core, the node's guard stage with
-:meth:`~FlightPredictor.prepare`, the test flight): BAND_COST.
+quantity's, are not checked). Cost, the guard stage per shift (check and
+:meth:`~FlightPredictor.prepare`, best of 5 on a shared core, the 351-sample flight of
+``tests/test_live_guard.py``): 73 us without the band, 91 us with it where nothing binds
+(the check itself 1.4 and 1.7 us, in the prepared box); 59 us and 95 us with a speed limit
+1 % above the flight's peak (8, then 29 shifts repaired).
 
 :class:`FlightGuard` is the node's :class:`~pmol.live.ShiftGuard`: a predictor per
 learning vehicle with a model and an envelope, :class:`~pmol.live.BoundGuard` for the
