@@ -536,3 +536,24 @@ def test_a_flight_whose_height_does_not_repeat_is_refused_on_z(shared_data):
     learned = learn_from_data(None, [low], route=low.route)
     assert not learned.axes[2].learned and "steady error" in learned.axes[2].reason
     assert learned.axes[0].learned and learned.axes[1].learned
+
+
+def test_a_flight_as_the_route_is_its_flown_part_as_without_a_route(shared_data):
+    """A log's route is NaN where it was not flown (here a gap and the landing): passing the
+    flight as ``route`` takes its flown part, as ``route=None`` does; a raw array with NaN is
+    refused in one line that says so."""
+    pytest.importorskip("pymavlink")
+    from pmol.io import import_log
+
+    f = import_log(shared_data / "ardupilot" / "dkla_log171.bin").flight
+    flown = np.all(np.isfinite(f.route), axis=1)
+    assert 0 < flown.sum() < len(flown)
+    own = learn_from_data(None, [f])
+    given = learn_from_data(None, [f], route=f)
+    assert given.route.shape == (int(flown.sum()), 3)
+    np.testing.assert_array_equal(given.route, f.route[flown])
+    np.testing.assert_array_equal(given.shift, own.shift)
+    bad = f"found 'NaN or inf in {int((~flown).sum())} of {len(flown)} rows'"
+    want = r"route: expected finite positions.*pass the flight.*"
+    with pytest.raises(InputError, match=want + bad):
+        learn_from_data(None, [f], route=f.route)

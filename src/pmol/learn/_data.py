@@ -323,21 +323,26 @@ class DataShift:
 
 
 def _route_array(route: Any, dt: float) -> NDArray:
-    if route is None:
-        return None
+    """The route as ``(M, 3)`` positions: an array, a sampled route, or a flight (its flown
+    part: the rows where its route is finite)."""
     for attr in ("ref", "route", "positions"):
         if hasattr(route, attr) and not isinstance(route, np.ndarray):
             rdt = getattr(route, "dt", None)
             if rdt is not None and abs(float(rdt) - dt) > 1e-9 * dt:
                 raise InputError("route", f"a route sampled at dt = {dt:g} s (the flights')",
                                  f"dt = {rdt:g} s")  # fmt: skip
+            flight = isinstance(route, Flight)
             route = getattr(route, attr)
+            if flight:  # a flight's route is NaN where it was not flown: its flown part
+                route = route[np.all(np.isfinite(route), axis=1)]
             break
     r = np.asarray(route, dtype=float)
     if r.ndim != 2 or r.shape[1] != 3 or r.shape[0] < 2:
         raise InputError("route", "an (M, 3) array of positions (m), M >= 2", r.shape)
     if not np.all(np.isfinite(r)):
-        raise InputError("route", "finite positions", "NaN or inf")
+        bad = int(np.count_nonzero(~np.all(np.isfinite(r), axis=1)))
+        want = "finite positions (a flight's route: pass the flight, whose flown part is taken)"
+        raise InputError("route", want, f"NaN or inf in {bad} of {r.shape[0]} rows")
     return r
 
 
@@ -383,7 +388,8 @@ def learn_from_data(
         The earlier flights (:class:`~pmol.io.Flight`), oldest first, on one grid.
     route
         ``(M, 3)`` the next route (m, on the flights' grid), a flight or a sampled route
-        (its ``route`` / ``positions`` and ``dt``); None: the last flight's own route.
+        (its ``route`` / ``positions`` and ``dt``; a flight: the rows where its route is
+        finite, the part it flew); None: the last flight's.
     options, **fields
         A :class:`DataOptions`, or its fields as keywords.
 
@@ -468,9 +474,7 @@ def _inputs(flights: Any, route: Any) -> tuple[list[Flight], NDArray, float]:
     for k, f in enumerate(flights):
         if abs(f.dt - dt) > 1e-9 * dt:
             raise InputError(f"flights[{k}].dt", f"{dt:g} s (the last flight's)", f"{f.dt:g} s")
-    r = _route_array(route, dt)
-    if r is None:
-        r = flights[-1].route[np.all(np.isfinite(flights[-1].route), axis=1)]
+    r = _route_array(flights[-1] if route is None else route, dt)
     return flights, r, dt
 
 
