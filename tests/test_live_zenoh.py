@@ -411,3 +411,51 @@ def test_the_learner_s_channel_loop_over_zenoh_equals_batch_and_times_its_stages
     assert set(stages) == set(STAGES)
     assert stages["verify"]["count"] >= tgt.length and stages["publish"]["count"] >= tgt.length
     assert stages["round"]["count"] >= tgt.length - 3  # a shift made by a message
+
+
+def _exchange(listen_cfg, connect_cfg, sizes, key="pmol/t/x/sample"):
+    """Put payloads of ``sizes`` from a listening session to a connected one; what arrives."""
+    a, b = zenoh.open(listen_cfg), zenoh.open(connect_cfg)
+    try:
+        sub = b.declare_subscriber(key, zenoh.handlers.FifoChannel(1024))
+        pub = a.declare_publisher(key)
+        t_end = time.monotonic() + 10
+        while not pub.matching_status.matching and time.monotonic() < t_end:
+            time.sleep(0.01)
+        got = []
+        for n in sizes:
+            pub.put(bytes([n % 251]) * n)
+            smp, t_end = None, time.monotonic() + 5.0
+            while smp is None and time.monotonic() < t_end:
+                smp = sub.try_recv()
+                if smp is None:
+                    time.sleep(0.001)
+            got.append(None if smp is None else len(smp.payload.to_bytes()))  # None: lost
+        return got
+    finally:
+        a.close()
+        b.close()
+
+
+def test_a_busy_link_holds_no_message_back_for_batching_and_carries_every_wire_size():
+    from pmol.errors import InputError
+    from pmol.live import MAX_MESSAGE_BYTES
+
+    hold = "transport/link/tx/queue/batching/time_limit"
+    assert json.loads(zenoh.Config().get_json(hold)) == 1  # Zenoh's default: 1 ms
+    assert json.loads(loopback_config().get_json(hold)) == 0
+    assert json.loads(loopback_config(batch_hold_ms=3).get_json(hold)) == 3
+    for bad in (-1, 0.5, True):
+        with pytest.raises(InputError, match="batch_hold_ms"):
+            loopback_config(batch_hold_ms=bad)
+    # small, then up to the wire's cap in jumps (above 3,072 bytes Zenoh goes through
+    # shared memory on one machine), between sessions of either setting
+    sizes = [60, MAX_MESSAGE_BYTES, 100, MAX_MESSAGE_BYTES // 2, 1, MAX_MESSAGE_BYTES]
+    for hold_l, hold_c in ((0, 0), (0, 1), (1, 0)):
+        ep = f"tcp/127.0.0.1:{free_port()}"
+        got = _exchange(
+            loopback_config(listen=[ep], batch_hold_ms=hold_l),
+            loopback_config(connect=[ep], batch_hold_ms=hold_c),
+            sizes,
+        )
+        assert got == sizes

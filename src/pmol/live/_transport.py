@@ -13,14 +13,26 @@ congestion control: a node's loop never blocks on the network; what is lost is a
 for again or ramps out), and subscribers whose callbacks only hand the message over
 (Zenoh's threads must not block or call Zenoh). Sessions are closed explicitly.
 
-Publishers are not ``express`` by default: a put then only queues the message for
-Zenoh's transmit thread (about 2 us of the caller's CPU, against about 35 us for an
-express put, which writes to the socket in the caller), and the messages a node puts
-in one burst (a learner's shifts and requests, the samples of an emulated fleet) leave
-in one batch, hence one wake-up of the receiver. On loopback a single message is as
-fast either way (a round trip of 0.3-0.5 ms); a burst of 16 arrives whole in 0.4-0.5
-ms instead of 1.5 ms (``benchmarks/results/live/live.md``). Zenoh still sends a batch
-at once when nothing else is queued: batching delays messages only under back-pressure.
+Batching. :func:`loopback_config` lets Zenoh hold a message back for batching for at
+most ``batch_hold_ms`` (default 0; Zenoh's own default is 1 ms) when the link is busy:
+a message then leaves with the batch being filled the moment the link frees, not up to
+a millisecond later. Measured with ``benchmarks/bench_live.py``'s client, 32 sources at
+500 Hz (32 signed samples every 2 ms) on this 2-core machine, the share of rounds
+answered within the round: the bare echo alone 82-90 % with Zenoh's 1 ms and 98.2-99.0 %
+with 0; the learner node alone 64-80 % against 88-95 %. Zenoh's low-latency unicast
+transport (``transport/unicast/lowlatency``, no batching at all) was tried and not
+chosen: the node alone made 86-99 % (the echo alone 97-98 %), every put is written in the
+putting thread (a client that puts to two peers pays twice), it keeps no priorities,
+and Zenoh 1.x lost puts of 45-65 KB on it without an error. A ``--zenoh`` file sets
+all of this itself.
+
+Publishers are not ``express`` by default. On the default transport a put then only
+queues the message for Zenoh's transmit thread (about 2 us of the caller's CPU, against
+about 35 us for an express put, which writes to the socket in the caller), and the
+messages a node puts in one burst leave in one batch, hence one wake-up of the
+receiver: a burst of 16 arrives whole in 0.4-0.5 ms instead of 1.5 ms. Zenoh still sends
+a batch at once when nothing else is queued: batching delays messages only under
+back-pressure.
 """
 
 from __future__ import annotations
@@ -65,9 +77,17 @@ def _check_endpoint(where: str, e: str) -> str:
 
 
 def loopback_config(
-    listen: Sequence[str] = (), connect: Sequence[str] = (), *, mode: str = "peer"
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    *,
+    mode: str = "peer",
+    batch_hold_ms: int = 0,
 ) -> Any:
-    """A Zenoh config: ``mode`` with these endpoints only, scouting off."""
+    """A Zenoh config: ``mode`` with these endpoints only, scouting off.
+
+    ``batch_hold_ms``: the longest Zenoh holds a message back to batch it while the link
+    is busy (ms; Zenoh's default is 1, see the module doc).
+    """
     zenoh = import_zenoh()
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
@@ -82,6 +102,9 @@ def loopback_config(
         "connect/retry",
         json.dumps({"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}),
     )
+    if isinstance(batch_hold_ms, bool) or not isinstance(batch_hold_ms, int) or batch_hold_ms < 0:
+        raise InputError("batch_hold_ms", "an integer >= 0 (ms)", repr(batch_hold_ms))
+    cfg.insert_json5("transport/link/tx/queue/batching/time_limit", str(batch_hold_ms))
     return cfg
 
 
