@@ -536,3 +536,32 @@ def test_a_flight_whose_height_does_not_repeat_is_refused_on_z(shared_data):
     learned = learn_from_data(None, [low], route=low.route)
     assert not learned.axes[2].learned and "steady error" in learned.axes[2].reason
     assert learned.axes[0].learned and learned.axes[1].learned
+
+
+def test_a_solver_that_stopped_short_is_not_run_again_as_a_fallback(rng, monkeypatch):
+    """``"auto"`` first: the solver it picked is not tried a second time from the fallback
+    list when it stops short of its tolerance (every other one is tried once)."""
+    import dataclasses
+
+    import pmol.learn._flyable as flyable
+
+    real, ran = flyable.solve_tracking_qp, []
+
+    def short(*args, solver, **kw):  # every solve stops "inaccurate": all fallbacks tried
+        got = real(*args, solver=solver, **kw)
+        ran.append((solver, got.solver.solver))
+        info = dataclasses.replace(got.solver, status="solved inaccurate")
+        return dataclasses.replace(got, solver=info)
+
+    monkeypatch.setattr(flyable, "solve_tracking_qp", short)
+    n = 600
+    t = np.arange(n) * DT
+    route = np.column_stack([np.sin(t), np.cos(t), 1.0 + 0 * t])
+    sp = route.copy()
+    pos = np.vstack([np.tile(sp[0], (30, 1)), sp[:-30]]) + rng.normal(0, 0.002, sp.shape)
+    f1 = Flight.from_arrays(route=route, setpoint=sp, pos=pos, dt=DT, vehicle="d")
+    learn_from_data(None, [f1], route=route, axes="x", solver="auto")
+    picked = [p for _, p in ran]
+    assert ran and ran[0][0] == "auto" and ran[0][1] != "auto"
+    assert len(picked) == len(set(picked)), ran  # none ran twice
+    assert set(picked) == {"ocp", "piqp", "clarabel"}, ran

@@ -53,7 +53,9 @@ def test_every_registered_solver_meets_the_limits_at_the_same_optimum(name):
     lim = {"max_shift": 0.3, "max_speed": 4.0, "max_accel": 40.0}
     best = constrain_shift(P, ref, s_hat, dt, **lim)
     res = constrain_shift(P, ref, s_hat, dt, solver=name, **lim)
-    assert res.solver.solver == name
+    # the solver that ran ("auto" resolved: PIQP on a 40-sample QP) and the one asked for
+    assert res.solver.solver == ("piqp" if name == "auto" else name)
+    assert res.solver.requested == name
     rel = 1e-3 if name == "osqp" else 1e-8  # first order vs interior point
     assert res.solver.objective == pytest.approx(best.solver.objective, rel=rel)
     c = np.vstack([ref[:1], ref[:1], ref + res.shift])

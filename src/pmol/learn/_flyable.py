@@ -246,11 +246,15 @@ def flyable_shift(
         **limits,
     )  # fmt: skip
     sol = None
+    ran: set[str] = set()  # the solvers that ran ("auto" resolved): none is tried twice
     for name in dict.fromkeys([solver or DEFAULT_SOLVER, *QP_FALLBACK]):
+        if name in ran:
+            continue
         try:
             got = solve_tracking_qp(Ga, target, dtc, solver=name, **args)
         except (InputError, LearningError, OptionalDependencyError):
             continue  # a solver that fails on a problem the flown shift meets: the next one
+        ran.update(got.solver.solver.split(", "))
         if got.solver.status == "solved":
             sol = got
             break

@@ -262,6 +262,7 @@ def constrain_shift(
         if info_qp.excess_before_repair is not None:
             stats.excess = info_qp.excess_before_repair
         stats.notes.extend(info_qp.notes)
+        stats.solvers.extend(info_qp.solver.split(", ") if info_qp.windows else [])
         status = info_qp.status
     else:
         check_limits(ref, limits, dt, start)  # raises LimitsInfeasibleError, before any QP
@@ -293,7 +294,7 @@ def constrain_shift(
         raise LearningError("internal error: the constrained shift exceeds a limit")
     activity = _activity(limits, q, q_hat)
     info = SolverInfo(
-        solver=solver,
+        solver=stats.solver_name(solver),
         status=status,
         iterations=stats.iterations,
         time=time.perf_counter() - t_start,
@@ -303,6 +304,7 @@ def constrain_shift(
         repaired=stats.repaired,
         excess_before_repair=stats.excess if np.isfinite(stats.excess) else None,
         notes=tuple(stats.notes),
+        requested=solver,
     )
     return ConstrainedShift(
         shift=shift,

@@ -97,13 +97,20 @@ class Stats:
     excess: float = -np.inf  # largest relative violation of a main solve's result (<= 0: none)
     statuses: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    solvers: list[str] = field(default_factory=list)  # the solvers of the main solves
 
-    def record(self, res: Any, main: bool = True) -> None:
+    def record(self, res: Any, main: bool = True, solver: str | None = None) -> None:
         """Count one solve; ``main``: a window's own QP (repair QPs only add their effort)."""
         self.iterations += int(res.iterations)
         self.solve_time += float(res.time)
         if main:
             self.statuses.append(str(res.status))
+            if solver is not None and solver not in self.solvers:
+                self.solvers.append(solver)
+
+    def solver_name(self, requested: str) -> str:
+        """The solver(s) that ran the main solves (``"auto"`` resolved), else ``requested``."""
+        return ", ".join(self.solvers) or requested
 
 
 class WindowInfeasible(Exception):

@@ -92,7 +92,10 @@ class SolverInfo:
     Attributes
     ----------
     solver
-        The solver's name (a key of :data:`SOLVERS`).
+        The solver that ran (a key of :data:`SOLVERS`; the one ``"auto"`` picked, e.g.
+        ``"ocp"`` or ``"piqp"``; several joined by ``", "`` where windows differed).
+    requested
+        The solver the caller named (e.g. ``"auto"``).
     status
         The solver's status of the main solve (the worst over the windows), or
         ``"not needed"`` when ``s_hat`` already met every limit.
@@ -126,6 +129,7 @@ class SolverInfo:
     repaired: int
     excess_before_repair: float | None = None
     notes: tuple[str, ...] = ()
+    requested: str = ""
 
 
 def activity_columns(rows) -> dict[str, list]:

@@ -596,7 +596,7 @@ def solve_checked(
         Points known to meet the bounds, tried by the repair (:func:`repair`).
     """
     res = solver.solve(data(MARGIN), warm)
-    stats.record(res)
+    stats.record(res, solver=getattr(solver, "name", None))
     stats.windows += 1
     if res.status in INFEASIBLE or res.z is None:
         return Solved(None, res)

@@ -363,7 +363,7 @@ def solve_tracking_qp(
     outputs = y0a + G.run(shift)
     activity = _activity(shift, outputs, ra, st, dt, limits, ylo, yhi)
     info = SolverInfo(
-        solver=solver,
+        solver=stats.solver_name(solver),
         status=worst_status(stats.statuses),
         iterations=stats.iterations,
         time=time.perf_counter() - t_start,
@@ -383,6 +383,7 @@ def solve_tracking_qp(
         repaired=stats.repaired,
         excess_before_repair=stats.excess if np.isfinite(stats.excess) else None,
         notes=tuple(stats.notes),
+        requested=solver,
     )
     return TrackingSolution(shift, outputs, info.objective, activity, info, info.notes, float(dt))
 
