@@ -32,7 +32,13 @@ from pmol.limits._ocp_stages import (
     sparse_rows,
 )
 
-__all__ = ["ipm", "step_length", "resolve_backend", "STALLED_FARKAS"]
+__all__ = ["ipm", "step_length", "resolve_backend", "STALLED_FARKAS", "POLISH_FEW"]
+
+POLISH_FEW, POLISH_FEW_ROWS = 0.01, 5
+"""The polish changes at most this fraction of its active rows (or this many rows): more
+rows broken or wrong-signed mean the interior point's active rows are not near the
+optimum's, and the polish would be refused (measured on the benchmark's limits QPs, N =
+3,000 and 60,000: 14-26 % of the rows broken after the first step, refused every time)."""
 
 STALLED_FARKAS = 1e-6
 """Farkas tolerance of a run that stalls: the Schur path's multipliers, computed from the
@@ -339,8 +345,14 @@ def _polish(run: _Run, state: tuple, info: dict) -> tuple | None:
     H = st.runs[0] if st.runs is not None else st.H
     rho = 1e4 * (1.0 + float(np.max(np.abs(H))))
     tol_p, ok = eps * run.scale_p, False
+    # a guess with more rows to change than this is far from the optimum's active set
+    few = max(POLISH_FEW_ROWS, POLISH_FEW * float(np.sum(low) + np.sum(up)))
     for _ in range(2):
-        w, y, lam = _equality_qp(run, (w, y, lam), (low, up), rho)
+        got = _equality_qp(run, (w, y, lam), (low, up), rho, few)
+        if got is None:
+            info["polish_rows"] = ("many broken after one step", int(few))
+            break
+        w, y, lam = got
         new = _kkt(run, w, y, lam, (low, up))
         _, norms = _residuals(run, new)
         m_re, m_rl, m_rh, m_rd, m_lin = norms[:5]
@@ -353,6 +365,8 @@ def _polish(run: _Run, state: tuple, info: dict) -> tuple | None:
         if not (broken_l.any() or broken_h.any() or wrong_l.any() or wrong_h.any()):
             ok = max(m_re, m_rl, m_rh) <= tol_p and m_rd <= eps_dual * (run.scale_d + m_lin)
             break
+        if sum(info["polish_rows"]) > few:
+            break
         low = (low & ~wrong_l) | broken_l
         up = (up & ~wrong_h) | broken_h
         lam = np.where(low | up, lam, 0.0)
@@ -360,15 +374,25 @@ def _polish(run: _Run, state: tuple, info: dict) -> tuple | None:
     return new if ok else None
 
 
-def _equality_qp(run: _Run, start: tuple, active: tuple, rho: float) -> tuple:
-    """``(w, y, lam)``: the QP with the ``active`` rows as equalities (method of multipliers)."""
+def _equality_qp(run: _Run, start: tuple, active: tuple, rho: float, few: float) -> tuple | None:
+    """``(w, y, lam)``: the QP with the ``active`` rows as equalities (method of multipliers).
+
+    ``None`` if after the first step more than ``few`` other rows are broken (by more than
+    the primal tolerance): the rows are not the optimum's and the polish would be refused.
+    """
     eps = float(run.opts["eps"])
     w, y, lam = start
     low, up = active
     rows = (low | up).astype(float)
     b = np.where(low, run.lo, 0.0) + np.where(up, run.hi, 0.0)
     nt = run.factor(rho * rows)
-    for _ in range(int(run.opts["polish"])):
+    for step in range(int(run.opts["polish"])):
+        if step == 1:
+            gw, tol = run.gmul(w), eps * run.scale_p
+            broken = np.sum(run.ml & ~low & (gw - run.lo < -tol))
+            broken += np.sum(run.mh & ~up & (run.hi - gw < -tol))
+            if broken > few:
+                return None
         (_, _, re, rd), norms = _residuals(run, _kkt(run, w, y, lam, active))
         viol = rows * (run.gmul(w) - b)
         small = max(float(np.max(np.abs(viol))), norms[0]) <= 1e-3 * eps * run.scale_p
