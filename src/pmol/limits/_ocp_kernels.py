@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["KERNELS", "compiled"]
+__all__ = ["KERNELS", "compiled", "threaded"]
 
 KERNELS = ("add_rows", "add_product", "factor", "_backward_stage", "_forward_stage",
            "_multiplier", "backward", "solve", "gmul", "gtmul", "hmul", "emul",
@@ -67,6 +67,52 @@ def compiled(dims: tuple[int, ...] | None = None) -> dict | None:
                 space[name] = (inline if name.startswith("_") else jit)(space[name])
         _STATE["kernels"] = {name: space[name] for name in KERNELS}
     return _STATE["kernels"]
+
+
+_COMBINE = {
+    "factor": sum,
+    "solve": lambda parts: parts[0],
+    "direction": lambda parts: (min(p[0] for p in parts), min(p[1] for p in parts)),
+    "residuals": lambda parts: tuple(
+        (max if i < 6 else sum)(p[i] for p in parts) for i in range(9)
+    ),
+}
+"""How the parts' results of the threaded kernels combine (:func:`threaded`)."""
+
+
+def threaded(kernels: dict, b: int, threads: int) -> dict:
+    """``kernels`` with the heavy ones (:data:`_COMBINE`) run over parts of the batch on
+    ``threads`` threads (independent blocks; the kernels release the GIL). Every array
+    argument of those kernels has the batch axis first."""
+    n = min(int(threads), b)
+    if n <= 1:
+        return kernels
+    from concurrent.futures import ThreadPoolExecutor
+
+    if _STATE.get("pool", (0, None))[0] < n:
+        _STATE["pool"] = (n, ThreadPoolExecutor(n, thread_name_prefix="pmol-ocp"))
+    pool = _STATE["pool"][1]
+    cuts = [round(i * b / n) for i in range(n + 1)]
+    parts = [slice(lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:], strict=True)]
+
+    def part(x, sl):
+        if isinstance(x, tuple):
+            return tuple(part(v, sl) for v in x)
+        if isinstance(x, np.ndarray) and x.ndim and x.shape[0] == b:
+            return x[sl]
+        return x
+
+    def wrap(kernel, combine):
+        def run(*args):
+            futs = [pool.submit(kernel, *part(args, sl)) for sl in parts]
+            return combine([f.result() for f in futs])
+
+        return run
+
+    out = dict(kernels)
+    for name, combine in _COMBINE.items():
+        out[name] = wrap(kernels[name], combine)
+    return out
 
 
 def _cache_dir() -> Path:
@@ -158,8 +204,10 @@ def factor(hess, gsp, sigma, fsp, na_, work):
     nu = nw - na  # dims
     nz = Fi.shape[1]  # dims
     nrow = sigma.shape[2]
+    nwr = Wm.shape[2]
     N = K - 1
     PF = np.empty((na, nw))
+    X = np.empty((nw, na))
     M = np.empty((nw, nw))
     bad = 0
     for bi in range(b):
@@ -171,24 +219,32 @@ def factor(hess, gsp, sigma, fsp, na_, work):
             # M = H_k + sum_r sigma_r g_r g_r' (+ F' P_{k+1} F below)
             for r in range(nrow):
                 sr = sigma[bi, k, r]
-                if sr != 0.0:
-                    for a in range(Gp[bi, r], Gp[bi, r + 1]):
-                        ca, va = Gc[bi, a], Gv[bi, a] * sr
-                        for c in range(Gp[bi, r], Gp[bi, r + 1]):
-                            M[ca, Gc[bi, c]] += va * Gv[bi, c]
-            add_rows(M, Wc[bi], Wv[bi], Wp[bi], Wm[bi, k])
+                for a in range(Gp[bi, r], Gp[bi, r + 1]):
+                    ca, va = Gc[bi, a], Gv[bi, a] * sr
+                    for c in range(Gp[bi, r], Gp[bi, r + 1]):
+                        M[ca, Gc[bi, c]] += va * Gv[bi, c]
+            for r in range(nwr):  # the weighted output rows (no view of a stage: no call)
+                sr = Wm[bi, k, r]
+                for a in range(Wp[bi, r], Wp[bi, r + 1]):
+                    ca, va = Wc[bi, a], Wv[bi, a] * sr
+                    for c in range(Wp[bi, r], Wp[bi, r + 1]):
+                        M[ca, Wc[bi, c]] += va * Wv[bi, c]
             if k == N:
                 for i in range(na):
                     for j in range(na):
                         P[bi, k, i, j] = M[i, j]
                 continue
-            for i in range(na):
-                for j in range(nw):
-                    PF[i, j] = 0.0
+            # X = F' P (rows of P contiguous), then PF = X'
+            for j in range(nw):
+                for i in range(na):
+                    X[j, i] = 0.0
             for t in range(nz):
                 fi, fj, fv = Fi[bi, t], Fj[bi, t], Fv[bi, t]
                 for i in range(na):
-                    PF[i, fj] += P[bi, k + 1, fi, i] * fv  # P symmetric: row fi
+                    X[fj, i] += fv * P[bi, k + 1, fi, i]
+            for i in range(na):
+                for j in range(nw):
+                    PF[i, j] = X[j, i]
             for t in range(nz):
                 fi, fj, fv = Fi[bi, t], Fj[bi, t], Fv[bi, t]
                 for j in range(nw):
@@ -226,13 +282,16 @@ def factor(hess, gsp, sigma, fsp, na_, work):
                     for c in range(i + 1, nu):
                         v -= Luu[bi, k, c, i] * Kxi[bi, k, c, col]
                     Kxi[bi, k, i, col] = v * inv
-            # P_k = M_xixi - M_xi,u Kxi (the lower triangle, mirrored: symmetric)
+            # P_k = M_xixi - M_xi,u Kxi (all of it, rows contiguous), then made symmetric
             for i in range(na):
-                for j in range(i + 1):
-                    v = 0.5 * (M[i, j] + M[j, i])
+                for j in range(na):
+                    v = M[i, j]
                     for c in range(nu):
-                        v -= 0.5 * (M[i, na + c] * Kxi[bi, k, c, j]
-                                    + M[j, na + c] * Kxi[bi, k, c, i])  # fmt: skip
+                        v -= M[na + c, i] * Kxi[bi, k, c, j]
+                    P[bi, k, i, j] = v
+            for i in range(na):
+                for j in range(i):
+                    v = 0.5 * (P[bi, k, i, j] + P[bi, k, j, i])
                     P[bi, k, i, j] = v
                     P[bi, k, j, i] = v
     return bad
@@ -265,20 +324,13 @@ def _backward_stage(bi, k, re, fsp, work, scratch, v, m):
     na = v.shape[0]  # dims
     nu = m.shape[0] - na  # dims
     nz = Fi.shape[1]  # dims
-    zero = True
-    for j in range(na):
-        if re[bi, k + 1, j] != 0.0:
-            zero = False
-            break
-    if zero:  # the dynamics hold: no P_{k+1} d term
-        for i in range(na):
-            v[i] = p[bi, k + 1, i]
-    else:
-        for i in range(na):
-            s = p[bi, k + 1, i]
-            for j in range(na):
-                s -= P[bi, k + 1, i, j] * re[bi, k + 1, j]
-            v[i] = s
+    # always the product, also where re = 0: a test for it (a loop with an early exit) made
+    # the whole backward pass 3.6 times slower (37 -> 10 ms at N = 60,000 decoupled)
+    for i in range(na):
+        s = p[bi, k + 1, i]
+        for j in range(na):
+            s -= P[bi, k + 1, i, j] * re[bi, k + 1, j]
+        v[i] = s
     for t in range(nz):
         m[Fj[bi, t]] += Fv[bi, t] * v[Fi[bi, t]]
     for i in range(nu):
@@ -439,7 +491,10 @@ def step(v, dv, mask):
 
 
 def residuals(hess, gsp, fsp, na_, prim, bnd, out):
-    """The residuals (into ``out``), their norms, the gap, the objective and Farkas' beta."""
+    """The residuals (into ``out``), their norms, the gap, the objective and Farkas' beta.
+
+    Arrays indexed directly, no views of a stage (``w[bi, k]``): a view per stage costs
+    its reference counts."""
     Hu, hidx, f, Wc, Wv, Wp, Wm = hess
     gc, gv, gp = gsp
     fi, fj, fv = fsp
@@ -451,36 +506,42 @@ def residuals(hess, gsp, fsp, na_, prim, bnd, out):
     nw = w.shape[2]  # dims
     nr = sl.shape[2]  # dims
     nz = fi.shape[1]  # dims
+    nwr = Wm.shape[2]
     m_re = m_rl = m_rh = m_rd = m_lin = m_dual = 0.0
     gap = pobj = beta = 0.0
     dual = np.zeros(nw)
     for bi in range(b):
         for k in range(K):
-            wk, yk = w[bi, k], y[bi, k]
-            rdk = rd[bi, k]
-            Hk = Hu[bi, hidx[bi, k]]
+            h = hidx[bi, k]
             # lin = H w + f (+ the weighted output rows), and the objective
             for i in range(nw):
                 s = f[bi, k, i]
                 for j in range(nw):
-                    s += Hk[i, j] * wk[j]
-                rdk[i] = s
-            add_product(rdk, wk, Wc[bi], Wv[bi], Wp[bi], Wm[bi, k])
+                    s += Hu[bi, h, i, j] * w[bi, k, j]
+                rd[bi, k, i] = s
+            for r in range(nwr):
+                g = 0.0
+                for a in range(Wp[bi, r], Wp[bi, r + 1]):
+                    g += Wv[bi, a] * w[bi, k, Wc[bi, a]]
+                g *= Wm[bi, k, r]
+                for a in range(Wp[bi, r], Wp[bi, r + 1]):
+                    rd[bi, k, Wc[bi, a]] += Wv[bi, a] * g
             for i in range(nw):
-                pobj += 0.5 * wk[i] * (rdk[i] - f[bi, k, i]) + f[bi, k, i] * wk[i]
-                m_lin = max(m_lin, abs(rdk[i]))
+                wi, fi_ = w[bi, k, i], f[bi, k, i]
+                pobj += 0.5 * wi * (rd[bi, k, i] - fi_) + fi_ * wi
+                m_lin = max(m_lin, abs(rd[bi, k, i]))
             # dual = E' y + G' (zh - zl)
-            dual[:] = 0.0
+            for i in range(nw):
+                dual[i] = 0.0
             for i in range(na):
-                dual[i] += yk[i]
+                dual[i] = y[bi, k, i]
             if k < K - 1:
-                yn = y[bi, k + 1]
                 for t in range(nz):
-                    dual[fj[bi, t]] -= fv[bi, t] * yn[fi[bi, t]]
+                    dual[fj[bi, t]] -= fv[bi, t] * y[bi, k + 1, fi[bi, t]]
             for r in range(nr):
                 g = 0.0
                 for a in range(gp[bi, r], gp[bi, r + 1]):
-                    g += gv[bi, a] * wk[gc[bi, a]]
+                    g += gv[bi, a] * w[bi, k, gc[bi, a]]
                 zz = zh[bi, k, r] - zl[bi, k, r]
                 for a in range(gp[bi, r], gp[bi, r + 1]):
                     dual[gc[bi, a]] += gv[bi, a] * zz
@@ -502,19 +563,18 @@ def residuals(hess, gsp, fsp, na_, prim, bnd, out):
                     rh[bi, k, r] = 0.0
             for i in range(nw):
                 m_dual = max(m_dual, abs(dual[i]))
-                rdk[i] += dual[i]
-                m_rd = max(m_rd, abs(rdk[i]))
+                v = rd[bi, k, i] + dual[i]
+                rd[bi, k, i] = v
+                m_rd = max(m_rd, abs(v))
             # re = E w - e
-            rek = re[bi, k]
             for i in range(na):
-                rek[i] = wk[i] - ev[bi, k, i]
-                beta -= ev[bi, k, i] * yk[i]
+                re[bi, k, i] = w[bi, k, i] - ev[bi, k, i]
+                beta -= ev[bi, k, i] * y[bi, k, i]
             if k > 0:
-                wp = w[bi, k - 1]
                 for t in range(nz):
-                    rek[fi[bi, t]] -= fv[bi, t] * wp[fj[bi, t]]
+                    re[bi, k, fi[bi, t]] -= fv[bi, t] * w[bi, k - 1, fj[bi, t]]
             for i in range(na):
-                m_re = max(m_re, abs(rek[i]))
+                m_re = max(m_re, abs(re[bi, k, i]))
     return m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta
 
 
