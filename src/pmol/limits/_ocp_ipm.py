@@ -183,7 +183,7 @@ def _direction(run: _Run, nt, state: tuple, res: tuple, want_dy: bool = True) ->
         )
         st.kernels["direction"](
             run.sp, st.sparse[1], st.na, st.work, st.scratch, (ml, mh), (sl, sh, zl, zh),
-            (rd, re, rl, rh, rcl, rch), out, want_dy,
+            (rd, re, rl, rh, rcl, rch), out, want_dy, re if re.any() else None,
         )  # fmt: skip
         return out
     rw = -rd - run.gtmul(ml * (rcl + zl * rl) / sl) + run.gtmul(mh * (rch - zh * rh) / sh)
@@ -255,12 +255,14 @@ def _sigma(run: _Run, state: tuple) -> NDArray:
     return out
 
 
-def _fused_direction(run: _Run, out: tuple, prim: tuple, res: tuple, want_dy: bool) -> tuple:
-    """A direction of the fused path into ``out``; its primal and dual step lengths."""
+def _fused_direction(run: _Run, out: tuple, prim: tuple, res: tuple, want_dy: bool,
+                     live: bool = True) -> tuple:  # fmt: skip
+    """A direction of the fused path into ``out``; its primal and dual step lengths
+    (``live``: the dynamics residual ``res[1]`` is not zero)."""
     st = run.st
     a_p, a_d = st.kernels["direction"](
         run.sp, st.sparse[1], st.na, st.work, st.scratch, (run.ml, run.mh), prim, res, out,
-        want_dy,
+        want_dy, res[1] if live else None,
     )  # fmt: skip
     return a_p, a_d
 
@@ -273,19 +275,20 @@ def _fused_step(run: _Run, state: tuple, resid: tuple, mu: float, pobj: float) -
     rl, rh, re, rd = resid
     aff, d, c = run.dirs
     rcl, rch, _, zrd, zre, zrl = run.spare
+    live = bool(re.any())
     k["centring"](masks, prim, aff, 0.0, False, (rcl, rch))
-    a_p, a_d = _fused_direction(run, aff, prim, (rd, re, rl, rh, rcl, rch), False)
+    a_p, a_d = _fused_direction(run, aff, prim, (rd, re, rl, rh, rcl, rch), False, live)
     mu_aff = k["affine_mu"](masks, prim, aff, a_p, a_d) / run.m_tot
     sig = min(1.0, (mu_aff / mu) ** 3) if mu > 0 else 0.0
     # corrector; the target never below the tolerance (a smaller one only ill-conditions)
     target = max(sig * mu, 0.1 * eps * (1.0 + abs(pobj)) / run.m_tot)
     k["centring"](masks, prim, aff, target, True, (rcl, rch))
-    a = min(_fused_direction(run, d, prim, (rd, re, rl, rh, rcl, rch), True))
+    a = min(_fused_direction(run, d, prim, (rd, re, rl, rh, rcl, rch), True, live))
     for _ in range(int(run.opts["correctors"])):  # Gondzio's centrality correctors
         if a >= 0.999:
             break
         k["band"](masks, prim, d, min(1.0, 1.5 * a + 0.1), target, (rcl, rch))
-        _fused_direction(run, c, prim, (zrd, zre, zrl, zrl, rcl, rch), True)
+        _fused_direction(run, c, prim, (zrd, zre, zrl, zrl, rcl, rch), True, False)
         a2 = k["trial_length"](masks, prim, d, c)
         if a2 < 1.01 * a:
             break

@@ -317,20 +317,26 @@ def backward(rw, re, fsp, na_, work, scratch):
 
 
 def _backward_stage(bi, k, re, fsp, work, scratch, v, m):
-    """One stage of the backward pass, ``m = -rw_k`` given."""
+    """One stage of the backward pass, ``m = -rw_k`` given; ``re`` ``None``: zero."""
     Fi, Fj, Fv = fsp
     P, Luu, Kxi = work
     p, kap = scratch
     na = v.shape[0]  # dims
     nu = m.shape[0] - na  # dims
     nz = Fi.shape[1]  # dims
-    # always the product, also where re = 0: a test for it (a loop with an early exit) made
-    # the whole backward pass 3.6 times slower (37 -> 10 ms at N = 60,000 decoupled)
-    for i in range(na):
-        s = p[bi, k + 1, i]
-        for j in range(na):
-            s -= P[bi, k + 1, i, j] * re[bi, k + 1, j]
-        v[i] = s
+    # re = 0 (the dynamics hold, most iterations) is None, a branch numba prunes when it
+    # compiles: no read of P_{k+1} (the coupled direction 52 -> 32 ms at N = 60,000). A test
+    # at run time, per stage or per pass, made the whole decoupled backward pass 2-3.6 times
+    # slower (10 -> 37 ms)
+    if re is None:
+        for i in range(na):
+            v[i] = p[bi, k + 1, i]
+    else:
+        for i in range(na):
+            s = p[bi, k + 1, i]
+            for j in range(na):
+                s -= P[bi, k + 1, i, j] * re[bi, k + 1, j]
+            v[i] = s
     for t in range(nz):
         m[Fj[bi, t]] += Fv[bi, t] * v[Fi[bi, t]]
     for i in range(nu):
@@ -578,11 +584,12 @@ def residuals(hess, gsp, fsp, na_, prim, bnd, out):
     return m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta
 
 
-def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
+def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy, re_p):
     """A Newton direction (into ``out``) and its primal and dual step lengths.
 
     One backward pass (the right-hand side of each stage formed on the way) and one
-    forward pass (each stage's slack and dual steps recovered on the way).
+    forward pass (each stage's slack and dual steps recovered on the way). ``re_p``: ``re``
+    of ``res``, or ``None`` where it is zero (:func:`_backward_stage`).
     """
     gc, gv, gp = gsp
     ml, mh = masks
@@ -617,7 +624,7 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
                 for i in range(nu):
                     dw[bi, N, na + i] = -m[na + i]  # the dummy decision (unit weight)
             else:
-                _backward_stage(bi, k, re, fsp, work, scratch, v, m)
+                _backward_stage(bi, k, re_p, fsp, work, scratch, v, m)
     a_p = 1.0
     a_d = 1.0
     for bi in range(b):
