@@ -64,11 +64,12 @@ with one Gondzio centrality corrector per iteration.
   breaks added, wrong-signed multipliers dropped, twice at most); the result replaces the
   interior point's iterate if it is primal and dual feasible with the KKT residuals within
   the tolerances (``info["polished"]``). On degenerate active sets (dependent rows) it is
-  often refused; the interior point's iterate is then returned. It gives up after its first
-  step where more than 1 % of the rows would change (``POLISH_FEW`` in
-  :mod:`~pmol.limits._ocp_ipm`): the benchmark's limits QPs (N = 3,000 and 60,000) break
-  14-26 % of their rows there and were refused every time, at 1.1-1.7 s of the 6-11 s at
-  N = 60,000; the early test costs 0.2-0.4 s.
+  often refused; the interior point's iterate is then returned. It is not started where
+  more than 1 % of the active rows are unsettled (slack and multiplier within a factor 100),
+  and gives up after its first step where more than 1 % of the rows would change
+  (``POLISH_FEW`` in :mod:`~pmol.limits._ocp_ipm`): the benchmark's limits QPs have 4-11 %
+  unsettled and break 14-26 % of their rows after one step; the polish was refused on them
+  every time, at 1.1-1.7 s of the 6-11 s at N = 60,000.
 
 Why this linear algebra (measured on this machine, ``benchmarks/bench_limits.py``): a
 banded LU of the interleaved KKT (``solve_banded``) needs the accelerations' bandwidth

@@ -39,7 +39,10 @@ POLISH_FEW, POLISH_FEW_ROWS = 0.01, 5
 """The polish changes at most this fraction of its active rows (or this many rows): more
 rows broken or wrong-signed mean the interior point's active rows are not near the
 optimum's, and the polish would be refused (measured on the benchmark's limits QPs, N =
-3,000 and 60,000: 14-26 % of the rows broken after the first step, refused every time)."""
+3,000 and 60,000: 14-26 % of the rows broken after the first step, refused every time).
+It is not started where more rows than that are unsettled (slack and multiplier within a
+factor 100 of each other): 4-11 % of the active rows on the benchmark's QPs (N = 1,000
+and 3,000), none on the tests' problems, where it is accepted."""
 
 STALLED_FARKAS = 1e-6
 """Farkas tolerance of a run that stalls: the Schur path's multipliers, computed from the
@@ -355,6 +358,13 @@ def _polish(run: _Run, state: tuple, info: dict) -> tuple | None:
     tol_p, ok = eps * run.scale_p, False
     # a guess with more rows to change than this is far from the optimum's active set
     few = max(POLISH_FEW_ROWS, POLISH_FEW * float(np.sum(low) + np.sum(up)))
+    _, _, sl, sh, zl, zh = state
+    unsettled = int(np.sum(run.ml & (zl > 0.01 * sl) & (zl < 100.0 * sl)))
+    unsettled += int(np.sum(run.mh & (zh > 0.01 * sh) & (zh < 100.0 * sh)))
+    if unsettled > few:  # the active rows are not identified: not even a first step
+        info["polish_rows"] = ("unsettled rows", unsettled)
+        info["polished"] = False
+        return None
     for _ in range(2):
         got = _equality_qp(run, (w, y, lam), (low, up), rho, few)
         if got is None:
