@@ -111,7 +111,6 @@ OCP_OPTIONS: dict[str, Any] = {
     "backend": "auto",  # "riccati" (compiled, needs numba), "schur" (numpy + LAPACK), "auto"
     "polish": 10,  # most steps of the active-set polish after a solve (0: none)
     "specialise": 20000,  # stages (all blocks) from which the kernels are size-specialised
-    "threads": None,  # threads over independent blocks (None: the cores this process may use)
 }
 """Settings of the interior point unless ``options`` overrides them."""
 

@@ -10,7 +10,6 @@ Farkas certificate on the iterates' multipliers, a stall test and an iteration l
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -20,7 +19,7 @@ from numpy.typing import NDArray
 
 from pmol.errors import InputError
 from pmol.limits._ocp_factor import RiccatiFactor, SchurFactor
-from pmol.limits._ocp_kernels import compiled, threaded
+from pmol.limits._ocp_kernels import compiled
 from pmol.limits._ocp_stages import (
     Stages,
     e_mul,
@@ -129,10 +128,6 @@ def _setup(st: Stages, opts: Mapping[str, Any]) -> _Run:
         run.sp = st.sparse[0]
         dims = (st.na, nw - st.na, st.G.shape[1], st.sparse[1][0].shape[1])
         st.kernels = compiled(dims if b * K >= int(opts["specialise"]) else None)
-        threads = opts["threads"]
-        if threads is None:
-            threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-        st.kernels = threaded(st.kernels, b, threads)
     if run.fused:
         run.buffers = (np.zeros(st.lo.shape), np.zeros(st.lo.shape), np.zeros((b, K, st.na)),
                        np.zeros((b, K, nw)), np.zeros((b, K, nw)))  # fmt: skip

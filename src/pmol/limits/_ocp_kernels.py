@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["KERNELS", "compiled", "threaded"]
+__all__ = ["KERNELS", "compiled"]
 
 KERNELS = ("add_rows", "add_product", "factor", "_backward_stage", "_forward_stage",
            "_multiplier", "backward", "solve", "gmul", "gtmul", "hmul", "emul",
@@ -67,52 +67,6 @@ def compiled(dims: tuple[int, ...] | None = None) -> dict | None:
                 space[name] = (inline if name.startswith("_") else jit)(space[name])
         _STATE["kernels"] = {name: space[name] for name in KERNELS}
     return _STATE["kernels"]
-
-
-_COMBINE = {
-    "factor": sum,
-    "solve": lambda parts: parts[0],
-    "direction": lambda parts: (min(p[0] for p in parts), min(p[1] for p in parts)),
-    "residuals": lambda parts: tuple(
-        (max if i < 6 else sum)(p[i] for p in parts) for i in range(9)
-    ),
-}
-"""How the parts' results of the threaded kernels combine (:func:`threaded`)."""
-
-
-def threaded(kernels: dict, b: int, threads: int) -> dict:
-    """``kernels`` with the heavy ones (:data:`_COMBINE`) run over parts of the batch on
-    ``threads`` threads (independent blocks; the kernels release the GIL). Every array
-    argument of those kernels has the batch axis first."""
-    n = min(int(threads), b)
-    if n <= 1:
-        return kernels
-    from concurrent.futures import ThreadPoolExecutor
-
-    if _STATE.get("pool", (0, None))[0] < n:
-        _STATE["pool"] = (n, ThreadPoolExecutor(n, thread_name_prefix="pmol-ocp"))
-    pool = _STATE["pool"][1]
-    cuts = [round(i * b / n) for i in range(n + 1)]
-    parts = [slice(lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:], strict=True)]
-
-    def part(x, sl):
-        if isinstance(x, tuple):
-            return tuple(part(v, sl) for v in x)
-        if isinstance(x, np.ndarray) and x.ndim and x.shape[0] == b:
-            return x[sl]
-        return x
-
-    def wrap(kernel, combine):
-        def run(*args):
-            futs = [pool.submit(kernel, *part(args, sl)) for sl in parts]
-            return combine([f.result() for f in futs])
-
-        return run
-
-    out = dict(kernels)
-    for name, combine in _COMBINE.items():
-        out[name] = wrap(kernels[name], combine)
-    return out
 
 
 def _cache_dir() -> Path:
