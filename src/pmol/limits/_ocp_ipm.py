@@ -94,6 +94,7 @@ class _Run:
     buffers: tuple | None = None  # (rl, rh, re, rd, rw) of the fused kernels
     dirs: tuple | None = None  # the fused path's directions: predictor, corrector, Gondzio
     spare: tuple | None = None  # (rcl, rch, sigma, zero rd, zero re, zero rl) of the fused path
+    inv: tuple | None = None  # the slacks' inverses (ml / sl, mh / sh) of the fused path
 
     def factor(self, sigma: NDArray):
         kind = RiccatiFactor if self.backend == "riccati" else SchurFactor
@@ -138,6 +139,7 @@ def _setup(st: Stages, opts: Mapping[str, Any]) -> _Run:
         )
         rows = tuple(np.zeros(st.lo.shape) for _ in range(4))
         run.spare = (*rows[:3], np.zeros((b, K, nw)), np.zeros((b, K, st.na)), rows[3])
+        run.inv = (np.zeros(st.lo.shape), np.zeros(st.lo.shape))
     return run
 
 
@@ -182,6 +184,7 @@ def _direction(run: _Run, nt, state: tuple, res: tuple, want_dy: bool = True) ->
         st.kernels["direction"](
             run.sp, st.sparse[1], st.na, st.work, st.scratch, (ml, mh), (sl, sh, zl, zh),
             (rd, re, rl, rh, rcl, rch), out, want_dy, re if re.any() else None,
+            (np.where(ml, 1.0 / sl, 0.0), np.where(mh, 1.0 / sh, 0.0)),
         )  # fmt: skip
         return out
     rw = -rd - run.gtmul(ml * (rcl + zl * rl) / sl) + run.gtmul(mh * (rch - zh * rh) / sh)
@@ -249,7 +252,7 @@ def _sigma(run: _Run, state: tuple) -> NDArray:
     if not run.fused:
         return run.ml * zl / sl + run.mh * zh / sh
     out = run.spare[2]
-    run.st.kernels["barrier"]((run.ml, run.mh), state[2:], out)
+    run.st.kernels["barrier"]((run.ml, run.mh), state[2:], out, run.inv)
     return out
 
 
@@ -260,7 +263,7 @@ def _fused_direction(run: _Run, out: tuple, prim: tuple, res: tuple, want_dy: bo
     st = run.st
     a_p, a_d = st.kernels["direction"](
         run.sp, st.sparse[1], st.na, st.work, st.scratch, (run.ml, run.mh), prim, res, out,
-        want_dy, res[1] if live else None,
+        want_dy, res[1] if live else None, run.inv,
     )  # fmt: skip
     return a_p, a_d
 

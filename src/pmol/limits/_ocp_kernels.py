@@ -538,16 +538,18 @@ def residuals(hess, gsp, fsp, na_, prim, bnd, out):
     return m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta
 
 
-def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy, re_p):
+def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy, re_p, inv):
     """A Newton direction (into ``out``) and its primal and dual step lengths.
 
     One backward pass (the right-hand side of each stage formed on the way) and one
     forward pass (each stage's slack and dual steps recovered on the way). ``re_p``: ``re``
-    of ``res``, or ``None`` where it is zero (:func:`_backward_stage`).
+    of ``res``, or ``None`` where it is zero (:func:`_backward_stage`); ``inv``: the slacks'
+    inverses (:func:`barrier`).
     """
     gc, gv, gp = gsp
     ml, mh = masks
     sl, sh, zl, zh = prim
+    il, ih = inv
     rd, re, rl, rh, rcl, rch = res
     dw, dy, dsl, dsh, dzl, dzh = out
     p, kap = scratch
@@ -566,9 +568,9 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy, re_p
             for r in range(nr):
                 x = 0.0
                 if ml[bi, k, r]:
-                    x -= (rcl[bi, k, r] + zl[bi, k, r] * rl[bi, k, r]) / sl[bi, k, r]
+                    x -= (rcl[bi, k, r] + zl[bi, k, r] * rl[bi, k, r]) * il[bi, k, r]
                 if mh[bi, k, r]:
-                    x += (rch[bi, k, r] - zh[bi, k, r] * rh[bi, k, r]) / sh[bi, k, r]
+                    x += (rch[bi, k, r] - zh[bi, k, r] * rh[bi, k, r]) * ih[bi, k, r]
                 if x != 0.0:
                     for a in range(gp[bi, r], gp[bi, r + 1]):
                         m[gc[bi, a]] -= gv[bi, a] * x
@@ -597,7 +599,7 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy, re_p
                 if ml[bi, k, r]:
                     s_, z_ = sl[bi, k, r], zl[bi, k, r]
                     ds = g + rl[bi, k, r]
-                    dz = (-rcl[bi, k, r] - z_ * ds) / s_
+                    dz = (-rcl[bi, k, r] - z_ * ds) * il[bi, k, r]
                     dsl[bi, k, r], dzl[bi, k, r] = ds, dz
                     if ds * a_p < -s_:
                         a_p = -s_ / ds
@@ -608,7 +610,7 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy, re_p
                 if mh[bi, k, r]:
                     s_, z_ = sh[bi, k, r], zh[bi, k, r]
                     ds = -rh[bi, k, r] - g
-                    dz = (-rch[bi, k, r] - z_ * ds) / s_
+                    dz = (-rch[bi, k, r] - z_ * ds) * ih[bi, k, r]
                     dsh[bi, k, r], dzh[bi, k, r] = ds, dz
                     if ds * a_p < -s_:
                         a_p = -s_ / ds
@@ -622,17 +624,22 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy, re_p
 # -- the interior point's vector work, fused (no numpy temporaries per iteration) ------------
 
 
-def barrier(masks, prim, out):
-    """``out = ml zl / sl + mh zh / sh`` (the barrier weights of the rows)."""
+def barrier(masks, prim, out, inv):
+    """``out = ml zl / sl + mh zh / sh`` (the barrier weights of the rows) and ``inv = (ml /
+    sl, mh / sh)`` (the directions multiply by them: no division per row and direction)."""
     ml, mh = masks[0].ravel(), masks[1].ravel()
     sl, sh, zl, zh = prim[0].ravel(), prim[1].ravel(), prim[2].ravel(), prim[3].ravel()
+    il, ih = inv[0].ravel(), inv[1].ravel()
     o = out.ravel()
     for i in range(o.size):
         v = 0.0
+        il[i] = ih[i] = 0.0
         if ml[i]:
-            v += zl[i] / sl[i]
+            il[i] = 1.0 / sl[i]
+            v += zl[i] * il[i]
         if mh[i]:
-            v += zh[i] / sh[i]
+            ih[i] = 1.0 / sh[i]
+            v += zh[i] * ih[i]
         o[i] = v
 
 
