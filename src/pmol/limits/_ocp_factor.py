@@ -22,6 +22,7 @@ from pmol.limits._ocp_stages import (
     gt_mul,
     h_mul,
     hessian_runs,
+    row_products,
     sparse_entries,
     sparse_rows,
 )
@@ -164,7 +165,9 @@ class RiccatiFactor(Factor):
             st.runs = hessian_runs(H)
         runs = st.runs if H is st.H else hessian_runs(H)
         hess = (*runs, *st.weights)
-        self.floored = factor(hess, st.sparse[0], sigma, st.sparse[1], na, st.work)
+        if st.products is None:
+            st.products = row_products(st.G)
+        self.floored = factor(hess, st.products, sigma, st.sparse[1], na, st.work)
         self.shift = 0.0
         self.last = 0.0
 

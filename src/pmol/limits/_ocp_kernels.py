@@ -140,16 +140,18 @@ def add_product(out, w, cols, vals, ptr, weights):
             out[cols[a]] += vals[a] * g
 
 
-def factor(hess, gsp, sigma, fsp, na_, work):
+def factor(hess, gpr, sigma, fsp, na_, work):
     """Riccati factor of the Newton system (backward pass); the count of floored pivots.
 
     ``hess = (Hu, hidx, wc, wv, wp, wm)``: the stage Hessians as their runs, plus the
     weighted output rows ``sum_c wm_kc v_c v_c'`` (sparse ``v_c``; none when ``wm`` has no
     columns), kept apart so that per-sample weights do not make every stage's block new.
-    Arrays are indexed directly (no views in the stage loop: a view costs reference counts).
+    ``gpr``: the rows' outer products as one list (``row_products`` of
+    :mod:`pmol.limits._ocp_stages`). Arrays are indexed directly (no views in the stage
+    loop: a view costs reference counts).
     """
     Hu, hidx, Wc, Wv, Wp, Wm = hess
-    Gc, Gv, Gp = gsp
+    Ga, Gb, Gr, Gw = gpr
     Fi, Fj, Fv = fsp
     P, Luu, Kxi = work
     b, K = hidx.shape
@@ -157,7 +159,7 @@ def factor(hess, gsp, sigma, fsp, na_, work):
     nw = Hu.shape[2]  # dims
     nu = nw - na  # dims
     nz = Fi.shape[1]  # dims
-    nrow = sigma.shape[2]
+    ng = Ga.shape[1]
     nwr = Wm.shape[2]
     N = K - 1
     PF = np.empty((na, nw))
@@ -171,12 +173,8 @@ def factor(hess, gsp, sigma, fsp, na_, work):
                 for j in range(nw):
                     M[i, j] = Hu[bi, h, i, j]
             # M = H_k + sum_r sigma_r g_r g_r' (+ F' P_{k+1} F below)
-            for r in range(nrow):
-                sr = sigma[bi, k, r]
-                for a in range(Gp[bi, r], Gp[bi, r + 1]):
-                    ca, va = Gc[bi, a], Gv[bi, a] * sr
-                    for c in range(Gp[bi, r], Gp[bi, r + 1]):
-                        M[ca, Gc[bi, c]] += va * Gv[bi, c]
+            for e in range(ng):
+                M[Ga[bi, e], Gb[bi, e]] += Gw[bi, e] * sigma[bi, k, Gr[bi, e]]
             for r in range(nwr):  # the weighted output rows (no view of a stage: no call)
                 sr = Wm[bi, k, r]
                 for a in range(Wp[bi, r], Wp[bi, r + 1]):
