@@ -17,7 +17,15 @@ forward pass per direction (the right-hand side and the recovery of the slack an
 steps fused into them), numba's numpy error model (no zero-division branch per division:
 the factor 35 -> 22 ms decoupled) and the sizes as constants (:func:`specialised`: the solve
 1.3-1.5 times faster). Stage helpers (``_backward_stage`` ...) are inlined: a call per
-stage with arrays costs their reference counts.
+stage with arrays costs their reference counts, and so does a view of a stage
+(``w[bi, k]``): the kernels index the batched arrays directly (residuals 28 -> 17 ms
+decoupled). A test at run time in a stage's body can cost the whole pass its speed: the
+backward pass's check for a zero dynamics residual (a loop with an early exit) made it
+3.6 times slower (37 -> 10 ms decoupled without it); that case is now a ``None`` argument,
+a branch numba removes when it compiles (the coupled direction 52 -> 32 ms: no read of
+``P``). Per call, one kernel timed alone on a quiet core (min of repeats): decoupled
+factor 16 ms, direction 16 ms, residuals 17 ms; coupled factor 80 ms, direction 32 ms,
+residuals 16 ms; the generic (unspecialised) coupled factor 92 ms (103 ms before).
 """
 
 from __future__ import annotations
