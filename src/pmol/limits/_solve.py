@@ -7,10 +7,13 @@ names: a solver choice anywhere (scenario, command line, docs) takes its list fr
 
 ``"auto"`` (the default) is ``"ocp"`` on a QP of at least :data:`AUTO_OCP_SAMPLES`
 (3,000) samples when numba is installed, PIQP otherwise. Measured on this machine
-(``constrain_shift``, the benchmark's problem, warm process): ``ocp`` takes 0.87-1.3 times
-PIQP's time decoupled (1.3 at 1,000 samples, 0.87 at 3,000-10,000) and 0.61-0.78 coupled;
-on the learner's tracking QPs (3,000-3,600 samples, up to 87 states) 0.55
-(``results/limits/learner.md``); at N = 60,000 see ``results/limits/limits.md``. But a
+(``constrain_shift``, the benchmark's problem, warm process, before the kernels' rework
+of the stage loops): ``ocp`` took 0.87-1.3 times PIQP's time decoupled (1.3 at 1,000
+samples, 0.87 at 3,000-10,000) and 0.61-0.78 coupled; on the learner's tracking QPs
+(3,000-3,600 samples, up to 87 states) 0.55 (``results/limits/learner.md``). Since then, on
+the stage-wise problem of ``benchmarks/bench_limits.py`` (``results/limits/limits.md``):
+0.77, 0.53 and 0.50 of PIQP's time decoupled at 1,000, 10,000 and 60,000 samples, 0.50,
+0.47 and 0.38 coupled. But a
 process that uses it pays once for importing numba and loading its cached kernels (0.8 s
 here, 1.9 s under load; 12-20 s on the very first use, which compiles them), which a
 small problem never earns back: a 300-sample ``constrain_shift`` takes 0.05 s on PIQP and
