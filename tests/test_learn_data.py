@@ -543,17 +543,24 @@ def test_a_solver_that_stopped_short_is_not_run_again_as_a_fallback(rng, monkeyp
     list when it stops short of its tolerance (every other one is tried once)."""
     import dataclasses
 
-    import pmol.learn._flyable as flyable
+    from pmol.limits import SOLVERS
 
-    real, ran = flyable.solve_tracking_qp, []
+    made = []  # the adapters made (one per QP the learner asks a solver for)
 
-    def short(*args, solver, **kw):  # every solve stops "inaccurate": all fallbacks tried
-        got = real(*args, solver=solver, **kw)
-        ran.append((solver, got.solver.solver))
-        info = dataclasses.replace(got.solver, status="solved inaccurate")
-        return dataclasses.replace(got, solver=info)
+    def short(base):
+        class Short(base):  # every solve stops "inaccurate": all the fallbacks are tried
+            def __init__(self, qp, options):
+                super().__init__(qp, options)
+                made.append(base.name)
 
-    monkeypatch.setattr(flyable, "solve_tracking_qp", short)
+            def solve(self, data, warm=None):
+                return dataclasses.replace(super().solve(data, warm), status="solved inaccurate")
+
+        Short.name = base.name
+        return Short
+
+    for name in ("ocp", "piqp", "clarabel"):
+        monkeypatch.setitem(SOLVERS, name, short(SOLVERS[name]))
     n = 600
     t = np.arange(n) * DT
     route = np.column_stack([np.sin(t), np.cos(t), 1.0 + 0 * t])
@@ -561,7 +568,4 @@ def test_a_solver_that_stopped_short_is_not_run_again_as_a_fallback(rng, monkeyp
     pos = np.vstack([np.tile(sp[0], (30, 1)), sp[:-30]]) + rng.normal(0, 0.002, sp.shape)
     f1 = Flight.from_arrays(route=route, setpoint=sp, pos=pos, dt=DT, vehicle="d")
     learn_from_data(None, [f1], route=route, axes="x", solver="auto")
-    picked = [p for _, p in ran]
-    assert ran and ran[0][0] == "auto" and ran[0][1] != "auto"
-    assert len(picked) == len(set(picked)), ran  # none ran twice
-    assert set(picked) == {"ocp", "piqp", "clarabel"}, ran
+    assert sorted(made) == ["clarabel", "ocp", "piqp"], made  # none twice
