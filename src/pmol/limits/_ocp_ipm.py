@@ -132,11 +132,14 @@ def _setup(st: Stages, opts: Mapping[str, Any]) -> _Run:
     if run.fused:
         run.buffers = (np.zeros(st.lo.shape), np.zeros(st.lo.shape), np.zeros((b, K, st.na)),
                        np.zeros((b, K, nw)), np.zeros((b, K, nw)))  # fmt: skip
-        run.dirs = tuple(
+        aff, d = (
             (np.zeros((b, K, nw)), np.zeros((b, K, st.na)))
             + tuple(np.zeros(st.lo.shape) for _ in range(4))
-            for _ in range(3)
+            for _ in range(2)
         )
+        # Gondzio's correction in the predictor's buffers (not read after the corrector's
+        # targets are formed): less memory to touch first (page faults, module doc)
+        run.dirs = (aff, d, aff)
         rows = tuple(np.zeros(st.lo.shape) for _ in range(4))
         run.spare = (*rows[:3], np.zeros((b, K, nw)), np.zeros((b, K, st.na)), rows[3])
         run.inv = (np.zeros(st.lo.shape), np.zeros(st.lo.shape))
@@ -432,6 +435,7 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
     info: dict = {}
     best: tuple = (np.inf, 0)  # the last 10 % improvement of the merit: the stall test
     lowest: tuple = (np.inf, state[0], info)
+    keep = None
     for it in range(1, int(opts["max_iter"]) + 1):
         resid, norms = _residuals(run, state)
         m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta = norms
@@ -448,7 +452,10 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
             status = "primal infeasible"  # the multipliers are a Farkas certificate
             break
         if merit < lowest[0]:  # returned if the run stops short of the tolerances
-            lowest = (merit, state[0].copy(), info)
+            if keep is None:
+                keep = np.empty_like(state[0])
+            np.copyto(keep, state[0])  # one buffer, not a new copy per iteration
+            lowest = (merit, keep, info)
         if merit < 0.9 * best[0]:
             best = (merit, it)
         elif it - best[1] >= (2 if merit <= float(opts["eps_inaccurate"]) else 10):
