@@ -12,8 +12,8 @@ of the stage loops): ``ocp`` took 0.87-1.3 times PIQP's time decoupled (1.3 at 1
 samples, 0.87 at 3,000-10,000) and 0.61-0.78 coupled; on the learner's tracking QPs
 (3,000-3,600 samples, up to 87 states) 0.55 (``results/limits/learner.md``). Since then, on
 the stage-wise problem of ``benchmarks/bench_limits.py`` (``results/limits/limits.md``):
-0.77, 0.53 and 0.50 of PIQP's time decoupled at 1,000, 10,000 and 60,000 samples, 0.50,
-0.47 and 0.38 coupled. But a
+0.71, 0.40 and 0.48 of PIQP's time decoupled at 1,000, 10,000 and 60,000 samples, 0.46,
+0.50 and 0.31 coupled. But a
 process that uses it pays once for importing numba and loading its cached kernels (0.8 s
 here, 1.9 s under load; 12-20 s on the very first use, which compiles them), which a
 small problem never earns back: a 300-sample ``constrain_shift`` takes 0.05 s on PIQP and
