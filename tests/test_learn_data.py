@@ -557,3 +557,36 @@ def test_a_flight_as_the_route_is_its_flown_part_as_without_a_route(shared_data)
     want = r"route: expected finite positions.*pass the flight.*"
     with pytest.raises(InputError, match=want + bad):
         learn_from_data(None, [f], route=f.route)
+
+
+def test_a_solver_that_stopped_short_is_not_run_again_as_a_fallback(rng, monkeypatch):
+    """``"auto"`` first: the solver it picked is not tried a second time from the fallback
+    list when it stops short of its tolerance (every other one is tried once)."""
+    import dataclasses
+
+    from pmol.limits import SOLVERS
+
+    made = []  # the adapters made (one per QP the learner asks a solver for)
+
+    def short(base):
+        class Short(base):  # every solve stops "inaccurate": all the fallbacks are tried
+            def __init__(self, qp, options):
+                super().__init__(qp, options)
+                made.append(base.name)
+
+            def solve(self, data, warm=None):
+                return dataclasses.replace(super().solve(data, warm), status="solved inaccurate")
+
+        Short.name = base.name
+        return Short
+
+    for name in ("ocp", "piqp", "clarabel"):
+        monkeypatch.setitem(SOLVERS, name, short(SOLVERS[name]))
+    n = 600
+    t = np.arange(n) * DT
+    route = np.column_stack([np.sin(t), np.cos(t), 1.0 + 0 * t])
+    sp = route.copy()
+    pos = np.vstack([np.tile(sp[0], (30, 1)), sp[:-30]]) + rng.normal(0, 0.002, sp.shape)
+    f1 = Flight.from_arrays(route=route, setpoint=sp, pos=pos, dt=DT, vehicle="d")
+    learn_from_data(None, [f1], route=route, axes="x", solver="auto")
+    assert sorted(made) == ["clarabel", "ocp", "piqp"], made  # none twice

@@ -32,7 +32,16 @@ from pmol.limits._ocp_stages import (
     sparse_rows,
 )
 
-__all__ = ["ipm", "step_length", "resolve_backend", "STALLED_FARKAS"]
+__all__ = ["ipm", "step_length", "resolve_backend", "STALLED_FARKAS", "POLISH_FEW"]
+
+POLISH_FEW, POLISH_FEW_ROWS = 0.01, 5
+"""The polish changes at most this fraction of its active rows (or this many rows): more
+rows broken or wrong-signed mean the interior point's active rows are not near the
+optimum's, and the polish would be refused (measured on the benchmark's limits QPs, N =
+3,000 and 60,000: 14-26 % of the rows broken after the first step, refused every time).
+It is not started where more rows than that are unsettled (slack and multiplier within a
+factor 100 of each other): 4-11 % of the active rows on the benchmark's QPs (N = 1,000
+and 3,000), none on the tests' problems, where it is accepted."""
 
 STALLED_FARKAS = 1e-6
 """Farkas tolerance of a run that stalls: the Schur path's multipliers, computed from the
@@ -85,6 +94,7 @@ class _Run:
     buffers: tuple | None = None  # (rl, rh, re, rd, rw) of the fused kernels
     dirs: tuple | None = None  # the fused path's directions: predictor, corrector, Gondzio
     spare: tuple | None = None  # (rcl, rch, sigma, zero rd, zero re, zero rl) of the fused path
+    inv: tuple | None = None  # the slacks' inverses (ml / sl, mh / sh) of the fused path
 
     def factor(self, sigma: NDArray):
         kind = RiccatiFactor if self.backend == "riccati" else SchurFactor
@@ -122,13 +132,17 @@ def _setup(st: Stages, opts: Mapping[str, Any]) -> _Run:
     if run.fused:
         run.buffers = (np.zeros(st.lo.shape), np.zeros(st.lo.shape), np.zeros((b, K, st.na)),
                        np.zeros((b, K, nw)), np.zeros((b, K, nw)))  # fmt: skip
-        run.dirs = tuple(
+        aff, d = (
             (np.zeros((b, K, nw)), np.zeros((b, K, st.na)))
             + tuple(np.zeros(st.lo.shape) for _ in range(4))
-            for _ in range(3)
+            for _ in range(2)
         )
+        # Gondzio's correction in the predictor's buffers (not read after the corrector's
+        # targets are formed): less memory to touch first (page faults, module doc)
+        run.dirs = (aff, d, aff)
         rows = tuple(np.zeros(st.lo.shape) for _ in range(4))
         run.spare = (*rows[:3], np.zeros((b, K, nw)), np.zeros((b, K, st.na)), rows[3])
+        run.inv = (np.zeros(st.lo.shape), np.zeros(st.lo.shape))
     return run
 
 
@@ -172,7 +186,8 @@ def _direction(run: _Run, nt, state: tuple, res: tuple, want_dy: bool = True) ->
         )
         st.kernels["direction"](
             run.sp, st.sparse[1], st.na, st.work, st.scratch, (ml, mh), (sl, sh, zl, zh),
-            (rd, re, rl, rh, rcl, rch), out, want_dy,
+            (rd, re, rl, rh, rcl, rch), out, want_dy, re if re.any() else None,
+            (np.where(ml, 1.0 / sl, 0.0), np.where(mh, 1.0 / sh, 0.0)),
         )  # fmt: skip
         return out
     rw = -rd - run.gtmul(ml * (rcl + zl * rl) / sl) + run.gtmul(mh * (rch - zh * rh) / sh)
@@ -240,16 +255,18 @@ def _sigma(run: _Run, state: tuple) -> NDArray:
     if not run.fused:
         return run.ml * zl / sl + run.mh * zh / sh
     out = run.spare[2]
-    run.st.kernels["barrier"]((run.ml, run.mh), state[2:], out)
+    run.st.kernels["barrier"]((run.ml, run.mh), state[2:], out, run.inv)
     return out
 
 
-def _fused_direction(run: _Run, out: tuple, prim: tuple, res: tuple, want_dy: bool) -> tuple:
-    """A direction of the fused path into ``out``; its primal and dual step lengths."""
+def _fused_direction(run: _Run, out: tuple, prim: tuple, res: tuple, want_dy: bool,
+                     live: bool = True) -> tuple:  # fmt: skip
+    """A direction of the fused path into ``out``; its primal and dual step lengths
+    (``live``: the dynamics residual ``res[1]`` is not zero)."""
     st = run.st
     a_p, a_d = st.kernels["direction"](
         run.sp, st.sparse[1], st.na, st.work, st.scratch, (run.ml, run.mh), prim, res, out,
-        want_dy,
+        want_dy, res[1] if live else None, run.inv,
     )  # fmt: skip
     return a_p, a_d
 
@@ -262,19 +279,20 @@ def _fused_step(run: _Run, state: tuple, resid: tuple, mu: float, pobj: float) -
     rl, rh, re, rd = resid
     aff, d, c = run.dirs
     rcl, rch, _, zrd, zre, zrl = run.spare
+    live = bool(re.any())
     k["centring"](masks, prim, aff, 0.0, False, (rcl, rch))
-    a_p, a_d = _fused_direction(run, aff, prim, (rd, re, rl, rh, rcl, rch), False)
+    a_p, a_d = _fused_direction(run, aff, prim, (rd, re, rl, rh, rcl, rch), False, live)
     mu_aff = k["affine_mu"](masks, prim, aff, a_p, a_d) / run.m_tot
     sig = min(1.0, (mu_aff / mu) ** 3) if mu > 0 else 0.0
     # corrector; the target never below the tolerance (a smaller one only ill-conditions)
     target = max(sig * mu, 0.1 * eps * (1.0 + abs(pobj)) / run.m_tot)
     k["centring"](masks, prim, aff, target, True, (rcl, rch))
-    a = min(_fused_direction(run, d, prim, (rd, re, rl, rh, rcl, rch), True))
+    a = min(_fused_direction(run, d, prim, (rd, re, rl, rh, rcl, rch), True, live))
     for _ in range(int(run.opts["correctors"])):  # Gondzio's centrality correctors
         if a >= 0.999:
             break
         k["band"](masks, prim, d, min(1.0, 1.5 * a + 0.1), target, (rcl, rch))
-        _fused_direction(run, c, prim, (zrd, zre, zrl, zrl, rcl, rch), True)
+        _fused_direction(run, c, prim, (zrd, zre, zrl, zrl, rcl, rch), True, False)
         a2 = k["trial_length"](masks, prim, d, c)
         if a2 < 1.01 * a:
             break
@@ -339,8 +357,21 @@ def _polish(run: _Run, state: tuple, info: dict) -> tuple | None:
     H = st.runs[0] if st.runs is not None else st.H
     rho = 1e4 * (1.0 + float(np.max(np.abs(H))))
     tol_p, ok = eps * run.scale_p, False
+    # a guess with more rows to change than this is far from the optimum's active set
+    few = max(POLISH_FEW_ROWS, POLISH_FEW * float(np.sum(low) + np.sum(up)))
+    _, _, sl, sh, zl, zh = state
+    unsettled = int(np.sum(run.ml & (zl > 0.01 * sl) & (zl < 100.0 * sl)))
+    unsettled += int(np.sum(run.mh & (zh > 0.01 * sh) & (zh < 100.0 * sh)))
+    if unsettled > few:  # the active rows are not identified: not even a first step
+        info["polish_rows"] = ("unsettled rows", unsettled)
+        info["polished"] = False
+        return None
     for _ in range(2):
-        w, y, lam = _equality_qp(run, (w, y, lam), (low, up), rho)
+        got = _equality_qp(run, (w, y, lam), (low, up), rho, few)
+        if got is None:
+            info["polish_rows"] = ("many broken after one step", int(few))
+            break
+        w, y, lam = got
         new = _kkt(run, w, y, lam, (low, up))
         _, norms = _residuals(run, new)
         m_re, m_rl, m_rh, m_rd, m_lin = norms[:5]
@@ -353,6 +384,8 @@ def _polish(run: _Run, state: tuple, info: dict) -> tuple | None:
         if not (broken_l.any() or broken_h.any() or wrong_l.any() or wrong_h.any()):
             ok = max(m_re, m_rl, m_rh) <= tol_p and m_rd <= eps_dual * (run.scale_d + m_lin)
             break
+        if sum(info["polish_rows"]) > few:
+            break
         low = (low & ~wrong_l) | broken_l
         up = (up & ~wrong_h) | broken_h
         lam = np.where(low | up, lam, 0.0)
@@ -360,15 +393,25 @@ def _polish(run: _Run, state: tuple, info: dict) -> tuple | None:
     return new if ok else None
 
 
-def _equality_qp(run: _Run, start: tuple, active: tuple, rho: float) -> tuple:
-    """``(w, y, lam)``: the QP with the ``active`` rows as equalities (method of multipliers)."""
+def _equality_qp(run: _Run, start: tuple, active: tuple, rho: float, few: float) -> tuple | None:
+    """``(w, y, lam)``: the QP with the ``active`` rows as equalities (method of multipliers).
+
+    ``None`` if after the first step more than ``few`` other rows are broken (by more than
+    the primal tolerance): the rows are not the optimum's and the polish would be refused.
+    """
     eps = float(run.opts["eps"])
     w, y, lam = start
     low, up = active
     rows = (low | up).astype(float)
     b = np.where(low, run.lo, 0.0) + np.where(up, run.hi, 0.0)
     nt = run.factor(rho * rows)
-    for _ in range(int(run.opts["polish"])):
+    for step in range(int(run.opts["polish"])):
+        if step == 1:
+            gw, tol = run.gmul(w), eps * run.scale_p
+            broken = np.sum(run.ml & ~low & (gw - run.lo < -tol))
+            broken += np.sum(run.mh & ~up & (run.hi - gw < -tol))
+            if broken > few:
+                return None
         (_, _, re, rd), norms = _residuals(run, _kkt(run, w, y, lam, active))
         viol = rows * (run.gmul(w) - b)
         small = max(float(np.max(np.abs(viol))), norms[0]) <= 1e-3 * eps * run.scale_p
@@ -392,6 +435,7 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
     info: dict = {}
     best: tuple = (np.inf, 0)  # the last 10 % improvement of the merit: the stall test
     lowest: tuple = (np.inf, state[0], info)
+    keep = None
     for it in range(1, int(opts["max_iter"]) + 1):
         resid, norms = _residuals(run, state)
         m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta = norms
@@ -408,7 +452,10 @@ def ipm(st: Stages, opts: Mapping[str, Any]) -> tuple[str, NDArray, int, dict]:
             status = "primal infeasible"  # the multipliers are a Farkas certificate
             break
         if merit < lowest[0]:  # returned if the run stops short of the tolerances
-            lowest = (merit, state[0].copy(), info)
+            if keep is None:
+                keep = np.empty_like(state[0])
+            np.copyto(keep, state[0])  # one buffer, not a new copy per iteration
+            lowest = (merit, keep, info)
         if merit < 0.9 * best[0]:
             best = (merit, it)
         elif it - best[1] >= (2 if merit <= float(opts["eps_inaccurate"]) else 10):

@@ -17,7 +17,15 @@ forward pass per direction (the right-hand side and the recovery of the slack an
 steps fused into them), numba's numpy error model (no zero-division branch per division:
 the factor 35 -> 22 ms decoupled) and the sizes as constants (:func:`specialised`: the solve
 1.3-1.5 times faster). Stage helpers (``_backward_stage`` ...) are inlined: a call per
-stage with arrays costs their reference counts.
+stage with arrays costs their reference counts, and so does a view of a stage
+(``w[bi, k]``): the kernels index the batched arrays directly (residuals 28 -> 17 ms
+decoupled). A test at run time in a stage's body can cost the whole pass its speed: the
+backward pass's check for a zero dynamics residual (a loop with an early exit) made it
+3.6 times slower (37 -> 10 ms decoupled without it); that case is now a ``None`` argument,
+a branch numba removes when it compiles (the coupled direction 52 -> 32 ms: no read of
+``P``). Per call, one kernel timed alone on a quiet core (min of repeats): decoupled
+factor 16 ms, direction 16 ms, residuals 17 ms; coupled factor 80 ms, direction 32 ms,
+residuals 16 ms; the generic (unspecialised) coupled factor 92 ms (103 ms before).
 """
 
 from __future__ import annotations
@@ -140,16 +148,18 @@ def add_product(out, w, cols, vals, ptr, weights):
             out[cols[a]] += vals[a] * g
 
 
-def factor(hess, gsp, sigma, fsp, na_, work):
+def factor(hess, gpr, sigma, fsp, na_, work):
     """Riccati factor of the Newton system (backward pass); the count of floored pivots.
 
     ``hess = (Hu, hidx, wc, wv, wp, wm)``: the stage Hessians as their runs, plus the
     weighted output rows ``sum_c wm_kc v_c v_c'`` (sparse ``v_c``; none when ``wm`` has no
     columns), kept apart so that per-sample weights do not make every stage's block new.
-    Arrays are indexed directly (no views in the stage loop: a view costs reference counts).
+    ``gpr``: the rows' outer products as one list (``row_products`` of
+    :mod:`pmol.limits._ocp_stages`). Arrays are indexed directly (no views in the stage
+    loop: a view costs reference counts).
     """
     Hu, hidx, Wc, Wv, Wp, Wm = hess
-    Gc, Gv, Gp = gsp
+    Ga, Gb, Gr, Gw = gpr
     Fi, Fj, Fv = fsp
     P, Luu, Kxi = work
     b, K = hidx.shape
@@ -157,9 +167,11 @@ def factor(hess, gsp, sigma, fsp, na_, work):
     nw = Hu.shape[2]  # dims
     nu = nw - na  # dims
     nz = Fi.shape[1]  # dims
-    nrow = sigma.shape[2]
+    ng = Ga.shape[1]
+    nwr = Wm.shape[2]
     N = K - 1
     PF = np.empty((na, nw))
+    X = np.empty((nw, na))
     M = np.empty((nw, nw))
     bad = 0
     for bi in range(b):
@@ -169,26 +181,30 @@ def factor(hess, gsp, sigma, fsp, na_, work):
                 for j in range(nw):
                     M[i, j] = Hu[bi, h, i, j]
             # M = H_k + sum_r sigma_r g_r g_r' (+ F' P_{k+1} F below)
-            for r in range(nrow):
-                sr = sigma[bi, k, r]
-                if sr != 0.0:
-                    for a in range(Gp[bi, r], Gp[bi, r + 1]):
-                        ca, va = Gc[bi, a], Gv[bi, a] * sr
-                        for c in range(Gp[bi, r], Gp[bi, r + 1]):
-                            M[ca, Gc[bi, c]] += va * Gv[bi, c]
-            add_rows(M, Wc[bi], Wv[bi], Wp[bi], Wm[bi, k])
+            for e in range(ng):
+                M[Ga[bi, e], Gb[bi, e]] += Gw[bi, e] * sigma[bi, k, Gr[bi, e]]
+            for r in range(nwr):  # the weighted output rows (no view of a stage: no call)
+                sr = Wm[bi, k, r]
+                for a in range(Wp[bi, r], Wp[bi, r + 1]):
+                    ca, va = Wc[bi, a], Wv[bi, a] * sr
+                    for c in range(Wp[bi, r], Wp[bi, r + 1]):
+                        M[ca, Wc[bi, c]] += va * Wv[bi, c]
             if k == N:
                 for i in range(na):
                     for j in range(na):
                         P[bi, k, i, j] = M[i, j]
                 continue
-            for i in range(na):
-                for j in range(nw):
-                    PF[i, j] = 0.0
+            # X = F' P (rows of P contiguous), then PF = X'
+            for j in range(nw):
+                for i in range(na):
+                    X[j, i] = 0.0
             for t in range(nz):
                 fi, fj, fv = Fi[bi, t], Fj[bi, t], Fv[bi, t]
                 for i in range(na):
-                    PF[i, fj] += P[bi, k + 1, fi, i] * fv  # P symmetric: row fi
+                    X[fj, i] += fv * P[bi, k + 1, fi, i]
+            for i in range(na):
+                for j in range(nw):
+                    PF[i, j] = X[j, i]
             for t in range(nz):
                 fi, fj, fv = Fi[bi, t], Fj[bi, t], Fv[bi, t]
                 for j in range(nw):
@@ -226,13 +242,16 @@ def factor(hess, gsp, sigma, fsp, na_, work):
                     for c in range(i + 1, nu):
                         v -= Luu[bi, k, c, i] * Kxi[bi, k, c, col]
                     Kxi[bi, k, i, col] = v * inv
-            # P_k = M_xixi - M_xi,u Kxi (the lower triangle, mirrored: symmetric)
+            # P_k = M_xixi - M_xi,u Kxi (all of it, rows contiguous), then made symmetric
             for i in range(na):
-                for j in range(i + 1):
-                    v = 0.5 * (M[i, j] + M[j, i])
+                for j in range(na):
+                    v = M[i, j]
                     for c in range(nu):
-                        v -= 0.5 * (M[i, na + c] * Kxi[bi, k, c, j]
-                                    + M[j, na + c] * Kxi[bi, k, c, i])  # fmt: skip
+                        v -= M[na + c, i] * Kxi[bi, k, c, j]
+                    P[bi, k, i, j] = v
+            for i in range(na):
+                for j in range(i):
+                    v = 0.5 * (P[bi, k, i, j] + P[bi, k, j, i])
                     P[bi, k, i, j] = v
                     P[bi, k, j, i] = v
     return bad
@@ -258,19 +277,18 @@ def backward(rw, re, fsp, na_, work, scratch):
 
 
 def _backward_stage(bi, k, re, fsp, work, scratch, v, m):
-    """One stage of the backward pass, ``m = -rw_k`` given."""
+    """One stage of the backward pass, ``m = -rw_k`` given; ``re`` ``None``: zero."""
     Fi, Fj, Fv = fsp
     P, Luu, Kxi = work
     p, kap = scratch
     na = v.shape[0]  # dims
     nu = m.shape[0] - na  # dims
     nz = Fi.shape[1]  # dims
-    zero = True
-    for j in range(na):
-        if re[bi, k + 1, j] != 0.0:
-            zero = False
-            break
-    if zero:  # the dynamics hold: no P_{k+1} d term
+    # re = 0 (the dynamics hold, most iterations) is None, a branch numba prunes when it
+    # compiles: no read of P_{k+1} (the coupled direction 52 -> 32 ms at N = 60,000). A test
+    # at run time, per stage or per pass, made the whole decoupled backward pass 2-3.6 times
+    # slower (10 -> 37 ms)
+    if re is None:
         for i in range(na):
             v[i] = p[bi, k + 1, i]
     else:
@@ -439,7 +457,10 @@ def step(v, dv, mask):
 
 
 def residuals(hess, gsp, fsp, na_, prim, bnd, out):
-    """The residuals (into ``out``), their norms, the gap, the objective and Farkas' beta."""
+    """The residuals (into ``out``), their norms, the gap, the objective and Farkas' beta.
+
+    Arrays indexed directly, no views of a stage (``w[bi, k]``): a view per stage costs
+    its reference counts."""
     Hu, hidx, f, Wc, Wv, Wp, Wm = hess
     gc, gv, gp = gsp
     fi, fj, fv = fsp
@@ -451,36 +472,42 @@ def residuals(hess, gsp, fsp, na_, prim, bnd, out):
     nw = w.shape[2]  # dims
     nr = sl.shape[2]  # dims
     nz = fi.shape[1]  # dims
+    nwr = Wm.shape[2]
     m_re = m_rl = m_rh = m_rd = m_lin = m_dual = 0.0
     gap = pobj = beta = 0.0
     dual = np.zeros(nw)
     for bi in range(b):
         for k in range(K):
-            wk, yk = w[bi, k], y[bi, k]
-            rdk = rd[bi, k]
-            Hk = Hu[bi, hidx[bi, k]]
+            h = hidx[bi, k]
             # lin = H w + f (+ the weighted output rows), and the objective
             for i in range(nw):
                 s = f[bi, k, i]
                 for j in range(nw):
-                    s += Hk[i, j] * wk[j]
-                rdk[i] = s
-            add_product(rdk, wk, Wc[bi], Wv[bi], Wp[bi], Wm[bi, k])
+                    s += Hu[bi, h, i, j] * w[bi, k, j]
+                rd[bi, k, i] = s
+            for r in range(nwr):
+                g = 0.0
+                for a in range(Wp[bi, r], Wp[bi, r + 1]):
+                    g += Wv[bi, a] * w[bi, k, Wc[bi, a]]
+                g *= Wm[bi, k, r]
+                for a in range(Wp[bi, r], Wp[bi, r + 1]):
+                    rd[bi, k, Wc[bi, a]] += Wv[bi, a] * g
             for i in range(nw):
-                pobj += 0.5 * wk[i] * (rdk[i] - f[bi, k, i]) + f[bi, k, i] * wk[i]
-                m_lin = max(m_lin, abs(rdk[i]))
+                wi, fi_ = w[bi, k, i], f[bi, k, i]
+                pobj += 0.5 * wi * (rd[bi, k, i] - fi_) + fi_ * wi
+                m_lin = max(m_lin, abs(rd[bi, k, i]))
             # dual = E' y + G' (zh - zl)
-            dual[:] = 0.0
+            for i in range(nw):
+                dual[i] = 0.0
             for i in range(na):
-                dual[i] += yk[i]
+                dual[i] = y[bi, k, i]
             if k < K - 1:
-                yn = y[bi, k + 1]
                 for t in range(nz):
-                    dual[fj[bi, t]] -= fv[bi, t] * yn[fi[bi, t]]
+                    dual[fj[bi, t]] -= fv[bi, t] * y[bi, k + 1, fi[bi, t]]
             for r in range(nr):
                 g = 0.0
                 for a in range(gp[bi, r], gp[bi, r + 1]):
-                    g += gv[bi, a] * wk[gc[bi, a]]
+                    g += gv[bi, a] * w[bi, k, gc[bi, a]]
                 zz = zh[bi, k, r] - zl[bi, k, r]
                 for a in range(gp[bi, r], gp[bi, r + 1]):
                     dual[gc[bi, a]] += gv[bi, a] * zz
@@ -502,31 +529,33 @@ def residuals(hess, gsp, fsp, na_, prim, bnd, out):
                     rh[bi, k, r] = 0.0
             for i in range(nw):
                 m_dual = max(m_dual, abs(dual[i]))
-                rdk[i] += dual[i]
-                m_rd = max(m_rd, abs(rdk[i]))
+                v = rd[bi, k, i] + dual[i]
+                rd[bi, k, i] = v
+                m_rd = max(m_rd, abs(v))
             # re = E w - e
-            rek = re[bi, k]
             for i in range(na):
-                rek[i] = wk[i] - ev[bi, k, i]
-                beta -= ev[bi, k, i] * yk[i]
+                re[bi, k, i] = w[bi, k, i] - ev[bi, k, i]
+                beta -= ev[bi, k, i] * y[bi, k, i]
             if k > 0:
-                wp = w[bi, k - 1]
                 for t in range(nz):
-                    rek[fi[bi, t]] -= fv[bi, t] * wp[fj[bi, t]]
+                    re[bi, k, fi[bi, t]] -= fv[bi, t] * w[bi, k - 1, fj[bi, t]]
             for i in range(na):
-                m_re = max(m_re, abs(rek[i]))
+                m_re = max(m_re, abs(re[bi, k, i]))
     return m_re, m_rl, m_rh, m_rd, m_lin, m_dual, gap, pobj, beta
 
 
-def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
+def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy, re_p, inv):
     """A Newton direction (into ``out``) and its primal and dual step lengths.
 
     One backward pass (the right-hand side of each stage formed on the way) and one
-    forward pass (each stage's slack and dual steps recovered on the way).
+    forward pass (each stage's slack and dual steps recovered on the way). ``re_p``: ``re``
+    of ``res``, or ``None`` where it is zero (:func:`_backward_stage`); ``inv``: the slacks'
+    inverses (:func:`barrier`).
     """
     gc, gv, gp = gsp
     ml, mh = masks
     sl, sh, zl, zh = prim
+    il, ih = inv
     rd, re, rl, rh, rcl, rch = res
     dw, dy, dsl, dsh, dzl, dzh = out
     p, kap = scratch
@@ -545,9 +574,9 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
             for r in range(nr):
                 x = 0.0
                 if ml[bi, k, r]:
-                    x -= (rcl[bi, k, r] + zl[bi, k, r] * rl[bi, k, r]) / sl[bi, k, r]
+                    x -= (rcl[bi, k, r] + zl[bi, k, r] * rl[bi, k, r]) * il[bi, k, r]
                 if mh[bi, k, r]:
-                    x += (rch[bi, k, r] - zh[bi, k, r] * rh[bi, k, r]) / sh[bi, k, r]
+                    x += (rch[bi, k, r] - zh[bi, k, r] * rh[bi, k, r]) * ih[bi, k, r]
                 if x != 0.0:
                     for a in range(gp[bi, r], gp[bi, r + 1]):
                         m[gc[bi, a]] -= gv[bi, a] * x
@@ -557,7 +586,7 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
                 for i in range(nu):
                     dw[bi, N, na + i] = -m[na + i]  # the dummy decision (unit weight)
             else:
-                _backward_stage(bi, k, re, fsp, work, scratch, v, m)
+                _backward_stage(bi, k, re_p, fsp, work, scratch, v, m)
     a_p = 1.0
     a_d = 1.0
     for bi in range(b):
@@ -576,7 +605,7 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
                 if ml[bi, k, r]:
                     s_, z_ = sl[bi, k, r], zl[bi, k, r]
                     ds = g + rl[bi, k, r]
-                    dz = (-rcl[bi, k, r] - z_ * ds) / s_
+                    dz = (-rcl[bi, k, r] - z_ * ds) * il[bi, k, r]
                     dsl[bi, k, r], dzl[bi, k, r] = ds, dz
                     if ds * a_p < -s_:
                         a_p = -s_ / ds
@@ -587,7 +616,7 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
                 if mh[bi, k, r]:
                     s_, z_ = sh[bi, k, r], zh[bi, k, r]
                     ds = -rh[bi, k, r] - g
-                    dz = (-rch[bi, k, r] - z_ * ds) / s_
+                    dz = (-rch[bi, k, r] - z_ * ds) * ih[bi, k, r]
                     dsh[bi, k, r], dzh[bi, k, r] = ds, dz
                     if ds * a_p < -s_:
                         a_p = -s_ / ds
@@ -601,17 +630,22 @@ def direction(gsp, fsp, na_, work, scratch, masks, prim, res, out, want_dy):
 # -- the interior point's vector work, fused (no numpy temporaries per iteration) ------------
 
 
-def barrier(masks, prim, out):
-    """``out = ml zl / sl + mh zh / sh`` (the barrier weights of the rows)."""
+def barrier(masks, prim, out, inv):
+    """``out = ml zl / sl + mh zh / sh`` (the barrier weights of the rows) and ``inv = (ml /
+    sl, mh / sh)`` (the directions multiply by them: no division per row and direction)."""
     ml, mh = masks[0].ravel(), masks[1].ravel()
     sl, sh, zl, zh = prim[0].ravel(), prim[1].ravel(), prim[2].ravel(), prim[3].ravel()
+    il, ih = inv[0].ravel(), inv[1].ravel()
     o = out.ravel()
     for i in range(o.size):
         v = 0.0
+        il[i] = ih[i] = 0.0
         if ml[i]:
-            v += zl[i] / sl[i]
+            il[i] = 1.0 / sl[i]
+            v += zl[i] * il[i]
         if mh[i]:
-            v += zh[i] / sh[i]
+            ih[i] = 1.0 / sh[i]
+            v += zh[i] * ih[i]
         o[i] = v
 
 
