@@ -19,7 +19,9 @@ a message then leaves with the batch being filled the moment the link frees, not
 a millisecond later. Measured with ``benchmarks/bench_live.py``'s client, 32 sources at
 500 Hz (32 signed samples every 2 ms) on this 2-core machine, the share of rounds
 answered within the round: the bare echo alone 82-90 % with Zenoh's 1 ms and 98.2-99.0 %
-with 0; the learner node alone 64-80 % against 88-95 %. Zenoh's low-latency unicast
+with 0; the learner node alone 79-91 % against 79-98 % (six runs each, alternated; median
+95.6 %), and in the committed run, beside the echo, 95.1-97.0 % (the echo 96.9-98.9 %)
+where it had made 46-59 % (``benchmarks/results/live/live.md``). Zenoh's low-latency unicast
 transport (``transport/unicast/lowlatency``, no batching at all) was tried and not
 chosen: the node alone made 86-99 % (the echo alone 97-98 %), every put is written in the
 putting thread (a client that puts to two peers pays twice), it keeps no priorities,
