@@ -81,3 +81,19 @@ def test_robust_quantity_bounds_every_perturbed_source_model():
         assert rep.holds == (rep.value < 1) and rep.nominal_value <= rep.value
         # the bound is not loose by much: the sampled worst case comes within 20 % of it
         assert worst.max() > 0.8 * rep.value
+
+
+def test_the_weight_s_high_pass_is_its_magnitude_at_the_prewarped_frequency():
+    """``UncertaintyWeight.high_pass``: the bilinear transform maps ``f`` to the analog
+    ``tan(pi f dt) / (pi dt)``, where the discrete gain equals ``magnitude`` (analytic)."""
+    from scipy.signal import freqz
+
+    from pmol.models import UncertaintyWeight
+
+    w, dt = UncertaintyWeight(0.3, 3.0), 0.01
+    b, a = w.high_pass(dt)
+    assert a[0] == 1.0 and b.shape == a.shape == (2,)
+    f = np.array([0.1, 1.0, 3.0, 10.0, 40.0])
+    _, h = freqz(b, a, worN=f, fs=1.0 / dt)
+    f_analog = np.tan(np.pi * f * dt) / (np.pi * dt)
+    np.testing.assert_allclose(np.abs(h), w.magnitude(f_analog), rtol=1e-12)

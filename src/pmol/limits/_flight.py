@@ -182,10 +182,9 @@ def _band(q: NDArray, dt: float, uncertainty: Any) -> NDArray:
     """``|W q|`` per column: the uncertainty weight's high pass on a quantity (0 without)."""
     if uncertainty is None:
         return np.zeros_like(q)
-    from scipy.signal import bilinear, lfilter
+    from scipy.signal import lfilter
 
-    wc = 2 * np.pi * uncertainty.corner_hz
-    b, a = bilinear([uncertainty.bound, 0.0], [1.0, wc], fs=1.0 / dt)
+    b, a = uncertainty.high_pass(dt)
     return np.abs(lfilter(b, a, q, axis=0))
 
 

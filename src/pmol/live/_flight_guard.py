@@ -97,13 +97,9 @@ _BLOCK_NAMES = (0, 1, 2, 3, 4, 5, 1, 2, 3, 1, 2, 3)
 
 def _band_filter(uncertainty: Any, dt: float) -> tuple[float, float, float, NDArray, NDArray]:
     """The uncertainty weight's high pass as :func:`pmol.limits.check_flight` applies it
-    (``scipy.signal.bilinear`` of ``bound s / (s + wc)``): ``(b0, p, g, b, a)``, the
+    (:meth:`~pmol.models.UncertaintyWeight.high_pass`): ``(b0, p, g, b, a)``, the
     recursion ``w_n = b0 q_n + xi_n``, ``xi_(n+1) = g q_n + p xi_n`` (``lfilter``'s state)."""
-    from scipy.signal import bilinear
-
-    wc = 2 * np.pi * uncertainty.corner_hz
-    b, a = bilinear([uncertainty.bound, 0.0], [1.0, wc], fs=1.0 / dt)
-    b, a = np.asarray(b, float) / a[0], np.asarray(a, float) / a[0]
+    b, a = uncertainty.high_pass(dt)
     b0, b1, a1 = float(b[0]), float(b[1]), float(a[1])
     return b0, -a1, b1 - a1 * b0, b, a
 

@@ -56,6 +56,16 @@ class UncertaintyWeight:
         x = np.asarray(f_hz, dtype=float) / self.corner_hz
         return self.bound * x / np.sqrt(1.0 + x**2)
 
+    def high_pass(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The weight as a first-order high pass ``bound s / (s + 2 pi corner_hz)`` on a
+        grid of ``dt`` (s): ``(b, a)`` of ``scipy.signal.lfilter`` (bilinear transform,
+        ``a[0] = 1``), the filter that widens a predicted quantity into its band."""
+        from scipy.signal import bilinear
+
+        wc = 2 * np.pi * self.corner_hz
+        b, a = bilinear([self.bound, 0.0], [1.0, wc], fs=1.0 / dt)
+        return np.asarray(b, dtype=float), np.asarray(a, dtype=float)
+
     @classmethod
     def parse(cls, spec: Any) -> UncertaintyWeight | None:
         """``None``, an :class:`UncertaintyWeight` or ``{"kind", "bound", "above_hz"}``."""
